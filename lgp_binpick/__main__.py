@@ -1,0 +1,5 @@
+import sys
+
+from lgp_binpick.cli import main
+
+sys.exit(main())
