@@ -1,0 +1,202 @@
+"""Standard data types: the only currency between stages.
+
+Frozen dataclasses of numpy arrays. No OMPL state, CasADi ``DM``, TOPPRA spline or ``MjData`` crosses a
+stage boundary. Units are SI: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.transforms import grasp_rotation
+
+
+def _frozen_array(a, ndim: int, what: str) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    if a.ndim != ndim:
+        raise InvalidInputError(f"{what} must be a {ndim}-D array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"{what} contains NaN or infinite values")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A parallel-jaw grasp in the world frame.
+
+    Attributes:
+        position: TCP position at the grasp, between the finger pads (3,) [m].
+        yaw: angle of the fingers' closing direction about the approach axis [rad]; for a top-down grasp
+            the closing direction is (cos yaw, sin yaw, 0).
+        width: opening needed to enclose the object at the grasp [m].
+        approach: direction of the final approach motion (3,), (0, 0, -1) for top-down.
+        quality: detector score in [0, 1] (1 for the oracle).
+        object_id: index of the object the grasp falls on, when known (None otherwise).
+        pixel: (row, col) of the detection in the depth image, when it came from one.
+    """
+
+    position: np.ndarray
+    yaw: float
+    width: float
+    approach: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    quality: float = 1.0
+    object_id: int | None = None
+    pixel: tuple[int, int] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", _frozen_array(self.position, 1, "grasp position"))
+        a = _frozen_array(self.approach, 1, "grasp approach")
+        n = np.linalg.norm(a)
+        if self.position.shape != (3,) or a.shape != (3,) or n < 1e-9:
+            raise InvalidInputError("grasp position and approach must be 3-vectors, approach non-zero")
+        a = a / n
+        a.setflags(write=False)
+        object.__setattr__(self, "approach", a)
+        if not np.isfinite(self.yaw) or not np.isfinite(self.width) or self.width < 0:
+            raise InvalidInputError(f"grasp yaw must be finite and width >= 0, got yaw={self.yaw}, width={self.width}")
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """R_world_tcp (3, 3) at the grasp."""
+        return grasp_rotation(self.approach, self.yaw)
+
+    def T_world_tcp(self, offset: float = 0.0) -> np.ndarray:
+        """TCP pose (4, 4) at the grasp, moved back by ``offset`` [m] against the approach (pre-grasp)."""
+        T = np.eye(4)
+        T[:3, :3] = self.rotation
+        T[:3, 3] = self.position - offset * self.approach
+        return T
+
+    def pregrasp(self, offset: float) -> np.ndarray:
+        """Pre-grasp TCP pose: the grasp pose moved back by ``offset`` [m] along the approach axis."""
+        return self.T_world_tcp(offset)
+
+
+@dataclass(frozen=True)
+class JointPath:
+    """A piecewise-linear path in the joint space of some arms (no timing).
+
+    Attributes:
+        arms: indices of the arms whose joints the columns hold, in order.
+        q: waypoints (K, 7 * len(arms)) [rad].
+    """
+
+    arms: tuple[int, ...]
+    q: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "arms", tuple(int(a) for a in self.arms))
+        q = _frozen_array(self.q, 2, "joint path")
+        if q.shape[0] < 1 or q.shape[1] != 7 * len(self.arms):
+            raise InvalidInputError(f"joint path of arms {self.arms} must have shape (K>=1, {7 * len(self.arms)}), got {q.shape}")
+        object.__setattr__(self, "q", q)
+
+    @property
+    def length(self) -> float:
+        """Joint-space length: sum of Euclidean segment lengths [rad]."""
+        return float(np.linalg.norm(np.diff(self.q, axis=0), axis=1).sum())
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+    def resample(self, n: int) -> np.ndarray:
+        """``n`` states spaced evenly by arc length along the path (n, dof)."""
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.q, axis=0), axis=1))])
+        if s[-1] <= 0:
+            return np.repeat(self.q[:1], n, axis=0)
+        u = np.linspace(0.0, s[-1], n)
+        return np.column_stack([np.interp(u, s, self.q[:, j]) for j in range(self.q.shape[1])])
+
+
+@dataclass(frozen=True)
+class JointTrajectory:
+    """A timed joint trajectory: positions, velocities and accelerations at sample times.
+
+    Between samples the state is the cubic Hermite interpolation of positions and velocities.
+
+    Attributes:
+        arms: indices of the arms whose joints the columns hold.
+        t: sample times (K,) [s], strictly increasing, starting at 0.
+        q: positions (K, dof) [rad]; qd: velocities [rad/s]; qdd: accelerations [rad/s^2].
+        phases: optional (name, t_start) pairs marking the skeleton phases [s].
+    """
+
+    arms: tuple[int, ...]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    phases: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "arms", tuple(int(a) for a in self.arms))
+        t = _frozen_array(self.t, 1, "trajectory times")
+        q = _frozen_array(self.q, 2, "trajectory positions")
+        qd = _frozen_array(self.qd, 2, "trajectory velocities")
+        qdd = _frozen_array(self.qdd, 2, "trajectory accelerations")
+        if not (q.shape == qd.shape == qdd.shape and q.shape[0] == t.shape[0] and q.shape[1] == 7 * len(self.arms)):
+            raise InvalidInputError(f"trajectory arrays disagree: t {t.shape}, q {q.shape}, qd {qd.shape}, qdd {qdd.shape}")
+        if t.shape[0] > 1 and np.any(np.diff(t) <= 0):
+            raise InvalidInputError("trajectory times must be strictly increasing")
+        for name, val in (("t", t), ("q", q), ("qd", qd), ("qdd", qdd)):
+            object.__setattr__(self, name, val)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def dof(self) -> int:
+        return self.q.shape[1]
+
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity at time(s) ``t`` [s] (cubic Hermite between samples; clamped at the ends)."""
+        ts = np.atleast_1d(np.asarray(t, float))
+        tt = np.clip(ts, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, max(len(self.t) - 2, 0))
+        if len(self.t) == 1:
+            q = np.repeat(self.q[:1], len(ts), 0)
+            return (q[0], self.qd[0]) if np.ndim(t) == 0 else (q, np.repeat(self.qd[:1], len(ts), 0))
+        h = (self.t[i + 1] - self.t[i])[:, None]
+        s = ((tt - self.t[i]) / h[:, 0])[:, None]
+        p0, p1, v0, v1 = self.q[i], self.q[i + 1], self.qd[i] * h, self.qd[i + 1] * h
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        q = h00 * p0 + h10 * v0 + h01 * p1 + h11 * v1
+        dh00, dh10, dh01, dh11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        qd = (dh00 * p0 + dh10 * v0 + dh01 * p1 + dh11 * v1) / h
+        if np.ndim(t) == 0:
+            return q[0], qd[0]
+        return q, qd
+
+    def phase_at(self, t: float) -> str:
+        """Name of the skeleton phase at time ``t`` ('' without phases)."""
+        name = ""
+        for n, t0 in self.phases:
+            if t >= t0:
+                name = n
+        return name
+
+    def to_path(self) -> JointPath:
+        return JointPath(self.arms, self.q)
+
+
+@dataclass(frozen=True)
+class JointAction:
+    """A joint action: one grasp (or nothing) per robot.
+
+    Attributes:
+        grasps: per arm, the grasp it executes or None (it stays at home).
+    """
+
+    grasps: tuple[Grasp | None, ...]
+
+    @property
+    def active_arms(self) -> tuple[int, ...]:
+        return tuple(k for k, g in enumerate(self.grasps) if g is not None)
+
+    def __len__(self) -> int:
+        return len(self.active_arms)
