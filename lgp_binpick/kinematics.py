@@ -1,0 +1,243 @@
+"""Inverse kinematics of TCP poses, grasp and pre-grasp configurations, reachability.
+
+IK is damped least squares on SE(3) (the error is ``log6(T_tcp^-1 T_target)`` in the TCP frame, the
+step ``dq = J^T (J J^T + lambda^2 I)^-1 e``), clamped to the joint limits, with random restarts. It works on
+a 7-DOF model of one arm (the composite model reduced to that arm, so frame names and base placement are the
+workcell's own). A parallel-jaw grasp is symmetric under a half turn about the approach axis, so
+:func:`solve_grasp_ik` tries both yaws and keeps the solution closest to the seed.
+
+An unreachable pose is a failed :class:`IKResult` carrying its residual, never an exception.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.transforms import matrix_to_se3, rot_z
+from lgp_binpick.types import Grasp
+from lgp_binpick.workcell import Workcell
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Settings of :func:`solve_ik`.
+
+    Attributes:
+        position_tol: TCP position tolerance [m].
+        rotation_tol: TCP orientation tolerance [rad].
+        max_iterations: per attempt.
+        restarts: random restarts after the seeded attempt.
+        damping: lambda of the damped least squares [-].
+        max_step: largest joint step per iteration [rad].
+    """
+
+    position_tol: float = 1e-5
+    rotation_tol: float = 1e-4
+    max_iterations: int = 100
+    restarts: int = 8
+    damping: float = 1e-3
+    max_step: float = 0.4
+
+    def __post_init__(self):
+        if self.position_tol <= 0 or self.rotation_tol <= 0 or self.max_iterations < 1 or self.restarts < 0:
+            raise InvalidInputError(f"invalid IK config {self}")
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Result of an IK solve.
+
+    Attributes:
+        success: within tolerance and inside the joint limits.
+        q: the arm's joint configuration (7,) [rad] (the best found, also on failure).
+        position_error: [m]; rotation_error: [rad] of the best solution.
+        iterations: total over all attempts.
+        attempts: seeded attempt plus restarts used.
+    """
+
+    success: bool
+    q: np.ndarray
+    position_error: float
+    rotation_error: float
+    iterations: int
+    attempts: int
+
+    @property
+    def residual(self) -> float:
+        """Norm of the 6-D pose error (position [m] and rotation [rad] stacked)."""
+        return float(np.hypot(self.position_error, self.rotation_error))
+
+
+@functools.cache
+def _arm_model(workcell_id: int, arm: int, _cache={}) -> tuple[pin.Model, pin.Data, int]:  # noqa: B006
+    return _cache[(workcell_id, arm)]
+
+
+def arm_model(workcell: Workcell, arm: int) -> tuple[pin.Model, pin.Data, int]:
+    """A 7-DOF Pinocchio model of one arm (the others locked at home), its data and its TCP frame id."""
+    cache = workcell.__dict__.setdefault("_arm_models", {})
+    if arm not in cache:
+        a = workcell.arm(arm)
+        others = [workcell.model.getJointId(n) for b in workcell.arms if b.index != a.index for n in b.joint_names]
+        m = pin.buildReducedModel(workcell.model, others, workcell.q_home) if others else workcell.model.copy()
+        cache[arm] = (m, m.createData(), m.getFrameId(workcell.model.frames[a.tcp_frame_id].name))
+    return cache[arm]
+
+
+def solve_ik(
+    workcell: Workcell,
+    arm: int,
+    T_world_tcp,
+    q_seed=None,
+    config: IKConfig = IKConfig(),
+    rng: np.random.Generator | None = None,
+) -> IKResult:
+    """TCP pose -> joint configuration of one arm.
+
+    Args:
+        workcell: the cell.
+        arm: arm index.
+        T_world_tcp: target pose, 4x4 matrix or :class:`pinocchio.SE3`.
+        q_seed: start of the first attempt (7,) [rad]; the arm's home by default.
+        config: tolerances and iteration limits.
+        rng: generator for the random restarts (seeded; default ``np.random.default_rng(0)``).
+    """
+    a = workcell.arm(arm)
+    m, d, fid = arm_model(workcell, a.index)
+    target = T_world_tcp if isinstance(T_world_tcp, pin.SE3) else matrix_to_se3(T_world_tcp)
+    if not (np.all(np.isfinite(target.translation)) and np.all(np.isfinite(target.rotation))):
+        raise InvalidInputError(f"IK target pose of arm {a.name} contains NaN or infinite values")
+    lo, hi = m.lowerPositionLimit, m.upperPositionLimit
+    rng = np.random.default_rng(0) if rng is None else rng
+    seed = a.home if q_seed is None else workcell.check_q(q_seed, f"IK seed of arm {a.name}", size=7)
+    best = None
+    total_it = 0
+    lam2 = config.damping**2
+    for attempt in range(config.restarts + 1):
+        q = np.clip(seed if attempt == 0 else rng.uniform(lo, hi), lo, hi).copy()
+        for it in range(config.max_iterations):
+            pin.forwardKinematics(m, d, q)
+            T = pin.updateFramePlacement(m, d, fid)
+            err = pin.log6(T.actInv(target)).vector
+            pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+            if pe < config.position_tol and re < config.rotation_tol:
+                break
+            J = pin.computeFrameJacobian(m, d, q, fid, pin.ReferenceFrame.LOCAL)
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
+            n = np.max(np.abs(dq))
+            if n > config.max_step:
+                dq *= config.max_step / n
+            q = np.clip(q + dq, lo, hi)
+        total_it += it + 1
+        ok = pe < config.position_tol and re < config.rotation_tol
+        if best is None or (pe + re) < (best[1] + best[2]):
+            best = (q.copy(), pe, re)
+        if ok:
+            return IKResult(True, q, pe, re, total_it, attempt + 1)
+    q, pe, re = best
+    return IKResult(False, q, pe, re, total_it, config.restarts + 1)
+
+
+def flip_yaw(T_world_tcp: np.ndarray) -> np.ndarray:
+    """The same parallel-jaw grasp turned half a turn about the approach (TCP z) axis."""
+    T = np.array(T_world_tcp, float, copy=True)
+    T[:3, :3] = T[:3, :3] @ rot_z(np.pi)
+    return T
+
+
+def solve_grasp_ik(
+    workcell: Workcell,
+    arm: int,
+    T_world_tcp: np.ndarray,
+    q_seed=None,
+    config: IKConfig = IKConfig(),
+    rng: np.random.Generator | None = None,
+) -> IKResult:
+    """IK of a parallel-jaw grasp pose: tries the pose and its half-turn twin, keeps the one nearest the seed."""
+    a = workcell.arm(arm)
+    seed = a.home if q_seed is None else np.asarray(q_seed, float)
+    results = [solve_ik(workcell, arm, T, seed, config, rng) for T in (np.asarray(T_world_tcp, float), flip_yaw(T_world_tcp))]
+    ok = [r for r in results if r.success]
+    if ok:
+        return min(ok, key=lambda r: float(np.linalg.norm(r.q - seed)))
+    return min(results, key=lambda r: r.residual)
+
+
+@dataclass(frozen=True)
+class GraspConfigurations:
+    """Joint configurations of one arm for one grasp.
+
+    Attributes:
+        arm: arm index.
+        success: both IK solves succeeded (and, if checked, both are collision-free).
+        q_pregrasp, q_grasp: configurations (7,) [rad].
+        reason: why it failed ('' on success): ``"ik_pregrasp"``, ``"ik_grasp"``, ``"collision_pregrasp"``, ``"collision_grasp"``.
+    """
+
+    arm: int
+    success: bool
+    q_pregrasp: np.ndarray
+    q_grasp: np.ndarray
+    reason: str = ""
+
+
+def grasp_configurations(
+    workcell: Workcell,
+    arm: int,
+    grasp: Grasp,
+    checker=None,
+    q_rest=None,
+    config: IKConfig = IKConfig(restarts=3),
+    rng: np.random.Generator | None = None,
+) -> GraspConfigurations:
+    """Pre-grasp and grasp configurations of ``arm`` for ``grasp``.
+
+    The pre-grasp pose stands ``spec.gripper.pregrasp_offset`` [m] back along the approach axis. The grasp
+    configuration is solved from the pre-grasp one, so that the final approach is a short, nearly straight
+    joint motion. With a ``checker``, both are checked for collision with the other arms at ``q_rest``
+    (default: home), the gripper open at ``max(width + 1 cm, ...)`` as set in the workcell.
+    """
+    off = workcell.spec.gripper.pregrasp_offset
+    T_pre = grasp.T_world_tcp(off)
+    r_pre = solve_grasp_ik(workcell, arm, T_pre, None, config, rng)
+    if not r_pre.success:
+        return GraspConfigurations(arm, False, r_pre.q, r_pre.q, "ik_pregrasp")
+    # the grasp pose with the same yaw branch as the pre-grasp solution
+    T_g = grasp.T_world_tcp(0.0)
+    tcp_pre = workcell.tcp_pose(workcell.compose(r_pre.q, [arm], q_rest), arm)
+    if float(tcp_pre.rotation[:, 1] @ T_g[:3, 1]) < 0:
+        T_g = flip_yaw(T_g)
+    r_g = solve_ik(workcell, arm, T_g, r_pre.q, config, rng)
+    if not r_g.success:
+        return GraspConfigurations(arm, False, r_pre.q, r_g.q, "ik_grasp")
+    if checker is not None:
+        if not checker.is_valid(workcell.compose(r_pre.q, [arm], q_rest)):
+            return GraspConfigurations(arm, False, r_pre.q, r_g.q, "collision_pregrasp")
+        if not checker.is_valid(workcell.compose(r_g.q, [arm], q_rest)):
+            return GraspConfigurations(arm, False, r_pre.q, r_g.q, "collision_grasp")
+    return GraspConfigurations(arm, True, r_pre.q, r_g.q)
+
+
+def reachable_arms(
+    workcell: Workcell,
+    grasp: Grasp,
+    checker=None,
+    arms: Sequence[int] | None = None,
+    config: IKConfig = IKConfig(restarts=3),
+) -> dict[int, GraspConfigurations]:
+    """Which arms reach ``grasp`` (pre-grasp and grasp, collision-free with the others at home).
+
+    Returns the successful :class:`GraspConfigurations` keyed by arm index.
+    """
+    out = {}
+    for k in range(workcell.n_arms) if arms is None else arms:
+        gc = grasp_configurations(workcell, k, grasp, checker, None, config)
+        if gc.success:
+            out[k] = gc
+    return out

@@ -1,0 +1,303 @@
+"""Problems: a cell, a set of objects and their poses, the bin, a placement mode and a seed.
+
+A :class:`Problem` is plain data. Problems are made by *problem factories* registered by name
+(:func:`register`); the shipped ones live in the top-level ``problems/`` folder (``centred``,
+``excentred``, ``four_arm``). Every CLI option that takes a problem accepts a registered name or the path
+of a Python file that defines one (a function decorated with :func:`register`, or a ``make_problem(seed,
+cell, objects_dir)`` function, or a module-level ``PROBLEM``).
+
+Placements are cluttered (objects may touch and overlap in projection, lying on one another) but never
+interpenetrate: each new object is tested against the ones already placed with Coal and raised until free.
+Physical settling comes from the simulator.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import math
+import pkgutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import coal
+import numpy as np
+
+from lgp_binpick.cell import CellSpec, load_cell
+from lgp_binpick.errors import ProblemError, UnknownNameError
+from lgp_binpick.objects import PAPER_KINDS, ObjectSpec, object_library
+from lgp_binpick.transforms import rot_z
+from lgp_binpick.types import Grasp
+
+
+@dataclass(frozen=True)
+class ObjectInstance:
+    """One object of a problem.
+
+    Attributes:
+        kind: name of its :class:`~lgp_binpick.objects.ObjectSpec`.
+        T_world_object: pose (4, 4) of its frame in the world.
+        id: index in the problem.
+    """
+
+    kind: str
+    T_world_object: np.ndarray
+    id: int
+
+    def __post_init__(self):
+        T = np.array(self.T_world_object, dtype=float, copy=True)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ProblemError(f"object {self.id} ({self.kind}): pose must be a finite 4x4 matrix, got {T!r}")
+        T.setflags(write=False)
+        object.__setattr__(self, "T_world_object", T)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.T_world_object[:3, 3]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A bin-picking problem.
+
+    Attributes:
+        name: problem name.
+        cell: the cell.
+        objects: the objects and their poses.
+        library: the object kinds (stand-ins or meshes) by name.
+        placement: how the poses were drawn (``centred``, ``excentred``, ``uniform``, ``custom``).
+        seed: the seed they were drawn with.
+        objects_dir: the mesh folder, None for stand-ins.
+    """
+
+    name: str
+    cell: CellSpec
+    objects: tuple[ObjectInstance, ...]
+    library: dict[str, ObjectSpec] = field(compare=False)
+    placement: str = "custom"
+    seed: int = 0
+    objects_dir: str | None = None
+
+    def __post_init__(self):
+        for o in self.objects:
+            if o.kind not in self.library:
+                raise UnknownNameError("object", o.kind, self.library)
+            xy = o.position[:2]
+            if not self.cell.on_table(xy):
+                raise ProblemError(f"object {o.id} ({o.kind}) at {xy.round(3).tolist()} is outside the table of cell {self.cell.name}")
+
+    def spec(self, obj: ObjectInstance | int) -> ObjectSpec:
+        o = self.objects[obj] if isinstance(obj, int) else obj
+        return self.library[o.kind]
+
+    def grasps(self, spacing: float = 0.01) -> list[Grasp]:
+        """The analytic (oracle) top-down grasps of every object at its pose."""
+        out = []
+        for o in self.objects:
+            out.extend(self.spec(o).grasps(o.T_world_object, spacing, object_id=o.id))
+        return out
+
+    def with_poses(self, poses: Sequence[np.ndarray], ids: Sequence[int] | None = None) -> Problem:
+        """The same problem with new object poses (e.g. settled by the simulator), optionally a subset of ids."""
+        keep = [o for o in self.objects if ids is None or o.id in ids]
+        if len(poses) != len(keep):
+            raise ProblemError(f"got {len(poses)} poses for {len(keep)} objects")
+        objs = tuple(ObjectInstance(o.kind, T, o.id) for o, T in zip(keep, poses, strict=True))
+        return Problem(self.name, self.cell, objs, self.library, self.placement, self.seed, self.objects_dir)
+
+    def describe(self) -> dict:
+        return {
+            "problem": self.name,
+            "cell": self.cell.name,
+            "placement": self.placement,
+            "seed": self.seed,
+            "objects": [{"id": o.id, "kind": o.kind, "position": o.position.round(4).tolist()} for o in self.objects],
+        }
+
+
+# ---------------------------------------------------------------------------------------- placement
+
+
+def _collision_objects(spec: ObjectSpec, T: np.ndarray) -> list[coal.CollisionObject]:
+    out = []
+    for g, T_op in spec.collision_geometries():
+        M = T @ T_op
+        out.append(coal.CollisionObject(g, coal.Transform3s(M[:3, :3], M[:3, 3])))
+    return out
+
+
+def _collides(a: list[coal.CollisionObject], b: list[coal.CollisionObject]) -> bool:
+    req = coal.CollisionRequest()
+    for x in a:
+        for y in b:
+            res = coal.CollisionResult()
+            if coal.collide(x, y, req, res):
+                return True
+    return False
+
+
+def place_objects(
+    cell: CellSpec,
+    kinds: Sequence[str],
+    rng: np.random.Generator,
+    library: dict[str, ObjectSpec],
+    center_xy: Sequence[float] | None = None,
+    spread: float = 0.06,
+    margin: float = 0.03,
+    max_layers_height: float = 0.05,
+) -> list[np.ndarray]:
+    """Cluttered, non-interpenetrating poses for objects of ``kinds`` inside the cell's bin.
+
+    Positions are drawn from a normal distribution of standard deviation ``spread`` [m] around
+    ``center_xy`` (the bin centre by default), clipped so the object's centre stays ``margin`` [m] inside
+    the walls; yaw is uniform. An object that would intersect those already placed is raised in 5 mm steps
+    (so it lies on them) up to ``max_layers_height`` [m]; failing that, a new position is drawn.
+    """
+    b = cell.bin
+    cx, cy = b.center if center_xy is None else center_xy
+    lx, ly, _ = b.inner_size
+    top = cell.table_top
+    placed: list[list[coal.CollisionObject]] = []
+    poses = []
+    for kind in kinds:
+        spec = library[kind]
+        h0 = spec.half_height()
+        for _attempt in range(200):
+            x = float(np.clip(rng.normal(cx, spread), b.center[0] - lx / 2 + margin, b.center[0] + lx / 2 - margin))
+            y = float(np.clip(rng.normal(cy, spread), b.center[1] - ly / 2 + margin, b.center[1] + ly / 2 - margin))
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            ok = False
+            for dz in np.arange(0.0, max_layers_height + 1e-9, 0.005):
+                T = np.eye(4)
+                T[:3, :3] = rot_z(yaw)
+                T[:3, 3] = (x, y, top + h0 + 0.001 + dz)
+                co = _collision_objects(spec, T)
+                if not any(_collides(co, p) for p in placed) and not _outside_bin(cell, spec, T):
+                    ok = True
+                    break
+            if ok:
+                placed.append(co)
+                poses.append(T)
+                break
+        else:
+            raise ProblemError(f"could not place object {len(poses)} ({kind}) in the bin of {cell.name} without interpenetration")
+    return poses
+
+
+def _outside_bin(cell: CellSpec, spec: ObjectSpec, T: np.ndarray) -> bool:
+    """Whether the object's parts reach into or beyond the bin walls."""
+    walls = []
+    for box in cell.bin.walls(cell.table_top).values():
+        walls.append(coal.CollisionObject(coal.Box(*box.size), coal.Transform3s(np.eye(3), np.asarray(box.center, float))))
+    co = _collision_objects(spec, T)
+    return any(_collides(co, [w]) for w in walls)
+
+
+def paper_kinds(n: int) -> list[str]:
+    """``n`` objects cycling through the paper's five kinds (10 objects: two of each)."""
+    return [PAPER_KINDS[i % len(PAPER_KINDS)] for i in range(n)]
+
+
+def make_bin_problem(
+    name: str,
+    cell: str | CellSpec = "panda_dual",
+    seed: int = 0,
+    n_objects: int = 10,
+    placement: str = "centred",
+    offset_xy: Sequence[float] = (0.0, 0.0),
+    spread: float = 0.08,
+    objects_dir: str | Path | None = None,
+    kinds: Sequence[str] | None = None,
+) -> Problem:
+    """A bin of ``n_objects`` cluttered objects around the bin centre shifted by ``offset_xy`` [m]."""
+    cell = load_cell(cell)
+    lib = object_library(objects_dir)
+    rng = np.random.default_rng(seed)
+    if kinds is None:
+        names = list(lib) if objects_dir is not None else list(PAPER_KINDS)
+        kinds = [names[i % len(names)] for i in range(n_objects)]
+        rng.shuffle(kinds)
+    c = np.asarray(cell.bin.center) + np.asarray(offset_xy, float)
+    poses = place_objects(cell, kinds, rng, lib, c, spread)
+    objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(zip(kinds, poses, strict=True)))
+    return Problem(name, cell, objs, lib, placement, seed, None if objects_dir is None else str(objects_dir))
+
+
+# ------------------------------------------------------------------------------------------ registry
+
+ProblemFactory = Callable[..., Problem]
+_REGISTRY: dict[str, ProblemFactory] = {}
+
+
+def register(name: str) -> Callable[[ProblemFactory], ProblemFactory]:
+    """Decorator: register ``factory(seed=0, cell=None, objects_dir=None) -> Problem`` under ``name``."""
+
+    def deco(fn: ProblemFactory) -> ProblemFactory:
+        _REGISTRY[name] = fn
+        return fn
+
+    return deco
+
+
+def _discover() -> None:
+    import lgp_binpick.problems as pkg
+
+    for m in pkgutil.iter_modules(pkg.__path__):
+        importlib.import_module(f"lgp_binpick.problems.{m.name}")
+
+
+def problem_names() -> list[str]:
+    _discover()
+    return sorted(_REGISTRY)
+
+
+def _call(fn: Callable, seed: int, cell, objects_dir) -> Problem:
+    kwargs = {"seed": seed}
+    params = inspect.signature(fn).parameters
+    if cell is not None:
+        if "cell" not in params:
+            raise ProblemError(f"problem factory {fn.__name__} takes no cell argument")
+        kwargs["cell"] = cell
+    if objects_dir is not None:
+        if "objects_dir" not in params:
+            raise ProblemError(f"problem factory {fn.__name__} takes no objects_dir argument")
+        kwargs["objects_dir"] = objects_dir
+    p = fn(**kwargs)
+    if not isinstance(p, Problem):
+        raise ProblemError(f"problem factory {fn.__name__} returned {type(p).__name__}, not a Problem")
+    return p
+
+
+def load_problem(name_or_path: str | Path, seed: int = 0, cell: str | CellSpec | None = None, objects_dir: str | Path | None = None) -> Problem:
+    """A registered problem by name, or the problem defined in a Python file.
+
+    Raises:
+        UnknownNameError: neither a registered name nor an existing ``.py`` file (lists the valid names).
+        ProblemError: a file that defines no problem.
+    """
+    s = str(name_or_path)
+    if s.endswith(".py") or "/" in s:
+        p = Path(s)
+        if not p.is_file():
+            raise UnknownNameError("problem", s, problem_names())
+        before = set(_REGISTRY)
+        spec = importlib.util.spec_from_file_location(f"lgp_binpick_user_problem_{abs(hash(str(p.resolve())))}", p)
+        mod = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(mod)
+        except Exception as exc:
+            raise ProblemError(f"{p}: could not be executed: {exc}") from exc
+        new = [n for n in _REGISTRY if n not in before]
+        if new:
+            return _call(_REGISTRY[new[0]], seed, cell, objects_dir)
+        if hasattr(mod, "make_problem"):
+            return _call(mod.make_problem, seed, cell, objects_dir)
+        if isinstance(getattr(mod, "PROBLEM", None), Problem):
+            return mod.PROBLEM
+        raise ProblemError(f"{p} defines no problem: register a factory with @register, or define make_problem(seed) or PROBLEM")
+    names = problem_names()
+    if s not in _REGISTRY:
+        raise UnknownNameError("problem", s, names)
+    return _call(_REGISTRY[s], seed, cell, objects_dir)

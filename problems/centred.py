@@ -1,0 +1,8 @@
+"""``centred``: the paper's centred placement, ten objects (two of each YCB kind) around the bin centre."""
+
+from lgp_binpick.problem import Problem, make_bin_problem, register
+
+
+@register("centred")
+def centred(seed: int = 0, cell="panda_dual", objects_dir=None, n_objects: int = 10) -> Problem:
+    return make_bin_problem("centred", cell, seed, n_objects, "centred", (0.0, 0.0), objects_dir=objects_dir)
