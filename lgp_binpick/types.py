@@ -200,3 +200,54 @@ class JointAction:
 
     def __len__(self) -> int:
         return len(self.active_arms)
+
+
+#: Phase names of a pick round, in order (the skeleton of one round).
+PICK_PHASES = ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat")
+
+
+@dataclass(frozen=True)
+class MotionSegment:
+    """One phase of a planned round: a timed trajectory of the active arms plus gripper commands.
+
+    Attributes:
+        phase: phase name (see :data:`PICK_PHASES`).
+        trajectory: the motion of the arms ``trajectory.arms`` during the phase (a trajectory with
+            zero velocity can hold still, e.g. while the gripper closes).
+        gripper: per arm of ``trajectory.arms``, the finger-pad opening [m] commanded at the start of the
+            segment, or None to keep the current command.
+    """
+
+    phase: str
+    trajectory: JointTrajectory
+    gripper: tuple[float | None, ...] = ()
+
+    def __post_init__(self):
+        if self.gripper and len(self.gripper) != len(self.trajectory.arms):
+            raise InvalidInputError(
+                f"segment {self.phase!r}: {len(self.gripper)} gripper commands for {len(self.trajectory.arms)} arms"
+            )
+
+
+@dataclass(frozen=True)
+class RoundPlan:
+    """A planned pick round of several arms: the segments to execute, in order.
+
+    Attributes:
+        action: the joint action it realises.
+        segments: the motion, phase by phase; every segment moves the same arms (``action.active_arms``).
+        timings_ms: compute time per planning stage [ms] (e.g. ``{"sample": .., "optimize": .., "retime": ..}``).
+    """
+
+    action: JointAction
+    segments: tuple[MotionSegment, ...]
+    timings_ms: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def arms(self) -> tuple[int, ...]:
+        return self.action.active_arms
+
+    @property
+    def duration(self) -> float:
+        """Execution time of the whole round [s]."""
+        return float(sum(s.trajectory.duration for s in self.segments))
