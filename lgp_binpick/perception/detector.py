@@ -21,7 +21,7 @@ from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import CellSpec
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.grconvnet import GRConvNet, load_checkpoint
-from lgp_binpick.perception.labels import GraspMaps
+from lgp_binpick.perception.labels import GraspMaps, GraspRect
 from lgp_binpick.perception.postprocess import (
     BinCrop,
     DecodeConfig,
@@ -150,8 +150,12 @@ class GraspDetector:
         q, c, s, w = (o[0, 0].float().numpy() for o in out)
         return GraspMaps(q, c, s, w), dt
 
-    def detect(self, image: DepthImage, k: int | None = None) -> DetectionResult:
-        """Top-k world grasps in ``image`` (``k`` defaults to the decode config's)."""
+    def detect(self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None) -> DetectionResult:
+        """Top-k world grasps in ``image`` (``k`` defaults to the decode config's).
+
+        ``owner`` (H, W), when known (simulation), gives the id of the object each pixel sees (-1: none);
+        each grasp then carries the id of the object it falls on.
+        """
         t0 = time.perf_counter()
         miss = float(missing_mask(image.depth).mean())
         x, filled = self.input_tensor(image)
@@ -161,5 +165,9 @@ class GraspDetector:
         grasps = []
         for det in dets:
             rect = self.crop.rect_to_image(det.rect)
+            if owner is not None:
+                r, c = int(round(rect.row)), int(round(rect.col))
+                oid = int(owner[min(max(r, 0), owner.shape[0] - 1), min(max(c, 0), owner.shape[1] - 1)])
+                rect = GraspRect(rect.row, rect.col, rect.angle, rect.width, rect.length, oid if oid >= 0 else None)
             grasps.append(to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config))
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss)

@@ -1,0 +1,46 @@
+"""``lgp-binpick eval-grasp``: grasp accuracy, executed success and inference time on held-out bins."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("eval-grasp", help="evaluate a grasp detector on held-out synthetic bins (JSON)")
+    p.add_argument("--bins", type=int, default=50, help="number of held-out bins")
+    p.add_argument("--seed", type=int, default=900000, help="seed of the first bin (training used 1000-3999)")
+    p.add_argument("--cell", default="panda_dual")
+    p.add_argument("--detector", choices=("grconvnet", "grconvnet-cornell"), default="grconvnet")
+    p.add_argument("--checkpoint", default=None, help="our checkpoint (default: the shipped one)")
+    p.add_argument("--weights", default=None, help="the authors' safetensors file (for --detector grconvnet-cornell)")
+    p.add_argument("--no-exec", action="store_true", help="skip executing grasps in MuJoCo")
+    p.add_argument("--json", action="store_true", help="print only the JSON result")
+    p.add_argument("--per-bin", action="store_true", help="include per-bin results in the JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.errors import InvalidInputError
+
+    if args.detector == "grconvnet-cornell":
+        if not args.weights:
+            raise InvalidInputError("--detector grconvnet-cornell needs --weights PATH (the authors' safetensors file)")
+        # MuJoCo's OpenGL rendering gives the RGB image where a headless EGL context exists
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    from lgp_binpick.perception.detector import GraspDetector
+    from lgp_binpick.perception.evaluate import EvalConfig, evaluate
+
+    cell = load_cell(args.cell)
+    if args.detector == "grconvnet":
+        det = GraspDetector.from_checkpoint(cell, args.checkpoint)
+    else:
+        det = GraspDetector.cornell(cell, args.weights)
+    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec), progress=not args.json)
+    out = res.to_json()
+    if args.per_bin:
+        out["per_bin"] = list(res.per_bin)
+    print(json.dumps(out, indent=None if args.json else 2))
+    return 0

@@ -1,0 +1,45 @@
+"""The ORACLE grasp proposer: analytic grasps from the TRUE object poses (for ablations, not perception).
+
+It reads the simulator's ground truth, which a real system does not have: each object's analytic
+top-down antipodal grasps (``ObjectSpec.grasps``), kept when visible and collision-free in the camera
+image by the same tests as the training labels (:func:`lgp_binpick.perception.dataset.grasp_rects`),
+ranked by the height of the object (top-most first, least likely to be pinned by others), then by
+closeness to the middle of the object's grasp segment. Use it to separate perception errors from
+planning and execution errors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lgp_binpick.perception.dataset import DatasetConfig, grasp_rects
+from lgp_binpick.problem import Problem
+from lgp_binpick.types import Grasp
+
+
+def oracle_grasps(problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int = 5, config: DatasetConfig = DatasetConfig()) -> list[Grasp]:
+    """Up to ``k`` oracle grasps, best first, one per object.
+
+    Args:
+        problem: the bin with its true (settled) object poses.
+        depth: (H, W) depth image of it [m]; owner: (H, W) object id seen by each pixel (-1: none).
+    """
+    visible = {(r.object_id, round(r.row), round(r.col)) for r in grasp_rects(problem, depth, owner, config)}
+    from lgp_binpick.camera import project
+
+    cam = problem.cell.camera
+    best: dict[int, tuple[float, float, Grasp]] = {}
+    for o in problem.objects:
+        gs = problem.spec(o).grasps(o.T_world_object, spacing=0.01, object_id=o.id)
+        if not gs:
+            continue
+        mid = np.mean([g.position for g in gs], axis=0)
+        for g in gs:
+            r, c, _ = project(cam, g.position)
+            if (o.id, round(float(r)), round(float(c))) not in visible:
+                continue
+            key = (-float(o.position[2]), float(np.linalg.norm(g.position - mid)))
+            if o.id not in best or key < best[o.id][:2]:
+                best[o.id] = (*key, Grasp(g.position, g.yaw, g.width, quality=1.0, object_id=o.id, pixel=(int(round(float(r))), int(round(float(c))))))
+    ranked = sorted(best.values(), key=lambda t: t[:2])
+    return [t[2] for t in ranked[:k]]
