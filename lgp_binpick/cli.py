@@ -66,7 +66,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print JSON")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
-    for name, mod in _available(BENCHES).items():
+    for _name, mod in _available(BENCHES).items():
         if wanted in (None, "bench"):
             importlib.import_module(f"lgp_binpick.commands.{mod}").register(bsub)
     return parser

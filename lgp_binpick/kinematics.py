@@ -121,7 +121,8 @@ def solve_ik(
     lam2 = config.damping**2
     for attempt in range(config.restarts + 1):
         q = np.clip(seed if attempt == 0 else rng.uniform(lo, hi), lo, hi).copy()
-        for it in range(config.max_iterations):
+        it = 0
+        for it in range(config.max_iterations):  # noqa: B007 (used after the loop)
             pin.forwardKinematics(m, d, q)
             T = pin.updateFramePlacement(m, d, fid)
             err = pin.log6(T.actInv(target)).vector
