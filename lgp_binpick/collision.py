@@ -9,8 +9,16 @@
   (the largest joint step between checked states), bisection order so that collisions are found early.
 * :meth:`CollisionChecker.distances`: signed distances and witness points on the convex hulls of the
   meshes (smooth, cheap), for whoever needs clearances or gradients.
+* Optional conservative capsule prefilter (``CollisionChecker(..., capsule_prefilter=True)``): every link
+  geometry is enclosed in a capsule fitted to contain all its vertices (:func:`fit_capsule`); if no pair of
+  capsules collides (Coal broadphase on the capsules), the state is valid without the mesh narrow phase;
+  otherwise the exact mesh check decides. The verdict stays exact. Measured by ``lgp-binpick bench
+  collision``: on the Panda cells it is *not* faster than the mesh broadphase (the capsules of neighbouring
+  links overlap in about half of the random states, and the mesh narrow phase is cheap after Coal's AABB
+  culling), so it is off by default.
 
-Counters (``checks``, ``pairwise_checks``, ``motion_checks``) count the states checked.
+Counters (``checks``, ``pairwise_checks``, ``motion_checks``, ``prefilter_accepts``) count the states
+checked.
 """
 
 from __future__ import annotations
@@ -46,9 +54,10 @@ class CollisionChecker:
     Args:
         workcell: the cell.
         margin: security margin [m]; pairs closer than this count as colliding (0: exact contact).
+        capsule_prefilter: accept states whose enclosing capsules are all apart without the mesh check.
     """
 
-    def __init__(self, workcell: Workcell, margin: float = 0.0):
+    def __init__(self, workcell: Workcell, margin: float = 0.0, capsule_prefilter: bool = False):
         self.workcell = workcell
         self.model = workcell.model
         self.geom_model = workcell.geom_model
@@ -61,11 +70,16 @@ class CollisionChecker:
         self.checks = 0
         self.pairwise_checks = 0
         self.motion_checks = 0
+        self.prefilter_accepts = 0
         self._convex: pin.GeometryModel | None = None
+        self._capsules: pin.GeometryModel | None = None
+        self.capsule_prefilter = bool(capsule_prefilter)
+        if self.capsule_prefilter:
+            self.capsule_geometry_model()
 
     # ------------------------------------------------------------------------------------------ state
     def reset_counters(self) -> None:
-        self.checks = self.pairwise_checks = self.motion_checks = 0
+        self.checks = self.pairwise_checks = self.motion_checks = self.prefilter_accepts = 0
 
     def set_pair_active(self, name1: str, name2: str, active: bool) -> int:
         """Enable or disable every pair between geometries whose names start with ``name1`` and ``name2``.
@@ -78,14 +92,64 @@ class CollisionChecker:
             a, b = gm.geometryObjects[cp.first].name, gm.geometryObjects[cp.second].name
             if (a.startswith(name1) and b.startswith(name2)) or (a.startswith(name2) and b.startswith(name1)):
                 self.geom_data.activateCollisionPair(k, active) if active else self.geom_data.deactivateCollisionPair(k)
+                if self._capsules is not None:
+                    cd = self._capsule_data
+                    cd.activateCollisionPair(k, active) if active else cd.deactivateCollisionPair(k)
                 n += 1
         return n
 
     # ----------------------------------------------------------------------------------------- checks
     def is_valid(self, q) -> bool:
-        """Whether the full configuration ``q`` is collision-free (broadphase + exact narrow phase)."""
+        """Whether the full configuration ``q`` is collision-free (broadphase + exact narrow phase).
+
+        With the capsule prefilter on, a state whose capsules are all apart is accepted at once (exact,
+        because each capsule contains its link); any other state gets the exact mesh check.
+        """
         self.checks += 1
-        return not pin.computeCollisions(self.model, self.data, self.broadphase, np.asarray(q, float), True)
+        q = np.asarray(q, float)
+        if self.capsule_prefilter and self.capsules_free(q):
+            self.prefilter_accepts += 1
+            return True
+        return not pin.computeCollisions(self.model, self.data, self.broadphase, q, True)
+
+    def capsules_free(self, q) -> bool:
+        """Whether no active pair of enclosing capsules collides at ``q`` (implies :meth:`is_valid`)."""
+        self.capsule_geometry_model()
+        return not pin.computeCollisions(self.model, self.data, self._capsule_broadphase, np.asarray(q, float), True)
+
+    def capsule_geometry_model(self) -> pin.GeometryModel:
+        """A copy of the geometry model with every arm geometry replaced by its enclosing capsule.
+
+        Environment boxes (table, bin walls) stay boxes. Finger capsules follow the gripper opening.
+        """
+        if self._capsules is None:
+            gm = self.geom_model.copy()
+            self._capsule_local: list[pin.SE3 | None] = []
+            for go in gm.geometryObjects:
+                if self.workcell.geometry_arm(self.geom_model.getGeometryId(go.name)) is None:
+                    self._capsule_local.append(None)
+                    continue
+                cap = fit_capsule(geometry_vertices(go.geometry))
+                go.geometry = coal.Capsule(cap.radius, cap.length)
+                self._capsule_local.append(cap.T_geometry_capsule)
+                go.placement = go.placement * cap.T_geometry_capsule
+            self._capsules = gm
+            self._capsule_data = pin.GeometryData(gm)
+            for req in self._capsule_data.collisionRequests:
+                req.security_margin = self.margin
+            for k in range(len(gm.collisionPairs)):
+                if not self.geom_data.activeCollisionPairs[k]:
+                    self._capsule_data.deactivateCollisionPair(k)
+            self._capsule_broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, gm, self._capsule_data)
+            self._capsule_opening = None
+        opening = self.workcell._gripper_opening
+        if self._capsule_opening is None or not np.array_equal(opening, self._capsule_opening):
+            # fingers moved (set_gripper): move their capsules with them
+            for go_c, go, T in zip(self._capsules.geometryObjects, self.geom_model.geometryObjects, self._capsule_local, strict=True):
+                if T is not None:
+                    go_c.placement = go.placement * T
+            self._capsule_opening = opening.copy()
+        return self._capsules
 
     def is_valid_pairwise(self, q) -> bool:
         """The same verdict as :meth:`is_valid`, testing every active pair exactly (no broadphase)."""
@@ -182,6 +246,102 @@ class CollisionChecker:
         """Smallest convex-hull distance between two different arms at ``q`` [m] (inf with one arm)."""
         ds = self.distances(q, arms_only=True)
         return min((d.distance for d in ds), default=float("inf"))
+
+
+@dataclass(frozen=True)
+class CapsuleFit:
+    """A capsule enclosing a set of points, in the points' frame.
+
+    Attributes:
+        radius: [m].
+        a, b: end points of the axis segment (3,) [m].
+    """
+
+    radius: float
+    a: np.ndarray
+    b: np.ndarray
+
+    @property
+    def length(self) -> float:
+        """Length of the axis segment [m] (Coal's ``Capsule(radius, length)``)."""
+        return float(np.linalg.norm(self.b - self.a))
+
+    @property
+    def T_geometry_capsule(self) -> pin.SE3:
+        """Pose of a Coal capsule (axis along its local z, centred) in the points' frame."""
+        d = self.b - self.a
+        L = float(np.linalg.norm(d))
+        z = d / L if L > 1e-12 else np.array([0.0, 0.0, 1.0])
+        x = np.cross(z, [1.0, 0.0, 0.0])
+        if np.linalg.norm(x) < 1e-6:
+            x = np.cross(z, [0.0, 1.0, 0.0])
+        x /= np.linalg.norm(x)
+        return pin.SE3(np.column_stack([x, np.cross(z, x), z]), 0.5 * (self.a + self.b))
+
+    def contains(self, points, tol: float = 1e-9) -> np.ndarray:
+        """Whether each point (N, 3) [m] lies inside the capsule."""
+        return point_segment_distance(points, self.a, self.b) <= self.radius + tol
+
+
+def point_segment_distance(points, a, b) -> np.ndarray:
+    """Distance [m] from each point (N, 3) to the segment a-b."""
+    p = np.atleast_2d(np.asarray(points, float))
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    dd = float(d @ d)
+    t = np.zeros(len(p)) if dd < 1e-24 else np.clip((p - a) @ d / dd, 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+
+
+def fit_capsule(points, n_radii: int = 41) -> CapsuleFit:
+    """A small capsule that contains every point (N, 3) [m].
+
+    The axis is one of the points' principal axes (through their centroid). For a radius ``r`` no smaller
+    than the largest distance ``rho_i`` of a point from the axis, a point at axial coordinate ``t_i`` is
+    inside when ``t_0 - h_i <= t_i <= t_1 + h_i`` with ``h_i = sqrt(r^2 - rho_i^2)``, which gives the tightest
+    segment ``[t_0, t_1]``; the radius (``n_radii`` values from ``max rho`` to twice that) and the axis are
+    chosen to minimise the capsule's volume ``pi r^2 L + 4/3 pi r^3``. Containment of the vertices implies
+    containment of the mesh (the capsule is convex).
+    """
+    V = np.asarray(points, float).reshape(-1, 3)
+    c = V.mean(axis=0)
+    X = V - c
+    _, _, axes = np.linalg.svd(X, full_matrices=False)
+    best = None
+    for ax in axes:
+        t = X @ ax
+        rho = np.linalg.norm(X - np.outer(t, ax), axis=1)
+        rmax = float(rho.max())
+        for s in np.linspace(1.0, 2.0, n_radii):
+            r = rmax * s
+            h = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
+            t1, t0 = float(np.max(t - h)), float(np.min(t + h))
+            if t0 > t1:  # a sphere does it
+                m = 0.5 * (t0 + t1)
+                t0 = t1 = m
+                r = max(r, float(np.max(np.linalg.norm(X - m * ax, axis=1))))
+            vol = np.pi * r * r * (t1 - t0) + 4.0 / 3.0 * np.pi * r**3
+            if best is None or vol < best[0]:
+                best = (vol, r, c + t0 * ax, c + t1 * ax)
+    _, r, a, b = best
+    fit = CapsuleFit(float(r), a, b)
+    # guard against round-off: grow the radius until every vertex is inside
+    excess = float(np.max(point_segment_distance(V, a, b) - r))
+    if excess > 0:
+        fit = CapsuleFit(float(r + excess + 1e-9), a, b)
+    return fit
+
+
+def geometry_vertices(geometry) -> np.ndarray:
+    """Vertices (N, 3) [m] of a Coal mesh, convex or box, in the geometry's own frame."""
+    if isinstance(geometry, coal.BVHModelBase):
+        return np.asarray(geometry.vertices(), float)
+    if isinstance(geometry, coal.ConvexBase):
+        return np.asarray(geometry.points(), float)
+    if isinstance(geometry, coal.Box):
+        h = np.asarray(geometry.halfSide, float)
+        return np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    raise TypeError(f"no vertices for a {type(geometry).__name__}")
 
 
 def _bisection_order(n: int) -> list[int]:

@@ -1,0 +1,94 @@
+"""``lgp-binpick bench collision``: broadphase against pairwise exact collision checking, in one run.
+
+Draws ``--samples`` configurations uniformly inside the joint limits (seeded), then, ``--repeats`` times,
+times :meth:`~lgp_binpick.collision.CollisionChecker.is_valid` (Coal broadphase + exact narrow phase),
+:meth:`~lgp_binpick.collision.CollisionChecker.is_valid_pairwise` (every active pair, exact) and the
+capsule-prefiltered check over all samples. Times per state [µs] are medians over the repeats; the
+agreement is the fraction of samples on which a verdict equals the pairwise one.
+
+JSON output (other tools read these keys)::
+
+    {"cell": str, "dof": int, "samples": int, "us_per_check_broadphase": float,
+     "us_per_check_pairwise": float, "speedup": float, "agreement": float, ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from lgp_binpick.commands.common import add_cell_argument, print_json
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("collision", help="broadphase vs pairwise exact collision checking [µs per state]")
+    add_cell_argument(p, default="panda_dual")
+    p.add_argument("--samples", type=int, default=2000, help="random configurations (default: 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random configurations")
+    p.add_argument("--repeats", type=int, default=3, help="timing repeats; medians are reported (default: 3)")
+    p.add_argument("--json", action="store_true", help="print JSON (the default output is JSON too)")
+    p.set_defaults(func=run)
+
+
+def _time_per_state(fn, Q) -> tuple[float, list[bool]]:
+    t0 = time.perf_counter()
+    out = [fn(q) for q in Q]
+    return (time.perf_counter() - t0) / len(Q) * 1e6, out
+
+
+def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
+    """Run the benchmark and return the JSON dict (see the module docstring)."""
+    from lgp_binpick.collision import CollisionChecker
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.workcell import Workcell
+
+    if samples < 1 or repeats < 1:
+        raise InvalidInputError(f"--samples and --repeats must be >= 1, got {samples} and {repeats}")
+    workcell = Workcell.load(cell)
+    checker = CollisionChecker(workcell)
+    pre = CollisionChecker(workcell, capsule_prefilter=True)
+    rng = np.random.default_rng(seed)
+    Q = [workcell.random_configuration(rng) for _ in range(samples)]
+    t_b, t_p, t_c, t_caps = [], [], [], []
+    for r in range(repeats):
+        print(f"bench collision {workcell.name}: repeat {r + 1}/{repeats}", file=sys.stderr)
+        tb, vb = _time_per_state(checker.is_valid, Q)
+        tp, vp = _time_per_state(checker.is_valid_pairwise, Q)
+        pre.reset_counters()
+        tc, vc = _time_per_state(pre.is_valid, Q)
+        tcap, _ = _time_per_state(pre.capsules_free, Q)
+        t_b.append(tb)
+        t_p.append(tp)
+        t_c.append(tc)
+        t_caps.append(tcap)
+    vb, vp, vc = np.array(vb), np.array(vp), np.array(vc)
+    us_b, us_p, us_c = statistics.median(t_b), statistics.median(t_p), statistics.median(t_c)
+    return {
+        "cell": workcell.name,
+        "dof": workcell.nq,
+        "samples": samples,
+        "us_per_check_broadphase": round(us_b, 2),
+        "us_per_check_pairwise": round(us_p, 2),
+        "speedup": round(us_p / us_b, 2),
+        "agreement": float(np.mean(vb == vp)),
+        "collision_pairs": len(workcell.geom_model.collisionPairs),
+        "valid_fraction": float(np.mean(vp)),
+        "repeats": repeats,
+        "seed": seed,
+        "us_per_check_capsule_prefilter": round(us_c, 2),
+        "us_per_capsule_test": round(statistics.median(t_caps), 2),
+        "capsule_accept_fraction": pre.prefilter_accepts / samples,
+        "agreement_capsule_prefilter": float(np.mean(vc == vp)),
+        "speedup_capsule_prefilter_over_broadphase": round(us_b / us_c, 2),
+        "us_per_check_broadphase_repeats": [round(x, 2) for x in t_b],
+        "us_per_check_pairwise_repeats": [round(x, 2) for x in t_p],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    print_json(bench_collision(args.cell, args.samples, args.seed, args.repeats))
+    return 0

@@ -1,0 +1,52 @@
+"""Options shared by the commands: a cell (name or path), a problem (name or ``.py`` path), ``--objects DIR``.
+
+Every command that takes a cell accepts a shipped cell name (``panda_dual``) or the path of any cell file;
+every command that takes a problem accepts a registered problem name (``centred``) or the path of a Python
+file defining one, with ``--seed`` and ``--objects DIR`` (a mesh object folder; stand-ins by default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from lgp_binpick.cell import cell_names
+
+
+def add_cell_argument(p: argparse.ArgumentParser, default: str | None = "panda_dual", required: bool = False) -> None:
+    """``--cell C``: a shipped cell name or a path to a cell file (TOML)."""
+    p.add_argument(
+        "--cell",
+        default=None if required else default,
+        required=required,
+        help=f"cell name ({', '.join(cell_names())}) or path to a cell file"
+        + ("" if required or default is None else f" (default: {default}; with a problem: the problem's own cell)"),
+    )
+
+
+def add_problem_arguments(p: argparse.ArgumentParser, default: str = "centred") -> None:
+    """``--problem P``, ``--seed S``, ``--objects DIR``."""
+    p.add_argument("--problem", default=default, help=f"problem name or path to a .py file defining one (default: {default})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the problem's random placement (default: 0)")
+    p.add_argument(
+        "--objects",
+        default=None,
+        metavar="DIR",
+        help="folder of mesh objects (<name>/visual.obj, <name>/collision_XX.stl); primitive stand-ins by default",
+    )
+
+
+def load_problem_from_args(args: argparse.Namespace):
+    """The :class:`~lgp_binpick.problem.Problem` named by ``--problem/--seed/--objects`` (and ``--cell`` if given)."""
+    from lgp_binpick.problem import load_problem
+
+    cell = getattr(args, "cell", None)
+    return load_problem(args.problem, seed=args.seed, cell=cell, objects_dir=args.objects)
+
+
+def print_json(obj) -> None:
+    """Print one JSON document on stdout (the machine-readable output of every ``--json`` command)."""
+    json.dump(obj, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    sys.stdout.flush()
