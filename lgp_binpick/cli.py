@@ -83,6 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     except LgpError as exc:
         print(f"lgp-binpick: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and the like
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
