@@ -21,6 +21,8 @@ import numpy as np
 from lgp_binpick.errors import CellFileError, UnknownNameError
 
 ARM_DOF = {"panda": 7}
+#: Maximum reach of each arm model from its shoulder axis [m] (Franka Emika Panda datasheet: 855 mm).
+ARM_REACH = {"panda": 0.855}
 
 
 @dataclass(frozen=True)
@@ -325,6 +327,17 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
             corner = (binspec.center[0] + sx * (lx / 2 + t), binspec.center[1] + sy * (ly / 2 + t))
             if not spec.on_table(corner):
                 raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
+    # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
+    near = [
+        math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
+        for a in arms
+    ]
+    if min(near) > ARM_REACH[model]:
+        raise b.error(
+            "center",
+            f"no arm can reach the bin: the nearest arm base is {min(near):.3f} m from the bin's inside, "
+            f"beyond the {model} reach of {ARM_REACH[model]} m",
+        )
     for i, a in enumerate(arms):
         if not spec.on_table(a.drop_zone.center[:2]):
             raise CellFileError(path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")

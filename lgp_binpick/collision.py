@@ -91,10 +91,10 @@ class CollisionChecker:
         for k, cp in enumerate(gm.collisionPairs):
             a, b = gm.geometryObjects[cp.first].name, gm.geometryObjects[cp.second].name
             if (a.startswith(name1) and b.startswith(name2)) or (a.startswith(name2) and b.startswith(name1)):
-                self.geom_data.activateCollisionPair(k, active) if active else self.geom_data.deactivateCollisionPair(k)
+                self.geom_data.activateCollisionPair(k) if active else self.geom_data.deactivateCollisionPair(k)
                 if self._capsules is not None:
                     cd = self._capsule_data
-                    cd.activateCollisionPair(k, active) if active else cd.deactivateCollisionPair(k)
+                    cd.activateCollisionPair(k) if active else cd.deactivateCollisionPair(k)
                 n += 1
         return n
 

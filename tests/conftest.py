@@ -1,0 +1,48 @@
+"""Shared fixtures: fixed seeds, the shipped workcells built once per session, the shared YCB assets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SEED = 20240611
+#: ``../shared`` next to the repository root (CI checks it out there); tests that need it skip without it.
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+YCB_DIR = SHARED / "assets" / "ycb"
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A fresh generator with the suite's fixed seed."""
+    return np.random.default_rng(SEED)
+
+
+@pytest.fixture(scope="session")
+def dual():
+    from lgp_binpick.workcell import Workcell
+
+    return Workcell.load("panda_dual")
+
+
+@pytest.fixture(scope="session")
+def quad():
+    from lgp_binpick.workcell import Workcell
+
+    return Workcell.load("panda_quad")
+
+
+@pytest.fixture(scope="session")
+def single():
+    from lgp_binpick.workcell import Workcell
+
+    return Workcell.load("panda_single")
+
+
+@pytest.fixture(scope="session")
+def ycb_dir() -> Path:
+    """The five real YCB objects of ``../shared/assets/ycb`` (skips when absent)."""
+    if not (YCB_DIR / "objects.json").is_file():
+        pytest.skip(f"shared YCB assets not found at {YCB_DIR}")
+    return YCB_DIR

@@ -1,0 +1,165 @@
+"""Collision checking: broadphase == pairwise exact verdict, contact cases, motions, the capsule prefilter."""
+
+from __future__ import annotations
+
+import coal
+import numpy as np
+import pytest
+
+from lgp_binpick.collision import (
+    CollisionChecker,
+    _bisection_order,
+    fit_capsule,
+    geometry_vertices,
+    point_segment_distance,
+)
+from lgp_binpick.kinematics import solve_ik
+from lgp_binpick.transforms import grasp_rotation
+from lgp_binpick.workcell import Workcell
+
+
+def _pose(p, yaw=0.0):
+    T = np.eye(4)
+    T[:3, :3] = grasp_rotation([0, 0, -1], yaw)
+    T[:3, 3] = p
+    return T
+
+
+@pytest.mark.parametrize("cell, n", [("dual", 600), ("quad", 500)])
+def test_broadphase_equals_pairwise_on_random_states(cell, n, request, rng):
+    w: Workcell = request.getfixturevalue(cell)
+    c = CollisionChecker(w)
+    verdicts = []
+    for _ in range(n):
+        q = w.random_configuration(rng)
+        b, p = c.is_valid(q), c.is_valid_pairwise(q)
+        assert b == p, q.tolist()
+        verdicts.append(p)
+    # both outcomes occur, or the comparison would be empty
+    assert 0.2 < np.mean(verdicts) < 0.95
+    assert c.checks == n and c.pairwise_checks == n
+
+
+@pytest.mark.parametrize("cell", ["single", "dual", "quad"])
+def test_home_is_collision_free(cell, request):
+    w: Workcell = request.getfixturevalue(cell)
+    c = CollisionChecker(w)
+    assert c.is_valid(w.q_home) and c.is_valid_pairwise(w.q_home)
+    assert c.colliding_pairs(w.q_home) == []
+    assert c.min_distance(w.q_home).distance > 0
+
+
+def _two_hands(w: Workcell, p0, p1):
+    r0 = solve_ik(w, 0, _pose(p0, 0.0))
+    r1 = solve_ik(w, 1, _pose(p1, np.pi / 2))
+    assert r0.success and r1.success
+    return w.compose(np.concatenate([r0.q, r1.q]), [0, 1])
+
+
+def test_two_hands_at_the_same_point_collide(dual):
+    c = CollisionChecker(dual)
+    q = _two_hands(dual, [0.45, 0.0, 0.30], [0.45, 0.0, 0.30])
+    assert not c.is_valid(q) and not c.is_valid_pairwise(q)
+    pairs = c.colliding_pairs(q)
+    assert any(a.split("/")[0] != b.split("/")[0] and "env" not in (a.split("/")[0], b.split("/")[0]) for a, b in pairs), pairs
+    assert c.arm_arm_distance(q) <= 0.0
+    # control: the same hands 0.4 m apart are free, with a positive arm-arm clearance
+    q_apart = _two_hands(dual, [0.45, -0.20, 0.30], [0.45, 0.20, 0.30])
+    assert c.is_valid(q_apart) and c.is_valid_pairwise(q_apart)
+    assert c.arm_arm_distance(q_apart) > 0.1
+    # switching the arm-arm pairs off makes the contact allowed (and back)
+    n = c.set_pair_active("a0/", "a1/", False)
+    assert n == 17 * 17
+    assert c.is_valid(q) == c.is_valid_pairwise(q) == (not any(a.startswith("env") or b.startswith("env") or a[:2] == b[:2] for a, b in pairs))
+    c.set_pair_active("a0/", "a1/", True)
+    assert not c.is_valid(q)
+
+
+def test_convex_hull_distances_bound_the_mesh_distances(dual, rng):
+    """Hull distance <= exact mesh distance (a hull contains its mesh); equal sign when clearly apart."""
+    c = CollisionChecker(dual)
+    gm, gd = dual.geom_model, dual.geom_data
+    for _ in range(5):
+        q = dual.random_configuration(rng)
+        dual.forward(q)
+        ds = c.distances(q, arms_only=True)
+        assert len(ds) == 17 * 17
+        for pd in ds[::7]:
+            i, j = gm.getGeometryId(pd.name1), gm.getGeometryId(pd.name2)
+            req, res = coal.DistanceRequest(), coal.DistanceResult()
+            M1, M2 = gd.oMg[i], gd.oMg[j]
+            d_mesh = coal.distance(gm.geometryObjects[i].geometry, coal.Transform3s(M1.rotation, M1.translation),
+                                   gm.geometryObjects[j].geometry, coal.Transform3s(M2.rotation, M2.translation), req, res)
+            assert pd.distance <= d_mesh + 1e-6
+            if pd.distance > 0:
+                assert np.linalg.norm(pd.point1 - pd.point2) == pytest.approx(pd.distance, abs=1e-6)
+    assert CollisionChecker(Workcell.load("panda_single")).arm_arm_distance(np.zeros(7) + 0.1) == float("inf")
+
+
+def test_motion_validity_equals_a_dense_pairwise_sweep(dual, rng):
+    c = CollisionChecker(dual)
+    outcomes = []
+    for _ in range(30):
+        q0 = np.clip(dual.q_home + rng.normal(0, 0.6, dual.nq), dual.lower, dual.upper)
+        q1 = np.clip(dual.q_home + rng.normal(0, 0.6, dual.nq), dual.lower, dual.upper)
+        res = 0.05
+        n = max(1, int(np.ceil(np.max(np.abs(q1 - q0)) / res)))
+        dense = all(c.is_valid_pairwise(q0 + (q1 - q0) * i / n) for i in range(n + 1))
+        assert c.motion_valid(q0, q1, res) == dense
+        outcomes.append(dense)
+        assert c.path_valid(np.stack([q0, 0.5 * (q0 + q1), q1]), res) == dense
+    assert any(outcomes) and not all(outcomes)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 16, 33])
+def test_bisection_order_visits_every_interior_point_once(n):
+    order = _bisection_order(n)
+    assert sorted(order) == list(range(1, n))
+    if n >= 4:
+        assert order[0] == n // 2 or order[0] == (n + 1) // 2
+
+
+def test_fitted_capsules_contain_their_geometry(dual, rng):
+    for go in dual.geom_model.geometryObjects:
+        if go.name.startswith("env/"):
+            continue
+        V = geometry_vertices(go.geometry)
+        cap = fit_capsule(V)
+        assert np.all(cap.contains(V)), go.name
+        # not loose: no larger than the sphere around the bounding box
+        assert cap.radius <= 0.5 * np.linalg.norm(np.ptp(V, axis=0)) + 1e-9
+        # the Coal capsule placed by T_geometry_capsule is the same capsule
+        T = cap.T_geometry_capsule
+        ends = np.array([T.translation + s * cap.length / 2 * T.rotation[:, 2] for s in (-1, 1)])
+        assert np.allclose(np.sort(ends, axis=0), np.sort(np.array([cap.a, cap.b]), axis=0), atol=1e-12)
+    P = rng.normal(size=(50, 3))
+    assert np.allclose(point_segment_distance(P, [0, 0, 0], [0, 0, 0]), np.linalg.norm(P, axis=1))
+
+
+@pytest.mark.parametrize("cell", ["dual", "quad"])
+def test_capsule_prefilter_is_conservative_and_exact(cell, request, rng):
+    w: Workcell = request.getfixturevalue(cell)
+    pre = CollisionChecker(w, capsule_prefilter=True)
+    ref = CollisionChecker(w)
+    n_free = 0
+    for _ in range(300):
+        q = w.random_configuration(rng)
+        truth = ref.is_valid_pairwise(q)
+        if pre.capsules_free(q):
+            n_free += 1
+            assert truth, "capsules apart but meshes in contact: the capsules do not contain their links"
+        assert pre.is_valid(q) == truth
+    assert n_free > 0 and pre.prefilter_accepts == n_free
+    pre.reset_counters()
+    assert pre.checks == pre.prefilter_accepts == 0
+
+
+def test_capsule_prefilter_follows_the_gripper():
+    w = Workcell.load("panda_dual")
+    pre = CollisionChecker(w, capsule_prefilter=True)
+    caps = pre.capsule_geometry_model()
+    gid = w.geom_model.getGeometryId("a0/panda_leftfinger_0")
+    before = caps.geometryObjects[gid].placement.translation.copy()
+    w.set_gripper(0, 0.0)
+    after = pre.capsule_geometry_model().geometryObjects[gid].placement.translation
+    assert np.linalg.norm(after - before) == pytest.approx(0.04, abs=1e-9)
