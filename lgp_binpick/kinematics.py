@@ -130,6 +130,14 @@ def solve_ik(
                 break
             J = pin.computeFrameJacobian(m, d, q, fid, pin.ReferenceFrame.LOCAL)
             dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
+            # joints at a limit that the step pushes further out are frozen and the step re-solved without
+            # them (an active set); plain clipping would stall the iteration at the limit
+            for _ in range(3):
+                blocked = ((q <= lo + 1e-12) & (dq < 0)) | ((q >= hi - 1e-12) & (dq > 0))
+                if not blocked.any():
+                    break
+                J[:, blocked] = 0.0
+                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
             n = np.max(np.abs(dq))
             if n > config.max_step:
                 dq *= config.max_step / n
