@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 SEED = 20240611
-#: ``../shared`` next to the repository root (CI checks it out there); tests that need it skip without it.
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+#: ``../shared`` next to the repository root (CI checks it out there; ``LGP_BINPICK_SHARED`` overrides it, e.g.
+#: from a git worktree); tests that need it skip without it.
+SHARED = Path(os.environ.get("LGP_BINPICK_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 YCB_DIR = SHARED / "assets" / "ycb"
 
 
