@@ -152,7 +152,7 @@ def place_objects(
 
     Positions are drawn from a normal distribution of standard deviation ``spread`` [m] around
     ``center_xy`` (the bin centre by default), clipped so the object's centre stays ``margin`` [m] inside
-    the walls; yaw is uniform. An object that would intersect those already placed is raised in 5 mm steps
+    the walls and its whole footprint inside them; yaw is uniform. An object that would intersect those already placed is raised in 5 mm steps
     (so it lies on them) up to ``max_layers_height`` [m]; failing that, a new position is drawn.
     """
     b = cell.bin
@@ -165,9 +165,19 @@ def place_objects(
         spec = library[kind]
         h0 = spec.half_height()
         for _attempt in range(200):
-            x = float(np.clip(rng.normal(cx, spread), b.center[0] - lx / 2 + margin, b.center[0] + lx / 2 - margin))
-            y = float(np.clip(rng.normal(cy, spread), b.center[1] - ly / 2 + margin, b.center[1] + ly / 2 - margin))
+            x_raw, y_raw = rng.normal(cx, spread), rng.normal(cy, spread)
             yaw = float(rng.uniform(-math.pi, math.pi))
+            # keep the centre ``margin`` inside the walls and the whole footprint (at this yaw) inside them,
+            # so that no object hangs over a wall, even when it lies on others above the wall's top
+            (x_lo, x_hi), (y_lo, y_hi) = _footprint(spec, yaw)
+            lo_x = max(b.center[0] - lx / 2 + margin, b.center[0] - lx / 2 - x_lo + 0.001)
+            hi_x = min(b.center[0] + lx / 2 - margin, b.center[0] + lx / 2 - x_hi - 0.001)
+            lo_y = max(b.center[1] - ly / 2 + margin, b.center[1] - ly / 2 - y_lo + 0.001)
+            hi_y = min(b.center[1] + ly / 2 - margin, b.center[1] + ly / 2 - y_hi - 0.001)
+            if lo_x > hi_x or lo_y > hi_y:
+                continue  # does not fit in the bin at this yaw
+            x = float(np.clip(x_raw, lo_x, hi_x))
+            y = float(np.clip(y_raw, lo_y, hi_y))
             ok = False
             for dz in np.arange(0.0, max_layers_height + 1e-9, 0.005):
                 T = np.eye(4)
@@ -184,6 +194,35 @@ def place_objects(
         else:
             raise ProblemError(f"could not place object {len(poses)} ({kind}) in the bin of {cell.name} without interpenetration")
     return poses
+
+
+def _support(geometry, T_world_part: np.ndarray, u: np.ndarray) -> float:
+    """Support function max over the part of u . x [m] (exact for boxes, capsules, cylinders, spheres, convexes)."""
+    R, c = T_world_part[:3, :3], T_world_part[:3, 3]
+    ul = R.T @ u
+    if isinstance(geometry, coal.Box):
+        return float(u @ c + np.abs(ul) @ np.asarray(geometry.halfSide))
+    if isinstance(geometry, coal.Capsule):
+        return float(u @ c + abs(ul[2]) * geometry.halfLength + geometry.radius)
+    if isinstance(geometry, coal.Cylinder):
+        return float(u @ c + abs(ul[2]) * geometry.halfLength + geometry.radius * math.sqrt(max(0.0, 1.0 - ul[2] ** 2)))
+    if isinstance(geometry, coal.Sphere):
+        return float(u @ c + geometry.radius)
+    if isinstance(geometry, coal.ConvexBase):
+        return float(u @ c + np.max(np.asarray(geometry.points()) @ ul))
+    raise ProblemError(f"no support function for a {type(geometry).__name__}")
+
+
+def _footprint(spec: ObjectSpec, yaw: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(x_min, x_max), (y_min, y_max) [m] of the object turned by ``yaw`` [rad], relative to its origin."""
+    T = np.eye(4)
+    T[:3, :3] = rot_z(yaw)
+    parts = [(g, T @ Tp) for g, Tp in spec.collision_geometries()]
+    ex, ey = np.eye(3)[0], np.eye(3)[1]
+    return (
+        (-max(_support(g, M, -ex) for g, M in parts), max(_support(g, M, ex) for g, M in parts)),
+        (-max(_support(g, M, -ey) for g, M in parts), max(_support(g, M, ey) for g, M in parts)),
+    )
 
 
 def _outside_bin(cell: CellSpec, spec: ObjectSpec, T: np.ndarray) -> bool:
@@ -282,14 +321,15 @@ def load_problem(name_or_path: str | Path, seed: int = 0, cell: str | CellSpec |
         p = Path(s)
         if not p.is_file():
             raise UnknownNameError("problem", s, problem_names())
-        before = set(_REGISTRY)
+        before = dict(_REGISTRY)
         spec = importlib.util.spec_from_file_location(f"lgp_binpick_user_problem_{abs(hash(str(p.resolve())))}", p)
         mod = importlib.util.module_from_spec(spec)
         try:
             spec.loader.exec_module(mod)
         except Exception as exc:
             raise ProblemError(f"{p}: could not be executed: {exc}") from exc
-        new = [n for n in _REGISTRY if n not in before]
+        # factories the file registered (a file loaded again re-registers the same names with new functions)
+        new = [n for n, fn in _REGISTRY.items() if before.get(n) is not fn]
         if new:
             return _call(_REGISTRY[new[0]], seed, cell, objects_dir)
         if hasattr(mod, "make_problem"):
