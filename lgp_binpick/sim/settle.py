@@ -1,0 +1,155 @@
+"""Cluttered bins: drop a problem's objects into the bin and let physics settle them.
+
+The problem's placement (:func:`lgp_binpick.problem.place_objects`) is free of interpenetration but
+floats objects above one another; here they fall by ``drop_height`` [m] (each one a little higher than
+the one placed before, so they land on each other in order), with the arms holding still at home, until
+every object is at rest. The settled poses are the problem's new state (:meth:`Problem.with_poses`).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.sim.scene import Scene, SceneConfig, scene_from_problem
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SettleConfig:
+    """How to settle a bin.
+
+    Attributes:
+        drop_height: extra height each object starts above its placed pose [m].
+        drop_step: further height per object in placement order [m] (later objects land on earlier ones).
+        max_time: longest simulated time [s].
+        min_time: shortest simulated time [s].
+        rest_speed: linear speed below which an object counts as at rest [m/s].
+        rest_angular_speed: angular speed below which an object counts as at rest [rad/s].
+        rest_time: how long all objects must be at rest [s].
+        bin_margin: an object's centre may be this far outside the bin's inner walls and still count as in [m].
+    """
+
+    drop_height: float = 0.01
+    drop_step: float = 0.003
+    max_time: float = 3.0
+    min_time: float = 0.3
+    rest_speed: float = 0.005
+    rest_angular_speed: float = 0.05
+    rest_time: float = 0.1
+    bin_margin: float = 0.0
+
+    def __post_init__(self):
+        if self.drop_height < 0 or self.drop_step < 0 or self.max_time <= 0 or self.rest_speed <= 0:
+            raise InvalidInputError(f"invalid settle config {self}")
+
+
+class SettleStatus(enum.Enum):
+    SETTLED = "settled"
+    TIMEOUT = "timeout"  # still moving at max_time
+    LEFT_BIN = "left_bin"  # at rest, but some object ended outside the bin
+
+
+@dataclass(frozen=True)
+class SettleResult:
+    """Outcome of settling.
+
+    Attributes:
+        success: all objects at rest inside the bin.
+        status: see :class:`SettleStatus`.
+        problem: the problem with the settled poses.
+        sim_time: simulated time [s]; wall_time: compute time [s].
+        max_speed: largest linear speed [m/s] of any object at the end.
+        inside: per object, whether it lies in the bin.
+        touching: pairs of object ids in contact at the end.
+    """
+
+    success: bool
+    status: SettleStatus
+    problem: object
+    sim_time: float
+    wall_time: float
+    max_speed: float
+    inside: tuple[bool, ...]
+    touching: tuple[tuple[int, int], ...] = field(default=())
+
+
+def object_contacts(scene: Scene) -> list[tuple[int, int]]:
+    """Pairs of object ids (sorted, unique) whose geoms are in contact now."""
+    out = set()
+    m, d = scene.model, scene.data
+    for i in range(d.ncon):
+        c = d.contact[i]
+        a, b = scene.geom_owner(c.geom1), scene.geom_owner(c.geom2)
+        if a[0] == "object" and b[0] == "object" and a[1] != b[1]:
+            out.add(tuple(sorted((a[1], b[1]))))
+    del m
+    return sorted(out)
+
+
+def in_bin(scene: Scene, i: int, margin: float = 0.0) -> bool:
+    """Whether the ``i``-th object's centre lies inside the bin (inner walls grown by ``margin`` [m])."""
+    return scene.cell.bin.contains(scene.object_pose(i)[:3, 3], margin)
+
+
+def settle_scene(scene: Scene, config: SettleConfig | None = None) -> tuple[float, float]:
+    """Step ``scene`` until its objects rest; returns (simulated time [s], largest final speed [m/s])."""
+    cfg = config or SettleConfig()
+    m, d = scene.model, scene.data
+    dt = m.opt.timestep
+    rest_steps = max(1, int(round(cfg.rest_time / dt)))
+    calm = 0
+    n_max = int(round(cfg.max_time / dt))
+    n_min = int(round(cfg.min_time / dt))
+    speeds = np.zeros((len(scene.objects), 2))
+    for step in range(1, n_max + 1):
+        mujoco.mj_step(m, d)
+        if step % 10:
+            continue
+        from lgp_binpick.sim.executor import check_state
+
+        check_state(scene, step)
+        speeds = scene.object_speeds()
+        if len(speeds) == 0 or (speeds[:, 0].max() < cfg.rest_speed and speeds[:, 1].max() < cfg.rest_angular_speed):
+            calm += 10
+        else:
+            calm = 0
+        if calm >= rest_steps and step >= n_min:
+            return step * dt, float(speeds[:, 0].max()) if len(speeds) else 0.0
+    return n_max * dt, float(speeds[:, 0].max()) if len(speeds) else 0.0
+
+
+def settle(problem, config: SettleConfig | None = None, scene_config: SceneConfig | None = None) -> SettleResult:
+    """Drop the problem's objects into its bin, let them settle, and return the problem with those poses.
+
+    Args:
+        problem: a :class:`~lgp_binpick.problem.Problem`.
+        config: drop and rest settings.
+        scene_config: physics settings of the scene.
+    """
+    cfg = config or SettleConfig()
+    t0 = time.perf_counter()
+    raised = []
+    for k, o in enumerate(problem.objects):
+        T = np.array(o.T_world_object, float)
+        T[2, 3] += cfg.drop_height + k * cfg.drop_step
+        raised.append(T)
+    scene = scene_from_problem(problem.with_poses(raised), scene_config)
+    sim_t, vmax = settle_scene(scene, cfg)
+    poses = scene.object_poses()
+    inside = tuple(in_bin(scene, i, cfg.bin_margin) for i in range(len(poses)))
+    at_rest = vmax < cfg.rest_speed
+    status = SettleStatus.SETTLED if at_rest and all(inside) else (SettleStatus.TIMEOUT if not at_rest else SettleStatus.LEFT_BIN)
+    settled = problem.with_poses(poses)
+    res = SettleResult(status is SettleStatus.SETTLED, status, settled, sim_t, time.perf_counter() - t0, vmax, inside,
+                       tuple(object_contacts(scene)))
+    log.info("settled %s seed %d: %s after %.2f s sim (%.2f s wall), %d touching pairs", problem.name, problem.seed,
+             status.value, sim_t, res.wall_time, len(res.touching))
+    return res
