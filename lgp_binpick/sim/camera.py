@@ -61,10 +61,14 @@ class RayCamera:
     def __init__(self, scene: Scene, camera: CameraSpec | None = None, groups: np.ndarray | None = None):
         self.scene = scene
         self.camera = camera or scene.cell.camera
-        self.groups = VISIBLE_GROUPS.copy() if groups is None else np.asarray(groups, dtype=np.uint8).reshape(6)
+        self.groups = (
+            VISIBLE_GROUPS.copy() if groups is None else np.asarray(groups, dtype=np.uint8).reshape(6)
+        )
         dirs = ray_directions(self.camera)  # (H, W, 3) unit, world frame
         self._dirs = np.ascontiguousarray(dirs.reshape(-1, 3), dtype=np.float64)
-        self._cos = (self._dirs @ self.camera.T_world_camera[:3, 2]).reshape(self.camera.height, self.camera.width)
+        self._cos = (self._dirs @ self.camera.T_world_camera[:3, 2]).reshape(
+            self.camera.height, self.camera.width
+        )
         self._origin = np.ascontiguousarray(self.camera.T_world_camera[:3, 3], dtype=np.float64)
         n = self._dirs.shape[0]
         self._geomid = np.zeros(n, dtype=np.int32)
@@ -75,8 +79,18 @@ class RayCamera:
         """Cast every pixel's ray in the scene's current state (``mj_forward`` must be up to date)."""
         n = self._dirs.shape[0]
         mujoco.mj_multiRay(
-            self.scene.model, self.scene.data, self._origin, self._dirs.ravel(), self.groups, 1, -1,
-            self._geomid, self._dist, self._normal.ravel() if normals else None, n, self.camera.far,
+            self.scene.model,
+            self.scene.data,
+            self._origin,
+            self._dirs.ravel(),
+            self.groups,
+            1,
+            -1,
+            self._geomid,
+            self._dist,
+            self._normal.ravel() if normals else None,
+            n,
+            self.camera.far,
         )
         h, w = self.camera.height, self.camera.width
         dist = self._dist.reshape(h, w)
@@ -115,7 +129,9 @@ def _gl_renderer_probe() -> None:
         return
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
-        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom type='sphere' size='.1'/></worldbody></mujoco>")
+        m = mujoco.MjModel.from_xml_string(
+            "<mujoco><worldbody><geom type='sphere' size='.1'/></worldbody></mujoco>"
+        )
         r = mujoco.Renderer(m, 8, 8)
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)

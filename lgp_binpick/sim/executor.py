@@ -29,14 +29,20 @@ def check_state(scene: Scene, step: int) -> None:
     for w in _BAD_WARNINGS:
         if d.warning[w].number > 0:
             idx = int(d.warning[w].lastinfo)
-            body = _dof_body(m, idx) if w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL) else ""
+            body = (
+                _dof_body(m, idx)
+                if w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL)
+                else ""
+            )
             raise SimulationError(
                 f"unstable simulation at step {step} (t = {d.time:.3f} s): MuJoCo warning {w.name} (info {idx}){body}"
             )
     bad = ~np.isfinite(d.qvel)
     if bad.any() or not np.all(np.isfinite(d.qpos)):
         dof = int(np.flatnonzero(bad)[0]) if bad.any() else 0
-        raise SimulationError(f"unstable simulation at step {step} (t = {d.time:.3f} s): NaN state{_dof_body(m, dof)}")
+        raise SimulationError(
+            f"unstable simulation at step {step} (t = {d.time:.3f} s): NaN state{_dof_body(m, dof)}"
+        )
 
 
 def _dof_body(m: mujoco.MjModel, dof: int) -> str:

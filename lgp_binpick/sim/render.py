@@ -49,7 +49,16 @@ class View:
         az, el = np.radians(self.azimuth), np.radians(self.elevation)
         forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         pos = np.asarray(self.look_at) - self.distance * forward
-        return CameraSpec(tuple(pos), tuple(self.look_at), (0.0, 0.0, 1.0), self.width, self.height, self.fovy_deg, 0.05, 6.0)
+        return CameraSpec(
+            tuple(pos),
+            tuple(self.look_at),
+            (0.0, 0.0, 1.0),
+            self.width,
+            self.height,
+            self.fovy_deg,
+            0.05,
+            6.0,
+        )
 
 
 def default_view(scene: Scene, width: int = 480, height: int = 360) -> View:

@@ -85,11 +85,15 @@ class SceneConfig:
         if not (0 < self.timestep <= 0.01):
             raise InvalidInputError(f"timestep must be in (0, 0.01] s, got {self.timestep}")
         if len(self.kp) != 7 or len(self.kv) != 7 or min(self.kp) <= 0 or min(self.kv) < 0:
-            raise InvalidInputError(f"kp and kv must be 7 gains (kp > 0, kv >= 0), got kp={self.kp}, kv={self.kv}")
+            raise InvalidInputError(
+                f"kp and kv must be 7 gains (kp > 0, kv >= 0), got kp={self.kp}, kv={self.kv}"
+            )
         if self.gripper_force <= 0 or self.gripper_kp <= 0 or self.impratio < 1:
             raise InvalidInputError("gripper_force and gripper_kp must be positive and impratio >= 1")
         if self.object_solref[0] < 2 * self.timestep:
-            raise InvalidInputError(f"object_solref time constant {self.object_solref[0]} s must be >= 2 timesteps")
+            raise InvalidInputError(
+                f"object_solref time constant {self.object_solref[0]} s must be >= 2 timesteps"
+            )
         if self.object_condim not in (1, 3, 4, 6):
             raise InvalidInputError(f"object_condim must be 1, 3, 4 or 6, got {self.object_condim}")
 
@@ -152,7 +156,11 @@ def _arm_urdf_xml(model: str) -> str:
 @functools.cache
 def _urdf_efforts(model: str) -> dict[str, float]:
     root = ET.fromstring(assets.urdf_path(model).read_text())
-    return {j.attrib["name"]: float(j.find("limit").attrib["effort"]) for j in root.iter("joint") if j.find("limit") is not None}
+    return {
+        j.attrib["name"]: float(j.find("limit").attrib["effort"])
+        for j in root.iter("joint")
+        if j.find("limit") is not None
+    }
 
 
 def _srdf_disabled(model: str) -> list[tuple[str, str]]:
@@ -168,7 +176,11 @@ def _pose_attrs(T: np.ndarray) -> tuple[list[float], list[float]]:
 # ------------------------------------------------------------------------------------------ building
 
 
-def build_spec(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.ndarray]] | None = None, config: SceneConfig | None = None) -> mujoco.MjSpec:
+def build_spec(
+    cell: CellSpec | str,
+    objects: list[tuple[int, ObjectSpec, np.ndarray]] | None = None,
+    config: SceneConfig | None = None,
+) -> mujoco.MjSpec:
     """The :class:`mujoco.MjSpec` of a cell with objects (inspect or edit it before compiling).
 
     Args:
@@ -196,15 +208,34 @@ def build_spec(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.nda
     light.diffuse = [0.7, 0.7, 0.7]
     light.ambient = [0.3, 0.3, 0.3]
     env_rgba = [0.6, 0.5, 0.4, 1.0]
-    wb.add_geom(name="env/table", type=mujoco.mjtGeom.mjGEOM_BOX, size=(np.asarray(cell.table.size) / 2).tolist(),
-                pos=list(cell.table.center), rgba=[0.75, 0.72, 0.66, 1.0], group=GROUP_ROBOT_ENV, friction=list(cfg.friction))
+    wb.add_geom(
+        name="env/table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=(np.asarray(cell.table.size) / 2).tolist(),
+        pos=list(cell.table.center),
+        rgba=[0.75, 0.72, 0.66, 1.0],
+        group=GROUP_ROBOT_ENV,
+        friction=list(cfg.friction),
+    )
     for name, box in cell.bin.walls(cell.table_top).items():
-        wb.add_geom(name=f"env/{name}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(np.asarray(box.size) / 2).tolist(),
-                    pos=list(box.center), rgba=env_rgba, group=GROUP_ROBOT_ENV, friction=list(cfg.friction))
+        wb.add_geom(
+            name=f"env/{name}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=(np.asarray(box.size) / 2).tolist(),
+            pos=list(box.center),
+            rgba=env_rgba,
+            group=GROUP_ROBOT_ENV,
+            friction=list(cfg.friction),
+        )
     # camera: MuJoCo cameras look along -z with +y up; the cell's is an OpenCV frame (z forward, y down)
     T_cv = cell.camera.T_world_camera
     R_mj = T_cv[:3, :3] @ np.diag([1.0, -1.0, -1.0])
-    wb.add_camera(name="overhead", pos=T_cv[:3, 3].tolist(), quat=quat_wxyz_from_matrix(R_mj).tolist(), fovy=cell.camera.fovy_deg)
+    wb.add_camera(
+        name="overhead",
+        pos=T_cv[:3, 3].tolist(),
+        quat=quat_wxyz_from_matrix(R_mj).tolist(),
+        fovy=cell.camera.fovy_deg,
+    )
 
     # arms
     efforts = _urdf_efforts(cell.robot_model)
@@ -212,11 +243,18 @@ def build_spec(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.nda
     for k, arm in enumerate(cell.arms):
         p = arm.name + "/"
         child = mujoco.MjSpec.from_string(_arm_urdf_xml(cell.robot_model))
-        frame = wb.add_frame(pos=list(arm.base_xyz), quat=quat_wxyz_from_matrix(rpy_to_matrix(arm.base_rpy)).tolist())
+        frame = wb.add_frame(
+            pos=list(arm.base_xyz), quat=quat_wxyz_from_matrix(rpy_to_matrix(arm.base_rpy)).tolist()
+        )
         spec.attach(child, prefix=p, frame=frame)
         dz = arm.drop_zone
-        wb.add_site(name=f"{p}drop_zone", type=mujoco.mjtGeom.mjGEOM_BOX, size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
-                    pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001], rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5])
+        wb.add_site(
+            name=f"{p}drop_zone",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
+            pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001],
+            rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5],
+        )
         for a, b in disabled:
             spec.add_exclude(bodyname1=p + a, bodyname2=p + b)
         spec.body(p + cell.tcp_frame).add_site(name=f"{p}tcp", size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])
@@ -234,7 +272,9 @@ def build_spec(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.nda
             a_vel.set_to_velocity(kv=cfg.kv[j])
         for jn in FINGER_JOINTS:
             spec.joint(p + jn).armature = 0.01
-        g = spec.add_actuator(name=f"{p}gripper", target=p + FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        g = spec.add_actuator(
+            name=f"{p}gripper", target=p + FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         g.set_to_position(kp=cfg.gripper_kp, dampratio=1.0)
         g.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         g.forcerange = [-cfg.gripper_force, cfg.gripper_force]
@@ -252,13 +292,20 @@ def build_spec(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.nda
     return spec
 
 
-def _add_object(spec: mujoco.MjSpec, oid: int, o: ObjectSpec, T: np.ndarray, cfg: SceneConfig, added: set[str]) -> None:
+def _add_object(
+    spec: mujoco.MjSpec, oid: int, o: ObjectSpec, T: np.ndarray, cfg: SceneConfig, added: set[str]
+) -> None:
     pos, quat = _pose_attrs(T)
     p = f"o{oid}/"
     body = spec.worldbody.add_body(name=f"{p}{o.name}", pos=pos, quat=quat)
     fj = body.add_freejoint(name=f"{p}free")
     fj.damping = [cfg.object_damping, 0.0, 0.0]
-    common = dict(friction=list(cfg.friction), solref=list(cfg.object_solref), condim=cfg.object_condim, rgba=list(o.rgba))
+    common = dict(
+        friction=list(cfg.friction),
+        solref=list(cfg.object_solref),
+        condim=cfg.object_condim,
+        rgba=list(o.rgba),
+    )
     if not o.is_mesh:
         total = sum(pr.volume for pr in o.primitives)
         for i, pr in enumerate(o.primitives):
@@ -273,29 +320,52 @@ def _add_object(spec: mujoco.MjSpec, oid: int, o: ObjectSpec, T: np.ndarray, cfg
                 gtype, size = mujoco.mjtGeom.mjGEOM_SPHERE, [pr.size[0]]
             else:
                 raise InvalidInputError(f"object {o.name}: unknown primitive kind {pr.kind!r}")
-            body.add_geom(name=f"{p}part{i}", type=gtype, size=size, pos=ppos, quat=pquat, mass=o.mass * pr.volume / total,
-                          group=GROUP_PARTS, **common)
+            body.add_geom(
+                name=f"{p}part{i}",
+                type=gtype,
+                size=size,
+                pos=ppos,
+                quat=pquat,
+                mass=o.mass * pr.volume / total,
+                group=GROUP_PARTS,
+                **common,
+            )
         return
     pieces = o.convex_piece_paths()
-    for i, path in enumerate(pieces):
+    for path in pieces:
         mname = f"{o.name}/{path.stem}"
         if mname not in added:
             spec.add_mesh(name=mname, file=str(path.resolve()))
             added.add(mname)
-        body.add_geom(name=f"{p}{path.stem}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mname, group=GROUP_MESH_COLLISION,
-                      mass=o.mass / len(pieces), **common)
+        body.add_geom(
+            name=f"{p}{path.stem}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mname,
+            group=GROUP_MESH_COLLISION,
+            mass=o.mass / len(pieces),
+            **common,
+        )
     vname = f"{o.name}/visual"
     if vname not in added:
         spec.add_mesh(name=vname, file=str(o.visual_mesh_path().resolve()))
         added.add(vname)
-    body.add_geom(name=f"{p}visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vname, contype=0, conaffinity=0,
-                  group=GROUP_MESH_VISUAL, mass=0.0, density=0.0, rgba=list(o.rgba))
+    body.add_geom(
+        name=f"{p}visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=vname,
+        contype=0,
+        conaffinity=0,
+        group=GROUP_MESH_VISUAL,
+        mass=0.0,
+        density=0.0,
+        rgba=list(o.rgba),
+    )
     if o.inertia is not None:
         body.explicitinertial = True
         body.mass = o.mass
         body.ipos = [0.0, 0.0, 0.0]
-        I = np.asarray(o.inertia, float)
-        body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        inertia = np.asarray(o.inertia, float)
+        body.fullinertia = [inertia[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
 
 
 # ------------------------------------------------------------------------------------------- the scene
@@ -370,7 +440,9 @@ class Scene:
     def set_gripper(self, arm: int, opening: float, teleport: bool = False) -> None:
         """Command the distance between the finger pads of ``arm`` [m] (0 closes on whatever is between)."""
         if not np.isfinite(opening) or not (-1e-9 <= opening <= self.cell.gripper.max_opening + 1e-9):
-            raise InvalidInputError(f"gripper opening of arm {self.arms[arm].name} must be in [0, {self.cell.gripper.max_opening}] m, got {opening}")
+            raise InvalidInputError(
+                f"gripper opening of arm {self.arms[arm].name} must be in [0, {self.cell.gripper.max_opening}] m, got {opening}"
+            )
         a = self.arms[arm]
         self.data.ctrl[a.act_gripper] = opening / 2
         if teleport:
@@ -427,7 +499,11 @@ class Scene:
             self.set_gripper(k, self.cell.gripper.max_opening, teleport=True)
 
 
-def build_scene(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.ndarray]] | None = None, config: SceneConfig | None = None) -> Scene:
+def build_scene(
+    cell: CellSpec | str,
+    objects: list[tuple[int, ObjectSpec, np.ndarray]] | None = None,
+    config: SceneConfig | None = None,
+) -> Scene:
     """Compile the MuJoCo cell (arms at home, grippers open) with ``objects`` = ``(id, spec, T_world_object)``."""
     cell = load_cell(cell)
     cfg = config or SceneConfig()
@@ -470,7 +546,15 @@ def build_scene(cell: CellSpec | str, objects: list[tuple[int, ObjectSpec, np.nd
         owner[o.body] = ("object", o.id)
     scene._body_owner = owner
     scene.reset()
-    log.info("scene %s: %d arms, %d objects, %d bodies, %d geoms, dt %.4f s", cell.name, len(arms), len(objs), model.nbody, model.ngeom, cfg.timestep)
+    log.info(
+        "scene %s: %d arms, %d objects, %d bodies, %d geoms, dt %.4f s",
+        cell.name,
+        len(arms),
+        len(objs),
+        model.nbody,
+        model.ngeom,
+        cfg.timestep,
+    )
     return scene
 
 

@@ -117,7 +117,9 @@ def settle_scene(scene: Scene, config: SettleConfig | None = None) -> tuple[floa
 
         check_state(scene, step)
         speeds = scene.object_speeds()
-        if len(speeds) == 0 or (speeds[:, 0].max() < cfg.rest_speed and speeds[:, 1].max() < cfg.rest_angular_speed):
+        if len(speeds) == 0 or (
+            speeds[:, 0].max() < cfg.rest_speed and speeds[:, 1].max() < cfg.rest_angular_speed
+        ):
             calm += 10
         else:
             calm = 0
@@ -126,7 +128,9 @@ def settle_scene(scene: Scene, config: SettleConfig | None = None) -> tuple[floa
     return n_max * dt, float(speeds[:, 0].max()) if len(speeds) else 0.0
 
 
-def settle(problem, config: SettleConfig | None = None, scene_config: SceneConfig | None = None) -> SettleResult:
+def settle(
+    problem, config: SettleConfig | None = None, scene_config: SceneConfig | None = None
+) -> SettleResult:
     """Drop the problem's objects into its bin, let them settle, and return the problem with those poses.
 
     Args:
@@ -146,10 +150,29 @@ def settle(problem, config: SettleConfig | None = None, scene_config: SceneConfi
     poses = scene.object_poses()
     inside = tuple(in_bin(scene, i, cfg.bin_margin) for i in range(len(poses)))
     at_rest = vmax < cfg.rest_speed
-    status = SettleStatus.SETTLED if at_rest and all(inside) else (SettleStatus.TIMEOUT if not at_rest else SettleStatus.LEFT_BIN)
+    status = (
+        SettleStatus.SETTLED
+        if at_rest and all(inside)
+        else (SettleStatus.TIMEOUT if not at_rest else SettleStatus.LEFT_BIN)
+    )
     settled = problem.with_poses(poses)
-    res = SettleResult(status is SettleStatus.SETTLED, status, settled, sim_t, time.perf_counter() - t0, vmax, inside,
-                       tuple(object_contacts(scene)))
-    log.info("settled %s seed %d: %s after %.2f s sim (%.2f s wall), %d touching pairs", problem.name, problem.seed,
-             status.value, sim_t, res.wall_time, len(res.touching))
+    res = SettleResult(
+        status is SettleStatus.SETTLED,
+        status,
+        settled,
+        sim_t,
+        time.perf_counter() - t0,
+        vmax,
+        inside,
+        tuple(object_contacts(scene)),
+    )
+    log.info(
+        "settled %s seed %d: %s after %.2f s sim (%.2f s wall), %d touching pairs",
+        problem.name,
+        problem.seed,
+        status.value,
+        sim_t,
+        res.wall_time,
+        len(res.touching),
+    )
     return res
