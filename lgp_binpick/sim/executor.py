@@ -1,12 +1,45 @@
-"""Executing trajectories and pick rounds in MuJoCo, and measuring what happened."""
+"""Executing trajectories and pick rounds in MuJoCo, and measuring what happened.
+
+The :class:`Executor` owns a :class:`~lgp_binpick.sim.scene.Scene` and keeps its state from call to call
+(the bin-clearing loop executes round after round in the same physics). It
+
+- **tracks** a timed :class:`~lgp_binpick.types.JointTrajectory` of any set of arms: every step the arm
+  joints get ``ctrl_pos = q_des(t)``, ``ctrl_vel = qd_des(t)`` (PD with velocity feed-forward, see
+  :mod:`~lgp_binpick.sim.scene`) and, optionally, the acceleration feed-forward ``M(q) qdd_des(t)`` in
+  ``qfrc_applied``; the other arms hold their last command;
+- **runs** a :class:`~lgp_binpick.types.RoundPlan`: segment by segment, applying each segment's gripper
+  commands at its start (a segment that moves a gripper lasts at least ``gripper_time``);
+- **measures**: per arm, whether its object was lifted (it rose ``lift_threshold`` [m] while touching
+  both fingers) and released in the arm's drop zone (it rests there, untouched by the fingers, after the
+  round); the tracking error; every contact between two arms or between an arm and the table or the bin
+  walls, as :class:`Collision` events with times and bodies; and the fate of every object (in the bin,
+  picked = in a drop zone, elsewhere), whose counts always add up to the number of objects.
+
+Bad input raises before the first step (:class:`~lgp_binpick.errors.InvalidInputError`,
+:class:`~lgp_binpick.errors.JointLimitError`); an unstable simulation raises
+:class:`~lgp_binpick.errors.SimulationError` naming the step and body. Everything else, including a failed
+pick, is a result.
+"""
 
 from __future__ import annotations
+
+import enum
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from lgp_binpick.errors import SimulationError
-from lgp_binpick.sim.scene import Scene
+from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
+from lgp_binpick.sim.scene import Scene, SceneConfig, arm_velocity_limits, scene_from_problem
+from lgp_binpick.types import JointTrajectory, RoundPlan
+
+log = logging.getLogger(__name__)
+
+#: contacts of the same body pair less than this far apart in time are one collision [s].
+_MERGE_GAP = 0.05
 
 _BAD_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
@@ -34,10 +67,11 @@ def check_state(scene: Scene, step: int) -> None:
                 if w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL)
                 else ""
             )
+            d.warning[w].number = 0
             raise SimulationError(
                 f"unstable simulation at step {step} (t = {d.time:.3f} s): MuJoCo warning {w.name} (info {idx}){body}"
             )
-    bad = ~np.isfinite(d.qvel)
+    bad = ~np.isfinite(d.qvel) | ~np.isfinite(d.qacc)
     if bad.any() or not np.all(np.isfinite(d.qpos)):
         dof = int(np.flatnonzero(bad)[0]) if bad.any() else 0
         raise SimulationError(
@@ -49,3 +83,616 @@ def _dof_body(m: mujoco.MjModel, dof: int) -> str:
     if 0 <= dof < m.nv:
         return f" at body {m.body(int(m.dof_bodyid[dof])).name!r}"
     return ""
+
+
+# ----------------------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Settings of the :class:`Executor`.
+
+    Attributes:
+        acceleration_feedforward: add ``M(q) qdd_des`` to the PD torques.
+        start_tolerance: largest distance between a trajectory's first state and the arms' state [rad].
+        limit_tolerance: allowed excursion beyond the joint position limits [rad].
+        velocity_scale: trajectory velocities may reach this times the URDF velocity limits [-].
+        gripper_time: least duration of a segment that moves a gripper [s] (held still if shorter).
+        lift_threshold: rise of an object that counts as lifted [m].
+        settle_time: simulated time after a round before the release is judged [s].
+        check_every: steps between stability and lift checks.
+        frame_every: seconds between recorded frames (None: only key frames at segment ends, if asked).
+    """
+
+    acceleration_feedforward: bool = True
+    start_tolerance: float = 0.05
+    limit_tolerance: float = 1e-6
+    velocity_scale: float = 1.0
+    gripper_time: float = 0.4
+    lift_threshold: float = 0.03
+    settle_time: float = 0.6
+    check_every: int = 10
+    frame_every: float | None = None
+
+    def __post_init__(self):
+        if (
+            self.start_tolerance < 0
+            or self.gripper_time < 0
+            or self.lift_threshold <= 0
+            or self.check_every < 1
+        ):
+            raise InvalidInputError(f"invalid executor config {self}")
+
+
+@dataclass(frozen=True)
+class Collision:
+    """A contact the plan must not have: two arms, or an arm and the table or a bin wall.
+
+    Attributes:
+        kind: ``"arm_arm"`` or ``"arm_env"``.
+        body1, body2: MuJoCo body names (``a0/panda_link5``, ``a1/panda_hand``, ``world``).
+        geom1, geom2: geom names (``env/table``, ``env/wall_xpos`` for the environment).
+        t_start, t_end: first and last time of contact [s] (simulation time).
+        max_depth: deepest penetration [m].
+        phase: the plan's phase at first contact ('' outside a round).
+    """
+
+    kind: str
+    body1: str
+    body2: str
+    geom1: str
+    geom2: str
+    t_start: float
+    t_end: float
+    max_depth: float
+    phase: str = ""
+
+
+class ObjectFate(enum.Enum):
+    IN_BIN = "in_bin"
+    PICKED = "picked"  # resting in a drop zone
+    ELSEWHERE = "elsewhere"  # on the table outside bin and zones, off the table, or still in a gripper
+
+
+@dataclass(frozen=True)
+class ObjectCounts:
+    """How many objects are where; ``in_bin + picked + elsewhere == total`` always."""
+
+    in_bin: int
+    picked: int
+    elsewhere: int
+    total: int
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """Outcome of tracking one trajectory.
+
+    Attributes:
+        success: finished without collisions.
+        arms: the tracked arms.
+        rms_error: RMS joint error over all tracked joints and steps [rad].
+        max_error: largest joint error [rad].
+        final_error: largest joint error at the end [rad].
+        collisions: arm-arm and arm-environment contacts.
+        sim_time: simulated duration [s]; wall_time: compute time [s].
+    """
+
+    success: bool
+    arms: tuple[int, ...]
+    rms_error: float
+    max_error: float
+    final_error: float
+    collisions: tuple[Collision, ...]
+    sim_time: float
+    wall_time: float
+
+
+@dataclass(frozen=True)
+class ArmOutcome:
+    """What one arm achieved in a round.
+
+    Attributes:
+        arm: arm index.
+        object_id: the object it was to pick (the grasp's ``object_id``) or, without one, the object it held.
+        lifted: the object rose at least ``lift_threshold`` while between both fingers.
+        released_in_zone: at the end it rests in this arm's drop zone, free of the fingers.
+        rms_error, max_error: tracking error of this arm's joints [rad].
+    """
+
+    arm: int
+    object_id: int | None
+    lifted: bool
+    released_in_zone: bool
+    rms_error: float
+    max_error: float
+
+    @property
+    def success(self) -> bool:
+        return self.lifted and self.released_in_zone
+
+
+class RoundStatus(enum.Enum):
+    SUCCESS = "success"
+    PICK_FAILED = "pick_failed"  # some arm did not lift or release its object
+    COLLISION = "collision"  # every pick worked but arms collided
+
+
+@dataclass(frozen=True)
+class RoundResult:
+    """Outcome of one pick round, all measured in the simulator.
+
+    Attributes:
+        success: every active arm lifted its object and released it in its zone, without collisions.
+        status: see :class:`RoundStatus`.
+        arms: per active arm, an :class:`ArmOutcome`.
+        collisions: arm-arm and arm-environment contacts during the round.
+        fates: object id -> :class:`ObjectFate` after the round.
+        counts: the fates counted.
+        poses: object id -> T_world_object (4, 4) after the round.
+        rms_error: tracking error over all arms and segments [rad].
+        sim_time: simulated duration [s]; wall_time: compute time [s].
+        frames: recorded RGB frames (uint8) with their times [s], when asked for.
+    """
+
+    success: bool
+    status: RoundStatus
+    arms: tuple[ArmOutcome, ...]
+    collisions: tuple[Collision, ...]
+    fates: dict[int, ObjectFate]
+    counts: ObjectCounts
+    poses: dict[int, np.ndarray] = field(repr=False)
+    rms_error: float = 0.0
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    frames: tuple[tuple[float, np.ndarray], ...] = field(default=(), repr=False)
+
+    @property
+    def n_picked(self) -> int:
+        return sum(a.success for a in self.arms)
+
+    @property
+    def bin_ids(self) -> list[int]:
+        """Ids of the objects still in the bin."""
+        return sorted(i for i, f in self.fates.items() if f is ObjectFate.IN_BIN)
+
+
+# ----------------------------------------------------------------------------------------- executor
+
+
+class _Recorder:
+    """Per-step bookkeeping: errors, collisions, lifts, frames."""
+
+    def __init__(self, ex: Executor, arms: Sequence[int], targets: dict[int, int | None], phase: str = ""):
+        self.ex = ex
+        self.arms = list(arms)
+        self.sq = {k: 0.0 for k in arms}
+        self.n = 0
+        self.max_err = {k: 0.0 for k in arms}
+        self.targets = targets  # arm -> object id (None: whatever it holds)
+        self.held: dict[int, int | None] = {k: None for k in arms}
+        self.lifted = {k: False for k in arms}
+        self.phase = phase
+
+
+class Executor:
+    """Runs trajectories and pick rounds in one MuJoCo scene and measures the outcome.
+
+    Args:
+        scene: the MuJoCo cell (its state carries over between calls).
+        config: executor settings.
+    """
+
+    def __init__(self, scene: Scene, config: ExecutorConfig | None = None):
+        self.scene = scene
+        self.config = config or ExecutorConfig()
+        m = scene.model
+        self._vlim = arm_velocity_limits(scene)
+        self._lo = np.concatenate([m.jnt_range[a.joint_ids, 0] for a in scene.arms])
+        self._hi = np.concatenate([m.jnt_range[a.joint_ids, 1] for a in scene.arms])
+        # geom classes: 0 env (static world), 1 arm, 2 object; arm index per geom
+        kind = np.zeros(m.ngeom, dtype=np.int8)
+        arm = np.full(m.ngeom, -1, dtype=np.int32)
+        obj = np.full(m.ngeom, -1, dtype=np.int32)
+        for g in range(m.ngeom):
+            what, who = scene.geom_owner(g)
+            if what == "arm":
+                kind[g], arm[g] = 1, who
+            elif what == "object":
+                kind[g], obj[g] = 2, who
+        self._gkind, self._garm, self._gobj = kind, arm, obj
+        self._finger_bodies = {}
+        for k, a in enumerate(scene.arms):
+            self._finger_bodies[k] = (
+                m.body(f"{a.name}/panda_leftfinger").id,
+                m.body(f"{a.name}/panda_rightfinger").id,
+            )
+        self._obj_index = {o.id: i for i, o in enumerate(scene.objects)}
+        self._open_collisions: dict[tuple[int, int], list] = {}
+        self._collisions: list[Collision] = []
+        self._z_start: dict[int, float] = {}
+        self._step = 0
+        self._frames: list[tuple[float, np.ndarray]] = []
+        self._renderer = None
+
+    @classmethod
+    def from_problem(
+        cls, problem, config: ExecutorConfig | None = None, scene_config: SceneConfig | None = None
+    ) -> Executor:
+        """An executor on the MuJoCo cell of ``problem`` (objects at the problem's poses)."""
+        return cls(scene_from_problem(problem, scene_config), config)
+
+    # ---------------------------------------------------------------------------------- validation
+    def validate(self, traj: JointTrajectory, check_start: bool = True) -> None:
+        """Reject a trajectory before stepping: wrong arms, NaNs, beyond limits, or a jump from the state.
+
+        Raises:
+            InvalidInputError: unknown/duplicate arms, wrong shape, NaN, too fast, far from the current state.
+            JointLimitError: a position outside the joint limits (names the arm, joint, time and value).
+        """
+        sc, cfg = self.scene, self.config
+        if not isinstance(traj, JointTrajectory):
+            raise InvalidInputError(f"expected a JointTrajectory, got {type(traj).__name__}")
+        arms = list(traj.arms)
+        if not arms or len(set(arms)) != len(arms) or any(not 0 <= k < sc.n_arms for k in arms):
+            raise InvalidInputError(
+                f"trajectory arms {traj.arms} must be distinct indices in 0..{sc.n_arms - 1} (cell {sc.cell.name})"
+            )
+        if traj.q.shape[1] != 7 * len(arms):
+            raise InvalidInputError(
+                f"trajectory of arms {traj.arms} has {traj.q.shape[1]} joints; expected {7 * len(arms)}"
+            )
+        for name, a in (("t", traj.t), ("q", traj.q), ("qd", traj.qd), ("qdd", traj.qdd)):
+            if not np.all(np.isfinite(a)):
+                raise InvalidInputError(f"trajectory {name} contains NaN or infinite values")
+        idx = np.concatenate([np.arange(7 * k, 7 * k + 7) for k in arms])
+        names = [n for k in arms for n in sc.joint_names()[7 * k : 7 * k + 7]]
+        lo, hi, vl = self._lo[idx], self._hi[idx], self._vlim[idx] * cfg.velocity_scale
+        tol = cfg.limit_tolerance
+        bad = np.argwhere((traj.q < lo - tol) | (traj.q > hi + tol))
+        if bad.size:
+            i, j = bad[0]
+            raise JointLimitError(
+                f"trajectory sample {i} (t = {traj.t[i]:.3f} s): joint {names[j]} = {traj.q[i, j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]"
+            )
+        badv = np.argwhere(np.abs(traj.qd) > vl + 1e-9)
+        if badv.size:
+            i, j = badv[0]
+            raise InvalidInputError(
+                f"trajectory sample {i} (t = {traj.t[i]:.3f} s): joint {names[j]} velocity {traj.qd[i, j]:.3f} rad/s exceeds the limit {vl[j]:.3f}"
+            )
+        jump = np.abs(traj.q[0] - sc.arm_q(arms))
+        if check_start and jump.max() > cfg.start_tolerance:
+            j = int(np.argmax(jump))
+            raise InvalidInputError(
+                f"trajectory starts {jump[j]:.3f} rad away from the current state at joint {names[j]} (tolerance {cfg.start_tolerance} rad)"
+            )
+
+    # ------------------------------------------------------------------------------------- stepping
+    def _step_once(self, rec: _Recorder | None) -> None:
+        sc = self.scene
+        mujoco.mj_step(sc.model, sc.data)
+        self._step += 1
+        self._contacts(rec.phase if rec else "")
+        if self._step % self.config.check_every == 0:
+            check_state(sc, self._step)
+            if rec is not None:
+                self._check_lifts(rec)
+        if self.config.frame_every and self._renderer is not None:
+            if (
+                sc.data.time + 1e-9
+                >= (self._frames[-1][0] if self._frames else -1e9) + self.config.frame_every
+            ):
+                self._frames.append((float(sc.data.time), self._renderer()))
+
+    def _contacts(self, phase: str) -> None:
+        """Record arm-arm and arm-environment contacts, merged per body pair (gaps < ``_MERGE_GAP`` s)."""
+        d, m = self.scene.data, self.scene.model
+        n = d.ncon
+        if not n:
+            return
+        g = d.contact.geom[:n]
+        k1, k2 = self._gkind[g[:, 0]], self._gkind[g[:, 1]]
+        a1, a2 = self._garm[g[:, 0]], self._garm[g[:, 1]]
+        arm_arm = (k1 == 1) & (k2 == 1) & (a1 != a2)
+        arm_env = ((k1 == 1) & (k2 == 0)) | ((k1 == 0) & (k2 == 1))
+        t = float(d.time)
+        for i in np.flatnonzero(arm_arm | arm_env):
+            b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
+            key = (b1, b2) if b1 < b2 else (b2, b1)
+            gg = (int(g[i, 0]), int(g[i, 1])) if b1 < b2 else (int(g[i, 1]), int(g[i, 0]))
+            depth = float(-d.contact.dist[i])
+            ev = self._open_collisions.get(key)
+            if ev is not None and t - ev[1] <= _MERGE_GAP:
+                ev[1] = t
+                ev[2] = max(ev[2], depth)
+                continue
+            if ev is not None:
+                self._close_collision(key)
+            self._open_collisions[key] = [t, t, depth, "arm_arm" if arm_arm[i] else "arm_env", phase, gg]
+
+    def _close_collision(self, key) -> None:
+        t0, t1, depth, kind, phase, (g1, g2) = self._open_collisions.pop(key)
+        m = self.scene.model
+
+        def gname(gid):
+            return m.geom(gid).name or f"{m.body(int(m.geom_bodyid[gid])).name}/geom{gid}"
+
+        self._collisions.append(
+            Collision(
+                kind, m.body(key[0]).name, m.body(key[1]).name, gname(g1), gname(g2), t0, t1, depth, phase
+            )
+        )
+
+    def _touching_fingers(self, k: int) -> set[int]:
+        """Ids of objects touching both fingers of arm ``k``."""
+        d, m = self.scene.data, self.scene.model
+        n = d.ncon
+        if not n:
+            return set()
+        g = d.contact.geom[:n]
+        b = m.geom_bodyid[g]
+        o = self._gobj[g]
+        left, right = self._finger_bodies[k]
+        out = {}
+        for side, fb in ((0, left), (1, right)):
+            hit = ((b[:, 0] == fb) & (o[:, 1] >= 0)) | ((b[:, 1] == fb) & (o[:, 0] >= 0))
+            ids = set(np.where(b[hit, 0] == fb, o[hit, 1], o[hit, 0]).tolist())
+            out[side] = ids
+        return out[0] & out[1]
+
+    def _check_lifts(self, rec: _Recorder) -> None:
+        for k in rec.arms:
+            held = self._touching_fingers(k)
+            tgt = rec.targets.get(k)
+            cand = [tgt] if tgt is not None else sorted(held)
+            for oid in cand:
+                if oid not in held or oid not in self._obj_index:
+                    continue
+                rec.held[k] = oid
+                z = self.scene.data.qpos[self.scene.objects[self._obj_index[oid]].qpos + 2]
+                if z - self._z_start.get(oid, z) >= self.config.lift_threshold:
+                    rec.lifted[k] = True
+
+    def _track(self, traj: JointTrajectory, rec: _Recorder, extra_hold: float = 0.0) -> None:
+        sc, cfg = self.scene, self.config
+        m, d = sc.model, sc.data
+        dt = m.opt.timestep
+        n = int(np.ceil((traj.duration + extra_hold) / dt - 1e-9))
+        ts = (np.arange(1, n + 1)) * dt
+        q_des, qd_des = traj.sample(ts)
+        qdd_des = np.gradient(qd_des, dt, axis=0) if len(ts) > 2 else np.zeros_like(qd_des)
+        over = ts > traj.t[-1]
+        qd_des[over] = 0.0
+        qdd_des[over] = 0.0
+        act_pos = np.concatenate([sc.arms[k].act_pos for k in traj.arms])
+        act_vel = np.concatenate([sc.arms[k].act_vel for k in traj.arms])
+        qadr = np.concatenate([sc.arms[k].qpos for k in traj.arms])
+        dadr = np.concatenate([sc.arms[k].dof for k in traj.arms])
+        ff = np.zeros(m.nv)
+        acc = np.zeros(m.nv)
+        for i in range(n):
+            d.ctrl[act_pos] = q_des[i]
+            d.ctrl[act_vel] = qd_des[i]
+            if cfg.acceleration_feedforward:
+                acc[:] = 0.0
+                acc[dadr] = qdd_des[i]
+                mujoco.mj_mulM(m, d, ff, acc)
+                d.qfrc_applied[dadr] = ff[dadr]
+            self._step_once(rec)
+            e = d.qpos[qadr] - q_des[i]
+            rec.n += 1
+            for j, k in enumerate(traj.arms):
+                ek = e[7 * j : 7 * j + 7]
+                rec.sq[k] += float(ek @ ek)
+                rec.max_err[k] = max(rec.max_err[k], float(np.abs(ek).max()))
+        d.qfrc_applied[dadr] = 0.0
+        d.ctrl[act_pos] = traj.q[-1]
+        d.ctrl[act_vel] = 0.0
+
+    def _begin(self, frames: bool) -> None:
+        self._collisions: list[Collision] = []
+        self._open_collisions = {}
+        self._frames = []
+        self._renderer = None
+        if frames:
+            from lgp_binpick.sim.render import frame_renderer
+
+            self._renderer = frame_renderer(self.scene)
+        self._z_start = {o.id: float(self.scene.data.qpos[o.qpos + 2]) for o in self.scene.objects}
+
+    def _end(self) -> tuple[Collision, ...]:
+        for key in list(self._open_collisions):
+            self._close_collision(key)
+        if self._renderer is not None:
+            close = getattr(self._renderer, "close", None)
+            if close:
+                close()
+        return tuple(sorted(self._collisions, key=lambda c: c.t_start))
+
+    def _snapshot(self) -> None:
+        if self._renderer is not None:
+            self._frames.append((float(self.scene.data.time), self._renderer()))
+
+    # ----------------------------------------------------------------------------------------- verbs
+    def track(self, traj: JointTrajectory, frames: bool = False) -> TrackingResult:
+        """Follow ``traj`` with its arms (the others hold still) and measure tracking and collisions."""
+        self.validate(traj)
+        t0 = time.perf_counter()
+        sim0 = self.scene.data.time
+        self._begin(frames)
+        rec = _Recorder(self, traj.arms, {})
+        self._track(traj, rec)
+        cols = self._end()
+        e_final = float(np.abs(self.scene.arm_q(traj.arms) - traj.q[-1]).max())
+        rms = float(np.sqrt(sum(rec.sq.values()) / max(1, rec.n * 7 * len(traj.arms))))
+        return TrackingResult(
+            not cols,
+            tuple(traj.arms),
+            rms,
+            max(rec.max_err.values()),
+            e_final,
+            cols,
+            float(self.scene.data.time - sim0),
+            time.perf_counter() - t0,
+        )
+
+    def execute(self, plan: RoundPlan, frames: bool = False) -> RoundResult:
+        """Run a pick round and report what the simulator saw.
+
+        Args:
+            plan: segments (all moving ``plan.arms``) with gripper commands.
+            frames: record an RGB key frame at the start and at the end of every segment (and every
+                ``config.frame_every`` seconds if set).
+        """
+        if not isinstance(plan, RoundPlan) or not plan.segments:
+            raise InvalidInputError("execute needs a RoundPlan with at least one segment")
+        arms = tuple(plan.segments[0].trajectory.arms)
+        for s in plan.segments:
+            if tuple(s.trajectory.arms) != arms:
+                raise InvalidInputError(
+                    f"segment {s.phase!r} moves arms {s.trajectory.arms}, the round moves {arms}"
+                )
+            for k, g in zip(arms, s.gripper or (None,) * len(arms), strict=True):
+                if g is not None and not (0.0 <= g <= self.scene.cell.gripper.max_opening + 1e-9):
+                    raise InvalidInputError(
+                        f"segment {s.phase!r}: gripper opening {g} of arm {k} outside [0, {self.scene.cell.gripper.max_opening}] m"
+                    )
+        # validate every segment against the state it will start from (the previous segment's end)
+        self.validate(plan.segments[0].trajectory)
+        for a, b in zip(plan.segments, plan.segments[1:], strict=False):
+            jump = np.abs(b.trajectory.q[0] - a.trajectory.q[-1]).max()
+            if jump > self.config.start_tolerance:
+                raise InvalidInputError(
+                    f"segment {b.phase!r} starts {jump:.3f} rad away from the end of {a.phase!r}"
+                )
+            self.validate(b.trajectory, check_start=False)
+        targets = {}
+        for k in arms:
+            g = plan.action.grasps[k] if k < len(plan.action.grasps) else None
+            targets[k] = None if g is None else g.object_id
+        t0 = time.perf_counter()
+        sim0 = self.scene.data.time
+        self._begin(frames)
+        self._snapshot()
+        rec = _Recorder(self, arms, targets)
+        for s in plan.segments:
+            rec.phase = s.phase
+            moved = False
+            for k, g in zip(arms, s.gripper or (None,) * len(arms), strict=True):
+                if g is not None:
+                    self.scene.set_gripper(k, g)
+                    moved = True
+            extra = max(0.0, self.config.gripper_time - s.trajectory.duration) if moved else 0.0
+            self._track(s.trajectory, rec, extra)
+            self._snapshot()
+        # let things come to rest before judging where the objects are
+        rec.phase = "settle"
+        for _ in range(int(round(self.config.settle_time / self.scene.model.opt.timestep))):
+            self._step_once(rec)
+        self._snapshot()
+        cols = self._end()
+        fates, poses = self.object_fates()
+        outcomes = []
+        for k in arms:
+            oid = targets[k] if targets[k] is not None else rec.held[k]
+            released = False
+            if oid is not None and oid in self._obj_index:
+                released = (
+                    fates[oid] is ObjectFate.PICKED
+                    and self._in_zone(k, oid)
+                    and oid not in self._touching_fingers(k)
+                )
+            n = max(1, rec.n)
+            outcomes.append(
+                ArmOutcome(
+                    k, oid, rec.lifted[k], released, float(np.sqrt(rec.sq[k] / (7 * n))), rec.max_err[k]
+                )
+            )
+        picks_ok = all(o.success for o in outcomes)
+        status = (
+            RoundStatus.SUCCESS
+            if picks_ok and not cols
+            else (RoundStatus.COLLISION if picks_ok else RoundStatus.PICK_FAILED)
+        )
+        rms = float(np.sqrt(sum(rec.sq.values()) / max(1, rec.n * 7 * len(arms))))
+        res = RoundResult(
+            status is RoundStatus.SUCCESS,
+            status,
+            tuple(outcomes),
+            cols,
+            fates,
+            self.counts(fates),
+            poses,
+            rms,
+            float(self.scene.data.time - sim0),
+            time.perf_counter() - t0,
+            tuple(self._frames),
+        )
+        log.info(
+            "round of arms %s: %s, picked %d, %d collisions, rms %.4f rad",
+            arms,
+            status.value,
+            res.n_picked,
+            len(cols),
+            rms,
+        )
+        return res
+
+    # ---------------------------------------------------------------------------------------- state
+    def _in_zone(self, k: int, oid: int) -> bool:
+        p = self.scene.object_pose(self._obj_index[oid])[:3, 3]
+        zone = self.scene.cell.arms[k].drop_zone
+        return zone.contains(p[:2]) and p[2] < zone.center[2] + 0.1
+
+    def object_fates(self) -> tuple[dict[int, ObjectFate], dict[int, np.ndarray]]:
+        """Where every object is now: in the bin, picked (resting in a drop zone), or elsewhere."""
+        sc = self.scene
+        fates, poses = {}, {}
+        held = set()
+        for k in range(sc.n_arms):
+            held |= self._touching_fingers(k)
+        for i, o in enumerate(sc.objects):
+            T = sc.object_pose(i)
+            poses[o.id] = T
+            p = T[:3, 3]
+            if o.id in held:
+                fates[o.id] = ObjectFate.ELSEWHERE
+            elif any(
+                a.drop_zone.contains(p[:2]) and p[2] < a.drop_zone.center[2] + 0.1 for a in sc.cell.arms
+            ):
+                fates[o.id] = ObjectFate.PICKED
+            elif sc.cell.bin.contains(p) and p[2] < sc.cell.table_top + sc.cell.bin.inner_size[2] + 0.1:
+                fates[o.id] = ObjectFate.IN_BIN
+            else:
+                fates[o.id] = ObjectFate.ELSEWHERE
+        return fates, poses
+
+    @staticmethod
+    def counts(fates: dict[int, ObjectFate]) -> ObjectCounts:
+        vals = list(fates.values())
+        c = ObjectCounts(
+            vals.count(ObjectFate.IN_BIN),
+            vals.count(ObjectFate.PICKED),
+            vals.count(ObjectFate.ELSEWHERE),
+            len(vals),
+        )
+        if c.in_bin + c.picked + c.elsewhere != c.total:  # pragma: no cover - by construction
+            raise SimulationError(f"object counts do not add up: {c}")
+        return c
+
+    def problem_state(self, problem):
+        """``problem`` with the objects still in the bin at their current poses (the next round's state)."""
+        fates, poses = self.object_fates()
+        ids = [o.id for o in problem.objects if fates.get(o.id) is ObjectFate.IN_BIN]
+        return problem.with_poses([poses[i] for i in ids], ids)
+
+    def run(self, seconds: float) -> None:
+        """Simulate ``seconds`` [s] with every arm holding its command (e.g. to let objects settle)."""
+        if not np.isfinite(seconds) or seconds < 0:
+            raise InvalidInputError(f"seconds must be finite and >= 0, got {seconds}")
+        for _ in range(int(round(seconds / self.scene.model.opt.timestep))):
+            mujoco.mj_step(self.scene.model, self.scene.data)
+            self._step += 1
+            if self._step % self.config.check_every == 0:
+                check_state(self.scene, self._step)

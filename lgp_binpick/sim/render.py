@@ -181,3 +181,49 @@ def frame_strip(frames: list[np.ndarray], columns: int = 4, pad: int = 4) -> np.
         r, c = divmod(i, columns)
         out[r * (h + pad) : r * (h + pad) + h, c * (w + pad) : c * (w + pad) + w] = f[:h, :w]
     return out
+
+
+def frame_renderer(scene: Scene, view: View | None = None, width: int = 320, height: int = 240):
+    """A callable that returns a picture (H, W, 3) of the scene's current state, reusing one renderer.
+
+    OpenGL when available, otherwise the ray-cast fallback. Call ``.close()`` on it when done.
+    """
+    view = view or default_view(scene, width, height)
+    try:
+        import mujoco
+
+        from lgp_binpick.sim.camera import VISIBLE_GROUPS, _gl_renderer_probe
+
+        _gl_renderer_probe()
+        r = mujoco.Renderer(scene.model, view.height, view.width)
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = view.look_at
+        cam.distance, cam.azimuth, cam.elevation = view.distance, view.azimuth, view.elevation
+        opt = mujoco.MjvOption()
+        opt.geomgroup[:] = VISIBLE_GROUPS
+
+        class _GL:
+            def __call__(self):
+                r.update_scene(scene.data, camera=cam, scene_option=opt)
+                return r.render().copy()
+
+            def close(self):
+                r.close()
+
+        return _GL()
+    except Exception as exc:  # noqa: BLE001
+        log.info("key frames without OpenGL (%s): ray-cast fallback", exc)
+        from lgp_binpick.sim.camera import RayCamera
+
+        cam_spec = view.camera_spec()
+        rc = RayCamera(scene, cam_spec)
+
+        class _Ray:
+            def __call__(self):
+                return shade(scene, rc.cast(normals=True), cam_spec)
+
+            def close(self):
+                pass
+
+        return _Ray()

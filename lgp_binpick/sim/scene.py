@@ -59,6 +59,8 @@ class SceneConfig:
         armature: reflected rotor inertia added to each arm joint [kg m^2].
         gripper_kp: finger position gain [N/m].
         gripper_force: largest force of the finger actuator [N].
+        finger_speed: closing speed of each finger at full force [m/s] (sets the finger joint damping
+            ``gripper_force / finger_speed``; the Panda hand closes at about 0.05-0.1 m/s per finger).
         friction: sliding, torsional [m] and rolling [m] friction of objects and fingers.
         impratio: ratio of frictional to normal constraint impedance [-] (higher holds grasps better).
         object_solref: contact time constant [s] and damping ratio [-] of the objects (stiffer than
@@ -74,6 +76,7 @@ class SceneConfig:
     armature: float = 0.1
     gripper_kp: float = 3000.0
     gripper_force: float = 40.0
+    finger_speed: float = 0.1
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     impratio: float = 10.0
     object_solref: tuple[float, float] = (0.005, 1.0)
@@ -161,6 +164,22 @@ def _urdf_efforts(model: str) -> dict[str, float]:
         for j in root.iter("joint")
         if j.find("limit") is not None
     }
+
+
+@functools.cache
+def _urdf_velocities(model: str) -> dict[str, float]:
+    root = ET.fromstring(assets.urdf_path(model).read_text())
+    return {
+        j.attrib["name"]: float(j.find("limit").attrib["velocity"])
+        for j in root.iter("joint")
+        if j.find("limit") is not None
+    }
+
+
+def arm_velocity_limits(scene: Scene) -> np.ndarray:
+    """Joint velocity limits of all arms in workcell order [rad/s] (the URDF's ``<limit velocity>``)."""
+    v = _urdf_velocities(scene.cell.robot_model)
+    return np.tile([v[j] for j in ARM_JOINTS], scene.n_arms)
 
 
 def _srdf_disabled(model: str) -> list[tuple[str, str]]:
@@ -272,10 +291,11 @@ def build_spec(
             a_vel.set_to_velocity(kv=cfg.kv[j])
         for jn in FINGER_JOINTS:
             spec.joint(p + jn).armature = 0.01
+            spec.joint(p + jn).damping = [cfg.gripper_force / cfg.finger_speed, 0.0, 0.0]
         g = spec.add_actuator(
             name=f"{p}gripper", target=p + FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
-        g.set_to_position(kp=cfg.gripper_kp, dampratio=1.0)
+        g.set_to_position(kp=cfg.gripper_kp, kv=0.0)
         g.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         g.forcerange = [-cfg.gripper_force, cfg.gripper_force]
         g.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
