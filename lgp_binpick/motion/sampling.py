@@ -1,0 +1,411 @@
+"""Sampling-based motion planning in the composite joint space of several arms, with OMPL.
+
+The arms of ``arms`` are planned together as one composite robot (the second-level problem P2 of the
+IMAPIP paper); every other arm is frozen at ``q_rest`` and is an obstacle like the table and the bin.
+The state space is OMPL's ``RealVectorStateSpace`` over the ``7 * len(arms)`` joints, bounded by the joint
+limits. The validity of a state is :meth:`CollisionChecker.is_valid` of the composed full configuration;
+the validity of a straight motion is :meth:`CollisionChecker.motion_valid` at ``resolution`` [rad] (the
+largest single-joint step between checked states), installed as OMPL's motion validator, so that OMPL and
+the final re-check test exactly the same states.
+
+Planners (``PlannerConfig.algorithm``): ``BITstar`` (Gammell et al. 2015; the paper's choice), ``RRT``,
+``RRTstar``, ``RRTConnect``, ``InformedRRTstar``, ``AORRTC`` and ``PRMstar``. The straight start-goal motion
+is tested first and returned when valid (AORRTC cannot solve a problem whose straight motion is valid).
+By default the search stops at the first exact solution (the path is a seed for trajectory optimisation);
+``stop_on_first=False`` lets the asymptotically optimal planners improve it until the time limit.
+
+Determinism: ``ompl.util.RNG.setSeed`` is called with the configured seed before any OMPL object that
+samples is built, so a seed gives the same path (PRM* grows its roadmap in a second thread and is the
+exception). Every returned path is re-checked with the library's checker; a planner timeout or a path
+that fails the re-check is a failed :class:`PlanResult`, never an exception and never an unchecked path.
+
+No OMPL object leaves this module: results are :class:`~lgp_binpick.types.JointPath`.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import ompl.base as ob
+import ompl.geometric as og
+import ompl.util as ou
+
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.errors import CollisionError, InvalidInputError, UnknownNameError
+from lgp_binpick.types import JointPath
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+ou.setLogLevel(ou.LOG_WARN)
+
+#: Planner names accepted by :class:`PlannerConfig`.
+ALGORITHMS = ("BITstar", "RRT", "RRTstar", "RRTConnect", "InformedRRTstar", "AORRTC", "PRMstar")
+#: Planners that keep improving a solution until the time limit when ``stop_on_first`` is False.
+ASYMPTOTICALLY_OPTIMAL = ("BITstar", "RRTstar", "InformedRRTstar", "AORRTC", "PRMstar")
+
+
+class PlanStatus(enum.Enum):
+    """Outcome of a planning query."""
+
+    STRAIGHT = "straight"  # the straight start-goal motion is valid and was returned
+    EXACT = "exact"  # the planner found a path that reaches the goal
+    TIMEOUT = "timeout"  # no exact solution within the time limit
+    INVALID_PATH = "invalid_path"  # the planner's path failed the library's re-check (never returned)
+    NOT_STRAIGHT = "not_straight"  # a straight-only query whose straight motion is in collision
+    PLANNER_ERROR = "planner_error"  # OMPL reported an error (invalid start/goal state for it, crash)
+
+    @property
+    def success(self) -> bool:
+        return self in (PlanStatus.STRAIGHT, PlanStatus.EXACT)
+
+
+@dataclass(frozen=True)
+class BITstarConfig:
+    """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015), tuned for first-solution time.
+
+    Attributes:
+        samples_per_batch: states sampled per batch [-]. Fewer samples give a sparser first graph and an
+            earlier first solution in our 14- and 28-D spaces; OMPL's default is 100.
+        rewire_factor: multiplier of the r-disc / k-nearest connection radius [-] (OMPL default 1.1).
+        use_k_nearest: k-nearest instead of r-disc neighbourhoods (OMPL default True).
+        pruning: prune the graph with the solution cost after each improvement.
+        prune_threshold_fraction: relative cost change that triggers pruning [-].
+        just_in_time_sampling: sample only inside the current cost bound (only with r-disc).
+    """
+
+    samples_per_batch: int = 100
+    rewire_factor: float = 1.1
+    use_k_nearest: bool = True
+    pruning: bool = True
+    prune_threshold_fraction: float = 0.05
+    just_in_time_sampling: bool = False
+
+    def __post_init__(self):
+        if self.samples_per_batch < 1 or self.rewire_factor <= 0 or not 0 <= self.prune_threshold_fraction <= 1:
+            raise InvalidInputError(f"invalid BIT* settings {self}")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`SamplingPlanner`.
+
+    Attributes:
+        algorithm: one of :data:`ALGORITHMS`.
+        time_limit: wall-clock limit of the search [s] (the simplification has its own budget).
+        range: longest edge the tree planners add [rad] (joint-space Euclidean); 0 lets OMPL choose
+            (a fifth of the space's extent). Not used by BIT* and PRM*.
+        resolution: largest single-joint step between checked states of a motion [rad].
+        seed: seed of OMPL's random number generator (every sample of a query comes from it).
+        simplify: shortcut and smooth the first path with OMPL's ``PathSimplifier``.
+        simplify_time: budget of the simplification [s].
+        try_straight: test the straight start-goal motion first and return it when valid.
+        stop_on_first: stop at the first exact solution (otherwise search until ``time_limit``).
+        goal_bias: probability of sampling the goal (RRT, RRT*, Informed RRT*) [-].
+        bitstar: BIT* settings.
+    """
+
+    algorithm: str = "BITstar"
+    time_limit: float = 1.0
+    range: float = 0.0
+    resolution: float = 0.02
+    seed: int = 0
+    simplify: bool = True
+    simplify_time: float = 0.2
+    try_straight: bool = True
+    stop_on_first: bool = True
+    goal_bias: float = 0.05
+    bitstar: BITstarConfig = field(default_factory=BITstarConfig)
+
+    def __post_init__(self):
+        if self.algorithm not in ALGORITHMS:
+            raise UnknownNameError("planner", self.algorithm, ALGORITHMS)
+        if not (self.time_limit > 0 and np.isfinite(self.time_limit)):
+            raise InvalidInputError(f"planner time_limit must be a positive number of seconds, got {self.time_limit}")
+        if not self.resolution > 0:
+            raise InvalidInputError(f"planner resolution must be > 0 rad, got {self.resolution}")
+        if self.range < 0 or self.simplify_time < 0 or not 0 <= self.goal_bias <= 1:
+            raise InvalidInputError(f"invalid planner settings: range={self.range}, simplify_time={self.simplify_time}, goal_bias={self.goal_bias}")
+        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InvalidInputError(f"planner seed must be a non-negative integer, got {self.seed!r}")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Result of :meth:`SamplingPlanner.plan`.
+
+    Attributes:
+        success: a valid path was found (``status`` is STRAIGHT or EXACT).
+        status: the outcome.
+        path: the (simplified) path from start to goal, re-checked; None on failure.
+        path_raw: the planner's path before simplification (re-checked), None on failure.
+        algorithm: the planner that ran.
+        time_first: wall time from the start of the query to the first exact solution [s] (inf on failure).
+        time_total: wall time of the whole query, simplification and re-check included [s].
+        time_simplify: time spent simplifying [s].
+        checks: collision checks of single states during the query [-].
+        length_raw, length: joint-space lengths of ``path_raw`` and ``path`` [rad] (inf on failure).
+        message: human-readable detail.
+    """
+
+    success: bool
+    status: PlanStatus
+    path: JointPath | None
+    path_raw: JointPath | None
+    algorithm: str
+    time_first: float
+    time_total: float
+    time_simplify: float = 0.0
+    checks: int = 0
+    length_raw: float = float("inf")
+    length: float = float("inf")
+    message: str = ""
+
+    @property
+    def checks_per_s(self) -> float:
+        """Collision checks per second of query time [1/s]."""
+        return self.checks / self.time_total if self.time_total > 0 else 0.0
+
+
+def seed_ompl(seed: int) -> None:
+    """Seed OMPL's global random number generator (it must be > 0; OMPL complains when re-seeded)."""
+    prev = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)  # "random number generation already started": expected, we re-seed per query
+    try:
+        ou.RNG.setSeed(int(seed) % 2_147_483_646 + 1)
+    finally:
+        ou.setLogLevel(prev)
+
+
+class FunctionMotionValidator(ob.MotionValidator):
+    """OMPL motion validator that calls the library's :meth:`CollisionChecker.motion_valid`."""
+
+    def __init__(self, si, fn):
+        super().__init__(si)
+        self._fn = fn
+
+    def checkMotion(self, s1, s2):  # noqa: N802 (OMPL's name)
+        return self._fn(s1, s2)
+
+
+class SamplingPlanner:
+    """Plan collision-free joint paths for a subset of the workcell's arms.
+
+    Args:
+        workcell: the cell.
+        checker: the collision checker (a new one on ``workcell`` by default).
+        config: planner settings; ``plan`` also takes a per-query config.
+
+    Example:
+        >>> planner = SamplingPlanner(Workcell.load("panda_dual"))
+        >>> result = planner.plan(q_start, q_goal, arms=(0, 1))
+        >>> result.success, result.status, result.path.q.shape
+    """
+
+    def __init__(self, workcell: Workcell, checker: CollisionChecker | None = None, config: PlannerConfig | None = None):
+        self.workcell = workcell
+        self.checker = checker if checker is not None else CollisionChecker(workcell)
+        self.config = config if config is not None else PlannerConfig()
+
+    # ------------------------------------------------------------------------------------- validation
+    def validate_query(self, start, goal, arms: Sequence[int], q_rest=None) -> tuple[np.ndarray, np.ndarray, tuple[int, ...], np.ndarray]:
+        """Check the sizes, limits and collisions of a query; return (start, goal, arms, q_rest) as arrays.
+
+        Raises:
+            UnknownNameError: an arm that does not exist.
+            InvalidInputError: wrong size, NaN, repeated arms.
+            JointLimitError: a joint outside its limits (names the arm and the joint).
+            CollisionError: start or goal in collision (names the colliding bodies).
+        """
+        w = self.workcell
+        arms = tuple(w.arm(a).index for a in arms)
+        if not arms or len(set(arms)) != len(arms):
+            raise InvalidInputError(f"arms must be a non-empty list of distinct arm indices, got {arms}")
+        names = "+".join(w.arms[a].name for a in arms)
+        q_rest = w.check_limits(w.q_home if q_rest is None else q_rest, what="q_rest (the configuration of the other arms)")
+        start = w.check_limits(start, what=f"start of arms {names}", arms=arms)
+        goal = w.check_limits(goal, what=f"goal of arms {names}", arms=arms)
+        for what, q in (("start", start), ("goal", goal)):
+            full = w.compose(q, arms, q_rest)
+            if not self.checker.is_valid(full):
+                pairs = self.checker.colliding_pairs(full)
+                raise CollisionError(f"{what} of arms {names} is in collision: {', '.join(f'{a} - {b}' for a, b in pairs[:6]) or '(broadphase only)'}")
+        return start, goal, arms, q_rest
+
+    # ---------------------------------------------------------------------------------------- planning
+    def plan(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, config: PlannerConfig | None = None) -> PlanResult:
+        """A collision-free joint path of ``arms`` from ``start`` to ``goal``.
+
+        Args:
+            start, goal: joint configurations of ``arms`` (7 * len(arms),) [rad], arm order as in ``arms``.
+            arms: indices of the arms to move.
+            q_rest: full configuration (nq,) [rad] whose other arms stay fixed (default: home).
+            config: per-query settings (default: the planner's).
+
+        Returns:
+            A :class:`PlanResult`; expected failures (timeout) are failed results, not exceptions.
+
+        Raises:
+            InvalidInputError, JointLimitError, CollisionError: bad input (see :meth:`validate_query`).
+        """
+        cfg = config if config is not None else self.config
+        start, goal, arms, q_rest = self.validate_query(start, goal, arms, q_rest)
+        w, chk = self.workcell, self.checker
+        idx = w.arm_indices(arms)
+        res = cfg.resolution
+        full = np.array(q_rest, float, copy=True)
+        checks0 = chk.checks
+        t0 = time.perf_counter()
+
+        def compose(x) -> np.ndarray:
+            q = full.copy()
+            q[idx] = x
+            return q
+
+        def done(status, raw, path, t_first, t_simp=0.0, msg="") -> PlanResult:
+            t_total = time.perf_counter() - t0
+            ok = status.success
+            return PlanResult(ok, status, path if ok else None, raw if ok else None, cfg.algorithm,
+                              t_first if ok else float("inf"), t_total, t_simp, chk.checks - checks0,
+                              raw.length if ok else float("inf"), path.length if ok else float("inf"), msg)
+
+        # 1. the straight motion
+        if cfg.try_straight and chk.motion_valid(compose(start), compose(goal), res, check_ends=False):
+            p = JointPath(arms, np.stack([start, goal]))
+            return done(PlanStatus.STRAIGHT, p, p, time.perf_counter() - t0, msg="straight motion is valid")
+
+        # 2. OMPL
+        seed_ompl(cfg.seed)
+        n = len(idx)
+        space = ob.RealVectorStateSpace(n)
+        bounds = ob.RealVectorBounds(n)
+        for i, j in enumerate(idx):
+            bounds.setLow(i, float(w.lower[j]))
+            bounds.setHigh(i, float(w.upper[j]))
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+
+        def state_valid(s) -> bool:
+            return chk.is_valid(compose(s[0:n]))
+
+        def motion_valid(s1, s2) -> bool:
+            return chk.motion_valid(compose(s1[0:n]), compose(s2[0:n]), res, check_ends=False) and chk.is_valid(compose(s2[0:n]))
+
+        si.setStateValidityChecker(state_valid)
+        mv = FunctionMotionValidator(si, motion_valid)
+        si.setMotionValidator(mv)
+        # informs planners that reason about the segment resolution (not used for checking: mv does it)
+        space.setLongestValidSegmentFraction(min(1.0, res / max(space.getMaximumExtent(), 1e-9)))
+        si.setup()
+        s_start, s_goal = si.allocState(), si.allocState()
+        for i in range(n):
+            s_start[i] = float(start[i])
+            s_goal[i] = float(goal[i])
+        pdef = ob.ProblemDefinition(si)
+        pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
+        pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+        planner = self._make_planner(si, cfg)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+
+        t_first = [float("inf")]
+
+        def on_solution(*_args) -> None:
+            if t_first[0] == float("inf"):
+                t_first[0] = time.perf_counter() - t0
+
+        try:
+            pdef.setIntermediateSolutionCallback(on_solution)
+        except (TypeError, AttributeError):  # pragma: no cover - depends on the binding
+            pass
+        remaining = max(cfg.time_limit - (time.perf_counter() - t0), 1e-3)
+        ptc = ob.timedPlannerTerminationCondition(remaining)
+        if cfg.stop_on_first or cfg.algorithm not in ASYMPTOTICALLY_OPTIMAL:
+            ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(pdef))
+        try:
+            status = planner.solve(ptc)
+        except Exception as exc:  # an OMPL error must not escape as an exception  # noqa: BLE001
+            log.warning("%s failed: %s", cfg.algorithm, exc)
+            return done(PlanStatus.PLANNER_ERROR, None, None, float("inf"), msg=str(exc))
+        t_solve = time.perf_counter() - t0
+        exact = pdef.hasExactSolution()
+        if not exact:
+            return done(PlanStatus.TIMEOUT, None, None, float("inf"), msg=f"OMPL status {status.asString()} after {t_solve:.3f} s")
+        if cfg.stop_on_first or t_first[0] == float("inf"):
+            # stopping at the first exact solution: solve() returned right after finding it
+            t_first[0] = min(t_first[0], t_solve)
+        og_path = pdef.getSolutionPath()
+        raw_q = self._path_to_array(og_path, n)
+        raw = JointPath(arms, raw_q)
+        t_simp = 0.0
+        q_final = raw_q
+        if cfg.simplify and len(raw_q) > 2:
+            ts = time.perf_counter()
+            simp = og.PathSimplifier(si, pdef.getGoal(), pdef.getOptimizationObjective())
+            simp.simplify(og_path, cfg.simplify_time)
+            t_simp = time.perf_counter() - ts
+            q_final = self._path_to_array(og_path, n)
+        # endpoints exactly as requested
+        for q in (raw_q, q_final):
+            q[0], q[-1] = start, goal
+        path = JointPath(arms, q_final)
+        # 3. re-check with the library's checker at the configured resolution
+        for p, name in ((raw, "raw"), (path, "simplified")):
+            if not chk.path_valid(np.stack([compose(x) for x in p.q]), res):
+                log.warning("%s returned a %s path that fails the re-check", cfg.algorithm, name)
+                return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg=f"{name} path failed the re-check")
+        raw = JointPath(arms, raw_q)
+        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
+
+    def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
+        """The straight joint motion start -> goal if it is collision-free (status STRAIGHT), else NOT_STRAIGHT.
+
+        Args: as :meth:`plan`; ``resolution`` [rad] defaults to the config's.
+        """
+        res = self.config.resolution if resolution is None else float(resolution)
+        start, goal, arms, q_rest = self.validate_query(start, goal, arms, q_rest)
+        w, chk = self.workcell, self.checker
+        c0, t0 = chk.checks, time.perf_counter()
+        ok = chk.motion_valid(w.compose(start, arms, q_rest), w.compose(goal, arms, q_rest), res, check_ends=False)
+        dt = time.perf_counter() - t0
+        p = JointPath(arms, np.stack([start, goal]))
+        if ok:
+            return PlanResult(True, PlanStatus.STRAIGHT, p, p, "straight", dt, dt, 0.0, chk.checks - c0, p.length, p.length)
+        return PlanResult(False, PlanStatus.NOT_STRAIGHT, None, None, "straight", float("inf"), dt, 0.0, chk.checks - c0,
+                          message="the straight motion is in collision")
+
+    # ------------------------------------------------------------------------------------------ helpers
+    @staticmethod
+    def _path_to_array(p, n: int) -> np.ndarray:
+        return np.array([s[0:n] for s in p.getStates()], dtype=float)
+
+    @staticmethod
+    def _make_planner(si, cfg: PlannerConfig):
+        a = cfg.algorithm
+        if a == "BITstar":
+            p = og.BITstar(si)
+            b = cfg.bitstar
+            p.setSamplesPerBatch(b.samples_per_batch)
+            p.setRewireFactor(b.rewire_factor)
+            p.setUseKNearest(b.use_k_nearest)
+            p.setPruning(b.pruning)
+            p.setPruneThresholdFraction(b.prune_threshold_fraction)
+            if b.just_in_time_sampling and not b.use_k_nearest:
+                p.setJustInTimeSampling(True)
+            p.setStopOnSolnImprovement(cfg.stop_on_first)
+            return p
+        if a == "PRMstar":
+            return og.PRMstar(si)
+        cls = {"RRT": og.RRT, "RRTstar": og.RRTstar, "RRTConnect": og.RRTConnect,
+               "InformedRRTstar": og.InformedRRTstar, "AORRTC": og.AORRTC}[a]
+        p = cls(si)
+        if cfg.range > 0:
+            p.setRange(cfg.range)
+        if a in ("RRT", "RRTstar", "InformedRRTstar"):
+            p.setGoalBias(cfg.goal_bias)
+        return p
