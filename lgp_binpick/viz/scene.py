@@ -211,7 +211,7 @@ class CellScene:
     # ------------------------------------------------------------------------------------ building
     def _add_environment(self) -> None:
         w, sc, r = self.workcell, self.scene, self.root
-        for gid, go in enumerate(w.geom_model.geometryObjects):
+        for go in w.geom_model.geometryObjects:
             if not go.name.startswith(ENV_PREFIX):
                 continue
             name = go.name[len(ENV_PREFIX):]

@@ -143,6 +143,8 @@ class Viewer:
     ):
         if layout not in LAYOUTS:
             raise InvalidInputError(f"unknown layout {layout!r}; valid: {', '.join(LAYOUTS)}")
+        if problem is not None and problem.cell.name != workcell.name:
+            raise InvalidInputError(f"problem {problem.name!r} is for cell {problem.cell.name!r}, not {workcell.name!r}")
         self.workcell = workcell
         self.problem = problem
         self.layout = layout
@@ -162,16 +164,27 @@ class Viewer:
                 with _quiet():
                     server.stop()
                 raise PortInUseError(host, chosen)
+        try:
+            self._build(server, host, problem, spheres)
+        except BaseException:
+            if self._own_server:
+                with _quiet():
+                    server.stop()
+            raise
+        log.info("viewer of %s serving at %s", workcell.name, self.url)
+
+    # ------------------------------------------------------------------------------------- building
+    def _build(self, server, host: str, problem, spheres) -> None:
         self.server = server
         self.host = host
         self.port = int(server.get_port())
         self.server.scene.set_up_direction("+z")
 
-        spec = workcell.spec
-        self.offset_b = np.array([0.0, spec.table.size[1] + 0.4, 0.0]) if layout == "side_by_side" else np.zeros(3)
+        workcell, spec = self.workcell, self.workcell.spec
+        self.offset_b = np.array([0.0, spec.table.size[1] + 0.4, 0.0]) if self.layout == "side_by_side" else np.zeros(3)
         self.scenes: list[CellScene] = [CellScene(server.scene, workcell, problem, "/A", color=ARM_COLORS["A"], spheres=spheres)]
         if len(self.tracks) == 2:
-            ghost = layout == "ghost"
+            ghost = self.layout == "ghost"
             self.scenes.append(CellScene(server.scene, workcell, problem, "/B", offset=self.offset_b, color=ARM_COLORS["B"],
                                          opacity=0.35 if ghost else None, environment=not ghost, spheres=spheres))
         self._add_traces()
@@ -184,9 +197,7 @@ class Viewer:
         self._thread: threading.Thread | None = None
         self._build_gui()
         self.set_time(0.0)
-        log.info("viewer of %s serving at %s", workcell.name, self.url)
 
-    # ------------------------------------------------------------------------------------- building
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
