@@ -1,0 +1,445 @@
+"""The skeleton of one pick round as data, and the translator from actions to named constraints.
+
+A :class:`Skeleton` is the symbolic side of the LGP split (as in rai's ``Skeleton``): a sequence of phases
+(:data:`~lgp_binpick.types.PICK_PHASES` by default: approach, descend, grasp, lift, transfer, place, retreat)
+and, per active arm, the constraints that each phase puts on the motion. The constraints are *specifications*
+(:class:`ConstraintSpec`: a name, the arm, the phase, a kind, a numeric target), not solver objects: the motion
+layer (:mod:`lgp_binpick.motion.optimize`) turns them into CasADi expressions, and a failed solve reports the
+violated ones by name, e.g. ``round0/a1/grasp_position``.
+
+This module imports neither CasADi nor OMPL: the task level builds skeletons and only reads results.
+
+Default pick round of arm ``k`` with grasp ``g`` (see :func:`pick_phases`):
+
+=========  =====  ============================================================================================
+phase      moves  constraints (``where``)
+=========  =====  ============================================================================================
+approach   yes    ``start``: joints at the current state; ``end``: TCP at the pre-grasp pose (position,
+                  approach axis, yaw), ``gripper.pregrasp_offset`` [m] back along the approach axis
+descend    yes    ``path``: TCP within ``line_tolerance`` [m] of the approach line through the grasp
+grasp      no     ``end``: TCP at the grasp pose (position, approach axis, yaw); the gripper closes
+lift       yes    ``path``: TCP within ``line_tolerance`` of the vertical through the grasp; ``end``: TCP
+                  ``gripper.lift_height`` [m] straight above the grasp
+transfer   yes    (free motion)
+place      no     ``end``: TCP over the arm's drop zone (x, y inside it), at ``gripper.transfer_height`` [m]
+                  above the table, approach axis pointing down; the gripper opens
+retreat    yes    ``end``: joints at the arm's home configuration
+=========  =====  ============================================================================================
+
+A phase that does not move (grasp, place) holds the arm still while the gripper acts; its ``end``
+constraints apply to the knot where the previous moving phase ends.
+
+Custom skeletons: write constraint factories (``PhaseContext -> list[ConstraintSpec]``) and give a list of
+:class:`PhaseSpec` to :meth:`Skeleton.from_action`::
+
+    def hover(ctx):
+        T = ctx.grasp.T_world_tcp(0.3)
+        return [ctx.spec("hover_position", ConstraintKind.TCP_POSITION, T[:3, 3])]
+
+    phases = [PhaseSpec("hover", hover), *pick_phases()[1:]]
+    sk = Skeleton.from_action(action, cell, phases=phases)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError, UnknownNameError
+from lgp_binpick.types import PICK_PHASES, Grasp, JointAction
+
+
+class ConstraintKind(StrEnum):
+    """What a constraint fixes, and the layout of its ``target``.
+
+    * ``JOINT_STATE``: the arm's joints equal ``target`` (7,) [rad].
+    * ``TCP_POSITION``: the TCP position equals ``target`` (3,) [m].
+    * ``TCP_AXIS``: the TCP z axis (approach axis) equals the third column of ``target`` (3, 3) (a rotation
+      R_world_tcp): two equations, ``z_tcp . x_t = 0`` and ``z_tcp . y_t = 0`` (the sign is fixed by the seed).
+    * ``TCP_YAW``: the fingers' closing direction matches ``target`` (3, 3) up to the half turn that a
+      parallel-jaw grasp is symmetric under: one equation ``y_tcp . x_t = 0``.
+    * ``TCP_HEIGHT``: the TCP height equals ``target`` (1,) [m].
+    * ``TCP_XY_BOX``: inequality, the TCP (x, y) lies in the rectangle ``target = (cx, cy, hx, hy)`` [m]
+      (centre and half sizes).
+    * ``TCP_LINE``: inequality, the TCP lies within ``tolerance`` [m] of the line ``target = (p (3), d (3))``
+      through ``p`` along the unit direction ``d``.
+    """
+
+    JOINT_STATE = "joint_state"
+    TCP_POSITION = "tcp_position"
+    TCP_AXIS = "tcp_axis"
+    TCP_YAW = "tcp_yaw"
+    TCP_HEIGHT = "tcp_height"
+    TCP_XY_BOX = "tcp_xy_box"
+    TCP_LINE = "tcp_line"
+
+    @property
+    def is_equality(self) -> bool:
+        return self not in (ConstraintKind.TCP_XY_BOX, ConstraintKind.TCP_LINE)
+
+    @property
+    def target_shape(self) -> tuple[int, ...]:
+        return _TARGET_SHAPES[self]
+
+    @property
+    def size(self) -> int:
+        """Number of scalar rows the constraint contributes per knot."""
+        return _ROWS[self]
+
+
+_TARGET_SHAPES = {
+    ConstraintKind.JOINT_STATE: (7,),
+    ConstraintKind.TCP_POSITION: (3,),
+    ConstraintKind.TCP_AXIS: (3, 3),
+    ConstraintKind.TCP_YAW: (3, 3),
+    ConstraintKind.TCP_HEIGHT: (1,),
+    ConstraintKind.TCP_XY_BOX: (4,),
+    ConstraintKind.TCP_LINE: (6,),
+}
+_ROWS = {
+    ConstraintKind.JOINT_STATE: 7,
+    ConstraintKind.TCP_POSITION: 3,
+    ConstraintKind.TCP_AXIS: 2,
+    ConstraintKind.TCP_YAW: 1,
+    ConstraintKind.TCP_HEIGHT: 1,
+    ConstraintKind.TCP_XY_BOX: 4,
+    ConstraintKind.TCP_LINE: 1,
+}
+
+#: Where in its phase a constraint applies: the first knot, the last knot, or every knot of the phase.
+WHERE = ("start", "end", "path")
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """One named constraint of a skeleton (a specification; the motion layer builds the expression).
+
+    Attributes:
+        name: unique name, ``round{r}/{arm name}/{what}``, e.g. ``round0/a1/grasp_position``.
+        arm: arm index.
+        phase: the phase it belongs to.
+        kind: what it constrains (see :class:`ConstraintKind` for the target layout).
+        target: numeric target, shape ``kind.target_shape`` [m, rad].
+        where: ``"start"``, ``"end"`` or ``"path"`` (every knot of the phase).
+        tolerance: allowed violation of an equality [m or rad] when checking a result, or the radius of a
+            ``TCP_LINE`` tube [m].
+    """
+
+    name: str
+    arm: int
+    phase: str
+    kind: ConstraintKind
+    target: np.ndarray
+    where: str = "end"
+    tolerance: float = 1e-4
+
+    def __post_init__(self):
+        kind = ConstraintKind(self.kind)
+        object.__setattr__(self, "kind", kind)
+        t = np.array(self.target, dtype=float, copy=True).reshape(kind.target_shape) if np.size(self.target) == int(
+            np.prod(kind.target_shape)
+        ) else None
+        if t is None:
+            raise InvalidInputError(
+                f"constraint {self.name!r}: target of a {kind.value} constraint must have shape {kind.target_shape}, "
+                f"got {np.shape(self.target)}"
+            )
+        if not np.all(np.isfinite(t)):
+            raise InvalidInputError(f"constraint {self.name!r}: target contains NaN or infinite values")
+        t.setflags(write=False)
+        object.__setattr__(self, "target", t)
+        if self.where not in WHERE:
+            raise InvalidInputError(f"constraint {self.name!r}: where must be one of {WHERE}, got {self.where!r}")
+        if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
+            raise InvalidInputError(f"constraint {self.name!r}: tolerance must be >= 0, got {self.tolerance}")
+
+    @property
+    def key(self) -> tuple:
+        """Structure of the constraint without its numbers and round: equal keys build equal programs."""
+        return (self.name.split("/", 1)[1] if self.name.startswith("round") else self.name, self.arm, self.phase,
+                self.kind.value, self.where)
+
+
+@dataclass(frozen=True)
+class PhaseContext:
+    """What a constraint factory gets to build the constraints of one arm in one phase.
+
+    Attributes:
+        round_index: index of the pick round (the ``round{r}`` name prefix).
+        arm: arm index; arm_name: its prefix (``a0``...).
+        phase: the phase being translated.
+        grasp: the arm's grasp in this round.
+        cell: the cell description (:class:`~lgp_binpick.cell.CellSpec`).
+        q_start: the arm's joints at the start of the round (7,) [rad].
+        q_home: the arm's home configuration (7,) [rad].
+    """
+
+    round_index: int
+    arm: int
+    arm_name: str
+    phase: str
+    grasp: Grasp
+    cell: object
+    q_start: np.ndarray
+    q_home: np.ndarray
+
+    def name(self, what: str) -> str:
+        """The full constraint name ``round{r}/{arm}/{what}``."""
+        return f"round{self.round_index}/{self.arm_name}/{what}"
+
+    def spec(self, what: str, kind: ConstraintKind, target, where: str = "end", tolerance: float = 1e-4) -> ConstraintSpec:
+        """A :class:`ConstraintSpec` of this arm and phase named ``round{r}/{arm}/{what}``."""
+        return ConstraintSpec(self.name(what), self.arm, self.phase, kind, target, where, tolerance)
+
+
+#: A constraint factory: the constraints one phase puts on one arm.
+ConstraintFactory = Callable[[PhaseContext], Sequence[ConstraintSpec]]
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """One phase of a skeleton.
+
+    Attributes:
+        name: phase name (unique in the skeleton).
+        constraints: factory of the constraints the phase puts on each active arm.
+        moves: whether the arms move during the phase (False for gripper actions that hold still).
+        gripper: ``"close"``, ``"open"`` or None: the gripper command at the phase.
+    """
+
+    name: str
+    constraints: ConstraintFactory = field(default=lambda ctx: [], compare=False)
+    moves: bool = True
+    gripper: str | None = None
+
+    def __post_init__(self):
+        if self.gripper not in (None, "close", "open"):
+            raise InvalidInputError(f"phase {self.name!r}: gripper must be 'close', 'open' or None, got {self.gripper!r}")
+
+
+# ------------------------------------------------------------------------------------ default factories
+
+#: Tube radius of the straight descend and lift [m].
+LINE_TOLERANCE = 0.01
+
+
+def _approach(ctx: PhaseContext) -> list[ConstraintSpec]:
+    g = ctx.cell.gripper
+    T = ctx.grasp.T_world_tcp(g.pregrasp_offset)
+    return [
+        ctx.spec("start", ConstraintKind.JOINT_STATE, ctx.q_start, where="start"),
+        ctx.spec("pregrasp_position", ConstraintKind.TCP_POSITION, T[:3, 3], tolerance=1e-3),
+        ctx.spec("pregrasp_axis", ConstraintKind.TCP_AXIS, T[:3, :3], tolerance=1e-2),
+        ctx.spec("pregrasp_yaw", ConstraintKind.TCP_YAW, T[:3, :3], tolerance=1e-2),
+    ]
+
+
+def _descend(ctx: PhaseContext) -> list[ConstraintSpec]:
+    line = np.concatenate([ctx.grasp.position, ctx.grasp.approach])
+    return [ctx.spec("descend_line", ConstraintKind.TCP_LINE, line, where="path", tolerance=LINE_TOLERANCE)]
+
+
+def _grasp(ctx: PhaseContext) -> list[ConstraintSpec]:
+    T = ctx.grasp.T_world_tcp(0.0)
+    return [
+        ctx.spec("grasp_position", ConstraintKind.TCP_POSITION, T[:3, 3], tolerance=1e-3),
+        ctx.spec("grasp_axis", ConstraintKind.TCP_AXIS, T[:3, :3], tolerance=1e-2),
+        ctx.spec("grasp_yaw", ConstraintKind.TCP_YAW, T[:3, :3], tolerance=1e-2),
+    ]
+
+
+def _lift(ctx: PhaseContext) -> list[ConstraintSpec]:
+    p = ctx.grasp.position + np.array([0.0, 0.0, ctx.cell.gripper.lift_height])
+    line = np.concatenate([ctx.grasp.position, [0.0, 0.0, 1.0]])
+    return [
+        ctx.spec("lift_line", ConstraintKind.TCP_LINE, line, where="path", tolerance=LINE_TOLERANCE),
+        ctx.spec("lift_position", ConstraintKind.TCP_POSITION, p, tolerance=1e-3),
+    ]
+
+
+def _place(ctx: PhaseContext) -> list[ConstraintSpec]:
+    zone = ctx.cell.arms[ctx.arm].drop_zone
+    down = np.diag([1.0, -1.0, -1.0])  # TCP z pointing down
+    box = np.array([zone.center[0], zone.center[1], zone.size[0] / 2, zone.size[1] / 2])
+    return [
+        ctx.spec("place_xy", ConstraintKind.TCP_XY_BOX, box, tolerance=1e-3),
+        ctx.spec("place_height", ConstraintKind.TCP_HEIGHT, [zone.center[2] + ctx.cell.gripper.transfer_height],
+                 tolerance=1e-3),
+        ctx.spec("place_axis", ConstraintKind.TCP_AXIS, down, tolerance=1e-2),
+    ]
+
+
+def _retreat(ctx: PhaseContext) -> list[ConstraintSpec]:
+    return [ctx.spec("home", ConstraintKind.JOINT_STATE, ctx.q_home, tolerance=1e-3)]
+
+
+def pick_phases() -> list[PhaseSpec]:
+    """The default phases of a pick round (names :data:`~lgp_binpick.types.PICK_PHASES`), see the module doc."""
+    factories: dict[str, tuple[ConstraintFactory, bool, str | None]] = {
+        "approach": (_approach, True, None),
+        "descend": (_descend, True, None),
+        "grasp": (_grasp, False, "close"),
+        "lift": (_lift, True, None),
+        "transfer": (lambda ctx: [], True, None),
+        "place": (_place, False, "open"),
+        "retreat": (_retreat, True, None),
+    }
+    return [PhaseSpec(n, *factories[n]) for n in PICK_PHASES]
+
+
+# ------------------------------------------------------------------------------------------ skeleton
+
+
+def _cell_spec(cell):
+    """A CellSpec from a CellSpec, a Workcell (``.spec``) or a cell name."""
+    if hasattr(cell, "spec") and hasattr(cell.spec, "arms"):
+        return cell.spec
+    if hasattr(cell, "arms") and hasattr(cell, "gripper"):
+        return cell
+    from lgp_binpick.cell import load_cell
+
+    return load_cell(cell)
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """The phases of one pick round and the named constraints they put on each active arm.
+
+    Build it with :meth:`from_action`. Frozen: a different action is a different skeleton.
+
+    Attributes:
+        action: the joint action (one grasp or None per arm).
+        phases: the phases, in order.
+        constraints: every constraint of every active arm, in phase order.
+        round_index: index of the round (the name prefix ``round{r}``).
+        cell_name: name of the cell it was built for.
+    """
+
+    action: JointAction
+    phases: tuple[PhaseSpec, ...]
+    constraints: tuple[ConstraintSpec, ...]
+    round_index: int = 0
+    cell_name: str = ""
+
+    def __post_init__(self):
+        names = [p.name for p in self.phases]
+        if len(set(names)) != len(names) or not names:
+            raise InvalidInputError(f"skeleton phases must be a non-empty list of unique names, got {names}")
+        seen = set()
+        for c in self.constraints:
+            if c.name in seen:
+                raise InvalidInputError(f"skeleton has two constraints named {c.name!r}")
+            seen.add(c.name)
+            if c.phase not in names:
+                raise UnknownNameError("phase", c.phase, names)
+            if c.arm not in self.arms:
+                raise InvalidInputError(f"constraint {c.name!r} is on arm {c.arm}, which is not active {self.arms}")
+
+    @classmethod
+    def from_action(
+        cls,
+        action: JointAction,
+        cell,
+        q_start: np.ndarray | Mapping[int, np.ndarray] | None = None,
+        round_index: int = 0,
+        phases: Sequence[PhaseSpec] | None = None,
+    ) -> Skeleton:
+        """Translate a joint action into the skeleton of one pick round.
+
+        Args:
+            action: one grasp (or None) per arm of the cell.
+            cell: a :class:`~lgp_binpick.cell.CellSpec`, a :class:`~lgp_binpick.workcell.Workcell` or a cell name.
+            q_start: current joints, either the full configuration (7 * n_arms,) [rad] or a mapping
+                arm -> (7,); home by default.
+            round_index: round number for the constraint names.
+            phases: the phases (default :func:`pick_phases`).
+
+        Raises:
+            InvalidInputError: an action with the wrong number of arms or no active arm, a bad ``q_start``.
+        """
+        spec = _cell_spec(cell)
+        n = len(spec.arms)
+        if len(action.grasps) != n:
+            raise InvalidInputError(f"joint action has {len(action.grasps)} entries; cell {spec.name} has {n} arms")
+        if not action.active_arms:
+            raise InvalidInputError("joint action has no active arm (every grasp is None)")
+        homes = [np.asarray(a.home, float) for a in spec.arms]
+        if q_start is None:
+            starts = homes
+        elif isinstance(q_start, Mapping):
+            starts = [np.asarray(q_start.get(k, homes[k]), float).reshape(-1) for k in range(n)]
+        else:
+            q = np.asarray(q_start, float).reshape(-1)
+            if q.shape[0] != 7 * n:
+                raise InvalidInputError(f"q_start has {q.shape[0]} entries; expected {7 * n} for cell {spec.name}")
+            starts = [q[7 * k: 7 * k + 7] for k in range(n)]
+        for k, s in enumerate(starts):
+            if s.shape != (7,) or not np.all(np.isfinite(s)):
+                raise InvalidInputError(f"q_start of arm {spec.arms[k].name} must be 7 finite numbers, got {s}")
+        phases = tuple(pick_phases() if phases is None else phases)
+        out: list[ConstraintSpec] = []
+        for p in phases:
+            for k in action.active_arms:
+                ctx = PhaseContext(round_index, k, spec.arms[k].name, p.name, action.grasps[k], spec, starts[k], homes[k])
+                for c in p.constraints(ctx):
+                    if not isinstance(c, ConstraintSpec):
+                        raise InvalidInputError(f"constraint factory of phase {p.name!r} returned {type(c).__name__}")
+                    out.append(c)
+        return cls(action, phases, tuple(out), round_index, spec.name)
+
+    # ---------------------------------------------------------------------------------------- queries
+    @property
+    def arms(self) -> tuple[int, ...]:
+        """The active arms."""
+        return self.action.active_arms
+
+    @property
+    def phase_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.phases)
+
+    @property
+    def moving_phases(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.phases if p.moves)
+
+    def phase(self, name: str) -> PhaseSpec:
+        for p in self.phases:
+            if p.name == name:
+                return p
+        raise UnknownNameError("phase", name, self.phase_names)
+
+    def constraints_for(self, phase: str | None = None, arm: int | None = None) -> tuple[ConstraintSpec, ...]:
+        """The constraints of one phase and/or arm (all by default)."""
+        if phase is not None:
+            self.phase(phase)
+        return tuple(c for c in self.constraints if (phase is None or c.phase == phase) and (arm is None or c.arm == arm))
+
+    def constraint(self, name: str) -> ConstraintSpec:
+        for c in self.constraints:
+            if c.name == name:
+                return c
+        raise UnknownNameError("constraint", name, [c.name for c in self.constraints])
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.constraints)
+
+    @property
+    def structure(self) -> tuple:
+        """Everything but the numbers: skeletons with equal structure share one built program."""
+        return (self.cell_name, self.arms, tuple((p.name, p.moves) for p in self.phases), tuple(c.key for c in self.constraints))
+
+    def sub(self, phases: Sequence[str]) -> Skeleton:
+        """The skeleton restricted to some phases (kept in skeleton order), e.g. ``("approach", "descend", "grasp")``."""
+        for p in phases:
+            self.phase(p)
+        keep = tuple(p for p in self.phases if p.name in phases)
+        return Skeleton(self.action, keep, tuple(c for c in self.constraints if c.phase in phases), self.round_index,
+                        self.cell_name)
+
+    def describe(self) -> list[dict]:
+        """A JSON-friendly table of the constraints."""
+        return [{"name": c.name, "arm": c.arm, "phase": c.phase, "kind": c.kind.value, "where": c.where}
+                for c in self.constraints]
