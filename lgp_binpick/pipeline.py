@@ -1,0 +1,580 @@
+"""The IMAPIP loop: the one place that wires all stages.
+
+One *round*: observe (object poses, or the depth image of the cell camera) -> propose grasps (the oracle
+or the GR-ConvNet detector) -> build the reachability-filtered action space -> the task policy ranks joint
+actions -> the motion planner realises the best one it can (the policy's next best on failure, then the
+sequential fallback) -> execute -> record. Rounds repeat until the bin is empty, or until no grasp could be
+executed for ``max_idle_rounds`` rounds in a row, or ``max_rounds``.
+
+Stages are chosen by name in :class:`PipelineConfig`:
+
+* grasps: ``oracle`` (the stand-ins' analytic grasps at the simulator's current object poses, visible
+  ones only) or ``detector`` (GR-ConvNet on the depth image, :mod:`lgp_binpick.perception`);
+* planner: ``linear`` (straight joint-space segments between IK waypoints, collision-checked with Coal,
+  min-jerk timing: :class:`LinearRoundPlanner`), or ``default`` (the sampling -> optimisation ->
+  retiming chain of :mod:`lgp_binpick.motion`, when installed);
+* executor: ``mujoco`` (:mod:`lgp_binpick.sim`, physics decides success) or ``kinematic`` (no physics:
+  a planned grasp of a present object counts as a pick; for fast task-level studies only, and always
+  recorded as such).
+
+Every random choice comes from ``seed``; the same seed gives the same record.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.errors import InvalidInputError, UnknownNameError
+from lgp_binpick.kinematics import IKConfig, solve_ik
+from lgp_binpick.problem import Problem
+from lgp_binpick.task import (
+    ActionSpace,
+    ActionSpaceConfig,
+    ReachabilityCache,
+    Selection,
+    TaskContext,
+    choose_and_plan,
+    make_policy,
+)
+from lgp_binpick.task.policies import Policy
+from lgp_binpick.types import PICK_PHASES, Grasp, JointAction, JointTrajectory, MotionSegment, RoundPlan
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+GRASP_SOURCES = ("oracle", "detector")
+PLANNERS = ("linear", "default")
+EXECUTORS = ("mujoco", "kinematic", "auto")
+
+#: the policy the demo and ``clear`` use when none is given
+DEFAULT_POLICY = "kinematic"
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of a bin-clearing episode.
+
+    Attributes:
+        policy: task policy name (see :func:`lgp_binpick.task.policy_names`).
+        grasps: grasp source, ``oracle`` or ``detector``.
+        planner: motion planner, ``linear`` or ``default``.
+        executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
+        max_rounds: hard limit on rounds [-].
+        max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
+        max_attempts: policy actions handed to the planner per round before the sequential fallback [-].
+        max_fallback_attempts: sequential actions tried after that [-].
+        max_actions: length of the policy's ranked list [-].
+        action_space: reachability filter and joint-feasibility settings.
+    """
+
+    policy: str = DEFAULT_POLICY
+    grasps: str = "oracle"
+    planner: str = "linear"
+    executor: str = "auto"
+    max_rounds: int = 40
+    max_idle_rounds: int = 3
+    max_attempts: int = 3
+    max_fallback_attempts: int = 3
+    max_actions: int = 4
+    action_space: ActionSpaceConfig = ActionSpaceConfig()
+
+    def __post_init__(self):
+        for what, val, valid in (("grasps", self.grasps, GRASP_SOURCES), ("planner", self.planner, PLANNERS),
+                                 ("executor", self.executor, EXECUTORS)):
+            if val not in valid:
+                raise UnknownNameError(f"{what} option", val, valid)
+        if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
+            raise InvalidInputError(f"invalid pipeline config {self}")
+
+
+# ------------------------------------------------------------------------------------------ records
+
+
+@dataclass(frozen=True)
+class Collision:
+    """A contact between two arms, or an arm and the table / bin, during execution.
+
+    Attributes:
+        time: since the start of the round [s]; body1, body2: names.
+    """
+
+    time: float
+    body1: str
+    body2: str
+
+
+@dataclass(frozen=True)
+class ExecutionOutcome:
+    """What the executor saw in one round.
+
+    Attributes:
+        success: per active arm, whether its object was lifted and released in its drop zone.
+        picked: ids of the objects delivered.
+        collisions: contacts between arms or arm and environment.
+        duration: simulated time of the round [s].
+        wall_s: wall-clock time the execution took [s].
+    """
+
+    success: dict[int, bool]
+    picked: tuple[int, ...]
+    collisions: tuple[Collision, ...] = ()
+    duration: float = 0.0
+    wall_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class RoundRecord:
+    """One round of the loop.
+
+    Attributes:
+        index: round number [-].
+        status: ``executed``, ``no_grasp`` (no reachable grasp), ``planning_failed``.
+        arms: robots used [-].
+        objects: per used arm, the object id of its grasp (None if unknown).
+        success: per used arm, success of its pick.
+        picked: object ids delivered.
+        fell_back: the sequential fallback was used.
+        grasps: grasps proposed; candidates: reachable grasps per arm.
+        task_ms: task planning (action space + policy) [ms]; ik_ms: of which IK [ms].
+        motion_ms: motion planning of all attempts [ms]; motion_stages_ms: the planned action's split by stage.
+        perception_ms: grasp proposal [ms].
+        exec_s: simulated execution time of the round [s].
+        collisions: count; attempts: planner attempts (arms, status).
+        in_bin: objects left in the bin after the round.
+    """
+
+    index: int
+    status: str
+    arms: tuple[int, ...] = ()
+    objects: tuple[int | None, ...] = ()
+    success: tuple[bool, ...] = ()
+    picked: tuple[int, ...] = ()
+    fell_back: bool = False
+    grasps: int = 0
+    candidates: tuple[int, ...] = ()
+    task_ms: float = 0.0
+    ik_ms: float = 0.0
+    motion_ms: float = 0.0
+    motion_stages_ms: dict = field(default_factory=dict)
+    perception_ms: float = 0.0
+    exec_s: float = 0.0
+    collisions: int = 0
+    attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
+    in_bin: int = 0
+
+    @property
+    def cycle_ms(self) -> float:
+        """Task and motion planning of the round [ms]."""
+        return self.task_ms + self.motion_ms
+
+
+@dataclass
+class EpisodeRecord:
+    """A whole bin (the ``clear --json`` output contract)."""
+
+    cell: str
+    problem: str
+    policy: str
+    seed: int
+    objects: int
+    grasps_source: str = "oracle"
+    planner: str = "linear"
+    executor: str = "kinematic"
+    rounds_detail: list[RoundRecord] = field(default_factory=list)
+    stop_reason: str = ""
+    wall_s: float = 0.0
+
+    @property
+    def executed(self) -> list[RoundRecord]:
+        return [r for r in self.rounds_detail if r.status == "executed"]
+
+    @property
+    def picked(self) -> int:
+        return sum(len(r.picked) for r in self.rounds_detail)
+
+    @property
+    def rounds(self) -> int:
+        """Grasp rounds executed [-]."""
+        return len(self.executed)
+
+    @property
+    def grasp_attempts(self) -> int:
+        return sum(len(r.arms) for r in self.executed)
+
+    @property
+    def collisions(self) -> int:
+        return sum(r.collisions for r in self.rounds_detail)
+
+    @property
+    def cleared(self) -> bool:
+        return self.picked == self.objects
+
+    def to_dict(self, timings: bool = True) -> dict:
+        """The record as JSON-ready data; ``timings=False`` drops wall-clock times (for comparisons)."""
+        rd = []
+        for r in self.rounds_detail:
+            d = asdict(r)
+            d["cycle_ms"] = r.cycle_ms
+            if not timings:
+                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms"):
+                    d.pop(k)
+            rd.append(d)
+        out = {
+            "cell": self.cell, "problem": self.problem, "policy": self.policy, "seed": self.seed,
+            "objects": self.objects, "picked": self.picked, "rounds": self.rounds,
+            "grasp_attempts": self.grasp_attempts, "collisions": self.collisions, "cleared": self.cleared,
+            "stop_reason": self.stop_reason, "grasps_source": self.grasps_source, "planner": self.planner,
+            "executor": self.executor,
+            "exec_s": [r.exec_s for r in self.executed],
+            "rounds_detail": rd,
+        }
+        if timings:
+            out["task_ms"] = [round(r.task_ms, 3) for r in self.executed]
+            out["motion_ms"] = [round(r.motion_ms, 3) for r in self.executed]
+            out["wall_s"] = round(self.wall_s, 3)
+        return out
+
+
+# ------------------------------------------------------------------------------------------ motion
+
+
+class PlanStatus(str, Enum):
+    SUCCESS = "success"
+    IK_FAILED = "ik_failed"
+    COLLISION = "collision"
+    PLANNER_FAILED = "planner_failed"
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Result of planning one joint action.
+
+    Attributes:
+        success, status: outcome; phase: the phase that failed ('' on success).
+        plan: the round plan on success.
+        timings_ms: compute time per stage [ms].
+    """
+
+    success: bool
+    status: PlanStatus
+    plan: RoundPlan | None = None
+    phase: str = ""
+    timings_ms: dict = field(default_factory=dict)
+
+
+def min_jerk_segment(q0: np.ndarray, q1: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: float = 0.02,
+                     min_duration: float = 0.0, arms: Sequence[int] = ()) -> JointTrajectory:
+    """A rest-to-rest straight joint motion q0 -> q1 on the min-jerk profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5.
+
+    Its duration T is the smallest for which every joint stays within ``vmax`` [rad/s] and ``amax``
+    [rad/s^2]: peak velocity 15/8 |dq| / T and peak acceleration 10 / sqrt(3) |dq| / T^2.
+    """
+    dq = np.asarray(q1, float) - np.asarray(q0, float)
+    a = np.abs(dq)
+    T = max(min_duration, float(np.max(1.875 * a / vmax)), float(np.sqrt(np.max(5.7735 * a / amax))), 1e-3)
+    n = max(2, int(np.ceil(T / dt)) + 1)
+    t = np.linspace(0.0, T, n)
+    tau = t / T
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    sd = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+    sdd = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+    return JointTrajectory(tuple(arms), t, q0 + s[:, None] * dq, sd[:, None] * dq, sdd[:, None] * dq)
+
+
+class LinearRoundPlanner:
+    """Straight joint-space motions between IK waypoints for all active arms at once.
+
+    Waypoints per arm: home -> pre-grasp -> grasp -> lift (``gripper.lift_height`` [m] straight up) ->
+    above its drop zone (``gripper.transfer_height`` [m]) -> home. All active arms move together, segment
+    by segment, each segment timed by the slowest joint (min-jerk, ``speed`` times the joint limits). Every
+    segment is checked for collision with Coal at ``resolution`` [rad]; a colliding segment fails the plan
+    with the phase's name. This is the library's fast baseline planner.
+
+    Args:
+        workcell, checker: the cell.
+        speed: fraction of the velocity and acceleration limits [-].
+        resolution: collision-check resolution [rad].
+        hold: duration of the gripper close and open phases [s].
+    """
+
+    def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
+                 hold: float = 0.5):
+        self.workcell = workcell
+        self.checker = checker
+        self.speed = float(speed)
+        self.resolution = float(resolution)
+        self.hold = float(hold)
+        self._drop: dict[int, np.ndarray | None] = {}
+        self._ik = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
+
+    def drop_configuration(self, arm: int) -> np.ndarray | None:
+        """Arm configuration with the TCP pointing down above the centre of its drop zone (cached)."""
+        if arm not in self._drop:
+            w = self.workcell
+            a = w.arm(arm)
+            dz = w.spec.arms[arm].drop_zone
+            T = np.array(w.tcp_pose(w.q_home, arm).homogeneous)
+            T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + w.spec.gripper.transfer_height)
+            r = solve_ik(w, arm, T, a.home, self._ik, np.random.default_rng(arm))
+            self._drop[arm] = np.array(r.q) if r.success else None
+        return self._drop[arm]
+
+    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+        t0 = time.perf_counter()
+        w = self.workcell
+        choice = space.choice_of(action)
+        arms = tuple(c.arm for c in choice)
+        sl = [w.arm(k).q_slice for k in arms]
+        home = np.concatenate([w.arm(k).home for k in arms])
+        q_pre = np.concatenate([c.q_pregrasp for c in choice])
+        q_g = np.concatenate([c.q_grasp for c in choice])
+        lifts, drops = [], []
+        rng = np.random.default_rng(0)
+        for c in choice:
+            T = c.grasp.T_world_tcp(0.0)
+            T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
+            T[2, 3] += w.spec.gripper.lift_height
+            r = solve_ik(w, c.arm, T, c.q_grasp, self._ik, rng)
+            d = self.drop_configuration(c.arm)
+            if not r.success or d is None:
+                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if not r.success else "transfer",
+                                  timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
+            lifts.append(r.q)
+            drops.append(d)
+        q_lift, q_drop = np.concatenate(lifts), np.concatenate(drops)
+        t_ik = time.perf_counter()
+        idx = w.arm_indices(arms)
+        vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
+        opening = [min(w.spec.gripper.max_opening, c.grasp.width + 0.03) for c in choice]
+        moves = [("approach", home, q_pre, opening), ("descend", q_pre, q_g, None), ("grasp", q_g, q_g, [0.0] * len(arms)),
+                 ("lift", q_g, q_lift, None), ("transfer", q_lift, q_drop, None),
+                 ("place", q_drop, q_drop, [w.spec.gripper.max_opening] * len(arms)), ("retreat", q_drop, home, None)]
+        assert tuple(m[0] for m in moves) == PICK_PHASES
+        for k in arms:
+            w.set_gripper(k, w.spec.gripper.max_opening)
+        for name, a, b, _ in moves:
+            if name in ("grasp", "place", "descend"):
+                continue  # holds, and the descent was checked with the candidates' configurations
+            if not self.checker.motion_valid(w.compose(a, arms), w.compose(b, arms), self.resolution):
+                return PlanResult(False, PlanStatus.COLLISION, phase=name,
+                                  timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3})
+        t_chk = time.perf_counter()
+        segs = []
+        for name, a, b, grip in moves:
+            traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
+            segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
+        t_end = time.perf_counter()
+        del sl
+        timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3, "retime": (t_end - t_chk) * 1e3}
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
+
+
+# ------------------------------------------------------------------------------------------ world
+
+
+class World(Protocol):
+    """Where rounds are executed: the simulator, or the kinematic stand-in."""
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        """Poses (4, 4) of the objects still in the bin, by object id."""
+
+    def depth_image(self) -> Any:
+        """The cell camera's :class:`~lgp_binpick.camera.DepthImage`."""
+
+    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
+        """Run a planned round."""
+
+
+class KinematicWorld:
+    """No physics: a planned grasp of an object still in the bin delivers it; nothing else moves.
+
+    Plans were collision-checked against the arms, table and bin by the planner, so the world reports no
+    collisions. Use it for fast task-level studies; success rates from it are upper bounds, not results.
+    """
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self._poses = {o.id: np.array(o.T_world_object) for o in problem.objects}
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        return dict(self._poses)
+
+    def depth_image(self):
+        return None
+
+    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
+        succ, picked = {}, []
+        for k in plan.arms:
+            oid = plan.action.grasps[k].object_id
+            ok = oid is not None and oid in self._poses
+            succ[k] = ok
+            if ok:
+                picked.append(oid)
+                del self._poses[oid]
+        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0)
+
+
+def _sim_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
+
+
+def make_world(problem: Problem, executor: str = "auto", seed: int = 0) -> tuple[World, str]:
+    """The execution world for ``problem`` and its name (``auto``: MuJoCo when available)."""
+    if executor == "auto":
+        executor = "mujoco" if _sim_available() else "kinematic"
+    if executor == "kinematic":
+        return KinematicWorld(problem), "kinematic"
+    if not _sim_available():
+        raise UnknownNameError("executor", "mujoco (lgp_binpick.sim is not installed)", ["kinematic"])
+    from lgp_binpick.pipeline_sim import MujocoWorld
+
+    return MujocoWorld(problem, seed=seed), "mujoco"
+
+
+# ------------------------------------------------------------------------------------------ grasps
+
+
+def visible(problem: Problem, oid: int, poses: dict[int, np.ndarray], grasp: Grasp, radius: float = 0.03) -> bool:
+    """Whether nothing lies over ``grasp``: no other object's centre within ``radius`` [m] in the table
+    plane and higher than the grasp (the gripper would land on it)."""
+    for j, T in poses.items():
+        if j == oid:
+            continue
+        if T[2, 3] > grasp.position[2] + 0.005 and np.linalg.norm(T[:2, 3] - grasp.position[:2]) < radius + 0.02:
+            return False
+    return True
+
+
+def oracle_grasps(problem: Problem, poses: dict[int, np.ndarray], spacing: float = 0.01) -> list[Grasp]:
+    """Oracle grasp proposals: each object's analytic top-down grasps at its current pose, visible ones."""
+    out = []
+    for o in problem.objects:
+        if o.id not in poses:
+            continue
+        for g in problem.spec(o).grasps(poses[o.id], spacing, object_id=o.id):
+            if visible(problem, o.id, poses, g):
+                out.append(g)
+    return out
+
+
+# ------------------------------------------------------------------------------------------ the loop
+
+
+class Pipeline:
+    """The IMAPIP loop on one problem.
+
+    Args:
+        problem: the bin.
+        config: stage choices and limits.
+        seed: episode seed (policy choices).
+        policy: a policy instance overriding ``config.policy`` (for user-defined policies).
+        workcell, checker: reuse these (they are built from the problem's cell otherwise).
+        world: reuse this execution world (built from ``config.executor`` otherwise).
+    """
+
+    def __init__(self, problem: Problem, config: PipelineConfig = PipelineConfig(), seed: int = 0,
+                 policy: Policy | None = None, workcell: Workcell | None = None,
+                 checker: CollisionChecker | None = None, world: World | None = None):
+        self.problem = problem
+        self.config = config
+        self.seed = int(seed)
+        self.policy = make_policy(config.policy) if policy is None else policy
+        self.workcell = Workcell.load(problem.cell) if workcell is None else workcell
+        self.checker = self.workcell.collision_checker() if checker is None else checker
+        if world is None:
+            self.world, self.executor_name = make_world(problem, config.executor, self.seed)
+        else:
+            self.world, self.executor_name = world, type(world).__name__
+        self.rng = np.random.default_rng(self.seed)
+        self.cache = ReachabilityCache(config.action_space.cache_resolution)
+        self.planner = self._make_planner()
+        self._detector = None
+        self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
+                                    self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
+
+    def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
+        if self.config.planner == "linear":
+            return LinearRoundPlanner(self.workcell, self.checker).plan
+        from lgp_binpick.pipeline_motion import make_default_planner
+
+        return make_default_planner(self.workcell, self.checker)
+
+    def propose(self) -> list[Grasp]:
+        poses = self.world.object_poses()
+        if self.config.grasps == "oracle":
+            return oracle_grasps(self.problem, poses)
+        if self._detector is None:
+            from lgp_binpick.pipeline_perception import make_detector
+
+            self._detector = make_detector(self.problem)
+        return self._detector(self.world.depth_image())
+
+    def step(self, index: int) -> RoundRecord:
+        """One round."""
+        t0 = time.perf_counter()
+        grasps = self.propose()
+        t1 = time.perf_counter()
+        space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache)
+        ctx = TaskContext(space, self.rng, index, self.config.max_actions)
+        sel: Selection = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
+                                         self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
+        task_ms = space.build_ms + sel.task_ms
+        common = dict(index=index, grasps=len(grasps), candidates=space.sizes, task_ms=task_ms, ik_ms=space.ik_ms,
+                      motion_ms=sel.plan_ms, perception_ms=(t1 - t0) * 1e3,
+                      attempts=tuple((a.action.active_arms, a.status) for a in sel.attempts))
+        if not sel.success:
+            status = "no_grasp" if space.empty else "planning_failed"
+            return RoundRecord(status=status, in_bin=len(self.world.object_poses()), **common)
+        plan: RoundPlan = sel.outcome.plan
+        out = self.world.execute(plan)
+        arms = plan.arms
+        return RoundRecord(
+            status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
+            success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),
+            fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
+            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), **common)
+
+    def run(self, progress: Callable[[RoundRecord], None] | None = None) -> EpisodeRecord:
+        """Rounds until the bin is empty, nothing was executed ``max_idle_rounds`` times in a row, or
+        ``max_rounds``. ``progress`` is called after every round."""
+        t0 = time.perf_counter()
+        idle = 0
+        rec = self.record
+        for i in range(self.config.max_rounds):
+            if not self.world.object_poses():
+                rec.stop_reason = "bin_empty"
+                break
+            r = self.step(i)
+            rec.rounds_detail.append(r)
+            if progress is not None:
+                progress(r)
+            idle = idle + 1 if (r.status != "executed" or not r.picked) else 0
+            if idle >= self.config.max_idle_rounds:
+                rec.stop_reason = "no_grasp" if r.status == "no_grasp" else "no_progress"
+                break
+        else:
+            rec.stop_reason = "max_rounds"
+        if not rec.stop_reason:
+            rec.stop_reason = "bin_empty"
+        if not self.world.object_poses():
+            rec.stop_reason = "bin_empty"
+        rec.wall_s = time.perf_counter() - t0
+        log.info("%s/%s seed %d: %d/%d picked in %d rounds (%s)", rec.problem, rec.policy, rec.seed, rec.picked,
+                 rec.objects, rec.rounds, rec.stop_reason)
+        return rec
+
+
+def clear_bin(problem: Problem, config: PipelineConfig = PipelineConfig(), seed: int = 0, policy: Policy | None = None,
+              progress: Callable[[RoundRecord], None] | None = None, **kwargs) -> EpisodeRecord:
+    """Clear one bin with the IMAPIP loop and return its record."""
+    return Pipeline(problem, config, seed, policy, **kwargs).run(progress)
