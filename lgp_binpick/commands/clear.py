@@ -1,0 +1,79 @@
+"""``lgp-binpick clear``: clear one bin with the IMAPIP loop and print its record."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig, clear_bin
+
+
+def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, problem: str = "centred") -> None:
+    """Options shared by ``clear``, ``experiment`` and ``demo``."""
+    p.add_argument("--cell", default=cell, help="cell name or cell file (default: the problem's own)")
+    p.add_argument("--problem", default=problem, help="problem name or Python file (default: %(default)s)")
+    p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
+    p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
+    p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle", help="grasp proposals (default: %(default)s)")
+    p.add_argument("--planner", choices=PLANNERS, default="linear", help="motion planner (default: %(default)s)")
+    p.add_argument("--executor", choices=EXECUTORS, default="auto", help="execution (default: %(default)s: MuJoCo when available)")
+    p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")
+
+
+def load_episode_problem(args: argparse.Namespace, seed: int):
+    from lgp_binpick.problem_sizes import load_sized_problem
+
+    return load_sized_problem(args.problem, seed, args.cell, args.objects, args.n_objects)
+
+
+def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
+    return PipelineConfig(policy=policy, grasps=args.grasps, planner=args.planner, executor=args.executor,
+                          max_rounds=args.max_rounds)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("clear", help="clear one bin with the IMAPIP loop and print its record",
+                              description=__doc__)
+    add_episode_arguments(p)
+    p.add_argument("--policy", default=DEFAULT_POLICY, help="task policy (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="bin seed; also seeds the policy (default: %(default)s)")
+    p.add_argument("--trial", type=int, default=0, help="trial index: varies the policy's random choices on one bin")
+    p.add_argument("--json", action="store_true", help="print the record as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+
+
+def episode_seed(bin_seed: int, trial: int) -> int:
+    """Seed of the policy's choices for trial ``trial`` on bin ``bin_seed``."""
+    return int(bin_seed) * 1000 + int(trial)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lgp_binpick.task import make_policy
+
+    make_policy(args.policy)  # fail early on an unknown name, listing the valid ones
+    problem = load_episode_problem(args, args.seed)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(problem.objects), desc=f"{problem.name}/{args.policy}", unit="obj", file=sys.stderr, leave=False)
+
+    def progress(r):
+        if bar is not None:
+            bar.update(len(r.picked))
+            bar.set_postfix(round=r.index, arms=len(r.arms), status=r.status)
+
+    rec = clear_bin(problem, config_from_args(args, args.policy), episode_seed(args.seed, args.trial), progress=progress)
+    if bar is not None:
+        bar.close()
+    d = rec.to_dict()
+    d["seed"] = args.seed
+    d["trial"] = args.trial
+    if args.json:
+        print(json.dumps(d, indent=1))
+    else:
+        print(f"{d['problem']} on {d['cell']}, policy {d['policy']}, seed {args.seed}: picked {d['picked']}/{d['objects']} "
+              f"in {d['rounds']} rounds ({d['grasp_attempts']} grasp attempts, {d['collisions']} collisions; {d['stop_reason']})")
+    return 0

@@ -1,0 +1,386 @@
+"""``lgp-binpick experiment NAME``: the paper's experiments, episodes in parallel worker processes or on Ray.
+
+Experiments (IMAPIP, Sec. V):
+
+* ``centred``: split space, kinematic feasibility and sequential on centred bins (Fig. 2 left: mean
+  successful picks over grasp rounds with 95 % confidence bands).
+* ``excentred``: split space and kinematic feasibility on excentred bins (Fig. 2 centre-left).
+* ``policies``: grasp rounds to clear the bins for every geometry-aware variant, ours included.
+* ``four-arm``: one round on the four-arm problem: success rate and task / motion cycle times (Table I).
+* ``robot-usage``: share of rounds with one and with two robots, split space and kinematic feasibility,
+  centred and excentred (Table II).
+
+Bins are problem seeds ``0 .. B-1``; trials vary the policy's random choices on one bin. Each writes
+``DIR/results.json``, ``DIR/episodes.json``, PNG plots and ``DIR/table.md`` (our numbers next to the paper's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lgp_binpick.commands.clear import episode_seed
+from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm of an experiment: a policy on a problem (``key`` names it in results.json)."""
+
+    key: str
+    policy: str
+    problem: str
+    max_rounds: int = 40
+
+
+EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
+    "centred": (Arm("split_space", "split_space", "centred"), Arm("kinematic", "kinematic", "centred"),
+                Arm("sequential", "sequential", "centred")),
+    "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
+    "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
+    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),),
+    "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
+                    Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
+}
+
+#: the paper's numbers (IMAPIP, Sec. V and Tables I-II)
+PAPER = {
+    "centred": "two arms (split space or kinematic feasibility) pick about 28 % faster than sequential; kinematic slightly better than split space",
+    "excentred": "kinematic feasibility about 31 % better than split space",
+    "policies": {"kinematic": 86, "distance": 88, "quality": 88},
+    "four-arm": {"success_rate": 0.895, "task_ms": 546.9, "motion_ms": 59.1, "cycle_ms": 605.0},
+    "robot-usage": {"centred/split_space": (34.4, 65.6), "centred/kinematic": (37.0, 63.0),
+                    "excentred/split_space": (59.4, 40.6), "excentred/kinematic": (38.6, 61.4)},
+}
+
+
+# ------------------------------------------------------------------------------------------ episodes
+
+_WORKCELLS: dict = {}
+
+
+def run_episode(spec: dict) -> dict:
+    """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
+    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.workcell import Workcell
+
+    problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+    name = problem.cell.name
+    if name not in _WORKCELLS:
+        w = Workcell.load(problem.cell)
+        _WORKCELLS[name] = (w, w.collision_checker())
+    w, chk = _WORKCELLS[name]
+    cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
+                         max_rounds=spec["max_rounds"])
+    rec = Pipeline(problem, cfg, episode_seed(spec["bin"], spec["trial"]), workcell=w, checker=chk).run()
+    d = rec.to_dict()
+    d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"])
+    return d
+
+
+def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
+    if name not in EXPERIMENTS:
+        raise UnknownNameError("experiment", name, EXPERIMENTS)
+    out = []
+    for arm in EXPERIMENTS[name]:
+        for b in range(bins):
+            for t in range(trials):
+                out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
+                            "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
+                            "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
+                            "planner": getattr(args, "planner", "linear"), "executor": getattr(args, "executor", "auto"),
+                            "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds})
+    return out
+
+
+def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, progress: bool = True) -> list[dict]:
+    """Run episodes in ``workers`` processes (1: in this process), or as Ray tasks when ``ray`` is given
+    (``local``: a local Ray instance; ``auto``: the running cluster, else a local instance; or an address).
+    Records come back in the order of ``specs``."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), desc="episodes", unit="ep", file=sys.stderr)
+    out: list[dict | None] = [None] * len(specs)
+    if ray is not None:
+        import ray as _ray
+
+        started = False
+        if not _ray.is_initialized():
+            started = True
+            if ray == "local":
+                _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+            elif ray == "auto":
+                try:
+                    _ray.init(address="auto", log_to_driver=False)
+                except ConnectionError:
+                    _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+            else:
+                _ray.init(address=ray, log_to_driver=False)
+        task = _ray.remote(run_episode)
+        refs = {task.remote(s): i for i, s in enumerate(specs)}
+        pending = list(refs)
+        while pending:
+            done, pending = _ray.wait(pending, num_returns=1)
+            for r in done:
+                out[refs[r]] = _ray.get(r)
+                if bar is not None:
+                    bar.update(1)
+        if started:
+            _ray.shutdown()
+    elif workers <= 1:
+        for i, s in enumerate(specs):
+            out[i] = run_episode(s)
+            if bar is not None:
+                bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            futs = {ex.submit(run_episode, s): i for i, s in enumerate(specs)}
+            from concurrent.futures import as_completed
+
+            for f in as_completed(futs):
+                out[futs[f]] = f.result()
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    return out  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------------------------ statistics
+
+
+def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
+    """(episodes, rounds + 1) cumulative successful picks after each executed grasp round."""
+    out = np.zeros((len(episodes), rounds + 1))
+    for i, e in enumerate(episodes):
+        c = np.cumsum([0] + [len(r["picked"]) for r in e["rounds_detail"] if r["status"] == "executed"])
+        out[i, : min(len(c), rounds + 1)] = c[: rounds + 1]
+        out[i, len(c):] = c[-1]
+    return out
+
+
+def summarise(episodes: list[dict], bins: int) -> dict:
+    """The results.json entry of one policy (``episodes``: all its bins and trials)."""
+    rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
+    n_arms = [len(r["arms"]) for r in rounds]
+    picked = sum(e["picked"] for e in episodes)
+    attempts = sum(e["grasp_attempts"] for e in episodes)
+    n_rounds = sum(e["rounds"] for e in episodes)
+    trials = sorted({e["trial"] for e in episodes})
+    # rounds to clear all bins of one trial (the paper's "grasp rounds to pick 100 objects of 10 bins")
+    per_trial = [sum(e["rounds"] for e in episodes if e["trial"] == t) for t in trials]
+    cleared = [e["cleared"] for e in episodes]
+    cyc = [r["cycle_ms"] for e in episodes for r in e["rounds_detail"]]
+    usage = {str(k): n_arms.count(k) / len(n_arms) for k in sorted(set(n_arms))} if n_arms else {}
+    motion_stages: dict[str, list[float]] = {}
+    for r in rounds:
+        for k, v in r.get("motion_stages_ms", {}).items():
+            motion_stages.setdefault(k, []).append(v)
+    all_rounds = [r for e in episodes for r in e["rounds_detail"]]
+    return {
+        "episodes": len(episodes),
+        "objects": sum(e["objects"] for e in episodes),
+        "picked": picked,
+        "rounds": n_rounds,
+        "rounds_to_clear": float(np.mean(per_trial)) if per_trial else float("nan"),
+        "rounds_to_clear_per_bin": float(n_rounds / len(episodes)) if episodes else float("nan"),
+        "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
+        "picks_per_round": picked / n_rounds if n_rounds else 0.0,
+        "success_rate": picked / attempts if attempts else 0.0,
+        "robot_usage": usage,
+        "collisions": sum(e["collisions"] for e in episodes),
+        "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
+        "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
+        "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
+        "task_ms_mean": float(np.mean([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
+        "task_ms_median": float(np.median([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
+        "motion_ms_mean": float(np.mean([r["motion_ms"] for r in all_rounds])) if all_rounds else float("nan"),
+        "motion_ms_median": float(np.median([r["motion_ms"] for r in all_rounds])) if all_rounds else float("nan"),
+        "motion_stages_ms_mean": {k: float(np.mean(v)) for k, v in motion_stages.items()},
+        "exec_s_mean": float(np.mean([r["exec_s"] for r in rounds])) if rounds else float("nan"),
+    }
+
+
+def four_arm_stats(episodes: list[dict]) -> dict:
+    """One-round success: the share of the four objects picked in the round, and of rounds using all arms."""
+    rows = []
+    for e in episodes:
+        r = e["rounds_detail"][0] if e["rounds_detail"] else None
+        rows.append((0 if r is None else len(r["picked"]), e["objects"], 0 if r is None else len(r["arms"]),
+                     0 if r is None else sum(r["success"])))
+    a = np.array(rows, float)
+    return {
+        "one_round_pick_share": float(a[:, 0].sum() / a[:, 1].sum()),
+        "robot_success_rate": float(a[:, 3].sum() / max(a[:, 2].sum(), 1)),
+        "all_arms_share": float(np.mean(a[:, 2] == 4)),
+        "arms_used_mean": float(a[:, 2].mean()),
+    }
+
+
+# ------------------------------------------------------------------------------------------ outputs
+
+
+def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    if name in ("centred", "excentred", "policies", "robot-usage"):
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        R = max((e["rounds"] for eps in by_key.values() for e in eps), default=1)
+        for key, eps in by_key.items():
+            c = picks_curve(eps, R)
+            m = c.mean(0)
+            h = 1.96 * c.std(0, ddof=1) / np.sqrt(len(c)) if len(c) > 1 else np.zeros_like(m)
+            x = np.arange(R + 1)
+            ax.plot(x, m, label=key)
+            ax.fill_between(x, m - h, m + h, alpha=0.25)
+        ax.set_xlabel("grasp round")
+        ax.set_ylabel("successful picks (mean, 95% CI)")
+        ax.set_title(f"{name}")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / "picks.png", dpi=120)
+        plt.close(fig)
+        files.append("picks.png")
+    if name in ("robot-usage", "centred", "excentred", "policies"):
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        keys = list(by_key)
+        one = [summarise(by_key[k], 1)["robot_usage"].get("1", 0.0) * 100 for k in keys]
+        ax.bar(np.arange(len(keys)), one, label="one robot")
+        ax.bar(np.arange(len(keys)), [100 - v for v in one], bottom=one, label="two or more robots")
+        ax.set_xticks(np.arange(len(keys)), keys, rotation=20, fontsize=7)
+        ax.set_ylabel("share of rounds [%]")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "robot_usage.png", dpi=120)
+        plt.close(fig)
+        files.append("robot_usage.png")
+    if name == "four-arm":
+        fig, ax = plt.subplots(figsize=(4.5, 3.2))
+        eps = next(iter(by_key.values()))
+        cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
+        ax.hist(cyc, bins=20)
+        ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
+        ax.set_xlabel("task + motion planning [ms]")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "cycle_ms.png", dpi=120)
+        plt.close(fig)
+        files.append("cycle_ms.png")
+    return files
+
+
+def table(name: str, results: dict, meta: dict) -> str:
+    pol = results["policies"]
+    lines = [f"# experiment `{name}`", "",
+             f"{meta['bins']} bins x {meta['trials']} trials, {meta['n_objects'] or 'default'} objects per bin, "
+             f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
+    if name in ("centred", "excentred", "policies", "robot-usage"):
+        base = pol.get("sequential", {}).get("picks_per_round")
+        lines += ["| policy | rounds to clear (all bins of a trial) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for k, s in pol.items():
+            u = s["robot_usage"]
+            vs = f"{(s['picks_per_round'] / base - 1) * 100:+.0f} %" if base else "-"
+            paper = ""
+            if name == "policies" and k in PAPER["policies"]:
+                paper = f"{PAPER['policies'][k]} rounds / 100 objects"
+            if name == "robot-usage" and k in PAPER["robot-usage"]:
+                paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
+            if name in ("centred", "excentred") and k != "sequential":
+                paper = PAPER[name] if k == "kinematic" else ""
+            lines.append(f"| {k} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
+                         f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
+                         f"{s['cycle_ms_median']:.1f} | {paper} |")
+    if name == "four-arm":
+        s = pol["kinematic"]
+        p = PAPER["four-arm"]
+        lines += ["| four arms, one round | ours | paper |", "|---|---|---|",
+                  f"| share of the 4 objects picked in the round | {s['one_round_pick_share'] * 100:.1f} % | {p['success_rate'] * 100:.1f} % |",
+                  f"| success rate of the robots used | {s['robot_success_rate'] * 100:.1f} % | |",
+                  f"| rounds using all four arms | {s['all_arms_share'] * 100:.1f} % | |",
+                  f"| arms used (mean) | {s['arms_used_mean']:.2f} | 4 |",
+                  f"| task planning [ms] mean / median | {s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f} | {p['task_ms']} (mean) |",
+                  f"| motion planning [ms] mean / median | {s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f} | {p['motion_ms']} (mean) |",
+                  f"| task + motion [ms] mean / median | {s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f} | {p['cycle_ms']} (mean) |"]
+    return "\n".join(lines) + "\n"
+
+
+def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Namespace, workers: int = 1,
+               ray: str | None = None, progress: bool = True) -> dict:
+    """Run experiment ``name`` and write its outputs under ``out``; returns results.json's content."""
+    specs = episode_specs(name, bins, trials, args)
+    t0 = time.perf_counter()
+    eps = run_episodes(specs, workers, ray, progress)
+    wall = time.perf_counter() - t0
+    by_key: dict[str, list[dict]] = {}
+    for e in eps:
+        by_key.setdefault(e["key"], []).append(e)
+    pol = {}
+    for k, v in by_key.items():
+        pol[k] = summarise(v, bins)
+        if name == "four-arm":
+            pol[k].update(four_arm_stats(v))
+    meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
+            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "linear"),
+            "executor": sorted({e["executor"] for e in eps}), "workers": workers, "ray": ray, "wall_s": round(wall, 1)}
+    base = pol.get("sequential", {}).get("picks_per_round")
+    if base:
+        for k, s in pol.items():
+            s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
+    results = {"meta": meta, "policies": pol, "paper": PAPER[name]}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "episodes.json").write_text(json.dumps(eps))
+    results["meta"]["plots"] = plot(name, by_key, out)
+    (out / "table.md").write_text(table(name, results, meta))
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    return results
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("experiment", help="run one of the paper's experiments", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", help=f"one of: {', '.join(EXPERIMENTS)}")
+    p.add_argument("--bins", type=int, default=10, help="bins (problem seeds 0..B-1) (default: %(default)s)")
+    p.add_argument("--trials", type=int, default=10, help="trials per bin (default: %(default)s)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--cell", default=None, help="cell (default: each problem's own)")
+    p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
+    p.add_argument("--n-objects", type=int, default=None, help="objects per bin (default: the problem's own)")
+    p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle")
+    p.add_argument("--planner", choices=PLANNERS, default="linear")
+    p.add_argument("--executor", choices=EXECUTORS, default="auto")
+    p.add_argument("--max-rounds", type=int, default=None, help="round limit per bin (default: 40; 1 for four-arm)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")
+    p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run the episodes on Ray instead (extra lgp-binpick[ray])")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.name not in EXPERIMENTS:
+        raise UnknownNameError("experiment", args.name, EXPERIMENTS)
+    res = experiment(args.name, args.bins, args.trials, args.out, args, args.workers, args.ray, not args.no_progress)
+    print((args.out / "table.md").read_text())
+    print(json.dumps({"out": str(args.out), "wall_s": res["meta"]["wall_s"]}))
+    return 0

@@ -1,0 +1,34 @@
+"""Loading a registered problem with a different number of objects (small bins for tests and sweeps)."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+
+from lgp_binpick import problem as _problem
+from lgp_binpick.errors import ProblemError, UnknownNameError
+from lgp_binpick.problem import Problem, load_problem
+
+
+def load_sized_problem(name_or_path: str | Path, seed: int = 0, cell=None, objects_dir=None, n_objects: int | None = None) -> Problem:
+    """:func:`~lgp_binpick.problem.load_problem`, passing ``n_objects`` to the factory when given.
+
+    Raises:
+        ProblemError: the factory takes no ``n_objects`` argument.
+    """
+    if n_objects is None:
+        return load_problem(name_or_path, seed, cell, objects_dir)
+    names = _problem.problem_names()
+    s = str(name_or_path)
+    if s not in names:
+        raise UnknownNameError("problem", s, names)
+    fn = _problem._REGISTRY[s]
+    params = inspect.signature(fn).parameters
+    if "n_objects" not in params:
+        raise ProblemError(f"problem {s} takes no n_objects argument")
+    kwargs = {"seed": seed, "n_objects": int(n_objects)}
+    if cell is not None:
+        kwargs["cell"] = cell
+    if objects_dir is not None:
+        kwargs["objects_dir"] = objects_dir
+    return fn(**kwargs)
