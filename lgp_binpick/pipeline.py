@@ -54,6 +54,10 @@ GRASP_SOURCES = ("oracle", "detector")
 PLANNERS = ("linear", "default")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
+#: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]
+FINGERTIP_BELOW_TCP = 0.0095
+FINGERTIP_CLEARANCE = 0.003
+
 #: the policy the demo and ``clear`` use when none is given
 DEFAULT_POLICY = "kinematic"
 
@@ -525,14 +529,20 @@ class Pipeline:
         return make_default_planner(self.workcell, self.checker)
 
     def propose(self) -> list[Grasp]:
+        """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
         poses = self.world.object_poses()
         if self.config.grasps == "oracle":
-            return oracle_grasps(self.problem, poses)
-        if self._detector is None:
-            from lgp_binpick.pipeline_perception import make_detector
+            gs = oracle_grasps(self.problem, poses)
+        else:
+            if self._detector is None:
+                from lgp_binpick.pipeline_perception import make_detector
 
-            self._detector = make_detector(self.problem)
-        return self._detector(self.world.depth_image())
+                self._detector = make_detector(self.problem)
+            gs = self._detector(self.world.depth_image())
+        z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
+        return [g if g.position[2] >= z_min else
+                Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
+                for g in gs]
 
     def step(self, index: int) -> RoundRecord:
         """One round."""

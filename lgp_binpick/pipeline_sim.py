@@ -1,0 +1,66 @@
+"""The MuJoCo execution world of the pipeline: settles the bin, executes round plans, reports fates.
+
+Wraps :mod:`lgp_binpick.sim` (scene, settling, executor, depth camera) behind the pipeline's ``World``
+interface; success is what the simulator saw (lifted, and released in the arm's drop zone).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from lgp_binpick.pipeline import Collision, ExecutionOutcome
+from lgp_binpick.problem import Problem
+from lgp_binpick.types import RoundPlan
+
+log = logging.getLogger(__name__)
+
+
+class MujocoWorld:
+    """MuJoCo execution of round plans on ``problem``'s cell.
+
+    The objects are dropped into the bin and settled first (their settled poses are the initial state).
+
+    Args:
+        problem: the bin.
+        seed: unused by the (deterministic) simulator; kept for a uniform interface.
+        frames: record RGB key frames of every round (for pictures and videos).
+    """
+
+    def __init__(self, problem: Problem, seed: int = 0, frames: bool = False, settle: bool = True):
+        from lgp_binpick.sim.executor import Executor, ObjectFate
+        from lgp_binpick.sim.settle import settle as settle_fn
+
+        self._IN_BIN = ObjectFate.IN_BIN
+        self.initial = problem
+        if settle:
+            res = settle_fn(problem)
+            self.settle_result = res
+            problem = res.problem
+        self.problem = problem
+        self.executor = Executor.from_problem(problem)
+        self.frames = frames
+        self.last_result = None
+        self.history: list = []
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        fates, poses = self.executor.object_fates()
+        return {i: poses[i] for i, f in fates.items() if f is self._IN_BIN}
+
+    def counts(self) -> dict[str, int]:
+        c = self.executor.counts(self.executor.object_fates()[0])
+        return {"in_bin": c.in_bin, "picked": c.picked, "elsewhere": c.elsewhere, "total": c.total}
+
+    def depth_image(self):
+        from lgp_binpick.sim.camera import depth_image
+
+        return depth_image(self.executor.scene)
+
+    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
+        res = self.executor.execute(plan, frames=self.frames)
+        self.last_result = res
+        succ = {a.arm: bool(a.success) for a in res.arms}
+        picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
+        cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
+        return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time))
