@@ -84,7 +84,7 @@ class PipelineConfig:
     planner: str = "linear"
     executor: str = "auto"
     max_rounds: int = 40
-    max_idle_rounds: int = 3
+    max_idle_rounds: int = 4
     max_attempts: int = 3
     max_fallback_attempts: int = 3
     max_actions: int = 4
@@ -503,6 +503,7 @@ class Pipeline:
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
+        self._failed: set[tuple] = set()
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
                                     self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
@@ -540,9 +541,15 @@ class Pipeline:
                 self._detector = make_detector(self.problem)
             gs = self._detector(self.world.depth_image())
         z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
-        return [g if g.position[2] >= z_min else
-                Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
-                for g in gs]
+        gs = [g if g.position[2] >= z_min else
+              Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
+              for g in gs]
+        return [g for g in gs if self._grasp_key(g) not in self._failed]
+
+    @staticmethod
+    def _grasp_key(g: Grasp) -> tuple:
+        """Grasps within 5 mm share a key: a grasp that failed is not proposed again while its object stays."""
+        return tuple(np.round(np.asarray(g.position) / 0.005).astype(int).tolist())
 
     def step(self, index: int) -> RoundRecord:
         """One round."""
@@ -563,6 +570,9 @@ class Pipeline:
         plan: RoundPlan = sel.outcome.plan
         out = self.world.execute(plan)
         arms = plan.arms
+        for k in arms:
+            if not out.success.get(k, False):
+                self._failed.add(self._grasp_key(plan.action.grasps[k]))
         return RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),
