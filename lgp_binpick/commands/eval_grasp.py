@@ -16,6 +16,8 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint", default=None, help="our checkpoint (default: the shipped one)")
     p.add_argument("--weights", default=None, help="the authors' safetensors file (for --detector grconvnet-cornell)")
     p.add_argument("--no-exec", action="store_true", help="skip executing grasps in MuJoCo")
+    p.add_argument("--source", choices=("sim", "raycast"), default="sim",
+                   help="bins settled and seen in the full MuJoCo cell (lgp_binpick.sim), or in the dataset's bin-only scene")
     p.add_argument("--json", action="store_true", help="print only the JSON result")
     p.add_argument("--per-bin", action="store_true", help="include per-bin results in the JSON")
     p.set_defaults(func=run)
@@ -38,8 +40,20 @@ def run(args: argparse.Namespace) -> int:
         det = GraspDetector.from_checkpoint(cell, args.checkpoint)
     else:
         det = GraspDetector.cornell(cell, args.weights)
-    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec), progress=not args.json)
+    from lgp_binpick.perception.dataset import settle_and_raycast
+
+    kw = {}
+    if args.source == "sim":
+        from lgp_binpick.commands.grasp_sim import execute_top_grasp, render_bin_sim
+        from lgp_binpick.workcell import Workcell
+
+        wc = Workcell.load(args.cell)
+        kw = {"render": render_bin_sim, "execute": lambda problem, grasp: execute_top_grasp(problem, grasp, wc)}
+    else:
+        kw = {"render": settle_and_raycast}
+    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec), progress=not args.json, **kw)
     out = res.to_json()
+    out["source"] = args.source
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)
     print(json.dumps(out, indent=None if args.json else 2))

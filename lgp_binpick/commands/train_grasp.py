@@ -15,7 +15,8 @@ def register(subparsers) -> None:
     p.add_argument("--val", default=None, help="separate validation dataset folder (default: hold out 10%% of --data)")
     p.add_argument("--out", required=True, help="checkpoint file to write (.safetensors); a .json record goes next to it")
     p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--pos-weight", type=float, default=5.0, help="extra loss weight of labelled pixels (0: the authors' loss)")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--channels", type=int, default=16, help="network width C")
     p.add_argument("--seed", type=int, default=0)
@@ -30,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.perception.train import TrainConfig, train
 
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, channels=args.channels, seed=args.seed,
-                      bf16=args.bf16, threads=args.threads, max_batches=args.max_batches)
+                      bf16=args.bf16, threads=args.threads, max_batches=args.max_batches, pos_weight=args.pos_weight)
     command = "lgp-binpick " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     res = train(args.data, args.out, cfg, val_data=args.val, progress=not args.no_progress, extra={"command": command, "train_seed": args.seed})
     manifest = json.loads((Path(args.data) / "manifest.json").read_text())

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.camera import DepthImage, project, ray_directions
+from lgp_binpick.camera import project, ray_directions
 from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError
 from lgp_binpick.perception.labels import GraspRect

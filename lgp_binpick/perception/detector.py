@@ -87,15 +87,15 @@ class GraspDetector:
         self,
         model: GRConvNet,
         cell: CellSpec,
-        decode_config: DecodeConfig = DecodeConfig(),
-        pose_config: GraspPoseConfig = GraspPoseConfig(),
+        decode_config: DecodeConfig | None = None,
+        pose_config: GraspPoseConfig | None = None,
         name: str = "grconvnet",
         crop: BinCrop | None = None,
     ):
         self.model = model.eval()
         self.cell = cell
-        self.decode_config = decode_config
-        self.pose_config = pose_config
+        self.decode_config = decode_config or DecodeConfig()
+        self.pose_config = pose_config or GraspPoseConfig()
         self.name = name
         self.rgb = model.config.input_channels == 4
         self.crop = crop or BinCrop.around_bin(cell, model.config.input_size)

@@ -5,14 +5,18 @@ and validated on 500000-500299, so the default 900000 is held out): settle it in
 camera image, detect grasps and compare the top-1 rectangle with the labelled ones (IoU >= 0.25 and
 angle within 30 degrees, in the detector's input pixels). The forward pass is timed on one thread.
 
-Executed grasp success needs the MuJoCo executor (``lgp_binpick.sim``, issue 5): when that package is
-not importable the executed-success fields are None and ``exec_note`` says why; no number is invented.
+Executed grasp success needs the MuJoCo executor. Perception does not import the execution layer, so the
+caller passes ``render`` (bin -> :class:`RenderedBin`) and ``execute`` ((settled problem, grasp) -> dict
+with ``success``); ``lgp-binpick eval-grasp`` wires them to ``lgp_binpick.sim``. Without ``execute`` the
+executed-success fields are None and ``exec_note`` says why; no number is invented. The oracle
+(:mod:`lgp_binpick.perception.oracle`) is executed on the same bins for comparison.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,10 +25,12 @@ import torch
 from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError
-from lgp_binpick.perception.dataset import DatasetConfig, grasp_rects, settle_and_raycast
+from lgp_binpick.perception.dataset import DatasetConfig, RenderedBin, grasp_rects, settle_and_raycast
 from lgp_binpick.perception.detector import GraspDetector
 from lgp_binpick.perception.labels import rect_matches
-from lgp_binpick.problem import make_bin_problem
+from lgp_binpick.perception.oracle import oracle_grasps
+from lgp_binpick.problem import Problem, make_bin_problem
+from lgp_binpick.types import Grasp
 
 log = logging.getLogger(__name__)
 
@@ -87,16 +93,19 @@ class EvalResult:
         }
 
 
-def _executor_available() -> tuple[bool, str]:
-    import importlib.util
+def evaluate(
+    detector: GraspDetector,
+    config: EvalConfig = EvalConfig(),
+    progress: bool = True,
+    render: Callable[..., RenderedBin] = settle_and_raycast,
+    execute: Callable[[Problem, Grasp | None], dict] | None = None,
+) -> EvalResult:
+    """Grasp-rectangle accuracy, inference time and (with ``execute``) executed success on held-out bins.
 
-    if importlib.util.find_spec("lgp_binpick.sim") is None:
-        return False, "executed success not measured: the MuJoCo executor (lgp_binpick.sim, issue 5) is not available in this build"
-    return False, "executed success not measured: the executor of lgp_binpick.sim is not wired into eval-grasp yet"
-
-
-def evaluate(detector: GraspDetector, config: EvalConfig = EvalConfig(), progress: bool = True) -> EvalResult:
-    """Grasp-rectangle accuracy and inference time of ``detector`` on held-out bins."""
+    Args:
+        render: settles a bin and takes its picture: ``render(problem, settle_time, window, rgb)``.
+        execute: executes a grasp in the settled bin and reports ``{"success": bool, ...}``.
+    """
     from tqdm import tqdm
 
     cell = load_cell(config.cell)
@@ -117,7 +126,7 @@ def evaluate(detector: GraspDetector, config: EvalConfig = EvalConfig(), progres
                     n -= 1
                     if n < 1:
                         raise
-            rb = settle_and_raycast(problem, DatasetConfig().settle_time, None, rgb=detector.rgb)
+            rb = render(problem, DatasetConfig().settle_time, None, rgb=detector.rgb)
             rgb_source = rb.rgb_source or rgb_source
             image = DepthImage(rb.depth, cell.camera, rb.rgb)
             res = detector.detect(image, owner=rb.owner)
@@ -130,17 +139,30 @@ def evaluate(detector: GraspDetector, config: EvalConfig = EvalConfig(), progres
                 ok = bool(res.detections) and rect_matches(res.detections[0].rect, truth)
                 hits += bool(ok)
             detected += bool(res.detections)
-            per_bin.append({"seed": seed, "objects": n, "labels": len(truth), "correct": ok,
-                            "top_quality": res.detections[0].quality if res.detections else None})
+            row = {"seed": seed, "objects": n, "labels": len(truth), "correct": ok,
+                   "top_quality": res.detections[0].quality if res.detections else None}
+            if execute is not None and config.execute:
+                top = res.grasps[0] if res.grasps else None
+                row["exec"] = execute(rb.problem, top)
+                og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1)
+                row["oracle_exec"] = execute(rb.problem, og[0] if og else None)
+            per_bin.append(row)
     finally:
         torch.set_num_threads(old_threads)
-    _, note = _executor_available() if config.execute else (False, "execution not requested")
+    ex = [b["exec"]["success"] for b in per_bin if "exec" in b]
+    oex = [b["oracle_exec"]["success"] for b in per_bin if "oracle_exec" in b]
+    if not config.execute:
+        note = "execution not requested"
+    elif execute is None:
+        note = "executed success not measured: no MuJoCo executor was given to the evaluation"
+    else:
+        note = "top-1 grasp executed in MuJoCo (lgp_binpick.sim) with the nearest arm that reaches it; success = lifted and released in the drop zone"
     return EvalResult(
         detector=detector.name,
         bins=config.bins,
         grasp_accuracy=hits / labelled if labelled else math.nan,
-        exec_success=None,
-        oracle_exec_success=None,
+        exec_success=float(np.mean(ex)) if ex else None,
+        oracle_exec_success=float(np.mean(oex)) if oex else None,
         inference_ms_median=float(np.median(t_inf) * 1000),
         total_ms_median=float(np.median(t_tot) * 1000),
         bins_with_labels=labelled,

@@ -17,13 +17,14 @@ from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
 
-def oracle_grasps(problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int = 5, config: DatasetConfig = DatasetConfig()) -> list[Grasp]:
+def oracle_grasps(problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int = 5, config: DatasetConfig | None = None) -> list[Grasp]:
     """Up to ``k`` oracle grasps, best first, one per object.
 
     Args:
         problem: the bin with its true (settled) object poses.
         depth: (H, W) depth image of it [m]; owner: (H, W) object id seen by each pixel (-1: none).
     """
+    config = config or DatasetConfig()
     visible = {(r.object_id, round(r.row), round(r.col)) for r in grasp_rects(problem, depth, owner, config)}
     from lgp_binpick.camera import project
 

@@ -53,10 +53,11 @@ class TrainConfig:
         bf16: "auto" (when the CPU supports it), "on" or "off".
         threads: torch CPU threads.
         max_batches: stop each epoch after this many batches (0: the whole set; for quick tests).
+        pos_weight: extra loss weight of the labelled (quality 1) pixels; 0 gives the authors' plain loss.
     """
 
     epochs: int = 10
-    batch_size: int = 16
+    batch_size: int = 8
     lr: float = 1e-3
     channels: int = 16
     dropout: float = 0.1
@@ -65,6 +66,7 @@ class TrainConfig:
     bf16: str = "auto"
     threads: int = 1
     max_batches: int = 0
+    pos_weight: float = 5.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self):
@@ -117,13 +119,19 @@ def _batch(depths: np.ndarray, rects: list[list[GraspRect]], idx, rng, aug: Augm
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
 
 
-def grasp_loss(out, y: torch.Tensor) -> torch.Tensor:
-    """Sum of the smooth-L1 losses of the four maps."""
-    return sum(F.smooth_l1_loss(o.float(), y[:, k : k + 1]) for k, o in enumerate(out))
+def grasp_loss(out, y: torch.Tensor, pos_weight: float = 0.0) -> torch.Tensor:
+    """Sum over the four maps of the smooth-L1 loss, each pixel weighted by ``1 + pos_weight * q_target``.
+
+    ``pos_weight = 0`` is the authors' loss. Our labelled regions are small (a few pixels across), so the
+    shipped model upweights them (see :class:`TrainConfig`).
+    """
+    w = 1.0 + pos_weight * y[:, :1]
+    return sum((w * F.smooth_l1_loss(o.float(), y[:, k : k + 1], reduction="none")).mean() for k, o in enumerate(out))
 
 
-def top1_accuracy(maps: list[GraspMaps], rects: list[list[GraspRect]], decode_config: DecodeConfig = DecodeConfig(k=1)) -> float:
+def top1_accuracy(maps: list[GraspMaps], rects: list[list[GraspRect]], decode_config: DecodeConfig | None = None) -> float:
     """Share of images whose top-1 detection matches a labelled rectangle (images without labels skipped)."""
+    decode_config = decode_config or DecodeConfig(k=1)
     hits, n = 0, 0
     for m, truth in zip(maps, rects, strict=True):
         if not truth:
@@ -202,7 +210,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
             x, y = _batch(td, tr, perm[b * config.batch_size : (b + 1) * config.batch_size], rng, config.augment)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 o = model(x)
-            loss = grasp_loss(o, y)
+            loss = grasp_loss(o, y, config.pos_weight)
             opt.zero_grad()
             loss.backward()
             opt.step()

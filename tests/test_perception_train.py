@@ -1,0 +1,67 @@
+"""Training: a short run on a small generated set lowers the loss; the shipped checkpoint."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lgp_binpick.perception.dataset import AugmentConfig, DatasetConfig, write_dataset
+from lgp_binpick.perception.grconvnet import load_checkpoint
+from lgp_binpick.perception.train import TrainConfig, grasp_loss, train
+
+
+def test_short_training_lowers_the_loss(tmp_path):
+    write_dataset(tmp_path / "d", 6, seed=11, config=DatasetConfig(min_objects=4, max_objects=6), progress=False)
+    cfg = TrainConfig(epochs=4, batch_size=1, channels=4, lr=1e-2, val_fraction=0.2, seed=0, bf16="off",
+                      threads=1, augment=AugmentConfig(rotate=False))
+    res = train(tmp_path / "d", tmp_path / "c.safetensors", cfg, progress=False)
+    assert res.success and res.checkpoint.is_file() and len(res.epochs) == 4
+    losses = [e.train_loss for e in res.epochs]
+    # mean training loss (same weighting, training mode) of the last epoch against the first
+    assert losses[-1] < 0.5 * losses[0], losses
+    model, extra = load_checkpoint(res.checkpoint)
+    assert extra["epoch"] in range(1, 5) and model.config.channels == 4
+    assert all(np.isfinite([e.val_loss for e in res.epochs]))
+
+
+def test_positive_weight_only_scales_labelled_pixels():
+    y = torch.zeros(1, 4, 8, 8)
+    y[0, 0, 2:4, 2:4] = 1.0
+    out = [torch.full((1, 1, 8, 8), 0.5) for _ in range(4)]
+    l0, l5 = grasp_loss(out, y, 0.0), grasp_loss(out, y, 5.0)
+    # smooth-L1(0.5) = 0.125 everywhere; 4 of 64 pixels weighted 6 instead of 1 in each map
+    assert float(l0) == pytest.approx(4 * 0.125)
+    assert float(l5) == pytest.approx(4 * 0.125 * (60 + 4 * 6) / 64)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "lgp_binpick" / "data" / "grconvnet_d_c16_s96.safetensors"
+
+
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="no shipped checkpoint in this build")
+def test_shipped_checkpoint_reaches_its_recorded_accuracy():
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.perception.dataset import generate_sample
+    from lgp_binpick.perception.labels import rect_matches
+    from lgp_binpick.perception.postprocess import DecodeConfig, decode
+    from lgp_binpick.perception.train import predict
+
+    record = json.loads(SHIPPED.with_suffix(".json").read_text())
+    check = record["test_check"]
+    model, _ = load_checkpoint(SHIPPED)
+    assert model.config.input_channels == 1 and model.config.input_size == 96
+    cell = load_cell("panda_dual")
+    samples = [generate_sample(s, DatasetConfig(), cell) for s in check["seeds"]]
+    maps, _ = predict(model, np.stack([s.depth for s in samples]))
+    correct = []
+    for m, s in zip(maps, samples, strict=True):
+        det = decode(m, DecodeConfig(k=1))
+        correct.append(bool(det) and rect_matches(det[0].rect, list(s.rects)))
+    acc = float(np.mean(correct))
+    # the recorded top-1 accuracy on these held-out bins (seeds never used in training), within one bin
+    assert abs(acc - check["accuracy"]) <= 1.0 / len(correct) + 1e-9, (acc, check)
+    assert acc >= 0.5
