@@ -45,23 +45,17 @@ SHIPPED = ROOT / "lgp_binpick" / "data" / "grconvnet_d_c16_s96.safetensors"
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="no shipped checkpoint in this build")
 def test_shipped_checkpoint_reaches_its_recorded_accuracy():
     from lgp_binpick.cell import load_cell
-    from lgp_binpick.perception.dataset import generate_sample
-    from lgp_binpick.perception.labels import rect_matches
-    from lgp_binpick.perception.postprocess import DecodeConfig, decode
-    from lgp_binpick.perception.train import predict
+    from lgp_binpick.perception.detector import GraspDetector
+    from lgp_binpick.perception.evaluate import EvalConfig, evaluate
 
     record = json.loads(SHIPPED.with_suffix(".json").read_text())
-    check = record["test_check"]
+    check = record["test_check"]  # from `lgp-binpick eval-grasp --source raycast ... --per-bin` (command inside)
     model, _ = load_checkpoint(SHIPPED)
     assert model.config.input_channels == 1 and model.config.input_size == 96
-    cell = load_cell("panda_dual")
-    samples = [generate_sample(s, DatasetConfig(), cell) for s in check["seeds"]]
-    maps, _ = predict(model, np.stack([s.depth for s in samples]))
-    correct = []
-    for m, s in zip(maps, samples, strict=True):
-        det = decode(m, DecodeConfig(k=1))
-        correct.append(bool(det) and rect_matches(det[0].rect, list(s.rects)))
-    acc = float(np.mean(correct))
-    # the recorded top-1 accuracy on these held-out bins (seeds never used in training), within one bin
-    assert abs(acc - check["accuracy"]) <= 1.0 / len(correct) + 1e-9, (acc, check)
-    assert acc >= 0.5
+    det = GraspDetector(model, load_cell("panda_dual"))
+    res = evaluate(det, EvalConfig(bins=check["bins"], seed=check["seed"], execute=False), progress=False)
+    got = [b["correct"] for b in res.per_bin]
+    want = [b["correct"] for b in check["per_bin"]]
+    # the same held-out bins (seeds never used in training) give the recorded top-1 results, within one bin
+    assert sum(a != b for a, b in zip(got, want, strict=True)) <= 1, (got, want)
+    assert abs(res.grasp_accuracy - check["grasp_accuracy"]) <= 1.0 / check["bins"] + 1e-9

@@ -16,6 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint", default=None, help="our checkpoint (default: the shipped one)")
     p.add_argument("--weights", default=None, help="the authors' safetensors file (for --detector grconvnet-cornell)")
     p.add_argument("--no-exec", action="store_true", help="skip executing grasps in MuJoCo")
+    p.add_argument("--objects", default=None, help="folder of real mesh objects (e.g. ../shared/assets/ycb) instead of the stand-ins")
     p.add_argument("--source", choices=("sim", "raycast"), default="sim",
                    help="bins settled and seen in the full MuJoCo cell (lgp_binpick.sim), or in the dataset's bin-only scene")
     p.add_argument("--json", action="store_true", help="print only the JSON result")
@@ -51,9 +52,10 @@ def run(args: argparse.Namespace) -> int:
         kw = {"render": render_bin_sim, "execute": lambda problem, grasp: execute_top_grasp(problem, grasp, wc)}
     else:
         kw = {"render": settle_and_raycast}
-    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec), progress=not args.json, **kw)
+    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec, objects_dir=args.objects), progress=not args.json, **kw)
     out = res.to_json()
     out["source"] = args.source
+    out["objects"] = args.objects or "stand-ins"
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)
     print(json.dumps(out, indent=None if args.json else 2))

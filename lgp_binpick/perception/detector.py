@@ -126,6 +126,12 @@ class GraspDetector:
         kw.setdefault("name", "grconvnet-cornell")
         return cls(model, cell, crop=crop, **kw)
 
+    def warmup(self) -> None:
+        """One forward pass on zeros (the first call pays torch's one-off set-up; keep it out of timings)."""
+        s = self.model.config.input_size
+        with torch.inference_mode():
+            self.model(torch.zeros(1, self.model.config.input_channels, s, s))
+
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
         """Network input (1, N_in, S, S) and the hole-filled full depth image [m]."""
         if image.depth.shape != self.crop.image_shape:

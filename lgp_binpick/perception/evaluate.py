@@ -46,6 +46,7 @@ class EvalConfig:
         n_objects: objects per bin (the paper's bins hold ten).
         execute: try executing the top grasp in MuJoCo.
         threads: torch threads while timing inference (1: "one core").
+        objects_dir: folder of real mesh objects (e.g. the YCB meshes) instead of the stand-ins.
     """
 
     bins: int = 50
@@ -54,6 +55,7 @@ class EvalConfig:
     n_objects: int = 10
     execute: bool = True
     threads: int = 1
+    objects_dir: str | None = None
 
     def __post_init__(self):
         if self.bins < 1:
@@ -114,13 +116,14 @@ def evaluate(
     hits, labelled, detected = 0, 0, 0
     t_inf, t_tot, per_bin = [], [], []
     rgb_source = ""
+    detector.warmup()
     try:
         for i in tqdm(range(config.bins), desc=f"eval {detector.name}", disable=not progress, unit="bin"):
             seed = config.seed + i
             n = config.n_objects
             while True:
                 try:
-                    problem = make_bin_problem("heldout", cell, seed=seed, n_objects=n)
+                    problem = make_bin_problem("heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir)
                     break
                 except ProblemError:
                     n -= 1

@@ -11,7 +11,7 @@ geometry, resized to the network's input side S. Depth input is the crop minus i
 Decoding (after Kumra et al. 2020): Gaussian smoothing of the quality map (σ = 2 px), of cos 2θ and
 sin 2θ weighted by the quality (σ = 2 px; smoothing the two components instead of θ avoids averaging
 across the ±90° wrap, the weighting keeps the background's target out of the angle) and of the width
-(σ = 1 px); local maxima of the quality at least ``min_distance`` apart and above
+(σ = 1 px, quality-weighted likewise); local maxima of the quality at least ``min_distance`` apart and above
 ``threshold``; the best ``k`` of them.
 """
 
@@ -176,7 +176,8 @@ def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
     """The maps after Gaussian smoothing ('nearest' borders).
 
     cos 2θ and sin 2θ are smoothed as quality-weighted components: only their ratio (the angle) is
-    meaningful afterwards, not their magnitude.
+    meaningful afterwards, not their magnitude. The width is a quality-weighted average
+    G(q w) / G(q), so that the zero width of the background does not shrink it at a narrow grasp.
     """
     g = ndimage.gaussian_filter
     # angle components weighted by the (non-negative) quality, so that the background's target
@@ -186,7 +187,8 @@ def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
         g(maps.quality.astype(np.float32), config.sigma_quality, mode="nearest"),
         g(wq * maps.cos2.astype(np.float32), config.sigma_angle, mode="nearest"),
         g(wq * maps.sin2.astype(np.float32), config.sigma_angle, mode="nearest"),
-        g(maps.width.astype(np.float32), config.sigma_width, mode="nearest"),
+        g(wq * maps.width.astype(np.float32), config.sigma_width, mode="nearest")
+        / g(wq, config.sigma_width, mode="nearest"),
     )
 
 
