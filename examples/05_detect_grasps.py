@@ -52,7 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     result = detector.detect(image, k=k, owner=rendered.owner)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    axes[0].imshow(image.depth, cmap="viridis_r", vmin=float(np.nanmin(image.depth)), vmax=float(np.nanmax(image.depth)))
+    axes[0].imshow(
+        image.depth, cmap="viridis_r", vmin=float(np.nanmin(image.depth)), vmax=float(np.nanmax(image.depth))
+    )
     axes[0].set_title(f"depth [m], top {len(result.grasps)} grasps")
     for i, det in enumerate(result.detections):
         rect = detector.crop.rect_to_image(det.rect)

@@ -79,7 +79,10 @@ def test_occluded_grasps_are_dropped(cell):
 
 @pytest.mark.parametrize("k,flip", [(1, False), (2, True), (3, False), (0, True)])
 def test_augmentation_moves_labels_with_the_image(k, flip):
-    rects = [GraspRect(20.0, 30.0, math.radians(25), 14.0, 7.0), GraspRect(60.0, 45.0, math.radians(-70), 10.0, 5.0)]
+    rects = [
+        GraspRect(20.0, 30.0, math.radians(25), 14.0, 7.0),
+        GraspRect(60.0, 45.0, math.radians(-70), 10.0, 5.0),
+    ]
     m = rasterise(rects, 96)
     img = np.rot90(m.quality, k)
     ang = np.rot90(m.angle, k) + k * math.pi / 2  # rotating the image anticlockwise turns every grasp too
@@ -108,4 +111,6 @@ def test_shards_round_trip(tmp_path):
     assert depth.shape == (3, 96, 96) and man2["rects"] == sum(len(r) for r in rects) > 0
     s = generate_sample(8, cfg)  # the second bin again: same seed, same sample
     np.testing.assert_allclose(depth[1], s.depth)
-    np.testing.assert_allclose([(r.row, r.col, r.angle) for r in rects[1]], [(r.row, r.col, r.angle) for r in s.rects], atol=1e-4)
+    np.testing.assert_allclose(
+        [(r.row, r.col, r.angle) for r in rects[1]], [(r.row, r.col, r.angle) for r in s.rects], atol=1e-4
+    )

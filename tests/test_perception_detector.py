@@ -36,7 +36,10 @@ class _MapsNet(GRConvNet):
 
     def forward(self, x):
         super().forward(x)  # shape checks
-        return tuple(torch.from_numpy(a)[None, None] for a in (self.maps.quality, self.maps.cos2, self.maps.sin2, self.maps.width))
+        return tuple(
+            torch.from_numpy(a)[None, None]
+            for a in (self.maps.quality, self.maps.cos2, self.maps.sin2, self.maps.width)
+        )
 
 
 def test_detection_back_projects_to_the_labelled_world_grasp(cell):
@@ -83,8 +86,13 @@ def test_bad_images(cell):
 @pytest.mark.skipif(not shipped_checkpoint().is_file(), reason="no shipped checkpoint in this build")
 def test_example_05_runs_in_test_mode():
     env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    out = subprocess.run([sys.executable, str(ROOT / "examples" / "05_detect_grasps.py"), "--test"], env=env,
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "05_detect_grasps.py"), "--test"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     png = Path(out.stdout.strip().splitlines()[-1].removeprefix("wrote "))
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -39,7 +39,13 @@ def test_layer_structure_is_grconvnet3():
     for name, typ, cin, cout, k, s, p in spec:
         m = getattr(net, name)
         assert type(m) is typ, name
-        assert (m.in_channels, m.out_channels, m.kernel_size, m.stride, m.padding) == (cin, cout, (k, k), (s, s), (p, p)), name
+        assert (m.in_channels, m.out_channels, m.kernel_size, m.stride, m.padding) == (
+            cin,
+            cout,
+            (k, k),
+            (s, s),
+            (p, p),
+        ), name
     assert net.conv4.output_padding == (1, 1) and net.conv5.output_padding == (1, 1)
     for i in range(1, 6):
         blk = getattr(net, f"res{i}")
@@ -95,7 +101,10 @@ def test_checkpoint_round_trip_and_wrong_architecture(tmp_path):
     # a state_dict of another architecture (a plain conv net) is refused with the offending key named
     from safetensors.torch import save_file
 
-    save_file({"conv1.weight": torch.zeros(4, 1, 3, 3), "fc.weight": torch.zeros(2, 2)}, str(tmp_path / "b.safetensors"))
+    save_file(
+        {"conv1.weight": torch.zeros(4, 1, 3, 3), "fc.weight": torch.zeros(2, 2)},
+        str(tmp_path / "b.safetensors"),
+    )
     with pytest.raises(InvalidInputError, match="not a GR-ConvNet3"):
         load_checkpoint(tmp_path / "b.safetensors")
     with pytest.raises(InvalidInputError, match="does not exist"):
@@ -107,7 +116,9 @@ def test_checkpoint_round_trip_and_wrong_architecture(tmp_path):
 
 def _fixed_input(size: int = 64) -> torch.Tensor:
     r, c = np.mgrid[0:size, 0:size] / size
-    x = np.stack([0.05 * np.sin(6 * r) * np.cos(4 * c), np.cos(3 * r + c) * 0.3, 0.2 * r - 0.1, 0.2 * c * r - 0.05])
+    x = np.stack(
+        [0.05 * np.sin(6 * r) * np.cos(4 * c), np.cos(3 * r + c) * 0.3, 0.2 * r - 0.1, 0.2 * c * r - 0.05]
+    )
     return torch.from_numpy(x[None].astype(np.float32))
 
 
@@ -140,6 +151,8 @@ def test_authors_weights_load_and_reproduce_recorded_outputs():
     }
     for o, (mean, a, b) in zip(out1, recorded.values(), strict=True):
         o = o[0, 0].double()
-        np.testing.assert_allclose([float(o.mean()), float(o[10, 20]), float(o[40, 33])], [mean, a, b], atol=2e-5)
+        np.testing.assert_allclose(
+            [float(o.mean()), float(o[10, 20]), float(o[40, 33])], [mean, a, b], atol=2e-5
+        )
     # cos head bias the README quotes (0.88): background angle target is 0 -> cos 2θ = 1
     assert abs(float(state["cos_output.bias"]) - 0.88) < 0.01

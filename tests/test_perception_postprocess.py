@@ -65,14 +65,22 @@ def test_backprojected_grasp_is_the_known_world_point(cell):
 def test_bin_crop_covers_the_bin_and_round_trips(cell):
     crop = BinCrop.around_bin(cell, 96)
     b = cell.bin
-    corners = np.array([[b.center[0] + sx * b.inner_size[0] / 2, b.center[1] + sy * b.inner_size[1] / 2, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    corners = np.array(
+        [
+            [b.center[0] + sx * b.inner_size[0] / 2, b.center[1] + sy * b.inner_size[1] / 2, 0.0]
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
+    )
     r, c, _ = project(cell.camera, corners)
     ri, ci = crop.to_input(r, c)
     assert np.all((ri >= 0) & (ri <= 95) & (ci >= 0) & (ci <= 95))
     r2, c2 = crop.to_image(ri, ci)
     np.testing.assert_allclose(r2, r)
     np.testing.assert_allclose(c2, c)
-    img = np.add.outer(np.arange(cell.camera.height), np.zeros(cell.camera.width)).astype(np.float32)  # value = row
+    img = np.add.outer(np.arange(cell.camera.height), np.zeros(cell.camera.width)).astype(
+        np.float32
+    )  # value = row
     out = crop.apply(img)
     assert out.shape == (96, 96)
     rr, _ = crop.to_image(np.arange(96), 0)
@@ -82,7 +90,10 @@ def test_bin_crop_covers_the_bin_and_round_trips(cell):
 
 
 def test_decode_recovers_rasterised_grasps():
-    rects = [GraspRect(20.0, 20.0, math.radians(30), 18.0, 9.0), GraspRect(60.0, 70.0, math.radians(-75), 24.0, 12.0)]
+    rects = [
+        GraspRect(20.0, 20.0, math.radians(30), 18.0, 9.0),
+        GraspRect(60.0, 70.0, math.radians(-75), 24.0, 12.0),
+    ]
     maps = rasterise(rects, 96)
     dets = decode(maps, DecodeConfig(k=5, min_distance=5))
     assert len(dets) == 2

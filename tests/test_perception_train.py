@@ -15,9 +15,20 @@ from lgp_binpick.perception.train import TrainConfig, grasp_loss, train
 
 
 def test_short_training_lowers_the_loss(tmp_path):
-    write_dataset(tmp_path / "d", 6, seed=11, config=DatasetConfig(min_objects=4, max_objects=6), progress=False)
-    cfg = TrainConfig(epochs=4, batch_size=1, channels=4, lr=1e-2, val_fraction=0.2, seed=0, bf16="off",
-                      threads=1, augment=AugmentConfig(rotate=False))
+    write_dataset(
+        tmp_path / "d", 6, seed=11, config=DatasetConfig(min_objects=4, max_objects=6), progress=False
+    )
+    cfg = TrainConfig(
+        epochs=4,
+        batch_size=1,
+        channels=4,
+        lr=1e-2,
+        val_fraction=0.2,
+        seed=0,
+        bf16="off",
+        threads=1,
+        augment=AugmentConfig(rotate=False),
+    )
     res = train(tmp_path / "d", tmp_path / "c.safetensors", cfg, progress=False)
     assert res.success and res.checkpoint.is_file() and len(res.epochs) == 4
     losses = [e.train_loss for e in res.epochs]
@@ -49,7 +60,9 @@ def test_shipped_checkpoint_reaches_its_recorded_accuracy():
     from lgp_binpick.perception.evaluate import EvalConfig, evaluate
 
     record = json.loads(SHIPPED.with_suffix(".json").read_text())
-    check = record["test_check"]  # from `lgp-binpick eval-grasp --source raycast ... --per-bin` (command inside)
+    check = record[
+        "test_check"
+    ]  # from `lgp-binpick eval-grasp --source raycast ... --per-bin` (command inside)
     model, _ = load_checkpoint(SHIPPED)
     assert model.config.input_channels == 1 and model.config.input_size == 96
     det = GraspDetector(model, load_cell("panda_dual"))

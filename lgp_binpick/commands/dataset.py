@@ -7,7 +7,9 @@ import json
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("dataset", help="generate synthetic settled bins with depth images and grasp labels")
+    p = subparsers.add_parser(
+        "dataset", help="generate synthetic settled bins with depth images and grasp labels"
+    )
     p.add_argument("--out", required=True, help="output folder (shards + manifest.json)")
     p.add_argument("--bins", type=int, required=True, help="number of bins (one image each)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first bin (bin i uses seed + i)")
@@ -25,7 +27,17 @@ def run(args: argparse.Namespace) -> int:
 
     if args.bins < 1:
         raise InvalidInputError(f"--bins must be >= 1, got {args.bins}")
-    cfg = DatasetConfig(cell=args.cell, input_size=args.size, min_objects=args.min_objects, max_objects=args.max_objects, shard_size=args.shard_size)
+    cfg = DatasetConfig(
+        cell=args.cell,
+        input_size=args.size,
+        min_objects=args.min_objects,
+        max_objects=args.max_objects,
+        shard_size=args.shard_size,
+    )
     manifest = write_dataset(args.out, args.bins, args.seed, cfg)
-    print(json.dumps({k: manifest[k] for k in ("bins", "seed", "rects", "bins_without_grasps")} | {"out": args.out}))
+    print(
+        json.dumps(
+            {k: manifest[k] for k in ("bins", "seed", "rects", "bins_without_grasps")} | {"out": args.out}
+        )
+    )
     return 0

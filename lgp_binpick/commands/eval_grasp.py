@@ -8,17 +8,29 @@ import os
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("eval-grasp", help="evaluate a grasp detector on held-out synthetic bins (JSON)")
+    p = subparsers.add_parser(
+        "eval-grasp", help="evaluate a grasp detector on held-out synthetic bins (JSON)"
+    )
     p.add_argument("--bins", type=int, default=50, help="number of held-out bins")
     p.add_argument("--seed", type=int, default=900000, help="seed of the first bin (training used 1000-3999)")
     p.add_argument("--cell", default="panda_dual")
     p.add_argument("--detector", choices=("grconvnet", "grconvnet-cornell"), default="grconvnet")
     p.add_argument("--checkpoint", default=None, help="our checkpoint (default: the shipped one)")
-    p.add_argument("--weights", default=None, help="the authors' safetensors file (for --detector grconvnet-cornell)")
+    p.add_argument(
+        "--weights", default=None, help="the authors' safetensors file (for --detector grconvnet-cornell)"
+    )
     p.add_argument("--no-exec", action="store_true", help="skip executing grasps in MuJoCo")
-    p.add_argument("--objects", default=None, help="folder of real mesh objects (e.g. ../shared/assets/ycb) instead of the stand-ins")
-    p.add_argument("--source", choices=("sim", "raycast"), default="sim",
-                   help="bins settled and seen in the full MuJoCo cell (lgp_binpick.sim), or in the dataset's bin-only scene")
+    p.add_argument(
+        "--objects",
+        default=None,
+        help="folder of real mesh objects (e.g. ../shared/assets/ycb) instead of the stand-ins",
+    )
+    p.add_argument(
+        "--source",
+        choices=("sim", "raycast"),
+        default="sim",
+        help="bins settled and seen in the full MuJoCo cell (lgp_binpick.sim), or in the dataset's bin-only scene",
+    )
     p.add_argument("--json", action="store_true", help="print only the JSON result")
     p.add_argument("--per-bin", action="store_true", help="include per-bin results in the JSON")
     p.set_defaults(func=run)
@@ -30,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.detector == "grconvnet-cornell":
         if not args.weights:
-            raise InvalidInputError("--detector grconvnet-cornell needs --weights PATH (the authors' safetensors file)")
+            raise InvalidInputError(
+                "--detector grconvnet-cornell needs --weights PATH (the authors' safetensors file)"
+            )
         # MuJoCo's OpenGL rendering gives the RGB image where a headless EGL context exists
         os.environ.setdefault("MUJOCO_GL", "egl")
     from lgp_binpick.perception.detector import GraspDetector
@@ -49,10 +63,20 @@ def run(args: argparse.Namespace) -> int:
         from lgp_binpick.workcell import Workcell
 
         wc = Workcell.load(args.cell)
-        kw = {"render": render_bin_sim, "execute": lambda problem, grasp: execute_top_grasp(problem, grasp, wc)}
+        kw = {
+            "render": render_bin_sim,
+            "execute": lambda problem, grasp: execute_top_grasp(problem, grasp, wc),
+        }
     else:
         kw = {"render": settle_and_raycast}
-    res = evaluate(det, EvalConfig(bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec, objects_dir=args.objects), progress=not args.json, **kw)
+    res = evaluate(
+        det,
+        EvalConfig(
+            bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec, objects_dir=args.objects
+        ),
+        progress=not args.json,
+        **kw,
+    )
     out = res.to_json()
     out["source"] = args.source
     out["objects"] = args.objects or "stand-ins"

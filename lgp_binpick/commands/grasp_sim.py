@@ -48,7 +48,10 @@ def render_bin_sim(problem, settle_time: float = 1.0, window=None, rgb: bool = F
 
 def choose_arm(workcell, grasp: Grasp) -> list[int]:
     """Arms to try for ``grasp``, nearest base first (in the table plane)."""
-    d = [float(np.linalg.norm(np.asarray(a.T_world_base.translation)[:2] - grasp.position[:2])) for a in workcell.arms]
+    d = [
+        float(np.linalg.norm(np.asarray(a.T_world_base.translation)[:2] - grasp.position[:2]))
+        for a in workcell.arms
+    ]
     return [int(k) for k in np.argsort(d)]
 
 
@@ -72,6 +75,11 @@ def execute_top_grasp(problem, grasp: Grasp | None, workcell) -> dict:
         ex = Executor.from_problem(problem)
         res = ex.execute(plan.plan)
         out = res.arms[0]
-        return {"success": bool(out.success), "reason": res.status.value, "arm": k, "object_id": out.object_id,
-                "lifted": bool(out.lifted)}
+        return {
+            "success": bool(out.success),
+            "reason": res.status.value,
+            "arm": k,
+            "object_id": out.object_id,
+            "lifted": bool(out.lifted),
+        }
     return {"success": False, "reason": reason or "unreachable", "arm": None, "object_id": grasp.object_id}

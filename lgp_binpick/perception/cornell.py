@@ -42,7 +42,9 @@ def load_cornell(path: str | Path) -> GRConvNet:
 
     path = Path(path)
     if not path.is_file():
-        raise InvalidInputError(f"GR-ConvNet weights {path} do not exist (pass the path of the authors' safetensors file)")
+        raise InvalidInputError(
+            f"GR-ConvNet weights {path} do not exist (pass the path of the authors' safetensors file)"
+        )
     try:
         state = load_file(str(path))
     except Exception as exc:
@@ -51,7 +53,9 @@ def load_cornell(path: str | Path) -> GRConvNet:
     model = GRConvNet(config)
     model.load_state_dict(state, strict=True)
     model.eval()
-    log.info("loaded authors' GR-ConvNet from %s (C=%d, N_in=%d)", path, config.channels, config.input_channels)
+    log.info(
+        "loaded authors' GR-ConvNet from %s (C=%d, N_in=%d)", path, config.channels, config.input_channels
+    )
     return model
 
 
@@ -63,7 +67,9 @@ def preprocess_cornell(depth: np.ndarray, rgb: np.ndarray | None) -> torch.Tenso
     """
     d = np.asarray(depth, np.float32)
     if d.ndim != 2 or not np.all(np.isfinite(d)):
-        raise InvalidInputError("Cornell preprocessing needs a finite 2-D depth crop (fill missing pixels first)")
+        raise InvalidInputError(
+            "Cornell preprocessing needs a finite 2-D depth crop (fill missing pixels first)"
+        )
     chans = [np.clip(d - d.mean(), -1.0, 1.0)]
     if rgb is not None:
         c = np.asarray(rgb)

@@ -69,9 +69,13 @@ class DatasetConfig:
 
     def __post_init__(self):
         if not 1 <= self.min_objects <= self.max_objects:
-            raise InvalidInputError(f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}")
+            raise InvalidInputError(
+                f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}"
+            )
         if self.image_source not in IMAGE_SOURCES:
-            raise InvalidInputError(f"unknown image source {self.image_source!r}; valid: {', '.join(IMAGE_SOURCES)}")
+            raise InvalidInputError(
+                f"unknown image source {self.image_source!r}; valid: {', '.join(IMAGE_SOURCES)}"
+            )
 
 
 # ------------------------------------------------------------------------------ MuJoCo raycast source
@@ -82,8 +86,10 @@ def _camera_xml(cam) -> str:
     T = cam.T_world_camera
     x, y = T[:3, 0], -T[:3, 1]
     p = T[:3, 3]
-    return (f'<camera name="overhead" pos="{p[0]} {p[1]} {p[2]}" fovy="{cam.fovy_deg}" '
-            f'xyaxes="{x[0]} {x[1]} {x[2]} {y[0]} {y[1]} {y[2]}"/>')
+    return (
+        f'<camera name="overhead" pos="{p[0]} {p[1]} {p[2]}" fovy="{cam.fovy_deg}" '
+        f'xyaxes="{x[0]} {x[1]} {x[2]} {y[0]} {y[1]} {y[2]}"/>'
+    )
 
 
 def _scene_xml(problem: Problem) -> str:
@@ -102,14 +108,20 @@ def _scene_xml(problem: Problem) -> str:
     ]
     for name, w in cell.bin.walls(cell.table_top).items():
         c, s = w.center, w.size
-        parts.append(f'<geom name="{name}" type="box" pos="{c[0]} {c[1]} {c[2]}" size="{s[0] / 2} {s[1] / 2} {s[2] / 2}" rgba="0.3 0.45 0.6 1"/>')
+        parts.append(
+            f'<geom name="{name}" type="box" pos="{c[0]} {c[1]} {c[2]}" size="{s[0] / 2} {s[1] / 2} {s[2] / 2}" rgba="0.3 0.45 0.6 1"/>'
+        )
     for o in problem.objects:
         spec = problem.spec(o)
         if spec.is_mesh:
-            raise InvalidInputError(f"the raycast image source renders primitive stand-ins only; {spec.name} is a mesh")
+            raise InvalidInputError(
+                f"the raycast image source renders primitive stand-ins only; {spec.name} is a mesh"
+            )
         T = o.T_world_object
         q = quat_wxyz_from_matrix(T[:3, :3])
-        parts.append(f'<body name="obj{o.id}" pos="{T[0, 3]} {T[1, 3]} {T[2, 3]}" quat="{q[0]} {q[1]} {q[2]} {q[3]}"><freejoint/>')
+        parts.append(
+            f'<body name="obj{o.id}" pos="{T[0, 3]} {T[1, 3]} {T[2, 3]}" quat="{q[0]} {q[1]} {q[2]} {q[3]}"><freejoint/>'
+        )
         m = spec.mass / len(spec.primitives)
         for k, p in enumerate(spec.primitives):
             qp = quat_wxyz_from_matrix(p.T_object_part[:3, :3])
@@ -164,7 +176,9 @@ def _render_rgb_gl(model, data, cam) -> np.ndarray | None:
         r.close()
 
 
-def settle_and_raycast(problem: Problem, settle_time: float = 1.0, window: BinCrop | None = None, rgb: bool = False) -> RenderedBin:
+def settle_and_raycast(
+    problem: Problem, settle_time: float = 1.0, window: BinCrop | None = None, rgb: bool = False
+) -> RenderedBin:
     """Settle the problem's objects in MuJoCo and ray-cast the overhead camera (GL-free).
 
     With ``window``, only its pixels are cast (the rest stay NaN / -1). With ``rgb``, a colour image is
@@ -195,8 +209,11 @@ def settle_and_raycast(problem: Problem, settle_time: float = 1.0, window: BinCr
     cam = problem.cell.camera
     dirs = ray_directions(cam)
     h, w = cam.height, cam.width
-    sl = (slice(None), slice(None)) if window is None else (
-        slice(window.row0, window.row0 + window.side), slice(window.col0, window.col0 + window.side))
+    sl = (
+        (slice(None), slice(None))
+        if window is None
+        else (slice(window.row0, window.row0 + window.side), slice(window.col0, window.col0 + window.side))
+    )
     d = np.ascontiguousarray(dirs[sl].reshape(-1, 3), dtype=np.float64)
     geomid = np.zeros(len(d), np.int32)
     dist = np.zeros(len(d), np.float64)
@@ -236,7 +253,9 @@ IMAGE_SOURCES: dict[str, Callable] = {"mujoco-raycast": settle_and_raycast}
 # ------------------------------------------------------------------------------------------- labels
 
 
-def grasp_rects(problem: Problem, depth: np.ndarray, owner: np.ndarray, config: DatasetConfig = DatasetConfig()) -> list[GraspRect]:
+def grasp_rects(
+    problem: Problem, depth: np.ndarray, owner: np.ndarray, config: DatasetConfig = DatasetConfig()
+) -> list[GraspRect]:
     """Visible, collision-free analytic grasps of the problem's objects as full-image rectangles [px]."""
     cam = problem.cell.camera
     h, w = depth.shape
@@ -296,7 +315,9 @@ class Sample:
     problem: Problem
 
 
-def generate_sample(seed: int, config: DatasetConfig = DatasetConfig(), cell: CellSpec | None = None) -> Sample:
+def generate_sample(
+    seed: int, config: DatasetConfig = DatasetConfig(), cell: CellSpec | None = None
+) -> Sample:
     """One settled, rendered and labelled bin from ``seed``."""
     cell = cell or load_cell(config.cell)
     rng = np.random.default_rng(seed)
@@ -319,16 +340,34 @@ def generate_sample(seed: int, config: DatasetConfig = DatasetConfig(), cell: Ce
 
 def rect_rows(rects, sample_index: int) -> np.ndarray:
     return np.array(
-        [[sample_index, r.row, r.col, r.angle, r.width, r.length, -1 if r.object_id is None else r.object_id] for r in rects],
+        [
+            [
+                sample_index,
+                r.row,
+                r.col,
+                r.angle,
+                r.width,
+                r.length,
+                -1 if r.object_id is None else r.object_id,
+            ]
+            for r in rects
+        ],
         dtype=np.float32,
     ).reshape(-1, 7)
 
 
 def rows_to_rects(rows: np.ndarray) -> list[GraspRect]:
-    return [GraspRect(float(r[1]), float(r[2]), float(r[3]), float(r[4]), float(r[5]), int(r[6]) if r[6] >= 0 else None) for r in rows]
+    return [
+        GraspRect(
+            float(r[1]), float(r[2]), float(r[3]), float(r[4]), float(r[5]), int(r[6]) if r[6] >= 0 else None
+        )
+        for r in rows
+    ]
 
 
-def write_dataset(out: str | Path, n_bins: int, seed: int, config: DatasetConfig = DatasetConfig(), progress: bool = True) -> dict:
+def write_dataset(
+    out: str | Path, n_bins: int, seed: int, config: DatasetConfig = DatasetConfig(), progress: bool = True
+) -> dict:
     """Generate ``n_bins`` samples (seeds ``seed``, ``seed + 1``...) into shards under ``out``.
 
     Returns the manifest written to ``out/manifest.json``.
@@ -345,7 +384,11 @@ def write_dataset(out: str | Path, n_bins: int, seed: int, config: DatasetConfig
         if not depths:
             return
         name = f"shard_{len(shards):04d}.npz"
-        np.savez_compressed(out / name, depth=np.stack(depths).astype(np.float32), rects=np.concatenate(rows) if rows else np.zeros((0, 7), np.float32))
+        np.savez_compressed(
+            out / name,
+            depth=np.stack(depths).astype(np.float32),
+            rects=np.concatenate(rows) if rows else np.zeros((0, 7), np.float32),
+        )
         shards.append(name)
         depths.clear()
         rows.clear()
@@ -359,7 +402,14 @@ def write_dataset(out: str | Path, n_bins: int, seed: int, config: DatasetConfig
         if len(depths) == config.shard_size:
             flush()
     flush()
-    manifest = {"bins": n_bins, "seed": seed, "config": asdict(config), "shards": shards, "rects": n_rects, "bins_without_grasps": empty}
+    manifest = {
+        "bins": n_bins,
+        "seed": seed,
+        "config": asdict(config),
+        "shards": shards,
+        "rects": n_rects,
+        "bins_without_grasps": empty,
+    }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return manifest
 
@@ -369,7 +419,9 @@ def load_dataset(folder: str | Path) -> tuple[np.ndarray, list[list[GraspRect]],
     folder = Path(folder)
     mf = folder / "manifest.json"
     if not mf.is_file():
-        raise InvalidInputError(f"{folder} is not a dataset folder (no manifest.json); make one with `lgp-binpick dataset`")
+        raise InvalidInputError(
+            f"{folder} is not a dataset folder (no manifest.json); make one with `lgp-binpick dataset`"
+        )
     manifest = json.loads(mf.read_text())
     depths, rects = [], []
     for name in manifest["shards"]:
@@ -418,7 +470,12 @@ class AugmentConfig:
     rotate: bool = True
 
 
-def augment(depth: np.ndarray, rects: list[GraspRect], rng: np.random.Generator, config: AugmentConfig = AugmentConfig()) -> tuple[np.ndarray, list[GraspRect]]:
+def augment(
+    depth: np.ndarray,
+    rects: list[GraspRect],
+    rng: np.random.Generator,
+    config: AugmentConfig = AugmentConfig(),
+) -> tuple[np.ndarray, list[GraspRect]]:
     """One augmented copy of a sample (depth [m] and its rectangles)."""
     d = depth.astype(np.float32).copy()
     s = d.shape[0]

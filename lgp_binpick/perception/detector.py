@@ -100,7 +100,9 @@ class GraspDetector:
         self.rgb = model.config.input_channels == 4
         self.crop = crop or BinCrop.around_bin(cell, model.config.input_size)
         if self.crop.size != model.config.input_size:
-            raise InvalidInputError(f"crop size {self.crop.size} != network input size {model.config.input_size}")
+            raise InvalidInputError(
+                f"crop size {self.crop.size} != network input size {model.config.input_size}"
+            )
 
     @classmethod
     def from_checkpoint(cls, cell: CellSpec, path: str | Path | None = None, **kw) -> GraspDetector:
@@ -118,7 +120,9 @@ class GraspDetector:
         # native resolution: a 224 px window centred on the bin window (no resizing)
         side = min(CORNELL_INPUT_SIZE, cell.camera.height, cell.camera.width)
         if side != CORNELL_INPUT_SIZE:
-            raise InvalidInputError(f"the camera image ({cell.camera.height}x{cell.camera.width}) is smaller than 224 px")
+            raise InvalidInputError(
+                f"the camera image ({cell.camera.height}x{cell.camera.width}) is smaller than 224 px"
+            )
         rc, cc = full.row0 + full.side / 2, full.col0 + full.side / 2
         row0 = int(min(max(round(rc - side / 2), 0), cell.camera.height - side))
         col0 = int(min(max(round(cc - side / 2), 0), cell.camera.width - side))
@@ -135,13 +139,17 @@ class GraspDetector:
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
         """Network input (1, N_in, S, S) and the hole-filled full depth image [m]."""
         if image.depth.shape != self.crop.image_shape:
-            raise InvalidInputError(f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}")
+            raise InvalidInputError(
+                f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
+            )
         filled = fill_missing(image.depth)
         d = normalise_depth(self.crop.apply(filled))
         if not self.rgb:
             return torch.from_numpy(d[None, None]), filled
         if image.rgb is None:
-            raise InvalidInputError(f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none")
+            raise InvalidInputError(
+                f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none"
+            )
         c = self.crop.apply(image.rgb).astype(np.float32) / 255.0
         c -= c.mean()
         x = np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0)[None]
@@ -156,7 +164,9 @@ class GraspDetector:
         q, c, s, w = (o[0, 0].float().numpy() for o in out)
         return GraspMaps(q, c, s, w), dt
 
-    def detect(self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None) -> DetectionResult:
+    def detect(
+        self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None
+    ) -> DetectionResult:
         """Top-k world grasps in ``image`` (``k`` defaults to the decode config's).
 
         ``owner`` (H, W), when known (simulation), gives the id of the object each pixel sees (-1: none);
@@ -174,6 +184,10 @@ class GraspDetector:
             if owner is not None:
                 r, c = int(round(rect.row)), int(round(rect.col))
                 oid = int(owner[min(max(r, 0), owner.shape[0] - 1), min(max(c, 0), owner.shape[1] - 1)])
-                rect = GraspRect(rect.row, rect.col, rect.angle, rect.width, rect.length, oid if oid >= 0 else None)
-            grasps.append(to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config))
+                rect = GraspRect(
+                    rect.row, rect.col, rect.angle, rect.width, rect.length, oid if oid >= 0 else None
+                )
+            grasps.append(
+                to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config)
+            )
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss)

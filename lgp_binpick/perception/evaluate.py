@@ -123,7 +123,9 @@ def evaluate(
             n = config.n_objects
             while True:
                 try:
-                    problem = make_bin_problem("heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir)
+                    problem = make_bin_problem(
+                        "heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir
+                    )
                     break
                 except ProblemError:
                     n -= 1
@@ -142,8 +144,13 @@ def evaluate(
                 ok = bool(res.detections) and rect_matches(res.detections[0].rect, truth)
                 hits += bool(ok)
             detected += bool(res.detections)
-            row = {"seed": seed, "objects": n, "labels": len(truth), "correct": ok,
-                   "top_quality": res.detections[0].quality if res.detections else None}
+            row = {
+                "seed": seed,
+                "objects": n,
+                "labels": len(truth),
+                "correct": ok,
+                "top_quality": res.detections[0].quality if res.detections else None,
+            }
             if execute is not None and config.execute:
                 top = res.grasps[0] if res.grasps else None
                 row["exec"] = execute(rb.problem, top)

@@ -59,7 +59,9 @@ class GRConvNetConfig:
         if self.channels < 1:
             raise InvalidInputError(f"channels must be >= 1, got {self.channels}")
         if self.input_channels not in (1, 4):
-            raise InvalidInputError(f"input_channels must be 1 (depth) or 4 (RGB-D), got {self.input_channels}")
+            raise InvalidInputError(
+                f"input_channels must be 1 (depth) or 4 (RGB-D), got {self.input_channels}"
+            )
         if self.input_size < 8 or self.input_size % 4:
             raise InvalidInputError(f"input_size must be a multiple of 4 and >= 8, got {self.input_size}")
         if not 0.0 <= self.dropout < 1.0:
@@ -128,7 +130,9 @@ class GRConvNet(nn.Module):
                 f"GR-ConvNet input must be (N, {self.config.input_channels}, H, W), got {tuple(x.shape)}"
             )
         if x.shape[2] % 4 or x.shape[3] % 4:
-            raise InvalidInputError(f"GR-ConvNet input sides must be multiples of 4, got {tuple(x.shape[2:])}")
+            raise InvalidInputError(
+                f"GR-ConvNet input sides must be multiples of 4, got {tuple(x.shape[2:])}"
+            )
         x = torch.relu(self.bn1(self.conv1(x)))
         x = torch.relu(self.bn2(self.conv2(x)))
         x = torch.relu(self.bn3(self.conv3(x)))

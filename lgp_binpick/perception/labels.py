@@ -90,7 +90,9 @@ def _inside(corners: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarr
     return inside
 
 
-def rect_pixels(rect: GraspRect, shape: tuple[int, int], width_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def rect_pixels(
+    rect: GraspRect, shape: tuple[int, int], width_scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Rows and cols of the pixel centres inside ``rect`` (its opening scaled by ``width_scale``)."""
     c = rect.corners(width_scale)
     r0, c0 = np.floor(c.min(axis=0)).astype(int)
@@ -196,7 +198,9 @@ def angle_difference(a: float, b: float) -> float:
     return min(d, math.pi - d)
 
 
-def rect_matches(pred: GraspRect, truth: list[GraspRect], min_iou: float = 0.25, max_angle_deg: float = 30.0) -> bool:
+def rect_matches(
+    pred: GraspRect, truth: list[GraspRect], min_iou: float = 0.25, max_angle_deg: float = 30.0
+) -> bool:
     """The standard grasp-rectangle criterion: IoU >= ``min_iou`` and angle within ``max_angle_deg`` of one label."""
     tol = math.radians(max_angle_deg)
     for t in truth:

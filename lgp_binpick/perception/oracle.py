@@ -17,7 +17,9 @@ from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
 
-def oracle_grasps(problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int = 5, config: DatasetConfig | None = None) -> list[Grasp]:
+def oracle_grasps(
+    problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int = 5, config: DatasetConfig | None = None
+) -> list[Grasp]:
     """Up to ``k`` oracle grasps, best first, one per object.
 
     Args:
@@ -41,6 +43,16 @@ def oracle_grasps(problem: Problem, depth: np.ndarray, owner: np.ndarray, k: int
                 continue
             key = (-float(o.position[2]), float(np.linalg.norm(g.position - mid)))
             if o.id not in best or key < best[o.id][:2]:
-                best[o.id] = (*key, Grasp(g.position, g.yaw, g.width, quality=1.0, object_id=o.id, pixel=(int(round(float(r))), int(round(float(c))))))
+                best[o.id] = (
+                    *key,
+                    Grasp(
+                        g.position,
+                        g.yaw,
+                        g.width,
+                        quality=1.0,
+                        object_id=o.id,
+                        pixel=(int(round(float(r))), int(round(float(c)))),
+                    ),
+                )
     ranked = sorted(best.values(), key=lambda t: t[:2])
     return [t[2] for t in ranked[:k]]

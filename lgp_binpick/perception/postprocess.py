@@ -105,7 +105,9 @@ class BinCrop:
         """The window of ``image`` (H, W) resized to (S, S) (``order`` 1: bilinear, 0: nearest)."""
         img = np.asarray(image)
         if img.shape[:2] != self.image_shape:
-            raise InvalidInputError(f"image has shape {img.shape[:2]}; this crop is for images of shape {self.image_shape}")
+            raise InvalidInputError(
+                f"image has shape {img.shape[:2]}; this crop is for images of shape {self.image_shape}"
+            )
         win = img[self.row0 : self.row0 + self.side, self.col0 : self.col0 + self.side]
         if self.side == self.size:
             return win.astype(np.float32).copy()
@@ -116,7 +118,10 @@ class BinCrop:
         if win.ndim == 2:
             return ndimage.map_coordinates(win.astype(np.float32), [rr, cc], order=order, mode="nearest")
         return np.stack(
-            [ndimage.map_coordinates(win[..., k].astype(np.float32), [rr, cc], order=order, mode="nearest") for k in range(win.shape[2])],
+            [
+                ndimage.map_coordinates(win[..., k].astype(np.float32), [rr, cc], order=order, mode="nearest")
+                for k in range(win.shape[2])
+            ],
             axis=-1,
         )
 
@@ -226,7 +231,12 @@ def decode(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> list[Detec
     for r, c in peaks(s.quality, config.k, config.min_distance, config.threshold):
         theta = 0.5 * math.atan2(float(s.sin2[r, c]), float(s.cos2[r, c]))
         w = max(float(s.width[r, c]) * half, 1.0)
-        out.append(Detection(GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)), float(s.quality[r, c])))
+        out.append(
+            Detection(
+                GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)),
+                float(s.quality[r, c]),
+            )
+        )
     return out
 
 
@@ -274,4 +284,6 @@ def to_world(
     width = rect.width * z / camera.fy
     pos = np.array(p, float)
     pos[2] = max(pos[2] - config.depth_offset, floor_z + config.floor_clearance)
-    return Grasp(position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c))
+    return Grasp(
+        position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c)
+    )

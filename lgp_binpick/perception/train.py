@@ -71,7 +71,9 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
-            raise InvalidInputError(f"epochs and batch_size must be >= 1 and lr > 0, got {self.epochs}, {self.batch_size}, {self.lr}")
+            raise InvalidInputError(
+                f"epochs and batch_size must be >= 1 and lr > 0, got {self.epochs}, {self.batch_size}, {self.lr}"
+            )
         if self.bf16 not in ("auto", "on", "off"):
             raise InvalidInputError(f"bf16 must be auto, on or off, got {self.bf16!r}")
 
@@ -126,10 +128,14 @@ def grasp_loss(out, y: torch.Tensor, pos_weight: float = 0.0) -> torch.Tensor:
     shipped model upweights them (see :class:`TrainConfig`).
     """
     w = 1.0 + pos_weight * y[:, :1]
-    return sum((w * F.smooth_l1_loss(o.float(), y[:, k : k + 1], reduction="none")).mean() for k, o in enumerate(out))
+    return sum(
+        (w * F.smooth_l1_loss(o.float(), y[:, k : k + 1], reduction="none")).mean() for k, o in enumerate(out)
+    )
 
 
-def top1_accuracy(maps: list[GraspMaps], rects: list[list[GraspRect]], decode_config: DecodeConfig | None = None) -> float:
+def top1_accuracy(
+    maps: list[GraspMaps], rects: list[list[GraspRect]], decode_config: DecodeConfig | None = None
+) -> float:
     """Share of images whose top-1 detection matches a labelled rectangle (images without labels skipped)."""
     decode_config = decode_config or DecodeConfig(k=1)
     hits, n = 0, 0
@@ -143,7 +149,9 @@ def top1_accuracy(maps: list[GraspMaps], rects: list[list[GraspRect]], decode_co
     return hits / n if n else float("nan")
 
 
-def predict(model: GRConvNet, depths: np.ndarray, batch_size: int = 32, bf16: bool = False) -> tuple[list[GraspMaps], float]:
+def predict(
+    model: GRConvNet, depths: np.ndarray, batch_size: int = 32, bf16: bool = False
+) -> tuple[list[GraspMaps], float]:
     """Raw maps for depth crops (N, S, S) [m], and the mean loss-free forward time per image [s]."""
     model.eval()
     out, t = [], 0.0
@@ -157,7 +165,9 @@ def predict(model: GRConvNet, depths: np.ndarray, batch_size: int = 32, bf16: bo
     return out, t / max(len(depths), 1)
 
 
-def evaluate_split(model: GRConvNet, depths: np.ndarray, rects: list[list[GraspRect]], bf16: bool) -> tuple[float, float]:
+def evaluate_split(
+    model: GRConvNet, depths: np.ndarray, rects: list[list[GraspRect]], bf16: bool
+) -> tuple[float, float]:
     """Validation loss and top-1 grasp accuracy."""
     maps, _ = predict(model, depths, bf16=bf16)
     s = depths.shape[1]
@@ -169,7 +179,14 @@ def evaluate_split(model: GRConvNet, depths: np.ndarray, rects: list[list[GraspR
     return float(np.mean(losses)), top1_accuracy(maps, rects)
 
 
-def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig(), val_data: str | Path | None = None, progress: bool = True, extra: dict | None = None) -> TrainResult:
+def train(
+    data: str | Path,
+    out: str | Path,
+    config: TrainConfig = TrainConfig(),
+    val_data: str | Path | None = None,
+    progress: bool = True,
+    extra: dict | None = None,
+) -> TrainResult:
     """Train a depth-only GR-ConvNet on a dataset folder and write the best checkpoint to ``out``."""
     from tqdm import tqdm
 
@@ -190,12 +207,16 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
     if len(td) == 0:
         raise InvalidInputError(f"dataset {data} has no training samples after the validation split")
     size = depths.shape[1]
-    model = GRConvNet(GRConvNetConfig(channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout))
+    model = GRConvNet(
+        GRConvNetConfig(channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout)
+    )
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     n_batches = math.ceil(len(td) / config.batch_size)
     if config.max_batches:
         n_batches = min(n_batches, config.max_batches)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs * n_batches, eta_min=0.05 * config.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, T_max=config.epochs * n_batches, eta_min=0.05 * config.lr
+    )
     bf16 = config.bf16 == "on" or (config.bf16 == "auto" and cpu_has_bf16())
     stats: list[EpochStats] = []
     best, best_path = -1.0, None
@@ -205,9 +226,17 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
         model.train()
         perm = rng.permutation(len(td))
         losses = []
-        bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{config.epochs}", disable=not progress, unit="batch", leave=False)
+        bar = tqdm(
+            range(n_batches),
+            desc=f"epoch {epoch}/{config.epochs}",
+            disable=not progress,
+            unit="batch",
+            leave=False,
+        )
         for b in bar:
-            x, y = _batch(td, tr, perm[b * config.batch_size : (b + 1) * config.batch_size], rng, config.augment)
+            x, y = _batch(
+                td, tr, perm[b * config.batch_size : (b + 1) * config.batch_size], rng, config.augment
+            )
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 o = model(x)
             loss = grasp_loss(o, y, config.pos_weight)
@@ -226,6 +255,13 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
             tqdm.write(msg)
         if va > best or best_path is None:
             best = va
-            rec = {"epoch": epoch, "val_accuracy": va, "val_loss": vl, "data": str(data), "data_seed": manifest.get("seed"), **(extra or {})}
+            rec = {
+                "epoch": epoch,
+                "val_accuracy": va,
+                "val_loss": vl,
+                "data": str(data),
+                "data_seed": manifest.get("seed"),
+                **(extra or {}),
+            }
             best_path = save_checkpoint(model.eval(), out, extra=rec)
     return TrainResult(True, best_path, tuple(stats), best, time.perf_counter() - t_start, bf16, config)
