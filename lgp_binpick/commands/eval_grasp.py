@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = res.to_json()
     out["source"] = args.source
+    out["bf16"] = det.bf16
     out["objects"] = args.objects or "stand-ins"
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)

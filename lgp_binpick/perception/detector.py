@@ -79,8 +79,9 @@ class GraspDetector:
         cell: the cell whose camera and bin fix the crop.
         decode_config, pose_config: post-processing settings.
         name: detector name reported by the evaluation.
-        rgb: feed RGB-D (the authors' Cornell model) instead of depth only.
-        crop_margin: margin around the bin's rim in the crop [m].
+        crop: the image window fed to the network (default: the bin's, at the network's input size).
+        bf16: run the forward pass under bf16 autocast: "auto" (where the CPU computes bf16 natively,
+            AVX512-BF16 or AMX; the shipped model was validated that way), "on" or "off".
     """
 
     def __init__(
@@ -91,7 +92,13 @@ class GraspDetector:
         pose_config: GraspPoseConfig | None = None,
         name: str = "grconvnet",
         crop: BinCrop | None = None,
+        bf16: str = "auto",
     ):
+        if bf16 not in ("auto", "on", "off"):
+            raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
+        from lgp_binpick.perception.train import cpu_has_bf16
+
+        self.bf16 = bf16 == "on" or (bf16 == "auto" and cpu_has_bf16())
         self.model = model.eval()
         self.cell = cell
         self.decode_config = decode_config or DecodeConfig()
@@ -133,7 +140,7 @@ class GraspDetector:
     def warmup(self) -> None:
         """One forward pass on zeros (the first call pays torch's one-off set-up; keep it out of timings)."""
         s = self.model.config.input_size
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             self.model(torch.zeros(1, self.model.config.input_channels, s, s))
 
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
@@ -158,7 +165,7 @@ class GraspDetector:
     def predict_maps(self, x: torch.Tensor) -> tuple[GraspMaps, float]:
         """Raw maps and the forward time [s]."""
         t0 = time.perf_counter()
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             out = self.model(x)
         dt = time.perf_counter() - t0
         q, c, s, w = (o[0, 0].float().numpy() for o in out)
