@@ -61,8 +61,8 @@ def test_detection_back_projects_to_the_labelled_world_grasp(cell):
     # image angle 30 deg with image-up = world +x and image-right = world -y: world yaw = 30 - 90 deg
     assert math.degrees(g.yaw) == pytest.approx(-60.0, abs=3.0)
     np.testing.assert_allclose(g.position[:2], p[:2], atol=0.004)  # about one input pixel (5 mm)
-    assert g.position[2] == pytest.approx(0.04 - 0.015, abs=1e-3)  # 15 mm below the seen surface
-    assert g.width == pytest.approx(0.04, rel=0.1)
+    assert g.position[2] == pytest.approx(0.04, abs=1e-3)  # flat surface: no visible thickness
+    assert g.width == pytest.approx(0.04 - 0.02, abs=0.004)  # opening minus the finger clearances
     assert 0.0 < res.missing_fraction < 0.2
 
 

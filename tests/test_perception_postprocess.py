@@ -49,14 +49,24 @@ def test_backprojected_grasp_is_the_known_world_point(cell):
     depth = np.full((cam.height, cam.width), float(z), np.float32)
     # closing direction along world +x, which the camera shows as image-up (cell file: up = +x)
     rect = GraspRect(float(r), float(c), math.pi / 2, width=20.0, length=10.0)
-    g = to_world(rect, depth, cam, quality=0.7, config=GraspPoseConfig(depth_offset=0.0))
+    g = to_world(rect, depth, cam, quality=0.7)
+    # a flat surface shows no thickness: the TCP stays on the back-projected surface point
     np.testing.assert_allclose(g.position, p_world, atol=1e-6)  # float32 depth image
     assert g.yaw == pytest.approx(0.0, abs=1e-9)
-    assert g.width == pytest.approx(20.0 * float(z) / cam.fy)
+    # opening [px] * depth / f, minus the two 10 mm finger clearances of the labels
+    assert g.width == pytest.approx(20.0 * float(z) / cam.fy - 0.02)
     assert g.quality == 0.7
-    # with the default offset the TCP goes 15 mm below the seen surface, never below the floor clearance
-    g2 = to_world(rect, depth, cam)
-    assert g2.position[2] == pytest.approx(0.03 - 0.015, abs=1e-6)
+    # a 30 mm tall slab on the table, narrower than the opening: the TCP goes to the slab's middle height
+    _, _, z_floor = project(cam, np.array([0.55, -0.08, 0.0]))
+    slab = np.full((cam.height, cam.width), float(z_floor), np.float32)
+    ri, ci = int(round(float(r))), int(round(float(c)))
+    slab[ri - 5 : ri + 6, ci - 5 : ci + 6] = float(z)  # 11 px across < 20 px opening
+    g2 = to_world(rect, slab, cam)
+    assert g2.position[2] == pytest.approx(0.015, abs=1e-6)
+    # ... but never more than max_depth_offset below the top, nor below the floor clearance
+    g2b = to_world(rect, slab, cam, config=GraspPoseConfig(max_depth_offset=0.005))
+    assert g2b.position[2] == pytest.approx(0.025, abs=1e-6)
+    assert to_world(rect, np.full_like(slab, float(z_floor)), cam).position[2] == pytest.approx(0.01)
     # closing direction along image +col is world -y for this camera -> yaw ±90°
     g3 = to_world(GraspRect(float(r), float(c), 0.0, 20.0, 10.0), depth, cam)
     assert abs(abs(g3.yaw) - math.pi / 2) < 1e-9

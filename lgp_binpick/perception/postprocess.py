@@ -245,14 +245,26 @@ class GraspPoseConfig:
     """How an image grasp becomes a TCP pose.
 
     Attributes:
-        depth_offset: how far below the seen surface the TCP goes [m].
+        max_depth_offset: deepest the TCP goes below the seen surface [m].
         floor_clearance: lowest TCP height above the bin floor [m].
         depth_window: half-size of the window whose median depth is read at the peak [px].
+        clearance: finger clearance either side of the object in the predicted opening [m] (the labels'
+            opening is the object width plus twice this, see :class:`~lgp_binpick.perception.dataset.DatasetConfig`).
+        min_width: smallest object width reported [m].
     """
 
-    depth_offset: float = 0.015
+    max_depth_offset: float = 0.02
     floor_clearance: float = 0.01
     depth_window: int = 1
+    clearance: float = 0.01
+    min_width: float = 0.005
+
+
+def _height(camera: CameraSpec, d: np.ndarray, row: float, col: float, w: int) -> float:
+    r = min(max(int(round(row)), 0), d.shape[0] - 1)
+    c = min(max(int(round(col)), 0), d.shape[1] - 1)
+    z = float(np.median(d[max(r - w, 0) : r + w + 1, max(c - w, 0) : c + w + 1]))
+    return float(backproject(camera, row, col, z)[2])
 
 
 def to_world(
@@ -266,9 +278,12 @@ def to_world(
     """A top-down world :class:`Grasp` from an image rectangle in full-image pixels.
 
     The centre pixel and its depth (median of a small window of the hole-filled image) are back-projected
-    with the pinhole model; the TCP goes ``depth_offset`` below that surface point but not below
-    ``floor_z + floor_clearance``. Yaw is the world angle of the closing direction, from back-projecting a
-    second pixel one step along it at the same depth; the width [m] is the opening [px] times depth / f.
+    with the pinhole model: the top of the object, height z_top. Where the two fingers come down (either
+    end of the opening) the image shows the support, height z_s (the higher of the two, at most z_top).
+    The TCP goes to the middle of the seen slab, z = (z_top + z_s) / 2, but at most
+    ``max_depth_offset`` below z_top and not below ``floor_z + floor_clearance``. Yaw is the world angle of
+    the closing direction, from back-projecting a second pixel one step along it at the same depth; the
+    width [m] is the opening [px] times depth / f, minus the two finger clearances.
     """
     d = fill_missing(depth)
     r, c = int(round(rect.row)), int(round(rect.col))
@@ -281,9 +296,14 @@ def to_world(
     p2 = backproject(camera, rect.row + dr, rect.col + dc, z)
     yaw = math.atan2(p2[1] - p[1], p2[0] - p[0])
     yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2  # a grasp is symmetric under yaw + π
-    width = rect.width * z / camera.fy
+    opening = rect.width * z / camera.fy
+    width = max(opening - 2 * config.clearance, config.min_width)
+    z_top = float(p[2])
+    half = 0.5 * rect.width
+    z_s = max(_height(camera, d, rect.row + s * half * dr, rect.col + s * half * dc, w) for s in (-1.0, 1.0))
+    z_s = min(z_s, z_top)
     pos = np.array(p, float)
-    pos[2] = max(pos[2] - config.depth_offset, floor_z + config.floor_clearance)
+    pos[2] = max(0.5 * (z_top + z_s), z_top - config.max_depth_offset, floor_z + config.floor_clearance)
     return Grasp(
         position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c)
     )
