@@ -21,6 +21,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("--no-exec", action="store_true", help="skip executing grasps in MuJoCo")
     p.add_argument(
+        "--prefer-top",
+        type=float,
+        default=0.0,
+        help="rank grasps within this quality margin of the best by height (0: by quality only)",
+    )
+    p.add_argument(
         "--objects",
         default=None,
         help="folder of real mesh objects (e.g. ../shared/assets/ycb) instead of the stand-ins",
@@ -52,9 +58,9 @@ def run(args: argparse.Namespace) -> int:
 
     cell = load_cell(args.cell)
     if args.detector == "grconvnet":
-        det = GraspDetector.from_checkpoint(cell, args.checkpoint)
+        det = GraspDetector.from_checkpoint(cell, args.checkpoint, prefer_top=args.prefer_top)
     else:
-        det = GraspDetector.cornell(cell, args.weights)
+        det = GraspDetector.cornell(cell, args.weights, prefer_top=args.prefer_top)
     from lgp_binpick.perception.dataset import settle_and_raycast
 
     kw = {}
@@ -80,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     out = res.to_json()
     out["source"] = args.source
     out["bf16"] = det.bf16
+    out["prefer_top"] = det.prefer_top
     out["objects"] = args.objects or "stand-ins"
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)

@@ -82,6 +82,9 @@ class GraspDetector:
         crop: the image window fed to the network (default: the bin's, at the network's input size).
         bf16: run the forward pass under bf16 autocast: "auto" (where the CPU computes bf16 natively,
             AVX512-BF16 or AMX; the shipped model was validated that way), "on" or "off".
+        prefer_top: clutter-aware ranking. Among the decoded grasps whose quality is within this margin
+            of the best one, the one on the highest surface comes first (an object on top of the pile is
+            the least likely to be pinned by others, the rule the oracle uses); 0 ranks by quality only.
     """
 
     def __init__(
@@ -93,12 +96,16 @@ class GraspDetector:
         name: str = "grconvnet",
         crop: BinCrop | None = None,
         bf16: str = "auto",
+        prefer_top: float = 0.0,
     ):
         if bf16 not in ("auto", "on", "off"):
             raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
         from lgp_binpick.perception.train import cpu_has_bf16
 
         self.bf16 = bf16 == "on" or (bf16 == "auto" and cpu_has_bf16())
+        if prefer_top < 0:
+            raise InvalidInputError(f"prefer_top must be >= 0, got {prefer_top}")
+        self.prefer_top = prefer_top
         self.model = model.eval()
         self.cell = cell
         self.decode_config = decode_config or DecodeConfig()
@@ -197,4 +204,15 @@ class GraspDetector:
             grasps.append(
                 to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config)
             )
+        if self.prefer_top > 0 and grasps:
+            best = max(g.quality for g in grasps)
+            order = sorted(
+                range(len(grasps)),
+                key=lambda i: (
+                    grasps[i].quality < best - self.prefer_top,
+                    -grasps[i].position[2],
+                    -grasps[i].quality,
+                ),
+            )
+            grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss)
