@@ -96,3 +96,31 @@ def test_example_05_runs_in_test_mode():
     assert out.returncode == 0, out.stderr[-2000:]
     png = Path(out.stdout.strip().splitlines()[-1].removeprefix("wrote "))
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_prefer_top_ranks_near_best_grasps_by_height(cell):
+    from lgp_binpick.perception.labels import GraspRect
+
+    crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
+    a, b = np.array([0.45, 0.05, 0.0]), np.array([0.55, -0.08, 0.0])
+    rects = []
+    for p in (a, b):
+        r, c, _ = project(cell.camera, p)
+        rects.append(crop.rect_to_input(GraspRect(float(r), float(c), 0.0, 14.0, 7.0)))
+    maps = rasterise(rects, 96)
+    q = maps.quality.copy()
+    q[maps.quality > 0] = 0.9
+    rb, cb = int(round(rects[1].row)), int(round(rects[1].col))
+    q[rb - 3 : rb + 4, cb - 3 : cb + 4] *= 0.95  # b slightly worse than a
+    maps = GraspMaps(q, maps.cos2, maps.sin2, maps.width)
+    depth = np.full((cell.camera.height, cell.camera.width), 1.0, np.float32)
+    r, c, _ = project(cell.camera, b)
+    depth[int(r) - 8 : int(r) + 9, int(c) - 8 : int(c) + 9] = 0.95  # b lies 5 cm higher
+    img = DepthImage(depth, cell.camera)
+    by_quality = GraspDetector(_MapsNet(maps), cell).detect(img, k=2).grasps
+    by_height = GraspDetector(_MapsNet(maps), cell, prefer_top=0.1).detect(img, k=2).grasps
+    assert by_quality[0].quality > by_quality[1].quality
+    np.testing.assert_allclose(by_quality[0].position[:2], a[:2], atol=0.006)
+    np.testing.assert_allclose(by_height[0].position[:2], b[:2], atol=0.006)
+    with pytest.raises(InvalidInputError, match="prefer_top"):
+        GraspDetector(_MapsNet(maps), cell, prefer_top=-1.0)
