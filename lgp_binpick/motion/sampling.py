@@ -46,6 +46,8 @@ ou.setLogLevel(ou.LOG_WARN)
 
 #: Planner names accepted by :class:`PlannerConfig`.
 ALGORITHMS = ("BITstar", "RRT", "RRTstar", "RRTConnect", "InformedRRTstar", "AORRTC", "PRMstar")
+#: The default planner (see the README's planner benchmark for why it is not BIT*).
+DEFAULT_ALGORITHM = "RRTConnect"
 #: Planners that keep improving a solution until the time limit when ``stop_on_first`` is False.
 ASYMPTOTICALLY_OPTIMAL = ("BITstar", "RRTstar", "InformedRRTstar", "AORRTC", "PRMstar")
 
@@ -99,7 +101,8 @@ class PlannerConfig:
         algorithm: one of :data:`ALGORITHMS`.
         time_limit: wall-clock limit of the search [s] (the simplification has its own budget).
         range: longest edge the tree planners add [rad] (joint-space Euclidean); 0 lets OMPL choose
-            (a fifth of the space's extent). Not used by BIT* and PRM*.
+            (a fifth of the space's extent: about 4 rad for two arms, 5.6 rad for four, too long in the
+            crowded four-arm bin). Not used by BIT* and PRM*.
         resolution: largest single-joint step between checked states of a motion [rad].
         seed: seed of OMPL's random number generator (every sample of a query comes from it).
         simplify: shortcut and smooth the first path with OMPL's ``PathSimplifier``.
@@ -110,9 +113,9 @@ class PlannerConfig:
         bitstar: BIT* settings.
     """
 
-    algorithm: str = "BITstar"
+    algorithm: str = DEFAULT_ALGORITHM
     time_limit: float = 1.0
-    range: float = 0.0
+    range: float = 2.0
     resolution: float = 0.02
     seed: int = 0
     simplify: bool = True

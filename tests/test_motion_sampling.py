@@ -1,0 +1,164 @@
+"""Contracts of the OMPL sampling planner on the real workcell (real Pinocchio, Coal and OMPL).
+
+The truths are independent of the planner: every returned path is re-walked here with the collision
+checker at the planner's resolution, its ends compared with the query, its waypoints with the joint limits.
+The queries are made hard on purpose (the straight motion is in collision) so that OMPL really searches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lgp_binpick.errors import CollisionError, InvalidInputError, JointLimitError, UnknownNameError
+from lgp_binpick.motion.sampling import ALGORITHMS, PlannerConfig, PlanStatus, SamplingPlanner
+from lgp_binpick.types import JointPath
+from lgp_binpick.workcell import Workcell
+
+RES = 0.02
+
+
+@pytest.fixture(scope="module")
+def dual():
+    w = Workcell.load("panda_dual")
+    return w, w.collision_checker()
+
+
+def _hard_query(w, checker, arms, seed: int):
+    """A valid start/goal pair of ``arms`` whose straight motion collides (found by seeded rejection)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(5000):
+        a = w.random_configuration(rng, arms)
+        b = w.random_configuration(rng, arms)
+        qa, qb = w.compose(a, arms), w.compose(b, arms)
+        if checker.is_valid(qa) and checker.is_valid(qb) and not checker.motion_valid(qa, qb, RES):
+            return a, b
+    raise AssertionError("no hard query found")
+
+
+def _walk_ok(w, checker, path: JointPath, arms, start, goal, q_rest=None):
+    q_rest = w.q_home if q_rest is None else q_rest
+    assert path.arms == tuple(arms)
+    np.testing.assert_allclose(path.q[0], start, atol=1e-12)
+    np.testing.assert_allclose(path.q[-1], goal, atol=1e-12)
+    idx = w.arm_indices(arms)
+    assert np.all(path.q >= w.lower[idx] - 1e-9) and np.all(path.q <= w.upper[idx] + 1e-9)
+    # independent re-walk: every state at most RES apart on every joint, each checked
+    for a, b in zip(path.q[:-1], path.q[1:], strict=True):
+        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / RES)))
+        for s in np.linspace(0.0, 1.0, n + 1):
+            assert checker.is_valid(w.compose(a + s * (b - a), arms, q_rest))
+
+
+@pytest.mark.parametrize("algorithm", ["RRTConnect", "BITstar", "AORRTC"])
+def test_paths_are_valid_and_reach_the_query(dual, algorithm):
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0,), seed=1)
+    planner = SamplingPlanner(w, checker)
+    r = planner.plan(start, goal, (0,), config=PlannerConfig(algorithm=algorithm, time_limit=5.0, seed=3))
+    assert r.success and r.status is PlanStatus.EXACT, r.message
+    assert r.algorithm == algorithm and 0 < r.time_first <= r.time_total and r.checks > 0
+    _walk_ok(w, checker, r.path, (0,), start, goal)
+    _walk_ok(w, checker, r.path_raw, (0,), start, goal)
+    assert r.length <= r.length_raw + 1e-9
+    assert r.length >= np.linalg.norm(goal - start) - 1e-9  # no path is shorter than the straight line
+
+
+def test_two_arms_composite_with_third_fixed():
+    w = Workcell.load("panda_quad")
+    checker = w.collision_checker()
+    arms = (1, 0)  # any order of any subset
+    start, goal = _hard_query(w, checker, arms, seed=2)
+    rng = np.random.default_rng(5)
+    q_rest = w.q_home.copy()
+    q_rest[w.arm_slice(2)] += rng.uniform(-0.2, 0.2, 7)  # the fixed arms need not be at home
+    assert checker.is_valid(w.compose(start, arms, q_rest)) and checker.is_valid(w.compose(goal, arms, q_rest))
+    r = SamplingPlanner(w, checker).plan(start, goal, arms, q_rest, PlannerConfig(time_limit=5.0, seed=1))
+    assert r.success, r.message
+    _walk_ok(w, checker, r.path, arms, start, goal, q_rest)
+
+
+def test_straight_motion_is_returned_when_valid(dual):
+    w, checker = dual
+    start = w.q_home[w.arm_indices((0, 1))]
+    goal = start + 0.05
+    r = SamplingPlanner(w, checker).plan(start, goal, (0, 1))
+    assert r.status is PlanStatus.STRAIGHT and len(r.path) == 2
+    _walk_ok(w, checker, r.path, (0, 1), start, goal)
+    s = SamplingPlanner(w, checker).plan_straight(start, goal, (0, 1))
+    assert s.status is PlanStatus.STRAIGHT
+    a, b = _hard_query(w, checker, (0,), seed=1)
+    assert SamplingPlanner(w, checker).plan_straight(a, b, (0,)).status is PlanStatus.NOT_STRAIGHT
+
+
+@pytest.mark.parametrize("algorithm", ["RRTConnect", "BITstar"])
+def test_same_seed_same_path(dual, algorithm):
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0,), seed=4)
+    planner = SamplingPlanner(w, checker)
+    cfg = PlannerConfig(algorithm=algorithm, time_limit=5.0, seed=11)
+    r1 = planner.plan(start, goal, (0,), config=cfg)
+    planner.plan(start, goal, (0,), config=replace(cfg, seed=12))  # another query in between
+    r2 = planner.plan(start, goal, (0,), config=cfg)
+    assert r1.success and r2.success
+    np.testing.assert_array_equal(r1.path_raw.q, r2.path_raw.q)
+    np.testing.assert_array_equal(r1.path.q, r2.path.q)
+
+
+def test_simplification_off_returns_raw(dual):
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0,), seed=1)
+    r = SamplingPlanner(w, checker).plan(start, goal, (0,), config=PlannerConfig(simplify=False, seed=2, time_limit=5.0))
+    assert r.success and r.time_simplify == 0.0
+    np.testing.assert_array_equal(r.path.q, r.path_raw.q)
+
+
+def test_timeout_is_a_failed_result(dual):
+    w, checker = dual
+    # a two-arm query whose straight motion collides cannot be solved in the 1 ms OMPL is given
+    start, goal = _hard_query(w, checker, (0, 1), seed=6)
+    r = SamplingPlanner(w, checker).plan(start, goal, (0, 1), config=PlannerConfig(algorithm="RRTstar", time_limit=1e-4, seed=0))
+    assert not r.success and r.status is PlanStatus.TIMEOUT and r.path is None and r.path_raw is None
+    assert r.time_first == float("inf") and 0 < r.time_total < 0.5 and r.length == float("inf")
+
+
+def test_bad_inputs_raise_with_names(dual):
+    w, checker = dual
+    p = SamplingPlanner(w, checker)
+    home = w.q_home[w.arm_slice(1)]
+    with pytest.raises(InvalidInputError, match="14"):
+        p.plan(home, home, (0, 1))  # wrong size
+    bad = home.copy()
+    bad[3] = 5.0
+    with pytest.raises(JointLimitError, match=r"a1/panda_joint4.*arm a1"):
+        p.plan(home, bad, (1,))
+    with pytest.raises(UnknownNameError, match="arm"):
+        p.plan(home, home, (7,))
+    with pytest.raises(InvalidInputError):
+        p.plan(np.concatenate([home, home]), np.concatenate([home, home]), (1, 1))
+    # arm 0 folded into the table
+    q = w.q_home[w.arm_slice(0)].copy()
+    q[1] = 1.7
+    q[3] = -0.2
+    assert not checker.is_valid(w.compose(q, (0,)))
+    with pytest.raises(CollisionError, match="goal of arms a0 is in collision: .*a0/"):
+        p.plan(w.q_home[w.arm_slice(0)], q, (0,))
+    with pytest.raises(UnknownNameError, match="planner"):
+        PlannerConfig(algorithm="FMT*")
+    with pytest.raises(InvalidInputError):
+        PlannerConfig(time_limit=0.0)
+
+
+def test_every_algorithm_solves_an_easy_query(dual):
+    w, checker = dual
+    start = w.q_home[w.arm_slice(0)]
+    goal = start.copy()
+    goal[0] += 1.0
+    goal[3] += 0.4
+    p = SamplingPlanner(w, checker)
+    for a in ALGORITHMS:
+        r = p.plan(start, goal, (0,), config=PlannerConfig(algorithm=a, try_straight=False, time_limit=2.0, seed=1))
+        assert r.success, (a, r.status, r.message)
+        _walk_ok(w, checker, r.path, (0,), start, goal)
