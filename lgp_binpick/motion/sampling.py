@@ -119,7 +119,7 @@ class PlannerConfig:
     resolution: float = 0.02
     seed: int = 0
     simplify: bool = True
-    simplify_time: float = 0.2
+    simplify_time: float = 0.1
     try_straight: bool = True
     stop_on_first: bool = True
     goal_bias: float = 0.05
