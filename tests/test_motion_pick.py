@@ -67,7 +67,7 @@ def test_pick_round_phases(scene):
     lift_h = w.spec.gripper.lift_height
     z0 = w.spec.table_top + w.spec.gripper.transfer_height
     for i, k in enumerate(arms):
-        qs = lambda phase, end: r.path(phase).q[end][7 * i: 7 * i + 7]  # noqa: E731
+        qs = lambda phase, end, i=i: r.path(phase).q[end][7 * i: 7 * i + 7]  # noqa: E731
         g = action.grasps[k]
         T_grasp = w.tcp_pose(w.compose(qs("descend", -1), [k]), k)
         np.testing.assert_allclose(T_grasp.translation, g.position, atol=1e-4)
