@@ -69,20 +69,46 @@ class PlanStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class BITstarConfig:
-    """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015), tuned for first-solution time.
+    """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015).
+
+    Tuning (``lgp-binpick bench planners --cell panda_quad --planners BITstar --bitstar '{...}'``, 20
+    pick scenarios of four arms (28 DOF), 1 s limit, straight motion invalid in all of them; the machine
+    shared with other jobs, so only the success counts are comparable between rows):
+
+    =========================================  ========  =====================
+    setting                                    solved    median first [ms]
+    =========================================  ========  =====================
+    100 samples/batch, rewire 1.1 (OMPL)       16/20     171 - 281 (two runs)
+    25 samples/batch                           15/20     504
+    50 samples/batch                           14/20     609
+    300 samples/batch                          15/20     160
+    500 samples/batch, rewire 0.5              10/20     > 1000
+    100 samples/batch, rewire 0.5              16/20     314
+    200 samples/batch, rewire 0.7              17/20     231
+    200 samples/batch, no pruning              15/20     193
+    r-disc + just-in-time sampling             9/20      > 1000
+    =========================================  ========  =====================
+
+    Small batches make BIT* re-sample (and re-check) too often in 28 DOF, large ones spend the second on
+    the first batch's edge queue; k-nearest beats r-disc (the r-disc radius in 28-D connects almost
+    nothing); pruning only acts after a first solution, so it does not matter when the search stops there.
+    We keep 200 samples per batch and a rewiring factor of 0.7 (the best row, one scenario better than
+    OMPL's defaults, which is within the noise). No setting came near the issue's four-arm target (95 %
+    within 1 s, median under 150 ms), which is why the default planner is RRT-Connect
+    (:data:`DEFAULT_ALGORITHM`); BIT* stays selectable with ``algorithm="BITstar"``. OMPL 2's BIT* has no
+    range, and ignores the "delay rewiring" and "strict queue ordering" options, so they are not offered.
 
     Attributes:
-        samples_per_batch: states sampled per batch [-]. Fewer samples give a sparser first graph and an
-            earlier first solution in our 14- and 28-D spaces; OMPL's default is 100.
-        rewire_factor: multiplier of the r-disc / k-nearest connection radius [-] (OMPL default 1.1).
+        samples_per_batch: states sampled per batch [-] (OMPL default 100).
+        rewire_factor: multiplier of the k-nearest / r-disc connection count or radius [-] (OMPL 1.1).
         use_k_nearest: k-nearest instead of r-disc neighbourhoods (OMPL default True).
         pruning: prune the graph with the solution cost after each improvement.
         prune_threshold_fraction: relative cost change that triggers pruning [-].
         just_in_time_sampling: sample only inside the current cost bound (only with r-disc).
     """
 
-    samples_per_batch: int = 100
-    rewire_factor: float = 1.1
+    samples_per_batch: int = 200
+    rewire_factor: float = 0.7
     use_k_nearest: bool = True
     pruning: bool = True
     prune_threshold_fraction: float = 0.05
@@ -105,8 +131,11 @@ class PlannerConfig:
             crowded four-arm bin). Not used by BIT* and PRM*.
         resolution: largest single-joint step between checked states of a motion [rad].
         seed: seed of OMPL's random number generator (every sample of a query comes from it).
-        simplify: shortcut and smooth the first path with OMPL's ``PathSimplifier``.
-        simplify_time: budget of the simplification [s].
+        simplify: shortcut the first path with OMPL's ``PathSimplifier`` (vertex reduction, partial
+            shortcuts, collapsing close vertices: four rounds of fixed work, so the result does not depend on
+            the machine's speed; OMPL's time-budgeted ``simplify`` overran a 0.1 s budget by 2-5x on four
+            arms and is not deterministic).
+        simplify_time: safety cap of the simplification [s] (it stops early, non-deterministically, there).
         try_straight: test the straight start-goal motion first and return it when valid.
         stop_on_first: stop at the first exact solution (otherwise search until ``time_limit``).
         goal_bias: probability of sampling the goal (RRT, RRT*, Informed RRT*) [-].
@@ -119,7 +148,7 @@ class PlannerConfig:
     resolution: float = 0.02
     seed: int = 0
     simplify: bool = True
-    simplify_time: float = 0.1
+    simplify_time: float = 0.5
     try_straight: bool = True
     stop_on_first: bool = True
     goal_bias: float = 0.05
@@ -344,25 +373,23 @@ class SamplingPlanner:
             t_first[0] = min(t_first[0], t_solve)
         og_path = pdef.getSolutionPath()
         raw_q = self._path_to_array(og_path, n)
-        raw = JointPath(arms, raw_q)
         t_simp = 0.0
         q_final = raw_q
         if cfg.simplify and len(raw_q) > 2:
             ts = time.perf_counter()
             simp = og.PathSimplifier(si, pdef.getGoal(), pdef.getOptimizationObjective())
-            simp.simplify(og_path, cfg.simplify_time)
+            _simplify_fixed(simp, og_path, ts + cfg.simplify_time)
             t_simp = time.perf_counter() - ts
             q_final = self._path_to_array(og_path, n)
         # endpoints exactly as requested
         for q in (raw_q, q_final):
             q[0], q[-1] = start, goal
-        path = JointPath(arms, q_final)
+        raw, path = JointPath(arms, raw_q), JointPath(arms, q_final)
         # 3. re-check with the library's checker at the configured resolution
         for p, name in ((raw, "raw"), (path, "simplified")):
             if not chk.path_valid(np.stack([compose(x) for x in p.q]), res):
                 log.warning("%s returned a %s path that fails the re-check", cfg.algorithm, name)
                 return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg=f"{name} path failed the re-check")
-        raw = JointPath(arms, raw_q)
         return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
 
     def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
@@ -412,3 +439,18 @@ class SamplingPlanner:
         if a in ("RRT", "RRTstar", "InformedRRTstar"):
             p.setGoalBias(cfg.goal_bias)
         return p
+
+
+def _simplify_fixed(simp, path, deadline: float, rounds: int = 4) -> None:
+    """Shortcut a path with a fixed amount of work (deterministic), stopping early at ``deadline``."""
+    for _ in range(rounds):
+        changed = simp.reduceVertices(path, 0, 0, 0.33)
+        if time.perf_counter() > deadline:
+            break
+        changed |= simp.partialShortcutPath(path, 0, 0, 0.33, 0.005)
+        if time.perf_counter() > deadline:
+            break
+        changed |= simp.reduceVertices(path, 0, 0, 0.33)
+        changed |= simp.collapseCloseVertices(path, 0, 0)
+        if not changed or time.perf_counter() > deadline:
+            break
