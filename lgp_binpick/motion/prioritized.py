@@ -69,7 +69,7 @@ class PrioritizedConfig:
     """
 
     algorithm: str = "RRTConnect"
-    first: PlannerConfig = field(default_factory=lambda: PlannerConfig(algorithm="RRTConnect", range=2.0))
+    first: PlannerConfig = field(default_factory=PlannerConfig)
     time_limit: float = 1.0
     max_speed: float = 1.0
     resolution: float = 0.02

@@ -71,32 +71,39 @@ class PlanStatus(enum.Enum):
 class BITstarConfig:
     """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015).
 
-    Tuning (``lgp-binpick bench planners --cell panda_quad --planners BITstar --bitstar '{...}'``, 20
-    pick scenarios of four arms (28 DOF), 1 s limit, straight motion invalid in all of them; the machine
-    shared with other jobs, so only the success counts are comparable between rows):
+    Tuning on 20 four-arm pick scenarios (``panda_quad``, 28 DOF, home -> pre-grasp of all arms, the
+    straight motion invalid in all of them), 3 s limit, no simplification. The machine was shared with
+    other jobs (load 5-15 on 2 cores), so the cost is counted in collision checks of single states to the
+    first solution, which does not depend on the load (failures count as infinite):
 
-    =========================================  ========  =====================
-    setting                                    solved    median first [ms]
-    =========================================  ========  =====================
-    100 samples/batch, rewire 1.1 (OMPL)       16/20     171 - 281 (two runs)
-    25 samples/batch                           15/20     504
-    50 samples/batch                           14/20     609
-    300 samples/batch                          15/20     160
-    500 samples/batch, rewire 0.5              10/20     > 1000
-    100 samples/batch, rewire 0.5              16/20     314
-    200 samples/batch, rewire 0.7              17/20     231
-    200 samples/batch, no pruning              15/20     193
-    r-disc + just-in-time sampling             9/20      > 1000
-    =========================================  ========  =====================
+    ==========================================  ======  ====================  =================
+    planner and setting                         solved  median checks, first  75th percentile
+    ==========================================  ======  ====================  =================
+    BIT* 50 samples/batch, rewire 1.1           14/20   9920                  inf
+    BIT* 100 samples/batch, rewire 1.1 (OMPL)   13/20   5472                  inf
+    BIT* 200 samples/batch, rewire 0.7          16/20   3457                  9435
+    BIT* 200 samples/batch, rewire 1.5          16/20   2584                  9261
+    BIT* 300 samples/batch, rewire 1.1          17/20   2374                  9628
+    BIT* 300 samples/batch, rewire 1.5          16/20   2296                  11164
+    BIT* 500 samples/batch, rewire 1.1          17/20   3924                  12117
+    BIT* 1000 samples/batch, rewire 1.1         17/20   3819                  11100
+    RRT-Connect, range 1 rad                    20/20   824                   1431
+    RRT-Connect, range 2 rad                    20/20   843                   2264
+    RRT-Connect, range 3 rad                    18/20   706                   3282
+    RRT-Connect, OMPL's range (5.6 rad)         16/20   1974                  4844
+    AORRTC, range 2 rad                         20/20   1554                  1998
+    ==========================================  ======  ====================  =================
 
-    Small batches make BIT* re-sample (and re-check) too often in 28 DOF, large ones spend the second on
-    the first batch's edge queue; k-nearest beats r-disc (the r-disc radius in 28-D connects almost
-    nothing); pruning only acts after a first solution, so it does not matter when the search stops there.
-    We keep 200 samples per batch and a rewiring factor of 0.7 (the best row, one scenario better than
-    OMPL's defaults, which is within the noise). No setting came near the issue's four-arm target (95 %
-    within 1 s, median under 150 ms), which is why the default planner is RRT-Connect
-    (:data:`DEFAULT_ALGORITHM`); BIT* stays selectable with ``algorithm="BITstar"``. OMPL 2's BIT* has no
-    range, and ignores the "delay rewiring" and "strict queue ordering" options, so they are not offered.
+    (An earlier wall-clock sweep with a 1 s limit agreed: r-disc neighbourhoods with just-in-time
+    sampling solved 9/20, turning pruning off changed nothing measurable: pruning only acts after a first
+    solution.) Small batches make BIT* re-sample and re-check too often in 28 DOF; very large ones spend
+    the time on the first batch's edge queue; the rewiring factor matters little. We keep 300 samples per
+    batch and OMPL's rewiring factor 1.1 (best success, fewest checks). Even so BIT* needs about three
+    times the checks of RRT-Connect and fails a sixth of the four-arm queries, so it cannot meet the
+    issue's four-arm target (95 % within 1 s, median under 150 ms): the default planner is RRT-Connect
+    with a range of 1 rad (:data:`DEFAULT_ALGORITHM`) and BIT* stays selectable (``algorithm="BITstar"``).
+    OMPL 2's BIT* has no range and ignores the "delay rewiring" and "strict queue ordering" options, so
+    they are not offered.
 
     Attributes:
         samples_per_batch: states sampled per batch [-] (OMPL default 100).
@@ -107,8 +114,8 @@ class BITstarConfig:
         just_in_time_sampling: sample only inside the current cost bound (only with r-disc).
     """
 
-    samples_per_batch: int = 200
-    rewire_factor: float = 0.7
+    samples_per_batch: int = 300
+    rewire_factor: float = 1.1
     use_k_nearest: bool = True
     pruning: bool = True
     prune_threshold_fraction: float = 0.05
@@ -144,7 +151,7 @@ class PlannerConfig:
 
     algorithm: str = DEFAULT_ALGORITHM
     time_limit: float = 1.0
-    range: float = 2.0
+    range: float = 1.0
     resolution: float = 0.02
     seed: int = 0
     simplify: bool = True
