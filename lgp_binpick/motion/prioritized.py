@@ -92,7 +92,8 @@ class PrioritizedResult:
 
     Attributes:
         success: every arm has a trajectory and the composite motion passed the re-check.
-        status: EXACT on success; TIMEOUT, INVALID_PATH or NOT_STRAIGHT-free failure statuses otherwise.
+        status: EXACT on success; otherwise TIMEOUT (an arm found no path in time), INVALID_PATH (the
+            composite re-check failed) or the first arm's planner status.
         trajectory: the motion of all ``arms`` (columns in ``arms`` order), None on failure.
         paths: per arm (in priority order), its timed waypoints as a path (times in ``arm_times``).
         arm_times: per arm, the times of its waypoints [s].

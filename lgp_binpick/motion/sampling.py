@@ -347,7 +347,13 @@ class SamplingPlanner:
             s_goal[i] = float(goal[i])
         pdef = ob.ProblemDefinition(si)
         pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
-        pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+        objective = ob.PathLengthOptimizationObjective(si)
+        if cfg.stop_on_first:
+            # any finite cost satisfies the objective: RRT*, Informed RRT*, PRM* and BIT* return at the first
+            # solution (they add it to the problem only when solve() ends, so the exact-solution condition
+            # alone would not stop them)
+            objective.setCostThreshold(ob.Cost(float("inf")))
+        pdef.setOptimizationObjective(objective)
         planner = self._make_planner(si, cfg)
         planner.setProblemDefinition(pdef)
         planner.setup()
