@@ -397,13 +397,21 @@ class SamplingPlanner:
         # endpoints exactly as requested
         for q in (raw_q, q_final):
             q[0], q[-1] = start, goal
-        raw, path = JointPath(arms, raw_q), JointPath(arms, q_final)
+        raw = JointPath(arms, raw_q)
+        path = JointPath(arms, q_final) if q_final is not raw_q else raw
         # 3. re-check with the library's checker at the configured resolution
-        for p, name in ((raw, "raw"), (path, "simplified")):
-            if not chk.path_valid(np.stack([compose(x) for x in p.q]), res):
-                log.warning("%s returned a %s path that fails the re-check", cfg.algorithm, name)
-                return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg=f"{name} path failed the re-check")
-        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
+        def valid(p: JointPath) -> bool:
+            return chk.path_valid(np.stack([compose(x) for x in p.q]), res)
+
+        if not valid(raw):
+            log.warning("%s returned a path that fails the re-check", cfg.algorithm)
+            return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg="the planner's path failed the re-check")
+        msg = ""
+        if path is not raw and not valid(path):
+            # the shortcuts interpolate new vertices between checked states; one of them may collide
+            log.info("%s: the simplified path fails the re-check; returning the unsimplified one", cfg.algorithm)
+            path, msg = raw, "the simplified path failed the re-check; the unsimplified path is returned"
+        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp, msg)
 
     def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
         """The straight joint motion start -> goal if it is collision-free (status STRAIGHT), else NOT_STRAIGHT.
