@@ -361,3 +361,13 @@ def test_view_command(tmp_path, cell, trajs, capsys):
     out = tmp_path / "share.html"
     assert main(["view", "--motion", str(good), "--port", "0", "--export", str(out), "--fps", "5"]) == 0
     assert out.is_file() and "__VISER_EMBED_DATA__" in out.read_text()
+
+
+def test_ghost_layout_overlays_a_transparent_copy(cell, trajs):
+    with viz.Viewer(cell, None, trajs, layout="ghost", port=0, clearance_samples=4) as v:
+        a, b = v.scenes
+        assert np.allclose(b.root_frame.position, 0.0) and not b.env_nodes and b.object_nodes == {}
+        assert all(n.opacity == pytest.approx(0.35) for n in b.link_nodes.values())
+        assert all(n.opacity is None for n in a.link_nodes.values())
+        v.set_time(0.8)
+        assert np.array_equal(b.q, v.tracks[1].state(0.8)) and np.array_equal(a.q, v.tracks[0].state(0.8))

@@ -234,7 +234,7 @@ class CellScene:
         cam = spec.camera
         T = cam.T_world_camera
         self.env_nodes["camera"] = sc.add_camera_frustum(
-            f"{r}/env/camera", fov=np.radians(cam.fovy_deg), aspect=cam.width / cam.height, scale=0.12,
+            f"{r}/env/camera", fov=np.radians(cam.fovy_deg), aspect=cam.width / cam.height, scale=0.08,
             color=(40, 40, 40), position=T[:3, 3], wxyz=quat_wxyz_from_matrix(T[:3, :3]))
 
     def _add_objects(self, problem) -> None:

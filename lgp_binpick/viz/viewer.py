@@ -216,9 +216,7 @@ class Viewer:
             i = prof.argmin
             mid = 0.5 * (prof.point1[i] + prof.point2[i])
             self.min_markers.append(sc.add_icosphere(f"{scene.root}/min_clearance", radius=0.02, color=(255, 0, 0), position=mid))
-            sc.add_label(f"{scene.root}/min_clearance/label",
-                         f"{tr.label}: min clearance {1000 * prof.minimum:.1f} mm at {prof.t_min:.2f} s "
-                         f"({prof.pair[i][0]} / {prof.pair[i][1]})")
+            sc.add_label(f"{scene.root}/min_clearance/label", f"{tr.label}: min {1000 * prof.minimum:.1f} mm @ {prof.t_min:.2f} s")
 
     def _set_initial_camera(self) -> None:
         spec = self.workcell.spec
@@ -228,8 +226,9 @@ class Viewer:
             c = c + 0.5 * self.offset_b
             span = span + float(np.linalg.norm(self.offset_b))
         cam = self.server.initial_camera
+        c = c + np.array([0.0, 0.1 * span, 0.0])  # the GUI panel covers the right of the page
         cam.look_at = c
-        cam.position = c + span * np.array([1.05, -0.15, 0.6])
+        cam.position = c + span * np.array([0.62, -0.04, 0.4])
         cam.up = (0.0, 0.0, 1.0)
 
     def _build_gui(self) -> None:
@@ -244,6 +243,10 @@ class Viewer:
             self.gui_speed = gui.add_slider("speed", min=0.1, max=4.0, step=0.1, initial_value=1.0)
             self.gui_readout = [gui.add_text(f"{s.root[1:]} {t.label}", initial_value="", disabled=True)
                                 for s, t in zip(self.scenes, self.tracks, strict=False)]
+            for s, prof in zip(self.scenes, self.profiles, strict=False):
+                i = prof.argmin
+                gui.add_text(f"{s.root[1:]} closest", disabled=True,
+                             initial_value=f"{1000 * prof.minimum:.1f} mm @ {prof.t_min:.2f} s: {prof.pair[i][0]} / {prof.pair[i][1]}")
         with gui.add_folder("Layers"):
             self.gui_arms = {}
             for a in self.workcell.arms:
@@ -378,9 +381,10 @@ class Viewer:
         self._playing.clear()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if self._own_server:
+        if self._own_server and not getattr(self, "_closed", False):
             with _quiet():
                 self.server.stop()
+        self._closed = True
 
     def __enter__(self) -> Viewer:
         return self
