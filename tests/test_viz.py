@@ -371,3 +371,22 @@ def test_ghost_layout_overlays_a_transparent_copy(cell, trajs):
         assert all(n.opacity is None for n in a.link_nodes.values())
         v.set_time(0.8)
         assert np.array_equal(b.q, v.tracks[1].state(0.8)) and np.array_equal(a.q, v.tracks[0].state(0.8))
+
+
+def test_example_07_runs_in_test_mode(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "07_view_sampled_vs_optimised.py"
+    spec = importlib.util.spec_from_file_location("example07", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--test", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "A sampled: min clearance" in out and "B optimised: min clearance" in out
+    rec = load_motion(tmp_path / "motion.npz")
+    assert rec.labels == ["sampled", "optimised"] and rec.source == "examples/07"
+    a, b = rec.trajectory("sampled"), rec.trajectory("optimised")
+    assert np.allclose(a.q[0], b.q[0]) and np.allclose(a.q[-1], b.q[-1])  # one query: same start and goal
+    assert np.allclose(a.qd[[0, -1]], 0.0) and np.allclose(b.qd[[0, -1]], 0.0)  # rest to rest
+    assert (tmp_path / "motion.html").stat().st_size > 500_000

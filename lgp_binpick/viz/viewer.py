@@ -239,7 +239,8 @@ class Viewer:
         with gui.add_folder("Playback"):
             self.gui_play = gui.add_button("Play", icon=None)
             self.gui_pause = gui.add_button("Pause")
-            self.gui_time = gui.add_slider("time [s]", min=0.0, max=max(self.duration, 1e-3), step=0.01, initial_value=0.0)
+            self.gui_time = gui.add_slider("time [s]", min=0.0, max=max(float(np.ceil(100 * self.duration)) / 100, 0.01),
+                                           step=0.01, initial_value=0.0)
             self.gui_speed = gui.add_slider("speed", min=0.1, max=4.0, step=0.1, initial_value=1.0)
             self.gui_readout = [gui.add_text(f"{s.root[1:]} {t.label}", initial_value="", disabled=True)
                                 for s, t in zip(self.scenes, self.tracks, strict=False)]
