@@ -23,6 +23,15 @@ Layout (format version 1):
 Save with :func:`save_motion` (what ``bench motion`` and ``clear`` call), read with :func:`load_motion`, and
 check against a cell with :meth:`MotionRecord.validate` before showing it: a file made for another cell, with
 the wrong joint count or NaNs raises :class:`MotionFileError` naming the file and what is wrong.
+
+From planned rounds: :func:`concatenate_segments` joins the segments of one
+:class:`~lgp_binpick.types.RoundPlan` into one trajectory with a phase mark per segment, and
+:func:`episode_trajectory` joins the rounds of a whole episode into one all-arm trajectory (idle arms hold
+still). For example, in ``clear``::
+
+    record = MotionRecord.from_trajectories(workcell, {"executed": episode_trajectory(workcell, plans)},
+                                            problem=problem.name, seed=seed, source="clear")
+    save_motion(out / "motion.npz", record)
 """
 
 from __future__ import annotations
@@ -294,3 +303,50 @@ def concatenate_segments(segments: Sequence[MotionSegment]) -> JointTrajectory:
         t0 = float(t[-1])
     return JointTrajectory(arms, np.concatenate(t_parts), np.concatenate(q_parts), np.concatenate(qd_parts),
                            np.concatenate(qdd_parts), tuple(phases))
+
+
+def expand_to_arms(workcell, trajectory: JointTrajectory, arms: Sequence[int] | None = None, q_rest=None) -> JointTrajectory:
+    """The same motion as a trajectory of ``arms`` (default: all arms of ``workcell``); the arms it does not
+    move hold their ``q_rest`` values (default: home) with zero velocity.
+
+    Raises:
+        InvalidInputError: ``arms`` does not include every arm the trajectory moves.
+    """
+    arms = tuple(range(workcell.n_arms)) if arms is None else tuple(int(a) for a in arms)
+    missing = [a for a in trajectory.arms if a not in arms]
+    if missing:
+        raise InvalidInputError(f"expand_to_arms: the trajectory moves arms {missing} that are not among {list(arms)}")
+    rest = workcell.check_q(workcell.q_home if q_rest is None else q_rest, "q_rest")
+    n = len(trajectory.t)
+    q = np.tile(rest[workcell.arm_indices(arms)], (n, 1))
+    qd = np.zeros_like(q)
+    qdd = np.zeros_like(q)
+    for k, a in enumerate(trajectory.arms):
+        j = arms.index(a)
+        q[:, 7 * j : 7 * j + 7] = trajectory.q[:, 7 * k : 7 * k + 7]
+        qd[:, 7 * j : 7 * j + 7] = trajectory.qd[:, 7 * k : 7 * k + 7]
+        qdd[:, 7 * j : 7 * j + 7] = trajectory.qdd[:, 7 * k : 7 * k + 7]
+    return JointTrajectory(arms, trajectory.t, q, qd, qdd, trajectory.phases)
+
+
+def episode_trajectory(workcell, rounds: Sequence, q_rest=None) -> JointTrajectory:
+    """One all-arm trajectory of consecutive :class:`~lgp_binpick.types.RoundPlan` (what ``clear`` plans):
+    each round's segments in order, the idle arms of a round holding still, phases named
+    ``round{i}/{phase}``. The idle arms hold ``q_rest`` (default: home) in the first round and their last
+    position afterwards.
+
+    Raises:
+        InvalidInputError: no round or a round without segments.
+    """
+    if not rounds:
+        raise InvalidInputError("episode_trajectory needs at least one round")
+    rest = np.array(workcell.check_q(workcell.q_home if q_rest is None else q_rest, "q_rest"), copy=True)
+    segs = []
+    for i, plan in enumerate(rounds):
+        if not plan.segments:
+            raise InvalidInputError(f"round {i} has no segments")
+        for seg in plan.segments:
+            full = expand_to_arms(workcell, seg.trajectory, None, rest)
+            segs.append(MotionSegment(f"round{i}/{seg.phase}", full))
+            rest = full.q[-1].copy()
+    return concatenate_segments(segs)

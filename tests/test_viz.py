@@ -14,7 +14,7 @@ import pinocchio as pin
 import pytest
 
 from lgp_binpick import Workcell, viz
-from lgp_binpick.errors import InvalidInputError, JointLimitError, UnknownNameError
+from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.motion_file import (
     MotionFileError,
     MotionRecord,
@@ -275,13 +275,16 @@ def test_concatenate_segments_marks_phases(trajs):
     assert np.allclose(tr.sample(3.0)[0], b.q[0])
 
 
-def test_bad_viewer_inputs_raise(cell, problem, trajs):
+def test_bad_viewer_inputs_raise(cell, problem, trajs, caplog):
     with pytest.raises(InvalidInputError, match="arms"):
         viz.Viewer(cell, None, {"x": quintic(np.zeros(7), np.zeros(7), 1.0, (2,))}, port=0)
     q_out = cell.q_home.copy()
     q_out[3] = 0.5  # panda_joint4 must stay negative
-    with pytest.raises(JointLimitError, match="a0/panda_joint4"):
-        viz.Viewer(cell, None, {"x": quintic(cell.q_home, q_out, 1.0, (0, 1))}, port=0)
+    with caplog.at_level("WARNING", logger="lgp_binpick.viz.playback"):  # shown, with a warning naming the joint
+        tr = Track.make(cell, "x", quintic(cell.q_home, q_out, 1.0, (0, 1)))
+    assert "a0/panda_joint4" in caplog.text and tr.state(1.0)[3] == pytest.approx(0.5)
+    with pytest.raises(InvalidInputError, match="JointTrajectory"):
+        Track.make(cell, "x", np.zeros((5, 14)))
     with pytest.raises(InvalidInputError, match="at most two"):
         viz.Viewer(cell, None, [("a", trajs["sampled"]), ("b", trajs["sampled"]), ("c", trajs["sampled"])], port=0)
     with pytest.raises(InvalidInputError, match="layout"):
@@ -390,3 +393,23 @@ def test_example_07_runs_in_test_mode(tmp_path, capsys):
     assert np.allclose(a.q[0], b.q[0]) and np.allclose(a.q[-1], b.q[-1])  # one query: same start and goal
     assert np.allclose(a.qd[[0, -1]], 0.0) and np.allclose(b.qd[[0, -1]], 0.0)  # rest to rest
     assert (tmp_path / "motion.html").stat().st_size > 500_000
+
+
+def test_episode_trajectory_holds_idle_arms(cell, trajs):
+    from lgp_binpick.motion_file import episode_trajectory, expand_to_arms
+    from lgp_binpick.types import JointAction, RoundPlan
+
+    b = trajs["optimised"]  # arm 0 only
+    full = expand_to_arms(cell, b)
+    assert full.arms == (0, 1) and np.array_equal(full.q[:, :7], b.q) and np.allclose(full.q[:, 7:], cell.q_home[7:])
+    back = JointTrajectory(b.arms, b.t, b.q[::-1], -b.qd[::-1], b.qdd[::-1])
+    r0 = RoundPlan(JointAction((None, None)), (MotionSegment("approach", b), MotionSegment("retreat", back)))
+    r1 = RoundPlan(JointAction((None, None)), (MotionSegment("approach", trajs["sampled"]),))
+    ep = episode_trajectory(cell, [r0, r1])
+    assert [n for n, _ in ep.phases] == ["round0/approach", "round0/retreat", "round1/approach"]
+    assert ep.duration == pytest.approx(1.5 + 1.5 + 2.0)
+    assert np.allclose(ep.sample(3.0)[0], cell.q_home)  # back home after round 0
+    rec = MotionRecord.from_trajectories(cell, {"episode": ep}, "centred", 0, source="clear")
+    assert rec.trajectory("episode").dof == 14
+    with pytest.raises(InvalidInputError, match="arms"):
+        expand_to_arms(cell, trajs["sampled"], arms=(0,))

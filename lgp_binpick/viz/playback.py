@@ -6,6 +6,7 @@ viewer shows can be tested (and reused by plots) without a browser.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,8 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.types import JointTrajectory
 from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -32,11 +35,13 @@ class Track:
 
     @classmethod
     def make(cls, workcell: Workcell, label: str, trajectory: JointTrajectory, q_rest=None) -> Track:
-        """A track on ``workcell``; checks the arms, the joint count and that every sample is within limits.
+        """A track on ``workcell``; checks the arms and the joint count.
+
+        Samples outside the joint limits are shown (an executed motion may overshoot a limit slightly) and
+        logged as a warning that names the joint and the time.
 
         Raises:
             InvalidInputError: arms the cell does not have or a wrong joint count (names the trajectory).
-            JointLimitError: a sample outside the joint limits (names the joint and the time).
         """
         if not isinstance(trajectory, JointTrajectory):
             raise InvalidInputError(f"trajectory {label!r} must be a JointTrajectory, got {type(trajectory).__name__}")
@@ -46,8 +51,14 @@ class Track:
         if trajectory.dof != 7 * len(trajectory.arms):
             raise InvalidInputError(f"trajectory {label!r} has {trajectory.dof} joints for arms {list(trajectory.arms)}")
         rest = workcell.check_q(workcell.q_home if q_rest is None else q_rest, f"rest configuration of {label!r}")
-        for k in range(len(trajectory.t)):
-            workcell.check_limits(trajectory.q[k], what=f"trajectory {label!r} at t = {trajectory.t[k]:.3f} s", arms=trajectory.arms)
+        idx = workcell.arm_indices(trajectory.arms)
+        lo, hi = workcell.lower[idx], workcell.upper[idx]
+        bad = np.argwhere((trajectory.q < lo - 1e-9) | (trajectory.q > hi + 1e-9))
+        if bad.size:
+            k, j = (int(x) for x in bad[0])
+            log.warning("trajectory %r leaves the joint limits at %d samples; first: %s = %.4f rad at t = %.3f s, limits [%.4f, %.4f]",
+                        label, len(np.unique(bad[:, 0])), workcell.joint_names()[idx[j]], trajectory.q[k, j],
+                        trajectory.t[k], lo[j], hi[j])
         rest = rest.copy()
         rest.setflags(write=False)
         return cls(label, trajectory, rest)

@@ -387,6 +387,10 @@ class Viewer:
                 self.server.stop()
         self._closed = True
 
+    def _repr_html_(self) -> str:
+        """In a notebook, the live viewer inline (an iframe of :attr:`url`)."""
+        return f'<iframe src="{self.url}" width="100%" height="520" style="border:1px solid #ddd"></iframe>'
+
     def __enter__(self) -> Viewer:
         return self
 
