@@ -47,7 +47,7 @@ def viewer():
 
 @pytest.fixture(scope="module")
 def browser():
-    with Chromium((1280, 800), timeout=60) as b:
+    with Chromium((1280, 800), timeout=90) as b:
         yield b
 
 

@@ -219,9 +219,10 @@ def arms_hidden(max_share: float = 2e-4):
 
 
 def screenshot_viewer(url: str, path: str | Path, size: tuple[int, int] = (1280, 800), min_share: float = 0.003,
-                      timeout: float = 60.0) -> tuple[np.ndarray, dict[str, float]]:
-    """Screenshot a viewer page (served, or an exported ``file://`` page) once copy ``A``'s arms cover at
-    least ``min_share`` of the frame (or after ``timeout`` [s]), and measure its arm pixels.
+                      timeout: float = 60.0, settle: float = 3.0) -> tuple[np.ndarray, dict[str, float]]:
+    """Screenshot a viewer page (served, or an exported ``file://`` page) ``settle`` [s] after copy ``A``'s
+    arms first cover at least ``min_share`` of the frame (or after ``timeout`` [s]), so that the GUI panel
+    and the labels have arrived too, and measure its arm pixels.
 
     This is what made ``docs/viewer.png`` (``examples/07_view_sampled_vs_optimised.py --screenshot``), with
     the same :class:`Chromium` the real-browser test drives.
@@ -231,5 +232,6 @@ def screenshot_viewer(url: str, path: str | Path, size: tuple[int, int] = (1280,
     """
     with Chromium(size, timeout) as browser:
         browser.open(url)
-        img = browser.screenshot(path, until=arms_visible(min_share))
+        browser.screenshot(path, until=arms_visible(min_share))
+        img = browser.screenshot(path, interval=settle)
     return img, arm_shares(img)

@@ -121,6 +121,9 @@ class Viewer:
         next_free_port: if ``port`` is taken, use the next free one instead of raising.
         clearance_samples: grid size of the clearance profile per trajectory.
         server: an existing ``viser.ViserServer`` to draw into (then host and port are ignored).
+        environment_map: a viser HDRI name (``warehouse``...) for image-based lighting, or None for the
+            default lights only: truer arm colours, and a page that loads about three times faster in a
+            software-rendering browser (12 s against 30 s measured with headless Chromium on a loaded machine).
 
     Raises:
         PortInUseError: the port is taken (and ``next_free_port`` is False).
@@ -140,6 +143,7 @@ class Viewer:
         next_free_port: bool = False,
         clearance_samples: int = 120,
         server=None,
+        environment_map: str | None = None,
     ):
         if layout not in LAYOUTS:
             raise InvalidInputError(f"unknown layout {layout!r}; valid: {', '.join(LAYOUTS)}")
@@ -165,7 +169,7 @@ class Viewer:
                     server.stop()
                 raise PortInUseError(host, chosen)
         try:
-            self._build(server, host, problem, spheres)
+            self._build(server, host, problem, spheres, environment_map)
         except BaseException:
             if self._own_server:
                 with _quiet():
@@ -174,11 +178,12 @@ class Viewer:
         log.info("viewer of %s serving at %s", workcell.name, self.url)
 
     # ------------------------------------------------------------------------------------- building
-    def _build(self, server, host: str, problem, spheres) -> None:
+    def _build(self, server, host: str, problem, spheres, environment_map) -> None:
         self.server = server
         self.host = host
         self.port = int(server.get_port())
         self.server.scene.set_up_direction("+z")
+        self.server.scene.configure_environment_map(environment_map)
 
         workcell, spec = self.workcell, self.workcell.spec
         self.offset_b = np.array([0.0, spec.table.size[1] + 0.4, 0.0]) if self.layout == "side_by_side" else np.zeros(3)
