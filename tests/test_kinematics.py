@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.kinematics import IKConfig, flip_yaw, grasp_configurations, reachable_arms, solve_grasp_ik, solve_ik
+from lgp_binpick.kinematics import (
+    IKConfig,
+    flip_yaw,
+    grasp_configurations,
+    reachable_arms,
+    solve_grasp_ik,
+    solve_ik,
+)
 from lgp_binpick.types import Grasp
 
 

@@ -56,11 +56,10 @@ def test_ycb_facts_match_the_shared_measurements(ycb_dir):
         assert np.allclose(sorted(meta[name]["obb_extents_m"], reverse=True), f["extents"], atol=1e-3)
 
 
-def _inside(spec, p, T=np.eye(4)) -> bool:
+def _inside(spec, p) -> bool:
     """Whether the point p (object frame) is inside one of the stand-in's parts (a 0.1 mm probe sphere)."""
     probe = coal.Sphere(1e-4)
-    for g, Tp in spec.collision_geometries():
-        M = T @ Tp
+    for g, M in spec.collision_geometries():
         res = coal.CollisionResult()
         if coal.collide(g, coal.Transform3s(M[:3, :3], M[:3, 3]), probe, coal.Transform3s(np.eye(3), np.asarray(p, float)), coal.CollisionRequest(), res):
             return True
