@@ -15,7 +15,12 @@ from __future__ import annotations
 import argparse
 import time
 
-from lgp_binpick.commands.common import add_cell_argument, add_problem_arguments, load_problem_from_args, print_json
+from lgp_binpick.commands.common import (
+    add_cell_argument,
+    add_problem_arguments,
+    load_problem_from_args,
+    print_json,
+)
 
 
 def register(subparsers) -> None:
