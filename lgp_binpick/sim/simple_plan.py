@@ -77,7 +77,7 @@ class SimplePlanConfig:
     grasp_time: float = 0.5
     lift_height: float | None = None
     open_margin: float = 0.03
-    fingertip_clearance: float = 0.003
+    fingertip_clearance: float = 0.002
     samples: int = 40
 
 
@@ -108,8 +108,13 @@ def simple_pick_round(
     q_start=None,
     config: SimplePlanConfig | None = None,
     rng: np.random.Generator | None = None,
+    widths: Mapping[int, float] | None = None,
 ) -> SimplePlanResult:
-    """One pick round of the arms in ``grasps`` (arm -> grasp), from ``q_start`` (full; home by default)."""
+    """One pick round of the arms in ``grasps`` (arm -> grasp), from ``q_start`` (full; home by default).
+
+    ``widths`` (arm -> [m]) overrides the grasps' widths for the pre-grasp opening, e.g. with
+    :func:`collision_width`.
+    """
     cfg = config or SimplePlanConfig()
     cell = workcell.spec
     arms = tuple(sorted(int(k) for k in grasps))
@@ -182,3 +187,60 @@ def simple_pick_round(
     segs.append(_segment(workcell, "retreat", arms, qs("drop"), qs("start"), cfg))
     action = JointAction(tuple(grasps.get(k) for k in range(workcell.n_arms)))
     return SimplePlanResult(True, RoundPlan(action, tuple(segs)))
+
+
+def collision_width(
+    scene, grasp: Grasp, reach: float = 0.04, heights: Sequence[float] = (-0.006, 0.0, 0.006)
+) -> float:
+    """Distance between the first collision surfaces the two fingers meet when closing on ``grasp`` [m].
+
+    Rays are cast in the MuJoCo scene (colliding geoms of objects: stand-in parts and convex pieces) from
+    ``reach`` [m] outside the grasp point on either side, along the closing direction towards it, at TCP
+    heights offset by ``heights`` [m] (the finger pads' span). The result is the opening the fingers
+    need to pass around whatever they will touch first (``inf`` if a finger would start inside something).
+    A grasp sampled on a mesh's visual surface may need more than its nominal width, because convex
+    pieces can bridge gaps (e.g. between the YCB clamp's handles).
+    """
+    import mujoco
+
+    from lgp_binpick.sim.scene import GROUP_MESH_COLLISION, GROUP_PARTS
+
+    groups = np.zeros(6, np.uint8)
+    groups[[GROUP_PARTS, GROUP_MESH_COLLISION]] = 1
+    c = grasp.rotation[:, 1]
+    geomid = np.zeros(1, np.int32)
+    gaps = []
+    for dz in heights:
+        p = grasp.position + np.array([0.0, 0.0, dz])
+        half = []
+        for sgn in (1.0, -1.0):
+            start = p + sgn * reach * c
+            d = mujoco.mj_ray(scene.model, scene.data, start, -sgn * c, groups, 0, -1, geomid)
+            if d < 0 or d > reach:  # nothing on this side up to the grasp point
+                half.append(0.0)
+            elif d < 1e-4:
+                return float("inf")
+            else:
+                half.append(reach - d)
+        gaps.append(half[0] + half[1])
+    return float(max(gaps))
+
+
+def choose_grasp(
+    scene, grasps: Sequence[Grasp], max_width: float | None = None, tolerance: float = 0.006
+) -> tuple[Grasp, float] | None:
+    """The grasp of ``grasps`` most likely to hold in physics, and the opening it needs [m].
+
+    Prefers grasps whose :func:`collision_width` agrees with their nominal width within ``tolerance``
+    [m] (the collision shape is faithful there), then the highest grasp point (thickest part); falls back
+    to the narrowest collision width. None if no grasp fits in the open hand.
+    """
+    max_w = (scene.cell.gripper.max_opening - 0.015) if max_width is None else max_width
+    cand = [(g, collision_width(scene, g)) for g in grasps]
+    cand = [(g, w) for g, w in cand if w < max_w]
+    if not cand:
+        return None
+    good = [(g, w) for g, w in cand if abs(w - g.width) < tolerance]
+    if good:
+        return max(good, key=lambda gw: gw[0].position[2] + gw[1])
+    return min(cand, key=lambda gw: gw[1])

@@ -1,0 +1,323 @@
+"""MuJoCo execution: the same cell as Pinocchio, settled bins, grasps that hold, tracking, collisions, depth.
+
+Truths are independent of the code under test: Pinocchio forward kinematics, the Coal/Pinocchio collision
+checker, analytic signed distances of the stand-in primitives, and physical outcomes in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL before mujoco's renderer is used)
+from lgp_binpick.cell import load_cell
+from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
+from lgp_binpick.objects import STANDINS, load_object_set
+from lgp_binpick.problem import ObjectInstance, Problem, load_problem
+from lgp_binpick.sim.camera import RayCamera, depth_image
+from lgp_binpick.sim.executor import Executor, ObjectFate, check_state
+from lgp_binpick.sim.scene import build_scene, scene_from_problem
+from lgp_binpick.sim.settle import settle
+from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
+from lgp_binpick.transforms import rot_z
+from lgp_binpick.types import JointTrajectory
+from lgp_binpick.workcell import Workcell
+
+# ../shared next to the repository (CI); LGP_BINPICK_SHARED overrides it (e.g. from a git worktree)
+SHARED = Path(os.environ.get("LGP_BINPICK_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
+YCB = SHARED / "assets" / "ycb"
+
+
+@pytest.fixture(scope="module")
+def dual():
+    return Workcell.load("panda_dual")
+
+
+def single_object_problem(cell, kind: str, library, seed: int) -> Problem:
+    rng = np.random.default_rng(seed)
+    T = np.eye(4)
+    T[:3, :3] = rot_z(rng.uniform(-math.pi, math.pi))
+    T[:3, 3] = [
+        cell.bin.center[0] + rng.uniform(-0.05, 0.05),
+        cell.bin.center[1] - 0.05 + rng.uniform(-0.05, 0.05),
+        library[kind].half_height() + 0.002,
+    ]
+    return settle(Problem("one", cell, (ObjectInstance(kind, T, 0),), library)).problem
+
+
+def grasp_trial(wc: Workcell, kind: str, library, seed: int) -> bool:
+    """Settle one object in the bin, pick it with arm 0 from its top-down grasp, report the sim's verdict."""
+    p = single_object_problem(wc.spec, kind, library, seed)
+    ex = Executor.from_problem(p)
+    chosen = choose_grasp(ex.scene, p.grasps())
+    assert chosen is not None, f"{kind}: no grasp fits the hand"
+    g, w = chosen
+    r = simple_pick_round(wc, {0: g}, widths={0: w})
+    assert r.success, r.reason
+    res = ex.execute(r.plan)
+    c = res.counts
+    assert c.in_bin + c.picked + c.elsewhere == c.total == 1
+    return res.arms[0].success
+
+
+# ------------------------------------------------------------------------------------ same cell
+
+
+@pytest.mark.parametrize("cell", ["panda_single", "panda_dual", "panda_quad"])
+def test_mujoco_and_pinocchio_agree_on_joints_limits_and_tcp(cell):
+    wc = Workcell.load(cell)
+    sc = build_scene(cell)
+    assert sc.joint_names() == wc.joint_names()
+    m = sc.model
+    lo = np.concatenate([m.jnt_range[a.joint_ids, 0] for a in sc.arms])
+    hi = np.concatenate([m.jnt_range[a.joint_ids, 1] for a in sc.arms])
+    np.testing.assert_allclose(lo, wc.lower, atol=1e-12)
+    np.testing.assert_allclose(hi, wc.upper, atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q = wc.random_configuration(rng)
+        sc.set_arm_q(q)
+        for k in range(wc.n_arms):
+            T_pin = wc.tcp_pose(q, k).homogeneous
+            T_mj = sc.tcp_pose(k)
+            assert np.abs(T_pin[:3, 3] - T_mj[:3, 3]).max() < 1e-6
+            assert np.abs(T_pin[:3, :3] - T_mj[:3, :3]).max() < 1e-6
+
+
+def test_scene_has_cell_geometry():
+    cell = load_cell("panda_dual")
+    sc = build_scene(cell)
+    assert set(sc.env_geoms) == {"table", "wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}
+    for name, box in cell.bin.walls(cell.table_top).items():
+        g = sc.env_geoms[name]
+        np.testing.assert_allclose(sc.model.geom_size[g], np.asarray(box.size) / 2)
+        np.testing.assert_allclose(sc.data.geom_xpos[g], box.center)
+    for arm in cell.arms:
+        np.testing.assert_allclose(
+            sc.data.site_xpos[sc.model.site(f"{arm.name}/drop_zone").id][:2], arm.drop_zone.center[:2]
+        )
+
+
+# ------------------------------------------------------------------------------------ settling
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_settled_bin_keeps_objects_inside_and_in_contact(seed):
+    p = load_problem("centred", seed=seed)
+    r = settle(p)
+    assert r.success, r.status
+    assert all(r.inside) and len(r.problem.objects) == len(p.objects)
+    for o in r.problem.objects:
+        assert p.cell.bin.contains(o.position)
+        assert o.position[2] < p.cell.bin.inner_size[2] + 0.02
+    assert len(r.touching) >= 3  # cluttered: objects lie on and against each other
+    # the settled poses are at rest in the simulator: a fresh scene from them stays put
+    ex = Executor.from_problem(r.problem)
+    sc = ex.scene
+    ex.run(0.2)
+    moved = max(
+        np.linalg.norm(sc.object_pose(i)[:3, 3] - o.position) for i, o in enumerate(r.problem.objects)
+    )
+    assert moved < 0.003
+
+
+# ------------------------------------------------------------------------------------ grasps
+
+
+@pytest.mark.parametrize("kind", sorted(STANDINS))
+def test_top_down_grasp_lifts_each_standin(dual, kind):
+    wins = [grasp_trial(dual, kind, dict(STANDINS), seed) for seed in (0, 1)]
+    assert all(wins), f"{kind}: {wins}"
+
+
+@pytest.mark.skipif(not YCB.is_dir(), reason=f"YCB meshes not found at {YCB}")
+@pytest.mark.parametrize("kind", ["adjustable_wrench", "banana", "knife", "large_clamp", "screwdriver"])
+def test_top_down_grasp_lifts_each_ycb_mesh(dual, kind):
+    lib = load_object_set(YCB)
+    if kind == "large_clamp":
+        pytest.xfail(
+            "YCB clamp: its 16 convex pieces bridge the gaps between handles (76 % excess volume); ~1/3 of grasps hold"
+        )
+    assert grasp_trial(dual, kind, lib, 0)
+
+
+# ------------------------------------------------------------------------------------ tracking
+
+
+def test_tracking_error_of_a_planned_round_is_small(dual):
+    p = settle(load_problem("centred", seed=0)).problem
+    ex = Executor.from_problem(p)
+    o = min(p.objects, key=lambda o: o.position[1])  # arm 0 side
+    g, w = choose_grasp(ex.scene, [x for x in p.grasps() if x.object_id == o.id]) or (None, None)
+    assert g is not None
+    plan = simple_pick_round(dual, {0: g}, widths={0: w}).plan
+    approach = plan.segments[0].trajectory
+    res = ex.track(approach)
+    assert res.rms_error < 0.01 and res.final_error < 0.01, res
+    # both arms at once
+    q0 = ex.scene.arm_q()
+    q1 = dual.q_home + np.tile([0.3, 0.2, -0.2, 0.3, 0.2, -0.2, 0.3], 2)
+    res2 = ex.track(quintic(q0, q1, 1.5, 40, (0, 1)))
+    assert res2.rms_error < 0.01, res2
+    assert res2.success and not res2.collisions
+
+
+def test_pick_round_counts_add_up(dual):
+    p = settle(load_problem("centred", seed=1)).problem
+    ex = Executor.from_problem(p)
+    grasps = {}
+    for k, side in ((0, -1), (1, 1)):
+        for o in sorted(p.objects, key=lambda o: -(side * o.position[1] + 0.5 * o.position[2])):
+            gw = choose_grasp(ex.scene, [x for x in p.grasps() if x.object_id == o.id])
+            if gw is not None and simple_pick_round(dual, {k: gw[0]}).success:
+                grasps[k] = gw
+                break
+    plan = simple_pick_round(
+        dual, {k: gw[0] for k, gw in grasps.items()}, widths={k: gw[1] for k, gw in grasps.items()}
+    )
+    assert plan.success, plan.reason
+    res = ex.execute(plan.plan)
+    c = res.counts
+    assert c.in_bin + c.picked + c.elsewhere == c.total == len(p.objects)
+    assert c.picked == sum(1 for f in res.fates.values() if f is ObjectFate.PICKED)
+    assert c.picked >= res.n_picked
+    nxt = ex.problem_state(p)
+    assert len(nxt.objects) == c.in_bin
+
+
+# ------------------------------------------------------------------------------------ collisions
+
+
+def test_colliding_trajectory_is_reported(dual):
+    """Both arms swing towards each other; the Pinocchio/Coal checker confirms the goal collides."""
+    q_goal = dual.q_home.copy()
+    q_goal[0], q_goal[7] = 1.3, -1.3  # joint 1: arm 0 (y = -0.5) and arm 1 (y = +0.5) turn to face each other
+    q_goal[1], q_goal[8] = 0.6, 0.6
+    q_goal[3], q_goal[10] = -1.2, -1.2
+    checker = dual.collision_checker()
+    assert not checker.is_valid(q_goal)
+    sc = build_scene("panda_dual")
+    ex = Executor(sc)
+    res = ex.track(quintic(dual.q_home, q_goal, 2.0, 40, (0, 1)))
+    assert not res.success
+    kinds = {c.kind for c in res.collisions}
+    assert "arm_arm" in kinds
+    c = next(c for c in res.collisions if c.kind == "arm_arm")
+    assert c.body1.split("/")[0] != c.body2.split("/")[0] and 0 < c.t_start <= c.t_end <= res.sim_time + 1e-9
+    # the same motion of arm 0 alone, into the table
+    ex2 = Executor(build_scene("panda_dual"))
+    q_down = dual.q_home[:7].copy()
+    q_down[1], q_down[3] = 1.2, -1.2
+    assert not checker.is_valid(dual.compose(q_down, [0]))
+    res2 = ex2.track(quintic(dual.q_home[:7], q_down, 2.0, 40, (0,)))
+    assert any(c.kind == "arm_env" and "env/table" in (c.geom1, c.geom2) for c in res2.collisions)
+
+
+# ------------------------------------------------------------------------------------ bad input
+
+
+def test_bad_trajectories_are_rejected_before_stepping(dual):
+    ex = Executor(build_scene("panda_dual"))
+    t0 = ex.scene.data.time
+    home = dual.q_home[:7]
+    with pytest.raises(InvalidInputError, match="arms"):
+        ex.track(quintic(home, home, 1.0, 5, (2,)))
+    q_far = home.copy()
+    q_far[3] = 0.5  # joint 4 upper limit is -0.0698
+    with pytest.raises(JointLimitError, match="a0/panda_joint4"):
+        ex.track(quintic(home, q_far, 1.0, 5, (0,)))
+    with pytest.raises(InvalidInputError, match="velocity"):
+        ex.track(quintic(home, home + 0.5, 0.05, 5, (0,)))
+    with pytest.raises(InvalidInputError, match="away from the current state"):
+        ex.track(quintic(home + 0.2, home + 0.2, 1.0, 5, (0,)))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        q = np.tile(home, (3, 1))
+        q[1, 2] = np.nan
+        JointTrajectory((0,), [0, 1, 2], q, np.zeros_like(q), np.zeros_like(q))
+    assert ex.scene.data.time == t0  # nothing was stepped
+
+
+def test_unstable_simulation_names_step_and_body():
+    p = load_problem("centred", seed=0)
+    ex = Executor.from_problem(p)
+    o = ex.scene.objects[3]
+    ex.scene.data.qvel[o.dof] = np.nan
+    with pytest.raises(SimulationError, match=r"step \d+.*o3/"):
+        ex.run(0.1)
+    sc = scene_from_problem(p)
+    sc.data.qpos[sc.objects[2].qpos] = np.inf
+    with pytest.raises(SimulationError, match="step 7"):
+        check_state(sc, 7)
+
+
+# ------------------------------------------------------------------------------------ camera
+
+
+def _primitive_sdf(kind, size, p):
+    """Signed distance [m] of points p (N, 3) in the part frame to a primitive's surface."""
+    if kind == "box":
+        q = np.abs(p) - np.asarray(size) / 2
+        return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    if kind == "capsule":
+        r, L = size
+        z = np.clip(p[:, 2], -L / 2, L / 2)
+        return np.linalg.norm(p - np.column_stack([0 * z, 0 * z, z]), axis=1) - r
+    if kind == "cylinder":
+        r, L = size
+        d = np.column_stack([np.hypot(p[:, 0], p[:, 1]) - r, np.abs(p[:, 2]) - L / 2])
+        return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
+    raise AssertionError(kind)
+
+
+def test_depth_pixels_backproject_onto_object_surfaces():
+    p = settle(load_problem("centred", seed=0)).problem
+    sc = scene_from_problem(p)
+    rc = RayCamera(sc)
+    hits = rc.cast()
+    img = rc.depth_image()
+    pts = img.to_points()
+    assert img.depth.shape == (p.cell.camera.height, p.cell.camera.width)
+    checked = 0
+    for i, o in enumerate(p.objects):
+        spec = p.spec(o)
+        T = sc.object_pose(i)
+        gids = sc.objects[i].geoms
+        mask = np.isin(hits.geom, gids)
+        if not mask.any():
+            continue
+        P = pts[mask]
+        d = np.full(len(P), np.inf)
+        for prim in spec.primitives:
+            T_wp = T @ prim.T_object_part
+            local = (P - T_wp[:3, 3]) @ T_wp[:3, :3]
+            d = np.minimum(d, np.abs(_primitive_sdf(prim.kind, prim.size, local)))
+        assert np.percentile(d, 100) < 0.002, (o.kind, d.max())
+        checked += mask.sum()
+    assert checked > 500
+    table = hits.geom == sc.env_geoms["table"]
+    assert np.abs(pts[table][:, 2] - p.cell.table_top).max() < 1e-4
+    # the ray cast is fast enough for training data
+    import time
+
+    t = time.perf_counter()
+    rc.cast()
+    assert time.perf_counter() - t < 0.5
+
+
+def test_gl_depth_matches_ray_cast_where_available():
+    from lgp_binpick.sim.camera import gl_available
+
+    if not gl_available():
+        pytest.skip("no OpenGL context on this machine (MUJOCO_GL)")
+    p = load_problem("centred", seed=0)
+    sc = scene_from_problem(p)
+    a = depth_image(sc, "raycast").depth
+    b = depth_image(sc, "gl", rgb=True)
+    both = np.isfinite(a) & np.isfinite(b.depth)
+    assert both.mean() > 0.95
+    assert np.median(np.abs(a[both] - b.depth[both])) < 1e-3
+    assert b.rgb.shape == (*a.shape, 3)
