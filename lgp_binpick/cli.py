@@ -66,7 +66,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print JSON")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
-    for name, mod in _available(BENCHES).items():
+    for _name, mod in _available(BENCHES).items():
         if wanted in (None, "bench"):
             importlib.import_module(f"lgp_binpick.commands.{mod}").register(bsub)
     return parser
@@ -83,6 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     except LgpError as exc:
         print(f"lgp-binpick: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and the like
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
