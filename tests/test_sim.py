@@ -241,7 +241,8 @@ def test_bad_trajectories_are_rejected_before_stepping(dual):
     assert ex.scene.data.time == t0  # nothing was stepped
 
 
-def test_unstable_simulation_names_step_and_body():
+def test_unstable_simulation_names_step_and_body(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log (MUJOCO_LOG.TXT) into the working directory
     p = load_problem("centred", seed=0)
     ex = Executor.from_problem(p)
     o = ex.scene.objects[3]
@@ -321,3 +322,72 @@ def test_gl_depth_matches_ray_cast_where_available():
     assert both.mean() > 0.95
     assert np.median(np.abs(a[both] - b.depth[both])) < 1e-3
     assert b.rgb.shape == (*a.shape, 3)
+
+
+# ------------------------------------------------------------------------------------ commands, example
+
+
+def test_render_command_writes_png(tmp_path, capsys):
+    import json
+
+    from lgp_binpick.cli import main
+
+    out = tmp_path / "scene.png"
+    assert (
+        main(
+            [
+                "render",
+                "--cell",
+                "panda_dual",
+                "--problem",
+                "centred",
+                "--seed",
+                "1",
+                "--method",
+                "raycast",
+                "--width",
+                "160",
+                "--height",
+                "120",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    info = json.loads(capsys.readouterr().out)
+    assert info["objects"] == 10 and info["settled"] == "settled"
+    import imageio.v3 as iio
+
+    img = iio.imread(out)
+    assert img.shape == (120, 160, 3) and img.std() > 10
+
+
+def test_bench_sim_output_contract(capsys):
+    import json
+
+    from lgp_binpick.cli import main
+
+    assert (
+        main(["bench", "sim", "--cell", "panda_dual", "--problem", "centred", "--seconds", "0.2", "--json"])
+        == 0
+    )
+    res = json.loads(capsys.readouterr().out)
+    assert res["cell"] == "panda_dual" and res["objects"] == 10
+    assert res["realtime_factor"] > 0 and res["steps_per_s"] > 0
+    assert (
+        abs(res["steps_per_s"] * res["timestep_s"] - res["realtime_factor"]) < 0.02 * res["realtime_factor"]
+    )
+
+
+def test_example_04_runs_in_test_mode(tmp_path):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "04_execute_in_mujoco.py"
+    spec = importlib.util.spec_from_file_location("example04", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.main(tmp_path, test=True)
+    assert (tmp_path / "keyframes.png").is_file()
+    assert res.counts.total == 10 and len(res.arms) == 2
+    assert res.n_picked >= 1  # the simulator confirmed at least one of the two picks
