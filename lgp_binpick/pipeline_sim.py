@@ -25,11 +25,15 @@ class MujocoWorld:
     Args:
         problem: the bin.
         seed: unused by the (deterministic) simulator; kept for a uniform interface.
-        frames: record RGB key frames of every round (for pictures and videos).
+        frames: record RGB frames of the rounds (for pictures and videos) into ``recorded``.
+        settle: drop and settle the objects first.
+        frame_every: seconds between recorded frames (None: key frames at segment ends) [s].
+        frame_rounds: record only the first this many rounds (None: all).
     """
 
-    def __init__(self, problem: Problem, seed: int = 0, frames: bool = False, settle: bool = True):
-        from lgp_binpick.sim.executor import Executor, ObjectFate
+    def __init__(self, problem: Problem, seed: int = 0, frames: bool = False, settle: bool = True,
+                 frame_every: float | None = None, frame_rounds: int | None = None):
+        from lgp_binpick.sim.executor import Executor, ExecutorConfig, ObjectFate
         from lgp_binpick.sim.settle import settle as settle_fn
 
         self._IN_BIN = ObjectFate.IN_BIN
@@ -39,10 +43,12 @@ class MujocoWorld:
             self.settle_result = res
             problem = res.problem
         self.problem = problem
-        self.executor = Executor.from_problem(problem)
+        self.executor = Executor.from_problem(problem, ExecutorConfig(frame_every=frame_every))
         self.frames = frames
+        self.frame_rounds = frame_rounds
+        self.recorded: list[tuple[float, np.ndarray]] = []
+        self.rounds_run = 0
         self.last_result = None
-        self.history: list = []
 
     def object_poses(self) -> dict[int, np.ndarray]:
         fates, poses = self.executor.object_fates()
@@ -58,8 +64,11 @@ class MujocoWorld:
         return depth_image(self.executor.scene)
 
     def execute(self, plan: RoundPlan) -> ExecutionOutcome:
-        res = self.executor.execute(plan, frames=self.frames)
+        frames = self.frames and (self.frame_rounds is None or self.rounds_run < self.frame_rounds)
+        res = self.executor.execute(plan, frames=frames)
+        self.rounds_run += 1
         self.last_result = res
+        self.recorded.extend(res.frames)
         succ = {a.arm: bool(a.success) for a in res.arms}
         picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
         cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
