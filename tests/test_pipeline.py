@@ -1,0 +1,111 @@
+"""The IMAPIP loop end to end: a whole small bin, object counts, determinism, the CLI contract, Ray."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lgp_binpick.pipeline import KinematicWorld, Pipeline, PipelineConfig, clear_bin
+from lgp_binpick.problem_sizes import load_sized_problem
+
+HAS_SIM = importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
+ROOT = Path(__file__).resolve().parents[1]
+
+CONTRACT = {"cell", "problem", "policy", "seed", "objects", "picked", "rounds", "grasp_attempts", "collisions", "task_ms",
+            "motion_ms", "exec_s", "rounds_detail"}
+
+
+def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
+    p = load_sized_problem("centred", 1, n_objects=4)
+    pipe = Pipeline(p, PipelineConfig(policy="distance", executor="kinematic"), seed=1)
+    rec = pipe.run()
+    d = rec.to_dict()
+    assert CONTRACT <= set(d)
+    assert d["picked"] + len(pipe.world.object_poses()) == d["objects"] == 4
+    for r in rec.rounds_detail:
+        assert r.in_bin + sum(len(x.picked) for x in rec.rounds_detail[: r.index + 1]) == 4
+    assert d["picked"] >= 3
+    assert d["grasp_attempts"] == sum(len(r["arms"]) for r in d["rounds_detail"] if r["status"] == "executed")
+    assert all(r["task_ms"] > 0 for r in d["rounds_detail"])
+    assert any(len(r["arms"]) == 2 for r in d["rounds_detail"])  # two arms work at once
+
+
+def test_same_seed_same_record():
+    p = load_sized_problem("centred", 2, n_objects=4)
+    cfg = PipelineConfig(policy="kinematic", executor="kinematic")
+    a = clear_bin(p, cfg, seed=5).to_dict(timings=False)
+    b = clear_bin(p, cfg, seed=5).to_dict(timings=False)
+    assert a == b
+
+
+def test_unreachable_problem_ends_with_a_clear_report():
+    from lgp_binpick.problem import ObjectInstance, Problem
+
+    p = load_sized_problem("centred", 0, n_objects=2)
+    far = []
+    for o in p.objects:
+        T = o.T_world_object.copy()
+        T[0, 3] += 0.7  # beyond both arms' reach, still on the table
+        far.append(ObjectInstance(o.kind, T, o.id))
+    p = Problem(p.name, p.cell, tuple(far), p.library, p.placement, p.seed)
+    rec = clear_bin(p, PipelineConfig(executor="kinematic", max_idle_rounds=2), seed=0)
+    assert rec.picked == 0 and rec.rounds == 0 and rec.stop_reason == "no_grasp"
+    assert [r.status for r in rec.rounds_detail] == ["no_grasp", "no_grasp"]
+
+
+def test_clear_command_json_contract():
+    out = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--problem", "centred", "--n-objects", "3",
+                          "--policy", "split-space", "--seed", "3", "--executor", "kinematic", "--json", "--no-progress"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert CONTRACT <= set(d) and d["policy"] == "split_space" and d["objects"] == 3
+    bad = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--policy", "nope"], capture_output=True, text=True,
+                         cwd=ROOT, timeout=60)
+    assert bad.returncode == 2 and "split_space" in bad.stderr
+
+
+def test_ray_gives_the_same_records_as_the_process_pool():
+    pytest.importorskip("ray")
+    from lgp_binpick.commands.experiment import episode_specs, run_episodes
+
+    args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="linear", max_rounds=None,
+                              cell=None, objects=None)
+    specs = episode_specs("centred", 1, 2, args)[:2]
+
+    def strip(rs):
+        return [{k: v for k, v in r.items() if k not in ("task_ms", "motion_ms", "wall_s")} |
+                {"rounds_detail": [{k: v for k, v in x.items() if not k.endswith("_ms")} for x in r["rounds_detail"]]}
+                for r in rs]
+
+    pool = run_episodes(specs, workers=2, progress=False)
+    ray = run_episodes(specs, workers=2, ray="local", progress=False)
+    assert strip(pool) == strip(ray)
+    assert [r["trial"] for r in pool] == [0, 1]
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
+def test_mujoco_clears_a_small_bin():
+    from lgp_binpick.pipeline_sim import MujocoWorld
+
+    p = load_sized_problem("centred", 0, n_objects=2)
+    world = MujocoWorld(p)
+    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=0, world=world)
+    rec = pipe.run()
+    c = world.counts()
+    assert c["in_bin"] + c["picked"] + c["elsewhere"] == c["total"] == 2
+    assert rec.picked <= c["picked"]  # every reported success is an object the simulator sees in a drop zone
+    assert rec.cleared and rec.stop_reason == "bin_empty", rec.to_dict(timings=False)
+    assert all(r.exec_s > 1.0 for r in rec.executed)
+
+
+def test_kinematic_world_is_explicit():
+    p = load_sized_problem("centred", 0, n_objects=2)
+    pipe = Pipeline(p, PipelineConfig(executor="kinematic"))
+    assert isinstance(pipe.world, KinematicWorld) and pipe.record.executor == "kinematic"

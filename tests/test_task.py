@@ -1,0 +1,195 @@
+"""Task level: reachability filtering, joint feasibility, and each policy on small hand-made cases."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.task import (
+    ActionSpace,
+    ClearanceAware,
+    GeometryAware,
+    Policy,
+    SelectionStatus,
+    SplitSpace,
+    TaskContext,
+    choose_and_plan,
+    make_policy,
+    policy_names,
+    register_policy,
+)
+from lgp_binpick.types import Grasp
+from lgp_binpick.workcell import Workcell
+
+PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance", "weighted", "clearance"]
+
+
+@pytest.fixture(scope="module")
+def cell():
+    w = Workcell.load("panda_dual")
+    return w, w.collision_checker()
+
+
+def g(x, y, oid, quality=1.0, z=0.03, yaw=0.0):
+    return Grasp((x, y, z), yaw, 0.03, quality=quality, object_id=oid)
+
+
+def space_of(cell, grasps):
+    w, c = cell
+    return ActionSpace.build(w, c, grasps)
+
+
+def ctx(space, seed=0, n=4):
+    return TaskContext(space, np.random.default_rng(seed), 0, n)
+
+
+def test_registry_lists_the_valid_names():
+    assert set(PAPER_AND_OURS) <= set(policy_names())
+    with pytest.raises(UnknownNameError) as e:
+        make_policy("nope")
+    for n in PAPER_AND_OURS:
+        assert n in str(e.value)
+    assert make_policy("split-space").name == "split_space"
+
+
+def test_reachability_filter_matches_the_kinematics(cell):
+    w, c = cell
+    grasps = [g(0.45, -0.12, 0), g(0.45, 0.12, 1), g(1.45, 0.0, 2)]  # the last is out of reach
+    sp = space_of(cell, grasps)
+    assert all(cand.grasp.object_id != 2 for arm in sp.candidates for cand in arm)
+    assert sp.rejected[0].get("reach", 0) >= 1
+    for arm in sp.candidates:
+        for cand in arm:
+            q = w.compose(cand.q_grasp, [cand.arm])
+            T = w.tcp_pose(q, cand.arm)
+            assert np.linalg.norm(T.translation - cand.grasp.position) < 1e-3
+            assert abs(abs(float(T.rotation[:, 2] @ cand.grasp.approach)) - 1) < 1e-3
+            assert c.is_valid(q)
+            T_pre = w.tcp_pose(w.compose(cand.q_pregrasp, [cand.arm]), cand.arm)
+            assert np.linalg.norm(T_pre.translation - cand.grasp.T_world_tcp(w.spec.gripper.pregrasp_offset)[:3, 3]) < 1e-3
+
+
+@pytest.mark.parametrize("name", PAPER_AND_OURS)
+def test_policies_return_only_feasible_filtered_actions(cell, name):
+    w, c = cell
+    rng = np.random.default_rng(3)
+    grasps = [g(0.45 + rng.uniform(-0.1, 0.1), rng.uniform(-0.15, 0.15), i, quality=rng.uniform(0.5, 1)) for i in range(6)]
+    sp = space_of(cell, grasps)
+    acts = make_policy(name).choose(ctx(sp))
+    assert acts
+    for a in acts:
+        choice = sp.choice_of(a)  # raises if a grasp is not a reachable candidate of its arm
+        assert sp.feasible(choice)
+        q = sp.joint_configuration(choice)
+        assert c.is_valid(q) and c.is_valid(sp.joint_configuration(choice, "pregrasp"))
+        assert len({x.object_key for x in choice}) == len(choice)
+        if name == "sequential":
+            assert len(a) == 1
+        else:
+            assert len(a) == 2
+
+
+def test_split_space_assigns_by_region(cell):
+    w, _ = cell
+    sp = space_of(cell, [g(0.45, -0.12, 0), g(0.45, 0.12, 1)])
+    assert all(len(x) == 2 for x in sp.candidates)  # both arms reach both grasps
+    acts = SplitSpace().choose(ctx(sp))
+    assert acts
+    for a in acts:
+        assert a.grasps[0].object_id == 0 and a.grasps[1].object_id == 1  # a0 stands at y = -0.5
+    # both objects in a0's region: no joint action; objects too close: none either
+    assert SplitSpace().choose(ctx(space_of(cell, [g(0.40, -0.10, 0), g(0.50, -0.15, 1)]))) == []
+    assert SplitSpace(min_distance=0.3).choose(ctx(sp)) == []
+
+
+def test_distance_aware_maximises_the_distance(cell):
+    rng = np.random.default_rng(7)
+    grasps = [g(0.45 + rng.uniform(-0.12, 0.12), rng.uniform(-0.18, 0.18), i) for i in range(7)]
+    sp = space_of(cell, grasps)
+    best = max(np.linalg.norm(a.grasp.position - b.grasp.position)
+               for a, b in itertools.product(*sp.candidates) if sp.feasible((a, b)))
+    a = make_policy("distance").choose(ctx(sp))[0]
+    assert np.linalg.norm(a.grasps[0].position - a.grasps[1].position) == pytest.approx(best)
+
+
+def test_quality_aware_maximises_the_quality(cell):
+    grasps = [g(0.42, -0.12, 0, 0.2), g(0.48, -0.05, 1, 0.9), g(0.42, 0.12, 2, 0.8), g(0.5, 0.15, 3, 0.3)]
+    sp = space_of(cell, grasps)
+    best = max(a.grasp.quality + b.grasp.quality for a, b in itertools.product(*sp.candidates) if sp.feasible((a, b)))
+    a = make_policy("quality").choose(ctx(sp))[0]
+    assert a.grasps[0].quality + a.grasps[1].quality == pytest.approx(best)
+    assert {a.grasps[0].object_id, a.grasps[1].object_id} == {1, 2}
+
+
+def test_weighted_interpolates_quality_and_distance(cell):
+    grasps = [g(0.42, -0.15, 0, 0.1), g(0.48, -0.02, 1, 1.0), g(0.42, 0.15, 2, 0.1), g(0.48, 0.02, 3, 1.0)]
+    sp = space_of(cell, grasps)
+    q = make_policy("weighted", weight=1.0).choose(ctx(sp))[0]
+    d = make_policy("weighted", weight=0.0).choose(ctx(sp))[0]
+    assert q.grasps[0].quality + q.grasps[1].quality == pytest.approx(make_policy("quality").choose(ctx(sp))[0].grasps[0].quality
+                                                                      + make_policy("quality").choose(ctx(sp))[0].grasps[1].quality)
+    dd = make_policy("distance").choose(ctx(sp))[0]
+    assert np.linalg.norm(d.grasps[0].position - d.grasps[1].position) == pytest.approx(
+        np.linalg.norm(dd.grasps[0].position - dd.grasps[1].position))
+
+
+def test_clearance_aware_ranks_by_arm_distance(cell):
+    rng = np.random.default_rng(11)
+    grasps = [g(0.45 + rng.uniform(-0.1, 0.1), rng.uniform(-0.16, 0.16), i) for i in range(5)]
+    sp = space_of(cell, grasps)
+    pol = ClearanceAware(pool=6)
+    acts = pol.choose(ctx(sp, n=6))
+    cl = [pol.clearance(sp, sp.choice_of(a)) for a in acts]
+    assert cl == sorted(cl, reverse=True)
+    assert cl[0] > 0
+    # the clearance is a real Coal distance: never larger than the full arm-arm distance at those states
+    full = min(sp.checker.arm_arm_distance(sp.joint_configuration(sp.choice_of(acts[0]), w)) for w in ("grasp", "pregrasp"))
+    assert full <= cl[0] + 1e-9
+
+
+class _Outcome:
+    def __init__(self, success, status):
+        self.success, self.status = success, status
+
+
+def test_fallback_goes_sequential(cell):
+    sp = space_of(cell, [g(0.45, -0.12, 0), g(0.45, 0.12, 1)])
+    tried = []
+
+    def plan(a):  # a motion level on which no two-arm motion exists
+        tried.append(len(a))
+        return _Outcome(len(a) == 1, "ok" if len(a) == 1 else "collision")
+
+    sel = choose_and_plan(make_policy("distance"), ctx(sp), plan, max_attempts=2)
+    assert sel.success and sel.status is SelectionStatus.FALLBACK and len(sel.action) == 1
+    assert tried[0] == 2 and tried[-1] == 1 and tried == sorted(tried, reverse=True)
+    # no jointly feasible two-arm action at all (one object): the policy has nothing, sequential picks it
+    sp1 = space_of(cell, [g(0.45, 0.0, 0)])
+    assert make_policy("kinematic").choose(ctx(sp1)) == []
+    sel = choose_and_plan(make_policy("kinematic"), ctx(sp1), lambda a: _Outcome(True, "ok"))
+    assert sel.status is SelectionStatus.FALLBACK and len(sel.action) == 1
+    # nothing reachable: a clear no-action result, no exception
+    sel = choose_and_plan(make_policy("kinematic"), ctx(space_of(cell, [g(2.0, 0.0, 0)])), lambda a: _Outcome(True, "ok"))
+    assert not sel.success and sel.status is SelectionStatus.NO_ACTION
+
+
+def test_user_policy_in_a_few_lines(cell):
+    @register_policy("test_nearest_to_origin")
+    class Nearest(GeometryAware):
+        def score(self, choice):
+            return -sum(float(np.linalg.norm(c.grasp.position[:2])) for c in choice)
+
+    assert isinstance(make_policy("test_nearest_to_origin"), Policy)
+    sp = space_of(cell, [g(0.40, -0.12, 0), g(0.40, 0.12, 1), g(0.55, -0.15, 2), g(0.55, 0.15, 3)])
+    a = make_policy("test_nearest_to_origin").choose(ctx(sp))[0]
+    assert {a.grasps[0].object_id, a.grasps[1].object_id} == {0, 1}
+
+
+def test_sequential_arm_choice_comes_from_the_seed(cell):
+    sp = space_of(cell, [g(0.45, -0.12, 0), g(0.45, 0.12, 1)])
+    arms = {make_policy("sequential").choose(ctx(sp, seed=s))[0].active_arms for s in range(12)}
+    assert arms == {(0,), (1,)}
+    assert make_policy("sequential").choose(ctx(sp, seed=5)) == make_policy("sequential").choose(ctx(sp, seed=5))
