@@ -51,7 +51,8 @@ from lgp_binpick.workcell import Workcell
 log = logging.getLogger(__name__)
 
 GRASP_SOURCES = ("oracle", "detector")
-PLANNERS = ("linear", "default")
+#: ``default`` (sampling -> optimisation -> retiming, lgp_binpick.motion) is not wired in yet
+PLANNERS = ("linear",)
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
 #: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]

@@ -94,15 +94,35 @@ def test_ray_gives_the_same_records_as_the_process_pool():
 def test_mujoco_clears_a_small_bin():
     from lgp_binpick.pipeline_sim import MujocoWorld
 
-    p = load_sized_problem("centred", 0, n_objects=2)
+    p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
-    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=0, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=1, world=world)
     rec = pipe.run()
     c = world.counts()
     assert c["in_bin"] + c["picked"] + c["elsewhere"] == c["total"] == 2
     assert rec.picked <= c["picked"]  # every reported success is an object the simulator sees in a drop zone
     assert rec.cleared and rec.stop_reason == "bin_empty", rec.to_dict(timings=False)
     assert all(r.exec_s > 1.0 for r in rec.executed)
+    again = MujocoWorld(p)
+    rec2 = Pipeline(again.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
+    assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too
+
+
+def test_detector_grasps_drive_the_loop():
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.pipeline_sim import MujocoWorld
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+
+    p = load_sized_problem("centred", 1, n_objects=2)
+    world = MujocoWorld(p)
+    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", grasps="detector", executor="mujoco", max_rounds=1),
+                    seed=1, world=world)
+    r = pipe.step(0)
+    assert r.grasps > 0 and r.perception_ms > 0
 
 
 def test_kinematic_world_is_explicit():
