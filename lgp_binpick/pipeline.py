@@ -51,8 +51,8 @@ from lgp_binpick.workcell import Workcell
 log = logging.getLogger(__name__)
 
 GRASP_SOURCES = ("oracle", "detector")
-#: ``default`` (sampling -> optimisation -> retiming, lgp_binpick.motion) is not wired in yet
-PLANNERS = ("linear",)
+#: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides
+PLANNERS = ("sampling", "linear")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
 #: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]
@@ -70,7 +70,11 @@ class PipelineConfig:
     Attributes:
         policy: task policy name (see :func:`lgp_binpick.task.policy_names`).
         grasps: grasp source, ``oracle`` or ``detector``.
-        planner: motion planner, ``linear`` or ``default``.
+        planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide) or
+            ``linear`` (straight segments only).
+        sampling_time: time limit of one OMPL query [s].
+        arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
+        max_object_failures: an object whose grasps failed this many times is no longer proposed [-].
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
         max_rounds: hard limit on rounds [-].
         max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
@@ -82,13 +86,16 @@ class PipelineConfig:
 
     policy: str = DEFAULT_POLICY
     grasps: str = "oracle"
-    planner: str = "linear"
+    planner: str = "sampling"
     executor: str = "auto"
     max_rounds: int = 40
     max_idle_rounds: int = 4
     max_attempts: int = 3
     max_fallback_attempts: int = 3
     max_actions: int = 4
+    sampling_time: float = 0.25
+    arm_margin: float = 0.01
+    max_object_failures: int = 2
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -294,6 +301,53 @@ def min_jerk_segment(q0: np.ndarray, q1: np.ndarray, vmax: np.ndarray, amax: np.
     return JointTrajectory(tuple(arms), t, q0 + s[:, None] * dq, sd[:, None] * dq, sdd[:, None] * dq)
 
 
+def path_trajectory(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: float = 0.02,
+                    arms: Sequence[int] = ()) -> JointTrajectory:
+    """Time a piecewise-linear joint path (K, dof) rest to rest with one min-jerk profile of its arc length.
+
+    The arc length sigma is measured per segment as max_j |dq_j| / vmax_j [s at full speed], so that
+    |dq_j/dsigma| <= vmax_j; the profile sigma(t) has peak rate 1.875 L / T <= 1 and peak acceleration
+    5.77 L / T^2 <= min_j(amax_j / vmax_j). Corners of the path are passed at speed (the PD tracking
+    rounds them); velocities are exact, accelerations are finite differences.
+    """
+    P = np.asarray(path, float)
+    if len(P) == 2:
+        return min_jerk_segment(P[0], P[1], vmax, amax, dt, arms=arms)
+    seg = np.max(np.abs(np.diff(P, axis=0)) / vmax, axis=1)
+    u = np.concatenate([[0.0], np.cumsum(seg)])
+    L = float(u[-1])
+    if L <= 0:
+        return min_jerk_segment(P[0], P[-1], vmax, amax, dt, arms=arms)
+    a_rate = float(np.min(amax / vmax))
+    T = max(1.875 * L, float(np.sqrt(5.7735 * L / a_rate)), 1e-3)
+    n = max(2, int(np.ceil(T / dt)) + 1)
+    t = np.linspace(0.0, T, n)
+    tau = t / T
+    sig = L * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    sigd = L * (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+    q = np.column_stack([np.interp(sig, u, P[:, j]) for j in range(P.shape[1])])
+    k = np.clip(np.searchsorted(u, sig, side="right") - 1, 0, len(seg) - 1)
+    slope = np.diff(P, axis=0) / np.where(seg > 0, seg, 1.0)[:, None]
+    qd = slope[k] * sigd[:, None]
+    qd[0] = qd[-1] = 0.0
+    qdd = np.gradient(qd, t, axis=0)
+    return JointTrajectory(tuple(arms), t, q, qd, qdd)
+
+
+def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
+    """A checker of the pairs between different arms only, with a safety ``margin`` [m].
+
+    MuJoCo collides the convex hulls of the link meshes, which stand a few millimetres proud of the meshes
+    Coal checks exactly; two arms that pass within the margin are treated as colliding.
+    """
+    chk = CollisionChecker(workcell, margin=margin)
+    for cp_k, cp in enumerate(workcell.geom_model.collisionPairs):
+        a1, a2 = workcell.geometry_arm(cp.first), workcell.geometry_arm(cp.second)
+        if a1 is None or a2 is None or a1 == a2:
+            chk.geom_data.deactivateCollisionPair(cp_k)
+    return chk
+
+
 class LinearRoundPlanner:
     """Straight joint-space motions between IK waypoints for all active arms at once.
 
@@ -311,7 +365,10 @@ class LinearRoundPlanner:
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
-                 hold: float = 0.5):
+                 hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None):
+        self.sampler = sampler
+        self.arm_checker = arm_checker
+        self.sampling_time = float(sampling_time)
         self.workcell = workcell
         self.checker = checker
         self.speed = float(speed)
@@ -344,11 +401,16 @@ class LinearRoundPlanner:
         lifts, drops = [], []
         rng = np.random.default_rng(0)
         for c in choice:
-            T = c.grasp.T_world_tcp(0.0)
             T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
             T[2, 3] += w.spec.gripper.lift_height
             r = solve_ik(w, c.arm, T, c.q_grasp, self._ik, rng)
-            d = self.drop_configuration(c.arm)
+            d = None
+            if r.success:
+                # above the drop zone with the grasp's orientation: no wrist turn while carrying
+                dz = w.spec.arms[c.arm].drop_zone
+                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + w.spec.gripper.transfer_height, T[2, 3]))
+                rd = solve_ik(w, c.arm, T, r.q, self._ik, rng)
+                d = rd.q if rd.success else self.drop_configuration(c.arm)
             if not r.success or d is None:
                 return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if not r.success else "transfer",
                                   timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
@@ -365,20 +427,41 @@ class LinearRoundPlanner:
         assert tuple(m[0] for m in moves) == PICK_PHASES
         for k in arms:
             w.set_gripper(k, w.spec.gripper.max_opening)
+        paths: dict[str, np.ndarray] = {}
+        t_sample = 0.0
         for name, a, b, _ in moves:
-            if name in ("grasp", "place", "descend"):
-                continue  # holds, and the descent was checked with the candidates' configurations
-            if not self.checker.motion_valid(w.compose(a, arms), w.compose(b, arms), self.resolution):
+            if name in ("grasp", "place"):
+                continue  # holds
+            qa, qb = w.compose(a, arms), w.compose(b, arms)
+            if self.checker.motion_valid(qa, qb, self.resolution) and (
+                    self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
+                continue
+            if self.sampler is None or name in ("descend", "lift"):
                 return PlanResult(False, PlanStatus.COLLISION, phase=name,
-                                  timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3})
+                                  timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
+                                              "sample": t_sample})
+            from lgp_binpick.motion.sampling import PlannerConfig
+
+            ts = time.perf_counter()
+            r = self.sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            t_sample += (time.perf_counter() - ts) * 1e3
+            if not r.success:
+                return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
+                                  timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
+                                              "sample": t_sample})
+            paths[name] = np.asarray(r.path.q)
         t_chk = time.perf_counter()
         segs = []
         for name, a, b, grip in moves:
-            traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
+            if name in paths:
+                traj = path_trajectory(paths[name], vmax, amax, arms=arms)
+            else:
+                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         del sl
-        timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3, "retime": (t_end - t_chk) * 1e3}
+        timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
+                   "retime": (t_end - t_chk) * 1e3}
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 
@@ -466,7 +549,10 @@ def oracle_grasps(problem: Problem, poses: dict[int, np.ndarray], spacing: float
     for o in problem.objects:
         if o.id not in poses:
             continue
-        for g in problem.spec(o).grasps(poses[o.id], spacing, object_id=o.id):
+        T = poses[o.id]
+        # an object lying flat upside down is grasped from the top like one lying flat
+        tilt = np.pi if T[2, 2] < -np.cos(np.radians(35)) else np.radians(35)
+        for g in problem.spec(o).grasps(T, spacing, max_tilt=tilt, object_id=o.id):
             if visible(problem, o.id, poses, g):
                 out.append(g)
     return out
@@ -501,10 +587,12 @@ class Pipeline:
         else:
             self.world, self.executor_name = world, type(world).__name__
         self.rng = np.random.default_rng(self.seed)
+        self.arm_checker = arm_arm_checker(self.workcell, config.arm_margin) if config.arm_margin > 0 else None
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
         self._failed: set[tuple] = set()
+        self._object_failures: dict[int, int] = {}
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
                                     self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
@@ -524,11 +612,13 @@ class Pipeline:
             self.checker.convex_geometry_model()
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
-        if self.config.planner == "linear":
-            return LinearRoundPlanner(self.workcell, self.checker).plan
-        from lgp_binpick.pipeline_motion import make_default_planner
+        sampler = None
+        if self.config.planner == "sampling":
+            from lgp_binpick.motion.sampling import SamplingPlanner
 
-        return make_default_planner(self.workcell, self.checker)
+            sampler = SamplingPlanner(self.workcell, self.checker)
+        return LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
+                                  arm_checker=self.arm_checker).plan
 
     def propose(self) -> list[Grasp]:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
@@ -545,7 +635,8 @@ class Pipeline:
         gs = [g if g.position[2] >= z_min else
               Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
               for g in gs]
-        return [g for g in gs if self._grasp_key(g) not in self._failed]
+        return [g for g in gs if self._grasp_key(g) not in self._failed
+                and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
 
     @staticmethod
     def _grasp_key(g: Grasp) -> tuple:
@@ -557,7 +648,8 @@ class Pipeline:
         t0 = time.perf_counter()
         grasps = self.propose()
         t1 = time.perf_counter()
-        space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache)
+        space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
+                                  arm_checker=self.arm_checker)
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
         sel: Selection = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                                          self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
@@ -573,7 +665,10 @@ class Pipeline:
         arms = plan.arms
         for k in arms:
             if not out.success.get(k, False):
-                self._failed.add(self._grasp_key(plan.action.grasps[k]))
+                g = plan.action.grasps[k]
+                self._failed.add(self._grasp_key(g))
+                if g.object_id is not None:
+                    self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
         return RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),

@@ -75,7 +75,7 @@ def test_ray_gives_the_same_records_as_the_process_pool():
     pytest.importorskip("ray")
     from lgp_binpick.commands.experiment import episode_specs, run_episodes
 
-    args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="linear", max_rounds=None,
+    args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
                               cell=None, objects=None)
     specs = episode_specs("centred", 1, 2, args)[:2]
 

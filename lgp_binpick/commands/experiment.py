@@ -77,7 +77,12 @@ def run_episode(spec: dict) -> dict:
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
-    problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+    from lgp_binpick.errors import ProblemError
+
+    try:
+        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+    except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
+        return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
     if name not in _WORKCELLS:
         w = Workcell.load(problem.cell)
@@ -101,7 +106,7 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
-                            "planner": getattr(args, "planner", "linear"), "executor": getattr(args, "executor", "auto"),
+                            "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
                             "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds})
     return out
 
@@ -333,16 +338,19 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     eps = run_episodes(specs, workers, ray, progress)
     wall = time.perf_counter() - t0
     by_key: dict[str, list[dict]] = {}
+    errors = [e for e in eps if "error" in e]
     for e in eps:
-        by_key.setdefault(e["key"], []).append(e)
+        if "error" not in e:
+            by_key.setdefault(e["key"], []).append(e)
     pol = {}
     for k, v in by_key.items():
         pol[k] = summarise(v, bins)
         if name == "four-arm":
             pol[k].update(four_arm_stats(v))
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
-            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "linear"),
-            "executor": sorted({e["executor"] for e in eps}), "workers": workers, "ray": ray, "wall_s": round(wall, 1)}
+            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
+            "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
+            "wall_s": round(wall, 1), "skipped_episodes": [(e["key"], e["bin"], e["trial"], e["error"]) for e in errors]}
     base = pol.get("sequential", {}).get("picks_per_round")
     if base:
         for k, s in pol.items():
@@ -368,7 +376,7 @@ def register(subparsers) -> None:
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects per bin (default: the problem's own)")
     p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle")
-    p.add_argument("--planner", choices=PLANNERS, default="linear")
+    p.add_argument("--planner", choices=PLANNERS, default="sampling")
     p.add_argument("--executor", choices=EXECUTORS, default="auto")
     p.add_argument("--max-rounds", type=int, default=None, help="round limit per bin (default: 40; 1 for four-arm)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")

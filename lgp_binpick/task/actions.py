@@ -197,6 +197,8 @@ class ActionSpace:
         self.rejected: list[dict[str, int]] = [{} for _ in self.candidates]
         self._feasible: dict[tuple, bool] = {}
         self.feasibility_checks = 0
+        #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
+        self.arm_checker: CollisionChecker | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -208,8 +210,12 @@ class ActionSpace:
         config: ActionSpaceConfig = ActionSpaceConfig(),
         cache: ReachabilityCache | None = None,
         arms: Iterable[int] | None = None,
+        arm_checker: CollisionChecker | None = None,
     ) -> ActionSpace:
-        """IK-filter ``grasps`` for every arm (or only ``arms``) and return the action space."""
+        """IK-filter ``grasps`` for every arm (or only ``arms``) and return the action space.
+
+        ``arm_checker``: a second checker that joint actions must also pass (e.g. one that tests only the
+        pairs between different arms, with a safety margin)."""
         t0 = time.perf_counter()
         cache = ReachabilityCache(config.cache_resolution) if cache is None else cache
         ik_before = cache.ik_ms
@@ -226,6 +232,7 @@ class ActionSpace:
                 else:
                     rejected[k][r.reason] = rejected[k].get(r.reason, 0) + 1
         space = cls(workcell, checker, per_arm, config)
+        space.arm_checker = arm_checker
         space.rejected = rejected
         space.ik_ms = cache.ik_ms - ik_before
         space.build_ms = (time.perf_counter() - t0) * 1e3
@@ -272,8 +279,9 @@ class ActionSpace:
             ok = bool(np.all(d[np.triu_indices(len(act), 1)] >= self.config.min_separation))
         if ok:
             self.feasibility_checks += 1
-            ok = self.checker.is_valid(self.joint_configuration(act, "grasp")) and self.checker.is_valid(
-                self.joint_configuration(act, "pregrasp"))
+            for which in ("grasp", "pregrasp"):
+                q = self.joint_configuration(act, which)
+                ok = ok and self.checker.is_valid(q) and (self.arm_checker is None or self.arm_checker.is_valid(q))
         self._feasible[key] = ok
         return ok
 
