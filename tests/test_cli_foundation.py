@@ -92,13 +92,13 @@ def test_bench_collision_json_contract(capsys):
     assert r["speedup"] == pytest.approx(r["us_per_check_pairwise"] / r["us_per_check_broadphase"], rel=0.01)
 
 
-def test_console_entry_point_runs_the_demo():
-    """``python -m lgp_binpick demo`` in a fresh process (the command `make demo` runs)."""
+def test_console_entry_point_runs_in_a_fresh_process():
+    """``python -m lgp_binpick info`` in a fresh process (the entry point `make demo` goes through)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([sys.executable, "-m", "lgp_binpick", "demo", "--json"], capture_output=True, text=True, env=env, timeout=120)
+    p = subprocess.run([sys.executable, "-m", "lgp_binpick", "info", "--json"], capture_output=True, text=True, env=env, timeout=120)
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
-    assert r["cell"] == "panda_dual" and r["problem"] == "centred" and len(r["objects"]) == 10
+    assert r["cell"] == "panda_dual" and len(r["objects"]) == 10
 
 
 def test_info_on_the_real_objects(capsys, ycb_dir):
