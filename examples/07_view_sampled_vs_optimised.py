@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--port", type=int, default=8080)
     parser.add_argument("--layout", choices=viz.LAYOUTS, default="side_by_side")
-    parser.add_argument("--out", type=Path, default=Path("out/example07"), help="folder for the motion file and the HTML page")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for the motion file and the HTML page (default: out/example07; a temporary folder with --test)")
     parser.add_argument("--test", action="store_true", help="build the scene, save and export, then exit")
     parser.add_argument("--screenshot", type=Path, default=None, help="also take a headless-Chromium screenshot to this PNG")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = Path(tempfile.mkdtemp(prefix="lgp_example07_")) if args.test else Path("out/example07")
 
     workcell, problem, motions = plan_scenario(args.seed)
     for label, tr in motions.items():
