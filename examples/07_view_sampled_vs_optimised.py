@@ -68,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test", action="store_true", help="build the scene, save and export, then exit")
     parser.add_argument("--screenshot", type=Path, default=None, help="also take a headless-Chromium screenshot to this PNG")
     args = parser.parse_args(argv)
+    scratch = tempfile.TemporaryDirectory(prefix="lgp_example07_") if args.out is None and args.test else None
     if args.out is None:
-        args.out = Path(tempfile.mkdtemp(prefix="lgp_example07_")) if args.test else Path("out/example07")
+        args.out = Path(scratch.name) if scratch else Path("out/example07")
 
     workcell, problem, motions = plan_scenario(args.seed)
     for label, tr in motions.items():
@@ -96,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         viewer.wait()
     finally:
         viewer.close()
+        if scratch is not None:
+            scratch.cleanup()
     return 0
 
 
