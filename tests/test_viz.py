@@ -303,6 +303,7 @@ def test_port_in_use_is_named_or_the_next_free_one_taken(cell):
         v = viz.Viewer(cell, None, None, port=busy, next_free_port=True)
         try:
             assert v.port > busy and v.url == f"http://127.0.0.1:{v.port}"
+            assert f'src="{v.url}"' in v._repr_html_()  # notebooks show the live viewer inline
         finally:
             v.close()
 
