@@ -3,8 +3,10 @@
 Draws ``--samples`` configurations uniformly inside the joint limits (seeded), then, ``--repeats`` times,
 times :meth:`~lgp_binpick.collision.CollisionChecker.is_valid` (Coal broadphase + exact narrow phase),
 :meth:`~lgp_binpick.collision.CollisionChecker.is_valid_pairwise` (every active pair, exact) and the
-capsule-prefiltered check over all samples. Times per state [µs] are medians over the repeats; the
-agreement is the fraction of samples on which a verdict equals the pairwise one.
+capsule-prefiltered check over all samples. Times per state [µs] are medians over the repeats, as
+wall-clock time (``us_per_check_*``) and as this process's CPU time (``cpu_us_per_check_*``, less
+sensitive to other jobs on a shared machine; the 1-minute load average is recorded too); the agreement is
+the fraction of samples on which a verdict equals the pairwise one.
 
 JSON output (other tools read these keys)::
 
@@ -15,6 +17,7 @@ JSON output (other tools read these keys)::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -34,10 +37,11 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _time_per_state(fn, Q) -> tuple[float, list[bool]]:
-    t0 = time.perf_counter()
+def _time_per_state(fn, Q) -> tuple[float, float, list[bool]]:
+    """Wall-clock and CPU time per state [µs] of ``fn`` over the states ``Q``, and its verdicts."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = [fn(q) for q in Q]
-    return (time.perf_counter() - t0) / len(Q) * 1e6, out
+    return (time.perf_counter() - t0) / len(Q) * 1e6, (time.process_time() - c0) / len(Q) * 1e6, out
 
 
 def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
@@ -53,18 +57,21 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
     pre = CollisionChecker(workcell, capsule_prefilter=True)
     rng = np.random.default_rng(seed)
     Q = [workcell.random_configuration(rng) for _ in range(samples)]
-    t_b, t_p, t_c, t_caps = [], [], [], []
+    t_b, t_p, t_c, t_caps, c_b, c_p, c_c = [], [], [], [], [], [], []
     for r in range(repeats):
         print(f"bench collision {workcell.name}: repeat {r + 1}/{repeats}", file=sys.stderr)
-        tb, vb = _time_per_state(checker.is_valid, Q)
-        tp, vp = _time_per_state(checker.is_valid_pairwise, Q)
+        tb, cb, vb = _time_per_state(checker.is_valid, Q)
+        tp, cp, vp = _time_per_state(checker.is_valid_pairwise, Q)
         pre.reset_counters()
-        tc, vc = _time_per_state(pre.is_valid, Q)
-        tcap, _ = _time_per_state(pre.capsules_free, Q)
+        tc, cc, vc = _time_per_state(pre.is_valid, Q)
+        tcap, _, _ = _time_per_state(pre.capsules_free, Q)
         t_b.append(tb)
         t_p.append(tp)
         t_c.append(tc)
         t_caps.append(tcap)
+        c_b.append(cb)
+        c_p.append(cp)
+        c_c.append(cc)
     vb, vp, vc = np.array(vb), np.array(vp), np.array(vc)
     us_b, us_p, us_c = statistics.median(t_b), statistics.median(t_p), statistics.median(t_c)
     return {
@@ -84,6 +91,11 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
         "capsule_accept_fraction": pre.prefilter_accepts / samples,
         "agreement_capsule_prefilter": float(np.mean(vc == vp)),
         "speedup_capsule_prefilter_over_broadphase": round(us_b / us_c, 2),
+        "cpu_us_per_check_broadphase": round(statistics.median(c_b), 2),
+        "cpu_us_per_check_pairwise": round(statistics.median(c_p), 2),
+        "cpu_us_per_check_capsule_prefilter": round(statistics.median(c_c), 2),
+        "cpu_speedup": round(statistics.median(c_p) / statistics.median(c_b), 2),
+        "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
         "us_per_check_broadphase_repeats": [round(x, 2) for x in t_b],
         "us_per_check_pairwise_repeats": [round(x, 2) for x in t_p],
     }
