@@ -13,9 +13,11 @@
   geometry is enclosed in a capsule fitted to contain all its vertices (:func:`fit_capsule`); if no pair of
   capsules collides (Coal broadphase on the capsules), the state is valid without the mesh narrow phase;
   otherwise the exact mesh check decides. The verdict stays exact. Measured by ``lgp-binpick bench
-  collision``: on the Panda cells it is *not* faster than the mesh broadphase (the capsules of neighbouring
-  links overlap in about half of the random states, and the mesh narrow phase is cheap after Coal's AABB
-  culling), so it is off by default.
+  collision`` (2000 uniform random states, CPU time): it is *slower* than the plain mesh broadphase,
+  34.6 against 24.3 µs per state on ``panda_dual`` and 72 against 49 µs on ``panda_quad``: the capsule
+  broadphase alone costs 2/3 of a mesh check (most of a check is kinematics, AABB-tree updates and call
+  overhead, not mesh narrow phase) and accepts only 55 % (dual) / 29 % (quad) of the states. So it is off
+  by default.
 
 Counters (``checks``, ``pairwise_checks``, ``motion_checks``, ``prefilter_accepts``) count the states
 checked.
