@@ -1,0 +1,1 @@
+"""Motion layer: sampling seeds, trajectory optimisation (CasADi), retiming (TOPPRA)."""

@@ -1,0 +1,986 @@
+"""Trajectory optimisation of a skeleton (the paper's Eq. 1) in CasADi, with IPOPT.
+
+The motion of all active arms over the moving phases of a :class:`~lgp_binpick.skeleton.Skeleton` is one
+nonlinear program over knots ``q_0 ... q_N`` (the arms' joints stacked) and one duration ``T_p`` per moving
+phase (phase ``p`` has ``n_p`` intervals of ``h_p = T_p / n_p``)::
+
+    min   w_acc Σ_k h_k ||a_k||²  +  w_time Σ_p T_p                                 (cost "acceleration", "duration")
+    s.t.  lower <= q_k <= upper                                                     (bounds "joint_limits")
+          |q_{k+1} - q_k| <= v_max h_k                                              ("velocity/k{k}")
+          |a_k| <= a_max                                                            ("acceleration/k{k}")
+          h(q) = 0  for every equality ConstraintSpec of the skeleton               (by its name)
+          g(q) <= 0 for every inequality ConstraintSpec                             (by its name)
+          d(sphere_i(q_k), sphere_j(q_k)) >= margin_arms  for the selected pairs     ("collision/a0-a1/k{k}")
+          d(sphere_i(q_k), table or wall) >= margin_env   for the selected items     ("collision/a0-env/k{k}")
+          T_min <= T_p <= T_max                                                     (bounds "duration")
+
+``a_k`` is the finite-difference acceleration: ``2/(h⁻ + h⁺) ((q_{k+1} - q_k)/h⁺ - (q_k - q_{k-1})/h⁻)``
+inside a segment, and ``2 (q_{k±1} - q_k)/h²`` at a *rest knot* (the start, the end, and the end of a phase
+followed by a phase that does not move, such as ``grasp``), which makes the motion start and stop at rest.
+The acceleration term is the integral of the squared acceleration (the smoothness ``f(x, ẋ, ẍ)`` of Eq. 1);
+the duration term trades it against execution time, so the optimum is a short, smooth path (the final timing
+is TOPPRA's, :mod:`lgp_binpick.motion.retime`). Distances come from :mod:`lgp_binpick.motion.spheres` (arm
+spheres, table plane, wall capsules). To keep the program small, each knot has a fixed number of collision
+*slots* per arm pair (``arm_slots``) and per arm against the environment (``env_slots``); the sphere pair of a
+slot is a parameter (one-hot selection weights), chosen at solve time as the closest gated pairs of the
+current knots and their neighbours (below ``activation`` [m]). After a solve the distances of *all* gated
+pairs are evaluated at the knots; if an unselected pair is closer than its margin, the slots are re-selected
+and the program re-solved from the result (at most ``reselect`` times). Arms that are not active are fixed
+obstacles at ``q_rest`` (their sphere centres are parameters).
+
+**Build once, solve often.** :meth:`TrajectoryOptimizer.build` returns a :class:`Program` (the CasADi
+``nlpsol`` with every row of ``g`` named) cached by the skeleton's *structure* (phases, constraint names and
+kinds, arms) and the config; targets, the start state and the inactive arms' spheres are parameters, so
+another grasp is a new solve, not a new build. Inspect ``program.nlp`` / ``program.row_names``, change the
+config, rebuild.
+
+**Solver.** IPOPT (MUMPS, exact Hessian) is the default. Also tried on the bench: IPOPT with a limited-memory
+Hessian (more iterations, slower overall here) and SQP (``sqpmethod`` with qrqp, slower and less robust on
+the collision rows). Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig`.
+
+**Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
+the knots, joined linearly, are checked densely on the exact meshes with
+:class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (convex hulls) is reported. A
+collision triggers the documented repair: the margins grow by ``repair_margin`` [m] and the program is
+re-solved from the result, at most ``repair_attempts`` times; if it still collides the result fails with
+status ``COLLISION`` and the colliding geometry pairs. A result never passes silently.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+import casadi as cs
+import numpy as np
+
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
+from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
+from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
+from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
+from lgp_binpick.transforms import grasp_rotation
+from lgp_binpick.types import JointPath
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+
+class OptimizeStatus(StrEnum):
+    """Outcome of :meth:`TrajectoryOptimizer.solve`."""
+
+    SUCCESS = "success"
+    SOLVER_FAILED = "solver_failed"  # IPOPT did not converge (infeasible or iteration limit)
+    CONSTRAINT_VIOLATION = "constraint_violation"  # converged, but a named constraint is out of tolerance
+    COLLISION = "collision"  # the exact-mesh check found a collision (after the repairs)
+    SEED_FAILED = "seed_failed"  # no seed could be built (an unreachable pose in the skeleton)
+
+
+@dataclass(frozen=True)
+class OptimizeConfig:
+    """Settings of the trajectory optimiser.
+
+    Attributes:
+        intervals: knot intervals per moving phase name; phases not listed get ``default_intervals``.
+        default_intervals: intervals of an unlisted moving phase.
+        w_acc: weight of the integrated squared acceleration ``Σ h ||a||²`` (cost ``acceleration``).
+        w_len: weight of the length term ``Σ ||Δq||² / h`` (= ∫ ||q̇||² dt; cost ``length``, fixed time only).
+        w_time: weight of the total duration ``Σ T_p`` (cost ``duration``, free time only).
+        free_time: phase durations are variables (paper-style minimum time) instead of parameters fixed from
+            the seed (the default: every velocity and acceleration row is then linear, the cost quadratic,
+            and the final timing is TOPPRA's anyway).
+        collision_curvature: include the second derivatives of the collision rows in IPOPT's Hessian (off:
+            they are linearised each iteration, which is several times cheaper per iteration; CasADi's JIT of
+            the full Hessian was tried and gives a 40 MB C file that takes minutes to compile).
+        t_min, t_max: bounds of each phase duration [s].
+        margin_arms: clearance between spheres of different arms [m].
+        margin_env: clearance between arm spheres and table / bin walls [m].
+        gate: sphere pairs that cannot come within this distance are left out [m].
+        arm_slots: collision slots per knot and arm pair.
+        env_slots: collision slots per knot and arm against table and walls.
+        activation: pairs closer than this at a knot or its neighbours are candidates for a slot [m].
+        reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close.
+        collisions: add the collision rows (off: only limits and skeleton constraints).
+        solver: nlpsol plugin (``"ipopt"`` default; ``"sqpmethod"`` works too).
+        max_iter, tol: solver iteration limit and tolerance.
+        hessian: ``"exact"`` or ``"limited-memory"`` (IPOPT).
+        check_resolution: joint step of the exact-mesh check of the result [rad].
+        clearance_samples: states along the result whose convex-hull clearance is reported.
+        repair_attempts: re-solves with larger margins after a detected collision.
+        repair_margin: margin increase per repair [m].
+        ik_restarts: random restarts of the IK that builds the waypoint seed.
+    """
+
+    intervals: Mapping[str, int] = field(default_factory=lambda: {"approach": 8, "descend": 3, "lift": 3,
+                                                                  "transfer": 8, "retreat": 8})
+    default_intervals: int = 6
+    w_acc: float = 1e-3
+    w_len: float = 1.0
+    w_time: float = 1.0
+    free_time: bool = False
+    collision_curvature: bool = False
+    t_min: float = 0.05
+    t_max: float = 20.0
+    margin_arms: float = 0.02
+    margin_env: float = 0.01
+    gate: float = 0.1
+    arm_slots: int = 8
+    env_slots: int = 6
+    activation: float = 0.2
+    reselect: int = 2
+    collisions: bool = True
+    solver: str = "ipopt"
+    max_iter: int = 300
+    tol: float = 1e-6
+    hessian: str = "exact"
+    check_resolution: float = 0.02
+    clearance_samples: int = 10
+    repair_attempts: int = 1
+    repair_margin: float = 0.02
+    ik_restarts: int = 4
+
+    def __post_init__(self):
+        vals = {"w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
+                "margin_arms": self.margin_arms, "margin_env": self.margin_env, "gate": self.gate,
+                "activation": self.activation, "tol": self.tol,
+                "check_resolution": self.check_resolution, "repair_margin": self.repair_margin}
+        for k, v in vals.items():
+            if not np.isfinite(v) or v < 0:
+                raise InvalidInputError(f"OptimizeConfig.{k} must be finite and >= 0, got {v}")
+        if not 0 < self.t_min < self.t_max:
+            raise InvalidInputError(f"OptimizeConfig needs 0 < t_min < t_max, got {self.t_min}, {self.t_max}")
+        if self.default_intervals < 1 or any(int(n) < 1 for n in self.intervals.values()):
+            raise InvalidInputError("OptimizeConfig intervals must be >= 1")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise InvalidInputError(f"OptimizeConfig.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.arm_slots < 1 or self.env_slots < 1 or self.reselect < 0:
+            raise InvalidInputError("OptimizeConfig arm_slots, env_slots must be >= 1 and reselect >= 0")
+        if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 1:
+            raise InvalidInputError("OptimizeConfig max_iter, clearance_samples must be >= 1, repair_attempts >= 0")
+
+    def key(self) -> tuple:
+        """The settings that change the built program."""
+        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.w_acc, self.w_len, self.w_time, self.free_time, self.t_min,
+                self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
+                self.tol, self.hessian)
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A named constraint out of tolerance: the largest violation of its rows [m, rad] and the knot."""
+
+    name: str
+    value: float
+    knot: int
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    """Result of one solve.
+
+    Attributes:
+        success: converged, every named constraint within tolerance, collision-free on the exact meshes.
+        status: :class:`OptimizeStatus`.
+        path: the knots (N+1, 7 * len(arms)) of the active arms [rad].
+        times: knot times [s] from the optimised phase durations.
+        phase_knots: (phase name, first knot, last knot) of each moving phase.
+        rest_knots: knots where the motion is at rest (start, end, before gripper phases).
+        cost: objective value; solver_status: the solver's return status; iterations: solver iterations.
+        violations: named constraints out of tolerance (empty on success).
+        colliding_pairs: geometry pairs found in collision by the exact check.
+        min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
+        max_position_error: largest error of any TCP_POSITION constraint [m].
+        margins: the (arm, env) margins of the final solve [m] (larger after a repair).
+        timings_ms: ``build``, ``solve``, ``check`` [ms] (``build`` is 0 when the program was cached).
+        message: human-readable summary.
+    """
+
+    success: bool
+    status: OptimizeStatus
+    arms: tuple[int, ...]
+    path: JointPath | None
+    times: np.ndarray
+    phase_knots: tuple[tuple[str, int, int], ...]
+    rest_knots: tuple[int, ...]
+    cost: float
+    solver_status: str
+    iterations: int
+    violations: tuple[Violation, ...]
+    colliding_pairs: tuple[tuple[str, str], ...]
+    min_clearance: float
+    clearance_pair: tuple[str, str]
+    max_position_error: float
+    margins: tuple[float, float]
+    timings_ms: dict = field(default_factory=dict, compare=False)
+    message: str = ""
+
+    @property
+    def refine_ms(self) -> float:
+        """Solve time plus verification [ms] (excludes the one-off build)."""
+        return float(self.timings_ms.get("solve", 0.0) + self.timings_ms.get("check", 0.0))
+
+    def phase_path(self, phase: str) -> JointPath:
+        """The knots of one moving phase."""
+        for name, a, b in self.phase_knots:
+            if name == phase:
+                return JointPath(self.arms, self.path.q[a: b + 1])
+        raise InvalidInputError(f"phase {phase!r} is not a moving phase of the result: {[p[0] for p in self.phase_knots]}")
+
+
+@dataclass
+class Program:
+    """A built, inspectable program: the CasADi NLP and the names and layout of its rows.
+
+    Attributes:
+        nlp: ``{"x", "p", "f", "g"}`` SX expressions.
+        solver: the ``nlpsol`` Function.
+        row_names: name of every row of ``g`` (``round0/a1/grasp_position``, ``velocity/k3``, ``collision/a0-a1/k5``...).
+        row_knots: knot of every row (-1 when not tied to one knot).
+        row_constraint: index of the skeleton constraint of every row (-1 for limits and collisions); a
+            structurally equal skeleton of another round maps its own names through it.
+        lbg, ubg: bounds of ``g``.
+        lbx, ubx: bounds of ``x`` (joint limits, durations).
+        n_knots, dof, arms, phase_knots, rest_knots: the layout of ``x = [q_0 ... q_N, T_1 ... T_m]``.
+        param_slices: name -> (slice of ``p``, shape) for every parameter (constraint targets,
+            ``obstacles/a{k}`` sphere centres of inactive arms, ``margins``).
+        cost_terms: name -> SX expression of each cost term.
+    """
+
+    nlp: dict
+    solver: cs.Function
+    row_names: list[str]
+    row_knots: np.ndarray
+    row_constraint: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    n_knots: int
+    dof: int
+    arms: tuple[int, ...]
+    inactive: tuple[int, ...]
+    phase_knots: tuple[tuple[str, int, int], ...]
+    rest_knots: tuple[int, ...]
+    param_slices: dict
+    cost_terms: dict
+    margin_rows: dict
+    g_fn: cs.Function = None
+    jac_fn: cs.Function = None
+
+    @property
+    def n_x(self) -> int:
+        return int(self.nlp["x"].shape[0])
+
+    @property
+    def n_g(self) -> int:
+        return int(self.nlp["g"].shape[0])
+
+    def rows(self, name: str) -> np.ndarray:
+        """Row indices of a named constraint."""
+        return np.array([i for i, n in enumerate(self.row_names) if n == name], int)
+
+    def describe(self) -> dict:
+        """Sizes and the count of rows per constraint family."""
+        fam: dict[str, int] = {}
+        for n in self.row_names:
+            key = n.split("/k")[0] if n.startswith(("velocity", "acceleration", "collision")) else n
+            fam[key] = fam.get(key, 0) + 1
+        return {"variables": self.n_x, "constraints": self.n_g, "parameters": int(self.nlp["p"].shape[0]),
+                "knots": self.n_knots, "arms": list(self.arms), "rows": fam, "costs": list(self.cost_terms)}
+
+    @property
+    def free_time(self) -> bool:
+        return "durations" not in self.param_slices
+
+    def pack_x(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, float).reshape(-1)
+        return np.concatenate([q, np.asarray(T, float)]) if self.free_time else q
+
+    def unpack_x(self, x, T=None) -> tuple[np.ndarray, np.ndarray]:
+        """Knots (K, dof) and phase durations [s] (from ``x`` when free, else ``T``)."""
+        x = np.asarray(x, float).reshape(-1)
+        nq = self.n_knots * self.dof
+        return x[:nq].reshape(self.n_knots, self.dof), (x[nq:] if self.free_time else np.asarray(T, float))
+
+
+def _tcp_rows(c: ConstraintSpec, R, p, P):
+    """Residual rows of one TCP constraint (equality: = 0; inequality: <= 0)."""
+    k = c.kind
+    if k == ConstraintKind.TCP_POSITION:
+        return p - P
+    if k == ConstraintKind.TCP_HEIGHT:
+        return p[2] - P[0]
+    if k in (ConstraintKind.TCP_AXIS, ConstraintKind.TCP_YAW):
+        Rt = cs.reshape(P, 3, 3)  # column-major: columns of the target rotation
+        if k == ConstraintKind.TCP_AXIS:
+            return cs.vertcat(cs.dot(R[:, 2], Rt[:, 0]), cs.dot(R[:, 2], Rt[:, 1]))
+        return cs.dot(R[:, 1], Rt[:, 0])
+    if k == ConstraintKind.TCP_XY_BOX:
+        dx, dy = p[0] - P[0], p[1] - P[1]
+        return cs.vertcat(dx - P[2], -dx - P[2], dy - P[3], -dy - P[3])
+    if k == ConstraintKind.TCP_LINE:
+        v = p - P[0:3]
+        d = P[3:6]
+        w = v - cs.dot(v, d) * d
+        return cs.sumsqr(w) - c.tolerance**2
+    raise InvalidInputError(f"constraint {c.name}: kind {k} is not a TCP constraint")
+
+
+def _target_vector(c: ConstraintSpec) -> np.ndarray:
+    t = np.asarray(c.target, float)
+    return t.reshape(-1, order="F") if t.ndim == 2 else t.reshape(-1)
+
+
+class TrajectoryOptimizer:
+    """Builds and solves the trajectory program of skeletons on one workcell.
+
+    Args:
+        workcell: the cell.
+        config: settings (see :class:`OptimizeConfig`).
+    """
+
+    def __init__(self, workcell: Workcell, config: OptimizeConfig | None = None):
+        self.workcell = workcell
+        self.config = config or OptimizeConfig()
+        self.kin = SymbolicKinematics(workcell)
+        self.spheres: SphereModel = fit_sphere_model(workcell)
+        self.checker = CollisionChecker(workcell)
+        self._programs: dict[tuple, Program] = {}
+        self._gating: dict[tuple, list] = {}
+        self.builds = 0
+
+    # ------------------------------------------------------------------------------------------ build
+    def _layout(self, skeleton: Skeleton):
+        cfg = self.config
+        moving = [p for p in skeleton.phases if p.moves]
+        if not moving:
+            raise InvalidInputError(f"skeleton has no moving phase: {skeleton.phase_names}")
+        phase_knots, rest = [], {0}
+        k = 0
+        end_of: dict[str, int] = {}
+        start_of: dict[str, int] = {}
+        last_moving_end = 0
+        for p in skeleton.phases:
+            if p.moves:
+                n = int(cfg.intervals.get(p.name, cfg.default_intervals))
+                phase_knots.append((p.name, k, k + n))
+                start_of[p.name], end_of[p.name] = k, k + n
+                k += n
+                last_moving_end = k
+            else:
+                start_of[p.name] = end_of[p.name] = last_moving_end
+                rest.add(last_moving_end)
+        rest.add(k)
+        return tuple(phase_knots), tuple(sorted(rest)), k + 1, start_of, end_of
+
+    def build(self, skeleton: Skeleton, q_rest=None) -> Program:
+        """The program of a skeleton's structure (cached: equal structures share one program).
+
+        Args:
+            skeleton: what to optimise (its numbers only matter at solve time).
+            q_rest: unused for the structure (inactive arms are parameters); accepted for symmetry.
+        """
+        key = (skeleton.structure, self.config.key())
+        if key in self._programs:
+            return self._programs[key]
+        t0 = time.perf_counter()
+        prog = self._build(skeleton)
+        self._programs[key] = prog
+        self.builds += 1
+        log.info("built program %s in %.0f ms", prog.describe(), 1e3 * (time.perf_counter() - t0))
+        return prog
+
+    def _build(self, skeleton: Skeleton) -> Program:
+        cfg, w = self.config, self.workcell
+        arms = skeleton.arms
+        inactive = tuple(k for k in range(w.n_arms) if k not in arms)
+        phase_knots, rest, K, start_of, end_of = self._layout(skeleton)
+        m = len(phase_knots)
+        dof = 7 * len(arms)
+        Q = cs.SX.sym("q", K, dof)
+        p_parts, param_slices, off = [], {}, 0
+
+        def param(name: str, n: int, shape):
+            nonlocal off
+            s = cs.SX.sym(name.replace("/", "_"), n)
+            p_parts.append(s)
+            param_slices[name] = (slice(off, off + n), shape)
+            off += n
+            return s
+
+        if cfg.free_time:
+            T = cs.SX.sym("T", m)
+            x = cs.vertcat(cs.reshape(Q.T, -1, 1), T)
+        else:
+            T = param("durations", m, (m,))
+            x = cs.reshape(Q.T, -1, 1)
+        idx = w.arm_indices(arms)
+        lo, hi = w.lower[idx], w.upper[idx]
+        vmax, amax = w.velocity_limit[idx], w.acceleration_limit[idx]
+
+        margins = param("margins", 2, (2,))
+
+        # interval lengths
+        h = []
+        for i, (_, a, b) in enumerate(phase_knots):
+            h += [T[i] / (b - a)] * (b - a)
+        rows, names, knots, lb, ub, cidx = [], [], [], [], [], []
+
+        def add(expr, name, knot, lo_, hi_, ci=-1):
+            n = expr.shape[0]
+            rows.append(expr)
+            names.extend([name] * n)
+            cidx.extend([ci] * n)
+            knots.extend([knot] * n)
+            lb.extend(np.broadcast_to(lo_, (n,)).tolist())
+            ub.extend(np.broadcast_to(hi_, (n,)).tolist())
+
+        # velocity rows: |dq| - vmax h <= 0 (two-sided)
+        for k in range(K - 1):
+            dq = (Q[k + 1, :] - Q[k, :]).T
+            add(cs.vertcat(dq - vmax * h[k], -dq - vmax * h[k]), f"velocity/k{k}", k, -np.inf, 0.0)
+        # accelerations
+        acc_cost = 0
+        restset = set(rest)
+        for k in range(K):
+            terms = []
+            if k in restset:
+                if k > 0:
+                    terms.append(2 * (Q[k - 1, :] - Q[k, :]).T / h[k - 1] ** 2)
+                if k < K - 1:
+                    terms.append(2 * (Q[k + 1, :] - Q[k, :]).T / h[k] ** 2)
+            else:
+                hm, hp = h[k - 1], h[k]
+                terms.append(2 / (hm + hp) * ((Q[k + 1, :] - Q[k, :]).T / hp - (Q[k, :] - Q[k - 1, :]).T / hm))
+            for a_k in terms:
+                add(cs.vertcat(a_k / amax), f"acceleration/k{k}", k, -1.0, 1.0)
+                dt = 0.5 * ((h[k - 1] if k > 0 else 0) + (h[k] if k < K - 1 else 0))
+                acc_cost += dt * cs.sumsqr(a_k) / len(terms)
+        cost_terms = {"acceleration": cfg.w_acc * acc_cost}
+        if cfg.free_time:
+            cost_terms["duration"] = cfg.w_time * cs.sum1(T)
+        else:
+            cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
+
+        # skeleton constraints
+        arm_pos = {k: i for i, k in enumerate(arms)}
+        tcp_cache: dict[tuple[int, int], tuple] = {}
+        place_cache: dict[tuple[int, int], dict] = {}
+
+        def q_arm(knot: int, arm: int):
+            i = arm_pos[arm]
+            return Q[knot, 7 * i: 7 * i + 7].T
+
+        def placements(knot: int, arm: int):
+            if (knot, arm) not in place_cache:
+                place_cache[(knot, arm)] = self.kin.arm_placements(q_arm(knot, arm), arm)
+            return place_cache[(knot, arm)]
+
+        def tcp(knot: int, arm: int):
+            if (knot, arm) not in tcp_cache:
+                f = w.model.frames[w.arm(arm).tcp_frame_id]
+                tcp_cache[(knot, arm)] = self.kin.compose(placements(knot, arm)[f.parentJoint], f.placement.rotation,
+                                                          f.placement.translation)
+            return tcp_cache[(knot, arm)]
+
+        for ci, c in enumerate(skeleton.constraints):
+            P = param(f"constraint/{ci}", int(np.prod(c.kind.target_shape)), c.kind.target_shape)
+            if c.where == "start":
+                ks = [start_of[c.phase]]
+            elif c.where == "end":
+                ks = [end_of[c.phase]]
+            else:
+                ks = list(range(start_of[c.phase], end_of[c.phase] + 1))
+            for kk in ks:
+                if c.kind == ConstraintKind.JOINT_STATE:
+                    e = q_arm(kk, c.arm) - P
+                else:
+                    R, pp = tcp(kk, c.arm)
+                    e = _tcp_rows(c, R, pp, P)
+                if c.kind.is_equality:
+                    add(e, c.name, kk, 0.0, 0.0, ci)
+                else:
+                    add(e, c.name, kk, -np.inf, 0.0, ci)
+
+        # collisions: per knot, a fixed number of slots whose sphere pair is chosen at solve time (parameters)
+        sm = self.spheres
+        obstacles = {k: param(f"obstacles/{w.arm(k).name}", 3 * len(sm.arm_spheres(k)), (len(sm.arm_spheres(k)), 3))
+                     for k in inactive}
+        slots: dict = {"arms": [], "env": []}
+        if cfg.collisions:
+            def centers(knot: int, arm: int):
+                pl = placements(knot, arm)
+                cols = []
+                for i in sm.arm_spheres(arm):
+                    s = sm.spheres[i]
+                    R, pj = pl[s.joint_id] if s.joint_id else (cs.DM.eye(3), cs.DM.zeros(3, 1))
+                    cols.append(pj + cs.mtimes(R, cs.DM(s.center.reshape(3, 1))))
+                return cs.horzcat(*cols)  # 3 x n_spheres(arm)
+
+            arm_pairs = [(a, b) for ia, a in enumerate(arms) for b in list(arms[ia + 1:]) + list(inactive)]
+            for kk in range(1, K):
+                cen = {a: centers(kk, a) for a in arms}
+                for o in inactive:
+                    cen[o] = cs.reshape(obstacles[o], 3, -1)
+                for a, b in arm_pairs:
+                    na, nb = len(sm.arm_spheres(a)), len(sm.arm_spheres(b))
+                    for si in range(cfg.arm_slots):
+                        nm = f"slot/{w.arm(a).name}-{w.arm(b).name}/k{kk}/s{si}"
+                        P = param(nm, na + nb + 1, (na + nb + 1,))
+                        ca = cs.mtimes(cen[a], P[:na])
+                        cb = cs.mtimes(cen[b], P[na: na + nb])
+                        d = cs.sqrt(cs.sumsqr(ca - cb) + 1e-12) - P[na + nb]
+                        slots["arms"].append((nm, kk, a, b, len(names)))
+                        add(d - margins[0], f"collision/{w.arm(a).name}-{w.arm(b).name}/k{kk}", kk, 0.0, np.inf)
+                for a in arms:
+                    na = len(sm.arm_spheres(a))
+                    for si in range(cfg.env_slots):
+                        nm = f"slot/{w.arm(a).name}-env/k{kk}/s{si}"
+                        P = param(nm, na + 9, (na + 9,))
+                        c = cs.mtimes(cen[a], P[:na])
+                        plane, z0, p0, p1, r = P[na], P[na + 1], P[na + 2: na + 5], P[na + 5: na + 8], P[na + 8]
+                        dseg = p1 - p0
+                        t = cs.fmin(cs.fmax(cs.dot(c - p0, dseg) / (cs.sumsqr(dseg) + 1e-12), 0.0), 1.0)
+                        dcap = cs.sqrt(cs.sumsqr(c - p0 - t * dseg) + 1e-12)
+                        d = plane * (c[2] - z0) + (1 - plane) * dcap - r
+                        slots["env"].append((nm, kk, a, None, len(names)))
+                        add(d - margins[1], f"collision/{w.arm(a).name}-env/k{kk}", kk, 0.0, np.inf)
+        margin_rows = slots
+
+        g = cs.vertcat(*rows)
+        p = cs.vertcat(*p_parts)
+        f = sum(cost_terms.values())
+        nlp = {"x": x, "p": p, "f": f, "g": g}
+        opts: dict = {"expand": True, "print_time": False, "error_on_fail": False}
+        if cfg.solver == "ipopt" and cfg.hessian == "exact" and not cfg.collision_curvature:
+            # Lagrangian Hessian without the collision rows' curvature (they enter linearised, as in SQP with a
+            # Gauss-Newton model): much cheaper, since those rows carry every sphere's forward kinematics
+            lam_f = cs.SX.sym("lam_f")
+            lam_g = cs.SX.sym("lam_g", g.shape[0])
+            keep = np.array([not n.startswith("collision") for n in names], float)
+            lag = lam_f * f + cs.dot(lam_g * cs.DM(keep), g)
+            H = cs.triu(cs.hessian(lag, x)[0])
+            opts["hess_lag"] = cs.Function("nlp_hess_l", [x, p, lam_f, lam_g], [H],
+                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        if cfg.solver == "ipopt":
+            opts["ipopt"] = {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter, "tol": cfg.tol,
+                             "acceptable_tol": 1e-4, "acceptable_iter": 5, "hessian_approximation": cfg.hessian,
+                             "mu_strategy": "adaptive", "warm_start_init_point": "no"}
+        elif cfg.solver == "sqpmethod":
+            opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
+                         "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
+        solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
+        nT = m if cfg.free_time else 0
+        lbx = np.concatenate([np.tile(lo, K), np.full(nT, cfg.t_min)])
+        ubx = np.concatenate([np.tile(hi, K), np.full(nT, cfg.t_max)])
+        g_fn = cs.Function("g", [x, p], [g])
+        jac_fn = cs.Function("jac_g", [x, p], [cs.jacobian(g, x)])
+        return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
+                       inactive, phase_knots, rest, param_slices, cost_terms, margin_rows, g_fn, jac_fn)
+
+    # ------------------------------------------------------------------------------------- parameters
+    def parameters(self, program: Program, skeleton: Skeleton, q_rest=None, margins=None, knots=None,
+                   durations=None) -> np.ndarray:
+        """The parameter vector of a skeleton's numbers on a built program.
+
+        Args:
+            program: the built program.
+            skeleton: gives the constraint targets.
+            q_rest: full configuration of the inactive arms [rad] (home by default).
+            margins: (arms, env) clearances [m] (the config's by default).
+            knots: current knots (K, dof) [rad] from which the collision slots are selected.
+            durations: phase durations [s] (fixed-time programs; from the knots when not given).
+        """
+        w, cfg = self.workcell, self.config
+        q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
+        p = np.zeros(program.nlp["p"].shape[0])
+        p[program.param_slices["margins"][0]] = (cfg.margin_arms, cfg.margin_env) if margins is None else margins
+        if not program.free_time:
+            if durations is None:
+                if knots is None:
+                    raise InvalidInputError("a fixed-time program needs durations or knots to derive them from")
+                durations = self._seed_durations(program, np.asarray(knots, float))
+            p[program.param_slices["durations"][0]] = durations
+        for ci, c in enumerate(skeleton.constraints):
+            key = f"constraint/{ci}"
+            if key not in program.param_slices:
+                raise InvalidInputError(f"constraint {c.name!r} is not in the program (build it for this skeleton)")
+            p[program.param_slices[key][0]] = _target_vector(c)
+        if program.inactive:
+            C = self.spheres.centers(w, q_full)
+            for k in program.inactive:
+                p[program.param_slices[f"obstacles/{w.arm(k).name}"][0]] = C[self.spheres.arm_spheres(k)].reshape(-1)
+        if cfg.collisions and knots is not None:
+            self._fill_slots(program, p, knots, q_full)
+        return p
+
+    def sphere_distances(self, program: Program, knots, q_rest=None) -> tuple[dict, dict]:
+        """Distances [m] of every gated sphere pair at every knot (numeric, through Pinocchio).
+
+        Returns:
+            ``(arm_arm, env)``: ``arm_arm[(a, b)]`` is (K, n_pairs) with the pair list
+            ``spheres.arm_arm_pairs(a, b, gate)``; ``env[a]`` is (K, n_items) for ``spheres.env_items(a, gate)``.
+        """
+        w, sm = self.workcell, self.spheres
+        q_full = w.q_home if q_rest is None else q_rest
+        C = np.array([sm.centers(w, w.compose(q, program.arms, q_full)) for q in knots])  # K x n x 3
+        rad = np.array([s.radius for s in sm.spheres])
+        arm_arm, env = {}, {}
+        arms, inactive = program.arms, program.inactive
+        for ia, a in enumerate(arms):
+            for b in list(arms[ia + 1:]) + list(inactive):
+                pr = np.array(self._pairs(a, b), int).reshape(-1, 2)
+                arm_arm[(a, b)] = np.linalg.norm(C[:, pr[:, 0]] - C[:, pr[:, 1]], axis=2) - rad[pr[:, 0]] - rad[pr[:, 1]]
+            items = self._env(a)
+            D = np.zeros((len(knots), len(items)))
+            for j, (i, e) in enumerate(items):
+                if e == "table":
+                    D[:, j] = C[:, i, 2] - sm.table_z - rad[i]
+                else:
+                    cap = sm.capsule(e)
+                    dseg = cap.p1 - cap.p0
+                    t = np.clip((C[:, i] - cap.p0) @ dseg / (dseg @ dseg), 0, 1)
+                    D[:, j] = np.linalg.norm(C[:, i] - (cap.p0 + t[:, None] * dseg), axis=1) - rad[i] - cap.radius
+            env[a] = D
+        return arm_arm, env
+
+    def _pairs(self, a: int, b: int) -> list[tuple[int, int]]:
+        key = ("pairs", a, b)
+        if key not in self._gating:
+            self._gating[key] = self.spheres.arm_arm_pairs(a, b, self.config.gate)
+        return self._gating[key]
+
+    def _env(self, a: int) -> list[tuple[int, str]]:
+        key = ("env", a)
+        if key not in self._gating:
+            self._gating[key] = self.spheres.env_items(a, self.config.gate)
+        return self._gating[key]
+
+    def _fill_slots(self, program: Program, p: np.ndarray, knots, q_full) -> None:
+        w, sm, cfg = self.workcell, self.spheres, self.config
+        arm_arm, env = self.sphere_distances(program, knots, q_full)
+
+        def neigh(D):  # min over the knot and its neighbours
+            M = D.copy()
+            M[1:] = np.minimum(M[1:], D[:-1])
+            M[:-1] = np.minimum(M[:-1], D[1:])
+            return M
+
+        local = {k: {i: j for j, i in enumerate(sm.arm_spheres(k))} for k in range(w.n_arms)}
+        rad = np.array([s.radius for s in sm.spheres])
+        M_aa = {key: neigh(D) for key, D in arm_arm.items()}
+        M_env = {a: neigh(D) for a, D in env.items()}
+        by_knot: dict[tuple, list] = {}
+        for nm, kk, a, b, _ in program.margin_rows["arms"]:
+            by_knot.setdefault((kk, a, b), []).append(nm)
+        for (kk, a, b), names in by_knot.items():
+            pr = self._pairs(a, b)
+            na, nb = len(local[a]), len(local[b])
+            order = np.argsort(M_aa[(a, b)][kk]) if pr else []
+            chosen = [j for j in order[: len(names)] if M_aa[(a, b)][kk, j] < cfg.activation]
+            for si, nm in enumerate(names):
+                v = np.zeros(na + nb + 1)
+                if si < len(chosen):
+                    i, j = pr[chosen[si]]
+                    v[local[a][i]] = 1.0
+                    v[na + local[b][j]] = 1.0
+                    v[-1] = rad[i] + rad[j]
+                else:
+                    v[-1] = -1.0
+                p[program.param_slices[nm][0]] = v
+        by_knot = {}
+        for nm, kk, a, _, _ in program.margin_rows["env"]:
+            by_knot.setdefault((kk, a), []).append(nm)
+        for (kk, a), names in by_knot.items():
+            items = self._env(a)
+            na = len(local[a])
+            order = np.argsort(M_env[a][kk]) if items else []
+            chosen = [j for j in order[: len(names)] if M_env[a][kk, j] < cfg.activation]
+            for si, nm in enumerate(names):
+                v = np.zeros(na + 9)
+                if si < len(chosen):
+                    i, e = items[chosen[si]]
+                    v[local[a][i]] = 1.0
+                    if e == "table":
+                        v[na], v[na + 1], v[na + 5] = 1.0, sm.table_z, 1.0
+                        v[na + 8] = rad[i]
+                    else:
+                        cap = sm.capsule(e)
+                        v[na + 2: na + 5], v[na + 5: na + 8] = cap.p0, cap.p1
+                        v[na + 8] = rad[i] + cap.radius
+                else:
+                    v[na], v[na + 1], v[na + 5] = 1.0, -1.0, 1.0
+                p[program.param_slices[nm][0]] = v
+
+    def unselected_too_close(self, program: Program, knots, q_rest, margins) -> float:
+        """Smallest (distance - margin) [m] over all gated pairs at the knots (negative: too close)."""
+        arm_arm, env = self.sphere_distances(program, knots, q_rest)
+        worst = np.inf
+        for D in arm_arm.values():
+            if D.size:
+                worst = min(worst, float(D[1:].min()) - margins[0])
+        for D in env.values():
+            if D.size:
+                worst = min(worst, float(D[1:].min()) - margins[1])
+        return worst
+
+    # ------------------------------------------------------------------------------------------ seeds
+    def waypoint_seed(self, skeleton: Skeleton, q_rest=None) -> np.ndarray | None:
+        """Joint waypoints (n_moving_phases + 1, dof) at the phase ends, from the skeleton's targets by IK.
+
+        A phase end with a JOINT_STATE target takes it; one with TCP targets is solved by IK from the previous
+        waypoint (position from TCP_POSITION, or the centre of TCP_XY_BOX at TCP_HEIGHT; orientation from
+        TCP_YAW/TCP_AXIS, or the previous orientation). Returns None if an IK fails.
+        """
+        w = self.workcell
+        ikc = IKConfig(restarts=self.config.ik_restarts)
+        program_layout = self._layout(skeleton)
+        phase_knots, _, _, _, end_of = program_layout
+        wps = []
+        cur = {}
+        for a in skeleton.arms:
+            st = [c for c in skeleton.constraints if c.arm == a and c.kind == ConstraintKind.JOINT_STATE and c.where == "start"]
+            cur[a] = np.asarray(st[0].target if st else (w.arm(a).home if q_rest is None else np.asarray(q_rest)[w.arm_slice(a)]), float)
+        wps.append(np.concatenate([cur[a] for a in skeleton.arms]))
+        for name, _, b in phase_knots:
+            for a in skeleton.arms:
+                cs_end = [c for c in skeleton.constraints if c.arm == a and c.where == "end" and end_of[c.phase] == b]
+                kinds = {c.kind: c for c in cs_end}
+                if ConstraintKind.JOINT_STATE in kinds:
+                    cur[a] = np.asarray(kinds[ConstraintKind.JOINT_STATE].target, float)
+                    continue
+                T_prev = w.tcp_pose(w.compose(cur[a], [a]), a)
+                if ConstraintKind.TCP_POSITION in kinds:
+                    pos = kinds[ConstraintKind.TCP_POSITION].target
+                elif ConstraintKind.TCP_XY_BOX in kinds:
+                    bx = kinds[ConstraintKind.TCP_XY_BOX].target
+                    z = kinds[ConstraintKind.TCP_HEIGHT].target[0] if ConstraintKind.TCP_HEIGHT in kinds else T_prev.translation[2]
+                    pos = np.array([bx[0], bx[1], z])
+                else:
+                    continue  # free phase end: keep the arm where it is
+                if ConstraintKind.TCP_YAW in kinds:
+                    R = np.asarray(kinds[ConstraintKind.TCP_YAW].target)
+                elif ConstraintKind.TCP_AXIS in kinds:
+                    ax = np.asarray(kinds[ConstraintKind.TCP_AXIS].target)[:, 2]
+                    y = T_prev.rotation[:, 1]
+                    R = grasp_rotation(ax, float(np.arctan2(y[1], y[0])))
+                else:
+                    R = T_prev.rotation
+                Tt = np.eye(4)
+                Tt[:3, :3], Tt[:3, 3] = R, pos
+                has_yaw = ConstraintKind.TCP_YAW in kinds or ConstraintKind.TCP_AXIS in kinds
+                r = (solve_grasp_ik if has_yaw else solve_ik)(w, a, Tt, cur[a], ikc, np.random.default_rng(0))
+                if not r.success:
+                    log.info("waypoint seed: IK failed for arm %d at the end of %s", a, name)
+                    return None
+                cur[a] = r.q
+            wps.append(np.concatenate([cur[a] for a in skeleton.arms]))
+        return np.array(wps)
+
+    def _seed_knots(self, program: Program, skeleton: Skeleton, seed, q_rest) -> np.ndarray | None:
+        dof = program.dof
+        wps = None
+        if seed is None or isinstance(seed, Mapping):
+            wps = self.waypoint_seed(skeleton, q_rest)
+            if wps is None:
+                return None
+        if seed is not None and not isinstance(seed, Mapping):
+            q = seed.q if isinstance(seed, JointPath) else np.asarray(seed, float)
+            if isinstance(seed, JointPath) and tuple(seed.arms) != tuple(program.arms):
+                raise InvalidInputError(f"seed path is for arms {seed.arms}; the skeleton moves arms {program.arms}")
+            if q.ndim != 2 or q.shape[1] != dof:
+                raise InvalidInputError(f"seed must have shape (K, {dof}) for arms {program.arms}, got {q.shape}")
+            if q.shape[0] == program.n_knots and not isinstance(seed, JointPath):
+                return q.copy()
+            return JointPath(program.arms, q).resample(program.n_knots)
+        out = np.zeros((program.n_knots, dof))
+        for i, (name, a, b) in enumerate(program.phase_knots):
+            sp = seed.get(name) if isinstance(seed, Mapping) else None
+            if sp is not None:
+                qq = sp.q if isinstance(sp, JointPath) else np.asarray(sp, float)
+                if qq.ndim != 2 or qq.shape[1] != dof:
+                    raise InvalidInputError(f"seed of phase {name!r} must have shape (K, {dof}), got {qq.shape}")
+                out[a: b + 1] = JointPath(program.arms, qq).resample(b - a + 1)
+            else:
+                s = np.linspace(0, 1, b - a + 1)[:, None]
+                out[a: b + 1] = (1 - s) * wps[i] + s * wps[i + 1]
+        return out
+
+    def _seed_durations(self, program: Program, Q: np.ndarray) -> np.ndarray:
+        idx = self.workcell.arm_indices(program.arms)
+        v, acc = self.workcell.velocity_limit[idx], self.workcell.acceleration_limit[idx]
+        T = []
+        for _, a, b in program.phase_knots:
+            d = np.abs(np.diff(Q[a: b + 1], axis=0))
+            n = b - a
+            # fast enough for the velocity and the rest-knot acceleration rows of the seed
+            t = max(float(np.max(d / v)) * n * 1.5, float(np.sqrt(np.max(2 * d[[0, -1]] / acc))) * n * 1.5, 0.2)
+            T.append(min(t, self.config.t_max * 0.9))
+        return np.array(T)
+
+    # ------------------------------------------------------------------------------------------ solve
+    def solve(self, skeleton: Skeleton, seed: JointPath | np.ndarray | Mapping | None = None, q_rest=None,
+              program: Program | None = None) -> OptimizeResult:
+        """Optimise the motion of a skeleton.
+
+        Args:
+            skeleton: phases and named constraints (its arms are the active arms).
+            seed: warm start: a :class:`JointPath` of the active arms over the whole motion (resampled to the
+                knots by arc length), an array (K, dof), a mapping phase -> path (other phases: straight lines
+                between IK waypoints), or None (straight lines between IK waypoints).
+            q_rest: full configuration giving the inactive arms' joints [rad] (home by default).
+            program: a program from :meth:`build` (built or taken from the cache otherwise).
+
+        Returns:
+            An :class:`OptimizeResult`; failures are results (never exceptions) except for bad input.
+        """
+        cfg, w = self.config, self.workcell
+        t0 = time.perf_counter()
+        builds = self.builds
+        prog = program or self.build(skeleton)
+        t_build = 1e3 * (time.perf_counter() - t0) if self.builds > builds else 0.0
+        if q_rest is not None:
+            q_rest = w.check_limits(q_rest, "q_rest")
+        t1 = time.perf_counter()
+        Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
+        if Q0 is None:
+            return self._failed(prog, OptimizeStatus.SEED_FAILED, "no seed: a pose of the skeleton is unreachable by IK",
+                                {"build": t_build})
+        T0 = self._seed_durations(prog, Q0)
+        margins = (cfg.margin_arms, cfg.margin_env)
+        x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
+        attempt = 0
+        t_solve = t_check = 0.0
+        ts = time.perf_counter()
+        solves = 0
+        while True:
+            for sel in range(cfg.reselect + 1):
+                knots, _ = prog.unpack_x(x0, T0)
+                p = self.parameters(prog, skeleton, q_rest, margins, knots, T0)
+                tsv = time.perf_counter()
+                sol = prog.solver(x0=x0, p=p, lbx=prog.lbx, ubx=prog.ubx, lbg=prog.lbg, ubg=prog.ubg)
+                t_solve += 1e3 * (time.perf_counter() - tsv)
+                solves += 1
+                stats = prog.solver.stats()
+                x = np.array(sol["x"]).reshape(-1)
+                if not cfg.collisions:
+                    break
+                gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins)
+                if gap > -1e-4:
+                    break
+                log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
+                x0 = x
+            tc = time.perf_counter()
+            res = self._verify(prog, skeleton, x, T0, np.array(sol["g"]).reshape(-1), float(sol["f"]), stats, q_rest,
+                               margins)
+            t_check += 1e3 * (time.perf_counter() - tc)
+            if res.status != OptimizeStatus.COLLISION or attempt >= cfg.repair_attempts:
+                break
+            attempt += 1
+            margins = (margins[0] + cfg.repair_margin, margins[1] + cfg.repair_margin)
+            log.info("repair %d: collision %s, margins -> %s", attempt, res.colliding_pairs[:3], margins)
+            x0 = x
+        timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "check": t_check,
+                   "repairs": attempt, "solves": solves}
+        return replace(res, timings_ms=timings)
+
+    def _failed(self, prog: Program, status: OptimizeStatus, msg: str, timings: dict) -> OptimizeResult:
+        return OptimizeResult(False, status, prog.arms, None, np.zeros(0), prog.phase_knots, prog.rest_knots, np.inf,
+                              "", 0, (), (), np.nan, ("", ""), np.inf, (self.config.margin_arms, self.config.margin_env),
+                              timings, msg)
+
+    def _verify(self, prog: Program, skeleton: Skeleton, x, T0, gval, cost, stats, q_rest, margins) -> OptimizeResult:
+        cfg, w = self.config, self.workcell
+        Q, T = prog.unpack_x(x, T0)
+        solver_ok = bool(stats.get("success", False)) or stats.get("return_status") in ("Solve_Succeeded",
+                                                                                         "Solved_To_Acceptable_Level")
+        # named violations
+        worst: dict[str, tuple[float, int]] = {}
+        viol = np.maximum(prog.lbg - gval, gval - prog.ubg)
+        for i, v in enumerate(viol):
+            ci = int(prog.row_constraint[i])
+            if ci >= 0:
+                c = skeleton.constraints[ci]
+                name = c.name
+                tol = 1e-4 if c.kind == ConstraintKind.TCP_LINE else c.tolerance  # the tube radius is in the row
+            else:
+                name = prog.row_names[i]
+                tol = 1e-3 if name.startswith(("velocity", "acceleration")) else 1e-4
+            if v > tol and v > worst.get(name, (0, 0))[0]:
+                worst[name] = (float(v), int(prog.row_knots[i]))
+        violations = tuple(Violation(n, v, k) for n, (v, k) in sorted(worst.items(), key=lambda t: -t[1][0]))
+        # TCP position errors (the "< 1 mm" contract)
+        pos_err = 0.0
+        for ci, c in enumerate(skeleton.constraints):
+            if c.kind == ConstraintKind.TCP_POSITION:
+                r = np.flatnonzero(prog.row_constraint == ci)
+                pos_err = max(pos_err, float(np.linalg.norm(gval[r])))
+        # exact-mesh check of the knots joined linearly
+        full = np.array([w.compose(q, prog.arms, q_rest) for q in Q])
+        bad: list[tuple[str, str]] = []
+        for a, b in zip(full[:-1], full[1:], strict=True):
+            if not self.checker.motion_valid(a, b, cfg.check_resolution):
+                n = max(1, int(np.ceil(np.max(np.abs(b - a)) / cfg.check_resolution)))
+                for s in np.linspace(0, 1, n + 1):
+                    pairs = self.checker.colliding_pairs(a + s * (b - a))
+                    if pairs:
+                        bad.extend(p for p in pairs if p not in bad)
+                        break
+        clear, pair = clearance(self.checker, full, cfg.clearance_samples)
+        times = np.concatenate([[0.0], np.cumsum(np.concatenate([[T[i] / (b - a)] * (b - a)
+                                                                 for i, (_, a, b) in enumerate(prog.phase_knots)]))])
+        path = JointPath(prog.arms, Q)
+        if not solver_ok:
+            status, msg = OptimizeStatus.SOLVER_FAILED, f"solver: {stats.get('return_status')}"
+        elif violations:
+            status, msg = OptimizeStatus.CONSTRAINT_VIOLATION, "violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
+        elif bad:
+            status, msg = OptimizeStatus.COLLISION, "collision on the exact meshes: " + ", ".join(f"{a}-{b}" for a, b in bad[:5])
+        else:
+            status, msg = OptimizeStatus.SUCCESS, f"ok, {stats.get('iter_count', 0)} iterations, clearance {clear * 1e3:.1f} mm"
+        if not solver_ok and not violations:
+            msg += " (no named constraint out of tolerance)"
+        elif not solver_ok:
+            msg += "; violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
+        return OptimizeResult(status == OptimizeStatus.SUCCESS, status, prog.arms, path, times, prog.phase_knots,
+                              prog.rest_knots, cost, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
+                              violations, tuple(bad), clear, pair, pos_err, tuple(margins), {}, msg)
+
+
+def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 30) -> tuple[float, tuple[str, str]]:
+    """Smallest convex-hull distance [m] of the active pairs at ``samples`` states spread along a path.
+
+    Args:
+        checker: the collision checker.
+        full_path: piecewise-linear path of full configurations (K, nq).
+        samples: states evaluated, evenly spaced by arc length (always including the knots' ends).
+    """
+    P = JointPath(tuple(range(full_path.shape[1] // 7)), full_path).resample(max(2, samples))
+    best, pair = np.inf, ("", "")
+    for q in P:
+        d = checker.min_distance(q)
+        if d.distance < best:
+            best, pair = d.distance, (d.name1, d.name2)
+    return float(best), pair
+
+
+_OPTIMIZERS: dict[tuple[int, tuple], TrajectoryOptimizer] = {}
+
+
+def optimize(workcell: Workcell, skeleton: Skeleton, seed=None, q_rest=None,
+             config: OptimizeConfig | None = None) -> OptimizeResult:
+    """Optimise a skeleton with a cached :class:`TrajectoryOptimizer` (one per workcell and config)."""
+    cfg = config or OptimizeConfig()
+    key = (id(workcell), cfg.key(), cfg.margin_arms, cfg.margin_env)
+    if key not in _OPTIMIZERS:
+        _OPTIMIZERS[key] = TrajectoryOptimizer(workcell, cfg)
+    return _OPTIMIZERS[key].solve(skeleton, seed, q_rest)
+
+
+def phase_times(result: OptimizeResult) -> Sequence[tuple[str, float]]:
+    """(phase name, start time [s]) of each moving phase of a result."""
+    return tuple((name, float(result.times[a])) for name, a, _ in result.phase_knots)
