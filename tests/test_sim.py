@@ -138,10 +138,6 @@ def test_top_down_grasp_lifts_each_standin(dual, kind):
 @pytest.mark.parametrize("kind", ["adjustable_wrench", "banana", "knife", "large_clamp", "screwdriver"])
 def test_top_down_grasp_lifts_each_ycb_mesh(dual, kind):
     lib = load_object_set(YCB)
-    if kind == "large_clamp":
-        pytest.xfail(
-            "YCB clamp: its 16 convex pieces bridge the gaps between handles (76 % excess volume); ~1/3 of grasps hold"
-        )
     assert grasp_trial(dual, kind, lib, 0)
 
 

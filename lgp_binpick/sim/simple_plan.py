@@ -189,16 +189,36 @@ def simple_pick_round(
     return SimplePlanResult(True, RoundPlan(action, tuple(segs)))
 
 
-def collision_width(
-    scene, grasp: Grasp, reach: float = 0.04, heights: Sequence[float] = (-0.006, 0.0, 0.006)
-) -> float:
-    """Distance between the first collision surfaces the two fingers meet when closing on ``grasp`` [m].
+@dataclass(frozen=True)
+class GraspProbe:
+    """What the fingers would meet when closing on a grasp (from :func:`probe_grasp`).
 
-    Rays are cast in the MuJoCo scene (colliding geoms of objects: stand-in parts and convex pieces) from
-    ``reach`` [m] outside the grasp point on either side, along the closing direction towards it, at TCP
-    heights offset by ``heights`` [m] (the finger pads' span). The result is the opening the fingers
-    need to pass around whatever they will touch first (``inf`` if a finger would start inside something).
-    A grasp sampled on a mesh's visual surface may need more than its nominal width, because convex
+    Attributes:
+        width: distance between the first collision surfaces met by the two fingers [m] (``inf`` if a
+            finger would start inside something).
+        contact_rays: per finger, how many of the pad's probe rays end on a surface (a proxy for the
+            contact patch: more is a firmer grip); the smaller of the two.
+        rays: probe rays per finger.
+    """
+
+    width: float
+    contact_rays: int
+    rays: int
+
+
+def probe_grasp(
+    scene,
+    grasp: Grasp,
+    reach: float = 0.04,
+    heights: Sequence[float] = (-0.008, -0.004, 0.0, 0.004, 0.008),
+    lateral: Sequence[float] = (-0.008, 0.0, 0.008),
+) -> GraspProbe:
+    """Cast the finger pads' closing motion as rays in the MuJoCo scene.
+
+    Rays (against colliding object geoms: stand-in parts and convex pieces) start ``reach`` [m] (half the
+    open hand) outside the grasp point on either side and run along the closing direction towards it, on
+    a grid over the pad face: TCP heights offset by ``heights`` [m] and sideways (TCP x) by ``lateral``
+    [m]. A grasp sampled on a mesh's visual surface may need more than its nominal width, because convex
     pieces can bridge gaps (e.g. between the YCB clamp's handles).
     """
     import mujoco
@@ -207,40 +227,60 @@ def collision_width(
 
     groups = np.zeros(6, np.uint8)
     groups[[GROUP_PARTS, GROUP_MESH_COLLISION]] = 1
-    c = grasp.rotation[:, 1]
+    R = grasp.rotation
+    c, x = R[:, 1], R[:, 0]
     geomid = np.zeros(1, np.int32)
-    gaps = []
+    sides = [0.0, 0.0]
+    hits = [0, 0]
+    n = len(heights) * len(lateral)
     for dz in heights:
-        p = grasp.position + np.array([0.0, 0.0, dz])
-        half = []
-        for sgn in (1.0, -1.0):
-            start = p + sgn * reach * c
-            d = mujoco.mj_ray(scene.model, scene.data, start, -sgn * c, groups, 0, -1, geomid)
-            if d < 0 or d > reach:  # nothing on this side up to the grasp point
-                half.append(0.0)
-            elif d < 1e-4:
-                return float("inf")
-            else:
-                half.append(reach - d)
-        gaps.append(half[0] + half[1])
-    return float(max(gaps))
+        for dx in lateral:
+            p = grasp.position + np.array([0.0, 0.0, dz]) + dx * x
+            for i, sgn in enumerate((1.0, -1.0)):
+                start = p + sgn * reach * c
+                d = mujoco.mj_ray(scene.model, scene.data, start, -sgn * c, groups, 0, -1, geomid)
+                if 0 <= d < 1e-4:
+                    return GraspProbe(float("inf"), 0, n)
+                if 0 <= d <= reach:
+                    sides[i] = max(sides[i], reach - d)
+                    hits[i] += 1
+    return GraspProbe(float(sides[0] + sides[1]), min(hits), n)
+
+
+def collision_width(scene, grasp: Grasp, **kwargs) -> float:
+    """The opening [m] the fingers need to pass around what they meet first (:func:`probe_grasp`)."""
+    return probe_grasp(scene, grasp, **kwargs).width
 
 
 def choose_grasp(
-    scene, grasps: Sequence[Grasp], max_width: float | None = None, tolerance: float = 0.006
+    scene,
+    grasps: Sequence[Grasp],
+    max_width: float | None = None,
+    tolerance: float = 0.0035,
+    rel_tolerance: float = 0.2,
 ) -> tuple[Grasp, float] | None:
     """The grasp of ``grasps`` most likely to hold in physics, and the opening it needs [m].
 
-    Prefers grasps whose :func:`collision_width` agrees with their nominal width within ``tolerance``
-    [m] (the collision shape is faithful there), then the highest grasp point (thickest part); falls back
-    to the narrowest collision width. None if no grasp fits in the open hand.
+    Keeps grasps that fit in the open hand (probe width below ``max_width`` [m], default the hand's
+    opening less 5 mm); prefers those whose probe width agrees with their nominal width ``w0`` within
+    ``tolerance + rel_tolerance w0`` [m] (the collision shape is faithful there); among them maximises
+    ``z + w - 0.02 d``: a high grasp point (thick part, ``z`` [m]), a wide one (``w`` probe width [m]) and
+    one near the object's centre of mass (``d`` [m] in the table plane, the pose of the object's frame
+    when ``object_id`` is set). Without such grasps, the narrowest probe width. None if no grasp fits.
     """
-    max_w = (scene.cell.gripper.max_opening - 0.015) if max_width is None else max_width
-    cand = [(g, collision_width(scene, g)) for g in grasps]
-    cand = [(g, w) for g, w in cand if w < max_w]
+    max_w = (scene.cell.gripper.max_opening - 0.005) if max_width is None else max_width
+    com = {o.id: scene.object_pose(i)[:3, 3] for i, o in enumerate(scene.objects)}
+    cand = []
+    for g in grasps:
+        pr = probe_grasp(scene, g)
+        if pr.width < max_w and pr.contact_rays > 0:
+            dist = float(np.linalg.norm(g.position[:2] - com[g.object_id][:2])) if g.object_id in com else 0.0
+            cand.append((g, pr, dist))
     if not cand:
         return None
-    good = [(g, w) for g, w in cand if abs(w - g.width) < tolerance]
-    if good:
-        return max(good, key=lambda gw: gw[0].position[2] + gw[1])
-    return min(cand, key=lambda gw: gw[1])
+    good = [c for c in cand if abs(c[1].width - c[0].width) <= tolerance + rel_tolerance * c[0].width]
+    if not good:
+        g, pr, _ = min(cand, key=lambda c: c[1].width)
+        return g, pr.width
+    g, pr, _ = max(good, key=lambda c: c[0].position[2] + c[1].width - 0.02 * c[2])
+    return g, pr.width
