@@ -10,23 +10,28 @@ from lgp_binpick.errors import ProblemError, UnknownNameError
 from lgp_binpick.problem import Problem, load_problem
 
 
-def load_sized_problem(name_or_path: str | Path, seed: int = 0, cell=None, objects_dir=None, n_objects: int | None = None) -> Problem:
-    """:func:`~lgp_binpick.problem.load_problem`, passing ``n_objects`` to the factory when given.
+def load_sized_problem(name_or_path: str | Path, seed: int = 0, cell=None, objects_dir=None, n_objects: int | None = None,
+                       **params) -> Problem:
+    """:func:`~lgp_binpick.problem.load_problem`, passing ``n_objects`` and other factory ``params`` (e.g.
+    ``spread`` [m]) to a registered factory when given.
 
     Raises:
-        ProblemError: the factory takes no ``n_objects`` argument.
+        ProblemError: the factory takes no such argument.
     """
-    if n_objects is None:
+    if n_objects is None and not params:
         return load_problem(name_or_path, seed, cell, objects_dir)
     names = _problem.problem_names()
     s = str(name_or_path)
     if s not in names:
         raise UnknownNameError("problem", s, names)
     fn = _problem._REGISTRY[s]
-    params = inspect.signature(fn).parameters
-    if "n_objects" not in params:
-        raise ProblemError(f"problem {s} takes no n_objects argument")
-    kwargs = {"seed": seed, "n_objects": int(n_objects)}
+    accepted = inspect.signature(fn).parameters
+    kwargs = {"seed": seed, **params}
+    if n_objects is not None:
+        kwargs["n_objects"] = int(n_objects)
+    for k in kwargs:
+        if k not in accepted:
+            raise ProblemError(f"problem {s} takes no {k} argument; it takes {', '.join(accepted)}")
     if cell is not None:
         kwargs["cell"] = cell
     if objects_dir is not None:

@@ -20,7 +20,9 @@ def _reach_count(workcell, checker, problem, obj) -> int:
 
 
 @register("four_arm")
-def four_arm(seed: int = 0, cell="panda_quad", objects_dir=None, n_objects: int = 4, min_arms: int = 3) -> Problem:
+def four_arm(seed: int = 0, cell="panda_quad", objects_dir=None, n_objects: int = 4, min_arms: int = 3,
+             spread: float = 0.04) -> Problem:
+    """Four objects drawn around the bin centre with standard deviation ``spread`` [m]."""
     workcell = Workcell.load(cell)
     if workcell.n_arms < min_arms:
         raise ProblemError(f"four_arm needs a cell with at least {min_arms} arms; {workcell.name} has {workcell.n_arms}")
@@ -28,7 +30,7 @@ def four_arm(seed: int = 0, cell="panda_quad", objects_dir=None, n_objects: int 
     rng = np.random.default_rng(seed)
     for _ in range(50):
         sub = int(rng.integers(1 << 31))
-        p = make_bin_problem("four_arm", workcell.spec, sub, n_objects, "four_arm", spread=0.04, objects_dir=objects_dir)
+        p = make_bin_problem("four_arm", workcell.spec, sub, n_objects, "four_arm", spread=spread, objects_dir=objects_dir)
         if all(_reach_count(workcell, checker, p, o) >= min_arms for o in p.objects):
             return Problem("four_arm", p.cell, p.objects, p.library, "four_arm", seed, p.objects_dir)
     raise ProblemError(f"four_arm: no placement with every object reachable by {min_arms} arms found for seed {seed}")

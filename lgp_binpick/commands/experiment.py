@@ -43,6 +43,7 @@ class Arm:
     policy: str
     problem: str
     max_rounds: int = 40
+    params: tuple[tuple[str, float], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
@@ -50,7 +51,8 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
-    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),),
+    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
+                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -80,7 +82,8 @@ def run_episode(spec: dict) -> dict:
     from lgp_binpick.errors import ProblemError
 
     try:
-        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"),
+                                     **dict(spec.get("params", ())))
     except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
@@ -104,6 +107,7 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
         for b in range(bins):
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
+                            "params": list(arm.params),
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
                             "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
@@ -281,9 +285,9 @@ def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
         files.append("robot_usage.png")
     if name == "four-arm":
         fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        eps = next(iter(by_key.values()))
-        cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
-        ax.hist(cyc, bins=20)
+        for key, eps in by_key.items():
+            cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
+            ax.hist(cyc, bins=20, alpha=0.6, label=key)
         ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
         ax.set_xlabel("task + motion planning [ms]")
         ax.legend(fontsize=8)
@@ -317,16 +321,18 @@ def table(name: str, results: dict, meta: dict) -> str:
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
-        s = pol["kinematic"]
         p = PAPER["four-arm"]
-        lines += ["| four arms, one round | ours | paper |", "|---|---|---|",
-                  f"| share of the 4 objects picked in the round | {s['one_round_pick_share'] * 100:.1f} % | {p['success_rate'] * 100:.1f} % |",
-                  f"| success rate of the robots used | {s['robot_success_rate'] * 100:.1f} % | |",
-                  f"| rounds using all four arms | {s['all_arms_share'] * 100:.1f} % | |",
-                  f"| arms used (mean) | {s['arms_used_mean']:.2f} | 4 |",
-                  f"| task planning [ms] mean / median | {s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f} | {p['task_ms']} (mean) |",
-                  f"| motion planning [ms] mean / median | {s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f} | {p['motion_ms']} (mean) |",
-                  f"| task + motion [ms] mean / median | {s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f} | {p['cycle_ms']} (mean) |"]
+        keys = list(pol)
+        lines += ["| four arms, one round | " + " | ".join(keys) + " | paper |", "|---" * (len(keys) + 2) + "|"]
+        rows = [("share of the 4 objects picked in the round", lambda s: f"{s['one_round_pick_share'] * 100:.1f} %", f"{p['success_rate'] * 100:.1f} %"),
+                ("success rate of the robots used", lambda s: f"{s['robot_success_rate'] * 100:.1f} %", ""),
+                ("rounds using all four arms", lambda s: f"{s['all_arms_share'] * 100:.1f} %", "(all)"),
+                ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
+                ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
+                ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)")]
+        for label, f, paper in rows:
+            lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
     return "\n".join(lines) + "\n"
 
 
