@@ -52,7 +52,8 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
     "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
-                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
+                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),)),
+                 Arm("distance/spread0.10", "distance", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
