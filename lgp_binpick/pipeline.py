@@ -26,7 +26,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
@@ -258,7 +258,7 @@ class EpisodeRecord:
 # ------------------------------------------------------------------------------------------ motion
 
 
-class PlanStatus(str, Enum):
+class PlanStatus(StrEnum):
     SUCCESS = "success"
     IK_FAILED = "ik_failed"
     COLLISION = "collision"

@@ -129,3 +129,11 @@ def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
     pipe = Pipeline(p, PipelineConfig(executor="kinematic"))
     assert isinstance(pipe.world, KinematicWorld) and pipe.record.executor == "kinematic"
+
+
+def test_example_06_custom_policy_runs():
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / "06_custom_policy.py"), "--test"], capture_output=True,
+                         text=True, cwd=ROOT, timeout=180)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    assert d["policy"] == "nearest_base" and d["picked"] >= 1

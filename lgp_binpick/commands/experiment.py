@@ -76,11 +76,10 @@ _WORKCELLS: dict = {}
 
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
+    from lgp_binpick.errors import ProblemError
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
-
-    from lgp_binpick.errors import ProblemError
 
     try:
         problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"),
@@ -360,7 +359,7 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
             "wall_s": round(wall, 1), "skipped_episodes": [(e["key"], e["bin"], e["trial"], e["error"]) for e in errors]}
     base = pol.get("sequential", {}).get("picks_per_round")
     if base:
-        for k, s in pol.items():
+        for s in pol.values():
             s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
     results = {"meta": meta, "policies": pol, "paper": PAPER[name]}
     out.mkdir(parents=True, exist_ok=True)

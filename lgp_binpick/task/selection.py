@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Protocol
 
 from lgp_binpick.task.policies import Policy, Sequential, TaskContext
@@ -25,7 +25,7 @@ class PlanOutcome(Protocol):
     success: bool
 
 
-class SelectionStatus(str, Enum):
+class SelectionStatus(StrEnum):
     POLICY = "policy"  # an action of the policy was planned
     FALLBACK = "fallback"  # the policy's actions all failed or there were none; a sequential one worked
     NO_ACTION = "no_action"  # no arm reaches any grasp
