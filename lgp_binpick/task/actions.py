@@ -19,6 +19,7 @@ IK is where the task level spends its time (the paper's four-arm task planning t
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 import zlib
@@ -196,6 +197,7 @@ class ActionSpace:
         self.ik_ms = 0.0
         self.rejected: list[dict[str, int]] = [{} for _ in self.candidates]
         self._feasible: dict[tuple, bool] = {}
+        self._pairs: dict[tuple, bool] = {}
         self.feasibility_checks = 0
         #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
         self.arm_checker: CollisionChecker | None = None
@@ -274,15 +276,28 @@ class ActionSpace:
             return self._feasible[key]
         ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
         if ok:
-            P = np.array([c.grasp.position for c in act])
-            d = np.linalg.norm(P[:, None] - P[None], axis=-1)
-            ok = bool(np.all(d[np.triu_indices(len(act), 1)] >= self.config.min_separation))
+            sep = self.config.min_separation
+            ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
         if ok:
-            self.feasibility_checks += 1
-            for which in ("grasp", "pregrasp"):
-                q = self.joint_configuration(act, which)
-                ok = ok and self.checker.is_valid(q) and (self.arm_checker is None or self.arm_checker.is_valid(q))
+            ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
+        return ok
+
+    def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
+        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free.
+
+        Every collision pair involves at most two arms, and each candidate was checked alone against the
+        environment and itself, so a joint action is feasible exactly when all its pairs are (cached)."""
+        key = (id(a), id(b)) if a.arm < b.arm else (id(b), id(a))
+        ok = self._pairs.get(key)
+        if ok is None:
+            self.feasibility_checks += 1
+            ok = True
+            # the arm-arm checker (with its margin) covers every pair the two arms add to their single checks
+            chk = self.checker if self.arm_checker is None else self.arm_checker
+            for which in ("grasp", "pregrasp"):
+                ok = ok and chk.is_valid(self.joint_configuration((a, b), which))
+            self._pairs[key] = ok
         return ok
 
     def action(self, choice: Sequence[Candidate | None]) -> JointAction:
