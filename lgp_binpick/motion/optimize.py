@@ -89,7 +89,10 @@ class OptimizeConfig:
         default_intervals: intervals of an unlisted moving phase.
         w_acc: weight of the integrated squared acceleration ``Σ h ||a||²`` (cost ``acceleration``).
         w_len: weight of the length term ``Σ ||Δq||² / h`` (= ∫ ||q̇||² dt; cost ``length``, fixed time only).
-        w_time: weight of the total duration ``Σ T_p`` (cost ``duration``, free time only).
+        w_time: weight of the duration term (cost ``duration``): with free time ``Σ T_p``; with fixed time
+            ``Σ_k τ_k``, where the slack ``τ_k >= |Δq_kj| / v_max_j`` (rows ``speed/k{k}``) is the time of
+            interval ``k`` at the bottleneck joint's full speed, so the term is the velocity-limited execution
+            time of the path (a smooth L∞ length), the quantity TOPPRA's timing follows.
         free_time: phase durations are variables (paper-style minimum time) instead of parameters fixed from
             the seed (the default: every velocity and acceleration row is then linear, the cost quadratic,
             and the final timing is TOPPRA's anyway).
@@ -104,6 +107,9 @@ class OptimizeConfig:
         env_slots: collision slots per knot and arm against table and walls.
         activation: pairs closer than this at a knot or its neighbours are candidates for a slot [m].
         reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close.
+        relax_tolerance: at knots pinned by the skeleton, a pair closer than its margin in the seed must stay
+            within this of the seed's distance [m] (see :meth:`TrajectoryOptimizer._margin_tables`).
+        max_overlap: the largest sphere overlap allowed there [m].
         collisions: add the collision rows (off: only limits and skeleton constraints).
         solver: nlpsol plugin (``"ipopt"`` default; ``"sqpmethod"`` works too).
         max_iter, tol: solver iteration limit and tolerance.
@@ -119,7 +125,7 @@ class OptimizeConfig:
                                                                   "transfer": 8, "retreat": 8})
     default_intervals: int = 6
     w_acc: float = 1e-3
-    w_len: float = 1.0
+    w_len: float = 0.05
     w_time: float = 1.0
     free_time: bool = False
     collision_curvature: bool = False
@@ -132,9 +138,11 @@ class OptimizeConfig:
     env_slots: int = 6
     activation: float = 0.2
     reselect: int = 2
+    relax_tolerance: float = 0.005
+    max_overlap: float = float("inf")
     collisions: bool = True
     solver: str = "ipopt"
-    max_iter: int = 300
+    max_iter: int = 150
     tol: float = 1e-6
     hessian: str = "exact"
     check_resolution: float = 0.02
@@ -268,6 +276,8 @@ class Program:
     param_slices: dict
     cost_terms: dict
     margin_rows: dict
+    pinned_knots: tuple[int, ...] = ()
+    vmax: np.ndarray = None
     g_fn: cs.Function = None
     jac_fn: cs.Function = None
 
@@ -297,8 +307,11 @@ class Program:
         return "durations" not in self.param_slices
 
     def pack_x(self, q: np.ndarray, T: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, float).reshape(-1)
-        return np.concatenate([q, np.asarray(T, float)]) if self.free_time else q
+        Q = np.asarray(q, float).reshape(self.n_knots, self.dof)
+        if self.free_time:
+            return np.concatenate([Q.reshape(-1), np.asarray(T, float)])
+        tau = np.max(np.abs(np.diff(Q, axis=0)) / self.vmax, axis=1)
+        return np.concatenate([Q.reshape(-1), tau])
 
     def unpack_x(self, x, T=None) -> tuple[np.ndarray, np.ndarray]:
         """Knots (K, dof) and phase durations [s] (from ``x`` when free, else ``T``)."""
@@ -417,12 +430,12 @@ class TrajectoryOptimizer:
             x = cs.vertcat(cs.reshape(Q.T, -1, 1), T)
         else:
             T = param("durations", m, (m,))
-            x = cs.reshape(Q.T, -1, 1)
+            tau = cs.SX.sym("tau", K - 1)  # per interval, the bottleneck joint's time at full speed [s]
+            x = cs.vertcat(cs.reshape(Q.T, -1, 1), tau)
         idx = w.arm_indices(arms)
         lo, hi = w.lower[idx], w.upper[idx]
         vmax, amax = w.velocity_limit[idx], w.acceleration_limit[idx]
 
-        margins = param("margins", 2, (2,))
 
         # interval lengths
         h = []
@@ -465,6 +478,10 @@ class TrajectoryOptimizer:
             cost_terms["duration"] = cfg.w_time * cs.sum1(T)
         else:
             cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
+            for k in range(K - 1):
+                dqv = (Q[k + 1, :] - Q[k, :]).T / vmax
+                add(cs.vertcat(dqv - tau[k], -dqv - tau[k]), f"speed/k{k}", k, -np.inf, 0.0)
+            cost_terms["duration"] = cfg.w_time * cs.sum1(tau)
 
         # skeleton constraints
         arm_pos = {k: i for i, k in enumerate(arms)}
@@ -530,17 +547,17 @@ class TrajectoryOptimizer:
                     na, nb = len(sm.arm_spheres(a)), len(sm.arm_spheres(b))
                     for si in range(cfg.arm_slots):
                         nm = f"slot/{w.arm(a).name}-{w.arm(b).name}/k{kk}/s{si}"
-                        P = param(nm, na + nb + 1, (na + nb + 1,))
+                        P = param(nm, na + nb + 2, (na + nb + 2,))
                         ca = cs.mtimes(cen[a], P[:na])
                         cb = cs.mtimes(cen[b], P[na: na + nb])
                         d = cs.sqrt(cs.sumsqr(ca - cb) + 1e-12) - P[na + nb]
                         slots["arms"].append((nm, kk, a, b, len(names)))
-                        add(d - margins[0], f"collision/{w.arm(a).name}-{w.arm(b).name}/k{kk}", kk, 0.0, np.inf)
+                        add(d - P[na + nb + 1], f"collision/{w.arm(a).name}-{w.arm(b).name}/k{kk}", kk, 0.0, np.inf)
                 for a in arms:
                     na = len(sm.arm_spheres(a))
                     for si in range(cfg.env_slots):
                         nm = f"slot/{w.arm(a).name}-env/k{kk}/s{si}"
-                        P = param(nm, na + 9, (na + 9,))
+                        P = param(nm, na + 10, (na + 10,))
                         c = cs.mtimes(cen[a], P[:na])
                         plane, z0, p0, p1, r = P[na], P[na + 1], P[na + 2: na + 5], P[na + 5: na + 8], P[na + 8]
                         dseg = p1 - p0
@@ -548,7 +565,7 @@ class TrajectoryOptimizer:
                         dcap = cs.sqrt(cs.sumsqr(c - p0 - t * dseg) + 1e-12)
                         d = plane * (c[2] - z0) + (1 - plane) * dcap - r
                         slots["env"].append((nm, kk, a, None, len(names)))
-                        add(d - margins[1], f"collision/{w.arm(a).name}-env/k{kk}", kk, 0.0, np.inf)
+                        add(d - P[na + 9], f"collision/{w.arm(a).name}-env/k{kk}", kk, 0.0, np.inf)
         margin_rows = slots
 
         g = cs.vertcat(*rows)
@@ -574,17 +591,22 @@ class TrajectoryOptimizer:
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
-        nT = m if cfg.free_time else 0
-        lbx = np.concatenate([np.tile(lo, K), np.full(nT, cfg.t_min)])
-        ubx = np.concatenate([np.tile(hi, K), np.full(nT, cfg.t_max)])
+        if cfg.free_time:
+            lbx = np.concatenate([np.tile(lo, K), np.full(m, cfg.t_min)])
+            ubx = np.concatenate([np.tile(hi, K), np.full(m, cfg.t_max)])
+        else:
+            lbx = np.concatenate([np.tile(lo, K), np.zeros(K - 1)])
+            ubx = np.concatenate([np.tile(hi, K), np.full(K - 1, np.inf)])
         g_fn = cs.Function("g", [x, p], [g])
         jac_fn = cs.Function("jac_g", [x, p], [cs.jacobian(g, x)])
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
-                       inactive, phase_knots, rest, param_slices, cost_terms, margin_rows, g_fn, jac_fn)
+                       inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
+                       tuple(sorted({int(k) for k, c in zip(knots, cidx, strict=True) if c >= 0 and k > 0})), vmax,
+                       g_fn, jac_fn)
 
     # ------------------------------------------------------------------------------------- parameters
     def parameters(self, program: Program, skeleton: Skeleton, q_rest=None, margins=None, knots=None,
-                   durations=None) -> np.ndarray:
+                   durations=None, seed_distances=None) -> np.ndarray:
         """The parameter vector of a skeleton's numbers on a built program.
 
         Args:
@@ -594,11 +616,13 @@ class TrajectoryOptimizer:
             margins: (arms, env) clearances [m] (the config's by default).
             knots: current knots (K, dof) [rad] from which the collision slots are selected.
             durations: phase durations [s] (fixed-time programs; from the knots when not given).
+            seed_distances: :meth:`sphere_distances` of the seed (for the relaxed margins at pinned knots;
+                from ``knots`` when not given).
         """
         w, cfg = self.workcell, self.config
         q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
         p = np.zeros(program.nlp["p"].shape[0])
-        p[program.param_slices["margins"][0]] = (cfg.margin_arms, cfg.margin_env) if margins is None else margins
+        margins = (cfg.margin_arms, cfg.margin_env) if margins is None else margins
         if not program.free_time:
             if durations is None:
                 if knots is None:
@@ -610,13 +634,43 @@ class TrajectoryOptimizer:
             if key not in program.param_slices:
                 raise InvalidInputError(f"constraint {c.name!r} is not in the program (build it for this skeleton)")
             p[program.param_slices[key][0]] = _target_vector(c)
+        if cfg.collisions and knots is not None and seed_distances is None:
+            seed_distances = self.sphere_distances(program, knots, q_full)
         if program.inactive:
             C = self.spheres.centers(w, q_full)
             for k in program.inactive:
                 p[program.param_slices[f"obstacles/{w.arm(k).name}"][0]] = C[self.spheres.arm_spheres(k)].reshape(-1)
         if cfg.collisions and knots is not None:
-            self._fill_slots(program, p, knots, q_full)
+            self._fill_slots(program, p, knots, q_full, self._margin_tables(program, margins, seed_distances))
         return p
+
+    def _margin_tables(self, program: Program, margins, seed_distances) -> tuple[dict, dict]:
+        """Per pair and knot, the clearance [m] a collision row demands.
+
+        ``margins`` everywhere, except at the knots the skeleton pins down (pre-grasp, grasp, the descend
+        line): there a pair that the seed already brings closer than its margin (the spheres are larger than
+        the meshes, and the task puts the hands close together) must only stay at the seed's distance minus
+        ``relax_tolerance``, and never overlap by more than ``max_overlap`` [m].
+        """
+        cfg = self.config
+        if seed_distances is None:
+            return None
+        aa, env = seed_distances
+        pinned = np.zeros(program.n_knots, bool)
+        pinned[list(program.pinned_knots)] = True
+        out_aa = {}
+        for key, D in aa.items():
+            M = np.full(D.shape, margins[0])
+            relaxed = np.maximum(np.minimum(margins[0], D - cfg.relax_tolerance), -cfg.max_overlap)
+            M[pinned] = relaxed[pinned]
+            out_aa[key] = M
+        out_env = {}
+        for a, D in env.items():
+            M = np.full(D.shape, margins[1])
+            relaxed = np.maximum(np.minimum(margins[1], D - cfg.relax_tolerance), -cfg.max_overlap)
+            M[pinned] = relaxed[pinned]
+            out_env[a] = M
+        return out_aa, out_env
 
     def sphere_distances(self, program: Program, knots, q_rest=None) -> tuple[dict, dict]:
         """Distances [m] of every gated sphere pair at every knot (numeric, through Pinocchio).
@@ -660,9 +714,10 @@ class TrajectoryOptimizer:
             self._gating[key] = self.spheres.env_items(a, self.config.gate)
         return self._gating[key]
 
-    def _fill_slots(self, program: Program, p: np.ndarray, knots, q_full) -> None:
+    def _fill_slots(self, program: Program, p: np.ndarray, knots, q_full, tables) -> None:
         w, sm, cfg = self.workcell, self.spheres, self.config
         arm_arm, env = self.sphere_distances(program, knots, q_full)
+        m_aa, m_env = tables
 
         def neigh(D):  # min over the knot and its neighbours
             M = D.copy()
@@ -683,14 +738,15 @@ class TrajectoryOptimizer:
             order = np.argsort(M_aa[(a, b)][kk]) if pr else []
             chosen = [j for j in order[: len(names)] if M_aa[(a, b)][kk, j] < cfg.activation]
             for si, nm in enumerate(names):
-                v = np.zeros(na + nb + 1)
+                v = np.zeros(na + nb + 2)
                 if si < len(chosen):
                     i, j = pr[chosen[si]]
                     v[local[a][i]] = 1.0
                     v[na + local[b][j]] = 1.0
-                    v[-1] = rad[i] + rad[j]
+                    v[-2] = rad[i] + rad[j]
+                    v[-1] = m_aa[(a, b)][kk, chosen[si]]
                 else:
-                    v[-1] = -1.0
+                    v[-2] = -1.0
                 p[program.param_slices[nm][0]] = v
         by_knot = {}
         for nm, kk, a, _, _ in program.margin_rows["env"]:
@@ -701,10 +757,11 @@ class TrajectoryOptimizer:
             order = np.argsort(M_env[a][kk]) if items else []
             chosen = [j for j in order[: len(names)] if M_env[a][kk, j] < cfg.activation]
             for si, nm in enumerate(names):
-                v = np.zeros(na + 9)
+                v = np.zeros(na + 10)
                 if si < len(chosen):
                     i, e = items[chosen[si]]
                     v[local[a][i]] = 1.0
+                    v[na + 9] = m_env[a][kk, chosen[si]]
                     if e == "table":
                         v[na], v[na + 1], v[na + 5] = 1.0, sm.table_z, 1.0
                         v[na + 8] = rad[i]
@@ -716,16 +773,19 @@ class TrajectoryOptimizer:
                     v[na], v[na + 1], v[na + 5] = 1.0, -1.0, 1.0
                 p[program.param_slices[nm][0]] = v
 
-    def unselected_too_close(self, program: Program, knots, q_rest, margins) -> float:
-        """Smallest (distance - margin) [m] over all gated pairs at the knots (negative: too close)."""
+    def unselected_too_close(self, program: Program, knots, q_rest, margins, seed_distances=None) -> float:
+        """Smallest (distance - demanded margin) [m] over all gated pairs at the knots (negative: too close)."""
         arm_arm, env = self.sphere_distances(program, knots, q_rest)
+        tables = self._margin_tables(program, margins, seed_distances)
         worst = np.inf
-        for D in arm_arm.values():
+        for key, D in arm_arm.items():
             if D.size:
-                worst = min(worst, float(D[1:].min()) - margins[0])
-        for D in env.values():
+                M = tables[0][key] if tables else margins[0]
+                worst = min(worst, float((D - M)[1:].min()))
+        for a, D in env.items():
             if D.size:
-                worst = min(worst, float(D[1:].min()) - margins[1])
+                M = tables[1][a] if tables else margins[1]
+                worst = min(worst, float((D - M)[1:].min()))
         return worst
 
     # ------------------------------------------------------------------------------------------ seeds
@@ -857,10 +917,11 @@ class TrajectoryOptimizer:
         t_solve = t_check = 0.0
         ts = time.perf_counter()
         solves = 0
+        seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
-                p = self.parameters(prog, skeleton, q_rest, margins, knots, T0)
+                p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
                 tsv = time.perf_counter()
                 sol = prog.solver(x0=x0, p=p, lbx=prog.lbx, ubx=prog.ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
@@ -869,7 +930,7 @@ class TrajectoryOptimizer:
                 x = np.array(sol["x"]).reshape(-1)
                 if not cfg.collisions:
                     break
-                gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins)
+                gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins, seed_d)
                 if gap > -1e-4:
                     break
                 log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
