@@ -148,8 +148,9 @@ def _point_segment_distance(p, a, b) -> float:
 def geometry_vertices(workcell: Workcell, gid: int) -> np.ndarray:
     """Vertices (N, 3) of a geometry expressed in its parent joint's frame [m] (mesh scale applied).
 
-    Boxes give their 8 corners. For finger boxes, the corners at every gripper opening are included (closed
-    and fully open; the finger moves on a line, so the convex hull covers all openings in between).
+    Boxes give their 8 corners. For finger boxes, the corners at 17 openings from closed to fully open are
+    included (2.5 mm of finger travel apart; :func:`fit_sphere_model` adds ``finger_slack`` to the finger
+    spheres' radii so that the openings in between are covered too).
     """
     go = workcell.geom_model.geometryObjects[gid]
     g = go.geometry
@@ -168,7 +169,7 @@ def geometry_vertices(workcell: Workcell, gid: int) -> np.ndarray:
             a = workcell.arm(k)
             y = workcell._hand_y_in_joint(a)
             V0 = corners @ T0.rotation.T + T0.translation
-            V = np.vstack([V0, V0 + sign * PANDA_FINGER_TRAVEL * y])
+            V = np.vstack([V0 + sign * t * y for t in np.linspace(0.0, PANDA_FINGER_TRAVEL, 17)])
     return V
 
 
@@ -218,7 +219,7 @@ def _wall_capsules(workcell: Workcell, pieces: int = 2) -> list[Capsule]:
 
 
 def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None = None, reach_samples: int = 2000,
-                     reach_slack: float = 0.02, seed: int = 0) -> SphereModel:
+                     reach_slack: float = 0.02, seed: int = 0, finger_slack: float = 0.001) -> SphereModel:
     """Fit the sphere model of a workcell (cached on the workcell for the default arguments).
 
     Args:
@@ -228,6 +229,8 @@ def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None
         reach_samples: random configurations used to bound each sphere's distance from the shoulder.
         reach_slack: added to the sampled reach [m].
         seed: of those samples.
+        finger_slack: added to the finger spheres' radii [m] (covers the openings between the sampled ones:
+            the corners move at most 1.25 mm from a sampled position).
     """
     default = spheres_per_link is None
     if default and "_sphere_model" in workcell.__dict__:
@@ -244,8 +247,9 @@ def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None
     spheres = []
     for (k, link, j), Vs in groups.items():
         n = counts.get(link, 1)
+        slack = finger_slack if "finger" in link else 0.0
         for c, r in fit_spheres_to_points(np.vstack(Vs), n):
-            spheres.append(Sphere(k, link, j, c, r))
+            spheres.append(Sphere(k, link, j, c, r + slack))
     # shoulders and reach
     model, data = workcell.model, workcell.model.createData()
     pin.forwardKinematics(model, data, workcell.q_home)
