@@ -23,7 +23,9 @@ limits, rest at both ends, re-checked on the exact meshes):
 Metrics: execution duration [s], joint-space and TCP path lengths, RMS and max jerk, minimum clearance on
 the meshes (convex hulls, at states along the trajectory) [m], and compute time per stage [ms]. The
 refinement time is the optimiser's solve time (IPOPT, re-selections of the collision slots included),
-without the one-off build of the program and without the exact-mesh verification (reported apart).
+without the one-off build of the program and without the exact-mesh verification (reported apart); it is
+reported as wall time (``median_refine_ms``) and as process time (``median_refine_cpu_ms``, which is what a
+loaded machine does not inflate).
 Writes ``DIR/motion.json`` and ``DIR/motion.png``; prints the summary JSON; a progress bar on stderr.
 """
 
@@ -216,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
         if opt.builds > builds:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
-              "refine_ms": o.timings_ms["solve"], "verify_ms": o.timings_ms["check"], "seed_ms": o.timings_ms["seed"],
+              "refine_ms": o.timings_ms["solve"], "refine_cpu_ms": o.timings_ms["solve_cpu"], "verify_ms": o.timings_ms["check"], "seed_ms": o.timings_ms["seed"],
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}
@@ -272,6 +274,7 @@ def summarise(details: list[dict]) -> dict:
         "collisions_optimised": coll,
         "collisions_sampled": int(sum(bool(d["variants"]["sampled"].get("collision")) for d in ran)),
         "median_refine_ms": _med([o["refine_ms"] for o in opt]),
+        "median_refine_cpu_ms": _med([o["refine_cpu_ms"] for o in opt]),
         "median_refine_ms_hard": _med([d["variants"]["optimised"]["refine_ms"] for d in ran if d["hard"]]),
         "median_verify_ms": _med([o["verify_ms"] for o in opt]),
         "median_retime_ms": _med([d["variants"][v].get("retime_ms") for d in ran for v in VARIANTS]),

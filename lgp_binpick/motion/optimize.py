@@ -124,7 +124,7 @@ class OptimizeConfig:
     intervals: Mapping[str, int] = field(default_factory=lambda: {"approach": 8, "descend": 3, "lift": 3,
                                                                   "transfer": 8, "retreat": 8})
     default_intervals: int = 6
-    w_acc: float = 1e-3
+    w_acc: float = 0.1
     w_len: float = 0.05
     w_time: float = 1.0
     free_time: bool = False
@@ -134,8 +134,8 @@ class OptimizeConfig:
     margin_arms: float = 0.02
     margin_env: float = 0.01
     gate: float = 0.1
-    arm_slots: int = 8
-    env_slots: int = 6
+    arm_slots: int = 4
+    env_slots: int = 3
     activation: float = 0.2
     reselect: int = 2
     relax_tolerance: float = 0.005
@@ -203,7 +203,8 @@ class OptimizeResult:
         min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
         max_position_error: largest error of any TCP_POSITION constraint [m].
         margins: the (arm, env) margins of the final solve [m] (larger after a repair).
-        timings_ms: ``build``, ``solve``, ``check`` [ms] (``build`` is 0 when the program was cached).
+        timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``check`` [ms] (``build``
+            is 0 when the program was cached), ``solves`` (slot re-selections + 1), ``repairs``.
         message: human-readable summary.
     """
 
@@ -914,7 +915,7 @@ class TrajectoryOptimizer:
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
-        t_solve = t_check = 0.0
+        t_solve = t_check = t_solve_cpu = 0.0
         ts = time.perf_counter()
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
@@ -922,9 +923,10 @@ class TrajectoryOptimizer:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
-                tsv = time.perf_counter()
+                tsv, tcpu = time.perf_counter(), time.process_time()
                 sol = prog.solver(x0=x0, p=p, lbx=prog.lbx, ubx=prog.ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
+                t_solve_cpu += 1e3 * (time.process_time() - tcpu)
                 solves += 1
                 stats = prog.solver.stats()
                 x = np.array(sol["x"]).reshape(-1)
@@ -945,7 +947,7 @@ class TrajectoryOptimizer:
             margins = (margins[0] + cfg.repair_margin, margins[1] + cfg.repair_margin)
             log.info("repair %d: collision %s, margins -> %s", attempt, res.colliding_pairs[:3], margins)
             x0 = x
-        timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "check": t_check,
+        timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves}
         return replace(res, timings_ms=timings)
 
