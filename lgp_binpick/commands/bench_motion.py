@@ -5,8 +5,8 @@ Protocol. Each scenario is a two-phase pick motion of *all* arms of the cell tog
 drawn so that the arms cross or work close together (:func:`draw_scenario`): with probability ``--cross``
 every arm starts high over the other arm's half of the bin and grasps on its own half (the arms swap
 sides), otherwise they start at home and both grasp within 0.16 m of the bin centre. A scenario is kept
-when the start is collision-free, every arm reaches its grasp (pre-grasp and grasp IK) and the pre-grasp
-and grasp configurations of all arms are collision-free together. It is *hard* when the straight joint
+when the start is collision-free, every arm reaches its grasp (pre-grasp and grasp IK), the pre-grasp and
+grasp configurations of all arms are collision-free together, and so is the straight descend between them. It is *hard* when the straight joint
 motion start -> pre-grasp collides. Scenarios are drawn until at least ``--hard-fraction`` of them are hard
 (easy ones beyond the remaining quota are redrawn; ``scenarios_drawn`` counts every draw).
 
@@ -124,7 +124,7 @@ def draw_scenario(workcell, checker, rng: np.random.Generator, cross: float, max
             continue
         q_pre = workcell.compose(np.concatenate([gcs[k].q_pregrasp for k in arms]), arms)
         q_g = workcell.compose(np.concatenate([gcs[k].q_grasp for k in arms]), arms)
-        if checker.is_valid(q_pre) and checker.is_valid(q_g):
+        if checker.is_valid(q_pre) and checker.is_valid(q_g) and checker.motion_valid(q_pre, q_g, 0.01):
             return q_start, JointAction(tuple(grasps)), gcs, crossing
     return None
 

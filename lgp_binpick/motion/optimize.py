@@ -42,8 +42,10 @@ the collision rows). Any ``nlpsol`` plugin name can be given in :class:`Optimize
 the knots, joined linearly, are checked densely on the exact meshes with
 :class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (convex hulls) is reported. A
 collision triggers the documented repair: the margins grow by ``repair_margin`` [m] and the program is
-re-solved from the result, at most ``repair_attempts`` times; if it still collides the result fails with
-status ``COLLISION`` and the colliding geometry pairs. A result never passes silently.
+re-solved from the result; if it still collides, it is re-solved once more with the knots the skeleton pins
+(pre-grasp, descend, grasp) held at the seed's configurations (where those are collision-free); if it still
+collides the result fails with status ``COLLISION`` and the colliding geometry pairs. A result never passes
+silently.
 """
 
 from __future__ import annotations
@@ -116,7 +118,9 @@ class OptimizeConfig:
         hessian: ``"exact"`` or ``"limited-memory"`` (IPOPT).
         check_resolution: joint step of the exact-mesh check of the result [rad].
         clearance_samples: states along the result whose convex-hull clearance is reported.
-        repair_attempts: re-solves with larger margins after a detected collision.
+        repair_attempts: re-solves after a detected collision: the first with margins grown by
+            ``repair_margin``, the second also holding the pinned knots (pre-grasp, descend, grasp) at the seed
+            where the seed is collision-free there.
         repair_margin: margin increase per repair [m].
         ik_restarts: random restarts of the IK that builds the waypoint seed.
     """
@@ -138,7 +142,7 @@ class OptimizeConfig:
     env_slots: int = 3
     activation: float = 0.2
     reselect: int = 2
-    relax_tolerance: float = 0.005
+    relax_tolerance: float = 0.002
     max_overlap: float = float("inf")
     collisions: bool = True
     solver: str = "ipopt"
@@ -147,7 +151,7 @@ class OptimizeConfig:
     hessian: str = "exact"
     check_resolution: float = 0.02
     clearance_samples: int = 10
-    repair_attempts: int = 1
+    repair_attempts: int = 2
     repair_margin: float = 0.02
     ik_restarts: int = 4
 
@@ -602,8 +606,19 @@ class TrajectoryOptimizer:
         jac_fn = cs.Function("jac_g", [x, p], [cs.jacobian(g, x)])
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
                        inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
-                       tuple(sorted({int(k) for k, c in zip(knots, cidx, strict=True) if c >= 0 and k > 0})), vmax,
+                       self._pinned(skeleton, knots, cidx), vmax,
                        g_fn, jac_fn)
+
+    @staticmethod
+    def _pinned(skeleton: Skeleton, knots, cidx) -> tuple[int, ...]:
+        """Knots where the skeleton fixes the TCP position or the joints, or holds the TCP on a line."""
+        out = set()
+        for k, c in zip(knots, cidx, strict=True):
+            if c >= 0 and k > 0:
+                spec = skeleton.constraints[c]
+                if spec.kind in (ConstraintKind.TCP_POSITION, ConstraintKind.JOINT_STATE, ConstraintKind.TCP_LINE):
+                    out.add(int(k))
+        return tuple(sorted(out))
 
     # ------------------------------------------------------------------------------------- parameters
     def parameters(self, program: Program, skeleton: Skeleton, q_rest=None, margins=None, knots=None,
@@ -648,8 +663,8 @@ class TrajectoryOptimizer:
     def _margin_tables(self, program: Program, margins, seed_distances) -> tuple[dict, dict]:
         """Per pair and knot, the clearance [m] a collision row demands.
 
-        ``margins`` everywhere, except at the knots the skeleton pins down (pre-grasp, grasp, the descend
-        line): there a pair that the seed already brings closer than its margin (the spheres are larger than
+        ``margins`` everywhere, except at the knots where the skeleton fixes the TCP position or the joints,
+        or holds the TCP on a line (pre-grasp, descend, grasp): there a pair that the seed already brings closer than its margin (the spheres are larger than
         the meshes, and the task puts the hands close together) must only stay at the seed's distance minus
         ``relax_tolerance``, and never overlap by more than ``max_overlap`` [m].
         """
@@ -919,12 +934,13 @@ class TrajectoryOptimizer:
         ts = time.perf_counter()
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
+        lbx, ubx = prog.lbx, prog.ubx
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
                 tsv, tcpu = time.perf_counter(), time.process_time()
-                sol = prog.solver(x0=x0, p=p, lbx=prog.lbx, ubx=prog.ubx, lbg=prog.lbg, ubg=prog.ubg)
+                sol = prog.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
                 t_solve_cpu += 1e3 * (time.process_time() - tcpu)
                 solves += 1
@@ -944,9 +960,22 @@ class TrajectoryOptimizer:
             if res.status != OptimizeStatus.COLLISION or attempt >= cfg.repair_attempts:
                 break
             attempt += 1
-            margins = (margins[0] + cfg.repair_margin, margins[1] + cfg.repair_margin)
-            log.info("repair %d: collision %s, margins -> %s", attempt, res.colliding_pairs[:3], margins)
-            x0 = x
+            if attempt == 1:
+                margins = (margins[0] + cfg.repair_margin, margins[1] + cfg.repair_margin)
+                log.info("repair %d: collision %s, margins -> %s", attempt, res.colliding_pairs[:3], margins)
+                x0 = x
+            else:
+                # hold the knots the skeleton pins (pre-grasp, descend, grasp) at the seed where the seed is
+                # collision-free there: the relaxed margins at those knots are what let the hands come too close
+                lbx, ubx = prog.lbx.copy(), prog.ubx.copy()
+                held = []
+                for k in prog.pinned_knots:
+                    if self.checker.is_valid(w.compose(Q0[k], prog.arms, q_rest)):
+                        sl = slice(k * prog.dof, (k + 1) * prog.dof)
+                        lbx[sl] = ubx[sl] = np.clip(Q0[k], prog.lbx[sl], prog.ubx[sl])
+                        held.append(k)
+                log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
+                x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves}
         return replace(res, timings_ms=timings)

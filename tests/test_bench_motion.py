@@ -1,0 +1,24 @@
+"""``lgp-binpick bench motion`` writes the output contract (two scenarios, fast)."""
+
+from __future__ import annotations
+
+import json
+
+from lgp_binpick.cli import main
+
+
+def test_bench_motion_output_contract(tmp_path, capsys):
+    assert main(["bench", "motion", "--scenarios", "2", "--seed", "1", "--out", str(tmp_path), "--no-plot",
+                 "--clearance-samples", "3", "--hard-fraction", "0.5"]) == 0
+    d = json.loads((tmp_path / "motion.json").read_text())
+    assert d["cell"] == "panda_dual" and d["scenarios"] == 2
+    s = d["summary"]
+    for key in ("success_rate_optimised", "median_duration_sampled_s", "median_duration_optimised_s",
+                "duration_ratio_median", "duration_ratio_median_hard", "hard_scenarios", "collisions_optimised",
+                "median_refine_ms", "median_retime_ms"):
+        assert key in s
+    assert s["hard_scenarios"] >= 1  # the quota draws hard scenarios
+    assert len(d["scenarios_detail"]) == 2
+    for sc in d["scenarios_detail"]:
+        assert set(sc["variants"]) == {"sampled_raw", "sampled", "optimised"}
+    assert json.loads(capsys.readouterr().out)["summary"]["hard_scenarios"] == s["hard_scenarios"]
