@@ -58,7 +58,7 @@ class SceneConfig:
         kv: derivative gain per arm joint [N m s/rad] (7,).
         armature: reflected rotor inertia added to each arm joint [kg m^2].
         gripper_kp: finger position gain [N/m].
-        gripper_force: largest force of the finger actuator [N].
+        gripper_force: largest force of the finger actuator [N] (the Panda hand: 70 N continuous).
         finger_speed: closing speed of each finger at full force [m/s] (sets the finger joint damping
             ``gripper_force / finger_speed``; the Panda hand closes at about 0.05-0.1 m/s per finger).
         friction: sliding, torsional [m] and rolling [m] friction of objects and fingers.
@@ -74,8 +74,8 @@ class SceneConfig:
     kp: tuple[float, ...] = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
     kv: tuple[float, ...] = (450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0)
     armature: float = 0.1
-    gripper_kp: float = 3000.0
-    gripper_force: float = 40.0
+    gripper_kp: float = 10000.0
+    gripper_force: float = 55.0
     finger_speed: float = 0.1
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     impratio: float = 10.0
