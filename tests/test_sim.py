@@ -7,7 +7,6 @@ checker, analytic signed distances of the stand-in primitives, and physical outc
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +25,6 @@ from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
 from lgp_binpick.transforms import rot_z
 from lgp_binpick.types import JointTrajectory
 from lgp_binpick.workcell import Workcell
-
-# ../shared next to the repository (CI); LGP_BINPICK_SHARED overrides it (e.g. from a git worktree)
-SHARED = Path(os.environ.get("LGP_BINPICK_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
-YCB = SHARED / "assets" / "ycb"
-
-
-@pytest.fixture(scope="module")
-def dual():
-    return Workcell.load("panda_dual")
 
 
 def single_object_problem(cell, kind: str, library, seed: int) -> Problem:
@@ -134,10 +124,9 @@ def test_top_down_grasp_lifts_each_standin(dual, kind):
     assert all(wins), f"{kind}: {wins}"
 
 
-@pytest.mark.skipif(not YCB.is_dir(), reason=f"YCB meshes not found at {YCB}")
 @pytest.mark.parametrize("kind", ["adjustable_wrench", "banana", "knife", "large_clamp", "screwdriver"])
-def test_top_down_grasp_lifts_each_ycb_mesh(dual, kind):
-    lib = load_object_set(YCB)
+def test_top_down_grasp_lifts_each_ycb_mesh(dual, ycb_dir, kind):
+    lib = load_object_set(ycb_dir)
     assert grasp_trial(dual, kind, lib, 0)
 
 
