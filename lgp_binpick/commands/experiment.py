@@ -43,6 +43,7 @@ class Arm:
     policy: str
     problem: str
     max_rounds: int = 40
+    params: tuple[tuple[str, float], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
@@ -50,7 +51,9 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
-    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),),
+    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
+                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),)),
+                 Arm("distance/spread0.10", "distance", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -73,11 +76,16 @@ _WORKCELLS: dict = {}
 
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
+    from lgp_binpick.errors import ProblemError
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
-    problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+    try:
+        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"),
+                                     **dict(spec.get("params", ())))
+    except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
+        return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
     if name not in _WORKCELLS:
         w = Workcell.load(problem.cell)
@@ -99,9 +107,10 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
         for b in range(bins):
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
+                            "params": list(arm.params),
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
-                            "planner": getattr(args, "planner", "linear"), "executor": getattr(args, "executor", "auto"),
+                            "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
                             "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds})
     return out
 
@@ -276,9 +285,9 @@ def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
         files.append("robot_usage.png")
     if name == "four-arm":
         fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        eps = next(iter(by_key.values()))
-        cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
-        ax.hist(cyc, bins=20)
+        for key, eps in by_key.items():
+            cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
+            ax.hist(cyc, bins=20, alpha=0.6, label=key)
         ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
         ax.set_xlabel("task + motion planning [ms]")
         ax.legend(fontsize=8)
@@ -312,16 +321,18 @@ def table(name: str, results: dict, meta: dict) -> str:
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
-        s = pol["kinematic"]
         p = PAPER["four-arm"]
-        lines += ["| four arms, one round | ours | paper |", "|---|---|---|",
-                  f"| share of the 4 objects picked in the round | {s['one_round_pick_share'] * 100:.1f} % | {p['success_rate'] * 100:.1f} % |",
-                  f"| success rate of the robots used | {s['robot_success_rate'] * 100:.1f} % | |",
-                  f"| rounds using all four arms | {s['all_arms_share'] * 100:.1f} % | |",
-                  f"| arms used (mean) | {s['arms_used_mean']:.2f} | 4 |",
-                  f"| task planning [ms] mean / median | {s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f} | {p['task_ms']} (mean) |",
-                  f"| motion planning [ms] mean / median | {s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f} | {p['motion_ms']} (mean) |",
-                  f"| task + motion [ms] mean / median | {s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f} | {p['cycle_ms']} (mean) |"]
+        keys = list(pol)
+        lines += ["| four arms, one round | " + " | ".join(keys) + " | paper |", "|---" * (len(keys) + 2) + "|"]
+        rows = [("share of the 4 objects picked in the round", lambda s: f"{s['one_round_pick_share'] * 100:.1f} %", f"{p['success_rate'] * 100:.1f} %"),
+                ("success rate of the robots used", lambda s: f"{s['robot_success_rate'] * 100:.1f} %", ""),
+                ("rounds using all four arms", lambda s: f"{s['all_arms_share'] * 100:.1f} %", "(all)"),
+                ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
+                ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
+                ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)")]
+        for label, f, paper in rows:
+            lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
     return "\n".join(lines) + "\n"
 
 
@@ -333,19 +344,22 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     eps = run_episodes(specs, workers, ray, progress)
     wall = time.perf_counter() - t0
     by_key: dict[str, list[dict]] = {}
+    errors = [e for e in eps if "error" in e]
     for e in eps:
-        by_key.setdefault(e["key"], []).append(e)
+        if "error" not in e:
+            by_key.setdefault(e["key"], []).append(e)
     pol = {}
     for k, v in by_key.items():
         pol[k] = summarise(v, bins)
         if name == "four-arm":
             pol[k].update(four_arm_stats(v))
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
-            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "linear"),
-            "executor": sorted({e["executor"] for e in eps}), "workers": workers, "ray": ray, "wall_s": round(wall, 1)}
+            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
+            "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
+            "wall_s": round(wall, 1), "skipped_episodes": [(e["key"], e["bin"], e["trial"], e["error"]) for e in errors]}
     base = pol.get("sequential", {}).get("picks_per_round")
     if base:
-        for k, s in pol.items():
+        for s in pol.values():
             s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
     results = {"meta": meta, "policies": pol, "paper": PAPER[name]}
     out.mkdir(parents=True, exist_ok=True)
@@ -368,7 +382,7 @@ def register(subparsers) -> None:
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects per bin (default: the problem's own)")
     p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle")
-    p.add_argument("--planner", choices=PLANNERS, default="linear")
+    p.add_argument("--planner", choices=PLANNERS, default="sampling")
     p.add_argument("--executor", choices=EXECUTORS, default="auto")
     p.add_argument("--max-rounds", type=int, default=None, help="round limit per bin (default: 40; 1 for four-arm)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")

@@ -11,7 +11,7 @@ geometry, resized to the network's input side S. Depth input is the crop minus i
 Decoding (after Kumra et al. 2020): Gaussian smoothing of the quality map (σ = 2 px), of cos 2θ and
 sin 2θ weighted by the quality (σ = 2 px; smoothing the two components instead of θ avoids averaging
 across the ±90° wrap, the weighting keeps the background's target out of the angle) and of the width
-(σ = 1 px); local maxima of the quality at least ``min_distance`` apart and above
+(σ = 1 px, quality-weighted likewise); local maxima of the quality at least ``min_distance`` apart and above
 ``threshold``; the best ``k`` of them.
 """
 
@@ -105,7 +105,9 @@ class BinCrop:
         """The window of ``image`` (H, W) resized to (S, S) (``order`` 1: bilinear, 0: nearest)."""
         img = np.asarray(image)
         if img.shape[:2] != self.image_shape:
-            raise InvalidInputError(f"image has shape {img.shape[:2]}; this crop is for images of shape {self.image_shape}")
+            raise InvalidInputError(
+                f"image has shape {img.shape[:2]}; this crop is for images of shape {self.image_shape}"
+            )
         win = img[self.row0 : self.row0 + self.side, self.col0 : self.col0 + self.side]
         if self.side == self.size:
             return win.astype(np.float32).copy()
@@ -116,7 +118,10 @@ class BinCrop:
         if win.ndim == 2:
             return ndimage.map_coordinates(win.astype(np.float32), [rr, cc], order=order, mode="nearest")
         return np.stack(
-            [ndimage.map_coordinates(win[..., k].astype(np.float32), [rr, cc], order=order, mode="nearest") for k in range(win.shape[2])],
+            [
+                ndimage.map_coordinates(win[..., k].astype(np.float32), [rr, cc], order=order, mode="nearest")
+                for k in range(win.shape[2])
+            ],
             axis=-1,
         )
 
@@ -176,7 +181,8 @@ def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
     """The maps after Gaussian smoothing ('nearest' borders).
 
     cos 2θ and sin 2θ are smoothed as quality-weighted components: only their ratio (the angle) is
-    meaningful afterwards, not their magnitude.
+    meaningful afterwards, not their magnitude. The width is a quality-weighted average
+    G(q w) / G(q), so that the zero width of the background does not shrink it at a narrow grasp.
     """
     g = ndimage.gaussian_filter
     # angle components weighted by the (non-negative) quality, so that the background's target
@@ -186,7 +192,8 @@ def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
         g(maps.quality.astype(np.float32), config.sigma_quality, mode="nearest"),
         g(wq * maps.cos2.astype(np.float32), config.sigma_angle, mode="nearest"),
         g(wq * maps.sin2.astype(np.float32), config.sigma_angle, mode="nearest"),
-        g(maps.width.astype(np.float32), config.sigma_width, mode="nearest"),
+        g(wq * maps.width.astype(np.float32), config.sigma_width, mode="nearest")
+        / g(wq, config.sigma_width, mode="nearest"),
     )
 
 
@@ -224,7 +231,12 @@ def decode(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> list[Detec
     for r, c in peaks(s.quality, config.k, config.min_distance, config.threshold):
         theta = 0.5 * math.atan2(float(s.sin2[r, c]), float(s.cos2[r, c]))
         w = max(float(s.width[r, c]) * half, 1.0)
-        out.append(Detection(GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)), float(s.quality[r, c])))
+        out.append(
+            Detection(
+                GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)),
+                float(s.quality[r, c]),
+            )
+        )
     return out
 
 
@@ -272,4 +284,6 @@ def to_world(
     width = rect.width * z / camera.fy
     pos = np.array(p, float)
     pos[2] = max(pos[2] - config.depth_offset, floor_z + config.floor_clearance)
-    return Grasp(position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c))
+    return Grasp(
+        position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c)
+    )
