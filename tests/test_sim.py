@@ -151,6 +151,22 @@ def test_tracking_error_of_a_planned_round_is_small(dual):
     assert res2.success and not res2.collisions
 
 
+def test_tracking_error_of_a_time_optimal_planned_trajectory(dual):
+    """A path from the sampling planner, retimed time-optimally by TOPPRA (riding the velocity limits)."""
+    from lgp_binpick.motion.pick import PickPlanner
+    from lgp_binpick.motion.retime import retime
+    from lgp_binpick.types import JointAction
+
+    p = settle(load_problem("centred", seed=0)).problem
+    ex = Executor.from_problem(p)
+    planner = PickPlanner(dual)
+    r = next(r for g in p.grasps()[::7] if (r := planner.plan(JointAction((g, None)))).success)
+    traj = retime(dual, r.path("approach")).trajectory
+    res = ex.track(traj)
+    assert res.rms_error < 0.01 and res.final_error < 0.01, res
+    assert res.success
+
+
 def test_pick_round_counts_add_up(dual):
     p = settle(load_problem("centred", seed=1)).problem
     ex = Executor.from_problem(p)

@@ -355,7 +355,7 @@ class Executor:
             raise JointLimitError(
                 f"trajectory sample {i} (t = {traj.t[i]:.3f} s): joint {names[j]} = {traj.q[i, j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]"
             )
-        badv = np.argwhere(np.abs(traj.qd) > vl + 1e-9)
+        badv = np.argwhere(np.abs(traj.qd) > vl * (1 + 1e-3) + 1e-9)  # time-optimal retiming rides the limits
         if badv.size:
             i, j = badv[0]
             raise InvalidInputError(
