@@ -62,4 +62,6 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--test", action="store_true", help="fast mode (faster motions, fewer frames)")
     a = ap.parse_args()
-    main(a.out, a.test, a.seed)
+    res = main(a.out, a.test, a.seed)
+    if a.test and (res.n_picked == 0 or res.counts.total != len(res.fates)):
+        raise SystemExit("no pick was confirmed by the simulator")

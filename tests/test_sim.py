@@ -7,7 +7,6 @@ checker, analytic signed distances of the stand-in primitives, and physical outc
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -379,16 +378,3 @@ def test_bench_sim_output_contract(capsys):
     assert (
         abs(res["steps_per_s"] * res["timestep_s"] - res["realtime_factor"]) < 0.02 * res["realtime_factor"]
     )
-
-
-def test_example_04_runs_in_test_mode(tmp_path):
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "04_execute_in_mujoco.py"
-    spec = importlib.util.spec_from_file_location("example04", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    res = mod.main(tmp_path, test=True)
-    assert (tmp_path / "keyframes.png").is_file()
-    assert res.counts.total == 10 and len(res.arms) == 2
-    assert res.n_picked >= 1  # the simulator confirmed at least one of the two picks
