@@ -22,7 +22,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "sim", help="simulation speed (real-time factor) of a settled cell, grasp success rates"
     )
-    add_cell_argument(p)
+    add_cell_argument(p, default=None)
     add_problem_arguments(p)
     p.add_argument("--seconds", type=float, default=5.0, help="simulated time to measure [s]")
     p.add_argument(

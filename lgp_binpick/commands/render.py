@@ -10,7 +10,7 @@ def register(sub) -> None:
     from lgp_binpick.commands.common import add_cell_argument, add_problem_arguments
 
     p = sub.add_parser("render", help="write a PNG of the settled MuJoCo scene of a problem")
-    add_cell_argument(p)
+    add_cell_argument(p, default=None)
     add_problem_arguments(p)
     p.add_argument("--out", required=True, help="output PNG file")
     p.add_argument(

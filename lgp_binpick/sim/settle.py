@@ -32,8 +32,10 @@ class SettleConfig:
         max_time: longest simulated time [s].
         min_time: shortest simulated time [s].
         rest_speed: linear speed below which an object counts as at rest [m/s].
-        rest_angular_speed: angular speed below which an object counts as at rest [rad/s].
+        rest_angular_speed: angular speed below which an object counts as at rest [rad/s] (MuJoCo's soft
+            contacts can keep a heavy object rocking at ~0.1 rad/s, a few micrometres, on a pile).
         rest_time: how long all objects must be at rest [s].
+        quench_time: if objects still move after ``max_time``, how long their damping is raised [s].
         bin_margin: an object's centre may be this far outside the bin's inner walls and still count as in [m].
     """
 
@@ -42,9 +44,10 @@ class SettleConfig:
     max_time: float = 3.0
     min_time: float = 0.3
     rest_speed: float = 0.005
-    rest_angular_speed: float = 0.05
+    rest_angular_speed: float = 0.15
     rest_time: float = 0.1
     bin_margin: float = 0.0
+    quench_time: float = 0.2
 
     def __post_init__(self):
         if self.drop_height < 0 or self.drop_step < 0 or self.max_time <= 0 or self.rest_speed <= 0:
@@ -69,6 +72,7 @@ class SettleResult:
         max_speed: largest linear speed [m/s] of any object at the end.
         inside: per object, whether it lies in the bin.
         touching: pairs of object ids in contact at the end.
+        max_angular_speed: largest angular speed [rad/s] of any object at the end.
     """
 
     success: bool
@@ -79,6 +83,7 @@ class SettleResult:
     max_speed: float
     inside: tuple[bool, ...]
     touching: tuple[tuple[int, int], ...] = field(default=())
+    max_angular_speed: float = 0.0
 
 
 def object_contacts(scene: Scene) -> list[tuple[int, int]]:
@@ -99,33 +104,62 @@ def in_bin(scene: Scene, i: int, margin: float = 0.0) -> bool:
     return scene.cell.bin.contains(scene.object_pose(i)[:3, 3], margin)
 
 
-def settle_scene(scene: Scene, config: SettleConfig | None = None) -> tuple[float, float]:
-    """Step ``scene`` until its objects rest; returns (simulated time [s], largest final speed [m/s])."""
+def _at_rest(speeds: np.ndarray, cfg: SettleConfig) -> bool:
+    return len(speeds) == 0 or (
+        speeds[:, 0].max() < cfg.rest_speed and speeds[:, 1].max() < cfg.rest_angular_speed
+    )
+
+
+def settle_scene(scene: Scene, config: SettleConfig | None = None) -> tuple[float, float, float]:
+    """Step ``scene`` until its objects rest.
+
+    Physics alone first, for up to ``max_time``. If something still moves then (an object rocking on
+    another, which MuJoCo's soft contacts can sustain), the objects' joint damping is raised a hundredfold
+    for ``quench_time`` to take out the residual motion, restored, and the rest test is run again under
+    normal physics for ``rest_time``.
+
+    Returns:
+        simulated time [s], largest final linear [m/s] and angular [rad/s] object speed.
+    """
+    from lgp_binpick.sim.executor import check_state
+
     cfg = config or SettleConfig()
     m, d = scene.model, scene.data
     dt = m.opt.timestep
     rest_steps = max(1, int(round(cfg.rest_time / dt)))
-    calm = 0
     n_max = int(round(cfg.max_time / dt))
     n_min = int(round(cfg.min_time / dt))
-    speeds = np.zeros((len(scene.objects), 2))
-    for step in range(1, n_max + 1):
-        mujoco.mj_step(m, d)
-        if step % 10:
-            continue
-        from lgp_binpick.sim.executor import check_state
+    state = {"step": 0, "speeds": np.zeros((len(scene.objects), 2))}
 
-        check_state(scene, step)
-        speeds = scene.object_speeds()
-        if len(speeds) == 0 or (
-            speeds[:, 0].max() < cfg.rest_speed and speeds[:, 1].max() < cfg.rest_angular_speed
-        ):
-            calm += 10
-        else:
-            calm = 0
-        if calm >= rest_steps and step >= n_min:
-            return step * dt, float(speeds[:, 0].max()) if len(speeds) else 0.0
-    return n_max * dt, float(speeds[:, 0].max()) if len(speeds) else 0.0
+    def run(n_steps: int, need_calm: bool) -> bool:
+        calm = 0
+        for i in range(1, n_steps + 1):
+            mujoco.mj_step(m, d)
+            state["step"] += 1
+            if i % 10:
+                continue
+            check_state(scene, state["step"])
+            state["speeds"] = scene.object_speeds()
+            calm = calm + 10 if _at_rest(state["speeds"], cfg) else 0
+            if need_calm and calm >= rest_steps and state["step"] >= n_min:
+                return True
+        return _at_rest(state["speeds"], cfg)
+
+    if not run(n_max, True) and scene.objects:
+        dofs = np.concatenate([np.arange(o.dof, o.dof + 6) for o in scene.objects])
+        saved = m.dof_damping[dofs].copy()
+        m.dof_damping[dofs] = np.maximum(saved * 100.0, 1e-3)
+        try:
+            run(int(round(cfg.quench_time / dt)), False)
+        finally:
+            m.dof_damping[dofs] = saved
+        run(rest_steps + 10, True)
+    sp = state["speeds"]
+    return (
+        state["step"] * dt,
+        float(sp[:, 0].max()) if len(sp) else 0.0,
+        float(sp[:, 1].max()) if len(sp) else 0.0,
+    )
 
 
 def settle(
@@ -146,10 +180,10 @@ def settle(
         T[2, 3] += cfg.drop_height + k * cfg.drop_step
         raised.append(T)
     scene = scene_from_problem(problem.with_poses(raised), scene_config)
-    sim_t, vmax = settle_scene(scene, cfg)
+    sim_t, vmax, wmax = settle_scene(scene, cfg)
     poses = scene.object_poses()
     inside = tuple(in_bin(scene, i, cfg.bin_margin) for i in range(len(poses)))
-    at_rest = vmax < cfg.rest_speed
+    at_rest = vmax < cfg.rest_speed and wmax < cfg.rest_angular_speed
     status = (
         SettleStatus.SETTLED
         if at_rest and all(inside)
@@ -165,6 +199,7 @@ def settle(
         vmax,
         inside,
         tuple(object_contacts(scene)),
+        wmax,
     )
     log.info(
         "settled %s seed %d: %s after %.2f s sim (%.2f s wall), %d touching pairs",
