@@ -189,6 +189,33 @@ def test_pick_round_counts_add_up(dual):
     assert len(nxt.objects) == c.in_bin
 
 
+def test_object_dropped_on_the_way_is_tracked(dual):
+    """Open the gripper halfway between bin and drop zone: the arm fails, the object is counted elsewhere."""
+    from lgp_binpick.sim.simple_plan import hold
+    from lgp_binpick.types import MotionSegment, RoundPlan
+
+    p = single_object_problem(dual.spec, "screwdriver", dict(STANDINS), 0)
+    ex = Executor.from_problem(p)
+    g, w = choose_grasp(ex.scene, p.grasps())
+    plan = simple_pick_round(dual, {0: g}, widths={0: w}).plan
+    segs = {s.phase: s for s in plan.segments}
+    q_lift, q_drop = segs["transfer"].trajectory.q[0], segs["transfer"].trajectory.q[-1]
+    q_mid = 0.5 * (q_lift + q_drop)
+    new = [s for s in plan.segments if s.phase in ("approach", "descend", "grasp", "lift")]
+    new += [
+        MotionSegment("transfer", quintic(q_lift, q_mid, 1.5, 30, (0,))),
+        MotionSegment("place", hold(q_mid, 0.6, (0,)), (dual.spec.gripper.max_opening,)),
+        MotionSegment("retreat", quintic(q_mid, dual.q_home[:7], 1.5, 30, (0,))),
+    ]
+    res = ex.execute(RoundPlan(plan.action, tuple(new)))
+    a = res.arms[0]
+    assert a.lifted and not a.released_in_zone and not a.success
+    assert res.fates[0] is ObjectFate.ELSEWHERE
+    assert res.counts.elsewhere == 1 and res.counts.in_bin + res.counts.picked + res.counts.elsewhere == 1
+    x, y, z = res.poses[0][:3, 3]
+    assert not p.cell.bin.contains((x, y, z)) and z < 0.05  # on the table, between bin and zone
+
+
 # ------------------------------------------------------------------------------------ collisions
 
 

@@ -227,3 +227,18 @@ def frame_renderer(scene: Scene, view: View | None = None, width: int = 320, hei
                 pass
 
         return _Ray()
+
+
+def write_video(path: str | Path, frames: list[np.ndarray], fps: float = 10.0) -> Path:
+    """Write RGB frames as an animated GIF (``.gif``, Pillow) or, with imageio-ffmpeg installed, ``.mp4``."""
+    import imageio.v3 as iio
+
+    if not frames:
+        raise InvalidInputError("no frames to write")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if p.suffix.lower() == ".gif":
+        iio.imwrite(p, np.stack(frames).astype(np.uint8), duration=1000.0 / fps, loop=0)
+    else:
+        iio.imwrite(p, np.stack(frames).astype(np.uint8), fps=fps)
+    return p

@@ -199,11 +199,14 @@ class GraspProbe:
         contact_rays: per finger, how many of the pad's probe rays end on a surface (a proxy for the
             contact patch: more is a firmer grip); the smaller of the two.
         rays: probe rays per finger.
+        blocked: a finger pad, descending open from the pre-grasp, would land on something (another
+            object, the bin wall, the table) before reaching the grasp depth.
     """
 
     width: float
     contact_rays: int
     rays: int
+    blocked: bool = False
 
 
 def probe_grasp(
@@ -212,6 +215,7 @@ def probe_grasp(
     reach: float = 0.04,
     heights: Sequence[float] = (-0.008, -0.004, 0.0, 0.004, 0.008),
     lateral: Sequence[float] = (-0.008, 0.0, 0.008),
+    open_margin: float = 0.03,
 ) -> GraspProbe:
     """Cast the finger pads' closing motion as rays in the MuJoCo scene.
 
@@ -244,7 +248,23 @@ def probe_grasp(
                 if 0 <= d <= reach:
                     sides[i] = max(sides[i], reach - d)
                     hits[i] += 1
-    return GraspProbe(float(sides[0] + sides[1]), min(hits), n)
+    width = float(sides[0] + sides[1])
+    # the open fingers' way down: rays from the pre-grasp height to the pad bottoms, at the pad centres
+    opening = min(scene.cell.gripper.max_opening, width + open_margin)
+    down = np.array([0.0, 0.0, -1.0])
+    all_groups = np.ones(6, np.uint8)
+    all_groups[2] = 0  # mesh visuals do not collide
+    blocked = False
+    top = scene.cell.gripper.pregrasp_offset
+    for sgn in (1.0, -1.0):
+        for dx in lateral:
+            for dc in (0.0005, 0.0076, 0.0147, 0.019):  # across the pad's depth (15.2 mm) and 4 mm beyond
+                pad = grasp.position + sgn * (opening / 2 + dc) * c + dx * x
+                start = pad + np.array([0.0, 0.0, top])
+                d = mujoco.mj_ray(scene.model, scene.data, start, down, all_groups, 1, -1, geomid)
+                if 0 <= d < top + FINGERTIP_BELOW_TCP - 0.001:
+                    blocked = True
+    return GraspProbe(width, min(hits), n, blocked)
 
 
 def collision_width(scene, grasp: Grasp, **kwargs) -> float:
@@ -262,7 +282,7 @@ def choose_grasp(
     """The grasp of ``grasps`` most likely to hold in physics, and the opening it needs [m].
 
     Keeps grasps that fit in the open hand (probe width below ``max_width`` [m], default the hand's
-    opening less 5 mm); prefers those whose probe width agrees with their nominal width ``w0`` within
+    opening less 5 mm) and whose fingers can get down to them (not :attr:`GraspProbe.blocked`); prefers those whose probe width agrees with their nominal width ``w0`` within
     ``tolerance + rel_tolerance w0`` [m] (the collision shape is faithful there); among them maximises
     ``z + w - 0.02 d``: a high grasp point (thick part, ``z`` [m]), a wide one (``w`` probe width [m]) and
     one near the object's centre of mass (``d`` [m] in the table plane, the pose of the object's frame
@@ -273,7 +293,7 @@ def choose_grasp(
     cand = []
     for g in grasps:
         pr = probe_grasp(scene, g)
-        if pr.width < max_w and pr.contact_rays > 0:
+        if pr.width < max_w and pr.contact_rays > 0 and not pr.blocked:
             dist = float(np.linalg.norm(g.position[:2] - com[g.object_id][:2])) if g.object_id in com else 0.0
             cand.append((g, pr, dist))
     if not cand:
