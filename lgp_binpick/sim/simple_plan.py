@@ -256,10 +256,16 @@ def probe_grasp(
     all_groups[2] = 0  # mesh visuals do not collide
     blocked = False
     top = scene.cell.gripper.pregrasp_offset
+    # the TCP height the fingers go down to: as in simple_pick_round, finger pads kept off the table
+    z_tcp = max(
+        float(grasp.position[2]),
+        scene.cell.table_top + FINGERTIP_BELOW_TCP + SimplePlanConfig.fingertip_clearance,
+    )
     for sgn in (1.0, -1.0):
         for dx in lateral:
-            for dc in (0.0005, 0.0076, 0.0147, 0.019):  # across the pad's depth (15.2 mm) and 4 mm beyond
+            for dc in (0.0005, 0.0076, 0.0147):  # across the pad's depth (15.2 mm from its inner face)
                 pad = grasp.position + sgn * (opening / 2 + dc) * c + dx * x
+                pad[2] = z_tcp
                 start = pad + np.array([0.0, 0.0, top])
                 d = mujoco.mj_ray(scene.model, scene.data, start, down, all_groups, 1, -1, geomid)
                 if 0 <= d < top + FINGERTIP_BELOW_TCP - 0.001:
