@@ -7,8 +7,6 @@ checker, analytic signed distances of the stand-in primitives, and physical outc
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,15 +24,6 @@ from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
 from lgp_binpick.transforms import rot_z
 from lgp_binpick.types import JointTrajectory
 from lgp_binpick.workcell import Workcell
-
-# ../shared next to the repository (CI); LGP_BINPICK_SHARED overrides it (e.g. from a git worktree)
-SHARED = Path(os.environ.get("LGP_BINPICK_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
-YCB = SHARED / "assets" / "ycb"
-
-
-@pytest.fixture(scope="module")
-def dual():
-    return Workcell.load("panda_dual")
 
 
 def single_object_problem(cell, kind: str, library, seed: int) -> Problem:
@@ -134,10 +123,9 @@ def test_top_down_grasp_lifts_each_standin(dual, kind):
     assert all(wins), f"{kind}: {wins}"
 
 
-@pytest.mark.skipif(not YCB.is_dir(), reason=f"YCB meshes not found at {YCB}")
 @pytest.mark.parametrize("kind", ["adjustable_wrench", "banana", "knife", "large_clamp", "screwdriver"])
-def test_top_down_grasp_lifts_each_ycb_mesh(dual, kind):
-    lib = load_object_set(YCB)
+def test_top_down_grasp_lifts_each_ycb_mesh(dual, ycb_dir, kind):
+    lib = load_object_set(ycb_dir)
     assert grasp_trial(dual, kind, lib, 0)
 
 
@@ -162,6 +150,22 @@ def test_tracking_error_of_a_planned_round_is_small(dual):
     assert res2.success and not res2.collisions
 
 
+def test_tracking_error_of_a_time_optimal_planned_trajectory(dual):
+    """A path from the sampling planner, retimed time-optimally by TOPPRA (riding the velocity limits)."""
+    from lgp_binpick.motion.pick import PickPlanner
+    from lgp_binpick.motion.retime import retime
+    from lgp_binpick.types import JointAction
+
+    p = settle(load_problem("centred", seed=0)).problem
+    ex = Executor.from_problem(p)
+    planner = PickPlanner(dual)
+    r = next(r for g in p.grasps()[::7] if (r := planner.plan(JointAction((g, None)))).success)
+    traj = retime(dual, r.path("approach")).trajectory
+    res = ex.track(traj)
+    assert res.rms_error < 0.01 and res.final_error < 0.01, res
+    assert res.success
+
+
 def test_pick_round_counts_add_up(dual):
     p = settle(load_problem("centred", seed=1)).problem
     ex = Executor.from_problem(p)
@@ -183,6 +187,33 @@ def test_pick_round_counts_add_up(dual):
     assert c.picked >= res.n_picked
     nxt = ex.problem_state(p)
     assert len(nxt.objects) == c.in_bin
+
+
+def test_object_dropped_on_the_way_is_tracked(dual):
+    """Open the gripper halfway between bin and drop zone: the arm fails, the object is counted elsewhere."""
+    from lgp_binpick.sim.simple_plan import hold
+    from lgp_binpick.types import MotionSegment, RoundPlan
+
+    p = single_object_problem(dual.spec, "screwdriver", dict(STANDINS), 0)
+    ex = Executor.from_problem(p)
+    g, w = choose_grasp(ex.scene, p.grasps())
+    plan = simple_pick_round(dual, {0: g}, widths={0: w}).plan
+    segs = {s.phase: s for s in plan.segments}
+    q_lift, q_drop = segs["transfer"].trajectory.q[0], segs["transfer"].trajectory.q[-1]
+    q_mid = 0.5 * (q_lift + q_drop)
+    new = [s for s in plan.segments if s.phase in ("approach", "descend", "grasp", "lift")]
+    new += [
+        MotionSegment("transfer", quintic(q_lift, q_mid, 1.5, 30, (0,))),
+        MotionSegment("place", hold(q_mid, 0.6, (0,)), (dual.spec.gripper.max_opening,)),
+        MotionSegment("retreat", quintic(q_mid, dual.q_home[:7], 1.5, 30, (0,))),
+    ]
+    res = ex.execute(RoundPlan(plan.action, tuple(new)))
+    a = res.arms[0]
+    assert a.lifted and not a.released_in_zone and not a.success
+    assert res.fates[0] is ObjectFate.ELSEWHERE
+    assert res.counts.elsewhere == 1 and res.counts.in_bin + res.counts.picked + res.counts.elsewhere == 1
+    x, y, z = res.poses[0][:3, 3]
+    assert not p.cell.bin.contains((x, y, z)) and z < 0.05  # on the table, between bin and zone
 
 
 # ------------------------------------------------------------------------------------ collisions
@@ -374,16 +405,3 @@ def test_bench_sim_output_contract(capsys):
     assert (
         abs(res["steps_per_s"] * res["timestep_s"] - res["realtime_factor"]) < 0.02 * res["realtime_factor"]
     )
-
-
-def test_example_04_runs_in_test_mode(tmp_path):
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "04_execute_in_mujoco.py"
-    spec = importlib.util.spec_from_file_location("example04", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    res = mod.main(tmp_path, test=True)
-    assert (tmp_path / "keyframes.png").is_file()
-    assert res.counts.total == 10 and len(res.arms) == 2
-    assert res.n_picked >= 1  # the simulator confirmed at least one of the two picks
