@@ -158,6 +158,8 @@ class RoundRecord:
         task_ms: task planning (action space + policy) [ms]; ik_ms: of which IK [ms].
         motion_ms: motion planning of all attempts [ms]; motion_stages_ms: the planned action's split by stage.
         perception_ms: grasp proposal [ms].
+        cycle_cpu_ms: CPU time of this thread for task and motion planning [ms] (wall-clock times grow with
+            the machine's load; this does not).
         exec_s: simulated execution time of the round [s].
         collisions: count; attempts: planner attempts (arms, status).
         in_bin: objects left in the bin after the round.
@@ -177,6 +179,7 @@ class RoundRecord:
     motion_ms: float = 0.0
     motion_stages_ms: dict = field(default_factory=dict)
     perception_ms: float = 0.0
+    cycle_cpu_ms: float = 0.0
     exec_s: float = 0.0
     collisions: int = 0
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
@@ -236,7 +239,7 @@ class EpisodeRecord:
             d = asdict(r)
             d["cycle_ms"] = r.cycle_ms
             if not timings:
-                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms"):
+                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms", "cycle_cpu_ms"):
                     d.pop(k)
             rd.append(d)
         out = {
@@ -332,6 +335,21 @@ def path_trajectory(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: fl
     qd[0] = qd[-1] = 0.0
     qdd = np.gradient(qd, t, axis=0)
     return JointTrajectory(tuple(arms), t, q, qd, qdd)
+
+
+def planning_checker(workcell: Workcell, arm_margin: float = 0.01) -> CollisionChecker:
+    """A checker of every pair, exact for arm-environment and self pairs, with a safety margin ``arm_margin``
+    [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres proud of the
+    meshes that Coal checks)."""
+    import pinocchio as pin
+
+    chk = CollisionChecker(workcell, margin=0.0)
+    for k, cp in enumerate(workcell.geom_model.collisionPairs):
+        a1, a2 = workcell.geometry_arm(cp.first), workcell.geometry_arm(cp.second)
+        if a1 is not None and a2 is not None and a1 != a2:
+            chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
+    chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
+    return chk
 
 
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
@@ -581,13 +599,13 @@ class Pipeline:
         self.seed = int(seed)
         self.policy = make_policy(config.policy) if policy is None else policy
         self.workcell = Workcell.load(problem.cell) if workcell is None else workcell
-        self.checker = self.workcell.collision_checker() if checker is None else checker
+        self.checker = planning_checker(self.workcell, config.arm_margin) if checker is None else checker
         if world is None:
             self.world, self.executor_name = make_world(problem, config.executor, self.seed)
         else:
             self.world, self.executor_name = world, type(world).__name__
         self.rng = np.random.default_rng(self.seed)
-        self.arm_checker = arm_arm_checker(self.workcell, config.arm_margin) if config.arm_margin > 0 else None
+        self.arm_checker = None  # the planning checker carries the arm-arm margin
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
@@ -648,14 +666,16 @@ class Pipeline:
         t0 = time.perf_counter()
         grasps = self.propose()
         t1 = time.perf_counter()
+        c1 = time.thread_time()
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
                                   arm_checker=self.arm_checker)
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
         sel: Selection = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                                          self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
+        cycle_cpu_ms = (time.thread_time() - c1) * 1e3
         task_ms = space.build_ms + sel.task_ms
         common = dict(index=index, grasps=len(grasps), candidates=space.sizes, task_ms=task_ms, ik_ms=space.ik_ms,
-                      motion_ms=sel.plan_ms, perception_ms=(t1 - t0) * 1e3,
+                      motion_ms=sel.plan_ms, cycle_cpu_ms=cycle_cpu_ms, perception_ms=(t1 - t0) * 1e3,
                       attempts=tuple((a.action.active_arms, a.status) for a in sel.attempts))
         if not sel.success:
             status = "no_grasp" if space.empty else "planning_failed"

@@ -88,8 +88,10 @@ def run_episode(spec: dict) -> dict:
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
     if name not in _WORKCELLS:
+        from lgp_binpick.pipeline import planning_checker
+
         w = Workcell.load(problem.cell)
-        _WORKCELLS[name] = (w, w.collision_checker())
+        _WORKCELLS[name] = (w, planning_checker(w, PipelineConfig().arm_margin))
     w, chk = _WORKCELLS[name]
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
                          max_rounds=spec["max_rounds"])
@@ -216,6 +218,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
         "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
         "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
+        "cycle_cpu_ms_median": float(np.median([r.get("cycle_cpu_ms", np.nan) for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_mean": float(np.mean([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_median": float(np.median([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "motion_ms_mean": float(np.mean([r["motion_ms"] for r in all_rounds])) if all_rounds else float("nan"),
@@ -330,7 +333,8 @@ def table(name: str, results: dict, meta: dict) -> str:
                 ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
                 ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
                 ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
-                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)")]
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)"),
+                ("task + motion, CPU time [ms] median", lambda s: f"{s['cycle_cpu_ms_median']:.1f}", "")]
         for label, f, paper in rows:
             lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
     return "\n".join(lines) + "\n"
