@@ -186,7 +186,11 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
 
 
 def summarise(episodes: list[dict], bins: int) -> dict:
-    """The results.json entry of one policy (``episodes``: all its bins and trials)."""
+    """The results.json entry of one policy (``episodes``: all its bins and trials).
+
+    ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
+    counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
+    """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
     picked = sum(e["picked"] for e in episodes)
@@ -308,8 +312,10 @@ def table(name: str, results: dict, meta: dict) -> str:
              f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
     if name in ("centred", "excentred", "policies", "robot-usage"):
         base = pol.get("sequential", {}).get("picks_per_round")
-        lines += ["| policy | rounds to clear (all bins of a trial) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median) | paper |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
+                  "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
+                  "| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
             vs = f"{(s['picks_per_round'] / base - 1) * 100:+.0f} %" if base else "-"
@@ -320,7 +326,7 @@ def table(name: str, results: dict, meta: dict) -> str:
                 paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
             if name in ("centred", "excentred") and k != "sequential":
                 paper = PAPER[name] if k == "kinematic" else ""
-            lines.append(f"| {k} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
+            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
