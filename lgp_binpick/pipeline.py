@@ -206,6 +206,7 @@ class EpisodeRecord:
     rounds_detail: list[RoundRecord] = field(default_factory=list)
     stop_reason: str = ""
     wall_s: float = 0.0
+    left: dict = field(default_factory=dict)
 
     @property
     def executed(self) -> list[RoundRecord]:
@@ -246,7 +247,8 @@ class EpisodeRecord:
             "cell": self.cell, "problem": self.problem, "policy": self.policy, "seed": self.seed,
             "objects": self.objects, "picked": self.picked, "rounds": self.rounds,
             "grasp_attempts": self.grasp_attempts, "collisions": self.collisions, "cleared": self.cleared,
-            "stop_reason": self.stop_reason, "grasps_source": self.grasps_source, "planner": self.planner,
+            "stop_reason": self.stop_reason, "left_in_bin": {str(k): v for k, v in sorted(self.left.items())},
+            "grasps_source": self.grasps_source, "planner": self.planner,
             "executor": self.executor,
             "exec_s": [r.exec_s for r in self.executed],
             "rounds_detail": rd,
@@ -695,6 +697,28 @@ class Pipeline:
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=len(out.collisions), in_bin=len(self.world.object_poses()), **common)
 
+    def left_reasons(self) -> dict[int, str]:
+        """Why each object still in the bin was not picked: ``no_top_grasp`` (tilted or standing),
+        ``covered`` (another object lies over all its grasps), ``failed`` (its grasps failed
+        ``max_object_failures`` times), ``unreachable`` (no arm reaches a grasp without collision)."""
+        poses = self.world.object_poses()
+        out = {}
+        for o in self.problem.objects:
+            if o.id not in poses:
+                continue
+            T = poses[o.id]
+            tilt = np.pi if T[2, 2] < -np.cos(np.radians(35)) else np.radians(35)
+            gs = self.problem.spec(o).grasps(T, 0.01, max_tilt=tilt, object_id=o.id)
+            if not gs:
+                out[o.id] = "no_top_grasp"
+            elif not any(visible(self.problem, o.id, poses, g) for g in gs):
+                out[o.id] = "covered"
+            elif self._object_failures.get(o.id, 0) >= self.config.max_object_failures:
+                out[o.id] = "failed"
+            else:
+                out[o.id] = "unreachable"
+        return out
+
     def run(self, progress: Callable[[RoundRecord], None] | None = None) -> EpisodeRecord:
         """Rounds until the bin is empty, nothing was executed ``max_idle_rounds`` times in a row, or
         ``max_rounds``. ``progress`` is called after every round."""
@@ -719,6 +743,7 @@ class Pipeline:
             rec.stop_reason = "bin_empty"
         if not self.world.object_poses():
             rec.stop_reason = "bin_empty"
+        rec.left = self.left_reasons()
         rec.wall_s = time.perf_counter() - t0
         log.info("%s/%s seed %d: %d/%d picked in %d rounds (%s)", rec.problem, rec.policy, rec.seed, rec.picked,
                  rec.objects, rec.rounds, rec.stop_reason)

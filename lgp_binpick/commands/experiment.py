@@ -219,6 +219,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
+        "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
+                        for r in ("no_top_grasp", "covered", "failed", "unreachable")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
         "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
         "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
