@@ -88,8 +88,10 @@ def run_episode(spec: dict) -> dict:
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
     if name not in _WORKCELLS:
+        from lgp_binpick.pipeline import planning_checker
+
         w = Workcell.load(problem.cell)
-        _WORKCELLS[name] = (w, w.collision_checker())
+        _WORKCELLS[name] = (w, planning_checker(w, PipelineConfig().arm_margin))
     w, chk = _WORKCELLS[name]
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
                          max_rounds=spec["max_rounds"])
@@ -184,7 +186,11 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
 
 
 def summarise(episodes: list[dict], bins: int) -> dict:
-    """The results.json entry of one policy (``episodes``: all its bins and trials)."""
+    """The results.json entry of one policy (``episodes``: all its bins and trials).
+
+    ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
+    counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
+    """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
     picked = sum(e["picked"] for e in episodes)
@@ -213,9 +219,12 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
+        "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
+                        for r in ("no_top_grasp", "covered", "failed", "unreachable")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
         "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
         "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
+        "cycle_cpu_ms_median": float(np.median([r.get("cycle_cpu_ms", np.nan) for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_mean": float(np.mean([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_median": float(np.median([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "motion_ms_mean": float(np.mean([r["motion_ms"] for r in all_rounds])) if all_rounds else float("nan"),
@@ -305,8 +314,10 @@ def table(name: str, results: dict, meta: dict) -> str:
              f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
     if name in ("centred", "excentred", "policies", "robot-usage"):
         base = pol.get("sequential", {}).get("picks_per_round")
-        lines += ["| policy | rounds to clear (all bins of a trial) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median) | paper |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
+                  "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
+                  "| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
             vs = f"{(s['picks_per_round'] / base - 1) * 100:+.0f} %" if base else "-"
@@ -317,7 +328,7 @@ def table(name: str, results: dict, meta: dict) -> str:
                 paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
             if name in ("centred", "excentred") and k != "sequential":
                 paper = PAPER[name] if k == "kinematic" else ""
-            lines.append(f"| {k} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
+            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
@@ -330,7 +341,8 @@ def table(name: str, results: dict, meta: dict) -> str:
                 ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
                 ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
                 ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
-                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)")]
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)"),
+                ("task + motion, CPU time [ms] median", lambda s: f"{s['cycle_cpu_ms_median']:.1f}", "")]
         for label, f, paper in rows:
             lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
     return "\n".join(lines) + "\n"
