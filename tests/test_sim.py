@@ -336,6 +336,32 @@ def test_depth_pixels_backproject_onto_object_surfaces():
     assert time.perf_counter() - t < 0.5
 
 
+def test_depth_pixels_backproject_onto_ycb_visual_meshes(ycb_dir):
+    import trimesh
+
+    p = load_problem("centred", seed=0, objects_dir=ycb_dir)
+    sc = scene_from_problem(p)
+    rc = RayCamera(sc)
+    hits = rc.cast()
+    pts = rc.depth_image().to_points()
+    meshes = {}
+    checked = 0
+    for i, o in enumerate(p.objects):
+        spec = p.spec(o)
+        vis = [g for g in sc.objects[i].geoms if sc.model.geom(g).name.endswith("/visual")]
+        mask = np.isin(hits.geom, vis)
+        if mask.sum() < 20:
+            continue
+        if spec.name not in meshes:
+            meshes[spec.name] = trimesh.load(spec.visual_mesh_path(), force="mesh")
+        T = sc.object_pose(i)
+        local = (pts[mask] - T[:3, 3]) @ T[:3, :3]
+        _, dist, _ = trimesh.proximity.closest_point(meshes[spec.name], local[::7])
+        assert dist.max() < 0.002, (spec.name, dist.max())
+        checked += len(dist)
+    assert checked > 100
+
+
 def test_gl_depth_matches_ray_cast_where_available():
     from lgp_binpick.sim.camera import gl_available
 
