@@ -13,6 +13,26 @@ import sys as _sys
 if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY") and "mujoco" not in _sys.modules:
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
-from lgp_binpick.sim.scene import Scene, SceneConfig, build_scene, scene_from_problem
+from lgp_binpick.sim.camera import RayCamera, depth_image  # noqa: E402
+from lgp_binpick.sim.executor import Executor, ExecutorConfig, ObjectFate, RoundResult, TrackingResult  # noqa: E402
+from lgp_binpick.sim.render import render_scene  # noqa: E402
+from lgp_binpick.sim.scene import Scene, SceneConfig, build_scene, scene_from_problem  # noqa: E402
+from lgp_binpick.sim.settle import SettleConfig, SettleResult, settle  # noqa: E402
 
-__all__ = ["Scene", "SceneConfig", "build_scene", "scene_from_problem"]
+__all__ = [
+    "Executor",
+    "ExecutorConfig",
+    "ObjectFate",
+    "RayCamera",
+    "RoundResult",
+    "Scene",
+    "SceneConfig",
+    "SettleConfig",
+    "SettleResult",
+    "TrackingResult",
+    "build_scene",
+    "depth_image",
+    "render_scene",
+    "scene_from_problem",
+    "settle",
+]
