@@ -69,7 +69,7 @@ class PrioritizedConfig:
     """
 
     algorithm: str = "RRTConnect"
-    first: PlannerConfig = field(default_factory=lambda: PlannerConfig(algorithm="RRTConnect", range=2.0))
+    first: PlannerConfig = field(default_factory=PlannerConfig)
     time_limit: float = 1.0
     max_speed: float = 1.0
     resolution: float = 0.02
@@ -92,7 +92,8 @@ class PrioritizedResult:
 
     Attributes:
         success: every arm has a trajectory and the composite motion passed the re-check.
-        status: EXACT on success; TIMEOUT, INVALID_PATH or NOT_STRAIGHT-free failure statuses otherwise.
+        status: EXACT on success; otherwise TIMEOUT (an arm found no path in time), INVALID_PATH (the
+            composite re-check failed) or the first arm's planner status.
         trajectory: the motion of all ``arms`` (columns in ``arms`` order), None on failure.
         paths: per arm (in priority order), its timed waypoints as a path (times in ``arm_times``).
         arm_times: per arm, the times of its waypoints [s].

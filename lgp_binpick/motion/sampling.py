@@ -46,6 +46,8 @@ ou.setLogLevel(ou.LOG_WARN)
 
 #: Planner names accepted by :class:`PlannerConfig`.
 ALGORITHMS = ("BITstar", "RRT", "RRTstar", "RRTConnect", "InformedRRTstar", "AORRTC", "PRMstar")
+#: The default planner (see the README's planner benchmark for why it is not BIT*).
+DEFAULT_ALGORITHM = "RRTConnect"
 #: Planners that keep improving a solution until the time limit when ``stop_on_first`` is False.
 ASYMPTOTICALLY_OPTIMAL = ("BITstar", "RRTstar", "InformedRRTstar", "AORRTC", "PRMstar")
 
@@ -67,19 +69,52 @@ class PlanStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class BITstarConfig:
-    """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015), tuned for first-solution time.
+    """Settings of OMPL's BIT* (Gammell, Srinivasa, Barfoot 2015).
+
+    Tuning on 20 four-arm pick scenarios (``panda_quad``, 28 DOF, home -> pre-grasp of all arms, the
+    straight motion invalid in all of them), 3 s limit, no simplification. The machine was shared with
+    other jobs (load 5-15 on 2 cores), so the cost is counted in collision checks of single states to the
+    first solution, which does not depend on the load (failures count as infinite):
+
+    ==========================================  ======  ====================  =================
+    planner and setting                         solved  median checks, first  75th percentile
+    ==========================================  ======  ====================  =================
+    BIT* 50 samples/batch, rewire 1.1           14/20   9920                  inf
+    BIT* 100 samples/batch, rewire 1.1 (OMPL)   13/20   5472                  inf
+    BIT* 200 samples/batch, rewire 0.7          16/20   3457                  9435
+    BIT* 200 samples/batch, rewire 1.5          16/20   2584                  9261
+    BIT* 300 samples/batch, rewire 1.1          17/20   2374                  9628
+    BIT* 300 samples/batch, rewire 1.5          16/20   2296                  11164
+    BIT* 500 samples/batch, rewire 1.1          17/20   3924                  12117
+    BIT* 1000 samples/batch, rewire 1.1         17/20   3819                  11100
+    RRT-Connect, range 1 rad                    20/20   824                   1431
+    RRT-Connect, range 2 rad                    20/20   843                   2264
+    RRT-Connect, range 3 rad                    18/20   706                   3282
+    RRT-Connect, OMPL's range (5.6 rad)         16/20   1974                  4844
+    AORRTC, range 2 rad                         20/20   1554                  1998
+    ==========================================  ======  ====================  =================
+
+    (An earlier wall-clock sweep with a 1 s limit agreed: r-disc neighbourhoods with just-in-time
+    sampling solved 9/20, turning pruning off changed nothing measurable: pruning only acts after a first
+    solution.) Small batches make BIT* re-sample and re-check too often in 28 DOF; very large ones spend
+    the time on the first batch's edge queue; the rewiring factor matters little. We keep 300 samples per
+    batch and OMPL's rewiring factor 1.1 (best success, fewest checks). Even so BIT* needs about three
+    times the checks of RRT-Connect and fails a sixth of the four-arm queries, so it cannot meet the
+    issue's four-arm target (95 % within 1 s, median under 150 ms): the default planner is RRT-Connect
+    with a range of 1 rad (:data:`DEFAULT_ALGORITHM`) and BIT* stays selectable (``algorithm="BITstar"``).
+    OMPL 2's BIT* has no range and ignores the "delay rewiring" and "strict queue ordering" options, so
+    they are not offered.
 
     Attributes:
-        samples_per_batch: states sampled per batch [-]. Fewer samples give a sparser first graph and an
-            earlier first solution in our 14- and 28-D spaces; OMPL's default is 100.
-        rewire_factor: multiplier of the r-disc / k-nearest connection radius [-] (OMPL default 1.1).
+        samples_per_batch: states sampled per batch [-] (OMPL default 100).
+        rewire_factor: multiplier of the k-nearest / r-disc connection count or radius [-] (OMPL 1.1).
         use_k_nearest: k-nearest instead of r-disc neighbourhoods (OMPL default True).
         pruning: prune the graph with the solution cost after each improvement.
         prune_threshold_fraction: relative cost change that triggers pruning [-].
         just_in_time_sampling: sample only inside the current cost bound (only with r-disc).
     """
 
-    samples_per_batch: int = 100
+    samples_per_batch: int = 300
     rewire_factor: float = 1.1
     use_k_nearest: bool = True
     pruning: bool = True
@@ -99,24 +134,28 @@ class PlannerConfig:
         algorithm: one of :data:`ALGORITHMS`.
         time_limit: wall-clock limit of the search [s] (the simplification has its own budget).
         range: longest edge the tree planners add [rad] (joint-space Euclidean); 0 lets OMPL choose
-            (a fifth of the space's extent). Not used by BIT* and PRM*.
+            (a fifth of the space's extent: about 4 rad for two arms, 5.6 rad for four, too long in the
+            crowded four-arm bin). Not used by BIT* and PRM*.
         resolution: largest single-joint step between checked states of a motion [rad].
         seed: seed of OMPL's random number generator (every sample of a query comes from it).
-        simplify: shortcut and smooth the first path with OMPL's ``PathSimplifier``.
-        simplify_time: budget of the simplification [s].
+        simplify: shortcut the first path with OMPL's ``PathSimplifier`` (vertex reduction, partial
+            shortcuts, collapsing close vertices: four rounds of fixed work, so the result does not depend on
+            the machine's speed; OMPL's time-budgeted ``simplify`` overran a 0.1 s budget by 2-5x on four
+            arms and is not deterministic).
+        simplify_time: safety cap of the simplification [s] (it stops early, non-deterministically, there).
         try_straight: test the straight start-goal motion first and return it when valid.
         stop_on_first: stop at the first exact solution (otherwise search until ``time_limit``).
         goal_bias: probability of sampling the goal (RRT, RRT*, Informed RRT*) [-].
         bitstar: BIT* settings.
     """
 
-    algorithm: str = "BITstar"
+    algorithm: str = DEFAULT_ALGORITHM
     time_limit: float = 1.0
-    range: float = 0.0
+    range: float = 1.0
     resolution: float = 0.02
     seed: int = 0
     simplify: bool = True
-    simplify_time: float = 0.2
+    simplify_time: float = 0.5
     try_straight: bool = True
     stop_on_first: bool = True
     goal_bias: float = 0.05
@@ -308,7 +347,13 @@ class SamplingPlanner:
             s_goal[i] = float(goal[i])
         pdef = ob.ProblemDefinition(si)
         pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
-        pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+        objective = ob.PathLengthOptimizationObjective(si)
+        if cfg.stop_on_first:
+            # any finite cost satisfies the objective: RRT*, Informed RRT*, PRM* and BIT* return at the first
+            # solution (they add it to the problem only when solve() ends, so the exact-solution condition
+            # alone would not stop them)
+            objective.setCostThreshold(ob.Cost(float("inf")))
+        pdef.setOptimizationObjective(objective)
         planner = self._make_planner(si, cfg)
         planner.setProblemDefinition(pdef)
         planner.setup()
@@ -341,26 +386,32 @@ class SamplingPlanner:
             t_first[0] = min(t_first[0], t_solve)
         og_path = pdef.getSolutionPath()
         raw_q = self._path_to_array(og_path, n)
-        raw = JointPath(arms, raw_q)
         t_simp = 0.0
         q_final = raw_q
         if cfg.simplify and len(raw_q) > 2:
             ts = time.perf_counter()
             simp = og.PathSimplifier(si, pdef.getGoal(), pdef.getOptimizationObjective())
-            simp.simplify(og_path, cfg.simplify_time)
+            _simplify_fixed(simp, og_path, ts + cfg.simplify_time)
             t_simp = time.perf_counter() - ts
             q_final = self._path_to_array(og_path, n)
         # endpoints exactly as requested
         for q in (raw_q, q_final):
             q[0], q[-1] = start, goal
-        path = JointPath(arms, q_final)
-        # 3. re-check with the library's checker at the configured resolution
-        for p, name in ((raw, "raw"), (path, "simplified")):
-            if not chk.path_valid(np.stack([compose(x) for x in p.q]), res):
-                log.warning("%s returned a %s path that fails the re-check", cfg.algorithm, name)
-                return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg=f"{name} path failed the re-check")
         raw = JointPath(arms, raw_q)
-        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
+        path = JointPath(arms, q_final) if q_final is not raw_q else raw
+        # 3. re-check with the library's checker at the configured resolution
+        def valid(p: JointPath) -> bool:
+            return chk.path_valid(np.stack([compose(x) for x in p.q]), res)
+
+        if not valid(raw):
+            log.warning("%s returned a path that fails the re-check", cfg.algorithm)
+            return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg="the planner's path failed the re-check")
+        msg = ""
+        if path is not raw and not valid(path):
+            # the shortcuts interpolate new vertices between checked states; one of them may collide
+            log.info("%s: the simplified path fails the re-check; returning the unsimplified one", cfg.algorithm)
+            path, msg = raw, "the simplified path failed the re-check; the unsimplified path is returned"
+        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp, msg)
 
     def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
         """The straight joint motion start -> goal if it is collision-free (status STRAIGHT), else NOT_STRAIGHT.
@@ -409,3 +460,18 @@ class SamplingPlanner:
         if a in ("RRT", "RRTstar", "InformedRRTstar"):
             p.setGoalBias(cfg.goal_bias)
         return p
+
+
+def _simplify_fixed(simp, path, deadline: float, rounds: int = 4) -> None:
+    """Shortcut a path with a fixed amount of work (deterministic), stopping early at ``deadline``."""
+    for _ in range(rounds):
+        changed = simp.reduceVertices(path, 0, 0, 0.33)
+        if time.perf_counter() > deadline:
+            break
+        changed |= simp.partialShortcutPath(path, 0, 0, 0.33, 0.005)
+        if time.perf_counter() > deadline:
+            break
+        changed |= simp.reduceVertices(path, 0, 0, 0.33)
+        changed |= simp.collapseCloseVertices(path, 0, 0)
+        if not changed or time.perf_counter() > deadline:
+            break

@@ -19,6 +19,7 @@ IK is where the task level spends its time (the paper's four-arm task planning t
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 import zlib
@@ -196,7 +197,10 @@ class ActionSpace:
         self.ik_ms = 0.0
         self.rejected: list[dict[str, int]] = [{} for _ in self.candidates]
         self._feasible: dict[tuple, bool] = {}
+        self._pairs: dict[tuple, bool] = {}
         self.feasibility_checks = 0
+        #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
+        self.arm_checker: CollisionChecker | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -208,8 +212,12 @@ class ActionSpace:
         config: ActionSpaceConfig = ActionSpaceConfig(),
         cache: ReachabilityCache | None = None,
         arms: Iterable[int] | None = None,
+        arm_checker: CollisionChecker | None = None,
     ) -> ActionSpace:
-        """IK-filter ``grasps`` for every arm (or only ``arms``) and return the action space."""
+        """IK-filter ``grasps`` for every arm (or only ``arms``) and return the action space.
+
+        ``arm_checker``: a second checker that joint actions must also pass (e.g. one that tests only the
+        pairs between different arms, with a safety margin)."""
         t0 = time.perf_counter()
         cache = ReachabilityCache(config.cache_resolution) if cache is None else cache
         ik_before = cache.ik_ms
@@ -226,6 +234,7 @@ class ActionSpace:
                 else:
                     rejected[k][r.reason] = rejected[k].get(r.reason, 0) + 1
         space = cls(workcell, checker, per_arm, config)
+        space.arm_checker = arm_checker
         space.rejected = rejected
         space.ik_ms = cache.ik_ms - ik_before
         space.build_ms = (time.perf_counter() - t0) * 1e3
@@ -267,14 +276,28 @@ class ActionSpace:
             return self._feasible[key]
         ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
         if ok:
-            P = np.array([c.grasp.position for c in act])
-            d = np.linalg.norm(P[:, None] - P[None], axis=-1)
-            ok = bool(np.all(d[np.triu_indices(len(act), 1)] >= self.config.min_separation))
+            sep = self.config.min_separation
+            ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
         if ok:
-            self.feasibility_checks += 1
-            ok = self.checker.is_valid(self.joint_configuration(act, "grasp")) and self.checker.is_valid(
-                self.joint_configuration(act, "pregrasp"))
+            ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
+        return ok
+
+    def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
+        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free.
+
+        Every collision pair involves at most two arms, and each candidate was checked alone against the
+        environment and itself, so a joint action is feasible exactly when all its pairs are (cached)."""
+        key = (id(a), id(b)) if a.arm < b.arm else (id(b), id(a))
+        ok = self._pairs.get(key)
+        if ok is None:
+            self.feasibility_checks += 1
+            ok = True
+            # the arm-arm checker (with its margin) covers every pair the two arms add to their single checks
+            chk = self.checker if self.arm_checker is None else self.arm_checker
+            for which in ("grasp", "pregrasp"):
+                ok = ok and chk.is_valid(self.joint_configuration((a, b), which))
+            self._pairs[key] = ok
         return ok
 
     def action(self, choice: Sequence[Candidate | None]) -> JointAction:
