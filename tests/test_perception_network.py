@@ -154,5 +154,11 @@ def test_authors_weights_load_and_reproduce_recorded_outputs():
         np.testing.assert_allclose(
             [float(o.mean()), float(o[10, 20]), float(o[40, 33])], [mean, a, b], atol=2e-5
         )
+    # refused as our depth-only detector's checkpoint (another input layout, no training record)
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.perception.detector import GraspDetector
+
+    with pytest.raises(InvalidInputError, match="not a checkpoint of our depth-only detector"):
+        GraspDetector.from_checkpoint(load_cell("panda_dual"), CORNELL)
     # cos head bias the README quotes (0.88): background angle target is 0 -> cos 2θ = 1
     assert abs(float(state["cos_output.bias"]) - 0.88) < 0.01

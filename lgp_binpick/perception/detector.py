@@ -121,7 +121,14 @@ class GraspDetector:
     @classmethod
     def from_checkpoint(cls, cell: CellSpec, path: str | Path | None = None, **kw) -> GraspDetector:
         """Our depth-only detector from a checkpoint (the shipped one by default)."""
-        model, _ = load_checkpoint(path or shipped_checkpoint())
+        path = path or shipped_checkpoint()
+        model, extra = load_checkpoint(path)
+        if model.config.input_channels != 1 or not extra:
+            raise InvalidInputError(
+                f"{path} is not a checkpoint of our depth-only detector (input channels "
+                f"{model.config.input_channels}, {'no' if not extra else 'a'} training record); for the authors' "
+                "RGB-D weights use GraspDetector.cornell / --detector grconvnet-cornell --weights PATH"
+            )
         return cls(model, cell, **kw)
 
     @classmethod
