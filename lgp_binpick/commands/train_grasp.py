@@ -18,6 +18,13 @@ def register(subparsers) -> None:
     p.add_argument(
         "--out", required=True, help="checkpoint file to write (.safetensors); a .json record goes next to it"
     )
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT",
+        help="start from this checkpoint (continued training; fresh optimiser and schedule) "
+        "instead of random weights from --seed",
+    )
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument(
@@ -59,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         cfg,
         val_data=args.val,
         progress=not args.no_progress,
-        extra={"command": command, "train_seed": args.seed},
+        extra={"command": command, "train_seed": args.seed, "init": args.init},
+        init=args.init,
     )
     manifest = json.loads((Path(args.data) / "manifest.json").read_text())
     record = {
@@ -71,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
             "config": manifest["config"],
         },
         "val": args.val,
+        "init": args.init,
         **res.record(),
     }
     if args.val:

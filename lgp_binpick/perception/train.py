@@ -186,8 +186,15 @@ def train(
     val_data: str | Path | None = None,
     progress: bool = True,
     extra: dict | None = None,
+    init: str | Path | None = None,
 ) -> TrainResult:
-    """Train a depth-only GR-ConvNet on a dataset folder and write the best checkpoint to ``out``."""
+    """Train a depth-only GR-ConvNet on a dataset folder and write the best checkpoint to ``out``.
+
+    Args:
+        init: checkpoint to start from (continued training / fine-tuning) instead of fresh weights
+            drawn from ``config.seed``; its architecture must match the data (depth only, same input
+            size, ``config.channels``). The optimiser and learning-rate schedule start afresh.
+    """
     from tqdm import tqdm
 
     t_start = time.perf_counter()
@@ -207,9 +214,20 @@ def train(
     if len(td) == 0:
         raise InvalidInputError(f"dataset {data} has no training samples after the validation split")
     size = depths.shape[1]
-    model = GRConvNet(
-        GRConvNetConfig(channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout)
-    )
+    arch = GRConvNetConfig(channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout)
+    model = GRConvNet(arch)
+    if init is not None:
+        from lgp_binpick.perception.grconvnet import load_checkpoint
+
+        start, _ = load_checkpoint(init)
+        sc = start.config
+        if (sc.channels, sc.input_channels, sc.input_size) != (arch.channels, 1, size):
+            raise InvalidInputError(
+                f"--init checkpoint {init} is a GR-ConvNet with C={sc.channels}, N_in={sc.input_channels}, "
+                f"input {sc.input_size}; training here needs C={arch.channels}, N_in=1, input {size}"
+            )
+        model.load_state_dict(start.state_dict())
+        log.info("initialised from %s", init)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     n_batches = math.ceil(len(td) / config.batch_size)
     if config.max_batches:
