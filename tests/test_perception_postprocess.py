@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import DepthImage, project
+from lgp_binpick.camera import DepthImage, backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.labels import GraspRect, rasterise
@@ -15,11 +15,14 @@ from lgp_binpick.perception.postprocess import (
     BinCrop,
     DecodeConfig,
     GraspPoseConfig,
+    GripperShape,
     decode,
     fill_missing,
+    gripper_collision,
     peaks,
     to_world,
 )
+from lgp_binpick.types import Grasp
 
 
 @pytest.fixture(scope="module")
@@ -125,3 +128,91 @@ def test_peaks_order_distance_and_threshold():
 def test_depth_image_wrong_size_is_refused(cell):
     with pytest.raises(InvalidInputError, match="shape"):
         DepthImage(np.zeros((10, 10)), cell.camera)
+
+
+def _box_heights(cam, boxes):
+    """Exact seen heights [m] of axis-aligned box tops ((x0, x1, y0, y1, top) [m]) on the table z = 0."""
+    rows, cols = np.indices((cam.height, cam.width))
+    o = backproject(cam, rows, cols, np.zeros(rows.shape))
+    v = backproject(cam, rows, cols, np.ones(rows.shape)) - o
+    heights = np.zeros(rows.shape)
+    for x0, x1, y0, y1, top in sorted(boxes, key=lambda b: b[4]):
+        p = o + ((top - o[..., 2]) / v[..., 2])[..., None] * v  # where each pixel's ray crosses z = top
+        inside = (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
+        heights[inside] = np.maximum(heights[inside], top)
+    return heights
+
+
+def test_gripper_collision_finds_what_stops_the_hand(cell):
+    cam, sh = cell.camera, GripperShape()
+    x, y = 0.55, -0.05
+    # a 25 mm wide, 14 mm thick bar (the wrench's handle) along world y; closing along world x (yaw 0)
+    bar = (x - 0.0125, x + 0.0125, y - 0.08, y + 0.08, 0.014)
+    g = Grasp(np.array([x, y, 0.007]), 0.0, 0.025)
+    free = gripper_collision(g, _box_heights(cam, [bar]), cam, sh)
+    # nothing in the way: the TCP goes down to where the pads touch the floor, the pads cover the bar
+    assert free.free and free.part == ""
+    assert free.z_stop == pytest.approx(sh.pad_below_tcp)
+    assert free.grip == pytest.approx(0.014)
+    # a 20 mm tall neighbour under the +x pad (pad inner face at 12.5 + 15 mm from the centre)
+    nb = (x + 0.03, x + 0.05, y - 0.02, y + 0.02, 0.020)
+    chk = gripper_collision(g, _box_heights(cam, [bar, nb]), cam, sh)
+    assert chk.part == "pad+" and not chk.free
+    assert chk.z_stop == pytest.approx(0.020 + sh.pad_below_tcp)
+    assert chk.grip == pytest.approx(0.014 - 0.020)
+    # a 60 mm bin wall 90 mm away along the closing direction: only the hand reaches over it
+    wall = (x + 0.09, x + 0.11, y - 0.3, y + 0.3, 0.060)
+    chk = gripper_collision(g, _box_heights(cam, [bar, wall]), cam, sh)
+    assert chk.part == "hand" and not chk.free
+    assert chk.z_stop == pytest.approx(0.060 - sh.hand_above_tcp)
+    assert chk.grip == pytest.approx(0.014 - (0.060 - sh.hand_above_tcp - sh.pad_below_tcp))
+    # closing along the wall instead (yaw 90 deg) keeps the hand clear of it (the bar, turned, too)
+    bar_x = (x - 0.08, x + 0.08, y - 0.0125, y + 0.0125, 0.014)
+    g90 = Grasp(np.array([x, y, 0.007]), math.pi / 2, 0.025)
+    assert gripper_collision(g90, _box_heights(cam, [bar_x, wall]), cam, sh).free
+
+
+def test_gripper_shape_is_the_simulated_franka_hand(cell):
+    """The defaults of GripperShape against the hand's collision geoms in the MuJoCo cell (TCP frame)."""
+    mujoco = pytest.importorskip("mujoco")
+    from lgp_binpick.objects import object_library
+    from lgp_binpick.problem import Problem
+    from lgp_binpick.sim.scene import scene_from_problem
+    from lgp_binpick.workcell import Workcell
+
+    wc = Workcell(cell)
+    scene = scene_from_problem(Problem("empty", cell, (), object_library(None)))
+    scene.forward()
+    m, d = scene.model, scene.data
+    T_tcp_world = np.linalg.inv(wc.tcp_pose(wc.q_home, 0).homogeneous)
+    half = scene.gripper_opening(0) / 2
+    boxes = {}
+    for name in ("panda_hand", "panda_leftfinger"):
+        body = m.body(f"{scene.arms[0].name}/{name}").id
+        for gid in range(m.ngeom):
+            if m.geom_bodyid[gid] != body or not (m.geom_contype[gid] or m.geom_conaffinity[gid]):
+                continue
+            if m.geom_type[gid] == mujoco.mjtGeom.mjGEOM_MESH:
+                mid = m.geom_dataid[gid]
+                v = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+            else:
+                v = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * m.geom_size[gid]
+            w = v @ d.geom_xmat[gid].reshape(3, 3).T + d.geom_xpos[gid]
+            p = w @ T_tcp_world[:3, :3].T + T_tcp_world[:3, 3]  # TCP frame: x across, y closing, z down
+            boxes.setdefault(name, []).append((p.min(0), p.max(0)))
+    ((hlo, hhi),) = boxes["panda_hand"]
+    sh = GripperShape()
+    assert -hhi[2] == pytest.approx(sh.hand_above_tcp, abs=5e-4)  # bottom of the hand above the TCP
+    assert max(-hlo[1], hhi[1]) <= sh.hand_half_length + 5e-4
+    assert max(-hlo[0], hhi[0]) <= sh.hand_half_width + 5e-4
+    fingers = boxes["panda_leftfinger"]
+    pad = max(fingers, key=lambda b: b[1][2])  # the lowest-reaching box is the pad
+    assert pad[1][2] == pytest.approx(sh.pad_below_tcp, abs=5e-4)
+    assert pad[0][1] == pytest.approx(half, abs=5e-4)  # inner face at half the opening
+    assert pad[1][1] - pad[0][1] == pytest.approx(sh.pad_depth, abs=5e-4)
+    assert max(-pad[0][0], pad[1][0]) == pytest.approx(sh.pad_half_width, abs=5e-4)
+    for lo, hi in fingers:  # every other finger box lies within the "finger" part of the shape
+        if hi[2] > 0:
+            continue
+        assert -hi[2] >= sh.finger_above_tcp - 5e-4
+        assert hi[1] - half <= sh.finger_reach + 5e-4 and max(-lo[0], hi[0]) <= sh.finger_half_width + 5e-4

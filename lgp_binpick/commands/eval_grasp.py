@@ -27,6 +27,12 @@ def register(subparsers) -> None:
         help="rank grasps within this quality margin of the best by height (0: by quality only)",
     )
     p.add_argument(
+        "--gripper-check",
+        choices=("on", "off"),
+        default="off",
+        help="collision-aware ranking: grasps whose open hand would hit the seen surface go last",
+    )
+    p.add_argument(
         "--objects",
         default=None,
         help="folder of real mesh objects (e.g. ../shared/assets/ycb) instead of the stand-ins",
@@ -57,10 +63,17 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.perception.evaluate import EvalConfig, evaluate
 
     cell = load_cell(args.cell)
+    gripper = None
+    if args.gripper_check == "on":
+        from lgp_binpick.perception.postprocess import GripperShape
+
+        gripper = GripperShape(max_opening=cell.gripper.max_opening)
     if args.detector == "grconvnet":
-        det = GraspDetector.from_checkpoint(cell, args.checkpoint, prefer_top=args.prefer_top)
+        det = GraspDetector.from_checkpoint(
+            cell, args.checkpoint, prefer_top=args.prefer_top, gripper=gripper
+        )
     else:
-        det = GraspDetector.cornell(cell, args.weights, prefer_top=args.prefer_top)
+        det = GraspDetector.cornell(cell, args.weights, prefer_top=args.prefer_top, gripper=gripper)
     from lgp_binpick.perception.dataset import settle_and_raycast
 
     kw = {}
@@ -87,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     out["source"] = args.source
     out["bf16"] = det.bf16
     out["prefer_top"] = det.prefer_top
+    out["gripper_check"] = args.gripper_check
     out["objects"] = args.objects or "stand-ins"
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)

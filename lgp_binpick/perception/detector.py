@@ -27,10 +27,13 @@ from lgp_binpick.perception.postprocess import (
     DecodeConfig,
     Detection,
     GraspPoseConfig,
+    GripperShape,
     decode,
     fill_missing,
+    gripper_collision,
     missing_mask,
     normalise_depth,
+    surface_heights,
     to_world,
 )
 from lgp_binpick.types import Grasp
@@ -85,6 +88,10 @@ class GraspDetector:
         prefer_top: clutter-aware ranking. Among the decoded grasps whose quality is within this margin
             of the best one, the one on the highest surface comes first (an object on top of the pile is
             the least likely to be pinned by others, the rule the oracle uses); 0 ranks by quality only.
+        gripper: collision-aware ranking (None: off). Grasps whose open hand, coming straight down,
+            would hit the surface seen in the depth image (a neighbour under a finger pad, the hand on a
+            bin wall; :func:`~lgp_binpick.perception.postprocess.gripper_collision`) go after the free
+            ones, in their order; ``info["gripper"]`` lists the colliding part per grasp.
     """
 
     def __init__(
@@ -97,6 +104,7 @@ class GraspDetector:
         crop: BinCrop | None = None,
         bf16: str = "auto",
         prefer_top: float = 0.0,
+        gripper: GripperShape | None = None,
     ):
         if bf16 not in ("auto", "on", "off"):
             raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
@@ -106,6 +114,7 @@ class GraspDetector:
         if prefer_top < 0:
             raise InvalidInputError(f"prefer_top must be >= 0, got {prefer_top}")
         self.prefer_top = prefer_top
+        self.gripper = gripper
         self.model = model.eval()
         self.cell = cell
         self.decode_config = decode_config or DecodeConfig()
@@ -222,4 +231,13 @@ class GraspDetector:
                 ),
             )
             grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
-        return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss)
+        info = {}
+        if self.gripper is not None and grasps:
+            heights = surface_heights(filled, image.camera)
+            checks = [
+                gripper_collision(g, heights, image.camera, self.gripper, self.cell.table_top) for g in grasps
+            ]
+            order = sorted(range(len(grasps)), key=lambda i: not checks[i].free)
+            grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
+            info["gripper"] = [checks[i].part for i in order]
+        return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss, info)

@@ -307,3 +307,150 @@ def to_world(
     return Grasp(
         position=pos, yaw=yaw, width=width, quality=float(quality), object_id=rect.object_id, pixel=(r, c)
     )
+
+
+# ------------------------------------------------------------------------------ gripper collision test
+
+
+@dataclass(frozen=True)
+class GripperShape:
+    """Top-down shape of the parallel-jaw hand for the depth-image collision test.
+
+    Boxes in the TCP's frame, with ``c`` the closing direction (cos yaw, sin yaw, 0), ``a`` the horizontal
+    axis across it, heights measured upwards from the TCP. The defaults are the Franka hand's collision
+    geometry (the Panda URDF's finger pads and hand mesh, as loaded in MuJoCo; checked against it in
+    ``tests/test_perception_postprocess.py``).
+
+    Attributes:
+        pad_below_tcp: how far the finger pads reach below the TCP [m].
+        pad_half_width: half-size of a pad along ``a`` [m].
+        pad_depth: thickness of a pad along ``c``, from its inner face outwards [m].
+        finger_above_tcp: bottom of the wider finger bodies behind the pads, above the TCP [m].
+        finger_half_width: their half-size along ``a`` [m].
+        finger_reach: how far beyond a pad's inner face they extend along ``c`` [m].
+        hand_above_tcp: bottom of the hand body above the TCP [m].
+        hand_half_length: half-size of the hand along ``c`` [m].
+        hand_half_width: half-size of the hand along ``a`` [m].
+        open_margin: pre-grasp opening = grasp width + this [m] (as the executed pick rounds open).
+        max_opening: largest pad distance [m].
+        min_grip: least height of the object's side the pads must still cover where the hand stops [m].
+        spacing: sampling step over each part's footprint [m].
+    """
+
+    pad_below_tcp: float = 0.0095
+    pad_half_width: float = 0.0088
+    pad_depth: float = 0.0152
+    finger_above_tcp: float = 0.0047
+    finger_half_width: float = 0.011
+    finger_reach: float = 0.026
+    hand_above_tcp: float = 0.0374
+    hand_half_length: float = 0.104
+    hand_half_width: float = 0.0316
+    open_margin: float = 0.03
+    max_opening: float = 0.08
+    min_grip: float = 0.005
+    spacing: float = 0.003
+
+    def __post_init__(self):
+        if self.spacing <= 0 or self.min_grip < 0 or self.max_opening <= 0:
+            raise InvalidInputError(
+                f"gripper shape needs spacing > 0, min_grip >= 0 and max_opening > 0, got {self}"
+            )
+
+    def parts(self, width: float) -> list[tuple[str, np.ndarray, float]]:
+        """Footprint samples of each part for a grasp of ``width`` [m].
+
+        Returns:
+            (name, (N, 2) sample points (c, a) in the TCP's horizontal frame [m], bottom height above the
+            TCP [m]) per part.
+        """
+        half = 0.5 * min(self.max_opening, width + self.open_margin)
+
+        def grid(c0, c1, a):
+            cs = np.linspace(c0, c1, max(2, int(math.ceil((c1 - c0) / self.spacing)) + 1))
+            as_ = np.linspace(-a, a, max(2, int(math.ceil(2 * a / self.spacing)) + 1))
+            cc, aa = np.meshgrid(cs, as_)
+            return np.stack([cc.ravel(), aa.ravel()], axis=1)
+
+        out = []
+        for sgn, side in ((1.0, "+"), (-1.0, "-")):
+            pad = grid(half, half + self.pad_depth, self.pad_half_width) * [sgn, 1.0]
+            finger = grid(half, half + self.finger_reach, self.finger_half_width) * [sgn, 1.0]
+            out.append((f"pad{side}", pad, -self.pad_below_tcp))
+            out.append((f"finger{side}", finger, self.finger_above_tcp))
+        out.append(
+            (
+                "hand",
+                grid(-self.hand_half_length, self.hand_half_length, self.hand_half_width),
+                self.hand_above_tcp,
+            )
+        )
+        return out
+
+
+def surface_heights(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
+    """World height [m] of the surface each pixel of the (hole-filled) depth image [m] sees, (H, W)."""
+    d = fill_missing(depth)
+    rows, cols = np.indices(d.shape)
+    return backproject(camera, rows, cols, d)[..., 2]
+
+
+@dataclass(frozen=True)
+class GripperCheck:
+    """Outcome of :func:`gripper_collision` for one grasp.
+
+    Attributes:
+        free: where the hand stops, the pads still cover at least ``min_grip`` of the object.
+        part: the part that stops the hand above the grasp height ('' if none: ``pad+``, ``pad-``,
+            ``finger+``, ``finger-``, ``hand``).
+        z_stop: TCP height where the descending hand stops [m] (the grasp height if nothing is in the way).
+        grip: height of the object's side between the pads there, ``z_top - (z_stop - pad_below_tcp)`` [m].
+    """
+
+    free: bool
+    part: str
+    z_stop: float
+    grip: float
+
+
+def gripper_collision(
+    grasp: Grasp,
+    heights: np.ndarray,
+    camera: CameraSpec,
+    shape: GripperShape = GripperShape(),
+    floor_z: float = 0.0,
+) -> GripperCheck:
+    """Where the open hand, coming straight down to ``grasp``, stops on the surface seen in the depth image.
+
+    The TCP heads for height z (at least ``floor_z + pad_below_tcp``, where the pads touch the floor).
+    Part p of :class:`GripperShape` has its bottom h_p above the TCP and touches the seen surface s(x, y)
+    (``heights``, see :func:`surface_heights`) under its footprint F_p when the TCP is at
+    ``max_{F_p} s - h_p``; the hand stops at ``z_stop = max(z, max_p (max_{F_p} s - h_p))``. The pads
+    then reach down to ``z_stop - pad_below_tcp`` and cover ``grip = z_top - (z_stop - pad_below_tcp)``
+    of the object, z_top being the seen surface at the grasp point; the grasp is free when
+    ``grip >= min_grip``. A neighbour under a pad, a bin wall under the hand or a wider part of the object
+    itself under a finger all stop the hand. Footprint points outside the image are not tested.
+    """
+    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+    a = np.array([-c[1], c[0]])
+    z_tcp = max(float(grasp.position[2]), floor_z + shape.pad_below_tcp)
+    h, w = heights.shape
+
+    def pixels(xy, z):
+        r, col, _ = project(camera, np.concatenate([xy, np.full((len(xy), 1), z)], axis=1))
+        r, col = np.round(r).astype(int), np.round(col).astype(int)
+        inside = (r >= 0) & (r < h) & (col >= 0) & (col < w)
+        return r[inside], col[inside]
+
+    r0, c0 = pixels(grasp.position[None, :2], float(grasp.position[2]))
+    z_top = float(heights[r0[0], c0[0]]) if len(r0) else float(grasp.position[2])
+    z_stop, part = z_tcp, ""
+    for name, pts, dz in shape.parts(grasp.width):
+        r, col = pixels(grasp.position[:2] + pts[:, :1] * c + pts[:, 1:] * a, z_tcp + dz)
+        if len(r) == 0:
+            continue
+        stop = float(heights[r, col].max()) - dz
+        if stop > z_stop:
+            z_stop, part = stop, name
+    grip = z_top - (z_stop - shape.pad_below_tcp)
+    return GripperCheck(grip >= shape.min_grip, part, z_stop, grip)
