@@ -124,3 +124,50 @@ def test_prefer_top_ranks_near_best_grasps_by_height(cell):
     np.testing.assert_allclose(by_height[0].position[:2], b[:2], atol=0.006)
     with pytest.raises(InvalidInputError, match="prefer_top"):
         GraspDetector(_MapsNet(maps), cell, prefer_top=-1.0)
+
+
+def test_gripper_check_ranks_reachable_grasps_first(cell):
+    from lgp_binpick.camera import backproject
+    from lgp_binpick.perception.labels import GraspRect
+    from lgp_binpick.perception.postprocess import GripperShape, gripper_collision, surface_heights
+
+    cam = cell.camera
+    crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
+    a, b = np.array([0.45, 0.05, 0.0]), np.array([0.55, -0.08, 0.0])
+    rects = []
+    for p in (a, b):
+        r, c, _ = project(cam, p)
+        rects.append(crop.rect_to_input(GraspRect(float(r), float(c), 0.0, 14.0, 7.0)))
+    maps = rasterise(rects, 96)
+    q = maps.quality.copy()
+    q[maps.quality > 0] = 0.9
+    rb, cb = int(round(rects[1].row)), int(round(rects[1].col))
+    q[rb - 3 : rb + 4, cb - 3 : cb + 4] *= 0.95  # b slightly worse than a
+    maps = GraspMaps(q, maps.cos2, maps.sin2, maps.width)
+    rows, cols = np.indices((cam.height, cam.width))
+    o = backproject(cam, rows, cols, np.zeros(rows.shape))
+    v = backproject(cam, rows, cols, np.ones(rows.shape)) - o
+
+    def depth_of(heights):  # depth [m] at which each pixel's ray reaches the given height [m]
+        return ((heights - o[..., 2]) / v[..., 2]).astype(np.float32)
+
+    flat = np.zeros(rows.shape)
+    g_a = GraspDetector(_MapsNet(maps), cell).detect(DepthImage(depth_of(flat), cam), k=2).grasps[0]
+    np.testing.assert_allclose(g_a.position[:2], a[:2], atol=0.006)
+    # a 40 mm tall neighbour where a's +closing finger pad comes down
+    closing = np.array([math.cos(g_a.yaw), math.sin(g_a.yaw)])
+    pad = a[:2] + (g_a.width / 2 + 0.015 + 0.0076) * closing
+    p0 = o + ((0.04 - o[..., 2]) / v[..., 2])[..., None] * v
+    heights = np.where(np.linalg.norm(p0[..., :2] - pad, axis=-1) < 0.012, 0.04, 0.0)
+    p1 = o + ((0.014 - o[..., 2]) / v[..., 2])[..., None] * v
+    for p in (a, b):  # a 14 mm thick object under each grasp, narrower than the grasp
+        on = np.linalg.norm(p1[..., :2] - p[:2], axis=-1) < 0.4 * g_a.width
+        heights[on] = 0.014
+    img = DepthImage(depth_of(heights), cam)
+    plain = GraspDetector(_MapsNet(maps), cell).detect(img, k=2)
+    checked = GraspDetector(_MapsNet(maps), cell, gripper=GripperShape()).detect(img, k=2)
+    np.testing.assert_allclose(plain.grasps[0].position[:2], a[:2], atol=0.006)
+    np.testing.assert_allclose(checked.grasps[0].position[:2], b[:2], atol=0.006)
+    assert checked.info["gripper"][0] == "" and checked.info["gripper"][1].startswith("pad")
+    hs = surface_heights(img.depth, cam)
+    assert [gripper_collision(g, hs, cam).free for g in checked.grasps] == [True, False]
