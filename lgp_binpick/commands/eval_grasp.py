@@ -29,8 +29,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--gripper-check",
         choices=("on", "off"),
-        default="off",
-        help="collision-aware ranking: grasps whose open hand would hit the seen surface go last",
+        default="on",
+        help="collision-aware ranking (default on): grasps whose open hand, coming down, would stop on the "
+        "seen surface (a neighbour under a pad, the hand on a bin wall) go after the free ones",
     )
     p.add_argument(
         "--objects",
