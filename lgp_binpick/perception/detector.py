@@ -91,7 +91,7 @@ class GraspDetector:
         gripper: collision-aware ranking (None: off). Grasps whose open hand, coming straight down,
             would hit the surface seen in the depth image (a neighbour under a finger pad, the hand on a
             bin wall; :func:`~lgp_binpick.perception.postprocess.gripper_collision`) go after the free
-            ones, in their order; ``info["gripper"]`` lists the colliding part per grasp.
+            ones, in their order; ``info["gripper"]`` names the part that stops each grasp ('' if free).
     """
 
     def __init__(
@@ -239,5 +239,5 @@ class GraspDetector:
             ]
             order = sorted(range(len(grasps)), key=lambda i: not checks[i].free)
             grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
-            info["gripper"] = [checks[i].part for i in order]
+            info["gripper"] = [checks[i].part if not checks[i].free else "" for i in order]
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss, info)
