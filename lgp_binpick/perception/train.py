@@ -214,7 +214,9 @@ def train(
     if len(td) == 0:
         raise InvalidInputError(f"dataset {data} has no training samples after the validation split")
     size = depths.shape[1]
-    arch = GRConvNetConfig(channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout)
+    arch = GRConvNetConfig(
+        channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout
+    )
     model = GRConvNet(arch)
     if init is not None:
         from lgp_binpick.perception.grconvnet import load_checkpoint
