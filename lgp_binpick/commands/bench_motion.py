@@ -218,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
         if opt.builds > builds:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
-              "refine_ms": o.timings_ms["solve"], "refine_cpu_ms": o.timings_ms["solve_cpu"], "verify_ms": o.timings_ms["check"], "seed_ms": o.timings_ms["seed"],
+              "refine_ms": o.timings_ms.get("solve", 0.0), "refine_cpu_ms": o.timings_ms.get("solve_cpu", 0.0),
+              "verify_ms": o.timings_ms.get("check", 0.0), "seed_ms": o.timings_ms.get("seed", 0.0),
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}

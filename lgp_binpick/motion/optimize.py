@@ -34,9 +34,13 @@ kinds, arms) and the config; targets, the start state and the inactive arms' sph
 another grasp is a new solve, not a new build. Inspect ``program.nlp`` / ``program.row_names``, change the
 config, rebuild.
 
-**Solver.** IPOPT (MUMPS, exact Hessian) is the default. Also tried on the bench: IPOPT with a limited-memory
-Hessian (more iterations, slower overall here) and SQP (``sqpmethod`` with qrqp, slower and less robust on
-the collision rows). Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig`.
+**Solver.** IPOPT (MUMPS) is the default, with the exact Hessian of the cost and of the skeleton
+constraints and the collision rows linearised (``collision_curvature=False``). Also tried, on the bench's
+two-arm motions: IPOPT with a limited-memory Hessian (without collision rows: 19 instead of 7 iterations and
+about 25 times slower); IPOPT with the collision rows' curvature (about 8 times slower per iteration);
+CasADi's JIT compilation of the program (a 40 MB C file that gcc had not compiled after minutes); CasADi's
+``sqpmethod`` with ``qrqp`` (0.1-4 minutes per solve with its exact Hessian, and one failure in three).
+Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``).
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with
@@ -860,7 +864,8 @@ class TrajectoryOptimizer:
     def _seed_knots(self, program: Program, skeleton: Skeleton, seed, q_rest) -> np.ndarray | None:
         dof = program.dof
         wps = None
-        if seed is None or isinstance(seed, Mapping):
+        missing = seed is None or (isinstance(seed, Mapping) and any(seed.get(n) is None for n, _, _ in program.phase_knots))
+        if missing:
             wps = self.waypoint_seed(skeleton, q_rest)
             if wps is None:
                 return None
@@ -925,7 +930,8 @@ class TrajectoryOptimizer:
         Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
         if Q0 is None:
             return self._failed(prog, OptimizeStatus.SEED_FAILED, "no seed: a pose of the skeleton is unreachable by IK",
-                                {"build": t_build})
+                                {"build": t_build, "seed": 1e3 * (time.perf_counter() - t1), "solve": 0.0,
+                                 "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
         T0 = self._seed_durations(prog, Q0)
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
