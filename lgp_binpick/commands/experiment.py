@@ -43,6 +43,7 @@ class Arm:
     policy: str
     problem: str
     max_rounds: int = 40
+    params: tuple[tuple[str, float], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
@@ -50,7 +51,9 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
-    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),),
+    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
+                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),)),
+                 Arm("distance/spread0.10", "distance", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -73,20 +76,22 @@ _WORKCELLS: dict = {}
 
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
+    from lgp_binpick.errors import ProblemError
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
-    from lgp_binpick.errors import ProblemError
-
     try:
-        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"))
+        problem = load_sized_problem(spec["problem"], spec["bin"], spec.get("cell"), spec.get("objects"), spec.get("n_objects"),
+                                     **dict(spec.get("params", ())))
     except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
     name = problem.cell.name
     if name not in _WORKCELLS:
+        from lgp_binpick.pipeline import planning_checker
+
         w = Workcell.load(problem.cell)
-        _WORKCELLS[name] = (w, w.collision_checker())
+        _WORKCELLS[name] = (w, planning_checker(w, PipelineConfig().arm_margin))
     w, chk = _WORKCELLS[name]
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
                          max_rounds=spec["max_rounds"])
@@ -104,6 +109,7 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
         for b in range(bins):
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
+                            "params": list(arm.params),
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
                             "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
@@ -180,7 +186,11 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
 
 
 def summarise(episodes: list[dict], bins: int) -> dict:
-    """The results.json entry of one policy (``episodes``: all its bins and trials)."""
+    """The results.json entry of one policy (``episodes``: all its bins and trials).
+
+    ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
+    counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
+    """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
     picked = sum(e["picked"] for e in episodes)
@@ -209,9 +219,12 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
+        "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
+                        for r in ("no_top_grasp", "covered", "failed", "unreachable")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
         "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
         "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
+        "cycle_cpu_ms_median": float(np.median([r.get("cycle_cpu_ms", np.nan) for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_mean": float(np.mean([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "task_ms_median": float(np.median([r["task_ms"] for r in all_rounds])) if all_rounds else float("nan"),
         "motion_ms_mean": float(np.mean([r["motion_ms"] for r in all_rounds])) if all_rounds else float("nan"),
@@ -281,9 +294,9 @@ def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
         files.append("robot_usage.png")
     if name == "four-arm":
         fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        eps = next(iter(by_key.values()))
-        cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
-        ax.hist(cyc, bins=20)
+        for key, eps in by_key.items():
+            cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
+            ax.hist(cyc, bins=20, alpha=0.6, label=key)
         ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
         ax.set_xlabel("task + motion planning [ms]")
         ax.legend(fontsize=8)
@@ -301,8 +314,10 @@ def table(name: str, results: dict, meta: dict) -> str:
              f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
     if name in ("centred", "excentred", "policies", "robot-usage"):
         base = pol.get("sequential", {}).get("picks_per_round")
-        lines += ["| policy | rounds to clear (all bins of a trial) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median) | paper |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
+                  "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
+                  "| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
             vs = f"{(s['picks_per_round'] / base - 1) * 100:+.0f} %" if base else "-"
@@ -313,20 +328,23 @@ def table(name: str, results: dict, meta: dict) -> str:
                 paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
             if name in ("centred", "excentred") and k != "sequential":
                 paper = PAPER[name] if k == "kinematic" else ""
-            lines.append(f"| {k} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
+            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
-        s = pol["kinematic"]
         p = PAPER["four-arm"]
-        lines += ["| four arms, one round | ours | paper |", "|---|---|---|",
-                  f"| share of the 4 objects picked in the round | {s['one_round_pick_share'] * 100:.1f} % | {p['success_rate'] * 100:.1f} % |",
-                  f"| success rate of the robots used | {s['robot_success_rate'] * 100:.1f} % | |",
-                  f"| rounds using all four arms | {s['all_arms_share'] * 100:.1f} % | |",
-                  f"| arms used (mean) | {s['arms_used_mean']:.2f} | 4 |",
-                  f"| task planning [ms] mean / median | {s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f} | {p['task_ms']} (mean) |",
-                  f"| motion planning [ms] mean / median | {s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f} | {p['motion_ms']} (mean) |",
-                  f"| task + motion [ms] mean / median | {s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f} | {p['cycle_ms']} (mean) |"]
+        keys = list(pol)
+        lines += ["| four arms, one round | " + " | ".join(keys) + " | paper |", "|---" * (len(keys) + 2) + "|"]
+        rows = [("share of the 4 objects picked in the round", lambda s: f"{s['one_round_pick_share'] * 100:.1f} %", f"{p['success_rate'] * 100:.1f} %"),
+                ("success rate of the robots used", lambda s: f"{s['robot_success_rate'] * 100:.1f} %", ""),
+                ("rounds using all four arms", lambda s: f"{s['all_arms_share'] * 100:.1f} %", "(all)"),
+                ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
+                ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
+                ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)"),
+                ("task + motion, CPU time [ms] median", lambda s: f"{s['cycle_cpu_ms_median']:.1f}", "")]
+        for label, f, paper in rows:
+            lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
     return "\n".join(lines) + "\n"
 
 
@@ -353,7 +371,7 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
             "wall_s": round(wall, 1), "skipped_episodes": [(e["key"], e["bin"], e["trial"], e["error"]) for e in errors]}
     base = pol.get("sequential", {}).get("picks_per_round")
     if base:
-        for k, s in pol.items():
+        for s in pol.values():
             s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
     results = {"meta": meta, "policies": pol, "paper": PAPER[name]}
     out.mkdir(parents=True, exist_ok=True)

@@ -79,8 +79,9 @@ class GraspDetector:
         cell: the cell whose camera and bin fix the crop.
         decode_config, pose_config: post-processing settings.
         name: detector name reported by the evaluation.
-        rgb: feed RGB-D (the authors' Cornell model) instead of depth only.
-        crop_margin: margin around the bin's rim in the crop [m].
+        crop: the image window fed to the network (default: the bin's, at the network's input size).
+        bf16: run the forward pass under bf16 autocast: "auto" (where the CPU computes bf16 natively,
+            AVX512-BF16 or AMX; the shipped model was validated that way), "on" or "off".
     """
 
     def __init__(
@@ -91,7 +92,13 @@ class GraspDetector:
         pose_config: GraspPoseConfig | None = None,
         name: str = "grconvnet",
         crop: BinCrop | None = None,
+        bf16: str = "auto",
     ):
+        if bf16 not in ("auto", "on", "off"):
+            raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
+        from lgp_binpick.perception.train import cpu_has_bf16
+
+        self.bf16 = bf16 == "on" or (bf16 == "auto" and cpu_has_bf16())
         self.model = model.eval()
         self.cell = cell
         self.decode_config = decode_config or DecodeConfig()
@@ -100,7 +107,9 @@ class GraspDetector:
         self.rgb = model.config.input_channels == 4
         self.crop = crop or BinCrop.around_bin(cell, model.config.input_size)
         if self.crop.size != model.config.input_size:
-            raise InvalidInputError(f"crop size {self.crop.size} != network input size {model.config.input_size}")
+            raise InvalidInputError(
+                f"crop size {self.crop.size} != network input size {model.config.input_size}"
+            )
 
     @classmethod
     def from_checkpoint(cls, cell: CellSpec, path: str | Path | None = None, **kw) -> GraspDetector:
@@ -118,7 +127,9 @@ class GraspDetector:
         # native resolution: a 224 px window centred on the bin window (no resizing)
         side = min(CORNELL_INPUT_SIZE, cell.camera.height, cell.camera.width)
         if side != CORNELL_INPUT_SIZE:
-            raise InvalidInputError(f"the camera image ({cell.camera.height}x{cell.camera.width}) is smaller than 224 px")
+            raise InvalidInputError(
+                f"the camera image ({cell.camera.height}x{cell.camera.width}) is smaller than 224 px"
+            )
         rc, cc = full.row0 + full.side / 2, full.col0 + full.side / 2
         row0 = int(min(max(round(rc - side / 2), 0), cell.camera.height - side))
         col0 = int(min(max(round(cc - side / 2), 0), cell.camera.width - side))
@@ -126,16 +137,26 @@ class GraspDetector:
         kw.setdefault("name", "grconvnet-cornell")
         return cls(model, cell, crop=crop, **kw)
 
+    def warmup(self) -> None:
+        """One forward pass on zeros (the first call pays torch's one-off set-up; keep it out of timings)."""
+        s = self.model.config.input_size
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            self.model(torch.zeros(1, self.model.config.input_channels, s, s))
+
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
         """Network input (1, N_in, S, S) and the hole-filled full depth image [m]."""
         if image.depth.shape != self.crop.image_shape:
-            raise InvalidInputError(f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}")
+            raise InvalidInputError(
+                f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
+            )
         filled = fill_missing(image.depth)
         d = normalise_depth(self.crop.apply(filled))
         if not self.rgb:
             return torch.from_numpy(d[None, None]), filled
         if image.rgb is None:
-            raise InvalidInputError(f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none")
+            raise InvalidInputError(
+                f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none"
+            )
         c = self.crop.apply(image.rgb).astype(np.float32) / 255.0
         c -= c.mean()
         x = np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0)[None]
@@ -144,13 +165,15 @@ class GraspDetector:
     def predict_maps(self, x: torch.Tensor) -> tuple[GraspMaps, float]:
         """Raw maps and the forward time [s]."""
         t0 = time.perf_counter()
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             out = self.model(x)
         dt = time.perf_counter() - t0
         q, c, s, w = (o[0, 0].float().numpy() for o in out)
         return GraspMaps(q, c, s, w), dt
 
-    def detect(self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None) -> DetectionResult:
+    def detect(
+        self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None
+    ) -> DetectionResult:
         """Top-k world grasps in ``image`` (``k`` defaults to the decode config's).
 
         ``owner`` (H, W), when known (simulation), gives the id of the object each pixel sees (-1: none);
@@ -168,6 +191,10 @@ class GraspDetector:
             if owner is not None:
                 r, c = int(round(rect.row)), int(round(rect.col))
                 oid = int(owner[min(max(r, 0), owner.shape[0] - 1), min(max(c, 0), owner.shape[1] - 1)])
-                rect = GraspRect(rect.row, rect.col, rect.angle, rect.width, rect.length, oid if oid >= 0 else None)
-            grasps.append(to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config))
+                rect = GraspRect(
+                    rect.row, rect.col, rect.angle, rect.width, rect.length, oid if oid >= 0 else None
+                )
+            grasps.append(
+                to_world(rect, filled, image.camera, det.quality, self.cell.table_top, self.pose_config)
+            )
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss)

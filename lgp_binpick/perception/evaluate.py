@@ -46,6 +46,7 @@ class EvalConfig:
         n_objects: objects per bin (the paper's bins hold ten).
         execute: try executing the top grasp in MuJoCo.
         threads: torch threads while timing inference (1: "one core").
+        objects_dir: folder of real mesh objects (e.g. the YCB meshes) instead of the stand-ins.
     """
 
     bins: int = 50
@@ -54,6 +55,7 @@ class EvalConfig:
     n_objects: int = 10
     execute: bool = True
     threads: int = 1
+    objects_dir: str | None = None
 
     def __post_init__(self):
         if self.bins < 1:
@@ -114,13 +116,16 @@ def evaluate(
     hits, labelled, detected = 0, 0, 0
     t_inf, t_tot, per_bin = [], [], []
     rgb_source = ""
+    detector.warmup()
     try:
         for i in tqdm(range(config.bins), desc=f"eval {detector.name}", disable=not progress, unit="bin"):
             seed = config.seed + i
             n = config.n_objects
             while True:
                 try:
-                    problem = make_bin_problem("heldout", cell, seed=seed, n_objects=n)
+                    problem = make_bin_problem(
+                        "heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir
+                    )
                     break
                 except ProblemError:
                     n -= 1
@@ -139,8 +144,13 @@ def evaluate(
                 ok = bool(res.detections) and rect_matches(res.detections[0].rect, truth)
                 hits += bool(ok)
             detected += bool(res.detections)
-            row = {"seed": seed, "objects": n, "labels": len(truth), "correct": ok,
-                   "top_quality": res.detections[0].quality if res.detections else None}
+            row = {
+                "seed": seed,
+                "objects": n,
+                "labels": len(truth),
+                "correct": ok,
+                "top_quality": res.detections[0].quality if res.detections else None,
+            }
             if execute is not None and config.execute:
                 top = res.grasps[0] if res.grasps else None
                 row["exec"] = execute(rb.problem, top)
