@@ -199,7 +199,9 @@ class OptimizeResult:
     """Result of one solve.
 
     Attributes:
-        success: converged, every named constraint within tolerance, collision-free on the exact meshes.
+        success: every named constraint within tolerance and collision-free on the exact meshes, with IPOPT
+            converged or stopped at its iteration limit (then ``solver_status`` says
+            ``Maximum_Iterations_Exceeded``: feasible, perhaps not optimal).
         status: :class:`OptimizeStatus`.
         path: the knots (N+1, 7 * len(arms)) of the active arms [rad].
         times: knot times [s] from the optimised phase durations.
@@ -1032,7 +1034,11 @@ class TrajectoryOptimizer:
         times = np.concatenate([[0.0], np.cumsum(np.concatenate([[T[i] / (b - a)] * (b - a)
                                                                  for i, (_, a, b) in enumerate(prog.phase_knots)]))])
         path = JointPath(prog.arms, Q)
-        if not solver_ok:
+        feasible_at_limit = (not solver_ok and stats.get("return_status") == "Maximum_Iterations_Exceeded"
+                             and not violations and not bad)
+        if feasible_at_limit:  # every named constraint holds and the meshes are free: feasible, maybe not optimal
+            status, msg = OptimizeStatus.SUCCESS, f"feasible at the iteration limit, clearance {clear * 1e3:.1f} mm"
+        elif not solver_ok:
             status, msg = OptimizeStatus.SOLVER_FAILED, f"solver: {stats.get('return_status')}"
         elif violations:
             status, msg = OptimizeStatus.CONSTRAINT_VIOLATION, "violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
@@ -1040,9 +1046,9 @@ class TrajectoryOptimizer:
             status, msg = OptimizeStatus.COLLISION, "collision on the exact meshes: " + ", ".join(f"{a}-{b}" for a, b in bad[:5])
         else:
             status, msg = OptimizeStatus.SUCCESS, f"ok, {stats.get('iter_count', 0)} iterations, clearance {clear * 1e3:.1f} mm"
-        if not solver_ok and not violations:
+        if not solver_ok and not violations and not feasible_at_limit:
             msg += " (no named constraint out of tolerance)"
-        elif not solver_ok:
+        elif not solver_ok and not feasible_at_limit:
             msg += "; violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
         return OptimizeResult(status == OptimizeStatus.SUCCESS, status, prog.arms, path, times, prog.phase_knots,
                               prog.rest_knots, cost, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
