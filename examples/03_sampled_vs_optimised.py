@@ -1,7 +1,7 @@
 """Tutorial 03: a sampled two-arm pick motion, its optimised version, both retimed by TOPPRA.
 
-On ``panda_dual`` we draw a start and a joint grasp where the arms work close together (the scenario
-generator of ``lgp-binpick bench motion``), plan start -> pre-grasp of both arms with the sampling planner
+On ``panda_dual`` we draw a start and a joint grasp where the arms cross (the scenario generator of
+``lgp-binpick bench motion``) until the straight joint motion collides, plan start -> pre-grasp of both arms with the sampling planner
 (OMPL, straight motion first) and add the straight descend to the grasp. The same motion is then optimised
 as the ``approach, descend, grasp`` phases of the round's :class:`~lgp_binpick.skeleton.Skeleton` (CasADi +
 IPOPT, warm-started from the sampled path), and both paths are retimed by TOPPRA under the Panda's limits.
@@ -58,10 +58,14 @@ def main(argv: list[str] | None = None) -> int:
     w = Workcell.load("panda_dual")
     checker = CollisionChecker(w)
     arms = (0, 1)
-    q_start, action, gcs, crossing = draw_scenario(w, checker, np.random.default_rng(args.seed), cross=0.8)
-    start = q_start[w.arm_indices(arms)]
-    pre = np.concatenate([gcs[k].q_pregrasp for k in arms])
-    grasp = np.concatenate([gcs[k].q_grasp for k in arms])
+    rng = np.random.default_rng(args.seed)
+    for _ in range(100):  # a scenario whose straight motion collides: the arms must avoid each other
+        q_start, action, gcs, crossing = draw_scenario(w, checker, rng, cross=0.8)
+        start = q_start[w.arm_indices(arms)]
+        pre = np.concatenate([gcs[k].q_pregrasp for k in arms])
+        grasp = np.concatenate([gcs[k].q_grasp for k in arms])
+        if not checker.motion_valid(q_start, w.compose(pre, arms), 0.02):
+            break
 
     # 1. sampled: start -> pre-grasp planned, pre-grasp -> grasp straight
     plan = SamplingPlanner(w, checker, PlannerConfig(seed=args.seed)).plan(start, pre, arms)

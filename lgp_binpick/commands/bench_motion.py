@@ -56,6 +56,7 @@ def register(subparsers) -> None:
                    help="at least this fraction of the scenarios has a colliding straight motion (default 0.4)")
     p.add_argument("--time-limit", type=float, default=1.0, help="sampling planner time limit [s] (default 1)")
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
+    p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
     p.set_defaults(func=run)
 
@@ -171,7 +172,12 @@ def run(args: argparse.Namespace) -> int:
     checker = CollisionChecker(w)
     arms = tuple(range(w.n_arms))
     planner = SamplingPlanner(w, checker, PlannerConfig(time_limit=args.time_limit, seed=args.seed))
-    opt = TrajectoryOptimizer(w, OptimizeConfig())
+    try:
+        opt_kwargs = json.loads(args.optimizer)
+        ocfg = OptimizeConfig(**opt_kwargs)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
+    opt = TrajectoryOptimizer(w, ocfg)
     rcfg = RetimeConfig()
     rng = np.random.default_rng(args.seed)
     details = []
@@ -235,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(details)
     summary["build_ms"] = t_build
     summary["scenarios_drawn"] = drawn
-    result = {"cell": w.name, "scenarios": args.scenarios, "seed": args.seed, "summary": summary,
+    result = {"cell": w.name, "scenarios": args.scenarios, "seed": args.seed, "optimizer_config": opt_kwargs,
+              "summary": summary,
               "optimizer": next(iter(opt._programs.values())).describe() if opt._programs else {},
               "scenarios_detail": details}
     (out / "motion.json").write_text(json.dumps(result, indent=1, default=float))
