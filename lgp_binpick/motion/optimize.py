@@ -34,9 +34,13 @@ kinds, arms) and the config; targets, the start state and the inactive arms' sph
 another grasp is a new solve, not a new build. Inspect ``program.nlp`` / ``program.row_names``, change the
 config, rebuild.
 
-**Solver.** IPOPT (MUMPS, exact Hessian) is the default. Also tried on the bench: IPOPT with a limited-memory
-Hessian (more iterations, slower overall here) and SQP (``sqpmethod`` with qrqp, slower and less robust on
-the collision rows). Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig`.
+**Solver.** IPOPT (MUMPS) is the default, with the exact Hessian of the cost and of the skeleton
+constraints and the collision rows linearised (``collision_curvature=False``). Also tried, on the bench's
+two-arm motions: IPOPT with a limited-memory Hessian (without collision rows: 19 instead of 7 iterations and
+about 25 times slower); IPOPT with the collision rows' curvature (about 8 times slower per iteration);
+CasADi's JIT compilation of the program (a 40 MB C file that gcc had not compiled after minutes); CasADi's
+``sqpmethod`` with ``qrqp`` (0.1-4 minutes per solve with its exact Hessian, and one failure in three).
+Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``).
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with
@@ -195,7 +199,9 @@ class OptimizeResult:
     """Result of one solve.
 
     Attributes:
-        success: converged, every named constraint within tolerance, collision-free on the exact meshes.
+        success: every named constraint within tolerance and collision-free on the exact meshes, with IPOPT
+            converged or stopped at its iteration limit (then ``solver_status`` says
+            ``Maximum_Iterations_Exceeded``: feasible, perhaps not optimal).
         status: :class:`OptimizeStatus`.
         path: the knots (N+1, 7 * len(arms)) of the active arms [rad].
         times: knot times [s] from the optimised phase durations.
@@ -860,7 +866,8 @@ class TrajectoryOptimizer:
     def _seed_knots(self, program: Program, skeleton: Skeleton, seed, q_rest) -> np.ndarray | None:
         dof = program.dof
         wps = None
-        if seed is None or isinstance(seed, Mapping):
+        missing = seed is None or (isinstance(seed, Mapping) and any(seed.get(n) is None for n, _, _ in program.phase_knots))
+        if missing:
             wps = self.waypoint_seed(skeleton, q_rest)
             if wps is None:
                 return None
@@ -925,7 +932,8 @@ class TrajectoryOptimizer:
         Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
         if Q0 is None:
             return self._failed(prog, OptimizeStatus.SEED_FAILED, "no seed: a pose of the skeleton is unreachable by IK",
-                                {"build": t_build})
+                                {"build": t_build, "seed": 1e3 * (time.perf_counter() - t1), "solve": 0.0,
+                                 "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
         T0 = self._seed_durations(prog, Q0)
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
@@ -1026,7 +1034,11 @@ class TrajectoryOptimizer:
         times = np.concatenate([[0.0], np.cumsum(np.concatenate([[T[i] / (b - a)] * (b - a)
                                                                  for i, (_, a, b) in enumerate(prog.phase_knots)]))])
         path = JointPath(prog.arms, Q)
-        if not solver_ok:
+        feasible_at_limit = (not solver_ok and stats.get("return_status") == "Maximum_Iterations_Exceeded"
+                             and not violations and not bad)
+        if feasible_at_limit:  # every named constraint holds and the meshes are free: feasible, maybe not optimal
+            status, msg = OptimizeStatus.SUCCESS, f"feasible at the iteration limit, clearance {clear * 1e3:.1f} mm"
+        elif not solver_ok:
             status, msg = OptimizeStatus.SOLVER_FAILED, f"solver: {stats.get('return_status')}"
         elif violations:
             status, msg = OptimizeStatus.CONSTRAINT_VIOLATION, "violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
@@ -1034,9 +1046,9 @@ class TrajectoryOptimizer:
             status, msg = OptimizeStatus.COLLISION, "collision on the exact meshes: " + ", ".join(f"{a}-{b}" for a, b in bad[:5])
         else:
             status, msg = OptimizeStatus.SUCCESS, f"ok, {stats.get('iter_count', 0)} iterations, clearance {clear * 1e3:.1f} mm"
-        if not solver_ok and not violations:
+        if not solver_ok and not violations and not feasible_at_limit:
             msg += " (no named constraint out of tolerance)"
-        elif not solver_ok:
+        elif not solver_ok and not feasible_at_limit:
             msg += "; violated: " + ", ".join(f"{v.name} ({v.value:.2g})" for v in violations[:5])
         return OptimizeResult(status == OptimizeStatus.SUCCESS, status, prog.arms, path, times, prog.phase_knots,
                               prog.rest_knots, cost, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
