@@ -9,7 +9,7 @@ from lgp_binpick.cli import main
 
 def test_bench_motion_output_contract(tmp_path, capsys):
     assert main(["bench", "motion", "--scenarios", "2", "--seed", "1", "--out", str(tmp_path), "--no-plot",
-                 "--clearance-samples", "3", "--hard-fraction", "0.5"]) == 0
+                 "--clearance-samples", "3", "--hard-fraction", "0.5", "--save-motions"]) == 0
     d = json.loads((tmp_path / "motion.json").read_text())
     assert d["cell"] == "panda_dual" and d["scenarios"] == 2
     s = d["summary"]
@@ -22,3 +22,18 @@ def test_bench_motion_output_contract(tmp_path, capsys):
     for sc in d["scenarios_detail"]:
         assert set(sc["variants"]) == {"sampled_raw", "sampled", "optimised"}
     assert json.loads(capsys.readouterr().out)["summary"]["hard_scenarios"] == s["hard_scenarios"]
+
+    # the saved motions replay the retimed trajectories the summary measured, on the same cell
+    from lgp_binpick.motion_file import load_motion
+    from lgp_binpick.workcell import Workcell
+
+    w = Workcell.load("panda_dual")
+    compared = 0
+    for sc in d["scenarios_detail"]:
+        rec = load_motion(tmp_path / "motions" / f"scenario_{sc['index']:03d}.npz")
+        rec.validate(w)
+        for label, v in sc["variants"].items():
+            if v.get("duration_s") is not None and label in rec.labels:
+                assert abs(rec.trajectory(label).duration - v["duration_s"]) < 1e-9
+                compared += 1
+    assert compared >= 4  # sampled and optimised of both scenarios

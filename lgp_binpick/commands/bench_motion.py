@@ -58,6 +58,8 @@ def register(subparsers) -> None:
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
     p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
+    p.add_argument("--save-motions", action="store_true",
+                   help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
     p.set_defaults(func=run)
 
 
@@ -214,9 +216,12 @@ def run(args: argparse.Namespace) -> int:
         descend = np.vstack([pre, grasp])
         paths = {"sampled_raw": _concat(pr.path_raw.q, descend), "sampled": _concat(pr.path.q, descend)}
         res = {}
+        timed = {}
         for name, q in paths.items():
             rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker)
             res[name] = _metrics(w, checker, rr, args.clearance_samples)
+            if rr.trajectory is not None:
+                timed[name] = rr.trajectory
         # optimised, seeded by the simplified sampled path
         sk = Skeleton.from_action(action, w, q_start=q_start).sub(["approach", "descend", "grasp"])
         builds = opt.builds
@@ -232,10 +237,14 @@ def run(args: argparse.Namespace) -> int:
         if o.success:
             rr = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
             od.update(_metrics(w, checker, rr, args.clearance_samples))
+            if rr.trajectory is not None:
+                timed["optimised"] = rr.trajectory
         res["optimised"] = od
         d["variants"] = res
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
+        if args.save_motions and timed:
+            _save_scenario(w, out, i, args.seed, q_start, timed)
         details.append(d)
 
     summary = summarise(details)
@@ -250,6 +259,16 @@ def run(args: argparse.Namespace) -> int:
         plot(details, out / "motion.png")
     print(json.dumps({"cell": w.name, "scenarios": args.scenarios, "summary": summary}, indent=1, default=float))
     return 0
+
+
+def _save_scenario(w, out: Path, index: int, seed: int, q_start, timed: dict) -> Path:
+    """Write one scenario's retimed trajectories as a motion file (see :mod:`lgp_binpick.motion_file`)."""
+    from lgp_binpick.motion_file import MotionRecord, save_motion
+
+    rec = MotionRecord.from_trajectories(w, timed, problem="", seed=seed, q_rest=q_start, source="bench motion",
+                                         info={"scenario": index})
+    (out / "motions").mkdir(exist_ok=True)
+    return save_motion(out / "motions" / f"scenario_{index:03d}.npz", rec)
 
 
 def _med(x) -> float:
