@@ -158,7 +158,7 @@ def geometry_vertices(workcell: Workcell, gid: int) -> np.ndarray:
         h = np.asarray(g.halfSide, float)
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
     elif isinstance(g, coal.BVHModelBase):
-        corners = np.array([g.vertices(i) for i in range(g.num_vertices)], float) * np.asarray(go.meshScale, float)
+        corners = np.array(g.vertices(), float) * np.asarray(go.meshScale, float)
     else:
         raise TypeError(f"geometry {go.name} has unsupported type {type(g).__name__}")
     V = corners @ go.placement.rotation.T + go.placement.translation
