@@ -397,6 +397,22 @@ class LinearRoundPlanner:
         self._drop: dict[int, np.ndarray | None] = {}
         self._ik = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
 
+    def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
+        """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
+        the limits, or, if that fails, by :func:`path_trajectory`."""
+        try:
+            from lgp_binpick.motion.retime import RetimeConfig, retime
+        except ImportError:  # pragma: no cover - the motion package without retiming
+            return path_trajectory(path, vmax, amax, arms=arms)
+        from lgp_binpick.types import JointPath
+
+        r = retime(self.workcell, JointPath(arms, path), config=RetimeConfig(limit_scale=self.speed, check_collisions=False),
+                   checker=self.checker)
+        if r.success and r.trajectory is not None:
+            return r.trajectory
+        log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
+        return path_trajectory(path, vmax, amax, arms=arms)
+
     def drop_configuration(self, arm: int) -> np.ndarray | None:
         """Arm configuration with the TCP pointing down above the centre of its drop zone (cached)."""
         if arm not in self._drop:
@@ -474,7 +490,7 @@ class LinearRoundPlanner:
         segs = []
         for name, a, b, grip in moves:
             if name in paths:
-                traj = path_trajectory(paths[name], vmax, amax, arms=arms)
+                traj = self._retime(paths[name], vmax, amax, arms)
             else:
                 traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))

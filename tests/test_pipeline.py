@@ -137,3 +137,23 @@ def test_example_06_custom_policy_runs():
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout.strip().splitlines()[-1])
     assert d["policy"] == "nearest_base" and d["picked"] >= 1
+
+
+def test_round_segment_timings_respect_the_limits():
+    import numpy as np
+
+    from lgp_binpick.pipeline import LinearRoundPlanner, min_jerk_segment, path_trajectory, planning_checker
+    from lgp_binpick.workcell import Workcell
+
+    w = Workcell.load("panda_dual")
+    vmax, amax = 0.5 * w.velocity_limit, 0.5 * w.acceleration_limit
+    P = np.array([w.q_home, w.q_home + 0.3, w.q_home + np.r_[0.5 * np.ones(7), -0.2 * np.ones(7)]])
+    mj = min_jerk_segment(P[0], P[2], vmax, amax, arms=(0, 1))
+    # analytic min-jerk: the slowest joint peaks exactly at its limit (velocity or acceleration)
+    ratio = max(np.max(np.abs(mj.qd) / vmax), np.max(np.abs(mj.qdd) / amax))
+    assert 0.97 < ratio <= 1.0 + 1e-9
+    for traj in (path_trajectory(P, vmax, amax, arms=(0, 1)),
+                 LinearRoundPlanner(w, planning_checker(w))._retime(P, vmax, amax, (0, 1))):
+        assert np.allclose(traj.q[0], P[0]) and np.allclose(traj.q[-1], P[-1], atol=1e-6)
+        assert np.abs(traj.qd[[0, -1]]).max() < 1e-6
+        assert np.all(np.abs(traj.qd) <= 1.02 * vmax)
