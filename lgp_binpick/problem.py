@@ -147,6 +147,7 @@ def place_objects(
     spread: float = 0.06,
     margin: float = 0.03,
     max_layers_height: float = 0.05,
+    centers: Sequence[Sequence[float]] | None = None,
 ) -> list[np.ndarray]:
     """Cluttered, non-interpenetrating poses for objects of ``kinds`` inside the cell's bin.
 
@@ -154,16 +155,20 @@ def place_objects(
     ``center_xy`` (the bin centre by default), clipped so the object's centre stays ``margin`` [m] inside
     the walls and its whole footprint inside them; yaw is uniform. An object that would intersect those already placed is raised in 5 mm steps
     (so it lies on them) up to ``max_layers_height`` [m]; failing that, a new position is drawn.
+    ``centers`` (one (x, y) [m] per object) replaces ``center_xy`` object by object, for stratified layouts.
     """
     b = cell.bin
-    cx, cy = b.center if center_xy is None else center_xy
+    cx0, cy0 = b.center if center_xy is None else center_xy
+    if centers is not None and len(centers) != len(kinds):
+        raise ProblemError(f"{len(centers)} placement centres for {len(kinds)} objects")
     lx, ly, _ = b.inner_size
     top = cell.table_top
     placed: list[list[coal.CollisionObject]] = []
     poses = []
-    for kind in kinds:
+    for i_obj, kind in enumerate(kinds):
         spec = library[kind]
         h0 = spec.half_height()
+        cx, cy = (cx0, cy0) if centers is None else (float(centers[i_obj][0]), float(centers[i_obj][1]))
         for _attempt in range(200):
             x_raw, y_raw = rng.normal(cx, spread), rng.normal(cy, spread)
             yaw = float(rng.uniform(-math.pi, math.pi))
@@ -249,8 +254,13 @@ def make_bin_problem(
     spread: float = 0.08,
     objects_dir: str | Path | None = None,
     kinds: Sequence[str] | None = None,
+    centers_xy: Sequence[Sequence[float]] | None = None,
 ) -> Problem:
-    """A bin of ``n_objects`` cluttered objects around the bin centre shifted by ``offset_xy`` [m]."""
+    """A bin of ``n_objects`` cluttered objects around the bin centre shifted by ``offset_xy`` [m].
+
+    ``centers_xy`` (one (x, y) [m] per object, relative to the bin centre) draws each object around its own
+    centre instead (see :func:`place_objects`).
+    """
     cell = load_cell(cell)
     lib = object_library(objects_dir)
     rng = np.random.default_rng(seed)
@@ -259,7 +269,8 @@ def make_bin_problem(
         kinds = [names[i % len(names)] for i in range(n_objects)]
         rng.shuffle(kinds)
     c = np.asarray(cell.bin.center) + np.asarray(offset_xy, float)
-    poses = place_objects(cell, kinds, rng, lib, c, spread)
+    centers = None if centers_xy is None else [c + np.asarray(xy, float) for xy in centers_xy]
+    poses = place_objects(cell, kinds, rng, lib, c, spread, centers=centers)
     objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(zip(kinds, poses, strict=True)))
     return Problem(name, cell, objs, lib, placement, seed, None if objects_dir is None else str(objects_dir))
 

@@ -24,7 +24,7 @@ from lgp_binpick.task import (
 from lgp_binpick.types import Grasp
 from lgp_binpick.workcell import Workcell
 
-PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance", "weighted", "clearance"]
+PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance", "weighted", "clearance", "kinematic_search"]
 
 
 @pytest.fixture(scope="module")
@@ -193,3 +193,22 @@ def test_sequential_arm_choice_comes_from_the_seed(cell):
     arms = {make_policy("sequential").choose(ctx(sp, seed=s))[0].active_arms for s in range(12)}
     assert arms == {(0,), (1,)}
     assert make_policy("sequential").choose(ctx(sp, seed=5)) == make_policy("sequential").choose(ctx(sp, seed=5))
+
+
+def test_kinematic_search_finds_four_arm_actions():
+    """On the four-arm problem the backtracking search returns four-arm joint actions, each exactly
+    feasible (checked here on the full composite configuration), where they exist."""
+    from lgp_binpick.problem import load_problem
+
+    w = Workcell.load("panda_quad")
+    c = w.collision_checker()
+    p = load_problem("four_arm", seed=1)
+    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
+              for x in p.grasps(spacing=0.02)]
+    sp = ActionSpace.build(w, c, grasps)
+    acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
+    assert acts and all(len(a) == 4 for a in acts)
+    for a in acts:
+        choice = sp.choice_of(a)
+        assert len({x.object_key for x in choice}) == 4
+        assert c.is_valid(sp.joint_configuration(choice)) and c.is_valid(sp.joint_configuration(choice, "pregrasp"))

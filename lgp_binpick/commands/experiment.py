@@ -43,17 +43,17 @@ class Arm:
     policy: str
     problem: str
     max_rounds: int = 40
-    params: tuple[tuple[str, float], ...] = ()
+    params: tuple[tuple[str, float | str], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "centred": (Arm("split_space", "split_space", "centred"), Arm("kinematic", "kinematic", "centred"),
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
-    "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance")),
+    "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance", "kinematic_search")),
     "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
-                 Arm("kinematic/spread0.10", "kinematic", "four_arm", max_rounds=1, params=(("spread", 0.10),)),
-                 Arm("distance/spread0.10", "distance", "four_arm", max_rounds=1, params=(("spread", 0.10),))),
+                 Arm("kinematic_search", "kinematic_search", "four_arm", max_rounds=1),
+                 Arm("kinematic_search/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }

@@ -254,6 +254,52 @@ class KinematicFeasibility(MultiArm):
         return out
 
 
+@register_policy("kinematic_search")
+class KinematicSearch(MultiArm):
+    """Beyond the paper: the kinematic-feasibility criterion found by a randomised backtracking search.
+
+    Arms are assigned one after the other, each trying its candidates in a random order (from the
+    context's seed); a candidate is kept only if it is feasible with every candidate already assigned
+    (distinct objects, separation, the pairwise grasp and pre-grasp configurations collision-free, all
+    cached by :class:`~lgp_binpick.task.actions.ActionSpace`). Because every collision pair involves at most
+    two arms, a complete assignment is feasible exactly when all its pairs are, so the search returns only
+    joint actions that :class:`KinematicFeasibility` would accept, but finds them where uniform sampling
+    of the n_1 x ... x n_N set rarely hits one (four arms over one bin: about 1 % of the combinations).
+
+    Args:
+        max_nodes: partial assignments expanded per arm subset before giving up [-].
+    """
+
+    def __init__(self, max_nodes: int = 5000, min_arms: int = 2):
+        super().__init__(min_arms)
+        self.max_nodes = int(max_nodes)
+
+    def ranked(self, context, arms, limit):
+        space, rng = context.space, context.rng
+        orders = [[space.candidates[a][i] for i in rng.permutation(len(space.candidates[a]))] for a in arms]
+        out: list[tuple[float, tuple]] = []
+        nodes = 0
+
+        def extend(depth: int, chosen: list) -> bool:
+            nonlocal nodes
+            if depth == len(arms):
+                out.append((0.0, tuple(chosen)))
+                return len(out) >= limit
+            for cand in orders[depth]:
+                nodes += 1
+                if nodes > self.max_nodes:
+                    return True
+                if all(space.feasible((prev, cand)) for prev in chosen):
+                    chosen.append(cand)
+                    if extend(depth + 1, chosen):
+                        return True
+                    chosen.pop()
+            return False
+
+        extend(0, [])
+        return [(sc, ch) for sc, ch in out if space.feasible(ch)]
+
+
 class GeometryAware(MultiArm):
     """Scores every joint action of the filtered space (n_1 x ... x n_N) and returns the feasible ones with
     the highest score. Subclasses define :meth:`score` (or the vectorised :meth:`scores`).
