@@ -85,7 +85,7 @@ class PipelineConfig:
     """
 
     policy: str = DEFAULT_POLICY
-    grasps: str = "oracle"
+    grasps: str = "detector"
     planner: str = "sampling"
     executor: str = "auto"
     max_rounds: int = 40
@@ -622,6 +622,10 @@ class Pipeline:
             self.world, self.executor_name = make_world(problem, config.executor, self.seed)
         else:
             self.world, self.executor_name = world, type(world).__name__
+        if config.grasps == "detector" and isinstance(self.world, KinematicWorld):
+            raise InvalidInputError("grasps='detector' needs the camera's depth image, which the kinematic world (no "
+                                    "physics, no rendering) does not have; use grasps='oracle' with executor='kinematic', "
+                                    "or executor='mujoco'")
         self.rng = np.random.default_rng(self.seed)
         self.arm_checker = None  # the planning checker carries the arm-arm margin
         self.cache = ReachabilityCache(config.action_space.cache_resolution)

@@ -23,7 +23,7 @@ CONTRACT = {"cell", "problem", "policy", "seed", "objects", "picked", "rounds", 
 
 def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
     p = load_sized_problem("centred", 1, n_objects=4)
-    pipe = Pipeline(p, PipelineConfig(policy="distance", executor="kinematic"), seed=1)
+    pipe = Pipeline(p, PipelineConfig(grasps="oracle", policy="distance", executor="kinematic"), seed=1)
     rec = pipe.run()
     d = rec.to_dict()
     assert CONTRACT <= set(d)
@@ -38,7 +38,7 @@ def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
 
 def test_same_seed_same_record():
     p = load_sized_problem("centred", 2, n_objects=4)
-    cfg = PipelineConfig(policy="kinematic", executor="kinematic")
+    cfg = PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic")
     a = clear_bin(p, cfg, seed=5).to_dict(timings=False)
     b = clear_bin(p, cfg, seed=5).to_dict(timings=False)
     assert a == b
@@ -54,14 +54,15 @@ def test_unreachable_problem_ends_with_a_clear_report():
         T[0, 3] += 0.7  # beyond both arms' reach, still on the table
         far.append(ObjectInstance(o.kind, T, o.id))
     p = Problem(p.name, p.cell, tuple(far), p.library, p.placement, p.seed)
-    rec = clear_bin(p, PipelineConfig(executor="kinematic", max_idle_rounds=2), seed=0)
+    rec = clear_bin(p, PipelineConfig(grasps="oracle", executor="kinematic", max_idle_rounds=2), seed=0)
     assert rec.picked == 0 and rec.rounds == 0 and rec.stop_reason == "no_grasp"
     assert [r.status for r in rec.rounds_detail] == ["no_grasp", "no_grasp"]
 
 
 def test_clear_command_json_contract():
     out = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--problem", "centred", "--n-objects", "3",
-                          "--policy", "split-space", "--seed", "3", "--executor", "kinematic", "--json", "--no-progress"],
+                          "--policy", "split-space", "--seed", "3", "--executor", "kinematic", "--grasps", "oracle", "--json",
+                          "--no-progress"],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
@@ -69,6 +70,10 @@ def test_clear_command_json_contract():
     bad = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--policy", "nope"], capture_output=True, text=True,
                          cwd=ROOT, timeout=60)
     assert bad.returncode == 2 and "split_space" in bad.stderr
+    # the detector (the default grasp source) needs a depth image, which the kinematic world has none of
+    nodepth = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--n-objects", "3", "--executor", "kinematic",
+                              "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert nodepth.returncode == 2 and "grasps='oracle'" in nodepth.stderr
 
 
 def test_ray_gives_the_same_records_as_the_process_pool():
@@ -96,7 +101,7 @@ def test_mujoco_clears_a_small_bin():
 
     p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
-    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=1, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=world)
     rec = pipe.run()
     c = world.counts()
     assert c["in_bin"] + c["picked"] + c["elsewhere"] == c["total"] == 2
@@ -104,7 +109,7 @@ def test_mujoco_clears_a_small_bin():
     assert rec.cleared and rec.stop_reason == "bin_empty", rec.to_dict(timings=False)
     assert all(r.exec_s > 1.0 for r in rec.executed)
     again = MujocoWorld(p)
-    rec2 = Pipeline(again.problem, PipelineConfig(policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
+    rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too
 
 
@@ -127,7 +132,7 @@ def test_detector_grasps_drive_the_loop():
 
 def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
-    pipe = Pipeline(p, PipelineConfig(executor="kinematic"))
+    pipe = Pipeline(p, PipelineConfig(grasps="oracle", executor="kinematic"))
     assert isinstance(pipe.world, KinematicWorld) and pipe.record.executor == "kinematic"
 
 

@@ -15,7 +15,8 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     p.add_argument("--problem", default=problem, help="problem name or Python file (default: %(default)s)")
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
-    p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle", help="grasp proposals (default: %(default)s)")
+    p.add_argument("--grasps", choices=GRASP_SOURCES, default="detector",
+                   help="grasp proposals: the shipped GR-ConvNet on the depth image, or the oracle (true poses) (default: %(default)s)")
     p.add_argument("--planner", choices=PLANNERS, default="sampling", help="motion planner (default: %(default)s)")
     p.add_argument("--executor", choices=EXECUTORS, default="auto", help="execution (default: %(default)s: MuJoCo when available)")
     p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")

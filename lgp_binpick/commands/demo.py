@@ -22,6 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--problem", default="centred")
     p.add_argument("--policy", default=DEFAULT_POLICY)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--grasps", choices=("detector", "oracle"), default="detector",
+                   help="grasp proposals: the shipped GR-ConvNet on the depth image, or the oracle (default: %(default)s)")
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
     p.add_argument("--video-rounds", type=int, default=2, help="rounds recorded in the video (default: %(default)s)")
     p.add_argument("--out", type=Path, default=Path("out/demo"))
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     scene = world.executor.scene
     view = default_view(scene, 480, 360)
     write_png(out / "scene.png", render_scene(scene, view))
-    pipe = Pipeline(world.problem, PipelineConfig(policy=args.policy, executor="mujoco"), seed=args.seed * 1000, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(policy=args.policy, grasps=args.grasps, executor="mujoco"), seed=args.seed * 1000, world=world)
     pipe.executor_name = pipe.record.executor = "mujoco"
     bar = tqdm(total=len(problem.objects), desc="objects picked", unit="obj", file=sys.stderr)
 
