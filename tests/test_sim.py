@@ -6,8 +6,6 @@ checker, analytic signed distances of the stand-in primitives, and physical outc
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -15,27 +13,14 @@ import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL before mujoco's renderer i
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
 from lgp_binpick.objects import STANDINS, load_object_set
-from lgp_binpick.problem import ObjectInstance, Problem, load_problem
+from lgp_binpick.problem import load_problem
 from lgp_binpick.sim.camera import RayCamera, depth_image
 from lgp_binpick.sim.executor import Executor, ObjectFate, check_state
 from lgp_binpick.sim.scene import build_scene, scene_from_problem
-from lgp_binpick.sim.settle import settle
+from lgp_binpick.sim.settle import settle, single_object_problem
 from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
-from lgp_binpick.transforms import rot_z
 from lgp_binpick.types import JointTrajectory
 from lgp_binpick.workcell import Workcell
-
-
-def single_object_problem(cell, kind: str, library, seed: int) -> Problem:
-    rng = np.random.default_rng(seed)
-    T = np.eye(4)
-    T[:3, :3] = rot_z(rng.uniform(-math.pi, math.pi))
-    T[:3, 3] = [
-        cell.bin.center[0] + rng.uniform(-0.05, 0.05),
-        cell.bin.center[1] - 0.05 + rng.uniform(-0.05, 0.05),
-        library[kind].half_height() + 0.002,
-    ]
-    return settle(Problem("one", cell, (ObjectInstance(kind, T, 0),), library)).problem
 
 
 def grasp_trial(wc: Workcell, kind: str, library, seed: int) -> bool:

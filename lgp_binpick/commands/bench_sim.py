@@ -72,17 +72,11 @@ def _speed(args) -> dict:
 
 
 def _grasp_trials(args) -> dict:
-    import math
-
-    import numpy as np
-
     from lgp_binpick.cell import load_cell
     from lgp_binpick.objects import object_library
-    from lgp_binpick.problem import ObjectInstance, Problem
     from lgp_binpick.sim.executor import Executor
-    from lgp_binpick.sim.settle import settle
+    from lgp_binpick.sim.settle import single_object_problem
     from lgp_binpick.sim.simple_plan import choose_grasp, simple_pick_round
-    from lgp_binpick.transforms import rot_z
     from lgp_binpick.workcell import Workcell
 
     cell = load_cell(args.cell)
@@ -92,15 +86,7 @@ def _grasp_trials(args) -> dict:
     for kind in sorted(lib):
         wins = 0
         for seed in range(args.grasp_trials):
-            rng = np.random.default_rng(seed)
-            T = np.eye(4)
-            T[:3, :3] = rot_z(rng.uniform(-math.pi, math.pi))
-            T[:3, 3] = [
-                cell.bin.center[0] + rng.uniform(-0.05, 0.05),
-                cell.bin.center[1] - 0.05 + rng.uniform(-0.05, 0.05),
-                lib[kind].half_height() + 0.002,
-            ]
-            p = settle(Problem("one", cell, (ObjectInstance(kind, T, 0),), lib)).problem
+            p = single_object_problem(cell, kind, lib, seed)
             ex = Executor.from_problem(p)
             gw = choose_grasp(ex.scene, p.grasps())
             if gw is None:

@@ -157,28 +157,15 @@ def _arm_urdf_xml(model: str) -> str:
 
 
 @functools.cache
-def _urdf_efforts(model: str) -> dict[str, float]:
+def _urdf_limits(model: str, attribute: str) -> dict[str, float]:
+    """Per joint, one attribute of the URDF's ``<limit>`` (``effort`` [N m or N], ``velocity`` [rad/s or m/s])."""
     root = ET.fromstring(assets.urdf_path(model).read_text())
-    return {
-        j.attrib["name"]: float(j.find("limit").attrib["effort"])
-        for j in root.iter("joint")
-        if j.find("limit") is not None
-    }
-
-
-@functools.cache
-def _urdf_velocities(model: str) -> dict[str, float]:
-    root = ET.fromstring(assets.urdf_path(model).read_text())
-    return {
-        j.attrib["name"]: float(j.find("limit").attrib["velocity"])
-        for j in root.iter("joint")
-        if j.find("limit") is not None
-    }
+    return {j.attrib["name"]: float(j.find("limit").attrib[attribute]) for j in root.iter("joint") if j.find("limit") is not None}
 
 
 def arm_velocity_limits(scene: Scene) -> np.ndarray:
     """Joint velocity limits of all arms in workcell order [rad/s] (the URDF's ``<limit velocity>``)."""
-    v = _urdf_velocities(scene.cell.robot_model)
+    v = _urdf_limits(scene.cell.robot_model, "velocity")
     return np.tile([v[j] for j in ARM_JOINTS], scene.n_arms)
 
 
@@ -257,7 +244,7 @@ def build_spec(
     )
 
     # arms
-    efforts = _urdf_efforts(cell.robot_model)
+    efforts = _urdf_limits(cell.robot_model, "effort")
     disabled = _srdf_disabled(cell.robot_model)
     for k, arm in enumerate(cell.arms):
         p = arm.name + "/"

@@ -211,3 +211,22 @@ def settle(
         len(res.touching),
     )
     return res
+
+
+def single_object_problem(cell, kind: str, library, seed: int):
+    """One object of ``kind`` dropped near the bin centre (a random yaw and a few cm of offset from the seed)
+    and settled: the scene of the single-object grasp trials (``bench sim --grasp-trials``, tests)."""
+    import math
+
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.transforms import rot_z
+
+    rng = np.random.default_rng(seed)
+    T = np.eye(4)
+    T[:3, :3] = rot_z(rng.uniform(-math.pi, math.pi))
+    T[:3, 3] = [
+        cell.bin.center[0] + rng.uniform(-0.05, 0.05),
+        cell.bin.center[1] - 0.05 + rng.uniform(-0.05, 0.05),
+        library[kind].half_height() + 0.002,
+    ]
+    return settle(Problem("one", cell, (ObjectInstance(kind, T, 0),), library)).problem
