@@ -56,7 +56,10 @@ def register(subparsers) -> None:
                    help="at least this fraction of the scenarios has a colliding straight motion (default 0.4)")
     p.add_argument("--time-limit", type=float, default=1.0, help="sampling planner time limit [s] (default 1)")
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
+    p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
+    p.add_argument("--save-motions", action="store_true",
+                   help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
     p.set_defaults(func=run)
 
 
@@ -171,7 +174,12 @@ def run(args: argparse.Namespace) -> int:
     checker = CollisionChecker(w)
     arms = tuple(range(w.n_arms))
     planner = SamplingPlanner(w, checker, PlannerConfig(time_limit=args.time_limit, seed=args.seed))
-    opt = TrajectoryOptimizer(w, OptimizeConfig())
+    try:
+        opt_kwargs = json.loads(args.optimizer)
+        ocfg = OptimizeConfig(**opt_kwargs)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
+    opt = TrajectoryOptimizer(w, ocfg)
     rcfg = RetimeConfig()
     rng = np.random.default_rng(args.seed)
     details = []
@@ -208,9 +216,12 @@ def run(args: argparse.Namespace) -> int:
         descend = np.vstack([pre, grasp])
         paths = {"sampled_raw": _concat(pr.path_raw.q, descend), "sampled": _concat(pr.path.q, descend)}
         res = {}
+        timed = {}
         for name, q in paths.items():
             rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker)
             res[name] = _metrics(w, checker, rr, args.clearance_samples)
+            if rr.trajectory is not None:
+                timed[name] = rr.trajectory
         # optimised, seeded by the simplified sampled path
         sk = Skeleton.from_action(action, w, q_start=q_start).sub(["approach", "descend", "grasp"])
         builds = opt.builds
@@ -218,23 +229,29 @@ def run(args: argparse.Namespace) -> int:
         if opt.builds > builds:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
-              "refine_ms": o.timings_ms["solve"], "refine_cpu_ms": o.timings_ms["solve_cpu"], "verify_ms": o.timings_ms["check"], "seed_ms": o.timings_ms["seed"],
+              "refine_ms": o.timings_ms.get("solve", 0.0), "refine_cpu_ms": o.timings_ms.get("solve_cpu", 0.0),
+              "verify_ms": o.timings_ms.get("check", 0.0), "seed_ms": o.timings_ms.get("seed", 0.0),
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}
         if o.success:
             rr = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
             od.update(_metrics(w, checker, rr, args.clearance_samples))
+            if rr.trajectory is not None:
+                timed["optimised"] = rr.trajectory
         res["optimised"] = od
         d["variants"] = res
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
+        if args.save_motions and timed:
+            _save_scenario(w, out, i, args.seed, q_start, timed)
         details.append(d)
 
     summary = summarise(details)
     summary["build_ms"] = t_build
     summary["scenarios_drawn"] = drawn
-    result = {"cell": w.name, "scenarios": args.scenarios, "seed": args.seed, "summary": summary,
+    result = {"cell": w.name, "scenarios": args.scenarios, "seed": args.seed, "optimizer_config": opt_kwargs,
+              "summary": summary,
               "optimizer": next(iter(opt._programs.values())).describe() if opt._programs else {},
               "scenarios_detail": details}
     (out / "motion.json").write_text(json.dumps(result, indent=1, default=float))
@@ -242,6 +259,16 @@ def run(args: argparse.Namespace) -> int:
         plot(details, out / "motion.png")
     print(json.dumps({"cell": w.name, "scenarios": args.scenarios, "summary": summary}, indent=1, default=float))
     return 0
+
+
+def _save_scenario(w, out: Path, index: int, seed: int, q_start, timed: dict) -> Path:
+    """Write one scenario's retimed trajectories as a motion file (see :mod:`lgp_binpick.motion_file`)."""
+    from lgp_binpick.motion_file import MotionRecord, save_motion
+
+    rec = MotionRecord.from_trajectories(w, timed, problem="", seed=seed, q_rest=q_start, source="bench motion",
+                                         info={"scenario": index})
+    (out / "motions").mkdir(exist_ok=True)
+    return save_motion(out / "motions" / f"scenario_{index:03d}.npz", rec)
 
 
 def _med(x) -> float:
