@@ -633,6 +633,8 @@ class Pipeline:
         self._detector = None
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
+        #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
+        self.plans: list[RoundPlan] = []
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
                                     self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
@@ -703,6 +705,7 @@ class Pipeline:
             status = "no_grasp" if space.empty else "planning_failed"
             return RoundRecord(status=status, in_bin=len(self.world.object_poses()), **common)
         plan: RoundPlan = sel.outcome.plan
+        self.plans.append(plan)
         out = self.world.execute(plan)
         arms = plan.arms
         for k in arms:

@@ -9,10 +9,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lgp_binpick.pipeline import KinematicWorld, Pipeline, PipelineConfig, clear_bin
 from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.workcell import Workcell
 
 HAS_SIM = importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,3 +164,25 @@ def test_round_segment_timings_respect_the_limits():
         assert np.allclose(traj.q[0], P[0]) and np.allclose(traj.q[-1], P[-1], atol=1e-6)
         assert np.abs(traj.qd[[0, -1]]).max() < 1e-6
         assert np.all(np.abs(traj.qd) <= 1.02 * vmax)
+
+
+def test_clear_saves_a_motion_file_that_replays_the_executed_plans(tmp_path):
+    """``clear --save-motion`` writes the rounds' plans as one all-arm trajectory that ``view`` validates."""
+    from lgp_binpick.motion_file import load_motion
+
+    f = tmp_path / "episode.npz"
+    out = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--problem", "centred", "--n-objects", "3",
+                          "--seed", "3", "--executor", "kinematic", "--grasps", "oracle", "--json", "--no-progress",
+                          "--save-motion", str(f)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    rec = load_motion(f)
+    w = Workcell.load("panda_dual")
+    rec.validate(w)
+    tr = rec.trajectory("planned")
+    executed = [r for r in d["rounds_detail"] if r["status"] == "executed"]
+    assert rec.info["rounds"] == len(executed) >= 1
+    assert tr.dof == w.nq and tr.phases[0][0] == "round0/approach"
+    # every executed round contributes its seven phases, and the episode starts at home
+    assert sum(1 for name, _ in tr.phases if name.endswith("/approach")) == len(executed)
+    assert np.allclose(tr.q[0], w.q_home)

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig, clear_bin
+from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 
 
 def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, problem: str = "centred") -> None:
@@ -42,7 +42,23 @@ def register(subparsers) -> None:
     p.add_argument("--trial", type=int, default=0, help="trial index: varies the policy's random choices on one bin")
     p.add_argument("--json", action="store_true", help="print the record as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--save-motion", default=None, metavar="FILE",
+                   help="write the planned motion of every executed round as one motion file (.npz) for `lgp-binpick view`")
     p.set_defaults(func=run)
+
+
+def save_episode_motion(path, pipe, args: argparse.Namespace):
+    """The executed rounds' plans of ``pipe`` joined into one all-arm trajectory, saved as a motion file."""
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.motion_file import MotionRecord, episode_trajectory, save_motion
+
+    if not pipe.plans:
+        raise InvalidInputError(f"--save-motion {path}: no round was executed, so there is no motion to save")
+    traj = episode_trajectory(pipe.workcell, pipe.plans)
+    rec = MotionRecord.from_trajectories(pipe.workcell, {"planned": traj}, problem=pipe.problem.name, seed=args.seed,
+                                         source="clear", info={"policy": args.policy, "trial": args.trial,
+                                                               "rounds": len(pipe.plans)})
+    return save_motion(path, rec)
 
 
 def episode_seed(bin_seed: int, trial: int) -> int:
@@ -66,7 +82,12 @@ def run(args: argparse.Namespace) -> int:
             bar.update(len(r.picked))
             bar.set_postfix(round=r.index, arms=len(r.arms), status=r.status)
 
-    rec = clear_bin(problem, config_from_args(args, args.policy), episode_seed(args.seed, args.trial), progress=progress)
+    from lgp_binpick.pipeline import Pipeline
+
+    pipe = Pipeline(problem, config_from_args(args, args.policy), episode_seed(args.seed, args.trial))
+    rec = pipe.run(progress)
+    if args.save_motion:
+        save_episode_motion(args.save_motion, pipe, args)
     if bar is not None:
         bar.close()
     d = rec.to_dict()
