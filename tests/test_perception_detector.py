@@ -98,10 +98,10 @@ def test_example_05_runs_in_test_mode():
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_prefer_top_ranks_near_best_grasps_by_height(cell):
+def _two_grasp_maps(cell, crop):
+    """Network maps with two labelled grasps: ``a`` at quality 0.9, ``b`` slightly worse (0.855 at its centre)."""
     from lgp_binpick.perception.labels import GraspRect
 
-    crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
     a, b = np.array([0.45, 0.05, 0.0]), np.array([0.55, -0.08, 0.0])
     rects = []
     for p in (a, b):
@@ -113,6 +113,13 @@ def test_prefer_top_ranks_near_best_grasps_by_height(cell):
     rb, cb = int(round(rects[1].row)), int(round(rects[1].col))
     q[rb - 3 : rb + 4, cb - 3 : cb + 4] *= 0.95  # b slightly worse than a
     maps = GraspMaps(q, maps.cos2, maps.sin2, maps.width)
+    return a, b, maps
+
+
+def test_prefer_top_ranks_near_best_grasps_by_height(cell):
+
+    crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
+    a, b, maps = _two_grasp_maps(cell, crop)
     depth = np.full((cell.camera.height, cell.camera.width), 1.0, np.float32)
     r, c, _ = project(cell.camera, b)
     depth[int(r) - 8 : int(r) + 9, int(c) - 8 : int(c) + 9] = 0.95  # b lies 5 cm higher
@@ -128,22 +135,11 @@ def test_prefer_top_ranks_near_best_grasps_by_height(cell):
 
 def test_gripper_check_ranks_reachable_grasps_first(cell):
     from lgp_binpick.camera import backproject
-    from lgp_binpick.perception.labels import GraspRect
     from lgp_binpick.perception.postprocess import GripperShape, gripper_collision, surface_heights
 
     cam = cell.camera
     crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
-    a, b = np.array([0.45, 0.05, 0.0]), np.array([0.55, -0.08, 0.0])
-    rects = []
-    for p in (a, b):
-        r, c, _ = project(cam, p)
-        rects.append(crop.rect_to_input(GraspRect(float(r), float(c), 0.0, 14.0, 7.0)))
-    maps = rasterise(rects, 96)
-    q = maps.quality.copy()
-    q[maps.quality > 0] = 0.9
-    rb, cb = int(round(rects[1].row)), int(round(rects[1].col))
-    q[rb - 3 : rb + 4, cb - 3 : cb + 4] *= 0.95  # b slightly worse than a
-    maps = GraspMaps(q, maps.cos2, maps.sin2, maps.width)
+    a, b, maps = _two_grasp_maps(cell, crop)
     rows, cols = np.indices((cam.height, cam.width))
     o = backproject(cam, rows, cols, np.zeros(rows.shape))
     v = backproject(cam, rows, cols, np.ones(rows.shape)) - o
