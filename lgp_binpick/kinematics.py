@@ -11,7 +11,6 @@ An unreachable pose is a failed :class:`IKResult` carrying its residual, never a
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -72,11 +71,6 @@ class IKResult:
     def residual(self) -> float:
         """Norm of the 6-D pose error (position [m] and rotation [rad] stacked)."""
         return float(np.hypot(self.position_error, self.rotation_error))
-
-
-@functools.cache
-def _arm_model(workcell_id: int, arm: int, _cache={}) -> tuple[pin.Model, pin.Data, int]:  # noqa: B006
-    return _cache[(workcell_id, arm)]
 
 
 def arm_model(workcell: Workcell, arm: int) -> tuple[pin.Model, pin.Data, int]:
