@@ -163,6 +163,7 @@ def place_objects(
         raise ProblemError(f"{len(centers)} placement centres for {len(kinds)} objects")
     lx, ly, _ = b.inner_size
     top = cell.table_top
+    walls = _wall_objects(cell)
     placed: list[list[coal.CollisionObject]] = []
     poses = []
     for i_obj, kind in enumerate(kinds):
@@ -189,7 +190,7 @@ def place_objects(
                 T[:3, :3] = rot_z(yaw)
                 T[:3, 3] = (x, y, top + h0 + 0.001 + dz)
                 co = _collision_objects(spec, T)
-                if not any(_collides(co, p) for p in placed) and not _outside_bin(cell, spec, T):
+                if not any(_collides(co, p) for p in placed) and not _collides(co, walls):
                     ok = True
                     break
             if ok:
@@ -230,13 +231,10 @@ def _footprint(spec: ObjectSpec, yaw: float) -> tuple[tuple[float, float], tuple
     )
 
 
-def _outside_bin(cell: CellSpec, spec: ObjectSpec, T: np.ndarray) -> bool:
-    """Whether the object's parts reach into or beyond the bin walls."""
-    walls = []
-    for box in cell.bin.walls(cell.table_top).values():
-        walls.append(coal.CollisionObject(coal.Box(*box.size), coal.Transform3s(np.eye(3), np.asarray(box.center, float))))
-    co = _collision_objects(spec, T)
-    return any(_collides(co, [w]) for w in walls)
+def _wall_objects(cell: CellSpec) -> list[coal.CollisionObject]:
+    """The bin walls as Coal collision objects (an object touching one reaches into or beyond the walls)."""
+    return [coal.CollisionObject(coal.Box(*box.size), coal.Transform3s(np.eye(3), np.asarray(box.center, float)))
+            for box in cell.bin.walls(cell.table_top).values()]
 
 
 def paper_kinds(n: int) -> list[str]:
