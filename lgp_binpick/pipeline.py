@@ -430,7 +430,6 @@ class LinearRoundPlanner:
         w = self.workcell
         choice = space.choice_of(action)
         arms = tuple(c.arm for c in choice)
-        sl = [w.arm(k).q_slice for k in arms]
         home = np.concatenate([w.arm(k).home for k in arms])
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
         q_g = np.concatenate([c.q_grasp for c in choice])
@@ -495,7 +494,6 @@ class LinearRoundPlanner:
                 traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
-        del sl
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
                    "retime": (t_end - t_chk) * 1e3}
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
