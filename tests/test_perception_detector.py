@@ -106,7 +106,7 @@ def _two_grasp_maps(cell, crop):
     rects = []
     for p in (a, b):
         r, c, _ = project(cell.camera, p)
-        rects.append(crop.rect_to_input(GraspRect(float(r), float(c), 0.0, 14.0, 7.0)))
+        rects.append(crop.rect_to_input(GraspRect(float(r), float(c), 0.0, 28.0, 14.0)))
     maps = rasterise(rects, 96)
     q = maps.quality.copy()
     q[maps.quality > 0] = 0.9
