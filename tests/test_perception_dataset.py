@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import project
+from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.objects import STANDINS
 from lgp_binpick.perception.dataset import (
@@ -22,6 +22,7 @@ from lgp_binpick.perception.dataset import (
     write_dataset,
 )
 from lgp_binpick.perception.labels import GraspRect, angle_difference, rasterise
+from lgp_binpick.perception.oracle import oracle_grasps
 from lgp_binpick.problem import ObjectInstance, Problem
 
 
@@ -75,6 +76,36 @@ def test_occluded_grasps_are_dropped(cell):
     # a surface 10 cm above the table all around the object (under the fingers) removes every grasp
     depth = np.where(rb.owner == 0, rb.depth, 0.9)
     assert len(grasp_rects(rb.problem, depth, rb.owner)) == 0
+
+
+@pytest.mark.parametrize(
+    "band,stopped",
+    [
+        ((0.016, 0.026), True),  # under a finger pad (15.0-30.2 mm beyond the side)
+        ((0.033, 0.040), True),  # beyond the pads, under a finger body (to 41 mm beyond the side)
+        ((0.003, 0.008), False),  # between the object and the open pads: nothing touches it
+    ],
+)
+def test_hand_check_drops_grasps_whose_hand_lands_on_a_neighbour(cell, band, stopped):
+    """A 30 mm high strip along the wrench handle, beyond the single-pixel finger point (10 mm from the
+    side), stops the descending Franka hand when it lies under a pad or a finger body."""
+    p = _one_wrench(cell, 0.0)
+    rb = settle_and_raycast(p, settle_time=0.0)
+    cam = cell.camera
+    rows, cols = np.indices(rb.depth.shape)
+    h = 0.03
+    z_plane = float(project(cam, np.array([0.45, 0.0, h]))[2])  # the camera looks straight down
+    xy = backproject(cam, rows, cols, np.full(rb.depth.shape, z_plane))
+    dy = xy[..., 1] - p.objects[0].T_world_object[1, 3]  # the handle runs along world x, 12.5 mm half-width
+    strip = (dy > 0.0125 + band[0]) & (dy < 0.0125 + band[1]) & (rb.owner != 0)
+    assert strip.sum() > 100
+    depth = np.where(strip, z_plane, rb.depth).astype(np.float32)
+    n_free = len(grasp_rects(rb.problem, rb.depth, rb.owner))
+    n_pixel = len(grasp_rects(rb.problem, depth, rb.owner, DatasetConfig(hand_check=False)))
+    n_hand = len(grasp_rects(rb.problem, depth, rb.owner))
+    assert n_free == n_pixel == 13  # the single-pixel finger test does not see the strip
+    assert n_hand == (0 if stopped else 13)
+    assert len(oracle_grasps(rb.problem, depth, rb.owner)) == (0 if stopped else 1)
 
 
 @pytest.mark.parametrize("k,flip", [(1, False), (2, True), (3, False), (0, True)])

@@ -18,6 +18,12 @@ def register(subparsers) -> None:
     p.add_argument("--min-objects", type=int, default=3)
     p.add_argument("--max-objects", type=int, default=12)
     p.add_argument("--shard-size", type=int, default=200)
+    p.add_argument(
+        "--no-hand-check",
+        action="store_true",
+        help="label grasps by the single-pixel finger test only (the first shipped checkpoint's labels), "
+        "without the Franka-hand collision test on the depth image",
+    )
     p.set_defaults(func=run)
 
 
@@ -33,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
         min_objects=args.min_objects,
         max_objects=args.max_objects,
         shard_size=args.shard_size,
+        hand_check=not args.no_hand_check,
     )
     manifest = write_dataset(args.out, args.bins, args.seed, cfg)
     print(

@@ -11,7 +11,12 @@ grasp segments) become grasp rectangles (opening = object width + 2 x ``clearanc
 opening). A grasp is kept only when (1) the object lies flat enough (tilt <= 35 deg), (2) the ray
 through the grasp centre hits that same object (not occluded), and (3) where the two fingers come down
 (half the opening either side, along the closing direction), the seen surface is no higher than the
-grasp point (no collision with what lies around).
+grasp point (no collision with what lies around), and (4) with ``hand_check`` (the default), the Franka
+hand coming straight down to the grasp, open, does not stop on the seen surface before its pads cover the
+object (:func:`~lgp_binpick.perception.postprocess.gripper_collision` on the image's surface heights, the
+same hand model and test the detector ranks its grasps by): a neighbour under a finger pad or a finger
+body, a bin wall under the hand. Test (3) alone misses these; without (4) the labels include grasps the
+hand cannot execute. The oracle (:mod:`lgp_binpick.perception.oracle`) uses the same labels.
 
 Augmentation (at training time, :func:`augment`): Gaussian depth noise, pixel dropout (set missing,
 then filled as at inference), and random 90-degree rotations and flips with the labels moved along.
@@ -34,7 +39,13 @@ from lgp_binpick.camera import project, ray_directions
 from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError
 from lgp_binpick.perception.labels import GraspRect
-from lgp_binpick.perception.postprocess import BinCrop, fill_missing
+from lgp_binpick.perception.postprocess import (
+    BinCrop,
+    GripperShape,
+    fill_missing,
+    gripper_collision,
+    surface_heights,
+)
 from lgp_binpick.problem import Problem, make_bin_problem
 
 log = logging.getLogger(__name__)
@@ -54,6 +65,8 @@ class DatasetConfig:
         settle_time: simulated settling time [s].
         image_source: name in :data:`IMAGE_SOURCES`.
         shard_size: samples per shard.
+        hand_check: keep only grasps the hand reaches without stopping on the seen surface (test (4) of
+            the module docstring; False gives the labels of the first shipped checkpoint).
     """
 
     cell: str = "panda_dual"
@@ -66,6 +79,7 @@ class DatasetConfig:
     settle_time: float = 1.0
     image_source: str = "mujoco-raycast"
     shard_size: int = 200
+    hand_check: bool = True
 
     def __post_init__(self):
         if not 1 <= self.min_objects <= self.max_objects:
@@ -256,12 +270,18 @@ IMAGE_SOURCES: dict[str, Callable] = {"mujoco-raycast": settle_and_raycast}
 def grasp_rects(
     problem: Problem, depth: np.ndarray, owner: np.ndarray, config: DatasetConfig = DatasetConfig()
 ) -> list[GraspRect]:
-    """Visible, collision-free analytic grasps of the problem's objects as full-image rectangles [px]."""
+    """Visible, collision-free analytic grasps of the problem's objects as full-image rectangles [px].
+
+    The tests (1)-(4) of the module docstring; ``depth`` [m] and ``owner`` are the full camera image
+    (NaN: missing, filled from the nearest valid pixel for the finger and hand tests).
+    """
     cam = problem.cell.camera
     h, w = depth.shape
     d = fill_missing(depth)
     rects = []
     T_wc = cam.T_world_camera
+    hand = GripperShape(max_opening=problem.cell.gripper.max_opening) if config.hand_check else None
+    heights = surface_heights(d, cam) if config.hand_check else None
     for o in problem.objects:
         spec = problem.spec(o)
         for g in spec.grasps(o.T_world_object, spacing=0.01, object_id=o.id):
@@ -291,6 +311,8 @@ def grasp_rects(
                     break
             if not ok:
                 continue
+            if hand is not None and not gripper_collision(g, heights, cam, hand, problem.cell.table_top).free:
+                continue  # the hand stops on a neighbour or a wall before its pads cover the object
             theta = (math.atan2(-dr, dc) + math.pi / 2) % math.pi - math.pi / 2
             wpx = opening * px_per_m
             rects.append(GraspRect(float(r), float(c), theta, wpx, 0.5 * wpx, o.id))

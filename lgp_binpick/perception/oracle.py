@@ -2,7 +2,9 @@
 
 It reads the simulator's ground truth, which a real system does not have: each object's analytic
 top-down antipodal grasps (``ObjectSpec.grasps``), kept when visible and collision-free in the camera
-image by the same tests as the training labels (:func:`lgp_binpick.perception.dataset.grasp_rects`),
+image by the same tests as the training labels (:func:`lgp_binpick.perception.dataset.grasp_rects`:
+by default including the Franka-hand collision test on the depth image, so that no grasp whose hand would
+stop on a neighbour or a wall is proposed),
 ranked by the height of the object (top-most first, least likely to be pinned by others), then by
 closeness to the middle of the object's grasp segment. Use it to separate perception errors from
 planning and execution errors.
