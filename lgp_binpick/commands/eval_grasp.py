@@ -44,6 +44,12 @@ def register(subparsers) -> None:
         default="sim",
         help="bins settled and seen in the full MuJoCo cell (lgp_binpick.sim), or in the dataset's bin-only scene",
     )
+    p.add_argument(
+        "--no-hand-check",
+        action="store_true",
+        help="labels and oracle by the single-pixel finger test only (as before the hand check), "
+        "not only grasps the Franka hand reaches",
+    )
     p.add_argument("--json", action="store_true", help="print only the JSON result")
     p.add_argument("--per-bin", action="store_true", help="include per-bin results in the JSON")
     p.set_defaults(func=run)
@@ -92,7 +98,12 @@ def run(args: argparse.Namespace) -> int:
     res = evaluate(
         det,
         EvalConfig(
-            bins=args.bins, seed=args.seed, cell=args.cell, execute=not args.no_exec, objects_dir=args.objects
+            bins=args.bins,
+            seed=args.seed,
+            cell=args.cell,
+            execute=not args.no_exec,
+            objects_dir=args.objects,
+            hand_check=not args.no_hand_check,
         ),
         progress=not args.json,
         **kw,
@@ -103,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     out["prefer_top"] = det.prefer_top
     out["gripper_check"] = args.gripper_check
     out["objects"] = args.objects or "stand-ins"
+    out["labels"] = "finger-pixel" if args.no_hand_check else "hand-check"
     if args.per_bin:
         out["per_bin"] = list(res.per_bin)
     print(json.dumps(out, indent=None if args.json else 2))

@@ -47,6 +47,9 @@ class EvalConfig:
         execute: try executing the top grasp in MuJoCo.
         threads: torch threads while timing inference (1: "one core").
         objects_dir: folder of real mesh objects (e.g. the YCB meshes) instead of the stand-ins.
+        hand_check: labels and oracle keep only grasps the Franka hand reaches (the default, see
+            :class:`~lgp_binpick.perception.dataset.DatasetConfig`); False: the single-pixel finger test
+            only (the labels of the first shipped checkpoint's evaluations).
     """
 
     bins: int = 50
@@ -56,6 +59,7 @@ class EvalConfig:
     execute: bool = True
     threads: int = 1
     objects_dir: str | None = None
+    hand_check: bool = True
 
     def __post_init__(self):
         if self.bins < 1:
@@ -111,6 +115,7 @@ def evaluate(
     from tqdm import tqdm
 
     cell = load_cell(config.cell)
+    labels = DatasetConfig(cell=config.cell, hand_check=config.hand_check)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     hits, labelled, detected = 0, 0, 0
@@ -137,7 +142,8 @@ def evaluate(
             res = detector.detect(image, owner=rb.owner)
             t_inf.append(res.inference_s)
             t_tot.append(res.total_s)
-            truth = [detector.crop.rect_to_input(r) for r in grasp_rects(rb.problem, rb.depth, rb.owner)]
+            rects = grasp_rects(rb.problem, rb.depth, rb.owner, labels)
+            truth = [detector.crop.rect_to_input(r) for r in rects]
             ok = None
             if truth:
                 labelled += 1
@@ -154,7 +160,7 @@ def evaluate(
             if execute is not None and config.execute:
                 top = res.grasps[0] if res.grasps else None
                 row["exec"] = execute(rb.problem, top)
-                og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1)
+                og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1, config=labels)
                 row["oracle_exec"] = execute(rb.problem, og[0] if og else None)
             per_bin.append(row)
     finally:
