@@ -12,7 +12,7 @@ def register(subparsers) -> None:
         "eval-grasp", help="evaluate a grasp detector on held-out synthetic bins (JSON)"
     )
     p.add_argument("--bins", type=int, default=50, help="number of held-out bins")
-    p.add_argument("--seed", type=int, default=900000, help="seed of the first bin (training used 1000-3999)")
+    p.add_argument("--seed", type=int, default=900000, help="seed of the first bin (training used 1000-6999)")
     p.add_argument("--cell", default="panda_dual")
     p.add_argument("--detector", choices=("grconvnet", "grconvnet-cornell"), default="grconvnet")
     p.add_argument("--checkpoint", default=None, help="our checkpoint (default: the shipped one)")

@@ -1,6 +1,6 @@
 """Evaluation of a grasp detector on held-out synthetic bins.
 
-For each bin (seeds ``seed``, ``seed + 1``...; the shipped checkpoint was trained on seeds 1000-3999
+For each bin (seeds ``seed``, ``seed + 1``...; the shipped checkpoint was trained on seeds 1000-6999
 and validated on 500000-500299, so the default 900000 is held out): settle it in MuJoCo, cast the full
 camera image, detect grasps and compare the top-1 rectangle with the labelled ones (IoU >= 0.25 and
 angle within 30 degrees, in the detector's input pixels). The forward pass is timed on one thread.
