@@ -44,6 +44,7 @@ from lgp_binpick.task import (
     choose_and_plan,
     make_policy,
 )
+from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.task.policies import Policy
 from lgp_binpick.types import PICK_PHASES, Grasp, JointAction, JointTrajectory, MotionSegment, RoundPlan
 from lgp_binpick.workcell import Workcell
@@ -426,6 +427,15 @@ class LinearRoundPlanner:
         return self._drop[arm]
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+        """Plan the round of ``action``; the fingers are left at the hand's largest opening (the state the
+        task level checks joint feasibility in)."""
+        try:
+            return self._plan(action, space)
+        finally:
+            for k in range(self.workcell.n_arms):
+                self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
+
+    def _plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
@@ -455,13 +465,14 @@ class LinearRoundPlanner:
         t_ik = time.perf_counter()
         idx = w.arm_indices(arms)
         vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
-        opening = [min(w.spec.gripper.max_opening, c.grasp.width + 0.03) for c in choice]
+        opening = [grasp_opening(w, c.grasp) for c in choice]
         moves = [("approach", home, q_pre, opening), ("descend", q_pre, q_g, None), ("grasp", q_g, q_g, [0.0] * len(arms)),
                  ("lift", q_g, q_lift, None), ("transfer", q_lift, q_drop, None),
                  ("place", q_drop, q_drop, [w.spec.gripper.max_opening] * len(arms)), ("retreat", q_drop, home, None)]
         assert tuple(m[0] for m in moves) == PICK_PHASES
-        for k in arms:
-            w.set_gripper(k, w.spec.gripper.max_opening)
+        # the segments are checked with the fingers open as they come down (wider than when carrying)
+        for k, o in zip(arms, opening, strict=True):
+            w.set_gripper(k, o)
         paths: dict[str, np.ndarray] = {}
         t_sample = 0.0
         for name, a, b, _ in moves:

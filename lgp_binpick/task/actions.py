@@ -40,6 +40,15 @@ log = logging.getLogger(__name__)
 PANDA_SHOULDER_HEIGHT = 0.333
 #: Farthest TCP distance from the shoulder a Panda reaches (flange 0.855 m, plus the hand) [m].
 PANDA_REACH = 0.95
+#: The fingers open this much wider than the grasp's width before they come down [m] (the pick rounds, the
+#: reachability test and the perception's hand model all use it).
+GRASP_OPEN_MARGIN = 0.03
+
+
+def grasp_opening(workcell: Workcell, grasp: Grasp) -> float:
+    """Finger opening [m] of the hand coming down to ``grasp``: its width plus :data:`GRASP_OPEN_MARGIN`, at
+    most the hand's largest opening."""
+    return min(workcell.spec.gripper.max_opening, float(grasp.width) + GRASP_OPEN_MARGIN)
 
 
 @dataclass(frozen=True)
@@ -127,7 +136,7 @@ class ReachabilityCache:
         r = self.resolution
         yaw = float(np.mod(grasp.yaw, np.pi))  # a parallel-jaw grasp is symmetric under a half turn
         return (arm, *np.round(np.asarray(grasp.position) / r).astype(int).tolist(), int(round(yaw / (10 * r))),
-                *np.round(np.asarray(grasp.approach) / 0.01).astype(int).tolist())
+                *np.round(np.asarray(grasp.approach) / 0.01).astype(int).tolist(), int(round(float(grasp.width) / 0.002)))
 
     def get(self, k: tuple) -> Reach | None:
         out = self._store.get(k)
@@ -356,7 +365,9 @@ def reach(
     config: ActionSpaceConfig = ActionSpaceConfig(),
     cache: ReachabilityCache | None = None,
 ) -> Reach:
-    """Reachability test of ``grasp`` for ``arm``: pre-grasp and grasp IK, each collision-free alone.
+    """Reachability test of ``grasp`` for ``arm``: pre-grasp and grasp IK, each collision-free alone, with
+    the fingers open as the pick round opens them (:func:`grasp_opening`; they are left at the hand's
+    largest opening afterwards, the conservative state joint feasibility is checked in).
 
     The pre-grasp pose stands ``gripper.pregrasp_offset`` [m] back along the approach axis. The yaw branch
     whose TCP x axis is closer to the home TCP's is solved first. Failure reasons: ``reach`` (beyond the
@@ -406,10 +417,14 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
     r_g = solve_ik(workcell, arm, T_g, r_pre.q, config.ik, rng)
     if not r_g.success:
         return Reach(False, reason="ik_grasp")
-    if not checker.is_valid(workcell.compose(r_pre.q, [arm])):
-        return Reach(False, reason="collision_pregrasp")
-    if not checker.is_valid(workcell.compose(r_g.q, [arm])):
-        return Reach(False, reason="collision_grasp")
+    workcell.set_gripper(arm, grasp_opening(workcell, grasp))
+    try:
+        if not checker.is_valid(workcell.compose(r_pre.q, [arm])):
+            return Reach(False, reason="collision_pregrasp")
+        if not checker.is_valid(workcell.compose(r_g.q, [arm])):
+            return Reach(False, reason="collision_grasp")
+    finally:
+        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
     q_pre, q_g = np.array(r_pre.q), np.array(r_g.q)
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
