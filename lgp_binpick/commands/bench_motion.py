@@ -57,6 +57,8 @@ def register(subparsers) -> None:
     p.add_argument("--time-limit", type=float, default=1.0, help="sampling planner time limit [s] (default 1)")
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
     p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
+    p.add_argument("--retime-grid", type=int, default=200,
+                   help="TOPPRA grid points per piece at least (10 per path segment beyond), for every variant (default 200)")
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
     p.add_argument("--save-motions", action="store_true",
                    help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
@@ -132,6 +134,19 @@ def draw_scenario(workcell, checker, rng: np.random.Generator, cross: float, max
     return None
 
 
+def joint_bound(workcell, arms, q_from: np.ndarray, q_to: np.ndarray) -> float:
+    """Lower bound [s] on the duration of any rest-to-rest motion between two configurations of ``arms``.
+
+    Each joint alone, at its velocity and acceleration limits, needs ``D/v + v/a`` for a distance ``D > v²/a``
+    [rad] and ``2 sqrt(D/a)`` otherwise; the motion takes at least the largest of these. (An optimiser that
+    ends at another IK solution of the same grasp pose can go below the bound of these configurations.)
+    """
+    idx = workcell.arm_indices(arms)
+    v, a = workcell.velocity_limit[idx], workcell.acceleration_limit[idx]
+    D = np.abs(np.asarray(q_to, float) - np.asarray(q_from, float))
+    return float(np.max(np.where(D > v * v / a, D / v + v / a, 2 * np.sqrt(D / a))))
+
+
 def _concat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.vstack([a, b[1:]]) if np.allclose(a[-1], b[0]) else np.vstack([a, b])
 
@@ -180,7 +195,12 @@ def run(args: argparse.Namespace) -> int:
     except (json.JSONDecodeError, TypeError) as exc:
         raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
     opt = TrajectoryOptimizer(w, ocfg)
-    rcfg = RetimeConfig()
+    if args.retime_grid < 2:
+        raise InvalidInputError(f"--retime-grid must be >= 2, got {args.retime_grid}")
+    # the same TOPPRA settings for every variant: at least --retime-grid points per piece (the default of 10
+    # per waypoint segment would give the optimiser's 11 segments a finer grid than a 3-segment sampled
+    # path), the same limits, the same dense checks
+    rcfg = RetimeConfig(min_grid=args.retime_grid)
     rng = np.random.default_rng(args.seed)
     details = []
     t_build = 0.0
@@ -217,15 +237,24 @@ def run(args: argparse.Namespace) -> int:
         paths = {"sampled_raw": _concat(pr.path_raw.q, descend), "sampled": _concat(pr.path.q, descend)}
         res = {}
         timed = {}
+        i_pre = len(paths["sampled"]) - 2 if len(descend) == 2 and np.allclose(paths["sampled"][-2], pre) else None
         for name, q in paths.items():
-            rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker)
+            ph = [("approach", 0), ("descend", i_pre)] if name == "sampled" and i_pre is not None else []
+            rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker, phases=ph)
             res[name] = _metrics(w, checker, rr, args.clearance_samples)
             if rr.trajectory is not None:
                 timed[name] = rr.trajectory
         # optimised, seeded by the simplified sampled path
         sk = Skeleton.from_action(action, w, q_start=q_start).sub(["approach", "descend", "grasp"])
         builds = opt.builds
-        o = opt.solve(sk, seed={"approach": pr.path, "descend": JointPath(arms, descend)})
+        # the time-optimal program starts from the sampled path *with its TOPPRA timing* (knots at uniform
+        # times per phase, phase durations from the retimed trajectory); the smooth one from the path
+        timed_seed = timed.get("sampled")
+        if ocfg.formulation == "time_optimal" and timed_seed is not None and len(timed_seed.phases) == 2:
+            seed = timed_seed
+        else:
+            seed = {"approach": pr.path, "descend": JointPath(arms, descend)}
+        o = opt.solve(sk, seed=seed)
         if opt.builds > builds:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
@@ -234,8 +263,16 @@ def run(args: argparse.Namespace) -> int:
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}
+        od["fallback"] = bool(o.timings_ms.get("fallback", 0))
         if o.success:
-            rr = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
+            # parameterised by chord length like the sampled paths; if that spline fails its checks, by the
+            # optimiser's knot times (the sampled paths have no second parameterisation)
+            rr = retime(w, o.path, rest=o.rest_knots, config=rcfg, checker=checker)
+            od["retime_parameter"] = "chord"
+            if not rr.success:
+                rr2 = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
+                if rr2.success:
+                    rr, od["retime_parameter"] = rr2, "knot_times"
             od.update(_metrics(w, checker, rr, args.clearance_samples))
             if rr.trajectory is not None:
                 timed["optimised"] = rr.trajectory
@@ -243,6 +280,9 @@ def run(args: argparse.Namespace) -> int:
         d["variants"] = res
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
+        d["joint_bound_s"] = joint_bound(w, arms, home, grasp)
+        if res["sampled"].get("retime_success"):
+            d["joint_bound_ratio"] = d["joint_bound_s"] / res["sampled"]["duration_s"]
         if args.save_motions and timed:
             _save_scenario(w, out, i, args.seed, q_start, timed)
         details.append(d)
@@ -298,6 +338,10 @@ def summarise(details: list[dict]) -> dict:
         "duration_ratio_median_easy": _med([d["duration_ratio"] for d in ok if not d["hard"]]),
         "hard_scenarios": int(sum(d["hard"] for d in ran)),
         "hard_compared": len(hard),
+        "fallbacks_optimised": int(sum(bool(o.get("fallback")) for o in opt)),
+        "retimed_by_knot_times": int(sum(o.get("retime_parameter") == "knot_times" for o in opt)),
+        "joint_bound_ratio_median_hard": _med([d.get("joint_bound_ratio") for d in ran if d["hard"]]),
+        "joint_bound_ratio_median": _med([d.get("joint_bound_ratio") for d in ran]),
         "collisions_optimised": coll,
         "collisions_sampled": int(sum(bool(d["variants"]["sampled"].get("collision")) for d in ran)),
         "median_refine_ms": _med([o["refine_ms"] for o in opt]),

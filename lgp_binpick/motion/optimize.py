@@ -70,7 +70,7 @@ from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
 from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
 from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
-from lgp_binpick.types import JointPath
+from lgp_binpick.types import JointPath, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
@@ -84,6 +84,9 @@ class OptimizeStatus(StrEnum):
     CONSTRAINT_VIOLATION = "constraint_violation"  # converged, but a named constraint is out of tolerance
     COLLISION = "collision"  # the exact-mesh check found a collision (after the repairs)
     SEED_FAILED = "seed_failed"  # no seed could be built (an unreachable pose in the skeleton)
+
+
+FORMULATIONS = ("time_optimal", "smooth")
 
 
 @dataclass(frozen=True)
@@ -136,6 +139,9 @@ class OptimizeConfig:
     w_len: float = 0.05
     w_time: float = 1.0
     free_time: bool = False
+    formulation: str = "time_optimal"
+    w_smooth: float = 1.0
+    fallback: str = "smooth"
     collision_curvature: bool = False
     t_min: float = 0.05
     t_max: float = 20.0
@@ -160,7 +166,11 @@ class OptimizeConfig:
     ik_restarts: int = 4
 
     def __post_init__(self):
-        vals = {"w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
+        if self.fallback not in (*FORMULATIONS, ""):
+            raise InvalidInputError(f"OptimizeConfig.fallback must be one of {FORMULATIONS} or '', got {self.fallback!r}")
+        if self.formulation not in FORMULATIONS:
+            raise InvalidInputError(f"OptimizeConfig.formulation must be one of {FORMULATIONS}, got {self.formulation!r}")
+        vals = {"w_smooth": self.w_smooth, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
                 "margin_arms": self.margin_arms, "margin_env": self.margin_env, "gate": self.gate,
                 "activation": self.activation, "tol": self.tol,
                 "check_resolution": self.check_resolution, "repair_margin": self.repair_margin}
@@ -180,7 +190,8 @@ class OptimizeConfig:
 
     def key(self) -> tuple:
         """The settings that change the built program."""
-        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.w_acc, self.w_len, self.w_time, self.free_time, self.t_min,
+        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_acc, self.w_len,
+                self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
                 self.tol, self.hessian)
 
@@ -367,14 +378,15 @@ class TrajectoryOptimizer:
         config: settings (see :class:`OptimizeConfig`).
     """
 
-    def __init__(self, workcell: Workcell, config: OptimizeConfig | None = None):
+    def __init__(self, workcell: Workcell, config: OptimizeConfig | None = None, _share: TrajectoryOptimizer | None = None):
         self.workcell = workcell
         self.config = config or OptimizeConfig()
-        self.kin = SymbolicKinematics(workcell)
-        self.spheres: SphereModel = fit_sphere_model(workcell)
-        self.checker = CollisionChecker(workcell)
+        self.kin = _share.kin if _share else SymbolicKinematics(workcell)
+        self.spheres: SphereModel = _share.spheres if _share else fit_sphere_model(workcell)
+        self.checker = _share.checker if _share else CollisionChecker(workcell)
         self._programs: dict[tuple, Program] = {}
         self._gating: dict[tuple, list] = {}
+        self._fallback: TrajectoryOptimizer | None = None
         self.builds = 0
 
     # ------------------------------------------------------------------------------------------ build
@@ -436,7 +448,8 @@ class TrajectoryOptimizer:
             off += n
             return s
 
-        if cfg.free_time:
+        time_opt = cfg.formulation == "time_optimal"
+        if cfg.free_time or time_opt:
             T = cs.SX.sym("T", m)
             x = cs.vertcat(cs.reshape(Q.T, -1, 1), T)
         else:
@@ -470,7 +483,30 @@ class TrajectoryOptimizer:
         # accelerations
         acc_cost = 0
         restset = set(rest)
-        for k in range(K):
+        if time_opt:
+            # polynomial rows in [rad]: |Δ²q| <= a_max h² (uniform h), |2 Δq| <= a_max h² at a rest knot, and
+            # |2 (h⁻ Δq⁺ - h⁺ Δq⁻) / (h⁻ + h⁺)| <= a_max h⁻ h⁺ where the interval changes (a phase boundary)
+            smooth = 0
+            boundary = {b for _, _, b in phase_knots[:-1]}  # knots where the interval length changes
+            for k in range(K):
+                terms = []
+                if k in restset:
+                    if k > 0:
+                        terms.append((2 * (Q[k - 1, :] - Q[k, :]).T, amax * h[k - 1] ** 2))
+                    if k < K - 1:
+                        terms.append((2 * (Q[k + 1, :] - Q[k, :]).T, amax * h[k] ** 2))
+                else:
+                    hm, hp = h[k - 1], h[k]
+                    dp, dm = (Q[k + 1, :] - Q[k, :]).T, (Q[k, :] - Q[k - 1, :]).T
+                    if k in boundary:
+                        terms.append((2 * (hm * dp - hp * dm) / (hm + hp), amax * hm * hp))
+                    else:
+                        terms.append((dp - dm, amax * hp**2))
+                for d2, bound in terms:
+                    add(cs.vertcat(d2 - bound, -d2 - bound), f"acceleration/k{k}", k, -np.inf, 0.0)
+                    smooth += cs.sumsqr(d2 / amax) / len(terms)
+            cost_terms = {"duration": cfg.w_time * cs.sum1(T), "smoothness": cfg.w_smooth * smooth}
+        for k in range(K if not time_opt else 0):
             terms = []
             if k in restset:
                 if k > 0:
@@ -484,10 +520,13 @@ class TrajectoryOptimizer:
                 add(cs.vertcat(a_k / amax), f"acceleration/k{k}", k, -1.0, 1.0)
                 dt = 0.5 * ((h[k - 1] if k > 0 else 0) + (h[k] if k < K - 1 else 0))
                 acc_cost += dt * cs.sumsqr(a_k) / len(terms)
-        cost_terms = {"acceleration": cfg.w_acc * acc_cost}
-        if cfg.free_time:
+        if time_opt:
+            pass
+        elif cfg.free_time:
+            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
             cost_terms["duration"] = cfg.w_time * cs.sum1(T)
         else:
+            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
             cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
             for k in range(K - 1):
                 dqv = (Q[k + 1, :] - Q[k, :]).T / vmax
@@ -602,7 +641,7 @@ class TrajectoryOptimizer:
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
-        if cfg.free_time:
+        if cfg.free_time or time_opt:
             lbx = np.concatenate([np.tile(lo, K), np.full(m, cfg.t_min)])
             ubx = np.concatenate([np.tile(hi, K), np.full(m, cfg.t_max)])
         else:
@@ -893,6 +932,40 @@ class TrajectoryOptimizer:
                 out[a: b + 1] = (1 - s) * wps[i] + s * wps[i + 1]
         return out
 
+    def trajectory_seed(self, program: Program, trajectory: JointTrajectory) -> tuple[np.ndarray, np.ndarray]:
+        """Knots and phase durations [s] of a timed seed: each moving phase sampled at uniform times.
+
+        The phase boundaries come from ``trajectory.phases`` (name, start time [s]); a phase ends where the
+        next listed one starts (the last at the end of the trajectory). A retimed feasible trajectory gives a
+        seed that satisfies the velocity and acceleration rows of the time-optimal program up to the
+        finite-difference error (the differences are averages of the continuous velocity and acceleration).
+
+        Raises:
+            InvalidInputError: other arms than the program's, or a moving phase without a start time
+                (a single moving phase needs none).
+        """
+        if tuple(trajectory.arms) != tuple(program.arms):
+            raise InvalidInputError(f"seed trajectory is for arms {trajectory.arms}; the skeleton moves arms {program.arms}")
+        starts = dict(trajectory.phases)
+        names = [n for n, _, _ in program.phase_knots]
+        if len(names) == 1:
+            bounds = [(float(trajectory.t[0]), float(trajectory.t[-1]))]
+        else:
+            missing = [n for n in names if n not in starts]
+            if missing:
+                raise InvalidInputError(f"seed trajectory has no start time for phases {missing}; its phases: "
+                                        f"{[n for n, _ in trajectory.phases]}")
+            t_start = [float(starts[n]) for n in names]
+            bounds = list(zip(t_start, t_start[1:] + [float(trajectory.t[-1])], strict=True))
+        Q = np.zeros((program.n_knots, program.dof))
+        T = np.zeros(len(names))
+        for i, ((_, a, b), (t0, t1)) in enumerate(zip(program.phase_knots, bounds, strict=True)):
+            if not t1 > t0:
+                raise InvalidInputError(f"seed trajectory: phase {names[i]!r} has no duration ({t0:.3f}-{t1:.3f} s)")
+            Q[a: b + 1] = trajectory.sample(np.linspace(t0, t1, b - a + 1))[0]
+            T[i] = t1 - t0
+        return Q, np.clip(T, self.config.t_min, self.config.t_max)
+
     def _seed_durations(self, program: Program, Q: np.ndarray) -> np.ndarray:
         idx = self.workcell.arm_indices(program.arms)
         v, acc = self.workcell.velocity_limit[idx], self.workcell.acceleration_limit[idx]
@@ -929,12 +1002,17 @@ class TrajectoryOptimizer:
         if q_rest is not None:
             q_rest = w.check_limits(q_rest, "q_rest")
         t1 = time.perf_counter()
-        Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
+        T0 = None
+        if isinstance(seed, JointTrajectory):
+            Q0, T0 = self.trajectory_seed(prog, seed)
+        else:
+            Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
         if Q0 is None:
             return self._failed(prog, OptimizeStatus.SEED_FAILED, "no seed: a pose of the skeleton is unreachable by IK",
                                 {"build": t_build, "seed": 1e3 * (time.perf_counter() - t1), "solve": 0.0,
                                  "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
-        T0 = self._seed_durations(prog, Q0)
+        if T0 is None or not prog.free_time:
+            T0 = self._seed_durations(prog, Q0)
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
@@ -986,7 +1064,26 @@ class TrajectoryOptimizer:
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves}
-        return replace(res, timings_ms=timings)
+        res = replace(res, timings_ms=timings)
+        if res.success or not cfg.fallback or cfg.formulation == cfg.fallback or program is not None:
+            return res
+        # fall back to the other formulation (a program of its own, built once), from the same seed
+        if self._fallback is None:
+            self._fallback = TrajectoryOptimizer(self.workcell, replace(cfg, formulation=cfg.fallback, fallback=""),
+                                                 _share=self)
+        fb_seed = seed
+        if isinstance(seed, JointTrajectory):
+            fb_seed = self.trajectory_seed(prog, seed)[0]
+        log.info("%s formulation failed (%s); falling back to %s", cfg.formulation, res.message, cfg.fallback)
+        fb = self._fallback.solve(skeleton, fb_seed, q_rest)
+        t = dict(fb.timings_ms)
+        for k in ("solve", "solve_cpu", "check", "seed"):
+            t[k] = t.get(k, 0.0) + timings.get(k, 0.0)
+        t["build"] = t.get("build", 0.0) + timings["build"]
+        t["solves"] = t.get("solves", 0) + timings["solves"]
+        t["fallback"] = 1
+        return replace(fb, timings_ms=t, message=f"{fb.message} (after {cfg.formulation}: {res.message})",
+                       solver_status=f"{fb.solver_status} (fallback {cfg.fallback})")
 
     def _failed(self, prog: Program, status: OptimizeStatus, msg: str, timings: dict) -> OptimizeResult:
         return OptimizeResult(False, status, prog.arms, None, np.zeros(0), prog.phase_knots, prog.rest_knots, np.inf,
@@ -1079,7 +1176,7 @@ def optimize(workcell: Workcell, skeleton: Skeleton, seed=None, q_rest=None,
              config: OptimizeConfig | None = None) -> OptimizeResult:
     """Optimise a skeleton with a cached :class:`TrajectoryOptimizer` (one per workcell and config)."""
     cfg = config or OptimizeConfig()
-    key = (id(workcell), cfg.key(), cfg.margin_arms, cfg.margin_env)
+    key = (id(workcell), cfg.key(), cfg.margin_arms, cfg.margin_env, cfg.fallback)
     if key not in _OPTIMIZERS:
         _OPTIMIZERS[key] = TrajectoryOptimizer(workcell, cfg)
     return _OPTIMIZERS[key].solve(skeleton, seed, q_rest)
