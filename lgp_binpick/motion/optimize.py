@@ -140,8 +140,9 @@ class OptimizeConfig:
     w_time: float = 1.0
     free_time: bool = False
     formulation: str = "time_optimal"
-    w_smooth: float = 1.0
+    w_smooth: float = 0.1
     fallback: str = "smooth"
+    warm_resolve: bool = True
     collision_curvature: bool = False
     t_min: float = 0.05
     t_max: float = 20.0
@@ -157,7 +158,7 @@ class OptimizeConfig:
     collisions: bool = True
     solver: str = "ipopt"
     max_iter: int = 150
-    tol: float = 1e-6
+    tol: float = 1e-4
     hessian: str = "exact"
     check_resolution: float = 0.02
     clearance_samples: int = 10
@@ -193,7 +194,7 @@ class OptimizeConfig:
         return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_acc, self.w_len,
                 self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
-                self.tol, self.hessian)
+                self.tol, self.hessian, self.warm_resolve)
 
 
 @dataclass(frozen=True)
@@ -302,6 +303,7 @@ class Program:
     vmax: np.ndarray = None
     g_fn: cs.Function = None
     jac_fn: cs.Function = None
+    solver_warm: cs.Function | None = None
 
     @property
     def n_x(self) -> int:
@@ -641,6 +643,13 @@ class TrajectoryOptimizer:
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
+        solver_warm = None
+        if cfg.solver == "ipopt" and cfg.warm_resolve:
+            # re-solves after a slot re-selection or a repair start from the previous primal-dual point
+            wopts = dict(opts)
+            wopts["ipopt"] = dict(opts["ipopt"], warm_start_init_point="yes", warm_start_bound_push=1e-6,
+                                  warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6, mu_init=1e-5)
+            solver_warm = cs.nlpsol("trajopt_warm", cfg.solver, nlp, wopts)
         if cfg.free_time or time_opt:
             lbx = np.concatenate([np.tile(lo, K), np.full(m, cfg.t_min)])
             ubx = np.concatenate([np.tile(hi, K), np.full(m, cfg.t_max)])
@@ -652,7 +661,7 @@ class TrajectoryOptimizer:
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
                        inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
                        self._pinned(skeleton, knots, cidx), vmax,
-                       g_fn, jac_fn)
+                       g_fn, jac_fn, solver_warm)
 
     @staticmethod
     def _pinned(skeleton: Skeleton, knots, cidx) -> tuple[int, ...]:
@@ -1021,16 +1030,26 @@ class TrajectoryOptimizer:
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
         lbx, ubx = prog.lbx, prog.ubx
+        warm = None
+        iters = 0
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
                 tsv, tcpu = time.perf_counter(), time.process_time()
-                sol = prog.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+                if warm is not None and prog.solver_warm is not None:
+                    fn = prog.solver_warm
+                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg, lam_x0=warm["lam_x"],
+                             lam_g0=warm["lam_g"])
+                else:
+                    fn = prog.solver
+                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
                 t_solve_cpu += 1e3 * (time.process_time() - tcpu)
                 solves += 1
-                stats = prog.solver.stats()
+                stats = fn.stats()
+                iters += int(stats.get("iter_count", 0))
+                warm = sol if _converged(stats) else None
                 x = np.array(sol["x"]).reshape(-1)
                 if not cfg.collisions:
                     break
@@ -1062,8 +1081,9 @@ class TrajectoryOptimizer:
                         held.append(k)
                 log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
+                warm = None
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
-                   "repairs": attempt, "solves": solves}
+                   "repairs": attempt, "solves": solves, "iterations": iters}
         res = replace(res, timings_ms=timings)
         if res.success or not cfg.fallback or cfg.formulation == cfg.fallback or program is not None:
             return res
@@ -1150,6 +1170,10 @@ class TrajectoryOptimizer:
         return OptimizeResult(status == OptimizeStatus.SUCCESS, status, prog.arms, path, times, prog.phase_knots,
                               prog.rest_knots, cost, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
                               violations, tuple(bad), clear, pair, pos_err, tuple(margins), {}, msg)
+
+
+def _converged(stats: dict) -> bool:
+    return bool(stats.get("success", False)) or stats.get("return_status") in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 30) -> tuple[float, tuple[str, str]]:
