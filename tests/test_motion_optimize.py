@@ -79,7 +79,8 @@ def test_program_is_named_and_built_once(dual, opt):
     for name in ("round0/a0/grasp_position", "round0/a1/pregrasp_yaw", "round0/a0/descend_line"):
         assert name in d["rows"]
     assert any(n.startswith("collision/a0-a1/") for n in prog.row_names)
-    assert {"acceleration", "length", "duration"} <= set(prog.cost_terms)
+    assert set(prog.cost_terms) == {"duration", "smoothness"}  # the default time-optimal formulation
+    assert prog.free_time and prog.n_x == prog.n_knots * prog.dof + len(prog.phase_knots)
     builds = opt.builds
     sk2 = Skeleton.from_action(_action([0.45, -0.05, 0.03], [0.50, 0.1, 0.05], 1.0, -0.5), dual, round_index=4).sub(PHASES)
     assert opt.build(sk2) is prog and opt.builds == builds
@@ -181,3 +182,73 @@ def test_skeleton_translates_actions_into_named_specs(dual):
     assert all(not n.startswith("round3/a0/") for n in sk.names)
     with pytest.raises(KeyError):
         sk.constraint("round3/a1/nope")
+
+
+# ------------------------------------------------------------------------------- time-optimal program
+def _swing_skeleton(dual, distance: float):
+    """One moving phase: arm a0's first joint turns by ``distance`` [rad] from home, rest to rest; a1 stays."""
+    from lgp_binpick.skeleton import PhaseSpec
+
+    def swing(ctx):
+        goal = ctx.q_start.copy()
+        if ctx.arm == 0:
+            goal[0] += distance
+        return [ctx.spec("start", ConstraintKind.JOINT_STATE, ctx.q_start, where="start"),
+                ctx.spec("goal", ConstraintKind.JOINT_STATE, goal)]
+
+    return Skeleton.from_action(_action([0.40, -0.08, 0.04], [0.52, 0.08, 0.04]), dual, phases=[PhaseSpec("swing", swing)])
+
+
+@pytest.mark.parametrize("distance", [1.0, 0.2])
+def test_time_optimal_program_reaches_the_analytic_minimum_time(dual, distance):
+    """A single joint at its velocity and acceleration limits: bang-coast-bang, T* = D/v + v/a when D > v²/a,
+    bang-bang T* = 2 sqrt(D/a) otherwise; the program's duration and TOPPRA's retiming of its path match it."""
+    from lgp_binpick.motion.retime import retime
+
+    v, a = dual.velocity_limit[0], dual.acceleration_limit[0]
+    t_star = distance / v + v / a if distance > v * v / a else 2 * np.sqrt(distance / a)
+    opt = TrajectoryOptimizer(dual, OptimizeConfig(collisions=False, default_intervals=8, fallback=""))
+    r = opt.solve(_swing_skeleton(dual, distance))
+    assert r.success, r.message
+    assert abs(r.times[-1] - t_star) < 0.01 * t_star
+    rr = retime(dual, r.path, rest=r.rest_knots)
+    assert rr.success and abs(rr.duration - t_star) < 0.02 * t_star
+    # its finite-difference velocities and accelerations respect the limits (an independent numpy check)
+    q, t = r.path.q, r.times
+    h = np.diff(t)[:, None]
+    assert np.all(np.abs(np.diff(q, axis=0)) <= dual.velocity_limit * h + 1e-4)
+    acc = np.diff(q, 2, axis=0) / h[1:] ** 2
+    assert np.all(np.abs(acc) <= dual.acceleration_limit * 1.01 + 1e-4 / h[1:] ** 2)
+
+
+def test_smooth_formulation_is_still_available(dual):
+    opt = TrajectoryOptimizer(dual, OptimizeConfig(formulation="smooth", collisions=False))
+    prog = opt.build(_swing_skeleton(dual, 0.5))
+    assert {"acceleration", "length", "duration"} <= set(prog.cost_terms) and not prog.free_time
+    r = opt.solve(_swing_skeleton(dual, 0.5))
+    assert r.success, r.message
+    with pytest.raises(InvalidInputError, match="formulation"):
+        OptimizeConfig(formulation="fastest")
+    with pytest.raises(InvalidInputError, match="fallback"):
+        OptimizeConfig(fallback="sqp")
+
+
+def test_timed_seed_is_sampled_at_uniform_times_per_phase(dual, opt):
+    from lgp_binpick.types import JointTrajectory
+
+    sk = Skeleton.from_action(_action([0.40, -0.08, 0.04], [0.52, 0.08, 0.04]), dual).sub(PHASES)
+    prog = opt.build(sk)
+    # a linear trajectory of both arms in 1.2 s whose descend starts at 0.9 s
+    t = np.linspace(0.0, 1.2, 121)
+    q0, q1 = dual.q_home, dual.q_home + 0.3
+    q = q0 + (t / 1.2)[:, None] * (q1 - q0)
+    qd = np.repeat(((q1 - q0) / 1.2)[None], len(t), 0)
+    tr = JointTrajectory((0, 1), t, q, qd, np.zeros_like(q), (("approach", 0.0), ("descend", 0.9)))
+    Q, T = opt.trajectory_seed(prog, tr)
+    np.testing.assert_allclose(T, [0.9, 0.3])
+    (_, a0, b0), (_, a1, b1) = prog.phase_knots
+    np.testing.assert_allclose(Q[b0], q0 + 0.75 * (q1 - q0), atol=1e-9)  # the phase boundary at t = 0.9 s
+    np.testing.assert_allclose(Q[a0 + 1], q0 + (0.9 / (b0 - a0) / 1.2) * (q1 - q0), atol=1e-9)
+    np.testing.assert_allclose(Q[-1], q1, atol=1e-9)
+    with pytest.raises(InvalidInputError, match="descend"):
+        opt.trajectory_seed(prog, JointTrajectory((0, 1), t, q, qd, np.zeros_like(q), (("approach", 0.0),)))

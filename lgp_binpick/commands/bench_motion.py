@@ -147,6 +147,33 @@ def joint_bound(workcell, arms, q_from: np.ndarray, q_to: np.ndarray) -> float:
     return float(np.max(np.where(D > v * v / a, D / v + v / a, 2 * np.sqrt(D / a))))
 
 
+def joint_bound_ik(workcell, action, q_from: np.ndarray, q_grasp: np.ndarray, rng: np.random.Generator,
+                   tries: int = 8) -> float:
+    """:func:`joint_bound` minimised over IK solutions of every arm's grasp pose [s].
+
+    Per arm, the scenario's grasp configuration and up to ``2 * tries`` more IK solutions of the same grasp
+    pose (both yaw branches, seeds drawn around the start) are bounded; the arm's bound is the smallest, the
+    motion's the largest over arms. A lower bound (up to the sampling of the IK solutions) for *any* motion
+    that starts at rest at ``q_from`` and stops at the grasp, whatever configuration it ends in.
+    """
+    from lgp_binpick.kinematics import IKConfig, flip_yaw, solve_ik
+
+    out = 0.0
+    for i, k in enumerate(action.active_arms):
+        sl = slice(7 * i, 7 * i + 7)
+        best = joint_bound(workcell, (k,), q_from[sl], q_grasp[sl])
+        T = action.grasps[k].T_world_tcp(0.0)
+        lo, hi = workcell.lower[workcell.arm_slice(k)], workcell.upper[workcell.arm_slice(k)]
+        for Tt in (T, flip_yaw(T)):
+            for j in range(tries):
+                seed = q_from[sl] if j == 0 else np.clip(q_from[sl] + rng.normal(0.0, 0.3, 7), lo, hi)
+                r = solve_ik(workcell, k, Tt, seed, IKConfig(restarts=0), rng)
+                if r.success:
+                    best = min(best, joint_bound(workcell, (k,), q_from[sl], r.q))
+        out = max(out, best)
+    return float(out)
+
+
 def _concat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.vstack([a, b[1:]]) if np.allclose(a[-1], b[0]) else np.vstack([a, b])
 
@@ -259,7 +286,8 @@ def run(args: argparse.Namespace) -> int:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
               "refine_ms": o.timings_ms.get("solve", 0.0), "refine_cpu_ms": o.timings_ms.get("solve_cpu", 0.0),
-              "verify_ms": o.timings_ms.get("check", 0.0), "seed_ms": o.timings_ms.get("seed", 0.0),
+              "verify_ms": o.timings_ms.get("check", 0.0), "select_ms": o.timings_ms.get("select", 0.0),
+              "iterations_total": o.timings_ms.get("iterations", o.iterations), "seed_ms": o.timings_ms.get("seed", 0.0),
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}
@@ -281,8 +309,10 @@ def run(args: argparse.Namespace) -> int:
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
         d["joint_bound_s"] = joint_bound(w, arms, home, grasp)
+        d["joint_bound_ik_s"] = joint_bound_ik(w, action, home, grasp, np.random.default_rng(args.seed + i))
         if res["sampled"].get("retime_success"):
             d["joint_bound_ratio"] = d["joint_bound_s"] / res["sampled"]["duration_s"]
+            d["joint_bound_ik_ratio"] = d["joint_bound_ik_s"] / res["sampled"]["duration_s"]
         if args.save_motions and timed:
             _save_scenario(w, out, i, args.seed, q_start, timed)
         details.append(d)
@@ -342,6 +372,9 @@ def summarise(details: list[dict]) -> dict:
         "retimed_by_knot_times": int(sum(o.get("retime_parameter") == "knot_times" for o in opt)),
         "joint_bound_ratio_median_hard": _med([d.get("joint_bound_ratio") for d in ran if d["hard"]]),
         "joint_bound_ratio_median": _med([d.get("joint_bound_ratio") for d in ran]),
+        "joint_bound_ik_ratio_median_hard": _med([d.get("joint_bound_ik_ratio") for d in ran if d["hard"]]),
+        "joint_bound_ik_ratio_median": _med([d.get("joint_bound_ik_ratio") for d in ran]),
+        "median_select_ms": _med([o.get("select_ms") for o in opt]),
         "collisions_optimised": coll,
         "collisions_sampled": int(sum(bool(d["variants"]["sampled"].get("collision")) for d in ran)),
         "median_refine_ms": _med([o["refine_ms"] for o in opt]),

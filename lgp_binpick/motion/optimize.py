@@ -1025,7 +1025,7 @@ class TrajectoryOptimizer:
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
-        t_solve = t_check = t_solve_cpu = 0.0
+        t_solve = t_check = t_solve_cpu = t_select = 0.0
         ts = time.perf_counter()
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
@@ -1035,7 +1035,9 @@ class TrajectoryOptimizer:
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
+                tsel = time.perf_counter()
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
+                t_select += 1e3 * (time.perf_counter() - tsel)
                 tsv, tcpu = time.perf_counter(), time.process_time()
                 if warm is not None and prog.solver_warm is not None:
                     fn = prog.solver_warm
@@ -1053,7 +1055,9 @@ class TrajectoryOptimizer:
                 x = np.array(sol["x"]).reshape(-1)
                 if not cfg.collisions:
                     break
+                tsel = time.perf_counter()
                 gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins, seed_d)
+                t_select += 1e3 * (time.perf_counter() - tsel)
                 if gap > -1e-4:
                     break
                 log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
@@ -1083,7 +1087,7 @@ class TrajectoryOptimizer:
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
                 warm = None
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
-                   "repairs": attempt, "solves": solves, "iterations": iters}
+                   "repairs": attempt, "solves": solves, "iterations": iters, "select": t_select}
         res = replace(res, timings_ms=timings)
         if res.success or not cfg.fallback or cfg.formulation == cfg.fallback or program is not None:
             return res
@@ -1097,7 +1101,7 @@ class TrajectoryOptimizer:
         log.info("%s formulation failed (%s); falling back to %s", cfg.formulation, res.message, cfg.fallback)
         fb = self._fallback.solve(skeleton, fb_seed, q_rest)
         t = dict(fb.timings_ms)
-        for k in ("solve", "solve_cpu", "check", "seed"):
+        for k in ("solve", "solve_cpu", "check", "seed", "select", "iterations"):
             t[k] = t.get(k, 0.0) + timings.get(k, 0.0)
         t["build"] = t.get("build", 0.0) + timings["build"]
         t["solves"] = t.get("solves", 0) + timings["solves"]
