@@ -4,7 +4,8 @@ On ``panda_dual`` we draw a start and a joint grasp where the arms cross (the sc
 ``lgp-binpick bench motion``) until the straight joint motion collides, plan start -> pre-grasp of both arms with the sampling planner
 (OMPL, straight motion first) and add the straight descend to the grasp. The same motion is then optimised
 as the ``approach, descend, grasp`` phases of the round's :class:`~lgp_binpick.skeleton.Skeleton` (CasADi +
-IPOPT, warm-started from the sampled path), and both paths are retimed by TOPPRA under the Panda's limits.
+IPOPT, time-optimal, warm-started from the sampled path with its TOPPRA timing), and both paths are retimed
+by TOPPRA under the Panda's limits with the same settings.
 The figure shows joint positions and velocities of the two trajectories side by side.
 
 Run:  python examples/03_sampled_vs_optimised.py [--seed 3] [--out sampled_vs_optimised.png] [--test]
@@ -21,7 +22,7 @@ import numpy as np
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.commands.bench_motion import draw_scenario
 from lgp_binpick.motion.optimize import TrajectoryOptimizer
-from lgp_binpick.motion.retime import retime, trajectory_metrics
+from lgp_binpick.motion.retime import RetimeConfig, retime, trajectory_metrics
 from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
 from lgp_binpick.skeleton import Skeleton
 from lgp_binpick.types import JointPath, JointTrajectory
@@ -78,18 +79,25 @@ def main(argv: list[str] | None = None) -> int:
     # 2. optimised: the skeleton's approach, descend and grasp phases, warm-started from the sampled path
     skeleton = Skeleton.from_action(action, w, q_start=q_start).sub(["approach", "descend", "grasp"])
     opt = TrajectoryOptimizer(w)
+    rcfg = RetimeConfig(min_grid=200)  # the bench's TOPPRA settings, for both trajectories
     program = opt.build(skeleton)  # inspectable: program.nlp, program.row_names, program.describe()
     print(f"program: {program.describe()['variables']} variables, {program.describe()['constraints']} constraints")
-    res = opt.solve(skeleton, seed={"approach": plan.path, "descend": JointPath(arms, np.vstack([pre, grasp]))})
+    # warm start: the sampled path with its TOPPRA timing (phase start times mark approach and descend)
+    rs = retime(w, sampled_path, checker=checker, config=rcfg,
+                phases=[("approach", 0), ("descend", len(sampled_path) - 2)])
+    seed = rs.trajectory if rs.trajectory is not None else {"approach": plan.path, "descend": JointPath(arms, np.vstack([pre, grasp]))}
+    res = opt.solve(skeleton, seed=seed)
     print(f"optimised: {res.status.value}, {res.message}; solve {res.timings_ms['solve']:.0f} ms")
     if not res.success:
         for v in res.violations:
             print(f"  violated {v.name} by {v.value:.3g} at knot {v.knot}")
         return 1
 
-    # 3. retime both
-    rs = retime(w, sampled_path, checker=checker)
-    ro = retime(w, res.path, s=res.times, rest=res.rest_knots, checker=checker, phases=[(n, a) for n, a, _ in res.phase_knots])
+    # 3. retime the optimised path like the sampled one: chord-length parameter, the same TOPPRA settings
+    ph = [(n, a) for n, a, _ in res.phase_knots]
+    ro = retime(w, res.path, rest=res.rest_knots, checker=checker, config=rcfg, phases=ph)
+    if not ro.success:  # the spline through the knots by chord length fails its checks: use the knot times
+        ro = retime(w, res.path, s=res.times, rest=res.rest_knots, checker=checker, config=rcfg, phases=ph)
     for name, r in (("sampled", rs), ("optimised", ro)):
         m = trajectory_metrics(w, r.trajectory) if r.trajectory is not None else {}
         print(f"{name:9s}: {r.status.value}, {m.get('duration_s', float('nan')):.3f} s, joint length "

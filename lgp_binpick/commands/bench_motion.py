@@ -10,15 +10,24 @@ grasp configurations of all arms are collision-free together, and so is the stra
 motion start -> pre-grasp collides. Scenarios are drawn until at least ``--hard-fraction`` of them are hard
 (easy ones beyond the remaining quota are redrawn; ``scenarios_drawn`` counts every draw).
 
-Per scenario, three paths, each retimed with :func:`lgp_binpick.motion.retime.retime` (TOPPRA, the Panda
-limits, rest at both ends, re-checked on the exact meshes):
+Per scenario, three paths, each retimed with :func:`lgp_binpick.motion.retime.retime` with the *same*
+settings (TOPPRA, the Panda limits, rest at both ends, at least ``--retime-grid`` = 200 grid points per piece
+and 10 per path segment beyond that, the chord-length path parameter, the dense limit check within 2 %,
+re-checked on the exact meshes, up to 5 densifications of a spline that collides):
 
 * ``sampled_raw``: the sampling planner's path (:class:`~lgp_binpick.motion.sampling.SamplingPlanner`,
   default algorithm, straight motion first) before simplification, plus the straight descend;
 * ``sampled``: the same after simplification (the baseline of the ratios);
 * ``optimised``: :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` on the skeleton's
   ``approach, descend, grasp`` phases (TCP at the pre-grasp and grasp poses), warm-started from the
-  simplified sampled path.
+  simplified sampled path with its TOPPRA timing (time-optimal formulation; the smooth one starts from the
+  path). If the chord-length spline of the optimised knots fails the retiming's checks, it is retimed with
+  the knot times as the parameter (``retime_parameter``); a sampled path has no second parameterisation.
+
+Lower bounds, to read the ratios against: ``joint_bound_s`` is the time that the slowest joint alone needs,
+at its limits, from rest at the start to rest at the scenario's grasp configuration; ``joint_bound_ik_s``
+the same minimised over IK solutions of the grasp poses (both yaw branches, 8 seeds each), a bound for any
+motion ending at the grasp (:func:`joint_bound_ik`).
 
 Metrics: execution duration [s], joint-space and TCP path lengths, RMS and max jerk, minimum clearance on
 the meshes (convex hulls, at states along the trajectory) [m], and compute time per stage [ms]. The
@@ -227,7 +236,9 @@ def run(args: argparse.Namespace) -> int:
     # the same TOPPRA settings for every variant: at least --retime-grid points per piece (the default of 10
     # per waypoint segment would give the optimiser's 11 segments a finer grid than a 3-segment sampled
     # path), the same limits, the same dense checks
-    rcfg = RetimeConfig(min_grid=args.retime_grid)
+    # and up to 5 densifications of a path whose spline collides (the default 3 left the optimised path of one
+    # scenario in 100, where the hands nearly touch at the grasp, without a collision-free spline)
+    rcfg = RetimeConfig(min_grid=args.retime_grid, densify_repairs=5)
     rng = np.random.default_rng(args.seed)
     details = []
     t_build = 0.0

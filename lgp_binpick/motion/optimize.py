@@ -2,24 +2,62 @@
 
 The motion of all active arms over the moving phases of a :class:`~lgp_binpick.skeleton.Skeleton` is one
 nonlinear program over knots ``q_0 ... q_N`` (the arms' joints stacked) and one duration ``T_p`` per moving
-phase (phase ``p`` has ``n_p`` intervals of ``h_p = T_p / n_p``)::
+phase (phase ``p`` has ``n_p`` intervals of ``h_p = T_p / n_p``). Two formulations share every constraint
+except the dynamics rows (``OptimizeConfig.formulation``).
 
-    min   w_acc Σ_k h_k ||a_k||²  +  w_time Σ_p T_p                                 (cost "acceleration", "duration")
+**Time-optimal (default, ``"time_optimal"``).** The durations are variables and the program minimises the
+execution time, so the *shape* of the path is optimised for how fast it can be traversed (the final timing is
+TOPPRA's, :mod:`lgp_binpick.motion.retime`, at the same limits)::
+
+    min   w_time Σ_p T_p  +  w_smooth Σ_k ||Δ²q_k / a_max||²                        (costs "duration", "smoothness")
     s.t.  lower <= q_k <= upper                                                     (bounds "joint_limits")
           |q_{k+1} - q_k| <= v_max h_k                                              ("velocity/k{k}")
-          |a_k| <= a_max                                                            ("acceleration/k{k}")
+          |q_{k+1} - 2 q_k + q_{k-1}| <= a_max h²        inside a phase              ("acceleration/k{k}")
+          |2 (h⁻ Δq⁺ - h⁺ Δq⁻) / (h⁻ + h⁺)| <= a_max h⁻ h⁺   at a phase boundary      ("acceleration/k{k}")
+          |2 (q_{k±1} - q_k)| <= a_max h²               at a rest knot               ("acceleration/k{k}")
           h(q) = 0  for every equality ConstraintSpec of the skeleton               (by its name)
           g(q) <= 0 for every inequality ConstraintSpec                             (by its name)
           d(sphere_i(q_k), sphere_j(q_k)) >= margin_arms  for the selected pairs     ("collision/a0-a1/k{k}")
           d(sphere_i(q_k), table or wall) >= margin_env   for the selected items     ("collision/a0-env/k{k}")
           T_min <= T_p <= T_max                                                     (bounds "duration")
 
-``a_k`` is the finite-difference acceleration: ``2/(h⁻ + h⁺) ((q_{k+1} - q_k)/h⁺ - (q_k - q_{k-1})/h⁻)``
-inside a segment, and ``2 (q_{k±1} - q_k)/h²`` at a *rest knot* (the start, the end, and the end of a phase
-followed by a phase that does not move, such as ``grasp``), which makes the motion start and stop at rest.
-The acceleration term is the integral of the squared acceleration (the smoothness ``f(x, ẋ, ẍ)`` of Eq. 1);
-the duration term trades it against execution time, so the optimum is a short, smooth path (the final timing
-is TOPPRA's, :mod:`lgp_binpick.motion.retime`). Distances come from :mod:`lgp_binpick.motion.spheres` (arm
+The velocity rows are linear in ``(q, T)`` and the acceleration rows polynomial (the finite-difference
+acceleration multiplied out by ``h²``, so no row divides by a variable); ``Δ²q_k`` in the smoothness term is
+the left-hand side of the knot's acceleration row (a small regulariser in [s⁴], ``w_smooth = 0.1``: it only
+picks a smooth path among the nearly time-optimal ones). A *rest knot* is the start, the end and the end of a
+phase followed by a phase that does not move (``grasp``): the motion starts and stops there. On one joint
+between rest states the program reproduces the analytic bang-coast-bang time ``D/v + v/a`` to 0.1 % with 8
+intervals (tested). The warm start is the sampled path *with its TOPPRA timing* (a
+:class:`~lgp_binpick.types.JointTrajectory` seed with phase start times: knots at uniform times per phase,
+durations from the trajectory, :meth:`TrajectoryOptimizer.trajectory_seed`), which satisfies the velocity and
+acceleration rows up to the finite-difference error; path seeds get durations 1.5 times their
+velocity/acceleration-limited time. If the time-optimal solve fails after its repairs, the result of the
+smooth formulation from the same seed is returned (``fallback``; ``timings_ms["fallback"] = 1``, the times add
+up).
+
+**Smooth (``"smooth"``, the first formulation).** Durations fixed from the seed (parameters), every velocity
+and acceleration row linear, the cost ``w_acc Σ_k h_k ||a_k||² + w_len Σ ||Δq||²/h + w_time Σ_k τ_k`` (costs
+"acceleration", "length", "duration") with slacks ``τ_k >= |Δq_kj| / v_max_j`` (rows ``speed/k{k}``), the
+bottleneck joint's time per interval at full speed. With ``free_time=True`` the durations are variables and
+the cost ``w_acc Σ h ||a||² + w_time Σ T_p``.
+
+**What was tried for the execution time** (on ``lgp-binpick bench motion``, ratio = optimised / simplified
+sampled, both retimed by TOPPRA): the smooth formulation gave a median ratio of 0.824 where the straight
+motion collides (0.956 overall; sweeps of its weights and knot counts moved it by at most 0.02). The
+time-optimal formulation alone gained only about 0.01 while the optimised path was retimed with its knot
+times as the spline parameter: TOPPRA then needs about 9 % more than the program's own duration, because
+the cubic spline through bang-bang knots overshoots the accelerations between them. Retiming *both* paths
+with the chord-length parameter (as the sampled paths always were) and the same TOPPRA grid of at least 200
+points per piece (the grid was 10 per waypoint segment, i.e. finer for the 11-segment optimised path than
+for a 3-segment sampled one) gave the rest. 16 approach intervals instead of 8 did not shorten the motions
+and made the solves 3-4 times slower; ``w_smooth`` 1-10 more often failed (fallbacks) without shorter
+motions; more collision slots per knot (6/4 instead of 4/3) cost more per iteration than the re-selections
+they saved. The remaining gap to a ratio of 0.75 is not the optimiser's: the bench's per-scenario lower bound
+(every joint alone at its limits, from the start to the best of several IK solutions of the grasp,
+``joint_bound_ik_s``) is itself near 0.75 of the sampled duration in the median of the hard scenarios, since
+the shoulder joint (a_max 7.5 rad/s²) must travel about 1 rad in every scenario.
+
+Distances come from :mod:`lgp_binpick.motion.spheres` (arm
 spheres, table plane, wall capsules). To keep the program small, each knot has a fixed number of collision
 *slots* per arm pair (``arm_slots``) and per arm against the environment (``env_slots``); the sphere pair of a
 slot is a parameter (one-hot selection weights), chosen at solve time as the closest gated pairs of the
@@ -40,7 +78,12 @@ two-arm motions: IPOPT with a limited-memory Hessian (without collision rows: 19
 about 25 times slower); IPOPT with the collision rows' curvature (about 8 times slower per iteration);
 CasADi's JIT compilation of the program (a 40 MB C file that gcc had not compiled after minutes); CasADi's
 ``sqpmethod`` with ``qrqp`` (0.1-4 minutes per solve with its exact Hessian, and one failure in three).
-Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``).
+Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``). The re-solves after a slot
+re-selection or a repair use a second IPOPT instance of the same program that warm-starts from the previous
+primal-dual point (``warm_resolve``; they then take 0-3 iterations instead of about 10), and the tolerance is
+1e-4 (1e-6 gave the same motions for about 25 % more time). IPOPT's SPRAL linear solver (4 times slower than
+MUMPS here), the monotone barrier strategy (twice the iterations), other ``mu_init`` and no NLP scaling were
+tried and did not help; about 70 % of IPOPT's time is its own linear algebra, 30 % the CasADi functions.
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with

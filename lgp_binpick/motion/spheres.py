@@ -134,9 +134,17 @@ class SphereModel:
     # ------------------------------------------------------------------------------------ numeric
     def centers(self, workcell: Workcell, q) -> np.ndarray:
         """World centres (n_spheres, 3) [m] at the full configuration ``q`` (through Pinocchio)."""
-        data = workcell.model.createData()
+        cache = self.__dict__.setdefault("_numeric", {})
+        if cache.get("model") is not workcell.model:  # per model: its data and the spheres' joints and centres
+            cache.update(model=workcell.model, data=workcell.model.createData(),
+                         joint=np.array([s.joint_id for s in self.spheres], int),
+                         center=np.array([s.center for s in self.spheres], float))
+        data = cache["data"]
         pin.forwardKinematics(workcell.model, data, np.asarray(q, float))
-        return np.array([data.oMi[s.joint_id].act(s.center) for s in self.spheres])
+        R = np.array([M.rotation for M in data.oMi])
+        t = np.array([M.translation for M in data.oMi])
+        j = cache["joint"]
+        return np.einsum("nij,nj->ni", R[j], cache["center"]) + t[j]
 
 
 def _point_segment_distance(p, a, b) -> float:
