@@ -79,7 +79,7 @@ def test_program_is_named_and_built_once(dual, opt):
     for name in ("round0/a0/grasp_position", "round0/a1/pregrasp_yaw", "round0/a0/descend_line"):
         assert name in d["rows"]
     assert any(n.startswith("collision/a0-a1/") for n in prog.row_names)
-    assert set(prog.cost_terms) == {"duration", "smoothness"}  # the default time-optimal formulation
+    assert set(prog.cost_terms) == {"duration", "smoothness", "path"}  # the default time-optimal formulation
     assert prog.free_time and prog.n_x == prog.n_knots * prog.dof + len(prog.phase_knots)
     builds = opt.builds
     sk2 = Skeleton.from_action(_action([0.45, -0.05, 0.03], [0.50, 0.1, 0.05], 1.0, -0.5), dual, round_index=4).sub(PHASES)

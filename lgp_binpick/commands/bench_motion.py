@@ -34,7 +34,8 @@ the meshes (convex hulls, at states along the trajectory) [m], and compute time 
 refinement time is the optimiser's solve time (IPOPT, re-selections of the collision slots included),
 without the one-off build of the program and without the exact-mesh verification (reported apart); it is
 reported as wall time (``median_refine_ms``) and as process time (``median_refine_cpu_ms``, which is what a
-loaded machine does not inflate).
+loaded machine does not inflate); ``median_refine_with_select_ms`` adds the (Python) selection of the
+collision slots between the solves.
 Writes ``DIR/motion.json`` and ``DIR/motion.png``; prints the summary JSON; a progress bar on stderr.
 """
 
@@ -386,6 +387,7 @@ def summarise(details: list[dict]) -> dict:
         "joint_bound_ik_ratio_median_hard": _med([d.get("joint_bound_ik_ratio") for d in ran if d["hard"]]),
         "joint_bound_ik_ratio_median": _med([d.get("joint_bound_ik_ratio") for d in ran]),
         "median_select_ms": _med([o.get("select_ms") for o in opt]),
+        "median_refine_with_select_ms": _med([o["refine_ms"] + o.get("select_ms", 0.0) for o in opt]),
         "collisions_optimised": coll,
         "collisions_sampled": int(sum(bool(d["variants"]["sampled"].get("collision")) for d in ran)),
         "median_refine_ms": _med([o["refine_ms"] for o in opt]),

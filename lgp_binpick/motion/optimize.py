@@ -31,7 +31,10 @@ intervals (tested). The warm start is the sampled path *with its TOPPRA timing* 
 :class:`~lgp_binpick.types.JointTrajectory` seed with phase start times: knots at uniform times per phase,
 durations from the trajectory, :meth:`TrajectoryOptimizer.trajectory_seed`), which satisfies the velocity and
 acceleration rows up to the finite-difference error; path seeds get durations 1.5 times their
-velocity/acceleration-limited time. If the time-optimal solve fails after its repairs, the result of the
+velocity/acceleration-limited time. With a timed seed each phase duration is bounded by
+``seed_time_factor`` (1.1) times the seed's: without this bound IPOPT settled, in 2 of 100 bench scenarios,
+in a slow local optimum where a wrist joint swung 0.9 rad out and back during the descend (the TCP stays in
+its tube, the orientation is only fixed at the grasp), and the motion took twice the sampled one's time. If the time-optimal solve fails after its repairs, the result of the
 smooth formulation from the same seed is returned (``fallback``; ``timings_ms["fallback"] = 1``, the times add
 up).
 
@@ -145,6 +148,17 @@ class OptimizeConfig:
             ``Σ_k τ_k``, where the slack ``τ_k >= |Δq_kj| / v_max_j`` (rows ``speed/k{k}``) is the time of
             interval ``k`` at the bottleneck joint's full speed, so the term is the velocity-limited execution
             time of the path (a smooth L∞ length), the quantity TOPPRA's timing follows.
+        formulation: ``"time_optimal"`` (minimum time, the default) or ``"smooth"`` (see the module docstring).
+        w_smooth: weight of the time-optimal program's regulariser ``Σ ||Δ²q / a_max||²`` [1/s⁴] (cost
+            ``smoothness``).
+        w_path: weight of ``Σ ||Δq / v_max||²`` [1/s²] in the time-optimal program (cost ``path``; 0 by default:
+            0.1 lengthened the motions, 0.01 did not prevent the slow local optima that ``seed_time_factor``
+            prevents).
+        seed_time_factor: with a timed seed, each phase duration is bounded by this times the seed's [-] (0:
+            no bound), so that the optimised motion is never much slower than the seed it starts from.
+        fallback: formulation solved from the same seed when the first one fails ('' for none).
+        warm_resolve: re-solves (slot re-selections, repairs) warm-start IPOPT from the previous primal-dual
+            point.
         free_time: phase durations are variables (paper-style minimum time) instead of parameters fixed from
             the seed (the default: every velocity and acceleration row is then linear, the cost quadratic,
             and the final timing is TOPPRA's anyway).
@@ -184,6 +198,8 @@ class OptimizeConfig:
     free_time: bool = False
     formulation: str = "time_optimal"
     w_smooth: float = 0.1
+    w_path: float = 0.0
+    seed_time_factor: float = 1.1
     fallback: str = "smooth"
     warm_resolve: bool = True
     collision_curvature: bool = False
@@ -214,7 +230,7 @@ class OptimizeConfig:
             raise InvalidInputError(f"OptimizeConfig.fallback must be one of {FORMULATIONS} or '', got {self.fallback!r}")
         if self.formulation not in FORMULATIONS:
             raise InvalidInputError(f"OptimizeConfig.formulation must be one of {FORMULATIONS}, got {self.formulation!r}")
-        vals = {"w_smooth": self.w_smooth, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
+        vals = {"w_smooth": self.w_smooth, "w_path": self.w_path, "seed_time_factor": self.seed_time_factor, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
                 "margin_arms": self.margin_arms, "margin_env": self.margin_env, "gate": self.gate,
                 "activation": self.activation, "tol": self.tol,
                 "check_resolution": self.check_resolution, "repair_margin": self.repair_margin}
@@ -234,7 +250,7 @@ class OptimizeConfig:
 
     def key(self) -> tuple:
         """The settings that change the built program."""
-        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_acc, self.w_len,
+        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_path, self.w_acc, self.w_len,
                 self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
                 self.tol, self.hessian, self.warm_resolve)
@@ -550,7 +566,9 @@ class TrajectoryOptimizer:
                 for d2, bound in terms:
                     add(cs.vertcat(d2 - bound, -d2 - bound), f"acceleration/k{k}", k, -np.inf, 0.0)
                     smooth += cs.sumsqr(d2 / amax) / len(terms)
-            cost_terms = {"duration": cfg.w_time * cs.sum1(T), "smoothness": cfg.w_smooth * smooth}
+            path = sum(cs.sumsqr((Q[k + 1, :] - Q[k, :]).T / vmax) for k in range(K - 1))
+            cost_terms = {"duration": cfg.w_time * cs.sum1(T), "smoothness": cfg.w_smooth * smooth,
+                          "path": cfg.w_path * path}
         for k in range(K if not time_opt else 0):
             terms = []
             if k in restset:
@@ -1055,7 +1073,8 @@ class TrajectoryOptimizer:
             q_rest = w.check_limits(q_rest, "q_rest")
         t1 = time.perf_counter()
         T0 = None
-        if isinstance(seed, JointTrajectory):
+        timed_seed = isinstance(seed, JointTrajectory)
+        if timed_seed:
             Q0, T0 = self.trajectory_seed(prog, seed)
         else:
             Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
@@ -1073,6 +1092,11 @@ class TrajectoryOptimizer:
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
         lbx, ubx = prog.lbx, prog.ubx
+        if timed_seed and prog.free_time and cfg.seed_time_factor > 0:
+            # never slower than the timed seed (which is nearly feasible): bounds "duration" T_p <= f T0_p, so
+            # that IPOPT cannot settle in a slow local optimum (e.g. a wrist swinging to and fro in the descend)
+            ubx = prog.ubx.copy()
+            ubx[prog.n_knots * prog.dof:] = np.clip(cfg.seed_time_factor * T0, cfg.t_min * 1.01, cfg.t_max)
         warm = None
         iters = 0
         while True:
@@ -1119,7 +1143,7 @@ class TrajectoryOptimizer:
             else:
                 # hold the knots the skeleton pins (pre-grasp, descend, grasp) at the seed where the seed is
                 # collision-free there: the relaxed margins at those knots are what let the hands come too close
-                lbx, ubx = prog.lbx.copy(), prog.ubx.copy()
+                lbx, ubx = prog.lbx.copy(), ubx.copy()
                 held = []
                 for k in prog.pinned_knots:
                     if self.checker.is_valid(w.compose(Q0[k], prog.arms, q_rest)):
@@ -1247,7 +1271,7 @@ def optimize(workcell: Workcell, skeleton: Skeleton, seed=None, q_rest=None,
              config: OptimizeConfig | None = None) -> OptimizeResult:
     """Optimise a skeleton with a cached :class:`TrajectoryOptimizer` (one per workcell and config)."""
     cfg = config or OptimizeConfig()
-    key = (id(workcell), cfg.key(), cfg.margin_arms, cfg.margin_env, cfg.fallback)
+    key = (id(workcell), repr(cfg))
     if key not in _OPTIMIZERS:
         _OPTIMIZERS[key] = TrajectoryOptimizer(workcell, cfg)
     return _OPTIMIZERS[key].solve(skeleton, seed, q_rest)
