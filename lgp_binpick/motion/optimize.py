@@ -812,6 +812,11 @@ class TrajectoryOptimizer:
         """
         w, sm = self.workcell, self.spheres
         q_full = w.q_home if q_rest is None else q_rest
+        key = (id(program), np.asarray(knots, float).tobytes(), np.asarray(q_full, float).tobytes())
+        memo = self.__dict__.setdefault("_distance_memo", [])
+        for k, v in memo:  # the slot selection asks for the same knots twice per solve
+            if k == key:
+                return v
         C = np.array([sm.centers(w, w.compose(q, program.arms, q_full)) for q in knots])  # K x n x 3
         rad = np.array([s.radius for s in sm.spheres])
         arm_arm, env = {}, {}
@@ -831,6 +836,8 @@ class TrajectoryOptimizer:
                     t = np.clip((C[:, i] - cap.p0) @ dseg / (dseg @ dseg), 0, 1)
                     D[:, j] = np.linalg.norm(C[:, i] - (cap.p0 + t[:, None] * dseg), axis=1) - rad[i] - cap.radius
             env[a] = D
+        memo.append((key, (arm_arm, env)))
+        del memo[:-2]
         return arm_arm, env
 
     def _pairs(self, a: int, b: int) -> list[tuple[int, int]]:
