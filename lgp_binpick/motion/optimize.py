@@ -45,20 +45,30 @@ bottleneck joint's time per interval at full speed. With ``free_time=True`` the 
 the cost ``w_acc Σ h ||a||² + w_time Σ T_p``.
 
 **What was tried for the execution time** (on ``lgp-binpick bench motion``, ratio = optimised / simplified
-sampled, both retimed by TOPPRA): the smooth formulation gave a median ratio of 0.824 where the straight
-motion collides (0.956 overall; sweeps of its weights and knot counts moved it by at most 0.02). The
-time-optimal formulation alone gained only about 0.01 while the optimised path was retimed with its knot
-times as the spline parameter: TOPPRA then needs about 9 % more than the program's own duration, because
-the cubic spline through bang-bang knots overshoots the accelerations between them. Retiming *both* paths
-with the chord-length parameter (as the sampled paths always were) and the same TOPPRA grid of at least 200
-points per piece (the grid was 10 per waypoint segment, i.e. finer for the 11-segment optimised path than
-for a 3-segment sampled one) gave the rest. 16 approach intervals instead of 8 did not shorten the motions
-and made the solves 3-4 times slower; ``w_smooth`` 1-10 more often failed (fallbacks) without shorter
-motions; more collision slots per knot (6/4 instead of 4/3) cost more per iteration than the re-selections
-they saved. The remaining gap to a ratio of 0.75 is not the optimiser's: the bench's per-scenario lower bound
-(every joint alone at its limits, from the start to the best of several IK solutions of the grasp,
-``joint_bound_ik_s``) is itself near 0.75 of the sampled duration in the median of the hard scenarios, since
-the shoulder joint (a_max 7.5 rad/s²) must travel about 1 rad in every scenario.
+sampled, both retimed by TOPPRA; the smaller experiments on 24 cached scenarios, 12 of them hard):
+
+* the smooth formulation: median ratio 0.824 where the straight motion collides, 0.956 overall (6 cm bin
+  walls); sweeps of its weights and knot counts moved it by at most 0.02;
+* the time-optimal formulation with the optimised path retimed with its knot times as the spline
+  parameter: no gain (hard median 0.86 against 0.85 for the smooth one). TOPPRA then needed about 9 % more
+  than the program's own duration, because a cubic spline through bang-bang knots overshoots the
+  accelerations between them, and its limit repairs scaled the limits down by 3-10 %;
+* what helped: retiming *both* paths with the chord-length parameter (as the sampled paths always were)
+  and the same TOPPRA grid of at least 200 points per piece (the grid had been 10 per waypoint segment, i.e.
+  finer for the 11-segment optimised path than for a 3-segment sampled one, which also made the comparison
+  slightly unfair to the sampled path), the timed seed, and the seed-time bound on the durations;
+* no help: 16 approach intervals instead of 8 (no shorter motions, solves 3-4 times slower), 10 (worse), a
+  descend of 2 intervals (worse); ``w_smooth`` 0.3-10 (more failures and fallbacks, no shorter motions); a
+  ``path`` cost (``w_path`` 0.1: longer motions); a seed-time factor of 1.0 instead of 1.1 (better on some
+  scenarios, worse on others); more collision slots per knot (6/4 instead of 4/3: more time per iteration
+  than the re-selections they saved); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
+  iteration limits).
+
+The target ratio of 0.75 on the hard scenarios is below what any motion can reach on this benchmark: the
+per-scenario lower bound ``joint_bound_ik_s`` of the bench (every joint alone at its velocity and
+acceleration limits, from rest at the start to rest at the best of 17 IK solutions of each arm's grasp pose)
+is 0.774 of the sampled duration in the median of the 40 hard scenarios, because the shoulder joint
+(a_max 7.5 rad/s²) travels about 1 rad in most of them, which alone takes 0.8-1.0 s.
 
 Distances come from :mod:`lgp_binpick.motion.spheres` (arm
 spheres, table plane, wall capsules). To keep the program small, each knot has a fixed number of collision
