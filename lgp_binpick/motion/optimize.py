@@ -167,6 +167,8 @@ class OptimizeConfig:
         seed_time_factor: with a timed seed, each phase duration is bounded by this times the seed's [-] (0:
             no bound), so that the optimised motion is never much slower than the seed it starts from.
         fallback: formulation solved from the same seed when the first one fails ('' for none).
+        hold_box: in the second repair the pinned knots stay within this of the seed's joints [rad] (0: held
+            exactly).
         warm_resolve: re-solves (slot re-selections, repairs) warm-start IPOPT from the previous primal-dual
             point.
         free_time: phase durations are variables (paper-style minimum time) instead of parameters fixed from
@@ -210,6 +212,7 @@ class OptimizeConfig:
     w_smooth: float = 0.1
     w_path: float = 0.0
     seed_time_factor: float = 1.1
+    hold_box: float = 0.03
     fallback: str = "smooth"
     warm_resolve: bool = True
     collision_curvature: bool = False
@@ -240,7 +243,7 @@ class OptimizeConfig:
             raise InvalidInputError(f"OptimizeConfig.fallback must be one of {FORMULATIONS} or '', got {self.fallback!r}")
         if self.formulation not in FORMULATIONS:
             raise InvalidInputError(f"OptimizeConfig.formulation must be one of {FORMULATIONS}, got {self.formulation!r}")
-        vals = {"w_smooth": self.w_smooth, "w_path": self.w_path, "seed_time_factor": self.seed_time_factor, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
+        vals = {"w_smooth": self.w_smooth, "w_path": self.w_path, "seed_time_factor": self.seed_time_factor, "hold_box": self.hold_box, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
                 "margin_arms": self.margin_arms, "margin_env": self.margin_env, "gate": self.gate,
                 "activation": self.activation, "tol": self.tol,
                 "check_resolution": self.check_resolution, "repair_margin": self.repair_margin}
@@ -1165,7 +1168,10 @@ class TrajectoryOptimizer:
                 for k in prog.pinned_knots:
                     if self.checker.is_valid(w.compose(Q0[k], prog.arms, q_rest)):
                         sl = slice(k * prog.dof, (k + 1) * prog.dof)
-                        lbx[sl] = ubx[sl] = np.clip(Q0[k], prog.lbx[sl], prog.ubx[sl])
+                        # held within hold_box of the seed: a timed seed's phase-boundary knots are only as
+                        # exact as its phase start times, so pinning them exactly can make the program infeasible
+                        lbx[sl] = np.clip(Q0[k] - cfg.hold_box, prog.lbx[sl], prog.ubx[sl])
+                        ubx[sl] = np.clip(Q0[k] + cfg.hold_box, prog.lbx[sl], prog.ubx[sl])
                         held.append(k)
                 log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
