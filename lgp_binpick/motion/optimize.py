@@ -297,8 +297,10 @@ class OptimizeResult:
         min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
         max_position_error: largest error of any TCP_POSITION constraint [m].
         margins: the (arm, env) margins of the final solve [m] (larger after a repair).
-        timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``check`` [ms] (``build``
-            is 0 when the program was cached), ``solves`` (slot re-selections + 1), ``repairs``.
+        timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``select`` (choosing the
+            collision slots between solves), ``check`` [ms] (``build`` is 0 when the program was cached),
+            ``solves`` (slot re-selections + 1), ``iterations`` (over all solves), ``repairs``, and
+            ``fallback`` = 1 when the result is the fallback formulation's (the times then add up).
         message: human-readable summary.
     """
 
