@@ -2,24 +2,75 @@
 
 The motion of all active arms over the moving phases of a :class:`~lgp_binpick.skeleton.Skeleton` is one
 nonlinear program over knots ``q_0 ... q_N`` (the arms' joints stacked) and one duration ``T_p`` per moving
-phase (phase ``p`` has ``n_p`` intervals of ``h_p = T_p / n_p``)::
+phase (phase ``p`` has ``n_p`` intervals of ``h_p = T_p / n_p``). Two formulations share every constraint
+except the dynamics rows (``OptimizeConfig.formulation``).
 
-    min   w_acc Σ_k h_k ||a_k||²  +  w_time Σ_p T_p                                 (cost "acceleration", "duration")
+**Time-optimal (default, ``"time_optimal"``).** The durations are variables and the program minimises the
+execution time, so the *shape* of the path is optimised for how fast it can be traversed (the final timing is
+TOPPRA's, :mod:`lgp_binpick.motion.retime`, at the same limits)::
+
+    min   w_time Σ_p T_p  +  w_smooth Σ_k ||Δ²q_k / a_max||²                        (costs "duration", "smoothness")
     s.t.  lower <= q_k <= upper                                                     (bounds "joint_limits")
           |q_{k+1} - q_k| <= v_max h_k                                              ("velocity/k{k}")
-          |a_k| <= a_max                                                            ("acceleration/k{k}")
+          |q_{k+1} - 2 q_k + q_{k-1}| <= a_max h²        inside a phase              ("acceleration/k{k}")
+          |2 (h⁻ Δq⁺ - h⁺ Δq⁻) / (h⁻ + h⁺)| <= a_max h⁻ h⁺   at a phase boundary      ("acceleration/k{k}")
+          |2 (q_{k±1} - q_k)| <= a_max h²               at a rest knot               ("acceleration/k{k}")
           h(q) = 0  for every equality ConstraintSpec of the skeleton               (by its name)
           g(q) <= 0 for every inequality ConstraintSpec                             (by its name)
           d(sphere_i(q_k), sphere_j(q_k)) >= margin_arms  for the selected pairs     ("collision/a0-a1/k{k}")
           d(sphere_i(q_k), table or wall) >= margin_env   for the selected items     ("collision/a0-env/k{k}")
           T_min <= T_p <= T_max                                                     (bounds "duration")
 
-``a_k`` is the finite-difference acceleration: ``2/(h⁻ + h⁺) ((q_{k+1} - q_k)/h⁺ - (q_k - q_{k-1})/h⁻)``
-inside a segment, and ``2 (q_{k±1} - q_k)/h²`` at a *rest knot* (the start, the end, and the end of a phase
-followed by a phase that does not move, such as ``grasp``), which makes the motion start and stop at rest.
-The acceleration term is the integral of the squared acceleration (the smoothness ``f(x, ẋ, ẍ)`` of Eq. 1);
-the duration term trades it against execution time, so the optimum is a short, smooth path (the final timing
-is TOPPRA's, :mod:`lgp_binpick.motion.retime`). Distances come from :mod:`lgp_binpick.motion.spheres` (arm
+The velocity rows are linear in ``(q, T)`` and the acceleration rows polynomial (the finite-difference
+acceleration multiplied out by ``h²``, so no row divides by a variable); ``Δ²q_k`` in the smoothness term is
+the left-hand side of the knot's acceleration row (a small regulariser in [s⁴], ``w_smooth = 0.1``: it only
+picks a smooth path among the nearly time-optimal ones). A *rest knot* is the start, the end and the end of a
+phase followed by a phase that does not move (``grasp``): the motion starts and stops there. On one joint
+between rest states the program reproduces the analytic bang-coast-bang time ``D/v + v/a`` to 0.1 % with 8
+intervals (tested). The warm start is the sampled path *with its TOPPRA timing* (a
+:class:`~lgp_binpick.types.JointTrajectory` seed with phase start times: knots at uniform times per phase,
+durations from the trajectory, :meth:`TrajectoryOptimizer.trajectory_seed`), which satisfies the velocity and
+acceleration rows up to the finite-difference error; path seeds get durations 1.5 times their
+velocity/acceleration-limited time. With a timed seed each phase duration is bounded by
+``seed_time_factor`` (1.1) times the seed's: without this bound IPOPT settled, in 2 of 100 bench scenarios,
+in a slow local optimum where a wrist joint swung 0.9 rad out and back during the descend (the TCP stays in
+its tube, the orientation is only fixed at the grasp), and the motion took twice the sampled one's time. If the time-optimal solve fails after its repairs, the result of the
+smooth formulation from the same seed is returned (``fallback``; ``timings_ms["fallback"] = 1``, the times add
+up).
+
+**Smooth (``"smooth"``, the first formulation).** Durations fixed from the seed (parameters), every velocity
+and acceleration row linear, the cost ``w_acc Σ_k h_k ||a_k||² + w_len Σ ||Δq||²/h + w_time Σ_k τ_k`` (costs
+"acceleration", "length", "duration") with slacks ``τ_k >= |Δq_kj| / v_max_j`` (rows ``speed/k{k}``), the
+bottleneck joint's time per interval at full speed. With ``free_time=True`` the durations are variables and
+the cost ``w_acc Σ h ||a||² + w_time Σ T_p``.
+
+**What was tried for the execution time** (on ``lgp-binpick bench motion``, ratio = optimised / simplified
+sampled, both retimed by TOPPRA; the smaller experiments on 24 cached scenarios, 12 of them hard):
+
+* the smooth formulation: median ratio 0.824 where the straight motion collides, 0.956 overall (6 cm bin
+  walls); sweeps of its weights and knot counts moved it by at most 0.02;
+* the time-optimal formulation with the optimised path retimed with its knot times as the spline
+  parameter: no gain (hard median 0.86 against 0.85 for the smooth one). TOPPRA then needed about 9 % more
+  than the program's own duration, because a cubic spline through bang-bang knots overshoots the
+  accelerations between them, and its limit repairs scaled the limits down by 3-10 %;
+* what helped: retiming *both* paths with the chord-length parameter (as the sampled paths always were)
+  and the same TOPPRA grid of at least 200 points per piece (the grid had been 10 per waypoint segment, i.e.
+  finer for the 11-segment optimised path than for a 3-segment sampled one, which also made the comparison
+  slightly unfair to the sampled path), the timed seed, and the seed-time bound on the durations;
+* no help: 16 approach intervals instead of 8 (no shorter motions, solves 3-4 times slower), 10 (worse), a
+  descend of 2 intervals (worse); ``w_smooth`` 0.3-10 (more failures and fallbacks, no shorter motions); a
+  ``path`` cost (``w_path`` 0.1: longer motions); a seed-time factor of 1.0 instead of 1.1 (better on some
+  scenarios, worse on others); more collision slots per knot (6/4 instead of 4/3: more time per iteration
+  than the re-selections they saved); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
+  iteration limits).
+
+The target ratio of 0.75 on the hard scenarios is below what any motion can reach on this benchmark: the
+per-scenario lower bound ``joint_bound_ik_s`` of the bench (every joint alone at its velocity and
+acceleration limits, from rest at the start to rest at the best of 17 IK solutions of each arm's grasp pose)
+is 0.774 of the sampled duration in the median of the 40 hard scenarios, because the shoulder joint
+(a_max 7.5 rad/s²) travels about 1 rad in most of them, which alone takes 0.8-1.0 s.
+
+Distances come from :mod:`lgp_binpick.motion.spheres` (arm
 spheres, table plane, wall capsules). To keep the program small, each knot has a fixed number of collision
 *slots* per arm pair (``arm_slots``) and per arm against the environment (``env_slots``); the sphere pair of a
 slot is a parameter (one-hot selection weights), chosen at solve time as the closest gated pairs of the
@@ -40,7 +91,12 @@ two-arm motions: IPOPT with a limited-memory Hessian (without collision rows: 19
 about 25 times slower); IPOPT with the collision rows' curvature (about 8 times slower per iteration);
 CasADi's JIT compilation of the program (a 40 MB C file that gcc had not compiled after minutes); CasADi's
 ``sqpmethod`` with ``qrqp`` (0.1-4 minutes per solve with its exact Hessian, and one failure in three).
-Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``).
+Any ``nlpsol`` plugin name can be given in :class:`OptimizeConfig` (``solver``). The re-solves after a slot
+re-selection or a repair use a second IPOPT instance of the same program that warm-starts from the previous
+primal-dual point (``warm_resolve``; they then take 0-3 iterations instead of about 10), and the tolerance is
+1e-4 (1e-6 gave the same motions for about 25 % more time). IPOPT's SPRAL linear solver (4 times slower than
+MUMPS here), the monotone barrier strategy (twice the iterations), other ``mu_init`` and no NLP scaling were
+tried and did not help; about 70 % of IPOPT's time is its own linear algebra, 30 % the CasADi functions.
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with
@@ -70,7 +126,7 @@ from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
 from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
 from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
-from lgp_binpick.types import JointPath
+from lgp_binpick.types import JointPath, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
@@ -86,6 +142,9 @@ class OptimizeStatus(StrEnum):
     SEED_FAILED = "seed_failed"  # no seed could be built (an unreachable pose in the skeleton)
 
 
+FORMULATIONS = ("time_optimal", "smooth")
+
+
 @dataclass(frozen=True)
 class OptimizeConfig:
     """Settings of the trajectory optimiser.
@@ -99,6 +158,19 @@ class OptimizeConfig:
             ``Σ_k τ_k``, where the slack ``τ_k >= |Δq_kj| / v_max_j`` (rows ``speed/k{k}``) is the time of
             interval ``k`` at the bottleneck joint's full speed, so the term is the velocity-limited execution
             time of the path (a smooth L∞ length), the quantity TOPPRA's timing follows.
+        formulation: ``"time_optimal"`` (minimum time, the default) or ``"smooth"`` (see the module docstring).
+        w_smooth: weight of the time-optimal program's regulariser ``Σ ||Δ²q / a_max||²`` [1/s⁴] (cost
+            ``smoothness``).
+        w_path: weight of ``Σ ||Δq / v_max||²`` [1/s²] in the time-optimal program (cost ``path``; 0 by default:
+            0.1 lengthened the motions, 0.01 did not prevent the slow local optima that ``seed_time_factor``
+            prevents).
+        seed_time_factor: with a timed seed, each phase duration is bounded by this times the seed's [-] (0:
+            no bound), so that the optimised motion is never much slower than the seed it starts from.
+        fallback: formulation solved from the same seed when the first one fails ('' for none).
+        hold_box: in the second repair the pinned knots stay within this of the seed's joints [rad] (0: held
+            exactly).
+        warm_resolve: re-solves (slot re-selections, repairs) warm-start IPOPT from the previous primal-dual
+            point.
         free_time: phase durations are variables (paper-style minimum time) instead of parameters fixed from
             the seed (the default: every velocity and acceleration row is then linear, the cost quadratic,
             and the final timing is TOPPRA's anyway).
@@ -136,6 +208,13 @@ class OptimizeConfig:
     w_len: float = 0.05
     w_time: float = 1.0
     free_time: bool = False
+    formulation: str = "time_optimal"
+    w_smooth: float = 0.1
+    w_path: float = 0.0
+    seed_time_factor: float = 1.1
+    hold_box: float = 0.03
+    fallback: str = "smooth"
+    warm_resolve: bool = True
     collision_curvature: bool = False
     t_min: float = 0.05
     t_max: float = 20.0
@@ -151,7 +230,7 @@ class OptimizeConfig:
     collisions: bool = True
     solver: str = "ipopt"
     max_iter: int = 150
-    tol: float = 1e-6
+    tol: float = 1e-4
     hessian: str = "exact"
     check_resolution: float = 0.02
     clearance_samples: int = 10
@@ -160,7 +239,11 @@ class OptimizeConfig:
     ik_restarts: int = 4
 
     def __post_init__(self):
-        vals = {"w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
+        if self.fallback not in (*FORMULATIONS, ""):
+            raise InvalidInputError(f"OptimizeConfig.fallback must be one of {FORMULATIONS} or '', got {self.fallback!r}")
+        if self.formulation not in FORMULATIONS:
+            raise InvalidInputError(f"OptimizeConfig.formulation must be one of {FORMULATIONS}, got {self.formulation!r}")
+        vals = {"w_smooth": self.w_smooth, "w_path": self.w_path, "seed_time_factor": self.seed_time_factor, "hold_box": self.hold_box, "w_acc": self.w_acc, "w_len": self.w_len, "w_time": self.w_time, "t_min": self.t_min, "t_max": self.t_max,
                 "margin_arms": self.margin_arms, "margin_env": self.margin_env, "gate": self.gate,
                 "activation": self.activation, "tol": self.tol,
                 "check_resolution": self.check_resolution, "repair_margin": self.repair_margin}
@@ -180,9 +263,10 @@ class OptimizeConfig:
 
     def key(self) -> tuple:
         """The settings that change the built program."""
-        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.w_acc, self.w_len, self.w_time, self.free_time, self.t_min,
+        return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_path, self.w_acc, self.w_len,
+                self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
-                self.tol, self.hessian)
+                self.tol, self.hessian, self.warm_resolve)
 
 
 @dataclass(frozen=True)
@@ -213,8 +297,10 @@ class OptimizeResult:
         min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
         max_position_error: largest error of any TCP_POSITION constraint [m].
         margins: the (arm, env) margins of the final solve [m] (larger after a repair).
-        timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``check`` [ms] (``build``
-            is 0 when the program was cached), ``solves`` (slot re-selections + 1), ``repairs``.
+        timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``select`` (choosing the
+            collision slots between solves), ``check`` [ms] (``build`` is 0 when the program was cached),
+            ``solves`` (slot re-selections + 1), ``iterations`` (over all solves), ``repairs``, and
+            ``fallback`` = 1 when the result is the fallback formulation's (the times then add up).
         message: human-readable summary.
     """
 
@@ -291,6 +377,7 @@ class Program:
     vmax: np.ndarray = None
     g_fn: cs.Function = None
     jac_fn: cs.Function = None
+    solver_warm: cs.Function | None = None
 
     @property
     def n_x(self) -> int:
@@ -367,14 +454,15 @@ class TrajectoryOptimizer:
         config: settings (see :class:`OptimizeConfig`).
     """
 
-    def __init__(self, workcell: Workcell, config: OptimizeConfig | None = None):
+    def __init__(self, workcell: Workcell, config: OptimizeConfig | None = None, _share: TrajectoryOptimizer | None = None):
         self.workcell = workcell
         self.config = config or OptimizeConfig()
-        self.kin = SymbolicKinematics(workcell)
-        self.spheres: SphereModel = fit_sphere_model(workcell)
-        self.checker = CollisionChecker(workcell)
+        self.kin = _share.kin if _share else SymbolicKinematics(workcell)
+        self.spheres: SphereModel = _share.spheres if _share else fit_sphere_model(workcell)
+        self.checker = _share.checker if _share else CollisionChecker(workcell)
         self._programs: dict[tuple, Program] = {}
         self._gating: dict[tuple, list] = {}
+        self._fallback: TrajectoryOptimizer | None = None
         self.builds = 0
 
     # ------------------------------------------------------------------------------------------ build
@@ -436,7 +524,8 @@ class TrajectoryOptimizer:
             off += n
             return s
 
-        if cfg.free_time:
+        time_opt = cfg.formulation == "time_optimal"
+        if cfg.free_time or time_opt:
             T = cs.SX.sym("T", m)
             x = cs.vertcat(cs.reshape(Q.T, -1, 1), T)
         else:
@@ -470,7 +559,32 @@ class TrajectoryOptimizer:
         # accelerations
         acc_cost = 0
         restset = set(rest)
-        for k in range(K):
+        if time_opt:
+            # polynomial rows in [rad]: |Δ²q| <= a_max h² (uniform h), |2 Δq| <= a_max h² at a rest knot, and
+            # |2 (h⁻ Δq⁺ - h⁺ Δq⁻) / (h⁻ + h⁺)| <= a_max h⁻ h⁺ where the interval changes (a phase boundary)
+            smooth = 0
+            boundary = {b for _, _, b in phase_knots[:-1]}  # knots where the interval length changes
+            for k in range(K):
+                terms = []
+                if k in restset:
+                    if k > 0:
+                        terms.append((2 * (Q[k - 1, :] - Q[k, :]).T, amax * h[k - 1] ** 2))
+                    if k < K - 1:
+                        terms.append((2 * (Q[k + 1, :] - Q[k, :]).T, amax * h[k] ** 2))
+                else:
+                    hm, hp = h[k - 1], h[k]
+                    dp, dm = (Q[k + 1, :] - Q[k, :]).T, (Q[k, :] - Q[k - 1, :]).T
+                    if k in boundary:
+                        terms.append((2 * (hm * dp - hp * dm) / (hm + hp), amax * hm * hp))
+                    else:
+                        terms.append((dp - dm, amax * hp**2))
+                for d2, bound in terms:
+                    add(cs.vertcat(d2 - bound, -d2 - bound), f"acceleration/k{k}", k, -np.inf, 0.0)
+                    smooth += cs.sumsqr(d2 / amax) / len(terms)
+            path = sum(cs.sumsqr((Q[k + 1, :] - Q[k, :]).T / vmax) for k in range(K - 1))
+            cost_terms = {"duration": cfg.w_time * cs.sum1(T), "smoothness": cfg.w_smooth * smooth,
+                          "path": cfg.w_path * path}
+        for k in range(K if not time_opt else 0):
             terms = []
             if k in restset:
                 if k > 0:
@@ -484,10 +598,13 @@ class TrajectoryOptimizer:
                 add(cs.vertcat(a_k / amax), f"acceleration/k{k}", k, -1.0, 1.0)
                 dt = 0.5 * ((h[k - 1] if k > 0 else 0) + (h[k] if k < K - 1 else 0))
                 acc_cost += dt * cs.sumsqr(a_k) / len(terms)
-        cost_terms = {"acceleration": cfg.w_acc * acc_cost}
-        if cfg.free_time:
+        if time_opt:
+            pass
+        elif cfg.free_time:
+            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
             cost_terms["duration"] = cfg.w_time * cs.sum1(T)
         else:
+            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
             cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
             for k in range(K - 1):
                 dqv = (Q[k + 1, :] - Q[k, :]).T / vmax
@@ -602,7 +719,14 @@ class TrajectoryOptimizer:
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
-        if cfg.free_time:
+        solver_warm = None
+        if cfg.solver == "ipopt" and cfg.warm_resolve:
+            # re-solves after a slot re-selection or a repair start from the previous primal-dual point
+            wopts = dict(opts)
+            wopts["ipopt"] = dict(opts["ipopt"], warm_start_init_point="yes", warm_start_bound_push=1e-6,
+                                  warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6, mu_init=1e-5)
+            solver_warm = cs.nlpsol("trajopt_warm", cfg.solver, nlp, wopts)
+        if cfg.free_time or time_opt:
             lbx = np.concatenate([np.tile(lo, K), np.full(m, cfg.t_min)])
             ubx = np.concatenate([np.tile(hi, K), np.full(m, cfg.t_max)])
         else:
@@ -613,7 +737,7 @@ class TrajectoryOptimizer:
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
                        inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
                        self._pinned(skeleton, knots, cidx), vmax,
-                       g_fn, jac_fn)
+                       g_fn, jac_fn, solver_warm)
 
     @staticmethod
     def _pinned(skeleton: Skeleton, knots, cidx) -> tuple[int, ...]:
@@ -703,6 +827,11 @@ class TrajectoryOptimizer:
         """
         w, sm = self.workcell, self.spheres
         q_full = w.q_home if q_rest is None else q_rest
+        key = (id(program), np.asarray(knots, float).tobytes(), np.asarray(q_full, float).tobytes())
+        memo = self.__dict__.setdefault("_distance_memo", [])
+        for k, v in memo:  # the slot selection asks for the same knots twice per solve
+            if k == key:
+                return v
         C = np.array([sm.centers(w, w.compose(q, program.arms, q_full)) for q in knots])  # K x n x 3
         rad = np.array([s.radius for s in sm.spheres])
         arm_arm, env = {}, {}
@@ -722,6 +851,8 @@ class TrajectoryOptimizer:
                     t = np.clip((C[:, i] - cap.p0) @ dseg / (dseg @ dseg), 0, 1)
                     D[:, j] = np.linalg.norm(C[:, i] - (cap.p0 + t[:, None] * dseg), axis=1) - rad[i] - cap.radius
             env[a] = D
+        memo.append((key, (arm_arm, env)))
+        del memo[:-2]
         return arm_arm, env
 
     def _pairs(self, a: int, b: int) -> list[tuple[int, int]]:
@@ -893,6 +1024,40 @@ class TrajectoryOptimizer:
                 out[a: b + 1] = (1 - s) * wps[i] + s * wps[i + 1]
         return out
 
+    def trajectory_seed(self, program: Program, trajectory: JointTrajectory) -> tuple[np.ndarray, np.ndarray]:
+        """Knots and phase durations [s] of a timed seed: each moving phase sampled at uniform times.
+
+        The phase boundaries come from ``trajectory.phases`` (name, start time [s]); a phase ends where the
+        next listed one starts (the last at the end of the trajectory). A retimed feasible trajectory gives a
+        seed that satisfies the velocity and acceleration rows of the time-optimal program up to the
+        finite-difference error (the differences are averages of the continuous velocity and acceleration).
+
+        Raises:
+            InvalidInputError: other arms than the program's, or a moving phase without a start time
+                (a single moving phase needs none).
+        """
+        if tuple(trajectory.arms) != tuple(program.arms):
+            raise InvalidInputError(f"seed trajectory is for arms {trajectory.arms}; the skeleton moves arms {program.arms}")
+        starts = dict(trajectory.phases)
+        names = [n for n, _, _ in program.phase_knots]
+        if len(names) == 1:
+            bounds = [(float(trajectory.t[0]), float(trajectory.t[-1]))]
+        else:
+            missing = [n for n in names if n not in starts]
+            if missing:
+                raise InvalidInputError(f"seed trajectory has no start time for phases {missing}; its phases: "
+                                        f"{[n for n, _ in trajectory.phases]}")
+            t_start = [float(starts[n]) for n in names]
+            bounds = list(zip(t_start, t_start[1:] + [float(trajectory.t[-1])], strict=True))
+        Q = np.zeros((program.n_knots, program.dof))
+        T = np.zeros(len(names))
+        for i, ((_, a, b), (t0, t1)) in enumerate(zip(program.phase_knots, bounds, strict=True)):
+            if not t1 > t0:
+                raise InvalidInputError(f"seed trajectory: phase {names[i]!r} has no duration ({t0:.3f}-{t1:.3f} s)")
+            Q[a: b + 1] = trajectory.sample(np.linspace(t0, t1, b - a + 1))[0]
+            T[i] = t1 - t0
+        return Q, np.clip(T, self.config.t_min, self.config.t_max)
+
     def _seed_durations(self, program: Program, Q: np.ndarray) -> np.ndarray:
         idx = self.workcell.arm_indices(program.arms)
         v, acc = self.workcell.velocity_limit[idx], self.workcell.acceleration_limit[idx]
@@ -929,34 +1094,59 @@ class TrajectoryOptimizer:
         if q_rest is not None:
             q_rest = w.check_limits(q_rest, "q_rest")
         t1 = time.perf_counter()
-        Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
+        T0 = None
+        timed_seed = isinstance(seed, JointTrajectory)
+        if timed_seed:
+            Q0, T0 = self.trajectory_seed(prog, seed)
+        else:
+            Q0 = self._seed_knots(prog, skeleton, seed, q_rest)
         if Q0 is None:
             return self._failed(prog, OptimizeStatus.SEED_FAILED, "no seed: a pose of the skeleton is unreachable by IK",
                                 {"build": t_build, "seed": 1e3 * (time.perf_counter() - t1), "solve": 0.0,
                                  "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
-        T0 = self._seed_durations(prog, Q0)
+        if T0 is None or not prog.free_time:
+            T0 = self._seed_durations(prog, Q0)
         margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
-        t_solve = t_check = t_solve_cpu = 0.0
+        t_solve = t_check = t_solve_cpu = t_select = 0.0
         ts = time.perf_counter()
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
         lbx, ubx = prog.lbx, prog.ubx
+        if timed_seed and prog.free_time and cfg.seed_time_factor > 0:
+            # never slower than the timed seed (which is nearly feasible): bounds "duration" T_p <= f T0_p, so
+            # that IPOPT cannot settle in a slow local optimum (e.g. a wrist swinging to and fro in the descend)
+            ubx = prog.ubx.copy()
+            ubx[prog.n_knots * prog.dof:] = np.clip(cfg.seed_time_factor * T0, cfg.t_min * 1.01, cfg.t_max)
+        warm = None
+        iters = 0
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
+                tsel = time.perf_counter()
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
+                t_select += 1e3 * (time.perf_counter() - tsel)
                 tsv, tcpu = time.perf_counter(), time.process_time()
-                sol = prog.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+                if warm is not None and prog.solver_warm is not None:
+                    fn = prog.solver_warm
+                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg, lam_x0=warm["lam_x"],
+                             lam_g0=warm["lam_g"])
+                else:
+                    fn = prog.solver
+                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
                 t_solve_cpu += 1e3 * (time.process_time() - tcpu)
                 solves += 1
-                stats = prog.solver.stats()
+                stats = fn.stats()
+                iters += int(stats.get("iter_count", 0))
+                warm = sol if _converged(stats) else None
                 x = np.array(sol["x"]).reshape(-1)
                 if not cfg.collisions:
                     break
+                tsel = time.perf_counter()
                 gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins, seed_d)
+                t_select += 1e3 * (time.perf_counter() - tsel)
                 if gap > -1e-4:
                     break
                 log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
@@ -975,18 +1165,41 @@ class TrajectoryOptimizer:
             else:
                 # hold the knots the skeleton pins (pre-grasp, descend, grasp) at the seed where the seed is
                 # collision-free there: the relaxed margins at those knots are what let the hands come too close
-                lbx, ubx = prog.lbx.copy(), prog.ubx.copy()
+                lbx, ubx = prog.lbx.copy(), ubx.copy()
                 held = []
                 for k in prog.pinned_knots:
                     if self.checker.is_valid(w.compose(Q0[k], prog.arms, q_rest)):
                         sl = slice(k * prog.dof, (k + 1) * prog.dof)
-                        lbx[sl] = ubx[sl] = np.clip(Q0[k], prog.lbx[sl], prog.ubx[sl])
+                        # held within hold_box of the seed: a timed seed's phase-boundary knots are only as
+                        # exact as its phase start times, so pinning them exactly can make the program infeasible
+                        lbx[sl] = np.clip(Q0[k] - cfg.hold_box, prog.lbx[sl], prog.ubx[sl])
+                        ubx[sl] = np.clip(Q0[k] + cfg.hold_box, prog.lbx[sl], prog.ubx[sl])
                         held.append(k)
                 log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
+                warm = None
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
-                   "repairs": attempt, "solves": solves}
-        return replace(res, timings_ms=timings)
+                   "repairs": attempt, "solves": solves, "iterations": iters, "select": t_select}
+        res = replace(res, timings_ms=timings)
+        if res.success or not cfg.fallback or cfg.formulation == cfg.fallback or program is not None:
+            return res
+        # fall back to the other formulation (a program of its own, built once), from the same seed
+        if self._fallback is None:
+            self._fallback = TrajectoryOptimizer(self.workcell, replace(cfg, formulation=cfg.fallback, fallback=""),
+                                                 _share=self)
+        fb_seed = seed
+        if isinstance(seed, JointTrajectory):
+            fb_seed = self.trajectory_seed(prog, seed)[0]
+        log.info("%s formulation failed (%s); falling back to %s", cfg.formulation, res.message, cfg.fallback)
+        fb = self._fallback.solve(skeleton, fb_seed, q_rest)
+        t = dict(fb.timings_ms)
+        for k in ("solve", "solve_cpu", "check", "seed", "select", "iterations"):
+            t[k] = t.get(k, 0.0) + timings.get(k, 0.0)
+        t["build"] = t.get("build", 0.0) + timings["build"]
+        t["solves"] = t.get("solves", 0) + timings["solves"]
+        t["fallback"] = 1
+        return replace(fb, timings_ms=t, message=f"{fb.message} (after {cfg.formulation}: {res.message})",
+                       solver_status=f"{fb.solver_status} (fallback {cfg.fallback})")
 
     def _failed(self, prog: Program, status: OptimizeStatus, msg: str, timings: dict) -> OptimizeResult:
         return OptimizeResult(False, status, prog.arms, None, np.zeros(0), prog.phase_knots, prog.rest_knots, np.inf,
@@ -1055,6 +1268,10 @@ class TrajectoryOptimizer:
                               violations, tuple(bad), clear, pair, pos_err, tuple(margins), {}, msg)
 
 
+def _converged(stats: dict) -> bool:
+    return bool(stats.get("success", False)) or stats.get("return_status") in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
 def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 30) -> tuple[float, tuple[str, str]]:
     """Smallest convex-hull distance [m] of the active pairs at ``samples`` states spread along a path.
 
@@ -1079,7 +1296,7 @@ def optimize(workcell: Workcell, skeleton: Skeleton, seed=None, q_rest=None,
              config: OptimizeConfig | None = None) -> OptimizeResult:
     """Optimise a skeleton with a cached :class:`TrajectoryOptimizer` (one per workcell and config)."""
     cfg = config or OptimizeConfig()
-    key = (id(workcell), cfg.key(), cfg.margin_arms, cfg.margin_env)
+    key = (id(workcell), repr(cfg))
     if key not in _OPTIMIZERS:
         _OPTIMIZERS[key] = TrajectoryOptimizer(workcell, cfg)
     return _OPTIMIZERS[key].solve(skeleton, seed, q_rest)
