@@ -10,22 +10,32 @@ grasp configurations of all arms are collision-free together, and so is the stra
 motion start -> pre-grasp collides. Scenarios are drawn until at least ``--hard-fraction`` of them are hard
 (easy ones beyond the remaining quota are redrawn; ``scenarios_drawn`` counts every draw).
 
-Per scenario, three paths, each retimed with :func:`lgp_binpick.motion.retime.retime` (TOPPRA, the Panda
-limits, rest at both ends, re-checked on the exact meshes):
+Per scenario, three paths, each retimed with :func:`lgp_binpick.motion.retime.retime` with the *same*
+settings (TOPPRA, the Panda limits, rest at both ends, at least ``--retime-grid`` = 200 grid points per piece
+and 10 per path segment beyond that, the chord-length path parameter, the dense limit check within 2 %,
+re-checked on the exact meshes, up to 5 densifications of a spline that collides):
 
 * ``sampled_raw``: the sampling planner's path (:class:`~lgp_binpick.motion.sampling.SamplingPlanner`,
   default algorithm, straight motion first) before simplification, plus the straight descend;
 * ``sampled``: the same after simplification (the baseline of the ratios);
 * ``optimised``: :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` on the skeleton's
   ``approach, descend, grasp`` phases (TCP at the pre-grasp and grasp poses), warm-started from the
-  simplified sampled path.
+  simplified sampled path with its TOPPRA timing (time-optimal formulation; the smooth one starts from the
+  path). If the chord-length spline of the optimised knots fails the retiming's checks, it is retimed with
+  the knot times as the parameter (``retime_parameter``); a sampled path has no second parameterisation.
+
+Lower bounds, to read the ratios against: ``joint_bound_s`` is the time that the slowest joint alone needs,
+at its limits, from rest at the start to rest at the scenario's grasp configuration; ``joint_bound_ik_s``
+the same minimised over IK solutions of the grasp poses (both yaw branches, 8 seeds each), a bound for any
+motion ending at the grasp (:func:`joint_bound_ik`).
 
 Metrics: execution duration [s], joint-space and TCP path lengths, RMS and max jerk, minimum clearance on
 the meshes (convex hulls, at states along the trajectory) [m], and compute time per stage [ms]. The
 refinement time is the optimiser's solve time (IPOPT, re-selections of the collision slots included),
 without the one-off build of the program and without the exact-mesh verification (reported apart); it is
 reported as wall time (``median_refine_ms``) and as process time (``median_refine_cpu_ms``, which is what a
-loaded machine does not inflate).
+loaded machine does not inflate); ``median_refine_with_select_ms`` adds the (Python) selection of the
+collision slots between the solves.
 Writes ``DIR/motion.json`` and ``DIR/motion.png``; prints the summary JSON; a progress bar on stderr.
 """
 
@@ -57,6 +67,8 @@ def register(subparsers) -> None:
     p.add_argument("--time-limit", type=float, default=1.0, help="sampling planner time limit [s] (default 1)")
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
     p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
+    p.add_argument("--retime-grid", type=int, default=200,
+                   help="TOPPRA grid points per piece at least (10 per path segment beyond), for every variant (default 200)")
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
     p.add_argument("--save-motions", action="store_true",
                    help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
@@ -132,6 +144,46 @@ def draw_scenario(workcell, checker, rng: np.random.Generator, cross: float, max
     return None
 
 
+def joint_bound(workcell, arms, q_from: np.ndarray, q_to: np.ndarray) -> float:
+    """Lower bound [s] on the duration of any rest-to-rest motion between two configurations of ``arms``.
+
+    Each joint alone, at its velocity and acceleration limits, needs ``D/v + v/a`` for a distance ``D > v²/a``
+    [rad] and ``2 sqrt(D/a)`` otherwise; the motion takes at least the largest of these. (An optimiser that
+    ends at another IK solution of the same grasp pose can go below the bound of these configurations.)
+    """
+    idx = workcell.arm_indices(arms)
+    v, a = workcell.velocity_limit[idx], workcell.acceleration_limit[idx]
+    D = np.abs(np.asarray(q_to, float) - np.asarray(q_from, float))
+    return float(np.max(np.where(D > v * v / a, D / v + v / a, 2 * np.sqrt(D / a))))
+
+
+def joint_bound_ik(workcell, action, q_from: np.ndarray, q_grasp: np.ndarray, rng: np.random.Generator,
+                   tries: int = 8) -> float:
+    """:func:`joint_bound` minimised over IK solutions of every arm's grasp pose [s].
+
+    Per arm, the scenario's grasp configuration and up to ``2 * tries`` more IK solutions of the same grasp
+    pose (both yaw branches, seeds drawn around the start) are bounded; the arm's bound is the smallest, the
+    motion's the largest over arms. A lower bound (up to the sampling of the IK solutions) for *any* motion
+    that starts at rest at ``q_from`` and stops at the grasp, whatever configuration it ends in.
+    """
+    from lgp_binpick.kinematics import IKConfig, flip_yaw, solve_ik
+
+    out = 0.0
+    for i, k in enumerate(action.active_arms):
+        sl = slice(7 * i, 7 * i + 7)
+        best = joint_bound(workcell, (k,), q_from[sl], q_grasp[sl])
+        T = action.grasps[k].T_world_tcp(0.0)
+        lo, hi = workcell.lower[workcell.arm_slice(k)], workcell.upper[workcell.arm_slice(k)]
+        for Tt in (T, flip_yaw(T)):
+            for j in range(tries):
+                seed = q_from[sl] if j == 0 else np.clip(q_from[sl] + rng.normal(0.0, 0.3, 7), lo, hi)
+                r = solve_ik(workcell, k, Tt, seed, IKConfig(restarts=0), rng)
+                if r.success:
+                    best = min(best, joint_bound(workcell, (k,), q_from[sl], r.q))
+        out = max(out, best)
+    return float(out)
+
+
 def _concat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.vstack([a, b[1:]]) if np.allclose(a[-1], b[0]) else np.vstack([a, b])
 
@@ -180,7 +232,14 @@ def run(args: argparse.Namespace) -> int:
     except (json.JSONDecodeError, TypeError) as exc:
         raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
     opt = TrajectoryOptimizer(w, ocfg)
-    rcfg = RetimeConfig()
+    if args.retime_grid < 2:
+        raise InvalidInputError(f"--retime-grid must be >= 2, got {args.retime_grid}")
+    # the same TOPPRA settings for every variant: at least --retime-grid points per piece (the default of 10
+    # per waypoint segment would give the optimiser's 11 segments a finer grid than a 3-segment sampled
+    # path), the same limits, the same dense checks
+    # and up to 5 densifications of a path whose spline collides (the default 3 left the optimised path of one
+    # scenario in 100, where the hands nearly touch at the grasp, without a collision-free spline)
+    rcfg = RetimeConfig(min_grid=args.retime_grid, densify_repairs=5)
     rng = np.random.default_rng(args.seed)
     details = []
     t_build = 0.0
@@ -217,25 +276,43 @@ def run(args: argparse.Namespace) -> int:
         paths = {"sampled_raw": _concat(pr.path_raw.q, descend), "sampled": _concat(pr.path.q, descend)}
         res = {}
         timed = {}
+        i_pre = len(paths["sampled"]) - 2 if len(descend) == 2 and np.allclose(paths["sampled"][-2], pre) else None
         for name, q in paths.items():
-            rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker)
+            ph = [("approach", 0), ("descend", i_pre)] if name == "sampled" and i_pre is not None else []
+            rr = retime(w, JointPath(arms, q), config=rcfg, checker=checker, phases=ph)
             res[name] = _metrics(w, checker, rr, args.clearance_samples)
             if rr.trajectory is not None:
                 timed[name] = rr.trajectory
         # optimised, seeded by the simplified sampled path
         sk = Skeleton.from_action(action, w, q_start=q_start).sub(["approach", "descend", "grasp"])
         builds = opt.builds
-        o = opt.solve(sk, seed={"approach": pr.path, "descend": JointPath(arms, descend)})
+        # the time-optimal program starts from the sampled path *with its TOPPRA timing* (knots at uniform
+        # times per phase, phase durations from the retimed trajectory); the smooth one from the path
+        timed_seed = timed.get("sampled")
+        if ocfg.formulation == "time_optimal" and timed_seed is not None and len(timed_seed.phases) == 2:
+            seed = timed_seed
+        else:
+            seed = {"approach": pr.path, "descend": JointPath(arms, descend)}
+        o = opt.solve(sk, seed=seed)
         if opt.builds > builds:
             t_build += o.timings_ms["build"]
         od = {"success": o.success, "status": o.status.value, "message": o.message, "iterations": o.iterations,
               "refine_ms": o.timings_ms.get("solve", 0.0), "refine_cpu_ms": o.timings_ms.get("solve_cpu", 0.0),
-              "verify_ms": o.timings_ms.get("check", 0.0), "seed_ms": o.timings_ms.get("seed", 0.0),
+              "verify_ms": o.timings_ms.get("check", 0.0), "select_ms": o.timings_ms.get("select", 0.0),
+              "iterations_total": o.timings_ms.get("iterations", o.iterations), "seed_ms": o.timings_ms.get("seed", 0.0),
               "solves": o.timings_ms.get("solves", 1), "repairs": o.timings_ms.get("repairs", 0),
               "max_position_error_m": o.max_position_error, "min_clearance_knots_m": o.min_clearance,
               "violations": [v.name for v in o.violations]}
+        od["fallback"] = bool(o.timings_ms.get("fallback", 0))
         if o.success:
-            rr = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
+            # parameterised by chord length like the sampled paths; if that spline fails its checks, by the
+            # optimiser's knot times (the sampled paths have no second parameterisation)
+            rr = retime(w, o.path, rest=o.rest_knots, config=rcfg, checker=checker)
+            od["retime_parameter"] = "chord"
+            if not rr.success:
+                rr2 = retime(w, o.path, s=o.times, rest=o.rest_knots, config=rcfg, checker=checker)
+                if rr2.success:
+                    rr, od["retime_parameter"] = rr2, "knot_times"
             od.update(_metrics(w, checker, rr, args.clearance_samples))
             if rr.trajectory is not None:
                 timed["optimised"] = rr.trajectory
@@ -243,6 +320,11 @@ def run(args: argparse.Namespace) -> int:
         d["variants"] = res
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
+        d["joint_bound_s"] = joint_bound(w, arms, home, grasp)
+        d["joint_bound_ik_s"] = joint_bound_ik(w, action, home, grasp, np.random.default_rng(args.seed + i))
+        if res["sampled"].get("retime_success"):
+            d["joint_bound_ratio"] = d["joint_bound_s"] / res["sampled"]["duration_s"]
+            d["joint_bound_ik_ratio"] = d["joint_bound_ik_s"] / res["sampled"]["duration_s"]
         if args.save_motions and timed:
             _save_scenario(w, out, i, args.seed, q_start, timed)
         details.append(d)
@@ -298,6 +380,14 @@ def summarise(details: list[dict]) -> dict:
         "duration_ratio_median_easy": _med([d["duration_ratio"] for d in ok if not d["hard"]]),
         "hard_scenarios": int(sum(d["hard"] for d in ran)),
         "hard_compared": len(hard),
+        "fallbacks_optimised": int(sum(bool(o.get("fallback")) for o in opt)),
+        "retimed_by_knot_times": int(sum(o.get("retime_parameter") == "knot_times" for o in opt)),
+        "joint_bound_ratio_median_hard": _med([d.get("joint_bound_ratio") for d in ran if d["hard"]]),
+        "joint_bound_ratio_median": _med([d.get("joint_bound_ratio") for d in ran]),
+        "joint_bound_ik_ratio_median_hard": _med([d.get("joint_bound_ik_ratio") for d in ran if d["hard"]]),
+        "joint_bound_ik_ratio_median": _med([d.get("joint_bound_ik_ratio") for d in ran]),
+        "median_select_ms": _med([o.get("select_ms") for o in opt]),
+        "median_refine_with_select_ms": _med([o["refine_ms"] + o.get("select_ms", 0.0) for o in opt]),
         "collisions_optimised": coll,
         "collisions_sampled": int(sum(bool(d["variants"]["sampled"].get("collision")) for d in ran)),
         "median_refine_ms": _med([o["refine_ms"] for o in opt]),
