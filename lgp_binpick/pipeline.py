@@ -11,8 +11,9 @@ Stages are chosen by name in :class:`PipelineConfig`:
 * grasps: ``oracle`` (the stand-ins' analytic grasps at the simulator's current object poses, visible
   ones only) or ``detector`` (GR-ConvNet on the depth image, :mod:`lgp_binpick.perception`);
 * planner: ``linear`` (straight joint-space segments between IK waypoints, collision-checked with Coal,
-  min-jerk timing: :class:`LinearRoundPlanner`), or ``default`` (the sampling -> optimisation ->
-  retiming chain of :mod:`lgp_binpick.motion`, when installed);
+  min-jerk timing: :class:`LinearRoundPlanner`), ``sampling`` (the same, with OMPL and TOPPRA for the
+  segments whose straight motion collides), or ``optimised`` (``sampling``, then those segments optimised by
+  the CasADi trajectory optimiser and retimed: :mod:`lgp_binpick.pipeline_optimise`);
 * executor: ``mujoco`` (:mod:`lgp_binpick.sim`, physics decides success) or ``kinematic`` (no physics:
   a planned grasp of a present object counts as a pick; for fast task-level studies only, and always
   recorded as such).
@@ -52,8 +53,10 @@ from lgp_binpick.workcell import Workcell
 log = logging.getLogger(__name__)
 
 GRASP_SOURCES = ("oracle", "detector")
-#: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides
-PLANNERS = ("sampling", "linear")
+#: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides;
+#: ``optimised``: ``sampling``, then the sampled segments refined by the CasADi optimiser
+#: (:mod:`lgp_binpick.pipeline_optimise`)
+PLANNERS = ("sampling", "linear", "optimised")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
 #: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]
@@ -71,8 +74,10 @@ class PipelineConfig:
     Attributes:
         policy: task policy name (see :func:`lgp_binpick.task.policy_names`).
         grasps: grasp source, ``oracle`` or ``detector``.
-        planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide) or
-            ``linear`` (straight segments only).
+        planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide),
+            ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
+            optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
+            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
         sampling_time: time limit of one OMPL query [s].
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-].
@@ -657,19 +662,26 @@ class Pipeline:
             arm_model(self.workcell, k)
             _home_tcp(self.workcell, k)
             _shoulder(self.workcell, k)
-            if isinstance(getattr(self.planner, "__self__", None), LinearRoundPlanner):
+            if hasattr(getattr(self.planner, "__self__", None), "drop_configuration"):
                 self.planner.__self__.drop_configuration(k)
+        if hasattr(getattr(self.planner, "__self__", None), "warm_up"):
+            self.planner.__self__.warm_up()  # the optimiser's programs, outside the timed rounds
         if self.policy.name == "clearance":
             self.checker.convex_geometry_model()
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
         sampler = None
-        if self.config.planner == "sampling":
+        if self.config.planner in ("sampling", "optimised"):
             from lgp_binpick.motion.sampling import SamplingPlanner
 
             sampler = SamplingPlanner(self.workcell, self.checker)
-        return LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
-                                  arm_checker=self.arm_checker).plan
+        linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
+                                    arm_checker=self.arm_checker)
+        if self.config.planner == "optimised":
+            from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
+
+            return OptimisingRoundPlanner(self.workcell, self.checker, linear).plan
+        return linear.plan
 
     def propose(self) -> list[Grasp]:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
