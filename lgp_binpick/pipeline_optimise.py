@@ -79,7 +79,8 @@ class OptimiseStageConfig:
         end_tolerance: largest distance of the optimised end knots from the segment's configurations [rad];
             within it they are set to them exactly.
         warm_up_max_arms: :meth:`OptimisingRoundPlanner.warm_up` builds the programs of every arm set of at
-            most this many arms [-] (larger sets are built when first needed, timed as ``optimise_build``).
+            most this many arms [-] (None: every arm set of the cell; larger sets are built when first needed,
+            timed as ``optimise_build``).
     """
 
     optimizer: object = field(default_factory=_default_optimizer)
@@ -88,7 +89,7 @@ class OptimiseStageConfig:
     limit_repairs: int = 2
     max_ratio: float = 1.0
     end_tolerance: float = 2e-3
-    warm_up_max_arms: int = 2
+    warm_up_max_arms: int | None = None
 
     def __post_init__(self):
         for k in ("check_resolution", "max_ratio", "end_tolerance"):
@@ -97,8 +98,10 @@ class OptimiseStageConfig:
                 raise InvalidInputError(f"OptimiseStageConfig.{k} must be finite and > 0, got {v}")
         if not (np.isfinite(self.limit_tolerance) and self.limit_tolerance >= 0) or self.limit_repairs < 0:
             raise InvalidInputError("OptimiseStageConfig.limit_tolerance and limit_repairs must be >= 0")
-        if self.warm_up_max_arms < 0:
-            raise InvalidInputError(f"OptimiseStageConfig.warm_up_max_arms must be >= 0, got {self.warm_up_max_arms}")
+        if self.warm_up_max_arms is not None and self.warm_up_max_arms < 0:
+            raise InvalidInputError(
+                f"OptimiseStageConfig.warm_up_max_arms must be >= 0, got {self.warm_up_max_arms}"
+            )
 
 
 @dataclass(frozen=True)
@@ -147,23 +150,38 @@ def limit_ratio(workcell: Workcell, traj: JointTrajectory, scale: float) -> floa
     return float(max(np.max(np.abs(traj.qd) / v), np.max(np.abs(traj.qdd) / a)))
 
 
-def segment_skeleton(action: JointAction, workcell: Workcell, q_first: np.ndarray, q_last: np.ndarray,
-                     arms: Sequence[int], round_index: int = 0, end_tolerance: float = 1e-3):
+def segment_skeleton(
+    action: JointAction,
+    workcell: Workcell,
+    q_first: np.ndarray,
+    q_last: np.ndarray,
+    arms: Sequence[int],
+    round_index: int = 0,
+    end_tolerance: float = 1e-3,
+):
     """The one-phase skeleton of a segment: per active arm, the joints at ``q_first`` (``where="start"``) and
     at ``q_last`` (``where="end"``) (both (7 * len(arms),) [rad], arms in ``arms`` order)."""
     from lgp_binpick.skeleton import ConstraintKind, PhaseSpec, Skeleton
 
     arms = tuple(arms)
-    first = {k: np.asarray(q_first[7 * i: 7 * i + 7], float) for i, k in enumerate(arms)}
-    last = {k: np.asarray(q_last[7 * i: 7 * i + 7], float) for i, k in enumerate(arms)}
+    first = {k: np.asarray(q_first[7 * i : 7 * i + 7], float) for i, k in enumerate(arms)}
+    last = {k: np.asarray(q_last[7 * i : 7 * i + 7], float) for i, k in enumerate(arms)}
 
     def joints(ctx):
-        return [ctx.spec(f"{SEGMENT_PHASE}_start", ConstraintKind.JOINT_STATE, first[ctx.arm], where="start"),
-                ctx.spec(f"{SEGMENT_PHASE}_end", ConstraintKind.JOINT_STATE, last[ctx.arm], where="end",
-                         tolerance=end_tolerance)]
+        return [
+            ctx.spec(f"{SEGMENT_PHASE}_start", ConstraintKind.JOINT_STATE, first[ctx.arm], where="start"),
+            ctx.spec(
+                f"{SEGMENT_PHASE}_end",
+                ConstraintKind.JOINT_STATE,
+                last[ctx.arm],
+                where="end",
+                tolerance=end_tolerance,
+            ),
+        ]
 
-    return Skeleton.from_action(action, workcell, q_start=first, round_index=round_index,
-                                phases=[PhaseSpec(SEGMENT_PHASE, joints)])
+    return Skeleton.from_action(
+        action, workcell, q_start=first, round_index=round_index, phases=[PhaseSpec(SEGMENT_PHASE, joints)]
+    )
 
 
 class OptimisingRoundPlanner:
@@ -175,12 +193,19 @@ class OptimisingRoundPlanner:
         config: settings of the stage.
     """
 
-    def __init__(self, workcell: Workcell, checker: CollisionChecker, linear: LinearRoundPlanner,
-                 config: OptimiseStageConfig | None = None):
+    def __init__(
+        self,
+        workcell: Workcell,
+        checker: CollisionChecker,
+        linear: LinearRoundPlanner,
+        config: OptimiseStageConfig | None = None,
+    ):
         from lgp_binpick.motion.optimize import TrajectoryOptimizer
 
         if linear.sampler is None:
-            raise InvalidInputError("OptimisingRoundPlanner wraps a LinearRoundPlanner with a sampler (planner='sampling')")
+            raise InvalidInputError(
+                "OptimisingRoundPlanner wraps a LinearRoundPlanner with a sampler (planner='sampling')"
+            )
         self.workcell = workcell
         self.checker = checker
         self.linear = linear
@@ -230,6 +255,7 @@ class OptimisingRoundPlanner:
         """Build the programs of every arm set of at most ``max_arms`` arms (``config.warm_up_max_arms`` by
         default) of at least two arms and of single arms; returns the build times [ms] by arm set."""
         m = self.config.warm_up_max_arms if max_arms is None else int(max_arms)
+        m = self.workcell.n_arms if m is None else m
         for r in range(1, min(m, self.workcell.n_arms) + 1):
             for arms in itertools.combinations(range(self.workcell.n_arms), r):
                 self.build(arms)
@@ -284,17 +310,23 @@ class OptimisingRoundPlanner:
         tr = seg.trajectory
         q_a, q_b = np.array(tr.q[0]), np.array(tr.q[-1])
         T_s = tr.duration
-        sk = segment_skeleton(action, w, q_a, q_b, arms, self._round, end_tolerance=min(1e-3, cfg.end_tolerance))
+        sk = segment_skeleton(
+            action, w, q_a, q_b, arms, self._round, end_tolerance=min(1e-3, cfg.end_tolerance)
+        )
         t0 = time.perf_counter()
         r = self.optimizer.solve(sk, seed=tr)
         solve_ms = 1e3 * (time.perf_counter() - t0)
         build_ms = float(r.timings_ms.get("build", 0.0))
         solve_ms -= build_ms
         if not r.success or r.path is None:
-            return SegmentOutcome(seg.phase, False, f"solve:{r.status.value}", T_s, solve_ms=solve_ms, build_ms=build_ms), None
+            return SegmentOutcome(
+                seg.phase, False, f"solve:{r.status.value}", T_s, solve_ms=solve_ms, build_ms=build_ms
+            ), None
         q = np.array(r.path.q)
         if max(np.max(np.abs(q[0] - q_a)), np.max(np.abs(q[-1] - q_b))) > cfg.end_tolerance:
-            return SegmentOutcome(seg.phase, False, "solve:ends", T_s, solve_ms=solve_ms, build_ms=build_ms), None
+            return SegmentOutcome(
+                seg.phase, False, "solve:ends", T_s, solve_ms=solve_ms, build_ms=build_ms
+            ), None
         q[0], q[-1] = q_a, q_b  # the neighbouring segments start and end exactly there
         retime_ms = check_ms = 0.0
         reason, best = "", None
@@ -320,9 +352,13 @@ class OptimisingRoundPlanner:
         times = dict(solve_ms=solve_ms, retime_ms=retime_ms, check_ms=check_ms, build_ms=build_ms)
         if best is None or best.duration > cfg.max_ratio * T_s:
             d = best.duration if best is not None else float("nan")
-            return SegmentOutcome(seg.phase, False, reason if best is None else "slower", T_s, d, **times), None
+            return SegmentOutcome(
+                seg.phase, False, reason if best is None else "slower", T_s, d, **times
+            ), None
         traj = best
-        return SegmentOutcome(seg.phase, True, "optimised", T_s, traj.duration, **times), MotionSegment(seg.phase, traj, seg.gripper)
+        return SegmentOutcome(seg.phase, True, "optimised", T_s, traj.duration, **times), MotionSegment(
+            seg.phase, traj, seg.gripper
+        )
 
     def _retime(self, q: np.ndarray, arms: tuple[int, ...], s: np.ndarray | None):
         """TOPPRA at the loop's limit scale, re-timed with smaller limits while the samples overshoot the scaled
@@ -332,8 +368,13 @@ class OptimisingRoundPlanner:
         cfg, w = self.config, self.workcell
         scale = self.speed
         for _ in range(cfg.limit_repairs + 1):
-            rr = retime(w, JointPath(arms, q), s=s, config=RetimeConfig(limit_scale=scale, check_collisions=False),
-                        checker=self.checker)
+            rr = retime(
+                w,
+                JointPath(arms, q),
+                s=s,
+                config=RetimeConfig(limit_scale=scale, check_collisions=False),
+                checker=self.checker,
+            )
             if not rr.success or rr.trajectory is None:
                 return None, f"retime:{rr.status.value}"
             ratio = limit_ratio(w, rr.trajectory, self.speed)
