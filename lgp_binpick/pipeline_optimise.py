@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 #: name of the one phase of a segment skeleton
 SEGMENT_PHASE = "move"
 
+#: optimisers shared by the planners of one process, by (cell, optimiser settings)
+_SHARED: dict[tuple[str, str], object] = {}
+
 
 def _default_optimizer():
     from lgp_binpick.motion.optimize import OptimizeConfig
@@ -78,6 +81,8 @@ class OptimiseStageConfig:
             the sampled one's [-].
         end_tolerance: largest distance of the optimised end knots from the segment's configurations [rad];
             within it they are set to them exactly.
+        share_programs: planners of the same cell and optimiser settings in one process share one optimiser
+            and its built programs (the episodes of an experiment worker build them once).
         warm_up_max_arms: :meth:`OptimisingRoundPlanner.warm_up` builds the programs of every arm set of at
             most this many arms [-] (None: every arm set of the cell; larger sets are built when first needed,
             timed as ``optimise_build``).
@@ -90,6 +95,7 @@ class OptimiseStageConfig:
     max_ratio: float = 1.0
     end_tolerance: float = 2e-3
     warm_up_max_arms: int | None = None
+    share_programs: bool = True
 
     def __post_init__(self):
         for k in ("check_resolution", "max_ratio", "end_tolerance"):
@@ -210,9 +216,14 @@ class OptimisingRoundPlanner:
         self.checker = checker
         self.linear = linear
         self.config = config or OptimiseStageConfig()
-        self.optimizer = TrajectoryOptimizer(workcell, self.config.optimizer)
-        # the optimiser's exact-mesh check (and its repairs) use the pipeline's checker, arm-arm margin included
-        self.optimizer.checker = checker
+        key = (repr(workcell.spec), repr(self.config.optimizer))
+        opt = _SHARED.get(key) if self.config.share_programs else None
+        if opt is None:
+            # the programs depend on the cell's model and limits only, not on this Workcell instance
+            opt = TrajectoryOptimizer(workcell, self.config.optimizer)
+            if self.config.share_programs:
+                _SHARED[key] = opt
+        self.optimizer = opt
         #: program build times [ms] by arm set
         self.build_ms: dict[tuple[int, ...], float] = {}
         #: counts over all rounds: ``segments`` (sampled segments seen) and one entry per outcome reason
@@ -254,6 +265,7 @@ class OptimisingRoundPlanner:
     def warm_up(self, max_arms: int | None = None) -> dict[tuple[int, ...], float]:
         """Build the programs of every arm set of at most ``max_arms`` arms (``config.warm_up_max_arms`` by
         default) of at least two arms and of single arms; returns the build times [ms] by arm set."""
+        self.checker.convex_geometry_model()  # the optimiser reports convex-hull clearances with the checker
         m = self.config.warm_up_max_arms if max_arms is None else int(max_arms)
         m = self.workcell.n_arms if m is None else m
         for r in range(1, min(m, self.workcell.n_arms) + 1):
@@ -313,6 +325,9 @@ class OptimisingRoundPlanner:
         sk = segment_skeleton(
             action, w, q_a, q_b, arms, self._round, end_tolerance=min(1e-3, cfg.end_tolerance)
         )
+        # the optimiser's exact-mesh check (and its repairs) use the pipeline's checker: its arm-arm margin, and
+        # the fingers at this round's openings
+        self.optimizer.checker = self.checker
         t0 = time.perf_counter()
         r = self.optimizer.solve(sk, seed=tr)
         solve_ms = 1e3 * (time.perf_counter() - t0)
