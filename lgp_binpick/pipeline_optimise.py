@@ -20,8 +20,10 @@ Otherwise the sampled segment is kept: the documented fallback, counted per roun
 Segments that did not collide are straight min-jerk motions and are kept as they are (the optimiser cannot
 shorten a straight rest-to-rest motion below the linear planner's bang-bang-like timing much, and the
 sampling planner was not involved). The optimiser's programs depend only on the arm set (one phase, the same
-constraint structure), so at most one program per arm set is built; :meth:`OptimisingRoundPlanner.warm_up`
-builds them outside the timed rounds and records the build times in ``build_ms``.
+constraint structure), so at most one program per arm set is built, and the planners of one process share them
+(``share_programs``); :meth:`OptimisingRoundPlanner.warm_up` builds them outside the timed rounds and records the
+build times in ``build_ms``. Building the programs at the loop's scaled limits (a second workcell with 0.5 times
+the limits) was tried: no shorter motions, and more results colliding on the exact check with the arm margin.
 
 Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``optimise``
 (optimiser solves [ms]; the retiming and checks of the optimised segments are added to ``retime`` and
@@ -264,7 +266,8 @@ class OptimisingRoundPlanner:
 
     def warm_up(self, max_arms: int | None = None) -> dict[tuple[int, ...], float]:
         """Build the programs of every arm set of at most ``max_arms`` arms (``config.warm_up_max_arms`` by
-        default) of at least two arms and of single arms; returns the build times [ms] by arm set."""
+        default, every arm set of the cell if None) and the checker's convex hulls; returns the build times [ms]
+        by arm set (of the programs this planner built: shared ones are built once per process)."""
         self.checker.convex_geometry_model()  # the optimiser reports convex-hull clearances with the checker
         m = self.config.warm_up_max_arms if max_arms is None else int(max_arms)
         m = self.workcell.n_arms if m is None else m
