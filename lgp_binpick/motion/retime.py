@@ -52,7 +52,10 @@ class RetimeConfig:
     """Settings of :func:`retime`.
 
     Attributes:
-        limit_scale: fraction of the workcell's velocity and acceleration limits TOPPRA may use [-].
+        limit_scale: fraction of the workcell's velocity and acceleration limits TOPPRA may use [-]. The dense
+            check (and the reported worst ratios) are against the workcell's own limits, the robot's, not the
+            scaled ones: the scale is a speed choice, and a spline may exceed it by up to ``1 / limit_scale``
+            (callers that need the scaled limits held check them, as the loop's optimisation stage does).
         grid_per_segment: TOPPRA grid points per path segment (at least ``min_grid`` per piece).
         min_grid: minimum TOPPRA grid points per piece.
         sample_dt: sampling period of the output :class:`JointTrajectory` [s].
