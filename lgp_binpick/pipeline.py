@@ -409,8 +409,14 @@ class LinearRoundPlanner:
         r = retime(self.workcell, JointPath(arms, path), config=RetimeConfig(limit_scale=self.speed, check_collisions=False),
                    checker=self.checker)
         if r.success and r.trajectory is not None:
-            return r.trajectory
-        log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
+            idx = self.workcell.arm_indices(arms)
+            q = np.asarray(r.trajectory.q)
+            if np.all(q >= self.workcell.lower[idx] - 1e-9) and np.all(q <= self.workcell.upper[idx] + 1e-9):
+                return r.trajectory
+            # the spline through the path's waypoints can overshoot a joint limit the waypoints respect
+            log.info("TOPPRA spline leaves the joint limits; min-jerk timing of the path instead")
+        else:
+            log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
         return path_trajectory(path, vmax, amax, arms=arms)
 
     def drop_configuration(self, arm: int) -> np.ndarray | None:
@@ -434,22 +440,21 @@ class LinearRoundPlanner:
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
         q_g = np.concatenate([c.q_grasp for c in choice])
         lifts, drops = [], []
-        rng = np.random.default_rng(0)
         for c in choice:
-            T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
-            T[2, 3] += w.spec.gripper.lift_height
-            r = solve_ik(w, c.arm, T, c.q_grasp, self._ik, rng)
+            # the lift configuration the task level checked (one IK per candidate, cached for the episode)
+            q_lift = space.lift_configuration(c)
             d = None
-            if r.success:
+            if q_lift is not None:
                 # above the drop zone with the grasp's orientation: no wrist turn while carrying
+                T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
                 dz = w.spec.arms[c.arm].drop_zone
                 T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + w.spec.gripper.transfer_height, T[2, 3]))
-                rd = solve_ik(w, c.arm, T, r.q, self._ik, rng)
+                rd = solve_ik(w, c.arm, T, q_lift, self._ik, np.random.default_rng(c.arm))
                 d = rd.q if rd.success else self.drop_configuration(c.arm)
-            if not r.success or d is None:
-                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if not r.success else "transfer",
+            if q_lift is None or d is None:
+                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if q_lift is None else "transfer",
                                   timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
-            lifts.append(r.q)
+            lifts.append(q_lift)
             drops.append(d)
         q_lift, q_drop = np.concatenate(lifts), np.concatenate(drops)
         t_ik = time.perf_counter()
@@ -650,6 +655,15 @@ class Pipeline:
                 self.planner.__self__.drop_configuration(k)
         if self.policy.name == "clearance":
             self.checker.convex_geometry_model()
+        if self.config.action_space.check_segments and self.workcell.n_arms > 1:
+            import itertools
+
+            from lgp_binpick.task.actions import pair_checker
+
+            for a, b in itertools.combinations(range(self.workcell.n_arms), 2):
+                pair_checker(self.checker, a, b)
+        if self.config.planner == "sampling":
+            import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
         sampler = None

@@ -205,10 +205,15 @@ def test_kinematic_search_finds_four_arm_actions():
     p = load_problem("four_arm", seed=1)
     grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
               for x in p.grasps(spacing=0.02)]
-    sp = ActionSpace.build(w, c, grasps)
+    from lgp_binpick.task import ActionSpaceConfig
+
+    # configurations only: with the descend and lift segments checked too, this bin has no simultaneous
+    # four-arm action (see test_staggered_four_arm_actions_are_planned)
+    sp = ActionSpace.build(w, c, grasps, ActionSpaceConfig(check_segments=False))
     acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
-    assert acts and all(len(a) == 4 for a in acts)
-    for a in acts:
+    # the most arms first; the list is filled up with joint actions of fewer arms
+    assert acts and len(acts[0]) == 4 and [len(a) for a in acts] == sorted((len(a) for a in acts), reverse=True)
+    for a in [a for a in acts if len(a) == 4]:
         choice = sp.choice_of(a)
         assert len({x.object_key for x in choice}) == 4
         assert c.is_valid(sp.joint_configuration(choice)) and c.is_valid(sp.joint_configuration(choice, "pregrasp"))

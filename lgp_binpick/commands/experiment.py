@@ -37,13 +37,17 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Arm:
-    """One arm of an experiment: a policy on a problem (``key`` names it in results.json)."""
+    """One arm of an experiment: a policy on a problem (``key`` names it in results.json).
+
+    ``params`` are passed to the problem factory, ``action_space`` overrides fields of
+    :class:`~lgp_binpick.task.ActionSpaceConfig` (e.g. ``configuration_variants``)."""
 
     key: str
     policy: str
     problem: str
     max_rounds: int = 40
     params: tuple[tuple[str, float | str], ...] = ()
+    action_space: tuple[tuple[str, float | int | bool], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
@@ -93,8 +97,10 @@ def run_episode(spec: dict) -> dict:
         w = Workcell.load(problem.cell)
         _WORKCELLS[name] = (w, planning_checker(w, PipelineConfig().arm_margin))
     w, chk = _WORKCELLS[name]
+    from lgp_binpick.task import ActionSpaceConfig
+
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
-                         max_rounds=spec["max_rounds"])
+                         max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))))
     rec = Pipeline(problem, cfg, episode_seed(spec["bin"], spec["trial"]), workcell=w, checker=chk).run()
     d = rec.to_dict()
     d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"])
@@ -109,7 +115,7 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
         for b in range(bins):
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
-                            "params": list(arm.params),
+                            "params": list(arm.params), "action_space": list(arm.action_space),
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
                             "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),

@@ -5,7 +5,13 @@ collision-free with the other arms at home). The grasps that pass for arm ``k`` 
 (``n_k`` of them); a joint action picks one candidate or nothing per arm. Joint feasibility (the paper's
 kinematic-feasibility cost ``phi(a)``) asks in addition that the grasp configurations of all active arms be
 collision-free *together* (and the pre-grasp configurations too), that no two arms take the same object,
-and that their grasps stand at least ``min_separation`` [m] apart.
+and that their grasps stand at least ``min_separation`` [m] apart. With ``check_segments`` (the default) it
+also asks that the lift configurations (``gripper.lift_height`` [m] straight above the grasp) be
+collision-free together, and the straight joint-space segments the arms move along together, pre-grasp ->
+grasp (descend) and grasp -> lift (lift): the motion planner moves all active arms on one straight joint
+segment with one time scaling, so arm ``a`` at path parameter ``s`` meets arm ``b`` at the same ``s``, and
+since every collision pair involves at most two arms, checking every pair of arms (and every arm alone with
+the others at home) decides the whole joint segment.
 
 IK is where the task level spends its time (the paper's four-arm task planning took 547 ms), so:
 
@@ -19,6 +25,7 @@ IK is where the task level spends its time (the paper's four-arm task planning t
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import time
@@ -53,6 +60,15 @@ class ActionSpaceConfig:
         ik: IK settings of the reachability test (few restarts: failing fast matters more than rescuing).
         reach: TCP targets farther than this from an arm's shoulder are rejected without IK [m].
         cache_resolution: grasp poses closer than this share a cache entry [m] (and [rad] for the yaw / 10).
+        check_segments: joint feasibility also checks the lift configurations and the descend and lift
+            segments of every pair of arms (see the module docstring).
+        segment_resolution: largest joint step between checked states of those segments [rad] (the linear
+            planner's; the planner re-checks the whole joint segment).
+        configuration_variants: extra IK solutions per candidate (the other yaw branch, other redundancy
+            branches from seeded random starts), each a candidate of its own [-], computed only when a policy
+            finds no joint action of all arms (:meth:`ActionSpace.expand_variants`); 0: one per grasp. More
+            arms over one bin need them: their links, more often than their hands, are what collide.
+        lift_ik: IK settings of the lift configurations.
     """
 
     grasps_per_object: int = 3
@@ -61,10 +77,17 @@ class ActionSpaceConfig:
     ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0)
     reach: float = PANDA_REACH
     cache_resolution: float = 5e-4
+    check_segments: bool = True
+    segment_resolution: float = 0.05
+    configuration_variants: int = 0
+    lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
             raise InvalidInputError(f"invalid action space config {self}")
+        if self.segment_resolution <= 0 or self.configuration_variants < 0:
+            raise InvalidInputError(f"invalid action space config {self}: segment_resolution must be > 0 [rad] and "
+                                    f"configuration_variants >= 0")
 
 
 @dataclass(frozen=True)
@@ -112,6 +135,10 @@ class ReachabilityCache:
         self.ik_ms = 0.0
         #: per arm, solved (pre-grasp TCP pose, q_pregrasp) pairs: warm starts for nearby grasps
         self.seeds: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        #: lift configurations per (arm, q_grasp bytes) (None: IK failed), see :meth:`ActionSpace.lift_configuration`
+        self.lifts: dict[tuple, np.ndarray | None] = {}
+        #: configuration variants per reach key, see :func:`configuration_variants`
+        self.variants: dict[tuple, list[tuple[bool, np.ndarray, np.ndarray]]] = {}
 
     def nearest_seed(self, arm: int, T_world_tcp: np.ndarray, max_distance: float = 0.15) -> np.ndarray | None:
         """The pre-grasp configuration solved for the TCP pose nearest ``T_world_tcp`` (position [m] plus
@@ -198,9 +225,18 @@ class ActionSpace:
         self.rejected: list[dict[str, int]] = [{} for _ in self.candidates]
         self._feasible: dict[tuple, bool] = {}
         self._pairs: dict[tuple, bool] = {}
+        self._singles: dict[int, bool] = {}
+        self._lifts: dict[int, np.ndarray | None] = {}
         self.feasibility_checks = 0
+        #: time spent adding configuration variants [ms] (part of the policy's time)
+        self.variants_ms = 0.0
+        #: why pairs were rejected: ``configuration`` (grasp / pre-grasp), ``lift_configuration``, ``descend``,
+        #: ``lift`` (the segments), counted per checked pair [-]
+        self.pair_rejections: dict[str, int] = {}
         #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
         self.arm_checker: CollisionChecker | None = None
+        #: the episode's reachability cache (lift configurations are kept there too), if any
+        self.cache: ReachabilityCache | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -235,6 +271,7 @@ class ActionSpace:
                     rejected[k][r.reason] = rejected[k].get(r.reason, 0) + 1
         space = cls(workcell, checker, per_arm, config)
         space.arm_checker = arm_checker
+        space.cache = cache
         space.rejected = rejected
         space.ik_ms = cache.ik_ms - ik_before
         space.build_ms = (time.perf_counter() - t0) * 1e3
@@ -257,6 +294,27 @@ class ActionSpace:
     def arms_with_candidates(self) -> list[int]:
         return [k for k, c in enumerate(self.candidates) if c]
 
+    def expand_variants(self) -> bool:
+        """Add ``config.configuration_variants`` other IK solutions of every candidate (once per space;
+        :func:`configuration_variants`), after the existing candidates of each arm. Returns whether any was
+        added. Policies call it when no joint action of all arms is feasible."""
+        if self.config.configuration_variants <= 0 or getattr(self, "_expanded", False):
+            return False
+        self._expanded = True
+        t0 = time.perf_counter()
+        added = 0
+        out = []
+        for cands in self.candidates:
+            extra = [v for c in cands for v in configuration_variants(self.workcell, self.checker, c, self.config, self.cache)]
+            added += len(extra)
+            out.append(tuple(cands) + tuple(extra))
+        self.candidates = tuple(out)
+        dt = (time.perf_counter() - t0) * 1e3
+        self.variants_ms = dt
+        self.ik_ms += dt
+        log.debug("configuration variants: %d added in %.1f ms", added, dt)
+        return added > 0
+
     def joint_configuration(self, choice: Sequence[Candidate | None], which: str = "grasp") -> np.ndarray:
         """Full configuration with each active arm at its ``which`` ('grasp' or 'pregrasp') configuration."""
         q = np.array(self.workcell.q_home, float, copy=True)
@@ -267,7 +325,11 @@ class ActionSpace:
 
     def feasible(self, choice: Sequence[Candidate | None]) -> bool:
         """The paper's kinematic feasibility: distinct objects, grasps ``min_separation`` apart, and the
-        grasp and pre-grasp configurations of all active arms collision-free together (cached)."""
+        grasp and pre-grasp configurations of all active arms collision-free together; with
+        ``config.check_segments`` also the lift configurations and the descend and lift segments (cached).
+
+        A single candidate is feasible by construction (its grasp and pre-grasp were checked alone); its
+        segments are left to the motion planner."""
         act = [c for c in choice if c is not None]
         if len(act) <= 1:
             return True  # each candidate is collision-free alone with the others at home
@@ -278,13 +340,16 @@ class ActionSpace:
         if ok:
             sep = self.config.min_separation
             ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
+        if ok and self.config.check_segments:
+            ok = all(self._single_segments_feasible(c) for c in act)
         if ok:
             ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
         return ok
 
     def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
-        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free.
+        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free; with
+        ``check_segments`` also at their lift configurations and along the descend and lift segments.
 
         Every collision pair involves at most two arms, and each candidate was checked alone against the
         environment and itself, so a joint action is feasible exactly when all its pairs are (cached)."""
@@ -297,8 +362,76 @@ class ActionSpace:
             chk = self.checker if self.arm_checker is None else self.arm_checker
             for which in ("grasp", "pregrasp"):
                 ok = ok and chk.is_valid(self.joint_configuration((a, b), which))
+            reason = "configuration"
+            if ok and self.config.check_segments:
+                ok, reason = self._pair_segments_feasible(a, b)
+            if not ok:
+                self.pair_rejections[reason] = self.pair_rejections.get(reason, 0) + 1
             self._pairs[key] = ok
         return ok
+
+    # ------------------------------------------------------------------------------- lift and segments
+    def lift_configuration(self, c: Candidate) -> np.ndarray | None:
+        """Arm configuration (7,) [rad] with the TCP ``gripper.lift_height`` [m] straight above the grasp
+        configuration's TCP (same orientation), by IK from ``q_grasp``; None if IK fails.
+
+        Deterministic per candidate (the IK restarts are seeded from ``q_grasp``) and cached for the episode,
+        so the task level and the motion planner use the same lift."""
+        out = self._lifts.get(id(c), False)
+        if out is not False:
+            return out
+        key = (c.arm, np.asarray(c.q_grasp, float).tobytes())
+        store = self.cache.lifts if self.cache is not None else {}
+        if key in store:
+            out = store[key]
+        else:
+            w = self.workcell
+            T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
+            T[2, 3] += w.spec.gripper.lift_height
+            rng = np.random.default_rng(zlib.crc32(key[1]) + c.arm)
+            r = solve_ik(w, c.arm, T, np.asarray(c.q_grasp, float), self.config.lift_ik, rng)
+            out = None
+            if r.success:
+                out = np.array(r.q)
+                out.setflags(write=False)
+            store[key] = out
+        self._lifts[id(c)] = out
+        return out
+
+    def _single_segments_feasible(self, c: Candidate) -> bool:
+        """One arm's lift configuration exists and is collision-free, and its descend and lift segments
+        are, with the other arms at home (cached per candidate)."""
+        ok = self._singles.get(id(c))
+        if ok is None:
+            q_lift = self.lift_configuration(c)
+            ok = q_lift is not None
+            if ok:
+                w, res = self.workcell, self.config.segment_resolution
+                pre, g, li = (w.compose(q, [c.arm]) for q in (c.q_pregrasp, c.q_grasp, q_lift))
+                ok = (self.checker.is_valid(li) and self.checker.motion_valid(pre, g, res, check_ends=False)
+                      and self.checker.motion_valid(g, li, res, check_ends=False))
+            self._singles[id(c)] = ok
+        return ok
+
+    def _pair_segments_feasible(self, a: Candidate, b: Candidate) -> tuple[bool, str]:
+        """The pairs between arms ``a.arm`` and ``b.arm`` only, at the lift configurations and along the
+        descend and lift segments (``segment_resolution``); returns (verdict, failed part)."""
+        la, lb = self.lift_configuration(a), self.lift_configuration(b)
+        if la is None or lb is None:
+            return False, "lift_configuration"
+        chk = pair_checker(self.checker if self.arm_checker is None else self.arm_checker, a.arm, b.arm)
+        w, res = self.workcell, self.config.segment_resolution
+        arms = [a.arm, b.arm]
+        pre = w.compose(np.concatenate([a.q_pregrasp, b.q_pregrasp]), arms)
+        g = w.compose(np.concatenate([a.q_grasp, b.q_grasp]), arms)
+        li = w.compose(np.concatenate([la, lb]), arms)
+        if not chk.is_valid(li):
+            return False, "lift_configuration"
+        if not chk.motion_valid(pre, g, res, check_ends=False):
+            return False, "descend"
+        if not chk.motion_valid(g, li, res, check_ends=False):
+            return False, "lift"
+        return True, ""
 
     def action(self, choice: Sequence[Candidate | None]) -> JointAction:
         """The :class:`JointAction` of a choice (one candidate or None per arm, in any order)."""
@@ -330,7 +463,32 @@ class ActionSpace:
 
     def describe(self) -> dict:
         return {"candidates": list(self.sizes), "rejected": self.rejected, "build_ms": round(self.build_ms, 3),
-                "ik_ms": round(self.ik_ms, 3), "feasibility_checks": self.feasibility_checks}
+                "ik_ms": round(self.ik_ms, 3), "feasibility_checks": self.feasibility_checks,
+                "pair_rejections": dict(self.pair_rejections), "variants_ms": round(self.variants_ms, 3)}
+
+
+def pair_checker(checker: CollisionChecker, arm_a: int, arm_b: int) -> CollisionChecker:
+    """A checker of only the collision pairs between arms ``arm_a`` and ``arm_b``, with the security
+    margins of ``checker`` (built once per checker and pair of arms, then cached on ``checker``).
+
+    With every arm checked alone against the environment and itself, these pairs are all that two arms
+    add; checking them alone is several times faster than the whole cell's broadphase."""
+    import pinocchio as pin
+
+    cache = checker.__dict__.setdefault("_task_pair_checkers", {})
+    key = (min(arm_a, arm_b), max(arm_a, arm_b))
+    if key not in cache:
+        w = checker.workcell
+        chk = CollisionChecker(w, margin=0.0)
+        for k, cp in enumerate(w.geom_model.collisionPairs):
+            arms = {w.geometry_arm(cp.first), w.geometry_arm(cp.second)}
+            if arms == set(key) and checker.geom_data.activeCollisionPairs[k]:
+                chk.geom_data.collisionRequests[k].security_margin = checker.geom_data.collisionRequests[k].security_margin
+            else:
+                chk.geom_data.deactivateCollisionPair(k)
+        chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
+        cache[key] = chk
+    return cache[key]
 
 
 def _shoulder(workcell: Workcell, arm: int) -> np.ndarray:
@@ -414,3 +572,78 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
     return Reach(True, q_pre, q_g)
+
+
+def configuration_variants(
+    workcell: Workcell,
+    checker: CollisionChecker,
+    candidate: Candidate,
+    config: ActionSpaceConfig = ActionSpaceConfig(),
+    cache: ReachabilityCache | None = None,
+    swivel: Sequence[float] = (0.7, -0.7, 1.4, -1.4),
+) -> list[Candidate]:
+    """Up to ``config.configuration_variants`` other IK solutions of ``candidate``'s grasp, as candidates.
+
+    A Panda reaches a top-down grasp with a one-parameter family of configurations (seven joints, six
+    constraints: the elbow swivels about the shoulder-wrist line) on two yaw branches (the jaws are
+    symmetric under a half turn). Where several arms work over one bin their links collide more often than
+    their hands, so other members of the family make more joint actions feasible. The pre-grasp IK is
+    started from the candidate's pre-grasp configuration moved by ``swivel`` [rad] along the unit null-space
+    direction of the arm's TCP Jacobian, then from the arm's home on the other yaw branch; the grasp is
+    solved from each pre-grasp solution and must lie within 0.5 rad of it (a short descend); each variant is
+    collision-free alone (others at home) and differs from the candidate and the other variants by more
+    than 0.3 rad in some joint. Each variant carries its own copy of the grasp, so that a
+    :class:`JointAction` names the variant it was built from. Deterministic; kept in ``cache.variants``.
+    """
+    import pinocchio as pin
+
+    from lgp_binpick.kinematics import arm_model
+
+    n = config.configuration_variants
+    if n <= 0:
+        return []
+    arm, grasp = candidate.arm, candidate.grasp
+    key = None
+    found: list[tuple[np.ndarray, np.ndarray]] | None = None
+    if cache is not None:
+        key = ("variants", n, *cache.key(arm, grasp), np.asarray(candidate.q_grasp).round(4).tobytes())
+        found = cache.variants.get(key)
+    if found is None:
+        found = []
+        off = workcell.spec.gripper.pregrasp_offset
+        T_pre0, T_g0 = grasp.T_world_tcp(off), grasp.T_world_tcp(0.0)
+        T_now = np.array(workcell.tcp_pose(workcell.compose(candidate.q_pregrasp, [arm]), arm).homogeneous)
+        # the candidate's yaw branch: the one whose x axis its pre-grasp TCP has
+        flipped0 = float(T_now[:3, 0] @ T_pre0[:3, 0]) < 0
+        m, d, fid = arm_model(workcell, arm)
+        q0 = np.asarray(candidate.q_pregrasp, float)
+        J = pin.computeFrameJacobian(m, d, q0, fid, pin.ReferenceFrame.LOCAL)
+        null = np.linalg.svd(J)[2][-1]  # the unit joint direction that leaves the TCP pose unchanged (first order)
+        lo, hi = workcell.lower[workcell.arm(arm).q_slice], workcell.upper[workcell.arm(arm).q_slice]
+        starts = [(flipped0, np.clip(q0 + t * null, lo, hi)) for t in swivel]
+        starts.append((not flipped0, np.array(workcell.arm(arm).home, float)))
+        kept = [np.asarray(candidate.q_grasp, float)]
+        rng = np.random.default_rng(0)  # restarts are off (config.ik); the generator is never drawn from
+        for flipped, qs in starts:
+            if len(found) >= n:
+                break
+            T_pre = flip_yaw(T_pre0) if flipped else T_pre0
+            T_g = flip_yaw(T_g0) if flipped else T_g0
+            r = solve_ik(workcell, arm, T_pre, qs, config.ik, rng)
+            if not r.success:
+                continue
+            rg = solve_ik(workcell, arm, T_g, r.q, config.ik, rng)
+            if not rg.success or float(np.max(np.abs(rg.q - r.q))) > 0.5:
+                continue
+            if any(float(np.max(np.abs(rg.q - q))) < 0.3 for q in kept):
+                continue
+            if not (checker.is_valid(workcell.compose(r.q, [arm])) and checker.is_valid(workcell.compose(rg.q, [arm]))):
+                continue
+            q_pre, q_g = np.array(r.q), np.array(rg.q)
+            q_pre.setflags(write=False)
+            q_g.setflags(write=False)
+            kept.append(q_g)
+            found.append((q_pre, q_g))
+        if cache is not None:
+            cache.variants[key] = found
+    return [Candidate(arm, dataclasses.replace(grasp), q_pre, q_g, candidate.object_key) for q_pre, q_g in found]

@@ -158,8 +158,12 @@ class Sequential(Policy):
 class MultiArm(Policy):
     """Base of the policies that choose one grasp per robot for several robots at once.
 
-    Subclasses implement :meth:`ranked` for a given set of arms; the base tries all arms with candidates,
-    then subsets one arm smaller, down to two arms.
+    Subclasses implement :meth:`ranked` for a given set of arms. The base maximises the number of active
+    arms first: joint actions of all arms with candidates rank first, then those of the subsets one arm
+    smaller, and so on down to ``min_arms``, until ``max_actions`` are found (so that the next best the
+    pipeline tries after a motion-planning failure still uses as many arms as possible). If no joint action
+    of all arms is feasible, the action space's configuration variants are added once
+    (:meth:`~lgp_binpick.task.actions.ActionSpace.expand_variants`, when configured) and the search repeated.
     """
 
     def __init__(self, min_arms: int = 2):
@@ -174,15 +178,25 @@ class MultiArm(Policy):
     def choose(self, context: TaskContext) -> list[JointAction]:
         space = context.space
         arms = space.arms_with_candidates()
+        out: list[JointAction] = []
         for n in range(len(arms), self.min_arms - 1, -1):
-            found: list[tuple[float, int, int, tuple[Candidate, ...]]] = []
-            for si, sub in enumerate(itertools.combinations(arms, n)):
-                for rank, (score, ch) in enumerate(self.ranked(context, sub, context.max_actions)):
-                    found.append((-score, rank, si, ch))
-            if found:
-                found.sort(key=lambda x: x[:3])
-                return [space.action(x[3]) for x in found[: context.max_actions]]
-        return []
+            need = context.max_actions - len(out)
+            found = self._of_size(context, arms, n, need)
+            if not found and n == len(arms) and n > 2 and space.expand_variants():
+                found = self._of_size(context, arms, n, need)
+            out += [space.action(x[3]) for x in found[:need]]
+            if len(out) >= context.max_actions:
+                break
+        return out
+
+    def _of_size(self, context: TaskContext, arms: Sequence[int], n: int, limit: int) -> list[tuple]:
+        """Feasible choices of every ``n``-arm subset of ``arms``, best first (score, rank, subset order)."""
+        found: list[tuple[float, int, int, tuple[Candidate, ...]]] = []
+        for si, sub in enumerate(itertools.combinations(arms, n)):
+            for rank, (score, ch) in enumerate(self.ranked(context, sub, limit)):
+                found.append((-score, rank, si, ch))
+        found.sort(key=lambda x: x[:3])
+        return found
 
 
 @register_policy("split_space")
