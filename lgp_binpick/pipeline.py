@@ -277,7 +277,7 @@ class PlanResult:
     Attributes:
         success, status: outcome; phase: the phase that failed ('' on success).
         plan: the round plan on success.
-        timings_ms: compute time per stage [ms].
+        timings_ms: compute time per stage [ms]; a staggered plan adds ``waves``, its number of waves [-].
     """
 
     success: bool
@@ -432,9 +432,15 @@ class LinearRoundPlanner:
         return self._drop[arm]
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+        """Plan ``action`` (its candidates in ``space``): all arms simultaneously, or in the staggered
+        schedule the task level found for it (:meth:`ActionSpace.schedule`, when ``stagger`` is on)."""
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
+        if len(choice) > 1 and space.config.stagger:
+            delays = space.schedule(choice)
+            if delays is not None and any(delays):
+                return self._plan_staggered(action, space, choice, delays, t0)
         arms = tuple(c.arm for c in choice)
         home = np.concatenate([w.arm(k).home for k in arms])
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
@@ -443,14 +449,8 @@ class LinearRoundPlanner:
         for c in choice:
             # the lift configuration the task level checked (one IK per candidate, cached for the episode)
             q_lift = space.lift_configuration(c)
-            d = None
-            if q_lift is not None:
-                # above the drop zone with the grasp's orientation: no wrist turn while carrying
-                T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
-                dz = w.spec.arms[c.arm].drop_zone
-                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + w.spec.gripper.transfer_height, T[2, 3]))
-                rd = solve_ik(w, c.arm, T, q_lift, self._ik, np.random.default_rng(c.arm))
-                d = rd.q if rd.success else self.drop_configuration(c.arm)
+            # above the drop zone with the grasp's orientation: no wrist turn while carrying
+            d = None if q_lift is None else space.drop_configuration(c)
             if q_lift is None or d is None:
                 return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if q_lift is None else "transfer",
                                   timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
@@ -500,7 +500,78 @@ class LinearRoundPlanner:
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
-                   "retime": (t_end - t_chk) * 1e3}
+                   "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
+
+
+    def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float) -> PlanResult:
+        """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
+        :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
+        home before and after. Each step of the round is one straight joint segment of all active arms
+        (min-jerk, timed by the slowest joint); a step in which some arm descends, grasps, lifts or places
+        must be straight (a collision fails the plan), the others are sampled where they collide. A step's
+        phase name joins the phases of its arms (``transfer+approach``)."""
+        w = self.workcell
+        arms = tuple(c.arm for c in choice)
+        states = [space.arm_states(c) for c in choice]
+        if any(S is None for S in states):
+            return PlanResult(False, PlanStatus.IK_FAILED, phase="lift", timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
+        t_ik = time.perf_counter()
+        idx = w.arm_indices(arms)
+        vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
+        g = w.spec.gripper
+        opening = [min(g.max_opening, c.grasp.width + 0.03) for c in choice]
+        for k in arms:
+            w.set_gripper(k, g.max_opening)
+        moves = []
+        n_phases = len(space.PHASES)
+        for t in range(n_phases + max(delays)):
+            phases = [space.PHASES[t - d] if 0 <= t - d < n_phases else "" for d in delays]
+            a = np.concatenate([S[space.state_index(t, d)] for S, d in zip(states, delays, strict=True)])
+            b = np.concatenate([S[space.state_index(t + 1, d)] for S, d in zip(states, delays, strict=True)])
+            grip = [opening[j] if p == "approach" else 0.0 if p == "grasp" else g.max_opening if p == "place" else None
+                    for j, p in enumerate(phases)]
+            name = "+".join(dict.fromkeys(p for p in phases if p)) or "wait"
+            fixed = any(p in ("descend", "grasp", "lift", "place") for p in phases)
+            hold = any(p in ("grasp", "place") for p in phases)
+            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold))
+        paths: dict[int, np.ndarray] = {}
+        t_sample = 0.0
+
+        def failed(status: PlanStatus, name: str) -> PlanResult:
+            return PlanResult(False, status, phase=name, timings_ms={
+                "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
+
+        for i, (name, a, b, _, fixed, _) in enumerate(moves):
+            qa, qb = w.compose(a, arms), w.compose(b, arms)
+            if np.array_equal(a, b):
+                if not self.checker.is_valid(qa):
+                    return failed(PlanStatus.COLLISION, name)
+                continue
+            if self.checker.motion_valid(qa, qb, self.resolution) and (
+                    self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
+                continue
+            if self.sampler is None or fixed:
+                return failed(PlanStatus.COLLISION, name)
+            from lgp_binpick.motion.sampling import PlannerConfig
+
+            ts = time.perf_counter()
+            r = self.sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            t_sample += (time.perf_counter() - ts) * 1e3
+            if not r.success:
+                return failed(PlanStatus.PLANNER_FAILED, name)
+            paths[i] = np.asarray(r.path.q)
+        t_chk = time.perf_counter()
+        segs = []
+        for i, (name, a, b, grip, _, hold) in enumerate(moves):
+            if i in paths:
+                traj = self._retime(paths[i], vmax, amax, arms)
+            else:
+                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
+            segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
+        t_end = time.perf_counter()
+        timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
+                   "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 

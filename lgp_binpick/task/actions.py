@@ -68,7 +68,12 @@ class ActionSpaceConfig:
             branches from seeded random starts), each a candidate of its own [-], computed only when a policy
             finds no joint action of all arms (:meth:`ActionSpace.expand_variants`); 0: one per grasp. More
             arms over one bin need them: their links, more often than their hands, are what collide.
-        lift_ik: IK settings of the lift configurations.
+        lift_ik: IK settings of the lift and drop configurations.
+        stagger: a joint action whose arms cannot descend, grasp and lift together may still be feasible
+            with the arms in two waves: the second wave starts its approach ``stagger_steps`` phases after
+            the first (:meth:`ActionSpace.schedule`). Off by default; policies try simultaneous actions first.
+        stagger_steps: delay of the second wave [phases]; 4: the second wave approaches while the first
+            transfers to its drop zones, and descends while the first places.
     """
 
     grasps_per_object: int = 3
@@ -81,13 +86,15 @@ class ActionSpaceConfig:
     segment_resolution: float = 0.05
     configuration_variants: int = 0
     lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
+    stagger: bool = False
+    stagger_steps: int = 4
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
             raise InvalidInputError(f"invalid action space config {self}")
-        if self.segment_resolution <= 0 or self.configuration_variants < 0:
+        if self.segment_resolution <= 0 or self.configuration_variants < 0 or self.stagger_steps < 1:
             raise InvalidInputError(f"invalid action space config {self}: segment_resolution must be > 0 [rad] and "
-                                    f"configuration_variants >= 0")
+                                    f"configuration_variants >= 0, stagger_steps >= 1")
 
 
 @dataclass(frozen=True)
@@ -227,6 +234,12 @@ class ActionSpace:
         self._pairs: dict[tuple, bool] = {}
         self._singles: dict[int, bool] = {}
         self._lifts: dict[int, np.ndarray | None] = {}
+        self._drops: dict[int, np.ndarray | None] = {}
+        self._schedules: dict[tuple, tuple[int, ...] | None] = {}
+        self._staggered_pairs: dict[tuple, bool] = {}
+        #: whether :meth:`feasible` accepts staggered joint actions now (policies switch it on when no
+        #: simultaneous joint action is found, if ``config.stagger``)
+        self.stagger_enabled = False
         self.feasibility_checks = 0
         #: time spent adding configuration variants [ms] (part of the policy's time)
         self.variants_ms = 0.0
@@ -327,12 +340,19 @@ class ActionSpace:
         """The paper's kinematic feasibility: distinct objects, grasps ``min_separation`` apart, and the
         grasp and pre-grasp configurations of all active arms collision-free together; with
         ``config.check_segments`` also the lift configurations and the descend and lift segments (cached).
+        With ``config.stagger`` and :attr:`stagger_enabled`, a joint action is also feasible if it has a
+        staggered schedule (:meth:`schedule`).
 
         A single candidate is feasible by construction (its grasp and pre-grasp were checked alone); its
         segments are left to the motion planner."""
         act = [c for c in choice if c is not None]
         if len(act) <= 1:
             return True  # each candidate is collision-free alone with the others at home
+        if self.stagger_enabled and self.config.stagger:
+            return self.schedule(act) is not None
+        return self._simultaneous(act)
+
+    def _simultaneous(self, act: Sequence[Candidate]) -> bool:
         key = tuple(sorted((c.arm, id(c)) for c in act))
         if key in self._feasible:
             return self._feasible[key]
@@ -432,6 +452,147 @@ class ActionSpace:
         if not chk.motion_valid(g, li, res, check_ends=False):
             return False, "lift"
         return True, ""
+
+    # ------------------------------------------------------------------------------ staggered timing
+    #: phases of one arm's pick, as moves between its states (see :meth:`arm_states`)
+    PHASES = ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat")
+    #: the moves that must be straight joint segments (the hand moves along its approach axis, or holds)
+    FIXED = ("descend", "grasp", "lift")
+
+    def drop_configuration(self, c: Candidate) -> np.ndarray | None:
+        """Arm configuration (7,) [rad] above the arm's drop zone centre at ``gripper.transfer_height`` [m]
+        (or the lift height, if higher) with the lift's TCP orientation (no wrist turn while carrying), by IK
+        from the lift configuration; if that fails, the TCP orientation of home, from home. None if neither
+        IK succeeds. Cached for the episode."""
+        out = self._drops.get(id(c), False)
+        if out is not False:
+            return out
+        q_lift = self.lift_configuration(c)
+        out = None
+        if q_lift is not None:
+            key = ("drop", c.arm, np.asarray(q_lift).tobytes())
+            store = self.cache.lifts if self.cache is not None else {}
+            if key in store:
+                out = store[key]
+            else:
+                w = self.workcell
+                g = w.spec.gripper
+                dz = w.spec.arms[c.arm].drop_zone
+                T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
+                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + g.transfer_height, T[2, 3]))
+                r = solve_ik(w, c.arm, T, q_lift, self.config.lift_ik, np.random.default_rng(c.arm))
+                if not r.success:
+                    T = np.array(w.tcp_pose(w.q_home, c.arm).homogeneous)
+                    T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + g.transfer_height)
+                    r = solve_ik(w, c.arm, T, w.arm(c.arm).home, self.config.lift_ik, np.random.default_rng(c.arm))
+                if r.success:
+                    out = np.array(r.q)
+                    out.setflags(write=False)
+                store[key] = out
+        self._drops[id(c)] = out
+        return out
+
+    def arm_states(self, c: Candidate) -> list[np.ndarray] | None:
+        """The eight states (7,) [rad] one arm passes through in a pick: home, pre-grasp, grasp, grasp
+        (gripper closed), lift, drop, drop (gripper open), home; move ``i`` goes from state ``i`` to
+        ``i + 1`` and is phase :attr:`PHASES` ``[i]``. None if the lift or drop IK fails."""
+        li, dr = self.lift_configuration(c), self.drop_configuration(c)
+        if li is None or dr is None:
+            return None
+        home = np.asarray(self.workcell.arm(c.arm).home, float)
+        return [home, np.asarray(c.q_pregrasp), np.asarray(c.q_grasp), np.asarray(c.q_grasp), li, dr, dr, home]
+
+    @staticmethod
+    def state_index(t: int, delay: int) -> int:
+        """Index into :meth:`arm_states` of an arm with ``delay`` [phases] at step ``t`` of a round."""
+        return min(max(t - delay, 0), 7)
+
+    @classmethod
+    def fixed_steps(cls, delays: Iterable[int]) -> frozenset[int]:
+        """Steps of a round with these per-arm delays in which some arm descends, grasps or lifts: those
+        must be straight joint segments of all arms, so joint feasibility checks them."""
+        fixed = [i for i, p in enumerate(cls.PHASES) if p in cls.FIXED]
+        return frozenset(d + i for d in set(delays) for i in fixed)
+
+    def schedule(self, choice: Sequence[Candidate | None]) -> tuple[int, ...] | None:
+        """Per-arm delays [phases] (in the order of the active candidates of ``choice``) of a feasible
+        timing of the joint action, None if there is none.
+
+        All zeros when the arms can act simultaneously (:meth:`feasible` without staggering). Otherwise,
+        with ``config.stagger``, the arms are split into two waves, the second delayed by
+        ``config.stagger_steps`` phases; a split is feasible when, in every step of the round in which some
+        arm descends, grasps or lifts (the straight steps), every arm alone (the others at home) and every
+        pair of arms (the pairs between them only) are collision-free along the straight joint segment of
+        that step. As for simultaneous actions this is exact for synchronised straight segments, since every
+        collision pair involves at most two arms; steps in which all arms move freely (approach, transfer,
+        retreat) are left to the motion planner, which samples them where they collide. Splits are tried
+        in a fixed order (fewest arms in the second wave first); cached.
+        """
+        act = [c for c in choice if c is not None]
+        if len(act) <= 1 or self._simultaneous(act):
+            return (0,) * len(act)
+        if not self.config.stagger:
+            return None
+        key = tuple((c.arm, id(c)) for c in act)
+        if key in self._schedules:
+            return self._schedules[key]
+        out = None
+        ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
+        ok = ok and all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= self.config.min_separation
+                        for a, b in itertools.combinations(act, 2))
+        ok = ok and all(self.arm_states(c) is not None for c in act)
+        if ok:
+            n, D = len(act), self.config.stagger_steps
+            splits = [m for m in range(1, (1 << n) - 1)]
+            splits.sort(key=lambda m: (bin(m).count("1"), m))
+            for m in splits:
+                delays = tuple(D if (m >> i) & 1 else 0 for i in range(n))
+                F = self.fixed_steps(delays)
+                if all(self._staggered_single(c, d, F) for c, d in zip(act, delays, strict=True)) and all(
+                        self._staggered_pair(act[i], delays[i], act[j], delays[j], F)
+                        for i, j in itertools.combinations(range(n), 2)):
+                    out = delays
+                    break
+        self._schedules[key] = out
+        return out
+
+    def _staggered_single(self, c: Candidate, d: int, F: frozenset[int]) -> bool:
+        key = (id(c), d, F)
+        ok = self._staggered_pairs.get(key)
+        if ok is None:
+            S, w, ok = self.arm_states(c), self.workcell, True
+            for t in sorted(F):
+                i0, i1 = self.state_index(t, d), self.state_index(t + 1, d)
+                if i0 == i1 and i0 in (0, 7):
+                    continue  # at home
+                q0, q1 = w.compose(S[i0], [c.arm]), w.compose(S[i1], [c.arm])
+                if not (self.checker.is_valid(q0) if i0 == i1 or np.array_equal(S[i0], S[i1])
+                        else self.checker.motion_valid(q0, q1, self.config.segment_resolution)):
+                    ok = False
+                    break
+            self._staggered_pairs[key] = ok
+        return ok
+
+    def _staggered_pair(self, a: Candidate, da: int, b: Candidate, db: int, F: frozenset[int]) -> bool:
+        key = (id(a), da, id(b), db, F) if a.arm < b.arm else (id(b), db, id(a), da, F)
+        ok = self._staggered_pairs.get(key)
+        if ok is None:
+            self.feasibility_checks += 1
+            chk = pair_checker(self.checker if self.arm_checker is None else self.arm_checker, a.arm, b.arm)
+            Sa, Sb, w, ok = self.arm_states(a), self.arm_states(b), self.workcell, True
+            for t in sorted(F):
+                ia0, ia1, ib0, ib1 = (self.state_index(t, da), self.state_index(t + 1, da),
+                                      self.state_index(t, db), self.state_index(t + 1, db))
+                if {ia0, ia1} <= {0, 7} and {ib0, ib1} <= {0, 7}:
+                    continue  # both at home
+                q0 = w.compose(np.concatenate([Sa[ia0], Sb[ib0]]), [a.arm, b.arm])
+                q1 = w.compose(np.concatenate([Sa[ia1], Sb[ib1]]), [a.arm, b.arm])
+                if not (chk.is_valid(q0) if np.array_equal(q0, q1) else chk.motion_valid(q0, q1, self.config.segment_resolution)):
+                    ok = False
+                    self.pair_rejections["staggered"] = self.pair_rejections.get("staggered", 0) + 1
+                    break
+            self._staggered_pairs[key] = ok
+        return ok
 
     def action(self, choice: Sequence[Candidate | None]) -> JointAction:
         """The :class:`JointAction` of a choice (one candidate or None per arm, in any order)."""

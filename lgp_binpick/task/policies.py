@@ -163,7 +163,9 @@ class MultiArm(Policy):
     smaller, and so on down to ``min_arms``, until ``max_actions`` are found (so that the next best the
     pipeline tries after a motion-planning failure still uses as many arms as possible). If no joint action
     of all arms is feasible, the action space's configuration variants are added once
-    (:meth:`~lgp_binpick.task.actions.ActionSpace.expand_variants`, when configured) and the search repeated.
+    (:meth:`~lgp_binpick.task.actions.ActionSpace.expand_variants`, when configured) and the search repeated;
+    if there is still none and the space allows staggered timing (``ActionSpaceConfig.stagger``), the search
+    is repeated accepting joint actions whose arms act in two waves (:meth:`ActionSpace.schedule`).
     """
 
     def __init__(self, min_arms: int = 2):
@@ -176,6 +178,8 @@ class MultiArm(Policy):
         Scores of different arm subsets of one size are compared when merging (higher is better)."""
 
     def choose(self, context: TaskContext) -> list[JointAction]:
+        """Ranked joint actions, most arms first; for each size simultaneous ones, or, if there are none and
+        the action space allows it (``ActionSpaceConfig.stagger``), staggered ones."""
         space = context.space
         arms = space.arms_with_candidates()
         out: list[JointAction] = []
@@ -184,6 +188,13 @@ class MultiArm(Policy):
             found = self._of_size(context, arms, n, need)
             if not found and n == len(arms) and n > 2 and space.expand_variants():
                 found = self._of_size(context, arms, n, need)
+            if not found and space.config.stagger:
+                # no simultaneous joint action of n arms: the same search, accepting staggered ones
+                space.stagger_enabled = True
+                try:
+                    found = self._of_size(context, arms, n, need)
+                finally:
+                    space.stagger_enabled = False
             out += [space.action(x[3]) for x in found[:need]]
             if len(out) >= context.max_actions:
                 break
@@ -297,7 +308,9 @@ class KinematicSearch(MultiArm):
         def extend(depth: int, chosen: list) -> bool:
             nonlocal nodes
             if depth == len(arms):
-                out.append((0.0, tuple(chosen)))
+                # pairs passing does not decide a staggered schedule (it is checked as a whole)
+                if space.feasible(tuple(chosen)):
+                    out.append((0.0, tuple(chosen)))
                 return len(out) >= limit
             for cand in orders[depth]:
                 nodes += 1
@@ -311,7 +324,7 @@ class KinematicSearch(MultiArm):
             return False
 
         extend(0, [])
-        return [(sc, ch) for sc, ch in out if space.feasible(ch)]
+        return out
 
 
 class GeometryAware(MultiArm):
