@@ -543,7 +543,10 @@ class ActionSpace:
         ok = ok and all(self.arm_states(c) is not None for c in act)
         if ok:
             n, D = len(act), self.config.stagger_steps
-            splits = [m for m in range(1, (1 << n) - 1)]
+            # two arms that cannot descend, grasp and lift together must be in different waves (a wave's
+            # arms do exactly that together), which rules out most splits before any segment is checked
+            apart = [(i, j) for i, j in itertools.combinations(range(n), 2) if not self._simultaneous((act[i], act[j]))]
+            splits = [m for m in range(1, (1 << n) - 1) if all(((m >> i) ^ (m >> j)) & 1 for i, j in apart)]
             splits.sort(key=lambda m: (bin(m).count("1"), m))
             for m in splits:
                 delays = tuple(D if (m >> i) & 1 else 0 for i in range(n))
