@@ -500,7 +500,7 @@ class LinearRoundPlanner:
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
-                   "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
+                   "retime": (t_end - t_chk) * 1e3}
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 

@@ -186,3 +186,38 @@ def test_clear_saves_a_motion_file_that_replays_the_executed_plans(tmp_path):
     # every executed round contributes its seven phases, and the episode starts at home
     assert sum(1 for name, _ in tr.phases if name.endswith("/approach")) == len(executed)
     assert np.allclose(tr.q[0], w.q_home)
+
+
+def test_four_arm_stats_count_the_papers_measure():
+    """The four-arm table's measures on hand-made episode records (counted by hand)."""
+    from lgp_binpick.commands.experiment import four_arm_stats
+
+    def ep(success, waves):
+        stages = {"ik": 1.0} | ({"waves": float(waves)} if waves > 1 else {})
+        rd = {"status": "executed", "arms": list(range(len(success))), "success": success,
+              "picked": [i for i, s in enumerate(success) if s], "motion_stages_ms": stages}
+        return {"objects": 4, "n_arms": 4, "rounds_detail": [rd]}
+
+    s = four_arm_stats([ep([True, True, True, False], 2), ep([True, True, True], 1), ep([True] * 4, 1)])
+    assert s["all_arms_share"] == pytest.approx(2 / 3)
+    assert s["all_arms_success_rate"] == pytest.approx(7 / 8)
+    assert s["staggered_share"] == pytest.approx(1 / 2)
+    assert s["one_round_pick_share"] == pytest.approx(10 / 12)
+    assert s["robot_success_rate"] == pytest.approx(10 / 11)
+    assert s["arm_usage"] == pytest.approx({"0": 0, "1": 0, "2": 0, "3": 1 / 3, "4": 2 / 3})
+
+
+def test_four_arm_experiment_writes_the_contract(tmp_path):
+    """One bin of the four-arm experiment (kinematic world, oracle grasps): results.json keeps the output
+    contract and the table reports the paper's measure; with staggering allowed all four arms act."""
+    from lgp_binpick.commands.experiment import experiment
+
+    args = argparse.Namespace(n_objects=None, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
+                              cell=None, objects=None)
+    res = experiment("four-arm", 1, 1, tmp_path, args, workers=1, progress=False)
+    pol = res["policies"]
+    for s in pol.values():
+        assert {"rounds_to_clear", "picks_per_round", "success_rate", "robot_usage", "cycle_ms_median"} <= set(s)
+        assert {"all_arms_share", "all_arms_success_rate", "staggered_share", "arm_usage"} <= set(s)
+    assert pol["kinematic_search/stagger"]["all_arms_share"] == 1.0
+    assert "grasp success in those rounds (the paper's measure)" in (tmp_path / "table.md").read_text()

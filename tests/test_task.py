@@ -217,3 +217,86 @@ def test_kinematic_search_finds_four_arm_actions():
         choice = sp.choice_of(a)
         assert len({x.object_key for x in choice}) == 4
         assert c.is_valid(sp.joint_configuration(choice)) and c.is_valid(sp.joint_configuration(choice, "pregrasp"))
+
+
+def test_feasibility_rejects_joint_actions_whose_lift_segments_collide():
+    """The old test (grasp and pre-grasp configurations only) accepts two-arm actions whose straight lift
+    segments collide; the full test rejects them, and the straight-line planner indeed fails on them at
+    descend or lift, while no action the full test accepts fails there (same checker, a grid of hand-made
+    grasps; the IK warm starts make the configurations depend on the whole grid, so it is kept whole)."""
+    from lgp_binpick.pipeline import LinearRoundPlanner, PlanStatus, planning_checker
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_dual")
+    chk = planning_checker(w)
+    grasps = [g(x, y, i, yaw=yaw) for i, (x, y, yaw) in enumerate(itertools.product(
+        (0.42, 0.5, 0.58), (-0.1, -0.03, 0.03, 0.1), (0.0, 1.57)))]
+    old = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(check_segments=False))
+    new = ActionSpace.build(w, chk, grasps, ActionSpaceConfig())
+    planner = LinearRoundPlanner(w, chk)  # no sampler: every colliding segment fails the plan
+    rejected = 0
+    for a, b in itertools.product(*new.candidates):
+        if a.object_key == b.object_key:
+            continue
+        fine = new.feasible((a, b))
+        was = old.feasible((old.candidate_of(a.arm, a.grasp), old.candidate_of(b.arm, b.grasp)))
+        if not fine and not was:
+            continue  # both reject it
+        r = planner.plan(new.action((a, b)), new)
+        fails_there = r.status == PlanStatus.COLLISION and r.phase in ("descend", "lift")
+        if fine:
+            assert not fails_there
+        else:
+            assert was
+            rejected += 1
+            assert fails_there or (r.status == PlanStatus.COLLISION and r.phase == "approach")  # approach comes first
+    assert rejected >= 1 and new.pair_rejections.get("lift", 0) >= 1
+    # the planner lifts to the configuration the task level checked: straight up, same orientation
+    c = new.candidates[0][0]
+    q_lift = new.lift_configuration(c)
+    T_g, T_l = (w.tcp_pose(w.compose(q, [0]), 0) for q in (c.q_grasp, q_lift))
+    assert np.allclose(T_l.translation - T_g.translation, [0, 0, w.spec.gripper.lift_height], atol=1e-3)
+    assert np.allclose(T_l.rotation, T_g.rotation, atol=1e-2)
+
+
+def test_staggered_four_arm_actions_are_planned():
+    """Where no simultaneous four-arm action exists, the search with ``stagger`` returns four-arm actions
+    whose schedule splits the arms into two waves; the planner realises the schedule: the second wave waits
+    at home while the first descends, grasps and lifts, every gripper closes and opens once, and every
+    straight step is collision-free on the full cell (dense check of the planned trajectory)."""
+    from lgp_binpick.motion.sampling import SamplingPlanner
+    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
+    from lgp_binpick.problem import load_problem
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_quad")
+    chk = planning_checker(w)
+    p = load_problem("four_arm", seed=1)
+    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
+              for x in p.grasps(spacing=0.02)]
+    simultaneous = ActionSpace.build(w, chk, grasps)
+    assert not [a for a in make_policy("kinematic_search").choose(ctx(simultaneous, seed=0)) if len(a) == 4]
+    sp = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
+    acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
+    assert acts and len(acts[0]) == 4
+    choice = sp.choice_of(acts[0])
+    delays = sp.schedule(choice)
+    D = sp.config.stagger_steps
+    assert sorted(set(delays)) == [0, D]
+    r = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk)).plan(acts[0], sp)
+    assert r.success, (r.status, r.phase)
+    segs = r.plan.segments
+    assert len(segs) == 7 + D
+    arms = [c.arm for c in choice]
+    for j, (c, d) in enumerate(zip(choice, delays, strict=True)):
+        cmds = [s.gripper[j] for s in segs if s.gripper and s.gripper[j] is not None]
+        assert cmds.count(0.0) == 1 and cmds[-1] == w.spec.gripper.max_opening
+        if d:
+            for s in segs[1:4]:  # the first wave descends, grasps, lifts: the second waits at home
+                assert np.allclose(s.trajectory.q[:, 7 * j:7 * j + 7], w.arm(c.arm).home)
+    for t, s in enumerate(segs):
+        if t in sp.fixed_steps(delays):
+            for q in s.trajectory.q[::2]:
+                assert chk.is_valid(w.compose(q, arms)), s.phase
+    for a_, b_ in zip(segs, segs[1:], strict=False):
+        assert np.allclose(a_.trajectory.q[-1], b_.trajectory.q[0])

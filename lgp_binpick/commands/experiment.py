@@ -55,9 +55,13 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance", "kinematic_search")),
+    # simultaneous only (the paper's setting), then with staggered joint actions allowed (ours)
     "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
                  Arm("kinematic_search", "kinematic_search", "four_arm", max_rounds=1),
-                 Arm("kinematic_search/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),))),
+                 Arm("kinematic/stagger", "kinematic", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
+                 Arm("kinematic_search/stagger", "kinematic_search", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
+                 Arm("kinematic_search/stagger/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),),
+                     action_space=(("stagger", True),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -103,7 +107,7 @@ def run_episode(spec: dict) -> dict:
                          max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))))
     rec = Pipeline(problem, cfg, episode_seed(spec["bin"], spec["trial"]), workcell=w, checker=chk).run()
     d = rec.to_dict()
-    d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"])
+    d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"], n_arms=w.n_arms)
     return d
 
 
@@ -211,7 +215,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     motion_stages: dict[str, list[float]] = {}
     for r in rounds:
         for k, v in r.get("motion_stages_ms", {}).items():
-            motion_stages.setdefault(k, []).append(v)
+            if k != "waves":  # a count, not a time
+                motion_stages.setdefault(k, []).append(v)
     all_rounds = [r for e in episodes for r in e["rounds_detail"]]
     return {
         "episodes": len(episodes),
@@ -241,18 +246,33 @@ def summarise(episodes: list[dict], bins: int) -> dict:
 
 
 def four_arm_stats(episodes: list[dict]) -> dict:
-    """One-round success: the share of the four objects picked in the round, and of rounds using all arms."""
+    """One-round success of the four-arm experiment.
+
+    * ``one_round_pick_share``: objects picked in the round / objects (4 per bin);
+    * ``robot_success_rate``: successful grasps / grasps executed in the round (all rounds);
+    * ``all_arms_share``: share of the rounds in which every arm of the cell acted (the paper's setting);
+    * ``all_arms_success_rate``: successful grasps / grasps in those rounds (the paper's 89.5 %);
+    * ``staggered_share``: share of the all-arm rounds whose arms acted in two waves
+      (:meth:`~lgp_binpick.task.ActionSpace.schedule`), the others acted simultaneously;
+    * ``arm_usage``: share of the rounds with 0, 1, ... arms.
+    """
     rows = []
     for e in episodes:
         r = e["rounds_detail"][0] if e["rounds_detail"] else None
-        rows.append((0 if r is None else len(r["picked"]), e["objects"], 0 if r is None else len(r["arms"]),
-                     0 if r is None else sum(r["success"])))
+        used = 0 if r is None else len(r["arms"])
+        waves = 1.0 if r is None else float(r.get("motion_stages_ms", {}).get("waves", 1.0))
+        rows.append((0 if r is None else len(r["picked"]), e["objects"], used, 0 if r is None else sum(r["success"]),
+                     waves, int(e.get("n_arms", 4))))
     a = np.array(rows, float)
+    full = a[:, 2] == a[:, 5]
     return {
         "one_round_pick_share": float(a[:, 0].sum() / a[:, 1].sum()),
         "robot_success_rate": float(a[:, 3].sum() / max(a[:, 2].sum(), 1)),
-        "all_arms_share": float(np.mean(a[:, 2] == 4)),
+        "all_arms_share": float(np.mean(full)),
+        "all_arms_success_rate": float(a[full, 3].sum() / a[full, 2].sum()) if full.any() else float("nan"),
+        "staggered_share": float(np.mean(a[full, 4] > 1)) if full.any() else float("nan"),
         "arms_used_mean": float(a[:, 2].mean()),
+        "arm_usage": {str(k): float(np.mean(a[:, 2] == k)) for k in range(int(a[:, 5].max()) + 1)},
     }
 
 
@@ -341,9 +361,13 @@ def table(name: str, results: dict, meta: dict) -> str:
         p = PAPER["four-arm"]
         keys = list(pol)
         lines += ["| four arms, one round | " + " | ".join(keys) + " | paper |", "|---" * (len(keys) + 2) + "|"]
-        rows = [("share of the 4 objects picked in the round", lambda s: f"{s['one_round_pick_share'] * 100:.1f} %", f"{p['success_rate'] * 100:.1f} %"),
-                ("success rate of the robots used", lambda s: f"{s['robot_success_rate'] * 100:.1f} %", ""),
-                ("rounds using all four arms", lambda s: f"{s['all_arms_share'] * 100:.1f} %", "(all)"),
+        pct = lambda v: "—" if v != v else f"{v * 100:.1f} %"  # noqa: E731  (nan: no such round)
+        rows = [("rounds in which all four arms act", lambda s: pct(s["all_arms_share"]), "100 % (all)"),
+                ("grasp success in those rounds (the paper's measure)", lambda s: pct(s["all_arms_success_rate"]), f"{p['success_rate'] * 100:.1f} %"),
+                ("of those rounds, staggered (two waves)", lambda s: pct(s["staggered_share"]), "0 % (simultaneous)"),
+                ("share of the 4 objects picked in the round", lambda s: pct(s["one_round_pick_share"]), ""),
+                ("grasp success of the arms used (all rounds)", lambda s: pct(s["robot_success_rate"]), ""),
+                ("rounds using 2 / 3 / 4 arms", lambda s: " / ".join(f"{s['arm_usage'].get(str(k), 0) * 100:.0f}" for k in (2, 3, 4)) + " %", "0 / 0 / 100 %"),
                 ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
                 ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
                 ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
