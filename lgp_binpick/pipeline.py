@@ -508,9 +508,10 @@ class LinearRoundPlanner:
         """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
         :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
         home before and after. Each step of the round is one straight joint segment of all active arms
-        (min-jerk, timed by the slowest joint); a step in which some arm descends, grasps, lifts or places
-        must be straight (a collision fails the plan), the others are sampled where they collide. A step's
-        phase name joins the phases of its arms (``transfer+approach``)."""
+        (min-jerk, timed by the slowest joint); a step in which some arm descends or lifts must be straight
+        (a collision fails the plan); in the others, where the straight segment collides, the arms that move
+        are sampled with the others as obstacles (an arm closing or opening its gripper holds still). A
+        step's phase name joins the phases of its arms (``transfer+approach``)."""
         w = self.workcell
         arms = tuple(c.arm for c in choice)
         states = [space.arm_states(c) for c in choice]
@@ -532,7 +533,7 @@ class LinearRoundPlanner:
             grip = [opening[j] if p == "approach" else 0.0 if p == "grasp" else g.max_opening if p == "place" else None
                     for j, p in enumerate(phases)]
             name = "+".join(dict.fromkeys(p for p in phases if p)) or "wait"
-            fixed = any(p in ("descend", "grasp", "lift", "place") for p in phases)
+            fixed = any(p in ("descend", "lift") for p in phases)
             hold = any(p in ("grasp", "place") for p in phases)
             moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold))
         paths: dict[int, np.ndarray] = {}
@@ -555,12 +556,19 @@ class LinearRoundPlanner:
                 return failed(PlanStatus.COLLISION, name)
             from lgp_binpick.motion.sampling import PlannerConfig
 
+            # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
+            moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
+            sub = tuple(arms[j] for j in moving)
+            cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
             ts = time.perf_counter()
-            r = self.sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            r = self.sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
             t_sample += (time.perf_counter() - ts) * 1e3
+            log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
                 return failed(PlanStatus.PLANNER_FAILED, name)
-            paths[i] = np.asarray(r.path.q)
+            P = np.repeat(a[None], len(r.path.q), axis=0)
+            P[:, cols] = np.asarray(r.path.q)
+            paths[i] = P
         t_chk = time.perf_counter()
         segs = []
         for i, (name, a, b, grip, _, hold) in enumerate(moves):

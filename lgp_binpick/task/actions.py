@@ -72,8 +72,9 @@ class ActionSpaceConfig:
         stagger: a joint action whose arms cannot descend, grasp and lift together may still be feasible
             with the arms in two waves: the second wave starts its approach ``stagger_steps`` phases after
             the first (:meth:`ActionSpace.schedule`). Off by default; policies try simultaneous actions first.
-        stagger_steps: delay of the second wave [phases]; 4: the second wave approaches while the first
-            transfers to its drop zones, and descends while the first places.
+        stagger_steps: delay of the second wave [phases]; 5: the second wave approaches while the first
+            opens its grippers over the drop zones, and descends while the first returns home (4: approaches
+            while the first transfers, which mostly has to be sampled for all arms at once).
     """
 
     grasps_per_object: int = 3
@@ -87,7 +88,7 @@ class ActionSpaceConfig:
     configuration_variants: int = 0
     lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
     stagger: bool = False
-    stagger_steps: int = 4
+    stagger_steps: int = 5
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
@@ -541,6 +542,8 @@ class ActionSpace:
         ok = ok and all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= self.config.min_separation
                         for a, b in itertools.combinations(act, 2))
         ok = ok and all(self.arm_states(c) is not None for c in act)
+        # each arm's own descend, grasp and lift, alone (the others at home): the steps the checks below skip
+        ok = ok and (not self.config.check_segments or all(self._single_segments_feasible(c) for c in act))
         if ok:
             n, D = len(act), self.config.stagger_steps
             # two arms that cannot descend, grasp and lift together must be in different waves (a wave's
@@ -559,15 +562,21 @@ class ActionSpace:
         self._schedules[key] = out
         return out
 
+    def _own(self, t: int, d: int) -> bool:
+        """Whether step ``t`` is one of the descend, grasp and lift steps of an arm with delay ``d``."""
+        return self.config.check_segments and self.PHASES[min(max(t - d, 0), len(self.PHASES) - 1)] in self.FIXED and 0 <= t - d
+
     def _staggered_single(self, c: Candidate, d: int, F: frozenset[int]) -> bool:
+        """One arm alone (the others at home) on the straight steps ``F`` of a schedule in which it has delay
+        ``d``; its own descend, grasp and lift are :meth:`_single_segments_feasible` (checked before)."""
         key = (id(c), d, F)
         ok = self._staggered_pairs.get(key)
         if ok is None:
             S, w, ok = self.arm_states(c), self.workcell, True
             for t in sorted(F):
                 i0, i1 = self.state_index(t, d), self.state_index(t + 1, d)
-                if i0 == i1 and i0 in (0, 7):
-                    continue  # at home
+                if (i0 == i1 and i0 in (0, 7)) or self._own(t, d):
+                    continue  # at home, or checked already
                 q0, q1 = w.compose(S[i0], [c.arm]), w.compose(S[i1], [c.arm])
                 if not (self.checker.is_valid(q0) if i0 == i1 or np.array_equal(S[i0], S[i1])
                         else self.checker.motion_valid(q0, q1, self.config.segment_resolution)):
@@ -577,6 +586,10 @@ class ActionSpace:
         return ok
 
     def _staggered_pair(self, a: Candidate, da: int, b: Candidate, db: int, F: frozenset[int]) -> bool:
+        """The pairs between two arms (delays ``da``, ``db``) on the straight steps ``F``. Skipped: steps in
+        which one of them stays at home (its partner's single check covers them) and, for two arms of one
+        wave, that wave's descend, grasp and lift (exactly the simultaneous pair check, which
+        :meth:`schedule` requires of arms in one wave)."""
         key = (id(a), da, id(b), db, F) if a.arm < b.arm else (id(b), db, id(a), da, F)
         ok = self._staggered_pairs.get(key)
         if ok is None:
@@ -586,8 +599,8 @@ class ActionSpace:
             for t in sorted(F):
                 ia0, ia1, ib0, ib1 = (self.state_index(t, da), self.state_index(t + 1, da),
                                       self.state_index(t, db), self.state_index(t + 1, db))
-                if {ia0, ia1} <= {0, 7} and {ib0, ib1} <= {0, 7}:
-                    continue  # both at home
+                if ia0 == ia1 in (0, 7) or ib0 == ib1 in (0, 7) or (da == db and self._own(t, da)):
+                    continue  # one of them at home, or the simultaneous check of one wave
                 q0 = w.compose(np.concatenate([Sa[ia0], Sb[ib0]]), [a.arm, b.arm])
                 q1 = w.compose(np.concatenate([Sa[ia1], Sb[ib1]]), [a.arm, b.arm])
                 if not (chk.is_valid(q0) if np.array_equal(q0, q1) else chk.motion_valid(q0, q1, self.config.segment_resolution)):
