@@ -47,6 +47,15 @@ log = logging.getLogger(__name__)
 PANDA_SHOULDER_HEIGHT = 0.333
 #: Farthest TCP distance from the shoulder a Panda reaches (flange 0.855 m, plus the hand) [m].
 PANDA_REACH = 0.95
+#: The fingers open this much wider than the grasp's width before they come down [m] (the pick rounds, the
+#: reachability test and the perception's hand model all use it).
+GRASP_OPEN_MARGIN = 0.03
+
+
+def grasp_opening(workcell: Workcell, grasp: Grasp) -> float:
+    """Finger opening [m] of the hand coming down to ``grasp``: its width plus :data:`GRASP_OPEN_MARGIN`, at
+    most the hand's largest opening."""
+    return min(workcell.spec.gripper.max_opening, float(grasp.width) + GRASP_OPEN_MARGIN)
 
 
 @dataclass(frozen=True)
@@ -162,7 +171,7 @@ class ReachabilityCache:
         r = self.resolution
         yaw = float(np.mod(grasp.yaw, np.pi))  # a parallel-jaw grasp is symmetric under a half turn
         return (arm, *np.round(np.asarray(grasp.position) / r).astype(int).tolist(), int(round(yaw / (10 * r))),
-                *np.round(np.asarray(grasp.approach) / 0.01).astype(int).tolist())
+                *np.round(np.asarray(grasp.approach) / 0.01).astype(int).tolist(), int(round(float(grasp.width) / 0.002)))
 
     def get(self, k: tuple) -> Reach | None:
         out = self._store.get(k)
@@ -421,7 +430,8 @@ class ActionSpace:
 
     def _single_segments_feasible(self, c: Candidate) -> bool:
         """One arm's lift configuration exists and is collision-free, and its descend and lift segments
-        are, with the other arms at home (cached per candidate)."""
+        are, with the other arms at home and the arm's fingers at :func:`grasp_opening` (cached per candidate;
+        pairs of arms are checked with the fingers at the hand's largest opening, the conservative state)."""
         ok = self._singles.get(id(c))
         if ok is None:
             q_lift = self.lift_configuration(c)
@@ -429,8 +439,13 @@ class ActionSpace:
             if ok:
                 w, res = self.workcell, self.config.segment_resolution
                 pre, g, li = (w.compose(q, [c.arm]) for q in (c.q_pregrasp, c.q_grasp, q_lift))
-                ok = (self.checker.is_valid(li) and self.checker.motion_valid(pre, g, res, check_ends=False)
-                      and self.checker.motion_valid(g, li, res, check_ends=False))
+                # the fingers open as the round opens them, as in the reachability test
+                w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+                try:
+                    ok = (self.checker.is_valid(li) and self.checker.motion_valid(pre, g, res, check_ends=False)
+                          and self.checker.motion_valid(g, li, res, check_ends=False))
+                finally:
+                    w.set_gripper(c.arm, w.spec.gripper.max_opening)
             self._singles[id(c)] = ok
         return ok
 
@@ -691,7 +706,9 @@ def reach(
     config: ActionSpaceConfig = ActionSpaceConfig(),
     cache: ReachabilityCache | None = None,
 ) -> Reach:
-    """Reachability test of ``grasp`` for ``arm``: pre-grasp and grasp IK, each collision-free alone.
+    """Reachability test of ``grasp`` for ``arm``: pre-grasp and grasp IK, each collision-free alone, with
+    the fingers open as the pick round opens them (:func:`grasp_opening`; they are left at the hand's
+    largest opening afterwards, the conservative state joint feasibility is checked in).
 
     The pre-grasp pose stands ``gripper.pregrasp_offset`` [m] back along the approach axis. The yaw branch
     whose TCP x axis is closer to the home TCP's is solved first. Failure reasons: ``reach`` (beyond the
@@ -741,10 +758,14 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
     r_g = solve_ik(workcell, arm, T_g, r_pre.q, config.ik, rng)
     if not r_g.success:
         return Reach(False, reason="ik_grasp")
-    if not checker.is_valid(workcell.compose(r_pre.q, [arm])):
-        return Reach(False, reason="collision_pregrasp")
-    if not checker.is_valid(workcell.compose(r_g.q, [arm])):
-        return Reach(False, reason="collision_grasp")
+    workcell.set_gripper(arm, grasp_opening(workcell, grasp))
+    try:
+        if not checker.is_valid(workcell.compose(r_pre.q, [arm])):
+            return Reach(False, reason="collision_pregrasp")
+        if not checker.is_valid(workcell.compose(r_g.q, [arm])):
+            return Reach(False, reason="collision_grasp")
+    finally:
+        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
     q_pre, q_g = np.array(r_pre.q), np.array(r_g.q)
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
