@@ -156,6 +156,9 @@ class ReachabilityCache:
         self.lifts: dict[tuple, np.ndarray | None] = {}
         #: configuration variants per reach key, see :func:`configuration_variants`
         self.variants: dict[tuple, list[tuple[bool, np.ndarray, np.ndarray]]] = {}
+        #: joint-feasibility verdicts of single arms and of pairs of arms, by their configurations: objects
+        #: that did not move between rounds keep their candidates' configurations, so these are reused
+        self.verdicts: dict[tuple, tuple[bool, str]] = {}
 
     def nearest_seed(self, arm: int, T_world_tcp: np.ndarray, max_distance: float = 0.15) -> np.ndarray | None:
         """The pre-grasp configuration solved for the TCP pose nearest ``T_world_tcp`` (position [m] plus
@@ -253,8 +256,9 @@ class ActionSpace:
         self.feasibility_checks = 0
         #: time spent adding configuration variants [ms] (part of the policy's time)
         self.variants_ms = 0.0
-        #: why pairs were rejected: ``configuration`` (grasp / pre-grasp), ``lift_configuration``, ``descend``,
-        #: ``lift`` (the segments), counted per checked pair [-]
+        #: why pairs were rejected: ``configuration`` (grasp / pre-grasp), ``single_segments`` (one arm's own
+        #: lift or segments), ``lift_configuration``, ``descend``, ``lift`` (the segments), ``staggered``,
+        #: counted per checked pair [-]
         self.pair_rejections: dict[str, int] = {}
         #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
         self.arm_checker: CollisionChecker | None = None
@@ -370,9 +374,7 @@ class ActionSpace:
         if ok:
             sep = self.config.min_separation
             ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
-        if ok and self.config.check_segments:
-            ok = all(self._single_segments_feasible(c) for c in act)
-        if ok:
+        if ok:  # each pair checks its two arms alone first (their segments), see _pair_feasible
             ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
         return ok
@@ -385,6 +387,14 @@ class ActionSpace:
         environment and itself, so a joint action is feasible exactly when all its pairs are (cached)."""
         key = (id(a), id(b)) if a.arm < b.arm else (id(b), id(a))
         ok = self._pairs.get(key)
+        lo, hi = (a, b) if a.arm < b.arm else (b, a)
+        store = self.cache.verdicts if self.cache is not None else {}
+        ekey = ("pair", self.config.check_segments, lo.arm, hi.arm,
+                *(np.asarray(q).tobytes() for q in (lo.q_pregrasp, lo.q_grasp, hi.q_pregrasp, hi.q_grasp)),
+                round(grasp_opening(self.workcell, lo.grasp), 5), round(grasp_opening(self.workcell, hi.grasp), 5))
+        if ok is None and ekey in store:
+            ok = store[ekey][0]
+            self._pairs[key] = ok
         if ok is None:
             self.feasibility_checks += 1
             ok = True
@@ -394,10 +404,14 @@ class ActionSpace:
                 ok = ok and chk.is_valid(self.joint_configuration((a, b), which))
             reason = "configuration"
             if ok and self.config.check_segments:
-                ok, reason = self._pair_segments_feasible(a, b)
+                # cheapest first: the configurations together, then each arm's own segments, then the pair's
+                ok, reason = self._single_segments_feasible(a) and self._single_segments_feasible(b), "single_segments"
+                if ok:
+                    ok, reason = self._pair_segments_feasible(a, b)
             if not ok:
                 self.pair_rejections[reason] = self.pair_rejections.get(reason, 0) + 1
             self._pairs[key] = ok
+            store[ekey] = (ok, reason)
         return ok
 
     # ------------------------------------------------------------------------------- lift and segments
@@ -433,6 +447,12 @@ class ActionSpace:
         are, with the other arms at home and the arm's fingers at :func:`grasp_opening` (cached per candidate;
         pairs of arms are checked with the fingers at the hand's largest opening, the conservative state)."""
         ok = self._singles.get(id(c))
+        store = self.cache.verdicts if self.cache is not None else {}
+        ekey = ("single", c.arm, np.asarray(c.q_pregrasp).tobytes(), np.asarray(c.q_grasp).tobytes(),
+                round(grasp_opening(self.workcell, c.grasp), 5))
+        if ok is None and ekey in store:
+            ok = store[ekey][0]
+            self._singles[id(c)] = ok
         if ok is None:
             q_lift = self.lift_configuration(c)
             ok = q_lift is not None
@@ -447,6 +467,7 @@ class ActionSpace:
                 finally:
                     w.set_gripper(c.arm, w.spec.gripper.max_opening)
             self._singles[id(c)] = ok
+            store[ekey] = (ok, "")
         return ok
 
     def _pair_segments_feasible(self, a: Candidate, b: Candidate) -> tuple[bool, str]:
