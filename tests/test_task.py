@@ -300,3 +300,32 @@ def test_staggered_four_arm_actions_are_planned():
                 assert chk.is_valid(w.compose(q, arms)), s.phase
     for a_, b_ in zip(segs, segs[1:], strict=False):
         assert np.allclose(a_.trajectory.q[-1], b_.trajectory.q[0])
+
+
+def test_configuration_variants_reach_the_same_grasp_differently(cell):
+    """Variants are other IK solutions of a candidate's grasp: the same TCP position and approach axis
+    (forward kinematics), another configuration (> 0.3 rad in some joint), collision-free alone, the same on
+    every recomputation, and a JointAction built from a variant maps back to that variant."""
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w, c = cell
+    cfg = ActionSpaceConfig(configuration_variants=2)
+    grasps = [g(0.45, -0.12, 0), g(0.5, 0.1, 1, yaw=1.0)]
+    spaces = [ActionSpace.build(w, c, grasps, cfg) for _ in range(2)]
+    sizes = spaces[0].sizes
+    assert all(sp.expand_variants() for sp in spaces) and not spaces[0].expand_variants()  # once per space
+    sp, again = spaces
+    n_variants = 0
+    for arm, cands in enumerate(sp.candidates):
+        originals = cands[: sizes[arm]]
+        for v, v2 in zip(cands[sizes[arm]:], again.candidates[arm][sizes[arm]:], strict=True):
+            n_variants += 1
+            orig = next(o for o in originals if np.allclose(o.grasp.position, v.grasp.position) and o.grasp.yaw == v.grasp.yaw)
+            T = w.tcp_pose(w.compose(v.q_grasp, [arm]), arm)
+            assert np.linalg.norm(T.translation - v.grasp.position) < 1e-3
+            assert abs(abs(float(T.rotation[:, 2] @ v.grasp.approach)) - 1) < 1e-3
+            assert np.max(np.abs(v.q_grasp - orig.q_grasp)) > 0.3
+            assert c.is_valid(w.compose(v.q_grasp, [arm])) and c.is_valid(w.compose(v.q_pregrasp, [arm]))
+            assert np.array_equal(v.q_grasp, v2.q_grasp)
+            assert sp.choice_of(sp.action([v]))[0] is v
+    assert n_variants >= 1
