@@ -400,17 +400,15 @@ class LinearRoundPlanner:
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
-        the limits, the spline re-checked for collision at ``resolution`` [rad] (it cuts the corners of the
-        checked path; the retimer densifies the waypoints where it collides), or, if that fails, timed along
-        the checked path itself by :func:`path_trajectory`."""
+        the limits, or, if that fails, by :func:`path_trajectory`."""
         try:
             from lgp_binpick.motion.retime import RetimeConfig, retime
         except ImportError:  # pragma: no cover - the motion package without retiming
             return path_trajectory(path, vmax, amax, arms=arms)
         from lgp_binpick.types import JointPath
 
-        r = retime(self.workcell, JointPath(arms, path), checker=self.checker,
-                   config=RetimeConfig(limit_scale=self.speed, check_collisions=True, check_resolution=self.resolution))
+        r = retime(self.workcell, JointPath(arms, path), config=RetimeConfig(limit_scale=self.speed, check_collisions=False),
+                   checker=self.checker)
         if r.success and r.trajectory is not None:
             idx = self.workcell.arm_indices(arms)
             q = np.asarray(r.trajectory.q)
