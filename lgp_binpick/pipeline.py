@@ -520,8 +520,9 @@ class LinearRoundPlanner:
         home before and after. Each step of the round is one straight joint segment of all active arms
         (min-jerk, timed by the slowest joint); a step in which some arm descends or lifts must be straight
         (a collision fails the plan); in the others, where the straight segment collides, the arms that move
-        are sampled with the others as obstacles (an arm closing or opening its gripper holds still). A
-        step's phase name joins the phases of its arms (``transfer+approach``)."""
+        are sampled with the others as obstacles (an arm closing or opening its gripper holds still), and the
+        sampled path is timed along itself (:func:`path_trajectory`). A step's phase name joins the phases of
+        its arms (``transfer+approach``)."""
         w = self.workcell
         arms = tuple(c.arm for c in choice)
         states = [space.arm_states(c) for c in choice]
@@ -584,7 +585,9 @@ class LinearRoundPlanner:
         segs = []
         for i, (name, a, b, grip, _, hold) in enumerate(moves):
             if i in paths:
-                traj = self._retime(paths[i], vmax, amax, arms)
+                # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
+                # (into the table or another arm, seen in MuJoCo), and re-checking it costs ~80 ms on four arms
+                traj = path_trajectory(paths[i], vmax, amax, arms=arms)
             else:
                 traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
