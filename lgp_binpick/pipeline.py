@@ -283,7 +283,7 @@ class PlanResult:
     Attributes:
         success, status: outcome; phase: the phase that failed ('' on success).
         plan: the round plan on success.
-        timings_ms: compute time per stage [ms].
+        timings_ms: compute time per stage [ms]; a staggered plan adds ``waves``, its number of waves [-].
     """
 
     success: bool
@@ -415,8 +415,14 @@ class LinearRoundPlanner:
         r = retime(self.workcell, JointPath(arms, path), config=RetimeConfig(limit_scale=self.speed, check_collisions=False),
                    checker=self.checker)
         if r.success and r.trajectory is not None:
-            return r.trajectory
-        log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
+            idx = self.workcell.arm_indices(arms)
+            q = np.asarray(r.trajectory.q)
+            if np.all(q >= self.workcell.lower[idx] - 1e-9) and np.all(q <= self.workcell.upper[idx] + 1e-9):
+                return r.trajectory
+            # the spline through the path's waypoints can overshoot a joint limit the waypoints respect
+            log.info("TOPPRA spline leaves the joint limits; min-jerk timing of the path instead")
+        else:
+            log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
         return path_trajectory(path, vmax, amax, arms=arms)
 
     def drop_configuration(self, arm: int) -> np.ndarray | None:
@@ -432,8 +438,9 @@ class LinearRoundPlanner:
         return self._drop[arm]
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
-        """Plan the round of ``action``; the fingers are left at the hand's largest opening (the state the
-        task level checks joint feasibility in)."""
+        """Plan ``action`` (its candidates in ``space``): all arms simultaneously, or in the staggered
+        schedule the task level found for it (:meth:`ActionSpace.schedule`, when ``stagger`` is on). The
+        fingers are left at the hand's largest opening (the state the task level checks joint feasibility in)."""
         try:
             return self._plan(action, space)
         finally:
@@ -444,27 +451,24 @@ class LinearRoundPlanner:
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
+        if len(choice) > 1 and space.config.stagger:
+            delays = space.schedule(choice)
+            if delays is not None and any(delays):
+                return self._plan_staggered(action, space, choice, delays, t0)
         arms = tuple(c.arm for c in choice)
         home = np.concatenate([w.arm(k).home for k in arms])
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
         q_g = np.concatenate([c.q_grasp for c in choice])
         lifts, drops = [], []
-        rng = np.random.default_rng(0)
         for c in choice:
-            T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
-            T[2, 3] += w.spec.gripper.lift_height
-            r = solve_ik(w, c.arm, T, c.q_grasp, self._ik, rng)
-            d = None
-            if r.success:
-                # above the drop zone with the grasp's orientation: no wrist turn while carrying
-                dz = w.spec.arms[c.arm].drop_zone
-                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + w.spec.gripper.transfer_height, T[2, 3]))
-                rd = solve_ik(w, c.arm, T, r.q, self._ik, rng)
-                d = rd.q if rd.success else self.drop_configuration(c.arm)
-            if not r.success or d is None:
-                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if not r.success else "transfer",
+            # the lift configuration the task level checked (one IK per candidate, cached for the episode)
+            q_lift = space.lift_configuration(c)
+            # above the drop zone with the grasp's orientation: no wrist turn while carrying
+            d = None if q_lift is None else space.drop_configuration(c)
+            if q_lift is None or d is None:
+                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if q_lift is None else "transfer",
                                   timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
-            lifts.append(r.q)
+            lifts.append(q_lift)
             drops.append(d)
         q_lift, q_drop = np.concatenate(lifts), np.concatenate(drops)
         t_ik = time.perf_counter()
@@ -512,6 +516,89 @@ class LinearRoundPlanner:
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
                    "retime": (t_end - t_chk) * 1e3}
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
+
+
+    def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float) -> PlanResult:
+        """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
+        :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
+        home before and after. Each step of the round is one straight joint segment of all active arms
+        (min-jerk, timed by the slowest joint); a step in which some arm descends or lifts must be straight
+        (a collision fails the plan); in the others, where the straight segment collides, the arms that move
+        are sampled with the others as obstacles (an arm closing or opening its gripper holds still), and the
+        sampled path is timed along itself (:func:`path_trajectory`). A step's phase name joins the phases of
+        its arms (``transfer+approach``)."""
+        w = self.workcell
+        arms = tuple(c.arm for c in choice)
+        states = [space.arm_states(c) for c in choice]
+        if any(S is None for S in states):
+            return PlanResult(False, PlanStatus.IK_FAILED, phase="lift", timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
+        t_ik = time.perf_counter()
+        idx = w.arm_indices(arms)
+        vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
+        g = w.spec.gripper
+        opening = [grasp_opening(w, c.grasp) for c in choice]
+        # checked with the fingers open as they come down (wider than when carrying), as the simultaneous plan
+        for k, o in zip(arms, opening, strict=True):
+            w.set_gripper(k, o)
+        moves = []
+        n_phases = len(space.PHASES)
+        for t in range(n_phases + max(delays)):
+            phases = [space.PHASES[t - d] if 0 <= t - d < n_phases else "" for d in delays]
+            a = np.concatenate([S[space.state_index(t, d)] for S, d in zip(states, delays, strict=True)])
+            b = np.concatenate([S[space.state_index(t + 1, d)] for S, d in zip(states, delays, strict=True)])
+            grip = [opening[j] if p == "approach" else 0.0 if p == "grasp" else g.max_opening if p == "place" else None
+                    for j, p in enumerate(phases)]
+            name = "+".join(dict.fromkeys(p for p in phases if p)) or "wait"
+            fixed = any(p in ("descend", "lift") for p in phases)
+            hold = any(p in ("grasp", "place") for p in phases)
+            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold))
+        paths: dict[int, np.ndarray] = {}
+        t_sample = 0.0
+
+        def failed(status: PlanStatus, name: str) -> PlanResult:
+            return PlanResult(False, status, phase=name, timings_ms={
+                "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
+
+        for i, (name, a, b, _, fixed, _) in enumerate(moves):
+            qa, qb = w.compose(a, arms), w.compose(b, arms)
+            if np.array_equal(a, b):
+                if not self.checker.is_valid(qa):
+                    return failed(PlanStatus.COLLISION, name)
+                continue
+            if self.checker.motion_valid(qa, qb, self.resolution) and (
+                    self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
+                continue
+            if self.sampler is None or fixed:
+                return failed(PlanStatus.COLLISION, name)
+            from lgp_binpick.motion.sampling import PlannerConfig
+
+            # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
+            moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
+            sub = tuple(arms[j] for j in moving)
+            cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
+            ts = time.perf_counter()
+            r = self.sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            t_sample += (time.perf_counter() - ts) * 1e3
+            log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
+            if not r.success:
+                return failed(PlanStatus.PLANNER_FAILED, name)
+            P = np.repeat(a[None], len(r.path.q), axis=0)
+            P[:, cols] = np.asarray(r.path.q)
+            paths[i] = P
+        t_chk = time.perf_counter()
+        segs = []
+        for i, (name, a, b, grip, _, hold) in enumerate(moves):
+            if i in paths:
+                # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
+                # (into the table or another arm, seen in MuJoCo), and re-checking it costs ~80 ms on four arms
+                traj = path_trajectory(paths[i], vmax, amax, arms=arms)
+            else:
+                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
+            segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
+        t_end = time.perf_counter()
+        timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
+                   "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 
@@ -668,6 +755,15 @@ class Pipeline:
             self.planner.__self__.warm_up()  # the optimiser's programs, outside the timed rounds
         if self.policy.name == "clearance":
             self.checker.convex_geometry_model()
+        if self.config.action_space.check_segments and self.workcell.n_arms > 1:
+            import itertools
+
+            from lgp_binpick.task.actions import pair_checker
+
+            for a, b in itertools.combinations(range(self.workcell.n_arms), 2):
+                pair_checker(self.checker, a, b)
+        if self.config.planner == "sampling":
+            import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
         sampler = None

@@ -205,10 +205,127 @@ def test_kinematic_search_finds_four_arm_actions():
     p = load_problem("four_arm", seed=1)
     grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
               for x in p.grasps(spacing=0.02)]
-    sp = ActionSpace.build(w, c, grasps)
+    from lgp_binpick.task import ActionSpaceConfig
+
+    # configurations only: with the descend and lift segments checked too, this bin has no simultaneous
+    # four-arm action (see test_staggered_four_arm_actions_are_planned)
+    sp = ActionSpace.build(w, c, grasps, ActionSpaceConfig(check_segments=False))
     acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
-    assert acts and all(len(a) == 4 for a in acts)
-    for a in acts:
+    # the most arms first; the list is filled up with joint actions of fewer arms
+    assert acts and len(acts[0]) == 4 and [len(a) for a in acts] == sorted((len(a) for a in acts), reverse=True)
+    for a in [a for a in acts if len(a) == 4]:
         choice = sp.choice_of(a)
         assert len({x.object_key for x in choice}) == 4
         assert c.is_valid(sp.joint_configuration(choice)) and c.is_valid(sp.joint_configuration(choice, "pregrasp"))
+
+
+def test_feasibility_rejects_joint_actions_whose_lift_segments_collide():
+    """The old test (grasp and pre-grasp configurations only) accepts two-arm actions whose straight lift
+    segments collide; the full test rejects them, and the straight-line planner indeed fails on them at
+    descend or lift, while no action the full test accepts fails there (same checker, a grid of hand-made
+    grasps; the IK warm starts make the configurations depend on the whole grid, so it is kept whole)."""
+    from lgp_binpick.pipeline import LinearRoundPlanner, PlanStatus, planning_checker
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_dual")
+    chk = planning_checker(w)
+    grasps = [g(x, y, i, yaw=yaw) for i, (x, y, yaw) in enumerate(itertools.product(
+        (0.42, 0.5, 0.58), (-0.1, -0.03, 0.03, 0.1), (0.0, 1.57)))]
+    old = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(check_segments=False))
+    new = ActionSpace.build(w, chk, grasps, ActionSpaceConfig())
+    planner = LinearRoundPlanner(w, chk)  # no sampler: every colliding segment fails the plan
+    rejected = 0
+    for a, b in itertools.product(*new.candidates):
+        if a.object_key == b.object_key:
+            continue
+        fine = new.feasible((a, b))
+        was = old.feasible((old.candidate_of(a.arm, a.grasp), old.candidate_of(b.arm, b.grasp)))
+        if not fine and not was:
+            continue  # both reject it
+        r = planner.plan(new.action((a, b)), new)
+        fails_there = r.status == PlanStatus.COLLISION and r.phase in ("descend", "lift")
+        if fine:
+            assert not fails_there
+        else:
+            assert was
+            rejected += 1
+            assert fails_there or (r.status == PlanStatus.COLLISION and r.phase == "approach")  # approach comes first
+    assert rejected >= 1 and new.pair_rejections.get("lift", 0) >= 1
+    # the planner lifts to the configuration the task level checked: straight up, same orientation
+    c = new.candidates[0][0]
+    q_lift = new.lift_configuration(c)
+    T_g, T_l = (w.tcp_pose(w.compose(q, [0]), 0) for q in (c.q_grasp, q_lift))
+    assert np.allclose(T_l.translation - T_g.translation, [0, 0, w.spec.gripper.lift_height], atol=1e-3)
+    assert np.allclose(T_l.rotation, T_g.rotation, atol=1e-2)
+
+
+def test_staggered_four_arm_actions_are_planned():
+    """Where no simultaneous four-arm action exists, the search with ``stagger`` returns four-arm actions
+    whose schedule splits the arms into two waves; the planner realises the schedule: the second wave waits
+    at home while the first descends, grasps and lifts, every gripper closes and opens once, and every
+    straight step is collision-free on the full cell (dense check of the planned trajectory)."""
+    from lgp_binpick.motion.sampling import SamplingPlanner
+    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
+    from lgp_binpick.problem import load_problem
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_quad")
+    chk = planning_checker(w)
+    p = load_problem("four_arm", seed=1)
+    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
+              for x in p.grasps(spacing=0.02)]
+    simultaneous = ActionSpace.build(w, chk, grasps)
+    assert not [a for a in make_policy("kinematic_search").choose(ctx(simultaneous, seed=0)) if len(a) == 4]
+    sp = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
+    acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
+    assert acts and len(acts[0]) == 4
+    choice = sp.choice_of(acts[0])
+    delays = sp.schedule(choice)
+    D = sp.config.stagger_steps
+    assert sorted(set(delays)) == [0, D]
+    r = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk)).plan(acts[0], sp)
+    assert r.success, (r.status, r.phase)
+    segs = r.plan.segments
+    assert len(segs) == 7 + D
+    arms = [c.arm for c in choice]
+    for j, (c, d) in enumerate(zip(choice, delays, strict=True)):
+        cmds = [s.gripper[j] for s in segs if s.gripper and s.gripper[j] is not None]
+        assert cmds.count(0.0) == 1 and cmds[-1] == w.spec.gripper.max_opening
+        if d:
+            for s in segs[1:4]:  # the first wave descends, grasps, lifts: the second waits at home
+                assert np.allclose(s.trajectory.q[:, 7 * j:7 * j + 7], w.arm(c.arm).home)
+    for t, s in enumerate(segs):
+        if t in sp.fixed_steps(delays):
+            for q in s.trajectory.q[::2]:
+                assert chk.is_valid(w.compose(q, arms)), s.phase
+    for a_, b_ in zip(segs, segs[1:], strict=False):
+        assert np.allclose(a_.trajectory.q[-1], b_.trajectory.q[0])
+
+
+def test_configuration_variants_reach_the_same_grasp_differently(cell):
+    """Variants are other IK solutions of a candidate's grasp: the same TCP position and approach axis
+    (forward kinematics), another configuration (> 0.3 rad in some joint), collision-free alone, the same on
+    every recomputation, and a JointAction built from a variant maps back to that variant."""
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w, c = cell
+    cfg = ActionSpaceConfig(configuration_variants=2)
+    grasps = [g(0.45, -0.12, 0), g(0.5, 0.1, 1, yaw=1.0)]
+    spaces = [ActionSpace.build(w, c, grasps, cfg) for _ in range(2)]
+    sizes = spaces[0].sizes
+    assert all(sp.expand_variants() for sp in spaces) and not spaces[0].expand_variants()  # once per space
+    sp, again = spaces
+    n_variants = 0
+    for arm, cands in enumerate(sp.candidates):
+        originals = cands[: sizes[arm]]
+        for v, v2 in zip(cands[sizes[arm]:], again.candidates[arm][sizes[arm]:], strict=True):
+            n_variants += 1
+            orig = next(o for o in originals if np.allclose(o.grasp.position, v.grasp.position) and o.grasp.yaw == v.grasp.yaw)
+            T = w.tcp_pose(w.compose(v.q_grasp, [arm]), arm)
+            assert np.linalg.norm(T.translation - v.grasp.position) < 1e-3
+            assert abs(abs(float(T.rotation[:, 2] @ v.grasp.approach)) - 1) < 1e-3
+            assert np.max(np.abs(v.q_grasp - orig.q_grasp)) > 0.3
+            assert c.is_valid(w.compose(v.q_grasp, [arm])) and c.is_valid(w.compose(v.q_pregrasp, [arm]))
+            assert np.array_equal(v.q_grasp, v2.q_grasp)
+            assert sp.choice_of(sp.action([v]))[0] is v
+    assert n_variants >= 1

@@ -5,7 +5,13 @@ collision-free with the other arms at home). The grasps that pass for arm ``k`` 
 (``n_k`` of them); a joint action picks one candidate or nothing per arm. Joint feasibility (the paper's
 kinematic-feasibility cost ``phi(a)``) asks in addition that the grasp configurations of all active arms be
 collision-free *together* (and the pre-grasp configurations too), that no two arms take the same object,
-and that their grasps stand at least ``min_separation`` [m] apart.
+and that their grasps stand at least ``min_separation`` [m] apart. With ``check_segments`` (the default) it
+also asks that the lift configurations (``gripper.lift_height`` [m] straight above the grasp) be
+collision-free together, and the straight joint-space segments the arms move along together, pre-grasp ->
+grasp (descend) and grasp -> lift (lift): the motion planner moves all active arms on one straight joint
+segment with one time scaling, so arm ``a`` at path parameter ``s`` meets arm ``b`` at the same ``s``, and
+since every collision pair involves at most two arms, checking every pair of arms (and every arm alone with
+the others at home) decides the whole joint segment.
 
 IK is where the task level spends its time (the paper's four-arm task planning took 547 ms), so:
 
@@ -19,6 +25,7 @@ IK is where the task level spends its time (the paper's four-arm task planning t
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import time
@@ -62,6 +69,21 @@ class ActionSpaceConfig:
         ik: IK settings of the reachability test (few restarts: failing fast matters more than rescuing).
         reach: TCP targets farther than this from an arm's shoulder are rejected without IK [m].
         cache_resolution: grasp poses closer than this share a cache entry [m] (and [rad] for the yaw / 10).
+        check_segments: joint feasibility also checks the lift configurations and the descend and lift
+            segments of every pair of arms (see the module docstring).
+        segment_resolution: largest joint step between checked states of those segments [rad] (the linear
+            planner's; the planner re-checks the whole joint segment).
+        configuration_variants: extra IK solutions per candidate (the other yaw branch, other redundancy
+            branches from seeded random starts), each a candidate of its own [-], computed only when a policy
+            finds no joint action of all arms (:meth:`ActionSpace.expand_variants`); 0: one per grasp. More
+            arms over one bin need them: their links, more often than their hands, are what collide.
+        lift_ik: IK settings of the lift and drop configurations.
+        stagger: a joint action whose arms cannot descend, grasp and lift together may still be feasible
+            with the arms in two waves: the second wave starts its approach ``stagger_steps`` phases after
+            the first (:meth:`ActionSpace.schedule`). Off by default; policies try simultaneous actions first.
+        stagger_steps: delay of the second wave [phases]; 5: the second wave approaches while the first
+            opens its grippers over the drop zones, and descends while the first returns home (4: approaches
+            while the first transfers, which mostly has to be sampled for all arms at once).
     """
 
     grasps_per_object: int = 3
@@ -70,10 +92,19 @@ class ActionSpaceConfig:
     ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0)
     reach: float = PANDA_REACH
     cache_resolution: float = 5e-4
+    check_segments: bool = True
+    segment_resolution: float = 0.05
+    configuration_variants: int = 0
+    lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
+    stagger: bool = False
+    stagger_steps: int = 5
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
             raise InvalidInputError(f"invalid action space config {self}")
+        if self.segment_resolution <= 0 or self.configuration_variants < 0 or self.stagger_steps < 1:
+            raise InvalidInputError(f"invalid action space config {self}: segment_resolution must be > 0 [rad] and "
+                                    f"configuration_variants >= 0, stagger_steps >= 1")
 
 
 @dataclass(frozen=True)
@@ -121,6 +152,13 @@ class ReachabilityCache:
         self.ik_ms = 0.0
         #: per arm, solved (pre-grasp TCP pose, q_pregrasp) pairs: warm starts for nearby grasps
         self.seeds: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        #: lift configurations per (arm, q_grasp bytes) (None: IK failed), see :meth:`ActionSpace.lift_configuration`
+        self.lifts: dict[tuple, np.ndarray | None] = {}
+        #: configuration variants per reach key, see :func:`configuration_variants`
+        self.variants: dict[tuple, list[tuple[bool, np.ndarray, np.ndarray]]] = {}
+        #: joint-feasibility verdicts of single arms and of pairs of arms, by their configurations: objects
+        #: that did not move between rounds keep their candidates' configurations, so these are reused
+        self.verdicts: dict[tuple, tuple[bool, str]] = {}
 
     def nearest_seed(self, arm: int, T_world_tcp: np.ndarray, max_distance: float = 0.15) -> np.ndarray | None:
         """The pre-grasp configuration solved for the TCP pose nearest ``T_world_tcp`` (position [m] plus
@@ -207,9 +245,25 @@ class ActionSpace:
         self.rejected: list[dict[str, int]] = [{} for _ in self.candidates]
         self._feasible: dict[tuple, bool] = {}
         self._pairs: dict[tuple, bool] = {}
+        self._singles: dict[int, bool] = {}
+        self._lifts: dict[int, np.ndarray | None] = {}
+        self._drops: dict[int, np.ndarray | None] = {}
+        self._schedules: dict[tuple, tuple[int, ...] | None] = {}
+        self._staggered_pairs: dict[tuple, bool] = {}
+        #: whether :meth:`feasible` accepts staggered joint actions now (policies switch it on when no
+        #: simultaneous joint action is found, if ``config.stagger``)
+        self.stagger_enabled = False
         self.feasibility_checks = 0
+        #: time spent adding configuration variants [ms] (part of the policy's time)
+        self.variants_ms = 0.0
+        #: why pairs were rejected: ``configuration`` (grasp / pre-grasp), ``single_segments`` (one arm's own
+        #: lift or segments), ``lift_configuration``, ``descend``, ``lift`` (the segments), ``staggered``,
+        #: counted per checked pair [-]
+        self.pair_rejections: dict[str, int] = {}
         #: optional second checker for joint feasibility (e.g. arm-arm pairs with a safety margin)
         self.arm_checker: CollisionChecker | None = None
+        #: the episode's reachability cache (lift configurations are kept there too), if any
+        self.cache: ReachabilityCache | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -244,6 +298,7 @@ class ActionSpace:
                     rejected[k][r.reason] = rejected[k].get(r.reason, 0) + 1
         space = cls(workcell, checker, per_arm, config)
         space.arm_checker = arm_checker
+        space.cache = cache
         space.rejected = rejected
         space.ik_ms = cache.ik_ms - ik_before
         space.build_ms = (time.perf_counter() - t0) * 1e3
@@ -266,6 +321,27 @@ class ActionSpace:
     def arms_with_candidates(self) -> list[int]:
         return [k for k, c in enumerate(self.candidates) if c]
 
+    def expand_variants(self) -> bool:
+        """Add ``config.configuration_variants`` other IK solutions of every candidate (once per space;
+        :func:`configuration_variants`), after the existing candidates of each arm. Returns whether any was
+        added. Policies call it when no joint action of all arms is feasible."""
+        if self.config.configuration_variants <= 0 or getattr(self, "_expanded", False):
+            return False
+        self._expanded = True
+        t0 = time.perf_counter()
+        added = 0
+        out = []
+        for cands in self.candidates:
+            extra = [v for c in cands for v in configuration_variants(self.workcell, self.checker, c, self.config, self.cache)]
+            added += len(extra)
+            out.append(tuple(cands) + tuple(extra))
+        self.candidates = tuple(out)
+        dt = (time.perf_counter() - t0) * 1e3
+        self.variants_ms = dt
+        self.ik_ms += dt
+        log.debug("configuration variants: %d added in %.1f ms", added, dt)
+        return added > 0
+
     def joint_configuration(self, choice: Sequence[Candidate | None], which: str = "grasp") -> np.ndarray:
         """Full configuration with each active arm at its ``which`` ('grasp' or 'pregrasp') configuration."""
         q = np.array(self.workcell.q_home, float, copy=True)
@@ -276,10 +352,21 @@ class ActionSpace:
 
     def feasible(self, choice: Sequence[Candidate | None]) -> bool:
         """The paper's kinematic feasibility: distinct objects, grasps ``min_separation`` apart, and the
-        grasp and pre-grasp configurations of all active arms collision-free together (cached)."""
+        grasp and pre-grasp configurations of all active arms collision-free together; with
+        ``config.check_segments`` also the lift configurations and the descend and lift segments (cached).
+        With ``config.stagger`` and :attr:`stagger_enabled`, a joint action is also feasible if it has a
+        staggered schedule (:meth:`schedule`).
+
+        A single candidate is feasible by construction (its grasp and pre-grasp were checked alone); its
+        segments are left to the motion planner."""
         act = [c for c in choice if c is not None]
         if len(act) <= 1:
             return True  # each candidate is collision-free alone with the others at home
+        if self.stagger_enabled and self.config.stagger:
+            return self.schedule(act) is not None
+        return self._simultaneous(act)
+
+    def _simultaneous(self, act: Sequence[Candidate]) -> bool:
         key = tuple(sorted((c.arm, id(c)) for c in act))
         if key in self._feasible:
             return self._feasible[key]
@@ -287,18 +374,27 @@ class ActionSpace:
         if ok:
             sep = self.config.min_separation
             ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
-        if ok:
+        if ok:  # each pair checks its two arms alone first (their segments), see _pair_feasible
             ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
         return ok
 
     def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
-        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free.
+        """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free; with
+        ``check_segments`` also at their lift configurations and along the descend and lift segments.
 
         Every collision pair involves at most two arms, and each candidate was checked alone against the
         environment and itself, so a joint action is feasible exactly when all its pairs are (cached)."""
         key = (id(a), id(b)) if a.arm < b.arm else (id(b), id(a))
         ok = self._pairs.get(key)
+        lo, hi = (a, b) if a.arm < b.arm else (b, a)
+        store = self.cache.verdicts if self.cache is not None else {}
+        ekey = ("pair", self.config.check_segments, lo.arm, hi.arm,
+                *(np.asarray(q).tobytes() for q in (lo.q_pregrasp, lo.q_grasp, hi.q_pregrasp, hi.q_grasp)),
+                round(grasp_opening(self.workcell, lo.grasp), 5), round(grasp_opening(self.workcell, hi.grasp), 5))
+        if ok is None and ekey in store:
+            ok = store[ekey][0]
+            self._pairs[key] = ok
         if ok is None:
             self.feasibility_checks += 1
             ok = True
@@ -306,7 +402,248 @@ class ActionSpace:
             chk = self.checker if self.arm_checker is None else self.arm_checker
             for which in ("grasp", "pregrasp"):
                 ok = ok and chk.is_valid(self.joint_configuration((a, b), which))
+            reason = "configuration"
+            if ok and self.config.check_segments:
+                # cheapest first: the configurations together, then each arm's own segments, then the pair's
+                ok, reason = self._single_segments_feasible(a) and self._single_segments_feasible(b), "single_segments"
+                if ok:
+                    ok, reason = self._pair_segments_feasible(a, b)
+            if not ok:
+                self.pair_rejections[reason] = self.pair_rejections.get(reason, 0) + 1
             self._pairs[key] = ok
+            store[ekey] = (ok, reason)
+        return ok
+
+    # ------------------------------------------------------------------------------- lift and segments
+    def lift_configuration(self, c: Candidate) -> np.ndarray | None:
+        """Arm configuration (7,) [rad] with the TCP ``gripper.lift_height`` [m] straight above the grasp
+        configuration's TCP (same orientation), by IK from ``q_grasp``; None if IK fails.
+
+        Deterministic per candidate (the IK restarts are seeded from ``q_grasp``) and cached for the episode,
+        so the task level and the motion planner use the same lift."""
+        out = self._lifts.get(id(c), False)
+        if out is not False:
+            return out
+        key = (c.arm, np.asarray(c.q_grasp, float).tobytes())
+        store = self.cache.lifts if self.cache is not None else {}
+        if key in store:
+            out = store[key]
+        else:
+            w = self.workcell
+            T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
+            T[2, 3] += w.spec.gripper.lift_height
+            rng = np.random.default_rng(zlib.crc32(key[1]) + c.arm)
+            r = solve_ik(w, c.arm, T, np.asarray(c.q_grasp, float), self.config.lift_ik, rng)
+            out = None
+            if r.success:
+                out = np.array(r.q)
+                out.setflags(write=False)
+            store[key] = out
+        self._lifts[id(c)] = out
+        return out
+
+    def _single_segments_feasible(self, c: Candidate) -> bool:
+        """One arm's lift configuration exists and is collision-free, and its descend and lift segments
+        are, with the other arms at home and the arm's fingers at :func:`grasp_opening` (cached per candidate;
+        pairs of arms are checked with the fingers at the hand's largest opening, the conservative state)."""
+        ok = self._singles.get(id(c))
+        store = self.cache.verdicts if self.cache is not None else {}
+        ekey = ("single", c.arm, np.asarray(c.q_pregrasp).tobytes(), np.asarray(c.q_grasp).tobytes(),
+                round(grasp_opening(self.workcell, c.grasp), 5))
+        if ok is None and ekey in store:
+            ok = store[ekey][0]
+            self._singles[id(c)] = ok
+        if ok is None:
+            q_lift = self.lift_configuration(c)
+            ok = q_lift is not None
+            if ok:
+                w, res = self.workcell, self.config.segment_resolution
+                pre, g, li = (w.compose(q, [c.arm]) for q in (c.q_pregrasp, c.q_grasp, q_lift))
+                # the fingers open as the round opens them, as in the reachability test
+                w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+                try:
+                    ok = (self.checker.is_valid(li) and self.checker.motion_valid(pre, g, res, check_ends=False)
+                          and self.checker.motion_valid(g, li, res, check_ends=False))
+                finally:
+                    w.set_gripper(c.arm, w.spec.gripper.max_opening)
+            self._singles[id(c)] = ok
+            store[ekey] = (ok, "")
+        return ok
+
+    def _pair_segments_feasible(self, a: Candidate, b: Candidate) -> tuple[bool, str]:
+        """The pairs between arms ``a.arm`` and ``b.arm`` only, at the lift configurations and along the
+        descend and lift segments (``segment_resolution``); returns (verdict, failed part)."""
+        la, lb = self.lift_configuration(a), self.lift_configuration(b)
+        if la is None or lb is None:
+            return False, "lift_configuration"
+        chk = pair_checker(self.checker if self.arm_checker is None else self.arm_checker, a.arm, b.arm)
+        w, res = self.workcell, self.config.segment_resolution
+        arms = [a.arm, b.arm]
+        pre = w.compose(np.concatenate([a.q_pregrasp, b.q_pregrasp]), arms)
+        g = w.compose(np.concatenate([a.q_grasp, b.q_grasp]), arms)
+        li = w.compose(np.concatenate([la, lb]), arms)
+        if not chk.is_valid(li):
+            return False, "lift_configuration"
+        if not chk.motion_valid(pre, g, res, check_ends=False):
+            return False, "descend"
+        if not chk.motion_valid(g, li, res, check_ends=False):
+            return False, "lift"
+        return True, ""
+
+    # ------------------------------------------------------------------------------ staggered timing
+    #: phases of one arm's pick, as moves between its states (see :meth:`arm_states`)
+    PHASES = ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat")
+    #: the moves that must be straight joint segments (the hand moves along its approach axis, or holds)
+    FIXED = ("descend", "grasp", "lift")
+
+    def drop_configuration(self, c: Candidate) -> np.ndarray | None:
+        """Arm configuration (7,) [rad] above the arm's drop zone centre at ``gripper.transfer_height`` [m]
+        (or the lift height, if higher) with the lift's TCP orientation (no wrist turn while carrying), by IK
+        from the lift configuration; if that fails, the TCP orientation of home, from home. None if neither
+        IK succeeds. Cached for the episode."""
+        out = self._drops.get(id(c), False)
+        if out is not False:
+            return out
+        q_lift = self.lift_configuration(c)
+        out = None
+        if q_lift is not None:
+            key = ("drop", c.arm, np.asarray(q_lift).tobytes())
+            store = self.cache.lifts if self.cache is not None else {}
+            if key in store:
+                out = store[key]
+            else:
+                w = self.workcell
+                g = w.spec.gripper
+                dz = w.spec.arms[c.arm].drop_zone
+                T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
+                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + g.transfer_height, T[2, 3]))
+                r = solve_ik(w, c.arm, T, q_lift, self.config.lift_ik, np.random.default_rng(c.arm))
+                if not r.success:
+                    T = np.array(w.tcp_pose(w.q_home, c.arm).homogeneous)
+                    T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + g.transfer_height)
+                    r = solve_ik(w, c.arm, T, w.arm(c.arm).home, self.config.lift_ik, np.random.default_rng(c.arm))
+                if r.success:
+                    out = np.array(r.q)
+                    out.setflags(write=False)
+                store[key] = out
+        self._drops[id(c)] = out
+        return out
+
+    def arm_states(self, c: Candidate) -> list[np.ndarray] | None:
+        """The eight states (7,) [rad] one arm passes through in a pick: home, pre-grasp, grasp, grasp
+        (gripper closed), lift, drop, drop (gripper open), home; move ``i`` goes from state ``i`` to
+        ``i + 1`` and is phase :attr:`PHASES` ``[i]``. None if the lift or drop IK fails."""
+        li, dr = self.lift_configuration(c), self.drop_configuration(c)
+        if li is None or dr is None:
+            return None
+        home = np.asarray(self.workcell.arm(c.arm).home, float)
+        return [home, np.asarray(c.q_pregrasp), np.asarray(c.q_grasp), np.asarray(c.q_grasp), li, dr, dr, home]
+
+    @staticmethod
+    def state_index(t: int, delay: int) -> int:
+        """Index into :meth:`arm_states` of an arm with ``delay`` [phases] at step ``t`` of a round."""
+        return min(max(t - delay, 0), 7)
+
+    @classmethod
+    def fixed_steps(cls, delays: Iterable[int]) -> frozenset[int]:
+        """Steps of a round with these per-arm delays in which some arm descends, grasps or lifts: those
+        must be straight joint segments of all arms, so joint feasibility checks them."""
+        fixed = [i for i, p in enumerate(cls.PHASES) if p in cls.FIXED]
+        return frozenset(d + i for d in set(delays) for i in fixed)
+
+    def schedule(self, choice: Sequence[Candidate | None]) -> tuple[int, ...] | None:
+        """Per-arm delays [phases] (in the order of the active candidates of ``choice``) of a feasible
+        timing of the joint action, None if there is none.
+
+        All zeros when the arms can act simultaneously (:meth:`feasible` without staggering). Otherwise,
+        with ``config.stagger``, the arms are split into two waves, the second delayed by
+        ``config.stagger_steps`` phases; a split is feasible when, in every step of the round in which some
+        arm descends, grasps or lifts (the straight steps), every arm alone (the others at home) and every
+        pair of arms (the pairs between them only) are collision-free along the straight joint segment of
+        that step. As for simultaneous actions this is exact for synchronised straight segments, since every
+        collision pair involves at most two arms; steps in which all arms move freely (approach, transfer,
+        retreat) are left to the motion planner, which samples them where they collide. Splits are tried
+        in a fixed order (fewest arms in the second wave first); cached.
+        """
+        act = [c for c in choice if c is not None]
+        if len(act) <= 1 or self._simultaneous(act):
+            return (0,) * len(act)
+        if not self.config.stagger:
+            return None
+        key = tuple((c.arm, id(c)) for c in act)
+        if key in self._schedules:
+            return self._schedules[key]
+        out = None
+        ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
+        ok = ok and all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= self.config.min_separation
+                        for a, b in itertools.combinations(act, 2))
+        ok = ok and all(self.arm_states(c) is not None for c in act)
+        # each arm's own descend, grasp and lift, alone (the others at home): the steps the checks below skip
+        ok = ok and (not self.config.check_segments or all(self._single_segments_feasible(c) for c in act))
+        if ok:
+            n, D = len(act), self.config.stagger_steps
+            # two arms that cannot descend, grasp and lift together must be in different waves (a wave's
+            # arms do exactly that together), which rules out most splits before any segment is checked
+            apart = [(i, j) for i, j in itertools.combinations(range(n), 2) if not self._simultaneous((act[i], act[j]))]
+            splits = [m for m in range(1, (1 << n) - 1) if all(((m >> i) ^ (m >> j)) & 1 for i, j in apart)]
+            splits.sort(key=lambda m: (bin(m).count("1"), m))
+            for m in splits:
+                delays = tuple(D if (m >> i) & 1 else 0 for i in range(n))
+                F = self.fixed_steps(delays)
+                if all(self._staggered_single(c, d, F) for c, d in zip(act, delays, strict=True)) and all(
+                        self._staggered_pair(act[i], delays[i], act[j], delays[j], F)
+                        for i, j in itertools.combinations(range(n), 2)):
+                    out = delays
+                    break
+        self._schedules[key] = out
+        return out
+
+    def _own(self, t: int, d: int) -> bool:
+        """Whether step ``t`` is one of the descend, grasp and lift steps of an arm with delay ``d``."""
+        return self.config.check_segments and self.PHASES[min(max(t - d, 0), len(self.PHASES) - 1)] in self.FIXED and 0 <= t - d
+
+    def _staggered_single(self, c: Candidate, d: int, F: frozenset[int]) -> bool:
+        """One arm alone (the others at home) on the straight steps ``F`` of a schedule in which it has delay
+        ``d``; its own descend, grasp and lift are :meth:`_single_segments_feasible` (checked before)."""
+        key = (id(c), d, F)
+        ok = self._staggered_pairs.get(key)
+        if ok is None:
+            S, w, ok = self.arm_states(c), self.workcell, True
+            for t in sorted(F):
+                i0, i1 = self.state_index(t, d), self.state_index(t + 1, d)
+                if (i0 == i1 and i0 in (0, 7)) or self._own(t, d):
+                    continue  # at home, or checked already
+                q0, q1 = w.compose(S[i0], [c.arm]), w.compose(S[i1], [c.arm])
+                if not (self.checker.is_valid(q0) if i0 == i1 or np.array_equal(S[i0], S[i1])
+                        else self.checker.motion_valid(q0, q1, self.config.segment_resolution)):
+                    ok = False
+                    break
+            self._staggered_pairs[key] = ok
+        return ok
+
+    def _staggered_pair(self, a: Candidate, da: int, b: Candidate, db: int, F: frozenset[int]) -> bool:
+        """The pairs between two arms (delays ``da``, ``db``) on the straight steps ``F``. Skipped: steps in
+        which one of them stays at home (its partner's single check covers them) and, for two arms of one
+        wave, that wave's descend, grasp and lift (exactly the simultaneous pair check, which
+        :meth:`schedule` requires of arms in one wave)."""
+        key = (id(a), da, id(b), db, F) if a.arm < b.arm else (id(b), db, id(a), da, F)
+        ok = self._staggered_pairs.get(key)
+        if ok is None:
+            self.feasibility_checks += 1
+            chk = pair_checker(self.checker if self.arm_checker is None else self.arm_checker, a.arm, b.arm)
+            Sa, Sb, w, ok = self.arm_states(a), self.arm_states(b), self.workcell, True
+            for t in sorted(F):
+                ia0, ia1, ib0, ib1 = (self.state_index(t, da), self.state_index(t + 1, da),
+                                      self.state_index(t, db), self.state_index(t + 1, db))
+                if ia0 == ia1 in (0, 7) or ib0 == ib1 in (0, 7) or (da == db and self._own(t, da)):
+                    continue  # one of them at home, or the simultaneous check of one wave
+                q0 = w.compose(np.concatenate([Sa[ia0], Sb[ib0]]), [a.arm, b.arm])
+                q1 = w.compose(np.concatenate([Sa[ia1], Sb[ib1]]), [a.arm, b.arm])
+                if not (chk.is_valid(q0) if np.array_equal(q0, q1) else chk.motion_valid(q0, q1, self.config.segment_resolution)):
+                    ok = False
+                    self.pair_rejections["staggered"] = self.pair_rejections.get("staggered", 0) + 1
+                    break
+            self._staggered_pairs[key] = ok
         return ok
 
     def action(self, choice: Sequence[Candidate | None]) -> JointAction:
@@ -339,7 +676,32 @@ class ActionSpace:
 
     def describe(self) -> dict:
         return {"candidates": list(self.sizes), "rejected": self.rejected, "build_ms": round(self.build_ms, 3),
-                "ik_ms": round(self.ik_ms, 3), "feasibility_checks": self.feasibility_checks}
+                "ik_ms": round(self.ik_ms, 3), "feasibility_checks": self.feasibility_checks,
+                "pair_rejections": dict(self.pair_rejections), "variants_ms": round(self.variants_ms, 3)}
+
+
+def pair_checker(checker: CollisionChecker, arm_a: int, arm_b: int) -> CollisionChecker:
+    """A checker of only the collision pairs between arms ``arm_a`` and ``arm_b``, with the security
+    margins of ``checker`` (built once per checker and pair of arms, then cached on ``checker``).
+
+    With every arm checked alone against the environment and itself, these pairs are all that two arms
+    add; checking them alone is several times faster than the whole cell's broadphase."""
+    import pinocchio as pin
+
+    cache = checker.__dict__.setdefault("_task_pair_checkers", {})
+    key = (min(arm_a, arm_b), max(arm_a, arm_b))
+    if key not in cache:
+        w = checker.workcell
+        chk = CollisionChecker(w, margin=0.0)
+        for k, cp in enumerate(w.geom_model.collisionPairs):
+            arms = {w.geometry_arm(cp.first), w.geometry_arm(cp.second)}
+            if arms == set(key) and checker.geom_data.activeCollisionPairs[k]:
+                chk.geom_data.collisionRequests[k].security_margin = checker.geom_data.collisionRequests[k].security_margin
+            else:
+                chk.geom_data.deactivateCollisionPair(k)
+        chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
+        cache[key] = chk
+    return cache[key]
 
 
 def _shoulder(workcell: Workcell, arm: int) -> np.ndarray:
@@ -429,3 +791,78 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
     return Reach(True, q_pre, q_g)
+
+
+def configuration_variants(
+    workcell: Workcell,
+    checker: CollisionChecker,
+    candidate: Candidate,
+    config: ActionSpaceConfig = ActionSpaceConfig(),
+    cache: ReachabilityCache | None = None,
+    swivel: Sequence[float] = (0.7, -0.7, 1.4, -1.4),
+) -> list[Candidate]:
+    """Up to ``config.configuration_variants`` other IK solutions of ``candidate``'s grasp, as candidates.
+
+    A Panda reaches a top-down grasp with a one-parameter family of configurations (seven joints, six
+    constraints: the elbow swivels about the shoulder-wrist line) on two yaw branches (the jaws are
+    symmetric under a half turn). Where several arms work over one bin their links collide more often than
+    their hands, so other members of the family make more joint actions feasible. The pre-grasp IK is
+    started from the candidate's pre-grasp configuration moved by ``swivel`` [rad] along the unit null-space
+    direction of the arm's TCP Jacobian, then from the arm's home on the other yaw branch; the grasp is
+    solved from each pre-grasp solution and must lie within 0.5 rad of it (a short descend); each variant is
+    collision-free alone (others at home) and differs from the candidate and the other variants by more
+    than 0.3 rad in some joint. Each variant carries its own copy of the grasp, so that a
+    :class:`JointAction` names the variant it was built from. Deterministic; kept in ``cache.variants``.
+    """
+    import pinocchio as pin
+
+    from lgp_binpick.kinematics import arm_model
+
+    n = config.configuration_variants
+    if n <= 0:
+        return []
+    arm, grasp = candidate.arm, candidate.grasp
+    key = None
+    found: list[tuple[np.ndarray, np.ndarray]] | None = None
+    if cache is not None:
+        key = ("variants", n, *cache.key(arm, grasp), np.asarray(candidate.q_grasp).round(4).tobytes())
+        found = cache.variants.get(key)
+    if found is None:
+        found = []
+        off = workcell.spec.gripper.pregrasp_offset
+        T_pre0, T_g0 = grasp.T_world_tcp(off), grasp.T_world_tcp(0.0)
+        T_now = np.array(workcell.tcp_pose(workcell.compose(candidate.q_pregrasp, [arm]), arm).homogeneous)
+        # the candidate's yaw branch: the one whose x axis its pre-grasp TCP has
+        flipped0 = float(T_now[:3, 0] @ T_pre0[:3, 0]) < 0
+        m, d, fid = arm_model(workcell, arm)
+        q0 = np.asarray(candidate.q_pregrasp, float)
+        J = pin.computeFrameJacobian(m, d, q0, fid, pin.ReferenceFrame.LOCAL)
+        null = np.linalg.svd(J)[2][-1]  # the unit joint direction that leaves the TCP pose unchanged (first order)
+        lo, hi = workcell.lower[workcell.arm(arm).q_slice], workcell.upper[workcell.arm(arm).q_slice]
+        starts = [(flipped0, np.clip(q0 + t * null, lo, hi)) for t in swivel]
+        starts.append((not flipped0, np.array(workcell.arm(arm).home, float)))
+        kept = [np.asarray(candidate.q_grasp, float)]
+        rng = np.random.default_rng(0)  # restarts are off (config.ik); the generator is never drawn from
+        for flipped, qs in starts:
+            if len(found) >= n:
+                break
+            T_pre = flip_yaw(T_pre0) if flipped else T_pre0
+            T_g = flip_yaw(T_g0) if flipped else T_g0
+            r = solve_ik(workcell, arm, T_pre, qs, config.ik, rng)
+            if not r.success:
+                continue
+            rg = solve_ik(workcell, arm, T_g, r.q, config.ik, rng)
+            if not rg.success or float(np.max(np.abs(rg.q - r.q))) > 0.5:
+                continue
+            if any(float(np.max(np.abs(rg.q - q))) < 0.3 for q in kept):
+                continue
+            if not (checker.is_valid(workcell.compose(r.q, [arm])) and checker.is_valid(workcell.compose(rg.q, [arm]))):
+                continue
+            q_pre, q_g = np.array(r.q), np.array(rg.q)
+            q_pre.setflags(write=False)
+            q_g.setflags(write=False)
+            kept.append(q_g)
+            found.append((q_pre, q_g))
+        if cache is not None:
+            cache.variants[key] = found
+    return [Candidate(arm, dataclasses.replace(grasp), q_pre, q_g, candidate.object_key) for q_pre, q_g in found]
