@@ -25,6 +25,7 @@ IK is where the task level spends its time (the paper's four-arm task planning t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import logging
@@ -56,6 +57,18 @@ def grasp_opening(workcell: Workcell, grasp: Grasp) -> float:
     """Finger opening [m] of the hand coming down to ``grasp``: its width plus :data:`GRASP_OPEN_MARGIN`, at
     most the hand's largest opening."""
     return min(workcell.spec.gripper.max_opening, float(grasp.width) + GRASP_OPEN_MARGIN)
+
+
+@contextlib.contextmanager
+def fingers_open_for(workcell: Workcell, arm: int, grasp: Grasp):
+    """Within the block, ``arm``'s fingers are open as the pick round opens them for ``grasp``
+    (:func:`grasp_opening`); afterwards at the hand's largest opening, the conservative state joint
+    feasibility is checked in."""
+    workcell.set_gripper(arm, grasp_opening(workcell, grasp))
+    try:
+        yield
+    finally:
+        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
 
 
 @dataclass(frozen=True)
@@ -460,12 +473,9 @@ class ActionSpace:
                 w, res = self.workcell, self.config.segment_resolution
                 pre, g, li = (w.compose(q, [c.arm]) for q in (c.q_pregrasp, c.q_grasp, q_lift))
                 # the fingers open as the round opens them, as in the reachability test
-                w.set_gripper(c.arm, grasp_opening(w, c.grasp))
-                try:
+                with fingers_open_for(w, c.arm, c.grasp):
                     ok = (self.checker.is_valid(li) and self.checker.motion_valid(pre, g, res, check_ends=False)
                           and self.checker.motion_valid(g, li, res, check_ends=False))
-                finally:
-                    w.set_gripper(c.arm, w.spec.gripper.max_opening)
             self._singles[id(c)] = ok
             store[ekey] = (ok, "")
         return ok
@@ -779,14 +789,11 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
     r_g = solve_ik(workcell, arm, T_g, r_pre.q, config.ik, rng)
     if not r_g.success:
         return Reach(False, reason="ik_grasp")
-    workcell.set_gripper(arm, grasp_opening(workcell, grasp))
-    try:
+    with fingers_open_for(workcell, arm, grasp):
         if not checker.is_valid(workcell.compose(r_pre.q, [arm])):
             return Reach(False, reason="collision_pregrasp")
         if not checker.is_valid(workcell.compose(r_g.q, [arm])):
             return Reach(False, reason="collision_grasp")
-    finally:
-        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
     q_pre, q_g = np.array(r_pre.q), np.array(r_g.q)
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
