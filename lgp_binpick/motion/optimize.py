@@ -804,19 +804,14 @@ class TrajectoryOptimizer:
         aa, env = seed_distances
         pinned = np.zeros(program.n_knots, bool)
         pinned[list(program.pinned_knots)] = True
-        out_aa = {}
-        for key, D in aa.items():
-            M = np.full(D.shape, margins[0])
-            relaxed = np.maximum(np.minimum(margins[0], D - cfg.relax_tolerance), -cfg.max_overlap)
+        def table(D, margin):
+            M = np.full(D.shape, margin)
+            relaxed = np.maximum(np.minimum(margin, D - cfg.relax_tolerance), -cfg.max_overlap)
             M[pinned] = relaxed[pinned]
-            out_aa[key] = M
-        out_env = {}
-        for a, D in env.items():
-            M = np.full(D.shape, margins[1])
-            relaxed = np.maximum(np.minimum(margins[1], D - cfg.relax_tolerance), -cfg.max_overlap)
-            M[pinned] = relaxed[pinned]
-            out_env[a] = M
-        return out_aa, out_env
+            return M
+
+        return ({key: table(D, margins[0]) for key, D in aa.items()},
+                {a: table(D, margins[1]) for a, D in env.items()})
 
     def sphere_distances(self, program: Program, knots, q_rest=None) -> tuple[dict, dict]:
         """Distances [m] of every gated sphere pair at every knot (numeric, through Pinocchio).
