@@ -221,3 +221,60 @@ def test_four_arm_experiment_writes_the_contract(tmp_path):
         assert {"all_arms_share", "all_arms_success_rate", "staggered_share", "arm_usage"} <= set(s)
     assert pol["kinematic_search/stagger"]["all_arms_share"] == 1.0
     assert "grasp success in those rounds (the paper's measure)" in (tmp_path / "table.md").read_text()
+
+
+def _episode(bin_, picked, rounds, key="p"):
+    return {"key": key, "bin": bin_, "trial": 0, "picked": picked, "rounds": rounds}
+
+
+def test_bootstrap_interval_of_the_picking_rate_gain():
+    """A policy that picks 1.5x the baseline's rate in every bin has the gain 0.5 in every resample; with
+    bins that differ the interval holds the point estimate, and a seed fixes it."""
+    from lgp_binpick.commands.experiment import bootstrap_rate_ci
+
+    base = [_episode(b, 6 + b, 10 + b) for b in range(6)]
+    same = [_episode(b, 1.5 * (6 + b), 10 + b) for b in range(6)]
+    lo, hi = bootstrap_rate_ci(same, base)
+    assert lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    mixed = [_episode(b, (8, 12, 9, 14, 7, 11)[b], 8) for b in range(6)]
+    lo, hi = bootstrap_rate_ci(mixed, base, seed=3)
+    point = (61 / 48) / (51 / 75) - 1
+    assert lo < point < hi
+    assert (lo, hi) == bootstrap_rate_ci(mixed, base, seed=3)
+    rlo, rhi = bootstrap_rate_ci(mixed)
+    assert rlo < 61 / 48 < rhi and 7 / 8 <= rlo and rhi <= 14 / 8
+
+
+def test_experiment_policies_option_checks_its_names():
+    from lgp_binpick.commands.experiment import experiment_arms
+    from lgp_binpick.errors import InvalidInputError, UnknownNameError
+
+    arms = experiment_arms("four-arm", ["quality", "sequential"])
+    assert [(a.policy, a.problem, a.max_rounds) for a in arms] == [("quality", "four_arm", 1), ("sequential", "four_arm", 1)]
+    assert [a.problem for a in experiment_arms("excentred", ["quality"])] == ["excentred"]
+    with pytest.raises(UnknownNameError, match="kinematic"):
+        experiment_arms("centred", ["no_such_policy"])
+    with pytest.raises(InvalidInputError, match="robot-usage"):
+        experiment_arms("robot-usage", ["quality"])
+    with pytest.raises(InvalidInputError, match="twice"):
+        experiment_arms("centred", ["quality", "quality"])
+
+
+def test_experiment_resummarised_from_its_episodes(tmp_path):
+    """`--from-episodes` rebuilds results.json from an earlier run's records without running them again,
+    and says which file is missing in a folder that is not such a run."""
+    from lgp_binpick.commands.experiment import experiment, resummarise
+    from lgp_binpick.errors import InvalidInputError
+
+    args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=3,
+                              cell=None, objects=None, policies=["kinematic", "sequential"])
+    res = experiment("centred", 2, 1, tmp_path / "run", args, workers=1, progress=False)
+    assert res["meta"]["policies"] == ["kinematic", "sequential"]
+    again = resummarise("centred", tmp_path / "run", tmp_path / "again")
+    assert again["policies"] == json.loads(json.dumps(res["policies"]))
+    lo, hi = again["policies"]["kinematic"]["picking_rate_vs_sequential_ci95"]
+    assert lo <= again["policies"]["kinematic"]["picking_rate_vs_sequential"] <= hi
+    with pytest.raises(InvalidInputError, match="episodes.json"):
+        resummarise("centred", tmp_path, tmp_path / "x")
+    with pytest.raises(InvalidInputError, match="not 'excentred'"):
+        resummarise("excentred", tmp_path / "run", tmp_path / "y")

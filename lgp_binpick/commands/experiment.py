@@ -12,6 +12,9 @@ Experiments (IMAPIP, Sec. V):
 
 Bins are problem seeds ``0 .. B-1``; trials vary the policy's random choices on one bin. Each writes
 ``DIR/results.json``, ``DIR/episodes.json``, PNG plots and ``DIR/table.md`` (our numbers next to the paper's).
+``--policies P1,P2`` runs other policies on an experiment's problem (your own, registered ones included);
+the picking rate's gain over ``sequential`` comes with a 95 % bootstrap interval over bins, paired with the
+sequential run of the same bins; ``--from-episodes DIR`` writes the outputs again from an earlier run.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import logging
 import os
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from lgp_binpick.commands.clear import episode_seed
-from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
 
 log = logging.getLogger(__name__)
@@ -65,6 +69,33 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
+
+#: the problem (and round limit) each experiment runs ``--policies`` on
+POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "excentred": ("excentred", 40),
+                                              "policies": ("centred", 40), "four-arm": ("four_arm", 1)}
+
+
+def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
+    """The arms of experiment ``name``: its own, or each of ``policies`` on its problem (the sequential
+    baseline is not added: name it to get the ``vs sequential`` column)."""
+    if name not in EXPERIMENTS:
+        raise UnknownNameError("experiment", name, EXPERIMENTS)
+    if not policies:
+        return EXPERIMENTS[name]
+    if name not in POLICY_PROBLEMS:
+        raise InvalidInputError(f"--policies applies to the experiments {', '.join(POLICY_PROBLEMS)}, not {name!r} "
+                                f"(its arms are fixed pairs of policy and placement)")
+    from lgp_binpick.task import policy_names
+
+    valid = policy_names()
+    for pol in policies:
+        if pol not in valid:
+            raise UnknownNameError("policy", pol, valid)
+    if len(set(policies)) != len(policies):
+        raise InvalidInputError(f"--policies names a policy twice: {list(policies)}")
+    problem, max_rounds = POLICY_PROBLEMS[name]
+    return tuple(Arm(pol, pol, problem, max_rounds=max_rounds) for pol in policies)
+
 
 #: the paper's numbers (IMAPIP, Sec. V and Tables I-II)
 PAPER = {
@@ -112,10 +143,8 @@ def run_episode(spec: dict) -> dict:
 
 
 def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
-    if name not in EXPERIMENTS:
-        raise UnknownNameError("experiment", name, EXPERIMENTS)
     out = []
-    for arm in EXPERIMENTS[name]:
+    for arm in experiment_arms(name, getattr(args, "policies", None)):
         for b in range(bins):
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
@@ -195,6 +224,43 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
     return out
 
 
+def bootstrap_rate_ci(episodes: list[dict], baseline: list[dict] | None = None, n: int = 2000, seed: int = 0,
+                      level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the picking rate (picks / grasp rounds) of ``episodes``, or, with
+    ``baseline``, of the relative gain ``rate / rate_baseline - 1``.
+
+    Bins are the resampled unit (the trials of one bin share its objects, so they are not independent):
+    each of ``n`` resamples draws as many bins as there are, with replacement, and takes every trial of
+    each drawn bin; with a baseline both policies get the same bins (a paired comparison). Deterministic
+    for a given ``seed``.
+    """
+    by_bin: dict[int, list[float]] = {}
+    for e in episodes:
+        v = by_bin.setdefault(int(e["bin"]), [0.0, 0.0, 0.0, 0.0])
+        v[0] += e["picked"]
+        v[1] += e["rounds"]
+    for e in baseline or ():
+        if int(e["bin"]) in by_bin:
+            v = by_bin[int(e["bin"])]
+            v[2] += e["picked"]
+            v[3] += e["rounds"]
+    bins = sorted(by_bin)
+    if not bins:
+        return float("nan"), float("nan")
+    a = np.array([by_bin[b] for b in bins])
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(len(bins), size=(n, len(bins)))
+    sums = a[idx].sum(axis=1)  # (n, 4)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = sums[:, 0] / sums[:, 1]
+        stat = rate / (sums[:, 2] / sums[:, 3]) - 1.0 if baseline is not None else rate
+    stat = stat[np.isfinite(stat)]
+    if not len(stat):
+        return float("nan"), float("nan")
+    lo, hi = np.quantile(stat, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
 def summarise(episodes: list[dict], bins: int) -> dict:
     """The results.json entry of one policy (``episodes``: all its bins and trials).
 
@@ -227,6 +293,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "rounds_to_clear_per_bin": float(n_rounds / len(episodes)) if episodes else float("nan"),
         "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
         "picks_per_round": picked / n_rounds if n_rounds else 0.0,
+        "picks_per_round_ci95": list(bootstrap_rate_ci(episodes)),
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
@@ -342,11 +409,17 @@ def table(name: str, results: dict, meta: dict) -> str:
         base = pol.get("sequential", {}).get("picks_per_round")
         lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
                   "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
+                  "Brackets: 95 % bootstrap interval over bins (paired with the sequential run).", "",
                   "| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
-            vs = f"{(s['picks_per_round'] / base - 1) * 100:+.0f} %" if base else "-"
+            vs = "-"
+            if base:
+                vs = f"{(s['picks_per_round'] / base - 1) * 100:+.1f} %"
+                ci = s.get("picking_rate_vs_sequential_ci95")
+                if ci and k != "sequential" and all(v == v for v in ci):
+                    vs += f" [{ci[0] * 100:+.0f}, {ci[1] * 100:+.0f}]"
             paper = ""
             if name == "policies" and k in PAPER["policies"]:
                 paper = f"{PAPER['policies'][k]} rounds / 100 objects"
@@ -385,25 +458,35 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     t0 = time.perf_counter()
     eps = run_episodes(specs, workers, ray, progress)
     wall = time.perf_counter() - t0
+    meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
+            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
+            "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
+            "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
+            "wall_s": round(wall, 1)}
+    return write_results(name, eps, meta, out)
+
+
+def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
+    """Summarise the episode records ``eps`` of experiment ``name`` and write results.json, episodes.json,
+    the plots and table.md under ``out``; returns results.json's content."""
     by_key: dict[str, list[dict]] = {}
     errors = [e for e in eps if "error" in e]
     for e in eps:
         if "error" not in e:
             by_key.setdefault(e["key"], []).append(e)
+    bins = int(meta["bins"])
     pol = {}
     for k, v in by_key.items():
         pol[k] = summarise(v, bins)
         if name == "four-arm":
             pol[k].update(four_arm_stats(v))
-    meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
-            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
-            "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
-            "wall_s": round(wall, 1), "skipped_episodes": [(e["key"], e["bin"], e["trial"], e["error"]) for e in errors]}
+    meta = dict(meta, skipped_episodes=[(e["key"], e["bin"], e["trial"], e["error"]) for e in errors])
     base = pol.get("sequential", {}).get("picks_per_round")
     if base:
-        for s in pol.values():
+        for k, s in pol.items():
             s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
-    results = {"meta": meta, "policies": pol, "paper": PAPER[name]}
+            s["picking_rate_vs_sequential_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key["sequential"]))
+    results = {"meta": meta, "policies": pol, "paper": PAPER.get(name, {})}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "episodes.json").write_text(json.dumps(eps))
@@ -430,12 +513,40 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")
     p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run the episodes on Ray instead (extra lgp-binpick[ray])")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--policies", type=lambda v: [x for x in v.split(",") if x], default=None, metavar="P1,P2,...",
+                   help="run these policies on the experiment's problem instead of its own arms (centred, excentred, "
+                        "policies, four-arm; include sequential for the 'vs sequential' column)")
+    p.add_argument("--from-episodes", type=Path, default=None, metavar="DIR",
+                   help="re-summarise the episodes.json of an earlier run in DIR into --out, without running")
     p.set_defaults(func=run)
+
+
+def resummarise(name: str, source: Path, out: Path) -> dict:
+    """Write the outputs of experiment ``name`` again from the records of an earlier run in ``source``
+    (its episodes.json and results.json), e.g. after the statistics gained a column; nothing is re-run."""
+    try:
+        eps = json.loads((source / "episodes.json").read_text())
+        meta = json.loads((source / "results.json").read_text())["meta"]
+    except FileNotFoundError as exc:
+        raise InvalidInputError(f"--from-episodes {source}: no {Path(exc.filename).name} there (the folder of an "
+                                f"earlier `lgp-binpick experiment ... --out DIR`)") from exc
+    except (json.JSONDecodeError, KeyError) as exc:
+        raise InvalidInputError(f"--from-episodes {source}: malformed episodes.json or results.json ({exc})") from exc
+    if meta.get("experiment") != name:
+        raise InvalidInputError(f"--from-episodes {source} holds experiment {meta.get('experiment')!r}, not {name!r}")
+    for k in ("plots", "skipped_episodes"):
+        meta.pop(k, None)
+    return write_results(name, eps, meta, out)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.name not in EXPERIMENTS:
         raise UnknownNameError("experiment", args.name, EXPERIMENTS)
+    if args.from_episodes is not None:
+        res = resummarise(args.name, args.from_episodes, args.out)
+        print((args.out / "table.md").read_text())
+        print(json.dumps({"out": str(args.out), "from": str(args.from_episodes)}))
+        return 0
     res = experiment(args.name, args.bins, args.trials, args.out, args, args.workers, args.ray, not args.no_progress)
     print((args.out / "table.md").read_text())
     print(json.dumps({"out": str(args.out), "wall_s": res["meta"]["wall_s"]}))
