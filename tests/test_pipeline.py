@@ -252,6 +252,8 @@ def test_experiment_policies_option_checks_its_names():
     arms = experiment_arms("four-arm", ["quality", "sequential"])
     assert [(a.policy, a.problem, a.max_rounds) for a in arms] == [("quality", "four_arm", 1), ("sequential", "four_arm", 1)]
     assert [a.problem for a in experiment_arms("excentred", ["quality"])] == ["excentred"]
+    (arm,) = experiment_arms("four-arm", ["kinematic/stagger"])  # an arm of the experiment, by its key
+    assert arm.policy == "kinematic" and dict(arm.action_space) == {"stagger": True}
     with pytest.raises(UnknownNameError, match="kinematic"):
         experiment_arms("centred", ["no_such_policy"])
     with pytest.raises(InvalidInputError, match="robot-usage"):

@@ -65,7 +65,8 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                  Arm("kinematic/stagger", "kinematic", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
                  Arm("kinematic_search/stagger", "kinematic_search", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
                  Arm("kinematic_search/stagger/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),),
-                     action_space=(("stagger", True),))),
+                     action_space=(("stagger", True),)),
+                 Arm("quality/stagger", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -76,7 +77,8 @@ POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "exce
 
 
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
-    """The arms of experiment ``name``: its own, or each of ``policies`` on its problem (the sequential
+    """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
+    its key (``kinematic/stagger``), or any registered policy on the experiment's problem (the sequential
     baseline is not added: name it to get the ``vs sequential`` column)."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
@@ -87,14 +89,15 @@ def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[A
                                 f"(its arms are fixed pairs of policy and placement)")
     from lgp_binpick.task import policy_names
 
-    valid = policy_names()
+    own = {a.key: a for a in EXPERIMENTS[name]}
+    valid = sorted(set(policy_names()) | set(own))
     for pol in policies:
         if pol not in valid:
-            raise UnknownNameError("policy", pol, valid)
+            raise UnknownNameError("policy or arm", pol, valid)
     if len(set(policies)) != len(policies):
         raise InvalidInputError(f"--policies names a policy twice: {list(policies)}")
     problem, max_rounds = POLICY_PROBLEMS[name]
-    return tuple(Arm(pol, pol, problem, max_rounds=max_rounds) for pol in policies)
+    return tuple(own[pol] if pol in own else Arm(pol, pol, problem, max_rounds=max_rounds) for pol in policies)
 
 
 #: the paper's numbers (IMAPIP, Sec. V and Tables I-II)
