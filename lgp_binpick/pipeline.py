@@ -169,6 +169,7 @@ class RoundRecord:
         exec_s: simulated execution time of the round [s].
         collisions: count; attempts: planner attempts (arms, status).
         in_bin: objects left in the bin after the round.
+        delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
     """
 
     index: int
@@ -190,6 +191,7 @@ class RoundRecord:
     collisions: int = 0
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     in_bin: int = 0
+    delays: tuple[int, ...] = ()
 
     @property
     def cycle_ms(self) -> float:
@@ -599,7 +601,8 @@ class LinearRoundPlanner:
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
                    "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
-        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
+        plan = RoundPlan(action, tuple(segs), timings, delays=tuple(int(d) for d in delays))
+        return PlanResult(True, PlanStatus.SUCCESS, plan, timings_ms=timings)
 
 
 # ------------------------------------------------------------------------------------------ world
@@ -835,7 +838,7 @@ class Pipeline:
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
-            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), **common)
+            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), delays=plan.delays, **common)
 
     def left_reasons(self) -> dict[int, str]:
         """Why each object still in the bin was not picked: ``no_top_grasp`` (tilted or standing),

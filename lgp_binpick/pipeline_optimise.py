@@ -317,7 +317,7 @@ class OptimisingRoundPlanner:
             for k in range(w.n_arms):
                 w.set_gripper(k, w.spec.gripper.max_opening)
         self._round += 1
-        new_plan = RoundPlan(plan.action, tuple(segs), timings)
+        new_plan = RoundPlan(plan.action, tuple(segs), timings, delays=plan.delays)
         return replace(res, plan=new_plan, timings_ms=timings)
 
     def _optimise_segment(self, action: JointAction, seg: MotionSegment, arms: tuple[int, ...]):

@@ -237,11 +237,19 @@ class RoundPlan:
         action: the joint action it realises.
         segments: the motion, phase by phase; every segment moves the same arms (``action.active_arms``).
         timings_ms: compute time per planning stage [ms] (e.g. ``{"sample": .., "optimize": .., "retime": ..}``).
+        delays: per active arm, how many phases late its pick starts in a staggered round (the schedule of
+            :meth:`~lgp_binpick.task.ActionSpace.schedule`); empty when all arms act together.
     """
 
     action: JointAction
     segments: tuple[MotionSegment, ...]
     timings_ms: dict = field(default_factory=dict, compare=False)
+    delays: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        if self.delays and (len(self.delays) != len(self.action.active_arms) or min(self.delays) < 0):
+            raise InvalidInputError(f"delays {self.delays} must give one phase count >= 0 per active arm "
+                                    f"{self.action.active_arms}")
 
     @property
     def arms(self) -> tuple[int, ...]:

@@ -220,6 +220,11 @@ def test_four_arm_experiment_writes_the_contract(tmp_path):
         assert {"rounds_to_clear", "picks_per_round", "success_rate", "robot_usage", "cycle_ms_median"} <= set(s)
         assert {"all_arms_share", "all_arms_success_rate", "staggered_share", "arm_usage"} <= set(s)
     assert pol["kinematic_search/stagger"]["all_arms_share"] == 1.0
+    # the staggered round records its schedule: one delay per arm, as many distinct delays as waves
+    eps = [e for e in json.loads((tmp_path / "episodes.json").read_text()) if e["key"] == "kinematic_search/stagger"]
+    r = eps[0]["rounds_detail"][0]
+    assert len(r["delays"]) == len(r["arms"]) == 4 and min(r["delays"]) == 0
+    assert len(set(r["delays"])) == r["motion_stages_ms"]["waves"] == 2
     assert "grasp success in those rounds (the paper's measure)" in (tmp_path / "table.md").read_text()
 
 
