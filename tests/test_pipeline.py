@@ -283,5 +283,6 @@ def test_experiment_resummarised_from_its_episodes(tmp_path):
     assert lo <= again["policies"]["kinematic"]["picking_rate_vs_sequential"] <= hi
     with pytest.raises(InvalidInputError, match="episodes.json"):
         resummarise("centred", tmp_path, tmp_path / "x")
+    assert "picking_rate_vs_split_space" not in again["policies"]["kinematic"]  # only excentred compares with it
     with pytest.raises(InvalidInputError, match="not 'excentred'"):
         resummarise("excentred", tmp_path / "run", tmp_path / "y")

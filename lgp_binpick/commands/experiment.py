@@ -409,19 +409,19 @@ def table(name: str, results: dict, meta: dict) -> str:
              f"{meta['bins']} bins x {meta['trials']} trials, {meta['n_objects'] or 'default'} objects per bin, "
              f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
     if name in ("centred", "excentred", "policies", "robot-usage"):
-        base = pol.get("sequential", {}).get("picks_per_round")
+        ref = "split_space" if name == "excentred" and "sequential" not in pol else "sequential"
         lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
                   "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
-                  "Brackets: 95 % bootstrap interval over bins (paired with the sequential run).", "",
-                  "| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs sequential | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  f"Brackets: 95 % bootstrap interval over bins (paired with the {ref} run).", "",
+                  f"| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs {ref} | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
             vs = "-"
-            if base:
-                vs = f"{(s['picks_per_round'] / base - 1) * 100:+.1f} %"
-                ci = s.get("picking_rate_vs_sequential_ci95")
-                if ci and k != "sequential" and all(v == v for v in ci):
+            if f"picking_rate_vs_{ref}" in s:
+                vs = f"{s[f'picking_rate_vs_{ref}'] * 100:+.1f} %"
+                ci = s.get(f"picking_rate_vs_{ref}_ci95")
+                if ci and k != ref and all(v == v for v in ci):
                     vs += f" [{ci[0] * 100:+.0f}, {ci[1] * 100:+.0f}]"
             paper = ""
             if name == "policies" and k in PAPER["policies"]:
@@ -484,11 +484,12 @@ def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
         if name == "four-arm":
             pol[k].update(four_arm_stats(v))
     meta = dict(meta, skipped_episodes=[(e["key"], e["bin"], e["trial"], e["error"]) for e in errors])
-    base = pol.get("sequential", {}).get("picks_per_round")
-    if base:
-        for k, s in pol.items():
-            s["picking_rate_vs_sequential"] = s["picks_per_round"] / base - 1.0
-            s["picking_rate_vs_sequential_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key["sequential"]))
+    for ref in ("sequential", "split_space"):  # the paper compares with sequential, and excentred with split space
+        base = pol.get(ref, {}).get("picks_per_round")
+        if base and (ref == "sequential" or name == "excentred"):
+            for k, s in pol.items():
+                s[f"picking_rate_vs_{ref}"] = s["picks_per_round"] / base - 1.0
+                s[f"picking_rate_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[ref]))
     results = {"meta": meta, "policies": pol, "paper": PAPER.get(name, {})}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
