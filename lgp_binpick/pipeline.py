@@ -81,6 +81,8 @@ class PipelineConfig:
         sampling_time: time limit of one OMPL query [s].
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-].
+        tilt_grasps: detector grasps on a tilted flat surface approach along its normal
+            (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
         max_rounds: hard limit on rounds [-].
         max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
@@ -102,6 +104,7 @@ class PipelineConfig:
     sampling_time: float = 0.25
     arm_margin: float = 0.01
     max_object_failures: int = 2
+    tilt_grasps: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -791,7 +794,7 @@ class Pipeline:
             if self._detector is None:
                 from lgp_binpick.pipeline_perception import make_detector
 
-                self._detector = make_detector(self.problem)
+                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps)
             gs = self._detector(self.world.depth_image())
         z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
         gs = [g if g.position[2] >= z_min else

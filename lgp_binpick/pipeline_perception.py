@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from lgp_binpick.camera import CameraSpec, project
+from lgp_binpick.camera import CameraSpec, backproject, project
 from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
@@ -78,15 +78,60 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     return best if best is not None else (grasp, -1.0)
 
 
+def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius: float = 0.008,
+                    min_tilt: float = math.radians(20.0), max_tilt: float = math.radians(45.0),
+                    max_rms: float = 0.0015, depth: float = 0.007) -> Grasp:
+    """The grasp with its approach along the inward normal of the surface seen around it, where that surface
+    is a tilted plane (a flat object leaning on another).
+
+    A plane is fitted (least squares, SVD) to the seen points (``points``: (H, W, 3) world points of the
+    depth image) within ``radius`` [m] of the grasp point in the table plane and at most 2 cm below the
+    highest of them. Where it fits (RMS residual at most ``max_rms`` [m]) and is tilted by at least
+    ``min_tilt`` [rad], the approach becomes its inward normal, tilted at most ``max_tilt``; the closing
+    direction is then the grasp's, projected into the plane (:func:`~lgp_binpick.transforms.grasp_rotation`),
+    i.e. across the object within its own plane rather than across its slanted edges, and the TCP goes
+    ``depth`` [m] in from the seen surface point along the approach (half a flat object's thickness). The
+    grasp is returned unchanged otherwise (flat, curved or cluttered surroundings)."""
+    r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
+    r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
+    h, w = points.shape[:2]
+    if not (0 <= r0 < h and 0 <= c0 < w):
+        return grasp
+    span = 12
+    patch = points[max(0, r0 - span):r0 + span + 1, max(0, c0 - span):c0 + span + 1].reshape(-1, 3)
+    d = np.linalg.norm(patch[:, :2] - np.asarray(grasp.position[:2]), axis=1)
+    P = patch[(d <= radius) & np.isfinite(patch).all(axis=1)]
+    if len(P) < 8:
+        return grasp
+    P = P[P[:, 2] >= P[:, 2].max() - 0.02]
+    if len(P) < 8:
+        return grasp
+    mu = P.mean(axis=0)
+    _, sv, vt = np.linalg.svd(P - mu, full_matrices=False)
+    n = vt[-1] if vt[-1][2] > 0 else -vt[-1]
+    rms = float(sv[-1] / math.sqrt(len(P)))
+    tilt = math.acos(min(1.0, float(n[2])))
+    if rms > max_rms or tilt < min_tilt:
+        return grasp
+    if tilt > max_tilt:  # keep the azimuth, clip the tilt
+        hor = n[:2] / np.linalg.norm(n[:2])
+        n = np.array([hor[0] * math.sin(max_tilt), hor[1] * math.sin(max_tilt), math.cos(max_tilt)])
+    # the seen surface point at the grasp point: on the fitted plane, above the grasp's table position
+    z_surf = float(mu[2] - (n[0] * (grasp.position[0] - mu[0]) + n[1] * (grasp.position[1] - mu[1])) / n[2])
+    top = np.array([grasp.position[0], grasp.position[1], z_surf])
+    return replace(grasp, position=top - depth * n, approach=-n)
+
+
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
-                  z_min: float | None = None) -> Callable[[object], list[Grasp]]:
+                  z_min: float | None = None, tilt: bool = False) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
     neighbour under a finger pad, the hand on a bin wall) are ranked after the free ones
     (:class:`~lgp_binpick.perception.postprocess.GripperShape`, the Franka hand of the cell), and each
     grasp's height and opening come from :func:`grasp_height` (TCP not below ``z_min`` [m], by default the
-    table top plus the pads' reach below the TCP plus 3 mm)."""
+    table top plus the pads' reach below the TCP plus 3 mm). With ``tilt`` a grasp on a tilted flat surface
+    approaches along its normal (:func:`tilt_to_surface`)."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_heights
 
@@ -101,6 +146,13 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
             return grasps
         heights = surface_heights(image.depth, image.camera)
         refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo) for g in grasps]
+        if tilt:
+            from lgp_binpick.perception.postprocess import fill_missing
+
+            d = fill_missing(image.depth)
+            rows, cols = np.indices(d.shape)
+            points = backproject(image.camera, rows, cols, d)
+            refined = [(tilt_to_surface(g, points, image.camera), grip) for g, grip in refined]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)
         return [refined[i][0] for i in order]

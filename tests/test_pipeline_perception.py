@@ -10,7 +10,7 @@ import pytest
 from lgp_binpick.camera import backproject
 from lgp_binpick.cell import load_cell
 from lgp_binpick.perception.postprocess import GripperShape
-from lgp_binpick.pipeline_perception import grasp_height
+from lgp_binpick.pipeline_perception import grasp_height, tilt_to_surface
 from lgp_binpick.types import Grasp
 
 
@@ -57,3 +57,47 @@ def test_tall_neighbour_under_a_pad_leaves_the_grasp_unchanged(cell):
     g = Grasp((0.45, 0.0, 0.030), 0.0, 0.022)
     out, grip = grasp_height(g, heights, cell.camera, GripperShape(), 0.0, 0.0125)
     assert grip < 0 and out is g
+
+
+def _points(cell, height):
+    """World points (H, W, 3) the camera sees of the surface z = height(x, y) (the depth re-projected until
+    it settles; the camera looks straight down from 1 m, so depth = 1 - z)."""
+    cam = cell.camera
+    rows, cols = np.indices((cam.height, cam.width))
+    d = np.full(rows.shape, 1.0)
+    for _ in range(4):
+        p = backproject(cam, rows, cols, d)
+        d = cam.T_world_camera[2, 3] - height(p[..., 0], p[..., 1])
+    return backproject(cam, rows, cols, d)
+
+
+def _tilted_plate(theta, half_width=0.03, z0=0.03, y0=0.0):
+    """A plate along x, tilted by theta about x: z = z0 + tan(theta) (y - y0) over |y - y0| <= half_width."""
+    def height(x, y):
+        z = z0 + np.tan(theta) * (y - y0)
+        return np.where((np.abs(y - y0) <= half_width) & (np.abs(x - 0.45) <= 0.05), z, 0.0)
+    return height
+
+
+def test_grasp_on_a_tilted_plate_approaches_along_its_normal(cell):
+    theta = np.radians(35.0)
+    pts = _points(cell, _tilted_plate(theta))
+    g = Grasp((0.45, 0.0, 0.02), np.pi / 2, 0.02)  # the network's top-down grasp, closing across the plate
+    out = tilt_to_surface(g, pts, cell.camera)
+    n = np.array([0.0, -np.sin(theta), np.cos(theta)])  # the plate's upward normal
+    assert np.degrees(np.arccos(np.clip(-out.approach @ n, -1, 1))) < 2.0
+    assert np.allclose(out.position, np.array([0.45, 0.0, 0.03]) - 0.007 * n, atol=1e-3)
+    # the closing direction lies in the plate, across it
+    y_tcp = out.rotation[:, 1]
+    assert abs(y_tcp @ n) < 0.03 and abs(y_tcp[0]) < 0.03
+
+
+def test_flat_or_steep_surfaces(cell):
+    flat = _points(cell, _tilted_plate(0.0))
+    g = Grasp((0.45, 0.0, 0.02), 0.0, 0.02)
+    assert tilt_to_surface(g, flat, cell.camera) is g  # top-down stays top-down
+    steep = _points(cell, _tilted_plate(np.radians(60.0), half_width=0.05))
+    out = tilt_to_surface(g, steep, cell.camera)
+    a = -out.approach
+    assert np.degrees(np.arccos(a[2])) == pytest.approx(45.0, abs=1e-6)  # clipped to max_tilt ...
+    assert abs(a[0]) < 0.02 and a[1] < 0  # ... with the plate's azimuth kept

@@ -20,6 +20,8 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     p.add_argument("--planner", choices=PLANNERS, default="sampling", help="motion planner (default: %(default)s)")
     p.add_argument("--executor", choices=EXECUTORS, default="auto", help="execution (default: %(default)s: MuJoCo when available)")
     p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")
+    p.add_argument("--tilt-grasps", action="store_true",
+                   help="detector grasps on tilted flat surfaces approach along the surface normal (default: top-down)")
 
 
 def load_episode_problem(args: argparse.Namespace, seed: int):
@@ -30,7 +32,7 @@ def load_episode_problem(args: argparse.Namespace, seed: int):
 
 def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     return PipelineConfig(policy=policy, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds)
+                          max_rounds=args.max_rounds, tilt_grasps=getattr(args, "tilt_grasps", False))
 
 
 def register(subparsers) -> None:

@@ -44,7 +44,8 @@ class Arm:
     """One arm of an experiment: a policy on a problem (``key`` names it in results.json).
 
     ``params`` are passed to the problem factory, ``action_space`` overrides fields of
-    :class:`~lgp_binpick.task.ActionSpaceConfig` (e.g. ``configuration_variants``)."""
+    :class:`~lgp_binpick.task.ActionSpaceConfig` (e.g. ``configuration_variants``), ``pipeline`` those of
+    :class:`~lgp_binpick.pipeline.PipelineConfig` (e.g. ``tilt_grasps``)."""
 
     key: str
     policy: str
@@ -52,6 +53,7 @@ class Arm:
     max_rounds: int = 40
     params: tuple[tuple[str, float | str], ...] = ()
     action_space: tuple[tuple[str, float | int | bool], ...] = ()
+    pipeline: tuple[tuple[str, float | int | bool], ...] = ()
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
@@ -66,7 +68,9 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                  Arm("kinematic_search/stagger", "kinematic_search", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
                  Arm("kinematic_search/stagger/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),),
                      action_space=(("stagger", True),)),
-                 Arm("quality/stagger", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),))),
+                 Arm("quality/stagger", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
+                 Arm("quality/stagger/tilt", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),),
+                     pipeline=(("tilt_grasps", True),))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -138,7 +142,8 @@ def run_episode(spec: dict) -> dict:
     from lgp_binpick.task import ActionSpaceConfig
 
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
-                         max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))))
+                         max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))),
+                         **dict(spec.get("pipeline", ())))
     rec = Pipeline(problem, cfg, episode_seed(spec["bin"], spec["trial"]), workcell=w, checker=chk).run()
     d = rec.to_dict()
     d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"], n_arms=w.n_arms)
@@ -152,6 +157,7 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
             for t in range(trials):
                 out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
                             "params": list(arm.params), "action_space": list(arm.action_space),
+                            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else []),
                             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
                             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
                             "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
@@ -463,6 +469,7 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     wall = time.perf_counter() - t0
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
             "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
+            "tilt_grasps": bool(getattr(args, "tilt_grasps", False)),
             "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
             "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
             "wall_s": round(wall, 1)}
@@ -517,6 +524,8 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")
     p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run the episodes on Ray instead (extra lgp-binpick[ray])")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--tilt-grasps", action="store_true",
+                   help="every arm: detector grasps on tilted flat surfaces approach along the surface normal")
     p.add_argument("--policies", type=lambda v: [x for x in v.split(",") if x], default=None, metavar="P1,P2,...",
                    help="run these policies on the experiment's problem instead of its own arms (centred, excentred, "
                         "policies, four-arm; include sequential for the 'vs sequential' column)")
