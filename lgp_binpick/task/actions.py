@@ -383,14 +383,18 @@ class ActionSpace:
         key = tuple(sorted((c.arm, id(c)) for c in act))
         if key in self._feasible:
             return self._feasible[key]
-        ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
-        if ok:
-            sep = self.config.min_separation
-            ok = all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
+        ok = self._distinct_and_apart(act)
         if ok:  # each pair checks its two arms alone first (their segments), see _pair_feasible
             ok = all(self._pair_feasible(a, b) for a, b in itertools.combinations(act, 2))
         self._feasible[key] = ok
         return ok
+
+    def _distinct_and_apart(self, act: Sequence[Candidate]) -> bool:
+        """Distinct arms on distinct objects, their grasps ``min_separation`` apart."""
+        if len({c.object_key for c in act}) != len(act) or len({c.arm for c in act}) != len(act):
+            return False
+        sep = self.config.min_separation
+        return all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
 
     def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
         """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free; with
@@ -438,22 +442,29 @@ class ActionSpace:
         if out is not False:
             return out
         key = (c.arm, np.asarray(c.q_grasp, float).tobytes())
-        store = self.cache.lifts if self.cache is not None else {}
-        if key in store:
-            out = store[key]
-        else:
+
+        def solve():
             w = self.workcell
             T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
             T[2, 3] += w.spec.gripper.lift_height
             rng = np.random.default_rng(zlib.crc32(key[1]) + c.arm)
-            r = solve_ik(w, c.arm, T, np.asarray(c.q_grasp, float), self.config.lift_ik, rng)
+            return solve_ik(w, c.arm, T, np.asarray(c.q_grasp, float), self.config.lift_ik, rng)
+
+        out = self._lifts[id(c)] = self._episode_ik(key, solve)
+        return out
+
+    def _episode_ik(self, key: tuple, solve) -> np.ndarray | None:
+        """The read-only configuration of ``solve()``'s IK result (None if it failed), kept for the episode
+        under ``key`` in the cache's lifts (solved once per key)."""
+        store = self.cache.lifts if self.cache is not None else {}
+        if key not in store:
+            r = solve()
             out = None
             if r.success:
                 out = np.array(r.q)
                 out.setflags(write=False)
             store[key] = out
-        self._lifts[id(c)] = out
-        return out
+        return store[key]
 
     def _single_segments_feasible(self, c: Candidate) -> bool:
         """One arm's lift configuration exists and is collision-free, and its descend and lift segments
@@ -515,27 +526,21 @@ class ActionSpace:
         if out is not False:
             return out
         q_lift = self.lift_configuration(c)
-        out = None
-        if q_lift is not None:
-            key = ("drop", c.arm, np.asarray(q_lift).tobytes())
-            store = self.cache.lifts if self.cache is not None else {}
-            if key in store:
-                out = store[key]
-            else:
-                w = self.workcell
-                g = w.spec.gripper
-                dz = w.spec.arms[c.arm].drop_zone
-                T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
-                T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + g.transfer_height, T[2, 3]))
-                r = solve_ik(w, c.arm, T, q_lift, self.config.lift_ik, np.random.default_rng(c.arm))
-                if not r.success:
-                    T = np.array(w.tcp_pose(w.q_home, c.arm).homogeneous)
-                    T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + g.transfer_height)
-                    r = solve_ik(w, c.arm, T, w.arm(c.arm).home, self.config.lift_ik, np.random.default_rng(c.arm))
-                if r.success:
-                    out = np.array(r.q)
-                    out.setflags(write=False)
-                store[key] = out
+
+        def solve():
+            w = self.workcell
+            g = w.spec.gripper
+            dz = w.spec.arms[c.arm].drop_zone
+            T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
+            T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + g.transfer_height, T[2, 3]))
+            r = solve_ik(w, c.arm, T, q_lift, self.config.lift_ik, np.random.default_rng(c.arm))
+            if not r.success:
+                T = np.array(w.tcp_pose(w.q_home, c.arm).homogeneous)
+                T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + g.transfer_height)
+                r = solve_ik(w, c.arm, T, w.arm(c.arm).home, self.config.lift_ik, np.random.default_rng(c.arm))
+            return r
+
+        out = None if q_lift is None else self._episode_ik(("drop", c.arm, np.asarray(q_lift).tobytes()), solve)
         self._drops[id(c)] = out
         return out
 
@@ -584,10 +589,7 @@ class ActionSpace:
         if key in self._schedules:
             return self._schedules[key]
         out = None
-        ok = len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
-        ok = ok and all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= self.config.min_separation
-                        for a, b in itertools.combinations(act, 2))
-        ok = ok and all(self.arm_states(c) is not None for c in act)
+        ok = self._distinct_and_apart(act) and all(self.arm_states(c) is not None for c in act)
         # each arm's own descend, grasp and lift, alone (the others at home): the steps the checks below skip
         ok = ok and (not self.config.check_segments or all(self._single_segments_feasible(c) for c in act))
         if ok:
