@@ -34,7 +34,6 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
-from lgp_binpick.kinematics import IKConfig, solve_ik
 from lgp_binpick.problem import Problem
 from lgp_binpick.task import (
     ActionSpace,
@@ -405,8 +404,6 @@ class LinearRoundPlanner:
         self.speed = float(speed)
         self.resolution = float(resolution)
         self.hold = float(hold)
-        self._drop: dict[int, np.ndarray | None] = {}
-        self._ik = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
@@ -429,18 +426,6 @@ class LinearRoundPlanner:
         else:
             log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
         return path_trajectory(path, vmax, amax, arms=arms)
-
-    def drop_configuration(self, arm: int) -> np.ndarray | None:
-        """Arm configuration with the TCP pointing down above the centre of its drop zone (cached)."""
-        if arm not in self._drop:
-            w = self.workcell
-            a = w.arm(arm)
-            dz = w.spec.arms[arm].drop_zone
-            T = np.array(w.tcp_pose(w.q_home, arm).homogeneous)
-            T[:3, 3] = (dz.center[0], dz.center[1], w.spec.table_top + w.spec.gripper.transfer_height)
-            r = solve_ik(w, arm, T, a.home, self._ik, np.random.default_rng(arm))
-            self._drop[arm] = np.array(r.q) if r.success else None
-        return self._drop[arm]
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
         """Plan ``action`` (its candidates in ``space``): all arms simultaneously, or in the staggered
@@ -755,8 +740,6 @@ class Pipeline:
             arm_model(self.workcell, k)
             _home_tcp(self.workcell, k)
             _shoulder(self.workcell, k)
-            if hasattr(getattr(self.planner, "__self__", None), "drop_configuration"):
-                self.planner.__self__.drop_configuration(k)
         if hasattr(getattr(self.planner, "__self__", None), "warm_up"):
             self.planner.__self__.warm_up()  # the optimiser's programs, outside the timed rounds
         if self.policy.name == "clearance":

@@ -241,9 +241,6 @@ class OptimisingRoundPlanner:
         """The linear planner's fraction of the joint limits [-]."""
         return self.linear.speed
 
-    def drop_configuration(self, arm: int):
-        return self.linear.drop_configuration(arm)
-
     # ------------------------------------------------------------------------------------------ build
     def _dummy_action(self, arms: Sequence[int]) -> JointAction:
         g = Grasp(np.zeros(3), 0.0, 0.0)
