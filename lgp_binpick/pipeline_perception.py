@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from lgp_binpick.camera import CameraSpec, backproject, project
+from lgp_binpick.camera import CameraSpec, project
 from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
@@ -133,7 +133,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     table top plus the pads' reach below the TCP plus 3 mm). With ``tilt`` a grasp on a tilted flat surface
     approaches along its normal (:func:`tilt_to_surface`)."""
     from lgp_binpick.perception.detector import GraspDetector
-    from lgp_binpick.perception.postprocess import GripperShape, surface_heights
+    from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
     cell = problem.cell
     shape = GripperShape(max_opening=cell.gripper.max_opening)
@@ -144,14 +144,10 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
         grasps = list(det.detect(image, k).grasps)
         if not gripper_check or not grasps:
             return grasps
-        heights = surface_heights(image.depth, image.camera)
+        points = surface_points(image.depth, image.camera)
+        heights = points[..., 2]
         refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo) for g in grasps]
         if tilt:
-            from lgp_binpick.perception.postprocess import fill_missing
-
-            d = fill_missing(image.depth)
-            rows, cols = np.indices(d.shape)
-            points = backproject(image.camera, rows, cols, d)
             refined = [(tilt_to_surface(g, points, image.camera), grip) for g, grip in refined]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)

@@ -388,11 +388,16 @@ class GripperShape:
         return out
 
 
-def surface_heights(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
-    """World height [m] of the surface each pixel of the (hole-filled) depth image [m] sees, (H, W)."""
+def surface_points(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
+    """World point [m] of the surface each pixel of the (hole-filled) depth image [m] sees, (H, W, 3)."""
     d = fill_missing(depth)
     rows, cols = np.indices(d.shape)
-    return backproject(camera, rows, cols, d)[..., 2]
+    return backproject(camera, rows, cols, d)
+
+
+def surface_heights(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
+    """World height [m] of the surface each pixel of the (hole-filled) depth image [m] sees, (H, W)."""
+    return surface_points(depth, camera)[..., 2]
 
 
 @dataclass(frozen=True)
