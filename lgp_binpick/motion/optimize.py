@@ -584,32 +584,31 @@ class TrajectoryOptimizer:
             path = sum(cs.sumsqr((Q[k + 1, :] - Q[k, :]).T / vmax) for k in range(K - 1))
             cost_terms = {"duration": cfg.w_time * cs.sum1(T), "smoothness": cfg.w_smooth * smooth,
                           "path": cfg.w_path * path}
-        for k in range(K if not time_opt else 0):
-            terms = []
-            if k in restset:
-                if k > 0:
-                    terms.append(2 * (Q[k - 1, :] - Q[k, :]).T / h[k - 1] ** 2)
-                if k < K - 1:
-                    terms.append(2 * (Q[k + 1, :] - Q[k, :]).T / h[k] ** 2)
+        if not time_opt:  # the smooth formulation's acceleration rows and costs
+            for k in range(K):
+                terms = []
+                if k in restset:
+                    if k > 0:
+                        terms.append(2 * (Q[k - 1, :] - Q[k, :]).T / h[k - 1] ** 2)
+                    if k < K - 1:
+                        terms.append(2 * (Q[k + 1, :] - Q[k, :]).T / h[k] ** 2)
+                else:
+                    hm, hp = h[k - 1], h[k]
+                    terms.append(2 / (hm + hp) * ((Q[k + 1, :] - Q[k, :]).T / hp - (Q[k, :] - Q[k - 1, :]).T / hm))
+                for a_k in terms:
+                    add(cs.vertcat(a_k / amax), f"acceleration/k{k}", k, -1.0, 1.0)
+                    dt = 0.5 * ((h[k - 1] if k > 0 else 0) + (h[k] if k < K - 1 else 0))
+                    acc_cost += dt * cs.sumsqr(a_k) / len(terms)
+            if cfg.free_time:
+                cost_terms = {"acceleration": cfg.w_acc * acc_cost}
+                cost_terms["duration"] = cfg.w_time * cs.sum1(T)
             else:
-                hm, hp = h[k - 1], h[k]
-                terms.append(2 / (hm + hp) * ((Q[k + 1, :] - Q[k, :]).T / hp - (Q[k, :] - Q[k - 1, :]).T / hm))
-            for a_k in terms:
-                add(cs.vertcat(a_k / amax), f"acceleration/k{k}", k, -1.0, 1.0)
-                dt = 0.5 * ((h[k - 1] if k > 0 else 0) + (h[k] if k < K - 1 else 0))
-                acc_cost += dt * cs.sumsqr(a_k) / len(terms)
-        if time_opt:
-            pass
-        elif cfg.free_time:
-            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
-            cost_terms["duration"] = cfg.w_time * cs.sum1(T)
-        else:
-            cost_terms = {"acceleration": cfg.w_acc * acc_cost}
-            cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
-            for k in range(K - 1):
-                dqv = (Q[k + 1, :] - Q[k, :]).T / vmax
-                add(cs.vertcat(dqv - tau[k], -dqv - tau[k]), f"speed/k{k}", k, -np.inf, 0.0)
-            cost_terms["duration"] = cfg.w_time * cs.sum1(tau)
+                cost_terms = {"acceleration": cfg.w_acc * acc_cost}
+                cost_terms["length"] = cfg.w_len * sum(cs.sumsqr(Q[k + 1, :] - Q[k, :]) / h[k] for k in range(K - 1))
+                for k in range(K - 1):
+                    dqv = (Q[k + 1, :] - Q[k, :]).T / vmax
+                    add(cs.vertcat(dqv - tau[k], -dqv - tau[k]), f"speed/k{k}", k, -np.inf, 0.0)
+                cost_terms["duration"] = cfg.w_time * cs.sum1(tau)
 
         # skeleton constraints
         arm_pos = {k: i for i, k in enumerate(arms)}
