@@ -228,8 +228,9 @@ def test_four_arm_experiment_writes_the_contract(tmp_path):
     assert "grasp success in those rounds (the paper's measure)" in (tmp_path / "table.md").read_text()
 
 
-def _episode(bin_, picked, rounds, key="p"):
-    return {"key": key, "bin": bin_, "trial": 0, "picked": picked, "rounds": rounds}
+def _episode(bin_, picked, rounds, key="p", exec_s=None):
+    return {"key": key, "bin": bin_, "trial": 0, "picked": picked, "rounds": rounds,
+            "exec_s": [10.0] * rounds if exec_s is None else exec_s}
 
 
 def test_bootstrap_interval_of_the_picking_rate_gain():
@@ -248,6 +249,22 @@ def test_bootstrap_interval_of_the_picking_rate_gain():
     assert (lo, hi) == bootstrap_rate_ci(mixed, base, seed=3)
     rlo, rhi = bootstrap_rate_ci(mixed)
     assert rlo < 61 / 48 < rhi and 7 / 8 <= rlo and rhi <= 14 / 8
+
+
+def test_bootstrap_interval_of_the_throughput_counts_execution_time():
+    """Per execution time: a policy with 1.5x the picks per round whose rounds last 1.5x as long has the
+    same throughput as the baseline (gain 0 in every resample), while its picks-per-round gain is 0.5."""
+    from lgp_binpick.commands.experiment import bootstrap_rate_ci
+    from lgp_binpick.errors import InvalidInputError
+
+    base = [_episode(b, 6 + b, 10 + b) for b in range(5)]  # 10 s per round
+    slow = [_episode(b, 1.5 * (6 + b), 10 + b, exec_s=[15.0] * (10 + b)) for b in range(5)]
+    assert bootstrap_rate_ci(slow, base) == pytest.approx((0.5, 0.5))
+    assert bootstrap_rate_ci(slow, base, per="exec_s") == pytest.approx((0.0, 0.0), abs=1e-12)
+    lo, hi = bootstrap_rate_ci(base, per="exec_s")  # picks per second, between the bins' own rates
+    assert 0.06 - 1e-12 <= lo <= hi <= 10 / 140 + 1e-12
+    with pytest.raises(InvalidInputError, match="per must be"):
+        bootstrap_rate_ci(base, per="minutes")
 
 
 def test_experiment_policies_option_checks_its_names():

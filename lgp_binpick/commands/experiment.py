@@ -233,26 +233,35 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
     return out
 
 
+def episode_exec_s(e: dict) -> float:
+    """Simulated execution time of an episode's rounds [s] (the record's per-round ``exec_s`` summed)."""
+    return float(sum(e["exec_s"]))
+
+
 def bootstrap_rate_ci(episodes: list[dict], baseline: list[dict] | None = None, n: int = 2000, seed: int = 0,
-                      level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval of the picking rate (picks / grasp rounds) of ``episodes``, or, with
-    ``baseline``, of the relative gain ``rate / rate_baseline - 1``.
+                      level: float = 0.95, per: str = "rounds") -> tuple[float, float]:
+    """Percentile bootstrap interval of the picking rate of ``episodes``, or, with ``baseline``, of the
+    relative gain ``rate / rate_baseline - 1``. The rate is picks per grasp round (``per="rounds"``, the
+    paper's measure) or picks per second of execution (``per="exec_s"``, the throughput).
 
     Bins are the resampled unit (the trials of one bin share its objects, so they are not independent):
     each of ``n`` resamples draws as many bins as there are, with replacement, and takes every trial of
     each drawn bin; with a baseline both policies get the same bins (a paired comparison). Deterministic
     for a given ``seed``.
     """
+    if per not in ("rounds", "exec_s"):
+        raise InvalidInputError(f"per must be 'rounds' or 'exec_s', got {per!r}")
+    denom = (lambda e: e["rounds"]) if per == "rounds" else episode_exec_s
     by_bin: dict[int, list[float]] = {}
     for e in episodes:
         v = by_bin.setdefault(int(e["bin"]), [0.0, 0.0, 0.0, 0.0])
         v[0] += e["picked"]
-        v[1] += e["rounds"]
+        v[1] += denom(e)
     for e in baseline or ():
         if int(e["bin"]) in by_bin:
             v = by_bin[int(e["bin"])]
             v[2] += e["picked"]
-            v[3] += e["rounds"]
+            v[3] += denom(e)
     bins = sorted(by_bin)
     if not bins:
         return float("nan"), float("nan")
@@ -275,12 +284,15 @@ def summarise(episodes: list[dict], bins: int) -> dict:
 
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
     counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
+    ``picks_per_exec_min`` is the throughput: picks per minute of simulated execution (rounds differ in
+    length: a staggered round takes longer than a simultaneous one).
     """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
     picked = sum(e["picked"] for e in episodes)
     attempts = sum(e["grasp_attempts"] for e in episodes)
     n_rounds = sum(e["rounds"] for e in episodes)
+    exec_s = sum(episode_exec_s(e) for e in episodes)
     trials = sorted({e["trial"] for e in episodes})
     # rounds to clear all bins of one trial (the paper's "grasp rounds to pick 100 objects of 10 bins")
     per_trial = [sum(e["rounds"] for e in episodes if e["trial"] == t) for t in trials]
@@ -303,6 +315,9 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
         "picks_per_round": picked / n_rounds if n_rounds else 0.0,
         "picks_per_round_ci95": list(bootstrap_rate_ci(episodes)),
+        "exec_s": exec_s,
+        "picks_per_exec_min": 60.0 * picked / exec_s if exec_s else 0.0,
+        "picks_per_exec_min_ci95": [60.0 * v for v in bootstrap_rate_ci(episodes, per="exec_s")],
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
@@ -409,6 +424,17 @@ def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
     return files
 
 
+def _gain(s: dict, key: str, with_ci: bool) -> str:
+    """``+12.3 % [+5, +20]``: the relative gain ``s[key]`` and its interval ``s[key + '_ci95']``; ``-`` if absent."""
+    if key not in s:
+        return "-"
+    out = f"{s[key] * 100:+.1f} %"
+    ci = s.get(f"{key}_ci95")
+    if with_ci and ci and all(v == v for v in ci):
+        out += f" [{ci[0] * 100:+.0f}, {ci[1] * 100:+.0f}]"
+    return out
+
+
 def table(name: str, results: dict, meta: dict) -> str:
     pol = results["policies"]
     lines = [f"# experiment `{name}`", "",
@@ -419,16 +445,11 @@ def table(name: str, results: dict, meta: dict) -> str:
         lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
                   "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
                   f"Brackets: 95 % bootstrap interval over bins (paired with the {ref} run).", "",
-                  f"| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs {ref} | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  f"| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs {ref} | picks / min of execution | vs {ref} | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
-            vs = "-"
-            if f"picking_rate_vs_{ref}" in s:
-                vs = f"{s[f'picking_rate_vs_{ref}'] * 100:+.1f} %"
-                ci = s.get(f"picking_rate_vs_{ref}_ci95")
-                if ci and k != ref and all(v == v for v in ci):
-                    vs += f" [{ci[0] * 100:+.0f}, {ci[1] * 100:+.0f}]"
+            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != ref) for what in ("picking_rate", "throughput"))
             paper = ""
             if name == "policies" and k in PAPER["policies"]:
                 paper = f"{PAPER['policies'][k]} rounds / 100 objects"
@@ -436,7 +457,8 @@ def table(name: str, results: dict, meta: dict) -> str:
                 paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
             if name in ("centred", "excentred") and k != "sequential":
                 paper = PAPER[name] if k == "kinematic" else ""
-            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | {s['success_rate'] * 100:.1f} % | "
+            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | "
+                         f"{s.get('picks_per_exec_min', float('nan')):.2f} | {vs_t} | {s['success_rate'] * 100:.1f} % | "
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
     if name == "four-arm":
@@ -497,6 +519,9 @@ def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
             for k, s in pol.items():
                 s[f"picking_rate_vs_{ref}"] = s["picks_per_round"] / base - 1.0
                 s[f"picking_rate_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[ref]))
+                if pol[ref]["picks_per_exec_min"]:
+                    s[f"throughput_vs_{ref}"] = s["picks_per_exec_min"] / pol[ref]["picks_per_exec_min"] - 1.0
+                    s[f"throughput_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[ref], per="exec_s"))
     results = {"meta": meta, "policies": pol, "paper": PAPER.get(name, {})}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
