@@ -276,8 +276,14 @@ def test_experiment_policies_option_checks_its_names():
     assert [a.problem for a in experiment_arms("excentred", ["quality"])] == ["excentred"]
     (arm,) = experiment_arms("four-arm", ["kinematic/stagger"])  # an arm of the experiment, by its key
     assert arm.policy == "kinematic" and dict(arm.action_space) == {"stagger": True}
+    # a policy with variants, on any experiment's problem: the same settings as the four-arm arm's
+    (arm,) = experiment_arms("centred", ["quality/stagger/tilt"])
+    (own,) = experiment_arms("four-arm", ["quality/stagger/tilt"])
+    assert (arm.policy, arm.problem, arm.action_space, arm.pipeline) == ("quality", "centred", own.action_space, own.pipeline)
     with pytest.raises(UnknownNameError, match="kinematic"):
         experiment_arms("centred", ["no_such_policy"])
+    with pytest.raises(UnknownNameError, match="stagger"):
+        experiment_arms("centred", ["kinematic/sideways"])
     with pytest.raises(InvalidInputError, match="robot-usage"):
         experiment_arms("robot-usage", ["quality"])
     with pytest.raises(InvalidInputError, match="twice"):

@@ -80,10 +80,19 @@ POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "exce
                                               "policies": ("centred", 40), "four-arm": ("four_arm", 1)}
 
 
+#: variants a ``--policies`` name may add to a policy, ``quality/stagger/tilt``: fields of
+#: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
+#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
+VARIANTS: dict[str, tuple[str, str, bool]] = {"stagger": ("action_space", "stagger", True),
+                                               "tilt": ("pipeline", "tilt_grasps", True)}
+
+
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
-    its key (``kinematic/stagger``), or any registered policy on the experiment's problem (the sequential
-    baseline is not added: name it to get the ``vs sequential`` column)."""
+    its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
+    optionally with :data:`VARIANTS` after it (``kinematic/stagger``: joint actions may run in two waves;
+    ``/tilt``: tilted grasps). The sequential baseline is not added: name it to get the ``vs sequential``
+    column."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
     if not policies:
@@ -94,14 +103,26 @@ def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[A
     from lgp_binpick.task import policy_names
 
     own = {a.key: a for a in EXPERIMENTS[name]}
-    valid = sorted(set(policy_names()) | set(own))
-    for pol in policies:
-        if pol not in valid:
-            raise UnknownNameError("policy or arm", pol, valid)
     if len(set(policies)) != len(policies):
         raise InvalidInputError(f"--policies names a policy twice: {list(policies)}")
     problem, max_rounds = POLICY_PROBLEMS[name]
-    return tuple(own[pol] if pol in own else Arm(pol, pol, problem, max_rounds=max_rounds) for pol in policies)
+    out = []
+    for pol in policies:
+        if pol in own:
+            out.append(own[pol])
+            continue
+        base, *variants = pol.split("/")
+        if base not in policy_names():
+            raise UnknownNameError("policy or arm", pol, sorted(set(policy_names()) | set(own)))
+        fields: dict[str, list] = {"action_space": [], "pipeline": []}
+        for v in variants:
+            if v not in VARIANTS:
+                raise UnknownNameError(f"variant of {pol!r}", v, VARIANTS)
+            where, field_name, value = VARIANTS[v]
+            fields[where].append((field_name, value))
+        out.append(Arm(pol, base, problem, max_rounds=max_rounds, action_space=tuple(fields["action_space"]),
+                       pipeline=tuple(fields["pipeline"])))
+    return tuple(out)
 
 
 #: the paper's numbers (IMAPIP, Sec. V and Tables I-II)
