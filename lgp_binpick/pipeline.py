@@ -141,6 +141,10 @@ class ExecutionOutcome:
         collisions: contacts between arms or arm and environment.
         duration: simulated time of the round [s].
         wall_s: wall-clock time the execution took [s].
+        lifted: per active arm, whether its object rose between the fingers (a failed pick that lifted
+            lost the object afterwards); empty if the world does not tell.
+        elsewhere: objects neither in the bin nor in a drop zone after the round (knocked out, dropped in
+            transit or beside a zone, or still held), counted over the whole episode [-].
     """
 
     success: dict[int, bool]
@@ -148,6 +152,8 @@ class ExecutionOutcome:
     collisions: tuple[Collision, ...] = ()
     duration: float = 0.0
     wall_s: float = 0.0
+    lifted: dict[int, bool] = field(default_factory=dict)
+    elsewhere: int = 0
 
 
 @dataclass(frozen=True)
@@ -160,6 +166,8 @@ class RoundRecord:
         arms: robots used [-].
         objects: per used arm, the object id of its grasp (None if unknown).
         success: per used arm, success of its pick.
+        lifted: per used arm, whether it lifted its object (True with success False: lost after the lift);
+            empty if the world does not tell.
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -171,6 +179,7 @@ class RoundRecord:
         exec_s: simulated execution time of the round [s].
         collisions: count; attempts: planner attempts (arms, status).
         in_bin: objects left in the bin after the round.
+        elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
     """
 
@@ -179,6 +188,7 @@ class RoundRecord:
     arms: tuple[int, ...] = ()
     objects: tuple[int | None, ...] = ()
     success: tuple[bool, ...] = ()
+    lifted: tuple[bool, ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -193,6 +203,7 @@ class RoundRecord:
     collisions: int = 0
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     in_bin: int = 0
+    elsewhere: int = 0
     delays: tuple[int, ...] = ()
 
     @property
@@ -635,7 +646,7 @@ class KinematicWorld:
             if ok:
                 picked.append(oid)
                 del self._poses[oid]
-        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0)
+        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ))
 
 
 def _sim_available() -> bool:
@@ -822,9 +833,11 @@ class Pipeline:
                     self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
         return RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
-            success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),
+            success=tuple(bool(out.success.get(k, False)) for k in arms),
+            lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
-            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), delays=plan.delays, **common)
+            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
+            delays=plan.delays, **common)
 
     def left_reasons(self) -> dict[int, str]:
         """Why each object still in the bin was not picked: ``no_top_grasp`` (tilted or standing),

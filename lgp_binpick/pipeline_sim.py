@@ -72,4 +72,5 @@ class MujocoWorld:
         succ = {a.arm: bool(a.success) for a in res.arms}
         picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
         cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
-        return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time))
+        return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time),
+                                lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"])

@@ -300,12 +300,26 @@ def bootstrap_rate_ci(episodes: list[dict], baseline: list[dict] | None = None, 
     return float(lo), float(hi)
 
 
+def _failed_picks(rounds: list[dict]) -> dict:
+    """Failed grasps of executed ``rounds`` by what the simulator saw: ``not_lifted``, ``lost_after_lift``,
+    ``unknown`` (records without the ``lifted`` field)."""
+    out = {"not_lifted": 0, "lost_after_lift": 0, "unknown": 0}
+    for r in rounds:
+        lifted = r.get("lifted") or [None] * len(r["success"])
+        for ok, up in zip(r["success"], lifted):
+            if not ok:
+                out["unknown" if up is None else "lost_after_lift" if up else "not_lifted"] += 1
+    return out
+
+
 def summarise(episodes: list[dict], bins: int) -> dict:
     """The results.json entry of one policy (``episodes``: all its bins and trials).
 
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
     counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
-    ``picks_per_exec_min`` is the throughput: picks per minute of simulated execution (rounds differ in
+    ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
+    lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
+    ended neither in the bin nor in a drop zone. ``picks_per_exec_min`` is the throughput: picks per minute of simulated execution (rounds differ in
     length: a staggered round takes longer than a simultaneous one).
     """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
@@ -342,6 +356,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
+        "failed_picks": _failed_picks(rounds),
+        "knocked_out": sum(max((r.get("elsewhere", 0) for r in e["rounds_detail"]), default=0) for e in episodes),
         "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
                         for r in ("no_top_grasp", "covered", "failed", "unreachable")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
