@@ -79,7 +79,10 @@ class PipelineConfig:
             valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
         sampling_time: time limit of one OMPL query [s].
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
-        max_object_failures: an object whose grasps failed this many times is no longer proposed [-].
+        max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
+            needs grasps that name their object (the oracle's); the detector's carry no object id, so for
+            them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
+            again, and a neighbouring detection on the same object still is.
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
