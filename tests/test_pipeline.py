@@ -111,7 +111,7 @@ def test_mujoco_clears_a_small_bin():
     assert rec.cleared and rec.stop_reason == "bin_empty", rec.to_dict(timings=False)
     assert all(r.exec_s > 1.0 for r in rec.executed)
     # the simulator's own account: every success lifted its object; the objects outside bin and zones
-    assert all(len(r.lifted) == len(r.arms) and all(up for ok, up in zip(r.success, r.lifted) if ok) for r in rec.executed)
+    assert all(len(r.lifted) == len(r.arms) and all(up for ok, up in zip(r.success, r.lifted, strict=True) if ok) for r in rec.executed)
     assert rec.executed[-1].elsewhere == c["elsewhere"]
     again = MujocoWorld(p)
     rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()

@@ -24,7 +24,8 @@ from lgp_binpick.task import (
 from lgp_binpick.types import Grasp
 from lgp_binpick.workcell import Workcell
 
-PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance", "weighted", "clearance", "kinematic_search"]
+PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance", "weighted", "clearance", "kinematic_search",
+                  "joint_quality"]
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +123,16 @@ def test_quality_aware_maximises_the_quality(cell):
     a = make_policy("quality").choose(ctx(sp))[0]
     assert a.grasps[0].quality + a.grasps[1].quality == pytest.approx(best)
     assert {a.grasps[0].object_id, a.grasps[1].object_id} == {1, 2}
+
+
+def test_joint_quality_maximises_the_product_of_qualities(cell):
+    rng = np.random.default_rng(5)
+    grasps = [g(0.45 + rng.uniform(-0.12, 0.12), rng.uniform(-0.18, 0.18), i, quality=rng.uniform(0.05, 1)) for i in range(7)]
+    sp = space_of(cell, grasps)
+    feasible = [(a, b) for a, b in itertools.product(*sp.candidates) if sp.feasible((a, b))]
+    best = max(a.grasp.quality * b.grasp.quality for a, b in feasible)
+    a = make_policy("joint_quality").choose(ctx(sp))[0]
+    assert a.grasps[0].quality * a.grasps[1].quality == pytest.approx(best)
 
 
 def test_weighted_interpolates_quality_and_distance(cell):

@@ -306,7 +306,7 @@ def _failed_picks(rounds: list[dict]) -> dict:
     out = {"not_lifted": 0, "lost_after_lift": 0, "unknown": 0}
     for r in rounds:
         lifted = r.get("lifted") or [None] * len(r["success"])
-        for ok, up in zip(r["success"], lifted):
+        for ok, up in zip(r["success"], lifted, strict=True):
             if not ok:
                 out["unknown" if up is None else "lost_after_lift" if up else "not_lifted"] += 1
     return out

@@ -17,6 +17,7 @@ from lgp_binpick.task.policies import (
     DistanceAware,
     GeometryAware,
     GraspQuality,
+    JointQuality,
     KinematicFeasibility,
     MultiArm,
     Policy,
@@ -32,7 +33,7 @@ from lgp_binpick.task.selection import Attempt, Selection, SelectionStatus, choo
 
 __all__ = [
     "ActionSpace", "ActionSpaceConfig", "Attempt", "Candidate", "ClearanceAware", "DistanceAware", "GeometryAware",
-    "GraspQuality", "KinematicFeasibility", "MultiArm", "Policy", "ReachabilityCache", "Selection",
+    "GraspQuality", "JointQuality", "KinematicFeasibility", "MultiArm", "Policy", "ReachabilityCache", "Selection",
     "SelectionStatus", "Sequential", "SplitSpace", "TaskContext", "WeightedQualityDistance", "choose_and_plan",
     "make_policy", "policy_names", "reach", "register_policy", "select_grasps",
 ]

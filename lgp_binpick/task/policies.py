@@ -412,6 +412,20 @@ class GraspQuality(GeometryAware):
         return _quality_sum(context.space, arms, idx)
 
 
+@register_policy("joint_quality")
+class JointQuality(GeometryAware):
+    """Largest product of grasp qualities among the feasible joint actions (ours): were the detector's
+    scores independent success probabilities, the joint action most likely to succeed with every arm.
+    Unlike the sum (``quality``), one weak grasp cannot be bought with a strong one."""
+
+    #: qualities are clipped to this before the logarithm (a zero score would rank every action equal)
+    floor = 1e-3
+
+    def scores(self, context, arms, idx):
+        qs = [np.log(np.maximum([c.grasp.quality for c in context.space.candidates[a]], self.floor)) for a in arms]
+        return sum(q[idx[:, j]] for j, q in enumerate(qs))
+
+
 @register_policy("distance")
 class DistanceAware(GeometryAware):
     """Largest sum of pairwise Euclidean distances between the grasps [m] among the feasible ones."""
