@@ -60,7 +60,8 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "centred": (Arm("split_space", "split_space", "centred"), Arm("kinematic", "kinematic", "centred"),
                 Arm("sequential", "sequential", "centred")),
     "excentred": (Arm("split_space", "split_space", "excentred"), Arm("kinematic", "kinematic", "excentred")),
-    "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance", "kinematic_search")),
+    "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance", "kinematic_search",
+                                                   "joint_quality")),
     # simultaneous only (the paper's setting), then with staggered joint actions allowed (ours)
     "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
                  Arm("kinematic_search", "kinematic_search", "four_arm", max_rounds=1),
