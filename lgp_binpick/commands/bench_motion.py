@@ -69,6 +69,8 @@ def register(subparsers) -> None:
     p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
     p.add_argument("--retime-grid", type=int, default=200,
                    help="TOPPRA grid points per piece at least (10 per path segment beyond), for every variant (default 200)")
+    p.add_argument("--bound-ik-tries", type=int, default=8,
+                   help="IK seeds per yaw branch and arm for the lower bound joint_bound_ik_s (default 8)")
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
     p.add_argument("--save-motions", action="store_true",
                    help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
@@ -220,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scenarios < 1:
         raise InvalidInputError(f"--scenarios must be >= 1, got {args.scenarios}")
+    if getattr(args, "bound_ik_tries", 8) < 1:
+        raise InvalidInputError(f"--bound-ik-tries must be >= 1, got {args.bound_ik_tries}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     w = Workcell.load(args.cell)
@@ -321,7 +325,8 @@ def run(args: argparse.Namespace) -> int:
         if o.success and res["optimised"].get("retime_success") and res["sampled"].get("retime_success"):
             d["duration_ratio"] = res["optimised"]["duration_s"] / res["sampled"]["duration_s"]
         d["joint_bound_s"] = joint_bound(w, arms, home, grasp)
-        d["joint_bound_ik_s"] = joint_bound_ik(w, action, home, grasp, np.random.default_rng(args.seed + i))
+        d["joint_bound_ik_s"] = joint_bound_ik(w, action, home, grasp, np.random.default_rng(args.seed + i),
+                                               tries=getattr(args, "bound_ik_tries", 8))
         if res["sampled"].get("retime_success"):
             d["joint_bound_ratio"] = d["joint_bound_s"] / res["sampled"]["duration_s"]
             d["joint_bound_ik_ratio"] = d["joint_bound_ik_s"] / res["sampled"]["duration_s"]

@@ -186,7 +186,7 @@ class MultiArm(Policy):
         for n in range(len(arms), self.min_arms - 1, -1):
             need = context.max_actions - len(out)
             found = self._of_size(context, arms, n, need)
-            if not found and n == len(arms) and n > 2 and space.expand_variants():
+            if not found and n == len(arms) and space.expand_variants():
                 found = self._of_size(context, arms, n, need)
             if not found and space.config.stagger:
                 # no simultaneous joint action of n arms: the same search, accepting staggered ones
