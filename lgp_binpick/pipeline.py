@@ -43,6 +43,7 @@ from lgp_binpick.task import (
     TaskContext,
     choose_and_plan,
     make_policy,
+    reach,
 )
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.task.policies import Policy
@@ -843,9 +844,11 @@ class Pipeline:
             delays=plan.delays, **common)
 
     def left_reasons(self) -> dict[int, str]:
-        """Why each object still in the bin was not picked: ``no_top_grasp`` (tilted or standing),
-        ``covered`` (another object lies over all its grasps), ``failed`` (its grasps failed
-        ``max_object_failures`` times), ``unreachable`` (no arm reaches a grasp without collision)."""
+        """Why each object still in the bin was not picked, judged on the oracle's analytic grasps at its
+        pose now: ``no_top_grasp`` (tilted or standing), ``covered`` (another object lies over all its
+        grasps), ``failed`` (its grasps failed ``max_object_failures`` times), ``unreachable`` (no arm
+        reaches any of its visible grasps without collision, :func:`~lgp_binpick.task.reach`), ``missed``
+        (some arm reaches one: the loop's grasps did not get it)."""
         poses = self.world.object_poses()
         out = {}
         for o in self.problem.objects:
@@ -861,7 +864,10 @@ class Pipeline:
             elif self._object_failures.get(o.id, 0) >= self.config.max_object_failures:
                 out[o.id] = "failed"
             else:
-                out[o.id] = "unreachable"
+                seen = [g for g in gs if visible(self.problem, o.id, poses, g)]
+                ok = any(reach(self.workcell, self.checker, k, g, self.config.action_space, self.cache).success
+                         for g in seen for k in range(self.workcell.n_arms))
+                out[o.id] = "missed" if ok else "unreachable"
         return out
 
     def run(self, progress: Callable[[RoundRecord], None] | None = None) -> EpisodeRecord:

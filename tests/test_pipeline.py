@@ -59,6 +59,11 @@ def test_unreachable_problem_ends_with_a_clear_report():
     rec = clear_bin(p, PipelineConfig(grasps="oracle", executor="kinematic", max_idle_rounds=2), seed=0)
     assert rec.picked == 0 and rec.rounds == 0 and rec.stop_reason == "no_grasp"
     assert [r.status for r in rec.rounds_detail] == ["no_grasp", "no_grasp"]
+    assert set(rec.left.values()) == {"unreachable"} and len(rec.left) == 2
+    # a reachable object that the loop did not get to (one round, one arm) is "missed", not "unreachable"
+    near = clear_bin(load_sized_problem("centred", 0, n_objects=2),
+                     PipelineConfig(grasps="oracle", policy="sequential", executor="kinematic", max_rounds=1), seed=0)
+    assert near.picked == 1 and list(near.left.values()) == ["missed"]
 
 
 def test_clear_command_json_contract():

@@ -360,7 +360,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "failed_picks": _failed_picks(rounds),
         "knocked_out": sum(max((r.get("elsewhere", 0) for r in e["rounds_detail"]), default=0) for e in episodes),
         "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
-                        for r in ("no_top_grasp", "covered", "failed", "unreachable")},
+                        for r in ("no_top_grasp", "covered", "failed", "unreachable", "missed")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
         "cycle_ms_median": float(np.median(cyc)) if cyc else float("nan"),
         "cycle_ms_mean": float(np.mean(cyc)) if cyc else float("nan"),
