@@ -403,9 +403,14 @@ def summarise(details: list[dict]) -> dict:
         "median_sample_ms": _med([d["sample_ms"] for d in ran]),
         "median_min_clearance_optimised_m": _med([o.get("min_clearance_m") for o in opt]),
         "min_clearance_optimised_m": float(min([o.get("min_clearance_m", np.inf) for o in opt], default=np.nan)),
+        # over the retimed trajectories that passed their checks; a retiming whose dense check stays above
+        # the tolerance after its repairs is a failure, counted per variant in retime_failures
         "worst_limit_ratio": float(max([max(d["variants"][v].get("worst_velocity_ratio", 0),
                                             d["variants"][v].get("worst_acceleration_ratio", 0))
-                                        for d in ran for v in VARIANTS], default=np.nan)),
+                                        for d in ran for v in VARIANTS if d["variants"].get(v, {}).get("retime_success")],
+                                       default=np.nan)),
+        "retime_failures": {v: sum(1 for d in ran if v in d["variants"] and not d["variants"][v].get("retime_success"))
+                            for v in VARIANTS},
     }
     for v in VARIANTS:
         vals = [d["variants"][v] for d in ran if d["variants"][v].get("duration_s") is not None]
