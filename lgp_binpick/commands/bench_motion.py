@@ -409,7 +409,7 @@ def summarise(details: list[dict]) -> dict:
                                             d["variants"][v].get("worst_acceleration_ratio", 0))
                                         for d in ran for v in VARIANTS if d["variants"].get(v, {}).get("retime_success")],
                                        default=np.nan)),
-        "retime_failures": {v: sum(1 for d in ran if v in d["variants"] and not d["variants"][v].get("retime_success"))
+        "retime_failures": {v: sum(1 for d in ran if d["variants"].get(v, {}).get("retime_success") is False)
                             for v in VARIANTS},
     }
     for v in VARIANTS:
