@@ -200,15 +200,18 @@ def test_four_arm_stats_count_the_papers_measure():
     """The four-arm table's measures on hand-made episode records (counted by hand)."""
     from lgp_binpick.commands.experiment import four_arm_stats
 
-    def ep(success, waves):
+    def ep(success, waves, bin_):
         stages = {"ik": 1.0} | ({"waves": float(waves)} if waves > 1 else {})
         rd = {"status": "executed", "arms": list(range(len(success))), "success": success,
               "picked": [i for i, s in enumerate(success) if s], "motion_stages_ms": stages}
-        return {"objects": 4, "n_arms": 4, "rounds_detail": [rd]}
+        return {"objects": 4, "n_arms": 4, "rounds_detail": [rd], "bin": bin_}
 
-    s = four_arm_stats([ep([True, True, True, False], 2), ep([True, True, True], 1), ep([True] * 4, 1)])
+    s = four_arm_stats([ep([True, True, True, False], 2, 0), ep([True, True, True], 1, 1), ep([True] * 4, 1, 2)])
     assert s["all_arms_share"] == pytest.approx(2 / 3)
     assert s["all_arms_success_rate"] == pytest.approx(7 / 8)
+    # over resampled bins the rate lies between bin 0's 3/4 and bin 2's 4/4 (bin 1 has no all-arm round)
+    lo, hi = s["all_arms_success_ci95"]
+    assert 0.75 - 1e-12 <= lo <= 7 / 8 <= hi <= 1.0 + 1e-12 and lo < hi
     assert s["staggered_share"] == pytest.approx(1 / 2)
     assert s["one_round_pick_share"] == pytest.approx(10 / 12)
     assert s["robot_success_rate"] == pytest.approx(10 / 11)

@@ -284,16 +284,28 @@ def bootstrap_rate_ci(episodes: list[dict], baseline: list[dict] | None = None, 
             v = by_bin[int(e["bin"])]
             v[2] += e["picked"]
             v[3] += denom(e)
-    bins = sorted(by_bin)
-    if not bins:
+    a = np.array([by_bin[b] for b in sorted(by_bin)]).reshape(-1, 4)
+    return bootstrap_ratio_ci(a if baseline is not None else a[:, :2], baseline is not None, n, seed, level)
+
+
+def bootstrap_ratio_ci(per_bin: np.ndarray, paired: bool = False, n: int = 2000, seed: int = 0,
+                       level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of a ratio of sums over bins, resampling bins with replacement.
+
+    ``per_bin`` is (bins, 2): numerator and denominator of each bin (e.g. picks and rounds), the statistic
+    ``sum(num) / sum(den)``; or, with ``paired``, (bins, 4), the statistic ``(sum(num) / sum(den)) /
+    (sum(num_b) / sum(den_b)) - 1`` on the same resampled bins. Resamples with a zero denominator are
+    dropped; (nan, nan) if none is left. Deterministic for a given ``seed``.
+    """
+    a = np.asarray(per_bin, float).reshape(len(per_bin), 4 if paired else 2)
+    if not len(a):
         return float("nan"), float("nan")
-    a = np.array([by_bin[b] for b in bins])
     rng = np.random.default_rng(seed)
-    idx = rng.integers(len(bins), size=(n, len(bins)))
-    sums = a[idx].sum(axis=1)  # (n, 4)
+    idx = rng.integers(len(a), size=(n, len(a)))
+    sums = a[idx].sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         rate = sums[:, 0] / sums[:, 1]
-        stat = rate / (sums[:, 2] / sums[:, 3]) - 1.0 if baseline is not None else rate
+        stat = rate / (sums[:, 2] / sums[:, 3]) - 1.0 if paired else rate
     stat = stat[np.isfinite(stat)]
     if not len(stat):
         return float("nan"), float("nan")
@@ -354,6 +366,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "exec_s": exec_s,
         "picks_per_exec_min": 60.0 * picked / exec_s if exec_s else 0.0,
         "picks_per_exec_min_ci95": [60.0 * v for v in bootstrap_rate_ci(episodes, per="exec_s")],
+        "grasp_attempts": attempts,
         "success_rate": picked / attempts if attempts else 0.0,
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
@@ -380,7 +393,8 @@ def four_arm_stats(episodes: list[dict]) -> dict:
     * ``one_round_pick_share``: objects picked in the round / objects (4 per bin);
     * ``robot_success_rate``: successful grasps / grasps executed in the round (all rounds);
     * ``all_arms_share``: share of the rounds in which every arm of the cell acted (the paper's setting);
-    * ``all_arms_success_rate``: successful grasps / grasps in those rounds (the paper's 89.5 %);
+    * ``all_arms_success_rate``: successful grasps / grasps in those rounds (the paper's 89.5 %), with
+      ``all_arms_success_ci95``, its 95 % bootstrap interval over bins (:func:`bootstrap_ratio_ci`);
     * ``staggered_share``: share of the all-arm rounds whose arms acted in two waves
       (:meth:`~lgp_binpick.task.ActionSpace.schedule`), the others acted simultaneously;
     * ``arm_usage``: share of the rounds with 0, 1, ... arms.
@@ -394,11 +408,18 @@ def four_arm_stats(episodes: list[dict]) -> dict:
                      waves, int(e.get("n_arms", 4))))
     a = np.array(rows, float)
     full = a[:, 2] == a[:, 5]
+    by_bin: dict[int, list[float]] = {}
+    for e, row, f in zip(episodes, a, full, strict=True):
+        v = by_bin.setdefault(int(e["bin"]), [0.0, 0.0])
+        if f:
+            v[0] += row[3]
+            v[1] += row[2]
     return {
         "one_round_pick_share": float(a[:, 0].sum() / a[:, 1].sum()),
         "robot_success_rate": float(a[:, 3].sum() / max(a[:, 2].sum(), 1)),
         "all_arms_share": float(np.mean(full)),
         "all_arms_success_rate": float(a[full, 3].sum() / a[full, 2].sum()) if full.any() else float("nan"),
+        "all_arms_success_ci95": list(bootstrap_ratio_ci(np.array([by_bin[b] for b in sorted(by_bin)]))),
         "staggered_share": float(np.mean(a[full, 4] > 1)) if full.any() else float("nan"),
         "arms_used_mean": float(a[:, 2].mean()),
         "arm_usage": {str(k): float(np.mean(a[:, 2] == k)) for k in range(int(a[:, 5].max()) + 1)},
@@ -499,6 +520,15 @@ def table(name: str, results: dict, meta: dict) -> str:
                          f"{s.get('picks_per_exec_min', float('nan')):.2f} | {vs_t} | {s['success_rate'] * 100:.1f} % | "
                          f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
                          f"{s['cycle_ms_median']:.1f} | {paper} |")
+        reasons = ("no_top_grasp", "covered", "failed", "unreachable", "missed")
+        lines += ["", "Where the objects that were not picked went: failed grasps by what the simulator saw, objects "
+                  "outside bin and zones, objects left in the bin by reason (`left_reasons`).", "",
+                  "| policy | grasps | failed: not lifted | failed: lost after the lift | knocked out | "
+                  + " | ".join(f"left: {r}" for r in reasons) + " |", "|---" * (5 + len(reasons)) + "|"]
+        for k, s in pol.items():
+            f = s.get("failed_picks", {})
+            lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
+                         f"{s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons) + " |")
     if name == "four-arm":
         p = PAPER["four-arm"]
         keys = list(pol)
@@ -506,6 +536,7 @@ def table(name: str, results: dict, meta: dict) -> str:
         pct = lambda v: "—" if v != v else f"{v * 100:.1f} %"  # noqa: E731  (nan: no such round)
         rows = [("rounds in which all four arms act", lambda s: pct(s["all_arms_share"]), "100 % (all)"),
                 ("grasp success in those rounds (the paper's measure)", lambda s: pct(s["all_arms_success_rate"]), f"{p['success_rate'] * 100:.1f} %"),
+                ("its 95 % interval (bootstrap over bins)", lambda s: " – ".join(pct(v) for v in s.get("all_arms_success_ci95", (np.nan, np.nan))), ""),
                 ("of those rounds, staggered (two waves)", lambda s: pct(s["staggered_share"]), "0 % (simultaneous)"),
                 ("share of the 4 objects picked in the round", lambda s: pct(s["one_round_pick_share"]), ""),
                 ("grasp success of the arms used (all rounds)", lambda s: pct(s["robot_success_rate"]), ""),
