@@ -57,12 +57,15 @@ class CollisionChecker:
         workcell: the cell.
         margin: security margin [m]; pairs closer than this count as colliding (0: exact contact).
         capsule_prefilter: accept states whose enclosing capsules are all apart without the mesh check.
+        geom_model: the geometry model to check (default the workcell's; a copy with more geometry, e.g.
+            :func:`lgp_binpick.pipeline.carrying_checker`).
     """
 
-    def __init__(self, workcell: Workcell, margin: float = 0.0, capsule_prefilter: bool = False):
+    def __init__(self, workcell: Workcell, margin: float = 0.0, capsule_prefilter: bool = False,
+                 geom_model: pin.GeometryModel | None = None):
         self.workcell = workcell
         self.model = workcell.model
-        self.geom_model = workcell.geom_model
+        self.geom_model = workcell.geom_model if geom_model is None else geom_model
         self.data = self.model.createData()
         self.geom_data = pin.GeometryData(self.geom_model)
         self.margin = float(margin)

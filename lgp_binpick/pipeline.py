@@ -84,6 +84,10 @@ class PipelineConfig:
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
             them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
             again, and a neighbouring detection on the same object still is.
+        carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
+            in the collision checks (and sampling) of the transfer phase (:func:`carrying_checker`; not
+            in the lift, where the straight-up motion is fixed and the neighbours' hands are close); None:
+            carried objects are not modelled.
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -108,6 +112,7 @@ class PipelineConfig:
     arm_margin: float = 0.01
     max_object_failures: int = 2
     tilt_grasps: bool = False
+    carry_capsule: tuple[float, float] | None = None
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -117,6 +122,9 @@ class PipelineConfig:
                 raise UnknownNameError(f"{what} option", val, valid)
         if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
             raise InvalidInputError(f"invalid pipeline config {self}")
+        if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
+                np.isfinite(v) and v > 0 for v in self.carry_capsule)):
+            raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
 
 
 # ------------------------------------------------------------------------------------------ records
@@ -379,6 +387,56 @@ def planning_checker(workcell: Workcell, arm_margin: float = 0.01) -> CollisionC
     return chk
 
 
+#: name of the capsule standing in for the object an arm carries (after the arm's prefix, ``a0/``)
+CARRIED = "carried_object"
+
+
+def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
+                     arm_margin: float = 0.01) -> CollisionChecker:
+    """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
+
+    The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
+    ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
+    an elongated object gripped across its width lies. It is checked against every geometry of the other
+    arms and against the other carried capsules, with ``arm_margin`` [m]; not against the table or the bin
+    (the object leaves the bin floor during the lift) or its own arm. The fingers of the copy stand at the
+    hand's largest opening.
+    """
+    import coal
+    import pinocchio as pin
+
+    arms = sorted({int(a) for a in arms})
+    if not (np.isfinite(length) and np.isfinite(radius) and length > 0 and radius > 0):
+        raise InvalidInputError(f"the carried-object capsule needs length > 0 and radius > 0 [m], got {length}, {radius}")
+    saved = [workcell.gripper_opening(k) for k in range(workcell.n_arms)]
+    try:
+        for k in range(workcell.n_arms):
+            workcell.set_gripper(k, workcell.spec.gripper.max_opening)
+        gm = workcell.geom_model.copy()
+    finally:
+        for k, o in enumerate(saved):
+            workcell.set_gripper(k, o)
+    n0 = len(gm.geometryObjects)
+    owner = [workcell.geometry_arm(g) for g in range(n0)]
+    for k in arms:
+        f = workcell.model.frames[workcell.arm(k).tcp_frame_id]
+        T = f.placement * pin.SE3(pin.utils.rpyToMatrix(0.0, np.pi / 2, 0.0), np.zeros(3))  # capsule z = TCP x
+        gm.addGeometryObject(pin.GeometryObject(f"{workcell.arm(k).name}/{CARRIED}", f.parentJoint, f.parentFrame, T,
+                                                coal.Capsule(float(radius), float(length))))
+        owner.append(k)
+    for i in range(n0, len(owner)):
+        for g in range(len(owner)):
+            if owner[g] is not None and owner[g] != owner[i] and (g < n0 or g > i):
+                gm.addCollisionPair(pin.CollisionPair(min(i, g), max(i, g)))
+    chk = CollisionChecker(workcell, margin=0.0, geom_model=gm)
+    for k, cp in enumerate(gm.collisionPairs):
+        a1, a2 = owner[cp.first], owner[cp.second]
+        if a1 is not None and a2 is not None and a1 != a2:
+            chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
+    chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
+    return chk
+
+
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
     """A checker of the pairs between different arms only, with a safety ``margin`` [m].
 
@@ -410,7 +468,11 @@ class LinearRoundPlanner:
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
-                 hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None):
+                 hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
+                 carry: tuple[float, float] | None = None, arm_margin: float = 0.01):
+        self.carry = carry
+        self.arm_margin = float(arm_margin)
+        self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
         self.arm_checker = arm_checker
         self.sampling_time = float(sampling_time)
@@ -419,6 +481,21 @@ class LinearRoundPlanner:
         self.speed = float(speed)
         self.resolution = float(resolution)
         self.hold = float(hold)
+
+    def _checkers(self, carrying: Sequence[int]) -> tuple:
+        """The (checker, sampler) of a step in which the arms ``carrying`` carry their objects: with
+        ``carry`` set, a :func:`carrying_checker` and a sampler on it (built once per arm set); otherwise,
+        or when no arm carries, the planner's own."""
+        if self.carry is None or not carrying:
+            return self.checker, self.sampler
+        key = tuple(sorted(carrying))
+        if key not in self._carrying_cache:
+            chk = carrying_checker(self.workcell, key, *self.carry, arm_margin=self.arm_margin)
+            smp = None
+            if self.sampler is not None:
+                smp = type(self.sampler)(self.workcell, chk)
+            self._carrying_cache[key] = (chk, smp)
+        return self._carrying_cache[key]
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
@@ -493,17 +570,18 @@ class LinearRoundPlanner:
             if name in ("grasp", "place"):
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            if self.checker.motion_valid(qa, qb, self.resolution) and (
+            checker, sampler = self._checkers(arms if name == "transfer" else ())
+            if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
-            if self.sampler is None or name in ("descend", "lift"):
+            if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)):
                 return PlanResult(False, PlanStatus.COLLISION, phase=name,
                                   timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                               "sample": t_sample})
             from lgp_binpick.motion.sampling import PlannerConfig
 
             ts = time.perf_counter()
-            r = self.sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
             t_sample += (time.perf_counter() - ts) * 1e3
             if not r.success:
                 return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
@@ -557,7 +635,8 @@ class LinearRoundPlanner:
             name = "+".join(dict.fromkeys(p for p in phases if p)) or "wait"
             fixed = any(p in ("descend", "lift") for p in phases)
             hold = any(p in ("grasp", "place") for p in phases)
-            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold))
+            carrying = tuple(arms[j] for j, p in enumerate(phases) if p == "transfer")
+            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold, carrying))
         paths: dict[int, np.ndarray] = {}
         t_sample = 0.0
 
@@ -565,16 +644,17 @@ class LinearRoundPlanner:
             return PlanResult(False, status, phase=name, timings_ms={
                 "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
 
-        for i, (name, a, b, _, fixed, _) in enumerate(moves):
+        for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
             qa, qb = w.compose(a, arms), w.compose(b, arms)
+            checker, sampler = self._checkers(carrying)
             if np.array_equal(a, b):
-                if not self.checker.is_valid(qa):
+                if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
                 continue
-            if self.checker.motion_valid(qa, qb, self.resolution) and (
+            if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
-            if self.sampler is None or fixed:
+            if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
                 return failed(PlanStatus.COLLISION, name)
             from lgp_binpick.motion.sampling import PlannerConfig
 
@@ -583,7 +663,7 @@ class LinearRoundPlanner:
             sub = tuple(arms[j] for j in moving)
             cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
             ts = time.perf_counter()
-            r = self.sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+            r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
             t_sample += (time.perf_counter() - ts) * 1e3
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
@@ -593,7 +673,7 @@ class LinearRoundPlanner:
             paths[i] = P
         t_chk = time.perf_counter()
         segs = []
-        for i, (name, a, b, grip, _, hold) in enumerate(moves):
+        for i, (name, a, b, grip, _, hold, _) in enumerate(moves):
             if i in paths:
                 # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
                 # (into the table or another arm, seen in MuJoCo), and re-checking it costs ~80 ms on four arms
@@ -776,7 +856,8 @@ class Pipeline:
 
             sampler = SamplingPlanner(self.workcell, self.checker)
         linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
-                                    arm_checker=self.arm_checker)
+                                    arm_checker=self.arm_checker, carry=self.config.carry_capsule,
+                                    arm_margin=self.config.arm_margin)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 

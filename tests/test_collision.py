@@ -163,3 +163,28 @@ def test_capsule_prefilter_follows_the_gripper():
     w.set_gripper(0, 0.0)
     after = pre.capsule_geometry_model().geometryObjects[gid].placement.translation
     assert np.linalg.norm(after - before) == pytest.approx(0.04, abs=1e-9)
+
+
+def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
+    """Two hands 20 cm apart along the line of their TCP x axes hold 22 cm capsules that overlap (the hands
+    themselves are thin in that direction and do not touch); 30 cm apart they are 8 cm clear. The carrying
+    checker is never more permissive than the planning checker (random states)."""
+    from lgp_binpick.pipeline import CARRIED, carrying_checker, planning_checker
+
+    plain = planning_checker(dual)
+    carry = carrying_checker(dual, [0, 1], 0.22, 0.025)
+    for gap, overlap in ((0.20, True), (0.30, False)):
+        qs = [solve_ik(dual, k, _pose((0.45, y, 0.25), 0.0)) for k, y in ((0, -gap / 2), (1, gap / 2))]
+        assert all(r.success for r in qs)
+        q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+        xs = [dual.tcp_pose(q, k).rotation[:, 0] for k in (0, 1)]
+        assert all(abs(abs(x[1]) - 1) < 1e-6 for x in xs)  # the capsules lie along world y, on one line
+        assert plain.is_valid(q)
+        assert carry.is_valid(q) is not overlap
+        if overlap:
+            assert (f"a0/{CARRIED}", f"a1/{CARRIED}") in carry.colliding_pairs(q)
+    for _ in range(300):
+        q = dual.random_configuration(rng)
+        assert plain.is_valid(q) or not carry.is_valid(q)
+    # the workcell's own geometry is untouched
+    assert not any(CARRIED in g.name for g in dual.geom_model.geometryObjects)

@@ -320,3 +320,20 @@ def test_experiment_resummarised_from_its_episodes(tmp_path):
     assert "picking_rate_vs_split_space" not in again["policies"]["kinematic"]  # only excentred compares with it
     with pytest.raises(InvalidInputError, match="not 'excentred'"):
         resummarise("excentred", tmp_path / "run", tmp_path / "y")
+
+
+def test_carried_object_capsule_option():
+    """carry_capsule is validated; with it the loop still plans and clears a small bin (kinematic world),
+    the transfer checked with the carried capsules."""
+    from lgp_binpick.errors import InvalidInputError
+
+    for bad in ((0.2,), (0.2, -0.01), (float("nan"), 0.02)):
+        with pytest.raises(InvalidInputError, match="carry_capsule"):
+            PipelineConfig(carry_capsule=bad)
+    p = load_sized_problem("centred", 1, n_objects=3)
+    cfg = PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic", carry_capsule=(0.22, 0.025))
+    pipe = Pipeline(p, cfg, seed=1)
+    rec = pipe.run()
+    assert rec.cleared, rec.to_dict(timings=False)
+    planner = pipe.planner.__self__
+    assert planner._carrying_cache  # some transfer was checked with the capsules

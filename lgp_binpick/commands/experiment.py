@@ -84,15 +84,16 @@ POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "exce
 #: variants a ``--policies`` name may add to a policy, ``quality/stagger/tilt``: fields of
 #: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
 #: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
-VARIANTS: dict[str, tuple[str, str, bool]] = {"stagger": ("action_space", "stagger", True),
-                                               "tilt": ("pipeline", "tilt_grasps", True)}
+VARIANTS: dict[str, tuple[str, str, object]] = {"stagger": ("action_space", "stagger", True),
+                                                 "tilt": ("pipeline", "tilt_grasps", True),
+                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025))}
 
 
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
     its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
     optionally with :data:`VARIANTS` after it (``kinematic/stagger``: joint actions may run in two waves;
-    ``/tilt``: tilted grasps). The sequential baseline is not added: name it to get the ``vs sequential``
+    ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a 22 x 2.5 cm capsule). The sequential baseline is not added: name it to get the ``vs sequential``
     column."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
