@@ -398,9 +398,11 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
     ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
     an elongated object gripped across its width lies. It is checked against every geometry of the other
-    arms and against the other carried capsules, with ``arm_margin`` [m]; not against the table or the bin
-    (the object leaves the bin floor during the lift) or its own arm. The fingers of the copy stand at the
-    hand's largest opening.
+    arms, with ``arm_margin`` [m]. Not against the table or the bin (the object leaves the bin floor during
+    the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
+    they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
+    arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
+    stand at the hand's largest opening.
     """
     import coal
     import pinocchio as pin
@@ -426,7 +428,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         owner.append(k)
     for i in range(n0, len(owner)):
         for g in range(len(owner)):
-            if owner[g] is not None and owner[g] != owner[i] and (g < n0 or g > i):
+            if owner[g] is not None and owner[g] != owner[i] and g < n0:
                 gm.addCollisionPair(pin.CollisionPair(min(i, g), max(i, g)))
     chk = CollisionChecker(workcell, margin=0.0, geom_model=gm)
     for k, cp in enumerate(gm.collisionPairs):

@@ -166,23 +166,28 @@ def test_capsule_prefilter_follows_the_gripper():
 
 
 def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
-    """Two hands 20 cm apart along the line of their TCP x axes hold 22 cm capsules that overlap (the hands
-    themselves are thin in that direction and do not touch); 30 cm apart they are 8 cm clear. The carrying
-    checker is never more permissive than the planning checker (random states)."""
+    """Two hands 15 cm apart along their TCP x axes (world y), offset by half the jaw opening in x so that
+    a finger of each stands on the other's capsule line: each 22 cm capsule reaches into the other arm's
+    finger, while the hands themselves (thin along y) do not touch; 30 cm apart all is clear. The capsules
+    are not checked against each other. The carrying checker is never more permissive than the planning
+    checker (random states)."""
     from lgp_binpick.pipeline import CARRIED, carrying_checker, planning_checker
 
     plain = planning_checker(dual)
     carry = carrying_checker(dual, [0, 1], 0.22, 0.025)
-    for gap, overlap in ((0.20, True), (0.30, False)):
-        qs = [solve_ik(dual, k, _pose((0.45, y, 0.25), 0.0)) for k, y in ((0, -gap / 2), (1, gap / 2))]
+    for gap, overlap in ((0.15, True), (0.30, False)):
+        half = dual.spec.gripper.max_opening / 2
+        qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -gap / 2), (1, 0.45 + half, gap / 2))]
         assert all(r.success for r in qs)
         q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
         xs = [dual.tcp_pose(q, k).rotation[:, 0] for k in (0, 1)]
-        assert all(abs(abs(x[1]) - 1) < 1e-6 for x in xs)  # the capsules lie along world y, on one line
+        assert all(abs(abs(x[1]) - 1) < 1e-6 for x in xs)  # the capsules lie along world y
         assert plain.is_valid(q)
         assert carry.is_valid(q) is not overlap
         if overlap:
-            assert (f"a0/{CARRIED}", f"a1/{CARRIED}") in carry.colliding_pairs(q)
+            hits = carry.colliding_pairs(q)
+            for k, other in (("a0", "a1/"), ("a1", "a0/")):  # each capsule against the other arm, not the capsule
+                assert any(f"{k}/{CARRIED}" in (a, b) and (a + b).count(CARRIED) == 1 and other in (a + b) for a, b in hits), hits
     for _ in range(300):
         q = dual.random_configuration(rng)
         assert plain.is_valid(q) or not carry.is_valid(q)
