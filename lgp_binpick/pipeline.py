@@ -376,11 +376,18 @@ def planning_checker(workcell: Workcell, arm_margin: float = 0.01) -> CollisionC
     """A checker of every pair, exact for arm-environment and self pairs, with a safety margin ``arm_margin``
     [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres proud of the
     meshes that Coal checks)."""
+    owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
+    return _with_arm_margin(CollisionChecker(workcell, margin=0.0), owner, arm_margin)
+
+
+def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float) -> CollisionChecker:
+    """``chk`` with the security margin ``arm_margin`` [m] on every pair of geometries of two different arms
+    (``owner``: the arm of each geometry of its model, None for the environment), and its broadphase
+    rebuilt for the new margins."""
     import pinocchio as pin
 
-    chk = CollisionChecker(workcell, margin=0.0)
-    for k, cp in enumerate(workcell.geom_model.collisionPairs):
-        a1, a2 = workcell.geometry_arm(cp.first), workcell.geometry_arm(cp.second)
+    for k, cp in enumerate(chk.geom_model.collisionPairs):
+        a1, a2 = owner[cp.first], owner[cp.second]
         if a1 is not None and a2 is not None and a1 != a2:
             chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
     chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
@@ -426,17 +433,11 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         gm.addGeometryObject(pin.GeometryObject(f"{workcell.arm(k).name}/{CARRIED}", f.parentJoint, f.parentFrame, T,
                                                 coal.Capsule(float(radius), float(length))))
         owner.append(k)
-    for i in range(n0, len(owner)):
-        for g in range(len(owner)):
-            if owner[g] is not None and owner[g] != owner[i] and g < n0:
-                gm.addCollisionPair(pin.CollisionPair(min(i, g), max(i, g)))
-    chk = CollisionChecker(workcell, margin=0.0, geom_model=gm)
-    for k, cp in enumerate(gm.collisionPairs):
-        a1, a2 = owner[cp.first], owner[cp.second]
-        if a1 is not None and a2 is not None and a1 != a2:
-            chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
-    chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
-    return chk
+    for i in range(n0, len(owner)):  # each capsule against the geometries of the other arms
+        for g in range(n0):
+            if owner[g] is not None and owner[g] != owner[i]:
+                gm.addCollisionPair(pin.CollisionPair(g, i))
+    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
 
 
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
@@ -493,9 +494,7 @@ class LinearRoundPlanner:
         key = tuple(sorted(carrying))
         if key not in self._carrying_cache:
             chk = carrying_checker(self.workcell, key, *self.carry, arm_margin=self.arm_margin)
-            smp = None
-            if self.sampler is not None:
-                smp = type(self.sampler)(self.workcell, chk)
+            smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
         return self._carrying_cache[key]
 
@@ -940,14 +939,14 @@ class Pipeline:
             T = poses[o.id]
             tilt = np.pi if T[2, 2] < -np.cos(np.radians(35)) else np.radians(35)
             gs = self.problem.spec(o).grasps(T, 0.01, max_tilt=tilt, object_id=o.id)
+            seen = [g for g in gs if visible(self.problem, o.id, poses, g)]
             if not gs:
                 out[o.id] = "no_top_grasp"
-            elif not any(visible(self.problem, o.id, poses, g) for g in gs):
+            elif not seen:
                 out[o.id] = "covered"
             elif self._object_failures.get(o.id, 0) >= self.config.max_object_failures:
                 out[o.id] = "failed"
             else:
-                seen = [g for g in gs if visible(self.problem, o.id, poses, g)]
                 ok = any(reach(self.workcell, self.checker, k, g, self.config.action_space, self.cache).success
                          for g in seen for k in range(self.workcell.n_arms))
                 out[o.id] = "missed" if ok else "unreachable"
