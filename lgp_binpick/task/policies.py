@@ -391,8 +391,11 @@ def _positions(space: ActionSpace, arms: Sequence[int]) -> list[np.ndarray]:
     return [np.array([c.grasp.position for c in space.candidates[a]]).reshape(-1, 3) for a in arms]
 
 
-def _quality_sum(space, arms, idx) -> np.ndarray:
+def _quality_sum(space, arms, idx, f=None) -> np.ndarray:
+    """Per combination of ``idx``, the sum over its arms of the grasp qualities (or of ``f`` of them)."""
     qs = [np.array([c.grasp.quality for c in space.candidates[a]], float) for a in arms]
+    if f is not None:
+        qs = [f(q) for q in qs]
     return sum(q[idx[:, j]] for j, q in enumerate(qs))
 
 
@@ -422,8 +425,7 @@ class JointQuality(GeometryAware):
     floor = 1e-3
 
     def scores(self, context, arms, idx):
-        qs = [np.log(np.maximum([c.grasp.quality for c in context.space.candidates[a]], self.floor)) for a in arms]
-        return sum(q[idx[:, j]] for j, q in enumerate(qs))
+        return _quality_sum(context.space, arms, idx, lambda q: np.log(np.maximum(q, self.floor)))
 
 
 @register_policy("distance")
