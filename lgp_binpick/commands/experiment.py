@@ -56,6 +56,31 @@ class Arm:
     pipeline: tuple[tuple[str, float | int | bool], ...] = ()
 
 
+#: variants a policy name may carry after it, ``quality/stagger/tilt``: the fields of
+#: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
+#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
+VARIANTS: dict[str, tuple[str, str, object]] = {"stagger": ("action_space", "stagger", True),
+                                                 "tilt": ("pipeline", "tilt_grasps", True),
+                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025))}
+
+
+def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
+    """The arm ``policy/variant/...`` (:data:`VARIANTS`) on ``problem``, keyed ``key`` (default ``name``).
+
+    Raises:
+        UnknownNameError: a variant that is not in :data:`VARIANTS` (lists the valid ones).
+    """
+    base, *variants = name.split("/")
+    fields: dict[str, list] = {"action_space": [], "pipeline": []}
+    for v in variants:
+        if v not in VARIANTS:
+            raise UnknownNameError("policy variant", v, VARIANTS)
+        where, field_name, value = VARIANTS[v]
+        fields[where].append((field_name, value))
+    return Arm(name if key is None else key, base, problem, max_rounds=max_rounds, params=params,
+               action_space=tuple(fields["action_space"]), pipeline=tuple(fields["pipeline"]))
+
+
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "centred": (Arm("split_space", "split_space", "centred"), Arm("kinematic", "kinematic", "centred"),
                 Arm("sequential", "sequential", "centred")),
@@ -63,15 +88,11 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
     "policies": tuple(Arm(p, p, "centred") for p in ("kinematic", "distance", "quality", "weighted", "clearance", "kinematic_search",
                                                    "joint_quality")),
     # simultaneous only (the paper's setting), then with staggered joint actions allowed (ours)
-    "four-arm": (Arm("kinematic", "kinematic", "four_arm", max_rounds=1),
-                 Arm("kinematic_search", "kinematic_search", "four_arm", max_rounds=1),
-                 Arm("kinematic/stagger", "kinematic", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
-                 Arm("kinematic_search/stagger", "kinematic_search", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
-                 Arm("kinematic_search/stagger/centre", "kinematic_search", "four_arm", max_rounds=1, params=(("layout", "centre"),),
-                     action_space=(("stagger", True),)),
-                 Arm("quality/stagger", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),)),
-                 Arm("quality/stagger/tilt", "quality", "four_arm", max_rounds=1, action_space=(("stagger", True),),
-                     pipeline=(("tilt_grasps", True),))),
+    "four-arm": (*(variant_arm(n, "four_arm", max_rounds=1) for n in (
+                     "kinematic", "kinematic_search", "kinematic/stagger", "kinematic_search/stagger")),
+                 variant_arm("kinematic_search/stagger", "four_arm", max_rounds=1, params=(("layout", "centre"),),
+                             key="kinematic_search/stagger/centre"),
+                 *(variant_arm(n, "four_arm", max_rounds=1) for n in ("quality/stagger", "quality/stagger/tilt"))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
@@ -81,20 +102,12 @@ POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "exce
                                               "policies": ("centred", 40), "four-arm": ("four_arm", 1)}
 
 
-#: variants a ``--policies`` name may add to a policy, ``quality/stagger/tilt``: fields of
-#: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
-#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
-VARIANTS: dict[str, tuple[str, str, object]] = {"stagger": ("action_space", "stagger", True),
-                                                 "tilt": ("pipeline", "tilt_grasps", True),
-                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025))}
-
-
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
     its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
-    optionally with :data:`VARIANTS` after it (``kinematic/stagger``: joint actions may run in two waves;
-    ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a 22 x 2.5 cm capsule). The sequential baseline is not added: name it to get the ``vs sequential``
-    column."""
+    optionally with :data:`VARIANTS` after it (:func:`variant_arm`; ``kinematic/stagger``: joint actions
+    may run in two waves; ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a capsule). The
+    sequential baseline is not added: name it to get the ``vs sequential`` column."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
     if not policies:
@@ -113,17 +126,9 @@ def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[A
         if pol in own:
             out.append(own[pol])
             continue
-        base, *variants = pol.split("/")
-        if base not in policy_names():
+        if pol.split("/")[0] not in policy_names():
             raise UnknownNameError("policy or arm", pol, sorted(set(policy_names()) | set(own)))
-        fields: dict[str, list] = {"action_space": [], "pipeline": []}
-        for v in variants:
-            if v not in VARIANTS:
-                raise UnknownNameError(f"variant of {pol!r}", v, VARIANTS)
-            where, field_name, value = VARIANTS[v]
-            fields[where].append((field_name, value))
-        out.append(Arm(pol, base, problem, max_rounds=max_rounds, action_space=tuple(fields["action_space"]),
-                       pipeline=tuple(fields["pipeline"])))
+        out.append(variant_arm(pol, problem, max_rounds=max_rounds))
     return tuple(out)
 
 
@@ -333,8 +338,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
     ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
     lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
-    ended neither in the bin nor in a drop zone. ``picks_per_exec_min`` is the throughput: picks per minute of simulated execution (rounds differ in
-    length: a staggered round takes longer than a simultaneous one).
+    ended neither in the bin nor in a drop zone. ``picks_per_exec_min`` is the throughput: picks per minute
+    of simulated execution (rounds differ in length: a staggered round takes longer than a simultaneous one).
     """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
