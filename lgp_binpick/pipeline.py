@@ -88,6 +88,10 @@ class PipelineConfig:
             in the collision checks (and sampling) of the transfer phase (:func:`carrying_checker`; not
             in the lift, where the straight-up motion is fixed and the neighbours' hands are close); None:
             carried objects are not modelled.
+        carry_from_image: each carried object's capsule is sized from the round's depth image instead
+            (:func:`~lgp_binpick.pipeline_perception.carried_extent`: the seen object's extent along the
+            TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
+            where the image gives none (the oracle's grasps, a grasp pixel off every object).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -113,6 +117,7 @@ class PipelineConfig:
     max_object_failures: int = 2
     tilt_grasps: bool = False
     carry_capsule: tuple[float, float] | None = None
+    carry_from_image: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -399,7 +404,8 @@ CARRIED = "carried_object"
 
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01) -> CollisionChecker:
+                     arm_margin: float = 0.01, shapes: dict[int, tuple[float, float, float]] | None = None
+                     ) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
@@ -409,7 +415,8 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
     the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
     they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
     arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
-    stand at the hand's largest opening.
+    stand at the hand's largest opening. ``shapes`` gives some arms their own capsule instead (see
+    :func:`set_carried`).
     """
     import coal
     import pinocchio as pin
@@ -437,7 +444,31 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
+    chk = _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
+    for k, shape in (shapes or {}).items():
+        set_carried(chk, workcell, k, *shape)
+    return chk
+
+
+def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
+                radius: float) -> None:
+    """Resize the capsule of ``arm`` in a :func:`carrying_checker` in place: the segment from ``x_lo`` to
+    ``x_hi`` [m] along the TCP's x axis, of ``radius`` [m] (as :func:`~lgp_binpick.pipeline_perception.
+    carried_extent` measures it). The checker's broadphase sees the change at its next query."""
+    import pinocchio as pin
+
+    if not (np.isfinite([x_lo, x_hi, radius]).all() and x_hi >= x_lo and radius > 0):
+        raise InvalidInputError(f"a carried capsule needs x_lo <= x_hi and radius > 0 [m], got {x_lo}, {x_hi}, {radius}")
+    name = f"{workcell.arm(arm).name}/{CARRIED}"
+    if not checker.geom_model.existGeometryName(name):
+        raise InvalidInputError(f"the checker has no carried capsule for arm {arm} (it was built for other arms)")
+    go = checker.geom_model.geometryObjects[checker.geom_model.getGeometryId(name)]
+    f = workcell.model.frames[workcell.arm(arm).tcp_frame_id]
+    go.placement = f.placement * pin.SE3(pin.utils.rpyToMatrix(0.0, np.pi / 2, 0.0), np.array([0.5 * (x_lo + x_hi), 0.0, 0.0]))
+    cap = go.geometry
+    cap.radius = float(radius)
+    cap.halfLength = max(1e-4, 0.5 * float(x_hi - x_lo))
+    cap.computeLocalAABB()
 
 
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
@@ -472,8 +503,10 @@ class LinearRoundPlanner:
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
                  hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
-                 carry: tuple[float, float] | None = None, arm_margin: float = 0.01):
+                 carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
+                 carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None):
         self.carry = carry
+        self.carry_shape = carry_shape
         self.arm_margin = float(arm_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
@@ -485,18 +518,31 @@ class LinearRoundPlanner:
         self.resolution = float(resolution)
         self.hold = float(hold)
 
-    def _checkers(self, carrying: Sequence[int]) -> tuple:
-        """The (checker, sampler) of a step in which the arms ``carrying`` carry their objects: with
-        ``carry`` set, a :func:`carrying_checker` and a sampler on it (built once per arm set); otherwise,
-        or when no arm carries, the planner's own."""
-        if self.carry is None or not carrying:
+    def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None) -> tuple:
+        """The (checker, sampler) of a step in which the arms ``carrying`` carry their objects (``grasps``:
+        the grasp of each arm): with ``carry`` or ``carry_shape`` set, a :func:`carrying_checker` and a
+        sampler on it (built once per arm set), each capsule sized by ``carry_shape`` of the arm's grasp
+        where it gives a size, else ``carry``'s (length, radius) centred at the TCP; the arms with neither
+        carry a capsule too small to touch anything. Otherwise, or when no arm carries, the planner's own."""
+        if (self.carry is None and self.carry_shape is None) or not carrying:
             return self.checker, self.sampler
         key = tuple(sorted(carrying))
         if key not in self._carrying_cache:
-            chk = carrying_checker(self.workcell, key, *self.carry, arm_margin=self.arm_margin)
+            length, radius = self.carry if self.carry is not None else (1e-4, 1e-4)
+            chk = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
-        return self._carrying_cache[key]
+        chk, smp = self._carrying_cache[key]
+        if self.carry_shape is not None:
+            for k in key:
+                g = (grasps or {}).get(k)
+                shape = None if g is None else self.carry_shape(g)
+                if shape is None:
+                    # ``carry``'s centred capsule (the margin pairs make even a point capsule reach 1 cm)
+                    L, r = self.carry if self.carry is not None else (1e-4, 1e-4)
+                    shape = (-0.5 * L, 0.5 * L, r)
+                set_carried(chk, self.workcell, k, *shape)
+        return chk, smp
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
@@ -571,7 +617,7 @@ class LinearRoundPlanner:
             if name in ("grasp", "place"):
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(arms if name == "transfer" else ())
+            checker, sampler = self._checkers(arms if name == "transfer" else (), {c.arm: c.grasp for c in choice})
             if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
@@ -647,7 +693,7 @@ class LinearRoundPlanner:
 
         for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(carrying)
+            checker, sampler = self._checkers(carrying, {c.arm: c.grasp for c in choice})
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
@@ -819,6 +865,8 @@ class Pipeline:
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
+        self._image = self._points = None  # this round's depth image and its surface points (detector grasps)
+        self._shapes: dict[tuple, tuple | None] = {}
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
         #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
@@ -858,7 +906,8 @@ class Pipeline:
             sampler = SamplingPlanner(self.workcell, self.checker)
         linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
-                                    arm_margin=self.config.arm_margin)
+                                    arm_margin=self.config.arm_margin,
+                                    carry_shape=self._carried_shape if self.config.carry_from_image else None)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 
@@ -875,13 +924,30 @@ class Pipeline:
                 from lgp_binpick.pipeline_perception import make_detector
 
                 self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps)
-            gs = self._detector(self.world.depth_image())
+            image = self.world.depth_image()
+            gs = self._detector(image)
+            self._image, self._points, self._shapes = image, None, {}
         z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
         gs = [g if g.position[2] >= z_min else
               Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
               for g in gs]
         return [g for g in gs if self._grasp_key(g) not in self._failed
                 and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
+
+    def _carried_shape(self, grasp: Grasp) -> tuple[float, float, float] | None:
+        """The capsule of the object ``grasp`` would carry, from this round's depth image
+        (:func:`~lgp_binpick.pipeline_perception.carried_extent`, once per grasp); None without an image."""
+        if self._image is None:
+            return None
+        key = (tuple(np.asarray(grasp.position).tolist()), float(grasp.yaw), tuple(np.asarray(grasp.approach).tolist()))
+        if key not in self._shapes:
+            from lgp_binpick.perception.postprocess import surface_points
+            from lgp_binpick.pipeline_perception import carried_extent
+
+            if self._points is None:
+                self._points = surface_points(self._image.depth, self._image.camera)
+            self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top)
+        return self._shapes[key]
 
     @staticmethod
     def _grasp_key(g: Grasp) -> tuple:

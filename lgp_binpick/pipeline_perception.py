@@ -122,6 +122,58 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
     return replace(grasp, position=top - depth * n, approach=-n)
 
 
+def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
+                   above: float = 0.003, step: float = 0.006, min_radius: float = 0.01,
+                   max_radius: float = 0.04) -> tuple[float, float, float] | None:
+    """A capsule for the object ``grasp`` would carry, sized from the depth image: ``(x_lo, x_hi, radius)``
+    [m], a segment from ``x_lo`` to ``x_hi`` along the TCP's x axis (across the jaws and the approach)
+    and its radius, in the grasp's TCP frame.
+
+    The object is the region of the image grown from the grasp's pixel over pixels seen more than
+    ``above`` [m] over ``floor_z`` whose neighbours differ in height by less than ``step`` [m] (an object's
+    outline is a jump in depth; touching objects of one height merge, which only makes the capsule
+    larger), within ``reach`` [m] of the grasp in the table plane. Its seen points, in the TCP frame, give
+    the segment (their x range) and the radius (their largest distance from the TCP's x axis, at least half
+    the grasp width, clipped to ``[min_radius, max_radius]``). ``points``: (H, W, 3) world points of the
+    depth image. None where the grasp's pixel is outside the image or not on an object."""
+    r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
+    r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
+    h, w = points.shape[:2]
+    if not (0 <= r0 < h and 0 <= c0 < w):
+        return None
+    # a window around the grasp holding the reach (the pixel size at the grasp's depth)
+    px = 2.0 * math.tan(math.radians(camera.fovy_deg) / 2.0) * max(1e-3, float(camera.T_world_camera[2, 3] - grasp.position[2])) / camera.height
+    span = int(math.ceil(reach / px)) + 1
+    r_lo, c_lo = max(0, r0 - span), max(0, c0 - span)
+    P = points[r_lo:r0 + span + 1, c_lo:c0 + span + 1]
+    z = P[..., 2]
+    ok = np.isfinite(P).all(axis=-1) & (z > floor_z + above)
+    ok &= np.linalg.norm(P[..., :2] - np.asarray(grasp.position[:2]), axis=-1) <= reach
+    seed = (r0 - r_lo, c0 - c_lo)
+    if not ok[seed]:
+        return None
+    zf = np.where(ok, z, np.nan)
+    # 4-neighbour links whose height step is small enough (down / right; the same links serve both ways)
+    with np.errstate(invalid="ignore"):
+        down = np.abs(zf[1:] - zf[:-1]) < step
+        right = np.abs(zf[:, 1:] - zf[:, :-1]) < step
+    region = np.zeros(ok.shape, bool)
+    region[seed] = True
+    while True:
+        grown = region.copy()
+        grown[1:] |= region[:-1] & down
+        grown[:-1] |= region[1:] & down
+        grown[:, 1:] |= region[:, :-1] & right
+        grown[:, :-1] |= region[:, 1:] & right
+        if np.array_equal(grown, region):
+            break
+        region = grown
+    Q = (P[region] - np.asarray(grasp.position, float)) @ grasp.rotation  # rows: points in the TCP frame
+    rad = float(np.sqrt(Q[:, 1] ** 2 + Q[:, 2] ** 2).max())
+    rad = min(max_radius, max(min_radius, rad, 0.5 * float(grasp.width)))
+    return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
+
+
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
                   z_min: float | None = None, tilt: bool = False) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).

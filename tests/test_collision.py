@@ -193,3 +193,35 @@ def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
         assert plain.is_valid(q) or not carry.is_valid(q)
     # the workcell's own geometry is untouched
     assert not any(CARRIED in g.name for g in dual.geom_model.geometryObjects)
+
+
+def test_carried_capsule_resized_in_place(dual, rng):
+    """set_carried moves and resizes an arm's capsule in a carrying checker: a centred one agrees with a
+    checker built at that size (random states), and on the hands 15 cm apart along arm 0's TCP x axis a
+    capsule reaching forward to the other arm's finger collides, one reaching backwards does not."""
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.pipeline import carrying_checker, set_carried
+
+    moved = carrying_checker(dual, [0, 1], 0.22, 0.025)
+    for k in (0, 1):
+        set_carried(moved, dual, k, -0.06, 0.06, 0.02)
+    built = carrying_checker(dual, [0, 1], 0.12, 0.02)
+    for _ in range(300):
+        q = dual.random_configuration(rng)
+        assert moved.is_valid(q) == built.is_valid(q)
+    half = dual.spec.gripper.max_opening / 2
+    qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -0.075), (1, 0.45 + half, 0.075))]
+    q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+    ahead = float(np.sign(dual.tcp_pose(q, 0).rotation[1, 0]))  # +1: arm 0's TCP x points to arm 1 (world +y)
+    set_carried(moved, dual, 1, -0.001, 0.001, 0.001)
+    lo, hi = sorted((0.0, 0.2 * ahead))
+    set_carried(moved, dual, 0, lo, hi, 0.02)
+    assert not moved.is_valid(q)
+    lo, hi = sorted((0.0, -0.2 * ahead))
+    set_carried(moved, dual, 0, lo, hi, 0.02)
+    assert moved.is_valid(q)
+    with pytest.raises(InvalidInputError, match="radius"):
+        set_carried(moved, dual, 0, 0.1, 0.0, 0.02)
+    only0 = carrying_checker(dual, [0], 0.22, 0.025)
+    with pytest.raises(InvalidInputError, match="no carried capsule for arm 1"):
+        set_carried(only0, dual, 1, 0.0, 0.1, 0.02)

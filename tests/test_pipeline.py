@@ -134,10 +134,20 @@ def test_detector_grasps_drive_the_loop():
 
     p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
-    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", grasps="detector", executor="mujoco", max_rounds=1),
-                    seed=1, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", grasps="detector", executor="mujoco", max_rounds=1,
+                                                  carry_from_image=True), seed=1, world=world)
     r = pipe.step(0)
     assert r.grasps > 0 and r.perception_ms > 0
+    # the transfer was checked with each carried capsule sized from this round's depth image
+    from lgp_binpick.pipeline import CARRIED
+
+    assert r.status == "executed"
+    chk, _ = pipe.planner.__self__._carrying_cache[tuple(sorted(r.arms))]
+    for k in r.arms:
+        x_lo, x_hi, rad = pipe._carried_shape(pipe.plans[-1].action.grasps[k])
+        assert x_lo <= 0.0 <= x_hi and 0.01 <= rad <= 0.04  # the grasp point is on the seen object
+        cap = chk.geom_model.geometryObjects[chk.geom_model.getGeometryId(f"{pipe.workcell.arm(k).name}/{CARRIED}")].geometry
+        assert cap.radius == pytest.approx(rad) and cap.halfLength == pytest.approx(max(1e-4, 0.5 * (x_hi - x_lo)))
 
 
 def test_kinematic_world_is_explicit():

@@ -101,3 +101,29 @@ def test_flat_or_steep_surfaces(cell):
     a = -out.approach
     assert np.degrees(np.arccos(a[2])) == pytest.approx(45.0, abs=1e-6)  # clipped to max_tilt ...
     assert abs(a[0]) < 0.02 and a[1] < 0  # ... with the plate's azimuth kept
+
+
+def test_carried_extent_is_the_seen_object_in_the_tcp_frame(cell):
+    """A 10 cm bar along y, 34 mm high, grasped across (closing along x) 2 cm off its middle: the capsule
+    runs along the bar (the TCP's x axis is world y) from its one end to the other, with the radius of
+    the bar's seen top edge about the TCP; a neighbour beyond a gap is not part of it, one touching it at
+    the same height is; a grasp pixel on the table gives none."""
+    from lgp_binpick.camera import backproject
+    from lgp_binpick.pipeline_perception import carried_extent
+
+    def points(boxes):
+        cam = cell.camera
+        h = _heights(cell, boxes)
+        rows, cols = np.indices(h.shape)
+        return backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
+
+    bar = (0.433, 0.467, -0.05, 0.05, 0.034)
+    g = Grasp((0.45, 0.02, 0.017), 0.0, 0.034)
+    sign = float(g.rotation[1, 0])  # TCP x along world +y or -y
+    for boxes, y_far in (([bar], 0.05), ([bar, (0.433, 0.467, 0.06, 0.12, 0.034)], 0.05),
+                         ([bar, (0.433, 0.467, 0.05, 0.12, 0.034)], 0.12)):
+        x_lo, x_hi, r = carried_extent(g, points(boxes), cell.camera, 0.0)
+        ends = sorted((sign * (-0.05 - 0.02), sign * (y_far - 0.02)))
+        assert x_lo == pytest.approx(ends[0], abs=0.005) and x_hi == pytest.approx(ends[1], abs=0.005)
+        assert r == pytest.approx(np.hypot(0.017, 0.017), abs=0.004)
+    assert carried_extent(Grasp((0.30, 0.0, 0.017), 0.0, 0.03), points([bar]), cell.camera, 0.0) is None

@@ -61,7 +61,8 @@ class Arm:
 #: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
 VARIANTS: dict[str, tuple[str, str, object]] = {"stagger": ("action_space", "stagger", True),
                                                  "tilt": ("pipeline", "tilt_grasps", True),
-                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025))}
+                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025)),
+                                                 "seen": ("pipeline", "carry_from_image", True)}
 
 
 def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
@@ -106,7 +107,7 @@ def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[A
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
     its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
     optionally with :data:`VARIANTS` after it (:func:`variant_arm`; ``kinematic/stagger``: joint actions
-    may run in two waves; ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a capsule). The
+    may run in two waves; ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a capsule; ``/seen``: each capsule sized from the depth image). The
     sequential baseline is not added: name it to get the ``vs sequential`` column."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
