@@ -58,11 +58,15 @@ class Arm:
 
 #: variants a policy name may carry after it, ``quality/stagger/tilt``: the fields of
 #: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
-#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) they set
-VARIANTS: dict[str, tuple[str, str, object]] = {"stagger": ("action_space", "stagger", True),
-                                                 "tilt": ("pipeline", "tilt_grasps", True),
-                                                 "carry": ("pipeline", "carry_capsule", (0.22, 0.025)),
-                                                 "seen": ("pipeline", "carry_from_image", True)}
+#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) each sets
+VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
+    "stagger": (("action_space", "stagger", True),),
+    "tilt": (("pipeline", "tilt_grasps", True),),
+    "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
+    "seen": (("pipeline", "carry_from_image", True),),
+    # more of the policy's ranked actions go to the planner before the sequential fallback
+    "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
+}
 
 
 def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
@@ -76,8 +80,8 @@ def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (
     for v in variants:
         if v not in VARIANTS:
             raise UnknownNameError("policy variant", v, VARIANTS)
-        where, field_name, value = VARIANTS[v]
-        fields[where].append((field_name, value))
+        for where, field_name, value in VARIANTS[v]:
+            fields[where].append((field_name, value))
     return Arm(name if key is None else key, base, problem, max_rounds=max_rounds, params=params,
                action_space=tuple(fields["action_space"]), pipeline=tuple(fields["pipeline"]))
 
