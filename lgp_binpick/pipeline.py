@@ -404,8 +404,7 @@ CARRIED = "carried_object"
 
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01, shapes: dict[int, tuple[float, float, float]] | None = None
-                     ) -> CollisionChecker:
+                     arm_margin: float = 0.01) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
@@ -415,8 +414,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
     the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
     they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
     arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
-    stand at the hand's largest opening. ``shapes`` gives some arms their own capsule instead (see
-    :func:`set_carried`).
+    stand at the hand's largest opening. :func:`set_carried` resizes a capsule in place.
     """
     import coal
     import pinocchio as pin
@@ -444,10 +442,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-    chk = _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
-    for k, shape in (shapes or {}).items():
-        set_carried(chk, workcell, k, *shape)
-    return chk
+    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
 
 
 def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
