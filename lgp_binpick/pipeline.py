@@ -92,6 +92,9 @@ class PipelineConfig:
             (:func:`~lgp_binpick.pipeline_perception.carried_extent`: the seen object's extent along the
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
+        width_from_image: the detector's grasp may open to the object's width seen in the depth image
+            instead of the network's, where the hand then goes deeper
+            (:func:`~lgp_binpick.pipeline_perception.make_detector`).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -116,6 +119,7 @@ class PipelineConfig:
     arm_margin: float = 0.01
     max_object_failures: int = 2
     tilt_grasps: bool = False
+    width_from_image: bool = False
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()
@@ -918,7 +922,8 @@ class Pipeline:
             if self._detector is None:
                 from lgp_binpick.pipeline_perception import make_detector
 
-                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps)
+                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps,
+                                               width_from_image=self.config.width_from_image)
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image, self._points, self._shapes = image, None, {}

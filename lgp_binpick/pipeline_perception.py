@@ -29,6 +29,39 @@ def _footprint_max(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: f
     return float(heights[r[inside], c[inside]].max())
 
 
+def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: float, max_width: float,
+               step: float = 0.0015, drop: float = 0.006, above: float = 0.003, pixel: float = 0.003) -> float | None:
+    """Width [m] of the object seen under ``grasp`` along its closing line, from the depth image.
+
+    From the grasp point outwards, both ways, the line is followed in ``step`` [m] samples while the seen
+    surface stays more than ``above`` [m] over ``floor_z`` and does not drop by more than ``drop`` [m]
+    from one sample to the next (an object's outline is a jump in depth); the width is the distance between
+    the two last samples plus ``pixel`` [m] (the last pixel's own extent). None where the grasp point is not
+    on an object or the run is wider than ``max_width`` [m] (the hand could not enclose it)."""
+    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+    p = np.asarray(grasp.position, float)
+    ts = np.arange(0.0, 0.5 * max_width + 1e-9, step)
+    ends = []
+    for sgn in (1.0, -1.0):
+        xy = p[:2] + sgn * ts[:, None] * c
+        r, col, _ = project(camera, np.concatenate([xy, np.full((len(xy), 1), p[2])], axis=1))
+        r, col = np.round(r).astype(int), np.round(col).astype(int)
+        inside = (r >= 0) & (r < heights.shape[0]) & (col >= 0) & (col < heights.shape[1])
+        h = np.full(len(ts), np.nan)
+        h[inside] = heights[r[inside], col[inside]]
+        if not (np.isfinite(h[0]) and h[0] > floor_z + above):
+            return None
+        last = None
+        for i in range(1, len(ts)):
+            if not np.isfinite(h[i]) or h[i] <= floor_z + above or h[i] < h[i - 1] - drop:
+                last = ts[i - 1]
+                break
+        if last is None:
+            return None  # still on the object at half the largest width
+        ends.append(last)
+    return float(ends[0] + ends[1] + pixel)
+
+
 def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, floor_z: float, z_min: float,
                  widths: tuple[float, ...] | None = None) -> tuple[Grasp, float]:
     """Grasp height and opening from the hand model on the depth image.
@@ -175,7 +208,8 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
 
 
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
-                  z_min: float | None = None, tilt: bool = False) -> Callable[[object], list[Grasp]]:
+                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = False
+                  ) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -183,7 +217,9 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     (:class:`~lgp_binpick.perception.postprocess.GripperShape`, the Franka hand of the cell), and each
     grasp's height and opening come from :func:`grasp_height` (TCP not below ``z_min`` [m], by default the
     table top plus the pads' reach below the TCP plus 3 mm). With ``tilt`` a grasp on a tilted flat surface
-    approaches along its normal (:func:`tilt_to_surface`)."""
+    approaches along its normal (:func:`tilt_to_surface`). With ``width_from_image``, :func:`grasp_height`
+    also tries the object's width seen in the depth image along the closing line (:func:`seen_width`),
+    where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -198,7 +234,16 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
             return grasps
         points = surface_points(image.depth, image.camera)
         heights = points[..., 2]
-        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo) for g in grasps]
+        w_max = shape.max_opening - shape.open_margin
+
+        def widths(g: Grasp) -> tuple[float, ...] | None:
+            if not width_from_image:
+                return None
+            w = seen_width(g, heights, image.camera, cell.table_top, shape.max_opening)
+            own = min(float(g.width), w_max)
+            return (own, w) if w is not None and own < w <= w_max else None
+
+        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, widths(g)) for g in grasps]
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera), grip) for g, grip in refined]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within

@@ -127,3 +127,35 @@ def test_carried_extent_is_the_seen_object_in_the_tcp_frame(cell):
         assert x_lo == pytest.approx(ends[0], abs=0.005) and x_hi == pytest.approx(ends[1], abs=0.005)
         assert r == pytest.approx(np.hypot(0.017, 0.017), abs=0.004)
     assert carried_extent(Grasp((0.30, 0.0, 0.017), 0.0, 0.03), points([bar]), cell.camera, 0.0) is None
+
+
+def test_seen_width_is_the_object_under_the_closing_line(cell):
+    """The width seen along the closing line is the bar's 34 mm (within a pixel, ~3 mm at 1 m), also from a
+    grasp point 8 mm off its middle and for a bar lying on a wider, lower plate (a 20 mm step down is an
+    outline); None on the table and on a plate wider than the hand opens."""
+    from lgp_binpick.pipeline_perception import seen_width
+
+    cam, shape = cell.camera, GripperShape()
+    bar = (0.433, 0.467, -0.05, 0.05, 0.034)
+    for boxes, x in (([bar], 0.45), ([bar], 0.458), ([bar, (0.40, 0.50, -0.08, 0.08, 0.014)], 0.45)):
+        w = seen_width(Grasp((x, 0.0, 0.034), 0.0, 0.01), _heights(cell, boxes), cam, 0.0, shape.max_opening)
+        assert w == pytest.approx(0.034, abs=0.0045), (boxes, x, w)
+    assert seen_width(Grasp((0.30, 0.0, 0.0), 0.0, 0.01), _heights(cell, [bar]), cam, 0.0, shape.max_opening) is None
+    plate = _heights(cell, [(0.38, 0.52, -0.05, 0.05, 0.012)])
+    assert seen_width(Grasp((0.45, 0.0, 0.012), 0.0, 0.01), plate, cam, 0.0, shape.max_opening) is None
+
+
+def test_a_seen_width_takes_the_pads_off_the_object_itself(cell):
+    """The network's 5 mm on the 34 mm bar opens the pads to 17.5 mm from the middle, onto the bar's own
+    edge: the hand does not get down (grip -1, the grasp left at the seen top). Offered the seen width as
+    well, grasp_height takes it and goes to the bar's mid-height, as for a free object."""
+    from lgp_binpick.pipeline_perception import seen_width
+
+    cam, shape = cell.camera, GripperShape()
+    heights = _heights(cell, [(0.433, 0.467, -0.05, 0.05, 0.034)])
+    g = Grasp((0.45, 0.0, 0.034), 0.0, 0.005)
+    narrow, grip_narrow = grasp_height(g, heights, cam, shape, 0.0, 0.0125)
+    w = seen_width(g, heights, cam, 0.0, shape.max_opening)
+    both, grip = grasp_height(g, heights, cam, shape, 0.0, 0.0125, widths=(g.width, w))
+    assert grip_narrow < 0 and narrow.position[2] == pytest.approx(0.034)
+    assert both.position[2] == pytest.approx(0.017, abs=0.002) and both.width == pytest.approx(w) and grip > grip_narrow
