@@ -94,7 +94,8 @@ class PipelineConfig:
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
         width_from_image: the detector's grasp may open to the object's width seen in the depth image
             instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.pipeline_perception.make_detector`).
+            (:func:`~lgp_binpick.pipeline_perception.make_detector`); on by default (kinematic
+            feasibility on centred bins 0-31: the same picks in 7 % fewer rounds).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -119,7 +120,7 @@ class PipelineConfig:
     arm_margin: float = 0.01
     max_object_failures: int = 2
     tilt_grasps: bool = False
-    width_from_image: bool = False
+    width_from_image: bool = True
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()
