@@ -94,8 +94,8 @@ class PipelineConfig:
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
         width_from_image: the detector's grasp may open to the object's width seen in the depth image
             instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.pipeline_perception.make_detector`); on by default (kinematic
-            feasibility on centred bins 0-31: the same picks in 7 % fewer rounds).
+            (:func:`~lgp_binpick.pipeline_perception.make_detector`). Off by default: at the paper's size
+            it left kinematic feasibility's picking rate as it was (README).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -120,7 +120,7 @@ class PipelineConfig:
     arm_margin: float = 0.01
     max_object_failures: int = 2
     tilt_grasps: bool = False
-    width_from_image: bool = True
+    width_from_image: bool = False
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()

@@ -208,7 +208,7 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
 
 
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
-                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = True
+                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = False
                   ) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 

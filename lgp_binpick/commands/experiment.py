@@ -64,7 +64,7 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "tilt": (("pipeline", "tilt_grasps", True),),
     "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
     "seen": (("pipeline", "carry_from_image", True),),
-    "netwidth": (("pipeline", "width_from_image", False),),  # the network's width only (the default before)
+    "width": (("pipeline", "width_from_image", True),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }
