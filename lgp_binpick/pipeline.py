@@ -96,6 +96,10 @@ class PipelineConfig:
             instead of the network's, where the hand then goes deeper
             (:func:`~lgp_binpick.pipeline_perception.make_detector`). Off by default: at the paper's size
             it left kinematic feasibility's picking rate as it was (README).
+        touching_same_wave: in a staggered joint action, grasps whose objects touch in the round's depth image
+            (:func:`~lgp_binpick.pipeline_perception.regions_touch`) go in the same wave: the first wave's
+            pick moves what touches its object, and the second wave's grasp, planned from the same image,
+            then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -121,6 +125,7 @@ class PipelineConfig:
     max_object_failures: int = 2
     tilt_grasps: bool = False
     width_from_image: bool = False
+    touching_same_wave: bool = False
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     action_space: ActionSpaceConfig = ActionSpaceConfig()
@@ -916,6 +921,8 @@ class Pipeline:
 
     def propose(self) -> list[Grasp]:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
+        self._image = self._points = None  # a new round: a new observation
+        self._shapes = {}
         poses = self.world.object_poses()
         if self.config.grasps == "oracle":
             gs = oracle_grasps(self.problem, poses)
@@ -927,7 +934,7 @@ class Pipeline:
                                                width_from_image=self.config.width_from_image)
             image = self.world.depth_image()
             gs = self._detector(image)
-            self._image, self._points, self._shapes = image, None, {}
+            self._image = image
         z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
         gs = [g if g.position[2] >= z_min else
               Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
@@ -938,17 +945,54 @@ class Pipeline:
     def _carried_shape(self, grasp: Grasp) -> tuple[float, float, float] | None:
         """The capsule of the object ``grasp`` would carry, from this round's depth image
         (:func:`~lgp_binpick.pipeline_perception.carried_extent`, once per grasp); None without an image."""
-        if self._image is None:
+        if self.config.grasps != "detector" or self._round_image() is None:
             return None
-        key = (tuple(np.asarray(grasp.position).tolist()), float(grasp.yaw), tuple(np.asarray(grasp.approach).tolist()))
+        key = self._pose_key(grasp)
         if key not in self._shapes:
-            from lgp_binpick.perception.postprocess import surface_points
             from lgp_binpick.pipeline_perception import carried_extent
 
-            if self._points is None:
-                self._points = surface_points(self._image.depth, self._image.camera)
             self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top)
         return self._shapes[key]
+
+    def _touching(self, a: Grasp, b: Grasp) -> bool:
+        """Whether the objects under grasps ``a`` and ``b`` touch in this round's depth image (False where
+        either is not seen on an object, or without an image)."""
+        ra, rb = self._region(a), self._region(b)
+        if ra is None or rb is None:
+            return False
+        from lgp_binpick.pipeline_perception import regions_touch
+
+        return regions_touch(ra, rb)
+
+    def _region(self, grasp: Grasp):
+        """:func:`~lgp_binpick.pipeline_perception.seen_region` of ``grasp`` in this round's image (once per
+        grasp), None without an image."""
+        image = self._round_image()
+        if image is None:
+            return None
+        key = ("region",) + self._pose_key(grasp)
+        if key not in self._shapes:
+            from lgp_binpick.pipeline_perception import seen_region
+
+            self._shapes[key] = seen_region(grasp, self._points, image.camera, self.problem.cell.table_top)
+        return self._shapes[key]
+
+    def _round_image(self):
+        """This round's depth image, its surface points computed once; None if the round has none (the
+        oracle's grasps read no image: it is taken here then, from the world, if it has a camera)."""
+        if self._image is None:
+            if not hasattr(self.world, "depth_image") or isinstance(self.world, KinematicWorld):
+                return None
+            self._image, self._shapes = self.world.depth_image(), {}
+        if self._points is None:
+            from lgp_binpick.perception.postprocess import surface_points
+
+            self._points = surface_points(self._image.depth, self._image.camera)
+        return self._image
+
+    @staticmethod
+    def _pose_key(grasp: Grasp) -> tuple:
+        return (tuple(np.asarray(grasp.position).tolist()), float(grasp.yaw), tuple(np.asarray(grasp.approach).tolist()))
 
     @staticmethod
     def _grasp_key(g: Grasp) -> tuple:
@@ -963,6 +1007,8 @@ class Pipeline:
         c1 = time.thread_time()
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
                                   arm_checker=self.arm_checker)
+        if self.config.touching_same_wave:
+            space.touching = self._touching
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
         sel: Selection = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                                          self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)

@@ -155,20 +155,16 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
     return replace(grasp, position=top - depth * n, approach=-n)
 
 
-def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
-                   above: float = 0.003, step: float = 0.006, min_radius: float = 0.01,
-                   max_radius: float = 0.04) -> tuple[float, float, float] | None:
-    """A capsule for the object ``grasp`` would carry, sized from the depth image: ``(x_lo, x_hi, radius)``
-    [m], a segment from ``x_lo`` to ``x_hi`` along the TCP's x axis (across the jaws and the approach)
-    and its radius, in the grasp's TCP frame.
+def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
+                above: float = 0.003, step: float = 0.006) -> tuple[int, int, np.ndarray] | None:
+    """The object under ``grasp`` as the depth image shows it: ``(row0, col0, mask)``, a boolean mask of the
+    image window whose top-left pixel is ``(row0, col0)``.
 
-    The object is the region of the image grown from the grasp's pixel over pixels seen more than
-    ``above`` [m] over ``floor_z`` whose neighbours differ in height by less than ``step`` [m] (an object's
-    outline is a jump in depth; touching objects of one height merge, which only makes the capsule
-    larger), within ``reach`` [m] of the grasp in the table plane. Its seen points, in the TCP frame, give
-    the segment (their x range) and the radius (their largest distance from the TCP's x axis, at least half
-    the grasp width, clipped to ``[min_radius, max_radius]``). ``points``: (H, W, 3) world points of the
-    depth image. None where the grasp's pixel is outside the image or not on an object."""
+    The region is grown from the grasp's pixel over pixels seen more than ``above`` [m] over ``floor_z``
+    whose 4-neighbours differ in height by less than ``step`` [m] (an object's outline is a jump in depth;
+    touching objects of one height merge), within ``reach`` [m] of the grasp in the table plane.
+    ``points``: (H, W, 3) world points of the depth image. None where the grasp's pixel is outside the
+    image or not on an object."""
     r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
     r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
     h, w = points.shape[:2]
@@ -201,6 +197,54 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
         if np.array_equal(grown, region):
             break
         region = grown
+    return r_lo, c_lo, region
+
+
+def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:
+    """Whether two :func:`seen_region` regions overlap or come within ``gap`` pixels of each other (one
+    object lying on or against the other, as the camera sees them)."""
+    (ra, ca, ma), (rb, cb, mb) = a, b
+    ia, ja = np.nonzero(ma)
+    ib, jb = np.nonzero(mb)
+    if not len(ia) or not len(ib):
+        return False
+    A = np.stack([ia + ra, ja + ca], axis=1)
+    B = np.stack([ib + rb, jb + cb], axis=1)
+    lo, hi = np.minimum(A.min(0), B.min(0)) - gap, np.maximum(A.max(0), B.max(0)) + gap
+    grid = np.zeros(tuple(hi - lo + 1), bool)
+    grid[A[:, 0] - lo[0], A[:, 1] - lo[1]] = True
+    near = grid.copy()
+    for _ in range(gap):  # dilate A by one pixel (8-neighbourhood) per step
+        g = near.copy()
+        g[1:] |= near[:-1]
+        g[:-1] |= near[1:]
+        g[:, 1:] |= near[:, :-1]
+        g[:, :-1] |= near[:, 1:]
+        g[1:, 1:] |= near[:-1, :-1]
+        g[:-1, :-1] |= near[1:, 1:]
+        g[1:, :-1] |= near[:-1, 1:]
+        g[:-1, 1:] |= near[1:, :-1]
+        near = g
+    return bool(near[B[:, 0] - lo[0], B[:, 1] - lo[1]].any())
+
+
+def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
+                   above: float = 0.003, step: float = 0.006, min_radius: float = 0.01,
+                   max_radius: float = 0.04) -> tuple[float, float, float] | None:
+    """A capsule for the object ``grasp`` would carry, sized from the depth image: ``(x_lo, x_hi, radius)``
+    [m], a segment from ``x_lo`` to ``x_hi`` along the TCP's x axis (across the jaws and the approach)
+    and its radius, in the grasp's TCP frame.
+
+    The object is the :func:`seen_region` of the grasp (touching objects of one height merge, which only
+    makes the capsule larger). Its seen points, in the TCP frame, give the segment (their x range) and the
+    radius (their largest distance from the TCP's x axis, at least half the grasp width, clipped to
+    ``[min_radius, max_radius]``). ``points``: (H, W, 3) world points of the depth image. None where the
+    grasp's pixel is outside the image or not on an object."""
+    reg = seen_region(grasp, points, camera, floor_z, reach, above, step)
+    if reg is None:
+        return None
+    r_lo, c_lo, region = reg
+    P = points[r_lo:r_lo + region.shape[0], c_lo:c_lo + region.shape[1]]
     Q = (P[region] - np.asarray(grasp.position, float)) @ grasp.rotation  # rows: points in the TCP frame
     rad = float(np.sqrt(Q[:, 1] ** 2 + Q[:, 2] ** 2).max())
     rad = min(max_radius, max(min_radius, rad, 0.5 * float(grasp.width)))

@@ -159,3 +159,28 @@ def test_a_seen_width_takes_the_pads_off_the_object_itself(cell):
     both, grip = grasp_height(g, heights, cam, shape, 0.0, 0.0125, widths=(g.width, w))
     assert grip_narrow < 0 and narrow.position[2] == pytest.approx(0.034)
     assert both.position[2] == pytest.approx(0.017, abs=0.002) and both.width == pytest.approx(w) and grip > grip_narrow
+
+
+def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
+    """Two bars side by side touch; 2 cm apart (the table between them) they do not; a thin plate lying over
+    one end of a bar touches it, though a 10 mm step separates their regions."""
+    from lgp_binpick.camera import backproject, project
+    from lgp_binpick.pipeline_perception import regions_touch, seen_region
+
+    def points(boxes):
+        cam = cell.camera
+        h = _heights(cell, boxes)
+        rows, cols = np.indices(h.shape)
+        return backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
+
+    a = (0.433, 0.467, -0.05, 0.05, 0.034)
+    ga, gb = Grasp((0.442, 0.0, 0.03), 0.0, 0.03), Grasp((0.495, 0.0, 0.03), 0.0, 0.03)
+    for boxes, touch in (([a, (0.467, 0.51, -0.05, 0.05, 0.02)], True), ([a, (0.487, 0.52, -0.05, 0.05, 0.02)], False),
+                         ([a, (0.45, 0.52, -0.05, 0.05, 0.044)], True)):
+        P = points(boxes)
+        ra, rb = seen_region(ga, P, cell.camera, 0.0), seen_region(gb, P, cell.camera, 0.0)
+        assert ra is not None and rb is not None
+        assert regions_touch(ra, rb) is touch, boxes
+        r, c, _ = project(cell.camera, np.array([gb.position]))  # b's pixel is not in a's region: two objects
+        i, j = int(round(float(r[0]))) - ra[0], int(round(float(c[0]))) - ra[1]
+        assert not (0 <= i < ra[2].shape[0] and 0 <= j < ra[2].shape[1] and ra[2][i, j])

@@ -340,3 +340,37 @@ def test_configuration_variants_reach_the_same_grasp_differently(cell):
             assert np.array_equal(v.q_grasp, v2.q_grasp)
             assert sp.choice_of(sp.action([v]))[0] is v
     assert n_variants >= 1
+
+
+def test_touching_grasps_stay_in_one_wave():
+    """With ``ActionSpace.touching``, two grasps whose objects touch are never split over the two waves of a
+    staggered schedule: taking a first-wave and a second-wave grasp of a found schedule as touching, the
+    schedule found again keeps them in one wave, or there is none."""
+    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.problem import load_problem
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_quad")
+    chk = planning_checker(w)
+    p = load_problem("four_arm", seed=1)
+    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
+              for x in p.grasps(spacing=0.02)]
+    sp = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
+    acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
+    choice = sp.choice_of(acts[0])
+    delays = sp.schedule(choice)
+    i = delays.index(0)
+    j = delays.index(max(delays))
+    pair = {choice[i].grasp.object_id, choice[j].grasp.object_id}
+    again = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
+    again.touching = lambda a, b: {a.object_id, b.object_id} == pair
+    choice2 = [next(c for c in again.candidates[x.arm] if c.grasp is x.grasp) for x in choice]
+    d2 = again.schedule(choice2)
+    assert d2 is None or d2[i] == d2[j]
+    # and nothing the policy returns splits them
+    for a in make_policy("kinematic_search").choose(ctx(again, seed=0)):
+        ch = again.choice_of(a)
+        dd = again.schedule(ch)
+        ids = [c.grasp.object_id for c in ch]
+        if dd is not None and pair <= set(ids):
+            assert dd[ids.index(min(pair))] == dd[ids.index(max(pair))]

@@ -65,6 +65,7 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
     "seen": (("pipeline", "carry_from_image", True),),
     "width": (("pipeline", "width_from_image", True),),
+    "touch": (("pipeline", "touching_same_wave", True),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }

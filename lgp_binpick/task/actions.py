@@ -31,7 +31,7 @@ import itertools
 import logging
 import time
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -277,6 +277,10 @@ class ActionSpace:
         self.arm_checker: CollisionChecker | None = None
         #: the episode's reachability cache (lift configurations are kept there too), if any
         self.cache: ReachabilityCache | None = None
+        #: optional test whether two grasps' objects touch (one lies on or against the other); a staggered
+        #: schedule keeps such grasps in one wave, since the first wave's pick moves what touches its object
+        #: and the second wave's grasp, planned from the same observation, would miss
+        self.touching: Callable[[Grasp, Grasp], bool] | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -577,7 +581,8 @@ class ActionSpace:
         pair of arms (the pairs between them only) are collision-free along the straight joint segment of
         that step. As for simultaneous actions this is exact for synchronised straight segments, since every
         collision pair involves at most two arms; steps in which all arms move freely (approach, transfer,
-        retreat) are left to the motion planner, which samples them where they collide. Splits are tried
+        retreat) are left to the motion planner, which samples them where they collide. Two grasps whose
+        objects touch (:attr:`touching`, when set) stay in one wave. Splits are tried
         in a fixed order (fewest arms in the second wave first); cached.
         """
         act = [c for c in choice if c is not None]
@@ -597,7 +602,11 @@ class ActionSpace:
             # two arms that cannot descend, grasp and lift together must be in different waves (a wave's
             # arms do exactly that together), which rules out most splits before any segment is checked
             apart = [(i, j) for i, j in itertools.combinations(range(n), 2) if not self._simultaneous((act[i], act[j]))]
-            splits = [m for m in range(1, (1 << n) - 1) if all(((m >> i) ^ (m >> j)) & 1 for i, j in apart)]
+            # two grasps whose objects touch must be in the same wave (:attr:`touching`)
+            together = [] if self.touching is None else [
+                (i, j) for i, j in itertools.combinations(range(n), 2) if self.touching(act[i].grasp, act[j].grasp)]
+            splits = [m for m in range(1, (1 << n) - 1) if all(((m >> i) ^ (m >> j)) & 1 for i, j in apart)
+                      and not any(((m >> i) ^ (m >> j)) & 1 for i, j in together)]
             splits.sort(key=lambda m: (bin(m).count("1"), m))
             for m in splits:
                 delays = tuple(D if (m >> i) & 1 else 0 for i in range(n))
