@@ -951,7 +951,8 @@ class Pipeline:
         if key not in self._shapes:
             from lgp_binpick.pipeline_perception import carried_extent
 
-            self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top)
+            self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top,
+                                               inside=self._bin_floor())
         return self._shapes[key]
 
     def _touching(self, a: Grasp, b: Grasp) -> bool:
@@ -974,7 +975,8 @@ class Pipeline:
         if key not in self._shapes:
             from lgp_binpick.pipeline_perception import seen_region
 
-            self._shapes[key] = seen_region(grasp, self._points, image.camera, self.problem.cell.table_top)
+            self._shapes[key] = seen_region(grasp, self._points, image.camera, self.problem.cell.table_top,
+                                            inside=self._bin_floor())
         return self._shapes[key]
 
     def _round_image(self):
@@ -989,6 +991,12 @@ class Pipeline:
 
             self._points = surface_points(self._image.depth, self._image.camera)
         return self._image
+
+    def _bin_floor(self, inset: float = 0.003) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) [m] of the bin's floor, ``inset`` in from the walls."""
+        b = self.problem.cell.bin
+        (cx, cy), (lx, ly, _) = b.center, b.inner_size
+        return (cx - lx / 2 + inset, cx + lx / 2 - inset, cy - ly / 2 + inset, cy + ly / 2 - inset)
 
     @staticmethod
     def _pose_key(grasp: Grasp) -> tuple:

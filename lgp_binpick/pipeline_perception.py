@@ -156,15 +156,17 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
 
 
 def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
-                above: float = 0.003, step: float = 0.006) -> tuple[int, int, np.ndarray] | None:
+                above: float = 0.003, step: float = 0.006, inside: tuple[float, float, float, float] | None = None
+                ) -> tuple[int, int, np.ndarray] | None:
     """The object under ``grasp`` as the depth image shows it: ``(row0, col0, mask)``, a boolean mask of the
     image window whose top-left pixel is ``(row0, col0)``.
 
     The region is grown from the grasp's pixel over pixels seen more than ``above`` [m] over ``floor_z``
     whose 4-neighbours differ in height by less than ``step`` [m] (an object's outline is a jump in depth;
-    touching objects of one height merge), within ``reach`` [m] of the grasp in the table plane.
-    ``points``: (H, W, 3) world points of the depth image. None where the grasp's pixel is outside the
-    image or not on an object."""
+    touching objects of one height merge), within ``reach`` [m] of the grasp in the table plane and, if
+    given, within ``inside`` = (x_min, x_max, y_min, y_max) [m] (the bin's floor: without it, objects lying
+    against a wall of about their height merge through the wall). ``points``: (H, W, 3) world points of
+    the depth image. None where the grasp's pixel is outside the image or not on an object."""
     r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
     r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
     h, w = points.shape[:2]
@@ -178,6 +180,8 @@ def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: f
     z = P[..., 2]
     ok = np.isfinite(P).all(axis=-1) & (z > floor_z + above)
     ok &= np.linalg.norm(P[..., :2] - np.asarray(grasp.position[:2]), axis=-1) <= reach
+    if inside is not None:
+        ok &= (P[..., 0] >= inside[0]) & (P[..., 0] <= inside[1]) & (P[..., 1] >= inside[2]) & (P[..., 1] <= inside[3])
     seed = (r0 - r_lo, c0 - c_lo)
     if not ok[seed]:
         return None
@@ -230,7 +234,8 @@ def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray]
 
 def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
                    above: float = 0.003, step: float = 0.006, min_radius: float = 0.01,
-                   max_radius: float = 0.04) -> tuple[float, float, float] | None:
+                   max_radius: float = 0.04, inside: tuple[float, float, float, float] | None = None
+                   ) -> tuple[float, float, float] | None:
     """A capsule for the object ``grasp`` would carry, sized from the depth image: ``(x_lo, x_hi, radius)``
     [m], a segment from ``x_lo`` to ``x_hi`` along the TCP's x axis (across the jaws and the approach)
     and its radius, in the grasp's TCP frame.
@@ -240,7 +245,7 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     radius (their largest distance from the TCP's x axis, at least half the grasp width, clipped to
     ``[min_radius, max_radius]``). ``points``: (H, W, 3) world points of the depth image. None where the
     grasp's pixel is outside the image or not on an object."""
-    reg = seen_region(grasp, points, camera, floor_z, reach, above, step)
+    reg = seen_region(grasp, points, camera, floor_z, reach, above, step, inside)
     if reg is None:
         return None
     r_lo, c_lo, region = reg

@@ -184,3 +184,21 @@ def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
         r, c, _ = project(cell.camera, np.array([gb.position]))  # b's pixel is not in a's region: two objects
         i, j = int(round(float(r[0]))) - ra[0], int(round(float(c[0]))) - ra[1]
         assert not (0 <= i < ra[2].shape[0] and 0 <= j < ra[2].shape[1] and ra[2][i, j])
+
+
+def test_seen_region_stops_at_the_bin_floor_edge(cell):
+    """A bar lying against a wall of its own height merges with the wall in the image; limited to the floor
+    inside the wall, the region is the bar alone."""
+    from lgp_binpick.camera import backproject
+    from lgp_binpick.pipeline_perception import seen_region
+
+    cam = cell.camera
+    h = _heights(cell, [(0.433, 0.467, -0.05, 0.05, 0.036), (0.467, 0.477, -0.2, 0.2, 0.04)])  # bar, wall at x > 0.467
+    rows, cols = np.indices(h.shape)
+    P = backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
+    g = Grasp((0.45, 0.0, 0.03), 0.0, 0.03)
+    free = seen_region(g, P, cam, 0.0)
+    inner = seen_region(g, P, cam, 0.0, inside=(0.2, 0.467, -0.3, 0.3))
+    ys = [P[r:r + m.shape[0], c:c + m.shape[1]][m][:, 1] for r, c, m in (free, inner)]
+    assert ys[0].max() - ys[0].min() > 0.25  # along the wall, as far as the reach
+    assert ys[1].max() - ys[1].min() == pytest.approx(0.10, abs=0.01)  # the 10 cm bar
