@@ -71,6 +71,16 @@ def _points(cell, height):
     return backproject(cam, rows, cols, d)
 
 
+def _boxes(boxes):
+    """The surface of the table (z = 0) and axis-aligned boxes (x0, x1, y0, y1, h), as in :func:`_heights`."""
+    def height(x, y):
+        z = np.zeros(np.shape(x))
+        for x0, x1, y0, y1, h in boxes:
+            z = np.where((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1), np.maximum(z, h), z)
+        return z
+    return height
+
+
 def _tilted_plate(theta, half_width=0.03, z0=0.03, y0=0.0):
     """A plate along x, tilted by theta about x: z = z0 + tan(theta) (y - y0) over |y - y0| <= half_width."""
     def height(x, y):
@@ -108,25 +118,18 @@ def test_carried_extent_is_the_seen_object_in_the_tcp_frame(cell):
     runs along the bar (the TCP's x axis is world y) from its one end to the other, with the radius of
     the bar's seen top edge about the TCP; a neighbour beyond a gap is not part of it, one touching it at
     the same height is; a grasp pixel on the table gives none."""
-    from lgp_binpick.camera import backproject
     from lgp_binpick.pipeline_perception import carried_extent
-
-    def points(boxes):
-        cam = cell.camera
-        h = _heights(cell, boxes)
-        rows, cols = np.indices(h.shape)
-        return backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
 
     bar = (0.433, 0.467, -0.05, 0.05, 0.034)
     g = Grasp((0.45, 0.02, 0.017), 0.0, 0.034)
     sign = float(g.rotation[1, 0])  # TCP x along world +y or -y
     for boxes, y_far in (([bar], 0.05), ([bar, (0.433, 0.467, 0.06, 0.12, 0.034)], 0.05),
                          ([bar, (0.433, 0.467, 0.05, 0.12, 0.034)], 0.12)):
-        x_lo, x_hi, r = carried_extent(g, points(boxes), cell.camera, 0.0)
+        x_lo, x_hi, r = carried_extent(g, _points(cell, _boxes(boxes)), cell.camera, 0.0)
         ends = sorted((sign * (-0.05 - 0.02), sign * (y_far - 0.02)))
         assert x_lo == pytest.approx(ends[0], abs=0.005) and x_hi == pytest.approx(ends[1], abs=0.005)
         assert r == pytest.approx(np.hypot(0.017, 0.017), abs=0.004)
-    assert carried_extent(Grasp((0.30, 0.0, 0.017), 0.0, 0.03), points([bar]), cell.camera, 0.0) is None
+    assert carried_extent(Grasp((0.30, 0.0, 0.017), 0.0, 0.03), _points(cell, _boxes([bar])), cell.camera, 0.0) is None
 
 
 def test_seen_width_is_the_object_under_the_closing_line(cell):
@@ -164,20 +167,14 @@ def test_a_seen_width_takes_the_pads_off_the_object_itself(cell):
 def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
     """Two bars side by side touch; 2 cm apart (the table between them) they do not; a thin plate lying over
     one end of a bar touches it, though a 10 mm step separates their regions."""
-    from lgp_binpick.camera import backproject, project
+    from lgp_binpick.camera import project
     from lgp_binpick.pipeline_perception import regions_touch, seen_region
-
-    def points(boxes):
-        cam = cell.camera
-        h = _heights(cell, boxes)
-        rows, cols = np.indices(h.shape)
-        return backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
 
     a = (0.433, 0.467, -0.05, 0.05, 0.034)
     ga, gb = Grasp((0.442, 0.0, 0.03), 0.0, 0.03), Grasp((0.495, 0.0, 0.03), 0.0, 0.03)
     for boxes, touch in (([a, (0.467, 0.51, -0.05, 0.05, 0.02)], True), ([a, (0.487, 0.52, -0.05, 0.05, 0.02)], False),
                          ([a, (0.45, 0.52, -0.05, 0.05, 0.044)], True)):
-        P = points(boxes)
+        P = _points(cell, _boxes(boxes))
         ra, rb = seen_region(ga, P, cell.camera, 0.0), seen_region(gb, P, cell.camera, 0.0)
         assert ra is not None and rb is not None
         assert regions_touch(ra, rb) is touch, boxes
@@ -189,13 +186,10 @@ def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
 def test_seen_region_stops_at_the_bin_floor_edge(cell):
     """A bar lying against a wall of its own height merges with the wall in the image; limited to the floor
     inside the wall, the region is the bar alone."""
-    from lgp_binpick.camera import backproject
     from lgp_binpick.pipeline_perception import seen_region
 
     cam = cell.camera
-    h = _heights(cell, [(0.433, 0.467, -0.05, 0.05, 0.036), (0.467, 0.477, -0.2, 0.2, 0.04)])  # bar, wall at x > 0.467
-    rows, cols = np.indices(h.shape)
-    P = backproject(cam, rows, cols, cam.T_world_camera[2, 3] - h)
+    P = _points(cell, _boxes([(0.433, 0.467, -0.05, 0.05, 0.036), (0.467, 0.477, -0.2, 0.2, 0.04)]))  # bar, wall at x > 0.467
     g = Grasp((0.45, 0.0, 0.03), 0.0, 0.03)
     free = seen_region(g, P, cam, 0.0)
     inner = seen_region(g, P, cam, 0.0, inside=(0.2, 0.467, -0.3, 0.3))
