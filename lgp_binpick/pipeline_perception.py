@@ -19,14 +19,23 @@ from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
 
-def _footprint_max(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: float) -> float | None:
-    """Highest seen surface [m] under the world points ``xy`` (N, 2) (projected at height ``z``)."""
+def _seen_heights(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Seen surface [m] under each of the world points ``xy`` (N, 2) (projected at height ``z``), and the mask
+    of the points inside the image (the heights of the others are NaN)."""
     r, c, _ = project(camera, np.concatenate([xy, np.full((len(xy), 1), z)], axis=1))
     r, c = np.round(r).astype(int), np.round(c).astype(int)
     inside = (r >= 0) & (r < heights.shape[0]) & (c >= 0) & (c < heights.shape[1])
+    h = np.full(len(xy), np.nan)
+    h[inside] = heights[r[inside], c[inside]]
+    return h, inside
+
+
+def _footprint_max(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: float) -> float | None:
+    """Highest seen surface [m] under the world points ``xy`` (N, 2) (projected at height ``z``)."""
+    h, inside = _seen_heights(heights, camera, xy, z)
     if not inside.any():
         return None
-    return float(heights[r[inside], c[inside]].max())
+    return float(h[inside].max())
 
 
 def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: float, max_width: float,
@@ -43,12 +52,7 @@ def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: f
     ts = np.arange(0.0, 0.5 * max_width + 1e-9, step)
     ends = []
     for sgn in (1.0, -1.0):
-        xy = p[:2] + sgn * ts[:, None] * c
-        r, col, _ = project(camera, np.concatenate([xy, np.full((len(xy), 1), p[2])], axis=1))
-        r, col = np.round(r).astype(int), np.round(col).astype(int)
-        inside = (r >= 0) & (r < heights.shape[0]) & (col >= 0) & (col < heights.shape[1])
-        h = np.full(len(ts), np.nan)
-        h[inside] = heights[r[inside], col[inside]]
+        h, _ = _seen_heights(heights, camera, p[:2] + sgn * ts[:, None] * c, float(p[2]))
         if not (np.isfinite(h[0]) and h[0] > floor_z + above):
             return None
         last = None
