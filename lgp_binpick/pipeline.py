@@ -532,8 +532,9 @@ class LinearRoundPlanner:
         if (self.carry is None and self.carry_shape is None) or not carrying:
             return self.checker, self.sampler
         key = tuple(sorted(carrying))
+        # without ``carry``, a capsule too small to matter (the margin pairs make even a point reach 1 cm)
+        length, radius = self.carry if self.carry is not None else (1e-4, 1e-4)
         if key not in self._carrying_cache:
-            length, radius = self.carry if self.carry is not None else (1e-4, 1e-4)
             chk = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
@@ -542,11 +543,7 @@ class LinearRoundPlanner:
             for k in key:
                 g = (grasps or {}).get(k)
                 shape = None if g is None else self.carry_shape(g)
-                if shape is None:
-                    # ``carry``'s centred capsule (the margin pairs make even a point capsule reach 1 cm)
-                    L, r = self.carry if self.carry is not None else (1e-4, 1e-4)
-                    shape = (-0.5 * L, 0.5 * L, r)
-                set_carried(chk, self.workcell, k, *shape)
+                set_carried(chk, self.workcell, k, *(shape or (-0.5 * length, 0.5 * length, radius)))
         return chk, smp
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
@@ -618,11 +615,12 @@ class LinearRoundPlanner:
             w.set_gripper(k, o)
         paths: dict[str, np.ndarray] = {}
         t_sample = 0.0
+        grasps = {c.arm: c.grasp for c in choice}
         for name, a, b, _ in moves:
             if name in ("grasp", "place"):
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(arms if name == "transfer" else (), {c.arm: c.grasp for c in choice})
+            checker, sampler = self._checkers(arms if name == "transfer" else (), grasps)
             if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
@@ -691,6 +689,7 @@ class LinearRoundPlanner:
             moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold, carrying))
         paths: dict[int, np.ndarray] = {}
         t_sample = 0.0
+        grasps = {c.arm: c.grasp for c in choice}
 
         def failed(status: PlanStatus, name: str) -> PlanResult:
             return PlanResult(False, status, phase=name, timings_ms={
@@ -698,7 +697,7 @@ class LinearRoundPlanner:
 
         for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(carrying, {c.arm: c.grasp for c in choice})
+            checker, sampler = self._checkers(carrying, grasps)
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
@@ -985,7 +984,7 @@ class Pipeline:
         if self._image is None:
             if not hasattr(self.world, "depth_image") or isinstance(self.world, KinematicWorld):
                 return None
-            self._image, self._shapes = self.world.depth_image(), {}
+            self._image = self.world.depth_image()
         if self._points is None:
             from lgp_binpick.perception.postprocess import surface_points
 
