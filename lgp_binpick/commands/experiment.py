@@ -112,9 +112,9 @@ POLICY_PROBLEMS: dict[str, tuple[str, int]] = {"centred": ("centred", 40), "exce
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
     its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
-    optionally with :data:`VARIANTS` after it (:func:`variant_arm`; ``kinematic/stagger``: joint actions
-    may run in two waves; ``/tilt``: tilted grasps; ``/carry``: carried objects modelled by a capsule; ``/seen``: each capsule sized from the depth image). The
-    sequential baseline is not added: name it to get the ``vs sequential`` column."""
+    optionally with :data:`VARIANTS` after it (:func:`variant_arm`; e.g. ``kinematic/stagger``: joint
+    actions may run in two waves). The sequential baseline is not added: name it to get the ``vs
+    sequential`` column."""
     if name not in EXPERIMENTS:
         raise UnknownNameError("experiment", name, EXPERIMENTS)
     if not policies:
