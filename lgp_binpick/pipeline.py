@@ -23,6 +23,7 @@ Every random choice comes from ``seed``; the same seed gives the same record.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -100,6 +101,13 @@ class PipelineConfig:
             (:func:`~lgp_binpick.pipeline_perception.regions_touch`) go in the same wave: the first wave's
             pick moves what touches its object, and the second wave's grasp, planned from the same image,
             then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
+        second_look: in a staggered round, the bin is observed again when the second wave is about to set out
+            (the first wave over its drop zones): each second-wave grasp under which the seen surface changed
+            by more than ``look_tolerance`` [m] (within 3 cm, :func:`~lgp_binpick.pipeline_perception.surface_change`;
+            the first wave's pick moved its object or a neighbour) is replaced by the new image's nearest
+            detection within ``look_radius`` [m] that keeps the round's schedule feasible, and the rest of
+            the round is re-planned (:meth:`Pipeline.second_look`). The first image's grasp is kept where no
+            such detection exists. Needs the detector and the MuJoCo world.
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -128,6 +136,9 @@ class PipelineConfig:
     touching_same_wave: bool = False
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
+    second_look: bool = False
+    look_tolerance: float = 0.005
+    look_radius: float = 0.06
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -140,6 +151,8 @@ class PipelineConfig:
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
                 np.isfinite(v) and v > 0 for v in self.carry_capsule)):
             raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
+        if not (self.look_tolerance > 0 and self.look_radius > 0):
+            raise InvalidInputError(f"look_tolerance ({self.look_tolerance}) and look_radius ({self.look_radius}) must be > 0 [m]")
 
 
 # ------------------------------------------------------------------------------------------ records
@@ -208,6 +221,10 @@ class RoundRecord:
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
+        looked: the bin was observed again before the second wave (``PipelineConfig.second_look``).
+        revised: the arms whose grasp that second look replaced.
+        revise_ms: task and motion planning of that replacement [ms] (part of :attr:`cycle_ms`; the second
+            image's detection is in ``perception_ms``).
     """
 
     index: int
@@ -232,11 +249,14 @@ class RoundRecord:
     in_bin: int = 0
     elsewhere: int = 0
     delays: tuple[int, ...] = ()
+    looked: bool = False
+    revised: tuple[int, ...] = ()
+    revise_ms: float = 0.0
 
     @property
     def cycle_ms(self) -> float:
-        """Task and motion planning of the round [ms]."""
-        return self.task_ms + self.motion_ms
+        """Task and motion planning of the round [ms], the second look's re-planning included."""
+        return self.task_ms + self.motion_ms + self.revise_ms
 
 
 @dataclass
@@ -288,7 +308,7 @@ class EpisodeRecord:
             d = asdict(r)
             d["cycle_ms"] = r.cycle_ms
             if not timings:
-                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms", "cycle_cpu_ms"):
+                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms", "cycle_cpu_ms", "revise_ms"):
                     d.pop(k)
             rd.append(d)
         out = {
@@ -652,7 +672,20 @@ class LinearRoundPlanner:
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 
-    def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float) -> PlanResult:
+    def plan_rest(self, action: JointAction, space: ActionSpace, delays: Sequence[int], start: int) -> PlanResult:
+        """The steps from ``start`` on of ``action`` in the staggered schedule ``delays`` (per active arm):
+        the rest of a round whose first ``start`` steps ran as planned. Its plan holds those steps' segments
+        only (step ``t`` is segment ``t`` of the whole round). The caller checks the schedule first
+        (:meth:`ActionSpace.schedule_feasible`)."""
+        t0 = time.perf_counter()
+        try:
+            return self._plan_staggered(action, space, space.choice_of(action), delays, t0, start=start)
+        finally:
+            for k in range(self.workcell.n_arms):
+                self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
+
+    def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float,
+                        start: int = 0) -> PlanResult:
         """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
         :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
         home before and after. Each step of the round is one straight joint segment of all active arms
@@ -696,6 +729,8 @@ class LinearRoundPlanner:
                 "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
 
         for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
+            if i < start:
+                continue
             qa, qb = w.compose(a, arms), w.compose(b, arms)
             checker, sampler = self._checkers(carrying, grasps)
             if np.array_equal(a, b):
@@ -725,6 +760,8 @@ class LinearRoundPlanner:
         t_chk = time.perf_counter()
         segs = []
         for i, (name, a, b, grip, _, hold, _) in enumerate(moves):
+            if i < start:
+                continue
             if i in paths:
                 # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
                 # (into the table or another arm, seen in MuJoCo), and re-checking it costs ~80 ms on four arms
@@ -751,8 +788,9 @@ class World(Protocol):
     def depth_image(self) -> Any:
         """The cell camera's :class:`~lgp_binpick.camera.DepthImage`."""
 
-    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
-        """Run a planned round."""
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may
+        return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
 
 
 class KinematicWorld:
@@ -772,7 +810,9 @@ class KinematicWorld:
     def depth_image(self):
         return None
 
-    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Deliver the planned grasps' objects; ``revise`` is not called (nothing moves that a second look
+        could see)."""
         succ, picked = {}, []
         for k in plan.arms:
             oid = plan.action.grasps[k].object_id
@@ -912,6 +952,7 @@ class Pipeline:
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
                                     arm_margin=self.config.arm_margin,
                                     carry_shape=self._carried_shape if self.config.carry_from_image else None)
+        self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 
@@ -934,6 +975,10 @@ class Pipeline:
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image = image
+        return self._usable(gs)
+
+    def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
+        """Proposals raised where needed so the finger pads stay off the table, without those that failed."""
         z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
         gs = [g if g.position[2] >= z_min else
               Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
@@ -1006,6 +1051,92 @@ class Pipeline:
         """Grasps within 5 mm share a key: a grasp that failed is not proposed again while its object stays."""
         return tuple(np.round(np.asarray(g.position) / 0.005).astype(int).tolist())
 
+    def second_look(self, plan: RoundPlan, space: ActionSpace, look: dict) -> Callable[[int], RoundPlan | None] | None:
+        """The executor's ``revise`` callback of a staggered ``plan`` (``PipelineConfig.second_look``), None
+        where there is nothing to look for (a simultaneous round, or no detector).
+
+        Before the segment in which the second wave sets out (the first wave is then over its drop zones,
+        still holding its objects), it takes a new depth image. A second-wave grasp under which the seen
+        surface changed by more than ``look_tolerance`` is replaced: by one of the new image's detections
+        nearest to it (within ``look_radius``, up to three per arm, nearest first) that its arm reaches and
+        with which the whole joint action still passes :meth:`ActionSpace.schedule_feasible` for the round's
+        delays; the rest of the round is then planned again from that segment on
+        (:meth:`LinearRoundPlanner.plan_rest`, at most three times). An arm for which no detection fits keeps
+        its grasp; where none fits at all, the plan is kept. ``look`` receives what
+        happened: ``looked``, ``revised`` (arms), ``revise_ms``, ``perception_ms`` and ``plan`` (the round as
+        executed, first part and re-planned rest joined)."""
+        if not (self.config.second_look and self.config.grasps == "detector" and plan.delays and len(set(plan.delays)) > 1):
+            return None
+        from lgp_binpick.perception.postprocess import surface_points
+        from lgp_binpick.pipeline_perception import surface_change
+        from lgp_binpick.task.actions import Candidate
+
+        start = min(d for d in plan.delays if d > 0)  # step t of the round is segment t
+        image0 = self._round_image()
+        heights0 = self._points[..., 2]
+        choice = space.choice_of(plan.action)
+        late = [c for c, d in zip(choice, plan.delays, strict=True) if d > 0]
+        look.update(looked=False, revised=(), revise_ms=0.0, perception_ms=0.0)
+
+        def revise(i: int) -> RoundPlan | None:
+            if i != start:
+                return None
+            t0 = time.perf_counter()
+            image = self.world.depth_image()
+            points = surface_points(image.depth, image.camera)
+            look["looked"] = True
+            moved = [c for c in late if surface_change(c.grasp, heights0, points[..., 2], image0.camera)
+                     > self.config.look_tolerance]
+            if not moved:
+                look["perception_ms"] = (time.perf_counter() - t0) * 1e3
+                return None
+            new = self._usable(self._detector(image))
+            t1, c1 = time.perf_counter(), time.thread_time()
+            look["perception_ms"] = (t1 - t0) * 1e3
+            # this round's image is the new one now: the re-planned second wave's carried objects are sized
+            # from it (the first wave's are memoised from the first image)
+            self._image, self._points = image, points
+            options: dict[int, list[Candidate]] = {}
+            for j, c in enumerate(moved):
+                near = sorted((float(np.linalg.norm(g.position[:2] - c.grasp.position[:2])), n, g) for n, g in enumerate(new))
+                opts = []
+                for dist, n, g in near:
+                    if dist > self.config.look_radius or len(opts) == 3:
+                        break
+                    r = reach(self.workcell, self.checker, c.arm, g, self.config.action_space, self.cache)
+                    if r.success:
+                        opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, -1 - 1000 * j - n))
+                options[c.arm] = opts
+            # per arm: the new options nearest first, then its first grasp (kept if no new one fits with the
+            # others); the arms that did not move keep theirs
+            per_arm: list[list[Candidate]] = [[] for _ in range(self.workcell.n_arms)]
+            for c in choice:
+                per_arm[c.arm] = options.get(c.arm, []) + [c]
+            out = None
+            if any(options.values()):
+                sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.action_space)
+                sub.arm_checker, sub.cache = space.arm_checker, self.cache
+                tries = 0
+                for combo in itertools.product(*(per_arm[c.arm] for c in choice)):
+                    if all(a is b for a, b in zip(combo, choice, strict=True)) or tries == 3:
+                        break  # back at the first plan, or three re-plans failed
+                    if sub.schedule_feasible(combo, plan.delays):
+                        tries += 1
+                        r = self._linear.plan_rest(sub.action(combo), sub, plan.delays, start)
+                        if r.success:
+                            out = r.plan
+                            look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a is not b)
+                            look["plan"] = RoundPlan(out.action, plan.segments[:start] + out.segments, plan.timings_ms,
+                                                     delays=plan.delays)
+                            break
+            look["revise_ms"] = (time.perf_counter() - t1) * 1e3
+            look["revise_cpu_ms"] = (time.thread_time() - c1) * 1e3
+            log.debug("second look at step %d: arms %s moved, %s options, revised %s", start, [c.arm for c in moved],
+                      {k: len(v) for k, v in options.items()}, look["revised"])
+            return out
+
+        return revise
+
     def step(self, index: int) -> RoundRecord:
         """One round."""
         t0 = time.perf_counter()
@@ -1028,8 +1159,13 @@ class Pipeline:
             status = "no_grasp" if space.empty else "planning_failed"
             return RoundRecord(status=status, in_bin=len(self.world.object_poses()), **common)
         plan: RoundPlan = sel.outcome.plan
+        look: dict = {}
+        revise = self.second_look(plan, space, look)
+        out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)
+        plan = look.get("plan", plan)  # as executed (the second look may have re-planned its rest)
+        common["perception_ms"] += look.get("perception_ms", 0.0)
+        common["cycle_cpu_ms"] += look.get("revise_cpu_ms", 0.0)
         self.plans.append(plan)
-        out = self.world.execute(plan)
         arms = plan.arms
         for k in arms:
             if not out.success.get(k, False):
@@ -1043,7 +1179,8 @@ class Pipeline:
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=len(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
-            delays=plan.delays, **common)
+            delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
+            revise_ms=look.get("revise_ms", 0.0), **common)
 
     def left_reasons(self) -> dict[int, str]:
         """Why each object still in the bin was not picked, judged on the oracle's analytic grasps at its

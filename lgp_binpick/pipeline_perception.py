@@ -38,6 +38,23 @@ def _footprint_max(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: f
     return float(h[inside].max())
 
 
+def surface_change(grasp: Grasp, heights0: np.ndarray, heights1: np.ndarray, camera: CameraSpec,
+                   radius: float = 0.03, spacing: float = 0.003) -> float:
+    """Largest change [m] of the seen surface within ``radius`` [m] (in xy) of ``grasp``'s point between two
+    height images of one camera (``heights0`` before, ``heights1`` after, (H, W) [m]), sampled on a grid of
+    ``spacing`` [m]; 0 where no sample falls inside the image. What a second look at the bin compares: a
+    grasp planned on the first image still fits where the surface under it did not change."""
+    r = np.arange(-radius, radius + 1e-9, spacing)
+    dx, dy = np.meshgrid(r, r)
+    keep = dx ** 2 + dy ** 2 <= radius ** 2 + 1e-12
+    xy = np.stack([dx[keep], dy[keep]], axis=1) + np.asarray(grasp.position[:2], float)
+    h0, inside = _seen_heights(heights0, camera, xy, float(grasp.position[2]))
+    h1, _ = _seen_heights(heights1, camera, xy, float(grasp.position[2]))
+    d = np.abs(h1[inside] - h0[inside])
+    d = d[np.isfinite(d)]
+    return float(d.max()) if d.size else 0.0
+
+
 def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: float, max_width: float,
                step: float = 0.0015, drop: float = 0.006, above: float = 0.003, pixel: float = 0.003) -> float | None:
     """Width [m] of the object seen under ``grasp`` along its closing line, from the depth image.

@@ -7,6 +7,7 @@ interface; success is what the simulator saw (lifted, and released in the arm's 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import numpy as np
 
@@ -63,9 +64,11 @@ class MujocoWorld:
 
         return depth_image(self.executor.scene)
 
-    def execute(self, plan: RoundPlan) -> ExecutionOutcome:
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Execute ``plan``; ``revise`` may replace the rest of the round before any segment
+        (:meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
         frames = self.frames and (self.frame_rounds is None or self.rounds_run < self.frame_rounds)
-        res = self.executor.execute(plan, frames=frames)
+        res = self.executor.execute(plan, frames=frames, revise=revise)
         self.rounds_run += 1
         self.last_result = res
         self.recorded.extend(res.frames)

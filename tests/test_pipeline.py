@@ -347,3 +347,39 @@ def test_carried_object_capsule_option():
     assert rec.cleared, rec.to_dict(timings=False)
     planner = pipe.planner.__self__
     assert planner._carrying_cache  # some transfer was checked with the capsules
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
+def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
+    """Four arms in two waves, bin 27 of the four-arm experiment (trial 0). Without a second look, arm 2 of
+    the second wave comes down where its object lay before the first wave's pick moved it, and the simulator
+    sees that pick fail. With it, the bin is observed again before the second wave sets out, arm 2's grasp
+    is replaced by one from the new image, and every pick succeeds. The executed plan joins the first
+    wave's segments with the re-planned rest; the settings are validated."""
+    from lgp_binpick.commands.experiment import episode_seed
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.task import ActionSpaceConfig
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+
+    with pytest.raises(InvalidInputError, match="look_radius"):
+        PipelineConfig(look_radius=0.0)
+    p = load_sized_problem("four_arm", 27)
+    out = {}
+    for look in (False, True):
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
+                             carry_from_image=True, second_look=look, action_space=ActionSpaceConfig(stagger=True))
+        pipe = Pipeline(p, cfg, seed=episode_seed(27, 0))
+        out[look] = (pipe.run().rounds_detail[0], pipe.plans[0])
+    (r0, plan0), (r1, plan1) = out[False], out[True]
+    assert r0.arms == r1.arms == (0, 1, 2, 3) and r0.delays == r1.delays and len(set(r0.delays)) == 2
+    assert not r0.looked and r0.revised == () and not r0.success[r0.arms.index(2)]
+    assert r1.looked and 2 in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d} and all(r1.success)
+    D = max(r1.delays)
+    assert len(plan1.segments) == len(plan0.segments)
+    assert all(a.phase == b.phase and np.array_equal(a.trajectory.q, b.trajectory.q)
+               for a, b in zip(plan1.segments[:D], plan0.segments[:D], strict=True))
+    assert not np.allclose(plan1.action.grasps[2].position, plan0.action.grasps[2].position)
+    assert r1.revise_ms > 0 and r1.cycle_ms == pytest.approx(r1.task_ms + r1.motion_ms + r1.revise_ms)

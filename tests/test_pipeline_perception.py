@@ -196,3 +196,23 @@ def test_seen_region_stops_at_the_bin_floor_edge(cell):
     ys = [P[r:r + m.shape[0], c:c + m.shape[1]][m][:, 1] for r, c, m in (free, inner)]
     assert ys[0].max() - ys[0].min() > 0.25  # along the wall, as far as the reach
     assert ys[1].max() - ys[1].min() == pytest.approx(0.10, abs=0.01)  # the 10 cm bar
+
+
+def test_surface_change_sees_what_moved_under_a_grasp(cell):
+    """Boxes before and after: the same scene changes nothing; a 20 mm bar that slid 2 cm under the grasp
+    changes the surface by its height; a bar that moved 10 cm away beyond the 3 cm radius does not count,
+    nor does one beyond it to begin with."""
+    from lgp_binpick.pipeline_perception import surface_change
+
+    bar = (0.44, 0.46, -0.05, 0.05, 0.02)
+    before = _heights(cell, [bar])
+    g = Grasp((0.45, 0.0, 0.01), 0.0, 0.02)
+    assert surface_change(g, before, before, cell.camera) == 0.0
+    slid = _heights(cell, [(0.46, 0.48, -0.05, 0.05, 0.02)])
+    assert surface_change(g, before, slid, cell.camera) == pytest.approx(0.02, abs=1e-6)
+    far = (0.55, 0.57, -0.05, 0.05, 0.02)
+    assert surface_change(Grasp((0.45, 0.2, 0.01), 0.0, 0.02), before, _heights(cell, [far]), cell.camera) == 0.0
+    # the radius is what is looked at: the same slide seen from 4 cm away is outside a 3 cm radius
+    g_off = Grasp((0.41, 0.0, 0.0), 0.0, 0.02)
+    assert surface_change(g_off, before, slid, cell.camera, radius=0.025) == 0.0
+    assert surface_change(g_off, before, slid, cell.camera, radius=0.045) == pytest.approx(0.02, abs=1e-6)

@@ -201,6 +201,38 @@ def test_object_dropped_on_the_way_is_tracked(dual):
     assert not p.cell.bin.contains((x, y, z)) and z < 0.05  # on the table, between bin and zone
 
 
+def test_a_revision_replaces_the_rest_of_the_round(dual):
+    """``revise`` is asked before every segment; the plan it returns before the transfer (drop halfway to the
+    zone) is what runs from there: the object ends between bin and zone, as when that plan is executed
+    whole. Asked and declining every time, the round is the plan's own (picked). A revision that starts
+    away from where the round is stops the round with a clear error."""
+    from lgp_binpick.sim.simple_plan import hold
+    from lgp_binpick.types import MotionSegment, RoundPlan
+
+    p = single_object_problem(dual.spec, "screwdriver", dict(STANDINS), 0)
+    ex = Executor.from_problem(p)
+    g, w = choose_grasp(ex.scene, p.grasps())
+    plan = simple_pick_round(dual, {0: g}, widths={0: w}).plan
+    i = [s.phase for s in plan.segments].index("transfer")
+    q_lift = plan.segments[i].trajectory.q[0]
+    q_mid = 0.5 * (q_lift + plan.segments[i].trajectory.q[-1])
+    rest = RoundPlan(plan.action, (
+        MotionSegment("transfer", quintic(q_lift, q_mid, 1.5, 30, (0,))),
+        MotionSegment("place", hold(q_mid, 0.6, (0,)), (dual.spec.gripper.max_opening,)),
+        MotionSegment("retreat", quintic(q_mid, dual.q_home[:7], 1.5, 30, (0,)))))
+    asked = []
+    res = ex.execute(plan, revise=lambda j: asked.append(j) or (rest if j == i else None))
+    assert asked == list(range(1, i + len(rest.segments))) and ex.revisions == [i]
+    assert res.arms[0].lifted and not res.arms[0].success and res.fates[0] is ObjectFate.ELSEWHERE
+    ex2 = Executor.from_problem(p)
+    asked.clear()
+    res2 = ex2.execute(plan, revise=lambda j: asked.append(j))
+    assert asked == list(range(1, len(plan.segments))) and ex2.revisions == [] and res2.arms[0].success
+    away = RoundPlan(plan.action, (MotionSegment("transfer", quintic(q_mid, q_mid, 1.0, 10, (0,))),))
+    with pytest.raises(InvalidInputError, match="revised segment 'transfer' starts"):
+        Executor.from_problem(p).execute(plan, revise=lambda j: away if j == i else None)
+
+
 # ------------------------------------------------------------------------------------ collisions
 
 

@@ -311,6 +311,20 @@ def test_staggered_four_arm_actions_are_planned():
                 assert chk.is_valid(w.compose(q, arms)), s.phase
     for a_, b_ in zip(segs, segs[1:], strict=False):
         assert np.allclose(a_.trajectory.q[-1], b_.trajectory.q[0])
+    # that one timing, checked alone: feasible; all arms at once is not (no simultaneous action exists), nor
+    # is the found split with the waves' arms swapped into one wave where two of them cannot act together
+    assert sp.schedule_feasible(choice, delays)
+    assert not sp.schedule_feasible(choice, (0,) * len(choice))
+    apart = next((i, j) for i in range(4) for j in range(i + 1, 4) if not sp._simultaneous((choice[i], choice[j])))
+    merged = list(delays)
+    merged[apart[1]] = merged[apart[0]]
+    assert not sp.schedule_feasible(choice, merged)
+    # the rest of the round from the second wave's start: the same steps, between the same states
+    rest = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk)).plan_rest(acts[0], sp, delays, D)
+    assert rest.success and [s.phase for s in rest.plan.segments] == [s.phase for s in segs[D:]]
+    for s_rest, s_full in zip(rest.plan.segments, segs[D:], strict=True):
+        assert np.allclose(s_rest.trajectory.q[[0, -1]], s_full.trajectory.q[[0, -1]])
+        assert s_rest.gripper == s_full.gripper
 
 
 def test_configuration_variants_reach_the_same_grasp_differently(cell):

@@ -66,6 +66,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "seen": (("pipeline", "carry_from_image", True),),
     "width": (("pipeline", "width_from_image", True),),
     "touch": (("pipeline", "touching_same_wave", True),),
+    # a second image before the second wave of a staggered round; moved grasps re-detected, the rest re-planned
+    "look": (("pipeline", "second_look", True),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }

@@ -26,7 +26,7 @@ from __future__ import annotations
 import enum
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -313,6 +313,8 @@ class Executor:
         self._z_start: dict[int, float] = {}
         self._step = 0
         self._frames: list[tuple[float, np.ndarray]] = []
+        #: segment indices at which the last :meth:`execute` replaced the rest of its plan
+        self.revisions: list[int] = []
         self._renderer = None
 
     @classmethod
@@ -537,14 +539,9 @@ class Executor:
             time.perf_counter() - t0,
         )
 
-    def execute(self, plan: RoundPlan, frames: bool = False) -> RoundResult:
-        """Run a pick round and report what the simulator saw.
-
-        Args:
-            plan: segments (all moving ``plan.arms``) with gripper commands.
-            frames: record an RGB key frame at the start and at the end of every segment (and every
-                ``config.frame_every`` seconds if set).
-        """
+    def _check_plan(self, plan: RoundPlan, start: np.ndarray | None = None) -> tuple[int, ...]:
+        """Validate ``plan``'s segments before stepping; return its arms. Each segment must start where the
+        previous one ends; the first where the arms are (``start`` None) or at the planned state ``start``."""
         if not isinstance(plan, RoundPlan) or not plan.segments:
             raise InvalidInputError("execute needs a RoundPlan with at least one segment")
         arms = tuple(plan.segments[0].trajectory.arms)
@@ -559,7 +556,14 @@ class Executor:
                         f"segment {s.phase!r}: gripper opening {g} of arm {k} outside [0, {self.scene.cell.gripper.max_opening}] m"
                     )
         # validate every segment against the state it will start from (the previous segment's end)
-        self.validate(plan.segments[0].trajectory)
+        self.validate(plan.segments[0].trajectory, check_start=start is None)
+        if start is not None:
+            jump = np.abs(plan.segments[0].trajectory.q[0] - start).max()
+            if jump > self.config.start_tolerance:
+                raise InvalidInputError(
+                    f"revised segment {plan.segments[0].phase!r} starts {jump:.3f} rad away from the planned state "
+                    f"(tolerance {self.config.start_tolerance} rad)"
+                )
         for a, b in zip(plan.segments, plan.segments[1:], strict=False):
             jump = np.abs(b.trajectory.q[0] - a.trajectory.q[-1]).max()
             if jump > self.config.start_tolerance:
@@ -567,16 +571,54 @@ class Executor:
                     f"segment {b.phase!r} starts {jump:.3f} rad away from the end of {a.phase!r}"
                 )
             self.validate(b.trajectory, check_start=False)
+        return arms
+
+    @staticmethod
+    def _targets(plan: RoundPlan, arms: Sequence[int]) -> dict[int, int | None]:
         targets = {}
         for k in arms:
             g = plan.action.grasps[k] if k < len(plan.action.grasps) else None
             targets[k] = None if g is None else g.object_id
+        return targets
+
+    def execute(self, plan: RoundPlan, frames: bool = False,
+                revise: Callable[[int], RoundPlan | None] | None = None) -> RoundResult:
+        """Run a pick round and report what the simulator saw.
+
+        Args:
+            plan: segments (all moving ``plan.arms``) with gripper commands.
+            frames: record an RGB key frame at the start and at the end of every segment (and every
+                ``config.frame_every`` seconds if set).
+            revise: called before every segment ``i`` > 0 with ``i``, in the state the round has reached
+                (e.g. to look at the bin again); a :class:`RoundPlan` it returns replaces the rest of the
+                round (its segments run from there on, the same arms, the first starting where segment ``i``
+                would have; its action names the objects the arms now go for), None keeps the plan.
+                :attr:`revisions` lists the segment indices at which the plan was replaced.
+
+        Raises:
+            InvalidInputError: a malformed plan or revision (checked before it runs).
+        """
+        arms = self._check_plan(plan)
+        targets = self._targets(plan, arms)
         t0 = time.perf_counter()
         sim0 = self.scene.data.time
         self._begin(frames)
         self._snapshot()
         rec = _Recorder(self, arms, targets)
-        for s in plan.segments:
+        self.revisions = []
+        segments, i = list(plan.segments), 0
+        while i < len(segments):
+            s = segments[i]
+            if revise is not None and i > 0:
+                new_plan = revise(i)
+                if new_plan is not None:
+                    if self._check_plan(new_plan, start=s.trajectory.q[0]) != arms:
+                        raise InvalidInputError(f"revised plan moves arms {new_plan.arms}, the round moves {arms}")
+                    segments[i:] = new_plan.segments
+                    targets.update(self._targets(new_plan, arms))
+                    self.revisions.append(i)
+                    s = segments[i]
+            i += 1
             rec.phase = s.phase
             moved = False
             for k, g in zip(arms, s.gripper or (None,) * len(arms), strict=True):

@@ -610,14 +610,34 @@ class ActionSpace:
             splits.sort(key=lambda m: (bin(m).count("1"), m))
             for m in splits:
                 delays = tuple(D if (m >> i) & 1 else 0 for i in range(n))
-                F = self.fixed_steps(delays)
-                if all(self._staggered_single(c, d, F) for c, d in zip(act, delays, strict=True)) and all(
-                        self._staggered_pair(act[i], delays[i], act[j], delays[j], F)
-                        for i, j in itertools.combinations(range(n), 2)):
+                if self._split_feasible(act, delays):
                     out = delays
                     break
         self._schedules[key] = out
         return out
+
+    def _split_feasible(self, act: Sequence[Candidate], delays: Sequence[int]) -> bool:
+        """The straight steps of the schedule ``delays`` for ``act``: every arm alone, every pair."""
+        F = self.fixed_steps(delays)
+        return all(self._staggered_single(c, d, F) for c, d in zip(act, delays, strict=True)) and all(
+            self._staggered_pair(act[i], delays[i], act[j], delays[j], F) for i, j in itertools.combinations(range(len(act)), 2))
+
+    def schedule_feasible(self, choice: Sequence[Candidate | None], delays: Sequence[int]) -> bool:
+        """Whether the joint action ``choice`` is feasible with the given per-arm ``delays`` (in the order of
+        its active candidates): the checks of :meth:`schedule` for that one timing, with the arms of one
+        wave checked as a simultaneous action. Used to re-plan part of a round with the timing it already
+        has (e.g. the second wave after a second look at the bin); :attr:`touching` is not applied."""
+        act = [c for c in choice if c is not None]
+        if len(delays) != len(act):
+            raise InvalidInputError(f"{len(delays)} delays for {len(act)} active arms")
+        if not self._distinct_and_apart(act) or any(self.arm_states(c) is None for c in act):
+            return False
+        if self.config.check_segments and not all(self._single_segments_feasible(c) for c in act):
+            return False
+        if not all(self._simultaneous((act[i], act[j])) for i, j in itertools.combinations(range(len(act)), 2)
+                   if delays[i] == delays[j]):
+            return False
+        return len(set(delays)) == 1 or self._split_feasible(act, tuple(int(d) for d in delays))
 
     def _own(self, t: int, d: int) -> bool:
         """Whether step ``t`` is one of the descend, grasp and lift steps of an arm with delay ``d``."""
