@@ -26,6 +26,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
@@ -432,6 +433,10 @@ def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_mar
 #: name of the capsule standing in for the object an arm carries (after the arm's prefix, ``a0/``)
 CARRIED = "carried_object"
 
+#: the :func:`carrying_checker` of each workcell, arm set and capsule setting, shared by the planners of one
+#: process: building one copies the geometry model and its broadphase (about 7 ms), once per cell, not per episode
+_CARRYING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
                      arm_margin: float = 0.01) -> CollisionChecker:
@@ -555,7 +560,12 @@ class LinearRoundPlanner:
         # without ``carry``, a capsule too small to matter (the margin pairs make even a point reach 1 cm)
         length, radius = self.carry if self.carry is not None else (1e-4, 1e-4)
         if key not in self._carrying_cache:
-            chk = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
+            # the checkers are shared by the planners of one workcell (resized ones apart from fixed ones)
+            shared = _CARRYING.setdefault(self.workcell, {})
+            ck = (key, float(length), float(radius), self.arm_margin, self.carry_shape is not None)
+            if ck not in shared:
+                shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
+            chk = shared[ck]
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
         chk, smp = self._carrying_cache[key]
@@ -693,7 +703,8 @@ class LinearRoundPlanner:
         (a collision fails the plan); in the others, where the straight segment collides, the arms that move
         are sampled with the others as obstacles (an arm closing or opening its gripper holds still), and the
         sampled path is timed along itself (:func:`path_trajectory`). A step's phase name joins the phases of
-        its arms (``transfer+approach``)."""
+        its arms (``transfer+approach``). With ``start`` > 0 only the steps from ``start`` on are checked and
+        returned (:meth:`plan_rest`)."""
         w = self.workcell
         arms = tuple(c.arm for c in choice)
         states = [space.arm_states(c) for c in choice]

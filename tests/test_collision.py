@@ -225,3 +225,24 @@ def test_carried_capsule_resized_in_place(dual, rng):
     only0 = carrying_checker(dual, [0], 0.22, 0.025)
     with pytest.raises(InvalidInputError, match="no carried capsule for arm 1"):
         set_carried(only0, dual, 1, 0.0, 0.1, 0.02)
+
+
+def test_planners_of_one_cell_share_carrying_checkers_without_mixing_sizes(dual):
+    """The planners of one workcell build each carrying checker once: two planners with the same fixed
+    capsules get the same checker. A planner that sizes its capsules per grasp gets its own, so after it
+    shrank its capsules to nothing, the fixed 22 cm capsules still collide on the hands 15 cm apart (see
+    above) and its own do not."""
+    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
+    from lgp_binpick.types import Grasp
+
+    plain = planning_checker(dual)
+    fixed = [LinearRoundPlanner(dual, plain, carry=(0.22, 0.025)) for _ in range(2)]
+    sized = LinearRoundPlanner(dual, plain, carry=(0.22, 0.025), carry_shape=lambda g: (-0.001, 0.001, 0.001))
+    g = Grasp((0.45, 0.0, 0.02), 0.0, 0.02)
+    own, _ = sized._checkers((0, 1), {0: g, 1: g})
+    a, b = (p._checkers((0, 1))[0] for p in fixed)
+    assert a is b and own is not a
+    half = dual.spec.gripper.max_opening / 2
+    qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -0.075), (1, 0.45 + half, 0.075))]
+    q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+    assert plain.is_valid(q) and not a.is_valid(q) and own.is_valid(q)
