@@ -81,6 +81,16 @@ def test_clear_command_json_contract():
     nodepth = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--n-objects", "3", "--executor", "kinematic",
                               "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert nodepth.returncode == 2 and "grasps='oracle'" in nodepth.stderr
+    # a policy name may carry the experiments' variants; an unknown one is refused with the valid ones
+    from lgp_binpick.commands.clear import config_from_args
+
+    ns = argparse.Namespace(grasps="detector", planner="sampling", executor="mujoco", max_rounds=1, tilt_grasps=False)
+    cfg = config_from_args(ns, "quality/stagger/tilt/look")
+    assert cfg.policy == "quality" and cfg.action_space.stagger and cfg.tilt_grasps and cfg.second_look
+    assert not config_from_args(ns, "quality").second_look
+    badv = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--policy", "kinematic/nope", "--no-progress"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert badv.returncode == 2 and "nope" in badv.stderr and "look" in badv.stderr
 
 
 def test_ray_gives_the_same_records_as_the_process_pool():

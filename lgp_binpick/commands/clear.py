@@ -31,15 +31,24 @@ def load_episode_problem(args: argparse.Namespace, seed: int):
 
 
 def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
-    return PipelineConfig(policy=policy, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, tilt_grasps=getattr(args, "tilt_grasps", False))
+    """The episode's settings; ``policy`` may name variants as the experiments do (``quality/stagger/look``,
+    :data:`~lgp_binpick.commands.experiment.VARIANTS`)."""
+    from lgp_binpick.commands.experiment import variant_fields
+    from lgp_binpick.task import ActionSpaceConfig
+
+    base, action_space, pipeline = variant_fields(policy)
+    fields = dict(pipeline)
+    fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
+    return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
+                          max_rounds=args.max_rounds, action_space=ActionSpaceConfig(**dict(action_space)), **fields)
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("clear", help="clear one bin with the IMAPIP loop and print its record",
                               description=__doc__)
     add_episode_arguments(p)
-    p.add_argument("--policy", default=DEFAULT_POLICY, help="task policy (default: %(default)s)")
+    p.add_argument("--policy", default=DEFAULT_POLICY,
+                   help="task policy, optionally with variants as in `experiment` (quality/stagger/look) (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="bin seed; also seeds the policy (default: %(default)s)")
     p.add_argument("--trial", type=int, default=0, help="trial index: varies the policy's random choices on one bin")
     p.add_argument("--json", action="store_true", help="print the record as JSON")
@@ -71,7 +80,8 @@ def episode_seed(bin_seed: int, trial: int) -> int:
 def run(args: argparse.Namespace) -> int:
     from lgp_binpick.task import make_policy
 
-    make_policy(args.policy)  # fail early on an unknown name, listing the valid ones
+    config = config_from_args(args, args.policy)  # fail early on an unknown variant ...
+    make_policy(config.policy)  # ... or policy name, listing the valid ones
     problem = load_episode_problem(args, args.seed)
     bar = None
     if not args.no_progress:
@@ -86,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     from lgp_binpick.pipeline import Pipeline
 
-    pipe = Pipeline(problem, config_from_args(args, args.policy), episode_seed(args.seed, args.trial))
+    pipe = Pipeline(problem, config, episode_seed(args.seed, args.trial))
     rec = pipe.run(progress)
     if args.save_motion:
         save_episode_motion(args.save_motion, pipe, args)
@@ -95,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
     d = rec.to_dict()
     d["seed"] = args.seed
     d["trial"] = args.trial
+    d["variants"] = args.policy.split("/")[1:]
     if args.json:
         print(json.dumps(d, indent=1))
     else:

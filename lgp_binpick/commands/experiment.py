@@ -73,8 +73,9 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
 }
 
 
-def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
-    """The arm ``policy/variant/...`` (:data:`VARIANTS`) on ``problem``, keyed ``key`` (default ``name``).
+def variant_fields(name: str) -> tuple[str, tuple, tuple]:
+    """``policy/variant/...`` (:data:`VARIANTS`) as (policy, action-space fields, pipeline fields), the
+    fields as ``(name, value)`` pairs.
 
     Raises:
         UnknownNameError: a variant that is not in :data:`VARIANTS` (lists the valid ones).
@@ -86,8 +87,18 @@ def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (
             raise UnknownNameError("policy variant", v, VARIANTS)
         for where, field_name, value in VARIANTS[v]:
             fields[where].append((field_name, value))
+    return base, tuple(fields["action_space"]), tuple(fields["pipeline"])
+
+
+def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
+    """The arm ``policy/variant/...`` (:func:`variant_fields`) on ``problem``, keyed ``key`` (default ``name``).
+
+    Raises:
+        UnknownNameError: a variant that is not in :data:`VARIANTS` (lists the valid ones).
+    """
+    base, action_space, pipeline = variant_fields(name)
     return Arm(name if key is None else key, base, problem, max_rounds=max_rounds, params=params,
-               action_space=tuple(fields["action_space"]), pipeline=tuple(fields["pipeline"]))
+               action_space=action_space, pipeline=pipeline)
 
 
 EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
