@@ -102,6 +102,10 @@ class PipelineConfig:
             (:func:`~lgp_binpick.pipeline_perception.regions_touch`) go in the same wave: the first wave's
             pick moves what touches its object, and the second wave's grasp, planned from the same image,
             then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
+        fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
+            where the transfer starts (the objects lifted together, straight up from where they lay apart) is
+            shrunk about its TCP until it does not (:func:`fit_carried`): the real object does not touch that
+            arm there, so the capsule is larger than its object.
         second_look: in a staggered round, the bin is observed again when the second wave is about to set out
             (the first wave over its drop zones): each second-wave grasp under which the seen surface changed
             by more than ``look_tolerance`` [m] (within 3 cm, :func:`~lgp_binpick.pipeline_perception.surface_change`;
@@ -137,6 +141,7 @@ class PipelineConfig:
     touching_same_wave: bool = False
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
+    fit_carried: bool = False
     second_look: bool = False
     look_tolerance: float = 0.005
     look_radius: float = 0.06
@@ -501,6 +506,26 @@ def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: f
     cap.computeLocalAABB()
 
 
+def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, shapes: dict[int, tuple[float, float, float]],
+                shrink: float = 0.8, steps: int = 8) -> dict[int, tuple[float, float, float]]:
+    """Shrink, about each TCP, the carried capsules that collide at ``q`` until ``q`` is valid (``shapes``: arm
+    -> its capsule (x_lo, x_hi, radius) [m] as set now). ``q`` is where the objects were lifted together,
+    straight up from where they lay apart in the bin: the real objects do not touch the other hands there,
+    so a capsule that does is larger than its object. Each step scales the offending capsules by ``shrink``;
+    after ``steps`` they are left at the last size. Returns the sizes set."""
+    hits = checker.colliding_pairs(q)
+    bad = [k for k in shapes if any(f"{workcell.arm(k).name}/{CARRIED}" in pair for pair in hits)]
+    out = dict(shapes)
+    for i in range(1, steps + 1):
+        if not bad or checker.is_valid(q):
+            break
+        for k in bad:
+            lo, hi, r = shapes[k]
+            out[k] = (lo * shrink ** i, hi * shrink ** i, max(r * shrink ** i, 1e-4))
+            set_carried(checker, workcell, k, *out[k])
+    return out
+
+
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
     """A checker of the pairs between different arms only, with a safety ``margin`` [m].
 
@@ -534,9 +559,12 @@ class LinearRoundPlanner:
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
                  hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
-                 carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None):
+                 carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
+                 fit_carried: bool = False):
         self.carry = carry
         self.carry_shape = carry_shape
+        self.fit_carried = bool(fit_carried)
+        self._carried_now: dict[int, tuple[float, float, float]] = {}
         self.arm_margin = float(arm_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
@@ -562,19 +590,27 @@ class LinearRoundPlanner:
         if key not in self._carrying_cache:
             # the checkers are shared by the planners of one workcell (resized ones apart from fixed ones)
             shared = _CARRYING.setdefault(self.workcell, {})
-            ck = (key, float(length), float(radius), self.arm_margin, self.carry_shape is not None)
+            ck = (key, float(length), float(radius), self.arm_margin, self.carry_shape is not None or self.fit_carried)
             if ck not in shared:
                 shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
             chk = shared[ck]
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
         chk, smp = self._carrying_cache[key]
-        if self.carry_shape is not None:
+        if self.carry_shape is not None or self.fit_carried:
+            self._carried_now = {}
             for k in key:
                 g = (grasps or {}).get(k)
-                shape = None if g is None else self.carry_shape(g)
-                set_carried(chk, self.workcell, k, *(shape or (-0.5 * length, 0.5 * length, radius)))
+                shape = None if g is None or self.carry_shape is None else self.carry_shape(g)
+                self._carried_now[k] = tuple(shape or (-0.5 * length, 0.5 * length, radius))
+                set_carried(chk, self.workcell, k, *self._carried_now[k])
         return chk, smp
+
+    def _fit(self, checker: CollisionChecker, q: np.ndarray, carrying: Sequence[int]) -> None:
+        """With ``fit_carried``, where the carrying arms' start state ``q`` of a transfer collides, shrink the
+        capsules that make it collide (:func:`fit_carried`)."""
+        if self.fit_carried and carrying and self._carried_now and not checker.is_valid(q):
+            self._carried_now = fit_carried(checker, self.workcell, q, self._carried_now)
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
@@ -651,6 +687,7 @@ class LinearRoundPlanner:
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
             checker, sampler = self._checkers(arms if name == "transfer" else (), grasps)
+            self._fit(checker, qa, arms if name == "transfer" else ())
             if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
@@ -744,6 +781,7 @@ class LinearRoundPlanner:
                 continue
             qa, qb = w.compose(a, arms), w.compose(b, arms)
             checker, sampler = self._checkers(carrying, grasps)
+            self._fit(checker, qa, carrying)
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
@@ -962,7 +1000,8 @@ class Pipeline:
         linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
                                     arm_margin=self.config.arm_margin,
-                                    carry_shape=self._carried_shape if self.config.carry_from_image else None)
+                                    carry_shape=self._carried_shape if self.config.carry_from_image else None,
+                                    fit_carried=self.config.fit_carried)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner

@@ -246,3 +246,30 @@ def test_planners_of_one_cell_share_carrying_checkers_without_mixing_sizes(dual)
     qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -0.075), (1, 0.45 + half, 0.075))]
     q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
     assert plain.is_valid(q) and not a.is_valid(q) and own.is_valid(q)
+
+
+def test_fit_carried_shrinks_only_the_capsules_that_collide_at_the_start(dual):
+    """On the hands 15 cm apart (above), the 22 cm capsules reach into the other arm's finger: fit_carried
+    shrinks them about the TCP until the state is valid. A checker built at the sizes it returns agrees
+    (valid), the original size does not; 30 cm apart nothing collides and nothing is shrunk."""
+    from lgp_binpick.pipeline import carrying_checker, fit_carried, planning_checker
+
+    half = dual.spec.gripper.max_opening / 2
+    for gap, collides in ((0.15, True), (0.30, False)):
+        qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -gap / 2), (1, 0.45 + half, gap / 2))]
+        q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+        chk = carrying_checker(dual, [0, 1], 0.22, 0.025)
+        start = {0: (-0.11, 0.11, 0.025), 1: (-0.11, 0.11, 0.025)}
+        assert chk.is_valid(q) is not collides and planning_checker(dual).is_valid(q)
+        out = fit_carried(chk, dual, q, start)
+        assert chk.is_valid(q)
+        if not collides:
+            assert out == start
+            continue
+        for k in (0, 1):
+            lo, hi, r = out[k]
+            assert lo > -0.11 and hi < 0.11 and r < 0.025 and lo == pytest.approx(-hi)
+        # both collided, so both shrank alike; a checker built at that size sees the state as valid too
+        assert out[0] == out[1]
+        lo, hi, r = out[0]
+        assert carrying_checker(dual, [0, 1], hi - lo, r).is_valid(q)

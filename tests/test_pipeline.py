@@ -357,6 +357,10 @@ def test_carried_object_capsule_option():
     assert rec.cleared, rec.to_dict(timings=False)
     planner = pipe.planner.__self__
     assert planner._carrying_cache  # some transfer was checked with the capsules
+    # fitted to where the transfer starts, the capsules leave the loop as able to clear the bin
+    fitted = Pipeline(p, PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic",
+                                        carry_capsule=(0.22, 0.025), fit_carried=True), seed=1).run()
+    assert fitted.cleared, fitted.to_dict(timings=False)
 
 
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")

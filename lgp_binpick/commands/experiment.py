@@ -64,6 +64,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "tilt": (("pipeline", "tilt_grasps", True),),
     "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
     "seen": (("pipeline", "carry_from_image", True),),
+    # a capsule that collides where the transfer starts shrunk until it does not
+    "fit": (("pipeline", "fit_carried", True),),
     "width": (("pipeline", "width_from_image", True),),
     "touch": (("pipeline", "touching_same_wave", True),),
     # a second image before the second wave of a staggered round; moved grasps re-detected, the rest re-planned
