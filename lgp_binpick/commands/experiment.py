@@ -114,7 +114,8 @@ EXPERIMENTS: dict[str, tuple[Arm, ...]] = {
                      "kinematic", "kinematic_search", "kinematic/stagger", "kinematic_search/stagger")),
                  variant_arm("kinematic_search/stagger", "four_arm", max_rounds=1, params=(("layout", "centre"),),
                              key="kinematic_search/stagger/centre"),
-                 *(variant_arm(n, "four_arm", max_rounds=1) for n in ("quality/stagger", "quality/stagger/tilt"))),
+                 *(variant_arm(n, "four_arm", max_rounds=1) for n in (
+                     "quality/stagger", "quality/stagger/tilt", "quality/stagger/tilt/carry/seen/look/fit"))),
     "robot-usage": (Arm("centred/split_space", "split_space", "centred"), Arm("centred/kinematic", "kinematic", "centred"),
                     Arm("excentred/split_space", "split_space", "excentred"), Arm("excentred/kinematic", "kinematic", "excentred")),
 }
