@@ -1173,6 +1173,7 @@ class Pipeline:
                     if sub.schedule_feasible(combo, plan.delays):
                         tries += 1
                         r = self._linear.plan_rest(sub.action(combo), sub, plan.delays, start)
+                        log.debug("second look: re-planned rest %s (%s)", r.status, r.phase)
                         if r.success:
                             out = r.plan
                             look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a is not b)

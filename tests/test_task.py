@@ -319,6 +319,13 @@ def test_staggered_four_arm_actions_are_planned():
     merged = list(delays)
     merged[apart[1]] = merged[apart[0]]
     assert not sp.schedule_feasible(choice, merged)
+    # grasps of different waves need not be min_separation apart there (the first wave's objects are gone
+    # when the second comes down), those of one wave must: with 15 cm, the full search refuses this action
+    apart_ = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True, min_separation=0.15))
+    ch = [next(c for c in apart_.candidates[x.arm] if c.grasp is x.grasp) for x in choice]
+    d = {(i, j): float(np.linalg.norm(ch[i].grasp.position - ch[j].grasp.position)) for i in range(4) for j in range(i + 1, 4)}
+    assert min(v for (i, j), v in d.items() if delays[i] != delays[j]) < 0.15 <= min(v for (i, j), v in d.items() if delays[i] == delays[j])
+    assert apart_.schedule(ch) is None and apart_.schedule_feasible(ch, delays)
     # the rest of the round from the second wave's start: the same steps, between the same states
     rest = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk)).plan_rest(acts[0], sp, delays, D)
     assert rest.success and [s.phase for s in rest.plan.segments] == [s.phase for s in segs[D:]]

@@ -626,11 +626,15 @@ class ActionSpace:
         """Whether the joint action ``choice`` is feasible with the given per-arm ``delays`` (in the order of
         its active candidates): the checks of :meth:`schedule` for that one timing, with the arms of one
         wave checked as a simultaneous action. Used to re-plan part of a round with the timing it already
-        has (e.g. the second wave after a second look at the bin); :attr:`touching` is not applied."""
+        has (e.g. the second wave after a second look at the bin); :attr:`touching` is not applied, and the
+        grasps of different waves need not be ``min_separation`` apart (the first wave's objects have left
+        the bin when the second comes down; the straight steps are checked all the same)."""
         act = [c for c in choice if c is not None]
         if len(delays) != len(act):
             raise InvalidInputError(f"{len(delays)} delays for {len(act)} active arms")
-        if not self._distinct_and_apart(act) or any(self.arm_states(c) is None for c in act):
+        waves = [[c for c, d in zip(act, delays, strict=True) if d == w] for w in sorted(set(delays))]
+        if (len({c.object_key for c in act}) != len(act) or len({c.arm for c in act}) != len(act)
+                or not all(self._distinct_and_apart(w) for w in waves) or any(self.arm_states(c) is None for c in act)):
             return False
         if self.config.check_segments and not all(self._single_segments_feasible(c) for c in act):
             return False
