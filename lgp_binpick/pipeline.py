@@ -144,7 +144,7 @@ class PipelineConfig:
     fit_carried: bool = False
     second_look: bool = False
     look_tolerance: float = 0.005
-    look_radius: float = 0.06
+    look_radius: float = 0.10
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
