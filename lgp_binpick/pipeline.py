@@ -564,7 +564,6 @@ class LinearRoundPlanner:
         self.carry = carry
         self.carry_shape = carry_shape
         self.fit_carried = bool(fit_carried)
-        self._carried_now: dict[int, tuple[float, float, float]] = {}
         self.arm_margin = float(arm_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
@@ -576,12 +575,15 @@ class LinearRoundPlanner:
         self.resolution = float(resolution)
         self.hold = float(hold)
 
-    def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None) -> tuple:
+    def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None,
+                  start: np.ndarray | None = None) -> tuple:
         """The (checker, sampler) of a step in which the arms ``carrying`` carry their objects (``grasps``:
         the grasp of each arm): with ``carry`` or ``carry_shape`` set, a :func:`carrying_checker` and a
         sampler on it (built once per arm set), each capsule sized by ``carry_shape`` of the arm's grasp
         where it gives a size, else ``carry``'s (length, radius) centred at the TCP; the arms with neither
-        carry a capsule too small to touch anything. Otherwise, or when no arm carries, the planner's own."""
+        carry a capsule too small to touch anything. With ``fit_carried``, the capsules that make the step's
+        ``start`` state collide are shrunk (:func:`fit_carried`). Otherwise, or when no arm carries, the
+        planner's own."""
         if (self.carry is None and self.carry_shape is None) or not carrying:
             return self.checker, self.sampler
         key = tuple(sorted(carrying))
@@ -598,19 +600,15 @@ class LinearRoundPlanner:
             self._carrying_cache[key] = (chk, smp)
         chk, smp = self._carrying_cache[key]
         if self.carry_shape is not None or self.fit_carried:
-            self._carried_now = {}
+            sizes = {}
             for k in key:
                 g = (grasps or {}).get(k)
                 shape = None if g is None or self.carry_shape is None else self.carry_shape(g)
-                self._carried_now[k] = tuple(shape or (-0.5 * length, 0.5 * length, radius))
-                set_carried(chk, self.workcell, k, *self._carried_now[k])
+                sizes[k] = tuple(shape or (-0.5 * length, 0.5 * length, radius))
+                set_carried(chk, self.workcell, k, *sizes[k])
+            if self.fit_carried and start is not None and not chk.is_valid(start):
+                fit_carried(chk, self.workcell, start, sizes)
         return chk, smp
-
-    def _fit(self, checker: CollisionChecker, q: np.ndarray, carrying: Sequence[int]) -> None:
-        """With ``fit_carried``, where the carrying arms' start state ``q`` of a transfer collides, shrink the
-        capsules that make it collide (:func:`fit_carried`)."""
-        if self.fit_carried and carrying and self._carried_now and not checker.is_valid(q):
-            self._carried_now = fit_carried(checker, self.workcell, q, self._carried_now)
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
@@ -641,8 +639,12 @@ class LinearRoundPlanner:
         try:
             return self._plan(action, space)
         finally:
-            for k in range(self.workcell.n_arms):
-                self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
+            self._open_fingers()
+
+    def _open_fingers(self) -> None:
+        """Every arm's fingers at the hand's largest opening, the state the task level checks in."""
+        for k in range(self.workcell.n_arms):
+            self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
 
     def _plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
         t0 = time.perf_counter()
@@ -686,8 +688,7 @@ class LinearRoundPlanner:
             if name in ("grasp", "place"):
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(arms if name == "transfer" else (), grasps)
-            self._fit(checker, qa, arms if name == "transfer" else ())
+            checker, sampler = self._checkers(arms if name == "transfer" else (), grasps, start=qa)
             if checker.motion_valid(qa, qb, self.resolution) and (
                     self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                 continue
@@ -728,8 +729,7 @@ class LinearRoundPlanner:
         try:
             return self._plan_staggered(action, space, space.choice_of(action), delays, t0, start=start)
         finally:
-            for k in range(self.workcell.n_arms):
-                self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
+            self._open_fingers()
 
     def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float,
                         start: int = 0) -> PlanResult:
@@ -780,8 +780,7 @@ class LinearRoundPlanner:
             if i < start:
                 continue
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(carrying, grasps)
-            self._fit(checker, qa, carrying)
+            checker, sampler = self._checkers(carrying, grasps, start=qa)
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
