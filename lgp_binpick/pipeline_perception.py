@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
+from scipy import ndimage
 
 from lgp_binpick.camera import CameraSpec, project
 from lgp_binpick.problem import Problem
@@ -194,7 +195,7 @@ def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: f
     if not (0 <= r0 < h and 0 <= c0 < w):
         return None
     # a window around the grasp holding the reach (the pixel size at the grasp's depth)
-    px = 2.0 * math.tan(math.radians(camera.fovy_deg) / 2.0) * max(1e-3, float(camera.T_world_camera[2, 3] - grasp.position[2])) / camera.height
+    px = max(1e-3, float(camera.T_world_camera[2, 3] - grasp.position[2])) / camera.fy
     span = int(math.ceil(reach / px)) + 1
     r_lo, c_lo = max(0, r0 - span), max(0, c0 - span)
     P = points[r_lo:r0 + span + 1, c_lo:c0 + span + 1]
@@ -238,18 +239,8 @@ def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray]
     lo, hi = np.minimum(A.min(0), B.min(0)) - gap, np.maximum(A.max(0), B.max(0)) + gap
     grid = np.zeros(tuple(hi - lo + 1), bool)
     grid[A[:, 0] - lo[0], A[:, 1] - lo[1]] = True
-    near = grid.copy()
-    for _ in range(gap):  # dilate A by one pixel (8-neighbourhood) per step
-        g = near.copy()
-        g[1:] |= near[:-1]
-        g[:-1] |= near[1:]
-        g[:, 1:] |= near[:, :-1]
-        g[:, :-1] |= near[:, 1:]
-        g[1:, 1:] |= near[:-1, :-1]
-        g[:-1, :-1] |= near[1:, 1:]
-        g[1:, :-1] |= near[:-1, 1:]
-        g[:-1, 1:] |= near[1:, :-1]
-        near = g
+    # A grown by ``gap`` pixels (8-neighbourhood); the grid's margin of ``gap`` keeps it inside
+    near = ndimage.binary_dilation(grid, structure=np.ones((3, 3), bool), iterations=gap) if gap > 0 else grid
     return bool(near[B[:, 0] - lo[0], B[:, 1] - lo[1]].any())
 
 
