@@ -393,9 +393,14 @@ class ActionSpace:
         self._feasible[key] = ok
         return ok
 
+    @staticmethod
+    def _distinct(act: Sequence[Candidate]) -> bool:
+        """Distinct arms on distinct objects."""
+        return len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
+
     def _distinct_and_apart(self, act: Sequence[Candidate]) -> bool:
         """Distinct arms on distinct objects, their grasps ``min_separation`` apart."""
-        if len({c.object_key for c in act}) != len(act) or len({c.arm for c in act}) != len(act):
+        if not self._distinct(act):
             return False
         sep = self.config.min_separation
         return all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
@@ -632,12 +637,11 @@ class ActionSpace:
         act = [c for c in choice if c is not None]
         if len(delays) != len(act):
             raise InvalidInputError(f"{len(delays)} delays for {len(act)} active arms")
-        waves = [[c for c, d in zip(act, delays, strict=True) if d == w] for w in sorted(set(delays))]
-        if (len({c.object_key for c in act}) != len(act) or len({c.arm for c in act}) != len(act)
-                or not all(self._distinct_and_apart(w) for w in waves) or any(self.arm_states(c) is None for c in act)):
+        if not self._distinct(act) or any(self.arm_states(c) is None for c in act):
             return False
         if self.config.check_segments and not all(self._single_segments_feasible(c) for c in act):
             return False
+        # the pairs of one wave as simultaneous actions (which holds them ``min_separation`` apart)
         if not all(self._simultaneous((act[i], act[j])) for i, j in itertools.combinations(range(len(act)), 2)
                    if delays[i] == delays[j]):
             return False
