@@ -25,6 +25,15 @@ def _pose(p, yaw=0.0):
     return T
 
 
+def _hands_apart(dual, gap):
+    """Both arms' TCPs 25 cm up, ``gap`` [m] apart along world y (their TCP x axes), arm 1 offset by half the
+    jaw opening in x so that a finger of each stands on the other's TCP x line."""
+    half = dual.spec.gripper.max_opening / 2
+    qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -gap / 2), (1, 0.45 + half, gap / 2))]
+    assert all(r.success for r in qs)
+    return dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+
+
 @pytest.mark.parametrize("cell, n", [("dual", 600), ("quad", 500)])
 def test_broadphase_equals_pairwise_on_random_states(cell, n, request, rng):
     w: Workcell = request.getfixturevalue(cell)
@@ -176,10 +185,7 @@ def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
     plain = planning_checker(dual)
     carry = carrying_checker(dual, [0, 1], 0.22, 0.025)
     for gap, overlap in ((0.15, True), (0.30, False)):
-        half = dual.spec.gripper.max_opening / 2
-        qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -gap / 2), (1, 0.45 + half, gap / 2))]
-        assert all(r.success for r in qs)
-        q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+        q = _hands_apart(dual, gap)
         xs = [dual.tcp_pose(q, k).rotation[:, 0] for k in (0, 1)]
         assert all(abs(abs(x[1]) - 1) < 1e-6 for x in xs)  # the capsules lie along world y
         assert plain.is_valid(q)
@@ -209,9 +215,7 @@ def test_carried_capsule_resized_in_place(dual, rng):
     for _ in range(300):
         q = dual.random_configuration(rng)
         assert moved.is_valid(q) == built.is_valid(q)
-    half = dual.spec.gripper.max_opening / 2
-    qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -0.075), (1, 0.45 + half, 0.075))]
-    q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+    q = _hands_apart(dual, 0.15)
     ahead = float(np.sign(dual.tcp_pose(q, 0).rotation[1, 0]))  # +1: arm 0's TCP x points to arm 1 (world +y)
     set_carried(moved, dual, 1, -0.001, 0.001, 0.001)
     lo, hi = sorted((0.0, 0.2 * ahead))
@@ -242,9 +246,7 @@ def test_planners_of_one_cell_share_carrying_checkers_without_mixing_sizes(dual)
     own, _ = sized._checkers((0, 1), {0: g, 1: g})
     a, b = (p._checkers((0, 1))[0] for p in fixed)
     assert a is b and own is not a
-    half = dual.spec.gripper.max_opening / 2
-    qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -0.075), (1, 0.45 + half, 0.075))]
-    q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+    q = _hands_apart(dual, 0.15)
     assert plain.is_valid(q) and not a.is_valid(q) and own.is_valid(q)
 
 
@@ -254,10 +256,8 @@ def test_fit_carried_shrinks_only_the_capsules_that_collide_at_the_start(dual):
     (valid), the original size does not; 30 cm apart nothing collides and nothing is shrunk."""
     from lgp_binpick.pipeline import carrying_checker, fit_carried, planning_checker
 
-    half = dual.spec.gripper.max_opening / 2
     for gap, collides in ((0.15, True), (0.30, False)):
-        qs = [solve_ik(dual, k, _pose((x, y, 0.25), 0.0)) for k, x, y in ((0, 0.45, -gap / 2), (1, 0.45 + half, gap / 2))]
-        q = dual.compose(np.concatenate([r.q for r in qs]), (0, 1))
+        q = _hands_apart(dual, gap)
         chk = carrying_checker(dual, [0, 1], 0.22, 0.025)
         start = {0: (-0.11, 0.11, 0.025), 1: (-0.11, 0.11, 0.025)}
         assert chk.is_valid(q) is not collides and planning_checker(dual).is_valid(q)

@@ -206,16 +206,22 @@ def test_sequential_arm_choice_comes_from_the_seed(cell):
     assert make_policy("sequential").choose(ctx(sp, seed=5)) == make_policy("sequential").choose(ctx(sp, seed=5))
 
 
+def _four_arm_grasps() -> list[Grasp]:
+    """The analytic grasps of ``four_arm`` seed 1, raised so the finger pads stay off the table."""
+    from lgp_binpick.problem import load_problem
+
+    p = load_problem("four_arm", seed=1)
+    return [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
+            for x in p.grasps(spacing=0.02)]
+
+
 def test_kinematic_search_finds_four_arm_actions():
     """On the four-arm problem the backtracking search returns four-arm joint actions, each exactly
     feasible (checked here on the full composite configuration), where they exist."""
-    from lgp_binpick.problem import load_problem
 
     w = Workcell.load("panda_quad")
     c = w.collision_checker()
-    p = load_problem("four_arm", seed=1)
-    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
-              for x in p.grasps(spacing=0.02)]
+    grasps = _four_arm_grasps()
     from lgp_binpick.task import ActionSpaceConfig
 
     # configurations only: with the descend and lift segments checked too, this bin has no simultaneous
@@ -277,14 +283,11 @@ def test_staggered_four_arm_actions_are_planned():
     straight step is collision-free on the full cell (dense check of the planned trajectory)."""
     from lgp_binpick.motion.sampling import SamplingPlanner
     from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
-    from lgp_binpick.problem import load_problem
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_quad")
     chk = planning_checker(w)
-    p = load_problem("four_arm", seed=1)
-    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
-              for x in p.grasps(spacing=0.02)]
+    grasps = _four_arm_grasps()
     simultaneous = ActionSpace.build(w, chk, grasps)
     assert not [a for a in make_policy("kinematic_search").choose(ctx(simultaneous, seed=0)) if len(a) == 4]
     sp = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
@@ -368,14 +371,11 @@ def test_touching_grasps_stay_in_one_wave():
     staggered schedule: taking a first-wave and a second-wave grasp of a found schedule as touching, the
     schedule found again keeps them in one wave, or there is none."""
     from lgp_binpick.pipeline import planning_checker
-    from lgp_binpick.problem import load_problem
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_quad")
     chk = planning_checker(w)
-    p = load_problem("four_arm", seed=1)
-    grasps = [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)
-              for x in p.grasps(spacing=0.02)]
+    grasps = _four_arm_grasps()
     sp = ActionSpace.build(w, chk, grasps, ActionSpaceConfig(stagger=True))
     acts = make_policy("kinematic_search").choose(ctx(sp, seed=0))
     choice = sp.choice_of(acts[0])
