@@ -28,7 +28,7 @@ import logging
 import time
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from enum import StrEnum
 from typing import Any, Protocol
 
@@ -64,6 +64,10 @@ EXECUTORS = ("mujoco", "kinematic", "auto")
 #: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]
 FINGERTIP_BELOW_TCP = 0.0095
 FINGERTIP_CLEARANCE = 0.003
+
+#: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
+#: the first image's keys are simulator ids, from 0, and detection clusters, from 1_000_000)
+LOOK_SEGMENT_KEY = 3_000_000
 
 #: the policy the demo and ``clear`` use when none is given
 DEFAULT_POLICY = "kinematic"
@@ -113,6 +117,12 @@ class PipelineConfig:
             detection within ``look_radius`` [m] that keeps the round's schedule feasible, and the rest of
             the round is re-planned (:meth:`Pipeline.second_look`). The first image's grasp is kept where no
             such detection exists. Needs the detector and the MuJoCo world.
+        segment_objects: which object a detection is on is read from the round's depth image
+            (:func:`~lgp_binpick.pipeline_perception.object_segments`: its connected regions, outlined by
+            jumps in depth), not from the 4 cm clusters of the detections alone, so no joint action sends
+            two arms to the two ends of one long object. Touching objects of one height count as one. The
+            second look keys its new detections by the new image's segments. Needs an image (the MuJoCo
+            world).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -143,6 +153,7 @@ class PipelineConfig:
     carry_from_image: bool = False
     fit_carried: bool = False
     second_look: bool = False
+    segment_objects: bool = False
     look_tolerance: float = 0.005
     look_radius: float = 0.10
     action_space: ActionSpaceConfig = ActionSpaceConfig()
@@ -957,7 +968,7 @@ class Pipeline:
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
-        self._image = self._points = None  # this round's depth image and its surface points (detector grasps)
+        self._image = self._points = self._labels = None  # this round's depth image and its surface points (detector grasps)
         self._shapes: dict[tuple, tuple | None] = {}
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
@@ -1010,7 +1021,7 @@ class Pipeline:
 
     def propose(self) -> list[Grasp]:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
-        self._image = self._points = None  # a new round: a new observation
+        self._image = self._points = self._labels = None  # a new round: a new observation
         self._shapes = {}
         poses = self.world.object_poses()
         if self.config.grasps == "oracle":
@@ -1085,6 +1096,18 @@ class Pipeline:
             self._points = surface_points(self._image.depth, self._image.camera)
         return self._image
 
+    def _segment_of(self, grasp: Grasp) -> int | None:
+        """The depth-image segment (:func:`~lgp_binpick.pipeline_perception.object_segments`, computed once
+        per image) that ``grasp`` is on; None without an image or off every object."""
+        from lgp_binpick.pipeline_perception import object_segments, segment_of
+
+        image = self._round_image()
+        if image is None:
+            return None
+        if self._labels is None:
+            self._labels = object_segments(self._points, self.problem.cell.table_top, inside=self._bin_floor())
+        return segment_of(grasp, self._labels, image.camera)
+
     def _bin_floor(self, inset: float = 0.003) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) [m] of the bin's floor, ``inset`` in from the walls."""
         b = self.problem.cell.bin
@@ -1144,7 +1167,14 @@ class Pipeline:
             look["perception_ms"] = (t1 - t0) * 1e3
             # this round's image is the new one now: the re-planned second wave's carried objects are sized
             # from it (the first wave's are memoised from the first image)
-            self._image, self._points = image, points
+            self._image, self._points, self._labels = image, points, None
+
+            def key(g: Grasp, fallback: int) -> int:
+                # with segment_objects, the object a second-wave grasp is on is its segment of the new image
+                # (a range of its own: the first image's segments are other numbers)
+                seg = self._segment_of(g) if self.config.segment_objects else None
+                return fallback if seg is None else LOOK_SEGMENT_KEY + seg
+
             options: dict[int, list[Candidate]] = {}
             for j, c in enumerate(moved):
                 near = sorted((float(np.linalg.norm(g.position[:2] - c.grasp.position[:2])), n, g) for n, g in enumerate(new))
@@ -1154,20 +1184,21 @@ class Pipeline:
                         break
                     r = reach(self.workcell, self.checker, c.arm, g, self.config.action_space, self.cache)
                     if r.success:
-                        opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, -1 - 1000 * j - n))
+                        opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, key(g, -1 - 1000 * j - n)))
                 options[c.arm] = opts
             # per arm: the new options nearest first, then its first grasp (kept if no new one fits with the
             # others); the arms that did not move keep theirs
             per_arm: list[list[Candidate]] = [[] for _ in range(self.workcell.n_arms)]
-            for c in choice:
-                per_arm[c.arm] = options.get(c.arm, []) + [c]
+            for c, d in zip(choice, plan.delays, strict=True):
+                kept = replace(c, object_key=key(c.grasp, c.object_key)) if d > 0 else c
+                per_arm[c.arm] = options.get(c.arm, []) + [kept]
             out = None
             if any(options.values()):
                 sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.action_space)
                 sub.arm_checker, sub.cache = space.arm_checker, self.cache
                 tries = 0
                 for combo in itertools.product(*(per_arm[c.arm] for c in choice)):
-                    if all(a is b for a, b in zip(combo, choice, strict=True)) or tries == 3:
+                    if all(a.grasp is b.grasp for a, b in zip(combo, choice, strict=True)) or tries == 3:
                         break  # back at the first plan, or three re-plans failed
                     if sub.schedule_feasible(combo, plan.delays):
                         tries += 1
@@ -1175,7 +1206,7 @@ class Pipeline:
                         log.debug("second look: re-planned rest %s (%s)", r.status, r.phase)
                         if r.success:
                             out = r.plan
-                            look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a is not b)
+                            look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a.grasp is not b.grasp)
                             look["plan"] = RoundPlan(out.action, plan.segments[:start] + out.segments, plan.timings_ms,
                                                      delays=plan.delays)
                             break
@@ -1194,7 +1225,8 @@ class Pipeline:
         t1 = time.perf_counter()
         c1 = time.thread_time()
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
-                                  arm_checker=self.arm_checker)
+                                  arm_checker=self.arm_checker,
+                                  object_of=self._segment_of if self.config.segment_objects else None)
         if self.config.touching_same_wave:
             space.touching = self._touching
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)

@@ -226,6 +226,64 @@ def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: f
     return r_lo, c_lo, region
 
 
+def object_segments(points: np.ndarray, floor_z: float, above: float = 0.003, step: float = 0.003,
+                    inside: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """The objects of a depth image as :func:`seen_region` grows them, all at once: an (H, W) int label
+    image, 0 where no object is seen, 1..n for the connected regions of pixels seen more than ``above``
+    [m] over ``floor_z`` whose 4-neighbours differ in height by less than ``step`` [m] (and, if given,
+    inside ``inside`` = (x_min, x_max, y_min, y_max) [m]). Unlike :func:`seen_region` it has no reach: a
+    long object is one region end to end, which is what tells two grasps on it apart from grasps on two
+    objects. Touching objects of one height merge into one region. ``points``: (H, W, 3) world points.
+
+    The step is half :func:`seen_region`'s. On the detections of four-arm bins 0-79 (the ray-cast object
+    under each grasp as the truth), 3 mm keys 83 % of the pairs on one object as one, and merges 1.3 % of
+    the pairs on two; 2 mm, 82 % and 0.5 %; 6 mm, 94 % and 6.4 %; the 4 cm clusters alone, 23 % and none.
+    The camera here has no depth noise: a real one may need the larger step."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    h, w = points.shape[:2]
+    z = points[..., 2]
+    ok = np.isfinite(points).all(axis=-1) & (z > floor_z + above)
+    if inside is not None:
+        ok &= ((points[..., 0] >= inside[0]) & (points[..., 0] <= inside[1])
+               & (points[..., 1] >= inside[2]) & (points[..., 1] <= inside[3]))
+    zf = np.where(ok, z, np.nan)
+    idx = np.arange(h * w).reshape(h, w)
+    with np.errstate(invalid="ignore"):
+        down = np.abs(zf[1:] - zf[:-1]) < step  # NaN (not an object) compares False
+        right = np.abs(zf[:, 1:] - zf[:, :-1]) < step
+    rows = np.concatenate([idx[:-1][down], idx[:, :-1][right]])
+    cols = np.concatenate([idx[1:][down], idx[:, 1:][right]])
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w))
+    _, comp = connected_components(graph, directed=False)
+    comp = comp.reshape(h, w)
+    labels = np.zeros((h, w), np.int32)
+    # number the components that hold object pixels 1..n, in order of their first pixel
+    _, inverse = np.unique(comp[ok], return_inverse=True)
+    labels[ok] = inverse + 1
+    return labels
+
+
+def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int = 2) -> int | None:
+    """The :func:`object_segments` label under ``grasp``'s point: its pixel's, or where that pixel is on no
+    object (a grasp centre on an outline), the most common label within ``window`` pixels; None where
+    there is none or the point is outside the image."""
+    r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
+    r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
+    h, w = labels.shape
+    if not (0 <= r0 < h and 0 <= c0 < w):
+        return None
+    if labels[r0, c0]:
+        return int(labels[r0, c0])
+    near = labels[max(0, r0 - window):r0 + window + 1, max(0, c0 - window):c0 + window + 1]
+    near = near[near > 0]
+    if not near.size:
+        return None
+    values, counts = np.unique(near, return_counts=True)
+    return int(values[np.argmax(counts)])
+
+
 def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:
     """Whether two :func:`seen_region` regions overlap or come within ``gap`` pixels of each other (one
     object lying on or against the other, as the camera sees them)."""

@@ -7,7 +7,7 @@ and a neighbour taller than the box under a finger pad makes the grasp unreachab
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import backproject
+from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.perception.postprocess import GripperShape
 from lgp_binpick.pipeline_perception import grasp_height, tilt_to_surface
@@ -216,3 +216,71 @@ def test_surface_change_sees_what_moved_under_a_grasp(cell):
     g_off = Grasp((0.41, 0.0, 0.0), 0.0, 0.02)
     assert surface_change(g_off, before, slid, cell.camera, radius=0.025) == 0.0
     assert surface_change(g_off, before, slid, cell.camera, radius=0.045) == pytest.approx(0.02, abs=1e-6)
+
+
+def test_object_segments_tell_long_objects_from_neighbours(cell):
+    """Boxes: a 24 cm bar is one segment end to end; a bar 2 cm beside it is another; a plate lying over the
+    long bar's end (a 10 mm step) is a third; two bars of one height side by side merge into one. Grasps at
+    the long bar's two ends, 18 cm apart, are one object with the segments and two without them (the 4 cm
+    clusters); grasps on the two separate bars stay two either way."""
+    from lgp_binpick.pipeline_perception import object_segments, segment_of
+    from lgp_binpick.task.actions import select_grasps
+
+    long_bar, beside = (0.43, 0.45, -0.12, 0.12, 0.02), (0.47, 0.49, -0.05, 0.05, 0.02)
+    plate = (0.42, 0.46, 0.10, 0.16, 0.03)
+    P = _points(cell, _boxes([long_bar, beside, plate]))
+    labels = object_segments(P, 0.0)
+    cam = cell.camera
+    ends = [Grasp((0.44, y, 0.01), 0.0, 0.02, quality=0.9) for y in (-0.09, 0.09)]
+    other, on_plate = Grasp((0.48, 0.0, 0.01), 0.0, 0.02, quality=0.8), Grasp((0.44, 0.14, 0.02), 0.0, 0.02, quality=0.7)
+    seg = [segment_of(g, labels, cam) for g in (*ends, other, on_plate)]
+    assert None not in seg
+    assert seg[0] == seg[1] and len({seg[0], seg[2], seg[3]}) == 3
+    assert segment_of(Grasp((0.46, -0.2, 0.0), 0.0, 0.02), labels, cam) is None  # on the table
+    gs = [*ends, other]
+    plain = dict((id(g), k) for g, k in select_grasps(gs))
+    seen = dict((id(g), k) for g, k in select_grasps(gs, object_of=lambda g: segment_of(g, labels, cam)))
+    assert plain[id(ends[0])] != plain[id(ends[1])]  # 18 cm apart: two clusters
+    assert seen[id(ends[0])] == seen[id(ends[1])] != seen[id(other)]
+    # touching, of one height: one segment
+    P2 = _points(cell, _boxes([(0.43, 0.45, -0.05, 0.05, 0.02), (0.45, 0.47, -0.05, 0.05, 0.02)]))
+    l2 = object_segments(P2, 0.0)
+    assert segment_of(Grasp((0.44, 0.0, 0.01), 0.0, 0.02), l2, cam) == segment_of(Grasp((0.46, 0.0, 0.01), 0.0, 0.02), l2, cam)
+
+
+def test_object_segments_against_the_simulator(tmp_path):
+    """In MuJoCo four-arm bins 0-7, detection pairs on one object (by the ray-cast geometry under each
+    grasp: the simulator's truth) get one key with the depth segments far more often than with the 4 cm
+    clusters alone, and pairs on two objects mostly stay two."""
+    pytest.importorskip("mujoco")
+    import itertools
+
+    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.problem import load_problem
+    from lgp_binpick.sim.camera import RayCamera
+    from lgp_binpick.task.actions import select_grasps
+
+    count = {m: [0, 0, 0, 0] for m in ("cluster", "segment")}  # same object: keyed same, apart; two: same, apart
+    for b in range(8):
+        p = Pipeline(load_problem("four_arm", seed=b), PipelineConfig(grasps="detector", executor="mujoco",
+                                                                      segment_objects=True, tilt_grasps=True), seed=b)
+        gs = p.propose()
+        scene = p.world.executor.scene
+        geom = RayCamera(scene).cast().geom
+
+        def truth(g):
+            r, c, _ = project(p._image.camera, np.asarray(g.position, float)[None])
+            k = int(geom[int(round(float(r[0]))), int(round(float(c[0])))])
+            what, who = scene.geom_owner(k) if k >= 0 else (None, None)
+            return who if what == "object" else None
+
+        for m, of in (("cluster", None), ("segment", p._segment_of)):
+            for (ga, ka), (gb, kb) in itertools.combinations(select_grasps(gs, object_of=of), 2):
+                ta, tb = truth(ga), truth(gb)
+                if ta is not None and tb is not None:
+                    count[m][(0 if ta == tb else 2) + (0 if ka == kb else 1)] += 1
+    same_c, same_s = count["cluster"][:2], count["segment"][:2]
+    assert sum(same_s) == sum(same_c) >= 10
+    assert same_s[0] / sum(same_s) >= 0.7 > 0.4 >= same_c[0] / sum(same_c), count
+    two_s = count["segment"][2:]
+    assert two_s[1] / sum(two_s) >= 0.95, count

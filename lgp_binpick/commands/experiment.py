@@ -70,6 +70,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "touch": (("pipeline", "touching_same_wave", True),),
     # a second image before the second wave of a staggered round; moved grasps re-detected, the rest re-planned
     "look": (("pipeline", "second_look", True),),
+    # which object a detection is on read from the depth image's segments, not from 4 cm clusters
+    "segment": (("pipeline", "segment_objects", True),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }

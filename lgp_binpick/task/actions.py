@@ -203,11 +203,15 @@ class ReachabilityCache:
         return len(self._store)
 
 
-def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float = 0.025, cluster_radius: float = 0.04) -> list[tuple[Grasp, int]]:
+def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float = 0.025, cluster_radius: float = 0.04,
+                  object_of: Callable[[Grasp], int | None] | None = None) -> list[tuple[Grasp, int]]:
     """Thin grasps to at most ``per_object`` per object, best quality first, ``spacing`` [m] apart.
 
     Grasps without an ``object_id`` (detections) are clustered greedily: a grasp within ``cluster_radius``
-    [m] of a cluster's best grasp joins it. Returns ``(grasp, object_key)`` pairs; the order is
+    [m] of a cluster's best grasp joins it. ``object_of`` (optional) tells which object a detection is on
+    where it can (e.g. its segment of the depth image): clusters whose kept grasps share an answer are
+    then one object, so two detections on the two ends of one long object count as one however far apart
+    they lie (the thinning stays per cluster). Returns ``(grasp, object_key)`` pairs; the order is
     deterministic (quality descending, then input order).
     """
     order = sorted(range(len(grasps)), key=lambda i: (-float(grasps[i].quality), i))
@@ -232,7 +236,26 @@ def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float =
             continue
         mine.append(g)
         out.append((g, key))
-    return out
+    if object_of is None:
+        return out
+    # clusters linked by a shared object_of answer are one object: each takes the smallest key of its group
+    parent: dict[int, int] = {}
+
+    def root(k: int) -> int:
+        while parent.get(k, k) != k:
+            k = parent[k]
+        return k
+
+    by_object: dict[int, int] = {}
+    for g, key in out:
+        seen = object_of(g) if g.object_id is None else None
+        if seen is None:
+            continue
+        other = by_object.setdefault(int(seen), key)
+        a, b = root(key), root(other)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    return [(g, root(key)) for g, key in out]
 
 
 class ActionSpace:
@@ -293,11 +316,13 @@ class ActionSpace:
         cache: ReachabilityCache | None = None,
         arms: Iterable[int] | None = None,
         arm_checker: CollisionChecker | None = None,
+        object_of: Callable[[Grasp], int | None] | None = None,
     ) -> ActionSpace:
         """IK-filter ``grasps`` for every arm (or only ``arms``) and return the action space.
 
         ``arm_checker``: a second checker that joint actions must also pass (e.g. one that tests only the
-        pairs between different arms, with a safety margin)."""
+        pairs between different arms, with a safety margin). ``object_of``: which object a detection is
+        on, where it can be told (:func:`select_grasps`)."""
         t0 = time.perf_counter()
         cache = ReachabilityCache(config.cache_resolution) if cache is None else cache
         ik_before = cache.ik_ms
@@ -306,7 +331,7 @@ class ActionSpace:
             workcell.set_gripper(k, workcell.spec.gripper.max_opening)
         per_arm: list[list[Candidate]] = [[] for _ in range(workcell.n_arms)]
         rejected: list[dict[str, int]] = [{} for _ in range(workcell.n_arms)]
-        for g, key in select_grasps(grasps, config.grasps_per_object, config.grasp_spacing):
+        for g, key in select_grasps(grasps, config.grasps_per_object, config.grasp_spacing, object_of=object_of):
             for k in arm_list:
                 r = reach(workcell, checker, k, g, config, cache)
                 if r.success:
