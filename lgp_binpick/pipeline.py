@@ -621,17 +621,25 @@ class LinearRoundPlanner:
                 fit_carried(chk, self.workcell, start, sizes)
         return chk, smp
 
-    def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...]) -> JointTrajectory:
+    def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...],
+                checker: CollisionChecker | None = None) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
-        the limits, or, if that fails, by :func:`path_trajectory`."""
+        the limits, or, if that fails, by :func:`path_trajectory`.
+
+        TOPPRA's spline through the path's waypoints cuts its corners, and in MuJoCo such cut corners made
+        arms touch (five of the six four-arm episodes with arm contacts in 80 bins × 2). So the spline is
+        checked with ``checker`` (the one the path was checked with; the planner's by default) at the
+        planner's ``resolution``, its waypoints densified where it collides (``retime``'s repairs), and
+        timed along the path itself where it still does."""
         try:
             from lgp_binpick.motion.retime import RetimeConfig, retime
         except ImportError:  # pragma: no cover - the motion package without retiming
             return path_trajectory(path, vmax, amax, arms=arms)
         from lgp_binpick.types import JointPath
 
-        r = retime(self.workcell, JointPath(arms, path), config=RetimeConfig(limit_scale=self.speed, check_collisions=False),
-                   checker=self.checker)
+        r = retime(self.workcell, JointPath(arms, path),
+                   config=RetimeConfig(limit_scale=self.speed, check_collisions=True, check_resolution=self.resolution),
+                   checker=self.checker if checker is None else checker)
         if r.success and r.trajectory is not None:
             idx = self.workcell.arm_indices(arms)
             q = np.asarray(r.trajectory.q)
@@ -640,7 +648,7 @@ class LinearRoundPlanner:
             # the spline through the path's waypoints can overshoot a joint limit the waypoints respect
             log.info("TOPPRA spline leaves the joint limits; min-jerk timing of the path instead")
         else:
-            log.info("TOPPRA retiming failed (%s); min-jerk timing of the path instead", r.status)
+            log.info("TOPPRA retiming failed (%s: %s); the path timed along itself instead", r.status, r.message)
         return path_trajectory(path, vmax, amax, arms=arms)
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
@@ -693,6 +701,7 @@ class LinearRoundPlanner:
         for k, o in zip(arms, opening, strict=True):
             w.set_gripper(k, o)
         paths: dict[str, np.ndarray] = {}
+        path_checkers: dict[str, CollisionChecker] = {}  # each sampled path with the checker that passed it
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
         for name, a, b, _ in moves:
@@ -717,11 +726,12 @@ class LinearRoundPlanner:
                                   timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                               "sample": t_sample})
             paths[name] = np.asarray(r.path.q)
+            path_checkers[name] = checker
         t_chk = time.perf_counter()
         segs = []
         for name, a, b, grip in moves:
             if name in paths:
-                traj = self._retime(paths[name], vmax, amax, arms)
+                traj = self._retime(paths[name], vmax, amax, arms, path_checkers[name])
             else:
                 traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))

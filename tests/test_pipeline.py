@@ -397,3 +397,36 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
                for a, b in zip(plan1.segments[:D], plan0.segments[:D], strict=True))
     assert not np.allclose(plan1.action.grasps[2].position, plan0.action.grasps[2].position)
     assert r1.revise_ms > 0 and r1.cycle_ms == pytest.approx(r1.task_ms + r1.motion_ms + r1.revise_ms)
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="needs MuJoCo")
+def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
+    """Four-arm bin 0, trial 0 (the experiment's `quality/stagger/tilt/carry/seen/look/fit` arm): its
+    simultaneous round samples some segments. TOPPRA's spline through a sampled path cuts the path's
+    corners; unchecked, it made arm 1's link 6 touch the hand of arm 3 waiting at home in MuJoCo (0.7 mm
+    deep; the records of four-arm-80-best3). Re-checked, the executed round has no contact between arms or
+    with the cell, and every sample of every segment is collision-free on the exact meshes."""
+    from lgp_binpick.collision import CollisionChecker
+    from lgp_binpick.commands.experiment import episode_seed
+    from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.task import ActionSpaceConfig
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+    cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
+                         carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, second_look=True,
+                         action_space=ActionSpaceConfig(stagger=True))
+    pipe = Pipeline(load_sized_problem("four_arm", 0), cfg, seed=episode_seed(0, 0))
+    rec = pipe.run()
+    r = rec.rounds_detail[0]
+    assert r.status == "executed" and len(r.arms) >= 3 and not r.delays  # all at once
+    assert r.motion_stages_ms.get("sample", 0.0) > 0  # some segment was sampled (and retimed by TOPPRA)
+    assert rec.collisions == 0
+    plan = pipe.plans[0]
+    w = pipe.workcell
+    exact = CollisionChecker(w)
+    for k in range(w.n_arms):
+        w.set_gripper(k, w.spec.gripper.max_opening)
+    for seg in plan.segments:
+        for q in seg.trajectory.q:
+            assert exact.is_valid(w.compose(q, plan.arms)), seg.phase

@@ -310,16 +310,27 @@ def _time_of_waypoint(i_wp: int, path: JointPath, q: np.ndarray, trajs, starts, 
 
 
 def _collisions(workcell: Workcell, checker: CollisionChecker, traj: JointTrajectory, resolution: float, q_rest) -> tuple:
-    """Colliding pairs along a trajectory, checked at states at most ``resolution`` [rad] apart."""
+    """Colliding pairs along a trajectory, checked at states at most ``resolution`` [rad] apart along it
+    (the path length summed over the samples' largest joint steps): where two samples are farther apart
+    than that, states between them are interpolated; of samples closer together, only those needed to
+    keep that spacing are checked (the retimed spline is sampled far finer than it needs checking)."""
     q = traj.q
     steps = np.max(np.abs(np.diff(q, axis=0)), axis=1) if len(q) > 1 else np.zeros(0)
     states = [q[0]]
+    run = 0.0  # path length since the last checked state
     for i, st in enumerate(steps):
         n = max(1, int(np.ceil(st / resolution)))
         if n > 1:
             tt = traj.t[i] + (traj.t[i + 1] - traj.t[i]) * np.arange(1, n) / n
             states.extend(traj.sample(tt)[0])
-        states.append(q[i + 1])
+            states.append(q[i + 1])
+            run = 0.0
+            continue
+        run += float(st)
+        if i + 1 == len(steps) or run + float(steps[i + 1]) > resolution:
+            # the next sample would be too far along from the last checked state: check this one
+            states.append(q[i + 1])
+            run = 0.0
     for x in states:
         full = workcell.compose(x, traj.arms, q_rest)
         if not checker.is_valid(full):
