@@ -475,8 +475,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         raise InvalidInputError(f"the carried-object capsule needs length > 0 and radius > 0 [m], got {length}, {radius}")
     saved = [workcell.gripper_opening(k) for k in range(workcell.n_arms)]
     try:
-        for k in range(workcell.n_arms):
-            workcell.set_gripper(k, workcell.spec.gripper.max_opening)
+        workcell.open_grippers()
         gm = workcell.geom_model.copy()
     finally:
         for k, o in enumerate(saved):
@@ -658,12 +657,7 @@ class LinearRoundPlanner:
         try:
             return self._plan(action, space)
         finally:
-            self._open_fingers()
-
-    def _open_fingers(self) -> None:
-        """Every arm's fingers at the hand's largest opening, the state the task level checks in."""
-        for k in range(self.workcell.n_arms):
-            self.workcell.set_gripper(k, self.workcell.spec.gripper.max_opening)
+            self.workcell.open_grippers()
 
     def _plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
         t0 = time.perf_counter()
@@ -750,7 +744,7 @@ class LinearRoundPlanner:
         try:
             return self._plan_staggered(action, space, space.choice_of(action), delays, t0, start=start)
         finally:
-            self._open_fingers()
+            self.workcell.open_grippers()
 
     def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float,
                         start: int = 0) -> PlanResult:

@@ -311,8 +311,7 @@ class OptimisingRoundPlanner:
                 else:
                     timings["segments_fallback"] += 1
         finally:
-            for k in range(w.n_arms):
-                w.set_gripper(k, w.spec.gripper.max_opening)
+            w.open_grippers()
         self._round += 1
         new_plan = RoundPlan(plan.action, tuple(segs), timings, delays=plan.delays)
         return replace(res, plan=new_plan, timings_ms=timings)

@@ -179,8 +179,7 @@ class Workcell:
         self._add_collision_pairs(disabled)
         self.data = self.model.createData()
         self.geom_data = pin.GeometryData(self.geom_model)
-        for k in range(spec.n_arms):
-            self.set_gripper(k, spec.gripper.max_opening)
+        self.open_grippers()
         log.info("workcell %s: %d arms, %d DOF, %d geometries, %d collision pairs", spec.name, spec.n_arms,
                  self.model.nq, self.geom_model.ngeoms, len(self.geom_model.collisionPairs))
 
@@ -326,6 +325,11 @@ class Workcell:
         return rng.uniform(self.lower[idx], self.upper[idx])
 
     # ----------------------------------------------------------------------------------------- gripper
+    def open_grippers(self) -> None:
+        """Every arm's fingers at the hand's largest opening (the state joint feasibility is checked in)."""
+        for k in range(self.n_arms):
+            self.set_gripper(k, self.spec.gripper.max_opening)
+
     def set_gripper(self, arm: int | str, opening: float) -> None:
         """Set the distance between the finger pads of one arm [m] (0 closed ... max_opening)."""
         a = self.arm(arm)

@@ -425,8 +425,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
     plan = pipe.plans[0]
     w = pipe.workcell
     exact = CollisionChecker(w)
-    for k in range(w.n_arms):
-        w.set_gripper(k, w.spec.gripper.max_opening)
+    w.open_grippers()
     for seg in plan.segments:
         for q in seg.trajectory.q:
             assert exact.is_valid(w.compose(q, plan.arms)), seg.phase

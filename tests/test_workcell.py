@@ -154,6 +154,14 @@ def test_set_gripper_moves_the_fingers_like_the_urdf_finger_joints(rng):
     for bad in (-0.01, 0.09, float("nan")):
         with pytest.raises(InvalidInputError, match="gripper opening of arm a0"):
             w.set_gripper(0, bad)
+    # open_grippers: every arm back at the largest opening (0.08 m), arm 1's fingers where the URDF put them above
+    assert opening == w.spec.gripper.max_opening
+    w.set_gripper(0, 0.01)
+    w.set_gripper(1, 0.0)
+    w.open_grippers()
+    assert [w.gripper_opening(k) for k in range(w.n_arms)] == pytest.approx([w.spec.gripper.max_opening] * w.n_arms)
+    for name, p in _finger_world_positions(w, q, 1).items():
+        assert np.allclose(p, pos[name], atol=1e-9)
 
 
 def test_bad_configurations_raise(dual):

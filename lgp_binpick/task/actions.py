@@ -327,8 +327,7 @@ class ActionSpace:
         cache = ReachabilityCache(config.cache_resolution) if cache is None else cache
         ik_before = cache.ik_ms
         arm_list = list(range(workcell.n_arms)) if arms is None else [int(a) for a in arms]
-        for k in range(workcell.n_arms):
-            workcell.set_gripper(k, workcell.spec.gripper.max_opening)
+        workcell.open_grippers()
         per_arm: list[list[Candidate]] = [[] for _ in range(workcell.n_arms)]
         rejected: list[dict[str, int]] = [{} for _ in range(workcell.n_arms)]
         for g, key in select_grasps(grasps, config.grasps_per_object, config.grasp_spacing, object_of=object_of):
