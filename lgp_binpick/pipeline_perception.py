@@ -237,7 +237,8 @@ def object_segments(points: np.ndarray, floor_z: float, above: float = 0.003, st
 
     The step is half :func:`seen_region`'s. On the detections of four-arm bins 0-79 (the ray-cast object
     under each grasp as the truth), 3 mm keys 83 % of the pairs on one object as one, and merges 1.3 % of
-    the pairs on two; 2 mm, 82 % and 0.5 %; 6 mm, 94 % and 6.4 %; the 4 cm clusters alone, 23 % and none.
+    the pairs on two (0.3 % with :func:`~lgp_binpick.task.actions.select_grasps`' 12 cm merge radius); 2 mm,
+    82 % and 0.5 %; 6 mm, 94 % and 6.4 %; the 4 cm clusters alone, 23 % and none.
     The camera here has no depth noise: a real one may need the larger step."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components

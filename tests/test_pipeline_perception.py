@@ -220,9 +220,9 @@ def test_surface_change_sees_what_moved_under_a_grasp(cell):
 
 def test_object_segments_tell_long_objects_from_neighbours(cell):
     """Boxes: a 24 cm bar is one segment end to end; a bar 2 cm beside it is another; a plate lying over the
-    long bar's end (a 10 mm step) is a third; two bars of one height side by side merge into one. Grasps at
-    the long bar's two ends, 18 cm apart, are one object with the segments and two without them (the 4 cm
-    clusters); grasps on the two separate bars stay two either way."""
+    long bar's end (a 10 mm step) is a third; two bars of one height side by side merge into one. Grasps on
+    the long bar 10 cm apart are one object with the segments and two without them (the 4 cm clusters);
+    18 cm apart, only with a merge radius over 18 cm; grasps on the two separate bars stay two either way."""
     from lgp_binpick.pipeline_perception import object_segments, segment_of
     from lgp_binpick.task.actions import select_grasps
 
@@ -231,7 +231,7 @@ def test_object_segments_tell_long_objects_from_neighbours(cell):
     P = _points(cell, _boxes([long_bar, beside, plate]))
     labels = object_segments(P, 0.0)
     cam = cell.camera
-    ends = [Grasp((0.44, y, 0.01), 0.0, 0.02, quality=0.9) for y in (-0.09, 0.09)]
+    ends = [Grasp((0.44, y, 0.01), 0.0, 0.02, quality=0.9) for y in (-0.05, 0.05)]
     other, on_plate = Grasp((0.48, 0.0, 0.01), 0.0, 0.02, quality=0.8), Grasp((0.44, 0.14, 0.02), 0.0, 0.02, quality=0.7)
     seg = [segment_of(g, labels, cam) for g in (*ends, other, on_plate)]
     assert None not in seg
@@ -240,8 +240,12 @@ def test_object_segments_tell_long_objects_from_neighbours(cell):
     gs = [*ends, other]
     plain = dict((id(g), k) for g, k in select_grasps(gs))
     seen = dict((id(g), k) for g, k in select_grasps(gs, object_of=lambda g: segment_of(g, labels, cam)))
-    assert plain[id(ends[0])] != plain[id(ends[1])]  # 18 cm apart: two clusters
+    assert plain[id(ends[0])] != plain[id(ends[1])]  # 10 cm apart: two clusters
     assert seen[id(ends[0])] == seen[id(ends[1])] != seen[id(other)]
+    far = [Grasp((0.44, y, 0.01), 0.0, 0.02, quality=0.9) for y in (-0.09, 0.09)]
+    for radius, one in ((0.12, False), (0.2, True)):
+        keys = [k for _, k in select_grasps(far, object_of=lambda g: segment_of(g, labels, cam), merge_radius=radius)]
+        assert (keys[0] == keys[1]) is one
     # touching, of one height: one segment
     P2 = _points(cell, _boxes([(0.43, 0.45, -0.05, 0.05, 0.02), (0.45, 0.47, -0.05, 0.05, 0.02)]))
     l2 = object_segments(P2, 0.0)

@@ -204,14 +204,18 @@ class ReachabilityCache:
 
 
 def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float = 0.025, cluster_radius: float = 0.04,
-                  object_of: Callable[[Grasp], int | None] | None = None) -> list[tuple[Grasp, int]]:
+                  object_of: Callable[[Grasp], int | None] | None = None, merge_radius: float = 0.12
+                  ) -> list[tuple[Grasp, int]]:
     """Thin grasps to at most ``per_object`` per object, best quality first, ``spacing`` [m] apart.
 
     Grasps without an ``object_id`` (detections) are clustered greedily: a grasp within ``cluster_radius``
     [m] of a cluster's best grasp joins it. ``object_of`` (optional) tells which object a detection is on
-    where it can (e.g. its segment of the depth image): clusters whose kept grasps share an answer are
-    then one object, so two detections on the two ends of one long object count as one however far apart
-    they lie (the thinning stays per cluster). Returns ``(grasp, object_key)`` pairs; the order is
+    where it can (e.g. its segment of the depth image): clusters whose kept grasps share an answer and
+    whose best grasps lie within ``merge_radius`` [m] (in the table plane) are then one object, so two
+    detections on the two ends of one long object count as one (the thinning stays per cluster). The
+    radius keeps touching objects that one segment joins apart where their grasps are far: on the
+    detections of four-arm bins 0-79 (the simulator's truth) 12 cm merges 3 of 969 two-object pairs instead
+    of 13 without it, and keys as many same-object pairs as one (128 of 154). Returns ``(grasp, object_key)`` pairs; the order is
     deterministic (quality descending, then input order).
     """
     order = sorted(range(len(grasps)), key=lambda i: (-float(grasps[i].quality), i))
@@ -238,7 +242,9 @@ def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float =
         out.append((g, key))
     if object_of is None:
         return out
-    # clusters linked by a shared object_of answer are one object: each takes the smallest key of its group
+    # clusters on one object_of answer, their best grasps within merge_radius, are one object: each group
+    # takes its smallest key
+    centre = {k: c for c, k in centres}
     parent: dict[int, int] = {}
 
     def root(k: int) -> int:
@@ -246,15 +252,19 @@ def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float =
             k = parent[k]
         return k
 
-    by_object: dict[int, int] = {}
+    on: dict[int, list[int]] = {}
     for g, key in out:
         seen = object_of(g) if g.object_id is None else None
-        if seen is None:
+        if seen is None or key not in centre:
             continue
-        other = by_object.setdefault(int(seen), key)
-        a, b = root(key), root(other)
-        if a != b:
-            parent[max(a, b)] = min(a, b)
+        keys = on.setdefault(int(seen), [])
+        if key in keys:
+            continue
+        for other in keys:
+            a, b = root(key), root(other)
+            if a != b and float(np.linalg.norm(centre[key][:2] - centre[other][:2])) <= merge_radius:
+                parent[max(a, b)] = min(a, b)
+        keys.append(key)
     return [(g, root(key)) for g, key in out]
 
 
