@@ -119,10 +119,11 @@ class PipelineConfig:
             such detection exists. Needs the detector and the MuJoCo world.
         segment_objects: which object a detection is on is read from the round's depth image
             (:func:`~lgp_binpick.pipeline_perception.object_segments`: its connected regions, outlined by
-            jumps in depth), not from the 4 cm clusters of the detections alone, so no joint action sends
-            two arms to the two ends of one long object. Touching objects of one height count as one. The
-            second look keys its new detections by the new image's segments. Needs an image (the MuJoCo
-            world).
+            jumps in depth) as well as from the 4 cm clusters of the detections: clusters on one region
+            within 12 cm count as one object (:func:`~lgp_binpick.task.actions.select_grasps`), so fewer
+            joint actions send two arms to the two ends of one long object. Touching objects of one
+            height can count as one. The second look keys its new detections by the new image's regions.
+            Needs an image (the MuJoCo world). Off by default: it did not raise the four-arm rate (README).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -626,7 +627,7 @@ class LinearRoundPlanner:
         the limits, or, if that fails, by :func:`path_trajectory`.
 
         TOPPRA's spline through the path's waypoints cuts its corners, and in MuJoCo such cut corners made
-        arms touch (five of the six four-arm episodes with arm contacts in 80 bins × 2). So the spline is
+        arms touch (in five of the six four-arm bins with arm contacts, 80 bins × 2). So the spline is
         checked with ``checker`` (the one the path was checked with; the planner's by default) at the
         planner's ``resolution``, its waypoints densified where it collides (``retime``'s repairs), and
         timed along the path itself where it still does."""
@@ -972,7 +973,8 @@ class Pipeline:
         self.cache = ReachabilityCache(config.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
-        self._image = self._points = self._labels = None  # this round's depth image and its surface points (detector grasps)
+        # this round's depth image, its surface points and its object segments (detector grasps)
+        self._image = self._points = self._labels = None
         self._shapes: dict[tuple, tuple | None] = {}
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}

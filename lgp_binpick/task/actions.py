@@ -214,9 +214,9 @@ def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float =
     whose best grasps lie within ``merge_radius`` [m] (in the table plane) are then one object, so two
     detections on the two ends of one long object count as one (the thinning stays per cluster). The
     radius keeps touching objects that one segment joins apart where their grasps are far: on the
-    detections of four-arm bins 0-79 (the simulator's truth) 12 cm merges 3 of 969 two-object pairs instead
-    of 13 without it, and keys as many same-object pairs as one (128 of 154). Returns ``(grasp, object_key)`` pairs; the order is
-    deterministic (quality descending, then input order).
+    detections of four-arm bins 0-79 (the simulator's truth) 12 cm merges 3 of 969 two-object pairs
+    instead of 13 without it, and keys as many same-object pairs as one (128 of 154). Returns ``(grasp,
+    object_key)`` pairs; the order is deterministic (quality descending, then input order).
     """
     order = sorted(range(len(grasps)), key=lambda i: (-float(grasps[i].quality), i))
     centres: list[tuple[np.ndarray, int]] = []
