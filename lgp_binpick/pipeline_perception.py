@@ -207,23 +207,25 @@ def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: f
     seed = (r0 - r_lo, c0 - c_lo)
     if not ok[seed]:
         return None
-    zf = np.where(ok, z, np.nan)
-    # 4-neighbour links whose height step is small enough (down / right; the same links serve both ways)
+    comp = _linked_components(np.where(ok, z, np.nan), step)
+    return r_lo, c_lo, comp == comp[seed]
+
+
+def _linked_components(zf: np.ndarray, step: float) -> np.ndarray:
+    """Connected components (H, W) of the pixels of a height image ``zf`` [m] (NaN: no object) linked to
+    their 4-neighbours where the heights differ by less than ``step`` [m]; each NaN pixel is alone."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    h, w = zf.shape
+    idx = np.arange(h * w).reshape(h, w)
     with np.errstate(invalid="ignore"):
-        down = np.abs(zf[1:] - zf[:-1]) < step
+        down = np.abs(zf[1:] - zf[:-1]) < step  # NaN compares False
         right = np.abs(zf[:, 1:] - zf[:, :-1]) < step
-    region = np.zeros(ok.shape, bool)
-    region[seed] = True
-    while True:
-        grown = region.copy()
-        grown[1:] |= region[:-1] & down
-        grown[:-1] |= region[1:] & down
-        grown[:, 1:] |= region[:, :-1] & right
-        grown[:, :-1] |= region[:, 1:] & right
-        if np.array_equal(grown, region):
-            break
-        region = grown
-    return r_lo, c_lo, region
+    rows = np.concatenate([idx[:-1][down], idx[:, :-1][right]])
+    cols = np.concatenate([idx[1:][down], idx[:, 1:][right]])
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w))
+    return connected_components(graph, directed=False)[1].reshape(h, w)
 
 
 def object_segments(points: np.ndarray, floor_z: float, above: float = 0.003, step: float = 0.003,
@@ -240,26 +242,13 @@ def object_segments(points: np.ndarray, floor_z: float, above: float = 0.003, st
     the pairs on two (0.3 % with :func:`~lgp_binpick.task.actions.select_grasps`' 12 cm merge radius); 2 mm,
     82 % and 0.5 %; 6 mm, 94 % and 6.4 %; the 4 cm clusters alone, 23 % and none.
     The camera here has no depth noise: a real one may need the larger step."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    h, w = points.shape[:2]
     z = points[..., 2]
     ok = np.isfinite(points).all(axis=-1) & (z > floor_z + above)
     if inside is not None:
         ok &= ((points[..., 0] >= inside[0]) & (points[..., 0] <= inside[1])
                & (points[..., 1] >= inside[2]) & (points[..., 1] <= inside[3]))
-    zf = np.where(ok, z, np.nan)
-    idx = np.arange(h * w).reshape(h, w)
-    with np.errstate(invalid="ignore"):
-        down = np.abs(zf[1:] - zf[:-1]) < step  # NaN (not an object) compares False
-        right = np.abs(zf[:, 1:] - zf[:, :-1]) < step
-    rows = np.concatenate([idx[:-1][down], idx[:, :-1][right]])
-    cols = np.concatenate([idx[1:][down], idx[:, 1:][right]])
-    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w))
-    _, comp = connected_components(graph, directed=False)
-    comp = comp.reshape(h, w)
-    labels = np.zeros((h, w), np.int32)
+    comp = _linked_components(np.where(ok, z, np.nan), step)
+    labels = np.zeros(z.shape, np.int32)
     # number the components that hold object pixels 1..n, in order of their first pixel
     _, inverse = np.unique(comp[ok], return_inverse=True)
     labels[ok] = inverse + 1
