@@ -254,8 +254,8 @@ def select_grasps(grasps: Sequence[Grasp], per_object: int = 3, spacing: float =
 
     on: dict[int, list[int]] = {}
     for g, key in out:
-        seen = object_of(g) if g.object_id is None else None
-        if seen is None or key not in centre:
+        seen = object_of(g) if g.object_id is None else None  # (a grasp with an object_id keeps its key)
+        if seen is None:
             continue
         keys = on.setdefault(int(seen), [])
         if key in keys:
