@@ -828,7 +828,9 @@ class LinearRoundPlanner:
                 continue
             if i in paths:
                 # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
-                # (into the table or another arm, seen in MuJoCo), and re-checking it costs ~80 ms on four arms
+                # (into the table or another arm, seen in MuJoCo). Retimed and re-checked as in the
+                # simultaneous plan (`_retime`), four-arm rounds ran 1.8 s faster (staggered, median) but the
+                # cycle median rose from 176 to 198 ms (80 bins x 2, /carry/seen/look/fit; see the README)
                 traj = path_trajectory(paths[i], vmax, amax, arms=arms)
             else:
                 traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
