@@ -90,6 +90,11 @@ class PipelineConfig:
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
             them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
             again, and a neighbouring detection on the same object still is.
+        failed_radius: a grasp proposal within this distance [m] in the table plane of a grasp that failed in
+            the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
+            scoring the same spot of its object a few millimetres away, and such a retry rarely works; one
+            round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
+            Off by default: measured in the README (variant ``/avoid``).
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase (:func:`carrying_checker`; not
             in the lift, where the straight-up motion is fixed and the neighbours' hands are close); None:
@@ -147,6 +152,7 @@ class PipelineConfig:
     sampling_time: float = 0.25
     arm_margin: float = 0.01
     max_object_failures: int = 2
+    failed_radius: float = 0.0
     tilt_grasps: bool = False
     width_from_image: bool = False
     touching_same_wave: bool = False
@@ -169,6 +175,8 @@ class PipelineConfig:
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
                 np.isfinite(v) and v > 0 for v in self.carry_capsule)):
             raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
+        if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
+            raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
         if not (self.look_tolerance > 0 and self.look_radius > 0):
             raise InvalidInputError(f"look_tolerance ({self.look_tolerance}) and look_radius ({self.look_radius}) must be > 0 [m]")
 
@@ -980,6 +988,8 @@ class Pipeline:
         self._shapes: dict[tuple, tuple | None] = {}
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
+        # positions of the grasps that failed in the round before (``failed_radius``)
+        self._failed_before = np.zeros((0, 3))
         #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
         self.plans: list[RoundPlan] = []
         self._warm_up()
@@ -1051,8 +1061,13 @@ class Pipeline:
         gs = [g if g.position[2] >= z_min else
               Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
               for g in gs]
-        return [g for g in gs if self._grasp_key(g) not in self._failed
-                and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
+        gs = [g for g in gs if self._grasp_key(g) not in self._failed
+              and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
+        r = self.config.failed_radius
+        if r > 0 and len(self._failed_before):
+            F = self._failed_before[:, :2]
+            gs = [g for g in gs if np.min(np.linalg.norm(F - np.asarray(g.position)[:2], axis=1)) >= r]
+        return gs
 
     def _carried_shape(self, grasp: Grasp) -> tuple[float, float, float] | None:
         """The capsule of the object ``grasp`` would carry, from this round's depth image
@@ -1247,6 +1262,7 @@ class Pipeline:
                       attempts=tuple((a.action.active_arms, a.status) for a in sel.attempts))
         if not sel.success:
             status = "no_grasp" if space.empty else "planning_failed"
+            self._failed_before = np.zeros((0, 3))  # no grasp failed in this round
             return RoundRecord(status=status, in_bin=len(self.world.object_poses()), **common)
         plan: RoundPlan = sel.outcome.plan
         look: dict = {}
@@ -1257,6 +1273,8 @@ class Pipeline:
         common["cycle_cpu_ms"] += look.get("revise_cpu_ms", 0.0)
         self.plans.append(plan)
         arms = plan.arms
+        failed = [plan.action.grasps[k] for k in arms if not out.success.get(k, False)]
+        self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
         for k in arms:
             if not out.success.get(k, False):
                 g = plan.action.grasps[k]

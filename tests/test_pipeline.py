@@ -160,6 +160,52 @@ def test_detector_grasps_drive_the_loop():
         assert cap.radius == pytest.approx(rad) and cap.halfLength == pytest.approx(max(1e-4, 0.5 * (x_hi - x_lo)))
 
 
+def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
+    """Centred bin 2, trial 0, the quality policy: a grasp fails and, without the option, the next round's
+    detector proposes a grasp within 2 cm of it again (the retry the option is for). With ``failed_radius``
+    = 2 cm the rounds up to that failure are the same, and the next round proposes nothing within 2 cm of the
+    failed grasps."""
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.commands.experiment import episode_seed
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.perception.detector import shipped_checkpoint
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+    with pytest.raises(InvalidInputError, match="failed_radius"):
+        PipelineConfig(failed_radius=float("nan"))
+
+    class Recording(Pipeline):
+        """Keeps each round's proposals."""
+
+        def _usable(self, gs):
+            out = super()._usable(gs)
+            self.proposed.append(out)
+            return out
+
+    def episode(radius: float, rounds: int):
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", failed_radius=radius)
+        pipe = Recording(load_sized_problem("centred", 2), cfg, seed=episode_seed(2, 0))
+        pipe.proposed = []
+        return pipe, [pipe.step(i) for i in range(rounds)]
+
+    def failed_at(pipe, recs, k):
+        return [pipe.plans[k].action.grasps[a].position[:2] for a, ok in zip(recs[k].arms, recs[k].success) if not ok]
+
+    def nearest(pipe, k, points):  # distance from round k's proposals to the nearest of ``points`` [m]
+        return min((np.linalg.norm(np.asarray(g.position[:2]) - p) for g in pipe.proposed[k] for p in points), default=np.inf)
+
+    base, recs = episode(0.0, 6)
+    assert all(r.status == "executed" for r in recs)
+    k = next((k for k in range(5) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
+    assert k is not None, "no failed grasp retried within 2 cm in the first rounds: the premise of this test"
+    pipe, recs2 = episode(0.02, k + 2)
+    assert [(r.arms, r.success) for r in recs2[:k + 1]] == [(r.arms, r.success) for r in recs[:k + 1]]
+    assert nearest(pipe, k + 1, failed_at(pipe, recs2, k)) >= 0.02
+    assert len(pipe.proposed[k + 1]) < len(base.proposed[k + 1])
+
+
 def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
     pipe = Pipeline(p, PipelineConfig(grasps="oracle", executor="kinematic"))
