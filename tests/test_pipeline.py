@@ -191,7 +191,7 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
         return pipe, [pipe.step(i) for i in range(rounds)]
 
     def failed_at(pipe, recs, k):
-        return [pipe.plans[k].action.grasps[a].position[:2] for a, ok in zip(recs[k].arms, recs[k].success) if not ok]
+        return [pipe.plans[k].action.grasps[a].position[:2] for a, ok in zip(recs[k].arms, recs[k].success, strict=True) if not ok]
 
     def nearest(pipe, k, points):  # distance from round k's proposals to the nearest of ``points`` [m]
         return min((np.linalg.norm(np.asarray(g.position[:2]) - p) for g in pipe.proposed[k] for p in points), default=np.inf)

@@ -272,7 +272,7 @@ def test_object_segments_against_the_simulator(tmp_path):
         scene = p.world.executor.scene
         geom = RayCamera(scene).cast().geom
 
-        def truth(g):
+        def truth(g, p=p, geom=geom, scene=scene):  # this bin's
             r, c, _ = project(p._image.camera, np.asarray(g.position, float)[None])
             k = int(geom[int(round(float(r[0]))), int(round(float(c[0])))])
             what, who = scene.geom_owner(k) if k >= 0 else (None, None)
