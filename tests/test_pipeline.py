@@ -388,6 +388,23 @@ def test_experiment_resummarised_from_its_episodes(tmp_path):
         resummarise("excentred", tmp_path / "run", tmp_path / "y")
 
 
+def test_experiment_compares_each_variant_with_the_same_variant_of_sequential(tmp_path):
+    """An arm ``policy/variant`` is compared with ``sequential/variant`` when that ran (like for like), and
+    with plain ``sequential`` otherwise; the results name the arm each was compared with."""
+    from lgp_binpick.commands.experiment import baseline_key, experiment
+
+    assert baseline_key("kinematic/avoid", "sequential", {"sequential", "sequential/avoid"}) == "sequential/avoid"
+    assert baseline_key("kinematic/stagger", "sequential", {"sequential", "sequential/avoid"}) == "sequential"
+    assert baseline_key("kinematic", "sequential", {"kinematic"}) is None
+    args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=3,
+                              cell=None, objects=None, policies=["kinematic/avoid", "sequential/avoid", "kinematic", "sequential"])
+    pol = experiment("centred", 2, 1, tmp_path / "run", args, workers=1, progress=False)["policies"]
+    for k, ref in (("kinematic/avoid", "sequential/avoid"), ("kinematic", "sequential"), ("sequential/avoid", "sequential/avoid")):
+        assert pol[k]["vs_sequential_key"] == ref
+        assert pol[k]["picking_rate_vs_sequential"] == pytest.approx(pol[k]["picks_per_round"] / pol[ref]["picks_per_round"] - 1)
+    assert "(vs sequential/avoid)" in (tmp_path / "run" / "table.md").read_text()
+
+
 def test_carried_object_capsule_option():
     """carry_capsule is validated; with it the loop still plans and clears a small bin (kinematic world),
     the transfer checked with the carried capsules."""

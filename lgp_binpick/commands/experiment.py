@@ -541,7 +541,9 @@ def table(name: str, results: dict, meta: dict) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
-            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != ref) for what in ("picking_rate", "throughput"))
+            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != s.get(f"vs_{ref}_key", ref)) for what in ("picking_rate", "throughput"))
+            if s.get(f"vs_{ref}_key", ref) not in (ref, k):  # compared with a variant of the reference
+                vs += f" (vs {s[f'vs_{ref}_key']})"
             paper = ""
             if name == "policies" and k in PAPER["policies"]:
                 paper = f"{PAPER['policies'][k]} rounds / 100 objects"
@@ -600,6 +602,14 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     return write_results(name, eps, meta, out)
 
 
+def baseline_key(key: str, ref: str, keys) -> str | None:
+    """The arm of ``keys`` that arm ``key`` is compared with: ``ref`` with the same variants
+    (``kinematic/avoid`` -> ``sequential/avoid``, like for like) if it ran, else plain ``ref``, else None."""
+    variants = key.split("/")[1:]
+    like = "/".join([ref, *variants])
+    return like if like in keys else (ref if ref in keys else None)
+
+
 def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
     """Summarise the episode records ``eps`` of experiment ``name`` and write results.json, episodes.json,
     the plots and table.md under ``out``; returns results.json's content."""
@@ -616,14 +626,19 @@ def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
             pol[k].update(four_arm_stats(v))
     meta = dict(meta, skipped_episodes=[(e["key"], e["bin"], e["trial"], e["error"]) for e in errors])
     for ref in ("sequential", "split_space"):  # the paper compares with sequential, and excentred with split space
-        base = pol.get(ref, {}).get("picks_per_round")
-        if base and (ref == "sequential" or name == "excentred"):
-            for k, s in pol.items():
-                s[f"picking_rate_vs_{ref}"] = s["picks_per_round"] / base - 1.0
-                s[f"picking_rate_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[ref]))
-                if pol[ref]["picks_per_exec_min"]:
-                    s[f"throughput_vs_{ref}"] = s["picks_per_exec_min"] / pol[ref]["picks_per_exec_min"] - 1.0
-                    s[f"throughput_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[ref], per="exec_s"))
+        if not (ref == "sequential" or name == "excentred"):
+            continue
+        for k, s in pol.items():
+            r = baseline_key(k, ref, pol)
+            base = None if r is None else pol[r].get("picks_per_round")
+            if not base:
+                continue
+            s[f"vs_{ref}_key"] = r
+            s[f"picking_rate_vs_{ref}"] = s["picks_per_round"] / base - 1.0
+            s[f"picking_rate_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[r]))
+            if pol[r]["picks_per_exec_min"]:
+                s[f"throughput_vs_{ref}"] = s["picks_per_exec_min"] / pol[r]["picks_per_exec_min"] - 1.0
+                s[f"throughput_vs_{ref}_ci95"] = list(bootstrap_rate_ci(by_key[k], by_key[r], per="exec_s"))
     results = {"meta": meta, "policies": pol, "paper": PAPER.get(name, {})}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
