@@ -1275,12 +1275,10 @@ class Pipeline:
         arms = plan.arms
         failed = [plan.action.grasps[k] for k in arms if not out.success.get(k, False)]
         self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
-        for k in arms:
-            if not out.success.get(k, False):
-                g = plan.action.grasps[k]
-                self._failed.add(self._grasp_key(g))
-                if g.object_id is not None:
-                    self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
+        for g in failed:
+            self._failed.add(self._grasp_key(g))
+            if g.object_id is not None:
+                self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
         return RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms),
