@@ -541,9 +541,10 @@ def table(name: str, results: dict, meta: dict) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, s in pol.items():
             u = s["robot_usage"]
-            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != s.get(f"vs_{ref}_key", ref)) for what in ("picking_rate", "throughput"))
-            if s.get(f"vs_{ref}_key", ref) not in (ref, k):  # compared with a variant of the reference
-                vs += f" (vs {s[f'vs_{ref}_key']})"
+            against = s.get(f"vs_{ref}_key", ref)  # the arm this one was compared with
+            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != against) for what in ("picking_rate", "throughput"))
+            if against not in (ref, k):  # compared with a variant of the reference
+                vs += f" (vs {against})"
             paper = ""
             if name == "policies" and k in PAPER["policies"]:
                 paper = f"{PAPER['policies'][k]} rounds / 100 objects"
