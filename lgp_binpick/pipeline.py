@@ -1055,13 +1055,14 @@ class Pipeline:
             self._image = image
         return self._usable(gs)
 
+    def _raised(self, gs: Sequence[Grasp]) -> list[Grasp]:
+        """``gs`` raised where needed so the finger pads stay off the table."""
+        z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
+        return [g if g.position[2] >= z_min else replace(g, position=(g.position[0], g.position[1], z_min)) for g in gs]
+
     def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
         """Proposals raised where needed so the finger pads stay off the table, without those that failed."""
-        z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
-        gs = [g if g.position[2] >= z_min else
-              Grasp((g.position[0], g.position[1], z_min), g.yaw, g.width, g.approach, g.quality, g.object_id, g.pixel)
-              for g in gs]
-        gs = [g for g in gs if self._grasp_key(g) not in self._failed
+        gs = [g for g in self._raised(gs) if self._grasp_key(g) not in self._failed
               and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
         r = self.config.failed_radius
         if r > 0 and len(self._failed_before):
@@ -1302,7 +1303,8 @@ class Pipeline:
             T = poses[o.id]
             tilt = np.pi if T[2, 2] < -np.cos(np.radians(35)) else np.radians(35)
             gs = self.problem.spec(o).grasps(T, 0.01, max_tilt=tilt, object_id=o.id)
-            seen = [g for g in gs if visible(self.problem, o.id, poses, g)]
+            # raised as the loop raises its proposals: a flat object's grasp at its own height puts the pads in the table
+            seen = self._raised([g for g in gs if visible(self.problem, o.id, poses, g)])
             if not gs:
                 out[o.id] = "no_top_grasp"
             elif not seen:

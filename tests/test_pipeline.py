@@ -66,6 +66,29 @@ def test_unreachable_problem_ends_with_a_clear_report():
     assert near.picked == 1 and list(near.left.values()) == ["missed"]
 
 
+def test_left_reasons_judge_a_flat_object_with_its_grasps_raised_as_the_loop_raises_them():
+    """A flat object's oracle grasps lie at its own height, where the finger pads would be in the table;
+    the loop raises them (``Pipeline._usable``) and picks such objects. Judged unraised, the untouched bin of
+    centred seed 1 would call its flat wrench and knife ``unreachable``; judged as the loop proposes, they
+    are ``missed`` (reachable: the loop just has not got to them)."""
+    import math
+
+    from lgp_binpick.pipeline import visible
+    from lgp_binpick.task import reach
+
+    pipe = Pipeline(load_sized_problem("centred", 1), PipelineConfig(grasps="oracle", executor="kinematic"), seed=0)
+    poses = pipe.world.object_poses()
+    flat = [o for o in pipe.problem.objects if o.kind in ("adjustable_wrench", "knife") and poses[o.id][2, 3] < 0.012]
+    assert len(flat) == 2
+    for o in flat:
+        gs = [g for g in pipe.problem.spec(o).grasps(poses[o.id], 0.01, max_tilt=math.radians(35), object_id=o.id)
+              if visible(pipe.problem, o.id, poses, g)]
+        # the premise: unraised, no arm reaches any of them (the pads in the table)
+        assert gs and not any(reach(pipe.workcell, pipe.checker, k, g).success for g in gs for k in range(2))
+    left = pipe.left_reasons()
+    assert [left[o.id] for o in flat] == ["missed", "missed"]
+
+
 def test_clear_command_json_contract():
     out = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--problem", "centred", "--n-objects", "3",
                           "--policy", "split-space", "--seed", "3", "--executor", "kinematic", "--grasps", "oracle", "--json",
