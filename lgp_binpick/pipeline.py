@@ -94,7 +94,8 @@ class PipelineConfig:
             the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
             scoring the same spot of its object a few millimetres away, and such a retry rarely works; one
             round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
-            Off by default: measured in the README (variant ``/avoid``).
+            2 cm by default (measured in the README; variant ``/noavoid`` turns it off, as the README's
+            earlier tables ran).
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase (:func:`carrying_checker`; not
             in the lift, where the straight-up motion is fixed and the neighbours' hands are close); None:
@@ -152,7 +153,7 @@ class PipelineConfig:
     sampling_time: float = 0.25
     arm_margin: float = 0.01
     max_object_failures: int = 2
-    failed_radius: float = 0.0
+    failed_radius: float = 0.02
     tilt_grasps: bool = False
     width_from_image: bool = False
     touching_same_wave: bool = False

@@ -72,8 +72,10 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "look": (("pipeline", "second_look", True),),
     # which object a detection is on read from the depth image's segments, not from 4 cm clusters
     "segment": (("pipeline", "segment_objects", True),),
-    # no grasp within 2 cm of one that failed in the round before
+    # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
+    # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
     "avoid": (("pipeline", "failed_radius", 0.02),),
+    "noavoid": (("pipeline", "failed_radius", 0.0),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }
