@@ -212,6 +212,9 @@ class ExecutionOutcome:
             lost the object afterwards); empty if the world does not tell.
         elsewhere: objects neither in the bin nor in a drop zone after the round (knocked out, dropped in
             transit or beside a zone, or still held), counted over the whole episode [-].
+        lost_phase: per active arm whose object was lifted and not delivered, the phase in which it left the
+            fingers before the release (None: it was released and did not come to rest in the zone); empty
+            if the world does not tell (:attr:`~lgp_binpick.sim.executor.ArmOutcome.lost_phase`).
     """
 
     success: dict[int, bool]
@@ -221,6 +224,7 @@ class ExecutionOutcome:
     wall_s: float = 0.0
     lifted: dict[int, bool] = field(default_factory=dict)
     elsewhere: int = 0
+    lost_phase: dict[int, str | None] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -235,6 +239,8 @@ class RoundRecord:
         success: per used arm, success of its pick.
         lifted: per used arm, whether it lifted its object (True with success False: lost after the lift);
             empty if the world does not tell.
+        lost_phase: per used arm, for an object lost after the lift the phase in which it left the fingers
+            (None otherwise, and where it left them only at the release); empty if the world does not tell.
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -260,6 +266,7 @@ class RoundRecord:
     objects: tuple[int | None, ...] = ()
     success: tuple[bool, ...] = ()
     lifted: tuple[bool, ...] = ()
+    lost_phase: tuple[str | None, ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -1285,6 +1292,7 @@ class Pipeline:
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
+            lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=len(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
             delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),

@@ -76,4 +76,5 @@ class MujocoWorld:
         picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
         cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
         return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time),
-                                lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"])
+                                lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"],
+                                lost_phase={a.arm: a.lost_phase for a in res.arms})

@@ -89,6 +89,20 @@ def test_left_reasons_judge_a_flat_object_with_its_grasps_raised_as_the_loop_rai
     assert [left[o.id] for o in flat] == ["missed", "missed"]
 
 
+def test_failed_picks_split_the_losses_after_the_lift_by_phase():
+    from lgp_binpick.commands.experiment import _failed_picks
+
+    rounds = [
+        {"success": [True, False], "lifted": [True, True], "lost_phase": [None, "transfer"]},
+        {"success": [False, False], "lifted": [True, False], "lost_phase": [None, None]},  # released; not lifted
+        {"success": [False], "lifted": [True], "lost_phase": ["lift"]},
+        {"success": [False], "lifted": [True]},  # a record from before lost_phase: not split
+    ]
+    f = _failed_picks(rounds)
+    assert (f["not_lifted"], f["lost_after_lift"], f["unknown"]) == (1, 4, 0)
+    assert f["lost_in_phase"] == {"lift": 1, "released": 1, "transfer": 1}
+
+
 def test_clear_command_json_contract():
     out = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--problem", "centred", "--n-objects", "3",
                           "--policy", "split-space", "--seed", "3", "--executor", "kinematic", "--grasps", "oracle", "--json",

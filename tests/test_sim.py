@@ -102,6 +102,34 @@ def test_settled_bin_keeps_objects_inside_and_in_contact(seed):
 # ------------------------------------------------------------------------------------ grasps
 
 
+def test_an_object_taken_from_the_fingers_in_transit_is_reported_lost_in_that_phase(dual):
+    """A lifted object that leaves the fingers before the release is lost in the phase it left them in: the
+    round's ``revise`` hook moves the banana out of the hand onto the table as the transfer starts. The same
+    pick untouched delivers it (no lost phase)."""
+    p = single_object_problem(dual.spec, "banana", dict(STANDINS), 0)
+    outcomes = {}
+    for take in (False, True):
+        ex = Executor.from_problem(p)
+        chosen = choose_grasp(ex.scene, p.grasps())
+        assert chosen is not None
+        r = simple_pick_round(dual, {0: chosen[0]}, widths={0: chosen[1]})
+        assert r.success, r.reason
+        phases = [s.phase for s in r.plan.segments]
+
+        def revise(i, ex=ex, phases=phases, take=take):
+            if take and phases[i] == "transfer":
+                T = np.eye(4)
+                T[:3, 3] = (0.95, 0.0, 0.05)  # on the table, beyond the bin and both drop zones
+                ex.scene.set_object_pose(0, T)
+                ex.scene.forward()
+            return None
+
+        outcomes[take] = ex.execute(r.plan, revise=revise).arms[0]
+    kept, taken = outcomes[False], outcomes[True]
+    assert kept.success and kept.lost_phase is None
+    assert taken.lifted and not taken.success and taken.lost_phase == "transfer"
+
+
 @pytest.mark.parametrize("kind", sorted(STANDINS))
 def test_top_down_grasp_lifts_each_standin(dual, kind):
     wins = [grasp_trial(dual, kind, dict(STANDINS), seed) for seed in (0, 1)]

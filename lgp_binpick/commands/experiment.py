@@ -350,13 +350,21 @@ def bootstrap_ratio_ci(per_bin: np.ndarray, paired: bool = False, n: int = 2000,
 
 def _failed_picks(rounds: list[dict]) -> dict:
     """Failed grasps of executed ``rounds`` by what the simulator saw: ``not_lifted``, ``lost_after_lift``,
-    ``unknown`` (records without the ``lifted`` field)."""
+    ``unknown`` (records without the ``lifted`` field); and ``lost_in_phase``, the ``lost_after_lift`` ones
+    by the phase in which the object left the fingers (``released``: it left them only when the gripper
+    opened, and did not come to rest in the zone; records without ``lost_phase`` are not counted there)."""
     out = {"not_lifted": 0, "lost_after_lift": 0, "unknown": 0}
+    phases: dict[str, int] = {}
     for r in rounds:
         lifted = r.get("lifted") or [None] * len(r["success"])
-        for ok, up in zip(r["success"], lifted, strict=True):
+        lost = r.get("lost_phase") or [False] * len(r["success"])
+        for ok, up, ph in zip(r["success"], lifted, lost, strict=True):
             if not ok:
                 out["unknown" if up is None else "lost_after_lift" if up else "not_lifted"] += 1
+                if up and ph is not False:
+                    key = "released" if ph is None else str(ph)
+                    phases[key] = phases.get(key, 0) + 1
+    out["lost_in_phase"] = dict(sorted(phases.items()))
     return out
 
 
@@ -561,12 +569,13 @@ def table(name: str, results: dict, meta: dict) -> str:
         reasons = ("no_top_grasp", "covered", "failed", "unreachable", "missed")
         lines += ["", "Where the objects that were not picked went: failed grasps by what the simulator saw, objects "
                   "outside bin and zones, objects left in the bin by reason (`left_reasons`).", "",
-                  "| policy | grasps | failed: not lifted | failed: lost after the lift | knocked out | "
-                  + " | ".join(f"left: {r}" for r in reasons) + " |", "|---" * (5 + len(reasons)) + "|"]
+                  "| policy | grasps | failed: not lifted | failed: lost after the lift | of those, left the fingers in | knocked out | "
+                  + " | ".join(f"left: {r}" for r in reasons) + " |", "|---" * (6 + len(reasons)) + "|"]
         for k, s in pol.items():
             f = s.get("failed_picks", {})
+            where = ", ".join(f"{ph} {n}" for ph, n in f.get("lost_in_phase", {}).items()) or "-"
             lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
-                         f"{s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons) + " |")
+                         f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons) + " |")
     if name == "four-arm":
         p = PAPER["four-arm"]
         keys = list(pol)

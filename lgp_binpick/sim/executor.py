@@ -198,6 +198,10 @@ class ArmOutcome:
         lifted: the object rose at least ``lift_threshold`` while between both fingers.
         released_in_zone: at the end it rests in this arm's drop zone, free of the fingers.
         rms_error, max_error: tracking error of this arm's joints [rad].
+        lost_phase: for an object lifted and not released in the zone, the phase of the round (the
+            segment's :attr:`~lgp_binpick.types.MotionSegment.phase`) in which it last left the fingers before
+            the arm's gripper was commanded open; None if it stayed between them until then (it was
+            released, and then did not come to rest in the zone), and for every other outcome.
     """
 
     arm: int
@@ -206,6 +210,7 @@ class ArmOutcome:
     released_in_zone: bool
     rms_error: float
     max_error: float
+    lost_phase: str | None = None
 
     @property
     def success(self) -> bool:
@@ -273,6 +278,9 @@ class _Recorder:
         self.held: dict[int, int | None] = {k: None for k in arms}
         self.lifted = {k: False for k in arms}
         self.phase = phase
+        self.grip: dict[int, float | None] = {k: None for k in arms}  # the last gripper command [m]
+        self.opened = {k: False for k in arms}  # commanded open after the lift (the release)
+        self.lost_phase: dict[int, str | None] = {k: None for k in arms}
 
 
 class Executor:
@@ -446,6 +454,12 @@ class Executor:
     def _check_lifts(self, rec: _Recorder) -> None:
         for k in rec.arms:
             held = self._touching_fingers(k)
+            if rec.lifted[k] and not rec.opened[k] and rec.held[k] is not None:
+                # a lifted object between the fingers now, or since when it is not (the last time it left)
+                if rec.held[k] in held:
+                    rec.lost_phase[k] = None
+                elif rec.lost_phase[k] is None:
+                    rec.lost_phase[k] = rec.phase
             tgt = rec.targets.get(k)
             cand = [tgt] if tgt is not None else sorted(held)
             for oid in cand:
@@ -625,6 +639,9 @@ class Executor:
                 if g is not None:
                     self.scene.set_gripper(k, g)
                     moved = True
+                    if rec.lifted[k] and rec.grip[k] is not None and g > rec.grip[k]:
+                        rec.opened[k] = True
+                    rec.grip[k] = g
             extra = max(0.0, self.config.gripper_time - s.trajectory.duration) if moved else 0.0
             self._track(s.trajectory, rec, extra)
             self._snapshot()
@@ -648,7 +665,8 @@ class Executor:
             n = max(1, rec.n)
             outcomes.append(
                 ArmOutcome(
-                    k, oid, rec.lifted[k], released, float(np.sqrt(rec.sq[k] / (7 * n))), rec.max_err[k]
+                    k, oid, rec.lifted[k], released, float(np.sqrt(rec.sq[k] / (7 * n))), rec.max_err[k],
+                    rec.lost_phase[k] if rec.lifted[k] and not released else None,
                 )
             )
         picks_ok = all(o.success for o in outcomes)
