@@ -27,15 +27,27 @@ ARM_REACH = {"panda": 0.855}
 
 @dataclass(frozen=True)
 class DropZone:
-    """Rectangle on the table where an arm releases what it picked.
+    """Rectangle on the table where an arm releases what it picked, optionally a tray with walls around it.
 
     Attributes:
         center: (x, y, z) of the zone's centre on the table [m].
-        size: (length x, width y) [m].
+        size: (length x, width y) [m], inside the walls if there are any.
+        wall_height: height of the tray's walls around the rectangle [m]; 0 (the default): a flat zone,
+            from which an object that bounces or rolls after its release can leave.
+        wall_thickness: [m].
     """
 
     center: tuple[float, float, float]
     size: tuple[float, float]
+    wall_height: float = 0.0
+    wall_thickness: float = 0.01
+
+    def walls(self) -> dict[str, BoxSpec]:
+        """The tray's four walls as boxes standing on the zone's plane, keyed like :meth:`BinSpec.walls`
+        (none for a flat zone)."""
+        if self.wall_height <= 0:
+            return {}
+        return BinSpec(self.center[:2], (*self.size, self.wall_height), self.wall_thickness).walls(self.center[2])
 
     def contains(self, xy, margin: float = 0.0) -> bool:
         """Whether the point (x, y) [m] lies inside the zone grown by ``margin`` [m]."""
@@ -202,6 +214,14 @@ class CellSpec:
         c, s = self.table.center, self.table.size
         return abs(xy[0] - c[0]) <= s[0] / 2 - margin and abs(xy[1] - c[1]) <= s[1] / 2 - margin
 
+    def walls(self) -> dict[str, BoxSpec]:
+        """Every fixed wall of the cell as a box: the bin's (``wall_xneg`` ...) and those of the drop-zone
+        trays (``<arm>_tray_wall_xneg`` ...; none for flat zones)."""
+        out = dict(self.bin.walls(self.table_top))
+        for a in self.arms:
+            out.update({f"{a.name}_tray_{k}": b for k, b in a.drop_zone.walls().items()})
+        return out
+
 
 # --------------------------------------------------------------------------------------------- parsing
 
@@ -289,7 +309,11 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
         if abs(xyz[2] - top) > 1e-6 and xyz[2] < top:
             raise ar.error("base_xyz", f"base z={xyz[2]} is below the table top z={top}")
         dz = ar.table("drop_zone")
-        zone = DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True))
+        wall_h = dz.num("wall_height", 0.0)
+        if wall_h < 0:
+            raise dz.error("wall_height", f"must be >= 0 [m] (0: a flat zone), got {wall_h}")
+        zone = DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True), wall_h,
+                        dz.num("wall_thickness", 0.01, positive=True))
         arms.append(ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", dof), zone))
     b = r.table("bin")
     binspec = BinSpec(b.vec("center", 2), b.vec("inner_size", 3, positive=True), b.num("wall_thickness", positive=True))

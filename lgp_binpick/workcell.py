@@ -160,10 +160,10 @@ class Workcell:
         self.q_home = np.concatenate([a.home for a in self.arms])
         self.check_limits(self.q_home, what="home configuration")
 
-        # Environment: table and bin walls, fixed to the world.
+        # Environment: table, bin walls and drop-zone tray walls, fixed to the world.
         self.env_geometry_ids: dict[str, int] = {}
         self.env_geometry_ids["table"] = self.geom_model.addGeometryObject(_box_geometry("table", spec.table))
-        for name, box in spec.bin.walls(spec.table_top).items():
+        for name, box in spec.walls().items():
             self.env_geometry_ids[name] = self.geom_model.addGeometryObject(_box_geometry(name, box))
 
         # Finger geometries move with the gripper opening: remember their placements at opening 0.

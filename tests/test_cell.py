@@ -11,6 +11,7 @@ import pytest
 
 from lgp_binpick.cell import cell_names, load_cell, parse_cell
 from lgp_binpick.errors import CellFileError, UnknownNameError
+from lgp_binpick.workcell import Workcell
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 
@@ -21,6 +22,24 @@ def test_shipped_cells_are_listed_and_load():
         spec = load_cell(name)
         assert spec.name == name
         assert spec.table_top == pytest.approx(0.0)
+
+
+def test_tray_walls_stand_around_the_drop_zones():
+    flat, trays = load_cell("panda_dual"), load_cell("panda_dual_trays")
+    assert set(flat.walls()) == set(flat.bin.walls(flat.table_top))  # flat zones add no walls
+    extra = set(trays.walls()) - set(flat.walls())
+    assert len(extra) == 8
+    for a in trays.arms:
+        z = a.drop_zone
+        w = {k: trays.walls()[f"{a.name}_tray_{k}"] for k in ("wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos")}
+        # inner faces on the zone's edges, walls standing on the table, 5 cm high
+        assert w["wall_xpos"].center[0] - w["wall_xpos"].size[0] / 2 == pytest.approx(z.center[0] + z.size[0] / 2)
+        assert w["wall_yneg"].center[1] + w["wall_yneg"].size[1] / 2 == pytest.approx(z.center[1] - z.size[1] / 2)
+        assert all(b.center[2] - b.size[2] / 2 == pytest.approx(trays.table_top) and b.size[2] == pytest.approx(0.05)
+                   for b in w.values())
+    wc = Workcell.load("panda_dual_trays")
+    assert extra <= set(wc.env_geometry_ids)
+    assert wc.collision_checker().is_valid(wc.q_home)
 
 
 def test_panda_dual_is_the_paper_layout():
@@ -104,6 +123,7 @@ def _dual_text() -> str:
          "home = [0.0, -0.785398]\ndrop_zone = { center = [0.30, -0.80", "arms[0].home", "list of 7"),
         ("center = [0.30, 0.80, 0.0]", "center = [0.30, 1.80, 0.0]", "arms[1].drop_zone.center", "not on the table"),
         ("max_opening = 0.08", "max_opening = 0.12", "gripper.max_opening", "0.08"),
+        ("size = [0.30, 0.30] }", "size = [0.30, 0.30], wall_height = -0.05 }", "arms[0].drop_zone.wall_height", ">= 0"),
     ],
 )
 def test_malformed_cell_file_names_file_and_field(tmp_path, old, new, field, words):

@@ -76,6 +76,22 @@ def test_scene_has_cell_geometry():
         )
 
 
+@pytest.mark.parametrize("cell, kept", [("panda_dual", False), ("panda_dual_trays", True)])
+def test_an_object_sliding_off_a_drop_zone_is_kept_by_a_tray(cell, kept):
+    """A banana set down near a zone's edge, moving toward it at 0.8 m/s (as a dropped object bounces): the
+    flat zone of panda_dual lets it slide off, the tray's wall keeps it in (the simulator's verdict)."""
+    c = load_cell(cell)
+    z = c.arms[1].drop_zone
+    T = np.eye(4)
+    T[:3, 3] = (z.center[0] + 0.08, z.center[1], 0.06)
+    sc = build_scene(c, [(0, STANDINS["banana"], T)])
+    ex = Executor(sc)
+    sc.data.qvel[sc.objects[0].dof:sc.objects[0].dof + 3] = (0.8, 0.0, 0.0)
+    ex.run(2.0)
+    fates, _ = ex.object_fates()
+    assert (fates[0] is ObjectFate.PICKED) == kept, fates[0]
+
+
 # ------------------------------------------------------------------------------------ settling
 
 

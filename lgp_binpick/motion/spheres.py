@@ -209,7 +209,7 @@ def fit_spheres_to_points(V: np.ndarray, n: int) -> list[tuple[np.ndarray, float
 
 def _wall_capsules(workcell: Workcell, pieces: int = 2) -> list[Capsule]:
     out = []
-    for name, box in workcell.spec.bin.walls(workcell.spec.table_top).items():
+    for name, box in workcell.spec.walls().items():
         c, size = np.asarray(box.center, float), np.asarray(box.size, float)
         long_ax = int(np.argmax(size[:2]))
         thick_ax = 1 - long_ax

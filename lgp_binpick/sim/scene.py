@@ -223,7 +223,7 @@ def build_spec(
         group=GROUP_ROBOT_ENV,
         friction=list(cfg.friction),
     )
-    for name, box in cell.bin.walls(cell.table_top).items():
+    for name, box in cell.walls().items():
         wb.add_geom(
             name=f"env/{name}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
