@@ -365,6 +365,13 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     for i, a in enumerate(arms):
         if not spec.on_table(a.drop_zone.center[:2]):
             raise CellFileError(path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")
+        for w in a.drop_zone.walls().values():
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    corner = (w.center[0] + sx * w.size[0] / 2, w.center[1] + sy * w.size[1] / 2)
+                    if not spec.on_table(corner):
+                        raise CellFileError(path, f"arms[{i}].drop_zone.wall_height",
+                                            f"the tray's walls (corner {corner}) do not stand on the table")
     return spec
 
 

@@ -124,6 +124,9 @@ def _dual_text() -> str:
         ("center = [0.30, 0.80, 0.0]", "center = [0.30, 1.80, 0.0]", "arms[1].drop_zone.center", "not on the table"),
         ("max_opening = 0.08", "max_opening = 0.12", "gripper.max_opening", "0.08"),
         ("size = [0.30, 0.30] }", "size = [0.30, 0.30], wall_height = -0.05 }", "arms[0].drop_zone.wall_height", ">= 0"),
+        ("drop_zone = { center = [0.30, 0.80, 0.0], size = [0.30, 0.30] }",
+         "drop_zone = { center = [0.30, 0.92, 0.0], size = [0.30, 0.30], wall_height = 0.05 }",
+         "arms[1].drop_zone.wall_height", "do not stand on the table"),
     ],
 )
 def test_malformed_cell_file_names_file_and_field(tmp_path, old, new, field, words):
