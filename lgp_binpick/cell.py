@@ -42,12 +42,17 @@ class DropZone:
     wall_height: float = 0.0
     wall_thickness: float = 0.01
 
+    def tray(self) -> BinSpec | None:
+        """The tray around the zone as an open box (its floor the zone's plane); None for a flat zone."""
+        if self.wall_height <= 0:
+            return None
+        return BinSpec(self.center[:2], (*self.size, self.wall_height), self.wall_thickness)
+
     def walls(self) -> dict[str, BoxSpec]:
         """The tray's four walls as boxes standing on the zone's plane, keyed like :meth:`BinSpec.walls`
         (none for a flat zone)."""
-        if self.wall_height <= 0:
-            return {}
-        return BinSpec(self.center[:2], (*self.size, self.wall_height), self.wall_thickness).walls(self.center[2])
+        tray = self.tray()
+        return {} if tray is None else tray.walls(self.center[2])
 
     def contains(self, xy, margin: float = 0.0) -> bool:
         """Whether the point (x, y) [m] lies inside the zone grown by ``margin`` [m]."""
@@ -108,6 +113,13 @@ class BinSpec:
             "wall_yneg": BoxSpec((cx, cy - ly / 2 - t / 2, z), (lx, t, h)),
             "wall_ypos": BoxSpec((cx, cy + ly / 2 + t / 2, z), (lx, t, h)),
         }
+
+    def outer_corners(self) -> tuple[tuple[float, float], ...]:
+        """(x, y) [m] of the four corners of the bin's outline, walls included."""
+        lx, ly, _ = self.inner_size
+        t = self.wall_thickness
+        return tuple((self.center[0] + sx * (lx / 2 + t), self.center[1] + sy * (ly / 2 + t))
+                     for sx in (-1, 1) for sy in (-1, 1))
 
     def contains(self, xyz, margin: float = 0.0) -> bool:
         """Whether a point [m] lies inside the bin's inner volume (grown by ``margin`` [m] sideways)."""
@@ -345,12 +357,9 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")
     spec = CellSpec(name, str(data.get("description", "")), model, tcp, tuple(arms), table, binspec, cam, grip, path)
     lx, ly, _ = binspec.inner_size
-    t = binspec.wall_thickness
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            corner = (binspec.center[0] + sx * (lx / 2 + t), binspec.center[1] + sy * (ly / 2 + t))
-            if not spec.on_table(corner):
-                raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
+    for corner in binspec.outer_corners():
+        if not spec.on_table(corner):
+            raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
     # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
     near = [
         math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
@@ -365,13 +374,11 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     for i, a in enumerate(arms):
         if not spec.on_table(a.drop_zone.center[:2]):
             raise CellFileError(path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")
-        for w in a.drop_zone.walls().values():
-            for sx in (-1, 1):
-                for sy in (-1, 1):
-                    corner = (w.center[0] + sx * w.size[0] / 2, w.center[1] + sy * w.size[1] / 2)
-                    if not spec.on_table(corner):
-                        raise CellFileError(path, f"arms[{i}].drop_zone.wall_height",
-                                            f"the tray's walls (corner {corner}) do not stand on the table")
+        tray = a.drop_zone.tray()
+        for corner in () if tray is None else tray.outer_corners():
+            if not spec.on_table(corner):
+                raise CellFileError(path, f"arms[{i}].drop_zone.wall_height",
+                                    f"the tray's walls (corner {corner}) do not stand on the table")
     return spec
 
 
