@@ -25,8 +25,12 @@ def test_shipped_cells_are_listed_and_load():
 
 
 def test_tray_walls_stand_around_the_drop_zones():
-    flat, trays = load_cell("panda_dual"), load_cell("panda_dual_trays")
+    flat, trays = load_cell("panda_dual_flat"), load_cell("panda_dual")
     assert set(flat.walls()) == set(flat.bin.walls(flat.table_top))  # flat zones add no walls
+    # the same cell otherwise: arms, zones' rectangles, bin, camera
+    assert [(a.base_xyz, a.home, a.drop_zone.center, a.drop_zone.size) for a in flat.arms] == \
+        [(a.base_xyz, a.home, a.drop_zone.center, a.drop_zone.size) for a in trays.arms]
+    assert (flat.bin, flat.camera, flat.table) == (trays.bin, trays.camera, trays.table)
     extra = set(trays.walls()) - set(flat.walls())
     assert len(extra) == 8
     for a in trays.arms:
@@ -37,7 +41,7 @@ def test_tray_walls_stand_around_the_drop_zones():
         assert w["wall_yneg"].center[1] + w["wall_yneg"].size[1] / 2 == pytest.approx(z.center[1] - z.size[1] / 2)
         assert all(b.center[2] - b.size[2] / 2 == pytest.approx(trays.table_top) and b.size[2] == pytest.approx(0.05)
                    for b in w.values())
-    wc = Workcell.load("panda_dual_trays")
+    wc = Workcell.load("panda_dual")
     assert extra <= set(wc.env_geometry_ids)
     assert wc.collision_checker().is_valid(wc.q_home)
 
@@ -103,13 +107,13 @@ def test_cell_by_path(tmp_path):
 
 
 def _dual_text() -> str:
-    return (ROBOTS / "panda_dual.toml").read_text()
+    return (ROBOTS / "panda_dual_flat.toml").read_text()  # the flat zones: the tray cases add their walls
 
 
 @pytest.mark.parametrize(
     "old, new, field, words",
     [
-        ('name = "panda_dual"', "", "name", "missing"),
+        ('name = "panda_dual_flat"', "", "name", "missing"),
         ('base_xyz = [0.0, -0.5, 0.0]', 'base_xyz = [0.0, -0.5]', "arms[0].base_xyz", "list of 3"),
         ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [0.0, 3.5, 0.0]', "arms[1].base_xyz", "outside the table"),
         ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [0.0, 0.5, nan]', "arms[1].base_xyz[2]", "finite"),

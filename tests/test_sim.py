@@ -65,8 +65,10 @@ def test_mujoco_and_pinocchio_agree_on_joints_limits_and_tcp(cell):
 def test_scene_has_cell_geometry():
     cell = load_cell("panda_dual")
     sc = build_scene(cell)
-    assert set(sc.env_geoms) == {"table", "wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}
-    for name, box in cell.bin.walls(cell.table_top).items():
+    bin_walls = {"wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}
+    trays = {f"{a.name}_tray_{w}" for a in cell.arms for w in bin_walls}  # panda_dual's drop zones are trays
+    assert set(sc.env_geoms) == {"table"} | bin_walls | trays
+    for name, box in cell.walls().items():
         g = sc.env_geoms[name]
         np.testing.assert_allclose(sc.model.geom_size[g], np.asarray(box.size) / 2)
         np.testing.assert_allclose(sc.data.geom_xpos[g], box.center)
@@ -76,10 +78,10 @@ def test_scene_has_cell_geometry():
         )
 
 
-@pytest.mark.parametrize("cell, kept", [("panda_dual", False), ("panda_dual_trays", True)])
+@pytest.mark.parametrize("cell, kept", [("panda_dual_flat", False), ("panda_dual", True)])
 def test_an_object_sliding_off_a_drop_zone_is_kept_by_a_tray(cell, kept):
     """A banana set down near a zone's edge, moving toward it at 0.8 m/s (as a dropped object bounces): the
-    flat zone of panda_dual lets it slide off, the tray's wall keeps it in (the simulator's verdict)."""
+    flat zone of panda_dual_flat lets it slide off, the tray's wall keeps it in (the simulator's verdict)."""
     c = load_cell(cell)
     z = c.arms[1].drop_zone
     T = np.eye(4)

@@ -89,7 +89,9 @@ def test_scene_has_one_node_per_link_mesh_and_the_environment(viewer, cell, prob
             stl = {n for n in arm_nodes if n.rsplit("_", 1)[0] in STL_LINKS}
             assert len(stl) == 9  # link0..link7 and the hand, one STL each
             assert {n.rsplit("_", 1)[0] for n in stl} == STL_LINKS
-        expected_env = {"table", "wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos", "drop_zone_a0", "drop_zone_a1", "camera"}
+        walls = {"wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}
+        trays = {f"{a}_tray_{w}" for a in ("a0", "a1") for w in walls}  # panda_dual's drop zones are trays
+        expected_env = walls | trays | {"table", "drop_zone_a0", "drop_zone_a1", "camera"}
         assert {n.split("/")[3] for n in names if n.startswith(f"{root}/env/")} == expected_env
         objs = {n.split("/")[3] for n in names if n.startswith(f"{root}/objects/")}
         assert objs == {f"{o.id}_{o.kind}" for o in problem.objects}
