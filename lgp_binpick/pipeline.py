@@ -130,6 +130,10 @@ class PipelineConfig:
             joint actions send two arms to the two ends of one long object. Touching objects of one
             height can count as one. The second look keys its new detections by the new image's regions.
             Needs an image (the MuJoCo world). Off by default: it did not raise the four-arm rate (README).
+        segment_fallback: in a round in which the detector's grasps give no action to execute, principal-axis
+            grasps on the depth image's object regions are proposed as well
+            (:func:`~lgp_binpick.pipeline_perception.segment_grasps`) and the round is chosen again: objects
+            the network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -162,6 +166,7 @@ class PipelineConfig:
     fit_carried: bool = False
     second_look: bool = False
     segment_objects: bool = False
+    segment_fallback: bool = False
     look_tolerance: float = 0.005
     look_radius: float = 0.10
     action_space: ActionSpaceConfig = ActionSpaceConfig()
@@ -258,6 +263,8 @@ class RoundRecord:
         revised: the arms whose grasp that second look replaced.
         revise_ms: task and motion planning of that replacement [ms] (part of :attr:`cycle_ms`; the second
             image's detection is in ``perception_ms``).
+        segment_grasps: principal-axis grasps added because the detector's gave nothing to execute
+            (``PipelineConfig.segment_fallback``; 0: none were needed or proposed).
     """
 
     index: int
@@ -286,6 +293,7 @@ class RoundRecord:
     looked: bool = False
     revised: tuple[int, ...] = ()
     revise_ms: float = 0.0
+    segment_grasps: int = 0
 
     @property
     def cycle_ms(self) -> float:
@@ -1250,25 +1258,59 @@ class Pipeline:
 
         return revise
 
-    def step(self, index: int) -> RoundRecord:
-        """One round."""
-        t0 = time.perf_counter()
-        grasps = self.propose()
-        t1 = time.perf_counter()
-        c1 = time.thread_time()
+    def _choose(self, grasps: Sequence[Grasp], index: int) -> tuple[ActionSpace, Selection]:
+        """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks)."""
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
                                   arm_checker=self.arm_checker,
                                   object_of=self._segment_of if self.config.segment_objects else None)
         if self.config.touching_same_wave:
             space.touching = self._touching
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
-        sel: Selection = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
-                                         self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
+        sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
+                              self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
+        return space, sel
+
+    def _segment_grasps(self) -> list[Grasp]:
+        """Principal-axis grasps on this round's depth-image regions
+        (:func:`~lgp_binpick.pipeline_perception.segment_grasps`); none without an image."""
+        from lgp_binpick.perception.postprocess import GripperShape
+        from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+
+        image = self._round_image()
+        if image is None:
+            return []
+        if self._labels is None:
+            self._labels = object_segments(self._points, self.problem.cell.table_top, inside=self._bin_floor())
+        cell = self.problem.cell
+        shape = GripperShape(max_opening=cell.gripper.max_opening)
+        return segment_grasps(self._points, self._labels, image.camera, shape, cell.table_top,
+                              cell.table_top + shape.pad_below_tcp + 0.003)
+
+    def step(self, index: int) -> RoundRecord:
+        """One round."""
+        t0 = time.perf_counter()
+        grasps = self.propose()
+        t1 = time.perf_counter()
+        c1 = time.thread_time()
+        space, sel = self._choose(grasps, index)
+        task_ms, ik_ms, plan_ms, attempts = space.build_ms + sel.task_ms, space.ik_ms, sel.plan_ms, list(sel.attempts)
+        n_segment = 0
+        if not sel.success and self.config.segment_fallback and self._detector is not None:
+            t2 = time.perf_counter()
+            extra = self._usable(self._segment_grasps())
+            t1 += time.perf_counter() - t2  # perception time
+            if extra:
+                n_segment = len(extra)
+                grasps = list(grasps) + extra
+                space, sel = self._choose(grasps, index)
+                task_ms += space.build_ms + sel.task_ms
+                ik_ms += space.ik_ms
+                plan_ms += sel.plan_ms
+                attempts += list(sel.attempts)
         cycle_cpu_ms = (time.thread_time() - c1) * 1e3
-        task_ms = space.build_ms + sel.task_ms
-        common = dict(index=index, grasps=len(grasps), candidates=space.sizes, task_ms=task_ms, ik_ms=space.ik_ms,
-                      motion_ms=sel.plan_ms, cycle_cpu_ms=cycle_cpu_ms, perception_ms=(t1 - t0) * 1e3,
-                      attempts=tuple((a.action.active_arms, a.status) for a in sel.attempts))
+        common = dict(index=index, grasps=len(grasps), candidates=space.sizes, task_ms=task_ms, ik_ms=ik_ms,
+                      motion_ms=plan_ms, cycle_cpu_ms=cycle_cpu_ms, perception_ms=(t1 - t0) * 1e3,
+                      attempts=tuple((a.action.active_arms, a.status) for a in attempts), segment_grasps=n_segment)
         if not sel.success:
             status = "no_grasp" if space.empty else "planning_failed"
             self._failed_before = np.zeros((0, 3))  # no grasp failed in this round

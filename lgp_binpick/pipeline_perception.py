@@ -274,6 +274,58 @@ def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int
     return int(values[np.argmax(counts)])
 
 
+def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
+                   z_min: float, min_pixels: int = 20, slice_half: float = 0.01,
+                   offsets: tuple[float, ...] = (0.0, -0.03, 0.03), quality: float = 0.1) -> list[Grasp]:
+    """Model-free top-down grasps on the :func:`object_segments` regions of a depth image: for each region
+    of at least ``min_pixels`` pixels, its principal axes in the table plane (the long axis ``e1`` from the
+    covariance of its points); for each offset [m] along ``e1`` from the centroid, the slice of the region
+    within ``slice_half`` [m] of it gives the grasp: centred across the slice, closing along ``e2`` (across
+    the long axis), as wide as the slice, its height and opening from the hand model (:func:`grasp_height`).
+    Grasps wider than the hand opens, or where the hand does not reach its height, are left out. They carry
+    ``quality`` (below the network's peaks, so policies that rank by quality take them last) and the region's
+    centroid pixel. This is the classic principal-axis grasp of bin picking; the pipeline proposes them in
+    rounds in which the network's grasps give nothing to execute (``PipelineConfig.segment_fallback``).
+
+    Args:
+        points: (H, W, 3) world points of the image (:func:`~lgp_binpick.perception.postprocess.surface_points`).
+        labels: (H, W) regions (:func:`object_segments`; 0: none).
+        shape: the hand (:class:`~lgp_binpick.perception.postprocess.GripperShape`).
+        floor_z, z_min: the floor the hand model stands on, and the lowest TCP height [m].
+    """
+    heights = points[..., 2]
+    w_max = shape.max_opening - shape.open_margin
+    out = []
+    n = int(labels.max()) if labels.size else 0
+    for lab in range(1, n + 1):
+        rows, cols = np.nonzero(labels == lab)
+        if len(rows) < min_pixels:
+            continue
+        P = points[rows, cols]
+        xy = P[:, :2]
+        c = xy.mean(axis=0)
+        _, vecs = np.linalg.eigh(np.cov((xy - c).T))
+        e1, e2 = vecs[:, 1], vecs[:, 0]  # long axis, across it
+        s1, s2 = (xy - c) @ e1, (xy - c) @ e2
+        yaw = (math.atan2(e2[1], e2[0]) + math.pi / 2) % math.pi - math.pi / 2
+        pixel = (int(round(float(rows.mean()))), int(round(float(cols.mean()))))
+        for off in offsets:
+            sel = np.abs(s1 - off) <= slice_half
+            if np.count_nonzero(sel) < 3:
+                continue
+            lo, hi = float(s2[sel].min()), float(s2[sel].max())
+            width = hi - lo
+            if width > w_max:
+                continue
+            centre = c + off * e1 + 0.5 * (lo + hi) * e2
+            g = Grasp(position=np.array([centre[0], centre[1], float(P[sel, 2].max())]), yaw=yaw, width=width,
+                      quality=quality, pixel=pixel)
+            g, grip = grasp_height(g, heights, camera, shape, floor_z, z_min)
+            if grip >= shape.min_grip:
+                out.append(g)
+    return out
+
+
 def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:
     """Whether two :func:`seen_region` regions overlap or come within ``gap`` pixels of each other (one
     object lying on or against the other, as the camera sees them)."""

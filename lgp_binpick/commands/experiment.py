@@ -72,6 +72,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "look": (("pipeline", "second_look", True),),
     # which object a detection is on read from the depth image's segments, not from 4 cm clusters
     "segment": (("pipeline", "segment_objects", True),),
+    # principal-axis grasps on the depth image's regions in rounds where the detector's give nothing to execute
+    "segfall": (("pipeline", "segment_fallback", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
     # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
     "avoid": (("pipeline", "failed_radius", 0.02),),
