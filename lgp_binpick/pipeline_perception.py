@@ -284,7 +284,8 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
     the long axis), as wide as the slice, its height and opening from the hand model (:func:`grasp_height`).
     Grasps wider than the hand opens, or where the hand does not reach its height, are left out. They carry
     ``quality`` (below the network's peaks, so policies that rank by quality take them last) and the region's
-    centroid pixel. This is the classic principal-axis grasp of bin picking; the pipeline proposes them in
+    centroid pixel, and come most grip first (the height of the object's side the pads cover,
+    :func:`grasp_height`). This is the classic principal-axis grasp of bin picking; the pipeline proposes them in
     rounds in which the network's grasps give nothing to execute (``PipelineConfig.segment_fallback``).
 
     Args:
@@ -322,8 +323,9 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
                       quality=quality, pixel=pixel)
             g, grip = grasp_height(g, heights, camera, shape, floor_z, z_min)
             if grip >= shape.min_grip:
-                out.append(g)
-    return out
+                out.append((grip, g))
+    out.sort(key=lambda t: -t[0])  # the most grip first: a screwdriver's handle before its shaft
+    return [g for _, g in out]
 
 
 def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:
