@@ -243,6 +243,39 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
     assert len(pipe.proposed[k + 1]) < len(base.proposed[k + 1])
 
 
+def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
+    """Centred bin 4, trial 1, the quality policy: the detector's grasps leave a round with nothing to execute
+    (the network scores the wrench left in the bin near zero). With ``segment_fallback`` the rounds before
+    are the same; that round proposes principal-axis grasps instead of idling, and one of them picks an
+    object (the simulator's verdict), so the episode picks more."""
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.commands.experiment import episode_seed
+    from lgp_binpick.perception.detector import shipped_checkpoint
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+
+    def episode(fallback: bool):
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback)
+        pipe = Pipeline(load_sized_problem("centred", 4), cfg, seed=episode_seed(4, 1))
+        return pipe, pipe.run()
+
+    (_, base), (pipe, fb) = episode(False), episode(True)
+    assert all(r.segment_grasps == 0 for r in base.rounds_detail)
+    first = next(r.index for r in fb.rounds_detail if r.segment_grasps)
+    assert [(r.status, r.arms, r.success) for r in fb.rounds_detail[:first]] == \
+        [(r.status, r.arms, r.success) for r in base.rounds_detail[:first]]
+    assert base.rounds_detail[first].status == "no_grasp"
+    # the executed rounds' plans in order: a successful pick with a principal-axis grasp (quality 0.1)
+    executed = [r for r in fb.rounds_detail if r.status == "executed"]
+    assert len(executed) == len(pipe.plans)
+    wins = [(r.index, k) for r, plan in zip(executed, pipe.plans, strict=True) if r.segment_grasps
+            for k, ok in zip(r.arms, r.success, strict=True) if ok and plan.action.grasps[k].quality == pytest.approx(0.1)]
+    assert wins
+    assert fb.picked > base.picked
+
+
 def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
     pipe = Pipeline(p, PipelineConfig(grasps="oracle", executor="kinematic"))

@@ -288,3 +288,49 @@ def test_object_segments_against_the_simulator(tmp_path):
     assert same_s[0] / sum(same_s) >= 0.7 > 0.4 >= same_c[0] / sum(same_c), count
     two_s = count["segment"][2:]
     assert two_s[1] / sum(two_s) >= 0.95, count
+
+
+def _rotated_bar(cx, cy, length, width, height, phi):
+    """The surface of a bar of ``length`` x ``width`` x ``height`` [m] lying at (cx, cy), its long axis at
+    ``phi`` [rad] from the world x axis."""
+    def inside(x, y):
+        u = (x - cx) * np.cos(phi) + (y - cy) * np.sin(phi)
+        v = -(x - cx) * np.sin(phi) + (y - cy) * np.cos(phi)
+        return (np.abs(u) <= length / 2) & (np.abs(v) <= width / 2), u, v
+    return inside
+
+
+def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(cell):
+    """Principal-axis grasps on boxes: a 20 cm bar, 24 mm wide and 34 mm high, lying at 30 degrees is taken
+    across its long axis (closing at 120 degrees), on its centre line at the centroid and 3 cm either side,
+    as wide as the bar, at mid-height (the hand model's); a 12 x 10 cm plate beside it, wider across than
+    the open hand, gets none."""
+    from lgp_binpick.perception.postprocess import GripperShape
+    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+
+    phi, c = np.radians(30.0), (0.45, 0.06)
+    bar = _rotated_bar(*c, 0.20, 0.024, 0.034, phi)
+
+    def height(x, y):
+        on_bar, _, _ = bar(x, y)
+        z = np.where(on_bar, 0.034, 0.0)
+        on_plate = (x >= 0.39) & (x <= 0.51) & (y >= -0.17) & (y <= -0.07)
+        return np.where(on_plate, 0.015, z)
+
+    P = _points(cell, height)
+    labels = object_segments(P, 0.0)
+    assert labels.max() == 2
+    shape = GripperShape()
+    gs = segment_grasps(P, labels, cell.camera, shape, 0.0, 0.0125)
+    assert len(gs) == 3
+    along = []
+    for g in gs:
+        on, u, v = bar(np.array(g.position[0]), np.array(g.position[1]))
+        assert on and abs(float(v)) < 0.003  # on the bar's centre line
+        along.append(float(u))
+        closing = np.array([np.cos(g.yaw), np.sin(g.yaw)])
+        assert abs(closing @ np.array([np.cos(phi), np.sin(phi)])) < np.sin(np.radians(2.0))  # across the bar
+        assert g.width == pytest.approx(0.024, abs=0.006)
+        assert g.position[2] == pytest.approx(0.017, abs=0.002)
+        assert g.quality == pytest.approx(0.1) and g.approach.tolist() == [0.0, 0.0, -1.0]
+    assert sorted(along) == pytest.approx([-0.03, 0.0, 0.03], abs=0.004)

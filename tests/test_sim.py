@@ -494,3 +494,31 @@ def test_bench_sim_output_contract(capsys):
     assert (
         abs(res["steps_per_s"] * res["timestep_s"] - res["realtime_factor"]) < 0.02 * res["realtime_factor"]
     )
+
+
+@pytest.mark.parametrize("kind", sorted(STANDINS))
+def test_a_principal_axis_grasp_from_the_depth_image_lifts_each_standin(dual, kind):
+    """``segment_grasps`` on the MuJoCo camera's depth image of one settled stand-in: its first grasp closes
+    across the object's long axis (the simulator's pose: each stand-in's x axis), and arm 0 picks the object
+    with it and sets it down in its zone (the simulator's verdict)."""
+    import math
+
+    from lgp_binpick.perception.postprocess import GripperShape, surface_points
+    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+
+    p = single_object_problem(dual.spec, kind, dict(STANDINS), 0)
+    ex = Executor.from_problem(p)
+    img = depth_image(ex.scene)
+    cell = dual.spec
+    P = surface_points(img.depth, img.camera)
+    shape = GripperShape(max_opening=cell.gripper.max_opening)
+    gs = segment_grasps(P, object_segments(P, cell.table_top), img.camera, shape, cell.table_top,
+                        cell.table_top + shape.pad_below_tcp + 0.003)
+    assert gs, kind
+    g = gs[0]
+    axis = p.objects[0].T_world_object[:2, 0]
+    closing = np.array([math.cos(g.yaw), math.sin(g.yaw)])
+    assert abs(closing @ axis) / np.linalg.norm(axis) < math.sin(math.radians(5.0))
+    r = simple_pick_round(dual, {0: g})
+    assert r.success, r.reason
+    assert ex.execute(r.plan).arms[0].success
