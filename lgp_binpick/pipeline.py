@@ -1274,7 +1274,7 @@ class Pipeline:
         """Principal-axis grasps on this round's depth-image regions
         (:func:`~lgp_binpick.pipeline_perception.segment_grasps`); none without an image."""
         from lgp_binpick.perception.postprocess import GripperShape
-        from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+        from lgp_binpick.pipeline_perception import lowest_tcp, object_segments, segment_grasps
 
         image = self._round_image()
         if image is None:
@@ -1284,7 +1284,7 @@ class Pipeline:
         cell = self.problem.cell
         shape = GripperShape(max_opening=cell.gripper.max_opening)
         return segment_grasps(self._points, self._labels, image.camera, shape, cell.table_top,
-                              cell.table_top + shape.pad_below_tcp + 0.003)
+                              lowest_tcp(cell.table_top, shape))
 
     def step(self, index: int) -> RoundRecord:
         """One round."""
@@ -1296,9 +1296,10 @@ class Pipeline:
         task_ms, ik_ms, plan_ms, attempts = space.build_ms + sel.task_ms, space.ik_ms, sel.plan_ms, list(sel.attempts)
         n_segment = 0
         if not sel.success and self.config.segment_fallback and self._detector is not None:
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.thread_time()
             extra = self._usable(self._segment_grasps())
-            t1 += time.perf_counter() - t2  # perception time
+            t1 += time.perf_counter() - t2  # perception, not planning
+            c1 += time.thread_time() - c2
             if extra:
                 n_segment = len(extra)
                 grasps = list(grasps) + extra

@@ -370,6 +370,12 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
 
 
+def lowest_tcp(floor_z: float, shape) -> float:
+    """The lowest TCP height [m] of a top-down grasp: the finger pads' reach below the TCP and 3 mm over the
+    floor ``floor_z`` (``shape``: :class:`~lgp_binpick.perception.postprocess.GripperShape`)."""
+    return floor_z + shape.pad_below_tcp + 0.003
+
+
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
                   z_min: float | None = None, tilt: bool = False, width_from_image: bool = False
                   ) -> Callable[[object], list[Grasp]]:
@@ -379,7 +385,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     neighbour under a finger pad, the hand on a bin wall) are ranked after the free ones
     (:class:`~lgp_binpick.perception.postprocess.GripperShape`, the Franka hand of the cell), and each
     grasp's height and opening come from :func:`grasp_height` (TCP not below ``z_min`` [m], by default the
-    table top plus the pads' reach below the TCP plus 3 mm). With ``tilt`` a grasp on a tilted flat surface
+    table top plus the pads' reach below the TCP plus 3 mm, :func:`lowest_tcp`). With ``tilt`` a grasp on a tilted flat surface
     approaches along its normal (:func:`tilt_to_surface`). With ``width_from_image``, :func:`grasp_height`
     also tries the object's width seen in the depth image along the closing line (:func:`seen_width`),
     where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip."""
@@ -389,7 +395,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     cell = problem.cell
     shape = GripperShape(max_opening=cell.gripper.max_opening)
     det = GraspDetector.from_checkpoint(cell, gripper=shape if gripper_check else None)
-    z_lo = cell.table_top + shape.pad_below_tcp + 0.003 if z_min is None else float(z_min)
+    z_lo = lowest_tcp(cell.table_top, shape) if z_min is None else float(z_min)
 
     def detect(image) -> list[Grasp]:
         grasps = list(det.detect(image, k).grasps)

@@ -504,7 +504,7 @@ def test_a_principal_axis_grasp_from_the_depth_image_lifts_each_standin(dual, ki
     import math
 
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
-    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+    from lgp_binpick.pipeline_perception import lowest_tcp, object_segments, segment_grasps
 
     p = single_object_problem(dual.spec, kind, dict(STANDINS), 0)
     ex = Executor.from_problem(p)
@@ -513,7 +513,7 @@ def test_a_principal_axis_grasp_from_the_depth_image_lifts_each_standin(dual, ki
     P = surface_points(img.depth, img.camera)
     shape = GripperShape(max_opening=cell.gripper.max_opening)
     gs = segment_grasps(P, object_segments(P, cell.table_top), img.camera, shape, cell.table_top,
-                        cell.table_top + shape.pad_below_tcp + 0.003)
+                        lowest_tcp(cell.table_top, shape))
     assert gs, kind
     g = gs[0]
     axis = p.objects[0].T_world_object[:2, 0]
