@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from lgp_binpick.camera import CameraSpec, project
+from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 
@@ -293,7 +294,14 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
         labels: (H, W) regions (:func:`object_segments`; 0: none).
         shape: the hand (:class:`~lgp_binpick.perception.postprocess.GripperShape`).
         floor_z, z_min: the floor the hand model stands on, and the lowest TCP height [m].
+
+    Raises:
+        InvalidInputError: ``points`` not (H, W, 3), or ``labels`` not of its (H, W).
     """
+    points, labels = np.asarray(points, float), np.asarray(labels)
+    if points.ndim != 3 or points.shape[2] != 3 or labels.shape != points.shape[:2]:
+        raise InvalidInputError(f"segment_grasps needs points (H, W, 3) and labels (H, W) of one image, got "
+                                f"points {points.shape} and labels {labels.shape}")
     heights = points[..., 2]
     w_max = shape.max_opening - shape.open_margin
     out = []

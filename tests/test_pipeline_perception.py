@@ -334,3 +334,16 @@ def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(ce
         assert g.position[2] == pytest.approx(0.017, abs=0.002)
         assert g.quality == pytest.approx(0.1) and g.approach.tolist() == [0.0, 0.0, -1.0]
     assert sorted(along) == pytest.approx([-0.03, 0.0, 0.03], abs=0.004)
+
+
+def test_segment_grasps_name_mismatched_inputs(cell):
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.perception.postprocess import GripperShape
+    from lgp_binpick.pipeline_perception import segment_grasps
+
+    P = _points(cell, _boxes([(0.43, 0.45, -0.05, 0.05, 0.02)]))
+    with pytest.raises(InvalidInputError, match=r"labels \(H, W\).*labels \(10, 10\)"):
+        segment_grasps(P, np.zeros((10, 10), int), cell.camera, GripperShape(), 0.0, 0.0125)
+    with pytest.raises(InvalidInputError, match=r"points \(240, 320\)"):
+        segment_grasps(P[..., 2], np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125)
+    assert segment_grasps(P, np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125) == []  # no regions
