@@ -1139,14 +1139,21 @@ class Pipeline:
     def _segment_of(self, grasp: Grasp) -> int | None:
         """The depth-image segment (:func:`~lgp_binpick.pipeline_perception.object_segments`, computed once
         per image) that ``grasp`` is on; None without an image or off every object."""
-        from lgp_binpick.pipeline_perception import object_segments, segment_of
+        from lgp_binpick.pipeline_perception import segment_of
 
-        image = self._round_image()
-        if image is None:
+        labels = self._round_labels()
+        return None if labels is None else segment_of(grasp, labels, self._image.camera)
+
+    def _round_labels(self) -> np.ndarray | None:
+        """This round's depth-image segments (:func:`~lgp_binpick.pipeline_perception.object_segments` over
+        the bin floor, computed once per image); None without an image."""
+        from lgp_binpick.pipeline_perception import object_segments
+
+        if self._round_image() is None:
             return None
         if self._labels is None:
             self._labels = object_segments(self._points, self.problem.cell.table_top, inside=self._bin_floor())
-        return segment_of(grasp, self._labels, image.camera)
+        return self._labels
 
     def _bin_floor(self, inset: float = 0.003) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) [m] of the bin's floor, ``inset`` in from the walls."""
@@ -1274,16 +1281,14 @@ class Pipeline:
         """Principal-axis grasps on this round's depth-image regions
         (:func:`~lgp_binpick.pipeline_perception.segment_grasps`); none without an image."""
         from lgp_binpick.perception.postprocess import GripperShape
-        from lgp_binpick.pipeline_perception import lowest_tcp, object_segments, segment_grasps
+        from lgp_binpick.pipeline_perception import lowest_tcp, segment_grasps
 
-        image = self._round_image()
-        if image is None:
+        labels = self._round_labels()
+        if labels is None:
             return []
-        if self._labels is None:
-            self._labels = object_segments(self._points, self.problem.cell.table_top, inside=self._bin_floor())
         cell = self.problem.cell
         shape = GripperShape(max_opening=cell.gripper.max_opening)
-        return segment_grasps(self._points, self._labels, image.camera, shape, cell.table_top,
+        return segment_grasps(self._points, labels, self._image.camera, shape, cell.table_top,
                               lowest_tcp(cell.table_top, shape))
 
     def step(self, index: int) -> RoundRecord:

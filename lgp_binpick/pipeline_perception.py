@@ -110,7 +110,7 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     z_top = _footprint_max(heights, camera, p[None, :2], float(p[2]))
     if z_top is None:
         return grasp, 0.0
-    w_max = shape.max_opening - shape.open_margin
+    w_max = shape.max_width
     if widths is None:
         widths = (min(float(grasp.width), w_max),)
     best = None
@@ -303,7 +303,7 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
         raise InvalidInputError(f"segment_grasps needs points (H, W, 3) and labels (H, W) of one image, got "
                                 f"points {points.shape} and labels {labels.shape}")
     heights = points[..., 2]
-    w_max = shape.max_opening - shape.open_margin
+    w_max = shape.max_width
     out = []
     n = int(labels.max()) if labels.size else 0
     for lab in range(1, n + 1):
@@ -411,7 +411,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
             return grasps
         points = surface_points(image.depth, image.camera)
         heights = points[..., 2]
-        w_max = shape.max_opening - shape.open_margin
+        w_max = shape.max_width
 
         def widths(g: Grasp) -> tuple[float, ...] | None:
             if not width_from_image:

@@ -357,6 +357,11 @@ class GripperShape:
                 f"gripper shape needs spacing > 0, min_grip >= 0 and max_opening > 0, got {self}"
             )
 
+    @property
+    def max_width(self) -> float:
+        """The widest grasp [m] whose pre-grasp opening (width + ``open_margin``) the hand still opens to."""
+        return self.max_opening - self.open_margin
+
     def parts(self, width: float) -> list[tuple[str, np.ndarray, float]]:
         """Footprint samples of each part for a grasp of ``width`` [m].
 
