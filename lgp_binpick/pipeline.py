@@ -132,8 +132,9 @@ class PipelineConfig:
             Needs an image (the MuJoCo world). Off by default: it did not raise the four-arm rate (README).
         segment_fallback: in a round in which the detector's grasps give no action to execute, principal-axis
             grasps on the depth image's object regions are proposed as well
-            (:func:`~lgp_binpick.pipeline_perception.segment_grasps`) and the round is chosen again: objects
-            the network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
+            (:func:`~lgp_binpick.pipeline_perception.segment_grasps`, along each object's whole length) and
+            the round is chosen again, with the grasps on one region counted as one object: objects the
+            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -1265,11 +1266,12 @@ class Pipeline:
 
         return revise
 
-    def _choose(self, grasps: Sequence[Grasp], index: int) -> tuple[ActionSpace, Selection]:
-        """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks)."""
+    def _choose(self, grasps: Sequence[Grasp], index: int, by_segment: bool = False) -> tuple[ActionSpace, Selection]:
+        """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks).
+        ``by_segment``: grasps on one depth-image segment count as one object (as with ``segment_objects``)."""
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
                                   arm_checker=self.arm_checker,
-                                  object_of=self._segment_of if self.config.segment_objects else None)
+                                  object_of=self._segment_of if (self.config.segment_objects or by_segment) else None)
         if self.config.touching_same_wave:
             space.touching = self._touching
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
@@ -1308,7 +1310,9 @@ class Pipeline:
             if extra:
                 n_segment = len(extra)
                 grasps = list(grasps) + extra
-                space, sel = self._choose(grasps, index)
+                # the fallback's grasps run along whole objects: those on one segment are one object, so two
+                # arms are not sent to the two ends of one
+                space, sel = self._choose(grasps, index, by_segment=True)
                 task_ms += space.build_ms + sel.task_ms
                 ik_ms += space.ik_ms
                 plan_ms += sel.plan_ms

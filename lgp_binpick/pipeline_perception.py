@@ -276,13 +276,15 @@ def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int
 
 
 def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
-                   z_min: float, min_pixels: int = 20, slice_half: float = 0.01,
-                   offsets: tuple[float, ...] = (0.0, -0.03, 0.03), quality: float = 0.1) -> list[Grasp]:
+                   z_min: float, min_pixels: int = 20, slice_half: float = 0.01, spacing: float = 0.03,
+                   quality: float = 0.1) -> list[Grasp]:
     """Model-free top-down grasps on the :func:`object_segments` regions of a depth image: for each region
     of at least ``min_pixels`` pixels, its principal axes in the table plane (the long axis ``e1`` from the
-    covariance of its points); for each offset [m] along ``e1`` from the centroid, the slice of the region
-    within ``slice_half`` [m] of it gives the grasp: centred across the slice, closing along ``e2`` (across
-    the long axis), as wide as the slice, its height and opening from the hand model (:func:`grasp_height`).
+    covariance of its points); at the centroid and every ``spacing`` [m] along ``e1`` to both ends of the
+    region, the slice of the region within ``slice_half`` [m] gives a grasp: centred across the slice,
+    closing along ``e2`` (across the long axis), as wide as the slice, its height and opening from the hand
+    model (:func:`grasp_height`). Grasps along the whole object, not only at its middle, give a long object
+    that lies by a wall, or under another's end, a grasp where the hand fits.
     Grasps wider than the hand opens, or where the hand does not reach its height, are left out. They carry
     ``quality`` (below the network's peaks, so policies that rank by quality take them last) and the region's
     centroid pixel, and come most grip first (the height of the object's side the pads cover,
@@ -318,7 +320,8 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
         s1, s2 = (xy - c) @ e1, (xy - c) @ e2
         yaw = (math.atan2(e2[1], e2[0]) + math.pi / 2) % math.pi - math.pi / 2
         pixel = (int(round(float(rows.mean()))), int(round(float(cols.mean()))))
-        for off in offsets:
+        reach = int(max(-s1.min(), s1.max()) // spacing)
+        for off in sorted((k * spacing for k in range(-reach, reach + 1)), key=abs):
             sel = np.abs(s1 - off) <= slice_half
             if np.count_nonzero(sel) < 3:
                 continue

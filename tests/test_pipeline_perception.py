@@ -302,9 +302,9 @@ def _rotated_bar(cx, cy, length, width, height, phi):
 
 def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(cell):
     """Principal-axis grasps on boxes: a 20 cm bar, 24 mm wide and 34 mm high, lying at 30 degrees is taken
-    across its long axis (closing at 120 degrees), on its centre line at the centroid and 3 cm either side,
-    as wide as the bar, at mid-height (the hand model's); a 12 x 10 cm plate beside it, wider across than
-    the open hand, gets none."""
+    across its long axis (closing at 120 degrees), on its centre line at the centroid and every 3 cm to
+    both ends, as wide as the bar, at mid-height (the hand model's); a 12 x 10 cm plate beside it, wider
+    across than the open hand, gets none."""
     from lgp_binpick.perception.postprocess import GripperShape
     from lgp_binpick.pipeline_perception import object_segments, segment_grasps
 
@@ -322,7 +322,7 @@ def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(ce
     assert labels.max() == 2
     shape = GripperShape()
     gs = segment_grasps(P, labels, cell.camera, shape, 0.0, 0.0125)
-    assert len(gs) == 3
+    assert len(gs) == 7
     along = []
     for g in gs:
         on, u, v = bar(np.array(g.position[0]), np.array(g.position[1]))
@@ -333,7 +333,7 @@ def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(ce
         assert g.width == pytest.approx(0.024, abs=0.006)
         assert g.position[2] == pytest.approx(0.017, abs=0.002)
         assert g.quality == pytest.approx(0.1) and g.approach.tolist() == [0.0, 0.0, -1.0]
-    assert sorted(along) == pytest.approx([-0.03, 0.0, 0.03], abs=0.004)
+    assert sorted(along) == pytest.approx([-0.09, -0.06, -0.03, 0.0, 0.03, 0.06, 0.09], abs=0.004)
 
 
 def test_segment_grasps_name_mismatched_inputs(cell):
