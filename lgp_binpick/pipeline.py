@@ -135,6 +135,12 @@ class PipelineConfig:
             (:func:`~lgp_binpick.pipeline_perception.segment_grasps`, along each object's whole length) and
             the round is chosen again, with the grasps on one region counted as one object: objects the
             network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
+        floor_between: two arms' grasps in one joint action must have the floor seen between them in the
+            round's depth image (:func:`~lgp_binpick.pipeline_perception.floor_between`, for grasps less
+            than ``max_object_length`` apart): without it they may be on one long object, whose two ends
+            the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
+        max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
+            paper's objects are at most 21.6 cm long).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -168,6 +174,8 @@ class PipelineConfig:
     second_look: bool = False
     segment_objects: bool = False
     segment_fallback: bool = False
+    floor_between: bool = False
+    max_object_length: float = 0.25
     look_tolerance: float = 0.005
     look_radius: float = 0.10
     action_space: ActionSpaceConfig = ActionSpaceConfig()
@@ -182,6 +190,8 @@ class PipelineConfig:
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
                 np.isfinite(v) and v > 0 for v in self.carry_capsule)):
             raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
+        if not (np.isfinite(self.max_object_length) and self.max_object_length > 0):
+            raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
         if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
             raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
         if not (self.look_tolerance > 0 and self.look_radius > 0):
@@ -1002,7 +1012,7 @@ class Pipeline:
         self._detector = None
         # this round's depth image, its surface points and its object segments (detector grasps)
         self._image = self._points = self._labels = None
-        self._shapes: dict[tuple, tuple | None] = {}
+        self._shapes: dict[tuple, Any] = {}
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
         # positions of the grasps that failed in the round before (``failed_radius``)
@@ -1098,6 +1108,21 @@ class Pipeline:
 
             self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top,
                                                inside=self._bin_floor())
+        return self._shapes[key]
+
+    def _one_object(self, a: Grasp, b: Grasp) -> bool:
+        """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no floor seen between them in this round's depth image
+        (:func:`~lgp_binpick.pipeline_perception.floor_between`; False without an image)."""
+        if float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) > self.config.max_object_length:
+            return False
+        if self._round_image() is None:
+            return False
+        ka, kb = self._pose_key(a), self._pose_key(b)
+        key = ("floor",) + min(ka, kb) + max(ka, kb)
+        if key not in self._shapes:
+            from lgp_binpick.pipeline_perception import floor_between
+
+            self._shapes[key] = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
         return self._shapes[key]
 
     def _touching(self, a: Grasp, b: Grasp) -> bool:
@@ -1274,6 +1299,8 @@ class Pipeline:
                                   object_of=self._segment_of if (self.config.segment_objects or by_segment) else None)
         if self.config.touching_same_wave:
             space.touching = self._touching
+        if self.config.floor_between:
+            space.one_object = self._one_object
         ctx = TaskContext(space, self.rng, index, self.config.max_actions)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)

@@ -339,6 +339,32 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
     return [g for _, g in out]
 
 
+def floor_between(a: Grasp, b: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float,
+                  above: float = 0.003) -> bool:
+    """Whether the depth image sees the floor somewhere on the straight line between the points of grasps
+    ``a`` and ``b``: a pixel on it (one per pixel step) whose point lies at most ``above`` [m] over
+    ``floor_z``. Where it sees none, the two grasps may be on one object (the two ends of a knife), or on
+    two that touch or lie on each other. ``points``: (H, W, 3) world points of the image. A grasp point
+    outside the image counts as floor between (nothing tells them together).
+
+    Raises:
+        InvalidInputError: ``points`` not (H, W, 3).
+    """
+    points = np.asarray(points, float)
+    if points.ndim != 3 or points.shape[2] != 3:
+        raise InvalidInputError(f"floor_between needs points (H, W, 3), got {points.shape}")
+    r, c, _ = project(camera, np.array([a.position, b.position], float))
+    h, w = points.shape[:2]
+    if not all(0 <= float(x) <= h - 1 for x in r) or not all(0 <= float(x) <= w - 1 for x in c):
+        return True
+    n = int(math.ceil(max(abs(float(r[1] - r[0])), abs(float(c[1] - c[0]))))) + 1
+    t = np.linspace(0.0, 1.0, n)
+    rows = np.rint(r[0] + t * (r[1] - r[0])).astype(int)
+    cols = np.rint(c[0] + t * (c[1] - c[0])).astype(int)
+    z = points[rows, cols, 2]
+    return bool(np.any(~np.isfinite(z) | (z <= floor_z + above)))
+
+
 def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:
     """Whether two :func:`seen_region` regions overlap or come within ``gap`` pixels of each other (one
     object lying on or against the other, as the camera sees them)."""

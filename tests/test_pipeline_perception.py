@@ -336,6 +336,73 @@ def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(ce
     assert sorted(along) == pytest.approx([-0.09, -0.06, -0.03, 0.0, 0.03, 0.06, 0.09], abs=0.004)
 
 
+def test_segment_grasps_along_a_bar_by_a_wall_reach_where_its_middle_does_not(cell):
+    """A 20 cm bar (24 mm wide, 34 mm high) lying at 10 degrees to the bin's -x wall, its near end 1 cm
+    from it: an arm's fingers hit the wall (Coal, at the IK solution) at every grasp within 3 cm of the
+    bar's middle, but some grasp toward its far end is reached by an arm without collision."""
+    from lgp_binpick.perception.postprocess import GripperShape
+    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+    from lgp_binpick.task import reach
+    from lgp_binpick.workcell import Workcell
+
+    x_wall = cell.bin.center[0] - cell.bin.inner_size[0] / 2
+    a = np.radians(10.0)
+    phi = np.pi / 2 - a  # the long axis 10 degrees off the wall's direction (world y)
+    half, w = 0.10, 0.024
+    # the near end's corner 1 cm from the wall: the centre lies half * sin(a) + w/2 * cos(a) further
+    cx = x_wall + 0.01 + half * np.sin(a) + w / 2 * np.cos(a)
+    bar = _rotated_bar(cx, 0.0, 2 * half, w, 0.034, phi)
+    P = _points(cell, lambda x, y: np.where(bar(x, y)[0], 0.034, 0.0))
+    gs = segment_grasps(P, object_segments(P, 0.0), cell.camera, GripperShape(), 0.0, 0.0125)
+    assert len(gs) == 7
+    workcell = Workcell.load(cell)
+    checker = planning_checker(workcell)
+    middle, ends = [], []
+    for g in gs:
+        u = float(bar(np.array(g.position[0]), np.array(g.position[1]))[1])
+        rs = [reach(workcell, checker, k, g) for k in range(workcell.n_arms)]
+        (middle if abs(u) <= 0.031 else ends).append(rs)
+    assert len(middle) == 3
+    assert all(not r.success and r.reason.startswith("collision") for rs in middle for r in rs)
+    assert any(r.success for rs in ends for r in rs)
+
+
+def test_floor_between_tells_two_ends_of_one_bar_from_two_bars(cell):
+    """On boxes: two grasps on the two ends of one 20 cm bar see no floor between them; on two bars 1 cm
+    apart they do; on two bars that touch, or along a bar and one lying across it, they do not (across the
+    floor beside them, they do). A grasp point outside the image counts as floor between. A bad
+    ``max_object_length`` is named."""
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.pipeline_perception import floor_between
+
+    def grasp(x, y, z=0.017):
+        return Grasp((x, y, z), 0.0, 0.024)
+
+    a, b = grasp(0.45, -0.08), grasp(0.45, 0.08)
+    one = _points(cell, lambda x, y: np.where((np.abs(x - 0.45) <= 0.012) & (np.abs(y) <= 0.10), 0.034, 0.0))
+    assert not floor_between(a, b, one, cell.camera, 0.0)
+
+    def bars(gap):  # two 10 cm bars end to end, ``gap`` [m] between them
+        return _points(cell, lambda x, y: np.where((np.abs(x - 0.45) <= 0.012) & (np.abs(y) <= 0.10)
+                                                   & (np.abs(y) >= gap / 2), 0.034, 0.0))
+
+    assert floor_between(a, b, bars(0.01), cell.camera, 0.0)
+    assert not floor_between(a, b, bars(0.0), cell.camera, 0.0)
+    crossed = _points(cell, lambda x, y: np.where((np.abs(x - 0.45) <= 0.012) & (np.abs(y) <= 0.10), 0.034,
+                                                  np.where((np.abs(y) <= 0.012) & (np.abs(x - 0.45) <= 0.10), 0.012, 0.0)))
+    assert not floor_between(grasp(0.45, 0.0), grasp(0.52, 0.0, 0.006), crossed, cell.camera, 0.0)  # along the lower bar
+    assert floor_between(grasp(0.45, 0.05), grasp(0.52, 0.0, 0.006), crossed, cell.camera, 0.0)  # across the floor
+    assert floor_between(a, grasp(5.0, 0.0), one, cell.camera, 0.0)
+    with pytest.raises(InvalidInputError, match=r"\(H, W, 3\)"):
+        floor_between(a, b, one[..., 2], cell.camera, 0.0)
+    from lgp_binpick.pipeline import PipelineConfig
+
+    for bad in (0.0, float("nan")):
+        with pytest.raises(InvalidInputError, match="max_object_length"):
+            PipelineConfig(floor_between=True, max_object_length=bad)
+
+
 def test_segment_grasps_name_mismatched_inputs(cell):
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.postprocess import GripperShape

@@ -395,3 +395,20 @@ def test_touching_grasps_stay_in_one_wave():
         ids = [c.grasp.object_id for c in ch]
         if dd is not None and pair <= set(ids):
             assert dd[ids.index(min(pair))] == dd[ids.index(max(pair))]
+
+
+def test_grasps_that_may_be_on_one_object_are_never_given_to_two_arms(cell):
+    """With ``ActionSpace.one_object``, a pair of grasps it flags is in no joint action a policy returns,
+    and the space's other pairs still are (four objects; the flag joins objects 0 and 1)."""
+    grasps = [g(0.40, -0.12, 0), g(0.40, 0.12, 1), g(0.55, -0.15, 2), g(0.55, 0.15, 3)]
+    free = {frozenset(x.object_id for x in a.grasps if x is not None) for a in make_policy("kinematic_search").choose(ctx(space_of(cell, grasps), n=20))
+            if len(a) == 2}
+    assert frozenset((0, 1)) in free
+    sp = space_of(cell, grasps)
+    sp.one_object = lambda a, b: {a.object_id, b.object_id} == {0, 1}
+    pairs = {frozenset(x.object_id for x in a.grasps if x is not None) for a in make_policy("kinematic_search").choose(ctx(sp, n=20))
+             if len(a) == 2}
+    assert frozenset((0, 1)) not in pairs and pairs == free - {frozenset((0, 1))}
+    c0 = next(c for c in sp.candidates[0] if c.grasp.object_id == 0)
+    c1 = next(c for c in sp.candidates[1] if c.grasp.object_id == 1)
+    assert not sp.feasible([c0, c1])

@@ -314,6 +314,9 @@ class ActionSpace:
         #: schedule keeps such grasps in one wave, since the first wave's pick moves what touches its object
         #: and the second wave's grasp, planned from the same observation, would miss
         self.touching: Callable[[Grasp, Grasp], bool] | None = None
+        #: optional test whether two grasps may lie on one object although their object keys differ (e.g.
+        #: no floor seen between them); two arms are never given such grasps together
+        self.one_object: Callable[[Grasp, Grasp], bool] | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -433,11 +436,15 @@ class ActionSpace:
         return len({c.object_key for c in act}) == len(act) and len({c.arm for c in act}) == len(act)
 
     def _distinct_and_apart(self, act: Sequence[Candidate]) -> bool:
-        """Distinct arms on distinct objects, their grasps ``min_separation`` apart."""
+        """Distinct arms on distinct objects (and, with :attr:`one_object`, not maybe on one), their grasps
+        ``min_separation`` apart."""
         if not self._distinct(act):
             return False
         sep = self.config.min_separation
-        return all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in itertools.combinations(act, 2))
+        pairs = list(itertools.combinations(act, 2))
+        if not all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in pairs):
+            return False
+        return self.one_object is None or not any(self.one_object(a.grasp, b.grasp) for a, b in pairs)
 
     def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
         """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free; with
