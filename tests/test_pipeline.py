@@ -165,6 +165,10 @@ def test_mujoco_clears_a_small_bin():
     # the simulator's own account: every success lifted its object; the objects outside bin and zones
     assert all(len(r.lifted) == len(r.arms) and all(up for ok, up in zip(r.success, r.lifted, strict=True) if ok) for r in rec.executed)
     assert rec.executed[-1].elsewhere == c["elsewhere"]
+    from lgp_binpick.commands.experiment import summarise
+
+    s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
+    assert (s["in_zones"], s["bins_emptied"], s["bins_cleared"]) == (c["picked"], 1.0, 1.0)
     again = MujocoWorld(p)
     rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too

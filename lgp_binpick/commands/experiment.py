@@ -372,11 +372,21 @@ def _failed_picks(rounds: list[dict]) -> dict:
     return out
 
 
+def _end_counts(e: dict) -> tuple[int, int]:
+    """Objects in the bin and outside bin and zones at the end of episode ``e`` (its last executed round's
+    counts; all in the bin where none executed)."""
+    ex = [r for r in e["rounds_detail"] if r["status"] == "executed"]
+    return (int(ex[-1]["in_bin"]), int(ex[-1].get("elsewhere", 0))) if ex else (int(e["objects"]), 0)
+
+
 def summarise(episodes: list[dict], bins: int) -> dict:
     """The results.json entry of one policy (``episodes``: all its bins and trials).
 
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
-    counted until it ended (bin empty, or no grasp left); ``bins_cleared`` says how many bins did empty.
+    counted until it ended (bin empty, or no grasp left); ``bins_cleared`` is the share of bins whose every
+    object was picked, ``bins_emptied`` the share that ended with nothing in the bin (objects knocked out
+    included), and ``in_zones`` counts the objects that ended in a drop zone (picked, or carried along with
+    a picked one, which ``picked`` does not count).
     ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
     lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
     ended neither in the bin nor in a drop zone. ``picks_per_exec_min`` is the throughput: picks per minute
@@ -392,6 +402,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     # rounds to clear all bins of one trial (the paper's "grasp rounds to pick 100 objects of 10 bins")
     per_trial = [sum(e["rounds"] for e in episodes if e["trial"] == t) for t in trials]
     cleared = [e["cleared"] for e in episodes]
+    ends = [_end_counts(e) for e in episodes]
     cyc = [r["cycle_ms"] for e in episodes for r in e["rounds_detail"]]
     usage = {str(k): n_arms.count(k) / len(n_arms) for k in sorted(set(n_arms))} if n_arms else {}
     motion_stages: dict[str, list[float]] = {}
@@ -408,6 +419,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "rounds_to_clear": float(np.mean(per_trial)) if per_trial else float("nan"),
         "rounds_to_clear_per_bin": float(n_rounds / len(episodes)) if episodes else float("nan"),
         "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
+        "bins_emptied": float(np.mean([ends[i][0] == 0 for i in range(len(episodes))])) if episodes else float("nan"),
+        "in_zones": sum(e["objects"] - b - x for e, (b, x) in zip(episodes, ends, strict=True)),
         "picks_per_round": picked / n_rounds if n_rounds else 0.0,
         "picks_per_round_ci95": list(bootstrap_rate_ci(episodes)),
         "exec_s": exec_s,
@@ -541,6 +554,10 @@ def _gain(s: dict, key: str, with_ci: bool) -> str:
     return out
 
 
+def _pct(v) -> str:
+    return "-" if v is None or v != v else f"{v * 100:.0f} %"
+
+
 def table(name: str, results: dict, meta: dict) -> str:
     pol = results["policies"]
     lines = [f"# experiment `{name}`", "",
@@ -574,12 +591,14 @@ def table(name: str, results: dict, meta: dict) -> str:
         lines += ["", "Where the objects that were not picked went: failed grasps by what the simulator saw, objects "
                   "outside bin and zones, objects left in the bin by reason (`left_reasons`).", "",
                   "| policy | grasps | failed: not lifted | failed: lost after the lift | of those, left the fingers in | knocked out | "
-                  + " | ".join(f"left: {r}" for r in reasons) + " |", "|---" * (6 + len(reasons)) + "|"]
+                  + " | ".join(f"left: {r}" for r in reasons) + " | in a drop zone | bins picked clear | bins emptied |",
+                  "|---" * (9 + len(reasons)) + "|"]
         for k, s in pol.items():
             f = s.get("failed_picks", {})
             where = ", ".join(f"{ph} {n}" for ph, n in f.get("lost_in_phase", {}).items()) or "-"
             lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
-                         f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons) + " |")
+                         f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons)
+                         + f" | {s.get('in_zones', '-')} | {_pct(s.get('bins_cleared'))} | {_pct(s.get('bins_emptied'))} |")
     if name == "four-arm":
         p = PAPER["four-arm"]
         keys = list(pol)
