@@ -280,6 +280,49 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
     assert fb.picked > base.picked
 
 
+def test_floor_between_keeps_two_arms_off_one_object():
+    """Centred bin 7, trial 0, kinematic feasibility: in its third round both arms go for the two ends of
+    one object (the object a ray cast in MuJoCo meets under each grasp before the round runs), and neither
+    picks it. With ``floor_between`` no executed two-arm round of the first three has both grasps on one
+    object."""
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    import mujoco
+
+    from lgp_binpick.commands.experiment import episode_seed
+    from lgp_binpick.perception.detector import shipped_checkpoint
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+
+    def episode(apart: bool):
+        cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=3, floor_between=apart)
+        pipe = Pipeline(load_sized_problem("centred", 7), cfg, seed=episode_seed(7, 0))
+        scene, run = pipe.world.executor.scene, pipe.world.execute
+        under = []
+
+        def execute(plan, *args, **kwargs):  # the object under each grasp, before the round moves anything
+            hits = []
+            for k in plan.arms:
+                gid = np.array([-1], dtype=np.int32)
+                x, y = plan.action.grasps[k].position[:2]
+                mujoco.mj_ray(scene.model, scene.data, np.array([x, y, 0.5]), np.array([0.0, 0.0, -1.0]), None, 1, -1, gid)
+                hits.append(scene.geom_owner(int(gid[0])) if gid[0] >= 0 else None)
+            under.append(hits)
+            return run(plan, *args, **kwargs)
+
+        pipe.world.execute = execute
+        rec = pipe.run()
+        return [(r, h) for r, h in zip(rec.executed, under, strict=True)]
+
+    def one_object(hits):
+        return len(hits) == 2 and hits[0] == hits[1] and hits[0] is not None and hits[0][0] == "object"
+
+    base = episode(False)
+    assert one_object(base[2][1]) and not any(base[2][0].success)
+    assert not any(one_object(h) for r, h in episode(True) if len(r.arms) == 2)
+
+
 def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
     pipe = Pipeline(p, PipelineConfig(grasps="oracle", executor="kinematic"))
