@@ -1111,8 +1111,9 @@ class Pipeline:
         return self._shapes[key]
 
     def _one_object(self, a: Grasp, b: Grasp) -> bool:
-        """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no floor seen between them in this round's depth image
-        (:func:`~lgp_binpick.pipeline_perception.floor_between`; False without an image)."""
+        """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no
+        floor seen between them in this round's depth image
+        (:func:`~lgp_binpick.pipeline_perception.floor_between`, once per pair; False without an image)."""
         if float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) > self.config.max_object_length:
             return False
         if self._round_image() is None:

@@ -419,7 +419,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "rounds_to_clear": float(np.mean(per_trial)) if per_trial else float("nan"),
         "rounds_to_clear_per_bin": float(n_rounds / len(episodes)) if episodes else float("nan"),
         "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
-        "bins_emptied": float(np.mean([ends[i][0] == 0 for i in range(len(episodes))])) if episodes else float("nan"),
+        "bins_emptied": float(np.mean([b == 0 for b, _ in ends])) if ends else float("nan"),
         "in_zones": sum(e["objects"] - b - x for e, (b, x) in zip(episodes, ends, strict=True)),
         "picks_per_round": picked / n_rounds if n_rounds else 0.0,
         "picks_per_round_ci95": list(bootstrap_rate_ci(episodes)),
