@@ -1114,17 +1114,20 @@ class Pipeline:
         """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no
         floor seen between them in this round's depth image
         (:func:`~lgp_binpick.pipeline_perception.floor_between`, once per pair; False without an image)."""
-        if float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) > self.config.max_object_length:
-            return False
-        if self._round_image() is None:
-            return False
-        ka, kb = self._pose_key(a), self._pose_key(b)
-        key = ("floor",) + min(ka, kb) + max(ka, kb)
-        if key not in self._shapes:
-            from lgp_binpick.pipeline_perception import floor_between
+        # keyed by identity (the task level asks for the same pairs many times); the entry holds the two
+        # grasps, so that their ids are not reused within the round
+        key = ("floor", min(id(a), id(b)), max(id(a), id(b)))
+        hit = self._shapes.get(key)
+        if hit is None:
+            same = False
+            if (float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) <= self.config.max_object_length
+                    and self._round_image() is not None):
+                from lgp_binpick.pipeline_perception import floor_between
 
-            self._shapes[key] = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
-        return self._shapes[key]
+                same = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
+            hit = (a, b, same)
+            self._shapes[key] = hit
+        return hit[2]
 
     def _touching(self, a: Grasp, b: Grasp) -> bool:
         """Whether the objects under grasps ``a`` and ``b`` touch in this round's depth image (False where
