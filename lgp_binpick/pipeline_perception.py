@@ -277,7 +277,7 @@ def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int
 
 def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
                    z_min: float, min_pixels: int = 20, slice_half: float = 0.01, spacing: float = 0.03,
-                   quality: float = 0.1) -> list[Grasp]:
+                   min_width: float = 0.005, quality: float = 0.1) -> list[Grasp]:
     """Model-free top-down grasps on the :func:`object_segments` regions of a depth image: for each region
     of at least ``min_pixels`` pixels, its principal axes in the table plane (the long axis ``e1`` from the
     covariance of its points); at the centroid and every ``spacing`` [m] along ``e1`` to both ends of the
@@ -285,7 +285,8 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
     closing along ``e2`` (across the long axis), as wide as the slice, its height and opening from the hand
     model (:func:`grasp_height`). Grasps along the whole object, not only at its middle, give a long object
     that lies by a wall, or under another's end, a grasp where the hand fits.
-    Grasps wider than the hand opens, or where the hand does not reach its height, are left out. They carry
+    Grasps wider than the hand opens, narrower than ``min_width`` [m] (a sliver, a corner of a region), or
+    where the hand does not reach their height, are left out. They carry
     ``quality`` (below the network's peaks, so policies that rank by quality take them last) and the region's
     centroid pixel, and come most grip first (the height of the object's side the pads cover,
     :func:`grasp_height`). This is the classic principal-axis grasp of bin picking; the pipeline proposes them in
@@ -327,7 +328,7 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
                 continue
             lo, hi = float(s2[sel].min()), float(s2[sel].max())
             width = hi - lo
-            if width > w_max:
+            if not min_width <= width <= w_max:
                 continue
             centre = c + off * e1 + 0.5 * (lo + hi) * e2
             g = Grasp(position=np.array([centre[0], centre[1], float(P[sel, 2].max())]), yaw=yaw, width=width,
