@@ -299,12 +299,15 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
         floor_z, z_min: the floor the hand model stands on, and the lowest TCP height [m].
 
     Raises:
-        InvalidInputError: ``points`` not (H, W, 3), or ``labels`` not of its (H, W).
+        InvalidInputError: ``points`` not (H, W, 3), ``labels`` not of its (H, W), ``spacing`` not > 0 or
+            ``min_width`` < 0.
     """
     points, labels = np.asarray(points, float), np.asarray(labels)
     if points.ndim != 3 or points.shape[2] != 3 or labels.shape != points.shape[:2]:
         raise InvalidInputError(f"segment_grasps needs points (H, W, 3) and labels (H, W) of one image, got "
                                 f"points {points.shape} and labels {labels.shape}")
+    if not (spacing > 0 and min_width >= 0):
+        raise InvalidInputError(f"segment_grasps needs spacing > 0 and min_width >= 0 [m], got {spacing} and {min_width}")
     heights = points[..., 2]
     w_max = shape.max_width
     out = []
@@ -321,8 +324,8 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
         s1, s2 = (xy - c) @ e1, (xy - c) @ e2
         yaw = (math.atan2(e2[1], e2[0]) + math.pi / 2) % math.pi - math.pi / 2
         pixel = (int(round(float(rows.mean()))), int(round(float(cols.mean()))))
-        reach = int(max(-s1.min(), s1.max()) // spacing)
-        for off in sorted((k * spacing for k in range(-reach, reach + 1)), key=abs):
+        steps = int(max(-s1.min(), s1.max()) // spacing)  # offsets out to the region's farther end
+        for off in sorted((k * spacing for k in range(-steps, steps + 1)), key=abs):
             sel = np.abs(s1 - off) <= slice_half
             if np.count_nonzero(sel) < 3:
                 continue

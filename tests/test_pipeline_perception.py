@@ -414,3 +414,5 @@ def test_segment_grasps_name_mismatched_inputs(cell):
     with pytest.raises(InvalidInputError, match=r"points \(240, 320\)"):
         segment_grasps(P[..., 2], np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125)
     assert segment_grasps(P, np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125) == []  # no regions
+    with pytest.raises(InvalidInputError, match="spacing"):
+        segment_grasps(P, np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125, spacing=0.0)
