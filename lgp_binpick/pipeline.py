@@ -61,10 +61,6 @@ GRASP_SOURCES = ("oracle", "detector")
 PLANNERS = ("sampling", "linear", "optimised")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
-#: depth of the Panda finger pads' lowest point below the TCP [m], and the clearance kept to the table [m]
-FINGERTIP_BELOW_TCP = 0.0095
-FINGERTIP_CLEARANCE = 0.003
-
 #: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
 #: the first image's keys are simulator ids, from 0, and detection clusters, from 1_000_000)
 LOOK_SEGMENT_KEY = 3_000_000
@@ -1013,6 +1009,7 @@ class Pipeline:
         # this round's depth image, its surface points and its object segments (detector grasps)
         self._image = self._points = self._labels = None
         self._shapes: dict[tuple, Any] = {}
+        self._hand_shape = None  # the hand model of the perception stages (:attr:`_hand`)
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
         # positions of the grasps that failed in the round before (``failed_radius``)
@@ -1082,9 +1079,22 @@ class Pipeline:
             self._image = image
         return self._usable(gs)
 
+    @property
+    def _hand(self):
+        """The cell's hand as the perception stages model it
+        (:class:`~lgp_binpick.perception.postprocess.GripperShape`, once)."""
+        if self._hand_shape is None:
+            from lgp_binpick.perception.postprocess import GripperShape
+
+            self._hand_shape = GripperShape(max_opening=self.problem.cell.gripper.max_opening)
+        return self._hand_shape
+
     def _raised(self, gs: Sequence[Grasp]) -> list[Grasp]:
-        """``gs`` raised where needed so the finger pads stay off the table."""
-        z_min = self.problem.cell.table_top + FINGERTIP_BELOW_TCP + FINGERTIP_CLEARANCE
+        """``gs`` raised where needed so the finger pads stay off the table
+        (:func:`~lgp_binpick.pipeline_perception.lowest_tcp`)."""
+        from lgp_binpick.pipeline_perception import lowest_tcp
+
+        z_min = lowest_tcp(self.problem.cell.table_top, self._hand)
         return [g if g.position[2] >= z_min else replace(g, position=(g.position[0], g.position[1], z_min)) for g in gs]
 
     def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
@@ -1313,16 +1323,13 @@ class Pipeline:
     def _segment_grasps(self) -> list[Grasp]:
         """Principal-axis grasps on this round's depth-image regions
         (:func:`~lgp_binpick.pipeline_perception.segment_grasps`); none without an image."""
-        from lgp_binpick.perception.postprocess import GripperShape
         from lgp_binpick.pipeline_perception import lowest_tcp, segment_grasps
 
         labels = self._round_labels()
         if labels is None:
             return []
-        cell = self.problem.cell
-        shape = GripperShape(max_opening=cell.gripper.max_opening)
-        return segment_grasps(self._points, labels, self._image.camera, shape, cell.table_top,
-                              lowest_tcp(cell.table_top, shape))
+        floor = self.problem.cell.table_top
+        return segment_grasps(self._points, labels, self._image.camera, self._hand, floor, lowest_tcp(floor, self._hand))
 
     def step(self, index: int) -> RoundRecord:
         """One round."""
