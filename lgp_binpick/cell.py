@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.errors import CellFileError, UnknownNameError
+from lgp_binpick.errors import CellFileError, InvalidInputError, UnknownNameError
 
 ARM_DOF = {"panda": 7}
 #: Maximum reach of each arm model from its shoulder axis [m] (Franka Emika Panda datasheet: 855 mm).
@@ -60,6 +60,19 @@ class DropZone:
             abs(float(xy[0]) - self.center[0]) <= self.size[0] / 2 + margin
             and abs(float(xy[1]) - self.center[1]) <= self.size[1] / 2 + margin
         )
+
+    def holds(self, point, ceiling: float) -> bool:
+        """Whether an object whose centre of mass is at ``point`` (x, y, z) [m] lies in the zone: over its
+        rectangle and less than ``ceiling`` [m] above its plane.
+
+        The executor passes the gripper's transfer height, from which objects are released over the zone, so
+        a pile of released objects counts however high it grows (a fixed 0.1 m used to leave the top of a
+        pile uncounted); whether an arm still holds the object is for the caller to check.
+        """
+        if not np.isfinite(ceiling) or ceiling <= 0:
+            raise InvalidInputError(f"ceiling must be a finite height > 0 [m], got {ceiling}")
+        z = float(point[2]) - self.center[2]
+        return self.contains(point[:2]) and z < ceiling
 
 
 @dataclass(frozen=True)

@@ -94,6 +94,37 @@ def test_an_object_sliding_off_a_drop_zone_is_kept_by_a_tray(cell, kept):
     assert (fates[0] is ObjectFate.PICKED) == kept, fates[0]
 
 
+def test_a_pile_in_a_tray_counts_as_picked_however_high_it_grows():
+    """Six clamps dropped onto one another in a0's tray: the simulator settles them into a pile whose top
+    lies more than 0.1 m over the tray's floor (the old fixed cap), all over the zone; every one is picked,
+    the executor's verdict for the arm agrees, and an object over the zone at the transfer height is not."""
+    c = load_cell("panda_dual")
+    z = c.arms[0].drop_zone
+    objs = []
+    for i in range(6):
+        T = np.eye(4)
+        T[:3, 3] = (z.center[0], z.center[1] + 0.02 * (i % 2), 0.03 + 0.045 * i)
+        objs.append((i, STANDINS["large_clamp"], T))
+    sc = build_scene(c, objs)
+    ex = Executor(sc)
+    ex.run(2.0)
+    assert np.abs(sc.data.qvel).max() < 0.01  # at rest
+    heights = [sc.object_pose(i)[2, 3] - z.center[2] for i in range(6)]
+    assert max(heights) > 0.12
+    assert all(z.contains(sc.object_pose(i)[:2, 3]) for i in range(6))
+    fates, _ = ex.object_fates()
+    assert all(f is ObjectFate.PICKED for f in fates.values()), fates
+    assert ex.counts(fates).picked == 6
+    assert all(ex._in_zone(0, i) for i in range(6)) and not any(ex._in_zone(1, i) for i in range(6))
+    top = (*z.center[:2], z.center[2] + c.gripper.transfer_height)
+    assert z.holds(np.subtract(top, (0, 0, 1e-3)), c.gripper.transfer_height)
+    assert not z.holds(top, c.gripper.transfer_height)
+    assert not z.holds((z.center[0] + z.size[0], z.center[1], 0.02), c.gripper.transfer_height)
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(InvalidInputError, match="ceiling"):
+            z.holds(top, bad)
+
+
 # ------------------------------------------------------------------------------------ settling
 
 

@@ -702,8 +702,7 @@ class Executor:
     # ---------------------------------------------------------------------------------------- state
     def _in_zone(self, k: int, oid: int) -> bool:
         p = self.scene.object_pose(self._obj_index[oid])[:3, 3]
-        zone = self.scene.cell.arms[k].drop_zone
-        return zone.contains(p[:2]) and p[2] < zone.center[2] + 0.1
+        return self.scene.cell.arms[k].drop_zone.holds(p, self.scene.cell.gripper.transfer_height)
 
     def object_fates(self) -> tuple[dict[int, ObjectFate], dict[int, np.ndarray]]:
         """Where every object is now: in the bin, picked (resting in a drop zone), or elsewhere."""
@@ -718,9 +717,7 @@ class Executor:
             p = T[:3, 3]
             if o.id in held:
                 fates[o.id] = ObjectFate.ELSEWHERE
-            elif any(
-                a.drop_zone.contains(p[:2]) and p[2] < a.drop_zone.center[2] + 0.1 for a in sc.cell.arms
-            ):
+            elif any(a.drop_zone.holds(p, sc.cell.gripper.transfer_height) for a in sc.cell.arms):
                 fates[o.id] = ObjectFate.PICKED
             elif sc.cell.bin.contains(p) and p[2] < sc.cell.table_top + sc.cell.bin.inner_size[2] + 0.1:
                 fates[o.id] = ObjectFate.IN_BIN
