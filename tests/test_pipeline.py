@@ -169,6 +169,13 @@ def test_mujoco_clears_a_small_bin():
 
     s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
     assert (s["in_zones"], s["bins_emptied"], s["bins_cleared"]) == (c["picked"], 1.0, 1.0)
+    assert s["knocked_out"] == c["elsewhere"]
+    # an object outside bin and zones after an earlier round that ended in a zone is not knocked out: the
+    # account is of the end, where the bins, the zones and the rest add up to the objects
+    d = rec.to_dict() | {"bin": 1, "trial": 0}
+    d["rounds_detail"][0] = d["rounds_detail"][0] | {"elsewhere": 1}
+    s = summarise([d], 1)
+    assert s["knocked_out"] == c["elsewhere"] and s["in_zones"] + s["knocked_out"] + c["in_bin"] == s["objects"]
     again = MujocoWorld(p)
     rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too

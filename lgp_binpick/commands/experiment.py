@@ -389,8 +389,10 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     a picked one, which ``picked`` does not count).
     ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
     lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
-    ended neither in the bin nor in a drop zone. ``picks_per_exec_min`` is the throughput: picks per minute
-    of simulated execution (rounds differ in length: a staggered round takes longer than a simultaneous one).
+    ended neither in the bin nor in a drop zone (the last executed round's count, as for ``in_zones`` and
+    ``bins_emptied``, so that those in the bins, ``in_zones`` and ``knocked_out`` add up to ``objects``).
+    ``picks_per_exec_min`` is the throughput: picks per minute of simulated execution (rounds differ in
+    length: a staggered round takes longer than a simultaneous one).
     """
     rounds = [r for e in episodes for r in e["rounds_detail"] if r["status"] == "executed"]
     n_arms = [len(r["arms"]) for r in rounds]
@@ -431,7 +433,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
         "failed_picks": _failed_picks(rounds),
-        "knocked_out": sum(max((r.get("elsewhere", 0) for r in e["rounds_detail"]), default=0) for e in episodes),
+        "knocked_out": sum(x for _, x in ends),
         "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
                         for r in ("no_top_grasp", "covered", "failed", "unreachable", "missed")},
         "fallback_share": float(np.mean([r["fell_back"] for r in rounds])) if rounds else 0.0,
