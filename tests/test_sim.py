@@ -125,6 +125,55 @@ def test_a_pile_in_a_tray_counts_as_picked_however_high_it_grows():
             z.holds(top, bad)
 
 
+def test_closing_check_rejects_grasps_whose_fingers_close_onto_a_bin_wall():
+    """A knife flush against the bin's 1 cm thin -x wall: with the fingers open 3 cm wider than its handle,
+    the outer finger comes down beyond the wall and the open hand collides with nothing, so the plain
+    reachability test passes every analytic grasp; closing, that finger meets the wall (in MuJoCo the pick
+    fails with a finger-wall contact in the grasp phase). ``check_closing`` rejects them all, and keeps
+    the same knife's grasps 6 cm from the wall."""
+    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.task import reach
+    from lgp_binpick.task.actions import ActionSpaceConfig, grasp_opening
+    from lgp_binpick.types import Grasp
+
+    wc = Workcell.load("panda_dual")
+    c = wc.spec
+    face = c.bin.center[0] - c.bin.inner_size[0] / 2
+    assert c.bin.wall_thickness < grasp_opening(wc, Grasp(np.zeros(3), 0.0, 0.02)) / 2 - 0.01
+    knife = STANDINS["knife"]
+    chk = planning_checker(wc, 0.01)
+    z = c.table_top + 0.0125  # the loop's lowest TCP over the floor
+
+    def grasps(gap):
+        T = np.eye(4)
+        T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
+        T[:3, 3] = (face + 0.010 + gap, c.bin.center[1], c.table_top + 0.0075)
+        return T, [Grasp(np.array([g.position[0], g.position[1], z]), g.yaw, g.width, object_id=0)
+                   for g in knife.grasps(T, 0.02, object_id=0)]
+
+    def passing(gs, check):
+        cfg = ActionSpaceConfig(check_closing=check)
+        return [(k, g) for g in gs for k in range(wc.n_arms) if reach(wc, chk, k, g, cfg).success]
+
+    T, flush = grasps(0.001)
+    plain = passing(flush, False)
+    assert len(plain) >= 4 and not passing(flush, True)
+    assert reach(wc, chk, plain[0][0], plain[0][1], ActionSpaceConfig(check_closing=True)).reason == "collision_closing"
+    _, apart = grasps(0.06)
+    assert len(passing(apart, True)) == len(passing(apart, False)) >= 4
+    # the simulator's verdict on a grasp only the plain test passes
+    ex = Executor(build_scene(c, [(0, knife, T)]))
+    ex.run(0.3)
+    k, g = plain[0]
+    r = simple_pick_round(wc, {k: g}, widths={k: grasp_opening(wc, g)})
+    assert r.success, r.reason
+    res = ex.execute(r.plan)
+    assert not res.arms[0].success
+    assert any("wall_xneg" in col.geom1 + col.geom2 and "finger" in col.body1 + col.body2 for col in res.collisions)
+    with pytest.raises(InvalidInputError, match="closing_step"):
+        ActionSpaceConfig(closing_step=0.0)
+
+
 # ------------------------------------------------------------------------------------ settling
 
 

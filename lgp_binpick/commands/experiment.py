@@ -76,6 +76,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "segfall": (("pipeline", "segment_fallback", True),),
     # two arms only on grasps with the floor seen between them (not the two ends of one object)
     "apart": (("pipeline", "floor_between", True),),
+    # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
+    "close": (("action_space", "check_closing", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
     # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
     "avoid": (("pipeline", "failed_radius", 0.02),),

@@ -29,6 +29,7 @@ import contextlib
 import dataclasses
 import itertools
 import logging
+import math
 import time
 import zlib
 from collections.abc import Callable, Iterable, Sequence
@@ -71,6 +72,25 @@ def fingers_open_for(workcell: Workcell, arm: int, grasp: Grasp):
         workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
 
 
+def fingers_close_free(workcell: Workcell, checker: CollisionChecker, arm: int, q_grasp, grasp: Grasp,
+                       step: float = 0.005) -> bool:
+    """Whether ``arm``'s fingers close from the pick round's opening (:func:`grasp_opening`) to ``grasp``'s
+    width at ``q_grasp`` (7,) without a collision, checked every ``step`` [m] of opening (the fingers at
+    the hand's largest opening afterwards)."""
+    hi = grasp_opening(workcell, grasp)
+    lo = min(hi, float(grasp.width))
+    n = max(1, int(math.ceil((hi - lo) / step)))
+    q = workcell.compose(q_grasp, [arm])
+    try:
+        for w in np.linspace(hi, lo, n + 1)[1:]:
+            workcell.set_gripper(arm, float(w))
+            if not checker.is_valid(q):
+                return False
+        return True
+    finally:
+        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
+
+
 @dataclass(frozen=True)
 class ActionSpaceConfig:
     """Settings of the reachability filter and of joint feasibility.
@@ -97,6 +117,12 @@ class ActionSpaceConfig:
         stagger_steps: delay of the second wave [phases]; 5: the second wave approaches while the first
             opens its grippers over the drop zones, and descends while the first returns home (4: approaches
             while the first transfers, which mostly has to be sampled for all arms at once).
+        check_closing: the reachability test also checks the grasp configuration with the fingers closed
+            onto the object (at the grasp's width) and at ``closing_step`` [m] steps in between: the
+            fingers must not close through the environment. Without it, a finger that comes down open on
+            the far side of a bin wall thinner than its gap to the object passes (the bin's walls are
+            1 cm thick, the fingers open 3 cm wider than the grasp) and closes onto the wall. Off by default.
+        closing_step: largest opening step between checked finger states when closing [m].
     """
 
     grasps_per_object: int = 3
@@ -111,6 +137,8 @@ class ActionSpaceConfig:
     lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
     stagger: bool = False
     stagger_steps: int = 5
+    check_closing: bool = False
+    closing_step: float = 0.005
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
@@ -118,6 +146,8 @@ class ActionSpaceConfig:
         if self.segment_resolution <= 0 or self.configuration_variants < 0 or self.stagger_steps < 1:
             raise InvalidInputError(f"invalid action space config {self}: segment_resolution must be > 0 [rad] and "
                                     f"configuration_variants >= 0, stagger_steps >= 1")
+        if not self.closing_step > 0:
+            raise InvalidInputError(f"invalid action space config: closing_step must be > 0 [m], got {self.closing_step}")
 
 
 @dataclass(frozen=True)
@@ -874,6 +904,8 @@ def _reach(workcell, checker, arm, grasp, config, cache) -> Reach:
             return Reach(False, reason="collision_pregrasp")
         if not checker.is_valid(workcell.compose(r_g.q, [arm])):
             return Reach(False, reason="collision_grasp")
+    if config.check_closing and not fingers_close_free(workcell, checker, arm, r_g.q, grasp, config.closing_step):
+        return Reach(False, reason="collision_closing")
     q_pre, q_g = np.array(r_pre.q), np.array(r_g.q)
     q_pre.setflags(write=False)
     q_g.setflags(write=False)
