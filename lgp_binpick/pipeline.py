@@ -23,6 +23,7 @@ Every random choice comes from ``seed``; the same seed gives the same record.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import time
@@ -1392,9 +1393,12 @@ class Pipeline:
         """Why each object still in the bin was not picked, judged on the oracle's analytic grasps at its
         pose now: ``no_top_grasp`` (tilted or standing), ``covered`` (another object lies over all its
         grasps), ``failed`` (its grasps failed ``max_object_failures`` times), ``unreachable`` (no arm
-        reaches any of its visible grasps without collision, :func:`~lgp_binpick.task.reach`), ``missed``
-        (some arm reaches one: the loop's grasps did not get it)."""
+        reaches any of its visible grasps without collision, :func:`~lgp_binpick.task.reach`, the fingers
+        closing onto it checked as well, ``ActionSpaceConfig.check_closing``, whatever the loop used),
+        ``missed`` (some arm reaches one: the loop's grasps did not get it)."""
         poses = self.world.object_poses()
+        judge = dataclasses.replace(self.config.action_space, check_closing=True)
+        cache = ReachabilityCache(judge.cache_resolution)  # the loop's cache holds verdicts without that check
         out = {}
         for o in self.problem.objects:
             if o.id not in poses:
@@ -1411,7 +1415,7 @@ class Pipeline:
             elif self._object_failures.get(o.id, 0) >= self.config.max_object_failures:
                 out[o.id] = "failed"
             else:
-                ok = any(reach(self.workcell, self.checker, k, g, self.config.action_space, self.cache).success
+                ok = any(reach(self.workcell, self.checker, k, g, judge, cache).success
                          for g in seen for k in range(self.workcell.n_arms))
                 out[o.id] = "missed" if ok else "unreachable"
         return out

@@ -89,6 +89,34 @@ def test_left_reasons_judge_a_flat_object_with_its_grasps_raised_as_the_loop_rai
     assert [left[o.id] for o in flat] == ["missed", "missed"]
 
 
+def test_left_reasons_call_an_object_flush_against_a_wall_unreachable_whatever_the_loop_checked():
+    """A knife flush against the -x wall: its analytic grasps pass the plain reachability test (a finger
+    comes down beyond the thin wall) but not the closing check (it would close onto the wall). The judge of
+    ``left_reasons`` checks the closing in either loop, so the knife is ``unreachable``; 6 cm from the wall
+    it is ``missed`` (reachable, not yet picked)."""
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.task import reach
+    from lgp_binpick.task.actions import ActionSpaceConfig
+
+    base = load_sized_problem("centred", 0, n_objects=1)
+    b = base.cell.bin
+    face = b.center[0] - b.inner_size[0] / 2
+
+    def at(gap):
+        T = np.eye(4)
+        T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
+        T[:3, 3] = (face + 0.010 + gap, b.center[1], base.cell.table_top + 0.0075)
+        return Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+
+    for plain in (False, True):
+        cfg = PipelineConfig(grasps="oracle", executor="kinematic", action_space=ActionSpaceConfig(check_closing=not plain))
+        pipe = Pipeline(at(0.001), cfg, seed=0)
+        gs = pipe._raised(pipe.problem.spec(pipe.problem.objects[0]).grasps(pipe.problem.objects[0].T_world_object, 0.02, object_id=0))
+        assert any(reach(pipe.workcell, pipe.checker, k, g).success for g in gs for k in range(2))  # the premise
+        assert pipe.left_reasons() == {0: "unreachable"}
+        assert Pipeline(at(0.06), cfg, seed=0).left_reasons() == {0: "missed"}
+
+
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():
     from lgp_binpick.commands.experiment import _failed_picks
 
