@@ -177,6 +177,33 @@ def test_ray_gives_the_same_records_as_the_process_pool():
     assert [r["trial"] for r in pool] == [0, 1]
 
 
+def test_an_interrupted_experiment_resumes_from_its_journal(tmp_path):
+    """Every finished episode goes to the journal at once; a run over the same specs takes the journal's
+    records (their wall times, which a re-run would not repeat, show it) and runs only the rest, giving the
+    records of an uninterrupted run. A torn last line (a run killed while writing) is skipped."""
+    from lgp_binpick.commands.experiment import episode_specs, read_journal, run_episodes
+
+    args = argparse.Namespace(n_objects=2, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
+                              cell=None, objects=None)
+    specs = episode_specs("centred", 1, 3, args)[:3]
+    whole = run_episodes(specs, workers=1, progress=False)
+    journal = tmp_path / "episodes.partial.jsonl"
+    run_episodes(specs[:2], workers=1, progress=False, journal=journal)  # "interrupted" after two
+    with open(journal, "a") as f:
+        f.write('{"spec": {"key": "kinem')  # torn
+    first = read_journal(journal)
+    assert len(first) == 2
+    resumed = run_episodes(specs, workers=1, progress=False, journal=journal)
+    assert [r["wall_s"] for r in resumed[:2]] == [r["wall_s"] for r in first.values()]
+
+    def strip(r):
+        return {k: v for k, v in r.items() if k not in ("task_ms", "motion_ms", "wall_s")} | {
+            "rounds_detail": [{k: v for k, v in x.items() if not k.endswith("_ms")} for x in r["rounds_detail"]]}
+
+    assert [strip(r) for r in resumed] == [strip(r) for r in whole]
+    assert len(read_journal(journal)) == 3
+
+
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
 def test_mujoco_clears_a_small_bin():
     from lgp_binpick.pipeline_sim import MujocoWorld

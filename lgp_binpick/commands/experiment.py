@@ -183,6 +183,10 @@ PAPER = {
 _WORKCELLS: dict = {}
 
 
+#: The journal of the episodes an experiment has finished, under its ``--out`` (``--resume`` reads it).
+JOURNAL = "episodes.partial.jsonl"
+
+
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
     from lgp_binpick.errors import ProblemError
@@ -228,16 +232,69 @@ def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -
     return out
 
 
-def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, progress: bool = True) -> list[dict]:
+def _spec_id(spec: dict) -> str:
+    """A spec's identity in a journal (its plain data, keys sorted)."""
+    return json.dumps(spec, sort_keys=True)
+
+
+def read_journal(path: Path) -> dict[str, dict]:
+    """The records of a journal that :func:`run_episodes` wrote, by spec identity. A line that does not
+    parse (the last one, when a run was killed while writing it) is skipped with a warning."""
+    done: dict[str, dict] = {}
+    if not path.exists():
+        return done
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        try:
+            entry = json.loads(line)
+            done[_spec_id(entry["spec"])] = entry["record"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            log.warning("%s:%d: not a journal entry, skipped (a run killed while writing it?)", path, n)
+    return done
+
+
+def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, progress: bool = True,
+                 journal: Path | None = None) -> list[dict]:
     """Run episodes in ``workers`` processes (1: in this process), or as Ray tasks when ``ray`` is given
     (``local``: a local Ray instance; ``auto``: the running cluster, else a local instance; or an address).
-    Records come back in the order of ``specs``."""
+    Records come back in the order of ``specs``, as JSON gives them back (tuples as lists, keys as strings).
+
+    With ``journal`` (a JSON-lines file), every finished episode is appended to it at once as ``{"spec",
+    "record"}``, and the specs it already holds are not run again but take its records: an interrupted
+    experiment resumes where it stopped (``experiment ... --resume``)."""
+    done = read_journal(journal) if journal is not None else {}
+    out: list[dict | None] = [done.get(_spec_id(s)) for s in specs]
+    todo = [i for i, r in enumerate(out) if r is None]
+    if journal is not None and len(todo) < len(specs):
+        log.info("%s: %d of %d episodes already run", journal, len(specs) - len(todo), len(specs))
+    jf = None if journal is None else open(journal, "a")  # noqa: SIM115 - closed below
+    if jf is not None and journal.stat().st_size and not journal.read_bytes().endswith(b"\n"):
+        jf.write("\n")  # after a torn last line (a killed run), the next entry starts a line of its own
+    try:
+        _run_todo(specs, todo, out, workers, ray, progress, jf)
+    finally:
+        if jf is not None:
+            jf.close()
+    return out  # type: ignore[return-value]
+
+
+def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: str | None, progress: bool, jf) -> None:
+    """Run ``specs[i]`` for ``i`` in ``todo`` into ``out[i]``, each record appended to the open journal
+    ``jf`` (None: none) as it finishes."""
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(specs), desc="episodes", unit="ep", file=sys.stderr)
-    out: list[dict | None] = [None] * len(specs)
+        bar = tqdm(total=len(todo), desc="episodes", unit="ep", file=sys.stderr)
+
+    def finished(i: int, rec: dict) -> None:
+        line = json.dumps({"spec": specs[i], "record": rec})
+        out[i] = json.loads(line)["record"]  # as episodes.json and a journal hold it (tuples as lists...)
+        if jf is not None:
+            jf.write(line + "\n")
+            jf.flush()
+        if bar is not None:
+            bar.update(1)
+
     if ray is not None:
         import ray as _ray
 
@@ -254,33 +311,26 @@ def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, pr
             else:
                 _ray.init(address=ray, log_to_driver=False)
         task = _ray.remote(run_episode)
-        refs = {task.remote(s): i for i, s in enumerate(specs)}
+        refs = {task.remote(specs[i]): i for i in todo}
         pending = list(refs)
         while pending:
-            done, pending = _ray.wait(pending, num_returns=1)
-            for r in done:
-                out[refs[r]] = _ray.get(r)
-                if bar is not None:
-                    bar.update(1)
+            ready, pending = _ray.wait(pending, num_returns=1)
+            for r in ready:
+                finished(refs[r], _ray.get(r))
         if started:
             _ray.shutdown()
     elif workers <= 1:
-        for i, s in enumerate(specs):
-            out[i] = run_episode(s)
-            if bar is not None:
-                bar.update(1)
-    else:
+        for i in todo:
+            finished(i, run_episode(specs[i]))
+    elif todo:
         with ProcessPoolExecutor(max_workers=workers) as ex:
-            futs = {ex.submit(run_episode, s): i for i, s in enumerate(specs)}
+            futs = {ex.submit(run_episode, specs[i]): i for i in todo}
             from concurrent.futures import as_completed
 
             for f in as_completed(futs):
-                out[futs[f]] = f.result()
-                if bar is not None:
-                    bar.update(1)
+                finished(futs[f], f.result())
     if bar is not None:
         bar.close()
-    return out  # type: ignore[return-value]
 
 
 # ------------------------------------------------------------------------------------------ statistics
@@ -629,15 +679,21 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
                ray: str | None = None, progress: bool = True) -> dict:
     """Run experiment ``name`` and write its outputs under ``out``; returns results.json's content."""
     specs = episode_specs(name, bins, trials, args)
+    out.mkdir(parents=True, exist_ok=True)
+    journal = out / JOURNAL
+    if not getattr(args, "resume", False) and journal.exists():
+        journal.unlink()  # a fresh run
+    ids = {_spec_id(s) for s in specs}
+    resumed = len(ids & set(read_journal(journal))) if journal.exists() else 0
     t0 = time.perf_counter()
-    eps = run_episodes(specs, workers, ray, progress)
+    eps = run_episodes(specs, workers, ray, progress, journal=journal)
     wall = time.perf_counter() - t0
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
             "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
             "tilt_grasps": bool(getattr(args, "tilt_grasps", False)),
             "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
             "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
-            "wall_s": round(wall, 1)}
+            "wall_s": round(wall, 1), "resumed_episodes": resumed}
     return write_results(name, eps, meta, out)
 
 
@@ -705,6 +761,9 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")
     p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run the episodes on Ray instead (extra lgp-binpick[ray])")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--resume", action="store_true",
+                   help=f"take the episodes that --out's {JOURNAL} already holds (an interrupted run of the same "
+                        "code) and run the rest (wall_s then counts the rest only); without it a run starts afresh")
     p.add_argument("--tilt-grasps", action="store_true",
                    help="every arm: detector grasps on tilted flat surfaces approach along the surface normal")
     p.add_argument("--policies", type=lambda v: [x for x in v.split(",") if x], default=None, metavar="P1,P2,...",
