@@ -81,14 +81,12 @@ def fingers_close_free(workcell: Workcell, checker: CollisionChecker, arm: int, 
     lo = min(hi, float(grasp.width))
     n = max(1, int(math.ceil((hi - lo) / step)))
     q = workcell.compose(q_grasp, [arm])
-    try:
+    with fingers_open_for(workcell, arm, grasp):  # restores the largest opening afterwards
         for w in np.linspace(hi, lo, n + 1)[1:]:
             workcell.set_gripper(arm, float(w))
             if not checker.is_valid(q):
                 return False
-        return True
-    finally:
-        workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
+    return True
 
 
 @dataclass(frozen=True)
