@@ -253,21 +253,28 @@ def read_journal(path: Path) -> dict[str, dict]:
 
 
 def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, progress: bool = True,
-                 journal: Path | None = None) -> list[dict]:
+                 journal: Path | None = None, done: dict[str, dict] | None = None) -> list[dict]:
     """Run episodes in ``workers`` processes (1: in this process), or as Ray tasks when ``ray`` is given
     (``local``: a local Ray instance; ``auto``: the running cluster, else a local instance; or an address).
     Records come back in the order of ``specs``, as JSON gives them back (tuples as lists, keys as strings).
 
     With ``journal`` (a JSON-lines file), every finished episode is appended to it at once as ``{"spec",
     "record"}``, and the specs it already holds are not run again but take its records: an interrupted
-    experiment resumes where it stopped (``experiment ... --resume``)."""
-    done = read_journal(journal) if journal is not None else {}
+    experiment resumes where it stopped (``experiment ... --resume``). ``done``: the journal as
+    :func:`read_journal` gives it, if the caller has read it already."""
+    if done is None:
+        done = read_journal(journal) if journal is not None else {}
     out: list[dict | None] = [done.get(_spec_id(s)) for s in specs]
     todo = [i for i, r in enumerate(out) if r is None]
     if journal is not None and len(todo) < len(specs):
         log.info("%s: %d of %d episodes already run", journal, len(specs) - len(todo), len(specs))
+    torn = False
+    if journal is not None and journal.exists() and journal.stat().st_size:
+        with open(journal, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            torn = f.read(1) != b"\n"
     jf = None if journal is None else open(journal, "a")  # noqa: SIM115 - closed below
-    if jf is not None and journal.stat().st_size and not journal.read_bytes().endswith(b"\n"):
+    if torn:
         jf.write("\n")  # after a torn last line (a killed run), the next entry starts a line of its own
     try:
         _run_todo(specs, todo, out, workers, ray, progress, jf)
@@ -683,10 +690,10 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     journal = out / JOURNAL
     if not getattr(args, "resume", False) and journal.exists():
         journal.unlink()  # a fresh run
-    ids = {_spec_id(s) for s in specs}
-    resumed = len(ids & set(read_journal(journal))) if journal.exists() else 0
+    done = read_journal(journal)
+    resumed = len({_spec_id(s) for s in specs} & set(done))
     t0 = time.perf_counter()
-    eps = run_episodes(specs, workers, ray, progress, journal=journal)
+    eps = run_episodes(specs, workers, ray, progress, journal=journal, done=done)
     wall = time.perf_counter() - t0
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
             "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
