@@ -228,6 +228,10 @@ class ExecutionOutcome:
         lost_phase: per active arm whose object was lifted and not delivered, the phase in which it left the
             fingers before the release (None: it was released and did not come to rest in the zone); empty
             if the world does not tell (:attr:`~lgp_binpick.sim.executor.ArmOutcome.lost_phase`).
+        aimed_at, closed_on, touched_open, failure: per active arm, what the simulator saw of its grasp
+            (:class:`~lgp_binpick.sim.executor.ArmOutcome`: the object it was aimed at, those between the
+            fingers when they had closed, those the open fingers touched on the way down, and why a failed
+            pick failed); empty if the world does not tell.
     """
 
     success: dict[int, bool]
@@ -238,6 +242,10 @@ class ExecutionOutcome:
     lifted: dict[int, bool] = field(default_factory=dict)
     elsewhere: int = 0
     lost_phase: dict[int, str | None] = field(default_factory=dict)
+    aimed_at: dict[int, int | None] = field(default_factory=dict)
+    closed_on: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    touched_open: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    failure: dict[int, str | None] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -254,6 +262,10 @@ class RoundRecord:
             empty if the world does not tell.
         lost_phase: per used arm, for an object lost after the lift the phase in which it left the fingers
             (None otherwise, and where it left them only at the release); empty if the world does not tell.
+        aimed_at, closed_on, touched_open, failure: per used arm, the simulator's view of its grasp (see
+            :class:`ExecutionOutcome`); ``failure`` is one of
+            :data:`~lgp_binpick.sim.executor.FAILURE_KINDS` or None for a success. Empty if the world does
+            not tell.
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -282,6 +294,10 @@ class RoundRecord:
     success: tuple[bool, ...] = ()
     lifted: tuple[bool, ...] = ()
     lost_phase: tuple[str | None, ...] = ()
+    aimed_at: tuple[int | None, ...] = ()
+    closed_on: tuple[tuple[int, ...], ...] = ()
+    touched_open: tuple[tuple[int, ...], ...] = ()
+    failure: tuple[str | None, ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -1384,6 +1400,8 @@ class Pipeline:
             success=tuple(bool(out.success.get(k, False)) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
+            **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
+               for key in ("aimed_at", "closed_on", "touched_open", "failure")},
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=len(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
             delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),

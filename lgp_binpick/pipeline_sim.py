@@ -77,4 +77,8 @@ class MujocoWorld:
         cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
         return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time),
                                 lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"],
-                                lost_phase={a.arm: a.lost_phase for a in res.arms})
+                                lost_phase={a.arm: a.lost_phase for a in res.arms},
+                                aimed_at={a.arm: a.aimed_at for a in res.arms},
+                                closed_on={a.arm: a.closed_on for a in res.arms},
+                                touched_open={a.arm: a.touched_open for a in res.arms},
+                                failure={a.arm: a.failure for a in res.arms})

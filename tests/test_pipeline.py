@@ -129,6 +129,17 @@ def test_failed_picks_split_the_losses_after_the_lift_by_phase():
     f = _failed_picks(rounds)
     assert (f["not_lifted"], f["lost_after_lift"], f["unknown"]) == (1, 4, 0)
     assert f["lost_in_phase"] == {"lift": 1, "released": 1, "transfer": 1}
+    assert "diagnosed" not in f  # no record carries the simulator's grasp diagnosis
+    rounds = [
+        {"success": [True, False], "lifted": [True, False], "failure": [None, "closed_empty"], "aimed_at": [2, None],
+         "touched_open": [[], [3]]},
+        {"success": [False], "lifted": [False], "failure": ["slipped"], "aimed_at": [4], "touched_open": [[]]},
+        {"success": [False], "lifted": [True], "lost_phase": ["lift"], "failure": ["lost_after_lift"], "aimed_at": [5],
+         "touched_open": [[5]]},
+    ]
+    f = _failed_picks(rounds)
+    assert f["not_lifted_as"] == {"closed_empty": 1, "closed_several": 0, "closed_other": 0, "slipped": 1}
+    assert (f["diagnosed"], f["aimed_at_no_object"], f["touched_before_closing"]) == (3, 1, 2)
 
 
 def test_clear_command_json_contract():
@@ -220,6 +231,12 @@ def test_mujoco_clears_a_small_bin():
     # the simulator's own account: every success lifted its object; the objects outside bin and zones
     assert all(len(r.lifted) == len(r.arms) and all(up for ok, up in zip(r.success, r.lifted, strict=True) if ok) for r in rec.executed)
     assert rec.executed[-1].elsewhere == c["elsewhere"]
+    # and of each grasp: the oracle's grasps are aimed at their own objects, a success closed on it
+    for r in rec.executed:
+        assert len(r.failure) == len(r.aimed_at) == len(r.closed_on) == len(r.arms)
+        for ok, oid, aim, closed, why in zip(r.success, r.objects, r.aimed_at, r.closed_on, r.failure, strict=True):
+            assert aim == oid and (why is None) == ok
+            assert not ok or oid in closed
     from lgp_binpick.commands.experiment import summarise
 
     s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's

@@ -228,6 +228,40 @@ def test_an_object_taken_from_the_fingers_in_transit_is_reported_lost_in_that_ph
     assert taken.lifted and not taken.success and taken.lost_phase == "transfer"
 
 
+def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_touched(dual):
+    """The executor's grasp diagnosis, on one banana: a good grasp is aimed at it, its open fingers touch
+    nothing on the way down and close on it; the same grasp 9 cm across (along the closing direction, onto
+    the bin floor) is aimed at no object and closes on nothing (``closed_empty``); shifted by half its
+    opening, one open finger comes down on the banana."""
+    from dataclasses import replace
+
+    from lgp_binpick.sim.executor import ArmOutcome
+
+    p = single_object_problem(dual.spec, "banana", dict(STANDINS), 0)
+    g0, w = choose_grasp(Executor.from_problem(p).scene, p.grasps())
+    across = np.array([np.cos(g0.yaw), np.sin(g0.yaw), 0.0])
+    out = {}
+    for name, shift in (("good", 0.0), ("floor", 0.09), ("on_top", w / 2)):
+        ex = Executor.from_problem(p)
+        g = replace(g0, position=g0.position + shift * across, object_id=None)
+        r = simple_pick_round(dual, {0: g}, widths={0: w})
+        assert r.success, (name, r.reason)
+        out[name] = ex.execute(r.plan).arms[0]
+    good, floor, on_top = out["good"], out["floor"], out["on_top"]
+    assert good.success and good.failure is None
+    assert good.aimed_at == 0 and good.closed_on == (0,) and good.touched_open == ()
+    assert not floor.success and floor.failure == "closed_empty"
+    assert floor.aimed_at is None and floor.closed_on == () and floor.touched_open == ()
+    assert 0 in on_top.touched_open and (on_top.failure is None) == on_top.success
+    # the order of precedence, on outcomes as the executor builds them
+    base = ArmOutcome(0, None, False, False, 0.0, 0.0, aimed_at=3)
+    assert replace(base, closed_on=(3, 4)).failure == "closed_several"
+    assert replace(base, closed_on=(4,)).failure == "closed_other"
+    assert replace(base, closed_on=(3,)).failure == "slipped"
+    assert replace(base, closed_on=(4,), aimed_at=None).failure == "slipped"
+    assert replace(base, lifted=True, closed_on=(3,)).failure == "lost_after_lift"
+
+
 @pytest.mark.parametrize("kind", sorted(STANDINS))
 def test_top_down_grasp_lifts_each_standin(dual, kind):
     wins = [grasp_trial(dual, kind, dict(STANDINS), seed) for seed in (0, 1)]

@@ -415,19 +415,43 @@ def _failed_picks(rounds: list[dict]) -> dict:
     """Failed grasps of executed ``rounds`` by what the simulator saw: ``not_lifted``, ``lost_after_lift``,
     ``unknown`` (records without the ``lifted`` field); and ``lost_in_phase``, the ``lost_after_lift`` ones
     by the phase in which the object left the fingers (``released``: it left them only when the gripper
-    opened, and did not come to rest in the zone; records without ``lost_phase`` are not counted there)."""
+    opened, and did not come to rest in the zone; records without ``lost_phase`` are not counted there).
+
+    From records with the simulator's grasp diagnosis (``failure``, since the fourteenth session's
+    executor): ``not_lifted_as``, the ``not_lifted`` ones by
+    :attr:`~lgp_binpick.sim.executor.ArmOutcome.failure` (closed on nothing, on several objects, on another
+    object than the one aimed at, or slipped off the one aimed at); ``diagnosed``, the failed grasps with a
+    diagnosis; of those, ``aimed_at_no_object`` (the grasp's approach ray met the floor or a wall first) and
+    ``touched_before_closing`` (an open finger touched an object on the way down)."""
+    from lgp_binpick.sim.executor import FAILURE_KINDS
+
     out = {"not_lifted": 0, "lost_after_lift": 0, "unknown": 0}
     phases: dict[str, int] = {}
+    kinds = {k: 0 for k in FAILURE_KINDS if k != "lost_after_lift"}
+    diagnosed = aimed_none = touched = 0
     for r in rounds:
-        lifted = r.get("lifted") or [None] * len(r["success"])
-        lost = r.get("lost_phase") or [False] * len(r["success"])
-        for ok, up, ph in zip(r["success"], lifted, lost, strict=True):
+        n = len(r["success"])
+        lifted = r.get("lifted") or [None] * n
+        lost = r.get("lost_phase") or [False] * n
+        failure = r.get("failure") or [False] * n
+        aims = r.get("aimed_at") or [False] * n
+        touch = r.get("touched_open") or [()] * n
+        for ok, up, ph, why, aim, tch in zip(r["success"], lifted, lost, failure, aims, touch, strict=True):
             if not ok:
                 out["unknown" if up is None else "lost_after_lift" if up else "not_lifted"] += 1
                 if up and ph is not False:
                     key = "released" if ph is None else str(ph)
                     phases[key] = phases.get(key, 0) + 1
+                if why is not False and why is not None:
+                    diagnosed += 1
+                    aimed_none += aim is None
+                    touched += bool(tch)
+                    if why in kinds:
+                        kinds[why] += 1
     out["lost_in_phase"] = dict(sorted(phases.items()))
+    if diagnosed:
+        out.update(not_lifted_as=kinds, diagnosed=diagnosed, aimed_at_no_object=aimed_none,
+                   touched_before_closing=touched)
     return out
 
 
@@ -660,6 +684,17 @@ def table(name: str, results: dict, meta: dict) -> str:
             lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
                          f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons)
                          + f" | {s.get('in_zones', '-')} | {_pct(s.get('bins_cleared'))} | {_pct(s.get('bins_emptied'))} |")
+        diag = {k: s["failed_picks"] for k, s in pol.items() if "diagnosed" in s.get("failed_picks", {})}
+        if diag:
+            lines += ["", "The grasps that never lifted their object, by what lay between both fingers once the gripper "
+                      "closed (`failed_picks.not_lifted_as`), and all failed grasps by their aim and descent.", "",
+                      "| policy | not lifted | closed on nothing | on several objects | on another than aimed at | "
+                      "slipped off the one aimed at | failed grasps aimed at no object | failed grasps whose open "
+                      "fingers touched an object |", "|---" * 8 + "|"]
+            for k, f in diag.items():
+                a = f["not_lifted_as"]
+                lines.append(f"| {k} | {f['not_lifted']} | {a['closed_empty']} | {a['closed_several']} | {a['closed_other']} | "
+                             f"{a['slipped']} | {f['aimed_at_no_object']} / {f['diagnosed']} | {f['touched_before_closing']} / {f['diagnosed']} |")
     if name == "four-arm":
         p = PAPER["four-arm"]
         keys = list(pol)

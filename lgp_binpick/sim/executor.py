@@ -202,6 +202,15 @@ class ArmOutcome:
             segment's :attr:`~lgp_binpick.types.MotionSegment.phase`) in which it last left the fingers before
             the arm's gripper was commanded open; None if it stayed between them until then (it was
             released, and then did not come to rest in the zone), and for every other outcome.
+        aimed_at: the object the grasp was aimed at, as the simulator has it when the round starts: the first
+            object a ray along the approach axis meets, cast from 15 cm before the grasp point to 5 cm past
+            it (None: it meets the floor or a wall first, or nothing; or the plan names no grasp).
+        closed_on: ids of the objects that were between both fingers at some time from the first command
+            to close the gripper (narrower than before) until it was commanded open again, sorted; empty if
+            none was, or it never closed.
+        touched_open: ids of the objects either finger touched before the gripper was commanded to close
+            (on the way down with the fingers open), sorted. Both contact sets are sampled every
+            :attr:`ExecutorConfig.check_every` steps, as the lift is.
     """
 
     arm: int
@@ -211,10 +220,39 @@ class ArmOutcome:
     rms_error: float
     max_error: float
     lost_phase: str | None = None
+    aimed_at: int | None = None
+    closed_on: tuple[int, ...] = ()
+    touched_open: tuple[int, ...] = ()
 
     @property
     def success(self) -> bool:
         return self.lifted and self.released_in_zone
+
+    @property
+    def failure(self) -> str | None:
+        """Why the pick failed, as the simulator saw it (None for a success), the first that applies:
+
+        * ``lost_after_lift``: lifted, not delivered (see :attr:`lost_phase`);
+        * ``closed_empty``: the fingers closed on no object;
+        * ``closed_several``: they closed on two or more objects, none of which rose;
+        * ``closed_other``: on one object, not the one aimed at;
+        * ``slipped``: on the object aimed at (or the only one, the aim unknown), which did not rise.
+        """
+        if self.success:
+            return None
+        if self.lifted:
+            return "lost_after_lift"
+        if not self.closed_on:
+            return "closed_empty"
+        if len(self.closed_on) > 1:
+            return "closed_several"
+        if self.aimed_at is not None and self.closed_on[0] != self.aimed_at:
+            return "closed_other"
+        return "slipped"
+
+
+#: :attr:`ArmOutcome.failure` values, in their order of precedence
+FAILURE_KINDS = ("lost_after_lift", "closed_empty", "closed_several", "closed_other", "slipped")
 
 
 class RoundStatus(enum.Enum):
@@ -281,6 +319,10 @@ class _Recorder:
         self.grip: dict[int, float | None] = {k: None for k in arms}  # the last gripper command [m]
         self.opened = {k: False for k in arms}  # commanded open after the lift (the release)
         self.lost_phase: dict[int, str | None] = {k: None for k in arms}
+        self.closing = {k: False for k in arms}  # the gripper has been commanded to close
+        self.reopened = {k: False for k in arms}  # commanded open again after closing
+        self.closed_on: dict[int, set[int]] = {k: set() for k in arms}
+        self.touched_open: dict[int, set[int]] = {k: set() for k in arms}
 
 
 class Executor:
@@ -434,26 +476,56 @@ class Executor:
             )
         )
 
-    def _touching_fingers(self, k: int) -> set[int]:
-        """Ids of objects touching both fingers of arm ``k``."""
+    def _finger_objects(self, k: int) -> tuple[set[int], set[int]]:
+        """Ids of the objects touching the left and the right finger of arm ``k``."""
         d, m = self.scene.data, self.scene.model
         n = d.ncon
         if not n:
-            return set()
+            return set(), set()
         g = d.contact.geom[:n]
         b = m.geom_bodyid[g]
         o = self._gobj[g]
-        left, right = self._finger_bodies[k]
-        out = {}
-        for side, fb in ((0, left), (1, right)):
+        out = []
+        for fb in self._finger_bodies[k]:
             hit = ((b[:, 0] == fb) & (o[:, 1] >= 0)) | ((b[:, 1] == fb) & (o[:, 0] >= 0))
-            ids = set(np.where(b[hit, 0] == fb, o[hit, 1], o[hit, 0]).tolist())
-            out[side] = ids
-        return out[0] & out[1]
+            out.append(set(np.where(b[hit, 0] == fb, o[hit, 1], o[hit, 0]).tolist()))
+        return out[0], out[1]
+
+    def _touching_fingers(self, k: int) -> set[int]:
+        """Ids of objects touching both fingers of arm ``k``."""
+        left, right = self._finger_objects(k)
+        return left & right
+
+    def aimed_at(self, grasp) -> int | None:
+        """The object a ray along ``grasp``'s approach axis meets first, from 15 cm before the grasp point
+        to 5 cm past it, in the scene now (robot geoms are passed through); None if the floor, a wall or
+        nothing comes first."""
+        m, d = self.scene.model, self.scene.data
+        a = np.asarray(grasp.approach, float)
+        p = np.asarray(grasp.position, float) - 0.15 * a
+        gid = np.zeros(1, np.int32)
+        travelled = 0.0
+        for _ in range(8):  # at most a few robot geoms lie on the ray at the round's start
+            dist = mujoco.mj_ray(m, d, p, a, None, 1, -1, gid)
+            if dist < 0 or travelled + dist > 0.20:
+                return None
+            g = int(gid[0])
+            if self._gkind[g] == 2:
+                return int(self._gobj[g])
+            if self._gkind[g] == 0:
+                return None
+            travelled += dist + 1e-4
+            p = p + (dist + 1e-4) * a
+        return None
 
     def _check_lifts(self, rec: _Recorder) -> None:
         for k in rec.arms:
+            if not rec.closing[k]:
+                left, right = self._finger_objects(k)
+                rec.touched_open[k] |= left | right
             held = self._touching_fingers(k)
+            if rec.closing[k] and not rec.reopened[k]:
+                rec.closed_on[k] |= held
             if rec.lifted[k] and not rec.opened[k] and rec.held[k] is not None:
                 # a lifted object between the fingers now, or since when it is not (the last time it left)
                 if rec.held[k] in held:
@@ -614,6 +686,8 @@ class Executor:
         """
         arms = self._check_plan(plan)
         targets = self._targets(plan, arms)
+        aims = {k: self.aimed_at(plan.action.grasps[k]) if k < len(plan.action.grasps)
+                and plan.action.grasps[k] is not None else None for k in arms}
         t0 = time.perf_counter()
         sim0 = self.scene.data.time
         self._begin(frames)
@@ -635,15 +709,23 @@ class Executor:
             i += 1
             rec.phase = s.phase
             moved = False
+            closes = []
             for k, g in zip(arms, s.gripper or (None,) * len(arms), strict=True):
                 if g is not None:
                     self.scene.set_gripper(k, g)
                     moved = True
                     if rec.lifted[k] and rec.grip[k] is not None and g > rec.grip[k]:
                         rec.opened[k] = True
+                    if rec.grip[k] is not None and g < rec.grip[k] and not rec.closing[k]:
+                        rec.closing[k] = True
+                        closes.append(k)
+                    elif rec.grip[k] is not None and g > rec.grip[k] and rec.closing[k]:
+                        rec.reopened[k] = True
                     rec.grip[k] = g
             extra = max(0.0, self.config.gripper_time - s.trajectory.duration) if moved else 0.0
             self._track(s.trajectory, rec, extra)
+            for k in closes:  # (as well as every check_every steps until it opens)
+                rec.closed_on[k] |= self._touching_fingers(k)
             self._snapshot()
         # let things come to rest before judging where the objects are
         rec.phase = "settle"
@@ -667,6 +749,7 @@ class Executor:
                 ArmOutcome(
                     k, oid, rec.lifted[k], released, float(np.sqrt(rec.sq[k] / (7 * n))), rec.max_err[k],
                     rec.lost_phase[k] if rec.lifted[k] and not released else None,
+                    aims[k], tuple(sorted(rec.closed_on[k])), tuple(sorted(rec.touched_open[k])),
                 )
             )
         picks_ok = all(o.success for o in outcomes)
