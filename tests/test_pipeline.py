@@ -213,6 +213,9 @@ def test_an_interrupted_experiment_resumes_from_its_journal(tmp_path):
 
     assert [strip(r) for r in resumed] == [strip(r) for r in whole]
     assert len(read_journal(journal)) == 3
+    # a journal that holds every episode: nothing runs, so no cluster is needed (none listens at this address)
+    again = run_episodes(specs, workers=2, ray="127.0.0.1:9", progress=False, journal=journal)
+    assert again == resumed
 
 
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")

@@ -302,7 +302,9 @@ def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: 
         if bar is not None:
             bar.update(1)
 
-    if ray is not None:
+    if not todo:  # all in the journal: nothing to start (a Ray instance, a process pool) for
+        pass
+    elif ray is not None:
         import ray as _ray
 
         started = False
@@ -329,7 +331,7 @@ def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: 
     elif workers <= 1:
         for i in todo:
             finished(i, run_episode(specs[i]))
-    elif todo:
+    else:
         with ProcessPoolExecutor(max_workers=workers) as ex:
             futs = {ex.submit(run_episode, specs[i]): i for i in todo}
             from concurrent.futures import as_completed
