@@ -138,6 +138,14 @@ class PipelineConfig:
             the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
         max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
             paper's objects are at most 21.6 cm long).
+        wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
+            if on), one arm pushes an object that the depth image shows lying along a bin wall off it
+            (:mod:`lgp_binpick.pipeline_push`: the closed fingers pressed against one end, moved back along
+            it and away from the wall), a round of its own (status ``pushed``, counted in the rounds, no
+            grasp attempted), at most ``max_pushes`` per episode, each push start once. Needs an image (the
+            MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
+            (README).
+        max_pushes: wall pushes per episode at most [-].
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
@@ -172,6 +180,8 @@ class PipelineConfig:
     segment_objects: bool = False
     segment_fallback: bool = False
     floor_between: bool = False
+    wall_push: bool = False
+    max_pushes: int = 2
     max_object_length: float = 0.25
     look_tolerance: float = 0.005
     look_radius: float = 0.10
@@ -182,6 +192,8 @@ class PipelineConfig:
                                  ("executor", self.executor, EXECUTORS)):
             if val not in valid:
                 raise UnknownNameError(f"{what} option", val, valid)
+        if self.max_pushes < 0:
+            raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
             raise InvalidInputError(f"invalid pipeline config {self}")
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
@@ -248,13 +260,19 @@ class ExecutionOutcome:
     failure: dict[int, str | None] = field(default_factory=dict)
 
 
+#: round statuses in which an arm moved (the others: ``no_grasp``, ``planning_failed``)
+MOVED = ("executed", "pushed")
+
+
 @dataclass(frozen=True)
 class RoundRecord:
     """One round of the loop.
 
     Attributes:
         index: round number [-].
-        status: ``executed``, ``no_grasp`` (no reachable grasp), ``planning_failed``.
+        status: ``executed``, ``no_grasp`` (no reachable grasp), ``planning_failed``, ``pushed`` (an arm
+            pushed an object off a bin wall, ``PipelineConfig.wall_push``; ``arms`` names it, nothing was
+            grasped).
         arms: robots used [-].
         objects: per used arm, the object id of its grasp (None if unknown).
         success: per used arm, success of its pick.
@@ -344,7 +362,13 @@ class EpisodeRecord:
 
     @property
     def executed(self) -> list[RoundRecord]:
+        """The grasp rounds executed."""
         return [r for r in self.rounds_detail if r.status == "executed"]
+
+    @property
+    def moved(self) -> list[RoundRecord]:
+        """The rounds in which an arm moved: grasp rounds and push rounds (``PipelineConfig.wall_push``)."""
+        return [r for r in self.rounds_detail if r.status in MOVED]
 
     @property
     def picked(self) -> int:
@@ -352,8 +376,8 @@ class EpisodeRecord:
 
     @property
     def rounds(self) -> int:
-        """Grasp rounds executed [-]."""
-        return len(self.executed)
+        """Rounds executed [-]: grasp rounds, and push rounds where there were any."""
+        return len(self.moved)
 
     @property
     def grasp_attempts(self) -> int:
@@ -384,7 +408,7 @@ class EpisodeRecord:
             "stop_reason": self.stop_reason, "left_in_bin": {str(k): v for k, v in sorted(self.left.items())},
             "grasps_source": self.grasps_source, "planner": self.planner,
             "executor": self.executor,
-            "exec_s": [r.exec_s for r in self.executed],
+            "exec_s": [r.exec_s for r in self.moved],
             "rounds_detail": rd,
         }
         if timings:
@@ -1033,6 +1057,8 @@ class Pipeline:
         self._failed_before = np.zeros((0, 3))
         #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
         self.plans: list[RoundPlan] = []
+        self._pushed: set[tuple[int, int]] = set()  # wall-push starts tried (1 cm cells)
+        self._pushes: list[RoundPlan] = []  # wall pushes executed
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
                                     self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
@@ -1348,6 +1374,44 @@ class Pipeline:
         floor = self.problem.cell.table_top
         return segment_grasps(self._points, labels, self._image.camera, self._hand, floor, lowest_tcp(floor, self._hand))
 
+    def _wall_push(self, common: dict) -> RoundRecord | None:
+        """A push round (``PipelineConfig.wall_push``): the first of this round's
+        :func:`~lgp_binpick.pipeline_push.wall_pushes` not tried before in the episode that an arm can
+        plan (:func:`~lgp_binpick.pipeline_push.plan_wall_push`), executed; None if there is none. The
+        search's time is added to the round's motion planning in ``common`` (the round's record fields)."""
+        from lgp_binpick.pipeline_perception import lowest_tcp
+        from lgp_binpick.pipeline_push import plan_wall_push, wall_pushes
+
+        t0, c0 = time.perf_counter(), time.thread_time()
+        labels = self._round_labels()
+        if labels is None:
+            return None
+        floor = self.problem.cell.table_top
+        pushes = wall_pushes(self._points, labels, self.problem.cell.bin, floor, lowest_tcp(floor, self._hand))
+        found = None
+        for push in pushes:
+            key = tuple(np.round(np.asarray(push.start) / 0.01).astype(int).tolist())
+            if key in self._pushed:
+                continue
+            self._pushed.add(key)
+            for k in range(self.workcell.n_arms):
+                r = plan_wall_push(self._linear, k, push, self.rng)
+                log.debug("wall push at %s by arm %d: %s", push.start, k, r.reason or "planned")
+                if r.success:
+                    found = r.plan
+                    break
+            if found is not None:
+                break
+        common.update(motion_ms=common["motion_ms"] + (time.perf_counter() - t0) * 1e3,
+                      cycle_cpu_ms=common["cycle_cpu_ms"] + (time.thread_time() - c0) * 1e3)
+        if found is None:
+            return None
+        out = self.world.execute(found)
+        self.plans.append(found)
+        self._pushes.append(found)
+        return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=len(out.collisions),
+                           in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
+
     def step(self, index: int) -> RoundRecord:
         """One round."""
         t0 = time.perf_counter()
@@ -1377,8 +1441,12 @@ class Pipeline:
                       motion_ms=plan_ms, cycle_cpu_ms=cycle_cpu_ms, perception_ms=(t1 - t0) * 1e3,
                       attempts=tuple((a.action.active_arms, a.status) for a in attempts), segment_grasps=n_segment)
         if not sel.success:
-            status = "no_grasp" if space.empty else "planning_failed"
             self._failed_before = np.zeros((0, 3))  # no grasp failed in this round
+            if self.config.wall_push and len(self._pushes) < self.config.max_pushes:
+                pushed = self._wall_push(common)
+                if pushed is not None:
+                    return pushed
+            status = "no_grasp" if space.empty else "planning_failed"
             return RoundRecord(status=status, in_bin=len(self.world.object_poses()), **common)
         plan: RoundPlan = sel.outcome.plan
         look: dict = {}

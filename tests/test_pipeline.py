@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.pipeline import KinematicWorld, Pipeline, PipelineConfig, clear_bin
 from lgp_binpick.problem_sizes import load_sized_problem
 from lgp_binpick.workcell import Workcell
@@ -115,6 +116,53 @@ def test_left_reasons_call_an_object_flush_against_a_wall_unreachable_whatever_t
         assert any(reach(pipe.workcell, pipe.checker, k, g).success for g in gs for k in range(2))  # the premise
         assert pipe.left_reasons() == {0: "unreachable"}
         assert Pipeline(at(0.06), cfg, seed=0).left_reasons() == {0: "missed"}
+
+
+def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
+    """The knife flush against the -x wall, no grasp of it reachable (the fingers would close onto the wall):
+    without wall pushes the loop has nothing to do; with them (``wall_push``) one arm pushes the knife by
+    one end, in the simulator it ends more than 3 cm farther from the wall, and the next round picks it.
+    The push is a round of the record (status ``pushed``), not a grasp attempt."""
+    from lgp_binpick.commands.experiment import summarise
+    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.task.actions import ActionSpaceConfig
+
+    base = load_sized_problem("centred", 0, n_objects=1)
+    b = base.cell.bin
+    face = b.center[0] - b.inner_size[0] / 2
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
+    T[:3, 3] = (face + 0.011, b.center[1], base.cell.table_top + 0.0075)
+    p = Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+    records = {}
+    for push in (False, True):
+        world = MujocoWorld(p)
+        cfg = PipelineConfig(grasps="oracle", policy="quality", executor="mujoco", wall_push=push, max_rounds=4,
+                             action_space=ActionSpaceConfig(check_closing=True))
+        pipe = Pipeline(world.problem, cfg, seed=0, world=world)
+        x0 = world.object_poses()[0][0, 3]
+        if push:
+            r = pipe.step(0)
+            assert r.status == "pushed" and len(r.arms) == 1 and r.exec_s > 1.0 and not r.success
+            assert world.object_poses()[0][0, 3] - x0 > 0.03  # off the wall, as the simulator has it
+            world = MujocoWorld(p)  # the whole loop afresh
+            pipe = Pipeline(world.problem, cfg, seed=0, world=world)
+        records[push] = pipe.run()
+    off, on = records[False], records[True]
+    assert off.rounds == 0 and off.left == {0: "unreachable"} and not off.cleared
+    assert [r.status for r in on.rounds_detail] == ["pushed", "executed"] and on.cleared
+    assert (on.rounds, on.grasp_attempts, on.picked) == (2, 1, 1)
+    s = summarise([on.to_dict() | {"bin": 0, "trial": 0}], 1)
+    assert (s["push_rounds"], s["rounds"], s["grasp_attempts"], s["success_rate"]) == (1, 2, 1, 1.0)
+    with pytest.raises(InvalidInputError, match="max_pushes"):
+        PipelineConfig(max_pushes=-1)
+    from lgp_binpick.pipeline_push import wall_pushes
+
+    with pytest.raises(InvalidInputError, match=r"labels \(H, W\)"):
+        wall_pushes(np.zeros((4, 5, 3)), np.zeros((4, 4), int), b, 0.0, 0.01)
+    with pytest.raises(InvalidInputError, match="turn"):
+        wall_pushes(np.zeros((4, 5, 3)), np.zeros((4, 5), int), b, 0.0, 0.01, turn=2.0)
 
 
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():

@@ -34,7 +34,7 @@ import numpy as np
 
 from lgp_binpick.commands.clear import episode_seed
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
-from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
+from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, MOVED, PLANNERS
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "apart": (("pipeline", "floor_between", True),),
     # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
     "close": (("action_space", "check_closing", True),),
+    # in a round with nothing to grasp, an object lying along a bin wall pushed off it by one end
+    "push": (("pipeline", "wall_push", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
     # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
     "avoid": (("pipeline", "failed_radius", 0.02),),
@@ -349,7 +351,7 @@ def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
     """(episodes, rounds + 1) cumulative successful picks after each executed grasp round."""
     out = np.zeros((len(episodes), rounds + 1))
     for i, e in enumerate(episodes):
-        c = np.cumsum([0] + [len(r["picked"]) for r in e["rounds_detail"] if r["status"] == "executed"])
+        c = np.cumsum([0] + [len(r["picked"]) for r in e["rounds_detail"] if r["status"] in MOVED])
         out[i, : min(len(c), rounds + 1)] = c[: rounds + 1]
         out[i, len(c):] = c[-1]
     return out
@@ -460,7 +462,7 @@ def _failed_picks(rounds: list[dict]) -> dict:
 def _end_counts(e: dict) -> tuple[int, int]:
     """Objects in the bin and outside bin and zones at the end of episode ``e`` (its last executed round's
     counts; all in the bin where none executed)."""
-    ex = [r for r in e["rounds_detail"] if r["status"] == "executed"]
+    ex = [r for r in e["rounds_detail"] if r["status"] in MOVED]
     return (int(ex[-1]["in_bin"]), int(ex[-1].get("elsewhere", 0))) if ex else (int(e["objects"]), 0)
 
 
@@ -518,6 +520,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "robot_usage": usage,
         "collisions": sum(e["collisions"] for e in episodes),
         "failed_picks": _failed_picks(rounds),
+        "push_rounds": sum(1 for e in episodes for r in e["rounds_detail"] if r["status"] == "pushed"),
         "knocked_out": sum(x for _, x in ends),
         "left_in_bin": {r: sum(1 for e in episodes for v in e.get("left_in_bin", {}).values() if v == r)
                         for r in ("no_top_grasp", "covered", "failed", "unreachable", "missed")},
