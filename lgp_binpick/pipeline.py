@@ -138,6 +138,11 @@ class PipelineConfig:
             the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
         max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
             paper's objects are at most 21.6 cm long).
+        off_floor_quality: the detector's grasps whose finger pads would not come down on floor seen in the
+            depth image (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`: a pad over a neighbour or
+            the object's flank) have their quality multiplied by this [-] (1: unchanged), so that the
+            policies that rank by quality, and the sequential fallback, take them after the others of a
+            like quality: a pad that lands on a neighbour fails the grasp about half of the time.
         wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
             if on), one arm pushes an object that the depth image shows lying along a bin wall off it
             (:mod:`lgp_binpick.pipeline_push`: the closed fingers pressed against one end, moved back along
@@ -182,6 +187,7 @@ class PipelineConfig:
     floor_between: bool = False
     wall_push: bool = False
     max_pushes: int = 2
+    off_floor_quality: float = 1.0
     max_object_length: float = 0.25
     look_tolerance: float = 0.005
     look_radius: float = 0.10
@@ -194,6 +200,8 @@ class PipelineConfig:
                 raise UnknownNameError(f"{what} option", val, valid)
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
+        if not 0.0 <= self.off_floor_quality <= 1.0:
+            raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
             raise InvalidInputError(f"invalid pipeline config {self}")
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
@@ -1120,6 +1128,7 @@ class Pipeline:
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image = image
+            gs = self._discount_off_floor(gs)
         return self._usable(gs)
 
     @property
@@ -1362,6 +1371,19 @@ class Pipeline:
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
         return space, sel
+
+    def _discount_off_floor(self, grasps: Sequence[Grasp]) -> list[Grasp]:
+        """``grasps`` with the quality of those whose finger pads would not come down on floor seen in this
+        round's depth image multiplied by ``off_floor_quality`` (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`)."""
+        from lgp_binpick.pipeline_perception import pads_on_floor
+
+        w = self.config.off_floor_quality
+        if w == 1.0 or self._round_image() is None:
+            return list(grasps)
+        heights = self._points[..., 2]
+        floor = self.problem.cell.table_top
+        return [g if pads_on_floor(g, heights, self._image.camera, self._hand, floor) else replace(g, quality=g.quality * w)
+                for g in grasps]
 
     def _segment_grasps(self) -> list[Grasp]:
         """Principal-axis grasps on this round's depth-image regions

@@ -134,6 +134,29 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     return best if best is not None else (grasp, -1.0)
 
 
+def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, floor_z: float,
+                  tolerance: float = 0.005) -> bool:
+    """Whether the depth image sees only floor where ``grasp``'s finger pads come down: nothing more than
+    ``tolerance`` [m] over ``floor_z`` under either pad's footprint, the fingers open to the grasp's width
+    plus ``shape.open_margin`` as the pick rounds open them (the footprints :func:`grasp_height` reads its
+    support from). A pad over something else, a neighbour or the object's own flank, lands on it: in the
+    simulator such grasps, whose open fingers touched another object on the way down, succeeded in 55 % of
+    the quality policy's attempts against 96 % for those that touched nothing (README). Footprints outside
+    the image count as floor."""
+    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+    a = np.array([-c[1], c[0]])
+    p = np.asarray(grasp.position, float)
+    half = 0.5 * min(shape.max_opening, float(grasp.width) + shape.open_margin)
+    cc, aa = np.meshgrid(np.linspace(half, half + shape.pad_depth, 4),
+                         np.linspace(-shape.pad_half_width, shape.pad_half_width, 4))
+    for sgn in (1.0, -1.0):
+        xy = p[:2] + sgn * cc.reshape(-1, 1) * c + aa.reshape(-1, 1) * a
+        top = _footprint_max(heights, camera, xy, float(p[2]))
+        if top is not None and top > floor_z + tolerance:
+            return False
+    return True
+
+
 def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius: float = 0.008,
                     min_tilt: float = math.radians(20.0), max_tilt: float = math.radians(45.0),
                     max_rms: float = 0.0015, depth: float = 0.007) -> Grasp:

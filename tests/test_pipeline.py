@@ -331,6 +331,35 @@ def test_detector_grasps_drive_the_loop():
         assert cap.radius == pytest.approx(rad) and cap.halfLength == pytest.approx(max(1e-4, 0.5 * (x_hi - x_lo)))
 
 
+def test_off_floor_quality_halves_the_grasps_whose_pads_would_land_on_something():
+    """On centred bin 0's first image: with ``off_floor_quality`` = 0.5 the detector proposes the same grasps,
+    with the quality of exactly those whose finger pads the image sees over something other than floor
+    (``pads_on_floor``) halved; the bin has grasps of both kinds."""
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.pipeline_perception import pads_on_floor
+    from lgp_binpick.pipeline_sim import MujocoWorld
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+    with pytest.raises(InvalidInputError, match="off_floor_quality"):
+        PipelineConfig(off_floor_quality=1.5)
+    p = load_sized_problem("centred", 0)
+    world = MujocoWorld(p)
+    plain = Pipeline(world.problem, PipelineConfig(policy="quality", executor="mujoco"), seed=0, world=world)
+    halved = Pipeline(world.problem, PipelineConfig(policy="quality", executor="mujoco", off_floor_quality=0.5), seed=0,
+                      world=world)
+    a, b = plain.propose(), halved.propose()
+    assert [g.position.tolist() for g in a] == [g.position.tolist() for g in b]
+    plain._round_image()
+    heights = plain._points[..., 2]
+    on_floor = [pads_on_floor(g, heights, plain._image.camera, plain._hand, p.cell.table_top) for g in a]
+    assert any(on_floor) and not all(on_floor)
+    for g, h, ok in zip(a, b, on_floor, strict=True):
+        assert h.quality == pytest.approx(g.quality * (1.0 if ok else 0.5))
+
+
 def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
     """Centred bin 2, trial 0, the quality policy: a grasp fails and, without the option, the next round's
     detector proposes a grasp within 2 cm of it again (the retry the option is for). With ``failed_radius``

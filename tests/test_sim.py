@@ -231,10 +231,14 @@ def test_an_object_taken_from_the_fingers_in_transit_is_reported_lost_in_that_ph
 def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_touched(dual):
     """The executor's grasp diagnosis, on one banana: a good grasp is aimed at it, its open fingers touch
     nothing on the way down and close on it; the same grasp 9 cm across (along the closing direction, onto
-    the bin floor) is aimed at no object and closes on nothing (``closed_empty``); shifted by half its
-    opening, one open finger comes down on the banana."""
+    the bin floor) is aimed at no object and closes on nothing (``closed_empty``); shifted by half the width
+    it needs, one open finger comes down on the banana (the fingers open 3 cm wider, as the loop opens
+    them). The depth image tells the same: the pads come down on floor in the first two only
+    (``pads_on_floor``)."""
     from dataclasses import replace
 
+    from lgp_binpick.perception.postprocess import GripperShape, surface_points
+    from lgp_binpick.pipeline_perception import pads_on_floor
     from lgp_binpick.sim.executor import ArmOutcome
 
     p = single_object_problem(dual.spec, "banana", dict(STANDINS), 0)
@@ -244,7 +248,7 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     for name, shift in (("good", 0.0), ("floor", 0.09), ("on_top", w / 2)):
         ex = Executor.from_problem(p)
         g = replace(g0, position=g0.position + shift * across, object_id=None)
-        r = simple_pick_round(dual, {0: g}, widths={0: w})
+        r = simple_pick_round(dual, {0: g}, widths={0: w + GripperShape.open_margin})  # as the loop opens them
         assert r.success, (name, r.reason)
         out[name] = ex.execute(r.plan).arms[0]
     good, floor, on_top = out["good"], out["floor"], out["on_top"]
@@ -253,6 +257,14 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     assert not floor.success and floor.failure == "closed_empty"
     assert floor.aimed_at is None and floor.closed_on == () and floor.touched_open == ()
     assert 0 in on_top.touched_open and (on_top.failure is None) == on_top.success
+    # the depth image's account of the same three descents (pipeline_perception.pads_on_floor)
+    img = depth_image(Executor.from_problem(p).scene)
+    heights = surface_points(img.depth, img.camera)[..., 2]
+    shape = GripperShape(max_opening=dual.spec.gripper.max_opening)
+    seen = {name: pads_on_floor(replace(g0, position=g0.position + shift * across, width=w),
+                                heights, img.camera, shape, dual.spec.table_top)
+            for name, shift in (("good", 0.0), ("floor", 0.09), ("on_top", w / 2))}
+    assert seen == {"good": True, "floor": True, "on_top": False}
     # the order of precedence, on outcomes as the executor builds them
     base = ArmOutcome(0, None, False, False, 0.0, 0.0, aimed_at=3)
     assert replace(base, closed_on=(3, 4)).failure == "closed_several"

@@ -78,6 +78,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "apart": (("pipeline", "floor_between", True),),
     # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
     "close": (("action_space", "check_closing", True),),
+    # half the quality for detections whose finger pads would not come down on seen floor
+    "floor": (("pipeline", "off_floor_quality", 0.5),),
     # in a round with nothing to grasp, an object lying along a bin wall pushed off it by one end
     "push": (("pipeline", "wall_push", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
