@@ -1066,7 +1066,7 @@ class Pipeline:
         #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
         self.plans: list[RoundPlan] = []
         self._pushed: set[tuple[int, int]] = set()  # wall-push starts tried (1 cm cells)
-        self._pushes: list[RoundPlan] = []  # wall pushes executed
+        self._n_pushes = 0  # wall pushes executed
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
                                     self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
@@ -1430,7 +1430,7 @@ class Pipeline:
             return None
         out = self.world.execute(found)
         self.plans.append(found)
-        self._pushes.append(found)
+        self._n_pushes += 1
         return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=len(out.collisions),
                            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
 
@@ -1464,7 +1464,7 @@ class Pipeline:
                       attempts=tuple((a.action.active_arms, a.status) for a in attempts), segment_grasps=n_segment)
         if not sel.success:
             self._failed_before = np.zeros((0, 3))  # no grasp failed in this round
-            if self.config.wall_push and len(self._pushes) < self.config.max_pushes:
+            if self.config.wall_push and self._n_pushes < self.config.max_pushes:
                 pushed = self._wall_push(common)
                 if pushed is not None:
                     return pushed

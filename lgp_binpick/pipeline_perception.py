@@ -85,6 +85,21 @@ def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: f
     return float(ends[0] + ends[1] + pixel)
 
 
+def _pad_footprints(grasp: Grasp, width: float, shape) -> tuple[np.ndarray, np.ndarray]:
+    """The two finger pads' footprints (16, 2) [m] in the table plane where they come down on ``grasp``,
+    open to ``width + shape.open_margin`` (at most the hand's opening) as the pick rounds open them: a 4 x 4
+    grid over each pad, ``shape.pad_depth`` outwards from its inner face, ``shape.pad_half_width`` either
+    side of the closing line."""
+    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+    a = np.array([-c[1], c[0]])
+    p = np.asarray(grasp.position, float)[:2]
+    half = 0.5 * min(shape.max_opening, width + shape.open_margin)
+    cc, aa = np.meshgrid(np.linspace(half, half + shape.pad_depth, 4),
+                         np.linspace(-shape.pad_half_width, shape.pad_half_width, 4))
+    cc, aa = cc.reshape(-1, 1), aa.reshape(-1, 1)
+    return p + cc * c + aa * a, p - cc * c + aa * a
+
+
 def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, floor_z: float, z_min: float,
                  widths: tuple[float, ...] | None = None) -> tuple[Grasp, float]:
     """Grasp height and opening from the hand model on the depth image.
@@ -104,8 +119,6 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     """
     from lgp_binpick.perception.postprocess import gripper_collision
 
-    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
-    a = np.array([-c[1], c[0]])
     p = np.asarray(grasp.position, float)
     z_top = _footprint_max(heights, camera, p[None, :2], float(p[2]))
     if z_top is None:
@@ -115,13 +128,8 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
         widths = (min(float(grasp.width), w_max),)
     best = None
     for w in widths:
-        half = 0.5 * min(shape.max_opening, w + shape.open_margin)
         support = floor_z
-        for sgn in (1.0, -1.0):
-            cs = np.linspace(half, half + shape.pad_depth, 4)
-            as_ = np.linspace(-shape.pad_half_width, shape.pad_half_width, 4)
-            cc, aa = np.meshgrid(cs, as_)
-            xy = p[:2] + sgn * cc.reshape(-1, 1) * c + aa.reshape(-1, 1) * a
+        for xy in _pad_footprints(grasp, w, shape):
             s = _footprint_max(heights, camera, xy, z_top)
             if s is not None:
                 support = max(support, s)
@@ -143,15 +151,9 @@ def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, 
     simulator such grasps, whose open fingers touched another object on the way down, succeeded in 55 % of
     the quality policy's attempts against 96 % for those that touched nothing (README). Footprints outside
     the image count as floor."""
-    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
-    a = np.array([-c[1], c[0]])
-    p = np.asarray(grasp.position, float)
-    half = 0.5 * min(shape.max_opening, float(grasp.width) + shape.open_margin)
-    cc, aa = np.meshgrid(np.linspace(half, half + shape.pad_depth, 4),
-                         np.linspace(-shape.pad_half_width, shape.pad_half_width, 4))
-    for sgn in (1.0, -1.0):
-        xy = p[:2] + sgn * cc.reshape(-1, 1) * c + aa.reshape(-1, 1) * a
-        top = _footprint_max(heights, camera, xy, float(p[2]))
+    z = float(grasp.position[2])
+    for xy in _pad_footprints(grasp, float(grasp.width), shape):
+        top = _footprint_max(heights, camera, xy, z)
         if top is not None and top > floor_z + tolerance:
             return False
     return True

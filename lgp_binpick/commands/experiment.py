@@ -281,7 +281,8 @@ def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, pr
     if torn:
         jf.write("\n")  # after a torn last line (a killed run), the next entry starts a line of its own
     try:
-        _run_todo(specs, todo, out, workers, ray, progress, jf)
+        if todo:  # all in the journal: nothing to start (a Ray instance, a process pool) for
+            _run_todo(specs, todo, out, workers, ray, progress, jf)
     finally:
         if jf is not None:
             jf.close()
@@ -306,9 +307,7 @@ def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: 
         if bar is not None:
             bar.update(1)
 
-    if not todo:  # all in the journal: nothing to start (a Ray instance, a process pool) for
-        pass
-    elif ray is not None:
+    if ray is not None:
         import ray as _ray
 
         started = False
@@ -423,8 +422,7 @@ def _failed_picks(rounds: list[dict]) -> dict:
     by the phase in which the object left the fingers (``released``: it left them only when the gripper
     opened, and did not come to rest in the zone; records without ``lost_phase`` are not counted there).
 
-    From records with the simulator's grasp diagnosis (``failure``, since the fourteenth session's
-    executor): ``not_lifted_as``, the ``not_lifted`` ones by
+    From records with the simulator's grasp diagnosis (``failure``, recorded since ``6b0a216``): ``not_lifted_as``, the ``not_lifted`` ones by
     :attr:`~lgp_binpick.sim.executor.ArmOutcome.failure` (closed on nothing, on several objects, on another
     object than the one aimed at, or slipped off the one aimed at); ``diagnosed``, the failed grasps with a
     diagnosis; of those, ``aimed_at_no_object`` (the grasp's approach ray met the floor or a wall first) and

@@ -520,10 +520,10 @@ class Executor:
 
     def _check_lifts(self, rec: _Recorder) -> None:
         for k in rec.arms:
+            left, right = self._finger_objects(k)
+            held = left & right
             if not rec.closing[k]:
-                left, right = self._finger_objects(k)
                 rec.touched_open[k] |= left | right
-            held = self._touching_fingers(k)
             if rec.closing[k] and not rec.reopened[k]:
                 rec.closed_on[k] |= held
             if rec.lifted[k] and not rec.opened[k] and rec.held[k] is not None:
