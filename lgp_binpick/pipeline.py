@@ -48,7 +48,7 @@ from lgp_binpick.task import (
     make_policy,
     reach,
 )
-from lgp_binpick.task.actions import grasp_opening
+from lgp_binpick.task.actions import GRASP_OPEN_MARGIN, grasp_opening
 from lgp_binpick.task.policies import Policy
 from lgp_binpick.types import PICK_PHASES, Grasp, JointAction, JointTrajectory, MotionSegment, RoundPlan
 from lgp_binpick.workcell import Workcell
@@ -143,6 +143,13 @@ class PipelineConfig:
             the object's flank) have their quality multiplied by this [-] (1: unchanged), so that the
             policies that rank by quality, and the sequential fallback, take them after the others of a
             like quality: a pad that lands on a neighbour fails the grasp about half of the time.
+        narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
+            (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector tries where the usual
+            opening would bring a pad down on a neighbour or a finger on a bin wall in the depth image
+            (:func:`~lgp_binpick.pipeline_perception.grasp_height`): a narrower one is kept, as the grasp's
+            own :attr:`~lgp_binpick.types.Grasp.opening`, only where the hand model leaves the pads more of
+            the object's side with it. The reachability test, the planners and the executor all open the
+            fingers to it. Empty: every grasp opens to its width + 3 cm. Needs the detector.
         wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
             if on), one arm pushes an object that the depth image shows lying along a bin wall off it
             (:mod:`lgp_binpick.pipeline_push`: the closed fingers pressed against one end, moved back along
@@ -188,6 +195,7 @@ class PipelineConfig:
     wall_push: bool = False
     max_pushes: int = 2
     off_floor_quality: float = 1.0
+    narrow_openings: tuple[float, ...] = ()
     max_object_length: float = 0.25
     look_tolerance: float = 0.005
     look_radius: float = 0.10
@@ -202,6 +210,8 @@ class PipelineConfig:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
+        if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
+            raise InvalidInputError(f"narrow_openings must be margins in (0, {GRASP_OPEN_MARGIN}) [m], got {self.narrow_openings}")
         if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
             raise InvalidInputError(f"invalid pipeline config {self}")
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
@@ -1124,7 +1134,8 @@ class Pipeline:
                 from lgp_binpick.pipeline_perception import make_detector
 
                 self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps,
-                                               width_from_image=self.config.width_from_image)
+                                               width_from_image=self.config.width_from_image,
+                                               narrow_margins=self.config.narrow_openings)
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image = image
@@ -1394,7 +1405,8 @@ class Pipeline:
         if labels is None:
             return []
         floor = self.problem.cell.table_top
-        return segment_grasps(self._points, labels, self._image.camera, self._hand, floor, lowest_tcp(floor, self._hand))
+        return segment_grasps(self._points, labels, self._image.camera, self._hand, floor, lowest_tcp(floor, self._hand),
+                              margins=self.config.narrow_openings)
 
     def _wall_push(self, common: dict) -> RoundRecord | None:
         """A push round (``PipelineConfig.wall_push``): the first of this round's

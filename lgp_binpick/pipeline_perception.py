@@ -85,15 +85,15 @@ def seen_width(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, floor_z: f
     return float(ends[0] + ends[1] + pixel)
 
 
-def _pad_footprints(grasp: Grasp, width: float, shape) -> tuple[np.ndarray, np.ndarray]:
+def _pad_footprints(grasp: Grasp, width: float, shape, opening: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The two finger pads' footprints (16, 2) [m] in the table plane where they come down on ``grasp``,
-    open to ``width + shape.open_margin`` (at most the hand's opening) as the pick rounds open them: a 4 x 4
-    grid over each pad, ``shape.pad_depth`` outwards from its inner face, ``shape.pad_half_width`` either
-    side of the closing line."""
+    ``shape.opening(width, opening)`` apart as the pick rounds open them (``width + shape.open_margin``
+    where ``opening`` is None): a 4 x 4 grid over each pad, ``shape.pad_depth`` outwards from its inner
+    face, ``shape.pad_half_width`` either side of the closing line."""
     c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
     a = np.array([-c[1], c[0]])
     p = np.asarray(grasp.position, float)[:2]
-    half = 0.5 * min(shape.max_opening, width + shape.open_margin)
+    half = 0.5 * shape.opening(width, opening)
     cc, aa = np.meshgrid(np.linspace(half, half + shape.pad_depth, 4),
                          np.linspace(-shape.pad_half_width, shape.pad_half_width, 4))
     cc, aa = cc.reshape(-1, 1), aa.reshape(-1, 1)
@@ -101,7 +101,7 @@ def _pad_footprints(grasp: Grasp, width: float, shape) -> tuple[np.ndarray, np.n
 
 
 def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, floor_z: float, z_min: float,
-                 widths: tuple[float, ...] | None = None) -> tuple[Grasp, float]:
+                 widths: tuple[float, ...] | None = None, margins: tuple[float, ...] = ()) -> tuple[Grasp, float]:
     """Grasp height and opening from the hand model on the depth image.
 
     For each candidate width (by default only the grasp's own), the support ``z_s`` is the highest surface
@@ -114,8 +114,13 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     (``widths``) picked more objects but failed more grasps (8 centred bins: 64 picks in 65 rounds against
     62 in 53), so it is off by default.
 
+    ``margins`` [m], each less than ``shape.open_margin``, are narrower openings tried after it for every
+    width (``width + margin``, set as the grasp's :attr:`~lgp_binpick.types.Grasp.opening`): one wins only
+    with more grip than every wider one, as where the wide-open pads would come down on a neighbour or the
+    fingers on a bin wall and the narrower ones come down on the floor between.
+
     Returns:
-        (the grasp with that height and width, its grip [m]).
+        (the grasp with that height, width and opening, its grip [m]).
     """
     from lgp_binpick.perception.postprocess import gripper_collision
 
@@ -128,17 +133,19 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
         widths = (min(float(grasp.width), w_max),)
     best = None
     for w in widths:
-        support = floor_z
-        for xy in _pad_footprints(grasp, w, shape):
-            s = _footprint_max(heights, camera, xy, z_top)
-            if s is not None:
-                support = max(support, s)
-        support = min(support, z_top)
-        z = max(0.5 * (z_top + support), z_min)
-        g = replace(grasp, position=np.array([p[0], p[1], z]), width=float(w))
-        chk = gripper_collision(g, heights, camera, shape, floor_z)
-        if chk.free and (best is None or chk.grip > best[1] + 1e-4):
-            best = (g, chk.grip)
+        for m in (None, *sorted((float(m) for m in margins if m < shape.open_margin), reverse=True)):
+            opening = None if m is None else w + m
+            support = floor_z
+            for xy in _pad_footprints(grasp, w, shape, opening):
+                s = _footprint_max(heights, camera, xy, z_top)
+                if s is not None:
+                    support = max(support, s)
+            support = min(support, z_top)
+            z = max(0.5 * (z_top + support), z_min)
+            g = replace(grasp, position=np.array([p[0], p[1], z]), width=float(w), opening=opening)
+            chk = gripper_collision(g, heights, camera, shape, floor_z)
+            if chk.free and (best is None or chk.grip > best[1] + 1e-4):
+                best = (g, chk.grip)
     return best if best is not None else (grasp, -1.0)
 
 
@@ -150,9 +157,10 @@ def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, 
     support from). A pad over something else, a neighbour or the object's own flank, lands on it: in the
     simulator such grasps, whose open fingers touched another object on the way down, succeeded in 55 % of
     the quality policy's attempts against 96 % for those that touched nothing (README). Footprints outside
-    the image count as floor."""
+    the image count as floor. A grasp's own :attr:`~lgp_binpick.types.Grasp.opening` sets the pads' distance
+    where it has one."""
     z = float(grasp.position[2])
-    for xy in _pad_footprints(grasp, float(grasp.width), shape):
+    for xy in _pad_footprints(grasp, float(grasp.width), shape, grasp.opening):
         top = _footprint_max(heights, camera, xy, z)
         if top is not None and top > floor_z + tolerance:
             return False
@@ -302,13 +310,13 @@ def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int
 
 def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
                    z_min: float, min_pixels: int = 20, slice_half: float = 0.01, spacing: float = 0.03,
-                   min_width: float = 0.005, quality: float = 0.1) -> list[Grasp]:
+                   min_width: float = 0.005, quality: float = 0.1, margins: tuple[float, ...] = ()) -> list[Grasp]:
     """Model-free top-down grasps on the :func:`object_segments` regions of a depth image: for each region
     of at least ``min_pixels`` pixels, its principal axes in the table plane (the long axis ``e1`` from the
     covariance of its points); at the centroid and every ``spacing`` [m] along ``e1`` to both ends of the
     region, the slice of the region within ``slice_half`` [m] gives a grasp: centred across the slice,
     closing along ``e2`` (across the long axis), as wide as the slice, its height and opening from the hand
-    model (:func:`grasp_height`). Grasps along the whole object, not only at its middle, give a long object
+    model (:func:`grasp_height`, trying the narrower openings ``margins``). Grasps along the whole object, not only at its middle, give a long object
     that lies by a wall, or under another's end, a grasp where the hand fits.
     Grasps wider than the hand opens, narrower than ``min_width`` [m] (a sliver, a corner of a region), or
     where the hand does not reach their height, are left out. They carry
@@ -361,7 +369,7 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
             centre = c + off * e1 + 0.5 * (lo + hi) * e2
             g = Grasp(position=np.array([centre[0], centre[1], float(P[sel, 2].max())]), yaw=yaw, width=width,
                       quality=quality, pixel=pixel)
-            g, grip = grasp_height(g, heights, camera, shape, floor_z, z_min)
+            g, grip = grasp_height(g, heights, camera, shape, floor_z, z_min, margins=margins)
             if grip >= shape.min_grip:
                 out.append((grip, g))
     out.sort(key=lambda t: -t[0])  # the most grip first: a screwdriver's handle before its shaft
@@ -443,8 +451,8 @@ def lowest_tcp(floor_z: float, shape) -> float:
 
 
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
-                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = False
-                  ) -> Callable[[object], list[Grasp]]:
+                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = False,
+                  narrow_margins: tuple[float, ...] = ()) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -454,7 +462,9 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     table top plus the pads' reach below the TCP plus 3 mm, :func:`lowest_tcp`). With ``tilt`` a grasp on a tilted flat surface
     approaches along its normal (:func:`tilt_to_surface`). With ``width_from_image``, :func:`grasp_height`
     also tries the object's width seen in the depth image along the closing line (:func:`seen_width`),
-    where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip."""
+    where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip.
+    ``narrow_margins`` [m] are the narrower openings (width + margin) :func:`grasp_height` tries where the
+    usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -478,7 +488,8 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
             own = min(float(g.width), w_max)
             return (own, w) if w is not None and own < w <= w_max else None
 
-        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, widths(g)) for g in grasps]
+        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, widths(g), narrow_margins)
+                   for g in grasps]
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera), grip) for g, grip in refined]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within

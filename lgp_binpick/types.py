@@ -37,6 +37,9 @@ class Grasp:
         quality: detector score in [0, 1] (1 for the oracle).
         object_id: index of the object the grasp falls on, when known (None otherwise).
         pixel: (row, col) of the detection in the depth image, when it came from one.
+        opening: finger opening [m] the hand comes down with, at least ``width``; None: ``width`` plus the
+            pick rounds' margin (:func:`~lgp_binpick.task.actions.grasp_opening`). Perception narrows it
+            where the depth image shows a neighbour or a wall beside the object.
     """
 
     position: np.ndarray
@@ -46,6 +49,7 @@ class Grasp:
     quality: float = 1.0
     object_id: int | None = None
     pixel: tuple[int, int] | None = None
+    opening: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "position", _frozen_array(self.position, 1, "grasp position"))
@@ -58,6 +62,8 @@ class Grasp:
         object.__setattr__(self, "approach", a)
         if not np.isfinite(self.yaw) or not np.isfinite(self.width) or self.width < 0:
             raise InvalidInputError(f"grasp yaw must be finite and width >= 0, got yaw={self.yaw}, width={self.width}")
+        if self.opening is not None and not (np.isfinite(self.opening) and self.opening >= self.width):
+            raise InvalidInputError(f"grasp opening must be finite and at least its width {self.width}, got {self.opening}")
 
     @property
     def rotation(self) -> np.ndarray:

@@ -80,6 +80,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "close": (("action_space", "check_closing", True),),
     # half the quality for detections whose finger pads would not come down on seen floor
     "floor": (("pipeline", "off_floor_quality", 0.5),),
+    # fingers opened 2 cm or 1 cm wider than the object (not 3 cm) where the image shows a neighbour or wall
+    "narrow": (("pipeline", "narrow_openings", (0.02, 0.01)),),
     # in a round with nothing to grasp, an object lying along a bin wall pushed off it by one end
     "push": (("pipeline", "wall_push", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:

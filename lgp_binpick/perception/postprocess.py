@@ -362,14 +362,21 @@ class GripperShape:
         """The widest grasp [m] whose pre-grasp opening (width + ``open_margin``) the hand still opens to."""
         return self.max_opening - self.open_margin
 
-    def parts(self, width: float) -> list[tuple[str, np.ndarray, float]]:
-        """Footprint samples of each part for a grasp of ``width`` [m].
+    def opening(self, width: float, opening: float | None = None) -> float:
+        """Pad distance [m] of the hand coming down on a grasp of ``width`` [m]: ``opening`` where given
+        (a grasp's own, :attr:`~lgp_binpick.types.Grasp.opening`), else ``width + open_margin``; at most
+        ``max_opening``."""
+        return min(self.max_opening, width + self.open_margin if opening is None else float(opening))
+
+    def parts(self, width: float, opening: float | None = None) -> list[tuple[str, np.ndarray, float]]:
+        """Footprint samples of each part for a grasp of ``width`` [m], the pads ``opening`` apart
+        (:meth:`opening`).
 
         Returns:
             (name, (N, 2) sample points (c, a) in the TCP's horizontal frame [m], bottom height above the
             TCP [m]) per part.
         """
-        half = 0.5 * min(self.max_opening, width + self.open_margin)
+        half = 0.5 * self.opening(width, opening)
 
         def grid(c0, c1, a):
             cs = np.linspace(c0, c1, max(2, int(math.ceil((c1 - c0) / self.spacing)) + 1))
@@ -455,7 +462,7 @@ def gripper_collision(
     r0, c0 = pixels(grasp.position[None, :2], float(grasp.position[2]))
     z_top = float(heights[r0[0], c0[0]]) if len(r0) else float(grasp.position[2])
     z_stop, part = z_tcp, ""
-    for name, pts, dz in shape.parts(grasp.width):
+    for name, pts, dz in shape.parts(grasp.width, grasp.opening):
         r, col = pixels(grasp.position[:2] + pts[:, :1] * c + pts[:, 1:] * a, z_tcp + dz)
         if len(r) == 0:
             continue

@@ -55,9 +55,10 @@ GRASP_OPEN_MARGIN = 0.03
 
 
 def grasp_opening(workcell: Workcell, grasp: Grasp) -> float:
-    """Finger opening [m] of the hand coming down to ``grasp``: its width plus :data:`GRASP_OPEN_MARGIN`, at
-    most the hand's largest opening."""
-    return min(workcell.spec.gripper.max_opening, float(grasp.width) + GRASP_OPEN_MARGIN)
+    """Finger opening [m] of the hand coming down to ``grasp``: its own ``opening`` where it has one, else its
+    width plus :data:`GRASP_OPEN_MARGIN`; at most the hand's largest opening."""
+    o = float(grasp.width) + GRASP_OPEN_MARGIN if grasp.opening is None else float(grasp.opening)
+    return min(workcell.spec.gripper.max_opening, o)
 
 
 @contextlib.contextmanager
