@@ -165,6 +165,47 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
         wall_pushes(np.zeros((4, 5, 3)), np.zeros((4, 5), int), b, 0.0, 0.01, turn=2.0)
 
 
+@pytest.mark.skipif(not HAS_SIM, reason="needs lgp_binpick.sim (MuJoCo)")
+def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
+    """A knife lying along the -x wall, its middle 4 cm from the wall's inner face: the network scores
+    nothing there, and opened to width + 3 cm the hand model on the depth image gets down on none of the
+    principal-axis grasps of its region (the outer finger would come down on the wall). With
+    ``narrow_openings`` it does at width + 1 or 2 cm, an arm reaches them (Coal, the fingers at that
+    opening), and MuJoCo picks the knife in the first round; without, it is left ``unreachable``."""
+    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.task import reach
+    from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
+
+    base = load_sized_problem("centred", 0, n_objects=1)
+    b = base.cell.bin
+    face = b.center[0] - b.inner_size[0] / 2
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
+    T[:3, 3] = (face + 0.04, b.center[1], base.cell.table_top + 0.03)
+    p = Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+    records = {}
+    for margins in ((), (0.02, 0.01)):
+        world = MujocoWorld(p)
+        assert world.object_poses()[0][0, 3] - face == pytest.approx(0.04, abs=0.003)  # settled where put
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=True,
+                             narrow_openings=margins, max_rounds=2, max_idle_rounds=1)
+        pipe = Pipeline(world.problem, cfg, seed=0, world=world)
+        assert pipe.propose() == []  # the network: nothing
+        gs = pipe._segment_grasps()
+        reached = [g for g in gs if any(reach(pipe.workcell, pipe.checker, k, g).success for k in range(2))]
+        if margins:
+            assert reached and all(g.opening is not None and g.opening < g.width + GRASP_OPEN_MARGIN for g in reached)
+        else:
+            assert not reached
+        records[margins] = Pipeline(world.problem, cfg, seed=0, world=world).run()
+    off, on = records[()], records[(0.02, 0.01)]
+    assert off.picked == 0 and off.left == {0: "unreachable"}
+    assert on.cleared and (on.rounds, on.grasp_attempts, on.picked) == (1, 1, 1)
+    with pytest.raises(InvalidInputError, match="narrow_openings"):
+        PipelineConfig(narrow_openings=(0.03,))
+
+
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():
     from lgp_binpick.commands.experiment import _failed_picks
 

@@ -9,6 +9,7 @@ import pytest
 
 from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
+from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.postprocess import GripperShape
 from lgp_binpick.pipeline_perception import grasp_height, tilt_to_surface
 from lgp_binpick.types import Grasp
@@ -416,3 +417,36 @@ def test_segment_grasps_name_mismatched_inputs(cell):
     assert segment_grasps(P, np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125) == []  # no regions
     with pytest.raises(InvalidInputError, match="spacing"):
         segment_grasps(P, np.zeros(P.shape[:2], int), cell.camera, GripperShape(), 0.0, 0.0125, spacing=0.0)
+
+
+def test_a_narrower_opening_takes_the_pads_off_a_low_neighbour_onto_the_floor(cell):
+    """The 20 mm bar (34 mm high) with a 20 mm high neighbour from x = 0.4877: opened to width + 3 cm the
+    +x pad (25-40 mm from the middle) comes down on the neighbour, so the hand aims at the middle of the slab
+    above it, (34 + 20) / 2 = 27 mm, and stops with the pad on it: grip 34 - 20 = 14 mm. Opened to width +
+    2 cm (pad 20-35 mm out, clear of the neighbour by 2.5 mm) the pads reach the floor: the bar's
+    mid-height, 17 mm, grip 34 - (17 - 9.5) = 26.5 mm; width + 1 cm gives the same grip, so the wider of
+    the two is kept. With no neighbour no narrower opening is taken (no more grip)."""
+    from lgp_binpick.pipeline_perception import pads_on_floor
+    from lgp_binpick.task.actions import GRASP_OPEN_MARGIN, grasp_opening
+    from lgp_binpick.workcell import Workcell
+
+    cam, shape = cell.camera, GripperShape()
+    assert shape.open_margin == GRASP_OPEN_MARGIN  # the hand model opens as the pick rounds do
+    heights = _heights(cell, [(0.44, 0.46, -0.05, 0.05, 0.034), (0.4877, 0.52, -0.05, 0.05, 0.020)])
+    g = Grasp((0.45, 0.0, 0.034), 0.0, 0.02)
+    wide, grip_wide = grasp_height(g, heights, cam, shape, 0.0, 0.0125)
+    assert wide.opening is None and wide.position[2] == pytest.approx(0.027) and grip_wide == pytest.approx(0.014)
+    assert not pads_on_floor(wide, heights, cam, shape, 0.0)
+    narrow, grip = grasp_height(g, heights, cam, shape, 0.0, 0.0125, margins=(0.01, 0.02, 0.05))  # 5 cm: not narrower
+    assert narrow.opening == pytest.approx(0.04) and narrow.width == pytest.approx(0.02)
+    assert narrow.position[2] == pytest.approx(0.017) and grip == pytest.approx(0.0265)
+    assert pads_on_floor(narrow, heights, cam, shape, 0.0)
+    alone = _heights(cell, [(0.44, 0.46, -0.05, 0.05, 0.034)])
+    same, grip_alone = grasp_height(g, alone, cam, shape, 0.0, 0.0125, margins=(0.02, 0.01))
+    assert same.opening is None and same.position[2] == pytest.approx(0.017) and grip_alone == pytest.approx(0.0265)
+    # the pick rounds open to a grasp's own opening (at most the hand's), else to width + 3 cm
+    wc = Workcell(cell)
+    assert grasp_opening(wc, narrow) == pytest.approx(0.04) and grasp_opening(wc, g) == pytest.approx(0.05)
+    assert grasp_opening(wc, Grasp((0.45, 0.0, 0.02), 0.0, 0.02, opening=0.5)) == pytest.approx(cell.gripper.max_opening)
+    with pytest.raises(InvalidInputError, match="opening must be finite and at least its width"):
+        Grasp((0.45, 0.0, 0.02), 0.0, 0.02, opening=0.01)
