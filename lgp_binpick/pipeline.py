@@ -302,6 +302,8 @@ class RoundRecord:
             :class:`ExecutionOutcome`); ``failure`` is one of
             :data:`~lgp_binpick.sim.executor.FAILURE_KINDS` or None for a success. Empty if the world does
             not tell.
+        openings: per used arm, the finger opening [m] its hand came down with
+            (:func:`~lgp_binpick.task.actions.grasp_opening`: the grasp's own, or its width + 3 cm).
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -334,6 +336,7 @@ class RoundRecord:
     closed_on: tuple[tuple[int, ...], ...] = ()
     touched_open: tuple[tuple[int, ...], ...] = ()
     failure: tuple[str | None, ...] = ()
+    openings: tuple[float, ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -1500,6 +1503,7 @@ class Pipeline:
         return RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms),
+            openings=tuple(round(grasp_opening(self.workcell, plan.action.grasps[k]), 4) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()

@@ -196,12 +196,14 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
         reached = [g for g in gs if any(reach(pipe.workcell, pipe.checker, k, g).success for k in range(2))]
         if margins:
             assert reached and all(g.opening is not None and g.opening < g.width + GRASP_OPEN_MARGIN for g in reached)
+            narrowed = {round(g.opening, 4) for g in reached}
         else:
             assert not reached
         records[margins] = Pipeline(world.problem, cfg, seed=0, world=world).run()
     off, on = records[()], records[(0.02, 0.01)]
     assert off.picked == 0 and off.left == {0: "unreachable"}
     assert on.cleared and (on.rounds, on.grasp_attempts, on.picked) == (1, 1, 1)
+    assert on.rounds_detail[0].openings[0] in narrowed  # the record says how wide the hand came down
     with pytest.raises(InvalidInputError, match="narrow_openings"):
         PipelineConfig(narrow_openings=(0.03,))
 
