@@ -144,8 +144,9 @@ class PipelineConfig:
             policies that rank by quality, and the sequential fallback, take them after the others of a
             like quality: a pad that lands on a neighbour fails the grasp about half of the time.
         narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
-            (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector tries where the usual
-            opening would bring a pad down on a neighbour or a finger on a bin wall in the depth image
+            (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector's grasps and the
+            principal-axis ones (``segment_fallback``) try where the usual opening would bring a pad down on
+            a neighbour or a finger on a bin wall in the depth image
             (:func:`~lgp_binpick.pipeline_perception.grasp_height`): a narrower one is kept, as the grasp's
             own :attr:`~lgp_binpick.types.Grasp.opening`, only where the hand model leaves the pads more of
             the object's side with it. The reachability test, the planners and the executor all open the
