@@ -68,7 +68,8 @@ class SimplePlanConfig:
         speed_scale: fraction of the joint velocity limits at the peak of each quintic [-].
         grasp_time: hold while the fingers close or open [s].
         lift_height: TCP rise after grasping [m] (default: the cell's ``gripper.lift_height``).
-        open_margin: pre-grasp opening = grasp width + this [m] (capped at the hand's maximum).
+        open_margin: pre-grasp opening = grasp width + this [m] (capped at the hand's maximum), for a grasp
+            without its own :attr:`~lgp_binpick.types.Grasp.opening`.
         fingertip_clearance: lowest TCP height is table top + fingertip depth + this [m].
         samples: samples per segment.
     """
@@ -159,7 +160,7 @@ def simple_pick_round(
             grasp=gc.q_grasp,
             lift=r_lift.q,
             drop=r_drop.q,
-            open=min(cell.gripper.max_opening, g.width + cfg.open_margin),
+            open=min(cell.gripper.max_opening, g.width + cfg.open_margin if g.opening is None else g.opening),
         )
     seq = ("start", "pre", "grasp", "lift", "drop")
 
