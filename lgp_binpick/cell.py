@@ -127,6 +127,11 @@ class BinSpec:
             "wall_ypos": BoxSpec((cx, cy + ly / 2 + t / 2, z), (lx, t, h)),
         }
 
+    def floor_bounds(self, inset: float = 0.0) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) [m] of the bin's floor, ``inset`` [m] in from the walls' inner faces."""
+        (cx, cy), (lx, ly, _) = self.center, self.inner_size
+        return (cx - lx / 2 + inset, cx + lx / 2 - inset, cy - ly / 2 + inset, cy + ly / 2 - inset)
+
     def outer_corners(self) -> tuple[tuple[float, float], ...]:
         """(x, y) [m] of the four corners of the bin's outline, walls included."""
         lx, ly, _ = self.inner_size

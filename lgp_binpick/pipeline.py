@@ -1156,12 +1156,17 @@ class Pipeline:
             self._hand_shape = GripperShape(max_opening=self.problem.cell.gripper.max_opening)
         return self._hand_shape
 
-    def _raised(self, gs: Sequence[Grasp]) -> list[Grasp]:
-        """``gs`` raised where needed so the finger pads stay off the table
+    @property
+    def _z_min(self) -> float:
+        """The lowest TCP height [m] of a top-down grasp over the table
         (:func:`~lgp_binpick.pipeline_perception.lowest_tcp`)."""
         from lgp_binpick.pipeline_perception import lowest_tcp
 
-        z_min = lowest_tcp(self.problem.cell.table_top, self._hand)
+        return lowest_tcp(self.problem.cell.table_top, self._hand)
+
+    def _raised(self, gs: Sequence[Grasp]) -> list[Grasp]:
+        """``gs`` raised where needed so the finger pads stay off the table (:attr:`_z_min`)."""
+        z_min = self._z_min
         return [g if g.position[2] >= z_min else replace(g, position=(g.position[0], g.position[1], z_min)) for g in gs]
 
     def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
@@ -1264,9 +1269,7 @@ class Pipeline:
 
     def _bin_floor(self, inset: float = 0.003) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) [m] of the bin's floor, ``inset`` in from the walls."""
-        b = self.problem.cell.bin
-        (cx, cy), (lx, ly, _) = b.center, b.inner_size
-        return (cx - lx / 2 + inset, cx + lx / 2 - inset, cy - ly / 2 + inset, cy + ly / 2 - inset)
+        return self.problem.cell.bin.floor_bounds(inset)
 
     @staticmethod
     def _pose_key(grasp: Grasp) -> tuple:
@@ -1403,13 +1406,12 @@ class Pipeline:
     def _segment_grasps(self) -> list[Grasp]:
         """Principal-axis grasps on this round's depth-image regions
         (:func:`~lgp_binpick.pipeline_perception.segment_grasps`); none without an image."""
-        from lgp_binpick.pipeline_perception import lowest_tcp, segment_grasps
+        from lgp_binpick.pipeline_perception import segment_grasps
 
         labels = self._round_labels()
         if labels is None:
             return []
-        floor = self.problem.cell.table_top
-        return segment_grasps(self._points, labels, self._image.camera, self._hand, floor, lowest_tcp(floor, self._hand),
+        return segment_grasps(self._points, labels, self._image.camera, self._hand, self.problem.cell.table_top, self._z_min,
                               margins=self.config.narrow_openings)
 
     def _wall_push(self, common: dict) -> RoundRecord | None:
@@ -1417,15 +1419,13 @@ class Pipeline:
         :func:`~lgp_binpick.pipeline_push.wall_pushes` not tried before in the episode that an arm can
         plan (:func:`~lgp_binpick.pipeline_push.plan_wall_push`), executed; None if there is none. The
         search's time is added to the round's motion planning in ``common`` (the round's record fields)."""
-        from lgp_binpick.pipeline_perception import lowest_tcp
         from lgp_binpick.pipeline_push import plan_wall_push, wall_pushes
 
         t0, c0 = time.perf_counter(), time.thread_time()
         labels = self._round_labels()
         if labels is None:
             return None
-        floor = self.problem.cell.table_top
-        pushes = wall_pushes(self._points, labels, self.problem.cell.bin, floor, lowest_tcp(floor, self._hand))
+        pushes = wall_pushes(self._points, labels, self.problem.cell.bin, self.problem.cell.table_top, self._z_min)
         found = None
         for push in pushes:
             key = tuple(np.round(np.asarray(push.start) / 0.01).astype(int).tolist())

@@ -106,11 +106,11 @@ def wall_pushes(points: np.ndarray, labels: np.ndarray, bin_spec: BinSpec, floor
     if not (0 <= max_angle < math.pi / 2 and 0 < turn < math.pi / 2):
         raise InvalidInputError(f"wall_pushes needs 0 <= max_angle < pi/2 and 0 < turn < pi/2 [rad], got "
                                 f"{max_angle}, {turn}")
-    cx, cy = bin_spec.center
-    lx, ly, _ = bin_spec.inner_size
     flat = points.reshape(-1, 3)
     finite = np.all(np.isfinite(flat), axis=1)
-    inner = (np.abs(flat[:, 0] - cx) < lx / 2 - 0.003) & (np.abs(flat[:, 1] - cy) < ly / 2 - 0.003)
+    x0, x1, y0, y1 = bin_spec.floor_bounds(0.003)
+    inside = bin_spec.floor_bounds(margin)  # where a push may start
+    inner = (flat[:, 0] > x0) & (flat[:, 0] < x1) & (flat[:, 1] > y0) & (flat[:, 1] < y1)
     # everything inside the bin that is not free floor (the walls' tops are outside the inner faces)
     high = flat[finite & inner & (flat[:, 2] > floor_z + free_above), :2]
     walls = _walls(bin_spec)
@@ -139,7 +139,7 @@ def wall_pushes(points: np.ndarray, labels: np.ndarray, bin_spec: BinSpec, floor
                 end = float(se.max())
                 d_in = float(d[se >= end - 0.02].max())
                 start = f + n * d_in + te * (end + clear - float(f @ te))
-                if not (abs(start[0] - cx) <= lx / 2 - margin and abs(start[1] - cy) <= ly / 2 - margin):
+                if not (inside[0] <= start[0] <= inside[1] and inside[2] <= start[1] <= inside[3]):
                     continue
                 if len(high) and float(np.min(np.linalg.norm(high - start, axis=1))) < free_radius:
                     continue

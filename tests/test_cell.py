@@ -46,6 +46,15 @@ def test_tray_walls_stand_around_the_drop_zones():
     assert wc.collision_checker().is_valid(wc.q_home)
 
 
+def test_bin_floor_bounds_lie_on_the_walls_inner_faces():
+    b = load_cell("panda_dual").bin
+    w = b.walls()
+    faces = (w["wall_xneg"].center[0] + w["wall_xneg"].size[0] / 2, w["wall_xpos"].center[0] - w["wall_xpos"].size[0] / 2,
+             w["wall_yneg"].center[1] + w["wall_yneg"].size[1] / 2, w["wall_ypos"].center[1] - w["wall_ypos"].size[1] / 2)
+    assert b.floor_bounds() == pytest.approx(faces)
+    assert b.floor_bounds(0.01) == pytest.approx((faces[0] + 0.01, faces[1] - 0.01, faces[2] + 0.01, faces[3] - 0.01))
+
+
 def test_panda_dual_is_the_paper_layout():
     s = load_cell("panda_dual")
     assert s.n_arms == 2
