@@ -305,6 +305,8 @@ class RoundRecord:
             not tell.
         openings: per used arm, the finger opening [m] its hand came down with
             (:func:`~lgp_binpick.task.actions.grasp_opening`: the grasp's own, or its width + 3 cm).
+        widths: per used arm, its grasp's width [m] (an opening narrower than width + 3 cm was narrowed,
+            ``PipelineConfig.narrow_openings``).
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -338,6 +340,7 @@ class RoundRecord:
     touched_open: tuple[tuple[int, ...], ...] = ()
     failure: tuple[str | None, ...] = ()
     openings: tuple[float, ...] = ()
+    widths: tuple[float, ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -1505,6 +1508,7 @@ class Pipeline:
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms),
             openings=tuple(round(grasp_opening(self.workcell, plan.action.grasps[k]), 4) for k in arms),
+            widths=tuple(round(float(plan.action.grasps[k].width), 4) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()

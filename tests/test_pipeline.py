@@ -204,6 +204,8 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     assert off.picked == 0 and off.left == {0: "unreachable"}
     assert on.cleared and (on.rounds, on.grasp_attempts, on.picked) == (1, 1, 1)
     assert on.rounds_detail[0].openings[0] in narrowed  # the record says how wide the hand came down
+    assert on.rounds_detail[0].openings[0] - on.rounds_detail[0].widths[0] in (pytest.approx(0.01, abs=2e-4),
+                                                                              pytest.approx(0.02, abs=2e-4))
     with pytest.raises(InvalidInputError, match="narrow_openings"):
         PipelineConfig(narrow_openings=(0.03,))
 
