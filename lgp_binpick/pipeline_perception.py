@@ -100,6 +100,15 @@ def _pad_footprints(grasp: Grasp, width: float, shape, opening: float | None = N
     return p + cc * c + aa * a, p - cc * c + aa * a
 
 
+def _pads_top(grasp: Grasp, width: float, shape, opening: float | None, heights: np.ndarray, camera: CameraSpec,
+              z: float) -> float | None:
+    """The highest surface [m] the depth image sees under either finger pad's footprint
+    (:func:`_pad_footprints`), projected at height ``z``; None where neither footprint is in the image."""
+    tops = [t for xy in _pad_footprints(grasp, width, shape, opening)
+            if (t := _footprint_max(heights, camera, xy, z)) is not None]
+    return max(tops) if tops else None
+
+
 def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, floor_z: float, z_min: float,
                  widths: tuple[float, ...] | None = None, margins: tuple[float, ...] = ()) -> tuple[Grasp, float]:
     """Grasp height and opening from the hand model on the depth image.
@@ -135,12 +144,8 @@ def grasp_height(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, f
     for w in widths:
         for m in (None, *sorted((float(m) for m in margins if m < shape.open_margin), reverse=True)):
             opening = None if m is None else w + m
-            support = floor_z
-            for xy in _pad_footprints(grasp, w, shape, opening):
-                s = _footprint_max(heights, camera, xy, z_top)
-                if s is not None:
-                    support = max(support, s)
-            support = min(support, z_top)
+            top = _pads_top(grasp, w, shape, opening, heights, camera, z_top)
+            support = min(floor_z if top is None else max(floor_z, top), z_top)
             z = max(0.5 * (z_top + support), z_min)
             g = replace(grasp, position=np.array([p[0], p[1], z]), width=float(w), opening=opening)
             chk = gripper_collision(g, heights, camera, shape, floor_z)
@@ -159,12 +164,8 @@ def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, 
     the quality policy's attempts against 96 % for those that touched nothing (README). Footprints outside
     the image count as floor. A grasp's own :attr:`~lgp_binpick.types.Grasp.opening` sets the pads' distance
     where it has one."""
-    z = float(grasp.position[2])
-    for xy in _pad_footprints(grasp, float(grasp.width), shape, grasp.opening):
-        top = _footprint_max(heights, camera, xy, z)
-        if top is not None and top > floor_z + tolerance:
-            return False
-    return True
+    top = _pads_top(grasp, float(grasp.width), shape, grasp.opening, heights, camera, float(grasp.position[2]))
+    return top is None or top <= floor_z + tolerance
 
 
 def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius: float = 0.008,
