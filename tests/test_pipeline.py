@@ -24,6 +24,20 @@ CONTRACT = {"cell", "problem", "policy", "seed", "objects", "picked", "rounds", 
             "motion_ms", "exec_s", "rounds_detail"}
 
 
+def _knife_along_the_xneg_wall(offset: float, z: float = 0.0075):
+    """Centred bin 0's cell with one knife lying along its -x wall, its middle ``offset`` [m] from the wall's
+    inner face and ``z`` [m] over the table; returns (problem, x of that face)."""
+    from lgp_binpick.problem import ObjectInstance, Problem
+
+    base = load_sized_problem("centred", 0, n_objects=1)
+    b = base.cell.bin
+    face = b.center[0] - b.inner_size[0] / 2
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
+    T[:3, 3] = (face + offset, b.center[1], base.cell.table_top + z)
+    return Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed), face
+
+
 def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
     p = load_sized_problem("centred", 1, n_objects=4)
     pipe = Pipeline(p, PipelineConfig(grasps="oracle", policy="distance", executor="kinematic"), seed=1)
@@ -95,19 +109,11 @@ def test_left_reasons_call_an_object_flush_against_a_wall_unreachable_whatever_t
     comes down beyond the thin wall) but not the closing check (it would close onto the wall). The judge of
     ``left_reasons`` checks the closing in either loop, so the knife is ``unreachable``; 6 cm from the wall
     it is ``missed`` (reachable, not yet picked)."""
-    from lgp_binpick.problem import ObjectInstance, Problem
     from lgp_binpick.task import reach
     from lgp_binpick.task.actions import ActionSpaceConfig
 
-    base = load_sized_problem("centred", 0, n_objects=1)
-    b = base.cell.bin
-    face = b.center[0] - b.inner_size[0] / 2
-
     def at(gap):
-        T = np.eye(4)
-        T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
-        T[:3, 3] = (face + 0.010 + gap, b.center[1], base.cell.table_top + 0.0075)
-        return Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+        return _knife_along_the_xneg_wall(0.010 + gap)[0]
 
     for plain in (False, True):
         cfg = PipelineConfig(grasps="oracle", executor="kinematic", action_space=ActionSpaceConfig(check_closing=not plain))
@@ -125,16 +131,10 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     The push is a round of the record (status ``pushed``), not a grasp attempt."""
     from lgp_binpick.commands.experiment import summarise
     from lgp_binpick.pipeline_sim import MujocoWorld
-    from lgp_binpick.problem import ObjectInstance, Problem
     from lgp_binpick.task.actions import ActionSpaceConfig
 
-    base = load_sized_problem("centred", 0, n_objects=1)
-    b = base.cell.bin
-    face = b.center[0] - b.inner_size[0] / 2
-    T = np.eye(4)
-    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
-    T[:3, 3] = (face + 0.011, b.center[1], base.cell.table_top + 0.0075)
-    p = Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+    p, _ = _knife_along_the_xneg_wall(0.011)
+    b = p.cell.bin
     records = {}
     for push in (False, True):
         world = MujocoWorld(p)
@@ -173,17 +173,10 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     ``narrow_openings`` it does at width + 1 or 2 cm, an arm reaches them (Coal, the fingers at that
     opening), and MuJoCo picks the knife in the first round; without, it is left ``unreachable``."""
     from lgp_binpick.pipeline_sim import MujocoWorld
-    from lgp_binpick.problem import ObjectInstance, Problem
     from lgp_binpick.task import reach
     from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
 
-    base = load_sized_problem("centred", 0, n_objects=1)
-    b = base.cell.bin
-    face = b.center[0] - b.inner_size[0] / 2
-    T = np.eye(4)
-    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
-    T[:3, 3] = (face + 0.04, b.center[1], base.cell.table_top + 0.03)
-    p = Problem(base.name, base.cell, (ObjectInstance("knife", T, 0),), base.library, base.placement, base.seed)
+    p, face = _knife_along_the_xneg_wall(0.04, z=0.03)
     records = {}
     for margins in ((), (0.02, 0.01)):
         world = MujocoWorld(p)

@@ -245,7 +245,8 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     g0, w = choose_grasp(Executor.from_problem(p).scene, p.grasps())
     across = np.array([np.cos(g0.yaw), np.sin(g0.yaw), 0.0])
     out = {}
-    for name, shift in (("good", 0.0), ("floor", 0.09), ("on_top", w / 2)):
+    shifts = {"good": 0.0, "floor": 0.09, "on_top": w / 2}  # across, along the closing direction [m]
+    for name, shift in shifts.items():
         ex = Executor.from_problem(p)
         g = replace(g0, position=g0.position + shift * across, object_id=None)
         r = simple_pick_round(dual, {0: g}, widths={0: w + GripperShape.open_margin})  # as the loop opens them
@@ -263,7 +264,7 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     shape = GripperShape(max_opening=dual.spec.gripper.max_opening)
     seen = {name: pads_on_floor(replace(g0, position=g0.position + shift * across, width=w),
                                 heights, img.camera, shape, dual.spec.table_top)
-            for name, shift in (("good", 0.0), ("floor", 0.09), ("on_top", w / 2))}
+            for name, shift in shifts.items()}
     assert seen == {"good": True, "floor": True, "on_top": False}
     # the order of precedence, on outcomes as the executor builds them
     base = ArmOutcome(0, None, False, False, 0.0, 0.0, aimed_at=3)
