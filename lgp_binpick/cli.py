@@ -37,6 +37,7 @@ BENCHES: dict[str, str] = {
     "planners": "bench_planners",
     "motion": "bench_motion",
     "sim": "bench_sim",
+    "cycle": "bench_cycle",
 }
 
 
