@@ -253,6 +253,63 @@ class CollisionChecker:
         return min((d.distance for d in ds), default=float("inf"))
 
 
+class SubsetChecker(CollisionChecker):
+    """A checker of some of the workcell's collision pairs, on a geometry model of only the geometries those
+    pairs involve, each pair with the security margin ``margins`` gives it.
+
+    Same verdicts as a checker of the whole model with every other pair deactivated, faster: a broadphase
+    moves every geometry of its model at each query, active in a pair or not (in ``panda_quad``, the pairs
+    between two arms are checked in about half the time of the whole model with the others deactivated).
+    The finger geometries follow the workcell's gripper openings (:meth:`Workcell.set_gripper`) at each
+    query, as in the workcell's own model.
+
+    Args:
+        workcell: the cell.
+        pairs: indices into ``workcell.geom_model.collisionPairs``.
+        margins: security margin [m] of each pair (default 0).
+    """
+
+    def __init__(self, workcell: Workcell, pairs: Sequence[int], margins: Sequence[float] | None = None):
+        src = workcell.geom_model
+        pairs = [int(k) for k in pairs]
+        margins = [0.0] * len(pairs) if margins is None else [float(m) for m in margins]
+        if len(margins) != len(pairs):
+            raise ValueError(f"one margin per pair: {len(pairs)} pairs, {len(margins)} margins")
+        keep = sorted({g for k in pairs for g in (src.collisionPairs[k].first, src.collisionPairs[k].second)})
+        gm = pin.GeometryModel()
+        new = {g: gm.addGeometryObject(src.geometryObjects[g]) for g in keep}
+        for k in pairs:
+            cp = src.collisionPairs[k]
+            gm.addCollisionPair(pin.CollisionPair(new[cp.first], new[cp.second]))
+        super().__init__(workcell, margin=0.0, geom_model=gm)
+        for j, m in enumerate(margins):
+            self.geom_data.collisionRequests[j].security_margin = m
+        self.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, gm, self.geom_data)
+        fingers = {gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms}
+        self._fingers = [(new[g], g) for g in keep if g in fingers]
+        self._opening: np.ndarray | None = None
+
+    def _follow_fingers(self) -> None:
+        opening = self.workcell._gripper_opening
+        if self._opening is None or not np.array_equal(opening, self._opening):
+            src, gos = self.workcell.geom_model.geometryObjects, self.geom_model.geometryObjects
+            for j, g in self._fingers:
+                gos[j].placement = src[g].placement
+            self._opening = opening.copy()
+
+    def is_valid(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid(q)
+
+    def is_valid_pairwise(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid_pairwise(q)
+
+    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+        self._follow_fingers()
+        return super().colliding_pairs(q)
+
+
 @dataclass(frozen=True)
 class CapsuleFit:
     """A capsule enclosing a set of points, in the points' frame.

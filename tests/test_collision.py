@@ -273,3 +273,52 @@ def test_fit_carried_shrinks_only_the_capsules_that_collide_at_the_start(dual):
         assert out[0] == out[1]
         lo, hi, r = out[0]
         assert carrying_checker(dual, [0, 1], hi - lo, r).is_valid(q)
+
+
+def test_subset_checker_matches_the_whole_model_with_the_other_pairs_off(dual, rng):
+    """A SubsetChecker of the pairs between arm 0 and the environment (margin 5 mm) holds only the
+    geometries of those pairs and gives the verdict of the whole model with every other pair deactivated:
+    on arm 0's hand lowered beside the -x bin wall (TCP 3 cm up, 0-8 cm from the wall's inner face, the
+    fingers travelling towards it) at three openings, where the verdict changes with the distance and, at
+    some distances, with the opening alone (the subset's fingers follow set_gripper), and on random states."""
+    import pinocchio as pin
+
+    from lgp_binpick.collision import SubsetChecker
+
+    gm = dual.geom_model
+    pairs = [k for k, cp in enumerate(gm.collisionPairs)
+             if sorted((dual.geometry_arm(cp.first), dual.geometry_arm(cp.second)), key=str) == [0, None]]
+    whole = CollisionChecker(dual)
+    for k in range(len(gm.collisionPairs)):
+        if k in pairs:
+            whole.geom_data.collisionRequests[k].security_margin = 0.005
+        else:
+            whole.geom_data.deactivateCollisionPair(k)
+    whole.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(whole.model, gm, whole.geom_data)
+    sub = SubsetChecker(dual, pairs, [0.005] * len(pairs))
+    names = {gm.geometryObjects[g].name for k in pairs for g in (gm.collisionPairs[k].first, gm.collisionPairs[k].second)}
+    assert {g.name for g in sub.geom_model.geometryObjects} == names and not any(n.startswith("a1/") for n in names)
+    wall = gm.geometryObjects[gm.getGeometryId("env/wall_xneg")]
+    face = wall.placement.translation[0] + wall.geometry.halfSide[0]
+    verdicts, by_opening_differ = [], 0
+    try:
+        for d in np.linspace(0.0, 0.08, 17):
+            r = solve_ik(dual, 0, _pose((face + d, 0.0, 0.03)))
+            assert r.success
+            q = dual.compose(r.q, (0,))
+            at = []
+            for opening in (0.0, 0.04, 0.08):
+                dual.set_gripper(0, opening)
+                v = whole.is_valid(q)
+                assert sub.is_valid(q) == v, (d, opening)
+                at.append(v)
+            verdicts += at
+            by_opening_differ += len(set(at)) > 1
+        for _ in range(300):
+            q = dual.random_configuration(rng)
+            assert sub.is_valid(q) == whole.is_valid(q)
+    finally:
+        dual.open_grippers()
+    assert True in verdicts and False in verdicts and by_opening_differ >= 2
+    with pytest.raises(ValueError, match="one margin per pair"):
+        SubsetChecker(dual, pairs, [0.01])

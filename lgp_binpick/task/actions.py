@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.collision import CollisionChecker, SubsetChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, flip_yaw, solve_ik
 from lgp_binpick.types import Grasp, JointAction
@@ -804,22 +804,15 @@ def pair_checker(checker: CollisionChecker, arm_a: int, arm_b: int) -> Collision
     margins of ``checker`` (built once per checker and pair of arms, then cached on ``checker``).
 
     With every arm checked alone against the environment and itself, these pairs are all that two arms
-    add; checking them alone is several times faster than the whole cell's broadphase."""
-    import pinocchio as pin
-
+    add. The checker holds only the two arms' geometries (:class:`~lgp_binpick.collision.SubsetChecker`):
+    a broadphase moves every geometry of its model, checked or not."""
     cache = checker.__dict__.setdefault("_task_pair_checkers", {})
     key = (min(arm_a, arm_b), max(arm_a, arm_b))
     if key not in cache:
         w = checker.workcell
-        chk = CollisionChecker(w, margin=0.0)
-        for k, cp in enumerate(w.geom_model.collisionPairs):
-            arms = {w.geometry_arm(cp.first), w.geometry_arm(cp.second)}
-            if arms == set(key) and checker.geom_data.activeCollisionPairs[k]:
-                chk.geom_data.collisionRequests[k].security_margin = checker.geom_data.collisionRequests[k].security_margin
-            else:
-                chk.geom_data.deactivateCollisionPair(k)
-        chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
-        cache[key] = chk
+        pairs = [k for k, cp in enumerate(w.geom_model.collisionPairs)
+                 if {w.geometry_arm(cp.first), w.geometry_arm(cp.second)} == set(key) and checker.geom_data.activeCollisionPairs[k]]
+        cache[key] = SubsetChecker(w, pairs, [checker.geom_data.collisionRequests[k].security_margin for k in pairs])
     return cache[key]
 
 
