@@ -1,8 +1,7 @@
 """Exact collision checking of the workcell on its STL meshes, through Coal.
 
-* :meth:`CollisionChecker.is_valid`: Coal's dynamic AABB-tree broadphase (Pinocchio's
-  ``BroadPhaseManager_DynamicAABBTreeCollisionManager``) followed by exact narrow-phase tests on the
-  active pairs it reports. This is the planners' validity checker.
+* :meth:`CollisionChecker.is_valid`: a Coal broadphase (:data:`BROADPHASE`) followed by exact narrow-phase
+  tests on the active pairs it reports. This is the planners' validity checker.
 * :meth:`CollisionChecker.is_valid_pairwise`: the same verdict by testing every active collision pair
   (reference for the broadphase, and the baseline of ``lgp-binpick bench collision``).
 * :meth:`CollisionChecker.motion_valid`: a straight joint-space segment checked at a resolution [rad]
@@ -14,10 +13,11 @@
   capsules collides (Coal broadphase on the capsules), the state is valid without the mesh narrow phase;
   otherwise the exact mesh check decides. The verdict stays exact. Measured by ``lgp-binpick bench
   collision`` (2000 uniform random states, CPU time): it is *slower* than the plain mesh broadphase,
-  34.6 against 24.3 µs per state on ``panda_dual`` and 72 against 49 µs on ``panda_quad``: the capsule
-  broadphase alone costs 2/3 of a mesh check (most of a check is kinematics, AABB-tree updates and call
-  overhead, not mesh narrow phase) and accepts only 55 % (dual) / 29 % (quad) of the states. So it is off
-  by default.
+  34.6 against 24.3 µs per state on ``panda_dual`` and 72 against 49 µs on ``panda_quad`` (with the AABB
+  tree, on an earlier machine; with the naive broadphase, on a slower one: 56.4 against 47.1 and 145.5
+  against 99.6 µs): the capsule broadphase alone costs 2/3 of a mesh check (most of a check is kinematics,
+  broadphase updates and call overhead, not mesh narrow phase) and accepts only 55 % (dual) / 29 % (quad)
+  of the states. So it is off by default.
 
 Counters (``checks``, ``pairwise_checks``, ``motion_checks``, ``prefilter_accepts``) count the states
 checked.
@@ -33,6 +33,12 @@ import numpy as np
 import pinocchio as pin
 
 from lgp_binpick.workcell import Workcell
+
+#: The broadphase of every checker. Coal's naive manager (every pair of bounding boxes) rather than its
+#: dynamic AABB tree: with a cell's few dozen geometries the tree costs more to update and rebalance at each
+#: query than it saves (on the states of four-arm rounds, about 20 % less time per check). The verdict does
+#: not depend on the broadphase: it only decides which active pairs get the exact test.
+BROADPHASE = pin.BroadPhaseManager_NaiveCollisionManager
 
 
 @dataclass(frozen=True)
@@ -71,7 +77,7 @@ class CollisionChecker:
         self.margin = float(margin)
         for req in self.geom_data.collisionRequests:
             req.security_margin = self.margin
-        self.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, self.geom_model, self.geom_data)
+        self.broadphase = BROADPHASE(self.model, self.geom_model, self.geom_data)
         self.checks = 0
         self.pairwise_checks = 0
         self.motion_checks = 0
@@ -83,6 +89,11 @@ class CollisionChecker:
             self.capsule_geometry_model()
 
     # ------------------------------------------------------------------------------------------ state
+    def rebuild_broadphase(self) -> None:
+        """Build the broadphase again, after the security margins of pairs changed (it inflates each
+        geometry's box by the margins of its pairs when it is built)."""
+        self.broadphase = BROADPHASE(self.model, self.geom_model, self.geom_data)
+
     def reset_counters(self) -> None:
         self.checks = self.pairwise_checks = self.motion_checks = self.prefilter_accepts = 0
 
@@ -145,7 +156,7 @@ class CollisionChecker:
             for k in range(len(gm.collisionPairs)):
                 if not self.geom_data.activeCollisionPairs[k]:
                     self._capsule_data.deactivateCollisionPair(k)
-            self._capsule_broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, gm, self._capsule_data)
+            self._capsule_broadphase = BROADPHASE(self.model, gm, self._capsule_data)
             self._capsule_opening = None
         opening = self.workcell._gripper_opening
         if self._capsule_opening is None or not np.array_equal(opening, self._capsule_opening):
@@ -284,7 +295,7 @@ class SubsetChecker(CollisionChecker):
         super().__init__(workcell, margin=0.0, geom_model=gm)
         for j, m in enumerate(margins):
             self.geom_data.collisionRequests[j].security_margin = m
-        self.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, gm, self.geom_data)
+        self.rebuild_broadphase()
         fingers = {gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms}
         self._fingers = [(new[g], g) for g in keep if g in fingers]
         self._opening: np.ndarray | None = None

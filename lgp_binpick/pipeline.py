@@ -534,13 +534,11 @@ def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_mar
     """``chk`` with the security margin ``arm_margin`` [m] on every pair of geometries of two different arms
     (``owner``: the arm of each geometry of its model, None for the environment), and its broadphase
     rebuilt for the new margins."""
-    import pinocchio as pin
-
     for k, cp in enumerate(chk.geom_model.collisionPairs):
         a1, a2 = owner[cp.first], owner[cp.second]
         if a1 is not None and a2 is not None and a1 != a2:
             chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
-    chk.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(chk.model, chk.geom_model, chk.geom_data)
+    chk.rebuild_broadphase()
     return chk
 
 

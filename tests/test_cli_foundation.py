@@ -87,7 +87,7 @@ def test_bench_collision_json_contract(capsys):
     for key in ("cell", "dof", "samples", "us_per_check_broadphase", "us_per_check_pairwise", "speedup", "agreement"):
         assert key in r
     assert (r["cell"], r["dof"], r["samples"]) == ("panda_dual", 14, 60)
-    assert r["agreement"] == 1.0 and r["agreement_capsule_prefilter"] == 1.0
+    assert r["agreement"] == 1.0 and r["agreement_capsule_prefilter"] == 1.0 and r["agreement_aabb_tree"] == 1.0
     assert r["us_per_check_pairwise"] > r["us_per_check_broadphase"] > 0
     assert r["speedup"] == pytest.approx(r["us_per_check_pairwise"] / r["us_per_check_broadphase"], rel=0.01)
 

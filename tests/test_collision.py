@@ -281,8 +281,6 @@ def test_subset_checker_matches_the_whole_model_with_the_other_pairs_off(dual, r
     on arm 0's hand lowered beside the -x bin wall (TCP 3 cm up, 0-8 cm from the wall's inner face, the
     fingers travelling towards it) at three openings, where the verdict changes with the distance and, at
     some distances, with the opening alone (the subset's fingers follow set_gripper), and on random states."""
-    import pinocchio as pin
-
     from lgp_binpick.collision import SubsetChecker
 
     gm = dual.geom_model
@@ -294,7 +292,7 @@ def test_subset_checker_matches_the_whole_model_with_the_other_pairs_off(dual, r
             whole.geom_data.collisionRequests[k].security_margin = 0.005
         else:
             whole.geom_data.deactivateCollisionPair(k)
-    whole.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(whole.model, gm, whole.geom_data)
+    whole.rebuild_broadphase()
     sub = SubsetChecker(dual, pairs, [0.005] * len(pairs))
     names = {gm.geometryObjects[g].name for k in pairs for g in (gm.collisionPairs[k].first, gm.collisionPairs[k].second)}
     assert {g.name for g in sub.geom_model.geometryObjects} == names and not any(n.startswith("a1/") for n in names)

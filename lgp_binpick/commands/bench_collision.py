@@ -3,7 +3,9 @@
 Draws ``--samples`` configurations uniformly inside the joint limits (seeded), then, ``--repeats`` times,
 times :meth:`~lgp_binpick.collision.CollisionChecker.is_valid` (Coal broadphase + exact narrow phase),
 :meth:`~lgp_binpick.collision.CollisionChecker.is_valid_pairwise` (every active pair, exact) and the
-capsule-prefiltered check over all samples. Times per state [µs] are medians over the repeats, as
+capsule-prefiltered check over all samples, and the same broadphase check with Coal's dynamic AABB tree
+instead of the checkers' :data:`~lgp_binpick.collision.BROADPHASE` (``us_per_check_aabb_tree``, the
+broadphase the checkers used before; ``speedup_over_aabb_tree``). Times per state [µs] are medians over the repeats, as
 wall-clock time (``us_per_check_*``) and as this process's CPU time (``cpu_us_per_check_*``, less
 sensitive to other jobs on a shared machine; the 1-minute load average is recorded too); the agreement is
 the fraction of samples on which a verdict equals the pairwise one.
@@ -46,6 +48,8 @@ def _time_per_state(fn, Q) -> tuple[float, float, list[bool]]:
 
 def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
     """Run the benchmark and return the JSON dict (see the module docstring)."""
+    import pinocchio as pin
+
     from lgp_binpick.collision import CollisionChecker
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.workcell import Workcell
@@ -55,9 +59,11 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
     workcell = Workcell.load(cell)
     checker = CollisionChecker(workcell)
     pre = CollisionChecker(workcell, capsule_prefilter=True)
+    tree = CollisionChecker(workcell)
+    tree.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(tree.model, tree.geom_model, tree.geom_data)
     rng = np.random.default_rng(seed)
     Q = [workcell.random_configuration(rng) for _ in range(samples)]
-    t_b, t_p, t_c, t_caps, c_b, c_p, c_c = [], [], [], [], [], [], []
+    t_b, t_p, t_c, t_caps, c_b, c_p, c_c, t_t = [], [], [], [], [], [], [], []
     for r in range(repeats):
         print(f"bench collision {workcell.name}: repeat {r + 1}/{repeats}", file=sys.stderr)
         tb, cb, vb = _time_per_state(checker.is_valid, Q)
@@ -65,6 +71,8 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
         pre.reset_counters()
         tc, cc, vc = _time_per_state(pre.is_valid, Q)
         tcap, _, _ = _time_per_state(pre.capsules_free, Q)
+        tt, _, vt = _time_per_state(tree.is_valid, Q)
+        t_t.append(tt)
         t_b.append(tb)
         t_p.append(tp)
         t_c.append(tc)
@@ -96,6 +104,9 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
         "cpu_us_per_check_capsule_prefilter": round(statistics.median(c_c), 2),
         "cpu_speedup": round(statistics.median(c_p) / statistics.median(c_b), 2),
         "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+        "us_per_check_aabb_tree": round(statistics.median(t_t), 2),
+        "speedup_over_aabb_tree": round(statistics.median(t_t) / us_b, 2),
+        "agreement_aabb_tree": float(np.mean(np.array(vt) == vp)),
         "us_per_check_broadphase_repeats": [round(x, 2) for x in t_b],
         "us_per_check_pairwise_repeats": [round(x, 2) for x in t_p],
     }

@@ -5,9 +5,9 @@ The four-arm experiment's cycle (task planning + motion planning of its one roun
 records) is a wall-clock time and so depends on the machine: the same commit gave 175.9 ms on one machine
 and 363.5 ms on another. This benchmark runs the experiment's episodes (``--problem`` with one round each,
 by default the four-arm bins) one after another in this process, bin by bin with the policies interleaved,
-and times, before, between and after them, a fixed reference workload: the exact mesh broadphase check of
-``--reference-cell`` (:meth:`~lgp_binpick.collision.CollisionChecker.is_valid`) on ``--reference-samples``
-seeded random states, the operation most of a cycle consists of. ``cycle_in_reference_checks`` (the cycle
+and times, before and after each, a fixed reference workload: the exact mesh check of ``--reference-cell``
+(:meth:`~lgp_binpick.collision.CollisionChecker.is_valid`, always with Coal's dynamic AABB-tree broadphase)
+on ``--reference-samples`` seeded random states, the kind of operation most of a cycle consists of. ``cycle_in_reference_checks`` (the cycle
 divided by the time of one reference check) is then a measure of the code that another machine can
 reproduce; ``cycle_ratio`` is each policy's median cycle over the first policy's, in the same run.
 
@@ -58,15 +58,20 @@ def register(subparsers) -> None:
 
 
 class ReferenceCheck:
-    """The reference workload: :meth:`CollisionChecker.is_valid` of ``cell`` on ``samples`` random states
-    (seed 0), timed as wall-clock and CPU time per state [µs]."""
+    """The reference workload: :meth:`CollisionChecker.is_valid` of ``cell`` with Coal's dynamic AABB-tree
+    broadphase on ``samples`` random states (seed 0), timed as wall-clock and CPU time per state [µs]."""
 
     def __init__(self, cell: str = "panda_dual", samples: int = 500):
+        import pinocchio as pin
+
         from lgp_binpick.collision import CollisionChecker
         from lgp_binpick.workcell import Workcell
 
         self.workcell = Workcell.load(cell)
         self.checker = CollisionChecker(self.workcell)
+        # a fixed workload: Coal's dynamic AABB tree, whatever broadphase the library's checkers use
+        self.checker.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
+            self.checker.model, self.checker.geom_model, self.checker.geom_data)
         rng = np.random.default_rng(0)
         self.states = [self.workcell.random_configuration(rng) for _ in range(samples)]
         self.wall_us: list[float] = []
