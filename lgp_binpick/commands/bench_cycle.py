@@ -143,6 +143,10 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
             # each round's cycle over the reference check timed around its episode
             "cycle_in_reference_checks": float(np.median([r["cycle_ms"] * 1e3 / us for r, us in rows])),
             "executed_share": float(np.mean([r["status"] == "executed" for r, _ in rows])),
+            # per round, bin-major (bin 0 trial 0, bin 0 trial 1, ...): to pair runs of two commits by round
+            "cycle_ms_rounds": [round(r["cycle_ms"], 3) for r, _ in rows],
+            "cycle_cpu_ms_rounds": [round(r["cycle_cpu_ms"], 3) for r, _ in rows],
+            "reference_us_rounds": [round(us, 3) for _, us in rows],
             "picked": sum(e["picked"] for e in eps),
             "grasp_attempts": sum(e["grasp_attempts"] for e in eps),
         }
