@@ -307,6 +307,9 @@ class RoundRecord:
             (:func:`~lgp_binpick.task.actions.grasp_opening`: the grasp's own, or its width + 3 cm).
         widths: per used arm, its grasp's width [m] (an opening narrower than width + 3 cm was narrowed,
             ``PipelineConfig.narrow_openings``).
+        qualities: per used arm, its grasp's quality (the detector's score, scaled by the pipeline's rules).
+        poses: per used arm, its grasp as (x, y, z [m], yaw [rad], tilt [rad]): the TCP position, the
+            closing direction about the approach axis and the approach's angle from straight down.
         picked: object ids delivered.
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
@@ -341,6 +344,8 @@ class RoundRecord:
     failure: tuple[str | None, ...] = ()
     openings: tuple[float, ...] = ()
     widths: tuple[float, ...] = ()
+    qualities: tuple[float, ...] = ()
+    poses: tuple[tuple[float, float, float, float, float], ...] = ()
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
@@ -366,6 +371,12 @@ class RoundRecord:
     def cycle_ms(self) -> float:
         """Task and motion planning of the round [ms], the second look's re-planning included."""
         return self.task_ms + self.motion_ms + self.revise_ms
+
+
+def _grasp_pose(g: Grasp) -> tuple[float, float, float, float, float]:
+    """(x, y, z [m], yaw [rad], tilt [rad]) of a grasp for the round record, rounded (0.1 mm, 1 mrad)."""
+    tilt = float(np.arccos(np.clip(-g.approach[2], -1.0, 1.0)))
+    return (*(round(float(v), 4) for v in g.position), round(float(g.yaw), 3), round(tilt, 3))
 
 
 @dataclass
@@ -1507,6 +1518,8 @@ class Pipeline:
             success=tuple(bool(out.success.get(k, False)) for k in arms),
             openings=tuple(round(grasp_opening(self.workcell, plan.action.grasps[k]), 4) for k in arms),
             widths=tuple(round(float(plan.action.grasps[k].width), 4) for k in arms),
+            qualities=tuple(round(float(plan.action.grasps[k].quality), 4) for k in arms),
+            poses=tuple(_grasp_pose(plan.action.grasps[k]) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()

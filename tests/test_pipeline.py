@@ -199,6 +199,11 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     assert on.rounds_detail[0].openings[0] in narrowed  # the record says how wide the hand came down
     assert on.rounds_detail[0].openings[0] - on.rounds_detail[0].widths[0] in (pytest.approx(0.01, abs=2e-4),
                                                                               pytest.approx(0.02, abs=2e-4))
+    # and which grasp it was: one of the reached ones, top-down (tilt 0), with its quality
+    (x, y, z, yaw, tilt), quality = on.rounds_detail[0].poses[0], on.rounds_detail[0].qualities[0]
+    assert tilt == pytest.approx(0.0, abs=1e-3)
+    assert any(np.allclose((x, y, z), g.position, atol=1e-4) and abs(yaw - g.yaw) < 1e-3 and quality == pytest.approx(g.quality, abs=1e-4)
+               for g in reached)
     with pytest.raises(InvalidInputError, match="narrow_openings"):
         PipelineConfig(narrow_openings=(0.03,))
 
