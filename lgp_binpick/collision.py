@@ -39,6 +39,8 @@ from lgp_binpick.workcell import Workcell
 #: query than it saves (on the states of four-arm rounds, about 20 % less time per check). The verdict does
 #: not depend on the broadphase: it only decides which active pairs get the exact test.
 BROADPHASE = pin.BroadPhaseManager_NaiveCollisionManager
+#: Coal's dynamic AABB-tree broadphase, the checkers' default before ``b8fa0cd`` (the benchmarks' baseline)
+AABB_TREE = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager
 
 
 @dataclass(frozen=True)
@@ -65,10 +67,12 @@ class CollisionChecker:
         capsule_prefilter: accept states whose enclosing capsules are all apart without the mesh check.
         geom_model: the geometry model to check (default the workcell's; a copy with more geometry, e.g.
             :func:`lgp_binpick.pipeline.carrying_checker`).
+        broadphase: the Pinocchio broadphase manager class (default :data:`BROADPHASE`; the verdicts are
+            the same with any).
     """
 
     def __init__(self, workcell: Workcell, margin: float = 0.0, capsule_prefilter: bool = False,
-                 geom_model: pin.GeometryModel | None = None):
+                 geom_model: pin.GeometryModel | None = None, broadphase=None):
         self.workcell = workcell
         self.model = workcell.model
         self.geom_model = workcell.geom_model if geom_model is None else geom_model
@@ -77,7 +81,8 @@ class CollisionChecker:
         self.margin = float(margin)
         for req in self.geom_data.collisionRequests:
             req.security_margin = self.margin
-        self.broadphase = BROADPHASE(self.model, self.geom_model, self.geom_data)
+        self._broadphase_type = BROADPHASE if broadphase is None else broadphase
+        self.broadphase = self._broadphase_type(self.model, self.geom_model, self.geom_data)
         self.checks = 0
         self.pairwise_checks = 0
         self.motion_checks = 0
@@ -92,7 +97,7 @@ class CollisionChecker:
     def rebuild_broadphase(self) -> None:
         """Build the broadphase again, after the security margins of pairs changed (it inflates each
         geometry's box by the margins of its pairs when it is built)."""
-        self.broadphase = BROADPHASE(self.model, self.geom_model, self.geom_data)
+        self.broadphase = self._broadphase_type(self.model, self.geom_model, self.geom_data)
 
     def reset_counters(self) -> None:
         self.checks = self.pairwise_checks = self.motion_checks = self.prefilter_accepts = 0
@@ -156,7 +161,7 @@ class CollisionChecker:
             for k in range(len(gm.collisionPairs)):
                 if not self.geom_data.activeCollisionPairs[k]:
                     self._capsule_data.deactivateCollisionPair(k)
-            self._capsule_broadphase = BROADPHASE(self.model, gm, self._capsule_data)
+            self._capsule_broadphase = self._broadphase_type(self.model, gm, self._capsule_data)
             self._capsule_opening = None
         opening = self.workcell._gripper_opening
         if self._capsule_opening is None or not np.array_equal(opening, self._capsule_opening):

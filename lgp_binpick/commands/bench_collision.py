@@ -3,9 +3,9 @@
 Draws ``--samples`` configurations uniformly inside the joint limits (seeded), then, ``--repeats`` times,
 times :meth:`~lgp_binpick.collision.CollisionChecker.is_valid` (Coal broadphase + exact narrow phase),
 :meth:`~lgp_binpick.collision.CollisionChecker.is_valid_pairwise` (every active pair, exact) and the
-capsule-prefiltered check over all samples, and the same broadphase check with Coal's dynamic AABB tree
-instead of the checkers' :data:`~lgp_binpick.collision.BROADPHASE` (``us_per_check_aabb_tree``, the
-broadphase the checkers used before; ``speedup_over_aabb_tree``). Times per state [µs] are medians over the repeats, as
+capsule-prefiltered check over all samples, and the same check with Coal's dynamic AABB tree instead of
+the checkers' :data:`~lgp_binpick.collision.BROADPHASE` (``us_per_check_aabb_tree``, the broadphase the
+checkers used before; ``speedup_over_aabb_tree``). Times per state [µs] are medians over the repeats, as
 wall-clock time (``us_per_check_*``) and as this process's CPU time (``cpu_us_per_check_*``, less
 sensitive to other jobs on a shared machine; the 1-minute load average is recorded too); the agreement is
 the fraction of samples on which a verdict equals the pairwise one.
@@ -48,9 +48,7 @@ def _time_per_state(fn, Q) -> tuple[float, float, list[bool]]:
 
 def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0, repeats: int = 3) -> dict:
     """Run the benchmark and return the JSON dict (see the module docstring)."""
-    import pinocchio as pin
-
-    from lgp_binpick.collision import CollisionChecker
+    from lgp_binpick.collision import AABB_TREE, CollisionChecker
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.workcell import Workcell
 
@@ -59,8 +57,7 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
     workcell = Workcell.load(cell)
     checker = CollisionChecker(workcell)
     pre = CollisionChecker(workcell, capsule_prefilter=True)
-    tree = CollisionChecker(workcell)
-    tree.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(tree.model, tree.geom_model, tree.geom_data)
+    tree = CollisionChecker(workcell, broadphase=AABB_TREE)
     rng = np.random.default_rng(seed)
     Q = [workcell.random_configuration(rng) for _ in range(samples)]
     t_b, t_p, t_c, t_caps, c_b, c_p, c_c, t_t = [], [], [], [], [], [], [], []

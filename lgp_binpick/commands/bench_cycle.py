@@ -7,9 +7,10 @@ and 363.5 ms on another. This benchmark runs the experiment's episodes (``--prob
 by default the four-arm bins) one after another in this process, bin by bin with the policies interleaved,
 and times, before and after each, a fixed reference workload: the exact mesh check of ``--reference-cell``
 (:meth:`~lgp_binpick.collision.CollisionChecker.is_valid`, always with Coal's dynamic AABB-tree broadphase)
-on ``--reference-samples`` seeded random states, the kind of operation most of a cycle consists of. ``cycle_in_reference_checks`` (the cycle
-divided by the time of one reference check) is then a measure of the code that another machine can
-reproduce; ``cycle_ratio`` is each policy's median cycle over the first policy's, in the same run.
+on ``--reference-samples`` seeded random states, the kind of operation most of a cycle consists of.
+``cycle_in_reference_checks`` (each round's cycle divided by the time of one reference check around it,
+median over rounds) is then a measure of the code that another machine can reproduce; ``cycle_ratio`` is
+each policy's median cycle over the first policy's, in the same run.
 
 Each episode is the experiment's (:func:`~lgp_binpick.commands.experiment.run_episode`, seeds
 ``bin * 1000 + trial``): perception, the round's task and motion planning, its MuJoCo execution (a second
@@ -62,16 +63,12 @@ class ReferenceCheck:
     broadphase on ``samples`` random states (seed 0), timed as wall-clock and CPU time per state [µs]."""
 
     def __init__(self, cell: str = "panda_dual", samples: int = 500):
-        import pinocchio as pin
-
-        from lgp_binpick.collision import CollisionChecker
+        from lgp_binpick.collision import AABB_TREE, CollisionChecker
         from lgp_binpick.workcell import Workcell
 
         self.workcell = Workcell.load(cell)
-        self.checker = CollisionChecker(self.workcell)
         # a fixed workload: Coal's dynamic AABB tree, whatever broadphase the library's checkers use
-        self.checker.broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
-            self.checker.model, self.checker.geom_model, self.checker.geom_data)
+        self.checker = CollisionChecker(self.workcell, broadphase=AABB_TREE)
         rng = np.random.default_rng(0)
         self.states = [self.workcell.random_configuration(rng) for _ in range(samples)]
         self.wall_us: list[float] = []
