@@ -749,9 +749,12 @@ def test_carried_object_capsule_option():
 def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
     """Four arms in two waves, bin 27 of the four-arm experiment (trial 0). Without a second look, arm 2 of
     the second wave comes down where its object lay before the first wave's pick moved it, and the simulator
-    sees that pick fail. With it, the bin is observed again before the second wave sets out, arm 2's grasp
-    is replaced by one from the new image, and every pick succeeds. The executed plan joins the first
-    wave's segments with the re-planned rest; the settings are validated."""
+    sees that pick fail (the fingers close on nothing). With it, the bin is observed again before the
+    second wave sets out, arm 2's grasp is replaced by one from the new image, its fingers close on the
+    object it is aimed at and lift it, and the other three picks succeed (with MuJoCo 4.1 the lifted wrench
+    is then lost in the transfer, the four-arm bins' commonest failure; with earlier versions every pick
+    succeeded). The executed plan joins the first wave's segments with the re-planned rest; the settings
+    are validated."""
     from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
@@ -771,8 +774,11 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
         out[look] = (pipe.run().rounds_detail[0], pipe.plans[0])
     (r0, plan0), (r1, plan1) = out[False], out[True]
     assert r0.arms == r1.arms == (0, 1, 2, 3) and r0.delays == r1.delays and len(set(r0.delays)) == 2
-    assert not r0.looked and r0.revised == () and not r0.success[r0.arms.index(2)]
-    assert r1.looked and 2 in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d} and all(r1.success)
+    i = r0.arms.index(2)
+    assert not r0.looked and r0.revised == () and not r0.lifted[i] and r0.failure[i] == "closed_empty"
+    assert r1.looked and 2 in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d}
+    assert r1.lifted[i] and r1.aimed_at[i] is not None and r1.closed_on[i] == (r1.aimed_at[i],)
+    assert all(ok for k, ok in zip(r1.arms, r1.success, strict=True) if k != 2)
     D = max(r1.delays)
     assert len(plan1.segments) == len(plan0.segments)
     assert all(a.phase == b.phase and np.array_equal(a.trajectory.q, b.trajectory.q)
