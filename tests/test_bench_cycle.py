@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 import pytest
 
 from lgp_binpick.cli import main
-from lgp_binpick.commands.experiment import run_episode, variant_arm
+from lgp_binpick.commands.experiment import episode_spec, run_episode, variant_arm
 
 
 def _run(capsys, *argv):
@@ -27,9 +28,7 @@ def test_bench_cycle_times_the_experiments_rounds(capsys):
     for pol, s in r["policies"].items():
         # the same round as the four-arm experiment's episode of bin 0 (seed 0), whose cycle it times
         arm = variant_arm(pol, "four_arm", max_rounds=1)
-        e = run_episode({"key": pol, "policy": arm.policy, "problem": "four_arm", "bin": 0, "trial": 0,
-                         "action_space": list(arm.action_space), "pipeline": list(arm.pipeline), "grasps": "oracle",
-                         "planner": "sampling", "executor": "kinematic", "max_rounds": 1})
+        e = run_episode(episode_spec(arm, 0, 0, argparse.Namespace(grasps="oracle", executor="kinematic")))
         assert (s["rounds"], s["picked"], s["grasp_attempts"]) == (1, e["picked"], e["grasp_attempts"])
         assert s["grasp_attempts"] >= 1 and s["executed_share"] == 1.0
         c = s["cycle_ms_median"]

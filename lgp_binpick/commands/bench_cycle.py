@@ -94,7 +94,7 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
         InvalidInputError: no policy, a policy named twice, or fewer than one bin, trial or reference sample.
         UnknownNameError: an unknown policy, variant, problem or cell (lists the valid ones).
     """
-    from lgp_binpick.commands.experiment import run_episode, variant_arm
+    from lgp_binpick.commands.experiment import episode_spec, run_episode, variant_arm
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
     from lgp_binpick.task import policy_names
 
@@ -107,17 +107,15 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
         if pol.split("/")[0] not in policy_names():
             raise UnknownNameError("policy", pol.split("/")[0], policy_names())
     arms = [variant_arm(pol, problem, max_rounds=1) for pol in policies]
+    options = argparse.Namespace(grasps=grasps, executor=executor, planner="sampling")
     ref = ReferenceCheck(reference_cell, reference_samples)
     ref.time()  # warm-up, not used
     episodes: dict[str, list[dict]] = {a.key: [] for a in arms}
     for b in range(bins):
         for t in range(trials):
             for arm in arms:
-                spec = {"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
-                        "params": list(arm.params), "action_space": list(arm.action_space), "pipeline": list(arm.pipeline),
-                        "grasps": grasps, "planner": "sampling", "executor": executor, "max_rounds": 1}
                 before = ref.time()
-                e = run_episode(spec)
+                e = run_episode(episode_spec(arm, b, t, options))
                 e["reference_us"] = 0.5 * (before + ref.time())  # the machine's speed around this episode
                 if "error" in e:
                     raise InvalidInputError(f"problem {problem!r} bin {b}: {e['error']}")

@@ -223,19 +223,22 @@ def run_episode(spec: dict) -> dict:
     return d
 
 
+def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace | None = None) -> dict:
+    """The plain-data spec of one episode of ``arm`` (:func:`run_episode`), with the options of ``args``
+    (``--tilt-grasps``, ``--cell``, ``--objects``, ``--n-objects``, ``--grasps``, ``--planner``,
+    ``--executor``, ``--max-rounds``; each absent one at its default)."""
+    return {"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": bin_seed, "trial": trial,
+            "params": list(arm.params), "action_space": list(arm.action_space),
+            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else []),
+            "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
+            "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
+            "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
+            "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds}
+
+
 def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
-    out = []
-    for arm in experiment_arms(name, getattr(args, "policies", None)):
-        for b in range(bins):
-            for t in range(trials):
-                out.append({"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": b, "trial": t,
-                            "params": list(arm.params), "action_space": list(arm.action_space),
-                            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else []),
-                            "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
-                            "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
-                            "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
-                            "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds})
-    return out
+    return [episode_spec(arm, b, t, args) for arm in experiment_arms(name, getattr(args, "policies", None))
+            for b in range(bins) for t in range(trials)]
 
 
 def _spec_id(spec: dict) -> str:
