@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
+import math
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -162,6 +163,17 @@ class PipelineConfig:
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
+        balance_length: the detector's grasps have their quality divided by ``1 + (d / balance_length)^2``
+            [m], ``d`` the lever of the object's seen mass about the grasp's closing axis (the horizontal
+            distance from that axis to the seen-volume centroid of the grasp's depth-image region,
+            :func:`~lgp_binpick.pipeline_perception.segment_centroids`): the pads hold an object against
+            turning about that axis by their friction alone, and a wrench pinched by its handle's end
+            turns between them as it is lifted and falls in the transfer. 0: unchanged. Needs an image.
+        balance_slide: with ``balance_length``, a grasp whose lever is over this [m] is proposed once more,
+            slid along its object towards the centroid where the image shows the hand can take it there
+            (:meth:`Pipeline._slide_to_centroid`).
+        carry_speed: fraction of the joint limits the lift and the transfer are timed at (None: the
+            planner's, half the limits); see :class:`LinearRoundPlanner`.
         max_rounds: hard limit on rounds [-].
         max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
         max_attempts: policy actions handed to the planner per round before the sequential fallback [-].
@@ -200,6 +212,9 @@ class PipelineConfig:
     max_object_length: float = 0.25
     look_tolerance: float = 0.005
     look_radius: float = 0.10
+    carry_speed: float | None = None
+    balance_length: float = 0.0
+    balance_slide: float = 0.03
     action_space: ActionSpaceConfig = ActionSpaceConfig()
 
     def __post_init__(self):
@@ -209,6 +224,8 @@ class PipelineConfig:
                 raise UnknownNameError(f"{what} option", val, valid)
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
+        if not (np.isfinite(self.balance_length) and self.balance_length >= 0):
+            raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -671,13 +688,20 @@ class LinearRoundPlanner:
         speed: fraction of the velocity and acceleration limits [-].
         resolution: collision-check resolution [rad].
         hold: duration of the gripper close and open phases [s].
+        carry_speed: fraction of the limits for the segments in which an arm holds its object off the
+            floor (``lift``, ``transfer``; in a staggered round, every step in which some arm lifts or
+            transfers); None: ``speed``. A pinched object swings about the closing axis under the hand's
+            acceleration, which only the pads' friction resists (:meth:`phase_speed`).
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
                  hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
-                 fit_carried: bool = False):
+                 fit_carried: bool = False, carry_speed: float | None = None):
+        if carry_speed is not None and not (np.isfinite(carry_speed) and 0.0 < carry_speed <= 1.0):
+            raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {carry_speed}")
+        self.carry_speed = None if carry_speed is None else float(carry_speed)
         self.carry = carry
         self.carry_shape = carry_shape
         self.fit_carried = bool(fit_carried)
@@ -691,6 +715,17 @@ class LinearRoundPlanner:
         self.speed = float(speed)
         self.resolution = float(resolution)
         self.hold = float(hold)
+
+    #: the phases in which an arm holds its object off the floor
+    CARRY_PHASES = ("lift", "transfer")
+
+    def phase_speed(self, name: str) -> float:
+        """The fraction of the limits a segment named ``name`` is timed at: ``carry_speed`` where one of its
+        phases (``transfer+approach``: each arm's) is in :data:`CARRY_PHASES` and ``carry_speed`` is set,
+        else ``speed``."""
+        if self.carry_speed is not None and any(p in self.CARRY_PHASES for p in name.split("+")):
+            return self.carry_speed
+        return self.speed
 
     def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None,
                   start: np.ndarray | None = None) -> tuple:
@@ -728,7 +763,7 @@ class LinearRoundPlanner:
         return chk, smp
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...],
-                checker: CollisionChecker | None = None) -> JointTrajectory:
+                checker: CollisionChecker | None = None, speed: float | None = None) -> JointTrajectory:
         """A sampled path retimed by TOPPRA (:func:`lgp_binpick.motion.retime.retime`) at ``speed`` times
         the limits, or, if that fails, by :func:`path_trajectory`.
 
@@ -744,7 +779,8 @@ class LinearRoundPlanner:
         from lgp_binpick.types import JointPath
 
         r = retime(self.workcell, JointPath(arms, path),
-                   config=RetimeConfig(limit_scale=self.speed, check_collisions=True, check_resolution=self.resolution),
+                   config=RetimeConfig(limit_scale=self.speed if speed is None else speed, check_collisions=True,
+                                       check_resolution=self.resolution),
                    checker=self.checker if checker is None else checker)
         if r.success and r.trajectory is not None:
             idx = self.workcell.arm_indices(arms)
@@ -831,10 +867,12 @@ class LinearRoundPlanner:
         t_chk = time.perf_counter()
         segs = []
         for name, a, b, grip in moves:
+            f = self.phase_speed(name) / self.speed
             if name in paths:
-                traj = self._retime(paths[name], vmax, amax, arms, path_checkers[name])
+                traj = self._retime(paths[name], f * vmax, f * amax, arms, path_checkers[name], speed=self.phase_speed(name))
             else:
-                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
+                traj = min_jerk_segment(a, b, f * vmax, f * amax, min_duration=self.hold if name in ("grasp", "place") else 0.0,
+                                        arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
@@ -937,9 +975,11 @@ class LinearRoundPlanner:
                 # (into the table or another arm, seen in MuJoCo). Retimed and re-checked as in the
                 # simultaneous plan (`_retime`), four-arm rounds ran 1.8 s faster (staggered, median) but the
                 # cycle median rose from 176 to 198 ms (80 bins x 2, /carry/seen/look/fit; see the README)
-                traj = path_trajectory(paths[i], vmax, amax, arms=arms)
+                f = self.phase_speed(name) / self.speed
+                traj = path_trajectory(paths[i], f * vmax, f * amax, arms=arms)
             else:
-                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
+                f = self.phase_speed(name) / self.speed
+                traj = min_jerk_segment(a, b, f * vmax, f * amax, min_duration=self.hold if hold else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
@@ -1130,7 +1170,7 @@ class Pipeline:
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
                                     arm_margin=self.config.arm_margin,
                                     carry_shape=self._carried_shape if self.config.carry_from_image else None,
-                                    fit_carried=self.config.fit_carried)
+                                    fit_carried=self.config.fit_carried, carry_speed=self.config.carry_speed)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
@@ -1156,6 +1196,7 @@ class Pipeline:
             gs = self._detector(image)
             self._image = image
             gs = self._discount_off_floor(gs)
+            gs = self._discount_unbalanced(gs)
         return self._usable(gs)
 
     @property
@@ -1401,6 +1442,66 @@ class Pipeline:
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
         return space, sel
+
+    def _discount_unbalanced(self, grasps: Sequence[Grasp]) -> list[Grasp]:
+        """``grasps`` with each quality divided by ``1 + (d / balance_length)^2``, ``d`` the lever of the
+        grasp's depth-image region about its closing axis (:func:`~lgp_binpick.pipeline_perception.lever_arm`
+        to the region's :func:`~lgp_binpick.pipeline_perception.segment_centroids`), and, for each grasp
+        with a lever over ``balance_slide`` [m], one slid along the object towards its centroid
+        (:meth:`_slide_to_centroid`) where the image shows the hand can take it there. Unchanged with
+        ``balance_length`` 0, without an image, or for a grasp on no region."""
+        from lgp_binpick.pipeline_perception import lever_arm, segment_centroids
+
+        L = self.config.balance_length
+        labels = self._round_labels() if L > 0 else None
+        if labels is None:
+            return list(grasps)
+        centroids = segment_centroids(self._points, labels, self._image.camera, self.problem.cell.table_top)
+        out: list[Grasp] = []
+        slid: list[Grasp] = []
+        for g in grasps:
+            seg = self._segment_of(g)
+            d = lever_arm(g, centroids[seg]) if seg is not None else float("nan")
+            if not np.isfinite(d):
+                out.append(g)
+                continue
+            out.append(replace(g, quality=g.quality / (1.0 + (d / L) ** 2)))
+            if d > self.config.balance_slide:
+                s = self._slide_to_centroid(g, seg, centroids[seg])
+                if s is not None and all(np.linalg.norm(s.position - x.position) > 0.005 for x in slid):
+                    slid.append(replace(s, quality=g.quality / (1.0 + (lever_arm(s, centroids[seg]) / L) ** 2)))
+        return out + slid
+
+    def _slide_to_centroid(self, grasp: Grasp, segment: int, centroid: np.ndarray,
+                           fractions: tuple[float, ...] = (1.0, 0.75, 0.5)) -> Grasp | None:
+        """``grasp`` moved along the horizontal axis across its closing direction by ``fractions`` of the way
+        to where its closing axis passes through ``centroid``, the first that stays on the grasp's
+        depth-image ``segment``, where the object seen along the closing line is as wide as the grasp
+        (within 1 cm: :func:`~lgp_binpick.pipeline_perception.seen_width`) and the hand model gives it a
+        height with grip (:func:`~lgp_binpick.pipeline_perception.grasp_height`, tilted to the surface with
+        ``tilt_grasps``); None where none does."""
+        from lgp_binpick.pipeline_perception import grasp_height, seen_width, tilt_to_surface
+
+        heights, cam, floor = self._points[..., 2], self._image.camera, self.problem.cell.table_top
+        shape = self._hand
+        a = np.array([-math.sin(float(grasp.yaw)), math.cos(float(grasp.yaw))])
+        p = np.asarray(grasp.position, float)
+        shift = float((np.asarray(centroid, float) - p[:2]) @ a)
+        for f in fractions:
+            q = p.copy()
+            q[:2] += f * shift * a
+            g = replace(grasp, position=q, approach=np.array([0.0, 0.0, -1.0]), opening=None)
+            if self._segment_of(g) != segment:
+                continue
+            w = seen_width(g, heights, cam, floor, shape.max_opening)
+            if w is None or abs(w - float(grasp.width)) > 0.01:
+                continue
+            g, grip = grasp_height(replace(g, width=min(w, shape.max_width)), heights, cam, shape, floor, self._z_min,
+                                   margins=self.config.narrow_openings)
+            if grip < shape.min_grip:
+                continue
+            return tilt_to_surface(g, self._points, cam) if self.config.tilt_grasps else g
+        return None
 
     def _discount_off_floor(self, grasps: Sequence[Grasp]) -> list[Grasp]:
         """``grasps`` with the quality of those whose finger pads would not come down on floor seen in this

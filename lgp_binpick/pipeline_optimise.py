@@ -348,7 +348,7 @@ class OptimisingRoundPlanner:
         # spline is invalid or slower than the sampled segment
         for s_param in (None, np.asarray(r.times, float)):
             t1 = time.perf_counter()
-            traj, why = self._retime(q, arms, s_param)
+            traj, why = self._retime(q, arms, s_param, self.linear.phase_speed(seg.phase))
             retime_ms += 1e3 * (time.perf_counter() - t1)
             if traj is not None:
                 t2 = time.perf_counter()
@@ -374,13 +374,15 @@ class OptimisingRoundPlanner:
             seg.phase, traj, seg.gripper
         )
 
-    def _retime(self, q: np.ndarray, arms: tuple[int, ...], s: np.ndarray | None):
-        """TOPPRA at the loop's limit scale, re-timed with smaller limits while the samples overshoot the scaled
-        limits by more than ``limit_tolerance``; (trajectory, '') or (None, reason)."""
+    def _retime(self, q: np.ndarray, arms: tuple[int, ...], s: np.ndarray | None, speed: float | None = None):
+        """TOPPRA at ``speed`` (the loop's limit scale by default: the segment's, with a ``carry_speed``),
+        re-timed with smaller limits while the samples overshoot the scaled limits by more than
+        ``limit_tolerance``; (trajectory, '') or (None, reason)."""
         from lgp_binpick.motion.retime import RetimeConfig, retime
 
         cfg, w = self.config, self.workcell
-        scale = self.speed
+        speed = self.speed if speed is None else speed
+        scale = speed
         for _ in range(cfg.limit_repairs + 1):
             rr = retime(
                 w,
@@ -391,7 +393,7 @@ class OptimisingRoundPlanner:
             )
             if not rr.success or rr.trajectory is None:
                 return None, f"retime:{rr.status.value}"
-            ratio = limit_ratio(w, rr.trajectory, self.speed)
+            ratio = limit_ratio(w, rr.trajectory, speed)
             if ratio <= 1 + cfg.limit_tolerance:
                 return rr.trajectory, ""
             scale = scale / ratio * (1 - 0.25 * cfg.limit_tolerance)

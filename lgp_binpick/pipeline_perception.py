@@ -309,6 +309,44 @@ def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int
     return int(values[np.argmax(counts)])
 
 
+def segment_centroids(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, floor_z: float) -> np.ndarray:
+    """The seen-volume centroid (x, y) [m] of every :func:`object_segments` region, as rows ``1..n`` of an
+    (n + 1, 2) array (row 0 and regions with no volume: NaN).
+
+    Each pixel of a region stands for the column of the object between the floor ``floor_z`` and the
+    surface it sees, of the pixel's footprint at its range (``(range / f)^2``): the centroid is the
+    column-volume-weighted mean of the pixels' table-plane positions. For an object of uniform density
+    lying on the floor that is its centre of mass in the table plane (an adjustable wrench's lies towards
+    its head, not at the middle of its outline); for one lying on another, the columns count the space
+    under it too. ``points``: (H, W, 3) world points of the depth image."""
+    points, labels = np.asarray(points, float), np.asarray(labels)
+    if points.ndim != 3 or points.shape[2] != 3 or labels.shape != points.shape[:2]:
+        raise InvalidInputError(f"segment_centroids needs points (H, W, 3) and labels (H, W) of one image, got "
+                                f"points {points.shape} and labels {labels.shape}")
+    n = int(labels.max()) if labels.size else 0
+    out = np.full((n + 1, 2), np.nan)
+    on = (labels > 0) & np.isfinite(points).all(axis=-1)
+    if not on.any():
+        return out
+    P, lab = points[on], labels[on]
+    rng = np.linalg.norm(P - np.asarray(camera.position, float), axis=1)
+    w = np.maximum(P[:, 2] - floor_z, 0.0) * (rng / camera.fy) ** 2
+    total = np.bincount(lab, w, n + 1)
+    ok = total > 0
+    for j in range(2):
+        out[ok, j] = np.bincount(lab, w * P[:, j], n + 1)[ok] / total[ok]
+    return out
+
+
+def lever_arm(grasp: Grasp, centroid: np.ndarray) -> float:
+    """The horizontal distance [m] from ``grasp``'s closing axis (the line through its point along its
+    closing direction) to ``centroid`` (x, y): the lever of the object's weight about the axis the pads
+    pinch it on, which only their friction holds against (an object gripped far from its centre of mass
+    turns between the pads as it is lifted). NaN where ``centroid`` is NaN."""
+    a = np.array([-math.sin(float(grasp.yaw)), math.cos(float(grasp.yaw))])
+    return float(abs((np.asarray(centroid, float)[:2] - np.asarray(grasp.position, float)[:2]) @ a))
+
+
 def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
                    z_min: float, min_pixels: int = 20, slice_half: float = 0.01, spacing: float = 0.03,
                    min_width: float = 0.005, quality: float = 0.1, margins: tuple[float, ...] = ()) -> list[Grasp]:

@@ -817,3 +817,56 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
     for seg in plan.segments:
         for q in seg.trajectory.q:
             assert exact.is_valid(w.compose(q, plan.arms)), seg.phase
+
+
+def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_of_mass():
+    """An adjustable wrench lying alone in the bin, its handle along x: the network's grasp across the handle
+    is about 5 cm from the wrench's centre of mass (its volume centre, 2.3 cm from the outline's middle
+    towards the head). With ``balance_length`` its quality is divided by 1 + (lever / length)^2, the lever
+    read from the depth image within 3 mm of the analytic one, and a copy slid along the handle to within
+    5 mm of the centre of mass keeps nearly all of it; MuJoCo picks the wrench with that copy in round 1.
+    A negative or NaN length is refused."""
+    from lgp_binpick.pipeline_perception import lever_arm
+    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.problem import ObjectInstance, Problem
+
+    base = load_sized_problem("centred", 0, n_objects=1)
+    b = base.cell.bin
+    T = np.eye(4)
+    T[:3, 3] = (b.center[0] - 0.03, b.center[1] + 0.02, base.cell.table_top + 0.01)
+    world = MujocoWorld(Problem(base.name, base.cell, (ObjectInstance("adjustable_wrench", T, 0),), base.library,
+                                base.placement, base.seed))
+    Tw = world.object_poses()[0]
+    assert Tw[0, 0] > 0.999  # settled flat, the handle along x
+    handle, head = base.library["adjustable_wrench"].primitives
+    vols = [float(np.prod(x.size)) for x in (handle, head)]
+    com_local = (vols[0] * handle.T_object_part[:3, 3] + vols[1] * head.T_object_part[:3, 3]) / sum(vols)
+    com = Tw[:3, :3] @ com_local + Tw[:3, 3]
+    L = 0.05
+    cfgs = [PipelineConfig(policy="quality", grasps="detector", executor="mujoco", balance_length=x, max_rounds=1)
+            for x in (0.0, L)]
+    raw = Pipeline(world.problem, cfgs[0], seed=0, world=world).propose()
+    assert raw
+    pipe = Pipeline(world.problem, cfgs[1], seed=0, world=world)
+    ranked = pipe.propose()
+    assert len(ranked) > len(raw)
+    for g0, g1 in zip(raw, ranked, strict=False):  # the network's grasps first, in its order
+        assert np.array_equal(g0.position, g1.position)
+        d = lever_arm(g0, com[:2])
+        d_seen = L * np.sqrt(g0.quality / g1.quality - 1.0)
+        assert d_seen == pytest.approx(d, abs=0.003)
+    far = [g for g in raw if lever_arm(g, com[:2]) > 0.03]
+    assert far
+    slid = ranked[len(raw):]
+    assert slid
+    for s in slid:
+        local = Tw[:3, :3].T @ (s.position - Tw[:3, 3])
+        assert lever_arm(s, com[:2]) < 0.005 and abs(local[1]) < 0.005  # on the handle's axis, at the CoM
+        assert any(abs(s.yaw - g.yaw) < 1e-9 and s.quality >= 0.95 * g.quality for g in far)
+    rec = Pipeline(world.problem, cfgs[1], seed=0, world=world).run()
+    assert rec.picked == 1 and rec.rounds == 1
+    x, y, z, yaw, _ = rec.rounds_detail[0].poses[0]
+    assert any(np.allclose((x, y, z), s.position, atol=1e-4) for s in slid)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(InvalidInputError, match="balance_length"):
+            PipelineConfig(balance_length=bad)

@@ -450,3 +450,38 @@ def test_a_narrower_opening_takes_the_pads_off_a_low_neighbour_onto_the_floor(ce
     assert grasp_opening(wc, Grasp((0.45, 0.0, 0.02), 0.0, 0.02, opening=0.5)) == pytest.approx(cell.gripper.max_opening)
     with pytest.raises(InvalidInputError, match="opening must be finite and at least its width"):
         Grasp((0.45, 0.0, 0.02), 0.0, 0.02, opening=0.01)
+
+
+def test_segment_centroids_find_a_wrenchs_centre_of_mass_towards_its_head(cell):
+    """A wrench of two boxes (a 15 x 2.5 x 1.2 cm handle, a 5.3 x 5.8 x 1.4 cm head) and a bar apart from it:
+    each region's seen-volume centroid is its analytic centre of volume (within 2 mm, the image's
+    sampling), the wrench's 2.3 cm from the middle of its outline towards the head. The lever about a grasp
+    across the handle is the distance along it to that centroid; a grasp closing along the handle has
+    none. Mismatched inputs are refused."""
+    from lgp_binpick.pipeline_perception import lever_arm, object_segments, segment_centroids, segment_of
+
+    handle, head = (0.36, 0.51, -0.0125, 0.0125, 0.012), (0.51, 0.563, -0.029, 0.029, 0.014)
+    bar = (0.40, 0.46, 0.08, 0.10, 0.03)
+    P = _points(cell, _boxes([handle, head, bar]))
+    labels = object_segments(P, 0.0)
+    cen = segment_centroids(P, labels, cell.camera, 0.0)
+    assert cen.shape == (labels.max() + 1, 2) and np.isnan(cen[0]).all()
+
+    def centre(*boxes):
+        v = np.array([(b[1] - b[0]) * (b[3] - b[2]) * b[4] for b in boxes])
+        c = np.array([[(b[0] + b[1]) / 2, (b[2] + b[3]) / 2] for b in boxes])
+        return v @ c / v.sum()
+
+    across = Grasp((0.40, 0.0, 0.006), np.pi / 2, 0.025)  # closing along y, across the handle
+    along = Grasp((0.40, 0.0, 0.006), 0.0, 0.025)
+    wrench, other = segment_of(across, labels, cell.camera), segment_of(Grasp((0.43, 0.09, 0.015), 0.0, 0.02), labels, cell.camera)
+    assert wrench != other and None not in (wrench, other)
+    truth = centre(handle, head)
+    assert np.allclose(cen[wrench], truth, atol=0.002)
+    assert truth[0] - (0.36 + 0.563) / 2 > 0.02  # 2.3 cm towards the head
+    assert np.allclose(cen[other], centre(bar), atol=0.002)
+    assert lever_arm(across, cen[wrench]) == pytest.approx(truth[0] - 0.40, abs=0.002)
+    assert lever_arm(along, cen[wrench]) == pytest.approx(0.0, abs=0.002)
+    assert np.isnan(lever_arm(across, cen[0]))
+    with pytest.raises(InvalidInputError, match="segment_centroids"):
+        segment_centroids(P, labels[:-1], cell.camera, 0.0)

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.task import (
     ActionSpace,
     ClearanceAware,
@@ -412,3 +412,46 @@ def test_grasps_that_may_be_on_one_object_are_never_given_to_two_arms(cell):
     c0 = next(c for c in sp.candidates[0] if c.grasp.object_id == 0)
     c1 = next(c for c in sp.candidates[1] if c.grasp.object_id == 1)
     assert not sp.feasible([c0, c1])
+
+
+def test_carry_speed_slows_only_the_segments_that_carry():
+    """With ``carry_speed`` the steps in which some arm lifts or transfers are timed at that fraction of the
+    joint limits and every other step is the same trajectory as without it: a staggered four-arm action
+    planned both ways (same seeds). A carrying step keeps its end states and, timed at a quarter of the
+    limits instead of half, lasts between sqrt(2) (acceleration-bound) and 2 (velocity-bound) times as long
+    (min-jerk in time or in arc length); a straight one's peak joint acceleration stays within
+    ``carry_speed`` times the limits (half of them without; a sampled path's corners are passed at speed).
+    A fraction outside (0, 1] is refused."""
+    from lgp_binpick.motion.sampling import SamplingPlanner
+    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
+    from lgp_binpick.task import ActionSpaceConfig
+
+    w = Workcell.load("panda_quad")
+    chk = planning_checker(w)
+    sp = ActionSpace.build(w, chk, _four_arm_grasps(), ActionSpaceConfig(stagger=True))
+    act = make_policy("kinematic_search").choose(ctx(sp, seed=0))[0]
+    plans = [LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), carry_speed=f).plan(act, sp) for f in (None, 0.25)]
+    assert all(p.success for p in plans)
+    arms = tuple(c.arm for c in sp.choice_of(act))
+    amax = w.acceleration_limit[w.arm_indices(arms)]
+    carrying = straight = 0
+    for s0, s1 in zip(plans[0].plan.segments, plans[1].plan.segments, strict=True):
+        assert s0.phase == s1.phase and s0.gripper == s1.gripper
+        if not {"lift", "transfer"} & set(s0.phase.split("+")):
+            assert np.array_equal(s0.trajectory.t, s1.trajectory.t) and np.array_equal(s0.trajectory.q, s1.trajectory.q)
+            continue
+        carrying += 1
+        assert np.allclose(s0.trajectory.q[[0, -1]], s1.trajectory.q[[0, -1]])
+        q = s0.trajectory.q
+        dq = q[-1] - q[0]
+        off = (q - q[0]) - np.outer((q - q[0]) @ dq / (dq @ dq), dq)
+        if np.abs(off).max() < 1e-9:  # a straight step (min-jerk): its peak acceleration is within the scaled limits
+            straight += 1
+            assert np.max(np.abs(s0.trajectory.qdd) / amax) <= 0.5 * (1 + 1e-3)
+            assert np.max(np.abs(s1.trajectory.qdd) / amax) <= 0.25 * (1 + 1e-3)
+        ratio = s1.trajectory.duration / s0.trajectory.duration
+        assert np.sqrt(2) - 0.05 <= ratio <= 2 + 0.05, (s0.phase, ratio)
+    assert carrying >= 2 and straight >= 1  # each wave's lift (straight) and transfer
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(InvalidInputError, match="carry_speed"):
+            LinearRoundPlanner(w, chk, carry_speed=bad)

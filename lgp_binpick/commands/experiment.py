@@ -88,6 +88,11 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
     "avoid": (("pipeline", "failed_radius", 0.02),),
     "noavoid": (("pipeline", "failed_radius", 0.0),),
+    # the lift and the transfer timed at a quarter of the joint limits (not half): a pinched object swings
+    # about the closing axis under the hand's acceleration
+    "gentle": (("pipeline", "carry_speed", 0.25),),
+    # grasps far from their object's seen centre of mass ranked down: quality / (1 + (lever / 5 cm)^2)
+    "balance": (("pipeline", "balance_length", 0.05),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }
