@@ -226,6 +226,10 @@ class PipelineConfig:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if not (np.isfinite(self.balance_length) and self.balance_length >= 0):
             raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
+        if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
+            raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
+        if self.carry_speed is not None and not (np.isfinite(self.carry_speed) and 0.0 < self.carry_speed <= 1.0):
+            raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {self.carry_speed}")
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -970,15 +974,14 @@ class LinearRoundPlanner:
         for i, (name, a, b, grip, _, hold, _) in enumerate(moves):
             if i < start:
                 continue
+            f = self.phase_speed(name) / self.speed
             if i in paths:
                 # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
                 # (into the table or another arm, seen in MuJoCo). Retimed and re-checked as in the
                 # simultaneous plan (`_retime`), four-arm rounds ran 1.8 s faster (staggered, median) but the
                 # cycle median rose from 176 to 198 ms (80 bins x 2, /carry/seen/look/fit; see the README)
-                f = self.phase_speed(name) / self.speed
                 traj = path_trajectory(paths[i], f * vmax, f * amax, arms=arms)
             else:
-                f = self.phase_speed(name) / self.speed
                 traj = min_jerk_segment(a, b, f * vmax, f * amax, min_duration=self.hold if hold else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()

@@ -870,3 +870,7 @@ def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_o
     for bad in (-0.01, float("nan")):
         with pytest.raises(InvalidInputError, match="balance_length"):
             PipelineConfig(balance_length=bad)
+        with pytest.raises(InvalidInputError, match="balance_slide"):
+            PipelineConfig(balance_length=L, balance_slide=bad)
+    with pytest.raises(InvalidInputError, match="carry_speed"):
+        PipelineConfig(carry_speed=0.0)
