@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-import math
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -228,8 +227,7 @@ class PipelineConfig:
             raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
         if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
-        if self.carry_speed is not None and not (np.isfinite(self.carry_speed) and 0.0 < self.carry_speed <= 1.0):
-            raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {self.carry_speed}")
+        check_carry_speed(self.carry_speed)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -678,6 +676,13 @@ def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecke
     return chk
 
 
+def check_carry_speed(carry_speed: float | None) -> None:
+    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``carry_speed`` is None or a fraction of
+    the joint limits in (0, 1] (``PipelineConfig.carry_speed``, ``LinearRoundPlanner(carry_speed=...)``)."""
+    if carry_speed is not None and not (np.isfinite(carry_speed) and 0.0 < carry_speed <= 1.0):
+        raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {carry_speed}")
+
+
 class LinearRoundPlanner:
     """Straight joint-space motions between IK waypoints for all active arms at once.
 
@@ -703,8 +708,7 @@ class LinearRoundPlanner:
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None):
-        if carry_speed is not None and not (np.isfinite(carry_speed) and 0.0 < carry_speed <= 1.0):
-            raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {carry_speed}")
+        check_carry_speed(carry_speed)
         self.carry_speed = None if carry_speed is None else float(carry_speed)
         self.carry = carry
         self.carry_shape = carry_shape
@@ -730,6 +734,12 @@ class LinearRoundPlanner:
         if self.carry_speed is not None and any(p in self.CARRY_PHASES for p in name.split("+")):
             return self.carry_speed
         return self.speed
+
+    def _limits(self, name: str, idx) -> tuple[np.ndarray, np.ndarray, float]:
+        """(velocity limits, acceleration limits, fraction) a segment named ``name`` of the joints ``idx``
+        is timed at (:meth:`phase_speed`)."""
+        f = self.phase_speed(name)
+        return f * self.workcell.velocity_limit[idx], f * self.workcell.acceleration_limit[idx], f
 
     def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None,
                   start: np.ndarray | None = None) -> tuple:
@@ -832,7 +842,6 @@ class LinearRoundPlanner:
         q_lift, q_drop = np.concatenate(lifts), np.concatenate(drops)
         t_ik = time.perf_counter()
         idx = w.arm_indices(arms)
-        vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
         opening = [grasp_opening(w, c.grasp) for c in choice]
         moves = [("approach", home, q_pre, opening), ("descend", q_pre, q_g, None), ("grasp", q_g, q_g, [0.0] * len(arms)),
                  ("lift", q_g, q_lift, None), ("transfer", q_lift, q_drop, None),
@@ -871,12 +880,11 @@ class LinearRoundPlanner:
         t_chk = time.perf_counter()
         segs = []
         for name, a, b, grip in moves:
-            f = self.phase_speed(name) / self.speed
+            vmax, amax, f = self._limits(name, idx)
             if name in paths:
-                traj = self._retime(paths[name], f * vmax, f * amax, arms, path_checkers[name], speed=self.phase_speed(name))
+                traj = self._retime(paths[name], vmax, amax, arms, path_checkers[name], speed=f)
             else:
-                traj = min_jerk_segment(a, b, f * vmax, f * amax, min_duration=self.hold if name in ("grasp", "place") else 0.0,
-                                        arms=arms)
+                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if name in ("grasp", "place") else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
@@ -913,7 +921,6 @@ class LinearRoundPlanner:
             return PlanResult(False, PlanStatus.IK_FAILED, phase="lift", timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
         t_ik = time.perf_counter()
         idx = w.arm_indices(arms)
-        vmax, amax = self.speed * w.velocity_limit[idx], self.speed * w.acceleration_limit[idx]
         g = w.spec.gripper
         opening = [grasp_opening(w, c.grasp) for c in choice]
         # checked with the fingers open as they come down (wider than when carrying), as the simultaneous plan
@@ -974,15 +981,15 @@ class LinearRoundPlanner:
         for i, (name, a, b, grip, _, hold, _) in enumerate(moves):
             if i < start:
                 continue
-            f = self.phase_speed(name) / self.speed
+            vmax, amax, _ = self._limits(name, idx)
             if i in paths:
                 # timed along the checked path itself: a TOPPRA spline through its waypoints cuts the corners
                 # (into the table or another arm, seen in MuJoCo). Retimed and re-checked as in the
                 # simultaneous plan (`_retime`), four-arm rounds ran 1.8 s faster (staggered, median) but the
                 # cycle median rose from 176 to 198 ms (80 bins x 2, /carry/seen/look/fit; see the README)
-                traj = path_trajectory(paths[i], f * vmax, f * amax, arms=arms)
+                traj = path_trajectory(paths[i], vmax, amax, arms=arms)
             else:
-                traj = min_jerk_segment(a, b, f * vmax, f * amax, min_duration=self.hold if hold else 0.0, arms=arms)
+                traj = min_jerk_segment(a, b, vmax, amax, min_duration=self.hold if hold else 0.0, arms=arms)
             segs.append(MotionSegment(name, traj, tuple(grip) if grip is not None else ()))
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
@@ -1460,6 +1467,9 @@ class Pipeline:
         if labels is None:
             return list(grasps)
         centroids = segment_centroids(self._points, labels, self._image.camera, self.problem.cell.table_top)
+        def ranked(g: Grasp, d: float) -> Grasp:  # a slid grasp keeps its source's quality
+            return replace(g, quality=g.quality / (1.0 + (d / L) ** 2))
+
         out: list[Grasp] = []
         slid: list[Grasp] = []
         for g in grasps:
@@ -1468,11 +1478,11 @@ class Pipeline:
             if not np.isfinite(d):
                 out.append(g)
                 continue
-            out.append(replace(g, quality=g.quality / (1.0 + (d / L) ** 2)))
+            out.append(ranked(g, d))
             if d > self.config.balance_slide:
                 s = self._slide_to_centroid(g, seg, centroids[seg])
                 if s is not None and all(np.linalg.norm(s.position - x.position) > 0.005 for x in slid):
-                    slid.append(replace(s, quality=g.quality / (1.0 + (lever_arm(s, centroids[seg]) / L) ** 2)))
+                    slid.append(ranked(s, lever_arm(s, centroids[seg])))
         return out + slid
 
     def _slide_to_centroid(self, grasp: Grasp, segment: int, centroid: np.ndarray,
@@ -1483,11 +1493,11 @@ class Pipeline:
         (within 1 cm: :func:`~lgp_binpick.pipeline_perception.seen_width`) and the hand model gives it a
         height with grip (:func:`~lgp_binpick.pipeline_perception.grasp_height`, tilted to the surface with
         ``tilt_grasps``); None where none does."""
-        from lgp_binpick.pipeline_perception import grasp_height, seen_width, tilt_to_surface
+        from lgp_binpick.pipeline_perception import across_closing, grasp_height, seen_width, tilt_to_surface
 
         heights, cam, floor = self._points[..., 2], self._image.camera, self.problem.cell.table_top
         shape = self._hand
-        a = np.array([-math.sin(float(grasp.yaw)), math.cos(float(grasp.yaw))])
+        a = across_closing(grasp)
         p = np.asarray(grasp.position, float)
         shift = float((np.asarray(centroid, float) - p[:2]) @ a)
         for f in fractions:

@@ -338,13 +338,17 @@ def segment_centroids(points: np.ndarray, labels: np.ndarray, camera: CameraSpec
     return out
 
 
+def across_closing(grasp: Grasp) -> np.ndarray:
+    """The horizontal unit vector (2,) across ``grasp``'s closing direction (along the finger pads)."""
+    return np.array([-math.sin(float(grasp.yaw)), math.cos(float(grasp.yaw))])
+
+
 def lever_arm(grasp: Grasp, centroid: np.ndarray) -> float:
     """The horizontal distance [m] from ``grasp``'s closing axis (the line through its point along its
     closing direction) to ``centroid`` (x, y): the lever of the object's weight about the axis the pads
     pinch it on, which only their friction holds against (an object gripped far from its centre of mass
     turns between the pads as it is lifted). NaN where ``centroid`` is NaN."""
-    a = np.array([-math.sin(float(grasp.yaw)), math.cos(float(grasp.yaw))])
-    return float(abs((np.asarray(centroid, float)[:2] - np.asarray(grasp.position, float)[:2]) @ a))
+    return float(abs((np.asarray(centroid, float)[:2] - np.asarray(grasp.position, float)[:2]) @ across_closing(grasp)))
 
 
 def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, shape, floor_z: float,
