@@ -161,6 +161,9 @@ class PipelineConfig:
         max_pushes: wall pushes per episode at most [-].
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
             (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
+        tilt_window: with ``tilt_grasps``, (along, across) [m] of the strip along the object that the
+            surface's plane is fitted to (``tilt_to_surface``'s ``window``); None: the 8 mm disk around the
+            grasp point, which on a wrench rolled onto its edge fits a plane flatter than its handle's face.
         executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
         balance_length: the detector's grasps have their quality divided by ``1 + (d / balance_length)^2``
             [m], ``d`` the lever of the object's seen mass about the grasp's closing axis (the horizontal
@@ -195,6 +198,7 @@ class PipelineConfig:
     max_object_failures: int = 2
     failed_radius: float = 0.02
     tilt_grasps: bool = False
+    tilt_window: tuple[float, float] | None = None
     width_from_image: bool = False
     touching_same_wave: bool = False
     carry_capsule: tuple[float, float] | None = None
@@ -221,6 +225,9 @@ class PipelineConfig:
                                  ("executor", self.executor, EXECUTORS)):
             if val not in valid:
                 raise UnknownNameError(f"{what} option", val, valid)
+        if self.tilt_window is not None and not (len(self.tilt_window) == 2 and all(
+                np.isfinite(v) and v > 0 for v in self.tilt_window)):
+            raise InvalidInputError(f"tilt_window must be (along, across) > 0 [m] or None, got {self.tilt_window}")
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if not (np.isfinite(self.balance_length) and self.balance_length >= 0):
@@ -1199,7 +1206,7 @@ class Pipeline:
             if self._detector is None:
                 from lgp_binpick.pipeline_perception import make_detector
 
-                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps,
+                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps, tilt_window=self.config.tilt_window,
                                                width_from_image=self.config.width_from_image,
                                                narrow_margins=self.config.narrow_openings)
             image = self.world.depth_image()
@@ -1513,7 +1520,7 @@ class Pipeline:
                                    margins=self.config.narrow_openings)
             if grip < shape.min_grip:
                 continue
-            return tilt_to_surface(g, self._points, cam) if self.config.tilt_grasps else g
+            return tilt_to_surface(g, self._points, cam, window=self.config.tilt_window) if self.config.tilt_grasps else g
         return None
 
     def _discount_off_floor(self, grasps: Sequence[Grasp]) -> list[Grasp]:

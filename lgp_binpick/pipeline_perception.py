@@ -170,7 +170,8 @@ def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, 
 
 def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius: float = 0.008,
                     min_tilt: float = math.radians(20.0), max_tilt: float = math.radians(45.0),
-                    max_rms: float = 0.0015, depth: float = 0.007) -> Grasp:
+                    max_rms: float = 0.0015, depth: float = 0.007,
+                    window: tuple[float, float] | None = None) -> Grasp:
     """The grasp with its approach along the inward normal of the surface seen around it, where that surface
     is a tilted plane (a flat object leaning on another).
 
@@ -181,16 +182,40 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
     direction is then the grasp's, projected into the plane (:func:`~lgp_binpick.transforms.grasp_rotation`),
     i.e. across the object within its own plane rather than across its slanted edges, and the TCP goes
     ``depth`` [m] in from the seen surface point along the approach (half a flat object's thickness). The
-    grasp is returned unchanged otherwise (flat, curved or cluttered surroundings)."""
+    grasp is returned unchanged otherwise (flat, curved or cluttered surroundings).
+
+    ``window`` = (along, across) [m] fits the plane to a strip instead of the disk: the points within
+    ``along`` of the grasp point along the horizontal axis across the closing direction (along a long
+    object) and within ``across`` along the closing direction. On a narrow handle rolled onto its edge the
+    disk reaches over the handle's side and its lower neighbours and fits a plane 7-16° flatter than the
+    handle's face, or none (RMS over ``max_rms``); a strip along the handle stays on the face
+    (``tests/test_pipeline_perception.py``).
+
+    Raises:
+        InvalidInputError: a ``window`` that is not two lengths > 0.
+    """
+    if window is not None and not (len(window) == 2 and all(np.isfinite(v) and v > 0 for v in window)):
+        raise InvalidInputError(f"window must be (along, across) > 0 [m] or None, got {window}")
     r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
     r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
     h, w = points.shape[:2]
     if not (0 <= r0 < h and 0 <= c0 < w):
         return grasp
-    span = 12
+    span = 12  # pixels: the disk's (8 mm) in the cells' images, with room to spare
+    if window is not None:  # the strip's corners, in pixels from the grasp point
+        ext = math.hypot(*window)
+        p0 = np.asarray(grasp.position, float)
+        rr, cc, _ = project(camera, np.array([p0 + (ext, 0.0, 0.0), p0 + (0.0, ext, 0.0)]))
+        span = max(span, int(math.ceil(float(np.max(np.hypot(rr - r[0], cc - c[0]))))) + 1)
     patch = points[max(0, r0 - span):r0 + span + 1, max(0, c0 - span):c0 + span + 1].reshape(-1, 3)
-    d = np.linalg.norm(patch[:, :2] - np.asarray(grasp.position[:2]), axis=1)
-    P = patch[(d <= radius) & np.isfinite(patch).all(axis=1)]
+    off = patch[:, :2] - np.asarray(grasp.position[:2])
+    if window is None:
+        near = np.linalg.norm(off, axis=1) <= radius
+    else:
+        a = across_closing(grasp)[:2]
+        closing = np.array([-a[1], a[0]])  # the closing direction in the table plane
+        near = (np.abs(off @ a) <= window[0]) & (np.abs(off @ closing) <= window[1])
+    P = patch[near & np.isfinite(patch).all(axis=1)]
     if len(P) < 8:
         return grasp
     P = P[P[:, 2] >= P[:, 2].max() - 0.02]
@@ -495,7 +520,8 @@ def lowest_tcp(floor_z: float, shape) -> float:
 
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
                   z_min: float | None = None, tilt: bool = False, width_from_image: bool = False,
-                  narrow_margins: tuple[float, ...] = ()) -> Callable[[object], list[Grasp]]:
+                  narrow_margins: tuple[float, ...] = (),
+                  tilt_window: tuple[float, float] | None = None) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -507,7 +533,8 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     also tries the object's width seen in the depth image along the closing line (:func:`seen_width`),
     where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip.
     ``narrow_margins`` [m] are the narrower openings (width + margin) :func:`grasp_height` tries where the
-    usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall."""
+    usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall. ``tilt_window``: the
+    strip :func:`tilt_to_surface` fits its plane to (None: its disk)."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -534,7 +561,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
         refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, widths(g), narrow_margins)
                    for g in grasps]
         if tilt:
-            refined = [(tilt_to_surface(g, points, image.camera), grip) for g, grip in refined]
+            refined = [(tilt_to_surface(g, points, image.camera, window=tilt_window), grip) for g, grip in refined]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)
         return [refined[i][0] for i in order]

@@ -103,6 +103,50 @@ def test_grasp_on_a_tilted_plate_approaches_along_its_normal(cell):
     assert abs(y_tcp @ n) < 0.03 and abs(y_tcp[0]) < 0.03
 
 
+def _rolled_bar(theta, width=0.025, thickness=0.012, x0=0.45, half_length=0.075):
+    """A bar along x (a wrench handle, ``width`` x ``thickness``) rolled by ``theta`` about x onto its lower
+    edge, which rests on the table: its seen top is the broad face (normal (0, -sin, cos)) from its highest
+    edge to its left edge and the narrow face beyond; returns the height function and the footprint's
+    middle y."""
+    c, s = np.cos(theta), np.sin(theta)
+    yp, zp = np.array([c, s]), np.array([-s, c])  # the section's axes in the (y, z) plane
+    centre = np.array([0.0, 0.5 * width * s + 0.5 * thickness * c])  # lowest corner on the table
+    left, top, right = (centre + a * 0.5 * width * yp + b * 0.5 * thickness * zp for a, b in ((-1, 1), (1, 1), (1, -1)))
+
+    def height(x, y):
+        z = np.interp(y, [left[0], top[0], right[0]], [left[1], top[1], right[1]])
+        return np.where((np.abs(x - x0) <= half_length) & (y >= left[0]) & (y <= right[0]), z, 0.0)
+    return height, 0.5 * (left[0] + right[0])
+
+
+def test_a_strip_along_a_rolled_handle_finds_its_face_where_the_disk_does_not(cell):
+    """A handle 25 x 12 mm rolled 45° onto its edge (as wrenches leaning on a neighbour lie in the four-arm
+    bins), the network's top-down grasp at its footprint's middle, closing across it: the 8 mm disk reaches
+    over the narrow face and fits a plane more than 4° flatter than the broad face (4.8° here, 7-16° on the
+    four-arm bins' images of such wrenches); the strip along the handle (15 mm along, 3 mm across) fits the
+    broad face within 1°."""
+    theta = np.radians(45.0)
+    height, y_mid = _rolled_bar(theta)
+    pts = _points(cell, height)
+    g = Grasp((0.45, y_mid, float(height(np.array(0.45), np.array(y_mid)))), np.pi / 2, 0.02)
+    face = np.array([0.0, -np.sin(theta), np.cos(theta)])
+
+    def off_face(out):
+        return np.degrees(np.arccos(np.clip(-out.approach @ face, -1, 1)))
+    disk = tilt_to_surface(g, pts, cell.camera)
+    assert np.degrees(np.arccos(-disk.approach[2])) < 45.0 - 4.0 and off_face(disk) > 4.0
+    out = tilt_to_surface(g, pts, cell.camera, window=(0.015, 0.003))
+    assert off_face(out) < 1.0
+    assert abs(out.rotation[:, 1] @ face) < 0.03  # closing within the face, across the handle
+    # a flat bar stays top-down with the strip too; a window that is not two lengths is refused
+    flat, _ = _rolled_bar(0.0)
+    g0 = Grasp((0.45, 0.0, 0.012), np.pi / 2, 0.02)
+    assert tilt_to_surface(g0, _points(cell, flat), cell.camera, window=(0.015, 0.003)) is g0
+    for bad in ((0.015,), (0.015, 0.0), (np.nan, 0.003)):
+        with pytest.raises(InvalidInputError, match="window"):
+            tilt_to_surface(g, pts, cell.camera, window=bad)
+
+
 def test_flat_or_steep_surfaces(cell):
     flat = _points(cell, _tilted_plate(0.0))
     g = Grasp((0.45, 0.0, 0.02), 0.0, 0.02)

@@ -62,6 +62,9 @@ class Arm:
 VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "stagger": (("action_space", "stagger", True),),
     "tilt": (("pipeline", "tilt_grasps", True),),
+    # with /tilt: the surface's plane fitted to a strip along the object (15 mm each way along it, 3 mm
+    # across), not to the 8 mm disk, so that a handle rolled onto its edge is approached along its face's normal
+    "strip": (("pipeline", "tilt_window", (0.015, 0.003)),),
     "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
     "seen": (("pipeline", "carry_from_image", True),),
     # a capsule that collides where the transfer starts shrunk until it does not
