@@ -138,9 +138,6 @@ class PipelineConfig:
             the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
         max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
             paper's objects are at most 21.6 cm long).
-        floor_dip: with ``floor_between``, a seen surface more than this [m] below both grasps' on the line
-            between them parts them too (``floor_between``'s ``dip``: where two rounded objects touch);
-            0: only the floor does.
         off_floor_quality: the detector's grasps whose finger pads would not come down on floor seen in the
             depth image (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`: a pad over a neighbour or
             the object's flank) have their quality multiplied by this [-] (1: unchanged), so that the
@@ -216,7 +213,6 @@ class PipelineConfig:
     off_floor_quality: float = 1.0
     narrow_openings: tuple[float, ...] = ()
     max_object_length: float = 0.25
-    floor_dip: float = 0.0
     look_tolerance: float = 0.005
     look_radius: float = 0.10
     carry_speed: float | None = None
@@ -232,8 +228,6 @@ class PipelineConfig:
         if self.tilt_window is not None and not (len(self.tilt_window) == 2 and all(
                 np.isfinite(v) and v > 0 for v in self.tilt_window)):
             raise InvalidInputError(f"tilt_window must be (along, across) > 0 [m] or None, got {self.tilt_window}")
-        if not (np.isfinite(self.floor_dip) and self.floor_dip >= 0):
-            raise InvalidInputError(f"floor_dip must be a depth >= 0 [m] (0: off), got {self.floor_dip}")
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if not (np.isfinite(self.balance_length) and self.balance_length >= 0):
@@ -1282,8 +1276,7 @@ class Pipeline:
                     and self._round_image() is not None):
                 from lgp_binpick.pipeline_perception import floor_between
 
-                same = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top,
-                                         dip=self.config.floor_dip or None)
+                same = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
             hit = (a, b, same)
             self._shapes[key] = hit
         return hit[2]

@@ -445,26 +445,19 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
 
 
 def floor_between(a: Grasp, b: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float,
-                  above: float = 0.003, dip: float | None = None) -> bool:
+                  above: float = 0.003) -> bool:
     """Whether the depth image sees the floor somewhere on the straight line between the points of grasps
     ``a`` and ``b``: a pixel on it (one per pixel step) whose point lies at most ``above`` [m] over
     ``floor_z``. Where it sees none, the two grasps may be on one object (the two ends of a knife), or on
     two that touch or lie on each other. ``points``: (H, W, 3) world points of the image. A grasp point
     outside the image counts as floor between (nothing tells them together).
 
-    ``dip`` [m]: a point on the line more than ``dip`` below the lower of the surfaces seen at its two ends
-    counts as floor too: the valley where two rounded objects touch (two lying cylinders meet half-way
-    down), which one object's top does not have between two of its grasps (a flat wrench stays level, a
-    wrench on a neighbour or a screwdriver from handle to shaft only rises or falls).
-
     Raises:
-        InvalidInputError: ``points`` not (H, W, 3), or a ``dip`` that is not > 0.
+        InvalidInputError: ``points`` not (H, W, 3).
     """
     points = np.asarray(points, float)
     if points.ndim != 3 or points.shape[2] != 3:
         raise InvalidInputError(f"floor_between needs points (H, W, 3), got {points.shape}")
-    if dip is not None and not (np.isfinite(dip) and dip > 0):
-        raise InvalidInputError(f"floor_between: dip must be a depth > 0 [m] or None, got {dip}")
     r, c, _ = project(camera, np.array([a.position, b.position], float))
     h, w = points.shape[:2]
     if not all(0 <= float(x) <= h - 1 for x in r) or not all(0 <= float(x) <= w - 1 for x in c):
@@ -474,9 +467,7 @@ def floor_between(a: Grasp, b: Grasp, points: np.ndarray, camera: CameraSpec, fl
     rows = np.rint(r[0] + t * (r[1] - r[0])).astype(int)
     cols = np.rint(c[0] + t * (c[1] - c[0])).astype(int)
     z = points[rows, cols, 2]
-    if np.any(~np.isfinite(z) | (z <= floor_z + above)):
-        return True
-    return dip is not None and bool(np.any(z < min(float(z[0]), float(z[-1])) - dip))
+    return bool(np.any(~np.isfinite(z) | (z <= floor_z + above)))
 
 
 def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], gap: int = 2) -> bool:

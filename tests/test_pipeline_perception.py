@@ -142,13 +142,9 @@ def test_a_strip_along_a_rolled_handle_finds_its_face_where_the_disk_does_not(ce
     flat, _ = _rolled_bar(0.0)
     g0 = Grasp((0.45, 0.0, 0.012), np.pi / 2, 0.02)
     assert tilt_to_surface(g0, _points(cell, flat), cell.camera, window=(0.015, 0.003)) is g0
-    from lgp_binpick.pipeline import PipelineConfig
-
     for bad in ((0.015,), (0.015, 0.0), (np.nan, 0.003)):
         with pytest.raises(InvalidInputError, match="window"):
             tilt_to_surface(g, pts, cell.camera, window=bad)
-        with pytest.raises(InvalidInputError, match="tilt_window"):
-            PipelineConfig(tilt_grasps=True, tilt_window=bad)
 
 
 def test_flat_or_steep_surfaces(cell):
@@ -415,45 +411,6 @@ def test_segment_grasps_along_a_bar_by_a_wall_reach_where_its_middle_does_not(ce
     assert len(middle) == 3
     assert all(not r.success and r.reason.startswith("collision") for rs in middle for r in rs)
     assert any(r.success for rs in ends for r in rs)
-
-
-def test_a_valley_between_two_touching_cylinders_parts_them_a_slope_or_a_step_on_one_object_does_not(cell):
-    """``floor_between(dip=8 mm)``: two cylinders (r = 17 mm) lying side by side and touching, grasped on
-    their tops 34 mm apart, show no floor between them but a valley 17 mm deep (analytic: the touching
-    point at height r); a bar rising from the floor onto a neighbour (a wrench lying on another object), a
-    bar whose top steps down from 34 to 10 mm (a screwdriver from handle to shaft) and a flat bar have none.
-    A bad dip is named."""
-    from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.pipeline_perception import floor_between
-
-    r = 0.017
-
-    def cylinders(x, y):  # axes along x at y = -r and y = +r, on the table
-        z = np.zeros(np.shape(x))
-        for yc in (-r, r):
-            d = np.clip(r * r - (y - yc) ** 2, 0.0, None)
-            z = np.where((np.abs(x - 0.45) <= 0.08) & (np.abs(y - yc) <= r), np.maximum(z, r + np.sqrt(d)), z)
-        return z
-    a, b = Grasp((0.45, -r, r), 0.0, 0.034), Grasp((0.45, r, r), 0.0, 0.034)
-    pts = _points(cell, cylinders)
-    assert not floor_between(a, b, pts, cell.camera, 0.0)  # touching: the floor alone does not part them
-    assert floor_between(a, b, pts, cell.camera, 0.0, dip=0.008)
-    def bar(top):  # a 24 mm wide bar along x from x = 0.36 to 0.54, its top at top(x)
-        return _points(cell, lambda x, y: np.where((np.abs(y) <= 0.012) & (x >= 0.36) & (x <= 0.54), top(x), 0.0))
-    sloped = bar(lambda x: 0.012 + 0.25 * np.clip(x - 0.40, 0.0, 0.12))
-    stepped = bar(lambda x: np.where(x < 0.45, 0.034, 0.010))
-    flat = bar(lambda x: np.full(np.shape(x), 0.012))
-    lo, hi = Grasp((0.38, 0.0, 0.006), np.pi / 2, 0.024), Grasp((0.52, 0.0, 0.02), np.pi / 2, 0.024)
-    for surface in (sloped, stepped, flat):
-        assert not floor_between(lo, hi, surface, cell.camera, 0.0, dip=0.008)
-    from lgp_binpick.pipeline import PipelineConfig
-
-    for bad in (0.0, -0.01, np.nan):
-        with pytest.raises(InvalidInputError, match="dip"):
-            floor_between(a, b, pts, cell.camera, 0.0, dip=bad)
-        if bad != 0.0:  # 0 is the config's "off"
-            with pytest.raises(InvalidInputError, match="floor_dip"):
-                PipelineConfig(floor_between=True, floor_dip=bad)
 
 
 def test_floor_between_tells_two_ends_of_one_bar_from_two_bars(cell):

@@ -79,9 +79,6 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "segfall": (("pipeline", "segment_fallback", True),),
     # two arms only on grasps with the floor seen between them (not the two ends of one object)
     "apart": (("pipeline", "floor_between", True),),
-    # with /apart: a valley 8 mm below both grasps on the line between them parts them too (two touching
-    # rounded objects), not only the floor
-    "dip": (("pipeline", "floor_dip", 0.008),),
     # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
     "close": (("action_space", "check_closing", True),),
     # half the quality for detections whose finger pads would not come down on seen floor
