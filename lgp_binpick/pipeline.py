@@ -225,9 +225,9 @@ class PipelineConfig:
                                  ("executor", self.executor, EXECUTORS)):
             if val not in valid:
                 raise UnknownNameError(f"{what} option", val, valid)
-        if self.tilt_window is not None and not (len(self.tilt_window) == 2 and all(
-                np.isfinite(v) and v > 0 for v in self.tilt_window)):
-            raise InvalidInputError(f"tilt_window must be (along, across) > 0 [m] or None, got {self.tilt_window}")
+        from lgp_binpick.pipeline_perception import check_window
+
+        check_window(self.tilt_window, "tilt_window")
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
         if not (np.isfinite(self.balance_length) and self.balance_length >= 0):

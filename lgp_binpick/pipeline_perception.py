@@ -168,6 +168,13 @@ def pads_on_floor(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, 
     return top is None or top <= floor_z + tolerance
 
 
+def check_window(window: tuple[float, float] | None, what: str = "window") -> None:
+    """Raise :class:`InvalidInputError` naming ``what`` unless ``window`` is None or (along, across) > 0 [m]
+    (:func:`tilt_to_surface`'s strip)."""
+    if window is not None and not (len(window) == 2 and all(np.isfinite(v) and v > 0 for v in window)):
+        raise InvalidInputError(f"{what} must be (along, across) > 0 [m] or None, got {window}")
+
+
 def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius: float = 0.008,
                     min_tilt: float = math.radians(20.0), max_tilt: float = math.radians(45.0),
                     max_rms: float = 0.0015, depth: float = 0.007,
@@ -187,15 +194,14 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
     ``window`` = (along, across) [m] fits the plane to a strip instead of the disk: the points within
     ``along`` of the grasp point along the horizontal axis across the closing direction (along a long
     object) and within ``across`` along the closing direction. On a narrow handle rolled onto its edge the
-    disk reaches over the handle's side and its lower neighbours and fits a plane 7-16° flatter than the
-    handle's face, or none (RMS over ``max_rms``); a strip along the handle stays on the face
-    (``tests/test_pipeline_perception.py``).
+    disk reaches over the handle's side and its lower neighbours: on the four-arm bins' images of wrenches
+    rolled 35-52° its plane lay 4-21° off the handle's face, or failed the RMS test (``max_rms``), where a
+    strip of 15 x 3 mm along the handle fitted it within 0-6° (README, four-arm section).
 
     Raises:
         InvalidInputError: a ``window`` that is not two lengths > 0.
     """
-    if window is not None and not (len(window) == 2 and all(np.isfinite(v) and v > 0 for v in window)):
-        raise InvalidInputError(f"window must be (along, across) > 0 [m] or None, got {window}")
+    check_window(window)
     r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
     r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
     h, w = points.shape[:2]

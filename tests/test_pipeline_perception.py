@@ -122,7 +122,7 @@ def _rolled_bar(theta, width=0.025, thickness=0.012, x0=0.45, half_length=0.075)
 def test_a_strip_along_a_rolled_handle_finds_its_face_where_the_disk_does_not(cell):
     """A handle 25 x 12 mm rolled 45° onto its edge (as wrenches leaning on a neighbour lie in the four-arm
     bins), the network's top-down grasp at its footprint's middle, closing across it: the 8 mm disk reaches
-    over the narrow face and fits a plane more than 4° flatter than the broad face (4.8° here, 7-16° on the
+    over the narrow face and fits a plane more than 4° flatter than the broad face (4.8° here, 4-21° on the
     four-arm bins' images of such wrenches); the strip along the handle (15 mm along, 3 mm across) fits the
     broad face within 1°."""
     theta = np.radians(45.0)
@@ -142,9 +142,13 @@ def test_a_strip_along_a_rolled_handle_finds_its_face_where_the_disk_does_not(ce
     flat, _ = _rolled_bar(0.0)
     g0 = Grasp((0.45, 0.0, 0.012), np.pi / 2, 0.02)
     assert tilt_to_surface(g0, _points(cell, flat), cell.camera, window=(0.015, 0.003)) is g0
+    from lgp_binpick.pipeline import PipelineConfig
+
     for bad in ((0.015,), (0.015, 0.0), (np.nan, 0.003)):
         with pytest.raises(InvalidInputError, match="window"):
             tilt_to_surface(g, pts, cell.camera, window=bad)
+        with pytest.raises(InvalidInputError, match="tilt_window"):
+            PipelineConfig(tilt_grasps=True, tilt_window=bad)
 
 
 def test_flat_or_steep_surfaces(cell):
