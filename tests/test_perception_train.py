@@ -29,7 +29,17 @@ def test_short_training_lowers_the_loss(tmp_path):
         threads=1,
         augment=AugmentConfig(rotate=False),
     )
-    res = train(tmp_path / "d", tmp_path / "c.safetensors", cfg, progress=False)
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        rng_state = torch.random.get_rng_state()
+        res = train(tmp_path / "d", tmp_path / "c.safetensors", cfg, progress=False)
+        # the process's thread count and torch's global random state as they were (training used 1 thread)
+        assert torch.get_num_threads() == 2 and torch.equal(torch.random.get_rng_state(), rng_state)
+    finally:
+        torch.set_num_threads(before)
     assert res.success and res.checkpoint.is_file() and len(res.epochs) == 4
     losses = [e.train_loss for e in res.epochs]
     # mean training loss (same weighting, training mode) of the last epoch against the first

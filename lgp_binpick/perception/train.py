@@ -194,7 +194,20 @@ def train(
         init: checkpoint to start from (continued training / fine-tuning) instead of fresh weights
             drawn from ``config.seed``; its architecture must match the data (depth only, same input
             size, ``config.channels``). The optimiser and learning-rate schedule start afresh.
+
+    The process's torch thread count and global random state are left as they were: training sets
+    ``config.threads`` and seeds torch for itself only (a thread count left at 1 changed the detector's
+    float sums, and with them a later episode's grasps, in the test suite).
     """
+    threads = torch.get_num_threads()
+    try:
+        with torch.random.fork_rng(devices=[]):
+            return _train(data, out, config, val_data, progress, extra, init)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
     from tqdm import tqdm
 
     t_start = time.perf_counter()
