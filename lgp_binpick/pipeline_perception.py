@@ -202,7 +202,8 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
         InvalidInputError: a ``window`` that is not two lengths > 0.
     """
     check_window(window)
-    r, c, _ = project(camera, np.asarray(grasp.position, float)[None])
+    p = np.asarray(grasp.position, float)
+    r, c, _ = project(camera, p[None])
     r0, c0 = int(round(float(r[0]))), int(round(float(c[0])))
     h, w = points.shape[:2]
     if not (0 <= r0 < h and 0 <= c0 < w):
@@ -210,17 +211,15 @@ def tilt_to_surface(grasp: Grasp, points: np.ndarray, camera: CameraSpec, radius
     span = 12  # pixels: the disk's (8 mm) in the cells' images, with room to spare
     if window is not None:  # the strip's corners, in pixels from the grasp point
         ext = math.hypot(*window)
-        p0 = np.asarray(grasp.position, float)
-        rr, cc, _ = project(camera, np.array([p0 + (ext, 0.0, 0.0), p0 + (0.0, ext, 0.0)]))
+        rr, cc, _ = project(camera, np.array([p + (ext, 0.0, 0.0), p + (0.0, ext, 0.0)]))
         span = max(span, int(math.ceil(float(np.max(np.hypot(rr - r[0], cc - c[0]))))) + 1)
     patch = points[max(0, r0 - span):r0 + span + 1, max(0, c0 - span):c0 + span + 1].reshape(-1, 3)
-    off = patch[:, :2] - np.asarray(grasp.position[:2])
+    off = patch[:, :2] - p[:2]
     if window is None:
         near = np.linalg.norm(off, axis=1) <= radius
     else:
-        a = across_closing(grasp)[:2]
-        closing = np.array([-a[1], a[0]])  # the closing direction in the table plane
-        near = (np.abs(off @ a) <= window[0]) & (np.abs(off @ closing) <= window[1])
+        closing = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+        near = (np.abs(off @ across_closing(grasp)) <= window[0]) & (np.abs(off @ closing) <= window[1])
     P = patch[near & np.isfinite(patch).all(axis=1)]
     if len(P) < 8:
         return grasp
