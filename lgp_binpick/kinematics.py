@@ -11,6 +11,7 @@ An unreachable pose is a failed :class:`IKResult` carrying its residual, never a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -34,6 +35,14 @@ class IKConfig:
         restarts: random restarts after the seeded attempt.
         damping: lambda of the damped least squares [-].
         max_step: largest joint step per iteration [rad].
+        stall_after: give an attempt up after this many iterations once its error (position [m] plus
+            rotation [rad]) fell by less than ``1 - stall_ratio`` over the last ``stall_window`` iterations:
+            an attempt stuck at a joint limit or short of a pose out of reach; None: every attempt runs to
+            ``max_iterations``. An attempt is a prefix of the plain one, so a success under the rule is the
+            plain success to the bit; a converging attempt rarely stalls first (at 12, 5 and 0.9, on the
+            3 763 IK solves of the task level of 50 four-arm rounds: 2 of the 3 267 successes given up, 30 %
+            of the iterations saved; 1 of 2 174 on top-down poses over the bin from home).
+        stall_window, stall_ratio: the rule's span [iterations] and ratio [-].
     """
 
     position_tol: float = 1e-5
@@ -42,10 +51,17 @@ class IKConfig:
     restarts: int = 8
     damping: float = 1e-3
     max_step: float = 0.4
+    stall_after: int | None = None
+    stall_window: int = 5
+    stall_ratio: float = 0.9
 
     def __post_init__(self):
         if self.position_tol <= 0 or self.rotation_tol <= 0 or self.max_iterations < 1 or self.restarts < 0:
             raise InvalidInputError(f"invalid IK config {self}")
+        if self.stall_window < 1 or not 0.0 < self.stall_ratio < 1.0 or (
+                self.stall_after is not None and self.stall_after < self.stall_window):
+            raise InvalidInputError(f"invalid IK stall rule in {self}: stall_window >= 1, 0 < stall_ratio < 1 "
+                                    "and stall_after >= stall_window (or None)")
 
 
 @dataclass(frozen=True)
@@ -112,33 +128,48 @@ def solve_ik(
     seed = a.home if q_seed is None else workcell.check_q(q_seed, f"IK seed of arm {a.name}", size=7)
     best = None
     total_it = 0
-    lam2 = config.damping**2
+    # the loop's arithmetic is spelled for speed (numpy calls on 6- and 7-vectors cost more than the
+    # kinematics); its values are those of the plain form: np.clip as np.minimum(np.maximum()), norms as
+    # the square root of the vector's dot product, as np.linalg.norm computes them
+    lam2_eye = config.damping**2 * np.eye(6)
+    lo_in, hi_in = lo + 1e-12, hi - 1e-12
+    ptol, rtol, max_step = config.position_tol, config.rotation_tol, config.max_step
+    stall, window, ratio = config.stall_after, config.stall_window, config.stall_ratio
+    solve = np.linalg.solve
     for attempt in range(config.restarts + 1):
-        q = np.clip(seed if attempt == 0 else rng.uniform(lo, hi), lo, hi).copy()
+        q = np.minimum(np.maximum(seed if attempt == 0 else rng.uniform(lo, hi), lo), hi)
+        history = []
         it = 0
         for it in range(config.max_iterations):  # noqa: B007 (used after the loop)
             pin.forwardKinematics(m, d, q)
             T = pin.updateFramePlacement(m, d, fid)
             err = pin.log6(T.actInv(target)).vector
-            pe, re = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-            if pe < config.position_tol and re < config.rotation_tol:
+            ep, er = err[:3], err[3:]
+            pe, re = math.sqrt(ep.dot(ep)), math.sqrt(er.dot(er))
+            if pe < ptol and re < rtol:
                 break
+            if stall is not None:
+                history.append(pe + re)
+                if it >= stall and history[it] > ratio * history[it - window]:
+                    break
             J = pin.computeFrameJacobian(m, d, q, fid, pin.ReferenceFrame.LOCAL)
-            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
+            dq = J.T @ solve(J @ J.T + lam2_eye, err)
             # joints at a limit that the step pushes further out are frozen and the step re-solved without
             # them (an active set); plain clipping would stall the iteration at the limit
-            for _ in range(3):
-                blocked = ((q <= lo + 1e-12) & (dq < 0)) | ((q >= hi - 1e-12) & (dq > 0))
-                if not blocked.any():
-                    break
-                J[:, blocked] = 0.0
-                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
-            n = np.max(np.abs(dq))
-            if n > config.max_step:
-                dq *= config.max_step / n
-            q = np.clip(q + dq, lo, hi)
+            at_lo, at_hi = q <= lo_in, q >= hi_in
+            if at_lo.any() or at_hi.any():
+                for _ in range(3):
+                    blocked = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
+                    if not blocked.any():
+                        break
+                    J[:, blocked] = 0.0
+                    dq = J.T @ solve(J @ J.T + lam2_eye, err)
+            n = np.abs(dq).max()
+            if n > max_step:
+                dq *= max_step / n
+            q = np.minimum(np.maximum(q + dq, lo), hi)
         total_it += it + 1
-        ok = pe < config.position_tol and re < config.rotation_tol
+        ok = pe < ptol and re < rtol
         if best is None or (pe + re) < (best[1] + best[2]):
             best = (q.copy(), pe, re)
         if ok:

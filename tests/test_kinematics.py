@@ -56,6 +56,45 @@ def test_ik_of_an_unreachable_pose_is_a_failed_result_with_its_residual(dual):
     assert np.all(r.q >= lo) and np.all(r.q <= hi)
 
 
+def test_the_stall_rule_gives_up_failing_attempts_early_and_keeps_the_solved_ones(dual):
+    """IKConfig.stall_after on top-down poses over the bin, from home (the reachability test's case): an
+    attempt is a prefix of the plain one, so every solve the rule lets succeed is the plain solve to the bit;
+    it keeps at least 99 % of the plain successes, spends a quarter fewer iterations, and a pose out of
+    reach fails after fewer than half the plain iterations."""
+    from lgp_binpick.transforms import grasp_rotation
+
+    plain = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0)
+    stall = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0, stall_after=12)
+    rng = np.random.default_rng(3)
+    (cx, cy), (lx, ly, _) = dual.spec.bin.center, dual.spec.bin.inner_size
+    solved = kept = it0 = it1 = 0
+    for i in range(200):
+        T = np.eye(4)
+        T[:3, :3] = grasp_rotation([0, 0, -1], rng.uniform(-np.pi, np.pi))
+        T[:3, 3] = (cx + rng.uniform(-lx / 2, lx / 2), cy + rng.uniform(-ly / 2, ly / 2), dual.spec.table_top + rng.uniform(0.02, 0.2))
+        r0, r1 = solve_ik(dual, i % 2, T, None, plain), solve_ik(dual, i % 2, T, None, stall)
+        it0, it1 = it0 + r0.iterations, it1 + r1.iterations
+        assert r1.iterations <= r0.iterations
+        if r1.success:
+            assert r0.success and np.array_equal(r1.q, r0.q) and r1.iterations == r0.iterations
+        solved, kept = solved + r0.success, kept + r1.success
+    assert solved >= 100 and kept >= 0.99 * solved, (kept, solved)
+    assert it1 < 0.75 * it0, (it1, it0)
+    # 1.5 m in front of arm 0's base (reach 0.855 m): every attempt stalls short of it
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [1.5, -0.5, 0.3]
+    with_restarts = {"restarts": 2}
+    r0 = solve_ik(dual, 0, T, config=IKConfig(max_iterations=40, **with_restarts))
+    r1 = solve_ik(dual, 0, T, config=IKConfig(max_iterations=40, stall_after=12, **with_restarts))
+    assert not r0.success and not r1.success and r1.attempts == r0.attempts == 3
+    assert r0.iterations == 3 * 40 and r1.iterations < r0.iterations / 2
+    assert r1.position_error > 0.3
+    for bad in ({"stall_after": 3}, {"stall_window": 0}, {"stall_ratio": 1.0}, {"stall_ratio": 0.0}):
+        with pytest.raises(InvalidInputError, match="stall"):
+            IKConfig(**bad)
+
+
 def test_ik_rejects_nan_targets_and_bad_seeds(dual):
     T = np.eye(4)
     T[0, 3] = np.nan

@@ -98,7 +98,8 @@ class ActionSpaceConfig:
         grasps_per_object: at most this many grasps per object go to IK [-] (best quality first, spread out).
         grasp_spacing: smallest distance between two kept grasps of one object [m].
         min_separation: smallest distance between the grasps of two arms in one joint action [m].
-        ik: IK settings of the reachability test (few restarts: failing fast matters more than rescuing).
+        ik: IK settings of the reachability test (few restarts: failing fast matters more than rescuing;
+            an attempt that stalls is given up after 12 iterations, :attr:`IKConfig.stall_after`).
         reach: TCP targets farther than this from an arm's shoulder are rejected without IK [m].
         cache_resolution: grasp poses closer than this share a cache entry [m] (and [rad] for the yaw / 10).
         check_segments: joint feasibility also checks the lift configurations and the descend and lift
@@ -109,7 +110,7 @@ class ActionSpaceConfig:
             branches from seeded random starts), each a candidate of its own [-], computed only when a policy
             finds no joint action of all arms (:meth:`ActionSpace.expand_variants`); 0: one per grasp. More
             arms over one bin need them: their links, more often than their hands, are what collide.
-        lift_ik: IK settings of the lift and drop configurations.
+        lift_ik: IK settings of the lift and drop configurations (stalled attempts given up as in ``ik``).
         stagger: a joint action whose arms cannot descend, grasp and lift together may still be feasible
             with the arms in two waves: the second wave starts its approach ``stagger_steps`` phases after
             the first (:meth:`ActionSpace.schedule`). Off by default; policies try simultaneous actions first.
@@ -127,13 +128,13 @@ class ActionSpaceConfig:
     grasps_per_object: int = 3
     grasp_spacing: float = 0.025
     min_separation: float = 0.08
-    ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0)
+    ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=40, restarts=0, stall_after=12)
     reach: float = PANDA_REACH
     cache_resolution: float = 5e-4
     check_segments: bool = True
     segment_resolution: float = 0.05
     configuration_variants: int = 0
-    lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2)
+    lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2, stall_after=12)
     stagger: bool = False
     stagger_steps: int = 5
     check_closing: bool = False
