@@ -21,11 +21,19 @@
 
 Counters (``checks``, ``pairwise_checks``, ``motion_checks``, ``prefilter_accepts``) count the states
 checked.
+
+Inside ``with checker.remembering():`` :meth:`CollisionChecker.is_valid` keeps its verdicts by configuration
+(bit for bit) and answers a configuration it has checked from memory (counted in ``remembered``, not in
+``checks``). A sampling query checks many states twice (the planner's edges, then the re-check of its
+path at the same resolution; the shortcuts' segments); the planner turns it on for one query, in which the
+geometry does not change. Nothing else may move geometry (fingers, carried shapes, pairs, margins) inside.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import functools
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import coal
@@ -87,6 +95,8 @@ class CollisionChecker:
         self.pairwise_checks = 0
         self.motion_checks = 0
         self.prefilter_accepts = 0
+        self.remembered = 0
+        self._memo: dict[bytes, bool] | None = None
         self._convex: pin.GeometryModel | None = None
         self._capsules: pin.GeometryModel | None = None
         self.capsule_prefilter = bool(capsule_prefilter)
@@ -100,7 +110,21 @@ class CollisionChecker:
         self.broadphase = self._broadphase_type(self.model, self.geom_model, self.geom_data)
 
     def reset_counters(self) -> None:
-        self.checks = self.pairwise_checks = self.motion_checks = self.prefilter_accepts = 0
+        self.checks = self.pairwise_checks = self.motion_checks = self.prefilter_accepts = self.remembered = 0
+
+    @contextlib.contextmanager
+    def remembering(self) -> Iterator[CollisionChecker]:
+        """A scope in which :meth:`is_valid` answers configurations it checked before in the scope from
+        memory (exact: keyed by the configuration's bytes). The geometry must not change in the scope
+        (gripper openings, carried shapes, active pairs, margins). Nested scopes share the outer memory."""
+        if self._memo is not None:
+            yield self
+            return
+        self._memo = {}
+        try:
+            yield self
+        finally:
+            self._memo = None
 
     def set_pair_active(self, name1: str, name2: str, active: bool) -> int:
         """Enable or disable every pair between geometries whose names start with ``name1`` and ``name2``.
@@ -126,12 +150,23 @@ class CollisionChecker:
         With the capsule prefilter on, a state whose capsules are all apart is accepted at once (exact,
         because each capsule contains its link); any other state gets the exact mesh check.
         """
-        self.checks += 1
         q = np.asarray(q, float)
+        memo = self._memo
+        if memo is not None:
+            key = q.tobytes()
+            hit = memo.get(key)
+            if hit is not None:
+                self.remembered += 1
+                return hit
+        self.checks += 1
         if self.capsule_prefilter and self.capsules_free(q):
             self.prefilter_accepts += 1
-            return True
-        return not pin.computeCollisions(self.model, self.data, self.broadphase, q, True)
+            ok = True
+        else:
+            ok = not pin.computeCollisions(self.model, self.data, self.broadphase, q, True)
+        if memo is not None:
+            memo[key] = ok
+        return ok
 
     def capsules_free(self, q) -> bool:
         """Whether no active pair of enclosing capsules collides at ``q`` (implies :meth:`is_valid`)."""
@@ -201,8 +236,9 @@ class CollisionChecker:
         if check_ends and (not self.is_valid(q0) or not self.is_valid(q1)):
             return False
         # van der Corput order: midpoints first
+        dq = q1 - q0
         for i in _bisection_order(n):
-            if not self.is_valid(q0 + (q1 - q0) * (i / n)):
+            if not self.is_valid(q0 + dq * (i / n)):
                 return False
         return True
 
@@ -422,8 +458,10 @@ def geometry_vertices(geometry) -> np.ndarray:
     raise TypeError(f"no vertices for a {type(geometry).__name__}")
 
 
-def _bisection_order(n: int) -> list[int]:
-    """Indices 1..n-1 in bisection order (midpoint first), so that a collision is found early."""
+@functools.lru_cache(maxsize=512)
+def _bisection_order(n: int) -> tuple[int, ...]:
+    """Indices 1..n-1 in bisection order (midpoint first), so that a collision is found early (cached:
+    every motion check asks for it)."""
     out: list[int] = []
     seen = {0, n}
     step = n
@@ -438,4 +476,4 @@ def _bisection_order(n: int) -> list[int]:
             k += step
         step = half
     out.extend(i for i in range(1, n) if i not in seen)
-    return out
+    return tuple(out)

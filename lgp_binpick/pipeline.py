@@ -656,8 +656,7 @@ def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, sh
     straight up from where they lay apart in the bin: the real objects do not touch the other hands there,
     so a capsule that does is larger than its object. Each step scales the offending capsules by ``shrink``;
     after ``steps`` they are left at the last size. Returns the sizes set."""
-    hits = checker.colliding_pairs(q)
-    bad = [k for k in shapes if any(f"{workcell.arm(k).name}/{CARRIED}" in pair for pair in hits)]
+    bad = _carried_colliding(checker, workcell, q, shapes)
     out = dict(shapes)
     for i in range(1, steps + 1):
         if not bad or checker.is_valid(q):
@@ -667,6 +666,32 @@ def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, sh
             out[k] = (lo * shrink ** i, hi * shrink ** i, max(r * shrink ** i, 1e-4))
             set_carried(checker, workcell, k, *out[k])
     return out
+
+
+def _carried_colliding(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, arms) -> list[int]:
+    """The arms among ``arms`` whose carried capsule is in a colliding active pair of ``checker`` at ``q``
+    (each such pair tested exactly, with its security margin, as :meth:`CollisionChecker.colliding_pairs`
+    tests every pair)."""
+    import pinocchio as pin
+
+    gm, gd = checker.geom_model, checker.geom_data
+    ids = {}
+    for k in arms:
+        name = f"{workcell.arm(k).name}/{CARRIED}"
+        if gm.existGeometryName(name):
+            ids[gm.getGeometryId(name)] = k
+    # the pairs of the carried capsules (the checker's pairs do not change; looked up once per set of arms)
+    cache = checker.__dict__.setdefault("_carried_pairs", {})
+    key = (tuple(sorted(ids)), len(gm.collisionPairs))
+    if key not in cache:
+        cache[key] = [(i, [ids[g] for g in (cp.first, cp.second) if g in ids])
+                      for i, cp in enumerate(gm.collisionPairs) if cp.first in ids or cp.second in ids]
+    pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q, float))
+    bad: set[int] = set()
+    for i, ks in cache[key]:
+        if gd.activeCollisionPairs[i] and not set(ks) <= bad and pin.computeCollision(gm, gd, i):
+            bad.update(ks)
+    return [k for k in arms if k in bad]
 
 
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
@@ -866,18 +891,19 @@ class LinearRoundPlanner:
                 continue  # holds
             qa, qb = w.compose(a, arms), w.compose(b, arms)
             checker, sampler = self._checkers(arms if name == "transfer" else (), grasps, start=qa)
-            if checker.motion_valid(qa, qb, self.resolution) and (
-                    self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
-                continue
-            if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)):
-                return PlanResult(False, PlanStatus.COLLISION, phase=name,
-                                  timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
-                                              "sample": t_sample})
-            from lgp_binpick.motion.sampling import PlannerConfig
+            with checker.remembering():  # the step's geometry is set; see _plan_staggered
+                if checker.motion_valid(qa, qb, self.resolution) and (
+                        self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
+                    continue
+                if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)):
+                    return PlanResult(False, PlanStatus.COLLISION, phase=name,
+                                      timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
+                                                  "sample": t_sample})
+                from lgp_binpick.motion.sampling import PlannerConfig
 
-            ts = time.perf_counter()
-            r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
-            t_sample += (time.perf_counter() - ts) * 1e3
+                ts = time.perf_counter()
+                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+                t_sample += (time.perf_counter() - ts) * 1e3
             if not r.success:
                 return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
                                   timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
@@ -963,20 +989,22 @@ class LinearRoundPlanner:
                 if not checker.is_valid(qa):
                     return failed(PlanStatus.COLLISION, name)
                 continue
-            if checker.motion_valid(qa, qb, self.resolution) and (
-                    self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
-                continue
-            if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
-                return failed(PlanStatus.COLLISION, name)
-            from lgp_binpick.motion.sampling import PlannerConfig
+            # the step's geometry is set: the sampler repeats the straight segment's and the ends' checks
+            with checker.remembering():
+                if checker.motion_valid(qa, qb, self.resolution) and (
+                        self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
+                    continue
+                if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
+                    return failed(PlanStatus.COLLISION, name)
+                from lgp_binpick.motion.sampling import PlannerConfig
 
-            # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
-            moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
-            sub = tuple(arms[j] for j in moving)
-            cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
-            ts = time.perf_counter()
-            r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
-            t_sample += (time.perf_counter() - ts) * 1e3
+                # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
+                moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
+                sub = tuple(arms[j] for j in moving)
+                cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
+                ts = time.perf_counter()
+                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+                t_sample += (time.perf_counter() - ts) * 1e3
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
                 return failed(PlanStatus.PLANNER_FAILED, name)

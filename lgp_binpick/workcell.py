@@ -336,6 +336,8 @@ class Workcell:
         opening = float(opening)
         if not (0.0 <= opening <= 2 * PANDA_FINGER_TRAVEL + 1e-12) or not np.isfinite(opening):
             raise InvalidInputError(f"gripper opening of arm {a.name} must be in [0, 0.08] m, got {opening}")
+        if opening == self._gripper_opening[a.index]:
+            return  # the fingers stand there already (the placements below depend on the opening only)
         d = opening / 2
         y_hand = self._hand_y_in_joint(a)
         for gid, T0, sign in self._finger_geoms[a.index]:

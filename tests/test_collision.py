@@ -49,6 +49,33 @@ def test_broadphase_equals_pairwise_on_random_states(cell, n, request, rng):
     assert c.checks == n and c.pairwise_checks == n
 
 
+def test_remembered_verdicts_are_the_exact_ones_and_end_with_their_scope(dual, rng):
+    """Inside ``remembering()`` a configuration checked before is answered from memory (counted apart), with
+    the verdict the exact pairwise test gives; the memory is per configuration bit for bit, shared by nested
+    scopes and gone after the scope, so a changed gripper is seen again."""
+    c = CollisionChecker(dual)
+    qs = [dual.random_configuration(rng) for _ in range(80)]
+    truth = [c.is_valid_pairwise(q) for q in qs]
+    assert 0 < sum(truth) < len(truth)
+    with c.remembering():
+        assert [c.is_valid(q) for q in qs] == truth
+        assert c.checks == len(qs) and c.remembered == 0
+        with c.remembering():  # nested: the same memory
+            assert [c.is_valid(q.copy()) for q in qs] == truth
+        assert c.checks == len(qs) and c.remembered == len(qs)
+        nudged = qs[0] + 1e-12  # another configuration, checked anew
+        assert c.is_valid(nudged) == c.is_valid_pairwise(nudged)
+        assert c.checks == len(qs) + 1
+    # outside the scope every call checks; a finger moved after the scope is seen
+    q = _hands_apart(dual, 0.5)
+    with c.remembering():
+        assert c.is_valid(q)
+    n = c.checks
+    assert c.is_valid(q) and c.checks == n + 1 and c.remembered == len(qs)
+    c.reset_counters()
+    assert c.remembered == 0
+
+
 @pytest.mark.parametrize("cell", ["single", "dual", "quad"])
 def test_home_is_collision_free(cell, request):
     w: Workcell = request.getfixturevalue(cell)

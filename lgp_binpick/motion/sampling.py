@@ -291,7 +291,14 @@ class SamplingPlanner:
 
         Raises:
             InvalidInputError, JointLimitError, CollisionError: bad input (see :meth:`validate_query`).
+
+        The checker remembers its verdicts for the query (:meth:`CollisionChecker.remembering`): the
+        re-check of the path and the shortcuts' segments repeat states the planner has checked.
         """
+        with self.checker.remembering():
+            return self._query(start, goal, arms, q_rest, config)
+
+    def _query(self, start, goal, arms, q_rest, config) -> PlanResult:
         cfg = config if config is not None else self.config
         start, goal, arms, q_rest = self.validate_query(start, goal, arms, q_rest)
         w, chk = self.workcell, self.checker
