@@ -82,6 +82,10 @@ class PipelineConfig:
             optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
             valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
         sampling_time: time limit of one OMPL query [s].
+        sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
+            ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
+            0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
+            too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
@@ -194,6 +198,7 @@ class PipelineConfig:
     max_fallback_attempts: int = 3
     max_actions: int = 4
     sampling_time: float = 0.25
+    sampling_resolution: float | None = None
     arm_margin: float = 0.01
     max_object_failures: int = 2
     failed_radius: float = 0.02
@@ -235,6 +240,7 @@ class PipelineConfig:
         if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
         check_carry_speed(self.carry_speed)
+        check_sampling_resolution(self.sampling_resolution)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -708,6 +714,13 @@ def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecke
     return chk
 
 
+def check_sampling_resolution(resolution: float | None) -> None:
+    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``resolution`` is None or a joint step > 0
+    [rad] (``PipelineConfig.sampling_resolution``, ``LinearRoundPlanner(sampling_resolution=...)``)."""
+    if resolution is not None and not (np.isfinite(resolution) and resolution > 0):
+        raise InvalidInputError(f"sampling_resolution must be a joint step > 0 [rad] or None, got {resolution}")
+
+
 def check_carry_speed(carry_speed: float | None) -> None:
     """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``carry_speed`` is None or a fraction of
     the joint limits in (0, 1] (``PipelineConfig.carry_speed``, ``LinearRoundPlanner(carry_speed=...)``)."""
@@ -729,6 +742,8 @@ class LinearRoundPlanner:
         speed: fraction of the velocity and acceleration limits [-].
         resolution: collision-check resolution [rad].
         hold: duration of the gripper close and open phases [s].
+        sampling_resolution: the resolution the sampled steps' OMPL queries search at [rad] (their
+            ``PlannerConfig.search_resolution``; None: the planner's resolution).
         carry_speed: fraction of the limits for the segments in which an arm holds its object off the
             floor (``lift``, ``transfer``; in a staggered round, every step in which some arm lifts or
             transfers); None: ``speed``. A pinched object swings about the closing axis under the hand's
@@ -739,8 +754,10 @@ class LinearRoundPlanner:
                  hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
-                 fit_carried: bool = False, carry_speed: float | None = None):
+                 fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None):
         check_carry_speed(carry_speed)
+        check_sampling_resolution(sampling_resolution)
+        self.sampling_resolution = None if sampling_resolution is None else float(sampling_resolution)
         self.carry_speed = None if carry_speed is None else float(carry_speed)
         self.carry = carry
         self.carry_shape = carry_shape
@@ -758,6 +775,10 @@ class LinearRoundPlanner:
 
     #: the phases in which an arm holds its object off the floor
     CARRY_PHASES = ("lift", "transfer")
+
+    def _sampling_resolution(self) -> dict:
+        """The OMPL query's search resolution, if set (else the planner config's resolution)."""
+        return {} if self.sampling_resolution is None else {"search_resolution": self.sampling_resolution}
 
     def phase_speed(self, name: str) -> float:
         """The fraction of the limits a segment named ``name`` is timed at: ``carry_speed`` where one of its
@@ -902,7 +923,7 @@ class LinearRoundPlanner:
                 from lgp_binpick.motion.sampling import PlannerConfig
 
                 ts = time.perf_counter()
-                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), **self._sampling_resolution()))
                 t_sample += (time.perf_counter() - ts) * 1e3
             if not r.success:
                 return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
@@ -1003,7 +1024,7 @@ class LinearRoundPlanner:
                 sub = tuple(arms[j] for j in moving)
                 cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
                 ts = time.perf_counter()
-                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths)))
+                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), **self._sampling_resolution()))
                 t_sample += (time.perf_counter() - ts) * 1e3
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
@@ -1215,7 +1236,8 @@ class Pipeline:
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
                                     arm_margin=self.config.arm_margin,
                                     carry_shape=self._carried_shape if self.config.carry_from_image else None,
-                                    fit_carried=self.config.fit_carried, carry_speed=self.config.carry_speed)
+                                    fit_carried=self.config.fit_carried, carry_speed=self.config.carry_speed,
+                                    sampling_resolution=self.config.sampling_resolution)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner

@@ -350,9 +350,12 @@ class Workcell:
         return float(self._gripper_opening[self.arm(arm).index])
 
     def _hand_y_in_joint(self, a: ArmInfo) -> np.ndarray:
-        """Direction of the hand's y axis (finger travel) in the frame of the hand's parent joint."""
-        f = self.model.frames[a.hand_frame_id]
-        return f.placement.rotation[:, 1]
+        """Direction of the hand's y axis (finger travel) in the frame of the hand's parent joint (read
+        once per arm: the model's frames do not move)."""
+        cache = self.__dict__.setdefault("_hand_y", {})
+        if a.index not in cache:
+            cache[a.index] = np.array(self.model.frames[a.hand_frame_id].placement.rotation[:, 1])
+        return cache[a.index]
 
     # ------------------------------------------------------------------------------------- collisions
     def collision_checker(self, **kwargs):

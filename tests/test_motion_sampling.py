@@ -115,6 +115,32 @@ def test_simplification_off_returns_raw(dual):
     np.testing.assert_array_equal(r.path.q, r.path_raw.q)
 
 
+def test_a_coarser_search_returns_paths_valid_at_the_resolution(dual):
+    """PlannerConfig.search_resolution: the search and its shortcuts check coarser steps, but every path
+    returned walks clean at the 0.02 rad resolution (re-walked here state by state), also when the search's
+    steps are so coarse that its paths cut through obstacles and the query is simplified or searched again
+    at the resolution; over the queries the coarse search checks fewer states than the fine one."""
+    w, checker = dual
+    planner = SamplingPlanner(w, checker)
+    checks = {None: 0, 0.05: 0, 0.5: 0}
+    redone = 0
+    for seed in range(6):
+        arms = (0,) if seed % 2 == 0 else (0, 1)
+        start, goal = _hard_query(w, checker, arms, seed=20 + seed)
+        for sr in checks:
+            r = planner.plan(start, goal, arms, config=PlannerConfig(time_limit=5.0, seed=seed, search_resolution=sr, resolution=RES))
+            assert r.success, (seed, sr, r.status, r.message)
+            _walk_ok(w, checker, r.path, arms, start, goal)
+            if sr is None:  # with a coarser search the raw path is the search's, checked at its steps
+                _walk_ok(w, checker, r.path_raw, arms, start, goal)
+            checks[sr] += r.checks
+            redone += "again" in r.message
+    assert checks[0.05] < checks[None], checks
+    assert redone >= 1  # at 0.5 rad some search passed what 0.02 rad does not
+    with pytest.raises(InvalidInputError, match="search_resolution"):
+        PlannerConfig(search_resolution=0.0)
+
+
 def test_timeout_is_a_failed_result(dual):
     w, checker = dual
     # a two-arm query whose straight motion collides cannot be solved in the 1 ms OMPL is given

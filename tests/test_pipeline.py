@@ -788,12 +788,15 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
 
 
 @pytest.mark.skipif(not HAS_SIM, reason="needs MuJoCo")
-def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
+@pytest.mark.parametrize("sampling_resolution", [None, 0.05], ids=["search-0.02", "search-0.05"])
+def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolution):
     """Four-arm bin 0, trial 0 (the experiment's `quality/stagger/tilt/carry/seen/look/fit` arm): its
     simultaneous round samples some segments. TOPPRA's spline through a sampled path cuts the path's
     corners; unchecked, it made arm 1's link 6 touch the hand of arm 3 waiting at home in MuJoCo (0.7 mm
     deep; the records of four-arm-80-best3). Re-checked, the executed round has no contact between arms or
-    with the cell, and every sample of every segment is collision-free on the exact meshes."""
+    with the cell, and every sample of every segment is collision-free on the exact meshes; also with the
+    OMPL queries searching at 0.05 rad (``sampling_resolution``, ``/coarse``). A resolution that is not a
+    positive step is refused."""
     from lgp_binpick.collision import CollisionChecker
     from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.perception.detector import shipped_checkpoint
@@ -803,8 +806,9 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
     cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
                          carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, second_look=True,
-                         action_space=ActionSpaceConfig(stagger=True))
+                         action_space=ActionSpaceConfig(stagger=True), sampling_resolution=sampling_resolution)
     pipe = Pipeline(load_sized_problem("four_arm", 0), cfg, seed=episode_seed(0, 0))
+    assert pipe._linear.sampling_resolution == sampling_resolution
     rec = pipe.run()
     r = rec.rounds_detail[0]
     assert r.status == "executed" and len(r.arms) >= 3 and not r.delays  # all at once
@@ -817,6 +821,9 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco():
     for seg in plan.segments:
         for q in seg.trajectory.q:
             assert exact.is_valid(w.compose(q, plan.arms)), seg.phase
+    for bad in (0.0, -0.05, float("nan")):
+        with pytest.raises(InvalidInputError, match="sampling_resolution"):
+            PipelineConfig(sampling_resolution=bad)
 
 
 def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_of_mass():

@@ -96,6 +96,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "gentle": (("pipeline", "carry_speed", 0.25),),
     # grasps far from their object's seen centre of mass ranked down: quality / (1 + (lever / 5 cm)^2)
     "balance": (("pipeline", "balance_length", 0.05),),
+    # the OMPL queries search at the round's own 0.05 rad (their paths re-checked at the planner's 0.02 rad)
+    "coarse": (("pipeline", "sampling_resolution", 0.05),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }

@@ -24,6 +24,7 @@ No OMPL object leaves this module: results are :class:`~lgp_binpick.types.JointP
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import time
@@ -136,7 +137,13 @@ class PlannerConfig:
         range: longest edge the tree planners add [rad] (joint-space Euclidean); 0 lets OMPL choose
             (a fifth of the space's extent: about 4 rad for two arms, 5.6 rad for four, too long in the
             crowded four-arm bin). Not used by BIT* and PRM*.
-        resolution: largest single-joint step between checked states of a motion [rad].
+        resolution: largest single-joint step between checked states of a motion [rad]: the returned path
+            is collision-free at it.
+        search_resolution: the resolution the search checks its edges and the simplifier its shortcuts at
+            [rad] (None: ``resolution``). With a coarser one the query checks fewer states; its path is then
+            re-checked at ``resolution``: the simplified path first, else the raw path (whose shortcuts are
+            then taken again at ``resolution``), and the query is searched again at ``resolution`` where the
+            raw path fails too. ``PlanResult.path_raw`` is then the search's path, checked at its steps.
         seed: seed of OMPL's random number generator (every sample of a query comes from it).
         simplify: shortcut the first path with OMPL's ``PathSimplifier`` (vertex reduction, partial
             shortcuts, collapsing close vertices: four rounds of fixed work, so the result does not depend on
@@ -153,6 +160,7 @@ class PlannerConfig:
     time_limit: float = 1.0
     range: float = 1.0
     resolution: float = 0.02
+    search_resolution: float | None = None
     seed: int = 0
     simplify: bool = True
     simplify_time: float = 0.5
@@ -168,6 +176,8 @@ class PlannerConfig:
             raise InvalidInputError(f"planner time_limit must be a positive number of seconds, got {self.time_limit}")
         if not self.resolution > 0:
             raise InvalidInputError(f"planner resolution must be > 0 rad, got {self.resolution}")
+        if self.search_resolution is not None and not (np.isfinite(self.search_resolution) and self.search_resolution > 0):
+            raise InvalidInputError(f"planner search_resolution must be > 0 rad or None, got {self.search_resolution}")
         if self.range < 0 or self.simplify_time < 0 or not 0 <= self.goal_bias <= 1:
             raise InvalidInputError(f"invalid planner settings: range={self.range}, simplify_time={self.simplify_time}, goal_bias={self.goal_bias}")
         if not isinstance(self.seed, int | np.integer) or self.seed < 0:
@@ -339,14 +349,17 @@ class SamplingPlanner:
         def state_valid(s) -> bool:
             return chk.is_valid(compose(s[0:n]))
 
+        res_search = res if cfg.search_resolution is None else cfg.search_resolution
+        res_now = [res_search]  # the motion validator's resolution (the search's, then for a re-simplification)
+
         def motion_valid(s1, s2) -> bool:
-            return chk.motion_valid(compose(s1[0:n]), compose(s2[0:n]), res, check_ends=False) and chk.is_valid(compose(s2[0:n]))
+            return chk.motion_valid(compose(s1[0:n]), compose(s2[0:n]), res_now[0], check_ends=False) and chk.is_valid(compose(s2[0:n]))
 
         si.setStateValidityChecker(state_valid)
         mv = FunctionMotionValidator(si, motion_valid)
         si.setMotionValidator(mv)
         # informs planners that reason about the segment resolution (not used for checking: mv does it)
-        space.setLongestValidSegmentFraction(min(1.0, res / max(space.getMaximumExtent(), 1e-9)))
+        space.setLongestValidSegmentFraction(min(1.0, res_search / max(space.getMaximumExtent(), 1e-9)))
         si.setup()
         s_start, s_goal = si.allocState(), si.allocState()
         for i in range(n):
@@ -395,9 +408,12 @@ class SamplingPlanner:
         raw_q = self._path_to_array(og_path, n)
         t_simp = 0.0
         q_final = raw_q
+        raw_og = None
         if cfg.simplify and len(raw_q) > 2:
             ts = time.perf_counter()
             simp = og.PathSimplifier(si, pdef.getGoal(), pdef.getOptimizationObjective())
+            if res_search != res:
+                raw_og = og.PathGeometric(og_path)  # kept to simplify again at the resolution (below)
             _simplify_fixed(simp, og_path, ts + cfg.simplify_time)
             t_simp = time.perf_counter() - ts
             q_final = self._path_to_array(og_path, n)
@@ -410,6 +426,33 @@ class SamplingPlanner:
         def valid(p: JointPath) -> bool:
             return chk.path_valid(np.stack([compose(x) for x in p.q]), res)
 
+        if res_search != res:
+            # searched at coarser steps: what is returned must pass the resolution. The simplified path first
+            # (then the raw one is not re-checked: ``path_raw`` is the search's, checked at its steps)
+            if path is not raw and valid(path):
+                return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
+            if not valid(raw):
+                log.info("%s: the path of the search at %.3f rad fails the re-check at %.3f rad; searching again at it",
+                         cfg.algorithm, res_search, res)
+                again = self._query(start, goal, arms, q_rest, dataclasses.replace(cfg, search_resolution=None))
+                return dataclasses.replace(again, time_total=time.perf_counter() - t0, checks=chk.checks - checks0,
+                                           message="searched again at the resolution: " + (again.message or again.status.value))
+            msg = ""
+            if raw_og is not None:
+                # its shortcuts were checked at the coarser steps: shortcut the raw path again at the resolution
+                ts = time.perf_counter()
+                res_now[0] = res
+                _simplify_fixed(simp, raw_og, ts + cfg.simplify_time)
+                t_simp += time.perf_counter() - ts
+                q_again = self._path_to_array(raw_og, n)
+                q_again[0], q_again[-1] = start, goal
+                log.info("%s: the path simplified at %.3f rad fails the re-check at %.3f rad; simplified again at it",
+                         cfg.algorithm, res_search, res)
+                if valid(JointPath(arms, q_again)):
+                    return done(PlanStatus.EXACT, raw, JointPath(arms, q_again), t_first[0], t_simp,
+                                msg="the path was simplified again at the resolution")
+                msg = "the simplified paths failed the re-check; the unsimplified path is returned"
+            return done(PlanStatus.EXACT, raw, raw, t_first[0], t_simp, msg)
         if not valid(raw):
             log.warning("%s returned a path that fails the re-check", cfg.algorithm)
             return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg="the planner's path failed the re-check")
