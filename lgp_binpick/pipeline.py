@@ -776,10 +776,6 @@ class LinearRoundPlanner:
     #: the phases in which an arm holds its object off the floor
     CARRY_PHASES = ("lift", "transfer")
 
-    def _sampling_resolution(self) -> dict:
-        """The OMPL query's search resolution, if set (else the planner config's resolution)."""
-        return {} if self.sampling_resolution is None else {"search_resolution": self.sampling_resolution}
-
     def phase_speed(self, name: str) -> float:
         """The fraction of the limits a segment named ``name`` is timed at: ``carry_speed`` where one of its
         phases (``transfer+approach``: each arm's) is in :data:`CARRY_PHASES` and ``carry_speed`` is set,
@@ -923,7 +919,7 @@ class LinearRoundPlanner:
                 from lgp_binpick.motion.sampling import PlannerConfig
 
                 ts = time.perf_counter()
-                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), **self._sampling_resolution()))
+                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), search_resolution=self.sampling_resolution))
                 t_sample += (time.perf_counter() - ts) * 1e3
             if not r.success:
                 return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
@@ -1024,7 +1020,7 @@ class LinearRoundPlanner:
                 sub = tuple(arms[j] for j in moving)
                 cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
                 ts = time.perf_counter()
-                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), **self._sampling_resolution()))
+                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), search_resolution=self.sampling_resolution))
                 t_sample += (time.perf_counter() - ts) * 1e3
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:

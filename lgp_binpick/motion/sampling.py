@@ -448,9 +448,9 @@ class SamplingPlanner:
                 q_again[0], q_again[-1] = start, goal
                 log.info("%s: the path simplified at %.3f rad fails the re-check at %.3f rad; simplified again at it",
                          cfg.algorithm, res_search, res)
-                if valid(JointPath(arms, q_again)):
-                    return done(PlanStatus.EXACT, raw, JointPath(arms, q_again), t_first[0], t_simp,
-                                msg="the path was simplified again at the resolution")
+                resimplified = JointPath(arms, q_again)
+                if valid(resimplified):
+                    return done(PlanStatus.EXACT, raw, resimplified, t_first[0], t_simp, msg="the path was simplified again at the resolution")
                 msg = "the simplified paths failed the re-check; the unsimplified path is returned"
             return done(PlanStatus.EXACT, raw, raw, t_first[0], t_simp, msg)
         if not valid(raw):
