@@ -212,14 +212,26 @@ class CollisionChecker:
         self.pairwise_checks += 1
         return not pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, float), True)
 
-    def colliding_pairs(self, q) -> list[tuple[str, str]]:
-        """Names of all colliding geometry pairs at ``q`` (exhaustive; for diagnostics)."""
-        pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, float), False)
-        out = []
-        for k, cp in enumerate(self.geom_model.collisionPairs):
-            if self.geom_data.activeCollisionPairs[k] and self.geom_data.collisionResults[k].isCollision():
-                out.append((self.geom_model.geometryObjects[cp.first].name, self.geom_model.geometryObjects[cp.second].name))
-        return out
+    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
+        """Names of all colliding geometry pairs at ``q`` (exhaustive; for diagnostics). With ``involving``
+        (geometry names; names the model does not have are ignored), only the active pairs with one of
+        those geometries are tested, each exactly with its security margin: the same pairs as the
+        exhaustive result has with them, for a fraction of its cost."""
+        gm, gd = self.geom_model, self.geom_data
+        q = np.asarray(q, float)
+        if involving is None:
+            pin.computeCollisions(self.model, self.data, gm, gd, q, False)
+            pairs = [k for k in range(len(gm.collisionPairs)) if gd.activeCollisionPairs[k] and gd.collisionResults[k].isCollision()]
+        else:
+            ids = frozenset(gm.getGeometryId(n) for n in involving if gm.existGeometryName(n))
+            # the pairs of those geometries (looked up once per set: a checker's pairs do not change)
+            cache = self.__dict__.setdefault("_pairs_involving", {})
+            if ids not in cache:
+                cache[ids] = [k for k, cp in enumerate(gm.collisionPairs) if cp.first in ids or cp.second in ids]
+            pin.updateGeometryPlacements(self.model, self.data, gm, gd, q)
+            pairs = [k for k in cache[ids] if gd.activeCollisionPairs[k] and pin.computeCollision(gm, gd, k)]
+        cps, gos = gm.collisionPairs, gm.geometryObjects
+        return [(gos[cps[k].first].name, gos[cps[k].second].name) for k in pairs]
 
     def motion_valid(self, q0, q1, resolution: float = 0.02, check_ends: bool = True) -> bool:
         """Whether the straight joint-space segment q0 -> q1 is collision-free.
@@ -357,9 +369,9 @@ class SubsetChecker(CollisionChecker):
         self._follow_fingers()
         return super().is_valid_pairwise(q)
 
-    def colliding_pairs(self, q) -> list[tuple[str, str]]:
+    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
         self._follow_fingers()
-        return super().colliding_pairs(q)
+        return super().colliding_pairs(q, involving)
 
 
 @dataclass(frozen=True)

@@ -662,7 +662,9 @@ def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, sh
     straight up from where they lay apart in the bin: the real objects do not touch the other hands there,
     so a capsule that does is larger than its object. Each step scales the offending capsules by ``shrink``;
     after ``steps`` they are left at the last size. Returns the sizes set."""
-    bad = _carried_colliding(checker, workcell, q, shapes)
+    names = {k: f"{workcell.arm(k).name}/{CARRIED}" for k in shapes}
+    hits = checker.colliding_pairs(q, involving=list(names.values()))  # only the capsules' pairs
+    bad = [k for k in shapes if any(names[k] in pair for pair in hits)]
     out = dict(shapes)
     for i in range(1, steps + 1):
         if not bad or checker.is_valid(q):
@@ -672,32 +674,6 @@ def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, sh
             out[k] = (lo * shrink ** i, hi * shrink ** i, max(r * shrink ** i, 1e-4))
             set_carried(checker, workcell, k, *out[k])
     return out
-
-
-def _carried_colliding(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, arms) -> list[int]:
-    """The arms among ``arms`` whose carried capsule is in a colliding active pair of ``checker`` at ``q``
-    (each such pair tested exactly, with its security margin, as :meth:`CollisionChecker.colliding_pairs`
-    tests every pair)."""
-    import pinocchio as pin
-
-    gm, gd = checker.geom_model, checker.geom_data
-    ids = {}
-    for k in arms:
-        name = f"{workcell.arm(k).name}/{CARRIED}"
-        if gm.existGeometryName(name):
-            ids[gm.getGeometryId(name)] = k
-    # the pairs of the carried capsules (the checker's pairs do not change; looked up once per set of arms)
-    cache = checker.__dict__.setdefault("_carried_pairs", {})
-    key = (tuple(sorted(ids)), len(gm.collisionPairs))
-    if key not in cache:
-        cache[key] = [(i, [ids[g] for g in (cp.first, cp.second) if g in ids])
-                      for i, cp in enumerate(gm.collisionPairs) if cp.first in ids or cp.second in ids]
-    pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q, float))
-    bad: set[int] = set()
-    for i, ks in cache[key]:
-        if gd.activeCollisionPairs[i] and not set(ks) <= bad and pin.computeCollision(gm, gd, i):
-            bad.update(ks)
-    return [k for k in arms if k in bad]
 
 
 def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
