@@ -206,7 +206,8 @@ def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
     a finger of each stands on the other's capsule line: each 22 cm capsule reaches into the other arm's
     finger, while the hands themselves (thin along y) do not touch; 30 cm apart all is clear. The capsules
     are not checked against each other. The carrying checker is never more permissive than the planning
-    checker (random states)."""
+    checker (random states), and ``colliding_pairs(q, involving=...)`` gives the capsules' pairs of the
+    exhaustive result."""
     from lgp_binpick.pipeline import CARRIED, carrying_checker, planning_checker
 
     plain = planning_checker(dual)
@@ -221,9 +222,15 @@ def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
             hits = carry.colliding_pairs(q)
             for k, other in (("a0", "a1/"), ("a1", "a0/")):  # each capsule against the other arm, not the capsule
                 assert any(f"{k}/{CARRIED}" in (a, b) and (a + b).count(CARRIED) == 1 and other in (a + b) for a, b in hits), hits
+            # only the pairs of given geometries: exactly those pairs of the exhaustive result
+            for names in ([f"a0/{CARRIED}"], [f"a1/{CARRIED}", "no/such_geometry"]):
+                assert carry.colliding_pairs(q, involving=names) == [p for p in hits if set(p) & set(names)]
+    names = [f"a0/{CARRIED}", f"a1/{CARRIED}"]
     for _ in range(300):
         q = dual.random_configuration(rng)
         assert plain.is_valid(q) or not carry.is_valid(q)
+        hits = carry.colliding_pairs(q)
+        assert carry.colliding_pairs(q, involving=names) == [p for p in hits if set(p) & set(names)]
     # the workcell's own geometry is untouched
     assert not any(CARRIED in g.name for g in dual.geom_model.geometryObjects)
 
