@@ -102,11 +102,12 @@ class BoxSpec:
 
 @dataclass(frozen=True)
 class BinSpec:
-    """An open box standing on the table.
+    """An open box standing on the table, or with a wall height of 0 an area of the flat table (the paper's
+    "objects lie on a flat surface"): no walls, the same floor, placement and bookkeeping.
 
     Attributes:
         center: (x, y) of the centre of the bin floor [m] (the floor is the table top).
-        inner_size: inner length (x), width (y) and wall height [m].
+        inner_size: inner length (x), width (y) and wall height [m] (0: no walls).
         wall_thickness: [m].
     """
 
@@ -115,9 +116,12 @@ class BinSpec:
     wall_thickness: float
 
     def walls(self, floor_z: float = 0.0) -> dict[str, BoxSpec]:
-        """The four walls as boxes, keyed ``wall_xneg``, ``wall_xpos``, ``wall_yneg``, ``wall_ypos``."""
+        """The four walls as boxes, keyed ``wall_xneg``, ``wall_xpos``, ``wall_yneg``, ``wall_ypos``; none for a
+        wall height of 0 (an area on the flat table)."""
         cx, cy = self.center
         lx, ly, h = self.inner_size
+        if h <= 0:
+            return {}
         t = self.wall_thickness
         z = floor_z + h / 2
         return {
@@ -346,7 +350,13 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
                         dz.num("wall_thickness", 0.01, positive=True))
         arms.append(ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", dof), zone))
     b = r.table("bin")
-    binspec = BinSpec(b.vec("center", 2), b.vec("inner_size", 3, positive=True), b.num("wall_thickness", positive=True))
+    inner = b.vec("inner_size", 3)
+    for i, what in enumerate(("length (x)", "width (y)")):
+        if inner[i] <= 0:
+            raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
+    if inner[2] < 0:
+        raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
+    binspec = BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
     c = r.table("camera")
     cam = CameraSpec(
         c.vec("position", 3),
