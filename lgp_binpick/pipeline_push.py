@@ -65,9 +65,12 @@ class WallPush:
 
 
 def _walls(bin_spec: BinSpec) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each bin wall's inner face as (a point on it, its inward unit normal), in the table plane."""
+    """Each bin wall's inner face as (a point on it, its inward unit normal), in the table plane; none for an
+    area of the flat table (wall height 0)."""
     cx, cy = bin_spec.center
-    lx, ly, _ = bin_spec.inner_size
+    lx, ly, h = bin_spec.inner_size
+    if h <= 0:
+        return {}
     return {
         "wall_xneg": (np.array([cx - lx / 2, cy]), np.array([1.0, 0.0])),
         "wall_xpos": (np.array([cx + lx / 2, cy]), np.array([-1.0, 0.0])),

@@ -130,6 +130,7 @@ def _dual_text() -> str:
         ("center = [0.45, 0.0]            #", "center = [1.25, 0.0]            #", "bin.center", "does not stand on the table"),
         ("wall_thickness = 0.01", 'wall_thickness = "thin"', "bin.wall_thickness", "number"),
         ("inner_size = [0.36, 0.44, 0.04]", "inner_size = [0.36, -0.44, 0.04]", "bin.inner_size[1]", "positive"),
+        ("inner_size = [0.36, 0.44, 0.04]", "inner_size = [0.36, 0.44, -0.04]", "bin.inner_size[2]", ">= 0 [m] (0: an area"),
         ("fovy_deg = 40.0", "fovy_deg = 200.0", "camera.fovy_deg", "between"),
         ('model = "panda"', 'model = "ur5"', "robot.model", "valid: panda"),
         ("home = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]\ndrop_zone = { center = [0.30, -0.80",

@@ -24,13 +24,15 @@ CONTRACT = {"cell", "problem", "policy", "seed", "objects", "picked", "rounds", 
             "motion_ms", "exec_s", "rounds_detail"}
 
 
-def _knife_along_the_xneg_wall(offset: float, z: float = 0.0075):
+def _knife_along_the_xneg_wall(offset: float, z: float = 0.0075, cell=None):
     """Centred bin 0's cell with one knife lying along its -x wall, its middle ``offset`` [m] from the wall's
-    inner face and ``z`` [m] over the table; returns (problem, x of that face)."""
+    inner face and ``z`` [m] over the table; returns (problem, x of that face). ``cell``: another cell, the
+    knife where it would lie in ``panda_dual``."""
+    from lgp_binpick.cell import load_cell
     from lgp_binpick.problem import ObjectInstance, Problem
 
-    base = load_sized_problem("centred", 0, n_objects=1)
-    b = base.cell.bin
+    base = load_sized_problem("centred", 0, n_objects=1, cell=cell)
+    b = load_cell("panda_dual").bin
     face = b.center[0] - b.inner_size[0] / 2
     T = np.eye(4)
     T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # along the wall
@@ -208,6 +210,32 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
         PipelineConfig(narrow_openings=(0.03,))
 
 
+@pytest.mark.skipif(not HAS_SIM, reason="needs lgp_binpick.sim (MuJoCo)")
+def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
+    """A knife along ``panda_dual``'s -x wall, its middle 2 cm from the wall's inner face: the outer finger
+    has no room, and the loop leaves it ``unreachable``. ``panda_dual_table`` is the same cell without walls
+    (the paper's objects on a flat surface): no wall in the Coal model or in MuJoCo, and the same knife, at
+    the same place, is picked in the first round."""
+    from lgp_binpick.pipeline_sim import MujocoWorld
+
+    records = {}
+    for cell in ("panda_dual", "panda_dual_table"):
+        p, face = _knife_along_the_xneg_wall(0.02, z=0.03, cell=cell)
+        world = MujocoWorld(p)
+        assert world.object_poses()[0][0, 3] - face == pytest.approx(0.02, abs=0.003)  # settled where put
+        walls = {n for n in Workcell(p.cell).env_geometry_ids if n.startswith("wall_")}
+        sim_walls = {world.executor.scene.model.geom(i).name for i in range(world.executor.scene.model.ngeom)} & {
+            f"env/wall_{s}" for s in ("xneg", "xpos", "yneg", "ypos")}
+        assert (walls, len(sim_walls)) == (({"wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}, 4)
+                                          if cell == "panda_dual" else (set(), 0))
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=True,
+                             max_rounds=2, max_idle_rounds=1)
+        records[cell] = Pipeline(world.problem, cfg, seed=0, world=world).run()
+    walled, flat = records["panda_dual"], records["panda_dual_table"]
+    assert walled.picked == 0 and walled.left == {0: "unreachable"}
+    assert flat.cleared and (flat.rounds, flat.picked) == (1, 1)
+
+
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():
     from lgp_binpick.commands.experiment import _failed_picks
 
@@ -335,13 +363,15 @@ def test_mujoco_clears_a_small_bin():
 
     s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
     assert (s["in_zones"], s["bins_emptied"], s["bins_cleared"]) == (c["picked"], 1.0, 1.0)
-    assert s["knocked_out"] == c["elsewhere"]
+    assert s["knocked_out"] == c["elsewhere"] and s["bins_to_zones"] == float(c["picked"] == c["total"])
     # an object outside bin and zones after an earlier round that ended in a zone is not knocked out: the
     # account is of the end, where the bins, the zones and the rest add up to the objects
     d = rec.to_dict() | {"bin": 1, "trial": 0}
     d["rounds_detail"][0] = d["rounds_detail"][0] | {"elsewhere": 1}
     s = summarise([d], 1)
     assert s["knocked_out"] == c["elsewhere"] and s["in_zones"] + s["knocked_out"] + c["in_bin"] == s["objects"]
+    d["rounds_detail"][-1] = d["rounds_detail"][-1] | {"elsewhere": 1}  # one knocked out at the end: not all in zones
+    assert summarise([d], 1)["bins_to_zones"] == 0.0
     again = MujocoWorld(p)
     rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too

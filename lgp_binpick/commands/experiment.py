@@ -487,7 +487,8 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
     counted until it ended (bin empty, or no grasp left); ``bins_cleared`` is the share of bins whose every
     object was picked, ``bins_emptied`` the share that ended with nothing in the bin (objects knocked out
-    included), and ``in_zones`` counts the objects that ended in a drop zone (picked, or carried along with
+    included), ``bins_to_zones`` the share whose every object ended in a drop zone (picked, or carried along
+    with a picked one: nothing left in the bin and nothing knocked out), and ``in_zones`` counts the objects that ended in a drop zone (picked, or carried along with
     a picked one, which ``picked`` does not count).
     ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
     lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
@@ -524,6 +525,7 @@ def summarise(episodes: list[dict], bins: int) -> dict:
         "rounds_to_clear_per_bin": float(n_rounds / len(episodes)) if episodes else float("nan"),
         "bins_cleared": float(np.mean(cleared)) if cleared else float("nan"),
         "bins_emptied": float(np.mean([b == 0 for b, _ in ends])) if ends else float("nan"),
+        "bins_to_zones": float(np.mean([b == 0 and x == 0 for b, x in ends])) if ends else float("nan"),
         "in_zones": sum(e["objects"] - b - x for e, (b, x) in zip(episodes, ends, strict=True)),
         "picks_per_round": picked / n_rounds if n_rounds else 0.0,
         "picks_per_round_ci95": list(bootstrap_rate_ci(episodes)),
@@ -696,14 +698,15 @@ def table(name: str, results: dict, meta: dict) -> str:
         lines += ["", "Where the objects that were not picked went: failed grasps by what the simulator saw, objects "
                   "outside bin and zones, objects left in the bin by reason (`left_reasons`).", "",
                   "| policy | grasps | failed: not lifted | failed: lost after the lift | of those, left the fingers in | knocked out | "
-                  + " | ".join(f"left: {r}" for r in reasons) + " | in a drop zone | bins picked clear | bins emptied |",
-                  "|---" * (9 + len(reasons)) + "|"]
+                  + " | ".join(f"left: {r}" for r in reasons) + " | in a drop zone | bins picked clear | bins emptied | bins all in the zones |",
+                  "|---" * (10 + len(reasons)) + "|"]
         for k, s in pol.items():
             f = s.get("failed_picks", {})
             where = ", ".join(f"{ph} {n}" for ph, n in f.get("lost_in_phase", {}).items()) or "-"
             lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
                          f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons)
-                         + f" | {s.get('in_zones', '-')} | {_pct(s.get('bins_cleared'))} | {_pct(s.get('bins_emptied'))} |")
+                         + f" | {s.get('in_zones', '-')} | {_pct(s.get('bins_cleared'))} | {_pct(s.get('bins_emptied'))} | "
+                         f"{_pct(s.get('bins_to_zones'))} |")
         diag = {k: s["failed_picks"] for k, s in pol.items() if "diagnosed" in s.get("failed_picks", {})}
         if diag:
             lines += ["", "The grasps that never lifted their object, by what lay between both fingers once the gripper "
