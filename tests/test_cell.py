@@ -24,6 +24,19 @@ def test_shipped_cells_are_listed_and_load():
         assert spec.table_top == pytest.approx(0.0)
 
 
+def test_the_flat_table_is_the_dual_cell_without_bin_walls():
+    """panda_dual_table: panda_dual's arms, trays, camera and table; no bin walls (wall height 0), and its area
+    on the table holds panda_dual's bin floor."""
+    walled, table = load_cell("panda_dual"), load_cell("panda_dual_table")
+    assert table.bin.walls(table.table_top) == {} and len(walled.bin.walls(walled.table_top)) == 4
+    assert set(table.walls()) == set(walled.walls()) - set(walled.bin.walls(walled.table_top))  # the 8 tray walls
+    assert [(a.base_xyz, a.home, a.drop_zone) for a in table.arms] == [(a.base_xyz, a.home, a.drop_zone) for a in walled.arms]
+    assert (table.camera, table.table, table.gripper, table.bin.center) == (walled.camera, walled.table, walled.gripper, walled.bin.center)
+    (x0, x1, y0, y1), (u0, u1, v0, v1) = table.bin.floor_bounds(), walled.bin.floor_bounds()
+    assert x0 < u0 and x1 > u1 and y0 < v0 and y1 > v1
+    assert table.bin.contains((u0 - 0.01, v0 - 0.01, 0.01)) and not walled.bin.contains((u0 - 0.01, v0 - 0.01, 0.01))
+
+
 def test_tray_walls_stand_around_the_drop_zones():
     flat, trays = load_cell("panda_dual_flat"), load_cell("panda_dual")
     assert set(flat.walls()) == set(flat.bin.walls(flat.table_top))  # flat zones add no walls

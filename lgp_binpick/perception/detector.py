@@ -49,6 +49,19 @@ def shipped_checkpoint() -> Path:
     return Path(str(resources.files("lgp_binpick") / "data" / SHIPPED_CHECKPOINT))
 
 
+def training_window_m(cell: str | CellSpec = "panda_dual", size: int = 96) -> float:
+    """Width [m, at the table] of the image window a detector trained on ``cell``'s images sees: its bin
+    window (:meth:`BinCrop.around_bin`) times the pixel's footprint on the table under its camera (looking
+    straight down, as the shipped cells' do). The shipped checkpoint was trained on ``panda_dual``'s
+    (``DatasetConfig.cell``): 166 px of the 240 px image, 0.50 m."""
+    from lgp_binpick.cell import load_cell
+
+    spec = load_cell(cell) if isinstance(cell, str) else cell
+    cam = spec.camera
+    crop = BinCrop.around_bin(spec, size)
+    return float(crop.side * (cam.position[2] - spec.table_top) / cam.K[1, 1])
+
+
 @dataclass(frozen=True)
 class DetectionResult:
     """Grasps detected in one image.
@@ -83,6 +96,11 @@ class GraspDetector:
         decode_config, pose_config: post-processing settings.
         name: detector name reported by the evaluation.
         crop: the image window fed to the network (default: the bin's, at the network's input size).
+        window_m: the width [m at the table] of the window the network was trained at
+            (:func:`training_window_m`; None: the bin's window whatever its size). A bin wider than that by
+            more than 5 % (an area of the flat table) is seen through overlapping windows of that width
+            (:meth:`BinCrop.windows`), one forward pass for all; each window keeps the grasps nearer its
+            centre than any other's, and the best ``k`` of all are returned. ``crop`` is then the first.
         bf16: run the forward pass under bf16 autocast: "auto" (where the CPU computes bf16 natively,
             AVX512-BF16 or AMX; the shipped model was validated that way), "on" or "off".
         prefer_top: clutter-aware ranking. Among the decoded grasps whose quality is within this margin
@@ -105,6 +123,7 @@ class GraspDetector:
         bf16: str = "auto",
         prefer_top: float = 0.0,
         gripper: GripperShape | None = None,
+        window_m: float | None = None,
     ):
         if bf16 not in ("auto", "on", "off"):
             raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
@@ -121,7 +140,11 @@ class GraspDetector:
         self.pose_config = pose_config or GraspPoseConfig()
         self.name = name
         self.rgb = model.config.input_channels == 4
-        self.crop = crop or BinCrop.around_bin(cell, model.config.input_size)
+        if crop is not None or window_m is None:
+            self.windows = (crop or BinCrop.around_bin(cell, model.config.input_size),)
+        else:
+            self.windows = BinCrop.windows(cell, model.config.input_size, window_m)
+        self.crop = self.windows[0]
         if self.crop.size != model.config.input_size:
             raise InvalidInputError(
                 f"crop size {self.crop.size} != network input size {model.config.input_size}"
@@ -129,7 +152,10 @@ class GraspDetector:
 
     @classmethod
     def from_checkpoint(cls, cell: CellSpec, path: str | Path | None = None, **kw) -> GraspDetector:
-        """Our depth-only detector from a checkpoint (the shipped one by default)."""
+        """Our depth-only detector from a checkpoint (the shipped one by default, at the window width it was
+        trained at unless ``window_m`` is given)."""
+        if path is None:
+            kw.setdefault("window_m", training_window_m("panda_dual"))
         path = path or shipped_checkpoint()
         model, extra = load_checkpoint(path)
         if model.config.input_channels != 1 or not extra:
@@ -194,6 +220,43 @@ class GraspDetector:
         q, c, s, w = (o[0, 0].float().numpy() for o in out)
         return GraspMaps(q, c, s, w), dt
 
+    def _detect_windows(self, image: DepthImage, cfg: DecodeConfig):
+        """Detections of every window (one batched forward pass), each window keeping those nearer its centre
+        than any other window's, the best ``cfg.k`` of all: (detections in their window's input pixels,
+        their image rectangles, the first window's maps, forward time [s], the filled depth, info)."""
+        if image.depth.shape != self.crop.image_shape:
+            raise InvalidInputError(
+                f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
+            )
+        filled = fill_missing(image.depth)
+        xs = []
+        for w in self.windows:
+            d = normalise_depth(w.apply(filled))
+            if self.rgb:
+                if image.rgb is None:
+                    raise InvalidInputError(f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none")
+                c = w.apply(image.rgb).astype(np.float32) / 255.0
+                c -= c.mean()
+                xs.append(np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0))
+            else:
+                xs.append(d[None])
+        t0 = time.perf_counter()
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            out = self.model(torch.from_numpy(np.stack(xs).astype(np.float32)))
+        dt = time.perf_counter() - t0
+        all_maps = [GraspMaps(*(o[i, 0].float().numpy() for o in out)) for i in range(len(self.windows))]
+        centres = np.array([w.center for w in self.windows])
+        found = []  # (-quality, window, rank, detection, image rectangle)
+        for i, (w, maps) in enumerate(zip(self.windows, all_maps, strict=True)):
+            for rank, det in enumerate(decode(maps, cfg)):
+                rect = w.rect_to_image(det.rect)
+                if int(np.argmin(np.hypot(centres[:, 0] - rect.row, centres[:, 1] - rect.col))) == i:
+                    found.append((-det.quality, i, rank, det, rect))
+        found.sort(key=lambda f: f[:3])
+        found = found[: cfg.k]
+        info = {"windows": self.windows, "window_of": [f[1] for f in found], "window_maps": tuple(all_maps)}
+        return [f[3] for f in found], [f[4] for f in found], all_maps[0], dt, filled, info
+
     def detect(
         self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None
     ) -> DetectionResult:
@@ -204,13 +267,17 @@ class GraspDetector:
         """
         t0 = time.perf_counter()
         miss = float(missing_mask(image.depth).mean())
-        x, filled = self.input_tensor(image)
-        maps, dt = self.predict_maps(x)
         cfg = self.decode_config if k is None else DecodeConfig(**{**self.decode_config.__dict__, "k": k})
-        dets = decode(maps, cfg)
+        info = {}
+        if len(self.windows) == 1:
+            x, filled = self.input_tensor(image)
+            maps, dt = self.predict_maps(x)
+            dets = decode(maps, cfg)
+            rects = [self.crop.rect_to_image(det.rect) for det in dets]
+        else:
+            dets, rects, maps, dt, filled, info = self._detect_windows(image, cfg)
         grasps = []
-        for det in dets:
-            rect = self.crop.rect_to_image(det.rect)
+        for det, rect in zip(dets, rects, strict=True):
             if owner is not None:
                 r, c = int(round(rect.row)), int(round(rect.col))
                 oid = int(owner[min(max(r, 0), owner.shape[0] - 1), min(max(c, 0), owner.shape[1] - 1)])
@@ -231,7 +298,8 @@ class GraspDetector:
                 ),
             )
             grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
-        info = {}
+            if "window_of" in info:
+                info["window_of"] = [info["window_of"][i] for i in order]
         if self.gripper is not None and grasps:
             heights = surface_heights(filled, image.camera)
             checks = [
@@ -239,5 +307,7 @@ class GraspDetector:
             ]
             order = sorted(range(len(grasps)), key=lambda i: not checks[i].free)
             grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
+            if "window_of" in info:
+                info["window_of"] = [info["window_of"][i] for i in order]
             info["gripper"] = [checks[i].part if not checks[i].free else "" for i in order]
         return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss, info)

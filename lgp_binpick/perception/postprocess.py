@@ -101,6 +101,54 @@ class BinCrop:
         col0 = min(max(col0, 0), cam.width - side)
         return cls(row0, col0, side, size, (cam.height, cam.width))
 
+    @classmethod
+    def windows(cls, cell: CellSpec, size: int, window_m: float, margin: float = 0.02,
+                overlap: float = 0.25) -> tuple[BinCrop, ...]:
+        """Windows that see the bin at the scale a network was trained at: squares of ``window_m`` [m] at the
+        table around the bin's centre, as many as cover its inner rim (plus ``margin`` [m]), neighbours
+        overlapping by at least ``overlap`` of a side, row by row. One window, :meth:`around_bin`'s, where
+        that is at most 5 % wider than ``window_m`` (a bin of the size the network was trained on).
+
+        Raises:
+            InvalidInputError: ``window_m`` not positive or ``overlap`` outside [0, 0.9].
+        """
+        if not (math.isfinite(window_m) and window_m > 0):
+            raise InvalidInputError(f"window_m must be a positive width [m], got {window_m!r}")
+        if not 0.0 <= overlap <= 0.9:
+            raise InvalidInputError(f"overlap must be in [0, 0.9] (a share of the window's side), got {overlap!r}")
+        single = cls.around_bin(cell, size, margin)
+        cam, b = cell.camera, cell.bin
+        cx, cy = b.center
+        z = cell.table_top
+        r, c, _ = project(cam, np.array([[cx - window_m / 2, cy, z], [cx + window_m / 2, cy, z],
+                                         [cx, cy - window_m / 2, z], [cx, cy + window_m / 2, z]]))
+        side = int(round(max(math.hypot(r[1] - r[0], c[1] - c[0]), math.hypot(r[3] - r[2], c[3] - c[2]))))
+        side = max(1, min(side, cam.height, cam.width))
+        if single.side <= 1.05 * side:
+            return (single,)
+        lx, ly, h = b.inner_size
+        pts = [[cx + sx * (lx / 2 + margin), cy + sy * (ly / 2 + margin), z + dz]
+               for sx in (-1, 1) for sy in (-1, 1) for dz in (0.0, h)]
+        pr, pc, _ = project(cam, np.array(pts))
+
+        def starts(lo: float, hi: float, limit: int) -> list[int]:
+            extent = hi - lo
+            if extent <= side:
+                out = [0.5 * (lo + hi) - side / 2]
+            else:
+                n = 1 + math.ceil((extent - side) / (side * (1.0 - overlap)))
+                out = list(np.linspace(lo, hi - side, n))
+            return sorted({min(max(int(round(v)), 0), limit - side) for v in out})
+
+        shape = (cam.height, cam.width)
+        return tuple(cls(r0, c0, side, size, shape) for r0 in starts(pr.min(), pr.max(), cam.height)
+                     for c0 in starts(pc.min(), pc.max(), cam.width))
+
+    @property
+    def center(self) -> tuple[float, float]:
+        """(row, col) [px] of the window's centre in the full image."""
+        return self.row0 + self.side / 2 - 0.5, self.col0 + self.side / 2 - 0.5
+
     def apply(self, image: np.ndarray, order: int = 1) -> np.ndarray:
         """The window of ``image`` (H, W) resized to (S, S) (``order`` 1: bilinear, 0: nearest)."""
         img = np.asarray(image)
