@@ -37,7 +37,7 @@ class _MapsNet(GRConvNet):
     def forward(self, x):
         super().forward(x)  # shape checks
         return tuple(
-            torch.from_numpy(a)[None, None]
+            torch.from_numpy(a)[None, None].expand(x.shape[0], 1, -1, -1)  # the same maps for every window
             for a in (self.maps.quality, self.maps.cos2, self.maps.sin2, self.maps.width)
         )
 
@@ -64,6 +64,31 @@ def test_detection_back_projects_to_the_labelled_world_grasp(cell):
     assert g.position[2] == pytest.approx(0.04, abs=1e-3)  # flat surface: no visible thickness
     assert g.width == pytest.approx(0.04 - 0.02, abs=0.004)  # opening minus the finger clearances
     assert 0.0 < res.missing_fraction < 0.2
+
+
+def test_windows_keep_each_grasp_from_the_window_nearest_it():
+    """On the flat table's area (two windows at the trained scale) a network that sees one grasp in the
+    middle of its input yields it in both windows, each nearest its own window's centre: two grasps. One at
+    the input's right edge lies, from the first window, nearer the second window's centre: only the second
+    window's copy is kept, where that window puts it in the image."""
+    from lgp_binpick.perception.detector import training_window_m
+    from lgp_binpick.perception.labels import GraspRect
+
+    table = load_cell("panda_dual_table")
+    depth = np.full((table.camera.height, table.camera.width), 1.0, np.float32)
+    image = DepthImage(depth, table.camera)
+    for col, kept in ((48.0, [0, 1]), (88.0, [1])):
+        maps = rasterise([GraspRect(48.0, col, 0.3, 12.0, 6.0)], 96)
+        det = GraspDetector(_MapsNet(maps), table, window_m=training_window_m("panda_dual"))
+        assert len(det.windows) == 2 and det.crop == det.windows[0]
+        res = det.detect(image, k=5)
+        assert res.info["window_of"] == kept and len(res.grasps) == len(kept)
+        for g, w in zip(res.grasps, (det.windows[i] for i in kept), strict=True):
+            r, c = w.to_image(48.0, col)
+            rg, cg, _ = project(table.camera, g.position)
+            assert (float(rg), float(cg)) == (pytest.approx(float(r), abs=1.5), pytest.approx(float(c), abs=1.5))
+    # the walled bin (the training size) keeps its one window
+    assert len(GraspDetector(_MapsNet(maps), load_cell("panda_dual"), window_m=training_window_m()).windows) == 1
 
 
 def test_bad_images(cell):

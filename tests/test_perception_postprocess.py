@@ -102,6 +102,36 @@ def test_bin_crop_covers_the_bin_and_round_trips(cell):
         crop.apply(np.zeros((10, 10)))
 
 
+def test_windows_see_a_wide_area_at_the_trained_scale():
+    """A bin of the training size gets its one window; the flat table's 40 x 70 cm area gets windows of the
+    training window's side (0.50 m at the table, analytic for the 40-degree camera 1 m up) that cover its
+    corners, inside the image, neighbours overlapping by at least a quarter."""
+    from lgp_binpick.perception.detector import training_window_m
+
+    dual, table = load_cell("panda_dual"), load_cell("panda_dual_table")
+    wm = training_window_m("panda_dual")
+    single = BinCrop.around_bin(dual, 96)
+    assert wm == pytest.approx(single.side * 1.0 * math.tan(math.radians(20.0)) / 120.0, rel=1e-9)  # side x metres per px
+    assert BinCrop.windows(dual, 96, wm) == (single,)
+    ws = BinCrop.windows(table, 96, wm)
+    assert len(ws) == 2 and all(w.side == single.side and w.size == 96 for w in ws)
+    assert all(0 <= w.row0 <= 240 - w.side and 0 <= w.col0 <= 320 - w.side for w in ws)
+    b = table.bin
+    rim = np.array([[b.center[0] + sx * b.inner_size[0] / 2, b.center[1] + sy * b.inner_size[1] / 2, 0.0]
+                    for sx in (-1, 1) for sy in (-1, 1)])
+    r, c, _ = project(table.camera, rim)
+    for ri, ci in zip(r, c, strict=True):
+        assert any(w.row0 <= ri <= w.row0 + w.side and w.col0 <= ci <= w.col0 + w.side for w in ws)
+    (a, bb) = sorted(ws, key=lambda w: w.col0)
+    assert a.col0 + a.side - bb.col0 >= 0.25 * a.side
+    assert BinCrop.around_bin(table, 96).side > 1.4 * single.side  # one window would shrink the objects by a third
+    for bad, what in ((0.0, "window_m"), (float("nan"), "window_m")):
+        with pytest.raises(InvalidInputError, match=what):
+            BinCrop.windows(table, 96, bad)
+    with pytest.raises(InvalidInputError, match="overlap"):
+        BinCrop.windows(table, 96, wm, overlap=1.0)
+
+
 def test_decode_recovers_rasterised_grasps():
     rects = [
         GraspRect(20.0, 20.0, math.radians(30), 18.0, 9.0),
