@@ -199,17 +199,20 @@ class GraspDetector:
                 f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
             )
         filled = fill_missing(image.depth)
-        d = normalise_depth(self.crop.apply(filled))
+        return torch.from_numpy(self._window_input(self.crop, filled, image)[None]), filled
+
+    def _window_input(self, window: BinCrop, filled: np.ndarray, image: DepthImage) -> np.ndarray:
+        """Network input (N_in, S, S) of one window: normalised depth, and the centred RGB for RGB-D models."""
+        d = normalise_depth(window.apply(filled))
         if not self.rgb:
-            return torch.from_numpy(d[None, None]), filled
+            return d[None]
         if image.rgb is None:
             raise InvalidInputError(
                 f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none"
             )
-        c = self.crop.apply(image.rgb).astype(np.float32) / 255.0
+        c = window.apply(image.rgb).astype(np.float32) / 255.0
         c -= c.mean()
-        x = np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0)[None]
-        return torch.from_numpy(x.astype(np.float32)), filled
+        return np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0).astype(np.float32)
 
     def predict_maps(self, x: torch.Tensor) -> tuple[GraspMaps, float]:
         """Raw maps and the forward time [s]."""
@@ -229,20 +232,10 @@ class GraspDetector:
                 f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
             )
         filled = fill_missing(image.depth)
-        xs = []
-        for w in self.windows:
-            d = normalise_depth(w.apply(filled))
-            if self.rgb:
-                if image.rgb is None:
-                    raise InvalidInputError(f"detector {self.name!r} needs an RGB image (RGB-D input); the image has none")
-                c = w.apply(image.rgb).astype(np.float32) / 255.0
-                c -= c.mean()
-                xs.append(np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0))
-            else:
-                xs.append(d[None])
+        x = np.stack([self._window_input(w, filled, image) for w in self.windows])
         t0 = time.perf_counter()
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.model(torch.from_numpy(np.stack(xs).astype(np.float32)))
+            out = self.model(torch.from_numpy(x))
         dt = time.perf_counter() - t0
         all_maps = [GraspMaps(*(o[i, 0].float().numpy() for o in out)) for i in range(len(self.windows))]
         centres = np.array([w.center for w in self.windows])
