@@ -487,9 +487,9 @@ def summarise(episodes: list[dict], bins: int) -> dict:
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
     counted until it ended (bin empty, or no grasp left); ``bins_cleared`` is the share of bins whose every
     object was picked, ``bins_emptied`` the share that ended with nothing in the bin (objects knocked out
-    included), ``bins_to_zones`` the share whose every object ended in a drop zone (picked, or carried along
-    with a picked one: nothing left in the bin and nothing knocked out), and ``in_zones`` counts the objects that ended in a drop zone (picked, or carried along with
-    a picked one, which ``picked`` does not count).
+    included), ``bins_to_zones`` the share whose every object ended in a drop zone (nothing left in the bin,
+    nothing knocked out), and ``in_zones`` counts the objects that ended in a drop zone (picked, or carried
+    along with a picked one, which ``picked`` does not count).
     ``failed_picks`` splits the failed grasps into those that never lifted their object and those that
     lost it after the lift (in transit, or released beside the zone); ``knocked_out`` counts the objects that
     ended neither in the bin nor in a drop zone (the last executed round's count, as for ``in_zones`` and

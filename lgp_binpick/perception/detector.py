@@ -69,7 +69,8 @@ class DetectionResult:
     Attributes:
         grasps: world-frame grasps, best first.
         detections: the same in network-input pixels.
-        maps: the raw network maps (S, S).
+        maps: the raw network maps (S, S); with several windows (``GraspDetector.windows``) the first's, all of
+            them in ``info["window_maps"]`` and each grasp's window in ``info["window_of"]``.
         inference_s: network forward time [s]; total_s: the whole detection [s].
         missing_fraction: share of image pixels that were missing and filled.
     """
