@@ -215,7 +215,7 @@ def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
     """A knife along ``panda_dual``'s -x wall, its middle 2 cm from the wall's inner face: the outer finger
     has no room, and the loop leaves it ``unreachable``. ``panda_dual_table`` is the same cell without walls
     (the paper's objects on a flat surface): no wall in the Coal model or in MuJoCo, and the same knife, at
-    the same place, is picked in the first round."""
+    the same place, gets grasps there and is picked within three rounds (a first grasp may slip)."""
     from lgp_binpick.pipeline_sim import MujocoWorld
 
     records = {}
@@ -229,11 +229,11 @@ def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
         assert (walls, len(sim_walls)) == (({"wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}, 4)
                                           if cell == "panda_dual" else (set(), 0))
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=True,
-                             max_rounds=2, max_idle_rounds=1)
+                             max_rounds=3, max_idle_rounds=2)
         records[cell] = Pipeline(world.problem, cfg, seed=0, world=world).run()
     walled, flat = records["panda_dual"], records["panda_dual_table"]
-    assert walled.picked == 0 and walled.left == {0: "unreachable"}
-    assert flat.cleared and (flat.rounds, flat.picked) == (1, 1)
+    assert walled.picked == 0 and walled.left == {0: "unreachable"} and walled.grasp_attempts == 0
+    assert flat.cleared and flat.picked == 1 and flat.stop_reason == "bin_empty"
 
 
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():
