@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from lgp_binpick.camera import DepthImage
-from lgp_binpick.cell import CellSpec
+from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.grconvnet import GRConvNet, load_checkpoint
 from lgp_binpick.perception.labels import GraspMaps, GraspRect
@@ -54,8 +54,6 @@ def training_window_m(cell: str | CellSpec = "panda_dual", size: int = 96) -> fl
     window (:meth:`BinCrop.around_bin`) times the pixel's footprint on the table under its camera (looking
     straight down, as the shipped cells' do). The shipped checkpoint was trained on ``panda_dual``'s
     (``DatasetConfig.cell``): 166 px of the 240 px image, 0.50 m."""
-    from lgp_binpick.cell import load_cell
-
     spec = load_cell(cell) if isinstance(cell, str) else cell
     cam = spec.camera
     crop = BinCrop.around_bin(spec, size)
