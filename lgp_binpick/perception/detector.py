@@ -67,8 +67,8 @@ class DetectionResult:
     Attributes:
         grasps: world-frame grasps, best first.
         detections: the same in network-input pixels.
-        maps: the raw network maps (S, S); with several windows (``GraspDetector.windows``) the first's, all of
-            them in ``info["window_maps"]`` and each grasp's window in ``info["window_of"]``.
+        maps: the raw network maps (S, S) of the first window (``GraspDetector.windows``); every window's
+            are in ``info["window_maps"]``, and each grasp's window (its index) in ``info["window_of"]``.
         inference_s: network forward time [s]; total_s: the whole detection [s].
         missing_fraction: share of image pixels that were missing and filled.
     """
@@ -192,13 +192,17 @@ class GraspDetector:
             self.model(torch.zeros(1, self.model.config.input_channels, s, s))
 
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
-        """Network input (1, N_in, S, S) and the hole-filled full depth image [m]."""
+        """Network input (1, N_in, S, S) of the first window and the hole-filled full depth image [m]."""
+        filled = self._filled_depth(image)
+        return torch.from_numpy(self._window_input(self.crop, filled, image)[None]), filled
+
+    def _filled_depth(self, image: DepthImage) -> np.ndarray:
+        """The image's depth [m] with missing pixels filled, after checking its size against the camera's."""
         if image.depth.shape != self.crop.image_shape:
             raise InvalidInputError(
                 f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
             )
-        filled = fill_missing(image.depth)
-        return torch.from_numpy(self._window_input(self.crop, filled, image)[None]), filled
+        return fill_missing(image.depth)
 
     def _window_input(self, window: BinCrop, filled: np.ndarray, image: DepthImage) -> np.ndarray:
         """Network input (N_in, S, S) of one window: normalised depth, and the centred RGB for RGB-D models."""
@@ -225,12 +229,9 @@ class GraspDetector:
     def _detect_windows(self, image: DepthImage, cfg: DecodeConfig):
         """Detections of every window (one batched forward pass), each window keeping those nearer its centre
         than any other window's, the best ``cfg.k`` of all: (detections in their window's input pixels,
-        their image rectangles, the first window's maps, forward time [s], the filled depth, info)."""
-        if image.depth.shape != self.crop.image_shape:
-            raise InvalidInputError(
-                f"depth image has shape {image.depth.shape}; this detector needs {self.crop.image_shape}"
-            )
-        filled = fill_missing(image.depth)
+        their image rectangles, their windows, all windows' maps, forward time [s], the filled depth). With
+        one window: its decoded detections, in their order."""
+        filled = self._filled_depth(image)
         x = np.stack([self._window_input(w, filled, image) for w in self.windows])
         t0 = time.perf_counter()
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
@@ -246,8 +247,7 @@ class GraspDetector:
                     found.append((-det.quality, i, rank, det, rect))
         found.sort(key=lambda f: f[:3])
         found = found[: cfg.k]
-        info = {"windows": self.windows, "window_of": [f[1] for f in found], "window_maps": tuple(all_maps)}
-        return [f[3] for f in found], [f[4] for f in found], all_maps[0], dt, filled, info
+        return [f[3] for f in found], [f[4] for f in found], [f[1] for f in found], all_maps, dt, filled
 
     def detect(
         self, image: DepthImage, k: int | None = None, owner: np.ndarray | None = None
@@ -260,14 +260,8 @@ class GraspDetector:
         t0 = time.perf_counter()
         miss = float(missing_mask(image.depth).mean())
         cfg = self.decode_config if k is None else DecodeConfig(**{**self.decode_config.__dict__, "k": k})
-        info = {}
-        if len(self.windows) == 1:
-            x, filled = self.input_tensor(image)
-            maps, dt = self.predict_maps(x)
-            dets = decode(maps, cfg)
-            rects = [self.crop.rect_to_image(det.rect) for det in dets]
-        else:
-            dets, rects, maps, dt, filled, info = self._detect_windows(image, cfg)
+        dets, rects, wins, all_maps, dt, filled = self._detect_windows(image, cfg)
+        info = {"windows": self.windows, "window_maps": tuple(all_maps)}
         grasps = []
         for det, rect in zip(dets, rects, strict=True):
             if owner is not None:
@@ -289,17 +283,14 @@ class GraspDetector:
                     -grasps[i].quality,
                 ),
             )
-            grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
-            if "window_of" in info:
-                info["window_of"] = [info["window_of"][i] for i in order]
+            grasps, dets, wins = [grasps[i] for i in order], [dets[i] for i in order], [wins[i] for i in order]
         if self.gripper is not None and grasps:
             heights = surface_heights(filled, image.camera)
             checks = [
                 gripper_collision(g, heights, image.camera, self.gripper, self.cell.table_top) for g in grasps
             ]
             order = sorted(range(len(grasps)), key=lambda i: not checks[i].free)
-            grasps, dets = [grasps[i] for i in order], [dets[i] for i in order]
-            if "window_of" in info:
-                info["window_of"] = [info["window_of"][i] for i in order]
+            grasps, dets, wins = [grasps[i] for i in order], [dets[i] for i in order], [wins[i] for i in order]
             info["gripper"] = [checks[i].part if not checks[i].free else "" for i in order]
-        return DetectionResult(tuple(grasps), tuple(dets), maps, dt, time.perf_counter() - t0, miss, info)
+        info["window_of"] = wins
+        return DetectionResult(tuple(grasps), tuple(dets), all_maps[0], dt, time.perf_counter() - t0, miss, info)

@@ -79,19 +79,22 @@ class BinCrop:
         """Input pixels per image pixel."""
         return self.size / self.side
 
+    @staticmethod
+    def _rim_pixels(cell: CellSpec, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """Image (rows, cols) [px] of the bin's inner rim grown by ``margin`` [m], at the floor and at the top
+        of the walls."""
+        cx, cy = cell.bin.center
+        lx, ly, h = cell.bin.inner_size
+        pts = [[cx + sx * (lx / 2 + margin), cy + sy * (ly / 2 + margin), cell.table_top + z]
+               for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, h)]
+        r, c, _ = project(cell.camera, np.array(pts))
+        return r, c
+
     @classmethod
     def around_bin(cls, cell: CellSpec, size: int, margin: float = 0.02) -> BinCrop:
         """The smallest square window holding the bin's inner rim (plus ``margin`` [m]), inside the image."""
         cam = cell.camera
-        b = cell.bin
-        cx, cy = b.center
-        lx, ly, h = b.inner_size
-        pts = []
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                for z in (0.0, h):
-                    pts.append([cx + sx * (lx / 2 + margin), cy + sy * (ly / 2 + margin), cell.table_top + z])
-        r, c, _ = project(cam, np.array(pts))
+        r, c = cls._rim_pixels(cell, margin)
         side = int(math.ceil(max(r.max() - r.min(), c.max() - c.min()))) + 1
         side = min(side, cam.height, cam.width)
         rc, cc = 0.5 * (r.max() + r.min()), 0.5 * (c.max() + c.min())
@@ -126,10 +129,7 @@ class BinCrop:
         side = max(1, min(side, cam.height, cam.width))
         if single.side <= 1.05 * side:
             return (single,)
-        lx, ly, h = b.inner_size
-        pts = [[cx + sx * (lx / 2 + margin), cy + sy * (ly / 2 + margin), z + dz]
-               for sx in (-1, 1) for sy in (-1, 1) for dz in (0.0, h)]
-        pr, pc, _ = project(cam, np.array(pts))
+        pr, pc = cls._rim_pixels(cell, margin)
 
         def starts(lo: float, hi: float, limit: int) -> list[int]:
             extent = hi - lo
