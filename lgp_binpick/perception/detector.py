@@ -218,13 +218,17 @@ class GraspDetector:
         return np.concatenate([d[None], np.moveaxis(c, -1, 0)], axis=0).astype(np.float32)
 
     def predict_maps(self, x: torch.Tensor) -> tuple[GraspMaps, float]:
-        """Raw maps and the forward time [s]."""
+        """Raw maps of the first input of ``x`` (N, N_in, S, S) and the forward time [s]."""
+        maps, dt = self._forward(x)
+        return maps[0], dt
+
+    def _forward(self, x: torch.Tensor) -> tuple[list[GraspMaps], float]:
+        """Raw maps of every input of ``x`` (N, N_in, S, S), and the forward time [s] of the batch."""
         t0 = time.perf_counter()
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             out = self.model(x)
         dt = time.perf_counter() - t0
-        q, c, s, w = (o[0, 0].float().numpy() for o in out)
-        return GraspMaps(q, c, s, w), dt
+        return [GraspMaps(*(o[i, 0].float().numpy() for o in out)) for i in range(x.shape[0])], dt
 
     def _detect_windows(self, image: DepthImage, cfg: DecodeConfig):
         """Detections of every window (one batched forward pass), each window keeping those nearer its centre
@@ -233,11 +237,7 @@ class GraspDetector:
         one window: its decoded detections, in their order."""
         filled = self._filled_depth(image)
         x = np.stack([self._window_input(w, filled, image) for w in self.windows])
-        t0 = time.perf_counter()
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.model(torch.from_numpy(x))
-        dt = time.perf_counter() - t0
-        all_maps = [GraspMaps(*(o[i, 0].float().numpy() for o in out)) for i in range(len(self.windows))]
+        all_maps, dt = self._forward(torch.from_numpy(x))
         centres = np.array([w.center for w in self.windows])
         found = []  # (-quality, window, rank, detection, image rectangle)
         for i, (w, maps) in enumerate(zip(self.windows, all_maps, strict=True)):
