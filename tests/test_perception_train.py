@@ -11,6 +11,7 @@ import torch
 
 from lgp_binpick.perception.dataset import AugmentConfig, DatasetConfig, write_dataset
 from lgp_binpick.perception.grconvnet import load_checkpoint
+from lgp_binpick.perception.postprocess import BinCrop
 from lgp_binpick.perception.train import TrainConfig, grasp_loss, train
 
 
@@ -47,6 +48,20 @@ def test_short_training_lowers_the_loss(tmp_path):
     model, extra = load_checkpoint(res.checkpoint)
     assert extra["epoch"] in range(1, 5) and model.config.channels == 4
     assert all(np.isfinite([e.val_loss for e in res.epochs]))
+    # the record names the cell the images were rendered in and the width of their window, and a detector
+    # from the checkpoint sees a wider area through windows of that width (one window on the cell itself)
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.perception.detector import GraspDetector
+
+    dual, table = load_cell("panda_dual"), load_cell("panda_dual_table")
+    cam = dual.camera
+    side = BinCrop.around_bin(dual, 96).side
+    assert extra["cell"] == "panda_dual"
+    assert extra["window_m"] == pytest.approx(side * (cam.position[2] - dual.table_top) / cam.K[1, 1])
+    assert len(GraspDetector.from_checkpoint(dual, res.checkpoint).windows) == 1
+    wide = GraspDetector.from_checkpoint(table, res.checkpoint).windows
+    assert len(wide) == 2 and all(w.side == pytest.approx(side, abs=1) for w in wide)
+    assert len(GraspDetector.from_checkpoint(table, res.checkpoint, window_m=None).windows) == 1
 
 
 def test_positive_weight_only_scales_labelled_pixels():

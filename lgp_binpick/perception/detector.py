@@ -151,10 +151,11 @@ class GraspDetector:
 
     @classmethod
     def from_checkpoint(cls, cell: CellSpec, path: str | Path | None = None, **kw) -> GraspDetector:
-        """Our depth-only detector from a checkpoint (the shipped one by default, at the window width it was
-        trained at unless ``window_m`` is given)."""
-        if path is None:
-            kw.setdefault("window_m", training_window_m("panda_dual"))
+        """Our depth-only detector from a checkpoint (the shipped one by default), at the window width it was
+        trained at (its record's ``window_m``, written by ``train-grasp``; the shipped checkpoint's record
+        predates the field, its window is :func:`training_window_m` of ``panda_dual``) unless ``window_m`` is
+        given; a checkpoint that records none sees each bin through one window of the bin's size."""
+        shipped = path is None or Path(path).resolve() == shipped_checkpoint().resolve()
         path = path or shipped_checkpoint()
         model, extra = load_checkpoint(path)
         if model.config.input_channels != 1 or not extra:
@@ -163,6 +164,10 @@ class GraspDetector:
                 f"{model.config.input_channels}, {'no' if not extra else 'a'} training record); for the authors' "
                 "RGB-D weights use GraspDetector.cornell / --detector grconvnet-cornell --weights PATH"
             )
+        if "window_m" not in kw:
+            kw["window_m"] = extra.get("window_m", training_window_m("panda_dual") if shipped else None)
+            if kw["window_m"] is None:
+                log.info("%s records no training window: the detector sees each bin through one window", path)
         return cls(model, cell, **kw)
 
     @classmethod

@@ -207,6 +207,23 @@ def train(
         torch.set_num_threads(threads)
 
 
+def _training_window(manifest: dict, size: int) -> tuple[str | None, float | None]:
+    """The cell a dataset was rendered in (its manifest's ``config.cell``) and the width [m at the table] of
+    the window its images show (:func:`~lgp_binpick.perception.detector.training_window_m`), for the
+    checkpoint's record: :meth:`GraspDetector.from_checkpoint` shows the network bins at that scale. (None,
+    None) when the manifest names no cell, or a cell file that cannot be read any more."""
+    from lgp_binpick.perception.detector import training_window_m
+
+    cell = (manifest.get("config") or {}).get("cell")
+    if cell is None:
+        return None, None
+    try:
+        return str(cell), training_window_m(str(cell), size)
+    except InvalidInputError as exc:
+        log.warning("the checkpoint will not record its training window: %s", exc)
+        return str(cell), None
+
+
 def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
     from tqdm import tqdm
 
@@ -227,6 +244,7 @@ def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
     if len(td) == 0:
         raise InvalidInputError(f"dataset {data} has no training samples after the validation split")
     size = depths.shape[1]
+    cell, window_m = _training_window(manifest, size)
     arch = GRConvNetConfig(
         channels=config.channels, input_channels=1, input_size=size, dropout=config.dropout
     )
@@ -294,6 +312,8 @@ def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
                 "val_loss": vl,
                 "data": str(data),
                 "data_seed": manifest.get("seed"),
+                "cell": cell,
+                "window_m": window_m,
                 **(extra or {}),
             }
             best_path = save_checkpoint(model.eval(), out, extra=rec)
