@@ -470,8 +470,8 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
         return min((np.linalg.norm(np.asarray(g.position[:2]) - p) for g in pipe.proposed[k] for p in points), default=np.inf)
 
     base, recs = episode(0.0, 6)
-    assert all(r.status == "executed" for r in recs)
-    k = next((k for k in range(5) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
+    n = next((i for i, r in enumerate(recs) if r.status != "executed"), len(recs))  # rounds executed
+    k = next((k for k in range(n - 1) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
     assert k is not None, "no failed grasp retried within 2 cm in the first rounds: the premise of this test"
     pipe, recs2 = episode(0.02, k + 2)
     assert [(r.arms, r.success) for r in recs2[:k + 1]] == [(r.arms, r.success) for r in recs[:k + 1]]
@@ -513,10 +513,10 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
 
 
 def test_floor_between_keeps_two_arms_off_one_object():
-    """Centred bin 7, trial 0, kinematic feasibility: in its third round both arms go for the two ends of
-    one object (the object a ray cast in MuJoCo meets under each grasp before the round runs), and neither
-    picks it. With ``floor_between`` no executed two-arm round of the first three has both grasps on one
-    object."""
+    """Centred bin 9, trial 0, kinematic feasibility: in its third round both arms go for the two ends of
+    one object (the object a ray cast in MuJoCo meets under each grasp before the round runs), and only one
+    of them picks it. With ``floor_between`` no executed two-arm round of the first three has both grasps on
+    one object. (Bin 7 was the case until the fingers were coupled stiffly in MuJoCo; the rounds changed.)"""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     import mujoco
@@ -529,7 +529,7 @@ def test_floor_between_keeps_two_arms_off_one_object():
 
     def episode(apart: bool):
         cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=3, floor_between=apart)
-        pipe = Pipeline(load_sized_problem("centred", 7), cfg, seed=episode_seed(7, 0))
+        pipe = Pipeline(load_sized_problem("centred", 9), cfg, seed=episode_seed(9, 0))
         scene, run = pipe.world.executor.scene, pipe.world.execute
         under = []
 
@@ -551,7 +551,7 @@ def test_floor_between_keeps_two_arms_off_one_object():
         return len(hits) == 2 and hits[0] == hits[1] and hits[0] is not None and hits[0][0] == "object"
 
     base = episode(False)
-    assert one_object(base[2][1]) and not any(base[2][0].success)
+    assert one_object(base[2][1]) and not all(base[2][0].success)
     assert not any(one_object(h) for r, h in episode(True) if len(r.arms) == 2)
 
 

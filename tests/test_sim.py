@@ -19,7 +19,7 @@ from lgp_binpick.sim.executor import Executor, ObjectFate, check_state
 from lgp_binpick.sim.scene import build_scene, scene_from_problem
 from lgp_binpick.sim.settle import settle, single_object_problem
 from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
-from lgp_binpick.types import JointTrajectory
+from lgp_binpick.types import Grasp, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
 
@@ -226,6 +226,42 @@ def test_an_object_taken_from_the_fingers_in_transit_is_reported_lost_in_that_ph
     kept, taken = outcomes[False], outcomes[True]
     assert kept.success and kept.lost_phase is None
     assert taken.lifted and not taken.success and taken.lost_phase == "transfer"
+
+
+def test_the_fingers_stay_symmetric_and_centre_an_off_centre_handle(dual):
+    """The Panda hand's fingers are coupled mechanically: closing 8 mm off the knife handle's centre line,
+    both fingers travel alike and push the handle to the middle between them, where it stays through the
+    lift. (With the first finger driven alone and MuJoCo's soft default coupling, the fingers stood at 1.6 and
+    18.7 mm, the handle 2.3 mm off the hand's centre, 7.1 mm after the lift.)"""
+    c = dual.spec
+    knife = STANDINS["knife"]
+    T = np.eye(4)
+    T[:3, 3] = (c.bin.center[0], c.bin.center[1] - 0.05, c.table_top + 0.0075)
+    g = knife.grasps(T, 0.02, object_id=0)[0]  # across the 2 cm handle
+    across = g.T_world_tcp(0.0)[:3, 1]  # the fingers' travel
+    g = Grasp(np.array(g.position) + 0.008 * across + (0, 0, 0.005), g.yaw, g.width, object_id=0)
+    ex = Executor(build_scene(c, [(0, knife, T)]))
+    ex.run(0.3)
+    r = simple_pick_round(dual, {0: g}, widths={0: g.width + 0.03})
+    assert r.success, r.reason
+    phases = [s.phase for s in r.plan.segments]
+    seen = {}
+
+    def revise(i):
+        if phases[i] in ("lift", "transfer"):
+            sc = ex.scene
+            T_tcp = sc.tcp_pose(0)
+            offset = float(across @ (sc.object_pose(0)[:3, 3] - T_tcp[:3, 3]))  # handle centre off the hand's
+            seen[phases[i]] = (sc.data.qpos[sc.arms[0].finger_qpos].copy(), offset)
+        return None
+
+    res = ex.execute(r.plan, revise=revise)
+    assert res.arms[0].success
+    for phase in ("lift", "transfer"):
+        fingers, offset = seen[phase]
+        assert abs(fingers[0] - fingers[1]) < 5e-4, (phase, fingers)
+        assert 0.010 < fingers.sum() < 0.0205, (phase, fingers)  # the 2 cm handle between the pads (soft: they sink in)
+        assert abs(offset) < 1.5e-3, (phase, offset)
 
 
 def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_touched(dual):

@@ -15,9 +15,13 @@ Control (see :class:`SceneConfig`):
   ``tau = kp (q_des - q) + kv (qd_des - qd)`` (PD with velocity feed-forward), clamped to the URDF effort
   limit, plus gravity compensation (``gravcomp`` on the arm bodies, as the Panda's own controller does) and
   an optional acceleration feed-forward ``M(q) qdd_des`` written by the executor into ``qfrc_applied``;
-- the two finger joints are coupled by the URDF's mimic (an equality constraint) and driven by one
-  force-limited position actuator whose control is the opening of one finger (half the pad distance) [m];
-  commanding "closed" on an object squeezes it with at most ``gripper_force`` [N].
+- the two finger joints are coupled by the URDF's mimic (an equality constraint, made stiff:
+  ``SceneConfig.finger_coupling``) and driven together by one force-limited position actuator on a fixed
+  tendon, their mean, whose control is the opening of one finger (half the pad distance) [m]; commanding
+  "closed" on an object squeezes it with at most ``gripper_force`` [N] from each side. (Before this
+  the actuator drove the first finger alone and MuJoCo's default, soft equality let the object push the
+  second one out: holding a 2 cm handle, the fingers stood at 2 and 17 mm, the object 7 mm off the hand's
+  centre, and a finger could be pushed past its open position onto a bin wall.)
 
 Geom groups (used by the ray-cast camera): 0 robot and environment, 1 stand-in parts, 2 mesh visuals
 (non-colliding), 3 mesh convex pieces (colliding, hidden).
@@ -68,6 +72,9 @@ class SceneConfig:
         object_damping: damping of the objects' free joints [N s/m, N m s/rad].
         object_condim: contact dimensionality of object geoms (4: with torsional friction).
         iterations: solver iterations.
+        finger_coupling: solref (time constant [s], damping ratio) and solimp of the equality that keeps
+            the two fingers symmetric (the Panda hand's mechanical coupling; MuJoCo's default 0.02 s let the
+            fingers stand 15 mm apart from symmetric under the grip's force).
     """
 
     timestep: float = 0.002
@@ -83,6 +90,7 @@ class SceneConfig:
     object_damping: float = 0.0005
     object_condim: int = 4
     iterations: int = 50
+    finger_coupling: tuple[tuple[float, float], tuple[float, ...]] = ((0.005, 1.0), (0.95, 0.99, 0.001, 0.5, 2.0))
 
     def __post_init__(self):
         if not (0 < self.timestep <= 0.01):
@@ -96,6 +104,10 @@ class SceneConfig:
         if self.object_solref[0] < 2 * self.timestep:
             raise InvalidInputError(
                 f"object_solref time constant {self.object_solref[0]} s must be >= 2 timesteps"
+            )
+        if self.finger_coupling[0][0] < 2 * self.timestep:
+            raise InvalidInputError(
+                f"finger_coupling time constant {self.finger_coupling[0][0]} s must be >= 2 timesteps"
             )
         if self.object_condim not in (1, 3, 4, 6):
             raise InvalidInputError(f"object_condim must be 1, 3, 4 or 6, got {self.object_condim}")
@@ -249,6 +261,8 @@ def build_spec(
     for k, arm in enumerate(cell.arms):
         p = arm.name + "/"
         child = mujoco.MjSpec.from_string(_arm_urdf_xml(cell.robot_model))
+        for eq in child.equalities:  # the fingers' mimic: as stiff as the hand's mechanical coupling
+            eq.solref, eq.solimp = list(cfg.finger_coupling[0]), list(cfg.finger_coupling[1])
         frame = wb.add_frame(
             pos=list(arm.base_xyz), quat=quat_wxyz_from_matrix(rpy_to_matrix(arm.base_rpy)).tolist()
         )
@@ -279,15 +293,21 @@ def build_spec(
         for jn in FINGER_JOINTS:
             spec.joint(p + jn).armature = 0.01
             spec.joint(p + jn).damping = [cfg.gripper_force / cfg.finger_speed, 0.0, 0.0]
-        g = spec.add_actuator(
-            name=f"{p}gripper", target=p + FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT
-        )
-        g.set_to_position(kp=cfg.gripper_kp, kv=0.0)
+        # one actuator on the fingers' mean position: each finger gets half the tendon's force, so the
+        # tendon's gain and force range are twice a finger's
+        fingers = spec.add_tendon(name=f"{p}fingers")
+        for jn in FINGER_JOINTS:
+            fingers.wrap_joint(p + jn, 0.5)
+        g = spec.add_actuator(name=f"{p}gripper", target=f"{p}fingers", trntype=mujoco.mjtTrn.mjTRN_TENDON)
+        g.set_to_position(kp=2 * cfg.gripper_kp, kv=0.0)
         g.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        g.forcerange = [-cfg.gripper_force, cfg.gripper_force]
+        g.forcerange = [-2 * cfg.gripper_force, 2 * cfg.gripper_force]
         g.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         g.ctrlrange = [0.0, cell.gripper.max_opening / 2]
-        # finger geoms: same friction as the objects
+        # finger geoms: same friction as the objects. Their contacts keep MuJoCo's default time constant
+        # (0.02 s; mixed with an object's, 0.0125 s), a soft pad: under the full grip the pads sink about
+        # 4 mm into each side of a held handle. With the objects' stiff 0.005 s (0.8 mm) the wrench, held
+        # off its centre of mass, turned out of the fingers in transit.
         for body in (spec.body(p + "panda_leftfinger"), spec.body(p + "panda_rightfinger")):
             for geom in body.geoms:
                 geom.friction = list(cfg.friction)
