@@ -264,6 +264,14 @@ def test_the_fingers_stay_symmetric_and_centre_an_off_centre_handle(dual):
         assert abs(offset) < 1.5e-3, (phase, offset)
 
 
+def test_a_finger_coupling_softer_than_the_step_allows_is_refused():
+    from lgp_binpick.sim.scene import SceneConfig
+
+    for bad in (((0.003, 1.0), (0.95, 0.99, 0.001, 0.5, 2.0)), ((0.005, 1.0), (0.95, 0.99, 0.001))):
+        with pytest.raises(InvalidInputError, match="finger_coupling"):
+            SceneConfig(finger_coupling=bad)
+
+
 def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_touched(dual):
     """The executor's grasp diagnosis, on one banana: a good grasp is aimed at it, its open fingers touch
     nothing on the way down and close on it; the same grasp 9 cm across (along the closing direction, onto

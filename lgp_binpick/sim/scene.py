@@ -61,8 +61,8 @@ class SceneConfig:
         kp: proportional gain per arm joint [N m/rad] (7,).
         kv: derivative gain per arm joint [N m s/rad] (7,).
         armature: reflected rotor inertia added to each arm joint [kg m^2].
-        gripper_kp: finger position gain [N/m].
-        gripper_force: largest force of the finger actuator [N] (the Panda hand: 70 N continuous).
+        gripper_kp: position gain of each finger [N/m].
+        gripper_force: largest force of each finger [N] (the Panda hand: 70 N continuous).
         finger_speed: closing speed of each finger at full force [m/s] (sets the finger joint damping
             ``gripper_force / finger_speed``; the Panda hand closes at about 0.05-0.1 m/s per finger).
         friction: sliding, torsional [m] and rolling [m] friction of objects and fingers.
@@ -74,7 +74,7 @@ class SceneConfig:
         iterations: solver iterations.
         finger_coupling: solref (time constant [s], damping ratio) and solimp of the equality that keeps
             the two fingers symmetric (the Panda hand's mechanical coupling; MuJoCo's default 0.02 s let the
-            fingers stand 15 mm apart from symmetric under the grip's force).
+            fingers stand 15 mm apart from symmetric under the grip's force); solimp has MuJoCo's 5 values.
     """
 
     timestep: float = 0.002
@@ -105,9 +105,11 @@ class SceneConfig:
             raise InvalidInputError(
                 f"object_solref time constant {self.object_solref[0]} s must be >= 2 timesteps"
             )
-        if self.finger_coupling[0][0] < 2 * self.timestep:
+        (tc, _), solimp = self.finger_coupling
+        if tc < 2 * self.timestep or len(solimp) != 5:
             raise InvalidInputError(
-                f"finger_coupling time constant {self.finger_coupling[0][0]} s must be >= 2 timesteps"
+                f"finger_coupling must be ((time constant >= 2 timesteps [s], damping ratio), solimp of 5 "
+                f"values), got {self.finger_coupling}"
             )
         if self.object_condim not in (1, 3, 4, 6):
             raise InvalidInputError(f"object_condim must be 1, 3, 4 or 6, got {self.object_condim}")
