@@ -64,6 +64,16 @@ def test_short_training_lowers_the_loss(tmp_path):
     assert len(GraspDetector.from_checkpoint(table, res.checkpoint, window_m=None).windows) == 1
 
 
+def test_a_dataset_whose_cell_cannot_be_read_records_no_training_window(tmp_path, caplog):
+    from lgp_binpick.perception.train import _training_window
+
+    gone = str(tmp_path / "gone.toml")
+    with caplog.at_level("WARNING"):
+        assert _training_window({"config": {"cell": gone}}, 96) == (gone, None)
+    assert "training window" in caplog.text and "gone.toml" in caplog.text
+    assert _training_window({"config": {}}, 96) == (None, None)
+
+
 def test_positive_weight_only_scales_labelled_pixels():
     y = torch.zeros(1, 4, 8, 8)
     y[0, 0, 2:4, 2:4] = 1.0

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.errors import InvalidInputError, LgpError
 from lgp_binpick.perception.dataset import AugmentConfig, augment, load_dataset
 from lgp_binpick.perception.grconvnet import GRConvNet, GRConvNetConfig, save_checkpoint
 from lgp_binpick.perception.labels import GraspMaps, GraspRect, rasterise, rect_matches
@@ -219,7 +219,7 @@ def _training_window(manifest: dict, size: int) -> tuple[str | None, float | Non
         return None, None
     try:
         return str(cell), training_window_m(str(cell), size)
-    except InvalidInputError as exc:
+    except LgpError as exc:  # an unknown cell name, a cell file gone or malformed
         log.warning("the checkpoint will not record its training window: %s", exc)
         return str(cell), None
 
