@@ -70,6 +70,10 @@ LOOK_SEGMENT_KEY = 3_000_000
 DEFAULT_POLICY = "kinematic"
 
 
+#: the default security margin between an arm and a bin or tray wall [m] (:attr:`PipelineConfig.wall_margin`)
+WALL_MARGIN = 0.001
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     """Settings of a bin-clearing episode.
@@ -87,6 +91,10 @@ class PipelineConfig:
             0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
             too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
+        wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
+            table: the fingertips reach the bin floor). 1 mm by default: at 0 the IK and the optimiser put
+            fingers at the wall's surface, which MuJoCo then records as contacts (README, "A millimetre
+            off the walls").
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
             them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
@@ -200,6 +208,7 @@ class PipelineConfig:
     sampling_time: float = 0.25
     sampling_resolution: float | None = None
     arm_margin: float = 0.01
+    wall_margin: float = WALL_MARGIN
     max_object_failures: int = 2
     failed_radius: float = 0.02
     tilt_grasps: bool = False
@@ -241,6 +250,9 @@ class PipelineConfig:
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
         check_carry_speed(self.carry_speed)
         check_sampling_resolution(self.sampling_resolution)
+        for name in ("arm_margin", "wall_margin"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {getattr(self, name)}")
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -565,22 +577,36 @@ def path_trajectory(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: fl
     return JointTrajectory(tuple(arms), t, q, qd, qdd)
 
 
-def planning_checker(workcell: Workcell, arm_margin: float = 0.01) -> CollisionChecker:
-    """A checker of every pair, exact for arm-environment and self pairs, with a safety margin ``arm_margin``
-    [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres proud of the
-    meshes that Coal checks)."""
+def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: float = WALL_MARGIN) -> CollisionChecker:
+    """A checker of every pair, exact for self pairs and an arm against the table, with a safety margin
+    ``arm_margin`` [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres
+    proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall (at
+    zero distance a finger that tracks its plan to 0.1 mm grazes the wall in MuJoCo)."""
     owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
-    return _with_arm_margin(CollisionChecker(workcell, margin=0.0), owner, arm_margin)
+    return _with_arm_margin(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
+                            _wall_ids(workcell), wall_margin)
 
 
-def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float) -> CollisionChecker:
+def _wall_ids(workcell: Workcell) -> frozenset[int]:
+    """The geometry ids of the bin's and the trays' walls (every environment geometry but the table)."""
+    return frozenset(g for name, g in workcell.env_geometry_ids.items() if name != "table")
+
+
+def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float,
+                     walls: frozenset[int] = frozenset(), wall_margin: float = 0.0) -> CollisionChecker:
     """``chk`` with the security margin ``arm_margin`` [m] on every pair of geometries of two different arms
-    (``owner``: the arm of each geometry of its model, None for the environment), and its broadphase
-    rebuilt for the new margins."""
+    (``owner``: the arm of each geometry of its model, None for the environment) and ``wall_margin`` [m] on
+    every pair of an arm's geometry and one of ``walls`` (geometry ids), its broadphase rebuilt for the new
+    margins."""
+    for name, m in (("arm_margin", arm_margin), ("wall_margin", wall_margin)):
+        if not (np.isfinite(m) and m >= 0):
+            raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
     for k, cp in enumerate(chk.geom_model.collisionPairs):
         a1, a2 = owner[cp.first], owner[cp.second]
         if a1 is not None and a2 is not None and a1 != a2:
             chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
+        elif (a1 is None and cp.first in walls and a2 is not None) or (a2 is None and cp.second in walls and a1 is not None):
+            chk.geom_data.collisionRequests[k].security_margin = float(wall_margin)
     chk.rebuild_broadphase()
     return chk
 
@@ -594,7 +620,7 @@ _CARRYING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01) -> CollisionChecker:
+                     arm_margin: float = 0.01, wall_margin: float = WALL_MARGIN) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
@@ -631,7 +657,8 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin)
+    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
+                            _wall_ids(workcell), wall_margin)
 
 
 def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
@@ -724,13 +751,16 @@ class LinearRoundPlanner:
             floor (``lift``, ``transfer``; in a staggered round, every step in which some arm lifts or
             transfers); None: ``speed``. A pinched object swings about the closing axis under the hand's
             acceleration, which only the pads' friction resists (:meth:`phase_speed`).
+        arm_margin, wall_margin: the margins [m] of the checkers built for the carrying steps
+            (:func:`carrying_checker`); ``checker`` has its own.
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
                  hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
-                 fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None):
+                 fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
+                 wall_margin: float = WALL_MARGIN):
         check_carry_speed(carry_speed)
         check_sampling_resolution(sampling_resolution)
         self.sampling_resolution = None if sampling_resolution is None else float(sampling_resolution)
@@ -739,6 +769,7 @@ class LinearRoundPlanner:
         self.carry_shape = carry_shape
         self.fit_carried = bool(fit_carried)
         self.arm_margin = float(arm_margin)
+        self.wall_margin = float(wall_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
         self.arm_checker = arm_checker
@@ -783,9 +814,11 @@ class LinearRoundPlanner:
         if key not in self._carrying_cache:
             # the checkers are shared by the planners of one workcell (resized ones apart from fixed ones)
             shared = _CARRYING.setdefault(self.workcell, {})
-            ck = (key, float(length), float(radius), self.arm_margin, self.carry_shape is not None or self.fit_carried)
+            ck = (key, float(length), float(radius), self.arm_margin, self.wall_margin,
+                  self.carry_shape is not None or self.fit_carried)
             if ck not in shared:
-                shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin)
+                shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin,
+                                              wall_margin=self.wall_margin)
             chk = shared[ck]
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
@@ -1145,7 +1178,8 @@ class Pipeline:
         self.seed = int(seed)
         self.policy = make_policy(config.policy) if policy is None else policy
         self.workcell = Workcell.load(problem.cell) if workcell is None else workcell
-        self.checker = planning_checker(self.workcell, config.arm_margin) if checker is None else checker
+        self.checker = (planning_checker(self.workcell, config.arm_margin, config.wall_margin) if checker is None
+                        else checker)
         if world is None:
             self.world, self.executor_name = make_world(problem, config.executor, self.seed)
         else:
@@ -1206,7 +1240,7 @@ class Pipeline:
             sampler = SamplingPlanner(self.workcell, self.checker)
         linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
-                                    arm_margin=self.config.arm_margin,
+                                    arm_margin=self.config.arm_margin, wall_margin=self.config.wall_margin,
                                     carry_shape=self._carried_shape if self.config.carry_from_image else None,
                                     fit_carried=self.config.fit_carried, carry_speed=self.config.carry_speed,
                                     sampling_resolution=self.config.sampling_resolution)

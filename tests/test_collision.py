@@ -354,3 +354,72 @@ def test_subset_checker_matches_the_whole_model_with_the_other_pairs_off(dual, r
     assert True in verdicts and False in verdicts and by_opening_differ >= 2
     with pytest.raises(ValueError, match="one margin per pair"):
         SubsetChecker(dual, pairs, [0.01])
+
+
+def _exact_distance(w, q, arm, env_name):
+    """Smallest distance [m] between the meshes of ``arm`` and the environment box ``env_name`` at ``q``,
+    with Coal on the workcell's own geometry (not through a checker and its margins)."""
+    import pinocchio as pin
+
+    gm = w.geom_model
+    gd = pin.GeometryData(gm)
+    data = w.model.createData()
+    pin.framesForwardKinematics(w.model, data, q)
+    pin.updateGeometryPlacements(w.model, data, gm, gd)
+    env = gm.getGeometryId(env_name)
+    ds = []
+    for k, cp in enumerate(gm.collisionPairs):
+        if {cp.first, cp.second} & {env} and arm in (w.geometry_arm(cp.first), w.geometry_arm(cp.second)):
+            pin.computeDistance(gm, gd, k)
+            ds.append(gd.distanceResults[k].min_distance)
+    return min(ds)
+
+
+def test_the_planning_checker_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_table(dual):
+    """The hand moved toward the bin's -x wall: a state whose exact mesh distance to the wall is 0.5 mm is
+    refused with the default wall margin (1 mm) and accepted at 0; 2 mm off is accepted by both, touching
+    by neither. The same hand 0.5 mm above the table (the bin floor) is accepted: the table stays exact."""
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.pipeline import WALL_MARGIN, planning_checker
+
+    assert WALL_MARGIN == 0.001
+    walled, exact = planning_checker(dual), planning_checker(dual, wall_margin=0.0)
+    wall = dual.geom_model.geometryObjects[dual.geom_model.getGeometryId("env/wall_xneg")]
+    face = wall.placement.translation[0] + wall.geometry.halfSide[0]
+
+    def at(x, y=0.0, z=0.02):
+        r = solve_ik(dual, 0, _pose((x, y, z)))
+        assert r.success
+        return dual.compose(r.q, (0,))
+
+    def gap(x):
+        return _exact_distance(dual, at(x), 0, "env/wall_xneg")
+
+    xs = np.linspace(face, face + 0.12, 25)  # the TCP moving into the bin: a finger crosses the wall, then clears it
+    gaps = [gap(x) for x in xs]
+    last = max(i for i, g in enumerate(gaps) if g < 0)
+    assert last + 1 < len(xs) and gaps[last + 1] > 0.002
+    lo, hi = xs[last], xs[last + 1]
+    for target in (0.0005, 0.002):
+        a, b = lo, hi
+        for _ in range(40):  # bisect the TCP's x to the wanted exact distance
+            m = (a + b) / 2
+            a, b = (m, b) if gap(m) < target else (a, m)
+        q, d = at(b), gap(b)
+        assert abs(d - target) < 5e-5
+        assert exact.is_valid(q) and walled.is_valid(q) is (d > WALL_MARGIN), (target, d)
+        if d < WALL_MARGIN:
+            assert any("wall_xneg" in n for pair in walled.colliding_pairs(q) for n in pair)
+    q_touch = at(lo)
+    assert not exact.is_valid(q_touch) and not walled.is_valid(q_touch)
+
+    cx, cy = dual.spec.bin.center
+    a, b = 0.0, 0.05  # the TCP's height over the bin's centre with the fingertips 0.5 mm above the table
+    for _ in range(40):
+        m = (a + b) / 2
+        a, b = (m, b) if _exact_distance(dual, at(cx, cy, m), 0, "env/table") < 0.0005 else (a, m)
+    q = at(cx, cy, b)
+    assert abs(_exact_distance(dual, q, 0, "env/table") - 0.0005) < 5e-5
+    assert walled.is_valid(q) and exact.is_valid(q)
+    with pytest.raises(InvalidInputError, match="wall_margin"):
+        planning_checker(dual, wall_margin=-0.001)

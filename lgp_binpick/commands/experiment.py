@@ -98,6 +98,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "balance": (("pipeline", "balance_length", 0.05),),
     # the OMPL queries search at the round's own 0.05 rad (their paths re-checked at the planner's 0.02 rad)
     "coarse": (("pipeline", "sampling_resolution", 0.05),),
+    # the arms checked against the bin and tray walls at zero distance (not 1 mm), as before the wall margin
+    "touchwalls": (("pipeline", "wall_margin", 0.0),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }
@@ -196,6 +198,7 @@ PAPER = {
 
 # ------------------------------------------------------------------------------------------ episodes
 
+#: per worker process: each cell's workcell and its planning checkers by (arm, wall) margin
 _WORKCELLS: dict = {}
 
 
@@ -215,18 +218,21 @@ def run_episode(spec: dict) -> dict:
                                      **dict(spec.get("params", ())))
     except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
-    name = problem.cell.name
-    if name not in _WORKCELLS:
-        from lgp_binpick.pipeline import planning_checker
-
-        w = Workcell.load(problem.cell)
-        _WORKCELLS[name] = (w, planning_checker(w, PipelineConfig().arm_margin))
-    w, chk = _WORKCELLS[name]
     from lgp_binpick.task import ActionSpaceConfig
 
     cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
                          max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))),
                          **dict(spec.get("pipeline", ())))
+    name = problem.cell.name
+    if name not in _WORKCELLS:
+        _WORKCELLS[name] = (Workcell.load(problem.cell), {})
+    w, checkers = _WORKCELLS[name]
+    margins = (cfg.arm_margin, cfg.wall_margin)
+    if margins not in checkers:
+        from lgp_binpick.pipeline import planning_checker
+
+        checkers[margins] = planning_checker(w, *margins)
+    chk = checkers[margins]
     rec = Pipeline(problem, cfg, episode_seed(spec["bin"], spec["trial"]), workcell=w, checker=chk).run()
     d = rec.to_dict()
     d.update(key=spec["key"], bin=spec["bin"], trial=spec["trial"], n_arms=w.n_arms)
