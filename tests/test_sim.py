@@ -15,7 +15,7 @@ from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationErr
 from lgp_binpick.objects import STANDINS, load_object_set
 from lgp_binpick.problem import load_problem
 from lgp_binpick.sim.camera import RayCamera, depth_image
-from lgp_binpick.sim.executor import Executor, ObjectFate, check_state
+from lgp_binpick.sim.executor import Executor, ExecutorConfig, ObjectFate, check_state
 from lgp_binpick.sim.scene import build_scene, scene_from_problem
 from lgp_binpick.sim.settle import settle, single_object_problem
 from lgp_binpick.sim.simple_plan import choose_grasp, quintic, simple_pick_round
@@ -329,6 +329,41 @@ def test_top_down_grasp_lifts_each_standin(dual, kind):
 def test_top_down_grasp_lifts_each_ycb_mesh(dual, ycb_dir, kind):
     lib = load_object_set(ycb_dir)
     assert grasp_trial(dual, kind, lib, 0)
+
+
+def _release_throw(wc: Workcell, kind: str, library, seed: int, config: ExecutorConfig) -> tuple[bool, float]:
+    """A top-down pick of one settled object (:func:`grasp_trial`) under ``config``: the sim's verdict and
+    the object's fastest horizontal speed [m/s] while the hand opens, still 15 cm or more above the table."""
+    p = single_object_problem(wc.spec, kind, library, seed)
+    ex = Executor.from_problem(p, config=config)
+    g, w = choose_grasp(ex.scene, p.grasps())
+    r = simple_pick_round(wc, {0: g}, widths={0: w})
+    d, o = ex.scene.data, ex.scene.objects[0]
+    peak = [0.0]
+    step = ex._step_once
+
+    def watched(rec):
+        step(rec)
+        if rec.phase == "place" and d.qpos[o.qpos + 2] > 0.15:
+            peak[0] = max(peak[0], float(np.linalg.norm(d.qvel[o.dof:o.dof + 2])))
+
+    ex._step_once = watched
+    return ex.execute(r.plan).arms[0].success, peak[0]
+
+
+def test_an_opening_hand_lets_go_without_throwing_the_object(dual, ycb_dir):
+    """Released with a step of the fingers' set point (``open_speed=None``), the grip's compressed pad
+    contacts throw the real YCB large clamp and screwdriver sideways at over 1 m/s (the clamp out of its tray,
+    off the table); with the default ramp (5 cm/s per finger from where the squeeze stops being
+    force-limited) both leave the hand at under 0.3 m/s and come to rest in the tray."""
+    lib = load_object_set(ycb_dir)
+    assert ExecutorConfig().open_speed == 0.05
+    for kind in ("large_clamp", "screwdriver"):
+        ok_step, throw_step = _release_throw(dual, kind, lib, 0, ExecutorConfig(open_speed=None))
+        ok, throw = _release_throw(dual, kind, lib, 0, ExecutorConfig())
+        assert throw_step > 1.0 and throw < 0.3 and ok, (kind, ok_step, throw_step, ok, throw)
+    with pytest.raises(InvalidInputError, match="open_speed"):
+        ExecutorConfig(open_speed=0.0)
 
 
 # ------------------------------------------------------------------------------------ tracking

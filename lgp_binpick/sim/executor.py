@@ -102,6 +102,12 @@ class ExecutorConfig:
         settle_time: simulated time after a round before the release is judged [s].
         check_every: steps between stability and lift checks.
         frame_every: seconds between recorded frames (None: only key frames at segment ends, if asked).
+        open_speed: rate [m/s] at which an opening command moves each finger's set point from where it
+            was commanded to the new opening, as the Panda hand's ``move(width, speed)``; None: a step, as
+            before. A step turns the grip's force from squeezing to opening within one time step, and the
+            pads' contacts, compressed by the grip, throw a light object out of the opening hand (the YCB
+            large clamp at 1.7 m/s, out of its tray and off the table). Closing stays a step (the
+            force-limited squeeze).
     """
 
     acceleration_feedforward: bool = True
@@ -113,8 +119,11 @@ class ExecutorConfig:
     settle_time: float = 0.6
     check_every: int = 10
     frame_every: float | None = None
+    open_speed: float | None = 0.05
 
     def __post_init__(self):
+        if self.open_speed is not None and not (np.isfinite(self.open_speed) and self.open_speed > 0):
+            raise InvalidInputError(f"open_speed must be a finger speed > 0 [m/s] or None (a step), got {self.open_speed}")
         if (
             self.start_tolerance < 0
             or self.gripper_time < 0
@@ -358,6 +367,7 @@ class Executor:
                 m.body(f"{a.name}/panda_rightfinger").id,
             )
         self._obj_index = {o.id: i for i, o in enumerate(scene.objects)}
+        self._opening: dict[int, float] = {}  # arm -> the finger set point an opening ramps to [m]
         self._open_collisions: dict[tuple[int, int], list] = {}
         self._collisions: list[Collision] = []
         self._z_start: dict[int, float] = {}
@@ -423,6 +433,8 @@ class Executor:
     # ------------------------------------------------------------------------------------- stepping
     def _step_once(self, rec: _Recorder | None) -> None:
         sc = self.scene
+        if self._opening:
+            self._ramp_openings()
         mujoco.mj_step(sc.model, sc.data)
         self._step += 1
         self._contacts(rec.phase if rec else "")
@@ -436,6 +448,30 @@ class Executor:
                 >= (self._frames[-1][0] if self._frames else -1e9) + self.config.frame_every
             ):
                 self._frames.append((float(sc.data.time), self._renderer()))
+
+    def command_gripper(self, arm: int, opening: float) -> None:
+        """Command the distance between the finger pads of ``arm`` [m]: a closing at once, an opening ramped
+        at ``config.open_speed`` per finger from the set point commanded before (see :class:`ExecutorConfig`)."""
+        sc = self.scene
+        m, d = sc.model, sc.data
+        i = sc.arms[arm].act_gripper
+        before = float(d.ctrl[i])
+        sc.set_gripper(arm, opening)
+        self._opening.pop(arm, None)
+        if self.config.open_speed is not None and d.ctrl[i] > before:
+            # below the set point at which the squeeze reaches the actuator's force limit, a ramp would only
+            # wait: it starts there (the fingers' mean position less force limit / gain)
+            saturated = float(d.actuator_length[i]) - float(m.actuator_forcerange[i, 1]) / float(m.actuator_gainprm[i, 0])
+            self._opening[arm] = float(d.ctrl[i])
+            d.ctrl[i] = min(self._opening[arm], max(before, saturated))
+
+    def _ramp_openings(self) -> None:
+        ctrl, step = self.scene.data.ctrl, self.config.open_speed * self.scene.model.opt.timestep
+        for k, target in list(self._opening.items()):
+            i = self.scene.arms[k].act_gripper
+            ctrl[i] = min(target, ctrl[i] + step)
+            if ctrl[i] >= target:
+                del self._opening[k]
 
     def _contacts(self, phase: str) -> None:
         """Record arm-arm and arm-environment contacts, merged per body pair (gaps < ``_MERGE_GAP`` s)."""
@@ -712,7 +748,7 @@ class Executor:
             closes = []
             for k, g in zip(arms, s.gripper or (None,) * len(arms), strict=True):
                 if g is not None:
-                    self.scene.set_gripper(k, g)
+                    self.command_gripper(k, g)
                     moved = True
                     if rec.lifted[k] and rec.grip[k] is not None and g > rec.grip[k]:
                         rec.opened[k] = True
