@@ -513,10 +513,11 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
 
 
 def test_floor_between_keeps_two_arms_off_one_object():
-    """Centred bin 9, trial 0, kinematic feasibility: in its third round both arms go for the two ends of
-    one object (the object a ray cast in MuJoCo meets under each grasp before the round runs), and only one
-    of them picks it. With ``floor_between`` no executed two-arm round of the first three has both grasps on
-    one object. (Bin 7 was the case until the fingers were coupled stiffly in MuJoCo; the rounds changed.)"""
+    """Kinematic feasibility on centred bins (eight rounds): the first episode in which an executed
+    two-arm round has both grasps on one object (the object a ray cast in MuJoCo meets under each grasp
+    before the round runs) shows the case; there not both arms pick. With ``floor_between`` no executed
+    two-arm round of that episode has both grasps on one object. (The bin is searched, not named: which
+    round shows the case moves with the simulated hand and with the machine's floating-point sums.)"""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     import mujoco
@@ -527,9 +528,9 @@ def test_floor_between_keeps_two_arms_off_one_object():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
-    def episode(apart: bool):
-        cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=3, floor_between=apart)
-        pipe = Pipeline(load_sized_problem("centred", 9), cfg, seed=episode_seed(9, 0))
+    def episode(b: int, trial: int, apart: bool):
+        cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=8, floor_between=apart)
+        pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, trial))
         scene, run = pipe.world.executor.scene, pipe.world.execute
         under = []
 
@@ -550,9 +551,16 @@ def test_floor_between_keeps_two_arms_off_one_object():
     def one_object(hits):
         return len(hits) == 2 and hits[0] == hits[1] and hits[0] is not None and hits[0][0] == "object"
 
-    base = episode(False)
-    assert one_object(base[2][1]) and not all(base[2][0].success)
-    assert not any(one_object(h) for r, h in episode(True) if len(r.arms) == 2)
+    # about one episode in eight shows the case (bins 0-9, trials 1-4, at the commit that moved it here)
+    cases = ((b, trial) for trial in (1, 2, 3, 4) for b in range(10))
+    for b, trial in cases:
+        same = [r for r, h in episode(b, trial, False) if len(r.arms) == 2 and one_object(h)]
+        if same:
+            break
+    else:
+        pytest.fail("no centred episode (bins 0-9, trials 1-4) has a two-arm round on one object in eight rounds")
+    assert not all(same[0].success)
+    assert not any(one_object(h) for r, h in episode(b, trial, True) if len(r.arms) == 2)
 
 
 def test_kinematic_world_is_explicit():
