@@ -70,10 +70,6 @@ LOOK_SEGMENT_KEY = 3_000_000
 DEFAULT_POLICY = "kinematic"
 
 
-#: the default security margin between an arm and a bin or tray wall [m] (:attr:`PipelineConfig.wall_margin`)
-WALL_MARGIN = 0.001
-
-
 @dataclass(frozen=True)
 class PipelineConfig:
     """Settings of a bin-clearing episode.
@@ -92,9 +88,10 @@ class PipelineConfig:
             too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
-            table: the fingertips reach the bin floor). 1 mm by default: at 0 the IK and the optimiser put
-            fingers at the wall's surface, which MuJoCo then records as contacts (README, "A millimetre
-            off the walls").
+            table: the fingertips reach the bin floor). 0 by default, exact: at 0 the IK and the optimiser
+            may put a finger at a wall's surface, which MuJoCo then records as a contact, but 1 mm
+            (``/wallmargin``) halved those contacts and left 8-12 more objects of 1000 by the walls,
+            10 % fewer bins emptied (README, "Letting go at the hand's speed").
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
             them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
@@ -208,7 +205,7 @@ class PipelineConfig:
     sampling_time: float = 0.25
     sampling_resolution: float | None = None
     arm_margin: float = 0.01
-    wall_margin: float = WALL_MARGIN
+    wall_margin: float = 0.0
     max_object_failures: int = 2
     failed_radius: float = 0.02
     tilt_grasps: bool = False
@@ -577,11 +574,11 @@ def path_trajectory(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: fl
     return JointTrajectory(tuple(arms), t, q, qd, qdd)
 
 
-def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: float = WALL_MARGIN) -> CollisionChecker:
+def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
     """A checker of every pair, exact for self pairs and an arm against the table, with a safety margin
     ``arm_margin`` [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres
-    proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall (at
-    zero distance a finger that tracks its plan to 0.1 mm grazes the wall in MuJoCo)."""
+    proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall
+    (:attr:`PipelineConfig.wall_margin`)."""
     owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
     return _with_arm_margin(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
                             _wall_ids(workcell), wall_margin)
@@ -620,7 +617,7 @@ _CARRYING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01, wall_margin: float = WALL_MARGIN) -> CollisionChecker:
+                     arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
@@ -760,7 +757,7 @@ class LinearRoundPlanner:
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
-                 wall_margin: float = WALL_MARGIN):
+                 wall_margin: float = 0.0):
         check_carry_speed(carry_speed)
         check_sampling_resolution(sampling_resolution)
         self.sampling_resolution = None if sampling_resolution is None else float(sampling_resolution)

@@ -375,15 +375,17 @@ def _exact_distance(w, q, arm, env_name):
     return min(ds)
 
 
-def test_the_planning_checker_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_table(dual):
+def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_table(dual):
     """The hand moved toward the bin's -x wall: a state whose exact mesh distance to the wall is 0.5 mm is
-    refused with the default wall margin (1 mm) and accepted at 0; 2 mm off is accepted by both, touching
-    by neither. The same hand 0.5 mm above the table (the bin floor) is accepted: the table stays exact."""
+    refused with a wall margin of 1 mm and accepted by the default, exact checker; 2 mm off is accepted by
+    both, touching by neither. The same hand 0.5 mm above the table (the bin floor) is accepted with the
+    margin: the table stays exact."""
     from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.pipeline import WALL_MARGIN, planning_checker
+    from lgp_binpick.pipeline import PipelineConfig, planning_checker
 
-    assert WALL_MARGIN == 0.001
-    walled, exact = planning_checker(dual), planning_checker(dual, wall_margin=0.0)
+    WALL_MARGIN = 0.001
+    assert PipelineConfig().wall_margin == 0.0
+    walled, exact = planning_checker(dual, wall_margin=WALL_MARGIN), planning_checker(dual)
     wall = dual.geom_model.geometryObjects[dual.geom_model.getGeometryId("env/wall_xneg")]
     face = wall.placement.translation[0] + wall.geometry.halfSide[0]
 

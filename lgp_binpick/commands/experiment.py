@@ -98,8 +98,8 @@ VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "balance": (("pipeline", "balance_length", 0.05),),
     # the OMPL queries search at the round's own 0.05 rad (their paths re-checked at the planner's 0.02 rad)
     "coarse": (("pipeline", "sampling_resolution", 0.05),),
-    # the arms checked against the bin and tray walls at zero distance (not 1 mm), as before the wall margin
-    "touchwalls": (("pipeline", "wall_margin", 0.0),),
+    # the arms kept 1 mm off the bin and tray walls in the planning checks (not touching allowed)
+    "wallmargin": (("pipeline", "wall_margin", 0.001),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
     "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
 }
