@@ -90,8 +90,8 @@ class PipelineConfig:
         wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
             table: the fingertips reach the bin floor). 0 by default, exact: at 0 the IK and the optimiser
             may put a finger at a wall's surface, which MuJoCo then records as a contact, but 1 mm
-            (``/wallmargin``) halved those contacts and left 8-12 more objects of 1000 by the walls,
-            10 % fewer bins emptied (README, "Letting go at the hand's speed").
+            (``/wallmargin``) halved those contacts of kinematic feasibility and left 8-13 more objects
+            of 1000 by the walls, 10-12 % fewer bins emptied (README, "A millimetre off the walls").
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
             them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed

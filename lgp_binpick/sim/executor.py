@@ -106,7 +106,7 @@ class ExecutorConfig:
             was commanded to the new opening, as the Panda hand's ``move(width, speed)``; None: a step, as
             before. A step turns the grip's force from squeezing to opening within one time step, and the
             pads' contacts, compressed by the grip, throw a light object out of the opening hand (the YCB
-            large clamp at 1.7 m/s, out of its tray and off the table). Closing stays a step (the
+            large clamp at 2 m/s, out of its tray and off the table). Closing stays a step (the
             force-limited squeeze).
     """
 
