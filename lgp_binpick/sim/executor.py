@@ -102,12 +102,13 @@ class ExecutorConfig:
         settle_time: simulated time after a round before the release is judged [s].
         check_every: steps between stability and lift checks.
         frame_every: seconds between recorded frames (None: only key frames at segment ends, if asked).
-        open_speed: rate [m/s] at which an opening command moves each finger's set point from where it
-            was commanded to the new opening, as the Panda hand's ``move(width, speed)``; None: a step, as
-            before. A step turns the grip's force from squeezing to opening within one time step, and the
-            pads' contacts, compressed by the grip, throw a light object out of the opening hand (the YCB
-            large clamp at 2 m/s, out of its tray and off the table). Closing stays a step (the
-            force-limited squeeze).
+        open_speed: rate [m/s] at which an opening command moves each finger's set point to the new
+            opening, as the Panda hand's ``move(width, speed)``, from where the grip's squeeze stops being
+            force-limited (or from the set point before, if higher); None: a step, as before. A step
+            turns the grip's force from squeezing to opening within one time step, and the pads'
+            contacts, compressed by the grip, throw a light object out of the opening hand (the YCB large
+            clamp at 2 m/s, out of its tray and off the table). Closing stays a step (the force-limited
+            squeeze).
     """
 
     acceleration_feedforward: bool = True
@@ -451,7 +452,7 @@ class Executor:
 
     def command_gripper(self, arm: int, opening: float) -> None:
         """Command the distance between the finger pads of ``arm`` [m]: a closing at once, an opening ramped
-        at ``config.open_speed`` per finger from the set point commanded before (see :class:`ExecutorConfig`)."""
+        at ``config.open_speed`` per finger (see :class:`ExecutorConfig`) while the simulation steps."""
         sc = self.scene
         m, d = sc.model, sc.data
         i = sc.arms[arm].act_gripper
