@@ -247,9 +247,7 @@ class PipelineConfig:
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
         check_carry_speed(self.carry_speed)
         check_sampling_resolution(self.sampling_resolution)
-        for name in ("arm_margin", "wall_margin"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {getattr(self, name)}")
+        check_margins(self.arm_margin, self.wall_margin)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
@@ -580,7 +578,7 @@ def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: 
     proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall
     (:attr:`PipelineConfig.wall_margin`)."""
     owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
-    return _with_arm_margin(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
+    return _with_margins(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
                             _wall_ids(workcell), wall_margin)
 
 
@@ -589,20 +587,18 @@ def _wall_ids(workcell: Workcell) -> frozenset[int]:
     return frozenset(g for name, g in workcell.env_geometry_ids.items() if name != "table")
 
 
-def _with_arm_margin(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float,
+def _with_margins(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float,
                      walls: frozenset[int] = frozenset(), wall_margin: float = 0.0) -> CollisionChecker:
     """``chk`` with the security margin ``arm_margin`` [m] on every pair of geometries of two different arms
     (``owner``: the arm of each geometry of its model, None for the environment) and ``wall_margin`` [m] on
     every pair of an arm's geometry and one of ``walls`` (geometry ids), its broadphase rebuilt for the new
     margins."""
-    for name, m in (("arm_margin", arm_margin), ("wall_margin", wall_margin)):
-        if not (np.isfinite(m) and m >= 0):
-            raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
+    check_margins(arm_margin, wall_margin)
     for k, cp in enumerate(chk.geom_model.collisionPairs):
         a1, a2 = owner[cp.first], owner[cp.second]
         if a1 is not None and a2 is not None and a1 != a2:
             chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
-        elif (a1 is None and cp.first in walls and a2 is not None) or (a2 is None and cp.second in walls and a1 is not None):
+        elif (cp.first in walls and a2 is not None) or (cp.second in walls and a1 is not None):  # walls: no arm's
             chk.geom_data.collisionRequests[k].security_margin = float(wall_margin)
     chk.rebuild_broadphase()
     return chk
@@ -654,7 +650,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-    return _with_arm_margin(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
+    return _with_margins(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
                             _wall_ids(workcell), wall_margin)
 
 
@@ -712,6 +708,14 @@ def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecke
         if a1 is None or a2 is None or a1 == a2:
             chk.geom_data.deactivateCollisionPair(cp_k)
     return chk
+
+
+def check_margins(arm_margin: float, wall_margin: float) -> None:
+    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless both safety margins are finite distances
+    >= 0 [m] (``PipelineConfig``, :func:`planning_checker`, :func:`carrying_checker`)."""
+    for name, m in (("arm_margin", arm_margin), ("wall_margin", wall_margin)):
+        if not (np.isfinite(m) and m >= 0):
+            raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
 
 
 def check_sampling_resolution(resolution: float | None) -> None:
