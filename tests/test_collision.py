@@ -375,6 +375,14 @@ def _exact_distance(w, q, arm, env_name):
     return min(ds)
 
 
+def _bisect(f, lo: float, hi: float, target: float, steps: int = 40) -> float:
+    """The upper end of the bracket, after ``steps`` halvings, of where the increasing ``f`` crosses ``target``."""
+    for _ in range(steps):
+        m = (lo + hi) / 2
+        lo, hi = (m, hi) if f(m) < target else (lo, m)
+    return hi
+
+
 def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_table(dual):
     """The hand moved toward the bin's -x wall: a state whose exact mesh distance to the wall is 0.5 mm is
     refused with a wall margin of 1 mm and accepted by the default, exact checker; 2 mm off is accepted by
@@ -403,10 +411,7 @@ def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_tab
     assert last + 1 < len(xs) and gaps[last + 1] > 0.002
     lo, hi = xs[last], xs[last + 1]
     for target in (0.0005, 0.002):
-        a, b = lo, hi
-        for _ in range(40):  # bisect the TCP's x to the wanted exact distance
-            m = (a + b) / 2
-            a, b = (m, b) if gap(m) < target else (a, m)
+        b = _bisect(gap, lo, hi, target)  # the TCP's x at the wanted exact distance
         q, d = at(b), gap(b)
         assert abs(d - target) < 5e-5
         assert exact.is_valid(q) and walled.is_valid(q) is (d > WALL_MARGIN), (target, d)
@@ -416,11 +421,8 @@ def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_tab
     assert not exact.is_valid(q_touch) and not walled.is_valid(q_touch)
 
     cx, cy = dual.spec.bin.center
-    a, b = 0.0, 0.05  # the TCP's height over the bin's centre with the fingertips 0.5 mm above the table
-    for _ in range(40):
-        m = (a + b) / 2
-        a, b = (m, b) if _exact_distance(dual, at(cx, cy, m), 0, "env/table") < 0.0005 else (a, m)
-    q = at(cx, cy, b)
+    # the TCP's height over the bin's centre with the fingertips 0.5 mm above the table
+    q = at(cx, cy, _bisect(lambda z: _exact_distance(dual, at(cx, cy, z), 0, "env/table"), 0.0, 0.05, 0.0005))
     assert abs(_exact_distance(dual, q, 0, "env/table") - 0.0005) < 5e-5
     assert walled.is_valid(q) and exact.is_valid(q)
     with pytest.raises(InvalidInputError, match="wall_margin"):

@@ -23,16 +23,22 @@ from lgp_binpick.types import Grasp, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
 
-def grasp_trial(wc: Workcell, kind: str, library, seed: int) -> bool:
-    """Settle one object in the bin, pick it with arm 0 from its top-down grasp, report the sim's verdict."""
+def _single_pick(wc: Workcell, kind: str, library, seed: int, config: ExecutorConfig | None = None):
+    """One object of ``kind`` settled in the bin and arm 0's top-down pick round for it: (executor, plan)."""
     p = single_object_problem(wc.spec, kind, library, seed)
-    ex = Executor.from_problem(p)
+    ex = Executor.from_problem(p, config=config)
     chosen = choose_grasp(ex.scene, p.grasps())
     assert chosen is not None, f"{kind}: no grasp fits the hand"
     g, w = chosen
     r = simple_pick_round(wc, {0: g}, widths={0: w})
     assert r.success, r.reason
-    res = ex.execute(r.plan)
+    return ex, r.plan
+
+
+def grasp_trial(wc: Workcell, kind: str, library, seed: int) -> bool:
+    """Settle one object in the bin, pick it with arm 0 from its top-down grasp, report the sim's verdict."""
+    ex, plan = _single_pick(wc, kind, library, seed)
+    res = ex.execute(plan)
     c = res.counts
     assert c.in_bin + c.picked + c.elsewhere == c.total == 1
     return res.arms[0].success
@@ -334,10 +340,7 @@ def test_top_down_grasp_lifts_each_ycb_mesh(dual, ycb_dir, kind):
 def _release_throw(wc: Workcell, kind: str, library, seed: int, config: ExecutorConfig) -> tuple[bool, float]:
     """A top-down pick of one settled object (:func:`grasp_trial`) under ``config``: the sim's verdict and
     the object's fastest horizontal speed [m/s] while the hand opens, still 15 cm or more above the table."""
-    p = single_object_problem(wc.spec, kind, library, seed)
-    ex = Executor.from_problem(p, config=config)
-    g, w = choose_grasp(ex.scene, p.grasps())
-    r = simple_pick_round(wc, {0: g}, widths={0: w})
+    ex, plan = _single_pick(wc, kind, library, seed, config)
     d, o = ex.scene.data, ex.scene.objects[0]
     peak = [0.0]
     step = ex._step_once
@@ -348,7 +351,7 @@ def _release_throw(wc: Workcell, kind: str, library, seed: int, config: Executor
             peak[0] = max(peak[0], float(np.linalg.norm(d.qvel[o.dof:o.dof + 2])))
 
     ex._step_once = watched
-    return ex.execute(r.plan).arms[0].success, peak[0]
+    return ex.execute(plan).arms[0].success, peak[0]
 
 
 def test_an_opening_hand_lets_go_without_throwing_the_object(dual, ycb_dir):
