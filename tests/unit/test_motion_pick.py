@@ -114,7 +114,7 @@ def test_example_02_runs(capsys):
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "02_plan_joint_motion.py"
+    path = Path(__file__).resolve().parents[2] / "examples" / "02_plan_joint_motion.py"
     spec = importlib.util.spec_from_file_location("example_02", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

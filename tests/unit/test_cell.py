@@ -13,7 +13,7 @@ from lgp_binpick.cell import cell_names, load_cell, parse_cell
 from lgp_binpick.errors import CellFileError, UnknownNameError
 from lgp_binpick.workcell import Workcell
 
-ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
 
 def test_shipped_cells_are_listed_and_load():

@@ -19,7 +19,7 @@ from lgp_binpick.perception.detector import GraspDetector, shipped_checkpoint
 from lgp_binpick.perception.grconvnet import GRConvNet, GRConvNetConfig
 from lgp_binpick.perception.labels import GraspMaps, rasterise
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

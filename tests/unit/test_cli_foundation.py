@@ -14,7 +14,7 @@ import pytest
 from lgp_binpick.cli import main
 from lgp_binpick.workcell import Workcell
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run(capsys, *argv) -> tuple[int, str, str]:

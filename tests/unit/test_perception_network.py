@@ -20,7 +20,7 @@ from lgp_binpick.perception.grconvnet import (
 )
 
 # ../shared next to the repository root (LGP_BINPICK_SHARED overrides it, e.g. from a git worktree)
-SHARED = Path(os.environ.get("LGP_BINPICK_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
+SHARED = Path(os.environ.get("LGP_BINPICK_SHARED", Path(__file__).resolve().parents[2].parent / "shared"))
 CORNELL = SHARED / "reference" / "grconvnet" / "cornell-rgbd-grconvnet3-ch16-epoch30.safetensors"
 
 

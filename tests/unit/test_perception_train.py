@@ -84,7 +84,7 @@ def test_positive_weight_only_scales_labelled_pixels():
     assert float(l5) == pytest.approx(4 * 0.125 * (60 + 4 * 6) / 64)
 
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "lgp_binpick" / "data" / "grconvnet_d_c16_s96.safetensors"
 
 

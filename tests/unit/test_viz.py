@@ -383,7 +383,7 @@ def test_example_07_runs_in_test_mode(tmp_path, capsys):
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "07_view_sampled_vs_optimised.py"
+    path = Path(__file__).resolve().parents[2] / "examples" / "07_view_sampled_vs_optimised.py"
     spec = importlib.util.spec_from_file_location("example07", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

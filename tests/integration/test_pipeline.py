@@ -18,7 +18,7 @@ from lgp_binpick.problem_sizes import load_sized_problem
 from lgp_binpick.workcell import Workcell
 
 HAS_SIM = importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 CONTRACT = {"cell", "problem", "policy", "seed", "objects", "picked", "rounds", "grasp_attempts", "collisions", "task_ms",
             "motion_ms", "exec_s", "rounds_detail"}
