@@ -24,7 +24,9 @@ Every random choice comes from ``seed``; the same seed gives the same record.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
+import json
 import logging
 import time
 import weakref
@@ -358,7 +360,8 @@ class RoundRecord:
         cycle_cpu_ms: CPU time of this thread for task and motion planning [ms] (wall-clock times grow with
             the machine's load; this does not).
         exec_s: simulated execution time of the round [s].
-        collisions: count; attempts: planner attempts (arms, status).
+        collisions: the contacts the world saw between arms, or an arm and the table / bin (time since the
+            round's start [s] and the two bodies, :class:`Collision`); attempts: planner attempts (arms, status).
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
@@ -396,7 +399,7 @@ class RoundRecord:
     perception_ms: float = 0.0
     cycle_cpu_ms: float = 0.0
     exec_s: float = 0.0
-    collisions: int = 0
+    collisions: tuple[Collision, ...] = ()
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     in_bin: int = 0
     elsewhere: int = 0
@@ -412,15 +415,49 @@ class RoundRecord:
         return self.task_ms + self.motion_ms + self.revise_ms
 
 
+def _json_default(x):
+    """JSON form of the record's numpy scalars, arrays and enums (for :meth:`EpisodeRecord.fingerprint`)."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, StrEnum):
+        return str(x)
+    raise TypeError(f"not JSON-serialisable in a record: {type(x).__name__}")
+
+
 def _grasp_pose(g: Grasp) -> tuple[float, float, float, float, float]:
     """(x, y, z [m], yaw [rad], tilt [rad]) of a grasp for the round record, rounded (0.1 mm, 1 mrad)."""
     tilt = float(np.arccos(np.clip(-g.approach[2], -1.0, 1.0)))
     return (*(round(float(v), 4) for v in g.position), round(float(g.yaw), 3), round(tilt, 3))
 
 
+#: what became of each object at the end of an episode (:attr:`EpisodeRecord.final`): ``picked`` (delivered to a
+#: drop zone by a pick the simulator confirmed), ``carried`` (in a drop zone without a pick of its own: carried
+#: along with another object or pushed in), ``in_bin`` (left in the bin), ``elsewhere`` (dropped beside a zone,
+#: knocked out of the bin, or still held); every object is in exactly one of them
+FINAL_STATES = ("picked", "carried", "in_bin", "elsewhere")
+
+#: the fields of a round that the fingerprint covers (:meth:`EpisodeRecord.fingerprint`): what was decided and
+#: what happened, never how long it took
+DECISION_FIELDS = ("index", "status", "arms", "objects", "poses", "openings", "success", "lifted", "picked",
+                   "failure", "delays", "revised")
+
+
 @dataclass
 class EpisodeRecord:
-    """A whole bin (the ``clear --json`` output contract)."""
+    """A whole bin (the ``clear --json`` output contract).
+
+    Attributes:
+        cell, problem, policy, seed, objects, grasps_source, planner, executor: what ran [-].
+        rounds_detail: every round, those in which nothing moved included (``idle_rounds``).
+        stop_reason: ``bin_empty``, ``no_grasp``, ``no_progress`` or ``max_rounds``.
+        wall_s: wall-clock time of the episode [s] (a timing, outside the fingerprint).
+        left: why each object left in the bin was not picked (:meth:`Pipeline.left_reasons`).
+        final: per object id, its state at the end (one of :data:`FINAL_STATES`).
+        final_positions: per object id, its position at the end, rounded to a millimetre [m] (None where the
+            world does not tell, e.g. the kinematic world's delivered objects).
+    """
 
     cell: str
     problem: str
@@ -434,6 +471,8 @@ class EpisodeRecord:
     stop_reason: str = ""
     wall_s: float = 0.0
     left: dict = field(default_factory=dict)
+    final: dict[int, str] = field(default_factory=dict)
+    final_positions: dict[int, tuple[float, float, float] | None] = field(default_factory=dict)
 
     @property
     def executed(self) -> list[RoundRecord]:
@@ -455,12 +494,55 @@ class EpisodeRecord:
         return len(self.moved)
 
     @property
+    def idle_rounds(self) -> int:
+        """Rounds in which no arm moved (``no_grasp``, ``planning_failed``) [-]: ``rounds + idle_rounds`` is the
+        length of :attr:`rounds_detail`."""
+        return len(self.rounds_detail) - self.rounds
+
+    @property
+    def final_counts(self) -> dict[str, int]:
+        """How many objects ended in each of :data:`FINAL_STATES` (they add up to :attr:`objects`)."""
+        vals = list(self.final.values())
+        return {k: vals.count(k) for k in FINAL_STATES}
+
+    def summary(self) -> str:
+        """One line that tells the episode in the record's own counts, e.g. ``picked 8/10 in 5 rounds (2 idle);
+        final: 8 picked, 1 carried, 1 in_bin, 0 elsewhere; ...``; the final counts add up to the objects."""
+        c = self.final_counts
+        final = ", ".join(f"{c[k]} {k}" for k in FINAL_STATES)
+        return (f"picked {self.picked}/{self.objects} in {self.rounds} rounds ({self.idle_rounds} idle); final: {final}; "
+                f"{self.grasp_attempts} grasp attempts, {self.collisions} collisions; {self.stop_reason}; "
+                f"fingerprint {self.fingerprint()}")
+
+    def fingerprint(self) -> str:
+        """A hash of the record's decisions and outcomes, for comparing runs with one ``diff``.
+
+        It covers what the loop decided and what happened — per round the fields of :data:`DECISION_FIELDS`
+        and the bodies of every contact; the stop reason; every object's final state and position (rounded to a
+        millimetre) — and no timing (wall-clock, planning or simulated durations). The same seed gives the same
+        fingerprint on any machine; a different fingerprint means a different episode.
+        """
+        rounds = []
+        for r in self.rounds_detail:
+            d = {k: getattr(r, k) for k in DECISION_FIELDS}
+            d["collisions"] = sorted((c.body1, c.body2) for c in r.collisions)
+            rounds.append(d)
+        data = {"cell": self.cell, "problem": self.problem, "policy": self.policy, "seed": self.seed,
+                "objects": self.objects, "grasps": self.grasps_source, "planner": self.planner,
+                "executor": self.executor, "rounds": rounds, "stop_reason": self.stop_reason,
+                "final": sorted((int(k), v) for k, v in self.final.items()),
+                "final_positions": sorted((int(k), v) for k, v in self.final_positions.items())}
+        text = json.dumps(data, sort_keys=True, default=_json_default, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
     def grasp_attempts(self) -> int:
         return sum(len(r.arms) for r in self.executed)
 
     @property
     def collisions(self) -> int:
-        return sum(r.collisions for r in self.rounds_detail)
+        """Contacts the world saw over the episode [-] (each with its bodies and time in its round)."""
+        return sum(len(r.collisions) for r in self.rounds_detail)
 
     @property
     def cleared(self) -> bool:
@@ -479,7 +561,12 @@ class EpisodeRecord:
         out = {
             "cell": self.cell, "problem": self.problem, "policy": self.policy, "seed": self.seed,
             "objects": self.objects, "picked": self.picked, "rounds": self.rounds,
+            "idle_rounds": self.idle_rounds,
             "grasp_attempts": self.grasp_attempts, "collisions": self.collisions, "cleared": self.cleared,
+            "final": self.final_counts,
+            "final_objects": {str(k): {"state": self.final[k], "position": self.final_positions.get(k)}
+                              for k in sorted(self.final)},
+            "fingerprint": self.fingerprint(),
             "stop_reason": self.stop_reason, "left_in_bin": {str(k): v for k, v in sorted(self.left.items())},
             "grasps_source": self.grasps_source, "planner": self.planner,
             "executor": self.executor,
@@ -1076,6 +1163,10 @@ class World(Protocol):
         """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may
         return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
 
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Every object's place now, by object id: ``in_bin``, ``in_zone`` (resting in a drop zone) or
+        ``elsewhere``, and its position (3,) [m] (None where the world does not know it)."""
+
 
 class KinematicWorld:
     """No physics: a planned grasp of an object still in the bin delivers it; nothing else moves.
@@ -1093,6 +1184,11 @@ class KinematicWorld:
 
     def depth_image(self):
         return None
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Objects still in the bin at their poses; the delivered ones in a zone at no known position."""
+        return {o.id: ("in_bin", self._poses[o.id][:3, 3].copy()) if o.id in self._poses else ("in_zone", None)
+                for o in self.problem.objects}
 
     def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
         """Deliver the planned grasps' objects; ``revise`` is not called (nothing moves that a second look
@@ -1637,7 +1733,7 @@ class Pipeline:
         out = self.world.execute(found)
         self.plans.append(found)
         self._n_pushes += 1
-        return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=len(out.collisions),
+        return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=tuple(out.collisions),
                            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
 
     def step(self, index: int) -> RoundRecord:
@@ -1703,7 +1799,7 @@ class Pipeline:
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
                for key in ("aimed_at", "closed_on", "touched_open", "failure")},
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
-            collisions=len(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
+            collisions=tuple(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
             delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
             revise_ms=look.get("revise_ms", 0.0), **common)
 
@@ -1763,10 +1859,33 @@ class Pipeline:
         if not self.world.object_poses():
             rec.stop_reason = "bin_empty"
         rec.left = self.left_reasons()
+        rec.final, rec.final_positions = final_states(self.world, {i for r in rec.rounds_detail for i in r.picked})
         rec.wall_s = time.perf_counter() - t0
         log.info("%s/%s seed %d: %d/%d picked in %d rounds (%s)", rec.problem, rec.policy, rec.seed, rec.picked,
                  rec.objects, rec.rounds, rec.stop_reason)
         return rec
+
+
+def final_states(world: World, picked: set[int]) -> tuple[dict[int, str], dict[int, tuple[float, float, float] | None]]:
+    """Each object's :data:`FINAL_STATES` entry and its position rounded to a millimetre [m].
+
+    ``picked`` are the objects whose pick the world confirmed; an object in a zone that was not picked was
+    ``carried`` there. A world without :meth:`World.object_fates` tells only which objects are in the bin.
+    """
+    if hasattr(world, "object_fates"):
+        fates = world.object_fates()
+    else:
+        poses = world.object_poses()
+        fates = {i: ("in_bin", T[:3, 3]) for i, T in poses.items()}
+        fates |= {i: ("in_zone", None) for i in picked if i not in fates}
+    states, positions = {}, {}
+    for i, (where, p) in sorted(fates.items()):
+        if i in picked:
+            states[i] = "picked"
+        else:
+            states[i] = {"in_zone": "carried", "in_bin": "in_bin"}.get(where, "elsewhere")
+        positions[i] = None if p is None else tuple(round(float(v), 3) for v in p)
+    return states, positions
 
 
 def clear_bin(problem: Problem, config: PipelineConfig = PipelineConfig(), seed: int = 0, policy: Policy | None = None,

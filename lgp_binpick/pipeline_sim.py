@@ -55,6 +55,15 @@ class MujocoWorld:
         fates, poses = self.executor.object_fates()
         return {i: poses[i] for i, f in fates.items() if f is self._IN_BIN}
 
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Every object's place now (``in_bin``, ``in_zone``, ``elsewhere``; held objects are elsewhere) and
+        its position [m], as the simulator sees it."""
+        from lgp_binpick.sim.executor import ObjectFate
+
+        fates, poses = self.executor.object_fates()
+        name = {ObjectFate.IN_BIN: "in_bin", ObjectFate.PICKED: "in_zone", ObjectFate.ELSEWHERE: "elsewhere"}
+        return {i: (name[f], poses[i][:3, 3].copy()) for i, f in fates.items()}
+
     def counts(self) -> dict[str, int]:
         c = self.executor.counts(self.executor.object_fates()[0])
         return {"in_bin": c.in_bin, "picked": c.picked, "elsewhere": c.elsewhere, "total": c.total}

@@ -109,6 +109,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(d, indent=1))
     else:
-        print(f"{d['problem']} on {d['cell']}, policy {d['policy']}, seed {args.seed}: picked {d['picked']}/{d['objects']} "
-              f"in {d['rounds']} rounds ({d['grasp_attempts']} grasp attempts, {d['collisions']} collisions; {d['stop_reason']})")
+        print(f"{d['problem']} on {d['cell']}, policy {d['policy']}, seed {args.seed}: {rec.summary()}")
     return 0

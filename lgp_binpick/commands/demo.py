@@ -67,7 +67,6 @@ def run(args: argparse.Namespace) -> int:
     bar.close()
     write_png(out / "after.png", render_scene(scene, view))
     d = rec.to_dict()
-    d["object_counts"] = world.counts()
     (out / "record.json").write_text(json.dumps(d, indent=1))
     files = ["record.json", "scene.png", "after.png"]
     frames = [f for _, f in world.recorded]
@@ -76,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
 
         iio.imwrite(out / "rounds.gif", frames, duration=100, loop=0)
         files.append("rounds.gif")
-    print(f"picked {d['picked']}/{d['objects']} in {d['rounds']} rounds ({d['grasp_attempts']} grasp attempts, "
-          f"{d['collisions']} collisions; {d['stop_reason']}); counts {d['object_counts']}")
+    print(rec.summary())
     print("wrote " + ", ".join(str(out / f) for f in files))
     return 0

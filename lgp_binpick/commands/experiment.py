@@ -11,7 +11,8 @@ Experiments (IMAPIP, Sec. V):
   centred and excentred (Table II).
 
 Bins are problem seeds ``0 .. B-1``; trials vary the policy's random choices on one bin. Each writes
-``DIR/results.json``, ``DIR/episodes.json``, PNG plots and ``DIR/table.md`` (our numbers next to the paper's).
+``DIR/results.json``, ``DIR/episodes.json``, ``DIR/fingerprints.txt`` (one line per episode, for ``diff``), PNG plots
+and ``DIR/table.md`` (our numbers next to the paper's).
 ``--policies P1,P2`` runs other policies on an experiment's problem (your own, registered ones included);
 the picking rate's gain over ``sequential`` comes with a 95 % bootstrap interval over bins, paired with the
 sequential run of the same bins; ``--from-episodes DIR`` writes the outputs again from an earlier run.
@@ -776,6 +777,18 @@ def baseline_key(key: str, ref: str, keys) -> str | None:
     return like if like in keys else (ref if ref in keys else None)
 
 
+#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`):
+#: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
+FINGERPRINTS = "fingerprints.txt"
+
+
+def fingerprints(eps: list[dict]) -> str:
+    """The :data:`FINGERPRINTS` file of episode records ``eps`` (sorted; an episode that could not be set up
+    shows ``error``)."""
+    rows = sorted((str(e["key"]), int(e["bin"]), int(e["trial"]), e.get("fingerprint", "error")) for e in eps)
+    return "".join(f"{k} {b} {t} {f}\n" for k, b, t, f in rows)
+
+
 def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
     """Summarise the episode records ``eps`` of experiment ``name`` and write results.json, episodes.json,
     the plots and table.md under ``out``; returns results.json's content."""
@@ -809,6 +822,7 @@ def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "episodes.json").write_text(json.dumps(eps))
+    (out / FINGERPRINTS).write_text(fingerprints(eps))
     results["meta"]["plots"] = plot(name, by_key, out)
     (out / "table.md").write_text(table(name, results, meta))
     (out / "results.json").write_text(json.dumps(results, indent=1))
