@@ -53,14 +53,44 @@ def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
     assert d["grasp_attempts"] == sum(len(r["arms"]) for r in d["rounds_detail"] if r["status"] == "executed")
     assert all(r["task_ms"] > 0 for r in d["rounds_detail"])
     assert any(len(r["arms"]) == 2 for r in d["rounds_detail"])  # two arms work at once
+    _record_agrees_with_itself(rec, d)
+
+
+def _record_agrees_with_itself(rec, d: dict) -> None:
+    """The counts of a record, its JSON and its printed summary tell one story (issue 29, items 6 and 8)."""
+    assert d["rounds"] + d["idle_rounds"] == len(d["rounds_detail"])
+    assert d["idle_rounds"] == sum(r["status"] not in ("executed", "pushed") for r in d["rounds_detail"])
+    assert sum(d["final"].values()) == d["objects"] == len(d["final_objects"])
+    assert d["final"]["picked"] == d["picked"] == len({i for r in d["rounds_detail"] for i in r["picked"]})
+    assert d["final"]["in_bin"] == (d["rounds_detail"][-1]["in_bin"] if d["rounds_detail"] else d["objects"])
+    assert d["collisions"] == sum(len(r["collisions"]) for r in d["rounds_detail"])
+    assert all(set(c) == {"time", "body1", "body2"} for r in d["rounds_detail"] for c in r["collisions"])
+    line = rec.summary()
+    assert line.startswith(f"picked {d['picked']}/{d['objects']} in {d['rounds']} rounds ({d['idle_rounds']} idle)")
+    assert all(f"{n} {k}" in line for k, n in d["final"].items()) and d["fingerprint"] in line
 
 
 def test_same_seed_same_record():
     p = load_sized_problem("centred", 2, n_objects=4)
     cfg = PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic")
-    a = clear_bin(p, cfg, seed=5).to_dict(timings=False)
+    rec = clear_bin(p, cfg, seed=5)
+    a = rec.to_dict(timings=False)
     b = clear_bin(p, cfg, seed=5).to_dict(timings=False)
     assert a == b
+    # the fingerprint covers the decisions and outcomes, not the timings
+    import dataclasses
+
+    fp = rec.fingerprint()
+    r0 = rec.rounds_detail[0]
+    rec.rounds_detail[0] = dataclasses.replace(r0, task_ms=r0.task_ms + 1.0, motion_ms=0.0, exec_s=r0.exec_s * 2)
+    rec.wall_s += 100.0
+    assert rec.fingerprint() == fp
+    rec.rounds_detail[0] = dataclasses.replace(r0, success=tuple(not ok for ok in r0.success))
+    assert rec.fingerprint() != fp
+    rec.rounds_detail[0] = r0
+    k = next(iter(rec.final_positions))
+    rec.final_positions[k] = (9.0, 9.0, 9.0)
+    assert rec.fingerprint() != fp
 
 
 def test_unreachable_problem_ends_with_a_clear_report():
@@ -348,6 +378,9 @@ def test_mujoco_clears_a_small_bin():
     c = world.counts()
     assert c["in_bin"] + c["picked"] + c["elsewhere"] == c["total"] == 2
     assert rec.picked <= c["picked"]  # every reported success is an object the simulator sees in a drop zone
+    d = rec.to_dict()
+    _record_agrees_with_itself(rec, d)
+    assert d["final"]["picked"] + d["final"]["carried"] == c["picked"] and d["final"]["elsewhere"] == c["elsewhere"]
     assert rec.cleared and rec.stop_reason == "bin_empty", rec.to_dict(timings=False)
     assert all(r.exec_s > 1.0 for r in rec.executed)
     # the simulator's own account: every success lifted its object; the objects outside bin and zones
