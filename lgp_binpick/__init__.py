@@ -2,8 +2,23 @@
 
 Stages (data flows one way): perception -> task -> motion (sample -> optimise -> retime) -> execution.
 Standard data types (:mod:`lgp_binpick.types`) are the only currency between stages.
+
+The public API is the names in ``__all__``, importable from the package itself::
+
+    import lgp_binpick as lb
+
+    problem = lb.load_problem("centred", seed=0)
+    record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
+
+Cells and problems, skeletons, the sampling planner, the optimiser, retiming, the executor, the task
+policies, the grasp detector and the loop (its config and records). Names other than the cell's are
+imported on first use (a module-level ``__getattr__``), so that ``import lgp_binpick`` loads neither
+OMPL, CasADi, TOPPRA, MuJoCo nor torch.
 """
 
+from __future__ import annotations
+
+import importlib
 import logging
 
 from lgp_binpick.cell import CellSpec, load_cell
@@ -11,6 +26,82 @@ from lgp_binpick.errors import LgpError
 from lgp_binpick.workcell import Workcell
 
 __version__ = "0.1.0"
-__all__ = ["CellSpec", "LgpError", "Workcell", "load_cell", "__version__"]
+
+#: public name -> the module that defines it (imported on first use)
+_LAZY = {
+    # errors
+    "InvalidInputError": "lgp_binpick.errors",
+    "UnknownNameError": "lgp_binpick.errors",
+    # cells and problems
+    "CollisionChecker": "lgp_binpick.collision",
+    "Problem": "lgp_binpick.problem",
+    "ObjectInstance": "lgp_binpick.problem",
+    "load_problem": "lgp_binpick.problem",
+    "make_bin_problem": "lgp_binpick.problem",
+    "load_sized_problem": "lgp_binpick.problem_sizes",
+    "reachable_arms": "lgp_binpick.kinematics",
+    # the data types between stages
+    "Grasp": "lgp_binpick.types",
+    "JointAction": "lgp_binpick.types",
+    "JointPath": "lgp_binpick.types",
+    "JointTrajectory": "lgp_binpick.types",
+    "MotionSegment": "lgp_binpick.types",
+    "RoundPlan": "lgp_binpick.types",
+    # skeletons and phases
+    "Skeleton": "lgp_binpick.skeleton",
+    "PhaseSpec": "lgp_binpick.skeleton",
+    "ConstraintSpec": "lgp_binpick.skeleton",
+    "pick_phases": "lgp_binpick.skeleton",
+    # motion: sample -> optimise -> retime
+    "SamplingPlanner": "lgp_binpick.motion.sampling",
+    "PlannerConfig": "lgp_binpick.motion.sampling",
+    "choose_joint_grasp": "lgp_binpick.motion.pick",
+    "TrajectoryOptimizer": "lgp_binpick.motion.optimize",
+    "OptimizeConfig": "lgp_binpick.motion.optimize",
+    "OptimizeResult": "lgp_binpick.motion.optimize",
+    "optimize": "lgp_binpick.motion.optimize",
+    "retime": "lgp_binpick.motion.retime",
+    "RetimeConfig": "lgp_binpick.motion.retime",
+    "RetimeResult": "lgp_binpick.motion.retime",
+    # execution in MuJoCo (through lgp_binpick.sim, which picks the headless GL backend first)
+    "Executor": "lgp_binpick.sim",
+    "ExecutorConfig": "lgp_binpick.sim",
+    "RoundResult": "lgp_binpick.sim",
+    "TrackingResult": "lgp_binpick.sim",
+    "settle": "lgp_binpick.sim",
+    # perception
+    "GraspDetector": "lgp_binpick.perception.detector",
+    # task policies
+    "Policy": "lgp_binpick.task",
+    "GeometryAware": "lgp_binpick.task",
+    "TaskContext": "lgp_binpick.task",
+    "make_policy": "lgp_binpick.task",
+    "policy_names": "lgp_binpick.task",
+    "register_policy": "lgp_binpick.task",
+    # the loop, its config and records
+    "Pipeline": "lgp_binpick.pipeline",
+    "PipelineConfig": "lgp_binpick.pipeline",
+    "EpisodeRecord": "lgp_binpick.pipeline",
+    "RoundRecord": "lgp_binpick.pipeline",
+    "clear_bin": "lgp_binpick.pipeline",
+    "episode_seed": "lgp_binpick.seeds",
+}
+
+__all__ = ["CellSpec", "LgpError", "Workcell", "load_cell", *sorted(_LAZY)]
+
+
+def __getattr__(name: str):
+    """Import a public name on first use (``lgp_binpick.Pipeline`` imports :mod:`lgp_binpick.pipeline`)."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # the next look-up does not come here
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

@@ -7,6 +7,7 @@ import json
 import sys
 
 from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
+from lgp_binpick.seeds import episode_seed
 
 
 def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, problem: str = "centred") -> None:
@@ -70,11 +71,6 @@ def save_episode_motion(path, pipe, args: argparse.Namespace):
                                          source="clear", info={"policy": args.policy, "trial": args.trial,
                                                                "rounds": len(pipe.plans)})
     return save_motion(path, rec)
-
-
-def episode_seed(bin_seed: int, trial: int) -> int:
-    """Seed of the policy's choices for trial ``trial`` on bin ``bin_seed``."""
-    return int(bin_seed) * 1000 + int(trial)
 
 
 def run(args: argparse.Namespace) -> int:

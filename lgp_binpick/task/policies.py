@@ -105,6 +105,7 @@ def register_policy(name: str) -> Callable[[type[Policy]], type[Policy]]:
 
 
 def policy_names() -> list[str]:
+    """The names of the registered policies (the shipped ones and those added by :func:`register_policy`)."""
     return sorted(_REGISTRY)
 
 

@@ -1,0 +1,46 @@
+"""The public API: ``lgp_binpick.__all__`` resolves, is documented, and ``import lgp_binpick`` stays light."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import lgp_binpick
+
+HEAVY = ("torch", "mujoco", "ompl", "casadi", "toppra")
+
+
+def test_the_public_api_has_at_least_25_names_without_duplicates():
+    assert len(lgp_binpick.__all__) >= 25
+    assert len(set(lgp_binpick.__all__)) == len(lgp_binpick.__all__)
+
+
+@pytest.mark.parametrize("name", lgp_binpick.__all__)
+def test_every_public_name_resolves_and_has_its_own_docstring(name: str):
+    obj = getattr(lgp_binpick, name)
+    assert getattr(obj, "__name__", name) == name  # exported under its own name, not an alias
+    doc = (obj.__doc__ or "").strip()
+    assert doc, f"{name} has no docstring"
+    assert not doc.startswith(f"{name}("), f"{name}'s docstring is the one dataclasses generate"
+
+
+def test_an_unknown_name_raises_attribute_error():
+    with pytest.raises(AttributeError, match="no_such_name"):
+        lgp_binpick.no_such_name  # noqa: B018
+
+
+def test_importing_the_package_loads_no_heavy_dependency():
+    code = f"import sys, lgp_binpick; print(','.join(m for m in {HEAVY!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ""
+
+
+def test_episode_seed_is_one_function_and_distinct_per_bin_and_trial():
+    from lgp_binpick.commands import clear
+
+    assert clear.episode_seed is lgp_binpick.episode_seed
+    seeds = {lgp_binpick.episode_seed(b, t) for b in range(20) for t in range(20)}
+    assert len(seeds) == 400
+    assert lgp_binpick.episode_seed(3, 7) == 3007
