@@ -19,12 +19,10 @@ import math
 
 import numpy as np
 
-from lgp_binpick.cell import ArmSpec, BinSpec, BoxSpec, CameraSpec, CellSpec, DropZone, GripperSpec
-from lgp_binpick.kinematics import reachable_arms
+from lgp_binpick import CellSpec, ObjectInstance, Problem, Workcell, make_bin_problem, reachable_arms
+from lgp_binpick.cell import ArmSpec, BinSpec, BoxSpec, CameraSpec, DropZone, GripperSpec
 from lgp_binpick.objects import STANDINS
-from lgp_binpick.problem import ObjectInstance, Problem, make_bin_problem
 from lgp_binpick.transforms import rot_z
-from lgp_binpick.workcell import Workcell
 
 HOME = (0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398)  # [rad]
 

@@ -14,10 +14,7 @@ import argparse
 
 import numpy as np
 
-from lgp_binpick.motion.pick import choose_joint_grasp
-from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
-from lgp_binpick.problem import make_bin_problem
-from lgp_binpick.workcell import Workcell
+from lgp_binpick import PlannerConfig, SamplingPlanner, Workcell, choose_joint_grasp, make_bin_problem
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,14 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker
+from lgp_binpick import (
+    CollisionChecker,
+    JointPath,
+    JointTrajectory,
+    PlannerConfig,
+    RetimeConfig,
+    SamplingPlanner,
+    Skeleton,
+    TrajectoryOptimizer,
+    Workcell,
+    retime,
+)
 from lgp_binpick.commands.bench_motion import draw_scenario
-from lgp_binpick.motion.optimize import TrajectoryOptimizer
-from lgp_binpick.motion.retime import RetimeConfig, retime, trajectory_metrics
-from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
-from lgp_binpick.skeleton import Skeleton
-from lgp_binpick.types import JointPath, JointTrajectory
-from lgp_binpick.workcell import Workcell
+from lgp_binpick.motion.retime import trajectory_metrics
 
 
 def plot(sampled: JointTrajectory, optimised: JointTrajectory, path: Path) -> None:

@@ -16,13 +16,10 @@ import argparse
 from pathlib import Path
 
 import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL=egl on headless Linux before MuJoCo renders)
+from lgp_binpick import Executor, ExecutorConfig, RoundResult, Workcell, load_problem, settle
 from lgp_binpick.kinematics import grasp_configurations
-from lgp_binpick.problem import load_problem
-from lgp_binpick.sim.executor import Executor, ExecutorConfig, RoundResult
 from lgp_binpick.sim.render import frame_strip, write_png, write_video
-from lgp_binpick.sim.settle import settle
 from lgp_binpick.sim.simple_plan import SimplePlanConfig, choose_grasp, simple_pick_round
-from lgp_binpick.workcell import Workcell
 
 
 def main(

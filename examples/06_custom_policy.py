@@ -15,9 +15,14 @@ import json
 
 import numpy as np
 
-from lgp_binpick.pipeline import PipelineConfig, clear_bin
-from lgp_binpick.problem_sizes import load_sized_problem
-from lgp_binpick.task import GeometryAware, TaskContext, register_policy
+from lgp_binpick import (
+    GeometryAware,
+    PipelineConfig,
+    TaskContext,
+    clear_bin,
+    load_sized_problem,
+    register_policy,
+)
 
 
 @register_policy("nearest_base")

@@ -22,13 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick import Workcell, viz
-from lgp_binpick.motion import PlannerConfig, SamplingPlanner
-from lgp_binpick.motion.pick import choose_joint_grasp
+from lgp_binpick import (
+    JointPath,
+    JointTrajectory,
+    MotionSegment,
+    PlannerConfig,
+    SamplingPlanner,
+    Workcell,
+    choose_joint_grasp,
+    load_problem,
+    viz,
+)
 from lgp_binpick.motion_file import MotionRecord, concatenate_segments, save_motion
 from lgp_binpick.pipeline import min_jerk_segment
-from lgp_binpick.problem import load_problem
-from lgp_binpick.types import JointPath, JointTrajectory, MotionSegment
 
 
 def timed(workcell: Workcell, path: JointPath, speed_scale: float = 0.5) -> JointTrajectory:

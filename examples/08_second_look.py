@@ -17,9 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from lgp_binpick.commands.experiment import episode_seed
-from lgp_binpick.pipeline import Pipeline, PipelineConfig
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick import Pipeline, PipelineConfig, episode_seed, load_sized_problem
 from lgp_binpick.task import ActionSpaceConfig
 
 
