@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "experiment": "experiment",
     "view": "view",
     "demo": "demo",
+    "report": "report",
 }
 
 #: benchmark name -> module under lgp_binpick.commands

@@ -1,0 +1,238 @@
+"""``lgp-binpick report``: the results table, generated from committed result files.
+
+Every ``DIR/*/results.json`` written by ``lgp-binpick experiment NAME ... --out DIR/NAME`` becomes rows of
+one table (ours beside the paper's, the run's size beside each), written to ``docs/results.md`` with the
+deviations from the paper explained, and, with ``--readme``, into the README between the markers
+``<!-- results:begin -->`` and ``<!-- results:end -->``. The table is regenerated from whatever files are
+there: rerun the experiments at full size (``--bins 10 --trials 10``) into the same folders and run::
+
+    lgp-binpick report --write docs/results.md --readme README.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from lgp_binpick.commands.experiment import PAPER  # the paper's numbers (IMAPIP, Sec. V, Tables I-II)
+from lgp_binpick.errors import InvalidInputError
+
+#: the folder of result files and the generated page
+RESULTS_DIR = Path("docs/results")
+PAGE = Path("docs/results.md")
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+COMMAND = "lgp-binpick report --write docs/results.md --readme README.md"
+#: the order of the experiments in the table (others follow by name)
+ORDER = ("centred", "excentred", "policies", "four-arm", "robot-usage")
+#: the paper's size of every experiment: bins x trials
+PAPER_SIZE = {"centred": (10, 10), "excentred": (10, 10), "policies": (10, 10), "four-arm": (10, 10),
+              "robot-usage": (10, 10)}
+
+
+def load_results(folder: Path = RESULTS_DIR) -> dict[str, dict]:
+    """Experiment name -> the content of its ``results.json``, for every ``folder/*/results.json``.
+
+    Raises:
+        InvalidInputError: a file that is not an experiment's results (no ``meta.experiment``).
+    """
+    out = {}
+    for path in sorted(Path(folder).glob("*/results.json")):
+        data = json.loads(path.read_text())
+        name = data.get("meta", {}).get("experiment")
+        if not name or "policies" not in data:
+            raise InvalidInputError(f"{path} is not the results.json of `lgp-binpick experiment`")
+        out[name] = data
+    return dict(sorted(out.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
+
+
+def _pct(v: float | None, signed: bool = False) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    return f"{v * 100:+.1f} %" if signed else f"{v * 100:.1f} %"
+
+
+def _ci(ci: Sequence[float] | None, signed: bool = False) -> str:
+    if not ci or any(c is None or (isinstance(c, float) and math.isnan(c)) for c in ci):
+        return ""
+    lo, hi = ci
+    return f" [{lo * 100:+.0f}, {hi * 100:+.0f}]" if signed else f" [{lo * 100:.1f}, {hi * 100:.1f}]"
+
+
+def size(data: dict) -> str:
+    """The run's size as the table states it: bins x trials, and the paper's where it differs."""
+    m = data["meta"]
+    b, t = int(m["bins"]), int(m["trials"])
+    pb, pt = PAPER_SIZE.get(m["experiment"], (b, t))
+    text = f"{b} × {t}"
+    return text if (b, t) == (pb, pt) else f"{text} (paper {pb} × {pt})"
+
+
+def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
+    """(measure, ours, paper) rows of one experiment's results."""
+    pol, out = data["policies"], []
+    if name == "centred":
+        for k in ("kinematic", "split_space"):
+            if k in pol and "picking_rate_vs_sequential" in pol[k]:
+                s = pol[k]
+                out.append((f"two arms, centred: picks per grasp round over sequential ({k})",
+                            _pct(s["picking_rate_vs_sequential"], True) + _ci(s.get("picking_rate_vs_sequential_ci95"), True),
+                            "≈ +28 %"))
+    elif name == "excentred":
+        s = pol.get("kinematic", {})
+        if "picking_rate_vs_split_space" in s:
+            out.append(("two arms, excentred: kinematic feasibility over split space (picks per round)",
+                        _pct(s["picking_rate_vs_split_space"], True) + _ci(s.get("picking_rate_vs_split_space_ci95"), True),
+                        "≈ +31 %"))
+    elif name == "policies":
+        bins = int(data["meta"]["bins"])
+        for k, s in pol.items():
+            if k in PAPER["policies"]:
+                per10 = s["rounds_to_clear_per_bin"] * 10
+                out.append((f"grasp rounds per 10 bins of 10 objects ({k})",
+                            f"{per10:.1f} ({s['picked']} of {s['objects']} picked"
+                            + (f"; {bins} bins scaled to 10)" if bins != 10 else ")"),
+                            f"{PAPER['policies'][k]}"))
+    elif name == "four-arm":
+        p, s = PAPER["four-arm"], pol.get("kinematic")
+        if s is not None:
+            out.append(("four arms, one round: grasp success when all four act (kinematic)",
+                        _pct(s.get("all_arms_success_rate")) + _ci(s.get("all_arms_success_ci95")),
+                        _pct(p["success_rate"])))
+            out.append(("four arms: rounds in which all four act (kinematic)", _pct(s.get("all_arms_share")), "100 %"))
+            out.append(("four arms: task + motion planning per round, mean [ms] (kinematic)",
+                        f"{s['task_ms_mean']:.1f} + {s['motion_ms_mean']:.1f} = {s['cycle_ms_mean']:.1f}",
+                        f"{p['task_ms']} + {p['motion_ms']} = {p['cycle_ms']}"))
+    elif name == "robot-usage":
+        for k, (one, two) in PAPER["robot-usage"].items():
+            if k in pol:
+                u = pol[k]["robot_usage"]
+                out.append((f"rounds with 1 / 2 robots ({k})",
+                            f"{u.get('1', 0.0) * 100:.1f} / {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} %",
+                            f"{one:.1f} / {two:.1f} %"))
+    return out
+
+
+def table(results: dict[str, dict]) -> str:
+    """The results table (Markdown): one row per measure, with the run's size and the paper's number."""
+    lines = ["| measure | ours | paper | size (bins × trials) |", "|---|---|---|---|"]
+    for name, data in results.items():
+        for measure, ours, paper in rows(name, data):
+            lines.append(f"| {measure} | {ours} | {paper} | {size(data)} |")
+    if len(lines) == 2:
+        lines.append("| (no result files) | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def _settings(data: dict) -> str:
+    m = data["meta"]
+    ex = ", ".join(m["executor"]) if isinstance(m.get("executor"), list) else m.get("executor")
+    objects = m.get("n_objects") or "the problem's own number of"
+    return (f"{m['bins']} bins × {m['trials']} trial{'s' if int(m['trials']) != 1 else ''}, {objects} objects per bin, grasps `{m['grasps']}`, planner "
+            f"`{m['planner']}`, executor `{ex}`, policies {', '.join(f'`{p}`' for p in m['policies'])}")
+
+
+def _command(data: dict) -> str:
+    m = data["meta"]
+    parts = [f"lgp-binpick experiment {m['experiment']} --bins {m['bins']} --trials {m['trials']}"]
+    if m.get("n_objects"):
+        parts.append(f"--n-objects {m['n_objects']}")
+    ex = m["executor"][0] if isinstance(m.get("executor"), list) and len(m["executor"]) == 1 else "auto"
+    parts.append(f"--executor {ex} --grasps {m['grasps']} --planner {m['planner']}")
+    if m.get("tilt_grasps"):
+        parts.append("--tilt-grasps")
+    parts.append(f"--out docs/results/{m['experiment']}")
+    return " ".join(parts)
+
+
+DEVIATIONS = """\
+## How ours differs from the paper's, and why
+
+- **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
+  a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
+  ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
+- **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
+  primitive stand-ins of the same five objects with their published masses and extents
+  ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
+  them, against one in five on the stand-ins ([limitations.md](limitations.md)).
+- **The bin.** The paper's objects lie "on a flat surface"; the default cell `panda_dual` has a walled bin
+  (0.36 × 0.44 m, 4 cm walls) and 5 cm trays around the drop zones. Objects by a wall get no top-down grasp,
+  so fewer bins empty than on the flat surface (`--cell panda_dual_table`), where every bin empties
+  ([loop.md](loop.md), "On the paper's flat surface").
+- **Grasps.** Ours come from a depth-only GR-ConvNet trained on our synthetic bins (`--grasps detector`),
+  the paper's from its grasp network on RGB-D; the authors' Cornell weights find no labelled grasp on our
+  synthetic images ([perception.md](perception.md)).
+- **Motion planner.** The paper plans with BIT*; our default is RRT-Connect, tried after the straight joint
+  motion (which is free in most two-arm rounds), because BIT* reached 78 % within 1 s on four arms after
+  tuning ([motion.md](motion.md)). The trajectory optimiser (`--planner optimised`) rarely acts in the
+  two-arm loop for the same reason.
+- **What a number means.** "Picks per grasp round over sequential" is our reading of the paper's
+  "picking rate": successful picks per round (both arms' picks counted in one round), relative to one arm
+  picking alone, with a 95 % bootstrap interval over bins paired with the sequential run of the same bins.
+  Grasp rounds "to clear" count rounds until the episode ends (bin empty, or no grasp left); the picked
+  count beside them says how much of the bins that cleared.
+- **Timings.** Planning times are wall-clock measurements on whatever machine ran the files: they vary
+  with its load and do not reproduce (the records' decisions do: "Reproducibility" in the README). The
+  paper's are its means on its machine.
+"""
+
+
+def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
+    """The whole ``docs/results.md``: the table, each run's settings and command, the deviations.
+
+    Args:
+        results: from :func:`load_results`.
+        folder: where they were read (a run's ``table.md`` there, when present, is linked).
+    """
+    lines = ["# Results", "", "*Generated by `" + COMMAND + "` from `docs/results/*/results.json`: do not edit by hand.*",
+             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II). Each row's size is the run's: bins "
+             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`).", "", table(results).rstrip("\n"),
+             "", "## The runs", ""]
+    for name, data in results.items():
+        lines += [f"### `{name}`", "", _settings(data) + ".", "", "```", _command(data), "```", ""]
+        if (Path(folder) / name / "table.md").exists():
+            lines += [f"Its full table (every policy, where the objects not picked went): [results/{name}/table.md]"
+                      f"(results/{name}/table.md); one fingerprint per episode: `results/{name}/fingerprints.txt`.", ""]
+    return "\n".join(lines) + "\n" + DEVIATIONS
+
+
+def readme_block(results: dict[str, dict]) -> str:
+    """The README's results section body: the table and the command that regenerates it."""
+    return (f"{BEGIN}\n{table(results)}\nGenerated by `{COMMAND}` from the result files in `docs/results/` "
+            f"(the experiments' commands and every deviation from the paper: [docs/results.md](docs/results.md)).\n{END}")
+
+
+def replace_block(text: str, block: str) -> str:
+    """``text`` with the part between the markers (markers included) replaced by ``block``.
+
+    Raises:
+        InvalidInputError: the markers are missing or out of order.
+    """
+    i, j = text.find(BEGIN), text.find(END)
+    if i < 0 or j < i:
+        raise InvalidInputError(f"no {BEGIN} ... {END} block to replace")
+    return text[:i] + block + text[j + len(END):]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="the results table from committed result files (docs/results.md, README)",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--results", type=Path, default=RESULTS_DIR, help="folder of DIR/NAME/results.json (default: %(default)s)")
+    p.add_argument("--write", type=Path, default=None, metavar="FILE", help="write the results page here (else print it)")
+    p.add_argument("--readme", type=Path, default=None, metavar="FILE", help="also replace the README's results block")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    results = load_results(args.results)
+    text = page(results, args.results)
+    if args.write is None:
+        sys.stdout.write(text)
+    else:
+        args.write.write_text(text)
+    if args.readme is not None:
+        args.readme.write_text(replace_block(args.readme.read_text(), readme_block(results)))
+    return 0
