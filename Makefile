@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast install lint clean
+.PHONY: demo test test-fast install lint docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,15 @@ test: $(STAMP)
 # The unit tests alone (tests/unit): no whole episodes, no examples.
 test-fast: $(STAMP)
 	$(PY) -m pytest -q tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+# The API reference from the docstrings (pdoc, the extra lgp-binpick[docs]), offline, into build/docs/.
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(PY) docs/make_api.py build/docs
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check lgp_binpick tests examples problems
