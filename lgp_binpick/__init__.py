@@ -51,6 +51,8 @@ _LAZY = {
     "Skeleton": "lgp_binpick.skeleton",
     "PhaseSpec": "lgp_binpick.skeleton",
     "ConstraintSpec": "lgp_binpick.skeleton",
+    "ConstraintKind": "lgp_binpick.skeleton",
+    "PhaseContext": "lgp_binpick.skeleton",
     "pick_phases": "lgp_binpick.skeleton",
     # motion: sample -> optimise -> retime
     "SamplingPlanner": "lgp_binpick.motion.sampling",
