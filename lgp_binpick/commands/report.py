@@ -97,13 +97,16 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
                             + (f"; {bins} bins scaled to 10)" if bins != 10 else ")"),
                             f"{PAPER['policies'][k]}"))
     elif name == "four-arm":
-        p, s = PAPER["four-arm"], pol.get("kinematic")
-        if s is not None:
-            out.append(("four arms, one round: grasp success when all four act (kinematic)",
+        p = PAPER["four-arm"]
+        for k in ("kinematic", "kinematic/stagger"):  # the paper's setting (simultaneous), then ours (two waves)
+            s = pol.get(k)
+            if s is None:
+                continue
+            out.append((f"four arms, one round: grasp success when all four act ({k})",
                         _pct(s.get("all_arms_success_rate")) + _ci(s.get("all_arms_success_ci95")),
                         _pct(p["success_rate"])))
-            out.append(("four arms: rounds in which all four act (kinematic)", _pct(s.get("all_arms_share")), "100 %"))
-            out.append(("four arms: task + motion planning per round, mean [ms] (kinematic)",
+            out.append((f"four arms: rounds in which all four act ({k})", _pct(s.get("all_arms_share")), "100 %"))
+            out.append((f"four arms: task + motion planning per round, mean [ms] ({k})",
                         f"{s['task_ms_mean']:.1f} + {s['motion_ms_mean']:.1f} = {s['cycle_ms_mean']:.1f}",
                         f"{p['task_ms']} + {p['motion_ms']} = {p['cycle_ms']}"))
     elif name == "robot-usage":
@@ -147,6 +150,41 @@ def _command(data: dict) -> str:
     parts.append(f"--out docs/results/{m['experiment']}")
     return " ".join(parts)
 
+
+#: why each experiment's numbers differ from the paper's (printed under the run, whatever its size)
+EXPLAIN = {
+    "centred": (
+        "The paper reports about +28 % for both two-arm policies. Ours is larger: at 10 × 10 with the code "
+        "that closed issue 7, +58.1 % [+49.8, +67.1] for kinematic feasibility and +54.3 % [+46, +64] for "
+        "split space (`s21-centred-default` in [loop.md](loop.md)). The paper's own Table II has two robots acting in 63–66 % of its centred rounds, "
+        "which with equal grasp success would give +63–66 % picks per round; its +28 % must therefore count "
+        "failed two-arm grasps or measure the rate differently (its Fig. 2 plots successful picks over rounds), "
+        "which the paper does not say. Our sequential baseline is the same loop with one arm per round."),
+    "excentred": (
+        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. Ours does "
+        "not reproduce that gap: +4.1 % [−6, +16] at 10 × 2 ([loop.md](loop.md), `s10-excentred`). There "
+        "kinematic feasibility uses two robots in 57.4 % of the rounds against split space's 43.2 % (the "
+        "paper: 61.4 % and 40.6 %), close to the paper's usage, but its grasps succeed less often (80.6 % "
+        "against 85.2 %), which takes back most of the gain."),
+    "policies": (
+        "The paper counts the grasp rounds to pick all 100 objects of 10 bins (86, 88 and 88). Ours end an "
+        "episode when no grasp is left, with some objects still in the bin (the picked count beside the "
+        "rounds), so fewer rounds here do not mean a faster clearance; the row scales the run's bins to 10. "
+        "At 10 × 1 the policies took 60–69 rounds and picked 86–92 of the 100 objects ([loop.md](loop.md))."),
+    "four-arm": (
+        "The paper's four arms grasp simultaneously in one round and succeed in 89.5 %. Ours, with the "
+        "descend and lift in the joint feasibility test, never find four simultaneous grasps over the bin "
+        "(`kinematic`: all four act in 0 % of the rounds); staggered rounds (`/stagger`: two waves) let all "
+        "four act. The best measured variant reached 97.1 % [93.3, 100] at 10 × 10 ([loop.md](loop.md), "
+        "`s21-four-arm`). Planning times are wall-clock on the machine that ran the file: the paper's 605 ms "
+        "is its mean, 90 % of it task planning."),
+    "robot-usage": (
+        "Table II of the paper: the share of rounds with one and with two robots. Ours count the executed "
+        "rounds; a round whose two-arm actions could not be planned falls back to one arm (the paper's "
+        "fallback to sequential picking). The paper's excentred gap between the policies (two robots in "
+        "40.6 % and 61.4 % of the rounds) appears in ours as 43.2 % and 57.4 % at 10 × 2 "
+        "([loop.md](loop.md), `s10-excentred`)."),
+}
 
 DEVIATIONS = """\
 ## How ours differs from the paper's, and why
@@ -193,6 +231,8 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
              "", "## The runs", ""]
     for name, data in results.items():
         lines += [f"### `{name}`", "", _settings(data) + ".", "", "```", _command(data), "```", ""]
+        if name in EXPLAIN:
+            lines += [EXPLAIN[name], ""]
         if (Path(folder) / name / "table.md").exists():
             lines += [f"Its full table (every policy, where the objects not picked went): [results/{name}/table.md]"
                       f"(results/{name}/table.md); one fingerprint per episode: `results/{name}/fingerprints.txt`.", ""]
