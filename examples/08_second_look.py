@@ -17,8 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from lgp_binpick import Pipeline, PipelineConfig, episode_seed, load_sized_problem
-from lgp_binpick.task import ActionSpaceConfig
+from lgp_binpick import ActionSpaceConfig, Pipeline, PipelineConfig, episode_seed, load_sized_problem
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -83,6 +83,7 @@ _LAZY = {
     # the loop, its config and records
     "Pipeline": "lgp_binpick.pipeline",
     "PipelineConfig": "lgp_binpick.pipeline",
+    "ActionSpaceConfig": "lgp_binpick.task",
     "EpisodeRecord": "lgp_binpick.pipeline",
     "RoundRecord": "lgp_binpick.pipeline",
     "clear_bin": "lgp_binpick.pipeline",
