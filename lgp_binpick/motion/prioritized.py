@@ -15,6 +15,11 @@ The arms are planned one after another in priority order (the order of ``arms``)
   times tried in turn (tight first, then waiting for the earlier arms to finish); the arm must also be able
   to wait at its goal while the earlier arms are still moving.
 
+Budget: the whole query stops after ``PrioritizedConfig.max_checks`` collision checks of single states
+(:attr:`CollisionChecker.checks`); the first arm gets half of it when there are others, each further arm
+what is left, shared evenly by the goal times still to try. ``time_limit`` is only a wall-clock safety
+cap of the query: a query it stopped is marked ``PrioritizedResult.capped``.
+
 The result is one :class:`~lgp_binpick.types.JointTrajectory` of all the arms on the union of their
 waypoint times, so that between two samples every arm moves on a straight segment; it is re-checked as a
 composite path with the library's checker before it is returned. Its velocities are zero at the samples:
@@ -36,10 +41,12 @@ import ompl.geometric as og
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.motion.sampling import (
+    DEFAULT_MAX_CHECKS,
     FunctionMotionValidator,
     PlannerConfig,
     PlanStatus,
     SamplingPlanner,
+    StopRule,
     seed_ompl,
 )
 from lgp_binpick.types import JointPath, JointTrajectory
@@ -59,7 +66,9 @@ class PrioritizedConfig:
         algorithm: OMPL planner of the configuration-time searches (one of :data:`TIME_ALGORITHMS`).
         first: settings of the first arm's plan (a :class:`PlannerConfig`; its seed and resolution are
             overridden by the ones below).
-        time_limit: wall-clock limit of the whole query [s].
+        max_checks: the budget of the whole query [collision checks of single states,
+            ``CollisionChecker.checks``] (the first arm's ``first.max_checks`` is overridden by its share).
+        time_limit: wall-clock safety cap of the whole query [s]; a query stopped by it is marked ``capped``.
         max_speed: nominal speed of the fastest joint [rad/s].
         resolution: largest joint step between checked states [rad].
         range: longest edge of the configuration-time trees [rad] (0: OMPL's default).
@@ -70,7 +79,8 @@ class PrioritizedConfig:
 
     algorithm: str = "RRTConnect"
     first: PlannerConfig = field(default_factory=PlannerConfig)
-    time_limit: float = 1.0
+    max_checks: int = DEFAULT_MAX_CHECKS
+    time_limit: float = 10.0
     max_speed: float = 1.0
     resolution: float = 0.02
     range: float = 2.0
@@ -82,6 +92,8 @@ class PrioritizedConfig:
             raise UnknownNameError("configuration-time planner", self.algorithm, TIME_ALGORITHMS)
         if not (self.time_limit > 0 and self.max_speed > 0 and self.resolution > 0 and self.range >= 0):
             raise InvalidInputError(f"invalid prioritised planner settings {self}")
+        if not isinstance(self.max_checks, int | np.integer) or self.max_checks < 1:
+            raise InvalidInputError(f"prioritised max_checks must be a positive integer count of collision checks, got {self.max_checks!r}")
         if any(f < 1 for f in self.slack_factors):
             raise InvalidInputError(f"slack factors must be >= 1, got {self.slack_factors}")
 
@@ -92,8 +104,8 @@ class PrioritizedResult:
 
     Attributes:
         success: every arm has a trajectory and the composite motion passed the re-check.
-        status: EXACT on success; otherwise TIMEOUT (an arm found no path in time), INVALID_PATH (the
-            composite re-check failed) or the first arm's planner status.
+        status: EXACT on success; otherwise BUDGET (an arm found no path within the budget or the cap),
+            INVALID_PATH (the composite re-check failed) or the first arm's planner status.
         trajectory: the motion of all ``arms`` (columns in ``arms`` order), None on failure.
         paths: per arm (in priority order), its timed waypoints as a path (times in ``arm_times``).
         arm_times: per arm, the times of its waypoints [s].
@@ -103,6 +115,7 @@ class PrioritizedResult:
         checks: collision checks of single states [-].
         length: joint-space length of the composite path [rad] (inf on failure).
         message: detail.
+        capped: the wall-clock cap stopped a search of the query (the result may differ on another machine).
     """
 
     success: bool
@@ -116,6 +129,7 @@ class PrioritizedResult:
     checks: int = 0
     length: float = float("inf")
     message: str = ""
+    capped: bool = False
 
     @property
     def duration(self) -> float:
@@ -172,7 +186,8 @@ class PrioritizedPlanner:
         start, goal, arms, q_rest = self._sampling.validate_query(start, goal, arms, q_rest)
         t0 = time.perf_counter()
         c0 = chk.checks
-        deadline = t0 + cfg.time_limit
+        cap = t0 + cfg.time_limit  # the wall-clock safety cap (an instant of time.perf_counter() [s])
+        capped = False
         n_arms = len(arms)
         starts = [start[7 * i: 7 * i + 7] for i in range(n_arms)]
         goals = [goal[7 * i: 7 * i + 7] for i in range(n_arms)]
@@ -184,24 +199,30 @@ class PrioritizedPlanner:
         def fail(status, k, msg) -> PrioritizedResult:
             return PrioritizedResult(False, status, None, tuple(JointPath((arms[i],), p[1]) for i, p in enumerate(planned)),
                                      tuple(p[0] for p in planned), arms[k], float("inf"), time.perf_counter() - t0,
-                                     chk.checks - c0, message=msg)
+                                     chk.checks - c0, message=msg, capped=capped)
 
         # ---- arm 1: plain configuration-space planning, the others at their start
         first_cfg = replace(cfg.first, seed=cfg.seed, resolution=cfg.resolution,
-                            time_limit=max(cfg.time_limit * 0.5 if n_arms > 1 else cfg.time_limit, 1e-3))
+                            max_checks=max(cfg.max_checks // 2 if n_arms > 1 else cfg.max_checks, 1),
+                            time_limit=cfg.time_limit)
         r = self._sampling.plan(starts[0], goals[0], (arms[0],), base, first_cfg)
+        capped = r.capped
         if not r.success:
             return fail(r.status, 0, f"arm {w.arms[arms[0]].name}: {r.message}")
         planned.append((_timed_path(r.path.q, vmax), r.path.q))
 
         # ---- further arms in configuration-time space
         for k in range(1, n_arms):
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0:
-                return fail(PlanStatus.TIMEOUT, k, f"time limit reached before arm {w.arms[arms[k]].name}")
-            out = self._plan_timed(k, starts, goals, arms, slices, base, planned, cfg, remaining)
+            left = cfg.max_checks - (chk.checks - c0)
+            if left <= 0 or time.perf_counter() >= cap:
+                capped |= left > 0
+                why = "the budget was spent" if left <= 0 else "the wall-clock cap was reached"
+                return fail(PlanStatus.BUDGET, k, f"{why} before arm {w.arms[arms[k]].name}")
+            out, hit_cap = self._plan_timed(k, starts, goals, arms, slices, base, planned, cfg, left, cap)
+            capped |= hit_cap
             if out is None:
-                return fail(PlanStatus.TIMEOUT, k, f"arm {w.arms[arms[k]].name}: no configuration-time path within the time limit")
+                return fail(PlanStatus.BUDGET, k, f"arm {w.arms[arms[k]].name}: no configuration-time path within the budget"
+                            + (" (the wall-clock cap was reached)" if hit_cap else ""))
             planned.append(out)
 
         # ---- the composite trajectory on the union of the waypoint times, re-checked
@@ -217,11 +238,12 @@ class PrioritizedPlanner:
         t_total = time.perf_counter() - t0
         return PrioritizedResult(True, PlanStatus.EXACT, traj, tuple(JointPath((arms[i],), p[1]) for i, p in enumerate(planned)),
                                  tuple(p[0] for p in planned), None, t_total, t_total, chk.checks - c0,
-                                 JointPath(arms, Q).length)
+                                 JointPath(arms, Q).length, capped=capped)
 
     # ------------------------------------------------------------------------------------------------
-    def _plan_timed(self, k, starts, goals, arms, slices, base, planned, cfg: PrioritizedConfig, budget: float):
-        """OMPL search of arm ``k`` in (q, tau); returns (times [s], q (K, 7)) or None."""
+    def _plan_timed(self, k, starts, goals, arms, slices, base, planned, cfg: PrioritizedConfig, budget: int, cap: float):
+        """OMPL search of arm ``k`` in (q, tau) within ``budget`` checks and the wall-clock ``cap`` (a
+        ``time.perf_counter()`` instant [s]); returns ((times [s], q (K, 7)) or None, whether the cap stopped it)."""
         w, chk = self.workcell, self.checker
         vmax, res = cfg.max_speed, cfg.resolution
         sl = slices[k]
@@ -254,27 +276,31 @@ class PrioritizedPlanner:
             return True
 
         taus = [tau_min * f for f in cfg.slack_factors] + [tau_end + tau_min * cfg.slack_factors[0]]
-        t_start = time.perf_counter()
+        c_start = chk.checks
         for j, tau_goal in enumerate(taus):
-            left = budget - (time.perf_counter() - t_start)
-            if left <= 1e-3:
-                return None
+            left = budget - (chk.checks - c_start)
+            if left <= 0:
+                return None, False
+            if time.perf_counter() >= cap:
+                return None, True
             xg = np.concatenate([goals[k], [tau_goal]])
             # the arm must be able to wait at its goal while the earlier arms still move
             if not valid_xt(xg) or (tau_goal < tau_end and not motion_xt(xg, np.concatenate([goals[k], [tau_end + 1e-6]]))):
                 continue
             x0 = np.concatenate([starts[k], [0.0]])
             if motion_xt(x0, xg):  # straight in configuration-time
-                return np.array([0.0, tau_goal / vmax]), np.stack([starts[k], goals[k]])
-            path = self._ompl_search(x0, xg, lo, hi, tau_goal, valid_xt, motion_xt, cfg, seed=cfg.seed + 7919 * k + j,
-                                     time_limit=left / (len(taus) - j))
+                return (np.array([0.0, tau_goal / vmax]), np.stack([starts[k], goals[k]])), False
+            stop = StopRule(chk, max(left // (len(taus) - j), 1), cap - time.perf_counter(), time.perf_counter())
+            path = self._ompl_search(x0, xg, lo, hi, tau_goal, valid_xt, motion_xt, cfg, seed=cfg.seed + 7919 * k + j, stop=stop)
             if path is not None:
                 # hold the start until the path leaves it; times from the scaled time coordinate
-                return path[:, 7] / vmax, path[:, :7]
-        return None
+                return (path[:, 7] / vmax, path[:, :7]), stop.capped
+            if stop.capped:
+                return None, True
+        return None, False
 
     @staticmethod
-    def _ompl_search(x0, xg, lo, hi, tau_goal, valid_xt, motion_xt, cfg: PrioritizedConfig, seed: int, time_limit: float):
+    def _ompl_search(x0, xg, lo, hi, tau_goal, valid_xt, motion_xt, cfg: PrioritizedConfig, seed: int, stop: StopRule):
         seed_ompl(seed)
         space = ob.RealVectorStateSpace(8)
         b = ob.RealVectorBounds(8)
@@ -300,8 +326,7 @@ class PrioritizedPlanner:
             planner.setRange(cfg.range)
         planner.setProblemDefinition(pdef)
         planner.setup()
-        ptc = ob.plannerOrTerminationCondition(ob.timedPlannerTerminationCondition(max(time_limit, 1e-3)),
-                                               ob.exactSolnPlannerTerminationCondition(pdef))
+        ptc = ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(stop), ob.exactSolnPlannerTerminationCondition(pdef))
         try:
             planner.solve(ptc)
         except Exception as exc:  # noqa: BLE001 - an OMPL error is a failed search

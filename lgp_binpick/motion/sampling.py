@@ -12,11 +12,26 @@ Planners (``PlannerConfig.algorithm``): ``BITstar`` (Gammell et al. 2015; the pa
 ``RRTstar``, ``RRTConnect``, ``InformedRRTstar``, ``AORRTC`` and ``PRMstar``. The straight start-goal motion
 is tested first and returned when valid (AORRTC cannot solve a problem whose straight motion is valid).
 By default the search stops at the first exact solution (the path is a seed for trajectory optimisation);
-``stop_on_first=False`` lets the asymptotically optimal planners improve it until the time limit.
+``stop_on_first=False`` lets the asymptotically optimal planners improve it until the budget is spent.
+
+Budget: a query's search stops after ``PlannerConfig.max_checks`` collision checks of single states
+(:attr:`CollisionChecker.checks`, counted from the start of the query, the straight test included; states
+answered from the query's memory are not counted), through an OMPL ``PlannerTerminationCondition`` on a
+Python callable that OMPL evaluates between iterations. The count, unlike elapsed time, is the same on
+every machine, so a seed decides the path. ``PlannerConfig.time_limit`` is only a wall-clock safety cap
+of the search (and ``simplify_time`` of the simplification): a query stopped by it is marked
+``PlanResult.capped`` (its outcome may not reproduce elsewhere).
+
+Anytime record: the same callable reads the planner's best cost (``bestCost()``: BIT*, AORRTC, RRT*,
+Informed RRT*) each time OMPL evaluates it and keeps every improvement as ``(checks, seconds, cost)`` in
+``PlanResult.improvements`` (OMPL's intermediate-solution callback cannot be set from these bindings:
+they do not convert a Python function to its ``std::function`` type). For the other planners (and for a
+search that ends in the iteration that found its solution) the solution found is recorded when the
+search ends.
 
 Determinism: ``ompl.util.RNG.setSeed`` is called with the configured seed before any OMPL object that
 samples is built, so a seed gives the same path (PRM* grows its roadmap in a second thread and is the
-exception). Every returned path is re-checked with the library's checker; a planner timeout or a path
+exception; its budget is read between 10 ms slices of its search, :func:`_solve_in_slices`). Every returned path is re-checked with the library's checker; a spent budget or a path
 that fails the re-check is a failed :class:`PlanResult`, never an exception and never an unchecked path.
 
 No OMPL object leaves this module: results are :class:`~lgp_binpick.types.JointPath`.
@@ -28,7 +43,7 @@ import dataclasses
 import enum
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,8 +64,14 @@ ou.setLogLevel(ou.LOG_WARN)
 ALGORITHMS = ("BITstar", "RRT", "RRTstar", "RRTConnect", "InformedRRTstar", "AORRTC", "PRMstar")
 #: The default planner (see the README's planner benchmark for why it is not BIT*).
 DEFAULT_ALGORITHM = "RRTConnect"
-#: Planners that keep improving a solution until the time limit when ``stop_on_first`` is False.
+#: Planners that keep improving a solution until the budget is spent when ``stop_on_first`` is False.
 ASYMPTOTICALLY_OPTIMAL = ("BITstar", "RRTstar", "InformedRRTstar", "AORRTC", "PRMstar")
+#: The default search budget of a query [collision checks of single states] (:attr:`PlannerConfig.max_checks`).
+#: Chosen on ``lgp-binpick bench planners`` (30 scenarios, seed 0, 1 s time limit, before the budget): the
+#: successful queries of every planner used at most 22,033 checks (PRM* on ``panda_quad``; RRT-Connect
+#: at most 1,585), so none of them fails at this budget; about 1.2-1.8 s of RRT-Connect or BIT* on
+#: ``panda_quad`` on an unloaded 2-core machine.
+DEFAULT_MAX_CHECKS = 25_000
 
 
 class PlanStatus(enum.Enum):
@@ -58,7 +79,7 @@ class PlanStatus(enum.Enum):
 
     STRAIGHT = "straight"  # the straight start-goal motion is valid and was returned
     EXACT = "exact"  # the planner found a path that reaches the goal
-    TIMEOUT = "timeout"  # no exact solution within the time limit
+    BUDGET = "budget"  # no exact solution within the budget of checks (or the wall-clock cap: ``capped``)
     INVALID_PATH = "invalid_path"  # the planner's path failed the library's re-check (never returned)
     NOT_STRAIGHT = "not_straight"  # a straight-only query whose straight motion is in collision
     PLANNER_ERROR = "planner_error"  # OMPL reported an error (invalid start/goal state for it, crash)
@@ -133,7 +154,11 @@ class PlannerConfig:
 
     Attributes:
         algorithm: one of :data:`ALGORITHMS`.
-        time_limit: wall-clock limit of the search [s] (the simplification has its own budget).
+        max_checks: the search's budget [collision checks of single states, ``CollisionChecker.checks``]:
+            it stops (status BUDGET, unless it has a solution) once the query has checked this many states,
+            the straight test included (the simplification and the re-check are not budgeted: fixed work).
+        time_limit: wall-clock safety cap of the search [s]; a search stopped by it is marked
+            ``PlanResult.capped`` (the budget, not this, should end a search).
         range: longest edge the tree planners add [rad] (joint-space Euclidean); 0 lets OMPL choose
             (a fifth of the space's extent: about 4 rad for two arms, 5.6 rad for four, too long in the
             crowded four-arm bin). Not used by BIT* and PRM*.
@@ -149,15 +174,17 @@ class PlannerConfig:
             shortcuts, collapsing close vertices: four rounds of fixed work, so the result does not depend on
             the machine's speed; OMPL's time-budgeted ``simplify`` overran a 0.1 s budget by 2-5x on four
             arms and is not deterministic).
-        simplify_time: safety cap of the simplification [s] (it stops early, non-deterministically, there).
+        simplify_time: wall-clock safety cap of the simplification [s] (it stops early there and the result
+            is marked ``capped``).
         try_straight: test the straight start-goal motion first and return it when valid.
-        stop_on_first: stop at the first exact solution (otherwise search until ``time_limit``).
+        stop_on_first: stop at the first exact solution (otherwise search until ``max_checks``).
         goal_bias: probability of sampling the goal (RRT, RRT*, Informed RRT*) [-].
         bitstar: BIT* settings.
     """
 
     algorithm: str = DEFAULT_ALGORITHM
-    time_limit: float = 1.0
+    max_checks: int = DEFAULT_MAX_CHECKS
+    time_limit: float = 10.0
     range: float = 1.0
     resolution: float = 0.02
     search_resolution: float | None = None
@@ -172,8 +199,10 @@ class PlannerConfig:
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise UnknownNameError("planner", self.algorithm, ALGORITHMS)
+        if not isinstance(self.max_checks, int | np.integer) or self.max_checks < 1:
+            raise InvalidInputError(f"planner max_checks must be a positive integer count of collision checks, got {self.max_checks!r}")
         if not (self.time_limit > 0 and np.isfinite(self.time_limit)):
-            raise InvalidInputError(f"planner time_limit must be a positive number of seconds, got {self.time_limit}")
+            raise InvalidInputError(f"planner time_limit (the wall-clock cap) must be a positive number of seconds, got {self.time_limit}")
         if not self.resolution > 0:
             raise InvalidInputError(f"planner resolution must be > 0 rad, got {self.resolution}")
         if self.search_resolution is not None and not (np.isfinite(self.search_resolution) and self.search_resolution > 0):
@@ -200,6 +229,12 @@ class PlanResult:
         checks: collision checks of single states during the query [-].
         length_raw, length: joint-space lengths of ``path_raw`` and ``path`` [rad] (inf on failure).
         message: human-readable detail.
+        capped: the wall-clock cap (``time_limit`` or ``simplify_time``) stopped the search or the
+            simplification: the result may differ on another machine. False normally.
+        improvements: each solution the search found that was better than the last, as (checks since the
+            start of the query [-], wall time since it [s], path length [rad]), in order; the first is the
+            first solution (``checks_first``, ``time_first``). Empty on failure. Read when OMPL evaluates
+            the stop condition (between iterations) or when the search ends.
     """
 
     success: bool
@@ -214,6 +249,13 @@ class PlanResult:
     length_raw: float = float("inf")
     length: float = float("inf")
     message: str = ""
+    capped: bool = False
+    improvements: tuple[tuple[int, float, float], ...] = ()
+
+    @property
+    def checks_first(self) -> int | None:
+        """Collision checks from the start of the query to the first exact solution [-] (None on failure)."""
+        return self.improvements[0][0] if self.success and self.improvements else None
 
     @property
     def checks_per_s(self) -> float:
@@ -240,6 +282,57 @@ class FunctionMotionValidator(ob.MotionValidator):
 
     def checkMotion(self, s1, s2):  # noqa: N802 (OMPL's name)
         return self._fn(s1, s2)
+
+
+class StopRule:
+    """The stop condition of one OMPL search, as a callable for ``ob.PlannerTerminationCondition``.
+
+    It is true once ``checker`` has checked ``max_checks`` states since ``t0``'s query began (the budget:
+    deterministic) or once the wall clock passes ``t0 + time_limit`` (the safety cap: sets ``capped``).
+    Each evaluation also reads the planner's best cost (``best_cost``, when set) and records every
+    improvement as (checks, seconds since ``t0``, cost) in ``improvements``.
+
+    Args:
+        checker: the collision checker whose ``checks`` counter is the budget's unit.
+        max_checks: the budget [collision checks of single states].
+        time_limit: the cap [s] from ``t0``.
+        t0: the ``time.perf_counter()`` instant the query started [s].
+    """
+
+    def __init__(self, checker: CollisionChecker, max_checks: int, time_limit: float, t0: float):
+        self.checker = checker
+        self.checks0 = checker.checks
+        self.max_checks = int(max_checks)
+        self.t0 = float(t0)
+        self.t_cap = self.t0 + float(time_limit)
+        self.capped = False
+        self.best_cost: Callable[[], float] | None = None
+        self.improvements: list[tuple[int, float, float]] = []
+
+    @property
+    def used(self) -> int:
+        """Checks since the query began [-]."""
+        return self.checker.checks - self.checks0
+
+    def _record(self, cost: float, t: float) -> None:
+        if np.isfinite(cost) and (not self.improvements or cost < self.improvements[-1][2] * (1 - 1e-12)):
+            self.improvements.append((self.used, t - self.t0, float(cost)))
+
+    def solved(self, cost: float, t: float) -> None:
+        """The search ended with a solution of ``cost`` at ``t`` [s]: record it if the polls missed it (it
+        was found in the last iteration) or it is better than their last."""
+        self._record(cost, t)
+
+    def __call__(self) -> bool:
+        now = time.perf_counter()
+        if self.best_cost is not None:
+            self._record(self.best_cost(), now)
+        if self.used >= self.max_checks:
+            return True
+        if now >= self.t_cap:
+            self.capped = True
+            return True
+        return False
 
 
 class SamplingPlanner:
@@ -317,23 +410,26 @@ class SamplingPlanner:
         full = np.array(q_rest, float, copy=True)
         checks0 = chk.checks
         t0 = time.perf_counter()
+        stop = StopRule(chk, cfg.max_checks, cfg.time_limit, t0)
 
         def compose(x) -> np.ndarray:
             q = full.copy()
             q[idx] = x
             return q
 
-        def done(status, raw, path, t_first, t_simp=0.0, msg="") -> PlanResult:
+        def done(status, raw, path, t_simp=0.0, msg="", capped=False) -> PlanResult:
             t_total = time.perf_counter() - t0
             ok = status.success
             return PlanResult(ok, status, path if ok else None, raw if ok else None, cfg.algorithm,
-                              t_first if ok else float("inf"), t_total, t_simp, chk.checks - checks0,
-                              raw.length if ok else float("inf"), path.length if ok else float("inf"), msg)
+                              stop.improvements[0][1] if ok else float("inf"), t_total, t_simp, chk.checks - checks0,
+                              raw.length if ok else float("inf"), path.length if ok else float("inf"), msg,
+                              stop.capped or capped, tuple(stop.improvements) if ok else ())
 
         # 1. the straight motion
         if cfg.try_straight and chk.motion_valid(compose(start), compose(goal), res, check_ends=False):
             p = JointPath(arms, np.stack([start, goal]))
-            return done(PlanStatus.STRAIGHT, p, p, time.perf_counter() - t0, msg="straight motion is valid")
+            stop.improvements.append((chk.checks - checks0, time.perf_counter() - t0, p.length))
+            return done(PlanStatus.STRAIGHT, p, p, msg="straight motion is valid")
 
         # 2. OMPL
         seed_ompl(cfg.seed)
@@ -377,44 +473,38 @@ class SamplingPlanner:
         planner = self._make_planner(si, cfg)
         planner.setProblemDefinition(pdef)
         planner.setup()
-
-        t_first = [float("inf")]
-
-        def on_solution(*_args) -> None:
-            if t_first[0] == float("inf"):
-                t_first[0] = time.perf_counter() - t0
-
-        try:
-            pdef.setIntermediateSolutionCallback(on_solution)
-        except (TypeError, AttributeError):  # pragma: no cover - depends on the binding
-            pass
-        remaining = max(cfg.time_limit - (time.perf_counter() - t0), 1e-3)
-        ptc = ob.timedPlannerTerminationCondition(remaining)
+        if hasattr(planner, "bestCost"):
+            stop.best_cost = lambda: planner.bestCost().value()
+        ptc = ob.PlannerTerminationCondition(stop)
         if cfg.stop_on_first or cfg.algorithm not in ASYMPTOTICALLY_OPTIMAL:
             ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(pdef))
         try:
-            status = planner.solve(ptc)
+            if cfg.algorithm == "PRMstar":
+                status = _solve_in_slices(planner, pdef, stop, cfg.stop_on_first)
+            else:
+                status = planner.solve(ptc)
         except Exception as exc:  # an OMPL error must not escape as an exception  # noqa: BLE001
             log.warning("%s failed: %s", cfg.algorithm, exc)
-            return done(PlanStatus.PLANNER_ERROR, None, None, float("inf"), msg=str(exc))
+            return done(PlanStatus.PLANNER_ERROR, None, None, msg=str(exc))
         t_solve = time.perf_counter() - t0
         exact = pdef.hasExactSolution()
         if not exact:
-            return done(PlanStatus.TIMEOUT, None, None, float("inf"), msg=f"OMPL status {status.asString()} after {t_solve:.3f} s")
-        if cfg.stop_on_first or t_first[0] == float("inf"):
-            # stopping at the first exact solution: solve() returned right after finding it
-            t_first[0] = min(t_first[0], t_solve)
+            why = f"the wall-clock cap of {cfg.time_limit:g} s" if stop.capped else f"the budget of {cfg.max_checks} checks"
+            return done(PlanStatus.BUDGET, None, None,
+                        msg=f"OMPL status {status.asString()}: no exact solution within {why} ({stop.used} checks, {t_solve:.3f} s)")
         og_path = pdef.getSolutionPath()
+        stop.solved(og_path.length(), time.perf_counter())
         raw_q = self._path_to_array(og_path, n)
         t_simp = 0.0
         q_final = raw_q
         raw_og = None
+        simp_capped = False
         if cfg.simplify and len(raw_q) > 2:
             ts = time.perf_counter()
             simp = og.PathSimplifier(si, pdef.getGoal(), pdef.getOptimizationObjective())
             if res_search != res:
                 raw_og = og.PathGeometric(og_path)  # kept to simplify again at the resolution (below)
-            _simplify_fixed(simp, og_path, ts + cfg.simplify_time)
+            simp_capped = _simplify_fixed(simp, og_path, ts + cfg.simplify_time)
             t_simp = time.perf_counter() - ts
             q_final = self._path_to_array(og_path, n)
         # endpoints exactly as requested
@@ -430,19 +520,25 @@ class SamplingPlanner:
             # searched at coarser steps: what is returned must pass the resolution. The simplified path first
             # (then the raw one is not re-checked: ``path_raw`` is the search's, checked at its steps)
             if path is not raw and valid(path):
-                return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp)
+                return done(PlanStatus.EXACT, raw, path, t_simp, capped=simp_capped)
             if not valid(raw):
                 log.info("%s: the path of the search at %.3f rad fails the re-check at %.3f rad; searching again at it",
                          cfg.algorithm, res_search, res)
                 again = self._query(start, goal, arms, q_rest, dataclasses.replace(cfg, search_resolution=None))
+                # the second search's improvements counted from the start of this query
+                shift = (chk.checks - checks0) - again.checks
+                dt = (time.perf_counter() - t0) - again.time_total
+                imp = tuple((c + shift, t + dt, cost) for c, t, cost in again.improvements)
                 return dataclasses.replace(again, time_total=time.perf_counter() - t0, checks=chk.checks - checks0,
+                                           time_first=imp[0][1] if imp else again.time_first, improvements=imp,
+                                           capped=again.capped or stop.capped or simp_capped,
                                            message="searched again at the resolution: " + (again.message or again.status.value))
             msg = ""
             if raw_og is not None:
                 # its shortcuts were checked at the coarser steps: shortcut the raw path again at the resolution
                 ts = time.perf_counter()
                 res_now[0] = res
-                _simplify_fixed(simp, raw_og, ts + cfg.simplify_time)
+                simp_capped |= _simplify_fixed(simp, raw_og, ts + cfg.simplify_time)
                 t_simp += time.perf_counter() - ts
                 q_again = self._path_to_array(raw_og, n)
                 q_again[0], q_again[-1] = start, goal
@@ -450,18 +546,19 @@ class SamplingPlanner:
                          cfg.algorithm, res_search, res)
                 resimplified = JointPath(arms, q_again)
                 if valid(resimplified):
-                    return done(PlanStatus.EXACT, raw, resimplified, t_first[0], t_simp, msg="the path was simplified again at the resolution")
+                    return done(PlanStatus.EXACT, raw, resimplified, t_simp, msg="the path was simplified again at the resolution",
+                                capped=simp_capped)
                 msg = "the simplified paths failed the re-check; the unsimplified path is returned"
-            return done(PlanStatus.EXACT, raw, raw, t_first[0], t_simp, msg)
+            return done(PlanStatus.EXACT, raw, raw, t_simp, msg, capped=simp_capped)
         if not valid(raw):
             log.warning("%s returned a path that fails the re-check", cfg.algorithm)
-            return done(PlanStatus.INVALID_PATH, None, None, float("inf"), t_simp, msg="the planner's path failed the re-check")
+            return done(PlanStatus.INVALID_PATH, None, None, t_simp, msg="the planner's path failed the re-check")
         msg = ""
         if path is not raw and not valid(path):
             # the shortcuts interpolate new vertices between checked states; one of them may collide
             log.info("%s: the simplified path fails the re-check; returning the unsimplified one", cfg.algorithm)
             path, msg = raw, "the simplified path failed the re-check; the unsimplified path is returned"
-        return done(PlanStatus.EXACT, raw, path, t_first[0], t_simp, msg)
+        return done(PlanStatus.EXACT, raw, path, t_simp, msg, capped=simp_capped)
 
     def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
         """The straight joint motion start -> goal if it is collision-free (status STRAIGHT), else NOT_STRAIGHT.
@@ -476,7 +573,8 @@ class SamplingPlanner:
         dt = time.perf_counter() - t0
         p = JointPath(arms, np.stack([start, goal]))
         if ok:
-            return PlanResult(True, PlanStatus.STRAIGHT, p, p, "straight", dt, dt, 0.0, chk.checks - c0, p.length, p.length)
+            return PlanResult(True, PlanStatus.STRAIGHT, p, p, "straight", dt, dt, 0.0, chk.checks - c0, p.length, p.length,
+                              improvements=((chk.checks - c0, dt, p.length),))
         return PlanResult(False, PlanStatus.NOT_STRAIGHT, None, None, "straight", float("inf"), dt, 0.0, chk.checks - c0,
                           message="the straight motion is in collision")
 
@@ -512,16 +610,44 @@ class SamplingPlanner:
         return p
 
 
-def _simplify_fixed(simp, path, deadline: float, rounds: int = 4) -> None:
-    """Shortcut a path with a fixed amount of work (deterministic), stopping early at ``deadline``."""
+#: wall-clock length of one PRM* slice [s] (:func:`_solve_in_slices`)
+PRM_SLICE = 0.01
+
+
+def _solve_in_slices(planner, pdef, stop: StopRule, stop_on_first: bool):
+    """PRM*'s search, stopped by ``stop`` between slices of :data:`PRM_SLICE` seconds.
+
+    OMPL's PRM* grows its roadmap in a second thread that also evaluates the stop condition, and a Python
+    condition there deadlocks these bindings (seen with a trivial 2-D problem); so PRM* gets OMPL's timed
+    condition for short slices and its roadmap, which persists between ``solve`` calls, grows slice by
+    slice until the budget, the cap or (``stop_on_first``) a solution ends it. The budget is then
+    overshot by up to one slice's checks, and PRM* stays what it was: not reproducible from its seed.
+    """
+    status = planner.solve(ob.timedPlannerTerminationCondition(PRM_SLICE))
+    while not stop():
+        if pdef.hasExactSolution():
+            stop.solved(pdef.getSolutionPath().length(), time.perf_counter())
+            if stop_on_first:
+                break
+        status = planner.solve(ob.timedPlannerTerminationCondition(PRM_SLICE))
+    return status
+
+
+def _simplify_fixed(simp, path, cap: float, rounds: int = 4) -> bool:
+    """Shortcut a path with a fixed amount of work (deterministic): ``rounds`` rounds, fewer when a round
+    changes nothing. The wall clock ``cap`` (a ``time.perf_counter()`` instant [s]) only stops it early;
+    returns whether it did (then the result depends on the machine)."""
     for _ in range(rounds):
         changed = simp.reduceVertices(path, 0, 0, 0.33)
-        if time.perf_counter() > deadline:
-            break
+        if time.perf_counter() > cap:
+            return True
         changed |= simp.partialShortcutPath(path, 0, 0, 0.33, 0.005)
-        if time.perf_counter() > deadline:
-            break
+        if time.perf_counter() > cap:
+            return True
         changed |= simp.reduceVertices(path, 0, 0, 0.33)
         changed |= simp.collapseCloseVertices(path, 0, 0)
-        if not changed or time.perf_counter() > deadline:
+        if not changed:
             break
+        if time.perf_counter() > cap:
+            return True
+    return False

@@ -58,7 +58,7 @@ def _check_trajectory(w, checker, r, arms, start, goal, max_speed):
 def test_prioritized_two_arms_never_collide(dual, seed):
     w, checker = dual
     start, goal = _crossing_query(w, checker, seed)
-    cfg = PrioritizedConfig(time_limit=5.0, seed=seed, max_speed=1.0)
+    cfg = PrioritizedConfig(seed=seed, max_speed=1.0)
     r = PrioritizedPlanner(w, checker).plan(start, goal, (0, 1), config=cfg)
     assert r.success and r.status is PlanStatus.EXACT, r.message
     _check_trajectory(w, checker, r, (0, 1), start, goal, cfg.max_speed)
@@ -80,7 +80,7 @@ def test_prioritized_priority_order_three_arms_quad():
     assert found is not None
     goal = np.concatenate([found[1][k].q_pregrasp for k in arms])
     start = w.q_home[w.arm_indices(arms)]
-    r = PrioritizedPlanner(w, checker).plan(start, goal, arms, config=PrioritizedConfig(time_limit=8.0, seed=0))
+    r = PrioritizedPlanner(w, checker).plan(start, goal, arms, config=PrioritizedConfig(seed=0))
     assert r.success, r.message
     _check_trajectory(w, checker, r, arms, start, goal, 1.0)
 
@@ -89,7 +89,7 @@ def test_prioritized_deterministic(dual):
     w, checker = dual
     start, goal = _crossing_query(w, checker, 1)
     p = PrioritizedPlanner(w, checker)
-    cfg = PrioritizedConfig(time_limit=5.0, seed=4)
+    cfg = PrioritizedConfig(seed=4)
     r1, r2 = p.plan(start, goal, (0, 1), config=cfg), p.plan(start, goal, (0, 1), config=cfg)
     assert r1.success and r2.success
     np.testing.assert_array_equal(r1.trajectory.q, r2.trajectory.q)
@@ -113,5 +113,7 @@ def test_prioritized_bad_inputs_and_timeout(dual):
     with pytest.raises(InvalidInputError):
         PrioritizedConfig(max_speed=0.0)
     start, goal = _crossing_query(w, checker, 0)
-    r = p.plan(start, goal, (0, 1), config=PrioritizedConfig(time_limit=1e-4))
-    assert not r.success and r.trajectory is None and r.status is PlanStatus.TIMEOUT
+    r = p.plan(start, goal, (0, 1), config=PrioritizedConfig(max_checks=20))
+    assert not r.success and r.trajectory is None and r.status is PlanStatus.BUDGET and not r.capped
+    with pytest.raises(InvalidInputError, match="max_checks"):
+        PrioritizedConfig(max_checks=0)

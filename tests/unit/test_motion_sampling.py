@@ -57,9 +57,10 @@ def test_paths_are_valid_and_reach_the_query(dual, algorithm):
     w, checker = dual
     start, goal = _hard_query(w, checker, (0,), seed=1)
     planner = SamplingPlanner(w, checker)
-    r = planner.plan(start, goal, (0,), config=PlannerConfig(algorithm=algorithm, time_limit=5.0, seed=3))
+    r = planner.plan(start, goal, (0,), config=PlannerConfig(algorithm=algorithm, seed=3))
     assert r.success and r.status is PlanStatus.EXACT, r.message
-    assert r.algorithm == algorithm and 0 < r.time_first <= r.time_total and r.checks > 0
+    assert r.algorithm == algorithm and 0 < r.time_first <= r.time_total and r.checks > 0 and not r.capped
+    assert 0 < r.checks_first <= r.checks and r.improvements[0][1] == r.time_first
     _walk_ok(w, checker, r.path, (0,), start, goal)
     _walk_ok(w, checker, r.path_raw, (0,), start, goal)
     assert r.length <= r.length_raw + 1e-9
@@ -75,7 +76,7 @@ def test_two_arms_composite_with_third_fixed():
     q_rest = w.q_home.copy()
     q_rest[w.arm_slice(2)] += rng.uniform(-0.2, 0.2, 7)  # the fixed arms need not be at home
     assert checker.is_valid(w.compose(start, arms, q_rest)) and checker.is_valid(w.compose(goal, arms, q_rest))
-    r = SamplingPlanner(w, checker).plan(start, goal, arms, q_rest, PlannerConfig(time_limit=5.0, seed=1))
+    r = SamplingPlanner(w, checker).plan(start, goal, arms, q_rest, PlannerConfig(seed=1))
     assert r.success, r.message
     _walk_ok(w, checker, r.path, arms, start, goal, q_rest)
 
@@ -98,7 +99,7 @@ def test_same_seed_same_path(dual, algorithm):
     w, checker = dual
     start, goal = _hard_query(w, checker, (0,), seed=4)
     planner = SamplingPlanner(w, checker)
-    cfg = PlannerConfig(algorithm=algorithm, time_limit=5.0, seed=11)
+    cfg = PlannerConfig(algorithm=algorithm, seed=11)
     r1 = planner.plan(start, goal, (0,), config=cfg)
     planner.plan(start, goal, (0,), config=replace(cfg, seed=12))  # another query in between
     r2 = planner.plan(start, goal, (0,), config=cfg)
@@ -110,7 +111,7 @@ def test_same_seed_same_path(dual, algorithm):
 def test_simplification_off_returns_raw(dual):
     w, checker = dual
     start, goal = _hard_query(w, checker, (0,), seed=1)
-    r = SamplingPlanner(w, checker).plan(start, goal, (0,), config=PlannerConfig(simplify=False, seed=2, time_limit=5.0))
+    r = SamplingPlanner(w, checker).plan(start, goal, (0,), config=PlannerConfig(simplify=False, seed=2))
     assert r.success and r.time_simplify == 0.0
     np.testing.assert_array_equal(r.path.q, r.path_raw.q)
 
@@ -128,7 +129,7 @@ def test_a_coarser_search_returns_paths_valid_at_the_resolution(dual):
         arms = (0,) if seed % 2 == 0 else (0, 1)
         start, goal = _hard_query(w, checker, arms, seed=20 + seed)
         for sr in checks:
-            r = planner.plan(start, goal, arms, config=PlannerConfig(time_limit=5.0, seed=seed, search_resolution=sr, resolution=RES))
+            r = planner.plan(start, goal, arms, config=PlannerConfig(seed=seed, search_resolution=sr, resolution=RES))
             assert r.success, (seed, sr, r.status, r.message)
             _walk_ok(w, checker, r.path, arms, start, goal)
             if sr is None:  # with a coarser search the raw path is the search's, checked at its steps
@@ -141,13 +142,16 @@ def test_a_coarser_search_returns_paths_valid_at_the_resolution(dual):
         PlannerConfig(search_resolution=0.0)
 
 
-def test_timeout_is_a_failed_result(dual):
+def test_a_spent_budget_is_a_failed_result(dual):
     w, checker = dual
-    # a two-arm query whose straight motion collides cannot be solved in the 1 ms OMPL is given
+    # a two-arm query whose straight motion collides cannot be solved in the 50 checks OMPL is given
     start, goal = _hard_query(w, checker, (0, 1), seed=6)
-    r = SamplingPlanner(w, checker).plan(start, goal, (0, 1), config=PlannerConfig(algorithm="RRTstar", time_limit=1e-4, seed=0))
-    assert not r.success and r.status is PlanStatus.TIMEOUT and r.path is None and r.path_raw is None
-    assert r.time_first == float("inf") and 0 < r.time_total < 0.5 and r.length == float("inf")
+    r = SamplingPlanner(w, checker).plan(start, goal, (0, 1), config=PlannerConfig(algorithm="RRTstar", max_checks=50, seed=0))
+    assert not r.success and r.status is PlanStatus.BUDGET and r.path is None and r.path_raw is None
+    assert r.time_first == float("inf") and r.length == float("inf") and not r.capped
+    assert r.improvements == () and r.checks_first is None
+    # the budget stops the search between iterations: it is overshot by at most one iteration's checks
+    assert 50 <= r.checks < 50 + 200 and "budget of 50 checks" in r.message
 
 
 def test_bad_inputs_raise_with_names(dual):
@@ -175,6 +179,9 @@ def test_bad_inputs_raise_with_names(dual):
         PlannerConfig(algorithm="FMT*")
     with pytest.raises(InvalidInputError):
         PlannerConfig(time_limit=0.0)
+    for bad in (0, -5, 2.5):
+        with pytest.raises(InvalidInputError, match="max_checks"):
+            PlannerConfig(max_checks=bad)
 
 
 def test_every_algorithm_solves_an_easy_query(dual):
@@ -185,6 +192,6 @@ def test_every_algorithm_solves_an_easy_query(dual):
     goal[3] += 0.4
     p = SamplingPlanner(w, checker)
     for a in ALGORITHMS:
-        r = p.plan(start, goal, (0,), config=PlannerConfig(algorithm=a, try_straight=False, time_limit=2.0, seed=1))
+        r = p.plan(start, goal, (0,), config=PlannerConfig(algorithm=a, try_straight=False, seed=1))
         assert r.success, (a, r.status, r.message)
         _walk_ok(w, checker, r.path, (0,), start, goal)
