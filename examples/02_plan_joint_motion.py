@@ -25,7 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cell", default="panda_dual", help="cell (default panda_dual)")
     parser.add_argument("--seed", type=int, default=3, help="seed of the bin and of the planners")
     parser.add_argument("--planners", default="RRTConnect,BITstar", help="comma-separated OMPL planners")
-    parser.add_argument("--time-limit", type=float, default=1.0, help="planner time limit [s]")
+    parser.add_argument("--max-checks", type=int, default=25_000, help="planner budget [collision checks]")
+    parser.add_argument("--time-limit", type=float, default=10.0, help="planner wall-clock safety cap [s]")
     parser.add_argument("--test", action="store_true", help="fast mode for the test suite")
     args = parser.parse_args(argv)
 
@@ -53,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{'checks/s':>9s} {'length raw -> simplified [rad]':>31s}")
     ok = True
     for name in args.planners.split(","):
-        cfg = PlannerConfig(algorithm=name, time_limit=args.time_limit, seed=args.seed, try_straight=(name == "AORRTC"))
+        cfg = PlannerConfig(algorithm=name, max_checks=args.max_checks, time_limit=args.time_limit, seed=args.seed,
+                            try_straight=(name == "AORRTC"))
         r = planner.plan(start, goal, arms, config=cfg)
         ok &= r.success
         print(f"{name:12s} {r.status.value:8s} {1e3 * r.time_first:10.1f} {1e3 * r.time_total:10.1f} {r.checks:7d} "

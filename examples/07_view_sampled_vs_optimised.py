@@ -51,7 +51,7 @@ def plan_scenario(seed: int) -> tuple[Workcell, object, dict[str, JointTrajector
     _, configs = chosen
     goal = np.concatenate([configs[k].q_pregrasp for k in (0, 1)])
     start = workcell.q_home[workcell.arm_indices((0, 1))]
-    planner = SamplingPlanner(workcell, checker, PlannerConfig("RRTConnect", time_limit=2.0, seed=seed, try_straight=False))
+    planner = SamplingPlanner(workcell, checker, PlannerConfig("RRTConnect", seed=seed, try_straight=False))
     result = planner.plan(start, goal, (0, 1))
     if not result.success:
         raise SystemExit(f"planning failed: {result.status.name} {result.message}")

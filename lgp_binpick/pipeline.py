@@ -81,7 +81,10 @@ class PipelineConfig:
             ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
             optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
             valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
-        sampling_time: time limit of one OMPL query [s].
+        sampling_checks: the budget of one OMPL query [collision checks of single states]
+            (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
+        sampling_time_limit: wall-clock safety cap of one OMPL query [s] (``PlannerConfig.time_limit``); a
+            query it stops is counted in ``RoundRecord.capped``.
         sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
             ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
             0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
@@ -202,7 +205,8 @@ class PipelineConfig:
     max_attempts: int = 3
     max_fallback_attempts: int = 3
     max_actions: int = 4
-    sampling_time: float = 0.25
+    sampling_checks: int = 10_000
+    sampling_time_limit: float = 5.0
     sampling_resolution: float | None = None
     arm_margin: float = 0.01
     wall_margin: float = 0.0
@@ -247,6 +251,7 @@ class PipelineConfig:
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
         check_carry_speed(self.carry_speed)
         check_sampling_resolution(self.sampling_resolution)
+        check_sampling_budget(self.sampling_checks, self.sampling_time_limit)
         check_margins(self.arm_margin, self.wall_margin)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
@@ -368,6 +373,8 @@ class RoundRecord:
             image's detection is in ``perception_ms``).
         segment_grasps: principal-axis grasps added because the detector's gave nothing to execute
             (``PipelineConfig.segment_fallback``; 0: none were needed or proposed).
+        capped: OMPL queries of the round stopped by the wall-clock cap instead of their budget
+            (``PipelineConfig.sampling_time_limit``; 0 normally): a round with some may not reproduce.
     """
 
     index: int
@@ -405,6 +412,7 @@ class RoundRecord:
     revised: tuple[int, ...] = ()
     revise_ms: float = 0.0
     segment_grasps: int = 0
+    capped: int = 0
 
     @property
     def cycle_ms(self) -> float:
@@ -484,6 +492,7 @@ class EpisodeRecord:
             "grasps_source": self.grasps_source, "planner": self.planner,
             "executor": self.executor,
             "exec_s": [r.exec_s for r in self.moved],
+            "capped": sum(r.capped for r in self.rounds_detail),
             "rounds_detail": rd,
         }
         if timings:
@@ -718,6 +727,15 @@ def check_margins(arm_margin: float, wall_margin: float) -> None:
             raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
 
 
+def check_sampling_budget(checks: int, time_limit: float) -> None:
+    """Raise unless ``checks`` is a positive integer [collision checks] and ``time_limit`` a positive number
+    of seconds (``PipelineConfig.sampling_checks``, ``sampling_time_limit``)."""
+    if not isinstance(checks, int | np.integer) or isinstance(checks, bool) or checks < 1:
+        raise InvalidInputError(f"sampling_checks must be a positive integer count of collision checks, got {checks!r}")
+    if not (np.isfinite(time_limit) and time_limit > 0):
+        raise InvalidInputError(f"sampling_time_limit must be a positive number of seconds (the wall-clock cap), got {time_limit}")
+
+
 def check_sampling_resolution(resolution: float | None) -> None:
     """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``resolution`` is None or a joint step > 0
     [rad] (``PipelineConfig.sampling_resolution``, ``LinearRoundPlanner(sampling_resolution=...)``)."""
@@ -748,6 +766,9 @@ class LinearRoundPlanner:
         hold: duration of the gripper close and open phases [s].
         sampling_resolution: the resolution the sampled steps' OMPL queries search at [rad] (their
             ``PlannerConfig.search_resolution``; None: the planner's resolution).
+        sampling_checks, sampling_time_limit: each OMPL query's budget [collision checks] and wall-clock
+            cap [s] (``PlannerConfig.max_checks``, ``time_limit``); ``capped`` counts the queries the cap
+            stopped, over the planner's life.
         carry_speed: fraction of the limits for the segments in which an arm holds its object off the
             floor (``lift``, ``transfer``; in a staggered round, every step in which some arm lifts or
             transfers); None: ``speed``. A pinched object swings about the closing axis under the hand's
@@ -757,12 +778,13 @@ class LinearRoundPlanner:
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
-                 hold: float = 0.5, sampler=None, sampling_time: float = 0.25, arm_checker: CollisionChecker | None = None,
+                 hold: float = 0.5, sampler=None, sampling_checks: int = 10_000, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
-                 wall_margin: float = 0.0):
+                 wall_margin: float = 0.0, sampling_time_limit: float = 5.0):
         check_carry_speed(carry_speed)
+        check_sampling_budget(sampling_checks, sampling_time_limit)
         check_sampling_resolution(sampling_resolution)
         self.sampling_resolution = None if sampling_resolution is None else float(sampling_resolution)
         self.carry_speed = None if carry_speed is None else float(carry_speed)
@@ -774,12 +796,21 @@ class LinearRoundPlanner:
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
         self.sampler = sampler
         self.arm_checker = arm_checker
-        self.sampling_time = float(sampling_time)
+        self.sampling_checks = int(sampling_checks)
+        self.sampling_time_limit = float(sampling_time_limit)
+        self.capped = 0
         self.workcell = workcell
         self.checker = checker
         self.speed = float(speed)
         self.resolution = float(resolution)
         self.hold = float(hold)
+
+    def sampling_config(self, seed: int):
+        """The :class:`~lgp_binpick.motion.sampling.PlannerConfig` of one OMPL query of this planner."""
+        from lgp_binpick.motion.sampling import PlannerConfig
+
+        return PlannerConfig(max_checks=self.sampling_checks, time_limit=self.sampling_time_limit, seed=seed,
+                             search_resolution=self.sampling_resolution)
 
     #: the phases in which an arm holds its object off the floor
     CARRY_PHASES = ("lift", "transfer")
@@ -926,11 +957,10 @@ class LinearRoundPlanner:
                     return PlanResult(False, PlanStatus.COLLISION, phase=name,
                                       timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                                   "sample": t_sample})
-                from lgp_binpick.motion.sampling import PlannerConfig
-
                 ts = time.perf_counter()
-                r = sampler.plan(a, b, arms, None, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), search_resolution=self.sampling_resolution))
+                r = sampler.plan(a, b, arms, None, self.sampling_config(len(paths)))
                 t_sample += (time.perf_counter() - ts) * 1e3
+                self.capped += r.capped
             if not r.success:
                 return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
                                   timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
@@ -1023,15 +1053,14 @@ class LinearRoundPlanner:
                     continue
                 if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
                     return failed(PlanStatus.COLLISION, name)
-                from lgp_binpick.motion.sampling import PlannerConfig
-
                 # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
                 moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
                 sub = tuple(arms[j] for j in moving)
                 cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in moving])
                 ts = time.perf_counter()
-                r = sampler.plan(a[cols], b[cols], sub, qa, PlannerConfig(time_limit=self.sampling_time, seed=len(paths), search_resolution=self.sampling_resolution))
+                r = sampler.plan(a[cols], b[cols], sub, qa, self.sampling_config(len(paths)))
                 t_sample += (time.perf_counter() - ts) * 1e3
+                self.capped += r.capped
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
                 return failed(PlanStatus.PLANNER_FAILED, name)
@@ -1239,7 +1268,8 @@ class Pipeline:
             from lgp_binpick.motion.sampling import SamplingPlanner
 
             sampler = SamplingPlanner(self.workcell, self.checker)
-        linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_time=self.config.sampling_time,
+        linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_checks=self.config.sampling_checks,
+                                    sampling_time_limit=self.config.sampling_time_limit,
                                     arm_checker=self.arm_checker, carry=self.config.carry_capsule,
                                     arm_margin=self.config.arm_margin, wall_margin=self.config.wall_margin,
                                     carry_shape=self._carried_shape if self.config.carry_from_image else None,
@@ -1641,7 +1671,12 @@ class Pipeline:
                            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
 
     def step(self, index: int) -> RoundRecord:
-        """One round."""
+        """One round; its record counts the OMPL queries the wall-clock cap stopped (``capped``)."""
+        n_capped = self._linear.capped
+        r = self._step(index)
+        return replace(r, capped=self._linear.capped - n_capped)
+
+    def _step(self, index: int) -> RoundRecord:
         t0 = time.perf_counter()
         grasps = self.propose()
         t1 = time.perf_counter()

@@ -216,7 +216,9 @@ def plan_wall_push(planner, arm: int, push: WallPush, rng: np.random.Generator, 
                 continue
             if planner.sampler is None:
                 return PushPlan(False, reason=f"collision_{name}")
-            r = planner.sampler.plan(a, b, (arm,), q_home, PlannerConfig(time_limit=planner.sampling_time, seed=len(paths)))
+            r = planner.sampler.plan(a, b, (arm,), q_home, PlannerConfig(max_checks=planner.sampling_checks,
+                                                                         time_limit=planner.sampling_time_limit, seed=len(paths)))
+            planner.capped += r.capped
             if not r.success:
                 return PushPlan(False, reason=f"planner_{name}")
             paths[name] = np.asarray(r.path.q)

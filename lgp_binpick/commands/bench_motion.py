@@ -64,7 +64,8 @@ def register(subparsers) -> None:
     p.add_argument("--cross", type=float, default=0.8, help="probability of a crossing start (default 0.8)")
     p.add_argument("--hard-fraction", type=float, default=0.4,
                    help="at least this fraction of the scenarios has a colliding straight motion (default 0.4)")
-    p.add_argument("--time-limit", type=float, default=1.0, help="sampling planner time limit [s] (default 1)")
+    p.add_argument("--time-limit", type=float, default=10.0,
+                   help="sampling planner wall-clock safety cap [s]; its budget is PlannerConfig.max_checks (default 10)")
     p.add_argument("--clearance-samples", type=int, default=12, help="states per trajectory for the clearance")
     p.add_argument("--optimizer", default="{}", help='OptimizeConfig fields as JSON, e.g. \'{"w_acc": 1.0}\'')
     p.add_argument("--retime-grid", type=int, default=200,

@@ -5,7 +5,7 @@ generator's cluttered placement, seeded), a kinematically feasible joint grasp f
 is chosen (:func:`lgp_binpick.motion.pick.choose_joint_grasp`: every arm reaches its grasp, the grasp
 configurations are collision-free together; scenarios without one are redrawn), and the pick motion
 home -> pre-grasp of all arms together is planned by each planner in turn, with the same start, goal,
-time limit and seed: only the planner varies.
+budget of collision checks (``--max-checks``), wall-clock cap (``--time-limit``) and seed: only the planner varies.
 
 The planners are run *without* the straight-line shortcut of the pipeline, so that they are really
 compared (AORRTC is the exception: it cannot solve a query whose straight motion is valid, so it is
@@ -43,7 +43,10 @@ def register(subparsers) -> None:
                               description=__doc__.splitlines()[0])
     p.add_argument("--cell", default="panda_dual", help="cell name or file (default panda_dual)")
     p.add_argument("--scenarios", type=int, default=100, help="number of scenarios (default 100)")
-    p.add_argument("--time-limit", type=float, default=1.0, help="planner time limit [s] (default 1)")
+    p.add_argument("--max-checks", type=int, default=None,
+                   help="each query's budget [collision checks of single states] (default: the library's, PlannerConfig.max_checks)")
+    p.add_argument("--time-limit", type=float, default=10.0,
+                   help="each query's wall-clock safety cap [s]; a query it stops is counted as capped (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the scenarios and planners (default 0)")
     p.add_argument("--out", default="results/bench_planners", help="output folder (default results/bench_planners)")
     p.add_argument("--planners", default=",".join((*ALGORITHMS, PRIORITIZED)),
@@ -107,6 +110,8 @@ def _stats(rows: list[dict], time_limit: float) -> dict:
         "median_length_simplified": med("length"),
         "checks_per_s": float(sum(r["checks"] for r in rows) / total_time) if total_time > 0 else 0.0,
         "statuses": statuses,
+        "capped": sum(bool(r.get("capped")) for r in rows),
+        "median_checks_first_solved": float(np.median([r["checks_first"] for r in ok])) if ok else None,
         "runs": len(rows),
     }
 
@@ -134,8 +139,8 @@ def run(args: argparse.Namespace) -> int:
             from lgp_binpick.errors import UnknownNameError
 
             raise UnknownNameError("planner", n, valid)
-    if args.scenarios < 1 or args.time_limit <= 0:
-        raise InvalidInputError("--scenarios must be >= 1 and --time-limit > 0")
+    if args.scenarios < 1 or args.time_limit <= 0 or (args.max_checks is not None and args.max_checks < 1):
+        raise InvalidInputError("--scenarios and --max-checks must be >= 1 and --time-limit > 0")
     bit = BITstarConfig(**json.loads(args.bitstar))
     workcell = Workcell.load(args.cell)
     checker = workcell.collision_checker()
@@ -151,6 +156,8 @@ def run(args: argparse.Namespace) -> int:
     planner = SamplingPlanner(workcell, checker)
     prio = PrioritizedPlanner(workcell, checker)
     base = PlannerConfig(time_limit=args.time_limit, resolution=args.resolution, bitstar=bit)
+    if args.max_checks is not None:
+        base = replace(base, max_checks=args.max_checks)
     if args.range is not None:
         base = replace(base, range=args.range)
     # the straight check of every query, once (for the straight-first view)
@@ -167,14 +174,17 @@ def run(args: argparse.Namespace) -> int:
             for name in names:
                 seed = args.seed * 1_000_003 + i
                 if name == PRIORITIZED:
-                    r = prio.plan(start, goal, arms, config=PrioritizedConfig(time_limit=args.time_limit, resolution=args.resolution, seed=seed))
+                    r = prio.plan(start, goal, arms, config=PrioritizedConfig(max_checks=base.max_checks, time_limit=args.time_limit,
+                                                                              resolution=args.resolution, seed=seed))
                     row = {"success": r.success, "status": r.status.value, "first_ms": 1e3 * r.time_first,
-                           "total_ms": 1e3 * r.time_total, "length_raw": r.length, "length": r.length, "checks": r.checks}
+                           "total_ms": 1e3 * r.time_total, "length_raw": r.length, "length": r.length, "checks": r.checks,
+                           "checks_first": r.checks, "capped": r.capped}
                 else:
                     cfg = replace(base, algorithm=name, seed=seed, try_straight=(name == "AORRTC"))
                     r = planner.plan(start, goal, arms, config=cfg)
                     row = {"success": r.success, "status": r.status.value, "first_ms": 1e3 * r.time_first,
-                           "total_ms": 1e3 * r.time_total, "length_raw": r.length_raw, "length": r.length, "checks": r.checks}
+                           "total_ms": 1e3 * r.time_total, "length_raw": r.length_raw, "length": r.length, "checks": r.checks,
+                           "checks_first": r.checks_first, "capped": r.capped}
                 rows[name].append(row)
                 bar.update(1)
 
@@ -182,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         "cell": workcell.name,
         "scenarios": len(scen),
         "time_limit_s": float(args.time_limit),
+        "max_checks": int(base.max_checks),
         "default": DEFAULT_ALGORITHM,
         "planners": {n: {**_stats(rows[n], args.time_limit), "straight_first": n == "AORRTC"} for n in names},
         "planners_straight_first": {},
@@ -202,10 +213,11 @@ def run(args: argparse.Namespace) -> int:
             if n != "AORRTC" and n != PRIORITIZED and s["valid"]:
                 L = float(np.linalg.norm(scen[j][1] - scen[j][0]))
                 sf.append({"success": True, "status": "straight", "first_ms": s["ms"], "total_ms": s["ms"],
-                           "length_raw": L, "length": L, "checks": s["checks"]})
+                           "length_raw": L, "length": L, "checks": s["checks"], "checks_first": s["checks"], "capped": False})
             elif n != "AORRTC" and n != PRIORITIZED:
                 sf.append({**row, "first_ms": row["first_ms"] + s["ms"], "total_ms": row["total_ms"] + s["ms"],
-                           "checks": row["checks"] + s["checks"]})
+                           "checks": row["checks"] + s["checks"],
+                           "checks_first": None if row["checks_first"] is None else row["checks_first"] + s["checks"]})
             else:
                 sf.append(row)
         result["planners_straight_first"][n] = _stats(sf, args.time_limit)

@@ -36,7 +36,7 @@ def cell():
     chk = planning_checker(w, 0.01)
     from lgp_binpick.motion.sampling import SamplingPlanner
 
-    lin = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampling_time=0.25)
+    lin = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk))
     opt = OptimisingRoundPlanner(w, chk, lin)
     builds = opt.warm_up()
     grasps = [Grasp(g[:3], g[3], 0.04) for g in GRASPS]
