@@ -7,11 +7,13 @@ The queries are made hard on purpose (the straight motion is in collision) so th
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import CollisionError, InvalidInputError, JointLimitError, UnknownNameError
 from lgp_binpick.motion.sampling import ALGORITHMS, PlannerConfig, PlanStatus, SamplingPlanner
 from lgp_binpick.types import JointPath
@@ -195,3 +197,107 @@ def test_every_algorithm_solves_an_easy_query(dual):
         r = p.plan(start, goal, (0,), config=PlannerConfig(algorithm=a, try_straight=False, seed=1))
         assert r.success, (a, r.status, r.message)
         _walk_ok(w, checker, r.path, (0,), start, goal)
+
+
+class SlowChecker(CollisionChecker):
+    """The library's collision checker (real Coal), made slower: every state check first sleeps ``delay`` [s]."""
+
+    def __init__(self, workcell, delay: float):
+        super().__init__(workcell)
+        self.delay = delay
+
+    def is_valid(self, q) -> bool:
+        time.sleep(self.delay)
+        return super().is_valid(q)
+
+
+def _signature(r) -> tuple:
+    """What a query decided: its status, paths, budget count and anytime record without the times."""
+    return (r.status, r.checks, None if r.path is None else r.path.q.tobytes(), None if r.path_raw is None else r.path_raw.q.tobytes(),
+            tuple((c, cost) for c, _, cost in r.improvements))
+
+
+@pytest.mark.parametrize("algorithm, stop_on_first", [("RRTConnect", True), ("BITstar", False)])
+def test_a_slow_checker_gives_the_same_paths(dual, algorithm, stop_on_first):
+    """The budget counts checks, not seconds: with every check 0.2 ms slower (a query takes several times
+    as long) the same query and seed give the same paths, the same count and the same improvements; BIT*
+    searching on after its first solution is stopped by the budget, where a time limit would cut it
+    elsewhere."""
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0,), seed=4)
+    cfg = PlannerConfig(algorithm=algorithm, seed=11, stop_on_first=stop_on_first, max_checks=3000)
+    fast = SamplingPlanner(w, checker).plan(start, goal, (0,), config=cfg)
+    slow = SamplingPlanner(w, SlowChecker(w, 2e-4)).plan(start, goal, (0,), config=cfg)
+    assert fast.success and not fast.capped and not slow.capped
+    assert slow.time_total > fast.time_total + 1e-4 * slow.checks  # it really was slower
+    assert _signature(slow) == _signature(fast)
+    if not stop_on_first:
+        assert fast.checks >= cfg.max_checks  # searched until the budget, not until a solution
+
+
+_SUBPROCESS = """
+import hashlib, sys, time
+sys.path.insert(0, {tests!r})
+from test_motion_sampling import SlowChecker, _hard_query, _signature
+from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
+from lgp_binpick.workcell import Workcell
+w = Workcell.load("panda_dual")
+start, goal = _hard_query(w, w.collision_checker(), (0, 1), seed=6)
+checker = SlowChecker(w, {delay}) if {delay} else w.collision_checker()
+r = SamplingPlanner(w, checker).plan(start, goal, (0, 1), config=PlannerConfig(algorithm="BITstar", seed=2, max_checks=4000))
+print(r.status.value, r.capped, hashlib.sha256(repr(_signature(r)).encode()).hexdigest())
+"""
+
+
+def test_the_same_query_in_processes_with_other_threads_and_speeds(dual):
+    """A two-arm BIT* query in two fresh processes, one with one OpenMP/BLAS thread, the other with two
+    and a checker slowed by 0.1 ms per state: the same status and the same decision signature."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = []
+    for threads, delay in (("1", 0.0), ("2", 1e-4)):
+        env = {**os.environ, "OMP_NUM_THREADS": threads, "OPENBLAS_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+        code = _SUBPROCESS.format(tests=str(Path(__file__).parent), delay=delay)
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300, check=True)
+        out.append(p.stdout.strip().splitlines()[-1])
+    assert out[0] == out[1], out
+    assert out[0].split()[1] == "False"
+
+
+def test_a_tiny_wall_clock_cap_marks_the_result_capped(dual):
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0, 1), seed=6)
+    p = SamplingPlanner(w, checker)
+    # the search: stopped by a 0.1 ms cap long before its budget; a failed result, marked
+    r = p.plan(start, goal, (0, 1), config=PlannerConfig(algorithm="RRTstar", time_limit=1e-4, seed=0))
+    assert not r.success and r.status is PlanStatus.BUDGET and r.capped and "cap" in r.message
+    assert r.checks < PlannerConfig().max_checks
+    # the simplification: capped at once, the path still valid and returned, marked
+    start, goal = _hard_query(w, checker, (0,), seed=1)
+    r = p.plan(start, goal, (0,), config=PlannerConfig(seed=3, simplify_time=1e-9))
+    assert r.success and r.capped
+    _walk_ok(w, checker, r.path, (0,), start, goal)
+    assert not p.plan(start, goal, (0,), config=PlannerConfig(seed=3)).capped
+
+
+@pytest.mark.parametrize("algorithm", ["BITstar", "AORRTC"])
+def test_anytime_planners_report_each_improving_solution(dual, algorithm):
+    """With ``stop_on_first=False`` BIT* and AORRTC improve their first solution on this single-arm query:
+    every improvement is recorded with its check count, time and cost, the costs fall, the first is
+    ``time_first`` (not the end of the search), and the last is the returned raw path's length, measured
+    here on the path itself."""
+    w, checker = dual
+    start, goal = _hard_query(w, checker, (0,), seed=1)
+    r = SamplingPlanner(w, checker).plan(start, goal, (0,), config=PlannerConfig(
+        algorithm=algorithm, seed=3, stop_on_first=False, max_checks=20_000))
+    assert r.success and r.status is PlanStatus.EXACT and not r.capped
+    imp = r.improvements
+    assert len(imp) >= 2, imp
+    checks, times, costs = (np.array(x) for x in zip(*imp, strict=True))
+    assert np.all(np.diff(checks) > 0) and np.all(np.diff(times) > 0) and np.all(np.diff(costs) < 0)
+    assert r.checks_first == checks[0] < r.checks and r.time_first == times[0] < times[-1] <= r.time_total
+    assert costs[-1] == pytest.approx(np.sum(np.linalg.norm(np.diff(r.path_raw.q, axis=0), axis=1)), rel=1e-9)
+    assert costs[-1] >= np.linalg.norm(goal - start) - 1e-9
