@@ -117,3 +117,23 @@ def test_prioritized_bad_inputs_and_timeout(dual):
     assert not r.success and r.trajectory is None and r.status is PlanStatus.BUDGET and not r.capped
     with pytest.raises(InvalidInputError, match="max_checks"):
         PrioritizedConfig(max_checks=0)
+
+
+def test_prioritized_budget_not_clock_decides(dual):
+    """The budget counts checks: with a checker slowed by 0.2 ms per state (real Coal, every check slower)
+    the same query and seed give the same trajectory and the same count; a 0.1 ms wall-clock cap stops
+    the query early and marks it capped."""
+    from test_motion_sampling import SlowChecker
+
+    w, checker = dual
+    start, goal = _crossing_query(w, checker, 1)
+    cfg = PrioritizedConfig(seed=4)
+    fast = PrioritizedPlanner(w, checker).plan(start, goal, (0, 1), config=cfg)
+    slow = PrioritizedPlanner(w, SlowChecker(w, 2e-4)).plan(start, goal, (0, 1), config=cfg)
+    assert fast.success and slow.success and not fast.capped and not slow.capped
+    assert slow.checks == fast.checks and slow.time_total > fast.time_total
+    np.testing.assert_array_equal(slow.trajectory.q, fast.trajectory.q)
+    np.testing.assert_array_equal(slow.trajectory.t, fast.trajectory.t)
+    start, goal = _crossing_query(w, checker, 0)
+    r = PrioritizedPlanner(w, checker).plan(start, goal, (0, 1), config=PrioritizedConfig(time_limit=1e-4, seed=4))
+    assert r.capped and (r.success or r.status is PlanStatus.BUDGET)
