@@ -83,6 +83,10 @@ class PipelineConfig:
             valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
         sampling_checks: the budget of one OMPL query [collision checks of single states]
             (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
+            It replaced a 0.25 s time limit: 15,000 is about what 0.25 s checked at the fastest rate
+            measured (56,000 checks/s, ``bench planners`` on ``panda_dual``); the loop's queries that
+            succeeded under that limit used at most 2,224 (18 queries, ``four_arm`` bins 0-11 and ``centred``
+            bins 0-2, oracle grasps, kinematic world).
         sampling_time_limit: wall-clock safety cap of one OMPL query [s] (``PlannerConfig.time_limit``); a
             query it stops is counted in ``RoundRecord.capped``.
         sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
@@ -205,7 +209,7 @@ class PipelineConfig:
     max_attempts: int = 3
     max_fallback_attempts: int = 3
     max_actions: int = 4
-    sampling_checks: int = 10_000
+    sampling_checks: int = 15_000
     sampling_time_limit: float = 5.0
     sampling_resolution: float | None = None
     arm_margin: float = 0.01
@@ -778,7 +782,7 @@ class LinearRoundPlanner:
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
-                 hold: float = 0.5, sampler=None, sampling_checks: int = 10_000, arm_checker: CollisionChecker | None = None,
+                 hold: float = 0.5, sampler=None, sampling_checks: int = 15_000, arm_checker: CollisionChecker | None = None,
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
