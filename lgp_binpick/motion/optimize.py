@@ -190,7 +190,9 @@ class OptimizeConfig:
         max_overlap: the largest sphere overlap allowed there [m].
         collisions: add the collision rows (off: only limits and skeleton constraints).
         solver: nlpsol plugin (``"ipopt"`` default; ``"sqpmethod"`` works too).
-        max_iter, tol: solver iteration limit and tolerance.
+        max_iter, tol: solver iteration limit and tolerance. ``max_iter`` is the solve's only budget: no
+            ``max_cpu_time`` or ``max_wall_time`` is set (IPOPT's defaults, 1e6 s and 1e20 s, never bind), so
+            where a solve stops does not depend on the machine's speed.
         hessian: ``"exact"`` or ``"limited-memory"`` (IPOPT).
         check_resolution: joint step of the exact-mesh check of the result [rad].
         clearance_samples: states along the result whose convex-hull clearance is reported.
