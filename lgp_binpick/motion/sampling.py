@@ -70,7 +70,9 @@ ASYMPTOTICALLY_OPTIMAL = ("BITstar", "RRTstar", "InformedRRTstar", "AORRTC", "PR
 #: Chosen on ``lgp-binpick bench planners`` (30 scenarios, seed 0, 1 s time limit, before the budget): the
 #: successful queries of every planner used at most 22,033 checks (PRM* on ``panda_quad``; RRT-Connect
 #: at most 1,585), so none of them fails at this budget; about 1.2-1.8 s of RRT-Connect or BIT* on
-#: ``panda_quad`` on an unloaded 2-core machine.
+#: ``panda_quad`` on an unloaded 2-core machine. Re-run at this budget (10 s cap, the machine 5x as loaded):
+#: the same success rate for every planner on both cells, no query capped, and every query of a
+#: reproducible planner that the time limit had not ended gave the same path and check count.
 DEFAULT_MAX_CHECKS = 25_000
 
 
