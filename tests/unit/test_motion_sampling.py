@@ -133,6 +133,7 @@ def test_a_coarser_search_returns_paths_valid_at_the_resolution(dual):
         for sr in checks:
             r = planner.plan(start, goal, arms, config=PlannerConfig(seed=seed, search_resolution=sr, resolution=RES))
             assert r.success, (seed, sr, r.status, r.message)
+            assert 0 < r.checks_first <= r.checks and 0 < r.time_first <= r.time_total  # searched again: from the query's start
             _walk_ok(w, checker, r.path, arms, start, goal)
             if sr is None:  # with a coarser search the raw path is the search's, checked at its steps
                 _walk_ok(w, checker, r.path_raw, arms, start, goal)
