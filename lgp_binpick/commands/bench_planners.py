@@ -16,7 +16,7 @@ query whose straight motion is invalid runs the planner with the same seed eithe
 ``Prioritized`` is :class:`~lgp_binpick.motion.prioritized.PrioritizedPlanner` (arm by arm in
 configuration-time space).
 
-Times to the first solution of failed queries count as the time limit in the medians and percentiles
+Times to the first solution of failed queries count as the wall-clock cap in the medians and percentiles
 (``median_first_ms_solved`` is over the solved ones only). Writes ``DIR/planners.json`` and
 ``DIR/planners.png``; prints the JSON on stdout, a progress bar on stderr.
 """
