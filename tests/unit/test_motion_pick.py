@@ -50,7 +50,7 @@ def test_joint_grasp_is_feasible_together(scene):
 
 def test_pick_round_phases(scene):
     w, checker, (action, gcs) = scene
-    cfg = PickConfig(planner=PlannerConfig(time_limit=3.0, seed=0))
+    cfg = PickConfig(planner=PlannerConfig(seed=0))
     r = PickPlanner(w, checker, cfg).plan(action, grasp_configs=gcs)
     assert r.success, (r.failed_phase, r.message)
     assert [p for p, _ in r.paths] == list(MOTION_PHASES)
