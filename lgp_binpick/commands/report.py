@@ -21,16 +21,14 @@ from pathlib import Path
 from lgp_binpick.commands.experiment import PAPER  # the paper's numbers (IMAPIP, Sec. V, Tables I-II)
 from lgp_binpick.errors import InvalidInputError
 
-#: the folder of result files and the generated page
+#: the folder of result files
 RESULTS_DIR = Path("docs/results")
-PAGE = Path("docs/results.md")
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 COMMAND = "lgp-binpick report --write docs/results.md --readme README.md"
 #: the order of the experiments in the table (others follow by name)
 ORDER = ("centred", "excentred", "policies", "four-arm", "robot-usage")
-#: the paper's size of every experiment: bins x trials
-PAPER_SIZE = {"centred": (10, 10), "excentred": (10, 10), "policies": (10, 10), "four-arm": (10, 10),
-              "robot-usage": (10, 10)}
+#: the paper's size of every experiment: bins x trials (Sec. V-A)
+PAPER_SIZE = (10, 10)
 
 
 def load_results(folder: Path = RESULTS_DIR) -> dict[str, dict]:
@@ -66,13 +64,21 @@ def size(data: dict) -> str:
     """The run's size as the table states it: bins x trials, and the paper's where it differs."""
     m = data["meta"]
     b, t = int(m["bins"]), int(m["trials"])
-    pb, pt = PAPER_SIZE.get(m["experiment"], (b, t))
+    pb, pt = PAPER_SIZE
     text = f"{b} × {t}"
     return text if (b, t) == (pb, pt) else f"{text} (paper {pb} × {pt})"
 
 
 def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
-    """(measure, ours, paper) rows of one experiment's results."""
+    """The table rows of one experiment.
+
+    Args:
+        name: the experiment (``centred``, ``excentred``, ``policies``, ``four-arm``, ``robot-usage``).
+        data: its ``results.json``.
+
+    Returns:
+        (measure, ours, paper) per row; none for an experiment the paper has no number for.
+    """
     pol, out = data["policies"], []
     if name == "centred":
         for k in ("kinematic", "split_space"):
