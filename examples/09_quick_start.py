@@ -3,8 +3,8 @@
 One problem, one joint grasp of both arms of ``panda_dual``, its motion from home down to the grasp
 planned twice: sampled (OMPL, which takes the straight motion when it is free) and optimised (the
 skeleton's approach, descend and grasp phases, CasADi + IPOPT, warm-started from the sampled path); both
-retimed by TOPPRA, their durations compared, and the optimised one executed in MuJoCo. Only names of the
-public API (``import lgp_binpick as lb``) are used.
+retimed by TOPPRA, their durations compared, and the optimised one executed in MuJoCo; then the whole
+loop on the bin in one call. Only names of the public API (``import lgp_binpick as lb``) are used.
 
 Run:  python examples/09_quick_start.py [--test]
 """
@@ -44,7 +44,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"executed: {result.success}, RMS tracking error {result.rms_error:.4f} rad, {len(result.collisions)} contacts")
     # --- end of the quick start ---
 
-    return 0 if sampled.success and optimised.success and result.success else 1
+    # --- the whole loop (README.md shows the lines from here to the end marker) ---
+    record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
+    print(record.summary())
+    # --- end of the whole loop ---
+
+    ok = sampled.success and optimised.success and result.success and record.picked > 0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

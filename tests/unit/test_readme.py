@@ -25,6 +25,10 @@ def test_the_readme_quick_start_is_the_code_of_example_09():
     code = [line for line in block.splitlines() if line.strip() and not line.startswith(("import", "from"))]
     assert code == [line for line in body.splitlines() if line.strip()]
     assert "import lgp_binpick as lb" in block and "import lgp_binpick as lb" in example
+    loop_block = re.findall(r"```python\n(.*?)```", quick, flags=re.S)[1]
+    loop = example.split("# --- the whole loop (README.md shows the lines from here to the end marker) ---\n", 1)[1]
+    loop = textwrap.dedent(loop.split("    # --- end of the whole loop ---", 1)[0])
+    assert loop_block.split() == loop.split()
 
 
 def test_the_reproducibility_section_says_what_the_seed_decides():
