@@ -1141,6 +1141,12 @@ def visible(problem: Problem, oid: int, poses: dict[int, np.ndarray], grasp: Gra
     return True
 
 
+def raised_grasps(grasps: Sequence[Grasp], z_min: float) -> list[Grasp]:
+    """``grasps`` with every TCP below ``z_min`` [m] raised to it (the lowest TCP height that keeps the finger
+    pads off the table, :func:`~lgp_binpick.pipeline_perception.lowest_tcp`)."""
+    return [g if g.position[2] >= z_min else replace(g, position=(g.position[0], g.position[1], z_min)) for g in grasps]
+
+
 def oracle_grasps(problem: Problem, poses: dict[int, np.ndarray], spacing: float = 0.01) -> list[Grasp]:
     """Oracle grasp proposals: each object's analytic top-down grasps at its current pose, visible ones."""
     out = []
@@ -1293,8 +1299,7 @@ class Pipeline:
 
     def _raised(self, gs: Sequence[Grasp]) -> list[Grasp]:
         """``gs`` raised where needed so the finger pads stay off the table (:attr:`_z_min`)."""
-        z_min = self._z_min
-        return [g if g.position[2] >= z_min else replace(g, position=(g.position[0], g.position[1], z_min)) for g in gs]
+        return raised_grasps(gs, self._z_min)
 
     def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
         """Proposals raised where needed so the finger pads stay off the table, without those that failed."""

@@ -148,6 +148,7 @@ def place_objects(
     margin: float = 0.03,
     max_layers_height: float = 0.05,
     centers: Sequence[Sequence[float]] | None = None,
+    keep: Sequence[np.ndarray | None] | None = None,
 ) -> list[np.ndarray]:
     """Cluttered, non-interpenetrating poses for objects of ``kinds`` inside the cell's bin.
 
@@ -156,17 +157,24 @@ def place_objects(
     the walls and its whole footprint inside them; yaw is uniform. An object that would intersect those already placed is raised in 5 mm steps
     (so it lies on them) up to ``max_layers_height`` [m]; failing that, a new position is drawn.
     ``centers`` (one (x, y) [m] per object) replaces ``center_xy`` object by object, for stratified layouts.
+    ``keep`` (one pose or None per object): the objects with a pose keep it, and the others are drawn around
+    them, in order (a redraw of some objects of a placement).
     """
     b = cell.bin
     cx0, cy0 = b.center if center_xy is None else center_xy
     if centers is not None and len(centers) != len(kinds):
         raise ProblemError(f"{len(centers)} placement centres for {len(kinds)} objects")
+    if keep is not None and len(keep) != len(kinds):
+        raise ProblemError(f"{len(keep)} kept poses for {len(kinds)} objects")
     lx, ly, _ = b.inner_size
     top = cell.table_top
     walls = _wall_objects(cell)
-    placed: list[list[coal.CollisionObject]] = []
-    poses = []
+    poses: list[np.ndarray | None] = ([None] * len(kinds) if keep is None
+                                      else [None if T is None else np.array(T, float) for T in keep])
+    placed = [_collision_objects(library[k], T) for k, T in zip(kinds, poses, strict=True) if T is not None]
     for i_obj, kind in enumerate(kinds):
+        if poses[i_obj] is not None:
+            continue
         spec = library[kind]
         h0 = spec.half_height()
         cx, cy = (cx0, cy0) if centers is None else (float(centers[i_obj][0]), float(centers[i_obj][1]))
@@ -195,10 +203,10 @@ def place_objects(
                     break
             if ok:
                 placed.append(co)
-                poses.append(T)
+                poses[i_obj] = T
                 break
         else:
-            raise ProblemError(f"could not place object {len(poses)} ({kind}) in the bin of {cell.name} without interpenetration")
+            raise ProblemError(f"could not place object {i_obj} ({kind}) in the bin of {cell.name} without interpenetration")
     return poses
 
 
@@ -253,11 +261,20 @@ def make_bin_problem(
     objects_dir: str | Path | None = None,
     kinds: Sequence[str] | None = None,
     centers_xy: Sequence[Sequence[float]] | None = None,
+    redraw: Callable[[Problem], Sequence[int]] | None = None,
+    max_redraws: int = 20,
 ) -> Problem:
     """A bin of ``n_objects`` cluttered objects around the bin centre shifted by ``offset_xy`` [m].
 
     ``centers_xy`` (one (x, y) [m] per object, relative to the bin centre) draws each object around its own
-    centre instead (see :func:`place_objects`).
+    centre instead (see :func:`place_objects`). ``redraw`` (optional) names the ids of the objects of a drawn
+    problem to draw again (the built-in problems: those no arm can grasp once settled,
+    :func:`lgp_binpick.graspable.ungraspable`); they are drawn again from the same generator, around the
+    others, which keep their poses, until it names none, at most ``max_redraws`` times. The problem is
+    therefore a function of the seed alone, as long as ``redraw`` is.
+
+    Raises:
+        ProblemError: the objects do not fit, or ``redraw`` still names some after ``max_redraws`` redraws.
     """
     cell = load_cell(cell)
     lib = object_library(objects_dir)
@@ -269,8 +286,17 @@ def make_bin_problem(
     c = np.asarray(cell.bin.center) + np.asarray(offset_xy, float)
     centers = None if centers_xy is None else [c + np.asarray(xy, float) for xy in centers_xy]
     poses = place_objects(cell, kinds, rng, lib, c, spread, centers=centers)
-    objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(zip(kinds, poses, strict=True)))
-    return Problem(name, cell, objs, lib, placement, seed, None if objects_dir is None else str(objects_dir))
+    for n_redraws in range(max_redraws + 1):
+        objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(zip(kinds, poses, strict=True)))
+        problem = Problem(name, cell, objs, lib, placement, seed, None if objects_dir is None else str(objects_dir))
+        again = set() if redraw is None else {int(i) for i in redraw(problem)}
+        if not again:
+            return problem
+        if n_redraws < max_redraws:
+            poses = place_objects(cell, kinds, rng, lib, c, spread, centers=centers,
+                                  keep=[None if i in again else T for i, T in enumerate(poses)])
+    raise ProblemError(f"problem {name} (seed {seed}, cell {cell.name}): objects {sorted(again)} still to be drawn again "
+                       f"after {max_redraws} redraws")
 
 
 # ------------------------------------------------------------------------------------------ registry

@@ -1,5 +1,7 @@
 """``four_arm``: the paper's four-arm scenario on ``panda_quad``: four objects, each of which at least three of
-the four robots can grasp (an IK- and collision-checked top-down grasp).
+the four robots can grasp (an IK- and collision-checked top-down grasp), and each of which some arm can grasp
+where placed and once settled as the loop's task level decides it (:mod:`lgp_binpick.graspable`; the others are
+drawn again from the seed).
 
 Layouts: ``quadrants`` (default) draws one object around the centre of each quarter of the bin (standard
 deviation ``spread``), so that four hands fit over the bin at once, as with the paper's objects spread on the
@@ -10,6 +12,7 @@ grasp configurations mostly collide).
 import numpy as np
 
 from lgp_binpick.errors import ProblemError
+from lgp_binpick.graspable import ungraspable
 from lgp_binpick.kinematics import reachable_arms
 from lgp_binpick.problem import Problem, make_bin_problem, register
 from lgp_binpick.workcell import Workcell
@@ -47,7 +50,7 @@ def four_arm(seed: int = 0, cell="panda_quad", objects_dir=None, n_objects: int 
             centers = [quarters[order[i % len(quarters)]] for i in range(n_objects)]
         sd = spread if spread is not None else (0.03 if layout == "quadrants" else 0.04)
         p = make_bin_problem("four_arm", workcell.spec, sub, n_objects, "four_arm", spread=sd, objects_dir=objects_dir,
-                             centers_xy=centers)
+                             centers_xy=centers, redraw=ungraspable)
         if all(_reach_count(workcell, checker, p, o) >= min_arms for o in p.objects):
             return Problem("four_arm", p.cell, p.objects, p.library, "four_arm", seed, p.objects_dir)
     raise ProblemError(f"four_arm: no placement with every object reachable by {min_arms} arms found for seed {seed}")

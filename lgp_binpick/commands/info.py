@@ -1,8 +1,10 @@
 """``lgp-binpick info``: the cell (arms, DOF, collision pairs) and which arms reach each object of a problem.
 
-An arm *reaches* an object when, for at least one of the object's top-down grasps, both the pre-grasp and
-the grasp configuration have an IK solution inside the joint limits that is collision-free with the other
-arms at home (:func:`lgp_binpick.kinematics.reachable_arms`).
+An arm *reaches* an object when it can grasp it as the loop's task level decides it: one of the object's
+oracle grasps, raised off the table as the loop raises them, is a candidate of that arm in the loop's action
+space (pre-grasp and grasp IK, each collision-free alone with the other arms at home, against the loop's
+planning checker; :func:`lgp_binpick.graspable.graspable_arms`). The objects are judged at the problem's
+poses, before settling.
 
 JSON output (other tools read these keys)::
 
@@ -27,35 +29,31 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("info", help="the cell and, per object of a problem, which arms reach a grasp of it")
     add_cell_argument(p, default=None)
     add_problem_arguments(p)
-    p.add_argument("--grasp-spacing", type=float, default=0.02, help="spacing of the analytic grasps tried per object [m]")
+    p.add_argument("--grasp-spacing", type=float, default=0.01,
+                   help="spacing of the oracle grasps along each grasp segment [m] (the loop's 0.01)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
 
-def info(problem, grasp_spacing: float = 0.02) -> dict:
+def info(problem, grasp_spacing: float = 0.01) -> dict:
     """The ``info`` report of a problem as a dict (see the module docstring for the keys)."""
-    from lgp_binpick.kinematics import reachable_arms
+    from lgp_binpick.graspable import graspable_arms
+    from lgp_binpick.pipeline import oracle_grasps
     from lgp_binpick.workcell import Workcell
 
     t0 = time.perf_counter()
     workcell = Workcell.load(problem.cell)
-    checker = workcell.collision_checker()
+    arms = graspable_arms(problem, spacing=grasp_spacing)
     objects = []
     for o in problem.objects:
-        grasps = problem.spec(o).grasps(o.T_world_object, spacing=grasp_spacing, object_id=o.id)
-        found: set[int] = set()
-        for g in grasps:
-            todo = [k for k in range(workcell.n_arms) if k not in found]
-            if not todo:
-                break
-            found |= set(reachable_arms(workcell, g, checker, arms=todo))
+        grasps = oracle_grasps(problem, {o.id: o.T_world_object}, grasp_spacing)
         objects.append(
             {
                 "name": o.kind,
                 "id": o.id,
                 "position": [round(float(v), 4) for v in o.position],
                 "grasps": len(grasps),
-                "reachable_by": sorted(found),
+                "reachable_by": list(arms[o.id]),
             }
         )
     d = workcell.describe()
