@@ -7,8 +7,10 @@ the finger pads would reach into the table as the loop raises its proposals
 from them (:meth:`~lgp_binpick.task.ActionSpace.build` with the loop's default
 :class:`~lgp_binpick.task.ActionSpaceConfig`: a few grasps kept per object, pre-grasp and grasp IK, each
 configuration collision-free alone with the fingers open as the round opens them, against the loop's
-planning checker with its default margins). Each object is judged alone: the objects lying over it leave
-the bin before it does.
+planning checker with its default margins). Each object is judged alone, as in round 0 of the loop on a bin
+holding only it: the objects lying over it leave the bin before it does. The verdict is a function of the
+object's kind and pose (the IK restarts are seeded from the grasp; each object has a reachability cache of
+its own), kept per pose.
 
 The built-in problems draw again, from their seed, every object that :func:`ungraspable` names
 (:func:`~lgp_binpick.problem.make_bin_problem`'s ``redraw``): each object they spawn is graspable by some
@@ -18,9 +20,12 @@ arm where it was placed (the kinematic world's pose) and once the MuJoCo world h
 
 from __future__ import annotations
 
-from lgp_binpick.problem import Problem
+from lgp_binpick.problem import ObjectInstance, Problem
 
 _TOOLS: dict = {}
+_VERDICTS: dict[tuple, tuple[int, ...]] = {}
+#: verdicts kept at most (per kind and pose) [-]
+_MAX_VERDICTS = 20000
 
 
 def _tools(problem: Problem):
@@ -35,40 +40,67 @@ def _tools(problem: Problem):
     return _TOOLS[problem.cell]
 
 
+def _object_arms(problem: Problem, o: ObjectInstance, workcell, checker, spacing: float, first: bool) -> tuple[int, ...]:
+    """The arms that can grasp ``o``: the candidates :meth:`~lgp_binpick.task.ActionSpace.build` finds, in its
+    order (``first``: only the first one found, the same reach tests up to it)."""
+    from lgp_binpick.perception.postprocess import GripperShape
+    from lgp_binpick.pipeline import PipelineConfig, oracle_grasps, raised_grasps
+    from lgp_binpick.pipeline_perception import lowest_tcp
+    from lgp_binpick.task.actions import ReachabilityCache, reach, select_grasps
+
+    cfg = PipelineConfig().action_space
+    z_min = lowest_tcp(problem.cell.table_top, GripperShape(max_opening=problem.cell.gripper.max_opening))
+    grasps = raised_grasps(oracle_grasps(problem, {o.id: o.T_world_object}, spacing), z_min)
+    cache = ReachabilityCache(cfg.cache_resolution)
+    workcell.open_grippers()
+    arms: set[int] = set()
+    for g, _ in select_grasps(grasps, cfg.grasps_per_object, cfg.grasp_spacing):
+        for k in range(workcell.n_arms):
+            if reach(workcell, checker, k, g, cfg, cache).success:
+                if first:
+                    return (k,)
+                arms.add(k)
+    return tuple(sorted(arms))
+
+
+def _verdicts(problem: Problem, spacing: float, first: bool) -> dict[int, tuple[int, ...]]:
+    """:func:`_object_arms` of every object, with the loop's planning checker, kept per kind and pose."""
+    workcell, checker = _tools(problem)
+    out = {}
+    for o in problem.objects:
+        key = (problem.cell, problem.objects_dir, o.kind, o.T_world_object.tobytes(), float(spacing), first)
+        if key not in _VERDICTS:
+            if len(_VERDICTS) >= _MAX_VERDICTS:
+                _VERDICTS.clear()
+            _VERDICTS[key] = _object_arms(problem, o, workcell, checker, spacing, first)
+        out[o.id] = _VERDICTS[key]
+    return out
+
+
 def graspable_arms(problem: Problem, workcell=None, checker=None, spacing: float = 0.01) -> dict[int, tuple[int, ...]]:
     """Per object id, the arms that can grasp it at its pose in ``problem`` (see the module docstring).
 
     Args:
         problem: the objects and their poses.
-        workcell, checker: the problem's cell and the checker to judge with (default: the loop's planning
-            checker with :class:`~lgp_binpick.pipeline.PipelineConfig`'s margins).
+        workcell, checker: the problem's cell and the checker to judge with; default (both None): the loop's
+            planning checker with :class:`~lgp_binpick.pipeline.PipelineConfig`'s margins, and verdicts kept
+            per object pose.
         spacing: of the oracle grasps along each grasp segment [m] (the loop's 0.01).
     """
-    from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline import PipelineConfig, oracle_grasps, raised_grasps
-    from lgp_binpick.pipeline_perception import lowest_tcp
-    from lgp_binpick.task import ActionSpace
-
-    if workcell is None or checker is None:
-        workcell, checker = _tools(problem)
-    z_min = lowest_tcp(problem.cell.table_top, GripperShape(max_opening=problem.cell.gripper.max_opening))
-    grasps = [g for o in problem.objects
-              for g in raised_grasps(oracle_grasps(problem, {o.id: o.T_world_object}, spacing), z_min)]
-    space = ActionSpace.build(workcell, checker, grasps, PipelineConfig().action_space)
-    arms: dict[int, set[int]] = {o.id: set() for o in problem.objects}
-    for k, cands in enumerate(space.candidates):
-        for c in cands:
-            arms[c.object_key].add(k)
-    return {i: tuple(sorted(a)) for i, a in arms.items()}
+    if workcell is not None and checker is not None:
+        return {o.id: _object_arms(problem, o, workcell, checker, spacing, False) for o in problem.objects}
+    return _verdicts(problem, spacing, False)
 
 
 def ungraspable(problem: Problem) -> list[int]:
-    """Ids of the objects that no arm can grasp where they were placed or once settled in MuJoCo, or that
-    settle outside the bin (the built-in problems' ``redraw``)."""
+    """Ids of the objects that no arm can grasp where they were placed or, once the others are too, after
+    settling in MuJoCo, or that settle outside the bin (the built-in problems' ``redraw``)."""
     from lgp_binpick.sim.settle import settle
 
+    placed = sorted(i for i, a in _verdicts(problem, 0.01, True).items() if not a)
+    if placed:  # drawn again before any settling
+        return placed
     res = settle(problem)
-    out = {i for i, a in graspable_arms(problem).items() if not a}
-    out |= {i for i, a in graspable_arms(res.problem).items() if not a}
+    out = {i for i, a in _verdicts(res.problem, 0.01, True).items() if not a}
     out |= {o.id for o, inside in zip(problem.objects, res.inside, strict=True) if not inside}
     return sorted(out)

@@ -48,3 +48,25 @@ def ycb_dir() -> Path:
     if not (YCB_DIR / "objects.json").is_file():
         pytest.skip(f"shared YCB assets not found at {YCB_DIR}")
     return YCB_DIR
+
+
+@pytest.fixture(scope="session")
+def loop_arms():
+    """``loop_arms(problem, workcell, checker=None, first=False) -> tuple of arm indices``: the arms with a
+    candidate in round 0 of the loop on ``problem`` (oracle grasps, kinematic world): its own proposals and
+    action space. ``first``: the first such arm only (an arm's candidates do not depend on the other arms':
+    the action space's IK restarts and warm starts are per arm)."""
+    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.task import ActionSpace
+
+    def arms(problem, workcell, checker=None, first: bool = False) -> tuple[int, ...]:
+        pipe = Pipeline(problem, PipelineConfig(grasps="oracle", executor="kinematic"), workcell=workcell, checker=checker)
+        grasps = pipe.propose()
+        if not first:
+            return tuple(ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.action_space).arms_with_candidates())
+        for k in range(workcell.n_arms):
+            if ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.action_space, arms=[k]).candidates[k]:
+                return (k,)
+        return ()
+
+    return arms

@@ -193,3 +193,73 @@ def test_bad_object_poses_raise():
         ObjectInstance("banana", T, 0)
     with pytest.raises(UnknownNameError, match="knife"):
         Problem("p", cell, (ObjectInstance("pineapple", np.eye(4), 0),), dict(STANDINS))
+
+
+# ------------------------------------------------------------------------------- graspable objects
+
+
+def _lying(kind: str, xy, yaw: float, cell) -> np.ndarray:
+    """The pose of a stand-in lying flat on the bin floor at ``xy`` [m], turned by ``yaw`` [rad]."""
+    from lgp_binpick.transforms import rot_z
+
+    T = np.eye(4)
+    T[:3, :3] = rot_z(yaw)
+    T[:3, 3] = (xy[0], xy[1], cell.table_top + STANDINS[kind].half_height())
+    return T
+
+
+def test_graspable_is_what_the_loop_proposes_and_reaches(dual, loop_arms):
+    """A flat wrench on the floor, whose grasps at its own height put the finger pads into the table, is
+    graspable (the loop raises them); a knife 2 cm from a wall, closing towards it, is not (a pad, at half
+    the opening plus its thickness from the grasp line, would be in the wall); the same knife in the middle
+    is. The verdict is the loop's own, round 0 on the object alone."""
+    from lgp_binpick.graspable import graspable_arms, ungraspable
+    from lgp_binpick.kinematics import reachable_arms
+    from lgp_binpick.perception.postprocess import GripperShape
+    from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
+
+    cell, hand = dual.spec, GripperShape()
+    b = cell.bin
+    wall_x = b.center[0] - b.inner_size[0] / 2
+
+    def alone(kind, T):
+        return Problem("t", cell, (ObjectInstance(kind, T, 0),), dict(STANDINS))
+
+    flat = alone("adjustable_wrench", _lying("adjustable_wrench", b.center, 0.3, cell))
+    assert flat.objects[0].position[2] - cell.table_top < hand.pad_below_tcp
+    o = flat.objects[0]  # the verdict of info before: each grasp at its own height, exact checker
+    assert not any(reachable_arms(dual, g, dual.collision_checker()) for g in flat.spec(o).grasps(o.T_world_object, 0.02))
+    assert graspable_arms(flat) == {0: loop_arms(flat, dual)} == {0: (0, 1)}
+
+    knife = STANDINS["knife"].grasp_segments[0]
+    assert (knife.width + GRASP_OPEN_MARGIN) / 2 + hand.pad_depth > 0.02  # the pad reaches 2 cm past the line
+    by_wall = alone("knife", _lying("knife", (wall_x + 0.02, b.center[1]), np.pi / 2, cell))
+    assert graspable_arms(by_wall) == {0: loop_arms(by_wall, dual)} == {0: ()}
+    assert ungraspable(by_wall) == [0]
+    middle = alone("knife", _lying("knife", b.center, np.pi / 2, cell))
+    assert graspable_arms(middle) == {0: loop_arms(middle, dual)} == {0: (0, 1)}
+    assert ungraspable(middle) == []
+
+
+def test_redraw_draws_only_the_named_objects_again():
+    from lgp_binpick.problem import make_bin_problem
+
+    base = make_bin_problem("t", "panda_dual", 5)
+    seen = []
+
+    def object_3_once(p):
+        seen.append(p)
+        return [3] if len(seen) == 1 else []
+
+    p = make_bin_problem("t", "panda_dual", 5, redraw=object_3_once)
+    assert len(seen) == 2 and all(np.array_equal(a.T_world_object, b.T_world_object) for a, b in zip(seen[0].objects, base.objects, strict=True))
+    same = [np.array_equal(a.T_world_object, b.T_world_object) for a, b in zip(p.objects, base.objects, strict=True)]
+    assert same == [i != 3 for i in range(10)]
+    assert [o.kind for o in p.objects] == [o.kind for o in base.objects]
+    assert _inside_bin(p) and _penetration(p) == 0.0
+    # the redraw is a function of the seed: the same rejections give the same problem
+    again = make_bin_problem("t", "panda_dual", 5, redraw=lambda q: [3] if np.array_equal(
+        q.objects[3].T_world_object, base.objects[3].T_world_object) else [])
+    assert all(np.array_equal(a.T_world_object, b.T_world_object) for a, b in zip(again.objects, p.objects, strict=True))
+    with pytest.raises(ProblemError, match=r"objects \[0, 2\] still to be drawn again after 2 redraws"):
+        make_bin_problem("t", "panda_dual", 5, redraw=lambda q: [2, 0], max_redraws=2)
