@@ -36,21 +36,17 @@ def test_info_json_contract(capsys, dual):
     assert sum(o["reachable_by"] == [0, 1] for o in r["objects"]) >= 5
 
 
-def test_info_reachability_matches_the_library(capsys, dual):
-    """The CLI's reachable_by equals a direct union of kinematics.reachable_arms over the object's grasps."""
-    from lgp_binpick.kinematics import reachable_arms
+def test_info_reachability_matches_the_library(capsys, dual, loop_arms):
+    """The CLI's reachable_by is what round 0 of the loop decides on a bin holding only that object: its oracle
+    proposals and action space."""
     from lgp_binpick.problem import load_problem
 
-    rc, out, _ = _run(capsys, "info", "--problem", "excentred", "--seed", "3", "--json", "--grasp-spacing", "0.05")
+    rc, out, _ = _run(capsys, "info", "--problem", "excentred", "--seed", "3", "--json")
     assert rc == 0
     r = json.loads(out)
     p = load_problem("excentred", 3)
-    c = dual.collision_checker()
     for o, ro in zip(p.objects, r["objects"], strict=True):
-        arms: set[int] = set()
-        for g in p.spec(o).grasps(o.T_world_object, spacing=0.05):
-            arms |= set(reachable_arms(dual, g, c))
-        assert ro["name"] == o.kind and ro["reachable_by"] == sorted(arms)
+        assert ro["name"] == o.kind and ro["reachable_by"] == list(loop_arms(p.with_poses([o.T_world_object], ids=[o.id]), dual))
 
 
 def test_info_text_and_paths(capsys, tmp_path):

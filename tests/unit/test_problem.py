@@ -99,13 +99,15 @@ def test_placements_are_in_the_bin_and_not_interpenetrating(name, seed):
 
 def test_excentred_is_shifted_off_the_mid_axis_towards_arm_0():
     """Drawn around a point 10 cm off the mid-axis; the bin's wall (22 cm from the axis) clips the objects'
-    footprints, which pulls the mean offset back to about 6 cm."""
+    footprints, which pulls the mean offset back to about 6 cm; drawing again the objects that no arm can grasp,
+    many of them against the -y wall, takes it to about 5.5 cm (20 seeds: 73.5 % of the objects on the -y side,
+    75.5 % without the redraws)."""
     cy = load_cell("panda_dual").bin.center[1]
     ys_c = np.array([o.position[1] for s in range(4) for o in load_problem("centred", s).objects]) - cy
     ys_e = np.array([o.position[1] for s in range(4) for o in load_problem("excentred", s).objects]) - cy
     assert abs(np.mean(ys_c)) < 0.03
     assert -0.12 < np.mean(ys_e) < -0.045
-    assert np.mean(ys_e < 0) >= 0.75 and np.mean(ys_e) < np.mean(ys_c) - 0.04
+    assert np.mean(ys_e < 0) >= 0.7 and np.mean(ys_e) < np.mean(ys_c) - 0.04
 
 
 def test_four_arm_objects_are_reachable_by_three_arms(quad):
