@@ -5,6 +5,7 @@ action space, not :mod:`lgp_binpick.graspable`'s verdict that the generators dra
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from lgp_binpick.pipeline import planning_checker
@@ -23,6 +24,9 @@ def test_every_spawned_object_is_graspable_where_placed_and_once_settled(name, l
     for seed in SEEDS:
         placed = load_problem(name, seed)
         res = settle(placed)  # as the MuJoCo world settles it
+        if seed < 3:  # the settled state the generator judged is the one the world starts from
+            again = settle(placed).problem
+            assert all(np.array_equal(a.T_world_object, b.T_world_object) for a, b in zip(again.objects, res.problem.objects, strict=True))
         outside += [(seed, o.id) for o, inside in zip(placed.objects, res.inside, strict=True) if not inside]
         for state, p in (("placed", placed), ("settled", res.problem)):
             for o in p.objects:
