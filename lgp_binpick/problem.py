@@ -8,7 +8,8 @@ cell, objects_dir)`` function, or a module-level ``PROBLEM``).
 
 Placements are cluttered (objects may touch and overlap in projection, lying on one another) but never
 interpenetrate: each new object is tested against the ones already placed with Coal and raised until free.
-Physical settling comes from the simulator.
+Physical settling comes from the simulator. A factory may have some objects drawn again (``redraw`` of
+:func:`make_bin_problem`; the built-in ones: those no arm can grasp where placed or once settled).
 """
 
 from __future__ import annotations
