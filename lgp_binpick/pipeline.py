@@ -77,6 +77,10 @@ class PipelineConfig:
     Attributes:
         policy: task policy name (see :func:`lgp_binpick.task.policy_names`).
         grasps: grasp source, ``oracle`` or ``detector``.
+        threads: torch CPU threads of the detector's forward pass [-] (set for each pass, the process's own
+            count given back; :class:`~lgp_binpick.perception.detector.GraspDetector`).
+        dtype: number format of the detector's forward pass, ``fp32`` or ``bf16`` autocast (only when asked
+            for, never chosen from the CPU; :data:`~lgp_binpick.perception.DTYPES`).
         planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide),
             ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
             optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
@@ -195,6 +199,8 @@ class PipelineConfig:
 
     policy: str = DEFAULT_POLICY
     grasps: str = "detector"
+    threads: int = 1
+    dtype: str = "fp32"
     planner: str = "sampling"
     executor: str = "auto"
     max_rounds: int = 40
@@ -236,8 +242,10 @@ class PipelineConfig:
                                  ("executor", self.executor, EXECUTORS)):
             if val not in valid:
                 raise UnknownNameError(f"{what} option", val, valid)
+        from lgp_binpick.perception import check_torch_settings
         from lgp_binpick.pipeline_perception import check_window
 
+        check_torch_settings(self.threads, self.dtype)
         check_window(self.tilt_window, "tilt_window")
         if self.max_pushes < 0:
             raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
@@ -252,8 +260,9 @@ class PipelineConfig:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
             raise InvalidInputError(f"narrow_openings must be margins in (0, {GRASP_OPEN_MARGIN}) [m], got {self.narrow_openings}")
-        if self.max_rounds < 1 or self.max_idle_rounds < 1 or self.max_attempts < 1 or self.max_actions < 1:
-            raise InvalidInputError(f"invalid pipeline config {self}")
+        for name in ("max_rounds", "max_idle_rounds", "max_attempts", "max_actions"):
+            if getattr(self, name) < 1:
+                raise InvalidInputError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
                 np.isfinite(v) and v > 0 for v in self.carry_capsule)):
             raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
@@ -1265,7 +1274,8 @@ class Pipeline:
 
                 self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps, tilt_window=self.config.tilt_window,
                                                width_from_image=self.config.width_from_image,
-                                               narrow_margins=self.config.narrow_openings)
+                                               narrow_margins=self.config.narrow_openings,
+                                               threads=self.config.threads, dtype=self.config.dtype)
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image = image

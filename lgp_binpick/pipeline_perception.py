@@ -526,7 +526,8 @@ def lowest_tcp(floor_z: float, shape) -> float:
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
                   z_min: float | None = None, tilt: bool = False, width_from_image: bool = False,
                   narrow_margins: tuple[float, ...] = (),
-                  tilt_window: tuple[float, float] | None = None) -> Callable[[object], list[Grasp]]:
+                  tilt_window: tuple[float, float] | None = None, threads: int = 1,
+                  dtype: str = "fp32") -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -539,13 +540,14 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip.
     ``narrow_margins`` [m] are the narrower openings (width + margin) :func:`grasp_height` tries where the
     usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall. ``tilt_window``: the
-    strip :func:`tilt_to_surface` fits its plane to (None: its disk)."""
+    strip :func:`tilt_to_surface` fits its plane to (None: its disk). ``threads`` and ``dtype``: the network's
+    torch CPU threads and number format (:class:`~lgp_binpick.perception.detector.GraspDetector`)."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
     cell = problem.cell
     shape = GripperShape(max_opening=cell.gripper.max_opening)
-    det = GraspDetector.from_checkpoint(cell, gripper=shape if gripper_check else None)
+    det = GraspDetector.from_checkpoint(cell, gripper=shape if gripper_check else None, threads=threads, dtype=dtype)
     z_lo = lowest_tcp(cell.table_top, shape) if z_min is None else float(z_min)
 
     def detect(image) -> list[Grasp]:

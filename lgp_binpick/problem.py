@@ -26,7 +26,7 @@ import coal
 import numpy as np
 
 from lgp_binpick.cell import CellSpec, load_cell
-from lgp_binpick.errors import ProblemError, UnknownNameError
+from lgp_binpick.errors import InvalidInputError, ProblemError, UnknownNameError
 from lgp_binpick.objects import PAPER_KINDS, ObjectSpec, object_library
 from lgp_binpick.transforms import rot_z
 from lgp_binpick.types import Grasp
@@ -301,6 +301,12 @@ def problem_names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def check_seed(seed: int, what: str = "seed") -> None:
+    """Raise :class:`InvalidInputError` for a seed that is not an integer >= 0 (numpy's generators take no other)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidInputError(f"{what} must be an integer >= 0, got {seed!r}")
+
+
 def _call(fn: Callable, seed: int, cell, objects_dir) -> Problem:
     kwargs = {"seed": seed}
     params = inspect.signature(fn).parameters
@@ -324,7 +330,9 @@ def load_problem(name_or_path: str | Path, seed: int = 0, cell: str | CellSpec |
     Raises:
         UnknownNameError: neither a registered name nor an existing ``.py`` file (lists the valid names).
         ProblemError: a file that defines no problem.
+        InvalidInputError: a seed below 0.
     """
+    check_seed(seed)
     s = str(name_or_path)
     if s.endswith(".py") or "/" in s:
         p = Path(s)

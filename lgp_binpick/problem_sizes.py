@@ -6,7 +6,7 @@ import inspect
 from pathlib import Path
 
 from lgp_binpick import problem as _problem
-from lgp_binpick.errors import ProblemError, UnknownNameError
+from lgp_binpick.errors import InvalidInputError, ProblemError, UnknownNameError
 from lgp_binpick.problem import Problem, load_problem
 
 
@@ -17,7 +17,11 @@ def load_sized_problem(name_or_path: str | Path, seed: int = 0, cell=None, objec
 
     Raises:
         ProblemError: the factory takes no such argument.
+        InvalidInputError: a seed below 0, or ``n_objects`` below 1.
     """
+    _problem.check_seed(seed)
+    if n_objects is not None and n_objects < 1:
+        raise InvalidInputError(f"n_objects must be an integer >= 1 (objects in the bin), got {n_objects}")
     if n_objects is None and not params:
         return load_problem(name_or_path, seed, cell, objects_dir)
     names = _problem.problem_names()

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 
 
@@ -22,6 +23,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")
     p.add_argument("--tilt-grasps", action="store_true",
                    help="detector grasps on tilted flat surfaces approach along the surface normal (default: top-down)")
+    add_torch_arguments(p)
 
 
 def load_episode_problem(args: argparse.Namespace, seed: int):
@@ -40,7 +42,7 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     fields = dict(pipeline)
     fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
     return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, action_space=ActionSpaceConfig(**dict(action_space)), **fields)
+                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1), dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)), **fields)
 
 
 def register(subparsers) -> None:
@@ -78,10 +80,13 @@ def episode_seed(bin_seed: int, trial: int) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lgp_binpick.problem import check_seed
     from lgp_binpick.task import make_policy
 
-    config = config_from_args(args, args.policy)  # fail early on an unknown variant ...
+    config = config_from_args(args, args.policy)  # fail early on an unknown variant or a bad setting ...
     make_policy(config.policy)  # ... or policy name, listing the valid ones
+    check_seed(args.seed, "--seed")
+    check_seed(args.trial, "--trial")
     problem = load_episode_problem(args, args.seed)
     bar = None
     if not args.no_progress:

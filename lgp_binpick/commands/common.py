@@ -12,6 +12,7 @@ import json
 import sys
 
 from lgp_binpick.cell import cell_names
+from lgp_binpick.perception import DTYPES
 
 
 def add_cell_argument(p: argparse.ArgumentParser, default: str | None = "panda_dual", required: bool = False) -> None:
@@ -35,6 +36,17 @@ def add_problem_arguments(p: argparse.ArgumentParser, default: str = "centred") 
         metavar="DIR",
         help="folder of mesh objects (<name>/visual.obj, <name>/collision_XX.stl); primitive stand-ins by default",
     )
+
+
+def add_torch_arguments(p: argparse.ArgumentParser) -> None:
+    """``--threads N`` and ``--dtype D``: the grasp network's torch CPU threads and number format. Fixed by
+    default (1 thread, fp32), so that neither the machine's cores nor its CPU's bf16 support decide the
+    grasps; checked where the detector's settings are built (one-line errors naming the valid values)."""
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help="torch CPU threads of the grasp network (default: %(default)s)")
+    p.add_argument("--dtype", default="fp32", metavar="{" + ",".join(DTYPES) + "}",
+                   help="number format of the grasp network: fp32, or bf16 autocast (faster on CPUs with native "
+                        "bf16, other grasps) (default: %(default)s)")
 
 
 def load_problem_from_args(args: argparse.Namespace):

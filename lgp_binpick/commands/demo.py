@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.pipeline import DEFAULT_POLICY
 
 
@@ -27,6 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
     p.add_argument("--video-rounds", type=int, default=2, help="rounds recorded in the video (default: %(default)s)")
     p.add_argument("--out", type=Path, default=Path("out/demo"))
+    add_torch_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -37,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
     from lgp_binpick.errors import UnknownNameError
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.problem import check_seed
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.task import make_policy
 
@@ -46,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.sim.render import default_view, render_scene, write_png
 
     make_policy(args.policy)
+    check_seed(args.seed, "--seed")
+    config = PipelineConfig(policy=args.policy, grasps=args.grasps, executor="mujoco", threads=args.threads, dtype=args.dtype)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     problem = load_sized_problem(args.problem, args.seed, args.cell, None, args.n_objects)
@@ -55,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     scene = world.executor.scene
     view = default_view(scene, 480, 360)
     write_png(out / "scene.png", render_scene(scene, view))
-    pipe = Pipeline(world.problem, PipelineConfig(policy=args.policy, grasps=args.grasps, executor="mujoco"), seed=args.seed * 1000, world=world)
+    pipe = Pipeline(world.problem, config, seed=args.seed * 1000, world=world)
     pipe.executor_name = pipe.record.executor = "mujoco"
     bar = tqdm(total=len(problem.objects), desc="objects picked", unit="obj", file=sys.stderr)
 

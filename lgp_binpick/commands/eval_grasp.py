@@ -6,6 +6,8 @@ import argparse
 import json
 import os
 
+from lgp_binpick.commands.common import add_torch_arguments
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -50,6 +52,7 @@ def register(subparsers) -> None:
         help="labels and oracle by the single-pixel finger test only (as before the hand check), "
         "not only grasps the Franka hand reaches",
     )
+    add_torch_arguments(p)
     p.add_argument("--json", action="store_true", help="print only the JSON result")
     p.add_argument("--per-bin", action="store_true", help="include per-bin results in the JSON")
     p.set_defaults(func=run)
@@ -77,10 +80,11 @@ def run(args: argparse.Namespace) -> int:
         gripper = GripperShape(max_opening=cell.gripper.max_opening)
     if args.detector == "grconvnet":
         det = GraspDetector.from_checkpoint(
-            cell, args.checkpoint, prefer_top=args.prefer_top, gripper=gripper
+            cell, args.checkpoint, prefer_top=args.prefer_top, gripper=gripper, threads=args.threads, dtype=args.dtype
         )
     else:
-        det = GraspDetector.cornell(cell, args.weights, prefer_top=args.prefer_top, gripper=gripper)
+        det = GraspDetector.cornell(cell, args.weights, prefer_top=args.prefer_top, gripper=gripper,
+                                    threads=args.threads, dtype=args.dtype)
     from lgp_binpick.perception.dataset import settle_and_raycast
 
     kw = {}
@@ -110,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
     )
     out = res.to_json()
     out["source"] = args.source
-    out["bf16"] = det.bf16
+    out["dtype"] = det.dtype
+    out["threads"] = det.threads
     out["prefer_top"] = det.prefer_top
     out["gripper_check"] = args.gripper_check
     out["objects"] = args.objects or "stand-ins"

@@ -23,6 +23,7 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from lgp_binpick.commands.clear import episode_seed
+from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, MOVED, PLANNERS
 
@@ -205,6 +207,19 @@ _WORKCELLS: dict = {}
 #: The journal of the episodes an experiment has finished, under its ``--out`` (``--resume`` reads it).
 JOURNAL = "episodes.partial.jsonl"
 
+#: the files an experiment writes under its ``--out`` (:func:`write_results`, :func:`plot`, the journal): a
+#: fresh run refuses a folder that holds any of them, or clears them with ``--force``
+OUTPUTS = ("results.json", "episodes.json", "table.md", "picks.png", "robot_usage.png", "cycle_ms.png", JOURNAL)
+
+
+class ExperimentInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`experiment`: ``done`` of ``total`` episodes are in the journal (``--resume`` runs
+    the rest); the worker processes have been stopped."""
+
+    def __init__(self, done: int, total: int):
+        self.done, self.total = done, total
+        super().__init__(f"interrupted after {done} of {total} episodes; rerun with --resume")
+
 
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
@@ -245,11 +260,19 @@ def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace |
     ``--executor``, ``--max-rounds``; each absent one at its default)."""
     return {"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": bin_seed, "trial": trial,
             "params": list(arm.params), "action_space": list(arm.action_space),
-            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else []),
+            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else [])
+            + _torch_fields(args),
             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
             "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
             "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds}
+
+
+def _torch_fields(args: argparse.Namespace | None) -> list[tuple[str, object]]:
+    """The detector's ``threads`` and ``dtype`` of ``args`` as pipeline fields, each only where not the
+    default (1, fp32): the specs, and with them the journals of runs at the defaults, stay as they were."""
+    fields = [("threads", getattr(args, "threads", 1)), ("dtype", getattr(args, "dtype", "fp32"))]
+    return [(k, v) for (k, v), default in zip(fields, (1, "fp32"), strict=True) if v != default]
 
 
 def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
@@ -312,7 +335,8 @@ def run_episodes(specs: list[dict], workers: int = 1, ray: str | None = None, pr
 
 def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: str | None, progress: bool, jf) -> None:
     """Run ``specs[i]`` for ``i`` in ``todo`` into ``out[i]``, each record appended to the open journal
-    ``jf`` (None: none) as it finishes."""
+    ``jf`` (None: none) as it finishes. On Ctrl-C (or any error) a process pool's workers are stopped at
+    once (:func:`_stop_pool`) and the exception goes on; the finished episodes are in the journal."""
     bar = None
     if progress:
         from tqdm import tqdm
@@ -328,42 +352,68 @@ def _run_todo(specs: list[dict], todo: list[int], out: list, workers: int, ray: 
         if bar is not None:
             bar.update(1)
 
-    if ray is not None:
-        import ray as _ray
-
-        started = False
-        if not _ray.is_initialized():
-            started = True
-            if ray == "local":
-                _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
-            elif ray == "auto":
-                try:
-                    _ray.init(address="auto", log_to_driver=False)
-                except ConnectionError:
-                    _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
-            else:
-                _ray.init(address=ray, log_to_driver=False)
-        task = _ray.remote(run_episode)
-        refs = {task.remote(specs[i]): i for i in todo}
-        pending = list(refs)
-        while pending:
-            ready, pending = _ray.wait(pending, num_returns=1)
-            for r in ready:
-                finished(refs[r], _ray.get(r))
-        if started:
-            _ray.shutdown()
-    elif workers <= 1:
-        for i in todo:
-            finished(i, run_episode(specs[i]))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            futs = {ex.submit(run_episode, specs[i]): i for i in todo}
+    try:
+        if ray is not None:
+            _run_ray(specs, todo, workers, ray, finished)
+        elif workers <= 1:
+            for i in todo:
+                finished(i, run_episode(specs[i]))
+        else:
             from concurrent.futures import as_completed
 
-            for f in as_completed(futs):
-                finished(futs[f], f.result())
-    if bar is not None:
-        bar.close()
+            # the workers ignore Ctrl-C (a terminal sends it to every process of the group): the parent stops them
+            ex = ProcessPoolExecutor(max_workers=workers, initializer=signal.signal,
+                                     initargs=(signal.SIGINT, signal.SIG_IGN))
+            try:
+                futs = {ex.submit(run_episode, specs[i]): i for i in todo}
+                for f in as_completed(futs):
+                    finished(futs[f], f.result())
+            except BaseException:
+                _stop_pool(ex)
+                raise
+            ex.shutdown()
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _run_ray(specs: list[dict], todo: list[int], workers: int, ray: str, finished) -> None:
+    """Run ``specs[i]`` for ``i`` in ``todo`` as Ray tasks, ``finished(i, record)`` as each ends."""
+    import ray as _ray
+
+    started = False
+    if not _ray.is_initialized():
+        started = True
+        if ray == "local":
+            _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        elif ray == "auto":
+            try:
+                _ray.init(address="auto", log_to_driver=False)
+            except ConnectionError:
+                _ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        else:
+            _ray.init(address=ray, log_to_driver=False)
+    task = _ray.remote(run_episode)
+    refs = {task.remote(specs[i]): i for i in todo}
+    pending = list(refs)
+    while pending:
+        ready, pending = _ray.wait(pending, num_returns=1)
+        for r in ready:
+            finished(refs[r], _ray.get(r))
+    if started:
+        _ray.shutdown()
+
+
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Cancel the pool's queued episodes and end its worker processes now, without waiting for the running
+    episodes to finish (an interrupted or failed run)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # terminate_workers() from Python 3.14
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(timeout=10)
 
 
 # ------------------------------------------------------------------------------------------ statistics
@@ -748,16 +798,31 @@ def table(name: str, results: dict, meta: dict) -> str:
 
 def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Namespace, workers: int = 1,
                ray: str | None = None, progress: bool = True) -> dict:
-    """Run experiment ``name`` and write its outputs under ``out``; returns results.json's content."""
+    """Run experiment ``name`` and write its outputs under ``out``; returns results.json's content.
+
+    ``args.resume``: take the episodes ``out``'s journal holds and run the rest (an error if it holds none).
+    Otherwise the run is fresh: a folder that holds an earlier run's outputs (:data:`OUTPUTS`) is refused,
+    or, with ``args.force``, cleared of them first.
+
+    Raises:
+        InvalidInputError: ``bins``, ``trials`` or ``workers`` below 1, an episode setting out of range
+            (:func:`check_episode_args`), ``out`` not a folder, or an ``out`` that does not suit the run.
+        ExperimentInterrupted: Ctrl-C; the finished episodes are in the journal, the workers stopped.
+    """
+    for option, v in (("--bins", bins), ("--trials", trials), ("--workers", workers)):
+        if v < 1:
+            raise InvalidInputError(f"{option} must be an integer >= 1, got {v}")
+    check_episode_args(args)
     specs = episode_specs(name, bins, trials, args)
-    out.mkdir(parents=True, exist_ok=True)
-    journal = out / JOURNAL
-    if not getattr(args, "resume", False) and journal.exists():
-        journal.unlink()  # a fresh run
+    journal = prepare_out(out, bool(getattr(args, "resume", False)), bool(getattr(args, "force", False)))
     done = read_journal(journal)
-    resumed = len({_spec_id(s) for s in specs} & set(done))
+    ids = {_spec_id(s) for s in specs}
+    resumed = len(ids & set(done))
     t0 = time.perf_counter()
-    eps = run_episodes(specs, workers, ray, progress, journal=journal, done=done)
+    try:
+        eps = run_episodes(specs, workers, ray, progress, journal=journal, done=done)
+    except KeyboardInterrupt as exc:
+        raise ExperimentInterrupted(len(ids & set(read_journal(journal))), len(ids)) from exc
     wall = time.perf_counter() - t0
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
             "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
@@ -766,6 +831,54 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
             "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
             "wall_s": round(wall, 1), "resumed_episodes": resumed}
     return write_results(name, eps, meta, out)
+
+
+def check_episode_args(args: argparse.Namespace) -> None:
+    """Raise :class:`InvalidInputError` for episode options of ``args`` that no episode could run with
+    (``--max-rounds`` or ``--n-objects`` below 1, ``--threads`` below 1, an unknown ``--dtype``), before any
+    episode starts: in a worker the error would come only once the pool runs."""
+    from lgp_binpick.perception import check_torch_settings
+
+    for option, attr in (("--max-rounds", "max_rounds"), ("--n-objects", "n_objects")):
+        v = getattr(args, attr, None)
+        if v is not None and v < 1:
+            raise InvalidInputError(f"{option} must be an integer >= 1, got {v}")
+    check_torch_settings(getattr(args, "threads", 1), getattr(args, "dtype", "fp32"))
+
+
+def prepare_out(out: Path, resume: bool, force: bool) -> Path:
+    """Make ``out`` ready for a run and return its journal's path.
+
+    With ``resume`` the journal must exist. Without it the run is fresh: the files of :data:`OUTPUTS` that
+    ``out`` holds (an earlier run's results, plots or journal) are removed with ``force`` and refused
+    without it, so that no earlier run's results end up beside the new ones. Other files are left alone.
+
+    Raises:
+        InvalidInputError: ``out`` is a file, cannot be made, holds no journal to resume, or holds an
+            earlier run's outputs (without ``force``); ``resume`` and ``force`` both given.
+    """
+    if resume and force:
+        raise InvalidInputError("--resume continues the journal in --out and --force clears it: give one of them")
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"--out {out} is a file, not a folder: name a folder (it is made if missing)")
+    journal = out / JOURNAL
+    if resume:
+        if not journal.is_file():
+            raise InvalidInputError(f"--resume: {out} holds no journal ({JOURNAL}) of an earlier run to resume; "
+                                    "run without --resume to start afresh")
+        return journal
+    old = [f for f in OUTPUTS if (out / f).exists()]
+    if old and not force:
+        hint = ", --resume to run the rest of its episodes" if JOURNAL in old else ""
+        raise InvalidInputError(f"--out {out} holds an earlier run's outputs ({', '.join(old)}): pass --force to "
+                                f"clear them{hint}, or name another folder")
+    for f in old:
+        (out / f).unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(f"--out {out}: cannot make the folder ({exc.strerror})") from exc
+    return journal
 
 
 def baseline_key(key: str, ref: str, keys) -> str | None:
@@ -835,8 +948,12 @@ def register(subparsers) -> None:
     p.add_argument("--resume", action="store_true",
                    help=f"take the episodes that --out's {JOURNAL} already holds (an interrupted run of the same "
                         "code) and run the rest (wall_s then counts the rest only); without it a run starts afresh")
+    p.add_argument("--force", action="store_true",
+                   help=f"a fresh run into an --out that holds an earlier run's outputs ({', '.join(OUTPUTS)}) "
+                        "removes them first (without it the run is refused)")
     p.add_argument("--tilt-grasps", action="store_true",
                    help="every arm: detector grasps on tilted flat surfaces approach along the surface normal")
+    add_torch_arguments(p)
     p.add_argument("--policies", type=lambda v: [x for x in v.split(",") if x], default=None, metavar="P1,P2,...",
                    help="run these policies on the experiment's problem instead of its own arms (centred, excentred, "
                         "policies, four-arm; include sequential for the 'vs sequential' column)")
@@ -871,7 +988,11 @@ def run(args: argparse.Namespace) -> int:
         print((args.out / "table.md").read_text())
         print(json.dumps({"out": str(args.out), "from": str(args.from_episodes)}))
         return 0
-    res = experiment(args.name, args.bins, args.trials, args.out, args, args.workers, args.ray, not args.no_progress)
+    try:
+        res = experiment(args.name, args.bins, args.trials, args.out, args, args.workers, args.ray, not args.no_progress)
+    except ExperimentInterrupted as exc:
+        print(f"lgp-binpick: {exc}", file=sys.stderr)
+        return 130  # the shell's code for a run ended by SIGINT
     print((args.out / "table.md").read_text())
     print(json.dumps({"out": str(args.out), "wall_s": res["meta"]["wall_s"]}))
     return 0

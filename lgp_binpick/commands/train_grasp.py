@@ -8,6 +8,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from lgp_binpick.perception import DTYPES
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("train-grasp", help="train the depth-only GR-ConvNet grasp detector")
@@ -39,7 +41,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--threads", type=int, default=1, help="torch threads (1 is fastest on a loaded 2-core machine)"
     )
-    p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
+    p.add_argument("--dtype", choices=DTYPES, default="fp32",
+                   help="number format: fp32, or bf16 autocast (faster on CPUs with native bf16) (default: %(default)s)")
     p.add_argument("--max-batches", type=int, default=0, help="batches per epoch (0: all)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         lr=args.lr,
         channels=args.channels,
         seed=args.seed,
-        bf16=args.bf16,
+        dtype=args.dtype,
         threads=args.threads,
         max_batches=args.max_batches,
         pos_weight=args.pos_weight,
@@ -93,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                 "checkpoint": str(res.checkpoint),
                 "best_val_accuracy": res.best_val_accuracy,
                 "seconds": round(res.seconds, 1),
-                "bf16": res.bf16,
+                "dtype": res.dtype,
             }
         )
     )

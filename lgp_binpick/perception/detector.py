@@ -20,7 +20,8 @@ import torch
 from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.perception.grconvnet import GRConvNet, load_checkpoint
+from lgp_binpick.perception import check_torch_settings
+from lgp_binpick.perception.grconvnet import GRConvNet, load_checkpoint, torch_threads
 from lgp_binpick.perception.labels import GraspMaps, GraspRect
 from lgp_binpick.perception.postprocess import (
     BinCrop,
@@ -100,8 +101,12 @@ class GraspDetector:
             more than 5 % (an area of the flat table) is seen through overlapping windows of that width
             (:meth:`BinCrop.windows`), one forward pass for all; each window keeps the grasps nearer its
             centre than any other's, and the best ``k`` of all are returned. ``crop`` is then the first.
-        bf16: run the forward pass under bf16 autocast: "auto" (where the CPU computes bf16 natively,
-            AVX512-BF16 or AMX; the shipped model was validated that way), "on" or "off".
+        dtype: number format of the forward pass (:data:`~lgp_binpick.perception.grconvnet.DTYPES`): ``fp32``
+            by default; ``bf16`` autocast only when asked for (faster on CPUs that compute bf16 natively,
+            AVX512-BF16 or AMX; its quality maps differ from fp32's by up to about 0.04, so its grasps
+            differ too). Never chosen from the CPU: before this option, CPUs with native bf16 ran bf16.
+        threads: torch CPU threads of the forward pass [-]; set for each pass and the process's own count
+            given back afterwards, so that neither the machine's cores nor ``OMP_NUM_THREADS`` decide it.
         prefer_top: clutter-aware ranking. Among the decoded grasps whose quality is within this margin
             of the best one, the one on the highest surface comes first (an object on top of the pile is
             the least likely to be pinned by others, the rule the oracle uses); 0 ranks by quality only.
@@ -119,16 +124,15 @@ class GraspDetector:
         pose_config: GraspPoseConfig | None = None,
         name: str = "grconvnet",
         crop: BinCrop | None = None,
-        bf16: str = "auto",
+        dtype: str = "fp32",
+        threads: int = 1,
         prefer_top: float = 0.0,
         gripper: GripperShape | None = None,
         window_m: float | None = None,
     ):
-        if bf16 not in ("auto", "on", "off"):
-            raise InvalidInputError(f"bf16 must be auto, on or off, got {bf16!r}")
-        from lgp_binpick.perception.train import cpu_has_bf16
-
-        self.bf16 = bf16 == "on" or (bf16 == "auto" and cpu_has_bf16())
+        check_torch_settings(threads, dtype)
+        self.dtype = dtype
+        self.threads = threads
         if prefer_top < 0:
             raise InvalidInputError(f"prefer_top must be >= 0, got {prefer_top}")
         self.prefer_top = prefer_top
@@ -193,8 +197,7 @@ class GraspDetector:
     def warmup(self) -> None:
         """One forward pass on zeros (the first call pays torch's one-off set-up; keep it out of timings)."""
         s = self.model.config.input_size
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            self.model(torch.zeros(1, self.model.config.input_channels, s, s))
+        self._forward(torch.zeros(1, self.model.config.input_channels, s, s))
 
     def input_tensor(self, image: DepthImage) -> tuple[torch.Tensor, np.ndarray]:
         """Network input (1, N_in, S, S) of the first window and the hole-filled full depth image [m]."""
@@ -228,11 +231,13 @@ class GraspDetector:
         return maps[0], dt
 
     def _forward(self, x: torch.Tensor) -> tuple[list[GraspMaps], float]:
-        """Raw maps of every input of ``x`` (N, N_in, S, S), and the forward time [s] of the batch."""
-        t0 = time.perf_counter()
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+        """Raw maps of every input of ``x`` (N, N_in, S, S), and the forward time [s] of the batch (on
+        ``threads`` threads, in ``dtype``)."""
+        with torch_threads(self.threads), torch.inference_mode(), torch.autocast(
+                "cpu", dtype=torch.bfloat16, enabled=self.dtype == "bf16"):
+            t0 = time.perf_counter()
             out = self.model(x)
-        dt = time.perf_counter() - t0
+            dt = time.perf_counter() - t0
         return [GraspMaps(*(o[i, 0].float().numpy() for o in out)) for i in range(x.shape[0])], dt
 
     def _detect_windows(self, image: DepthImage, cfg: DecodeConfig):

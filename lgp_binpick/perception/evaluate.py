@@ -3,7 +3,8 @@
 For each bin (seeds ``seed``, ``seed + 1``...; the shipped checkpoint was trained on seeds 1000-6999
 and validated on 500000-500299, so the default 900000 is held out): settle it in MuJoCo, cast the full
 camera image, detect grasps and compare the top-1 rectangle with the labelled ones (IoU >= 0.25 and
-angle within 30 degrees, in the detector's input pixels). The forward pass is timed on one thread.
+angle within 30 degrees, in the detector's input pixels). The forward pass is timed on the detector's
+threads (``GraspDetector.threads``, 1 by default) in its dtype (fp32 by default).
 
 Executed grasp success needs the MuJoCo executor. Perception does not import the execution layer, so the
 caller passes ``render`` (bin -> :class:`RenderedBin`) and ``execute`` ((settled problem, grasp) -> dict
@@ -20,7 +21,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import load_cell
@@ -45,7 +45,6 @@ class EvalConfig:
         cell: cell name.
         n_objects: objects per bin (the paper's bins hold ten).
         execute: try executing the top grasp in MuJoCo.
-        threads: torch threads while timing inference (1: "one core").
         objects_dir: folder of real mesh objects (e.g. the YCB meshes) instead of the stand-ins.
         hand_check: labels and oracle keep only grasps the Franka hand reaches (the default, see
             :class:`~lgp_binpick.perception.dataset.DatasetConfig`); False: the single-pixel finger test
@@ -57,7 +56,6 @@ class EvalConfig:
     cell: str = "panda_dual"
     n_objects: int = 10
     execute: bool = True
-    threads: int = 1
     objects_dir: str | None = None
     hand_check: bool = True
 
@@ -116,55 +114,50 @@ def evaluate(
 
     cell = load_cell(config.cell)
     labels = DatasetConfig(cell=config.cell, hand_check=config.hand_check)
-    old_threads = torch.get_num_threads()
-    torch.set_num_threads(config.threads)
     hits, labelled, detected = 0, 0, 0
     t_inf, t_tot, per_bin = [], [], []
     rgb_source = ""
     detector.warmup()
-    try:
-        for i in tqdm(range(config.bins), desc=f"eval {detector.name}", disable=not progress, unit="bin"):
-            seed = config.seed + i
-            n = config.n_objects
-            while True:
-                try:
-                    problem = make_bin_problem(
-                        "heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir
-                    )
-                    break
-                except ProblemError:
-                    n -= 1
-                    if n < 1:
-                        raise
-            rb = render(problem, DatasetConfig().settle_time, None, rgb=detector.rgb)
-            rgb_source = rb.rgb_source or rgb_source
-            image = DepthImage(rb.depth, cell.camera, rb.rgb)
-            res = detector.detect(image, owner=rb.owner)
-            t_inf.append(res.inference_s)
-            t_tot.append(res.total_s)
-            rects = grasp_rects(rb.problem, rb.depth, rb.owner, labels)
-            truth = [detector.crop.rect_to_input(r) for r in rects]
-            ok = None
-            if truth:
-                labelled += 1
-                ok = bool(res.detections) and rect_matches(res.detections[0].rect, truth)
-                hits += bool(ok)
-            detected += bool(res.detections)
-            row = {
-                "seed": seed,
-                "objects": n,
-                "labels": len(truth),
-                "correct": ok,
-                "top_quality": res.detections[0].quality if res.detections else None,
-            }
-            if execute is not None and config.execute:
-                top = res.grasps[0] if res.grasps else None
-                row["exec"] = execute(rb.problem, top)
-                og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1, config=labels)
-                row["oracle_exec"] = execute(rb.problem, og[0] if og else None)
-            per_bin.append(row)
-    finally:
-        torch.set_num_threads(old_threads)
+    for i in tqdm(range(config.bins), desc=f"eval {detector.name}", disable=not progress, unit="bin"):
+        seed = config.seed + i
+        n = config.n_objects
+        while True:
+            try:
+                problem = make_bin_problem(
+                    "heldout", cell, seed=seed, n_objects=n, objects_dir=config.objects_dir
+                )
+                break
+            except ProblemError:
+                n -= 1
+                if n < 1:
+                    raise
+        rb = render(problem, DatasetConfig().settle_time, None, rgb=detector.rgb)
+        rgb_source = rb.rgb_source or rgb_source
+        image = DepthImage(rb.depth, cell.camera, rb.rgb)
+        res = detector.detect(image, owner=rb.owner)
+        t_inf.append(res.inference_s)
+        t_tot.append(res.total_s)
+        rects = grasp_rects(rb.problem, rb.depth, rb.owner, labels)
+        truth = [detector.crop.rect_to_input(r) for r in rects]
+        ok = None
+        if truth:
+            labelled += 1
+            ok = bool(res.detections) and rect_matches(res.detections[0].rect, truth)
+            hits += bool(ok)
+        detected += bool(res.detections)
+        row = {
+            "seed": seed,
+            "objects": n,
+            "labels": len(truth),
+            "correct": ok,
+            "top_quality": res.detections[0].quality if res.detections else None,
+        }
+        if execute is not None and config.execute:
+            top = res.grasps[0] if res.grasps else None
+            row["exec"] = execute(rb.problem, top)
+            og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1, config=labels)
+            row["oracle_exec"] = execute(rb.problem, og[0] if og else None)
+        per_bin.append(row)
     ex = [b["exec"]["success"] for b in per_bin if "exec" in b]
     oex = [b["oracle_exec"]["success"] for b in per_bin if "oracle_exec" in b]
     if not config.execute:

@@ -13,6 +13,12 @@ sin 2θ weighted by the quality (σ = 2 px; smoothing the two components instead
 across the ±90° wrap, the weighting keeps the background's target out of the angle) and of the width
 (σ = 1 px, quality-weighted likewise); local maxima of the quality at least ``min_distance`` apart and above
 ``threshold``; the best ``k`` of them.
+
+Reproducible grasps: the smoothed quality is rounded to steps of ``quality_step`` before the peaks are found
+and ranked, peaks of equal rounded quality rank by position (row, then column), and each grasp's angle and
+width are rounded to ``angle_step`` and ``width_step``, so that the last-bit differences between two
+kernels, thread counts or CPUs (fp32 sums taken in another order, about 1e-6) change neither which grasps
+are found, nor their order, nor their values, unless a value falls within that much of a step's boundary.
 """
 
 from __future__ import annotations
@@ -210,6 +216,10 @@ class DecodeConfig:
         threshold: minimum smoothed quality of a peak.
         sigma_quality, sigma_angle, sigma_width: Gaussian smoothing [input px].
         jaw_ratio: jaw size of a predicted rectangle as a fraction of its opening (the authors use 0.5).
+        quality_step: the smoothed quality is rounded to multiples of this before peak finding and ranking
+            [-] (0: not rounded); a detection's quality is the rounded one.
+        angle_step: a detection's angle is rounded to multiples of this [rad] (0: not rounded).
+        width_step: a detection's width is rounded to multiples of this [input px] (0: not rounded).
     """
 
     k: int = 5
@@ -219,10 +229,24 @@ class DecodeConfig:
     sigma_angle: float = 2.0
     sigma_width: float = 1.0
     jaw_ratio: float = 0.5
+    quality_step: float = 1e-3
+    angle_step: float = 1e-3
+    width_step: float = 0.01
 
     def __post_init__(self):
         if self.k < 1 or self.min_distance < 1:
             raise InvalidInputError(f"k and min_distance must be >= 1, got {self.k}, {self.min_distance}")
+        for name in ("quality_step", "angle_step", "width_step"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{name} must be a step >= 0 (0: no rounding), got {v!r}")
+
+
+def quantise(x, step: float):
+    """``x`` rounded to the nearest multiple of ``step`` (float64; ``step`` 0: ``x`` unchanged)."""
+    if step == 0:
+        return x
+    return np.rint(np.asarray(x, np.float64) / step) * step
 
 
 def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
@@ -247,7 +271,8 @@ def smooth(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> GraspMaps:
 
 def peaks(quality: np.ndarray, k: int, min_distance: int, threshold: float) -> list[tuple[int, int]]:
     """Up to ``k`` local maxima (row, col) of ``quality`` above ``threshold``, best first, pairwise at
-    least ``min_distance`` apart (Chebyshev distance, like scikit-image's ``peak_local_max``)."""
+    least ``min_distance`` apart (Chebyshev distance, like scikit-image's ``peak_local_max``). Maxima of equal
+    quality rank by position (row, then column), and of a plateau the first in that order is kept."""
     q = np.asarray(quality, np.float64)
     size = 2 * min_distance + 1
     is_max = (q == ndimage.maximum_filter(q, size=size, mode="nearest")) & (q > threshold)
@@ -274,16 +299,14 @@ class Detection:
 def decode(maps: GraspMaps, config: DecodeConfig = DecodeConfig()) -> list[Detection]:
     """Top-k grasp rectangles (input pixels) from raw network maps, best first."""
     s = smooth(maps, config)
+    q = quantise(s.quality, config.quality_step)
     half = maps.quality.shape[0] / 2.0
     out = []
-    for r, c in peaks(s.quality, config.k, config.min_distance, config.threshold):
-        theta = 0.5 * math.atan2(float(s.sin2[r, c]), float(s.cos2[r, c]))
-        w = max(float(s.width[r, c]) * half, 1.0)
+    for r, c in peaks(q, config.k, config.min_distance, config.threshold):
+        theta = float(quantise(0.5 * math.atan2(float(s.sin2[r, c]), float(s.cos2[r, c])), config.angle_step))
+        w = float(quantise(max(float(s.width[r, c]) * half, 1.0), config.width_step))
         out.append(
-            Detection(
-                GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)),
-                float(s.quality[r, c]),
-            )
+            Detection(GraspRect(float(r), float(c), theta, w, max(config.jaw_ratio * w, 1.0)), float(q[r, c]))
         )
     return out
 

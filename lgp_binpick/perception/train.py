@@ -4,8 +4,8 @@ Loss (Kumra et al. 2020): the sum over the four maps (quality, cos 2θ, sin 2θ,
 loss between prediction and the rasterised target. Adam. Each epoch sees every training sample once,
 freshly augmented (noise, dropout, 90-degree rotations and flips). Validation per epoch: the loss and the
 grasp-rectangle accuracy of the top-1 detection (IoU >= 0.25 with a labelled rectangle and angle within
-30 degrees). The checkpoint with the best validation accuracy is kept. bf16 autocast is used on CPUs
-with native bf16 support (AVX512-BF16 or AMX), float32 elsewhere.
+30 degrees). The checkpoint with the best validation accuracy is kept. float32 by default on a fixed
+number of threads (``TrainConfig.dtype``, ``threads``); bf16 autocast only when asked for.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from lgp_binpick.errors import InvalidInputError, LgpError
+from lgp_binpick.perception import check_torch_settings
 from lgp_binpick.perception.dataset import AugmentConfig, augment, load_dataset
 from lgp_binpick.perception.grconvnet import GRConvNet, GRConvNetConfig, save_checkpoint
 from lgp_binpick.perception.labels import GraspMaps, GraspRect, rasterise, rect_matches
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 
 def cpu_has_bf16() -> bool:
-    """Whether the CPU computes bf16 natively (AVX512-BF16 or AMX-BF16 in /proc/cpuinfo)."""
+    """Whether the CPU computes bf16 natively (AVX512-BF16 or AMX-BF16 in /proc/cpuinfo): only for a
+    warning where bf16 is asked for without it (it then runs emulated, slowly); it never chooses the dtype."""
     try:
         flags = Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -50,8 +52,9 @@ class TrainConfig:
         dropout: head dropout while training.
         val_fraction: share of the data held out for validation when no validation folder is given.
         seed: seed of the initial weights, the split, the shuffling and the augmentation.
-        bf16: "auto" (when the CPU supports it), "on" or "off".
-        threads: torch CPU threads.
+        dtype: number format of the passes, ``fp32`` (default) or ``bf16`` autocast
+            (:data:`~lgp_binpick.perception.grconvnet.DTYPES`; never chosen from the CPU).
+        threads: torch CPU threads [-].
         max_batches: stop each epoch after this many batches (0: the whole set; for quick tests).
         pos_weight: extra loss weight of the labelled (quality 1) pixels; 0 gives the authors' plain loss.
     """
@@ -63,7 +66,7 @@ class TrainConfig:
     dropout: float = 0.1
     val_fraction: float = 0.1
     seed: int = 0
-    bf16: str = "auto"
+    dtype: str = "fp32"
     threads: int = 1
     max_batches: int = 0
     pos_weight: float = 5.0
@@ -74,8 +77,7 @@ class TrainConfig:
             raise InvalidInputError(
                 f"epochs and batch_size must be >= 1 and lr > 0, got {self.epochs}, {self.batch_size}, {self.lr}"
             )
-        if self.bf16 not in ("auto", "on", "off"):
-            raise InvalidInputError(f"bf16 must be auto, on or off, got {self.bf16!r}")
+        check_torch_settings(self.threads, self.dtype)
 
 
 @dataclass(frozen=True)
@@ -98,14 +100,14 @@ class TrainResult:
     epochs: tuple[EpochStats, ...]
     best_val_accuracy: float
     seconds: float
-    bf16: bool
+    dtype: str
     config: TrainConfig
 
     def record(self) -> dict:
         return {
             "best_val_accuracy": self.best_val_accuracy,
             "seconds": round(self.seconds, 1),
-            "bf16": self.bf16,
+            "dtype": self.dtype,
             "epochs": [asdict(e) for e in self.epochs],
             "train_config": {k: v for k, v in asdict(self.config).items()},
         }
@@ -268,7 +270,9 @@ def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(
         opt, T_max=config.epochs * n_batches, eta_min=0.05 * config.lr
     )
-    bf16 = config.bf16 == "on" or (config.bf16 == "auto" and cpu_has_bf16())
+    bf16 = config.dtype == "bf16"
+    if bf16 and not cpu_has_bf16():
+        log.warning("dtype bf16 on a CPU without native bf16 (AVX512-BF16 or AMX): emulated, slow")
     stats: list[EpochStats] = []
     best, best_path = -1.0, None
     out = Path(out)
@@ -317,4 +321,4 @@ def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
                 **(extra or {}),
             }
             best_path = save_checkpoint(model.eval(), out, extra=rec)
-    return TrainResult(True, best_path, tuple(stats), best, time.perf_counter() - t_start, bf16, config)
+    return TrainResult(True, best_path, tuple(stats), best, time.perf_counter() - t_start, config.dtype, config)

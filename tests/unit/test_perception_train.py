@@ -26,7 +26,7 @@ def test_short_training_lowers_the_loss(tmp_path):
         lr=1e-2,
         val_fraction=0.2,
         seed=0,
-        bf16="off",
+        dtype="fp32",
         threads=1,
         augment=AugmentConfig(rotate=False),
     )
