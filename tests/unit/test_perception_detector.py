@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -192,3 +193,120 @@ def test_gripper_check_ranks_reachable_grasps_first(cell):
     assert checked.info["gripper"][0] == "" and checked.info["gripper"][1].startswith("pad")
     hs = surface_heights(img.depth, cam)
     assert [gripper_collision(g, hs, cam).free for g in checked.grasps] == [True, False]
+
+
+# ------------------------------------------------------------------------ the same grasps on any machine
+
+#: settled bins the thread test detects in: (cell, seed, objects); the table cell is seen through two windows
+_BINS = (("panda_dual", 0, 10), ("panda_dual", 1, 10), ("panda_dual", 2, 4), ("panda_dual_table", 0, 10))
+
+#: run in a fresh process: the shipped detector on the saved images with ``threads`` torch threads (the
+#: process itself set to the other count); prints each image's grasps and the thread counts seen
+_DETECT = """
+import json, sys
+import numpy as np, torch
+from lgp_binpick.camera import DepthImage
+from lgp_binpick.cell import load_cell
+from lgp_binpick.perception.detector import GraspDetector
+
+threads, own = int(sys.argv[2]), 3 - int(sys.argv[2])
+torch.set_num_threads(own)
+seen = []
+out = {}
+images = np.load(sys.argv[1])
+for key in images.files:
+    cell = load_cell(key.split(":")[0])
+    det = GraspDetector.from_checkpoint(cell, threads=threads)
+    det.model.register_forward_pre_hook(lambda m, x: seen.append(torch.get_num_threads()))
+    res = det.detect(DepthImage(images[key], cell.camera), k=30)
+    out[key] = [[g.position.tolist(), g.yaw, g.width, g.quality, list(g.pixel)] for g in res.grasps]
+    out[key + ":windows"] = res.info["window_of"]
+print(json.dumps({"grasps": out, "in_forward": sorted(set(seen)), "after": torch.get_num_threads(), "own": own}))
+"""
+
+
+def _bin_images(path: Path) -> Path:
+    """The depth images of :data:`_BINS` (settled in MuJoCo, cast by the cell's camera), saved to ``path``."""
+    from lgp_binpick.commands.grasp_sim import render_bin_sim
+    from lgp_binpick.problem import make_bin_problem
+
+    images = {f"{c}:{s}:{n}": render_bin_sim(make_bin_problem("centred", c, seed=s, n_objects=n)).depth
+              for c, s, n in _BINS}
+    np.savez(path, **images)
+    return path
+
+
+@pytest.mark.skipif(not shipped_checkpoint().is_file(), reason="no shipped checkpoint in this build")
+def test_fp32_grasps_are_the_same_on_one_and_two_threads(tmp_path):
+    """The shipped detector (fp32, the default) on one and on two torch threads, each in a process of its own
+    (torch's pool cannot be resized reliably in one process), finds the same grasps in the same order:
+    positions, yaw, width, quality, pixel and window, bit for bit. Each pass runs on the detector's threads
+    whatever the process's own count, which it gets back afterwards."""
+    images = _bin_images(tmp_path / "bins.npz")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("OMP_NUM_THREADS", None)
+    runs = {}
+    for threads in (1, 2):
+        p = subprocess.run([sys.executable, "-c", _DETECT, str(images), str(threads)], capture_output=True, text=True,
+                           env=env, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        runs[threads] = json.loads(p.stdout.strip().splitlines()[-1])
+        assert runs[threads]["in_forward"] == [threads]
+        assert runs[threads]["after"] == runs[threads]["own"]
+    one, two = runs[1]["grasps"], runs[2]["grasps"]
+    assert one == two
+    assert all(len(one[f"{c}:{s}:{n}"]) >= 3 for c, s, n in _BINS)  # real detections, not empty lists
+    assert set(one["panda_dual_table:0:10:windows"]) == {0, 1}  # both windows of the batched pass contribute
+
+
+def _network_maps(images: Path) -> list[GraspMaps]:
+    det = GraspDetector.from_checkpoint(load_cell("panda_dual"))
+    z = np.load(images)
+    return [det.detect(DepthImage(z[k], det.cell.camera)).maps for k in z.files if k.startswith("panda_dual:")]
+
+
+@pytest.mark.skipif(not shipped_checkpoint().is_file(), reason="no shipped checkpoint in this build")
+def test_decoded_grasps_ignore_last_bit_differences_in_the_maps(tmp_path):
+    """The shipped network's maps and the same maps with a relative error of 1e-6 (fp32 sums taken in another
+    order: another kernel, thread count or CPU) decode to the same detections; without the rounding
+    (steps 0) they do not, so the rounding is what keeps them."""
+    from lgp_binpick.perception.postprocess import DecodeConfig, decode
+
+    rng = np.random.default_rng(7)
+    exact = DecodeConfig(k=30, quality_step=0.0, angle_step=0.0, width_step=0.0)
+    differ = 0
+    for m in _network_maps(_bin_images(tmp_path / "bins.npz")):
+        noisy = GraspMaps(*(a * (1 + 1e-6 * rng.standard_normal(a.shape)).astype(np.float32)
+                            for a in (m.quality, m.cos2, m.sin2, m.width)))
+        dets = decode(m, DecodeConfig(k=30))
+        assert len(dets) >= 3 and dets == decode(noisy, DecodeConfig(k=30))
+        differ += decode(m, exact) != decode(noisy, exact)
+    assert differ >= 1
+
+
+def test_the_default_detector_is_fp32_and_never_asks_the_cpu(cell, monkeypatch):
+    """The default detector runs plain fp32 (its maps are the network's own fp32 output) without consulting
+    ``cpu_has_bf16``; bf16 runs only when asked for; other settings are refused, naming the valid ones."""
+    from lgp_binpick.errors import UnknownNameError
+    from lgp_binpick.perception import train
+
+    def asked():
+        raise AssertionError("the detector consulted cpu_has_bf16")
+
+    monkeypatch.setattr(train, "cpu_has_bf16", asked)
+    torch.manual_seed(0)
+    model = GRConvNet(GRConvNetConfig(channels=4, input_size=96)).eval()
+    det = GraspDetector(model, cell)
+    assert (det.dtype, det.threads) == ("fp32", 1)
+    depth = np.random.default_rng(0).uniform(0.9, 1.0, (cell.camera.height, cell.camera.width)).astype(np.float32)
+    x, _ = det.input_tensor(DepthImage(depth, cell.camera))
+    with torch.inference_mode():
+        want = model(x)[0][0, 0].numpy()
+    np.testing.assert_array_equal(det.predict_maps(x)[0].quality, want)
+    half = GraspDetector(model, cell, dtype="bf16").predict_maps(x)[0].quality
+    assert half.dtype == np.float32 and 0 < np.abs(half - want).max() < 0.1  # rounded to bf16, not fp32
+    with pytest.raises(UnknownNameError, match="unknown dtype 'auto'; valid dtypes: bf16, fp32"):
+        GraspDetector(model, cell, dtype="auto")
+    for bad in (0, -1, 1.5):
+        with pytest.raises(InvalidInputError, match="threads"):
+            GraspDetector(model, cell, threads=bad)
