@@ -101,7 +101,7 @@ class GraspDetector:
             more than 5 % (an area of the flat table) is seen through overlapping windows of that width
             (:meth:`BinCrop.windows`), one forward pass for all; each window keeps the grasps nearer its
             centre than any other's, and the best ``k`` of all are returned. ``crop`` is then the first.
-        dtype: number format of the forward pass (:data:`~lgp_binpick.perception.grconvnet.DTYPES`): ``fp32``
+        dtype: number format of the forward pass (:data:`~lgp_binpick.perception.DTYPES`): ``fp32``
             by default; ``bf16`` autocast only when asked for (faster on CPUs that compute bf16 natively,
             AVX512-BF16 or AMX; its quality maps differ from fp32's by up to about 0.04, so its grasps
             differ too). Never chosen from the CPU: before this option, CPUs with native bf16 ran bf16.

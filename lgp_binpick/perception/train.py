@@ -53,7 +53,7 @@ class TrainConfig:
         val_fraction: share of the data held out for validation when no validation folder is given.
         seed: seed of the initial weights, the split, the shuffling and the augmentation.
         dtype: number format of the passes, ``fp32`` (default) or ``bf16`` autocast
-            (:data:`~lgp_binpick.perception.grconvnet.DTYPES`; never chosen from the CPU).
+            (:data:`~lgp_binpick.perception.DTYPES`; never chosen from the CPU).
         threads: torch CPU threads [-].
         max_batches: stop each epoch after this many batches (0: the whole set; for quick tests).
         pos_weight: extra loss weight of the labelled (quality 1) pixels; 0 gives the authors' plain loss.
