@@ -152,12 +152,12 @@ def top1_accuracy(
 
 
 def predict(
-    model: GRConvNet, depths: np.ndarray, batch_size: int = 32, bf16: bool = False
+    model: GRConvNet, depths: np.ndarray, batch_size: int = 32, dtype: str = "fp32"
 ) -> tuple[list[GraspMaps], float]:
     """Raw maps for depth crops (N, S, S) [m], and the mean loss-free forward time per image [s]."""
     model.eval()
     out, t = [], 0.0
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype == "bf16"):
         for i in range(0, len(depths), batch_size):
             x = torch.from_numpy(np.stack([normalise_depth(d)[None] for d in depths[i : i + batch_size]]))
             t0 = time.perf_counter()
@@ -168,10 +168,10 @@ def predict(
 
 
 def evaluate_split(
-    model: GRConvNet, depths: np.ndarray, rects: list[list[GraspRect]], bf16: bool
+    model: GRConvNet, depths: np.ndarray, rects: list[list[GraspRect]], dtype: str = "fp32"
 ) -> tuple[float, float]:
     """Validation loss and top-1 grasp accuracy."""
-    maps, _ = predict(model, depths, bf16=bf16)
+    maps, _ = predict(model, depths, dtype=dtype)
     s = depths.shape[1]
     losses = []
     for m, r in zip(maps, rects, strict=True):
@@ -301,7 +301,7 @@ def _train(data, out, config, val_data, progress, extra, init) -> TrainResult:
             sched.step()
             losses.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
-        vl, va = evaluate_split(model, vd, vr, bf16)
+        vl, va = evaluate_split(model, vd, vr, config.dtype)
         st = EpochStats(epoch, float(np.mean(losses)), vl, va, time.perf_counter() - t0)
         stats.append(st)
         msg = f"epoch {epoch}: train loss {st.train_loss:.4f}, val loss {vl:.4f}, val grasp accuracy {va:.3f} ({st.seconds:.0f} s)"
