@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from lgp_binpick.errors import UnknownNameError
+    from lgp_binpick.errors import InvalidInputError, UnknownNameError
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
     from lgp_binpick.problem import check_seed
     from lgp_binpick.problem_sizes import load_sized_problem
@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.seed, "--seed")
     config = PipelineConfig(policy=args.policy, grasps=args.grasps, executor="mujoco", threads=args.threads, dtype=args.dtype)
     out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"--out {out} is a file, not a folder: name a folder (it is made if missing)")
     out.mkdir(parents=True, exist_ok=True)
     problem = load_sized_problem(args.problem, args.seed, args.cell, None, args.n_objects)
     print(f"demo: {problem.name} on {problem.cell.name}, {len(problem.objects)} objects, policy {args.policy}; settling the bin...",

@@ -71,12 +71,14 @@ def test_bad_episode_options_are_one_line_errors(capsys, tmp_path, argv, names):
     assert not out.exists()  # refused before the folder was made
 
 
-def test_experiment_out_naming_a_file_is_refused(capsys, tmp_path):
+def test_out_naming_a_file_is_refused(capsys, tmp_path):
     f = tmp_path / "results"
     f.write_text("mine")
     for out in (f, f / "sub"):  # the file itself, or a folder under it
         line = _one_line_error(capsys, [*TINY, "--bins", "1", "--trials", "1", "--out", str(out)])
         assert str(out) in line and ("is a file" in line or "cannot make the folder" in line)
+    line = _one_line_error(capsys, ["demo", "--n-objects", "2", "--out", str(f)])
+    assert str(f) in line and "is a file" in line
     assert f.read_text() == "mine"
 
 
