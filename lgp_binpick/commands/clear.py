@@ -42,7 +42,9 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     fields = dict(pipeline)
     fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
     return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1), dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)), **fields)
+                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1),
+                          dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)),
+                          **fields)
 
 
 def register(subparsers) -> None:
