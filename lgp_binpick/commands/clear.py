@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     d["seed"] = args.seed
     d["trial"] = args.trial
     d["variants"] = args.policy.split("/")[1:]
+    d["threads"], d["dtype"] = config.threads, config.dtype  # the detector's torch settings
     if args.json:
         print(json.dumps(d, indent=1))
     else:

@@ -827,6 +827,7 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
             "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
             "tilt_grasps": bool(getattr(args, "tilt_grasps", False)),
+            "threads": getattr(args, "threads", 1), "dtype": getattr(args, "dtype", "fp32"),
             "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
             "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
             "wall_s": round(wall, 1), "resumed_episodes": resumed}

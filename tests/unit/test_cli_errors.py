@@ -102,6 +102,7 @@ def test_a_fresh_experiment_refuses_an_earlier_runs_folder_and_force_clears_it(c
     assert len((out / JOURNAL).read_text().splitlines()) == 1
     res = json.loads((out / "results.json").read_text())
     assert res["meta"]["trials"] == 1 and res["policies"]["kinematic"]["episodes"] == 1
+    assert (res["meta"]["threads"], res["meta"]["dtype"]) == (1, "fp32")
     assert set(OUTPUTS) >= {p.name for p in out.iterdir()} - {"notes.txt"}
     # --resume and --force together contradict each other
     line = _one_line_error(capsys, [*TINY, "--bins", "1", "--trials", "1", "--out", str(out), "--force", "--resume"])
