@@ -480,10 +480,11 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
 
 
 def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
-    """Centred bin 4, trial 1, the quality policy: the detector's grasps leave a round with nothing to execute
-    (the network scores the wrench left in the bin near zero). With ``segment_fallback`` the rounds before
-    are the same; that round proposes principal-axis grasps instead of idling, and one of them picks an
-    object (the simulator's verdict), so the episode picks more."""
+    """The quality policy on centred bins: in an episode where the detector's grasps leave a round with
+    nothing to execute (the network scores what is left near zero), ``segment_fallback`` leaves the rounds
+    before it as they were and proposes principal-axis grasps in that round instead of idling; in the first
+    such episode in which one of them picks an object (the simulator's verdict) the episode picks more.
+    (The bin is searched, not named: which episode shows it moves with the detector's numbers.)"""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     from lgp_binpick.commands.experiment import episode_seed
@@ -492,24 +493,35 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
-    def episode(fallback: bool):
+    def episode(b: int, fallback: bool):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback)
-        pipe = Pipeline(load_sized_problem("centred", 4), cfg, seed=episode_seed(4, 1))
+        pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 1))
         return pipe, pipe.run()
 
-    (_, base), (pipe, fb) = episode(False), episode(True)
-    assert all(r.segment_grasps == 0 for r in base.rounds_detail)
-    first = next(r.index for r in fb.rounds_detail if r.segment_grasps)
-    assert [(r.status, r.arms, r.success) for r in fb.rounds_detail[:first]] == \
-        [(r.status, r.arms, r.success) for r in base.rounds_detail[:first]]
-    assert base.rounds_detail[first].status == "no_grasp"
-    # the executed rounds' plans in order: a successful pick with a principal-axis grasp (quality 0.1)
-    executed = [r for r in fb.rounds_detail if r.status == "executed"]
-    assert len(executed) == len(pipe.plans)
-    wins = [(r.index, k) for r, plan in zip(executed, pipe.plans, strict=True) if r.segment_grasps
-            for k, ok in zip(r.arms, r.success, strict=True) if ok and plan.action.grasps[k].quality == pytest.approx(0.1)]
-    assert wins
-    assert fb.picked > base.picked
+    acted = 0
+    for b in range(10):  # trial 1; bin 3 showed it at the commit that made the fp32 detector the default
+        _, base = episode(b, False)
+        assert all(r.segment_grasps == 0 for r in base.rounds_detail)
+        if base.picked == base.objects or not any(r.status == "no_grasp" for r in base.rounds_detail):
+            continue
+        pipe, fb = episode(b, True)
+        first = next((r.index for r in fb.rounds_detail if r.segment_grasps), None)
+        if first is None:
+            continue
+        acted += 1
+        assert [(r.status, r.arms, r.success) for r in fb.rounds_detail[:first]] == \
+            [(r.status, r.arms, r.success) for r in base.rounds_detail[:first]]
+        assert base.rounds_detail[first].status == "no_grasp"
+        # the executed rounds' plans in order: a successful pick with a principal-axis grasp (quality 0.1)
+        executed = [r for r in fb.rounds_detail if r.status == "executed"]
+        assert len(executed) == len(pipe.plans)
+        wins = [(r.index, k) for r, plan in zip(executed, pipe.plans, strict=True) if r.segment_grasps
+                for k, ok in zip(r.arms, r.success, strict=True) if ok and plan.action.grasps[k].quality == pytest.approx(0.1)]
+        if wins:
+            assert fb.picked > base.picked
+            break
+    else:
+        pytest.fail(f"no centred episode (bins 0-9, trial 1) picked with a principal-axis grasp ({acted} used the fallback)")
 
 
 def test_floor_between_keeps_two_arms_off_one_object():
