@@ -797,14 +797,13 @@ def test_carried_object_capsule_option():
 
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
 def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
-    """Four arms in two waves, bin 27 of the four-arm experiment (trial 0). Without a second look, arm 2 of
+    """Four arms in two waves, a bin of the four-arm experiment (trial 0). Without a second look, an arm of
     the second wave comes down where its object lay before the first wave's pick moved it, and the simulator
     sees that pick fail (the fingers close on nothing). With it, the bin is observed again before the
-    second wave sets out, arm 2's grasp is replaced by one from the new image, its fingers close on the
-    object it is aimed at and lift it, and the other three picks succeed (with MuJoCo 4.1 the lifted wrench
-    is then lost in the transfer, the four-arm bins' commonest failure; with earlier versions every pick
-    succeeded). The executed plan joins the first wave's segments with the re-planned rest; the settings
-    are validated."""
+    second wave sets out, that arm's grasp is replaced by one from the new image, its fingers close on the
+    object it is aimed at and lift it, and the other three picks succeed. The executed plan joins the first
+    wave's segments with the re-planned rest; the settings are validated. (The bin is the first of a short
+    list that shows the case: bin 27, arm 2, until the fp32 detector became the default; bin 22 since.)"""
     from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
@@ -815,25 +814,32 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
 
     with pytest.raises(InvalidInputError, match="look_radius"):
         PipelineConfig(look_radius=0.0)
-    p = load_sized_problem("four_arm", 27)
-    out = {}
-    for look in (False, True):
+    def one_round(b: int, look: bool):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
                              carry_from_image=True, second_look=look, action_space=ActionSpaceConfig(stagger=True))
-        pipe = Pipeline(p, cfg, seed=episode_seed(27, 0))
-        out[look] = (pipe.run().rounds_detail[0], pipe.plans[0])
-    (r0, plan0), (r1, plan1) = out[False], out[True]
+        pipe = Pipeline(load_sized_problem("four_arm", b), cfg, seed=episode_seed(b, 0))
+        return pipe.run().rounds_detail[0], pipe.plans[0] if pipe.plans else None
+
+    for b in (22, 27):
+        r0, plan0 = one_round(b, False)
+        late = [j for j, d in enumerate(r0.delays) if d and r0.failure and r0.failure[j] == "closed_empty"]
+        if r0.status == "executed" and len(r0.arms) == 4 and late:
+            break
+    else:
+        pytest.fail("no four-arm bin of (22, 27) has a second-wave pick that closes on nothing")
+    r1, plan1 = one_round(b, True)
     assert r0.arms == r1.arms == (0, 1, 2, 3) and r0.delays == r1.delays and len(set(r0.delays)) == 2
-    i = r0.arms.index(2)
+    i = late[0]
+    arm = r0.arms[i]
     assert not r0.looked and r0.revised == () and not r0.lifted[i] and r0.failure[i] == "closed_empty"
-    assert r1.looked and 2 in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d}
+    assert r1.looked and arm in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d}
     assert r1.lifted[i] and r1.aimed_at[i] is not None and r1.closed_on[i] == (r1.aimed_at[i],)
-    assert all(ok for k, ok in zip(r1.arms, r1.success, strict=True) if k != 2)
+    assert all(ok for k, ok in zip(r1.arms, r1.success, strict=True) if k != arm)
     D = max(r1.delays)
     assert len(plan1.segments) == len(plan0.segments)
     assert all(a.phase == b.phase and np.array_equal(a.trajectory.q, b.trajectory.q)
                for a, b in zip(plan1.segments[:D], plan0.segments[:D], strict=True))
-    assert not np.allclose(plan1.action.grasps[2].position, plan0.action.grasps[2].position)
+    assert not np.allclose(plan1.action.grasps[arm].position, plan0.action.grasps[arm].position)
     assert r1.revise_ms > 0 and r1.cycle_ms == pytest.approx(r1.task_ms + r1.motion_ms + r1.revise_ms)
 
 
