@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 from lgp_binpick.seeds import episode_seed
 
@@ -23,6 +24,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")
     p.add_argument("--tilt-grasps", action="store_true",
                    help="detector grasps on tilted flat surfaces approach along the surface normal (default: top-down)")
+    add_torch_arguments(p)
 
 
 def load_episode_problem(args: argparse.Namespace, seed: int):
@@ -41,7 +43,9 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     fields = dict(pipeline)
     fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
     return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, action_space=ActionSpaceConfig(**dict(action_space)), **fields)
+                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1),
+                          dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)),
+                          **fields)
 
 
 def register(subparsers) -> None:
@@ -74,10 +78,13 @@ def save_episode_motion(path, pipe, args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from lgp_binpick.problem import check_seed
     from lgp_binpick.task import make_policy
 
-    config = config_from_args(args, args.policy)  # fail early on an unknown variant ...
+    config = config_from_args(args, args.policy)  # fail early on an unknown variant or a bad setting ...
     make_policy(config.policy)  # ... or policy name, listing the valid ones
+    check_seed(args.seed, "--seed")
+    check_seed(args.trial, "--trial")
     problem = load_episode_problem(args, args.seed)
     bar = None
     if not args.no_progress:
@@ -102,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     d["seed"] = args.seed
     d["trial"] = args.trial
     d["variants"] = args.policy.split("/")[1:]
+    d["threads"], d["dtype"] = config.threads, config.dtype  # the detector's torch settings
     if args.json:
         print(json.dumps(d, indent=1))
     else:

@@ -513,11 +513,11 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
 
 
 def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
-    """Centred bins, the quality policy: the detector's grasps can leave a round with nothing to execute (the
-    network scores an object left in the bin near zero). With ``segment_fallback`` the rounds before the first
-    such round are the same as without it; that round proposes principal-axis grasps instead of idling. The
-    episodes are searched (bin 4, trial 1 first), not pinned: in some of them a principal-axis grasp picks an
-    object (the simulator's verdict) and the episode picks more than without the fallback."""
+    """The quality policy on centred bins: in an episode where the detector's grasps leave a round with
+    nothing to execute (the network scores what is left near zero), ``segment_fallback`` leaves the rounds
+    before it as they were and proposes principal-axis grasps in that round instead of idling; in the first
+    such episode in which one of them picks an object (the simulator's verdict) the episode picks more.
+    (The bin is searched, not named: which episode shows it moves with the detector's numbers.)"""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     from lgp_binpick.commands.experiment import episode_seed
@@ -526,33 +526,34 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
-    def episode(b: int, trial: int, fallback: bool):
+    def episode(b: int, fallback: bool):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback)
-        pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, trial))
+        pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 1))
         return pipe, pipe.run()
 
-    acted = gained = 0
-    for b, trial in ((4, 1), (4, 0), (1, 1), (6, 0), (7, 1)):
-        pipe, fb = episode(b, trial, True)
+    acted = 0
+    for b in range(10):  # trial 1; bin 3 showed it at the commit that made the fp32 detector the default
+        _, base = episode(b, False)
+        assert all(r.segment_grasps == 0 for r in base.rounds_detail)
+        if base.picked == base.objects or not any(r.status == "no_grasp" for r in base.rounds_detail):
+            continue
+        pipe, fb = episode(b, True)
         first = next((r.index for r in fb.rounds_detail if r.segment_grasps), None)
         if first is None:
             continue
         acted += 1
-        _, base = episode(b, trial, False)
-        assert all(r.segment_grasps == 0 for r in base.rounds_detail)
         assert [(r.status, r.arms, r.success) for r in fb.rounds_detail[:first]] == \
             [(r.status, r.arms, r.success) for r in base.rounds_detail[:first]]
-        assert base.rounds_detail[first].status == "no_grasp"  # the fallback acted where the detector left it idle
+        assert base.rounds_detail[first].status == "no_grasp"
+        # the executed rounds' plans in order: a successful pick with a principal-axis grasp (quality 0.1)
         executed = [r for r in fb.rounds_detail if r.status == "executed"]
         assert len(executed) == len(pipe.plans)
-        # a successful pick with a principal-axis grasp (quality 0.1)
         wins = [(r.index, k) for r, plan in zip(executed, pipe.plans, strict=True) if r.segment_grasps
                 for k, ok in zip(r.arms, r.success, strict=True) if ok and plan.action.grasps[k].quality == pytest.approx(0.1)]
-        gained += bool(wins) and fb.picked > base.picked
-        if gained:
+        if wins and fb.picked > base.picked:
             break
-    assert acted, "no searched episode had a round the detector left idle: the premise of this test"
-    assert gained, "the fallback's grasps picked nothing more in any searched episode"
+    else:
+        pytest.fail(f"no centred episode (bins 0-9, trial 1) picked more with a principal-axis grasp ({acted} used the fallback)")
 
 
 def test_floor_between_keeps_two_arms_off_one_object():
@@ -830,14 +831,13 @@ def test_carried_object_capsule_option():
 
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
 def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
-    """Four arms in two waves, bin 27 of the four-arm experiment (trial 0). Without a second look, arm 2 of
+    """Four arms in two waves, a bin of the four-arm experiment (trial 0). Without a second look, an arm of
     the second wave comes down where its object lay before the first wave's pick moved it, and the simulator
     sees that pick fail (the fingers close on nothing). With it, the bin is observed again before the
-    second wave sets out, arm 2's grasp is replaced by one from the new image, its fingers close on the
-    object it is aimed at and lift it, and the other three picks succeed (with MuJoCo 4.1 the lifted wrench
-    is then lost in the transfer, the four-arm bins' commonest failure; with earlier versions every pick
-    succeeded). The executed plan joins the first wave's segments with the re-planned rest; the settings
-    are validated."""
+    second wave sets out, that arm's grasp is replaced by one from the new image, its fingers close on the
+    object it is aimed at and lift it, and the other three picks succeed. The executed plan joins the first
+    wave's segments with the re-planned rest; the settings are validated. (The bin is the first of a short
+    list that shows the case: bin 27, arm 2, until the fp32 detector became the default; bin 22 since.)"""
     from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
@@ -848,25 +848,32 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
 
     with pytest.raises(InvalidInputError, match="look_radius"):
         PipelineConfig(look_radius=0.0)
-    p = load_sized_problem("four_arm", 27)
-    out = {}
-    for look in (False, True):
+    def one_round(b: int, look: bool):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
                              carry_from_image=True, second_look=look, action_space=ActionSpaceConfig(stagger=True))
-        pipe = Pipeline(p, cfg, seed=episode_seed(27, 0))
-        out[look] = (pipe.run().rounds_detail[0], pipe.plans[0])
-    (r0, plan0), (r1, plan1) = out[False], out[True]
+        pipe = Pipeline(load_sized_problem("four_arm", b), cfg, seed=episode_seed(b, 0))
+        return pipe.run().rounds_detail[0], pipe.plans[0] if pipe.plans else None
+
+    for b in (22, 27):
+        r0, plan0 = one_round(b, False)
+        late = [j for j, d in enumerate(r0.delays) if d and r0.failure and r0.failure[j] == "closed_empty"]
+        if r0.status == "executed" and len(r0.arms) == 4 and late:
+            break
+    else:
+        pytest.fail("no four-arm bin of (22, 27) has a second-wave pick that closes on nothing")
+    r1, plan1 = one_round(b, True)
     assert r0.arms == r1.arms == (0, 1, 2, 3) and r0.delays == r1.delays and len(set(r0.delays)) == 2
-    i = r0.arms.index(2)
+    i = late[0]
+    arm = r0.arms[i]
     assert not r0.looked and r0.revised == () and not r0.lifted[i] and r0.failure[i] == "closed_empty"
-    assert r1.looked and 2 in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d}
+    assert r1.looked and arm in r1.revised and set(r1.revised) <= {k for k, d in zip(r1.arms, r1.delays, strict=True) if d}
     assert r1.lifted[i] and r1.aimed_at[i] is not None and r1.closed_on[i] == (r1.aimed_at[i],)
-    assert all(ok for k, ok in zip(r1.arms, r1.success, strict=True) if k != 2)
+    assert all(ok for k, ok in zip(r1.arms, r1.success, strict=True) if k != arm)
     D = max(r1.delays)
     assert len(plan1.segments) == len(plan0.segments)
     assert all(a.phase == b.phase and np.array_equal(a.trajectory.q, b.trajectory.q)
                for a, b in zip(plan1.segments[:D], plan0.segments[:D], strict=True))
-    assert not np.allclose(plan1.action.grasps[2].position, plan0.action.grasps[2].position)
+    assert not np.allclose(plan1.action.grasps[arm].position, plan0.action.grasps[arm].position)
     assert r1.revise_ms > 0 and r1.cycle_ms == pytest.approx(r1.task_ms + r1.motion_ms + r1.revise_ms)
 
 
