@@ -208,9 +208,14 @@ _WORKCELLS: dict = {}
 #: The journal of the episodes an experiment has finished, under its ``--out`` (``--resume`` reads it).
 JOURNAL = "episodes.partial.jsonl"
 
+#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`):
+#: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
+FINGERPRINTS = "fingerprints.txt"
+
 #: the files an experiment writes under its ``--out`` (:func:`write_results`, :func:`plot`, the journal): a
 #: fresh run refuses a folder that holds any of them, or clears them with ``--force``
-OUTPUTS = ("results.json", "episodes.json", "table.md", "picks.png", "robot_usage.png", "cycle_ms.png", JOURNAL)
+OUTPUTS = ("results.json", "episodes.json", FINGERPRINTS, "table.md", "picks.png", "robot_usage.png",
+           "cycle_ms.png", JOURNAL)
 
 
 class ExperimentInterrupted(KeyboardInterrupt):
@@ -891,9 +896,6 @@ def baseline_key(key: str, ref: str, keys) -> str | None:
     return like if like in keys else (ref if ref in keys else None)
 
 
-#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`):
-#: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
-FINGERPRINTS = "fingerprints.txt"
 
 
 def fingerprints(eps: list[dict]) -> str:

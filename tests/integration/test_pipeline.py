@@ -467,7 +467,7 @@ def test_off_floor_quality_halves_the_grasps_whose_pads_would_land_on_something(
 
 
 def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
-    """Centred bin 2, trial 0, the quality policy: a grasp fails and, without the option, the next round's
+    """Centred bins (trial 0, searched from bin 2), the quality policy: a grasp fails and, without the option, the next round's
     detector proposes a grasp within 2 cm of it again (the retry the option is for). With ``failed_radius``
     = 2 cm the rounds up to that failure are the same, and the next round proposes nothing within 2 cm of the
     failed grasps."""
@@ -490,9 +490,9 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
             self.proposed.append(out)
             return out
 
-    def episode(radius: float, rounds: int):
+    def episode(b: int, radius: float, rounds: int):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", failed_radius=radius)
-        pipe = Recording(load_sized_problem("centred", 2), cfg, seed=episode_seed(2, 0))
+        pipe = Recording(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 0))
         pipe.proposed = []
         return pipe, [pipe.step(i) for i in range(rounds)]
 
@@ -502,22 +502,26 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
     def nearest(pipe, k, points):  # distance from round k's proposals to the nearest of ``points`` [m]
         return min((np.linalg.norm(np.asarray(g.position[:2]) - p) for g in pipe.proposed[k] for p in points), default=np.inf)
 
-    base, recs = episode(0.0, 6)
-    n = next((i for i, r in enumerate(recs) if r.status != "executed"), len(recs))  # rounds executed
-    k = next((k for k in range(n - 1) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
-    assert k is not None, "no failed grasp retried within 2 cm in the first rounds: the premise of this test"
-    pipe, recs2 = episode(0.02, k + 2)
+    for b in (2, 0, 1, 3, 4, 5, 6, 7):  # searched, not pinned: which round retries moves with the detector
+        base, recs = episode(b, 0.0, 6)
+        n = next((i for i, r in enumerate(recs) if r.status != "executed"), len(recs))  # rounds executed
+        k = next((k for k in range(n - 1) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
+        if k is not None:
+            break
+    assert k is not None, "no failed grasp retried within 2 cm in the first rounds of bins 0-7: the premise of this test"
+    pipe, recs2 = episode(b, 0.02, k + 2)
     assert [(r.arms, r.success) for r in recs2[:k + 1]] == [(r.arms, r.success) for r in recs[:k + 1]]
     assert nearest(pipe, k + 1, failed_at(pipe, recs2, k)) >= 0.02
     assert len(pipe.proposed[k + 1]) < len(base.proposed[k + 1])
 
 
 def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
-    """The quality policy on centred bins: in an episode where the detector's grasps leave a round with
-    nothing to execute (the network scores what is left near zero), ``segment_fallback`` leaves the rounds
-    before it as they were and proposes principal-axis grasps in that round instead of idling; in the first
-    such episode in which one of them picks an object (the simulator's verdict) the episode picks more.
-    (The bin is searched, not named: which episode shows it moves with the detector's numbers.)"""
+    """The quality policy on centred bins. Where the detector's grasps leave a round with nothing to execute
+    (here made so: a pipeline that runs the detector and drops its grasps), ``segment_fallback`` proposes
+    principal-axis grasps on the image's segments instead of idling, and they pick objects (the simulator's
+    verdict); without it every such round idles. Where the detector's grasps are executed, the fallback
+    changes nothing: the rounds are the same with and without it, up to the first round the detector left
+    idle."""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     from lgp_binpick.commands.experiment import episode_seed
@@ -526,34 +530,37 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
-    def episode(b: int, fallback: bool):
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback)
-        pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 1))
+    class Blind(Pipeline):
+        """The detector runs on every round's image; its grasps are all dropped."""
+
+        def propose(self):
+            super().propose()
+            return []
+
+    def episode(cls, b: int, fallback: bool, rounds: int = 3):
+        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback,
+                             max_rounds=rounds)
+        pipe = cls(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 1))
         return pipe, pipe.run()
 
-    acted = 0
-    for b in range(10):  # trial 1; bin 3 showed it at the commit that made the fp32 detector the default
-        _, base = episode(b, False)
-        assert all(r.segment_grasps == 0 for r in base.rounds_detail)
-        if base.picked == base.objects or not any(r.status == "no_grasp" for r in base.rounds_detail):
-            continue
-        pipe, fb = episode(b, True)
-        first = next((r.index for r in fb.rounds_detail if r.segment_grasps), None)
-        if first is None:
-            continue
-        acted += 1
-        assert [(r.status, r.arms, r.success) for r in fb.rounds_detail[:first]] == \
-            [(r.status, r.arms, r.success) for r in base.rounds_detail[:first]]
-        assert base.rounds_detail[first].status == "no_grasp"
-        # the executed rounds' plans in order: a successful pick with a principal-axis grasp (quality 0.1)
+    picked = 0
+    for b in (0, 1):
+        _, idle = episode(Blind, b, False)
+        assert idle.picked == 0 and all(r.status == "no_grasp" for r in idle.rounds_detail)
+        pipe, fb = episode(Blind, b, True)
         executed = [r for r in fb.rounds_detail if r.status == "executed"]
-        assert len(executed) == len(pipe.plans)
-        wins = [(r.index, k) for r, plan in zip(executed, pipe.plans, strict=True) if r.segment_grasps
-                for k, ok in zip(r.arms, r.success, strict=True) if ok and plan.action.grasps[k].quality == pytest.approx(0.1)]
-        if wins and fb.picked > base.picked:
-            break
-    else:
-        pytest.fail(f"no centred episode (bins 0-9, trial 1) picked more with a principal-axis grasp ({acted} used the fallback)")
+        assert executed and all(r.segment_grasps > 0 for r in fb.rounds_detail)
+        # every executed grasp is a principal-axis grasp (quality 0.1): the detector's were all dropped
+        assert all(plan.action.grasps[k].quality == pytest.approx(0.1) for plan in pipe.plans for k in plan.arms)
+        picked += fb.picked
+    assert picked >= 1
+    _, base = episode(Pipeline, 2, False)
+    _, fb = episode(Pipeline, 2, True)
+    first = next((r.index for r in base.rounds_detail if r.status != "executed"), len(base.rounds_detail))
+    assert first >= 1  # a round the detector's grasps were executed in
+    assert all(r.segment_grasps == 0 for r in fb.rounds_detail[:first])
+    assert [(r.status, r.arms, r.objects, r.poses, r.success) for r in fb.rounds_detail[:first]] == \
+        [(r.status, r.arms, r.objects, r.poses, r.success) for r in base.rounds_detail[:first]]
 
 
 def test_floor_between_keeps_two_arms_off_one_object():

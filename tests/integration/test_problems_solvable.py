@@ -14,14 +14,17 @@ from lgp_binpick.sim.settle import settle
 from lgp_binpick.workcell import Workcell
 
 SEEDS = range(50)
+#: the seeds in parts, so that the suite's workers (pytest -n) share them
+PARTS = 2
 
 
+@pytest.mark.parametrize("part", range(PARTS))
 @pytest.mark.parametrize("name", ["centred", "excentred", "four_arm"])
-def test_every_spawned_object_is_graspable_where_placed_and_once_settled(name, loop_arms):
+def test_every_spawned_object_is_graspable_where_placed_and_once_settled(name, part, loop_arms):
     workcell = Workcell.load(load_problem(name, 0).cell)
     checker = planning_checker(workcell)
     ungraspable, outside = [], []
-    for seed in SEEDS:
+    for seed in SEEDS[part::PARTS]:
         placed = load_problem(name, seed)
         res = settle(placed)  # as the MuJoCo world settles it
         if seed < 3:  # the settled state the generator judged is the one the world starts from
