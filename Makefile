@@ -21,13 +21,14 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/lgp-binpick demo
 
-# pytest's exit code 5 (no tests collected) is not a failure of the suite.
+# pytest's exit code 5 (no tests collected) is not a failure of the suite. Two workers (pytest-xdist): the
+# machines have two cores, and every test is independent of the others' order.
 test: $(STAMP)
-	$(PY) -m pytest -q tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q -n 2 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The unit tests alone (tests/unit): no whole episodes, no examples.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q -n 2 tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The API reference from the docstrings (pdoc, the extra lgp-binpick[docs]), offline, into build/docs/.
 DOCS_STAMP := $(VENV)/.docs-installed
