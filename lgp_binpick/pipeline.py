@@ -58,8 +58,9 @@ log = logging.getLogger(__name__)
 GRASP_SOURCES = ("oracle", "detector")
 #: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides;
 #: ``optimised``: ``sampling``, then the sampled segments refined by the CasADi optimiser
-#: (:mod:`lgp_binpick.pipeline_optimise`)
-PLANNERS = ("sampling", "linear", "optimised")
+#: (:mod:`lgp_binpick.pipeline_optimise`); ``round``: ``sampling``, then the whole round optimised as one
+#: time-optimal NLP of all active arms, the sampling plan its fallback (:mod:`lgp_binpick.pipeline_round`)
+PLANNERS = ("sampling", "linear", "optimised", "round")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
 #: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
@@ -80,7 +81,9 @@ class PipelineConfig:
         planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide),
             ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
             optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
-            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
+            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`) or ``round`` (``sampling``, then the
+            whole round one time-optimal NLP of all active arms, checked densely, the sampling plan where it
+            fails: :mod:`lgp_binpick.pipeline_round`).
         sampling_time: time limit of one OMPL query [s].
         sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
             ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
@@ -1230,12 +1233,12 @@ class Pipeline:
 
             for a, b in itertools.combinations(range(self.workcell.n_arms), 2):
                 pair_checker(self.checker, a, b)
-        if self.config.planner == "sampling":
+        if self.config.planner in ("sampling", "round"):
             import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
         sampler = None
-        if self.config.planner in ("sampling", "optimised"):
+        if self.config.planner in ("sampling", "optimised", "round"):
             from lgp_binpick.motion.sampling import SamplingPlanner
 
             sampler = SamplingPlanner(self.workcell, self.checker)
@@ -1250,6 +1253,10 @@ class Pipeline:
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 
             return OptimisingRoundPlanner(self.workcell, self.checker, linear).plan
+        if self.config.planner == "round":
+            from lgp_binpick.pipeline_round import OptimisedRoundPlanner
+
+            return OptimisedRoundPlanner(self.workcell, self.checker, linear).plan
         return linear.plan
 
     def propose(self) -> list[Grasp]:

@@ -1,0 +1,479 @@
+"""The round optimiser: one time-optimal CasADi NLP for all active arms over a whole pick round.
+
+A pick round of the arms ``A`` visits, per arm, the IK waypoints of its joint action (Eq. 1's skeleton,
+:data:`~lgp_binpick.types.PICK_PHASES`)::
+
+    start -> pre-grasp -> grasp | close | -> lift -> drop | open | -> end
+
+The arms pass the pre-grasp and lift waypoints **at speed** (position and velocity continuous across the
+phase boundary) and stop only where the gripper closes (grasp) or opens (drop), and at the end. The holds
+(``close_hold``, ``open_hold`` [s]) are fixed; the five moving phases ``approach, descend, lift, transfer,
+retreat`` each have one duration ``T_p`` [s] shared by all active arms (the executor runs a round segment by
+segment, every segment moving all of the round's arms).
+
+**Transcription.** Phase ``p`` has ``N_p`` intervals of length ``h_p = T_p / N_p``; the state at a knot is
+``(q, v)`` of all active arms and the acceleration ``a`` is constant over an interval (a double integrator,
+integrated exactly)::
+
+    q_{i+1} = q_i + h v_i + h^2 a_i / 2,    v_{i+1} = v_i + h a_i,
+
+so the velocity is piecewise linear and the limits at the knots hold everywhere (``|v| <= s_p v_max`` at
+knots, ``|a| <= s_p a_max`` per interval, ``s_p`` the phase's limit scale); the position between knots is a
+parabola, bounded at the knots (its excursion inside an interval is checked densely after the solve).
+The trajectory the executor gets is this piecewise-quadratic motion itself, sampled every ``sample_dt``:
+**the NLP's own timing is used, no TOPPRA retiming** (TOPPRA retimes along a fixed path rest-to-rest; here the
+path and its timing are optimised together and the limits already hold exactly).
+
+**Objective.** ``sum_p T_p + w sum_i h_i |a_i / a_max|^2`` (round time plus a small smoothness term,
+``smoothness`` = ``w``).
+
+**Named constraints** (``round/<arm>/<name>``, reported on failure with their violation):
+
+* ``dynamics/<phase>``: the double-integrator equations above;
+* ``start``, ``pregrasp``, ``grasp``, ``lift``, ``drop``, ``end``: the configuration at the phase boundary
+  equals the waypoint (parameters of the program); ``grasp`` is the grasp configuration at the grasp instant,
+  so the TCP is at the grasp pose to the IK's precision;
+* ``rest/<where>``: zero velocity at the start, the grasp, the drop and the end;
+* ``vertical/descend``, ``vertical/lift``: at the interior knots of these phases the TCP (CasADi forward
+  kinematics built from the Pinocchio model, :mod:`~lgp_binpick.motion.casadi_kinematics`) stays within
+  ``vertical_tolerance`` [m] of the vertical line through the grasp in the table plane;
+* bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
+
+Collision avoidance is not a constraint of the program: the warm start is the linear plan (checked
+collision-free at its waypoints and along its straight segments), and the optimised round is checked
+densely afterwards on the exact meshes by the caller (:mod:`lgp_binpick.pipeline_round`), which falls back
+to the linear plan where it collides.
+
+**Build once, solve many.** The program depends only on the number of active arms and the cell; it is
+built on first use (:meth:`RoundOptimizer.program`) with the waypoints as parameters (``nlpsol``'s ``p``)
+and the limits as variable bounds, and reused for every round with that many arms. IPOPT stops on
+``max_iter`` (never on CPU time: the record must not depend on the machine).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import casadi as cs
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.types import JointTrajectory
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+#: the moving phases of a round, in order, and the waypoint each ends at
+MOVING_PHASES = ("approach", "descend", "lift", "transfer", "retreat")
+#: waypoints of one arm, in order: the start of the round and the end of each moving phase
+WAYPOINTS = ("start", "pregrasp", "grasp", "lift", "drop", "end")
+#: the phases in which an arm carries its object (``carry_scale`` applies)
+CARRY_PHASES = ("lift", "transfer")
+#: phases whose TCP path must stay on the vertical line through the grasp
+VERTICAL_PHASES = ("descend", "lift")
+#: waypoints at which the arms are at rest (the gripper closes or opens there, or the round starts or ends)
+REST_AT = ("start", "grasp", "drop", "end")
+
+
+class RoundStatus(StrEnum):
+    SUCCESS = "success"
+    SOLVER_FAILED = "solver_failed"  # IPOPT did not converge (max_iter, infeasible, restoration failed)
+    CONSTRAINT_VIOLATED = "constraint_violated"  # IPOPT stopped with a named constraint violated
+
+
+@dataclass(frozen=True)
+class RoundOptimizerConfig:
+    """Settings of :class:`RoundOptimizer`.
+
+    Attributes:
+        intervals: intervals per moving phase [-] (``approach, descend, lift, transfer, retreat``).
+        velocity_scale, acceleration_scale: fractions of the workcell's joint velocity [rad/s] and
+            acceleration [rad/s^2] limits the round may use, in (0, 1].
+        carry_scale: further fraction of those limits in the carrying phases (``lift``, ``transfer``), in
+            (0, 1] (the grasp's friction holds the object; see the README for the MuJoCo measurement).
+        close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s].
+        smoothness: weight ``w`` of the acceleration term of the objective [s].
+        vertical_tolerance: largest distance of the TCP from the grasp's vertical line in the table plane
+            during descend and lift [m].
+        waypoint_tolerance: largest joint deviation from a waypoint accepted after the solve [rad].
+        constraint_tolerance: largest violation of any constraint accepted after the solve [-].
+        min_phase, max_phase: bounds of a moving phase's duration [s].
+        max_iter: IPOPT's iteration limit [-] (the only stopping budget).
+        position_margin: joint position bounds are the limits moved inwards by this [rad].
+        hessian: ``exact`` or ``limited-memory`` (IPOPT's ``hessian_approximation``).
+        sample_dt: period of the output trajectories' samples [s].
+    """
+
+    intervals: tuple[int, int, int, int, int] = (8, 4, 4, 8, 8)
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    carry_scale: float = 1.0
+    close_hold: float = 0.5
+    open_hold: float = 0.5
+    smoothness: float = 1e-3
+    vertical_tolerance: float = 0.002
+    waypoint_tolerance: float = 1e-4
+    constraint_tolerance: float = 1e-5
+    min_phase: float = 0.02
+    max_phase: float = 10.0
+    max_iter: int = 200
+    position_margin: float = 1e-3
+    hessian: str = "exact"
+    sample_dt: float = 0.01
+
+    def __post_init__(self):
+        if len(self.intervals) != len(MOVING_PHASES) or any(int(n) < 1 for n in self.intervals):
+            raise InvalidInputError(f"RoundOptimizerConfig.intervals must give >= 1 interval for each of "
+                                    f"{MOVING_PHASES}, got {self.intervals}")
+        for name in ("velocity_scale", "acceleration_scale", "carry_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0.0 < v <= 1.0):
+                phases = "lift, transfer" if name == "carry_scale" else ", ".join(MOVING_PHASES)
+                raise InvalidInputError(f"RoundOptimizerConfig.{name} must be a fraction of the joint limits in (0, 1], "
+                                        f"got {v}: the {name.split('_')[0]} limit constraint of phases {phases} "
+                                        "would be infeasible")
+        for name in ("close_hold", "open_hold", "smoothness", "position_margin"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise InvalidInputError(f"RoundOptimizerConfig.{name} must be >= 0, got {v}")
+        for name in ("vertical_tolerance", "waypoint_tolerance", "constraint_tolerance", "min_phase", "sample_dt"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0.0):
+                raise InvalidInputError(f"RoundOptimizerConfig.{name} must be > 0, got {v}")
+        if not self.max_phase > self.min_phase:
+            raise InvalidInputError(f"RoundOptimizerConfig.max_phase {self.max_phase} must exceed min_phase {self.min_phase} [s]")
+        if int(self.max_iter) < 1:
+            raise InvalidInputError(f"RoundOptimizerConfig.max_iter must be >= 1, got {self.max_iter}")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise InvalidInputError(f"RoundOptimizerConfig.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+
+
+@dataclass(frozen=True)
+class RoundWaypoints:
+    """The waypoints of one round's active arms (each (7 * len(arms),) [rad], the arms' columns in order).
+
+    Attributes:
+        arms: the active arms, in order.
+        start, pregrasp, grasp, lift, drop, end: configurations (see :data:`WAYPOINTS`).
+    """
+
+    arms: tuple[int, ...]
+    start: np.ndarray
+    pregrasp: np.ndarray
+    grasp: np.ndarray
+    lift: np.ndarray
+    drop: np.ndarray
+    end: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "arms", tuple(int(a) for a in self.arms))
+        n = 7 * len(self.arms)
+        if n == 0:
+            raise InvalidInputError("RoundWaypoints needs at least one active arm")
+        for name in WAYPOINTS:
+            q = np.array(getattr(self, name), float).reshape(-1)
+            if q.shape != (n,) or not np.all(np.isfinite(q)):
+                raise InvalidInputError(f"waypoint {name!r} of arms {self.arms} must be {n} finite joint values, got shape {q.shape}")
+            q.setflags(write=False)
+            object.__setattr__(self, name, q)
+
+    def stacked(self) -> np.ndarray:
+        """The waypoints as one parameter vector, in :data:`WAYPOINTS` order."""
+        return np.concatenate([getattr(self, n) for n in WAYPOINTS])
+
+
+@dataclass(frozen=True)
+class RoundOptimizeResult:
+    """Result of :meth:`RoundOptimizer.optimize`.
+
+    Attributes:
+        success: IPOPT converged and every named constraint holds within tolerance.
+        status: :class:`RoundStatus`.
+        arms: the active arms.
+        durations: per moving phase (:data:`MOVING_PHASES`), its duration [s] (the warm start's on failure).
+        trajectories: per moving phase, the timed motion of the arms (empty on failure).
+        duration: the round's time: moving phases plus holds [s].
+        solver_status: IPOPT's return status.
+        iterations: IPOPT iterations [-].
+        violated: the named constraint violated most (``round/a0/vertical/descend``) and by how much, or
+            ('', 0.0).
+        timings_ms: ``build`` (program built in this call, 0 when cached) and ``solve`` [ms].
+    """
+
+    success: bool
+    status: RoundStatus
+    arms: tuple[int, ...]
+    durations: tuple[float, ...]
+    trajectories: tuple[JointTrajectory, ...] = ()
+    duration: float = 0.0
+    solver_status: str = ""
+    iterations: int = 0
+    violated: tuple[str, float] = ("", 0.0)
+    timings_ms: dict = field(default_factory=dict, compare=False)
+
+
+@dataclass
+class RoundProgram:
+    """A built round NLP (inspectable: ``solver`` is the CasADi ``nlpsol``; ``x``, ``p``, ``f``, ``g`` its
+    expressions; ``constraints`` the named constraint rows)."""
+
+    n_arms: int
+    solver: cs.Function
+    x: cs.SX
+    p: cs.SX
+    f: cs.SX
+    g: cs.SX
+    lbg: np.ndarray
+    ubg: np.ndarray
+    constraints: list[tuple[str, slice]]
+    build_ms: float
+    knots: int  # knots of the whole round (sum of intervals + 1)
+
+    def layout(self, dof: int, intervals: Sequence[int]) -> dict:
+        nk = self.knots
+        return {"q": slice(0, nk * dof), "v": slice(nk * dof, 2 * nk * dof),
+                "a": slice(2 * nk * dof, 2 * nk * dof + (nk - 1) * dof),
+                "T": slice(2 * nk * dof + (nk - 1) * dof, 2 * nk * dof + (nk - 1) * dof + len(intervals))}
+
+
+class RoundOptimizer:
+    """Builds (once per number of active arms) and solves the round NLP of a workcell.
+
+    Args:
+        workcell: the cell (limits, kinematics).
+        config: settings.
+    """
+
+    def __init__(self, workcell: Workcell, config: RoundOptimizerConfig | None = None):
+        self.workcell = workcell
+        self.config = config or RoundOptimizerConfig()
+        self._programs: dict[tuple[int, ...], RoundProgram] = {}
+        self._kin = None
+
+    # ------------------------------------------------------------------------------------------ build
+    def _kinematics(self):
+        if self._kin is None:
+            from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
+
+            self._kin = SymbolicKinematics(self.workcell)
+        return self._kin
+
+    def program(self, arms: Sequence[int]) -> RoundProgram:
+        """The NLP of a round of ``arms`` (built on first use, then cached by the arm set)."""
+        key = tuple(int(a) for a in arms)
+        if key not in self._programs:
+            self._programs[key] = self._build(key)
+        return self._programs[key]
+
+    def _phase_knots(self) -> list[tuple[int, int]]:
+        """(first knot, last knot) of each moving phase."""
+        out, k = [], 0
+        for n in self.config.intervals:
+            out.append((k, k + int(n)))
+            k += int(n)
+        return out
+
+    def _build(self, arms: tuple[int, ...]) -> RoundProgram:
+        t0 = time.perf_counter()
+        cfg = self.config
+        n = len(arms)
+        dof = 7 * n
+        N = [int(v) for v in cfg.intervals]
+        nk = sum(N) + 1
+        Q = cs.SX.sym("q", dof, nk)
+        V = cs.SX.sym("v", dof, nk)
+        A = cs.SX.sym("a", dof, nk - 1)
+        T = cs.SX.sym("T", len(N))
+        P = cs.SX.sym("p", dof * len(WAYPOINTS))
+        wp = {name: P[i * dof:(i + 1) * dof] for i, name in enumerate(WAYPOINTS)}
+        amax = self.workcell.acceleration_limit[self.workcell.arm_indices(arms)]
+        g, lbg, ubg, names = [], [], [], []
+
+        def add(name: str, expr, lo, hi):
+            expr = cs.vec(expr)
+            m = expr.shape[0]
+            start = sum(int(e.shape[0]) for e in g)
+            g.append(expr)
+            lbg.append(np.broadcast_to(lo, (m,)).astype(float))
+            ubg.append(np.broadcast_to(hi, (m,)).astype(float))
+            names.append((name, slice(start, start + m)))
+
+        f = cs.sum1(T)
+        bounds = self._phase_knots()
+        for p, (phase, (k0, k1)) in enumerate(zip(MOVING_PHASES, bounds, strict=True)):
+            h = T[p] / N[p]
+            dq, dv = [], []
+            for i in range(k0, k1):
+                dq.append(Q[:, i + 1] - Q[:, i] - h * V[:, i] - 0.5 * h * h * A[:, i])
+                dv.append(V[:, i + 1] - V[:, i] - h * A[:, i])
+                f += cfg.smoothness * h * cs.sumsqr(A[:, i] / amax)
+            add(f"round/dynamics/{phase}", cs.vertcat(*dq, *dv), 0.0, 0.0)
+        # waypoints at the phase boundaries (start, then the end of every moving phase)
+        at = [0] + [k1 for _, k1 in bounds]
+        for name, k in zip(WAYPOINTS, at, strict=True):
+            for j, arm in enumerate(arms):
+                rows = slice(7 * j, 7 * j + 7)
+                add(f"round/a{arm}/{name}", Q[rows, k] - wp[name][rows], 0.0, 0.0)
+                if name in REST_AT:
+                    add(f"round/a{arm}/rest/{name}", V[rows, k], 0.0, 0.0)
+        # vertical descend and lift: the TCP within tolerance of the grasp's vertical line
+        kin = self._kinematics()
+        tol = cfg.vertical_tolerance
+        for phase in VERTICAL_PHASES:
+            k0, k1 = bounds[MOVING_PHASES.index(phase)]
+            for j, arm in enumerate(arms):
+                rows = slice(7 * j, 7 * j + 7)
+                _, p_g = kin.tcp(wp["grasp"][rows], arm)
+                dev = [kin.tcp(Q[rows, i], arm)[1][:2] - p_g[:2] for i in range(k0 + 1, k1)]
+                if dev:
+                    add(f"round/a{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
+        x = cs.vertcat(cs.vec(Q), cs.vec(V), cs.vec(A), T)
+        G = cs.vertcat(*g)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": int(cfg.max_iter), "ipopt.hessian_approximation": cfg.hessian,
+                "ipopt.tol": 1e-6, "ipopt.acceptable_iter": 0, "expand": True}
+        solver = cs.nlpsol(f"round_{n}arms", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
+        prog = RoundProgram(n, solver, x, P, f, G, np.concatenate(lbg), np.concatenate(ubg), names,
+                            (time.perf_counter() - t0) * 1e3, nk)
+        log.info("round program of arms %s built in %.0f ms (%d variables, %d constraints)", arms, prog.build_ms,
+                 x.shape[0], G.shape[0])
+        return prog
+
+    # ------------------------------------------------------------------------------------------ solve
+    def _limits(self, arms: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Per knot / interval scale of the velocity and acceleration limits (carry phases slower)."""
+        cfg = self.config
+        vs, as_ = [], []
+        for phase, n in zip(MOVING_PHASES, cfg.intervals, strict=True):
+            s = cfg.carry_scale if phase in CARRY_PHASES else 1.0
+            as_ += [s] * int(n)
+            vs += [s] * int(n)
+        # a knot between two phases takes the smaller of the two scales
+        vk = np.ones(len(vs) + 1)
+        vk[:-1] = vs
+        vk[1:] = np.minimum(vk[1:], vs)
+        vk[-1] = vs[-1]
+        return vk, np.asarray(as_)
+
+    def rest_to_rest_guess(self, wps: RoundWaypoints) -> tuple[np.ndarray, np.ndarray]:
+        """The warm start: every waypoint-to-waypoint move a straight min-jerk motion at the round's limits
+        (the linear plan's shape, at full speed); returns (x0, phase durations [s])."""
+        cfg = self.config
+        w = self.workcell
+        idx = w.arm_indices(wps.arms)
+        vmax = w.velocity_limit[idx] * cfg.velocity_scale
+        amax = w.acceleration_limit[idx] * cfg.acceleration_scale
+        qs, vs, as_, Ts = [], [], [], []
+        seq = [getattr(wps, n) for n in WAYPOINTS]
+        for p, (phase, n) in enumerate(zip(MOVING_PHASES, cfg.intervals, strict=True)):
+            s = cfg.carry_scale if phase in CARRY_PHASES else 1.0
+            dq = seq[p + 1] - seq[p]
+            Tp = float(max(np.max(1.875 * np.abs(dq) / (s * vmax)), np.max(np.sqrt(5.7735 * np.abs(dq) / (s * amax))),
+                           cfg.min_phase * 2))
+            Ts.append(min(Tp, cfg.max_phase * 0.99))
+            tau = np.linspace(0.0, 1.0, int(n) + 1)
+            sp = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+            dsp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / Ts[-1]
+            q = seq[p][None] + sp[:, None] * dq[None]
+            v = dsp[:, None] * dq[None]
+            a = np.diff(v, axis=0) / (Ts[-1] / int(n))
+            first = 0 if p == 0 else 1
+            qs.append(q[first:])
+            vs.append(v[first:])
+            as_.append(a)
+        Q, V, A = np.vstack(qs), np.vstack(vs), np.vstack(as_)
+        return np.concatenate([Q.reshape(-1), V.reshape(-1), A.reshape(-1), np.asarray(Ts)]), np.asarray(Ts)
+
+    def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None) -> RoundOptimizeResult:
+        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`)."""
+        cfg = self.config
+        w = self.workcell
+        arms = waypoints.arms
+        built = tuple(arms) not in self._programs
+        prog = self.program(arms)
+        build_ms = prog.build_ms if built else 0.0
+        dof = 7 * len(arms)
+        idx = w.arm_indices(arms)
+        nk = prog.knots
+        lay = prog.layout(dof, cfg.intervals)
+        guess, T_guess = self.rest_to_rest_guess(waypoints)
+        x0 = guess if x0 is None else np.asarray(x0, float)
+        # CasADi's vec of a (dof, nk) matrix stacks its columns, knot after knot: the (nk, dof) rows' order
+        vk, ak = self._limits(arms)
+        vmax = w.velocity_limit[idx] * cfg.velocity_scale
+        amax = w.acceleration_limit[idx] * cfg.acceleration_scale
+        lo = w.lower[idx] + cfg.position_margin
+        hi = w.upper[idx] - cfg.position_margin
+        lbx, ubx = np.empty(x0.shape[0]), np.empty(x0.shape[0])
+        lbx[lay["q"]], ubx[lay["q"]] = np.tile(lo, nk), np.tile(hi, nk)
+        lbx[lay["v"]] = -(vk[:, None] * vmax[None]).reshape(-1)
+        ubx[lay["v"]] = (vk[:, None] * vmax[None]).reshape(-1)
+        lbx[lay["a"]] = -(ak[:, None] * amax[None]).reshape(-1)
+        ubx[lay["a"]] = (ak[:, None] * amax[None]).reshape(-1)
+        lbx[lay["T"]], ubx[lay["T"]] = cfg.min_phase, cfg.max_phase
+        x0 = np.clip(x0, lbx, ubx)
+        t0 = time.perf_counter()
+        sol = prog.solver(x0=x0, p=waypoints.stacked(), lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        stats = prog.solver.stats()
+        x = np.asarray(sol["x"]).reshape(-1)
+        gv = np.asarray(sol["g"]).reshape(-1)
+        viol = np.maximum(prog.lbg - gv, 0.0) + np.maximum(gv - prog.ubg, 0.0)
+        worst = ("", 0.0)
+        for name, sl in prog.constraints:
+            v = float(viol[sl].max()) if sl.stop > sl.start else 0.0
+            if v > worst[1]:
+                worst = (name, v)
+        bviol = float(np.max(np.maximum(lbx - x, 0.0) + np.maximum(x - ubx, 0.0)))
+        if bviol > worst[1]:
+            worst = ("round/bounds", bviol)
+        converged = bool(stats.get("success", False))
+        timings = {"build": build_ms, "solve": solve_ms}
+        ok_constraints = worst[1] <= cfg.constraint_tolerance
+        durations = tuple(float(t) for t in x[lay["T"]])
+        if not (converged and ok_constraints):
+            status = RoundStatus.SOLVER_FAILED if not converged else RoundStatus.CONSTRAINT_VIOLATED
+            log.info("round of arms %s: %s (%s), worst constraint %s %.2e", arms, status, stats.get("return_status"),
+                     *worst)
+            return RoundOptimizeResult(False, status, tuple(arms), tuple(float(t) for t in T_guess),
+                                       solver_status=str(stats.get("return_status", "")),
+                                       iterations=int(stats.get("iter_count", 0)), violated=worst, timings_ms=timings)
+        Q = x[lay["q"]].reshape(nk, dof)
+        V = x[lay["v"]].reshape(nk, dof)
+        A = x[lay["a"]].reshape(nk - 1, dof)
+        trajs = []
+        for p, (k0, k1) in enumerate(self._phase_knots()):
+            trajs.append(self._sample_phase(arms, Q[k0:k1 + 1], V[k0:k1 + 1], A[k0:k1], durations[p] / cfg.intervals[p]))
+        total = float(sum(durations) + cfg.close_hold + cfg.open_hold)
+        return RoundOptimizeResult(True, RoundStatus.SUCCESS, tuple(arms), durations, tuple(trajs), total,
+                                   str(stats.get("return_status", "")), int(stats.get("iter_count", 0)), worst, timings)
+
+    def _sample_phase(self, arms, Q, V, A, h: float) -> JointTrajectory:
+        """The exact piecewise-quadratic motion of one phase, sampled every ~``sample_dt`` [s] (each interval
+        split evenly; the knots are samples)."""
+        m = max(1, int(np.ceil(h / self.config.sample_dt - 1e-9)))
+        ts, qs, vs, as_ = [], [], [], []
+        for i in range(A.shape[0]):
+            for j in range(m):
+                tau = h * j / m
+                ts.append(h * i + tau)
+                qs.append(Q[i] + tau * V[i] + 0.5 * tau * tau * A[i])
+                vs.append(V[i] + tau * A[i])
+                as_.append(A[i])
+        ts.append(h * A.shape[0])
+        qs.append(Q[-1])
+        vs.append(V[-1])
+        as_.append(A[-1])
+        return JointTrajectory(tuple(arms), np.asarray(ts), np.asarray(qs), np.asarray(vs), np.asarray(as_))
+
+    def sample(self, result: RoundOptimizeResult, t: float) -> np.ndarray:
+        """Positions of the arms at time ``t`` [s] into the concatenated moving phases of ``result``."""
+        for tr in result.trajectories:
+            if t <= tr.duration:
+                return tr.sample(t)[0]
+            t -= tr.duration
+        return result.trajectories[-1].q[-1]

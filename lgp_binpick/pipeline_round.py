@@ -1,0 +1,219 @@
+"""The round-optimising stage of the IMAPIP loop (``PipelineConfig(planner="round")``).
+
+:class:`OptimisedRoundPlanner` plans every joint action with the ``sampling`` planner first
+(:class:`~lgp_binpick.pipeline.LinearRoundPlanner` with OMPL: straight joint segments between the IK
+waypoints, checked on the exact meshes) and keeps that plan as the round's **fallback**. Its waypoints
+(start, pre-grasp, grasp, lift, drop, end) then go to the :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizer`,
+one time-optimal NLP for all active arms over the whole round (via-points passed at speed, stops only where a
+gripper closes or opens), warm-started from the linear plan's shape. The optimised round uses the NLP's own
+timing (the limits hold exactly on its piecewise-quadratic motion; no TOPPRA retiming) and is checked densely,
+at states ``check_dt`` [s] apart, on the exact meshes with the checkers the linear plan was checked with (the
+fingers at the grasp openings; the carried objects' capsules in the transfer, where the loop models them).
+
+The linear plan is executed instead, and counted, when
+
+* it is staggered (``stagger`` schedules; the NLP has one shared timing for all arms): ``staggered``;
+* one of its segments was sampled by OMPL (its straight motion collided, so the waypoints alone do not give
+  a collision-free round): ``sampled``;
+* the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
+  ``solver``;
+* the optimised round collides on the dense check: ``collision``;
+* the optimised round is not faster than the linear plan: ``slower``.
+
+Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
+(the solve [ms]), ``round_build`` (program builds inside the round [ms], 0 after :meth:`warm_up`),
+``round_check`` (the dense check [ms]), ``round_optimised`` (1 if the optimised round is the plan, else 0) and
+``round_fallback_<reason>`` (1 for the reason of a fallback). :attr:`OptimisedRoundPlanner.stats` counts them
+over the planner's life.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.motion.round_optimizer import (
+    MOVING_PHASES,
+    RoundOptimizer,
+    RoundOptimizerConfig,
+    RoundOptimizeResult,
+    RoundWaypoints,
+)
+from lgp_binpick.pipeline import LinearRoundPlanner, PlanResult, PlanStatus
+from lgp_binpick.task import ActionSpace
+from lgp_binpick.task.actions import grasp_opening
+from lgp_binpick.types import JointAction, JointTrajectory, MotionSegment, RoundPlan
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+#: why a round fell back to the linear plan
+FALLBACK_REASONS = ("staggered", "sampled", "solver", "collision", "slower")
+
+#: optimisers shared by the planners of one process, by (cell, settings): the programs are built once
+_SHARED: dict[tuple[str, RoundOptimizerConfig], RoundOptimizer] = {}
+
+
+@dataclass(frozen=True)
+class RoundStageConfig:
+    """Settings of the round-optimising stage.
+
+    Attributes:
+        optimizer: the NLP's settings (:class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
+        check_dt: time between the states of the dense exact-mesh check [s] (<= 5 ms).
+        warm_arms: arm counts whose programs :meth:`OptimisedRoundPlanner.warm_up` builds [-].
+    """
+
+    optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
+    check_dt: float = 0.005
+    warm_arms: tuple[int, ...] = (1, 2)
+
+    def __post_init__(self):
+        if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
+            raise InvalidInputError(f"RoundStageConfig.check_dt must be in (0, 0.005] s, got {self.check_dt}")
+
+
+def round_waypoints(plan: RoundPlan) -> RoundWaypoints:
+    """The waypoints of a simultaneous linear plan (its segments' first and last states)."""
+    seg = {s.phase: s.trajectory for s in plan.segments}
+    missing = [p for p in MOVING_PHASES if p not in seg]
+    if missing:
+        raise InvalidInputError(f"plan has no segments {missing}; a round plan has {MOVING_PHASES}")
+    return RoundWaypoints(plan.arms, seg["approach"].q[0], seg["approach"].q[-1], seg["descend"].q[-1],
+                          seg["lift"].q[-1], seg["transfer"].q[-1], seg["retreat"].q[-1])
+
+
+def _hold(q: np.ndarray, duration: float, arms) -> JointTrajectory:
+    z = np.zeros((2, q.size))
+    return JointTrajectory(tuple(arms), np.array([0.0, duration]), np.vstack([q, q]), z, z)
+
+
+class OptimisedRoundPlanner:
+    """The ``round`` planner: a linear plan, optimised as one NLP, checked densely, or the linear plan.
+
+    Args:
+        workcell, checker: the cell and the planning checker (the linear planner's).
+        linear: the planner of the fallback plans (with its sampler).
+        config: stage settings.
+    """
+
+    def __init__(self, workcell: Workcell, checker: CollisionChecker, linear: LinearRoundPlanner,
+                 config: RoundStageConfig | None = None):
+        self.workcell = workcell
+        self.checker = checker
+        self.linear = linear
+        self.config = config or RoundStageConfig()
+        key = (workcell.name, self.config.optimizer)
+        shared = _SHARED.get(key)
+        if shared is None or shared.workcell is not workcell:
+            shared = _SHARED[key] = RoundOptimizer(workcell, self.config.optimizer)
+        self.optimizer = shared
+        #: rounds optimised and fallbacks by reason, over the planner's life
+        self.stats: Counter = Counter()
+        #: the last optimiser result (for inspection)
+        self.last: RoundOptimizeResult | None = None
+
+    def warm_up(self) -> None:
+        """Build the programs of ``config.warm_arms`` active arms (the arm sets 0..n-1 and every other set of
+        that size of the cell) outside the timed rounds."""
+        import itertools
+
+        for n in self.config.warm_arms:
+            if n <= self.workcell.n_arms:
+                for arms in itertools.combinations(range(self.workcell.n_arms), n):
+                    self.optimizer.program(arms)
+
+    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+        """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""
+        base = self.linear.plan(action, space)
+        if not base.success:
+            return base
+        try:
+            return self._optimise(base, action, space)
+        finally:
+            self.workcell.open_grippers()
+
+    def _fallback(self, base: PlanResult, reason: str, timings: dict) -> PlanResult:
+        self.stats[reason] += 1
+        t = dict(base.timings_ms)
+        t.update(timings)
+        t["round_optimised"] = 0.0
+        t[f"round_fallback_{reason}"] = 1.0
+        plan = base.plan
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(plan.action, plan.segments, t, plan.delays), timings_ms=t)
+
+    def _optimise(self, base: PlanResult, action: JointAction, space: ActionSpace) -> PlanResult:
+        plan = base.plan
+        timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
+        if plan.delays and any(plan.delays):
+            return self._fallback(base, "staggered", timings)
+        if base.timings_ms.get("sample", 0.0) > 0.0:
+            return self._fallback(base, "sampled", timings)
+        wps = round_waypoints(plan)
+        res = self.optimizer.optimize(wps)
+        self.last = res
+        timings["round_nlp"] = res.timings_ms.get("solve", 0.0)
+        timings["round_build"] = res.timings_ms.get("build", 0.0)
+        if not res.success:
+            log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
+            return self._fallback(base, "solver", timings)
+        if res.duration >= plan.duration:
+            return self._fallback(base, "slower", timings)
+        segs = self._segments(plan, res)
+        t0 = time.perf_counter()
+        ok = self._check(segs, action, space)
+        timings["round_check"] = (time.perf_counter() - t0) * 1e3
+        if not ok:
+            return self._fallback(base, "collision", timings)
+        self.stats["optimised"] += 1
+        t = dict(base.timings_ms)
+        t.update(timings)
+        t["round_optimised"] = 1.0
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
+
+    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult) -> list[MotionSegment]:
+        """The optimised round as the executor's segments, with the linear plan's gripper commands."""
+        cfg = self.optimizer.config
+        grip = {s.phase: s.gripper for s in plan.segments}
+        traj = dict(zip(MOVING_PHASES, res.trajectories, strict=True))
+        arms = plan.arms
+        out = []
+        for phase in ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat"):
+            if phase == "grasp":
+                tr = _hold(traj["descend"].q[-1], cfg.close_hold, arms)
+            elif phase == "place":
+                tr = _hold(traj["transfer"].q[-1], cfg.open_hold, arms)
+            else:
+                tr = traj[phase]
+            out.append(MotionSegment(phase, tr, grip.get(phase, ())))
+        return out
+
+    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> bool:
+        """The moving segments collision-free on the exact meshes at states ``check_dt`` apart, with the
+        linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker)."""
+        w = self.workcell
+        choice = space.choice_of(action)
+        arms = tuple(c.arm for c in choice)
+        grasps = {c.arm: c.grasp for c in choice}
+        for c in choice:
+            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        dt = self.config.check_dt
+        for s in segs:
+            if s.phase not in MOVING_PHASES:
+                continue
+            tr = s.trajectory
+            ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
+            qs, _ = tr.sample(ts)
+            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+                                               start=w.compose(qs[0], arms))
+            for q in qs:
+                if not checker.is_valid(w.compose(q, arms)):
+                    log.info("optimised round collides in %s", s.phase)
+                    return False
+        return True
