@@ -38,6 +38,7 @@ BENCHES: dict[str, str] = {
     "motion": "bench_motion",
     "sim": "bench_sim",
     "cycle": "bench_cycle",
+    "throughput": "bench_throughput",
 }
 
 

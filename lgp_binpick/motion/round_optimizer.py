@@ -34,7 +34,8 @@ path and its timing are optimised together and the limits already hold exactly).
   equals the waypoint (parameters of the program); ``grasp`` is the grasp configuration at the grasp instant,
   so the TCP is at the grasp pose to the IK's precision;
 * ``rest/<where>``: zero velocity at the start, the grasp, the drop and the end;
-* ``vertical/descend``, ``vertical/lift``: at the interior knots of these phases the TCP (CasADi forward
+* ``vertical/descend``, ``vertical/lift``: at the interior knots and interval midpoints of these phases the
+  TCP (CasADi forward
   kinematics built from the Pinocchio model, :mod:`~lgp_binpick.motion.casadi_kinematics`) stays within
   ``vertical_tolerance`` [m] of the vertical line through the grasp in the table plane;
 * bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
@@ -328,7 +329,11 @@ class RoundOptimizer:
             for j, arm in enumerate(arms):
                 rows = slice(7 * j, 7 * j + 7)
                 _, p_g = kin.tcp(wp["grasp"][rows], arm)
-                dev = [kin.tcp(Q[rows, i], arm)[1][:2] - p_g[:2] for i in range(k0 + 1, k1)]
+                h = T[MOVING_PHASES.index(phase)] / N[MOVING_PHASES.index(phase)]
+                # the interior knots and every interval's midpoint (the parabola between knots)
+                qs = [Q[rows, i] for i in range(k0 + 1, k1)]
+                qs += [Q[rows, i] + 0.5 * h * V[rows, i] + 0.125 * h * h * A[rows, i] for i in range(k0, k1)]
+                dev = [kin.tcp(q, arm)[1][:2] - p_g[:2] for q in qs]
                 if dev:
                     add(f"round/a{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
         x = cs.vertcat(cs.vec(Q), cs.vec(V), cs.vec(A), T)

@@ -1,0 +1,141 @@
+"""The round optimiser against independent truths: TOPPRA's time-optimal duration, dense limit and constraint
+checks outside CasADi (Pinocchio forward kinematics), the grasp pose, real solver failures, bad limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.motion.retime import RetimeConfig, retime
+from lgp_binpick.motion.round_optimizer import (
+    MOVING_PHASES,
+    RoundOptimizer,
+    RoundOptimizerConfig,
+    RoundStatus,
+    RoundWaypoints,
+)
+from lgp_binpick.pipeline_round import round_waypoints
+from lgp_binpick.sim.simple_plan import simple_pick_round
+from lgp_binpick.types import Grasp, JointPath
+
+#: two-arm grasp pairs in the dual cell's bin (apart, and close together)
+PAIRS = [(([0.40, -0.08, 0.04], 0.3), ([0.52, 0.08, 0.04], 0.0)),
+         (([0.44, -0.03, 0.05], -0.6), ([0.47, 0.05, 0.04], 1.2))]
+
+
+@pytest.fixture(scope="module")
+def opt(dual):
+    return RoundOptimizer(dual)
+
+
+def _round(dual, pair):
+    grasps = {k: Grasp(p, yaw, 0.04) for k, (p, yaw) in enumerate(pair)}
+    r = simple_pick_round(dual, grasps)
+    assert r.success, r.reason
+    return r.plan, grasps
+
+
+def test_one_arm_one_phase_round_reaches_the_toppra_time(dual, opt, rng):
+    """A round whose only motion is one rest-to-rest move takes TOPPRA's time-optimal duration within 5 %."""
+    for _ in range(3):
+        # inside the program's position bounds (the limits less ``position_margin``)
+        lo, hi = dual.lower[:7] + 0.01, dual.upper[:7] - 0.01
+        qa = np.clip(dual.random_configuration(rng, [0]), lo, hi)
+        qb = np.clip(qa + rng.uniform(-0.8, 0.8, 7), lo, hi)
+        res = opt.optimize(RoundWaypoints((0,), qa, qa, qa, qa, qa, qb))
+        assert res.success, res.violated
+        ref = retime(dual, JointPath((0,), np.vstack([qa, qb])), config=RetimeConfig(check_collisions=False))
+        assert ref.success
+        assert abs(res.durations[-1] / ref.duration - 1.0) < 0.05
+        # the other phases do not move: each at the shortest duration
+        assert np.allclose(res.durations[:-1], opt.config.min_phase, atol=1e-4)
+
+
+@pytest.mark.parametrize("pair", PAIRS)
+def test_optimised_round_holds_limits_and_constraints_densely(dual, opt, pair):
+    """Checked at 2 ms outside CasADi: joint position, velocity and acceleration limits, continuity of position
+    and velocity across phases, rest at the grasp, the drop and the end, the waypoints, the vertical descend and
+    lift (Pinocchio FK), the grasp pose at the grasp instant (< 1 mm), and faster than the half-speed plan."""
+    plan, grasps = _round(dual, pair)
+    wps = round_waypoints(plan)
+    res = opt.optimize(wps)
+    assert res.success and res.status is RoundStatus.SUCCESS, res.violated
+    assert res.duration < plan.duration
+    idx = dual.arm_indices(wps.arms)
+    vmax, amax = dual.velocity_limit[idx], dual.acceleration_limit[idx]
+    trajs = dict(zip(MOVING_PHASES, res.trajectories, strict=True))
+    for phase, tr in trajs.items():
+        ts = np.arange(0.0, tr.duration, 0.002)
+        q, qd = tr.sample(ts)
+        assert np.all(q >= dual.lower[idx] - 1e-9) and np.all(q <= dual.upper[idx] + 1e-9), phase
+        assert np.all(np.abs(qd) <= vmax * (1 + 1e-6)), phase
+        # acceleration from the sampled velocities (finite differences of the executed motion)
+        acc = np.diff(tr.qd, axis=0) / np.diff(tr.t)[:, None]
+        assert np.all(np.abs(acc) <= amax * (1 + 1e-5)), phase
+    order = list(MOVING_PHASES)
+    for a, b in zip(order, order[1:], strict=False):
+        assert np.allclose(trajs[a].q[-1], trajs[b].q[0], atol=1e-9)
+        assert np.allclose(trajs[a].qd[-1], trajs[b].qd[0], atol=1e-9)
+    for phase, end in (("descend", "grasp"), ("transfer", "drop"), ("retreat", "end")):
+        assert np.allclose(trajs[phase].qd[-1], 0.0, atol=1e-6), phase
+        assert np.allclose(trajs[phase].q[-1], getattr(wps, end), atol=1e-6), phase
+    assert np.allclose(trajs["approach"].qd[0], 0.0, atol=1e-6)
+    # via-points are passed at speed
+    assert np.abs(trajs["approach"].qd[-1]).max() > 0.05 and np.abs(trajs["lift"].qd[-1]).max() > 0.05
+    for j, k in enumerate(wps.arms):
+        cols = slice(7 * j, 7 * j + 7)
+        T_g = dual.tcp_pose(dual.compose(trajs["descend"].q[-1, cols], [k]), k)
+        T_ik = dual.tcp_pose(dual.compose(wps.grasp[cols], [k]), k)
+        assert np.linalg.norm(T_g.translation - T_ik.translation) < 1e-3
+        # the grasp itself (the IK's target, raised off the table as simple_pick_round raises it)
+        g = grasps[k]
+        assert np.linalg.norm(T_g.translation[:2] - g.position[:2]) < 1e-3
+        for phase in ("descend", "lift"):
+            tr = trajs[phase]
+            q, _ = tr.sample(np.arange(0.0, tr.duration, 0.002))
+            dev = [np.linalg.norm(dual.tcp_pose(dual.compose(x[cols], [k]), k).translation[:2] - T_ik.translation[:2])
+                   for x in q]
+            # knots within the tolerance; between knots the parabola may leave it by a little
+            assert max(dev) < opt.config.vertical_tolerance + 1e-3, (phase, max(dev))
+
+
+def test_the_program_is_built_once_per_arm_set(dual, opt):
+    plan, _ = _round(dual, PAIRS[0])
+    wps = round_waypoints(plan)
+    opt.optimize(wps)
+    res = opt.optimize(wps)
+    assert res.timings_ms["build"] == 0.0 and res.success
+    assert opt.program(wps.arms) is opt.program(list(wps.arms))
+
+
+def test_max_iter_one_is_a_failed_result(dual):
+    """A real IPOPT failure (one iteration) is a failed result with the solver status and a named constraint."""
+    plan, _ = _round(dual, PAIRS[0])
+    res = RoundOptimizer(dual, RoundOptimizerConfig(max_iter=1)).optimize(round_waypoints(plan))
+    assert not res.success and res.status is RoundStatus.SOLVER_FAILED
+    assert res.solver_status == "Maximum_Iterations_Exceeded"
+    assert res.trajectories == ()
+    assert res.violated[0].startswith("round/") and res.violated[1] > 0
+
+
+def test_contradicting_limits_fail_naming_the_constraint(dual):
+    """Phases capped at 50 ms cannot reach the waypoints: a failed result naming the violated constraint."""
+    plan, _ = _round(dual, PAIRS[0])
+    res = RoundOptimizer(dual, RoundOptimizerConfig(max_phase=0.05, min_phase=0.01)).optimize(round_waypoints(plan))
+    assert not res.success
+    name, v = res.violated
+    assert v > 1e-3 and name.startswith("round/")
+    assert any(p in name for p in MOVING_PHASES) or any(w in name for w in ("pregrasp", "grasp", "lift", "drop", "end"))
+
+
+@pytest.mark.parametrize("field", ["velocity_scale", "acceleration_scale", "carry_scale"])
+@pytest.mark.parametrize("value", [0.0, -0.5])
+def test_zero_or_negative_limits_are_refused_naming_phase_and_constraint(field, value):
+    with pytest.raises(InvalidInputError, match=rf"{field}.*(limit constraint).*phases"):
+        RoundOptimizerConfig(**{field: value})
+
+
+def test_waypoints_of_the_wrong_size_are_refused():
+    with pytest.raises(InvalidInputError, match="waypoint 'grasp'"):
+        RoundWaypoints((0,), np.zeros(7), np.zeros(7), np.zeros(6), np.zeros(7), np.zeros(7), np.zeros(7))
