@@ -1254,9 +1254,9 @@ class Pipeline:
 
             return OptimisingRoundPlanner(self.workcell, self.checker, linear).plan
         if self.config.planner == "round":
-            from lgp_binpick.pipeline_round import OptimisedRoundPlanner
+            from lgp_binpick.pipeline_round import OptimisedRoundPlanner, round_stage_config
 
-            return OptimisedRoundPlanner(self.workcell, self.checker, linear).plan
+            return OptimisedRoundPlanner(self.workcell, self.checker, linear, round_stage_config(self.config)).plan
         return linear.plan
 
     def propose(self) -> list[Grasp]:

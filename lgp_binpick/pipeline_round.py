@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -77,6 +77,15 @@ class RoundStageConfig:
     def __post_init__(self):
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
             raise InvalidInputError(f"RoundStageConfig.check_dt must be in (0, 0.005] s, got {self.check_dt}")
+
+
+def round_stage_config(config) -> RoundStageConfig:
+    """The stage settings of a :class:`~lgp_binpick.pipeline.PipelineConfig`: its ``carry_speed`` (if set) is
+    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer)."""
+    opt = RoundOptimizerConfig()
+    if config.carry_speed is not None:
+        opt = replace(opt, carry_scale=float(config.carry_speed))
+    return RoundStageConfig(optimizer=opt)
 
 
 def round_waypoints(plan: RoundPlan) -> RoundWaypoints:

@@ -17,7 +17,8 @@ Definitions:
 * ``exec_s``: simulated execution time [s] (the executor's records: the plan's segments plus its 0.6 s settle
   before it judges the release, ``ExecutorConfig.settle_time``);
 * ``critical_planning_s``: perception, task and motion planning of every round [s] (wall-clock; nothing is
-  overlapped with execution, so all of it is on the critical path);
+  overlapped with execution, so all of it is on the critical path; torch's first detection is made before
+  the timed runs);
 * ``picks_per_hour``: ``picks`` over ``exec_s + critical_planning_s``; ``picks_per_hour_exec`` over
   ``exec_s`` alone;
 * ``round_s``: an executed plan's duration (segments with holds, no settle) [s]; ``bound_s``: per arm, the
@@ -202,6 +203,16 @@ def timeline(runs: list[tuple[str, list]], path: Path, n_rounds: int = 4) -> Non
     plt.close(fig)
 
 
+def _warm_up(cell: str, problem: str, seed: int) -> None:
+    """One untimed observation and detection (torch's and the detector's first call take seconds), so that
+    the first planner's first round is not charged for them."""
+    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.problem_sizes import load_sized_problem
+
+    prob = load_sized_problem(problem, seed, cell, None, None)
+    Pipeline(prob, PipelineConfig(planner="linear", executor="mujoco", grasps="detector")).propose()
+
+
 def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_PLANNERS, policy: str = "kinematic",
                      timeline_rounds: int = 4, progress: bool = True) -> dict:
     """Run the benchmark, write ``throughput.json`` and ``throughput.png`` into ``out_dir``; return the JSON dict.
@@ -223,6 +234,7 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
             raise UnknownNameError("planner", p, PLANNERS)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _warm_up(cell, problem, seeds[0])
     runs, plans = [], []
     for p in planners:
         r, first = run_planner(p, cell, problem, seeds, policy, progress)

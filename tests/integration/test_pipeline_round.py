@@ -1,0 +1,86 @@
+"""The round planner in the loop: optimised rounds checked independently on the exact meshes, fallbacks
+recorded, and MuJoCo's invariants over seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lgp_binpick.motion.round_optimizer import MOVING_PHASES, RoundOptimizerConfig
+from lgp_binpick.pipeline import Pipeline, PipelineConfig, planning_checker
+from lgp_binpick.pipeline_round import FALLBACK_REASONS, OptimisedRoundPlanner, RoundStageConfig
+from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.task.actions import grasp_opening
+
+
+def _pipe(seed: int, **kw) -> Pipeline:
+    prob = load_sized_problem("centred", seed, "panda_dual", None, None)
+    cfg = PipelineConfig(planner="round", executor="kinematic", grasps="oracle", **{"max_rounds": 3, **kw})
+    return Pipeline(prob, cfg, seed * 1000)
+
+
+def _flags(stages: dict) -> tuple[float, list[str]]:
+    return stages.get("round_optimised", -1.0), [r for r in FALLBACK_REASONS if stages.get(f"round_fallback_{r}")]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed):
+    """Every executed round is either the optimised one or a fallback with exactly one recorded reason; the
+    optimised ones are faster than the linear plan's half speed and collision-free on a fresh exact-mesh checker
+    at 5 ms steps (fingers at the grasp openings), continuous from segment to segment, and the record names
+    the planner."""
+    pipe = _pipe(seed)
+    rec = pipe.run()
+    assert rec.planner == "round" and rec.executed
+    chk = planning_checker(pipe.workcell, pipe.config.arm_margin, pipe.config.wall_margin)
+    w = pipe.workcell
+    n_opt = 0
+    for r, plan in zip(rec.executed, pipe.plans, strict=True):
+        opt, reasons = _flags(r.motion_stages_ms)
+        assert (opt == 1.0 and not reasons) or (opt == 0.0 and len(reasons) == 1), r.motion_stages_ms
+        if opt != 1.0:
+            continue
+        n_opt += 1
+        assert plan.duration < 6.0  # the sampling plan's rounds take 8-10 s
+        for k in plan.arms:
+            w.set_gripper(k, grasp_opening(w, plan.action.grasps[k]))
+        for a, b in zip(plan.segments, plan.segments[1:], strict=False):
+            assert np.allclose(a.trajectory.q[-1], b.trajectory.q[0], atol=1e-9)
+        for s in plan.segments:
+            if s.phase not in MOVING_PHASES:
+                continue
+            ts = np.append(np.arange(0.0, s.trajectory.duration, 0.005), s.trajectory.duration)
+            for q in s.trajectory.sample(ts)[0]:
+                assert chk.is_valid(w.compose(q, plan.arms)), (r.index, s.phase)
+        w.open_grippers()
+    assert n_opt >= 1
+
+
+def test_a_failing_nlp_falls_back_to_the_linear_plan_and_is_recorded():
+    """IPOPT limited to one iteration really fails: every round is the linear plan, recorded as ``solver``."""
+    pipe = _pipe(0, max_rounds=2)
+    planner = OptimisedRoundPlanner(pipe.workcell, pipe.checker, pipe._linear,
+                                    RoundStageConfig(optimizer=RoundOptimizerConfig(max_iter=1)))
+    pipe.planner = planner.plan
+    rec = pipe.run()
+    assert rec.executed
+    for r, plan in zip(rec.executed, pipe.plans, strict=True):
+        opt, reasons = _flags(r.motion_stages_ms)
+        assert opt == 0.0 and reasons == ["solver"]
+        assert planner.last is not None and not planner.last.success
+        # the linear plan: half speed, a return home (its retreat ends at home)
+        assert np.allclose(plan.segments[-1].trajectory.q[-1], pipe.workcell.q_home[pipe.workcell.arm_indices(plan.arms)])
+    assert planner.stats["solver"] == len(rec.executed)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_round_planner_in_mujoco_keeps_objects_and_has_no_contacts(seed):
+    """In MuJoCo with the detector: objects conserved round by round, no arm contact, picks confirmed."""
+    prob = load_sized_problem("centred", seed, "panda_dual", None, None)
+    pipe = Pipeline(prob, PipelineConfig(planner="round", executor="mujoco", grasps="detector", max_rounds=4), seed * 1000)
+    rec = pipe.run()
+    assert rec.executed and rec.planner == "round"
+    for r in rec.rounds_detail:
+        assert r.in_bin + sum(len(x.picked) for x in rec.rounds_detail[: r.index + 1]) + r.elsewhere == rec.objects
+    assert rec.collisions == 0
+    assert rec.picked >= 1
