@@ -96,7 +96,13 @@ class RoundOptimizerConfig:
             acceleration [rad/s^2] limits the round may use, in (0, 1].
         carry_scale: further fraction of those limits in the carrying phases (``lift``, ``transfer``), in
             (0, 1] (the grasp's friction holds the object; see the README for the MuJoCo measurement).
-        close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s].
+        phase_scales: further fraction of the limits per moving phase (:data:`MOVING_PHASES` order), each in
+            (0, 1].
+        close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s]. Measured
+            in MuJoCo (stand-ins of the paper's five kinds, 4 seeds each, arm 0 of ``panda_dual``): both fingers
+            touch the object 0.15 s after the close command and the released object leaves both fingers
+            0.18-0.27 s after the open command; 0.4 s each (the executor's least gripper segment,
+            ``ExecutorConfig.gripper_time``) picked 40 of 40 single objects, as 0.5 s did.
         smoothness: weight ``w`` of the acceleration term of the objective [s].
         vertical_tolerance: largest distance of the TCP from the grasp's vertical line in the table plane
             during descend and lift [m].
@@ -113,8 +119,9 @@ class RoundOptimizerConfig:
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     carry_scale: float = 1.0
-    close_hold: float = 0.5
-    open_hold: float = 0.5
+    phase_scales: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    close_hold: float = 0.4
+    open_hold: float = 0.4
     smoothness: float = 1e-3
     vertical_tolerance: float = 0.002
     waypoint_tolerance: float = 1e-4
@@ -137,6 +144,14 @@ class RoundOptimizerConfig:
                 raise InvalidInputError(f"RoundOptimizerConfig.{name} must be a fraction of the joint limits in (0, 1], "
                                         f"got {v}: the {name.split('_')[0]} limit constraint of phases {phases} "
                                         "would be infeasible")
+        if len(self.phase_scales) != len(MOVING_PHASES):
+            raise InvalidInputError(f"RoundOptimizerConfig.phase_scales must give one fraction for each of {MOVING_PHASES}, "
+                                    f"got {self.phase_scales}")
+        for phase, v in zip(MOVING_PHASES, self.phase_scales, strict=True):
+            if not (np.isfinite(v) and 0.0 < v <= 1.0):
+                raise InvalidInputError(f"RoundOptimizerConfig.phase_scales: phase {phase!r} has {v}, not a fraction of the "
+                                        "joint limits in (0, 1]: its velocity and acceleration limit constraints would be "
+                                        "infeasible")
         for name in ("close_hold", "open_hold", "smoothness", "position_margin"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
@@ -349,12 +364,18 @@ class RoundOptimizer:
         return prog
 
     # ------------------------------------------------------------------------------------------ solve
+    def phase_scale(self, phase: str) -> float:
+        """The fraction of the limits a moving phase may use: its ``phase_scales`` entry, times ``carry_scale``
+        in the carrying phases."""
+        s = self.config.phase_scales[MOVING_PHASES.index(phase)]
+        return s * (self.config.carry_scale if phase in CARRY_PHASES else 1.0)
+
     def _limits(self, arms: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Per knot / interval scale of the velocity and acceleration limits (carry phases slower)."""
         cfg = self.config
         vs, as_ = [], []
         for phase, n in zip(MOVING_PHASES, cfg.intervals, strict=True):
-            s = cfg.carry_scale if phase in CARRY_PHASES else 1.0
+            s = self.phase_scale(phase)
             as_ += [s] * int(n)
             vs += [s] * int(n)
         # a knot between two phases takes the smaller of the two scales
@@ -375,7 +396,7 @@ class RoundOptimizer:
         qs, vs, as_, Ts = [], [], [], []
         seq = [getattr(wps, n) for n in WAYPOINTS]
         for p, (phase, n) in enumerate(zip(MOVING_PHASES, cfg.intervals, strict=True)):
-            s = cfg.carry_scale if phase in CARRY_PHASES else 1.0
+            s = self.phase_scale(phase)
             dq = seq[p + 1] - seq[p]
             Tp = float(max(np.max(1.875 * np.abs(dq) / (s * vmax)), np.max(np.sqrt(5.7735 * np.abs(dq) / (s * amax))),
                            cfg.min_phase * 2))
