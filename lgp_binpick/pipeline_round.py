@@ -67,12 +67,10 @@ class RoundStageConfig:
     Attributes:
         optimizer: the NLP's settings (:class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
         check_dt: time between the states of the dense exact-mesh check [s] (<= 5 ms).
-        warm_arms: arm counts whose programs :meth:`OptimisedRoundPlanner.warm_up` builds [-].
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
     check_dt: float = 0.005
-    warm_arms: tuple[int, ...] = (1, 2)
 
     def __post_init__(self):
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
@@ -129,14 +127,9 @@ class OptimisedRoundPlanner:
         self.last: RoundOptimizeResult | None = None
 
     def warm_up(self) -> None:
-        """Build the programs of ``config.warm_arms`` active arms (the arm sets 0..n-1 and every other set of
-        that size of the cell) outside the timed rounds."""
-        import itertools
-
-        for n in self.config.warm_arms:
-            if n <= self.workcell.n_arms:
-                for arms in itertools.combinations(range(self.workcell.n_arms), n):
-                    self.optimizer.program(arms)
+        """Build the programs of every number of active arms of the cell (one each) outside the timed rounds."""
+        for n in range(1, self.workcell.n_arms + 1):
+            self.optimizer.program(range(n))
 
     def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
         """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""

@@ -110,7 +110,8 @@ class RoundOptimizerConfig:
         constraint_tolerance: largest violation of any constraint accepted after the solve [-].
         min_phase, max_phase: bounds of a moving phase's duration [s].
         max_iter: IPOPT's iteration limit [-] (the only stopping budget).
-        position_margin: joint position bounds are the limits moved inwards by this [rad].
+        position_margin: joint position bounds are the limits moved inwards by this [rad] (not past a
+            waypoint: those are the IK's, inside the limits).
         hessian: ``exact`` or ``limited-memory`` (IPOPT's ``hessian_approximation``).
         sample_dt: period of the output trajectories' samples [s].
     """
@@ -279,11 +280,25 @@ class RoundOptimizer:
         return self._kin
 
     def program(self, arms: Sequence[int]) -> RoundProgram:
-        """The NLP of a round of ``arms`` (built on first use, then cached by the arm set)."""
-        key = tuple(int(a) for a in arms)
+        """The NLP of a round of ``len(arms)`` active arms (built on first use, then cached by the number of
+        arms: which arms they are is a parameter, see :meth:`parameters`)."""
+        key = len(tuple(arms))
+        if key < 1:
+            raise InvalidInputError("a round needs at least one active arm")
         if key not in self._programs:
             self._programs[key] = self._build(key)
         return self._programs[key]
+
+    def _base_rotations(self, arms: Sequence[int]) -> np.ndarray:
+        """Per arm, ``R_world_base(arm) R_world_base(0)^T`` (9 values, row-major): the TCP displacement of arm
+        ``arm`` is this rotation of arm 0's at the same joint values (every arm is the same robot)."""
+        R0 = self.workcell.arm(0).T_world_base.rotation
+        return np.concatenate([(self.workcell.arm(a).T_world_base.rotation @ R0.T).reshape(-1) for a in arms])
+
+    def parameters(self, waypoints: RoundWaypoints) -> np.ndarray:
+        """The program's parameter vector: the waypoints (:data:`WAYPOINTS` order), then each arm's base
+        rotation relative to arm 0's."""
+        return np.concatenate([waypoints.stacked(), self._base_rotations(waypoints.arms)])
 
     def _phase_knots(self) -> list[tuple[int, int]]:
         """(first knot, last knot) of each moving phase."""
@@ -293,10 +308,11 @@ class RoundOptimizer:
             k += int(n)
         return out
 
-    def _build(self, arms: tuple[int, ...]) -> RoundProgram:
+    def _build(self, n: int) -> RoundProgram:
         t0 = time.perf_counter()
         cfg = self.config
-        n = len(arms)
+        if n > self.workcell.n_arms:
+            raise InvalidInputError(f"a round of {n} arms in cell {self.workcell.name} of {self.workcell.n_arms} arms")
         dof = 7 * n
         N = [int(v) for v in cfg.intervals]
         nk = sum(N) + 1
@@ -304,9 +320,11 @@ class RoundOptimizer:
         V = cs.SX.sym("v", dof, nk)
         A = cs.SX.sym("a", dof, nk - 1)
         T = cs.SX.sym("T", len(N))
-        P = cs.SX.sym("p", dof * len(WAYPOINTS))
+        P = cs.SX.sym("p", dof * len(WAYPOINTS) + 9 * n)
         wp = {name: P[i * dof:(i + 1) * dof] for i, name in enumerate(WAYPOINTS)}
-        amax = self.workcell.acceleration_limit[self.workcell.arm_indices(arms)]
+        rot = [cs.reshape(P[dof * len(WAYPOINTS) + 9 * j: dof * len(WAYPOINTS) + 9 * (j + 1)], 3, 3).T for j in range(n)]
+        slots = [f"s{j}" for j in range(n)]  # the j-th active arm (a0 ... in the result's message)
+        amax = self.workcell.acceleration_limit[self.workcell.arm_indices(range(n))]
         g, lbg, ubg, names = [], [], [], []
 
         def add(name: str, expr, lo, hi):
@@ -331,26 +349,27 @@ class RoundOptimizer:
         # waypoints at the phase boundaries (start, then the end of every moving phase)
         at = [0] + [k1 for _, k1 in bounds]
         for name, k in zip(WAYPOINTS, at, strict=True):
-            for j, arm in enumerate(arms):
+            for j, arm in enumerate(slots):
                 rows = slice(7 * j, 7 * j + 7)
-                add(f"round/a{arm}/{name}", Q[rows, k] - wp[name][rows], 0.0, 0.0)
+                add(f"round/{arm}/{name}", Q[rows, k] - wp[name][rows], 0.0, 0.0)
                 if name in REST_AT:
-                    add(f"round/a{arm}/rest/{name}", V[rows, k], 0.0, 0.0)
+                    add(f"round/{arm}/rest/{name}", V[rows, k], 0.0, 0.0)
         # vertical descend and lift: the TCP within tolerance of the grasp's vertical line
         kin = self._kinematics()
         tol = cfg.vertical_tolerance
         for phase in VERTICAL_PHASES:
             k0, k1 = bounds[MOVING_PHASES.index(phase)]
-            for j, arm in enumerate(arms):
+            for j, arm in enumerate(slots):
                 rows = slice(7 * j, 7 * j + 7)
-                _, p_g = kin.tcp(wp["grasp"][rows], arm)
+                _, p_g = kin.tcp(wp["grasp"][rows], 0)
                 h = T[MOVING_PHASES.index(phase)] / N[MOVING_PHASES.index(phase)]
                 # the interior knots and every interval's midpoint (the parabola between knots)
                 qs = [Q[rows, i] for i in range(k0 + 1, k1)]
                 qs += [Q[rows, i] + 0.5 * h * V[rows, i] + 0.125 * h * h * A[rows, i] for i in range(k0, k1)]
-                dev = [kin.tcp(q, arm)[1][:2] - p_g[:2] for q in qs]
+                # arm 0's kinematics turned by the arm's base rotation (relative to arm 0's)
+                dev = [cs.mtimes(rot[j], kin.tcp(q, 0)[1] - p_g)[:2] for q in qs]
                 if dev:
-                    add(f"round/a{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
+                    add(f"round/{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
         x = cs.vertcat(cs.vec(Q), cs.vec(V), cs.vec(A), T)
         G = cs.vertcat(*g)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
@@ -359,7 +378,7 @@ class RoundOptimizer:
         solver = cs.nlpsol(f"round_{n}arms", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
         prog = RoundProgram(n, solver, x, P, f, G, np.concatenate(lbg), np.concatenate(ubg), names,
                             (time.perf_counter() - t0) * 1e3, nk)
-        log.info("round program of arms %s built in %.0f ms (%d variables, %d constraints)", arms, prog.build_ms,
+        log.info("round program of %d arms built in %.0f ms (%d variables, %d constraints)", n, prog.build_ms,
                  x.shape[0], G.shape[0])
         return prog
 
@@ -419,7 +438,7 @@ class RoundOptimizer:
         cfg = self.config
         w = self.workcell
         arms = waypoints.arms
-        built = tuple(arms) not in self._programs
+        built = len(arms) not in self._programs
         prog = self.program(arms)
         build_ms = prog.build_ms if built else 0.0
         dof = 7 * len(arms)
@@ -432,8 +451,10 @@ class RoundOptimizer:
         vk, ak = self._limits(arms)
         vmax = w.velocity_limit[idx] * cfg.velocity_scale
         amax = w.acceleration_limit[idx] * cfg.acceleration_scale
-        lo = w.lower[idx] + cfg.position_margin
-        hi = w.upper[idx] - cfg.position_margin
+        # the limits moved in by the margin, but never past a waypoint (IK may put one at a limit)
+        W = waypoints.stacked().reshape(len(WAYPOINTS), dof)
+        lo = np.minimum(w.lower[idx] + cfg.position_margin, np.maximum(W.min(axis=0), w.lower[idx]))
+        hi = np.maximum(w.upper[idx] - cfg.position_margin, np.minimum(W.max(axis=0), w.upper[idx]))
         lbx, ubx = np.empty(x0.shape[0]), np.empty(x0.shape[0])
         lbx[lay["q"]], ubx[lay["q"]] = np.tile(lo, nk), np.tile(hi, nk)
         lbx[lay["v"]] = -(vk[:, None] * vmax[None]).reshape(-1)
@@ -443,7 +464,7 @@ class RoundOptimizer:
         lbx[lay["T"]], ubx[lay["T"]] = cfg.min_phase, cfg.max_phase
         x0 = np.clip(x0, lbx, ubx)
         t0 = time.perf_counter()
-        sol = prog.solver(x0=x0, p=waypoints.stacked(), lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+        sol = prog.solver(x0=x0, p=self.parameters(waypoints), lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
         solve_ms = (time.perf_counter() - t0) * 1e3
         stats = prog.solver.stats()
         x = np.asarray(sol["x"]).reshape(-1)
@@ -454,6 +475,11 @@ class RoundOptimizer:
             v = float(viol[sl].max()) if sl.stop > sl.start else 0.0
             if v > worst[1]:
                 worst = (name, v)
+        if worst[0]:  # the slot's arm: s1 -> a<arm>
+            parts = worst[0].split("/")
+            if len(parts) > 1 and parts[1].startswith("s") and parts[1][1:].isdigit():
+                parts[1] = f"a{arms[int(parts[1][1:])]}"
+            worst = ("/".join(parts), worst[1])
         bviol = float(np.max(np.maximum(lbx - x, 0.0) + np.maximum(x - ubx, 0.0)))
         if bviol > worst[1]:
             worst = ("round/bounds", bviol)
