@@ -13,8 +13,10 @@ fingers at the grasp openings; the carried objects' capsules in the transfer, wh
 The linear plan is executed instead, and counted, when
 
 * it is staggered (``stagger`` schedules; the NLP has one shared timing for all arms): ``staggered``;
-* one of its segments was sampled by OMPL (its straight motion collided, so the waypoints alone do not give
-  a collision-free round): ``sampled``;
+* a sampled segment (one whose straight motion collided, planned by OMPL) cannot be retimed at the round's
+  limits collision-free: ``sampled``. Otherwise the sampled segment is kept as the phase's motion, retimed
+  by TOPPRA at the round's limits (:func:`~lgp_binpick.motion.retime.retime`, re-checked on the exact meshes),
+  and the NLP brings the arms to rest at its ends (``RoundOptimizer.optimize(rest=...)``);
 * the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
   ``solver``;
 * the optimised round collides on the dense check: ``collision``;
@@ -40,6 +42,7 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.round_optimizer import (
     MOVING_PHASES,
+    WAYPOINTS,
     RoundOptimizer,
     RoundOptimizerConfig,
     RoundOptimizeResult,
@@ -52,6 +55,10 @@ from lgp_binpick.types import JointAction, JointTrajectory, MotionSegment, Round
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
+
+#: the waypoint (:data:`~lgp_binpick.motion.round_optimizer.WAYPOINTS`) each moving phase starts and ends at
+START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
+END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
 
 #: why a round fell back to the linear plan
 FALLBACK_REASONS = ("staggered", "sampled", "solver", "collision", "slower")
@@ -155,19 +162,24 @@ class OptimisedRoundPlanner:
         timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
         if plan.delays and any(plan.delays):
             return self._fallback(base, "staggered", timings)
+        sampled = {}
         if base.timings_ms.get("sample", 0.0) > 0.0:
-            return self._fallback(base, "sampled", timings)
+            sampled = self._retimed_sampled(plan, action, space)
+            if sampled is None:
+                return self._fallback(base, "sampled", timings)
+        rest = [END_OF[p] for p in sampled if END_OF[p] in ("pregrasp", "lift")]
+        rest += [START_OF[p] for p in sampled if START_OF[p] in ("pregrasp", "lift")]
         wps = round_waypoints(plan)
-        res = self.optimizer.optimize(wps)
+        res = self.optimizer.optimize(wps, rest=rest)
         self.last = res
         timings["round_nlp"] = res.timings_ms.get("solve", 0.0)
         timings["round_build"] = res.timings_ms.get("build", 0.0)
         if not res.success:
             log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
             return self._fallback(base, "solver", timings)
-        if res.duration >= plan.duration:
+        segs = self._segments(plan, res, sampled)
+        if sum(x.trajectory.duration for x in segs) >= plan.duration:
             return self._fallback(base, "slower", timings)
-        segs = self._segments(plan, res)
         t0 = time.perf_counter()
         ok = self._check(segs, action, space)
         timings["round_check"] = (time.perf_counter() - t0) * 1e3
@@ -179,11 +191,43 @@ class OptimisedRoundPlanner:
         t["round_optimised"] = 1.0
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
 
-    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult) -> list[MotionSegment]:
-        """The optimised round as the executor's segments, with the linear plan's gripper commands."""
+    def _retimed_sampled(self, plan: RoundPlan, action: JointAction, space: ActionSpace) -> dict | None:
+        """The plan's sampled segments (not straight: OMPL's), each retimed by TOPPRA at the round's limits and
+        re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
+        from lgp_binpick.motion.retime import RetimeConfig, retime
+        from lgp_binpick.pipeline_optimise import is_straight
+        from lgp_binpick.types import JointPath
+
+        w = self.workcell
+        choice = space.choice_of(action)
+        arms = tuple(c.arm for c in choice)
+        grasps = {c.arm: c.grasp for c in choice}
+        for c in choice:
+            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        out = {}
+        cfg = self.optimizer.config
+        for s in plan.segments:
+            if s.phase not in MOVING_PHASES or is_straight(s.trajectory, 1e-6):
+                continue
+            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+                                               start=w.compose(s.trajectory.q[0], arms))
+            scale = min(cfg.velocity_scale, cfg.acceleration_scale) * self.optimizer.phase_scale(s.phase)
+            r = retime(w, JointPath(arms, s.trajectory.q),
+                       config=RetimeConfig(limit_scale=scale, check_collisions=True,
+                                           check_resolution=self.linear.resolution), checker=checker)
+            if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
+                log.info("sampled %s segment not retimed (%s)", s.phase, r.status)
+                return None
+            out[s.phase] = r.trajectory
+        return out
+
+    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult, sampled: dict | None = None) -> list[MotionSegment]:
+        """The optimised round as the executor's segments, with the linear plan's gripper commands (the
+        ``sampled`` phases' motions replace the NLP's)."""
         cfg = self.optimizer.config
         grip = {s.phase: s.gripper for s in plan.segments}
         traj = dict(zip(MOVING_PHASES, res.trajectories, strict=True))
+        traj.update(sampled or {})
         arms = plan.arms
         out = []
         for phase in ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat"):

@@ -433,8 +433,16 @@ class RoundOptimizer:
         Q, V, A = np.vstack(qs), np.vstack(vs), np.vstack(as_)
         return np.concatenate([Q.reshape(-1), V.reshape(-1), A.reshape(-1), np.asarray(Ts)]), np.asarray(Ts)
 
-    def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None) -> RoundOptimizeResult:
-        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`)."""
+    def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None,
+                 rest: Sequence[str] = ()) -> RoundOptimizeResult:
+        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`).
+
+        ``rest`` names further waypoints of :data:`WAYPOINTS` at which the arms stop (``pregrasp`` or
+        ``lift``: e.g. where the caller replaces a phase by a sampled motion that starts or ends at rest);
+        the velocity bounds of that knot are zero."""
+        bad = [r for r in rest if r not in WAYPOINTS]
+        if bad:
+            raise InvalidInputError(f"rest waypoints {bad} unknown; valid: {WAYPOINTS}")
         cfg = self.config
         w = self.workcell
         arms = waypoints.arms
@@ -462,6 +470,11 @@ class RoundOptimizer:
         lbx[lay["a"]] = -(ak[:, None] * amax[None]).reshape(-1)
         ubx[lay["a"]] = (ak[:, None] * amax[None]).reshape(-1)
         lbx[lay["T"]], ubx[lay["T"]] = cfg.min_phase, cfg.max_phase
+        at = [0] + [k1 for _, k1 in self._phase_knots()]
+        for name in rest:
+            k = at[WAYPOINTS.index(name)]
+            lbx[lay["v"].start + k * dof: lay["v"].start + (k + 1) * dof] = 0.0
+            ubx[lay["v"].start + k * dof: lay["v"].start + (k + 1) * dof] = 0.0
         x0 = np.clip(x0, lbx, ubx)
         t0 = time.perf_counter()
         sol = prog.solver(x0=x0, p=self.parameters(waypoints), lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)

@@ -139,3 +139,18 @@ def test_zero_or_negative_limits_are_refused_naming_phase_and_constraint(field, 
 def test_waypoints_of_the_wrong_size_are_refused():
     with pytest.raises(InvalidInputError, match="waypoint 'grasp'"):
         RoundWaypoints((0,), np.zeros(7), np.zeros(7), np.zeros(6), np.zeros(7), np.zeros(7), np.zeros(7))
+
+
+def test_rest_at_a_via_point_stops_the_arms_there(dual, opt):
+    """``rest=("pregrasp",)`` (a sampled approach spliced in by the loop) stops the arms at the pre-grasp; the
+    round gets slower than passing it at speed, and the bad name is refused."""
+    plan, _ = _round(dual, PAIRS[0])
+    wps = round_waypoints(plan)
+    free = opt.optimize(wps)
+    stop = opt.optimize(wps, rest=("pregrasp",))
+    assert stop.success and free.success
+    approach, descend = stop.trajectories[0], stop.trajectories[1]
+    assert np.allclose(approach.qd[-1], 0.0, atol=1e-9) and np.allclose(descend.qd[0], 0.0, atol=1e-9)
+    assert stop.duration > free.duration
+    with pytest.raises(InvalidInputError, match="rest waypoints"):
+        opt.optimize(wps, rest=("home",))
