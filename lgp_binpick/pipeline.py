@@ -13,7 +13,9 @@ Stages are chosen by name in :class:`PipelineConfig`:
 * planner: ``linear`` (straight joint-space segments between IK waypoints, collision-checked with Coal,
   min-jerk timing: :class:`LinearRoundPlanner`), ``sampling`` (the same, with OMPL and TOPPRA for the
   segments whose straight motion collides), or ``optimised`` (``sampling``, then those segments optimised by
-  the CasADi trajectory optimiser and retimed: :mod:`lgp_binpick.pipeline_optimise`);
+  the CasADi trajectory optimiser and retimed: :mod:`lgp_binpick.pipeline_optimise`), or ``round`` (``sampling``,
+  then the whole round one time-optimal CasADi NLP of all active arms, the sampling plan its fallback:
+  :mod:`lgp_binpick.pipeline_round`);
 * executor: ``mujoco`` (:mod:`lgp_binpick.sim`, physics decides success) or ``kinematic`` (no physics:
   a planned grasp of a present object counts as a pick; for fast task-level studies only, and always
   recorded as such).

@@ -19,6 +19,8 @@ The linear plan is executed instead, and counted, when
   and the NLP brings the arms to rest at its ends (``RoundOptimizer.optimize(rest=...)``);
 * the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
   ``solver``;
+* the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
+  segment): ``limits``;
 * the optimised round collides on the dense check: ``collision``;
 * the optimised round is not faster than the linear plan: ``slower``.
 
@@ -61,7 +63,7 @@ START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
 END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
 
 #: why a round fell back to the linear plan
-FALLBACK_REASONS = ("staggered", "sampled", "solver", "collision", "slower")
+FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
 
 #: optimisers shared by the planners of one process, by (cell, settings): the programs are built once
 _SHARED: dict[tuple[str, RoundOptimizerConfig], RoundOptimizer] = {}
@@ -180,6 +182,8 @@ class OptimisedRoundPlanner:
         segs = self._segments(plan, res, sampled)
         if sum(x.trajectory.duration for x in segs) >= plan.duration:
             return self._fallback(base, "slower", timings)
+        if not self._within_limits(segs):
+            return self._fallback(base, "limits", timings)
         t0 = time.perf_counter()
         ok = self._check(segs, action, space)
         timings["round_check"] = (time.perf_counter() - t0) * 1e3
@@ -239,6 +243,20 @@ class OptimisedRoundPlanner:
                 tr = traj[phase]
             out.append(MotionSegment(phase, tr, grip.get(phase, ())))
         return out
+
+    def _within_limits(self, segs: list[MotionSegment]) -> bool:
+        """Every segment's samples, and its states ``check_dt`` apart, inside the joint position limits (the NLP
+        bounds its knots; between them a parabola can pass a limit, and a TOPPRA spline can too)."""
+        w = self.workcell
+        for s in segs:
+            tr = s.trajectory
+            idx = w.arm_indices(tr.arms)
+            ts = np.append(np.arange(0.0, tr.duration, self.config.check_dt), tr.duration)
+            for q in (tr.q, tr.sample(ts)[0]):
+                if np.any(q < w.lower[idx] - 1e-9) or np.any(q > w.upper[idx] + 1e-9):
+                    log.info("optimised round leaves the joint limits in %s", s.phase)
+                    return False
+        return True
 
     def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> bool:
         """The moving segments collision-free on the exact meshes at states ``check_dt`` apart, with the
