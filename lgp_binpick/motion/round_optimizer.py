@@ -98,10 +98,11 @@ class RoundOptimizerConfig:
             (0, 1] (the grasp's friction holds the object; see the README for the MuJoCo measurement).
         phase_scales: further fraction of the limits per moving phase (:data:`MOVING_PHASES` order), each in
             (0, 1].
-        carry_edge_scale: fraction of the acceleration limits in the carry's first interval (the lift's, the
-            object leaving the floor) and its last (the transfer's, before the fingers open), in (0, 1]: the
-            linear plan's min-jerk segments start and stop with zero acceleration; the NLP's may brake at
-            the full limit up to the drop.
+        grip_edge_scale: fraction of the acceleration limits in the intervals next to a gripper event: the
+            descend's last (before the fingers close), the lift's first (the object leaving the floor) and the
+            transfer's last (before they open), in (0, 1]. The linear plan's min-jerk segments start and stop
+            with zero acceleration; the NLP's may brake at the full limit up to the grasp and the drop, and
+            the arm's tracking lags most there.
         close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s]. Measured
             in MuJoCo (stand-ins of the paper's five kinds, 4 seeds each, arm 0 of ``panda_dual``): both fingers
             touch the object 0.15 s after the close command and the released object leaves both fingers
@@ -125,7 +126,7 @@ class RoundOptimizerConfig:
     acceleration_scale: float = 1.0
     carry_scale: float = 1.0
     phase_scales: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
-    carry_edge_scale: float = 1.0
+    grip_edge_scale: float = 1.0
     close_hold: float = 0.4
     open_hold: float = 0.4
     smoothness: float = 1e-3
@@ -143,10 +144,11 @@ class RoundOptimizerConfig:
         if len(self.intervals) != len(MOVING_PHASES) or any(int(n) < 1 for n in self.intervals):
             raise InvalidInputError(f"RoundOptimizerConfig.intervals must give >= 1 interval for each of "
                                     f"{MOVING_PHASES}, got {self.intervals}")
-        for name in ("velocity_scale", "acceleration_scale", "carry_scale", "carry_edge_scale"):
+        for name in ("velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0.0 < v <= 1.0):
-                phases = "lift, transfer" if name.startswith("carry") else ", ".join(MOVING_PHASES)
+                phases = ("lift, transfer" if name == "carry_scale" else "descend, lift, transfer" if name == "grip_edge_scale"
+                          else ", ".join(MOVING_PHASES))
                 raise InvalidInputError(f"RoundOptimizerConfig.{name} must be a fraction of the joint limits in (0, 1], "
                                         f"got {v}: the {name.split('_')[0]} limit constraint of phases {phases} "
                                         "would be infeasible")
@@ -409,8 +411,9 @@ class RoundOptimizer:
         vk[-1] = vs[-1]
         as_ = np.asarray(as_, float)
         bounds = self._phase_knots()
-        as_[bounds[MOVING_PHASES.index("lift")][0]] *= cfg.carry_edge_scale
-        as_[bounds[MOVING_PHASES.index("transfer")][1] - 1] *= cfg.carry_edge_scale
+        as_[bounds[MOVING_PHASES.index("descend")][1] - 1] *= cfg.grip_edge_scale
+        as_[bounds[MOVING_PHASES.index("lift")][0]] *= cfg.grip_edge_scale
+        as_[bounds[MOVING_PHASES.index("transfer")][1] - 1] *= cfg.grip_edge_scale
         return vk, as_
 
     def rest_to_rest_guess(self, wps: RoundWaypoints) -> tuple[np.ndarray, np.ndarray]:

@@ -129,7 +129,7 @@ def test_contradicting_limits_fail_naming_the_constraint(dual):
     assert any(p in name for p in MOVING_PHASES) or any(w in name for w in ("pregrasp", "grasp", "lift", "drop", "end"))
 
 
-@pytest.mark.parametrize("field", ["velocity_scale", "acceleration_scale", "carry_scale", "carry_edge_scale"])
+@pytest.mark.parametrize("field", ["velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale"])
 @pytest.mark.parametrize("value", [0.0, -0.5])
 def test_zero_or_negative_limits_are_refused_naming_phase_and_constraint(field, value):
     with pytest.raises(InvalidInputError, match=rf"{field}.*(limit constraint).*phases"):
