@@ -68,6 +68,7 @@ def register(subparsers) -> None:
                    metavar="P1,P2", help=f"planners, of {', '.join(PLANNERS)} (default: {','.join(DEFAULT_PLANNERS)})")
     p.add_argument("--policy", default="kinematic", help="task policy (default: %(default)s)")
     p.add_argument("--timeline-rounds", type=int, default=4, help="rounds shown in the timeline (default: %(default)s)")
+    p.add_argument("--max-rounds", type=int, default=40, help="round limit per bin (default: %(default)s)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder of throughput.json and throughput.png")
     p.set_defaults(func=run)
 
@@ -100,7 +101,8 @@ def _median(xs) -> float | None:
     return round(float(statistics.median(xs)), 4) if xs else None
 
 
-def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kinematic", progress: bool = True) -> tuple[dict, list]:
+def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kinematic", progress: bool = True,
+                max_rounds: int = 40) -> tuple[dict, list]:
     """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin."""
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.pipeline import Pipeline, PipelineConfig
@@ -116,8 +118,8 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     first_plans: list = []
     for seed in seeds:
         prob = load_sized_problem(problem, seed, cell, None, None)
-        pipe = Pipeline(prob, PipelineConfig(policy=policy, planner=planner, executor="mujoco", grasps="detector"),
-                        episode_seed(seed, 0))
+        pipe = Pipeline(prob, PipelineConfig(policy=policy, planner=planner, executor="mujoco", grasps="detector",
+                                             max_rounds=max_rounds), episode_seed(seed, 0))
         rec = pipe.run()
         if not first_plans:
             first_plans = list(pipe.plans)
@@ -214,7 +216,7 @@ def _warm_up(cell: str, problem: str, seed: int) -> None:
 
 
 def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_PLANNERS, policy: str = "kinematic",
-                     timeline_rounds: int = 4, progress: bool = True) -> dict:
+                     timeline_rounds: int = 4, progress: bool = True, max_rounds: int = 40) -> dict:
     """Run the benchmark, write ``throughput.json`` and ``throughput.png`` into ``out_dir``; return the JSON dict.
 
     Raises:
@@ -227,6 +229,8 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
     planners, seeds = list(planners), [int(s) for s in seeds]
     if not seeds:
         raise InvalidInputError("--seeds must name at least one bin seed")
+    if max_rounds < 1 or timeline_rounds < 1:
+        raise InvalidInputError(f"--max-rounds and --timeline-rounds must be >= 1, got {max_rounds}, {timeline_rounds}")
     if not planners or len(set(planners)) != len(planners):
         raise InvalidInputError(f"--planners must name at least one planner, each once, got {planners}")
     for p in planners:
@@ -237,7 +241,7 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
     _warm_up(cell, problem, seeds[0])
     runs, plans = [], []
     for p in planners:
-        r, first = run_planner(p, cell, problem, seeds, policy, progress)
+        r, first = run_planner(p, cell, problem, seeds, policy, progress, max_rounds)
         runs.append(r)
         plans.append((p, first))
     data = {"runs": runs}
@@ -248,5 +252,5 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
 
 def run(args) -> int:
     print_json(bench_throughput(args.cell, args.problem, args.seeds, args.out, args.planners, args.policy,
-                                args.timeline_rounds))
+                                args.timeline_rounds, max_rounds=args.max_rounds))
     return 0
