@@ -141,6 +141,9 @@ class RoundOptimizerConfig:
     sample_dt: float = 0.01
 
     def __post_init__(self):
+        # tuples, so that the config is hashable (the loop shares optimisers by config), also from lists
+        object.__setattr__(self, "intervals", tuple(int(n) for n in self.intervals))
+        object.__setattr__(self, "phase_scales", tuple(float(v) for v in self.phase_scales))
         if len(self.intervals) != len(MOVING_PHASES) or any(int(n) < 1 for n in self.intervals):
             raise InvalidInputError(f"RoundOptimizerConfig.intervals must give >= 1 interval for each of "
                                     f"{MOVING_PHASES}, got {self.intervals}")
