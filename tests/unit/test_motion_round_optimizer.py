@@ -154,3 +154,12 @@ def test_rest_at_a_via_point_stops_the_arms_there(dual, opt):
     assert stop.duration > free.duration
     with pytest.raises(InvalidInputError, match="rest waypoints"):
         opt.optimize(wps, rest=("home",))
+
+
+def test_config_from_lists_is_hashable_and_checked():
+    cfg = RoundOptimizerConfig(intervals=[8, 4, 4, 8, 8], phase_scales=[1, 0.5, 1, 1, 1])
+    assert hash(cfg) == hash(RoundOptimizerConfig(intervals=(8, 4, 4, 8, 8), phase_scales=(1.0, 0.5, 1.0, 1.0, 1.0)))
+    with pytest.raises(InvalidInputError, match="phase 'descend'"):
+        RoundOptimizerConfig(phase_scales=(1, 0, 1, 1, 1))
+    with pytest.raises(InvalidInputError, match="intervals"):
+        RoundOptimizerConfig(intervals=(8, 0, 4, 8, 8))
