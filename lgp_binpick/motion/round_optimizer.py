@@ -37,7 +37,8 @@ path and its timing are optimised together and the limits already hold exactly).
 * ``vertical/descend``, ``vertical/lift``: at the interior knots and interval midpoints of these phases the
   TCP (CasADi forward
   kinematics built from the Pinocchio model, :mod:`~lgp_binpick.motion.casadi_kinematics`) stays within
-  ``vertical_tolerance`` [m] of the vertical line through the grasp in the table plane;
+  ``vertical_tolerance`` [m] of the vertical line through the grasp in the table plane (between those points
+  the TCP can leave it by about 1 mm more, measured at the end of the lift, where the arm turns to the drop);
 * bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
 
 Collision avoidance is not a constraint of the program: the warm start is the linear plan (checked
@@ -97,7 +98,12 @@ class RoundOptimizerConfig:
         carry_scale: further fraction of those limits in the carrying phases (``lift``, ``transfer``), in
             (0, 1] (the grasp's friction holds the object; see the README for the MuJoCo measurement).
         phase_scales: further fraction of the limits per moving phase (:data:`MOVING_PHASES` order), each in
-            (0, 1].
+            (0, 1]. Half in the descend and the transfer by default, as measured in MuJoCo (the first round of
+            ``centred`` bins 10-39 on ``panda_dual``, the detector's grasps, the same 60 picks for every setting):
+            at the full limits 47 of 60 picks held, two of the misses objects released over the drop zone that
+            did not come to rest in it (thrown by the stop at full deceleration); with the transfer at half
+            (and the descend) 49, none thrown; the lift and the transfer at half (``carry_scale`` 0.5) 49 as well;
+            the sampling planner 50. The round took 5.94 s instead of 5.43 s (mean, execution).
         grip_edge_scale: fraction of the acceleration limits in the intervals next to a gripper event: the
             descend's last (before the fingers close), the lift's first (the object leaving the floor) and the
             transfer's last (before they open), in (0, 1]. The linear plan's min-jerk segments start and stop
@@ -125,7 +131,7 @@ class RoundOptimizerConfig:
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     carry_scale: float = 1.0
-    phase_scales: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    phase_scales: tuple[float, float, float, float, float] = (1.0, 0.5, 1.0, 0.5, 1.0)
     grip_edge_scale: float = 1.0
     close_hold: float = 0.4
     open_hold: float = 0.4
