@@ -6,9 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lgp_binpick.motion.round_optimizer import MOVING_PHASES, RoundOptimizerConfig
-from lgp_binpick.pipeline import Pipeline, PipelineConfig, planning_checker
-from lgp_binpick.pipeline_round import FALLBACK_REASONS, OptimisedRoundPlanner, RoundStageConfig
+from lgp_binpick.motion.round_optimizer import MOVING_PHASES, WAYPOINTS, RoundOptimizerConfig
+from lgp_binpick.pipeline import Pipeline, PipelineConfig, min_jerk_segment, planning_checker
+from lgp_binpick.pipeline_round import (
+    FALLBACK_REASONS,
+    OptimisedRoundPlanner,
+    RoundStageConfig,
+    round_waypoints,
+)
 from lgp_binpick.problem_sizes import load_sized_problem
 from lgp_binpick.task.actions import grasp_opening
 
@@ -26,7 +31,7 @@ def _flags(stages: dict) -> tuple[float, list[str]]:
 @pytest.mark.parametrize("seed", [0, 1])
 def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed):
     """Every executed round is either the optimised one or a fallback with exactly one recorded reason; the
-    optimised ones are faster than the linear plan's half speed and collision-free on a fresh exact-mesh checker
+    optimised ones are faster than the linear plan through their waypoints and collision-free on a fresh exact-mesh checker
     at 5 ms steps (fingers at the grasp openings), continuous from segment to segment, and the record names
     the planner."""
     pipe = _pipe(seed)
@@ -41,7 +46,13 @@ def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed)
         if opt != 1.0:
             continue
         n_opt += 1
-        assert plan.duration < 6.0  # the sampling plan's rounds take 8-10 s
+        # faster than the linear plan through the same waypoints (min-jerk at half the limits, 0.5 s holds)
+        wps = round_waypoints(plan)
+        idx = w.arm_indices(plan.arms)
+        seq = [getattr(wps, n) for n in WAYPOINTS]
+        linear = 1.0 + sum(min_jerk_segment(a, b, 0.5 * w.velocity_limit[idx], 0.5 * w.acceleration_limit[idx], arms=plan.arms).duration
+                           for a, b in zip(seq, seq[1:], strict=False))
+        assert plan.duration < 0.8 * linear
         for k in plan.arms:
             w.set_gripper(k, grasp_opening(w, plan.action.grasps[k]))
         for a, b in zip(plan.segments, plan.segments[1:], strict=False):
