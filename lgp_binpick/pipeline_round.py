@@ -65,8 +65,9 @@ END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
 #: why a round fell back to the linear plan
 FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
 
-#: optimisers shared by the planners of one process, by (cell, settings): the programs are built once
-_SHARED: dict[tuple[str, RoundOptimizerConfig], RoundOptimizer] = {}
+#: optimisers shared by the planners of one process, by cell (name, bases, limits) and settings: the programs are
+#: built once per process
+_SHARED: dict[tuple, RoundOptimizer] = {}
 
 
 @dataclass(frozen=True)
@@ -125,9 +126,14 @@ class OptimisedRoundPlanner:
         self.checker = checker
         self.linear = linear
         self.config = config or RoundStageConfig()
-        key = (workcell.name, self.config.optimizer)
+        # the programs depend on the robot's kinematics, the bases and the limits: shared by the episodes of a
+        # process, whose workcells are loaded one by one from the same cell
+        bases = np.concatenate([np.asarray(workcell.arm(k).T_world_base.homogeneous).reshape(-1)
+                                for k in range(workcell.n_arms)])
+        key = (workcell.name, bases.tobytes(), workcell.lower.tobytes(), workcell.upper.tobytes(),
+               workcell.velocity_limit.tobytes(), workcell.acceleration_limit.tobytes(), self.config.optimizer)
         shared = _SHARED.get(key)
-        if shared is None or shared.workcell is not workcell:
+        if shared is None:
             shared = _SHARED[key] = RoundOptimizer(workcell, self.config.optimizer)
         self.optimizer = shared
         #: rounds optimised and fallbacks by reason, over the planner's life
