@@ -100,3 +100,13 @@ def test_round_planner_in_mujoco_keeps_objects_and_has_no_contacts(seed):
         before = r.in_bin
     assert rec.collisions == 0
     assert rec.picked >= 1
+
+
+def test_the_same_seed_gives_the_same_record():
+    """IPOPT stops on its iteration count and every choice comes from the seed: two runs, one record."""
+    pa, pb = _pipe(1), _pipe(1)
+    a, b = pa.run(), pb.run()
+    assert a.to_dict(timings=False) == b.to_dict(timings=False)
+    assert [p.duration for p in pa.plans] == [p.duration for p in pb.plans]
+    for x, y in zip(pa.plans, pb.plans, strict=True):
+        assert all(np.array_equal(s.trajectory.q, t.trajectory.q) for s, t in zip(x.segments, y.segments, strict=True))
