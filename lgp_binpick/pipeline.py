@@ -189,7 +189,9 @@ class PipelineConfig:
             slid along its object towards the centroid where the image shows the hand can take it there
             (:meth:`Pipeline._slide_to_centroid`).
         carry_speed: fraction of the joint limits the lift and the transfer are timed at (None: the
-            planner's, half the limits); see :class:`LinearRoundPlanner`.
+            planner's, half the limits); see :class:`LinearRoundPlanner`. With ``planner="round"`` it is also
+            the round optimiser's ``carry_scale`` (None: its own phase limits,
+            :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
         max_rounds: hard limit on rounds [-].
         max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
         max_attempts: policy actions handed to the planner per round before the sequential fallback [-].
