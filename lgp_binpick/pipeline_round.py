@@ -21,7 +21,9 @@ The linear plan is executed instead, and counted, when
   ``solver``;
 * the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
   segment): ``limits``;
-* the optimised round collides on the dense check: ``collision``;
+* the optimised round collides on the dense check, even after keeping the linear plan's motion in each
+  phase that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
+  ``round_kept`` counts those phases): ``collision``;
 * the optimised round is not faster than the linear plan: ``slower``.
 
 Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
@@ -170,42 +172,49 @@ class OptimisedRoundPlanner:
         timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
         if plan.delays and any(plan.delays):
             return self._fallback(base, "staggered", timings)
-        sampled = {}
-        if base.timings_ms.get("sample", 0.0) > 0.0:
-            sampled = self._retimed_sampled(plan, action, space)
-            if sampled is None:
-                return self._fallback(base, "sampled", timings)
-        rest = [END_OF[p] for p in sampled if END_OF[p] in ("pregrasp", "lift")]
-        rest += [START_OF[p] for p in sampled if START_OF[p] in ("pregrasp", "lift")]
+        # phases whose linear-plan motion is kept (retimed at the round's limits): the sampled ones, then each
+        # phase in which an optimised round collided (its linear segment was checked collision-free)
+        from lgp_binpick.pipeline_optimise import is_straight
+
+        keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
         wps = round_waypoints(plan)
-        res = self.optimizer.optimize(wps, rest=rest)
-        self.last = res
-        timings["round_nlp"] = res.timings_ms.get("solve", 0.0)
-        timings["round_build"] = res.timings_ms.get("build", 0.0)
-        if not res.success:
-            log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
-            return self._fallback(base, "solver", timings)
-        segs = self._segments(plan, res, sampled)
-        if sum(x.trajectory.duration for x in segs) >= plan.duration:
-            return self._fallback(base, "slower", timings)
-        if not self._within_limits(segs):
-            return self._fallback(base, "limits", timings)
-        t0 = time.perf_counter()
-        ok = self._check(segs, action, space)
-        timings["round_check"] = (time.perf_counter() - t0) * 1e3
-        if not ok:
-            return self._fallback(base, "collision", timings)
+        timings["round_kept"] = 0.0
+        while True:
+            kept = self._retimed(plan, action, space, keep)
+            if kept is None:
+                return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
+            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept})
+            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")])
+            self.last = res
+            timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
+            timings["round_build"] += res.timings_ms.get("build", 0.0)
+            if not res.success:
+                log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
+                return self._fallback(base, "solver", timings)
+            segs = self._segments(plan, res, kept)
+            if sum(x.trajectory.duration for x in segs) >= plan.duration:
+                return self._fallback(base, "slower", timings)
+            if not self._within_limits(segs):
+                return self._fallback(base, "limits", timings)
+            t0 = time.perf_counter()
+            bad = self._check(segs, action, space)
+            timings["round_check"] += (time.perf_counter() - t0) * 1e3
+            if bad is None:
+                break
+            if bad in keep:
+                return self._fallback(base, "collision", timings)
+            keep.add(bad)
+            timings["round_kept"] += 1.0
         self.stats["optimised"] += 1
         t = dict(base.timings_ms)
         t.update(timings)
         t["round_optimised"] = 1.0
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
 
-    def _retimed_sampled(self, plan: RoundPlan, action: JointAction, space: ActionSpace) -> dict | None:
-        """The plan's sampled segments (not straight: OMPL's), each retimed by TOPPRA at the round's limits and
-        re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
+    def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, phases) -> dict | None:
+        """The plan's segments of ``phases``, each retimed by TOPPRA at the round's limits (rest to rest, along the
+        segment's path) and re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
         from lgp_binpick.motion.retime import RetimeConfig, retime
-        from lgp_binpick.pipeline_optimise import is_straight
         from lgp_binpick.types import JointPath
 
         w = self.workcell
@@ -217,7 +226,7 @@ class OptimisedRoundPlanner:
         out = {}
         cfg = self.optimizer.config
         for s in plan.segments:
-            if s.phase not in MOVING_PHASES or is_straight(s.trajectory, 1e-6):
+            if s.phase not in phases:
                 continue
             checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
                                                start=w.compose(s.trajectory.q[0], arms))
@@ -226,7 +235,7 @@ class OptimisedRoundPlanner:
                        config=RetimeConfig(limit_scale=scale, check_collisions=True,
                                            check_resolution=self.linear.resolution), checker=checker)
             if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
-                log.info("sampled %s segment not retimed (%s)", s.phase, r.status)
+                log.info("kept %s segment not retimed (%s)", s.phase, r.status)
                 return None
             out[s.phase] = r.trajectory
         return out
@@ -264,9 +273,10 @@ class OptimisedRoundPlanner:
                     return False
         return True
 
-    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> bool:
-        """The moving segments collision-free on the exact meshes at states ``check_dt`` apart, with the
-        linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker)."""
+    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> str | None:
+        """The first moving segment that collides on the exact meshes at states ``check_dt`` apart, with the
+        linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker); None if
+        none does."""
         w = self.workcell
         choice = space.choice_of(action)
         arms = tuple(c.arm for c in choice)
@@ -285,5 +295,5 @@ class OptimisedRoundPlanner:
             for q in qs:
                 if not checker.is_valid(w.compose(q, arms)):
                     log.info("optimised round collides in %s", s.phase)
-                    return False
-        return True
+                    return s.phase
+        return None
