@@ -13,7 +13,9 @@ Stages are chosen by name in :class:`PipelineConfig`:
 * planner: ``linear`` (straight joint-space segments between IK waypoints, collision-checked with Coal,
   min-jerk timing: :class:`LinearRoundPlanner`), ``sampling`` (the same, with OMPL and TOPPRA for the
   segments whose straight motion collides), or ``optimised`` (``sampling``, then those segments optimised by
-  the CasADi trajectory optimiser and retimed: :mod:`lgp_binpick.pipeline_optimise`);
+  the CasADi trajectory optimiser and retimed: :mod:`lgp_binpick.pipeline_optimise`), or ``round`` (``sampling``,
+  then the whole round one time-optimal CasADi NLP of all active arms, the sampling plan its fallback:
+  :mod:`lgp_binpick.pipeline_round`);
 * executor: ``mujoco`` (:mod:`lgp_binpick.sim`, physics decides success) or ``kinematic`` (no physics:
   a planned grasp of a present object counts as a pick; for fast task-level studies only, and always
   recorded as such).
@@ -60,8 +62,9 @@ log = logging.getLogger(__name__)
 GRASP_SOURCES = ("oracle", "detector")
 #: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides;
 #: ``optimised``: ``sampling``, then the sampled segments refined by the CasADi optimiser
-#: (:mod:`lgp_binpick.pipeline_optimise`)
-PLANNERS = ("sampling", "linear", "optimised")
+#: (:mod:`lgp_binpick.pipeline_optimise`); ``round``: ``sampling``, then the whole round optimised as one
+#: time-optimal NLP of all active arms, the sampling plan its fallback (:mod:`lgp_binpick.pipeline_round`)
+PLANNERS = ("sampling", "linear", "optimised", "round")
 EXECUTORS = ("mujoco", "kinematic", "auto")
 
 #: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
@@ -86,7 +89,9 @@ class PipelineConfig:
         planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide),
             ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
             optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
-            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`).
+            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`) or ``round`` (``sampling``, then the
+            whole round one time-optimal NLP of all active arms, checked densely, the sampling plan where it
+            fails: :mod:`lgp_binpick.pipeline_round`).
         sampling_checks: the budget of one OMPL query [collision checks of single states]
             (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
             It replaced a 0.25 s time limit: 15,000 is about what 0.25 s checked at the fastest rate
@@ -197,7 +202,9 @@ class PipelineConfig:
             slid along its object towards the centroid where the image shows the hand can take it there
             (:meth:`Pipeline._slide_to_centroid`).
         carry_speed: fraction of the joint limits the lift and the transfer are timed at (None: the
-            planner's, half the limits); see :class:`LinearRoundPlanner`.
+            planner's, half the limits); see :class:`LinearRoundPlanner`. With ``planner="round"`` it is also
+            the round optimiser's ``carry_scale`` (None: its own phase limits,
+            :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
         max_rounds: hard limit on rounds [-].
         max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
         max_attempts: policy actions handed to the planner per round before the sequential fallback [-].
@@ -1374,12 +1381,12 @@ class Pipeline:
 
             for a, b in itertools.combinations(range(self.workcell.n_arms), 2):
                 pair_checker(self.checker, a, b)
-        if self.config.planner == "sampling":
+        if self.config.planner in ("sampling", "round"):
             import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
         sampler = None
-        if self.config.planner in ("sampling", "optimised"):
+        if self.config.planner in ("sampling", "optimised", "round"):
             from lgp_binpick.motion.sampling import SamplingPlanner
 
             sampler = SamplingPlanner(self.workcell, self.checker)
@@ -1395,6 +1402,10 @@ class Pipeline:
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 
             return OptimisingRoundPlanner(self.workcell, self.checker, linear).plan
+        if self.config.planner == "round":
+            from lgp_binpick.pipeline_round import OptimisedRoundPlanner, round_stage_config
+
+            return OptimisedRoundPlanner(self.workcell, self.checker, linear, round_stage_config(self.config)).plan
         return linear.plan
 
     def propose(self) -> list[Grasp]:

@@ -1,0 +1,299 @@
+"""The round-optimising stage of the IMAPIP loop (``PipelineConfig(planner="round")``).
+
+:class:`OptimisedRoundPlanner` plans every joint action with the ``sampling`` planner first
+(:class:`~lgp_binpick.pipeline.LinearRoundPlanner` with OMPL: straight joint segments between the IK
+waypoints, checked on the exact meshes) and keeps that plan as the round's **fallback**. Its waypoints
+(start, pre-grasp, grasp, lift, drop, end) then go to the :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizer`,
+one time-optimal NLP for all active arms over the whole round (via-points passed at speed, stops only where a
+gripper closes or opens), warm-started from the linear plan's shape. The optimised round uses the NLP's own
+timing (the limits hold exactly on its piecewise-quadratic motion; no TOPPRA retiming) and is checked densely,
+at states ``check_dt`` [s] apart, on the exact meshes with the checkers the linear plan was checked with (the
+fingers at the grasp openings; the carried objects' capsules in the transfer, where the loop models them).
+
+The linear plan is executed instead, and counted, when
+
+* it is staggered (``stagger`` schedules; the NLP has one shared timing for all arms): ``staggered``;
+* a sampled segment (one whose straight motion collided, planned by OMPL) cannot be retimed at the round's
+  limits collision-free: ``sampled``. Otherwise the sampled segment is kept as the phase's motion, retimed
+  by TOPPRA at the round's limits (:func:`~lgp_binpick.motion.retime.retime`, re-checked on the exact meshes),
+  and the NLP brings the arms to rest at its ends (``RoundOptimizer.optimize(rest=...)``);
+* the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
+  ``solver``;
+* the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
+  segment): ``limits``;
+* the optimised round collides on the dense check, even after keeping the linear plan's motion in each
+  phase that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
+  ``round_kept`` counts those phases): ``collision``;
+* the optimised round is not faster than the linear plan: ``slower``.
+
+Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
+(the solve [ms]), ``round_build`` (program builds inside the round [ms], 0 after :meth:`warm_up`),
+``round_check`` (the dense check [ms]), ``round_optimised`` (1 if the optimised round is the plan, else 0) and
+``round_fallback_<reason>`` (1 for the reason of a fallback). :attr:`OptimisedRoundPlanner.stats` counts them
+over the planner's life.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.motion.round_optimizer import (
+    MOVING_PHASES,
+    WAYPOINTS,
+    RoundOptimizer,
+    RoundOptimizerConfig,
+    RoundOptimizeResult,
+    RoundWaypoints,
+)
+from lgp_binpick.pipeline import LinearRoundPlanner, PlanResult, PlanStatus
+from lgp_binpick.task import ActionSpace
+from lgp_binpick.task.actions import grasp_opening
+from lgp_binpick.types import JointAction, JointTrajectory, MotionSegment, RoundPlan
+from lgp_binpick.workcell import Workcell
+
+log = logging.getLogger(__name__)
+
+#: the waypoint (:data:`~lgp_binpick.motion.round_optimizer.WAYPOINTS`) each moving phase starts and ends at
+START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
+END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
+
+#: why a round fell back to the linear plan
+FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
+
+#: optimisers shared by the planners of one process, by cell (name, bases, limits) and settings: the programs are
+#: built once per process
+_SHARED: dict[tuple, RoundOptimizer] = {}
+
+
+@dataclass(frozen=True)
+class RoundStageConfig:
+    """Settings of the round-optimising stage.
+
+    Attributes:
+        optimizer: the NLP's settings (:class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
+        check_dt: time between the states of the dense exact-mesh check [s] (<= 5 ms).
+    """
+
+    optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
+    check_dt: float = 0.005
+
+    def __post_init__(self):
+        if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
+            raise InvalidInputError(f"RoundStageConfig.check_dt must be in (0, 0.005] s, got {self.check_dt}")
+
+
+def round_stage_config(config) -> RoundStageConfig:
+    """The stage settings of a :class:`~lgp_binpick.pipeline.PipelineConfig`: its ``carry_speed`` (if set) is
+    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer)."""
+    opt = RoundOptimizerConfig()
+    if config.carry_speed is not None:
+        opt = replace(opt, carry_scale=float(config.carry_speed))
+    return RoundStageConfig(optimizer=opt)
+
+
+def round_waypoints(plan: RoundPlan) -> RoundWaypoints:
+    """The waypoints of a simultaneous linear plan (its segments' first and last states)."""
+    seg = {s.phase: s.trajectory for s in plan.segments}
+    missing = [p for p in MOVING_PHASES if p not in seg]
+    if missing:
+        raise InvalidInputError(f"plan has no segments {missing}; a round plan has {MOVING_PHASES}")
+    return RoundWaypoints(plan.arms, seg["approach"].q[0], seg["approach"].q[-1], seg["descend"].q[-1],
+                          seg["lift"].q[-1], seg["transfer"].q[-1], seg["retreat"].q[-1])
+
+
+def _hold(q: np.ndarray, duration: float, arms) -> JointTrajectory:
+    z = np.zeros((2, q.size))
+    return JointTrajectory(tuple(arms), np.array([0.0, duration]), np.vstack([q, q]), z, z)
+
+
+class OptimisedRoundPlanner:
+    """The ``round`` planner: a linear plan, optimised as one NLP, checked densely, or the linear plan.
+
+    Args:
+        workcell, checker: the cell and the planning checker (the linear planner's).
+        linear: the planner of the fallback plans (with its sampler).
+        config: stage settings.
+    """
+
+    def __init__(self, workcell: Workcell, checker: CollisionChecker, linear: LinearRoundPlanner,
+                 config: RoundStageConfig | None = None):
+        self.workcell = workcell
+        self.checker = checker
+        self.linear = linear
+        self.config = config or RoundStageConfig()
+        # the programs depend on the robot's kinematics, the bases and the limits: shared by the episodes of a
+        # process, whose workcells are loaded one by one from the same cell
+        bases = np.concatenate([np.asarray(workcell.arm(k).T_world_base.homogeneous).reshape(-1)
+                                for k in range(workcell.n_arms)])
+        key = (workcell.name, bases.tobytes(), workcell.lower.tobytes(), workcell.upper.tobytes(),
+               workcell.velocity_limit.tobytes(), workcell.acceleration_limit.tobytes(), self.config.optimizer)
+        shared = _SHARED.get(key)
+        if shared is None:
+            shared = _SHARED[key] = RoundOptimizer(workcell, self.config.optimizer)
+        self.optimizer = shared
+        #: rounds optimised and fallbacks by reason, over the planner's life
+        self.stats: Counter = Counter()
+        #: the last optimiser result (for inspection)
+        self.last: RoundOptimizeResult | None = None
+
+    def warm_up(self) -> None:
+        """Build the programs of every number of active arms of the cell (one each) outside the timed rounds."""
+        for n in range(1, self.workcell.n_arms + 1):
+            self.optimizer.program(range(n))
+
+    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+        """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""
+        base = self.linear.plan(action, space)
+        if not base.success:
+            return base
+        try:
+            return self._optimise(base, action, space)
+        finally:
+            self.workcell.open_grippers()
+
+    def _fallback(self, base: PlanResult, reason: str, timings: dict) -> PlanResult:
+        self.stats[reason] += 1
+        t = dict(base.timings_ms)
+        t.update(timings)
+        t["round_optimised"] = 0.0
+        t[f"round_fallback_{reason}"] = 1.0
+        plan = base.plan
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(plan.action, plan.segments, t, plan.delays), timings_ms=t)
+
+    def _optimise(self, base: PlanResult, action: JointAction, space: ActionSpace) -> PlanResult:
+        plan = base.plan
+        timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
+        if plan.delays and any(plan.delays):
+            return self._fallback(base, "staggered", timings)
+        # phases whose linear-plan motion is kept (retimed at the round's limits): the sampled ones, then each
+        # phase in which an optimised round collided (its linear segment was checked collision-free)
+        from lgp_binpick.pipeline_optimise import is_straight
+
+        keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
+        wps = round_waypoints(plan)
+        timings["round_kept"] = 0.0
+        while True:
+            kept = self._retimed(plan, action, space, keep)
+            if kept is None:
+                return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
+            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept})
+            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")])
+            self.last = res
+            timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
+            timings["round_build"] += res.timings_ms.get("build", 0.0)
+            if not res.success:
+                log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
+                return self._fallback(base, "solver", timings)
+            segs = self._segments(plan, res, kept)
+            if sum(x.trajectory.duration for x in segs) >= plan.duration:
+                return self._fallback(base, "slower", timings)
+            if not self._within_limits(segs):
+                return self._fallback(base, "limits", timings)
+            t0 = time.perf_counter()
+            bad = self._check(segs, action, space)
+            timings["round_check"] += (time.perf_counter() - t0) * 1e3
+            if bad is None:
+                break
+            if bad in keep:
+                return self._fallback(base, "collision", timings)
+            keep.add(bad)
+            timings["round_kept"] += 1.0
+        self.stats["optimised"] += 1
+        t = dict(base.timings_ms)
+        t.update(timings)
+        t["round_optimised"] = 1.0
+        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
+
+    def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, phases) -> dict | None:
+        """The plan's segments of ``phases``, each retimed by TOPPRA at the round's limits (rest to rest, along the
+        segment's path) and re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
+        from lgp_binpick.motion.retime import RetimeConfig, retime
+        from lgp_binpick.types import JointPath
+
+        w = self.workcell
+        choice = space.choice_of(action)
+        arms = tuple(c.arm for c in choice)
+        grasps = {c.arm: c.grasp for c in choice}
+        for c in choice:
+            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        out = {}
+        cfg = self.optimizer.config
+        for s in plan.segments:
+            if s.phase not in phases:
+                continue
+            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+                                               start=w.compose(s.trajectory.q[0], arms))
+            scale = min(cfg.velocity_scale, cfg.acceleration_scale) * self.optimizer.phase_scale(s.phase)
+            r = retime(w, JointPath(arms, s.trajectory.q),
+                       config=RetimeConfig(limit_scale=scale, check_collisions=True,
+                                           check_resolution=self.linear.resolution), checker=checker)
+            if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
+                log.info("kept %s segment not retimed (%s)", s.phase, r.status)
+                return None
+            out[s.phase] = r.trajectory
+        return out
+
+    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult, sampled: dict | None = None) -> list[MotionSegment]:
+        """The optimised round as the executor's segments, with the linear plan's gripper commands (the
+        ``sampled`` phases' motions replace the NLP's)."""
+        cfg = self.optimizer.config
+        grip = {s.phase: s.gripper for s in plan.segments}
+        traj = dict(zip(MOVING_PHASES, res.trajectories, strict=True))
+        traj.update(sampled or {})
+        arms = plan.arms
+        out = []
+        for phase in ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat"):
+            if phase == "grasp":
+                tr = _hold(traj["descend"].q[-1], cfg.close_hold, arms)
+            elif phase == "place":
+                tr = _hold(traj["transfer"].q[-1], cfg.open_hold, arms)
+            else:
+                tr = traj[phase]
+            out.append(MotionSegment(phase, tr, grip.get(phase, ())))
+        return out
+
+    def _within_limits(self, segs: list[MotionSegment]) -> bool:
+        """Every segment's samples, and its states ``check_dt`` apart, inside the joint position limits (the NLP
+        bounds its knots; between them a parabola can pass a limit, and a TOPPRA spline can too)."""
+        w = self.workcell
+        for s in segs:
+            tr = s.trajectory
+            idx = w.arm_indices(tr.arms)
+            ts = np.append(np.arange(0.0, tr.duration, self.config.check_dt), tr.duration)
+            for q in (tr.q, tr.sample(ts)[0]):
+                if np.any(q < w.lower[idx] - 1e-9) or np.any(q > w.upper[idx] + 1e-9):
+                    log.info("optimised round leaves the joint limits in %s", s.phase)
+                    return False
+        return True
+
+    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> str | None:
+        """The first moving segment that collides on the exact meshes at states ``check_dt`` apart, with the
+        linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker); None if
+        none does."""
+        w = self.workcell
+        choice = space.choice_of(action)
+        arms = tuple(c.arm for c in choice)
+        grasps = {c.arm: c.grasp for c in choice}
+        for c in choice:
+            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        dt = self.config.check_dt
+        for s in segs:
+            if s.phase not in MOVING_PHASES:
+                continue
+            tr = s.trajectory
+            ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
+            qs, _ = tr.sample(ts)
+            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+                                               start=w.compose(qs[0], arms))
+            for q in qs:
+                if not checker.is_valid(w.compose(q, arms)):
+                    log.info("optimised round collides in %s", s.phase)
+                    return s.phase
+        return None
