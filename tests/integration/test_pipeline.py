@@ -467,10 +467,9 @@ def test_off_floor_quality_halves_the_grasps_whose_pads_would_land_on_something(
 
 
 def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
-    """Centred bins (trial 0, searched from bin 2), the quality policy: a grasp fails and, without the option, the next round's
-    detector proposes a grasp within 2 cm of it again (the retry the option is for). With ``failed_radius``
-    = 2 cm the rounds up to that failure are the same, and the next round proposes nothing within 2 cm of the
-    failed grasps."""
+    """``failed_radius`` drops exactly the proposals within that distance (in the table plane) of a grasp that
+    failed in the round before, on the detector's proposals of a real image; and over the first rounds of an
+    episode in MuJoCo, no round after a failed grasp proposes one within 2 cm of it."""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
     from lgp_binpick.commands.experiment import episode_seed
@@ -490,29 +489,34 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
             self.proposed.append(out)
             return out
 
-    def episode(b: int, radius: float, rounds: int):
+    def pipeline(radius: float):
         cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", failed_radius=radius)
-        pipe = Recording(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 0))
+        pipe = Recording(load_sized_problem("centred", 2), cfg, seed=episode_seed(2, 0))
         pipe.proposed = []
-        return pipe, [pipe.step(i) for i in range(rounds)]
+        return pipe
 
-    def failed_at(pipe, recs, k):
-        return [pipe.plans[k].action.grasps[a].position[:2] for a, ok in zip(recs[k].arms, recs[k].success, strict=True) if not ok]
-
-    def nearest(pipe, k, points):  # distance from round k's proposals to the nearest of ``points`` [m]
-        return min((np.linalg.norm(np.asarray(g.position[:2]) - p) for g in pipe.proposed[k] for p in points), default=np.inf)
-
-    for b in (2, 0, 1, 3, 4, 5, 6, 7):  # searched, not pinned: which round retries moves with the detector
-        base, recs = episode(b, 0.0, 6)
-        n = next((i for i, r in enumerate(recs) if r.status != "executed"), len(recs))  # rounds executed
-        k = next((k for k in range(n - 1) if failed_at(base, recs, k) and nearest(base, k + 1, failed_at(base, recs, k)) < 0.02), None)
-        if k is not None:
+    # the filter itself: the same image, a grasp made to have failed before
+    pipe = pipeline(0.02)
+    everything = pipe.propose()
+    assert len(everything) >= 2
+    failed = np.asarray(everything[0].position)
+    pipe._failed_before = failed[None]
+    kept = pipe.propose()
+    far = [g.position.tolist() for g in everything if np.linalg.norm(np.asarray(g.position)[:2] - failed[:2]) >= 0.02]
+    assert len(far) < len(everything) and [g.position.tolist() for g in kept] == far
+    off = pipeline(0.0)
+    off.propose()
+    off._failed_before = failed[None]
+    assert len(off.propose()) == len(everything)
+    # the loop: after each round, its failed grasps are kept away from in the next round's proposals
+    pipe = pipeline(0.02)
+    recs = [pipe.step(i) for i in range(4)]
+    executed = [(k, r) for k, r in enumerate(recs) if r.status == "executed"]
+    for (k, r), plan in zip(executed, pipe.plans, strict=True):
+        if k + 1 >= len(recs):
             break
-    assert k is not None, "no failed grasp retried within 2 cm in the first rounds of bins 0-7: the premise of this test"
-    pipe, recs2 = episode(b, 0.02, k + 2)
-    assert [(r.arms, r.success) for r in recs2[:k + 1]] == [(r.arms, r.success) for r in recs[:k + 1]]
-    assert nearest(pipe, k + 1, failed_at(pipe, recs2, k)) >= 0.02
-    assert len(pipe.proposed[k + 1]) < len(base.proposed[k + 1])
+        bad = [plan.action.grasps[a].position[:2] for a, ok in zip(r.arms, r.success, strict=True) if not ok]
+        assert all(np.linalg.norm(np.asarray(g.position[:2]) - b) >= 0.02 for g in pipe.proposed[k + 1] for b in bad)
 
 
 def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
