@@ -717,6 +717,11 @@ def test_four_arm_experiment_writes_the_contract(tmp_path):
     assert len(r["delays"]) == len(r["arms"]) == 4 and min(r["delays"]) == 0
     assert len(set(r["delays"])) == r["motion_stages_ms"]["waves"] == 2
     assert "grasp success in those rounds (the paper's measure)" in (tmp_path / "table.md").read_text()
+    # one fingerprint per episode, as its record has it: two runs compare with one diff
+    every = json.loads((tmp_path / "episodes.json").read_text())
+    lines = (tmp_path / "fingerprints.txt").read_text().splitlines()
+    assert sorted(lines) == lines and len(lines) == len(every)
+    assert {f"{e['key']} {e['bin']} {e['trial']} {e['fingerprint']}" for e in every} == set(lines)
 
 
 def _episode(bin_, picked, rounds, key="p", exec_s=None):
