@@ -211,6 +211,15 @@ class OptimisedRoundPlanner:
         t["round_optimised"] = 1.0
         return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
 
+    def _open_hands(self, action: JointAction, space: ActionSpace) -> tuple[tuple[int, ...], dict]:
+        """The action's arms and grasps by arm, each hand set to its grasp's opening in the workcell (the
+        checkers' fingers)."""
+        w = self.workcell
+        choice = space.choice_of(action)
+        for c in choice:
+            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        return tuple(c.arm for c in choice), {c.arm: c.grasp for c in choice}
+
     def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, phases) -> dict | None:
         """The plan's segments of ``phases``, each retimed by TOPPRA at the round's limits (rest to rest, along the
         segment's path) and re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
@@ -218,11 +227,7 @@ class OptimisedRoundPlanner:
         from lgp_binpick.types import JointPath
 
         w = self.workcell
-        choice = space.choice_of(action)
-        arms = tuple(c.arm for c in choice)
-        grasps = {c.arm: c.grasp for c in choice}
-        for c in choice:
-            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        arms, grasps = self._open_hands(action, space)
         out = {}
         cfg = self.optimizer.config
         for s in plan.segments:
@@ -278,11 +283,7 @@ class OptimisedRoundPlanner:
         linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker); None if
         none does."""
         w = self.workcell
-        choice = space.choice_of(action)
-        arms = tuple(c.arm for c in choice)
-        grasps = {c.arm: c.grasp for c in choice}
-        for c in choice:
-            w.set_gripper(c.arm, grasp_opening(w, c.grasp))
+        arms, grasps = self._open_hands(action, space)
         dt = self.config.check_dt
         for s in segs:
             if s.phase not in MOVING_PHASES:
