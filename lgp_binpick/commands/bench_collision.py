@@ -14,6 +14,16 @@ JSON output (other tools read these keys)::
 
     {"cell": str, "dof": int, "samples": int, "us_per_check_broadphase": float,
      "us_per_check_pairwise": float, "speedup": float, "agreement": float, ...}
+
+With ``--model-check`` it measures instead how far each collision approximation (the checker's geometry,
+convex hulls, capsules, the optimiser's spheres) lies inside the exact STL meshes on ``--states`` random
+states (:func:`lgp_binpick.motion.model_check.model_check`) and prints::
+
+    {"cell": str, "worst_under_approximation_mm": float, "per_link_mm": {link: float},
+     "per_model_per_link_mm": {model: {link: float}}, ...}
+
+(``--visual`` adds ``visual_outside_collision_model_mm``: how far the visual meshes, the real surfaces, lie
+outside the collision model, :func:`~lgp_binpick.motion.model_check.visual_check`; about 20 s.)
 """
 
 from __future__ import annotations
@@ -36,6 +46,12 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random configurations")
     p.add_argument("--repeats", type=int, default=3, help="timing repeats; medians are reported (default: 3)")
     p.add_argument("--json", action="store_true", help="print JSON (the default output is JSON too)")
+    p.add_argument("--model-check", action="store_true",
+                   help="measure the approximations' under-approximation of the exact meshes per link [mm] instead")
+    p.add_argument("--states", type=int, default=8, help="random states of the model check (default: 8)")
+    p.add_argument("--spacing", type=float, default=0.002,
+                   help="model check: largest grid cell on the mesh triangles [m] (default: 0.002)")
+    p.add_argument("--visual", action="store_true", help="model check: also the visual meshes against the collision model")
     p.set_defaults(func=run)
 
 
@@ -109,6 +125,26 @@ def bench_collision(cell: str = "panda_dual", samples: int = 2000, seed: int = 0
     }
 
 
+def bench_model_check(cell: str = "panda_dual", states: int = 8, spacing: float = 0.002, seed: int = 0,
+                      visual: bool = False) -> dict:
+    """The ``--model-check`` JSON (see the module docstring)."""
+    from lgp_binpick.motion.model_check import ModelCheckConfig, model_check, visual_check
+    from lgp_binpick.workcell import Workcell
+
+    cfg = ModelCheckConfig(states=states, spacing=spacing, seed=seed)
+    workcell = Workcell.load(cell)
+    t0 = time.perf_counter()
+    out = model_check(workcell, cfg).to_json()
+    if visual:
+        out["visual_outside_collision_model_mm"] = {
+            link: {k: round(1e3 * v, 2) for k, v in d.items()} for link, d in visual_check(workcell).items()}
+    out["wall_time_s"] = round(time.perf_counter() - t0, 2)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.model_check:
+        print_json(bench_model_check(args.cell, args.states, args.spacing, args.seed, args.visual))
+        return 0
     print_json(bench_collision(args.cell, args.samples, args.seed, args.repeats))
     return 0

@@ -1,10 +1,14 @@
 """Collision geometry for the optimiser: spheres on the arms, a plane and capsules for the environment.
 
-* **Arm spheres**: each Panda link's STL collision mesh (in its parent joint's frame, the way Pinocchio
-  places it) is cut into ``n`` slabs along its principal axis; each slab's vertices get the smallest sphere
-  found by a minimax fit (Nelder-Mead on ``max_i |v_i - c|``) and the radius is then set to the largest
-  vertex distance, so every vertex lies inside some sphere *by construction* (the tests check it). The
-  finger boxes get spheres that contain their corners at every opening between closed and fully open.
+* **Arm spheres**: each Panda link's surface (its STL collision mesh in its parent joint's frame, the way
+  Pinocchio places it; for a finger its four URDF boxes *and* ``finger.stl``, every triangle swept over the
+  finger travel) is cut into ``n`` slabs along its principal axis; each triangle is clipped to each slab and
+  the clipped vertices of a slab get the smallest sphere found by a minimax fit (Nelder-Mead on
+  ``max_i |v_i - c|``), the radius then set to the largest distance. A sphere contains the convex hull of its
+  slab's clipped surface, so the union contains every point of the surface *by construction*
+  (:mod:`lgp_binpick.motion.model_check` measures it on a dense grid: 0 mm on every link). Fitting to the
+  mesh vertices only, as before, left triangles that span two slabs up to 64 mm (link 5), 31 mm (hand)
+  outside both spheres, more than the optimiser's margins (``lgp-binpick bench collision --model-check``).
 * **Environment**: the table top is the plane ``z = table_top``; each bin wall (a thin box) is covered by
   horizontal capsules stacked over its height (radius: half the diagonal of a cross-section piece, so the box
   lies inside their union).
@@ -30,11 +34,14 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
+from lgp_binpick import assets
 from lgp_binpick.workcell import PANDA_FINGER_TRAVEL, Workcell
 
 log = logging.getLogger(__name__)
 
-#: Spheres per link (Panda collision meshes; the hand is wide along its y axis).
+#: Spheres per link (Panda collision meshes; the hand is wide along its y axis). More spheres per link barely
+#: tighten the model (the slabs of a link are as thick as the link), except link 7 (1 -> 2: surface points
+#: 22 -> 11 mm inside the union in the median) and the hand (3 -> 4: 14 -> 12 mm).
 DEFAULT_SPHERES_PER_LINK = {
     "panda_link0": 2,
     "panda_link1": 2,
@@ -43,8 +50,8 @@ DEFAULT_SPHERES_PER_LINK = {
     "panda_link4": 2,
     "panda_link5": 3,
     "panda_link6": 2,
-    "panda_link7": 1,
-    "panda_hand": 3,
+    "panda_link7": 2,
+    "panda_hand": 4,
     "panda_leftfinger": 2,
     "panda_rightfinger": 2,
 }
@@ -153,32 +160,111 @@ def _point_segment_distance(p, a, b) -> float:
     return float(np.linalg.norm(p - (a + t * d)))
 
 
-def geometry_vertices(workcell: Workcell, gid: int) -> np.ndarray:
-    """Vertices (N, 3) of a geometry expressed in its parent joint's frame [m] (mesh scale applied).
+def _mesh_triangles(g) -> np.ndarray:
+    """Triangles (T, 3, 3) of a Coal mesh in its own frame [m]."""
+    V = np.asarray(g.vertices(), float)
+    idx = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(i) for i in range(g.num_tris))], int)
+    return V[idx]
 
-    Boxes give their 8 corners. For finger boxes, the corners at 17 openings from closed to fully open are
-    included (2.5 mm of finger travel apart; :func:`fit_sphere_model` adds ``finger_slack`` to the finger
-    spheres' radii so that the openings in between are covered too).
+
+def _box_triangles(half) -> np.ndarray:
+    """The 12 triangles (12, 3, 3) of a box of half sides ``half`` centred at the origin [m]."""
+    h = np.asarray(half, float)
+    c = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return np.array([c[list(t)] for q in quads for t in ((q[0], q[1], q[2]), (q[0], q[2], q[3]))])
+
+
+def _swept(tris: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """Triangles whose union contains every triangle of ``tris`` swept along the segment 0 ... ``shift`` [m]:
+    each triangle's prism (both end triangles and the two triangles of each side face)."""
+    a, b = tris, tris + shift
+    out = [a, b]
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        out.append(np.stack([a[:, i], a[:, j], b[:, j]], axis=1))
+        out.append(np.stack([a[:, i], b[:, j], b[:, i]], axis=1))
+    return np.concatenate(out)
+
+
+def finger_mesh_placement(workcell: Workcell, arm: int, side: str) -> pin.SE3:
+    """Pose of the finger STL (``finger.stl``) of one finger (``"left"``, ``"right"``) in the hand's parent
+    joint frame with the gripper closed (the URDF's visual origin: the right finger's mesh is turned by pi
+    about z). The cell's collision model uses the URDF's four boxes per finger instead of this mesh."""
+    a = workcell.arm(arm)
+    f = workcell.model.frames[workcell.model.getFrameId(f"{a.name}/panda_{side}finger")]
+    T = pin.SE3(f.placement)
+    if side == "right":
+        T = T * pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, np.pi), np.zeros(3))
+    return T
+
+
+def link_surfaces(workcell: Workcell, arm: int) -> dict[tuple[str, int], np.ndarray]:
+    """Triangles (T, 3, 3) [m] of each link of one arm, in the link's parent joint frame, keyed by
+    (unprefixed link name, joint id): what its spheres must contain.
+
+    Link meshes as the geometry model places them (mesh scale applied). A finger holds its collision boxes
+    *and* its STL mesh (``finger.stl``, which the boxes approximate), each triangle swept over the finger
+    travel (closed to fully open) as a prism, so that spheres containing them contain the finger at every
+    opening.
     """
-    go = workcell.geom_model.geometryObjects[gid]
-    g = go.geometry
-    if isinstance(g, coal.Box):
-        h = np.asarray(g.halfSide, float)
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
-    elif isinstance(g, coal.BVHModelBase):
-        corners = np.array(g.vertices(), float) * np.asarray(go.meshScale, float)
-    else:
-        raise TypeError(f"geometry {go.name} has unsupported type {type(g).__name__}")
-    V = corners @ go.placement.rotation.T + go.placement.translation
-    k = workcell.geometry_arm(gid)
-    fingers = workcell._finger_geoms.get(k, []) if k is not None else []
-    for fg, T0, sign in fingers:
-        if fg == gid:
-            a = workcell.arm(k)
-            y = workcell._hand_y_in_joint(a)
-            V0 = corners @ T0.rotation.T + T0.translation
-            V = np.vstack([V0 + sign * t * y for t in np.linspace(0.0, PANDA_FINGER_TRAVEL, 17)])
-    return V
+    gm = workcell.geom_model
+    out: dict[tuple[str, int], list[np.ndarray]] = {}
+    fingers = {gid: (T0, sign) for gid, T0, sign in workcell._finger_geoms.get(arm, [])}
+    y = workcell._hand_y_in_joint(workcell.arm(arm))
+    for gid, go in enumerate(gm.geometryObjects):
+        if workcell.geometry_arm(gid) != arm:
+            continue
+        g = go.geometry
+        if isinstance(g, coal.Box):
+            local = _box_triangles(g.halfSide)
+        elif isinstance(g, coal.BVHModelBase):
+            local = _mesh_triangles(g) * np.asarray(go.meshScale, float)
+        else:
+            raise TypeError(f"geometry {go.name} has unsupported type {type(g).__name__}")
+        T = fingers[gid][0] if gid in fingers else go.placement
+        tris = local @ T.rotation.T + T.translation
+        if gid in fingers:
+            tris = _swept(tris, fingers[gid][1] * PANDA_FINGER_TRAVEL * y)
+        out.setdefault((workcell.geometry_link(gid), int(go.parentJoint)), []).append(tris)
+    finger_stl = None
+    for (link, _j), parts in out.items():
+        side = "left" if link == "panda_leftfinger" else "right" if link == "panda_rightfinger" else None
+        if side is None:
+            continue
+        if finger_stl is None:
+            finger_stl = _mesh_triangles(coal.MeshLoader().load(str(assets.collision_mesh_path("finger"))))
+        T = finger_mesh_placement(workcell, arm, side)
+        sign = 1.0 if side == "left" else -1.0
+        parts.append(_swept(finger_stl @ T.rotation.T + T.translation, sign * PANDA_FINGER_TRAVEL * y))
+    return {key: np.concatenate(parts) for key, parts in out.items()}
+
+
+def _clip(poly: list[np.ndarray], n: np.ndarray, d: float) -> list[np.ndarray]:
+    """The part of a convex polygon (list of points) where ``n . p >= d`` (Sutherland-Hodgman)."""
+    out = []
+    for i, p in enumerate(poly):
+        q = poly[(i + 1) % len(poly)]
+        sp, sq = float(n @ p) - d, float(n @ q) - d
+        if sp >= 0:
+            out.append(p)
+        if (sp >= 0) != (sq >= 0):
+            out.append(p + (q - p) * (sp / (sp - sq)))
+    return out
+
+
+def _slab_points(tris: np.ndarray, axis: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Vertices of every triangle clipped to the slab ``lo <= axis . p <= hi``: their convex hull contains
+    the part of the surface (and of the solid it bounds) in the slab."""
+    s = tris @ axis
+    keep = (s.max(axis=1) >= lo) & (s.min(axis=1) <= hi)
+    pts = []
+    for t, st in zip(tris[keep], s[keep], strict=True):
+        if st.min() >= lo and st.max() <= hi:
+            pts.extend(t)
+            continue
+        poly = _clip(_clip(list(t), axis, lo), -axis, -hi)
+        pts.extend(poly)
+    return np.unique(np.round(np.array(pts), 12), axis=0) if pts else np.zeros((0, 3))
 
 
 def _fit_one(V: np.ndarray) -> tuple[np.ndarray, float]:
@@ -190,20 +276,28 @@ def _fit_one(V: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.max(np.linalg.norm(V - c, axis=1))) + 1e-6
 
 
-def fit_spheres_to_points(V: np.ndarray, n: int) -> list[tuple[np.ndarray, float]]:
-    """``n`` spheres whose union contains every point of V (N, 3): slabs along the principal axis."""
-    V = np.asarray(V, float)
-    if n <= 1 or len(V) < 2 * n:
+def fit_spheres_to_surface(tris: np.ndarray, n: int) -> list[tuple[np.ndarray, float]]:
+    """``n`` spheres whose union contains every point of the triangles (T, 3, 3) [m].
+
+    The triangles are cut into ``n`` slabs of equal width along the principal axis of their vertices; each
+    slab gets the minimax sphere of the vertices of the triangles clipped to it. A sphere contains the
+    convex hull of its slab's clipped vertices, hence the surface in the slab, so the union contains the
+    whole surface *by construction* (fitting to the mesh vertices alone, as before, left triangles that
+    span two slabs up to 64 mm outside both spheres: ``lgp-binpick bench collision --model-check``).
+    """
+    tris = np.asarray(tris, float)
+    V = tris.reshape(-1, 3)
+    if n <= 1:
         return [_fit_one(V)]
     mu = V.mean(0)
     _, _, vt = np.linalg.svd(V - mu, full_matrices=False)
-    s = (V - mu) @ vt[0]
+    s = V @ vt[0]
     edges = np.linspace(s.min(), s.max(), n + 1)
     out = []
-    for i in range(n):
-        m = (s >= edges[i]) & (s <= edges[i + 1]) if i == n - 1 else (s >= edges[i]) & (s < edges[i + 1])
-        if m.sum() >= 1:
-            out.append(_fit_one(V[m]))
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        P = _slab_points(tris, vt[0], lo, hi)
+        if len(P):
+            out.append(_fit_one(P))
     return out
 
 
@@ -227,7 +321,7 @@ def _wall_capsules(workcell: Workcell, pieces: int = 2) -> list[Capsule]:
 
 
 def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None = None, reach_samples: int = 2000,
-                     reach_slack: float = 0.02, seed: int = 0, finger_slack: float = 0.001) -> SphereModel:
+                     reach_slack: float = 0.02, seed: int = 0) -> SphereModel:
     """Fit the sphere model of a workcell (cached on the workcell for the default arguments).
 
     Args:
@@ -237,27 +331,16 @@ def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None
         reach_samples: random configurations used to bound each sphere's distance from the shoulder.
         reach_slack: added to the sampled reach [m].
         seed: of those samples.
-        finger_slack: added to the finger spheres' radii [m] (covers the openings between the sampled ones:
-            the corners move at most 1.25 mm from a sampled position).
     """
     default = spheres_per_link is None
     if default and "_sphere_model" in workcell.__dict__:
         return workcell.__dict__["_sphere_model"]
     counts = DEFAULT_SPHERES_PER_LINK if default else spheres_per_link
-    gm = workcell.geom_model
-    groups: dict[tuple[int, str, int], list[np.ndarray]] = {}
-    for gid, go in enumerate(gm.geometryObjects):
-        k = workcell.geometry_arm(gid)
-        if k is None:
-            continue
-        link = workcell.geometry_link(gid)
-        groups.setdefault((k, link, int(go.parentJoint)), []).append(geometry_vertices(workcell, gid))
     spheres = []
-    for (k, link, j), Vs in groups.items():
-        n = counts.get(link, 1)
-        slack = finger_slack if "finger" in link else 0.0
-        for c, r in fit_spheres_to_points(np.vstack(Vs), n):
-            spheres.append(Sphere(k, link, j, c, r + slack))
+    for k in range(workcell.n_arms):
+        for (link, j), tris in link_surfaces(workcell, k).items():
+            for c, r in fit_spheres_to_surface(tris, counts.get(link, 1)):
+                spheres.append(Sphere(k, link, j, c, r))
     # shoulders and reach
     model, data = workcell.model, workcell.model.createData()
     pin.forwardKinematics(model, data, workcell.q_home)

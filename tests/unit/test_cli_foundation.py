@@ -92,6 +92,21 @@ def test_bench_collision_json_contract(capsys):
     assert r["speedup"] == pytest.approx(r["us_per_check_pairwise"] / r["us_per_check_broadphase"], rel=0.01)
 
 
+def test_bench_collision_model_check_json_contract(capsys):
+    """``--model-check``: the under-approximation per link [mm]; the optimiser's spheres contain every mesh,
+    the worst is the URDF's finger boxes inside ``finger.stl`` (see lgp_binpick.motion.model_check)."""
+    rc, out, _ = _run(capsys, "bench", "collision", "--cell", "panda_single", "--model-check", "--states", "1",
+                      "--spacing", "0.004", "--json")
+    assert rc == 0
+    r = json.loads(out)
+    assert r["cell"] == "panda_single" and r["states"] == 1
+    assert r["worst_under_approximation_mm"] == max(r["per_link_mm"].values())
+    assert max(r["per_model_per_link_mm"]["spheres"].values()) <= 1.0
+    assert r["worst_link"] in ("panda_leftfinger", "panda_rightfinger") and r["worst_model"] == "collision_model"
+    rc, _, err = _run(capsys, "bench", "collision", "--model-check", "--states", "0")
+    assert rc == 2 and "states" in err
+
+
 def test_console_entry_point_runs_in_a_fresh_process():
     """``python -m lgp_binpick info`` in a fresh process (the entry point `make demo` goes through)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
