@@ -49,6 +49,9 @@ from lgp_binpick.workcell import Workcell
 BROADPHASE = pin.BroadPhaseManager_NaiveCollisionManager
 #: Coal's dynamic AABB-tree broadphase, the checkers' default before ``b8fa0cd`` (the benchmarks' baseline)
 AABB_TREE = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager
+#: Slack of the hull lower bound in :meth:`CollisionChecker.exact_min_distance` [m]: Coal's GJK returns hull
+#: distances up to about 1e-6 m above the mesh distance of the same pair.
+HULL_TOLERANCE = 1e-5
 
 
 @dataclass(frozen=True)
@@ -310,6 +313,51 @@ class CollisionChecker:
     def min_distance(self, q, arms_only: bool = False) -> PairDistance:
         """The closest active pair at ``q`` on convex hulls."""
         return min(self.distances(q, arms_only=arms_only), key=lambda d: d.distance)
+
+    def exact_min_distance(self, q, arms_only: bool = False) -> PairDistance:
+        """The closest active pair at ``q`` on the exact geometry (the STL meshes, the finger boxes) [m].
+
+        Exact and cheap: a pair's convex-hull distance is a lower bound of its mesh distance (the hull
+        contains the mesh), so the pairs are visited by increasing hull distance and the mesh distance
+        (Coal, on the meshes' BVHs) is computed until the next hull distance exceeds the best mesh distance
+        found. A pair in collision gives 0 or Coal's (negative) penetration estimate.
+        """
+        hull = sorted(self._hull_pairs(q, arms_only), key=lambda t: t[0])
+        gm, gd = self.geom_model, self.geom_data
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        pin.updateGeometryPlacements(self.model, self.data, gm, gd)
+        best = None
+        for d_hull, k in hull:
+            if best is not None and d_hull - HULL_TOLERANCE >= best.distance:
+                break
+            pin.computeDistance(gm, gd, k)
+            r = gd.distanceResults[k]
+            if best is None or r.min_distance < best.distance:
+                cp = gm.collisionPairs[k]
+                best = PairDistance(gm.geometryObjects[cp.first].name, gm.geometryObjects[cp.second].name,
+                                    float(r.min_distance), np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2()))
+        if best is None:
+            raise ValueError("no active collision pair to measure")
+        return best
+
+    def _hull_pairs(self, q, arms_only: bool) -> list[tuple[float, int]]:
+        """(convex-hull distance [m], pair index) of the active pairs (of different arms with ``arms_only``)."""
+        gm = self.convex_geometry_model()
+        gd = self._convex_data
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        pin.updateGeometryPlacements(self.model, self.data, gm, gd)
+        w = self.workcell
+        out = []
+        for k, cp in enumerate(gm.collisionPairs):
+            if not self.geom_data.activeCollisionPairs[k]:
+                continue
+            if arms_only:
+                a1, a2 = w.geometry_arm(cp.first), w.geometry_arm(cp.second)
+                if a1 is None or a2 is None or a1 == a2:
+                    continue
+            pin.computeDistance(gm, gd, k)
+            out.append((float(gd.distanceResults[k].min_distance), k))
+        return out
 
     def arm_arm_distance(self, q) -> float:
         """Smallest convex-hull distance between two different arms at ``q`` [m] (inf with one arm)."""

@@ -132,6 +132,30 @@ def test_convex_hull_distances_bound_the_mesh_distances(dual, rng):
     assert CollisionChecker(Workcell.load("panda_single")).arm_arm_distance(np.zeros(7) + 0.1) == float("inf")
 
 
+def test_exact_min_distance_is_the_smallest_mesh_distance_of_all_pairs(dual, rng):
+    """The hull-pruned search returns the minimum of Coal's mesh distance over every active pair (the
+    exhaustive pinocchio.computeDistances), and never less than the hull distance."""
+    import pinocchio as pin
+
+    c = CollisionChecker(dual)
+    gm = dual.geom_model
+    gd = pin.GeometryData(gm)
+    n = 0
+    while n < 6:
+        q = dual.random_configuration(rng)
+        if not c.is_valid(q):
+            continue
+        n += 1
+        for arms_only in (False, True):
+            d = c.exact_min_distance(q, arms_only=arms_only)
+            pin.computeDistances(dual.model, dual.model.createData(), gm, gd, q)
+            ks = [k for k, cp in enumerate(gm.collisionPairs) if not arms_only or (
+                dual.geometry_arm(cp.first) is not None and dual.geometry_arm(cp.second) is not None
+                and dual.geometry_arm(cp.first) != dual.geometry_arm(cp.second))]
+            assert d.distance == pytest.approx(min(gd.distanceResults[k].min_distance for k in ks), abs=1e-9)
+            assert c.min_distance(q, arms_only=arms_only).distance <= d.distance + 1e-5  # GJK tolerance
+
+
 def test_motion_validity_equals_a_dense_pairwise_sweep(dual, rng):
     c = CollisionChecker(dual)
     outcomes = []
