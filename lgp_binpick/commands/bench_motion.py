@@ -74,6 +74,11 @@ def register(subparsers) -> None:
     p.add_argument("--no-plot", action="store_true", help="do not write motion.png")
     p.add_argument("--save-motions", action="store_true",
                    help="also write DIR/motions/scenario_NNN.npz (sampled and optimised, retimed) for `lgp-binpick view`")
+    p.add_argument("--family", default=None,
+                   help="run the hard-motion table on a scenario family instead (crossing, swap, reach_around, narrow, "
+                        "handover_meet; lgp_binpick.commands.bench_family)")
+    p.add_argument("--planners-time-limit", dest="family_time_limit", type=float, default=None,
+                   help="with --family: the planners' time limit [s] (default --time-limit)")
     p.set_defaults(func=run)
 
 
@@ -220,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.types import JointPath
     from lgp_binpick.workcell import Workcell
 
+    if args.family is not None:
+        return run_family_command(args, optimise=True)
     if args.scenarios < 1:
         raise InvalidInputError(f"--scenarios must be >= 1, got {args.scenarios}")
     if getattr(args, "bound_ik_tries", 8) < 1:
@@ -346,6 +353,55 @@ def run(args: argparse.Namespace) -> int:
         plot(details, out / "motion.png")
     print(json.dumps({"cell": w.name, "scenarios": args.scenarios, "summary": summary}, indent=1, default=float))
     return 0
+
+
+def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
+    """``bench motion --family NAME`` (optimise) and ``bench planners --family NAME``: the hard-motion table
+    (:mod:`lgp_binpick.commands.bench_family`); writes ``DIR/motion.json`` and ``DIR/motion.png`` (or
+    ``planners.json``, ``planners.png``), prints the summary and the table."""
+    from tqdm import tqdm
+
+    from lgp_binpick.commands.bench_family import PLANNERS, plot_family, run_family
+    from lgp_binpick.errors import InvalidInputError, UnknownNameError
+    from lgp_binpick.motion.optimize import OptimizeConfig
+    from lgp_binpick.motion.scenarios import FAMILIES
+
+    if args.family not in FAMILIES:
+        raise UnknownNameError("scenario family", args.family, FAMILIES)
+    ocfg = None
+    if optimise:
+        try:
+            ocfg = OptimizeConfig(**json.loads(args.optimizer))
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
+    planners = PLANNERS
+    if not optimise and getattr(args, "planners", None) and args.planners != ",".join(_all_planners()):
+        planners = tuple(s.strip() for s in args.planners.split(",") if s.strip())
+        bad = [p for p in planners if p not in _all_planners()[:-1]]
+        if bad:
+            raise UnknownNameError("planner", bad[0], _all_planners()[:-1])
+    time_limit = getattr(args, "family_time_limit", None) or args.time_limit
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=args.scenarios, desc=f"bench {args.family}", unit="problem") as bar:
+        result = run_family(args.cell, args.family, args.scenarios, args.seed, time_limit, optimise,
+                            retime_grid=getattr(args, "retime_grid", 200),
+                            clearance_samples=getattr(args, "clearance_samples", 12), optimizer_config=ocfg,
+                            planners=planners, progress=bar)
+    stem = "motion" if optimise else "planners"
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=1, default=float))
+    if not args.no_plot:
+        plot_family(result, out / f"{stem}.png")
+    print(json.dumps({"cell": result["cell"], "family": result["family"], "scenarios": result["scenarios"],
+                      "summary": result["summary"], "table": result["table"]}, indent=1, default=float))
+    return 0
+
+
+def _all_planners() -> tuple[str, ...]:
+    from lgp_binpick.commands.bench_planners import PRIORITIZED
+    from lgp_binpick.motion.sampling import ALGORITHMS
+
+    return (*ALGORITHMS, PRIORITIZED)
 
 
 def _save_scenario(w, out: Path, index: int, seed: int, q_start, timed: dict) -> Path:

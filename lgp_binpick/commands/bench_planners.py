@@ -53,6 +53,9 @@ def register(subparsers) -> None:
     p.add_argument("--bitstar", default="{}", help='BIT* settings as JSON, e.g. \'{"samples_per_batch": 200}\'')
     p.add_argument("--objects", type=int, default=10, help="objects per scenario (default 10)")
     p.add_argument("--no-plot", action="store_true", help="do not write planners.png")
+    p.add_argument("--family", default=None,
+                   help="run the hard-motion table on a scenario family instead (crossing, swap, reach_around, narrow, "
+                        "handover_meet; lgp_binpick.commands.bench_family)")
     p.set_defaults(func=run)
 
 
@@ -127,6 +130,10 @@ def run(args: argparse.Namespace) -> int:
     )
     from lgp_binpick.workcell import Workcell
 
+    if args.family is not None:
+        from lgp_binpick.commands.bench_motion import run_family_command
+
+        return run_family_command(args, optimise=False)
     names = [s.strip() for s in args.planners.split(",") if s.strip()]
     valid = (*ALGORITHMS, PRIORITIZED)
     for n in names:

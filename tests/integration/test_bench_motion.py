@@ -37,3 +37,30 @@ def test_bench_motion_output_contract(tmp_path, capsys):
                 assert abs(rec.trajectory(label).duration - v["duration_s"]) < 1e-9
                 compared += 1
     assert compared >= 4  # sampled and optimised of both scenarios
+
+
+def test_bench_motion_family_output_contract(tmp_path, capsys):
+    """``--family``: every planner, raw and simplified, and the optimiser seeded by each and by the straight line,
+    on the same hard problems; the summary's contract keys; clearance on the exact meshes."""
+    assert main(["bench", "motion", "--cell", "panda_dual", "--family", "swap", "--scenarios", "1", "--seed", "3",
+                 "--out", str(tmp_path), "--clearance-samples", "3"]) == 0
+    d = json.loads((tmp_path / "motion.json").read_text())
+    assert (tmp_path / "motion.png").stat().st_size > 1000
+    assert d["family"] == "swap" and d["scenarios"] == 1
+    s = d["summary"]
+    for key in ("straight_valid_rate", "success_rate_best", "optimised_first_ms_median",
+                "duration_ratio_optimised_vs_best_sampled_median", "min_clearance_optimised_m", "collisions_optimised"):
+        assert key in s, key
+    assert s["straight_valid_rate"] == 0.0  # a swap needs planning
+    names = d["methods"]
+    for p in ("BITstar", "AORRTC", "RRTConnect", "PRMstar"):
+        assert {p, f"{p}+simplify", f"opt<-{p}"} <= set(names)
+    assert "opt<-straight" in names and set(d["table"]) == set(names)
+    rec = d["scenarios_detail"][0]
+    # exact-mesh clearance: never below the hull distance of the same trajectory's states (hulls contain meshes)
+    ok = [m for m in rec["methods"].values() if m.get("success")]
+    assert ok and all(m["min_clearance_m"] > 0 for m in ok)
+    assert s["collisions_optimised"] == sum(
+        1 for n, m in rec["methods"].items() if n.startswith("opt<-") and m.get("optimiser_success")
+        and (m.get("collision") or not m.get("retime_success")))
+    assert json.loads(capsys.readouterr().out)["summary"]["success_rate_best"] == s["success_rate_best"]

@@ -25,3 +25,18 @@ def test_bench_planners_contract(tmp_path, capsys):
     assert (out / "planners.png").stat().st_size > 1000
     printed = json.loads(capsys.readouterr().out)
     assert printed["planners"] == d["planners"]
+
+
+def test_bench_planners_family_contract(tmp_path, capsys):
+    """``--family``: the planners alone and simplified on hard problems, with the straight-line share."""
+    rc = main(["bench", "planners", "--cell", "panda_dual", "--family", "crossing", "--scenarios", "1", "--seed", "2",
+               "--planners", "RRTConnect,AORRTC", "--out", str(tmp_path)])
+    assert rc == 0
+    d = json.loads((tmp_path / "planners.json").read_text())
+    assert d["methods"] == ["RRTConnect", "RRTConnect+simplify", "AORRTC", "AORRTC+simplify"]
+    assert 0.0 <= d["summary"]["straight_valid_rate"] <= 1.0 and "optimised_first_ms_median" not in d["summary"]
+    for row in d["table"].values():
+        assert 0.0 <= row["success_rate"] <= 1.0
+    assert (tmp_path / "planners.png").stat().st_size > 1000
+    assert json.loads(capsys.readouterr().out)["family"] == "crossing"
+    assert main(["bench", "planners", "--family", "slalom", "--scenarios", "1", "--out", str(tmp_path)]) == 2

@@ -1,0 +1,288 @@
+"""The hard-motion table: every planner and the optimiser on one family of :mod:`lgp_binpick.motion.scenarios`.
+
+``lgp-binpick bench planners --family NAME`` (planners only) and ``lgp-binpick bench motion --family NAME``
+(planners and optimiser) run it. Same problems, same limits for every method:
+
+* the planners :data:`PLANNERS` (OMPL, :class:`~lgp_binpick.motion.sampling.SamplingPlanner`), each with
+  the same time limit (``--time-limit``, 1 s) and seed, *without* the straight-line shortcut except AORRTC
+  (which cannot solve a query whose straight line is valid, so it is given the straight check first): the
+  raw path (``NAME``) and the same run's simplified path (``NAME+simplify``);
+* the CasADi optimiser (:class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer`, default
+  :class:`~lgp_binpick.motion.optimize.OptimizeConfig`) on a one-phase skeleton (``approach``: joints at
+  the start, joints at the goal, :func:`joint_motion_skeleton`), seeded by each planner's simplified path
+  (``opt<-NAME``) and by the straight joint line alone (``opt<-straight``).
+
+Every path is retimed by TOPPRA (:func:`~lgp_binpick.motion.retime.retime`, the Panda limits, rest at both
+ends, at least ``--retime-grid`` grid points, up to 5 densifications of a spline that collides) and the
+retimed trajectory is checked densely on the exact meshes (the retiming's own check, 0.02 rad). A method
+*succeeds* on a problem when it returns a path within the time limit, the retiming succeeds and the
+trajectory is collision-free. Columns per method (medians over the problems it solved unless said):
+success rate, time to the first solution [ms] (a planner's first exact path; a simplified path's whole
+query; the optimiser's seed time plus its solve, slot selection and exact-mesh verification), total compute
+[ms] (including the retiming), joint and TCP path length, executed duration [s], minimum clearance [m] on
+the exact meshes (Coal mesh distance, :meth:`~lgp_binpick.collision.CollisionChecker.exact_min_distance`,
+at ``--clearance-samples`` instants evenly spread in time), RMS and largest jerk.
+
+Summary (the output contract): ``straight_valid_rate``, ``success_rate_best`` (share of problems some
+method solves), ``optimised_first_ms_median`` (``opt<-straight``'s time to its first valid trajectory, over
+all problems, a failure counting as infinite), ``duration_ratio_optimised_vs_best_sampled_median`` (per
+problem, the best successful optimised duration over the best successful planner duration), the same for
+``opt<-straight`` alone, ``min_clearance_optimised_m`` (smallest exact clearance of a successful optimised
+trajectory), ``collisions_optimised`` (optimiser results that reported success whose retimed trajectory
+collides or fails to retime).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+#: The planners of the table (OMPL names).
+PLANNERS = ("BITstar", "AORRTC", "RRTConnect", "PRMstar")
+#: The optimiser's seed from the straight joint line.
+STRAIGHT = "straight"
+
+
+def joint_motion_skeleton(workcell, q_start: np.ndarray, q_goal: np.ndarray):
+    """A one-phase skeleton (``approach``) moving every arm from its joints in ``q_start`` to those in
+    ``q_goal`` (constraints ``round0/a{k}/start`` and ``round0/a{k}/goal``, joint states)."""
+    from lgp_binpick.skeleton import ConstraintKind, PhaseSpec, Skeleton
+    from lgp_binpick.types import Grasp, JointAction
+
+    goals = {k: np.asarray(q_goal, float)[workcell.arm_slice(k)] for k in range(workcell.n_arms)}
+
+    def move(ctx):
+        return [ctx.spec("start", ConstraintKind.JOINT_STATE, ctx.q_start, where="start"),
+                ctx.spec("goal", ConstraintKind.JOINT_STATE, goals[ctx.arm], tolerance=1e-3)]
+
+    # the grasps are not used by the phase; each names the arm's goal TCP position
+    grasps = tuple(Grasp(workcell.tcp_pose(q_goal, k).translation, 0.0, 0.04) for k in range(workcell.n_arms))
+    return Skeleton.from_action(JointAction(grasps), workcell, q_start=q_start, phases=[PhaseSpec("approach", move)])
+
+
+def method_names(optimise: bool, planners: Sequence[str] = PLANNERS) -> list[str]:
+    out = [n for p in planners for n in (p, f"{p}+simplify")]
+    if optimise:
+        out += [f"opt<-{p}" for p in planners] + [f"opt<-{STRAIGHT}"]
+    return out
+
+
+def _exact_clearance(workcell, checker, traj, samples: int) -> tuple[float, tuple[str, str]]:
+    idx = np.unique(np.linspace(0, len(traj.t) - 1, max(2, samples)).round().astype(int))
+    best, pair = np.inf, ("", "")
+    for i in idx:
+        d = checker.exact_min_distance(workcell.compose(traj.q[i], traj.arms))
+        if d.distance < best:
+            best, pair = d.distance, (d.name1, d.name2)
+    return float(best), pair
+
+
+def _timed(workcell, checker, path, rcfg, samples: int, rest=(), s=None) -> dict:
+    """Retime a path, check it, measure it."""
+    from lgp_binpick.motion.retime import retime, trajectory_metrics
+
+    rr = retime(workcell, path, s=s, rest=rest, config=rcfg, checker=checker)
+    out = {"retime_success": bool(rr.success), "retime_status": rr.status.value,
+           "retime_ms": rr.timings_ms.get("retime", 0.0) + rr.timings_ms.get("check", 0.0),
+           "collision": bool(rr.colliding_pairs)}
+    if rr.trajectory is not None and rr.success:
+        m = trajectory_metrics(workcell, rr.trajectory)
+        c, pair = _exact_clearance(workcell, checker, rr.trajectory, samples)
+        out.update({"duration_s": m["duration_s"], "joint_length_rad": m["joint_length_rad"],
+                    "tcp_length_m": m["tcp_length_total_m"], "jerk_rms": m["jerk_rms"], "jerk_max": m["jerk_max"],
+                    "min_clearance_m": c, "clearance_pair": list(pair)})
+    return out
+
+
+def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: int, rcfg, samples: int,
+                optimise: bool, planners: Sequence[str] = PLANNERS) -> dict:
+    """Every method of the table on one problem (see the module docstring)."""
+    from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
+    from lgp_binpick.types import JointPath
+
+    arms = tuple(range(workcell.n_arms))
+    planner = SamplingPlanner(workcell, checker)
+    rec: dict = {"index": problem.index, "straight_valid": problem.straight_valid, "moving": list(problem.moving),
+                 "methods": {}}
+    seeds: dict[str, tuple[JointPath, float]] = {}
+    for p in planners:
+        cfg = PlannerConfig(algorithm=p, time_limit=time_limit, seed=seed * 1_000_003 + problem.index,
+                            try_straight=(p == "AORRTC"))
+        r = planner.plan(problem.q_start, problem.q_goal, arms, config=cfg)
+        base = {"status": r.status.value, "checks": r.checks}
+        if not r.success:
+            rec["methods"][p] = rec["methods"][f"{p}+simplify"] = {**base, "success": False}
+            continue
+        for name, path, first in ((p, r.path_raw, r.time_first), (f"{p}+simplify", r.path, r.time_total)):
+            m = _timed(workcell, checker, path, rcfg, samples)
+            m.update(base, first_ms=1e3 * first, total_ms=1e3 * r.time_total + m["retime_ms"])
+            m["success"] = bool(first <= time_limit and m["retime_success"] and not m["collision"])
+            rec["methods"][name] = m
+        seeds[p] = (r.path, r.time_total)
+    if not optimise:
+        return rec
+    seeds[STRAIGHT] = (JointPath(arms, np.vstack([problem.q_start, problem.q_goal])), 0.0)
+    sk = joint_motion_skeleton(workcell, problem.q_start, problem.q_goal)
+    for p in (*planners, STRAIGHT):
+        name = f"opt<-{p}"
+        if p not in seeds:
+            rec["methods"][name] = {"success": False, "status": "no_seed"}
+            continue
+        path, t_seed = seeds[p]
+        o = optimizer.solve(sk, seed={"approach": path})
+        t_opt = sum(o.timings_ms.get(k, 0.0) for k in ("solve", "select", "check"))
+        m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt,
+             "first_ms": 1e3 * t_seed + t_opt, "iterations": o.iterations, "repairs": o.timings_ms.get("repairs", 0),
+             "solves": o.timings_ms.get("solves", 1), "violations": [v.name for v in o.violations],
+             "optimiser_colliding_pairs": [list(c) for c in o.colliding_pairs[:3]]}
+        if o.success:
+            m.update(_timed(workcell, checker, o.path, rcfg, samples, rest=o.rest_knots))
+            m["success"] = bool(m["retime_success"] and not m["collision"])
+        else:
+            m["success"] = False
+        m["total_ms"] = m["first_ms"] + m.get("retime_ms", 0.0)
+        rec["methods"][name] = m
+    return rec
+
+
+def _med(x) -> float | None:
+    x = [float(v) for v in x if v is not None and np.isfinite(v)]
+    return float(np.median(x)) if x else None
+
+
+def summarise(records: list[dict], methods: Sequence[str], time_limit: float) -> tuple[dict, dict]:
+    """The table (per method) and the summary (output contract) of a family's records."""
+    table = {}
+    for n in methods:
+        rows = [r["methods"].get(n, {"success": False}) for r in records]
+        ok = [x for x in rows if x.get("success")]
+        table[n] = {
+            "success_rate": len(ok) / len(rows) if rows else 0.0,
+            "first_ms_median": _med([x.get("first_ms") for x in ok]),
+            "first_ms_median_all": _med([x["first_ms"] if x.get("success") else np.inf for x in rows])
+            if rows and sum(x.get("success", False) for x in rows) * 2 > len(rows) else None,
+            "total_ms_median": _med([x.get("total_ms") for x in ok]),
+            "joint_length_rad_median": _med([x.get("joint_length_rad") for x in ok]),
+            "tcp_length_m_median": _med([x.get("tcp_length_m") for x in ok]),
+            "duration_s_median": _med([x.get("duration_s") for x in ok]),
+            "min_clearance_m_min": min([x["min_clearance_m"] for x in ok], default=None),
+            "min_clearance_m_median": _med([x.get("min_clearance_m") for x in ok]),
+            "jerk_rms_median": _med([x.get("jerk_rms") for x in ok]),
+            "jerk_max_median": _med([x.get("jerk_max") for x in ok]),
+            "collisions_after_retiming": int(sum(bool(x.get("collision")) for x in rows)),
+        }
+    sampled = [n for n in methods if not n.startswith("opt<-")]
+    optimised = [n for n in methods if n.startswith("opt<-")]
+
+    def best(r, names):
+        d = [r["methods"][n]["duration_s"] for n in names if r["methods"].get(n, {}).get("success")]
+        return min(d) if d else None
+
+    ratios, ratios_straight = [], []
+    for r in records:
+        b = best(r, sampled)
+        if b is None:
+            continue
+        o, s = best(r, optimised), best(r, [f"opt<-{STRAIGHT}"])
+        if o is not None:
+            ratios.append(o / b)
+        if s is not None:
+            ratios_straight.append(s / b)
+    first = [r["methods"].get(f"opt<-{STRAIGHT}", {}) for r in records]
+    opt_ok = [r["methods"][n] for r in records for n in optimised if r["methods"].get(n, {}).get("success")]
+    summary = {
+        "problems": len(records),
+        "straight_valid_rate": float(np.mean([r["straight_valid"] for r in records])) if records else None,
+        "success_rate_best": float(np.mean([any(r["methods"].get(n, {}).get("success") for n in methods)
+                                            for r in records])) if records else None,
+        "best_method_by_success": max(methods, key=lambda n: table[n]["success_rate"]) if methods else None,
+        "time_limit_s": time_limit,
+    }
+    if optimised:
+        summary.update({
+            "optimised_first_ms_median": _med([x["first_ms"] if x.get("success") else np.inf for x in first])
+            if sum(x.get("success", False) for x in first) * 2 > len(first) else float("inf"),
+            "optimised_first_ms_median_solved": _med([x.get("first_ms") for x in first if x.get("success")]),
+            "optimised_success_rate_straight_seed": float(np.mean([bool(x.get("success")) for x in first])),
+            "duration_ratio_optimised_vs_best_sampled_median": _med(ratios),
+            "duration_ratio_optimised_straight_vs_best_sampled_median": _med(ratios_straight),
+            "duration_ratios_compared": len(ratios),
+            "min_clearance_optimised_m": min([x["min_clearance_m"] for x in opt_ok], default=None),
+            "collisions_optimised": int(sum(1 for r in records for n in optimised
+                                            if r["methods"].get(n, {}).get("optimiser_success")
+                                            and (r["methods"][n].get("collision") or not r["methods"][n].get("retime_success")))),
+            "optimiser_collision_status": int(sum(1 for r in records for n in optimised
+                                                  if r["methods"].get(n, {}).get("status") == "collision")),
+        })
+    return table, summary
+
+
+def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, optimise: bool, retime_grid: int = 200,
+               clearance_samples: int = 12, optimizer_config=None, planners: Sequence[str] = PLANNERS,
+               progress=None) -> dict:
+    """Draw ``n`` problems of ``family`` on ``cell`` and run the table; returns the JSON dict."""
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.motion.optimize import OptimizeConfig, TrajectoryOptimizer
+    from lgp_binpick.motion.retime import RetimeConfig
+    from lgp_binpick.motion.scenarios import scenarios
+    from lgp_binpick.workcell import Workcell
+
+    if n < 1 or not time_limit > 0 or retime_grid < 2 or clearance_samples < 2:
+        raise InvalidInputError("--scenarios >= 1, --time-limit > 0, --retime-grid >= 2, --clearance-samples >= 2")
+    t0 = time.perf_counter()
+    w = Workcell.load(cell)
+    checker = w.collision_checker()
+    problems = scenarios(w, family, n, seed, checker)
+    t_draw = time.perf_counter() - t0
+    ocfg = optimizer_config or OptimizeConfig()
+    optimizer = TrajectoryOptimizer(w, ocfg) if optimise else None
+    rcfg = RetimeConfig(min_grid=retime_grid, densify_repairs=5)
+    methods = method_names(optimise, planners)
+    records = []
+    for p in problems:
+        records.append(run_problem(w, checker, optimizer, p, time_limit, seed, rcfg, clearance_samples, optimise, planners))
+        if progress is not None:
+            progress.update(1)
+    table, summary = summarise(records, methods, time_limit)
+    summary["draws"] = int(sum(p.draws for p in problems))
+    summary["draw_s"] = round(t_draw, 2)
+    summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
+    if optimise:
+        summary["optimizer_builds"] = optimizer.builds
+    return {"cell": w.name, "family": family, "scenarios": n, "seed": seed, "arms": w.n_arms, "methods": methods,
+            "optimizer_config": (ocfg.describe() if hasattr(ocfg, "describe") else repr(ocfg)) if optimise else None,
+            "summary": summary, "table": table, "scenarios_detail": records}
+
+
+def plot_family(result: dict, path: Path) -> None:
+    """Success rate, time to the first solution and executed duration per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = result["methods"]
+    rows = {n: [r["methods"].get(n, {}) for r in result["scenarios_detail"]] for n in names}
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    ax[0].bar(range(len(names)), [100 * result["table"][n]["success_rate"] for n in names],
+              color=["tab:green" if n.startswith("opt<-") else "tab:blue" for n in names])
+    ax[0].set_ylabel(f"success within {result['summary']['time_limit_s']:g} s [%]")
+    ax[0].set_ylim(0, 105)
+    first = [[x["first_ms"] for x in rows[n] if x.get("success")] or [np.nan] for n in names]
+    ax[1].boxplot(first, positions=range(len(names)))
+    ax[1].set_yscale("log")
+    ax[1].set_ylabel("time to first solution [ms]")
+    dur = [[x["duration_s"] for x in rows[n] if x.get("success")] or [np.nan] for n in names]
+    ax[2].boxplot(dur, positions=range(len(names)))
+    ax[2].set_ylabel("executed duration after TOPPRA [s]")
+    for a in ax:  # after the box plots, which set their own ticks
+        a.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
+    s = result["summary"]
+    fig.suptitle(f"{result['cell']} / {result['family']}: {result['scenarios']} problems, straight line valid in "
+                 f"{100 * s['straight_valid_rate']:.0f} %")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
