@@ -27,7 +27,8 @@ Summary (the output contract): ``straight_valid_rate``, ``success_rate_best`` (s
 method solves), ``optimised_first_ms_median`` (``opt<-straight``'s time to its first valid trajectory, over
 all problems, a failure counting as infinite), ``duration_ratio_optimised_vs_best_sampled_median`` (per
 problem, the best successful optimised duration over the best successful planner duration), the same for
-``opt<-straight`` alone, ``min_clearance_optimised_m`` (smallest exact clearance of a successful optimised
+``opt<-straight`` alone (``optimised_first_cpu_ms_median_solved``: the process time of its successful
+solves, what a loaded machine inflates less), ``min_clearance_optimised_m`` (smallest exact clearance of a successful optimised
 trajectory), ``collisions_optimised`` (optimiser results that reported success whose retimed trajectory
 collides or fails to retime).
 """
@@ -111,8 +112,9 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
     for p in planners:
         cfg = PlannerConfig(algorithm=p, time_limit=time_limit, seed=seed * 1_000_003 + problem.index,
                             try_straight=(p == "AORRTC"))
+        c0 = time.process_time()
         r = planner.plan(problem.q_start, problem.q_goal, arms, config=cfg)
-        base = {"status": r.status.value, "checks": r.checks}
+        base = {"status": r.status.value, "checks": r.checks, "query_cpu_ms": 1e3 * (time.process_time() - c0)}
         if not r.success:
             rec["methods"][p] = rec["methods"][f"{p}+simplify"] = {**base, "success": False}
             continue
@@ -132,9 +134,11 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
             rec["methods"][name] = {"success": False, "status": "no_seed"}
             continue
         path, t_seed = seeds[p]
+        c0 = time.process_time()
         o = optimizer.solve(sk, seed={"approach": path})
+        cpu = 1e3 * (time.process_time() - c0) - o.timings_ms.get("build", 0.0)  # the one-off build apart
         t_opt = sum(o.timings_ms.get(k, 0.0) for k in ("solve", "select", "check"))
-        m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt,
+        m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt, "optimise_cpu_ms": cpu,
              "first_ms": 1e3 * t_seed + t_opt, "iterations": o.iterations, "repairs": o.timings_ms.get("repairs", 0),
              "solves": o.timings_ms.get("solves", 1), "violations": [v.name for v in o.violations],
              "optimiser_colliding_pairs": [list(c) for c in o.colliding_pairs[:3]]}
@@ -206,6 +210,8 @@ def summarise(records: list[dict], methods: Sequence[str], time_limit: float) ->
             "optimised_first_ms_median": _med([x["first_ms"] if x.get("success") else np.inf for x in first])
             if sum(x.get("success", False) for x in first) * 2 > len(first) else float("inf"),
             "optimised_first_ms_median_solved": _med([x.get("first_ms") for x in first if x.get("success")]),
+            # process time of the same solves (less inflated by other jobs on a shared machine)
+            "optimised_first_cpu_ms_median_solved": _med([x.get("optimise_cpu_ms") for x in first if x.get("success")]),
             "optimised_success_rate_straight_seed": float(np.mean([bool(x.get("success")) for x in first])),
             "duration_ratio_optimised_vs_best_sampled_median": _med(ratios),
             "duration_ratio_optimised_straight_vs_best_sampled_median": _med(ratios_straight),
