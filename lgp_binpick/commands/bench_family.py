@@ -7,10 +7,10 @@
   the same time limit (``--time-limit``, 1 s) and seed, *without* the straight-line shortcut except AORRTC
   (which cannot solve a query whose straight line is valid, so it is given the straight check first): the
   raw path (``NAME``) and the same run's simplified path (``NAME+simplify``);
-* the CasADi optimiser (:class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer`, default
-  :class:`~lgp_binpick.motion.optimize.OptimizeConfig`) on a one-phase skeleton (``approach``: joints at
-  the start, joints at the goal, :func:`joint_motion_skeleton`), seeded by each planner's simplified path
-  (``opt<-NAME``) and by the straight joint line alone (``opt<-straight``).
+* the CasADi optimiser (:class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer`) as the loop uses it on
+  a segment (:func:`segment_optimizer_config`: the default config, one phase ``move`` of 8 intervals, no fallback;
+  :func:`segment_problem`: joints at the start, joints at the goal), seeded by each planner's simplified
+  path (``opt<-NAME``) and by the straight joint line alone (``opt<-straight``).
 
 Every path is retimed by TOPPRA (:func:`~lgp_binpick.motion.retime.retime`, the Panda limits, rest at both
 ends, at least ``--retime-grid`` grid points, up to 5 densifications of a spline that collides) and the
@@ -35,6 +35,7 @@ collides or fails to retime).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -47,21 +48,25 @@ PLANNERS = ("BITstar", "AORRTC", "RRTConnect", "PRMstar")
 STRAIGHT = "straight"
 
 
-def joint_motion_skeleton(workcell, q_start: np.ndarray, q_goal: np.ndarray):
-    """A one-phase skeleton (``approach``) moving every arm from its joints in ``q_start`` to those in
-    ``q_goal`` (constraints ``round0/a{k}/start`` and ``round0/a{k}/goal``, joint states)."""
-    from lgp_binpick.skeleton import ConstraintKind, PhaseSpec, Skeleton
+def segment_problem(workcell, q_start: np.ndarray, q_goal: np.ndarray):
+    """The loop's one-phase segment skeleton (:func:`lgp_binpick.pipeline_optimise.segment_skeleton`, phase
+    ``move``: joints at ``q_start``, joints at ``q_goal``) for every arm of the cell."""
+    from lgp_binpick.pipeline_optimise import segment_skeleton
     from lgp_binpick.types import Grasp, JointAction
-
-    goals = {k: np.asarray(q_goal, float)[workcell.arm_slice(k)] for k in range(workcell.n_arms)}
-
-    def move(ctx):
-        return [ctx.spec("start", ConstraintKind.JOINT_STATE, ctx.q_start, where="start"),
-                ctx.spec("goal", ConstraintKind.JOINT_STATE, goals[ctx.arm], tolerance=1e-3)]
 
     # the grasps are not used by the phase; each names the arm's goal TCP position
     grasps = tuple(Grasp(workcell.tcp_pose(q_goal, k).translation, 0.0, 0.04) for k in range(workcell.n_arms))
-    return Skeleton.from_action(JointAction(grasps), workcell, q_start=q_start, phases=[PhaseSpec("approach", move)])
+    return segment_skeleton(JointAction(grasps), workcell, q_start, q_goal, tuple(range(workcell.n_arms)))
+
+
+def segment_optimizer_config(**overrides):
+    """The loop's segment optimiser (:mod:`lgp_binpick.pipeline_optimise`): the default
+    :class:`~lgp_binpick.motion.optimize.OptimizeConfig` with one phase ``move`` of 8 intervals (the
+    approach's default) and no fallback formulation; ``overrides`` replace fields."""
+    from lgp_binpick.motion.optimize import OptimizeConfig
+    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE
+
+    return OptimizeConfig(**{"intervals": {SEGMENT_PHASE: 8}, "fallback": "", **overrides})
 
 
 def method_names(optimise: bool, planners: Sequence[str] = PLANNERS) -> list[str]:
@@ -127,7 +132,9 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
     if not optimise:
         return rec
     seeds[STRAIGHT] = (JointPath(arms, np.vstack([problem.q_start, problem.q_goal])), 0.0)
-    sk = joint_motion_skeleton(workcell, problem.q_start, problem.q_goal)
+    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE
+
+    sk = segment_problem(workcell, problem.q_start, problem.q_goal)
     for p in (*planners, STRAIGHT):
         name = f"opt<-{p}"
         if p not in seeds:
@@ -135,7 +142,7 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
             continue
         path, t_seed = seeds[p]
         c0 = time.process_time()
-        o = optimizer.solve(sk, seed={"approach": path})
+        o = optimizer.solve(sk, seed={SEGMENT_PHASE: path})
         cpu = 1e3 * (time.process_time() - c0) - o.timings_ms.get("build", 0.0)  # the one-off build apart
         t_opt = sum(o.timings_ms.get(k, 0.0) for k in ("solve", "select", "check"))
         m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt, "optimise_cpu_ms": cpu,
@@ -231,7 +238,7 @@ def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, opt
                progress=None) -> dict:
     """Draw ``n`` problems of ``family`` on ``cell`` and run the table; returns the JSON dict."""
     from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.motion.optimize import OptimizeConfig, TrajectoryOptimizer
+    from lgp_binpick.motion.optimize import TrajectoryOptimizer
     from lgp_binpick.motion.retime import RetimeConfig
     from lgp_binpick.motion.scenarios import scenarios
     from lgp_binpick.workcell import Workcell
@@ -243,7 +250,7 @@ def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, opt
     checker = w.collision_checker()
     problems = scenarios(w, family, n, seed, checker)
     t_draw = time.perf_counter() - t0
-    ocfg = optimizer_config or OptimizeConfig()
+    ocfg = optimizer_config or segment_optimizer_config()
     optimizer = TrajectoryOptimizer(w, ocfg) if optimise else None
     rcfg = RetimeConfig(min_grid=retime_grid, densify_repairs=5)
     methods = method_names(optimise, planners)
@@ -259,7 +266,7 @@ def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, opt
     if optimise:
         summary["optimizer_builds"] = optimizer.builds
     return {"cell": w.name, "family": family, "scenarios": n, "seed": seed, "arms": w.n_arms, "methods": methods,
-            "optimizer_config": (ocfg.describe() if hasattr(ocfg, "describe") else repr(ocfg)) if optimise else None,
+            "optimizer_config": dataclasses.asdict(ocfg) if optimise else None,
             "summary": summary, "table": table, "scenarios_detail": records}
 
 

@@ -361,9 +361,8 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
     ``planners.json``, ``planners.png``), prints the summary and the table."""
     from tqdm import tqdm
 
-    from lgp_binpick.commands.bench_family import PLANNERS, plot_family, run_family
+    from lgp_binpick.commands.bench_family import PLANNERS, plot_family, run_family, segment_optimizer_config
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
-    from lgp_binpick.motion.optimize import OptimizeConfig
     from lgp_binpick.motion.scenarios import FAMILIES
 
     if args.family not in FAMILIES:
@@ -371,7 +370,7 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
     ocfg = None
     if optimise:
         try:
-            ocfg = OptimizeConfig(**json.loads(args.optimizer))
+            ocfg = segment_optimizer_config(**json.loads(args.optimizer))
         except (json.JSONDecodeError, TypeError) as exc:
             raise InvalidInputError(f"--optimizer must be a JSON object of OptimizeConfig fields: {exc}") from exc
     planners = PLANNERS
