@@ -10,7 +10,8 @@ The arms are taken in pairs ``(k, k ^ 1)``: ``(a0, a1)`` in a two-arm cell; ``(a
 ``panda_quad``, each pair working in its half of the bin (along x). The *side* of an arm is the sign of its
 base's y offset from the bin centre; its *partner* is the other arm of its pair. TCP poses are top-down
 (approach ``-z``) unless said otherwise; every pose goes through IK (:func:`~lgp_binpick.kinematics.
-solve_grasp_ik`), and a draw whose IK fails or whose start or goal collides is drawn again.
+solve_grasp_ik`), and a draw whose IK fails or whose start or goal is closer than :data:`MIN_END_CLEARANCE`
+(1 cm) to a collision on the exact meshes is drawn again.
 
 * ``crossing``: from home, each arm goes to a pose on its partner's side of the bin (0.06-0.16 m past the
   centre line), one low (0.06-0.12 m over the table) and one high (0.20-0.28 m), at x positions 0.1 m apart
@@ -54,6 +55,9 @@ FAMILIES = ("crossing", "swap", "reach_around", "narrow", "handover_meet")
 PAIR_DRAWS = 60
 #: Resolution of the straight-line check [rad] (the planners' default).
 STRAIGHT_RESOLUTION = 0.02
+#: Smallest clearance of a problem's start and goal on the exact meshes [m] (the optimiser's environment margin):
+#: ends closer than this would make every method's clearance that of the ends.
+MIN_END_CLEARANCE = 0.01
 #: Half thickness of the Panda hand across its fingers' plane [m] (hand.stl: |x| <= 0.0316).
 HAND_HALF_THICKNESS = 0.0316
 #: Half width of a Panda finger across the fingers' plane [m] (the URDF's widest finger box: 22 mm).
@@ -67,7 +71,7 @@ class MotionScenario:
     Attributes:
         family: its family (:data:`FAMILIES`).
         index: its index in the family's draw.
-        q_start, q_goal: full configurations (nq,) [rad], both collision-free.
+        q_start, q_goal: full configurations (nq,) [rad], both at least :data:`MIN_END_CLEARANCE` clear.
         moving: the arms whose start and goal differ (parked arms have equal ones).
         straight_valid: whether the straight joint line start -> goal is collision-free (checked at
             :data:`STRAIGHT_RESOLUTION`).
@@ -248,7 +252,8 @@ def draw_scenario(workcell: Workcell, family: str, rng: np.random.Generator, che
                     break
                 draws += 1
                 drawn = _draw_pair(workcell, g, family, a, b, rng, q_start, q_goal)
-                if drawn is not None and checker.is_valid(drawn[0]) and checker.is_valid(drawn[1]):
+                if drawn is not None and all(checker.is_valid(q) and checker.exact_min_distance(q).distance >= MIN_END_CLEARANCE
+                                             for q in drawn[:2]):
                     q_start, q_goal = drawn[0], drawn[1]
                     parked_all += drawn[2]
                     fitted = True

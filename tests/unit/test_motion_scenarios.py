@@ -4,10 +4,17 @@ against a dense pairwise sweep, seeds, bad input."""
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
-from lgp_binpick.motion.scenarios import FAMILIES, STRAIGHT_RESOLUTION, draw_scenario, scenarios
+from lgp_binpick.motion.scenarios import (
+    FAMILIES,
+    MIN_END_CLEARANCE,
+    STRAIGHT_RESOLUTION,
+    draw_scenario,
+    scenarios,
+)
 
 
 def _straight_pairwise(checker, q0, q1) -> bool:
@@ -22,6 +29,10 @@ def test_family_problems_have_valid_ends_and_an_honest_straight_verdict(dual, fa
     for i, p in enumerate(problems):
         assert p.family == family and p.index == i and p.draws >= 1
         assert checker.is_valid_pairwise(p.q_start) and checker.is_valid_pairwise(p.q_goal)
+        for q in (p.q_start, p.q_goal):  # the ends' clearance on the exact meshes, every pair (independent)
+            gd = pin.GeometryData(dual.geom_model)
+            pin.computeDistances(dual.model, dual.model.createData(), dual.geom_model, gd, q)
+            assert min(r.min_distance for r in gd.distanceResults) >= MIN_END_CLEARANCE
         dual.check_limits(p.q_start)
         dual.check_limits(p.q_goal)
         for k in range(dual.n_arms):
