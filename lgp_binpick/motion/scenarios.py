@@ -21,7 +21,7 @@ solve_grasp_ik`), and a draw whose IK fails or whose start or goal is closer tha
 * ``reach_around``: one arm of the pair (drawn) is parked low (0.05-0.08 m) at the far end of the pair's x
   range (away from their bases), 0.02-0.06 m onto its own side of the centre line, and stays; the other
   starts low (0.05-0.10 m) beside it on its own side (0.09-0.15 m from the centre line) and reaches past
-  it to low on the parked arm's side (0.07-0.13 m) at the near end, under the parked arm's wrist and
+  it to low on the parked arm's side (0.09-0.15 m) at the near end, under the parked arm's wrist and
   forearm, which rise from its hand towards its base.
 * ``narrow``: the mover goes low (TCP 0.06-0.08 m over the table) along its side wall, fingers along x and
   0.5-2 cm off the wall, from one end of the pair's x range to the other (3 cm past it); the partner's hand
@@ -32,10 +32,10 @@ solve_grasp_ik`), and a draw whose IK fails or whose start or goal is closer tha
   (0.20-0.30 m), approach axes horizontal and facing each other, TCPs 0.06-0.10 m apart.
 
 Straight line valid (seed 0; ``lgp-binpick bench motion --family NAME`` reports it as
-``straight_valid_rate``): ``panda_dual``, 20 problems each: crossing 5 %, swap 0 %, reach_around 5 %, narrow
-0 % (40), handover_meet 0 %; ``panda_quad``, 10 each: crossing, swap, narrow, handover_meet 0 %.
-``reach_around`` has no valid draw in ``panda_quad`` (2000 draws: with both pairs in their halves of the bin
-the parked hands and the movers' wrists always collide): it raises :class:`~lgp_binpick.errors.
+``straight_valid_rate``): ``panda_dual``, 20 problems each: crossing 5 %, swap 0 %, reach_around 2.5 % (of 40),
+narrow 0 %, handover_meet 0 %; ``panda_quad``, 10 each (before the 1 cm end clearance): crossing, swap,
+narrow, handover_meet 0 %. ``reach_around`` has no valid draw in ``panda_quad`` (2000 draws: with both pairs
+in their halves of the bin the parked hands and the movers' wrists always collide): it raises :class:`~lgp_binpick.errors.
 InvalidInputError` there.
 """
 
@@ -180,7 +180,7 @@ def _draw_reach_around(g, a, b, rng):
     start = {parked: T_park, mover: _pose(_top_down(rng.uniform(-np.pi / 2, np.pi / 2)),
                                           [x(1.0), g.y(mover, rng.uniform(0.09, 0.15)), rng.uniform(0.05, 0.10)])}
     goal = {parked: T_park, mover: _pose(_top_down(rng.uniform(-np.pi / 2, np.pi / 2)),
-                                         [x(0.0), g.y(mover, -rng.uniform(0.07, 0.13)), rng.uniform(0.05, 0.10)])}
+                                         [x(0.0), g.y(mover, -rng.uniform(0.09, 0.15)), rng.uniform(0.05, 0.10)])}
     return start, goal, (parked,)
 
 
