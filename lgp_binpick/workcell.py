@@ -37,6 +37,13 @@ PANDA_JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 1
 PANDA_FINGER_TRAVEL = 0.04
 
 ENV_PREFIX = "env/"
+#: Size of the URDF's "diagonal finger" collision box [m] (x across the finger, y, z), and the size the cell
+#: gives it: 3.5 mm wider across the finger. With the URDF's 17.5 mm the real finger (the visual mesh,
+#: ``finger.dae``) stood up to 1.44 mm outside the four finger boxes, on the sides of the diagonal part;
+#: with 21 mm it stands at most 0.91 mm outside (:func:`lgp_binpick.motion.model_check.visual_check`). The
+#: closing direction (y) is unchanged.
+URDF_FINGER_DIAGONAL_BOX = (0.0175, 0.007, 0.0235)
+FINGER_DIAGONAL_BOX = (0.021, 0.007, 0.0235)
 
 
 @dataclass(frozen=True)
@@ -165,6 +172,12 @@ class Workcell:
         self.env_geometry_ids["table"] = self.geom_model.addGeometryObject(_box_geometry("table", spec.table))
         for name, box in spec.walls().items():
             self.env_geometry_ids[name] = self.geom_model.addGeometryObject(_box_geometry(name, box))
+
+        # The fingers' diagonal boxes widened to contain the real finger (FINGER_DIAGONAL_BOX).
+        for go in self.geom_model.geometryObjects:
+            g = go.geometry
+            if isinstance(g, coal.Box) and np.allclose(2 * np.asarray(g.halfSide), URDF_FINGER_DIAGONAL_BOX, atol=1e-9):
+                go.geometry = coal.Box(*FINGER_DIAGONAL_BOX)
 
         # Finger geometries move with the gripper opening: remember their placements at opening 0.
         self._finger_geoms: dict[int, list[tuple[int, pin.SE3, float]]] = {k: [] for k in range(spec.n_arms)}

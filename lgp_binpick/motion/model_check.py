@@ -28,9 +28,11 @@ vertices; boxes, capsules and spheres against the dense points analytically.
 visual meshes lie outside the collision model: at most 0.93 mm outside the link and hand STLs (every link,
 the vertices of the visual mesh; ``lgp-binpick bench collision --model-check --visual``), so the STLs are
 exact to 1 mm. ``finger.stl`` is a coarse 32-triangle block that also fills the real finger's recess
-between its pad and its sledge: it lies up to 10.9 mm beyond the URDF's four boxes there, while the real
-(visual) finger lies at most 1.45 mm outside the boxes (on the side of the diagonal part): the boxes are the
-better model of the finger, 0.45 mm short of the 1 mm bound.
+between its pad and its sledge: it lies up to 10.9 mm beyond the finger boxes there, while the real
+(visual) finger lies at most 0.91 mm outside the boxes (1.44 mm with the URDF's diagonal box, on its sides:
+the cell widens it, :data:`lgp_binpick.workcell.FINGER_DIAGONAL_BOX`): the boxes are the better model of the
+finger, and the under-approximation of ``finger.stl`` by the checker's geometry, its hulls and capsules is
+the finger.stl's recess, not the finger's.
 
 Command: ``lgp-binpick bench collision --cell C --model-check --json``.
 """

@@ -76,9 +76,9 @@ def test_every_approximation_contains_the_link_meshes(dual):
 
 
 def test_visual_meshes_lie_within_the_collision_model(dual):
-    """The real (visual) hand lies inside hand.stl to 1 mm; the visual finger inside finger.stl to 1 mm and
-    outside the URDF's boxes by at most 1.5 mm."""
+    """The real (visual) hand lies inside hand.stl to 1 mm; the visual finger inside finger.stl and inside the
+    cell's finger boxes to 1 mm (the URDF's boxes left it 1.44 mm out: the cell widens the diagonal one)."""
     v = visual_check(dual, ("panda_hand", "panda_leftfinger"))
     assert v["panda_hand"]["collision_model"] <= 1e-3
     assert v["panda_leftfinger"]["finger_stl"] <= 1e-3
-    assert 0.5e-3 < v["panda_leftfinger"]["collision_model"] <= 1.5e-3
+    assert v["panda_leftfinger"]["collision_model"] <= 1e-3
