@@ -199,6 +199,12 @@ class OptimizeConfig:
             where the seed is collision-free there.
         repair_margin: margin increase per repair [m].
         ik_restarts: random restarts of the IK that builds the waypoint seed.
+        refine_factor: if the repairs leave a collision, the program is solved once more with every phase's
+            intervals multiplied by this factor, warm-started from the last solution (1: never). The
+            collision rows hold at the knots only, and the exact check joins the knots linearly: with 8
+            intervals a long motion can cut a corner between two knots (``lgp-binpick bench motion --family
+            swap``, 15 two-arm swaps, seeded by 4 planners and the straight line: 2 of 75 solves ended in a
+            collision; with the refinement, see docs/benchmarks.md).
     """
 
     intervals: Mapping[str, int] = field(default_factory=lambda: {"approach": 8, "descend": 3, "lift": 3,
@@ -237,6 +243,7 @@ class OptimizeConfig:
     repair_attempts: int = 2
     repair_margin: float = 0.02
     ik_restarts: int = 4
+    refine_factor: int = 2
 
     def __post_init__(self):
         if self.fallback not in (*FORMULATIONS, ""):
@@ -258,6 +265,8 @@ class OptimizeConfig:
             raise InvalidInputError(f"OptimizeConfig.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
         if self.arm_slots < 1 or self.env_slots < 1 or self.reselect < 0:
             raise InvalidInputError("OptimizeConfig arm_slots, env_slots must be >= 1 and reselect >= 0")
+        if int(self.refine_factor) < 1:
+            raise InvalidInputError(f"OptimizeConfig.refine_factor must be an integer >= 1, got {self.refine_factor}")
         if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 1:
             raise InvalidInputError("OptimizeConfig max_iter, clearance_samples must be >= 1, repair_attempts >= 0")
 
@@ -463,6 +472,7 @@ class TrajectoryOptimizer:
         self._programs: dict[tuple, Program] = {}
         self._gating: dict[tuple, list] = {}
         self._fallback: TrajectoryOptimizer | None = None
+        self._refined: TrajectoryOptimizer | None = None
         self.builds = 0
 
     # ------------------------------------------------------------------------------------------ build
@@ -1175,6 +1185,8 @@ class TrajectoryOptimizer:
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves, "iterations": iters, "select": t_select}
         res = replace(res, timings_ms=timings)
+        if res.status == OptimizeStatus.COLLISION and cfg.refine_factor > 1 and program is None:
+            res = self._refine(skeleton, res, seed, q_rest)
         if res.success or not cfg.fallback or cfg.formulation == cfg.fallback or program is not None:
             return res
         # fall back to the other formulation (a program of its own, built once), from the same seed
@@ -1194,6 +1206,25 @@ class TrajectoryOptimizer:
         t["fallback"] = 1
         return replace(fb, timings_ms=t, message=f"{fb.message} (after {cfg.formulation}: {res.message})",
                        solver_status=f"{fb.solver_status} (fallback {cfg.fallback})")
+
+    def _refine(self, skeleton: Skeleton, res: OptimizeResult, seed, q_rest) -> OptimizeResult:
+        """Solve again with ``refine_factor`` times the intervals (a program of its own, built once), from the
+        colliding result's path (the seed if it has none); the times of both solves add up
+        (``timings_ms["refined"] = 1``)."""
+        cfg = self.config
+        if self._refined is None:
+            f = int(cfg.refine_factor)
+            fine = replace(cfg, intervals={k: f * int(n) for k, n in cfg.intervals.items()},
+                           default_intervals=f * cfg.default_intervals, refine_factor=1, fallback="")
+            self._refined = TrajectoryOptimizer(self.workcell, fine, _share=self)
+        log.info("collision after the repairs (%s); solving again with %d times the intervals",
+                 res.colliding_pairs[:3], cfg.refine_factor)
+        r = self._refined.solve(skeleton, res.path if res.path is not None else seed, q_rest)
+        t = dict(r.timings_ms)
+        for k in ("solve", "solve_cpu", "check", "seed", "select", "iterations", "build", "solves", "repairs"):
+            t[k] = t.get(k, 0.0) + res.timings_ms.get(k, 0.0)
+        t["refined"] = 1
+        return replace(r, timings_ms=t, message=f"{r.message} (refined after: {res.message})")
 
     def _failed(self, prog: Program, status: OptimizeStatus, msg: str, timings: dict) -> OptimizeResult:
         return OptimizeResult(False, status, prog.arms, None, np.zeros(0), prog.phase_knots, prog.rest_knots, np.inf,

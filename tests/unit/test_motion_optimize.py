@@ -252,3 +252,25 @@ def test_timed_seed_is_sampled_at_uniform_times_per_phase(dual, opt):
     np.testing.assert_allclose(Q[-1], q1, atol=1e-9)
     with pytest.raises(InvalidInputError, match="descend"):
         opt.trajectory_seed(prog, JointTrajectory((0, 1), t, q, qd, np.zeros_like(q), (("approach", 0.0),)))
+
+
+def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
+    """One interval on a two-arm swap is the straight joint line, which collides (so do its repairs); with
+    ``refine_factor`` 8 the program is solved again with 8 intervals and passes the exact-mesh check."""
+    from lgp_binpick.motion.scenarios import scenarios
+    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE, segment_skeleton
+
+    p = scenarios(dual, "swap", 1, seed=0)[0]
+    assert not p.straight_valid
+    grasps = tuple(Grasp(dual.tcp_pose(p.q_goal, k).translation, 0.0, 0.04) for k in (0, 1))
+    sk = segment_skeleton(JointAction(grasps), dual, p.q_start, p.q_goal, (0, 1))
+    seed = {SEGMENT_PHASE: JointPath((0, 1), np.vstack([p.q_start, p.q_goal]))}
+    coarse = dict(intervals={SEGMENT_PHASE: 1}, fallback="")
+    r1 = TrajectoryOptimizer(dual, OptimizeConfig(**coarse, refine_factor=1)).solve(sk, seed=seed)
+    assert r1.status == OptimizeStatus.COLLISION and "refined" not in r1.timings_ms
+    r8 = TrajectoryOptimizer(dual, OptimizeConfig(**coarse, refine_factor=8)).solve(sk, seed=seed)
+    assert r8.success and r8.timings_ms["refined"] == 1 and len(r8.path.q) == 9
+    checker = dual.collision_checker()
+    assert checker.path_valid(np.array([dual.compose(q, (0, 1)) for q in r8.path.q]), 0.01)
+    with pytest.raises(InvalidInputError, match="refine_factor"):
+        OptimizeConfig(refine_factor=0)
