@@ -147,7 +147,8 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
         t_opt = sum(o.timings_ms.get(k, 0.0) for k in ("solve", "select", "check"))
         m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt, "optimise_cpu_ms": cpu,
              "first_ms": 1e3 * t_seed + t_opt, "iterations": o.iterations, "repairs": o.timings_ms.get("repairs", 0),
-             "solves": o.timings_ms.get("solves", 1), "violations": [v.name for v in o.violations],
+             "solves": o.timings_ms.get("solves", 1), "refined": int(o.timings_ms.get("refined", 0)),
+             "violations": [v.name for v in o.violations],
              "optimiser_colliding_pairs": [list(c) for c in o.colliding_pairs[:3]]}
         if o.success:
             m.update(_timed(workcell, checker, o.path, rcfg, samples, rest=o.rest_knots))
@@ -229,6 +230,9 @@ def summarise(records: list[dict], methods: Sequence[str], time_limit: float) ->
                                             and (r["methods"][n].get("collision") or not r["methods"][n].get("retime_success")))),
             "optimiser_collision_status": int(sum(1 for r in records for n in optimised
                                                   if r["methods"].get(n, {}).get("status") == "collision")),
+            # solves whose repairs left a collision and that were solved again with more intervals
+            "optimiser_refined": int(sum(r["methods"].get(n, {}).get("refined", 0) for r in records for n in optimised)),
+            "optimiser_repaired": int(sum(bool(r["methods"].get(n, {}).get("repairs")) for r in records for n in optimised)),
         })
     return table, summary
 
