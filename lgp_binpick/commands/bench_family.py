@@ -16,7 +16,8 @@ Every path is retimed by TOPPRA (:func:`~lgp_binpick.motion.retime.retime`, the 
 ends, at least ``--retime-grid`` grid points, up to 5 densifications of a spline that collides) and the
 retimed trajectory is checked densely on the exact meshes (the retiming's own check, 0.02 rad). A method
 *succeeds* on a problem when it returns a path within the time limit, the retiming succeeds and the
-trajectory is collision-free. Columns per method (medians over the problems it solved unless said):
+trajectory is collision-free (its check, and a positive exact clearance at every clearance sample: a
+sample in contact counts as a collision). Columns per method (medians over the problems it solved unless said):
 success rate, time to the first solution [ms] (a planner's first exact path; a simplified path's whole
 query; the optimiser's seed time plus its solve, slot selection and exact-mesh verification), total compute
 [ms] (including the retiming), joint and TCP path length, executed duration [s], minimum clearance [m] on
@@ -100,6 +101,8 @@ def _timed(workcell, checker, path, rcfg, samples: int, rest=(), s=None) -> dict
         out.update({"duration_s": m["duration_s"], "joint_length_rad": m["joint_length_rad"],
                     "tcp_length_m": m["tcp_length_total_m"], "jerk_rms": m["jerk_rms"], "jerk_max": m["jerk_max"],
                     "min_clearance_m": c, "clearance_pair": list(pair)})
+        if c <= 0.0:  # a sampled instant in contact that the retiming's check (0.02 rad apart) stepped over
+            out["collision"] = True
     return out
 
 
