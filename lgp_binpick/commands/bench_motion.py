@@ -37,6 +37,10 @@ reported as wall time (``median_refine_ms``) and as process time (``median_refin
 loaded machine does not inflate); ``median_refine_with_select_ms`` adds the (Python) selection of the
 collision slots between the solves.
 Writes ``DIR/motion.json`` and ``DIR/motion.png``; prints the summary JSON; a progress bar on stderr.
+
+With ``--family NAME`` (crossing, swap, reach_around, narrow, handover_meet: :mod:`lgp_binpick.motion.scenarios`)
+it runs the hard-motion table instead (:mod:`lgp_binpick.commands.bench_family`, planners and optimiser) and writes
+``DIR/motion.json`` and ``DIR/motion.png``.
 """
 
 from __future__ import annotations

@@ -19,6 +19,10 @@ configuration-time space).
 Times to the first solution of failed queries count as the time limit in the medians and percentiles
 (``median_first_ms_solved`` is over the solved ones only). Writes ``DIR/planners.json`` and
 ``DIR/planners.png``; prints the JSON on stdout, a progress bar on stderr.
+
+With ``--family NAME`` (crossing, swap, reach_around, narrow, handover_meet: :mod:`lgp_binpick.motion.scenarios`)
+it runs the hard-motion table instead (:mod:`lgp_binpick.commands.bench_family`, planners only) and writes
+``DIR/planners.json`` and ``DIR/planners.png``.
 """
 
 from __future__ import annotations
