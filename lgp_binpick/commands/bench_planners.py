@@ -19,6 +19,10 @@ configuration-time space).
 Times to the first solution of failed queries count as the wall-clock cap in the medians and percentiles
 (``median_first_ms_solved`` is over the solved ones only). Writes ``DIR/planners.json`` and
 ``DIR/planners.png``; prints the JSON on stdout, a progress bar on stderr.
+
+With ``--family NAME`` (crossing, swap, reach_around, narrow, handover_meet: :mod:`lgp_binpick.motion.scenarios`)
+it runs the hard-motion table instead (:mod:`lgp_binpick.commands.bench_family`, planners only) and writes
+``DIR/planners.json`` and ``DIR/planners.png``.
 """
 
 from __future__ import annotations
@@ -56,6 +60,9 @@ def register(subparsers) -> None:
     p.add_argument("--bitstar", default="{}", help='BIT* settings as JSON, e.g. \'{"samples_per_batch": 200}\'')
     p.add_argument("--objects", type=int, default=10, help="objects per scenario (default 10)")
     p.add_argument("--no-plot", action="store_true", help="do not write planners.png")
+    p.add_argument("--family", default=None,
+                   help="run the hard-motion table on a scenario family instead (crossing, swap, reach_around, narrow, "
+                        "handover_meet; lgp_binpick.commands.bench_family)")
     p.set_defaults(func=run)
 
 
@@ -132,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
     )
     from lgp_binpick.workcell import Workcell
 
+    if args.family is not None:
+        from lgp_binpick.commands.bench_motion import run_family_command
+
+        return run_family_command(args, optimise=False)
     names = [s.strip() for s in args.planners.split(",") if s.strip()]
     valid = (*ALGORITHMS, PRIORITIZED)
     for n in names:
