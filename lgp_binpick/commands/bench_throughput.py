@@ -130,7 +130,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
             plan_s += (r.perception_ms + r.cycle_ms) / 1e3
         for r in rec.moved:
             exec_s += r.exec_s
-            collisions += r.collisions
+            collisions += len(r.collisions)
         executed = rec.executed
         for r in executed:
             attempts += len(r.arms)
