@@ -166,6 +166,8 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         "phase_s_median": {k: _median(v) for k, v in phases.items()},
         "nlp_ms_median": _median(nlp_ms), "nlp_success_rate": round(nlp_ok / nlp_runs, 4) if nlp_runs else None,
         "fallbacks": fallbacks, "grasp_success_rate": round(successes / attempts, 4) if attempts else None,
+        # every executed plan passed its planner's own collision check (both planners execute only checked
+        # plans), so each contact MuJoCo saw is one that check had not flagged
         "dropped": dropped, "collisions": collisions, "collisions_unreported": collisions,
     }
     assert tuple(out) == RUN_KEYS

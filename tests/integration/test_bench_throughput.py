@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from lgp_binpick.cli import main
 from lgp_binpick.commands.bench_throughput import RUN_KEYS
 
@@ -28,8 +30,9 @@ def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
         assert (r["cell"], r["problem"], r["seeds"], r["objects"], r["rounds"]) == ("panda_dual", "centred", [0], 10, 1)
         assert 0 <= r["picks"] <= 2 and r["exec_s"] > r["round_s_median"] > 0
         total = r["exec_s"] + r["critical_planning_s"]
-        assert abs(r["picks_per_hour"] - r["picks"] / total * 3600) < 0.1
-        assert abs(r["picks_per_hour_exec"] - r["picks"] / r["exec_s"] * 3600) < 0.1
+        # the JSON rounds the times to 1 ms and the rates to 0.1 per hour
+        assert r["picks_per_hour"] == pytest.approx(r["picks"] / total * 3600, rel=1e-3, abs=0.1)
+        assert r["picks_per_hour_exec"] == pytest.approx(r["picks"] / r["exec_s"] * 3600, rel=1e-3, abs=0.1)
         assert abs(r["ratio_to_bound_median"] - r["round_s_median"] / r["bound_s_median"]) < 1e-3  # one round
         assert set(r["phase_s_median"]) == {"approach", "descend", "grasp", "lift", "transfer", "place", "retreat"}
         assert 0 <= r["collisions_unreported"] <= r["collisions"]
