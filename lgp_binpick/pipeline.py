@@ -612,7 +612,9 @@ class EpisodeRecord:
 # ------------------------------------------------------------------------------------------ motion
 
 
-class PlanStatus(StrEnum):
+class RoundPlanStatus(StrEnum):
+    """How planning one joint action's round ended (:class:`RoundPlanResult`)."""
+
     SUCCESS = "success"
     IK_FAILED = "ik_failed"
     COLLISION = "collision"
@@ -620,7 +622,7 @@ class PlanStatus(StrEnum):
 
 
 @dataclass(frozen=True)
-class PlanResult:
+class RoundPlanResult:
     """Result of planning one joint action.
 
     Attributes:
@@ -630,7 +632,7 @@ class PlanResult:
     """
 
     success: bool
-    status: PlanStatus
+    status: RoundPlanStatus
     plan: RoundPlan | None = None
     phase: str = ""
     timings_ms: dict = field(default_factory=dict)
@@ -1004,7 +1006,7 @@ class LinearRoundPlanner:
             log.info("TOPPRA retiming failed (%s: %s); the path timed along itself instead", r.status, r.message)
         return path_trajectory(path, vmax, amax, arms=arms)
 
-    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+    def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         """Plan ``action`` (its candidates in ``space``): all arms simultaneously, or in the staggered
         schedule the task level found for it (:meth:`ActionSpace.schedule`, when ``stagger`` is on). The
         fingers are left at the hand's largest opening (the state the task level checks joint feasibility in)."""
@@ -1013,7 +1015,7 @@ class LinearRoundPlanner:
         finally:
             self.workcell.open_grippers()
 
-    def _plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+    def _plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
@@ -1032,7 +1034,7 @@ class LinearRoundPlanner:
             # above the drop zone with the grasp's orientation: no wrist turn while carrying
             d = None if q_lift is None else space.drop_configuration(c)
             if q_lift is None or d is None:
-                return PlanResult(False, PlanStatus.IK_FAILED, phase="lift" if q_lift is None else "transfer",
+                return RoundPlanResult(False, RoundPlanStatus.IK_FAILED, phase="lift" if q_lift is None else "transfer",
                                   timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
             lifts.append(q_lift)
             drops.append(d)
@@ -1061,7 +1063,7 @@ class LinearRoundPlanner:
                         self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
                 if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)):
-                    return PlanResult(False, PlanStatus.COLLISION, phase=name,
+                    return RoundPlanResult(False, RoundPlanStatus.COLLISION, phase=name,
                                       timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                                   "sample": t_sample})
                 ts = time.perf_counter()
@@ -1069,7 +1071,7 @@ class LinearRoundPlanner:
                 t_sample += (time.perf_counter() - ts) * 1e3
                 self.capped += r.capped
             if not r.success:
-                return PlanResult(False, PlanStatus.PLANNER_FAILED, phase=name,
+                return RoundPlanResult(False, RoundPlanStatus.PLANNER_FAILED, phase=name,
                                   timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                               "sample": t_sample})
             paths[name] = np.asarray(r.path.q)
@@ -1086,10 +1088,10 @@ class LinearRoundPlanner:
         t_end = time.perf_counter()
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
                    "retime": (t_end - t_chk) * 1e3}
-        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
+        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 
-    def plan_rest(self, action: JointAction, space: ActionSpace, delays: Sequence[int], start: int) -> PlanResult:
+    def plan_rest(self, action: JointAction, space: ActionSpace, delays: Sequence[int], start: int) -> RoundPlanResult:
         """The steps from ``start`` on of ``action`` in the staggered schedule ``delays`` (per active arm):
         the rest of a round whose first ``start`` steps ran as planned. Its plan holds those steps' segments
         only (step ``t`` is segment ``t`` of the whole round). The caller checks the schedule first
@@ -1101,7 +1103,7 @@ class LinearRoundPlanner:
             self.workcell.open_grippers()
 
     def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float,
-                        start: int = 0) -> PlanResult:
+                        start: int = 0) -> RoundPlanResult:
         """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
         :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
         home before and after. Each step of the round is one straight joint segment of all active arms
@@ -1115,7 +1117,7 @@ class LinearRoundPlanner:
         arms = tuple(c.arm for c in choice)
         states = [space.arm_states(c) for c in choice]
         if any(S is None for S in states):
-            return PlanResult(False, PlanStatus.IK_FAILED, phase="lift", timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
+            return RoundPlanResult(False, RoundPlanStatus.IK_FAILED, phase="lift", timings_ms={"ik": (time.perf_counter() - t0) * 1e3})
         t_ik = time.perf_counter()
         idx = w.arm_indices(arms)
         g = w.spec.gripper
@@ -1140,8 +1142,8 @@ class LinearRoundPlanner:
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
 
-        def failed(status: PlanStatus, name: str) -> PlanResult:
-            return PlanResult(False, status, phase=name, timings_ms={
+        def failed(status: RoundPlanStatus, name: str) -> RoundPlanResult:
+            return RoundPlanResult(False, status, phase=name, timings_ms={
                 "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
 
         for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
@@ -1151,7 +1153,7 @@ class LinearRoundPlanner:
             checker, sampler = self._checkers(carrying, grasps, start=qa)
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
-                    return failed(PlanStatus.COLLISION, name)
+                    return failed(RoundPlanStatus.COLLISION, name)
                 continue
             # the step's geometry is set: the sampler repeats the straight segment's and the ends' checks
             with checker.remembering():
@@ -1159,7 +1161,7 @@ class LinearRoundPlanner:
                         self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
                 if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
-                    return failed(PlanStatus.COLLISION, name)
+                    return failed(RoundPlanStatus.COLLISION, name)
                 # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
                 moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
                 sub = tuple(arms[j] for j in moving)
@@ -1170,7 +1172,7 @@ class LinearRoundPlanner:
                 self.capped += r.capped
             log.debug("staggered step %d (%s) sampled for arms %s: %s", i, name, sub, r.status)
             if not r.success:
-                return failed(PlanStatus.PLANNER_FAILED, name)
+                return failed(RoundPlanStatus.PLANNER_FAILED, name)
             P = np.repeat(a[None], len(r.path.q), axis=0)
             P[:, cols] = np.asarray(r.path.q)
             paths[i] = P
@@ -1193,7 +1195,7 @@ class LinearRoundPlanner:
         timings = {"ik": (t_ik - t0) * 1e3, "check": (t_chk - t_ik) * 1e3 - t_sample, "sample": t_sample,
                    "retime": (t_end - t_chk) * 1e3, "waves": float(len(set(delays)))}
         plan = RoundPlan(action, tuple(segs), timings, delays=tuple(int(d) for d in delays))
-        return PlanResult(True, PlanStatus.SUCCESS, plan, timings_ms=timings)
+        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, plan, timings_ms=timings)
 
 
 # ------------------------------------------------------------------------------------------ world
@@ -1384,7 +1386,7 @@ class Pipeline:
         if self.config.planner in ("sampling", "round"):
             import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
-    def _make_planner(self) -> Callable[[JointAction, ActionSpace], PlanResult]:
+    def _make_planner(self) -> Callable[[JointAction, ActionSpace], RoundPlanResult]:
         sampler = None
         if self.config.planner in ("sampling", "optimised", "round"):
             from lgp_binpick.motion.sampling import SamplingPlanner

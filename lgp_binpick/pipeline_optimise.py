@@ -25,7 +25,7 @@ constraint structure), so at most one program per arm set is built, and the plan
 build times in ``build_ms``. Building the programs at the loop's scaled limits (a second workcell with 0.5 times
 the limits) was tried: no shorter motions, and more results colliding on the exact check with the arm margin.
 
-Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``optimise``
+Per round the planner adds to ``RoundPlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``optimise``
 (optimiser solves [ms]; the retiming and checks of the optimised segments are added to ``retime`` and
 ``check``), ``optimise_build`` (program builds inside the round [ms], 0 after the warm-up),
 ``segments_optimised`` and ``segments_fallback`` (counts [-]) and ``exec_saved_s`` (execution time saved
@@ -45,7 +45,7 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.pipeline import LinearRoundPlanner, PlanResult
+from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanResult
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.types import Grasp, JointAction, JointPath, JointTrajectory, MotionSegment, RoundPlan
@@ -274,7 +274,7 @@ class OptimisingRoundPlanner:
         return dict(self.build_ms)
 
     # ------------------------------------------------------------------------------------------ plan
-    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+    def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         """Plan ``action`` with the wrapped planner, then optimise its sampled segments (see the module doc)."""
         res = self.linear.plan(action, space)
         if not res.success or res.plan is None:

@@ -26,7 +26,7 @@ The linear plan is executed instead, and counted, when
   ``round_kept`` counts those phases): ``collision``;
 * the optimised round is not faster than the linear plan: ``slower``.
 
-Per round the planner adds to ``PlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
+Per round the planner adds to ``RoundPlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
 (the solve [ms]), ``round_build`` (program builds inside the round [ms], 0 after :meth:`warm_up`),
 ``round_check`` (the dense check [ms]), ``round_optimised`` (1 if the optimised round is the plan, else 0) and
 ``round_fallback_<reason>`` (1 for the reason of a fallback). :attr:`OptimisedRoundPlanner.stats` counts them
@@ -52,7 +52,7 @@ from lgp_binpick.motion.round_optimizer import (
     RoundOptimizeResult,
     RoundWaypoints,
 )
-from lgp_binpick.pipeline import LinearRoundPlanner, PlanResult, PlanStatus
+from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanResult, RoundPlanStatus
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.types import JointAction, JointTrajectory, MotionSegment, RoundPlan
@@ -148,7 +148,7 @@ class OptimisedRoundPlanner:
         for n in range(1, self.workcell.n_arms + 1):
             self.optimizer.program(range(n))
 
-    def plan(self, action: JointAction, space: ActionSpace) -> PlanResult:
+    def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""
         base = self.linear.plan(action, space)
         if not base.success:
@@ -158,16 +158,16 @@ class OptimisedRoundPlanner:
         finally:
             self.workcell.open_grippers()
 
-    def _fallback(self, base: PlanResult, reason: str, timings: dict) -> PlanResult:
+    def _fallback(self, base: RoundPlanResult, reason: str, timings: dict) -> RoundPlanResult:
         self.stats[reason] += 1
         t = dict(base.timings_ms)
         t.update(timings)
         t["round_optimised"] = 0.0
         t[f"round_fallback_{reason}"] = 1.0
         plan = base.plan
-        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(plan.action, plan.segments, t, plan.delays), timings_ms=t)
+        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(plan.action, plan.segments, t, plan.delays), timings_ms=t)
 
-    def _optimise(self, base: PlanResult, action: JointAction, space: ActionSpace) -> PlanResult:
+    def _optimise(self, base: RoundPlanResult, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         plan = base.plan
         timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
         if plan.delays and any(plan.delays):
@@ -209,7 +209,7 @@ class OptimisedRoundPlanner:
         t = dict(base.timings_ms)
         t.update(timings)
         t["round_optimised"] = 1.0
-        return PlanResult(True, PlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
+        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
 
     def _open_hands(self, action: JointAction, space: ActionSpace) -> tuple[tuple[int, ...], dict]:
         """The action's arms and grasps by arm, each hand set to its grasp's opening in the workcell (the

@@ -12,7 +12,7 @@ The :class:`Executor` owns a :class:`~lgp_binpick.sim.scene.Scene` and keeps its
 - **measures**: per arm, whether its object was lifted (it rose ``lift_threshold`` [m] while touching
   both fingers) and released in the arm's drop zone (it rests there, untouched by the fingers, after the
   round); the tracking error; every contact between two arms or between an arm and the table or the bin
-  walls, as :class:`Collision` events with times and bodies; and the fate of every object (in the bin,
+  walls, as :class:`Contact` events with times and bodies; and the fate of every object (in the bin,
   picked = in a drop zone, elsewhere), whose counts always add up to the number of objects.
 
 Bad input raises before the first step (:class:`~lgp_binpick.errors.InvalidInputError`,
@@ -135,7 +135,7 @@ class ExecutorConfig:
 
 
 @dataclass(frozen=True)
-class Collision:
+class Contact:
     """A contact the plan must not have: two arms, or an arm and the table or a bin wall.
 
     Attributes:
@@ -193,7 +193,7 @@ class TrackingResult:
     rms_error: float
     max_error: float
     final_error: float
-    collisions: tuple[Collision, ...]
+    collisions: tuple[Contact, ...]
     sim_time: float
     wall_time: float
 
@@ -265,7 +265,9 @@ class ArmOutcome:
 FAILURE_KINDS = ("lost_after_lift", "closed_empty", "closed_several", "closed_other", "slipped")
 
 
-class RoundStatus(enum.Enum):
+class ExecutionStatus(enum.Enum):
+    """How one executed round ended in the simulator (:attr:`RoundResult.status`)."""
+
     SUCCESS = "success"
     PICK_FAILED = "pick_failed"  # some arm did not lift or release its object
     COLLISION = "collision"  # every pick worked but arms collided
@@ -277,7 +279,7 @@ class RoundResult:
 
     Attributes:
         success: every active arm lifted its object and released it in its zone, without collisions.
-        status: see :class:`RoundStatus`.
+        status: see :class:`ExecutionStatus`.
         arms: per active arm, an :class:`ArmOutcome`.
         collisions: arm-arm and arm-environment contacts during the round.
         fates: object id -> :class:`ObjectFate` after the round.
@@ -289,9 +291,9 @@ class RoundResult:
     """
 
     success: bool
-    status: RoundStatus
+    status: ExecutionStatus
     arms: tuple[ArmOutcome, ...]
-    collisions: tuple[Collision, ...]
+    collisions: tuple[Contact, ...]
     fates: dict[int, ObjectFate]
     counts: ObjectCounts
     poses: dict[int, np.ndarray] = field(repr=False)
@@ -370,7 +372,7 @@ class Executor:
         self._obj_index = {o.id: i for i, o in enumerate(scene.objects)}
         self._opening: dict[int, float] = {}  # arm -> the finger set point an opening ramps to [m]
         self._open_collisions: dict[tuple[int, int], list] = {}
-        self._collisions: list[Collision] = []
+        self._collisions: list[Contact] = []
         self._z_start: dict[int, float] = {}
         self._step = 0
         self._frames: list[tuple[float, np.ndarray]] = []
@@ -508,7 +510,7 @@ class Executor:
             return m.geom(gid).name or f"{m.body(int(m.geom_bodyid[gid])).name}/geom{gid}"
 
         self._collisions.append(
-            Collision(
+            Contact(
                 kind, m.body(key[0]).name, m.body(key[1]).name, gname(g1), gname(g2), t0, t1, depth, phase
             )
         )
@@ -616,7 +618,7 @@ class Executor:
         d.ctrl[act_vel] = 0.0
 
     def _begin(self, frames: bool) -> None:
-        self._collisions: list[Collision] = []
+        self._collisions: list[Contact] = []
         self._open_collisions = {}
         self._frames = []
         self._renderer = None
@@ -626,7 +628,7 @@ class Executor:
             self._renderer = frame_renderer(self.scene)
         self._z_start = {o.id: float(self.scene.data.qpos[o.qpos + 2]) for o in self.scene.objects}
 
-    def _end(self) -> tuple[Collision, ...]:
+    def _end(self) -> tuple[Contact, ...]:
         for key in list(self._open_collisions):
             self._close_collision(key)
         if self._renderer is not None:
@@ -791,13 +793,13 @@ class Executor:
             )
         picks_ok = all(o.success for o in outcomes)
         status = (
-            RoundStatus.SUCCESS
+            ExecutionStatus.SUCCESS
             if picks_ok and not cols
-            else (RoundStatus.COLLISION if picks_ok else RoundStatus.PICK_FAILED)
+            else (ExecutionStatus.COLLISION if picks_ok else ExecutionStatus.PICK_FAILED)
         )
         rms = float(np.sqrt(sum(rec.sq.values()) / max(1, rec.n * 7 * len(arms))))
         res = RoundResult(
-            status is RoundStatus.SUCCESS,
+            status is ExecutionStatus.SUCCESS,
             status,
             tuple(outcomes),
             cols,

@@ -44,3 +44,22 @@ def test_episode_seed_is_one_function_and_distinct_per_bin_and_trial():
     seeds = {lgp_binpick.episode_seed(b, t) for b in range(20) for t in range(20)}
     assert len(seeds) == 400
     assert lgp_binpick.episode_seed(3, 7) == 3007
+
+
+def test_no_two_public_classes_share_a_name():
+    """One name per concept: across every public module of the package, no two public classes are called the
+    same (a second ``PlanResult`` or ``Collision`` would mean two meanings of one word)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    where: dict[str, set[str]] = {}
+    for m in pkgutil.walk_packages(lgp_binpick.__path__, "lgp_binpick."):
+        if any(part.startswith("_") for part in m.name.split(".")[1:]):
+            continue
+        mod = importlib.import_module(m.name)
+        for name, obj in vars(mod).items():
+            if inspect.isclass(obj) and obj.__module__ == m.name and not name.startswith("_"):
+                where.setdefault(name, set()).add(m.name)
+    twice = {name: sorted(mods) for name, mods in where.items() if len(mods) > 1}
+    assert not twice, twice

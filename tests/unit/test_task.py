@@ -241,7 +241,7 @@ def test_feasibility_rejects_joint_actions_whose_lift_segments_collide():
     segments collide; the full test rejects them, and the straight-line planner indeed fails on them at
     descend or lift, while no action the full test accepts fails there (same checker, a grid of hand-made
     grasps; the IK warm starts make the configurations depend on the whole grid, so it is kept whole)."""
-    from lgp_binpick.pipeline import LinearRoundPlanner, PlanStatus, planning_checker
+    from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanStatus, planning_checker
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_dual")
@@ -260,13 +260,13 @@ def test_feasibility_rejects_joint_actions_whose_lift_segments_collide():
         if not fine and not was:
             continue  # both reject it
         r = planner.plan(new.action((a, b)), new)
-        fails_there = r.status == PlanStatus.COLLISION and r.phase in ("descend", "lift")
+        fails_there = r.status == RoundPlanStatus.COLLISION and r.phase in ("descend", "lift")
         if fine:
             assert not fails_there
         else:
             assert was
             rejected += 1
-            assert fails_there or (r.status == PlanStatus.COLLISION and r.phase == "approach")  # approach comes first
+            assert fails_there or (r.status == RoundPlanStatus.COLLISION and r.phase == "approach")  # approach comes first
     assert rejected >= 1 and new.pair_rejections.get("lift", 0) >= 1
     # the planner lifts to the configuration the task level checked: straight up, same orientation
     c = new.candidates[0][0]
