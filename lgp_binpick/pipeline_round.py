@@ -108,11 +108,6 @@ def round_waypoints(plan: RoundPlan) -> RoundWaypoints:
                           seg["lift"].q[-1], seg["transfer"].q[-1], seg["retreat"].q[-1])
 
 
-def _hold(q: np.ndarray, duration: float, arms) -> JointTrajectory:
-    z = np.zeros((2, q.size))
-    return JointTrajectory(tuple(arms), np.array([0.0, duration]), np.vstack([q, q]), z, z)
-
-
 class OptimisedRoundPlanner:
     """The ``round`` planner: a linear plan, optimised as one NLP, checked densely, or the linear plan.
 
@@ -256,9 +251,9 @@ class OptimisedRoundPlanner:
         out = []
         for phase in ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat"):
             if phase == "grasp":
-                tr = _hold(traj["descend"].q[-1], cfg.close_hold, arms)
+                tr = JointTrajectory.hold(traj["descend"].q[-1], cfg.close_hold, arms)
             elif phase == "place":
-                tr = _hold(traj["transfer"].q[-1], cfg.open_hold, arms)
+                tr = JointTrajectory.hold(traj["transfer"].q[-1], cfg.open_hold, arms)
             else:
                 tr = traj[phase]
             out.append(MotionSegment(phase, tr, grip.get(phase, ())))

@@ -189,6 +189,13 @@ class JointTrajectory:
     def to_path(self) -> JointPath:
         return JointPath(self.arms, self.q)
 
+    @classmethod
+    def hold(cls, q, duration: float, arms=(0,)) -> JointTrajectory:
+        """Stay at ``q`` [rad] of ``arms`` for ``duration`` [s], at rest (a gripper's close or open)."""
+        q = np.asarray(q, float)
+        z = np.zeros((2, q.size))
+        return cls(tuple(arms), np.array([0.0, duration]), np.vstack([q, q]), z, z)
+
 
 @dataclass(frozen=True)
 class JointAction:

@@ -46,10 +46,8 @@ def quintic(
 
 
 def hold(q, duration: float, arms: Sequence[int] = (0,)) -> JointTrajectory:
-    """Stay at ``q`` [rad] for ``duration`` [s]."""
-    q = np.asarray(q, float)
-    z = np.zeros((2, q.size))
-    return JointTrajectory(tuple(arms), np.array([0.0, duration]), np.vstack([q, q]), z, z)
+    """Stay at ``q`` [rad] for ``duration`` [s] (:meth:`~lgp_binpick.types.JointTrajectory.hold`)."""
+    return JointTrajectory.hold(q, duration, arms)
 
 
 def quintic_duration(
