@@ -1926,25 +1926,26 @@ class Pipeline:
         if not self.world.object_poses():
             rec.stop_reason = "bin_empty"
         rec.left = self.left_reasons()
-        rec.final, rec.final_positions = final_states(self.world, {i for r in rec.rounds_detail for i in r.picked})
+        rec.final, rec.final_positions = final_states(self.world, [o.id for o in self.problem.objects],
+                                                      {i for r in rec.rounds_detail for i in r.picked})
         rec.wall_s = time.perf_counter() - t0
         log.info("%s/%s seed %d: %d/%d picked in %d rounds (%s)", rec.problem, rec.policy, rec.seed, rec.picked,
                  rec.objects, rec.rounds, rec.stop_reason)
         return rec
 
 
-def final_states(world: World, picked: set[int]) -> tuple[dict[int, str], dict[int, tuple[float, float, float] | None]]:
-    """Each object's :data:`FINAL_STATES` entry and its position rounded to a millimetre [m].
+def final_states(world: World, ids: Sequence[int], picked: set[int]) -> tuple[dict[int, str], dict[int, tuple[float, float, float] | None]]:
+    """Each object's (``ids``) :data:`FINAL_STATES` entry and its position rounded to a millimetre [m].
 
     ``picked`` are the objects whose pick the world confirmed; an object in a zone that was not picked was
-    ``carried`` there. A world without :meth:`World.object_fates` tells only which objects are in the bin.
+    ``carried`` there. A world without :meth:`World.object_fates` tells only which objects are in the bin:
+    the others are then ``picked`` or, not knowing where they are, ``elsewhere``.
     """
     if hasattr(world, "object_fates"):
         fates = world.object_fates()
     else:
         poses = world.object_poses()
-        fates = {i: ("in_bin", T[:3, 3]) for i, T in poses.items()}
-        fates |= {i: ("in_zone", None) for i in picked if i not in fates}
+        fates = {i: ("in_bin", poses[i][:3, 3]) if i in poses else ("elsewhere", None) for i in ids}
     states, positions = {}, {}
     for i, (where, p) in sorted(fates.items()):
         if i in picked:
