@@ -17,7 +17,9 @@ import numpy as np
 
 from lgp_binpick import (
     GeometryAware,
+    PerceptionConfig,
     PipelineConfig,
+    TaskConfig,
     TaskContext,
     clear_bin,
     load_sized_problem,
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     problem = load_sized_problem("centred", args.seed, n_objects=2 if args.test else None)
-    record = clear_bin(problem, PipelineConfig(policy="nearest_base", grasps="oracle", max_rounds=6 if args.test else 30), seed=args.seed)
+    record = clear_bin(problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="nearest_base"), max_rounds=6 if args.test else 30), seed=args.seed)
     d = record.to_dict()
     print(json.dumps({k: d[k] for k in ("policy", "executor", "objects", "picked", "rounds", "grasp_attempts", "collisions",
                                         "stop_reason")}))

@@ -17,7 +17,18 @@ from __future__ import annotations
 import argparse
 import json
 
-from lgp_binpick import ActionSpaceConfig, Pipeline, PipelineConfig, episode_seed, load_sized_problem
+from lgp_binpick import (
+    ActionSpaceConfig,
+    ExecutionConfig,
+    MotionConfig,
+    PerceptionConfig,
+    Pipeline,
+    PipelineConfig,
+    SecondLookConfig,
+    TaskConfig,
+    episode_seed,
+    load_sized_problem,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,8 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     problem = load_sized_problem("four_arm", args.bin)
     out = {}
     for look in (False, True):
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
-                             carry_from_image=True, second_look=look, action_space=ActionSpaceConfig(stagger=True))
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=look)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
         pipe = Pipeline(problem, cfg, seed=episode_seed(args.bin, 0))
         r = pipe.run().rounds_detail[0]
         out["second look" if look else "first image only"] = {

@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     # --- end of the quick start ---
 
     # --- the whole loop (README.md shows the lines from here to the end marker) ---
-    record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
+    record = lb.clear_bin(problem, lb.PipelineConfig(perception=lb.PerceptionConfig(grasps="oracle")), seed=lb.episode_seed(0, 0))
     print(record.summary())
     # --- end of the whole loop ---
 

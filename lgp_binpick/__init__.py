@@ -8,7 +8,7 @@ The public API is the names in ``__all__``, importable from the package itself::
     import lgp_binpick as lb
 
     problem = lb.load_problem("centred", seed=0)
-    record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
+    record = lb.clear_bin(problem, lb.PipelineConfig(perception=lb.PerceptionConfig(grasps="oracle")), seed=lb.episode_seed(0, 0))
 
 Cells and problems, skeletons, the sampling planner, the optimiser, retiming, the executor, the task
 policies, the grasp detector and the loop (its config and records). Names other than the cell's are
@@ -82,7 +82,12 @@ _LAZY = {
     "register_policy": "lgp_binpick.task",
     # the loop, its config and records
     "Pipeline": "lgp_binpick.pipeline",
-    "PipelineConfig": "lgp_binpick.pipeline",
+    "PipelineConfig": "lgp_binpick.loop.config",
+    "PerceptionConfig": "lgp_binpick.loop.config",
+    "SecondLookConfig": "lgp_binpick.loop.config",
+    "TaskConfig": "lgp_binpick.loop.config",
+    "MotionConfig": "lgp_binpick.loop.config",
+    "ExecutionConfig": "lgp_binpick.loop.config",
     "ActionSpaceConfig": "lgp_binpick.task",
     "EpisodeRecord": "lgp_binpick.pipeline",
     "RoundRecord": "lgp_binpick.pipeline",

@@ -31,10 +31,11 @@ _MAX_VERDICTS = 20000
 def _tools(problem: Problem):
     """The workcell and the loop's planning checker of the problem's cell (built once per cell)."""
     if problem.cell not in _TOOLS:
-        from lgp_binpick.pipeline import PipelineConfig, planning_checker
+        from lgp_binpick.loop.config import MotionConfig
+        from lgp_binpick.pipeline import planning_checker
         from lgp_binpick.workcell import Workcell
 
-        cfg = PipelineConfig()
+        cfg = MotionConfig()
         workcell = Workcell.load(problem.cell)
         _TOOLS[problem.cell] = (workcell, planning_checker(workcell, cfg.arm_margin, cfg.wall_margin))
     return _TOOLS[problem.cell]
@@ -44,11 +45,11 @@ def _object_arms(problem: Problem, o: ObjectInstance, workcell, checker, spacing
     """The arms that can grasp ``o``: the candidates :meth:`~lgp_binpick.task.ActionSpace.build` finds, in its
     order (``first``: only the first one found, the same reach tests up to it)."""
     from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline import PipelineConfig, oracle_grasps, raised_grasps
+    from lgp_binpick.pipeline import oracle_grasps, raised_grasps
     from lgp_binpick.pipeline_perception import lowest_tcp
-    from lgp_binpick.task.actions import ReachabilityCache, reach, select_grasps
+    from lgp_binpick.task.actions import ActionSpaceConfig, ReachabilityCache, reach, select_grasps
 
-    cfg = PipelineConfig().action_space
+    cfg = ActionSpaceConfig()
     z_min = lowest_tcp(problem.cell.table_top, GripperShape(max_opening=problem.cell.gripper.max_opening))
     grasps = raised_grasps(oracle_grasps(problem, {o.id: o.T_world_object}, spacing), z_min)
     cache = ReachabilityCache(cfg.cache_resolution)

@@ -41,10 +41,12 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
+from lgp_binpick.loop.config import PipelineConfig
+from lgp_binpick.motion.checkers import check_margins
+from lgp_binpick.motion.linear import check_carry_speed, check_sampling_budget, check_sampling_resolution
 from lgp_binpick.problem import Problem
 from lgp_binpick.task import (
     ActionSpace,
-    ActionSpaceConfig,
     ReachabilityCache,
     Selection,
     TaskContext,
@@ -52,245 +54,16 @@ from lgp_binpick.task import (
     make_policy,
     reach,
 )
-from lgp_binpick.task.actions import GRASP_OPEN_MARGIN, grasp_opening
+from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.task.policies import Policy
 from lgp_binpick.types import PICK_PHASES, Grasp, JointAction, JointTrajectory, MotionSegment, RoundPlan
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
 
-GRASP_SOURCES = ("oracle", "detector")
-#: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides;
-#: ``optimised``: ``sampling``, then the sampled segments refined by the CasADi optimiser
-#: (:mod:`lgp_binpick.pipeline_optimise`); ``round``: ``sampling``, then the whole round optimised as one
-#: time-optimal NLP of all active arms, the sampling plan its fallback (:mod:`lgp_binpick.pipeline_round`)
-PLANNERS = ("sampling", "linear", "optimised", "round")
-EXECUTORS = ("mujoco", "kinematic", "auto")
-
 #: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
 #: the first image's keys are simulator ids, from 0, and detection clusters, from 1_000_000)
 LOOK_SEGMENT_KEY = 3_000_000
-
-#: the policy the demo and ``clear`` use when none is given
-DEFAULT_POLICY = "kinematic"
-
-
-@dataclass(frozen=True)
-class PipelineConfig:
-    """Settings of a bin-clearing episode.
-
-    Attributes:
-        policy: task policy name (see :func:`lgp_binpick.task.policy_names`).
-        grasps: grasp source, ``oracle`` or ``detector``.
-        threads: torch CPU threads of the detector's forward pass [-] (set for each pass, the process's own
-            count given back; :class:`~lgp_binpick.perception.detector.GraspDetector`).
-        dtype: number format of the detector's forward pass, ``fp32`` or ``bf16`` autocast (only when asked
-            for, never chosen from the CPU; :data:`~lgp_binpick.perception.DTYPES`).
-        planner: motion planner, ``sampling`` (straight segments, OMPL BIT* for those that collide),
-            ``linear`` (straight segments only) or ``optimised`` (``sampling``, then every sampled segment
-            optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and retimed; kept only if
-            valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`) or ``round`` (``sampling``, then the
-            whole round one time-optimal NLP of all active arms, checked densely, the sampling plan where it
-            fails: :mod:`lgp_binpick.pipeline_round`).
-        sampling_checks: the budget of one OMPL query [collision checks of single states]
-            (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
-            It replaced a 0.25 s time limit: 15,000 is about what 0.25 s checked at the fastest rate
-            measured (56,000 checks/s, ``bench planners`` on ``panda_dual``); the loop's queries that
-            succeeded under that limit used at most 2,224 (18 queries, ``four_arm`` bins 0-11 and ``centred``
-            bins 0-2, oracle grasps, kinematic world).
-        sampling_time_limit: wall-clock safety cap of one OMPL query [s] (``PlannerConfig.time_limit``); a
-            query it stops is counted in ``RoundRecord.capped``.
-        sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
-            ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
-            0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
-            too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
-        arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
-        wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
-            table: the fingertips reach the bin floor). 0 by default, exact: at 0 the IK and the optimiser
-            may put a finger at a wall's surface, which MuJoCo then records as a contact, but 1 mm
-            (``/wallmargin``) halved those contacts of kinematic feasibility and left 8-13 more objects
-            of 1000 by the walls, 10-12 % fewer bins emptied (README, "A millimetre off the walls").
-        max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
-            needs grasps that name their object (the oracle's); the detector's carry no object id, so for
-            them only a grasp that failed (its 5 mm cell, :meth:`Pipeline._grasp_key`) is not proposed
-            again, and a neighbouring detection on the same object still is.
-        failed_radius: a grasp proposal within this distance [m] in the table plane of a grasp that failed in
-            the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
-            scoring the same spot of its object a few millimetres away, and such a retry rarely works; one
-            round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
-            2 cm by default (measured in the README; variant ``/noavoid`` turns it off, as the README's
-            earlier tables ran).
-        carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
-            in the collision checks (and sampling) of the transfer phase (:func:`carrying_checker`; not
-            in the lift, where the straight-up motion is fixed and the neighbours' hands are close); None:
-            carried objects are not modelled.
-        carry_from_image: each carried object's capsule is sized from the round's depth image instead
-            (:func:`~lgp_binpick.pipeline_perception.carried_extent`: the seen object's extent along the
-            TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
-            where the image gives none (the oracle's grasps, a grasp pixel off every object).
-        width_from_image: the detector's grasp may open to the object's width seen in the depth image
-            instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.pipeline_perception.make_detector`). Off by default: at the paper's size
-            it left kinematic feasibility's picking rate as it was (README).
-        touching_same_wave: in a staggered joint action, grasps whose objects touch in the round's depth image
-            (:func:`~lgp_binpick.pipeline_perception.regions_touch`) go in the same wave: the first wave's
-            pick moves what touches its object, and the second wave's grasp, planned from the same image,
-            then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
-        fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
-            where the transfer starts (the objects lifted together, straight up from where they lay apart) is
-            shrunk about its TCP until it does not (:func:`fit_carried`): the real object does not touch that
-            arm there, so the capsule is larger than its object.
-        second_look: in a staggered round, the bin is observed again when the second wave is about to set out
-            (the first wave over its drop zones): each second-wave grasp under which the seen surface changed
-            by more than ``look_tolerance`` [m] (within 3 cm, :func:`~lgp_binpick.pipeline_perception.surface_change`;
-            the first wave's pick moved its object or a neighbour) is replaced by the new image's nearest
-            detection within ``look_radius`` [m] that keeps the round's schedule feasible, and the rest of
-            the round is re-planned (:meth:`Pipeline.second_look`). The first image's grasp is kept where no
-            such detection exists. Needs the detector and the MuJoCo world.
-        segment_objects: which object a detection is on is read from the round's depth image
-            (:func:`~lgp_binpick.pipeline_perception.object_segments`: its connected regions, outlined by
-            jumps in depth) as well as from the 4 cm clusters of the detections: clusters on one region
-            within 12 cm count as one object (:func:`~lgp_binpick.task.actions.select_grasps`), so fewer
-            joint actions send two arms to the two ends of one long object. Touching objects of one
-            height can count as one. The second look keys its new detections by the new image's regions.
-            Needs an image (the MuJoCo world). Off by default: it did not raise the four-arm rate (README).
-        segment_fallback: in a round in which the detector's grasps give no action to execute, principal-axis
-            grasps on the depth image's object regions are proposed as well
-            (:func:`~lgp_binpick.pipeline_perception.segment_grasps`, along each object's whole length) and
-            the round is chosen again, with the grasps on one region counted as one object: objects the
-            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
-        floor_between: two arms' grasps in one joint action must have the floor seen between them in the
-            round's depth image (:func:`~lgp_binpick.pipeline_perception.floor_between`, for grasps less
-            than ``max_object_length`` apart): without it they may be on one long object, whose two ends
-            the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
-        max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
-            paper's objects are at most 21.6 cm long).
-        off_floor_quality: the detector's grasps whose finger pads would not come down on floor seen in the
-            depth image (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`: a pad over a neighbour or
-            the object's flank) have their quality multiplied by this [-] (1: unchanged), so that the
-            policies that rank by quality, and the sequential fallback, take them after the others of a
-            like quality: a pad that lands on a neighbour fails the grasp about half of the time.
-        narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
-            (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector's grasps and the
-            principal-axis ones (``segment_fallback``) try where the usual opening would bring a pad down on
-            a neighbour or a finger on a bin wall in the depth image
-            (:func:`~lgp_binpick.pipeline_perception.grasp_height`): a narrower one is kept, as the grasp's
-            own :attr:`~lgp_binpick.types.Grasp.opening`, only where the hand model leaves the pads more of
-            the object's side with it. The reachability test, the planners and the executor all open the
-            fingers to it. Empty: every grasp opens to its width + 3 cm. Needs the detector.
-        wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
-            if on), one arm pushes an object that the depth image shows lying along a bin wall off it
-            (:mod:`lgp_binpick.pipeline_push`: the closed fingers pressed against one end, moved back along
-            it and away from the wall), a round of its own (status ``pushed``, counted in the rounds, no
-            grasp attempted), at most ``max_pushes`` per episode, each push start once. Needs an image (the
-            MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
-            (README).
-        max_pushes: wall pushes per episode at most [-].
-        tilt_grasps: detector grasps on a tilted flat surface approach along its normal
-            (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
-        tilt_window: with ``tilt_grasps``, (along, across) [m] of the strip along the object that the
-            surface's plane is fitted to (``tilt_to_surface``'s ``window``); None: the 8 mm disk around the
-            grasp point, which on a wrench rolled onto its edge fits a plane flatter than its handle's face.
-        executor: ``mujoco``, ``kinematic`` or ``auto`` (MuJoCo when :mod:`lgp_binpick.sim` is installed).
-        balance_length: the detector's grasps have their quality divided by ``1 + (d / balance_length)^2``
-            [m], ``d`` the lever of the object's seen mass about the grasp's closing axis (the horizontal
-            distance from that axis to the seen-volume centroid of the grasp's depth-image region,
-            :func:`~lgp_binpick.pipeline_perception.segment_centroids`): the pads hold an object against
-            turning about that axis by their friction alone, and a wrench pinched by its handle's end
-            turns between them as it is lifted and falls in the transfer. 0: unchanged. Needs an image.
-        balance_slide: with ``balance_length``, a grasp whose lever is over this [m] is proposed once more,
-            slid along its object towards the centroid where the image shows the hand can take it there
-            (:meth:`Pipeline._slide_to_centroid`).
-        carry_speed: fraction of the joint limits the lift and the transfer are timed at (None: the
-            planner's, half the limits); see :class:`LinearRoundPlanner`. With ``planner="round"`` it is also
-            the round optimiser's ``carry_scale`` (None: its own phase limits,
-            :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
-        max_rounds: hard limit on rounds [-].
-        max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
-        max_attempts: policy actions handed to the planner per round before the sequential fallback [-].
-        max_fallback_attempts: sequential actions tried after that [-].
-        max_actions: length of the policy's ranked list [-].
-        action_space: reachability filter and joint-feasibility settings.
-    """
-
-    policy: str = DEFAULT_POLICY
-    grasps: str = "detector"
-    threads: int = 1
-    dtype: str = "fp32"
-    planner: str = "sampling"
-    executor: str = "auto"
-    max_rounds: int = 40
-    max_idle_rounds: int = 4
-    max_attempts: int = 3
-    max_fallback_attempts: int = 3
-    max_actions: int = 4
-    sampling_checks: int = 15_000
-    sampling_time_limit: float = 5.0
-    sampling_resolution: float | None = None
-    arm_margin: float = 0.01
-    wall_margin: float = 0.0
-    max_object_failures: int = 2
-    failed_radius: float = 0.02
-    tilt_grasps: bool = False
-    tilt_window: tuple[float, float] | None = None
-    width_from_image: bool = False
-    touching_same_wave: bool = False
-    carry_capsule: tuple[float, float] | None = None
-    carry_from_image: bool = False
-    fit_carried: bool = False
-    second_look: bool = False
-    segment_objects: bool = False
-    segment_fallback: bool = False
-    floor_between: bool = False
-    wall_push: bool = False
-    max_pushes: int = 2
-    off_floor_quality: float = 1.0
-    narrow_openings: tuple[float, ...] = ()
-    max_object_length: float = 0.25
-    look_tolerance: float = 0.005
-    look_radius: float = 0.10
-    carry_speed: float | None = None
-    balance_length: float = 0.0
-    balance_slide: float = 0.03
-    action_space: ActionSpaceConfig = ActionSpaceConfig()
-
-    def __post_init__(self):
-        for what, val, valid in (("grasps", self.grasps, GRASP_SOURCES), ("planner", self.planner, PLANNERS),
-                                 ("executor", self.executor, EXECUTORS)):
-            if val not in valid:
-                raise UnknownNameError(f"{what} option", val, valid)
-        from lgp_binpick.perception import check_torch_settings
-        from lgp_binpick.pipeline_perception import check_window
-
-        check_torch_settings(self.threads, self.dtype)
-        check_window(self.tilt_window, "tilt_window")
-        if self.max_pushes < 0:
-            raise InvalidInputError(f"max_pushes must be >= 0, got {self.max_pushes}")
-        if not (np.isfinite(self.balance_length) and self.balance_length >= 0):
-            raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
-        if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
-            raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
-        check_carry_speed(self.carry_speed)
-        check_sampling_resolution(self.sampling_resolution)
-        check_sampling_budget(self.sampling_checks, self.sampling_time_limit)
-        check_margins(self.arm_margin, self.wall_margin)
-        if not 0.0 <= self.off_floor_quality <= 1.0:
-            raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
-        if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):
-            raise InvalidInputError(f"narrow_openings must be margins in (0, {GRASP_OPEN_MARGIN}) [m], got {self.narrow_openings}")
-        for name in ("max_rounds", "max_idle_rounds", "max_attempts", "max_actions"):
-            if getattr(self, name) < 1:
-                raise InvalidInputError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.carry_capsule is not None and (len(self.carry_capsule) != 2 or not all(
-                np.isfinite(v) and v > 0 for v in self.carry_capsule)):
-            raise InvalidInputError(f"carry_capsule must be (length, radius) > 0 [m] or None, got {self.carry_capsule}")
-        if not (np.isfinite(self.max_object_length) and self.max_object_length > 0):
-            raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
-        if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
-            raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
-        if not (self.look_tolerance > 0 and self.look_radius > 0):
-            raise InvalidInputError(f"look_tolerance ({self.look_tolerance}) and look_radius ({self.look_radius}) must be > 0 [m]")
-
 
 # ------------------------------------------------------------------------------------------ records
 
@@ -356,7 +129,7 @@ class RoundRecord:
     Attributes:
         index: round number [-].
         status: ``executed``, ``no_grasp`` (no reachable grasp), ``planning_failed``, ``pushed`` (an arm
-            pushed an object off a bin wall, ``PipelineConfig.wall_push``; ``arms`` names it, nothing was
+            pushed an object off a bin wall, ``PipelineConfig.task.wall_push``; ``arms`` names it, nothing was
             grasped).
         arms: robots used [-].
         objects: per used arm, the object id of its grasp (None if unknown).
@@ -372,7 +145,7 @@ class RoundRecord:
         openings: per used arm, the finger opening [m] its hand came down with
             (:func:`~lgp_binpick.task.actions.grasp_opening`: the grasp's own, or its width + 3 cm).
         widths: per used arm, its grasp's width [m] (an opening narrower than width + 3 cm was narrowed,
-            ``PipelineConfig.narrow_openings``).
+            ``PipelineConfig.perception.narrow_openings``).
         qualities: per used arm, its grasp's quality (the detector's score, scaled by the pipeline's rules).
         poses: per used arm, its grasp as (x, y, z [m], yaw [rad], tilt [rad]): the TCP position, the
             closing direction about the approach axis and the approach's angle from straight down.
@@ -390,14 +163,14 @@ class RoundRecord:
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
-        looked: the bin was observed again before the second wave (``PipelineConfig.second_look``).
+        looked: the bin was observed again before the second wave (``PipelineConfig.perception.second_look.enabled``).
         revised: the arms whose grasp that second look replaced.
         revise_ms: task and motion planning of that replacement [ms] (part of :attr:`cycle_ms`; the second
             image's detection is in ``perception_ms``).
         segment_grasps: principal-axis grasps added because the detector's gave nothing to execute
-            (``PipelineConfig.segment_fallback``; 0: none were needed or proposed).
+            (``PipelineConfig.perception.segment_fallback``; 0: none were needed or proposed).
         capped: OMPL queries of the round stopped by the wall-clock cap instead of their budget
-            (``PipelineConfig.sampling_time_limit``; 0 normally): a round with some may not reproduce.
+            (``PipelineConfig.motion.sampling_time_limit``; 0 normally): a round with some may not reproduce.
     """
 
     index: int
@@ -509,7 +282,7 @@ class EpisodeRecord:
 
     @property
     def moved(self) -> list[RoundRecord]:
-        """The rounds in which an arm moved: grasp rounds and push rounds (``PipelineConfig.wall_push``)."""
+        """The rounds in which an arm moved: grasp rounds and push rounds (``PipelineConfig.task.wall_push``)."""
         return [r for r in self.rounds_detail if r.status in MOVED]
 
     @property
@@ -694,7 +467,7 @@ def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: 
     """A checker of every pair, exact for self pairs and an arm against the table, with a safety margin
     ``arm_margin`` [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres
     proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall
-    (:attr:`PipelineConfig.wall_margin`)."""
+    (:attr:`PipelineConfig.motion.wall_margin`)."""
     owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
     return _with_margins(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
                             _wall_ids(workcell), wall_margin)
@@ -826,37 +599,6 @@ def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecke
         if a1 is None or a2 is None or a1 == a2:
             chk.geom_data.deactivateCollisionPair(cp_k)
     return chk
-
-
-def check_margins(arm_margin: float, wall_margin: float) -> None:
-    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless both safety margins are finite distances
-    >= 0 [m] (``PipelineConfig``, :func:`planning_checker`, :func:`carrying_checker`)."""
-    for name, m in (("arm_margin", arm_margin), ("wall_margin", wall_margin)):
-        if not (np.isfinite(m) and m >= 0):
-            raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
-
-
-def check_sampling_budget(checks: int, time_limit: float) -> None:
-    """Raise unless ``checks`` is a positive integer [collision checks] and ``time_limit`` a positive number
-    of seconds (``PipelineConfig.sampling_checks``, ``sampling_time_limit``)."""
-    if not isinstance(checks, int | np.integer) or isinstance(checks, bool) or checks < 1:
-        raise InvalidInputError(f"sampling_checks must be a positive integer count of collision checks, got {checks!r}")
-    if not (np.isfinite(time_limit) and time_limit > 0):
-        raise InvalidInputError(f"sampling_time_limit must be a positive number of seconds (the wall-clock cap), got {time_limit}")
-
-
-def check_sampling_resolution(resolution: float | None) -> None:
-    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``resolution`` is None or a joint step > 0
-    [rad] (``PipelineConfig.sampling_resolution``, ``LinearRoundPlanner(sampling_resolution=...)``)."""
-    if resolution is not None and not (np.isfinite(resolution) and resolution > 0):
-        raise InvalidInputError(f"sampling_resolution must be a joint step > 0 [rad] or None, got {resolution}")
-
-
-def check_carry_speed(carry_speed: float | None) -> None:
-    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``carry_speed`` is None or a fraction of
-    the joint limits in (0, 1] (``PipelineConfig.carry_speed``, ``LinearRoundPlanner(carry_speed=...)``)."""
-    if carry_speed is not None and not (np.isfinite(carry_speed) and 0.0 < carry_speed <= 1.0):
-        raise InvalidInputError(f"carry_speed must be a fraction of the limits in (0, 1] or None, got {carry_speed}")
 
 
 class LinearRoundPlanner:
@@ -1319,9 +1061,9 @@ class Pipeline:
         problem: the bin.
         config: stage choices and limits.
         seed: episode seed (policy choices).
-        policy: a policy instance overriding ``config.policy`` (for user-defined policies).
+        policy: a policy instance overriding ``config.task.policy`` (for user-defined policies).
         workcell, checker: reuse these (they are built from the problem's cell otherwise).
-        world: reuse this execution world (built from ``config.executor`` otherwise).
+        world: reuse this execution world (built from ``config.execution.executor`` otherwise).
     """
 
     def __init__(self, problem: Problem, config: PipelineConfig = PipelineConfig(), seed: int = 0,
@@ -1330,21 +1072,21 @@ class Pipeline:
         self.problem = problem
         self.config = config
         self.seed = int(seed)
-        self.policy = make_policy(config.policy) if policy is None else policy
+        self.policy = make_policy(config.task.policy) if policy is None else policy
         self.workcell = Workcell.load(problem.cell) if workcell is None else workcell
-        self.checker = (planning_checker(self.workcell, config.arm_margin, config.wall_margin) if checker is None
+        self.checker = (planning_checker(self.workcell, config.motion.arm_margin, config.motion.wall_margin) if checker is None
                         else checker)
         if world is None:
-            self.world, self.executor_name = make_world(problem, config.executor, self.seed)
+            self.world, self.executor_name = make_world(problem, config.execution.executor, self.seed)
         else:
             self.world, self.executor_name = world, type(world).__name__
-        if config.grasps == "detector" and isinstance(self.world, KinematicWorld):
+        if config.perception.grasps == "detector" and isinstance(self.world, KinematicWorld):
             raise InvalidInputError("grasps='detector' needs the camera's depth image, which the kinematic world (no "
                                     "physics, no rendering) does not have; use grasps='oracle' with executor='kinematic', "
                                     "or executor='mujoco'")
         self.rng = np.random.default_rng(self.seed)
         self.arm_checker = None  # the planning checker carries the arm-arm margin
-        self.cache = ReachabilityCache(config.action_space.cache_resolution)
+        self.cache = ReachabilityCache(config.task.action_space.cache_resolution)
         self.planner = self._make_planner()
         self._detector = None
         # this round's depth image, its surface points and its object segments (detector grasps)
@@ -1361,7 +1103,7 @@ class Pipeline:
         self._n_pushes = 0  # wall pushes executed
         self._warm_up()
         self.record = EpisodeRecord(problem.cell.name, problem.name, self.policy.name or type(self.policy).__name__,
-                                    self.seed, len(problem.objects), config.grasps, config.planner, self.executor_name)
+                                    self.seed, len(problem.objects), config.perception.grasps, config.motion.planner, self.executor_name)
 
     def _warm_up(self) -> None:
         """Build the per-arm IK models and caches once, outside the timed rounds."""
@@ -1376,35 +1118,35 @@ class Pipeline:
             self.planner.__self__.warm_up()  # the optimiser's programs, outside the timed rounds
         if self.policy.name == "clearance":
             self.checker.convex_geometry_model()
-        if self.config.action_space.check_segments and self.workcell.n_arms > 1:
+        if self.config.task.action_space.check_segments and self.workcell.n_arms > 1:
             import itertools
 
             from lgp_binpick.task.actions import pair_checker
 
             for a, b in itertools.combinations(range(self.workcell.n_arms), 2):
                 pair_checker(self.checker, a, b)
-        if self.config.planner in ("sampling", "round"):
+        if self.config.motion.planner in ("sampling", "round"):
             import lgp_binpick.motion.retime  # noqa: F401  (TOPPRA's first import takes about a second)
 
     def _make_planner(self) -> Callable[[JointAction, ActionSpace], RoundPlanResult]:
         sampler = None
-        if self.config.planner in ("sampling", "optimised", "round"):
+        if self.config.motion.planner in ("sampling", "optimised", "round"):
             from lgp_binpick.motion.sampling import SamplingPlanner
 
             sampler = SamplingPlanner(self.workcell, self.checker)
-        linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_checks=self.config.sampling_checks,
-                                    sampling_time_limit=self.config.sampling_time_limit,
-                                    arm_checker=self.arm_checker, carry=self.config.carry_capsule,
-                                    arm_margin=self.config.arm_margin, wall_margin=self.config.wall_margin,
-                                    carry_shape=self._carried_shape if self.config.carry_from_image else None,
-                                    fit_carried=self.config.fit_carried, carry_speed=self.config.carry_speed,
-                                    sampling_resolution=self.config.sampling_resolution)
+        linear = LinearRoundPlanner(self.workcell, self.checker, sampler=sampler, sampling_checks=self.config.motion.sampling_checks,
+                                    sampling_time_limit=self.config.motion.sampling_time_limit,
+                                    arm_checker=self.arm_checker, carry=self.config.motion.carry_capsule,
+                                    arm_margin=self.config.motion.arm_margin, wall_margin=self.config.motion.wall_margin,
+                                    carry_shape=self._carried_shape if self.config.motion.carry_from_image else None,
+                                    fit_carried=self.config.motion.fit_carried, carry_speed=self.config.motion.carry_speed,
+                                    sampling_resolution=self.config.motion.sampling_resolution)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
-        if self.config.planner == "optimised":
+        if self.config.motion.planner == "optimised":
             from lgp_binpick.pipeline_optimise import OptimisingRoundPlanner
 
             return OptimisingRoundPlanner(self.workcell, self.checker, linear).plan
-        if self.config.planner == "round":
+        if self.config.motion.planner == "round":
             from lgp_binpick.pipeline_round import OptimisedRoundPlanner, round_stage_config
 
             return OptimisedRoundPlanner(self.workcell, self.checker, linear, round_stage_config(self.config)).plan
@@ -1415,16 +1157,16 @@ class Pipeline:
         self._image = self._points = self._labels = None  # a new round: a new observation
         self._shapes = {}
         poses = self.world.object_poses()
-        if self.config.grasps == "oracle":
+        if self.config.perception.grasps == "oracle":
             gs = oracle_grasps(self.problem, poses)
         else:
             if self._detector is None:
                 from lgp_binpick.pipeline_perception import make_detector
 
-                self._detector = make_detector(self.problem, tilt=self.config.tilt_grasps, tilt_window=self.config.tilt_window,
-                                               width_from_image=self.config.width_from_image,
-                                               narrow_margins=self.config.narrow_openings,
-                                               threads=self.config.threads, dtype=self.config.dtype)
+                self._detector = make_detector(self.problem, tilt=self.config.perception.tilt_grasps, tilt_window=self.config.perception.tilt_window,
+                                               width_from_image=self.config.perception.width_from_image,
+                                               narrow_margins=self.config.perception.narrow_openings,
+                                               threads=self.config.perception.threads, dtype=self.config.perception.dtype)
             image = self.world.depth_image()
             gs = self._detector(image)
             self._image = image
@@ -1457,8 +1199,8 @@ class Pipeline:
     def _usable(self, gs: Sequence[Grasp]) -> list[Grasp]:
         """Proposals raised where needed so the finger pads stay off the table, without those that failed."""
         gs = [g for g in self._raised(gs) if self._grasp_key(g) not in self._failed
-              and self._object_failures.get(g.object_id, 0) < self.config.max_object_failures]
-        r = self.config.failed_radius
+              and self._object_failures.get(g.object_id, 0) < self.config.task.max_object_failures]
+        r = self.config.task.failed_radius
         if r > 0 and len(self._failed_before):
             F = self._failed_before[:, :2]
             gs = [g for g in gs if np.min(np.linalg.norm(F - np.asarray(g.position)[:2], axis=1)) >= r]
@@ -1467,7 +1209,7 @@ class Pipeline:
     def _carried_shape(self, grasp: Grasp) -> tuple[float, float, float] | None:
         """The capsule of the object ``grasp`` would carry, from this round's depth image
         (:func:`~lgp_binpick.pipeline_perception.carried_extent`, once per grasp); None without an image."""
-        if self.config.grasps != "detector" or self._round_image() is None:
+        if self.config.perception.grasps != "detector" or self._round_image() is None:
             return None
         key = self._pose_key(grasp)
         if key not in self._shapes:
@@ -1487,7 +1229,7 @@ class Pipeline:
         hit = self._shapes.get(key)
         if hit is None:
             same = False
-            if (float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) <= self.config.max_object_length
+            if (float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) <= self.config.task.max_object_length
                     and self._round_image() is not None):
                 from lgp_binpick.pipeline_perception import floor_between
 
@@ -1566,7 +1308,7 @@ class Pipeline:
         return tuple(np.round(np.asarray(g.position) / 0.005).astype(int).tolist())
 
     def second_look(self, plan: RoundPlan, space: ActionSpace, look: dict) -> Callable[[int], RoundPlan | None] | None:
-        """The executor's ``revise`` callback of a staggered ``plan`` (``PipelineConfig.second_look``), None
+        """The executor's ``revise`` callback of a staggered ``plan`` (``PipelineConfig.perception.second_look.enabled``), None
         where there is nothing to look for (a simultaneous round, or no detector).
 
         Before the segment in which the second wave sets out (the first wave is then over its drop zones,
@@ -1579,7 +1321,7 @@ class Pipeline:
         its grasp; where none fits at all, the plan is kept. ``look`` receives what
         happened: ``looked``, ``revised`` (arms), ``revise_ms``, ``perception_ms`` and ``plan`` (the round as
         executed, first part and re-planned rest joined)."""
-        if not (self.config.second_look and self.config.grasps == "detector" and plan.delays and len(set(plan.delays)) > 1):
+        if not (self.config.perception.second_look.enabled and self.config.perception.grasps == "detector" and plan.delays and len(set(plan.delays)) > 1):
             return None
         from lgp_binpick.perception.postprocess import surface_points
         from lgp_binpick.pipeline_perception import surface_change
@@ -1600,7 +1342,7 @@ class Pipeline:
             points = surface_points(image.depth, image.camera)
             look["looked"] = True
             moved = [c for c in late if surface_change(c.grasp, heights0, points[..., 2], image0.camera)
-                     > self.config.look_tolerance]
+                     > self.config.perception.second_look.tolerance]
             if not moved:
                 look["perception_ms"] = (time.perf_counter() - t0) * 1e3
                 return None
@@ -1614,7 +1356,7 @@ class Pipeline:
             def key(g: Grasp, fallback: int) -> int:
                 # with segment_objects, the object a second-wave grasp is on is its segment of the new image
                 # (a range of its own: the first image's segments are other numbers)
-                seg = self._segment_of(g) if self.config.segment_objects else None
+                seg = self._segment_of(g) if self.config.perception.segment_objects else None
                 return fallback if seg is None else LOOK_SEGMENT_KEY + seg
 
             options: dict[int, list[Candidate]] = {}
@@ -1622,9 +1364,9 @@ class Pipeline:
                 near = sorted((float(np.linalg.norm(g.position[:2] - c.grasp.position[:2])), n, g) for n, g in enumerate(new))
                 opts = []
                 for dist, n, g in near:
-                    if dist > self.config.look_radius or len(opts) == 3:
+                    if dist > self.config.perception.second_look.radius or len(opts) == 3:
                         break
-                    r = reach(self.workcell, self.checker, c.arm, g, self.config.action_space, self.cache)
+                    r = reach(self.workcell, self.checker, c.arm, g, self.config.task.action_space, self.cache)
                     if r.success:
                         opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, key(g, -1 - 1000 * j - n)))
                 options[c.arm] = opts
@@ -1636,7 +1378,7 @@ class Pipeline:
                 per_arm[c.arm] = options.get(c.arm, []) + [kept]
             out = None
             if any(options.values()):
-                sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.action_space)
+                sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.task.action_space)
                 sub.arm_checker, sub.cache = space.arm_checker, self.cache
                 tries = 0
                 for combo in itertools.product(*(per_arm[c.arm] for c in choice)):
@@ -1663,16 +1405,16 @@ class Pipeline:
     def _choose(self, grasps: Sequence[Grasp], index: int, by_segment: bool = False) -> tuple[ActionSpace, Selection]:
         """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks).
         ``by_segment``: grasps on one depth-image segment count as one object (as with ``segment_objects``)."""
-        space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.action_space, self.cache,
+        space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.task.action_space, self.cache,
                                   arm_checker=self.arm_checker,
-                                  object_of=self._segment_of if (self.config.segment_objects or by_segment) else None)
-        if self.config.touching_same_wave:
+                                  object_of=self._segment_of if (self.config.perception.segment_objects or by_segment) else None)
+        if self.config.task.touching_same_wave:
             space.touching = self._touching
-        if self.config.floor_between:
+        if self.config.task.floor_between:
             space.one_object = self._one_object
-        ctx = TaskContext(space, self.rng, index, self.config.max_actions)
+        ctx = TaskContext(space, self.rng, index, self.config.task.max_actions)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
-                              self.config.max_attempts, max_fallback_attempts=self.config.max_fallback_attempts)
+                              self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)
         return space, sel
 
     def _discount_unbalanced(self, grasps: Sequence[Grasp]) -> list[Grasp]:
@@ -1684,7 +1426,7 @@ class Pipeline:
         ``balance_length`` 0, without an image, or for a grasp on no region."""
         from lgp_binpick.pipeline_perception import lever_arm, segment_centroids
 
-        L = self.config.balance_length
+        L = self.config.perception.balance_length
         labels = self._round_labels() if L > 0 else None
         if labels is None:
             return list(grasps)
@@ -1701,7 +1443,7 @@ class Pipeline:
                 out.append(g)
                 continue
             out.append(ranked(g, d))
-            if d > self.config.balance_slide:
+            if d > self.config.perception.balance_slide:
                 s = self._slide_to_centroid(g, seg, centroids[seg])
                 if s is not None and all(np.linalg.norm(s.position - x.position) > 0.005 for x in slid):
                     slid.append(ranked(s, lever_arm(s, centroids[seg])))
@@ -1732,10 +1474,10 @@ class Pipeline:
             if w is None or abs(w - float(grasp.width)) > 0.01:
                 continue
             g, grip = grasp_height(replace(g, width=min(w, shape.max_width)), heights, cam, shape, floor, self._z_min,
-                                   margins=self.config.narrow_openings)
+                                   margins=self.config.perception.narrow_openings)
             if grip < shape.min_grip:
                 continue
-            return tilt_to_surface(g, self._points, cam, window=self.config.tilt_window) if self.config.tilt_grasps else g
+            return tilt_to_surface(g, self._points, cam, window=self.config.perception.tilt_window) if self.config.perception.tilt_grasps else g
         return None
 
     def _discount_off_floor(self, grasps: Sequence[Grasp]) -> list[Grasp]:
@@ -1743,7 +1485,7 @@ class Pipeline:
         round's depth image multiplied by ``off_floor_quality`` (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`)."""
         from lgp_binpick.pipeline_perception import pads_on_floor
 
-        w = self.config.off_floor_quality
+        w = self.config.perception.off_floor_quality
         if w == 1.0 or self._round_image() is None:
             return list(grasps)
         heights = self._points[..., 2]
@@ -1760,10 +1502,10 @@ class Pipeline:
         if labels is None:
             return []
         return segment_grasps(self._points, labels, self._image.camera, self._hand, self.problem.cell.table_top, self._z_min,
-                              margins=self.config.narrow_openings)
+                              margins=self.config.perception.narrow_openings)
 
     def _wall_push(self, common: dict) -> RoundRecord | None:
-        """A push round (``PipelineConfig.wall_push``): the first of this round's
+        """A push round (``PipelineConfig.task.wall_push``): the first of this round's
         :func:`~lgp_binpick.pipeline_push.wall_pushes` not tried before in the episode that an arm can
         plan (:func:`~lgp_binpick.pipeline_push.plan_wall_push`), executed; None if there is none. The
         search's time is added to the round's motion planning in ``common`` (the round's record fields)."""
@@ -1812,7 +1554,7 @@ class Pipeline:
         space, sel = self._choose(grasps, index)
         task_ms, ik_ms, plan_ms, attempts = space.build_ms + sel.task_ms, space.ik_ms, sel.plan_ms, list(sel.attempts)
         n_segment = 0
-        if not sel.success and self.config.segment_fallback and self._detector is not None:
+        if not sel.success and self.config.perception.segment_fallback and self._detector is not None:
             t2, c2 = time.perf_counter(), time.thread_time()
             extra = self._usable(self._segment_grasps())
             t1 += time.perf_counter() - t2  # perception, not planning
@@ -1833,7 +1575,7 @@ class Pipeline:
                       attempts=tuple((a.action.active_arms, a.status) for a in attempts), segment_grasps=n_segment)
         if not sel.success:
             self._failed_before = np.zeros((0, 3))  # no grasp failed in this round
-            if self.config.wall_push and self._n_pushes < self.config.max_pushes:
+            if self.config.task.wall_push and self._n_pushes < self.config.task.max_pushes:
                 pushed = self._wall_push(common)
                 if pushed is not None:
                     return pushed
@@ -1878,7 +1620,7 @@ class Pipeline:
         closing onto it checked as well, ``ActionSpaceConfig.check_closing``, whatever the loop used),
         ``missed`` (some arm reaches one: the loop's grasps did not get it)."""
         poses = self.world.object_poses()
-        judge = dataclasses.replace(self.config.action_space, check_closing=True)
+        judge = dataclasses.replace(self.config.task.action_space, check_closing=True)
         cache = ReachabilityCache(judge.cache_resolution)  # the loop's cache holds verdicts without that check
         out = {}
         for o in self.problem.objects:
@@ -1893,7 +1635,7 @@ class Pipeline:
                 out[o.id] = "no_top_grasp"
             elif not seen:
                 out[o.id] = "covered"
-            elif self._object_failures.get(o.id, 0) >= self.config.max_object_failures:
+            elif self._object_failures.get(o.id, 0) >= self.config.task.max_object_failures:
                 out[o.id] = "failed"
             else:
                 ok = any(reach(self.workcell, self.checker, k, g, judge, cache).success

@@ -1,6 +1,6 @@
 """The optimisation stage of the IMAPIP loop: sampled segments of a round refined by the CasADi optimiser.
 
-:class:`OptimisingRoundPlanner` (``PipelineConfig(planner="optimised")``) wraps the result of
+:class:`OptimisingRoundPlanner` (``MotionConfig(planner="optimised")``) wraps the result of
 :class:`~lgp_binpick.pipeline.LinearRoundPlanner` with a sampler (the ``sampling`` planner): every moving
 segment whose straight joint motion collided, i.e. the segments OMPL planned and TOPPRA timed, is handed to
 :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` as a one-phase skeleton (phase ``move``,

@@ -396,7 +396,7 @@ def segment_grasps(points: np.ndarray, labels: np.ndarray, camera: CameraSpec, s
     ``quality`` (below the network's peaks, so policies that rank by quality take them last) and the region's
     centroid pixel, and come most grip first (the height of the object's side the pads cover,
     :func:`grasp_height`). This is the classic principal-axis grasp of bin picking; the pipeline proposes them in
-    rounds in which the network's grasps give nothing to execute (``PipelineConfig.segment_fallback``).
+    rounds in which the network's grasps give nothing to execute (``PipelineConfig.perception.segment_fallback``).
 
     Args:
         points: (H, W, 3) world points of the image (:func:`~lgp_binpick.perception.postprocess.surface_points`).

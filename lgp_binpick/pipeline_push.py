@@ -14,7 +14,7 @@ In LGP terms this is a second action kind with its own skeleton: ``approach`` (p
 start), ``descend`` (straight down to the push height), ``push`` (straight, slow, in the table plane),
 ``lift`` and ``retreat`` (planned, home). :func:`wall_pushes` finds candidates in a depth image;
 :func:`plan_wall_push` plans one for one arm. The pipeline uses them in rounds where no grasp gives an
-action (``PipelineConfig.wall_push``).
+action (``PipelineConfig.task.wall_push``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The round-optimising stage of the IMAPIP loop (``PipelineConfig(planner="round")``).
+"""The round-optimising stage of the IMAPIP loop (``MotionConfig(planner="round")``).
 
 :class:`OptimisedRoundPlanner` plans every joint action with the ``sampling`` planner first
 (:class:`~lgp_binpick.pipeline.LinearRoundPlanner` with OMPL: straight joint segments between the IK
@@ -90,11 +90,11 @@ class RoundStageConfig:
 
 
 def round_stage_config(config) -> RoundStageConfig:
-    """The stage settings of a :class:`~lgp_binpick.pipeline.PipelineConfig`: its ``carry_speed`` (if set) is
+    """The stage settings of a :class:`~lgp_binpick.loop.config.PipelineConfig`: its ``motion.carry_speed`` (if set) is
     the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer)."""
     opt = RoundOptimizerConfig()
-    if config.carry_speed is not None:
-        opt = replace(opt, carry_scale=float(config.carry_speed))
+    if config.motion.carry_speed is not None:
+        opt = replace(opt, carry_scale=float(config.motion.carry_speed))
     return RoundStageConfig(optimizer=opt)
 
 

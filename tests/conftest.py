@@ -56,16 +56,17 @@ def loop_arms():
     candidate in round 0 of the loop on ``problem`` (oracle grasps, kinematic world): its own proposals and
     action space. ``first``: the first such arm only (an arm's candidates do not depend on the other arms':
     the action space's IK restarts and warm starts are per arm)."""
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.task import ActionSpace
 
     def arms(problem, workcell, checker=None, first: bool = False) -> tuple[int, ...]:
-        pipe = Pipeline(problem, PipelineConfig(grasps="oracle", executor="kinematic"), workcell=workcell, checker=checker)
+        pipe = Pipeline(problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), execution=ExecutionConfig(executor="kinematic")), workcell=workcell, checker=checker)
         grasps = pipe.propose()
         if not first:
-            return tuple(ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.action_space).arms_with_candidates())
+            return tuple(ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.task.action_space).arms_with_candidates())
         for k in range(workcell.n_arms):
-            if ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.action_space, arms=[k]).candidates[k]:
+            if ActionSpace.build(pipe.workcell, pipe.checker, grasps, pipe.config.task.action_space, arms=[k]).candidates[k]:
                 return (k,)
         return ()
 

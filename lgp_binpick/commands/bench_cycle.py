@@ -40,7 +40,7 @@ DEFAULT_POLICIES = ("quality/stagger/tilt/carry/seen/look/fit", "kinematic")
 
 
 def register(subparsers) -> None:
-    from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES
+    from lgp_binpick.loop.config import EXECUTORS, GRASP_SOURCES
 
     p = subparsers.add_parser("cycle", help="task-and-motion cycle of one round [ms], with a reference check timed alongside")
     p.add_argument("--problem", default="four_arm", help="problem of the episodes (default: %(default)s)")

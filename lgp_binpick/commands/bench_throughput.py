@@ -57,7 +57,7 @@ RUN_KEYS = ("planner", "cell", "problem", "seeds", "objects", "picks", "rounds",
 
 
 def register(subparsers) -> None:
-    from lgp_binpick.pipeline import PLANNERS
+    from lgp_binpick.loop.config import PLANNERS
 
     p = subparsers.add_parser("throughput", help="picks per hour of the round optimiser and today's default planner",
                               description=__doc__.splitlines()[0])
@@ -105,7 +105,14 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
                 max_rounds: int = 40) -> tuple[dict, list]:
     """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin."""
     from lgp_binpick.commands.clear import episode_seed
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import (
+        ExecutionConfig,
+        MotionConfig,
+        PerceptionConfig,
+        PipelineConfig,
+        TaskConfig,
+    )
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.pipeline_round import FALLBACK_REASONS
     from lgp_binpick.problem_sizes import load_sized_problem
 
@@ -118,8 +125,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     first_plans: list = []
     for seed in seeds:
         prob = load_sized_problem(problem, seed, cell, None, None)
-        pipe = Pipeline(prob, PipelineConfig(policy=policy, planner=planner, executor="mujoco", grasps="detector",
-                                             max_rounds=max_rounds), episode_seed(seed, 0))
+        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner), execution=ExecutionConfig(executor="mujoco"), max_rounds=max_rounds), episode_seed(seed, 0))
         rec = pipe.run()
         if not first_plans:
             first_plans = list(pipe.plans)
@@ -210,11 +216,17 @@ def timeline(runs: list[tuple[str, list]], path: Path, n_rounds: int = 4) -> Non
 def _warm_up(cell: str, problem: str, seed: int) -> None:
     """One untimed observation and detection (torch's and the detector's first call take seconds), so that
     the first planner's first round is not charged for them."""
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import (
+        ExecutionConfig,
+        MotionConfig,
+        PerceptionConfig,
+        PipelineConfig,
+    )
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
 
     prob = load_sized_problem(problem, seed, cell, None, None)
-    Pipeline(prob, PipelineConfig(planner="linear", executor="mujoco", grasps="detector")).propose()
+    Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"), motion=MotionConfig(planner="linear"), execution=ExecutionConfig(executor="mujoco"))).propose()
 
 
 def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_PLANNERS, policy: str = "kinematic",
@@ -226,7 +238,7 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
         UnknownNameError: an unknown planner (lists the valid ones).
     """
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
-    from lgp_binpick.pipeline import PLANNERS
+    from lgp_binpick.loop.config import PLANNERS
 
     planners, seeds = list(planners), [int(s) for s in seeds]
     if not seeds:

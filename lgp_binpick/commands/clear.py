@@ -7,7 +7,7 @@ import json
 import sys
 
 from lgp_binpick.commands.common import add_torch_arguments
-from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
+from lgp_binpick.loop.config import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 from lgp_binpick.seeds import episode_seed
 
 
@@ -37,15 +37,15 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     """The episode's settings; ``policy`` may name variants as the experiments do (``quality/stagger/look``,
     :data:`~lgp_binpick.commands.experiment.VARIANTS`)."""
     from lgp_binpick.commands.experiment import variant_fields
-    from lgp_binpick.task import ActionSpaceConfig
 
     base, action_space, pipeline = variant_fields(policy)
     fields = dict(pipeline)
-    fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
-    return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1),
-                          dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)),
-                          **fields)
+    fields["perception.tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("perception.tilt_grasps", False))
+    return PipelineConfig(max_rounds=args.max_rounds).with_overrides({
+        "task.policy": base, "perception.grasps": args.grasps, "motion.planner": args.planner,
+        "execution.executor": args.executor, "perception.threads": getattr(args, "threads", 1),
+        "perception.dtype": getattr(args, "dtype", "fp32"),
+        **{f"task.action_space.{k}": v for k, v in action_space}, **fields})
 
 
 def register(subparsers) -> None:
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.task import make_policy
 
     config = config_from_args(args, args.policy)  # fail early on an unknown variant or a bad setting ...
-    make_policy(config.policy)  # ... or policy name, listing the valid ones
+    make_policy(config.task.policy)  # ... or policy name, listing the valid ones
     check_seed(args.seed, "--seed")
     check_seed(args.trial, "--trial")
     problem = load_episode_problem(args, args.seed)
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     d["seed"] = args.seed
     d["trial"] = args.trial
     d["variants"] = args.policy.split("/")[1:]
-    d["threads"], d["dtype"] = config.threads, config.dtype  # the detector's torch settings
+    d["threads"], d["dtype"] = config.perception.threads, config.perception.dtype  # the detector's torch settings
     if args.json:
         print(json.dumps(d, indent=1))
     else:

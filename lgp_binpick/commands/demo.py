@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from lgp_binpick.commands.common import add_torch_arguments
-from lgp_binpick.pipeline import DEFAULT_POLICY
+from lgp_binpick.loop.config import DEFAULT_POLICY
 
 
 def register(subparsers) -> None:
@@ -38,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig, TaskConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem import check_seed
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.task import make_policy
@@ -50,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
     make_policy(args.policy)
     check_seed(args.seed, "--seed")
-    config = PipelineConfig(policy=args.policy, grasps=args.grasps, executor="mujoco", threads=args.threads, dtype=args.dtype)
+    config = PipelineConfig(perception=PerceptionConfig(grasps=args.grasps, threads=args.threads, dtype=args.dtype),
+                            task=TaskConfig(policy=args.policy), execution=ExecutionConfig("mujoco"))
     out: Path = args.out
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"--out {out} is a file, not a folder: name a folder (it is made if missing)")

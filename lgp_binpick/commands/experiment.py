@@ -37,7 +37,8 @@ import numpy as np
 from lgp_binpick.commands.clear import episode_seed
 from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
-from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, MOVED, PLANNERS
+from lgp_binpick.loop.config import EXECUTORS, GRASP_SOURCES, PLANNERS
+from lgp_binpick.pipeline import MOVED
 
 log = logging.getLogger(__name__)
 
@@ -64,47 +65,47 @@ class Arm:
 #: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) each sets
 VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "stagger": (("action_space", "stagger", True),),
-    "tilt": (("pipeline", "tilt_grasps", True),),
+    "tilt": (("pipeline", "perception.tilt_grasps", True),),
     # with /tilt: the surface's plane fitted to a strip along the object (15 mm each way along it, 3 mm
     # across), not to the 8 mm disk, so that a handle rolled onto its edge is approached along its face's normal
-    "strip": (("pipeline", "tilt_window", (0.015, 0.003)),),
-    "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
-    "seen": (("pipeline", "carry_from_image", True),),
+    "strip": (("pipeline", "perception.tilt_window", (0.015, 0.003)),),
+    "carry": (("pipeline", "motion.carry_capsule", (0.22, 0.025)),),
+    "seen": (("pipeline", "motion.carry_from_image", True),),
     # a capsule that collides where the transfer starts shrunk until it does not
-    "fit": (("pipeline", "fit_carried", True),),
-    "width": (("pipeline", "width_from_image", True),),
-    "touch": (("pipeline", "touching_same_wave", True),),
+    "fit": (("pipeline", "motion.fit_carried", True),),
+    "width": (("pipeline", "perception.width_from_image", True),),
+    "touch": (("pipeline", "task.touching_same_wave", True),),
     # a second image before the second wave of a staggered round; moved grasps re-detected, the rest re-planned
-    "look": (("pipeline", "second_look", True),),
+    "look": (("pipeline", "perception.second_look.enabled", True),),
     # which object a detection is on read from the depth image's segments, not from 4 cm clusters
-    "segment": (("pipeline", "segment_objects", True),),
+    "segment": (("pipeline", "perception.segment_objects", True),),
     # principal-axis grasps on the depth image's regions in rounds where the detector's give nothing to execute
-    "segfall": (("pipeline", "segment_fallback", True),),
+    "segfall": (("pipeline", "perception.segment_fallback", True),),
     # two arms only on grasps with the floor seen between them (not the two ends of one object)
-    "apart": (("pipeline", "floor_between", True),),
+    "apart": (("pipeline", "task.floor_between", True),),
     # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
     "close": (("action_space", "check_closing", True),),
     # half the quality for detections whose finger pads would not come down on seen floor
-    "floor": (("pipeline", "off_floor_quality", 0.5),),
+    "floor": (("pipeline", "perception.off_floor_quality", 0.5),),
     # fingers opened 2 cm or 1 cm wider than the object (not 3 cm) where the image shows a neighbour or wall
-    "narrow": (("pipeline", "narrow_openings", (0.02, 0.01)),),
+    "narrow": (("pipeline", "perception.narrow_openings", (0.02, 0.01)),),
     # in a round with nothing to grasp, an object lying along a bin wall pushed off it by one end
-    "push": (("pipeline", "wall_push", True),),
+    "push": (("pipeline", "task.wall_push", True),),
     # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
     # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
-    "avoid": (("pipeline", "failed_radius", 0.02),),
-    "noavoid": (("pipeline", "failed_radius", 0.0),),
+    "avoid": (("pipeline", "task.failed_radius", 0.02),),
+    "noavoid": (("pipeline", "task.failed_radius", 0.0),),
     # the lift and the transfer timed at a quarter of the joint limits (not half): a pinched object swings
     # about the closing axis under the hand's acceleration
-    "gentle": (("pipeline", "carry_speed", 0.25),),
+    "gentle": (("pipeline", "motion.carry_speed", 0.25),),
     # grasps far from their object's seen centre of mass ranked down: quality / (1 + (lever / 5 cm)^2)
-    "balance": (("pipeline", "balance_length", 0.05),),
+    "balance": (("pipeline", "perception.balance_length", 0.05),),
     # the OMPL queries search at the round's own 0.05 rad (their paths re-checked at the planner's 0.02 rad)
-    "coarse": (("pipeline", "sampling_resolution", 0.05),),
+    "coarse": (("pipeline", "motion.sampling_resolution", 0.05),),
     # the arms kept 1 mm off the bin and tray walls in the planning checks (not touching allowed)
-    "wallmargin": (("pipeline", "wall_margin", 0.001),),
+    "wallmargin": (("pipeline", "motion.wall_margin", 0.001),),
     # more of the policy's ranked actions go to the planner before the sequential fallback
-    "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
+    "retry": (("pipeline", "task.max_actions", 8), ("pipeline", "task.max_attempts", 8)),
 }
 
 
@@ -230,7 +231,8 @@ class ExperimentInterrupted(KeyboardInterrupt):
 def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
     from lgp_binpick.errors import ProblemError
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import PipelineConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
@@ -239,16 +241,15 @@ def run_episode(spec: dict) -> dict:
                                      **dict(spec.get("params", ())))
     except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
-    from lgp_binpick.task import ActionSpaceConfig
-
-    cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
-                         max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))),
-                         **dict(spec.get("pipeline", ())))
+    cfg = PipelineConfig(max_rounds=spec["max_rounds"]).with_overrides({
+        "task.policy": spec["policy"], "perception.grasps": spec["grasps"], "motion.planner": spec["planner"],
+        "execution.executor": spec["executor"],
+        **{f"task.action_space.{k}": v for k, v in spec.get("action_space", ())}, **dict(spec.get("pipeline", ()))})
     name = problem.cell.name
     if name not in _WORKCELLS:
         _WORKCELLS[name] = (Workcell.load(problem.cell), {})
     w, checkers = _WORKCELLS[name]
-    margins = (cfg.arm_margin, cfg.wall_margin)
+    margins = (cfg.motion.arm_margin, cfg.motion.wall_margin)
     if margins not in checkers:
         from lgp_binpick.pipeline import planning_checker
 
@@ -266,7 +267,7 @@ def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace |
     ``--executor``, ``--max-rounds``; each absent one at its default)."""
     return {"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": bin_seed, "trial": trial,
             "params": list(arm.params), "action_space": list(arm.action_space),
-            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else [])
+            "pipeline": list(arm.pipeline) + ([("perception.tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else [])
             + _torch_fields(args),
             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
             "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
@@ -275,9 +276,9 @@ def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace |
 
 
 def _torch_fields(args: argparse.Namespace | None) -> list[tuple[str, object]]:
-    """The detector's ``threads`` and ``dtype`` of ``args`` as pipeline fields, each only where not the
+    """The detector's ``threads`` and ``dtype`` of ``args`` as pipeline fields (dotted paths), each only where not the
     default (1, fp32): the specs, and with them the journals of runs at the defaults, stay as they were."""
-    fields = [("threads", getattr(args, "threads", 1)), ("dtype", getattr(args, "dtype", "fp32"))]
+    fields = [("perception.threads", getattr(args, "threads", 1)), ("perception.dtype", getattr(args, "dtype", "fp32"))]
     return [(k, v) for (k, v), default in zip(fields, (1, "fp32"), strict=True) if v != default]
 
 

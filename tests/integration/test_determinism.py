@@ -38,10 +38,12 @@ CHILD = textwrap.dedent(
 
         CollisionChecker.is_valid = is_valid
     from lgp_binpick.commands.clear import episode_seed
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import PipelineConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
 
-    cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=3)
+    cfg = PipelineConfig(max_rounds=3).with_overrides({"task.policy": "kinematic", "perception.grasps": "detector",
+                                                       "execution.executor": "mujoco"})
     rec = Pipeline(load_sized_problem("centred", 5, n_objects=5), cfg, seed=episode_seed(5, 0)).run()
     d = rec.to_dict()
     print(json.dumps({"fingerprint": d["fingerprint"], "rounds": len(d["rounds_detail"]), "picked": d["picked"],

@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.pipeline import KinematicWorld, Pipeline, PipelineConfig, clear_bin
+from lgp_binpick.loop.config import (
+    ExecutionConfig,
+    MotionConfig,
+    PerceptionConfig,
+    PipelineConfig,
+    SecondLookConfig,
+    TaskConfig,
+)
+from lgp_binpick.pipeline import KinematicWorld, Pipeline, clear_bin
 from lgp_binpick.problem_sizes import load_sized_problem
 from lgp_binpick.workcell import Workcell
 
@@ -42,7 +50,7 @@ def _knife_along_the_xneg_wall(offset: float, z: float = 0.0075, cell=None):
 
 def test_kinematic_loop_clears_a_small_bin_and_conserves_objects():
     p = load_sized_problem("centred", 1, n_objects=4)
-    pipe = Pipeline(p, PipelineConfig(grasps="oracle", policy="distance", executor="kinematic"), seed=1)
+    pipe = Pipeline(p, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), execution=ExecutionConfig(executor="kinematic")), seed=1)
     rec = pipe.run()
     d = rec.to_dict()
     assert CONTRACT <= set(d)
@@ -72,7 +80,7 @@ def _record_agrees_with_itself(rec, d: dict) -> None:
 
 def test_same_seed_same_record():
     p = load_sized_problem("centred", 2, n_objects=4)
-    cfg = PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic")
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="kinematic"), execution=ExecutionConfig(executor="kinematic"))
     rec = clear_bin(p, cfg, seed=5)
     a = rec.to_dict(timings=False)
     b = clear_bin(p, cfg, seed=5).to_dict(timings=False)
@@ -103,13 +111,13 @@ def test_unreachable_problem_ends_with_a_clear_report():
         T[0, 3] += 0.7  # beyond both arms' reach, still on the table
         far.append(ObjectInstance(o.kind, T, o.id))
     p = Problem(p.name, p.cell, tuple(far), p.library, p.placement, p.seed)
-    rec = clear_bin(p, PipelineConfig(grasps="oracle", executor="kinematic", max_idle_rounds=2), seed=0)
+    rec = clear_bin(p, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), execution=ExecutionConfig(executor="kinematic"), max_idle_rounds=2), seed=0)
     assert rec.picked == 0 and rec.rounds == 0 and rec.stop_reason == "no_grasp"
     assert [r.status for r in rec.rounds_detail] == ["no_grasp", "no_grasp"]
     assert set(rec.left.values()) == {"unreachable"} and len(rec.left) == 2
     # a reachable object that the loop did not get to (one round, one arm) is "missed", not "unreachable"
     near = clear_bin(load_sized_problem("centred", 0, n_objects=2),
-                     PipelineConfig(grasps="oracle", policy="sequential", executor="kinematic", max_rounds=1), seed=0)
+                     PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="sequential"), execution=ExecutionConfig(executor="kinematic"), max_rounds=1), seed=0)
     assert near.picked == 1 and list(near.left.values()) == ["missed"]
 
 
@@ -123,7 +131,7 @@ def test_left_reasons_judge_a_flat_object_with_its_grasps_raised_as_the_loop_rai
     from lgp_binpick.pipeline import visible
     from lgp_binpick.task import reach
 
-    pipe = Pipeline(load_sized_problem("centred", 1), PipelineConfig(grasps="oracle", executor="kinematic"), seed=0)
+    pipe = Pipeline(load_sized_problem("centred", 1), PipelineConfig(perception=PerceptionConfig(grasps="oracle"), execution=ExecutionConfig(executor="kinematic")), seed=0)
     poses = pipe.world.object_poses()
     flat = [o for o in pipe.problem.objects if o.kind in ("adjustable_wrench", "knife") and poses[o.id][2, 3] < 0.012]
     assert len(flat) == 2
@@ -148,7 +156,7 @@ def test_left_reasons_call_an_object_flush_against_a_wall_unreachable_whatever_t
         return _knife_along_the_xneg_wall(0.010 + gap)[0]
 
     for plain in (False, True):
-        cfg = PipelineConfig(grasps="oracle", executor="kinematic", action_space=ActionSpaceConfig(check_closing=not plain))
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(action_space=ActionSpaceConfig(check_closing=not plain)), execution=ExecutionConfig(executor="kinematic"))
         pipe = Pipeline(at(0.001), cfg, seed=0)
         gs = pipe._raised(pipe.problem.spec(pipe.problem.objects[0]).grasps(pipe.problem.objects[0].T_world_object, 0.02, object_id=0))
         assert any(reach(pipe.workcell, pipe.checker, k, g).success for g in gs for k in range(2))  # the premise
@@ -170,8 +178,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     records = {}
     for push in (False, True):
         world = MujocoWorld(p)
-        cfg = PipelineConfig(grasps="oracle", policy="quality", executor="mujoco", wall_push=push, max_rounds=4,
-                             action_space=ActionSpaceConfig(check_closing=True))
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="quality", wall_push=push, action_space=ActionSpaceConfig(check_closing=True)), execution=ExecutionConfig(executor="mujoco"), max_rounds=4)
         pipe = Pipeline(world.problem, cfg, seed=0, world=world)
         x0 = world.object_poses()[0][0, 3]
         if push:
@@ -188,7 +195,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     s = summarise([on.to_dict() | {"bin": 0, "trial": 0}], 1)
     assert (s["push_rounds"], s["rounds"], s["grasp_attempts"], s["success_rate"]) == (1, 2, 1, 1.0)
     with pytest.raises(InvalidInputError, match="max_pushes"):
-        PipelineConfig(max_pushes=-1)
+        PipelineConfig(task=TaskConfig(max_pushes=-1))
     from lgp_binpick.pipeline_push import wall_pushes
 
     with pytest.raises(InvalidInputError, match=r"labels \(H, W\)"):
@@ -213,8 +220,7 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     for margins in ((), (0.02, 0.01)):
         world = MujocoWorld(p)
         assert world.object_poses()[0][0, 3] - face == pytest.approx(0.04, abs=0.003)  # settled where put
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=True,
-                             narrow_openings=margins, max_rounds=2, max_idle_rounds=1)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", segment_fallback=True, narrow_openings=margins), task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco"), max_rounds=2, max_idle_rounds=1)
         pipe = Pipeline(world.problem, cfg, seed=0, world=world)
         assert pipe.propose() == []  # the network: nothing
         gs = pipe._segment_grasps()
@@ -237,7 +243,7 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     assert any(np.allclose((x, y, z), g.position, atol=1e-4) and abs(yaw - g.yaw) < 1e-3 and quality == pytest.approx(g.quality, abs=1e-4)
                for g in reached)
     with pytest.raises(InvalidInputError, match="narrow_openings"):
-        PipelineConfig(narrow_openings=(0.03,))
+        PipelineConfig(perception=PerceptionConfig(narrow_openings=(0.03,)))
 
 
 @pytest.mark.skipif(not HAS_SIM, reason="needs lgp_binpick.sim (MuJoCo)")
@@ -258,8 +264,7 @@ def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
             f"env/wall_{s}" for s in ("xneg", "xpos", "yneg", "ypos")}
         assert (walls, len(sim_walls)) == (({"wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos"}, 4)
                                           if cell == "panda_dual" else (set(), 0))
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=True,
-                             max_rounds=3, max_idle_rounds=2)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", segment_fallback=True), task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco"), max_rounds=3, max_idle_rounds=2)
         records[cell] = Pipeline(world.problem, cfg, seed=0, world=world).run()
     walled, flat = records["panda_dual"], records["panda_dual_table"]
     assert walled.picked == 0 and walled.left == {0: "unreachable"} and walled.grasp_attempts == 0
@@ -311,8 +316,9 @@ def test_clear_command_json_contract():
 
     ns = argparse.Namespace(grasps="detector", planner="sampling", executor="mujoco", max_rounds=1, tilt_grasps=False)
     cfg = config_from_args(ns, "quality/stagger/tilt/look")
-    assert cfg.policy == "quality" and cfg.action_space.stagger and cfg.tilt_grasps and cfg.second_look
-    assert not config_from_args(ns, "quality").second_look
+    assert (cfg.task.policy == "quality" and cfg.task.action_space.stagger and cfg.perception.tilt_grasps
+            and cfg.perception.second_look.enabled)
+    assert not config_from_args(ns, "quality").perception.second_look.enabled
     badv = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--policy", "kinematic/nope", "--no-progress"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert badv.returncode == 2 and "nope" in badv.stderr and "look" in badv.stderr
@@ -373,7 +379,7 @@ def test_mujoco_clears_a_small_bin():
 
     p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
-    pipe = Pipeline(world.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), execution=ExecutionConfig(executor="mujoco"), max_rounds=6), seed=1, world=world)
     rec = pipe.run()
     c = world.counts()
     assert c["in_bin"] + c["picked"] + c["elsewhere"] == c["total"] == 2
@@ -406,7 +412,7 @@ def test_mujoco_clears_a_small_bin():
     d["rounds_detail"][-1] = d["rounds_detail"][-1] | {"elsewhere": 1}  # one knocked out at the end: not all in zones
     assert summarise([d], 1)["bins_to_zones"] == 0.0
     again = MujocoWorld(p)
-    rec2 = Pipeline(again.problem, PipelineConfig(grasps="oracle", policy="distance", executor="mujoco", max_rounds=6), seed=1, world=again).run()
+    rec2 = Pipeline(again.problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), execution=ExecutionConfig(executor="mujoco"), max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too
 
 
@@ -421,8 +427,7 @@ def test_detector_grasps_drive_the_loop():
 
     p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
-    pipe = Pipeline(world.problem, PipelineConfig(policy="distance", grasps="detector", executor="mujoco", max_rounds=1,
-                                                  carry_from_image=True), seed=1, world=world)
+    pipe = Pipeline(world.problem, PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy="distance"), motion=MotionConfig(carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1), seed=1, world=world)
     r = pipe.step(0)
     assert r.grasps > 0 and r.perception_ms > 0
     # the transfer was checked with each carried capsule sized from this round's depth image
@@ -450,11 +455,11 @@ def test_off_floor_quality_halves_the_grasps_whose_pads_would_land_on_something(
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
     with pytest.raises(InvalidInputError, match="off_floor_quality"):
-        PipelineConfig(off_floor_quality=1.5)
+        PipelineConfig(perception=PerceptionConfig(off_floor_quality=1.5))
     p = load_sized_problem("centred", 0)
     world = MujocoWorld(p)
-    plain = Pipeline(world.problem, PipelineConfig(policy="quality", executor="mujoco"), seed=0, world=world)
-    halved = Pipeline(world.problem, PipelineConfig(policy="quality", executor="mujoco", off_floor_quality=0.5), seed=0,
+    plain = Pipeline(world.problem, PipelineConfig(task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco")), seed=0, world=world)
+    halved = Pipeline(world.problem, PipelineConfig(perception=PerceptionConfig(off_floor_quality=0.5), task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco")), seed=0,
                       world=world)
     a, b = plain.propose(), halved.propose()
     assert [g.position.tolist() for g in a] == [g.position.tolist() for g in b]
@@ -479,7 +484,7 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
     with pytest.raises(InvalidInputError, match="failed_radius"):
-        PipelineConfig(failed_radius=float("nan"))
+        PipelineConfig(task=TaskConfig(failed_radius=float("nan")))
 
     class Recording(Pipeline):
         """Keeps each round's proposals."""
@@ -490,7 +495,7 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
             return out
 
     def pipeline(radius: float):
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", failed_radius=radius)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy="quality", failed_radius=radius), execution=ExecutionConfig(executor="mujoco"))
         pipe = Recording(load_sized_problem("centred", 2), cfg, seed=episode_seed(2, 0))
         pipe.proposed = []
         return pipe
@@ -542,8 +547,7 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
             return []
 
     def episode(cls, b: int, fallback: bool, rounds: int = 3):
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", segment_fallback=fallback,
-                             max_rounds=rounds)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", segment_fallback=fallback), task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco"), max_rounds=rounds)
         pipe = cls(load_sized_problem("centred", b), cfg, seed=episode_seed(b, 1))
         return pipe, pipe.run()
 
@@ -584,7 +588,7 @@ def test_floor_between_keeps_two_arms_off_one_object():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
     def episode(b: int, trial: int, apart: bool):
-        cfg = PipelineConfig(policy="kinematic", grasps="detector", executor="mujoco", max_rounds=8, floor_between=apart)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy="kinematic", floor_between=apart), execution=ExecutionConfig(executor="mujoco"), max_rounds=8)
         pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, trial))
         scene, run = pipe.world.executor.scene, pipe.world.execute
         under = []
@@ -622,7 +626,7 @@ def test_floor_between_keeps_two_arms_off_one_object():
 
 def test_kinematic_world_is_explicit():
     p = load_sized_problem("centred", 0, n_objects=2)
-    pipe = Pipeline(p, PipelineConfig(grasps="oracle", executor="kinematic"))
+    pipe = Pipeline(p, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), execution=ExecutionConfig(executor="kinematic")))
     assert isinstance(pipe.world, KinematicWorld) and pipe.record.executor == "kinematic"
 
 
@@ -831,17 +835,16 @@ def test_carried_object_capsule_option():
 
     for bad in ((0.2,), (0.2, -0.01), (float("nan"), 0.02)):
         with pytest.raises(InvalidInputError, match="carry_capsule"):
-            PipelineConfig(carry_capsule=bad)
+            PipelineConfig(motion=MotionConfig(carry_capsule=bad))
     p = load_sized_problem("centred", 1, n_objects=3)
-    cfg = PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic", carry_capsule=(0.22, 0.025))
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="kinematic"), motion=MotionConfig(carry_capsule=(0.22, 0.025)), execution=ExecutionConfig(executor="kinematic"))
     pipe = Pipeline(p, cfg, seed=1)
     rec = pipe.run()
     assert rec.cleared, rec.to_dict(timings=False)
     planner = pipe.planner.__self__
     assert planner._carrying_cache  # some transfer was checked with the capsules
     # fitted to where the transfer starts, the capsules leave the loop as able to clear the bin
-    fitted = Pipeline(p, PipelineConfig(grasps="oracle", policy="kinematic", executor="kinematic",
-                                        carry_capsule=(0.22, 0.025), fit_carried=True), seed=1).run()
+    fitted = Pipeline(p, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="kinematic"), motion=MotionConfig(carry_capsule=(0.22, 0.025), fit_carried=True), execution=ExecutionConfig(executor="kinematic")), seed=1).run()
     assert fitted.cleared, fitted.to_dict(timings=False)
 
 
@@ -863,10 +866,9 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
     with pytest.raises(InvalidInputError, match="look_radius"):
-        PipelineConfig(look_radius=0.0)
+        PipelineConfig(perception=PerceptionConfig(second_look=SecondLookConfig(radius=0.0)))
     def one_round(b: int, look: bool):
-        cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
-                             carry_from_image=True, second_look=look, action_space=ActionSpaceConfig(stagger=True))
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=look)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
         pipe = Pipeline(load_sized_problem("four_arm", b), cfg, seed=episode_seed(b, 0))
         return pipe.run().rounds_detail[0], pipe.plans[0] if pipe.plans else None
 
@@ -910,9 +912,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
-    cfg = PipelineConfig(policy="quality", grasps="detector", executor="mujoco", max_rounds=1, tilt_grasps=True,
-                         carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, second_look=True,
-                         action_space=ActionSpaceConfig(stagger=True), sampling_resolution=sampling_resolution)
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=True)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, sampling_resolution=sampling_resolution), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
     pipe = Pipeline(load_sized_problem("four_arm", 0), cfg, seed=episode_seed(0, 0))
     assert pipe._linear.sampling_resolution == sampling_resolution
     rec = pipe.run()
@@ -929,7 +929,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
             assert exact.is_valid(w.compose(q, plan.arms)), seg.phase
     for bad in (0.0, -0.05, float("nan")):
         with pytest.raises(InvalidInputError, match="sampling_resolution"):
-            PipelineConfig(sampling_resolution=bad)
+            PipelineConfig(motion=MotionConfig(sampling_resolution=bad))
 
 
 def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_of_mass():
@@ -956,7 +956,7 @@ def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_o
     com_local = (vols[0] * handle.T_object_part[:3, 3] + vols[1] * head.T_object_part[:3, 3]) / sum(vols)
     com = Tw[:3, :3] @ com_local + Tw[:3, 3]
     L = 0.05
-    cfgs = [PipelineConfig(policy="quality", grasps="detector", executor="mujoco", balance_length=x, max_rounds=1)
+    cfgs = [PipelineConfig(perception=PerceptionConfig(grasps="detector", balance_length=x), task=TaskConfig(policy="quality"), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
             for x in (0.0, L)]
     raw = Pipeline(world.problem, cfgs[0], seed=0, world=world).propose()
     assert raw
@@ -982,8 +982,8 @@ def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_o
     assert any(np.allclose((x, y, z), s.position, atol=1e-4) for s in slid)
     for bad in (-0.01, float("nan")):
         with pytest.raises(InvalidInputError, match="balance_length"):
-            PipelineConfig(balance_length=bad)
+            PipelineConfig(perception=PerceptionConfig(balance_length=bad))
         with pytest.raises(InvalidInputError, match="balance_slide"):
-            PipelineConfig(balance_length=L, balance_slide=bad)
+            PipelineConfig(perception=PerceptionConfig(balance_length=L, balance_slide=bad))
     with pytest.raises(InvalidInputError, match="carry_speed"):
-        PipelineConfig(carry_speed=0.0)
+        PipelineConfig(motion=MotionConfig(carry_speed=0.0))

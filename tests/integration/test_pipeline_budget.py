@@ -10,13 +10,15 @@ from __future__ import annotations
 import pytest
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.pipeline import Pipeline, PipelineConfig
+from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
+from lgp_binpick.pipeline import Pipeline
 from lgp_binpick.problem_sizes import load_sized_problem
 
 
 def _episode(seed: int, **config):
     problem = load_sized_problem("four_arm", seed, "panda_quad", None, None)
-    cfg = PipelineConfig(grasps="oracle", planner="sampling", executor="kinematic", **config)
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), motion=MotionConfig(planner="sampling", **config),
+                         execution=ExecutionConfig("kinematic"))
     pipe = Pipeline(problem, cfg, seed * 1000)
     return pipe, pipe.run()
 
@@ -40,7 +42,7 @@ def test_a_tiny_cap_is_counted_per_round_and_per_episode():
 def test_the_sampling_budget_is_validated():
     for bad in (0, -1, 2.5, True):
         with pytest.raises(InvalidInputError, match="sampling_checks"):
-            PipelineConfig(sampling_checks=bad)
+            PipelineConfig(motion=MotionConfig(sampling_checks=bad))
     for bad in (0.0, -1.0, float("inf")):
         with pytest.raises(InvalidInputError, match="sampling_time_limit"):
-            PipelineConfig(sampling_time_limit=bad)
+            PipelineConfig(motion=MotionConfig(sampling_time_limit=bad))

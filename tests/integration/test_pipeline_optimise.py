@@ -6,10 +6,16 @@ import numpy as np
 import pytest
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
+from lgp_binpick.loop.config import (
+    ExecutionConfig,
+    MotionConfig,
+    PerceptionConfig,
+    PipelineConfig,
+    TaskConfig,
+)
 from lgp_binpick.pipeline import (
     LinearRoundPlanner,
     Pipeline,
-    PipelineConfig,
     min_jerk_segment,
     planning_checker,
 )
@@ -122,16 +128,14 @@ def test_bad_configuration_is_refused():
     with pytest.raises(InvalidInputError, match="max_ratio"):
         OptimiseStageConfig(max_ratio=0.0)
     with pytest.raises(UnknownNameError, match="optimised"):
-        PipelineConfig(planner="optimized-typo")
+        PipelineConfig(motion=MotionConfig(planner="optimized-typo"))
 
 
 def test_pipeline_with_the_optimised_planner_runs_an_episode():
     p = load_sized_problem("centred", 1, n_objects=3)
     pipe = Pipeline(
         p,
-        PipelineConfig(
-            grasps="oracle", policy="distance", executor="kinematic", planner="optimised", max_rounds=3
-        ),
+        PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), motion=MotionConfig(planner="optimised"), execution=ExecutionConfig(executor="kinematic"), max_rounds=3),
         seed=1,
     )
     assert isinstance(pipe.planner.__self__, OptimisingRoundPlanner)

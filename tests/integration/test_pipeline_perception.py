@@ -142,13 +142,13 @@ def test_a_strip_along_a_rolled_handle_finds_its_face_where_the_disk_does_not(ce
     flat, _ = _rolled_bar(0.0)
     g0 = Grasp((0.45, 0.0, 0.012), np.pi / 2, 0.02)
     assert tilt_to_surface(g0, _points(cell, flat), cell.camera, window=(0.015, 0.003)) is g0
-    from lgp_binpick.pipeline import PipelineConfig
+    from lgp_binpick.loop.config import PerceptionConfig, PipelineConfig
 
     for bad in ((0.015,), (0.015, 0.0), (np.nan, 0.003)):
         with pytest.raises(InvalidInputError, match="window"):
             tilt_to_surface(g, pts, cell.camera, window=bad)
         with pytest.raises(InvalidInputError, match="tilt_window"):
-            PipelineConfig(tilt_grasps=True, tilt_window=bad)
+            PipelineConfig(perception=PerceptionConfig(tilt_grasps=True, tilt_window=bad))
 
 
 def test_flat_or_steep_surfaces(cell):
@@ -308,15 +308,15 @@ def test_object_segments_against_the_simulator(tmp_path):
     pytest.importorskip("mujoco")
     import itertools
 
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem import load_problem
     from lgp_binpick.sim.camera import RayCamera
     from lgp_binpick.task.actions import select_grasps
 
     count = {m: [0, 0, 0, 0] for m in ("cluster", "segment")}  # same object: keyed same, apart; two: same, apart
     for b in range(8):
-        p = Pipeline(load_problem("four_arm", seed=b), PipelineConfig(grasps="detector", executor="mujoco",
-                                                                      segment_objects=True, tilt_grasps=True), seed=b)
+        p = Pipeline(load_problem("four_arm", seed=b), PipelineConfig(perception=PerceptionConfig(grasps="detector", segment_objects=True, tilt_grasps=True), execution=ExecutionConfig(executor="mujoco")), seed=b)
         gs = p.propose()
         scene = p.world.executor.scene
         geom = RayCamera(scene).cast().geom
@@ -445,11 +445,11 @@ def test_floor_between_tells_two_ends_of_one_bar_from_two_bars(cell):
     assert floor_between(a, grasp(5.0, 0.0), one, cell.camera, 0.0)
     with pytest.raises(InvalidInputError, match=r"\(H, W, 3\)"):
         floor_between(a, b, one[..., 2], cell.camera, 0.0)
-    from lgp_binpick.pipeline import PipelineConfig
+    from lgp_binpick.loop.config import PipelineConfig, TaskConfig
 
     for bad in (0.0, float("nan")):
         with pytest.raises(InvalidInputError, match="max_object_length"):
-            PipelineConfig(floor_between=True, max_object_length=bad)
+            PipelineConfig(task=TaskConfig(floor_between=True, max_object_length=bad))
 
 
 def test_segment_grasps_name_mismatched_inputs(cell):

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
 from lgp_binpick.motion.round_optimizer import MOVING_PHASES, WAYPOINTS, RoundOptimizerConfig
-from lgp_binpick.pipeline import Pipeline, PipelineConfig, min_jerk_segment, planning_checker
+from lgp_binpick.pipeline import Pipeline, min_jerk_segment, planning_checker
 from lgp_binpick.pipeline_round import (
     FALLBACK_REASONS,
     OptimisedRoundPlanner,
@@ -20,7 +21,8 @@ from lgp_binpick.task.actions import grasp_opening
 
 def _pipe(seed: int, **kw) -> Pipeline:
     prob = load_sized_problem("centred", seed, "panda_dual", None, None)
-    cfg = PipelineConfig(planner="round", executor="kinematic", grasps="oracle", **{"max_rounds": 3, **kw})
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), motion=MotionConfig(planner="round"),
+                         execution=ExecutionConfig("kinematic"), **{"max_rounds": 3, **kw})
     return Pipeline(prob, cfg, seed * 1000)
 
 
@@ -37,7 +39,7 @@ def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed)
     pipe = _pipe(seed)
     rec = pipe.run()
     assert rec.planner == "round" and rec.executed
-    chk = planning_checker(pipe.workcell, pipe.config.arm_margin, pipe.config.wall_margin)
+    chk = planning_checker(pipe.workcell, pipe.config.motion.arm_margin, pipe.config.motion.wall_margin)
     w = pipe.workcell
     n_opt = 0
     for r, plan in zip(rec.executed, pipe.plans, strict=True):
@@ -88,7 +90,7 @@ def test_a_failing_nlp_falls_back_to_the_linear_plan_and_is_recorded():
 def test_round_planner_in_mujoco_keeps_objects_and_has_no_contacts(seed):
     """In MuJoCo with the detector: objects accounted for round by round, no arm contact, picks confirmed."""
     prob = load_sized_problem("centred", seed, "panda_dual", None, None)
-    pipe = Pipeline(prob, PipelineConfig(planner="round", executor="mujoco", grasps="detector", max_rounds=4), seed * 1000)
+    pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"), motion=MotionConfig(planner="round"), execution=ExecutionConfig(executor="mujoco"), max_rounds=4), seed * 1000)
     rec = pipe.run()
     assert rec.executed and rec.planner == "round"
     before = rec.objects

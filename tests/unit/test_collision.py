@@ -413,10 +413,11 @@ def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_tab
     both, touching by neither. The same hand 0.5 mm above the table (the bin floor) is accepted with the
     margin: the table stays exact."""
     from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.pipeline import PipelineConfig, planning_checker
+    from lgp_binpick.loop.config import MotionConfig
+    from lgp_binpick.pipeline import planning_checker
 
     WALL_MARGIN = 0.001
-    assert PipelineConfig().wall_margin == 0.0
+    assert MotionConfig().wall_margin == 0.0
     walled, exact = planning_checker(dual, wall_margin=WALL_MARGIN), planning_checker(dual)
     wall = dual.geom_model.geometryObjects[dual.geom_model.getGeometryId("env/wall_xneg")]
     face = wall.placement.translation[0] + wall.geometry.halfSide[0]
