@@ -33,8 +33,8 @@ from lgp_binpick import (
     load_problem,
     viz,
 )
+from lgp_binpick.motion.linear import min_jerk_segment
 from lgp_binpick.motion_file import MotionRecord, concatenate_segments, save_motion
-from lgp_binpick.pipeline import min_jerk_segment
 
 
 def timed(workcell: Workcell, path: JointPath, speed_scale: float = 0.5) -> JointTrajectory:

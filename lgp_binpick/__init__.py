@@ -81,7 +81,7 @@ _LAZY = {
     "policy_names": "lgp_binpick.task",
     "register_policy": "lgp_binpick.task",
     # the loop, its config and records
-    "Pipeline": "lgp_binpick.pipeline",
+    "Pipeline": "lgp_binpick.loop.pipeline",
     "PipelineConfig": "lgp_binpick.loop.config",
     "PerceptionConfig": "lgp_binpick.loop.config",
     "SecondLookConfig": "lgp_binpick.loop.config",
@@ -89,9 +89,9 @@ _LAZY = {
     "MotionConfig": "lgp_binpick.loop.config",
     "ExecutionConfig": "lgp_binpick.loop.config",
     "ActionSpaceConfig": "lgp_binpick.task",
-    "EpisodeRecord": "lgp_binpick.pipeline",
-    "RoundRecord": "lgp_binpick.pipeline",
-    "clear_bin": "lgp_binpick.pipeline",
+    "EpisodeRecord": "lgp_binpick.loop.records",
+    "RoundRecord": "lgp_binpick.loop.records",
+    "clear_bin": "lgp_binpick.loop.pipeline",
     "episode_seed": "lgp_binpick.seeds",
 }
 
@@ -99,7 +99,7 @@ __all__ = ["CellSpec", "LgpError", "Workcell", "load_cell", *sorted(_LAZY)]
 
 
 def __getattr__(name: str):
-    """Import a public name on first use (``lgp_binpick.Pipeline`` imports :mod:`lgp_binpick.pipeline`)."""
+    """Import a public name on first use (``lgp_binpick.Pipeline`` imports :mod:`lgp_binpick.loop.pipeline`)."""
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

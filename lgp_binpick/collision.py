@@ -77,7 +77,7 @@ class CollisionChecker:
         margin: security margin [m]; pairs closer than this count as colliding (0: exact contact).
         capsule_prefilter: accept states whose enclosing capsules are all apart without the mesh check.
         geom_model: the geometry model to check (default the workcell's; a copy with more geometry, e.g.
-            :func:`lgp_binpick.pipeline.carrying_checker`).
+            :func:`lgp_binpick.motion.checkers.carrying_checker`).
         broadphase: the Pinocchio broadphase manager class (default :data:`BROADPHASE`; the verdicts are
             the same with any).
     """

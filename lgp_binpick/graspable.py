@@ -1,9 +1,9 @@
 """Which arms can grasp each object of a problem, as the loop's task level decides it.
 
-An arm can grasp an object when one of the object's oracle grasps (:func:`~lgp_binpick.pipeline.oracle_grasps`:
+An arm can grasp an object when one of the object's oracle grasps (:func:`~lgp_binpick.perception.oracle.oracle_grasps`:
 its analytic top-down grasps, none for an object tilted more than 35 degrees from lying flat), raised where
 the finger pads would reach into the table as the loop raises its proposals
-(:func:`~lgp_binpick.pipeline.raised_grasps`), is a candidate of that arm in the action space the loop builds
+(:func:`~lgp_binpick.perception.oracle.raised_grasps`), is a candidate of that arm in the action space the loop builds
 from them (:meth:`~lgp_binpick.task.ActionSpace.build` with the loop's default
 :class:`~lgp_binpick.task.ActionSpaceConfig`: a few grasps kept per object, pre-grasp and grasp IK, each
 configuration collision-free alone with the fingers open as the round opens them, against the loop's
@@ -32,7 +32,7 @@ def _tools(problem: Problem):
     """The workcell and the loop's planning checker of the problem's cell (built once per cell)."""
     if problem.cell not in _TOOLS:
         from lgp_binpick.loop.config import MotionConfig
-        from lgp_binpick.pipeline import planning_checker
+        from lgp_binpick.motion.checkers import planning_checker
         from lgp_binpick.workcell import Workcell
 
         cfg = MotionConfig()
@@ -44,9 +44,9 @@ def _tools(problem: Problem):
 def _object_arms(problem: Problem, o: ObjectInstance, workcell, checker, spacing: float, first: bool) -> tuple[int, ...]:
     """The arms that can grasp ``o``: the candidates :meth:`~lgp_binpick.task.ActionSpace.build` finds, in its
     order (``first``: only the first one found, the same reach tests up to it)."""
+    from lgp_binpick.perception.oracle import oracle_grasps, raised_grasps
     from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline import oracle_grasps, raised_grasps
-    from lgp_binpick.pipeline_perception import lowest_tcp
+    from lgp_binpick.perception.proposals import lowest_tcp
     from lgp_binpick.task.actions import ActionSpaceConfig, ReachabilityCache, reach, select_grasps
 
     cfg = ActionSpaceConfig()
@@ -84,7 +84,7 @@ def graspable_arms(problem: Problem, workcell=None, checker=None, spacing: float
     Args:
         problem: the objects and their poses.
         workcell, checker: the problem's cell and the checker to judge with; default (both None): the loop's
-            planning checker with :class:`~lgp_binpick.pipeline.PipelineConfig`'s margins, and verdicts kept
+            planning checker with :class:`~lgp_binpick.loop.config.PipelineConfig`'s margins, and verdicts kept
             per object pose.
         spacing: of the oracle grasps along each grasp segment [m] (the loop's 0.01).
     """

@@ -57,7 +57,7 @@ def loop_arms():
     action space. ``first``: the first such arm only (an arm's candidates do not depend on the other arms':
     the action space's IK restarts and warm starts are per arm)."""
     from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.task import ActionSpace
 
     def arms(problem, workcell, checker=None, first: bool = False) -> tuple[int, ...]:

@@ -50,9 +50,9 @@ STRAIGHT = "straight"
 
 
 def segment_problem(workcell, q_start: np.ndarray, q_goal: np.ndarray):
-    """The loop's one-phase segment skeleton (:func:`lgp_binpick.pipeline_optimise.segment_skeleton`, phase
+    """The loop's one-phase segment skeleton (:func:`lgp_binpick.motion.optimising_planner.segment_skeleton`, phase
     ``move``: joints at ``q_start``, joints at ``q_goal``) for every arm of the cell."""
-    from lgp_binpick.pipeline_optimise import segment_skeleton
+    from lgp_binpick.motion.optimising_planner import segment_skeleton
     from lgp_binpick.types import Grasp, JointAction
 
     # the grasps are not used by the phase; each names the arm's goal TCP position
@@ -61,11 +61,11 @@ def segment_problem(workcell, q_start: np.ndarray, q_goal: np.ndarray):
 
 
 def segment_optimizer_config(**overrides):
-    """The loop's segment optimiser (:mod:`lgp_binpick.pipeline_optimise`): the default
+    """The loop's segment optimiser (:mod:`lgp_binpick.motion.optimising_planner`): the default
     :class:`~lgp_binpick.motion.optimize.OptimizeConfig` with one phase ``move`` of 8 intervals (the
     approach's default) and no fallback formulation; ``overrides`` replace fields."""
+    from lgp_binpick.motion.optimising_planner import SEGMENT_PHASE
     from lgp_binpick.motion.optimize import OptimizeConfig
-    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE
 
     return OptimizeConfig(**{"intervals": {SEGMENT_PHASE: 8}, "fallback": "", **overrides})
 
@@ -135,7 +135,7 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
     if not optimise:
         return rec
     seeds[STRAIGHT] = (JointPath(arms, np.vstack([problem.q_start, problem.q_goal])), 0.0)
-    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE
+    from lgp_binpick.motion.optimising_planner import SEGMENT_PHASE
 
     sk = segment_problem(workcell, problem.q_start, problem.q_goal)
     for p in (*planners, STRAIGHT):

@@ -28,7 +28,7 @@ Definitions:
 * ``phase_s_median``: median duration of each phase over executed rounds [s];
 * ``nlp_ms_median``, ``nlp_success_rate``: the round NLP's solve time and success over the rounds it ran
   (None for planners without it); ``fallbacks``: rounds executed with the fallback plan, by reason
-  (:data:`~lgp_binpick.pipeline_round.FALLBACK_REASONS`);
+  (:data:`~lgp_binpick.motion.round_planner.FALLBACK_REASONS`);
 * ``grasp_success_rate``: successful picks over grasp attempts; ``dropped``: objects lifted and not
   delivered;
 * ``collisions``: contacts of an arm with the world or another arm that MuJoCo saw; ``collisions_unreported``:
@@ -112,8 +112,8 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         PipelineConfig,
         TaskConfig,
     )
-    from lgp_binpick.pipeline import Pipeline
-    from lgp_binpick.pipeline_round import FALLBACK_REASONS
+    from lgp_binpick.loop.pipeline import Pipeline
+    from lgp_binpick.motion.round_planner import FALLBACK_REASONS
     from lgp_binpick.problem_sizes import load_sized_problem
 
     picks = rounds = objects = attempts = successes = dropped = collisions = 0
@@ -222,7 +222,7 @@ def _warm_up(cell: str, problem: str, seed: int) -> None:
         PerceptionConfig,
         PipelineConfig,
     )
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
 
     prob = load_sized_problem(problem, seed, cell, None, None)

@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(len(r.picked))
             bar.set_postfix(round=r.index, arms=len(r.arms), status=r.status)
 
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
 
     pipe = Pipeline(problem, config, episode_seed(args.seed, args.trial))
     rec = pipe.run(progress)

@@ -39,14 +39,14 @@ def run(args: argparse.Namespace) -> int:
 
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
     from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig, TaskConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem import check_seed
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.task import make_policy
 
     if importlib.util.find_spec("lgp_binpick.sim") is None:
         raise UnknownNameError("executor", "mujoco (lgp_binpick.sim is not installed)", ["kinematic"])
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.sim.render import default_view, render_scene, write_png
 
     make_policy(args.policy)

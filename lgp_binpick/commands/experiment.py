@@ -38,7 +38,7 @@ from lgp_binpick.commands.clear import episode_seed
 from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.loop.config import EXECUTORS, GRASP_SOURCES, PLANNERS
-from lgp_binpick.pipeline import MOVED
+from lgp_binpick.loop.records import MOVED
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +49,7 @@ class Arm:
 
     ``params`` are passed to the problem factory, ``action_space`` overrides fields of
     :class:`~lgp_binpick.task.ActionSpaceConfig` (e.g. ``configuration_variants``), ``pipeline`` those of
-    :class:`~lgp_binpick.pipeline.PipelineConfig` (e.g. ``tilt_grasps``)."""
+    :class:`~lgp_binpick.loop.config.PipelineConfig` (e.g. ``tilt_grasps``)."""
 
     key: str
     policy: str
@@ -62,7 +62,7 @@ class Arm:
 
 #: variants a policy name may carry after it, ``quality/stagger/tilt``: the fields of
 #: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
-#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) each sets
+#: :class:`~lgp_binpick.loop.config.PipelineConfig` (``pipeline``) each sets
 VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
     "stagger": (("action_space", "stagger", True),),
     "tilt": (("pipeline", "perception.tilt_grasps", True),),
@@ -209,7 +209,7 @@ _WORKCELLS: dict = {}
 #: The journal of the episodes an experiment has finished, under its ``--out`` (``--resume`` reads it).
 JOURNAL = "episodes.partial.jsonl"
 
-#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`):
+#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.loop.records.EpisodeRecord.fingerprint`):
 #: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
 FINGERPRINTS = "fingerprints.txt"
 
@@ -232,7 +232,7 @@ def run_episode(spec: dict) -> dict:
     """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
     from lgp_binpick.errors import ProblemError
     from lgp_binpick.loop.config import PipelineConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
@@ -251,7 +251,7 @@ def run_episode(spec: dict) -> dict:
     w, checkers = _WORKCELLS[name]
     margins = (cfg.motion.arm_margin, cfg.motion.wall_margin)
     if margins not in checkers:
-        from lgp_binpick.pipeline import planning_checker
+        from lgp_binpick.motion.checkers import planning_checker
 
         checkers[margins] = planning_checker(w, *margins)
     chk = checkers[margins]

@@ -38,7 +38,7 @@ def register(subparsers) -> None:
 def info(problem, grasp_spacing: float = 0.01) -> dict:
     """The ``info`` report of a problem as a dict (see the module docstring for the keys)."""
     from lgp_binpick.graspable import graspable_arms
-    from lgp_binpick.pipeline import oracle_grasps
+    from lgp_binpick.perception.oracle import oracle_grasps
     from lgp_binpick.workcell import Workcell
 
     t0 = time.perf_counter()

@@ -29,7 +29,7 @@ from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.motion.checkers import check_margins
 from lgp_binpick.motion.linear import check_carry_speed, check_sampling_budget, check_sampling_resolution
 from lgp_binpick.perception import check_torch_settings
-from lgp_binpick.pipeline_perception import check_window
+from lgp_binpick.perception.proposals import check_window
 from lgp_binpick.task import ActionSpaceConfig
 from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
 
@@ -38,8 +38,8 @@ from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
 GRASP_SOURCES = ("oracle", "detector")
 #: ``linear``: straight joint motions only; ``sampling``: straight first, OMPL (BIT*) where it collides;
 #: ``optimised``: ``sampling``, then the sampled segments refined by the CasADi optimiser
-#: (:mod:`lgp_binpick.pipeline_optimise`); ``round``: ``sampling``, then the whole round optimised as one
-#: time-optimal NLP of all active arms, the sampling plan its fallback (:mod:`lgp_binpick.pipeline_round`)
+#: (:mod:`lgp_binpick.motion.optimising_planner`); ``round``: ``sampling``, then the whole round optimised as one
+#: time-optimal NLP of all active arms, the sampling plan its fallback (:mod:`lgp_binpick.motion.round_planner`)
 PLANNERS = ("sampling", "linear", "optimised", "round")
 #: ``mujoco`` (physics decides success), ``kinematic`` (no physics) or ``auto`` (MuJoCo when installed)
 EXECUTORS = ("mujoco", "kinematic", "auto")
@@ -55,12 +55,12 @@ def _check_length(name: str, value: float, strict: bool = False) -> None:
 
 @dataclass(frozen=True)
 class SecondLookConfig:
-    """The second look of a staggered round (:meth:`~lgp_binpick.pipeline.Pipeline.second_look`).
+    """The second look of a staggered round (:meth:`~lgp_binpick.loop.pipeline.Pipeline.second_look`).
 
     Attributes:
         enabled: in a staggered round, the bin is observed again when the second wave is about to set out
             (the first wave over its drop zones): each second-wave grasp under which the seen surface changed
-            by more than ``tolerance`` (within 3 cm, :func:`~lgp_binpick.pipeline_perception.surface_change`;
+            by more than ``tolerance`` (within 3 cm, :func:`~lgp_binpick.perception.proposals.surface_change`;
             the first wave's pick moved its object or a neighbour) is replaced by the new image's nearest
             detection within ``radius`` that keeps the round's schedule feasible, and the rest of the round is
             re-planned. The first image's grasp is kept where no such detection exists. Needs the detector and
@@ -90,38 +90,38 @@ class PerceptionConfig:
         dtype: number format of the detector's forward pass, ``fp32`` or ``bf16`` autocast (only when asked
             for, never chosen from the CPU; :data:`~lgp_binpick.perception.DTYPES`).
         tilt_grasps: detector grasps on a tilted flat surface approach along its normal
-            (:func:`~lgp_binpick.pipeline_perception.tilt_to_surface`); off: every grasp is top-down.
+            (:func:`~lgp_binpick.perception.proposals.tilt_to_surface`); off: every grasp is top-down.
         tilt_window: with ``tilt_grasps``, (along, across) [m] of the strip along the object that the
             surface's plane is fitted to (``tilt_to_surface``'s ``window``); None: the 8 mm disk around the
             grasp point, which on a wrench rolled onto its edge fits a plane flatter than its handle's face.
         width_from_image: the detector's grasp may open to the object's width seen in the depth image
             instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.pipeline_perception.make_detector`). Off by default: at the paper's size
+            (:func:`~lgp_binpick.perception.proposals.make_detector`). Off by default: at the paper's size
             it left kinematic feasibility's picking rate as it was (README).
         narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
             (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector's grasps and the
             principal-axis ones (``segment_fallback``) try where the usual opening would bring a pad down on
             a neighbour or a finger on a bin wall in the depth image
-            (:func:`~lgp_binpick.pipeline_perception.grasp_height`): a narrower one is kept, as the grasp's
+            (:func:`~lgp_binpick.perception.proposals.grasp_height`): a narrower one is kept, as the grasp's
             own :attr:`~lgp_binpick.types.Grasp.opening`, only where the hand model leaves the pads more of
             the object's side with it. The reachability test, the planners and the executor all open the
             fingers to it. Empty: every grasp opens to its width + 3 cm. Needs the detector.
         off_floor_quality: the detector's grasps whose finger pads would not come down on floor seen in the
-            depth image (:func:`~lgp_binpick.pipeline_perception.pads_on_floor`: a pad over a neighbour or
+            depth image (:func:`~lgp_binpick.perception.proposals.pads_on_floor`: a pad over a neighbour or
             the object's flank) have their quality multiplied by this [-] (1: unchanged), so that the
             policies that rank by quality, and the sequential fallback, take them after the others of a
             like quality: a pad that lands on a neighbour fails the grasp about half of the time.
         balance_length: the detector's grasps have their quality divided by ``1 + (d / balance_length)^2``
             [m], ``d`` the lever of the object's seen mass about the grasp's closing axis (the horizontal
             distance from that axis to the seen-volume centroid of the grasp's depth-image region,
-            :func:`~lgp_binpick.pipeline_perception.segment_centroids`): the pads hold an object against
+            :func:`~lgp_binpick.perception.proposals.segment_centroids`): the pads hold an object against
             turning about that axis by their friction alone, and a wrench pinched by its handle's end
             turns between them as it is lifted and falls in the transfer. 0: unchanged. Needs an image.
         balance_slide: with ``balance_length``, a grasp whose lever is over this [m] is proposed once more,
             slid along its object towards the centroid where the image shows the hand can take it there
-            (:meth:`~lgp_binpick.pipeline.Pipeline._slide_to_centroid`).
+            (:meth:`~lgp_binpick.loop.pipeline.Pipeline._slide_to_centroid`).
         segment_objects: which object a detection is on is read from the round's depth image
-            (:func:`~lgp_binpick.pipeline_perception.object_segments`: its connected regions, outlined by
+            (:func:`~lgp_binpick.perception.proposals.object_segments`: its connected regions, outlined by
             jumps in depth) as well as from the 4 cm clusters of the detections: clusters on one region
             within 12 cm count as one object (:func:`~lgp_binpick.task.actions.select_grasps`), so fewer
             joint actions send two arms to the two ends of one long object. Touching objects of one
@@ -129,7 +129,7 @@ class PerceptionConfig:
             Needs an image (the MuJoCo world). Off by default: it did not raise the four-arm rate (README).
         segment_fallback: in a round in which the detector's grasps give no action to execute, principal-axis
             grasps on the depth image's object regions are proposed as well
-            (:func:`~lgp_binpick.pipeline_perception.segment_grasps`, along each object's whole length) and
+            (:func:`~lgp_binpick.perception.proposals.segment_grasps`, along each object's whole length) and
             the round is chosen again, with the grasps on one region counted as one object: objects the
             network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
@@ -177,7 +177,7 @@ class TaskConfig:
             (:class:`~lgp_binpick.task.ActionSpaceConfig`).
         max_object_failures: an object whose grasps failed this many times is no longer proposed [-]. It
             needs grasps that name their object (the oracle's); the detector's carry no object id, so for
-            them only a grasp that failed (its 5 mm cell, :meth:`~lgp_binpick.pipeline.Pipeline._grasp_key`)
+            them only a grasp that failed (its 5 mm cell, :meth:`~lgp_binpick.loop.pipeline.Pipeline._grasp_key`)
             is not proposed again, and a neighbouring detection on the same object still is.
         failed_radius: a grasp proposal within this distance [m] in the table plane of a grasp that failed in
             the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
@@ -185,18 +185,18 @@ class TaskConfig:
             round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
             2 cm by default (measured in the README; variant ``/noavoid`` turns it off).
         floor_between: two arms' grasps in one joint action must have the floor seen between them in the
-            round's depth image (:func:`~lgp_binpick.pipeline_perception.floor_between`, for grasps less
+            round's depth image (:func:`~lgp_binpick.perception.proposals.floor_between`, for grasps less
             than ``max_object_length`` apart): without it they may be on one long object, whose two ends
             the detections' 4 cm clusters take for two objects, or on two that touch. Needs an image.
         max_object_length: grasps farther apart than this [m] are on two objects (``floor_between``; the
             paper's objects are at most 21.6 cm long).
         touching_same_wave: in a staggered joint action, grasps whose objects touch in the round's depth image
-            (:func:`~lgp_binpick.pipeline_perception.regions_touch`) go in the same wave: the first wave's
+            (:func:`~lgp_binpick.perception.proposals.regions_touch`) go in the same wave: the first wave's
             pick moves what touches its object, and the second wave's grasp, planned from the same image,
             then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
         wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
             if on), one arm pushes an object that the depth image shows lying along a bin wall off it
-            (:mod:`lgp_binpick.pipeline_push`: the closed fingers pressed against one end, moved back along
+            (:mod:`lgp_binpick.motion.push`: the closed fingers pressed against one end, moved back along
             it and away from the wall), a round of its own (status ``pushed``, counted in the rounds, no
             grasp attempted), at most ``max_pushes`` per episode, each push start once. Needs an image (the
             MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
@@ -239,9 +239,9 @@ class MotionConfig:
         planner: motion planner, one of :data:`PLANNERS`: ``sampling`` (straight segments, OMPL BIT* for
             those that collide), ``linear`` (straight segments only), ``optimised`` (``sampling``, then every
             sampled segment optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and
-            retimed; kept only if valid and not slower, see :mod:`lgp_binpick.pipeline_optimise`) or ``round``
+            retimed; kept only if valid and not slower, see :mod:`lgp_binpick.motion.optimising_planner`) or ``round``
             (``sampling``, then the whole round one time-optimal NLP of all active arms, checked densely, the
-            sampling plan where it fails: :mod:`lgp_binpick.pipeline_round`).
+            sampling plan where it fails: :mod:`lgp_binpick.motion.round_planner`).
         sampling_checks: the budget of one OMPL query [collision checks of single states]
             (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
             It replaced a 0.25 s time limit: 15,000 is about what 0.25 s checked at the fastest rate
@@ -262,18 +262,18 @@ class MotionConfig:
             of 1000 by the walls, 10-12 % fewer bins emptied (README, "A millimetre off the walls").
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase
-            (:func:`~lgp_binpick.pipeline.carrying_checker`; not in the lift, where the straight-up motion is
+            (:func:`~lgp_binpick.motion.checkers.carrying_checker`; not in the lift, where the straight-up motion is
             fixed and the neighbours' hands are close); None: carried objects are not modelled.
         carry_from_image: each carried object's capsule is sized from the round's depth image instead
-            (:func:`~lgp_binpick.pipeline_perception.carried_extent`: the seen object's extent along the
+            (:func:`~lgp_binpick.perception.proposals.carried_extent`: the seen object's extent along the
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
         fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
             where the transfer starts (the objects lifted together, straight up from where they lay apart) is
-            shrunk about its TCP until it does not (:func:`~lgp_binpick.pipeline.fit_carried`): the real
+            shrunk about its TCP until it does not (:func:`~lgp_binpick.motion.checkers.fit_carried`): the real
             object does not touch that arm there, so the capsule is larger than its object.
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
-            planner's, half the limits); see :class:`~lgp_binpick.pipeline.LinearRoundPlanner`. With
+            planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
             :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
     """

@@ -1,21 +1,118 @@
-"""The MuJoCo execution world of the pipeline: settles the bin, executes round plans, reports fates.
+"""The worlds the loop executes its rounds in: the :class:`World` protocol and its two kinds.
 
-Wraps :mod:`lgp_binpick.sim` (scene, settling, executor, depth camera) behind the pipeline's ``World``
-interface; success is what the simulator saw (lifted, and released in the arm's drop zone).
+:class:`KinematicWorld` (no physics: a planned grasp of a present object counts as a pick, for fast
+task-level studies) and :class:`MujocoWorld` (:mod:`lgp_binpick.sim`: settles the bin, executes round plans,
+reports fates; success is what the simulator saw, lifted and released in the arm's drop zone).
+:func:`make_world` builds one by name; :func:`final_states` reads what became of each object at the end.
+MuJoCo is imported lazily, inside :class:`MujocoWorld`, so that the kinematic world runs without it.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
-from lgp_binpick.pipeline import Collision, ExecutionOutcome
+from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.loop.records import Collision, ExecutionOutcome
 from lgp_binpick.problem import Problem
 from lgp_binpick.types import RoundPlan
 
 log = logging.getLogger(__name__)
+
+class World(Protocol):
+    """Where rounds are executed: the simulator, or the kinematic stand-in."""
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        """Poses (4, 4) of the objects still in the bin, by object id."""
+
+    def depth_image(self) -> Any:
+        """The cell camera's :class:`~lgp_binpick.camera.DepthImage`."""
+
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may
+        return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Every object's place now, by object id: ``in_bin``, ``in_zone`` (resting in a drop zone) or
+        ``elsewhere``, and its position (3,) [m] (None where the world does not know it)."""
+
+
+class KinematicWorld:
+    """No physics: a planned grasp of an object still in the bin delivers it; nothing else moves.
+
+    Plans were collision-checked against the arms, table and bin by the planner, so the world reports no
+    collisions. Use it for fast task-level studies; success rates from it are upper bounds, not results.
+    """
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self._poses = {o.id: np.array(o.T_world_object) for o in problem.objects}
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        return dict(self._poses)
+
+    def depth_image(self):
+        return None
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Objects still in the bin at their poses; the delivered ones in a zone at no known position."""
+        return {o.id: ("in_bin", self._poses[o.id][:3, 3].copy()) if o.id in self._poses else ("in_zone", None)
+                for o in self.problem.objects}
+
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Deliver the planned grasps' objects; ``revise`` is not called (nothing moves that a second look
+        could see)."""
+        succ, picked = {}, []
+        for k in plan.arms:
+            oid = plan.action.grasps[k].object_id
+            ok = oid is not None and oid in self._poses
+            succ[k] = ok
+            if ok:
+                picked.append(oid)
+                del self._poses[oid]
+        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ))
+
+
+def _sim_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
+
+
+def make_world(problem: Problem, executor: str = "auto", seed: int = 0) -> tuple[World, str]:
+    """The execution world for ``problem`` and its name (``auto``: MuJoCo when available)."""
+    if executor == "auto":
+        executor = "mujoco" if _sim_available() else "kinematic"
+    if executor == "kinematic":
+        return KinematicWorld(problem), "kinematic"
+    if not _sim_available():
+        raise UnknownNameError("executor", "mujoco (lgp_binpick.sim is not installed)", ["kinematic"])
+    return MujocoWorld(problem, seed=seed), "mujoco"
+
+
+def final_states(world: World, ids: Sequence[int], picked: set[int]) -> tuple[dict[int, str], dict[int, tuple[float, float, float] | None]]:
+    """Each object's (``ids``) :data:`FINAL_STATES` entry and its position rounded to a millimetre [m].
+
+    ``picked`` are the objects whose pick the world confirmed; an object in a zone that was not picked was
+    ``carried`` there. A world without :meth:`World.object_fates` tells only which objects are in the bin:
+    the others are then ``picked`` or, not knowing where they are, ``elsewhere``.
+    """
+    if hasattr(world, "object_fates"):
+        fates = world.object_fates()
+    else:
+        poses = world.object_poses()
+        fates = {i: ("in_bin", poses[i][:3, 3]) if i in poses else ("elsewhere", None) for i in ids}
+    states, positions = {}, {}
+    for i, (where, p) in sorted(fates.items()):
+        if i in picked:
+            states[i] = "picked"
+        else:
+            states[i] = {"in_zone": "carried", "in_bin": "in_bin"}.get(where, "elsewhere")
+        positions[i] = None if p is None else tuple(round(float(v), 3) for v in p)
+    return states, positions
 
 
 class MujocoWorld:

@@ -1,20 +1,158 @@
 """The collision checkers of the loop's motion planning: margins between arms and walls, carried objects.
 
-:func:`check_margins` validates the safety margins (``MotionConfig.arm_margin``, ``wall_margin``).
+:func:`planning_checker` (every pair, a safety margin between different arms and between an arm and a bin
+wall), :func:`carrying_checker` (with a capsule per arm standing in for the object it carries,
+:data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it), :func:`arm_arm_checker` (the pairs of
+different arms only) and :func:`check_margins` (``MotionConfig.arm_margin``, ``wall_margin``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.workcell import Workcell
+
+
+def planning_checker(workcell: Workcell, arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
+    """A checker of every pair, exact for self pairs and an arm against the table, with a safety margin
+    ``arm_margin`` [m] between different arms (MuJoCo collides the links' convex hulls, a few millimetres
+    proud of the meshes that Coal checks) and ``wall_margin`` [m] between an arm and a bin or tray wall
+    (:attr:`PipelineConfig.motion.wall_margin`)."""
+    owner = [workcell.geometry_arm(g) for g in range(len(workcell.geom_model.geometryObjects))]
+    return _with_margins(CollisionChecker(workcell, margin=0.0), owner, arm_margin,
+                            _wall_ids(workcell), wall_margin)
+
+
+def _wall_ids(workcell: Workcell) -> frozenset[int]:
+    """The geometry ids of the bin's and the trays' walls (every environment geometry but the table)."""
+    return frozenset(g for name, g in workcell.env_geometry_ids.items() if name != "table")
+
+
+def _with_margins(chk: CollisionChecker, owner: Sequence[int | None], arm_margin: float,
+                     walls: frozenset[int] = frozenset(), wall_margin: float = 0.0) -> CollisionChecker:
+    """``chk`` with the security margin ``arm_margin`` [m] on every pair of geometries of two different arms
+    (``owner``: the arm of each geometry of its model, None for the environment) and ``wall_margin`` [m] on
+    every pair of an arm's geometry and one of ``walls`` (geometry ids), its broadphase rebuilt for the new
+    margins."""
+    check_margins(arm_margin, wall_margin)
+    for k, cp in enumerate(chk.geom_model.collisionPairs):
+        a1, a2 = owner[cp.first], owner[cp.second]
+        if a1 is not None and a2 is not None and a1 != a2:
+            chk.geom_data.collisionRequests[k].security_margin = float(arm_margin)
+        elif (cp.first in walls and a2 is not None) or (cp.second in walls and a1 is not None):  # walls: no arm's
+            chk.geom_data.collisionRequests[k].security_margin = float(wall_margin)
+    chk.rebuild_broadphase()
+    return chk
+
+
+#: name of the capsule standing in for the object an arm carries (after the arm's prefix, ``a0/``)
+CARRIED = "carried_object"
+
+def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
+                     arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
+    """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
+
+    The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
+    ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
+    an elongated object gripped across its width lies. It is checked against every geometry of the other
+    arms, with ``arm_margin`` [m]. Not against the table or the bin (the object leaves the bin floor during
+    the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
+    they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
+    arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
+    stand at the hand's largest opening. :func:`set_carried` resizes a capsule in place.
+    """
+    import coal
+    import pinocchio as pin
+
+    arms = sorted({int(a) for a in arms})
+    if not (np.isfinite(length) and np.isfinite(radius) and length > 0 and radius > 0):
+        raise InvalidInputError(f"the carried-object capsule needs length > 0 and radius > 0 [m], got {length}, {radius}")
+    saved = [workcell.gripper_opening(k) for k in range(workcell.n_arms)]
+    try:
+        workcell.open_grippers()
+        gm = workcell.geom_model.copy()
+    finally:
+        for k, o in enumerate(saved):
+            workcell.set_gripper(k, o)
+    n0 = len(gm.geometryObjects)
+    owner = [workcell.geometry_arm(g) for g in range(n0)]
+    for k in arms:
+        f = workcell.model.frames[workcell.arm(k).tcp_frame_id]
+        T = f.placement * pin.SE3(pin.utils.rpyToMatrix(0.0, np.pi / 2, 0.0), np.zeros(3))  # capsule z = TCP x
+        gm.addGeometryObject(pin.GeometryObject(f"{workcell.arm(k).name}/{CARRIED}", f.parentJoint, f.parentFrame, T,
+                                                coal.Capsule(float(radius), float(length))))
+        owner.append(k)
+    for i in range(n0, len(owner)):  # each capsule against the geometries of the other arms
+        for g in range(n0):
+            if owner[g] is not None and owner[g] != owner[i]:
+                gm.addCollisionPair(pin.CollisionPair(g, i))
+    return _with_margins(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
+                            _wall_ids(workcell), wall_margin)
+
+
+def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
+                radius: float) -> None:
+    """Resize the capsule of ``arm`` in a :func:`carrying_checker` in place: the segment from ``x_lo`` to
+    ``x_hi`` [m] along the TCP's x axis, of ``radius`` [m] (as :func:`~lgp_binpick.perception.proposals.
+    carried_extent` measures it). The checker's broadphase sees the change at its next query."""
+    import pinocchio as pin
+
+    if not (np.isfinite([x_lo, x_hi, radius]).all() and x_hi >= x_lo and radius > 0):
+        raise InvalidInputError(f"a carried capsule needs x_lo <= x_hi and radius > 0 [m], got {x_lo}, {x_hi}, {radius}")
+    name = f"{workcell.arm(arm).name}/{CARRIED}"
+    if not checker.geom_model.existGeometryName(name):
+        raise InvalidInputError(f"the checker has no carried capsule for arm {arm} (it was built for other arms)")
+    go = checker.geom_model.geometryObjects[checker.geom_model.getGeometryId(name)]
+    f = workcell.model.frames[workcell.arm(arm).tcp_frame_id]
+    go.placement = f.placement * pin.SE3(pin.utils.rpyToMatrix(0.0, np.pi / 2, 0.0), np.array([0.5 * (x_lo + x_hi), 0.0, 0.0]))
+    cap = go.geometry
+    cap.radius = float(radius)
+    cap.halfLength = max(1e-4, 0.5 * float(x_hi - x_lo))
+    cap.computeLocalAABB()
+
+
+def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, shapes: dict[int, tuple[float, float, float]],
+                shrink: float = 0.8, steps: int = 8) -> dict[int, tuple[float, float, float]]:
+    """Shrink, about each TCP, the carried capsules that collide at ``q`` until ``q`` is valid (``shapes``: arm
+    -> its capsule (x_lo, x_hi, radius) [m] as set now). ``q`` is where the objects were lifted together,
+    straight up from where they lay apart in the bin: the real objects do not touch the other hands there,
+    so a capsule that does is larger than its object. Each step scales the offending capsules by ``shrink``;
+    after ``steps`` they are left at the last size. Returns the sizes set."""
+    names = {k: f"{workcell.arm(k).name}/{CARRIED}" for k in shapes}
+    hits = checker.colliding_pairs(q, involving=list(names.values()))  # only the capsules' pairs
+    bad = [k for k in shapes if any(names[k] in pair for pair in hits)]
+    out = dict(shapes)
+    for i in range(1, steps + 1):
+        if not bad or checker.is_valid(q):
+            break
+        for k in bad:
+            lo, hi, r = shapes[k]
+            out[k] = (lo * shrink ** i, hi * shrink ** i, max(r * shrink ** i, 1e-4))
+            set_carried(checker, workcell, k, *out[k])
+    return out
+
+
+def arm_arm_checker(workcell: Workcell, margin: float = 0.01) -> CollisionChecker:
+    """A checker of the pairs between different arms only, with a safety ``margin`` [m].
+
+    MuJoCo collides the convex hulls of the link meshes, which stand a few millimetres proud of the meshes
+    Coal checks exactly; two arms that pass within the margin are treated as colliding.
+    """
+    chk = CollisionChecker(workcell, margin=margin)
+    for cp_k, cp in enumerate(workcell.geom_model.collisionPairs):
+        a1, a2 = workcell.geometry_arm(cp.first), workcell.geometry_arm(cp.second)
+        if a1 is None or a2 is None or a1 == a2:
+            chk.geom_data.deactivateCollisionPair(cp_k)
+    return chk
 
 
 def check_margins(arm_margin: float, wall_margin: float) -> None:
     """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless both safety margins are finite distances
-    >= 0 [m] (``MotionConfig``, :func:`~lgp_binpick.pipeline.planning_checker`, :func:`~lgp_binpick.pipeline.carrying_checker`)."""
+    >= 0 [m] (``MotionConfig``, :func:`~lgp_binpick.motion.checkers.planning_checker`, :func:`~lgp_binpick.motion.checkers.carrying_checker`)."""
     for name, m in (("arm_margin", arm_margin), ("wall_margin", wall_margin)):
         if not (np.isfinite(m) and m >= 0):
             raise InvalidInputError(f"{name} must be a finite distance >= 0 [m], got {m}")
-
-

@@ -1,7 +1,7 @@
 """The optimisation stage of the IMAPIP loop: sampled segments of a round refined by the CasADi optimiser.
 
 :class:`OptimisingRoundPlanner` (``MotionConfig(planner="optimised")``) wraps the result of
-:class:`~lgp_binpick.pipeline.LinearRoundPlanner` with a sampler (the ``sampling`` planner): every moving
+:class:`~lgp_binpick.motion.linear.LinearRoundPlanner` with a sampler (the ``sampling`` planner): every moving
 segment whose straight joint motion collided, i.e. the segments OMPL planned and TOPPRA timed, is handed to
 :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` as a one-phase skeleton (phase ``move``,
 per active arm ``JOINT_STATE`` at the segment's first configuration, ``where="start"``, and at its last,
@@ -45,7 +45,7 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanResult
+from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.types import Grasp, JointAction, JointPath, JointTrajectory, MotionSegment, RoundPlan
@@ -197,7 +197,7 @@ class OptimisingRoundPlanner:
 
     Args:
         workcell, checker: the cell and the pipeline's planning checker (the exact-mesh re-check).
-        linear: the wrapped planner (a :class:`~lgp_binpick.pipeline.LinearRoundPlanner` with a sampler).
+        linear: the wrapped planner (a :class:`~lgp_binpick.motion.linear.LinearRoundPlanner` with a sampler).
         config: settings of the stage.
     """
 

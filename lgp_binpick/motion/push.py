@@ -8,7 +8,7 @@ their friction on it drive the object along and off the wall. In the simulator a
 -x wall ends with its centre 5.5 cm farther from the wall, turned 4 degrees, after the default 14 cm push at
 25 degrees, and is picked in the next round; a screwdriver or an adjustable wrench turns a few degrees and
 stays by the wall (README). The next round's grasps find the object there (the segment grasps along the
-whole object, :func:`~lgp_binpick.pipeline_perception.segment_grasps`, or the oracle's).
+whole object, :func:`~lgp_binpick.perception.proposals.segment_grasps`, or the oracle's).
 
 In LGP terms this is a second action kind with its own skeleton: ``approach`` (planned, to above the
 start), ``descend`` (straight down to the push height), ``push`` (straight, slow, in the table plane),
@@ -43,7 +43,7 @@ class WallPush:
         height: TCP height during the push [m].
         yaw: closing direction of the fingers about the vertical [rad] (along the wall).
         wall: the bin wall the object lies against (``wall_xneg`` ...).
-        label: the depth-image region of the object (:func:`~lgp_binpick.pipeline_perception.object_segments`).
+        label: the depth-image region of the object (:func:`~lgp_binpick.perception.proposals.object_segments`).
     """
 
     start: tuple[float, float]
@@ -179,8 +179,8 @@ def plan_wall_push(planner, arm: int, push: WallPush, rng: np.random.Generator, 
     environment and the other arms at home); approach and retreat straight where free, else sampled.
     The push moves at ``push_speed`` times the limits."""
     from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
+    from lgp_binpick.motion.linear import min_jerk_segment, path_trajectory
     from lgp_binpick.motion.sampling import PlannerConfig
-    from lgp_binpick.pipeline import min_jerk_segment, path_trajectory
 
     w, chk = planner.workcell, planner.checker
     home = w.arm(arm).home

@@ -1,7 +1,7 @@
 """The round-optimising stage of the IMAPIP loop (``MotionConfig(planner="round")``).
 
 :class:`OptimisedRoundPlanner` plans every joint action with the ``sampling`` planner first
-(:class:`~lgp_binpick.pipeline.LinearRoundPlanner` with OMPL: straight joint segments between the IK
+(:class:`~lgp_binpick.motion.linear.LinearRoundPlanner` with OMPL: straight joint segments between the IK
 waypoints, checked on the exact meshes) and keeps that plan as the round's **fallback**. Its waypoints
 (start, pre-grasp, grasp, lift, drop, end) then go to the :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizer`,
 one time-optimal NLP for all active arms over the whole round (via-points passed at speed, stops only where a
@@ -44,6 +44,7 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult, RoundPlanStatus
 from lgp_binpick.motion.round_optimizer import (
     MOVING_PHASES,
     WAYPOINTS,
@@ -52,7 +53,6 @@ from lgp_binpick.motion.round_optimizer import (
     RoundOptimizeResult,
     RoundWaypoints,
 )
-from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanResult, RoundPlanStatus
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.types import JointAction, JointTrajectory, MotionSegment, RoundPlan
@@ -169,7 +169,7 @@ class OptimisedRoundPlanner:
             return self._fallback(base, "staggered", timings)
         # phases whose linear-plan motion is kept (retimed at the round's limits): the sampled ones, then each
         # phase in which an optimised round collided (its linear segment was checked collision-free)
-        from lgp_binpick.pipeline_optimise import is_straight
+        from lgp_binpick.motion.optimising_planner import is_straight
 
         keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
         wps = round_waypoints(plan)

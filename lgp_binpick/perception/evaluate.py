@@ -28,7 +28,7 @@ from lgp_binpick.errors import InvalidInputError, ProblemError
 from lgp_binpick.perception.dataset import DatasetConfig, RenderedBin, grasp_rects, settle_and_raycast
 from lgp_binpick.perception.detector import GraspDetector
 from lgp_binpick.perception.labels import rect_matches
-from lgp_binpick.perception.oracle import oracle_grasps
+from lgp_binpick.perception.oracle import ranked_oracle_grasps
 from lgp_binpick.problem import Problem, make_bin_problem
 from lgp_binpick.types import Grasp
 
@@ -155,7 +155,7 @@ def evaluate(
         if execute is not None and config.execute:
             top = res.grasps[0] if res.grasps else None
             row["exec"] = execute(rb.problem, top)
-            og = oracle_grasps(rb.problem, rb.depth, rb.owner, k=1, config=labels)
+            og = ranked_oracle_grasps(rb.problem, rb.depth, rb.owner, k=1, config=labels)
             row["oracle_exec"] = execute(rb.problem, og[0] if og else None)
         per_bin.append(row)
     ex = [b["exec"]["success"] for b in per_bin if "exec" in b]

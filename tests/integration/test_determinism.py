@@ -3,7 +3,7 @@
 The same short episode (MuJoCo executor, detector perception, two arms) runs in separate processes under
 conditions that change the machine but not the seed: one or two torch threads, a collision checker slowed
 down (every ``is_valid`` sleeps, so any decision taken on elapsed time would change), and a second CPU-heavy
-process running beside it. Their record fingerprints (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`:
+process running beside it. Their record fingerprints (:meth:`~lgp_binpick.loop.records.EpisodeRecord.fingerprint`:
 decisions and outcomes, no timings) must be identical.
 """
 
@@ -39,7 +39,7 @@ CHILD = textwrap.dedent(
         CollisionChecker.is_valid = is_valid
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.loop.config import PipelineConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
 
     cfg = PipelineConfig(max_rounds=3).with_overrides({"task.policy": "kinematic", "perception.grasps": "detector",

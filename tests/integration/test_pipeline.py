@@ -21,7 +21,8 @@ from lgp_binpick.loop.config import (
     SecondLookConfig,
     TaskConfig,
 )
-from lgp_binpick.pipeline import KinematicWorld, Pipeline, clear_bin
+from lgp_binpick.loop.pipeline import Pipeline, clear_bin
+from lgp_binpick.loop.world import KinematicWorld
 from lgp_binpick.problem_sizes import load_sized_problem
 from lgp_binpick.workcell import Workcell
 
@@ -128,7 +129,7 @@ def test_left_reasons_judge_a_flat_object_with_its_grasps_raised_as_the_loop_rai
     are ``missed`` (reachable: the loop just has not got to them)."""
     import math
 
-    from lgp_binpick.pipeline import visible
+    from lgp_binpick.perception.oracle import visible
     from lgp_binpick.task import reach
 
     pipe = Pipeline(load_sized_problem("centred", 1), PipelineConfig(perception=PerceptionConfig(grasps="oracle"), execution=ExecutionConfig(executor="kinematic")), seed=0)
@@ -170,7 +171,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     one end, in the simulator it ends more than 3 cm farther from the wall, and the next round picks it.
     The push is a round of the record (status ``pushed``), not a grasp attempt."""
     from lgp_binpick.commands.experiment import summarise
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.task.actions import ActionSpaceConfig
 
     p, _ = _knife_along_the_xneg_wall(0.011)
@@ -196,7 +197,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     assert (s["push_rounds"], s["rounds"], s["grasp_attempts"], s["success_rate"]) == (1, 2, 1, 1.0)
     with pytest.raises(InvalidInputError, match="max_pushes"):
         PipelineConfig(task=TaskConfig(max_pushes=-1))
-    from lgp_binpick.pipeline_push import wall_pushes
+    from lgp_binpick.motion.push import wall_pushes
 
     with pytest.raises(InvalidInputError, match=r"labels \(H, W\)"):
         wall_pushes(np.zeros((4, 5, 3)), np.zeros((4, 4), int), b, 0.0, 0.01)
@@ -211,7 +212,7 @@ def test_a_knife_4_cm_from_a_wall_is_picked_with_the_fingers_opened_narrower():
     principal-axis grasps of its region (the outer finger would come down on the wall). With
     ``narrow_openings`` it does at width + 1 or 2 cm, an arm reaches them (Coal, the fingers at that
     opening), and MuJoCo picks the knife in the first round; without, it is left ``unreachable``."""
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.task import reach
     from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
 
@@ -252,7 +253,7 @@ def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
     has no room, and the loop leaves it ``unreachable``. ``panda_dual_table`` is the same cell without walls
     (the paper's objects on a flat surface): no wall in the Coal model or in MuJoCo, and the same knife, at
     the same place, gets grasps there and is picked within three rounds (a first grasp may slip)."""
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
 
     records = {}
     for cell in ("panda_dual", "panda_dual_table"):
@@ -375,7 +376,7 @@ def test_an_interrupted_experiment_resumes_from_its_journal(tmp_path):
 
 @pytest.mark.skipif(not HAS_SIM, reason="lgp_binpick.sim (MuJoCo execution, issue 5) is not installed")
 def test_mujoco_clears_a_small_bin():
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
 
     p = load_sized_problem("centred", 1, n_objects=2)
     world = MujocoWorld(p)
@@ -419,8 +420,8 @@ def test_mujoco_clears_a_small_bin():
 def test_detector_grasps_drive_the_loop():
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.perception.detector import shipped_checkpoint
-    from lgp_binpick.pipeline_sim import MujocoWorld
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
@@ -431,7 +432,7 @@ def test_detector_grasps_drive_the_loop():
     r = pipe.step(0)
     assert r.grasps > 0 and r.perception_ms > 0
     # the transfer was checked with each carried capsule sized from this round's depth image
-    from lgp_binpick.pipeline import CARRIED
+    from lgp_binpick.motion.checkers import CARRIED
 
     assert r.status == "executed"
     chk, _ = pipe.planner.__self__._carrying_cache[tuple(sorted(r.arms))]
@@ -448,9 +449,9 @@ def test_off_floor_quality_halves_the_grasps_whose_pads_would_land_on_something(
     (``pads_on_floor``) halved; the bin has grasps of both kinds."""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.perception.detector import shipped_checkpoint
-    from lgp_binpick.pipeline_perception import pads_on_floor
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.perception.proposals import pads_on_floor
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
@@ -641,7 +642,8 @@ def test_example_06_custom_policy_runs():
 def test_round_segment_timings_respect_the_limits():
     import numpy as np
 
-    from lgp_binpick.pipeline import LinearRoundPlanner, min_jerk_segment, path_trajectory, planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner, min_jerk_segment, path_trajectory
     from lgp_binpick.workcell import Workcell
 
     w = Workcell.load("panda_dual")
@@ -939,8 +941,8 @@ def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_o
     read from the depth image within 3 mm of the analytic one, and a copy slid along the handle to within
     5 mm of the centre of mass keeps nearly all of it; MuJoCo picks the wrench with that copy in round 1.
     A negative or NaN length is refused."""
-    from lgp_binpick.pipeline_perception import lever_arm
-    from lgp_binpick.pipeline_sim import MujocoWorld
+    from lgp_binpick.loop.world import MujocoWorld
+    from lgp_binpick.perception.proposals import lever_arm
     from lgp_binpick.problem import ObjectInstance, Problem
 
     base = load_sized_problem("centred", 0, n_objects=1)

@@ -13,13 +13,10 @@ from lgp_binpick.loop.config import (
     PipelineConfig,
     TaskConfig,
 )
-from lgp_binpick.pipeline import (
-    LinearRoundPlanner,
-    Pipeline,
-    min_jerk_segment,
-    planning_checker,
-)
-from lgp_binpick.pipeline_optimise import (
+from lgp_binpick.loop.pipeline import Pipeline
+from lgp_binpick.motion.checkers import planning_checker
+from lgp_binpick.motion.linear import LinearRoundPlanner, min_jerk_segment
+from lgp_binpick.motion.optimising_planner import (
     OptimiseStageConfig,
     OptimisingRoundPlanner,
     is_straight,

@@ -1,4 +1,4 @@
-"""Grasp height from the hand model on a depth image (lgp_binpick.pipeline_perception.grasp_height).
+"""Grasp height from the hand model on a depth image (lgp_binpick.perception.proposals.grasp_height).
 
 The truth is the analytic geometry of boxes on the table: a box of height h lying free is grasped at h / 2,
 and a neighbour taller than the box under a finger pad makes the grasp unreachable.
@@ -11,7 +11,7 @@ from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.postprocess import GripperShape
-from lgp_binpick.pipeline_perception import grasp_height, tilt_to_surface
+from lgp_binpick.perception.proposals import grasp_height, tilt_to_surface
 from lgp_binpick.types import Grasp
 
 
@@ -167,7 +167,7 @@ def test_carried_extent_is_the_seen_object_in_the_tcp_frame(cell):
     runs along the bar (the TCP's x axis is world y) from its one end to the other, with the radius of
     the bar's seen top edge about the TCP; a neighbour beyond a gap is not part of it, one touching it at
     the same height is; a grasp pixel on the table gives none."""
-    from lgp_binpick.pipeline_perception import carried_extent
+    from lgp_binpick.perception.proposals import carried_extent
 
     bar = (0.433, 0.467, -0.05, 0.05, 0.034)
     g = Grasp((0.45, 0.02, 0.017), 0.0, 0.034)
@@ -185,7 +185,7 @@ def test_seen_width_is_the_object_under_the_closing_line(cell):
     """The width seen along the closing line is the bar's 34 mm (within a pixel, ~3 mm at 1 m), also from a
     grasp point 8 mm off its middle and for a bar lying on a wider, lower plate (a 20 mm step down is an
     outline); None on the table and on a plate wider than the hand opens."""
-    from lgp_binpick.pipeline_perception import seen_width
+    from lgp_binpick.perception.proposals import seen_width
 
     cam, shape = cell.camera, GripperShape()
     bar = (0.433, 0.467, -0.05, 0.05, 0.034)
@@ -201,7 +201,7 @@ def test_a_seen_width_takes_the_pads_off_the_object_itself(cell):
     """The network's 5 mm on the 34 mm bar opens the pads to 17.5 mm from the middle, onto the bar's own
     edge: the hand does not get down (grip -1, the grasp left at the seen top). Offered the seen width as
     well, grasp_height takes it and goes to the bar's mid-height, as for a free object."""
-    from lgp_binpick.pipeline_perception import seen_width
+    from lgp_binpick.perception.proposals import seen_width
 
     cam, shape = cell.camera, GripperShape()
     heights = _heights(cell, [(0.433, 0.467, -0.05, 0.05, 0.034)])
@@ -217,7 +217,7 @@ def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
     """Two bars side by side touch; 2 cm apart (the table between them) they do not; a thin plate lying over
     one end of a bar touches it, though a 10 mm step separates their regions."""
     from lgp_binpick.camera import project
-    from lgp_binpick.pipeline_perception import regions_touch, seen_region
+    from lgp_binpick.perception.proposals import regions_touch, seen_region
 
     a = (0.433, 0.467, -0.05, 0.05, 0.034)
     ga, gb = Grasp((0.442, 0.0, 0.03), 0.0, 0.03), Grasp((0.495, 0.0, 0.03), 0.0, 0.03)
@@ -235,7 +235,7 @@ def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
 def test_seen_region_stops_at_the_bin_floor_edge(cell):
     """A bar lying against a wall of its own height merges with the wall in the image; limited to the floor
     inside the wall, the region is the bar alone."""
-    from lgp_binpick.pipeline_perception import seen_region
+    from lgp_binpick.perception.proposals import seen_region
 
     cam = cell.camera
     P = _points(cell, _boxes([(0.433, 0.467, -0.05, 0.05, 0.036), (0.467, 0.477, -0.2, 0.2, 0.04)]))  # bar, wall at x > 0.467
@@ -251,7 +251,7 @@ def test_surface_change_sees_what_moved_under_a_grasp(cell):
     """Boxes before and after: the same scene changes nothing; a 20 mm bar that slid 2 cm under the grasp
     changes the surface by its height; a bar that moved 10 cm away beyond the 3 cm radius does not count,
     nor does one beyond it to begin with."""
-    from lgp_binpick.pipeline_perception import surface_change
+    from lgp_binpick.perception.proposals import surface_change
 
     bar = (0.44, 0.46, -0.05, 0.05, 0.02)
     before = _heights(cell, [bar])
@@ -272,7 +272,7 @@ def test_object_segments_tell_long_objects_from_neighbours(cell):
     long bar's end (a 10 mm step) is a third; two bars of one height side by side merge into one. Grasps on
     the long bar 10 cm apart are one object with the segments and two without them (the 4 cm clusters);
     18 cm apart, only with a merge radius over 18 cm; grasps on the two separate bars stay two either way."""
-    from lgp_binpick.pipeline_perception import object_segments, segment_of
+    from lgp_binpick.perception.proposals import object_segments, segment_of
     from lgp_binpick.task.actions import select_grasps
 
     long_bar, beside = (0.43, 0.45, -0.12, 0.12, 0.02), (0.47, 0.49, -0.05, 0.05, 0.02)
@@ -309,7 +309,7 @@ def test_object_segments_against_the_simulator(tmp_path):
     import itertools
 
     from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem import load_problem
     from lgp_binpick.sim.camera import RayCamera
     from lgp_binpick.task.actions import select_grasps
@@ -355,7 +355,7 @@ def test_segment_grasps_close_across_a_bar_and_skip_what_the_hand_cannot_span(ce
     both ends, as wide as the bar, at mid-height (the hand model's); a 12 x 10 cm plate beside it, wider
     across than the open hand, gets none."""
     from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+    from lgp_binpick.perception.proposals import object_segments, segment_grasps
 
     phi, c = np.radians(30.0), (0.45, 0.06)
     bar = _rotated_bar(*c, 0.20, 0.024, 0.034, phi)
@@ -389,9 +389,9 @@ def test_segment_grasps_along_a_bar_by_a_wall_reach_where_its_middle_does_not(ce
     """A 20 cm bar (24 mm wide, 34 mm high) lying at 10 degrees to the bin's -x wall, its near end 1 cm
     from it: an arm's fingers hit the wall (Coal, at the IK solution) at every grasp within 3 cm of the
     bar's middle, but some grasp toward its far end is reached by an arm without collision."""
+    from lgp_binpick.motion.checkers import planning_checker
     from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline import planning_checker
-    from lgp_binpick.pipeline_perception import object_segments, segment_grasps
+    from lgp_binpick.perception.proposals import object_segments, segment_grasps
     from lgp_binpick.task import reach
     from lgp_binpick.workcell import Workcell
 
@@ -423,7 +423,7 @@ def test_floor_between_tells_two_ends_of_one_bar_from_two_bars(cell):
     floor beside them, they do). A grasp point outside the image counts as floor between. A bad
     ``max_object_length`` is named."""
     from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.pipeline_perception import floor_between
+    from lgp_binpick.perception.proposals import floor_between
 
     def grasp(x, y, z=0.017):
         return Grasp((x, y, z), 0.0, 0.024)
@@ -455,7 +455,7 @@ def test_floor_between_tells_two_ends_of_one_bar_from_two_bars(cell):
 def test_segment_grasps_name_mismatched_inputs(cell):
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.postprocess import GripperShape
-    from lgp_binpick.pipeline_perception import segment_grasps
+    from lgp_binpick.perception.proposals import segment_grasps
 
     P = _points(cell, _boxes([(0.43, 0.45, -0.05, 0.05, 0.02)]))
     with pytest.raises(InvalidInputError, match=r"labels \(H, W\).*labels \(10, 10\)"):
@@ -474,7 +474,7 @@ def test_a_narrower_opening_takes_the_pads_off_a_low_neighbour_onto_the_floor(ce
     2 cm (pad 20-35 mm out, clear of the neighbour by 2.5 mm) the pads reach the floor: the bar's
     mid-height, 17 mm, grip 34 - (17 - 9.5) = 26.5 mm; width + 1 cm gives the same grip, so the wider of
     the two is kept. With no neighbour no narrower opening is taken (no more grip)."""
-    from lgp_binpick.pipeline_perception import pads_on_floor
+    from lgp_binpick.perception.proposals import pads_on_floor
     from lgp_binpick.task.actions import GRASP_OPEN_MARGIN, grasp_opening
     from lgp_binpick.workcell import Workcell
 
@@ -506,7 +506,7 @@ def test_segment_centroids_find_a_wrenchs_centre_of_mass_towards_its_head(cell):
     sampling), the wrench's 2.3 cm from the middle of its outline towards the head. The lever about a grasp
     across the handle is the distance along it to that centroid; a grasp closing along the handle has
     none. Mismatched inputs are refused."""
-    from lgp_binpick.pipeline_perception import lever_arm, object_segments, segment_centroids, segment_of
+    from lgp_binpick.perception.proposals import lever_arm, object_segments, segment_centroids, segment_of
 
     handle, head = (0.36, 0.51, -0.0125, 0.0125, 0.012), (0.51, 0.563, -0.029, 0.029, 0.014)
     bar = (0.40, 0.46, 0.08, 0.10, 0.03)

@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
+from lgp_binpick.loop.pipeline import Pipeline
+from lgp_binpick.motion.checkers import planning_checker
+from lgp_binpick.motion.linear import min_jerk_segment
 from lgp_binpick.motion.round_optimizer import MOVING_PHASES, WAYPOINTS, RoundOptimizerConfig
-from lgp_binpick.pipeline import Pipeline, min_jerk_segment, planning_checker
-from lgp_binpick.pipeline_round import (
+from lgp_binpick.motion.round_planner import (
     FALLBACK_REASONS,
     OptimisedRoundPlanner,
     RoundStageConfig,

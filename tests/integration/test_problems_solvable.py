@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lgp_binpick.pipeline import planning_checker
+from lgp_binpick.motion.checkers import planning_checker
 from lgp_binpick.problem import load_problem
 from lgp_binpick.sim.settle import settle
 from lgp_binpick.workcell import Workcell

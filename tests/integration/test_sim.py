@@ -137,7 +137,7 @@ def test_closing_check_rejects_grasps_whose_fingers_close_onto_a_bin_wall():
     reachability test passes every analytic grasp; closing, that finger meets the wall (in MuJoCo the pick
     fails with a finger-wall contact in the grasp phase). ``check_closing`` rejects them all, and keeps
     the same knife's grasps 6 cm from the wall."""
-    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
     from lgp_binpick.task import reach
     from lgp_binpick.task.actions import ActionSpaceConfig, grasp_opening
     from lgp_binpick.types import Grasp
@@ -288,7 +288,7 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     from dataclasses import replace
 
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
-    from lgp_binpick.pipeline_perception import pads_on_floor
+    from lgp_binpick.perception.proposals import pads_on_floor
     from lgp_binpick.sim.executor import ArmOutcome
 
     p = single_object_problem(dual.spec, "banana", dict(STANDINS), 0)
@@ -308,7 +308,7 @@ def test_the_simulator_says_what_a_grasp_closed_on_and_what_its_open_fingers_tou
     assert not floor.success and floor.failure == "closed_empty"
     assert floor.aimed_at is None and floor.closed_on == () and floor.touched_open == ()
     assert 0 in on_top.touched_open and (on_top.failure is None) == on_top.success
-    # the depth image's account of the same three descents (pipeline_perception.pads_on_floor)
+    # the depth image's account of the same three descents (perception.proposals.pads_on_floor)
     img = depth_image(Executor.from_problem(p).scene)
     heights = surface_points(img.depth, img.camera)[..., 2]
     shape = GripperShape(max_opening=dual.spec.gripper.max_opening)
@@ -713,7 +713,7 @@ def test_a_principal_axis_grasp_from_the_depth_image_lifts_each_standin(dual, ki
     import math
 
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
-    from lgp_binpick.pipeline_perception import lowest_tcp, object_segments, segment_grasps
+    from lgp_binpick.perception.proposals import lowest_tcp, object_segments, segment_grasps
 
     p = single_object_problem(dual.spec, kind, dict(STANDINS), 0)
     ex = Executor.from_problem(p)

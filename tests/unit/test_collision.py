@@ -232,7 +232,7 @@ def test_carried_object_capsules_collide_where_the_objects_would(dual, rng):
     are not checked against each other. The carrying checker is never more permissive than the planning
     checker (random states), and ``colliding_pairs(q, involving=...)`` gives the capsules' pairs of the
     exhaustive result."""
-    from lgp_binpick.pipeline import CARRIED, carrying_checker, planning_checker
+    from lgp_binpick.motion.checkers import CARRIED, carrying_checker, planning_checker
 
     plain = planning_checker(dual)
     carry = carrying_checker(dual, [0, 1], 0.22, 0.025)
@@ -264,7 +264,7 @@ def test_carried_capsule_resized_in_place(dual, rng):
     checker built at that size (random states), and on the hands 15 cm apart along arm 0's TCP x axis a
     capsule reaching forward to the other arm's finger collides, one reaching backwards does not."""
     from lgp_binpick.errors import InvalidInputError
-    from lgp_binpick.pipeline import carrying_checker, set_carried
+    from lgp_binpick.motion.checkers import carrying_checker, set_carried
 
     moved = carrying_checker(dual, [0, 1], 0.22, 0.025)
     for k in (0, 1):
@@ -294,7 +294,8 @@ def test_planners_of_one_cell_share_carrying_checkers_without_mixing_sizes(dual)
     capsules get the same checker. A planner that sizes its capsules per grasp gets its own, so after it
     shrank its capsules to nothing, the fixed 22 cm capsules still collide on the hands 15 cm apart (see
     above) and its own do not."""
-    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner
     from lgp_binpick.types import Grasp
 
     plain = planning_checker(dual)
@@ -312,7 +313,7 @@ def test_fit_carried_shrinks_only_the_capsules_that_collide_at_the_start(dual):
     """On the hands 15 cm apart (above), the 22 cm capsules reach into the other arm's finger: fit_carried
     shrinks them about the TCP until the state is valid. A checker built at the sizes it returns agrees
     (valid), the original size does not; 30 cm apart nothing collides and nothing is shrunk."""
-    from lgp_binpick.pipeline import carrying_checker, fit_carried, planning_checker
+    from lgp_binpick.motion.checkers import carrying_checker, fit_carried, planning_checker
 
     for gap, collides in ((0.15, True), (0.30, False)):
         q = _hands_apart(dual, gap)
@@ -414,7 +415,7 @@ def test_a_wall_margin_keeps_the_arms_a_millimetre_off_the_walls_not_off_the_tab
     margin: the table stays exact."""
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.loop.config import MotionConfig
-    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
 
     WALL_MARGIN = 0.001
     assert MotionConfig().wall_margin == 0.0

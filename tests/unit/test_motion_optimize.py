@@ -257,8 +257,8 @@ def test_timed_seed_is_sampled_at_uniform_times_per_phase(dual, opt):
 def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
     """One interval on a two-arm swap is the straight joint line, which collides (so do its repairs); with
     ``refine_factor`` 8 the program is solved again with 8 intervals and passes the exact-mesh check."""
+    from lgp_binpick.motion.optimising_planner import SEGMENT_PHASE, segment_skeleton
     from lgp_binpick.motion.scenarios import scenarios
-    from lgp_binpick.pipeline_optimise import SEGMENT_PHASE, segment_skeleton
 
     p = scenarios(dual, "swap", 1, seed=0)[0]
     assert not p.straight_valid

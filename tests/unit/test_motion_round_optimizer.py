@@ -15,7 +15,7 @@ from lgp_binpick.motion.round_optimizer import (
     RoundStatus,
     RoundWaypoints,
 )
-from lgp_binpick.pipeline_round import round_waypoints
+from lgp_binpick.motion.round_planner import round_waypoints
 from lgp_binpick.sim.simple_plan import simple_pick_round
 from lgp_binpick.types import Grasp, JointPath
 

@@ -22,7 +22,7 @@ from lgp_binpick.perception.dataset import (
     write_dataset,
 )
 from lgp_binpick.perception.labels import GraspRect, angle_difference, rasterise
-from lgp_binpick.perception.oracle import oracle_grasps
+from lgp_binpick.perception.oracle import ranked_oracle_grasps
 from lgp_binpick.problem import ObjectInstance, Problem
 
 
@@ -105,7 +105,7 @@ def test_hand_check_drops_grasps_whose_hand_lands_on_a_neighbour(cell, band, sto
     n_hand = len(grasp_rects(rb.problem, depth, rb.owner))
     assert n_free == n_pixel == 13  # the single-pixel finger test does not see the strip
     assert n_hand == (0 if stopped else 13)
-    assert len(oracle_grasps(rb.problem, depth, rb.owner)) == (0 if stopped else 1)
+    assert len(ranked_oracle_grasps(rb.problem, depth, rb.owner)) == (0 if stopped else 1)
 
 
 @pytest.mark.parametrize("k,flip", [(1, False), (2, True), (3, False), (0, True)])

@@ -241,7 +241,8 @@ def test_feasibility_rejects_joint_actions_whose_lift_segments_collide():
     segments collide; the full test rejects them, and the straight-line planner indeed fails on them at
     descend or lift, while no action the full test accepts fails there (same checker, a grid of hand-made
     grasps; the IK warm starts make the configurations depend on the whole grid, so it is kept whole)."""
-    from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanStatus, planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanStatus
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_dual")
@@ -281,8 +282,9 @@ def test_staggered_four_arm_actions_are_planned():
     whose schedule splits the arms into two waves; the planner realises the schedule: the second wave waits
     at home while the first descends, grasps and lifts, every gripper closes and opens once, and every
     straight step is collision-free on the full cell (dense check of the planned trajectory)."""
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner
     from lgp_binpick.motion.sampling import SamplingPlanner
-    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_quad")
@@ -370,7 +372,7 @@ def test_touching_grasps_stay_in_one_wave():
     """With ``ActionSpace.touching``, two grasps whose objects touch are never split over the two waves of a
     staggered schedule: taking a first-wave and a second-wave grasp of a found schedule as touching, the
     schedule found again keeps them in one wave, or there is none."""
-    from lgp_binpick.pipeline import planning_checker
+    from lgp_binpick.motion.checkers import planning_checker
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_quad")
@@ -422,8 +424,9 @@ def test_carry_speed_slows_only_the_segments_that_carry():
     (min-jerk in time or in arc length); a straight one's peak joint acceleration stays within
     ``carry_speed`` times the limits (half of them without; a sampled path's corners are passed at speed).
     A fraction outside (0, 1] is refused."""
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner
     from lgp_binpick.motion.sampling import SamplingPlanner
-    from lgp_binpick.pipeline import LinearRoundPlanner, planning_checker
     from lgp_binpick.task import ActionSpaceConfig
 
     w = Workcell.load("panda_quad")
