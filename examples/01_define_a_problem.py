@@ -19,7 +19,15 @@ import math
 
 import numpy as np
 
-from lgp_binpick import CellSpec, ObjectInstance, Problem, Workcell, make_bin_problem, reachable_arms
+from lgp_binpick import (
+    CellSpec,
+    CollisionChecker,
+    ObjectInstance,
+    Problem,
+    Workcell,
+    make_bin_problem,
+    reachable_arms,
+)
 from lgp_binpick.cell import ArmSpec, BinSpec, BoxSpec, CameraSpec, DropZone, GripperSpec
 from lgp_binpick.objects import STANDINS
 from lgp_binpick.transforms import rot_z
@@ -88,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cell = corridor_cell()
     workcell = Workcell(cell)  # Pinocchio + Coal models of both arms, the table and the bin
-    checker = workcell.collision_checker()
+    checker = CollisionChecker(workcell)
     print(f"{cell.name}: {workcell.n_arms} arms, {workcell.nq} DOF, {len(workcell.geom_model.collisionPairs)} collision pairs")
     assert checker.is_valid(workcell.q_home), "home must be collision-free"
 

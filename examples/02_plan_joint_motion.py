@@ -14,7 +14,14 @@ import argparse
 
 import numpy as np
 
-from lgp_binpick import PlannerConfig, SamplingPlanner, Workcell, choose_joint_grasp, make_bin_problem
+from lgp_binpick import (
+    CollisionChecker,
+    PlannerConfig,
+    SamplingPlanner,
+    Workcell,
+    choose_joint_grasp,
+    make_bin_problem,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     workcell = Workcell.load(args.cell)
-    checker = workcell.collision_checker()
+    checker = CollisionChecker(workcell)
     arms = tuple(range(workcell.n_arms))
     found = None
     for s in range(args.seed, args.seed + 20):  # the first bin with a joint grasp for every arm

@@ -16,7 +16,15 @@ import argparse
 from pathlib import Path
 
 import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL=egl on headless Linux before MuJoCo renders)
-from lgp_binpick import Executor, ExecutorConfig, RoundResult, Workcell, load_problem, settle
+from lgp_binpick import (
+    CollisionChecker,
+    Executor,
+    ExecutorConfig,
+    RoundResult,
+    Workcell,
+    load_problem,
+    settle,
+)
 from lgp_binpick.kinematics import grasp_configurations
 from lgp_binpick.sim.render import frame_strip, write_png, write_video
 from lgp_binpick.sim.simple_plan import SimplePlanConfig, choose_grasp, simple_pick_round
@@ -29,7 +37,7 @@ def main(
     problem = settle(load_problem("centred", seed=seed)).problem
     workcell = Workcell.load(problem.cell)
     executor = Executor.from_problem(problem, ExecutorConfig(frame_every=0.2 if video else None))
-    checker = workcell.collision_checker()
+    checker = CollisionChecker(workcell)
     grasps, widths = {}, {}
     for arm, side in ((0, -1.0), (1, 1.0)):  # arm 0 stands at y = -0.5, arm 1 at y = +0.5
         # on the arm's half of the bin, 5 cm clear of the walls, highest in the pile first

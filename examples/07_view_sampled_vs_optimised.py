@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from lgp_binpick import (
+    CollisionChecker,
     JointPath,
     JointTrajectory,
     MotionSegment,
@@ -50,7 +51,7 @@ def plan_scenario(seed: int) -> tuple[Workcell, object, dict[str, JointTrajector
     """The cell, the problem and the two timed motions of its first joint grasp."""
     workcell = Workcell.load("panda_dual")
     problem = load_problem("centred", seed=seed)
-    checker = workcell.collision_checker()
+    checker = CollisionChecker(workcell)
     chosen = choose_joint_grasp(workcell, problem.grasps(spacing=0.02), (0, 1), checker, np.random.default_rng(seed))
     if chosen is None:
         raise SystemExit(f"no joint grasp of both arms on centred seed {seed}")

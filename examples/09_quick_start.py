@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     # --- quick start (README.md shows the lines from here to the end marker) ---
     problem = lb.load_problem("centred", seed=0)  # panda_dual: two Pandas, ten objects in a walled bin
     cell = lb.Workcell.load(problem.cell)
-    checker = cell.collision_checker()
+    checker = lb.CollisionChecker(cell)
     arms = (0, 1)
     action, ik = lb.choose_joint_grasp(cell, problem.grasps(), arms, checker, np.random.default_rng(0))
     start = cell.q_home[cell.arm_indices(arms)]

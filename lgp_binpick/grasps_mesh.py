@@ -1,17 +1,35 @@
-"""Antipodal top-down grasps sampled on a mesh surface (for real YCB meshes).
+"""Grasp segments (:class:`GraspSegment`), and antipodal top-down grasps sampled on a mesh surface (for
+real YCB meshes).
 
 For a mesh lying in its source frame (z up), surface points are sampled; from each, a ray is cast along
 the inward normal's horizontal part; a hit whose normal opposes the first (within the friction cone) and
 whose distance is below the gripper opening gives a grasp at the midpoint, closing along the ray. Grasps
-are returned as degenerate :class:`~lgp_binpick.objects.GraspSegment` (a == b).
+are returned as degenerate :class:`GraspSegment` (a == b).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class GraspSegment:
+    """Analytic top-down antipodal grasps of one part: TCP positions on the segment a-b (object frame).
+
+    Attributes:
+        a, b: segment end points in the object frame [m] (at the height of the part's middle).
+        closing: closing direction of the fingers in the object frame (unit, normal to a-b).
+        width: object width between the finger pads at these grasps [m].
+    """
+
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    closing: tuple[float, float, float]
+    width: float
 
 
 def sample_antipodal_grasps(
@@ -35,8 +53,6 @@ def sample_antipodal_grasps(
         seed: random seed of the surface sampling.
     """
     import trimesh
-
-    from lgp_binpick.objects import GraspSegment
 
     mesh = trimesh.load(mesh_path, force="mesh")
     rng = np.random.default_rng(seed)

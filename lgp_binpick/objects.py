@@ -24,6 +24,7 @@ import coal
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError, ProblemError, UnknownNameError
+from lgp_binpick.grasps_mesh import GraspSegment
 from lgp_binpick.types import Grasp
 
 #: The paper's five YCB objects: published mass [kg] and principal extents (sorted, [m]) of the scans.
@@ -81,22 +82,6 @@ class Primitive:
         if self.kind == "capsule":
             return math.pi * s[0] ** 2 * s[1] + 4 / 3 * math.pi * s[0] ** 3
         return 4 / 3 * math.pi * s[0] ** 3
-
-
-@dataclass(frozen=True)
-class GraspSegment:
-    """Analytic top-down antipodal grasps of one part: TCP positions on the segment a-b (object frame).
-
-    Attributes:
-        a, b: segment end points in the object frame [m] (at the height of the part's middle).
-        closing: closing direction of the fingers in the object frame (unit, normal to a-b).
-        width: object width between the finger pads at these grasps [m].
-    """
-
-    a: tuple[float, float, float]
-    b: tuple[float, float, float]
-    closing: tuple[float, float, float]
-    width: float
 
 
 @dataclass(frozen=True)

@@ -370,13 +370,6 @@ class Workcell:
             cache[a.index] = np.array(self.model.frames[a.hand_frame_id].placement.rotation[:, 1])
         return cache[a.index]
 
-    # ------------------------------------------------------------------------------------- collisions
-    def collision_checker(self, **kwargs):
-        """A :class:`~lgp_binpick.collision.CollisionChecker` on this workcell."""
-        from lgp_binpick.collision import CollisionChecker
-
-        return CollisionChecker(self, **kwargs)
-
     def describe(self) -> dict:
         return {
             "cell": self.name,

@@ -12,6 +12,7 @@ grasp configurations mostly collide).
 import numpy as np
 
 from lgp_binpick.cell import CellSpec, load_cell
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import ProblemError
 from lgp_binpick.graspable import ungraspable
 from lgp_binpick.kinematics import reachable_arms
@@ -26,7 +27,7 @@ def _workcell(cell) -> tuple[Workcell, object]:
     spec = cell if isinstance(cell, CellSpec) else load_cell(cell)
     if spec not in _WORKCELLS:
         w = Workcell.load(spec)
-        _WORKCELLS[spec] = (w, w.collision_checker())
+        _WORKCELLS[spec] = (w, CollisionChecker(w))
     return _WORKCELLS[spec]
 
 

@@ -43,8 +43,14 @@ from pathlib import Path
 
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
+
 #: The planners of the table (OMPL names).
 PLANNERS = ("BITstar", "AORRTC", "RRTConnect", "PRMstar")
+
+#: the name of the prioritised planner (:mod:`lgp_binpick.motion.prioritized`) beside the sampling algorithms in
+#: ``bench planners --planners`` and ``bench motion``
+PRIORITIZED = "Prioritized"
 #: The optimiser's seed from the straight joint line.
 STRAIGHT = "straight"
 
@@ -254,7 +260,7 @@ def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, opt
         raise InvalidInputError("--scenarios >= 1, --time-limit > 0, --retime-grid >= 2, --clearance-samples >= 2")
     t0 = time.perf_counter()
     w = Workcell.load(cell)
-    checker = w.collision_checker()
+    checker = CollisionChecker(w)
     problems = scenarios(w, family, n, seed, checker)
     t_draw = time.perf_counter() - t0
     ocfg = optimizer_config or segment_optimizer_config()

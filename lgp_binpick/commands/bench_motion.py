@@ -402,7 +402,7 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
 
 
 def _all_planners() -> tuple[str, ...]:
-    from lgp_binpick.commands.bench_planners import PRIORITIZED
+    from lgp_binpick.commands.bench_family import PRIORITIZED
     from lgp_binpick.motion.sampling import ALGORITHMS
 
     return (*ALGORITHMS, PRIORITIZED)

@@ -35,9 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-log = logging.getLogger(__name__)
+from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.commands.bench_family import PRIORITIZED
 
-PRIORITIZED = "Prioritized"
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -154,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError("--scenarios and --max-checks must be >= 1 and --time-limit > 0")
     bit = BITstarConfig(**json.loads(args.bitstar))
     workcell = Workcell.load(args.cell)
-    checker = workcell.collision_checker()
+    checker = CollisionChecker(workcell)
     arms = tuple(range(workcell.n_arms))
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.commands.clear import episode_seed
 from lgp_binpick.commands.common import add_torch_arguments
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.loop.config import EXECUTORS, GRASP_SOURCES, PLANNERS
 from lgp_binpick.loop.records import MOVED
+from lgp_binpick.seeds import episode_seed
 
 log = logging.getLogger(__name__)
 

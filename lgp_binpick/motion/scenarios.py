@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.workcell import Workcell
 
@@ -236,7 +237,7 @@ def draw_scenario(workcell: Workcell, family: str, rng: np.random.Generator, che
     """
     if family not in _DRAW:
         raise UnknownNameError("scenario family", family, FAMILIES)
-    checker = workcell.collision_checker() if checker is None else checker
+    checker = CollisionChecker(workcell) if checker is None else checker
     g = _Geometry(workcell)
     draws = 0
     while draws < max_draws:
@@ -291,7 +292,7 @@ def scenarios(workcell: Workcell, family: str, n: int, seed: int = 0, checker=No
     problem does not depend on how many come before it)."""
     if n < 1:
         raise InvalidInputError(f"the number of scenarios must be >= 1, got {n}")
-    checker = workcell.collision_checker() if checker is None else checker
+    checker = CollisionChecker(workcell) if checker is None else checker
     return [draw_scenario(workcell, family, np.random.default_rng([int(seed), i]), checker, i) for i in range(n)]
 
 

@@ -16,12 +16,10 @@ import numpy as np
 
 from lgp_binpick.cell import CameraSpec
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.sim.camera import shade
 from lgp_binpick.sim.scene import Scene
 
 log = logging.getLogger(__name__)
-
-LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
-
 
 @dataclass(frozen=True)
 class View:
@@ -68,43 +66,6 @@ def default_view(scene: Scene, width: int = 480, height: int = 360) -> View:
     look = 0.6 * c + 0.4 * np.array([*bases[:, :2].mean(0), 0.25])
     span = float(np.ptp(bases[:, 1])) if len(bases) > 1 else 0.0
     return View(tuple(float(x) for x in look), 1.6 + 0.6 * span, 200.0, -35.0, 45.0, width, height)
-
-
-def _geom_colours(scene: Scene) -> np.ndarray:
-    m = scene.model
-    rgba = m.geom_rgba.copy()
-    for g in range(m.ngeom):  # geoms that take their colour from a material
-        if m.geom_matid[g] >= 0:
-            rgba[g] = m.mat_rgba[m.geom_matid[g]]
-    # robot links without colour: Franka white/grey
-    default = np.all(np.isclose(rgba, [0.5, 0.5, 0.5, 1.0]), axis=1)
-    rgba[default] = [0.85, 0.85, 0.88, 1.0]
-    return rgba[:, :3]
-
-
-def shade(scene: Scene, hits, camera: CameraSpec) -> np.ndarray:
-    """RGB image (H, W, 3) uint8 from ray hits: geom colour times ``0.35 + 0.65 max(0, n . l)``."""
-    colours = _geom_colours(scene)
-    h, w = hits.geom.shape
-    img = np.empty((h, w, 3))
-    img[:] = [0.93, 0.95, 0.98]
-    hit = hits.geom >= 0
-    lam = np.clip(hits.normal @ LIGHT_DIR, 0.0, 1.0)
-    col = colours[hits.geom[hit]]
-    table = scene.env_geoms.get("table", -2)
-    on_table = hits.geom[hit] == table
-    if on_table.any():  # drop zones are sites (not hit by rays): tint the table where they lie
-        from lgp_binpick.camera import backproject
-
-        v, u = np.nonzero(hit)
-        pts = backproject(camera, v[on_table], u[on_table], hits.depth[hit][on_table])
-        tints = ([0.2, 0.7, 0.3], [0.3, 0.4, 0.8])
-        for k, arm in enumerate(scene.cell.arms):
-            inside = np.array([arm.drop_zone.contains(p[:2]) for p in pts], bool)
-            idx = np.flatnonzero(on_table)[inside]
-            col[idx] = 0.5 * col[idx] + 0.5 * np.asarray(tints[k % 2])
-    img[hit] = col * (0.35 + 0.65 * lam[hit])[:, None]
-    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
 def _gl_image(scene: Scene, view: View) -> np.ndarray:

@@ -11,6 +11,7 @@ import pytest
 
 import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL before mujoco's renderer is used)
 from lgp_binpick.cell import load_cell
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
 from lgp_binpick.objects import STANDINS, load_object_set
 from lgp_binpick.problem import load_problem
@@ -497,7 +498,7 @@ def test_colliding_trajectory_is_reported(dual):
     q_goal[0], q_goal[7] = 1.3, -1.3  # joint 1: arm 0 (y = -0.5) and arm 1 (y = +0.5) turn to face each other
     q_goal[1], q_goal[8] = 0.6, 0.6
     q_goal[3], q_goal[10] = -1.2, -1.2
-    checker = dual.collision_checker()
+    checker = CollisionChecker(dual)
     assert not checker.is_valid(q_goal)
     sc = build_scene("panda_dual")
     ex = Executor(sc)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from lgp_binpick.cell import cell_names, load_cell, parse_cell
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import CellFileError, UnknownNameError
 from lgp_binpick.workcell import Workcell
 
@@ -56,7 +57,7 @@ def test_tray_walls_stand_around_the_drop_zones():
                    for b in w.values())
     wc = Workcell.load("panda_dual")
     assert extra <= set(wc.env_geometry_ids)
-    assert wc.collision_checker().is_valid(wc.q_home)
+    assert CollisionChecker(wc).is_valid(wc.q_home)
 
 
 def test_bin_floor_bounds_lie_on_the_walls_inner_faces():

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import (
     IKConfig,
@@ -123,7 +124,7 @@ def test_grasp_ik_is_top_down_and_uses_the_half_turn_symmetry(dual):
 
 def test_pregrasp_stands_back_along_the_approach_axis(dual):
     g = Grasp([0.42, 0.05, 0.02], yaw=0.3, width=0.03)
-    gc = grasp_configurations(dual, 1, g, dual.collision_checker())
+    gc = grasp_configurations(dual, 1, g, CollisionChecker(dual))
     assert gc.success and gc.reason == ""
     T_pre = dual.tcp_pose(dual.compose(gc.q_pregrasp, [1]), 1).homogeneous
     T_g = dual.tcp_pose(dual.compose(gc.q_grasp, [1]), 1).homogeneous
@@ -135,7 +136,7 @@ def test_pregrasp_stands_back_along_the_approach_axis(dual):
 
 
 def test_reachability(dual, quad):
-    c = dual.collision_checker()
+    c = CollisionChecker(dual)
     centre = Grasp([0.45, 0.0, 0.02], yaw=0.0, width=0.03)
     assert sorted(reachable_arms(dual, centre, c)) == [0, 1]
     # 1.2 m in front of the bases: over the table but beyond reach
@@ -149,4 +150,4 @@ def test_reachability(dual, quad):
     gcs = [grasp_configurations(dual, k, under, c) for k in (0, 1)]
     assert all(not gc.success and gc.reason.startswith("collision") for gc in gcs)
     # the bin centre of panda_quad is reachable by all four arms
-    assert sorted(reachable_arms(quad, Grasp([0.5, 0.0, 0.02], 0.7, 0.03), quad.collision_checker())) == [0, 1, 2, 3]
+    assert sorted(reachable_arms(quad, Grasp([0.5, 0.0, 0.02], 0.7, 0.03), CollisionChecker(quad))) == [0, 1, 2, 3]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.optimize import OptimizeConfig, OptimizeStatus, TrajectoryOptimizer
 from lgp_binpick.motion.spheres import fit_sphere_model
@@ -106,7 +107,6 @@ def test_constraint_jacobian_matches_finite_differences(dual, opt, rng):
 
 # -------------------------------------------------------------------------------------------- solve
 def test_optimised_motion_reaches_the_grasp_respects_bounds_and_is_collision_free(dual, opt):
-    from lgp_binpick.collision import CollisionChecker
 
     action = _action([0.40, -0.08, 0.04], [0.52, 0.08, 0.04])
     sk = Skeleton.from_action(action, dual).sub(PHASES)
@@ -270,7 +270,7 @@ def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
     assert r1.status == OptimizeStatus.COLLISION and "refined" not in r1.timings_ms
     r8 = TrajectoryOptimizer(dual, OptimizeConfig(**coarse, refine_factor=8)).solve(sk, seed=seed)
     assert r8.success and r8.timings_ms["refined"] == 1 and len(r8.path.q) == 9
-    checker = dual.collision_checker()
+    checker = CollisionChecker(dual)
     assert checker.path_valid(np.array([dual.compose(q, (0, 1)) for q in r8.path.q]), 0.01)
     with pytest.raises(InvalidInputError, match="refine_factor"):
         OptimizeConfig(refine_factor=0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.pick import MOTION_PHASES, PickConfig, PickPlanner, choose_joint_grasp
 from lgp_binpick.motion.sampling import PlannerConfig, PlanStatus
@@ -22,7 +23,7 @@ RES = 0.02
 @pytest.fixture(scope="module")
 def scene():
     w = Workcell.load("panda_dual")
-    checker = w.collision_checker()
+    checker = CollisionChecker(w)
     problem = make_bin_problem("t", w.spec, seed=3, n_objects=10, spread=0.12)
     found = choose_joint_grasp(w, problem.grasps(spacing=0.02), (0, 1), checker, np.random.default_rng(0))
     assert found is not None

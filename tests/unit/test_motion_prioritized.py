@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import CollisionError, InvalidInputError, JointLimitError
 from lgp_binpick.motion.pick import choose_joint_grasp
 from lgp_binpick.motion.prioritized import PrioritizedConfig, PrioritizedPlanner
@@ -20,7 +21,7 @@ from lgp_binpick.workcell import Workcell
 @pytest.fixture(scope="module")
 def dual():
     w = Workcell.load("panda_dual")
-    return w, w.collision_checker()
+    return w, CollisionChecker(w)
 
 
 def _crossing_query(w, checker, seed: int):
@@ -70,7 +71,7 @@ def test_prioritized_two_arms_never_collide(dual, seed):
 def test_prioritized_priority_order_three_arms_quad():
     """Three of the four arms go from home to the pre-grasps of a feasible joint grasp, arm a2 first."""
     w = Workcell.load("panda_quad")
-    checker = w.collision_checker()
+    checker = CollisionChecker(w)
     arms = (2, 0, 3)
     for seed in range(20):
         problem = make_bin_problem("t", w.spec, seed=seed, n_objects=10, spread=0.15)

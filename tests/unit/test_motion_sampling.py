@@ -25,7 +25,7 @@ RES = 0.02
 @pytest.fixture(scope="module")
 def dual():
     w = Workcell.load("panda_dual")
-    return w, w.collision_checker()
+    return w, CollisionChecker(w)
 
 
 def _hard_query(w, checker, arms, seed: int):
@@ -71,7 +71,7 @@ def test_paths_are_valid_and_reach_the_query(dual, algorithm):
 
 def test_two_arms_composite_with_third_fixed():
     w = Workcell.load("panda_quad")
-    checker = w.collision_checker()
+    checker = CollisionChecker(w)
     arms = (1, 0)  # any order of any subset
     start, goal = _hard_query(w, checker, arms, seed=2)
     rng = np.random.default_rng(5)
@@ -241,10 +241,11 @@ import hashlib, sys, time
 sys.path.insert(0, {tests!r})
 from test_motion_sampling import SlowChecker, _hard_query, _signature
 from lgp_binpick.motion.sampling import PlannerConfig, SamplingPlanner
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.workcell import Workcell
 w = Workcell.load("panda_dual")
-start, goal = _hard_query(w, w.collision_checker(), (0, 1), seed=6)
-checker = SlowChecker(w, {delay}) if {delay} else w.collision_checker()
+start, goal = _hard_query(w, CollisionChecker(w), (0, 1), seed=6)
+checker = SlowChecker(w, {delay}) if {delay} else CollisionChecker(w)
 r = SamplingPlanner(w, checker).plan(start, goal, (0, 1), config=PlannerConfig(algorithm="BITstar", seed=2, max_checks=4000))
 print(r.status.value, r.capped, hashlib.sha256(repr(_signature(r)).encode()).hexdigest())
 """

@@ -7,6 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.motion.scenarios import (
     FAMILIES,
@@ -24,7 +25,7 @@ def _straight_pairwise(checker, q0, q1) -> bool:
 
 @pytest.mark.parametrize("family", FAMILIES)
 def test_family_problems_have_valid_ends_and_an_honest_straight_verdict(dual, family):
-    checker = dual.collision_checker()
+    checker = CollisionChecker(dual)
     problems = scenarios(dual, family, 2, seed=5, checker=checker)
     for i, p in enumerate(problems):
         assert p.family == family and p.index == i and p.draws >= 1

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from lgp_binpick.cell import load_cell
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import ProblemError, UnknownNameError
 from lgp_binpick.objects import PAPER_KINDS, STANDINS
 from lgp_binpick.problem import ObjectInstance, Problem, load_problem, problem_names
@@ -115,7 +116,7 @@ def test_four_arm_objects_are_reachable_by_three_arms(quad):
 
     p = load_problem("four_arm", 0)
     assert p.cell.name == "panda_quad" and len(p.objects) == 4
-    c = quad.collision_checker()
+    c = CollisionChecker(quad)
     for o in p.objects:
         arms: set[int] = set()
         for g in p.spec(o).grasps(o.T_world_object, spacing=0.02):
@@ -230,7 +231,7 @@ def test_graspable_is_what_the_loop_proposes_and_reaches(dual, loop_arms):
     flat = alone("adjustable_wrench", _lying("adjustable_wrench", b.center, 0.3, cell))
     assert flat.objects[0].position[2] - cell.table_top < hand.pad_below_tcp
     o = flat.objects[0]  # the verdict of info before: each grasp at its own height, exact checker
-    assert not any(reachable_arms(dual, g, dual.collision_checker()) for g in flat.spec(o).grasps(o.T_world_object, 0.02))
+    assert not any(reachable_arms(dual, g, CollisionChecker(dual)) for g in flat.spec(o).grasps(o.T_world_object, 0.02))
     assert graspable_arms(flat) == {0: loop_arms(flat, dual)} == {0: (0, 1)}
 
     knife = STANDINS["knife"].grasp_segments[0]

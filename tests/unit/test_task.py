@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.task import (
     ActionSpace,
@@ -31,7 +32,7 @@ PAPER_AND_OURS = ["sequential", "split_space", "kinematic", "quality", "distance
 @pytest.fixture(scope="module")
 def cell():
     w = Workcell.load("panda_dual")
-    return w, w.collision_checker()
+    return w, CollisionChecker(w)
 
 
 def g(x, y, oid, quality=1.0, z=0.03, yaw=0.0):
@@ -220,7 +221,7 @@ def test_kinematic_search_finds_four_arm_actions():
     feasible (checked here on the full composite configuration), where they exist."""
 
     w = Workcell.load("panda_quad")
-    c = w.collision_checker()
+    c = CollisionChecker(w)
     grasps = _four_arm_grasps()
     from lgp_binpick.task import ActionSpaceConfig
 
