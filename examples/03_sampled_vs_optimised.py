@@ -31,7 +31,7 @@ from lgp_binpick import (
     Workcell,
     retime,
 )
-from lgp_binpick.commands.bench_motion import draw_scenario
+from lgp_binpick.commands.bench_motion import draw_crossing_action
 from lgp_binpick.motion.retime import trajectory_metrics
 
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     arms = (0, 1)
     rng = np.random.default_rng(args.seed)
     for _ in range(100):  # a scenario whose straight motion collides: the arms must avoid each other
-        q_start, action, gcs, crossing = draw_scenario(w, checker, rng, cross=0.8)
+        q_start, action, gcs, crossing = draw_crossing_action(w, checker, rng, cross=0.8)
         start = q_start[w.arm_indices(arms)]
         pre = np.concatenate([gcs[k].q_pregrasp for k in arms])
         grasp = np.concatenate([gcs[k].q_grasp for k in arms])

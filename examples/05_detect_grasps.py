@@ -34,8 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from lgp_binpick import GraspDetector, load_problem, make_bin_problem
-    from lgp_binpick.camera import DepthImage
     from lgp_binpick.commands.grasp_sim import render_bin_sim
+    from lgp_binpick.pinhole import DepthImage
 
     if args.test:
         problem = make_bin_problem("centred", "panda_dual", seed=args.seed, n_objects=4)

@@ -2,7 +2,7 @@
 
 Protocol. Each scenario is a two-phase pick motion of *all* arms of the cell together: ``approach``
 (start -> pre-grasp) and ``descend`` (pre-grasp -> grasp), stopping at the grasp. Start and grasps are
-drawn so that the arms cross or work close together (:func:`draw_scenario`): with probability ``--cross``
+drawn so that the arms cross or work close together (:func:`draw_crossing_action`): with probability ``--cross``
 every arm starts high over the other arm's half of the bin and grasps on its own half (the arms swap
 sides), otherwise they start at home and both grasp within 0.16 m of the bin centre. A scenario is kept
 when the start is collision-free, every arm reaches its grasp (pre-grasp and grasp IK), the pre-grasp and
@@ -87,7 +87,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def draw_scenario(workcell, checker, rng: np.random.Generator, cross: float, max_tries: int = 200):
+def draw_crossing_action(workcell, checker, rng: np.random.Generator, cross: float, max_tries: int = 200):
     """A start state and a joint action of all arms that make the arms work close together or cross.
 
     With probability ``cross`` every arm grasps on its own half of the bin, and one arm (drawn at random)
@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
     for i in tqdm(range(args.scenarios), desc="bench motion", unit="scenario"):
         while True:  # draw until the scenario fits the quota of hard / easy scenarios
             drawn += 1
-            sc = draw_scenario(w, checker, rng, args.cross)
+            sc = draw_crossing_action(w, checker, rng, args.cross)
             if sc is None:
                 continue
             q_start, action, gcs, crossing = sc

@@ -29,7 +29,7 @@ class World(Protocol):
         """Poses (4, 4) of the objects still in the bin, by object id."""
 
     def depth_image(self) -> Any:
-        """The cell camera's :class:`~lgp_binpick.camera.DepthImage`."""
+        """The cell camera's :class:`~lgp_binpick.pinhole.DepthImage`."""
 
     def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
         """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may

@@ -35,7 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.camera import project, ray_directions
 from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError
 from lgp_binpick.perception.labels import GraspRect
@@ -46,6 +45,7 @@ from lgp_binpick.perception.postprocess import (
     gripper_collision,
     surface_heights,
 )
+from lgp_binpick.pinhole import project, ray_directions
 from lgp_binpick.problem import Problem, make_bin_problem
 
 log = logging.getLogger(__name__)

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception import check_torch_settings
@@ -37,6 +36,7 @@ from lgp_binpick.perception.postprocess import (
     surface_heights,
     to_world,
 )
+from lgp_binpick.pinhole import DepthImage
 from lgp_binpick.types import Grasp
 
 log = logging.getLogger(__name__)

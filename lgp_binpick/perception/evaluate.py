@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lgp_binpick.camera import DepthImage
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError
 from lgp_binpick.perception.dataset import DatasetConfig, RenderedBin, grasp_rects, settle_and_raycast
 from lgp_binpick.perception.detector import GraspDetector
 from lgp_binpick.perception.labels import rect_matches
 from lgp_binpick.perception.oracle import ranked_oracle_grasps
+from lgp_binpick.pinhole import DepthImage
 from lgp_binpick.problem import Problem, make_bin_problem
 from lgp_binpick.types import Grasp
 

@@ -38,7 +38,7 @@ def ranked_oracle_grasps(
     """
     config = config or DatasetConfig()
     visible = {(r.object_id, round(r.row), round(r.col)) for r in grasp_rects(problem, depth, owner, config)}
-    from lgp_binpick.camera import project
+    from lgp_binpick.pinhole import project
 
     cam = problem.cell.camera
     best: dict[int, tuple[float, float, Grasp]] = {}

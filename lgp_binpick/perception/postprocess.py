@@ -30,10 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import CameraSpec, CellSpec
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.labels import GraspMaps, GraspRect
+from lgp_binpick.pinhole import backproject, project
 from lgp_binpick.types import Grasp
 
 log = logging.getLogger(__name__)

@@ -15,8 +15,8 @@ from dataclasses import replace
 import numpy as np
 from scipy import ndimage
 
-from lgp_binpick.camera import CameraSpec, project
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.pinhole import CameraSpec, project
 from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
 

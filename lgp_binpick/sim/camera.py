@@ -3,14 +3,14 @@
 Two ways to take a picture:
 
 - **ray casting** (default, GL-free: works on any headless machine): one ray per pixel from the optical
-  centre through the pixel centre (:func:`lgp_binpick.camera.ray_directions`), intersected with the scene
+  centre through the pixel centre (:func:`lgp_binpick.pinhole.ray_directions`), intersected with the scene
   by :func:`mujoco.mj_multiRay` (exact ray-primitive and ray-triangle tests, object visual meshes rather
   than their convex pieces). The depth of a pixel is the hit distance times the cosine between its ray and
   the optical axis (depth is the z coordinate in the OpenCV camera frame [m]); no hit gives NaN.
 - **OpenGL** (:class:`mujoco.Renderer`, ``MUJOCO_GL=egl`` by default): the same camera, rendered; gives RGB
   too. Falls back to ray casting where no GL context can be made.
 
-Pixel + depth -> world point: :func:`lgp_binpick.camera.backproject` (or :meth:`DepthImage.to_points`).
+Pixel + depth -> world point: :func:`lgp_binpick.pinhole.backproject` (or :meth:`DepthImage.to_points`).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from lgp_binpick.camera import DepthImage, ray_directions
 from lgp_binpick.cell import CameraSpec
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.pinhole import DepthImage, ray_directions
 from lgp_binpick.sim.scene import GROUP_MESH_VISUAL, GROUP_PARTS, GROUP_ROBOT_ENV, Scene
 
 log = logging.getLogger(__name__)
@@ -240,7 +240,7 @@ def shade(scene: Scene, hits, camera: CameraSpec) -> np.ndarray:
     table = scene.env_geoms.get("table", -2)
     on_table = hits.geom[hit] == table
     if on_table.any():  # drop zones are sites (not hit by rays): tint the table where they lie
-        from lgp_binpick.camera import backproject
+        from lgp_binpick.pinhole import backproject
 
         v, u = np.nonzero(hit)
         pts = backproject(camera, v[on_table], u[on_table], hits.depth[hit][on_table])

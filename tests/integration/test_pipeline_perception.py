@@ -7,11 +7,11 @@ and a neighbour taller than the box under a finger pad makes the grasp unreachab
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.postprocess import GripperShape
 from lgp_binpick.perception.proposals import grasp_height, tilt_to_surface
+from lgp_binpick.pinhole import backproject, project
 from lgp_binpick.types import Grasp
 
 
@@ -216,8 +216,8 @@ def test_a_seen_width_takes_the_pads_off_the_object_itself(cell):
 def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
     """Two bars side by side touch; 2 cm apart (the table between them) they do not; a thin plate lying over
     one end of a bar touches it, though a 10 mm step separates their regions."""
-    from lgp_binpick.camera import project
     from lgp_binpick.perception.proposals import regions_touch, seen_region
+    from lgp_binpick.pinhole import project
 
     a = (0.433, 0.467, -0.05, 0.05, 0.034)
     ga, gb = Grasp((0.442, 0.0, 0.03), 0.0, 0.03), Grasp((0.495, 0.0, 0.03), 0.0, 0.03)

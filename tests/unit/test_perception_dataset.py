@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.objects import STANDINS
 from lgp_binpick.perception.dataset import (
@@ -23,6 +22,7 @@ from lgp_binpick.perception.dataset import (
 )
 from lgp_binpick.perception.labels import GraspRect, angle_difference, rasterise
 from lgp_binpick.perception.oracle import ranked_oracle_grasps
+from lgp_binpick.pinhole import backproject, project
 from lgp_binpick.problem import ObjectInstance, Problem
 
 

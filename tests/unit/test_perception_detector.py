@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import torch
 
-from lgp_binpick.camera import DepthImage, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.detector import GraspDetector, shipped_checkpoint
 from lgp_binpick.perception.grconvnet import GRConvNet, GRConvNetConfig
 from lgp_binpick.perception.labels import GraspMaps, rasterise
+from lgp_binpick.pinhole import DepthImage, project
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -160,8 +160,8 @@ def test_prefer_top_ranks_near_best_grasps_by_height(cell):
 
 
 def test_gripper_check_ranks_reachable_grasps_first(cell):
-    from lgp_binpick.camera import backproject
     from lgp_binpick.perception.postprocess import GripperShape, gripper_collision, surface_heights
+    from lgp_binpick.pinhole import backproject
 
     cam = cell.camera
     crop = GraspDetector(_MapsNet(rasterise([], 96)), cell).crop
@@ -205,7 +205,7 @@ _BINS = (("panda_dual", 0, 10), ("panda_dual", 1, 10), ("panda_dual", 2, 4), ("p
 _DETECT = """
 import json, sys
 import numpy as np, torch
-from lgp_binpick.camera import DepthImage
+from lgp_binpick.pinhole import DepthImage
 from lgp_binpick.cell import load_cell
 from lgp_binpick.perception.detector import GraspDetector
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from lgp_binpick.camera import DepthImage, backproject, project
 from lgp_binpick.cell import load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.perception.labels import GraspRect, rasterise
@@ -22,6 +21,7 @@ from lgp_binpick.perception.postprocess import (
     peaks,
     to_world,
 )
+from lgp_binpick.pinhole import DepthImage, backproject, project
 from lgp_binpick.types import Grasp
 
 

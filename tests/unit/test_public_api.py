@@ -63,3 +63,34 @@ def test_no_two_public_classes_share_a_name():
                 where.setdefault(name, set()).add(m.name)
     twice = {name: sorted(mods) for name, mods in where.items() if len(mods) > 1}
     assert not twice, twice
+
+
+#: the command protocol: every ``lgp_binpick.commands`` module has a ``register(subparsers)`` and a ``run(args)``
+COMMAND_PROTOCOL = ("register", "run")
+
+
+def test_no_two_public_functions_share_a_name():
+    """One name per concept for verbs too: no two public functions of the library's modules are called the
+    same (two ``oracle_grasps`` with different arguments would be two meanings of one word), and no command
+    module's function takes a library function's name. The command modules (the CLI) share the names of
+    their protocol, :data:`COMMAND_PROTOCOL`, and may each have their own helpers (a ``plot`` per command)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    library: dict[str, set[str]] = {}
+    commands: dict[str, set[str]] = {}
+    for m in pkgutil.walk_packages(lgp_binpick.__path__, "lgp_binpick."):
+        if any(part.startswith("_") for part in m.name.split(".")[1:]):
+            continue
+        mod = importlib.import_module(m.name)
+        where = commands if m.name.startswith("lgp_binpick.commands.") else library
+        for name, obj in vars(mod).items():
+            if inspect.isfunction(obj) and obj.__module__ == m.name and not name.startswith("_"):
+                where.setdefault(name, set()).add(m.name)
+    twice = {name: sorted(mods) for name, mods in library.items() if len(mods) > 1}
+    assert not twice, twice
+    shadowed = {name: sorted(mods | library[name]) for name, mods in commands.items()
+                if name in library and name not in COMMAND_PROTOCOL}
+    assert not shadowed, shadowed
+    assert "oracle_grasps" in library and "register" in commands  # both kinds were read

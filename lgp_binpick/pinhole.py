@@ -1,5 +1,8 @@
 """Pinhole camera model of a cell's depth camera: projection and back-projection.
 
+The geometry only, shared by perception and simulation; the simulated camera that renders depth images of
+a MuJoCo scene is :mod:`lgp_binpick.sim.camera`.
+
 Frames: the OpenCV camera frame (x right, y down, z along the optical axis), posed in the world by
 ``CameraSpec.T_world_camera``. Pixels are (row, col) = (v, u) with (0, 0) the top-left pixel's centre.
 Depth is the z coordinate in the camera frame [m] (not the ray length).
