@@ -124,10 +124,12 @@ class RoundRecord:
             (``PipelineConfig.motion.sampling_time_limit``; 0 normally): a round with some may not reproduce.
     """
 
+    # the round and its joint action (task)
     index: int
     status: str
     arms: tuple[int, ...] = ()
     objects: tuple[int | None, ...] = ()
+    # what the simulator saw of each arm's grasp (execution)
     success: tuple[bool, ...] = ()
     lifted: tuple[bool, ...] = ()
     lost_phase: tuple[str | None, ...] = ()
@@ -135,14 +137,17 @@ class RoundRecord:
     closed_on: tuple[tuple[int, ...], ...] = ()
     touched_open: tuple[tuple[int, ...], ...] = ()
     failure: tuple[str | None, ...] = ()
+    # the grasps themselves (perception)
     openings: tuple[float, ...] = ()
     widths: tuple[float, ...] = ()
     qualities: tuple[float, ...] = ()
     poses: tuple[tuple[float, float, float, float, float], ...] = ()
+    # the outcome, and how the task level got there
     picked: tuple[int, ...] = ()
     fell_back: bool = False
     grasps: int = 0
     candidates: tuple[int, ...] = ()
+    # timings, outside the fingerprint
     task_ms: float = 0.0
     ik_ms: float = 0.0
     motion_ms: float = 0.0
@@ -150,10 +155,12 @@ class RoundRecord:
     perception_ms: float = 0.0
     cycle_cpu_ms: float = 0.0
     exec_s: float = 0.0
+    # execution and the motion level's attempts
     collisions: tuple[Collision, ...] = ()
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     in_bin: int = 0
     elsewhere: int = 0
+    # staggered rounds, the second look, fallbacks and caps
     delays: tuple[int, ...] = ()
     looked: bool = False
     revised: tuple[int, ...] = ()
