@@ -53,7 +53,7 @@ from lgp_binpick.task import (
     make_policy,
     reach,
 )
-from lgp_binpick.task.actions import grasp_opening
+from lgp_binpick.task.actions import Candidate, grasp_opening
 from lgp_binpick.task.policies import Policy
 from lgp_binpick.types import Grasp, JointAction, RoundPlan
 from lgp_binpick.workcell import Workcell
@@ -345,7 +345,6 @@ class Pipeline:
             return None
         from lgp_binpick.perception.postprocess import surface_points
         from lgp_binpick.perception.proposals import surface_change
-        from lgp_binpick.task.actions import Candidate
 
         start = min(d for d in plan.delays if d > 0)  # step t of the round is segment t
         image0 = self._round_image()
@@ -373,47 +372,8 @@ class Pipeline:
             # from it (the first wave's are memoised from the first image)
             self._image, self._points, self._labels = image, points, None
 
-            def key(g: Grasp, fallback: int) -> int:
-                # with segment_objects, the object a second-wave grasp is on is its segment of the new image
-                # (a range of its own: the first image's segments are other numbers)
-                seg = self._segment_of(g) if self.config.perception.segment_objects else None
-                return fallback if seg is None else LOOK_SEGMENT_KEY + seg
-
-            options: dict[int, list[Candidate]] = {}
-            for j, c in enumerate(moved):
-                near = sorted((float(np.linalg.norm(g.position[:2] - c.grasp.position[:2])), n, g) for n, g in enumerate(new))
-                opts = []
-                for dist, n, g in near:
-                    if dist > self.config.perception.second_look.radius or len(opts) == 3:
-                        break
-                    r = reach(self.workcell, self.checker, c.arm, g, self.config.task.action_space, self.cache)
-                    if r.success:
-                        opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, key(g, -1 - 1000 * j - n)))
-                options[c.arm] = opts
-            # per arm: the new options nearest first, then its first grasp (kept if no new one fits with the
-            # others); the arms that did not move keep theirs
-            per_arm: list[list[Candidate]] = [[] for _ in range(self.workcell.n_arms)]
-            for c, d in zip(choice, plan.delays, strict=True):
-                kept = replace(c, object_key=key(c.grasp, c.object_key)) if d > 0 else c
-                per_arm[c.arm] = options.get(c.arm, []) + [kept]
-            out = None
-            if any(options.values()):
-                sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.task.action_space)
-                sub.arm_checker, sub.cache = space.arm_checker, self.cache
-                tries = 0
-                for combo in itertools.product(*(per_arm[c.arm] for c in choice)):
-                    if all(a.grasp is b.grasp for a, b in zip(combo, choice, strict=True)) or tries == 3:
-                        break  # back at the first plan, or three re-plans failed
-                    if sub.schedule_feasible(combo, plan.delays):
-                        tries += 1
-                        r = self._linear.plan_rest(sub.action(combo), sub, plan.delays, start)
-                        log.debug("second look: re-planned rest %s (%s)", r.status, r.phase)
-                        if r.success:
-                            out = r.plan
-                            look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a.grasp is not b.grasp)
-                            look["plan"] = RoundPlan(out.action, plan.segments[:start] + out.segments, plan.timings_ms,
-                                                     delays=plan.delays)
-                            break
+            options = self._look_options(moved, new)
+            out = self._look_replan(plan, space, choice, options, start, look) if any(options.values()) else None
             look["revise_ms"] = (time.perf_counter() - t1) * 1e3
             look["revise_cpu_ms"] = (time.thread_time() - c1) * 1e3
             log.debug("second look at step %d: arms %s moved, %s options, revised %s", start, [c.arm for c in moved],
@@ -421,6 +381,57 @@ class Pipeline:
             return out
 
         return revise
+
+    def _look_key(self, g: Grasp, fallback: int) -> int:
+        """The object key of a grasp in the second look's re-planning: with ``segment_objects``, the grasp's
+        segment of the new image (a range of its own, from :data:`LOOK_SEGMENT_KEY`: the first image's segments
+        are other numbers), else ``fallback``."""
+        seg = self._segment_of(g) if self.config.perception.segment_objects else None
+        return fallback if seg is None else LOOK_SEGMENT_KEY + seg
+
+    def _look_options(self, moved: Sequence[Candidate], new: Sequence[Grasp]) -> dict[int, list[Candidate]]:
+        """Per arm of the ``moved`` second-wave candidates: up to three of the new image's detections ``new``
+        within ``second_look.radius`` [m] of its grasp in the table plane, nearest first, that the arm reaches."""
+        options: dict[int, list[Candidate]] = {}
+        for j, c in enumerate(moved):
+            near = sorted((float(np.linalg.norm(g.position[:2] - c.grasp.position[:2])), n, g) for n, g in enumerate(new))
+            opts = []
+            for dist, n, g in near:
+                if dist > self.config.perception.second_look.radius or len(opts) == 3:
+                    break
+                r = reach(self.workcell, self.checker, c.arm, g, self.config.task.action_space, self.cache)
+                if r.success:
+                    opts.append(Candidate(c.arm, g, r.q_pregrasp, r.q_grasp, self._look_key(g, -1 - 1000 * j - n)))
+            options[c.arm] = opts
+        return options
+
+    def _look_replan(self, plan: RoundPlan, space: ActionSpace, choice: Sequence[Candidate],
+                     options: dict[int, list[Candidate]], start: int, look: dict) -> RoundPlan | None:
+        """The rest of ``plan`` from segment ``start`` on, planned again with the second look's ``options``
+        (the first joint action whose schedule is feasible for the round's delays and whose rest plans, at most
+        three re-plans), or None (the plan is kept). Per arm the new options come nearest first, then its first
+        grasp (kept if no new one fits with the others); the arms that did not move keep theirs. ``look``
+        receives ``revised`` (the arms whose grasp was replaced) and ``plan`` (the round as executed)."""
+        per_arm: list[list[Candidate]] = [[] for _ in range(self.workcell.n_arms)]
+        for c, d in zip(choice, plan.delays, strict=True):
+            kept = replace(c, object_key=self._look_key(c.grasp, c.object_key)) if d > 0 else c
+            per_arm[c.arm] = options.get(c.arm, []) + [kept]
+        sub = ActionSpace(self.workcell, self.checker, per_arm, self.config.task.action_space)
+        sub.arm_checker, sub.cache = space.arm_checker, self.cache
+        tries = 0
+        for combo in itertools.product(*(per_arm[c.arm] for c in choice)):
+            if all(a.grasp is b.grasp for a, b in zip(combo, choice, strict=True)) or tries == 3:
+                break  # back at the first plan, or three re-plans failed
+            if sub.schedule_feasible(combo, plan.delays):
+                tries += 1
+                r = self._linear.plan_rest(sub.action(combo), sub, plan.delays, start)
+                log.debug("second look: re-planned rest %s (%s)", r.status, r.phase)
+                if r.success:
+                    look["revised"] = tuple(a.arm for a, b in zip(combo, choice, strict=True) if a.grasp is not b.grasp)
+                    look["plan"] = RoundPlan(r.plan.action, plan.segments[:start] + r.plan.segments, plan.timings_ms,
+                                             delays=plan.delays)
+                    return r.plan
+        return None
 
     def _choose(self, grasps: Sequence[Grasp], index: int, by_segment: bool = False) -> tuple[ActionSpace, Selection]:
         """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks).
