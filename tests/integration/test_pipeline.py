@@ -867,7 +867,7 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
-    with pytest.raises(InvalidInputError, match="look_radius"):
+    with pytest.raises(InvalidInputError, match="second_look.radius"):
         PipelineConfig(perception=PerceptionConfig(second_look=SecondLookConfig(radius=0.0)))
     def one_round(b: int, look: bool):
         cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=look)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
