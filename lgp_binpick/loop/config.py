@@ -434,63 +434,11 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
     """``value`` as a value of type ``tp`` (a string parsed, a list made a tuple), or InvalidInputError."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(tp)
-        if type(None) in args and (value is None or (isinstance(value, str) and value.strip().lower() == "none")):
-            return None
-        rest = [a for a in args if a is not type(None)]
-        if len(rest) == 1:
-            return _coerce(value, rest[0], path)
-        for a in rest:
-            try:
-                return _coerce(value, a, path)
-            except InvalidInputError:
-                continue
-        raise _bad(path, tp, value)
+        return _coerce_union(value, tp, path)
     if origin is tuple:
-        args = typing.get_args(tp)
-        if isinstance(value, str):
-            items = [v for v in (s.strip() for s in value.strip().strip("()[]").split(",")) if v]
-        elif isinstance(value, tuple | list):
-            items = list(value)
-        else:
-            raise _bad(path, tp, value)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], path) for v in items)
-        if len(items) != len(args):
-            raise InvalidInputError(f"{path}: {value!r} is not a valid {_type_name(tp)} ({len(args)} values)")
-        return tuple(_coerce(v, a, path) for v, a in zip(items, args, strict=True))
-    if tp is bool:
-        if isinstance(value, bool | np.bool_):
-            return bool(value)
-        if isinstance(value, str) and value.strip().lower() in _TRUE + _FALSE:
-            return value.strip().lower() in _TRUE
-        raise InvalidInputError(f"{path}: {value!r} is not a flag (true/false)")
-    if tp is int:
-        if isinstance(value, bool):
-            raise _bad(path, tp, value)
-        if isinstance(value, int | np.integer):
-            return int(value)
-        if isinstance(value, str):
-            try:
-                return int(value.strip().replace("_", ""))
-            except ValueError:
-                pass
-        raise InvalidInputError(f"{path}: {value!r} is not an integer")
-    if tp is float:
-        if isinstance(value, bool):
-            raise _bad(path, tp, value)
-        if isinstance(value, int | float | np.integer | np.floating):
-            return float(value)
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                pass
-        raise InvalidInputError(f"{path}: {value!r} is not a number")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise InvalidInputError(f"{path}: {value!r} is not a name (a string)")
+        return _coerce_tuple(value, tp, path)
+    if tp in _SCALARS:
+        return _SCALARS[tp](value, path)
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
@@ -498,6 +446,78 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
             return _from_data(tp, value, path + ".")
         raise InvalidInputError(f"{path}: {value!r} is not a {tp.__name__} (nor a dict of its fields)")
     raise InvalidInputError(f"{path}: fields of type {_type_name(tp)} cannot be set from data")
+
+
+def _coerce_union(value: Any, tp: Any, path: str) -> Any:
+    """An optional field (``X | None``: ``none`` is None) or a union, its members tried in order."""
+    args = typing.get_args(tp)
+    if type(None) in args and (value is None or (isinstance(value, str) and value.strip().lower() == "none")):
+        return None
+    rest = [a for a in args if a is not type(None)]
+    if len(rest) == 1:
+        return _coerce(value, rest[0], path)
+    for a in rest:
+        try:
+            return _coerce(value, a, path)
+        except InvalidInputError:
+            continue
+    raise _bad(path, tp, value)
+
+
+def _coerce_tuple(value: Any, tp: Any, path: str) -> tuple:
+    """A tuple field from a tuple, a list or comma-separated text; ``tuple[X, ...]`` of any length."""
+    args = typing.get_args(tp)
+    if isinstance(value, str):
+        items = [v for v in (s.strip() for s in value.strip().strip("()[]").split(",")) if v]
+    elif isinstance(value, tuple | list):
+        items = list(value)
+    else:
+        raise _bad(path, tp, value)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_coerce(v, args[0], path) for v in items)
+    if len(items) != len(args):
+        raise InvalidInputError(f"{path}: {value!r} is not a valid {_type_name(tp)} ({len(args)} values)")
+    return tuple(_coerce(v, a, path) for v, a in zip(items, args, strict=True))
+
+
+def _coerce_bool(value: Any, path: str) -> bool:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, str) and value.strip().lower() in _TRUE + _FALSE:
+        return value.strip().lower() in _TRUE
+    raise InvalidInputError(f"{path}: {value!r} is not a flag (true/false)")
+
+
+def _coerce_int(value: Any, path: str) -> int:
+    if isinstance(value, int | np.integer) and not isinstance(value, bool):
+        return int(value)
+    if isinstance(value, str):
+        try:
+            return int(value.strip().replace("_", ""))
+        except ValueError:
+            pass
+    raise InvalidInputError(f"{path}: {value!r} is not an integer")
+
+
+def _coerce_float(value: Any, path: str) -> float:
+    if isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    raise InvalidInputError(f"{path}: {value!r} is not a number")
+
+
+def _coerce_str(value: Any, path: str) -> str:
+    if isinstance(value, str):
+        return value
+    raise InvalidInputError(f"{path}: {value!r} is not a name (a string)")
+
+
+#: the parser of each scalar field type
+_SCALARS = {bool: _coerce_bool, int: _coerce_int, float: _coerce_float, str: _coerce_str}
 
 
 def _construct(cls: type, kwargs: dict[str, Any], prefix: str) -> Any:
