@@ -12,7 +12,7 @@ on ``--reference-samples`` seeded random states, the kind of operation most of a
 median over rounds) is then a measure of the code that another machine can reproduce; ``cycle_ratio`` is
 each policy's median cycle over the first policy's, in the same run.
 
-Each episode is the experiment's (:func:`~lgp_binpick.commands.experiment.run_episode`, seeds
+Each episode is the experiment's (:func:`~lgp_binpick.experiments.runner.run_episode`, seeds
 ``bin * 1000 + trial``): perception, the round's task and motion planning, its MuJoCo execution (a second
 look re-plans during it; that time is part of the cycle). Execution and perception are not timed.
 
@@ -94,8 +94,9 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
         InvalidInputError: no policy, a policy named twice, or fewer than one bin, trial or reference sample.
         UnknownNameError: an unknown policy, variant, problem or cell (lists the valid ones).
     """
-    from lgp_binpick.commands.experiment import episode_spec, run_episode, variant_arm
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
+    from lgp_binpick.experiments.registry import variant_arm
+    from lgp_binpick.experiments.runner import episode_spec, run_episode
     from lgp_binpick.task import policy_names
 
     policies = list(policies)

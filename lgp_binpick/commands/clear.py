@@ -35,8 +35,8 @@ def load_episode_problem(args: argparse.Namespace, seed: int):
 
 def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
     """The episode's settings; ``policy`` may name variants as the experiments do (``quality/stagger/look``,
-    :data:`~lgp_binpick.commands.experiment.VARIANTS`)."""
-    from lgp_binpick.commands.experiment import variant_fields
+    :data:`~lgp_binpick.experiments.registry.VARIANTS`)."""
+    from lgp_binpick.experiments.registry import variant_fields
     from lgp_binpick.task import ActionSpaceConfig
 
     base, action_space, pipeline = variant_fields(policy)

@@ -8,7 +8,8 @@ import json
 import pytest
 
 from lgp_binpick.cli import main
-from lgp_binpick.commands.experiment import episode_spec, run_episode, variant_arm
+from lgp_binpick.experiments.registry import variant_arm
+from lgp_binpick.experiments.runner import episode_spec, run_episode
 
 
 def _run(capsys, *argv):

@@ -161,7 +161,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     without wall pushes the loop has nothing to do; with them (``wall_push``) one arm pushes the knife by
     one end, in the simulator it ends more than 3 cm farther from the wall, and the next round picks it.
     The push is a round of the record (status ``pushed``), not a grasp attempt."""
-    from lgp_binpick.commands.experiment import summarise
+    from lgp_binpick.experiments.stats import summarise
     from lgp_binpick.pipeline_sim import MujocoWorld
     from lgp_binpick.task.actions import ActionSpaceConfig
 
@@ -267,7 +267,7 @@ def test_a_knife_where_the_wall_leaves_no_room_is_picked_on_the_flat_table():
 
 
 def test_failed_picks_split_the_losses_after_the_lift_by_phase():
-    from lgp_binpick.commands.experiment import _failed_picks
+    from lgp_binpick.experiments.stats import failed_picks
 
     rounds = [
         {"success": [True, False], "lifted": [True, True], "lost_phase": [None, "transfer"]},
@@ -275,7 +275,7 @@ def test_failed_picks_split_the_losses_after_the_lift_by_phase():
         {"success": [False], "lifted": [True], "lost_phase": ["lift"]},
         {"success": [False], "lifted": [True]},  # a record from before lost_phase: not split
     ]
-    f = _failed_picks(rounds)
+    f = failed_picks(rounds)
     assert (f["not_lifted"], f["lost_after_lift"], f["unknown"]) == (1, 4, 0)
     assert f["lost_in_phase"] == {"lift": 1, "released": 1, "transfer": 1}
     assert "diagnosed" not in f  # no record carries the simulator's grasp diagnosis
@@ -286,7 +286,7 @@ def test_failed_picks_split_the_losses_after_the_lift_by_phase():
         {"success": [False], "lifted": [True], "lost_phase": ["lift"], "failure": ["lost_after_lift"], "aimed_at": [5],
          "touched_open": [[5]]},
     ]
-    f = _failed_picks(rounds)
+    f = failed_picks(rounds)
     assert f["not_lifted_as"] == {"closed_empty": 1, "closed_several": 0, "closed_other": 0, "slipped": 1}
     assert (f["diagnosed"], f["aimed_at_no_object"], f["touched_before_closing"]) == (3, 1, 2)
 
@@ -320,7 +320,7 @@ def test_clear_command_json_contract():
 
 def test_ray_gives_the_same_records_as_the_process_pool():
     pytest.importorskip("ray")
-    from lgp_binpick.commands.experiment import episode_specs, run_episodes
+    from lgp_binpick.experiments.runner import episode_specs, run_episodes
 
     args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
                               cell=None, objects=None)
@@ -341,7 +341,7 @@ def test_an_interrupted_experiment_resumes_from_its_journal(tmp_path):
     """Every finished episode goes to the journal at once; a run over the same specs takes the journal's
     records (their wall times, which a re-run would not repeat, show it) and runs only the rest, giving the
     records of an uninterrupted run. A torn last line (a run killed while writing) is skipped."""
-    from lgp_binpick.commands.experiment import episode_specs, read_journal, run_episodes
+    from lgp_binpick.experiments.runner import episode_specs, read_journal, run_episodes
 
     args = argparse.Namespace(n_objects=2, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
                               cell=None, objects=None)
@@ -392,7 +392,7 @@ def test_mujoco_clears_a_small_bin():
         for ok, oid, aim, closed, why in zip(r.success, r.objects, r.aimed_at, r.closed_on, r.failure, strict=True):
             assert aim == oid and (why is None) == ok
             assert not ok or oid in closed
-    from lgp_binpick.commands.experiment import summarise
+    from lgp_binpick.experiments.stats import summarise
 
     s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
     assert (s["in_zones"], s["bins_emptied"], s["bins_cleared"]) == (c["picked"], 1.0, 1.0)
@@ -472,9 +472,9 @@ def test_failed_radius_keeps_the_next_round_off_a_failed_grasp():
     episode in MuJoCo, no round after a failed grasp proposes one within 2 cm of it."""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
-    from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
@@ -528,8 +528,8 @@ def test_segment_fallback_acts_only_where_the_detector_left_the_round_idle():
     idle."""
     if not HAS_SIM:
         pytest.skip("lgp_binpick.sim is not installed")
-    from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
@@ -577,8 +577,8 @@ def test_floor_between_keeps_two_arms_off_one_object():
         pytest.skip("lgp_binpick.sim is not installed")
     import mujoco
 
-    from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
@@ -678,7 +678,7 @@ def test_clear_saves_a_motion_file_that_replays_the_executed_plans(tmp_path):
 
 def test_four_arm_stats_count_the_papers_measure():
     """The four-arm table's measures on hand-made episode records (counted by hand)."""
-    from lgp_binpick.commands.experiment import four_arm_stats
+    from lgp_binpick.experiments.stats import four_arm_stats
 
     def ep(success, waves, bin_):
         stages = {"ik": 1.0} | ({"waves": float(waves)} if waves > 1 else {})
@@ -701,7 +701,7 @@ def test_four_arm_stats_count_the_papers_measure():
 def test_four_arm_experiment_writes_the_contract(tmp_path):
     """One bin of the four-arm experiment (kinematic world, oracle grasps): results.json keeps the output
     contract and the table reports the paper's measure; with staggering allowed all four arms act."""
-    from lgp_binpick.commands.experiment import experiment
+    from lgp_binpick.experiments.runner import experiment
 
     args = argparse.Namespace(n_objects=None, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=None,
                               cell=None, objects=None)
@@ -732,7 +732,7 @@ def _episode(bin_, picked, rounds, key="p", exec_s=None):
 def test_bootstrap_interval_of_the_picking_rate_gain():
     """A policy that picks 1.5x the baseline's rate in every bin has the gain 0.5 in every resample; with
     bins that differ the interval holds the point estimate, and a seed fixes it."""
-    from lgp_binpick.commands.experiment import bootstrap_rate_ci
+    from lgp_binpick.experiments.stats import bootstrap_rate_ci
 
     base = [_episode(b, 6 + b, 10 + b) for b in range(6)]
     same = [_episode(b, 1.5 * (6 + b), 10 + b) for b in range(6)]
@@ -750,8 +750,8 @@ def test_bootstrap_interval_of_the_picking_rate_gain():
 def test_bootstrap_interval_of_the_throughput_counts_execution_time():
     """Per execution time: a policy with 1.5x the picks per round whose rounds last 1.5x as long has the
     same throughput as the baseline (gain 0 in every resample), while its picks-per-round gain is 0.5."""
-    from lgp_binpick.commands.experiment import bootstrap_rate_ci
     from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.experiments.stats import bootstrap_rate_ci
 
     base = [_episode(b, 6 + b, 10 + b) for b in range(5)]  # 10 s per round
     slow = [_episode(b, 1.5 * (6 + b), 10 + b, exec_s=[15.0] * (10 + b)) for b in range(5)]
@@ -764,8 +764,8 @@ def test_bootstrap_interval_of_the_throughput_counts_execution_time():
 
 
 def test_experiment_policies_option_checks_its_names():
-    from lgp_binpick.commands.experiment import experiment_arms
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
+    from lgp_binpick.experiments.registry import experiment_arms
 
     arms = experiment_arms("four-arm", ["quality", "sequential"])
     assert [(a.policy, a.problem, a.max_rounds) for a in arms] == [("quality", "four_arm", 1), ("sequential", "four_arm", 1)]
@@ -789,8 +789,8 @@ def test_experiment_policies_option_checks_its_names():
 def test_experiment_resummarised_from_its_episodes(tmp_path):
     """`--from-episodes` rebuilds results.json from an earlier run's records without running them again,
     and says which file is missing in a folder that is not such a run."""
-    from lgp_binpick.commands.experiment import experiment, resummarise
     from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.experiments.runner import experiment, resummarise
 
     args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=3,
                               cell=None, objects=None, policies=["kinematic", "sequential"])
@@ -810,7 +810,8 @@ def test_experiment_resummarised_from_its_episodes(tmp_path):
 def test_experiment_compares_each_variant_with_the_same_variant_of_sequential(tmp_path):
     """An arm ``policy/variant`` is compared with ``sequential/variant`` when that ran (like for like), and
     with plain ``sequential`` otherwise; the results name the arm each was compared with."""
-    from lgp_binpick.commands.experiment import baseline_key, experiment
+    from lgp_binpick.experiments.runner import experiment
+    from lgp_binpick.experiments.stats import baseline_key
 
     assert baseline_key("kinematic/avoid", "sequential", {"sequential", "sequential/avoid"}) == "sequential/avoid"
     assert baseline_key("kinematic/stagger", "sequential", {"sequential", "sequential/avoid"}) == "sequential"
@@ -854,9 +855,9 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
     object it is aimed at and lift it, and the other three picks succeed. The executed plan joins the first
     wave's segments with the re-planned rest; the settings are validated. (The bin is the first of a short
     list that shows the case: bin 27, arm 2, until the fp32 detector became the default; bin 22 since.)"""
-    from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
     from lgp_binpick.task import ActionSpaceConfig
 
     if not shipped_checkpoint().is_file():
@@ -904,8 +905,8 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
     OMPL queries searching at 0.05 rad (``sampling_resolution``, ``/coarse``). A resolution that is not a
     positive step is refused."""
     from lgp_binpick.collision import CollisionChecker
-    from lgp_binpick.commands.experiment import episode_seed
     from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
     from lgp_binpick.task import ActionSpaceConfig
 
     if not shipped_checkpoint().is_file():

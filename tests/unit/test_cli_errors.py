@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from lgp_binpick.cli import main
-from lgp_binpick.commands.experiment import JOURNAL, OUTPUTS
+from lgp_binpick.experiments.runner import JOURNAL, OUTPUTS
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -25,15 +25,15 @@ def test_a_results_file_becomes_a_row_with_its_size(tmp_path):
     (tmp_path / "centred" / "results.json").write_text(json.dumps(_centred(3, 1)))
     results = report.load_results(tmp_path)
     assert list(results) == ["centred"]
-    table = report.table(results)
+    table = report.results_table(results)
     assert "| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 % [+50, +71] | ≈ +28 % | " \
            "3 × 1 (paper 10 × 10) |" in table
     (tmp_path / "centred" / "results.json").write_text(json.dumps(_centred(10, 10)))
-    assert "| 10 × 10 |" in report.table(report.load_results(tmp_path))  # full size: no note
+    assert "| 10 × 10 |" in report.results_table(report.load_results(tmp_path))  # full size: no note
 
 
 def test_no_files_give_an_empty_table_and_a_foreign_file_is_refused(tmp_path):
-    assert "(no result files)" in report.table(report.load_results(tmp_path))
+    assert "(no result files)" in report.results_table(report.load_results(tmp_path))
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "results.json").write_text(json.dumps({"rows": []}))
     with pytest.raises(InvalidInputError, match="not the results.json"):

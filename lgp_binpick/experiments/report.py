@@ -1,0 +1,430 @@
+"""Reporting: an experiment's plots and ``table.md``, and the results page generated from the committed
+result files (``lgp-binpick report``: ``docs/results.md`` and the README's results block).
+
+Every ``DIR/*/results.json`` written by ``lgp-binpick experiment NAME ... --out DIR/NAME`` becomes rows of
+one table (ours beside the paper's, the run's size beside each), with the deviations from the paper
+explained (:func:`page`, :func:`readme_block`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.experiments.registry import PAPER
+from lgp_binpick.experiments.stats import picks_curve, summarise
+
+# ------------------------------------------------------------------------------------------ one experiment's outputs
+
+
+def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
+    """The plots of experiment ``name`` under ``out`` (``picks.png``: mean successful picks over grasp
+    rounds with 95 % bands; ``robot_usage.png``: rounds with one and with more robots; ``cycle_ms.png`` for
+    ``four-arm``: the planning times beside the paper's mean); returns the files' names.
+
+    Args:
+        name: the experiment.
+        by_key: its episode records by arm (:func:`~lgp_binpick.experiments.stats.by_key`).
+        out: the output folder.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    if name in ("centred", "excentred", "policies", "robot-usage"):
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        R = max((e["rounds"] for eps in by_key.values() for e in eps), default=1)
+        for key, eps in by_key.items():
+            c = picks_curve(eps, R)
+            m = c.mean(0)
+            h = 1.96 * c.std(0, ddof=1) / np.sqrt(len(c)) if len(c) > 1 else np.zeros_like(m)
+            x = np.arange(R + 1)
+            ax.plot(x, m, label=key)
+            ax.fill_between(x, m - h, m + h, alpha=0.25)
+        ax.set_xlabel("grasp round")
+        ax.set_ylabel("successful picks (mean, 95% CI)")
+        ax.set_title(f"{name}")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / "picks.png", dpi=120)
+        plt.close(fig)
+        files.append("picks.png")
+    if name in ("robot-usage", "centred", "excentred", "policies"):
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        keys = list(by_key)
+        one = [summarise(by_key[k], 1)["robot_usage"].get("1", 0.0) * 100 for k in keys]
+        ax.bar(np.arange(len(keys)), one, label="one robot")
+        ax.bar(np.arange(len(keys)), [100 - v for v in one], bottom=one, label="two or more robots")
+        ax.set_xticks(np.arange(len(keys)), keys, rotation=20, fontsize=7)
+        ax.set_ylabel("share of rounds [%]")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "robot_usage.png", dpi=120)
+        plt.close(fig)
+        files.append("robot_usage.png")
+    if name == "four-arm":
+        fig, ax = plt.subplots(figsize=(4.5, 3.2))
+        for key, eps in by_key.items():
+            cyc = [r["cycle_ms"] for e in eps for r in e["rounds_detail"]]
+            ax.hist(cyc, bins=20, alpha=0.6, label=key)
+        ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
+        ax.set_xlabel("task + motion planning [ms]")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "cycle_ms.png", dpi=120)
+        plt.close(fig)
+        files.append("cycle_ms.png")
+    return files
+
+
+def _gain(s: dict, key: str, with_ci: bool) -> str:
+    """``+12.3 % [+5, +20]``: the relative gain ``s[key]`` and its interval ``s[key + '_ci95']``; ``-`` if absent."""
+    if key not in s:
+        return "-"
+    out = f"{s[key] * 100:+.1f} %"
+    ci = s.get(f"{key}_ci95")
+    if with_ci and ci and all(v == v for v in ci):
+        out += f" [{ci[0] * 100:+.0f}, {ci[1] * 100:+.0f}]"
+    return out
+
+
+def _share(v) -> str:
+    return "-" if v is None or v != v else f"{v * 100:.0f} %"
+
+
+def experiment_table(name: str, results: dict, meta: dict) -> str:
+    """The ``table.md`` of experiment ``name``: every arm's row beside the paper's number (Markdown).
+
+    Args:
+        name: the experiment.
+        results: its results.json content (``policies``: each arm's summary).
+        meta: its settings (bins, trials, objects, grasps, planner, executor).
+    """
+    pol = results["policies"]
+    lines = [f"# experiment `{name}`", "",
+             f"{meta['bins']} bins x {meta['trials']} trials, {meta['n_objects'] or 'default'} objects per bin, "
+             f"grasps {meta['grasps']}, planner {meta['planner']}, executor {meta['executor']}.", ""]
+    if name in ("centred", "excentred", "policies", "robot-usage"):
+        ref = "split_space" if name == "excentred" and "sequential" not in pol else "sequential"
+        lines += ["Grasp rounds are counted until the episode ends (bin empty, or no grasp left for "
+                  "`max_idle_rounds` rounds); `picked` says how much of the bins that cleared.", "",
+                  f"Brackets: 95 % bootstrap interval over bins (paired with the {ref} run).", "",
+                  f"| policy | picked / objects | grasp rounds (per trial, all bins) | picks / round | vs {ref} | picks / min of execution | vs {ref} | success rate | 1 robot | 2 robots | collisions | cycle ms (median, wall) | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for k, s in pol.items():
+            u = s["robot_usage"]
+            against = s.get(f"vs_{ref}_key", ref)  # the arm this one was compared with
+            vs, vs_t = (_gain(s, f"{what}_vs_{ref}", k != against) for what in ("picking_rate", "throughput"))
+            if against not in (ref, k):  # compared with a variant of the reference
+                vs += f" (vs {against})"
+            paper = ""
+            if name == "policies" and k in PAPER["policies"]:
+                paper = f"{PAPER['policies'][k]} rounds / 100 objects"
+            if name == "robot-usage" and k in PAPER["robot-usage"]:
+                paper = "1 robot {:.1f} %, 2 robots {:.1f} %".format(*PAPER["robot-usage"][k])
+            if name in ("centred", "excentred") and k != "sequential":
+                paper = PAPER[name] if k == "kinematic" else ""
+            lines.append(f"| {k} | {s['picked']} / {s['objects']} | {s['rounds_to_clear']:.1f} | {s['picks_per_round']:.2f} | {vs} | "
+                         f"{s.get('picks_per_exec_min', float('nan')):.2f} | {vs_t} | {s['success_rate'] * 100:.1f} % | "
+                         f"{u.get('1', 0) * 100:.1f} % | {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} % | {s['collisions']} | "
+                         f"{s['cycle_ms_median']:.1f} | {paper} |")
+        reasons = ("no_top_grasp", "covered", "failed", "unreachable", "missed")
+        lines += ["", "Where the objects that were not picked went: failed grasps by what the simulator saw, objects "
+                  "outside bin and zones, objects left in the bin by reason (`left_reasons`).", "",
+                  "| policy | grasps | failed: not lifted | failed: lost after the lift | of those, left the fingers in | knocked out | "
+                  + " | ".join(f"left: {r}" for r in reasons) + " | in a drop zone | bins picked clear | bins emptied | bins all in the zones |",
+                  "|---" * (10 + len(reasons)) + "|"]
+        for k, s in pol.items():
+            f = s.get("failed_picks", {})
+            where = ", ".join(f"{ph} {n}" for ph, n in f.get("lost_in_phase", {}).items()) or "-"
+            lines.append(f"| {k} | {s.get('grasp_attempts', '-')} | {f.get('not_lifted', '-')} | {f.get('lost_after_lift', '-')} | "
+                         f"{where} | {s.get('knocked_out', '-')} | " + " | ".join(str(s["left_in_bin"].get(r, "-")) for r in reasons)
+                         + f" | {s.get('in_zones', '-')} | {_share(s.get('bins_cleared'))} | {_share(s.get('bins_emptied'))} | "
+                         f"{_share(s.get('bins_to_zones'))} |")
+        diag = {k: s["failed_picks"] for k, s in pol.items() if "diagnosed" in s.get("failed_picks", {})}
+        if diag:
+            lines += ["", "The grasps that never lifted their object, by what lay between both fingers once the gripper "
+                      "closed (`failed_picks.not_lifted_as`), and all failed grasps by their aim and descent.", "",
+                      "| policy | not lifted | closed on nothing | on several objects | on another than aimed at | "
+                      "slipped off the one aimed at | failed grasps aimed at no object | failed grasps whose open "
+                      "fingers touched an object |", "|---" * 8 + "|"]
+            for k, f in diag.items():
+                a = f["not_lifted_as"]
+                lines.append(f"| {k} | {f['not_lifted']} | {a['closed_empty']} | {a['closed_several']} | {a['closed_other']} | "
+                             f"{a['slipped']} | {f['aimed_at_no_object']} / {f['diagnosed']} | {f['touched_before_closing']} / {f['diagnosed']} |")
+    if name == "four-arm":
+        p = PAPER["four-arm"]
+        keys = list(pol)
+        lines += ["| four arms, one round | " + " | ".join(keys) + " | paper |", "|---" * (len(keys) + 2) + "|"]
+        pct = lambda v: "—" if v != v else f"{v * 100:.1f} %"  # noqa: E731  (nan: no such round)
+        rows = [("rounds in which all four arms act", lambda s: pct(s["all_arms_share"]), "100 % (all)"),
+                ("grasp success in those rounds (the paper's measure)", lambda s: pct(s["all_arms_success_rate"]), f"{p['success_rate'] * 100:.1f} %"),
+                ("its 95 % interval (bootstrap over bins)", lambda s: " – ".join(pct(v) for v in s.get("all_arms_success_ci95", (np.nan, np.nan))), ""),
+                ("of those rounds, staggered (two waves)", lambda s: pct(s["staggered_share"]), "0 % (simultaneous)"),
+                ("share of the 4 objects picked in the round", lambda s: pct(s["one_round_pick_share"]), ""),
+                ("grasp success of the arms used (all rounds)", lambda s: pct(s["robot_success_rate"]), ""),
+                ("rounds using 2 / 3 / 4 arms", lambda s: " / ".join(f"{s['arm_usage'].get(str(k), 0) * 100:.0f}" for k in (2, 3, 4)) + " %", "0 / 0 / 100 %"),
+                ("arms used (mean)", lambda s: f"{s['arms_used_mean']:.2f}", "4"),
+                ("task planning [ms] mean / median", lambda s: f"{s['task_ms_mean']:.1f} / {s['task_ms_median']:.1f}", f"{p['task_ms']} (mean)"),
+                ("motion planning [ms] mean / median", lambda s: f"{s['motion_ms_mean']:.1f} / {s['motion_ms_median']:.1f}", f"{p['motion_ms']} (mean)"),
+                ("task + motion [ms] mean / median", lambda s: f"{s['cycle_ms_mean']:.1f} / {s['cycle_ms_median']:.1f}", f"{p['cycle_ms']} (mean)"),
+                ("task + motion, CPU time [ms] median", lambda s: f"{s['cycle_cpu_ms_median']:.1f}", "")]
+        for label, f, paper in rows:
+            lines.append(f"| {label} | " + " | ".join(f(pol[k]) for k in keys) + f" | {paper} |")
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------ the results page
+
+#: the folder of result files
+RESULTS_DIR = Path("docs/results")
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+COMMAND = "lgp-binpick report --write docs/results.md --readme README.md"
+#: the order of the experiments in the table (others follow by name)
+ORDER = ("centred", "excentred", "policies", "four-arm", "robot-usage")
+#: the paper's size of every experiment: bins x trials (Sec. V-A)
+PAPER_SIZE = (10, 10)
+
+
+def load_results(folder: Path = RESULTS_DIR) -> dict[str, dict]:
+    """Experiment name -> the content of its ``results.json``, for every ``folder/*/results.json``.
+
+    Raises:
+        InvalidInputError: a file that is not an experiment's results (no ``meta.experiment``).
+    """
+    out = {}
+    for path in sorted(Path(folder).glob("*/results.json")):
+        data = json.loads(path.read_text())
+        name = data.get("meta", {}).get("experiment")
+        if not name or "policies" not in data:
+            raise InvalidInputError(f"{path} is not the results.json of `lgp-binpick experiment`")
+        out[name] = data
+    return dict(sorted(out.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
+
+
+def _pct(v: float | None, signed: bool = False) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    return f"{v * 100:+.1f} %" if signed else f"{v * 100:.1f} %"
+
+
+def _ci(ci: Sequence[float] | None, signed: bool = False) -> str:
+    if not ci or any(c is None or (isinstance(c, float) and math.isnan(c)) for c in ci):
+        return ""
+    lo, hi = ci
+    return f" [{lo * 100:+.0f}, {hi * 100:+.0f}]" if signed else f" [{lo * 100:.1f}, {hi * 100:.1f}]"
+
+
+def size(data: dict) -> str:
+    """The run's size as the table states it: bins x trials, and the paper's where it differs."""
+    m = data["meta"]
+    b, t = int(m["bins"]), int(m["trials"])
+    pb, pt = PAPER_SIZE
+    text = f"{b} × {t}"
+    return text if (b, t) == (pb, pt) else f"{text} (paper {pb} × {pt})"
+
+
+def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
+    """The table rows of one experiment.
+
+    Args:
+        name: the experiment (``centred``, ``excentred``, ``policies``, ``four-arm``, ``robot-usage``).
+        data: its ``results.json``.
+
+    Returns:
+        (measure, ours, paper) per row; none for an experiment the paper has no number for.
+    """
+    pol, out = data["policies"], []
+    if name == "centred":
+        for k in ("kinematic", "split_space"):
+            if k in pol and "picking_rate_vs_sequential" in pol[k]:
+                s = pol[k]
+                out.append((f"two arms, centred: picks per grasp round over sequential ({k})",
+                            _pct(s["picking_rate_vs_sequential"], True) + _ci(s.get("picking_rate_vs_sequential_ci95"), True),
+                            "≈ +28 %"))
+    elif name == "excentred":
+        s = pol.get("kinematic", {})
+        if "picking_rate_vs_split_space" in s:
+            out.append(("two arms, excentred: kinematic feasibility over split space (picks per round)",
+                        _pct(s["picking_rate_vs_split_space"], True) + _ci(s.get("picking_rate_vs_split_space_ci95"), True),
+                        "≈ +31 %"))
+    elif name == "policies":
+        bins = int(data["meta"]["bins"])
+        for k, s in pol.items():
+            if k in PAPER["policies"]:
+                per10 = s["rounds_to_clear_per_bin"] * 10
+                out.append((f"grasp rounds per 10 bins of 10 objects ({k})",
+                            f"{per10:.1f} ({s['picked']} of {s['objects']} picked"
+                            + (f"; {bins} bins scaled to 10)" if bins != 10 else ")"),
+                            f"{PAPER['policies'][k]}"))
+    elif name == "four-arm":
+        p = PAPER["four-arm"]
+        for k in ("kinematic", "kinematic/stagger"):  # the paper's setting (simultaneous), then ours (two waves)
+            s = pol.get(k)
+            if s is None:
+                continue
+            out.append((f"four arms, one round: grasp success when all four act ({k})",
+                        _pct(s.get("all_arms_success_rate")) + _ci(s.get("all_arms_success_ci95")),
+                        _pct(p["success_rate"])))
+            out.append((f"four arms: rounds in which all four act ({k})", _pct(s.get("all_arms_share")), "100 %"))
+            out.append((f"four arms: task + motion planning per round, mean [ms] ({k})",
+                        f"{s['task_ms_mean']:.1f} + {s['motion_ms_mean']:.1f} = {s['cycle_ms_mean']:.1f}",
+                        f"{p['task_ms']} + {p['motion_ms']} = {p['cycle_ms']}"))
+    elif name == "robot-usage":
+        for k, (one, two) in PAPER["robot-usage"].items():
+            if k in pol:
+                u = pol[k]["robot_usage"]
+                out.append((f"rounds with 1 / 2 robots ({k})",
+                            f"{u.get('1', 0.0) * 100:.1f} / {sum(v for kk, v in u.items() if kk != '1') * 100:.1f} %",
+                            f"{one:.1f} / {two:.1f} %"))
+    return out
+
+
+def results_table(results: dict[str, dict]) -> str:
+    """The results table (Markdown): one row per measure, with the run's size and the paper's number."""
+    lines = ["| measure | ours | paper | size (bins × trials) |", "|---|---|---|---|"]
+    for name, data in results.items():
+        for measure, ours, paper in rows(name, data):
+            lines.append(f"| {measure} | {ours} | {paper} | {size(data)} |")
+    if len(lines) == 2:
+        lines.append("| (no result files) | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def _settings(data: dict) -> str:
+    m = data["meta"]
+    ex = ", ".join(m["executor"]) if isinstance(m.get("executor"), list) else m.get("executor")
+    objects = m.get("n_objects") or "the problem's own number of"
+    return (f"{m['bins']} bins × {m['trials']} trial{'s' if int(m['trials']) != 1 else ''}, {objects} objects per bin, grasps `{m['grasps']}`, planner "
+            f"`{m['planner']}`, executor `{ex}`, policies {', '.join(f'`{p}`' for p in m['policies'])}")
+
+
+def _command(data: dict) -> str:
+    m = data["meta"]
+    parts = [f"lgp-binpick experiment {m['experiment']} --bins {m['bins']} --trials {m['trials']}"]
+    if m.get("n_objects"):
+        parts.append(f"--n-objects {m['n_objects']}")
+    ex = m["executor"][0] if isinstance(m.get("executor"), list) and len(m["executor"]) == 1 else "auto"
+    parts.append(f"--executor {ex} --grasps {m['grasps']} --planner {m['planner']}")
+    if m.get("tilt_grasps"):
+        parts.append("--tilt-grasps")
+    parts.append(f"--out docs/results/{m['experiment']}")
+    return " ".join(parts)
+
+
+#: why each experiment's numbers differ from the paper's (printed under the run, whatever its size)
+EXPLAIN = {
+    "centred": (
+        "The paper reports about +28 % for both two-arm policies. Ours is larger: at 10 × 10 with the code "
+        "that closed issue 7, +58.1 % [+49.8, +67.1] for kinematic feasibility and +54.3 % [+46, +64] for "
+        "split space (`s21-centred-default` in [loop.md](loop.md)). The paper's own Table II has two robots acting in 63–66 % of its centred rounds, "
+        "which with equal grasp success would give +63–66 % picks per round; its +28 % must therefore count "
+        "failed two-arm grasps or measure the rate differently (its Fig. 2 plots successful picks over rounds), "
+        "which the paper does not say. Our sequential baseline is the same loop with one arm per round."),
+    "excentred": (
+        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. Ours does "
+        "not reproduce that gap: +4.1 % [−6, +16] at 10 × 2 ([loop.md](loop.md), `s10-excentred`). There "
+        "kinematic feasibility uses two robots in 57.4 % of the rounds against split space's 43.2 % (the "
+        "paper: 61.4 % and 40.6 %), close to the paper's usage, but its grasps succeed less often (80.6 % "
+        "against 85.2 %), which takes back most of the gain."),
+    "policies": (
+        "The paper counts the grasp rounds to pick all 100 objects of 10 bins (86, 88 and 88). Ours end an "
+        "episode when no grasp is left, with some objects still in the bin (the picked count beside the "
+        "rounds), so fewer rounds here do not mean a faster clearance; the row scales the run's bins to 10. "
+        "At 10 × 1 the policies took 60–69 rounds and picked 86–92 of the 100 objects ([loop.md](loop.md))."),
+    "four-arm": (
+        "The paper's four arms grasp simultaneously in one round and succeed in 89.5 %. Ours, with the "
+        "descend and lift in the joint feasibility test, never find four simultaneous grasps over the bin "
+        "(`kinematic`: all four act in 0 % of the rounds); staggered rounds (`/stagger`: two waves) let all "
+        "four act. The best measured variant reached 97.1 % [93.3, 100] at 10 × 10 ([loop.md](loop.md), "
+        "`s21-four-arm`). Planning times are wall-clock on the machine that ran the file: the paper's 605 ms "
+        "is its mean, 90 % of it task planning."),
+    "robot-usage": (
+        "Table II of the paper: the share of rounds with one and with two robots. Ours count the executed "
+        "rounds; a round whose two-arm actions could not be planned falls back to one arm (the paper's "
+        "fallback to sequential picking). The paper's excentred gap between the policies (two robots in "
+        "40.6 % and 61.4 % of the rounds) appears in ours as 43.2 % and 57.4 % at 10 × 2 "
+        "([loop.md](loop.md), `s10-excentred`)."),
+}
+
+DEVIATIONS = """\
+## How ours differs from the paper's, and why
+
+- **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
+  a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
+  ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
+- **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
+  primitive stand-ins of the same five objects with their published masses and extents
+  ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
+  them, against one in five on the stand-ins ([limitations.md](limitations.md)).
+- **The bin.** The paper's objects lie "on a flat surface"; the default cell `panda_dual` has a walled bin
+  (0.36 × 0.44 m, 4 cm walls) and 5 cm trays around the drop zones. Objects by a wall get no top-down grasp,
+  so fewer bins empty than on the flat surface (`--cell panda_dual_table`), where every bin empties
+  ([loop.md](loop.md), "On the paper's flat surface").
+- **Grasps.** Ours come from a depth-only GR-ConvNet trained on our synthetic bins (`--grasps detector`),
+  the paper's from its grasp network on RGB-D; the authors' Cornell weights find no labelled grasp on our
+  synthetic images ([perception.md](perception.md)).
+- **Motion planner.** The paper plans with BIT*; our default is RRT-Connect, tried after the straight joint
+  motion (which is free in most two-arm rounds), because BIT* reached 78 % within 1 s on four arms after
+  tuning ([motion.md](motion.md)). The trajectory optimiser (`--planner optimised`) rarely acts in the
+  two-arm loop for the same reason.
+- **What a number means.** "Picks per grasp round over sequential" is our reading of the paper's
+  "picking rate": successful picks per round (both arms' picks counted in one round), relative to one arm
+  picking alone, with a 95 % bootstrap interval over bins paired with the sequential run of the same bins.
+  Grasp rounds "to clear" count rounds until the episode ends (bin empty, or no grasp left); the picked
+  count beside them says how much of the bins that cleared.
+- **Timings.** Planning times are wall-clock measurements on whatever machine ran the files: they vary
+  with its load and do not reproduce (the records' decisions do: "Reproducibility" in the README). The
+  paper's are its means on its machine.
+"""
+
+
+def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
+    """The whole ``docs/results.md``: the table, each run's settings and command, the deviations.
+
+    Args:
+        results: from :func:`load_results`.
+        folder: where they were read (a run's ``table.md`` there, when present, is linked).
+    """
+    lines = ["# Results", "", "*Generated by `" + COMMAND + "` from `docs/results/*/results.json`: do not edit by hand.*",
+             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II). Each row's size is the run's: bins "
+             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`).", "", results_table(results).rstrip("\n"),
+             "", "## The runs", "",
+             "Each run below states its size and its command. At the paper's size, into the same folders, then "
+             "this page again:", "", "```",
+             *(f"lgp-binpick experiment {n} --bins 10 --trials 10 --executor mujoco --grasps detector --out "
+               f"docs/results/{n}" for n in ORDER), COMMAND, "```", ""]
+    for name, data in results.items():
+        lines += [f"### `{name}`", "", _settings(data) + ".", "", "```", _command(data), "```", ""]
+        if name in EXPLAIN:
+            lines += [EXPLAIN[name], ""]
+        if (Path(folder) / name / "table.md").exists():
+            lines += [f"Its full table (every policy, where the objects not picked went): [results/{name}/table.md]"
+                      f"(results/{name}/table.md); one fingerprint per episode: `results/{name}/fingerprints.txt`.", ""]
+    return "\n".join(lines) + "\n" + DEVIATIONS
+
+
+def readme_block(results: dict[str, dict]) -> str:
+    """The README's results section body: the table and the command that regenerates it."""
+    return (f"{BEGIN}\n{results_table(results)}\nGenerated by `{COMMAND}` from the result files in `docs/results/` "
+            f"(the experiments' commands and every deviation from the paper: [docs/results.md](docs/results.md)).\n{END}")
+
+
+def replace_block(text: str, block: str) -> str:
+    """``text`` with the part between the markers (markers included) replaced by ``block``.
+
+    Raises:
+        InvalidInputError: the markers are missing or out of order.
+    """
+    i, j = text.find(BEGIN), text.find(END)
+    if i < 0 or j < i:
+        raise InvalidInputError(f"no {BEGIN} ... {END} block to replace")
+    return text[:i] + block + text[j + len(END):]
