@@ -95,7 +95,7 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
         UnknownNameError: an unknown policy, variant, problem or cell (lists the valid ones).
     """
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
-    from lgp_binpick.experiments.registry import variant_arm
+    from lgp_binpick.experiments.registry import policy_arm
     from lgp_binpick.experiments.runner import episode_spec, run_episode
     from lgp_binpick.task import policy_names
 
@@ -107,7 +107,7 @@ def bench_cycle(problem: str = "four_arm", bins: int = 10, trials: int = 1, poli
     for pol in policies:
         if pol.split("/")[0] not in policy_names():
             raise UnknownNameError("policy", pol.split("/")[0], policy_names())
-    arms = [variant_arm(pol, problem, max_rounds=1) for pol in policies]
+    arms = [policy_arm(pol, problem, max_rounds=1) for pol in policies]
     options = argparse.Namespace(grasps=grasps, executor=executor, planner="sampling")
     ref = ReferenceCheck(reference_cell, reference_samples)
     ref.time()  # warm-up, not used

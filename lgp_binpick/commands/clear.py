@@ -6,25 +6,29 @@ import argparse
 import json
 import sys
 
-from lgp_binpick.commands.common import add_torch_arguments
+from lgp_binpick.commands.common import add_preset_arguments, add_torch_arguments, presets_epilog, print_presets
 from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 from lgp_binpick.seeds import episode_seed
 
 
 def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, problem: str = "centred") -> None:
-    """Options shared by ``clear``, ``experiment`` and ``demo``."""
+    """The episode options of ``clear``: the problem, and the loop's stage options, each set only where given
+    (over the presets, under ``--set``)."""
     p.add_argument("--cell", default=cell, help="cell name or cell file (default: the problem's own)")
     p.add_argument("--problem", default=problem, help="problem name or Python file (default: %(default)s)")
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
-    p.add_argument("--grasps", choices=GRASP_SOURCES, default="detector",
-                   help="grasp proposals: the shipped GR-ConvNet on the depth image, or the oracle (true poses) (default: %(default)s)")
-    p.add_argument("--planner", choices=PLANNERS, default="sampling", help="motion planner (default: %(default)s)")
-    p.add_argument("--executor", choices=EXECUTORS, default="auto", help="execution (default: %(default)s: MuJoCo when available)")
-    p.add_argument("--max-rounds", type=int, default=40, help="round limit (default: %(default)s)")
+    p.add_argument("--grasps", choices=GRASP_SOURCES, default=None,
+                   help="grasp proposals: the shipped GR-ConvNet on the depth image, or the oracle (true poses) "
+                        "(default: a preset's, else detector)")
+    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else sampling)")
+    p.add_argument("--executor", choices=EXECUTORS, default=None,
+                   help="execution (default: a preset's, else auto: MuJoCo when available)")
+    p.add_argument("--max-rounds", type=int, default=None, help="round limit (default: a preset's, else 40)")
     p.add_argument("--tilt-grasps", action="store_true",
                    help="detector grasps on tilted flat surfaces approach along the surface normal (default: top-down)")
     add_torch_arguments(p)
+    add_preset_arguments(p)
 
 
 def load_episode_problem(args: argparse.Namespace, seed: int):
@@ -33,27 +37,43 @@ def load_episode_problem(args: argparse.Namespace, seed: int):
     return load_sized_problem(args.problem, seed, args.cell, args.objects, args.n_objects)
 
 
-def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
-    """The episode's settings; ``policy`` may name variants as the experiments do (``quality/stagger/look``,
-    :data:`~lgp_binpick.experiments.registry.VARIANTS`)."""
-    from lgp_binpick.experiments.registry import variant_fields
-    from lgp_binpick.task import ActionSpaceConfig
+#: the options of ``clear`` and the config path each sets, where given (not None)
+OPTION_PATHS: dict[str, str] = {"grasps": "perception.grasps", "planner": "motion.planner",
+                                "executor": "execution.executor", "max_rounds": "max_rounds"}
 
-    base, action_space, pipeline = variant_fields(policy)
-    fields = dict(pipeline)
-    fields["tilt_grasps"] = bool(getattr(args, "tilt_grasps", False) or fields.get("tilt_grasps", False))
-    return PipelineConfig(policy=base, grasps=args.grasps, planner=args.planner, executor=args.executor,
-                          max_rounds=args.max_rounds, threads=getattr(args, "threads", 1),
-                          dtype=getattr(args, "dtype", "fp32"), action_space=ActionSpaceConfig(**dict(action_space)),
-                          **fields)
+
+def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
+    """The episode's settings, in layers (each wins over the ones before): the library's defaults, the
+    presets of ``--preset`` in order, ``policy`` with the presets named after it (``quality/stagger/look``:
+    policy ``quality``, then presets ``stagger`` and ``look``), the options given (``--grasps``,
+    ``--planner``, ``--executor``, ``--max-rounds``, ``--tilt-grasps``, ``--threads``/``--dtype`` where
+    not 1/fp32), then the ``--set PATH=VALUE`` overrides.
+
+    Raises:
+        UnknownNameError: an unknown preset.
+        InvalidInputError: an unknown config path or a bad value.
+    """
+    from lgp_binpick.experiments.presets import parse_overrides, resolve, split_policy
+
+    base, named = split_policy(policy)
+    cfg = resolve(getattr(args, "presets", None) or ())
+    cfg = resolve(named, {"task.policy": base}, base=cfg)
+    options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
+    if getattr(args, "tilt_grasps", False):
+        options["perception.tilt_grasps"] = True
+    for opt, default in (("threads", 1), ("dtype", "fp32")):
+        if getattr(args, opt, default) != default:
+            options[f"perception.{opt}"] = getattr(args, opt)
+    return cfg.with_overrides(options).with_overrides(parse_overrides(getattr(args, "set_items", None) or ()))
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("clear", help="clear one bin with the IMAPIP loop and print its record",
-                              description=__doc__)
+                              description=__doc__, epilog=presets_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     add_episode_arguments(p)
     p.add_argument("--policy", default=DEFAULT_POLICY,
-                   help="task policy, optionally with variants as in `experiment` (quality/stagger/look) (default: %(default)s)")
+                   help="task policy, optionally with presets after it as in `experiment` (quality/stagger/look: "
+                        "policy quality, presets stagger and look) (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="bin seed; also seeds the policy (default: %(default)s)")
     p.add_argument("--trial", type=int, default=0, help="trial index: varies the policy's random choices on one bin")
     p.add_argument("--json", action="store_true", help="print the record as JSON")
@@ -81,8 +101,11 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.problem import check_seed
     from lgp_binpick.task import make_policy
 
-    config = config_from_args(args, args.policy)  # fail early on an unknown variant or a bad setting ...
-    make_policy(config.policy)  # ... or policy name, listing the valid ones
+    if args.list_presets:
+        print_presets()
+        return 0
+    config = config_from_args(args, args.policy)  # fail early on an unknown preset or a bad setting ...
+    make_policy(config.task.policy)  # ... or policy name, listing the valid ones
     check_seed(args.seed, "--seed")
     check_seed(args.trial, "--trial")
     problem = load_episode_problem(args, args.seed)
@@ -108,8 +131,9 @@ def run(args: argparse.Namespace) -> int:
     d = rec.to_dict()
     d["seed"] = args.seed
     d["trial"] = args.trial
-    d["variants"] = args.policy.split("/")[1:]
-    d["threads"], d["dtype"] = config.threads, config.dtype  # the detector's torch settings
+    d["presets"] = [*(args.presets or ()), *args.policy.split("/")[1:]]
+    d["config"] = config.to_dict()  # what produced the record
+    d["threads"], d["dtype"] = config.perception.threads, config.perception.dtype  # the detector's torch settings
     if args.json:
         print(json.dumps(d, indent=1))
     else:

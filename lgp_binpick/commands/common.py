@@ -62,3 +62,31 @@ def print_json(obj) -> None:
     json.dump(obj, sys.stdout, indent=2)
     sys.stdout.write("\n")
     sys.stdout.flush()
+
+
+def presets_epilog() -> str:
+    """The presets with one line each, for a command's ``--help``."""
+    from lgp_binpick.experiments.presets import summaries
+
+    rows = summaries()
+    width = max(map(len, rows))
+    return "presets (--preset NAME; every value: --list-presets; docs/presets.md):\n" + "\n".join(
+        f"  {name:<{width}}  {text}" for name, text in rows.items())
+
+
+def add_preset_arguments(p: argparse.ArgumentParser) -> None:
+    """``--preset NAME`` (repeatable, applied in order), ``--set PATH=VALUE`` (repeatable, wins over the
+    presets) and ``--list-presets`` (print every preset's values and exit)."""
+    p.add_argument("--preset", dest="presets", action="append", default=None, metavar="NAME",
+                   help="apply a named configuration (repeatable, in order; a later one wins); listed below")
+    p.add_argument("--set", dest="set_items", action="append", default=[], metavar="PATH=VALUE",
+                   help="set one config field by its dotted path, over every preset (repeatable), e.g. "
+                        "task.failed_radius=0 or motion.planner=round")
+    p.add_argument("--list-presets", action="store_true", help="print every preset's values and exit")
+
+
+def print_presets() -> None:
+    """Every preset's summary, values by dotted path and why (``--list-presets``)."""
+    from lgp_binpick.experiments.presets import describe, preset_names
+
+    print("\n\n".join(describe(n) for n in preset_names()))

@@ -26,7 +26,14 @@ import os
 import sys
 from pathlib import Path
 
-from lgp_binpick.commands.common import add_torch_arguments
+from lgp_binpick.commands.common import (
+    add_preset_arguments,
+    add_torch_arguments,
+    presets_epilog,
+    print_presets,
+)
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.experiments.presets import load_preset, parse_overrides
 from lgp_binpick.experiments.registry import EXPERIMENTS, get_experiment
 from lgp_binpick.experiments.runner import JOURNAL, OUTPUTS, ExperimentInterrupted, experiment, resummarise
 from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
@@ -34,18 +41,21 @@ from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("experiment", help="run one of the paper's experiments", description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", help="one of: " + "; ".join(f"{e.name} ({e.summary})" for e in EXPERIMENTS.values()))
+                              epilog=presets_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", nargs="?", help="one of: " + "; ".join(f"{e.name} ({e.summary})" for e in EXPERIMENTS.values()))
     p.add_argument("--bins", type=int, default=10, help="bins (problem seeds 0..B-1) (default: %(default)s)")
     p.add_argument("--trials", type=int, default=10, help="trials per bin (default: %(default)s)")
-    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--out", type=Path, default=None, help="output folder (required to run)")
     p.add_argument("--cell", default=None, help="cell (default: each problem's own)")
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects per bin (default: the problem's own)")
-    p.add_argument("--grasps", choices=GRASP_SOURCES, default="oracle")
-    p.add_argument("--planner", choices=PLANNERS, default="sampling")
-    p.add_argument("--executor", choices=EXECUTORS, default="auto")
-    p.add_argument("--max-rounds", type=int, default=None, help="round limit per bin (default: 40; 1 for four-arm)")
+    p.add_argument("--grasps", choices=GRASP_SOURCES, default=None,
+                   help="grasp source (default: a preset's, else oracle: perception.grasps)")
+    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else sampling)")
+    p.add_argument("--executor", choices=EXECUTORS, default=None,
+                   help="execution (default: a preset's, else auto: MuJoCo when available)")
+    p.add_argument("--max-rounds", type=int, default=None,
+                   help="round limit per bin (default: the arm's, 1 for four-arm; else a preset's, else 40)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes (default: %(default)s)")
     p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run the episodes on Ray instead (extra lgp-binpick[ray])")
     p.add_argument("--no-progress", action="store_true")
@@ -58,6 +68,7 @@ def register(subparsers) -> None:
     p.add_argument("--tilt-grasps", action="store_true",
                    help="every arm: detector grasps on tilted flat surfaces approach along the surface normal")
     add_torch_arguments(p)
+    add_preset_arguments(p)
     p.add_argument("--policies", type=lambda v: [x for x in v.split(",") if x], default=None, metavar="P1,P2,...",
                    help="run these policies on the experiment's problem instead of its own arms (centred, excentred, "
                         "policies, four-arm; include sequential for the 'vs sequential' column)")
@@ -67,7 +78,16 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.list_presets:
+        print_presets()
+        return 0
+    if args.name is None or args.out is None:
+        raise InvalidInputError("experiment: give NAME (" + ", ".join(EXPERIMENTS) + ") and --out DIR "
+                                "(or --list-presets)")
     get_experiment(args.name)
+    args.set = parse_overrides(args.set_items)
+    for name in args.presets or ():
+        load_preset(name)  # an unknown preset fails before any episode, listing the valid ones
     if args.from_episodes is not None:
         res = resummarise(args.name, args.from_episodes, args.out)
         print((args.out / "table.md").read_text())

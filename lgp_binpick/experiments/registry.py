@@ -19,100 +19,40 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
+from lgp_binpick.experiments.presets import split_policy
 
 
 @dataclass(frozen=True)
 class Arm:
-    """One arm of an experiment: a policy on a problem (``key`` names it in results.json).
+    """One arm of an experiment: a policy with presets on a problem (``key`` names it in results.json).
 
-    ``params`` are passed to the problem factory, ``action_space`` overrides fields of
-    :class:`~lgp_binpick.task.ActionSpaceConfig` (e.g. ``configuration_variants``), ``pipeline`` those of
-    :class:`~lgp_binpick.pipeline.PipelineConfig` (e.g. ``tilt_grasps``)."""
+    Attributes:
+        key: its name in results.json and fingerprints.txt (``quality/stagger/tilt``).
+        policy: the task policy (:func:`~lgp_binpick.task.policy_names`).
+        problem: the problem it runs on (``centred``, ``four_arm``...).
+        max_rounds: its round limit per bin [-] (``--max-rounds`` overrides it).
+        params: keyword arguments of the problem factory (``(("layout", "centre"),)``).
+        presets: the presets (:mod:`lgp_binpick.experiments.presets`) it applies, in order, after the
+            command's ``--preset`` ones and before its ``--set`` overrides.
+    """
 
     key: str
     policy: str
     problem: str
     max_rounds: int = 40
     params: tuple[tuple[str, float | str], ...] = ()
-    action_space: tuple[tuple[str, float | int | bool], ...] = ()
-    pipeline: tuple[tuple[str, float | int | bool], ...] = ()
+    presets: tuple[str, ...] = ()
 
 
-#: variants a policy name may carry after it, ``quality/stagger/tilt``: the fields of
-#: :class:`~lgp_binpick.task.ActionSpaceConfig` (``action_space``) or of
-#: :class:`~lgp_binpick.pipeline.PipelineConfig` (``pipeline``) each sets
-VARIANTS: dict[str, tuple[tuple[str, str, object], ...]] = {
-    "stagger": (("action_space", "stagger", True),),
-    "tilt": (("pipeline", "tilt_grasps", True),),
-    # with /tilt: the surface's plane fitted to a strip along the object (15 mm each way along it, 3 mm
-    # across), not to the 8 mm disk, so that a handle rolled onto its edge is approached along its face's normal
-    "strip": (("pipeline", "tilt_window", (0.015, 0.003)),),
-    "carry": (("pipeline", "carry_capsule", (0.22, 0.025)),),
-    "seen": (("pipeline", "carry_from_image", True),),
-    # a capsule that collides where the transfer starts shrunk until it does not
-    "fit": (("pipeline", "fit_carried", True),),
-    "width": (("pipeline", "width_from_image", True),),
-    "touch": (("pipeline", "touching_same_wave", True),),
-    # a second image before the second wave of a staggered round; moved grasps re-detected, the rest re-planned
-    "look": (("pipeline", "second_look", True),),
-    # which object a detection is on read from the depth image's segments, not from 4 cm clusters
-    "segment": (("pipeline", "segment_objects", True),),
-    # principal-axis grasps on the depth image's regions in rounds where the detector's give nothing to execute
-    "segfall": (("pipeline", "segment_fallback", True),),
-    # two arms only on grasps with the floor seen between them (not the two ends of one object)
-    "apart": (("pipeline", "floor_between", True),),
-    # no grasp whose fingers would close through a bin wall (a finger that came down beyond it)
-    "close": (("action_space", "check_closing", True),),
-    # half the quality for detections whose finger pads would not come down on seen floor
-    "floor": (("pipeline", "off_floor_quality", 0.5),),
-    # fingers opened 2 cm or 1 cm wider than the object (not 3 cm) where the image shows a neighbour or wall
-    "narrow": (("pipeline", "narrow_openings", (0.02, 0.01)),),
-    # in a round with nothing to grasp, an object lying along a bin wall pushed off it by one end
-    "push": (("pipeline", "wall_push", True),),
-    # no grasp within 2 cm of one that failed in the round before (the default since it was measured:
-    # /avoid names it explicitly, /noavoid turns it off, as the README's earlier tables ran)
-    "avoid": (("pipeline", "failed_radius", 0.02),),
-    "noavoid": (("pipeline", "failed_radius", 0.0),),
-    # the lift and the transfer timed at a quarter of the joint limits (not half): a pinched object swings
-    # about the closing axis under the hand's acceleration
-    "gentle": (("pipeline", "carry_speed", 0.25),),
-    # grasps far from their object's seen centre of mass ranked down: quality / (1 + (lever / 5 cm)^2)
-    "balance": (("pipeline", "balance_length", 0.05),),
-    # the OMPL queries search at the round's own 0.05 rad (their paths re-checked at the planner's 0.02 rad)
-    "coarse": (("pipeline", "sampling_resolution", 0.05),),
-    # the arms kept 1 mm off the bin and tray walls in the planning checks (not touching allowed)
-    "wallmargin": (("pipeline", "wall_margin", 0.001),),
-    # more of the policy's ranked actions go to the planner before the sequential fallback
-    "retry": (("pipeline", "max_actions", 8), ("pipeline", "max_attempts", 8)),
-}
-
-
-def variant_fields(name: str) -> tuple[str, tuple, tuple]:
-    """``policy/variant/...`` (:data:`VARIANTS`) as (policy, action-space fields, pipeline fields), the
-    fields as ``(name, value)`` pairs.
+def policy_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
+    """The arm ``policy/preset/...`` on ``problem`` (the policy with those presets applied in order,
+    :func:`~lgp_binpick.experiments.presets.split_policy`), keyed ``key`` (default ``name``).
 
     Raises:
-        UnknownNameError: a variant that is not in :data:`VARIANTS` (lists the valid ones).
+        UnknownNameError: a name after the policy that is not a preset (lists the presets).
     """
-    base, *variants = name.split("/")
-    fields: dict[str, list] = {"action_space": [], "pipeline": []}
-    for v in variants:
-        if v not in VARIANTS:
-            raise UnknownNameError("policy variant", v, VARIANTS)
-        for where, field_name, value in VARIANTS[v]:
-            fields[where].append((field_name, value))
-    return base, tuple(fields["action_space"]), tuple(fields["pipeline"])
-
-
-def variant_arm(name: str, problem: str, max_rounds: int = 40, params: tuple = (), key: str | None = None) -> Arm:
-    """The arm ``policy/variant/...`` (:func:`variant_fields`) on ``problem``, keyed ``key`` (default ``name``).
-
-    Raises:
-        UnknownNameError: a variant that is not in :data:`VARIANTS` (lists the valid ones).
-    """
-    base, action_space, pipeline = variant_fields(name)
-    return Arm(name if key is None else key, base, problem, max_rounds=max_rounds, params=params,
-               action_space=action_space, pipeline=pipeline)
+    base, presets = split_policy(name)
+    return Arm(name if key is None else key, base, problem, max_rounds=max_rounds, params=params, presets=presets)
 
 
 @dataclass(frozen=True)
@@ -152,11 +92,11 @@ EXPERIMENTS: dict[str, Experiment] = _experiments(
                                                      "kinematic_search", "joint_quality")), policy_problem="centred"),
     # simultaneous only (the paper's setting), then with staggered joint actions allowed (ours)
     Experiment("four-arm", "one round on four arms: grasp success and task / motion planning times (Table I)",
-               (*(variant_arm(n, "four_arm", max_rounds=1) for n in (
+               (*(policy_arm(n, "four_arm", max_rounds=1) for n in (
                    "kinematic", "kinematic_search", "kinematic/stagger", "kinematic_search/stagger")),
-                variant_arm("kinematic_search/stagger", "four_arm", max_rounds=1, params=(("layout", "centre"),),
+                policy_arm("kinematic_search/stagger", "four_arm", max_rounds=1, params=(("layout", "centre"),),
                             key="kinematic_search/stagger/centre"),
-                *(variant_arm(n, "four_arm", max_rounds=1) for n in (
+                *(policy_arm(n, "four_arm", max_rounds=1) for n in (
                     "quality/stagger", "quality/stagger/tilt", "quality/stagger/tilt/carry/seen/look/fit"))),
                policy_problem="four_arm", max_rounds=1),
     Experiment("robot-usage", "share of rounds with one and with two robots, centred and excentred (Table II)",
@@ -180,9 +120,13 @@ def get_experiment(name: str) -> Experiment:
 def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[Arm, ...]:
     """The arms of experiment ``name``: its own, or those named in ``policies``: an arm of the experiment by
     its key (``kinematic_search/stagger/centre``), or any registered policy on the experiment's problem,
-    optionally with :data:`VARIANTS` after it (:func:`variant_arm`; e.g. ``kinematic/stagger``: joint
-    actions may run in two waves). The sequential baseline is not added: name it to get the ``vs
-    sequential`` column."""
+    optionally with presets after it (:func:`policy_arm`; e.g. ``kinematic/stagger``: joint actions may run
+    in two waves). The sequential baseline is not added: name it to get the ``vs sequential`` column.
+
+    Raises:
+        UnknownNameError: an unknown experiment, policy or preset (lists the valid ones).
+        InvalidInputError: ``policies`` for an experiment of fixed arms, or a policy named twice.
+    """
     exp = get_experiment(name)
     if not policies:
         return exp.arms
@@ -203,7 +147,7 @@ def experiment_arms(name: str, policies: Sequence[str] | None = None) -> tuple[A
             continue
         if pol.split("/")[0] not in policy_names():
             raise UnknownNameError("policy or arm", pol, sorted(set(policy_names()) | set(own)))
-        out.append(variant_arm(pol, problem, max_rounds=max_rounds))
+        out.append(policy_arm(pol, problem, max_rounds=max_rounds))
     return tuple(out)
 
 

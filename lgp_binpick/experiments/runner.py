@@ -40,9 +40,13 @@ JOURNAL = "episodes.partial.jsonl"
 #: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
 FINGERPRINTS = "fingerprints.txt"
 
+#: the resolved config of every arm, with the presets and overrides that made it (:func:`write_config`): what
+#: produced the run's results
+CONFIG = "config.json"
+
 #: the files an experiment writes under its ``--out`` (:func:`write_results`, :func:`plot`, the journal): a
 #: fresh run refuses a folder that holds any of them, or clears them with ``--force``
-OUTPUTS = ("results.json", "episodes.json", FINGERPRINTS, "table.md", "picks.png", "robot_usage.png",
+OUTPUTS = ("results.json", "episodes.json", FINGERPRINTS, CONFIG, "table.md", "picks.png", "robot_usage.png",
            "cycle_ms.png", JOURNAL)
 
 
@@ -56,9 +60,11 @@ class ExperimentInterrupted(KeyboardInterrupt):
 
 
 def run_episode(spec: dict) -> dict:
-    """One episode from a plain-data spec (runs in a worker process or a Ray task); returns its record."""
+    """One episode from a plain-data spec (:func:`episode_spec`; runs in a worker process or a Ray task);
+    returns its record."""
     from lgp_binpick.errors import ProblemError
-    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.loop.config import PipelineConfig
+    from lgp_binpick.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
@@ -67,16 +73,12 @@ def run_episode(spec: dict) -> dict:
                                      **dict(spec.get("params", ())))
     except ProblemError as exc:  # a seed whose objects cannot be placed: recorded, left out of the statistics
         return {"key": spec["key"], "bin": spec["bin"], "trial": spec["trial"], "error": str(exc)}
-    from lgp_binpick.task import ActionSpaceConfig
-
-    cfg = PipelineConfig(policy=spec["policy"], grasps=spec["grasps"], planner=spec["planner"], executor=spec["executor"],
-                         max_rounds=spec["max_rounds"], action_space=ActionSpaceConfig(**dict(spec.get("action_space", ()))),
-                         **dict(spec.get("pipeline", ())))
+    cfg = PipelineConfig.from_dict(spec["config"])
     name = problem.cell.name
     if name not in _WORKCELLS:
         _WORKCELLS[name] = (Workcell.load(problem.cell), {})
     w, checkers = _WORKCELLS[name]
-    margins = (cfg.arm_margin, cfg.wall_margin)
+    margins = (cfg.motion.arm_margin, cfg.motion.wall_margin)
     if margins not in checkers:
         from lgp_binpick.pipeline import planning_checker
 
@@ -88,30 +90,71 @@ def run_episode(spec: dict) -> dict:
     return d
 
 
-def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace | None = None) -> dict:
-    """The plain-data spec of one episode of ``arm`` (:func:`run_episode`), with the options of ``args``
-    (``--tilt-grasps``, ``--cell``, ``--objects``, ``--n-objects``, ``--grasps``, ``--planner``,
-    ``--executor``, ``--max-rounds``; each absent one at its default)."""
-    return {"key": arm.key, "policy": arm.policy, "problem": arm.problem, "bin": bin_seed, "trial": trial,
-            "params": list(arm.params), "action_space": list(arm.action_space),
-            "pipeline": list(arm.pipeline) + ([("tilt_grasps", True)] if getattr(args, "tilt_grasps", False) else [])
-            + _torch_fields(args),
+#: the experiment command's own default, below every preset: the oracle's grasps (the task and motion
+#: levels measured alone; ``--grasps detector``, ``--preset paper`` or ``--preset default`` change it)
+COMMAND_DEFAULTS: dict[str, str] = {"perception.grasps": "oracle"}
+
+#: the episode options of the command line and the config path each sets, where given (not None)
+OPTION_PATHS: dict[str, str] = {"grasps": "perception.grasps", "planner": "motion.planner",
+                                "executor": "execution.executor", "max_rounds": "max_rounds"}
+
+
+def arm_config(arm: Arm, args: argparse.Namespace | None = None):
+    """The loop's config of ``arm`` (a :class:`~lgp_binpick.loop.config.PipelineConfig`) under the command's
+    options ``args``, built in layers, each winning over the ones before:
+
+    1. the library's defaults with :data:`COMMAND_DEFAULTS`;
+    2. the presets of ``args.presets`` (``--preset``, in order);
+    3. the arm's own: its presets (``quality/stagger`` -> ``stagger``), policy and round limit;
+    4. the options ``--grasps``, ``--planner``, ``--executor``, ``--max-rounds`` where given,
+       ``--tilt-grasps`` where set, ``--threads``/``--dtype`` where not at their defaults (1, fp32);
+    5. the overrides of ``args.set`` (``--set PATH=VALUE``; ``task.policy`` is each arm's, not settable).
+
+    Raises:
+        UnknownNameError: an unknown preset.
+        InvalidInputError: an unknown config path or a bad value; ``--set task.policy`` (use ``--policies``).
+    """
+    from lgp_binpick.experiments.presets import resolve
+    from lgp_binpick.loop.config import PipelineConfig
+
+    overrides = dict(getattr(args, "set", None) or {})
+    if "task.policy" in overrides:
+        raise InvalidInputError("--set task.policy: each arm of an experiment has its own policy; name the policies "
+                                "with --policies P1,P2 instead")
+    cfg = resolve(getattr(args, "presets", None) or (), base=PipelineConfig().with_overrides(COMMAND_DEFAULTS))
+    own: dict[str, object] = {"task.policy": arm.policy}
+    if arm.max_rounds is not None:
+        own["max_rounds"] = arm.max_rounds
+    cfg = resolve(arm.presets, own, base=cfg)
+    options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
+    if getattr(args, "tilt_grasps", False):
+        options["perception.tilt_grasps"] = True
+    for opt, default in (("threads", 1), ("dtype", "fp32")):
+        if getattr(args, opt, default) != default:
+            options[f"perception.{opt}"] = getattr(args, opt)
+    return cfg.with_overrides(options).with_overrides(overrides)
+
+
+def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace | None = None, config=None) -> dict:
+    """The plain-data spec of one episode of ``arm`` (:func:`run_episode`): its problem (``--cell``,
+    ``--objects``, ``--n-objects`` of ``args``), bin and trial, and the loop's config as data (``config``,
+    default :func:`arm_config` of ``args``)."""
+    cfg = arm_config(arm, args) if config is None else config
+    return {"key": arm.key, "problem": arm.problem, "bin": bin_seed, "trial": trial, "params": list(arm.params),
             "cell": getattr(args, "cell", None), "objects": getattr(args, "objects", None),
-            "n_objects": getattr(args, "n_objects", None), "grasps": getattr(args, "grasps", "oracle"),
-            "planner": getattr(args, "planner", "sampling"), "executor": getattr(args, "executor", "auto"),
-            "max_rounds": arm.max_rounds if getattr(args, "max_rounds", None) is None else args.max_rounds}
+            "n_objects": getattr(args, "n_objects", None), "config": cfg.to_dict()}
 
 
-def _torch_fields(args: argparse.Namespace | None) -> list[tuple[str, object]]:
-    """The detector's ``threads`` and ``dtype`` of ``args`` as pipeline fields, each only where not the
-    default (1, fp32): the specs, and with them the journals of runs at the defaults, stay as they were."""
-    fields = [("threads", getattr(args, "threads", 1)), ("dtype", getattr(args, "dtype", "fp32"))]
-    return [(k, v) for (k, v), default in zip(fields, (1, "fp32"), strict=True) if v != default]
+def arm_configs(name: str, args: argparse.Namespace) -> dict:
+    """Each arm's config of experiment ``name`` under ``args`` (:func:`arm_config`), by the arm's key."""
+    return {arm.key: arm_config(arm, args) for arm in experiment_arms(name, getattr(args, "policies", None))}
 
 
 def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
-    return [episode_spec(arm, b, t, args) for arm in experiment_arms(name, getattr(args, "policies", None))
-            for b in range(bins) for t in range(trials)]
+    """The specs of every episode of experiment ``name``: each arm, bins ``0 .. bins-1``, trials ``0 .. trials-1``."""
+    arms = experiment_arms(name, getattr(args, "policies", None))
+    configs = {arm.key: arm_config(arm, args) for arm in arms}
+    return [episode_spec(arm, b, t, args, configs[arm.key]) for arm in arms for b in range(bins) for t in range(trials)]
 
 
 def _spec_id(spec: dict) -> str:
@@ -269,6 +312,9 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     check_episode_args(args)
     specs = episode_specs(name, bins, trials, args)
     journal = prepare_out(out, bool(getattr(args, "resume", False)), bool(getattr(args, "force", False)))
+    configs = {s["key"]: s["config"] for s in specs}
+    presets, overrides = list(getattr(args, "presets", None) or ()), dict(getattr(args, "set", None) or {})
+    write_config(out, presets, overrides, configs)
     done = read_journal(journal)
     ids = {_spec_id(s) for s in specs}
     resumed = len(ids & set(done))
@@ -278,14 +324,22 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
     except KeyboardInterrupt as exc:
         raise ExperimentInterrupted(len(ids & set(read_journal(journal))), len(ids)) from exc
     wall = time.perf_counter() - t0
+    first = next(iter(configs.values()))
     meta = {"experiment": name, "bins": bins, "trials": trials, "n_objects": getattr(args, "n_objects", None),
-            "grasps": getattr(args, "grasps", "oracle"), "planner": getattr(args, "planner", "sampling"),
+            "grasps": first["perception"]["grasps"], "planner": first["motion"]["planner"],
             "tilt_grasps": bool(getattr(args, "tilt_grasps", False)),
+            "presets": presets, "set": overrides,
             "threads": getattr(args, "threads", 1), "dtype": getattr(args, "dtype", "fp32"),
             "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
             "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
             "wall_s": round(wall, 1), "resumed_episodes": resumed}
     return write_results(name, eps, meta, out)
+
+
+def write_config(out: Path, presets: list[str], overrides: dict[str, str], configs: dict[str, dict]) -> None:
+    """``out/config.json`` (:data:`CONFIG`): the run's ``--preset`` names and ``--set`` overrides, and each
+    arm's resolved config (:meth:`~lgp_binpick.loop.config.PipelineConfig.to_dict`) by its key."""
+    (out / CONFIG).write_text(json.dumps({"presets": presets, "set": overrides, "arms": configs}, indent=1) + "\n")
 
 
 def check_episode_args(args: argparse.Namespace) -> None:
@@ -375,4 +429,7 @@ def resummarise(name: str, source: Path, out: Path) -> dict:
         raise InvalidInputError(f"--from-episodes {source} holds experiment {meta.get('experiment')!r}, not {name!r}")
     for k in ("plots", "skipped_episodes"):
         meta.pop(k, None)
+    out.mkdir(parents=True, exist_ok=True)
+    if (source / CONFIG).is_file() and (source / CONFIG).resolve() != (out / CONFIG).resolve():
+        (out / CONFIG).write_text((source / CONFIG).read_text())
     return write_results(name, eps, meta, out)

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from lgp_binpick.cli import main
-from lgp_binpick.experiments.registry import variant_arm
+from lgp_binpick.experiments.registry import policy_arm
 from lgp_binpick.experiments.runner import episode_spec, run_episode
 
 
@@ -28,7 +28,7 @@ def test_bench_cycle_times_the_experiments_rounds(capsys):
     assert ref["timings"] == 4 and 0 < ref["us_per_check_min"] <= ref["us_per_check"] <= ref["us_per_check_max"]
     for pol, s in r["policies"].items():
         # the same round as the four-arm experiment's episode of bin 0 (seed 0), whose cycle it times
-        arm = variant_arm(pol, "four_arm", max_rounds=1)
+        arm = policy_arm(pol, "four_arm", max_rounds=1)
         e = run_episode(episode_spec(arm, 0, 0, argparse.Namespace(grasps="oracle", executor="kinematic")))
         assert (s["rounds"], s["picked"], s["grasp_attempts"]) == (1, e["picked"], e["grasp_attempts"])
         assert s["grasp_attempts"] >= 1 and s["executed_share"] == 1.0
