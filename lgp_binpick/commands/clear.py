@@ -6,8 +6,13 @@ import argparse
 import json
 import sys
 
-from lgp_binpick.commands.common import add_preset_arguments, add_torch_arguments, presets_epilog, print_presets
-from lgp_binpick.pipeline import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
+from lgp_binpick.commands.common import (
+    add_preset_arguments,
+    add_torch_arguments,
+    presets_epilog,
+    print_presets,
+)
+from lgp_binpick.loop.config import DEFAULT_POLICY, EXECUTORS, GRASP_SOURCES, PLANNERS, PipelineConfig
 from lgp_binpick.seeds import episode_seed
 
 

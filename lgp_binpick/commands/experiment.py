@@ -36,7 +36,7 @@ from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.experiments.presets import load_preset, parse_overrides
 from lgp_binpick.experiments.registry import EXPERIMENTS, get_experiment
 from lgp_binpick.experiments.runner import JOURNAL, OUTPUTS, ExperimentInterrupted, experiment, resummarise
-from lgp_binpick.pipeline import EXECUTORS, GRASP_SOURCES, PLANNERS
+from lgp_binpick.loop.config import EXECUTORS, GRASP_SOURCES, PLANNERS
 
 
 def register(subparsers) -> None:
