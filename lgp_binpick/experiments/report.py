@@ -316,6 +316,8 @@ def _command(data: dict) -> str:
     parts.append(f"--executor {ex} --grasps {m['grasps']} --planner {m['planner']}")
     if m.get("tilt_grasps"):
         parts.append("--tilt-grasps")
+    parts += [f"--preset {p}" for p in m.get("presets", ())]
+    parts += [f"--set {k}={v}" for k, v in m.get("set", {}).items()]
     parts.append(f"--out docs/results/{m['experiment']}")
     return " ".join(parts)
 

@@ -311,7 +311,7 @@ def test_clear_command_json_contract():
     nodepth = subprocess.run([sys.executable, "-m", "lgp_binpick", "clear", "--n-objects", "3", "--executor", "kinematic",
                               "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert nodepth.returncode == 2 and "grasps='oracle'" in nodepth.stderr
-    # a policy name may carry the experiments' variants; an unknown one is refused with the valid ones
+    # a policy name may carry presets after it, as the experiments' arms; an unknown one is refused with the valid ones
     from lgp_binpick.commands.clear import config_from_args
 
     ns = argparse.Namespace(grasps="detector", planner="sampling", executor="mujoco", max_rounds=1, tilt_grasps=False)
@@ -775,11 +775,11 @@ def test_experiment_policies_option_checks_its_names():
     assert [(a.policy, a.problem, a.max_rounds) for a in arms] == [("quality", "four_arm", 1), ("sequential", "four_arm", 1)]
     assert [a.problem for a in experiment_arms("excentred", ["quality"])] == ["excentred"]
     (arm,) = experiment_arms("four-arm", ["kinematic/stagger"])  # an arm of the experiment, by its key
-    assert arm.policy == "kinematic" and dict(arm.action_space) == {"stagger": True}
-    # a policy with variants, on any experiment's problem: the same settings as the four-arm arm's
+    assert arm.policy == "kinematic" and arm.presets == ("stagger",)
+    # a policy with presets, on any experiment's problem: the same settings as the four-arm arm's
     (arm,) = experiment_arms("centred", ["quality/stagger/tilt"])
     (own,) = experiment_arms("four-arm", ["quality/stagger/tilt"])
-    assert (arm.policy, arm.problem, arm.action_space, arm.pipeline) == ("quality", "centred", own.action_space, own.pipeline)
+    assert (arm.policy, arm.problem, arm.presets) == ("quality", "centred", own.presets) == ("quality", "centred", ("stagger", "tilt"))
     with pytest.raises(UnknownNameError, match="kinematic"):
         experiment_arms("centred", ["no_such_policy"])
     with pytest.raises(UnknownNameError, match="stagger"):
@@ -817,16 +817,16 @@ def test_experiment_compares_each_variant_with_the_same_variant_of_sequential(tm
     from lgp_binpick.experiments.runner import experiment
     from lgp_binpick.experiments.stats import baseline_key
 
-    assert baseline_key("kinematic/avoid", "sequential", {"sequential", "sequential/avoid"}) == "sequential/avoid"
-    assert baseline_key("kinematic/stagger", "sequential", {"sequential", "sequential/avoid"}) == "sequential"
+    assert baseline_key("kinematic/gentle", "sequential", {"sequential", "sequential/gentle"}) == "sequential/gentle"
+    assert baseline_key("kinematic/stagger", "sequential", {"sequential", "sequential/gentle"}) == "sequential"
     assert baseline_key("kinematic", "sequential", {"kinematic"}) is None
     args = argparse.Namespace(n_objects=3, executor="kinematic", grasps="oracle", planner="sampling", max_rounds=3,
-                              cell=None, objects=None, policies=["kinematic/avoid", "sequential/avoid", "kinematic", "sequential"])
+                              cell=None, objects=None, policies=["kinematic/gentle", "sequential/gentle", "kinematic", "sequential"])
     pol = experiment("centred", 2, 1, tmp_path / "run", args, workers=1, progress=False)["policies"]
-    for k, ref in (("kinematic/avoid", "sequential/avoid"), ("kinematic", "sequential"), ("sequential/avoid", "sequential/avoid")):
+    for k, ref in (("kinematic/gentle", "sequential/gentle"), ("kinematic", "sequential"), ("sequential/gentle", "sequential/gentle")):
         assert pol[k]["vs_sequential_key"] == ref
         assert pol[k]["picking_rate_vs_sequential"] == pytest.approx(pol[k]["picks_per_round"] / pol[ref]["picks_per_round"] - 1)
-    assert "(vs sequential/avoid)" in (tmp_path / "run" / "table.md").read_text()
+    assert "(vs sequential/gentle)" in (tmp_path / "run" / "table.md").read_text()
 
 
 def test_carried_object_capsule_option():
