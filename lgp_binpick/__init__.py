@@ -93,6 +93,11 @@ _LAZY = {
     "RoundRecord": "lgp_binpick.pipeline",
     "clear_bin": "lgp_binpick.pipeline",
     "episode_seed": "lgp_binpick.seeds",
+    # presets: named partial configs of the loop, and the experiments that use them
+    "Preset": "lgp_binpick.experiments.presets",
+    "load_preset": "lgp_binpick.experiments.presets",
+    "preset_names": "lgp_binpick.experiments.presets",
+    "resolve_config": "lgp_binpick.experiments.presets",
 }
 
 __all__ = ["CellSpec", "LgpError", "Workcell", "load_cell", *sorted(_LAZY)]

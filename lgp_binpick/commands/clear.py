@@ -58,11 +58,11 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
         UnknownNameError: an unknown preset.
         InvalidInputError: an unknown config path or a bad value.
     """
-    from lgp_binpick.experiments.presets import parse_overrides, resolve, split_policy
+    from lgp_binpick.experiments.presets import parse_overrides, resolve_config, split_policy
 
     base, named = split_policy(policy)
-    cfg = resolve(getattr(args, "presets", None) or ())
-    cfg = resolve(named, {"task.policy": base}, base=cfg)
+    cfg = resolve_config(getattr(args, "presets", None) or ())
+    cfg = resolve_config(named, {"task.policy": base}, base=cfg)
     options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
     if getattr(args, "tilt_grasps", False):
         options["perception.tilt_grasps"] = True

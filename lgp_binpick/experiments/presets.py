@@ -13,7 +13,7 @@ measurement that justifies it, with the run it comes from) and a ``[config...]``
 One more is built in: ``default``, the library's own configuration (``PipelineConfig().to_dict()``, every
 field), which resets whatever came before it.
 
-Presets compose: :func:`resolve` applies them in order onto a base config (a later one wins where two set
+Presets compose: :func:`resolve_config` applies them in order onto a base config (a later one wins where two set
 the same field), then the overrides (dotted paths, values as strings parsed to the field's type, e.g.
 ``{"task.policy": "distance"}``), which win over every preset. ``lgp-binpick experiment NAME --preset paper
 --set task.failed_radius=0.02`` and ``lgp-binpick clear --preset P --set K=V`` do exactly this;
@@ -181,7 +181,7 @@ def apply(config, preset: Preset):
         raise InvalidInputError(f"preset {preset.name!r}: {exc}") from exc
 
 
-def resolve(presets: Sequence[str] = (), overrides: Mapping[str, Any] | None = None, base=None):
+def resolve_config(presets: Sequence[str] = (), overrides: Mapping[str, Any] | None = None, base=None):
     """The config of ``base`` (default: the library's, ``PipelineConfig()``) with the presets applied in
     order, then the overrides (dotted paths, :meth:`~lgp_binpick.loop.config.PipelineConfig.with_overrides`).
 

@@ -114,18 +114,18 @@ def arm_config(arm: Arm, args: argparse.Namespace | None = None):
         UnknownNameError: an unknown preset.
         InvalidInputError: an unknown config path or a bad value; ``--set task.policy`` (use ``--policies``).
     """
-    from lgp_binpick.experiments.presets import resolve
+    from lgp_binpick.experiments.presets import resolve_config
     from lgp_binpick.loop.config import PipelineConfig
 
     overrides = dict(getattr(args, "set", None) or {})
     if "task.policy" in overrides:
         raise InvalidInputError("--set task.policy: each arm of an experiment has its own policy; name the policies "
                                 "with --policies P1,P2 instead")
-    cfg = resolve(getattr(args, "presets", None) or (), base=PipelineConfig().with_overrides(COMMAND_DEFAULTS))
+    cfg = resolve_config(getattr(args, "presets", None) or (), base=PipelineConfig().with_overrides(COMMAND_DEFAULTS))
     own: dict[str, object] = {"task.policy": arm.policy}
     if arm.max_rounds is not None:
         own["max_rounds"] = arm.max_rounds
-    cfg = resolve(arm.presets, own, base=cfg)
+    cfg = resolve_config(arm.presets, own, base=cfg)
     options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
     if getattr(args, "tilt_grasps", False):
         options["perception.tilt_grasps"] = True

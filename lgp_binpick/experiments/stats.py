@@ -246,7 +246,7 @@ def four_arm_stats(episodes: list[dict]) -> dict:
 
 def baseline_key(key: str, ref: str, keys) -> str | None:
     """The arm of ``keys`` that arm ``key`` is compared with: ``ref`` with the same variants
-    (``kinematic/avoid`` -> ``sequential/avoid``, like for like) if it ran, else plain ``ref``, else None."""
+    (``kinematic/stagger`` -> ``sequential/stagger``, like for like) if it ran, else plain ``ref``, else None."""
     variants = key.split("/")[1:]
     like = "/".join([ref, *variants])
     return like if like in keys else (ref if ref in keys else None)

@@ -33,7 +33,7 @@ def _plain(v):
 def test_every_preset_resolves_to_a_valid_config_that_sets_what_it_says(name):
     preset = P.load_preset(name)
     assert preset.summary and "\n" not in preset.summary and preset.why
-    cfg = P.resolve([name])
+    cfg = P.resolve_config([name])
     assert isinstance(cfg, PipelineConfig)
     assert preset.paths(), f"preset {name} sets nothing"
     for path, value in preset.paths().items():
@@ -48,20 +48,20 @@ def test_every_preset_resolves_to_a_valid_config_that_sets_what_it_says(name):
 
 def test_the_preset_files_are_installed_with_the_package():
     text = (ROOT / "pyproject.toml").read_text()
-    assert '"lgp_binpick.experiments"' in text and '"presets/*.toml"' in text
+    assert '"lgp_binpick.experiments.presets" = ["*.toml"]' in text
     assert {p.stem for p in P.PRESETS_DIR.glob("*.toml")} == set(P.preset_names()) - {P.DEFAULT}
 
 
 def test_default_is_the_library_and_resets_what_came_before():
-    assert P.resolve([P.DEFAULT]) == PipelineConfig()
-    assert P.resolve(["four-arm-best", "paper", P.DEFAULT]) == PipelineConfig()
+    assert P.resolve_config([P.DEFAULT]) == PipelineConfig()
+    assert P.resolve_config(["four-arm-best", "paper", P.DEFAULT]) == PipelineConfig()
     assert P.flatten(P.load_preset(P.DEFAULT).values).keys() == set(PipelineConfig.paths())
 
 
 def test_presets_compose_in_order_and_overrides_win():
-    assert P.resolve(["paper", "stagger"]).task.action_space.stagger
-    assert not P.resolve(["stagger", "paper"]).task.action_space.stagger  # the later one wins
-    cfg = P.resolve(["paper", "stagger"], {"task.policy": "distance", "motion.planner": "round",
+    assert P.resolve_config(["paper", "stagger"]).task.action_space.stagger
+    assert not P.resolve_config(["stagger", "paper"]).task.action_space.stagger  # the later one wins
+    cfg = P.resolve_config(["paper", "stagger"], {"task.policy": "distance", "motion.planner": "round",
                                            "task.action_space.stagger": "false", "max_rounds": "7"})
     # the same config written out field by field: the paper's settings with the overrides over them
     expected = PipelineConfig(perception=PerceptionConfig(grasps="detector"),
@@ -71,7 +71,7 @@ def test_presets_compose_in_order_and_overrides_win():
     assert cfg == expected
     # a preset applied onto a base keeps the base's other fields
     base = PipelineConfig(max_idle_rounds=2)
-    assert P.resolve(["stagger"], base=base).max_idle_rounds == 2
+    assert P.resolve_config(["stagger"], base=base).max_idle_rounds == 2
 
 
 def test_a_policy_name_with_presets_after_it():
@@ -87,10 +87,10 @@ def test_an_unknown_preset_path_or_value_fails_naming_it(tmp_path):
         P.load_preset("fastest")
     assert "fastest" in str(e.value) and "paper" in str(e.value) and "default" in str(e.value)
     with pytest.raises(InvalidInputError, match="task.nope") as e:
-        P.resolve([], {"task.nope": "1"})
+        P.resolve_config([], {"task.nope": "1"})
     assert "task.policy" in str(e.value)  # the valid paths at that level
     with pytest.raises(InvalidInputError, match="max_rounds"):
-        P.resolve([], {"max_rounds": "many"})
+        P.resolve_config([], {"max_rounds": "many"})
     f = tmp_path / "mine.toml"
     f.write_text('summary = "mine"\nwhy = "a test"\n[config.task]\nnope = 1\n')
     with pytest.raises(InvalidInputError) as e:
@@ -130,3 +130,16 @@ def test_the_cli_lists_the_presets_and_refuses_unknown_ones():
     assert bad.returncode == 2 and "task.nope" in bad.stderr
     bad = _cli("experiment", "centred", "--out", "unused", "--set", "task.policy=distance")
     assert bad.returncode == 2 and "--policies" in bad.stderr
+
+
+def test_the_presets_page_names_every_preset_and_every_former_token():
+    page = (ROOT / "docs" / "presets.md").read_text()
+    for name in P.preset_names():
+        assert f"| `{name}` |" in page, name
+    former = ("stagger tilt strip carry seen fit width touch look segment segfall apart close floor narrow push avoid "
+              "noavoid gentle balance coarse wallmargin retry").split()
+    for token in former:
+        row = next((line for line in page.splitlines() if line.startswith(f"| `{token}` | `")
+                    and ("| preset |" in line or "| **deleted** |" in line)), None)
+        assert row is not None, token
+        assert ("| preset |" in row) == (token in P.preset_names()), token  # a kept token is a preset of its name
