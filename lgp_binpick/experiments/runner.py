@@ -36,7 +36,7 @@ _WORKCELLS: dict = {}
 #: The journal of the episodes an experiment has finished, under its ``--out`` (``--resume`` reads it).
 JOURNAL = "episodes.partial.jsonl"
 
-#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.pipeline.EpisodeRecord.fingerprint`):
+#: one line per episode, ``key bin trial fingerprint`` (:meth:`~lgp_binpick.loop.records.EpisodeRecord.fingerprint`):
 #: two runs of an experiment made the same episodes if ``diff`` finds no difference between their files
 FINGERPRINTS = "fingerprints.txt"
 
@@ -64,7 +64,7 @@ def run_episode(spec: dict) -> dict:
     returns its record."""
     from lgp_binpick.errors import ProblemError
     from lgp_binpick.loop.config import PipelineConfig
-    from lgp_binpick.pipeline import Pipeline
+    from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem_sizes import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
@@ -80,7 +80,7 @@ def run_episode(spec: dict) -> dict:
     w, checkers = _WORKCELLS[name]
     margins = (cfg.motion.arm_margin, cfg.motion.wall_margin)
     if margins not in checkers:
-        from lgp_binpick.pipeline import planning_checker
+        from lgp_binpick.motion.checkers import planning_checker
 
         checkers[margins] = planning_checker(w, *margins)
     chk = checkers[margins]

@@ -2,7 +2,7 @@
 failed grasps by what the simulator saw, the four-arm round's success, cycle times.
 
 Every function takes the episode records as :func:`~lgp_binpick.experiments.runner.run_episodes` returns
-them (plain JSON data, :meth:`~lgp_binpick.pipeline.EpisodeRecord.to_dict` plus ``key``, ``bin``,
+them (plain JSON data, :meth:`~lgp_binpick.loop.records.EpisodeRecord.to_dict` plus ``key``, ``bin``,
 ``trial``) and is deterministic: the bootstrap draws from a fixed seed.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.pipeline import MOVED
+from lgp_binpick.loop.records import MOVED
 
 
 def picks_curve(episodes: list[dict], rounds: int) -> np.ndarray:
