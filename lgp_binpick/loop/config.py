@@ -94,10 +94,6 @@ class PerceptionConfig:
         tilt_window: with ``tilt_grasps``, (along, across) [m] of the strip along the object that the
             surface's plane is fitted to (``tilt_to_surface``'s ``window``); None: the 8 mm disk around the
             grasp point, which on a wrench rolled onto its edge fits a plane flatter than its handle's face.
-        width_from_image: the detector's grasp may open to the object's width seen in the depth image
-            instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.perception.proposals.make_detector`). Off by default: at the paper's size
-            it left kinematic feasibility's picking rate as it was (README).
         narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
             (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector's grasps and the
             principal-axis ones (``segment_fallback``) try where the usual opening would bring a pad down on
@@ -140,7 +136,6 @@ class PerceptionConfig:
     dtype: str = "fp32"
     tilt_grasps: bool = False
     tilt_window: tuple[float, float] | None = None
-    width_from_image: bool = False
     narrow_openings: tuple[float, ...] = ()
     off_floor_quality: float = 1.0
     balance_length: float = 0.0

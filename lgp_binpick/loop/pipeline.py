@@ -184,7 +184,6 @@ class Pipeline:
                 from lgp_binpick.perception.proposals import make_detector
 
                 self._detector = make_detector(self.problem, tilt=self.config.perception.tilt_grasps, tilt_window=self.config.perception.tilt_window,
-                                               width_from_image=self.config.perception.width_from_image,
                                                narrow_margins=self.config.perception.narrow_openings,
                                                threads=self.config.perception.threads, dtype=self.config.perception.dtype)
             image = self.world.depth_image()

@@ -524,7 +524,7 @@ def lowest_tcp(floor_z: float, shape) -> float:
 
 
 def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = True,
-                  z_min: float | None = None, tilt: bool = False, width_from_image: bool = False,
+                  z_min: float | None = None, tilt: bool = False,
                   narrow_margins: tuple[float, ...] = (),
                   tilt_window: tuple[float, float] | None = None, threads: int = 1,
                   dtype: str = "fp32") -> Callable[[object], list[Grasp]]:
@@ -535,9 +535,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     (:class:`~lgp_binpick.perception.postprocess.GripperShape`, the Franka hand of the cell), and each
     grasp's height and opening come from :func:`grasp_height` (TCP not below ``z_min`` [m], by default the
     table top plus the pads' reach below the TCP plus 3 mm, :func:`lowest_tcp`). With ``tilt`` a grasp on a tilted flat surface
-    approaches along its normal (:func:`tilt_to_surface`). With ``width_from_image``, :func:`grasp_height`
-    also tries the object's width seen in the depth image along the closing line (:func:`seen_width`),
-    where it is wider than the network's, and keeps whichever of the two the hand reaches with more grip.
+    approaches along its normal (:func:`tilt_to_surface`).
     ``narrow_margins`` [m] are the narrower openings (width + margin) :func:`grasp_height` tries where the
     usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall. ``tilt_window``: the
     strip :func:`tilt_to_surface` fits its plane to (None: its disk). ``threads`` and ``dtype``: the network's
@@ -556,16 +554,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
             return grasps
         points = surface_points(image.depth, image.camera)
         heights = points[..., 2]
-        w_max = shape.max_width
-
-        def widths(g: Grasp) -> tuple[float, ...] | None:
-            if not width_from_image:
-                return None
-            w = seen_width(g, heights, image.camera, cell.table_top, shape.max_opening)
-            own = min(float(g.width), w_max)
-            return (own, w) if w is not None and own < w <= w_max else None
-
-        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, widths(g), narrow_margins)
+        refined = [grasp_height(g, heights, image.camera, shape, cell.table_top, z_lo, None, narrow_margins)
                    for g in grasps]
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera, window=tilt_window), grip) for g, grip in refined]

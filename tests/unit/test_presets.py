@@ -140,6 +140,6 @@ def test_the_presets_page_names_every_preset_and_every_former_token():
               "noavoid gentle balance coarse wallmargin retry").split()
     for token in former:
         row = next((line for line in page.splitlines() if line.startswith(f"| `{token}` | `")
-                    and ("| preset |" in line or "| **deleted** |" in line)), None)
+                    and ("| preset |" in line or "| **deleted**" in line)), None)
         assert row is not None, token
         assert ("| preset |" in row) == (token in P.preset_names()), token  # a kept token is a preset of its name
