@@ -81,7 +81,8 @@ def add_preset_arguments(p: argparse.ArgumentParser) -> None:
                    help="apply a named configuration (repeatable, in order; a later one wins); listed below")
     p.add_argument("--set", dest="set_items", action="append", default=[], metavar="PATH=VALUE",
                    help="set one config field by its dotted path, over every preset (repeatable), e.g. "
-                        "task.failed_radius=0 or motion.planner=round")
+                        "task.failed_radius=0 or motion.planner=round (on experiment, task.policy=P runs the one "
+                        "arm P, as --policies P)")
     p.add_argument("--list-presets", action="store_true", help="print every preset's values and exit")
 
 

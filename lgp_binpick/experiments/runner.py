@@ -108,19 +108,18 @@ def arm_config(arm: Arm, args: argparse.Namespace | None = None):
     3. the arm's own: its presets (``quality/stagger`` -> ``stagger``), policy and round limit;
     4. the options ``--grasps``, ``--planner``, ``--executor``, ``--max-rounds`` where given,
        ``--tilt-grasps`` where set, ``--threads``/``--dtype`` where not at their defaults (1, fp32);
-    5. the overrides of ``args.set`` (``--set PATH=VALUE``; ``task.policy`` is each arm's, not settable).
+    5. the overrides of ``args.set`` (``--set PATH=VALUE``), but ``task.policy``, which chose the arm
+       (:func:`selected_policies`).
 
     Raises:
         UnknownNameError: an unknown preset.
-        InvalidInputError: an unknown config path or a bad value; ``--set task.policy`` (use ``--policies``).
+        InvalidInputError: an unknown config path or a bad value.
     """
     from lgp_binpick.experiments.presets import resolve_config
     from lgp_binpick.loop.config import PipelineConfig
 
     overrides = dict(getattr(args, "set", None) or {})
-    if "task.policy" in overrides:
-        raise InvalidInputError("--set task.policy: each arm of an experiment has its own policy; name the policies "
-                                "with --policies P1,P2 instead")
+    overrides.pop("task.policy", None)  # it chose the arm (selected_policies), whose policy it is
     cfg = resolve_config(getattr(args, "presets", None) or (), base=PipelineConfig().with_overrides(COMMAND_DEFAULTS))
     own: dict[str, object] = {"task.policy": arm.policy}
     if arm.max_rounds is not None:
@@ -145,14 +144,31 @@ def episode_spec(arm: Arm, bin_seed: int, trial: int, args: argparse.Namespace |
             "n_objects": getattr(args, "n_objects", None), "config": cfg.to_dict()}
 
 
+def selected_policies(args: argparse.Namespace | None) -> list[str] | None:
+    """The arms ``args`` chooses instead of the experiment's own: ``--policies P1,P2``, or ``--set
+    task.policy=P`` (one arm, policy ``P``, which may carry presets after it); None: the experiment's own.
+
+    Raises:
+        InvalidInputError: both given.
+    """
+    policies = getattr(args, "policies", None)
+    chosen = (getattr(args, "set", None) or {}).get("task.policy")
+    if chosen is None:
+        return policies
+    if policies:
+        raise InvalidInputError(f"--set task.policy={chosen} and --policies {','.join(policies)} both choose the arms' "
+                                "policies: give one of them")
+    return [str(chosen)]
+
+
 def arm_configs(name: str, args: argparse.Namespace) -> dict:
     """Each arm's config of experiment ``name`` under ``args`` (:func:`arm_config`), by the arm's key."""
-    return {arm.key: arm_config(arm, args) for arm in experiment_arms(name, getattr(args, "policies", None))}
+    return {arm.key: arm_config(arm, args) for arm in experiment_arms(name, selected_policies(args))}
 
 
 def episode_specs(name: str, bins: int, trials: int, args: argparse.Namespace) -> list[dict]:
     """The specs of every episode of experiment ``name``: each arm, bins ``0 .. bins-1``, trials ``0 .. trials-1``."""
-    arms = experiment_arms(name, getattr(args, "policies", None))
+    arms = experiment_arms(name, selected_policies(args))
     configs = {arm.key: arm_config(arm, args) for arm in arms}
     return [episode_spec(arm, b, t, args, configs[arm.key]) for arm in arms for b in range(bins) for t in range(trials)]
 
@@ -331,7 +347,7 @@ def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Name
             "presets": presets, "set": overrides,
             "threads": getattr(args, "threads", 1), "dtype": getattr(args, "dtype", "fp32"),
             "executor": sorted({e["executor"] for e in eps if "error" not in e}), "workers": workers, "ray": ray,
-            "policies": [a.key for a in experiment_arms(name, getattr(args, "policies", None))],
+            "policies": [a.key for a in experiment_arms(name, selected_policies(args))],
             "wall_s": round(wall, 1), "resumed_episodes": resumed}
     return write_results(name, eps, meta, out)
 

@@ -128,8 +128,26 @@ def test_the_cli_lists_the_presets_and_refuses_unknown_ones():
     assert bad.returncode == 2 and "fastest" in bad.stderr and "paper" in bad.stderr
     bad = _cli("clear", "--preset", "paper", "--set", "task.nope=1", "--no-progress")
     assert bad.returncode == 2 and "task.nope" in bad.stderr
-    bad = _cli("experiment", "centred", "--out", "unused", "--set", "task.policy=distance")
-    assert bad.returncode == 2 and "--policies" in bad.stderr
+    bad = _cli("experiment", "centred", "--out", "unused", "--set", "task.policy=distance", "--policies", "quality")
+    assert bad.returncode == 2 and "give one" in bad.stderr
+    bad = _cli("experiment", "robot-usage", "--out", "unused", "--set", "task.policy=distance")
+    assert bad.returncode == 2 and "--policies applies" in bad.stderr
+
+
+def test_set_task_policy_chooses_the_arm_of_an_experiment():
+    """``--set task.policy=P`` on an experiment runs the one arm ``P`` (as ``--policies P``), the other
+    overrides and presets applied to it."""
+    import argparse
+
+    from lgp_binpick.experiments.runner import arm_configs, selected_policies
+
+    args = argparse.Namespace(presets=["paper"], set={"task.policy": "distance/stagger", "motion.planner": "round"},
+                              policies=None, executor="kinematic")
+    assert selected_policies(args) == ["distance/stagger"]
+    (key, cfg), = arm_configs("centred", args).items()
+    assert key == "distance/stagger" and cfg.task.policy == "distance" and cfg.task.action_space.stagger
+    assert cfg.motion.planner == "round" and cfg.perception.grasps == "detector"  # the paper's, over the oracle
+    assert cfg.execution.executor == "kinematic" and cfg.task.failed_radius == 0.0
 
 
 def test_the_presets_page_names_every_preset_and_every_former_token():
