@@ -3,14 +3,14 @@
 Two ways to take a picture:
 
 - **ray casting** (default, GL-free: works on any headless machine): one ray per pixel from the optical
-  centre through the pixel centre (:func:`lgp_binpick.camera.ray_directions`), intersected with the scene
+  centre through the pixel centre (:func:`lgp_binpick.pinhole.ray_directions`), intersected with the scene
   by :func:`mujoco.mj_multiRay` (exact ray-primitive and ray-triangle tests, object visual meshes rather
   than their convex pieces). The depth of a pixel is the hit distance times the cosine between its ray and
   the optical axis (depth is the z coordinate in the OpenCV camera frame [m]); no hit gives NaN.
 - **OpenGL** (:class:`mujoco.Renderer`, ``MUJOCO_GL=egl`` by default): the same camera, rendered; gives RGB
   too. Falls back to ray casting where no GL context can be made.
 
-Pixel + depth -> world point: :func:`lgp_binpick.camera.backproject` (or :meth:`DepthImage.to_points`).
+Pixel + depth -> world point: :func:`lgp_binpick.pinhole.backproject` (or :meth:`DepthImage.to_points`).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from lgp_binpick.camera import DepthImage, ray_directions
 from lgp_binpick.cell import CameraSpec
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.pinhole import DepthImage, ray_directions
 from lgp_binpick.sim.scene import GROUP_MESH_VISUAL, GROUP_PARTS, GROUP_ROBOT_ENV, Scene
 
 log = logging.getLogger(__name__)
@@ -208,7 +208,46 @@ def depth_image(scene: Scene, method: str = "raycast", rgb: bool = False) -> Dep
     rc = RayCamera(scene)
     if not rgb:
         return rc.depth_image()
-    from lgp_binpick.sim.render import shade
-
     hits = rc.cast(normals=True)
     return DepthImage(hits.depth, rc.camera, shade(scene, hits, rc.camera))
+
+
+#: direction towards the light of the ray-cast pictures (:func:`shade`), unit, world frame
+LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+
+
+def _geom_colours(scene: Scene) -> np.ndarray:
+    m = scene.model
+    rgba = m.geom_rgba.copy()
+    for g in range(m.ngeom):  # geoms that take their colour from a material
+        if m.geom_matid[g] >= 0:
+            rgba[g] = m.mat_rgba[m.geom_matid[g]]
+    # robot links without colour: Franka white/grey
+    default = np.all(np.isclose(rgba, [0.5, 0.5, 0.5, 1.0]), axis=1)
+    rgba[default] = [0.85, 0.85, 0.88, 1.0]
+    return rgba[:, :3]
+
+
+def shade(scene: Scene, hits, camera: CameraSpec) -> np.ndarray:
+    """RGB image (H, W, 3) uint8 from ray hits: geom colour times ``0.35 + 0.65 max(0, n . l)``."""
+    colours = _geom_colours(scene)
+    h, w = hits.geom.shape
+    img = np.empty((h, w, 3))
+    img[:] = [0.93, 0.95, 0.98]
+    hit = hits.geom >= 0
+    lam = np.clip(hits.normal @ LIGHT_DIR, 0.0, 1.0)
+    col = colours[hits.geom[hit]]
+    table = scene.env_geoms.get("table", -2)
+    on_table = hits.geom[hit] == table
+    if on_table.any():  # drop zones are sites (not hit by rays): tint the table where they lie
+        from lgp_binpick.pinhole import backproject
+
+        v, u = np.nonzero(hit)
+        pts = backproject(camera, v[on_table], u[on_table], hits.depth[hit][on_table])
+        tints = ([0.2, 0.7, 0.3], [0.3, 0.4, 0.8])
+        for k, arm in enumerate(scene.cell.arms):
+            inside = np.array([arm.drop_zone.contains(p[:2]) for p in pts], bool)
+            idx = np.flatnonzero(on_table)[inside]
+            col[idx] = 0.5 * col[idx] + 0.5 * np.asarray(tints[k % 2])
+    img[hit] = col * (0.35 + 0.65 * lam[hit])[:, None]
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
