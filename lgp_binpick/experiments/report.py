@@ -17,12 +17,12 @@ import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.experiments.registry import PAPER
-from lgp_binpick.experiments.stats import picks_curve, summarise
+from lgp_binpick.experiments.stats import picks_curve, summarise_arm
 
 # ------------------------------------------------------------------------------------------ one experiment's outputs
 
 
-def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
+def plot_experiment(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
     """The plots of experiment ``name`` under ``out`` (``picks.png``: mean successful picks over grasp
     rounds with 95 % bands; ``robot_usage.png``: rounds with one and with more robots; ``cycle_ms.png`` for
     ``four-arm``: the planning times beside the paper's mean); returns the files' names.
@@ -60,7 +60,7 @@ def plot(name: str, by_key: dict[str, list[dict]], out: Path) -> list[str]:
     if name in ("robot-usage", "centred", "excentred", "policies"):
         fig, ax = plt.subplots(figsize=(5, 3.2))
         keys = list(by_key)
-        one = [summarise(by_key[k], 1)["robot_usage"].get("1", 0.0) * 100 for k in keys]
+        one = [summarise_arm(by_key[k], 1)["robot_usage"].get("1", 0.0) * 100 for k in keys]
         ax.bar(np.arange(len(keys)), one, label="one robot")
         ax.bar(np.arange(len(keys)), [100 - v for v in one], bottom=one, label="two or more robots")
         ax.set_xticks(np.arange(len(keys)), keys, rotation=20, fontsize=7)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.experiments.registry import PAPER, Arm, experiment_arms
-from lgp_binpick.experiments.report import experiment_table, plot
+from lgp_binpick.experiments.report import experiment_table, plot_experiment
 from lgp_binpick.experiments.stats import by_key, summarise_experiment
 from lgp_binpick.seeds import episode_seed
 
@@ -44,7 +44,7 @@ FINGERPRINTS = "fingerprints.txt"
 #: produced the run's results
 CONFIG = "config.json"
 
-#: the files an experiment writes under its ``--out`` (:func:`write_results`, :func:`plot`, the journal): a
+#: the files an experiment writes under its ``--out`` (:func:`write_results`, :func:`~lgp_binpick.experiments.report.plot_experiment`, the journal): a
 #: fresh run refuses a folder that holds any of them, or clears them with ``--force``
 OUTPUTS = ("results.json", "episodes.json", FINGERPRINTS, CONFIG, "table.md", "picks.png", "robot_usage.png",
            "cycle_ms.png", JOURNAL)
@@ -424,7 +424,7 @@ def write_results(name: str, eps: list[dict], meta: dict, out: Path) -> dict:
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "episodes.json").write_text(json.dumps(eps))
     (out / FINGERPRINTS).write_text(fingerprints(eps))
-    results["meta"]["plots"] = plot(name, by_key(eps), out)
+    results["meta"]["plots"] = plot_experiment(name, by_key(eps), out)
     (out / "table.md").write_text(experiment_table(name, results, meta))
     (out / "results.json").write_text(json.dumps(results, indent=1))
     return results

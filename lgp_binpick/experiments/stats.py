@@ -132,7 +132,7 @@ def end_counts(e: dict) -> tuple[int, int]:
     return (int(ex[-1]["in_bin"]), int(ex[-1].get("elsewhere", 0))) if ex else (int(e["objects"]), 0)
 
 
-def summarise(episodes: list[dict], bins: int) -> dict:
+def summarise_arm(episodes: list[dict], bins: int) -> dict:
     """The results.json entry of one policy (``episodes``: all its bins and trials).
 
     ``rounds_to_clear`` is the mean over trials of the grasp rounds summed over the bins, each episode
@@ -262,14 +262,14 @@ def by_key(eps: list[dict]) -> dict[str, list[dict]]:
 
 
 def summarise_experiment(name: str, eps: list[dict], bins: int) -> dict[str, dict]:
-    """results.json's ``policies`` of experiment ``name``: each arm's :func:`summarise` (and
+    """results.json's ``policies`` of experiment ``name``: each arm's :func:`summarise_arm` (and
     :func:`four_arm_stats` for ``four-arm``), with its picking rate and throughput relative to the
     ``sequential`` arm (and, for ``excentred``, to ``split_space``) of the same variants
     (:func:`baseline_key`), each with a 95 % bootstrap interval paired by bin."""
     groups = by_key(eps)
     pol = {}
     for k, v in groups.items():
-        pol[k] = summarise(v, bins)
+        pol[k] = summarise_arm(v, bins)
         if name == "four-arm":
             pol[k].update(four_arm_stats(v))
     for ref in ("sequential", "split_space"):  # the paper compares with sequential, and excentred with split space

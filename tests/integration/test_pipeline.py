@@ -170,7 +170,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     without wall pushes the loop has nothing to do; with them (``wall_push``) one arm pushes the knife by
     one end, in the simulator it ends more than 3 cm farther from the wall, and the next round picks it.
     The push is a round of the record (status ``pushed``), not a grasp attempt."""
-    from lgp_binpick.experiments.stats import summarise
+    from lgp_binpick.experiments.stats import summarise_arm
     from lgp_binpick.loop.world import MujocoWorld
     from lgp_binpick.task.actions import ActionSpaceConfig
 
@@ -193,7 +193,7 @@ def test_a_knife_flush_against_a_wall_is_pushed_off_it_and_then_picked():
     assert off.rounds == 0 and off.left == {0: "unreachable"} and not off.cleared
     assert [r.status for r in on.rounds_detail] == ["pushed", "executed"] and on.cleared
     assert (on.rounds, on.grasp_attempts, on.picked) == (2, 1, 1)
-    s = summarise([on.to_dict() | {"bin": 0, "trial": 0}], 1)
+    s = summarise_arm([on.to_dict() | {"bin": 0, "trial": 0}], 1)
     assert (s["push_rounds"], s["rounds"], s["grasp_attempts"], s["success_rate"]) == (1, 2, 1, 1.0)
     with pytest.raises(InvalidInputError, match="max_pushes"):
         PipelineConfig(task=TaskConfig(max_pushes=-1))
@@ -399,19 +399,19 @@ def test_mujoco_clears_a_small_bin():
         for ok, oid, aim, closed, why in zip(r.success, r.objects, r.aimed_at, r.closed_on, r.failure, strict=True):
             assert aim == oid and (why is None) == ok
             assert not ok or oid in closed
-    from lgp_binpick.experiments.stats import summarise
+    from lgp_binpick.experiments.stats import summarise_arm
 
-    s = summarise([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
+    s = summarise_arm([rec.to_dict() | {"bin": 1, "trial": 0}], 1)  # the experiment's account of the bin: the simulator's
     assert (s["in_zones"], s["bins_emptied"], s["bins_cleared"]) == (c["picked"], 1.0, 1.0)
     assert s["knocked_out"] == c["elsewhere"] and s["bins_to_zones"] == float(c["picked"] == c["total"])
     # an object outside bin and zones after an earlier round that ended in a zone is not knocked out: the
     # account is of the end, where the bins, the zones and the rest add up to the objects
     d = rec.to_dict() | {"bin": 1, "trial": 0}
     d["rounds_detail"][0] = d["rounds_detail"][0] | {"elsewhere": 1}
-    s = summarise([d], 1)
+    s = summarise_arm([d], 1)
     assert s["knocked_out"] == c["elsewhere"] and s["in_zones"] + s["knocked_out"] + c["in_bin"] == s["objects"]
     d["rounds_detail"][-1] = d["rounds_detail"][-1] | {"elsewhere": 1}  # one knocked out at the end: not all in zones
-    assert summarise([d], 1)["bins_to_zones"] == 0.0
+    assert summarise_arm([d], 1)["bins_to_zones"] == 0.0
     again = MujocoWorld(p)
     rec2 = Pipeline(again.problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), execution=ExecutionConfig(executor="mujoco"), max_rounds=6), seed=1, world=again).run()
     assert rec2.to_dict(timings=False) == rec.to_dict(timings=False)  # same seed, same record, in physics too
