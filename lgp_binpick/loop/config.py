@@ -178,7 +178,7 @@ class TaskConfig:
             the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
             scoring the same spot of its object a few millimetres away, and such a retry rarely works; one
             round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
-            2 cm by default (measured in the README; variant ``/noavoid`` turns it off).
+            2 cm by default (measured in the README; ``--set task.failed_radius=0`` turns it off, as the preset ``paper`` does).
         floor_between: two arms' grasps in one joint action must have the floor seen between them in the
             round's depth image (:func:`~lgp_binpick.perception.proposals.floor_between`, for grasps less
             than ``max_object_length`` apart): without it they may be on one long object, whose two ends
@@ -248,12 +248,12 @@ class MotionConfig:
         sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
             ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
             0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
-            too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
+            too. 0.05 (measured, no gain: docs/presets.md): the resolution the round's straight segments are checked at.
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
             table: the fingertips reach the bin floor). 0 by default, exact: at 0 the IK and the optimiser
             may put a finger at a wall's surface, which MuJoCo then records as a contact, but 1 mm
-            (``/wallmargin``) halved those contacts of kinematic feasibility and left 8-13 more objects
+            (measured, ``--set motion.wall_margin=0.001``) halved those contacts of kinematic feasibility and left 8-13 more objects
             of 1000 by the walls, 10-12 % fewer bins emptied (README, "A millimetre off the walls").
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase
