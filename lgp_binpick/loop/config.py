@@ -94,10 +94,6 @@ class PerceptionConfig:
         tilt_window: with ``tilt_grasps``, (along, across) [m] of the strip along the object that the
             surface's plane is fitted to (``tilt_to_surface``'s ``window``); None: the 8 mm disk around the
             grasp point, which on a wrench rolled onto its edge fits a plane flatter than its handle's face.
-        width_from_image: the detector's grasp may open to the object's width seen in the depth image
-            instead of the network's, where the hand then goes deeper
-            (:func:`~lgp_binpick.perception.proposals.make_detector`). Off by default: at the paper's size
-            it left kinematic feasibility's picking rate as it was (README).
         narrow_openings: finger-opening margins [m] over a detection's width, each under the usual 3 cm
             (:data:`~lgp_binpick.task.actions.GRASP_OPEN_MARGIN`), that the detector's grasps and the
             principal-axis ones (``segment_fallback``) try where the usual opening would bring a pad down on
@@ -140,7 +136,6 @@ class PerceptionConfig:
     dtype: str = "fp32"
     tilt_grasps: bool = False
     tilt_window: tuple[float, float] | None = None
-    width_from_image: bool = False
     narrow_openings: tuple[float, ...] = ()
     off_floor_quality: float = 1.0
     balance_length: float = 0.0
@@ -183,7 +178,7 @@ class TaskConfig:
             the round before is not proposed in this round (0: off). A failed grasp mostly leaves the detector
             scoring the same spot of its object a few millimetres away, and such a retry rarely works; one
             round later it is proposed again (the failed grasp's own 5 mm cell stays out for the episode).
-            2 cm by default (measured in the README; variant ``/noavoid`` turns it off).
+            2 cm by default (measured in the README; ``--set task.failed_radius=0`` turns it off, as the preset ``paper`` does).
         floor_between: two arms' grasps in one joint action must have the floor seen between them in the
             round's depth image (:func:`~lgp_binpick.perception.proposals.floor_between`, for grasps less
             than ``max_object_length`` apart): without it they may be on one long object, whose two ends
@@ -253,12 +248,12 @@ class MotionConfig:
         sampling_resolution: the resolution the OMPL queries search at [rad] (their edges and shortcuts,
             ``PlannerConfig.search_resolution``); the paths they return stay collision-free at the planner's
             0.02 rad (re-checked there, searched again there where they fail). None: the search at 0.02 rad
-            too. ``/coarse``: 0.05, the resolution the round's straight segments are checked at.
+            too. 0.05 (measured, no gain: docs/presets.md): the resolution the round's straight segments are checked at.
         arm_margin: safety margin between different arms in joint feasibility and motion checks [m].
         wall_margin: safety margin between an arm and a bin or tray wall in the same checks [m] (not the
             table: the fingertips reach the bin floor). 0 by default, exact: at 0 the IK and the optimiser
             may put a finger at a wall's surface, which MuJoCo then records as a contact, but 1 mm
-            (``/wallmargin``) halved those contacts of kinematic feasibility and left 8-13 more objects
+            (measured, ``--set motion.wall_margin=0.001``) halved those contacts of kinematic feasibility and left 8-13 more objects
             of 1000 by the walls, 10-12 % fewer bins emptied (README, "A millimetre off the walls").
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase
