@@ -66,6 +66,11 @@ class ConstraintKind(StrEnum):
       (centre and half sizes).
     * ``TCP_LINE``: inequality, the TCP lies within ``tolerance`` [m] of the line ``target = (p (3), d (3))``
       through ``p`` along the unit direction ``d``.
+    * ``USER``: the user's own CasADi expression of the joint configuration at a knot,
+      ``ConstraintSpec.expression(knot, target)`` (a :class:`~lgp_binpick.motion.user_terms.Knot` gives the
+      joints, TCP position and TCP rotation of every active arm as CasADi symbols, ``target`` is the spec's
+      ``target`` as a CasADi parameter vector of any length); the rows are ``= 0`` when
+      ``ConstraintSpec.equality`` is set, ``<= 0`` otherwise (units: the user's).
     """
 
     JOINT_STATE = "joint_state"
@@ -75,10 +80,12 @@ class ConstraintKind(StrEnum):
     TCP_HEIGHT = "tcp_height"
     TCP_XY_BOX = "tcp_xy_box"
     TCP_LINE = "tcp_line"
+    USER = "user"
 
     @property
     def is_equality(self) -> bool:
-        return self not in (ConstraintKind.TCP_XY_BOX, ConstraintKind.TCP_LINE)
+        """Whether the kind's rows are equalities (``USER``: per spec, :attr:`ConstraintSpec.is_equality`)."""
+        return self not in (ConstraintKind.TCP_XY_BOX, ConstraintKind.TCP_LINE, ConstraintKind.USER)
 
     @property
     def target_shape(self) -> tuple[int, ...]:
@@ -98,6 +105,7 @@ _TARGET_SHAPES = {
     ConstraintKind.TCP_HEIGHT: (1,),
     ConstraintKind.TCP_XY_BOX: (4,),
     ConstraintKind.TCP_LINE: (6,),
+    ConstraintKind.USER: (-1,),  # any length: the user's parameters
 }
 _ROWS = {
     ConstraintKind.JOINT_STATE: 7,
@@ -107,6 +115,7 @@ _ROWS = {
     ConstraintKind.TCP_HEIGHT: 1,
     ConstraintKind.TCP_XY_BOX: 4,
     ConstraintKind.TCP_LINE: 1,
+    ConstraintKind.USER: -1,  # as many as the expression returns
 }
 
 #: Where in its phase a constraint applies: the first knot, the last knot, or every knot of the phase.
@@ -126,6 +135,9 @@ class ConstraintSpec:
         where: ``"start"``, ``"end"`` or ``"path"`` (every knot of the phase).
         tolerance: allowed violation of an equality [m or rad] when checking a result, or the radius of a
             ``TCP_LINE`` tube [m].
+        expression: for a ``USER`` constraint, ``expression(knot, target) -> casadi.SX`` column of residuals
+            (see :class:`ConstraintKind`); None for the other kinds.
+        equality: for a ``USER`` constraint, the rows are ``= 0`` (True) or ``<= 0`` (False).
     """
 
     name: str
@@ -135,13 +147,27 @@ class ConstraintSpec:
     target: np.ndarray
     where: str = "end"
     tolerance: float = 1e-4
+    expression: Callable | None = field(default=None, compare=False)
+    equality: bool = False
 
     def __post_init__(self):
-        kind = ConstraintKind(self.kind)
+        try:
+            kind = ConstraintKind(self.kind)
+        except ValueError:
+            raise InvalidInputError(f"constraint {self.name!r} (phase {self.phase!r}): unknown kind {self.kind!r}; "
+                                    f"valid kinds: {', '.join(k.value for k in ConstraintKind)}") from None
         object.__setattr__(self, "kind", kind)
-        t = np.array(self.target, dtype=float, copy=True).reshape(kind.target_shape) if np.size(self.target) == int(
-            np.prod(kind.target_shape)
-        ) else None
+        if kind == ConstraintKind.USER:
+            if not callable(self.expression):
+                raise InvalidInputError(f"constraint {self.name!r} (phase {self.phase!r}): a user constraint needs an "
+                                        f"expression(knot, target) callable, got {self.expression!r}")
+            t = np.array(self.target, dtype=float, copy=True).reshape(-1)
+        elif self.expression is not None or self.equality:
+            raise InvalidInputError(f"constraint {self.name!r} (phase {self.phase!r}): expression and equality are "
+                                    f"for {ConstraintKind.USER.value!r} constraints only, not {kind.value!r}")
+        else:
+            t = np.array(self.target, dtype=float, copy=True).reshape(kind.target_shape) if np.size(
+                self.target) == int(np.prod(kind.target_shape)) else None
         if t is None:
             raise InvalidInputError(
                 f"constraint {self.name!r}: target of a {kind.value} constraint must have shape {kind.target_shape}, "
@@ -157,10 +183,19 @@ class ConstraintSpec:
             raise InvalidInputError(f"constraint {self.name!r}: tolerance must be >= 0, got {self.tolerance}")
 
     @property
+    def is_equality(self) -> bool:
+        """Whether the constraint's rows are equalities (``= 0``) rather than inequalities (``<= 0``)."""
+        return self.equality if self.kind == ConstraintKind.USER else self.kind.is_equality
+
+    @property
     def key(self) -> tuple:
-        """Structure of the constraint without its numbers and round: equal keys build equal programs."""
-        return (self.name.split("/", 1)[1] if self.name.startswith("round") else self.name, self.arm, self.phase,
-                self.kind.value, self.where)
+        """Structure of the constraint without its numbers and round: equal keys build equal programs (a user
+        constraint's key holds its expression and target size as well)."""
+        key = (self.name.split("/", 1)[1] if self.name.startswith("round") else self.name, self.arm, self.phase,
+               self.kind.value, self.where)
+        if self.kind == ConstraintKind.USER:
+            key += (self.expression, self.equality, self.target.size)
+        return key
 
 
 @dataclass(frozen=True)

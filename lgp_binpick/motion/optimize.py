@@ -124,6 +124,7 @@ from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
 from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
+from lgp_binpick.motion.user_terms import Knot, user_rows
 from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
 from lgp_binpick.types import JointPath, JointTrajectory
@@ -644,7 +645,7 @@ class TrajectoryOptimizer:
             return tcp_cache[(knot, arm)]
 
         for ci, c in enumerate(skeleton.constraints):
-            P = param(f"constraint/{ci}", int(np.prod(c.kind.target_shape)), c.kind.target_shape)
+            P = param(f"constraint/{ci}", int(c.target.size), c.target.shape)
             if c.where == "start":
                 ks = [start_of[c.phase]]
             elif c.where == "end":
@@ -654,10 +655,12 @@ class TrajectoryOptimizer:
             for kk in ks:
                 if c.kind == ConstraintKind.JOINT_STATE:
                     e = q_arm(kk, c.arm) - P
+                elif c.kind == ConstraintKind.USER:  # the user's CasADi expression (motion/user_terms.py)
+                    e = user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp), P)
                 else:
                     R, pp = tcp(kk, c.arm)
                     e = _tcp_rows(c, R, pp, P)
-                if c.kind.is_equality:
+                if c.is_equality:
                     add(e, c.name, kk, 0.0, 0.0, ci)
                 else:
                     add(e, c.name, kk, -np.inf, 0.0, ci)
