@@ -1,0 +1,52 @@
+"""Small seeded goal problems on ``panda_dual_table`` (the bench's and the examples' cases).
+
+Every random choice comes from ``numpy.random.default_rng(seed)``; the object is settled in MuJoCo before the
+goal is set, so the case starts from a pose the simulator agrees with.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lgp_binpick.goals.place import PlaceGoal
+from lgp_binpick.objects import object_library
+from lgp_binpick.problem import ObjectInstance, Problem
+from lgp_binpick.transforms import rot_z
+
+#: the cell of the cases: two Pandas 1 m apart over a flat table
+CASE_CELL = "panda_dual_table"
+
+
+def _settled(cell, kinds_poses, name: str, seed: int) -> Problem:
+    from lgp_binpick.sim.settle import settle
+
+    lib = object_library()
+    objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(kinds_poses))
+    return settle(Problem(name, cell, objs, lib, "custom", seed)).problem
+
+
+def _pose(lib, kind: str, xy, yaw: float, table_top: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rot_z(yaw)
+    T[:3, 3] = [xy[0], xy[1], table_top + lib[kind].half_height() + 0.002]
+    return T
+
+
+def place_case(seed: int, kind: str = "banana") -> tuple[Problem, PlaceGoal]:
+    """One object of ``kind`` on arm a0's side of the table and a target 12-25 cm away with a random yaw."""
+    from lgp_binpick.cell import load_cell
+
+    cell = load_cell(CASE_CELL)
+    rng = np.random.default_rng(seed)
+    lib = object_library()
+    start = (rng.uniform(0.40, 0.55), rng.uniform(-0.30, -0.10))
+    problem = _settled(cell, [(kind, _pose(lib, kind, start, rng.uniform(-math.pi, math.pi), cell.table_top))],
+                       "place_at_pose", seed)
+    for _ in range(100):
+        d, a = rng.uniform(0.12, 0.25), rng.uniform(-math.pi, math.pi)
+        xy = (start[0] + d * math.cos(a), start[1] + d * math.sin(a))
+        if 0.35 <= xy[0] <= 0.60 and -0.45 <= xy[1] <= 0.0:
+            break
+    return problem, PlaceGoal(0, xy, float(rng.uniform(-math.pi, math.pi)), arm=0)

@@ -1,0 +1,187 @@
+"""From a goal skeleton to an executable plan: optimise (CasADi + IPOPT), retime (TOPPRA), assemble segments.
+
+:meth:`GoalPlanner.plan` takes a :class:`~lgp_binpick.goals.skeletons.GoalSkeleton` and
+
+1. optimises its skeleton with :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` (the paper's Eq. 1:
+   time-optimal, joint limits, the skeleton's named constraints, sphere collisions), seeded phase by phase
+   with the straight joint motion between the goal's IK waypoints; the program is built once per skeleton
+   *structure* and reused (another seed, object or target is a new solve, not a new build);
+2. retimes every moving phase with TOPPRA (:func:`~lgp_binpick.motion.retime.retime`), rest to rest, at the
+   phase's speed (the limit scale: slow near contact), re-checked on the exact meshes;
+3. assembles a :class:`~lgp_binpick.types.RoundPlan`: one segment per phase, the phases that do not move held
+   for ``hold_time`` [s] while the gripper acts, each segment carrying the goal's gripper commands.
+
+A failure at any step is a failed :class:`GoalPlan` whose message names the step and, for the optimiser,
+every violated constraint *with its phase* (``phase 'hover': round0/a0/above_plane (0.2)``). Nothing here
+imports MuJoCo: :func:`~lgp_binpick.goals.run.execute_goal` executes and scores the plan.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+import numpy as np
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.goals.skeletons import GoalSkeleton
+from lgp_binpick.motion.optimize import OptimizeConfig, OptimizeResult, TrajectoryOptimizer
+from lgp_binpick.motion.retime import RetimeConfig, retime
+from lgp_binpick.types import JointPath, JointTrajectory, MotionSegment, RoundPlan
+
+log = logging.getLogger(__name__)
+
+
+def _goal_optimizer() -> OptimizeConfig:
+    # the goal kinds' phases; the contact phases are short straight lines
+    return OptimizeConfig(intervals={"approach": 8, "descend": 3, "lift": 3, "transfer": 8, "lower": 3, "retreat": 3,
+                                     "home": 6, "meet": 8, "separate": 4}, default_intervals=6)
+
+
+class GoalPlanStatus(StrEnum):
+    """Outcome of :meth:`GoalPlanner.plan`."""
+
+    SUCCESS = "success"
+    SETUP_FAILED = "setup_failed"  # the goal has no skeleton (no reachable grasp or pose)
+    OPTIMISE_FAILED = "optimise_failed"  # the optimiser found no motion satisfying every named constraint
+    RETIME_FAILED = "retime_failed"  # TOPPRA found no timing within the limits, or the timed motion collides
+
+
+@dataclass(frozen=True)
+class GoalPlanConfig:
+    """Settings of the :class:`GoalPlanner`.
+
+    Attributes:
+        optimizer: the optimiser's settings (default: the goal phases' intervals, 8 for free motions, 3 for the
+            vertical ones).
+        speed: limit scale of the retiming of phases the goal gives no speed [-].
+        hold_time: duration of a phase that does not move (the gripper acts) [s].
+        check_resolution: joint step of the exact-mesh re-check of the timed motion [rad].
+    """
+
+    optimizer: OptimizeConfig = field(default_factory=_goal_optimizer)
+    speed: float = 0.5
+    hold_time: float = 0.6
+    check_resolution: float = 0.02
+
+    def __post_init__(self):
+        if not (np.isfinite(self.speed) and 0 < self.speed <= 1):
+            raise InvalidInputError(f"GoalPlanConfig.speed must be in (0, 1], got {self.speed}")
+        if not (np.isfinite(self.hold_time) and self.hold_time > 0):
+            raise InvalidInputError(f"GoalPlanConfig.hold_time must be > 0 [s], got {self.hold_time}")
+        if not (np.isfinite(self.check_resolution) and self.check_resolution > 0):
+            raise InvalidInputError(f"GoalPlanConfig.check_resolution must be > 0 [rad], got {self.check_resolution}")
+
+
+@dataclass(frozen=True)
+class GoalPlan:
+    """An executable plan of a goal, or why there is none.
+
+    Attributes:
+        success: every step succeeded; ``plan`` is executable.
+        status: :class:`GoalPlanStatus`.
+        plan: the round (None on failure).
+        goal: the goal skeleton it realises.
+        optimized: the optimiser's result (None when the set-up failed).
+        violated: (constraint name, phase, violation [m or rad]) of every violated constraint of a failed solve.
+        message: what happened, naming the phase of a failure.
+        timings_ms: ``setup`` (building the goal skeleton, when measured by the caller), ``optimise``,
+            ``retime`` [ms]; ``iterations`` of the solver [-].
+    """
+
+    success: bool
+    status: GoalPlanStatus
+    plan: RoundPlan | None
+    goal: GoalSkeleton
+    optimized: OptimizeResult | None = None
+    violated: tuple[tuple[str, str, float], ...] = ()
+    message: str = ""
+    timings_ms: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def duration(self) -> float:
+        """Execution time of the plan [s] (inf without one)."""
+        return self.plan.duration if self.plan is not None else float("inf")
+
+
+class GoalPlanner:
+    """Optimises, retimes and assembles goal skeletons on one workcell (the programs are built once).
+
+    Args:
+        workcell: the cell.
+        config: settings.
+        checker: collision checker of the retiming (the workcell's by default).
+    """
+
+    def __init__(self, workcell, config: GoalPlanConfig | None = None, checker=None):
+        self.workcell = workcell
+        self.config = config or GoalPlanConfig()
+        self.checker = checker or workcell.collision_checker()
+        self.optimizer = TrajectoryOptimizer(workcell, self.config.optimizer)
+
+    def seed(self, goal: GoalSkeleton) -> dict[str, JointPath]:
+        """The optimiser's seed: per moving phase, the straight joint motion between the goal's waypoints."""
+        sk = goal.skeleton
+        prev = np.asarray(goal.q_start, float)
+        out = {}
+        for name in sk.moving_phases:
+            q = np.asarray(goal.waypoints[name], float)
+            out[name] = JointPath(sk.arms, np.vstack([prev, q]))
+            prev = q
+        return out
+
+    def plan(self, goal: GoalSkeleton, q_rest=None) -> GoalPlan:
+        """Optimise, retime and assemble ``goal`` (see the module docstring).
+
+        Args:
+            goal: the goal skeleton.
+            q_rest: full configuration of the cell at the start, giving the arms the skeleton does not move [rad]
+                (home by default).
+        """
+        cfg, w = self.config, self.workcell
+        if not goal.success:
+            return GoalPlan(False, GoalPlanStatus.SETUP_FAILED, None, goal, message=f"no skeleton: {goal.reason}")
+        sk = goal.skeleton
+        q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
+        q_full[w.arm_indices(sk.arms)] = goal.q_start
+        t0 = time.perf_counter()
+        res = self.optimizer.solve(sk, self.seed(goal), q_full)
+        t_opt = 1e3 * (time.perf_counter() - t0)
+        timings = {"optimise": t_opt, "iterations": int(res.timings_ms.get("iterations", res.iterations)),
+                   "build": float(res.timings_ms.get("build", 0.0))}
+        if not res.success:
+            violated = tuple((v.name, sk.constraint(v.name).phase, float(v.value)) for v in res.violations
+                             if v.name in sk.names)
+            where = "; ".join(f"phase {p!r}: {n} ({v:.2g})" for n, p, v in violated[:5])
+            msg = f"optimiser: {res.status.value}: {where or res.message}"
+            return GoalPlan(False, GoalPlanStatus.OPTIMISE_FAILED, None, goal, res, violated, msg, timings)
+        t1 = time.perf_counter()
+        segments = []
+        q_end = np.asarray(goal.q_start, float)
+        for p in sk.phases:
+            grip = goal.gripper.get(p.name, ())
+            if p.moves:
+                path = res.phase_path(p.name)
+                speed = float(goal.speeds.get(p.name, cfg.speed))
+                rt = retime(w, path, config=RetimeConfig(limit_scale=speed, check_resolution=cfg.check_resolution),
+                            checker=self.checker, q_rest=q_full)
+                if not rt.success:
+                    timings["retime"] = 1e3 * (time.perf_counter() - t1)
+                    return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
+                                    f"retiming of phase {p.name!r}: {rt.message}", timings)
+                traj = rt.trajectory
+                q_end = traj.q[-1]
+            else:
+                traj = JointTrajectory.hold(q_end, cfg.hold_time, sk.arms)
+            segments.append(MotionSegment(p.name, traj, tuple(grip)))
+        timings["retime"] = 1e3 * (time.perf_counter() - t1)
+        plan = RoundPlan(sk.action, tuple(segments), dict(timings))
+        msg = f"planned {len(segments)} phases, {plan.duration:.2f} s; optimiser: {res.message}"
+        log.info("goal %s: %s", goal.info.get("goal", "?"), msg)
+        return GoalPlan(True, GoalPlanStatus.SUCCESS, plan, goal, res, (), msg, timings)
+
+    def with_config(self, **changes) -> GoalPlanner:
+        """A planner with some settings changed (sharing nothing built)."""
+        return GoalPlanner(self.workcell, replace(self.config, **changes), self.checker)

@@ -1,0 +1,97 @@
+"""Plan, execute and score a goal in one call.
+
+:func:`run_goal` builds the goal's skeleton on the problem, plans it (:class:`~lgp_binpick.goals.plan.GoalPlanner`:
+optimise, retime, assemble), executes the plan in MuJoCo (:class:`~lgp_binpick.sim.executor.Executor`) and
+scores it against the goal from the poses MuJoCo reports (:meth:`score` of the goal). The
+:class:`GoalResult` is a success only if the simulator confirms the goal: the executor's own round status
+(whose success means "released in a drop zone") is not used.
+
+A goal is any object with ``kind`` (a name), ``skeleton(problem, workcell, checker) -> GoalSkeleton`` and
+``score(problem, round_result) -> GoalScore``: :class:`~lgp_binpick.goals.place.PlaceGoal` is one, and a user's
+own goal class is another (``examples/14_custom_constraint.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from lgp_binpick.goals.plan import GoalPlan, GoalPlanner
+from lgp_binpick.goals.score import GoalScore
+
+
+class GoalStatus(StrEnum):
+    """Outcome of :func:`run_goal`."""
+
+    SUCCESS = "success"
+    PLAN_FAILED = "plan_failed"  # no skeleton, no optimised motion or no timing (see GoalResult.plan)
+    MISSED = "missed"  # executed; MuJoCo measured the goal missed (see GoalResult.score)
+
+
+@dataclass(frozen=True)
+class GoalResult:
+    """A goal planned, executed in MuJoCo and scored.
+
+    Attributes:
+        success: the simulator confirmed the goal (``score.success``).
+        status: :class:`GoalStatus`.
+        plan: the :class:`~lgp_binpick.goals.plan.GoalPlan` (its message names the phase of a planning failure).
+        execution: the executor's :class:`~lgp_binpick.sim.executor.RoundResult` (None when nothing ran).
+        score: the :class:`~lgp_binpick.goals.score.GoalScore` (None when nothing ran).
+        message: what happened.
+        timings_ms: ``setup``, ``optimise``, ``retime`` (planning) and ``execute`` [ms]; ``plan_duration_s``, the
+            planned execution time [s].
+    """
+
+    success: bool
+    status: GoalStatus
+    plan: GoalPlan
+    execution: object | None = None
+    score: GoalScore | None = None
+    message: str = ""
+    timings_ms: dict = field(default_factory=dict, compare=False)
+
+    def to_dict(self) -> dict:
+        """The JSON of the result (the bench's and the examples' output)."""
+        t = self.timings_ms
+        return {"success": self.success, "status": self.status.value, "message": self.message,
+                "plan_status": self.plan.status.value, "plan_duration_s": round(self.plan.duration, 3)
+                if self.plan.plan is not None else None,
+                "violated": [{"constraint": n, "phase": p, "value": v} for n, p, v in self.plan.violated],
+                "score": None if self.score is None else self.score.to_dict(),
+                "timings_ms": {k: round(float(v), 1) for k, v in t.items()}}
+
+
+def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q_start=None) -> GoalResult:
+    """Plan ``goal`` on ``problem``, execute it in MuJoCo and score it.
+
+    Args:
+        problem: the problem (its objects at the poses the round starts from, e.g. settled).
+        goal: a goal (``kind``, ``skeleton(...)``, ``score(...)``; e.g. a :class:`~lgp_binpick.goals.place.PlaceGoal`).
+        planner: the planner (reuse one across calls: its programs are built once); a new one by default.
+        executor: the MuJoCo executor (a new one on ``problem`` by default; its state carries over).
+        q_start: full configuration at the start [rad] (home by default; must be the executor's state).
+    """
+    from lgp_binpick.workcell import Workcell
+
+    if planner is None:
+        planner = GoalPlanner(Workcell.load(problem.cell))
+    t0 = time.perf_counter()
+    gs = goal.skeleton(problem, planner.workcell, planner.checker, q_start=q_start)
+    t_setup = 1e3 * (time.perf_counter() - t0)
+    gp = planner.plan(gs, q_start)
+    timings = {"setup": t_setup, **gp.timings_ms}
+    if not gp.success:
+        return GoalResult(False, GoalStatus.PLAN_FAILED, gp, message=gp.message, timings_ms=timings)
+    if executor is None:
+        from lgp_binpick.sim import Executor
+
+        executor = Executor.from_problem(problem)
+    t1 = time.perf_counter()
+    execution = executor.execute(gp.plan)
+    timings["execute"] = 1e3 * (time.perf_counter() - t1)
+    score = goal.score(problem, execution)
+    status = GoalStatus.SUCCESS if score.success else GoalStatus.MISSED
+    msg = "goal reached (measured in MuJoCo)" if score.success else f"missed: {score.message}"
+    return GoalResult(score.success, status, gp, execution, score, msg, timings)
