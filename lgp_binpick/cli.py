@@ -40,6 +40,7 @@ BENCHES: dict[str, str] = {
     "sim": "bench_sim",
     "cycle": "bench_cycle",
     "throughput": "bench_throughput",
+    "goals": "bench_goals",
 }
 
 
