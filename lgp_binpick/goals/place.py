@@ -298,9 +298,9 @@ def place_skeleton(workcell, arm: int, chain: PlaceChain, cfg: PlaceConfig, q_fu
     q = chain.q
     waypoints = {"approach": q["pregrasp"], "descend": q["grasp"], "lift": q["lift"], "transfer": q["preplace"],
                  "lower": q["place"], "retreat": q["retreat"], "home": home}
-    gripper = {"approach": (opening,), "grasp": (0.0,), "release": (opening,)}
+    gripper = {"approach": (opening,), "grasp": (0.0,), "release": (workcell.spec.gripper.max_opening,)}
     speeds = {"descend": cfg.slow_speed, "lower": cfg.slow_speed, "retreat": cfg.slow_speed}
     speeds.update({p: cfg.speed for p in ("approach", "lift", "transfer", "home")})
     out = dict(info or {})
     out.update({"object_id": chain.grasp.object_id, "T_place_tcp": chain.T_place, "T_tcp_object": chain.T_tcp_object})
-    return GoalSkeleton(sk, waypoints, gripper, speeds, q_start, "", out)
+    return GoalSkeleton(sk, waypoints, gripper, speeds, q_start, ("descend", "lift", "lower", "retreat"), "", out)

@@ -59,12 +59,15 @@ class GoalPlanConfig:
         speed: limit scale of the retiming of phases the goal gives no speed [-].
         hold_time: duration of a phase that does not move (the gripper acts) [s].
         check_resolution: joint step of the exact-mesh re-check of the timed motion [rad].
+        straight_step: largest TCP step between the IK points of a straight phase [m]
+            (:meth:`GoalPlanner.straight_path`).
     """
 
     optimizer: OptimizeConfig = field(default_factory=_goal_optimizer)
     speed: float = 0.5
-    hold_time: float = 0.6
+    hold_time: float = 1.0
     check_resolution: float = 0.02
+    straight_step: float = 0.01
 
     def __post_init__(self):
         if not (np.isfinite(self.speed) and 0 < self.speed <= 1):
@@ -164,6 +167,12 @@ class GoalPlanner:
             grip = goal.gripper.get(p.name, ())
             if p.moves:
                 path = res.phase_path(p.name)
+                if p.name in goal.straight:
+                    path = self.straight_path(path, q_full)
+                    if path is None:
+                        timings["retime"] = 1e3 * (time.perf_counter() - t1)
+                        return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
+                                        f"phase {p.name!r}: no IK along its straight TCP line", timings)
                 speed = float(goal.speeds.get(p.name, cfg.speed))
                 rt = retime(w, path, config=RetimeConfig(limit_scale=speed, check_resolution=cfg.check_resolution),
                             checker=self.checker, q_rest=q_full)
@@ -181,6 +190,40 @@ class GoalPlanner:
         msg = f"planned {len(segments)} phases, {plan.duration:.2f} s; optimiser: {res.message}"
         log.info("goal %s: %s", goal.info.get("goal", "?"), msg)
         return GoalPlan(True, GoalPlanStatus.SUCCESS, plan, goal, res, (), msg, timings)
+
+    def straight_path(self, path: JointPath, q_full: np.ndarray) -> JointPath | None:
+        """The phase's motion as straight TCP lines: every arm's TCP pose interpolated along the SE(3) geodesic
+        between the optimised first and last knots, at most ``straight_step`` [m] apart, solved by IK from the
+        previous point (None if an IK fails). The optimiser's knots of a short vertical phase lie on its line,
+        but the spline through three intervals swings between them (a 2.5 mm dip of the fingers back onto a
+        released object, seen on ``bench goals`` seed 3)."""
+        import pinocchio as pin
+
+        from lgp_binpick.kinematics import IKConfig, solve_ik
+
+        w, cfg = self.workcell, self.config
+        q0, q1 = path.q[0], path.q[-1]
+        poses = []
+        for i, a in enumerate(path.arms):
+            sl = slice(7 * i, 7 * i + 7)
+            poses.append((w.tcp_pose(w.compose(q0[sl], [a], q_full), a), w.tcp_pose(w.compose(q1[sl], [a], q_full), a)))
+        dist = max(float(np.linalg.norm(b.translation - c.translation)) for c, b in poses)
+        n = max(2, int(np.ceil(dist / cfg.straight_step)))
+        out = [q0]
+        cur = q0.copy()
+        ikc = IKConfig(restarts=0)
+        for s in np.linspace(0.0, 1.0, n + 1)[1:-1]:
+            nxt = cur.copy()
+            for i, a in enumerate(path.arms):
+                sl = slice(7 * i, 7 * i + 7)
+                r = solve_ik(w, a, pin.SE3.Interpolate(poses[i][0], poses[i][1], float(s)), cur[sl], ikc)
+                if not r.success:
+                    return None
+                nxt[sl] = r.q
+            out.append(nxt)
+            cur = nxt
+        out.append(q1)
+        return JointPath(path.arms, np.array(out))
 
     def with_config(self, **changes) -> GoalPlanner:
         """A planner with some settings changed (sharing nothing built)."""

@@ -76,6 +76,8 @@ class GoalSkeleton:
         gripper: phase -> per active arm the finger opening commanded at the phase's start [m] or None.
         speeds: phase -> limit scale of its retiming [-] (phases not listed: the planner's ``speed``).
         q_start: joints of the active arms at the start (7 * n_active,) [rad].
+        straight: moving phases executed as straight TCP lines between the optimised end knots (the vertical
+            motions near contact; :meth:`~lgp_binpick.goals.plan.GoalPlanner.straight_path`).
         reason: why there is no skeleton ('' when there is one).
         info: goal-specific numbers for the record (chosen arm, grasp, target poses...).
     """
@@ -85,6 +87,7 @@ class GoalSkeleton:
     gripper: Mapping[str, tuple[float | None, ...]] = field(default_factory=dict)
     speeds: Mapping[str, float] = field(default_factory=dict)
     q_start: np.ndarray | None = None
+    straight: tuple[str, ...] = ()
     reason: str = ""
     info: Mapping[str, object] = field(default_factory=dict)
 
@@ -109,6 +112,9 @@ class GoalSkeleton:
             sk.phase(name)
             if not (np.isfinite(s) and 0 < s <= 1):
                 raise InvalidInputError(f"goal skeleton: speed of phase {name!r} must be in (0, 1], got {s}")
+        for name in self.straight:
+            if not sk.phase(name).moves:
+                raise InvalidInputError(f"goal skeleton: straight phase {name!r} does not move")
         if self.q_start is None or np.shape(self.q_start) != (n,):
             raise InvalidInputError(f"goal skeleton: q_start must have {n} joints")
 
