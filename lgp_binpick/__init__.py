@@ -11,7 +11,8 @@ The public API is the names in ``__all__``, importable from the package itself::
     record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
 
 Cells and problems, skeletons, the sampling planner, the optimiser, retiming, the executor, the task
-policies, the grasp detector and the loop (its config and records). Names other than the cell's are
+policies, the grasp detector, goal kinds (place at pose; plan, execute and score in one call) and the loop
+(its config and records). Names other than the cell's are
 imported on first use (a module-level ``__getattr__``), so that ``import lgp_binpick`` loads neither
 OMPL, CasADi, TOPPRA, MuJoCo nor torch.
 """
@@ -80,6 +81,19 @@ _LAZY = {
     "make_policy": "lgp_binpick.task",
     "policy_names": "lgp_binpick.task",
     "register_policy": "lgp_binpick.task",
+    # goal kinds beyond drop zones (plan -> execute in MuJoCo -> score), user constraints
+    "PlaceGoal": "lgp_binpick.goals",
+    "PlaceConfig": "lgp_binpick.goals",
+    "GoalSkeleton": "lgp_binpick.goals",
+    "GoalPlanner": "lgp_binpick.goals",
+    "GoalPlanConfig": "lgp_binpick.goals",
+    "GoalPlan": "lgp_binpick.goals",
+    "GoalResult": "lgp_binpick.goals",
+    "GoalScore": "lgp_binpick.goals",
+    "run_goal": "lgp_binpick.goals",
+    "pose_constraints": "lgp_binpick.goals",
+    "vertical_line": "lgp_binpick.goals",
+    "Knot": "lgp_binpick.motion.user_terms",
     # the loop, its config and records
     "Pipeline": "lgp_binpick.pipeline",
     "PipelineConfig": "lgp_binpick.pipeline",

@@ -303,4 +303,5 @@ def place_skeleton(workcell, arm: int, chain: PlaceChain, cfg: PlaceConfig, q_fu
     speeds.update({p: cfg.speed for p in ("approach", "lift", "transfer", "home")})
     out = dict(info or {})
     out.update({"object_id": chain.grasp.object_id, "T_place_tcp": chain.T_place, "T_tcp_object": chain.T_tcp_object})
-    return GoalSkeleton(sk, waypoints, gripper, speeds, q_start, ("descend", "lift", "lower", "retreat"), "", out)
+    return GoalSkeleton(sk, waypoints, gripper, speeds, q_start, ("descend", "lift", "lower", "retreat"), "", out,
+                        workcell.spec)

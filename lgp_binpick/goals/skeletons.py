@@ -22,7 +22,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, PhaseContext, Skeleton
+from lgp_binpick.skeleton import (
+    ConstraintFactory,
+    ConstraintKind,
+    ConstraintSpec,
+    PhaseContext,
+    PhaseSpec,
+    Skeleton,
+)
 
 #: Tube radius of the straight vertical motions (descend, lift, lower, retreat) [m].
 LINE_TOLERANCE = 0.005
@@ -80,6 +87,8 @@ class GoalSkeleton:
             motions near contact; :meth:`~lgp_binpick.goals.plan.GoalPlanner.straight_path`).
         reason: why there is no skeleton ('' when there is one).
         info: goal-specific numbers for the record (chosen arm, grasp, target poses...).
+        cell: the cell the skeleton was built on (a :class:`~lgp_binpick.cell.CellSpec`; :meth:`constrain` and
+            :meth:`with_phase` rebuild the skeleton on it).
     """
 
     skeleton: Skeleton | None
@@ -90,6 +99,7 @@ class GoalSkeleton:
     straight: tuple[str, ...] = ()
     reason: str = ""
     info: Mapping[str, object] = field(default_factory=dict)
+    cell: object = field(default=None, compare=False)
 
     def __post_init__(self):
         sk = self.skeleton
@@ -121,3 +131,65 @@ class GoalSkeleton:
     @property
     def success(self) -> bool:
         return self.skeleton is not None
+
+    # ------------------------------------------------------------------------------ a user's own pieces
+    def _rebuild(self, phases, **changes) -> GoalSkeleton:
+        from dataclasses import replace
+
+        if not self.success:
+            raise InvalidInputError(f"goal skeleton has no skeleton to change ({self.reason})")
+        if self.cell is None:
+            raise InvalidInputError("goal skeleton has no cell to rebuild its skeleton on (GoalSkeleton.cell)")
+        sk = self.skeleton
+        q0 = {a: np.asarray(self.q_start, float)[7 * i: 7 * i + 7] for i, a in enumerate(sk.arms)}
+        new = Skeleton.from_action(sk.action, self.cell, q_start=q0, round_index=sk.round_index, phases=phases)
+        return replace(self, skeleton=new, **changes)
+
+    def constrain(self, phase: str, factory: ConstraintFactory) -> GoalSkeleton:
+        """This goal skeleton with the constraints of ``factory`` (``PhaseContext -> [ConstraintSpec]``, e.g. a
+        ``USER`` constraint with a CasADi expression) added to phase ``phase``, for every active arm.
+
+        Raises:
+            UnknownNameError: no such phase (lists the valid ones).
+        """
+        self.skeleton.phase(phase)
+
+        def combined(old, extra):
+            return lambda ctx: [*old(ctx), *extra(ctx)]
+
+        phases = [PhaseSpec(p.name, combined(p.constraints, factory), p.moves, p.gripper) if p.name == phase else p
+                  for p in self.skeleton.phases]
+        return self._rebuild(phases)
+
+    def with_phase(self, phase: PhaseSpec, after: str, waypoint=None, speed: float | None = None,
+                   gripper: tuple[float | None, ...] | None = None) -> GoalSkeleton:
+        """This goal skeleton with a phase of the user's inserted after phase ``after``.
+
+        Args:
+            phase: the new phase (its constraints, whether it moves, its gripper).
+            after: the phase it follows.
+            waypoint: for a moving phase, the joints of the active arms at its end (7 * n_active,) [rad], the
+                optimiser's seed; default: where the phase before it ends (the optimiser moves it from there).
+            speed: limit scale of its retiming [-] (default: the planner's).
+            gripper: per active arm, the opening commanded at its start [m] or None.
+        """
+        names = list(self.skeleton.phase_names)
+        self.skeleton.phase(after)
+        if phase.name in names:
+            raise InvalidInputError(f"the skeleton already has a phase {phase.name!r}: {names}")
+        i = names.index(after) + 1
+        phases = [*self.skeleton.phases[:i], phase, *self.skeleton.phases[i:]]
+        waypoints = dict(self.waypoints)
+        if phase.moves:
+            prev = self.q_start
+            for p in self.skeleton.phases[:i]:
+                if p.moves:
+                    prev = self.waypoints[p.name]
+            waypoints[phase.name] = np.asarray(prev if waypoint is None else waypoint, float)
+        speeds = dict(self.speeds)
+        if speed is not None:
+            speeds[phase.name] = float(speed)
+        grip = dict(self.gripper)
+        if gripper is not None:
+            grip[phase.name] = tuple(gripper)
+        return self._rebuild(phases, waypoints=waypoints, speeds=speeds, gripper=grip)
