@@ -1,0 +1,109 @@
+"""Goal kinds end to end: planned (CasADi + TOPPRA), executed in MuJoCo, scored from the simulator's poses;
+a user's CasADi constraints checked outside CasADi (Pinocchio forward kinematics); contradictory specs fail
+with the phase named."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import casadi as cs
+import numpy as np
+import pytest
+
+from lgp_binpick.goals import GoalPlanConfig, GoalPlanner, GoalPlanStatus, GoalStatus, PlaceGoal, run_goal
+from lgp_binpick.goals.cases import place_case
+from lgp_binpick.goals.place import PLACE_PHASES
+from lgp_binpick.goals.score import yaw_of
+from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec
+
+
+@pytest.fixture(scope="module")
+def planner():
+    from lgp_binpick.workcell import Workcell
+
+    return GoalPlanner(Workcell.load("panda_dual_table"))
+
+
+def test_place_at_pose_is_confirmed_by_mujoco_over_seeds(planner):
+    for seed in (1, 2):
+        problem, goal = place_case(seed)
+        r = run_goal(problem, goal, planner)
+        assert r.plan.success, r.message
+        assert tuple(s.phase for s in r.plan.plan.segments) == PLACE_PHASES
+        # the score is the simulator's: recompute it from the executor's poses
+        T = r.execution.poses[goal.object_id]
+        err = float(np.linalg.norm(T[:2, 3] - np.asarray(goal.xy)))
+        yaw_err = abs((yaw_of(T) - goal.yaw + math.pi) % (2 * math.pi) - math.pi)
+        assert r.score.objects[0].position_error == pytest.approx(err)
+        assert r.success == (err <= goal.position_tolerance and yaw_err <= goal.yaw_tolerance
+                             and r.score.objects[0].upright and r.score.lifted and not r.execution.collisions)
+        assert r.success, r.message
+        # the executor's own verdict (released in a drop zone) is not what decides a goal
+        assert not r.execution.arms[0].released_in_zone
+
+
+def test_unreachable_target_is_a_failed_result_not_an_exception(planner):
+    problem, goal = place_case(0)
+    far = replace(goal, xy=(1.25, 0.9))  # on the table, out of both arms' reach
+    r = run_goal(problem, far, planner)
+    assert not r.success and r.status == GoalStatus.PLAN_FAILED
+    assert r.plan.status == GoalPlanStatus.SETUP_FAILED and "a0" in r.message
+    with pytest.raises(Exception, match="outside the table"):
+        run_goal(problem, replace(goal, xy=(3.0, 0.0)), planner)
+
+
+def _above(knot, target):
+    return target[0] - knot.tcp_position()[2]
+
+
+def _level(knot, target):
+    return cs.cos(target[0]) + knot.tcp_rotation()[2, 2]
+
+
+def test_user_constraint_holds_on_the_optimised_trajectory_by_pinocchio(planner):
+    from lgp_binpick.goals import PlaceConfig
+
+    problem, goal = place_case(3)
+    tilt, plane = math.radians(2.0), 0.16
+
+    def careful(ctx):
+        return [ConstraintSpec(ctx.name("level"), ctx.arm, ctx.phase, ConstraintKind.USER, [tilt], "path",
+                               expression=_level),
+                ConstraintSpec(ctx.name("above_plane"), ctx.arm, ctx.phase, "user", [plane], "path",
+                               expression=_above)]
+
+    w = planner.workcell
+    gs = goal.skeleton(problem, w, planner.checker, PlaceConfig(carry_height=0.15)).constrain("transfer", careful)
+    assert {"round0/a0/level", "round0/a0/above_plane"} <= set(gs.skeleton.names)
+    r = planner.plan(gs)
+    assert r.success, r.message
+    knots = r.optimized.phase_path("transfer").q
+    poses = [w.tcp_pose(w.compose(q, [0]), 0) for q in knots]  # Pinocchio, not the CasADi expressions
+    assert min(float(p.translation[2]) for p in poses) >= plane - 1e-4
+    assert max(math.acos(min(1.0, -float(p.rotation[2, 2]))) for p in poses) <= tilt + 1e-3
+    # the level constraint binds: some knot is at the 2 degree limit (without it the hand tilts more)
+    assert max(math.acos(min(1.0, -float(p.rotation[2, 2]))) for p in poses) > tilt - 2e-3
+
+
+def test_a_contradictory_user_spec_fails_naming_the_phase(planner):
+    problem, goal = place_case(0)
+    strict = GoalPlanner(planner.workcell, GoalPlanConfig(
+        optimizer=replace(planner.config.optimizer, fallback="", max_iter=40)), planner.checker)
+
+    def too_high(ctx):  # the tool above 0.5 m while it lowers the object onto the table
+        return [ConstraintSpec(ctx.name("too_high"), ctx.arm, ctx.phase, ConstraintKind.USER, [0.5], "path",
+                               expression=_above)]
+
+    gs = goal.skeleton(problem, strict.workcell, strict.checker).constrain("lower", too_high)
+    r = strict.plan(gs)
+    assert not r.success and r.status == GoalPlanStatus.OPTIMISE_FAILED and r.plan is None
+    assert "phase 'lower'" in r.message and "round0/a0/too_high" in r.message
+    assert ("round0/a0/too_high", "lower") in {(n, p) for n, p, _ in r.violated}
+
+
+def test_the_place_goal_validates_its_input():
+    with pytest.raises(Exception, match="xy must be two finite numbers"):
+        PlaceGoal(0, (0.1, float("nan")), 0.0)
+    with pytest.raises(Exception, match="yaw_tolerance"):
+        PlaceGoal(0, (0.1, 0.2), 0.0, yaw_tolerance=0.0)

@@ -1,0 +1,56 @@
+"""User constraints as specs: validation, and errors in a user's expression that name the phase and constraint."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec
+
+
+def _expr(knot, target):
+    return target[0] - knot.tcp_position()[2]
+
+
+def test_a_user_constraint_needs_an_expression_and_names_its_phase():
+    with pytest.raises(InvalidInputError, match=r"'round0/a0/above'.*phase 'hover'.*expression"):
+        ConstraintSpec("round0/a0/above", 0, "hover", ConstraintKind.USER, [0.2], "path")
+    with pytest.raises(InvalidInputError, match="only"):
+        ConstraintSpec("round0/a0/p", 0, "hover", ConstraintKind.TCP_HEIGHT, [0.2], expression=_expr)
+    with pytest.raises(InvalidInputError, match="unknown kind 'sideways'.*valid kinds"):
+        ConstraintSpec("round0/a0/p", 0, "hover", "sideways", [0.2])
+
+
+def test_a_user_constraint_takes_any_number_of_parameters_and_keys_its_expression():
+    c = ConstraintSpec("round0/a0/above", 0, "hover", "user", [0.2, 0.3, 0.4], "path", expression=_expr)
+    assert c.target.shape == (3,) and not c.is_equality
+    d = ConstraintSpec("round1/a0/above", 0, "hover", "user", [9.0, 9.0, 9.0], "path", expression=_expr)
+    assert c.key == d.key  # the same structure: one program for both
+    e = ConstraintSpec("round0/a0/above", 0, "hover", "user", [0.2, 0.3, 0.4], "path", expression=lambda k, t: t[0])
+    assert e.key != c.key  # another expression is another program
+    eq = ConstraintSpec("round0/a0/above", 0, "hover", "user", [], "end", expression=_expr, equality=True)
+    assert eq.is_equality and eq.target.size == 0
+
+
+def test_errors_in_the_expression_name_the_constraint_and_phase(single):
+    from lgp_binpick.motion.optimize import OptimizeConfig, TrajectoryOptimizer
+    from lgp_binpick.skeleton import PhaseSpec, Skeleton
+    from lgp_binpick.types import Grasp, JointAction
+
+    g = Grasp(np.array([0.5, 0.0, 0.05]), 0.0, 0.03)
+
+    def broken(knot, target):
+        return knot.tcp_position()[7]  # index out of range
+
+    def other_arm(knot, target):
+        return knot.tcp_position(1)[2]
+
+    opt = TrajectoryOptimizer(single, OptimizeConfig(collisions=False))
+    for fn, msg in ((broken, "raised"), (other_arm, "not moved by the skeleton"), (lambda k, t: "z", "CasADi")):
+        def factory(ctx, fn=fn):
+            return [ConstraintSpec(ctx.name("mine"), ctx.arm, ctx.phase, "user", [0.1], "path", expression=fn)]
+
+        sk = Skeleton.from_action(JointAction((g,)), single, phases=[PhaseSpec("hover", factory)])
+        with pytest.raises(InvalidInputError, match=rf"'round0/a0/mine' of phase 'hover'.*{msg}"):
+            opt.build(sk)
