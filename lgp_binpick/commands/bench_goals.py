@@ -14,23 +14,26 @@ import statistics
 
 from lgp_binpick.commands.common import print_json
 
-KINDS = ("place_at_pose",)
+KINDS = ("place_at_pose", "handover")
 
 
 def register(sub) -> None:
     p = sub.add_parser("goals", help="goal kinds (place at pose...) planned, executed in MuJoCo and scored over seeds")
     p.add_argument("--kind", choices=KINDS, default="place_at_pose", help="goal kind (default: place_at_pose)")
     p.add_argument("--seeds", type=int, nargs="+", default=list(range(10)), help="case seeds (default: 0..9)")
-    p.add_argument("--object", default="banana", help="object kind of the place cases (default: banana)")
+    p.add_argument("--object", default="banana", help="object kind of the place cases (default: banana; the handover "
+                                                     "cases hand over a 28 cm baton)")
     p.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     p.set_defaults(func=run)
 
 
 def _case(kind: str, seed: int, obj: str):
-    from lgp_binpick.goals.cases import place_case
+    from lgp_binpick.goals.cases import handover_case, place_case
 
     if kind == "place_at_pose":
         return place_case(seed, obj)
+    if kind == "handover":
+        return handover_case(seed)
     raise AssertionError(kind)  # pragma: no cover - argparse restricts the choices
 
 

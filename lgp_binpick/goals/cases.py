@@ -50,3 +50,28 @@ def place_case(seed: int, kind: str = "banana") -> tuple[Problem, PlaceGoal]:
         if 0.35 <= xy[0] <= 0.60 and -0.45 <= xy[1] <= 0.0:
             break
     return problem, PlaceGoal(0, xy, float(rng.uniform(-math.pi, math.pi)), arm=0)
+
+
+def baton():
+    """A light bar (28 x 3.5 x 3.5 cm, 0.06 kg) with top-down grasps along its whole length: room for two hands."""
+    from lgp_binpick.objects import GraspSegment, ObjectSpec, Primitive
+
+    return ObjectSpec("baton", 0.06, (Primitive("box", (0.28, 0.035, 0.035), np.eye(4)),),
+                      (GraspSegment((-0.12, 0.0, 0.0), (0.12, 0.0, 0.0), (0.0, 1.0, 0.0), 0.035),),
+                      rgba=(0.2, 0.6, 0.3, 1.0))
+
+
+def handover_case(seed: int):
+    """A baton on arm a0's side (y < 0) and a target on a1's side, out of a0's reach: a0 gives, a1 places."""
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.goals.handover import HandoverGoal
+    from lgp_binpick.sim.settle import settle
+
+    cell = load_cell(CASE_CELL)
+    rng = np.random.default_rng(seed)
+    lib = {**object_library(), "baton": baton()}
+    start = (rng.uniform(0.42, 0.55), rng.uniform(-0.30, -0.18))
+    T = _pose(lib, "baton", start, rng.uniform(-math.pi, math.pi), cell.table_top)
+    problem = settle(Problem("handover", cell, (ObjectInstance("baton", T, 0),), lib, "custom", seed)).problem
+    xy = (rng.uniform(0.42, 0.55), rng.uniform(0.22, 0.34))
+    return problem, HandoverGoal(0, xy, float(rng.uniform(-math.pi, math.pi)), giver=0, taker=1)

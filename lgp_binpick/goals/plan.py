@@ -37,7 +37,8 @@ log = logging.getLogger(__name__)
 def _goal_optimizer() -> OptimizeConfig:
     # the goal kinds' phases; the contact phases are short straight lines
     return OptimizeConfig(intervals={"approach": 8, "descend": 3, "lift": 3, "transfer": 8, "lower": 3, "retreat": 3,
-                                     "home": 6, "meet": 8, "separate": 4}, default_intervals=6)
+                                     "home": 6, "meet": 8, "take": 3, "separate": 3}, default_intervals=6,
+                          margin_arms=0.01)
 
 
 class GoalPlanStatus(StrEnum):

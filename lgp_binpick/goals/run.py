@@ -8,7 +8,10 @@ scores it against the goal from the poses MuJoCo reports (:meth:`score` of the g
 
 A goal is any object with ``kind`` (a name), ``skeleton(problem, workcell, checker) -> GoalSkeleton`` and
 ``score(problem, round_result) -> GoalScore``: :class:`~lgp_binpick.goals.place.PlaceGoal` is one, and a user's
-own goal class is another (``examples/14_custom_constraint.py``).
+own goal class is another (``examples/14_custom_constraint.py``). A goal that also has ``observe(scene, phase)
+-> str`` is shown the MuJoCo scene before every segment (``phase``: the segment about to run); its non-empty
+notes (e.g. :class:`~lgp_binpick.goals.handover.HandoverGoal`'s drop test) go to ``score(problem, round_result,
+notes)`` and fail the goal.
 """
 
 from __future__ import annotations
@@ -89,9 +92,21 @@ def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q
 
         executor = Executor.from_problem(problem)
     t1 = time.perf_counter()
-    execution = executor.execute(gp.plan)
+    observe = getattr(goal, "observe", None)
+    if observe is None:
+        execution = executor.execute(gp.plan)
+        score_args = ()
+    else:  # the goal looks at the simulator before every segment (e.g. the handover's drop test)
+        phases = [s.phase for s in gp.plan.segments]
+        notes: list[str] = []
+
+        def revise(i: int):
+            notes.append(observe(executor.scene, phases[i]))
+
+        execution = executor.execute(gp.plan, revise=revise)
+        score_args = (tuple(n for n in notes if n),)
     timings["execute"] = 1e3 * (time.perf_counter() - t1)
-    score = goal.score(problem, execution)
+    score = goal.score(problem, execution, *score_args)
     status = GoalStatus.SUCCESS if score.success else GoalStatus.MISSED
     msg = "goal reached (measured in MuJoCo)" if score.success else f"missed: {score.message}"
     return GoalResult(score.success, status, gp, execution, score, msg, timings)

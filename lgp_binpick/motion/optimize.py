@@ -656,7 +656,7 @@ class TrajectoryOptimizer:
                 if c.kind == ConstraintKind.JOINT_STATE:
                     e = q_arm(kk, c.arm) - P
                 elif c.kind == ConstraintKind.USER:  # the user's CasADi expression (motion/user_terms.py)
-                    e = user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp), P)
+                    e = user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp, "", start_of[c.phase], end_of[c.phase]), P)
                 else:
                     R, pp = tcp(kk, c.arm)
                     e = _tcp_rows(c, R, pp, P)

@@ -37,13 +37,26 @@ class Knot:
         index: knot index in the program (0 = start).
         arm: the arm of the constraint being built (the default of every method).
         arms: the arms the program moves (the skeleton's active arms).
+        phase_start, phase_end: the first and last knot of the constraint's phase (for a phase that does not
+            move, both are the knot where the moving phase before it ends).
     """
 
-    def __init__(self, index: int, arm: int, arms: tuple[int, ...], q_fn: Callable, tcp_fn: Callable, where: str = ""):
+    def __init__(self, index: int, arm: int, arms: tuple[int, ...], q_fn: Callable, tcp_fn: Callable, where: str = "",
+                 phase_start: int | None = None, phase_end: int | None = None):
         self.index = int(index)
         self.arm = int(arm)
         self.arms = tuple(arms)
+        self.phase_start = self.index if phase_start is None else int(phase_start)
+        self.phase_end = self.index if phase_end is None else int(phase_end)
         self._q, self._tcp, self._where = q_fn, tcp_fn, where
+
+    def at(self, index: int) -> Knot:
+        """The same view at another knot of the constraint's phase (e.g. ``knot.at(knot.phase_start)``: "hold
+        still during the phase" is ``knot.q(a) - knot.at(knot.phase_start).q(a) = 0``)."""
+        if not self.phase_start <= int(index) <= self.phase_end:
+            raise InvalidInputError(f"{self._where}: knot {index} is outside its phase "
+                                    f"({self.phase_start}..{self.phase_end})")
+        return Knot(index, self.arm, self.arms, self._q, self._tcp, self._where, self.phase_start, self.phase_end)
 
     def _check(self, arm: int | None) -> int:
         a = self.arm if arm is None else int(arm)
