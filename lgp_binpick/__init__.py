@@ -41,6 +41,10 @@ _LAZY = {
     "make_bin_problem": "lgp_binpick.problem",
     "load_sized_problem": "lgp_binpick.problem_sizes",
     "reachable_arms": "lgp_binpick.kinematics",
+    "ObjectSpec": "lgp_binpick.objects",
+    "Primitive": "lgp_binpick.objects",
+    "GraspSegment": "lgp_binpick.objects",
+    "object_library": "lgp_binpick.objects",
     # the data types between stages
     "Grasp": "lgp_binpick.types",
     "JointAction": "lgp_binpick.types",
@@ -83,6 +87,7 @@ _LAZY = {
     "register_policy": "lgp_binpick.task",
     # goal kinds beyond drop zones (plan -> execute in MuJoCo -> score), user constraints
     "PlaceGoal": "lgp_binpick.goals",
+    "HandoverGoal": "lgp_binpick.goals",
     "PlaceConfig": "lgp_binpick.goals",
     "GoalSkeleton": "lgp_binpick.goals",
     "GoalPlanner": "lgp_binpick.goals",

@@ -14,7 +14,7 @@ import statistics
 
 from lgp_binpick.commands.common import print_json
 
-KINDS = ("place_at_pose", "handover")
+KINDS = ("place_at_pose", "handover", "tray")
 
 
 def register(sub) -> None:
@@ -28,12 +28,14 @@ def register(sub) -> None:
 
 
 def _case(kind: str, seed: int, obj: str):
-    from lgp_binpick.goals.cases import handover_case, place_case
+    from lgp_binpick.goals.cases import handover_case, place_case, tray_case
 
     if kind == "place_at_pose":
         return place_case(seed, obj)
     if kind == "handover":
         return handover_case(seed)
+    if kind == "tray":
+        return tray_case(seed)
     raise AssertionError(kind)  # pragma: no cover - argparse restricts the choices
 
 

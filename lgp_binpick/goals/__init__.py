@@ -7,6 +7,7 @@ CasADi expressions), :class:`~lgp_binpick.goals.plan.GoalPlanner` optimises and 
 scores it from what the simulator measured (:class:`~lgp_binpick.goals.score.GoalScore`). See docs/goals.md.
 """
 
+from lgp_binpick.goals.handover import HandoverGoal
 from lgp_binpick.goals.place import PlaceConfig, PlaceGoal
 from lgp_binpick.goals.plan import GoalPlan, GoalPlanConfig, GoalPlanner, GoalPlanStatus
 from lgp_binpick.goals.run import GoalResult, GoalStatus, run_goal
@@ -14,5 +15,5 @@ from lgp_binpick.goals.score import GoalScore, ObjectScore
 from lgp_binpick.goals.skeletons import GoalSkeleton, pose_constraints, same_branch, vertical_line
 
 __all__ = ["GoalPlan", "GoalPlanConfig", "GoalPlanStatus", "GoalPlanner", "GoalResult", "GoalScore", "GoalSkeleton",
-           "GoalStatus", "ObjectScore", "PlaceConfig", "PlaceGoal", "pose_constraints", "run_goal", "same_branch",
+           "GoalStatus", "HandoverGoal", "ObjectScore", "PlaceConfig", "PlaceGoal", "pose_constraints", "run_goal", "same_branch",
            "vertical_line"]

@@ -75,3 +75,29 @@ def handover_case(seed: int):
     problem = settle(Problem("handover", cell, (ObjectInstance("baton", T, 0),), lib, "custom", seed)).problem
     xy = (rng.uniform(0.42, 0.55), rng.uniform(0.22, 0.34))
     return problem, HandoverGoal(0, xy, float(rng.uniform(-math.pi, math.pi)), giver=0, taker=1)
+
+
+def tray_case(seed: int, n_objects: int = 3):
+    """A tray of ``n_objects`` slots between the arms and as many bananas on both sides of it (settled)."""
+    from lgp_binpick.cell import load_cell
+    from lgp_binpick.goals.tray import TrayGoal, tray_spec
+
+    cell = load_cell(CASE_CELL)
+    rng = np.random.default_rng(seed)
+    pitch = 0.11
+    lib = {**object_library(), "tray": tray_spec(size=(0.26, pitch * n_objects + 0.03))}
+    T_tray = np.eye(4)
+    T_tray[:3, :3] = rot_z(rng.uniform(-0.15, 0.15))
+    T_tray[:3, 3] = [rng.uniform(0.47, 0.53), rng.uniform(-0.03, 0.03), cell.table_top + 0.005]
+    kinds_poses = [("tray", T_tray)]
+    sides = [(-1.0) ** i for i in range(n_objects)]
+    for i, side in enumerate(sides):
+        x = 0.40 + 0.18 * (i // 2) + rng.uniform(-0.03, 0.03)
+        kinds_poses.append(("banana", _pose(lib, "banana", (x, side * rng.uniform(0.26, 0.33)),
+                                            rng.uniform(-math.pi, math.pi), cell.table_top)))
+    objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(kinds_poses))
+    from lgp_binpick.sim.settle import settle
+
+    problem = settle(Problem("tray", cell, objs, lib, "custom", seed)).problem
+    slots = tuple((0.0, (k - (n_objects - 1) / 2) * pitch, 0.0) for k in range(n_objects))
+    return problem, TrayGoal(0, slots, order=tuple(range(n_objects)))

@@ -98,6 +98,7 @@ class PlaceGoal:
         yaw_tolerance: largest yaw error counted as at the target [rad].
         upright_tolerance: largest tilt of the object's z axis from its tilt before the pick [rad].
         arm: the arm that places it (None: the nearest arm that can).
+        support_z: height of the surface it is put on [m] (None: the table top; a tray's floor for a tray goal).
     """
 
     object_id: int
@@ -107,6 +108,7 @@ class PlaceGoal:
     yaw_tolerance: float = math.radians(5.0)
     upright_tolerance: float = math.radians(10.0)
     arm: int | None = None
+    support_z: float | None = None
 
     def __post_init__(self):
         xy = tuple(float(v) for v in np.asarray(self.xy, float).reshape(-1))
@@ -132,7 +134,8 @@ class PlaceGoal:
         yaw_now = math.atan2(T[1, 0], T[0, 0])
         out = np.eye(4)
         out[:3, :3] = rot_z(self.yaw - yaw_now) @ T[:3, :3]
-        out[:3, 3] = [self.xy[0], self.xy[1], problem.cell.table_top + problem.spec(o).half_height()]
+        z0 = problem.cell.table_top if self.support_z is None else float(self.support_z)
+        out[:3, 3] = [self.xy[0], self.xy[1], z0 + problem.spec(o).half_height()]
         return out
 
     def skeleton(self, problem, workcell, checker=None, config: PlaceConfig | None = None,

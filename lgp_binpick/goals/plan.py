@@ -62,6 +62,8 @@ class GoalPlanConfig:
         check_resolution: joint step of the exact-mesh re-check of the timed motion [rad].
         straight_step: largest TCP step between the IK points of a straight phase [m]
             (:meth:`GoalPlanner.straight_path`).
+        limit_overshoot: largest excursion of a retimed phase beyond a joint limit that is clipped [rad]
+            (a larger one fails the plan; the spline through knots at a limit overshoots it by about 1 mrad).
     """
 
     optimizer: OptimizeConfig = field(default_factory=_goal_optimizer)
@@ -69,6 +71,7 @@ class GoalPlanConfig:
     hold_time: float = 1.0
     check_resolution: float = 0.02
     straight_step: float = 0.01
+    limit_overshoot: float = 0.01
 
     def __post_init__(self):
         if not (np.isfinite(self.speed) and 0 < self.speed <= 1):
@@ -181,7 +184,12 @@ class GoalPlanner:
                     timings["retime"] = 1e3 * (time.perf_counter() - t1)
                     return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
                                     f"retiming of phase {p.name!r}: {rt.message}", timings)
-                traj = rt.trajectory
+                traj = self._within_limits(rt.trajectory)
+                if traj is None:
+                    timings["retime"] = 1e3 * (time.perf_counter() - t1)
+                    return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
+                                    f"retiming of phase {p.name!r}: the spline leaves the joint limits by more than "
+                                    f"{cfg.limit_overshoot} rad", timings)
                 q_end = traj.q[-1]
             else:
                 traj = JointTrajectory.hold(q_end, cfg.hold_time, sk.arms)
@@ -191,6 +199,19 @@ class GoalPlanner:
         msg = f"planned {len(segments)} phases, {plan.duration:.2f} s; optimiser: {res.message}"
         log.info("goal %s: %s", goal.info.get("goal", "?"), msg)
         return GoalPlan(True, GoalPlanStatus.SUCCESS, plan, goal, res, (), msg, timings)
+
+    def _within_limits(self, traj: JointTrajectory) -> JointTrajectory | None:
+        """The trajectory with its positions clipped to the joint limits where the cubic spline through knots at
+        a limit overshoots it by at most ``limit_overshoot`` [rad] (the executor rejects any excursion); None
+        for a larger one."""
+        idx = self.workcell.arm_indices(traj.arms)
+        lo, hi = self.workcell.lower[idx], self.workcell.upper[idx]
+        over = float(np.max(np.maximum(lo - traj.q, traj.q - hi)))
+        if over <= 0.0:
+            return traj
+        if over > self.config.limit_overshoot:
+            return None
+        return JointTrajectory(traj.arms, traj.t, np.clip(traj.q, lo, hi), traj.qd, traj.qdd, traj.phases)
 
     def straight_path(self, path: JointPath, q_full: np.ndarray) -> JointPath | None:
         """The phase's motion as straight TCP lines: every arm's TCP pose interpolated along the SE(3) geodesic

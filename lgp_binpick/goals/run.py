@@ -11,7 +11,8 @@ A goal is any object with ``kind`` (a name), ``skeleton(problem, workcell, check
 own goal class is another (``examples/14_custom_constraint.py``). A goal that also has ``observe(scene, phase)
 -> str`` is shown the MuJoCo scene before every segment (``phase``: the segment about to run); its non-empty
 notes (e.g. :class:`~lgp_binpick.goals.handover.HandoverGoal`'s drop test) go to ``score(problem, round_result,
-notes)`` and fail the goal.
+notes)`` and fail the goal. A goal of several rounds has ``run(problem, planner, executor) -> GoalResult``
+(:class:`~lgp_binpick.goals.tray.TrayGoal`), which calls this function once per round.
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ class GoalResult:
         execution: the executor's :class:`~lgp_binpick.sim.executor.RoundResult` (None when nothing ran).
         score: the :class:`~lgp_binpick.goals.score.GoalScore` (None when nothing ran).
         message: what happened.
-        timings_ms: ``setup``, ``optimise``, ``retime`` (planning) and ``execute`` [ms]; ``plan_duration_s``, the
-            planned execution time [s].
+        timings_ms: ``setup``, ``optimise``, ``retime`` (planning) and ``execute`` [ms] (summed over rounds).
+        rounds: for a goal of several rounds (a tray), each round's result, in order (``plan`` and ``execution``
+            are the last round's).
     """
 
     success: bool
@@ -54,6 +56,7 @@ class GoalResult:
     score: GoalScore | None = None
     message: str = ""
     timings_ms: dict = field(default_factory=dict, compare=False)
+    rounds: tuple[GoalResult, ...] = ()
 
     def to_dict(self) -> dict:
         """The JSON of the result (the bench's and the examples' output)."""
@@ -63,7 +66,8 @@ class GoalResult:
                 if self.plan.plan is not None else None,
                 "violated": [{"constraint": n, "phase": p, "value": v} for n, p, v in self.plan.violated],
                 "score": None if self.score is None else self.score.to_dict(),
-                "timings_ms": {k: round(float(v), 1) for k, v in t.items()}}
+                "timings_ms": {k: round(float(v), 1) for k, v in t.items()},
+                **({"rounds": [{"message": r.message, "success": r.success} for r in self.rounds]} if self.rounds else {})}
 
 
 def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q_start=None) -> GoalResult:
@@ -80,6 +84,8 @@ def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q
 
     if planner is None:
         planner = GoalPlanner(Workcell.load(problem.cell))
+    if hasattr(goal, "run"):  # a goal of several rounds (TrayGoal) runs them itself, through this function
+        return goal.run(problem, planner, executor)
     t0 = time.perf_counter()
     gs = goal.skeleton(problem, planner.workcell, planner.checker, q_start=q_start)
     t_setup = 1e3 * (time.perf_counter() - t0)

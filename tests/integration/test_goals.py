@@ -107,3 +107,28 @@ def test_the_place_goal_validates_its_input():
         PlaceGoal(0, (0.1, float("nan")), 0.0)
     with pytest.raises(Exception, match="yaw_tolerance"):
         PlaceGoal(0, (0.1, 0.2), 0.0, yaw_tolerance=0.0)
+
+
+def test_the_handover_pose_the_nlp_chooses_is_reachable_by_both_arms_and_collision_free(planner):
+    from lgp_binpick.goals.cases import handover_case
+
+    problem, goal = handover_case(1)
+    w = planner.workcell
+    gs = goal.skeleton(problem, w, planner.checker)
+    assert gs.success, gs.reason
+    # the user gives no handover pose: the meet phase fixes only the giver's hand direction and a height window
+    meet = gs.skeleton.constraints_for("meet", goal.giver)
+    assert {c.kind for c in meet} == {ConstraintKind.TCP_AXIS, ConstraintKind.USER}
+    r = planner.plan(gs)
+    assert r.success, r.message
+    opt = r.optimized
+    q = w.compose(opt.phase_path("take").q[-1], opt.arms)  # both hands on the object
+    assert planner.checker.is_valid(q)  # Coal, exact meshes
+    assert np.all(q >= w.lower - 1e-9) and np.all(q <= w.upper + 1e-9)
+    T_a, T_b = (w.tcp_pose(q, k).homogeneous for k in (goal.giver, goal.taker))  # Pinocchio
+    T_ab = gs.info["T_AB"]
+    assert np.linalg.norm(T_b[:3, 3] - (T_a @ T_ab)[:3, 3]) < 2e-3
+    assert abs(float(T_b[:3, 1] @ (T_a @ T_ab)[:3, 1]) - 1.0) < 1e-3  # the same closing direction
+    assert goal.height_min - 1e-3 <= T_a[2, 3] <= goal.height_max + 1e-3
+    # a pose of the NLP's, not the seed's
+    assert np.linalg.norm(T_a[:3, 3] - gs.info["T_handover_seed"][:3, 3]) > 1e-3
