@@ -30,7 +30,8 @@ between the arms at ``seed_xyz``). B's place pose follows from B's grasp of the 
 
 Scoring (:meth:`HandoverGoal.score`): the object at the target as for a placement, and no drop at the
 exchange, measured by :meth:`HandoverGoal.observe` before the ``separate``, ``transfer`` and ``lower`` phases:
-the object must be above the table by at least ``held_height`` [m] and within ``held_distance`` [m] of B's TCP.
+the object must be above the table by at least ``held_height`` [m] and touch both of B's fingers (MuJoCo
+contacts).
 """
 
 from __future__ import annotations
@@ -137,7 +138,7 @@ class HandoverGoal:
             bases, 0.45 m in front, 0.30 m high).
         min_separation: least distance along the object between the two grasps [m] (the hands side by side).
         take_height: B comes down onto its grasp from this high [m].
-        held_height, held_distance: the no-drop test, see the module docstring [m].
+        held_height: the no-drop test: the object at least this high above the table [m] (module docstring).
     """
 
     object_id: int
@@ -154,7 +155,6 @@ class HandoverGoal:
     min_separation: float = 0.16
     take_height: float = 0.08
     held_height: float = 0.08
-    held_distance: float = 0.05
 
     def __post_init__(self):
         xy = tuple(float(v) for v in np.asarray(self.xy, float).reshape(-1))
@@ -369,17 +369,26 @@ class HandoverGoal:
 
     # -------------------------------------------------------------------------------- observe, score
     def observe(self, scene, phase: str) -> str:
-        """Before ``separate``, ``transfer`` and ``lower``: '' if the object is held up by the taker, else what
-        MuJoCo shows (the drop test of the module docstring)."""
+        """Before ``separate``, ``transfer`` and ``lower``: '' if the object is up in the air between both of the
+        taker's fingers (MuJoCo contacts), else what MuJoCo shows (the drop test of the module docstring)."""
         if phase not in ("separate", "transfer", "lower"):
             return ""
-        i = next(k for k, o in enumerate(scene.objects) if o.id == self.object_id)
-        p = scene.object_pose(i)[:3, 3]
-        tcp = scene.tcp_pose(self.taker)[:3, 3]
+        m, d = scene.model, scene.data
+        obj = next(o for o in scene.objects if o.id == self.object_id)
+        p = scene.object_pose(scene.objects.index(obj))[:3, 3]
         if p[2] < scene.cell.table_top + self.held_height:
             return f"dropped before {phase}: the object is {1e3 * (p[2] - scene.cell.table_top):.0f} mm above the table"
-        if np.linalg.norm(p - tcp) > self.held_distance:
-            return f"not held before {phase}: the object is {1e3 * np.linalg.norm(p - tcp):.0f} mm from the taker's TCP"
+        name = scene.arms[self.taker].name
+        fingers = {m.body(f"{name}/panda_leftfinger").id: "left", m.body(f"{name}/panda_rightfinger").id: "right"}
+        touching = set()
+        for c in d.contact[: d.ncon]:
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            if b1 == obj.body and b2 in fingers:
+                touching.add(fingers[b2])
+            elif b2 == obj.body and b1 in fingers:
+                touching.add(fingers[b1])
+        if touching != {"left", "right"}:
+            return f"not held before {phase}: the taker's fingers touching it: {sorted(touching) or 'none'}"
         return ""
 
     def score(self, problem, result, notes=()) -> GoalScore:

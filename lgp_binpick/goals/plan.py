@@ -170,26 +170,26 @@ class GoalPlanner:
         for p in sk.phases:
             grip = goal.gripper.get(p.name, ())
             if p.moves:
-                path = res.phase_path(p.name)
-                if p.name in goal.straight:
-                    path = self.straight_path(path, q_full)
-                    if path is None:
-                        timings["retime"] = 1e3 * (time.perf_counter() - t1)
-                        return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
-                                        f"phase {p.name!r}: no IK along its straight TCP line", timings)
+                knots = res.phase_path(p.name)
                 speed = float(goal.speeds.get(p.name, cfg.speed))
-                rt = retime(w, path, config=RetimeConfig(limit_scale=speed, check_resolution=cfg.check_resolution),
-                            checker=self.checker, q_rest=q_full)
-                if not rt.success:
-                    timings["retime"] = 1e3 * (time.perf_counter() - t1)
-                    return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
-                                    f"retiming of phase {p.name!r}: {rt.message}", timings)
-                traj = self._within_limits(rt.trajectory)
+                # a straight phase runs along its TCP line; if that fails (IK, limits) the optimiser's knots
+                paths = [self.straight_path(knots, q_full), knots] if p.name in goal.straight else [knots]
+                traj, why = None, ""
+                for path in paths:
+                    if path is None:
+                        why = "no IK along its straight TCP line"
+                        continue
+                    rt = retime(w, path, config=RetimeConfig(limit_scale=speed, check_resolution=cfg.check_resolution),
+                                checker=self.checker, q_rest=q_full)
+                    traj = self._within_limits(rt.trajectory) if rt.success else None
+                    if traj is not None:
+                        break
+                    why = rt.message if not rt.success else (
+                        f"the spline leaves the joint limits by more than {cfg.limit_overshoot} rad")
                 if traj is None:
                     timings["retime"] = 1e3 * (time.perf_counter() - t1)
                     return GoalPlan(False, GoalPlanStatus.RETIME_FAILED, None, goal, res, (),
-                                    f"retiming of phase {p.name!r}: the spline leaves the joint limits by more than "
-                                    f"{cfg.limit_overshoot} rad", timings)
+                                    f"retiming of phase {p.name!r}: {why}", timings)
                 q_end = traj.q[-1]
             else:
                 traj = JointTrajectory.hold(q_end, cfg.hold_time, sk.arms)
