@@ -88,6 +88,8 @@ _LAZY = {
     # goal kinds beyond drop zones (plan -> execute in MuJoCo -> score), user constraints
     "PlaceGoal": "lgp_binpick.goals",
     "HandoverGoal": "lgp_binpick.goals",
+    "TrayGoal": "lgp_binpick.goals",
+    "tray_spec": "lgp_binpick.goals",
     "PlaceConfig": "lgp_binpick.goals",
     "GoalSkeleton": "lgp_binpick.goals",
     "GoalPlanner": "lgp_binpick.goals",
@@ -96,6 +98,7 @@ _LAZY = {
     "GoalResult": "lgp_binpick.goals",
     "GoalScore": "lgp_binpick.goals",
     "run_goal": "lgp_binpick.goals",
+    "execute_goal": "lgp_binpick.goals",
     "pose_constraints": "lgp_binpick.goals",
     "vertical_line": "lgp_binpick.goals",
     "Knot": "lgp_binpick.motion.user_terms",

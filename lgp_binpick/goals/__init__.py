@@ -10,10 +10,11 @@ scores it from what the simulator measured (:class:`~lgp_binpick.goals.score.Goa
 from lgp_binpick.goals.handover import HandoverGoal
 from lgp_binpick.goals.place import PlaceConfig, PlaceGoal
 from lgp_binpick.goals.plan import GoalPlan, GoalPlanConfig, GoalPlanner, GoalPlanStatus
-from lgp_binpick.goals.run import GoalResult, GoalStatus, run_goal
+from lgp_binpick.goals.run import GoalResult, GoalStatus, execute_goal, run_goal
 from lgp_binpick.goals.score import GoalScore, ObjectScore
 from lgp_binpick.goals.skeletons import GoalSkeleton, pose_constraints, same_branch, vertical_line
+from lgp_binpick.goals.tray import TrayGoal, tray_spec
 
 __all__ = ["GoalPlan", "GoalPlanConfig", "GoalPlanStatus", "GoalPlanner", "GoalResult", "GoalScore", "GoalSkeleton",
-           "GoalStatus", "HandoverGoal", "ObjectScore", "PlaceConfig", "PlaceGoal", "pose_constraints", "run_goal", "same_branch",
-           "vertical_line"]
+           "GoalStatus", "HandoverGoal", "ObjectScore", "PlaceConfig", "PlaceGoal", "TrayGoal", "execute_goal", "pose_constraints", "run_goal", "same_branch",
+           "tray_spec", "vertical_line"]

@@ -18,7 +18,7 @@ notes)`` and fail the goal. A goal of several rounds has ``run(problem, planner,
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from lgp_binpick.goals.plan import GoalPlan, GoalPlanner
@@ -90,7 +90,21 @@ def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q
     gs = goal.skeleton(problem, planner.workcell, planner.checker, q_start=q_start)
     t_setup = 1e3 * (time.perf_counter() - t0)
     gp = planner.plan(gs, q_start)
-    timings = {"setup": t_setup, **gp.timings_ms}
+    gp = replace(gp, timings_ms={"setup": t_setup, **gp.timings_ms})
+    return execute_goal(problem, goal, gp, executor)
+
+
+def execute_goal(problem, goal, plan: GoalPlan, executor=None) -> GoalResult:
+    """Execute a planned goal in MuJoCo and score it (the second half of :func:`run_goal`).
+
+    Args:
+        problem: the problem the plan starts from (its objects at their poses).
+        goal: the goal the plan was made for (it scores the result).
+        plan: a :class:`~lgp_binpick.goals.plan.GoalPlan` (a failed one gives a failed result, nothing runs).
+        executor: the MuJoCo executor (a new one on ``problem`` by default).
+    """
+    gp = plan
+    timings = dict(gp.timings_ms)
     if not gp.success:
         return GoalResult(False, GoalStatus.PLAN_FAILED, gp, message=gp.message, timings_ms=timings)
     if executor is None:
