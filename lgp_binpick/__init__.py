@@ -57,6 +57,7 @@ _LAZY = {
     "PhaseSpec": "lgp_binpick.skeleton",
     "ConstraintSpec": "lgp_binpick.skeleton",
     "ConstraintKind": "lgp_binpick.skeleton",
+    "CostSpec": "lgp_binpick.skeleton",
     "PhaseContext": "lgp_binpick.skeleton",
     "pick_phases": "lgp_binpick.skeleton",
     # motion: sample -> optimise -> retime

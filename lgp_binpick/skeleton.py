@@ -199,6 +199,34 @@ class ConstraintSpec:
 
 
 @dataclass(frozen=True)
+class CostSpec(ConstraintSpec):
+    """A user's cost term (kind ``USER``): ``weight · Σ_k ||expression(knot_k, target)||²`` over the knots of
+    ``where`` in its phase, added to the optimiser's cost under its name (no constraint rows).
+
+    A constraint factory returns it among its constraints. ``expression`` is as for a ``USER`` constraint
+    (:mod:`lgp_binpick.motion.user_terms`); ``equality`` and ``tolerance`` are unused.
+
+    Attributes:
+        weight: the term's weight [1 / (the expression's unit)²]; part of the program's structure.
+    """
+
+    weight: float = 1.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.kind != ConstraintKind.USER:
+            raise InvalidInputError(f"cost {self.name!r} (phase {self.phase!r}): a cost term is a {ConstraintKind.USER.value!r} "
+                                    f"expression, got kind {self.kind.value!r}")
+        if not (np.isfinite(self.weight) and self.weight >= 0):
+            raise InvalidInputError(f"cost {self.name!r} (phase {self.phase!r}): weight must be finite and >= 0, "
+                                    f"got {self.weight}")
+
+    @property
+    def key(self) -> tuple:
+        return (*super().key, "cost", float(self.weight))
+
+
+@dataclass(frozen=True)
 class PhaseContext:
     """What a constraint factory gets to build the constraints of one arm in one phase.
 

@@ -125,7 +125,7 @@ from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
 from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
 from lgp_binpick.motion.user_terms import Knot, user_rows
-from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
+from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, CostSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
 from lgp_binpick.types import JointPath, JointTrajectory
 from lgp_binpick.workcell import Workcell
@@ -652,6 +652,11 @@ class TrajectoryOptimizer:
                 ks = [end_of[c.phase]]
             else:
                 ks = list(range(start_of[c.phase], end_of[c.phase] + 1))
+            if isinstance(c, CostSpec):  # a user's cost term: no rows, a named term of the cost
+                cost_terms[c.name] = c.weight * sum(
+                    cs.sumsqr(user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp, "", start_of[c.phase], end_of[c.phase]), P))
+                    for kk in ks)
+                continue
             for kk in ks:
                 if c.kind == ConstraintKind.JOINT_STATE:
                     e = q_arm(kk, c.arm) - P

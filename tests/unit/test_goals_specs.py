@@ -54,3 +54,38 @@ def test_errors_in_the_expression_name_the_constraint_and_phase(single):
         sk = Skeleton.from_action(JointAction((g,)), single, phases=[PhaseSpec("hover", factory)])
         with pytest.raises(InvalidInputError, match=rf"'round0/a0/mine' of phase 'hover'.*{msg}"):
             opt.build(sk)
+
+
+def _high(knot, target):
+    return knot.tcp_position()[2] - target[0]
+
+
+def test_a_user_cost_term_is_named_in_the_program_and_shapes_the_motion(single):
+    """A cost pulling the TCP towards z = 0.7 m over the approach raises it (checked with Pinocchio FK)."""
+    from lgp_binpick.motion.optimize import OptimizeConfig, TrajectoryOptimizer
+    from lgp_binpick.skeleton import CostSpec, PhaseSpec, Skeleton, pick_phases
+    from lgp_binpick.types import Grasp, JointAction
+
+    g = Grasp(np.array([0.55, 0.1, 0.05]), 0.3, 0.03)
+    base = pick_phases()
+
+    def lofty(ctx):
+        return [*base[0].constraints(ctx), CostSpec(ctx.name("lofty"), ctx.arm, ctx.phase, ConstraintKind.USER, [0.7],
+                                                    "path", expression=_high, weight=30.0)]
+
+    opt = TrajectoryOptimizer(single, OptimizeConfig(collisions=False, fallback=""))
+    heights = {}
+    for name, first in (("plain", base[0]), ("lofty", PhaseSpec("approach", lofty))):
+        sk = Skeleton.from_action(JointAction((g,)), single, phases=[first, *base[1:3]])
+        prog = opt.build(sk)
+        assert ("round0/a0/lofty" in prog.cost_terms) == (name == "lofty")
+        assert not any("lofty" in n for n in prog.row_names)  # a cost, not a constraint
+        r = opt.solve(sk, program=prog)
+        assert r.success, r.message
+        q = r.phase_path("approach").q
+        heights[name] = float(np.mean([single.tcp_pose(single.compose(k, [0]), 0).translation[2] for k in q[1:-1]]))
+    assert heights["lofty"] > heights["plain"] + 0.02
+    with pytest.raises(InvalidInputError, match="weight must be finite"):
+        CostSpec("round0/a0/c", 0, "approach", "user", [0.7], expression=_high, weight=-1.0)
+    with pytest.raises(InvalidInputError, match="a cost term is a 'user' expression"):
+        CostSpec("round0/a0/c", 0, "approach", "tcp_height", [0.7])
