@@ -40,7 +40,7 @@ def make_case(seed: int, n_slots: int) -> tuple[lb.Problem, lb.TrayGoal]:
     objects = [lb.ObjectInstance("tray", pose(rng.uniform(0.47, 0.53), rng.uniform(-0.03, 0.03), 0.005,
                                              rng.uniform(-0.15, 0.15)), 0)]
     for i in range(n_slots):  # alternately on a1's side (y > 0) and a0's side
-        x, y = 0.40 + 0.18 * (i // 2) + rng.uniform(-0.03, 0.03), (-1.0) ** i * rng.uniform(0.26, 0.33)
+        x, y = 0.40 + 0.18 * (i // 2) + rng.uniform(-0.03, 0.03), (-1.0) ** i * rng.uniform(0.29, 0.35)
         objects.append(lb.ObjectInstance("banana", pose(x, y, 0.02, rng.uniform(-math.pi, math.pi)), i + 1))
     problem = lb.settle(lb.Problem("tray", cell, tuple(objects), library)).problem
     slots = tuple((0.0, (k - (n_slots - 1) / 2) * PITCH, 0.0) for k in range(n_slots))

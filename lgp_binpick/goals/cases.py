@@ -89,15 +89,32 @@ def tray_case(seed: int, n_objects: int = 3):
     T_tray = np.eye(4)
     T_tray[:3, :3] = rot_z(rng.uniform(-0.15, 0.15))
     T_tray[:3, 3] = [rng.uniform(0.47, 0.53), rng.uniform(-0.03, 0.03), cell.table_top + 0.005]
+    from lgp_binpick.problem import _collides, _collision_objects
+
     kinds_poses = [("tray", T_tray)]
+    placed = [_collision_objects(lib["tray"], T_tray)]
     sides = [(-1.0) ** i for i in range(n_objects)]
     for i, side in enumerate(sides):
-        x = 0.40 + 0.18 * (i // 2) + rng.uniform(-0.03, 0.03)
-        kinds_poses.append(("banana", _pose(lib, "banana", (x, side * rng.uniform(0.26, 0.33)),
-                                            rng.uniform(-math.pi, math.pi), cell.table_top)))
+        for _ in range(100):  # clear of the tray and of each other (Coal), 5 mm inflated by a higher draw
+            x = 0.40 + 0.18 * (i // 2) + rng.uniform(-0.03, 0.03)
+            T = _pose(lib, "banana", (x, side * rng.uniform(0.27, 0.35)), rng.uniform(-math.pi, math.pi),
+                      cell.table_top)
+            co = _collision_objects(lib["banana"], T)
+            moved = [_collision_objects(lib["banana"], T @ _shift(dx, dy)) for dx, dy in
+                     ((0.005, 0), (-0.005, 0), (0, 0.005), (0, -0.005))]
+            if not any(_collides(c, p) for c in [co, *moved] for p in placed):
+                break
+        placed.append(co)
+        kinds_poses.append(("banana", T))
     objs = tuple(ObjectInstance(k, T, i) for i, (k, T) in enumerate(kinds_poses))
     from lgp_binpick.sim.settle import settle
 
     problem = settle(Problem("tray", cell, objs, lib, "custom", seed)).problem
     slots = tuple((0.0, (k - (n_objects - 1) / 2) * pitch, 0.0) for k in range(n_objects))
     return problem, TrayGoal(0, slots, order=tuple(range(n_objects)))
+
+
+def _shift(dx: float, dy: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, 3] = dx, dy
+    return T

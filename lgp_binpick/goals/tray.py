@@ -18,6 +18,7 @@ tray's frame, upright). The goal succeeds when every slot is filled in order.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, replace
 
@@ -27,6 +28,8 @@ from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.goals.place import PlaceConfig, PlaceGoal, _object, place_chain
 from lgp_binpick.goals.score import GoalScore, ObjectScore, object_score, tilt_between, yaw_of
 from lgp_binpick.transforms import rot_z
+
+log = logging.getLogger(__name__)
 
 
 def tray_spec(size=(0.26, 0.36), wall_height=0.02, floor=0.01, wall=0.01, mass: float = 1.5):
@@ -147,11 +150,13 @@ class TrayGoal:
                 goal = self.round_goal(problem, slot, oid, arm)
                 T = goal.target_pose(problem)
                 if not self._fits(problem, oid, T, placed):
+                    log.info("slot %d: object %d would intersect the tray or a placed object", slot, oid)
                     continue
                 T[2, 3] += cfg.release_clearance
                 chain = place_chain(workcell, checker, arm, problem, oid, T, cfg, workcell.q_home)
                 if not isinstance(chain, str):
                     return oid, arm, goal
+                log.info("slot %d: object %d by arm %d: %s", slot, oid, arm, chain)
         return None
 
     def run(self, problem, planner, executor=None):
