@@ -132,3 +132,18 @@ def test_the_handover_pose_the_nlp_chooses_is_reachable_by_both_arms_and_collisi
     assert goal.height_min - 1e-3 <= T_a[2, 3] <= goal.height_max + 1e-3
     # a pose of the NLP's, not the seed's
     assert np.linalg.norm(T_a[:3, 3] - gs.info["T_handover_seed"][:3, 3]) > 1e-3
+
+
+def test_the_handover_drop_test_reads_the_simulator():
+    from lgp_binpick.goals.cases import handover_case
+    from lgp_binpick.sim import Executor
+
+    problem, goal = handover_case(2)
+    scene = Executor.from_problem(problem).scene  # the baton on the table, no hand near it
+    assert goal.observe(scene, "approach") == ""  # only the phases after the exchange are tested
+    assert goal.observe(scene, "separate").startswith("dropped before separate")
+    lifted = scene.object_pose(0)
+    lifted[2, 3] += 0.2
+    scene.set_object_pose(0, lifted)
+    scene.forward()
+    assert goal.observe(scene, "transfer") == "not held before transfer: the taker's fingers touching it: none"
