@@ -41,6 +41,9 @@ def test_place_at_pose_is_confirmed_by_mujoco_over_seeds(planner):
         assert r.success, r.message
         # the executor's own verdict (released in a drop zone) is not what decides a goal
         assert not r.execution.arms[0].released_in_zone
+    # the seed decides: the same goal planned again gives the same motion
+    again = planner.plan(goal.skeleton(problem, planner.workcell, planner.checker))
+    assert np.array_equal(again.optimized.path.q, r.plan.optimized.path.q)
 
 
 def test_unreachable_target_is_a_failed_result_not_an_exception(planner):
@@ -132,6 +135,10 @@ def test_the_handover_pose_the_nlp_chooses_is_reachable_by_both_arms_and_collisi
     assert goal.height_min - 1e-3 <= T_a[2, 3] <= goal.height_max + 1e-3
     # a pose of the NLP's, not the seed's
     assert np.linalg.norm(T_a[:3, 3] - gs.info["T_handover_seed"][:3, 3]) > 1e-3
+    # both arms move at once: the taker already moves while the giver approaches its grasp
+    i = opt.arms.index(goal.taker)
+    approach = opt.phase_path("approach").q[:, 7 * i: 7 * i + 7]
+    assert np.max(np.abs(approach[-1] - approach[0])) > 0.05
 
 
 def test_the_handover_drop_test_reads_the_simulator():
