@@ -154,3 +154,28 @@ def test_the_handover_drop_test_reads_the_simulator():
     scene.set_object_pose(0, lifted)
     scene.forward()
     assert goal.observe(scene, "transfer") == "not held before transfer: the taker's fingers touching it: none"
+
+
+def _at_least(knot, target):
+    return target[0] - knot.tcp_position()[2]
+
+
+def test_a_phase_of_the_users_is_planned_and_executed(planner):
+    from lgp_binpick.skeleton import PhaseSpec
+
+    problem, goal = place_case(4)
+    w = planner.workcell
+
+    def hover(ctx):  # rise to 0.32 m before the transfer
+        return [ConstraintSpec(ctx.name("hover_height"), ctx.arm, ctx.phase, ConstraintKind.USER, [0.32], "end",
+                               expression=_at_least)]
+
+    gs = goal.skeleton(problem, w, planner.checker).with_phase(PhaseSpec("hover", hover), after="lift", speed=0.4)
+    assert gs.skeleton.phase_names[4] == "hover" and gs.speeds["hover"] == 0.4
+    with pytest.raises(Exception, match="already has a phase 'hover'"):
+        gs.with_phase(PhaseSpec("hover", hover), after="lift")
+    r = planner.plan(gs)
+    assert r.success, r.message
+    q_end = r.optimized.phase_path("hover").q[-1]
+    assert w.tcp_pose(w.compose(q_end, [0]), 0).translation[2] >= 0.32 - 1e-4  # Pinocchio
+    assert [s.phase for s in r.plan.segments][4] == "hover"
