@@ -159,8 +159,7 @@ class GoalPlanner:
         timings = {"optimise": t_opt, "iterations": int(res.timings_ms.get("iterations", res.iterations)),
                    "build": float(res.timings_ms.get("build", 0.0))}
         if not res.success:
-            violated = tuple((v.name, sk.constraint(v.name).phase, float(v.value)) for v in res.violations
-                             if v.name in sk.names)
+            violated = tuple((v.name, v.phase, float(v.value)) for v in res.violations if v.phase)
             where = "; ".join(f"phase {p!r}: {n} ({v:.2g})" for n, p, v in violated[:5])
             msg = f"optimiser: {res.status.value}: {where or res.message}"
             return GoalPlan(False, GoalPlanStatus.OPTIMISE_FAILED, None, goal, res, violated, msg, timings)

@@ -283,11 +283,13 @@ class OptimizeConfig:
 
 @dataclass(frozen=True)
 class Violation:
-    """A named constraint out of tolerance: the largest violation of its rows [m, rad] and the knot."""
+    """A named constraint out of tolerance: the largest violation of its rows [m, rad], the knot, and the
+    skeleton phase it belongs to ('' for the program's own rows: limits, collisions)."""
 
     name: str
     value: float
     knot: int
+    phase: str = ""
 
 
 @dataclass(frozen=True)
@@ -1248,19 +1250,22 @@ class TrajectoryOptimizer:
                                                                                          "Solved_To_Acceptable_Level")
         # named violations
         worst: dict[str, tuple[float, int]] = {}
+        phase_of: dict[str, str] = {}
         viol = np.maximum(prog.lbg - gval, gval - prog.ubg)
         for i, v in enumerate(viol):
             ci = int(prog.row_constraint[i])
             if ci >= 0:
                 c = skeleton.constraints[ci]
                 name = c.name
+                phase_of[name] = c.phase
                 tol = 1e-4 if c.kind == ConstraintKind.TCP_LINE else c.tolerance  # the tube radius is in the row
             else:
                 name = prog.row_names[i]
                 tol = 1e-3 if name.startswith(("velocity", "acceleration")) else 1e-4
             if v > tol and v > worst.get(name, (0, 0))[0]:
                 worst[name] = (float(v), int(prog.row_knots[i]))
-        violations = tuple(Violation(n, v, k) for n, (v, k) in sorted(worst.items(), key=lambda t: -t[1][0]))
+        violations = tuple(Violation(n, v, k, phase_of.get(n, "")) for n, (v, k) in sorted(worst.items(),
+                                                                                         key=lambda t: -t[1][0]))
         # TCP position errors (the "< 1 mm" contract)
         pos_err = 0.0
         for ci, c in enumerate(skeleton.constraints):

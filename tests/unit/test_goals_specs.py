@@ -89,3 +89,22 @@ def test_a_user_cost_term_is_named_in_the_program_and_shapes_the_motion(single):
         CostSpec("round0/a0/c", 0, "approach", "user", [0.7], expression=_high, weight=-1.0)
     with pytest.raises(InvalidInputError, match="a cost term is a 'user' expression"):
         CostSpec("round0/a0/c", 0, "approach", "tcp_height", [0.7])
+
+
+def test_a_contradictory_spec_names_its_phase_in_the_optimisers_result(single):
+    """Without the goal layer: the optimiser's violations carry the phase of each skeleton constraint."""
+    from lgp_binpick.motion.optimize import OptimizeConfig, TrajectoryOptimizer
+    from lgp_binpick.skeleton import PhaseSpec, Skeleton, pick_phases
+    from lgp_binpick.types import Grasp, JointAction
+
+    g = Grasp(np.array([0.55, 0.1, 0.05]), 0.3, 0.03)
+    base = pick_phases()
+
+    def impossible(ctx):  # the whole approach above 0.6 m, yet it ends at the pre-grasp, 0.15 m high
+        return [*base[0].constraints(ctx), ConstraintSpec(ctx.name("sky"), ctx.arm, ctx.phase, "user", [0.6], "path",
+                                                          expression=_expr)]
+
+    sk = Skeleton.from_action(JointAction((g,)), single, phases=[PhaseSpec("approach", impossible), *base[1:3]])
+    r = TrajectoryOptimizer(single, OptimizeConfig(collisions=False, fallback="", max_iter=40)).solve(sk)
+    assert not r.success
+    assert ("round0/a0/sky", "approach") in {(v.name, v.phase) for v in r.violations}
