@@ -11,7 +11,8 @@ The public API is the names in ``__all__``, importable from the package itself::
     record = lb.clear_bin(problem, lb.PipelineConfig(perception=lb.PerceptionConfig(grasps="oracle")), seed=lb.episode_seed(0, 0))
 
 Cells and problems, skeletons, the sampling planner, the optimiser, retiming, the executor, the task
-policies, the grasp detector and the loop (its config and records). Names other than the cell's are
+policies, the grasp detector, goal kinds (place at pose; plan, execute and score in one call) and the loop
+(its config and records). Names other than the cell's are
 imported on first use (a module-level ``__getattr__``), so that ``import lgp_binpick`` loads neither
 OMPL, CasADi, TOPPRA, MuJoCo nor torch.
 """
@@ -40,6 +41,10 @@ _LAZY = {
     "make_bin_problem": "lgp_binpick.problem",
     "load_sized_problem": "lgp_binpick.problem_sizes",
     "reachable_arms": "lgp_binpick.kinematics",
+    "ObjectSpec": "lgp_binpick.objects",
+    "Primitive": "lgp_binpick.objects",
+    "GraspSegment": "lgp_binpick.objects",
+    "object_library": "lgp_binpick.objects",
     # the data types between stages
     "Grasp": "lgp_binpick.types",
     "JointAction": "lgp_binpick.types",
@@ -52,6 +57,7 @@ _LAZY = {
     "PhaseSpec": "lgp_binpick.skeleton",
     "ConstraintSpec": "lgp_binpick.skeleton",
     "ConstraintKind": "lgp_binpick.skeleton",
+    "CostSpec": "lgp_binpick.skeleton",
     "PhaseContext": "lgp_binpick.skeleton",
     "pick_phases": "lgp_binpick.skeleton",
     # motion: sample -> optimise -> retime
@@ -80,6 +86,23 @@ _LAZY = {
     "make_policy": "lgp_binpick.task",
     "policy_names": "lgp_binpick.task",
     "register_policy": "lgp_binpick.task",
+    # goal kinds beyond drop zones (plan -> execute in MuJoCo -> score), user constraints
+    "PlaceGoal": "lgp_binpick.goals",
+    "HandoverGoal": "lgp_binpick.goals",
+    "TrayGoal": "lgp_binpick.goals",
+    "tray_spec": "lgp_binpick.goals",
+    "PlaceConfig": "lgp_binpick.goals",
+    "GoalSkeleton": "lgp_binpick.goals",
+    "GoalPlanner": "lgp_binpick.goals",
+    "GoalPlanConfig": "lgp_binpick.goals",
+    "GoalPlan": "lgp_binpick.goals",
+    "GoalResult": "lgp_binpick.goals",
+    "GoalScore": "lgp_binpick.goals",
+    "run_goal": "lgp_binpick.goals",
+    "execute_goal": "lgp_binpick.goals",
+    "pose_constraints": "lgp_binpick.goals",
+    "vertical_line": "lgp_binpick.goals",
+    "Knot": "lgp_binpick.motion.user_terms",
     # the loop, its config and records
     "Pipeline": "lgp_binpick.loop.pipeline",
     "PipelineConfig": "lgp_binpick.loop.config",

@@ -124,7 +124,8 @@ from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
 from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
-from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
+from lgp_binpick.motion.user_terms import Knot, user_rows
+from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, CostSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
 from lgp_binpick.types import JointPath, JointTrajectory
 from lgp_binpick.workcell import Workcell
@@ -282,11 +283,13 @@ class OptimizeConfig:
 
 @dataclass(frozen=True)
 class Violation:
-    """A named constraint out of tolerance: the largest violation of its rows [m, rad] and the knot."""
+    """A named constraint out of tolerance: the largest violation of its rows [m, rad], the knot, and the
+    skeleton phase it belongs to ('' for the program's own rows: limits, collisions)."""
 
     name: str
     value: float
     knot: int
+    phase: str = ""
 
 
 @dataclass(frozen=True)
@@ -644,20 +647,27 @@ class TrajectoryOptimizer:
             return tcp_cache[(knot, arm)]
 
         for ci, c in enumerate(skeleton.constraints):
-            P = param(f"constraint/{ci}", int(np.prod(c.kind.target_shape)), c.kind.target_shape)
+            P = param(f"constraint/{ci}", int(c.target.size), c.target.shape)
             if c.where == "start":
                 ks = [start_of[c.phase]]
             elif c.where == "end":
                 ks = [end_of[c.phase]]
             else:
                 ks = list(range(start_of[c.phase], end_of[c.phase] + 1))
+            if isinstance(c, CostSpec):  # a user's cost term: no rows, a named term of the cost
+                cost_terms[c.name] = c.weight * sum(
+                    cs.sumsqr(user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp, "", start_of[c.phase], end_of[c.phase]), P))
+                    for kk in ks)
+                continue
             for kk in ks:
                 if c.kind == ConstraintKind.JOINT_STATE:
                     e = q_arm(kk, c.arm) - P
+                elif c.kind == ConstraintKind.USER:  # the user's CasADi expression (motion/user_terms.py)
+                    e = user_rows(c, Knot(kk, c.arm, arms, q_arm, tcp, "", start_of[c.phase], end_of[c.phase]), P)
                 else:
                     R, pp = tcp(kk, c.arm)
                     e = _tcp_rows(c, R, pp, P)
-                if c.kind.is_equality:
+                if c.is_equality:
                     add(e, c.name, kk, 0.0, 0.0, ci)
                 else:
                     add(e, c.name, kk, -np.inf, 0.0, ci)
@@ -1240,19 +1250,22 @@ class TrajectoryOptimizer:
                                                                                          "Solved_To_Acceptable_Level")
         # named violations
         worst: dict[str, tuple[float, int]] = {}
+        phase_of: dict[str, str] = {}
         viol = np.maximum(prog.lbg - gval, gval - prog.ubg)
         for i, v in enumerate(viol):
             ci = int(prog.row_constraint[i])
             if ci >= 0:
                 c = skeleton.constraints[ci]
                 name = c.name
+                phase_of[name] = c.phase
                 tol = 1e-4 if c.kind == ConstraintKind.TCP_LINE else c.tolerance  # the tube radius is in the row
             else:
                 name = prog.row_names[i]
                 tol = 1e-3 if name.startswith(("velocity", "acceleration")) else 1e-4
             if v > tol and v > worst.get(name, (0, 0))[0]:
                 worst[name] = (float(v), int(prog.row_knots[i]))
-        violations = tuple(Violation(n, v, k) for n, (v, k) in sorted(worst.items(), key=lambda t: -t[1][0]))
+        violations = tuple(Violation(n, v, k, phase_of.get(n, "")) for n, (v, k) in sorted(worst.items(),
+                                                                                         key=lambda t: -t[1][0]))
         # TCP position errors (the "< 1 mm" contract)
         pos_err = 0.0
         for ci, c in enumerate(skeleton.constraints):
