@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.goals.place import PlaceConfig, _object, _raised
 from lgp_binpick.goals.score import GoalScore, combine, object_score
@@ -181,7 +182,7 @@ class HandoverGoal:
     def skeleton(self, problem, workcell, checker=None, config: PlaceConfig | None = None, q_start=None) -> GoalSkeleton:
         """The handover skeleton (see the module docstring), or a :class:`GoalSkeleton` saying why there is none."""
         cfg = config or PlaceConfig()
-        checker = checker or workcell.collision_checker()
+        checker = checker or CollisionChecker(workcell)
         n = workcell.n_arms
         for k in (self.giver, self.taker):
             if not 0 <= k < n:

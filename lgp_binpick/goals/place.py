@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.goals.score import GoalScore, combine, object_score
 from lgp_binpick.goals.skeletons import GoalSkeleton, pose_constraints, vertical_line
@@ -150,7 +151,7 @@ class PlaceGoal:
             q_start: full configuration at the start [rad] (home by default).
         """
         cfg = config or PlaceConfig()
-        checker = checker or workcell.collision_checker()
+        checker = checker or CollisionChecker(workcell)
         o = _object(problem, self.object_id)
         if not problem.cell.on_table(np.asarray(self.xy)):
             raise InvalidInputError(f"PlaceGoal.xy {list(self.xy)} is outside the table of cell {problem.cell.name}")

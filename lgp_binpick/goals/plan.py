@@ -25,6 +25,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.goals.skeletons import GoalSkeleton
 from lgp_binpick.motion.optimize import OptimizeConfig, OptimizeResult, TrajectoryOptimizer
@@ -125,7 +126,7 @@ class GoalPlanner:
     def __init__(self, workcell, config: GoalPlanConfig | None = None, checker=None):
         self.workcell = workcell
         self.config = config or GoalPlanConfig()
-        self.checker = checker or workcell.collision_checker()
+        self.checker = checker or CollisionChecker(workcell)
         self.optimizer = TrajectoryOptimizer(workcell, self.config.optimizer)
 
     def seed(self, goal: GoalSkeleton) -> dict[str, JointPath]:

@@ -43,7 +43,7 @@ path and its timing are optimised together and the limits already hold exactly).
 
 Collision avoidance is not a constraint of the program: the warm start is the linear plan (checked
 collision-free at its waypoints and along its straight segments), and the optimised round is checked
-densely afterwards on the exact meshes by the caller (:mod:`lgp_binpick.pipeline_round`), which falls back
+densely afterwards on the exact meshes by the caller (:mod:`lgp_binpick.motion.round_planner`), which falls back
 to the linear plan where it collides.
 
 **Build once, solve many.** The program depends only on the number of active arms and the cell; it is
