@@ -1,9 +1,20 @@
 """Cell files: the one description of a multi-arm workcell.
 
-A cell file (TOML) gives the arm model, base poses, home configurations, table and bin geometry, the
-overhead camera, one drop zone per arm and the gripper parameters. Pinocchio, Coal and MuJoCo models are all
-built from the :class:`CellSpec` parsed here; nothing else describes a cell. Shipped cells live in the
+A cell file (TOML) gives the arm model, base poses, home configurations, the table, the gripper parameters
+and what else the cell has: a bin, an overhead camera, a drop zone per arm (each optional: a motion-planning
+cell has none of them) and free obstacles (boxes, cylinders, meshes). Pinocchio, Coal and MuJoCo models are
+all built from the :class:`CellSpec` parsed here; nothing else describes a cell. Shipped cells live in the
 top-level ``robots/`` folder (importable as ``lgp_binpick.robots``); any other file can be given by path.
+Every key, with its unit, is in ``docs/cells.md``.
+
+What needs a section asks for it with :meth:`CellSpec.require` (bin problems, perception, the loop), which
+raises :class:`~lgp_binpick.errors.MissingSectionError` naming the file and the missing section.
+
+An arm's base stands either *on the table top* (base z = the top's height, (x, y) over the table; its base
+link then rests on the table and that pair is not checked), or anywhere else where its base link
+(``panda_link0``'s collision mesh) does not intersect the table: beside the table, on a pedestal, or below
+the top of a table whose outline leaves room for it. A table with a cut-out is a smaller table plus obstacle
+boxes around the cut-out.
 
 Units: metres, radians (the camera's field of view in degrees, as the field name says).
 """
@@ -18,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgp_binpick.errors import CellFileError, InvalidInputError, UnknownNameError
+from lgp_binpick.errors import CellFileError, InvalidInputError, MissingSectionError, UnknownNameError
 
 ARM_DOF = {"panda": 7}
 #: Maximum reach of each arm model from its shoulder axis [m] (Franka Emika Panda datasheet: 855 mm).
@@ -84,20 +95,90 @@ class ArmSpec:
         base_xyz: base position in the world [m].
         base_rpy: base orientation, roll-pitch-yaw [rad].
         home: home configuration (7,) [rad].
-        drop_zone: where this arm releases picked objects.
+        drop_zone: where this arm releases picked objects (None: the arm has none, e.g. in a
+            motion-planning cell).
     """
 
     name: str
     base_xyz: tuple[float, float, float]
     base_rpy: tuple[float, float, float]
     home: tuple[float, ...]
-    drop_zone: DropZone
+    drop_zone: DropZone | None = None
 
 
 @dataclass(frozen=True)
 class BoxSpec:
+    """An axis-aligned box: centre (x, y, z) [m] and size (x, y, z) [m]."""
+
     center: tuple[float, float, float]
     size: tuple[float, float, float]
+
+
+#: Table shapes: a box, or a vertical cylinder (a round table) whose diameter is ``size[0]`` = ``size[1]``.
+TABLE_SHAPES = ("box", "cylinder")
+
+
+@dataclass(frozen=True)
+class TableSpec(BoxSpec):
+    """The table: a box, or with ``shape = "cylinder"`` a round table of diameter ``size[0]`` (= ``size[1]``)
+    and thickness ``size[2]`` [m] centred on ``center`` [m]."""
+
+    shape: str = "box"
+
+    def __post_init__(self):
+        if self.shape not in TABLE_SHAPES:
+            raise InvalidInputError(f"table shape must be one of {TABLE_SHAPES}, got {self.shape!r}")
+        if self.shape == "cylinder" and abs(self.size[0] - self.size[1]) > 1e-9:
+            raise InvalidInputError(f"a round table's size[0] and size[1] are its diameter, got {self.size}")
+
+    @property
+    def radius(self) -> float:
+        """Radius of a round table [m] (half the box's x size for a box)."""
+        return self.size[0] / 2
+
+
+#: Obstacle shapes of ``[[obstacles]]``.
+OBSTACLE_SHAPES = ("box", "cylinder", "mesh")
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A fixed obstacle of the cell, in the Coal model, the optimiser's sphere model and MuJoCo.
+
+    Attributes:
+        name: unique name (its geometry is ``env/<name>``).
+        shape: ``"box"``, ``"cylinder"`` (axis along its local z) or ``"mesh"``.
+        xyz: position of its centre (box, cylinder) or of the mesh's origin in the world [m].
+        rpy: orientation, roll-pitch-yaw [rad].
+        size: box: (x, y, z) edge lengths [m]; cylinder: (radius, length) [m]; mesh: scale (x, y, z) [-].
+        mesh: path of the mesh file (STL or OBJ; relative paths are relative to the cell file).
+    """
+
+    name: str
+    shape: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    size: tuple[float, ...] = (1.0, 1.0, 1.0)
+    mesh: str = ""
+
+    def __post_init__(self):
+        if self.shape not in OBSTACLE_SHAPES:
+            raise InvalidInputError(f"obstacle {self.name!r}: shape must be one of {OBSTACLE_SHAPES}, got {self.shape!r}")
+        n = 2 if self.shape == "cylinder" else 3
+        if len(self.size) != n or any(not (math.isfinite(v) and v > 0) for v in self.size):
+            raise InvalidInputError(f"obstacle {self.name!r}: a {self.shape}'s size must be {n} positive numbers, got {self.size}")
+        if self.shape == "mesh" and not self.mesh:
+            raise InvalidInputError(f"obstacle {self.name!r}: a mesh obstacle needs a mesh file")
+
+    @property
+    def T_world_obstacle(self) -> np.ndarray:
+        """Pose (4, 4) of the obstacle's frame in the world."""
+        from lgp_binpick.transforms import rpy_to_matrix
+
+        T = np.eye(4)
+        T[:3, :3] = rpy_to_matrix(self.rpy)
+        T[:3, 3] = self.xyz
+        return T
 
 
 @dataclass(frozen=True)
@@ -219,9 +300,19 @@ class GripperSpec:
     transfer_height: float = 0.30
 
 
+#: The optional sections of a cell, as :meth:`CellSpec.require` names them.
+SECTIONS = ("bin", "camera", "drop_zone")
+
+
 @dataclass(frozen=True)
 class CellSpec:
-    """Everything a cell file says. Built by :func:`load_cell`."""
+    """Everything a cell file says. Built by :func:`load_cell`.
+
+    Attributes:
+        bin, camera: None when the cell has none (a motion-planning cell); each arm's ``drop_zone`` likewise.
+        obstacles: the free obstacles (``[[obstacles]]``).
+        path: the file it was read from ('' for a cell built in Python).
+    """
 
     name: str
     description: str
@@ -229,14 +320,36 @@ class CellSpec:
     tcp_frame: str
     arms: tuple[ArmSpec, ...]
     table: BoxSpec
-    bin: BinSpec
-    camera: CameraSpec
+    bin: BinSpec | None
+    camera: CameraSpec | None
     gripper: GripperSpec
     path: str = field(default="", compare=False)
+    obstacles: tuple[ObstacleSpec, ...] = ()
+
+    def __post_init__(self):
+        if not isinstance(self.table, TableSpec):
+            object.__setattr__(self, "table", TableSpec(tuple(self.table.center), tuple(self.table.size)))
 
     @property
     def n_arms(self) -> int:
         return len(self.arms)
+
+    def has(self, section: str) -> bool:
+        """Whether the cell has ``section`` (one of :data:`SECTIONS`; ``drop_zone``: every arm has one)."""
+        if section not in SECTIONS:
+            raise UnknownNameError("cell section", section, SECTIONS)
+        if section == "drop_zone":
+            return all(a.drop_zone is not None for a in self.arms)
+        return getattr(self, section) is not None
+
+    def require(self, section: str, needed_by: str) -> None:
+        """Raise :class:`~lgp_binpick.errors.MissingSectionError` (naming the file, the section and what needs
+        it) unless the cell has ``section`` (see :meth:`has`)."""
+        if not self.has(section):
+            missing = (f"[{section}]" if section != "drop_zone" else
+                       "a drop_zone on arms " + ", ".join(a.name for a in self.arms if a.drop_zone is None))
+            raise MissingSectionError(self.path or f"<cell {self.name}>", section,
+                                      f"cell {self.name} has no {missing}; {needed_by} needs it")
 
     @property
     def table_top(self) -> float:
@@ -246,14 +359,22 @@ class CellSpec:
     def on_table(self, xy, margin: float = 0.0) -> bool:
         """Whether (x, y) [m] lies over the table top (shrunk by ``margin``)."""
         c, s = self.table.center, self.table.size
+        if self.table.shape == "cylinder":
+            return math.hypot(xy[0] - c[0], xy[1] - c[1]) <= s[0] / 2 - margin
         return abs(xy[0] - c[0]) <= s[0] / 2 - margin and abs(xy[1] - c[1]) <= s[1] / 2 - margin
+
+    def base_on_table(self, arm: int) -> bool:
+        """Whether arm ``arm``'s base stands on the table top (z at the top, (x, y) over the table)."""
+        xyz = self.arms[arm].base_xyz
+        return abs(xyz[2] - self.table_top) <= 1e-6 and self.on_table(xyz[:2])
 
     def walls(self) -> dict[str, BoxSpec]:
         """Every fixed wall of the cell as a box: the bin's (``wall_xneg`` ...) and those of the drop-zone
-        trays (``<arm>_tray_wall_xneg`` ...; none for flat zones)."""
-        out = dict(self.bin.walls(self.table_top))
+        trays (``<arm>_tray_wall_xneg`` ...; none for flat zones); none without a bin or zones."""
+        out = {} if self.bin is None else dict(self.bin.walls(self.table_top))
         for a in self.arms:
-            out.update({f"{a.name}_tray_{k}": b for k, b in a.drop_zone.walls().items()})
+            if a.drop_zone is not None:
+                out.update({f"{a.name}_tray_{k}": b for k, b in a.drop_zone.walls().items()})
         return out
 
 
@@ -309,22 +430,94 @@ class _Reader:
         return tuple(out)
 
 
+def _base_link_hits_table(model: str, arm: ArmSpec, table: TableSpec) -> bool:
+    """Whether the arm's base link (its collision mesh at the base pose) intersects the table (Coal)."""
+    import coal
+
+    from lgp_binpick import assets
+    from lgp_binpick.transforms import rpy_to_matrix
+
+    mesh = coal.MeshLoader().load(str(assets.collision_mesh_path("link0", model)), np.ones(3))
+    T_base = coal.Transform3s(rpy_to_matrix(arm.base_rpy), np.asarray(arm.base_xyz, float))
+    if table.shape == "cylinder":
+        geom = coal.Cylinder(table.radius, table.size[2])
+    else:
+        geom = coal.Box(*table.size)
+    T_table = coal.Transform3s(np.eye(3), np.asarray(table.center, float))
+    res = coal.CollisionResult()
+    return bool(coal.collide(mesh, T_base, geom, T_table, coal.CollisionRequest(), res))
+
+
+def _reject_unknown(r: _Reader, valid: tuple[str, ...]) -> None:
+    for key in r.data:
+        if key not in valid:
+            raise r.error(key, f"unknown key; valid keys here: {', '.join(valid)}")
+
+
+_TOP_KEYS = ("name", "description", "robot", "arms", "table", "bin", "camera", "gripper", "obstacles")
+
+
+def _parse_obstacle(r: _Reader, i: int, path: str) -> ObstacleSpec:
+    _reject_unknown(r, ("name", "shape", "xyz", "rpy", "size", "radius", "length", "mesh", "scale"))
+    name = r.str("name", f"obstacle{i}")
+    shape = r.str("shape")
+    if shape not in OBSTACLE_SHAPES:
+        raise r.error("shape", f"unknown shape {shape!r}; valid: {', '.join(OBSTACLE_SHAPES)}")
+    xyz, rpy = r.vec("xyz", 3), r.vec("rpy", 3, default=[0, 0, 0])
+    mesh = ""
+    if shape == "box":
+        size = r.vec("size", 3, positive=True)
+    elif shape == "cylinder":
+        size = (r.num("radius", positive=True), r.num("length", positive=True))
+    else:
+        size = r.vec("scale", 3, positive=True, default=[1, 1, 1])
+        mesh_path = Path(r.str("mesh"))
+        if not mesh_path.is_absolute() and path and not path.startswith("<"):
+            mesh_path = Path(path).parent / mesh_path
+        if not mesh_path.is_file():
+            raise r.error("mesh", f"no mesh file {str(mesh_path)!r} (STL or OBJ, relative to the cell file)")
+        mesh = str(mesh_path)
+    for key, shapes in (("size", ("box",)), ("radius", ("cylinder",)), ("length", ("cylinder",)),
+                        ("mesh", ("mesh",)), ("scale", ("mesh",))):
+        if key in r.data and shape not in shapes:
+            raise r.error(key, f"not a key of a {shape} obstacle (only of: {', '.join(shapes)})")
+    return ObstacleSpec(name, shape, xyz, rpy, size, mesh)
+
+
 def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     """Validate a parsed cell file and build its :class:`CellSpec`.
+
+    ``[bin]``, ``[camera]``, each arm's ``drop_zone`` and ``[[obstacles]]`` are optional; an unknown key is an
+    error that lists the valid ones.
 
     Raises:
         CellFileError: naming the file and the field that is wrong.
     """
     r = _Reader(path, data)
+    _reject_unknown(r, _TOP_KEYS)
     name = r.str("name")
     robot = r.table("robot")
+    _reject_unknown(robot, ("model", "tcp_frame"))
     model = robot.str("model", "panda")
     if model not in ARM_DOF:
         raise robot.error("model", f"unknown arm model {model!r}; valid: {', '.join(ARM_DOF)}")
     tcp = robot.str("tcp_frame", "panda_hand_tcp")
     dof = ARM_DOF[model]
     table_r = r.table("table")
-    table = BoxSpec(table_r.vec("center", 3), table_r.vec("size", 3, positive=True))
+    _reject_unknown(table_r, ("shape", "center", "size", "radius", "thickness"))
+    shape = table_r.str("shape", "box")
+    if shape not in TABLE_SHAPES:
+        raise table_r.error("shape", f"unknown table shape {shape!r}; valid: {', '.join(TABLE_SHAPES)}")
+    if shape == "cylinder":
+        if "size" in table_r.data:
+            raise table_r.error("size", "a round table (shape = \"cylinder\") takes radius and thickness, not size")
+        d = 2 * table_r.num("radius", positive=True)
+        table = TableSpec(table_r.vec("center", 3), (d, d, table_r.num("thickness", positive=True)), "cylinder")
+    else:
+        for key in ("radius", "thickness"):
+            if key in table_r.data:
+                raise table_r.error(key, "a box table takes size = [x, y, z]; radius and thickness are a round table's")
+        table = TableSpec(table_r.vec("center", 3), table_r.vec("size", 3, positive=True))
     raw_arms = data.get("arms")
     if not isinstance(raw_arms, list) or not raw_arms:
         raise r.error("arms", "must be a non-empty array of tables ([[arms]])")
@@ -334,47 +527,62 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
         if not isinstance(a, dict):
             raise r.error(f"arms[{i}]", "must be a table")
         ar = _Reader(path, a, f"arms[{i}].")
+        _reject_unknown(ar, ("name", "base_xyz", "base_rpy", "home", "drop_zone"))
         aname = ar.str("name", f"a{i}")
         if "/" in aname or any(x.name == aname for x in arms):
             raise ar.error("name", f"arm names must be unique and contain no '/', got {aname!r}")
         xyz = ar.vec("base_xyz", 3)
-        if not (abs(xyz[0] - table.center[0]) <= table.size[0] / 2 and abs(xyz[1] - table.center[1]) <= table.size[1] / 2):
-            raise ar.error("base_xyz", f"base {xyz} is outside the table (centre {table.center}, size {table.size})")
-        if abs(xyz[2] - top) > 1e-6 and xyz[2] < top:
-            raise ar.error("base_xyz", f"base z={xyz[2]} is below the table top z={top}")
-        dz = ar.table("drop_zone")
-        wall_h = dz.num("wall_height", 0.0)
-        if wall_h < 0:
-            raise dz.error("wall_height", f"must be >= 0 [m] (0: a flat zone), got {wall_h}")
-        zone = DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True), wall_h,
-                        dz.num("wall_thickness", 0.01, positive=True))
-        arms.append(ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", dof), zone))
-    b = r.table("bin")
-    inner = b.vec("inner_size", 3)
-    for i, what in enumerate(("length (x)", "width (y)")):
-        if inner[i] <= 0:
-            raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
-    if inner[2] < 0:
-        raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
-    binspec = BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
-    c = r.table("camera")
-    cam = CameraSpec(
-        c.vec("position", 3),
-        c.vec("look_at", 3),
-        c.vec("up", 3, default=[1, 0, 0]),
-        int(c.num("width", positive=True)),
-        int(c.num("height", positive=True)),
-        c.num("fovy_deg", positive=True),
-        c.num("near", 0.05, positive=True),
-        c.num("far", 3.0, positive=True),
-    )
-    if not 1.0 < cam.fovy_deg < 170.0:
-        raise c.error("fovy_deg", f"must be between 1 and 170 degrees, got {cam.fovy_deg}")
-    axis = np.subtract(cam.look_at, cam.position)
-    if np.linalg.norm(axis) < 1e-6 or np.linalg.norm(np.cross(axis, cam.up)) < 1e-6:
-        raise c.error("up", "look_at must differ from position and up must not be parallel to the optical axis")
+        zone = None
+        if "drop_zone" in a:
+            dz = ar.table("drop_zone")
+            _reject_unknown(dz, ("center", "size", "wall_height", "wall_thickness"))
+            wall_h = dz.num("wall_height", 0.0)
+            if wall_h < 0:
+                raise dz.error("wall_height", f"must be >= 0 [m] (0: a flat zone), got {wall_h}")
+            zone = DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True), wall_h,
+                            dz.num("wall_thickness", 0.01, positive=True))
+        arm = ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", dof), zone)
+        on_top = abs(xyz[2] - top) <= 1e-6 and _on_table(table, xyz[:2])
+        if not on_top and _base_link_hits_table(model, arm, table):
+            raise ar.error(
+                "base_xyz",
+                f"the base link at {xyz} intersects the table (top z={top}): a base stands on the table top "
+                f"(z = {top}, inside its outline) or where its base link clears the table (beside it, above or below it)",
+            )
+        arms.append(arm)
+    binspec = None
+    if "bin" in data:
+        b = r.table("bin")
+        _reject_unknown(b, ("center", "inner_size", "wall_thickness"))
+        inner = b.vec("inner_size", 3)
+        for i, what in enumerate(("length (x)", "width (y)")):
+            if inner[i] <= 0:
+                raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
+        if inner[2] < 0:
+            raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
+        binspec = BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
+    cam = None
+    if "camera" in data:
+        c = r.table("camera")
+        _reject_unknown(c, ("position", "look_at", "up", "width", "height", "fovy_deg", "near", "far"))
+        cam = CameraSpec(
+            c.vec("position", 3),
+            c.vec("look_at", 3),
+            c.vec("up", 3, default=[1, 0, 0]),
+            int(c.num("width", positive=True)),
+            int(c.num("height", positive=True)),
+            c.num("fovy_deg", positive=True),
+            c.num("near", 0.05, positive=True),
+            c.num("far", 3.0, positive=True),
+        )
+        if not 1.0 < cam.fovy_deg < 170.0:
+            raise c.error("fovy_deg", f"must be between 1 and 170 degrees, got {cam.fovy_deg}")
+        axis = np.subtract(cam.look_at, cam.position)
+        if np.linalg.norm(axis) < 1e-6 or np.linalg.norm(np.cross(axis, cam.up)) < 1e-6:
+            raise c.error("up", "look_at must differ from position and up must not be parallel to the optical axis")
     g = data.get("gripper", {})
     gr = _Reader(path, g if isinstance(g, dict) else {}, "gripper.")
+    _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height"))
     grip = GripperSpec(
         gr.num("max_opening", 0.08, positive=True),
         gr.num("pregrasp_offset", 0.10, positive=True),
@@ -383,23 +591,41 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     )
     if grip.max_opening > 0.08 + 1e-9:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")
-    spec = CellSpec(name, str(data.get("description", "")), model, tcp, tuple(arms), table, binspec, cam, grip, path)
-    lx, ly, _ = binspec.inner_size
-    for corner in binspec.outer_corners():
-        if not spec.on_table(corner):
-            raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
-    # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
-    near = [
-        math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
-        for a in arms
-    ]
-    if min(near) > ARM_REACH[model]:
-        raise b.error(
-            "center",
-            f"no arm can reach the bin: the nearest arm base is {min(near):.3f} m from the bin's inside, "
-            f"beyond the {model} reach of {ARM_REACH[model]} m",
-        )
+    raw_obs = data.get("obstacles", [])
+    if not isinstance(raw_obs, list):
+        raise r.error("obstacles", "must be an array of tables ([[obstacles]])")
+    obstacles: list[ObstacleSpec] = []
+    for i, o in enumerate(raw_obs):
+        if not isinstance(o, dict):
+            raise r.error(f"obstacles[{i}]", "must be a table")
+        ob = _parse_obstacle(_Reader(path, o, f"obstacles[{i}]."), i, path)
+        taken = {x.name for x in obstacles} | {"table"} | (set(binspec.walls()) if binspec else set()) | {
+            f"{a.name}_tray_{k}" for a in arms for k in ("wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos")}
+        if ob.name in taken or "/" in ob.name:
+            raise CellFileError(path, f"obstacles[{i}].name", f"obstacle names must be unique, contain no '/' and "
+                                f"differ from the table's and the walls', got {ob.name!r}")
+        obstacles.append(ob)
+    spec = CellSpec(name, str(data.get("description", "")), model, tcp, tuple(arms), table, binspec, cam, grip, path,
+                    tuple(obstacles))
+    if binspec is not None:
+        lx, ly, _ = binspec.inner_size
+        for corner in binspec.outer_corners():
+            if not spec.on_table(corner):
+                raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
+        # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
+        near = [
+            math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
+            for a in arms
+        ]
+        if min(near) > ARM_REACH[model]:
+            raise b.error(
+                "center",
+                f"no arm can reach the bin: the nearest arm base is {min(near):.3f} m from the bin's inside, "
+                f"beyond the {model} reach of {ARM_REACH[model]} m",
+            )
     for i, a in enumerate(arms):
+        if a.drop_zone is None:
+            continue
         if not spec.on_table(a.drop_zone.center[:2]):
             raise CellFileError(path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")
         tray = a.drop_zone.tray()
@@ -408,6 +634,13 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
                 raise CellFileError(path, f"arms[{i}].drop_zone.wall_height",
                                     f"the tray's walls (corner {corner}) do not stand on the table")
     return spec
+
+
+def _on_table(table: TableSpec, xy) -> bool:
+    c, s = table.center, table.size
+    if table.shape == "cylinder":
+        return math.hypot(xy[0] - c[0], xy[1] - c[1]) <= s[0] / 2
+    return abs(xy[0] - c[0]) <= s[0] / 2 and abs(xy[1] - c[1]) <= s[1] / 2
 
 
 def cell_names() -> list[str]:

@@ -60,3 +60,17 @@ class CollisionError(InvalidInputError):
 
 class SimulationError(LgpError, RuntimeError):
     """The physics simulation became unstable (NaN state, MuJoCo warnings)."""
+
+
+class MissingSectionError(CellFileError):
+    """A cell without the section (``bin``, ``camera``, ``drop_zone``) that a stage needs: names the file,
+    the section and the stage."""
+
+
+class ProblemFileError(ProblemError):
+    """A malformed problem file (TOML): names the file, the key and what is valid."""
+
+    def __init__(self, path: str, field: str, message: str):
+        self.path = str(path)
+        self.field = field
+        super().__init__(f"{self.path}: key {field!r}: {message}")

@@ -1330,6 +1330,8 @@ class Pipeline:
         self.problem = problem
         self.config = config
         self.seed = int(seed)
+        for section in ("bin", "camera", "drop_zone"):  # the loop picks from the bin, looks, drops in the zones
+            problem.cell.require(section, "the bin-picking loop")
         self.policy = make_policy(config.policy) if policy is None else policy
         self.workcell = Workcell.load(problem.cell) if workcell is None else workcell
         self.checker = (planning_checker(self.workcell, config.arm_margin, config.wall_margin) if checker is None

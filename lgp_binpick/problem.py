@@ -161,6 +161,7 @@ def place_objects(
     ``keep`` (one pose or None per object): the objects with a pose keep it, and the others are drawn around
     them, in order (a redraw of some objects of a placement).
     """
+    cell.require("bin", "placing objects in the bin")
     b = cell.bin
     cx0, cy0 = b.center if center_xy is None else center_xy
     if centers is not None and len(centers) != len(kinds):
@@ -278,6 +279,7 @@ def make_bin_problem(
         ProblemError: the objects do not fit, or ``redraw`` still names some after ``max_redraws`` redraws.
     """
     cell = load_cell(cell)
+    cell.require("bin", f"bin problem {name!r}")
     lib = object_library(objects_dir)
     rng = np.random.default_rng(seed)
     if kinds is None:

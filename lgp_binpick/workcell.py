@@ -4,8 +4,8 @@ Every joint, frame and geometry of arm ``k`` carries the prefix ``a{k}/`` (the a
 the way multi-arm MJCF attach does. The finger joints are not planning degrees of freedom: the model is
 reduced to the 7 arm joints per arm, and the gripper opening is a parameter (:meth:`Workcell.set_gripper`)
 that moves the finger collision geometries. Self-collision pairs are filtered per arm by the SRDF; every
-arm-arm pair and every arm-environment pair (table, bin walls) is kept, except each arm's base link
-against the table it stands on.
+arm-arm pair and every arm-environment pair (table, bin walls, obstacles) is kept, except each arm's base
+link against the table it stands on (a base on the table top, :meth:`~lgp_binpick.cell.CellSpec.base_on_table`).
 
 Joint order of ``q``: arm 0's seven joints, then arm 1's, and so on (``Workcell.arm_slice(k)``).
 """
@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from lgp_binpick import assets
-from lgp_binpick.cell import BoxSpec, CellSpec, load_cell
+from lgp_binpick.cell import BoxSpec, CellSpec, ObstacleSpec, load_cell
 from lgp_binpick.errors import InvalidInputError, JointLimitError, UnknownNameError
 from lgp_binpick.transforms import se3_from_xyz_rpy
 
@@ -91,8 +91,30 @@ def _srdf_disabled_pairs(path) -> list[tuple[str, str]]:
 
 def _box_geometry(name: str, box: BoxSpec) -> pin.GeometryObject:
     placement = pin.SE3(np.eye(3), np.asarray(box.center, float))
-    g = pin.GeometryObject(ENV_PREFIX + name, 0, 0, placement, coal.Box(*box.size))
+    if getattr(box, "shape", "box") == "cylinder":  # a round table
+        shape = coal.Cylinder(box.size[0] / 2, box.size[2])
+    else:
+        shape = coal.Box(*box.size)
+    g = pin.GeometryObject(ENV_PREFIX + name, 0, 0, placement, shape)
     g.meshColor = np.array([0.6, 0.5, 0.4, 1.0])
+    return g
+
+
+def obstacle_geometry(ob: ObstacleSpec) -> pin.GeometryObject:
+    """The Coal geometry of a cell's obstacle, fixed to the world (``env/<name>``): a box, a cylinder along
+    its local z, or the mesh file (scaled)."""
+    T = ob.T_world_obstacle
+    placement = pin.SE3(T[:3, :3], T[:3, 3])
+    if ob.shape == "box":
+        shape = coal.Box(*ob.size)
+    elif ob.shape == "cylinder":
+        shape = coal.Cylinder(ob.size[0], ob.size[1])
+    else:
+        shape = coal.MeshLoader().load(ob.mesh, np.asarray(ob.size, float))
+    g = pin.GeometryObject(ENV_PREFIX + ob.name, 0, 0, placement, shape)
+    if ob.shape == "mesh":
+        g.meshPath, g.meshScale = ob.mesh, np.asarray(ob.size, float)
+    g.meshColor = np.array([0.5, 0.5, 0.55, 1.0])
     return g
 
 
@@ -167,11 +189,13 @@ class Workcell:
         self.q_home = np.concatenate([a.home for a in self.arms])
         self.check_limits(self.q_home, what="home configuration")
 
-        # Environment: table, bin walls and drop-zone tray walls, fixed to the world.
+        # Environment: table, bin walls, drop-zone tray walls and obstacles, fixed to the world.
         self.env_geometry_ids: dict[str, int] = {}
         self.env_geometry_ids["table"] = self.geom_model.addGeometryObject(_box_geometry("table", spec.table))
         for name, box in spec.walls().items():
             self.env_geometry_ids[name] = self.geom_model.addGeometryObject(_box_geometry(name, box))
+        for ob in spec.obstacles:
+            self.env_geometry_ids[ob.name] = self.geom_model.addGeometryObject(obstacle_geometry(ob))
 
         # The fingers' diagonal boxes widened to contain the real finger (FINGER_DIAGONAL_BOX).
         for go in self.geom_model.geometryObjects:
@@ -232,7 +256,8 @@ class Workcell:
                 if ai is None or aj is None:
                     link = link_of[j] if ai is None else link_of[i]
                     env = link_of[i] if ai is None else link_of[j]
-                    if link == "panda_link0" and env == "table":
+                    arm = ai if ai is not None else aj
+                    if link == "panda_link0" and env == "table" and self.spec.base_on_table(arm):
                         continue  # the base stands on the table
                     gm.addCollisionPair(pin.CollisionPair(i, j))
                     continue

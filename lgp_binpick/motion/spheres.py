@@ -11,7 +11,12 @@
   outside both spheres, more than the optimiser's margins (``lgp-binpick bench collision --model-check``).
 * **Environment**: the table top is the plane ``z = table_top``; each bin wall (a thin box) is covered by
   horizontal capsules stacked over its height (radius: half the diagonal of a cross-section piece, so the box
-  lies inside their union).
+  lies inside their union). The cell's obstacles are covered the same way (:func:`box_capsules`): a box by
+  capsules along its longest edge over a grid of near-square cross-section pieces, a cylinder by one capsule
+  on its axis, a mesh by the cover of its bounding box in its own frame. An arm whose base does not stand
+  on the table top (:meth:`~lgp_binpick.cell.CellSpec.base_on_table`) gets no table plane, which would cut
+  through it, but the capsule cover of the table's bounding box (capsules named ``table_cover_*``, gated for
+  those arms only).
 * **Distances** (all smooth where it matters, differentiable almost everywhere):
   sphere-sphere ``|c1 - c2| - r1 - r2``; sphere-plane ``c_z - z0 - r``; sphere-capsule
   ``|c - proj_seg(c)| - r - r_c``. Many pair distances are folded into one constraint with the soft minimum
@@ -93,7 +98,8 @@ class SphereModel:
     Attributes:
         spheres: all arm spheres.
         table_z: height of the table plane [m].
-        capsules: the bin walls as capsules.
+        capsules: the bin walls, tray walls and obstacles as capsules (and the table's cover).
+        off_table: the arms whose base does not stand on the table top (no table plane: the table's cover).
         reach: per sphere, its largest distance from its arm's shoulder (plus slack) [m].
         shoulders: per arm, the shoulder point in the world (3,) [m].
     """
@@ -103,6 +109,7 @@ class SphereModel:
     capsules: tuple[Capsule, ...]
     reach: np.ndarray
     shoulders: np.ndarray
+    off_table: tuple[int, ...] = ()
 
     def arm_spheres(self, arm: int) -> list[int]:
         return [i for i, s in enumerate(self.spheres) if s.arm == arm]
@@ -125,11 +132,14 @@ class SphereModel:
         """
         out = []
         S = self.shoulders[arm]
+        plane = arm not in self.off_table
         for a in self.arm_spheres(arm):
             s = self.spheres[a]
-            if s.link != "panda_link0" and S[2] - self.table_z - self.reach[a] - s.radius < gate:  # the base stands on it
+            if plane and s.link != "panda_link0" and S[2] - self.table_z - self.reach[a] - s.radius < gate:  # the base stands on it
                 out.append((a, "table"))
             for c in self.capsules:
+                if c.name.startswith(TABLE_COVER) and plane:
+                    continue
                 lower = _point_segment_distance(S, c.p0, c.p1) - self.reach[a] - s.radius - c.radius
                 if lower < gate:
                     out.append((a, c.name))
@@ -301,6 +311,64 @@ def fit_spheres_to_surface(tris: np.ndarray, n: int) -> list[tuple[np.ndarray, f
     return out
 
 
+#: Name prefix of the capsules that cover the table for the arms not standing on it.
+TABLE_COVER = "table_cover"
+
+
+def box_capsules(name: str, T_world_box: np.ndarray, size, max_pieces: int = 64) -> list[Capsule]:
+    """Capsules whose union contains a box of edge lengths ``size`` (3,) [m] at pose ``T_world_box``.
+
+    The capsules run along the box's longest edge; its cross-section is cut into a grid of near-square
+    pieces (at most ``max_pieces``), each the segment's cross-section of one capsule of radius half the
+    piece's diagonal. Named ``<name>_<i>``.
+    """
+    size = np.asarray(size, float)
+    R, c = np.asarray(T_world_box, float)[:3, :3], np.asarray(T_world_box, float)[:3, 3]
+    long_ax = int(np.argmax(size))
+    a_ax, b_ax = (ax for ax in range(3) if ax != long_ax)
+    sa, sb = size[a_ax], size[b_ax]
+    piece = max(min(sa, sb), np.sqrt(sa * sb / max_pieces))
+    na, nb = max(1, int(np.ceil(sa / piece - 1e-9))), max(1, int(np.ceil(sb / piece - 1e-9)))
+    r = 0.5 * float(np.hypot(sa / na, sb / nb))
+    out = []
+    for i in range(na):
+        for j in range(nb):
+            local = np.zeros(3)
+            local[a_ax] = -sa / 2 + (i + 0.5) * sa / na
+            local[b_ax] = -sb / 2 + (j + 0.5) * sb / nb
+            p0, p1 = local.copy(), local.copy()
+            p0[long_ax], p1[long_ax] = -size[long_ax] / 2, size[long_ax] / 2
+            out.append(Capsule(f"{name}_{len(out)}", c + R @ p0, c + R @ p1, r))
+    return out
+
+
+def _obstacle_capsules(workcell: Workcell) -> list[Capsule]:
+    out = []
+    for ob in workcell.spec.obstacles:
+        T = ob.T_world_obstacle
+        if ob.shape == "box":
+            out += box_capsules(f"obstacle_{ob.name}", T, ob.size)
+        elif ob.shape == "cylinder":
+            r, h = ob.size
+            ax = T[:3, 2] * (h / 2)
+            out.append(Capsule(f"obstacle_{ob.name}_0", T[:3, 3] - ax, T[:3, 3] + ax, r))
+        else:
+            import trimesh
+
+            v = np.asarray(trimesh.load(ob.mesh, force="mesh").vertices, float) * np.asarray(ob.size, float)
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            Tb = T.copy()
+            Tb[:3, 3] = T[:3, 3] + T[:3, :3] @ ((lo + hi) / 2)
+            out += box_capsules(f"obstacle_{ob.name}", Tb, np.maximum(hi - lo, 1e-3))
+    off = [k for k in range(workcell.n_arms) if not workcell.spec.base_on_table(k)]
+    if off:
+        t = workcell.spec.table
+        Tt = np.eye(4)
+        Tt[:3, 3] = t.center
+        out += box_capsules(TABLE_COVER, Tt, t.size)
+    return out
+
+
 def _wall_capsules(workcell: Workcell, pieces: int = 2) -> list[Capsule]:
     out = []
     for name, box in workcell.spec.walls().items():
@@ -353,7 +421,9 @@ def fit_sphere_model(workcell: Workcell, spheres_per_link: dict[str, int] | None
         for i, s in enumerate(spheres):
             reach[i] = max(reach[i], float(np.linalg.norm(data.oMi[s.joint_id].act(s.center) - shoulders[s.arm])))
     reach += reach_slack
-    sm = SphereModel(tuple(spheres), float(workcell.spec.table_top), tuple(_wall_capsules(workcell)), reach, shoulders)
+    off_table = tuple(k for k in range(workcell.n_arms) if not workcell.spec.base_on_table(k))
+    sm = SphereModel(tuple(spheres), float(workcell.spec.table_top),
+                     tuple(_wall_capsules(workcell) + _obstacle_capsules(workcell)), reach, shoulders, off_table)
     if default:
         workcell.__dict__["_sphere_model"] = sm
     log.info("sphere model of %s: %d spheres, %d wall capsules", workcell.name, len(spheres), len(sm.capsules))

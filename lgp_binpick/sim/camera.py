@@ -60,6 +60,8 @@ class RayCamera:
 
     def __init__(self, scene: Scene, camera: CameraSpec | None = None, groups: np.ndarray | None = None):
         self.scene = scene
+        if camera is None:
+            scene.cell.require("camera", "the depth camera")
         self.camera = camera or scene.cell.camera
         self.groups = (
             VISIBLE_GROUPS.copy() if groups is None else np.asarray(groups, dtype=np.uint8).reshape(6)
@@ -154,6 +156,7 @@ class GLCamera:
     def __init__(self, scene: Scene, width: int | None = None, height: int | None = None):
         _gl_renderer_probe()
         self.scene = scene
+        scene.cell.require("camera", "the rendered camera")
         self.camera = scene.cell.camera
         self.width = width or self.camera.width
         self.height = height or self.camera.height

@@ -218,20 +218,23 @@ def build_spec(
     spec.option.impratio = cfg.impratio
     spec.option.iterations = cfg.iterations
     spec.compiler.degree = False
-    spec.visual.global_.offwidth = max(640, cell.camera.width)
-    spec.visual.global_.offheight = max(480, cell.camera.height)
+    spec.visual.global_.offwidth = max(640, 0 if cell.camera is None else cell.camera.width)
+    spec.visual.global_.offheight = max(480, 0 if cell.camera is None else cell.camera.height)
     wb = spec.worldbody
 
-    # light and floor-less environment: table and bin walls as static boxes
-    light = wb.add_light(pos=[cell.bin.center[0], cell.bin.center[1], 2.0], dir=[-0.3, -0.2, -1.0])
+    # light and floor-less environment: table and bin walls as static boxes, the obstacles
+    above = cell.bin.center if cell.bin is not None else cell.table.center[:2]
+    light = wb.add_light(pos=[above[0], above[1], 2.0], dir=[-0.3, -0.2, -1.0])
     light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     light.diffuse = [0.7, 0.7, 0.7]
     light.ambient = [0.3, 0.3, 0.3]
     env_rgba = [0.6, 0.5, 0.4, 1.0]
+    round_table = cell.table.shape == "cylinder"
     wb.add_geom(
         name="env/table",
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=(np.asarray(cell.table.size) / 2).tolist(),
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER if round_table else mujoco.mjtGeom.mjGEOM_BOX,
+        size=[cell.table.size[0] / 2, cell.table.size[2] / 2, 0.0] if round_table
+        else (np.asarray(cell.table.size) / 2).tolist(),
         pos=list(cell.table.center),
         rgba=[0.75, 0.72, 0.66, 1.0],
         group=GROUP_ROBOT_ENV,
@@ -247,15 +250,18 @@ def build_spec(
             group=GROUP_ROBOT_ENV,
             friction=list(cfg.friction),
         )
+    for ob in cell.obstacles:
+        _add_obstacle(spec, ob, env_rgba, cfg)
     # camera: MuJoCo cameras look along -z with +y up; the cell's is an OpenCV frame (z forward, y down)
-    T_cv = cell.camera.T_world_camera
-    R_mj = T_cv[:3, :3] @ np.diag([1.0, -1.0, -1.0])
-    wb.add_camera(
-        name="overhead",
-        pos=T_cv[:3, 3].tolist(),
-        quat=quat_wxyz_from_matrix(R_mj).tolist(),
-        fovy=cell.camera.fovy_deg,
-    )
+    if cell.camera is not None:
+        T_cv = cell.camera.T_world_camera
+        R_mj = T_cv[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        wb.add_camera(
+            name="overhead",
+            pos=T_cv[:3, 3].tolist(),
+            quat=quat_wxyz_from_matrix(R_mj).tolist(),
+            fovy=cell.camera.fovy_deg,
+        )
 
     # arms
     efforts = _urdf_limits(cell.robot_model, "effort")
@@ -270,13 +276,14 @@ def build_spec(
         )
         spec.attach(child, prefix=p, frame=frame)
         dz = arm.drop_zone
-        wb.add_site(
-            name=f"{p}drop_zone",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
-            pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001],
-            rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5],
-        )
+        if dz is not None:
+            wb.add_site(
+                name=f"{p}drop_zone",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
+                pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001],
+                rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5],
+            )
         for a, b in disabled:
             spec.add_exclude(bodyname1=p + a, bodyname2=p + b)
         spec.body(p + cell.tcp_frame).add_site(name=f"{p}tcp", size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])
@@ -319,6 +326,22 @@ def build_spec(
     for oid, ospec, T in objects or []:
         _add_object(spec, oid, ospec, np.asarray(T, float), cfg, added_meshes)
     return spec
+
+
+def _add_obstacle(spec: mujoco.MjSpec, ob, rgba, cfg: SceneConfig) -> None:
+    """A cell obstacle as a static geom of the world body (``env/<name>``), the pose and shape of the Coal
+    geometry (:func:`lgp_binpick.workcell.obstacle_geometry`)."""
+    pos, quat = _pose_attrs(ob.T_world_obstacle)
+    common = dict(name=f"env/{ob.name}", pos=pos, quat=quat, rgba=rgba, group=GROUP_ROBOT_ENV,
+                  friction=list(cfg.friction))
+    if ob.shape == "box":
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[v / 2 for v in ob.size], **common)
+    elif ob.shape == "cylinder":
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[ob.size[0], ob.size[1] / 2, 0.0], **common)
+    else:
+        mesh = spec.add_mesh(name=f"env_mesh_{ob.name}", file=ob.mesh, scale=list(ob.size))
+        del mesh
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"env_mesh_{ob.name}", **common)
 
 
 def _add_object(

@@ -228,10 +228,14 @@ class CellScene:
         spec = w.spec
         for a in spec.arms:
             z = a.drop_zone
+            if z is None:
+                continue
             self.env_nodes[f"drop_zone_{a.name}"] = sc.add_box(
                 f"{r}/env/drop_zone_{a.name}", color=DROP_ZONE_COLOR, dimensions=(z.size[0], z.size[1], 0.004),
                 position=(z.center[0], z.center[1], z.center[2] + 0.002), opacity=0.6)
         cam = spec.camera
+        if cam is None:
+            return
         T = cam.T_world_camera
         self.env_nodes["camera"] = sc.add_camera_frustum(
             f"{r}/env/camera", fov=np.radians(cam.fovy_deg), aspect=cam.width / cam.height, scale=0.08,

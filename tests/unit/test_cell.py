@@ -137,9 +137,11 @@ def _dual_text() -> str:
     [
         ('name = "panda_dual_flat"', "", "name", "missing"),
         ('base_xyz = [0.0, -0.5, 0.0]', 'base_xyz = [0.0, -0.5]', "arms[0].base_xyz", "list of 3"),
-        ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [0.0, 3.5, 0.0]', "arms[1].base_xyz", "outside the table"),
+        ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [0.0, 0.5, -0.02]', "arms[1].base_xyz", "intersects the table"),
+        ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [-0.25, 0.5, -0.1]', "arms[1].base_xyz", "intersects the table"),
         ('base_xyz = [0.0, 0.5, 0.0]', 'base_xyz = [0.0, 0.5, nan]', "arms[1].base_xyz[2]", "finite"),
-        ('base_xyz = [0.0, -0.5, 0.0]', 'base_xyz = [0.0, -0.5, -0.3]', "arms[0].base_xyz", "below the table"),
+        ("[camera]", "[camera]\nzoom = 2", "camera.zoom", "unknown key; valid keys here: position"),
+        ("[bin]", "[bni]\n[bin]", "bni", "unknown key; valid keys here: name"),
         ("center = [0.45, 0.0]            #", "center = [1.25, 0.0]            #", "bin.center", "does not stand on the table"),
         ("wall_thickness = 0.01", 'wall_thickness = "thin"', "bin.wall_thickness", "number"),
         ("inner_size = [0.36, 0.44, 0.04]", "inner_size = [0.36, -0.44, 0.04]", "bin.inner_size[1]", "positive"),
@@ -173,8 +175,8 @@ def test_invalid_toml_and_missing_tables(tmp_path):
     with pytest.raises(CellFileError, match="not valid TOML"):
         load_cell(p)
     data = tomllib.loads(_dual_text())
-    del data["bin"]
-    with pytest.raises(CellFileError, match="'bin'.*missing table"):
+    data["bin"] = 3
+    with pytest.raises(CellFileError, match="'bin'.*must be a table"):
         parse_cell(data, "mem.toml")
     data = tomllib.loads(_dual_text())
     data["arms"] = []
