@@ -2,9 +2,11 @@
 
 A :class:`Problem` is plain data. Problems are made by *problem factories* registered by name
 (:func:`register`); the shipped ones live in the top-level ``problems/`` folder (``centred``,
-``excentred``, ``four_arm``). Every CLI option that takes a problem accepts a registered name or the path
-of a Python file that defines one (a function decorated with :func:`register`, or a ``make_problem(seed,
-cell, objects_dir)`` function, or a module-level ``PROBLEM``).
+``excentred``, ``four_arm``), with the problem files (TOML, :mod:`lgp_binpick.problem_file`) there, registered
+under their file names (``centred_tri``). Every CLI option that takes a problem accepts a registered name,
+the path of a problem file (``.toml``) or the path of a Python file that defines one (a function decorated
+with :func:`register`, or a ``make_problem(seed, cell, objects_dir)`` function, or a module-level
+``PROBLEM``).
 
 Placements are cluttered (objects may touch and overlap in projection, lying on one another) but never
 interpenetrate: each new object is tested against the ones already placed with Coal and raised until free.
@@ -15,6 +17,7 @@ Physical settling comes from the simulator. A factory may have some objects draw
 from __future__ import annotations
 
 import importlib
+import importlib.resources
 import importlib.util
 import inspect
 import math
@@ -318,11 +321,24 @@ def register(name: str) -> Callable[[ProblemFactory], ProblemFactory]:
     return deco
 
 
+def _file_factory(path: str) -> ProblemFactory:
+    def factory(seed: int = 0, cell=None, objects_dir=None, n_objects: int | None = None) -> Problem:
+        from lgp_binpick.problem_file import load_problem_file
+
+        return load_problem_file(path, seed, cell, objects_dir, n_objects)
+
+    factory.__name__ = Path(path).stem
+    return factory
+
+
 def _discover() -> None:
     import lgp_binpick.problems as pkg
 
     for m in pkgutil.iter_modules(pkg.__path__):
         importlib.import_module(f"lgp_binpick.problems.{m.name}")
+    for f in importlib.resources.files(pkg).iterdir():
+        if f.name.endswith(".toml") and f.name[:-5] not in _REGISTRY:
+            _REGISTRY[f.name[:-5]] = _file_factory(str(f))
 
 
 def problem_names() -> list[str]:
@@ -354,15 +370,20 @@ def _call(fn: Callable, seed: int, cell, objects_dir) -> Problem:
 
 
 def load_problem(name_or_path: str | Path, seed: int = 0, cell: str | CellSpec | None = None, objects_dir: str | Path | None = None) -> Problem:
-    """A registered problem by name, or the problem defined in a Python file.
+    """A registered problem by name, a problem file (``.toml``), or the problem defined in a Python file.
 
     Raises:
-        UnknownNameError: neither a registered name nor an existing ``.py`` file (lists the valid names).
-        ProblemError: a file that defines no problem.
+        UnknownNameError: neither a registered name nor an existing file (lists the valid names).
+        ProblemFileError: a malformed problem file (names the file and the key).
+        ProblemError: a Python file that defines no problem.
         InvalidInputError: a seed below 0.
     """
     check_seed(seed)
     s = str(name_or_path)
+    if s.endswith(".toml"):
+        from lgp_binpick.problem_file import load_problem_file
+
+        return load_problem_file(s, seed, cell, objects_dir)
     if s.endswith(".py") or "/" in s:
         p = Path(s)
         if not p.is_file():

@@ -24,8 +24,12 @@ def load_sized_problem(name_or_path: str | Path, seed: int = 0, cell=None, objec
         raise InvalidInputError(f"n_objects must be an integer >= 1 (objects in the bin), got {n_objects}")
     if n_objects is None and not params:
         return load_problem(name_or_path, seed, cell, objects_dir)
-    names = _problem.problem_names()
     s = str(name_or_path)
+    if s.endswith(".toml") and not params:
+        from lgp_binpick.problem_file import load_problem_file
+
+        return load_problem_file(s, seed, cell, objects_dir, n_objects)
+    names = _problem.problem_names()
     if s not in names:
         raise UnknownNameError("problem", s, names)
     fn = _problem._REGISTRY[s]

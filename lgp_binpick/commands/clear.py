@@ -14,7 +14,7 @@ from lgp_binpick.seeds import episode_seed
 def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, problem: str = "centred") -> None:
     """Options shared by ``clear``, ``experiment`` and ``demo``."""
     p.add_argument("--cell", default=cell, help="cell name or cell file (default: the problem's own)")
-    p.add_argument("--problem", default=problem, help="problem name or Python file (default: %(default)s)")
+    p.add_argument("--problem", default=problem, help="problem name, problem file (.toml) or Python file (default: %(default)s)")
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
     p.add_argument("--grasps", choices=GRASP_SOURCES, default="detector",

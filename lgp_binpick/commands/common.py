@@ -1,8 +1,8 @@
 """Options shared by the commands: a cell (name or path), a problem (name or ``.py`` path), ``--objects DIR``.
 
 Every command that takes a cell accepts a shipped cell name (``panda_dual``) or the path of any cell file;
-every command that takes a problem accepts a registered problem name (``centred``) or the path of a Python
-file defining one, with ``--seed`` and ``--objects DIR`` (a mesh object folder; stand-ins by default).
+every command that takes a problem accepts a registered problem name (``centred``), the path of a problem
+file (``.toml``, :mod:`lgp_binpick.problem_file`) or the path of a Python file defining one, with ``--seed`` and ``--objects DIR`` (a mesh object folder; stand-ins by default).
 """
 
 from __future__ import annotations
@@ -26,9 +26,11 @@ def add_cell_argument(p: argparse.ArgumentParser, default: str | None = "panda_d
     )
 
 
-def add_problem_arguments(p: argparse.ArgumentParser, default: str = "centred") -> None:
+def add_problem_arguments(p: argparse.ArgumentParser, default: str | None = "centred") -> None:
     """``--problem P``, ``--seed S``, ``--objects DIR``."""
-    p.add_argument("--problem", default=default, help=f"problem name or path to a .py file defining one (default: {default})")
+    p.add_argument("--problem", default=default,
+                   help="problem name, problem file (.toml) or .py file defining one (default: "
+                        + (default or "centred if the cell has a bin, else the cell alone") + ")")
     p.add_argument("--seed", type=int, default=0, help="seed of the problem's random placement (default: 0)")
     p.add_argument(
         "--objects",

@@ -28,7 +28,7 @@ from lgp_binpick.commands.common import (
 def register(subparsers) -> None:
     p = subparsers.add_parser("info", help="the cell and, per object of a problem, which arms reach a grasp of it")
     add_cell_argument(p, default=None)
-    add_problem_arguments(p)
+    add_problem_arguments(p, default=None)
     p.add_argument("--grasp-spacing", type=float, default=0.01,
                    help="spacing of the oracle grasps along each grasp segment [m] (the loop's 0.01)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -85,10 +85,51 @@ def format_text(r: dict) -> str:
     return "\n".join(lines)
 
 
+def cell_info(cell) -> dict:
+    """The ``info`` report of a cell alone (no problem): arms, DOF, geometries, what sections it has."""
+    from lgp_binpick.cell import SECTIONS, load_cell
+    from lgp_binpick.workcell import Workcell
+
+    spec = load_cell(cell)
+    d = Workcell.load(spec).describe()
+    return {
+        "cell": d["cell"], "arms": d["arms"], "dof": d["dof"], "collision_pairs": d["collision_pairs"],
+        "geometries": d["geometries"], "arm_names": d["arm_names"], "cell_file": spec.path,
+        "table": spec.table.shape, "sections": [s for s in SECTIONS if spec.has(s)],
+        "obstacles": [o.name for o in spec.obstacles],
+        "bases": [{"arm": a.name, "xyz": list(a.base_xyz), "yaw": round(a.base_rpy[2], 6), "on_table": spec.base_on_table(k)}
+                  for k, a in enumerate(spec.arms)],
+    }
+
+
+def format_cell(r: dict) -> str:
+    lines = [
+        f"cell {r['cell']}: {r['arms']} arms ({', '.join(r['arm_names'])}), {r['dof']} DOF, "
+        f"{r['geometries']} geometries, {r['collision_pairs']} collision pairs",
+        f"  {r['table']} table; has {', '.join(r['sections']) or 'no bin, camera or drop zones'}; "
+        f"obstacles: {', '.join(r['obstacles']) or 'none'}",
+    ]
+    for b in r["bases"]:
+        lines.append(f"  {b['arm']}: base at {b['xyz']} m, yaw {b['yaw']:.4f} rad"
+                     + ("" if b["on_table"] else " (beside or below the table top)"))
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
-    r = info(load_problem_from_args(args), args.grasp_spacing)
+    """Without ``--problem``: the ``centred`` problem on the cell if it has a bin, else the cell alone."""
+    from lgp_binpick.cell import load_cell
+
+    if args.problem is None:
+        if args.cell is not None and not load_cell(args.cell).has("bin"):
+            r = cell_info(args.cell)
+            print_json(r) if args.json else print(format_cell(r))
+            return 0
+        args.problem = "centred"
+    problem = load_problem_from_args(args)
+    r = info(problem, args.grasp_spacing)
     if args.json:
         print_json(r)
     else:
-        print(format_text(r))
+        print(format_cell(cell_info(problem.cell)))
+        print("\n".join(format_text(r).splitlines()[1:]))
     return 0

@@ -19,8 +19,8 @@ import time
 def register(subparsers) -> None:
     p = subparsers.add_parser("view", help="serve a cell, problem and motion in the browser (viser)",
                               description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--cell", default=None, help="cell name or file (default: the motion file's cell, else panda_dual)")
-    p.add_argument("--problem", default=None, help="problem name or .py file (default: the motion file's problem)")
+    p.add_argument("--cell", default=None, help="cell name or file (default: the motion file's cell, else the problem's, else panda_dual)")
+    p.add_argument("--problem", default=None, help="problem name, problem file (.toml) or .py file (default: the motion file's problem)")
     p.add_argument("--seed", type=int, default=None, help="problem seed (default: the motion file's seed, else 0)")
     p.add_argument("--motion", default=None, help="motion file (.npz) to play")
     p.add_argument("--labels", nargs="+", default=None, help="which trajectories of the motion file to show (at most two)")
@@ -44,17 +44,20 @@ def run(args) -> int:
     from lgp_binpick.workcell import Workcell
 
     record = load_motion(args.motion) if args.motion else None
-    cell = args.cell or (record.cell if record else "panda_dual")
+    problem_name = args.problem or (record.problem if record and record.problem else None)
+    seed = args.seed if args.seed is not None else (record.seed if record else 0)
+    own = None  # a problem (file) given without a cell brings its own cell
+    if args.cell is None and record is None and problem_name:
+        own = load_problem(problem_name, seed)
+    cell = args.cell or (record.cell if record else (own.cell if own is not None else "panda_dual"))
     workcell = Workcell.load(cell)
     if record is not None:
         record.validate(workcell, where=str(args.motion))
-    problem_name = args.problem or (record.problem if record and record.problem else None)
-    seed = args.seed if args.seed is not None else (record.seed if record else 0)
     if record is not None and args.problem and record.problem and args.problem != record.problem:
         raise MotionFileError(f"{args.motion}: recorded on problem {record.problem!r}, not {args.problem!r}")
     if record is not None and args.seed is not None and record.problem and args.seed != record.seed:
         raise MotionFileError(f"{args.motion}: recorded with seed {record.seed}, not {args.seed}")
-    problem = load_problem(problem_name, seed, cell=workcell.spec) if problem_name else None
+    problem = own or (load_problem(problem_name, seed, cell=workcell.spec) if problem_name else None)
     trajectories = None
     if record is not None:
         labels = args.labels or record.labels[:2]

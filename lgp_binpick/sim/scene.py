@@ -229,17 +229,23 @@ def build_spec(
     light.diffuse = [0.7, 0.7, 0.7]
     light.ambient = [0.3, 0.3, 0.3]
     env_rgba = [0.6, 0.5, 0.4, 1.0]
+    # a round table collides as its bounding box (drawn as its cylinder, a visual geom): with MuJoCo's cylinder
+    # contacts, objects settling in panda_tri's bin jumped out of it (2 of 9 objects in 1 of 6 seeds, one of them
+    # 7 m away); the box's corners lie outside the disc, beyond every bin, zone and arm
     round_table = cell.table.shape == "cylinder"
     wb.add_geom(
         name="env/table",
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER if round_table else mujoco.mjtGeom.mjGEOM_BOX,
-        size=[cell.table.size[0] / 2, cell.table.size[2] / 2, 0.0] if round_table
-        else (np.asarray(cell.table.size) / 2).tolist(),
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=(np.asarray(cell.table.size) / 2).tolist(),
         pos=list(cell.table.center),
-        rgba=[0.75, 0.72, 0.66, 1.0],
+        rgba=[0.75, 0.72, 0.66, 0.0 if round_table else 1.0],
         group=GROUP_ROBOT_ENV,
         friction=list(cfg.friction),
     )
+    if round_table:
+        wb.add_geom(name="env/table_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, contype=0, conaffinity=0,
+                    size=[cell.table.size[0] / 2, cell.table.size[2] / 2, 0.0], pos=list(cell.table.center),
+                    rgba=[0.75, 0.72, 0.66, 1.0], group=GROUP_MESH_VISUAL)
     for name, box in cell.walls().items():
         wb.add_geom(
             name=f"env/{name}",

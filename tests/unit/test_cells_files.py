@@ -139,7 +139,9 @@ def test_malformed_obstacles_and_tables_name_the_key(change, field, words):
     assert e.value.field == field and words in str(e.value) and "bad.toml" in str(e.value)
 
 
-def test_a_round_table_is_a_cylinder_in_coal_and_mujoco():
+def test_a_round_table_is_a_cylinder_in_coal_and_drawn_as_one_in_mujoco():
+    """Coal's table is the exact cylinder; MuJoCo collides with its bounding box (its cylinder contacts let
+    settling objects jump out of the bin) and draws the cylinder as a non-colliding visual."""
     import coal
     import mujoco
 
@@ -152,8 +154,10 @@ def test_a_round_table_is_a_cylinder_in_coal_and_mujoco():
     g = w.geom_model.geometryObjects[w.env_geometry_ids["table"]].geometry
     assert isinstance(g, coal.Cylinder) and g.radius == pytest.approx(0.95) and 2 * g.halfLength == pytest.approx(0.05)
     m = build_spec(spec).compile()
-    gid = m.geom("env/table").id
-    assert m.geom_type[gid] == mujoco.mjtGeom.mjGEOM_CYLINDER and m.geom_size[gid][:2] == pytest.approx([0.95, 0.025])
+    gid, vid = m.geom("env/table").id, m.geom("env/table_visual").id
+    assert m.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_size[gid] == pytest.approx([0.95, 0.95, 0.025])
+    assert m.geom_type[vid] == mujoco.mjtGeom.mjGEOM_CYLINDER and m.geom_size[vid][:2] == pytest.approx([0.95, 0.025])
+    assert m.geom_contype[vid] == 0 and m.geom_conaffinity[vid] == 0
 
 
 @pytest.mark.parametrize("name, n_arms, angle_deg", [("panda_tri", 3, 120.0), ("panda_dual90", 2, 90.0)])
