@@ -39,6 +39,9 @@ _LAZY = {
     "load_problem": "lgp_binpick.problem",
     "make_bin_problem": "lgp_binpick.problem",
     "load_sized_problem": "lgp_binpick.problem_sizes",
+    "MissingSectionError": "lgp_binpick.errors",
+    "ProblemFileError": "lgp_binpick.errors",
+    "ObstacleSpec": "lgp_binpick.cell",
     "reachable_arms": "lgp_binpick.kinematics",
     # the data types between stages
     "Grasp": "lgp_binpick.types",
@@ -54,6 +57,7 @@ _LAZY = {
     "ConstraintKind": "lgp_binpick.skeleton",
     "PhaseContext": "lgp_binpick.skeleton",
     "pick_phases": "lgp_binpick.skeleton",
+    "joint_to_joint": "lgp_binpick.skeleton",
     # motion: sample -> optimise -> retime
     "SamplingPlanner": "lgp_binpick.motion.sampling",
     "PlannerConfig": "lgp_binpick.motion.sampling",

@@ -5,7 +5,7 @@
 segment whose straight joint motion collided, i.e. the segments OMPL planned and TOPPRA timed, is handed to
 :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` as a one-phase skeleton (phase ``move``,
 per active arm ``JOINT_STATE`` at the segment's first configuration, ``where="start"``, and at its last,
-``where="end"``), seeded by the sampled segment *with its TOPPRA timing* (the time-optimal formulation's timed
+``where="end"``: :func:`~lgp_binpick.skeleton.joint_to_joint`, no grasp), seeded by the sampled segment *with its TOPPRA timing* (the time-optimal formulation's timed
 seed). The optimised knots are retimed by TOPPRA at the limit scale the linear planner uses (``speed`` times
 the velocity and acceleration limits), checked against those scaled limits on the trajectory's samples and on
 the exact meshes with the pipeline's checker (the arm-arm safety margin included, the fingers at the grasp
@@ -48,12 +48,12 @@ from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.pipeline import LinearRoundPlanner, RoundPlanResult
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
-from lgp_binpick.types import Grasp, JointAction, JointPath, JointTrajectory, MotionSegment, RoundPlan
+from lgp_binpick.types import JointAction, JointPath, JointTrajectory, MotionSegment, RoundPlan
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
 
-#: name of the one phase of a segment skeleton
+#: name of the one phase of a segment skeleton (:data:`lgp_binpick.skeleton.MOVE_PHASE`)
 SEGMENT_PHASE = "move"
 
 #: optimisers shared by the planners of one process, by (cell, optimiser settings)
@@ -159,7 +159,6 @@ def limit_ratio(workcell: Workcell, traj: JointTrajectory, scale: float) -> floa
 
 
 def segment_skeleton(
-    action: JointAction,
     workcell: Workcell,
     q_first: np.ndarray,
     q_last: np.ndarray,
@@ -167,29 +166,12 @@ def segment_skeleton(
     round_index: int = 0,
     end_tolerance: float = 1e-3,
 ):
-    """The one-phase skeleton of a segment: per active arm, the joints at ``q_first`` (``where="start"``) and
-    at ``q_last`` (``where="end"``) (both (7 * len(arms),) [rad], arms in ``arms`` order)."""
-    from lgp_binpick.skeleton import ConstraintKind, PhaseSpec, Skeleton
+    """The one-phase skeleton of a segment (:func:`~lgp_binpick.skeleton.joint_to_joint`, phase ``move``): per
+    active arm, the joints at ``q_first`` (``start``) and at ``q_last`` (``goal``) (both (7 * len(arms),) [rad],
+    arms in ``arms`` order)."""
+    from lgp_binpick.skeleton import joint_to_joint
 
-    arms = tuple(arms)
-    first = {k: np.asarray(q_first[7 * i : 7 * i + 7], float) for i, k in enumerate(arms)}
-    last = {k: np.asarray(q_last[7 * i : 7 * i + 7], float) for i, k in enumerate(arms)}
-
-    def joints(ctx):
-        return [
-            ctx.spec(f"{SEGMENT_PHASE}_start", ConstraintKind.JOINT_STATE, first[ctx.arm], where="start"),
-            ctx.spec(
-                f"{SEGMENT_PHASE}_end",
-                ConstraintKind.JOINT_STATE,
-                last[ctx.arm],
-                where="end",
-                tolerance=end_tolerance,
-            ),
-        ]
-
-    return Skeleton.from_action(
-        action, workcell, q_start=first, round_index=round_index, phases=[PhaseSpec(SEGMENT_PHASE, joints)]
-    )
+    return joint_to_joint(workcell, q_first, q_last, arms, round_index=round_index, goal_tolerance=end_tolerance)
 
 
 class OptimisingRoundPlanner:
@@ -242,16 +224,12 @@ class OptimisingRoundPlanner:
         return self.linear.speed
 
     # ------------------------------------------------------------------------------------------ build
-    def _dummy_action(self, arms: Sequence[int]) -> JointAction:
-        g = Grasp(np.zeros(3), 0.0, 0.0)
-        return JointAction(tuple(g if k in arms else None for k in range(self.workcell.n_arms)))
-
     def build(self, arms: Sequence[int]) -> float:
         """Build (or take from the cache) the program of the arm set ``arms``; its build time [ms] (0 if cached)."""
         arms = tuple(sorted(arms))
         w = self.workcell
         q = np.concatenate([w.arm(k).home for k in arms])
-        sk = segment_skeleton(self._dummy_action(arms), w, q, q, arms)
+        sk = segment_skeleton(w, q, q, arms)
         n = self.optimizer.builds
         t0 = time.perf_counter()
         self.optimizer.build(sk)
@@ -321,9 +299,7 @@ class OptimisingRoundPlanner:
         tr = seg.trajectory
         q_a, q_b = np.array(tr.q[0]), np.array(tr.q[-1])
         T_s = tr.duration
-        sk = segment_skeleton(
-            action, w, q_a, q_b, arms, self._round, end_tolerance=min(1e-3, cfg.end_tolerance)
-        )
+        sk = segment_skeleton(w, q_a, q_b, arms, self._round, end_tolerance=min(1e-3, cfg.end_tolerance))
         # the optimiser's exact-mesh check (and its repairs) use the pipeline's checker: its arm-arm margin, and
         # the fingers at this round's openings
         self.optimizer.checker = self.checker

@@ -308,23 +308,29 @@ def _cell_spec(cell):
 class Skeleton:
     """The phases of one pick round and the named constraints they put on each active arm.
 
-    Build it with :meth:`from_action`. Frozen: a different action is a different skeleton.
+    Build it with :meth:`from_action`, or for a motion between joint configurations without any grasp with
+    :func:`joint_to_joint`. Frozen: a different action is a different skeleton.
 
     Attributes:
-        action: the joint action (one grasp or None per arm).
+        action: the joint action (one grasp or None per arm); None for a motion-only skeleton.
         phases: the phases, in order.
         constraints: every constraint of every active arm, in phase order.
         round_index: index of the round (the name prefix ``round{r}``).
         cell_name: name of the cell it was built for.
+        motion_arms: the arms a motion-only skeleton (``action`` None) moves; empty otherwise.
     """
 
-    action: JointAction
+    action: JointAction | None
     phases: tuple[PhaseSpec, ...]
     constraints: tuple[ConstraintSpec, ...]
     round_index: int = 0
     cell_name: str = ""
+    motion_arms: tuple[int, ...] = ()
 
     def __post_init__(self):
+        if (self.action is None) != bool(self.motion_arms):
+            raise InvalidInputError("a skeleton has either a joint action or (motion only) its motion_arms, "
+                                    f"got action {self.action} and motion_arms {self.motion_arms}")
         names = [p.name for p in self.phases]
         if len(set(names)) != len(names) or not names:
             raise InvalidInputError(f"skeleton phases must be a non-empty list of unique names, got {names}")
@@ -393,8 +399,8 @@ class Skeleton:
     # ---------------------------------------------------------------------------------------- queries
     @property
     def arms(self) -> tuple[int, ...]:
-        """The active arms."""
-        return self.action.active_arms
+        """The active arms (the joint action's, or a motion-only skeleton's ``motion_arms``)."""
+        return self.action.active_arms if self.action is not None else self.motion_arms
 
     @property
     def phase_names(self) -> tuple[str, ...]:
@@ -437,9 +443,100 @@ class Skeleton:
             self.phase(p)
         keep = tuple(p for p in self.phases if p.name in phases)
         return Skeleton(self.action, keep, tuple(c for c in self.constraints if c.phase in phases), self.round_index,
-                        self.cell_name)
+                        self.cell_name, self.motion_arms)
 
     def describe(self) -> list[dict]:
         """A JSON-friendly table of the constraints."""
         return [{"name": c.name, "arm": c.arm, "phase": c.phase, "kind": c.kind.value, "where": c.where}
                 for c in self.constraints]
+
+
+# ------------------------------------------------------------------------- motion-only (joint to joint)
+
+#: Phase name of a joint-to-joint skeleton without via-points (with ``W`` via-points: ``move0`` ... ``moveW``).
+MOVE_PHASE = "move"
+
+
+def joint_to_joint(
+    cell,
+    q_start,
+    q_goal,
+    arms: Sequence[int] | None = None,
+    tcp_waypoints: Sequence[Mapping[int, Sequence[float]] | Sequence[float]] | None = None,
+    round_index: int = 0,
+    goal_tolerance: float = 1e-3,
+    waypoint_tolerance: float = 1e-3,
+) -> Skeleton:
+    """A motion-only skeleton: the arms from one joint configuration to another, through optional TCP
+    via-points, under the paper's Eq. 1 (joint limits, velocity and acceleration limits, collisions are the
+    optimiser's rows; no grasp, no gripper action).
+
+    Phases: one moving phase ``move``, or with ``W`` via-points ``move0`` ... ``moveW``, via-point ``i``
+    ending phase ``move{i}``. Constraints per arm (named ``round{r}/{arm}/...``):
+
+    * ``start`` (``where="start"`` of the first phase): ``JOINT_STATE`` at the arm's part of ``q_start``;
+    * ``via{i}`` (``end`` of phase ``move{i}``): ``TCP_POSITION`` at the via-point, for the arms it names;
+    * ``goal`` (``end`` of the last phase): ``JOINT_STATE`` at the arm's part of ``q_goal``.
+
+    Args:
+        cell: a :class:`~lgp_binpick.cell.CellSpec`, a :class:`~lgp_binpick.workcell.Workcell` or a cell name.
+        q_start, q_goal: the moving arms' joints, stacked in ``arms`` order (7 * len(arms),) [rad].
+        arms: the moving arms (default: every arm of the cell); the others stay where the solve's ``q_rest``
+            puts them (home by default).
+        tcp_waypoints: via-points in order; each a mapping arm -> TCP position (3,) [m] (arms not named are
+            free there), or with one moving arm a plain position (3,) [m].
+        round_index: the ``round{r}`` name prefix.
+        goal_tolerance: allowed error of the goal joints when a result is checked [rad].
+        waypoint_tolerance: allowed distance of the TCP from a via-point when a result is checked [m].
+
+    Raises:
+        InvalidInputError: wrong sizes, non-finite values, unknown or repeated arms, a via-point naming an arm
+            that does not move.
+    """
+    spec = _cell_spec(cell)
+    n = len(spec.arms)
+    arms = tuple(range(n)) if arms is None else tuple(int(a) for a in arms)
+    if not arms or len(set(arms)) != len(arms) or any(not 0 <= a < n for a in arms):
+        raise InvalidInputError(f"joint_to_joint: arms must be distinct indices of the {n} arms of cell "
+                                f"{spec.name}, got {arms}")
+    qs = {}
+    for what, q in (("q_start", q_start), ("q_goal", q_goal)):
+        q = np.asarray(q, float).reshape(-1)
+        if q.shape[0] != 7 * len(arms) or not np.all(np.isfinite(q)):
+            raise InvalidInputError(f"joint_to_joint: {what} must be {7 * len(arms)} finite numbers (7 per arm of "
+                                    f"{arms}), got shape {q.shape}")
+        qs[what] = q
+    vias: list[dict[int, np.ndarray]] = []
+    for i, wp in enumerate(tcp_waypoints or ()):
+        if isinstance(wp, Mapping):
+            items = dict(wp)
+        elif len(arms) == 1:
+            items = {arms[0]: wp}
+        else:
+            raise InvalidInputError(f"joint_to_joint: via-point {i} must map arms to TCP positions when "
+                                    f"{len(arms)} arms move")
+        via = {}
+        for a, p in items.items():
+            if a not in arms:
+                raise InvalidInputError(f"joint_to_joint: via-point {i} names arm {a}, which does not move {arms}")
+            p = np.asarray(p, float).reshape(-1)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise InvalidInputError(f"joint_to_joint: via-point {i} of arm {a} must be a finite (3,) position [m]")
+            via[a] = p
+        if not via:
+            raise InvalidInputError(f"joint_to_joint: via-point {i} names no arm")
+        vias.append(via)
+    names = [MOVE_PHASE] if not vias else [f"{MOVE_PHASE}{i}" for i in range(len(vias) + 1)]
+    phases = tuple(PhaseSpec(nm) for nm in names)
+    out: list[ConstraintSpec] = []
+    for i, a in enumerate(arms):
+        prefix = f"round{round_index}/{spec.arms[a].name}/"
+        out.append(ConstraintSpec(prefix + "start", a, names[0], ConstraintKind.JOINT_STATE,
+                                  qs["q_start"][7 * i: 7 * i + 7], "start"))
+        for j, via in enumerate(vias):
+            if a in via:
+                out.append(ConstraintSpec(prefix + f"via{j}", a, names[j], ConstraintKind.TCP_POSITION, via[a], "end",
+                                          waypoint_tolerance))
+        out.append(ConstraintSpec(prefix + "goal", a, names[-1], ConstraintKind.JOINT_STATE,
+                                  qs["q_goal"][7 * i: 7 * i + 7], "end", goal_tolerance))
+    return Skeleton(None, phases, tuple(out), round_index, spec.name, arms)

@@ -53,11 +53,8 @@ def segment_problem(workcell, q_start: np.ndarray, q_goal: np.ndarray):
     """The loop's one-phase segment skeleton (:func:`lgp_binpick.pipeline_optimise.segment_skeleton`, phase
     ``move``: joints at ``q_start``, joints at ``q_goal``) for every arm of the cell."""
     from lgp_binpick.pipeline_optimise import segment_skeleton
-    from lgp_binpick.types import Grasp, JointAction
 
-    # the grasps are not used by the phase; each names the arm's goal TCP position
-    grasps = tuple(Grasp(workcell.tcp_pose(q_goal, k).translation, 0.0, 0.04) for k in range(workcell.n_arms))
-    return segment_skeleton(JointAction(grasps), workcell, q_start, q_goal, tuple(range(workcell.n_arms)))
+    return segment_skeleton(workcell, q_start, q_goal, tuple(range(workcell.n_arms)))
 
 
 def segment_optimizer_config(**overrides):

@@ -101,12 +101,12 @@ def test_optimised_round_keeps_the_ends_is_collision_free_within_limits_and_not_
 
 
 def test_segment_skeleton_pins_both_ends_of_every_arm(cell):
-    w, _, _, _, _, action = cell
+    w = cell[0]
     q0, q1 = np.zeros(14), np.full(14, 0.1)
-    sk = segment_skeleton(action, w, q0, q1, (0, 1))
+    sk = segment_skeleton(w, q0, q1, (0, 1))
     assert sk.moving_phases == ("move",)
     assert [(c.arm, c.where) for c in sk.constraints] == [(0, "start"), (0, "end"), (1, "start"), (1, "end")]
-    np.testing.assert_array_equal(sk.constraint("round0/a1/move_end").target, q1[7:])
+    np.testing.assert_array_equal(sk.constraint("round0/a1/goal").target, q1[7:])
 
 
 def test_is_straight_tells_min_jerk_segments_from_bent_paths():

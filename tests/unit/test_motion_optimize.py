@@ -262,8 +262,7 @@ def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
 
     p = scenarios(dual, "swap", 1, seed=0)[0]
     assert not p.straight_valid
-    grasps = tuple(Grasp(dual.tcp_pose(p.q_goal, k).translation, 0.0, 0.04) for k in (0, 1))
-    sk = segment_skeleton(JointAction(grasps), dual, p.q_start, p.q_goal, (0, 1))
+    sk = segment_skeleton(dual, p.q_start, p.q_goal, (0, 1))
     seed = {SEGMENT_PHASE: JointPath((0, 1), np.vstack([p.q_start, p.q_goal]))}
     coarse = dict(intervals={SEGMENT_PHASE: 1}, fallback="")
     r1 = TrajectoryOptimizer(dual, OptimizeConfig(**coarse, refine_factor=1)).solve(sk, seed=seed)
