@@ -151,3 +151,24 @@ def test_info_of_a_cell_without_bin_prints_the_cell_alone(capsys, tmp_path):
     rc = main(["info", "--cell", str(cell)])
     out = capsys.readouterr().out
     assert rc == 0 and "cell m: 1 arms" in out and "no bin, camera or drop zones" in out and "obstacles: post" in out
+
+
+def test_view_exports_a_problem_file_on_its_own_cell(capsys, tmp_path):
+    p = tmp_path / "hand.toml"
+    p.write_text(EXPLICIT)
+    out = tmp_path / "hand.html"
+    rc = main(["view", "--problem", str(p), "--export", str(out), "--next-free-port"])
+    assert rc == 0 and out.is_file() and out.stat().st_size > 0
+
+
+def test_cell_and_problem_files_are_package_data():
+    """Every shipped cell and problem file is matched by pyproject.toml's package data (the wheel holds them)."""
+    import fnmatch
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    for pkg, folder in (("lgp_binpick.robots", "robots"), ("lgp_binpick.problems", "problems")):
+        assert cfg["package-dir"][pkg] == folder and pkg in cfg["packages"]
+        globs = cfg["package-data"][pkg]
+        files = sorted((ROOT / folder).glob("*.toml"))
+        assert files and all(any(fnmatch.fnmatch(f.name, g) for g in globs) for f in files)
