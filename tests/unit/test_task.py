@@ -455,3 +455,42 @@ def test_carry_speed_slows_only_the_segments_that_carry():
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(InvalidInputError, match="carry_speed"):
             LinearRoundPlanner(w, chk, carry_speed=bad)
+
+
+def test_the_drop_configuration_turns_the_hand_with_the_arm():
+    """With ``drop_turn`` (the default) the TCP above the drop zone keeps its yaw relative to the arm's base
+    azimuth (Pinocchio forward kinematics of the lift and drop configurations), stays top-down at the
+    transfer height over the zone's centre, and the transfer's joint steps are smaller in the median than
+    with the lift's world orientation kept."""
+    from lgp_binpick.task.actions import ActionSpaceConfig
+
+    w = Workcell.load("panda_tri")
+    c = w.collision_checker()
+    rng = np.random.default_rng(0)
+    x0, x1, y0, y1 = w.spec.bin.floor_bounds(0.06)
+    grasps = [Grasp((rng.uniform(x0, x1), rng.uniform(y0, y1), 0.02), rng.uniform(-np.pi, np.pi), 0.03, object_id=i)
+              for i in range(12)]
+    steps = {}
+    for turn in (True, False):
+        sp = ActionSpace.build(w, c, grasps, ActionSpaceConfig(drop_turn=turn))
+        steps[turn] = []
+        for cand in (x for arm in sp.candidates for x in arm):
+            q_lift, q_drop = sp.lift_configuration(cand), sp.drop_configuration(cand)
+            if q_lift is None or q_drop is None:
+                continue
+            k = cand.arm
+            T_lift, T_drop = (w.tcp_pose(w.compose(q, [k]), k) for q in (q_lift, q_drop))
+            zone = w.spec.arms[k].drop_zone
+            assert T_drop.translation[:2] == pytest.approx(zone.center[:2], abs=1e-3)
+            assert T_drop.translation[2] >= w.spec.table_top + w.spec.gripper.transfer_height - 1e-3
+            assert T_drop.rotation[:, 2] @ np.array([0.0, 0.0, -1.0]) > 1 - 1e-3  # still top-down
+            if turn:
+                base = np.asarray(w.spec.arms[k].base_xyz[:2])
+
+                def rel_yaw(T):
+                    d = T.translation[:2] - base
+                    return np.arctan2(T.rotation[1, 0], T.rotation[0, 0]) - np.arctan2(d[1], d[0])
+
+                assert np.cos(rel_yaw(T_drop) - rel_yaw(T_lift)) > 1 - 1e-3
+            steps[turn].append(float(np.abs(q_drop - q_lift).max()))
+    assert len(steps[True]) >= 10 and np.median(steps[True]) < np.median(steps[False])
