@@ -12,7 +12,9 @@ straight joint motion hits the post. Three motions:
    via-point.
 
 Each motion is checked outside the optimiser: collision-free on the exact meshes (Coal, dense), and the TCP
-at the via-point (Pinocchio forward kinematics at the knot that ends the first phase).
+at the via-point (Pinocchio forward kinematics at the knot that ends the first phase). The optimised motion is
+then executed in MuJoCo (the cell with no objects: a :class:`~lgp_binpick.Problem` without any), after a
+sampled move from home to the start, and must track without a contact.
 
 Run:  python examples/10_motion_only.py [--seed 0] [--test]
 """
@@ -24,28 +26,28 @@ import argparse
 import numpy as np
 
 from lgp_binpick import (
+    Executor,
+    Grasp,
     JointPath,
     PlannerConfig,
+    Problem,
     RetimeConfig,
     SamplingPlanner,
     TrajectoryOptimizer,
     Workcell,
     joint_to_joint,
+    reachable_arms,
     retime,
 )
-from lgp_binpick.kinematics import solve_ik
-
-DOWN = np.diag([1.0, -1.0, -1.0])  # the TCP's approach axis pointing down
 
 
-def state(w: Workcell, xyz) -> np.ndarray:
-    """The arm's joints [rad] with the TCP at ``xyz`` [m], pointing down (IK from home)."""
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = DOWN, xyz
-    r = solve_ik(w, 0, T, w.arms[0].home, rng=np.random.default_rng(0))
-    if not r.success:
-        raise SystemExit(f"no IK solution at {xyz}")
-    return r.q
+def state(w: Workcell, checker, xyz) -> np.ndarray:
+    """The arm's joints [rad] with the TCP at ``xyz`` [m], pointing down: the configuration of a top-down
+    grasp there (IK from home, collision-free)."""
+    reach = reachable_arms(w, Grasp(np.asarray(xyz, float), 0.0, 0.0), checker, arms=[0])
+    if 0 not in reach:
+        raise SystemExit(f"arm a0 does not reach {xyz} top-down")
+    return np.asarray(reach[0].q_grasp)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     w = Workcell.load(args.cell)
     checker = w.collision_checker()
     arms = (0,)
-    start, goal = state(w, (0.5, -0.25, 0.2)), state(w, (0.5, 0.25, 0.2))
+    start, goal = state(w, checker, (0.5, -0.25, 0.2)), state(w, checker, (0.5, 0.25, 0.2))
     via = np.array([0.32, 0.0, 0.35])  # [m], in front of the post
     print(f"cell {w.name}: obstacles {[o.name for o in w.spec.obstacles]}; straight motion free: "
           f"{checker.motion_valid(start, goal, 0.02)}")
@@ -103,6 +105,16 @@ def main(argv: list[str] | None = None) -> int:
         if path is not None and not checker.path_valid(np.array([w.compose(q, arms) for q in JointPath(arms, path.q).q]), 0.01):
             print(f"{name} path collides on the exact meshes")
             ok = False
+
+    # 4. MuJoCo: home -> start (sampled), then the optimised motion
+    if ok:
+        ex = Executor.from_problem(Problem("empty", w.spec, (), {}))
+        to_start = SamplingPlanner(w, checker, PlannerConfig(seed=args.seed)).plan(w.arms[0].home, start, arms)
+        first = ex.track(retime(w, to_start.path, checker=checker, config=rcfg).trajectory)
+        run = ex.track(ro.trajectory)
+        print(f"MuJoCo:    home -> start {first.success}, optimised motion {run.success}: RMS tracking error "
+              f"{run.rms_error:.4f} rad, final {run.final_error:.4f} rad, {len(first.collisions) + len(run.collisions)} contacts")
+        ok &= first.success and run.success and not run.collisions and not first.collisions
     return 0 if ok else 1
 
 
