@@ -358,10 +358,7 @@ class CellSpec:
 
     def on_table(self, xy, margin: float = 0.0) -> bool:
         """Whether (x, y) [m] lies over the table top (shrunk by ``margin``)."""
-        c, s = self.table.center, self.table.size
-        if self.table.shape == "cylinder":
-            return math.hypot(xy[0] - c[0], xy[1] - c[1]) <= s[0] / 2 - margin
-        return abs(xy[0] - c[0]) <= s[0] / 2 - margin and abs(xy[1] - c[1]) <= s[1] / 2 - margin
+        return _on_table(self.table, xy, margin)
 
     def base_on_table(self, arm: int) -> bool:
         """Whether arm ``arm``'s base stands on the table top (z at the top, (x, y) over the table)."""
@@ -636,11 +633,12 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     return spec
 
 
-def _on_table(table: TableSpec, xy) -> bool:
+def _on_table(table: TableSpec, xy, margin: float = 0.0) -> bool:
+    """Whether (x, y) [m] lies over the table top shrunk by ``margin`` [m] (a disc for a round table)."""
     c, s = table.center, table.size
     if table.shape == "cylinder":
-        return math.hypot(xy[0] - c[0], xy[1] - c[1]) <= s[0] / 2
-    return abs(xy[0] - c[0]) <= s[0] / 2 and abs(xy[1] - c[1]) <= s[1] / 2
+        return math.hypot(xy[0] - c[0], xy[1] - c[1]) <= s[0] / 2 - margin
+    return abs(xy[0] - c[0]) <= s[0] / 2 - margin and abs(xy[1] - c[1]) <= s[1] / 2 - margin
 
 
 def cell_names() -> list[str]:

@@ -261,6 +261,7 @@ def _lift(ctx: PhaseContext) -> list[ConstraintSpec]:
 
 
 def _place(ctx: PhaseContext) -> list[ConstraintSpec]:
+    ctx.cell.require("drop_zone", "the place phase of a pick skeleton")
     zone = ctx.cell.arms[ctx.arm].drop_zone
     down = np.diag([1.0, -1.0, -1.0])  # TCP z pointing down
     box = np.array([zone.center[0], zone.center[1], zone.size[0] / 2, zone.size[1] / 2])

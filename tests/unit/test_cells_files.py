@@ -202,3 +202,27 @@ def test_shipped_files_parse_like_their_toml():
     for name in ("panda_tri", "panda_dual90"):
         p = ROBOTS / f"{name}.toml"
         assert parse_cell(tomllib.loads(p.read_text()), str(p)) == load_cell(name)
+
+
+def test_a_pick_skeleton_on_a_cell_without_drop_zones_names_the_section():
+    from lgp_binpick.skeleton import Skeleton
+    from lgp_binpick.types import JointAction
+
+    spec = parse_cell(motion_cell(), "motion.toml")
+    with pytest.raises(MissingSectionError, match="drop_zone.*place phase"):
+        Skeleton.from_action(JointAction((Grasp(np.array([0.4, 0.0, 0.02]), 0.0, 0.03),)), spec)
+    # without the place phase it builds
+    from lgp_binpick.skeleton import pick_phases
+
+    sk = Skeleton.from_action(JointAction((Grasp(np.array([0.4, 0.0, 0.02]), 0.0, 0.03),)), spec,
+                              phases=[p for p in pick_phases() if p.name != "place"])
+    assert "place" not in sk.phase_names
+
+
+def test_the_loop_names_the_section_it_lacks():
+    from lgp_binpick.pipeline import Pipeline, PipelineConfig
+    from lgp_binpick.problem import Problem
+
+    spec = parse_cell(motion_cell(), "motion.toml")
+    with pytest.raises(MissingSectionError, match=r"motion.toml.*no \[bin\].*bin-picking loop"):
+        Pipeline(Problem("empty", spec, (), {}), PipelineConfig(executor="kinematic"))
