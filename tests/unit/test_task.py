@@ -487,7 +487,7 @@ def test_the_drop_configuration_turns_the_hand_with_the_arm():
             if turn:
                 base = np.asarray(w.spec.arms[k].base_xyz[:2])
 
-                def rel_yaw(T, base=base):
+                def rel_yaw(T):
                     d = T.translation[:2] - base
                     return np.arctan2(T.rotation[1, 0], T.rotation[0, 0]) - np.arctan2(d[1], d[0])
 
