@@ -40,7 +40,6 @@ import numpy as np
 from lgp_binpick.collision import CollisionChecker, SubsetChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, flip_yaw, solve_ik
-from lgp_binpick.transforms import rot_z
 from lgp_binpick.types import Grasp, JointAction
 from lgp_binpick.workcell import Workcell
 
@@ -124,13 +123,6 @@ class ActionSpaceConfig:
             the far side of a bin wall thinner than its gap to the object passes (the bin's walls are
             1 cm thick, the fingers open 3 cm wider than the grasp) and closes onto the wall. Off by default.
         closing_step: largest opening step between checked finger states when closing [m].
-        drop_turn: the drop configuration's TCP orientation is the lift's turned about the vertical by the
-            angle the TCP turns about the arm's base on its way to the drop zone (the hand keeps its pose
-            relative to the arm, and the wrist does not counter-turn); False: the lift's orientation in the
-            world. On 60 random grasps over the bin (every arm that reaches each), the straight joint
-            transfer's largest joint step fell from a median of 1.19 to 0.71 rad on ``panda_tri`` and 1.60 to
-            1.18 rad on ``panda_dual``, and its highest TCP point (90th percentile) from 0.42 to 0.30 m and
-            0.44 to 0.33 m: the carried objects that ``panda_tri`` lost swung up to 0.65-0.72 m.
     """
 
     grasps_per_object: int = 3
@@ -147,7 +139,6 @@ class ActionSpaceConfig:
     stagger_steps: int = 5
     check_closing: bool = False
     closing_step: float = 0.005
-    drop_turn: bool = True
 
     def __post_init__(self):
         if self.grasps_per_object < 1 or self.grasp_spacing < 0 or self.min_separation < 0 or self.reach <= 0:
@@ -608,8 +599,8 @@ class ActionSpace:
 
     def drop_configuration(self, c: Candidate) -> np.ndarray | None:
         """Arm configuration (7,) [rad] above the arm's drop zone centre at ``gripper.transfer_height`` [m]
-        (or the lift height, if higher) with the lift's TCP orientation turned with the arm
-        (``config.drop_turn``), by IK from the lift configuration; if that fails, the TCP orientation of home, from home. None if neither
+        (or the lift height, if higher) with the lift's TCP orientation (no wrist turn while carrying), by IK
+        from the lift configuration; if that fails, the TCP orientation of home, from home. None if neither
         IK succeeds. Cached for the episode."""
         out = self._drops.get(id(c), False)
         if out is not False:
@@ -621,10 +612,6 @@ class ActionSpace:
             g = w.spec.gripper
             dz = w.spec.arms[c.arm].drop_zone
             T = np.array(w.tcp_pose(w.compose(q_lift, [c.arm]), c.arm).homogeneous)
-            if self.config.drop_turn:  # turn the hand with the arm (about the base's vertical axis)
-                base = np.asarray(w.spec.arms[c.arm].base_xyz[:2], float)
-                d0, d1 = T[:2, 3] - base, np.asarray(dz.center[:2], float) - base
-                T[:3, :3] = rot_z(float(np.arctan2(d1[1], d1[0]) - np.arctan2(d0[1], d0[0]))) @ T[:3, :3]
             T[:3, 3] = (dz.center[0], dz.center[1], max(w.spec.table_top + g.transfer_height, T[2, 3]))
             r = solve_ik(w, c.arm, T, q_lift, self.config.lift_ik, np.random.default_rng(c.arm))
             if not r.success:
