@@ -226,3 +226,35 @@ def test_the_loop_names_the_section_it_lacks():
     spec = parse_cell(motion_cell(), "motion.toml")
     with pytest.raises(MissingSectionError, match=r"motion.toml.*no \[bin\].*bin-picking loop"):
         Pipeline(Problem("empty", spec, (), {}), PipelineConfig(executor="kinematic"))
+
+
+@pytest.mark.parametrize("name", ["panda_tri", "panda_dual90"])
+def test_one_arm_carries_from_the_bin_to_its_zone_without_meeting_the_others_at_home(name):
+    """For top-down grasps drawn over the bin floor, each arm that reaches one lifts it ``lift_height`` straight
+    up and moves in a straight joint line to above its drop zone (the lift's orientation, IK from the lift), with
+    the other arms at home: no such transfer collides on the exact meshes (with panda_dual's home, whose hand
+    hovers over these bins' edges, 8 of 104 on panda_tri and 5 of 59 on panda_dual90 did)."""
+    from lgp_binpick.kinematics import solve_grasp_ik
+
+    spec = load_cell(name)
+    w = Workcell(spec)
+    checker = w.collision_checker()
+    rng = np.random.default_rng(0)
+    x0, x1, y0, y1 = spec.bin.floor_bounds(0.05)
+    n = 0
+    for _ in range(12):
+        g = Grasp(np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), spec.table_top + 0.02]), rng.uniform(-np.pi, np.pi), 0.03)
+        for k, a in enumerate(spec.arms):
+            r = solve_grasp_ik(w, k, g.T_world_tcp(0.0), a.home)
+            if not r.success:
+                continue
+            T = np.array(w.tcp_pose(w.compose(r.q, [k]), k).homogeneous)
+            T[2, 3] += spec.gripper.lift_height
+            lift = solve_ik(w, k, T, r.q)
+            T[:3, 3] = (*a.drop_zone.center[:2], max(spec.table_top + spec.gripper.transfer_height, T[2, 3]))
+            drop = solve_ik(w, k, T, lift.q) if lift.success else lift
+            if not drop.success:
+                continue
+            n += 1
+            assert checker.motion_valid(w.compose(lift.q, [k]), w.compose(drop.q, [k]), 0.02), (name, a.name, g.position)
+    assert n >= 12
