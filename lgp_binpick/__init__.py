@@ -40,6 +40,9 @@ _LAZY = {
     "load_problem": "lgp_binpick.problem",
     "make_bin_problem": "lgp_binpick.problem",
     "load_sized_problem": "lgp_binpick.problem_sizes",
+    "MissingSectionError": "lgp_binpick.errors",
+    "ProblemFileError": "lgp_binpick.errors",
+    "ObstacleSpec": "lgp_binpick.cell",
     "reachable_arms": "lgp_binpick.kinematics",
     "ObjectSpec": "lgp_binpick.objects",
     "Primitive": "lgp_binpick.objects",
@@ -60,6 +63,7 @@ _LAZY = {
     "CostSpec": "lgp_binpick.skeleton",
     "PhaseContext": "lgp_binpick.skeleton",
     "pick_phases": "lgp_binpick.skeleton",
+    "joint_to_joint": "lgp_binpick.skeleton",
     # motion: sample -> optimise -> retime
     "SamplingPlanner": "lgp_binpick.motion.sampling",
     "PlannerConfig": "lgp_binpick.motion.sampling",

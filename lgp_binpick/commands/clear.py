@@ -20,7 +20,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     """The episode options of ``clear``: the problem, and the loop's stage options, each set only where given
     (over the presets, under ``--set``)."""
     p.add_argument("--cell", default=cell, help="cell name or cell file (default: the problem's own)")
-    p.add_argument("--problem", default=problem, help="problem name or Python file (default: %(default)s)")
+    p.add_argument("--problem", default=problem, help="problem name, problem file (.toml) or Python file (default: %(default)s)")
     p.add_argument("--objects", default=None, metavar="DIR", help="folder of real object meshes (default: stand-ins)")
     p.add_argument("--n-objects", type=int, default=None, help="objects in the bin (default: the problem's own)")
     p.add_argument("--grasps", choices=GRASP_SOURCES, default=None,
