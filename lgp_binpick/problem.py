@@ -1,11 +1,11 @@
 """Problems: a cell, a set of objects and their poses, the bin, a placement mode and a seed.
 
 A :class:`Problem` is plain data. Problems are made by *problem factories* registered by name
-(:func:`register`); the shipped ones live in the top-level ``problems/`` folder (``centred``,
+(:func:`~lgp_binpick.problem_catalog.register`, in :mod:`lgp_binpick.problem_catalog` with :func:`~lgp_binpick.problem_catalog.load_problem`); the shipped ones live in the top-level ``problems/`` folder (``centred``,
 ``excentred``, ``four_arm``), with the problem files (TOML, :mod:`lgp_binpick.problem_file`) there, registered
 under their file names (``centred_tri``). Every CLI option that takes a problem accepts a registered name,
 the path of a problem file (``.toml``) or the path of a Python file that defines one (a function decorated
-with :func:`register`, or a ``make_problem(seed, cell, objects_dir)`` function, or a module-level
+with :func:`~lgp_binpick.problem_catalog.register`, or a ``make_problem(seed, cell, objects_dir)`` function, or a module-level
 ``PROBLEM``).
 
 Placements are cluttered (objects may touch and overlap in projection, lying on one another) but never
@@ -16,12 +16,7 @@ Physical settling comes from the simulator. A factory may have some objects draw
 
 from __future__ import annotations
 
-import importlib
-import importlib.resources
-import importlib.util
-import inspect
 import math
-import pkgutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -305,106 +300,7 @@ def make_bin_problem(
                        f"after {max_redraws} redraws")
 
 
-# ------------------------------------------------------------------------------------------ registry
-
-ProblemFactory = Callable[..., Problem]
-_REGISTRY: dict[str, ProblemFactory] = {}
-
-
-def register(name: str) -> Callable[[ProblemFactory], ProblemFactory]:
-    """Decorator: register ``factory(seed=0, cell=None, objects_dir=None) -> Problem`` under ``name``."""
-
-    def deco(fn: ProblemFactory) -> ProblemFactory:
-        _REGISTRY[name] = fn
-        return fn
-
-    return deco
-
-
-def _file_factory(path: str) -> ProblemFactory:
-    def factory(seed: int = 0, cell=None, objects_dir=None, n_objects: int | None = None) -> Problem:
-        from lgp_binpick.problem_file import load_problem_file
-
-        return load_problem_file(path, seed, cell, objects_dir, n_objects)
-
-    factory.__name__ = Path(path).stem
-    return factory
-
-
-def _discover() -> None:
-    import lgp_binpick.problems as pkg
-
-    for m in pkgutil.iter_modules(pkg.__path__):
-        importlib.import_module(f"lgp_binpick.problems.{m.name}")
-    for f in importlib.resources.files(pkg).iterdir():
-        if f.name.endswith(".toml") and f.name[:-5] not in _REGISTRY:
-            _REGISTRY[f.name[:-5]] = _file_factory(str(f))
-
-
-def problem_names() -> list[str]:
-    _discover()
-    return sorted(_REGISTRY)
-
-
 def check_seed(seed: int, what: str = "seed") -> None:
     """Raise :class:`InvalidInputError` for a seed that is not an integer >= 0 (numpy's generators take no other)."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InvalidInputError(f"{what} must be an integer >= 0, got {seed!r}")
-
-
-def _call(fn: Callable, seed: int, cell, objects_dir) -> Problem:
-    kwargs = {"seed": seed}
-    params = inspect.signature(fn).parameters
-    if cell is not None:
-        if "cell" not in params:
-            raise ProblemError(f"problem factory {fn.__name__} takes no cell argument")
-        kwargs["cell"] = cell
-    if objects_dir is not None:
-        if "objects_dir" not in params:
-            raise ProblemError(f"problem factory {fn.__name__} takes no objects_dir argument")
-        kwargs["objects_dir"] = objects_dir
-    p = fn(**kwargs)
-    if not isinstance(p, Problem):
-        raise ProblemError(f"problem factory {fn.__name__} returned {type(p).__name__}, not a Problem")
-    return p
-
-
-def load_problem(name_or_path: str | Path, seed: int = 0, cell: str | CellSpec | None = None, objects_dir: str | Path | None = None) -> Problem:
-    """A registered problem by name, a problem file (``.toml``), or the problem defined in a Python file.
-
-    Raises:
-        UnknownNameError: neither a registered name nor an existing file (lists the valid names).
-        ProblemFileError: a malformed problem file (names the file and the key).
-        ProblemError: a Python file that defines no problem.
-        InvalidInputError: a seed below 0.
-    """
-    check_seed(seed)
-    s = str(name_or_path)
-    if s.endswith(".toml"):
-        from lgp_binpick.problem_file import load_problem_file
-
-        return load_problem_file(s, seed, cell, objects_dir)
-    if s.endswith(".py") or "/" in s:
-        p = Path(s)
-        if not p.is_file():
-            raise UnknownNameError("problem", s, problem_names())
-        before = dict(_REGISTRY)
-        spec = importlib.util.spec_from_file_location(f"lgp_binpick_user_problem_{abs(hash(str(p.resolve())))}", p)
-        mod = importlib.util.module_from_spec(spec)
-        try:
-            spec.loader.exec_module(mod)
-        except Exception as exc:
-            raise ProblemError(f"{p}: could not be executed: {exc}") from exc
-        # factories the file registered (a file loaded again re-registers the same names with new functions)
-        new = [n for n, fn in _REGISTRY.items() if before.get(n) is not fn]
-        if new:
-            return _call(_REGISTRY[new[0]], seed, cell, objects_dir)
-        if hasattr(mod, "make_problem"):
-            return _call(mod.make_problem, seed, cell, objects_dir)
-        if isinstance(getattr(mod, "PROBLEM", None), Problem):
-            return mod.PROBLEM
-        raise ProblemError(f"{p} defines no problem: register a factory with @register, or define make_problem(seed) or PROBLEM")
-    names = problem_names()
-    if s not in _REGISTRY:
-        raise UnknownNameError("problem", s, names)
-    return _call(_REGISTRY[s], seed, cell, objects_dir)

@@ -187,9 +187,7 @@ def load_problem_file(path: str | Path, seed: int = 0, cell: str | CellSpec | No
     """
     p = Path(path)
     if not p.is_file():
-        from lgp_binpick.problem import problem_names
-
-        raise UnknownNameError("problem", str(path), problem_names())
+        raise ProblemFileError(str(p), "<file>", "no such file")
     try:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:

@@ -5,7 +5,8 @@ others are drawn again from the seed.
 """
 
 from lgp_binpick.graspable import ungraspable
-from lgp_binpick.problem import Problem, make_bin_problem, register
+from lgp_binpick.problem import Problem, make_bin_problem
+from lgp_binpick.problem_catalog import register
 
 
 @register("centred")

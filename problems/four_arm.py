@@ -16,7 +16,8 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import ProblemError
 from lgp_binpick.graspable import ungraspable
 from lgp_binpick.kinematics import reachable_arms
-from lgp_binpick.problem import Problem, make_bin_problem, register
+from lgp_binpick.problem import Problem, make_bin_problem
+from lgp_binpick.problem_catalog import register
 from lgp_binpick.workcell import Workcell
 
 _WORKCELLS: dict[CellSpec, tuple[Workcell, object]] = {}

@@ -37,7 +37,7 @@ def _speed(args) -> dict:
     import mujoco
     import numpy as np
 
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
     from lgp_binpick.sim.executor import Executor
     from lgp_binpick.sim.settle import settle
     from lgp_binpick.sim.simple_plan import quintic

@@ -114,7 +114,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     )
     from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.motion.round_planner import FALLBACK_REASONS
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
 
     picks = rounds = objects = attempts = successes = dropped = collisions = 0
     exec_s = plan_s = 0.0
@@ -223,7 +223,7 @@ def _warm_up(cell: str, problem: str, seed: int) -> None:
         PipelineConfig,
     )
     from lgp_binpick.loop.pipeline import Pipeline
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
 
     prob = load_sized_problem(problem, seed, cell, None, None)
     Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"), motion=MotionConfig(planner="linear"), execution=ExecutionConfig(executor="mujoco"))).propose()

@@ -37,7 +37,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
 
 
 def load_episode_problem(args: argparse.Namespace, seed: int):
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
 
     return load_sized_problem(args.problem, seed, args.cell, args.objects, args.n_objects)
 

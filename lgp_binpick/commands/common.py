@@ -53,7 +53,7 @@ def add_torch_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_problem_from_args(args: argparse.Namespace):
     """The :class:`~lgp_binpick.problem.Problem` named by ``--problem/--seed/--objects`` (and ``--cell`` if given)."""
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
 
     cell = getattr(args, "cell", None)
     return load_problem(args.problem, seed=args.seed, cell=cell, objects_dir=args.objects)

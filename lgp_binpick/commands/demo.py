@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig, TaskConfig
     from lgp_binpick.loop.pipeline import Pipeline
     from lgp_binpick.problem import check_seed
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
     from lgp_binpick.task import make_policy
 
     if importlib.util.find_spec("lgp_binpick.sim") is None:

@@ -40,7 +40,7 @@ def run(args) -> int:
     from lgp_binpick import viz
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.motion_file import MotionFileError, load_motion
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
     from lgp_binpick.workcell import Workcell
 
     record = load_motion(args.motion) if args.motion else None

@@ -65,7 +65,7 @@ def run_episode(spec: dict) -> dict:
     from lgp_binpick.errors import ProblemError
     from lgp_binpick.loop.config import PipelineConfig
     from lgp_binpick.loop.pipeline import Pipeline
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
     from lgp_binpick.workcell import Workcell
 
     try:

@@ -11,14 +11,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.pinhole import CameraSpec, project
-from lgp_binpick.problem import Problem
 from lgp_binpick.types import Grasp
+
+if TYPE_CHECKING:
+    from lgp_binpick.problem import Problem
 
 
 def _seen_heights(heights: np.ndarray, camera: CameraSpec, xy: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:

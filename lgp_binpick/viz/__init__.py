@@ -3,7 +3,7 @@
 A few lines for scripts and notebooks::
 
     from lgp_binpick import Workcell, viz
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
 
     workcell = Workcell.load("panda_dual")
     problem = load_problem("centred", seed=0)

@@ -40,7 +40,7 @@ CHILD = textwrap.dedent(
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.loop.config import PipelineConfig
     from lgp_binpick.loop.pipeline import Pipeline
-    from lgp_binpick.problem_sizes import load_sized_problem
+    from lgp_binpick.problem_catalog import load_sized_problem
 
     cfg = PipelineConfig(max_rounds=3).with_overrides({"task.policy": "kinematic", "perception.grasps": "detector",
                                                        "execution.executor": "mujoco"})

@@ -9,7 +9,7 @@ import json
 from lgp_binpick.cli import main
 from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig, TaskConfig
 from lgp_binpick.loop.pipeline import Pipeline
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 from lgp_binpick.seeds import episode_seed
 from lgp_binpick.task import ActionSpaceConfig
 

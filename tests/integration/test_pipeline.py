@@ -23,7 +23,7 @@ from lgp_binpick.loop.config import (
 )
 from lgp_binpick.loop.pipeline import Pipeline, clear_bin
 from lgp_binpick.loop.world import KinematicWorld
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 from lgp_binpick.workcell import Workcell
 
 HAS_SIM = importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None

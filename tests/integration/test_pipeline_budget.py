@@ -12,7 +12,7 @@ import pytest
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
 from lgp_binpick.loop.pipeline import Pipeline
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 
 
 def _episode(seed: int, **config):

@@ -22,7 +22,7 @@ from lgp_binpick.motion.optimising_planner import (
     is_straight,
     segment_skeleton,
 )
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 from lgp_binpick.task import ActionSpace, ActionSpaceConfig
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.types import Grasp, JointTrajectory

@@ -310,7 +310,7 @@ def test_object_segments_against_the_simulator(tmp_path):
 
     from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
     from lgp_binpick.loop.pipeline import Pipeline
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
     from lgp_binpick.sim.camera import RayCamera
     from lgp_binpick.task.actions import select_grasps
 

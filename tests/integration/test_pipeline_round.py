@@ -17,7 +17,7 @@ from lgp_binpick.motion.round_planner import (
     RoundStageConfig,
     round_waypoints,
 )
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 from lgp_binpick.task.actions import grasp_opening
 
 

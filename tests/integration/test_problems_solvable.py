@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lgp_binpick.motion.checkers import planning_checker
-from lgp_binpick.problem import load_problem
+from lgp_binpick.problem_catalog import load_problem
 from lgp_binpick.sim.settle import settle
 from lgp_binpick.workcell import Workcell
 

@@ -14,7 +14,7 @@ from lgp_binpick.cell import load_cell
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
 from lgp_binpick.objects import STANDINS, load_object_set
-from lgp_binpick.problem import load_problem
+from lgp_binpick.problem_catalog import load_problem
 from lgp_binpick.sim.camera import RayCamera, depth_image
 from lgp_binpick.sim.executor import Executor, ExecutorConfig, ObjectFate, check_state
 from lgp_binpick.sim.scene import build_scene, scene_from_problem

@@ -8,7 +8,7 @@ import pytest
 
 from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig, PipelineConfig
 from lgp_binpick.loop.pipeline import Pipeline
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_sized_problem
 
 try:
     import lgp_binpick.sim  # noqa: F401

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from lgp_binpick import Workcell, viz
-from lgp_binpick.problem import load_problem
+from lgp_binpick.problem_catalog import load_problem
 from lgp_binpick.types import JointTrajectory
 from lgp_binpick.viz.browser import Chromium, arm_shares, arms_hidden, color_mask, find_chromium
 from lgp_binpick.viz.scene import ARM_COLORS

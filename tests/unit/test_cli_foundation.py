@@ -39,7 +39,7 @@ def test_info_json_contract(capsys, dual):
 def test_info_reachability_matches_the_library(capsys, dual, loop_arms):
     """The CLI's reachable_by is what round 0 of the loop decides on a bin holding only that object: its oracle
     proposals and action space."""
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
 
     rc, out, _ = _run(capsys, "info", "--problem", "excentred", "--seed", "3", "--json")
     assert rc == 0

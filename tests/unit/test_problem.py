@@ -14,7 +14,8 @@ from lgp_binpick.cell import load_cell
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import ProblemError, UnknownNameError
 from lgp_binpick.objects import PAPER_KINDS, STANDINS
-from lgp_binpick.problem import ObjectInstance, Problem, load_problem, problem_names
+from lgp_binpick.problem import ObjectInstance, Problem
+from lgp_binpick.problem_catalog import load_problem, problem_names
 
 
 def _coal_objects(problem, o):
@@ -149,7 +150,8 @@ def test_unknown_problem_lists_the_valid_names(tmp_path):
             return make_bin_problem("mine", cell, seed, n_objects=3)
         """,
         """
-        from lgp_binpick.problem import make_bin_problem, register
+        from lgp_binpick.problem import make_bin_problem
+        from lgp_binpick.problem_catalog import register
         @register("mine_registered")
         def mine(seed=0, cell="panda_dual"):
             return make_bin_problem("mine", cell, seed, n_objects=3)

@@ -10,8 +10,7 @@ import pytest
 
 from lgp_binpick.cli import main
 from lgp_binpick.errors import MissingSectionError, ProblemFileError, UnknownNameError
-from lgp_binpick.problem import load_problem, problem_names
-from lgp_binpick.problem_sizes import load_sized_problem
+from lgp_binpick.problem_catalog import load_problem, load_sized_problem, problem_names
 
 ROOT = Path(__file__).resolve().parents[2]
 

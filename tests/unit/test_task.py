@@ -209,7 +209,7 @@ def test_sequential_arm_choice_comes_from_the_seed(cell):
 
 def _four_arm_grasps() -> list[Grasp]:
     """The analytic grasps of ``four_arm`` seed 1, raised so the finger pads stay off the table."""
-    from lgp_binpick.problem import load_problem
+    from lgp_binpick.problem_catalog import load_problem
 
     p = load_problem("four_arm", seed=1)
     return [Grasp((x.position[0], x.position[1], max(x.position[2], 0.0115)), x.yaw, x.width, object_id=x.object_id)

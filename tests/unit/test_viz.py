@@ -22,7 +22,7 @@ from lgp_binpick.motion_file import (
     load_motion,
     save_motion,
 )
-from lgp_binpick.problem import load_problem
+from lgp_binpick.problem_catalog import load_problem
 from lgp_binpick.types import JointTrajectory, MotionSegment
 from lgp_binpick.viz.playback import Track, clearance_colors
 
