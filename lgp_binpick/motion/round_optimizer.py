@@ -7,7 +7,7 @@ A pick round of the arms ``A`` visits, per arm, the IK waypoints of its joint ac
 
 The arms pass the pre-grasp and lift waypoints **at speed** (position and velocity continuous across the
 phase boundary) and stop only where the gripper closes (grasp) or opens (drop), and at the end. The holds
-(``close_hold``, ``open_hold`` [s]) are fixed; the five moving phases ``approach, descend, lift, transfer,
+(``close_hold``, ``open_hold`` [s]) are the MuJoCo gripper's measured times (:class:`RoundOptimizerConfig`); the five moving phases ``approach, descend, lift, transfer,
 retreat`` each have one duration ``T_p`` [s] shared by all active arms (the executor runs a round segment by
 segment, every segment moving all of the round's arms).
 
@@ -109,11 +109,15 @@ class RoundOptimizerConfig:
             transfer's last (before they open), in (0, 1]. The linear plan's min-jerk segments start and stop
             with zero acceleration; the NLP's may brake at the full limit up to the grasp and the drop, and
             the arm's tracking lags most there.
-        close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s]. Measured
-            in MuJoCo (stand-ins of the paper's five kinds, 4 seeds each, arm 0 of ``panda_dual``): both fingers
-            touch the object 0.15 s after the close command and the released object leaves both fingers
-            0.18-0.27 s after the open command; 0.4 s each (the executor's least gripper segment,
-            ``ExecutorConfig.gripper_time``) picked 40 of 40 single objects, as 0.5 s did.
+        close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s], the arms
+            at rest. Measured in MuJoCo (:func:`lgp_binpick.sim.gripper_timing.grip_survey`: the five stand-ins,
+            seeds 0-7, arm 0 of ``panda_dual``, lift and transfer time-optimal at the full limits): both fingers
+            touch the object 0.146-0.152 s after the close command, and a hold of 0.15, 0.2 or 0.3 s before
+            the lift held 40 of 40 objects (0.25 and 0.4 s: 39 of 40, one adjustable wrench each, slipping in
+            the carry whatever the hold); the released object leaves both fingers 0.14-0.28 s after the open
+            command (median 0.24 s; banana 0.27 s, the slowest). So 0.2 s to close (the contact and 50 ms) and
+            0.3 s to open (the slowest release and 25 ms). The executor holds a gripper segment at least
+            ``ExecutorConfig.gripper_time``.
         smoothness: weight ``w`` of the acceleration term of the objective [s].
         vertical_tolerance: largest distance of the TCP from the grasp's vertical line in the table plane
             during descend and lift [m].
@@ -133,8 +137,8 @@ class RoundOptimizerConfig:
     carry_scale: float = 1.0
     phase_scales: tuple[float, float, float, float, float] = (1.0, 0.5, 1.0, 0.5, 1.0)
     grip_edge_scale: float = 1.0
-    close_hold: float = 0.4
-    open_hold: float = 0.4
+    close_hold: float = 0.2
+    open_hold: float = 0.3
     smoothness: float = 1e-3
     vertical_tolerance: float = 0.002
     waypoint_tolerance: float = 1e-4

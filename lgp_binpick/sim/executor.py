@@ -97,7 +97,9 @@ class ExecutorConfig:
         start_tolerance: largest distance between a trajectory's first state and the arms' state [rad].
         limit_tolerance: allowed excursion beyond the joint position limits [rad].
         velocity_scale: trajectory velocities may reach this times the URDF velocity limits [-].
-        gripper_time: least duration of a segment that moves a gripper [s] (held still if shorter).
+        gripper_time: least duration of a segment that moves a gripper [s] (held still if shorter): the
+            fingers touch an object 0.146-0.152 s after a close command (the five stand-ins, seeds 0-7,
+            :func:`lgp_binpick.sim.gripper_timing.grip_survey`); 0.2 s.
         lift_threshold: rise of an object that counts as lifted [m].
         settle_time: simulated time after a round before the release is judged [s].
         check_every: steps between stability and lift checks.
@@ -115,7 +117,7 @@ class ExecutorConfig:
     start_tolerance: float = 0.05
     limit_tolerance: float = 1e-6
     velocity_scale: float = 1.0
-    gripper_time: float = 0.4
+    gripper_time: float = 0.2
     lift_threshold: float = 0.03
     settle_time: float = 0.6
     check_every: int = 10
