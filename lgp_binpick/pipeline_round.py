@@ -79,10 +79,17 @@ class RoundStageConfig:
     Attributes:
         optimizer: the NLP's settings (:class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
         check_dt: time between the states of the dense exact-mesh check [s] (<= 5 ms).
+        park: end an optimised round where each arm released its object (its drop configuration, the TCP
+            ``gripper.transfer_height`` [m] above the centre of its drop zone), not at home: the arm's *park
+            pose*, from which its next round starts (the loop carries each arm's state, ``Pipeline``). Both
+            home and the park poses are outside the overhead camera's view (measured on ``panda_dual`` and
+            ``panda_quad``: no pixel of the depth image sees a robot geom, docs/loop.md). False: the round
+            returns home, as the linear plan does.
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
     check_dt: float = 0.005
+    park: bool = False
 
     def __post_init__(self):
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
@@ -98,14 +105,16 @@ def round_stage_config(config) -> RoundStageConfig:
     return RoundStageConfig(optimizer=opt)
 
 
-def round_waypoints(plan: RoundPlan) -> RoundWaypoints:
-    """The waypoints of a simultaneous linear plan (its segments' first and last states)."""
+def round_waypoints(plan: RoundPlan, park: bool = False) -> RoundWaypoints:
+    """The waypoints of a simultaneous linear plan (its segments' first and last states); with ``park`` the
+    round ends at the drop configurations (:attr:`RoundStageConfig.park`) instead of the plan's end."""
     seg = {s.phase: s.trajectory for s in plan.segments}
     missing = [p for p in MOVING_PHASES if p not in seg]
     if missing:
         raise InvalidInputError(f"plan has no segments {missing}; a round plan has {MOVING_PHASES}")
+    end = seg["transfer"].q[-1] if park else seg["retreat"].q[-1]
     return RoundWaypoints(plan.arms, seg["approach"].q[0], seg["approach"].q[-1], seg["descend"].q[-1],
-                          seg["lift"].q[-1], seg["transfer"].q[-1], seg["retreat"].q[-1])
+                          seg["lift"].q[-1], seg["transfer"].q[-1], end)
 
 
 class OptimisedRoundPlanner:
@@ -172,7 +181,9 @@ class OptimisedRoundPlanner:
         from lgp_binpick.pipeline_optimise import is_straight
 
         keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
-        wps = round_waypoints(plan)
+        if self.config.park:
+            keep.discard("retreat")  # a parked round has no retreat motion (it ends at the drop configuration)
+        wps = round_waypoints(plan, self.config.park)
         timings["round_kept"] = 0.0
         while True:
             kept = self._retimed(plan, action, space, keep)
