@@ -913,6 +913,13 @@ class LinearRoundPlanner:
         self.speed = float(speed)
         self.resolution = float(resolution)
         self.hold = float(hold)
+        #: the configuration (nq,) [rad] of all arms at the start of the next round (None: home): an arm of
+        #: the round starts there, and the others are obstacles there (the loop sets it, ``Pipeline``)
+        self.state: np.ndarray | None = None
+
+    def start_configuration(self) -> np.ndarray:
+        """The configuration (nq,) [rad] the next round starts from (:attr:`state`, or home)."""
+        return np.array(self.workcell.q_home if self.state is None else self.state, float)
 
     def sampling_config(self, seed: int):
         """The :class:`~lgp_binpick.motion.sampling.PlannerConfig` of one OMPL query of this planner."""
@@ -994,7 +1001,7 @@ class LinearRoundPlanner:
         r = retime(self.workcell, JointPath(arms, path),
                    config=RetimeConfig(limit_scale=self.speed if speed is None else speed, check_collisions=True,
                                        check_resolution=self.resolution),
-                   checker=self.checker if checker is None else checker)
+                   checker=self.checker if checker is None else checker, q_rest=self.state)
         if r.success and r.trajectory is not None:
             idx = self.workcell.arm_indices(arms)
             q = np.asarray(r.trajectory.q)
@@ -1019,12 +1026,15 @@ class LinearRoundPlanner:
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
-        if len(choice) > 1 and space.config.stagger:
+        arms = tuple(c.arm for c in choice)
+        q_now = self.start_configuration()
+        home = np.concatenate([w.arm(k).home for k in arms])
+        start = q_now[w.arm_indices(arms)]
+        # a staggered schedule starts every arm at home (the task level's arm states)
+        if len(choice) > 1 and space.config.stagger and np.array_equal(start, home):
             delays = space.schedule(choice)
             if delays is not None and any(delays):
                 return self._plan_staggered(action, space, choice, delays, t0)
-        arms = tuple(c.arm for c in choice)
-        home = np.concatenate([w.arm(k).home for k in arms])
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
         q_g = np.concatenate([c.q_grasp for c in choice])
         lifts, drops = [], []
@@ -1042,7 +1052,7 @@ class LinearRoundPlanner:
         t_ik = time.perf_counter()
         idx = w.arm_indices(arms)
         opening = [grasp_opening(w, c.grasp) for c in choice]
-        moves = [("approach", home, q_pre, opening), ("descend", q_pre, q_g, None), ("grasp", q_g, q_g, [0.0] * len(arms)),
+        moves = [("approach", start, q_pre, opening), ("descend", q_pre, q_g, None), ("grasp", q_g, q_g, [0.0] * len(arms)),
                  ("lift", q_g, q_lift, None), ("transfer", q_lift, q_drop, None),
                  ("place", q_drop, q_drop, [w.spec.gripper.max_opening] * len(arms)), ("retreat", q_drop, home, None)]
         assert tuple(m[0] for m in moves) == PICK_PHASES
@@ -1056,7 +1066,7 @@ class LinearRoundPlanner:
         for name, a, b, _ in moves:
             if name in ("grasp", "place"):
                 continue  # holds
-            qa, qb = w.compose(a, arms), w.compose(b, arms)
+            qa, qb = w.compose(a, arms, q_now), w.compose(b, arms, q_now)
             checker, sampler = self._checkers(arms if name == "transfer" else (), grasps, start=qa)
             with checker.remembering():  # the step's geometry is set; see _plan_staggered
                 if checker.motion_valid(qa, qb, self.resolution) and (
@@ -1067,7 +1077,7 @@ class LinearRoundPlanner:
                                       timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                                   "sample": t_sample})
                 ts = time.perf_counter()
-                r = sampler.plan(a, b, arms, None, self.sampling_config(len(paths)))
+                r = sampler.plan(a, b, arms, q_now, self.sampling_config(len(paths)))
                 t_sample += (time.perf_counter() - ts) * 1e3
                 self.capped += r.capped
             if not r.success:
@@ -1357,6 +1367,9 @@ class Pipeline:
         self._failed_before = np.zeros((0, 3))
         #: the round plans handed to the world, in order (``motion_file.episode_trajectory`` joins them)
         self.plans: list[RoundPlan] = []
+        #: the planned configuration (nq,) [rad] of all arms now: where the last round of each arm ended (its
+        #: park pose, or home); the next round starts there
+        self.arm_state = self.workcell.q_home.copy()
         self._pushed: set[tuple[int, int]] = set()  # wall-push starts tried (1 cm cells)
         self._n_pushes = 0  # wall pushes executed
         self._warm_up()
@@ -1781,6 +1794,8 @@ class Pipeline:
                 continue
             self._pushed.add(key)
             for k in range(self.workcell.n_arms):
+                if not np.array_equal(self.arm_state, self.workcell.q_home):
+                    break  # a push starts with every arm at home (the arms' park poses are not its start)
                 r = plan_wall_push(self._linear, k, push, self.rng)
                 log.debug("wall push at %s by arm %d: %s", push.start, k, r.reason or "planned")
                 if r.success:
@@ -1806,6 +1821,7 @@ class Pipeline:
 
     def _step(self, index: int) -> RoundRecord:
         t0 = time.perf_counter()
+        self._linear.state = self.arm_state  # every arm starts its round where its last one ended
         grasps = self.propose()
         t1 = time.perf_counter()
         c1 = time.thread_time()
@@ -1844,6 +1860,8 @@ class Pipeline:
         revise = self.second_look(plan, space, look)
         out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)
         plan = look.get("plan", plan)  # as executed (the second look may have re-planned its rest)
+        self.arm_state = self.arm_state.copy()
+        self.arm_state[self.workcell.arm_indices(plan.arms)] = plan.segments[-1].trajectory.q[-1]
         common["perception_ms"] += look.get("perception_ms", 0.0)
         common["cycle_cpu_ms"] += look.get("revise_cpu_ms", 0.0)
         self.plans.append(plan)

@@ -234,17 +234,18 @@ class OptimisedRoundPlanner:
 
         w = self.workcell
         arms, grasps = self._open_hands(action, space)
+        q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         out = {}
         cfg = self.optimizer.config
         for s in plan.segments:
             if s.phase not in phases:
                 continue
             checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
-                                               start=w.compose(s.trajectory.q[0], arms))
+                                               start=w.compose(s.trajectory.q[0], arms, q_now))
             scale = min(cfg.velocity_scale, cfg.acceleration_scale) * self.optimizer.phase_scale(s.phase)
             r = retime(w, JointPath(arms, s.trajectory.q),
                        config=RetimeConfig(limit_scale=scale, check_collisions=True,
-                                           check_resolution=self.linear.resolution), checker=checker)
+                                           check_resolution=self.linear.resolution), checker=checker, q_rest=q_now)
             if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
                 log.info("kept %s segment not retimed (%s)", s.phase, r.status)
                 return None
@@ -290,6 +291,7 @@ class OptimisedRoundPlanner:
         none does."""
         w = self.workcell
         arms, grasps = self._open_hands(action, space)
+        q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         dt = self.config.check_dt
         for s in segs:
             if s.phase not in MOVING_PHASES:
@@ -298,9 +300,9 @@ class OptimisedRoundPlanner:
             ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
             qs, _ = tr.sample(ts)
             checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
-                                               start=w.compose(qs[0], arms))
+                                               start=w.compose(qs[0], arms, q_now))
             for q in qs:
-                if not checker.is_valid(w.compose(q, arms)):
+                if not checker.is_valid(w.compose(q, arms, q_now)):
                     log.info("optimised round collides in %s", s.phase)
                     return s.phase
         return None

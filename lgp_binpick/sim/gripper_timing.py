@@ -15,7 +15,8 @@ limits) and then, stepping the physics itself:
   fingers (``held``) and how far it slid in the hand [m] (``slip``: the largest displacement of the object
   relative to the TCP during the carry);
 * **open**: commands the fingers open at rest over the drop zone (the executor's ramped opening) and records
-  ``open_release_s``, the time until the object touches neither finger.
+  ``open_release_s``, the time until the object touches neither finger, and whether it comes to rest in
+  the drop zone (``delivered``, judged as the executor judges a pick).
 
 :func:`grip_survey` runs it over kinds and seeds. The results are physics outcomes of the simulator: the
 loop's hold times (``RoundOptimizerConfig.close_hold``, ``open_hold``) are documented against them
@@ -45,6 +46,8 @@ class GripTiming:
         held: the object was between both fingers at the end of the carry.
         slip: largest displacement of the object relative to the TCP during the carry [m].
         open_release_s: open command to the object touching neither finger [s] (inf: never; nan: not held).
+        delivered: the released object came to rest in the arm's drop zone, out of the fingers
+            (``ExecutorConfig.settle_time`` after the release), as the executor judges a pick.
     """
 
     kind: str
@@ -55,6 +58,7 @@ class GripTiming:
     held: bool
     slip: float
     open_release_s: float
+    delivered: bool = False
 
 
 def _gap(ex, arm: int) -> float:
@@ -156,9 +160,13 @@ def measure_grip(workcell, kind: str, library, seed: int, carry_scale: float = 1
             if oid not in left and oid not in right:
                 release = t
                 break
+    # where the object comes to rest (the executor's settle after a round)
+    for _ in range(int(round(ex.config.settle_time / dt))):
+        ex._step_once(rec)
+    delivered = bool(held and ex._in_zone(0, oid) and oid not in ex._touching_fingers(0))
     ex._end()
     return GripTiming(kind, int(seed), float(carry_scale), float(close_hold), float(contact), bool(held), slip,
-                      float(release))
+                      float(release), delivered)
 
 
 def grip_survey(workcell, kinds: Sequence[str], library, seeds: Sequence[int],
