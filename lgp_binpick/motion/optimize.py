@@ -123,7 +123,18 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
-from lgp_binpick.motion.spheres import SphereModel, fit_sphere_model
+from lgp_binpick.motion.spheres import (
+    SphereModel,
+    arm_slot_distance,
+    arm_slot_size,
+    arm_slot_values,
+    env_distances,
+    env_slot_distance,
+    env_slot_size,
+    env_slot_values,
+    fit_sphere_model,
+    pair_distances,
+)
 from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, Skeleton
 from lgp_binpick.transforms import grasp_rotation
 from lgp_binpick.types import JointPath, JointTrajectory
@@ -686,25 +697,17 @@ class TrajectoryOptimizer:
                     na, nb = len(sm.arm_spheres(a)), len(sm.arm_spheres(b))
                     for si in range(cfg.arm_slots):
                         nm = f"slot/{w.arm(a).name}-{w.arm(b).name}/k{kk}/s{si}"
-                        P = param(nm, na + nb + 2, (na + nb + 2,))
-                        ca = cs.mtimes(cen[a], P[:na])
-                        cb = cs.mtimes(cen[b], P[na: na + nb])
-                        d = cs.sqrt(cs.sumsqr(ca - cb) + 1e-12) - P[na + nb]
+                        P = param(nm, arm_slot_size(na, nb), (arm_slot_size(na, nb),))
                         slots["arms"].append((nm, kk, a, b, len(names)))
-                        add(d - P[na + nb + 1], f"collision/{w.arm(a).name}-{w.arm(b).name}/k{kk}", kk, 0.0, np.inf)
+                        add(arm_slot_distance(cen[a], cen[b], P, na, nb), f"collision/{w.arm(a).name}-{w.arm(b).name}/k{kk}",
+                            kk, 0.0, np.inf)
                 for a in arms:
                     na = len(sm.arm_spheres(a))
                     for si in range(cfg.env_slots):
                         nm = f"slot/{w.arm(a).name}-env/k{kk}/s{si}"
-                        P = param(nm, na + 10, (na + 10,))
-                        c = cs.mtimes(cen[a], P[:na])
-                        plane, z0, p0, p1, r = P[na], P[na + 1], P[na + 2: na + 5], P[na + 5: na + 8], P[na + 8]
-                        dseg = p1 - p0
-                        t = cs.fmin(cs.fmax(cs.dot(c - p0, dseg) / (cs.sumsqr(dseg) + 1e-12), 0.0), 1.0)
-                        dcap = cs.sqrt(cs.sumsqr(c - p0 - t * dseg) + 1e-12)
-                        d = plane * (c[2] - z0) + (1 - plane) * dcap - r
+                        P = param(nm, env_slot_size(na), (env_slot_size(na),))
                         slots["env"].append((nm, kk, a, None, len(names)))
-                        add(d - P[na + 9], f"collision/{w.arm(a).name}-env/k{kk}", kk, 0.0, np.inf)
+                        add(env_slot_distance(cen[a], P, na), f"collision/{w.arm(a).name}-env/k{kk}", kk, 0.0, np.inf)
         margin_rows = slots
 
         g = cs.vertcat(*rows)
@@ -839,24 +842,12 @@ class TrajectoryOptimizer:
             if k == key:
                 return v
         C = np.array([sm.centers(w, w.compose(q, program.arms, q_full)) for q in knots])  # K x n x 3
-        rad = np.array([s.radius for s in sm.spheres])
         arm_arm, env = {}, {}
         arms, inactive = program.arms, program.inactive
         for ia, a in enumerate(arms):
             for b in list(arms[ia + 1:]) + list(inactive):
-                pr = np.array(self._pairs(a, b), int).reshape(-1, 2)
-                arm_arm[(a, b)] = np.linalg.norm(C[:, pr[:, 0]] - C[:, pr[:, 1]], axis=2) - rad[pr[:, 0]] - rad[pr[:, 1]]
-            items = self._env(a)
-            D = np.zeros((len(knots), len(items)))
-            for j, (i, e) in enumerate(items):
-                if e == "table":
-                    D[:, j] = C[:, i, 2] - sm.table_z - rad[i]
-                else:
-                    cap = sm.capsule(e)
-                    dseg = cap.p1 - cap.p0
-                    t = np.clip((C[:, i] - cap.p0) @ dseg / (dseg @ dseg), 0, 1)
-                    D[:, j] = np.linalg.norm(C[:, i] - (cap.p0 + t[:, None] * dseg), axis=1) - rad[i] - cap.radius
-            env[a] = D
+                arm_arm[(a, b)] = pair_distances(sm, C, self._pairs(a, b))
+            env[a] = env_distances(sm, C, self._env(a))
         memo.append((key, (arm_arm, env)))
         del memo[:-2]
         return arm_arm, env
@@ -897,15 +888,11 @@ class TrajectoryOptimizer:
             order = np.argsort(M_aa[(a, b)][kk]) if pr else []
             chosen = [j for j in order[: len(names)] if M_aa[(a, b)][kk, j] < cfg.activation]
             for si, nm in enumerate(names):
-                v = np.zeros(na + nb + 2)
                 if si < len(chosen):
                     i, j = pr[chosen[si]]
-                    v[local[a][i]] = 1.0
-                    v[na + local[b][j]] = 1.0
-                    v[-2] = rad[i] + rad[j]
-                    v[-1] = m_aa[(a, b)][kk, chosen[si]]
+                    v = arm_slot_values(na, nb, (local[a][i], local[b][j]), rad[i] + rad[j], m_aa[(a, b)][kk, chosen[si]])
                 else:
-                    v[-2] = -1.0
+                    v = arm_slot_values(na, nb)
                 p[program.param_slices[nm][0]] = v
         by_knot = {}
         for nm, kk, a, _, _ in program.margin_rows["env"]:
@@ -916,20 +903,11 @@ class TrajectoryOptimizer:
             order = np.argsort(M_env[a][kk]) if items else []
             chosen = [j for j in order[: len(names)] if M_env[a][kk, j] < cfg.activation]
             for si, nm in enumerate(names):
-                v = np.zeros(na + 10)
                 if si < len(chosen):
                     i, e = items[chosen[si]]
-                    v[local[a][i]] = 1.0
-                    v[na + 9] = m_env[a][kk, chosen[si]]
-                    if e == "table":
-                        v[na], v[na + 1], v[na + 5] = 1.0, sm.table_z, 1.0
-                        v[na + 8] = rad[i]
-                    else:
-                        cap = sm.capsule(e)
-                        v[na + 2: na + 5], v[na + 5: na + 8] = cap.p0, cap.p1
-                        v[na + 8] = rad[i] + cap.radius
+                    v = env_slot_values(sm, na, local[a][i], i, e, m_env[a][kk, chosen[si]])
                 else:
-                    v[na], v[na + 1], v[na + 5] = 1.0, -1.0, 1.0
+                    v = env_slot_values(sm, na)
                 p[program.param_slices[nm][0]] = v
 
     def unselected_too_close(self, program: Program, knots, q_rest, margins, seed_distances=None) -> float:

@@ -394,3 +394,103 @@ def softmin(d, beta: float, cap: float = 1.0):
         cap: distances are clipped at ``cap`` [m] first (so far pairs do not underflow).
     """
     return -cs.log(cs.sum1(cs.exp(-beta * cs.fmin(d, cap)))) / beta
+
+
+# ------------------------------------------------------------------------------------- collision slots
+# A *slot* is one collision row of an optimiser whose sphere pair is chosen at solve time: its parameters are
+# one-hot selection weights over the spheres of the arm(s), the radii and the demanded margin, so the program
+# is built once and the pair changes from solve to solve (TrajectoryOptimizer, RoundOptimizer).
+
+
+def arm_slot_size(na: int, nb: int) -> int:
+    """Parameters of an arm-arm slot between arms of ``na`` and ``nb`` spheres [-]."""
+    return na + nb + 2
+
+
+def env_slot_size(na: int) -> int:
+    """Parameters of an arm-environment slot of an arm of ``na`` spheres [-]."""
+    return na + 10
+
+
+def arm_slot_distance(ca, cb, P, na: int, nb: int):
+    """The row ``|c_a - c_b| - (r_a + r_b) - margin`` (>= 0) of an arm-arm slot: ``ca`` (3 x na) and ``cb``
+    (3 x nb) the two arms' sphere centres [m], ``P`` its :func:`arm_slot_values`."""
+    c1 = cs.mtimes(ca, P[:na])
+    c2 = cs.mtimes(cb, P[na: na + nb])
+    return cs.sqrt(cs.sumsqr(c1 - c2) + 1e-12) - P[na + nb] - P[na + nb + 1]
+
+
+def env_slot_distance(ca, P, na: int):
+    """The row ``d(sphere, table plane or wall capsule) - margin`` (>= 0) of an arm-environment slot: ``ca``
+    (3 x na) the arm's sphere centres [m], ``P`` its :func:`env_slot_values`."""
+    c = cs.mtimes(ca, P[:na])
+    plane, z0, p0, p1, r = P[na], P[na + 1], P[na + 2: na + 5], P[na + 5: na + 8], P[na + 8]
+    dseg = p1 - p0
+    t = cs.fmin(cs.fmax(cs.dot(c - p0, dseg) / (cs.sumsqr(dseg) + 1e-12), 0.0), 1.0)
+    dcap = cs.sqrt(cs.sumsqr(c - p0 - t * dseg) + 1e-12)
+    return plane * (c[2] - z0) + (1 - plane) * dcap - r - P[na + 9]
+
+
+def arm_slot_values(na: int, nb: int, pair: tuple[int, int] | None = None, radius_sum: float = 0.0,
+                    margin: float = 0.0) -> np.ndarray:
+    """Parameters of an arm-arm slot selecting local spheres ``pair`` = (i on a, j on b), or an idle slot
+    (``pair`` None: a distance of 1 m, always satisfied)."""
+    v = np.zeros(na + nb + 2)
+    if pair is None:
+        v[-2] = -1.0
+        return v
+    v[pair[0]] = 1.0
+    v[na + pair[1]] = 1.0
+    v[-2], v[-1] = radius_sum, margin
+    return v
+
+
+def env_slot_values(sm: SphereModel, na: int, local: int | None = None, sphere: int = 0, item: str = "table",
+                    margin: float = 0.0) -> np.ndarray:
+    """Parameters of an arm-environment slot selecting the arm's local sphere ``local`` (global index
+    ``sphere``) against ``item`` (``"table"`` or a capsule name), or an idle slot (``local`` None)."""
+    v = np.zeros(na + 10)
+    if local is None:
+        v[na], v[na + 1], v[na + 5] = 1.0, -1.0, 1.0
+        return v
+    r = sm.spheres[sphere].radius
+    v[local] = 1.0
+    v[na + 9] = margin
+    if item == "table":
+        v[na], v[na + 1], v[na + 5] = 1.0, sm.table_z, 1.0
+        v[na + 8] = r
+    else:
+        cap = sm.capsule(item)
+        v[na + 2: na + 5], v[na + 5: na + 8] = cap.p0, cap.p1
+        v[na + 8] = r + cap.radius
+    return v
+
+
+def pair_distances(sm: SphereModel, C: np.ndarray, pairs) -> np.ndarray:
+    """Sphere-sphere distances (K, n_pairs) [m] of ``pairs`` (global sphere indices) at the centres ``C``
+    (K, n_spheres, 3) [m] (:meth:`SphereModel.centers` per configuration)."""
+    pr = np.array(pairs, int).reshape(-1, 2)
+    rad = np.array([s.radius for s in sm.spheres])
+    return np.linalg.norm(C[:, pr[:, 0]] - C[:, pr[:, 1]], axis=2) - rad[pr[:, 0]] - rad[pr[:, 1]]
+
+
+def env_distances(sm: SphereModel, C: np.ndarray, items) -> np.ndarray:
+    """Sphere-environment distances (K, n_items) [m] of ``items`` ((sphere, ``"table"`` or capsule name)) at
+    the centres ``C`` (K, n_spheres, 3) [m]."""
+    rad = np.array([s.radius for s in sm.spheres])
+    D = np.zeros((C.shape[0], len(items)))
+    if not items:
+        return D
+    idx = np.array([i for i, _ in items], int)
+    table = np.array([e == "table" for _, e in items])
+    D[:, table] = C[:, idx[table], 2] - sm.table_z - rad[idx[table]]
+    if (~table).any():
+        caps = {c.name: c for c in sm.capsules}
+        cs_ = [caps[e] for _, e in items if e != "table"]
+        p0 = np.array([c.p0 for c in cs_])
+        d = np.array([c.p1 - c.p0 for c in cs_])
+        rc = np.array([c.radius for c in cs_])
+        X = C[:, idx[~table]]  # K x m x 3
+        t = np.clip(np.einsum("kmj,mj->km", X - p0, d) / np.einsum("mj,mj->m", d, d), 0.0, 1.0)
+        D[:, ~table] = np.linalg.norm(X - (p0 + t[..., None] * d), axis=2) - rad[idx[~table]] - rc
+    return D
