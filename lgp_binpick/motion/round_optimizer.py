@@ -41,10 +41,23 @@ path and its timing are optimised together and the limits already hold exactly).
   the TCP can leave it by about 1 mm more, measured at the end of the lift, where the arm turns to the drop);
 * bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
 
-Collision avoidance is not a constraint of the program: the warm start is the linear plan (checked
-collision-free at its waypoints and along its straight segments), and the optimised round is checked
-densely afterwards on the exact meshes by the caller (:mod:`lgp_binpick.pipeline_round`), which falls back
-to the linear plan where it collides.
+**Collision rows** (``collisions``, ``round/collision/<arm>-<arm>``, ``<arm>-idle<k>``, ``<arm>-env``): at
+every interior knot of :data:`COLLISION_PHASES`, ``arm_slots`` rows per pair of arms (both active, or an
+active arm and an idle one standing where it is, its sphere centres parameters) and ``env_slots`` rows per
+active arm against the table plane and the bin walls' capsules, each ``d(sphere_i, sphere_j) >= margin``
+on the sphere model of :mod:`lgp_binpick.motion.spheres` (spheres that contain the link meshes; the same
+slot rows as :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer`'s). A slot's sphere pair is a
+parameter (one-hot weights, :func:`~lgp_binpick.motion.spheres.arm_slot_values`): before the solve the
+closest gated pairs of the warm start are chosen (closer than ``activation``, over the knot and its
+neighbours); pairs whose reach balls cannot meet (``gate``) never get one. Where the warm start (the linear
+plan's path, checked on the exact meshes) is closer than the margin, its own distance less 1 mm is
+demanded, so the warm start stays feasible. After the solve, every gated pair is evaluated at the knots;
+if one without a slot came too close, the slots are chosen again at the solution and the program re-solved
+from it (``reselect`` times at most; then the result fails, naming ``round/collision/unselected``). The
+descend and the lift have none (vertical, next to the objects and walls by design). The rows are
+linearised in IPOPT's Hessian (their curvature left out, as in ``TrajectoryOptimizer``). After the solve the
+caller still checks the round densely on the exact meshes (:mod:`lgp_binpick.pipeline_round`) and falls
+back to the linear plan where it collides.
 
 **Build once, solve many.** The program depends only on the number of active arms and the cell; it is
 built on first use (:meth:`RoundOptimizer.program`) with the waypoints as parameters (``nlpsol``'s ``p``)
@@ -79,6 +92,9 @@ CARRY_PHASES = ("lift", "transfer")
 VERTICAL_PHASES = ("descend", "lift")
 #: waypoints at which the arms are at rest (the gripper closes or opens there, or the round starts or ends)
 REST_AT = ("start", "grasp", "drop", "end")
+#: phases whose interior knots get collision rows (the descend and the lift are vertical and short, next to
+#: the objects and the walls by design; the exact-mesh check covers them)
+COLLISION_PHASES = ("approach", "transfer", "retreat")
 
 
 class RoundStatus(StrEnum):
@@ -129,6 +145,18 @@ class RoundOptimizerConfig:
             waypoint: those are the IK's, inside the limits).
         hessian: ``exact`` or ``limited-memory`` (IPOPT's ``hessian_approximation``).
         sample_dt: period of the output trajectories' samples [s].
+        collisions: add the collision rows (module docstring, "Collision rows").
+        arm_slots: collision slots per knot and pair of arms (active-active and active-idle) [-].
+        env_slots: collision slots per knot and active arm against the table and the bin walls [-].
+        margin_arms, margin_env: distance the slots demand between spheres of two arms, and between an arm
+            sphere and the table or a wall [m] (the spheres contain the link meshes, so the meshes are at least
+            as far apart); where the warm start (the linear plan's path, checked on the exact meshes) is
+            already closer, the slot demands the warm start's distance less 1 mm.
+        gate: sphere pairs whose reach balls cannot come within this of touching get no slot [m].
+        activation: a pair gets a slot at a knot only if it is closer than this there or at a neighbouring
+            knot [m].
+        reselect: re-solves with the slots chosen again, at most, when the solution brings a pair without a
+            slot closer than its margin [-].
     """
 
     intervals: tuple[int, int, int, int, int] = (8, 4, 4, 8, 8)
@@ -149,6 +177,14 @@ class RoundOptimizerConfig:
     position_margin: float = 1e-3
     hessian: str = "exact"
     sample_dt: float = 0.01
+    collisions: bool = True
+    arm_slots: int = 2
+    env_slots: int = 2
+    margin_arms: float = 0.01
+    margin_env: float = 0.0
+    gate: float = 0.05
+    activation: float = 0.10
+    reselect: int = 2
 
     def __post_init__(self):
         # tuples, so that the config is hashable (the loop shares optimisers by config), also from lists
@@ -183,6 +219,13 @@ class RoundOptimizerConfig:
                 raise InvalidInputError(f"RoundOptimizerConfig.{name} must be > 0, got {v}")
         if not self.max_phase > self.min_phase:
             raise InvalidInputError(f"RoundOptimizerConfig.max_phase {self.max_phase} must exceed min_phase {self.min_phase} [s]")
+        if int(self.arm_slots) < 1 or int(self.env_slots) < 1 or int(self.reselect) < 0:
+            raise InvalidInputError(f"RoundOptimizerConfig.arm_slots and env_slots must be >= 1 and reselect >= 0, got "
+                                    f"{self.arm_slots}, {self.env_slots}, {self.reselect}")
+        for name in ("margin_arms", "margin_env", "gate", "activation"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise InvalidInputError(f"RoundOptimizerConfig.{name} must be a distance >= 0 [m], got {v}")
         if int(self.max_iter) < 1:
             raise InvalidInputError(f"RoundOptimizerConfig.max_iter must be >= 1, got {self.max_iter}")
         if self.hessian not in ("exact", "limited-memory"):
@@ -238,7 +281,10 @@ class RoundOptimizeResult:
         iterations: IPOPT iterations [-].
         violated: the named constraint violated most (``round/a0/vertical/descend``) and by how much, or
             ('', 0.0).
-        timings_ms: ``build`` (program built in this call, 0 when cached) and ``solve`` [ms].
+        timings_ms: ``build`` (program built in this call, 0 when cached) and ``solve`` [ms] (all solves).
+        reselections: re-solves after choosing the collision slots again [-].
+        sphere_gap: smallest (sphere distance - demanded margin) over every gated pair at the collision knots
+            of the result [m] (inf without collision rows; negative: a pair came too close).
     """
 
     success: bool
@@ -251,6 +297,8 @@ class RoundOptimizeResult:
     iterations: int = 0
     violated: tuple[str, float] = ("", 0.0)
     timings_ms: dict = field(default_factory=dict, compare=False)
+    reselections: int = 0
+    sphere_gap: float = float("inf")
 
 
 @dataclass
@@ -269,6 +317,10 @@ class RoundProgram:
     constraints: list[tuple[str, slice]]
     build_ms: float
     knots: int  # knots of the whole round (sum of intervals + 1)
+    #: collision slots: (kind "arms" | "env", knot, active slot j, partner: active slot l or idle index, p slice)
+    slots: list = field(default_factory=list)
+    #: where the idle arms' sphere centres sit in ``p``
+    obstacles: slice = field(default_factory=lambda: slice(0, 0))
 
     def layout(self, dof: int, intervals: Sequence[int]) -> dict:
         nk = self.knots
@@ -290,6 +342,7 @@ class RoundOptimizer:
         self.config = config or RoundOptimizerConfig()
         self._programs: dict[tuple[int, ...], RoundProgram] = {}
         self._kin = None
+        self._gating: dict = {}  # gated sphere pairs and environment items, per arm (pair)
 
     # ------------------------------------------------------------------------------------------ build
     def _kinematics(self):
@@ -315,10 +368,193 @@ class RoundOptimizer:
         R0 = self.workcell.arm(0).T_world_base.rotation
         return np.concatenate([(self.workcell.arm(a).T_world_base.rotation @ R0.T).reshape(-1) for a in arms])
 
-    def parameters(self, waypoints: RoundWaypoints) -> np.ndarray:
-        """The program's parameter vector: the waypoints (:data:`WAYPOINTS` order), then each arm's base
-        rotation relative to arm 0's."""
-        return np.concatenate([waypoints.stacked(), self._base_rotations(waypoints.arms)])
+    def _base_offsets(self, arms: Sequence[int]) -> np.ndarray:
+        """Per arm, ``b(arm) - R b(0)`` (3 values; ``b`` the base positions [m], ``R`` the rotation of
+        :meth:`_base_rotations`): a point of arm 0's chain at ``p`` is at ``R p + offset`` on arm ``arm``."""
+        w = self.workcell
+        R0, b0 = w.arm(0).T_world_base.rotation, w.arm(0).T_world_base.translation
+        out = []
+        for a in arms:
+            R = w.arm(a).T_world_base.rotation @ R0.T
+            out.append(w.arm(a).T_world_base.translation - R @ b0)
+        return np.concatenate(out)
+
+    def parameters(self, waypoints: RoundWaypoints, knots: np.ndarray | None = None, q_rest=None,
+                   margins: dict | None = None) -> np.ndarray:
+        """The program's parameter vector: the waypoints (:data:`WAYPOINTS` order), each arm's base rotation and
+        offset relative to arm 0's, then (with ``collisions``) the idle arms' sphere centres at ``q_rest`` (full
+        configuration [rad], home by default) and the collision slots chosen at ``knots`` ((knots, dof)
+        [rad], the warm start's by default; :meth:`select_slots`)."""
+        prog = self.program(waypoints.arms)
+        base = np.concatenate([waypoints.stacked(), self._base_rotations(waypoints.arms),
+                               self._base_offsets(waypoints.arms)])
+        if not prog.slots and prog.obstacles.stop == prog.obstacles.start:
+            return base
+        p = np.zeros(prog.p.shape[0])
+        p[:base.shape[0]] = base
+        if knots is None:
+            guess, _ = self.rest_to_rest_guess(waypoints)
+            knots = guess[:prog.knots * 7 * len(waypoints.arms)].reshape(prog.knots, -1)
+        self.select_slots(prog, p, waypoints.arms, knots, q_rest, margins)
+        return p
+
+    # ------------------------------------------------------------------------------------------ collisions
+    def gated_pairs(self, a: int, b: int) -> list[tuple[int, int]]:
+        """``spheres().arm_arm_pairs(a, b, gate)``, computed once."""
+        key = ("pairs", a, b)
+        if key not in self._gating:
+            self._gating[key] = self.spheres().arm_arm_pairs(a, b, self.config.gate)
+        return self._gating[key]
+
+    def gated_items(self, a: int) -> list[tuple[int, str]]:
+        """``spheres().env_items(a, gate)``, computed once."""
+        key = ("env", a)
+        if key not in self._gating:
+            self._gating[key] = self.spheres().env_items(a, self.config.gate)
+        return self._gating[key]
+
+    def spheres(self):
+        """The sphere model of the cell (:func:`~lgp_binpick.motion.spheres.fit_sphere_model`), checked to give
+        every arm the spheres of arm 0 in the same order (the program places arm 0's on every arm)."""
+        from lgp_binpick.motion.spheres import fit_sphere_model
+
+        if "spheres" in self._gating:
+            return self._gating["spheres"]
+        sm = fit_sphere_model(self.workcell)
+        t0 = [sm.spheres[i] for i in sm.arm_spheres(0)]
+        rot, off = self._base_rotations(range(self.workcell.n_arms)), self._base_offsets(range(self.workcell.n_arms))
+
+        def placed(sp, k):  # a sphere of arm 0 as the program places it on arm k (the base's ones are in the world)
+            if sp.joint_id:
+                return sp.center
+            return rot[9 * k:9 * k + 9].reshape(3, 3) @ sp.center + off[3 * k:3 * k + 3]
+
+        for k in range(1, self.workcell.n_arms):
+            tk = [sm.spheres[i] for i in sm.arm_spheres(k)]
+            if len(tk) != len(t0) or any(a.link != b.link or abs(a.radius - b.radius) > 1e-4
+                                          or np.abs(placed(a, k) - b.center).max() > 1e-4 for a, b in zip(t0, tk, strict=True)):
+                raise InvalidInputError(f"arm {k} of {self.workcell.name} has other collision spheres than arm 0; the round "
+                                        "optimiser places arm 0's on every arm")
+        self._gating["spheres"] = sm
+        return sm
+
+    def collision_knots(self) -> list[int]:
+        """The knots with collision rows: the interior knots of :data:`COLLISION_PHASES` (the waypoints are
+        fixed and checked by the plan that gave them)."""
+        out = []
+        for phase, (k0, k1) in zip(MOVING_PHASES, self._phase_knots(), strict=True):
+            if phase in COLLISION_PHASES:
+                out += list(range(k0 + 1, k1))
+        return out
+
+    def _pairs(self, arms: Sequence[int]) -> tuple[list, list]:
+        """(pairs of arms that get slots: (a, b) with b active or idle, and the idle arms) of a round of ``arms``."""
+        arms = tuple(arms)
+        idle = [k for k in range(self.workcell.n_arms) if k not in arms]
+        return [(a, b) for i, a in enumerate(arms) for b in list(arms[i + 1:]) + idle], idle
+
+    def sphere_distances(self, arms: Sequence[int], knots: np.ndarray, q_rest=None) -> tuple[dict, dict]:
+        """Distances [m] of every gated sphere pair at every knot of ``knots`` ((K, dof) [rad]): ``arm_arm[(a,
+        b)]`` (K, n_pairs) for ``spheres().arm_arm_pairs(a, b, gate)`` and ``env[a]`` (K, n_items) for
+        ``env_items(a, gate)``; the idle arms at ``q_rest`` (home by default)."""
+        from lgp_binpick.motion.spheres import env_distances, pair_distances
+
+        w, sm = self.workcell, self.spheres()
+        q_full = w.q_home if q_rest is None else np.asarray(q_rest, float)
+        key = (tuple(arms), np.asarray(knots, float).tobytes(), q_full.tobytes())
+        if self._gating.get("memo", (None,))[0] == key:  # the margins and the selection ask for the same knots
+            return self._gating["memo"][1]
+        C = np.array([sm.centers(w, w.compose(q, arms, q_full)) for q in knots])
+        pairs, _ = self._pairs(arms)
+        arm_arm = {(a, b): pair_distances(sm, C, self.gated_pairs(a, b)) for a, b in pairs}
+        env = {a: env_distances(sm, C, self.gated_items(a)) for a in arms}
+        self._gating["memo"] = (key, (arm_arm, env))
+        return arm_arm, env
+
+    def select_slots(self, prog: RoundProgram, p: np.ndarray, arms: Sequence[int], knots: np.ndarray, q_rest=None,
+                     margins: dict | None = None) -> dict:
+        """Fill ``p``'s idle-arm centres and collision slots: at each collision knot, the ``arm_slots`` closest
+        gated sphere pairs of each pair of arms and the ``env_slots`` closest sphere-environment items of each
+        arm (over the knot and its neighbours, closer than ``activation``), each demanding its margin
+        (``margins``: the demanded margin per pair and item, from :meth:`demanded_margins`; the config's by
+        default). Returns the selection ``{(kind, knot, a, b): [pair indices]}``."""
+        from lgp_binpick.motion.spheres import arm_slot_values, env_slot_values
+
+        w, sm, cfg = self.workcell, self.spheres(), self.config
+        arms = tuple(arms)
+        q_full = w.q_home if q_rest is None else np.asarray(q_rest, float)
+        _, idle = self._pairs(arms)
+        if idle:
+            C = sm.centers(w, q_full)
+            p[prog.obstacles] = np.concatenate([C[sm.arm_spheres(o)].reshape(-1) for o in idle])
+        arm_arm, env = self.sphere_distances(arms, knots, q_full)
+        margins = margins or self.demanded_margins(arms, knots, q_full)
+
+        def neigh(D):  # min over the knot and its neighbours
+            M = D.copy()
+            M[1:] = np.minimum(M[1:], D[:-1])
+            M[:-1] = np.minimum(M[:-1], D[1:])
+            return M
+
+        ns = len(sm.arm_spheres(0))
+        local = {k: {i: j for j, i in enumerate(sm.arm_spheres(k))} for k in range(w.n_arms)}
+        rad = np.array([x.radius for x in sm.spheres])
+        chosen: dict = {}
+        M_aa = {key: neigh(D) for key, D in arm_arm.items()}
+        M_env = {a: neigh(D) for a, D in env.items()}
+        by: dict = {}
+        for kind, kk, j, b, sl in prog.slots:
+            by.setdefault((kind, kk, j, b), []).append(sl)
+        for (kind, kk, j, b), sls in by.items():
+            a = arms[j]
+            if kind == "arms":
+                other = arms[b] if isinstance(b, int) and b >= 0 else idle[-b - 1]
+                key = (a, other)
+                pr = self.gated_pairs(a, other)
+                D = M_aa[key][kk] if pr else np.zeros(0)
+                order = [i for i in np.argsort(D)[:len(sls)] if D[i] < cfg.activation]
+                chosen[(kind, kk, a, other)] = order
+                for si, sl in enumerate(sls):
+                    if si < len(order):
+                        i, jj = pr[order[si]]
+                        p[sl] = arm_slot_values(ns, ns, (local[a][i], local[other][jj]), rad[i] + rad[jj],
+                                                margins["arms"][key][kk, order[si]])
+                    else:
+                        p[sl] = arm_slot_values(ns, ns)
+            else:
+                items = self.gated_items(a)
+                D = M_env[a][kk] if items else np.zeros(0)
+                order = [i for i in np.argsort(D)[:len(sls)] if D[i] < cfg.activation]
+                chosen[(kind, kk, a, None)] = order
+                for si, sl in enumerate(sls):
+                    if si < len(order):
+                        i, e = items[order[si]]
+                        p[sl] = env_slot_values(sm, ns, local[a][i], i, e, margins["env"][a][kk, order[si]])
+                    else:
+                        p[sl] = env_slot_values(sm, ns)
+        return chosen
+
+    def demanded_margins(self, arms: Sequence[int], knots: np.ndarray, q_rest=None) -> dict:
+        """Per pair and item, per knot, the distance a slot demands [m]: the config's margin, or the sphere
+        distance at ``knots`` (the warm start, checked on the exact meshes) less 1 mm where that is smaller."""
+        cfg = self.config
+        arm_arm, env = self.sphere_distances(arms, knots, q_rest)
+        return {"arms": {k: np.minimum(cfg.margin_arms, D - 1e-3) for k, D in arm_arm.items()},
+                "env": {a: np.minimum(cfg.margin_env, D - 1e-3) for a, D in env.items()}}
+
+    def unselected_too_close(self, arms: Sequence[int], knots: np.ndarray, q_rest, margins: dict) -> float:
+        """Smallest (sphere distance - demanded margin) [m] over every gated pair at the collision knots of
+        ``knots`` (negative: a pair without a slot came too close)."""
+        arm_arm, env = self.sphere_distances(arms, knots, q_rest)
+        ck = self.collision_knots()
+        worst = np.inf
+        for key, D in arm_arm.items():
+            if D.size:
+                worst = min(worst, float((D - margins["arms"][key])[ck].min()))
+        for a, D in env.items():
+            if D.size:
+                worst = min(worst, float((D - margins["env"][a])[ck].min()))
+        return worst
 
     def _phase_knots(self) -> list[tuple[int, int]]:
         """(first knot, last knot) of each moving phase."""
@@ -340,10 +576,37 @@ class RoundOptimizer:
         V = cs.SX.sym("v", dof, nk)
         A = cs.SX.sym("a", dof, nk - 1)
         T = cs.SX.sym("T", len(N))
-        P = cs.SX.sym("p", dof * len(WAYPOINTS) + 9 * n)
+        n_base = dof * len(WAYPOINTS) + 12 * n
+        slots: list = []
+        obstacles = slice(n_base, n_base)
+        if cfg.collisions:
+            sm = self.spheres()
+            ns = len(sm.arm_spheres(0))
+            n_idle = self.workcell.n_arms - n
+            obstacles = slice(n_base, n_base + 3 * ns * n_idle)
+            off = obstacles.stop
+            from lgp_binpick.motion.spheres import arm_slot_size, env_slot_size
+
+            for kk in self.collision_knots():
+                for j in range(n):
+                    for b in list(range(j + 1, n)) + [-(o + 1) for o in range(n_idle)]:
+                        for _ in range(int(cfg.arm_slots)):
+                            slots.append(("arms", kk, j, b, slice(off, off + arm_slot_size(ns, ns))))
+                            off += arm_slot_size(ns, ns)
+                    for _ in range(int(cfg.env_slots)):
+                        slots.append(("env", kk, j, None, slice(off, off + env_slot_size(ns))))
+                        off += env_slot_size(ns)
+            n_p = off
+        else:
+            n_p = n_base
+        P = cs.SX.sym("p", n_p)
         wp = {name: P[i * dof:(i + 1) * dof] for i, name in enumerate(WAYPOINTS)}
         rot = [cs.reshape(P[dof * len(WAYPOINTS) + 9 * j: dof * len(WAYPOINTS) + 9 * (j + 1)], 3, 3).T for j in range(n)]
-        slots = [f"s{j}" for j in range(n)]  # the j-th active arm (a0 ... in the result's message)
+        shift = [P[dof * len(WAYPOINTS) + 9 * n + 3 * j: dof * len(WAYPOINTS) + 9 * n + 3 * (j + 1)] for j in range(n)]
+        arm_slots = [f"s{j}" for j in range(n)]  # the j-th active arm (a0 ... in the result's message)
+
+        def slots_name(j: int) -> str:
+            return arm_slots[j]
         amax = self.workcell.acceleration_limit[self.workcell.arm_indices(range(n))]
         g, lbg, ubg, names = [], [], [], []
 
@@ -369,7 +632,7 @@ class RoundOptimizer:
         # waypoints at the phase boundaries (start, then the end of every moving phase)
         at = [0] + [k1 for _, k1 in bounds]
         for name, k in zip(WAYPOINTS, at, strict=True):
-            for j, arm in enumerate(slots):
+            for j, arm in enumerate(arm_slots):
                 rows = slice(7 * j, 7 * j + 7)
                 add(f"round/{arm}/{name}", Q[rows, k] - wp[name][rows], 0.0, 0.0)
                 if name in REST_AT:
@@ -379,7 +642,7 @@ class RoundOptimizer:
         tol = cfg.vertical_tolerance
         for phase in VERTICAL_PHASES:
             k0, k1 = bounds[MOVING_PHASES.index(phase)]
-            for j, arm in enumerate(slots):
+            for j, arm in enumerate(arm_slots):
                 rows = slice(7 * j, 7 * j + 7)
                 _, p_g = kin.tcp(wp["grasp"][rows], 0)
                 h = T[MOVING_PHASES.index(phase)] / N[MOVING_PHASES.index(phase)]
@@ -390,14 +653,56 @@ class RoundOptimizer:
                 dev = [cs.mtimes(rot[j], kin.tcp(q, 0)[1] - p_g)[:2] for q in qs]
                 if dev:
                     add(f"round/{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
+        # collision rows: per collision knot, slots whose sphere pair is a parameter (chosen per solve)
+        if cfg.collisions:
+            from lgp_binpick.motion.spheres import arm_slot_distance, env_slot_distance
+
+            idx0 = sm.arm_spheres(0)
+            joints = [sm.spheres[i].joint_id for i in idx0]
+            centres = [sm.spheres[i].center for i in idx0]
+            cen: dict = {}
+
+            def centres_of(kk: int, j: int):  # 3 x ns, arm 0's spheres placed on the j-th active arm
+                if (kk, j) not in cen:
+                    c0 = cs.horzcat(*kin.points(Q[7 * j:7 * j + 7, kk], 0, joints, centres))
+                    cen[(kk, j)] = cs.mtimes(rot[j], c0) + cs.repmat(shift[j], 1, ns)
+                return cen[(kk, j)]
+
+            obst = [cs.reshape(P[obstacles.start + 3 * ns * o: obstacles.start + 3 * ns * (o + 1)], 3, ns)
+                    for o in range(self.workcell.n_arms - n)]
+            rows: dict = {}
+            for kind, kk, j, b, sl in slots:
+                if kind == "arms":
+                    cb = centres_of(kk, b) if b >= 0 else obst[-b - 1]
+                    d = arm_slot_distance(centres_of(kk, j), cb, P[sl], ns, ns)
+                    name = f"round/collision/{slots_name(j)}-{slots_name(b) if b >= 0 else f'idle{-b - 1}'}"
+                else:
+                    d = env_slot_distance(centres_of(kk, j), P[sl], ns)
+                    name = f"round/collision/{slots_name(j)}-env"
+                rows.setdefault(name, []).append(d)
+            for name, ds in rows.items():
+                add(name, cs.vertcat(*ds), 0.0, np.inf)
         x = cs.vertcat(cs.vec(Q), cs.vec(V), cs.vec(A), T)
         G = cs.vertcat(*g)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(cfg.max_iter), "ipopt.hessian_approximation": cfg.hessian,
                 "ipopt.tol": 1e-6, "ipopt.acceptable_iter": 0, "expand": True}
+        if cfg.collisions and cfg.hessian == "exact":
+            # the Lagrangian's Hessian without the collision rows' curvature (they enter linearised, as in
+            # TrajectoryOptimizer): their rows carry every sphere's forward kinematics
+            lam_f = cs.SX.sym("lam_f")
+            lam_g = cs.SX.sym("lam_g", G.shape[0])
+            keep = np.ones(G.shape[0])
+            for name, sl in names:
+                if name.startswith("round/collision/"):
+                    keep[sl] = 0.0
+            lag = lam_f * f + cs.dot(lam_g * cs.DM(keep), G)
+            H = cs.triu(cs.hessian(lag, x)[0])
+            opts["hess_lag"] = cs.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
+                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         solver = cs.nlpsol(f"round_{n}arms", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
         prog = RoundProgram(n, solver, x, P, f, G, np.concatenate(lbg), np.concatenate(ubg), names,
-                            (time.perf_counter() - t0) * 1e3, nk)
+                            (time.perf_counter() - t0) * 1e3, nk, slots, obstacles)
         log.info("round program of %d arms built in %.0f ms (%d variables, %d constraints)", n, prog.build_ms,
                  x.shape[0], G.shape[0])
         return prog
@@ -459,8 +764,9 @@ class RoundOptimizer:
         return np.concatenate([Q.reshape(-1), V.reshape(-1), A.reshape(-1), np.asarray(Ts)]), np.asarray(Ts)
 
     def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None,
-                 rest: Sequence[str] = ()) -> RoundOptimizeResult:
-        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`).
+                 rest: Sequence[str] = (), q_rest=None) -> RoundOptimizeResult:
+        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`); the
+        arms not in the round stand at ``q_rest`` (full configuration [rad], home by default) as obstacles.
 
         ``rest`` names further waypoints of :data:`WAYPOINTS` at which the arms stop (``pregrasp`` or
         ``lift``: e.g. where the caller replaces a phase by a sampled motion that starts or ends at rest);
@@ -502,10 +808,26 @@ class RoundOptimizer:
             ubx[lay["v"].start + k * dof: lay["v"].start + (k + 1) * dof] = 0.0
         x0 = np.clip(x0, lbx, ubx)
         t0 = time.perf_counter()
-        sol = prog.solver(x0=x0, p=self.parameters(waypoints), lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+        reselections, margins, iters = 0, None, 0
+        knots0 = x0[lay["q"]].reshape(nk, dof)
+        if cfg.collisions:
+            margins = self.demanded_margins(arms, knots0, q_rest)
+        params = self.parameters(waypoints, knots0, q_rest, margins)
+        while True:
+            sol = prog.solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+            stats = prog.solver.stats()
+            iters += int(stats.get("iter_count", 0))
+            x = np.asarray(sol["x"]).reshape(-1)
+            if not (cfg.collisions and stats.get("success", False) and reselections < cfg.reselect):
+                break
+            knots = x[lay["q"]].reshape(nk, dof)
+            if self.unselected_too_close(arms, knots, q_rest, margins) >= -1e-4:
+                break
+            # a pair without a slot came too close: choose the slots again at the solution and re-solve from it
+            reselections += 1
+            params = self.parameters(waypoints, knots, q_rest, margins)
+            x0 = x
         solve_ms = (time.perf_counter() - t0) * 1e3
-        stats = prog.solver.stats()
-        x = np.asarray(sol["x"]).reshape(-1)
         gv = np.asarray(sol["g"]).reshape(-1)
         viol = np.maximum(prog.lbg - gv, 0.0) + np.maximum(gv - prog.ubg, 0.0)
         worst = ("", 0.0)
@@ -522,6 +844,11 @@ class RoundOptimizer:
         if bviol > worst[1]:
             worst = ("round/bounds", bviol)
         converged = bool(stats.get("success", False))
+        gap = np.inf
+        if cfg.collisions:
+            gap = self.unselected_too_close(arms, x[lay["q"]].reshape(nk, dof), q_rest, margins)
+            if converged and gap < -1e-4 and -gap > worst[1]:
+                worst = ("round/collision/unselected", -gap)
         timings = {"build": build_ms, "solve": solve_ms}
         ok_constraints = worst[1] <= cfg.constraint_tolerance
         durations = tuple(float(t) for t in x[lay["T"]])
@@ -531,7 +858,8 @@ class RoundOptimizer:
                      *worst)
             return RoundOptimizeResult(False, status, tuple(arms), tuple(float(t) for t in T_guess),
                                        solver_status=str(stats.get("return_status", "")),
-                                       iterations=int(stats.get("iter_count", 0)), violated=worst, timings_ms=timings)
+                                       iterations=iters, violated=worst, timings_ms=timings,
+                                       reselections=reselections, sphere_gap=float(gap))
         Q = x[lay["q"]].reshape(nk, dof)
         V = x[lay["v"]].reshape(nk, dof)
         A = x[lay["a"]].reshape(nk - 1, dof)
@@ -540,7 +868,7 @@ class RoundOptimizer:
             trajs.append(self._sample_phase(arms, Q[k0:k1 + 1], V[k0:k1 + 1], A[k0:k1], durations[p] / cfg.intervals[p]))
         total = float(sum(durations) + cfg.close_hold + cfg.open_hold)
         return RoundOptimizeResult(True, RoundStatus.SUCCESS, tuple(arms), durations, tuple(trajs), total,
-                                   str(stats.get("return_status", "")), int(stats.get("iter_count", 0)), worst, timings)
+                                   str(stats.get("return_status", "")), iters, worst, timings, reselections, float(gap))
 
     def _sample_phase(self, arms, Q, V, A, h: float) -> JointTrajectory:
         """The exact piecewise-quadratic motion of one phase, sampled every ~``sample_dt`` [s] (each interval
