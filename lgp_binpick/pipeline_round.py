@@ -190,7 +190,8 @@ class OptimisedRoundPlanner:
             if kept is None:
                 return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
             rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept})
-            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")])
+            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")],
+                                          q_rest=self.linear.start_configuration())
             self.last = res
             timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
             timings["round_build"] += res.timings_ms.get("build", 0.0)
