@@ -8,7 +8,7 @@ The public API is the names in ``__all__``, importable from the package itself::
     import lgp_binpick as lb
 
     problem = lb.load_problem("centred", seed=0)
-    record = lb.clear_bin(problem, lb.PipelineConfig(grasps="oracle"), seed=lb.episode_seed(0, 0))
+    record = lb.clear_bin(problem, lb.PipelineConfig(perception=lb.PerceptionConfig(grasps="oracle")), seed=lb.episode_seed(0, 0))
 
 Cells and problems, skeletons, the sampling planner, the optimiser, retiming, the executor, the task
 policies, the grasp detector and the loop (its config and records). Names other than the cell's are
@@ -81,12 +81,17 @@ _LAZY = {
     "policy_names": "lgp_binpick.task",
     "register_policy": "lgp_binpick.task",
     # the loop, its config and records
-    "Pipeline": "lgp_binpick.pipeline",
-    "PipelineConfig": "lgp_binpick.pipeline",
+    "Pipeline": "lgp_binpick.loop.pipeline",
+    "PipelineConfig": "lgp_binpick.loop.config",
+    "PerceptionConfig": "lgp_binpick.loop.config",
+    "SecondLookConfig": "lgp_binpick.loop.config",
+    "TaskConfig": "lgp_binpick.loop.config",
+    "MotionConfig": "lgp_binpick.loop.config",
+    "ExecutionConfig": "lgp_binpick.loop.config",
     "ActionSpaceConfig": "lgp_binpick.task",
-    "EpisodeRecord": "lgp_binpick.pipeline",
-    "RoundRecord": "lgp_binpick.pipeline",
-    "clear_bin": "lgp_binpick.pipeline",
+    "EpisodeRecord": "lgp_binpick.loop.records",
+    "RoundRecord": "lgp_binpick.loop.records",
+    "clear_bin": "lgp_binpick.loop.pipeline",
     "episode_seed": "lgp_binpick.seeds",
 }
 
@@ -94,7 +99,7 @@ __all__ = ["CellSpec", "LgpError", "Workcell", "load_cell", *sorted(_LAZY)]
 
 
 def __getattr__(name: str):
-    """Import a public name on first use (``lgp_binpick.Pipeline`` imports :mod:`lgp_binpick.pipeline`)."""
+    """Import a public name on first use (``lgp_binpick.Pipeline`` imports :mod:`lgp_binpick.loop.pipeline`)."""
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -56,7 +56,7 @@ if one without a slot came too close, the slots are chosen again at the solution
 from it (``reselect`` times at most; then the result fails, naming ``round/collision/unselected``). The
 descend and the lift have none (vertical, next to the objects and walls by design). The rows are
 linearised in IPOPT's Hessian (their curvature left out, as in ``TrajectoryOptimizer``). After the solve the
-caller still checks the round densely on the exact meshes (:mod:`lgp_binpick.pipeline_round`) and falls
+caller still checks the round densely on the exact meshes (:mod:`lgp_binpick.motion.round_planner`) and falls
 back to the linear plan where it collides.
 
 **Build once, solve many.** The program depends only on the number of active arms and the cell; it is

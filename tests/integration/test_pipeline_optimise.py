@@ -6,14 +6,17 @@ import numpy as np
 import pytest
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
-from lgp_binpick.pipeline import (
-    LinearRoundPlanner,
-    Pipeline,
+from lgp_binpick.loop.config import (
+    ExecutionConfig,
+    MotionConfig,
+    PerceptionConfig,
     PipelineConfig,
-    min_jerk_segment,
-    planning_checker,
+    TaskConfig,
 )
-from lgp_binpick.pipeline_optimise import (
+from lgp_binpick.loop.pipeline import Pipeline
+from lgp_binpick.motion.checkers import planning_checker
+from lgp_binpick.motion.linear import LinearRoundPlanner, min_jerk_segment
+from lgp_binpick.motion.optimising_planner import (
     OptimiseStageConfig,
     OptimisingRoundPlanner,
     is_straight,
@@ -122,16 +125,14 @@ def test_bad_configuration_is_refused():
     with pytest.raises(InvalidInputError, match="max_ratio"):
         OptimiseStageConfig(max_ratio=0.0)
     with pytest.raises(UnknownNameError, match="optimised"):
-        PipelineConfig(planner="optimized-typo")
+        PipelineConfig(motion=MotionConfig(planner="optimized-typo"))
 
 
 def test_pipeline_with_the_optimised_planner_runs_an_episode():
     p = load_sized_problem("centred", 1, n_objects=3)
     pipe = Pipeline(
         p,
-        PipelineConfig(
-            grasps="oracle", policy="distance", executor="kinematic", planner="optimised", max_rounds=3
-        ),
+        PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="distance"), motion=MotionConfig(planner="optimised"), execution=ExecutionConfig(executor="kinematic"), max_rounds=3),
         seed=1,
     )
     assert isinstance(pipe.planner.__self__, OptimisingRoundPlanner)

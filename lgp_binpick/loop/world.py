@@ -1,0 +1,190 @@
+"""The worlds the loop executes its rounds in: the :class:`World` protocol and its two kinds.
+
+:class:`KinematicWorld` (no physics: a planned grasp of a present object counts as a pick, for fast
+task-level studies) and :class:`MujocoWorld` (:mod:`lgp_binpick.sim`: settles the bin, executes round plans,
+reports fates; success is what the simulator saw, lifted and released in the arm's drop zone).
+:func:`make_world` builds one by name; :func:`final_states` reads what became of each object at the end.
+MuJoCo is imported lazily, inside :class:`MujocoWorld`, so that the kinematic world runs without it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from lgp_binpick.errors import UnknownNameError
+from lgp_binpick.loop.records import Collision, ExecutionOutcome
+from lgp_binpick.problem import Problem
+from lgp_binpick.types import RoundPlan
+
+log = logging.getLogger(__name__)
+
+class World(Protocol):
+    """Where rounds are executed: the simulator, or the kinematic stand-in."""
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        """Poses (4, 4) of the objects still in the bin, by object id."""
+
+    def depth_image(self) -> Any:
+        """The cell camera's :class:`~lgp_binpick.camera.DepthImage`."""
+
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may
+        return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Every object's place now, by object id: ``in_bin``, ``in_zone`` (resting in a drop zone) or
+        ``elsewhere``, and its position (3,) [m] (None where the world does not know it)."""
+
+
+class KinematicWorld:
+    """No physics: a planned grasp of an object still in the bin delivers it; nothing else moves.
+
+    Plans were collision-checked against the arms, table and bin by the planner, so the world reports no
+    collisions. Use it for fast task-level studies; success rates from it are upper bounds, not results.
+    """
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self._poses = {o.id: np.array(o.T_world_object) for o in problem.objects}
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        return dict(self._poses)
+
+    def depth_image(self):
+        return None
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Objects still in the bin at their poses; the delivered ones in a zone at no known position."""
+        return {o.id: ("in_bin", self._poses[o.id][:3, 3].copy()) if o.id in self._poses else ("in_zone", None)
+                for o in self.problem.objects}
+
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Deliver the planned grasps' objects; ``revise`` is not called (nothing moves that a second look
+        could see)."""
+        succ, picked = {}, []
+        for k in plan.arms:
+            oid = plan.action.grasps[k].object_id
+            ok = oid is not None and oid in self._poses
+            succ[k] = ok
+            if ok:
+                picked.append(oid)
+                del self._poses[oid]
+        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ))
+
+
+def _sim_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("lgp_binpick.sim") is not None and importlib.util.find_spec("lgp_binpick.sim.executor") is not None
+
+
+def make_world(problem: Problem, executor: str = "auto", seed: int = 0) -> tuple[World, str]:
+    """The execution world for ``problem`` and its name (``auto``: MuJoCo when available)."""
+    if executor == "auto":
+        executor = "mujoco" if _sim_available() else "kinematic"
+    if executor == "kinematic":
+        return KinematicWorld(problem), "kinematic"
+    if not _sim_available():
+        raise UnknownNameError("executor", "mujoco (lgp_binpick.sim is not installed)", ["kinematic"])
+    return MujocoWorld(problem, seed=seed), "mujoco"
+
+
+def final_states(world: World, ids: Sequence[int], picked: set[int]) -> tuple[dict[int, str], dict[int, tuple[float, float, float] | None]]:
+    """Each object's (``ids``) :data:`FINAL_STATES` entry and its position rounded to a millimetre [m].
+
+    ``picked`` are the objects whose pick the world confirmed; an object in a zone that was not picked was
+    ``carried`` there. A world without :meth:`World.object_fates` tells only which objects are in the bin:
+    the others are then ``picked`` or, not knowing where they are, ``elsewhere``.
+    """
+    if hasattr(world, "object_fates"):
+        fates = world.object_fates()
+    else:
+        poses = world.object_poses()
+        fates = {i: ("in_bin", poses[i][:3, 3]) if i in poses else ("elsewhere", None) for i in ids}
+    states, positions = {}, {}
+    for i, (where, p) in sorted(fates.items()):
+        if i in picked:
+            states[i] = "picked"
+        else:
+            states[i] = {"in_zone": "carried", "in_bin": "in_bin"}.get(where, "elsewhere")
+        positions[i] = None if p is None else tuple(round(float(v), 3) for v in p)
+    return states, positions
+
+
+class MujocoWorld:
+    """MuJoCo execution of round plans on ``problem``'s cell.
+
+    The objects are dropped into the bin and settled first (their settled poses are the initial state).
+
+    Args:
+        problem: the bin.
+        seed: unused by the (deterministic) simulator; kept for a uniform interface.
+        frames: record RGB frames of the rounds (for pictures and videos) into ``recorded``.
+        settle: drop and settle the objects first.
+        frame_every: seconds between recorded frames (None: key frames at segment ends) [s].
+        frame_rounds: record only the first this many rounds (None: all).
+    """
+
+    def __init__(self, problem: Problem, seed: int = 0, frames: bool = False, settle: bool = True,
+                 frame_every: float | None = None, frame_rounds: int | None = None):
+        from lgp_binpick.sim.executor import Executor, ExecutorConfig, ObjectFate
+        from lgp_binpick.sim.settle import settle as settle_fn
+
+        self._IN_BIN = ObjectFate.IN_BIN
+        self.initial = problem
+        if settle:
+            res = settle_fn(problem)
+            self.settle_result = res
+            problem = res.problem
+        self.problem = problem
+        self.executor = Executor.from_problem(problem, ExecutorConfig(frame_every=frame_every))
+        self.frames = frames
+        self.frame_rounds = frame_rounds
+        self.recorded: list[tuple[float, np.ndarray]] = []
+        self.rounds_run = 0
+        self.last_result = None
+
+    def object_poses(self) -> dict[int, np.ndarray]:
+        fates, poses = self.executor.object_fates()
+        return {i: poses[i] for i, f in fates.items() if f is self._IN_BIN}
+
+    def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
+        """Every object's place now (``in_bin``, ``in_zone``, ``elsewhere``; held objects are elsewhere) and
+        its position [m], as the simulator sees it."""
+        from lgp_binpick.sim.executor import ObjectFate
+
+        fates, poses = self.executor.object_fates()
+        name = {ObjectFate.IN_BIN: "in_bin", ObjectFate.PICKED: "in_zone", ObjectFate.ELSEWHERE: "elsewhere"}
+        return {i: (name[f], poses[i][:3, 3].copy()) for i, f in fates.items()}
+
+    def counts(self) -> dict[str, int]:
+        c = self.executor.counts(self.executor.object_fates()[0])
+        return {"in_bin": c.in_bin, "picked": c.picked, "elsewhere": c.elsewhere, "total": c.total}
+
+    def depth_image(self):
+        from lgp_binpick.sim.camera import depth_image
+
+        return depth_image(self.executor.scene)
+
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+        """Execute ``plan``; ``revise`` may replace the rest of the round before any segment
+        (:meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
+        frames = self.frames and (self.frame_rounds is None or self.rounds_run < self.frame_rounds)
+        res = self.executor.execute(plan, frames=frames, revise=revise)
+        self.rounds_run += 1
+        self.last_result = res
+        self.recorded.extend(res.frames)
+        succ = {a.arm: bool(a.success) for a in res.arms}
+        picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
+        cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
+        return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time),
+                                lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"],
+                                lost_phase={a.arm: a.lost_phase for a in res.arms},
+                                aimed_at={a.arm: a.aimed_at for a in res.arms},
+                                closed_on={a.arm: a.closed_on for a in res.arms},
+                                touched_open={a.arm: a.touched_open for a in res.arms},
+                                failure={a.arm: a.failure for a in res.arms})
