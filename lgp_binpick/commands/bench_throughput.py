@@ -5,7 +5,7 @@ Runs the same bins (``--seeds``, policy seeds ``seed * 1000`` as ``clear``) with
 writes ``DIR/throughput.json``::
 
     {"runs": [{"planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s",
-      "critical_planning_s", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median",
+      "critical_planning_s", "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median",
       "ratio_to_bound_median", "phase_s_median": {phase: s}, "nlp_ms_median", "nlp_success_rate",
       "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported"}, ...]}
 
@@ -15,10 +15,17 @@ Definitions:
 
 * ``picks``: objects MuJoCo confirms resting in a drop zone; ``rounds``: rounds in which an arm moved;
 * ``exec_s``: simulated execution time [s] (the executor's records: the plan's segments plus its 0.6 s settle
-  before it judges the release, ``ExecutorConfig.settle_time``);
-* ``critical_planning_s``: perception, task and motion planning of every round [s] (wall-clock; nothing is
-  overlapped with execution, so all of it is on the critical path; torch's first detection is made before
-  the timed runs);
+  before it judges the release, ``ExecutorConfig.settle_time``; and each episode's final return home of the
+  parked arms, ``EpisodeRecord.home_s``);
+* every planner runs in the same loop: the next round's depth image taken during this round's execution as
+  soon as the arms have left the camera's view, and its planning overlapped with the rest of the execution
+  (``perception.early_image``, ``execution.overlap``; ``--no-overlap``: the image after the round, nothing
+  hidden);
+* ``critical_planning_s``: the perception, task and motion planning on the critical path [s] (wall-clock,
+  ``RoundRecord.critical_ms``: what did not fit in the execution time left after the image's instant; the
+  first round's all of it; torch's first detection is made before the timed runs); ``hidden_planning_s``:
+  the rest (``hidden_ms``); ``critical_cycle_ms_median``: per round, the task and motion planning on the
+  critical path (the hidden time counted against perception first) [ms], median;
 * ``picks_per_hour``: ``picks`` over ``exec_s + critical_planning_s``; ``picks_per_hour_exec`` over
   ``exec_s`` alone;
 * ``round_s``: an executed plan's duration (segments with holds, no settle) [s]; ``bound_s``: per arm, the
@@ -51,7 +58,7 @@ DEFAULT_PLANNERS = ("round", "sampling")
 
 #: the keys of a run, in order (other tools read them)
 RUN_KEYS = ("planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s", "critical_planning_s",
-            "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median", "ratio_to_bound_median",
+            "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median", "ratio_to_bound_median",
             "phase_s_median", "nlp_ms_median", "nlp_success_rate", "fallbacks", "grasp_success_rate", "dropped",
             "collisions", "collisions_unreported")
 
@@ -69,6 +76,8 @@ def register(subparsers) -> None:
     p.add_argument("--policy", default="kinematic", help="task policy (default: %(default)s)")
     p.add_argument("--timeline-rounds", type=int, default=4, help="rounds shown in the timeline (default: %(default)s)")
     p.add_argument("--max-rounds", type=int, default=40, help="round limit per bin (default: %(default)s)")
+    p.add_argument("--no-overlap", dest="overlap", action="store_false",
+                   help="take each depth image after its round and hide no planning")
     p.add_argument("--out", required=True, metavar="DIR", help="folder of throughput.json and throughput.png")
     p.set_defaults(func=run)
 
@@ -102,8 +111,10 @@ def _median(xs) -> float | None:
 
 
 def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kinematic", progress: bool = True,
-                max_rounds: int = 40) -> tuple[dict, list]:
-    """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin."""
+                max_rounds: int = 40, overlap: bool = True) -> tuple[dict, list]:
+    """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin;
+    ``overlap``: the next round's image taken early and its planning overlapped with execution
+    (``perception.early_image``, ``execution.overlap``)."""
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.loop.config import (
         ExecutionConfig,
@@ -117,7 +128,8 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     from lgp_binpick.problem_sizes import load_sized_problem
 
     picks = rounds = objects = attempts = successes = dropped = collisions = 0
-    exec_s = plan_s = 0.0
+    exec_s = plan_s = hidden_s = 0.0
+    cycle_critical: list[float] = []
     round_s, bound_s, ratios, nlp_ms = [], [], [], []
     nlp_ok = nlp_runs = 0
     phases: dict[str, list[float]] = {}
@@ -125,7 +137,10 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     first_plans: list = []
     for seed in seeds:
         prob = load_sized_problem(problem, seed, cell, None, None)
-        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner), execution=ExecutionConfig(executor="mujoco"), max_rounds=max_rounds), episode_seed(seed, 0))
+        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector", early_image=overlap),
+                                             task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner),
+                                             execution=ExecutionConfig(executor="mujoco", overlap=overlap),
+                                             max_rounds=max_rounds), episode_seed(seed, 0))
         rec = pipe.run()
         if not first_plans:
             first_plans = list(pipe.plans)
@@ -133,7 +148,12 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         picks += rec.picked
         rounds += rec.rounds
         for r in rec.rounds_detail:
-            plan_s += (r.perception_ms + r.cycle_ms) / 1e3
+            plan_s += r.critical_ms / 1e3
+            hidden_s += r.hidden_ms / 1e3
+            # task and motion planning on the critical path: what the hidden part leaves after perception
+            cycle_critical.append(max(0.0, r.cycle_ms - max(0.0, r.hidden_ms - r.perception_ms)))
+        exec_s += rec.home_s  # the parked arms' return home at the end of the episode
+        collisions += len(rec.home_collisions)
         for r in rec.moved:
             exec_s += r.exec_s
             collisions += len(r.collisions)
@@ -165,6 +185,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     out = {
         "planner": planner, "cell": cell, "problem": problem, "seeds": list(seeds), "objects": objects,
         "picks": picks, "rounds": rounds, "exec_s": round(exec_s, 3), "critical_planning_s": round(plan_s, 3),
+        "hidden_planning_s": round(hidden_s, 3), "critical_cycle_ms_median": _median(cycle_critical),
         "picks_per_hour": round(picks / total * 3600, 1) if total > 0 else 0.0,
         "picks_per_hour_exec": round(picks / exec_s * 3600, 1) if exec_s > 0 else 0.0,
         "round_s_median": _median(round_s), "bound_s_median": _median(bound_s),
@@ -230,7 +251,7 @@ def _warm_up(cell: str, problem: str, seed: int) -> None:
 
 
 def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_PLANNERS, policy: str = "kinematic",
-                     timeline_rounds: int = 4, progress: bool = True, max_rounds: int = 40) -> dict:
+                     timeline_rounds: int = 4, progress: bool = True, max_rounds: int = 40, overlap: bool = True) -> dict:
     """Run the benchmark, write ``throughput.json`` and ``throughput.png`` into ``out_dir``; return the JSON dict.
 
     Raises:
@@ -255,7 +276,7 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
     _warm_up(cell, problem, seeds[0])
     runs, plans = [], []
     for p in planners:
-        r, first = run_planner(p, cell, problem, seeds, policy, progress, max_rounds)
+        r, first = run_planner(p, cell, problem, seeds, policy, progress, max_rounds, overlap)
         runs.append(r)
         plans.append((p, first))
     data = {"runs": runs}
@@ -266,5 +287,5 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
 
 def run(args) -> int:
     print_json(bench_throughput(args.cell, args.problem, args.seeds, args.out, args.planners, args.policy,
-                                args.timeline_rounds, max_rounds=args.max_rounds))
+                                args.timeline_rounds, max_rounds=args.max_rounds, overlap=args.overlap))
     return 0

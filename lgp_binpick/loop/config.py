@@ -133,6 +133,12 @@ class PerceptionConfig:
             the round is chosen again, with the grasps on one region counted as one object: objects the
             network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
+        early_image: the next round's depth image is taken during this round's execution, at the first segment
+            boundary after the lift at which no robot geom is in the camera's view (the arms over their drop
+            zones, before the place: measured, docs/loop.md), instead of after the round; needs the MuJoCo world
+            (the kinematic world has no image, and nothing in it moves after the lift). The objects in the bin
+            are at rest there (the arms have left it); what the settle after the release changes is in the
+            drop zones, outside the view. Lets ``execution.overlap`` hide the planning.
     """
 
     grasps: str = "detector"
@@ -148,6 +154,7 @@ class PerceptionConfig:
     segment_objects: bool = False
     segment_fallback: bool = False
     second_look: SecondLookConfig = SecondLookConfig()
+    early_image: bool = False
 
     def __post_init__(self):
         if self.grasps not in GRASP_SOURCES:
@@ -236,6 +243,9 @@ class MotionConfig:
     """The motion planner, its budget, its safety margins and its model of the carried objects.
 
     Attributes:
+        park: with ``planner="round"``, each optimised round ends at the arms' park poses (their drop
+            configurations, out of the camera's view) instead of home, and the next round starts there
+            (:attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.park`); the other planners return home.
         planner: motion planner, one of :data:`PLANNERS`: ``sampling`` (straight segments, OMPL BIT* for
             those that collide), ``linear`` (straight segments only), ``optimised`` (``sampling``, then every
             sampled segment optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and
@@ -279,6 +289,7 @@ class MotionConfig:
     """
 
     planner: str = "sampling"
+    park: bool = True
     sampling_checks: int = 15_000
     sampling_time_limit: float = 5.0
     sampling_resolution: float | None = None
@@ -310,9 +321,16 @@ class ExecutionConfig:
             ``kinematic`` (no physics: a planned grasp of a present object counts as a pick; for fast
             task-level studies only, and always recorded as such) or ``auto`` (MuJoCo when
             :mod:`lgp_binpick.sim` is installed).
+        overlap: the next round's perception, task and motion planning run while this round executes, from
+            the depth image taken during it (``perception.early_image``, required) and the arms' planned end
+            states: the record's ``hidden_ms`` is the part of that planning that fits in the execution time
+            left after the image's instant (:attr:`~lgp_binpick.loop.records.RoundRecord.critical_ms` the
+            rest). It changes no decision (the image's instant and the planned states do not depend on it):
+            the same seed gives the same record's fingerprint with or without it.
     """
 
     executor: str = "auto"
+    overlap: bool = False
 
     def __post_init__(self):
         if self.executor not in EXECUTORS:
@@ -352,6 +370,9 @@ class PipelineConfig:
         for name in ("max_rounds", "max_idle_rounds"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.execution.overlap and not self.perception.early_image:
+            raise InvalidInputError("execution.overlap needs perception.early_image: the next round can only be planned "
+                                    "during this one from an image taken during it")
 
     def to_dict(self) -> dict[str, Any]:
         """The config as nested dicts of plain values (tuples as lists): JSON-ready, and read back by

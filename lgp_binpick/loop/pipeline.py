@@ -38,10 +38,10 @@ import numpy as np
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.loop.config import PipelineConfig
-from lgp_binpick.loop.records import EpisodeRecord, RoundRecord
+from lgp_binpick.loop.records import Collision, EpisodeRecord, RoundRecord
 from lgp_binpick.loop.world import KinematicWorld, World, final_states, make_world
 from lgp_binpick.motion.checkers import planning_checker
-from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult
+from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult, min_jerk_segment
 from lgp_binpick.perception.oracle import oracle_grasps, raised_grasps, visible
 from lgp_binpick.problem import Problem
 from lgp_binpick.task import (
@@ -122,6 +122,10 @@ class Pipeline:
         #: the planned configuration (nq,) [rad] of all arms now: where the last round of each arm ended (its
         #: park pose, or home); the next round starts there
         self.arm_state = self.workcell.q_home.copy()
+        # the next round's depth image, taken during this round's execution (``perception.early_image``), and
+        # the execution time left after its instant [s] (what ``execution.overlap`` may hide planning in)
+        self._next_image = None
+        self._hidden_budget_s = 0.0
         self._pushed: set[tuple[int, int]] = set()  # wall-push starts tried (1 cm cells)
         self._n_pushes = 0  # wall pushes executed
         self._warm_up()
@@ -190,7 +194,7 @@ class Pipeline:
                                                width_from_image=self.config.perception.width_from_image,
                                                narrow_margins=self.config.perception.narrow_openings,
                                                threads=self.config.perception.threads, dtype=self.config.perception.dtype)
-            image = self.world.depth_image()
+            image = self._take_image()
             gs = self._detector(image)
             self._image = image
             gs = self._discount_off_floor(gs)
@@ -291,7 +295,7 @@ class Pipeline:
         if self._image is None:
             if not hasattr(self.world, "depth_image") or isinstance(self.world, KinematicWorld):
                 return None
-            self._image = self.world.depth_image()
+            self._image = self._take_image()
         if self._points is None:
             from lgp_binpick.perception.postprocess import surface_points
 
@@ -565,11 +569,35 @@ class Pipeline:
         return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=tuple(out.collisions),
                            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
 
+    def _take_image(self):
+        """This round's depth image: the one taken during the round before (``perception.early_image``), or
+        the world's now."""
+        image, self._next_image = self._next_image, None
+        return self.world.depth_image() if image is None else image
+
+    def _early_capture(self, plan: RoundPlan, revise, capture: dict):
+        """The ``revise`` callable of an execution that also takes the next round's depth image at the first
+        segment boundary after the lift at which no arm is in the camera's view (``perception.early_image``),
+        noting the simulation's clock then (``capture``: ``image``, ``t`` [s])."""
+        after = 1 + max((i for i, s in enumerate(plan.segments) if "lift" in s.phase.split("+")),
+                        default=len(plan.segments) - 1)
+
+        def wrapped(i: int):
+            if "image" not in capture and i > after - 1 and not self.world.arms_in_view():
+                capture["image"], capture["t"] = self.world.depth_image(), self.world.sim_time
+            return None if revise is None else revise(i)
+
+        return wrapped
+
     def step(self, index: int) -> RoundRecord:
-        """One round; its record counts the OMPL queries the wall-clock cap stopped (``capped``)."""
+        """One round; its record counts the OMPL queries the wall-clock cap stopped (``capped``) and, with
+        ``execution.overlap``, the part of its planning hidden in the round before's execution (``hidden_ms``)."""
         n_capped = self._linear.capped
+        budget, self._hidden_budget_s = self._hidden_budget_s, 0.0
+        overlapped = self.config.execution.overlap and self._next_image is not None
         r = self._step(index)
-        return replace(r, capped=self._linear.capped - n_capped)
+        hidden = min(r.perception_ms + r.cycle_ms, budget * 1e3) if overlapped else 0.0
+        return replace(r, capped=self._linear.capped - n_capped, hidden_ms=hidden)
 
     def _step(self, index: int) -> RoundRecord:
         t0 = time.perf_counter()
@@ -610,7 +638,14 @@ class Pipeline:
         plan: RoundPlan = sel.outcome.plan
         look: dict = {}
         revise = self.second_look(plan, space, look)
+        capture: dict = {}
+        if self.config.perception.early_image and hasattr(self.world, "arms_in_view"):
+            t_start = self.world.sim_time
+            revise = self._early_capture(plan, revise, capture)
         out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)
+        if "image" in capture:
+            self._next_image = capture["image"]
+            self._hidden_budget_s = max(0.0, out.duration - (capture["t"] - t_start))
         plan = look.get("plan", plan)  # as executed (the second look may have re-planned its rest)
         self.arm_state = self.arm_state.copy()
         self.arm_state[self.workcell.arm_indices(plan.arms)] = plan.segments[-1].trajectory.q[-1]
@@ -639,6 +674,27 @@ class Pipeline:
             collisions=tuple(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
             delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
             revise_ms=look.get("revise_ms", 0.0), **common)
+
+    def return_home(self) -> tuple[float, tuple[Collision, ...]]:
+        """The arms not at home (parked, ``motion.park``) go home together: one straight min-jerk motion at the
+        full joint limits (the parked arms carry nothing), checked on the exact meshes and executed by the world (the kinematic world only
+        times it). Returns its duration [s] and the contacts the world saw (none if every arm is home)."""
+        w = self.workcell
+        arms = tuple(k for k in range(w.n_arms)
+                     if not np.array_equal(self.arm_state[w.arm_indices((k,))], w.arm(k).home))
+        if not arms:
+            return 0.0, ()
+        idx = w.arm_indices(arms)
+        vmax, amax = w.velocity_limit[idx], w.acceleration_limit[idx]
+        a, b = self.arm_state[idx], w.q_home[idx]
+        traj = min_jerk_segment(a, b, vmax, amax, arms=arms)
+        if not self.checker.motion_valid(w.compose(a, arms, self.arm_state), w.q_home, self._linear.resolution):
+            log.warning("the straight return home of arms %s collides on the exact meshes; executed anyway", arms)
+        self.arm_state = w.q_home.copy()
+        self._linear.state = self.arm_state
+        if hasattr(self.world, "move"):
+            return self.world.move(traj)
+        return float(traj.duration), ()
 
     def left_reasons(self) -> dict[int, str]:
         """Why each object still in the bin was not picked, judged on the oracle's analytic grasps at its
@@ -695,6 +751,7 @@ class Pipeline:
             rec.stop_reason = "bin_empty"
         if not self.world.object_poses():
             rec.stop_reason = "bin_empty"
+        rec.home_s, rec.home_collisions = self.return_home()
         rec.left = self.left_reasons()
         rec.final, rec.final_positions = final_states(self.world, [o.id for o in self.problem.objects],
                                                       {i for r in rec.rounds_detail for i in r.picked})

@@ -120,6 +120,9 @@ class RoundRecord:
             image's detection is in ``perception_ms``).
         segment_grasps: principal-axis grasps added because the detector's gave nothing to execute
             (``PipelineConfig.perception.segment_fallback``; 0: none were needed or proposed).
+        hidden_ms: the part of this round's perception, task and motion planning that ran while the round
+            before executed (``PipelineConfig.execution.overlap``): at most the execution time left after the
+            instant its depth image was taken [ms] (0 without overlap); :attr:`critical_ms` the rest.
         capped: OMPL queries of the round stopped by the wall-clock cap instead of their budget
             (``PipelineConfig.motion.sampling_time_limit``; 0 normally): a round with some may not reproduce.
     """
@@ -160,11 +163,18 @@ class RoundRecord:
     revise_ms: float = 0.0
     segment_grasps: int = 0
     capped: int = 0
+    hidden_ms: float = 0.0
 
     @property
     def cycle_ms(self) -> float:
         """Task and motion planning of the round [ms], the second look's re-planning included."""
         return self.task_ms + self.motion_ms + self.revise_ms
+
+    @property
+    def critical_ms(self) -> float:
+        """The round's perception, task and motion planning on the critical path [ms]: all of it less the
+        :attr:`hidden_ms` that ran during the round before."""
+        return max(0.0, self.perception_ms + self.cycle_ms - self.hidden_ms)
 
     def to_json(self) -> str:
         """The round as JSON text, every field (timings included); :meth:`from_json` reads it back to an equal
@@ -235,6 +245,9 @@ class EpisodeRecord:
         wall_s: wall-clock time of the episode [s] (a timing, outside the fingerprint).
         left: why each object left in the bin was not picked (:meth:`Pipeline.left_reasons`).
         final: per object id, its state at the end (one of :data:`FINAL_STATES`).
+        home_s: simulated time of the arms' return home at the end of the episode [s] (from their park poses,
+            ``PipelineConfig.motion.park``; 0 when every arm ended at home).
+        home_collisions: the contacts the world saw in that return (:class:`Collision`).
         final_positions: per object id, its position at the end, rounded to a millimetre [m] (None where the
             world does not tell, e.g. the kinematic world's delivered objects).
     """
@@ -253,6 +266,8 @@ class EpisodeRecord:
     left: dict = field(default_factory=dict)
     final: dict[int, str] = field(default_factory=dict)
     final_positions: dict[int, tuple[float, float, float] | None] = field(default_factory=dict)
+    home_s: float = 0.0
+    home_collisions: tuple = ()
 
     @property
     def executed(self) -> list[RoundRecord]:
@@ -351,6 +366,7 @@ class EpisodeRecord:
         if unknown:
             raise InvalidInputError(f"unknown fields {unknown} of an EpisodeRecord; the fields: {', '.join(names)}")
         data["rounds_detail"] = [RoundRecord._from_data(r) for r in data.get("rounds_detail", [])]
+        data["home_collisions"] = tuple(Collision(**c) for c in data.get("home_collisions", ()))
         for key in ("left", "final", "final_positions"):
             data[key] = {int(k): _as_tuples(v) for k, v in data.get(key, {}).items()}
         return cls(**data)
@@ -362,7 +378,8 @@ class EpisodeRecord:
             d = asdict(r)
             d["cycle_ms"] = r.cycle_ms
             if not timings:
-                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms", "cycle_cpu_ms", "revise_ms"):
+                for k in ("task_ms", "ik_ms", "motion_ms", "motion_stages_ms", "perception_ms", "cycle_ms", "cycle_cpu_ms", "revise_ms",
+                          "hidden_ms"):
                     d.pop(k)
             rd.append(d)
         out = {
@@ -378,6 +395,7 @@ class EpisodeRecord:
             "grasps_source": self.grasps_source, "planner": self.planner,
             "executor": self.executor,
             "exec_s": [r.exec_s for r in self.moved],
+            "home_s": self.home_s, "home_collisions": [asdict(c) for c in self.home_collisions],
             "capped": sum(r.capped for r in self.rounds_detail),
             "rounds_detail": rd,
         }

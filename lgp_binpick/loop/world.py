@@ -170,6 +170,29 @@ class MujocoWorld:
 
         return depth_image(self.executor.scene)
 
+    def arms_in_view(self) -> bool:
+        """Whether the overhead camera sees a robot geom now (a ray cast of its every pixel)."""
+        from lgp_binpick.sim.camera import RayCamera
+
+        sc = self.executor.scene
+        if getattr(self, "_robot_geom", None) is None:
+            self._camera = RayCamera(sc)
+            self._robot_geom = np.array([sc.geom_owner(g)[0] == "arm" for g in range(sc.model.ngeom)] + [False])
+        sc.forward()
+        geom = self._camera.cast().geom
+        return bool(self._robot_geom[geom].any())  # a miss (-1) indexes the trailing False
+
+    @property
+    def sim_time(self) -> float:
+        """The simulation's clock [s]."""
+        return float(self.executor.scene.data.time)
+
+    def move(self, trajectory) -> tuple[float, tuple[Collision, ...]]:
+        """Track ``trajectory`` (no gripper change, no pick): its simulated duration [s] and the contacts the
+        simulator saw."""
+        res = self.executor.track(trajectory)
+        return float(res.sim_time), tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
+
     def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
         """Execute ``plan``; ``revise`` may replace the rest of the round before any segment
         (:meth:`~lgp_binpick.sim.executor.Executor.execute`)."""

@@ -98,11 +98,12 @@ class RoundStageConfig:
 
 def round_stage_config(config) -> RoundStageConfig:
     """The stage settings of a :class:`~lgp_binpick.loop.config.PipelineConfig`: its ``motion.carry_speed`` (if set) is
-    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer)."""
+    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer); its ``motion.park``
+    the stage's ``park``."""
     opt = RoundOptimizerConfig()
     if config.motion.carry_speed is not None:
         opt = replace(opt, carry_scale=float(config.motion.carry_speed))
-    return RoundStageConfig(optimizer=opt)
+    return RoundStageConfig(optimizer=opt, park=bool(config.motion.park))
 
 
 def round_waypoints(plan: RoundPlan, park: bool = False) -> RoundWaypoints:

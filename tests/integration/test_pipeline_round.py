@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
 from lgp_binpick.loop.pipeline import Pipeline
 from lgp_binpick.motion.checkers import planning_checker
@@ -44,7 +45,10 @@ def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed)
     chk = planning_checker(pipe.workcell, pipe.config.motion.arm_margin, pipe.config.motion.wall_margin)
     w = pipe.workcell
     n_opt = 0
+    state = w.q_home.copy()  # every arm where its last round ended (the idle arms stand there)
     for r, plan in zip(rec.executed, pipe.plans, strict=True):
+        q_rest = state.copy()
+        state[w.arm_indices(plan.arms)] = plan.segments[-1].trajectory.q[-1]
         opt, reasons = _flags(r.motion_stages_ms)
         assert (opt == 1.0 and not reasons) or (opt == 0.0 and len(reasons) == 1), r.motion_stages_ms
         if opt != 1.0:
@@ -66,7 +70,7 @@ def test_optimised_rounds_are_collision_free_on_an_independent_dense_check(seed)
                 continue
             ts = np.append(np.arange(0.0, s.trajectory.duration, 0.005), s.trajectory.duration)
             for q in s.trajectory.sample(ts)[0]:
-                assert chk.is_valid(w.compose(q, plan.arms)), (r.index, s.phase)
+                assert chk.is_valid(w.compose(q, plan.arms, q_rest)), (r.index, s.phase)
         w.open_grippers()
     assert n_opt >= 1
 
@@ -114,3 +118,75 @@ def test_the_same_seed_gives_the_same_record():
     assert [p.duration for p in pa.plans] == [p.duration for p in pb.plans]
     for x, y in zip(pa.plans, pb.plans, strict=True):
         assert all(np.array_equal(s.trajectory.q, t.trajectory.q) for s, t in zip(x.segments, y.segments, strict=True))
+
+
+def test_rounds_start_where_the_last_ended_and_the_episode_ends_at_home():
+    """Each round's arms start where their last round ended (the optimised ones at their park poses, the
+    drop configurations); the episode's end brings every arm home and records that return."""
+    pipe = _pipe(0, max_rounds=4)
+    rec = pipe.run()
+    w = pipe.workcell
+    state = w.q_home.copy()
+    parked = 0
+    for r, plan in zip(rec.executed, pipe.plans, strict=True):
+        idx = w.arm_indices(plan.arms)
+        assert np.allclose(plan.segments[0].trajectory.q[0], state[idx], atol=1e-9)
+        state[idx] = plan.segments[-1].trajectory.q[-1]
+        seg = {s.phase: s.trajectory for s in plan.segments}
+        if r.motion_stages_ms.get("round_optimised") == 1.0:
+            assert np.allclose(seg["retreat"].q[-1], seg["transfer"].q[-1], atol=1e-6)  # parked over the drop zone
+            parked += 1
+    assert parked >= 1
+    assert (rec.home_s > 0.0) == (not np.array_equal(state, w.q_home))  # a return only from a park pose
+    assert np.array_equal(pipe.arm_state, w.q_home)
+
+
+def test_park_poses_and_home_are_out_of_the_cameras_view_and_the_grasp_is_not():
+    """MuJoCo's ray-cast depth camera sees no robot geom with the arms at home or parked over their drop
+    zones (the instant ``early_image`` takes the next image), and sees the arm at a grasp in the bin."""
+    from lgp_binpick.loop.world import MujocoWorld
+    from lgp_binpick.motion.round_planner import round_waypoints as rw
+    from lgp_binpick.sim.simple_plan import simple_pick_round
+    from lgp_binpick.types import Grasp
+
+    prob = load_sized_problem("centred", 0, "panda_dual", None, None)
+    world = MujocoWorld(prob, settle=False)
+    w = world.executor.scene
+    assert not world.arms_in_view()
+    from lgp_binpick.workcell import Workcell
+
+    wc = Workcell.load("panda_dual")
+    plan = simple_pick_round(wc, {0: Grasp([0.40, -0.08, 0.04], 0.3, 0.04), 1: Grasp([0.52, 0.08, 0.04], 0.0, 0.04)}).plan
+    wps = rw(plan, park=True)
+    q = wc.q_home.copy()
+    q[wc.arm_indices((0, 1))] = wps.end
+    w.set_arm_q(q)
+    assert not world.arms_in_view()
+    q[wc.arm_indices((0, 1))] = wps.grasp
+    w.set_arm_q(q)
+    assert world.arms_in_view()
+
+
+def test_overlap_changes_no_decision_and_hides_planning_in_the_execution():
+    """In MuJoCo with the detector and the next image taken during the round (``early_image``): with and
+    without overlap the same record fingerprint; with it, a round after an executed one hides its planning up
+    to the execution time left after that image, and the rest is on the critical path."""
+    prob = load_sized_problem("centred", 1, "panda_dual", None, None)
+    recs = {}
+    for overlap in (False, True):
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", early_image=True),
+                             motion=MotionConfig(planner="round"), execution=ExecutionConfig("mujoco", overlap=overlap),
+                             max_rounds=2)
+        recs[overlap] = Pipeline(prob, cfg, 1000).run()
+    assert recs[True].fingerprint() == recs[False].fingerprint()
+    off, on = recs[False].rounds_detail, recs[True].rounds_detail
+    assert all(r.hidden_ms == 0.0 and r.critical_ms == pytest.approx(r.perception_ms + r.cycle_ms) for r in off)
+    assert on[0].hidden_ms == 0.0  # nothing executed before the first round
+    assert on[0].status == "executed" and on[1].hidden_ms > 0.0
+    for r in on:
+        assert r.hidden_ms <= r.perception_ms + r.cycle_ms + 1e-9
+        assert r.critical_ms == pytest.approx(r.perception_ms + r.cycle_ms - r.hidden_ms, abs=1e-9)
+    # the hidden time fits in what was left of the round before after its image: at most its place, retreat, settle
+    assert on[1].hidden_ms <= 1e3 * on[0].exec_s
+    with pytest.raises(InvalidInputError, match="early_image"):
+        PipelineConfig(execution=ExecutionConfig("mujoco", overlap=True))

@@ -9,6 +9,7 @@ import pytest
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.retime import RetimeConfig, retime
 from lgp_binpick.motion.round_optimizer import (
+    COLLISION_PHASES,
     MOVING_PHASES,
     RoundOptimizer,
     RoundOptimizerConfig,
@@ -164,3 +165,63 @@ def test_config_from_lists_is_hashable_and_checked():
         RoundOptimizerConfig(phase_scales=(1, 0, 1, 1, 1))
     with pytest.raises(InvalidInputError, match="intervals"):
         RoundOptimizerConfig(intervals=(8, 0, 4, 8, 8))
+
+
+def test_collision_rows_hold_outside_casadi_and_on_the_exact_meshes(dual, opt):
+    """Two grasps 20 cm apart: the slots choose close sphere pairs (the rows are not vacuous); at the solution
+    every gated pair's distance, from Pinocchio's sphere centres, keeps its demanded margin at every collision
+    knot, and the phases with collision rows are collision-free on the exact meshes at 5 ms steps."""
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.spheres import fit_sphere_model
+
+    plan, _ = _round(dual, PAIRS[0])  # its straight segments are collision-free on the exact meshes
+    wps = round_waypoints(plan, park=True)
+    prog = opt.program(wps.arms)
+    x0, _ = opt.rest_to_rest_guess(wps)
+    knots0 = x0[:prog.knots * 14].reshape(prog.knots, 14)
+    p = np.zeros(prog.p.shape[0])
+    chosen = opt.select_slots(prog, p, wps.arms, knots0)
+    assert sum(len(v) for k, v in chosen.items() if k[0] == "arms") > 0
+    res = opt.optimize(wps)
+    assert res.success, res.violated
+    sm = fit_sphere_model(dual)
+    margins = opt.demanded_margins(wps.arms, knots0)
+    # the result's knots, sampled from its phases at the knot times (Pinocchio's sphere centres, not CasADi's)
+    knots = []
+    for tr, n in zip(res.trajectories, opt.config.intervals, strict=True):
+        knots += list(tr.sample(np.linspace(0.0, tr.duration, n + 1))[0][:-1])
+    knots.append(res.trajectories[-1].q[-1])
+    knots = np.array(knots)
+    C = np.array([sm.centers(dual, dual.compose(q, wps.arms)) for q in knots])
+    pairs = sm.arm_arm_pairs(0, 1, opt.config.gate)
+    pr = np.array(pairs)
+    rad = np.array([s.radius for s in sm.spheres])
+    D = np.linalg.norm(C[:, pr[:, 0]] - C[:, pr[:, 1]], axis=2) - rad[pr[:, 0]] - rad[pr[:, 1]]
+    ck = opt.collision_knots()
+    assert np.all(D[ck] >= margins["arms"][(0, 1)][ck] - 1e-4)
+    assert res.sphere_gap >= -1e-4
+    # the phases with collision rows are collision-free on the exact meshes at 5 ms steps
+    chk = planning_checker(dual)
+    for phase, tr in zip(MOVING_PHASES, res.trajectories, strict=True):
+        if phase not in COLLISION_PHASES:
+            continue
+        for q in tr.sample(np.append(np.arange(0.0, tr.duration, 0.005), tr.duration))[0]:
+            assert chk.is_valid(dual.compose(q, wps.arms)), phase
+
+
+def test_a_parked_round_ends_at_the_drop_and_starts_anywhere(dual, opt):
+    """With ``park`` the end waypoint is the drop configuration: the retreat does not move, the round is
+    shorter than the one returning home; a round starting from that park pose solves too (the start is a
+    parameter, the program the same)."""
+    plan, _ = _round(dual, PAIRS[0])
+    home, park = opt.optimize(round_waypoints(plan)), opt.optimize(round_waypoints(plan, park=True))
+    assert home.success and park.success
+    assert park.duration < home.duration - 0.2
+    retreat = park.trajectories[-1]
+    assert np.allclose(retreat.q, retreat.q[0], atol=1e-6)
+    w = round_waypoints(plan, park=True)
+    again = RoundWaypoints(w.arms, w.drop, w.pregrasp, w.grasp, w.lift, w.drop, w.drop)
+    prog = opt.program(w.arms)
+    res = opt.optimize(again)
+    assert res.success and opt.program(w.arms) is prog and res.timings_ms["build"] == 0.0
+    assert np.allclose(res.trajectories[0].q[0], w.drop, atol=1e-6)
