@@ -19,7 +19,7 @@ Definitions:
   parked arms, ``EpisodeRecord.home_s``);
 * every planner runs in the same loop: the next round's depth image taken during this round's execution as
   soon as the arms have left the camera's view, and its planning overlapped with the rest of the execution
-  (``perception.early_image``, ``execution.overlap``; ``--no-overlap``: the image after the round, nothing
+  (``execution.early_image``, ``execution.overlap``; ``--no-overlap``: the image after the round, nothing
   hidden);
 * ``critical_planning_s``: the perception, task and motion planning on the critical path [s] (wall-clock,
   ``RoundRecord.critical_ms``: what did not fit in the execution time left after the image's instant; the
@@ -114,7 +114,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
                 max_rounds: int = 40, overlap: bool = True) -> tuple[dict, list]:
     """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin;
     ``overlap``: the next round's image taken early and its planning overlapped with execution
-    (``perception.early_image``, ``execution.overlap``)."""
+    (``execution.early_image``, ``execution.overlap``)."""
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.loop.config import (
         ExecutionConfig,
@@ -137,9 +137,9 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     first_plans: list = []
     for seed in seeds:
         prob = load_sized_problem(problem, seed, cell, None, None)
-        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector", early_image=overlap),
+        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"),
                                              task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner),
-                                             execution=ExecutionConfig(executor="mujoco", overlap=overlap),
+                                             execution=ExecutionConfig(executor="mujoco", early_image=overlap, overlap=overlap),
                                              max_rounds=max_rounds), episode_seed(seed, 0))
         rec = pipe.run()
         if not first_plans:

@@ -133,12 +133,6 @@ class PerceptionConfig:
             the round is chosen again, with the grasps on one region counted as one object: objects the
             network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
-        early_image: the next round's depth image is taken during this round's execution, at the first segment
-            boundary after the lift at which no robot geom is in the camera's view (the arms over their drop
-            zones, before the place: measured, docs/loop.md), instead of after the round; needs the MuJoCo world
-            (the kinematic world has no image, and nothing in it moves after the lift). The objects in the bin
-            are at rest there (the arms have left it); what the settle after the release changes is in the
-            drop zones, outside the view. Lets ``execution.overlap`` hide the planning.
     """
 
     grasps: str = "detector"
@@ -154,7 +148,6 @@ class PerceptionConfig:
     segment_objects: bool = False
     segment_fallback: bool = False
     second_look: SecondLookConfig = SecondLookConfig()
-    early_image: bool = False
 
     def __post_init__(self):
         if self.grasps not in GRASP_SOURCES:
@@ -321,8 +314,14 @@ class ExecutionConfig:
             ``kinematic`` (no physics: a planned grasp of a present object counts as a pick; for fast
             task-level studies only, and always recorded as such) or ``auto`` (MuJoCo when
             :mod:`lgp_binpick.sim` is installed).
+        early_image: the next round's depth image is taken during this round's execution, at the first segment
+            boundary after the lift at which no robot geom is in the camera's view (the arms over their drop
+            zones, before the place: measured, docs/loop.md), instead of after the round; needs the MuJoCo world
+            (the kinematic world has no image, and nothing in it moves after the lift). The objects in the bin
+            are at rest there (the arms have left it); what the settle after the release changes is in the
+            drop zones, outside the view. Lets ``overlap`` hide the planning.
         overlap: the next round's perception, task and motion planning run while this round executes, from
-            the depth image taken during it (``perception.early_image``, required) and the arms' planned end
+            the depth image taken during it (``early_image``, required) and the arms' planned end
             states: the record's ``hidden_ms`` is the part of that planning that fits in the execution time
             left after the image's instant (:attr:`~lgp_binpick.loop.records.RoundRecord.critical_ms` the
             rest). It changes no decision (the image's instant and the planned states do not depend on it):
@@ -330,6 +329,7 @@ class ExecutionConfig:
     """
 
     executor: str = "auto"
+    early_image: bool = False
     overlap: bool = False
 
     def __post_init__(self):
@@ -370,8 +370,8 @@ class PipelineConfig:
         for name in ("max_rounds", "max_idle_rounds"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.execution.overlap and not self.perception.early_image:
-            raise InvalidInputError("execution.overlap needs perception.early_image: the next round can only be planned "
+        if self.execution.overlap and not self.execution.early_image:
+            raise InvalidInputError("execution.overlap needs execution.early_image: the next round can only be planned "
                                     "during this one from an image taken during it")
 
     def to_dict(self) -> dict[str, Any]:

@@ -122,7 +122,7 @@ class Pipeline:
         #: the planned configuration (nq,) [rad] of all arms now: where the last round of each arm ended (its
         #: park pose, or home); the next round starts there
         self.arm_state = self.workcell.q_home.copy()
-        # the next round's depth image, taken during this round's execution (``perception.early_image``), and
+        # the next round's depth image, taken during this round's execution (``execution.early_image``), and
         # the execution time left after its instant [s] (what ``execution.overlap`` may hide planning in)
         self._next_image = None
         self._hidden_budget_s = 0.0
@@ -570,14 +570,14 @@ class Pipeline:
                            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, **common)
 
     def _take_image(self):
-        """This round's depth image: the one taken during the round before (``perception.early_image``), or
+        """This round's depth image: the one taken during the round before (``execution.early_image``), or
         the world's now."""
         image, self._next_image = self._next_image, None
         return self.world.depth_image() if image is None else image
 
     def _early_capture(self, plan: RoundPlan, revise, capture: dict):
         """The ``revise`` callable of an execution that also takes the next round's depth image at the first
-        segment boundary after the lift at which no arm is in the camera's view (``perception.early_image``),
+        segment boundary after the lift at which no arm is in the camera's view (``execution.early_image``),
         noting the simulation's clock then (``capture``: ``image``, ``t`` [s])."""
         after = 1 + max((i for i, s in enumerate(plan.segments) if "lift" in s.phase.split("+")),
                         default=len(plan.segments) - 1)
@@ -639,7 +639,7 @@ class Pipeline:
         look: dict = {}
         revise = self.second_look(plan, space, look)
         capture: dict = {}
-        if self.config.perception.early_image and hasattr(self.world, "arms_in_view"):
+        if self.config.execution.early_image and hasattr(self.world, "arms_in_view"):
             t_start = self.world.sim_time
             revise = self._early_capture(plan, revise, capture)
         out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)

@@ -179,7 +179,7 @@ class RoundOptimizerConfig:
     sample_dt: float = 0.01
     collisions: bool = True
     arm_slots: int = 2
-    env_slots: int = 2
+    env_slots: int = 1
     margin_arms: float = 0.01
     margin_env: float = 0.0
     gate: float = 0.05
@@ -321,6 +321,8 @@ class RoundProgram:
     slots: list = field(default_factory=list)
     #: where the idle arms' sphere centres sit in ``p``
     obstacles: slice = field(default_factory=lambda: slice(0, 0))
+    #: where the active arms' base spheres (fixed in the world) sit in ``p``
+    fixed: slice = field(default_factory=lambda: slice(0, 0))
 
     def layout(self, dof: int, intervals: Sequence[int]) -> dict:
         nk = self.knots
@@ -422,17 +424,13 @@ class RoundOptimizer:
             return self._gating["spheres"]
         sm = fit_sphere_model(self.workcell)
         t0 = [sm.spheres[i] for i in sm.arm_spheres(0)]
-        rot, off = self._base_rotations(range(self.workcell.n_arms)), self._base_offsets(range(self.workcell.n_arms))
 
-        def placed(sp, k):  # a sphere of arm 0 as the program places it on arm k (the base's ones are in the world)
-            if sp.joint_id:
-                return sp.center
-            return rot[9 * k:9 * k + 9].reshape(3, 3) @ sp.center + off[3 * k:3 * k + 3]
-
+        # the spheres on the joints must agree (the base's, fixed in the world, are each arm's own: parameters)
         for k in range(1, self.workcell.n_arms):
             tk = [sm.spheres[i] for i in sm.arm_spheres(k)]
-            if len(tk) != len(t0) or any(a.link != b.link or abs(a.radius - b.radius) > 1e-4
-                                          or np.abs(placed(a, k) - b.center).max() > 1e-4 for a, b in zip(t0, tk, strict=True)):
+            if len(tk) != len(t0) or any(a.link != b.link or bool(a.joint_id) != bool(b.joint_id) or (a.joint_id and (
+                    abs(a.radius - b.radius) > 1e-4 or np.abs(a.center - b.center).max() > 1e-4))
+                    for a, b in zip(t0, tk, strict=True)):
                 raise InvalidInputError(f"arm {k} of {self.workcell.name} has other collision spheres than arm 0; the round "
                                         "optimiser places arm 0's on every arm")
         self._gating["spheres"] = sm
@@ -487,6 +485,9 @@ class RoundOptimizer:
         if idle:
             C = sm.centers(w, q_full)
             p[prog.obstacles] = np.concatenate([C[sm.arm_spheres(o)].reshape(-1) for o in idle])
+        if prog.fixed.stop > prog.fixed.start:
+            p[prog.fixed] = np.concatenate([sm.spheres[i].center for a in arms for i in sm.arm_spheres(a)
+                                            if not sm.spheres[i].joint_id])
         arm_arm, env = self.sphere_distances(arms, knots, q_full)
         margins = margins or self.demanded_margins(arms, knots, q_full)
 
@@ -584,7 +585,9 @@ class RoundOptimizer:
             ns = len(sm.arm_spheres(0))
             n_idle = self.workcell.n_arms - n
             obstacles = slice(n_base, n_base + 3 * ns * n_idle)
-            off = obstacles.stop
+            fixed = [t for t, i in enumerate(sm.arm_spheres(0)) if not sm.spheres[i].joint_id]
+            fixed_at = slice(obstacles.stop, obstacles.stop + 3 * len(fixed) * n)
+            off = fixed_at.stop
             from lgp_binpick.motion.spheres import arm_slot_size, env_slot_size
 
             for kk in self.collision_knots():
@@ -662,10 +665,16 @@ class RoundOptimizer:
             centres = [sm.spheres[i].center for i in idx0]
             cen: dict = {}
 
-            def centres_of(kk: int, j: int):  # 3 x ns, arm 0's spheres placed on the j-th active arm
+            def centres_of(kk: int, j: int):  # 3 x ns: arm 0's spheres placed on the j-th active arm
                 if (kk, j) not in cen:
                     c0 = cs.horzcat(*kin.points(Q[7 * j:7 * j + 7, kk], 0, joints, centres))
-                    cen[(kk, j)] = cs.mtimes(rot[j], c0) + cs.repmat(shift[j], 1, ns)
+                    c = cs.mtimes(rot[j], c0) + cs.repmat(shift[j], 1, ns)
+                    # the base's spheres (fixed in the world) at the arm's own centres, parameters
+                    cols = [c[:, t] for t in range(ns)]
+                    for m, t in enumerate(fixed):
+                        s0 = fixed_at.start + 3 * (len(fixed) * j + m)
+                        cols[t] = P[s0:s0 + 3]
+                    cen[(kk, j)] = cs.horzcat(*cols)
                 return cen[(kk, j)]
 
             obst = [cs.reshape(P[obstacles.start + 3 * ns * o: obstacles.start + 3 * ns * (o + 1)], 3, ns)
@@ -702,7 +711,8 @@ class RoundOptimizer:
                                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         solver = cs.nlpsol(f"round_{n}arms", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
         prog = RoundProgram(n, solver, x, P, f, G, np.concatenate(lbg), np.concatenate(ubg), names,
-                            (time.perf_counter() - t0) * 1e3, nk, slots, obstacles)
+                            (time.perf_counter() - t0) * 1e3, nk, slots, obstacles,
+                            fixed_at if cfg.collisions else slice(0, 0))
         log.info("round program of %d arms built in %.0f ms (%d variables, %d constraints)", n, prog.build_ms,
                  x.shape[0], G.shape[0])
         return prog

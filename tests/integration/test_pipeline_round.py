@@ -174,8 +174,8 @@ def test_overlap_changes_no_decision_and_hides_planning_in_the_execution():
     prob = load_sized_problem("centred", 1, "panda_dual", None, None)
     recs = {}
     for overlap in (False, True):
-        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", early_image=True),
-                             motion=MotionConfig(planner="round"), execution=ExecutionConfig("mujoco", overlap=overlap),
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"), motion=MotionConfig(planner="round"),
+                             execution=ExecutionConfig("mujoco", early_image=True, overlap=overlap),
                              max_rounds=2)
         recs[overlap] = Pipeline(prob, cfg, 1000).run()
     assert recs[True].fingerprint() == recs[False].fingerprint()
