@@ -145,7 +145,11 @@ class RoundOptimizerConfig:
             waypoint: those are the IK's, inside the limits).
         hessian: ``exact`` or ``limited-memory`` (IPOPT's ``hessian_approximation``).
         sample_dt: period of the output trajectories' samples [s].
-        collisions: add the collision rows (module docstring, "Collision rows").
+        collisions: add the collision rows (module docstring, "Collision rows"). Off by default: in ``bench
+            throughput`` (machine loaded) they raised the NLP's median solve to 1061 ms on ``panda_dual``
+            (``centred`` seeds 0-2) and to 2239 ms on ``panda_quad`` (``four_arm`` seeds 0-4, 4 of 10 solves
+            failing), over the targets of 300 and 800 ms, while the rounds without them had no collision
+            fallback there (docs/loop.md); the dense exact-mesh check after the solve stays either way.
         arm_slots: collision slots per knot and pair of arms (active-active and active-idle) [-].
         env_slots: collision slots per knot and active arm against the table and the bin walls [-].
         margin_arms, margin_env: distance the slots demand between spheres of two arms, and between an arm
@@ -177,7 +181,7 @@ class RoundOptimizerConfig:
     position_margin: float = 1e-3
     hessian: str = "exact"
     sample_dt: float = 0.01
-    collisions: bool = True
+    collisions: bool = False
     arm_slots: int = 2
     env_slots: int = 1
     margin_arms: float = 0.01

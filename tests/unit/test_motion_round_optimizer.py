@@ -30,6 +30,12 @@ def opt(dual):
     return RoundOptimizer(dual)
 
 
+@pytest.fixture(scope="module")
+def opt_col(dual):
+    """The optimiser with its collision rows (opt-in)."""
+    return RoundOptimizer(dual, RoundOptimizerConfig(collisions=True))
+
+
 def _round(dual, pair):
     grasps = {k: Grasp(p, yaw, 0.04) for k, (p, yaw) in enumerate(pair)}
     r = simple_pick_round(dual, grasps)
@@ -167,13 +173,14 @@ def test_config_from_lists_is_hashable_and_checked():
         RoundOptimizerConfig(intervals=(8, 0, 4, 8, 8))
 
 
-def test_collision_rows_hold_outside_casadi_and_on_the_exact_meshes(dual, opt):
+def test_collision_rows_hold_outside_casadi_and_on_the_exact_meshes(dual, opt_col):
     """Two grasps 20 cm apart: the slots choose close sphere pairs (the rows are not vacuous); at the solution
     every gated pair's distance, from Pinocchio's sphere centres, keeps its demanded margin at every collision
     knot, and the phases with collision rows are collision-free on the exact meshes at 5 ms steps."""
     from lgp_binpick.motion.checkers import planning_checker
     from lgp_binpick.motion.spheres import fit_sphere_model
 
+    opt = opt_col
     plan, _ = _round(dual, PAIRS[0])  # its straight segments are collision-free on the exact meshes
     wps = round_waypoints(plan, park=True)
     prog = opt.program(wps.arms)
