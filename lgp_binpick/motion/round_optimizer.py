@@ -778,9 +778,10 @@ class RoundOptimizer:
         return np.concatenate([Q.reshape(-1), V.reshape(-1), A.reshape(-1), np.asarray(Ts)]), np.asarray(Ts)
 
     def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None,
-                 rest: Sequence[str] = (), q_rest=None) -> RoundOptimizeResult:
+                 rest: Sequence[str] = (), q_rest=None, position_margin: float | None = None) -> RoundOptimizeResult:
         """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`); the
-        arms not in the round stand at ``q_rest`` (full configuration [rad], home by default) as obstacles.
+        arms not in the round stand at ``q_rest`` (full configuration [rad], home by default) as obstacles;
+        ``position_margin`` [rad] overrides the config's (the bounds only: the program is the same).
 
         ``rest`` names further waypoints of :data:`WAYPOINTS` at which the arms stop (``pregrasp`` or
         ``lift``: e.g. where the caller replaces a phase by a sampled motion that starts or ends at rest);
@@ -806,8 +807,9 @@ class RoundOptimizer:
         amax = w.acceleration_limit[idx] * cfg.acceleration_scale
         # the limits moved in by the margin, but never past a waypoint (IK may put one at a limit)
         W = waypoints.stacked().reshape(len(WAYPOINTS), dof)
-        lo = np.minimum(w.lower[idx] + cfg.position_margin, np.maximum(W.min(axis=0), w.lower[idx]))
-        hi = np.maximum(w.upper[idx] - cfg.position_margin, np.minimum(W.max(axis=0), w.upper[idx]))
+        margin = cfg.position_margin if position_margin is None else float(position_margin)
+        lo = np.minimum(w.lower[idx] + margin, np.maximum(W.min(axis=0), w.lower[idx]))
+        hi = np.maximum(w.upper[idx] - margin, np.minimum(W.max(axis=0), w.upper[idx]))
         lbx, ubx = np.empty(x0.shape[0]), np.empty(x0.shape[0])
         lbx[lay["q"]], ubx[lay["q"]] = np.tile(lo, nk), np.tile(hi, nk)
         lbx[lay["v"]] = -(vk[:, None] * vmax[None]).reshape(-1)

@@ -20,7 +20,8 @@ The linear plan is executed instead, and counted, when
 * the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
   ``solver``;
 * the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
-  segment): ``limits``;
+  segment), also when solved once more with the arms at rest at the via-points and the position bounds
+  :data:`LIMITS_RETRY_MARGIN` further in (``round_limits_retry`` 1): ``limits``;
 * the optimised round collides on the dense check, even after keeping the linear plan's motion in each
   phase that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
   ``round_kept`` counts those phases): ``collision``;
@@ -63,6 +64,9 @@ log = logging.getLogger(__name__)
 #: the waypoint (:data:`~lgp_binpick.motion.round_optimizer.WAYPOINTS`) each moving phase starts and ends at
 START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
 END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
+
+#: the joint position margin of the NLP's solve after a round left the joint limits between its knots [rad]
+LIMITS_RETRY_MARGIN = 0.02
 
 #: why a round fell back to the linear plan
 FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
@@ -186,13 +190,16 @@ class OptimisedRoundPlanner:
             keep.discard("retreat")  # a parked round has no retreat motion (it ends at the drop configuration)
         wps = round_waypoints(plan, self.config.park)
         timings["round_kept"] = 0.0
+        timings["round_limits_retry"] = 0.0
+        stops: set[str] = set()  # via-points the arms stop at after a limits retry
+        margin = None
         while True:
             kept = self._retimed(plan, action, space, keep)
             if kept is None:
                 return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
-            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept})
+            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept} | stops)
             res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")],
-                                          q_rest=self.linear.start_configuration())
+                                          q_rest=self.linear.start_configuration(), position_margin=margin)
             self.last = res
             timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
             timings["round_build"] += res.timings_ms.get("build", 0.0)
@@ -203,7 +210,14 @@ class OptimisedRoundPlanner:
             if sum(x.trajectory.duration for x in segs) >= plan.duration:
                 return self._fallback(base, "slower", timings)
             if not self._within_limits(segs):
-                return self._fallback(base, "limits", timings)
+                if timings["round_limits_retry"]:
+                    return self._fallback(base, "limits", timings)
+                # a via-point passed at speed next to a limit overshoots it (its bound is the via-point itself):
+                # solved once more with the arms at rest at the via-points and the bounds further in
+                timings["round_limits_retry"] = 1.0
+                stops = {"pregrasp", "lift"}
+                margin = LIMITS_RETRY_MARGIN
+                continue
             t0 = time.perf_counter()
             bad = self._check(segs, action, space)
             timings["round_check"] += (time.perf_counter() - t0) * 1e3

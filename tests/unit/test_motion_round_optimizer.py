@@ -232,3 +232,20 @@ def test_a_parked_round_ends_at_the_drop_and_starts_anywhere(dual, opt):
     res = opt.optimize(again)
     assert res.success and opt.program(w.arms) is prog and res.timings_ms["build"] == 0.0
     assert np.allclose(res.trajectories[0].q[0], w.drop, atol=1e-6)
+
+
+def test_a_position_margin_override_moves_the_bounds_not_past_the_waypoints(dual, opt):
+    """``optimize(position_margin=m)`` keeps every knot ``m`` inside the joint limits, except where a waypoint
+    itself lies closer (the IK's, inside the limits), with the same program."""
+    plan, _ = _round(dual, PAIRS[0])
+    wps = round_waypoints(plan, park=True)
+    opt.program(wps.arms)
+    res = opt.optimize(wps, position_margin=0.05)
+    assert res.success and res.timings_ms["build"] == 0.0
+    idx = dual.arm_indices(wps.arms)
+    W = wps.stacked().reshape(-1, 14)
+    lo = np.minimum(dual.lower[idx] + 0.05, W.min(axis=0))
+    hi = np.maximum(dual.upper[idx] - 0.05, W.max(axis=0))
+    for tr, n in zip(res.trajectories, opt.config.intervals, strict=True):
+        knots = tr.sample(np.linspace(0.0, tr.duration, n + 1))[0]
+        assert np.all(knots >= lo - 1e-6) and np.all(knots <= hi + 1e-6)
