@@ -190,3 +190,30 @@ def test_overlap_changes_no_decision_and_hides_planning_in_the_execution():
     assert on[1].hidden_ms <= 1e3 * on[0].exec_s
     with pytest.raises(InvalidInputError, match="early_image"):
         PipelineConfig(execution=ExecutionConfig("mujoco", overlap=True))
+
+
+def test_a_round_past_a_joint_limit_is_solved_again_at_rest_at_the_via_points():
+    """Centred seed 1, round 0 (oracle grasps): the NLP's round passes a via-point at speed next to a joint
+    limit and overshoots it between knots (checked here at 2 ms); the planner solves it again with the arms at
+    rest at the via-points and the bounds further in, and that round stays inside the limits."""
+    pipe = _pipe(1, max_rounds=1)
+    rec = pipe.run()
+    r, plan = rec.executed[0], pipe.plans[0]
+    assert r.motion_stages_ms["round_limits_retry"] == 1.0 and r.motion_stages_ms["round_optimised"] == 1.0
+    w = pipe.workcell
+    idx = w.arm_indices(plan.arms)
+
+    def inside(trajs) -> bool:
+        for tr in trajs:
+            q = tr.sample(np.append(np.arange(0.0, tr.duration, 0.002), tr.duration))[0]
+            if np.any(q < w.lower[idx] - 1e-9) or np.any(q > w.upper[idx] + 1e-9):
+                return False
+        return True
+
+    seg = {s.phase: s.trajectory for s in plan.segments}
+    assert inside(seg[p] for p in MOVING_PHASES)
+    assert np.allclose(seg["approach"].qd[-1], 0.0, atol=1e-9) and np.allclose(seg["lift"].qd[-1], 0.0, atol=1e-9)
+    # the first solve, at speed through the via-points, leaves the limits
+    planner = pipe.planner.__self__
+    first = planner.optimizer.optimize(round_waypoints(plan, park=True))
+    assert first.success and not inside(first.trajectories)
