@@ -20,7 +20,8 @@ The linear plan is executed instead, and counted, when
 * the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
   ``solver``;
 * the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
-  segment): ``limits``;
+  segment), also when solved once more with the arms at rest at the via-points and the position bounds
+  :data:`LIMITS_RETRY_MARGIN` further in (``round_limits_retry`` 1): ``limits``;
 * the optimised round collides on the dense check, even after keeping the linear plan's motion in each
   phase that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
   ``round_kept`` counts those phases): ``collision``;
@@ -64,6 +65,9 @@ log = logging.getLogger(__name__)
 START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
 END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
 
+#: the joint position margin of the NLP's solve after a round left the joint limits between its knots [rad]
+LIMITS_RETRY_MARGIN = 0.02
+
 #: why a round fell back to the linear plan
 FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
 
@@ -79,10 +83,17 @@ class RoundStageConfig:
     Attributes:
         optimizer: the NLP's settings (:class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
         check_dt: time between the states of the dense exact-mesh check [s] (<= 5 ms).
+        park: end an optimised round where each arm released its object (its drop configuration, the TCP
+            ``gripper.transfer_height`` [m] above the centre of its drop zone), not at home: the arm's *park
+            pose*, from which its next round starts (the loop carries each arm's state, ``Pipeline``). Both
+            home and the park poses are outside the overhead camera's view (measured on ``panda_dual`` and
+            ``panda_quad``: no pixel of the depth image sees a robot geom, docs/loop.md). False: the round
+            returns home, as the linear plan does.
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
     check_dt: float = 0.005
+    park: bool = False
 
     def __post_init__(self):
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
@@ -91,21 +102,24 @@ class RoundStageConfig:
 
 def round_stage_config(config) -> RoundStageConfig:
     """The stage settings of a :class:`~lgp_binpick.loop.config.PipelineConfig`: its ``motion.carry_speed`` (if set) is
-    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer)."""
+    the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer); its ``motion.park``
+    the stage's ``park``."""
     opt = RoundOptimizerConfig()
     if config.motion.carry_speed is not None:
         opt = replace(opt, carry_scale=float(config.motion.carry_speed))
-    return RoundStageConfig(optimizer=opt)
+    return RoundStageConfig(optimizer=opt, park=bool(config.motion.park))
 
 
-def round_waypoints(plan: RoundPlan) -> RoundWaypoints:
-    """The waypoints of a simultaneous linear plan (its segments' first and last states)."""
+def round_waypoints(plan: RoundPlan, park: bool = False) -> RoundWaypoints:
+    """The waypoints of a simultaneous linear plan (its segments' first and last states); with ``park`` the
+    round ends at the drop configurations (:attr:`RoundStageConfig.park`) instead of the plan's end."""
     seg = {s.phase: s.trajectory for s in plan.segments}
     missing = [p for p in MOVING_PHASES if p not in seg]
     if missing:
         raise InvalidInputError(f"plan has no segments {missing}; a round plan has {MOVING_PHASES}")
+    end = seg["transfer"].q[-1] if park else seg["retreat"].q[-1]
     return RoundWaypoints(plan.arms, seg["approach"].q[0], seg["approach"].q[-1], seg["descend"].q[-1],
-                          seg["lift"].q[-1], seg["transfer"].q[-1], seg["retreat"].q[-1])
+                          seg["lift"].q[-1], seg["transfer"].q[-1], end)
 
 
 class OptimisedRoundPlanner:
@@ -172,14 +186,20 @@ class OptimisedRoundPlanner:
         from lgp_binpick.motion.optimising_planner import is_straight
 
         keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
-        wps = round_waypoints(plan)
+        if self.config.park:
+            keep.discard("retreat")  # a parked round has no retreat motion (it ends at the drop configuration)
+        wps = round_waypoints(plan, self.config.park)
         timings["round_kept"] = 0.0
+        timings["round_limits_retry"] = 0.0
+        stops: set[str] = set()  # via-points the arms stop at after a limits retry
+        margin = None
         while True:
             kept = self._retimed(plan, action, space, keep)
             if kept is None:
                 return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
-            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept})
-            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")])
+            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept} | stops)
+            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")],
+                                          q_rest=self.linear.start_configuration(), position_margin=margin)
             self.last = res
             timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
             timings["round_build"] += res.timings_ms.get("build", 0.0)
@@ -190,7 +210,14 @@ class OptimisedRoundPlanner:
             if sum(x.trajectory.duration for x in segs) >= plan.duration:
                 return self._fallback(base, "slower", timings)
             if not self._within_limits(segs):
-                return self._fallback(base, "limits", timings)
+                if timings["round_limits_retry"]:
+                    return self._fallback(base, "limits", timings)
+                # a via-point passed at speed next to a limit overshoots it (its bound is the via-point itself):
+                # solved once more with the arms at rest at the via-points and the bounds further in
+                timings["round_limits_retry"] = 1.0
+                stops = {"pregrasp", "lift"}
+                margin = LIMITS_RETRY_MARGIN
+                continue
             t0 = time.perf_counter()
             bad = self._check(segs, action, space)
             timings["round_check"] += (time.perf_counter() - t0) * 1e3
@@ -223,17 +250,18 @@ class OptimisedRoundPlanner:
 
         w = self.workcell
         arms, grasps = self._open_hands(action, space)
+        q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         out = {}
         cfg = self.optimizer.config
         for s in plan.segments:
             if s.phase not in phases:
                 continue
             checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
-                                               start=w.compose(s.trajectory.q[0], arms))
+                                               start=w.compose(s.trajectory.q[0], arms, q_now))
             scale = min(cfg.velocity_scale, cfg.acceleration_scale) * self.optimizer.phase_scale(s.phase)
             r = retime(w, JointPath(arms, s.trajectory.q),
                        config=RetimeConfig(limit_scale=scale, check_collisions=True,
-                                           check_resolution=self.linear.resolution), checker=checker)
+                                           check_resolution=self.linear.resolution), checker=checker, q_rest=q_now)
             if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
                 log.info("kept %s segment not retimed (%s)", s.phase, r.status)
                 return None
@@ -279,6 +307,7 @@ class OptimisedRoundPlanner:
         none does."""
         w = self.workcell
         arms, grasps = self._open_hands(action, space)
+        q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         dt = self.config.check_dt
         for s in segs:
             if s.phase not in MOVING_PHASES:
@@ -287,9 +316,9 @@ class OptimisedRoundPlanner:
             ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
             qs, _ = tr.sample(ts)
             checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
-                                               start=w.compose(qs[0], arms))
+                                               start=w.compose(qs[0], arms, q_now))
             for q in qs:
-                if not checker.is_valid(w.compose(q, arms)):
+                if not checker.is_valid(w.compose(q, arms, q_now)):
                     log.info("optimised round collides in %s", s.phase)
                     return s.phase
         return None
