@@ -100,7 +100,7 @@ tried and did not help; about 70 % of IPOPT's time is its own linear algebra, 30
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with
-:class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (convex hulls) is reported. A
+:class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (the sphere model at the knots, or the exact meshes with ``clearance_samples``) is reported. A
 collision triggers the documented repair: the margins grow by ``repair_margin`` [m] and the program is
 re-solved from the result; if it still collides, it is re-solved once more with the knots the skeleton pins
 (pre-grasp, descend, grasp) held at the seed's configurations (where those are collision-free); if it still
@@ -195,7 +195,10 @@ class OptimizeConfig:
             where a solve stops does not depend on the machine's speed.
         hessian: ``"exact"`` or ``"limited-memory"`` (IPOPT).
         check_resolution: joint step of the exact-mesh check of the result [rad].
-        clearance_samples: states along the result whose convex-hull clearance is reported.
+        clearance_samples: states along the result (knots joined linearly) at which the exact-mesh clearance
+            ``min_clearance`` is measured (:func:`clearance`, about 4 ms a state); 0 (the default): the sphere
+            model's clearance at the knots instead (:meth:`TrajectoryOptimizer.sphere_clearance`, a lower bound
+            of the exact one there, computed with the slot check at no cost).
         repair_attempts: re-solves after a detected collision: the first with margins grown by
             ``repair_margin``, the second also holding the pinned knots (pre-grasp, descend, grasp) at the seed
             where the seed is collision-free there.
@@ -207,6 +210,14 @@ class OptimizeConfig:
             intervals a long motion can cut a corner between two knots (``lgp-binpick bench motion --family
             swap``, 15 two-arm swaps, seeded by 4 planners and the straight line: 2 of 75 solves ended in a
             collision; with the refinement, see docs/benchmarks.md).
+        first_valid: check IPOPT's iterates as the solve runs (an intermediate callback) and keep the first one
+            that passes the whole verification (every named constraint within tolerance, every gated sphere
+            pair at its margin at the knots, the knots joined linearly free on the exact meshes): the result's
+            ``first_valid`` path, reached after ``timings_ms["first_valid_iteration"]`` iterations in
+            ``timings_ms["first_valid"]`` [ms]. The solve goes on to convergence; if its result fails (after
+            the repairs and the refinement), the first valid iterate is returned instead (``solver_status``
+            ``First_Valid_Iterate``). Counted in iterations: which iterate is first does not depend on the
+            machine.
     """
 
     intervals: Mapping[str, int] = field(default_factory=lambda: {"approach": 8, "descend": 3, "lift": 3,
@@ -241,11 +252,12 @@ class OptimizeConfig:
     tol: float = 1e-4
     hessian: str = "exact"
     check_resolution: float = 0.02
-    clearance_samples: int = 10
+    clearance_samples: int = 0
     repair_attempts: int = 2
     repair_margin: float = 0.02
     ik_restarts: int = 4
     refine_factor: int = 2
+    first_valid: bool = True
 
     def __post_init__(self):
         if self.fallback not in (*FORMULATIONS, ""):
@@ -269,15 +281,15 @@ class OptimizeConfig:
             raise InvalidInputError("OptimizeConfig arm_slots, env_slots must be >= 1 and reselect >= 0")
         if int(self.refine_factor) < 1:
             raise InvalidInputError(f"OptimizeConfig.refine_factor must be an integer >= 1, got {self.refine_factor}")
-        if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 1:
-            raise InvalidInputError("OptimizeConfig max_iter, clearance_samples must be >= 1, repair_attempts >= 0")
+        if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 0:
+            raise InvalidInputError("OptimizeConfig max_iter must be >= 1, clearance_samples and repair_attempts >= 0")
 
     def key(self) -> tuple:
         """The settings that change the built program."""
         return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_path, self.w_acc, self.w_len,
                 self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
-                self.tol, self.hessian, self.warm_resolve)
+                self.tol, self.hessian, self.warm_resolve, self.first_valid)
 
 
 @dataclass(frozen=True)
@@ -305,7 +317,8 @@ class OptimizeResult:
         cost: objective value; solver_status: the solver's return status; iterations: solver iterations.
         violations: named constraints out of tolerance (empty on success).
         colliding_pairs: geometry pairs found in collision by the exact check.
-        min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
+        min_clearance: smallest distance [m]: of the sphere model at the knots (``clearance_samples`` 0, the
+            default), or on the exact meshes along the knots joined linearly; clearance_pair: its geometries.
         max_position_error: largest error of any TCP_POSITION constraint [m].
         margins: the (arm, env) margins of the final solve [m] (larger after a repair).
         timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``select`` (choosing the
@@ -313,6 +326,10 @@ class OptimizeResult:
             ``solves`` (slot re-selections + 1), ``iterations`` (over all solves), ``repairs``, and
             ``fallback`` = 1 when the result is the fallback formulation's (the times then add up).
         message: human-readable summary.
+        first_valid: the first IPOPT iterate that passed the whole verification (``OptimizeConfig.first_valid``;
+            None if none did or the watch is off); ``timings_ms["first_valid"]`` [ms] (wall, from the start of
+            the solve, the slot selection and its checks included), ``first_valid_cpu`` [ms] (the solves'
+            process time up to it) and ``first_valid_iteration`` (IPOPT iterations over the solves) say when.
     """
 
     success: bool
@@ -333,6 +350,7 @@ class OptimizeResult:
     margins: tuple[float, float]
     timings_ms: dict = field(default_factory=dict, compare=False)
     message: str = ""
+    first_valid: JointPath | None = field(default=None, compare=False)
 
     @property
     def refine_ms(self) -> float:
@@ -389,6 +407,7 @@ class Program:
     g_fn: cs.Function = None
     jac_fn: cs.Function = None
     solver_warm: cs.Function | None = None
+    watch: _IterateWatch | None = None
 
     @property
     def n_x(self) -> int:
@@ -455,6 +474,44 @@ def _tcp_rows(c: ConstraintSpec, R, p, P):
 def _target_vector(c: ConstraintSpec) -> np.ndarray:
     t = np.asarray(c.target, float)
     return t.reshape(-1, order="F") if t.ndim == 2 else t.reshape(-1)
+
+
+class _IterateWatch(cs.Callback):
+    """IPOPT's intermediate callback: hands every iterate ``x`` to ``handler`` (set per solve) and never stops
+    the solve (returns 0)."""
+
+    def __init__(self, n_x: int, n_g: int):
+        cs.Callback.__init__(self)
+        self.n_x, self.n_g = n_x, n_g
+        self.handler = None
+        self.construct("iterate_watch", {})
+
+    def get_n_in(self):
+        return cs.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return cs.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = cs.nlpsol_out(i)
+        if n == "f":
+            return cs.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return cs.Sparsity.dense(self.n_x)
+        if n in ("g", "lam_g"):
+            return cs.Sparsity.dense(self.n_g)
+        return cs.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if self.handler is not None:
+            self.handler(np.array(arg[0], float).reshape(-1))
+        return [0]
 
 
 class TrajectoryOptimizer:
@@ -729,6 +786,10 @@ class TrajectoryOptimizer:
         elif cfg.solver == "sqpmethod":
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
+        watch = None
+        if cfg.solver == "ipopt" and cfg.first_valid:
+            watch = _IterateWatch(int(x.shape[0]), int(g.shape[0]))
+            opts.update(iteration_callback=watch, iteration_callback_step=1)
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
         solver_warm = None
         if cfg.solver == "ipopt" and cfg.warm_resolve:
@@ -748,7 +809,7 @@ class TrajectoryOptimizer:
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
                        inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
                        self._pinned(skeleton, knots, cidx), vmax,
-                       g_fn, jac_fn, solver_warm)
+                       g_fn, jac_fn, solver_warm, watch)
 
     @staticmethod
     def _pinned(skeleton: Skeleton, knots, cidx) -> tuple[int, ...]:
@@ -839,24 +900,14 @@ class TrajectoryOptimizer:
             if k == key:
                 return v
         C = np.array([sm.centers(w, w.compose(q, program.arms, q_full)) for q in knots])  # K x n x 3
-        rad = np.array([s.radius for s in sm.spheres])
+        rad = self._radii()
         arm_arm, env = {}, {}
         arms, inactive = program.arms, program.inactive
         for ia, a in enumerate(arms):
             for b in list(arms[ia + 1:]) + list(inactive):
-                pr = np.array(self._pairs(a, b), int).reshape(-1, 2)
+                pr = self._pair_array(a, b)
                 arm_arm[(a, b)] = np.linalg.norm(C[:, pr[:, 0]] - C[:, pr[:, 1]], axis=2) - rad[pr[:, 0]] - rad[pr[:, 1]]
-            items = self._env(a)
-            D = np.zeros((len(knots), len(items)))
-            for j, (i, e) in enumerate(items):
-                if e == "table":
-                    D[:, j] = C[:, i, 2] - sm.table_z - rad[i]
-                else:
-                    cap = sm.capsule(e)
-                    dseg = cap.p1 - cap.p0
-                    t = np.clip((C[:, i] - cap.p0) @ dseg / (dseg @ dseg), 0, 1)
-                    D[:, j] = np.linalg.norm(C[:, i] - (cap.p0 + t[:, None] * dseg), axis=1) - rad[i] - cap.radius
-            env[a] = D
+            env[a] = self._env_distances(a, C)
         memo.append((key, (arm_arm, env)))
         del memo[:-2]
         return arm_arm, env
@@ -866,6 +917,34 @@ class TrajectoryOptimizer:
         if key not in self._gating:
             self._gating[key] = self.spheres.arm_arm_pairs(a, b, self.config.gate)
         return self._gating[key]
+
+    def _radii(self) -> np.ndarray:
+        if "radii" not in self._gating:
+            self._gating["radii"] = np.array([s.radius for s in self.spheres.spheres])
+        return self._gating["radii"]
+
+    def _pair_array(self, a: int, b: int) -> np.ndarray:
+        key = ("pair_array", a, b)
+        if key not in self._gating:
+            self._gating[key] = np.array(self._pairs(a, b), int).reshape(-1, 2)
+        return self._gating[key]
+
+    def _env_distances(self, a: int, C: np.ndarray) -> np.ndarray:
+        """(K, n_items) distances [m] of arm ``a``'s gated environment items (:meth:`_env`) for sphere centres
+        ``C`` (K, n_spheres, 3): table ``c_z - z0 - r``, capsule ``|c - proj_seg(c)| - r - r_c``."""
+        key = ("env_array", a)
+        if key not in self._gating:
+            items, sm = self._env(a), self.spheres
+            caps = [sm.capsule(e) if e != "table" else None for _, e in items]
+            p0 = np.array([c.p0 if c else np.zeros(3) for c in caps]).reshape(-1, 3)
+            p1 = np.array([c.p1 if c else np.ones(3) for c in caps]).reshape(-1, 3)
+            self._gating[key] = (np.array([i for i, _ in items], int), np.array([c is None for c in caps], bool),
+                                 p0, p1 - p0, np.array([c.radius if c else 0.0 for c in caps]))
+        idx, table, p0, seg, rc = self._gating[key]
+        c = C[:, idx]  # K x n_items x 3
+        t = np.clip(np.einsum("kij,ij->ki", c - p0, seg) / np.einsum("ij,ij->i", seg, seg), 0.0, 1.0)
+        dcap = np.linalg.norm(c - (p0 + t[..., None] * seg), axis=2) - rc
+        return np.where(table, c[..., 2] - self.spheres.table_z, dcap) - self._radii()[idx]
 
     def _env(self, a: int) -> list[tuple[int, str]]:
         key = ("env", a)
@@ -1127,12 +1206,25 @@ class TrajectoryOptimizer:
             ubx[prog.n_knots * prog.dof:] = np.clip(cfg.seed_time_factor * T0, cfg.t_min * 1.01, cfg.t_max)
         warm = None
         iters = 0
+        first: dict = {}
+        calls = [0]
+        tol = self._row_tolerances(prog, skeleton)
+
+        def on_iterate(xk):  # IPOPT's intermediate callback: keep the first iterate that passes the verification
+            calls[0] += 1
+            if not first and self._iterate_valid(prog, xk, p, lbx, ubx, tol, T0, q_rest, margins, seed_d):
+                first.update(x=xk.copy(), iteration=iters + calls[0] - 1, ms=1e3 * (time.perf_counter() - ts),
+                             cpu=t_solve_cpu + 1e3 * (time.process_time() - tcpu))
+
+        if prog.watch is not None:
+            prog.watch.handler = on_iterate
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
                 tsel = time.perf_counter()
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
                 t_select += 1e3 * (time.perf_counter() - tsel)
+                calls[0] = 0
                 tsv, tcpu = time.perf_counter(), time.process_time()
                 if warm is not None and prog.solver_warm is not None:
                     fn = prog.solver_warm
@@ -1184,8 +1276,20 @@ class TrajectoryOptimizer:
                 log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
                 warm = None
+        if prog.watch is not None:
+            prog.watch.handler = None
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves, "iterations": iters, "select": t_select}
+        if first:
+            timings.update(first_valid=first["ms"], first_valid_cpu=first["cpu"], first_valid_iteration=first["iteration"])
+            if not res.success:  # the converged solve failed; its first valid iterate did not
+                xf = first["x"]
+                res = self._verify(prog, skeleton, xf, T0, np.array(prog.g_fn(xf, p)).reshape(-1),
+                                   float(cs.Function("f", [prog.nlp["x"], prog.nlp["p"]], [prog.nlp["f"]])(xf, p)),
+                                   {"success": True, "return_status": "First_Valid_Iterate",
+                                    "iter_count": first["iteration"]}, q_rest, margins)
+                res = replace(res, message=f"{res.message} (the first valid iterate, after {first['iteration']} iterations)")
+            res = replace(res, first_valid=JointPath(prog.arms, prog.unpack_x(first["x"], T0)[0]))
         res = replace(res, timings_ms=timings)
         if res.status == OptimizeStatus.COLLISION and cfg.refine_factor > 1 and program is None:
             res = self._refine(skeleton, res, seed, q_rest)
@@ -1233,6 +1337,60 @@ class TrajectoryOptimizer:
                               "", 0, (), (), np.nan, ("", ""), np.inf, (self.config.margin_arms, self.config.margin_env),
                               timings, msg)
 
+    def _iterate_valid(self, prog: Program, x, p, lbx, ubx, tol, T0, q_rest, margins, seed_d) -> bool:
+        """Whether an iterate passes the verification of a successful result: bounds, every row of ``g`` within
+        its tolerance (``tol``, :meth:`_row_tolerances`), every gated sphere pair at its demanded margin at
+        the knots, and the knots joined linearly free on the exact meshes (the cheap tests first)."""
+        if np.any(x < lbx - 1e-6) or np.any(x > ubx + 1e-6):
+            return False
+        g = np.array(prog.g_fn(x, p)).reshape(-1)
+        if np.any(np.maximum(prog.lbg - g, g - prog.ubg) > tol):
+            return False
+        Q, _ = prog.unpack_x(x, T0)
+        if self.config.collisions and self.unselected_too_close(prog, Q, q_rest, margins, seed_d) < -1e-4:
+            return False
+        full = [self.workcell.compose(q, prog.arms, q_rest) for q in Q]
+        return all(self.checker.motion_valid(a, b, self.config.check_resolution) for a, b in zip(full[:-1], full[1:]))
+
+    @staticmethod
+    def _row_tolerances(prog: Program, skeleton: Skeleton) -> np.ndarray:
+        """Per row of ``g``, the violation [m, rad] above which its named constraint is out of tolerance: a
+        skeleton constraint's own tolerance (1e-4 for a TCP line, whose tube radius is in the row), 1e-3 for
+        the velocity and acceleration rows, 1e-4 for the others."""
+        key = "_tolerance_base"
+        if getattr(prog, key, None) is None:
+            setattr(prog, key, np.array([1e-3 if n.startswith(("velocity", "acceleration")) else 1e-4
+                                         for n in prog.row_names]))
+        tol = getattr(prog, key).copy()
+        for ci, c in enumerate(skeleton.constraints):
+            if c.kind != ConstraintKind.TCP_LINE:
+                tol[prog.row_constraint == ci] = c.tolerance
+        return tol
+
+    def sphere_clearance(self, program: Program, knots, q_rest=None) -> tuple[float, tuple[str, str]]:
+        """Smallest distance [m] of the sphere model over every gated pair at the knots, and its two links
+        (``a0/panda_hand``, ``a1/panda_link7``, ``a0/table``, a wall capsule's name). The spheres contain the
+        meshes (:mod:`lgp_binpick.motion.model_check`), so this is a lower bound of the exact-mesh clearance
+        at the knots (to the model check's 2 mm grid)."""
+        w, sm = self.workcell, self.spheres
+        q_full = w.q_home if q_rest is None else q_rest
+        arm_arm, env = self.sphere_distances(program, knots, q_full)
+        best, pair = np.inf, ("", "")
+
+        def label(i):
+            return f"{w.arm(sm.spheres[i].arm).name}/{sm.spheres[i].link}"
+
+        for (a, b), D in arm_arm.items():
+            if D.size and D.min() < best:
+                j = int(np.argmin(D.min(axis=0)))
+                i1, i2 = self._pairs(a, b)[j]
+                best, pair = float(D.min()), (label(i1), label(i2))
+        for a, D in env.items():
+            if D.size and D.min() < best:
+                i, e = self._env(a)[int(np.argmin(D.min(axis=0)))]
+                best, pair = float(D.min()), (label(i), e if e != "table" else f"{w.arm(a).name}/table")
+        return best, pair
+
     def _verify(self, prog: Program, skeleton: Skeleton, x, T0, gval, cost, stats, q_rest, margins) -> OptimizeResult:
         cfg, w = self.config, self.workcell
         Q, T = prog.unpack_x(x, T0)
@@ -1241,17 +1399,11 @@ class TrajectoryOptimizer:
         # named violations
         worst: dict[str, tuple[float, int]] = {}
         viol = np.maximum(prog.lbg - gval, gval - prog.ubg)
-        for i, v in enumerate(viol):
+        for i in np.flatnonzero(viol > self._row_tolerances(prog, skeleton)):
             ci = int(prog.row_constraint[i])
-            if ci >= 0:
-                c = skeleton.constraints[ci]
-                name = c.name
-                tol = 1e-4 if c.kind == ConstraintKind.TCP_LINE else c.tolerance  # the tube radius is in the row
-            else:
-                name = prog.row_names[i]
-                tol = 1e-3 if name.startswith(("velocity", "acceleration")) else 1e-4
-            if v > tol and v > worst.get(name, (0, 0))[0]:
-                worst[name] = (float(v), int(prog.row_knots[i]))
+            name = skeleton.constraints[ci].name if ci >= 0 else prog.row_names[i]
+            if viol[i] > worst.get(name, (0, 0))[0]:
+                worst[name] = (float(viol[i]), int(prog.row_knots[i]))
         violations = tuple(Violation(n, v, k) for n, (v, k) in sorted(worst.items(), key=lambda t: -t[1][0]))
         # TCP position errors (the "< 1 mm" contract)
         pos_err = 0.0
@@ -1270,7 +1422,10 @@ class TrajectoryOptimizer:
                     if pairs:
                         bad.extend(p for p in pairs if p not in bad)
                         break
-        clear, pair = clearance(self.checker, full, cfg.clearance_samples)
+        if cfg.clearance_samples > 0:
+            clear, pair = clearance(self.checker, full, cfg.clearance_samples)
+        else:
+            clear, pair = self.sphere_clearance(prog, Q, q_rest)
         times = np.concatenate([[0.0], np.cumsum(np.concatenate([[T[i] / (b - a)] * (b - a)
                                                                  for i, (_, a, b) in enumerate(prog.phase_knots)]))])
         path = JointPath(prog.arms, Q)
@@ -1300,7 +1455,8 @@ def _converged(stats: dict) -> bool:
 
 
 def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 30) -> tuple[float, tuple[str, str]]:
-    """Smallest convex-hull distance [m] of the active pairs at ``samples`` states spread along a path.
+    """Smallest exact-mesh distance [m] of the active pairs at ``samples`` states spread along a path
+    (:meth:`~lgp_binpick.collision.CollisionChecker.exact_min_distance`: Coal on the STL meshes and finger boxes).
 
     Args:
         checker: the collision checker.
@@ -1310,7 +1466,7 @@ def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 3
     P = JointPath(tuple(range(full_path.shape[1] // 7)), full_path).resample(max(2, samples))
     best, pair = np.inf, ("", "")
     for q in P:
-        d = checker.min_distance(q)
+        d = checker.exact_min_distance(q)
         if d.distance < best:
             best, pair = d.distance, (d.name1, d.name2)
     return float(best), pair

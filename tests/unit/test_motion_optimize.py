@@ -130,7 +130,17 @@ def test_optimised_motion_reaches_the_grasp_respects_bounds_and_is_collision_fre
     assert np.all(np.abs(np.diff(q, axis=0)) <= dual.velocity_limit * dt[:, None] + 1e-6)
     full = np.array([dual.compose(x, (0, 1)) for x in q])
     assert CollisionChecker(dual).path_valid(full, 0.01)
-    assert r.min_clearance > 0
+    # the reported clearance (the sphere model at the knots) is a lower bound of the exact-mesh one there,
+    # to the model check's 2 mm grid
+    exact = min(CollisionChecker(dual).exact_min_distance(x).distance for x in full)
+    assert r.min_clearance <= exact + 2e-3
+    # the first valid iterate passes the same independent checks, no later than the converged solve
+    fv = r.first_valid
+    assert fv is not None and 0 <= r.timings_ms["first_valid_iteration"] <= r.timings_ms["iterations"]
+    np.testing.assert_allclose(fv.q[0], dual.q_home, atol=1e-4)
+    assert CollisionChecker(dual).path_valid(np.array([dual.compose(x, (0, 1)) for x in fv.q]), 0.01)
+    for k, g in enumerate(action.grasps):
+        assert np.linalg.norm(dual.tcp_pose(dual.compose(fv.q[-1], (0, 1)), k).translation - g.position) < 1e-3
     # a second grasp reuses the program
     builds = opt.builds
     r2 = opt.solve(Skeleton.from_action(_action([0.42, -0.06, 0.05], [0.50, 0.06, 0.04], 0.0, 0.5), dual).sub(PHASES))
