@@ -1350,7 +1350,7 @@ class TrajectoryOptimizer:
         if self.config.collisions and self.unselected_too_close(prog, Q, q_rest, margins, seed_d) < -1e-4:
             return False
         full = [self.workcell.compose(q, prog.arms, q_rest) for q in Q]
-        return all(self.checker.motion_valid(a, b, self.config.check_resolution) for a, b in zip(full[:-1], full[1:]))
+        return all(self.checker.motion_valid(a, b, self.config.check_resolution) for a, b in zip(full[:-1], full[1:], strict=True))
 
     @staticmethod
     def _row_tolerances(prog: Program, skeleton: Skeleton) -> np.ndarray:
