@@ -47,6 +47,18 @@ import numpy as np
 PLANNERS = ("BITstar", "AORRTC", "RRTConnect", "PRMstar")
 #: The optimiser's seed from the straight joint line.
 STRAIGHT = "straight"
+#: The planners' time limit of the table [s] (the issue's "success within 1 s"; ``--planners-time-limit``).
+FAMILY_TIME_LIMIT = 1.0
+
+
+def duration_lower_bound(workcell, q_start: np.ndarray, q_goal: np.ndarray) -> float:
+    """A lower bound [s] of the duration of any motion ``q_start -> q_goal`` from rest to rest within the
+    joint velocity and acceleration limits, collisions ignored: the slowest joint alone, bang-coast-bang
+    (``D / v + v / a`` when it reaches ``v``, else ``2 sqrt(D / a)``; every joint must cover its distance
+    ``D`` within its own limits, whatever the others do)."""
+    v, a = workcell.velocity_limit, workcell.acceleration_limit
+    D = np.abs(np.asarray(q_goal, float) - np.asarray(q_start, float))
+    return float(np.max(np.where(D > v**2 / a, D / v + v / a, 2.0 * np.sqrt(D / a))))
 
 
 def segment_problem(workcell, q_start: np.ndarray, q_goal: np.ndarray):
@@ -115,6 +127,8 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
     arms = tuple(range(workcell.n_arms))
     planner = SamplingPlanner(workcell, checker)
     rec: dict = {"index": problem.index, "straight_valid": problem.straight_valid, "moving": list(problem.moving),
+                 "duration_lower_bound_s": duration_lower_bound(workcell, problem.q_start, problem.q_goal),
+                 "end_clearance_m": min(checker.exact_min_distance(q).distance for q in (problem.q_start, problem.q_goal)),
                  "methods": {}}
     seeds: dict[str, tuple[JointPath, float]] = {}
     for p in planners:
@@ -149,7 +163,8 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
         cpu = 1e3 * (time.process_time() - c0) - o.timings_ms.get("build", 0.0)  # the one-off build apart
         t_opt = sum(o.timings_ms.get(k, 0.0) for k in ("solve", "select", "check"))
         m = {"status": o.status.value, "optimiser_success": bool(o.success), "optimise_ms": t_opt, "optimise_cpu_ms": cpu,
-             "first_ms": 1e3 * t_seed + t_opt, "iterations": o.iterations, "repairs": o.timings_ms.get("repairs", 0),
+             "first_ms": 1e3 * t_seed + t_opt, "first_cpu_ms": cpu, "iterations": int(o.timings_ms.get("iterations", 0)),
+             "repairs": o.timings_ms.get("repairs", 0),
              "solves": o.timings_ms.get("solves", 1), "refined": int(o.timings_ms.get("refined", 0)),
              "violations": [v.name for v in o.violations],
              "optimiser_colliding_pairs": [list(c) for c in o.colliding_pairs[:3]]}
@@ -158,7 +173,18 @@ def run_problem(workcell, checker, optimizer, problem, time_limit: float, seed: 
             m["success"] = bool(m["retime_success"] and not m["collision"])
         else:
             m["success"] = False
-        m["total_ms"] = m["first_ms"] + m.get("retime_ms", 0.0)
+        m["total_ms"] = 1e3 * t_seed + t_opt + m.get("retime_ms", 0.0)
+        if o.first_valid is not None:
+            # the first IPOPT iterate that passed the optimiser's verification, retimed and checked the same way:
+            # where it passes, it is the time to the first valid trajectory (else the converged solve's)
+            f = _timed(workcell, checker, o.first_valid, rcfg, samples, rest=o.rest_knots)
+            ok = bool(f["retime_success"] and not f["collision"])
+            m.update(first_valid_iteration=int(o.timings_ms["first_valid_iteration"]), first_valid_success=ok,
+                     first_valid_duration_s=f.get("duration_s"), first_valid_min_clearance_m=f.get("min_clearance_m"))
+            if ok:
+                m["first_ms"] = 1e3 * t_seed + o.timings_ms["first_valid"]
+                m["first_cpu_ms"] = o.timings_ms["first_valid_cpu"]
+                m["first_valid_counts"] = True
         rec["methods"][name] = m
     return rec
 
@@ -168,8 +194,9 @@ def _med(x) -> float | None:
     return float(np.median(x)) if x else None
 
 
-def summarise(records: list[dict], methods: Sequence[str], time_limit: float) -> tuple[dict, dict]:
-    """The table (per method) and the summary (output contract) of a family's records."""
+def summarise(records: list[dict], methods: Sequence[str], time_limit: float, margin: float = 0.01) -> tuple[dict, dict]:
+    """The table (per method) and the summary (output contract) of a family's records (``margin``: the
+    optimiser's environment margin [m], against which ``optimised_below_margin`` counts)."""
     table = {}
     for n in methods:
         rows = [r["methods"].get(n, {"success": False}) for r in records]
@@ -196,11 +223,16 @@ def summarise(records: list[dict], methods: Sequence[str], time_limit: float) ->
         d = [r["methods"][n]["duration_s"] for n in names if r["methods"].get(n, {}).get("success")]
         return min(d) if d else None
 
-    ratios, ratios_straight = [], []
+    ratios, ratios_straight, bounds, vs_bound = [], [], [], []
     for r in records:
+        o = best(r, optimised)
+        if o is not None and r.get("duration_lower_bound_s"):
+            vs_bound.append(o / r["duration_lower_bound_s"])
         b = best(r, sampled)
         if b is None:
             continue
+        if r.get("duration_lower_bound_s") is not None:
+            bounds.append(r["duration_lower_bound_s"] / b)
         o, s = best(r, optimised), best(r, [f"opt<-{STRAIGHT}"])
         if o is not None:
             ratios.append(o / b)
@@ -222,12 +254,25 @@ def summarise(records: list[dict], methods: Sequence[str], time_limit: float) ->
             if sum(x.get("success", False) for x in first) * 2 > len(first) else float("inf"),
             "optimised_first_ms_median_solved": _med([x.get("first_ms") for x in first if x.get("success")]),
             # process time of the same solves (less inflated by other jobs on a shared machine)
-            "optimised_first_cpu_ms_median_solved": _med([x.get("optimise_cpu_ms") for x in first if x.get("success")]),
+            "optimised_first_cpu_ms_median_solved": _med([x.get("first_cpu_ms") for x in first if x.get("success")]),
+            # IPOPT iterations to the first valid iterate (over the solves), where it counted
+            "optimised_first_iterations_median": _med([x.get("first_valid_iteration") for x in first
+                                                       if x.get("success") and x.get("first_valid_counts")]),
+            "optimised_first_from_first_valid_iterate": int(sum(bool(x.get("first_valid_counts")) for x in first
+                                                                if x.get("success"))),
             "optimised_success_rate_straight_seed": float(np.mean([bool(x.get("success")) for x in first])),
             "duration_ratio_optimised_vs_best_sampled_median": _med(ratios),
             "duration_ratio_optimised_straight_vs_best_sampled_median": _med(ratios_straight),
             "duration_ratios_compared": len(ratios),
             "min_clearance_optimised_m": min([x["min_clearance_m"] for x in opt_ok], default=None),
+            # successful optimised trajectories closer than the environment margin (the smallest margin) where
+            # their problem's start and goal are not (a start or goal closer than it caps every method)
+            "margin_m": margin,
+            "optimised_below_margin": int(sum(1 for r in records for n in optimised
+                                              if r["methods"].get(n, {}).get("success")
+                                              and r["methods"][n]["min_clearance_m"] < min(margin, r["end_clearance_m"]) - 1e-4)),
+            "duration_lower_bound_vs_best_sampled_median": _med(bounds),
+            "duration_ratio_optimised_vs_lower_bound_median": _med(vs_bound),
             "collisions_optimised": int(sum(1 for r in records for n in optimised
                                             if r["methods"].get(n, {}).get("optimiser_success")
                                             and (r["methods"][n].get("collision") or not r["methods"][n].get("retime_success")))),
@@ -266,7 +311,7 @@ def run_family(cell: str, family: str, n: int, seed: int, time_limit: float, opt
         records.append(run_problem(w, checker, optimizer, p, time_limit, seed, rcfg, clearance_samples, optimise, planners))
         if progress is not None:
             progress.update(1)
-    table, summary = summarise(records, methods, time_limit)
+    table, summary = summarise(records, methods, time_limit, ocfg.margin_env)
     summary["draws"] = int(sum(p.draws for p in problems))
     summary["draw_s"] = round(t_draw, 2)
     summary["wall_time_s"] = round(time.perf_counter() - t0, 2)

@@ -83,7 +83,7 @@ def register(subparsers) -> None:
                    help="run the hard-motion table on a scenario family instead (crossing, swap, reach_around, narrow, "
                         "handover_meet; lgp_binpick.commands.bench_family)")
     p.add_argument("--planners-time-limit", dest="family_time_limit", type=float, default=None,
-                   help="with --family: the planners' time limit [s] (default --time-limit)")
+                   help="with --family: the planners' time limit [s] (default 1: success within 1 s)")
     p.set_defaults(func=run)
 
 
@@ -366,7 +366,13 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
     ``planners.json``, ``planners.png``), prints the summary and the table."""
     from tqdm import tqdm
 
-    from lgp_binpick.commands.bench_family import PLANNERS, plot_family, run_family, segment_optimizer_config
+    from lgp_binpick.commands.bench_family import (
+        FAMILY_TIME_LIMIT,
+        PLANNERS,
+        plot_family,
+        run_family,
+        segment_optimizer_config,
+    )
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
     from lgp_binpick.motion.scenarios import FAMILIES
 
@@ -384,7 +390,7 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
         bad = [p for p in planners if p not in _all_planners()[:-1]]
         if bad:
             raise UnknownNameError("planner", bad[0], _all_planners()[:-1])
-    time_limit = getattr(args, "family_time_limit", None) or args.time_limit
+    time_limit = getattr(args, "family_time_limit", None) or FAMILY_TIME_LIMIT
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=args.scenarios, desc=f"bench {args.family}", unit="problem") as bar:

@@ -63,6 +63,8 @@ def register(subparsers) -> None:
     p.add_argument("--family", default=None,
                    help="run the hard-motion table on a scenario family instead (crossing, swap, reach_around, narrow, "
                         "handover_meet; lgp_binpick.commands.bench_family)")
+    p.add_argument("--planners-time-limit", dest="family_time_limit", type=float, default=None,
+                   help="with --family: the planners' time limit [s] (default 1: success within 1 s)")
     p.set_defaults(func=run)
 
 

@@ -61,7 +61,8 @@ sampled, both retimed by TOPPRA; the smaller experiments on 24 cached scenarios,
   descend of 2 intervals (worse); ``w_smooth`` 0.3-10 (more failures and fallbacks, no shorter motions); a
   ``path`` cost (``w_path`` 0.1: longer motions); a seed-time factor of 1.0 instead of 1.1 (better on some
   scenarios, worse on others); more collision slots per knot (6/4 instead of 4/3: more time per iteration
-  than the re-selections they saved); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
+  than the re-selections they saved, measured before a pair left inside its margin failed the result; with that
+  rule, 6 arm slots save iterations, see ``arm_slots``); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
   iteration limits).
 
 The target ratio of 0.75 on the hard scenarios is below what any motion can reach on this benchmark: the
@@ -181,10 +182,17 @@ class OptimizeConfig:
         margin_arms: clearance between spheres of different arms [m].
         margin_env: clearance between arm spheres and table / bin walls [m].
         gate: sphere pairs that cannot come within this distance are left out [m].
-        arm_slots: collision slots per knot and arm pair.
+        arm_slots: collision slots per knot and arm pair (6: on 12 crossings and 12 swaps, 6 instead of 4 slots
+            and 6 re-selections instead of 2 took 16 / 24 IPOPT iterations instead of 45 / 41 in the median,
+            fewer re-selections, no pair left inside its margin; ``docs/benchmarks.md``).
         env_slots: collision slots per knot and arm against table and walls.
         activation: pairs closer than this at a knot or its neighbours are candidates for a slot [m].
-        reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close.
+        reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close. If a
+            gated pair is still inside its margin after the last one, the result fails with that pair's
+            collision row named (``collision/a0-a1/k6``) and the repairs run, as for a collision. (Before, the
+            result passed: on 12 two-arm swaps from the straight line, 5 ended with a sphere pair 2-39 mm inside
+            its margin at a knot after 2 re-selections, and a BIT*-seeded swap came within 1.1 mm of the table on
+            the exact meshes.)
         relax_tolerance: at knots pinned by the skeleton, a pair closer than its margin in the seed must stay
             within this of the seed's distance [m] (see :meth:`TrajectoryOptimizer._margin_tables`).
         max_overlap: the largest sphere overlap allowed there [m].
@@ -240,10 +248,10 @@ class OptimizeConfig:
     margin_arms: float = 0.02
     margin_env: float = 0.01
     gate: float = 0.1
-    arm_slots: int = 4
+    arm_slots: int = 6
     env_slots: int = 3
     activation: float = 0.2
-    reselect: int = 2
+    reselect: int = 6
     relax_tolerance: float = 0.002
     max_overlap: float = float("inf")
     collisions: bool = True
@@ -1013,18 +1021,25 @@ class TrajectoryOptimizer:
 
     def unselected_too_close(self, program: Program, knots, q_rest, margins, seed_distances=None) -> float:
         """Smallest (distance - demanded margin) [m] over all gated pairs at the knots (negative: too close)."""
+        return self.margin_gap(program, knots, q_rest, margins, seed_distances)[0]
+
+    def margin_gap(self, program: Program, knots, q_rest, margins, seed_distances=None) -> tuple[float, str, int]:
+        """Smallest (distance - demanded margin) [m] over all gated sphere pairs at the knots after the first,
+        the name of the collision rows of that pair (``collision/a0-a1/k5``, ``collision/a0-env/k3``) and its knot."""
+        w = self.workcell
         arm_arm, env = self.sphere_distances(program, knots, q_rest)
         tables = self._margin_tables(program, margins, seed_distances)
-        worst = np.inf
-        for key, D in arm_arm.items():
+        worst, name, knot = np.inf, "", -1
+        groups = [(f"{w.arm(a).name}-{w.arm(b).name}", D, tables[0][(a, b)] if tables else margins[0])
+                  for (a, b), D in arm_arm.items()]
+        groups += [(f"{w.arm(a).name}-env", D, tables[1][a] if tables else margins[1]) for a, D in env.items()]
+        for label, D, M in groups:
             if D.size:
-                M = tables[0][key] if tables else margins[0]
-                worst = min(worst, float((D - M)[1:].min()))
-        for a, D in env.items():
-            if D.size:
-                M = tables[1][a] if tables else margins[1]
-                worst = min(worst, float((D - M)[1:].min()))
-        return worst
+                G = (D - M)[1:]
+                if G.min() < worst:
+                    worst, knot = float(G.min()), int(np.unravel_index(np.argmin(G), G.shape)[0]) + 1
+                    name = f"collision/{label}/k{knot}"
+        return worst, name, knot
 
     # ------------------------------------------------------------------------------------------ seeds
     def waypoint_seed(self, skeleton: Skeleton, q_rest=None) -> np.ndarray | None:
@@ -1191,7 +1206,7 @@ class TrajectoryOptimizer:
                                  "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
         if T0 is None or not prog.free_time:
             T0 = self._seed_durations(prog, Q0)
-        margins = (cfg.margin_arms, cfg.margin_env)
+        margins = base_margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
         t_solve = t_check = t_solve_cpu = t_select = 0.0
@@ -1212,7 +1227,7 @@ class TrajectoryOptimizer:
 
         def on_iterate(xk):  # IPOPT's intermediate callback: keep the first iterate that passes the verification
             calls[0] += 1
-            if not first and self._iterate_valid(prog, xk, p, lbx, ubx, tol, T0, q_rest, margins, seed_d):
+            if not first and self._iterate_valid(prog, xk, p, lbx, ubx, tol, T0, q_rest, base_margins, seed_d):
                 first.update(x=xk.copy(), iteration=iters + calls[0] - 1, ms=1e3 * (time.perf_counter() - ts),
                              cpu=t_solve_cpu + 1e3 * (time.process_time() - tcpu))
 
@@ -1252,8 +1267,18 @@ class TrajectoryOptimizer:
             tc = time.perf_counter()
             res = self._verify(prog, skeleton, x, T0, np.array(sol["g"]).reshape(-1), float(sol["f"]), stats, q_rest,
                                margins)
+            g_, name, k_ = (self.margin_gap(prog, prog.unpack_x(x, T0)[0], q_rest, base_margins, seed_d)
+                            if cfg.collisions and res.success else (0.0, "", -1))
+            if g_ <= -1e-4:
+                # the re-selections left a gated sphere pair inside its (unrepaired) margin at a knot: its row
+                # is violated
+                res = replace(res, success=False, status=OptimizeStatus.CONSTRAINT_VIOLATION,
+                              violations=(Violation(name, -g_, k_),),
+                              message=f"violated: {name} ({-g_:.2g}), a sphere pair inside its margin after "
+                                      f"{cfg.reselect} slot re-selections")
             t_check += 1e3 * (time.perf_counter() - tc)
-            if res.status != OptimizeStatus.COLLISION or attempt >= cfg.repair_attempts:
+            margin_violated = bool(res.violations) and res.violations[0].name.startswith("collision/")
+            if (res.status != OptimizeStatus.COLLISION and not margin_violated) or attempt >= cfg.repair_attempts:
                 break
             attempt += 1
             if attempt == 1:

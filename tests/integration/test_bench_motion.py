@@ -64,3 +64,11 @@ def test_bench_motion_family_output_contract(tmp_path, capsys):
         1 for n, m in rec["methods"].items() if n.startswith("opt<-") and m.get("optimiser_success")
         and (m.get("collision") or not m.get("retime_success")))
     assert json.loads(capsys.readouterr().out)["summary"]["success_rate_best"] == s["success_rate_best"]
+    assert s["time_limit_s"] == 1.0  # the "within 1 s"
+    # no method beats the analytic rest-to-rest bound of its slowest joint (TOPPRA and the optimiser are
+    # measured against it, not against each other)
+    assert all(m["duration_s"] >= rec["duration_lower_bound_s"] - 1e-3 for m in ok)
+    opt = rec["methods"]["opt<-straight"]
+    if opt.get("first_valid_counts"):  # the first valid iterate comes no later than the converged solve
+        assert 0 <= opt["first_valid_iteration"] <= opt["iterations"] and opt["first_ms"] <= opt["total_ms"]
+        assert opt["first_valid_duration_s"] >= rec["duration_lower_bound_s"] - 1e-3
