@@ -351,3 +351,40 @@ def plot_family(result: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def markdown(result: dict) -> str:
+    """The family's table and summary as the Markdown of ``docs/benchmarks.md`` (``bench motion --family``
+    writes it to ``DIR/motion.md``)."""
+
+    def f(v, scale=1.0, fmt="{:.0f}"):
+        return "–" if v is None else fmt.format(scale * v)
+
+    s = result["summary"]
+    lines = [f"### `{result['family']}` — {result['cell']}, {result['scenarios']} problems, seed {result['seed']}", "",
+             f"Straight joint line valid: {100 * s['straight_valid_rate']:.0f} %; solved by some method: "
+             f"{100 * s['success_rate_best']:.0f} %; draws {s['draws']}; wall time {s['wall_time_s']:.0f} s.", "",
+             f"| method | success ≤ {s['time_limit_s']:g} s | first [ms] | total [ms] | joint length [rad] | TCP length [m] "
+             "| duration [s] | min clearance [mm] (min / median) | jerk RMS [rad/s³] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for n in result["methods"]:
+        r = result["table"][n]
+        lines.append(f"| {n} | {100 * r['success_rate']:.0f} % | {f(r['first_ms_median'])} | {f(r['total_ms_median'])} | "
+                     f"{f(r['joint_length_rad_median'], fmt='{:.2f}')} | {f(r['tcp_length_m_median'], fmt='{:.2f}')} | "
+                     f"{f(r['duration_s_median'], fmt='{:.2f}')} | {f(r['min_clearance_m_min'], 1e3, '{:.1f}')} / "
+                     f"{f(r['min_clearance_m_median'], 1e3, '{:.1f}')} | {f(r['jerk_rms_median'])} |")
+    if "optimised_first_ms_median" in s:
+        lines += ["", f"Summary: optimiser from the straight line: success {100 * s['optimised_success_rate_straight_seed']:.0f} %, "
+                  f"first valid {f(s['optimised_first_ms_median'])} ms wall (median over all, failures infinite), "
+                  f"{f(s['optimised_first_cpu_ms_median_solved'])} ms process time and "
+                  f"{f(s['optimised_first_iterations_median'], fmt='{:.1f}')} IPOPT iterations over the solved "
+                  f"({s['optimised_first_from_first_valid_iterate']} from the first valid iterate); duration ratio optimised / "
+                  f"best sampled {f(s['duration_ratio_optimised_vs_best_sampled_median'], fmt='{:.3f}')} (straight seed alone "
+                  f"{f(s['duration_ratio_optimised_straight_vs_best_sampled_median'], fmt='{:.3f}')}; "
+                  f"{s['duration_ratios_compared']} problems); lower bound / best sampled "
+                  f"{f(s['duration_lower_bound_vs_best_sampled_median'], fmt='{:.3f}')}, optimised / lower bound "
+                  f"{f(s['duration_ratio_optimised_vs_lower_bound_median'], fmt='{:.3f}')}; smallest exact clearance of an "
+                  f"optimised trajectory {f(s['min_clearance_optimised_m'], 1e3, '{:.1f}')} mm, "
+                  f"{s['optimised_below_margin']} below the {1e3 * s['margin_m']:.0f} mm margin; collisions_optimised "
+                  f"{s['collisions_optimised']}; optimiser results with status collision {s['optimiser_collision_status']}."]
+    return "\n".join(lines) + "\n"

@@ -362,13 +362,14 @@ def run(args: argparse.Namespace) -> int:
 
 def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
     """``bench motion --family NAME`` (optimise) and ``bench planners --family NAME``: the hard-motion table
-    (:mod:`lgp_binpick.commands.bench_family`); writes ``DIR/motion.json`` and ``DIR/motion.png`` (or
-    ``planners.json``, ``planners.png``), prints the summary and the table."""
+    (:mod:`lgp_binpick.commands.bench_family`); writes ``DIR/motion.json``, ``DIR/motion.md`` (the table in
+    Markdown) and ``DIR/motion.png`` (or ``planners.*``), prints the summary and the table."""
     from tqdm import tqdm
 
     from lgp_binpick.commands.bench_family import (
         FAMILY_TIME_LIMIT,
         PLANNERS,
+        markdown,
         plot_family,
         run_family,
         segment_optimizer_config,
@@ -400,6 +401,7 @@ def run_family_command(args: argparse.Namespace, optimise: bool) -> int:
                             planners=planners, progress=bar)
     stem = "motion" if optimise else "planners"
     (out / f"{stem}.json").write_text(json.dumps(result, indent=1, default=float))
+    (out / f"{stem}.md").write_text(markdown(result))
     if not args.no_plot:
         plot_family(result, out / f"{stem}.png")
     print(json.dumps({"cell": result["cell"], "family": result["family"], "scenarios": result["scenarios"],

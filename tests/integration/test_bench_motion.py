@@ -72,3 +72,4 @@ def test_bench_motion_family_output_contract(tmp_path, capsys):
     if opt.get("first_valid_counts"):  # the first valid iterate comes no later than the converged solve
         assert 0 <= opt["first_valid_iteration"] <= opt["iterations"] and opt["first_ms"] <= opt["total_ms"]
         assert opt["first_valid_duration_s"] >= rec["duration_lower_bound_s"] - 1e-3
+    assert "| opt<-straight |" in (tmp_path / "motion.md").read_text()  # the docs' table
