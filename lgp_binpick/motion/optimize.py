@@ -188,8 +188,11 @@ class OptimizeConfig:
         env_slots: collision slots per knot and arm against table and walls.
         activation: pairs closer than this at a knot or its neighbours are candidates for a slot [m].
         reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close. If a
-            gated pair is still inside its margin after the last one, the result fails with that pair's
-            collision row named (``collision/a0-a1/k6``) and the repairs run, as for a collision. (Before, the
+            gated pair is still inside its margin after the last one, at a knot or at the midpoint of two knots
+            joined linearly, the result fails with that pair's collision row named (``collision/a0-a1/k6``,
+            ``collision/a0-env/k5-k6`` between knots) and the repairs run, as for a collision. The midpoints
+            matter: on 40 two-arm swaps, 4 of 200 optimised trajectories came 0.2-3.3 mm closer to a bin wall
+            than the 10 mm margin between two knots that held it. (Before, the
             result passed: on 12 two-arm swaps from the straight line, 5 ended with a sphere pair 2-39 mm inside
             its margin at a knot after 2 re-selections, and a BIT*-seeded swap came within 1.1 mm of the table on
             the exact meshes.)
@@ -219,8 +222,9 @@ class OptimizeConfig:
             swap``, 15 two-arm swaps, seeded by 4 planners and the straight line: 2 of 75 solves ended in a
             collision; with the refinement, see docs/benchmarks.md).
         first_valid: check IPOPT's iterates as the solve runs (an intermediate callback) and keep the first one
-            that passes the whole verification (every named constraint within tolerance, every gated sphere
-            pair at its margin at the knots, the knots joined linearly free on the exact meshes): the result's
+            that passes the verification (every named constraint within tolerance, every gated sphere pair at
+            its margin at the knots, the knots joined linearly free on the exact meshes; the converged result
+            must also hold the margins at the midpoints between the knots, which the rows do not): the result's
             ``first_valid`` path, reached after ``timings_ms["first_valid_iteration"]`` iterations in
             ``timings_ms["first_valid"]`` [ms]. The solve goes on to convergence; if its result fails (after
             the repairs and the refinement), the first valid iterate is returned instead (``solver_status``
@@ -1033,22 +1037,40 @@ class TrajectoryOptimizer:
         """Smallest (distance - demanded margin) [m] over all gated pairs at the knots (negative: too close)."""
         return self.margin_gap(program, knots, q_rest, margins, seed_distances)[0]
 
-    def margin_gap(self, program: Program, knots, q_rest, margins, seed_distances=None) -> tuple[float, str, int]:
+    def margin_gap(self, program: Program, knots, q_rest, margins, seed_distances=None,
+                   midpoints: bool = False) -> tuple[float, str, int]:
         """Smallest (distance - demanded margin) [m] over all gated sphere pairs at the knots after the first,
-        the name of the collision rows of that pair (``collision/a0-a1/k5``, ``collision/a0-env/k3``) and its knot."""
+        the name of the collision rows of that pair (``collision/a0-a1/k5``, ``collision/a0-env/k3``) and its knot.
+
+        With ``midpoints``, also at the midpoints of the knots joined linearly (``collision/a0-env/k5-k6``:
+        no row holds them), each demanding the smaller margin of its two knots (the start's, fixed, as at a
+        pinned knot: its own distance less ``relax_tolerance``)."""
         w = self.workcell
         arm_arm, env = self.sphere_distances(program, knots, q_rest)
         tables = self._margin_tables(program, margins, seed_distances)
         worst, name, knot = np.inf, "", -1
-        groups = [(f"{w.arm(a).name}-{w.arm(b).name}", D, tables[0][(a, b)] if tables else margins[0])
+        groups = [(f"{w.arm(a).name}-{w.arm(b).name}", D, tables[0][(a, b)] if tables else margins[0], (a, b))
                   for (a, b), D in arm_arm.items()]
-        groups += [(f"{w.arm(a).name}-env", D, tables[1][a] if tables else margins[1]) for a, D in env.items()]
-        for label, D, M in groups:
+        groups += [(f"{w.arm(a).name}-env", D, tables[1][a] if tables else margins[1], a) for a, D in env.items()]
+        for label, D, M, _ in groups:
             if D.size:
                 G = (D - M)[1:]
                 if G.min() < worst:
                     worst, knot = float(G.min()), int(np.unravel_index(np.argmin(G), G.shape)[0]) + 1
                     name = f"collision/{label}/k{knot}"
+        if midpoints and len(knots) > 1:
+            Kq = np.asarray(knots, float)
+            mid_aa, mid_env = self.sphere_distances(program, 0.5 * (Kq[:-1] + Kq[1:]), q_rest)
+            for label, D, M, key in groups:
+                if not D.size:
+                    continue
+                Dm = mid_aa[key] if isinstance(key, tuple) else mid_env[key]
+                M = np.broadcast_to(M, D.shape).copy()
+                M[0] = np.minimum(M[0], D[0] - self.config.relax_tolerance)
+                G = Dm - np.minimum(M[:-1], M[1:])
+                if G.min() < worst:
+                    worst, knot = float(G.min()), int(np.unravel_index(np.argmin(G), G.shape)[0])
+                    name = f"collision/{label}/k{knot}-k{knot + 1}"
         return worst, name, knot
 
     # ------------------------------------------------------------------------------------------ seeds
@@ -1277,22 +1299,22 @@ class TrajectoryOptimizer:
                 tsel = time.perf_counter()
                 gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins, seed_d)
                 t_select += 1e3 * (time.perf_counter() - tsel)
-                if gap > -1e-4:
+                if gap > -1e-4 and stats.get("return_status") != "User_Requested_Stop":
                     break
                 log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
                 x0 = x
             tc = time.perf_counter()
             res = self._verify(prog, skeleton, x, T0, np.array(sol["g"]).reshape(-1), float(sol["f"]), stats, q_rest,
                                margins)
-            g_, name, k_ = (self.margin_gap(prog, prog.unpack_x(x, T0)[0], q_rest, base_margins, seed_d)
+            g_, name, k_ = (self.margin_gap(prog, prog.unpack_x(x, T0)[0], q_rest, base_margins, seed_d, midpoints=True)
                             if cfg.collisions and res.success else (0.0, "", -1))
             if g_ <= -1e-4:
                 # the re-selections left a gated sphere pair inside its (unrepaired) margin at a knot: its row
                 # is violated
                 res = replace(res, success=False, status=OptimizeStatus.CONSTRAINT_VIOLATION,
                               violations=(Violation(name, -g_, k_),),
-                              message=f"violated: {name} ({-g_:.2g}), a sphere pair inside its margin after "
-                                      f"{cfg.reselect} slot re-selections")
+                              message=f"violated: {name} ({-g_:.2g}), a sphere pair inside its margin (at the knots after "
+                                      f"{cfg.reselect} slot re-selections, or between them)")
             t_check += 1e3 * (time.perf_counter() - tc)
             margin_violated = bool(res.violations) and res.violations[0].name.startswith("collision/")
             if (res.status != OptimizeStatus.COLLISION and not margin_violated) or attempt >= cfg.repair_attempts:
