@@ -6,7 +6,8 @@
 * the planners :data:`PLANNERS` (OMPL, :class:`~lgp_binpick.motion.sampling.SamplingPlanner`), each with
   the same time limit (``--time-limit``, 1 s) and seed, *without* the straight-line shortcut except AORRTC
   (which cannot solve a query whose straight line is valid, so it is given the straight check first): the
-  raw path (``NAME``) and the same run's simplified path (``NAME+simplify``);
+  raw path (``NAME``) and the same run's simplified path (``NAME+simplify``); time limit
+  :data:`FAMILY_TIME_LIMIT` (1 s, ``--planners-time-limit``);
 * the CasADi optimiser (:class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer`) as the loop uses it on
   a segment (:func:`segment_optimizer_config`: the default config, one phase ``move`` of 8 intervals, no fallback;
   :func:`segment_problem`: joints at the start, joints at the goal), seeded by each planner's simplified
@@ -19,19 +20,26 @@ retimed trajectory is checked densely on the exact meshes (the retiming's own ch
 trajectory is collision-free (its check, and a positive exact clearance at every clearance sample: a
 sample in contact counts as a collision). Columns per method (medians over the problems it solved unless said):
 success rate, time to the first solution [ms] (a planner's first exact path; a simplified path's whole
-query; the optimiser's seed time plus its solve, slot selection and exact-mesh verification), total compute
+query; the optimiser's seed time plus the time to its first valid iterate, ``OptimizeResult.first_valid``,
+where that iterate, retimed and checked the same way, passes, else its whole solve, slot selection and
+exact-mesh verification), total compute
 [ms] (including the retiming), joint and TCP path length, executed duration [s], minimum clearance [m] on
 the exact meshes (Coal mesh distance, :meth:`~lgp_binpick.collision.CollisionChecker.exact_min_distance`,
 at ``--clearance-samples`` instants evenly spread in time), RMS and largest jerk.
 
 Summary (the output contract): ``straight_valid_rate``, ``success_rate_best`` (share of problems some
 method solves), ``optimised_first_ms_median`` (``opt<-straight``'s time to its first valid trajectory, over
-all problems, a failure counting as infinite), ``duration_ratio_optimised_vs_best_sampled_median`` (per
+all problems, a failure counting as infinite; ``optimised_first_iterations_median``: the IPOPT iterations to
+it), ``duration_ratio_optimised_vs_best_sampled_median`` (per
 problem, the best successful optimised duration over the best successful planner duration), the same for
 ``opt<-straight`` alone (``optimised_first_cpu_ms_median_solved``: the process time of its successful
 solves, what a loaded machine inflates less), ``min_clearance_optimised_m`` (smallest exact clearance of a successful optimised
 trajectory), ``collisions_optimised`` (optimiser results that reported success whose retimed trajectory
-collides or fails to retime).
+collides or fails to retime); and ``duration_lower_bound_vs_best_sampled_median`` (per problem,
+:func:`duration_lower_bound` over the best planner duration: no method's ratio is below it),
+``duration_ratio_optimised_vs_lower_bound_median``, ``optimised_below_margin`` (successful optimised
+trajectories whose exact clearance is below ``margin_m``, the optimiser's environment margin, where their
+problem's start and goal are not).
 """
 
 from __future__ import annotations
