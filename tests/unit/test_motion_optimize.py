@@ -284,3 +284,27 @@ def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
     assert checker.path_valid(np.array([dual.compose(q, (0, 1)) for q in r8.path.q]), 0.01)
     with pytest.raises(InvalidInputError, match="refine_factor"):
         OptimizeConfig(refine_factor=0)
+
+
+def test_a_sphere_pair_left_inside_its_margin_fails_the_result_by_name(dual):
+    """Without slot re-selections or repairs (the previous 4 slots), a two-arm swap's solution leaves an arm pair
+    inside its margin at a knot where no slot watched it; measured here independently (Pinocchio's sphere
+    centres, every pair of the two arms), the named knot is inside the margin and the result fails by that name."""
+    from lgp_binpick.collision import CollisionChecker
+    from lgp_binpick.commands.bench_family import segment_optimizer_config, segment_problem
+    from lgp_binpick.motion.scenarios import scenarios
+
+    p = scenarios(dual, "swap", 4, seed=0, checker=CollisionChecker(dual))[3]
+    cfg = segment_optimizer_config(arm_slots=4, env_slots=3, reselect=0, repair_attempts=0, refine_factor=1,
+                                   first_valid=False)
+    opt = TrajectoryOptimizer(dual, cfg)
+    r = opt.solve(segment_problem(dual, p.q_start, p.q_goal), seed={"move": JointPath((0, 1), np.vstack([p.q_start, p.q_goal]))})
+    assert not r.success and r.status == OptimizeStatus.CONSTRAINT_VIOLATION, r.message
+    v = r.violations[0]
+    assert v.name == f"collision/a0-a1/k{v.knot}" and 0 < v.knot < len(r.path.q) - 1  # an interior knot
+    sm = opt.spheres
+    rad = np.array([s.radius for s in sm.spheres])
+    a0, a1 = sm.arm_spheres(0), sm.arm_spheres(1)
+    C = sm.centers(dual, dual.compose(r.path.q[v.knot], (0, 1)))
+    d = np.linalg.norm(C[a0][:, None] - C[a1][None], axis=2) - rad[a0][:, None] - rad[a1][None]
+    assert d.min() - cfg.margin_arms == pytest.approx(-v.value, abs=1e-6)
