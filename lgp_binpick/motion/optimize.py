@@ -105,8 +105,15 @@ the knots, joined linearly, are checked densely on the exact meshes with
 collision triggers the documented repair: the margins grow by ``repair_margin`` [m] and the program is
 re-solved from the result; if it still collides, it is re-solved once more with the knots the skeleton pins
 (pre-grasp, descend, grasp) held at the seed's configurations (where those are collision-free); if it still
-collides the result fails with status ``COLLISION`` and the colliding geometry pairs. A result never passes
-silently.
+collides the result fails with status ``COLLISION`` and the colliding geometry pairs. A gated sphere pair
+inside its margin at a knot (after the slot re-selections) or at the midpoint of two knots fails the result
+with that pair's collision row named and runs the same repairs. A result never passes silently.
+
+**First valid iterate.** An IPOPT intermediate callback checks every iterate with the same verification (the
+margins at the knots only) and keeps the first that passes (``OptimizeResult.first_valid``, with its
+iteration count and time); it is returned if the converged solve fails. Until it is found, the first solve
+stops at an iterate that holds every row but leaves a pair that no slot watches inside its margin, and the
+slots are re-selected there (``stale_stops``). Every stop counts iterations, never time.
 """
 
 from __future__ import annotations
