@@ -61,7 +61,8 @@ sampled, both retimed by TOPPRA; the smaller experiments on 24 cached scenarios,
   descend of 2 intervals (worse); ``w_smooth`` 0.3-10 (more failures and fallbacks, no shorter motions); a
   ``path`` cost (``w_path`` 0.1: longer motions); a seed-time factor of 1.0 instead of 1.1 (better on some
   scenarios, worse on others); more collision slots per knot (6/4 instead of 4/3: more time per iteration
-  than the re-selections they saved); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
+  than the re-selections they saved, measured before a pair left inside its margin failed the result; with that
+  rule, 6 arm slots save iterations, see ``arm_slots``); a 2 mm smaller relaxation at the pinned knots (``relax_tolerance`` 0:
   iteration limits).
 
 The target ratio of 0.75 on the hard scenarios is below what any motion can reach on this benchmark: the
@@ -100,12 +101,19 @@ tried and did not help; about 70 % of IPOPT's time is its own linear algebra, 30
 
 **Verification.** After the solve, every named constraint is evaluated and compared with its tolerance, and
 the knots, joined linearly, are checked densely on the exact meshes with
-:class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (convex hulls) is reported. A
+:class:`~lgp_binpick.collision.CollisionChecker`; the minimum clearance (the sphere model at the knots, or the exact meshes with ``clearance_samples``) is reported. A
 collision triggers the documented repair: the margins grow by ``repair_margin`` [m] and the program is
 re-solved from the result; if it still collides, it is re-solved once more with the knots the skeleton pins
 (pre-grasp, descend, grasp) held at the seed's configurations (where those are collision-free); if it still
-collides the result fails with status ``COLLISION`` and the colliding geometry pairs. A result never passes
-silently.
+collides the result fails with status ``COLLISION`` and the colliding geometry pairs. A gated sphere pair
+inside its margin at a knot (after the slot re-selections) or at the midpoint of two knots fails the result
+with that pair's collision row named and runs the same repairs. A result never passes silently.
+
+**First valid iterate.** An IPOPT intermediate callback checks every iterate with the same verification (the
+margins at the knots only) and keeps the first that passes (``OptimizeResult.first_valid``, with its
+iteration count and time); it is returned if the converged solve fails. Until it is found, the first solve
+stops at an iterate that holds every row but leaves a pair that no slot watches inside its margin, and the
+slots are re-selected there (``stale_stops``). Every stop counts iterations, never time.
 """
 
 from __future__ import annotations
@@ -193,10 +201,20 @@ class OptimizeConfig:
         margin_arms: clearance between spheres of different arms [m].
         margin_env: clearance between arm spheres and table / bin walls [m].
         gate: sphere pairs that cannot come within this distance are left out [m].
-        arm_slots: collision slots per knot and arm pair.
+        arm_slots: collision slots per knot and arm pair (6: on 12 crossings and 12 swaps, 6 instead of 4 slots
+            and 6 re-selections instead of 2 took 16 / 24 IPOPT iterations instead of 45 / 41 in the median,
+            fewer re-selections, no pair left inside its margin; ``docs/benchmarks.md``).
         env_slots: collision slots per knot and arm against table and walls.
         activation: pairs closer than this at a knot or its neighbours are candidates for a slot [m].
-        reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close.
+        reselect: re-selections of the slots after a solve whose knots bring unselected pairs too close. If a
+            gated pair is still inside its margin after the last one, at a knot or at the midpoint of two knots
+            joined linearly, the result fails with that pair's collision row named (``collision/a0-a1/k6``,
+            ``collision/a0-env/k5-k6`` between knots) and the repairs run, as for a collision. The midpoints
+            matter: on 40 two-arm swaps, 4 of 200 optimised trajectories came 0.2-3.3 mm closer to a bin wall
+            than the 10 mm margin between two knots that held it. (Before, the
+            result passed: on 12 two-arm swaps from the straight line, 5 ended with a sphere pair 2-39 mm inside
+            its margin at a knot after 2 re-selections, and a BIT*-seeded swap came within 1.1 mm of the table on
+            the exact meshes.)
         relax_tolerance: at knots pinned by the skeleton, a pair closer than its margin in the seed must stay
             within this of the seed's distance [m] (see :meth:`TrajectoryOptimizer._margin_tables`).
         max_overlap: the largest sphere overlap allowed there [m].
@@ -207,7 +225,10 @@ class OptimizeConfig:
             where a solve stops does not depend on the machine's speed.
         hessian: ``"exact"`` or ``"limited-memory"`` (IPOPT).
         check_resolution: joint step of the exact-mesh check of the result [rad].
-        clearance_samples: states along the result whose convex-hull clearance is reported.
+        clearance_samples: states along the result (knots joined linearly) at which the exact-mesh clearance
+            ``min_clearance`` is measured (:func:`clearance`, about 4 ms a state); 0 (the default): the sphere
+            model's clearance at the knots instead (:meth:`TrajectoryOptimizer.sphere_clearance`, a lower bound
+            of the exact one there, computed with the slot check at no cost).
         repair_attempts: re-solves after a detected collision: the first with margins grown by
             ``repair_margin``, the second also holding the pinned knots (pre-grasp, descend, grasp) at the seed
             where the seed is collision-free there.
@@ -219,6 +240,23 @@ class OptimizeConfig:
             intervals a long motion can cut a corner between two knots (``lgp-binpick bench motion --family
             swap``, 15 two-arm swaps, seeded by 4 planners and the straight line: 2 of 75 solves ended in a
             collision; with the refinement, see docs/benchmarks.md).
+        first_valid: check IPOPT's iterates as the solve runs (an intermediate callback) and keep the first one
+            that passes the verification (every named constraint within tolerance, every gated sphere pair at
+            its margin at the knots, the knots joined linearly free on the exact meshes; the converged result
+            must also hold the margins at the midpoints between the knots, which the rows do not): the result's
+            ``first_valid`` path, reached after ``timings_ms["first_valid_iteration"]`` iterations in
+            ``timings_ms["first_valid"]`` [ms]. The solve goes on to convergence; if its result fails (after
+            the repairs and the refinement), the first valid iterate is returned instead (``solver_status``
+            ``First_Valid_Iterate``). Counted in iterations: which iterate is first does not depend on the
+            machine.
+        stale_stops: with ``first_valid``, the first this many solves (each a re-selection) stop, before the
+            first valid iterate, at an iterate that holds every row but brings a gated pair that no slot watches
+            inside its margin; the slots are re-selected there and the program solved again from that iterate
+            (cold: IPOPT's multipliers of an unconverged iterate made the warm re-solve slower). A swap's
+            iterates held every row from the second iteration on while pairs the straight line had not brought
+            close stayed 30-150 mm inside their margins until the solve converged. On 12 two-arm swaps from the
+            straight line, first valid iterate / converged after 9 / 23.5 iterations (median) with 0 stops,
+            7 / 22.5 with 1, 5.5 / 55 with 2.
     """
 
     intervals: Mapping[str, int] = field(default_factory=lambda: {"approach": 8, "descend": 3, "lift": 3,
@@ -241,10 +279,10 @@ class OptimizeConfig:
     margin_arms: float = 0.02
     margin_env: float = 0.01
     gate: float = 0.1
-    arm_slots: int = 4
+    arm_slots: int = 6
     env_slots: int = 3
     activation: float = 0.2
-    reselect: int = 2
+    reselect: int = 6
     relax_tolerance: float = 0.002
     max_overlap: float = float("inf")
     collisions: bool = True
@@ -253,11 +291,13 @@ class OptimizeConfig:
     tol: float = 1e-4
     hessian: str = "exact"
     check_resolution: float = 0.02
-    clearance_samples: int = 10
+    clearance_samples: int = 0
     repair_attempts: int = 2
     repair_margin: float = 0.02
     ik_restarts: int = 4
     refine_factor: int = 2
+    first_valid: bool = True
+    stale_stops: int = 1
 
     def __post_init__(self):
         if self.fallback not in (*FORMULATIONS, ""):
@@ -277,19 +317,21 @@ class OptimizeConfig:
             raise InvalidInputError("OptimizeConfig intervals must be >= 1")
         if self.hessian not in ("exact", "limited-memory"):
             raise InvalidInputError(f"OptimizeConfig.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.stale_stops < 0:
+            raise InvalidInputError(f"OptimizeConfig.stale_stops must be >= 0, got {self.stale_stops}")
         if self.arm_slots < 1 or self.env_slots < 1 or self.reselect < 0:
             raise InvalidInputError("OptimizeConfig arm_slots, env_slots must be >= 1 and reselect >= 0")
         if int(self.refine_factor) < 1:
             raise InvalidInputError(f"OptimizeConfig.refine_factor must be an integer >= 1, got {self.refine_factor}")
-        if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 1:
-            raise InvalidInputError("OptimizeConfig max_iter, clearance_samples must be >= 1, repair_attempts >= 0")
+        if self.max_iter < 1 or self.repair_attempts < 0 or self.clearance_samples < 0:
+            raise InvalidInputError("OptimizeConfig max_iter must be >= 1, clearance_samples and repair_attempts >= 0")
 
     def key(self) -> tuple:
         """The settings that change the built program."""
         return (tuple(sorted(self.intervals.items())), self.default_intervals, self.formulation, self.w_smooth, self.w_path, self.w_acc, self.w_len,
                 self.w_time, self.free_time, self.t_min,
                 self.t_max, self.gate, self.arm_slots, self.env_slots, self.collisions, self.collision_curvature, self.solver, self.max_iter,
-                self.tol, self.hessian, self.warm_resolve)
+                self.tol, self.hessian, self.warm_resolve, self.first_valid)
 
 
 @dataclass(frozen=True)
@@ -319,7 +361,8 @@ class OptimizeResult:
         cost: objective value; solver_status: the solver's return status; iterations: solver iterations.
         violations: named constraints out of tolerance (empty on success).
         colliding_pairs: geometry pairs found in collision by the exact check.
-        min_clearance: smallest convex-hull distance along the path [m]; clearance_pair: its geometries.
+        min_clearance: smallest distance [m]: of the sphere model at the knots (``clearance_samples`` 0, the
+            default), or on the exact meshes along the knots joined linearly; clearance_pair: its geometries.
         max_position_error: largest error of any TCP_POSITION constraint [m].
         margins: the (arm, env) margins of the final solve [m] (larger after a repair).
         timings_ms: ``build``, ``seed``, ``solve`` (wall), ``solve_cpu`` (process time), ``select`` (choosing the
@@ -327,6 +370,10 @@ class OptimizeResult:
             ``solves`` (slot re-selections + 1), ``iterations`` (over all solves), ``repairs``, and
             ``fallback`` = 1 when the result is the fallback formulation's (the times then add up).
         message: human-readable summary.
+        first_valid: the first IPOPT iterate that passed the whole verification (``OptimizeConfig.first_valid``;
+            None if none did or the watch is off); ``timings_ms["first_valid"]`` [ms] (wall, from the start of
+            the solve, the slot selection and its checks included), ``first_valid_cpu`` [ms] (the same in
+            process time, which a loaded machine inflates less) and ``first_valid_iteration`` (IPOPT iterations over the solves) say when.
     """
 
     success: bool
@@ -347,6 +394,7 @@ class OptimizeResult:
     margins: tuple[float, float]
     timings_ms: dict = field(default_factory=dict, compare=False)
     message: str = ""
+    first_valid: JointPath | None = field(default=None, compare=False)
 
     @property
     def refine_ms(self) -> float:
@@ -403,6 +451,7 @@ class Program:
     g_fn: cs.Function = None
     jac_fn: cs.Function = None
     solver_warm: cs.Function | None = None
+    watch: _IterateWatch | None = None
 
     @property
     def n_x(self) -> int:
@@ -469,6 +518,43 @@ def _tcp_rows(c: ConstraintSpec, R, p, P):
 def _target_vector(c: ConstraintSpec) -> np.ndarray:
     t = np.asarray(c.target, float)
     return t.reshape(-1, order="F") if t.ndim == 2 else t.reshape(-1)
+
+
+class _IterateWatch(cs.Callback):
+    """IPOPT's intermediate callback: hands every iterate ``x`` to ``handler`` (set per solve), which returns
+    whether to stop the solve there (IPOPT then ends with ``User_Requested_Stop``)."""
+
+    def __init__(self, n_x: int, n_g: int):
+        cs.Callback.__init__(self)
+        self.n_x, self.n_g = n_x, n_g
+        self.handler = None
+        self.construct("iterate_watch", {})
+
+    def get_n_in(self):
+        return cs.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return cs.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = cs.nlpsol_out(i)
+        if n == "f":
+            return cs.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return cs.Sparsity.dense(self.n_x)
+        if n in ("g", "lam_g"):
+            return cs.Sparsity.dense(self.n_g)
+        return cs.Sparsity(0, 0)
+
+    def eval(self, arg):
+        stop = self.handler is not None and bool(self.handler(np.array(arg[0], float).reshape(-1)))
+        return [1 if stop else 0]
 
 
 class TrajectoryOptimizer:
@@ -742,6 +828,10 @@ class TrajectoryOptimizer:
         elif cfg.solver == "sqpmethod":
             opts.update({"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "error_on_fail": False},
                          "print_header": False, "print_iteration": False, "max_iter": cfg.max_iter})
+        watch = None
+        if cfg.solver == "ipopt" and cfg.first_valid:
+            watch = _IterateWatch(int(x.shape[0]), int(g.shape[0]))
+            opts.update(iteration_callback=watch, iteration_callback_step=1)
         solver = cs.nlpsol("trajopt", cfg.solver, nlp, opts)
         solver_warm = None
         if cfg.solver == "ipopt" and cfg.warm_resolve:
@@ -761,7 +851,7 @@ class TrajectoryOptimizer:
         return Program(nlp, solver, names, np.array(knots), np.array(cidx), np.array(lb), np.array(ub), lbx, ubx, K, dof, arms,
                        inactive, phase_knots, rest, param_slices, cost_terms, margin_rows,
                        self._pinned(skeleton, knots, cidx), vmax,
-                       g_fn, jac_fn, solver_warm)
+                       g_fn, jac_fn, solver_warm, watch)
 
     @staticmethod
     def _pinned(skeleton: Skeleton, knots, cidx) -> tuple[int, ...]:
@@ -922,18 +1012,43 @@ class TrajectoryOptimizer:
 
     def unselected_too_close(self, program: Program, knots, q_rest, margins, seed_distances=None) -> float:
         """Smallest (distance - demanded margin) [m] over all gated pairs at the knots (negative: too close)."""
+        return self.margin_gap(program, knots, q_rest, margins, seed_distances)[0]
+
+    def margin_gap(self, program: Program, knots, q_rest, margins, seed_distances=None,
+                   midpoints: bool = False) -> tuple[float, str, int]:
+        """Smallest (distance - demanded margin) [m] over all gated sphere pairs at the knots after the first,
+        the name of the collision rows of that pair (``collision/a0-a1/k5``, ``collision/a0-env/k3``) and its knot.
+
+        With ``midpoints``, also at the midpoints of the knots joined linearly (``collision/a0-env/k5-k6``:
+        no row holds them), each demanding the smaller margin of its two knots (the start's, fixed, as at a
+        pinned knot: its own distance less ``relax_tolerance``)."""
+        w = self.workcell
         arm_arm, env = self.sphere_distances(program, knots, q_rest)
         tables = self._margin_tables(program, margins, seed_distances)
-        worst = np.inf
-        for key, D in arm_arm.items():
+        worst, name, knot = np.inf, "", -1
+        groups = [(f"{w.arm(a).name}-{w.arm(b).name}", D, tables[0][(a, b)] if tables else margins[0], (a, b))
+                  for (a, b), D in arm_arm.items()]
+        groups += [(f"{w.arm(a).name}-env", D, tables[1][a] if tables else margins[1], a) for a, D in env.items()]
+        for label, D, M, _ in groups:
             if D.size:
-                M = tables[0][key] if tables else margins[0]
-                worst = min(worst, float((D - M)[1:].min()))
-        for a, D in env.items():
-            if D.size:
-                M = tables[1][a] if tables else margins[1]
-                worst = min(worst, float((D - M)[1:].min()))
-        return worst
+                G = (D - M)[1:]
+                if G.min() < worst:
+                    worst, knot = float(G.min()), int(np.unravel_index(np.argmin(G), G.shape)[0]) + 1
+                    name = f"collision/{label}/k{knot}"
+        if midpoints and len(knots) > 1:
+            Kq = np.asarray(knots, float)
+            mid_aa, mid_env = self.sphere_distances(program, 0.5 * (Kq[:-1] + Kq[1:]), q_rest)
+            for label, D, M, key in groups:
+                if not D.size:
+                    continue
+                Dm = mid_aa[key] if isinstance(key, tuple) else mid_env[key]
+                M = np.broadcast_to(M, D.shape).copy()
+                M[0] = np.minimum(M[0], D[0] - self.config.relax_tolerance)
+                G = Dm - np.minimum(M[:-1], M[1:])
+                if G.min() < worst:
+                    worst, knot = float(G.min()), int(np.unravel_index(np.argmin(G), G.shape)[0])
+                    name = f"collision/{label}/k{knot}-k{knot + 1}"
+        return worst, name, knot
 
     # ------------------------------------------------------------------------------------------ seeds
     def waypoint_seed(self, skeleton: Skeleton, q_rest=None) -> np.ndarray | None:
@@ -1100,11 +1215,11 @@ class TrajectoryOptimizer:
                                  "solve_cpu": 0.0, "check": 0.0, "repairs": 0, "solves": 0})
         if T0 is None or not prog.free_time:
             T0 = self._seed_durations(prog, Q0)
-        margins = (cfg.margin_arms, cfg.margin_env)
+        margins = base_margins = (cfg.margin_arms, cfg.margin_env)
         x0 = prog.pack_x(np.clip(Q0, prog.lbx[: Q0.size].reshape(Q0.shape), prog.ubx[: Q0.size].reshape(Q0.shape)), T0)
         attempt = 0
         t_solve = t_check = t_solve_cpu = t_select = 0.0
-        ts = time.perf_counter()
+        ts, cpu0 = time.perf_counter(), time.process_time()
         solves = 0
         seed_d = self.sphere_distances(prog, Q0, q_rest) if cfg.collisions else None
         lbx, ubx = prog.lbx, prog.ubx
@@ -1115,12 +1230,32 @@ class TrajectoryOptimizer:
             ubx[prog.n_knots * prog.dof:] = np.clip(cfg.seed_time_factor * T0, cfg.t_min * 1.01, cfg.t_max)
         warm = None
         iters = 0
+        first: dict = {}
+        calls = [0]
+        tol = self._row_tolerances(prog, skeleton)
+
+        def on_iterate(xk) -> bool:
+            """IPOPT's intermediate callback, until the first valid iterate: keep it; stop the solve at an
+            iterate that holds every row but brings a pair that no slot watches inside its margin (the slots
+            are stale: re-selecting them there beats converging with them), while re-selections remain."""
+            calls[0] += 1
+            if first:
+                return False
+            stage = self._iterate_stage(prog, xk, p, lbx, ubx, tol, T0, q_rest, base_margins, seed_d)
+            if stage == "valid":
+                first.update(x=xk.copy(), p=p.copy(), iteration=iters + calls[0] - 1, ms=1e3 * (time.perf_counter() - ts),
+                             cpu=1e3 * (time.process_time() - cpu0))
+            return stage == "margin" and sel < min(cfg.stale_stops, cfg.reselect) and margins == base_margins
+
+        if prog.watch is not None:
+            prog.watch.handler = on_iterate
         while True:
             for sel in range(cfg.reselect + 1):
                 knots, _ = prog.unpack_x(x0, T0)
                 tsel = time.perf_counter()
                 p = self.parameters(prog, skeleton, q_rest, margins, knots, T0, seed_d)
                 t_select += 1e3 * (time.perf_counter() - tsel)
+                calls[0] = 0
                 tsv, tcpu = time.perf_counter(), time.process_time()
                 if warm is not None and prog.solver_warm is not None:
                     fn = prog.solver_warm
@@ -1141,15 +1276,25 @@ class TrajectoryOptimizer:
                 tsel = time.perf_counter()
                 gap = self.unselected_too_close(prog, prog.unpack_x(x, T0)[0], q_rest, margins, seed_d)
                 t_select += 1e3 * (time.perf_counter() - tsel)
-                if gap > -1e-4:
+                if gap > -1e-4 and stats.get("return_status") != "User_Requested_Stop":
                     break
                 log.info("slot re-selection %d: a gated pair is %.1f mm inside its margin", sel + 1, -gap * 1e3)
                 x0 = x
             tc = time.perf_counter()
             res = self._verify(prog, skeleton, x, T0, np.array(sol["g"]).reshape(-1), float(sol["f"]), stats, q_rest,
                                margins)
+            g_, name, k_ = (self.margin_gap(prog, prog.unpack_x(x, T0)[0], q_rest, base_margins, seed_d, midpoints=True)
+                            if cfg.collisions and res.success else (0.0, "", -1))
+            if g_ <= -1e-4:
+                # the re-selections left a gated sphere pair inside its (unrepaired) margin at a knot: its row
+                # is violated
+                res = replace(res, success=False, status=OptimizeStatus.CONSTRAINT_VIOLATION,
+                              violations=(Violation(name, -g_, k_),),
+                              message=f"violated: {name} ({-g_:.2g}), a sphere pair inside its margin (at the knots after "
+                                      f"{cfg.reselect} slot re-selections, or between them)")
             t_check += 1e3 * (time.perf_counter() - tc)
-            if res.status != OptimizeStatus.COLLISION or attempt >= cfg.repair_attempts:
+            margin_violated = bool(res.violations) and res.violations[0].name.startswith("collision/")
+            if (res.status != OptimizeStatus.COLLISION and not margin_violated) or attempt >= cfg.repair_attempts:
                 break
             attempt += 1
             if attempt == 1:
@@ -1172,8 +1317,21 @@ class TrajectoryOptimizer:
                 log.info("repair %d: collision %s, holding knots %s at the seed", attempt, res.colliding_pairs[:3], held)
                 x0 = prog.pack_x(np.where(np.isin(np.arange(prog.n_knots), held)[:, None], Q0, prog.unpack_x(x, T0)[0]), T0)
                 warm = None
+        if prog.watch is not None:
+            prog.watch.handler = None
         timings = {"build": t_build, "seed": 1e3 * (ts - t1), "solve": t_solve, "solve_cpu": t_solve_cpu, "check": t_check,
                    "repairs": attempt, "solves": solves, "iterations": iters, "select": t_select}
+        if first:
+            timings.update(first_valid=first["ms"], first_valid_cpu=first["cpu"], first_valid_iteration=first["iteration"])
+            if not res.success:  # the converged solve failed; its first valid iterate did not
+                xf = first["x"]
+                pf = first["p"]  # the slots and margins it was verified with
+                res = self._verify(prog, skeleton, xf, T0, np.array(prog.g_fn(xf, pf)).reshape(-1),
+                                   float(cs.Function("f", [prog.nlp["x"], prog.nlp["p"]], [prog.nlp["f"]])(xf, pf)),
+                                   {"success": True, "return_status": "First_Valid_Iterate",
+                                    "iter_count": first["iteration"]}, q_rest, base_margins)
+                res = replace(res, message=f"{res.message} (the first valid iterate, after {first['iteration']} iterations)")
+            res = replace(res, first_valid=JointPath(prog.arms, prog.unpack_x(first["x"], T0)[0]))
         res = replace(res, timings_ms=timings)
         if res.status == OptimizeStatus.COLLISION and cfg.refine_factor > 1 and program is None:
             res = self._refine(skeleton, res, seed, q_rest)
@@ -1189,6 +1347,7 @@ class TrajectoryOptimizer:
         log.info("%s formulation failed (%s); falling back to %s", cfg.formulation, res.message, cfg.fallback)
         fb = self._fallback.solve(skeleton, fb_seed, q_rest)
         t = dict(fb.timings_ms)
+        _offset_first_valid(t, timings)
         for k in ("solve", "solve_cpu", "check", "seed", "select", "iterations"):
             t[k] = t.get(k, 0.0) + timings.get(k, 0.0)
         t["build"] = t.get("build", 0.0) + timings["build"]
@@ -1211,6 +1370,7 @@ class TrajectoryOptimizer:
                  res.colliding_pairs[:3], cfg.refine_factor)
         r = self._refined.solve(skeleton, res.path if res.path is not None else seed, q_rest)
         t = dict(r.timings_ms)
+        _offset_first_valid(t, res.timings_ms)
         for k in ("solve", "solve_cpu", "check", "seed", "select", "iterations", "build", "solves", "repairs"):
             t[k] = t.get(k, 0.0) + res.timings_ms.get(k, 0.0)
         t["refined"] = 1
@@ -1221,6 +1381,62 @@ class TrajectoryOptimizer:
                               "", 0, (), (), np.nan, ("", ""), np.inf, (self.config.margin_arms, self.config.margin_env),
                               timings, msg)
 
+    def _iterate_stage(self, prog: Program, x, p, lbx, ubx, tol, T0, q_rest, margins, seed_d) -> str:
+        """How far an iterate gets through the verification of a successful result, the cheap tests first:
+        ``"bounds"`` (a variable out of its bounds), ``"rows"`` (a row of ``g`` out of its tolerance ``tol``,
+        :meth:`_row_tolerances`), ``"margin"`` (a gated sphere pair inside its demanded margin at a knot),
+        ``"mesh"`` (the knots joined linearly collide on the exact meshes) or ``"valid"``."""
+        if np.any(x < lbx - 1e-6) or np.any(x > ubx + 1e-6):
+            return "bounds"
+        g = np.array(prog.g_fn(x, p)).reshape(-1)
+        if np.any(np.maximum(prog.lbg - g, g - prog.ubg) > tol):
+            return "rows"
+        Q, _ = prog.unpack_x(x, T0)
+        if self.config.collisions and self.unselected_too_close(prog, Q, q_rest, margins, seed_d) < -1e-4:
+            return "margin"
+        full = [self.workcell.compose(q, prog.arms, q_rest) for q in Q]
+        ok = all(self.checker.motion_valid(a, b, self.config.check_resolution) for a, b in zip(full[:-1], full[1:], strict=True))
+        return "valid" if ok else "mesh"
+
+    @staticmethod
+    def _row_tolerances(prog: Program, skeleton: Skeleton) -> np.ndarray:
+        """Per row of ``g``, the violation [m, rad] above which its named constraint is out of tolerance: a
+        skeleton constraint's own tolerance (1e-4 for a TCP line, whose tube radius is in the row), 1e-3 for
+        the velocity and acceleration rows, 1e-4 for the others."""
+        key = "_tolerance_base"
+        if getattr(prog, key, None) is None:
+            setattr(prog, key, np.array([1e-3 if n.startswith(("velocity", "acceleration")) else 1e-4
+                                         for n in prog.row_names]))
+        tol = getattr(prog, key).copy()
+        for ci, c in enumerate(skeleton.constraints):
+            if c.kind != ConstraintKind.TCP_LINE:
+                tol[prog.row_constraint == ci] = c.tolerance
+        return tol
+
+    def sphere_clearance(self, program: Program, knots, q_rest=None) -> tuple[float, tuple[str, str]]:
+        """Smallest distance [m] of the sphere model over every gated pair at the knots, and its two links
+        (``a0/panda_hand``, ``a1/panda_link7``, ``a0/table``, a wall capsule's name). The spheres contain the
+        meshes (:mod:`lgp_binpick.motion.model_check`), so this is a lower bound of the exact-mesh clearance
+        at the knots (to the model check's 2 mm grid)."""
+        w, sm = self.workcell, self.spheres
+        q_full = w.q_home if q_rest is None else q_rest
+        arm_arm, env = self.sphere_distances(program, knots, q_full)
+        best, pair = np.inf, ("", "")
+
+        def label(i):
+            return f"{w.arm(sm.spheres[i].arm).name}/{sm.spheres[i].link}"
+
+        for (a, b), D in arm_arm.items():
+            if D.size and D.min() < best:
+                j = int(np.argmin(D.min(axis=0)))
+                i1, i2 = self._pairs(a, b)[j]
+                best, pair = float(D.min()), (label(i1), label(i2))
+        for a, D in env.items():
+            if D.size and D.min() < best:
+                i, e = self._env(a)[int(np.argmin(D.min(axis=0)))]
+                best, pair = float(D.min()), (label(i), e if e != "table" else f"{w.arm(a).name}/table")
+        return best, pair
+
     def _verify(self, prog: Program, skeleton: Skeleton, x, T0, gval, cost, stats, q_rest, margins) -> OptimizeResult:
         cfg, w = self.config, self.workcell
         Q, T = prog.unpack_x(x, T0)
@@ -1230,18 +1446,16 @@ class TrajectoryOptimizer:
         worst: dict[str, tuple[float, int]] = {}
         phase_of: dict[str, str] = {}
         viol = np.maximum(prog.lbg - gval, gval - prog.ubg)
-        for i, v in enumerate(viol):
+        for i in np.flatnonzero(viol > self._row_tolerances(prog, skeleton)):
             ci = int(prog.row_constraint[i])
             if ci >= 0:
                 c = skeleton.constraints[ci]
                 name = c.name
                 phase_of[name] = c.phase
-                tol = 1e-4 if c.kind == ConstraintKind.TCP_LINE else c.tolerance  # the tube radius is in the row
             else:
                 name = prog.row_names[i]
-                tol = 1e-3 if name.startswith(("velocity", "acceleration")) else 1e-4
-            if v > tol and v > worst.get(name, (0, 0))[0]:
-                worst[name] = (float(v), int(prog.row_knots[i]))
+            if viol[i] > worst.get(name, (0, 0))[0]:
+                worst[name] = (float(viol[i]), int(prog.row_knots[i]))
         violations = tuple(Violation(n, v, k, phase_of.get(n, "")) for n, (v, k) in sorted(worst.items(),
                                                                                          key=lambda t: -t[1][0]))
         # TCP position errors (the "< 1 mm" contract)
@@ -1261,7 +1475,10 @@ class TrajectoryOptimizer:
                     if pairs:
                         bad.extend(p for p in pairs if p not in bad)
                         break
-        clear, pair = clearance(self.checker, full, cfg.clearance_samples)
+        if cfg.clearance_samples > 0:
+            clear, pair = clearance(self.checker, full, cfg.clearance_samples)
+        else:
+            clear, pair = self.sphere_clearance(prog, Q, q_rest)
         times = np.concatenate([[0.0], np.cumsum(np.concatenate([[T[i] / (b - a)] * (b - a)
                                                                  for i, (_, a, b) in enumerate(prog.phase_knots)]))])
         path = JointPath(prog.arms, Q)
@@ -1286,12 +1503,22 @@ class TrajectoryOptimizer:
                               violations, tuple(bad), clear, pair, pos_err, tuple(margins), {}, msg)
 
 
+def _offset_first_valid(t: dict, before: dict) -> None:
+    """A later solve's first valid iterate, counted from the start of the solve before it (``before``: the
+    earlier solve's timings, which found none)."""
+    if "first_valid" in t:
+        t["first_valid"] += sum(before.get(k, 0.0) for k in ("solve", "select", "check"))
+        t["first_valid_cpu"] += before.get("solve_cpu", 0.0) + before.get("select", 0.0) + before.get("check", 0.0)
+        t["first_valid_iteration"] += before.get("iterations", 0)
+
+
 def _converged(stats: dict) -> bool:
     return bool(stats.get("success", False)) or stats.get("return_status") in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 30) -> tuple[float, tuple[str, str]]:
-    """Smallest convex-hull distance [m] of the active pairs at ``samples`` states spread along a path.
+    """Smallest exact-mesh distance [m] of the active pairs at ``samples`` states spread along a path
+    (:meth:`~lgp_binpick.collision.CollisionChecker.exact_min_distance`: Coal on the STL meshes and finger boxes).
 
     Args:
         checker: the collision checker.
@@ -1301,7 +1528,7 @@ def clearance(checker: CollisionChecker, full_path: np.ndarray, samples: int = 3
     P = JointPath(tuple(range(full_path.shape[1] // 7)), full_path).resample(max(2, samples))
     best, pair = np.inf, ("", "")
     for q in P:
-        d = checker.min_distance(q)
+        d = checker.exact_min_distance(q)
         if d.distance < best:
             best, pair = d.distance, (d.name1, d.name2)
     return float(best), pair

@@ -130,7 +130,17 @@ def test_optimised_motion_reaches_the_grasp_respects_bounds_and_is_collision_fre
     assert np.all(np.abs(np.diff(q, axis=0)) <= dual.velocity_limit * dt[:, None] + 1e-6)
     full = np.array([dual.compose(x, (0, 1)) for x in q])
     assert CollisionChecker(dual).path_valid(full, 0.01)
-    assert r.min_clearance > 0
+    # the reported clearance (the sphere model at the knots) is a lower bound of the exact-mesh one there,
+    # to the model check's 2 mm grid
+    exact = min(CollisionChecker(dual).exact_min_distance(x).distance for x in full)
+    assert r.min_clearance <= exact + 2e-3
+    # the first valid iterate passes the same independent checks, no later than the converged solve
+    fv = r.first_valid
+    assert fv is not None and 0 <= r.timings_ms["first_valid_iteration"] <= r.timings_ms["iterations"]
+    np.testing.assert_allclose(fv.q[0], dual.q_home, atol=1e-4)
+    assert CollisionChecker(dual).path_valid(np.array([dual.compose(x, (0, 1)) for x in fv.q]), 0.01)
+    for k, g in enumerate(action.grasps):
+        assert np.linalg.norm(dual.tcp_pose(dual.compose(fv.q[-1], (0, 1)), k).translation - g.position) < 1e-3
     # a second grasp reuses the program
     builds = opt.builds
     r2 = opt.solve(Skeleton.from_action(_action([0.42, -0.06, 0.05], [0.50, 0.06, 0.04], 0.0, 0.5), dual).sub(PHASES))
@@ -273,3 +283,27 @@ def test_a_collision_left_by_the_repairs_is_refined_with_more_intervals(dual):
     assert checker.path_valid(np.array([dual.compose(q, (0, 1)) for q in r8.path.q]), 0.01)
     with pytest.raises(InvalidInputError, match="refine_factor"):
         OptimizeConfig(refine_factor=0)
+
+
+def test_a_sphere_pair_left_inside_its_margin_fails_the_result_by_name(dual):
+    """Without slot re-selections or repairs (the previous 4 slots), a two-arm swap's solution leaves an arm pair
+    inside its margin at a knot where no slot watched it; measured here independently (Pinocchio's sphere
+    centres, every pair of the two arms), the named knot is inside the margin and the result fails by that name."""
+    from lgp_binpick.collision import CollisionChecker
+    from lgp_binpick.commands.bench_family import segment_optimizer_config, segment_problem
+    from lgp_binpick.motion.scenarios import scenarios
+
+    p = scenarios(dual, "swap", 4, seed=0, checker=CollisionChecker(dual))[3]
+    cfg = segment_optimizer_config(arm_slots=4, env_slots=3, reselect=0, repair_attempts=0, refine_factor=1,
+                                   first_valid=False)
+    opt = TrajectoryOptimizer(dual, cfg)
+    r = opt.solve(segment_problem(dual, p.q_start, p.q_goal), seed={"move": JointPath((0, 1), np.vstack([p.q_start, p.q_goal]))})
+    assert not r.success and r.status == OptimizeStatus.CONSTRAINT_VIOLATION, r.message
+    v = r.violations[0]
+    assert v.name == f"collision/a0-a1/k{v.knot}" and 0 < v.knot < len(r.path.q) - 1  # an interior knot
+    sm = opt.spheres
+    rad = np.array([s.radius for s in sm.spheres])
+    a0, a1 = sm.arm_spheres(0), sm.arm_spheres(1)
+    C = sm.centers(dual, dual.compose(r.path.q[v.knot], (0, 1)))
+    d = np.linalg.norm(C[a0][:, None] - C[a1][None], axis=2) - rad[a0][:, None] - rad[a1][None]
+    assert d.min() - cfg.margin_arms == pytest.approx(-v.value, abs=1e-6)
