@@ -485,7 +485,8 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     """Validate a parsed cell file and build its :class:`CellSpec`.
 
     ``[bin]``, ``[camera]``, each arm's ``drop_zone`` and ``[[obstacles]]`` are optional; an unknown key is an
-    error that lists the valid ones.
+    error that lists the valid ones. The sections are read in the file's order of dependence (the robot model
+    sets the arms' DOF, the table their footing), then the placements are checked against the whole cell.
 
     Raises:
         CellFileError: naming the file and the field that is wrong.
@@ -493,14 +494,32 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     r = _Reader(path, data)
     _reject_unknown(r, _TOP_KEYS)
     name = r.str("name")
-    robot = r.table("robot")
+    model, tcp = _parse_robot(r.table("robot"))
+    table = _parse_table(r.table("table"))
+    arms = _parse_arms(r, model, table)
+    binspec = _parse_bin(r.table("bin")) if "bin" in data else None
+    cam = _parse_camera(r.table("camera")) if "camera" in data else None
+    grip = _parse_gripper(r)
+    obstacles = _parse_obstacles(r, arms, binspec)
+    spec = CellSpec(name, str(data.get("description", "")), model, tcp, tuple(arms), table, binspec, cam, grip, path,
+                    tuple(obstacles))
+    if binspec is not None:
+        _check_bin_placement(spec, r.table("bin"))
+    _check_drop_zones(spec)
+    return spec
+
+
+def _parse_robot(robot: _Reader) -> tuple[str, str]:
+    """The ``[robot]`` table: the arm model (a key of :data:`ARM_DOF`) and the TCP frame's name."""
     _reject_unknown(robot, ("model", "tcp_frame"))
     model = robot.str("model", "panda")
     if model not in ARM_DOF:
         raise robot.error("model", f"unknown arm model {model!r}; valid: {', '.join(ARM_DOF)}")
-    tcp = robot.str("tcp_frame", "panda_hand_tcp")
-    dof = ARM_DOF[model]
-    table_r = r.table("table")
+    return model, robot.str("tcp_frame", "panda_hand_tcp")
+
+
+def _parse_table(table_r: _Reader) -> TableSpec:
+    """The ``[table]`` table: a box (``size`` [m]) or a round table (``radius``, ``thickness`` [m])."""
     _reject_unknown(table_r, ("shape", "center", "size", "radius", "thickness"))
     shape = table_r.str("shape", "box")
     if shape not in TABLE_SHAPES:
@@ -509,36 +528,31 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
         if "size" in table_r.data:
             raise table_r.error("size", "a round table (shape = \"cylinder\") takes radius and thickness, not size")
         d = 2 * table_r.num("radius", positive=True)
-        table = TableSpec(table_r.vec("center", 3), (d, d, table_r.num("thickness", positive=True)), "cylinder")
-    else:
-        for key in ("radius", "thickness"):
-            if key in table_r.data:
-                raise table_r.error(key, "a box table takes size = [x, y, z]; radius and thickness are a round table's")
-        table = TableSpec(table_r.vec("center", 3), table_r.vec("size", 3, positive=True))
-    raw_arms = data.get("arms")
+        return TableSpec(table_r.vec("center", 3), (d, d, table_r.num("thickness", positive=True)), "cylinder")
+    for key in ("radius", "thickness"):
+        if key in table_r.data:
+            raise table_r.error(key, "a box table takes size = [x, y, z]; radius and thickness are a round table's")
+    return TableSpec(table_r.vec("center", 3), table_r.vec("size", 3, positive=True))
+
+
+def _parse_arms(r: _Reader, model: str, table: TableSpec) -> list[ArmSpec]:
+    """The ``[[arms]]`` array: unique names, a home of the model's DOF, a base that clears the table."""
+    raw_arms = r.data.get("arms")
     if not isinstance(raw_arms, list) or not raw_arms:
         raise r.error("arms", "must be a non-empty array of tables ([[arms]])")
     top = table.center[2] + table.size[2] / 2
-    arms = []
+    arms: list[ArmSpec] = []
     for i, a in enumerate(raw_arms):
         if not isinstance(a, dict):
             raise r.error(f"arms[{i}]", "must be a table")
-        ar = _Reader(path, a, f"arms[{i}].")
+        ar = _Reader(r.path, a, f"arms[{i}].")
         _reject_unknown(ar, ("name", "base_xyz", "base_rpy", "home", "drop_zone"))
         aname = ar.str("name", f"a{i}")
         if "/" in aname or any(x.name == aname for x in arms):
             raise ar.error("name", f"arm names must be unique and contain no '/', got {aname!r}")
         xyz = ar.vec("base_xyz", 3)
-        zone = None
-        if "drop_zone" in a:
-            dz = ar.table("drop_zone")
-            _reject_unknown(dz, ("center", "size", "wall_height", "wall_thickness"))
-            wall_h = dz.num("wall_height", 0.0)
-            if wall_h < 0:
-                raise dz.error("wall_height", f"must be >= 0 [m] (0: a flat zone), got {wall_h}")
-            zone = DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True), wall_h,
-                            dz.num("wall_thickness", 0.01, positive=True))
-        arm = ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", dof), zone)
+        zone = _parse_drop_zone(ar.table("drop_zone")) if "drop_zone" in a else None
+        arm = ArmSpec(aname, xyz, ar.vec("base_rpy", 3, default=[0, 0, 0]), ar.vec("home", ARM_DOF[model]), zone)
         on_top = abs(xyz[2] - top) <= 1e-6 and _on_table(table, xyz[:2])
         if not on_top and _base_link_hits_table(model, arm, table):
             raise ar.error(
@@ -547,38 +561,56 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
                 f"(z = {top}, inside its outline) or where its base link clears the table (beside it, above or below it)",
             )
         arms.append(arm)
-    binspec = None
-    if "bin" in data:
-        b = r.table("bin")
-        _reject_unknown(b, ("center", "inner_size", "wall_thickness"))
-        inner = b.vec("inner_size", 3)
-        for i, what in enumerate(("length (x)", "width (y)")):
-            if inner[i] <= 0:
-                raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
-        if inner[2] < 0:
-            raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
-        binspec = BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
-    cam = None
-    if "camera" in data:
-        c = r.table("camera")
-        _reject_unknown(c, ("position", "look_at", "up", "width", "height", "fovy_deg", "near", "far"))
-        cam = CameraSpec(
-            c.vec("position", 3),
-            c.vec("look_at", 3),
-            c.vec("up", 3, default=[1, 0, 0]),
-            int(c.num("width", positive=True)),
-            int(c.num("height", positive=True)),
-            c.num("fovy_deg", positive=True),
-            c.num("near", 0.05, positive=True),
-            c.num("far", 3.0, positive=True),
-        )
-        if not 1.0 < cam.fovy_deg < 170.0:
-            raise c.error("fovy_deg", f"must be between 1 and 170 degrees, got {cam.fovy_deg}")
-        axis = np.subtract(cam.look_at, cam.position)
-        if np.linalg.norm(axis) < 1e-6 or np.linalg.norm(np.cross(axis, cam.up)) < 1e-6:
-            raise c.error("up", "look_at must differ from position and up must not be parallel to the optical axis")
-    g = data.get("gripper", {})
-    gr = _Reader(path, g if isinstance(g, dict) else {}, "gripper.")
+    return arms
+
+
+def _parse_drop_zone(dz: _Reader) -> DropZone:
+    """An arm's ``drop_zone`` table: centre [m], size [m], optional tray walls (``wall_height`` 0: flat)."""
+    _reject_unknown(dz, ("center", "size", "wall_height", "wall_thickness"))
+    wall_h = dz.num("wall_height", 0.0)
+    if wall_h < 0:
+        raise dz.error("wall_height", f"must be >= 0 [m] (0: a flat zone), got {wall_h}")
+    return DropZone(dz.vec("center", 3), dz.vec("size", 2, positive=True), wall_h,
+                    dz.num("wall_thickness", 0.01, positive=True))
+
+
+def _parse_bin(b: _Reader) -> BinSpec:
+    """The ``[bin]`` table: centre (x, y) [m], inner size [m] (height 0: an area without walls), wall thickness."""
+    _reject_unknown(b, ("center", "inner_size", "wall_thickness"))
+    inner = b.vec("inner_size", 3)
+    for i, what in enumerate(("length (x)", "width (y)")):
+        if inner[i] <= 0:
+            raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
+    if inner[2] < 0:
+        raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
+    return BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
+
+
+def _parse_camera(c: _Reader) -> CameraSpec:
+    """The ``[camera]`` table: pose by position / look-at / up [m], image size [px], field of view [deg]."""
+    _reject_unknown(c, ("position", "look_at", "up", "width", "height", "fovy_deg", "near", "far"))
+    cam = CameraSpec(
+        c.vec("position", 3),
+        c.vec("look_at", 3),
+        c.vec("up", 3, default=[1, 0, 0]),
+        int(c.num("width", positive=True)),
+        int(c.num("height", positive=True)),
+        c.num("fovy_deg", positive=True),
+        c.num("near", 0.05, positive=True),
+        c.num("far", 3.0, positive=True),
+    )
+    if not 1.0 < cam.fovy_deg < 170.0:
+        raise c.error("fovy_deg", f"must be between 1 and 170 degrees, got {cam.fovy_deg}")
+    axis = np.subtract(cam.look_at, cam.position)
+    if np.linalg.norm(axis) < 1e-6 or np.linalg.norm(np.cross(axis, cam.up)) < 1e-6:
+        raise c.error("up", "look_at must differ from position and up must not be parallel to the optical axis")
+    return cam
+
+
+def _parse_gripper(r: _Reader) -> GripperSpec:
+    """The optional ``[gripper]`` table: opening and the pre-grasp, lift and transfer heights [m]."""
+    g = r.data.get("gripper", {})
+    gr = _Reader(r.path, g if isinstance(g, dict) else {}, "gripper.")
     _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height"))
     grip = GripperSpec(
         gr.num("max_opening", 0.08, positive=True),
@@ -588,7 +620,13 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
     )
     if grip.max_opening > 0.08 + 1e-9:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")
-    raw_obs = data.get("obstacles", [])
+    return grip
+
+
+def _parse_obstacles(r: _Reader, arms: list[ArmSpec], binspec: BinSpec | None) -> list[ObstacleSpec]:
+    """The ``[[obstacles]]`` array; names unique and distinct from the table's, the bin's and the trays' walls."""
+    path = r.path
+    raw_obs = r.data.get("obstacles", [])
     if not isinstance(raw_obs, list):
         raise r.error("obstacles", "must be an array of tables ([[obstacles]])")
     obstacles: list[ObstacleSpec] = []
@@ -602,35 +640,41 @@ def parse_cell(data: dict, path: str = "<cell>") -> CellSpec:
             raise CellFileError(path, f"obstacles[{i}].name", f"obstacle names must be unique, contain no '/' and "
                                 f"differ from the table's and the walls', got {ob.name!r}")
         obstacles.append(ob)
-    spec = CellSpec(name, str(data.get("description", "")), model, tcp, tuple(arms), table, binspec, cam, grip, path,
-                    tuple(obstacles))
-    if binspec is not None:
-        lx, ly, _ = binspec.inner_size
-        for corner in binspec.outer_corners():
-            if not spec.on_table(corner):
-                raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
-        # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
-        near = [
-            math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
-            for a in arms
-        ]
-        if min(near) > ARM_REACH[model]:
-            raise b.error(
-                "center",
-                f"no arm can reach the bin: the nearest arm base is {min(near):.3f} m from the bin's inside, "
-                f"beyond the {model} reach of {ARM_REACH[model]} m",
-            )
-    for i, a in enumerate(arms):
+    return obstacles
+
+
+def _check_bin_placement(spec: CellSpec, b: _Reader) -> None:
+    """The bin stands on the table and lies within some arm's reach [m] (errors name ``bin.center``)."""
+    binspec, arms, model = spec.bin, spec.arms, spec.robot_model
+    lx, ly, _ = binspec.inner_size
+    for corner in binspec.outer_corners():
+        if not spec.on_table(corner):
+            raise b.error("center", f"the bin (corner {corner}) does not stand on the table")
+    # a bin that no arm can reach: every arm's base farther (horizontally) than its reach from the bin
+    near = [
+        math.hypot(max(abs(a.base_xyz[0] - binspec.center[0]) - lx / 2, 0.0), max(abs(a.base_xyz[1] - binspec.center[1]) - ly / 2, 0.0))
+        for a in arms
+    ]
+    if min(near) > ARM_REACH[model]:
+        raise b.error(
+            "center",
+            f"no arm can reach the bin: the nearest arm base is {min(near):.3f} m from the bin's inside, "
+            f"beyond the {model} reach of {ARM_REACH[model]} m",
+        )
+
+
+def _check_drop_zones(spec: CellSpec) -> None:
+    """Each arm's drop zone, and its tray's walls, stand on the table."""
+    for i, a in enumerate(spec.arms):
         if a.drop_zone is None:
             continue
         if not spec.on_table(a.drop_zone.center[:2]):
-            raise CellFileError(path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")
+            raise CellFileError(spec.path, f"arms[{i}].drop_zone.center", "the drop zone is not on the table")
         tray = a.drop_zone.tray()
         for corner in () if tray is None else tray.outer_corners():
             if not spec.on_table(corner):
-                raise CellFileError(path, f"arms[{i}].drop_zone.wall_height",
+                raise CellFileError(spec.path, f"arms[{i}].drop_zone.wall_height",
                                     f"the tray's walls (corner {corner}) do not stand on the table")
-    return spec
 
 
 def _on_table(table: TableSpec, xy, margin: float = 0.0) -> bool:
