@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from lgp_binpick import assets
-from lgp_binpick.cell import CellSpec, load_cell
+from lgp_binpick.cell import ArmSpec, CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.objects import ObjectSpec
 from lgp_binpick.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix, rpy_to_matrix
@@ -203,6 +203,9 @@ def build_spec(
 ) -> mujoco.MjSpec:
     """The :class:`mujoco.MjSpec` of a cell with objects (inspect or edit it before compiling).
 
+    The elements are added in a fixed order (options, environment, arms, objects): their MuJoCo ids, and so
+    the simulation, depend on it.
+
     Args:
         cell: the cell (or its name / path).
         objects: ``(id, spec, T_world_object)`` per object; None for the empty cell.
@@ -211,6 +214,21 @@ def build_spec(
     cell = load_cell(cell)
     cfg = config or SceneConfig()
     spec = mujoco.MjSpec()
+    _set_options(spec, cell, cfg)
+    _add_environment(spec, cell, cfg)
+    efforts = _urdf_limits(cell.robot_model, "effort")
+    disabled = _srdf_disabled(cell.robot_model)
+    for k, arm in enumerate(cell.arms):
+        _add_arm(spec, cell, k, arm, cfg, efforts, disabled)
+    added_meshes: set[str] = set()
+    for oid, ospec, T in objects or []:
+        _add_object(spec, oid, ospec, np.asarray(T, float), cfg, added_meshes)
+    return spec
+
+
+def _set_options(spec: mujoco.MjSpec, cell: CellSpec, cfg: SceneConfig) -> None:
+    """The model's name, solver options (time step [s], implicit-fast integrator, elliptic cones) and the
+    offscreen buffer (at least the cell camera's image size [px])."""
     spec.modelname = cell.name
     spec.option.timestep = cfg.timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -220,8 +238,11 @@ def build_spec(
     spec.compiler.degree = False
     spec.visual.global_.offwidth = max(640, 0 if cell.camera is None else cell.camera.width)
     spec.visual.global_.offheight = max(480, 0 if cell.camera is None else cell.camera.height)
-    wb = spec.worldbody
 
+
+def _add_environment(spec: mujoco.MjSpec, cell: CellSpec, cfg: SceneConfig) -> None:
+    """The light, the table, the bin walls and the obstacles as static geoms (``env/<name>``), the camera."""
+    wb = spec.worldbody
     # light and floor-less environment: table and bin walls as static boxes, the obstacles
     above = cell.bin.center if cell.bin is not None else cell.table.center[:2]
     light = wb.add_light(pos=[above[0], above[1], 2.0], dir=[-0.3, -0.2, -1.0])
@@ -269,69 +290,73 @@ def build_spec(
             fovy=cell.camera.fovy_deg,
         )
 
-    # arms
-    efforts = _urdf_limits(cell.robot_model, "effort")
-    disabled = _srdf_disabled(cell.robot_model)
-    for k, arm in enumerate(cell.arms):
-        p = arm.name + "/"
-        child = mujoco.MjSpec.from_string(_arm_urdf_xml(cell.robot_model))
-        for eq in child.equalities:  # the fingers' mimic: as stiff as the hand's mechanical coupling
-            eq.solref, eq.solimp = list(cfg.finger_coupling[0]), list(cfg.finger_coupling[1])
-        frame = wb.add_frame(
-            pos=list(arm.base_xyz), quat=quat_wxyz_from_matrix(rpy_to_matrix(arm.base_rpy)).tolist()
-        )
-        spec.attach(child, prefix=p, frame=frame)
-        dz = arm.drop_zone
-        if dz is not None:
-            wb.add_site(
-                name=f"{p}drop_zone",
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
-                pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001],
-                rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5],
-            )
-        for a, b in disabled:
-            spec.add_exclude(bodyname1=p + a, bodyname2=p + b)
-        spec.body(p + cell.tcp_frame).add_site(name=f"{p}tcp", size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])
-        for body in spec.bodies:
-            if body.name.startswith(p):
-                body.gravcomp = 1.0
-        for j, jn in enumerate(ARM_JOINTS):
-            jt = spec.joint(p + jn)
-            jt.armature = cfg.armature
-            jt.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            jt.actfrcrange = [-efforts[jn], efforts[jn]]
-            a_pos = spec.add_actuator(name=f"{p}{jn}/pos", target=p + jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            a_pos.set_to_position(kp=cfg.kp[j], kv=0.0)
-            a_vel = spec.add_actuator(name=f"{p}{jn}/vel", target=p + jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            a_vel.set_to_velocity(kv=cfg.kv[j])
-        for jn in FINGER_JOINTS:
-            spec.joint(p + jn).armature = 0.01
-            spec.joint(p + jn).damping = [cfg.gripper_force / cfg.finger_speed, 0.0, 0.0]
-        # one actuator on the fingers' mean position: each finger gets half the tendon's force, so the
-        # tendon's gain and force range are twice a finger's
-        fingers = spec.add_tendon(name=f"{p}fingers")
-        for jn in FINGER_JOINTS:
-            fingers.wrap_joint(p + jn, 0.5)
-        g = spec.add_actuator(name=f"{p}gripper", target=f"{p}fingers", trntype=mujoco.mjtTrn.mjTRN_TENDON)
-        g.set_to_position(kp=2 * cfg.gripper_kp, kv=0.0)
-        g.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        g.forcerange = [-2 * cfg.gripper_force, 2 * cfg.gripper_force]
-        g.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        g.ctrlrange = [0.0, cell.gripper.max_opening / 2]
-        # finger geoms: same friction as the objects. Their contacts keep MuJoCo's default time constant
-        # (0.02 s; mixed with an object's, 0.0125 s), a soft pad: under the full grip the pads sink about
-        # 4 mm into each side of a held handle. With the objects' stiff 0.005 s (0.8 mm) the wrench, held
-        # off its centre of mass, turned out of the fingers in transit.
-        for body in (spec.body(p + "panda_leftfinger"), spec.body(p + "panda_rightfinger")):
-            for geom in body.geoms:
-                geom.friction = list(cfg.friction)
 
-    # objects
-    added_meshes: set[str] = set()
-    for oid, ospec, T in objects or []:
-        _add_object(spec, oid, ospec, np.asarray(T, float), cfg, added_meshes)
-    return spec
+def _add_arm(
+    spec: mujoco.MjSpec,
+    cell: CellSpec,
+    k: int,
+    arm: ArmSpec,
+    cfg: SceneConfig,
+    efforts: dict[str, float],
+    disabled: list[tuple[str, str]],
+) -> None:
+    """Arm ``k`` attached under its prefix (``a0/``...): its drop-zone site, the SRDF's excluded pairs, the TCP
+    site, gravity compensation, a position and a velocity actuator per joint (force range: the URDF's effort
+    [N m]) and one tendon actuator on the fingers."""
+    wb = spec.worldbody
+    p = arm.name + "/"
+    child = mujoco.MjSpec.from_string(_arm_urdf_xml(cell.robot_model))
+    for eq in child.equalities:  # the fingers' mimic: as stiff as the hand's mechanical coupling
+        eq.solref, eq.solimp = list(cfg.finger_coupling[0]), list(cfg.finger_coupling[1])
+    frame = wb.add_frame(
+        pos=list(arm.base_xyz), quat=quat_wxyz_from_matrix(rpy_to_matrix(arm.base_rpy)).tolist()
+    )
+    spec.attach(child, prefix=p, frame=frame)
+    dz = arm.drop_zone
+    if dz is not None:
+        wb.add_site(
+            name=f"{p}drop_zone",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[dz.size[0] / 2, dz.size[1] / 2, 0.001],
+            pos=[dz.center[0], dz.center[1], dz.center[2] + 0.001],
+            rgba=[0.2, 0.7, 0.3, 0.5] if k % 2 == 0 else [0.3, 0.4, 0.8, 0.5],
+        )
+    for a, b in disabled:
+        spec.add_exclude(bodyname1=p + a, bodyname2=p + b)
+    spec.body(p + cell.tcp_frame).add_site(name=f"{p}tcp", size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])
+    for body in spec.bodies:
+        if body.name.startswith(p):
+            body.gravcomp = 1.0
+    for j, jn in enumerate(ARM_JOINTS):
+        jt = spec.joint(p + jn)
+        jt.armature = cfg.armature
+        jt.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        jt.actfrcrange = [-efforts[jn], efforts[jn]]
+        a_pos = spec.add_actuator(name=f"{p}{jn}/pos", target=p + jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a_pos.set_to_position(kp=cfg.kp[j], kv=0.0)
+        a_vel = spec.add_actuator(name=f"{p}{jn}/vel", target=p + jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a_vel.set_to_velocity(kv=cfg.kv[j])
+    for jn in FINGER_JOINTS:
+        spec.joint(p + jn).armature = 0.01
+        spec.joint(p + jn).damping = [cfg.gripper_force / cfg.finger_speed, 0.0, 0.0]
+    # one actuator on the fingers' mean position: each finger gets half the tendon's force, so the
+    # tendon's gain and force range are twice a finger's
+    fingers = spec.add_tendon(name=f"{p}fingers")
+    for jn in FINGER_JOINTS:
+        fingers.wrap_joint(p + jn, 0.5)
+    g = spec.add_actuator(name=f"{p}gripper", target=f"{p}fingers", trntype=mujoco.mjtTrn.mjTRN_TENDON)
+    g.set_to_position(kp=2 * cfg.gripper_kp, kv=0.0)
+    g.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    g.forcerange = [-2 * cfg.gripper_force, 2 * cfg.gripper_force]
+    g.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    g.ctrlrange = [0.0, cell.gripper.max_opening / 2]
+    # finger geoms: same friction as the objects. Their contacts keep MuJoCo's default time constant
+    # (0.02 s; mixed with an object's, 0.0125 s), a soft pad: under the full grip the pads sink about
+    # 4 mm into each side of a held handle. With the objects' stiff 0.005 s (0.8 mm) the wrench, held
+    # off its centre of mass, turned out of the fingers in transit.
+    for body in (spec.body(p + "panda_leftfinger"), spec.body(p + "panda_rightfinger")):
+        for geom in body.geoms:
+            geom.friction = list(cfg.friction)
 
 
 def _add_obstacle(spec: mujoco.MjSpec, ob, rgba, cfg: SceneConfig) -> None:
@@ -353,6 +378,8 @@ def _add_obstacle(spec: mujoco.MjSpec, ob, rgba, cfg: SceneConfig) -> None:
 def _add_object(
     spec: mujoco.MjSpec, oid: int, o: ObjectSpec, T: np.ndarray, cfg: SceneConfig, added: set[str]
 ) -> None:
+    """Object ``oid`` as a free body ``o<oid>/<name>`` at ``T`` (T_world_object): its primitives' geoms, or its
+    convex pieces and visual mesh (``added``: the mesh assets already in ``spec``, shared by copies)."""
     pos, quat = _pose_attrs(T)
     p = f"o{oid}/"
     body = spec.worldbody.add_body(name=f"{p}{o.name}", pos=pos, quat=quat)
@@ -365,30 +392,43 @@ def _add_object(
         rgba=list(o.rgba),
     )
     if not o.is_mesh:
-        total = sum(pr.volume for pr in o.primitives)
-        for i, pr in enumerate(o.primitives):
-            ppos, pquat = _pose_attrs(pr.T_object_part)
-            if pr.kind == "box":
-                gtype, size = mujoco.mjtGeom.mjGEOM_BOX, [s / 2 for s in pr.size]
-            elif pr.kind == "cylinder":
-                gtype, size = mujoco.mjtGeom.mjGEOM_CYLINDER, [pr.size[0], pr.size[1] / 2]
-            elif pr.kind == "capsule":
-                gtype, size = mujoco.mjtGeom.mjGEOM_CAPSULE, [pr.size[0], pr.size[1] / 2]
-            elif pr.kind == "sphere":
-                gtype, size = mujoco.mjtGeom.mjGEOM_SPHERE, [pr.size[0]]
-            else:
-                raise InvalidInputError(f"object {o.name}: unknown primitive kind {pr.kind!r}")
-            body.add_geom(
-                name=f"{p}part{i}",
-                type=gtype,
-                size=size,
-                pos=ppos,
-                quat=pquat,
-                mass=o.mass * pr.volume / total,
-                group=GROUP_PARTS,
-                **common,
-            )
-        return
+        _add_primitive_geoms(body, p, o, common)
+    else:
+        _add_mesh_geoms(spec, body, p, o, common, added)
+
+
+def _add_primitive_geoms(body: mujoco.MjsBody, p: str, o: ObjectSpec, common: dict) -> None:
+    """One collision geom per primitive (``<p>part<i>``), the object's mass [kg] shared by volume."""
+    total = sum(pr.volume for pr in o.primitives)
+    for i, pr in enumerate(o.primitives):
+        ppos, pquat = _pose_attrs(pr.T_object_part)
+        if pr.kind == "box":
+            gtype, size = mujoco.mjtGeom.mjGEOM_BOX, [s / 2 for s in pr.size]
+        elif pr.kind == "cylinder":
+            gtype, size = mujoco.mjtGeom.mjGEOM_CYLINDER, [pr.size[0], pr.size[1] / 2]
+        elif pr.kind == "capsule":
+            gtype, size = mujoco.mjtGeom.mjGEOM_CAPSULE, [pr.size[0], pr.size[1] / 2]
+        elif pr.kind == "sphere":
+            gtype, size = mujoco.mjtGeom.mjGEOM_SPHERE, [pr.size[0]]
+        else:
+            raise InvalidInputError(f"object {o.name}: unknown primitive kind {pr.kind!r}")
+        body.add_geom(
+            name=f"{p}part{i}",
+            type=gtype,
+            size=size,
+            pos=ppos,
+            quat=pquat,
+            mass=o.mass * pr.volume / total,
+            group=GROUP_PARTS,
+            **common,
+        )
+
+
+def _add_mesh_geoms(
+    spec: mujoco.MjSpec, body: mujoco.MjsBody, p: str, o: ObjectSpec, common: dict, added: set[str]
+) -> None:
+    """A mesh object: a collision geom per convex piece (the mass [kg] shared equally), a massless visual geom,
+    and the object's inertia [kg m^2] when it has one."""
     pieces = o.convex_piece_paths()
     for path in pieces:
         mname = f"{o.name}/{path.stem}"
