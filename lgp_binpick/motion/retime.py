@@ -212,19 +212,7 @@ def retime(
         InvalidInputError: NaN waypoints (via :class:`JointPath`), a bad ``s`` or rest index.
     """
     cfg = config or RetimeConfig()
-    q = np.asarray(path.q, float)
-    if len(q) < 2:
-        raise InvalidInputError(f"retime needs at least 2 waypoints, got {len(q)}")
-    s = _chord(q) if s is None else np.asarray(s, float).reshape(-1)
-    if s.shape[0] != len(q) or not np.all(np.isfinite(s)) or np.any(np.diff(s) < 0):
-        raise InvalidInputError(f"path parameter s must be {len(q)} non-decreasing finite values, got shape {s.shape}")
-    for r in rest:
-        if not 0 <= int(r) < len(q):
-            raise InvalidInputError(f"rest index {r} outside the path (0..{len(q) - 1})")
-    idx = workcell.arm_indices(path.arms)
-    vmax0, amax0 = workcell.velocity_limit[idx], workcell.acceleration_limit[idx]
-    if not (np.all(np.isfinite(vmax0)) and np.all(vmax0 > 0) and np.all(np.isfinite(amax0)) and np.all(amax0 > 0)):
-        raise InvalidInputError("workcell velocity and acceleration limits must be finite and positive")
+    q, s, vmax0, amax0 = _checked_inputs(workcell, path, s, rest)
     checker = checker or CollisionChecker(workcell)
     phase_of = {int(i): n for n, i in phases}
     rest_l = sorted({int(r) for r in rest} | {0, len(q) - 1})
@@ -239,24 +227,14 @@ def retime(
     repairs = 0
     while True:
         t0 = time.perf_counter()
-        trajs = []
-        for a, b in zip(rest_l[:-1], rest_l[1:], strict=True):
-            tr = _toppra_piece(q[a: b + 1], s[a: b + 1], vmax0 * scale, amax0 * scale, cfg)
-            if tr is None:
-                t_retime += 1e3 * (time.perf_counter() - t0)
-                return RetimeResult(False, RetimeStatus.TOPPRA_FAILED, None, np.inf, np.nan, np.nan, np.nan, np.nan,
-                                    densified, repairs, (), {"retime": t_retime, "check": t_check},
-                                    f"TOPPRA found no parameterisation of piece {a}-{b}")
-            trajs.append(tr)
+        trajs, failed = _toppra_pieces(q, s, rest_l, vmax0 * scale, amax0 * scale, cfg)
         t_retime += 1e3 * (time.perf_counter() - t0)
+        if failed is not None:
+            return RetimeResult(False, RetimeStatus.TOPPRA_FAILED, None, np.inf, np.nan, np.nan, np.nan, np.nan,
+                                densified, repairs, (), {"retime": t_retime, "check": t_check},
+                                f"TOPPRA found no parameterisation of piece {failed[0]}-{failed[1]}")
         t1 = time.perf_counter()
-        # dense limit check
-        wv = wa = 0.0
-        for tr in trajs:
-            tt = np.arange(0.0, float(tr.duration), cfg.verify_dt)
-            tt = np.append(tt, float(tr.duration))
-            wv = max(wv, float(np.max(np.abs(tr(tt, 1)) / vmax0)))
-            wa = max(wa, float(np.max(np.abs(tr(tt, 2)) / amax0)))
+        wv, wa = _limit_ratios(trajs, vmax0, amax0, cfg.verify_dt)
         t_check += 1e3 * (time.perf_counter() - t1)
         over = max(wv, wa)
         if over > 1 + cfg.limit_tolerance and repairs < cfg.limit_repairs:
@@ -265,11 +243,9 @@ def retime(
             log.info("retime: %.1f %% limit overshoot; limits scaled to %.3f", 100 * (over - 1), scale)
             continue
         t, Qs, Qd, Qdd, starts = _sample(trajs, cfg.sample_dt)
-        phase_t = []
-        if phase_of:
-            # phase start times: waypoint parameter -> time through the spline pieces
-            for i_wp, name in sorted(phase_of.items()):
-                phase_t.append((name, _time_of_waypoint(i_wp, path, q, trajs, starts, rest_l, s)))
+        # phase start times: waypoint parameter -> time through the spline pieces
+        phase_t = [(name, _time_of_waypoint(i_wp, path, q, trajs, starts, rest_l, s))
+                   for i_wp, name in sorted(phase_of.items())]
         traj = JointTrajectory(path.arms, t, Qs, Qd, Qdd, tuple(phase_t))
         # collision re-check of the retimed spline
         bad: tuple = ()
@@ -294,6 +270,57 @@ def retime(
         status, msg = RetimeStatus.SUCCESS, f"{traj.duration:.3f} s, worst limit ratio {over:.3f}"
     return RetimeResult(status == RetimeStatus.SUCCESS, status, traj, traj.duration, wv, wa, v0, v1, densified, repairs,
                         tuple(bad), timings, msg)
+
+
+def _checked_inputs(
+    workcell: Workcell, path: JointPath, s: np.ndarray | None, rest: Sequence[int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The waypoints [rad], their path parameter (chord length [rad] by default) and the arms' velocity [rad/s]
+    and acceleration [rad/s^2] limits, after checking them and the rest indices.
+
+    Raises:
+        InvalidInputError: fewer than 2 waypoints, a bad ``s`` or rest index, limits not finite and positive.
+    """
+    q = np.asarray(path.q, float)
+    if len(q) < 2:
+        raise InvalidInputError(f"retime needs at least 2 waypoints, got {len(q)}")
+    s = _chord(q) if s is None else np.asarray(s, float).reshape(-1)
+    if s.shape[0] != len(q) or not np.all(np.isfinite(s)) or np.any(np.diff(s) < 0):
+        raise InvalidInputError(f"path parameter s must be {len(q)} non-decreasing finite values, got shape {s.shape}")
+    for r in rest:
+        if not 0 <= int(r) < len(q):
+            raise InvalidInputError(f"rest index {r} outside the path (0..{len(q) - 1})")
+    idx = workcell.arm_indices(path.arms)
+    vmax0, amax0 = workcell.velocity_limit[idx], workcell.acceleration_limit[idx]
+    if not (np.all(np.isfinite(vmax0)) and np.all(vmax0 > 0) and np.all(np.isfinite(amax0)) and np.all(amax0 > 0)):
+        raise InvalidInputError("workcell velocity and acceleration limits must be finite and positive")
+    return q, s, vmax0, amax0
+
+
+def _toppra_pieces(
+    q: np.ndarray, s: np.ndarray, rest_l: list[int], vmax: np.ndarray, amax: np.ndarray, cfg: RetimeConfig
+) -> tuple[list, tuple[int, int] | None]:
+    """One TOPPRA trajectory per stretch between consecutive rest waypoints, under the limits ``vmax`` [rad/s]
+    and ``amax`` [rad/s^2]; on a failure, the pieces so far and the failed piece's (first, last) waypoint."""
+    trajs = []
+    for a, b in zip(rest_l[:-1], rest_l[1:], strict=True):
+        tr = _toppra_piece(q[a: b + 1], s[a: b + 1], vmax, amax, cfg)
+        if tr is None:
+            return trajs, (a, b)
+        trajs.append(tr)
+    return trajs, None
+
+
+def _limit_ratios(trajs: list, vmax: np.ndarray, amax: np.ndarray, dt: float) -> tuple[float, float]:
+    """The dense limit check: the worst ratio of |velocity| to ``vmax`` [rad/s] and of |acceleration| to
+    ``amax`` [rad/s^2] over the pieces, sampled every ``dt`` [s] and at each piece's end."""
+    wv = wa = 0.0
+    for tr in trajs:
+        tt = np.arange(0.0, float(tr.duration), dt)
+        tt = np.append(tt, float(tr.duration))
+        wv = max(wv, float(np.max(np.abs(tr(tt, 1)) / vmax)))
+        wa = max(wa, float(np.max(np.abs(tr(tt, 2)) / amax)))
+    return wv, wa
 
 
 def _time_of_waypoint(i_wp: int, path: JointPath, q: np.ndarray, trajs, starts, rest_l, s) -> float:
