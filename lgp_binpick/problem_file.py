@@ -96,70 +96,23 @@ def parse_problem(data: dict, path: str, seed: int = 0, cell: str | CellSpec | N
     Raises:
         ProblemFileError: a malformed file (the file, the key, what is valid).
     """
-    from lgp_binpick.problem import ObjectInstance, Problem, make_bin_problem
+    from lgp_binpick.problem import Problem, make_bin_problem
 
     r = _ProblemReader(path, data)
     r.keys(_TOP)
     name = r.str("name", Path(path).stem)
-    if cell is None:
-        cell_ref = r.str("cell")
-        p = Path(cell_ref)
-        if cell_ref.endswith(".toml") and not p.is_absolute():
-            p = Path(path).parent / p
-        try:
-            spec = load_cell(str(p) if cell_ref.endswith(".toml") else cell_ref)
-        except (UnknownNameError, CellFileError) as exc:
-            raise r.error("cell", str(exc)) from exc
-    else:
-        spec = load_cell(cell)
+    spec = _file_cell(r) if cell is None else load_cell(cell)
     o = r.table("objects")
     o.keys(("count", "kinds", "placement", "offset_xy", "spread", "redraw", "poses"))
     placement = o.choice("placement", PLACEMENTS, "explicit" if "poses" in o.data else "random")
     lib = object_library(objects_dir)
-    kinds = None
-    if "kinds" in o.data:
-        raw = o.data["kinds"]
-        if not isinstance(raw, list) or not raw or not all(isinstance(k, str) for k in raw):
-            raise o.error("kinds", f"must be a non-empty list of object kinds, got {raw!r}")
-        bad = [k for k in raw if k not in lib]
-        if bad:
-            raise o.error("kinds", f"unknown object kind {bad[0]!r}; valid: {', '.join(sorted(lib))}")
-        kinds = list(raw)
-    sd = _ProblemReader(path, data.get("seed", {}) if isinstance(data.get("seed", {}), dict) else {}, "seed.")
-    if "seed" in data and not isinstance(data["seed"], dict):
-        raise r.error("seed", "must be a table ([seed] fixed = N)")
-    sd.keys(("fixed",))
-    if "fixed" in sd.data:
-        seed = sd.int("fixed", 0)
-    g = _ProblemReader(path, data.get("goals", {}) if isinstance(data.get("goals", {}), dict) else {}, "goals.")
-    if "goals" in data and not isinstance(data["goals"], dict):
-        raise r.error("goals", "must be a table ([goals] kind = ...)")
-    g.keys(("kind",))
-    g.choice("kind", GOAL_KINDS, "drop_zones")
+    kinds = _parse_kinds(o, lib) if "kinds" in o.data else None
+    seed = _parse_seed(r, seed)
+    _parse_goals(r)
     spec.require("drop_zone", f"the drop-zone goals of problem file {path}")
     if placement == "explicit":
-        for key in ("count", "kinds", "offset_xy", "spread", "redraw"):
-            if key in o.data:
-                raise o.error(key, "not a key of an explicit placement (its objects are the poses)")
-        raw = o.data.get("poses")
-        if not isinstance(raw, list) or not raw:
-            raise o.error("poses", "an explicit placement needs a non-empty array of tables [[objects.poses]]")
-        objs = []
-        for i, pose in enumerate(raw):
-            if not isinstance(pose, dict):
-                raise o.error(f"poses[{i}]", "must be a table")
-            pr = _ProblemReader(path, pose, f"objects.poses[{i}].")
-            pr.keys(("kind", "xyz", "yaw"))
-            kind = pr.str("kind")
-            if kind not in lib:
-                raise pr.error("kind", f"unknown object kind {kind!r}; valid: {', '.join(sorted(lib))}")
-            T = np.eye(4)
-            T[:3, :3] = rot_z(pr.num("yaw", 0.0))
-            T[:3, 3] = pr.vec("xyz", 3)
-            if not spec.on_table(T[:2, 3]):
-                raise pr.error("xyz", f"{list(T[:3, 3])} is not over the table of cell {spec.name}")
-            objs.append(ObjectInstance(kind, T, i))
-        return Problem(name, spec, tuple(objs), lib, "custom", seed, None if objects_dir is None else str(objects_dir))
+        objs = _explicit_objects(o, spec, lib)
+        return Problem(name, spec, objs, lib, "custom", seed, None if objects_dir is None else str(objects_dir))
     if "poses" in o.data:
         raise o.error("poses", "explicit poses need placement = \"explicit\"")
     count = n_objects if n_objects is not None else (o.int("count", 1, default=len(kinds) if kinds else None))
@@ -175,6 +128,77 @@ def parse_problem(data: dict, path: str, seed: int = 0, cell: str | CellSpec | N
 
         rule = ungraspable
     return make_bin_problem(name, spec, seed, count, "random", offset, spread, objects_dir, kinds, redraw=rule)
+
+
+def _file_cell(r: _ProblemReader) -> CellSpec:
+    """The file's ``cell``: a shipped cell's name or a cell file (``.toml``, relative to the problem file)."""
+    cell_ref = r.str("cell")
+    p = Path(cell_ref)
+    if cell_ref.endswith(".toml") and not p.is_absolute():
+        p = Path(r.path).parent / p
+    try:
+        return load_cell(str(p) if cell_ref.endswith(".toml") else cell_ref)
+    except (UnknownNameError, CellFileError) as exc:
+        raise r.error("cell", str(exc)) from exc
+
+
+def _parse_kinds(o: _ProblemReader, lib: dict) -> list[str]:
+    """``[objects] kinds``: a non-empty list of the library's object kinds."""
+    raw = o.data["kinds"]
+    if not isinstance(raw, list) or not raw or not all(isinstance(k, str) for k in raw):
+        raise o.error("kinds", f"must be a non-empty list of object kinds, got {raw!r}")
+    bad = [k for k in raw if k not in lib]
+    if bad:
+        raise o.error("kinds", f"unknown object kind {bad[0]!r}; valid: {', '.join(sorted(lib))}")
+    return list(raw)
+
+
+def _parse_seed(r: _ProblemReader, seed: int) -> int:
+    """The optional ``[seed]`` table: ``fixed = N`` replaces the caller's seed."""
+    data = r.data
+    sd = _ProblemReader(r.path, data.get("seed", {}) if isinstance(data.get("seed", {}), dict) else {}, "seed.")
+    if "seed" in data and not isinstance(data["seed"], dict):
+        raise r.error("seed", "must be a table ([seed] fixed = N)")
+    sd.keys(("fixed",))
+    return sd.int("fixed", 0) if "fixed" in sd.data else seed
+
+
+def _parse_goals(r: _ProblemReader) -> None:
+    """The optional ``[goals]`` table: ``kind`` one of :data:`GOAL_KINDS`."""
+    data = r.data
+    g = _ProblemReader(r.path, data.get("goals", {}) if isinstance(data.get("goals", {}), dict) else {}, "goals.")
+    if "goals" in data and not isinstance(data["goals"], dict):
+        raise r.error("goals", "must be a table ([goals] kind = ...)")
+    g.keys(("kind",))
+    g.choice("kind", GOAL_KINDS, "drop_zones")
+
+
+def _explicit_objects(o: _ProblemReader, spec: CellSpec, lib: dict) -> tuple:
+    """The ``[[objects.poses]]`` of an explicit placement: kind, position [m] over the table, yaw [rad]."""
+    from lgp_binpick.problem import ObjectInstance
+
+    for key in ("count", "kinds", "offset_xy", "spread", "redraw"):
+        if key in o.data:
+            raise o.error(key, "not a key of an explicit placement (its objects are the poses)")
+    raw = o.data.get("poses")
+    if not isinstance(raw, list) or not raw:
+        raise o.error("poses", "an explicit placement needs a non-empty array of tables [[objects.poses]]")
+    objs = []
+    for i, pose in enumerate(raw):
+        if not isinstance(pose, dict):
+            raise o.error(f"poses[{i}]", "must be a table")
+        pr = _ProblemReader(o.path, pose, f"objects.poses[{i}].")
+        pr.keys(("kind", "xyz", "yaw"))
+        kind = pr.str("kind")
+        if kind not in lib:
+            raise pr.error("kind", f"unknown object kind {kind!r}; valid: {', '.join(sorted(lib))}")
+        T = np.eye(4)
+        T[:3, :3] = rot_z(pr.num("yaw", 0.0))
+        T[:3, 3] = pr.vec("xyz", 3)
+        if not spec.on_table(T[:2, 3]):
+            raise pr.error("xyz", f"{list(T[:3, 3])} is not over the table of cell {spec.name}")
+        objs.append(ObjectInstance(kind, T, i))
+    return tuple(objs)
 
 
 def load_problem_file(path: str | Path, seed: int = 0, cell: str | CellSpec | None = None,
