@@ -118,6 +118,38 @@ def obstacle_geometry(ob: ObstacleSpec) -> pin.GeometryObject:
     return g
 
 
+def _composite_model(spec: CellSpec) -> tuple[pin.Model, pin.Model, pin.GeometryModel]:
+    """All arms of ``spec`` in one Pinocchio model, each URDF prefixed (``a0/``...) and placed at its base.
+
+    Returns:
+        the full model (with the finger joints), the model with the finger joints locked at neutral (the
+        gripper is a parameter, not a planning DOF; 7 DOF per arm) and its collision geometry.
+    """
+    share = str(assets.erd_share_dir())
+    urdf = assets.urdf_path(spec.robot_model).read_text()
+    model = pin.Model()
+    geom = pin.GeometryModel()
+    for k, arm in enumerate(spec.arms):
+        prefix = arm.name + "/"
+        xml = _prefixed_urdf(urdf, prefix)
+        m = pin.buildModelFromXML(xml)
+        g = pin.buildGeomFromUrdfString(m, xml, pin.GeometryType.COLLISION, package_dirs=[share])
+        T = se3_from_xyz_rpy(arm.base_xyz, arm.base_rpy)
+        if k == 0:
+            # appendModel needs a non-empty A: start from the first arm, placed at its base
+            model, geom = pin.appendModel(pin.Model(), m, pin.GeometryModel(), g, 0, T)
+        else:
+            model, geom = pin.appendModel(model, m, geom, g, 0, T)
+    # Lock the finger joints: the gripper is a parameter, not a planning DOF.
+    finger_joints = [j for j in range(1, model.njoints) if "finger_joint" in model.names[j]]
+    q_ref = pin.neutral(model)
+    reduced, reduced_geom = pin.buildReducedModel(model, geom, finger_joints, q_ref)
+    reduced.name = spec.name
+    if reduced.nq != 7 * spec.n_arms:
+        raise AssertionError(f"expected {7 * spec.n_arms} DOF, got {reduced.nq}")
+    return model, reduced, reduced_geom
+
+
 class Workcell:
     """All arms of a cell in one Pinocchio model and one Coal geometry model.
 
@@ -134,34 +166,32 @@ class Workcell:
 
     def __init__(self, spec: CellSpec):
         self.spec = spec
-        share = str(assets.erd_share_dir())
-        urdf = assets.urdf_path(spec.robot_model).read_text()
         disabled = _srdf_disabled_pairs(assets.srdf_path(spec.robot_model))
+        self._full_model, self.model, self.geom_model = _composite_model(spec)
+        self.arms: list[ArmInfo] = self._arm_infos()
+        self.lower = self.model.lowerPositionLimit.copy()
+        self.upper = self.model.upperPositionLimit.copy()
+        self.velocity_limit = self.model.velocityLimit.copy()
+        self.acceleration_limit = np.tile(PANDA_ACCELERATION_LIMITS, spec.n_arms)
+        self.jerk_limit = np.tile(PANDA_JERK_LIMITS, spec.n_arms)
+        self.q_home = np.concatenate([a.home for a in self.arms])
+        self.check_limits(self.q_home, what="home configuration")
+        self.env_geometry_ids: dict[str, int] = self._add_environment()
+        self._widen_finger_boxes()
+        self._finger_geoms: dict[int, list[tuple[int, pin.SE3, float]]] = self._finger_geometries()
+        self._gripper_opening = np.zeros(spec.n_arms)
 
-        model = pin.Model()
-        geom = pin.GeometryModel()
-        for k, arm in enumerate(spec.arms):
-            prefix = arm.name + "/"
-            xml = _prefixed_urdf(urdf, prefix)
-            m = pin.buildModelFromXML(xml)
-            g = pin.buildGeomFromUrdfString(m, xml, pin.GeometryType.COLLISION, package_dirs=[share])
-            T = se3_from_xyz_rpy(arm.base_xyz, arm.base_rpy)
-            if k == 0:
-                # appendModel needs a non-empty A: start from the first arm, placed at its base
-                model, geom = pin.appendModel(pin.Model(), m, pin.GeometryModel(), g, 0, T)
-            else:
-                model, geom = pin.appendModel(model, m, geom, g, 0, T)
-        self._full_model = model
-        # Lock the finger joints: the gripper is a parameter, not a planning DOF.
-        finger_joints = [j for j in range(1, model.njoints) if "finger_joint" in model.names[j]]
-        q_ref = pin.neutral(model)
-        self.model, self.geom_model = pin.buildReducedModel(model, geom, finger_joints, q_ref)
-        self.model.name = spec.name
-        if self.model.nq != 7 * spec.n_arms:
-            raise AssertionError(f"expected {7 * spec.n_arms} DOF, got {self.model.nq}")
+        self._add_collision_pairs(disabled)
+        self.data = self.model.createData()
+        self.geom_data = pin.GeometryData(self.geom_model)
+        self.open_grippers()
+        log.info("workcell %s: %d arms, %d DOF, %d geometries, %d collision pairs", spec.name, spec.n_arms,
+                 self.model.nq, self.geom_model.ngeoms, len(self.geom_model.collisionPairs))
 
-        # Arms
-        self.arms: list[ArmInfo] = []
+    def _arm_infos(self) -> list[ArmInfo]:
+        """One :class:`ArmInfo` per arm: its joints' contiguous slice of q, TCP and hand frames, base, home."""
+        spec = self.spec
+        arms = []
         for k, arm in enumerate(spec.arms):
             prefix = arm.name + "/"
             jnames = tuple(f"{prefix}panda_joint{i}" for i in range(1, 8))
@@ -169,7 +199,7 @@ class Workcell:
             idx_q = [self.model.joints[j].idx_q for j in jids]
             if idx_q != list(range(idx_q[0], idx_q[0] + 7)):
                 raise AssertionError(f"joints of arm {arm.name} are not contiguous: {idx_q}")
-            self.arms.append(
+            arms.append(
                 ArmInfo(
                     k,
                     arm.name,
@@ -181,44 +211,35 @@ class Workcell:
                     np.asarray(arm.home, float),
                 )
             )
-        self.lower = self.model.lowerPositionLimit.copy()
-        self.upper = self.model.upperPositionLimit.copy()
-        self.velocity_limit = self.model.velocityLimit.copy()
-        self.acceleration_limit = np.tile(PANDA_ACCELERATION_LIMITS, spec.n_arms)
-        self.jerk_limit = np.tile(PANDA_JERK_LIMITS, spec.n_arms)
-        self.q_home = np.concatenate([a.home for a in self.arms])
-        self.check_limits(self.q_home, what="home configuration")
+        return arms
 
-        # Environment: table, bin walls, drop-zone tray walls and obstacles, fixed to the world.
-        self.env_geometry_ids: dict[str, int] = {}
-        self.env_geometry_ids["table"] = self.geom_model.addGeometryObject(_box_geometry("table", spec.table))
-        for name, box in spec.walls().items():
-            self.env_geometry_ids[name] = self.geom_model.addGeometryObject(_box_geometry(name, box))
-        for ob in spec.obstacles:
-            self.env_geometry_ids[ob.name] = self.geom_model.addGeometryObject(obstacle_geometry(ob))
+    def _add_environment(self) -> dict[str, int]:
+        """Table, bin walls, drop-zone tray walls and obstacles, fixed to the world: their geometry ids by name."""
+        ids = {"table": self.geom_model.addGeometryObject(_box_geometry("table", self.spec.table))}
+        for name, box in self.spec.walls().items():
+            ids[name] = self.geom_model.addGeometryObject(_box_geometry(name, box))
+        for ob in self.spec.obstacles:
+            ids[ob.name] = self.geom_model.addGeometryObject(obstacle_geometry(ob))
+        return ids
 
-        # The fingers' diagonal boxes widened to contain the real finger (FINGER_DIAGONAL_BOX).
+    def _widen_finger_boxes(self) -> None:
+        """The fingers' diagonal boxes widened to contain the real finger (FINGER_DIAGONAL_BOX)."""
         for go in self.geom_model.geometryObjects:
             g = go.geometry
             if isinstance(g, coal.Box) and np.allclose(2 * np.asarray(g.halfSide), URDF_FINGER_DIAGONAL_BOX, atol=1e-9):
                 go.geometry = coal.Box(*FINGER_DIAGONAL_BOX)
 
-        # Finger geometries move with the gripper opening: remember their placements at opening 0.
-        self._finger_geoms: dict[int, list[tuple[int, pin.SE3, float]]] = {k: [] for k in range(spec.n_arms)}
+    def _finger_geometries(self) -> dict[int, list[tuple[int, pin.SE3, float]]]:
+        """Per arm, its finger geometries (id, placement at opening 0, side: +1 left, -1 right): they move with
+        the gripper opening."""
+        finger_geoms: dict[int, list[tuple[int, pin.SE3, float]]] = {k: [] for k in range(self.spec.n_arms)}
         for gid, go in enumerate(self.geom_model.geometryObjects):
             frame = self.model.frames[go.parentFrame].name if go.parentFrame < len(self.model.frames) else ""
-            for k, arm in enumerate(spec.arms):
+            for k, arm in enumerate(self.spec.arms):
                 if frame.startswith(arm.name + "/") and "finger" in frame:
                     sign = 1.0 if "leftfinger" in frame else -1.0
-                    self._finger_geoms[k].append((gid, pin.SE3(go.placement), sign))
-        self._gripper_opening = np.zeros(spec.n_arms)
-
-        self._add_collision_pairs(disabled)
-        self.data = self.model.createData()
-        self.geom_data = pin.GeometryData(self.geom_model)
-        self.open_grippers()
-        log.info("workcell %s: %d arms, %d DOF, %d geometries, %d collision pairs", spec.name, spec.n_arms,
-                 self.model.nq, self.geom_model.ngeoms, len(self.geom_model.collisionPairs))
+                    finger_geoms[k].append((gid, pin.SE3(go.placement), sign))
+        return finger_geoms
 
     # ------------------------------------------------------------------------------------ construction
     @classmethod
