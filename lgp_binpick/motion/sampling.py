@@ -434,52 +434,10 @@ class SamplingPlanner:
             return done(PlanStatus.STRAIGHT, p, p, msg="straight motion is valid")
 
         # 2. OMPL
-        seed_ompl(cfg.seed)
         n = len(idx)
-        space = ob.RealVectorStateSpace(n)
-        bounds = ob.RealVectorBounds(n)
-        for i, j in enumerate(idx):
-            bounds.setLow(i, float(w.lower[j]))
-            bounds.setHigh(i, float(w.upper[j]))
-        space.setBounds(bounds)
-        si = ob.SpaceInformation(space)
-
-        def state_valid(s) -> bool:
-            return chk.is_valid(compose(s[0:n]))
-
         res_search = res if cfg.search_resolution is None else cfg.search_resolution
         res_now = [res_search]  # the motion validator's resolution (the search's, then for a re-simplification)
-
-        def motion_valid(s1, s2) -> bool:
-            return chk.motion_valid(compose(s1[0:n]), compose(s2[0:n]), res_now[0], check_ends=False) and chk.is_valid(compose(s2[0:n]))
-
-        si.setStateValidityChecker(state_valid)
-        mv = FunctionMotionValidator(si, motion_valid)
-        si.setMotionValidator(mv)
-        # informs planners that reason about the segment resolution (not used for checking: mv does it)
-        space.setLongestValidSegmentFraction(min(1.0, res_search / max(space.getMaximumExtent(), 1e-9)))
-        si.setup()
-        s_start, s_goal = si.allocState(), si.allocState()
-        for i in range(n):
-            s_start[i] = float(start[i])
-            s_goal[i] = float(goal[i])
-        pdef = ob.ProblemDefinition(si)
-        pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
-        objective = ob.PathLengthOptimizationObjective(si)
-        if cfg.stop_on_first:
-            # any finite cost satisfies the objective: RRT*, Informed RRT*, PRM* and BIT* return at the first
-            # solution (they add it to the problem only when solve() ends, so the exact-solution condition
-            # alone would not stop them)
-            objective.setCostThreshold(ob.Cost(float("inf")))
-        pdef.setOptimizationObjective(objective)
-        planner = self._make_planner(si, cfg)
-        planner.setProblemDefinition(pdef)
-        planner.setup()
-        if hasattr(planner, "bestCost"):
-            stop.best_cost = lambda: planner.bestCost().value()
-        ptc = ob.PlannerTerminationCondition(stop)
-        if cfg.stop_on_first or cfg.algorithm not in ASYMPTOTICALLY_OPTIMAL:
-            ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(pdef))
+        si, pdef, planner, ptc = self._ompl_problem(start, goal, idx, compose, res_search, res_now, cfg, stop)
         try:
             if cfg.algorithm == "PRMstar":
                 status = _solve_in_slices(planner, pdef, stop, cfg.stop_on_first)
@@ -527,14 +485,7 @@ class SamplingPlanner:
                 log.info("%s: the path of the search at %.3f rad fails the re-check at %.3f rad; searching again at it",
                          cfg.algorithm, res_search, res)
                 again = self._query(start, goal, arms, q_rest, dataclasses.replace(cfg, search_resolution=None))
-                # the second search's improvements counted from the start of this query
-                shift = (chk.checks - checks0) - again.checks
-                dt = (time.perf_counter() - t0) - again.time_total
-                imp = tuple((c + shift, t + dt, cost) for c, t, cost in again.improvements)
-                return dataclasses.replace(again, time_total=time.perf_counter() - t0, checks=chk.checks - checks0,
-                                           time_first=imp[0][1] if imp else again.time_first, improvements=imp,
-                                           capped=again.capped or stop.capped or simp_capped,
-                                           message="searched again at the resolution: " + (again.message or again.status.value))
+                return _counted_from(again, chk.checks - checks0, t0, stop.capped or simp_capped)
             msg = ""
             if raw_og is not None:
                 # its shortcuts were checked at the coarser steps: shortcut the raw path again at the resolution
@@ -561,6 +512,62 @@ class SamplingPlanner:
             log.info("%s: the simplified path fails the re-check; returning the unsimplified one", cfg.algorithm)
             path, msg = raw, "the simplified path failed the re-check; the unsimplified path is returned"
         return done(PlanStatus.EXACT, raw, path, t_simp, msg, capped=simp_capped)
+
+    def _ompl_problem(self, start, goal, idx, compose, res_search: float, res_now: list[float], cfg: PlannerConfig,
+                      stop: StopRule):
+        """The OMPL problem of a query, after seeding OMPL with ``cfg.seed``: the arms' joint box [rad], state
+        and motion validity through the library's checker (motions at ``res_now[0]`` [rad], which the caller
+        may lower for a re-simplification), start and goal, the path-length objective and the planner.
+
+        Returns:
+            the space information, the problem definition, the set-up planner and its termination condition
+            (``stop``, or the first exact solution for a planner that is not asymptotically optimal).
+        """
+        w, chk = self.workcell, self.checker
+        seed_ompl(cfg.seed)
+        n = len(idx)
+        space = ob.RealVectorStateSpace(n)
+        bounds = ob.RealVectorBounds(n)
+        for i, j in enumerate(idx):
+            bounds.setLow(i, float(w.lower[j]))
+            bounds.setHigh(i, float(w.upper[j]))
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+
+        def state_valid(s) -> bool:
+            return chk.is_valid(compose(s[0:n]))
+
+        def motion_valid(s1, s2) -> bool:
+            return chk.motion_valid(compose(s1[0:n]), compose(s2[0:n]), res_now[0], check_ends=False) and chk.is_valid(compose(s2[0:n]))
+
+        si.setStateValidityChecker(state_valid)
+        mv = FunctionMotionValidator(si, motion_valid)
+        si.setMotionValidator(mv)
+        # informs planners that reason about the segment resolution (not used for checking: mv does it)
+        space.setLongestValidSegmentFraction(min(1.0, res_search / max(space.getMaximumExtent(), 1e-9)))
+        si.setup()
+        s_start, s_goal = si.allocState(), si.allocState()
+        for i in range(n):
+            s_start[i] = float(start[i])
+            s_goal[i] = float(goal[i])
+        pdef = ob.ProblemDefinition(si)
+        pdef.setStartAndGoalStates(s_start, s_goal, 1e-6)
+        objective = ob.PathLengthOptimizationObjective(si)
+        if cfg.stop_on_first:
+            # any finite cost satisfies the objective: RRT*, Informed RRT*, PRM* and BIT* return at the first
+            # solution (they add it to the problem only when solve() ends, so the exact-solution condition
+            # alone would not stop them)
+            objective.setCostThreshold(ob.Cost(float("inf")))
+        pdef.setOptimizationObjective(objective)
+        planner = self._make_planner(si, cfg)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        if hasattr(planner, "bestCost"):
+            stop.best_cost = lambda: planner.bestCost().value()
+        ptc = ob.PlannerTerminationCondition(stop)
+        if cfg.stop_on_first or cfg.algorithm not in ASYMPTOTICALLY_OPTIMAL:
+            ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(pdef))
+        return si, pdef, planner, ptc
 
     def plan_straight(self, start, goal, arms: Sequence[int] = (0,), q_rest=None, resolution: float | None = None) -> PlanResult:
         """The straight joint motion start -> goal if it is collision-free (status STRAIGHT), else NOT_STRAIGHT.
@@ -614,6 +621,18 @@ class SamplingPlanner:
 
 #: wall-clock length of one PRM* slice [s] (:func:`_solve_in_slices`)
 PRM_SLICE = 0.01
+
+
+def _counted_from(again: PlanResult, checks: int, t0: float, capped: bool) -> PlanResult:
+    """The result of the second search of a query (at the full resolution), its checks and its improvements'
+    times [s] counted from the start ``t0`` of the query (``checks`` by then); ``capped``: the first search's."""
+    shift = checks - again.checks
+    dt = (time.perf_counter() - t0) - again.time_total
+    imp = tuple((c + shift, t + dt, cost) for c, t, cost in again.improvements)
+    return dataclasses.replace(again, time_total=time.perf_counter() - t0, checks=checks,
+                               time_first=imp[0][1] if imp else again.time_first, improvements=imp,
+                               capped=again.capped or capped,
+                               message="searched again at the resolution: " + (again.message or again.status.value))
 
 
 def _solve_in_slices(planner, pdef, stop: StopRule, stop_on_first: bool):
