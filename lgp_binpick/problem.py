@@ -24,7 +24,7 @@ from pathlib import Path
 import coal
 import numpy as np
 
-from lgp_binpick.cell import CellSpec, load_cell
+from lgp_binpick.cell import BinSpec, CellSpec, load_cell
 from lgp_binpick.errors import InvalidInputError, ProblemError, UnknownNameError
 from lgp_binpick.objects import PAPER_KINDS, ObjectSpec, object_library
 from lgp_binpick.transforms import rot_z
@@ -166,7 +166,6 @@ def place_objects(
         raise ProblemError(f"{len(centers)} placement centres for {len(kinds)} objects")
     if keep is not None and len(keep) != len(kinds):
         raise ProblemError(f"{len(keep)} kept poses for {len(kinds)} objects")
-    lx, ly, _ = b.inner_size
     top = cell.table_top
     walls = _wall_objects(cell)
     poses: list[np.ndarray | None] = ([None] * len(kinds) if keep is None
@@ -181,33 +180,60 @@ def place_objects(
         for _attempt in range(200):
             x_raw, y_raw = rng.normal(cx, spread), rng.normal(cy, spread)
             yaw = float(rng.uniform(-math.pi, math.pi))
-            # keep the centre ``margin`` inside the walls and the whole footprint (at this yaw) inside them,
-            # so that no object hangs over a wall, even when it lies on others above the wall's top
-            (x_lo, x_hi), (y_lo, y_hi) = _footprint(spec, yaw)
-            lo_x = max(b.center[0] - lx / 2 + margin, b.center[0] - lx / 2 - x_lo + 0.001)
-            hi_x = min(b.center[0] + lx / 2 - margin, b.center[0] + lx / 2 - x_hi - 0.001)
-            lo_y = max(b.center[1] - ly / 2 + margin, b.center[1] - ly / 2 - y_lo + 0.001)
-            hi_y = min(b.center[1] + ly / 2 - margin, b.center[1] + ly / 2 - y_hi - 0.001)
-            if lo_x > hi_x or lo_y > hi_y:
+            box = _centre_box(b, spec, yaw, margin)
+            if box is None:
                 continue  # does not fit in the bin at this yaw
+            (lo_x, hi_x), (lo_y, hi_y) = box
             x = float(np.clip(x_raw, lo_x, hi_x))
             y = float(np.clip(y_raw, lo_y, hi_y))
-            ok = False
-            for dz in np.arange(0.0, max_layers_height + 1e-9, 0.005):
-                T = np.eye(4)
-                T[:3, :3] = rot_z(yaw)
-                T[:3, 3] = (x, y, top + h0 + 0.001 + dz)
-                co = _collision_objects(spec, T)
-                if not any(_collides(co, p) for p in placed) and not _collides(co, walls):
-                    ok = True
-                    break
-            if ok:
+            found = _lowest_free_pose(spec, x, y, yaw, top + h0 + 0.001, max_layers_height, placed, walls)
+            if found is not None:
+                poses[i_obj], co = found
                 placed.append(co)
-                poses[i_obj] = T
                 break
         else:
             raise ProblemError(f"could not place object {i_obj} ({kind}) in the bin of {cell.name} without interpenetration")
     return poses
+
+
+def _centre_box(
+    b: BinSpec, spec: ObjectSpec, yaw: float, margin: float
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The (x, y) range [m] of an object's centre, at ``yaw`` [rad], that keeps the centre ``margin`` [m] inside
+    the bin's walls and the whole footprint inside them, so that no object hangs over a wall, even when it lies
+    on others above the wall's top; None when the object does not fit in the bin at this yaw."""
+    lx, ly, _ = b.inner_size
+    (x_lo, x_hi), (y_lo, y_hi) = _footprint(spec, yaw)
+    lo_x = max(b.center[0] - lx / 2 + margin, b.center[0] - lx / 2 - x_lo + 0.001)
+    hi_x = min(b.center[0] + lx / 2 - margin, b.center[0] + lx / 2 - x_hi - 0.001)
+    lo_y = max(b.center[1] - ly / 2 + margin, b.center[1] - ly / 2 - y_lo + 0.001)
+    hi_y = min(b.center[1] + ly / 2 - margin, b.center[1] + ly / 2 - y_hi - 0.001)
+    if lo_x > hi_x or lo_y > hi_y:
+        return None
+    return (lo_x, hi_x), (lo_y, hi_y)
+
+
+def _lowest_free_pose(
+    spec: ObjectSpec,
+    x: float,
+    y: float,
+    yaw: float,
+    z0: float,
+    max_raise: float,
+    placed: list[list[coal.CollisionObject]],
+    walls: list[coal.CollisionObject],
+) -> tuple[np.ndarray, list[coal.CollisionObject]] | None:
+    """The lowest pose at (x, y) [m] and ``yaw`` [rad], from height ``z0`` [m] up in 5 mm steps to ``max_raise``
+    [m] above it, where the object intersects neither the objects ``placed`` nor the ``walls``: the pose and
+    its collision objects, or None."""
+    for dz in np.arange(0.0, max_raise + 1e-9, 0.005):
+        T = np.eye(4)
+        T[:3, :3] = rot_z(yaw)
+        T[:3, 3] = (x, y, z0 + dz)
+        co = _collision_objects(spec, T)
+        if not any(_collides(co, p) for p in placed) and not _collides(co, walls):
+            return T, co
+    return None
 
 
 def _support(geometry, T_world_part: np.ndarray, u: np.ndarray) -> float:
