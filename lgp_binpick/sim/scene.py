@@ -302,7 +302,7 @@ def _add_arm(
 ) -> None:
     """Arm ``k`` attached under its prefix (``a0/``...): its drop-zone site, the SRDF's excluded pairs, the TCP
     site, gravity compensation, a position and a velocity actuator per joint (force range: the URDF's effort
-    [N m]) and one tendon actuator on the fingers."""
+    [N m]) and its gripper (:func:`_add_gripper`)."""
     wb = spec.worldbody
     p = arm.name + "/"
     child = mujoco.MjSpec.from_string(_arm_urdf_xml(cell.robot_model))
@@ -336,6 +336,13 @@ def _add_arm(
         a_pos.set_to_position(kp=cfg.kp[j], kv=0.0)
         a_vel = spec.add_actuator(name=f"{p}{jn}/vel", target=p + jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a_vel.set_to_velocity(kv=cfg.kv[j])
+    _add_gripper(spec, p, cell, cfg)
+
+
+def _add_gripper(spec: mujoco.MjSpec, p: str, cell: CellSpec, cfg: SceneConfig) -> None:
+    """The hand of the arm of prefix ``p``: finger joints damped to the closing speed [m/s] under the grip force
+    [N], one position actuator on a tendon of the fingers' mean position (range: half the cell's opening [m]),
+    and the finger geoms' friction."""
     for jn in FINGER_JOINTS:
         spec.joint(p + jn).armature = 0.01
         spec.joint(p + jn).damping = [cfg.gripper_force / cfg.finger_speed, 0.0, 0.0]
