@@ -570,6 +570,32 @@ def joint_to_joint(
             raise InvalidInputError(f"joint_to_joint: {what} must be {7 * len(arms)} finite numbers (7 per arm of "
                                     f"{arms}), got shape {q.shape}")
         qs[what] = q
+    vias = _via_points(tcp_waypoints, arms)
+    names = [MOVE_PHASE] if not vias else [f"{MOVE_PHASE}{i}" for i in range(len(vias) + 1)]
+    phases = tuple(PhaseSpec(nm) for nm in names)
+    out: list[ConstraintSpec] = []
+    for i, a in enumerate(arms):
+        prefix = f"round{round_index}/{spec.arms[a].name}/"
+        out.append(ConstraintSpec(prefix + "start", a, names[0], ConstraintKind.JOINT_STATE,
+                                  qs["q_start"][7 * i: 7 * i + 7], "start"))
+        for j, via in enumerate(vias):
+            if a in via:
+                out.append(ConstraintSpec(prefix + f"via{j}", a, names[j], ConstraintKind.TCP_POSITION, via[a], "end",
+                                          waypoint_tolerance))
+        out.append(ConstraintSpec(prefix + "goal", a, names[-1], ConstraintKind.JOINT_STATE,
+                                  qs["q_goal"][7 * i: 7 * i + 7], "end", goal_tolerance))
+    return Skeleton(None, phases, tuple(out), round_index, spec.name, arms)
+
+
+def _via_points(
+    tcp_waypoints: Sequence[Mapping[int, Sequence[float]] | Sequence[float]] | None, arms: tuple[int, ...]
+) -> list[dict[int, np.ndarray]]:
+    """:func:`joint_to_joint`'s via-points checked, each as arm -> TCP position (3,) [m] of moving arms (a
+    plain position belongs to the one moving arm).
+
+    Raises:
+        InvalidInputError: a via-point that names no arm or an arm that does not move, a non-finite position.
+    """
     vias: list[dict[int, np.ndarray]] = []
     for i, wp in enumerate(tcp_waypoints or ()):
         if isinstance(wp, Mapping):
@@ -590,17 +616,4 @@ def joint_to_joint(
         if not via:
             raise InvalidInputError(f"joint_to_joint: via-point {i} names no arm")
         vias.append(via)
-    names = [MOVE_PHASE] if not vias else [f"{MOVE_PHASE}{i}" for i in range(len(vias) + 1)]
-    phases = tuple(PhaseSpec(nm) for nm in names)
-    out: list[ConstraintSpec] = []
-    for i, a in enumerate(arms):
-        prefix = f"round{round_index}/{spec.arms[a].name}/"
-        out.append(ConstraintSpec(prefix + "start", a, names[0], ConstraintKind.JOINT_STATE,
-                                  qs["q_start"][7 * i: 7 * i + 7], "start"))
-        for j, via in enumerate(vias):
-            if a in via:
-                out.append(ConstraintSpec(prefix + f"via{j}", a, names[j], ConstraintKind.TCP_POSITION, via[a], "end",
-                                          waypoint_tolerance))
-        out.append(ConstraintSpec(prefix + "goal", a, names[-1], ConstraintKind.JOINT_STATE,
-                                  qs["q_goal"][7 * i: 7 * i + 7], "end", goal_tolerance))
-    return Skeleton(None, phases, tuple(out), round_index, spec.name, arms)
+    return vias
