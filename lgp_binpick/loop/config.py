@@ -27,7 +27,12 @@ import numpy as np
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.motion.checkers import check_margins
-from lgp_binpick.motion.linear import check_carry_speed, check_sampling_budget, check_sampling_resolution
+from lgp_binpick.motion.linear import (
+    check_carry_speed,
+    check_sampled_carriers,
+    check_sampling_budget,
+    check_sampling_resolution,
+)
 from lgp_binpick.perception import check_torch_settings
 from lgp_binpick.perception.proposals import check_window
 from lgp_binpick.task import ActionSpaceConfig
@@ -270,6 +275,12 @@ class MotionConfig:
             where the transfer starts (the objects lifted together, straight up from where they lay apart) is
             shrunk about its TCP until it does not (:func:`~lgp_binpick.motion.checkers.fit_carried`): the real
             object does not touch that arm there, so the capsule is larger than its object.
+        sampled_carriers: a transfer step whose straight motion collides is sampled (OMPL) only when at most
+            this many arms carry their objects in it; with more, the plan fails at the transfer and the loop
+            tries its next joint action (then fewer arms). None: every such step is sampled. 2 (every cell
+            of two arms unchanged): a sampled detour of three carrying arms lets their objects, which the
+            checks do not model, swing through the bin or high above it, and 4 of the 6 objects lost on
+            ``panda_tri`` seeds 5-9 were lost so (docs/cells.md, "The three-arm cell").
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
@@ -286,12 +297,14 @@ class MotionConfig:
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     fit_carried: bool = False
+    sampled_carriers: int | None = 2
     carry_speed: float | None = None
 
     def __post_init__(self):
         if self.planner not in PLANNERS:
             raise UnknownNameError("planner option", self.planner, PLANNERS)
         check_carry_speed(self.carry_speed)
+        check_sampled_carriers(self.sampled_carriers)
         check_sampling_resolution(self.sampling_resolution)
         check_sampling_budget(self.sampling_checks, self.sampling_time_limit)
         check_margins(self.arm_margin, self.wall_margin)

@@ -169,7 +169,8 @@ class Pipeline:
                                     arm_margin=self.config.motion.arm_margin, wall_margin=self.config.motion.wall_margin,
                                     carry_shape=self._carried_shape if self.config.motion.carry_from_image else None,
                                     fit_carried=self.config.motion.fit_carried, carry_speed=self.config.motion.carry_speed,
-                                    sampling_resolution=self.config.motion.sampling_resolution)
+                                    sampling_resolution=self.config.motion.sampling_resolution,
+                                    sampled_carriers=self.config.motion.sampled_carriers)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.motion.planner == "optimised":
             from lgp_binpick.motion.optimising_planner import OptimisingRoundPlanner

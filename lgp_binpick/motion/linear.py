@@ -5,7 +5,7 @@ segments between IK waypoints, collision-checked with Coal and timed on the min-
 (:func:`min_jerk_segment`, :func:`path_trajectory`); with a sampler, OMPL plans the segments whose straight
 motion collides and TOPPRA times them. Its result is a :class:`RoundPlanResult` with a
 :class:`RoundPlanStatus`. The checks of its settings (:func:`check_sampling_budget`,
-:func:`check_sampling_resolution`, :func:`check_carry_speed`) are shared with
+:func:`check_sampling_resolution`, :func:`check_carry_speed`, :func:`check_sampled_carriers`) are shared with
 :class:`~lgp_binpick.loop.config.MotionConfig`.
 """
 
@@ -113,6 +113,13 @@ def path_trajectory(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: fl
     return JointTrajectory(tuple(arms), t, q, qd, qdd)
 
 
+def check_sampled_carriers(n: int | None) -> None:
+    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``n`` is None or an arm count >= 0
+    (``MotionConfig.sampled_carriers``, ``LinearRoundPlanner(sampled_carriers=...)``)."""
+    if n is not None and (not isinstance(n, int | np.integer) or isinstance(n, bool) or n < 0):
+        raise InvalidInputError(f"sampled_carriers must be a count of arms >= 0 or None (no limit), got {n!r}")
+
+
 def check_sampling_budget(checks: int, time_limit: float) -> None:
     """Raise unless ``checks`` is a positive integer [collision checks] and ``time_limit`` a positive number
     of seconds (``MotionConfig.sampling_checks``, ``sampling_time_limit``)."""
@@ -166,6 +173,9 @@ class LinearRoundPlanner:
             acceleration, which only the pads' friction resists (:meth:`phase_speed`).
         arm_margin, wall_margin: the margins [m] of the checkers built for the carrying steps
             (:func:`carrying_checker`); ``checker`` has its own.
+        sampled_carriers: a step in which more than this many arms transfer their objects is not sampled
+            where its straight motion collides: the plan fails there (``collision``, phase ``transfer``) and
+            the loop tries its next joint action (``MotionConfig.sampled_carriers``); None: no limit.
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
@@ -173,8 +183,10 @@ class LinearRoundPlanner:
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
-                 wall_margin: float = 0.0, sampling_time_limit: float = 5.0):
+                 wall_margin: float = 0.0, sampling_time_limit: float = 5.0, sampled_carriers: int | None = None):
         check_carry_speed(carry_speed)
+        check_sampled_carriers(sampled_carriers)
+        self.sampled_carriers = None if sampled_carriers is None else int(sampled_carriers)
         check_sampling_budget(sampling_checks, sampling_time_limit)
         check_sampling_resolution(sampling_resolution)
         self.sampling_resolution = None if sampling_resolution is None else float(sampling_resolution)
@@ -209,6 +221,11 @@ class LinearRoundPlanner:
 
         return PlannerConfig(max_checks=self.sampling_checks, time_limit=self.sampling_time_limit, seed=seed,
                              search_resolution=self.sampling_resolution)
+
+    def _may_sample_carrying(self, n_carrying: int) -> bool:
+        """Whether a step in which ``n_carrying`` arms transfer their objects may be sampled where its
+        straight motion collides (``sampled_carriers``)."""
+        return self.sampled_carriers is None or n_carrying <= self.sampled_carriers
 
     #: the phases in which an arm holds its object off the floor
     CARRY_PHASES = ("lift", "transfer")
@@ -354,7 +371,8 @@ class LinearRoundPlanner:
                 if checker.motion_valid(qa, qb, self.resolution) and (
                         self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
-                if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)):
+                if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)) or (
+                        name == "transfer" and not self._may_sample_carrying(len(arms))):
                     return RoundPlanResult(False, RoundPlanStatus.COLLISION, phase=name,
                                       timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                                   "sample": t_sample})
@@ -452,7 +470,8 @@ class LinearRoundPlanner:
                 if checker.motion_valid(qa, qb, self.resolution) and (
                         self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
-                if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)):
+                if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)) or (
+                        not self._may_sample_carrying(len(carrying))):
                     return failed(RoundPlanStatus.COLLISION, name)
                 # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
                 moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]
