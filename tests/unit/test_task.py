@@ -459,3 +459,46 @@ def test_carry_speed_slows_only_the_segments_that_carry():
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(InvalidInputError, match="carry_speed"):
             LinearRoundPlanner(w, chk, carry_speed=bad)
+
+
+def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_collides():
+    """``sampled_carriers``: on panda_tri, a joint action of three arms whose straight transfer (lift ->
+    drop configurations, checked here directly with Coal) collides fails at the transfer with the limit of
+    two carriers (the default), while without a limit the sampler plans a detour for it; an action whose
+    straight transfer is free is planned alike either way. A bad limit is a clear error."""
+    from lgp_binpick.loop.config import MotionConfig
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanStatus
+    from lgp_binpick.motion.sampling import SamplingPlanner
+
+    assert MotionConfig().sampled_carriers == 2
+    for bad in (-1, True, 1.5):
+        with pytest.raises(InvalidInputError, match="sampled_carriers"):
+            MotionConfig(sampled_carriers=bad)
+    w = Workcell.load("panda_tri")
+    chk = planning_checker(w)
+    grasps = [g(x, y, i, yaw=yaw) for i, (x, y, yaw) in enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
+    sp = ActionSpace.build(w, chk, grasps)
+    free = colliding = None
+    for cs in itertools.product(*sp.candidates):
+        if len({c.object_key for c in cs}) < 3 or not sp.feasible(cs):
+            continue
+        arms = tuple(c.arm for c in cs)
+        q_lift = w.compose(np.concatenate([sp.lift_configuration(c) for c in cs]), arms)
+        q_drop = w.compose(np.concatenate([sp.drop_configuration(c) for c in cs]), arms)
+        if chk.motion_valid(q_lift, q_drop, 0.05):
+            free = free or cs
+        else:
+            colliding = colliding or cs
+        if free and colliding:
+            break
+    assert free and colliding
+    limited = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampled_carriers=2)
+    unlimited = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampled_carriers=None)
+    r = limited.plan(sp.action(colliding), sp)
+    assert not r.success and r.status == RoundPlanStatus.COLLISION and r.phase == "transfer"
+    assert unlimited.plan(sp.action(colliding), sp).success
+    a, b = (p.plan(sp.action(free), sp) for p in (limited, unlimited))
+    assert a.success and b.success
+    for sa, sb in zip(a.plan.segments, b.plan.segments, strict=True):
+        assert sa.phase == sb.phase and np.array_equal(sa.trajectory.q, sb.trajectory.q)
