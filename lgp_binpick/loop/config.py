@@ -277,10 +277,11 @@ class MotionConfig:
             object does not touch that arm there, so the capsule is larger than its object.
         sampled_carriers: a transfer step whose straight motion collides is sampled (OMPL) only when at most
             this many arms carry their objects in it; with more, the plan fails at the transfer and the loop
-            tries its next joint action (then fewer arms). None: every such step is sampled. 2 (every cell
-            of two arms unchanged): a sampled detour of three carrying arms lets their objects, which the
-            checks do not model, swing through the bin or high above it, and 4 of the 6 objects lost on
-            ``panda_tri`` seeds 5-9 were lost so (docs/cells.md, "The three-arm cell").
+            tries its next joint action (then fewer arms, down to the sequential fallback of one). None:
+            every such step is sampled. 1: a sampled detour of several carrying arms swings their objects,
+            which the checks do not model, through the bin or high above it; on ``panda_tri`` (seeds 5-9)
+            5 of the 6 objects lost were lost so, and with 1 none is (docs/cells.md, "The three-arm cell").
+            ``panda_dual`` (``centred`` seeds 0-4) gives the same records with 1 as with no limit.
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
@@ -297,7 +298,7 @@ class MotionConfig:
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     fit_carried: bool = False
-    sampled_carriers: int | None = 2
+    sampled_carriers: int | None = 1
     carry_speed: float | None = None
 
     def __post_init__(self):
