@@ -277,11 +277,12 @@ class MotionConfig:
             object does not touch that arm there, so the capsule is larger than its object.
         sampled_carriers: a transfer step whose straight motion collides is sampled (OMPL) only when at most
             this many arms carry their objects in it; with more, the plan fails at the transfer and the loop
-            tries its next joint action (then fewer arms, down to the sequential fallback of one). None:
-            every such step is sampled. 1: a sampled detour of several carrying arms swings their objects,
-            which the checks do not model, through the bin or high above it; on ``panda_tri`` (seeds 5-9)
-            5 of the 6 objects lost were lost so, and with 1 none is (docs/cells.md, "The three-arm cell").
-            ``panda_dual`` (``centred`` seeds 0-4) gives the same records with 1 as with no limit.
+            tries its next joint action (then fewer arms). None: every such step is sampled. 2 (a cell of two
+            arms is unchanged): a sampled detour of three carrying arms swings their objects, which the
+            checks do not model, through the bin or high above it; on ``panda_tri`` (``centred`` seeds 0-9)
+            the limit of 2 leaves 1 of 100 objects out of the zones (no contact) against 6 (1 contact) with
+            none, and a limit of 1 leaves 5 (2 contacts): fewer arms at once pick fewer of the objects that
+            lie together (docs/cells.md, "The three-arm cell").
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
@@ -298,7 +299,7 @@ class MotionConfig:
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     fit_carried: bool = False
-    sampled_carriers: int | None = 1
+    sampled_carriers: int | None = 2
     carry_speed: float | None = None
 
     def __post_init__(self):

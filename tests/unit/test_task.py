@@ -464,14 +464,14 @@ def test_carry_speed_slows_only_the_segments_that_carry():
 def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_collides():
     """``sampled_carriers``: on panda_tri, a joint action of three arms whose straight transfer (lift ->
     drop configurations, checked here directly with Coal) collides fails at the transfer with a limit of
-    two carriers (the default is one), while without a limit the sampler plans a detour for it; an action whose
+    two carriers (the default), while without a limit the sampler plans a detour for it; an action whose
     straight transfer is free is planned alike either way. A bad limit is a clear error."""
     from lgp_binpick.loop.config import MotionConfig
     from lgp_binpick.motion.checkers import planning_checker
     from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanStatus
     from lgp_binpick.motion.sampling import SamplingPlanner
 
-    assert MotionConfig().sampled_carriers == 1
+    assert MotionConfig().sampled_carriers == 2
     for bad in (-1, True, 1.5):
         with pytest.raises(InvalidInputError, match="sampled_carriers"):
             MotionConfig(sampled_carriers=bad)
