@@ -280,9 +280,8 @@ class MotionConfig:
             tries its next joint action (then fewer arms). None: every such step is sampled. 2 (a cell of two
             arms is unchanged): a sampled detour of three carrying arms swings their objects, which the
             checks do not model, through the bin or high above it; on ``panda_tri`` (``centred`` seeds 0-9)
-            the limit of 2 leaves 1 of 100 objects out of the zones (no contact) against 6 (1 contact) with
-            none, and a limit of 1 leaves 5 (2 contacts): fewer arms at once pick fewer of the objects that
-            lie together (docs/cells.md, "The three-arm cell").
+            the limit of 2 leaves 1 of 100 objects out of the zones (no contact) against 4 (1 contact) with
+            none, and a limit of 1 leaves 3 (2 contacts) (docs/cells.md, "The three-arm cell").
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
