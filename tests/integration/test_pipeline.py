@@ -907,7 +907,8 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
     deep; the records of four-arm-80-best3). Re-checked, the executed round has no contact between arms or
     with the cell, and every sample of every segment is collision-free on the exact meshes; also with the
     OMPL queries searching at 0.05 rad (``sampling_resolution``, ``/coarse``). A resolution that is not a
-    positive step is refused."""
+    positive step is refused. The transfers of all four carrying arms may be sampled here
+    (``sampled_carriers=None``; by default such a round fails at its transfer and is not executed)."""
     from lgp_binpick.collision import CollisionChecker
     from lgp_binpick.perception.detector import shipped_checkpoint
     from lgp_binpick.seeds import episode_seed
@@ -915,7 +916,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
-    cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=True)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, sampling_resolution=sampling_resolution), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=True)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, sampling_resolution=sampling_resolution, sampled_carriers=None), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
     pipe = Pipeline(load_sized_problem("four_arm", 0), cfg, seed=episode_seed(0, 0))
     assert pipe._linear.sampling_resolution == sampling_resolution
     rec = pipe.run()
