@@ -277,11 +277,13 @@ class MotionConfig:
             object does not touch that arm there, so the capsule is larger than its object.
         sampled_carriers: a transfer step whose straight motion collides is sampled (OMPL) only when at most
             this many arms carry their objects in it; with more, the plan fails at the transfer and the loop
-            tries its next joint action (then fewer arms). None: every such step is sampled. 2 (a cell of two
-            arms is unchanged): a sampled detour of three carrying arms swings their objects, which the
-            checks do not model, through the bin or high above it; on ``panda_tri`` (``centred`` seeds 0-9)
-            the limit of 2 leaves 1 of 100 objects out of the zones (no contact) against 4 (1 contact) with
-            none, and a limit of 1 leaves 3 (2 contacts) (docs/cells.md, "The three-arm cell").
+            tries the policy's next joint actions, then the sequential fallback (one arm). None: every such
+            step is sampled. 2 (a cell of two arms is unchanged): a sampled detour of three carrying arms
+            swings their objects, which the checks do not model, through the bin or high above it; on
+            ``panda_tri`` (``centred`` seeds 0-9) the limit of 2 leaves 1 of 100 objects out of the zones (no
+            contact) against 4 (1 contact) with none, and a limit of 1 leaves 3 (2 contacts); ``four_arm``
+            (seeds 0-4) picks 20 of 20 either way, in 14 rounds instead of 10 (docs/cells.md, "The
+            three-arm cell").
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,
