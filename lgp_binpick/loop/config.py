@@ -278,7 +278,7 @@ class MotionConfig:
         sampled_carriers: a transfer step whose straight motion collides is sampled (OMPL) only when at most
             this many arms carry their objects in it; with more, the plan fails at the transfer and the loop
             tries the policy's next joint actions, then the sequential fallback (one arm). None: every such
-            step is sampled. 2 (a cell of two arms is unchanged): a sampled detour of three carrying arms
+            step is sampled (the default: the four-arm cell keeps its rate, below). 2 (a cell of two arms is unchanged): a sampled detour of three carrying arms
             swings their objects, which the checks do not model, through the bin or high above it; on
             ``panda_tri`` (``centred`` seeds 0-9) the limit of 2 leaves 1 of 100 objects out of the zones (no
             contact) against 4 (1 contact) with none, and a limit of 1 leaves 3 (2 contacts); ``four_arm``
@@ -300,7 +300,7 @@ class MotionConfig:
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
     fit_carried: bool = False
-    sampled_carriers: int | None = 2
+    sampled_carriers: int | None = None
     carry_speed: float | None = None
 
     def __post_init__(self):

@@ -908,7 +908,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
     with the cell, and every sample of every segment is collision-free on the exact meshes; also with the
     OMPL queries searching at 0.05 rad (``sampling_resolution``, ``/coarse``). A resolution that is not a
     positive step is refused. The transfers of all four carrying arms may be sampled here
-    (``sampled_carriers=None``; by default such a round fails at its transfer and is not executed)."""
+    (``sampled_carriers=None``, the default; with a limit of 2 such a round fails at its transfer and is not executed)."""
     from lgp_binpick.collision import CollisionChecker
     from lgp_binpick.perception.detector import shipped_checkpoint
     from lgp_binpick.seeds import episode_seed

@@ -471,7 +471,7 @@ def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_colli
     from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanStatus
     from lgp_binpick.motion.sampling import SamplingPlanner
 
-    assert MotionConfig().sampled_carriers == 2
+    assert MotionConfig().sampled_carriers is None
     for bad in (-1, True, 1.5):
         with pytest.raises(InvalidInputError, match="sampled_carriers"):
             MotionConfig(sampled_carriers=bad)
