@@ -192,10 +192,23 @@ COMMAND = "lgp-binpick report --write docs/results.md --readme README.md"
 ORDER = ("centred", "excentred", "policies", "four-arm", "robot-usage")
 #: the paper's size of every experiment: bins x trials (Sec. V-A)
 PAPER_SIZE = (10, 10)
+#: the motion planner of the experiments' own runs (``MotionConfig.planner``'s default); a run folder with
+#: another gets its own rows, labelled with its planner
+DEFAULT_PLANNER = "sampling"
+
+
+def _experiment(data: dict) -> str:
+    return data["meta"]["experiment"]
+
+
+def _planner(data: dict) -> str:
+    return data["meta"].get("planner") or DEFAULT_PLANNER
 
 
 def load_results(folder: Path = RESULTS_DIR) -> dict[str, dict]:
-    """Experiment name -> the content of its ``results.json``, for every ``folder/*/results.json``.
+    """Run folder name -> the content of its ``results.json``, for every ``folder/*/results.json``, in the
+    experiments' order (:data:`ORDER`), a run with the default planner before one with another
+    (``centred``, then ``centred-round`` from ``--planner round``).
 
     Raises:
         InvalidInputError: a file that is not an experiment's results (no ``meta.experiment``).
@@ -206,8 +219,12 @@ def load_results(folder: Path = RESULTS_DIR) -> dict[str, dict]:
         name = data.get("meta", {}).get("experiment")
         if not name or "policies" not in data:
             raise InvalidInputError(f"{path} is not the results.json of `lgp-binpick experiment`")
-        out[name] = data
-    return dict(sorted(out.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
+        out[path.parent.name] = data
+
+    def order(kv):
+        name = _experiment(kv[1])
+        return (ORDER.index(name) if name in ORDER else len(ORDER), name, _planner(kv[1]) != DEFAULT_PLANNER, kv[0])
+    return dict(sorted(out.items(), key=order))
 
 
 def _pct(v: float | None, signed: bool = False) -> str:
@@ -288,12 +305,20 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
     return out
 
 
+def _label(measure: str, planner: str) -> str:
+    """``measure`` with the run's planner named in its brackets, unless it is the default planner."""
+    if planner == DEFAULT_PLANNER:
+        return measure
+    return f"{measure[:-1]}, planner {planner})" if measure.endswith(")") else f"{measure} (planner {planner})"
+
+
 def results_table(results: dict[str, dict]) -> str:
-    """The results table (Markdown): one row per measure, with the run's size and the paper's number."""
+    """The results table (Markdown): one row per measure, with the run's size and the paper's number; a run
+    with a planner other than :data:`DEFAULT_PLANNER` gives its own rows, labelled with the planner."""
     lines = ["| measure | ours | paper | size (bins × trials) |", "|---|---|---|---|"]
-    for name, data in results.items():
-        for measure, ours, paper in rows(name, data):
-            lines.append(f"| {measure} | {ours} | {paper} | {size(data)} |")
+    for data in results.values():
+        for measure, ours, paper in rows(_experiment(data), data):
+            lines.append(f"| {_label(measure, _planner(data))} | {ours} | {paper} | {size(data)} |")
     if len(lines) == 2:
         lines.append("| (no result files) | | | |")
     return "\n".join(lines) + "\n"
@@ -307,7 +332,7 @@ def _settings(data: dict) -> str:
             f"`{m['planner']}`, executor `{ex}`, policies {', '.join(f'`{p}`' for p in m['policies'])}")
 
 
-def _command(data: dict) -> str:
+def _command(data: dict, folder: str | None = None) -> str:
     m = data["meta"]
     parts = [f"lgp-binpick experiment {m['experiment']} --bins {m['bins']} --trials {m['trials']}"]
     if m.get("n_objects"):
@@ -318,7 +343,7 @@ def _command(data: dict) -> str:
         parts.append("--tilt-grasps")
     parts += [f"--preset {p}" for p in m.get("presets", ())]
     parts += [f"--set {k}={v}" for k, v in m.get("set", {}).items()]
-    parts.append(f"--out docs/results/{m['experiment']}")
+    parts.append(f"--out docs/results/{folder or m['experiment']}")
     return " ".join(parts)
 
 
@@ -356,6 +381,23 @@ EXPLAIN = {
         "40.6 % and 61.4 % of the rounds) appears in ours as 43.2 % and 57.4 % at 10 × 2 "
         "([loop.md](loop.md), `s10-excentred`)."),
 }
+
+#: what a run with another planner than :data:`DEFAULT_PLANNER` is (printed under it)
+PLANNER_NOTE = {
+    "round": (
+        "The same experiment with the round optimiser (`--planner round`: the sampling plan first, then the "
+        "whole round of all active arms as one time-optimal NLP, the sampling plan its fallback; "
+        "[motion.md](motion.md), [loop.md](loop.md) \"The round optimiser in the loop\"), beside the "
+        "sampling planner's run of the same bins and trials (issue 30). Its rows in the table name the planner; "
+        "the execution rate, which the optimiser is for, is the full table's \"picks / min of execution\"."),
+}
+
+
+def _exec_rate(data: dict) -> str:
+    """``kinematic 20.7, sequential 11.0``: each arm's picks per minute of execution, where recorded."""
+    return ", ".join(f"`{k}` {s['picks_per_exec_min']:.1f}" for k, s in data["policies"].items()
+                     if isinstance(s.get("picks_per_exec_min"), (int, float)) and s["picks_per_exec_min"] == s["picks_per_exec_min"])
+
 
 DEVIATIONS = """\
 ## How ours differs from the paper's, and why
@@ -403,14 +445,24 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
              "Each run below states its size and its command. At the paper's size, into the same folders, then "
              "this page again:", "", "```",
              *(f"lgp-binpick experiment {n} --bins 10 --trials 10 --executor mujoco --grasps detector --out "
-               f"docs/results/{n}" for n in ORDER), COMMAND, "```", ""]
-    for name, data in results.items():
-        lines += [f"### `{name}`", "", _settings(data) + ".", "", "```", _command(data), "```", ""]
-        if name in EXPLAIN:
+               f"docs/results/{n}" for n in ORDER),
+             *(f"lgp-binpick experiment {_experiment(d)} --bins 10 --trials 10 --executor mujoco --grasps detector "
+               f"--planner {_planner(d)} --out docs/results/{run}" for run, d in results.items() if _planner(d) != DEFAULT_PLANNER),
+             COMMAND, "```", ""]
+    for run, data in results.items():
+        name, planner = _experiment(data), _planner(data)
+        lines += [f"### `{run}`", "", _settings(data) + ".", "", "```", _command(data, run), "```", ""]
+        if planner == DEFAULT_PLANNER and name in EXPLAIN:
             lines += [EXPLAIN[name], ""]
-        if (Path(folder) / name / "table.md").exists():
-            lines += [f"Its full table (every policy, where the objects not picked went): [results/{name}/table.md]"
-                      f"(results/{name}/table.md); one fingerprint per episode: `results/{name}/fingerprints.txt`.", ""]
+        if planner != DEFAULT_PLANNER:
+            note = PLANNER_NOTE.get(planner, f"The same experiment with the `{planner}` planner.")
+            rates = {r: _exec_rate(d) for r, d in results.items() if _experiment(d) == name and _planner(d) in (DEFAULT_PLANNER, planner)}
+            if rates.get(run):
+                note += " Picks per minute of execution: " + "; ".join(f"in `{r}` {v}" for r, v in rates.items() if v) + "."
+            lines += [note, ""]
+        if (Path(folder) / run / "table.md").exists():
+            lines += [f"Its full table (every policy, where the objects not picked went): [results/{run}/table.md]"
+                      f"(results/{run}/table.md); one fingerprint per episode: `results/{run}/fingerprints.txt`.", ""]
     return "\n".join(lines) + "\n" + DEVIATIONS
 
 

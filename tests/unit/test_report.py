@@ -32,6 +32,22 @@ def test_a_results_file_becomes_a_row_with_its_size(tmp_path):
     assert "| 10 × 10 |" in report.results_table(report.load_results(tmp_path))  # full size: no note
 
 
+def test_a_run_with_another_planner_gets_its_own_rows_named_by_the_planner(tmp_path):
+    round_run = _centred(4, 2)
+    round_run["meta"]["planner"] = "round"
+    round_run["policies"]["kinematic"]["picking_rate_vs_sequential"] = 0.5
+    for folder, data in (("centred-round", round_run), ("centred", _centred(4, 2))):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "results.json").write_text(json.dumps(data))
+    results = report.load_results(tmp_path)
+    assert list(results) == ["centred", "centred-round"]  # the default planner's run first
+    table = report.results_table(results).splitlines()
+    assert table[2].startswith("| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 %")
+    assert table[3].startswith("| two arms, centred: picks per grasp round over sequential (kinematic, planner round) | +50.0 %")
+    text = report.page(results, tmp_path)
+    assert "--planner round --out docs/results/centred-round" in text and "### `centred-round`" in text
+
+
 def test_no_files_give_an_empty_table_and_a_foreign_file_is_refused(tmp_path):
     assert "(no result files)" in report.results_table(report.load_results(tmp_path))
     (tmp_path / "x").mkdir()
