@@ -357,8 +357,9 @@ EXPLAIN = {
         "failed two-arm grasps or measure the rate differently (its Fig. 2 plots successful picks over rounds), "
         "which the paper does not say. Our sequential baseline is the same loop with one arm per round."),
     "excentred": (
-        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. Ours does "
-        "not reproduce that gap: +4.1 % [−6, +16] at 10 × 2 ([loop.md](loop.md), `s10-excentred`). There "
+        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. At 10 × 2, "
+        "with earlier code, ours did not reproduce that gap: +4.1 % [−6, +16] ([loop.md](loop.md), "
+        "`s10-excentred`); a run of a few bins, one trial each, has a wide interval. There "
         "kinematic feasibility uses two robots in 57.4 % of the rounds against split space's 43.2 % (the "
         "paper: 61.4 % and 40.6 %), close to the paper's usage, but its grasps succeed less often (80.6 % "
         "against 85.2 %), which takes back most of the gain."),
