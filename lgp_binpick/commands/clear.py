@@ -42,9 +42,6 @@ def load_episode_problem(args: argparse.Namespace, seed: int):
     return load_sized_problem(args.problem, seed, args.cell, args.objects, args.n_objects)
 
 
-#: the options of ``clear`` and the config path each sets, where given (not None)
-OPTION_PATHS: dict[str, str] = {"grasps": "perception.grasps", "planner": "motion.planner",
-                                "executor": "execution.executor", "max_rounds": "max_rounds"}
 
 
 def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
@@ -58,17 +55,17 @@ def config_from_args(args: argparse.Namespace, policy: str) -> PipelineConfig:
         UnknownNameError: an unknown preset.
         InvalidInputError: an unknown config path or a bad value.
     """
-    from lgp_binpick.experiments.presets import parse_overrides, resolve_config, split_policy
+    from lgp_binpick.experiments.presets import (
+        option_overrides,
+        parse_overrides,
+        resolve_config,
+        split_policy,
+    )
 
     base, named = split_policy(policy)
     cfg = resolve_config(getattr(args, "presets", None) or ())
     cfg = resolve_config(named, {"task.policy": base}, base=cfg)
-    options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
-    if getattr(args, "tilt_grasps", False):
-        options["perception.tilt_grasps"] = True
-    for opt, default in (("threads", 1), ("dtype", "fp32")):
-        if getattr(args, opt, default) != default:
-            options[f"perception.{opt}"] = getattr(args, opt)
+    options = option_overrides(args)
     return cfg.with_overrides(options).with_overrides(parse_overrides(getattr(args, "set_items", None) or ()))
 
 

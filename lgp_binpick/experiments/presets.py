@@ -239,3 +239,21 @@ def describe(name: str) -> str:
     if p.why:
         lines += ["", *(f"    {line}" for line in p.why.splitlines())]
     return "\n".join(lines)
+
+
+#: the episode options of the command line (``clear``, ``experiment``) and the config path each sets, where
+#: given (not None)
+OPTION_PATHS: dict[str, str] = {"grasps": "perception.grasps", "planner": "motion.planner",
+                                "executor": "execution.executor", "max_rounds": "max_rounds"}
+
+
+def option_overrides(args) -> dict[str, object]:
+    """The config overrides of an episode command's options (:data:`OPTION_PATHS`, ``--tilt-grasps``, and
+    ``--threads``/``--dtype`` where not 1/fp32), as dotted paths (:meth:`PipelineConfig.with_overrides`)."""
+    options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
+    if getattr(args, "tilt_grasps", False):
+        options["perception.tilt_grasps"] = True
+    for opt, default in (("threads", 1), ("dtype", "fp32")):
+        if getattr(args, opt, default) != default:
+            options[f"perception.{opt}"] = getattr(args, opt)
+    return options

@@ -94,9 +94,6 @@ def run_episode(spec: dict) -> dict:
 #: levels measured alone; ``--grasps detector``, ``--preset paper`` or ``--preset default`` change it)
 COMMAND_DEFAULTS: dict[str, str] = {"perception.grasps": "oracle"}
 
-#: the episode options of the command line and the config path each sets, where given (not None)
-OPTION_PATHS: dict[str, str] = {"grasps": "perception.grasps", "planner": "motion.planner",
-                                "executor": "execution.executor", "max_rounds": "max_rounds"}
 
 
 def arm_config(arm: Arm, args: argparse.Namespace | None = None):
@@ -115,7 +112,7 @@ def arm_config(arm: Arm, args: argparse.Namespace | None = None):
         UnknownNameError: an unknown preset.
         InvalidInputError: an unknown config path or a bad value.
     """
-    from lgp_binpick.experiments.presets import resolve_config
+    from lgp_binpick.experiments.presets import option_overrides, resolve_config
     from lgp_binpick.loop.config import PipelineConfig
 
     overrides = dict(getattr(args, "set", None) or {})
@@ -125,12 +122,7 @@ def arm_config(arm: Arm, args: argparse.Namespace | None = None):
     if arm.max_rounds is not None:
         own["max_rounds"] = arm.max_rounds
     cfg = resolve_config(arm.presets, own, base=cfg)
-    options = {path: getattr(args, opt) for opt, path in OPTION_PATHS.items() if getattr(args, opt, None) is not None}
-    if getattr(args, "tilt_grasps", False):
-        options["perception.tilt_grasps"] = True
-    for opt, default in (("threads", 1), ("dtype", "fp32")):
-        if getattr(args, opt, default) != default:
-            options[f"perception.{opt}"] = getattr(args, opt)
+    options = option_overrides(args)
     return cfg.with_overrides(options).with_overrides(overrides)
 
 
