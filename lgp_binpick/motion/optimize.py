@@ -136,11 +136,13 @@ from lgp_binpick.motion.spheres import (
     arm_slot_distance,
     arm_slot_size,
     arm_slot_values,
+    closest_slots,
     env_distances,
     env_slot_distance,
     env_slot_size,
     env_slot_values,
     fit_sphere_model,
+    knot_neighbour_min,
     pair_distances,
 )
 from lgp_binpick.motion.user_terms import Knot, user_rows
@@ -969,24 +971,17 @@ class TrajectoryOptimizer:
         arm_arm, env = self.sphere_distances(program, knots, q_full)
         m_aa, m_env = tables
 
-        def neigh(D):  # min over the knot and its neighbours
-            M = D.copy()
-            M[1:] = np.minimum(M[1:], D[:-1])
-            M[:-1] = np.minimum(M[:-1], D[1:])
-            return M
-
         local = {k: {i: j for j, i in enumerate(sm.arm_spheres(k))} for k in range(w.n_arms)}
         rad = np.array([s.radius for s in sm.spheres])
-        M_aa = {key: neigh(D) for key, D in arm_arm.items()}
-        M_env = {a: neigh(D) for a, D in env.items()}
+        M_aa = {key: knot_neighbour_min(D) for key, D in arm_arm.items()}
+        M_env = {a: knot_neighbour_min(D) for a, D in env.items()}
         by_knot: dict[tuple, list] = {}
         for nm, kk, a, b, _ in program.margin_rows["arms"]:
             by_knot.setdefault((kk, a, b), []).append(nm)
         for (kk, a, b), names in by_knot.items():
             pr = self._pairs(a, b)
             na, nb = len(local[a]), len(local[b])
-            order = np.argsort(M_aa[(a, b)][kk]) if pr else []
-            chosen = [j for j in order[: len(names)] if M_aa[(a, b)][kk, j] < cfg.activation]
+            chosen = closest_slots(M_aa[(a, b)][kk], len(names), cfg.activation) if pr else []
             for si, nm in enumerate(names):
                 if si < len(chosen):
                     i, j = pr[chosen[si]]
@@ -1000,8 +995,7 @@ class TrajectoryOptimizer:
         for (kk, a), names in by_knot.items():
             items = self._env(a)
             na = len(local[a])
-            order = np.argsort(M_env[a][kk]) if items else []
-            chosen = [j for j in order[: len(names)] if M_env[a][kk, j] < cfg.activation]
+            chosen = closest_slots(M_env[a][kk], len(names), cfg.activation) if items else []
             for si, nm in enumerate(names):
                 if si < len(chosen):
                     i, e = items[chosen[si]]

@@ -480,7 +480,12 @@ class RoundOptimizer:
         arm (over the knot and its neighbours, closer than ``activation``), each demanding its margin
         (``margins``: the demanded margin per pair and item, from :meth:`demanded_margins`; the config's by
         default). Returns the selection ``{(kind, knot, a, b): [pair indices]}``."""
-        from lgp_binpick.motion.spheres import arm_slot_values, env_slot_values
+        from lgp_binpick.motion.spheres import (
+            arm_slot_values,
+            closest_slots,
+            env_slot_values,
+            knot_neighbour_min,
+        )
 
         w, sm, cfg = self.workcell, self.spheres(), self.config
         arms = tuple(arms)
@@ -495,18 +500,12 @@ class RoundOptimizer:
         arm_arm, env = self.sphere_distances(arms, knots, q_full)
         margins = margins or self.demanded_margins(arms, knots, q_full)
 
-        def neigh(D):  # min over the knot and its neighbours
-            M = D.copy()
-            M[1:] = np.minimum(M[1:], D[:-1])
-            M[:-1] = np.minimum(M[:-1], D[1:])
-            return M
-
         ns = len(sm.arm_spheres(0))
         local = {k: {i: j for j, i in enumerate(sm.arm_spheres(k))} for k in range(w.n_arms)}
         rad = np.array([x.radius for x in sm.spheres])
         chosen: dict = {}
-        M_aa = {key: neigh(D) for key, D in arm_arm.items()}
-        M_env = {a: neigh(D) for a, D in env.items()}
+        M_aa = {key: knot_neighbour_min(D) for key, D in arm_arm.items()}
+        M_env = {a: knot_neighbour_min(D) for a, D in env.items()}
         by: dict = {}
         for kind, kk, j, b, sl in prog.slots:
             by.setdefault((kind, kk, j, b), []).append(sl)
@@ -516,8 +515,7 @@ class RoundOptimizer:
                 other = arms[b] if isinstance(b, int) and b >= 0 else idle[-b - 1]
                 key = (a, other)
                 pr = self.gated_pairs(a, other)
-                D = M_aa[key][kk] if pr else np.zeros(0)
-                order = [i for i in np.argsort(D)[:len(sls)] if D[i] < cfg.activation]
+                order = closest_slots(M_aa[key][kk], len(sls), cfg.activation) if pr else []
                 chosen[(kind, kk, a, other)] = order
                 for si, sl in enumerate(sls):
                     if si < len(order):
@@ -528,8 +526,7 @@ class RoundOptimizer:
                         p[sl] = arm_slot_values(ns, ns)
             else:
                 items = self.gated_items(a)
-                D = M_env[a][kk] if items else np.zeros(0)
-                order = [i for i in np.argsort(D)[:len(sls)] if D[i] < cfg.activation]
+                order = closest_slots(M_env[a][kk], len(sls), cfg.activation) if items else []
                 chosen[(kind, kk, a, None)] = order
                 for si, sl in enumerate(sls):
                     if si < len(order):

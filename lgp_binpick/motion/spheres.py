@@ -536,6 +536,21 @@ def env_slot_values(sm: SphereModel, na: int, local: int | None = None, sphere: 
     return v
 
 
+def knot_neighbour_min(D: np.ndarray) -> np.ndarray:
+    """Per knot (rows of ``D``, (K, n) distances [m]), the smallest distance over the knot and its two
+    neighbours: what a slot chosen at a knot must watch, since the motion between knots passes near both."""
+    M = D.copy()
+    M[1:] = np.minimum(M[1:], D[:-1])
+    M[:-1] = np.minimum(M[:-1], D[1:])
+    return M
+
+
+def closest_slots(distances: np.ndarray, n: int, activation: float) -> list:
+    """Indices of the ``n`` smallest of ``distances`` [m] (one knot's row of :func:`knot_neighbour_min`), closest
+    first, that are below ``activation`` [m]: the pairs (or items) that get a knot's collision slots."""
+    return [i for i in np.argsort(distances)[:n] if distances[i] < activation]
+
+
 def pair_distances(sm: SphereModel, C: np.ndarray, pairs) -> np.ndarray:
     """Sphere-sphere distances (K, n_pairs) [m] of ``pairs`` (global sphere indices) at the centres ``C``
     (K, n_spheres, 3) [m] (:meth:`SphereModel.centers` per configuration)."""
