@@ -596,8 +596,10 @@ class Pipeline:
                         default=len(plan.segments) - 1)
 
         def wrapped(i: int):
-            if "image" not in capture and i > after - 1 and not self.world.arms_in_view():
-                capture["image"], capture["t"] = self.world.depth_image(), self.world.sim_time
+            if "image" not in capture and i > after - 1:
+                image = self.world.clear_view_image()
+                if image is not None:
+                    capture["image"], capture["t"] = image, self.world.sim_time
             return None if revise is None else revise(i)
 
         return wrapped
@@ -652,7 +654,7 @@ class Pipeline:
         look: dict = {}
         revise = self.second_look(plan, space, look)
         capture: dict = {}
-        if self.config.execution.early_image and hasattr(self.world, "arms_in_view"):
+        if self.config.execution.early_image and hasattr(self.world, "clear_view_image"):
             t_start = self.world.sim_time
             revise = self._early_capture(plan, revise, capture)
         out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)

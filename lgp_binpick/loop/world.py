@@ -170,8 +170,9 @@ class MujocoWorld:
 
         return depth_image(self.executor.scene)
 
-    def arms_in_view(self) -> bool:
-        """Whether the overhead camera sees a robot geom now (a ray cast of its every pixel)."""
+    def _view(self):
+        """One ray cast of every pixel of the overhead camera in the current state
+        (:class:`~lgp_binpick.sim.camera.RayHits`), and whether it hit a robot geom."""
         from lgp_binpick.sim.camera import RayCamera
 
         sc = self.executor.scene
@@ -179,8 +180,20 @@ class MujocoWorld:
             self._camera = RayCamera(sc)
             self._robot_geom = np.array([sc.geom_owner(g)[0] == "arm" for g in range(sc.model.ngeom)] + [False])
         sc.forward()
-        geom = self._camera.cast().geom
-        return bool(self._robot_geom[geom].any())  # a miss (-1) indexes the trailing False
+        hits = self._camera.cast()
+        return hits, bool(self._robot_geom[hits.geom].any())  # a miss (-1) indexes the trailing False
+
+    def arms_in_view(self) -> bool:
+        """Whether the overhead camera sees a robot geom now (a ray cast of its every pixel)."""
+        return self._view()[1]
+
+    def clear_view_image(self):
+        """The depth image now (:class:`~lgp_binpick.pinhole.DepthImage`, the same as :meth:`depth_image`'s)
+        if the camera sees no robot geom, else None: one ray cast serves the test and the image."""
+        from lgp_binpick.pinhole import DepthImage
+
+        hits, in_view = self._view()
+        return None if in_view else DepthImage(hits.depth, self._camera.camera)
 
     @property
     def sim_time(self) -> float:
