@@ -337,11 +337,22 @@ class ExecutionConfig:
             left after the image's instant (:attr:`~lgp_binpick.loop.records.RoundRecord.critical_ms` the
             rest). It changes no decision (the image's instant and the planned states do not depend on it):
             the same seed gives the same record's fingerprint with or without it.
+        defer_release: the executor's settle after a round (``ExecutorConfig.settle_time``, 0.6 s: the
+            released objects come to rest before the release is judged) overlaps the next round: the next
+            round starts right after this one's last segment, and this round's release is judged (in the
+            zone, at rest, free of the fingers) once its settle time of simulated time has passed, during the
+            next round's execution or, after the last round, in a final settle before the arms go home. Its
+            record is completed then (``RoundRecord.release``: ``next_round`` or ``final_settle``); the next
+            round is planned from what the gripper knew at the open command (an object lifted and not lost
+            counts as delivered for the failed-grasp rules and the idle rounds), never from the landing. An
+            object counts as picked only once judged; an arm touching an object still settling is a contact
+            of the round it happens in. MuJoCo only (the kinematic world knows every release at once).
     """
 
     executor: str = "auto"
     early_image: bool = False
     overlap: bool = False
+    defer_release: bool = False
 
     def __post_init__(self):
         if self.executor not in EXECUTORS:

@@ -128,6 +128,9 @@ class Pipeline:
         # the execution time left after its instant [s] (what ``execution.overlap`` may hide planning in)
         self._next_image = None
         self._hidden_budget_s = 0.0
+        # rounds whose release is still to be judged (``execution.defer_release``), by the world's round index
+        self._awaiting: dict[int, RoundRecord] = {}
+        self._last_index = -1  # the world's index of the last round executed
         self._pushed: set[tuple[int, int]] = set()  # wall-push starts tried (1 cm cells)
         self._n_pushes = 0  # wall pushes executed
         self._warm_up()
@@ -576,7 +579,7 @@ class Pipeline:
                       cycle_cpu_ms=common["cycle_cpu_ms"] + (time.thread_time() - c0) * 1e3)
         if found is None:
             return None
-        out = self.world.execute(found)
+        out = self._execute(found, None, defer=False)
         self.plans.append(found)
         self._n_pushes += 1
         return RoundRecord(status="pushed", arms=found.arms, exec_s=out.duration, collisions=tuple(out.collisions),
@@ -612,7 +615,10 @@ class Pipeline:
         overlapped = self.config.execution.overlap and self._next_image is not None
         r = self._step(index)
         hidden = min(r.perception_ms + r.cycle_ms, budget * 1e3) if overlapped else 0.0
-        return replace(r, capped=self._linear.capped - n_capped, hidden_ms=hidden)
+        r = replace(r, capped=self._linear.capped - n_capped, hidden_ms=hidden)
+        if r.release == "pending":
+            self._awaiting[self._last_index] = r
+        return r
 
     def _step(self, index: int) -> RoundRecord:
         t0 = time.perf_counter()
@@ -657,7 +663,8 @@ class Pipeline:
         if self.config.execution.early_image and hasattr(self.world, "clear_view_image"):
             t_start = self.world.sim_time
             revise = self._early_capture(plan, revise, capture)
-        out = self.world.execute(plan) if revise is None else self.world.execute(plan, revise=revise)
+        out = self._execute(plan, revise)
+        self._last_index = out.index
         if "image" in capture:
             self._next_image = capture["image"]
             self._hidden_budget_s = max(0.0, out.duration - (capture["t"] - t_start))
@@ -668,7 +675,10 @@ class Pipeline:
         common["cycle_cpu_ms"] += look.get("revise_cpu_ms", 0.0)
         self.plans.append(plan)
         arms = plan.arms
-        failed = [plan.action.grasps[k] for k in arms if not out.success.get(k, False)]
+        # a pending release: what the gripper knew at the open command (lifted, not lost), never the landing
+        held = {k: bool(out.lifted.get(k, False)) and out.lost_phase.get(k) is None for k in arms}
+        delivered = held if out.pending else {k: out.success.get(k, False) for k in arms}
+        failed = [plan.action.grasps[k] for k in arms if not delivered[k]]
         self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
         for g in failed:
             self._failed.add(self._grasp_key(g))
@@ -688,7 +698,52 @@ class Pipeline:
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=tuple(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
             delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
-            revise_ms=look.get("revise_ms", 0.0), **common)
+            revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
+
+    def _execute(self, plan: RoundPlan, revise, defer: bool = True):
+        """``plan`` executed by the world (its release deferred with ``execution.defer_release`` and ``defer``);
+        the earlier rounds' releases judged meanwhile completed in the record (:meth:`_judged`)."""
+        kw = {} if revise is None else {"revise": revise}
+        if defer and self.config.execution.defer_release:
+            kw["defer_release"] = True
+        out = self.world.execute(plan, **kw)
+        for j in out.judged:
+            self._judged(j, "next_round")
+        return out
+
+    def _judged(self, out, when: str) -> RoundRecord | None:
+        """Complete the pending round whose release ``out`` (an
+        :class:`~lgp_binpick.loop.records.ExecutionOutcome` of the world's round ``out.index``) judged: its
+        success, picks and the simulator's view of the grasps become the judged ones, the final settle's
+        contacts and time (``when`` ``final_settle``) are added to its own, and ``release`` says ``when``. The
+        record in :attr:`record` is replaced; returns the completed record (None for a round not awaited)."""
+        r = self._awaiting.pop(out.index, None)
+        if r is None:
+            return None
+        arms = r.arms
+        new = replace(
+            r, success=tuple(bool(out.success.get(k, False)) for k in arms), picked=tuple(out.picked),
+            lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else r.lifted,
+            lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else r.lost_phase,
+            **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else getattr(r, key)
+               for key in ("aimed_at", "closed_on", "touched_open", "failure")},
+            collisions=tuple(r.collisions) + tuple(out.collisions), exec_s=r.exec_s + out.duration,
+            elsewhere=out.elsewhere, release=when)
+        rounds = self.record.rounds_detail
+        for i, x in enumerate(rounds):
+            if x is r:
+                rounds[i] = new
+        return new
+
+    def finish(self) -> tuple[RoundRecord, ...]:
+        """Judge the releases still pending (``execution.defer_release``) in a final settle of the world
+        (:meth:`~lgp_binpick.loop.world.World.finish`): the completed records (``release`` ``final_settle``,
+        the settle's time in ``exec_s``), also replaced in :attr:`record`; none without pending rounds.
+        :meth:`run` calls it before the arms go home."""
+        finish = getattr(self.world, "finish", None)
+        if finish is None or not self._awaiting:
+            return ()
+        return tuple(x for x in (self._judged(o, "final_settle") for o in finish()) if x is not None)
 
     def return_home(self) -> tuple[float, tuple[Collision, ...]]:
         """The arms not at home (parked, ``motion.park``) go home together: one straight min-jerk motion at the
@@ -756,7 +811,9 @@ class Pipeline:
             rec.rounds_detail.append(r)
             if progress is not None:
                 progress(r)
-            idle = idle + 1 if (r.status != "executed" or not r.picked) else 0
+            # a pending round (``execution.defer_release``) made progress if the gripper held an object to the open
+            progress_made = bool(r.held) if r.release == "pending" else bool(r.picked)
+            idle = idle + 1 if (r.status != "executed" or not progress_made) else 0
             if idle >= self.config.max_idle_rounds:
                 rec.stop_reason = "no_grasp" if r.status == "no_grasp" else "no_progress"
                 break
@@ -766,6 +823,7 @@ class Pipeline:
             rec.stop_reason = "bin_empty"
         if not self.world.object_poses():
             rec.stop_reason = "bin_empty"
+        self.finish()
         rec.home_s, rec.home_collisions = self.return_home()
         rec.left = self.left_reasons()
         rec.final, rec.final_positions = final_states(self.world, [o.id for o in self.problem.objects],

@@ -53,6 +53,14 @@ class ExecutionOutcome:
             (:class:`~lgp_binpick.sim.executor.ArmOutcome`: the object it was aimed at, those between the
             fingers when they had closed, those the open fingers touched on the way down, and why a failed
             pick failed); empty if the world does not tell.
+        index: the world's number of this round (its executions, from 0) [-].
+        pending: the release is judged later (``ExecutionConfig.defer_release``): ``success`` is False and
+            ``picked`` empty until then; ``lifted``, ``lost_phase``, ``closed_on``, ``touched_open`` and
+            ``aimed_at`` are what the round saw (the gripper's knowledge: an object ``lifted`` with no
+            ``lost_phase`` was held to the open command), ``failure`` None for every arm.
+        judged: the outcomes of earlier rounds whose pending release was judged during this round's
+            execution (each with that round's ``index``; its ``collisions`` and ``duration`` are those of a
+            final settle, :meth:`~lgp_binpick.loop.world.World.finish`, and empty / 0 otherwise).
     """
 
     success: dict[int, bool]
@@ -67,7 +75,13 @@ class ExecutionOutcome:
     closed_on: dict[int, tuple[int, ...]] = field(default_factory=dict)
     touched_open: dict[int, tuple[int, ...]] = field(default_factory=dict)
     failure: dict[int, str | None] = field(default_factory=dict)
+    index: int = -1
+    pending: bool = False
+    judged: tuple[ExecutionOutcome, ...] = ()
 
+
+#: when a round's release was judged (:attr:`RoundRecord.release`)
+RELEASE_STATES = ("settled", "pending", "next_round", "final_settle")
 
 #: round statuses in which an arm moved (the others: ``no_grasp``, ``planning_failed``)
 MOVED = ("executed", "pushed")
@@ -108,9 +122,13 @@ class RoundRecord:
         perception_ms: grasp proposal [ms].
         cycle_cpu_ms: CPU time of this thread for task and motion planning [ms] (wall-clock times grow with
             the machine's load; this does not).
-        exec_s: simulated execution time of the round [s].
+        exec_s: simulated execution time of the round [s]: its segments and the executor's settle; with
+            ``ExecutionConfig.defer_release`` the segments only (the settle overlaps the next round), except
+            in the episode's last round, whose release is judged in a final settle that ``exec_s`` includes.
         collisions: the contacts the world saw between arms, or an arm and the table / bin (time since the
-            round's start [s] and the two bodies, :class:`Collision`); attempts: planner attempts (arms, status).
+            round's start [s] and the two bodies, :class:`Collision`), and, with ``defer_release``, between an
+            arm and an object an earlier round released that was still settling; attempts: planner attempts
+            (arms, status).
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
@@ -125,6 +143,12 @@ class RoundRecord:
             instant its depth image was taken [ms] (0 without overlap); :attr:`critical_ms` the rest.
         capped: OMPL queries of the round stopped by the wall-clock cap instead of their budget
             (``PipelineConfig.motion.sampling_time_limit``; 0 normally): a round with some may not reproduce.
+        release: when the simulator judged the round's release (where each released object came to rest):
+            ``settled`` (after the round's own settle, before the next round: the default), ``pending`` (not
+            yet: ``success`` all False, ``picked`` empty, ``failure`` None; ``ExecutionConfig.defer_release``),
+            ``next_round`` (during a later round's execution, once the settle time had passed) or
+            ``final_settle`` (in the settle at the episode's end, before the arms go home). A record the loop
+            returns is ``pending`` until then; the episode's record holds the judged one.
     """
 
     # the round and its joint action (task)
@@ -171,6 +195,16 @@ class RoundRecord:
     segment_grasps: int = 0
     capped: int = 0
     hidden_ms: float = 0.0
+    release: str = "settled"
+
+    @property
+    def held(self) -> tuple[int, ...]:
+        """The arms whose object the gripper held until the open command (lifted, never lost before): what a
+        cell knows of the round before its release is judged."""
+        if not self.lifted:
+            return ()
+        lost = self.lost_phase or (None,) * len(self.arms)
+        return tuple(k for k, up, ph in zip(self.arms, self.lifted, lost, strict=False) if up and ph is None)
 
     @property
     def cycle_ms(self) -> float:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -31,9 +32,14 @@ class World(Protocol):
     def depth_image(self) -> Any:
         """The cell camera's :class:`~lgp_binpick.pinhole.DepthImage`."""
 
-    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None,
+                defer_release: bool = False) -> ExecutionOutcome:
         """Run a planned round; ``revise(i)``, if given, is called before every segment ``i`` > 0 and may
-        return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
+        return a plan for the rest of the round (see :meth:`~lgp_binpick.sim.executor.Executor.execute`);
+        ``defer_release``: the release is judged later (:attr:`ExecutionOutcome.pending`, :meth:`finish`)."""
+
+    def finish(self) -> tuple[ExecutionOutcome, ...]:
+        """Judge the releases still pending (``defer_release``), in a final settle: their outcomes."""
 
     def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
         """Every object's place now, by object id: ``in_bin``, ``in_zone`` (resting in a drop zone) or
@@ -62,9 +68,10 @@ class KinematicWorld:
         return {o.id: ("in_bin", self._poses[o.id][:3, 3].copy()) if o.id in self._poses else ("in_zone", None)
                 for o in self.problem.objects}
 
-    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None,
+                defer_release: bool = False) -> ExecutionOutcome:
         """Deliver the planned grasps' objects; ``revise`` is not called (nothing moves that a second look
-        could see)."""
+        could see); ``defer_release`` changes nothing (nothing settles: every release is known at once)."""
         succ, picked = {}, []
         for k in plan.arms:
             oid = plan.action.grasps[k].object_id
@@ -73,7 +80,12 @@ class KinematicWorld:
             if ok:
                 picked.append(oid)
                 del self._poses[oid]
-        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ))
+        self._rounds = getattr(self, "_rounds", 0) + 1
+        return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ), index=self._rounds - 1)
+
+    def finish(self) -> tuple[ExecutionOutcome, ...]:
+        """Nothing is ever pending here."""
+        return ()
 
 
 def _sim_available() -> bool:
@@ -206,21 +218,41 @@ class MujocoWorld:
         res = self.executor.track(trajectory)
         return float(res.sim_time), tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
 
-    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None) -> ExecutionOutcome:
+    def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None,
+                defer_release: bool = False) -> ExecutionOutcome:
         """Execute ``plan``; ``revise`` may replace the rest of the round before any segment
-        (:meth:`~lgp_binpick.sim.executor.Executor.execute`)."""
+        (:meth:`~lgp_binpick.sim.executor.Executor.execute`); ``defer_release``: the round ends with its last
+        segment and its release is judged after the executor's settle time, during the next round
+        (:attr:`ExecutionOutcome.judged`) or in :meth:`finish`."""
         frames = self.frames and (self.frame_rounds is None or self.rounds_run < self.frame_rounds)
-        res = self.executor.execute(plan, frames=frames, revise=revise)
+        res = self.executor.execute(plan, frames=frames, revise=revise, defer_release=defer_release)
         self.rounds_run += 1
         self.last_result = res
         self.recorded.extend(res.frames)
-        succ = {a.arm: bool(a.success) for a in res.arms}
-        picked = tuple(a.object_id for a in res.arms if a.success and a.object_id is not None)
-        cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in res.collisions)
-        return ExecutionOutcome(succ, picked, cols, float(res.sim_time), float(res.wall_time),
-                                lifted={a.arm: bool(a.lifted) for a in res.arms}, elsewhere=self.counts()["elsewhere"],
-                                lost_phase={a.arm: a.lost_phase for a in res.arms},
-                                aimed_at={a.arm: a.aimed_at for a in res.arms},
-                                closed_on={a.arm: a.closed_on for a in res.arms},
-                                touched_open={a.arm: a.touched_open for a in res.arms},
-                                failure={a.arm: a.failure for a in res.arms})
+        out = self._outcome(res.arms, res.collisions, float(res.sim_time), float(res.wall_time), res.index)
+        return replace(out, pending=res.pending, judged=tuple(self._judged(j) for j in res.judged))
+
+    def finish(self) -> tuple[ExecutionOutcome, ...]:
+        """The releases still pending, judged in a final settle (every arm holding its command): one outcome per
+        judged round, its ``duration`` the simulated time of the settle up to its judgement [s] (the first
+        one's all of it, the others 0) and its ``collisions`` those of the settle."""
+        judged, settle_s = self.executor.settle_pending()
+        outs = [self._judged(j) for j in judged]
+        return tuple(replace(o, duration=settle_s if i == 0 else 0.0) for i, o in enumerate(outs))
+
+    def _judged(self, j) -> ExecutionOutcome:
+        return self._outcome(j.arms, j.collisions, 0.0, 0.0, j.index, elsewhere=j.counts.elsewhere)
+
+    def _outcome(self, arms, collisions, duration: float, wall_s: float, index: int,
+                 elsewhere: int | None = None) -> ExecutionOutcome:
+        succ = {a.arm: bool(a.success) for a in arms}
+        picked = tuple(a.object_id for a in arms if a.success and a.object_id is not None)
+        cols = tuple(Collision(float(c.t_start), c.body1, c.body2) for c in collisions)
+        return ExecutionOutcome(succ, picked, cols, duration, wall_s,
+                                lifted={a.arm: bool(a.lifted) for a in arms},
+                                elsewhere=self.counts()["elsewhere"] if elsewhere is None else elsewhere,
+                                lost_phase={a.arm: a.lost_phase for a in arms},
+                                aimed_at={a.arm: a.aimed_at for a in arms},
+                                closed_on={a.arm: a.closed_on for a in arms},
+                                touched_open={a.arm: a.touched_open for a in arms},
+                                failure={a.arm: a.failure for a in arms}, index=index)

@@ -13,7 +13,11 @@ The :class:`Executor` owns a :class:`~lgp_binpick.sim.scene.Scene` and keeps its
   both fingers) and released in the arm's drop zone (it rests there, untouched by the fingers, after the
   round); the tracking error; every contact between two arms or between an arm and the table or the bin
   walls, as :class:`Contact` events with times and bodies; and the fate of every object (in the bin,
-  picked = in a drop zone, elsewhere), whose counts always add up to the number of objects.
+  picked = in a drop zone, elsewhere), whose counts always add up to the number of objects;
+- **defers** the release judgement on request (``execute(..., defer_release=True)``): the round ends with its
+  last segment, its outcome is *pending*, and the release is judged after ``settle_time`` of simulated time,
+  during the next round's steps (:attr:`RoundResult.judged`) or in :meth:`Executor.settle_pending`, exactly
+  as the settle would have judged it if nothing else moved.
 
 Bad input raises before the first step (:class:`~lgp_binpick.errors.InvalidInputError`,
 :class:`~lgp_binpick.errors.JointLimitError`); an unstable simulation raises
@@ -27,7 +31,7 @@ import enum
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -102,6 +106,9 @@ class ExecutorConfig:
             :func:`lgp_binpick.sim.gripper_timing.grip_survey`); 0.2 s.
         lift_threshold: rise of an object that counts as lifted [m].
         settle_time: simulated time after a round before the release is judged [s].
+        release_still: with ``execute(..., defer_release=True)``, the time the arms hold still after the last
+            segment before the round ends and the next may start [s] (part of the settle: the release is
+            still judged ``settle_time`` after the last segment).
         check_every: steps between stability and lift checks.
         frame_every: seconds between recorded frames (None: only key frames at segment ends, if asked).
         open_speed: rate [m/s] at which an opening command moves each finger's set point to the new
@@ -120,6 +127,7 @@ class ExecutorConfig:
     gripper_time: float = 0.2
     lift_threshold: float = 0.03
     settle_time: float = 0.6
+    release_still: float = 0.0
     check_every: int = 10
     frame_every: float | None = None
     open_speed: float | None = 0.05
@@ -132,6 +140,8 @@ class ExecutorConfig:
             or self.gripper_time < 0
             or self.lift_threshold <= 0
             or self.check_every < 1
+            or not (np.isfinite(self.settle_time) and self.settle_time >= 0)
+            or not (np.isfinite(self.release_still) and 0 <= self.release_still <= self.settle_time)
         ):
             raise InvalidInputError(f"invalid executor config {self}")
 
@@ -141,7 +151,9 @@ class Contact:
     """A contact the plan must not have: two arms, or an arm and the table or a bin wall.
 
     Attributes:
-        kind: ``"arm_arm"`` or ``"arm_env"``.
+        kind: ``"arm_arm"``, ``"arm_env"`` or ``"arm_object"`` (an arm touched an object released by an earlier
+            round whose release is still pending, :meth:`Executor.execute` with ``defer_release``: the object
+            was still settling in its tray).
         body1, body2: MuJoCo body names (``a0/panda_link5``, ``a1/panda_hand``, ``world``).
         geom1, geom2: geom names (``env/table``, ``env/wall_xpos`` for the environment).
         t_start, t_end: first and last time of contact [s] (simulation time).
@@ -223,6 +235,8 @@ class ArmOutcome:
         touched_open: ids of the objects either finger touched before the gripper was commanded to close
             (on the way down with the fingers open), sorted. Both contact sets are sampled every
             :attr:`ExecutorConfig.check_every` steps, as the lift is.
+        pending: the release is not judged yet (``defer_release``): ``released_in_zone`` is False and
+            ``lost_phase`` what the round saw so far; the judged outcome comes in a :class:`ReleaseJudgement`.
     """
 
     arm: int
@@ -235,10 +249,11 @@ class ArmOutcome:
     aimed_at: int | None = None
     closed_on: tuple[int, ...] = ()
     touched_open: tuple[int, ...] = ()
+    pending: bool = False
 
     @property
     def success(self) -> bool:
-        return self.lifted and self.released_in_zone
+        return self.lifted and self.released_in_zone and not self.pending
 
     @property
     def failure(self) -> str | None:
@@ -249,8 +264,10 @@ class ArmOutcome:
         * ``closed_several``: they closed on two or more objects, none of which rose;
         * ``closed_other``: on one object, not the one aimed at;
         * ``slipped``: on the object aimed at (or the only one, the aim unknown), which did not rise.
+
+        None too while the release is pending (:attr:`pending`).
         """
-        if self.success:
+        if self.success or self.pending:
             return None
         if self.lifted:
             return "lost_after_lift"
@@ -273,6 +290,7 @@ class ExecutionStatus(enum.Enum):
     SUCCESS = "success"
     PICK_FAILED = "pick_failed"  # some arm did not lift or release its object
     COLLISION = "collision"  # every pick worked but arms collided
+    PENDING = "pending"  # the release is judged later (``defer_release``)
 
 
 @dataclass(frozen=True)
@@ -288,8 +306,11 @@ class RoundResult:
         counts: the fates counted.
         poses: object id -> T_world_object (4, 4) after the round.
         rms_error: tracking error over all arms and segments [rad].
-        sim_time: simulated duration [s]; wall_time: compute time [s].
+        sim_time: simulated duration [s] (with ``defer_release`` the segments only, no settle); wall_time:
+            compute time [s].
         frames: recorded RGB frames (uint8) with their times [s], when asked for.
+        index: the executor's number of this round (its :meth:`Executor.execute` calls, from 0) [-].
+        judged: the releases of earlier rounds (``defer_release``) judged during this round's steps.
     """
 
     success: bool
@@ -303,6 +324,13 @@ class RoundResult:
     sim_time: float = 0.0
     wall_time: float = 0.0
     frames: tuple[tuple[float, np.ndarray], ...] = field(default=(), repr=False)
+    index: int = 0
+    judged: tuple[ReleaseJudgement, ...] = ()
+
+    @property
+    def pending(self) -> bool:
+        """Whether this round's release awaits judgement (``defer_release``)."""
+        return self.status is ExecutionStatus.PENDING
 
     @property
     def n_picked(self) -> int:
@@ -312,6 +340,51 @@ class RoundResult:
     def bin_ids(self) -> list[int]:
         """Ids of the objects still in the bin."""
         return sorted(i for i, f in self.fates.items() if f is ObjectFate.IN_BIN)
+
+
+@dataclass(frozen=True)
+class ReleaseJudgement:
+    """The judged outcome of a round executed with ``defer_release`` (:meth:`Executor.execute`).
+
+    Judged once the round has had ``settle_time`` [s] of simulated time after its last segment, by the same
+    rules as the settle of a round that is not deferred (lifted; at rest in the arm's drop zone, free of its
+    fingers), during a later round's steps or in :meth:`Executor.settle_pending`.
+
+    Attributes:
+        index: the judged round's :attr:`RoundResult.index` [-].
+        success: every arm of the round lifted its object and released it in its zone (its own contacts are
+            in its :class:`RoundResult`; those of a final settle in :attr:`collisions`).
+        arms: per arm of the round, its judged :class:`ArmOutcome`.
+        fates, counts, poses: every object's fate and pose at the judgement, as in :class:`RoundResult`.
+        time: the simulation's clock at the judgement [s].
+        during: the :attr:`RoundResult.index` of the round whose steps judged it; None: a final settle
+            (:meth:`Executor.settle_pending`).
+        collisions: contacts during the final settle that judged it (empty when a round's steps judged it:
+            those are that round's contacts).
+    """
+
+    index: int
+    success: bool
+    arms: tuple[ArmOutcome, ...]
+    fates: dict[int, ObjectFate]
+    counts: ObjectCounts
+    poses: dict[int, np.ndarray] = field(repr=False)
+    time: float = 0.0
+    during: int | None = None
+    collisions: tuple[Contact, ...] = ()
+
+
+@dataclass
+class _PendingRelease:
+    """A deferred round's state until its release is judged."""
+
+    index: int
+    rec: _Recorder
+    arms: tuple[int, ...]
+    targets: dict[int, int | None]
+    aims: dict[int, int | None]
+    due_step: int  # the step after which it is judged (the round's last step + the settle's steps)
+    objects: frozenset  # the ids of the objects its arms lifted (an arm touching them is an ``arm_object`` contact)
 
 
 # ----------------------------------------------------------------------------------------- executor
@@ -337,6 +410,7 @@ class _Recorder:
         self.reopened = {k: False for k in arms}  # commanded open again after closing
         self.closed_on: dict[int, set[int]] = {k: set() for k in arms}
         self.touched_open: dict[int, set[int]] = {k: set() for k in arms}
+        self.z_start: dict[int, float] = ex._z_start  # the objects' heights at the round's start [m]
 
 
 class Executor:
@@ -381,6 +455,11 @@ class Executor:
         #: segment indices at which the last :meth:`execute` replaced the rest of its plan
         self.revisions: list[int] = []
         self._renderer = None
+        self._rounds = 0  # execute calls so far
+        self._running: int | None = None  # the index of the round being executed
+        self._pending: list[_PendingRelease] = []  # deferred releases, due first first
+        self._judged: list[ReleaseJudgement] = []  # judged, not yet returned
+        self._settling = np.zeros(0, dtype=np.int64)  # ids of the pending rounds' lifted objects
 
     @classmethod
     def from_problem(
@@ -447,6 +526,10 @@ class Executor:
             check_state(sc, self._step)
             if rec is not None:
                 self._check_lifts(rec)
+            for p in self._pending:  # as the settle would have, until the release is judged
+                self._check_lifts(p.rec)
+        while self._pending and self._step >= self._pending[0].due_step:
+            self._judge(self._pending.pop(0))
         if self.config.frame_every and self._renderer is not None:
             if (
                 sc.data.time + 1e-9
@@ -489,8 +572,15 @@ class Executor:
         a1, a2 = self._garm[g[:, 0]], self._garm[g[:, 1]]
         arm_arm = (k1 == 1) & (k2 == 1) & (a1 != a2)
         arm_env = ((k1 == 1) & (k2 == 0)) | ((k1 == 0) & (k2 == 1))
+        hits = arm_arm | arm_env
+        arm_obj = np.zeros_like(hits)
+        if self._settling.size and self._running is not None:  # an arm of a later round touching an object
+            # released and still settling (not in a final settle, where the arms hold still as in a round's own)
+            o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
+            arm_obj = (((k1 == 1) & np.isin(o2, self._settling)) | ((k2 == 1) & np.isin(o1, self._settling)))
+            hits = hits | arm_obj
         t = float(d.time)
-        for i in np.flatnonzero(arm_arm | arm_env):
+        for i in np.flatnonzero(hits):
             b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
             key = (b1, b2) if b1 < b2 else (b2, b1)
             gg = (int(g[i, 0]), int(g[i, 1])) if b1 < b2 else (int(g[i, 1]), int(g[i, 0]))
@@ -502,7 +592,8 @@ class Executor:
                 continue
             if ev is not None:
                 self._close_collision(key)
-            self._open_collisions[key] = [t, t, depth, "arm_arm" if arm_arm[i] else "arm_env", phase, gg]
+            kind = "arm_arm" if arm_arm[i] else "arm_object" if arm_obj[i] else "arm_env"
+            self._open_collisions[key] = [t, t, depth, kind, phase, gg]
 
     def _close_collision(self, key) -> None:
         t0, t1, depth, kind, phase, (g1, g2) = self._open_collisions.pop(key)
@@ -580,7 +671,7 @@ class Executor:
                     continue
                 rec.held[k] = oid
                 z = self.scene.data.qpos[self.scene.objects[self._obj_index[oid]].qpos + 2]
-                if z - self._z_start.get(oid, z) >= self.config.lift_threshold:
+                if z - rec.z_start.get(oid, z) >= self.config.lift_threshold:
                     rec.lifted[k] = True
 
     def _track(self, traj: JointTrajectory, rec: _Recorder, extra_hold: float = 0.0) -> None:
@@ -709,7 +800,7 @@ class Executor:
         return targets
 
     def execute(self, plan: RoundPlan, frames: bool = False,
-                revise: Callable[[int], RoundPlan | None] | None = None) -> RoundResult:
+                revise: Callable[[int], RoundPlan | None] | None = None, defer_release: bool = False) -> RoundResult:
         """Run a pick round and report what the simulator saw.
 
         Args:
@@ -721,6 +812,15 @@ class Executor:
                 round (its segments run from there on, the same arms, the first starting where segment ``i``
                 would have; its action names the objects the arms now go for), None keeps the plan.
                 :attr:`revisions` lists the segment indices at which the plan was replaced.
+            defer_release: end the round with its last segment, without the settle: the result is
+                :attr:`ExecutionStatus.PENDING` (every :class:`ArmOutcome` ``pending``, what the round saw of
+                the grasps and the lift in it), and the release is judged once ``settle_time`` of simulated
+                time has passed after the last segment, by the same rules, while later calls step the
+                simulation: the :class:`ReleaseJudgement` comes in the :attr:`RoundResult.judged` of the round
+                during which it falls, or from :meth:`settle_pending`. Contacts of any arm with the objects
+                the round lifted are recorded until then (``arm_object`` :class:`Contact` s, in the round in
+                which they happen). Releases still pending from earlier rounds are judged during this round's
+                steps whichever way it is run.
 
         Raises:
             InvalidInputError: a malformed plan or revision (checked before it runs).
@@ -731,6 +831,9 @@ class Executor:
                 and plan.action.grasps[k] is not None else None for k in arms}
         t0 = time.perf_counter()
         sim0 = self.scene.data.time
+        index = self._rounds
+        self._rounds += 1
+        self._running = index
         self._begin(frames)
         self._snapshot()
         rec = _Recorder(self, arms, targets)
@@ -768,18 +871,85 @@ class Executor:
             for k in closes:  # (as well as every check_every steps until it opens)
                 rec.closed_on[k] |= self._touching_fingers(k)
             self._snapshot()
+        n_settle = int(round(self.config.settle_time / self.scene.model.opt.timestep))
+        if defer_release:
+            due = self._step + n_settle
+            rec.phase = "settle"
+            for _ in range(min(n_settle, int(round(self.config.release_still / self.scene.model.opt.timestep)))):
+                self._step_once(rec)
+            self._snapshot()
+            self._pending.append(_PendingRelease(index, rec, arms, dict(targets), aims, due,
+                                                 frozenset(rec.held[k] for k in arms if rec.lifted[k] and rec.held[k] is not None)))
+            self._pending.sort(key=lambda p: p.due_step)
+            self._update_settling()
+            while self._pending and self._step >= self._pending[0].due_step:  # a still as long as the settle
+                self._judge(self._pending.pop(0))
+            cols = self._end()
+            self._running = None
+            fates, poses = self.object_fates()
+            outcomes = tuple(replace(o, released_in_zone=False, pending=True, lost_phase=o.lost_phase if o.lifted else None)
+                             for o in self._outcomes(rec, arms, targets, aims, fates, judge=False))
+            res = RoundResult(False, ExecutionStatus.PENDING, outcomes, cols, fates, self.counts(fates), poses,
+                              self._rms(rec, arms), float(self.scene.data.time - sim0), time.perf_counter() - t0,
+                              tuple(self._frames), index, self._take_judged())
+            log.info("round %d of arms %s: release pending, %d collisions", index, arms, len(cols))
+            return res
         # let things come to rest before judging where the objects are
         rec.phase = "settle"
-        for _ in range(int(round(self.config.settle_time / self.scene.model.opt.timestep))):
+        for _ in range(n_settle):
             self._step_once(rec)
         self._snapshot()
         cols = self._end()
+        self._running = None
         fates, poses = self.object_fates()
+        outcomes = self._outcomes(rec, arms, targets, aims, fates)
+        status = self._status(outcomes, cols)
+        rms = self._rms(rec, arms)
+        res = RoundResult(
+            status is ExecutionStatus.SUCCESS,
+            status,
+            tuple(outcomes),
+            cols,
+            fates,
+            self.counts(fates),
+            poses,
+            rms,
+            float(self.scene.data.time - sim0),
+            time.perf_counter() - t0,
+            tuple(self._frames),
+            index,
+            self._take_judged(),
+        )
+        log.info(
+            "round of arms %s: %s, picked %d, %d collisions, rms %.4f rad",
+            arms,
+            status.value,
+            res.n_picked,
+            len(cols),
+            rms,
+        )
+        return res
+
+    @staticmethod
+    def _rms(rec: _Recorder, arms: Sequence[int]) -> float:
+        return float(np.sqrt(sum(rec.sq.values()) / max(1, rec.n * 7 * len(arms))))
+
+    @staticmethod
+    def _status(outcomes: Sequence[ArmOutcome], cols: Sequence[Contact]) -> ExecutionStatus:
+        picks_ok = all(o.success for o in outcomes)
+        if picks_ok and not cols:
+            return ExecutionStatus.SUCCESS
+        return ExecutionStatus.COLLISION if picks_ok else ExecutionStatus.PICK_FAILED
+
+    def _outcomes(self, rec: _Recorder, arms: Sequence[int], targets: dict[int, int | None],
+                  aims: dict[int, int | None], fates: dict[int, ObjectFate], judge: bool = True) -> list[ArmOutcome]:
+        """Each arm's outcome in the state now (``judge``: its release judged: at rest in its zone, free of its
+        fingers; else not released)."""
         outcomes = []
         for k in arms:
             oid = targets[k] if targets[k] is not None else rec.held[k]
             released = False
-            if oid is not None and oid in self._obj_index:
+            if judge and oid is not None and oid in self._obj_index:
                 released = (
                     fates[oid] is ObjectFate.PICKED
                     and self._in_zone(k, oid)
@@ -793,35 +963,56 @@ class Executor:
                     aims[k], tuple(sorted(rec.closed_on[k])), tuple(sorted(rec.touched_open[k])),
                 )
             )
-        picks_ok = all(o.success for o in outcomes)
-        status = (
-            ExecutionStatus.SUCCESS
-            if picks_ok and not cols
-            else (ExecutionStatus.COLLISION if picks_ok else ExecutionStatus.PICK_FAILED)
-        )
-        rms = float(np.sqrt(sum(rec.sq.values()) / max(1, rec.n * 7 * len(arms))))
-        res = RoundResult(
-            status is ExecutionStatus.SUCCESS,
-            status,
-            tuple(outcomes),
-            cols,
-            fates,
-            self.counts(fates),
-            poses,
-            rms,
-            float(self.scene.data.time - sim0),
-            time.perf_counter() - t0,
-            tuple(self._frames),
-        )
-        log.info(
-            "round of arms %s: %s, picked %d, %d collisions, rms %.4f rad",
-            arms,
-            status.value,
-            res.n_picked,
-            len(cols),
-            rms,
-        )
-        return res
+        return outcomes
+
+    def _update_settling(self) -> None:
+        ids = sorted({i for p in self._pending for i in p.objects})
+        self._settling = np.asarray(ids, dtype=np.int64)
+
+    def _judge(self, p: _PendingRelease, collisions: tuple[Contact, ...] = ()) -> None:
+        """Judge the pending release ``p`` in the state now (its settle time has passed)."""
+        self._update_settling()
+        fates, poses = self.object_fates()
+        outcomes = tuple(self._outcomes(p.rec, p.arms, p.targets, p.aims, fates))
+        self._judged.append(ReleaseJudgement(p.index, all(o.success for o in outcomes), outcomes, fates,
+                                             self.counts(fates), poses, float(self.scene.data.time),
+                                             self._running, collisions))
+        log.info("round %d: release judged (%s), picked %d", p.index,
+                 "final settle" if self._running is None else f"during round {self._running}",
+                 sum(o.success for o in outcomes))
+
+    def _take_judged(self) -> tuple[ReleaseJudgement, ...]:
+        out, self._judged = tuple(self._judged), []
+        return out
+
+    @property
+    def pending(self) -> tuple[int, ...]:
+        """The indices of the rounds whose release awaits judgement (``defer_release``)."""
+        return tuple(p.index for p in self._pending)
+
+    def settle_pending(self) -> tuple[tuple[ReleaseJudgement, ...], float]:
+        """Simulate, every arm holding its command, until every pending release is judged (its round's
+        ``settle_time`` after its last segment): the judgements not yet returned (those of the final settle
+        with its contacts, :attr:`ReleaseJudgement.collisions`, in the phase ``settle``) and the simulated
+        time it took [s] (0 when nothing was pending)."""
+        if not self._pending:
+            return self._take_judged(), 0.0
+        sim0 = float(self.scene.data.time)
+        self._begin(False)
+        rec = _Recorder(self, (), {}, "settle")
+        last = self._pending[-1].due_step
+        while self._step < last:
+            # the judgement happens inside the step; the contacts up to it belong to it
+            n_before = len(self._judged)
+            self._step_once(rec)
+            if len(self._judged) > n_before:
+                for key in list(self._open_collisions):
+                    self._close_collision(key)
+                cols = tuple(sorted(self._collisions, key=lambda c: c.t_start))
+                self._collisions = []
+                self._judged[-1] = replace(self._judged[-1], collisions=cols)
+        self._end()
+        return self._take_judged(), float(self.scene.data.time) - sim0
 
     # ---------------------------------------------------------------------------------------- state
     def _in_zone(self, k: int, oid: int) -> bool:
