@@ -125,6 +125,13 @@ class RoundOptimizerConfig:
             transfer's last (before they open), in (0, 1]. The linear plan's min-jerk segments start and stop
             with zero acceleration; the NLP's may brake at the full limit up to the grasp and the drop, and
             the arm's tracking lags most there.
+        drop_edge_scale: further fraction of the acceleration limits in the transfer's last
+            ``drop_edge_intervals`` intervals (the final deceleration over the tray, before the open), in
+            (0, 1]; 1: as the rest of the transfer.
+        drop_edge_intervals: how many of the transfer's intervals ``drop_edge_scale`` applies to, at its end [-].
+        drop_still: time the arms stand still at the drop configuration before the gripper opens [s] (a
+            segment of the ``transfer`` phase with no motion, for the carried object to stop swinging in the hand
+            after the transfer's stop); 0: the open follows the stop.
         close_hold, open_hold: durations of the gripper's close at the grasp and open at the drop [s], the arms
             at rest. Measured in MuJoCo (:func:`lgp_binpick.sim.gripper_timing.grip_survey`: the five stand-ins,
             seeds 0-7, arm 0 of ``panda_dual``, lift and transfer time-optimal at the full limits): both fingers
@@ -169,6 +176,9 @@ class RoundOptimizerConfig:
     carry_scale: float = 1.0
     phase_scales: tuple[float, float, float, float, float] = (1.0, 0.5, 1.0, 0.5, 1.0)
     grip_edge_scale: float = 1.0
+    drop_edge_scale: float = 1.0
+    drop_edge_intervals: int = 1
+    drop_still: float = 0.0
     close_hold: float = 0.2
     open_hold: float = 0.3
     smoothness: float = 1e-3
@@ -197,11 +207,11 @@ class RoundOptimizerConfig:
         if len(self.intervals) != len(MOVING_PHASES) or any(int(n) < 1 for n in self.intervals):
             raise InvalidInputError(f"RoundOptimizerConfig.intervals must give >= 1 interval for each of "
                                     f"{MOVING_PHASES}, got {self.intervals}")
-        for name in ("velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale"):
+        for name in ("velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale", "drop_edge_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0.0 < v <= 1.0):
                 phases = ("lift, transfer" if name == "carry_scale" else "descend, lift, transfer" if name == "grip_edge_scale"
-                          else ", ".join(MOVING_PHASES))
+                          else "transfer" if name == "drop_edge_scale" else ", ".join(MOVING_PHASES))
                 raise InvalidInputError(f"RoundOptimizerConfig.{name} must be a fraction of the joint limits in (0, 1], "
                                         f"got {v}: the {name.split('_')[0]} limit constraint of phases {phases} "
                                         "would be infeasible")
@@ -213,7 +223,11 @@ class RoundOptimizerConfig:
                 raise InvalidInputError(f"RoundOptimizerConfig.phase_scales: phase {phase!r} has {v}, not a fraction of the "
                                         "joint limits in (0, 1]: its velocity and acceleration limit constraints would be "
                                         "infeasible")
-        for name in ("close_hold", "open_hold", "smoothness", "position_margin"):
+        n_transfer = int(self.intervals[MOVING_PHASES.index("transfer")])
+        if not 1 <= int(self.drop_edge_intervals) <= n_transfer:
+            raise InvalidInputError(f"RoundOptimizerConfig.drop_edge_intervals must be in 1..{n_transfer} (the transfer's "
+                                    f"intervals), got {self.drop_edge_intervals}")
+        for name in ("close_hold", "open_hold", "drop_still", "smoothness", "position_margin"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise InvalidInputError(f"RoundOptimizerConfig.{name} must be >= 0, got {v}")
@@ -743,6 +757,8 @@ class RoundOptimizer:
         as_[bounds[MOVING_PHASES.index("descend")][1] - 1] *= cfg.grip_edge_scale
         as_[bounds[MOVING_PHASES.index("lift")][0]] *= cfg.grip_edge_scale
         as_[bounds[MOVING_PHASES.index("transfer")][1] - 1] *= cfg.grip_edge_scale
+        t_end = bounds[MOVING_PHASES.index("transfer")][1]
+        as_[t_end - int(cfg.drop_edge_intervals): t_end] *= cfg.drop_edge_scale
         return vk, as_
 
     def rest_to_rest_guess(self, wps: RoundWaypoints) -> tuple[np.ndarray, np.ndarray]:

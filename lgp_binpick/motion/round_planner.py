@@ -284,6 +284,8 @@ class OptimisedRoundPlanner:
                 tr = JointTrajectory.hold(traj["transfer"].q[-1], cfg.open_hold, arms)
             else:
                 tr = traj[phase]
+            if phase == "place" and cfg.drop_still > 0.0:  # standing still before the open
+                out.append(MotionSegment("transfer", JointTrajectory.hold(tr.q[0], cfg.drop_still, arms), ()))
             out.append(MotionSegment(phase, tr, grip.get(phase, ())))
         return out
 

@@ -137,11 +137,34 @@ def test_contradicting_limits_fail_naming_the_constraint(dual):
     assert any(p in name for p in MOVING_PHASES) or any(w in name for w in ("pregrasp", "grasp", "lift", "drop", "end"))
 
 
-@pytest.mark.parametrize("field", ["velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale"])
+@pytest.mark.parametrize("field", ["velocity_scale", "acceleration_scale", "carry_scale", "grip_edge_scale",
+                                   "drop_edge_scale"])
 @pytest.mark.parametrize("value", [0.0, -0.5])
 def test_zero_or_negative_limits_are_refused_naming_phase_and_constraint(field, value):
     with pytest.raises(InvalidInputError, match=rf"{field}.*(limit constraint).*phases"):
         RoundOptimizerConfig(**{field: value})
+
+
+def test_a_gentle_final_deceleration_bounds_the_transfers_last_intervals(dual):
+    """``drop_edge_scale`` 0.25 over the transfer's last 2 of 8 intervals: the motion's accelerations there (its
+    own samples, outside CasADi) stay within a quarter of the limits (the transfer at the full limits), earlier
+    in the transfer they reach the full limit, and the transfer takes longer than without it."""
+    plan, _ = _round(dual, PAIRS[0])
+    full = RoundOptimizerConfig(phase_scales=(1.0, 0.5, 1.0, 1.0, 1.0))
+    gentle = RoundOptimizerConfig(phase_scales=(1.0, 0.5, 1.0, 1.0, 1.0), drop_edge_scale=0.25, drop_edge_intervals=2)
+    res = {c: RoundOptimizer(dual, c).optimize(round_waypoints(plan)) for c in (full, gentle)}
+    assert all(r.success for r in res.values())
+    tr = res[gentle].trajectories[MOVING_PHASES.index("transfer")]
+    amax = dual.acceleration_limit[dual.arm_indices((0, 1))]
+    h = tr.duration / 8
+    ts = np.linspace(0.0, tr.duration, 801)[1:-1]
+    qdd = np.gradient(tr.sample(ts)[1], ts, axis=0)  # from the sampled velocities, not the program's variables
+    late = (ts > tr.duration - 2 * h + 0.01) & (ts < tr.duration - 0.01)
+    assert np.all(np.abs(qdd[late]) <= 0.25 * amax * 1.02 + 1e-6)
+    assert np.max(np.abs(qdd[ts < tr.duration - 2 * h - 0.01]) / amax) > 0.9
+    assert res[gentle].durations[3] > res[full].durations[3]
+    with pytest.raises(InvalidInputError, match="drop_edge_intervals"):
+        RoundOptimizerConfig(drop_edge_intervals=9)
 
 
 def test_waypoints_of_the_wrong_size_are_refused():
