@@ -108,7 +108,11 @@ class ExecutorConfig:
         settle_time: simulated time after a round before the release is judged [s].
         release_still: with ``execute(..., defer_release=True)``, the time the arms hold still after the last
             segment before the round ends and the next may start [s] (part of the settle: the release is
-            still judged ``settle_time`` after the last segment).
+            still judged ``settle_time`` after the last segment). 0.3 s, measured (``bench throughput``'s
+            episodes, ``panda_dual``, ``centred`` seeds 0-5, the round planner, docs/loop.md): leaving at once
+            after the round planner's 0.3 s open hold, the releasing arm's fingers touched a released object
+            still leaning on them in 3 rounds (an adjustable wrench dragged out of its tray in one); after
+            0.2 s still in 1 (a knife, delivered); after 0.3 s in none.
         check_every: steps between stability and lift checks.
         frame_every: seconds between recorded frames (None: only key frames at segment ends, if asked).
         open_speed: rate [m/s] at which an opening command moves each finger's set point to the new
@@ -127,7 +131,7 @@ class ExecutorConfig:
     gripper_time: float = 0.2
     lift_threshold: float = 0.03
     settle_time: float = 0.6
-    release_still: float = 0.0
+    release_still: float = 0.3
     check_every: int = 10
     frame_every: float | None = None
     open_speed: float | None = 0.05

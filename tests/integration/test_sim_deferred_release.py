@@ -14,7 +14,7 @@ from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionCon
 from lgp_binpick.loop.pipeline import Pipeline
 from lgp_binpick.objects import STANDINS
 from lgp_binpick.problem_catalog import load_sized_problem
-from lgp_binpick.sim.executor import ExecutionStatus, Executor
+from lgp_binpick.sim.executor import ExecutionStatus, Executor, ExecutorConfig
 from lgp_binpick.sim.settle import single_object_problem
 from lgp_binpick.sim.simple_plan import choose_grasp, simple_pick_round
 
@@ -37,9 +37,11 @@ def test_a_deferred_release_judged_in_a_final_settle_is_the_settled_judgement(du
     assert pending.status is ExecutionStatus.PENDING and not pending.success and pending.n_picked == 0
     assert all(a.pending and a.failure is None and not a.released_in_zone for a in pending.arms)
     assert ex1.pending == (pending.index,)
-    assert pending.sim_time == pytest.approx(settled.sim_time - ex1.config.settle_time, abs=1e-9)
+    cfg = ex1.config
+    # the round ends after its still; the rest of the settle comes later
+    assert pending.sim_time == pytest.approx(settled.sim_time - cfg.settle_time + cfg.release_still, abs=1e-9)
     judged, settle_s = ex1.settle_pending()
-    assert settle_s == pytest.approx(ex1.config.settle_time, abs=1e-9) and not ex1.pending
+    assert settle_s == pytest.approx(cfg.settle_time - cfg.release_still, abs=1e-9) and not ex1.pending
     assert len(judged) == 1 and judged[0].index == pending.index and judged[0].during is None
     j = judged[0]
     assert j.time == pytest.approx(float(ex0.scene.data.time), abs=1e-12)
@@ -65,7 +67,8 @@ def _episode(defer: bool):
 def test_deferred_releases_are_judged_a_round_later_or_at_the_end_and_reproduce():
     """Two rounds in MuJoCo with the release deferred, twice: the same fingerprint; the first round judged
     during the second, the last in the final settle (its time in ``exec_s``), none left pending; the picks are
-    what the world has in the zones. The first round (the same plan without it) is 0.6 s shorter."""
+    what the world has in the zones. The first round (the same plan without it) is shorter by the settle less
+    the still (``ExecutorConfig.release_still``)."""
     a, b, off = _episode(True), _episode(True), _episode(False)
     assert a.fingerprint() == b.fingerprint()
     moved = a.moved
@@ -75,9 +78,8 @@ def test_deferred_releases_are_judged_a_round_later_or_at_the_end_and_reproduce(
     assert a.final_counts["picked"] == a.picked == sum(len(r.picked) for r in moved)
     for r in moved:
         assert set(r.picked) <= {o for o, up in zip(r.objects, r.lifted, strict=True) if up}
-    settle = 0.6
+    cfg = ExecutorConfig()
     assert moved[0].objects == off.moved[0].objects
-    assert moved[0].exec_s == pytest.approx(off.moved[0].exec_s - settle, abs=1e-9)
-    # the last round: its segments and the final settle, as a settled round's
-    plan_s = moved[1].exec_s - settle
-    assert plan_s > 1.0
+    assert moved[0].exec_s == pytest.approx(off.moved[0].exec_s - cfg.settle_time + cfg.release_still, abs=1e-9)
+    # the last round: its segments, its still and the rest of the settle in the final one, as a settled round's
+    assert moved[1].exec_s - cfg.settle_time > 1.0
