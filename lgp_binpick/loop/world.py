@@ -56,6 +56,7 @@ class KinematicWorld:
     def __init__(self, problem: Problem):
         self.problem = problem
         self._poses = {o.id: np.array(o.T_world_object) for o in problem.objects}
+        self._rounds = 0  # rounds executed
 
     def object_poses(self) -> dict[int, np.ndarray]:
         return dict(self._poses)
@@ -80,7 +81,7 @@ class KinematicWorld:
             if ok:
                 picked.append(oid)
                 del self._poses[oid]
-        self._rounds = getattr(self, "_rounds", 0) + 1
+        self._rounds += 1
         return ExecutionOutcome(succ, tuple(picked), (), plan.duration, 0.0, lifted=dict(succ), index=self._rounds - 1)
 
     def finish(self) -> tuple[ExecutionOutcome, ...]:
