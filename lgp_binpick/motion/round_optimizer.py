@@ -114,12 +114,16 @@ class RoundOptimizerConfig:
         carry_scale: further fraction of those limits in the carrying phases (``lift``, ``transfer``), in
             (0, 1] (the grasp's friction holds the object; see the README for the MuJoCo measurement).
         phase_scales: further fraction of the limits per moving phase (:data:`MOVING_PHASES` order), each in
-            (0, 1]. Half in the descend and the transfer by default, as measured in MuJoCo (the first round of
-            ``centred`` bins 10-39 on ``panda_dual``, the detector's grasps, the same 60 picks for every setting):
-            at the full limits 47 of 60 picks held, two of the misses objects released over the drop zone that
-            did not come to rest in it (thrown by the stop at full deceleration); with the transfer at half
-            (and the descend) 49, none thrown; the lift and the transfer at half (``carry_scale`` 0.5) 49 as well;
-            the sampling planner 50. The round took 5.94 s instead of 5.43 s (mean, execution).
+            (0, 1]. Half in the descend by default (its stop before the close), the full limits elsewhere,
+            the transfer included. Measured in MuJoCo, paired (the same image, joint action and MuJoCo state for
+            every setting, docs/loop.md "A faster transfer, paired"): over the 36 rounds of ``bench
+            throughput``'s ``panda_dual`` ``centred`` seeds 0-5 (63 grasps) and the first rounds of bins 10-39
+            (60 grasps), the transfer at the full limits delivered 113 of 123 (1 released object not at rest in
+            its tray), at half 111 (2), with its last 3 intervals at 0.35 of the acceleration limits
+            (``drop_edge_scale``) 112 (1); the full-limit round is 0.71 s shorter (3.56 against 4.27 s of
+            execution per round), its ratio to the rest-to-rest bound 0.93 against 1.16. (An earlier
+            measurement, before the gripper's measured holds and the ramped opening, had thrown 2 of 60 at
+            the full limits: the half-speed transfer was the default until then.)
         grip_edge_scale: fraction of the acceleration limits in the intervals next to a gripper event: the
             descend's last (before the fingers close), the lift's first (the object leaving the floor) and the
             transfer's last (before they open), in (0, 1]. The linear plan's min-jerk segments start and stop
@@ -174,7 +178,7 @@ class RoundOptimizerConfig:
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     carry_scale: float = 1.0
-    phase_scales: tuple[float, float, float, float, float] = (1.0, 0.5, 1.0, 0.5, 1.0)
+    phase_scales: tuple[float, float, float, float, float] = (1.0, 0.5, 1.0, 1.0, 1.0)
     grip_edge_scale: float = 1.0
     drop_edge_scale: float = 1.0
     drop_edge_intervals: int = 1
