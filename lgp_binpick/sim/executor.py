@@ -155,8 +155,8 @@ class Contact:
     """A contact the plan must not have: two arms, or an arm and the table or a bin wall.
 
     Attributes:
-        kind: ``"arm_arm"``, ``"arm_env"`` or ``"arm_object"`` (an arm touched an object released by an earlier
-            round whose release is still pending, :meth:`Executor.execute` with ``defer_release``: the object
+        kind: ``"arm_arm"``, ``"arm_env"`` or ``"arm_object"`` (an arm of the round touched an object released by
+            an earlier round whose release is still pending, :meth:`Executor.execute` with ``defer_release``: the object
             was still settling in its tray).
         body1, body2: MuJoCo body names (``a0/panda_link5``, ``a1/panda_hand``, ``world``).
         geom1, geom2: geom names (``env/table``, ``env/wall_xpos`` for the environment).
@@ -464,6 +464,7 @@ class Executor:
         self._pending: list[_PendingRelease] = []  # deferred releases, due first first
         self._judged: list[ReleaseJudgement] = []  # judged, not yet returned
         self._settling = np.zeros(0, dtype=np.int64)  # ids of the pending rounds' lifted objects
+        self._moving = np.zeros(0, dtype=np.int64)  # the arms of the round being executed
 
     @classmethod
     def from_problem(
@@ -578,10 +579,11 @@ class Executor:
         arm_env = ((k1 == 1) & (k2 == 0)) | ((k1 == 0) & (k2 == 1))
         hits = arm_arm | arm_env
         arm_obj = np.zeros_like(hits)
-        if self._settling.size and self._running is not None:  # an arm of a later round touching an object
-            # released and still settling (not in a final settle, where the arms hold still as in a round's own)
+        if self._settling.size and self._moving.size:  # an arm of a later round touching an object released
+            # and still settling (not an idle arm, nor in a final settle: they hold still, as in a round's settle)
             o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
-            arm_obj = (((k1 == 1) & np.isin(o2, self._settling)) | ((k2 == 1) & np.isin(o1, self._settling)))
+            arm_obj = (((k1 == 1) & np.isin(a1, self._moving) & np.isin(o2, self._settling))
+                       | ((k2 == 1) & np.isin(a2, self._moving) & np.isin(o1, self._settling)))
             hits = hits | arm_obj
         t = float(d.time)
         for i in np.flatnonzero(hits):
@@ -838,6 +840,7 @@ class Executor:
         index = self._rounds
         self._rounds += 1
         self._running = index
+        self._moving = np.asarray(arms, dtype=np.int64)
         self._begin(frames)
         self._snapshot()
         rec = _Recorder(self, arms, targets)
@@ -889,7 +892,7 @@ class Executor:
             while self._pending and self._step >= self._pending[0].due_step:  # a still as long as the settle
                 self._judge(self._pending.pop(0))
             cols = self._end()
-            self._running = None
+            self._running, self._moving = None, self._moving[:0]
             fates, poses = self.object_fates()
             outcomes = tuple(replace(o, released_in_zone=False, pending=True, lost_phase=o.lost_phase if o.lifted else None)
                              for o in self._outcomes(rec, arms, targets, aims, fates, judge=False))
@@ -904,7 +907,7 @@ class Executor:
             self._step_once(rec)
         self._snapshot()
         cols = self._end()
-        self._running = None
+        self._running, self._moving = None, self._moving[:0]
         fates, poses = self.object_fates()
         outcomes = self._outcomes(rec, arms, targets, aims, fates)
         status = self._status(outcomes, cols)
