@@ -47,6 +47,7 @@ from __future__ import annotations
 import json
 import statistics
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-rounds", type=int, default=40, help="round limit per bin (default: %(default)s)")
     p.add_argument("--no-overlap", dest="overlap", action="store_false",
                    help="take each depth image after its round and hide no planning")
+    p.add_argument("--paired", action="store_true",
+                   help=f"also execute each round of the {PAIRED_REFERENCE} planner's episodes with the {PAIRED_BASELINE} "
+                        "plan of the same joint action, from the same MuJoCo state (the JSON's \"paired\" section)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder of throughput.json and throughput.png")
     p.set_defaults(func=run)
 
@@ -105,16 +109,202 @@ def round_bound(workcell, plan) -> float:
     return worst + holds
 
 
+#: ``--paired``: the planner whose episodes run (the reference) and the planner each of its rounds is paired with
+PAIRED_REFERENCE, PAIRED_BASELINE = "round", "sampling"
+
+#: what became of one arm's grasp in a paired execution: delivered to its zone, lost after the lift, or never lifted
+PAIR_OUTCOMES = ("picked", "dropped", "slipped")
+
+#: the keys of each planner's counts in the ``paired`` section, in order
+PAIRED_KEYS = ("grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported",
+               "exec_s_per_round_median")
+
+
+@dataclass(frozen=True)
+class RoundPair:
+    """One grasp round of a reference episode, executed with both planners' plans of its joint action.
+
+    Attributes:
+        seed: the bin seed; index: the round's index in its episode (``RoundRecord.index``) [-].
+        arms: the active arms; objects: the object each arm was sent for (None: not known).
+        same_plan: the reference planner's plan is the baseline's (the round planner fell back to it).
+        outcomes: per planner, per arm, one of :data:`PAIR_OUTCOMES`.
+        collisions: per planner, the contacts MuJoCo saw (:class:`~lgp_binpick.loop.records.Collision`).
+        exec_s: per planner, the simulated execution time with the executor's settle [s].
+        start_qpos: per planner, MuJoCo's ``qpos`` as its execution started (equal: the same state).
+    """
+
+    seed: int
+    index: int
+    arms: tuple[int, ...]
+    objects: tuple[int | None, ...]
+    same_plan: bool
+    outcomes: dict[str, tuple[str, ...]]
+    collisions: dict[str, tuple]
+    exec_s: dict[str, float]
+    start_qpos: dict[str, np.ndarray] = field(repr=False, compare=False)
+
+
+def _outcomes(out, arms) -> tuple[str, ...]:
+    """Each arm's :data:`PAIR_OUTCOMES` entry in an :class:`~lgp_binpick.loop.records.ExecutionOutcome`."""
+    return tuple("picked" if out.success.get(k, False) else "dropped" if out.lifted.get(k, False) else "slipped"
+                 for k in arms)
+
+
+class _FallbackRecorder:
+    """The round planner's linear planner, noting the plan it makes of each joint action (the round's fallback,
+    the baseline's plan of that action); everything else passes through to it."""
+
+    def __init__(self, linear):
+        self._linear = linear
+        self.plans: list[tuple] = []  # (action, plan) of the round being planned
+
+    def __getattr__(self, name):
+        return getattr(self._linear, name)
+
+    def plan(self, action, space):
+        r = self._linear.plan(action, space)
+        if r.success:
+            self.plans.append((action, r.plan))
+        return r
+
+    def baseline_of(self, action):
+        """The linear (sampling) plan of ``action`` made in this round, or None."""
+        return next((p for a, p in self.plans if a is action), None)
+
+
+class PairedWorld:
+    """A :class:`~lgp_binpick.loop.world.MujocoWorld` that executes every grasp round twice from the same state:
+    first the baseline's plan of the round's joint action, then (after :meth:`~lgp_binpick.loop.world.MujocoWorld.restore`)
+    the reference's, which the episode continues from. Everything else passes through to the world."""
+
+    def __init__(self, world, recorder: _FallbackRecorder):
+        self._world = world
+        self._recorder = recorder
+        #: per execution: (arms, objects, same_plan, {planner: (outcome, start qpos)}), None for an unpaired one
+        self.executions: list = []
+
+    def __getattr__(self, name):
+        return getattr(self._world, name)
+
+    def _qpos(self) -> np.ndarray:
+        return self._world.executor.scene.data.qpos.copy()
+
+    def execute(self, plan, revise=None):
+        base = self._recorder.baseline_of(plan.action)
+        self._recorder.plans = []  # the round is planned; the next one starts afresh
+        if base is None:  # a push round (no joint action planned)
+            self.executions.append(None)
+            return self._world.execute(plan, revise=revise)
+        snap = self._world.snapshot()
+        q_base = self._qpos()
+        out_base = self._world.execute(base)  # the baseline has no early image or second look to take
+        self._world.restore(snap)
+        q_ref = self._qpos()
+        out = self._world.execute(plan, revise=revise)
+        objects = tuple(plan.action.grasps[k].object_id for k in plan.arms)
+        self.executions.append((plan.arms, objects, base.segments is plan.segments,
+                                {PAIRED_BASELINE: (out_base, q_base), PAIRED_REFERENCE: (out, q_ref)}))
+        return out
+
+    def pairs_of(self, seed: int, record) -> list[RoundPair]:
+        """The :class:`RoundPair` of each paired round of the episode ``record`` (this world's episode)."""
+        moved = record.moved
+        if len(moved) != len(self.executions):
+            raise RuntimeError(f"{len(self.executions)} executions for {len(moved)} rounds that moved")
+        out = []
+        for r, e in zip(moved, self.executions, strict=True):
+            if e is None:
+                continue
+            arms, objects, same, runs = e
+            pair = RoundPair(int(seed), int(r.index), tuple(arms), objects, bool(same),
+                             {p: _outcomes(o, arms) for p, (o, _) in runs.items()},
+                             {p: tuple(o.collisions) for p, (o, _) in runs.items()},
+                             {p: float(o.duration) for p, (o, _) in runs.items()},
+                             {p: q for p, (_, q) in runs.items()})
+            if tuple(r.success) != tuple(o == "picked" for o in pair.outcomes[PAIRED_REFERENCE]):
+                raise RuntimeError(f"round {r.index}: the record's success {r.success} is not the paired reference's")
+            out.append(pair)
+        return out
+
+
+def pair_episode(pipe) -> PairedWorld:
+    """Make ``pipe`` (a :class:`~lgp_binpick.loop.pipeline.Pipeline` of the round planner, MuJoCo executing)
+    execute each grasp round with both plans of its joint action (:class:`PairedWorld`); returns the world,
+    whose :meth:`PairedWorld.pairs_of` gives the pairs after ``pipe.run()``.
+
+    Raises:
+        InvalidInputError: ``pipe`` does not plan with the round planner, or does not execute in MuJoCo.
+    """
+    from lgp_binpick.errors import InvalidInputError
+    from lgp_binpick.loop.world import MujocoWorld
+    from lgp_binpick.motion.round_planner import OptimisedRoundPlanner
+
+    rp = getattr(pipe.planner, "__self__", None)
+    if not isinstance(rp, OptimisedRoundPlanner):
+        raise InvalidInputError(f"paired execution needs a pipeline of planner {PAIRED_REFERENCE!r}, "
+                                f"got {pipe.config.motion.planner!r}")
+    if not isinstance(pipe.world, MujocoWorld):
+        raise InvalidInputError(f"paired execution needs the MuJoCo executor, got {pipe.executor_name!r}")
+    recorder = _FallbackRecorder(rp.linear)
+    rp.linear = recorder
+    pipe.world = PairedWorld(pipe.world, recorder)
+    return pipe.world
+
+
+def _sign_test(b: int, c: int) -> float:
+    """Two-sided exact sign (McNemar) test of ``b`` against ``c`` discordant pairs: P(as unbalanced | p = 1/2)."""
+    from math import comb
+
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    return min(1.0, 2.0 * sum(comb(n, i) for i in range(k + 1)) / 2.0**n)
+
+
+def paired_summary(pairs: list[RoundPair], seeds) -> dict:
+    """The ``paired`` section of ``throughput.json`` (module docstring) of ``pairs``."""
+    planners = (PAIRED_REFERENCE, PAIRED_BASELINE)
+    counts = {}
+    for p in planners:
+        outs = [o for pr in pairs for o in pr.outcomes[p]]
+        n_col = sum(len(pr.collisions[p]) for pr in pairs)
+        counts[p] = dict(zip(PAIRED_KEYS, (len(outs), outs.count("picked"), outs.count("dropped"), outs.count("slipped"),
+                                           n_col, n_col, _median(pr.exec_s[p] for pr in pairs)), strict=True))
+    rows, only = [], dict.fromkeys(planners, 0)
+    for pr in pairs:
+        for j, k in enumerate(pr.arms):
+            o = {p: pr.outcomes[p][j] for p in planners}
+            rows.append({"seed": pr.seed, "round": pr.index, "arm": k, "object": pr.objects[j],
+                         "same_plan": pr.same_plan, "outcome": o})
+            picked = [p for p in planners if o[p] == "picked"]
+            if len(picked) == 1:
+                only[picked[0]] += 1
+    b, c = only[PAIRED_REFERENCE], only[PAIRED_BASELINE]
+    return {
+        "reference": PAIRED_REFERENCE, "baseline": PAIRED_BASELINE, "seeds": list(seeds), "rounds": len(pairs),
+        "same_plan_rounds": sum(pr.same_plan for pr in pairs), "planners": counts,
+        "discordant": {f"picked_by_{PAIRED_REFERENCE}_only": b, f"picked_by_{PAIRED_BASELINE}_only": c,
+                       "sign_test_p": round(_sign_test(b, c), 4)},
+        "collisions": [{"seed": pr.seed, "round": pr.index, "planner": p, "bodies": [c.body1, c.body2], "t": round(c.time, 3)}
+                       for pr in pairs for p in planners for c in pr.collisions[p]],
+        "pairs": rows,
+    }
+
+
 def _median(xs) -> float | None:
     xs = list(xs)
     return round(float(statistics.median(xs)), 4) if xs else None
 
 
 def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kinematic", progress: bool = True,
-                max_rounds: int = 40, overlap: bool = True) -> tuple[dict, list]:
+                max_rounds: int = 40, overlap: bool = True, pairs: list | None = None) -> tuple[dict, list]:
     """One planner over the bins ``seeds``: the run's dict (:data:`RUN_KEYS`) and the plans of the first bin;
     ``overlap``: the next round's image taken early and its planning overlapped with execution
-    (``execution.early_image``, ``execution.overlap``)."""
+    (``execution.early_image``, ``execution.overlap``). With ``pairs`` (a list, ``planner`` the
+    :data:`PAIRED_REFERENCE`), every grasp round is also executed with the baseline's plan of the same joint
+    action from the same state (:class:`PairedWorld`) and its :class:`RoundPair` is appended to ``pairs``."""
     from lgp_binpick.commands.clear import episode_seed
     from lgp_binpick.loop.config import (
         ExecutionConfig,
@@ -141,7 +331,12 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
                                              task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner),
                                              execution=ExecutionConfig(executor="mujoco", early_image=overlap, overlap=overlap),
                                              max_rounds=max_rounds), episode_seed(seed, 0))
+        paired = None
+        if pairs is not None:
+            paired = pair_episode(pipe)
         rec = pipe.run()
+        if paired is not None:
+            pairs.extend(paired.pairs_of(seed, rec))
         if not first_plans:
             first_plans = list(pipe.plans)
         objects += rec.objects
@@ -251,11 +446,15 @@ def _warm_up(cell: str, problem: str, seed: int) -> None:
 
 
 def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_PLANNERS, policy: str = "kinematic",
-                     timeline_rounds: int = 4, progress: bool = True, max_rounds: int = 40, overlap: bool = True) -> dict:
+                     timeline_rounds: int = 4, progress: bool = True, max_rounds: int = 40, overlap: bool = True,
+                     paired: bool = False) -> dict:
     """Run the benchmark, write ``throughput.json`` and ``throughput.png`` into ``out_dir``; return the JSON dict.
+    ``paired``: the reference planner's run also executes each of its grasp rounds with the baseline's plan
+    (:func:`pair_episode`; its record is the unpaired run's) and the JSON has a ``paired`` section.
 
     Raises:
-        InvalidInputError: no seeds, or no planner, or a planner named twice.
+        InvalidInputError: no seeds, or no planner, or a planner named twice, or ``paired`` without both the
+            reference and the baseline planner.
         UnknownNameError: an unknown planner (lists the valid ones).
     """
     from lgp_binpick.errors import InvalidInputError, UnknownNameError
@@ -271,15 +470,22 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
     for p in planners:
         if p not in PLANNERS:
             raise UnknownNameError("planner", p, PLANNERS)
+    if paired and not {PAIRED_REFERENCE, PAIRED_BASELINE} <= set(planners):
+        raise InvalidInputError(f"--paired compares {PAIRED_REFERENCE!r} with {PAIRED_BASELINE!r}: --planners must "
+                                f"name both, got {planners}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _warm_up(cell, problem, seeds[0])
     runs, plans = [], []
+    pairs: list[RoundPair] = []
     for p in planners:
-        r, first = run_planner(p, cell, problem, seeds, policy, progress, max_rounds, overlap)
+        r, first = run_planner(p, cell, problem, seeds, policy, progress, max_rounds, overlap,
+                               pairs if paired and p == PAIRED_REFERENCE else None)
         runs.append(r)
         plans.append((p, first))
-    data = {"runs": runs}
+    data: dict = {"runs": runs}
+    if paired:
+        data["paired"] = paired_summary(pairs, seeds)
     (out / "throughput.json").write_text(json.dumps(data, indent=1))
     timeline(plans, out / "throughput.png", timeline_rounds)
     return data
@@ -287,5 +493,6 @@ def bench_throughput(cell: str, problem: str, seeds, out_dir, planners=DEFAULT_P
 
 def run(args) -> int:
     print_json(bench_throughput(args.cell, args.problem, args.seeds, args.out, args.planners, args.policy,
-                                args.timeline_rounds, max_rounds=args.max_rounds, overlap=args.overlap))
+                                args.timeline_rounds, max_rounds=args.max_rounds, overlap=args.overlap,
+                                paired=args.paired))
     return 0

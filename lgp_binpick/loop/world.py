@@ -224,3 +224,38 @@ class MujocoWorld:
                                 closed_on={a.arm: a.closed_on for a in res.arms},
                                 touched_open={a.arm: a.touched_open for a in res.arms},
                                 failure={a.arm: a.failure for a in res.arms})
+
+    def snapshot(self) -> WorldSnapshot:
+        """The whole simulation state now, for :meth:`restore`: MuJoCo's ``MjData`` (``mj_copyData``: the
+        positions, velocities, controls, contacts' warm start and the clock) and the executor's and the world's
+        own state (the gripper ramps, the step counter of the periodic checks, the rounds run), so that what
+        runs after a restore repeats bit for bit what ran after the snapshot (``bench throughput --paired``)."""
+        import copy
+
+        import mujoco
+
+        sc = self.executor.scene
+        data = mujoco.MjData(sc.model)
+        mujoco.mj_copyData(data, sc.model, sc.data)
+        skip = ("scene", "_renderer")  # the scene is restored through its MjData; a renderer is per round
+        ex = {k: copy.deepcopy(v) for k, v in vars(self.executor).items() if k not in skip}
+        return WorldSnapshot(data, ex, (self.rounds_run, self.last_result, len(self.recorded)))
+
+    def restore(self, snapshot: WorldSnapshot) -> None:
+        """Put the simulation back into the state of ``snapshot`` (taken by :meth:`snapshot` on this world)."""
+        import copy
+
+        import mujoco
+
+        sc = self.executor.scene
+        mujoco.mj_copyData(sc.data, sc.model, snapshot.data)
+        vars(self.executor).update(copy.deepcopy(snapshot.executor))
+        self.rounds_run, self.last_result, n = snapshot.world
+        del self.recorded[n:]
+
+
+class WorldSnapshot:
+    """A :class:`MujocoWorld`'s state (:meth:`MujocoWorld.snapshot`); opaque, only for :meth:`MujocoWorld.restore`."""
+
+    def __init__(self, data: Any, executor: dict, world: tuple):
+        self.data, self.executor, self.world = data, executor, world
