@@ -50,3 +50,63 @@ def test_bench_throughput_bad_input_names_what_is_valid(capsys, tmp_path):
     assert rc == 2 and "each once" in err
     rc, _, err = _run(capsys, "bench", "throughput", "--max-rounds", "0", "--out", str(tmp_path))
     assert rc == 2 and "--max-rounds" in err
+
+
+def _config(planner: str, rounds: int):
+    from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
+
+    return PipelineConfig(perception=PerceptionConfig(grasps="detector"), motion=MotionConfig(planner=planner),
+                          execution=ExecutionConfig(executor="mujoco", early_image=True, overlap=True), max_rounds=rounds)
+
+
+def _pipeline(planner: str, rounds: int, seed: int = 0):
+    from lgp_binpick.loop.pipeline import Pipeline
+    from lgp_binpick.problem_catalog import load_sized_problem
+    from lgp_binpick.seeds import episode_seed
+
+    return Pipeline(load_sized_problem("centred", seed, "panda_dual", None, None), _config(planner, rounds),
+                    episode_seed(seed, 0))
+
+
+def test_paired_rounds_start_from_one_state_and_leave_the_episode_unchanged():
+    import numpy as np
+
+    from lgp_binpick.commands.bench_throughput import PAIR_OUTCOMES, PAIRED_KEYS, pair_episode, paired_summary
+
+    pipe = _pipeline("round", 2)
+    world = pair_episode(pipe)
+    rec = pipe.run()
+    pairs = world.pairs_of(0, rec)
+    assert [p.index for p in pairs] == [r.index for r in rec.executed] and len(pairs) == 2
+    for p in pairs:
+        # both plans start from bit-identical MuJoCo states
+        assert p.start_qpos["round"].tobytes() == p.start_qpos["sampling"].tobytes()
+        assert set(p.outcomes) == {"round", "sampling"} and all(o in PAIR_OUTCOMES for v in p.outcomes.values() for o in v)
+        # a half-speed min-jerk plan with a return home against one time-optimal NLP with parked arms
+        assert p.exec_s["sampling"] > 1.5 * p.exec_s["round"] > 0
+    # the episode goes on with the reference plan: the same record as an unpaired run of the same seed
+    assert rec.fingerprint() == _pipeline("round", 2).run().fingerprint()
+    # an independent truth for the baseline: in round 0 both planners start at home from the same settled bin and
+    # choose the same joint action, so the sampling planner's own first round is the paired baseline's execution
+    first = _pipeline("sampling", 1).run().rounds_detail[0]
+    assert first.arms == pairs[0].arms
+    assert first.success == tuple(o == "picked" for o in pairs[0].outcomes["sampling"])
+    assert first.exec_s == pytest.approx(pairs[0].exec_s["sampling"], abs=1e-9)
+    assert len(first.collisions) == len(pairs[0].collisions["sampling"])
+    summary = paired_summary(pairs, [0])
+    for name, c in summary["planners"].items():
+        assert tuple(c) == PAIRED_KEYS
+        assert c["grasps"] == c["picked"] + c["dropped"] + c["slipped"] == sum(len(p.arms) for p in pairs)
+        assert c["picked"] == sum(o == "picked" for p in pairs for o in p.outcomes[name])
+    assert summary["planners"]["round"]["picked"] == sum(len(r.picked) for r in rec.executed)
+    d = summary["discordant"]
+    rows = summary["pairs"]
+    assert d["picked_by_round_only"] == sum(r["outcome"]["round"] == "picked" != r["outcome"]["sampling"] for r in rows)
+    assert d["picked_by_sampling_only"] == sum(r["outcome"]["sampling"] == "picked" != r["outcome"]["round"] for r in rows)
+    assert 0.0 <= d["sign_test_p"] <= 1.0
+    assert np.isfinite(summary["planners"]["sampling"]["exec_s_per_round_median"])
+
+
+def test_bench_throughput_paired_needs_both_planners(capsys, tmp_path):
+    rc, _, err = _run(capsys, "bench", "throughput", "--paired", "--planners", "round", "--out", str(tmp_path))
+    assert rc == 2 and "--paired" in err and "sampling" in err
