@@ -11,6 +11,28 @@ writes ``DIR/throughput.json``::
 
 and ``DIR/throughput.png``, each arm's phases over the first rounds, the planners one above the other.
 
+``--paired`` compares the two planners on the same grasps: the two runs' episodes part after their first rounds,
+so their counts compare different grasps. In the round planner's run (the *reference*) every grasp round is
+executed twice from the same MuJoCo state (:meth:`~lgp_binpick.loop.world.MujocoWorld.snapshot` and
+``restore``: ``mj_copyData`` and the executor's own state, bit-identical): first the ``sampling`` plan of the
+round's joint action (the *baseline*; the plan the round planner made of it as its fallback, the one the
+sampling planner makes of that action from that state), then the round plan, with which the episode goes on. The
+reference's record is the unpaired run's (the same fingerprint), so its ``runs`` entry is that run's. The JSON
+then has a ``paired`` section::
+
+    {"paired": {"reference": "round", "baseline": "sampling", "seeds", "rounds", "same_plan_rounds",
+      "planners": {planner: {"grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported",
+                             "exec_s_per_round_median"}},
+      "discordant": {"picked_by_round_only", "picked_by_sampling_only", "sign_test_p"},
+      "collisions": [{"seed", "round", "planner", "bodies", "t"}, ...],
+      "pairs": [{"seed", "round", "arm", "object", "same_plan", "outcome": {planner: outcome}}, ...]}}
+
+with, per arm of a round, ``outcome`` ``picked`` (delivered), ``dropped`` (lost after the lift) or ``slipped``
+(never lifted); ``same_plan_rounds``: rounds whose round plan was the fallback (both executions the same plan);
+``exec_s_per_round_median``: the paired executions' simulated time with the settle [s]; ``discordant``: grasps
+picked by one planner's plan and not the other's, and the two-sided exact sign (McNemar) test of the two counts
+(the probability of a split at least as unbalanced if either plan were as likely to deliver the discordant grasp).
+
 Definitions:
 
 * ``picks``: objects MuJoCo confirms resting in a drop zone; ``rounds``: rounds in which an arm moved;
@@ -126,7 +148,8 @@ class RoundPair:
 
     Attributes:
         seed: the bin seed; index: the round's index in its episode (``RoundRecord.index``) [-].
-        arms: the active arms; objects: the object each arm was sent for (None: not known).
+        arms: the active arms; objects: the object each arm was sent for (the grasp's, else the one the simulator
+            saw the reference's grasp aimed at; None: neither).
         same_plan: the reference planner's plan is the baseline's (the round planner fell back to it).
         outcomes: per planner, per arm, one of :data:`PAIR_OUTCOMES`.
         collisions: per planner, the contacts MuJoCo saw (:class:`~lgp_binpick.loop.records.Collision`).
@@ -202,7 +225,9 @@ class PairedWorld:
         self._world.restore(snap)
         q_ref = self._qpos()
         out = self._world.execute(plan, revise=revise)
-        objects = tuple(plan.action.grasps[k].object_id for k in plan.arms)
+        # the grasp's object where the task level knows it (oracle grasps), else the one MuJoCo saw it aimed at
+        objects = tuple(plan.action.grasps[k].object_id if plan.action.grasps[k].object_id is not None
+                        else out.aimed_at.get(k) for k in plan.arms)
         self.executions.append((plan.arms, objects, base.segments is plan.segments,
                                 {PAIRED_BASELINE: (out_base, q_base), PAIRED_REFERENCE: (out, q_ref)}))
         return out
