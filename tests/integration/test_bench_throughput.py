@@ -18,7 +18,7 @@ def _run(capsys, *argv):
 
 def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
     rc, out, err = _run(capsys, "bench", "throughput", "--cell", "panda_dual", "--problem", "centred", "--seeds", "0",
-                        "--max-rounds", "1", "--out", str(tmp_path))
+                        "--max-rounds", "1", "--paired", "--out", str(tmp_path))
     assert rc == 0, err
     data = json.loads((tmp_path / "throughput.json").read_text())
     assert json.loads(out) == data
@@ -41,6 +41,12 @@ def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
     assert rr["nlp_success_rate"] is not None and sum(rr["fallbacks"].values()) <= 1
     # the bound is the same waypoints' rest-to-rest time: the half-speed plan is slower than it, by about 2x
     assert runs["sampling"]["ratio_to_bound_median"] > 1.5
+    # --paired adds its section and leaves the runs as they are: the round planner's one round, paired
+    paired = data["paired"]
+    assert (paired["reference"], paired["baseline"], paired["seeds"], paired["rounds"]) == ("round", "sampling", [0], 1)
+    assert paired["planners"]["round"]["picked"] == rr["picks"]
+    assert paired["planners"]["round"]["collisions"] == rr["collisions"]
+    assert [(p["seed"], p["round"]) for p in paired["pairs"]] == [(0, 0)] * paired["planners"]["round"]["grasps"]
 
 
 def test_bench_throughput_bad_input_names_what_is_valid(capsys, tmp_path):
