@@ -26,7 +26,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, cell: str | None = None, p
     p.add_argument("--grasps", choices=GRASP_SOURCES, default=None,
                    help="grasp proposals: the shipped GR-ConvNet on the depth image, or the oracle (true poses) "
                         "(default: a preset's, else detector)")
-    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else sampling)")
+    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else round; sampling is the baseline)")
     p.add_argument("--executor", choices=EXECUTORS, default=None,
                    help="execution (default: a preset's, else auto: MuJoCo when available)")
     p.add_argument("--max-rounds", type=int, default=None, help="round limit (default: a preset's, else 40)")

@@ -51,7 +51,7 @@ def register(subparsers) -> None:
     p.add_argument("--n-objects", type=int, default=None, help="objects per bin (default: the problem's own)")
     p.add_argument("--grasps", choices=GRASP_SOURCES, default=None,
                    help="grasp source (default: a preset's, else oracle: perception.grasps)")
-    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else sampling)")
+    p.add_argument("--planner", choices=PLANNERS, default=None, help="motion planner (default: a preset's, else round; sampling is the baseline)")
     p.add_argument("--executor", choices=EXECUTORS, default=None,
                    help="execution (default: a preset's, else auto: MuJoCo when available)")
     p.add_argument("--max-rounds", type=int, default=None,

@@ -192,8 +192,9 @@ COMMAND = "lgp-binpick report --write docs/results.md --readme README.md"
 ORDER = ("centred", "excentred", "policies", "four-arm", "robot-usage")
 #: the paper's size of every experiment: bins x trials (Sec. V-A)
 PAPER_SIZE = (10, 10)
-#: the motion planner of the experiments' own runs (``MotionConfig.planner``'s default); a run folder with
-#: another gets its own rows, labelled with its planner
+#: the motion planner of the experiments' reference runs (``docs/results/<experiment>``): the baseline
+#: ``sampling``, the loop's default when they were run (``MotionConfig.planner`` is ``round`` since); a run folder
+#: with another gets its own rows, labelled with its planner
 DEFAULT_PLANNER = "sampling"
 
 
@@ -445,8 +446,8 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
              "", "## The runs", "",
              "Each run below states its size and its command. At the paper's size, into the same folders, then "
              "this page again:", "", "```",
-             *(f"lgp-binpick experiment {n} --bins 10 --trials 10 --executor mujoco --grasps detector --out "
-               f"docs/results/{n}" for n in ORDER),
+             *(f"lgp-binpick experiment {n} --bins 10 --trials 10 --executor mujoco --grasps detector "
+               f"--planner {DEFAULT_PLANNER} --out docs/results/{n}" for n in ORDER),
              *(f"lgp-binpick experiment {_experiment(d)} --bins 10 --trials 10 --executor mujoco --grasps detector "
                f"--planner {_planner(d)} --out docs/results/{run}" for run, d in results.items() if _planner(d) != DEFAULT_PLANNER),
              COMMAND, "```", ""]

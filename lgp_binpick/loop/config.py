@@ -239,12 +239,12 @@ class MotionConfig:
         park: with ``planner="round"``, each optimised round ends at the arms' park poses (their drop
             configurations, out of the camera's view) instead of home, and the next round starts there
             (:attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.park`); the other planners return home.
-        planner: motion planner, one of :data:`PLANNERS`: ``sampling`` (straight segments, OMPL BIT* for
+        planner: motion planner, one of :data:`PLANNERS`: ``round`` (the default: the whole round one
+            time-optimal NLP of all active arms, checked densely, the ``sampling`` plan where it fails:
+            :mod:`lgp_binpick.motion.round_planner`), ``sampling`` (the baseline: straight segments, OMPL BIT* for
             those that collide), ``linear`` (straight segments only), ``optimised`` (``sampling``, then every
             sampled segment optimised by :class:`~lgp_binpick.motion.optimize.TrajectoryOptimizer` and
-            retimed; kept only if valid and not slower, see :mod:`lgp_binpick.motion.optimising_planner`) or ``round``
-            (``sampling``, then the whole round one time-optimal NLP of all active arms, checked densely, the
-            sampling plan where it fails: :mod:`lgp_binpick.motion.round_planner`).
+            retimed; kept only if valid and not slower, see :mod:`lgp_binpick.motion.optimising_planner`).
         sampling_checks: the budget of one OMPL query [collision checks of single states]
             (``PlannerConfig.max_checks``): it decides when a query gives up, the same on every machine.
             It replaced a 0.25 s time limit: 15,000 is about what 0.25 s checked at the fastest rate
@@ -290,7 +290,7 @@ class MotionConfig:
             :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizerConfig`).
     """
 
-    planner: str = "sampling"
+    planner: str = "round"
     park: bool = True
     sampling_checks: int = 15_000
     sampling_time_limit: float = 5.0

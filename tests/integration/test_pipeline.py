@@ -435,7 +435,7 @@ def test_detector_grasps_drive_the_loop():
     from lgp_binpick.motion.checkers import CARRIED
 
     assert r.status == "executed"
-    chk, _ = pipe.planner.__self__._carrying_cache[tuple(sorted(r.arms))]
+    chk, _ = pipe._linear._carrying_cache[tuple(sorted(r.arms))]  # every planner checks with the linear planner's
     for k in r.arms:
         x_lo, x_hi, rad = pipe._carried_shape(pipe.plans[-1].action.grasps[k])
         assert x_lo <= 0.0 <= x_hi and 0.01 <= rad <= 0.04  # the grasp point is on the seen object
@@ -589,7 +589,9 @@ def test_floor_between_keeps_two_arms_off_one_object():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
 
     def episode(b: int, trial: int, apart: bool):
-        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy="kinematic", floor_between=apart), execution=ExecutionConfig(executor="mujoco"), max_rounds=8)
+        # the rule is the task level's; the baseline planner finds the case in fewer episodes than the default
+        # (101 s against 165 s of this test, measured side by side on a loaded machine)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"), task=TaskConfig(policy="kinematic", floor_between=apart), motion=MotionConfig(planner="sampling"), execution=ExecutionConfig(executor="mujoco"), max_rounds=8)
         pipe = Pipeline(load_sized_problem("centred", b), cfg, seed=episode_seed(b, trial))
         scene, run = pipe.world.executor.scene, pipe.world.execute
         under = []
@@ -844,8 +846,7 @@ def test_carried_object_capsule_option():
     pipe = Pipeline(p, cfg, seed=1)
     rec = pipe.run()
     assert rec.cleared, rec.to_dict(timings=False)
-    planner = pipe.planner.__self__
-    assert planner._carrying_cache  # some transfer was checked with the capsules
+    assert pipe._linear._carrying_cache  # some transfer was checked with the capsules (every planner's check)
     # fitted to where the transfer starts, the capsules leave the loop as able to clear the bin
     fitted = Pipeline(p, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(policy="kinematic"), motion=MotionConfig(carry_capsule=(0.22, 0.025), fit_carried=True), execution=ExecutionConfig(executor="kinematic")), seed=1).run()
     assert fitted.cleared, fitted.to_dict(timings=False)
@@ -916,7 +917,7 @@ def test_retimed_sampled_segments_keep_the_arms_apart_in_mujoco(sampling_resolut
 
     if not shipped_checkpoint().is_file():
         pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
-    cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=True)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, sampling_resolution=sampling_resolution, sampled_carriers=None), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
+    cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=True)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(planner="sampling", carry_capsule=(0.22, 0.025), carry_from_image=True, fit_carried=True, sampling_resolution=sampling_resolution, sampled_carriers=None), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
     pipe = Pipeline(load_sized_problem("four_arm", 0), cfg, seed=episode_seed(0, 0))
     assert pipe._linear.sampling_resolution == sampling_resolution
     rec = pipe.run()
