@@ -101,6 +101,7 @@ def draw_crossing_action(workcell, checker, rng: np.random.Generator, cross: flo
     from lgp_binpick.types import Grasp, JointAction
 
     spec = workcell.spec
+    spec.require("bin", "bench motion's grasps (drawn in the bin)")
     cx, cy = spec.bin.center
     lx, ly, _ = spec.bin.inner_size
     inset = 0.1

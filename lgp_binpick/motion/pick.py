@@ -195,6 +195,7 @@ class PickPlanner:
         arms = action.active_arms
         if not arms:
             raise InvalidInputError("joint action has no active arm")
+        w.spec.require("drop_zone", "the pick round's configurations (the drop above the arm's zone)")
         if len(action.grasps) != w.n_arms:
             raise InvalidInputError(f"joint action has {len(action.grasps)} entries; cell {w.name} has {w.n_arms} arms")
         q_rest = w.q_home if q_rest is None else q_rest

@@ -106,6 +106,7 @@ class _Geometry:
 
     def __init__(self, workcell: Workcell):
         spec = workcell.spec
+        spec.require("bin", "the motion scenarios (drawn around the bin)")
         self.cx, self.cy = spec.bin.center
         self.lx, self.ly, _ = spec.bin.inner_size
         n = workcell.n_arms

@@ -198,6 +198,8 @@ def settle_and_raycast(
     With ``window``, only its pixels are cast (the rest stay NaN / -1). With ``rgb``, a colour image is
     rendered by MuJoCo with OpenGL where a context can be made, else taken flat from the hit geoms' colours.
     """
+    for section in ("camera", "bin"):
+        problem.cell.require(section, "perception's rendered bin (settle_and_raycast)")
     import mujoco
 
     model = mujoco.MjModel.from_xml_string(_scene_xml(problem))

@@ -37,6 +37,7 @@ def ranked_oracle_grasps(
         depth: (H, W) depth image of it [m]; owner: (H, W) object id seen by each pixel (-1: none).
     """
     config = config or DatasetConfig()
+    problem.cell.require("camera", "the oracle's grasps (seen by the camera)")
     visible = {(r.object_id, round(r.row), round(r.col)) for r in grasp_rects(problem, depth, owner, config)}
     from lgp_binpick.pinhole import project
 

@@ -99,6 +99,8 @@ class BinCrop:
     @classmethod
     def around_bin(cls, cell: CellSpec, size: int, margin: float = 0.02) -> BinCrop:
         """The smallest square window holding the bin's inner rim (plus ``margin`` [m]), inside the image."""
+        for section in ("camera", "bin"):
+            cell.require(section, "the grasp detector's window onto the bin")
         cam = cell.camera
         r, c = cls._rim_pixels(cell, margin)
         side = int(math.ceil(max(r.max() - r.min(), c.max() - c.min()))) + 1

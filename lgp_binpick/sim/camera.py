@@ -249,6 +249,8 @@ def shade(scene: Scene, hits, camera: CameraSpec) -> np.ndarray:
         pts = backproject(camera, v[on_table], u[on_table], hits.depth[hit][on_table])
         tints = ([0.2, 0.7, 0.3], [0.3, 0.4, 0.8])
         for k, arm in enumerate(scene.cell.arms):
+            if arm.drop_zone is None:
+                continue
             inside = np.array([arm.drop_zone.contains(p[:2]) for p in pts], bool)
             idx = np.flatnonzero(on_table)[inside]
             col[idx] = 0.5 * col[idx] + 0.5 * np.asarray(tints[k % 2])

@@ -825,12 +825,19 @@ class Executor:
 
     # ---------------------------------------------------------------------------------------- state
     def _in_zone(self, k: int, oid: int) -> bool:
+        zone = self.scene.cell.arms[k].drop_zone  # an arm without a drop zone releases into none
         p = self.scene.object_pose(self._obj_index[oid])[:3, 3]
-        return self.scene.cell.arms[k].drop_zone.holds(p, self.scene.cell.gripper.transfer_height)
+        return zone is not None and zone.holds(p, self.scene.cell.gripper.transfer_height)
 
     def object_fates(self) -> tuple[dict[int, ObjectFate], dict[int, np.ndarray]]:
-        """Where every object is now: in the bin, picked (resting in a drop zone), or elsewhere."""
+        """Where every object is now: in the bin, picked (resting in a drop zone), or elsewhere.
+
+        A cell without a bin has no object in it, a cell without drop zones none picked (a goal run on a
+        motion-planning cell: every object is ``ELSEWHERE``); :meth:`problem_state`, which needs the bin, raises
+        :class:`~lgp_binpick.errors.MissingSectionError` there.
+        """
         sc = self.scene
+        zones = [a.drop_zone for a in sc.cell.arms if a.drop_zone is not None]
         fates, poses = {}, {}
         held = set()
         for k in range(sc.n_arms):
@@ -841,9 +848,9 @@ class Executor:
             p = T[:3, 3]
             if o.id in held:
                 fates[o.id] = ObjectFate.ELSEWHERE
-            elif any(a.drop_zone.holds(p, sc.cell.gripper.transfer_height) for a in sc.cell.arms):
+            elif any(z.holds(p, sc.cell.gripper.transfer_height) for z in zones):
                 fates[o.id] = ObjectFate.PICKED
-            elif sc.cell.bin.contains(p) and p[2] < sc.cell.table_top + sc.cell.bin.inner_size[2] + 0.1:
+            elif sc.cell.bin is not None and sc.cell.bin.contains(p) and p[2] < sc.cell.table_top + sc.cell.bin.inner_size[2] + 0.1:
                 fates[o.id] = ObjectFate.IN_BIN
             else:
                 fates[o.id] = ObjectFate.ELSEWHERE
@@ -863,7 +870,12 @@ class Executor:
         return c
 
     def problem_state(self, problem):
-        """``problem`` with the objects still in the bin at their current poses (the next round's state)."""
+        """``problem`` with the objects still in the bin at their current poses (the next round's state).
+
+        Raises:
+            MissingSectionError: the cell has no bin.
+        """
+        self.scene.cell.require("bin", "Executor.problem_state (the next round's objects are those in the bin)")
         fates, poses = self.object_fates()
         ids = [o.id for o in problem.objects if fates.get(o.id) is ObjectFate.IN_BIN]
         return problem.with_poses([poses[i] for i in ids], ids)

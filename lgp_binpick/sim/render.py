@@ -62,7 +62,7 @@ class View:
 def default_view(scene: Scene, width: int = 480, height: int = 360) -> View:
     """A three-quarter view from in front of the arms, centred between the bin and the arm bases."""
     bases = np.array([a.base_xyz for a in scene.cell.arms])
-    c = np.array([*scene.cell.bin.center, 0.1])
+    c = np.array([*(scene.cell.bin.center if scene.cell.bin is not None else scene.cell.table.center[:2]), 0.1])
     look = 0.6 * c + 0.4 * np.array([*bases[:, :2].mean(0), 0.25])
     span = float(np.ptp(bases[:, 1])) if len(bases) > 1 else 0.0
     return View(tuple(float(x) for x in look), 1.6 + 0.6 * span, 200.0, -35.0, 45.0, width, height)

@@ -70,7 +70,7 @@ class SettleResult:
         problem: the problem with the settled poses.
         sim_time: simulated time [s]; wall_time: compute time [s].
         max_speed: largest linear speed [m/s] of any object at the end.
-        inside: per object, whether it lies in the bin.
+        inside: per object, whether it lies in the bin (a cell without a bin: over the table, above its top).
         touching: pairs of object ids in contact at the end.
         max_angular_speed: largest angular speed [rad/s] of any object at the end.
     """
@@ -100,7 +100,12 @@ def object_contacts(scene: Scene) -> list[tuple[int, int]]:
 
 
 def in_bin(scene: Scene, i: int, margin: float = 0.0) -> bool:
-    """Whether the ``i``-th object's centre lies inside the bin (inner walls grown by ``margin`` [m])."""
+    """Whether the ``i``-th object's centre lies inside the bin (inner walls grown by ``margin`` [m]).
+
+    Raises:
+        MissingSectionError: the cell has no bin (:func:`settle` judges such a cell's objects on the table).
+    """
+    scene.cell.require("bin", "sim.settle.in_bin")
     return scene.cell.bin.contains(scene.object_pose(i)[:3, 3], margin)
 
 
@@ -167,6 +172,9 @@ def settle(
 ) -> SettleResult:
     """Drop the problem's objects into its bin, let them settle, and return the problem with those poses.
 
+    On a cell without a bin (a goal on the table) the objects settle where they are, and an object that ends
+    off the table or below its top counts as having left (``LEFT_BIN``).
+
     Args:
         problem: a :class:`~lgp_binpick.problem.Problem`.
         config: drop and rest settings.
@@ -182,7 +190,10 @@ def settle(
     scene = scene_from_problem(problem.with_poses(raised), scene_config)
     sim_t, vmax, wmax = settle_scene(scene, cfg)
     poses = scene.object_poses()
-    inside = tuple(in_bin(scene, i, cfg.bin_margin) for i in range(len(poses)))
+    if problem.cell.has("bin"):
+        inside = tuple(in_bin(scene, i, cfg.bin_margin) for i in range(len(poses)))
+    else:  # a cell without a bin (a goal on the table): an object must rest over the table, above its top
+        inside = tuple(problem.cell.on_table(T[:2, 3]) and T[2, 3] > problem.cell.table_top for T in poses)
     at_rest = vmax < cfg.rest_speed and wmax < cfg.rest_angular_speed
     status = (
         SettleStatus.SETTLED
@@ -221,6 +232,7 @@ def single_object_problem(cell, kind: str, library, seed: int):
     from lgp_binpick.problem import ObjectInstance, Problem
     from lgp_binpick.transforms import rot_z
 
+    cell.require("bin", "sim.settle.single_object_problem (it drops the object near the bin's centre)")
     rng = np.random.default_rng(seed)
     T = np.eye(4)
     T[:3, :3] = rot_z(rng.uniform(-math.pi, math.pi))

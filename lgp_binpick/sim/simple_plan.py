@@ -116,6 +116,7 @@ def simple_pick_round(
     """
     cfg = config or SimplePlanConfig()
     cell = workcell.spec
+    cell.require("drop_zone", "sim.simple_plan.simple_pick_round (it releases over the arm's drop zone)")
     arms = tuple(sorted(int(k) for k in grasps))
     if not arms:
         raise InvalidInputError("simple_pick_round needs at least one arm with a grasp")

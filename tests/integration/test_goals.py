@@ -46,6 +46,31 @@ def test_place_at_pose_is_confirmed_by_mujoco_over_seeds(planner):
     assert np.array_equal(again.optimized.path.q, r.plan.optimized.path.q)
 
 
+def test_a_place_goal_runs_on_a_cell_without_bin_camera_or_drop_zones():
+    """A goal does not need the bin-picking sections: the case's cell stripped of its bin, camera and drop zones
+    settles the object on the table, plans, executes and scores the goal; the executor calls the object
+    elsewhere (there is no bin and no zone), and the next-round state, which needs a bin, names it."""
+    from lgp_binpick.errors import MissingSectionError
+    from lgp_binpick.sim import Executor
+    from lgp_binpick.sim.executor import ObjectFate
+    from lgp_binpick.sim.settle import settle
+    from lgp_binpick.workcell import Workcell
+
+    problem, goal = place_case(1)
+    cell = problem.cell
+    bare = replace(cell, bin=None, camera=None, arms=tuple(replace(a, drop_zone=None) for a in cell.arms),
+                   path="<bare table cell>")
+    assert not any(bare.has(s) for s in ("bin", "camera", "drop_zone"))
+    settled = settle(replace(problem, cell=bare))
+    assert settled.success
+    ex = Executor.from_problem(settled.problem)
+    r = run_goal(settled.problem, goal, GoalPlanner(Workcell(bare)), ex)
+    assert r.success, r.message
+    assert r.execution.fates == {goal.object_id: ObjectFate.ELSEWHERE} and r.execution.counts.total == 1
+    with pytest.raises(MissingSectionError, match=r"<bare table cell>.*\[bin\].*Executor.problem_state"):
+        ex.problem_state(settled.problem)
+
+
 def test_unreachable_target_is_a_failed_result_not_an_exception(planner):
     problem, goal = place_case(0)
     far = replace(goal, xy=(1.25, 0.9))  # on the table, out of both arms' reach
