@@ -9,7 +9,11 @@
 2. retimes every moving phase with TOPPRA (:func:`~lgp_binpick.motion.retime.retime`), rest to rest, at the
    phase's speed (the limit scale: slow near contact), re-checked on the exact meshes;
 3. assembles a :class:`~lgp_binpick.types.RoundPlan`: one segment per phase, the phases that do not move held
-   for ``hold_time`` [s] while the gripper acts, each segment carrying the goal's gripper commands.
+   for ``hold_time`` [s] while the gripper acts, each segment carrying the goal's gripper commands;
+4. given the problem, checks the timed motion against the objects on the table, and the carried object against
+   them (:func:`~lgp_binpick.goals.objects.check_objects`: Coal, exact link meshes; the optimiser does not
+   model the objects), a hit failing the plan with status ``object_collision`` and the pair named
+   (``phase 'transfer': collision/a0-object1 (...)``).
 
 A failure at any step is a failed :class:`GoalPlan` whose message names the step and, for the optimiser,
 every violated constraint *with its phase* (``phase 'hover': round0/a0/above_plane (0.2)``). Nothing here
@@ -49,6 +53,7 @@ class GoalPlanStatus(StrEnum):
     SETUP_FAILED = "setup_failed"  # the goal has no skeleton (no reachable grasp or pose)
     OPTIMISE_FAILED = "optimise_failed"  # the optimiser found no motion satisfying every named constraint
     RETIME_FAILED = "retime_failed"  # TOPPRA found no timing within the limits, or the timed motion collides
+    OBJECT_COLLISION = "object_collision"  # the timed motion hits an object on the table (goals/objects.py)
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,8 @@ class GoalPlanConfig:
             (:meth:`GoalPlanner.straight_path`).
         limit_overshoot: largest excursion of a retimed phase beyond a joint limit that is clipped [rad]
             (a larger one fails the plan; the spline through knots at a limit overshoots it by about 1 mrad).
+        object_tolerance: penetration depth of an arm or a carried object into an object on the table that the
+            object check lets pass [m] (settled objects rest against each other).
     """
 
     optimizer: OptimizeConfig = field(default_factory=_goal_optimizer)
@@ -73,6 +80,7 @@ class GoalPlanConfig:
     check_resolution: float = 0.02
     straight_step: float = 0.01
     limit_overshoot: float = 0.01
+    object_tolerance: float = 0.001
 
     def __post_init__(self):
         if not (np.isfinite(self.speed) and 0 < self.speed <= 1):
@@ -81,6 +89,8 @@ class GoalPlanConfig:
             raise InvalidInputError(f"GoalPlanConfig.hold_time must be > 0 [s], got {self.hold_time}")
         if not (np.isfinite(self.check_resolution) and self.check_resolution > 0):
             raise InvalidInputError(f"GoalPlanConfig.check_resolution must be > 0 [rad], got {self.check_resolution}")
+        if not (np.isfinite(self.object_tolerance) and self.object_tolerance >= 0):
+            raise InvalidInputError(f"GoalPlanConfig.object_tolerance must be >= 0 [m], got {self.object_tolerance}")
 
 
 @dataclass(frozen=True)
@@ -96,7 +106,7 @@ class GoalPlan:
         violated: (constraint name, phase, violation [m or rad]) of every violated constraint of a failed solve.
         message: what happened, naming the phase of a failure.
         timings_ms: ``setup`` (building the goal skeleton, when measured by the caller), ``optimise``,
-            ``retime`` [ms]; ``iterations`` of the solver [-].
+            ``retime``, ``objects`` (the object check) [ms]; ``iterations`` of the solver [-].
     """
 
     success: bool
@@ -140,13 +150,15 @@ class GoalPlanner:
             prev = q
         return out
 
-    def plan(self, goal: GoalSkeleton, q_rest=None) -> GoalPlan:
-        """Optimise, retime and assemble ``goal`` (see the module docstring).
+    def plan(self, goal: GoalSkeleton, q_rest=None, problem=None) -> GoalPlan:
+        """Optimise, retime, assemble and check ``goal`` (see the module docstring).
 
         Args:
             goal: the goal skeleton.
             q_rest: full configuration of the cell at the start, giving the arms the skeleton does not move [rad]
                 (home by default).
+            problem: the objects on the table at the start, checked against the timed motion (None: not checked;
+                :func:`~lgp_binpick.goals.run.run_goal` passes its problem).
         """
         cfg, w = self.config, self.workcell
         if not goal.success:
@@ -196,6 +208,15 @@ class GoalPlanner:
             segments.append(MotionSegment(p.name, traj, tuple(grip)))
         timings["retime"] = 1e3 * (time.perf_counter() - t1)
         plan = RoundPlan(sk.action, tuple(segments), dict(timings))
+        if problem is not None:
+            from lgp_binpick.goals.objects import check_objects
+
+            t2 = time.perf_counter()
+            hit = check_objects(w, problem, plan, q_full, cfg.check_resolution, cfg.object_tolerance)
+            timings["objects"] = 1e3 * (time.perf_counter() - t2)
+            if hit is not None:
+                return GoalPlan(False, GoalPlanStatus.OBJECT_COLLISION, None, goal, res,
+                                ((hit.name, hit.phase, hit.depth),), f"object check: {hit.message}", timings)
         msg = f"planned {len(segments)} phases, {plan.duration:.2f} s; optimiser: {res.message}"
         log.info("goal %s: %s", goal.info.get("goal", "?"), msg)
         return GoalPlan(True, GoalPlanStatus.SUCCESS, plan, goal, res, (), msg, timings)

@@ -89,7 +89,7 @@ def run_goal(problem, goal, planner: GoalPlanner | None = None, executor=None, q
     t0 = time.perf_counter()
     gs = goal.skeleton(problem, planner.workcell, planner.checker, q_start=q_start)
     t_setup = 1e3 * (time.perf_counter() - t0)
-    gp = planner.plan(gs, q_start)
+    gp = planner.plan(gs, q_start, problem)
     gp = replace(gp, timings_ms={"setup": t_setup, **gp.timings_ms})
     return execute_goal(problem, goal, gp, executor)
 

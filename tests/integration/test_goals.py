@@ -71,6 +71,43 @@ def test_a_place_goal_runs_on_a_cell_without_bin_camera_or_drop_zones():
         ex.problem_state(settled.problem)
 
 
+def _blocked(seed: int):
+    """The place case of ``seed`` with a 30 cm post (5 x 5 cm, 0.4 kg) standing halfway to the target, settled."""
+    from lgp_binpick.objects import ObjectSpec, Primitive
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.sim.settle import settle
+
+    problem, goal = place_case(seed)
+    post = ObjectSpec("post", 0.4, (Primitive("box", (0.05, 0.05, 0.30), np.eye(4)),), rgba=(0.5, 0.5, 0.5, 1.0))
+    o = problem.objects[0]
+    T = np.eye(4)
+    T[:3, 3] = [*(0.5 * (o.position[:2] + np.asarray(goal.xy))), problem.cell.table_top + 0.152]
+    blocked = Problem("blocked", problem.cell, (o, ObjectInstance("post", T, 1)), {**problem.library, "post": post},
+                      "custom", seed)
+    return settle(blocked).problem, goal
+
+
+def test_an_object_on_the_path_fails_the_plan_by_name_and_mujoco_agrees_it_is_hit(planner):
+    """The optimiser does not model the objects; the planner's object check (Coal, exact link meshes, the carried
+    object attached to the hand) finds the post on the way and fails the plan naming the pair and the phase.
+    The independent truth is MuJoCo's: the same plan, unchecked, knocks the post over."""
+    from lgp_binpick.goals import execute_goal
+
+    for seed in (0, 1):
+        problem, goal = _blocked(seed)
+        r = run_goal(problem, goal, planner)
+        assert not r.success and r.plan.status == GoalPlanStatus.OBJECT_COLLISION, r.message
+        (name, phase, depth), = r.plan.violated
+        assert name == "collision/a0-object1" or name == "collision/object0-object1"
+        assert phase in PLACE_PHASES and depth > planner.config.object_tolerance and phase in r.message
+        unchecked = planner.plan(goal.skeleton(problem, planner.workcell, planner.checker))
+        assert unchecked.success
+        done = execute_goal(problem, goal, unchecked)
+        T_post = done.execution.poses[1]
+        moved = float(np.linalg.norm(T_post[:2, 3] - problem.objects[1].position[:2]))
+        assert moved > 0.02 or T_post[2, 2] < math.cos(math.radians(10)), (moved, T_post[2, 2])
+
+
 def test_unreachable_target_is_a_failed_result_not_an_exception(planner):
     problem, goal = place_case(0)
     far = replace(goal, xy=(1.25, 0.9))  # on the table, out of both arms' reach
