@@ -25,5 +25,10 @@ def test_the_tutorial_runs(tmp_path):
     p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-4000:]
     lines = p.stdout.splitlines()
-    assert lines[-1] == "True"  # the same seed gave the same fingerprint
+    # the presets resolve to the default config, the same seed gives the same fingerprint, MuJoCo confirms the goal
+    assert lines.count("True") == 3 and lines[-1] == "True", lines
     assert any(line.startswith("optimised: success") for line in lines)
+    # section 6: the place goal's nine phases, planned (objects checked), executed and scored in MuJoCo
+    assert "('approach', 'descend', 'grasp', 'lift', 'transfer', 'lower', 'release', 'retreat', 'home')" in lines
+    assert any(line.startswith("success ") for line in lines)
+    assert any(line.startswith("goal reached (measured in MuJoCo)") for line in lines)
