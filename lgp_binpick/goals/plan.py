@@ -160,6 +160,31 @@ class GoalPlanner:
             problem: the objects on the table at the start, checked against the timed motion (None: not checked;
                 :func:`~lgp_binpick.goals.run.run_goal` passes its problem).
         """
+        gp = self._plan(goal, q_rest)
+        if problem is None or not gp.success:
+            return gp
+        from lgp_binpick.goals.objects import check_objects
+
+        cfg, w = self.config, self.workcell
+        q_full = self._q_full(goal, q_rest)
+        timings = dict(gp.timings_ms)
+        t2 = time.perf_counter()
+        hit = check_objects(w, problem, gp.plan, q_full, cfg.check_resolution, cfg.object_tolerance)
+        timings["objects"] = 1e3 * (time.perf_counter() - t2)
+        if hit is None:
+            return replace(gp, timings_ms=timings)
+        msg = f"object check: {hit.message}"
+        return GoalPlan(False, GoalPlanStatus.OBJECT_COLLISION, None, goal, gp.optimized,
+                        ((hit.name, hit.phase, hit.depth),), msg, timings)
+
+    def _q_full(self, goal: GoalSkeleton, q_rest) -> np.ndarray:
+        w = self.workcell
+        q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
+        q_full[w.arm_indices(goal.skeleton.arms)] = goal.q_start
+        return q_full
+
+    def _plan(self, goal: GoalSkeleton, q_rest=None) -> GoalPlan:
+        """Optimise, retime and assemble (steps 1-3)."""
         cfg, w = self.config, self.workcell
         if not goal.success:
             return GoalPlan(False, GoalPlanStatus.SETUP_FAILED, None, goal, message=f"no skeleton: {goal.reason}")
@@ -208,15 +233,6 @@ class GoalPlanner:
             segments.append(MotionSegment(p.name, traj, tuple(grip)))
         timings["retime"] = 1e3 * (time.perf_counter() - t1)
         plan = RoundPlan(sk.action, tuple(segments), dict(timings))
-        if problem is not None:
-            from lgp_binpick.goals.objects import check_objects
-
-            t2 = time.perf_counter()
-            hit = check_objects(w, problem, plan, q_full, cfg.check_resolution, cfg.object_tolerance)
-            timings["objects"] = 1e3 * (time.perf_counter() - t2)
-            if hit is not None:
-                return GoalPlan(False, GoalPlanStatus.OBJECT_COLLISION, None, goal, res,
-                                ((hit.name, hit.phase, hit.depth),), f"object check: {hit.message}", timings)
         msg = f"planned {len(segments)} phases, {plan.duration:.2f} s; optimiser: {res.message}"
         log.info("goal %s: %s", goal.info.get("goal", "?"), msg)
         return GoalPlan(True, GoalPlanStatus.SUCCESS, plan, goal, res, (), msg, timings)
