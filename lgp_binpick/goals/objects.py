@@ -17,8 +17,11 @@ again leaves it where the hand let go (or attached to another arm that still hol
 
 except an arm and the object of its own grasp around the contact: in the phase before and the phase of the
 close command (the fingers straddle it on the way down) and in the phase of the open command and the phase
-after it (they leave it on the way up). The table is not checked against the carried object (it leaves and
-reaches the table). A pair counts as colliding when Coal finds it deeper than ``tolerance`` [m] (settled
+after it (they leave it on the way up). While an object is put down (the phase before its carrier's open
+command and that one) a contact whose normal lies within 30° of vertical is its support's (the tray's floor,
+an object it is stacked on; the lowering's retimed spline dips a few millimetres below its end knot) and is
+not counted; one from the side (a wall, a neighbour) is. The table is not checked against the carried object
+(it leaves and reaches the table). A pair counts as colliding when Coal finds it deeper than ``tolerance`` [m] (settled
 objects rest against each other).
 """
 
@@ -28,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Name of the check in a failed plan's ``violated`` (``collision/a0-object1``, ``collision/object0-object2``).
-OBJECT_CHECK = "object_check"
+#: Cosine of the largest angle from vertical of a contact normal that is a support's (the placing contact) [-]:
+#: 30 degrees.
+SUPPORT_COS = float(np.cos(np.radians(30.0)))
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,7 @@ class ObjectHit:
         depth: penetration depth [m] (Coal's, beyond the tolerance).
         geometry: the arm's geometry (``a0/panda_hand_0``...) or the carried object's kind.
         object_kind: the kind of the object hit.
+        part: the index of the part hit among the object's collision geometries (a tray's 0 is its floor).
     """
 
     name: str
@@ -52,10 +57,11 @@ class ObjectHit:
     depth: float
     geometry: str
     object_kind: str
+    part: int = 0
 
     @property
     def message(self) -> str:
-        return (f"phase {self.phase!r}: {self.name} ({self.geometry} hits the {self.object_kind}, "
+        return (f"phase {self.phase!r}: {self.name} ({self.geometry} hits the {self.object_kind} (part {self.part}), "
                 f"{1e3 * self.depth:.1f} mm deep, at t = {self.time:.2f} s)")
 
 
@@ -103,7 +109,7 @@ def check_objects(workcell, problem, plan, q_rest=None, resolution: float = 0.02
     grasps = plan.action.grasps
     target = {k: (g.object_id if g is not None else None) for k, g in enumerate(grasps)}
     phases = [s.phase for s in plan.segments]
-    skip = _contact_phases(plan, target)
+    skip, placing = _contact_phases(plan, target)
     holders: dict[int, list[int]] = {}  # object id -> arms holding it, the first carries it
     attach: dict[int, np.ndarray] = {}  # object id -> T_tcp_object of its carrier
     geoms = {k: [g for g in range(len(w.geom_model.geometryObjects)) if w.geometry_arm(g) == k]
@@ -121,22 +127,25 @@ def check_objects(workcell, problem, plan, q_rest=None, resolution: float = 0.02
     def tcp(k: int) -> np.ndarray:
         return np.array(w.data.oMf[w.arms[k].tcp_frame_id].homogeneous)
 
-    def collide(g1, M1, g2, M2) -> float | None:
+    def collide(g1, M1, g2, M2, sideways: bool = False) -> float | None:
         res = coal.CollisionResult()
         if not coal.collide(g1, _coal_tf(M1), g2, _coal_tf(M2), req, res):
             return None
-        depth = max(abs(float(res.getContact(i).penetration_depth)) for i in range(res.numContacts()))
+        contacts = [res.getContact(i) for i in range(res.numContacts())]
+        if sideways:  # the placing contact: what it is put down on pushes up, not sideways
+            contacts = [c for c in contacts if abs(float(np.asarray(c.normal)[2])) < SUPPORT_COS]
+        depth = max((abs(float(c.penetration_depth)) for c in contacts), default=0.0)
         return depth if depth > tolerance else None
 
-    def body_hits(b1: _Body, M1: np.ndarray, b2: _Body, M2: np.ndarray) -> float | None:
+    def body_hits(b1: _Body, M1: np.ndarray, b2: _Body, M2: np.ndarray, sideways: bool) -> tuple[float, int] | None:
         c1, c2 = M1[:3, :3] @ b1.centre + M1[:3, 3], M2[:3, :3] @ b2.centre + M2[:3, 3]
         if np.linalg.norm(c1 - c2) > b1.radius + b2.radius:
             return None
         for g1, T1, _, _ in b1.parts:
-            for g2, T2, _, _ in b2.parts:
-                d = collide(g1, M1 @ T1, g2, M2 @ T2)
+            for i2, (g2, T2, _, _) in enumerate(b2.parts):
+                d = collide(g1, M1 @ T1, g2, M2 @ T2, sideways)
                 if d is not None:
-                    return d
+                    return d, i2
         return None
 
     try:
@@ -178,29 +187,31 @@ def check_objects(workcell, problem, plan, q_rest=None, resolution: float = 0.02
                             c0, r0 = bound[gid]
                             if np.linalg.norm(Mg[:3, :3] @ c0 + Mg[:3, 3] - cw) > b.radius + r0:
                                 continue
-                            for g2, T2, _, _ in b.parts:
+                            for i2, (g2, T2, _, _) in enumerate(b.parts):
                                 d = collide(go.geometry, Mg, g2, M @ T2)
                                 if d is not None:
                                     return ObjectHit(f"collision/{w.arms[k].name}-object{o}", phases[seg_i], float(t),
-                                                     d, go.name, kinds[o])
+                                                     d, go.name, kinds[o], i2)
                 for o in carried:
                     for o2, b2 in bodies.items():
                         if o2 == o or o2 in carried:
                             continue
-                        d = body_hits(bodies[o], pose[o], b2, pose[o2])
-                        if d is not None:
-                            return ObjectHit(f"collision/object{o}-object{o2}", phases[seg_i], float(t), d, kinds[o],
-                                             kinds[o2])
+                        hit = body_hits(bodies[o], pose[o], b2, pose[o2], seg_i in placing.get(carried[o], ()))
+                        if hit is not None:
+                            return ObjectHit(f"collision/object{o}-object{o2}", phases[seg_i], float(t), hit[0],
+                                             kinds[o], kinds[o2], hit[1])
         return None
     finally:
         for k, op in enumerate(saved):
             w.set_gripper(k, op)
 
 
-def _contact_phases(plan, target: dict) -> dict[int, set[int]]:
-    """Per arm, the segment indices in which it is not checked against its own grasp's object: the one before
-    and the one of each close command (0), the one of each later open command and the one after it."""
+def _contact_phases(plan, target: dict) -> tuple[dict[int, set[int]], dict[int, set[int]]]:
+    """Per arm, the segment indices in which it is not checked against its own grasp's object (the one before
+    and the one of each close command (0), the one of each later open command and the one after it), and those
+    in which it puts its object down (the one before each open command and that one)."""
     out: dict[int, set[int]] = {}
+    placing: dict[int, set[int]] = {}
     n = len(plan.segments)
     closed = {k: False for k in target}
     for i, seg in enumerate(plan.segments):
@@ -212,8 +223,9 @@ def _contact_phases(plan, target: dict) -> dict[int, set[int]]:
                 closed[k] = True
             elif closed[k]:
                 out.setdefault(k, set()).update(j for j in (i, i + 1) if 0 <= j < n)
+                placing.setdefault(k, set()).update(j for j in (i - 1, i) if 0 <= j < n)
                 closed[k] = False
-    return out
+    return out, placing
 
 
 def _samples(traj, resolution: float):

@@ -252,8 +252,11 @@ class GoalPlanner:
 
     def straight_path(self, path: JointPath, q_full: np.ndarray) -> JointPath | None:
         """The phase's motion as straight TCP lines: every arm's TCP pose interpolated along the SE(3) geodesic
-        between the optimised first and last knots, at most ``straight_step`` [m] apart, solved by IK from the
-        previous point (None if an IK fails). The optimiser's knots of a short vertical phase lie on its line,
+        between the optimised first and last knots, at most ``straight_step`` [m] apart, each solved by IK from
+        the point of the straight joint line between the knots at the same fraction (None if an IK fails). Seeded
+        from the previous point instead, the IK kept the first knot's posture of the redundant arm and the last
+        step swung to the last knot's: the retimed lowering of ``tray_case(0)``'s second slot dipped 21 mm below
+        its end (found by the object check: the fingers in the tray's floor). The optimiser's knots of a short vertical phase lie on its line,
         but the spline through three intervals swings between them (a 2.5 mm dip of the fingers back onto a
         released object, seen on ``bench goals`` seed 3)."""
         import pinocchio as pin
@@ -275,7 +278,8 @@ class GoalPlanner:
             nxt = cur.copy()
             for i, a in enumerate(path.arms):
                 sl = slice(7 * i, 7 * i + 7)
-                r = solve_ik(w, a, pin.SE3.Interpolate(poses[i][0], poses[i][1], float(s)), cur[sl], ikc)
+                seed = (1.0 - s) * q0[sl] + s * q1[sl]  # the joint line: the redundancy drifts from q0's to q1's
+                r = solve_ik(w, a, pin.SE3.Interpolate(poses[i][0], poses[i][1], float(s)), seed, ikc)
                 if not r.success:
                     return None
                 nxt[sl] = r.q
