@@ -60,6 +60,9 @@ class PlaceConfig:
         grasp_spacing: spacing of the candidate grasps along the object's grasp segments [m].
         max_grasps: candidate grasps tried per arm, nearest the centre of mass first [-].
         ik_restarts: random restarts of each IK solve [-].
+        open_fully: open the hand fully at the release; False: to the approach's opening, which cleared the object
+            on the way down (a tray's walls stand closer to a slot than a fully open hand reaches: the object
+            check found the opening fingers 8.5 mm into the wall of ``tray_case(1)``'s last slot).
     """
 
     lift_height: float | None = None
@@ -71,6 +74,7 @@ class PlaceConfig:
     grasp_spacing: float = 0.01
     max_grasps: int = 12
     ik_restarts: int = 3
+    open_fully: bool = True
 
     def __post_init__(self):
         for k in ("carry_height", "retreat_height", "release_clearance", "grasp_spacing"):
@@ -100,6 +104,7 @@ class PlaceGoal:
         upright_tolerance: largest tilt of the object's z axis from its tilt before the pick [rad].
         arm: the arm that places it (None: the nearest arm that can).
         support_z: height of the surface it is put on [m] (None: the table top; a tray's floor for a tray goal).
+        config: the set-up settings :meth:`skeleton` uses when it is given none (None: ``PlaceConfig()``).
     """
 
     object_id: int
@@ -110,6 +115,7 @@ class PlaceGoal:
     upright_tolerance: float = math.radians(10.0)
     arm: int | None = None
     support_z: float | None = None
+    config: PlaceConfig | None = None
 
     def __post_init__(self):
         xy = tuple(float(v) for v in np.asarray(self.xy, float).reshape(-1))
@@ -150,7 +156,7 @@ class PlaceGoal:
             config: set-up settings.
             q_start: full configuration at the start [rad] (home by default).
         """
-        cfg = config or PlaceConfig()
+        cfg = config or self.config or PlaceConfig()
         checker = checker or CollisionChecker(workcell)
         o = _object(problem, self.object_id)
         if not problem.cell.on_table(np.asarray(self.xy)):
@@ -302,7 +308,8 @@ def place_skeleton(workcell, arm: int, chain: PlaceChain, cfg: PlaceConfig, q_fu
     q = chain.q
     waypoints = {"approach": q["pregrasp"], "descend": q["grasp"], "lift": q["lift"], "transfer": q["preplace"],
                  "lower": q["place"], "retreat": q["retreat"], "home": home}
-    gripper = {"approach": (opening,), "grasp": (0.0,), "release": (workcell.spec.gripper.max_opening,)}
+    gripper = {"approach": (opening,), "grasp": (0.0,),
+               "release": (workcell.spec.gripper.max_opening if cfg.open_fully else opening,)}
     speeds = {"descend": cfg.slow_speed, "lower": cfg.slow_speed, "retreat": cfg.slow_speed}
     speeds.update({p: cfg.speed for p in ("approach", "lift", "transfer", "home")})
     out = dict(info or {})

@@ -134,7 +134,8 @@ class TrayGoal:
     def round_goal(self, problem, slot: int, oid: int, arm: int) -> PlaceGoal:
         """The placement of object ``oid`` into ``slot`` by ``arm``."""
         xy, yaw, z = self.slot_pose(problem, slot)
-        return PlaceGoal(oid, xy, yaw, self.position_tolerance, self.yaw_tolerance, self.upright_tolerance, arm, z)
+        return PlaceGoal(oid, xy, yaw, self.position_tolerance, self.yaw_tolerance, self.upright_tolerance, arm, z,
+                         PlaceConfig(open_fully=False))  # the walls stand closer than a fully open hand
 
     def assign(self, problem, workcell, checker, config: PlaceConfig | None = None,
                previous_arm: int | None = None, remaining=None, placed=None, slot: int | None = None):
