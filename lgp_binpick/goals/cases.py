@@ -85,7 +85,7 @@ def tray_case(seed: int, n_objects: int = 3):
     cell = load_cell(CASE_CELL)
     rng = np.random.default_rng(seed)
     pitch = 0.11
-    lib = {**object_library(), "tray": tray_spec(size=(0.26, pitch * n_objects + 0.03))}
+    lib = {**object_library(), "tray": tray_spec(size=(0.26, pitch * n_objects + 0.05))}  # 2.5 cm beside the outer slots: the opening hand
     T_tray = np.eye(4)
     T_tray[:3, :3] = rot_z(rng.uniform(-0.15, 0.15))
     T_tray[:3, 3] = [rng.uniform(0.47, 0.53), rng.uniform(-0.03, 0.03), cell.table_top + 0.005]
