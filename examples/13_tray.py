@@ -29,7 +29,7 @@ def make_case(seed: int, n_slots: int) -> tuple[lb.Problem, lb.TrayGoal]:
     """A tray of ``n_slots`` slots near the middle of the table and as many bananas around it (settled)."""
     cell = lb.load_cell("panda_dual_table")
     rng = np.random.default_rng(seed)
-    library = {**lb.object_library(), "tray": lb.tray_spec(size=(0.26, PITCH * n_slots + 0.03))}
+    library = {**lb.object_library(), "tray": lb.tray_spec(size=(0.26, PITCH * n_slots + 0.05))}  # room for the opening hand
 
     def pose(x, y, z, yaw):
         T = np.eye(4)
