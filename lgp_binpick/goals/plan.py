@@ -9,7 +9,11 @@
 2. retimes every moving phase with TOPPRA (:func:`~lgp_binpick.motion.retime.retime`), rest to rest, at the
    phase's speed (the limit scale: slow near contact), re-checked on the exact meshes;
 3. assembles a :class:`~lgp_binpick.types.RoundPlan`: one segment per phase, the phases that do not move held
-   for ``hold_time`` [s] while the gripper acts, each segment carrying the goal's gripper commands.
+   for ``hold_time`` [s] while the gripper acts, each segment carrying the goal's gripper commands;
+4. given the problem, checks the timed motion against the objects on the table, and the carried object against
+   them (:func:`~lgp_binpick.goals.objects.check_objects`: Coal, exact link meshes; the optimiser does not
+   model the objects), a hit failing the plan with status ``object_collision`` and the pair named
+   (``phase 'transfer': collision/a0-object1 (...)``).
 
 A failure at any step is a failed :class:`GoalPlan` whose message names the step and, for the optimiser,
 every violated constraint *with its phase* (``phase 'hover': round0/a0/above_plane (0.2)``). Nothing here
@@ -49,6 +53,7 @@ class GoalPlanStatus(StrEnum):
     SETUP_FAILED = "setup_failed"  # the goal has no skeleton (no reachable grasp or pose)
     OPTIMISE_FAILED = "optimise_failed"  # the optimiser found no motion satisfying every named constraint
     RETIME_FAILED = "retime_failed"  # TOPPRA found no timing within the limits, or the timed motion collides
+    OBJECT_COLLISION = "object_collision"  # the timed motion hits an object on the table (goals/objects.py)
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,8 @@ class GoalPlanConfig:
             (:meth:`GoalPlanner.straight_path`).
         limit_overshoot: largest excursion of a retimed phase beyond a joint limit that is clipped [rad]
             (a larger one fails the plan; the spline through knots at a limit overshoots it by about 1 mrad).
+        object_tolerance: penetration depth of an arm or a carried object into an object on the table that the
+            object check lets pass [m] (settled objects rest against each other).
     """
 
     optimizer: OptimizeConfig = field(default_factory=_goal_optimizer)
@@ -73,6 +80,7 @@ class GoalPlanConfig:
     check_resolution: float = 0.02
     straight_step: float = 0.01
     limit_overshoot: float = 0.01
+    object_tolerance: float = 0.001
 
     def __post_init__(self):
         if not (np.isfinite(self.speed) and 0 < self.speed <= 1):
@@ -81,6 +89,8 @@ class GoalPlanConfig:
             raise InvalidInputError(f"GoalPlanConfig.hold_time must be > 0 [s], got {self.hold_time}")
         if not (np.isfinite(self.check_resolution) and self.check_resolution > 0):
             raise InvalidInputError(f"GoalPlanConfig.check_resolution must be > 0 [rad], got {self.check_resolution}")
+        if not (np.isfinite(self.object_tolerance) and self.object_tolerance >= 0):
+            raise InvalidInputError(f"GoalPlanConfig.object_tolerance must be >= 0 [m], got {self.object_tolerance}")
 
 
 @dataclass(frozen=True)
@@ -96,7 +106,7 @@ class GoalPlan:
         violated: (constraint name, phase, violation [m or rad]) of every violated constraint of a failed solve.
         message: what happened, naming the phase of a failure.
         timings_ms: ``setup`` (building the goal skeleton, when measured by the caller), ``optimise``,
-            ``retime`` [ms]; ``iterations`` of the solver [-].
+            ``retime``, ``objects`` (the object check) [ms]; ``iterations`` of the solver [-].
     """
 
     success: bool
@@ -140,14 +150,41 @@ class GoalPlanner:
             prev = q
         return out
 
-    def plan(self, goal: GoalSkeleton, q_rest=None) -> GoalPlan:
-        """Optimise, retime and assemble ``goal`` (see the module docstring).
+    def plan(self, goal: GoalSkeleton, q_rest=None, problem=None) -> GoalPlan:
+        """Optimise, retime, assemble and check ``goal`` (see the module docstring).
 
         Args:
             goal: the goal skeleton.
             q_rest: full configuration of the cell at the start, giving the arms the skeleton does not move [rad]
                 (home by default).
+            problem: the objects on the table at the start, checked against the timed motion (None: not checked;
+                :func:`~lgp_binpick.goals.run.run_goal` passes its problem).
         """
+        gp = self._plan(goal, q_rest)
+        if problem is None or not gp.success:
+            return gp
+        from lgp_binpick.goals.objects import check_objects
+
+        cfg, w = self.config, self.workcell
+        q_full = self._q_full(goal, q_rest)
+        timings = dict(gp.timings_ms)
+        t2 = time.perf_counter()
+        hit = check_objects(w, problem, gp.plan, q_full, cfg.check_resolution, cfg.object_tolerance)
+        timings["objects"] = 1e3 * (time.perf_counter() - t2)
+        if hit is None:
+            return replace(gp, timings_ms=timings)
+        msg = f"object check: {hit.message}"
+        return GoalPlan(False, GoalPlanStatus.OBJECT_COLLISION, None, goal, gp.optimized,
+                        ((hit.name, hit.phase, hit.depth),), msg, timings)
+
+    def _q_full(self, goal: GoalSkeleton, q_rest) -> np.ndarray:
+        w = self.workcell
+        q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
+        q_full[w.arm_indices(goal.skeleton.arms)] = goal.q_start
+        return q_full
+
+    def _plan(self, goal: GoalSkeleton, q_rest=None) -> GoalPlan:
+        """Optimise, retime and assemble (steps 1-3)."""
         cfg, w = self.config, self.workcell
         if not goal.success:
             return GoalPlan(False, GoalPlanStatus.SETUP_FAILED, None, goal, message=f"no skeleton: {goal.reason}")
@@ -215,8 +252,11 @@ class GoalPlanner:
 
     def straight_path(self, path: JointPath, q_full: np.ndarray) -> JointPath | None:
         """The phase's motion as straight TCP lines: every arm's TCP pose interpolated along the SE(3) geodesic
-        between the optimised first and last knots, at most ``straight_step`` [m] apart, solved by IK from the
-        previous point (None if an IK fails). The optimiser's knots of a short vertical phase lie on its line,
+        between the optimised first and last knots, at most ``straight_step`` [m] apart, each solved by IK from
+        the point of the straight joint line between the knots at the same fraction (None if an IK fails). Seeded
+        from the previous point instead, the IK kept the first knot's posture of the redundant arm and the last
+        step swung to the last knot's: the retimed lowering of ``tray_case(0)``'s second slot dipped 21 mm below
+        its end (found by the object check: the fingers in the tray's floor). The optimiser's knots of a short vertical phase lie on its line,
         but the spline through three intervals swings between them (a 2.5 mm dip of the fingers back onto a
         released object, seen on ``bench goals`` seed 3)."""
         import pinocchio as pin
@@ -238,7 +278,8 @@ class GoalPlanner:
             nxt = cur.copy()
             for i, a in enumerate(path.arms):
                 sl = slice(7 * i, 7 * i + 7)
-                r = solve_ik(w, a, pin.SE3.Interpolate(poses[i][0], poses[i][1], float(s)), cur[sl], ikc)
+                seed = (1.0 - s) * q0[sl] + s * q1[sl]  # the joint line: the redundancy drifts from q0's to q1's
+                r = solve_ik(w, a, pin.SE3.Interpolate(poses[i][0], poses[i][1], float(s)), seed, ikc)
                 if not r.success:
                     return None
                 nxt[sl] = r.q

@@ -46,6 +46,68 @@ def test_place_at_pose_is_confirmed_by_mujoco_over_seeds(planner):
     assert np.array_equal(again.optimized.path.q, r.plan.optimized.path.q)
 
 
+def test_a_place_goal_runs_on_a_cell_without_bin_camera_or_drop_zones():
+    """A goal does not need the bin-picking sections: the case's cell stripped of its bin, camera and drop zones
+    settles the object on the table, plans, executes and scores the goal; the executor calls the object
+    elsewhere (there is no bin and no zone), and the next-round state, which needs a bin, names it."""
+    from lgp_binpick.errors import MissingSectionError
+    from lgp_binpick.sim import Executor
+    from lgp_binpick.sim.executor import ObjectFate
+    from lgp_binpick.sim.settle import settle
+    from lgp_binpick.workcell import Workcell
+
+    problem, goal = place_case(1)
+    cell = problem.cell
+    bare = replace(cell, bin=None, camera=None, arms=tuple(replace(a, drop_zone=None) for a in cell.arms),
+                   path="<bare table cell>")
+    assert not any(bare.has(s) for s in ("bin", "camera", "drop_zone"))
+    settled = settle(replace(problem, cell=bare))
+    assert settled.success
+    ex = Executor.from_problem(settled.problem)
+    r = run_goal(settled.problem, goal, GoalPlanner(Workcell(bare)), ex)
+    assert r.success, r.message
+    assert r.execution.fates == {goal.object_id: ObjectFate.ELSEWHERE} and r.execution.counts.total == 1
+    with pytest.raises(MissingSectionError, match=r"<bare table cell>.*\[bin\].*Executor.problem_state"):
+        ex.problem_state(settled.problem)
+
+
+def _blocked(seed: int):
+    """The place case of ``seed`` with a 30 cm post (5 x 5 cm, 0.4 kg) standing halfway to the target, settled."""
+    from lgp_binpick.objects import ObjectSpec, Primitive
+    from lgp_binpick.problem import ObjectInstance, Problem
+    from lgp_binpick.sim.settle import settle
+
+    problem, goal = place_case(seed)
+    post = ObjectSpec("post", 0.4, (Primitive("box", (0.05, 0.05, 0.30), np.eye(4)),), rgba=(0.5, 0.5, 0.5, 1.0))
+    o = problem.objects[0]
+    T = np.eye(4)
+    T[:3, 3] = [*(0.5 * (o.position[:2] + np.asarray(goal.xy))), problem.cell.table_top + 0.152]
+    blocked = Problem("blocked", problem.cell, (o, ObjectInstance("post", T, 1)), {**problem.library, "post": post},
+                      "custom", seed)
+    return settle(blocked).problem, goal
+
+
+def test_an_object_on_the_path_fails_the_plan_by_name_and_mujoco_agrees_it_is_hit(planner):
+    """The optimiser does not model the objects; the planner's object check (Coal, exact link meshes, the carried
+    object attached to the hand) finds the post on the way and fails the plan naming the pair and the phase.
+    The independent truth is MuJoCo's: the same plan, unchecked, knocks the post over."""
+    from lgp_binpick.goals import execute_goal
+
+    for seed in (0, 1):
+        problem, goal = _blocked(seed)
+        r = run_goal(problem, goal, planner)
+        assert not r.success and r.plan.status == GoalPlanStatus.OBJECT_COLLISION, r.message
+        (name, phase, depth), = r.plan.violated
+        assert name == "collision/a0-object1" or name == "collision/object0-object1"
+        assert phase in PLACE_PHASES and depth > planner.config.object_tolerance and phase in r.message
+        unchecked = planner.plan(goal.skeleton(problem, planner.workcell, planner.checker))
+        assert unchecked.success
+        done = execute_goal(problem, goal, unchecked)
+        T_post = done.execution.poses[1]
+        moved = float(np.linalg.norm(T_post[:2, 3] - problem.objects[1].position[:2]))
+        assert moved > 0.02 or T_post[2, 2] < math.cos(math.radians(10)), (moved, T_post[2, 2])
+
+
 def test_unreachable_target_is_a_failed_result_not_an_exception(planner):
     problem, goal = place_case(0)
     far = replace(goal, xy=(1.25, 0.9))  # on the table, out of both arms' reach
