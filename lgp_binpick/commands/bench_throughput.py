@@ -73,7 +73,8 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="bin seeds (default: 0 1 2)")
     p.add_argument("--planners", type=lambda v: [x for x in v.split(",") if x], default=list(DEFAULT_PLANNERS),
                    metavar="P1,P2", help=f"planners, of {', '.join(PLANNERS)} (default: {','.join(DEFAULT_PLANNERS)})")
-    p.add_argument("--policy", default="kinematic", help="task policy (default: %(default)s)")
+    p.add_argument("--policy", default="kinematic",
+                   help="task policy, optionally with presets after it (kinematic/stagger) (default: %(default)s)")
     p.add_argument("--timeline-rounds", type=int, default=4, help="rounds shown in the timeline (default: %(default)s)")
     p.add_argument("--max-rounds", type=int, default=40, help="round limit per bin (default: %(default)s)")
     p.add_argument("--no-overlap", dest="overlap", action="store_false",
@@ -116,6 +117,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     ``overlap``: the next round's image taken early and its planning overlapped with execution
     (``execution.early_image``, ``execution.overlap``)."""
     from lgp_binpick.commands.clear import episode_seed
+    from lgp_binpick.experiments.presets import resolve_config, split_policy
     from lgp_binpick.loop.config import (
         ExecutionConfig,
         MotionConfig,
@@ -127,6 +129,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     from lgp_binpick.motion.round_planner import FALLBACK_REASONS
     from lgp_binpick.problem_catalog import load_sized_problem
 
+    base_policy, presets = split_policy(policy)
     picks = rounds = objects = attempts = successes = dropped = collisions = 0
     exec_s = plan_s = hidden_s = 0.0
     cycle_critical: list[float] = []
@@ -137,10 +140,12 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     first_plans: list = []
     for seed in seeds:
         prob = load_sized_problem(problem, seed, cell, None, None)
-        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="detector"),
-                                             task=TaskConfig(policy=policy), motion=MotionConfig(planner=planner),
-                                             execution=ExecutionConfig(executor="mujoco", early_image=overlap, overlap=overlap),
-                                             max_rounds=max_rounds), episode_seed(seed, 0))
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector"),
+                             task=TaskConfig(policy=base_policy), motion=MotionConfig(planner=planner),
+                             execution=ExecutionConfig(executor="mujoco", early_image=overlap, overlap=overlap),
+                             max_rounds=max_rounds)
+        # ``policy/preset/...`` (``kinematic/stagger``): the presets' fields on top, as ``clear`` applies them
+        pipe = Pipeline(prob, resolve_config(presets, base=cfg), episode_seed(seed, 0))
         rec = pipe.run()
         if not first_plans:
             first_plans = list(pipe.plans)
