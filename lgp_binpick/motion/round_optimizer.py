@@ -77,7 +77,7 @@ import casadi as cs
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.types import JointTrajectory
+from lgp_binpick.types import PICK_PHASES, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
@@ -269,6 +269,76 @@ class RoundWaypoints:
         """The waypoints as one parameter vector, in :data:`WAYPOINTS` order."""
         return np.concatenate([getattr(self, n) for n in WAYPOINTS])
 
+    def states(self, j: int) -> list[np.ndarray]:
+        """The eight states (7,) [rad] of the ``j``-th active arm over :data:`~lgp_binpick.types.PICK_PHASES`:
+        start, pre-grasp, grasp, grasp (closed), lift, drop, drop (open), end; phase ``i`` moves from state ``i``
+        to ``i + 1`` (:meth:`lgp_binpick.task.actions.ActionSpace.arm_states`' order)."""
+        c = slice(7 * j, 7 * j + 7)
+        return [self.start[c], self.pregrasp[c], self.grasp[c], self.grasp[c], self.lift[c], self.drop[c],
+                self.drop[c], self.end[c]]
+
+
+@dataclass(frozen=True)
+class RoundSchedule:
+    """When each active arm runs its pick: the round is a sequence of *steps*; the ``j``-th active arm's seven
+    phases (:data:`~lgp_binpick.types.PICK_PHASES`) occupy steps ``delays[j] ... delays[j] + 6``, one phase per
+    step, and outside them the arm stands still at its start (before) or end configuration (after). Every
+    step has one duration shared by the arms (the executor runs a round step by step). All delays equal: the
+    simultaneous round (the steps are the phases). The task level's two-wave schedules
+    (:meth:`lgp_binpick.task.actions.ActionSpace.schedule`) give the delays [phases]; they are made to start
+    at 0 (``(5, 5)`` is ``(0, 0)``).
+
+    Attributes:
+        delays: per active arm, the step its approach starts at [steps] (each >= 0).
+    """
+
+    delays: tuple[int, ...]
+
+    def __post_init__(self):
+        d = tuple(int(x) for x in self.delays)
+        if not d or min(d) < 0 or any(int(x) != x for x in self.delays):
+            raise InvalidInputError(f"RoundSchedule.delays must give one whole number of steps >= 0 per active arm, "
+                                    f"got {self.delays}")
+        object.__setattr__(self, "delays", tuple(x - min(d) for x in d))
+
+    @classmethod
+    def simultaneous(cls, n_arms: int) -> RoundSchedule:
+        """All ``n_arms`` arms in the same steps (no delay)."""
+        return cls((0,) * int(n_arms))
+
+    @property
+    def staggered(self) -> bool:
+        return any(self.delays)
+
+    @property
+    def n_steps(self) -> int:
+        return len(PICK_PHASES) + max(self.delays)
+
+    def phase(self, t: int, j: int) -> str:
+        """The phase of the ``j``-th active arm in step ``t`` ('' while it stands still before or after)."""
+        i = t - self.delays[j]
+        return PICK_PHASES[i] if 0 <= i < len(PICK_PHASES) else ""
+
+    def phases(self, t: int) -> tuple[str, ...]:
+        return tuple(self.phase(t, j) for j in range(len(self.delays)))
+
+    def name(self, t: int) -> str:
+        """Step ``t``'s name: its arms' phases joined (``place+approach``), the linear plan's segment name."""
+        return "+".join(dict.fromkeys(p for p in self.phases(t) if p)) or "wait"
+
+    def moving(self, t: int) -> bool:
+        """Whether some arm has a moving phase (:data:`MOVING_PHASES`) in step ``t`` (else every arm holds or
+        stands still: the step is a hold of fixed duration, outside the program)."""
+        return any(p in MOVING_PHASES for p in self.phases(t))
+
+    @property
+    def moving_steps(self) -> tuple[int, ...]:
+        return tuple(t for t in range(self.n_steps) if self.moving(t))
+
+    def step_of(self, j: int, phase: str) -> int:
+        """The step in which the ``j``-th active arm runs ``phase``."""
+        return self.delays[j] + PICK_PHASES.index(phase)
+
 
 @dataclass(frozen=True)
 class RoundOptimizeResult:
@@ -278,9 +348,10 @@ class RoundOptimizeResult:
         success: IPOPT converged and every named constraint holds within tolerance.
         status: :class:`RoundStatus`.
         arms: the active arms.
-        durations: per moving phase (:data:`MOVING_PHASES`), its duration [s] (the warm start's on failure).
-        trajectories: per moving phase, the timed motion of the arms (empty on failure).
-        duration: the round's time: moving phases plus holds [s].
+        durations: per moving step of ``schedule`` (:attr:`RoundSchedule.moving_steps`; in a simultaneous
+            round the moving phases, :data:`MOVING_PHASES`), its duration [s] (the warm start's on failure).
+        trajectories: per moving step, the timed motion of the arms (empty on failure).
+        duration: the round's time: moving steps plus the hold steps [s].
         solver_status: IPOPT's return status.
         iterations: IPOPT iterations [-].
         violated: the named constraint violated most (``round/a0/vertical/descend``) and by how much, or
@@ -289,6 +360,7 @@ class RoundOptimizeResult:
         reselections: re-solves after choosing the collision slots again [-].
         sphere_gap: smallest (sphere distance - demanded margin) over every gated pair at the collision knots
             of the result [m] (inf without collision rows; negative: a pair came too close).
+        schedule: the round's steps (:class:`RoundSchedule`; None: simultaneous).
     """
 
     success: bool
@@ -303,6 +375,7 @@ class RoundOptimizeResult:
     timings_ms: dict = field(default_factory=dict, compare=False)
     reselections: int = 0
     sphere_gap: float = float("inf")
+    schedule: RoundSchedule | None = None
 
 
 @dataclass
@@ -327,12 +400,17 @@ class RoundProgram:
     obstacles: slice = field(default_factory=lambda: slice(0, 0))
     #: where the active arms' base spheres (fixed in the world) sit in ``p``
     fixed: slice = field(default_factory=lambda: slice(0, 0))
+    #: the steps the program is built for
+    schedule: RoundSchedule | None = None
 
-    def layout(self, dof: int, intervals: Sequence[int]) -> dict:
+    def layout(self, dof: int, intervals: Sequence[int] | None = None) -> dict:
+        """Where ``q``, ``v``, ``a`` and the step durations ``T`` sit in ``x`` (``intervals`` is not used: the
+        durations are one per moving step of :attr:`schedule`)."""
         nk = self.knots
+        n_t = len(self.schedule.moving_steps) if self.schedule is not None else len(MOVING_PHASES)
         return {"q": slice(0, nk * dof), "v": slice(nk * dof, 2 * nk * dof),
                 "a": slice(2 * nk * dof, 2 * nk * dof + (nk - 1) * dof),
-                "T": slice(2 * nk * dof + (nk - 1) * dof, 2 * nk * dof + (nk - 1) * dof + len(intervals))}
+                "T": slice(2 * nk * dof + (nk - 1) * dof, 2 * nk * dof + (nk - 1) * dof + n_t)}
 
 
 class RoundOptimizer:
@@ -346,7 +424,7 @@ class RoundOptimizer:
     def __init__(self, workcell: Workcell, config: RoundOptimizerConfig | None = None):
         self.workcell = workcell
         self.config = config or RoundOptimizerConfig()
-        self._programs: dict[tuple[int, ...], RoundProgram] = {}
+        self._programs: dict[tuple[int, tuple[int, ...]], RoundProgram] = {}
         self._kin = None
         self._gating: dict = {}  # gated sphere pairs and environment items, per arm (pair)
 
@@ -358,15 +436,67 @@ class RoundOptimizer:
             self._kin = SymbolicKinematics(self.workcell)
         return self._kin
 
-    def program(self, arms: Sequence[int]) -> RoundProgram:
-        """The NLP of a round of ``len(arms)`` active arms (built on first use, then cached by the number of
-        arms: which arms they are is a parameter, see :meth:`parameters`)."""
-        key = len(tuple(arms))
-        if key < 1:
+    def program(self, arms: Sequence[int], schedule: RoundSchedule | None = None) -> RoundProgram:
+        """The NLP of a round of ``len(arms)`` active arms in the steps of ``schedule`` (default simultaneous),
+        built on first use, then cached by the number of arms and the delays: which arms they are is a
+        parameter, see :meth:`parameters`."""
+        n = len(tuple(arms))
+        if n < 1:
             raise InvalidInputError("a round needs at least one active arm")
+        schedule = self._schedule(n, schedule)
+        key = (n, schedule.delays)
         if key not in self._programs:
-            self._programs[key] = self._build(key)
+            self._programs[key] = self._build(n, schedule)
         return self._programs[key]
+
+    @staticmethod
+    def _schedule(n: int, schedule: RoundSchedule | None) -> RoundSchedule:
+        if schedule is None:
+            return RoundSchedule.simultaneous(n)
+        if len(schedule.delays) != n:
+            raise InvalidInputError(f"schedule {schedule.delays} gives {len(schedule.delays)} delays for {n} active arms")
+        return schedule
+
+    # ------------------------------------------------------------------------------------------ steps
+    def step_intervals(self, schedule: RoundSchedule, t: int) -> int:
+        """Intervals of moving step ``t``: the most ``intervals`` of its arms' moving phases [-]."""
+        return max(int(self.config.intervals[MOVING_PHASES.index(p)]) for p in schedule.phases(t) if p in MOVING_PHASES)
+
+    def step_knots(self, schedule: RoundSchedule) -> list[tuple[int, int]]:
+        """(first knot, last knot) of every step; a hold step (no arm moving) has one knot (first == last)."""
+        out, k = [], 0
+        for t in range(schedule.n_steps):
+            n = self.step_intervals(schedule, t) if schedule.moving(t) else 0
+            out.append((k, k + n))
+            k += n
+        return out
+
+    def hold_time(self, schedule: RoundSchedule, t: int) -> float:
+        """The least duration of step ``t`` [s]: the longest hold (``close_hold`` in a grasp, ``open_hold`` in a
+        place) of its arms, 0 if none holds."""
+        ph = schedule.phases(t)
+        return max([self.config.close_hold] * ("grasp" in ph) + [self.config.open_hold] * ("place" in ph) + [0.0])
+
+    def waypoint_knots(self, schedule: RoundSchedule, j: int) -> dict[str, int]:
+        """The knot of each waypoint (:data:`WAYPOINTS`) of the ``j``-th active arm."""
+        sk = self.step_knots(schedule)
+        first = {"start": ("approach", 0), "pregrasp": ("approach", 1), "grasp": ("descend", 1),
+                 "lift": ("lift", 1), "drop": ("transfer", 1), "end": ("retreat", 1)}
+        return {w: sk[schedule.step_of(j, ph)][e] for w, (ph, e) in first.items()}
+
+    def still_knots(self, schedule: RoundSchedule, j: int) -> dict[str, tuple[list[int], str]]:
+        """Knots at which the ``j``-th active arm stands still outside its waypoints, by what it does there:
+        ``before`` (waiting at ``start``), ``grasp`` and ``place`` (holding while other arms move: at ``grasp``
+        and ``drop``), ``after`` (at ``end``); each (knots, waypoint). Empty in a simultaneous round."""
+        sk = self.step_knots(schedule)
+        wk = self.waypoint_knots(schedule, j)
+        nk = sk[-1][1] + 1
+        out = {"before": (list(range(0, wk["start"])), "start")}
+        for ph, wp in (("grasp", "grasp"), ("place", "drop")):
+            k0, k1 = sk[schedule.step_of(j, ph)]
+            out[ph] = (list(range(k0 + 1, k1 + 1)), wp)
+        out["after"] = (list(range(wk["end"] + 1, nk)), "end")
+        return {k: v for k, v in out.items() if v[0]}
 
     def _base_rotations(self, arms: Sequence[int]) -> np.ndarray:
         """Per arm, ``R_world_base(arm) R_world_base(0)^T`` (9 values, row-major): the TCP displacement of arm
@@ -386,12 +516,12 @@ class RoundOptimizer:
         return np.concatenate(out)
 
     def parameters(self, waypoints: RoundWaypoints, knots: np.ndarray | None = None, q_rest=None,
-                   margins: dict | None = None) -> np.ndarray:
+                   margins: dict | None = None, schedule: RoundSchedule | None = None) -> np.ndarray:
         """The program's parameter vector: the waypoints (:data:`WAYPOINTS` order), each arm's base rotation and
         offset relative to arm 0's, then (with ``collisions``) the idle arms' sphere centres at ``q_rest`` (full
         configuration [rad], home by default) and the collision slots chosen at ``knots`` ((knots, dof)
-        [rad], the warm start's by default; :meth:`select_slots`)."""
-        prog = self.program(waypoints.arms)
+        [rad], the warm start's by default; :meth:`select_slots`); ``schedule``: the program's steps."""
+        prog = self.program(waypoints.arms, schedule)
         base = np.concatenate([waypoints.stacked(), self._base_rotations(waypoints.arms),
                                self._base_offsets(waypoints.arms)])
         if not prog.slots and prog.obstacles.stop == prog.obstacles.start:
@@ -399,7 +529,7 @@ class RoundOptimizer:
         p = np.zeros(prog.p.shape[0])
         p[:base.shape[0]] = base
         if knots is None:
-            guess, _ = self.rest_to_rest_guess(waypoints)
+            guess, _ = self.rest_to_rest_guess(waypoints, schedule)
             knots = guess[:prog.knots * 7 * len(waypoints.arms)].reshape(prog.knots, -1)
         self.select_slots(prog, p, waypoints.arms, knots, q_rest, margins)
         return p
@@ -440,12 +570,14 @@ class RoundOptimizer:
         self._gating["spheres"] = sm
         return sm
 
-    def collision_knots(self) -> list[int]:
-        """The knots with collision rows: the interior knots of :data:`COLLISION_PHASES` (the waypoints are
-        fixed and checked by the plan that gave them)."""
+    def collision_knots(self, schedule: RoundSchedule | None = None) -> list[int]:
+        """The knots with collision rows: the interior knots of the steps in which some arm is in a phase of
+        :data:`COLLISION_PHASES` (the waypoints are fixed and checked by the plan that gave them); ``schedule``
+        default: simultaneous."""
+        sch = schedule or RoundSchedule((0,))
         out = []
-        for phase, (k0, k1) in zip(MOVING_PHASES, self._phase_knots(), strict=True):
-            if phase in COLLISION_PHASES:
+        for t, (k0, k1) in enumerate(self.step_knots(sch)):
+            if any(p in COLLISION_PHASES for p in sch.phases(t)):
                 out += list(range(k0 + 1, k1))
         return out
 
@@ -544,11 +676,12 @@ class RoundOptimizer:
         return {"arms": {k: np.minimum(cfg.margin_arms, D - 1e-3) for k, D in arm_arm.items()},
                 "env": {a: np.minimum(cfg.margin_env, D - 1e-3) for a, D in env.items()}}
 
-    def unselected_too_close(self, arms: Sequence[int], knots: np.ndarray, q_rest, margins: dict) -> float:
+    def unselected_too_close(self, arms: Sequence[int], knots: np.ndarray, q_rest, margins: dict,
+                             schedule: RoundSchedule | None = None) -> float:
         """Smallest (sphere distance - demanded margin) [m] over every gated pair at the collision knots of
         ``knots`` (negative: a pair without a slot came too close)."""
         arm_arm, env = self.sphere_distances(arms, knots, q_rest)
-        ck = self.collision_knots()
+        ck = self.collision_knots(schedule)
         worst = np.inf
         for key, D in arm_arm.items():
             if D.size:
@@ -558,21 +691,16 @@ class RoundOptimizer:
                 worst = min(worst, float((D - margins["env"][a])[ck].min()))
         return worst
 
-    def _phase_knots(self) -> list[tuple[int, int]]:
-        """(first knot, last knot) of each moving phase."""
-        out, k = [], 0
-        for n in self.config.intervals:
-            out.append((k, k + int(n)))
-            k += int(n)
-        return out
-
-    def _build(self, n: int) -> RoundProgram:
+    def _build(self, n: int, schedule: RoundSchedule | None = None) -> RoundProgram:
         t0 = time.perf_counter()
         cfg = self.config
         if n > self.workcell.n_arms:
             raise InvalidInputError(f"a round of {n} arms in cell {self.workcell.name} of {self.workcell.n_arms} arms")
+        sch = self._schedule(n, schedule)
         dof = 7 * n
-        N = [int(v) for v in cfg.intervals]
+        moving = sch.moving_steps
+        sk = self.step_knots(sch)
+        N = [sk[t][1] - sk[t][0] for t in moving]  # intervals per moving step
         nk = sum(N) + 1
         Q = cs.SX.sym("q", dof, nk)
         V = cs.SX.sym("v", dof, nk)
@@ -591,7 +719,7 @@ class RoundOptimizer:
             off = fixed_at.stop
             from lgp_binpick.motion.spheres import arm_slot_size, env_slot_size
 
-            for kk in self.collision_knots():
+            for kk in self.collision_knots(sch):
                 for j in range(n):
                     for b in list(range(j + 1, n)) + [-(o + 1) for o in range(n_idle)]:
                         for _ in range(int(cfg.arm_slots)):
@@ -624,32 +752,41 @@ class RoundOptimizer:
             names.append((name, slice(start, start + m)))
 
         f = cs.sum1(T)
-        bounds = self._phase_knots()
-        for p, (phase, (k0, k1)) in enumerate(zip(MOVING_PHASES, bounds, strict=True)):
+        for p, t in enumerate(moving):
+            k0, k1 = sk[t]
             h = T[p] / N[p]
             dq, dv = [], []
             for i in range(k0, k1):
                 dq.append(Q[:, i + 1] - Q[:, i] - h * V[:, i] - 0.5 * h * h * A[:, i])
                 dv.append(V[:, i + 1] - V[:, i] - h * A[:, i])
                 f += cfg.smoothness * h * cs.sumsqr(A[:, i] / amax)
-            add(f"round/dynamics/{phase}", cs.vertcat(*dq, *dv), 0.0, 0.0)
-        # waypoints at the phase boundaries (start, then the end of every moving phase)
-        at = [0] + [k1 for _, k1 in bounds]
-        for name, k in zip(WAYPOINTS, at, strict=True):
+            step = sch.name(t) if not sch.staggered else f"step{t}/{sch.name(t)}"
+            add(f"round/dynamics/{step}", cs.vertcat(*dq, *dv), 0.0, 0.0)
+        # waypoints at each arm's phase boundaries (start, then the end of every moving phase)
+        at = [self.waypoint_knots(sch, j) for j in range(n)]
+        for name in WAYPOINTS:
             for j, arm in enumerate(arm_slots):
                 rows = slice(7 * j, 7 * j + 7)
+                k = at[j][name]
                 add(f"round/{arm}/{name}", Q[rows, k] - wp[name][rows], 0.0, 0.0)
                 if name in REST_AT:
                     add(f"round/{arm}/rest/{name}", V[rows, k], 0.0, 0.0)
+        # a staggered round: each arm still outside its own phases and while it holds as other arms move
+        for j, arm in enumerate(arm_slots):
+            rows = slice(7 * j, 7 * j + 7)
+            for what, (ks, name) in self.still_knots(sch, j).items():
+                add(f"round/{arm}/still/{what}", cs.vertcat(*[Q[rows, k] - wp[name][rows] for k in ks],
+                                                            *[V[rows, k] for k in ks]), 0.0, 0.0)
         # vertical descend and lift: the TCP within tolerance of the grasp's vertical line
         kin = self._kinematics()
         tol = cfg.vertical_tolerance
         for phase in VERTICAL_PHASES:
-            k0, k1 = bounds[MOVING_PHASES.index(phase)]
             for j, arm in enumerate(arm_slots):
+                t = sch.step_of(j, phase)
+                k0, k1 = sk[t]
                 rows = slice(7 * j, 7 * j + 7)
                 _, p_g = kin.tcp(wp["grasp"][rows], 0)
-                h = T[MOVING_PHASES.index(phase)] / N[MOVING_PHASES.index(phase)]
+                h = T[moving.index(t)] / N[moving.index(t)]
                 # the interior knots and every interval's midpoint (the parabola between knots)
                 qs = [Q[rows, i] for i in range(k0 + 1, k1)]
                 qs += [Q[rows, i] + 0.5 * h * V[rows, i] + 0.125 * h * h * A[rows, i] for i in range(k0, k1)]
@@ -710,12 +847,13 @@ class RoundOptimizer:
             H = cs.triu(cs.hessian(lag, x)[0])
             opts["hess_lag"] = cs.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
                                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        solver = cs.nlpsol(f"round_{n}arms", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
+        tag = "" if not sch.staggered else "_d" + "_".join(str(d) for d in sch.delays)
+        solver = cs.nlpsol(f"round_{n}arms{tag}", "ipopt", {"x": x, "p": P, "f": f, "g": G}, opts)
         prog = RoundProgram(n, solver, x, P, f, G, np.concatenate(lbg), np.concatenate(ubg), names,
                             (time.perf_counter() - t0) * 1e3, nk, slots, obstacles,
-                            fixed_at if cfg.collisions else slice(0, 0))
-        log.info("round program of %d arms built in %.0f ms (%d variables, %d constraints)", n, prog.build_ms,
-                 x.shape[0], G.shape[0])
+                            fixed_at if cfg.collisions else slice(0, 0), sch)
+        log.info("round program of %d arms, delays %s, built in %.0f ms (%d variables, %d constraints)", n,
+                 sch.delays, prog.build_ms, x.shape[0], G.shape[0])
         return prog
 
     # ------------------------------------------------------------------------------------------ solve
@@ -725,46 +863,56 @@ class RoundOptimizer:
         s = self.config.phase_scales[MOVING_PHASES.index(phase)]
         return s * (self.config.carry_scale if phase in CARRY_PHASES else 1.0)
 
-    def _limits(self, arms: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        """Per knot / interval scale of the velocity and acceleration limits (carry phases slower)."""
+    def _limits(self, schedule: RoundSchedule) -> tuple[np.ndarray, np.ndarray]:
+        """Per knot (nk, arms) and interval (nk - 1, arms) scale of each active arm's velocity and acceleration
+        limits: its phase's (:meth:`phase_scale`; 1 where it stands still), a knot between two intervals the
+        smaller of their two, ``grip_edge_scale`` next to its gripper events."""
         cfg = self.config
-        vs, as_ = [], []
-        for phase, n in zip(MOVING_PHASES, cfg.intervals, strict=True):
-            s = self.phase_scale(phase)
-            as_ += [s] * int(n)
-            vs += [s] * int(n)
+        n = len(schedule.delays)
+        sk = self.step_knots(schedule)
+        as_ = np.ones((sk[-1][1], n))
+        for t in schedule.moving_steps:
+            k0, k1 = sk[t]
+            for j, phase in enumerate(schedule.phases(t)):
+                as_[k0:k1, j] = self.phase_scale(phase) if phase in MOVING_PHASES else 1.0
         # a knot between two phases takes the smaller of the two scales
-        vk = np.ones(len(vs) + 1)
-        vk[:-1] = vs
-        vk[1:] = np.minimum(vk[1:], vs)
-        vk[-1] = vs[-1]
-        as_ = np.asarray(as_, float)
-        bounds = self._phase_knots()
-        as_[bounds[MOVING_PHASES.index("descend")][1] - 1] *= cfg.grip_edge_scale
-        as_[bounds[MOVING_PHASES.index("lift")][0]] *= cfg.grip_edge_scale
-        as_[bounds[MOVING_PHASES.index("transfer")][1] - 1] *= cfg.grip_edge_scale
+        vk = np.ones((as_.shape[0] + 1, n))
+        vk[:-1] = as_
+        vk[1:] = np.minimum(vk[1:], as_)
+        vk[-1] = as_[-1]
+        for j in range(n):
+            as_[sk[schedule.step_of(j, "descend")][1] - 1, j] *= cfg.grip_edge_scale
+            as_[sk[schedule.step_of(j, "lift")][0], j] *= cfg.grip_edge_scale
+            as_[sk[schedule.step_of(j, "transfer")][1] - 1, j] *= cfg.grip_edge_scale
         return vk, as_
 
-    def rest_to_rest_guess(self, wps: RoundWaypoints) -> tuple[np.ndarray, np.ndarray]:
-        """The warm start: every waypoint-to-waypoint move a straight min-jerk motion at the round's limits
-        (the linear plan's shape, at full speed); returns (x0, phase durations [s])."""
+    def rest_to_rest_guess(self, wps: RoundWaypoints, schedule: RoundSchedule | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The warm start: in every moving step, each arm's state-to-state move a straight min-jerk motion at
+        its phase's limits (the linear plan's shape, at full speed), the step as long as its slowest arm's (and
+        its holds); returns (x0, moving step durations [s])."""
         cfg = self.config
         w = self.workcell
+        sch = self._schedule(len(wps.arms), schedule)
         idx = w.arm_indices(wps.arms)
         vmax = w.velocity_limit[idx] * cfg.velocity_scale
         amax = w.acceleration_limit[idx] * cfg.acceleration_scale
         qs, vs, as_, Ts = [], [], [], []
-        seq = [getattr(wps, n) for n in WAYPOINTS]
-        for p, (phase, n) in enumerate(zip(MOVING_PHASES, cfg.intervals, strict=True)):
-            s = self.phase_scale(phase)
-            dq = seq[p + 1] - seq[p]
+        states = [wps.states(j) for j in range(len(wps.arms))]
+        sk = self.step_knots(sch)
+        for p, t in enumerate(sch.moving_steps):
+            n = sk[t][1] - sk[t][0]
+            ph = sch.phases(t)
+            a0 = np.concatenate([S[min(max(t - d, 0), 7)] for S, d in zip(states, sch.delays, strict=True)])
+            b0 = np.concatenate([S[min(max(t + 1 - d, 0), 7)] for S, d in zip(states, sch.delays, strict=True)])
+            dq = b0 - a0
+            s = np.repeat([self.phase_scale(x) if x in MOVING_PHASES else 1.0 for x in ph], 7)
             Tp = float(max(np.max(1.875 * np.abs(dq) / (s * vmax)), np.max(np.sqrt(5.7735 * np.abs(dq) / (s * amax))),
-                           cfg.min_phase * 2))
+                           cfg.min_phase * 2, self.hold_time(sch, t)))
             Ts.append(min(Tp, cfg.max_phase * 0.99))
             tau = np.linspace(0.0, 1.0, int(n) + 1)
             sp = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
             dsp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / Ts[-1]
-            q = seq[p][None] + sp[:, None] * dq[None]
+            q = a0[None] + sp[:, None] * dq[None]
             v = dsp[:, None] * dq[None]
             a = np.diff(v, axis=0) / (Ts[-1] / int(n))
             first = 0 if p == 0 else 1
@@ -775,31 +923,38 @@ class RoundOptimizer:
         return np.concatenate([Q.reshape(-1), V.reshape(-1), A.reshape(-1), np.asarray(Ts)]), np.asarray(Ts)
 
     def optimize(self, waypoints: RoundWaypoints, x0: np.ndarray | None = None,
-                 rest: Sequence[str] = (), q_rest=None, position_margin: float | None = None) -> RoundOptimizeResult:
-        """Solve the round NLP for ``waypoints`` (warm start ``x0``, default :meth:`rest_to_rest_guess`); the
-        arms not in the round stand at ``q_rest`` (full configuration [rad], home by default) as obstacles;
-        ``position_margin`` [rad] overrides the config's (the bounds only: the program is the same).
+                 rest: Sequence[str] = (), q_rest=None, position_margin: float | None = None,
+                 schedule: RoundSchedule | None = None, rest_steps: Sequence[int] = ()) -> RoundOptimizeResult:
+        """Solve the round NLP for ``waypoints`` in the steps of ``schedule`` (default simultaneous; warm start
+        ``x0``, default :meth:`rest_to_rest_guess`); the arms not in the round stand at ``q_rest`` (full
+        configuration [rad], home by default) as obstacles; ``position_margin`` [rad] overrides the config's
+        (the bounds only: the program is the same).
 
-        ``rest`` names further waypoints of :data:`WAYPOINTS` at which the arms stop (``pregrasp`` or
-        ``lift``: e.g. where the caller replaces a phase by a sampled motion that starts or ends at rest);
-        the velocity bounds of that knot are zero."""
+        ``rest`` names further waypoints of :data:`WAYPOINTS` at which every arm stops (``pregrasp`` or
+        ``lift``: e.g. where the caller replaces a phase by a sampled motion that starts or ends at rest), and
+        ``rest_steps`` steps at whose both ends every arm stops (a step the caller replaces); the velocity bounds
+        of those knots are zero."""
         bad = [r for r in rest if r not in WAYPOINTS]
         if bad:
             raise InvalidInputError(f"rest waypoints {bad} unknown; valid: {WAYPOINTS}")
         cfg = self.config
         w = self.workcell
         arms = waypoints.arms
-        built = len(arms) not in self._programs
-        prog = self.program(arms)
+        sch = self._schedule(len(arms), schedule)
+        bad_steps = [t for t in rest_steps if not 0 <= int(t) < sch.n_steps]
+        if bad_steps:
+            raise InvalidInputError(f"rest steps {bad_steps} outside the schedule's steps 0..{sch.n_steps - 1}")
+        built = (len(arms), sch.delays) not in self._programs
+        prog = self.program(arms, sch)
         build_ms = prog.build_ms if built else 0.0
         dof = 7 * len(arms)
         idx = w.arm_indices(arms)
         nk = prog.knots
-        lay = prog.layout(dof, cfg.intervals)
-        guess, T_guess = self.rest_to_rest_guess(waypoints)
+        lay = prog.layout(dof)
+        guess, T_guess = self.rest_to_rest_guess(waypoints, sch)
         x0 = guess if x0 is None else np.asarray(x0, float)
         # CasADi's vec of a (dof, nk) matrix stacks its columns, knot after knot: the (nk, dof) rows' order
-        vk, ak = self._limits(arms)
+        vk, ak = (np.repeat(x, 7, axis=1) for x in self._limits(sch))
         vmax = w.velocity_limit[idx] * cfg.velocity_scale
         amax = w.acceleration_limit[idx] * cfg.acceleration_scale
         # the limits moved in by the margin, but never past a waypoint (IK may put one at a limit)
@@ -809,23 +964,26 @@ class RoundOptimizer:
         hi = np.maximum(w.upper[idx] - margin, np.minimum(W.max(axis=0), w.upper[idx]))
         lbx, ubx = np.empty(x0.shape[0]), np.empty(x0.shape[0])
         lbx[lay["q"]], ubx[lay["q"]] = np.tile(lo, nk), np.tile(hi, nk)
-        lbx[lay["v"]] = -(vk[:, None] * vmax[None]).reshape(-1)
-        ubx[lay["v"]] = (vk[:, None] * vmax[None]).reshape(-1)
-        lbx[lay["a"]] = -(ak[:, None] * amax[None]).reshape(-1)
-        ubx[lay["a"]] = (ak[:, None] * amax[None]).reshape(-1)
-        lbx[lay["T"]], ubx[lay["T"]] = cfg.min_phase, cfg.max_phase
-        at = [0] + [k1 for _, k1 in self._phase_knots()]
-        for name in rest:
-            k = at[WAYPOINTS.index(name)]
-            lbx[lay["v"].start + k * dof: lay["v"].start + (k + 1) * dof] = 0.0
-            ubx[lay["v"].start + k * dof: lay["v"].start + (k + 1) * dof] = 0.0
+        lbx[lay["v"]] = -(vk * vmax[None]).reshape(-1)
+        ubx[lay["v"]] = (vk * vmax[None]).reshape(-1)
+        lbx[lay["a"]] = -(ak * amax[None]).reshape(-1)
+        ubx[lay["a"]] = (ak * amax[None]).reshape(-1)
+        # a step in which some arms hold while others move lasts at least the hold
+        lbx[lay["T"]] = [max(cfg.min_phase, self.hold_time(sch, t)) for t in sch.moving_steps]
+        ubx[lay["T"]] = cfg.max_phase
+        sk = self.step_knots(sch)
+        stops = [(j, self.waypoint_knots(sch, j)[name]) for name in rest for j in range(len(arms))]
+        stops += [(j, k) for t in rest_steps for k in sk[int(t)] for j in range(len(arms))]
+        for j, k in stops:
+            lbx[lay["v"].start + k * dof + 7 * j: lay["v"].start + k * dof + 7 * j + 7] = 0.0
+            ubx[lay["v"].start + k * dof + 7 * j: lay["v"].start + k * dof + 7 * j + 7] = 0.0
         x0 = np.clip(x0, lbx, ubx)
         t0 = time.perf_counter()
         reselections, margins, iters = 0, None, 0
         knots0 = x0[lay["q"]].reshape(nk, dof)
         if cfg.collisions:
             margins = self.demanded_margins(arms, knots0, q_rest)
-        params = self.parameters(waypoints, knots0, q_rest, margins)
+        params = self.parameters(waypoints, knots0, q_rest, margins, sch)
         while True:
             sol = prog.solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
             stats = prog.solver.stats()
@@ -834,11 +992,11 @@ class RoundOptimizer:
             if not (cfg.collisions and stats.get("success", False) and reselections < cfg.reselect):
                 break
             knots = x[lay["q"]].reshape(nk, dof)
-            if self.unselected_too_close(arms, knots, q_rest, margins) >= -1e-4:
+            if self.unselected_too_close(arms, knots, q_rest, margins, sch) >= -1e-4:
                 break
             # a pair without a slot came too close: choose the slots again at the solution and re-solve from it
             reselections += 1
-            params = self.parameters(waypoints, knots, q_rest, margins)
+            params = self.parameters(waypoints, knots, q_rest, margins, sch)
             x0 = x
         solve_ms = (time.perf_counter() - t0) * 1e3
         gv = np.asarray(sol["g"]).reshape(-1)
@@ -859,7 +1017,7 @@ class RoundOptimizer:
         converged = bool(stats.get("success", False))
         gap = np.inf
         if cfg.collisions:
-            gap = self.unselected_too_close(arms, x[lay["q"]].reshape(nk, dof), q_rest, margins)
+            gap = self.unselected_too_close(arms, x[lay["q"]].reshape(nk, dof), q_rest, margins, sch)
             if converged and gap < -1e-4 and -gap > worst[1]:
                 worst = ("round/collision/unselected", -gap)
         timings = {"build": build_ms, "solve": solve_ms}
@@ -872,16 +1030,19 @@ class RoundOptimizer:
             return RoundOptimizeResult(False, status, tuple(arms), tuple(float(t) for t in T_guess),
                                        solver_status=str(stats.get("return_status", "")),
                                        iterations=iters, violated=worst, timings_ms=timings,
-                                       reselections=reselections, sphere_gap=float(gap))
+                                       reselections=reselections, sphere_gap=float(gap), schedule=sch)
         Q = x[lay["q"]].reshape(nk, dof)
         V = x[lay["v"]].reshape(nk, dof)
         A = x[lay["a"]].reshape(nk - 1, dof)
         trajs = []
-        for p, (k0, k1) in enumerate(self._phase_knots()):
-            trajs.append(self._sample_phase(arms, Q[k0:k1 + 1], V[k0:k1 + 1], A[k0:k1], durations[p] / cfg.intervals[p]))
-        total = float(sum(durations) + cfg.close_hold + cfg.open_hold)
+        for p, t in enumerate(sch.moving_steps):
+            k0, k1 = sk[t]
+            trajs.append(self._sample_phase(arms, Q[k0:k1 + 1], V[k0:k1 + 1], A[k0:k1], durations[p] / (k1 - k0)))
+        holds = sum(self.hold_time(sch, t) for t in range(sch.n_steps) if not sch.moving(t))
+        total = float(sum(durations) + holds)
         return RoundOptimizeResult(True, RoundStatus.SUCCESS, tuple(arms), durations, tuple(trajs), total,
-                                   str(stats.get("return_status", "")), iters, worst, timings, reselections, float(gap))
+                                   str(stats.get("return_status", "")), iters, worst, timings, reselections, float(gap),
+                                   sch)
 
     def _sample_phase(self, arms, Q, V, A, h: float) -> JointTrajectory:
         """The exact piecewise-quadratic motion of one phase, sampled every ~``sample_dt`` [s] (each interval
