@@ -5,26 +5,28 @@
 waypoints, checked on the exact meshes) and keeps that plan as the round's **fallback**. Its waypoints
 (start, pre-grasp, grasp, lift, drop, end) then go to the :class:`~lgp_binpick.motion.round_optimizer.RoundOptimizer`,
 one time-optimal NLP for all active arms over the whole round (via-points passed at speed, stops only where a
-gripper closes or opens), warm-started from the linear plan's shape. The optimised round uses the NLP's own
+gripper closes or opens), warm-started from the linear plan's shape, in the linear plan's steps: all arms at
+once, or the task level's two waves (a staggered plan's delays, :class:`~lgp_binpick.motion.round_optimizer.RoundSchedule`;
+each arm still outside its own phases; with ``park`` only the last wave parks). The optimised round uses the NLP's own
 timing (the limits hold exactly on its piecewise-quadratic motion; no TOPPRA retiming) and is checked densely,
 at states ``check_dt`` [s] apart, on the exact meshes with the checkers the linear plan was checked with (the
 fingers at the grasp openings; the carried objects' capsules in the transfer, where the loop models them).
 
 The linear plan is executed instead, and counted, when
 
-* it is staggered (``stagger`` schedules; the NLP has one shared timing for all arms): ``staggered``;
 * a sampled segment (one whose straight motion collided, planned by OMPL) cannot be retimed at the round's
-  limits collision-free: ``sampled``. Otherwise the sampled segment is kept as the phase's motion, retimed
+  limits collision-free: ``sampled``. Otherwise the sampled segment is kept as the step's motion, retimed
   by TOPPRA at the round's limits (:func:`~lgp_binpick.motion.retime.retime`, re-checked on the exact meshes),
-  and the NLP brings the arms to rest at its ends (``RoundOptimizer.optimize(rest=...)``);
+  and the NLP brings the arms to rest at its ends (``RoundOptimizer.optimize(rest_steps=...)``);
 * the NLP fails (IPOPT did not converge within ``max_iter``, or a named constraint is violated):
   ``solver``;
 * the optimised round leaves the joint position limits between the NLP's knots (or in a retimed sampled
   segment), also when solved once more with the arms at rest at the via-points and the position bounds
   :data:`LIMITS_RETRY_MARGIN` further in (``round_limits_retry`` 1): ``limits``;
 * the optimised round collides on the dense check, even after keeping the linear plan's motion in each
-  phase that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
-  ``round_kept`` counts those phases): ``collision``;
+  step that collided (retimed at the round's limits, the arms at rest at its ends, and the NLP solved again;
+  ``round_kept`` counts those steps; in a staggered round a wave-2 arm that meets a wave-1 arm is such a
+  collision): ``collision``;
 * the optimised round is not faster than the linear plan: ``slower``.
 
 Per round the planner adds to ``RoundPlanResult.timings_ms`` (the record's ``motion_stages_ms``): ``round_nlp``
@@ -52,6 +54,7 @@ from lgp_binpick.motion.round_optimizer import (
     RoundOptimizer,
     RoundOptimizerConfig,
     RoundOptimizeResult,
+    RoundSchedule,
     RoundWaypoints,
 )
 from lgp_binpick.task import ActionSpace
@@ -61,15 +64,11 @@ from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
 
-#: the waypoint (:data:`~lgp_binpick.motion.round_optimizer.WAYPOINTS`) each moving phase starts and ends at
-START_OF = dict(zip(MOVING_PHASES, WAYPOINTS[:-1], strict=True))
-END_OF = dict(zip(MOVING_PHASES, WAYPOINTS[1:], strict=True))
-
 #: the joint position margin of the NLP's solve after a round left the joint limits between its knots [rad]
 LIMITS_RETRY_MARGIN = 0.02
 
 #: why a round fell back to the linear plan
-FALLBACK_REASONS = ("staggered", "sampled", "solver", "limits", "collision", "slower")
+FALLBACK_REASONS = ("sampled", "solver", "limits", "collision", "slower")
 
 #: optimisers shared by the planners of one process, by cell (name, bases, limits) and settings: the programs are
 #: built once per process
@@ -110,16 +109,38 @@ def round_stage_config(config) -> RoundStageConfig:
     return RoundStageConfig(optimizer=opt, park=bool(config.motion.park))
 
 
+def plan_schedule(plan: RoundPlan) -> RoundSchedule:
+    """The steps of a linear plan: its staggered delays (:attr:`~lgp_binpick.types.RoundPlan.delays`; step ``t``
+    is segment ``t``), or simultaneous."""
+    if plan.delays and any(plan.delays):
+        return RoundSchedule(plan.delays)
+    return RoundSchedule.simultaneous(len(plan.arms))
+
+
 def round_waypoints(plan: RoundPlan, park: bool = False) -> RoundWaypoints:
-    """The waypoints of a simultaneous linear plan (its segments' first and last states); with ``park`` the
-    round ends at the drop configurations (:attr:`RoundStageConfig.park`) instead of the plan's end."""
-    seg = {s.phase: s.trajectory for s in plan.segments}
-    missing = [p for p in MOVING_PHASES if p not in seg]
-    if missing:
-        raise InvalidInputError(f"plan has no segments {missing}; a round plan has {MOVING_PHASES}")
-    end = seg["transfer"].q[-1] if park else seg["retreat"].q[-1]
-    return RoundWaypoints(plan.arms, seg["approach"].q[0], seg["approach"].q[-1], seg["descend"].q[-1],
-                          seg["lift"].q[-1], seg["transfer"].q[-1], end)
+    """The waypoints of a linear plan, simultaneous or staggered (each arm's states at the ends of its phases'
+    segments); with ``park`` the arms of the last wave (all of a simultaneous round's) end at their drop
+    configurations (:attr:`RoundStageConfig.park`) instead of the plan's end, the others return as planned
+    (home: the second wave works while they retreat)."""
+    sch = plan_schedule(plan)
+    if len(plan.segments) != sch.n_steps:
+        raise InvalidInputError(f"plan has {len(plan.segments)} segments, its schedule {sch.delays} has {sch.n_steps} "
+                                f"steps ({', '.join(MOVING_PHASES)} and the holds per arm)")
+    out = {name: [] for name in WAYPOINTS}
+    for j, d in enumerate(sch.delays):
+        c = slice(7 * j, 7 * j + 7)
+        seg = {p: plan.segments[sch.step_of(j, p)].trajectory for p in MOVING_PHASES}
+        bad = [p for p in MOVING_PHASES if plan.segments[sch.step_of(j, p)].phase.split("+").count(p) == 0]
+        if bad:
+            raise InvalidInputError(f"plan segments of arm {plan.arms[j]} do not have its phases {bad} at the steps "
+                                    f"of delay {d}; a round plan has {MOVING_PHASES}")
+        out["start"].append(seg["approach"].q[0, c])
+        out["pregrasp"].append(seg["approach"].q[-1, c])
+        out["grasp"].append(seg["descend"].q[-1, c])
+        out["lift"].append(seg["lift"].q[-1, c])
+        out["drop"].append(seg["transfer"].q[-1, c])
+        out["end"].append(seg["transfer"].q[-1, c] if park and d == max(sch.delays) else seg["retreat"].q[-1, c])
+    return RoundWaypoints(plan.arms, *[np.concatenate(out[name]) for name in WAYPOINTS])
 
 
 class OptimisedRoundPlanner:
@@ -179,34 +200,33 @@ class OptimisedRoundPlanner:
     def _optimise(self, base: RoundPlanResult, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         plan = base.plan
         timings = {"round_nlp": 0.0, "round_build": 0.0, "round_check": 0.0}
-        if plan.delays and any(plan.delays):
-            return self._fallback(base, "staggered", timings)
-        # phases whose linear-plan motion is kept (retimed at the round's limits): the sampled ones, then each
-        # phase in which an optimised round collided (its linear segment was checked collision-free)
+        sch = plan_schedule(plan)
+        # steps whose linear-plan motion is kept (retimed at the round's limits): the sampled ones, then each
+        # step in which an optimised round collided (its linear segment was checked collision-free)
         from lgp_binpick.motion.optimising_planner import is_straight
 
-        keep = {s.phase for s in plan.segments if s.phase in MOVING_PHASES and not is_straight(s.trajectory, 1e-6)}
+        keep = {t for t in sch.moving_steps if not is_straight(plan.segments[t].trajectory, 1e-6)}
         if self.config.park:
-            keep.discard("retreat")  # a parked round has no retreat motion (it ends at the drop configuration)
+            # the last wave's retreat does not move in a parked round (it ends at the drop configurations)
+            keep -= {sch.step_of(j, "retreat") for j, d in enumerate(sch.delays) if d == max(sch.delays)}
         wps = round_waypoints(plan, self.config.park)
         timings["round_kept"] = 0.0
         timings["round_limits_retry"] = 0.0
         stops: set[str] = set()  # via-points the arms stop at after a limits retry
         margin = None
         while True:
-            kept = self._retimed(plan, action, space, keep)
+            kept = self._retimed(plan, action, space, keep, sch)
             if kept is None:
                 return self._fallback(base, "sampled" if timings["round_kept"] == 0 else "collision", timings)
-            rest = sorted({END_OF[p] for p in kept} | {START_OF[p] for p in kept} | stops)
-            res = self.optimizer.optimize(wps, rest=[r for r in rest if r in ("pregrasp", "lift")],
-                                          q_rest=self.linear.start_configuration(), position_margin=margin)
+            res = self.optimizer.optimize(wps, rest=sorted(stops), q_rest=self.linear.start_configuration(),
+                                          position_margin=margin, schedule=sch, rest_steps=sorted(kept))
             self.last = res
             timings["round_nlp"] += res.timings_ms.get("solve", 0.0)
             timings["round_build"] += res.timings_ms.get("build", 0.0)
             if not res.success:
                 log.info("round NLP failed (%s, %s): %s %.2e", res.status, res.solver_status, *res.violated)
                 return self._fallback(base, "solver", timings)
-            segs = self._segments(plan, res, kept)
+            segs = self._segments(plan, res, sch, kept)
             if sum(x.trajectory.duration for x in segs) >= plan.duration:
                 return self._fallback(base, "slower", timings)
             if not self._within_limits(segs):
@@ -219,7 +239,7 @@ class OptimisedRoundPlanner:
                 margin = LIMITS_RETRY_MARGIN
                 continue
             t0 = time.perf_counter()
-            bad = self._check(segs, action, space)
+            bad = self._check(segs, action, space, sch)
             timings["round_check"] += (time.perf_counter() - t0) * 1e3
             if bad is None:
                 break
@@ -231,7 +251,7 @@ class OptimisedRoundPlanner:
         t = dict(base.timings_ms)
         t.update(timings)
         t["round_optimised"] = 1.0
-        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t), timings_ms=t)
+        return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t, plan.delays), timings_ms=t)
 
     def _open_hands(self, action: JointAction, space: ActionSpace) -> tuple[tuple[int, ...], dict]:
         """The action's arms and grasps by arm, each hand set to its grasp's opening in the workcell (the
@@ -242,9 +262,12 @@ class OptimisedRoundPlanner:
             w.set_gripper(c.arm, grasp_opening(w, c.grasp))
         return tuple(c.arm for c in choice), {c.arm: c.grasp for c in choice}
 
-    def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, phases) -> dict | None:
-        """The plan's segments of ``phases``, each retimed by TOPPRA at the round's limits (rest to rest, along the
-        segment's path) and re-checked on the exact meshes with the checker of its phase; None if one cannot be."""
+    def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, steps,
+                 schedule: RoundSchedule) -> dict | None:
+        """The plan's segments of ``steps`` (by step index), each retimed by TOPPRA at the round's limits (rest
+        to rest, along the segment's path; the smallest limit scale of the step's moving phases) and re-checked on
+        the exact meshes with the checker of its step (the carrying one where an arm transfers); None if one
+        cannot be."""
         from lgp_binpick.motion.retime import RetimeConfig, retime
         from lgp_binpick.types import JointPath
 
@@ -253,38 +276,38 @@ class OptimisedRoundPlanner:
         q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         out = {}
         cfg = self.optimizer.config
-        for s in plan.segments:
-            if s.phase not in phases:
-                continue
-            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+        for t in sorted(steps):
+            s = plan.segments[t]
+            checker, _ = self.linear._checkers(self._carrying(arms, schedule, t), grasps,
                                                start=w.compose(s.trajectory.q[0], arms, q_now))
-            scale = min(cfg.velocity_scale, cfg.acceleration_scale) * self.optimizer.phase_scale(s.phase)
+            scale = min(cfg.velocity_scale, cfg.acceleration_scale) * min(
+                self.optimizer.phase_scale(p) for p in schedule.phases(t) if p in MOVING_PHASES)
             r = retime(w, JointPath(arms, s.trajectory.q),
                        config=RetimeConfig(limit_scale=scale, check_collisions=True,
                                            check_resolution=self.linear.resolution), checker=checker, q_rest=q_now)
             if not (r.success and r.trajectory is not None) or r.worst_overshoot > 0.02:
                 log.info("kept %s segment not retimed (%s)", s.phase, r.status)
                 return None
-            out[s.phase] = r.trajectory
+            out[t] = r.trajectory
         return out
 
-    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult, sampled: dict | None = None) -> list[MotionSegment]:
-        """The optimised round as the executor's segments, with the linear plan's gripper commands (the
-        ``sampled`` phases' motions replace the NLP's)."""
-        cfg = self.optimizer.config
-        grip = {s.phase: s.gripper for s in plan.segments}
-        traj = dict(zip(MOVING_PHASES, res.trajectories, strict=True))
+    @staticmethod
+    def _carrying(arms: tuple[int, ...], schedule: RoundSchedule, t: int) -> tuple[int, ...]:
+        """The arms that transfer their objects in step ``t``."""
+        return tuple(a for j, a in enumerate(arms) if schedule.phase(t, j) == "transfer")
+
+    def _segments(self, plan: RoundPlan, res: RoundOptimizeResult, schedule: RoundSchedule,
+                  sampled: dict | None = None) -> list[MotionSegment]:
+        """The optimised round as the executor's segments, one per step, with the linear plan's names and gripper
+        commands (the ``sampled`` steps' motions replace the NLP's; a step in which no arm moves holds for its
+        hold time)."""
+        traj = dict(zip(schedule.moving_steps, res.trajectories, strict=True))
         traj.update(sampled or {})
-        arms = plan.arms
-        out = []
-        for phase in ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat"):
-            if phase == "grasp":
-                tr = JointTrajectory.hold(traj["descend"].q[-1], cfg.close_hold, arms)
-            elif phase == "place":
-                tr = JointTrajectory.hold(traj["transfer"].q[-1], cfg.open_hold, arms)
-            else:
-                tr = traj[phase]
-            out.append(MotionSegment(phase, tr, grip.get(phase, ())))
+        out: list[MotionSegment] = []
+        for t, s in enumerate(plan.segments):
+            tr = traj[t] if schedule.moving(t) else JointTrajectory.hold(
+                out[-1].trajectory.q[-1], self.optimizer.hold_time(schedule, t), plan.arms)
+            out.append(MotionSegment(s.phase, tr, s.gripper))
         return out
 
     def _within_limits(self, segs: list[MotionSegment]) -> bool:
@@ -301,24 +324,25 @@ class OptimisedRoundPlanner:
                     return False
         return True
 
-    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace) -> str | None:
-        """The first moving segment that collides on the exact meshes at states ``check_dt`` apart, with the
-        linear planner's checkers (fingers at the grasp openings; the transfer's carrying checker); None if
-        none does."""
+    def _check(self, segs: list[MotionSegment], action: JointAction, space: ActionSpace,
+               schedule: RoundSchedule) -> int | None:
+        """The first moving step that collides on the exact meshes at states ``check_dt`` apart, with the
+        linear planner's checkers (fingers at the grasp openings; the carrying checker where an arm transfers);
+        None if none does."""
         w = self.workcell
         arms, grasps = self._open_hands(action, space)
         q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         dt = self.config.check_dt
-        for s in segs:
-            if s.phase not in MOVING_PHASES:
+        for t, s in enumerate(segs):
+            if not schedule.moving(t):
                 continue
             tr = s.trajectory
             ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
             qs, _ = tr.sample(ts)
-            checker, _ = self.linear._checkers(arms if s.phase == "transfer" else (), grasps,
+            checker, _ = self.linear._checkers(self._carrying(arms, schedule, t), grasps,
                                                start=w.compose(qs[0], arms, q_now))
             for q in qs:
                 if not checker.is_valid(w.compose(q, arms, q_now)):
-                    log.info("optimised round collides in %s", s.phase)
-                    return s.phase
+                    log.info("optimised round collides in step %d (%s)", t, s.phase)
+                    return t
         return None
