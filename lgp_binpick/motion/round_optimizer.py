@@ -755,10 +755,14 @@ class RoundOptimizer:
         for p, t in enumerate(moving):
             k0, k1 = sk[t]
             h = T[p] / N[p]
+            # the arms that move in the step (a still arm's knots are fixed by its still rows, its accelerations
+            # by their bounds: with its dynamics rows too the program would be overconstrained)
+            mv = [j for j, ph in enumerate(sch.phases(t)) if ph in MOVING_PHASES]
+            r = slice(None) if len(mv) == n else np.concatenate([np.arange(7 * j, 7 * j + 7) for j in mv]).tolist()
             dq, dv = [], []
             for i in range(k0, k1):
-                dq.append(Q[:, i + 1] - Q[:, i] - h * V[:, i] - 0.5 * h * h * A[:, i])
-                dv.append(V[:, i + 1] - V[:, i] - h * A[:, i])
+                dq.append((Q[:, i + 1] - Q[:, i] - h * V[:, i] - 0.5 * h * h * A[:, i])[r])
+                dv.append((V[:, i + 1] - V[:, i] - h * A[:, i])[r])
                 f += cfg.smoothness * h * cs.sumsqr(A[:, i] / amax)
             step = sch.name(t) if not sch.staggered else f"step{t}/{sch.name(t)}"
             add(f"round/dynamics/{step}", cs.vertcat(*dq, *dv), 0.0, 0.0)
@@ -865,21 +869,25 @@ class RoundOptimizer:
 
     def _limits(self, schedule: RoundSchedule) -> tuple[np.ndarray, np.ndarray]:
         """Per knot (nk, arms) and interval (nk - 1, arms) scale of each active arm's velocity and acceleration
-        limits: its phase's (:meth:`phase_scale`; 1 where it stands still), a knot between two intervals the
-        smaller of their two, ``grip_edge_scale`` next to its gripper events."""
+        limits: its phase's (:meth:`phase_scale`), a knot between two intervals the smaller of their two,
+        ``grip_edge_scale`` next to its gripper events; 0 for the acceleration where the arm stands still
+        (its velocity there is held at 0 by its still rows)."""
         cfg = self.config
         n = len(schedule.delays)
         sk = self.step_knots(schedule)
-        as_ = np.ones((sk[-1][1], n))
+        sc = np.ones((sk[-1][1], n))
+        still = np.zeros(sc.shape, bool)
         for t in schedule.moving_steps:
             k0, k1 = sk[t]
             for j, phase in enumerate(schedule.phases(t)):
-                as_[k0:k1, j] = self.phase_scale(phase) if phase in MOVING_PHASES else 1.0
+                sc[k0:k1, j] = self.phase_scale(phase) if phase in MOVING_PHASES else 1.0
+                still[k0:k1, j] = phase not in MOVING_PHASES
         # a knot between two phases takes the smaller of the two scales
-        vk = np.ones((as_.shape[0] + 1, n))
-        vk[:-1] = as_
-        vk[1:] = np.minimum(vk[1:], as_)
-        vk[-1] = as_[-1]
+        vk = np.ones((sc.shape[0] + 1, n))
+        vk[:-1] = sc
+        vk[1:] = np.minimum(vk[1:], sc)
+        vk[-1] = sc[-1]
+        as_ = np.where(still, 0.0, sc)
         for j in range(n):
             as_[sk[schedule.step_of(j, "descend")][1] - 1, j] *= cfg.grip_edge_scale
             as_[sk[schedule.step_of(j, "lift")][0], j] *= cfg.grip_edge_scale
@@ -974,7 +982,10 @@ class RoundOptimizer:
         sk = self.step_knots(sch)
         stops = [(j, self.waypoint_knots(sch, j)[name]) for name in rest for j in range(len(arms))]
         stops += [(j, k) for t in rest_steps for k in sk[int(t)] for j in range(len(arms))]
-        for j, k in stops:
+        # knots whose velocity a named row holds at 0 already (a bound too would leave that row without variables)
+        held = {(j, self.waypoint_knots(sch, j)[name]) for name in REST_AT for j in range(len(arms))}
+        held |= {(j, k) for j in range(len(arms)) for ks, _ in self.still_knots(sch, j).values() for k in ks}
+        for j, k in sorted(set(stops) - held):
             lbx[lay["v"].start + k * dof + 7 * j: lay["v"].start + k * dof + 7 * j + 7] = 0.0
             ubx[lay["v"].start + k * dof + 7 * j: lay["v"].start + k * dof + 7 * j + 7] = 0.0
         x0 = np.clip(x0, lbx, ubx)
