@@ -70,7 +70,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import casadi as cs
@@ -438,12 +438,13 @@ class RoundOptimizer:
 
     def program(self, arms: Sequence[int], schedule: RoundSchedule | None = None) -> RoundProgram:
         """The NLP of a round of ``len(arms)`` active arms in the steps of ``schedule`` (default simultaneous),
-        built on first use, then cached by the number of arms and the delays: which arms they are is a
-        parameter, see :meth:`parameters`."""
+        built on first use, then cached by the number of arms and the delays in increasing order: which arms
+        they are is a parameter (see :meth:`parameters`), so ``(5, 0)`` is the program of ``(0, 5)`` with the arms
+        swapped (:meth:`optimize` permutes them)."""
         n = len(tuple(arms))
         if n < 1:
             raise InvalidInputError("a round needs at least one active arm")
-        schedule = self._schedule(n, schedule)
+        schedule = RoundSchedule(tuple(sorted(self._schedule(n, schedule).delays)))
         key = (n, schedule.delays)
         if key not in self._programs:
             self._programs[key] = self._build(n, schedule)
@@ -949,6 +950,20 @@ class RoundOptimizer:
         w = self.workcell
         arms = waypoints.arms
         sch = self._schedule(len(arms), schedule)
+        order = sorted(range(len(arms)), key=lambda j: (sch.delays[j], j))
+        if order != list(range(len(arms))):
+            # the program of the delays in increasing order, the arms permuted to match (which arm is which is
+            # a parameter): one program per wave sizes, not per assignment of arms to waves
+            if x0 is not None:
+                raise InvalidInputError(f"a warm start x0 needs the arms in the order of their delays, got delays "
+                                        f"{sch.delays}")
+            res = self.optimize(self._permuted(waypoints, order), None, rest, q_rest, position_margin,
+                                RoundSchedule(tuple(sch.delays[j] for j in order)), rest_steps)
+            cols = np.concatenate([np.arange(7 * order[i], 7 * order[i] + 7) for i in range(len(order))])
+            back = np.argsort(cols)  # the permuted trajectory's columns back in the caller's arm order
+            trajs = tuple(JointTrajectory(arms, tr.t, tr.q[:, back], tr.qd[:, back], tr.qdd[:, back], tr.phases)
+                          for tr in res.trajectories)
+            return replace(res, arms=tuple(arms), trajectories=trajs, schedule=sch)
         bad_steps = [t for t in rest_steps if not 0 <= int(t) < sch.n_steps]
         if bad_steps:
             raise InvalidInputError(f"rest steps {bad_steps} outside the schedule's steps 0..{sch.n_steps - 1}")
@@ -1054,6 +1069,12 @@ class RoundOptimizer:
         return RoundOptimizeResult(True, RoundStatus.SUCCESS, tuple(arms), durations, tuple(trajs), total,
                                    str(stats.get("return_status", "")), iters, worst, timings, reselections, float(gap),
                                    sch)
+
+    @staticmethod
+    def _permuted(wps: RoundWaypoints, order: Sequence[int]) -> RoundWaypoints:
+        """``wps`` with the arms in ``order`` (indices into ``wps.arms``)."""
+        cols = np.concatenate([np.arange(7 * j, 7 * j + 7) for j in order])
+        return RoundWaypoints(tuple(wps.arms[j] for j in order), *[getattr(wps, n)[cols] for n in WAYPOINTS])
 
     def _sample_phase(self, arms, Q, V, A, h: float) -> JointTrajectory:
         """The exact piecewise-quadratic motion of one phase, sampled every ~``sample_dt`` [s] (each interval

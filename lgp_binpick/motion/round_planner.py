@@ -88,25 +88,34 @@ class RoundStageConfig:
             home and the park poses are outside the overhead camera's view (measured on ``panda_dual`` and
             ``panda_quad``: no pixel of the depth image sees a robot geom, docs/loop.md). False: the round
             returns home, as the linear plan does.
+        stagger_steps: the second wave's delay of the task level's staggered rounds [steps]
+            (``ActionSpaceConfig.stagger_steps`` where ``stagger`` is on), whose programs :meth:`OptimisedRoundPlanner.warm_up`
+            builds too (one per number of arms and size of the second wave); 0: none (built on first use).
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
     check_dt: float = 0.005
     park: bool = False
+    stagger_steps: int = 0
 
     def __post_init__(self):
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
             raise InvalidInputError(f"RoundStageConfig.check_dt must be in (0, 0.005] s, got {self.check_dt}")
+        if int(self.stagger_steps) != self.stagger_steps or self.stagger_steps < 0:
+            raise InvalidInputError(f"RoundStageConfig.stagger_steps must be a whole number of steps >= 0, got "
+                                    f"{self.stagger_steps}")
 
 
 def round_stage_config(config) -> RoundStageConfig:
     """The stage settings of a :class:`~lgp_binpick.loop.config.PipelineConfig`: its ``motion.carry_speed`` (if set) is
     the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer); its ``motion.park``
-    the stage's ``park``."""
+    the stage's ``park``; its ``task.action_space.stagger_steps``, where ``stagger`` is on, the stage's."""
     opt = RoundOptimizerConfig()
     if config.motion.carry_speed is not None:
         opt = replace(opt, carry_scale=float(config.motion.carry_speed))
-    return RoundStageConfig(optimizer=opt, park=bool(config.motion.park))
+    space = config.task.action_space
+    return RoundStageConfig(optimizer=opt, park=bool(config.motion.park),
+                            stagger_steps=int(space.stagger_steps) if space.stagger else 0)
 
 
 def plan_schedule(plan: RoundPlan) -> RoundSchedule:
@@ -174,9 +183,15 @@ class OptimisedRoundPlanner:
         self.last: RoundOptimizeResult | None = None
 
     def warm_up(self) -> None:
-        """Build the programs of every number of active arms of the cell (one each) outside the timed rounds."""
+        """Build the programs of every number of active arms of the cell (one each) outside the timed rounds, and
+        with ``stagger_steps`` those of the two-wave rounds (per number of arms, one per size of the second
+        wave)."""
         for n in range(1, self.workcell.n_arms + 1):
             self.optimizer.program(range(n))
+        D = int(self.config.stagger_steps)
+        for n in range(2, self.workcell.n_arms + 1) if D else ():
+            for m in range(1, n):
+                self.optimizer.program(range(n), RoundSchedule((0,) * (n - m) + (D,) * m))
 
     def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""

@@ -161,3 +161,18 @@ def test_schedule_steps_are_the_linear_plans():
         "transfer", "place", "retreat"]
     assert [t for t in range(12) if not sch.moving(t)] == [2, 7, 10]
     assert RoundSchedule((5, 5)).delays == (0, 0) and not RoundSchedule((5, 5)).staggered
+
+
+def test_waves_in_any_arm_order_share_one_program(dual, opt):
+    """``(5, 0)`` is the program of ``(0, 5)`` with the arms swapped: the same round (within 1e-6 s) as the
+    swapped waypoints in ``(0, 5)``, each arm's columns where the caller put them."""
+    wps = _waypoints(dual, PAIRS[1])
+    swapped = RoundWaypoints(wps.arms[::-1], *[np.concatenate([getattr(wps, n)[7:], getattr(wps, n)[:7]])
+                                               for n in ("start", "pregrasp", "grasp", "lift", "drop", "end")])
+    b = opt.optimize(swapped, schedule=RoundSchedule((0, 5)))
+    a = opt.optimize(wps, schedule=RoundSchedule((5, 0)))
+    assert a.success and b.success and a.timings_ms["build"] == 0.0
+    assert opt.program(wps.arms, RoundSchedule((5, 0))) is opt.program(wps.arms, RoundSchedule((0, 5)))
+    assert abs(a.duration - b.duration) < 1e-6 and a.arms == wps.arms and a.schedule.delays == (5, 0)
+    for x, y in zip(a.trajectories, b.trajectories, strict=True):
+        assert np.allclose(x.q[:, :7], y.q[:, 7:], atol=1e-9) and np.allclose(x.q[:, 7:], y.q[:, :7], atol=1e-9)
