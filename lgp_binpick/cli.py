@@ -41,6 +41,7 @@ BENCHES: dict[str, str] = {
     "cycle": "bench_cycle",
     "throughput": "bench_throughput",
     "goals": "bench_goals",
+    "bound": "bench_bound",
 }
 
 

@@ -11,6 +11,16 @@ phase boundary) and stop only where the gripper closes (grasp) or opens (drop), 
 retreat`` each have one duration ``T_p`` [s] shared by all active arms (the executor runs a round segment by
 segment, every segment moving all of the round's arms).
 
+**Steps (staggered rounds).** In general the round is a sequence of *steps* with shared durations
+(:class:`RoundSchedule`): arm ``j``'s seven phases occupy steps ``d_j ... d_j + 6`` (``d_j`` its delay, the
+task level's two waves, :meth:`lgp_binpick.task.actions.ActionSpace.schedule`), and outside them the arm
+stands still at its start (before) or end (after). A step in which some arm moves has ``max`` of its moving
+phases' intervals and one duration ``T_s`` (at least the hold of an arm that closes or opens in it, the arm
+still meanwhile); a step in which no arm moves is a hold of fixed duration outside the program. A still
+arm has no dynamics rows in a step: its knots are fixed by ``still/<before|grasp|place|after>`` rows
+(position at the waypoint, zero velocity) and its accelerations bounded to 0. All delays equal is the
+simultaneous round above (the steps are the phases, the same program).
+
 **Transcription.** Phase ``p`` has ``N_p`` intervals of length ``h_p = T_p / N_p``; the state at a knot is
 ``(q, v)`` of all active arms and the acceleration ``a`` is constant over an interval (a double integrator,
 integrated exactly)::
@@ -34,6 +44,8 @@ path and its timing are optimised together and the limits already hold exactly).
   equals the waypoint (parameters of the program); ``grasp`` is the grasp configuration at the grasp instant,
   so the TCP is at the grasp pose to the IK's precision;
 * ``rest/<where>``: zero velocity at the start, the grasp, the drop and the end;
+* ``still/<before|grasp|place|after>`` (staggered rounds): the arm at its start, grasp, drop or end
+  configuration and at rest at every knot outside its own moving phases;
 * ``vertical/descend``, ``vertical/lift``: at the interior knots and interval midpoints of these phases the
   TCP (CasADi forward
   kinematics built from the Pinocchio model, :mod:`~lgp_binpick.motion.casadi_kinematics`) stays within
@@ -59,9 +71,10 @@ linearised in IPOPT's Hessian (their curvature left out, as in ``TrajectoryOptim
 caller still checks the round densely on the exact meshes (:mod:`lgp_binpick.motion.round_planner`) and falls
 back to the linear plan where it collides.
 
-**Build once, solve many.** The program depends only on the number of active arms and the cell; it is
+**Build once, solve many.** The program depends only on the number of active arms, their delays (in
+increasing order: the arms are permuted to match, which arm is which being a parameter) and the cell; it is
 built on first use (:meth:`RoundOptimizer.program`) with the waypoints as parameters (``nlpsol``'s ``p``)
-and the limits as variable bounds, and reused for every round with that many arms. IPOPT stops on
+and the limits as variable bounds, and reused for every round with that many arms and waves. IPOPT stops on
 ``max_iter`` (never on CPU time: the record must not depend on the machine).
 """
 
