@@ -13,11 +13,13 @@ rest-to-rest time-optimal time at the full joint limits (TOPPRA, as ``bench thro
   transferred, as the schedule has it, but nothing else is shared); a simultaneous action: the slowest arm's
   pick. The last wave parks (no retreat), as the round planner's rounds do;
 * ``step_bound_s``: the round as its steps run (every step as long as its slowest arm's move or its hold);
-* ``episode_bound_s``: the best action's ``wave_bound_s`` plus the executor's settle
-  (``ExecutorConfig.settle_time``) and the parked arms' return home (TOPPRA, the slowest arm), the least an
-  episode that picks every object in this one round takes;
-* ``picks_per_hour_bound``: the bin's objects over ``episode_bound_s`` (every grasp succeeding, no planning
-  time): no motion through these grasps picks faster.
+* ``episode_bound_s``: over the rounds of an episode, each action's ``wave_bound_s`` plus the executor's
+  settle (``ExecutorConfig.settle_time``), and the last round's parked arms' return home (TOPPRA, the slowest
+  arm); every round starts from home (the arms' states);
+* ``picks_per_hour_bound``: the picks over ``episode_bound_s`` of the best split of the bin's reachable
+  objects into such rounds (``rounds``; every grasp succeeding, no planning time, the later rounds' grasps
+  those of the first image): no motion through these grasps picks faster; ``clear``: the same with every
+  reachable object picked, as the loop clears the bin.
 
 It also runs the loop's first round with the round planner (MuJoCo, the early image and the overlap as in
 ``bench throughput``) and reports its plan (``round_s``, ``delays``), its execution (``exec_s``) and its
@@ -104,11 +106,12 @@ def action_bounds(workcell, space, choice, delays, close_hold: float, open_hold:
     return {"wave_bound_s": round(wave, 4), "step_bound_s": round(steps, 4), "home_s": round(home, 4)}
 
 
-def best_episode(best: dict, n_objects: int, settle: float) -> dict | None:
-    """The fastest way through the bin by these actions: over every set of objects the actions reach and every
-    split of it into rounds (each round one action on exactly its objects, ``best``: objects -> (wave bound,
-    bounds, delays, arms)), the most picks per hour with ``settle`` [s] after each round and the slowest
-    return home of the last round's parked arms; the picks at most ``n_objects``."""
+def best_episode(best: dict, n_objects: int, settle: float, clear: bool = False) -> dict | None:
+    """The fastest way through the bin by these actions: over every set of objects the actions reach (with
+    ``clear``, only all of them) and every split of it into rounds (each round one action on exactly its
+    objects, ``best``: objects -> (wave bound, bounds, delays, arms)), the most picks per hour with ``settle``
+    [s] after each round and the slowest return home of the last round's parked arms; the picks at most
+    ``n_objects``."""
     keys = sorted({o for key in best for o in key})
 
     def splits(items):  # set partitions of ``items``
@@ -122,7 +125,7 @@ def best_episode(best: dict, n_objects: int, settle: float) -> dict | None:
             yield part + [frozenset({first})]
 
     out = None
-    for m in range(1, len(keys) + 1):
+    for m in range(len(keys) if clear else 1, len(keys) + 1):
         for subset in itertools.combinations(keys, m):
             for part in splits(list(subset)):
                 part = [frozenset(p) for p in part]
@@ -205,6 +208,7 @@ def bin_bound(cell: str, problem: str, seed: int, policy: str = "kinematic/stagg
     episode = best_episode(best, len(prob.objects), settle)
     if episode is not None:
         out.update(episode)
+        out["clear"] = best_episode(best, len(prob.objects), settle, clear=True)
     if run_round:
         pipe2 = Pipeline(load_sized_problem(problem, seed, cell, None, None), cfg, episode_seed(seed, 0))
         r = pipe2.step(0)
@@ -251,6 +255,9 @@ def bench_bound(cell: str, problem: str, seeds, out_dir, policy: str = "kinemati
                                                 / sum(b["episode_bound_s"] for b in bounded) * 3600, 1)
         for k in ("episode_bound_s", "picks_per_hour_bound"):
             summary[f"{k}_median"] = round(statistics.median(b[k] for b in bounded), 4)
+        # every object the actions reach picked (the loop clears the bin)
+        summary["clear_picks_per_hour_bound"] = round(sum(b["clear"]["picks"] for b in bounded)
+                                                      / sum(b["clear"]["episode_bound_s"] for b in bounded) * 3600, 1)
         alls = [b["all_arms"] for b in bins if "all_arms" in b]
         for k in ("wave_bound_s", "step_bound_s"):
             if alls:
