@@ -24,7 +24,8 @@ rest-to-rest time-optimal time at the full joint limits (TOPPRA, as ``bench thro
 It also runs the loop's first round with the round planner (MuJoCo, the early image and the overlap as in
 ``bench throughput``) and reports its plan (``round_s``, ``delays``), its execution (``exec_s``) and its
 critical path: perception, task and motion [ms], the linear plan and the NLP inside the motion [ms]. Writes
-``DIR/bound.json`` ``{"bins": [...], "summary": {...}}``; the summary's ``picks_per_hour_bound`` is over all
+``DIR/bound.json`` ``{"bins": [...], "summary": {...}}`` (and each bin, as it is done, a line of
+``DIR/bins.jsonl``); the summary's ``picks_per_hour_bound`` is over all
 bins (objects over the summed ``episode_bound_s``).
 """
 
@@ -241,9 +242,13 @@ def bench_bound(cell: str, problem: str, seeds, out_dir, policy: str = "kinemati
     if max_actions < 1:
         raise InvalidInputError(f"--max-actions must be >= 1, got {max_actions}")
     bins = []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     for s in seeds:
         b = bin_bound(cell, problem, s, policy, max_actions, run_round)
         bins.append(b)
+        with (out / "bins.jsonl").open("a") as f:  # each bin as it is done (a long run)
+            f.write(json.dumps(b) + "\n")
         if progress:
                 print(f"seed {s}: feasible {b['actions_feasible']} of {b['actions_tried']} (by arm count), bound "
                   f"{b.get('picks_per_hour_bound')} picks/h", file=sys.stderr)
@@ -269,8 +274,6 @@ def bench_bound(cell: str, problem: str, seeds, out_dir, policy: str = "kinemati
         if xs:
             summary[f"first_round_{k}_median"] = round(statistics.median(xs), 4)
     data = {"bins": bins, "summary": summary}
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "bound.json").write_text(json.dumps(data, indent=1))
     return data
 
