@@ -173,7 +173,8 @@ def bin_bound(cell: str, problem: str, seed: int, policy: str = "kinematic/stagg
 
     cfg = _config(policy, "round")
     prob = load_sized_problem(problem, seed, cell, None, None)
-    pipe = Pipeline(prob, cfg, episode_seed(seed, 0))
+    # the action space does not depend on the planner: the linear one builds no NLP programs
+    pipe = Pipeline(prob, _config(policy, "linear"), episode_seed(seed, 0))
     grasps = pipe.propose()
     space = ActionSpace.build(pipe.workcell, pipe.checker, grasps, cfg.task.action_space, pipe.cache,
                               arm_checker=pipe.arm_checker)
