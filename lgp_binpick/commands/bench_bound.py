@@ -109,7 +109,7 @@ def action_bounds(workcell, space, choice, delays, close_hold: float, open_hold:
 
 def best_episode(best: dict, n_objects: int, settle: float, clear: bool = False) -> dict | None:
     """The fastest way through the bin by these actions: over every set of objects the actions reach (with
-    ``clear``, only all of them) and every split of it into rounds (each round one action on exactly its
+    ``clear``, only sets of as many as the bin has, or all the actions reach if fewer) and every split of it into rounds (each round one action on exactly its
     objects, ``best``: objects -> (wave bound, bounds, delays, arms)), the most picks per hour with ``settle``
     [s] after each round and the slowest return home of the last round's parked arms; the picks at most
     ``n_objects``."""
@@ -126,7 +126,9 @@ def best_episode(best: dict, n_objects: int, settle: float, clear: bool = False)
             yield part + [frozenset({first})]
 
     out = None
-    for m in range(len(keys) if clear else 1, len(keys) + 1):
+    # objects are told apart by their candidates' object keys, which for detections are clusters of grasps
+    # (two may lie on one object): the picks are at most ``n_objects``, and clearing takes that many keys
+    for m in range(min(len(keys), n_objects) if clear else 1, (min(len(keys), n_objects) if clear else len(keys)) + 1):
         for subset in itertools.combinations(keys, m):
             for part in splits(list(subset)):
                 part = [frozenset(p) for p in part]

@@ -45,3 +45,13 @@ def test_bad_input_is_refused(tmp_path):
         bench_bound("panda_quad", "four_arm", [], tmp_path)
     with pytest.raises(InvalidInputError, match="--max-actions"):
         bench_bound("panda_quad", "four_arm", [0], tmp_path, max_actions=0)
+
+
+def test_clearing_takes_as_many_grasp_clusters_as_the_bin_has_objects():
+    """Detections are told apart by clusters (two may lie on one object): with 3 clusters on a 2-object bin,
+    clearing it needs 2 of them, here the fastest single round (1 and 3 together, 2.5 s)."""
+    best = {frozenset({1, 2}): (3.0, {"home_s": 0.5}, (0, 0), (0, 1)),
+            frozenset({1, 3}): (2.5, {"home_s": 0.5}, (0, 0), (0, 2)),
+            frozenset({2}): (2.0, {"home_s": 0.4}, (0,), (1,))}
+    clear = best_episode(best, 2, 0.6, clear=True)
+    assert clear["picks"] == 2 and abs(clear["episode_bound_s"] - 3.6) < 1e-9
