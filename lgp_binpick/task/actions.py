@@ -73,19 +73,126 @@ def fingers_open_for(workcell: Workcell, arm: int, grasp: Grasp):
         workcell.set_gripper(arm, workcell.spec.gripper.max_opening)
 
 
+def _local_corners(geometry) -> np.ndarray:
+    """The 8 corners (8, 3) [m] of a Coal geometry's bounding box in its own frame (a box's own corners)."""
+    geometry.computeLocalAABB()
+    lo, hi = np.asarray(geometry.aabb_local.min_, float), np.asarray(geometry.aabb_local.max_, float)
+    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i, j, k in itertools.product((0, 1), repeat=3)])
+
+
+@dataclass(frozen=True)
+class _FingerSweep:
+    """What the closing sweep of one arm's fingers is tested against (see :func:`fingers_close_free`).
+
+    Attributes:
+        fingers: the arm's finger geometry ids (F,), in the order of ``Workcell._finger_geoms``.
+        corners: each finger geometry's bounding-box corners in its own frame (F, 8, 3) [m].
+        pair_finger, pair_cell: per active pair of ``checker`` between a finger and a cell geometry (P,),
+            the finger's index into ``fingers`` and the cell geometry's id.
+        margin: each pair's security margin (P,) [m].
+        cell_lo, cell_hi: each pair's cell geometry's world bounding box, grown by the margin (P, 3) [m]
+            (the cell's geometries do not move).
+    """
+
+    fingers: np.ndarray
+    corners: np.ndarray
+    pair_finger: np.ndarray
+    pair_cell: np.ndarray
+    margin: np.ndarray
+    cell_lo: np.ndarray
+    cell_hi: np.ndarray
+
+
+def _finger_sweep(checker: CollisionChecker, arm: int) -> _FingerSweep:
+    """The active collision pairs of ``checker`` between ``arm``'s finger geometries and the cell's own
+    geometries (those of no arm: table, bin walls, trays, free obstacles), with their margins; cached on
+    ``checker``."""
+    cache = checker.__dict__.setdefault("_task_finger_sweeps", {})
+    if arm not in cache:
+        w = checker.workcell
+        gos = w.geom_model.geometryObjects
+        fingers = [gid for gid, _, _ in w._finger_geoms[arm]]
+        index = {gid: i for i, gid in enumerate(fingers)}
+        pf, pc, pm = [], [], []
+        for k, cp in enumerate(w.geom_model.collisionPairs):
+            if not checker.geom_data.activeCollisionPairs[k]:
+                continue
+            for f, e in ((cp.first, cp.second), (cp.second, cp.first)):
+                if f in index and w.geometry_arm(e) is None:
+                    if gos[e].parentJoint != 0:
+                        raise InvalidInputError(f"cell geometry {gos[e].name} moves with joint {gos[e].parentJoint}; "
+                                                "the closing sweep expects the cell's geometries fixed in the world")
+                    pf.append(index[f])
+                    pc.append(e)
+                    pm.append(float(checker.geom_data.collisionRequests[k].security_margin))
+        lo, hi = np.zeros((len(pc), 3)), np.zeros((len(pc), 3))
+        for i, (e, m) in enumerate(zip(pc, pm, strict=True)):
+            M = gos[e].placement
+            c = _local_corners(gos[e].geometry) @ np.asarray(M.rotation).T + np.asarray(M.translation)
+            lo[i], hi[i] = c.min(0) - m, c.max(0) + m
+        cache[arm] = _FingerSweep(np.array(fingers, int),
+                                  np.array([_local_corners(gos[g].geometry) for g in fingers]).reshape(len(fingers), 8, 3),
+                                  np.array(pf, int), np.array(pc, int), np.array(pm), lo, hi)
+    return cache[arm]
+
+
 def fingers_close_free(workcell: Workcell, checker: CollisionChecker, arm: int, q_grasp, grasp: Grasp,
                        step: float = 0.005) -> bool:
-    """Whether ``arm``'s fingers close from the pick round's opening (:func:`grasp_opening`) to ``grasp``'s
-    width at ``q_grasp`` (7,) without a collision, checked every ``step`` [m] of opening (the fingers at
-    the hand's largest opening afterwards)."""
+    """Whether ``arm``'s fingers close at ``q_grasp`` (7,) from the pick round's opening
+    (:func:`grasp_opening`) all the way to closed without meeting the cell (table, bin walls, trays, free
+    obstacles): each finger geometry, slid along the hand's closing axis every ``step`` [m] of opening, is
+    tested in Coal against each cell geometry it has an active pair with in ``checker`` (with that pair's
+    security margin), where the bounding box of the finger's sweep meets that geometry's. The other arms
+    are not in the sweep (the reachability test checks them at the opening; a finger moves 4 cm at most).
+
+    The sweep goes to closed, not to the grasp's width: the simulated (and the real) hand closes until its
+    pads squeeze something, and the object is where the depth image saw it only to a few millimetres. A
+    wall standing *between* the pads at the grasp's width touches neither pad there, and a sweep that stops
+    at that width passes it; the fingers then close on the wall. So the whole closing volume between the
+    pads must hold no part of the cell (objects are not in it). ``panda_dual`` ``centred`` bin 3, round 2:
+    a knife's tip against the bin's +y wall, the grasp's centre 5 mm inside the 1 cm wall, its width
+    19.3 mm; the pads at that width stand either side of the wall, the sweep meets it below 15 mm, and
+    MuJoCo saw both fingers on the wall, 6.7 mm deep. Each finger moves ``step / 2`` per step, which must
+    stay below the thinnest wall plus the finger's own thickness (5 mm steps against the bins' 1 cm walls).
+    """
+    import coal
+    import pinocchio as pin
+
+    sw = _finger_sweep(checker, arm)
+    if not len(sw.pair_cell):
+        return True
     hi = grasp_opening(workcell, grasp)
-    lo = min(hi, float(grasp.width))
-    n = max(1, int(math.ceil((hi - lo) / step)))
-    q = workcell.compose(q_grasp, [arm])
-    with fingers_open_for(workcell, arm, grasp):  # restores the largest opening afterwards
-        for w in np.linspace(hi, lo, n + 1)[1:]:
-            workcell.set_gripper(arm, float(w))
-            if not checker.is_valid(q):
+    model, gos = workcell.model, workcell.geom_model.geometryObjects
+    data = checker.__dict__.get("_task_sweep_data")  # its own: the workcell's data is left as it is
+    if data is None:
+        data = checker.__dict__["_task_sweep_data"] = model.createData()
+    pin.forwardKinematics(model, data, workcell.compose(q_grasp, [arm]))
+    y = workcell._hand_y_in_joint(workcell.arm(arm))
+    Rs, ts, slides = [], [], []
+    for (gid, T0, sign) in workcell._finger_geoms[arm]:  # the order of ``sw.fingers``
+        oMi = data.oMi[gos[gid].parentJoint]
+        # the finger's placement at opening ``hi`` (as :meth:`Workcell.set_gripper` sets it), in the world
+        M = oMi * pin.SE3(T0.rotation, T0.translation + sign * 0.5 * hi * y)
+        Rs.append(np.asarray(M.rotation))
+        ts.append(np.asarray(M.translation))
+        slides.append(-0.5 * sign * (np.asarray(oMi.rotation) @ y))  # per metre of closing
+    R, t, slide = np.array(Rs), np.array(ts), np.array(slides)
+    c = np.einsum("fij,fkj->fki", R, sw.corners) + t[:, None, :]  # (F, 8, 3) at the opening
+    lo = np.minimum(c.min(1), (c + hi * slide[:, None, :]).min(1))
+    up = np.maximum(c.max(1), (c + hi * slide[:, None, :]).max(1))
+    near = np.all((lo[sw.pair_finger] <= sw.cell_hi) & (sw.cell_lo <= up[sw.pair_finger]), axis=1)
+    if not near.any():
+        return True
+    ws = np.linspace(hi, 0.0, max(1, int(math.ceil(hi / step))) + 1)
+    for i in np.flatnonzero(near):
+        fi, e = int(sw.pair_finger[i]), int(sw.pair_cell[i])
+        req = coal.CollisionRequest()
+        req.security_margin = float(sw.margin[i])
+        tf_e = coal.Transform3s(gos[e].placement.rotation, gos[e].placement.translation)
+        geom_f = gos[int(sw.fingers[fi])].geometry
+        for w in ws:
+            res = coal.CollisionResult()
+            if coal.collide(geom_f, coal.Transform3s(R[fi], t[fi] + (hi - w) * slide[fi]), gos[e].geometry, tf_e, req, res):
                 return False
     return True
 
@@ -117,11 +224,14 @@ class ActionSpaceConfig:
         stagger_steps: delay of the second wave [phases]; 5: the second wave approaches while the first
             opens its grippers over the drop zones, and descends while the first returns home (4: approaches
             while the first transfers, which mostly has to be sampled for all arms at once).
-        check_closing: the reachability test also checks the grasp configuration with the fingers closed
-            onto the object (at the grasp's width) and at ``closing_step`` [m] steps in between: the
-            fingers must not close through the environment. Without it, a finger that comes down open on
-            the far side of a bin wall thinner than its gap to the object passes (the bin's walls are
-            1 cm thick, the fingers open 3 cm wider than the grasp) and closes onto the wall. Off by default.
+        check_closing: the reachability test also checks the grasp configuration with the fingers closing
+            from the round's opening to closed, every ``closing_step`` [m] (:func:`fingers_close_free`,
+            reason ``collision_closing``): no part of the cell may stand between the pads. Without it, a
+            finger that comes down open on the far side of a bin wall thinner than its gap to the object
+            passes (the bin's walls are 1 cm thick, the fingers open 3 cm wider than the grasp) and closes
+            onto the wall. On by default since the sweep goes to closed: the fingers' contacts with a bin
+            wall while they close (``panda_dual`` ``centred`` bins 0-5, both planners) were all such grasps
+            (docs/loop.md, "Fingers closing on a wall or on two objects").
         closing_step: largest opening step between checked finger states when closing [m].
     """
 
@@ -137,7 +247,7 @@ class ActionSpaceConfig:
     lift_ik: IKConfig = IKConfig(position_tol=1e-4, rotation_tol=1e-3, max_iterations=60, restarts=2, stall_after=12)
     stagger: bool = False
     stagger_steps: int = 5
-    check_closing: bool = False
+    check_closing: bool = True
     closing_step: float = 0.005
 
     def __post_init__(self):
