@@ -520,42 +520,16 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
 
 
-def enclosed_segments(grasp: Grasp, labels: np.ndarray, heights: np.ndarray, camera: CameraSpec, shape,
-                      spacing: float = 0.0015, min_samples: int = 3) -> dict[int, int]:
-    """The object segments (:func:`object_segments` labels) the closing volume of ``grasp`` holds, each with
-    the number of its samples there: the rectangle between the finger pads' inner faces where they come
-    down (``shape.opening(grasp.width, grasp.opening)`` apart, as the pick rounds open them) and
-    ``shape.pad_half_width`` [m] either side of the closing line, sampled every ``spacing`` [m] (projected
-    at the grasp's height), where the seen surface ``heights`` (H, W) [m] stands above the pads' lower edge
-    (``shape.pad_below_tcp`` below the TCP): what the closing pads can squeeze. Segments with fewer than
-    ``min_samples`` samples (an outline's mixed pixels) are left out. ``shape``:
-    :class:`~lgp_binpick.perception.postprocess.GripperShape`."""
-    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
-    a = np.array([-c[1], c[0]])
-    p = np.asarray(grasp.position, float)
-    half = 0.5 * shape.opening(float(grasp.width), grasp.opening)
-    tt, aa = np.meshgrid(np.arange(-half, half + 1e-9, spacing),
-                         np.linspace(-shape.pad_half_width, shape.pad_half_width, 5))
-    xy = p[:2] + tt.reshape(-1, 1) * c + aa.reshape(-1, 1) * a
-    r, col, _ = project(camera, np.concatenate([xy, np.full((len(xy), 1), p[2])], axis=1))
-    r, col = np.round(r).astype(int), np.round(col).astype(int)
-    inside = (r >= 0) & (r < labels.shape[0]) & (col >= 0) & (col < labels.shape[1])
-    r, col = r[inside], col[inside]
-    with np.errstate(invalid="ignore"):
-        reached = heights[r, col] > p[2] - shape.pad_below_tcp
-    found, counts = np.unique(labels[r, col][reached], return_counts=True)
-    return {int(k): int(n) for k, n in zip(found, counts, strict=True) if k > 0 and n >= min_samples}
-
-
 def closing_line_surfaces(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, spacing: float = 0.0015,
-                          jump: float = 0.003, min_run: int = 3, lines: int = 5) -> int:
+                          jump: float = 0.003, min_run: int = 4, lines: int = 5) -> int:
     """The most surfaces the closing pads of ``grasp`` meet along one line: on each of ``lines`` lines
     parallel to the closing direction, spread over the pads' width (``shape.pad_half_width`` [m] either
     side), from one pad's inner face to the other's where they come down (``shape.opening(grasp.width,
     grasp.opening)`` apart), sampled every ``spacing`` [m], the samples whose seen surface stands above the
     pads' lower edge (``shape.pad_below_tcp`` under the TCP) form runs of neighbours whose heights differ by
-    less than ``jump`` [m]; runs of at least ``min_run`` samples count as surfaces (a steep flank's samples,
-    each alone, do not). Two surfaces on one line are two objects side by side with a gap, or one lying on
+    less than ``jump`` [m]; runs of at least ``min_run`` samples (6 mm) count as surfaces: a steep flank
+    seen in steps of whole pixels (about 3 mm here) makes runs of two or three samples, which do not (3
+    samples flagged a lying banana's flank). Two surfaces on one line are two objects side by side with a gap, or one lying on
     the other with a step at its edge, both within the pads' reach."""
     c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
     a = np.array([-c[1], c[0]])
@@ -579,17 +553,17 @@ def closing_line_surfaces(grasp: Grasp, heights: np.ndarray, camera: CameraSpec,
     return most
 
 
-def encloses_several(grasp: Grasp, labels: np.ndarray, heights: np.ndarray, camera: CameraSpec, shape) -> bool:
+def encloses_several(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape) -> bool:
     """Whether the closing volume of ``grasp`` holds more than one object as the depth image shows it: two
-    object segments there (:func:`enclosed_segments`), or two surfaces on one line across the pads
-    (:func:`closing_line_surfaces`; segments that touch somewhere else are one segment). Closing, the
-    pads would squeeze two objects together and one may fall in the transfer. ``panda_tri`` ``centred``
-    bin 7: in round 4 a wrench lying on a knife (the knife's surface 12-15 mm high under the pads, the
-    wrench's 19-33 mm), two segments; in round 3 (another episode) a knife leaning on a wrench, one segment
-    (they touch beyond the pads) but a 5 mm step on every line. Touching objects of one height are one
-    surface and are not told apart."""
-    return (len(enclosed_segments(grasp, labels, heights, camera, shape)) > 1
-            or closing_line_surfaces(grasp, heights, camera, shape) > 1)
+    surfaces on one line across the pads (:func:`closing_line_surfaces`). Closing, the pads would squeeze
+    two objects together, and one may fall in the transfer. ``panda_tri`` ``centred`` bin 7, round 4: a
+    wrench lying on a knife, the knife's surface 12-15 mm high under the pads, the wrench's 19-33 mm; both
+    lifted, the knife lost. Touching objects of one height are one surface and are not told apart.
+
+    The image's object segments (:func:`object_segments`, 3 mm steps) were tried as well (two segments in
+    the closing rectangle): on the executed grasps of ``panda_tri`` seeds 0-9 they flagged many more
+    grasps that closed on one object (docs/loop.md, "Fingers closing on a wall or on two objects")."""
+    return closing_line_surfaces(grasp, heights, camera, shape) > 1
 
 
 def lowest_tcp(floor_z: float, shape) -> float:
@@ -616,8 +590,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     strip :func:`tilt_to_surface` fits its plane to (None: its disk). ``threads`` and ``dtype``: the network's
     torch CPU threads and number format (:class:`~lgp_binpick.perception.detector.GraspDetector`).
     With ``single_object`` (and ``gripper_check``) a grasp whose closing volume holds more than one object
-    segment of the image inside the bin (:func:`encloses_several`) is left out: its pads would close on two
-    objects."""
+    surface (:func:`encloses_several`) is left out: its pads would close on two objects."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -625,9 +598,6 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     shape = GripperShape(max_opening=cell.gripper.max_opening)
     det = GraspDetector.from_checkpoint(cell, gripper=shape if gripper_check else None, threads=threads, dtype=dtype)
     z_lo = lowest_tcp(cell.table_top, shape) if z_min is None else float(z_min)
-    b = cell.bin
-    inner = None if b is None else (b.center[0] - b.inner_size[0] / 2, b.center[0] + b.inner_size[0] / 2,
-                                    b.center[1] - b.inner_size[1] / 2, b.center[1] + b.inner_size[1] / 2)
 
     def detect(image) -> list[Grasp]:
         grasps = list(det.detect(image, k).grasps)
@@ -640,8 +610,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera, window=tilt_window), grip) for g, grip in refined]
         if single_object:
-            labels = object_segments(points, cell.table_top, inside=inner)
-            refined = [(g, grip) for g, grip in refined if not encloses_several(g, labels, heights, image.camera, shape)]
+            refined = [(g, grip) for g, grip in refined if not encloses_several(g, heights, image.camera, shape)]
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)
         return [refined[i][0] for i in order]

@@ -16,7 +16,7 @@ import pytest
 
 from lgp_binpick.motion.checkers import planning_checker
 from lgp_binpick.perception.postprocess import GripperShape, surface_points
-from lgp_binpick.perception.proposals import closing_line_surfaces, encloses_several, object_segments
+from lgp_binpick.perception.proposals import closing_line_surfaces, encloses_several
 from lgp_binpick.pinhole import backproject
 from lgp_binpick.task.actions import ActionSpaceConfig, fingers_close_free, grasp_opening, reach
 from lgp_binpick.types import Grasp
@@ -166,6 +166,5 @@ def test_two_objects_in_the_closing_volume(dual, scene, several):
     depth = raycast_boxes(camera, boxes)
     points = surface_points(depth, camera)
     assert abs(np.nanmin(points[..., 2])) < 1e-9  # the floor seen at z = 0
-    labels = object_segments(points, 0.0)
-    assert encloses_several(g, labels, points[..., 2], camera, shape) == several
-    assert (closing_line_surfaces(g, points[..., 2], camera, shape) > 1) == several
+    assert encloses_several(g, points[..., 2], camera, shape) == several
+    assert closing_line_surfaces(g, points[..., 2], camera, shape) == (2 if several else 1)
