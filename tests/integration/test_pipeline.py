@@ -160,7 +160,8 @@ def test_left_reasons_call_an_object_flush_against_a_wall_unreachable_whatever_t
         cfg = PipelineConfig(perception=PerceptionConfig(grasps="oracle"), task=TaskConfig(action_space=ActionSpaceConfig(check_closing=not plain)), execution=ExecutionConfig(executor="kinematic"))
         pipe = Pipeline(at(0.001), cfg, seed=0)
         gs = pipe._raised(pipe.problem.spec(pipe.problem.objects[0]).grasps(pipe.problem.objects[0].T_world_object, 0.02, object_id=0))
-        assert any(reach(pipe.workcell, pipe.checker, k, g).success for g in gs for k in range(2))  # the premise
+        assert any(reach(pipe.workcell, pipe.checker, k, g, ActionSpaceConfig(check_closing=False)).success
+                   for g in gs for k in range(2))  # the premise: the plain test passes them
         assert pipe.left_reasons() == {0: "unreachable"}
         assert Pipeline(at(0.06), cfg, seed=0).left_reasons() == {0: "missed"}
 
