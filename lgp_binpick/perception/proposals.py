@@ -590,7 +590,10 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     strip :func:`tilt_to_surface` fits its plane to (None: its disk). ``threads`` and ``dtype``: the network's
     torch CPU threads and number format (:class:`~lgp_binpick.perception.detector.GraspDetector`).
     With ``single_object`` (and ``gripper_check``) a grasp whose closing volume holds more than one object
-    surface (:func:`encloses_several`) is left out: its pads would close on two objects."""
+    surface (:func:`encloses_several`) is left out, its pads would close on two objects, unless no other grasp
+    is left: then the image's grasps are all kept (objects lying together, the last ones in the bin, would
+    otherwise never be picked: ``panda_dual`` ``centred`` bins 0 and 5 ended with two such objects and no
+    grasp)."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -610,7 +613,9 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera, window=tilt_window), grip) for g, grip in refined]
         if single_object:
-            refined = [(g, grip) for g, grip in refined if not encloses_several(g, heights, image.camera, shape)]
+            # a grasp on two objects only where no other is left (two objects lying together at the end)
+            one = [(g, grip) for g, grip in refined if not encloses_several(g, heights, image.camera, shape)]
+            refined = one if one else refined
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)
         return [refined[i][0] for i in order]
