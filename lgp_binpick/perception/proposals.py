@@ -576,7 +576,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
                   z_min: float | None = None, tilt: bool = False,
                   narrow_margins: tuple[float, ...] = (),
                   tilt_window: tuple[float, float] | None = None, threads: int = 1,
-                  dtype: str = "fp32", single_object: bool = True) -> Callable[[object], list[Grasp]]:
+                  dtype: str = "fp32", single_object: bool = False) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -593,7 +593,9 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     surface (:func:`encloses_several`) is left out, its pads would close on two objects, unless no other grasp
     is left: then the image's grasps are all kept (objects lying together, the last ones in the bin, would
     otherwise never be picked: ``panda_dual`` ``centred`` bins 0 and 5 ended with two such objects and no
-    grasp)."""
+    grasp). Off by default: on ``panda_tri`` ``centred`` seeds 0-5 it picked 52 of 60 with the sampling
+    planner against 60 without, 56 against 52 with the round planner, and on ``panda_dual`` seeds 0-5 (round
+    planner) 56 against 57 (docs/loop.md, "Fingers closing on a wall or on two objects")."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
