@@ -520,6 +520,52 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
 
 
+def closing_line_surfaces(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, spacing: float = 0.0015,
+                          jump: float = 0.003, min_run: int = 4, lines: int = 5) -> int:
+    """The most surfaces the closing pads of ``grasp`` meet along one line: on each of ``lines`` lines
+    parallel to the closing direction, spread over the pads' width (``shape.pad_half_width`` [m] either
+    side), from one pad's inner face to the other's where they come down (``shape.opening(grasp.width,
+    grasp.opening)`` apart), sampled every ``spacing`` [m], the samples whose seen surface stands above the
+    pads' lower edge (``shape.pad_below_tcp`` under the TCP) form runs of neighbours whose heights differ by
+    less than ``jump`` [m]; runs of at least ``min_run`` samples (6 mm) count as surfaces: a steep flank
+    seen in steps of whole pixels (about 3 mm here) makes runs of two or three samples, which do not (3
+    samples flagged a lying banana's flank). Two surfaces on one line are two objects side by side with a gap, or one lying on
+    the other with a step at its edge, both within the pads' reach."""
+    c = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+    a = np.array([-c[1], c[0]])
+    p = np.asarray(grasp.position, float)
+    half = 0.5 * shape.opening(float(grasp.width), grasp.opening)
+    ts = np.arange(-half, half + 1e-9, spacing)
+    most = 0
+    for off in np.linspace(-shape.pad_half_width, shape.pad_half_width, lines):
+        h, _ = _seen_heights(heights, camera, p[:2] + ts[:, None] * c + off * a, float(p[2]))
+        with np.errstate(invalid="ignore"):
+            up = h > p[2] - shape.pad_below_tcp  # NaN: not seen, not in reach
+        runs, n = 0, 0
+        for i in range(len(h)):
+            if up[i] and n and abs(h[i] - h[i - 1]) < jump:
+                n += 1
+                continue
+            runs += n >= min_run
+            n = 1 if up[i] else 0
+        runs += n >= min_run
+        most = max(most, runs)
+    return most
+
+
+def encloses_several(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape) -> bool:
+    """Whether the closing volume of ``grasp`` holds more than one object as the depth image shows it: two
+    surfaces on one line across the pads (:func:`closing_line_surfaces`). Closing, the pads would squeeze
+    two objects together, and one may fall in the transfer. ``panda_tri`` ``centred`` bin 7, round 4: a
+    wrench lying on a knife, the knife's surface 12-15 mm high under the pads, the wrench's 19-33 mm; both
+    lifted, the knife lost. Touching objects of one height are one surface and are not told apart.
+
+    The image's object segments (:func:`object_segments`, 3 mm steps) were tried as well (two segments in
+    the closing rectangle): on the executed grasps of ``panda_tri`` seeds 0-9 they flagged many more
+    grasps that closed on one object (docs/loop.md, "Fingers closing on a wall or on two objects")."""
+    return closing_line_surfaces(grasp, heights, camera, shape) > 1
+
+
 def lowest_tcp(floor_z: float, shape) -> float:
     """The lowest TCP height [m] of a top-down grasp: the finger pads' reach below the TCP and 3 mm over the
     floor ``floor_z`` (``shape``: :class:`~lgp_binpick.perception.postprocess.GripperShape`)."""
@@ -530,7 +576,7 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
                   z_min: float | None = None, tilt: bool = False,
                   narrow_margins: tuple[float, ...] = (),
                   tilt_window: tuple[float, float] | None = None, threads: int = 1,
-                  dtype: str = "fp32") -> Callable[[object], list[Grasp]]:
+                  dtype: str = "fp32", single_object: bool = False) -> Callable[[object], list[Grasp]]:
     """A function depth image -> world-frame grasps, best first (at most ``k``).
 
     With ``gripper_check`` the detections whose open hand would stop on the surface seen in the depth image (a
@@ -542,7 +588,14 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
     ``narrow_margins`` [m] are the narrower openings (width + margin) :func:`grasp_height` tries where the
     usual one (width + 3 cm) would put a pad on a neighbour or a finger on a wall. ``tilt_window``: the
     strip :func:`tilt_to_surface` fits its plane to (None: its disk). ``threads`` and ``dtype``: the network's
-    torch CPU threads and number format (:class:`~lgp_binpick.perception.detector.GraspDetector`)."""
+    torch CPU threads and number format (:class:`~lgp_binpick.perception.detector.GraspDetector`).
+    With ``single_object`` (and ``gripper_check``) a grasp whose closing volume holds more than one object
+    surface (:func:`encloses_several`) is left out, its pads would close on two objects, unless no other grasp
+    is left: then the image's grasps are all kept (objects lying together, the last ones in the bin, would
+    otherwise never be picked: ``panda_dual`` ``centred`` bins 0 and 5 ended with two such objects and no
+    grasp). Off by default: on ``panda_tri`` ``centred`` seeds 0-5 it picked 52 of 60 with the sampling
+    planner against 60 without, 56 against 52 with the round planner, and on ``panda_dual`` seeds 0-5 (round
+    planner) 56 against 57 (docs/loop.md, "Fingers closing on a wall or on two objects")."""
     from lgp_binpick.perception.detector import GraspDetector
     from lgp_binpick.perception.postprocess import GripperShape, surface_points
 
@@ -561,6 +614,10 @@ def make_detector(problem: Problem, k: int | None = 30, gripper_check: bool = Tr
                    for g in grasps]
         if tilt:
             refined = [(tilt_to_surface(g, points, image.camera, window=tilt_window), grip) for g, grip in refined]
+        if single_object:
+            # a grasp on two objects only where no other is left (two objects lying together at the end)
+            one = [(g, grip) for g, grip in refined if not encloses_several(g, heights, image.camera, shape)]
+            refined = one if one else refined
         # free grasps (the pads keep at least min_grip of the object's side) first, the detector's order within
         order = sorted(range(len(refined)), key=lambda i: refined[i][1] < shape.min_grip)
         return [refined[i][0] for i in order]
