@@ -131,6 +131,7 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.motion.casadi_kinematics import SymbolicKinematics
+from lgp_binpick.motion.nlp_call import solve
 from lgp_binpick.motion.spheres import (
     SphereModel,
     arm_slot_distance,
@@ -1253,11 +1254,11 @@ class TrajectoryOptimizer:
                 tsv, tcpu = time.perf_counter(), time.process_time()
                 if warm is not None and prog.solver_warm is not None:
                     fn = prog.solver_warm
-                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg, lam_x0=warm["lam_x"],
-                             lam_g0=warm["lam_g"])
+                    sol = solve(fn, x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg, lam_x0=warm["lam_x"],
+                               lam_g0=warm["lam_g"])
                 else:
                     fn = prog.solver
-                    sol = fn(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+                    sol = solve(fn, x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
                 t_solve += 1e3 * (time.perf_counter() - tsv)
                 t_solve_cpu += 1e3 * (time.process_time() - tcpu)
                 solves += 1

@@ -90,6 +90,7 @@ import casadi as cs
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.motion.nlp_call import solve
 from lgp_binpick.types import PICK_PHASES, JointTrajectory
 from lgp_binpick.workcell import Workcell
 
@@ -1044,7 +1045,7 @@ class RoundOptimizer:
             margins = self.demanded_margins(arms, knots0, q_rest)
         params = self.parameters(waypoints, knots0, q_rest, margins, sch)
         while True:
-            sol = prog.solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
+            sol = solve(prog.solver, x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=prog.lbg, ubg=prog.ubg)
             stats = prog.solver.stats()
             iters += int(stats.get("iter_count", 0))
             x = np.asarray(sol["x"]).reshape(-1)
