@@ -283,7 +283,9 @@ class MotionConfig:
             ``panda_tri`` (``centred`` seeds 0-9) the limit of 2 leaves 1 of 100 objects out of the zones (no
             contact) against 4 (1 contact) with none, and a limit of 1 leaves 3 (2 contacts); ``four_arm``
             (seeds 0-4) picks 20 of 20 either way, in 14 rounds instead of 10 (docs/cells.md, "The
-            three-arm cell").
+            three-arm cell"). With ``planner="round"`` a set value is also the round planner's limit
+            (:attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.sampled_carriers`); None leaves the round
+            planner its own, 1 (docs/cells.md, "The round planner on the three-arm cell").
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,

@@ -12,6 +12,11 @@ timing (the limits hold exactly on its piecewise-quadratic motion; no TOPPRA ret
 at states ``check_dt`` [s] apart, on the exact meshes with the checkers the linear plan was checked with (the
 fingers at the grasp openings; the carried objects' capsules in the transfer, where the loop models them).
 
+A joint action whose linear plan had to sample a transfer of more than ``sampled_carriers`` carrying arms
+(:attr:`RoundStageConfig.sampled_carriers`, 1 by default) is not planned: the result fails at the transfer and
+the loop tries its next joint action (on ``panda_tri`` such detours lost most of the objects lost in a transfer,
+carried objects striking another arm or each other; docs/cells.md).
+
 The linear plan is executed instead, and counted, when
 
 * a sampled segment (one whose straight motion collided, planned by OMPL) cannot be retimed at the round's
@@ -47,7 +52,12 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult, RoundPlanStatus
+from lgp_binpick.motion.linear import (
+    LinearRoundPlanner,
+    RoundPlanResult,
+    RoundPlanStatus,
+    check_sampled_carriers,
+)
 from lgp_binpick.motion.round_optimizer import (
     MOVING_PHASES,
     WAYPOINTS,
@@ -91,14 +101,26 @@ class RoundStageConfig:
         stagger_steps: the second wave's delay of the task level's staggered rounds [steps]
             (``ActionSpaceConfig.stagger_steps`` where ``stagger`` is on), whose programs :meth:`OptimisedRoundPlanner.warm_up`
             builds too (one per number of arms and size of the second wave); 0: none (built on first use).
+        sampled_carriers: a joint action whose linear plan had to sample (OMPL) a step in which more than this
+            many arms carry their objects (transfer) is not planned: the plan fails at that step (status
+            ``collision``, phase ``transfer``) and the loop tries its next joint action, then the sequential
+            fallback (``MotionConfig.sampled_carriers``, where set, is this limit; None: no limit). Such a
+            step is a detour of the carrying arms found by the sampler, which does not model the carried objects,
+            and the round keeps it as its motion (retimed at the round's limits). Traced in MuJoCo on
+            ``panda_tri`` ``centred`` (seeds 0-9, the default 1 off): 8 of the 11 objects lost in a transfer were
+            lost on such a detour of two or three carrying arms (a carried object struck another arm or the other
+            carried object, then left the fingers); with the limit 1, 1 of 100 was (docs/cells.md, "The round
+            planner on the three-arm cell"). A two-arm cell whose straight transfers are free is unchanged.
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
     check_dt: float = 0.005
     park: bool = False
     stagger_steps: int = 0
+    sampled_carriers: int | None = 1
 
     def __post_init__(self):
+        check_sampled_carriers(self.sampled_carriers)
         if not (np.isfinite(self.check_dt) and 0.0 < self.check_dt <= 0.005):
             raise InvalidInputError(f"RoundStageConfig.check_dt must be in (0, 0.005] s, got {self.check_dt}")
         if int(self.stagger_steps) != self.stagger_steps or self.stagger_steps < 0:
@@ -109,13 +131,15 @@ class RoundStageConfig:
 def round_stage_config(config) -> RoundStageConfig:
     """The stage settings of a :class:`~lgp_binpick.loop.config.PipelineConfig`: its ``motion.carry_speed`` (if set) is
     the optimiser's ``carry_scale`` (the fraction of the limits in the lift and the transfer); its ``motion.park``
-    the stage's ``park``; its ``task.action_space.stagger_steps``, where ``stagger`` is on, the stage's."""
+    the stage's ``park``; its ``task.action_space.stagger_steps``, where ``stagger`` is on, the stage's; its
+    ``motion.sampled_carriers``, where set, the stage's (else the stage's own default)."""
     opt = RoundOptimizerConfig()
     if config.motion.carry_speed is not None:
         opt = replace(opt, carry_scale=float(config.motion.carry_speed))
     space = config.task.action_space
+    extra = {} if config.motion.sampled_carriers is None else {"sampled_carriers": int(config.motion.sampled_carriers)}
     return RoundStageConfig(optimizer=opt, park=bool(config.motion.park),
-                            stagger_steps=int(space.stagger_steps) if space.stagger else 0)
+                            stagger_steps=int(space.stagger_steps) if space.stagger else 0, **extra)
 
 
 def plan_schedule(plan: RoundPlan) -> RoundSchedule:
@@ -198,10 +222,32 @@ class OptimisedRoundPlanner:
         base = self.linear.plan(action, space)
         if not base.success:
             return base
+        bad = self.sampled_carrying_step(base.plan)
+        if bad is not None:
+            self.stats["sampled_carriers"] += 1
+            log.info("round not planned: its step %d (%s) is a sampled detour of %d carrying arms (limit %s)", bad,
+                     base.plan.segments[bad].phase, len(self._carrying(base.plan.arms, plan_schedule(base.plan), bad)),
+                     self.config.sampled_carriers)
+            return RoundPlanResult(False, RoundPlanStatus.COLLISION, phase="transfer",
+                                   timings_ms={**base.timings_ms, "round_sampled_carriers": 1.0})
         try:
             return self._optimise(base, action, space)
         finally:
             self.workcell.open_grippers()
+
+    def sampled_carrying_step(self, plan: RoundPlan) -> int | None:
+        """The first step of the linear plan ``plan`` whose motion was sampled (not a straight joint segment) while
+        more than :attr:`RoundStageConfig.sampled_carriers` arms carry their objects in it (transfer), or None."""
+        from lgp_binpick.motion.optimising_planner import is_straight
+
+        limit = self.config.sampled_carriers
+        if limit is None:
+            return None
+        sch = plan_schedule(plan)
+        for t in sch.moving_steps:
+            if len(self._carrying(plan.arms, sch, t)) > limit and not is_straight(plan.segments[t].trajectory, 1e-6):
+                return t
+        return None
 
     def _fallback(self, base: RoundPlanResult, reason: str, timings: dict) -> RoundPlanResult:
         self.stats[reason] += 1

@@ -1,0 +1,76 @@
+"""The round planner's limit on sampled detours of carrying arms (``RoundStageConfig.sampled_carriers``), checked
+against Coal directly: on ``panda_tri``, a two-arm joint action whose straight transfer (lift -> drop
+configurations) collides is not planned with the default limit of 1 (it fails at the transfer), and is planned on
+a sampled, not straight, transfer without a limit; an action whose straight transfer is free gets the same
+round either way."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from lgp_binpick.errors import InvalidInputError
+from lgp_binpick.loop.config import MotionConfig, PipelineConfig
+from lgp_binpick.motion.checkers import planning_checker
+from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanStatus
+from lgp_binpick.motion.optimising_planner import is_straight
+from lgp_binpick.motion.round_planner import OptimisedRoundPlanner, RoundStageConfig, round_stage_config
+from lgp_binpick.motion.sampling import SamplingPlanner
+from lgp_binpick.task import ActionSpace
+from lgp_binpick.types import Grasp
+from lgp_binpick.workcell import Workcell
+
+
+def test_the_limit_is_validated_and_read_from_the_loop_config():
+    assert RoundStageConfig().sampled_carriers == 1
+    assert round_stage_config(PipelineConfig()).sampled_carriers == 1
+    cfg = PipelineConfig(motion=MotionConfig(sampled_carriers=2))
+    assert round_stage_config(cfg).sampled_carriers == 2
+    for bad in (-1, True, 1.5):
+        with pytest.raises(InvalidInputError, match="sampled_carriers"):
+            RoundStageConfig(sampled_carriers=bad)
+
+
+def test_two_carrying_arms_on_a_sampled_detour_fail_at_the_transfer():
+    w = Workcell.load("panda_tri")
+    chk = planning_checker(w)
+    grasps = [Grasp((x, y, 0.03), yaw, 0.03, object_id=i) for i, (x, y, yaw) in
+              enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
+    sp = ActionSpace.build(w, chk, grasps)
+    free = colliding = None
+    for a, b in itertools.combinations(range(w.n_arms), 2):
+        for cs in itertools.product(sp.candidates[a], sp.candidates[b]):
+            if cs[0].object_key == cs[1].object_key or not sp.feasible(cs):
+                continue
+            arms = tuple(c.arm for c in cs)
+            q_lift = w.compose(np.concatenate([sp.lift_configuration(c) for c in cs]), arms)
+            q_drop = w.compose(np.concatenate([sp.drop_configuration(c) for c in cs]), arms)
+            # the independent truth: the straight transfer of both carrying arms, checked with Coal
+            if chk.motion_valid(q_lift, q_drop, 0.05):
+                free = free or cs
+            elif chk.is_valid(q_lift) and chk.is_valid(q_drop):
+                colliding = colliding or cs
+            if free and colliding:
+                break
+        if free and colliding:
+            break
+    assert free and colliding
+
+    def planner(limit):
+        linear = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk))
+        return OptimisedRoundPlanner(w, chk, linear, RoundStageConfig(sampled_carriers=limit))
+
+    limited, unlimited = planner(1), planner(None)
+    r = limited.plan(sp.action(colliding), sp)
+    assert not r.success and r.status == RoundPlanStatus.COLLISION and r.phase == "transfer"
+    assert limited.stats["sampled_carriers"] == 1
+    # without a limit the sampler plans a detour for it: the linear plan's transfer is not straight
+    assert unlimited.plan(sp.action(colliding), sp).success
+    base = unlimited.linear.plan(sp.action(colliding), sp)
+    assert not is_straight(next(s for s in base.plan.segments if s.phase == "transfer").trajectory, 1e-6)
+    a, b = (p.plan(sp.action(free), sp) for p in (limited, unlimited))
+    assert a.success and b.success
+    for sa, sb in zip(a.plan.segments, b.plan.segments, strict=True):
+        assert sa.phase == sb.phase and np.allclose(sa.trajectory.q, sb.trajectory.q)
