@@ -107,10 +107,11 @@ class RoundStageConfig:
             fallback (``MotionConfig.sampled_carriers``, where set, is this limit; None: no limit). Such a
             step is a detour of the carrying arms found by the sampler, which does not model the carried objects,
             and the round keeps it as its motion (retimed at the round's limits). Traced in MuJoCo on
-            ``panda_tri`` ``centred`` (seeds 0-9, the default 1 off): 8 of the 11 objects lost in a transfer were
-            lost on such a detour of two or three carrying arms (a carried object struck another arm or the other
-            carried object, then left the fingers); with the limit 1, 1 of 100 was (docs/cells.md, "The round
-            planner on the three-arm cell"). A two-arm cell whose straight transfers are free is unchanged.
+            ``panda_tri`` ``centred`` (seeds 0-9, without the limit): 10 of the 11 objects lost in a transfer were
+            lost on such a detour of two or three carrying arms, 9 of them after touching another arm or the other
+            carried object; with the limit 1, 1 of 100 was, on a straight transfer (docs/cells.md, "The round
+            planner on the three-arm cell"). ``panda_dual``'s records are unchanged (its straight transfers are
+            free).
     """
 
     optimizer: RoundOptimizerConfig = field(default_factory=RoundOptimizerConfig)
