@@ -29,7 +29,7 @@ def test_bench_cycle_times_the_experiments_rounds(capsys):
     for pol, s in r["policies"].items():
         # the same round as the four-arm experiment's episode of bin 0 (seed 0), whose cycle it times
         arm = policy_arm(pol, "four_arm", max_rounds=1)
-        e = run_episode(episode_spec(arm, 0, 0, argparse.Namespace(grasps="oracle", executor="kinematic")))
+        e = run_episode(episode_spec(arm, 0, 0, argparse.Namespace(grasps="oracle", executor="kinematic", planner="sampling")))
         assert (s["rounds"], s["picked"], s["grasp_attempts"]) == (1, e["picked"], e["grasp_attempts"])
         assert s["grasp_attempts"] >= 1 and s["executed_share"] == 1.0
         c = s["cycle_ms_median"]

@@ -861,7 +861,9 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
     second wave sets out, that arm's grasp is replaced by one from the new image, its fingers close on the
     object it is aimed at and lift it, and the other three picks succeed. The executed plan joins the first
     wave's segments with the re-planned rest; the settings are validated. (The bin is the first of a short
-    list that shows the case: bin 27, arm 2, until the fp32 detector became the default; bin 22 since.)"""
+    list that shows the case: bin 27, arm 2, until the fp32 detector became the default; bin 22 since. The
+    motion is the sampling planner's, with which the case was found: the round planner, the default, plans no
+    joint action whose transfer needs a sampled detour of several carrying arms, and bin 22's is one.)"""
     from lgp_binpick.errors import InvalidInputError
     from lgp_binpick.perception.detector import shipped_checkpoint
     from lgp_binpick.seeds import episode_seed
@@ -873,7 +875,7 @@ def test_second_look_replaces_a_grasp_the_first_wave_disturbed():
     with pytest.raises(InvalidInputError, match="second_look.radius"):
         PipelineConfig(perception=PerceptionConfig(second_look=SecondLookConfig(radius=0.0)))
     def one_round(b: int, look: bool):
-        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=look)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
+        cfg = PipelineConfig(perception=PerceptionConfig(grasps="detector", tilt_grasps=True, second_look=SecondLookConfig(enabled=look)), task=TaskConfig(policy="quality", action_space=ActionSpaceConfig(stagger=True)), motion=MotionConfig(planner="sampling", carry_from_image=True), execution=ExecutionConfig(executor="mujoco"), max_rounds=1)
         pipe = Pipeline(load_sized_problem("four_arm", b), cfg, seed=episode_seed(b, 0))
         return pipe.run().rounds_detail[0], pipe.plans[0] if pipe.plans else None
 
