@@ -71,3 +71,30 @@ def loop_arms():
         return ()
 
     return arms
+
+
+@pytest.fixture(scope="session")
+def straight_transfers():
+    """``straight_transfers(workcell, checker, space, choices, valid_ends=False) -> (free, colliding)``: the first
+    feasible joint action among ``choices`` (tuples of candidates of ``space``) whose straight transfer, from the
+    arms' lift to their drop configurations, Coal finds free (at 5 cm steps), and the first whose straight
+    transfer collides (``valid_ends``: with both ends free); None where there is none. The independent truth the
+    carrier-limit tests compare the planners with."""
+
+    def find(workcell, checker, space, choices, valid_ends: bool = False):
+        free = colliding = None
+        for cs in choices:
+            if not space.feasible(cs):
+                continue
+            arms = tuple(c.arm for c in cs)
+            q_lift = workcell.compose(np.concatenate([space.lift_configuration(c) for c in cs]), arms)
+            q_drop = workcell.compose(np.concatenate([space.drop_configuration(c) for c in cs]), arms)
+            if checker.motion_valid(q_lift, q_drop, 0.05):
+                free = free or cs
+            elif not valid_ends or (checker.is_valid(q_lift) and checker.is_valid(q_drop)):
+                colliding = colliding or cs
+            if free and colliding:
+                break
+        return free, colliding
+
+    return find

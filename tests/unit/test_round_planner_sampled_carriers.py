@@ -33,29 +33,15 @@ def test_the_limit_is_validated_and_read_from_the_loop_config():
             RoundStageConfig(sampled_carriers=bad)
 
 
-def test_two_carrying_arms_on_a_sampled_detour_fail_at_the_transfer():
+def test_two_carrying_arms_on_a_sampled_detour_fail_at_the_transfer(straight_transfers):
     w = Workcell.load("panda_tri")
     chk = planning_checker(w)
     grasps = [Grasp((x, y, 0.03), yaw, 0.03, object_id=i) for i, (x, y, yaw) in
               enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
     sp = ActionSpace.build(w, chk, grasps)
-    free = colliding = None
-    for a, b in itertools.combinations(range(w.n_arms), 2):
-        for cs in itertools.product(sp.candidates[a], sp.candidates[b]):
-            if cs[0].object_key == cs[1].object_key or not sp.feasible(cs):
-                continue
-            arms = tuple(c.arm for c in cs)
-            q_lift = w.compose(np.concatenate([sp.lift_configuration(c) for c in cs]), arms)
-            q_drop = w.compose(np.concatenate([sp.drop_configuration(c) for c in cs]), arms)
-            # the independent truth: the straight transfer of both carrying arms, checked with Coal
-            if chk.motion_valid(q_lift, q_drop, 0.05):
-                free = free or cs
-            elif chk.is_valid(q_lift) and chk.is_valid(q_drop):
-                colliding = colliding or cs
-            if free and colliding:
-                break
-        if free and colliding:
-            break
+    pairs = (cs for a, b in itertools.combinations(range(w.n_arms), 2)
+             for cs in itertools.product(sp.candidates[a], sp.candidates[b]) if cs[0].object_key != cs[1].object_key)
+    free, colliding = straight_transfers(w, chk, sp, pairs, valid_ends=True)
     assert free and colliding
 
     def planner(limit):

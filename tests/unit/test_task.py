@@ -461,7 +461,7 @@ def test_carry_speed_slows_only_the_segments_that_carry():
             LinearRoundPlanner(w, chk, carry_speed=bad)
 
 
-def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_collides():
+def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_collides(straight_transfers):
     """``sampled_carriers``: on panda_tri, a joint action of three arms whose straight transfer (lift ->
     drop configurations, checked here directly with Coal) collides fails at the transfer with a limit of
     two carriers (the default), while without a limit the sampler plans a detour for it; an action whose
@@ -479,19 +479,8 @@ def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_colli
     chk = planning_checker(w)
     grasps = [g(x, y, i, yaw=yaw) for i, (x, y, yaw) in enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
     sp = ActionSpace.build(w, chk, grasps)
-    free = colliding = None
-    for cs in itertools.product(*sp.candidates):
-        if len({c.object_key for c in cs}) < 3 or not sp.feasible(cs):
-            continue
-        arms = tuple(c.arm for c in cs)
-        q_lift = w.compose(np.concatenate([sp.lift_configuration(c) for c in cs]), arms)
-        q_drop = w.compose(np.concatenate([sp.drop_configuration(c) for c in cs]), arms)
-        if chk.motion_valid(q_lift, q_drop, 0.05):
-            free = free or cs
-        else:
-            colliding = colliding or cs
-        if free and colliding:
-            break
+    triples = (cs for cs in itertools.product(*sp.candidates) if len({c.object_key for c in cs}) == 3)
+    free, colliding = straight_transfers(w, chk, sp, triples)
     assert free and colliding
     limited = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampled_carriers=2)
     unlimited = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampled_carriers=None)
