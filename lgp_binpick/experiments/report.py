@@ -38,6 +38,13 @@ def plot_experiment(name: str, by_key: dict[str, list[dict]], out: Path) -> list
     import matplotlib.pyplot as plt
 
     files = []
+
+    def save(fig, filename: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out / filename, dpi=120)
+        plt.close(fig)
+        files.append(filename)
+
     if name in ("centred", "excentred", "policies", "robot-usage"):
         fig, ax = plt.subplots(figsize=(5, 3.6))
         R = max((e["rounds"] for eps in by_key.values() for e in eps), default=1)
@@ -53,10 +60,7 @@ def plot_experiment(name: str, by_key: dict[str, list[dict]], out: Path) -> list
         ax.set_title(f"{name}")
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out / "picks.png", dpi=120)
-        plt.close(fig)
-        files.append("picks.png")
+        save(fig, "picks.png")
     if name in ("robot-usage", "centred", "excentred", "policies"):
         fig, ax = plt.subplots(figsize=(5, 3.2))
         keys = list(by_key)
@@ -66,10 +70,7 @@ def plot_experiment(name: str, by_key: dict[str, list[dict]], out: Path) -> list
         ax.set_xticks(np.arange(len(keys)), keys, rotation=20, fontsize=7)
         ax.set_ylabel("share of rounds [%]")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "robot_usage.png", dpi=120)
-        plt.close(fig)
-        files.append("robot_usage.png")
+        save(fig, "robot_usage.png")
     if name == "four-arm":
         fig, ax = plt.subplots(figsize=(4.5, 3.2))
         for key, eps in by_key.items():
@@ -78,10 +79,7 @@ def plot_experiment(name: str, by_key: dict[str, list[dict]], out: Path) -> list
         ax.axvline(605.0, color="r", ls="--", label="paper mean 605 ms")
         ax.set_xlabel("task + motion planning [ms]")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "cycle_ms.png", dpi=120)
-        plt.close(fig)
-        files.append("cycle_ms.png")
+        save(fig, "cycle_ms.png")
     return files
 
 
