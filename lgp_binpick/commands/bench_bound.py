@@ -37,8 +37,6 @@ import statistics
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from lgp_binpick.commands.common import print_json
 
 
@@ -61,16 +59,14 @@ def register(subparsers) -> None:
 def move_times(workcell, arm: int, states) -> list[float]:
     """Rest-to-rest time-optimal time [s] at the full limits (TOPPRA) of each straight move between
     consecutive ``states`` (7,) [rad] of ``arm`` (0 where the arm does not move)."""
-    from lgp_binpick.motion.retime import RetimeConfig, retime
-    from lgp_binpick.types import JointPath
+    from lgp_binpick.commands.bench_throughput import rest_to_rest
 
-    cfg = RetimeConfig(check_collisions=False)
     out = []
     for a, b in zip(states, states[1:], strict=False):
-        if np.max(np.abs(np.asarray(b) - np.asarray(a))) < 1e-9:
+        r = rest_to_rest(workcell, arm, a, b)
+        if r is None:
             out.append(0.0)
             continue
-        r = retime(workcell, JointPath((arm,), np.vstack([a, b])), config=cfg)
         if not r.success:
             raise RuntimeError(f"TOPPRA failed on a straight move of arm {arm}: {r.status}")
         out.append(float(r.duration))

@@ -109,26 +109,29 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def round_bound(workcell, plan) -> float:
-    """The rest-to-rest time-optimal time of ``plan``'s round (module docstring) [s]."""
+def rest_to_rest(workcell, arm: int, a, b):
+    """TOPPRA's rest-to-rest time-optimal retiming, at the full limits, of ``arm``'s straight move from ``a`` to ``b``
+    (7,) [rad] (a :class:`~lgp_binpick.motion.retime.RetimeResult`), or None where the arm does not move: the
+    moves the bounds are made of (``round_bound``, ``bench bound``)."""
     from lgp_binpick.motion.retime import RetimeConfig, retime
     from lgp_binpick.types import JointPath
 
+    a, b = np.asarray(a), np.asarray(b)
+    if np.max(np.abs(b - a)) < 1e-9:
+        return None
+    return retime(workcell, JointPath((arm,), np.vstack([a, b])), config=RetimeConfig(check_collisions=False))
+
+
+def round_bound(workcell, plan) -> float:
+    """The rest-to-rest time-optimal time of ``plan``'s round (module docstring) [s]."""
     holds = sum(s.trajectory.duration for s in plan.segments if s.phase in ("grasp", "place"))
     moves = [s.trajectory for s in plan.segments if s.phase not in ("grasp", "place")]
-    cfg = RetimeConfig(check_collisions=False)
     worst = 0.0
     for j, arm in enumerate(plan.arms):
         cols = slice(7 * j, 7 * j + 7)
         # the waypoints the round visits: every moving segment's ends
-        total = 0.0
-        for tr in moves:
-            a, b = tr.q[0, cols], tr.q[-1, cols]
-            if np.max(np.abs(b - a)) < 1e-9:
-                continue
-            r = retime(workcell, JointPath((arm,), np.vstack([a, b])), config=cfg)
-            total += r.duration
-        worst = max(worst, total)
+        times = (rest_to_rest(workcell, arm, tr.q[0, cols], tr.q[-1, cols]) for tr in moves)
+        worst = max(worst, sum(r.duration for r in times if r is not None))
     return worst + holds
 
 
