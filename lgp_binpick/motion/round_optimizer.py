@@ -435,9 +435,9 @@ class RoundProgram:
     #: the steps the program is built for
     schedule: RoundSchedule | None = None
 
-    def layout(self, dof: int, intervals: Sequence[int] | None = None) -> dict:
-        """Where ``q``, ``v``, ``a`` and the step durations ``T`` sit in ``x`` (``intervals`` is not used: the
-        durations are one per moving step of :attr:`schedule`)."""
+    def layout(self, dof: int) -> dict:
+        """Where ``q``, ``v``, ``a`` and the step durations ``T`` (one per moving step of :attr:`schedule`) sit in
+        ``x``."""
         nk = self.knots
         n_t = len(self.schedule.moving_steps) if self.schedule is not None else len(MOVING_PHASES)
         return {"q": slice(0, nk * dof), "v": slice(nk * dof, 2 * nk * dof),
