@@ -4,7 +4,7 @@ Runs the same bins (``--seeds``, policy seeds ``seed * 1000`` as ``clear``) with
 ``--planners`` (default ``round,sampling``) in one process, MuJoCo executing and the detector proposing, and
 writes ``DIR/throughput.json``::
 
-    {"runs": [{"planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s",
+    {"runs": [{"planner", "cell", "problem", "policy", "seeds", "objects", "picks", "rounds", "exec_s",
       "critical_planning_s", "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median",
       "ratio_to_bound_median", "phase_s_median": {phase: s}, "nlp_ms_median", "nlp_success_rate",
       "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported"}, ...]}
@@ -35,6 +35,7 @@ picked by one planner's plan and not the other's, and the two-sided exact sign (
 
 Definitions:
 
+* ``policy``: ``--policy`` as given (the task policy and the presets applied on top, ``quality/two-arm-best``);
 * ``picks``: objects MuJoCo confirms resting in a drop zone; ``rounds``: rounds in which an arm moved;
 * ``exec_s``: simulated execution time [s] (the executor's records: the plan's segments plus its 0.6 s settle
   before it judges the release, ``ExecutorConfig.settle_time``; and each episode's final return home of the
@@ -80,7 +81,7 @@ from lgp_binpick.commands.common import print_json
 DEFAULT_PLANNERS = ("round", "sampling")
 
 #: the keys of a run, in order (other tools read them)
-RUN_KEYS = ("planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s", "critical_planning_s",
+RUN_KEYS = ("planner", "cell", "problem", "policy", "seeds", "objects", "picks", "rounds", "exec_s", "critical_planning_s",
             "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median", "ratio_to_bound_median",
             "phase_s_median", "nlp_ms_median", "nlp_success_rate", "fallbacks", "grasp_success_rate", "dropped",
             "collisions", "collisions_unreported")
@@ -411,7 +412,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
             print(f"{planner} seed {seed}: {rec.picked}/{rec.objects} in {rec.rounds} rounds", file=sys.stderr)
     total = exec_s + plan_s
     out = {
-        "planner": planner, "cell": cell, "problem": problem, "seeds": list(seeds), "objects": objects,
+        "planner": planner, "cell": cell, "problem": problem, "policy": policy, "seeds": list(seeds), "objects": objects,
         "picks": picks, "rounds": rounds, "exec_s": round(exec_s, 3), "critical_planning_s": round(plan_s, 3),
         "hidden_planning_s": round(hidden_s, 3), "critical_cycle_ms_median": _median(cycle_critical),
         "picks_per_hour": round(picks / total * 3600, 1) if total > 0 else 0.0,

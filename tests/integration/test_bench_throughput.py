@@ -27,7 +27,8 @@ def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
     assert list(runs) == ["round", "sampling"]
     for r in data["runs"]:
         assert tuple(r) == RUN_KEYS
-        assert (r["cell"], r["problem"], r["seeds"], r["objects"], r["rounds"]) == ("panda_dual", "centred", [0], 10, 1)
+        assert (r["cell"], r["problem"], r["policy"], r["seeds"], r["objects"], r["rounds"]) == (
+            "panda_dual", "centred", "kinematic", [0], 10, 1)
         assert 0 <= r["picks"] <= 2 and r["exec_s"] > r["round_s_median"] > 0
         total = r["exec_s"] + r["critical_planning_s"]
         # the JSON rounds the times to 1 ms and the rates to 0.1 per hour
