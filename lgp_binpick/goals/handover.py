@@ -43,10 +43,10 @@ import numpy as np
 
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
-from lgp_binpick.goals.place import PlaceConfig, _object, _raised
+from lgp_binpick.goals.place import PlaceConfig, _grasp_in_hand, _object, _raised
 from lgp_binpick.goals.score import GoalScore, combine, object_score
 from lgp_binpick.goals.skeletons import GoalSkeleton, pose_constraints, vertical_line
-from lgp_binpick.kinematics import IKConfig, grasp_configurations, solve_grasp_ik, solve_ik
+from lgp_binpick.kinematics import IKConfig, solve_grasp_ik, solve_ik
 from lgp_binpick.skeleton import ConstraintKind, ConstraintSpec, PhaseSpec, Skeleton
 from lgp_binpick.task.actions import grasp_opening
 from lgp_binpick.transforms import rot_z
@@ -210,13 +210,10 @@ class HandoverGoal:
                        key=lambda ij: (max(abs(along[ij[0]]), abs(along[ij[1]])), -along[ij[0]]))
         for i, j in order[:6]:
             gA, gB = grasps[i], grasps[j]
-            rng = np.random.default_rng(0)
-            gc = grasp_configurations(workcell, A, gA, checker, q_full, ikc, rng)
+            gc, T_gA, T_tcpA_obj, rng = _grasp_in_hand(workcell, A, gA, checker, q_full, ikc, T_obj)
             if not gc.success:
                 last = f"{workcell.arms[A].name} grasp: {gc.reason}"
                 continue
-            T_gA = workcell.tcp_pose(workcell.compose(gc.q_grasp, [A], q_full), A).homogeneous
-            T_tcpA_obj = np.linalg.inv(T_gA) @ T_obj
             q = {"A": {"pregrasp": gc.q_pregrasp, "grasp": gc.q_grasp}, "B": {}}
             r = solve_ik(workcell, A, _raised(T_gA, lift), gc.q_grasp, ikc, rng)
             if not r.success:

@@ -233,13 +233,10 @@ def place_chain(workcell, checker, arm: int, problem, object_id: int, T_world_ob
     lift = workcell.spec.gripper.lift_height if cfg.lift_height is None else cfg.lift_height
     last = "no grasp"
     for g in cand:
-        rng = np.random.default_rng(0)
-        gc = grasp_configurations(workcell, arm, g, checker, q_full, ikc, rng)
+        gc, T_grasp, T_tcp_object, rng = _grasp_in_hand(workcell, arm, g, checker, q_full, ikc, T_obj)
         if not gc.success:
             last = f"grasp: {gc.reason}"
             continue
-        T_grasp = workcell.tcp_pose(workcell.compose(gc.q_grasp, [arm], q_full), arm).homogeneous
-        T_tcp_object = np.linalg.inv(T_grasp) @ T_obj
         T_place = T_world_object_target @ np.linalg.inv(T_tcp_object)
         if T_place[2, 2] > -0.9:
             last = "the place pose does not point the hand down"
@@ -258,6 +255,19 @@ def place_chain(workcell, checker, arm: int, problem, object_id: int, T_world_ob
         if ok:
             return PlaceChain(g, T_grasp, T_place, T_tcp_object, q)
     return last
+
+
+def _grasp_in_hand(workcell, arm: int, grasp: Grasp, checker: CollisionChecker, q_full: np.ndarray, ikc: IKConfig,
+                   T_obj: np.ndarray):
+    """``arm``'s configurations for ``grasp`` (:func:`~lgp_binpick.kinematics.grasp_configurations`, seeded 0),
+    the TCP pose at the grasp (4, 4) and the object's pose in the TCP frame (4, 4) (None, None where the IK
+    fails), and the generator the IK drew from, for the chain's further IK to go on with."""
+    rng = np.random.default_rng(0)
+    gc = grasp_configurations(workcell, arm, grasp, checker, q_full, ikc, rng)
+    if not gc.success:
+        return gc, None, None, rng
+    T_grasp = workcell.tcp_pose(workcell.compose(gc.q_grasp, [arm], q_full), arm).homogeneous
+    return gc, T_grasp, np.linalg.inv(T_grasp) @ T_obj, rng
 
 
 def _raised(T: np.ndarray, dz: float) -> np.ndarray:
