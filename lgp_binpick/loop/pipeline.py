@@ -174,6 +174,8 @@ class Pipeline:
                                     fit_carried=self.config.motion.fit_carried, carry_speed=self.config.motion.carry_speed,
                                     sampling_resolution=self.config.motion.sampling_resolution,
                                     sampled_carriers=self.config.motion.sampled_carriers)
+        # ``motion.sampled_carriers`` is the linear planner's own rule: the ``sampling`` planner's and the second
+        # look's (None: no limit); the ``round`` planner plans with its stage's limit instead (round_stage_config)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
         if self.config.motion.planner == "optimised":
             from lgp_binpick.motion.optimising_planner import OptimisingRoundPlanner

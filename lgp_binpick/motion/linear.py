@@ -14,9 +14,11 @@ from __future__ import annotations
 import logging
 import time
 import weakref
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from types import EllipsisType
 
 import numpy as np
 
@@ -175,7 +177,10 @@ class LinearRoundPlanner:
             (:func:`carrying_checker`); ``checker`` has its own.
         sampled_carriers: a step in which more than this many arms transfer their objects is not sampled
             where its straight motion collides: the plan fails there (``collision``, phase ``transfer``) and
-            the loop tries its next joint action (``MotionConfig.sampled_carriers``); None: no limit.
+            the loop tries its next joint action (``MotionConfig.sampled_carriers``); None: no limit. This is
+            the rule of :meth:`plan` and :meth:`plan_rest` unless a call gives its own (the ``round`` planner
+            gives its stage's, :attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.sampled_carriers`);
+            :attr:`stats` ``["sampled_carriers"]`` counts the steps the rule left unsampled.
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
@@ -202,6 +207,9 @@ class LinearRoundPlanner:
         self.sampling_checks = int(sampling_checks)
         self.sampling_time_limit = float(sampling_time_limit)
         self.capped = 0
+        #: over the planner's life: ``sampled_carriers``, the steps not sampled because more arms than the
+        #: call's limit carried their objects in them (each failed its plan at the transfer)
+        self.stats: Counter = Counter()
         self.workcell = workcell
         self.checker = checker
         self.speed = float(speed)
@@ -222,10 +230,23 @@ class LinearRoundPlanner:
         return PlannerConfig(max_checks=self.sampling_checks, time_limit=self.sampling_time_limit, seed=seed,
                              search_resolution=self.sampling_resolution)
 
-    def _may_sample_carrying(self, n_carrying: int) -> bool:
+    def _limit(self, sampled_carriers: int | None | EllipsisType) -> int | None:
+        """The limit of one call: ``sampled_carriers`` (checked), or the planner's own where it is ``...``."""
+        if sampled_carriers is ...:
+            return self.sampled_carriers
+        check_sampled_carriers(sampled_carriers)
+        return None if sampled_carriers is None else int(sampled_carriers)
+
+    def _may_sample_carrying(self, n_carrying: int, limit: int | None) -> bool:
         """Whether a step in which ``n_carrying`` arms transfer their objects may be sampled where its
-        straight motion collides (``sampled_carriers``)."""
-        return self.sampled_carriers is None or n_carrying <= self.sampled_carriers
+        straight motion collides (``limit``: the call's ``sampled_carriers``); a step it may not is counted
+        in :attr:`stats`."""
+        if limit is None or n_carrying <= limit:
+            return True
+        self.stats["sampled_carriers"] += 1
+        log.info("step of %d carrying arms not sampled (sampled_carriers %d): the plan fails at the transfer",
+                 n_carrying, limit)
+        return False
 
     #: the phases in which an arm holds its object off the floor
     CARRY_PHASES = ("lift", "transfer")
@@ -312,16 +333,20 @@ class LinearRoundPlanner:
             log.info("TOPPRA retiming failed (%s: %s); the path timed along itself instead", r.status, r.message)
         return path_trajectory(path, vmax, amax, arms=arms)
 
-    def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
+    def plan(self, action: JointAction, space: ActionSpace,
+             sampled_carriers: int | None | EllipsisType = ...) -> RoundPlanResult:
         """Plan ``action`` (its candidates in ``space``): all arms simultaneously, or in the staggered
         schedule the task level found for it (:meth:`ActionSpace.schedule`, when ``stagger`` is on). The
-        fingers are left at the hand's largest opening (the state the task level checks joint feasibility in)."""
+        fingers are left at the hand's largest opening (the state the task level checks joint feasibility in).
+        ``sampled_carriers``: this call's limit on the carrying arms of a sampled step (None: no limit; ``...``:
+        the planner's own, :attr:`sampled_carriers`)."""
+        limit = self._limit(sampled_carriers)
         try:
-            return self._plan(action, space)
+            return self._plan(action, space, limit)
         finally:
             self.workcell.open_grippers()
 
-    def _plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
+    def _plan(self, action: JointAction, space: ActionSpace, limit: int | None) -> RoundPlanResult:
         t0 = time.perf_counter()
         w = self.workcell
         choice = space.choice_of(action)
@@ -333,7 +358,7 @@ class LinearRoundPlanner:
         if len(choice) > 1 and space.config.stagger and np.array_equal(start, home):
             delays = space.schedule(choice)
             if delays is not None and any(delays):
-                return self._plan_staggered(action, space, choice, delays, t0)
+                return self._plan_staggered(action, space, choice, delays, t0, limit=limit)
         q_pre = np.concatenate([c.q_pregrasp for c in choice])
         q_g = np.concatenate([c.q_grasp for c in choice])
         lifts, drops = [], []
@@ -372,7 +397,7 @@ class LinearRoundPlanner:
                         self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
                 if sampler is None or name in ("descend", "lift") or not (checker.is_valid(qa) and checker.is_valid(qb)) or (
-                        name == "transfer" and not self._may_sample_carrying(len(arms))):
+                        name == "transfer" and not self._may_sample_carrying(len(arms), limit)):
                     return RoundPlanResult(False, RoundPlanStatus.COLLISION, phase=name,
                                       timings_ms={"ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample,
                                                   "sample": t_sample})
@@ -401,19 +426,21 @@ class LinearRoundPlanner:
         return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), timings), timings_ms=timings)
 
 
-    def plan_rest(self, action: JointAction, space: ActionSpace, delays: Sequence[int], start: int) -> RoundPlanResult:
+    def plan_rest(self, action: JointAction, space: ActionSpace, delays: Sequence[int], start: int,
+                  sampled_carriers: int | None | EllipsisType = ...) -> RoundPlanResult:
         """The steps from ``start`` on of ``action`` in the staggered schedule ``delays`` (per active arm):
         the rest of a round whose first ``start`` steps ran as planned. Its plan holds those steps' segments
         only (step ``t`` is segment ``t`` of the whole round). The caller checks the schedule first
-        (:meth:`ActionSpace.schedule_feasible`)."""
+        (:meth:`ActionSpace.schedule_feasible`). ``sampled_carriers``: as in :meth:`plan`."""
         t0 = time.perf_counter()
+        limit = self._limit(sampled_carriers)
         try:
-            return self._plan_staggered(action, space, space.choice_of(action), delays, t0, start=start)
+            return self._plan_staggered(action, space, space.choice_of(action), delays, t0, start=start, limit=limit)
         finally:
             self.workcell.open_grippers()
 
     def _plan_staggered(self, action: JointAction, space: ActionSpace, choice, delays: Sequence[int], t0: float,
-                        start: int = 0) -> RoundPlanResult:
+                        start: int = 0, limit: int | None = None) -> RoundPlanResult:
         """Plan a joint action whose arms act in waves: arm ``k`` runs its pick (states
         :meth:`ActionSpace.arm_states`, phases approach ... retreat) ``delays[k]`` phases late, waiting at
         home before and after. Each step of the round is one straight joint segment of all active arms
@@ -422,7 +449,7 @@ class LinearRoundPlanner:
         are sampled with the others as obstacles (an arm closing or opening its gripper holds still), and the
         sampled path is timed along itself (:func:`path_trajectory`). A step's phase name joins the phases of
         its arms (``transfer+approach``). With ``start`` > 0 only the steps from ``start`` on are checked and
-        returned (:meth:`plan_rest`)."""
+        returned (:meth:`plan_rest`). ``limit``: the call's ``sampled_carriers`` (:meth:`plan`)."""
         w = self.workcell
         arms = tuple(c.arm for c in choice)
         states = [space.arm_states(c) for c in choice]
@@ -471,7 +498,7 @@ class LinearRoundPlanner:
                         self.arm_checker is None or self.arm_checker.motion_valid(qa, qb, self.resolution)):
                     continue
                 if sampler is None or fixed or not (checker.is_valid(qa) and checker.is_valid(qb)) or (
-                        not self._may_sample_carrying(len(carrying))):
+                        not self._may_sample_carrying(len(carrying), limit)):
                     return failed(RoundPlanStatus.COLLISION, name)
                 # only the arms that move are sampled; the others (waiting, closing or opening) are obstacles
                 moving = [j for j in range(len(arms)) if not np.array_equal(a[7 * j:7 * j + 7], b[7 * j:7 * j + 7])]

@@ -12,10 +12,13 @@ timing (the limits hold exactly on its piecewise-quadratic motion; no TOPPRA ret
 at states ``check_dt`` [s] apart, on the exact meshes with the checkers the linear plan was checked with (the
 fingers at the grasp openings; the carried objects' capsules in the transfer, where the loop models them).
 
-A joint action whose linear plan had to sample a transfer of more than ``sampled_carriers`` carrying arms
-(:attr:`RoundStageConfig.sampled_carriers`, 1 by default) is not planned: the result fails at the transfer and
-the loop tries its next joint action (on ``panda_tri`` such detours lost most of the objects lost in a transfer,
-carried objects striking another arm or each other; docs/cells.md).
+The linear plan is made with the stage's limit on sampled detours of carrying arms
+(:attr:`RoundStageConfig.sampled_carriers`, 1 by default; the linear planner's rule,
+``LinearRoundPlanner.plan(sampled_carriers=...)``): a step in which more arms transfer their objects is not
+sampled where its straight motion collides, so the plan fails at the transfer and the loop tries its next joint
+action (on ``panda_tri`` such detours lost most of the objects lost in a transfer, carried objects striking
+another arm or each other; docs/cells.md). The linear planner's own limit (``MotionConfig.sampled_carriers``)
+stays the rule of its other callers (the second look's re-plans).
 
 The linear plan is executed instead, and counted, when
 
@@ -101,12 +104,13 @@ class RoundStageConfig:
         stagger_steps: the second wave's delay of the task level's staggered rounds [steps]
             (``ActionSpaceConfig.stagger_steps`` where ``stagger`` is on), whose programs :meth:`OptimisedRoundPlanner.warm_up`
             builds too (one per number of arms and size of the second wave); 0: none (built on first use).
-        sampled_carriers: a joint action whose linear plan had to sample (OMPL) a step in which more than this
-            many arms carry their objects (transfer) is not planned: the plan fails at that step (status
-            ``collision``, phase ``transfer``) and the loop tries its next joint action, then the sequential
+        sampled_carriers: the limit the linear plan is made with: a step in which more than this many arms
+            carry their objects (transfer) is not sampled (OMPL) where its straight motion collides, so the plan
+            fails at that step (status ``collision``, phase ``transfer``; counted in the linear planner's
+            ``stats["sampled_carriers"]``) and the loop tries its next joint action, then the sequential
             fallback (``MotionConfig.sampled_carriers``, where set, is this limit; None: no limit). Such a
-            step is a detour of the carrying arms found by the sampler, which does not model the carried objects,
-            and the round keeps it as its motion (retimed at the round's limits). Traced in MuJoCo on
+            step would be a detour of the carrying arms found by the sampler, which does not model the carried objects,
+            and the round would keep it as its motion (retimed at the round's limits). Traced in MuJoCo on
             ``panda_tri`` ``centred`` (seeds 0-9, without the limit): 10 of the 11 objects lost in a transfer were
             lost on such a detour of two or three carrying arms, 9 of them after touching another arm or the other
             carried object; with the limit 1, 1 of 100 was, on a straight transfer (docs/cells.md, "The round
@@ -220,35 +224,13 @@ class OptimisedRoundPlanner:
 
     def plan(self, action: JointAction, space: ActionSpace) -> RoundPlanResult:
         """Plan ``action``: the linear plan, then the optimised round where it is valid (module docstring)."""
-        base = self.linear.plan(action, space)
+        base = self.linear.plan(action, space, sampled_carriers=self.config.sampled_carriers)
         if not base.success:
             return base
-        bad = self.sampled_carrying_step(base.plan)
-        if bad is not None:
-            self.stats["sampled_carriers"] += 1
-            log.info("round not planned: its step %d (%s) is a sampled detour of %d carrying arms (limit %s)", bad,
-                     base.plan.segments[bad].phase, len(self._carrying(base.plan.arms, plan_schedule(base.plan), bad)),
-                     self.config.sampled_carriers)
-            return RoundPlanResult(False, RoundPlanStatus.COLLISION, phase="transfer",
-                                   timings_ms={**base.timings_ms, "round_sampled_carriers": 1.0})
         try:
             return self._optimise(base, action, space)
         finally:
             self.workcell.open_grippers()
-
-    def sampled_carrying_step(self, plan: RoundPlan) -> int | None:
-        """The first step of the linear plan ``plan`` whose motion was sampled (not a straight joint segment) while
-        more than :attr:`RoundStageConfig.sampled_carriers` arms carry their objects in it (transfer), or None."""
-        from lgp_binpick.motion.optimising_planner import is_straight
-
-        limit = self.config.sampled_carriers
-        if limit is None:
-            return None
-        sch = plan_schedule(plan)
-        for t in sch.moving_steps:
-            if len(self._carrying(plan.arms, sch, t)) > limit and not is_straight(plan.segments[t].trajectory, 1e-6):
-                return t
-        return None
 
     def _fallback(self, base: RoundPlanResult, reason: str, timings: dict) -> RoundPlanResult:
         self.stats[reason] += 1

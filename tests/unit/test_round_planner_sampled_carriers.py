@@ -1,8 +1,9 @@
-"""The round planner's limit on sampled detours of carrying arms (``RoundStageConfig.sampled_carriers``), checked
-against Coal directly: on ``panda_tri``, a two-arm joint action whose straight transfer (lift -> drop
-configurations) collides is not planned with the default limit of 1 (it fails at the transfer), and is planned on
-a sampled, not straight, transfer without a limit; an action whose straight transfer is free gets the same
-round either way."""
+"""The round planner's limit on sampled detours of carrying arms (``RoundStageConfig.sampled_carriers``), the
+linear planner's rule applied with the stage's limit, checked against Coal directly: on ``panda_tri``, a two-arm
+joint action whose straight transfer (lift -> drop configurations) collides is not planned with the default limit
+of 1 (it fails at the transfer without an OMPL query), and is planned on a sampled, not straight, transfer without
+a limit; the linear planner the round planner shares keeps its own rule for its other callers; an action whose
+straight transfer is free gets the same round either way."""
 
 from __future__ import annotations
 
@@ -44,19 +45,28 @@ def test_two_carrying_arms_on_a_sampled_detour_fail_at_the_transfer(straight_tra
     free, colliding = straight_transfers(w, chk, sp, pairs, valid_ends=True)
     assert free and colliding
 
-    def planner(limit):
-        linear = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk))
-        return OptimisedRoundPlanner(w, chk, linear, RoundStageConfig(sampled_carriers=limit))
-
-    limited, unlimited = planner(1), planner(None)
+    # one linear planner with its own rule (no limit, the second look's and the sampling planner's default),
+    # shared by both round planners as the loop shares it
+    linear = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk))
+    limited, unlimited = (OptimisedRoundPlanner(w, chk, linear, RoundStageConfig(sampled_carriers=n)) for n in (1, None))
     r = limited.plan(sp.action(colliding), sp)
     assert not r.success and r.status == RoundPlanStatus.COLLISION and r.phase == "transfer"
-    assert limited.stats["sampled_carriers"] == 1
+    # declined by the linear planner before sampling: no OMPL query, one step counted
+    assert r.timings_ms["sample"] == 0.0
+    assert linear.stats["sampled_carriers"] == 1
     # without a limit the sampler plans a detour for it: the linear plan's transfer is not straight
     assert unlimited.plan(sp.action(colliding), sp).success
-    base = unlimited.linear.plan(sp.action(colliding), sp)
+    base = linear.plan(sp.action(colliding), sp)  # the planner's own rule, as the second look calls it
+    assert base.success and base.timings_ms["sample"] > 0.0
     assert not is_straight(next(s for s in base.plan.segments if s.phase == "transfer").trajectory, 1e-6)
+    assert linear.stats["sampled_carriers"] == 1
+    r = linear.plan(sp.action(colliding), sp, sampled_carriers=1)
+    assert not r.success and r.phase == "transfer" and linear.stats["sampled_carriers"] == 2
     a, b = (p.plan(sp.action(free), sp) for p in (limited, unlimited))
     assert a.success and b.success
     for sa, sb in zip(a.plan.segments, b.plan.segments, strict=True):
         assert sa.phase == sb.phase and np.allclose(sa.trajectory.q, sb.trajectory.q)
+    assert linear.stats["sampled_carriers"] == 2
+    for bad in (-1, True, 1.5):
+        with pytest.raises(InvalidInputError, match="sampled_carriers"):
+            linear.plan(sp.action(free), sp, sampled_carriers=bad)

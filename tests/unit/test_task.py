@@ -486,7 +486,9 @@ def test_three_carrying_arms_are_not_sampled_where_their_straight_transfer_colli
     unlimited = LinearRoundPlanner(w, chk, sampler=SamplingPlanner(w, chk), sampled_carriers=None)
     r = limited.plan(sp.action(colliding), sp)
     assert not r.success and r.status == RoundPlanStatus.COLLISION and r.phase == "transfer"
+    assert limited.stats["sampled_carriers"] == 1 and r.timings_ms["sample"] == 0.0  # no OMPL query
     assert unlimited.plan(sp.action(colliding), sp).success
+    assert unlimited.stats["sampled_carriers"] == 0
     a, b = (p.plan(sp.action(free), sp) for p in (limited, unlimited))
     assert a.success and b.success
     for sa, sb in zip(a.plan.segments, b.plan.segments, strict=True):
