@@ -283,9 +283,12 @@ class MotionConfig:
             ``panda_tri`` (``centred`` seeds 0-9) the limit of 2 leaves 1 of 100 objects out of the zones (no
             contact) against 4 (1 contact) with none, and a limit of 1 leaves 3 (2 contacts); ``four_arm``
             (seeds 0-4) picks 20 of 20 either way, in 14 rounds instead of 10 (docs/cells.md, "The
-            three-arm cell"). With ``planner="round"`` a set value is also the round planner's limit
-            (:attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.sampled_carriers`); None leaves the round
-            planner its own, 1 (docs/cells.md, "The round planner on the three-arm cell").
+            three-arm cell"). This is the linear planner's own rule: the ``sampling`` planner's and the second
+            look's re-plans of a staggered round's rest, with any planner. With ``planner="round"`` a set value
+            is also the round stage's limit
+            (:attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.sampled_carriers`), with which the round
+            planner makes its linear plans; None leaves the round stage its own, 1 (docs/cells.md, "The round
+            planner on the three-arm cell"), and the second look none.
         carry_speed: fraction of the joint limits the lift and the transfer are timed at [-] (None: the
             planner's, half the limits); see :class:`~lgp_binpick.motion.linear.LinearRoundPlanner`. With
             ``planner="round"`` it is also the round optimiser's ``carry_scale`` (None: its own phase limits,

@@ -70,3 +70,26 @@ def test_two_carrying_arms_on_a_sampled_detour_fail_at_the_transfer(straight_tra
     for bad in (-1, True, 1.5):
         with pytest.raises(InvalidInputError, match="sampled_carriers"):
             linear.plan(sp.action(free), sp, sampled_carriers=bad)
+
+
+def test_the_loop_gives_the_round_stage_its_limit_and_keeps_the_linear_planners_own():
+    """The loop's one linear planner keeps ``motion.sampled_carriers`` as its own rule (the ``sampling`` planner's
+    and the second look's: no limit by default), while the ``round`` planner that shares it plans with its stage's
+    limit (1 by default, ``motion.sampled_carriers`` where set)."""
+    from lgp_binpick.loop.config import ExecutionConfig, PerceptionConfig
+    from lgp_binpick.loop.pipeline import Pipeline
+    from lgp_binpick.problem_catalog import load_sized_problem
+
+    prob = load_sized_problem("centred", 0, "panda_tri", None, None)
+
+    def pipeline(**motion):
+        return Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), motion=MotionConfig(**motion),
+                                             execution=ExecutionConfig(executor="kinematic")))
+
+    for motion, own, stage in (({}, None, 1), ({"sampled_carriers": 2}, 2, 2)):
+        pipe = pipeline(**motion)
+        rp = pipe.planner.__self__
+        assert isinstance(rp, OptimisedRoundPlanner) and rp.linear is pipe._linear
+        assert pipe._linear.sampled_carriers == own and rp.config.sampled_carriers == stage
+    pipe = pipeline(planner="sampling")
+    assert pipe.planner.__self__ is pipe._linear and pipe._linear.sampled_carriers is None
