@@ -7,7 +7,7 @@ writes ``DIR/throughput.json``::
     {"runs": [{"planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s",
       "critical_planning_s", "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median",
       "ratio_to_bound_median", "phase_s_median": {phase: s}, "nlp_ms_median", "nlp_success_rate",
-      "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported"}, ...]}
+      "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported", "carried_contacts"}, ...]}
 
 and ``DIR/throughput.png``, each arm's phases over the first rounds, the planners one above the other.
 
@@ -60,8 +60,12 @@ Definitions:
   (:data:`~lgp_binpick.motion.round_planner.FALLBACK_REASONS`);
 * ``grasp_success_rate``: successful picks over grasp attempts; ``dropped``: objects lifted and not
   delivered;
-* ``collisions``: contacts of an arm with the world or another arm that MuJoCo saw; ``collisions_unreported``:
-  those the plan's own check had not flagged (every executed plan passed its own check, so all of them).
+* ``collisions``: contacts MuJoCo saw of an arm with the world or another arm, and of a carried object (lifted,
+  not yet released) with another arm, another carried object or the world but its own tray; ``collisions_unreported``:
+  those the plan's own check had not flagged (every executed plan passed its own check, so all of them);
+  ``carried_contacts``: how many of ``collisions`` were a carried object's (the record's
+  :attr:`~lgp_binpick.loop.records.RoundRecord.carried_contacts`; the paired section's ``collisions`` count
+  them too).
 """
 
 from __future__ import annotations
@@ -83,7 +87,7 @@ DEFAULT_PLANNERS = ("round", "sampling")
 RUN_KEYS = ("planner", "cell", "problem", "seeds", "objects", "picks", "rounds", "exec_s", "critical_planning_s",
             "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median", "ratio_to_bound_median",
             "phase_s_median", "nlp_ms_median", "nlp_success_rate", "fallbacks", "grasp_success_rate", "dropped",
-            "collisions", "collisions_unreported")
+            "collisions", "collisions_unreported", "carried_contacts")
 
 
 def register(subparsers) -> None:
@@ -248,7 +252,7 @@ class PairedWorld:
             arms, objects, same, runs = e
             pair = RoundPair(int(seed), int(r.index), tuple(arms), objects, bool(same),
                              {p: _outcomes(o, arms) for p, (o, _) in runs.items()},
-                             {p: tuple(o.collisions) for p, (o, _) in runs.items()},
+                             {p: tuple(o.collisions) + tuple(o.carried_contacts) for p, (o, _) in runs.items()},
                              {p: float(o.duration) for p, (o, _) in runs.items()},
                              {p: q for p, (_, q) in runs.items()})
             if tuple(r.success) != tuple(o == "picked" for o in pair.outcomes[PAIRED_REFERENCE]):
@@ -348,7 +352,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     from lgp_binpick.problem_catalog import load_sized_problem
 
     base_policy, presets = split_policy(policy)
-    picks = rounds = objects = attempts = successes = dropped = collisions = 0
+    picks = rounds = objects = attempts = successes = dropped = collisions = carried = 0
     exec_s = plan_s = hidden_s = 0.0
     cycle_critical: list[float] = []
     round_s, bound_s, ratios, nlp_ms = [], [], [], []
@@ -384,7 +388,8 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         collisions += len(rec.home_collisions)
         for r in rec.moved:
             exec_s += r.exec_s
-            collisions += len(r.collisions)
+            collisions += len(r.collisions) + len(r.carried_contacts)
+            carried += len(r.carried_contacts)
         executed = rec.executed
         for r in executed:
             attempts += len(r.arms)
@@ -424,6 +429,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         # every executed plan passed its planner's own collision check (both planners execute only checked
         # plans), so each contact MuJoCo saw is one that check had not flagged
         "dropped": dropped, "collisions": collisions, "collisions_unreported": collisions,
+        "carried_contacts": carried,
     }
     assert tuple(out) == RUN_KEYS
     return out, first_plans

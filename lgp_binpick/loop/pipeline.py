@@ -696,8 +696,8 @@ class Pipeline:
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
                for key in ("aimed_at", "closed_on", "touched_open", "failure")},
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
-            collisions=tuple(out.collisions), in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere,
-            delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
+            collisions=tuple(out.collisions), carried_contacts=tuple(out.carried_contacts),
+            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
             revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
 
     def _execute(self, plan: RoundPlan, revise, defer: bool = True):

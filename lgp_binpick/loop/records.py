@@ -21,15 +21,17 @@ from lgp_binpick.errors import InvalidInputError
 
 @dataclass(frozen=True)
 class Collision:
-    """A contact between two arms, or an arm and the table / bin, during execution.
+    """A contact between two arms, or an arm and the table / bin, or of a carried object, during execution.
 
     Attributes:
         time: since the start of the round [s]; body1, body2: names.
+        phase: the plan's phase at first contact ('' where the world does not tell).
     """
 
     time: float
     body1: str
     body2: str
+    phase: str = ""
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,9 @@ class ExecutionOutcome:
         success: per active arm, whether its object was lifted and released in its drop zone.
         picked: ids of the objects delivered.
         collisions: contacts between arms or arm and environment.
+        carried_contacts: contacts of a carried object (lifted, not yet released) with another arm, another
+            carried object, or the world but its own tray (``carried_object``,
+            :class:`~lgp_binpick.sim.executor.Contact`); empty if the world does not tell.
         duration: simulated time of the round [s].
         wall_s: wall-clock time the execution took [s].
         lifted: per active arm, whether its object rose between the fingers (a failed pick that lifted
@@ -78,6 +83,7 @@ class ExecutionOutcome:
     index: int = -1
     pending: bool = False
     judged: tuple[ExecutionOutcome, ...] = ()
+    carried_contacts: tuple[Collision, ...] = ()
 
 
 #: when a round's release was judged (:attr:`RoundRecord.release`)
@@ -129,6 +135,13 @@ class RoundRecord:
             round's start [s] and the two bodies, :class:`Collision`), and, with ``defer_release``, between an
             arm and an object an earlier round released that was still settling; attempts: planner attempts
             (arms, status).
+        carried_contacts: the contacts the world saw of a carried object (held, lifted, not yet released)
+            with another arm, another carried object, or the table / a bin wall / another arm's tray
+            (:class:`Collision`, with the phase). Apart from ``collisions`` (and outside the fingerprint, which
+            they do not change: they come from the same simulation) because goals that put an object down or
+            hand it over make such contacts on purpose; every one of them is unreported (the planning checks
+            model no carried object, unless ``motion.carry_capsule`` / ``carry_from_image``, and never two carried
+            objects against each other). ``bench throughput`` counts them in ``collisions_unreported``.
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
@@ -184,6 +197,7 @@ class RoundRecord:
     exec_s: float = 0.0
     # execution and the motion level's attempts
     collisions: tuple[Collision, ...] = ()
+    carried_contacts: tuple[Collision, ...] = ()
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     in_bin: int = 0
     elsewhere: int = 0
@@ -238,8 +252,10 @@ class RoundRecord:
         if unknown or not isinstance(data.get("index"), int) or "status" not in data:
             raise InvalidInputError(f"not a RoundRecord: unknown fields {unknown}, or no index / status; "
                                     f"the fields: {', '.join(names)}")
-        kw = {k: _as_tuples(v) for k, v in data.items() if k not in ("collisions", "motion_stages_ms")}
-        kw["collisions"] = tuple(Collision(**c) for c in data.get("collisions", ()))
+        kw = {k: _as_tuples(v) for k, v in data.items()
+              if k not in ("collisions", "carried_contacts", "motion_stages_ms")}
+        for key in ("collisions", "carried_contacts"):
+            kw[key] = tuple(Collision(**c) for c in data.get(key, ()))
         kw["motion_stages_ms"] = dict(data.get("motion_stages_ms", {}))
         return cls(**kw)
 
@@ -381,6 +397,11 @@ class EpisodeRecord:
         return sum(len(r.collisions) for r in self.rounds_detail)
 
     @property
+    def carried_contacts(self) -> int:
+        """Contacts of carried objects over the episode [-] (:attr:`RoundRecord.carried_contacts`)."""
+        return sum(len(r.carried_contacts) for r in self.rounds_detail)
+
+    @property
     def cleared(self) -> bool:
         return self.picked == self.objects
 
@@ -427,7 +448,8 @@ class EpisodeRecord:
             "cell": self.cell, "problem": self.problem, "policy": self.policy, "seed": self.seed,
             "objects": self.objects, "picked": self.picked, "rounds": self.rounds,
             "idle_rounds": self.idle_rounds,
-            "grasp_attempts": self.grasp_attempts, "collisions": self.collisions, "cleared": self.cleared,
+            "grasp_attempts": self.grasp_attempts, "collisions": self.collisions,
+            "carried_contacts": self.carried_contacts, "cleared": self.cleared,
             "final": self.final_counts,
             "final_objects": {str(k): {"state": self.final[k], "position": self.final_positions.get(k)}
                               for k in sorted(self.final)},

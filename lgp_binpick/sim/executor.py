@@ -152,12 +152,17 @@ class ExecutorConfig:
 
 @dataclass(frozen=True)
 class Contact:
-    """A contact the plan must not have: two arms, or an arm and the table or a bin wall.
+    """A contact the plan must not have: two arms, an arm and the table or a bin wall, or a carried object.
 
     Attributes:
-        kind: ``"arm_arm"``, ``"arm_env"`` or ``"arm_object"`` (an arm of the round touched an object released by
+        kind: ``"arm_arm"``, ``"arm_env"``, ``"arm_object"`` (an arm of the round touched an object released by
             an earlier round whose release is still pending, :meth:`Executor.execute` with ``defer_release``: the object
-            was still settling in its tray).
+            was still settling in its tray) or ``"carried_object"`` (an object carried by an arm of the round, lifted
+            and not yet released nor lost, touched another arm, another carried object, or the table, a bin wall
+            or another arm's tray; not its own arm, its own tray, nor an object lying in the bin; an arm whose grasp
+            targets that object, as in a handover, is not "another arm"). Carried-object contacts are kept apart
+            from the others (:attr:`RoundResult.carried_contacts`, not :attr:`RoundResult.collisions`): a goal that
+            puts an object down or hands it over touches on purpose, and the round's status ignores them.
         body1, body2: MuJoCo body names (``a0/panda_link5``, ``a1/panda_hand``, ``world``).
         geom1, geom2: geom names (``env/table``, ``env/wall_xpos`` for the environment).
         t_start, t_end: first and last time of contact [s] (simulation time).
@@ -305,7 +310,10 @@ class RoundResult:
         success: every active arm lifted its object and released it in its zone, without collisions.
         status: see :class:`ExecutionStatus`.
         arms: per active arm, an :class:`ArmOutcome`.
-        collisions: arm-arm and arm-environment contacts during the round.
+        collisions: arm-arm and arm-environment contacts during the round (and ``arm_object`` ones).
+        carried_contacts: the ``carried_object`` contacts during the round (:class:`Contact`): a carried object
+            touching another arm, another carried object, or the world other than its tray; the round's planner
+            checks did not model them.
         fates: object id -> :class:`ObjectFate` after the round.
         counts: the fates counted.
         poses: object id -> T_world_object (4, 4) after the round.
@@ -330,6 +338,7 @@ class RoundResult:
     frames: tuple[tuple[float, np.ndarray], ...] = field(default=(), repr=False)
     index: int = 0
     judged: tuple[ReleaseJudgement, ...] = ()
+    carried_contacts: tuple[Contact, ...] = ()
 
     @property
     def pending(self) -> bool:
@@ -443,6 +452,13 @@ class Executor:
             elif what == "object":
                 kind[g], obj[g] = 2, who
         self._gkind, self._garm, self._gobj = kind, arm, obj
+        # the arm whose tray a static geom is a wall of (-1: none), named env/<arm>_tray_...
+        self._gtray = np.full(m.ngeom, -1, dtype=np.int32)
+        for g in range(m.ngeom):
+            if kind[g] == 0:
+                for k, a in enumerate(scene.arms):
+                    if (m.geom(g).name or "").startswith(f"env/{a.name}_tray"):
+                        self._gtray[g] = k
         self._finger_bodies = {}
         for k, a in enumerate(scene.arms):
             self._finger_bodies[k] = (
@@ -453,6 +469,7 @@ class Executor:
         self._opening: dict[int, float] = {}  # arm -> the finger set point an opening ramps to [m]
         self._open_collisions: dict[tuple[int, int], list] = {}
         self._collisions: list[Contact] = []
+        self._carried: list[Contact] = []
         self._z_start: dict[int, float] = {}
         self._step = 0
         self._frames: list[tuple[float, np.ndarray]] = []
@@ -526,7 +543,7 @@ class Executor:
             self._ramp_openings()
         mujoco.mj_step(sc.model, sc.data)
         self._step += 1
-        self._contacts(rec.phase if rec else "")
+        self._contacts(rec)
         if self._step % self.config.check_every == 0:
             check_state(sc, self._step)
             if rec is not None:
@@ -566,12 +583,46 @@ class Executor:
             if ctrl[i] >= target:
                 del self._opening[k]
 
-    def _contacts(self, phase: str) -> None:
-        """Record arm-arm and arm-environment contacts, merged per body pair (gaps < ``_MERGE_GAP`` s)."""
+    @staticmethod
+    def _carrying(rec: _Recorder | None) -> dict[int, int]:
+        """Object id -> the arm carrying it now: lifted between its fingers, not yet commanded open, not lost."""
+        if rec is None:
+            return {}
+        return {rec.held[k]: k for k in rec.arms
+                if rec.lifted[k] and not rec.opened[k] and rec.held[k] is not None and rec.lost_phase[k] is None}
+
+    def _carried_hits(self, g: np.ndarray, k1: np.ndarray, k2: np.ndarray, carried: dict[int, int],
+                      targets: dict[int, int | None]) -> np.ndarray:
+        """Which of the contacts between geoms ``g`` (n, 2) are ``carried_object`` ones (see :class:`Contact`)."""
+        ids = np.fromiter(carried, dtype=np.int64)
+        o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
+        c1, c2 = np.isin(o1, ids) & (k1 == 2), np.isin(o2, ids) & (k2 == 2)
+        lut = {oid: k for oid, k in carried.items()}
+        out = np.zeros(len(g), dtype=bool)
+        for i in np.flatnonzero(c1 | c2):
+            for mine, other, ko in ((0, 1, k2), (1, 0, k1)):
+                if not (c1 if mine == 0 else c2)[i]:
+                    continue
+                oid = int(self._gobj[g[i, mine]])
+                k, go = lut[oid], int(g[i, other])
+                if ko[i] == 2:  # another carried object (one lying in the bin is not counted)
+                    hit = int(self._gobj[go]) in lut and int(self._gobj[go]) != oid
+                elif ko[i] == 1:  # another arm, unless its grasp targets this object (a handover)
+                    j = int(self._garm[go])
+                    hit = j != k and targets.get(j) != oid
+                else:  # the world, but for the carrying arm's own tray
+                    hit = int(self._gtray[go]) != k
+                out[i] |= hit
+        return out
+
+    def _contacts(self, rec: _Recorder | None) -> None:
+        """Record arm-arm, arm-environment and carried-object contacts, merged per body pair (gaps <
+        ``_MERGE_GAP`` s)."""
         d, m = self.scene.data, self.scene.model
         n = d.ncon
         if not n:
             return
+        phase = rec.phase if rec else ""
         g = d.contact.geom[:n]
         k1, k2 = self._gkind[g[:, 0]], self._gkind[g[:, 1]]
         a1, a2 = self._garm[g[:, 0]], self._garm[g[:, 1]]
@@ -585,6 +636,10 @@ class Executor:
             arm_obj = (((k1 == 1) & np.isin(a1, self._moving) & np.isin(o2, self._settling))
                        | ((k2 == 1) & np.isin(a2, self._moving) & np.isin(o1, self._settling)))
             hits = hits | arm_obj
+        carried = self._carrying(rec)
+        carried_hit = (self._carried_hits(g, k1, k2, carried, rec.targets) if carried
+                       else np.zeros_like(hits))
+        hits = hits | carried_hit
         t = float(d.time)
         for i in np.flatnonzero(hits):
             b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
@@ -598,7 +653,8 @@ class Executor:
                 continue
             if ev is not None:
                 self._close_collision(key)
-            kind = "arm_arm" if arm_arm[i] else "arm_object" if arm_obj[i] else "arm_env"
+            kind = ("arm_arm" if arm_arm[i] else "arm_object" if arm_obj[i] else "arm_env" if arm_env[i]
+                    else "carried_object")
             self._open_collisions[key] = [t, t, depth, kind, phase, gg]
 
     def _close_collision(self, key) -> None:
@@ -608,7 +664,7 @@ class Executor:
         def gname(gid):
             return m.geom(gid).name or f"{m.body(int(m.geom_bodyid[gid])).name}/geom{gid}"
 
-        self._collisions.append(
+        (self._carried if kind == "carried_object" else self._collisions).append(
             Contact(
                 kind, m.body(key[0]).name, m.body(key[1]).name, gname(g1), gname(g2), t0, t1, depth, phase
             )
@@ -718,6 +774,7 @@ class Executor:
 
     def _begin(self, frames: bool) -> None:
         self._collisions: list[Contact] = []
+        self._carried = []
         self._open_collisions = {}
         self._frames = []
         self._renderer = None
@@ -735,6 +792,9 @@ class Executor:
             if close:
                 close()
         return tuple(sorted(self._collisions, key=lambda c: c.t_start))
+
+    def _carried_sorted(self) -> tuple[Contact, ...]:
+        return tuple(sorted(self._carried, key=lambda c: c.t_start))
 
     def _snapshot(self) -> None:
         if self._renderer is not None:
@@ -898,7 +958,7 @@ class Executor:
                              for o in self._outcomes(rec, arms, targets, aims, fates, judge=False))
             res = RoundResult(False, ExecutionStatus.PENDING, outcomes, cols, fates, self.counts(fates), poses,
                               self._rms(rec, arms), float(self.scene.data.time - sim0), time.perf_counter() - t0,
-                              tuple(self._frames), index, self._take_judged())
+                              tuple(self._frames), index, self._take_judged(), self._carried_sorted())
             log.info("round %d of arms %s: release pending, %d collisions", index, arms, len(cols))
             return res
         # let things come to rest before judging where the objects are
@@ -926,6 +986,7 @@ class Executor:
             tuple(self._frames),
             index,
             self._take_judged(),
+            self._carried_sorted(),
         )
         log.info(
             "round of arms %s: %s, picked %d, %d collisions, rms %.4f rad",
