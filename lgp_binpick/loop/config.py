@@ -194,10 +194,6 @@ class TaskConfig:
             (:func:`~lgp_binpick.perception.proposals.regions_touch`) go in the same wave: the first wave's
             pick moves what touches its object, and the second wave's grasp, planned from the same image,
             then misses (:attr:`~lgp_binpick.task.ActionSpace.touching`). Needs an image (the MuJoCo world).
-        touching_apart: two arms' grasps in one joint action must be on objects that do not touch in the
-            round's depth image (:func:`~lgp_binpick.perception.proposals.regions_touch`): two objects lying
-            together, lifted together, rub in the lift, a contact no planning check models (the executor's
-            ``carried_object`` contacts, docs/cells.md "Carried objects' contacts"). Needs an image.
         wall_push: in a round in which no grasp gives an action to execute (after ``segment_fallback``'s,
             if on), one arm pushes an object that the depth image shows lying along a bin wall off it
             (:mod:`lgp_binpick.motion.push`: the closed fingers pressed against one end, moved back along
@@ -218,7 +214,6 @@ class TaskConfig:
     floor_between: bool = False
     max_object_length: float = 0.25
     touching_same_wave: bool = False
-    touching_apart: bool = False
     wall_push: bool = False
     max_pushes: int = 2
 

@@ -270,13 +270,6 @@ class Pipeline:
             self._shapes[key] = hit
         return hit[2]
 
-    def _together(self, a: Grasp, b: Grasp) -> bool:
-        """Whether grasps ``a`` and ``b`` must not go in one joint action: maybe on one object
-        (``task.floor_between``, :meth:`_one_object`) or on two that touch (``task.touching_apart``,
-        :meth:`_touching`)."""
-        task = self.config.task
-        return (task.floor_between and self._one_object(a, b)) or (task.touching_apart and self._touching(a, b))
-
     def _touching(self, a: Grasp, b: Grasp) -> bool:
         """Whether the objects under grasps ``a`` and ``b`` touch in this round's depth image (False where
         either is not seen on an object, or without an image)."""
@@ -460,8 +453,8 @@ class Pipeline:
                                   object_of=self._segment_of if (self.config.perception.segment_objects or by_segment) else None)
         if self.config.task.touching_same_wave:
             space.touching = self._touching
-        if self.config.task.floor_between or self.config.task.touching_apart:
-            space.one_object = self._together
+        if self.config.task.floor_between:
+            space.one_object = self._one_object
         ctx = TaskContext(space, self.rng, index, self.config.task.max_actions)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)
