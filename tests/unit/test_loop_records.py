@@ -20,6 +20,8 @@ def _record() -> EpisodeRecord:
                      picked=(3,), grasps=12, candidates=(4, 5), task_ms=12.5, motion_ms=40.25,
                      motion_stages_ms={"ik": 3.0, "waves": 2}, perception_ms=8.0, cycle_cpu_ms=50.0, exec_s=9.5,
                      collisions=(Collision(1.25, "a0/panda_hand", "bin_wall_x+"),),
+                     carried_contacts=(Collision(2.5, "o3/knife", "o4/banana", "lift"),
+                                       Collision(3.0, "world", "o3/knife", "transfer")),
                      attempts=(((0, 1), "success"),), in_bin=7, delays=(0, 5), looked=True, revised=(1,))
     r1 = RoundRecord(1, "no_grasp", in_bin=7)
     return EpisodeRecord("panda_dual", "centred", "kinematic", 2001, 9, "detector", "sampling", "mujoco",
@@ -34,6 +36,8 @@ def test_an_episode_record_reads_back_whole():
     back = EpisodeRecord.from_json(text)
     assert back == rec and back.fingerprint() == rec.fingerprint()
     assert back.rounds_detail[0].collisions[0] == Collision(1.25, "a0/panda_hand", "bin_wall_x+")
+    assert back.rounds_detail[0].carried_contacts[1] == Collision(3.0, "world", "o3/knife", "transfer")
+    assert back.carried_contacts == 2 and back.to_dict()["carried_contacts"] == 2 and back.collisions == 1
     assert isinstance(back.rounds_detail[0].closed_on[1], tuple) and back.final_positions[1] == (0.1, 0.0, 0.02)
     assert back.to_dict() == rec.to_dict() and EpisodeRecord.from_json(back.to_json()) == rec
 
@@ -64,3 +68,16 @@ def test_text_that_is_not_a_record_is_refused_by_name():
         EpisodeRecord.from_json(json.dumps(data))
     with pytest.raises(InvalidInputError, match="not a RoundRecord"):
         RoundRecord.from_json(json.dumps({"index": 0, "status": "executed", "speed": 1}))
+
+
+def test_carried_contacts_are_counted_apart_and_leave_the_fingerprint():
+    """A carried object's contacts are not the arms' collisions; the same episode with or without them has one
+    fingerprint (they come from the same simulation), while an arm's contact changes it."""
+    rec = _record()
+    r0 = rec.rounds_detail[0]
+    none = dataclasses.replace(rec, rounds_detail=[dataclasses.replace(r0, carried_contacts=()), rec.rounds_detail[1]])
+    assert none.carried_contacts == 0 and rec.carried_contacts == 2 and none.collisions == rec.collisions == 1
+    assert none.fingerprint() == rec.fingerprint()
+    more = dataclasses.replace(rec, rounds_detail=[dataclasses.replace(r0, collisions=r0.collisions + r0.carried_contacts[:1]),
+                                                   rec.rounds_detail[1]])
+    assert more.fingerprint() != rec.fingerprint()
