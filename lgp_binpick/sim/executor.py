@@ -452,6 +452,7 @@ class Executor:
             elif what == "object":
                 kind[g], obj[g] = 2, who
         self._gkind, self._garm, self._gobj = kind, arm, obj
+        self._carrier_of = np.full(max([o.id for o in scene.objects], default=-1) + 2, -1, dtype=np.int64)
         # the arm whose tray a static geom is a wall of (-1: none), named env/<arm>_tray_...
         self._gtray = np.full(m.ngeom, -1, dtype=np.int32)
         for g in range(m.ngeom):
@@ -594,10 +595,15 @@ class Executor:
     def _carried_hits(self, g: np.ndarray, k1: np.ndarray, k2: np.ndarray, carried: dict[int, int],
                       targets: dict[int, int | None]) -> np.ndarray:
         """Which of the contacts between geoms ``g`` (n, 2) are ``carried_object`` ones (see :class:`Contact`)."""
-        ids = np.fromiter(carried, dtype=np.int64)
         o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
-        c1, c2 = np.isin(o1, ids) & (k1 == 2), np.isin(o2, ids) & (k2 == 2)
-        lut = {oid: k for oid, k in carried.items()}
+        by_id = self._carrier_of  # object id -> carrying arm, -1 (the last entry: geoms of no object)
+        by_id[:] = -1
+        for oid, k in carried.items():
+            by_id[oid] = k
+        c1, c2 = by_id[o1] >= 0, by_id[o2] >= 0
+        if not (c1.any() or c2.any()):
+            return np.zeros(len(g), dtype=bool)
+        lut = carried
         out = np.zeros(len(g), dtype=bool)
         for i in np.flatnonzero(c1 | c2):
             for mine, other, ko in ((0, 1, k2), (1, 0, k1)):
@@ -637,9 +643,9 @@ class Executor:
                        | ((k2 == 1) & np.isin(a2, self._moving) & np.isin(o1, self._settling)))
             hits = hits | arm_obj
         carried = self._carrying(rec)
-        carried_hit = (self._carried_hits(g, k1, k2, carried, rec.targets) if carried
-                       else np.zeros_like(hits))
-        hits = hits | carried_hit
+        carried_hit = self._carried_hits(g, k1, k2, carried, rec.targets) if carried else None
+        if carried_hit is not None:
+            hits = hits | carried_hit
         t = float(d.time)
         for i in np.flatnonzero(hits):
             b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
