@@ -7,7 +7,7 @@ writes ``DIR/throughput.json``::
     {"runs": [{"planner", "cell", "problem", "policy", "seeds", "objects", "picks", "rounds", "exec_s",
       "critical_planning_s", "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median",
       "ratio_to_bound_median", "phase_s_median": {phase: s}, "nlp_ms_median", "nlp_success_rate",
-      "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported"}, ...]}
+      "fallbacks", "grasp_success_rate", "dropped", "collisions", "collisions_unreported", "carried_contacts"}, ...]}
 
 and ``DIR/throughput.png``, each arm's phases over the first rounds, the planners one above the other.
 
@@ -21,7 +21,7 @@ reference's record is the unpaired run's (the same fingerprint), so its ``runs``
 then has a ``paired`` section::
 
     {"paired": {"reference": "round", "baseline": "sampling", "seeds", "rounds", "same_plan_rounds",
-      "planners": {planner: {"grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported",
+      "planners": {planner: {"grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported", "carried_contacts",
                              "exec_s_per_round_median"}},
       "discordant": {"picked_by_round_only", "picked_by_sampling_only", "sign_test_p"},
       "collisions": [{"seed", "round", "planner", "bodies", "t"}, ...],
@@ -62,7 +62,12 @@ Definitions:
 * ``grasp_success_rate``: successful picks over grasp attempts; ``dropped``: objects lifted and not
   delivered;
 * ``collisions``: contacts of an arm with the world or another arm that MuJoCo saw; ``collisions_unreported``:
-  those the plan's own check had not flagged (every executed plan passed its own check, so all of them).
+  those the plan's own check had not flagged (every executed plan passed its own check, so all of them);
+  ``carried_contacts``: contacts MuJoCo saw of a carried object (lifted, not yet released) with another arm,
+  another carried object or the world but its own tray (the record's
+  :attr:`~lgp_binpick.loop.records.RoundRecord.carried_contacts`), counted apart from ``collisions``: no
+  planning check models two carried objects, nor one at all without ``motion.carry_capsule`` /
+  ``carry_from_image``, so every one is unreported too (the paired section counts them the same way).
 """
 
 from __future__ import annotations
@@ -84,7 +89,7 @@ DEFAULT_PLANNERS = ("round", "sampling")
 RUN_KEYS = ("planner", "cell", "problem", "policy", "seeds", "objects", "picks", "rounds", "exec_s", "critical_planning_s",
             "hidden_planning_s", "critical_cycle_ms_median", "picks_per_hour", "picks_per_hour_exec", "round_s_median", "bound_s_median", "ratio_to_bound_median",
             "phase_s_median", "nlp_ms_median", "nlp_success_rate", "fallbacks", "grasp_success_rate", "dropped",
-            "collisions", "collisions_unreported")
+            "collisions", "collisions_unreported", "carried_contacts")
 
 
 def register(subparsers) -> None:
@@ -143,7 +148,7 @@ PAIRED_REFERENCE, PAIRED_BASELINE = "round", "sampling"
 PAIR_OUTCOMES = ("picked", "dropped", "slipped")
 
 #: the keys of each planner's counts in the ``paired`` section, in order
-PAIRED_KEYS = ("grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported",
+PAIRED_KEYS = ("grasps", "picked", "dropped", "slipped", "collisions", "collisions_unreported", "carried_contacts",
                "exec_s_per_round_median")
 
 
@@ -157,7 +162,8 @@ class RoundPair:
             saw the reference's grasp aimed at; None: neither).
         same_plan: the reference planner's plan is the baseline's (the round planner fell back to it).
         outcomes: per planner, per arm, one of :data:`PAIR_OUTCOMES`.
-        collisions: per planner, the contacts MuJoCo saw (:class:`~lgp_binpick.loop.records.Collision`).
+        collisions: per planner, the arms' contacts MuJoCo saw (:class:`~lgp_binpick.loop.records.Collision`).
+        carried: per planner, the carried objects' contacts MuJoCo saw (the same type).
         exec_s: per planner, the simulated execution time with the executor's settle [s].
         start_qpos: per planner, MuJoCo's ``qpos`` as its execution started (equal: the same state).
     """
@@ -169,6 +175,7 @@ class RoundPair:
     same_plan: bool
     outcomes: dict[str, tuple[str, ...]]
     collisions: dict[str, tuple]
+    carried: dict[str, tuple]
     exec_s: dict[str, float]
     start_qpos: dict[str, np.ndarray] = field(repr=False, compare=False)
 
@@ -190,8 +197,8 @@ class _FallbackRecorder:
     def __getattr__(self, name):
         return getattr(self._linear, name)
 
-    def plan(self, action, space):
-        r = self._linear.plan(action, space)
+    def plan(self, action, space, **kw):
+        r = self._linear.plan(action, space, **kw)
         if r.success:
             self.plans.append((action, r.plan))
         return r
@@ -250,6 +257,7 @@ class PairedWorld:
             pair = RoundPair(int(seed), int(r.index), tuple(arms), objects, bool(same),
                              {p: _outcomes(o, arms) for p, (o, _) in runs.items()},
                              {p: tuple(o.collisions) for p, (o, _) in runs.items()},
+                             {p: tuple(o.carried_contacts) for p, (o, _) in runs.items()},
                              {p: float(o.duration) for p, (o, _) in runs.items()},
                              {p: q for p, (_, q) in runs.items()})
             if tuple(r.success) != tuple(o == "picked" for o in pair.outcomes[PAIRED_REFERENCE]):
@@ -300,8 +308,9 @@ def paired_summary(pairs: list[RoundPair], seeds) -> dict:
     for p in planners:
         outs = [o for pr in pairs for o in pr.outcomes[p]]
         n_col = sum(len(pr.collisions[p]) for pr in pairs)
+        n_car = sum(len(pr.carried[p]) for pr in pairs)
         counts[p] = dict(zip(PAIRED_KEYS, (len(outs), outs.count("picked"), outs.count("dropped"), outs.count("slipped"),
-                                           n_col, n_col, _median(pr.exec_s[p] for pr in pairs)), strict=True))
+                                           n_col, n_col, n_car, _median(pr.exec_s[p] for pr in pairs)), strict=True))
     rows, only = [], dict.fromkeys(planners, 0)
     for pr in pairs:
         for j, k in enumerate(pr.arms):
@@ -349,7 +358,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
     from lgp_binpick.problem_catalog import load_sized_problem
 
     base_policy, presets = split_policy(policy)
-    picks = rounds = objects = attempts = successes = dropped = collisions = 0
+    picks = rounds = objects = attempts = successes = dropped = collisions = carried = 0
     exec_s = plan_s = hidden_s = 0.0
     cycle_critical: list[float] = []
     round_s, bound_s, ratios, nlp_ms = [], [], [], []
@@ -386,6 +395,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         for r in rec.moved:
             exec_s += r.exec_s
             collisions += len(r.collisions)
+            carried += len(r.carried_contacts)
         executed = rec.executed
         for r in executed:
             attempts += len(r.arms)
@@ -425,6 +435,7 @@ def run_planner(planner: str, cell: str, problem: str, seeds, policy: str = "kin
         # every executed plan passed its planner's own collision check (both planners execute only checked
         # plans), so each contact MuJoCo saw is one that check had not flagged
         "dropped": dropped, "collisions": collisions, "collisions_unreported": collisions,
+        "carried_contacts": carried,
     }
     assert tuple(out) == RUN_KEYS
     return out, first_plans

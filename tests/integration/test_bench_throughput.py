@@ -36,7 +36,7 @@ def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
         assert r["picks_per_hour_exec"] == pytest.approx(r["picks"] / r["exec_s"] * 3600, rel=1e-3, abs=0.1)
         assert abs(r["ratio_to_bound_median"] - r["round_s_median"] / r["bound_s_median"]) < 1e-3  # one round
         assert set(r["phase_s_median"]) == {"approach", "descend", "grasp", "lift", "transfer", "place", "retreat"}
-        assert 0 <= r["collisions_unreported"] <= r["collisions"]
+        assert 0 <= r["collisions_unreported"] <= r["collisions"] and r["carried_contacts"] >= 0
     assert runs["sampling"]["nlp_ms_median"] is None and runs["sampling"]["fallbacks"] == {}
     rr = runs["round"]
     assert rr["nlp_success_rate"] is not None and sum(rr["fallbacks"].values()) <= 1
@@ -47,6 +47,7 @@ def test_bench_throughput_writes_the_runs_and_the_timeline(capsys, tmp_path):
     assert (paired["reference"], paired["baseline"], paired["seeds"], paired["rounds"]) == ("round", "sampling", [0], 1)
     assert paired["planners"]["round"]["picked"] == rr["picks"]
     assert paired["planners"]["round"]["collisions"] == rr["collisions"]
+    assert paired["planners"]["round"]["carried_contacts"] == rr["carried_contacts"]
     assert [(p["seed"], p["round"]) for p in paired["pairs"]] == [(0, 0)] * paired["planners"]["round"]["grasps"]
 
 
@@ -100,6 +101,7 @@ def test_paired_rounds_start_from_one_state_and_leave_the_episode_unchanged():
     assert first.success == tuple(o == "picked" for o in pairs[0].outcomes["sampling"])
     assert first.exec_s == pytest.approx(pairs[0].exec_s["sampling"], abs=1e-9)
     assert len(first.collisions) == len(pairs[0].collisions["sampling"])
+    assert len(first.carried_contacts) == len(pairs[0].carried["sampling"])
     summary = paired_summary(pairs, [0])
     for name, c in summary["planners"].items():
         assert tuple(c) == PAIRED_KEYS
