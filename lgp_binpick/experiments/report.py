@@ -240,12 +240,9 @@ def _ci(ci: Sequence[float] | None, signed: bool = False) -> str:
 
 
 def size(data: dict) -> str:
-    """The run's size as the table states it: bins x trials, and the paper's where it differs."""
+    """The run's size as the table states it: ``bins × trials`` (the paper's, :data:`PAPER_SIZE`, heads its column)."""
     m = data["meta"]
-    b, t = int(m["bins"]), int(m["trials"])
-    pb, pt = PAPER_SIZE
-    text = f"{b} × {t}"
-    return text if (b, t) == (pb, pt) else f"{text} (paper {pb} × {pt})"
+    return f"{int(m['bins'])} × {int(m['trials'])}"
 
 
 def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
@@ -266,6 +263,12 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
                 out.append((f"two arms, centred: picks per grasp round over sequential ({k})",
                             _pct(s["picking_rate_vs_sequential"], True) + _ci(s.get("picking_rate_vs_sequential_ci95"), True),
                             "≈ +28 %"))
+        s = pol.get("kinematic", {})
+        if isinstance(s.get("picks_per_exec_min"), (int, float)) and s["picks_per_exec_min"] == s["picks_per_exec_min"]:
+            lo, hi = s.get("picks_per_exec_min_ci95") or (math.nan, math.nan)
+            out.append(("two arms, centred: picks per minute of execution (kinematic)",
+                        f"{s['picks_per_exec_min']:.1f}" + (f" [{lo:.1f}, {hi:.1f}]" if lo == lo and hi == hi else ""),
+                        "—"))
     elif name == "excentred":
         s = pol.get("kinematic", {})
         if "picking_rate_vs_split_space" in s:
@@ -304,22 +307,39 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
     return out
 
 
-def _label(measure: str, planner: str) -> str:
-    """``measure`` with the run's planner named in its brackets, unless it is the default planner."""
-    if planner == DEFAULT_PLANNER:
-        return measure
-    return f"{measure[:-1]}, planner {planner})" if measure.endswith(")") else f"{measure} (planner {planner})"
+def planners(results: dict[str, dict]) -> list[str]:
+    """The planners of the runs, :data:`DEFAULT_PLANNER` first, the others by name: the table's columns."""
+    found = {_planner(d) for d in results.values()}
+    return sorted(found, key=lambda p: (p != DEFAULT_PLANNER, p))
 
 
 def results_table(results: dict[str, dict]) -> str:
-    """The results table (Markdown): one row per measure, with the run's size and the paper's number; a run
-    with a planner other than :data:`DEFAULT_PLANNER` gives its own rows, labelled with the planner."""
-    lines = ["| measure | ours | paper | size (bins × trials) |", "|---|---|---|---|"]
-    for data in results.values():
-        for measure, ours, paper in rows(_experiment(data), data):
-            lines.append(f"| {_label(measure, _planner(data))} | {ours} | {paper} | {size(data)} |")
-    if len(lines) == 2:
-        lines.append("| (no result files) | | | |")
+    """The results table (Markdown): one row per measure, one column per planner (:func:`planners`), then the
+    paper's number at the paper's size.
+
+    Each cell carries its own run's size (bins × trials): two planners' runs of one experiment may differ in
+    size, and then they share only their first bins (problem seeds ``0 .. B-1``), so the cells of one row are
+    two estimates beside each other, not a paired comparison. Two runs of one experiment with one planner
+    (two folders) give separate rows, each measure named with its folder.
+    """
+    cols = planners(results)
+    table: dict[str, dict] = {}  # measure -> {"paper": ..., planner: cell}
+    seen: dict[tuple[str, str], str] = {}  # (experiment, planner) -> the first run folder
+    for run, data in results.items():
+        name, planner = _experiment(data), _planner(data)
+        first = seen.setdefault((name, planner), run)
+        for measure, ours, paper in rows(name, data):
+            if first != run:
+                measure = f"{measure} [`{run}`]"
+            row = table.setdefault(measure, {"paper": paper})
+            row[planner] = f"{ours} at {size(data)}"
+    pb, pt = PAPER_SIZE
+    lines = ["| measure | " + " | ".join(f"`{c}`" for c in cols) + f" | paper ({pb} × {pt}) |",
+             "|---" * (len(cols) + 2) + "|"]
+    for measure, row in table.items():
+        lines.append(f"| {measure} | " + " | ".join(row.get(c, "not run") for c in cols) + f" | {row['paper']} |")
+    if not table:
+        lines = ["| measure | ours | paper |", "|---|---|---|", "| (no result files) | | |"]
     return "\n".join(lines) + "\n"
 
 
@@ -387,9 +407,9 @@ PLANNER_NOTE = {
     "round": (
         "The same experiment with the round optimiser (`--planner round`: the sampling plan first, then the "
         "whole round of all active arms as one time-optimal NLP, the sampling plan its fallback; "
-        "[motion.md](motion.md), [loop.md](loop.md) \"The round optimiser in the loop\"), beside the "
-        "sampling planner's run of the same bins and trials (issue 30). Its rows in the table name the planner; "
-        "the execution rate, which the optimiser is for, is the full table's \"picks / min of execution\"."),
+        "[motion.md](motion.md), [loop.md](loop.md) \"The round optimiser in the loop\"; the loop's default "
+        "since issue 30). Its numbers are the table's `round` column; the execution rate, which the optimiser "
+        "is for, is the full table's \"picks / min of execution\"."),
 }
 
 
@@ -416,10 +436,15 @@ DEVIATIONS = """\
 - **Grasps.** Ours come from a depth-only GR-ConvNet trained on our synthetic bins (`--grasps detector`),
   the paper's from its grasp network on RGB-D; the authors' Cornell weights find no labelled grasp on our
   synthetic images ([perception.md](perception.md)).
-- **Motion planner.** The paper plans with BIT*; our default is RRT-Connect, tried after the straight joint
-  motion (which is free in most two-arm rounds), because BIT* reached 78 % within 1 s on four arms after
-  tuning ([motion.md](motion.md)). The trajectory optimiser (`--planner optimised`) rarely acts in the
-  two-arm loop for the same reason.
+- **Motion planner.** The paper plans with BIT* and executes the sampled motion. Both our columns first
+  plan the round by sampling: the straight joint motion, which is free in most two-arm rounds, then
+  RRT-Connect where it collides (BIT* reached 78 % within 1 s on four arms after tuning:
+  [motion.md](motion.md)). `sampling`, the baseline, executes that plan. `round`, the default, optimises the
+  whole round of all active arms as one time-optimal CasADi NLP from it (through the via-points at speed, to
+  park poses), retimes it with TOPPRA and checks it densely, with the sampled plan as its counted fallback
+  ([loop.md](loop.md), "The round optimiser drives the loop"). It is for execution time (the full tables'
+  "picks / min of execution"); the picking measures differ between the columns through what MuJoCo makes
+  of each motion (grasps, drops), after which the episodes part.
 - **What a number means.** "Picks per grasp round over sequential" is our reading of the paper's
   "picking rate": successful picks per round (both arms' picks counted in one round), relative to one arm
   picking alone, with a 95 % bootstrap interval over bins paired with the sequential run of the same bins.
@@ -439,8 +464,10 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
         folder: where they were read (a run's ``table.md`` there, when present, is linked).
     """
     lines = ["# Results", "", "*Generated by `" + COMMAND + "` from `docs/results/*/results.json`: do not edit by hand.*",
-             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II). Each row's size is the run's: bins "
-             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`).", "", results_table(results).rstrip("\n"),
+             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II), one column per motion planner "
+             f"(`{DEFAULT_PLANNER}`, the baseline; `round`, the default). Each cell ends with its run's size: bins "
+             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`). Where a row's two sizes "
+             "differ, its cells are two estimates side by side, not a paired comparison.", "", results_table(results).rstrip("\n"),
              "", "## The runs", "",
              "Each run below states its size and its command. At the paper's size, into the same folders, then "
              "this page again:", "", "```",
@@ -456,9 +483,16 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
             lines += [EXPLAIN[name], ""]
         if planner != DEFAULT_PLANNER:
             note = PLANNER_NOTE.get(planner, f"The same experiment with the `{planner}` planner.")
-            rates = {r: _exec_rate(d) for r, d in results.items() if _experiment(d) == name and _planner(d) in (DEFAULT_PLANNER, planner)}
-            if rates.get(run):
-                note += " Picks per minute of execution: " + "; ".join(f"in `{r}` {v}" for r, v in rates.items() if v) + "."
+            base = {r: d for r, d in results.items() if _experiment(d) == name and _planner(d) == DEFAULT_PLANNER}
+            for r, d in base.items():
+                note += (f" `{r}`, the `{DEFAULT_PLANNER}` planner's run, has the same size (the same bins and trials): "
+                         "the two are paired." if size(d) == size(data) else
+                         f" `{r}`, the `{DEFAULT_PLANNER}` planner's run, is {size(d)} against this run's {size(data)}: "
+                         f"they share the first {min(int(d['meta']['bins']), int(data['meta']['bins']))} bins only, "
+                         "so the two are estimates side by side, not a paired comparison.")
+            rates = {r: (_exec_rate(d), size(d)) for r, d in {**base, run: data}.items()}
+            if rates[run][0]:
+                note += " Picks per minute of execution: " + "; ".join(f"in `{r}` ({n}) {v}" for r, (v, n) in rates.items() if v) + "."
             lines += [note, ""]
         if (Path(folder) / run / "table.md").exists():
             lines += [f"Its full table (every policy, where the objects not picked went): [results/{run}/table.md]"

@@ -25,27 +25,57 @@ def test_a_results_file_becomes_a_row_with_its_size(tmp_path):
     (tmp_path / "centred" / "results.json").write_text(json.dumps(_centred(3, 1)))
     results = report.load_results(tmp_path)
     assert list(results) == ["centred"]
-    table = report.results_table(results)
-    assert "| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 % [+50, +71] | ≈ +28 % | " \
-           "3 × 1 (paper 10 × 10) |" in table
-    (tmp_path / "centred" / "results.json").write_text(json.dumps(_centred(10, 10)))
-    assert "| 10 × 10 |" in report.results_table(report.load_results(tmp_path))  # full size: no note
+    table = report.results_table(results).splitlines()
+    assert table[0] == "| measure | `sampling` | paper (10 × 10) |"
+    assert "| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 % [+50, +71] at 3 × 1 | " \
+           "≈ +28 % |" in table
 
 
-def test_a_run_with_another_planner_gets_its_own_rows_named_by_the_planner(tmp_path):
-    round_run = _centred(4, 2)
-    round_run["meta"]["planner"] = "round"
-    round_run["policies"]["kinematic"]["picking_rate_vs_sequential"] = 0.5
-    for folder, data in (("centred-round", round_run), ("centred", _centred(4, 2))):
+def _write(tmp_path, runs: dict[str, dict]) -> dict[str, dict]:
+    for folder, data in runs.items():
         (tmp_path / folder).mkdir()
         (tmp_path / folder / "results.json").write_text(json.dumps(data))
-    results = report.load_results(tmp_path)
+    return report.load_results(tmp_path)
+
+
+def _round(bins: int, trials: int, gain: float) -> dict:
+    data = _centred(bins, trials)
+    data["meta"]["planner"] = "round"
+    data["policies"]["kinematic"]["picking_rate_vs_sequential"] = gain
+    return data
+
+
+def test_the_two_planners_are_side_by_side_in_one_row_per_measure(tmp_path):
+    results = _write(tmp_path, {"centred-round": _round(4, 2, 0.5), "centred": _centred(4, 2)})
     assert list(results) == ["centred", "centred-round"]  # the default planner's run first
     table = report.results_table(results).splitlines()
-    assert table[2].startswith("| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 %")
-    assert table[3].startswith("| two arms, centred: picks per grasp round over sequential (kinematic, planner round) | +50.0 %")
+    assert table[0] == "| measure | `sampling` | `round` | paper (10 × 10) |"
+    assert table[2] == ("| two arms, centred: picks per grasp round over sequential (kinematic) | +60.0 % [+50, +71] at 4 × 2 "
+                        "| +50.0 % [+50, +71] at 4 × 2 | ≈ +28 % |")
+    assert len(table) == 3  # one measure, one row
     text = report.page(results, tmp_path)
     assert "--planner round --out docs/results/centred-round" in text and "### `centred-round`" in text
+    assert "has the same size (the same bins and trials): the two are paired" in text
+
+
+def test_runs_of_different_sizes_state_each_size_and_are_not_called_paired(tmp_path):
+    results = _write(tmp_path, {"centred": _centred(5, 2), "centred-round": _round(10, 2, 0.5)})
+    row = report.results_table(results).splitlines()[2]
+    assert "at 5 × 2 |" in row and "at 10 × 2 |" in row
+    text = report.page(results, tmp_path)
+    assert "is 5 × 2 against this run's 10 × 2: they share the first 5 bins only" in text
+    assert "the two are paired" not in text
+
+
+def test_a_measure_one_planner_did_not_run_says_so(tmp_path):
+    four = {"meta": {**_centred(2, 1)["meta"], "experiment": "four-arm", "planner": "round"}, "paper": {},
+            "policies": {"kinematic": {"all_arms_success_rate": 0.9, "all_arms_share": 0.5, "task_ms_mean": 1.0,
+                                       "motion_ms_mean": 2.0, "cycle_ms_mean": 3.0}}}
+    table = report.results_table(_write(tmp_path, {"centred": _centred(2, 1), "four-arm-round": four})).splitlines()
+    assert table[0] == "| measure | `sampling` | `round` | paper (10 × 10) |"
+    four_rows = [r for r in table if r.startswith("| four arms")]
+    assert len(four_rows) == 3 and all(r.split(" | ")[1] == "not run" for r in four_rows)
+    assert "| 90.0 % at 2 × 1 |" in four_rows[0]
 
 
 def test_no_files_give_an_empty_table_and_a_foreign_file_is_refused(tmp_path):
