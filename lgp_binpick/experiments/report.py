@@ -413,6 +413,36 @@ PLANNER_NOTE = {
 }
 
 
+#: what a run with another planner shows, by (experiment, planner) (printed under it, after :data:`PLANNER_NOTE`)
+EXPLAIN_PLANNER = {
+    ("centred", "round"): (
+        "Re-summarised on the sampling run's bins and trials (bins 0–4 × 2 of this run's `episodes.json`, "
+        "`--from-episodes`): kinematic feasibility +61.4 % [+55, +72] and split space +42.0 % [+29, +54] over "
+        "sequential, against the sampling run's +60.3 % and +62.0 %; 26.4 against 9.0 picks per minute of "
+        "execution (kinematic). At 10 × 2 every one of the 451 rounds executed the optimised plan (no "
+        "fallback) with no contact; the sampling run saw 2 contacts in each two-arm policy. The episodes part "
+        "after their first round, and the sampling run is older code (`6e652fc`), so the planner is not the "
+        "only difference between the columns."),
+    ("excentred", "round"): (
+        "On the sampling run's bins 0–3, trial 0 (re-summarised from this run's `episodes.json`): +10.8 % "
+        "[+4, +18] against its +30.3 %. Split space picks more per round here (1.43 against 1.29, two arms in "
+        "57 % against 45 % of its rounds), kinematic feasibility less (1.58 against 1.68); at 10 × 2 the gap "
+        "is +10.2 % [+0, +22], short of the paper's +31 %. Every one of the 258 rounds executed the optimised "
+        "plan, with no contact."),
+    ("four-arm", "round"): (
+        "The round planner's carrier limit (`RoundStageConfig.sampled_carriers`, 1: a joint action whose "
+        "linear plan samples a transfer with more than one arm carrying is not planned, and the loop tries the "
+        "next, then one arm) refuses most three- and four-arm actions here, whose transfers mostly need "
+        "sampling: `kinematic` uses 1.2 arms on average, and all four act in 30 % of the `kinematic/stagger` "
+        "rounds (the sampling run: 3.0 arms, 60 %). The same 10 bins with the limit out of the way (`--policies "
+        "kinematic,kinematic/stagger --set motion.sampled_carriers=4`): 2.9 arms, all four in 70 % of the "
+        "staggered rounds with 85.7 % [70.8, 100] of their grasps succeeding, 29 and 33 of the 40 objects "
+        "picked against 12 and 21, 0 contacts either way. The limit is for the transit losses of whole "
+        "bins on the three-arm cell ([cells.md](cells.md)), which one round does not show. 79 of the 80 "
+        "rounds executed the optimised plan (one `collision` fallback: the dense check refused it)."),
+}
+
+
 def _exec_rate(data: dict) -> str:
     """``kinematic 20.7, sequential 11.0``: each arm's picks per minute of execution, where recorded."""
     return ", ".join(f"`{k}` {s['picks_per_exec_min']:.1f}" for k, s in data["policies"].items()
@@ -425,6 +455,10 @@ DEVIATIONS = """\
 - **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
   ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
+- **Code.** The `sampling` column's runs were made at `6e652fc`, before the round planner's last changes
+  (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the
+  carrier limit); the `round` column's on the code of this page. A difference between the columns mixes
+  the planner with those changes (rerun both at one commit to separate them).
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
@@ -494,6 +528,8 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
             if rates[run][0]:
                 note += " Picks per minute of execution: " + "; ".join(f"in `{r}` ({n}) {v}" for r, (v, n) in rates.items() if v) + "."
             lines += [note, ""]
+            if (name, planner) in EXPLAIN_PLANNER:
+                lines += [EXPLAIN_PLANNER[name, planner], ""]
         if (Path(folder) / run / "table.md").exists():
             lines += [f"Its full table (every policy, where the objects not picked went): [results/{run}/table.md]"
                       f"(results/{run}/table.md); one fingerprint per episode: `results/{run}/fingerprints.txt`.", ""]
