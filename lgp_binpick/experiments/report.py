@@ -434,12 +434,15 @@ EXPLAIN_PLANNER = {
         "linear plan samples a transfer with more than one arm carrying is not planned, and the loop tries the "
         "next, then one arm) refuses most three- and four-arm actions here, whose transfers mostly need "
         "sampling: `kinematic` uses 1.2 arms on average, and all four act in 30 % of the `kinematic/stagger` "
-        "rounds (the sampling run: 3.0 arms, 60 %). The same 10 bins with the limit out of the way (`--policies "
-        "kinematic,kinematic/stagger --set motion.sampled_carriers=4`): 2.9 arms, all four in 70 % of the "
-        "staggered rounds with 85.7 % [70.8, 100] of their grasps succeeding, 29 and 33 of the 40 objects "
-        "picked against 12 and 21, 0 contacts either way. The limit is for the transit losses of whole "
-        "bins on the three-arm cell ([cells.md](cells.md)), which one round does not show. 79 of the 80 "
-        "rounds executed the optimised plan (one `collision` fallback: the dense check refused it)."),
+        "rounds, against 2.9 arms and 70 % in the sampling run of the same bins at the same code. The same 10 "
+        "bins with the limit out of the way (`--policies kinematic,kinematic/stagger --set "
+        "motion.sampled_carriers=4`): 2.9 arms, all four in 70 % of the staggered rounds with 85.7 % [70.8, "
+        "100] of their grasps succeeding (sampling: 89.3 % [80.0, 100]), 29 and 33 of the 40 objects picked "
+        "against 12 and 21, 0 contacts either way. The limit is for the transit losses of whole bins on the "
+        "three-arm cell ([cells.md](cells.md)), which one round does not show. 79 of the 80 rounds executed "
+        "the optimised plan (one `collision` fallback: the dense check refused it). The round planner's "
+        "motion times include the refused actions' sampled transfers and were measured at a load of 5–7 "
+        "on 2 cores, the sampling run's at a lower one."),
 }
 
 
@@ -455,10 +458,11 @@ DEVIATIONS = """\
 - **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
   ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
-- **Code.** The `sampling` column's runs were made at `6e652fc`, before the round planner's last changes
-  (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the
-  carrier limit); the `round` column's on the code of this page. A difference between the columns mixes
-  the planner with those changes (rerun both at one commit to separate them).
+- **Code.** The `sampling` column's two-arm runs were made at `6e652fc`, before the round planner's last
+  changes (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the
+  NLP, the carrier limit); the `round` column's, and `four-arm` with both planners, on the code of this
+  page (`four-arm`'s sampling bins 0–4 repeat the earlier run's fingerprints). A two-arm difference between
+  the columns mixes the planner with those changes (rerun both at one commit to separate them).
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
