@@ -416,13 +416,12 @@ PLANNER_NOTE = {
 #: what a run with another planner shows, by (experiment, planner) (printed under it, after :data:`PLANNER_NOTE`)
 EXPLAIN_PLANNER = {
     ("centred", "round"): (
-        "Re-summarised on the sampling run's bins and trials (bins 0–4 × 2 of this run's `episodes.json`, "
-        "`--from-episodes`): kinematic feasibility +61.4 % [+55, +72] and split space +42.0 % [+29, +54] over "
-        "sequential, against the sampling run's +60.3 % and +62.0 %; 26.4 against 9.0 picks per minute of "
-        "execution (kinematic). At 10 × 2 every one of the 451 rounds executed the optimised plan (no "
-        "fallback) with no contact; the sampling run saw 2 contacts in each two-arm policy. The episodes part "
-        "after their first round, and the sampling run is older code (`6e652fc`), so the planner is not the "
-        "only difference between the columns."),
+        "Paired with the sampling run of the same bins and trials at the same code (totals per bin of the two "
+        "runs' `episodes.json`, 95 % bootstrap over the 10 bins, computed outside `experiment`, which pairs "
+        "policies, not planners): the round planner picks 2.90× [2.72, 3.09] as many objects per minute of "
+        "execution with kinematic feasibility, 2.76× [2.53, 3.00] with split space and 3.00× [2.88, 3.15] "
+        "with one arm, and the same per round (+2.7 % [−2.7, +8.3], −3.4 % [−10.5, +4.6], +4.1 % [−0.3, "
+        "+9.7]). Every one of its 451 rounds executed the optimised plan (no fallback), with no contact."),
     ("excentred", "round"): (
         "On the sampling run's bins 0–3, trial 0 (re-summarised from this run's `episodes.json`): +10.8 % "
         "[+4, +18] against its +30.3 %. Split space picks more per round here (1.43 against 1.29, two arms in "
@@ -458,11 +457,12 @@ DEVIATIONS = """\
 - **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
   ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
-- **Code.** The `sampling` column's two-arm runs were made at `6e652fc`, before the round planner's last
-  changes (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the
-  NLP, the carrier limit); the `round` column's, and `four-arm` with both planners, on the code of this
-  page (`four-arm`'s sampling bins 0–4 repeat the earlier run's fingerprints). A two-arm difference between
-  the columns mixes the planner with those changes (rerun both at one commit to separate them).
+- **Code.** The `sampling` column's `excentred`, `policies` and `robot-usage` runs were made at `6e652fc`,
+  before the round planner's last changes (issue 30: the full-limit transfer, the closing check on by
+  default, the staggered rounds in the NLP, the carrier limit); the `round` column's, and `centred` and
+  `four-arm` with both planners, on the code of this page (`four-arm`'s sampling bins 0–4 repeat the
+  earlier run's fingerprints). In those three rows a difference between the columns mixes the planner with
+  those changes (rerun both at one commit to separate them).
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
