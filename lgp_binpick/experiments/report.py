@@ -423,11 +423,20 @@ EXPLAIN_PLANNER = {
         "with one arm, and the same per round (+2.7 % [−2.7, +8.3], −3.4 % [−10.5, +4.6], +4.1 % [−0.3, "
         "+9.7]). Every one of its 451 rounds executed the optimised plan (no fallback), with no contact."),
     ("excentred", "round"): (
-        "On the sampling run's bins 0–3, trial 0 (re-summarised from this run's `episodes.json`): +10.8 % "
-        "[+4, +18] against its +30.3 %. Split space picks more per round here (1.43 against 1.29, two arms in "
-        "57 % against 45 % of its rounds), kinematic feasibility less (1.58 against 1.68); at 10 × 2 the gap "
-        "is +10.2 % [+0, +22], short of the paper's +31 %. Every one of the 258 rounds executed the optimised "
-        "plan, with no contact."),
+        "Paired with the sampling run of the same bins, trials and code (as in `centred-round`): the round "
+        "planner picks 3.06× [2.88, 3.26] (split space) and 2.81× [2.66, 2.98] (kinematic feasibility) as "
+        "many objects per minute of execution. Per round kinematic feasibility picks the same (−1.9 % [−7.7, "
+        "+5.2]) but split space 8.8 % [+1.5, +16.2] more (two arms in 53 % of its rounds against 45 %), so "
+        "the gap between them shrinks to +10.2 % [+0, +22] from the sampling run's +22.1 % [+13, +31] (the "
+        "paper: +31 %). No two-arm motion failed with either planner; split space found no joint action in 64 "
+        "of 137 rounds against 82 of 149, a difference in the bins each run leaves behind, not in planning. "
+        "Every one of the 258 rounds executed the optimised plan, with no contact."),
+    ("robot-usage", "round"): (
+        "Paired with the sampling run of the same bins, trials and code (as in `centred-round`): 2.80–3.20× as "
+        "many picks per minute of execution in each arm; per round no difference in three arms (+1.1 %, "
+        "+0.5 %, −1.1 %, intervals of ±8–12 %), but excentred split space +14.9 % [+6.9, +26.2], with two arms in 52.9 % of its rounds against 40.5 % (the paper: "
+        "40.6 %), as in `excentred-round`. Every one of the 258 rounds executed the optimised plan, with no "
+        "contact."),
     ("four-arm", "round"): (
         "The round planner's carrier limit (`RoundStageConfig.sampled_carriers`, 1: a joint action whose "
         "linear plan samples a transfer with more than one arm carrying is not planned, and the loop tries the "
@@ -457,12 +466,11 @@ DEVIATIONS = """\
 - **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
   ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
-- **Code.** The `sampling` column's `excentred`, `policies` and `robot-usage` runs were made at `6e652fc`,
-  before the round planner's last changes (issue 30: the full-limit transfer, the closing check on by
-  default, the staggered rounds in the NLP, the carrier limit); the `round` column's, and `centred` and
-  `four-arm` with both planners, on the code of this page (`four-arm`'s sampling bins 0–4 repeat the
-  earlier run's fingerprints). In those three rows a difference between the columns mixes the planner with
-  those changes (rerun both at one commit to separate them).
+- **Code.** The `sampling` column's `policies` run was made at `6e652fc`, before the round planner's last
+  changes (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the
+  NLP, the carrier limit); every other run, with both planners, on the code of this page (`four-arm`'s
+  sampling bins 0–4 repeat the earlier run's fingerprints). In that row a difference between the columns
+  mixes the planner with those changes.
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
