@@ -376,17 +376,16 @@ EXPLAIN = {
         "failed two-arm grasps or measure the rate differently (its Fig. 2 plots successful picks over rounds), "
         "which the paper does not say. Our sequential baseline is the same loop with one arm per round."),
     "excentred": (
-        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. At 10 × 2, "
-        "with earlier code, ours did not reproduce that gap: +4.1 % [−6, +16] ([loop.md](loop.md), "
-        "`s10-excentred`); a run of a few bins, one trial each, has a wide interval. There "
-        "kinematic feasibility uses two robots in 57.4 % of the rounds against split space's 43.2 % (the "
-        "paper: 61.4 % and 40.6 %), close to the paper's usage, but its grasps succeed less often (80.6 % "
-        "against 85.2 %), which takes back most of the gain."),
+        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. Ours is smaller "
+        "at 10 × 2: +22.1 % [+13, +31] (with earlier code +4.1 % [−6, +16], [loop.md](loop.md), "
+        "`s10-excentred`). Kinematic feasibility uses two robots in 68.9 % of the rounds against split space's "
+        "45.0 % (the paper: 61.4 % and 40.6 %), and its grasps succeed as often or more (91.3 % against 87.0 %)."),
     "policies": (
         "The paper counts the grasp rounds to pick all 100 objects of 10 bins (86, 88 and 88). Ours end an "
         "episode when no grasp is left, with some objects still in the bin (the picked count beside the "
         "rounds), so fewer rounds here do not mean a faster clearance; the row scales the run's bins to 10. "
-        "At 10 × 1 the policies took 60–69 rounds and picked 86–92 of the 100 objects ([loop.md](loop.md))."),
+        "Here all seven policies took 60–64 rounds and picked 91–98 of the 100 objects (with earlier code, "
+        "60–69 rounds and 86–92 objects: [loop.md](loop.md))."),
     "four-arm": (
         "The paper's four arms grasp simultaneously in one round and succeed in 89.5 %. Ours, with the "
         "descend and lift in the joint feasibility test, never find four simultaneous grasps over the bin "
@@ -398,8 +397,8 @@ EXPLAIN = {
         "Table II of the paper: the share of rounds with one and with two robots. Ours count the executed "
         "rounds; a round whose two-arm actions could not be planned falls back to one arm (the paper's "
         "fallback to sequential picking). The paper's excentred gap between the policies (two robots in "
-        "40.6 % and 61.4 % of the rounds) appears in ours as 43.2 % and 57.4 % at 10 × 2 "
-        "([loop.md](loop.md), `s10-excentred`)."),
+        "40.6 % and 61.4 % of the rounds) appears in ours as 40.5 % and 68.3 % (with earlier code at 10 × 2, "
+        "43.2 % and 57.4 %: [loop.md](loop.md), `s10-excentred`)."),
 }
 
 #: what a run with another planner than :data:`DEFAULT_PLANNER` is (printed under it)
@@ -431,6 +430,12 @@ EXPLAIN_PLANNER = {
         "paper: +31 %). No two-arm motion failed with either planner; split space found no joint action in 64 "
         "of 137 rounds against 82 of 149, a difference in the bins each run leaves behind, not in planning. "
         "Every one of the 258 rounds executed the optimised plan, with no contact."),
+    ("policies", "round"): (
+        "Paired with the sampling run of the same bins and code (as in `centred-round`): the three policies "
+        "the paper counts pick 2.75–2.80× as many objects per minute of execution (kinematic 2.80× [2.55, "
+        "3.05]) and the same per round (+0.5 %, +2.2 %, −1.0 %, intervals of about ±8 %): 65, 60 and 62 rounds "
+        "against 64, 62 and 64, picking 98, 94 and 94 against 96, 95 and 98. Every one of the 434 rounds "
+        "executed the optimised plan, with no contact."),
     ("robot-usage", "round"): (
         "Paired with the sampling run of the same bins, trials and code (as in `centred-round`): 2.80–3.20× as "
         "many picks per minute of execution in each arm; per round no difference in three arms (+1.1 %, "
@@ -463,14 +468,13 @@ def _exec_rate(data: dict) -> str:
 DEVIATIONS = """\
 ## How ours differs from the paper's, and why
 
-- **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
+- **Size.** The paper runs every experiment on 10 bins × 10 trials. Each cell gives its run's size;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
   ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
-- **Code.** The `sampling` column's `policies` run was made at `6e652fc`, before the round planner's last
-  changes (issue 30: the full-limit transfer, the closing check on by default, the staggered rounds in the
-  NLP, the carrier limit); every other run, with both planners, on the code of this page (`four-arm`'s
-  sampling bins 0–4 repeat the earlier run's fingerprints). In that row a difference between the columns
-  mixes the planner with those changes.
+- **Code.** Both columns' runs were made on one code version (the round planner with issue 30's changes:
+  the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the carrier
+  limit), the same bins and trials per experiment; `four-arm`'s sampling bins 0–4 repeat the fingerprints
+  of the earlier run at `6e652fc`. The smaller runs before (5 × 2 and less) are in the git history.
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
