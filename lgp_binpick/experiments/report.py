@@ -470,10 +470,10 @@ DEVIATIONS = """\
 
 - **Size.** The paper runs every experiment on 10 bins × 10 trials. Each cell gives its run's size;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
-  ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
-- **Code.** Both columns' runs were made on one code version (the round planner with issue 30's changes:
-  the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the carrier
-  limit), the same bins and trials per experiment; `four-arm`'s sampling bins 0–4 repeat the fingerprints
+  ±11–18 % with one trial per bin: [limitations.md](limitations.md)); no row here is at full size.
+- **Code.** Both columns' runs were made on one code version (`fbb0095`: the round planner with issue 30's
+  changes, the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the
+  carrier limit), the same bins and trials per experiment; `four-arm`'s sampling bins 0–4 repeat the fingerprints
   of the earlier run at `6e652fc`. The smaller runs before (5 × 2 and less) are in the git history.
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
@@ -491,7 +491,8 @@ DEVIATIONS = """\
   RRT-Connect where it collides (BIT* reached 78 % within 1 s on four arms after tuning:
   [motion.md](motion.md)). `sampling`, the baseline, executes that plan. `round`, the default, optimises the
   whole round of all active arms as one time-optimal CasADi NLP from it (through the via-points at speed, to
-  park poses), retimes it with TOPPRA and checks it densely, with the sampled plan as its counted fallback
+  park poses), executes it at the NLP's own timing (TOPPRA retimes only the sampled segments it keeps) after
+  a dense check on the exact meshes, with the sampled plan as its counted fallback
   ([loop.md](loop.md), "The round optimiser drives the loop"). It is for execution time (the full tables'
   "picks / min of execution"); the picking measures differ between the columns through what MuJoCo makes
   of each motion (grasps, drops), after which the episodes part.
