@@ -240,12 +240,9 @@ def _ci(ci: Sequence[float] | None, signed: bool = False) -> str:
 
 
 def size(data: dict) -> str:
-    """The run's size as the table states it: bins x trials, and the paper's where it differs."""
+    """The run's size as the table states it: ``bins × trials`` (the paper's, :data:`PAPER_SIZE`, heads its column)."""
     m = data["meta"]
-    b, t = int(m["bins"]), int(m["trials"])
-    pb, pt = PAPER_SIZE
-    text = f"{b} × {t}"
-    return text if (b, t) == (pb, pt) else f"{text} (paper {pb} × {pt})"
+    return f"{int(m['bins'])} × {int(m['trials'])}"
 
 
 def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
@@ -266,6 +263,12 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
                 out.append((f"two arms, centred: picks per grasp round over sequential ({k})",
                             _pct(s["picking_rate_vs_sequential"], True) + _ci(s.get("picking_rate_vs_sequential_ci95"), True),
                             "≈ +28 %"))
+        s = pol.get("kinematic", {})
+        if isinstance(s.get("picks_per_exec_min"), (int, float)) and s["picks_per_exec_min"] == s["picks_per_exec_min"]:
+            lo, hi = s.get("picks_per_exec_min_ci95") or (math.nan, math.nan)
+            out.append(("two arms, centred: picks per minute of execution (kinematic)",
+                        f"{s['picks_per_exec_min']:.1f}" + (f" [{lo:.1f}, {hi:.1f}]" if lo == lo and hi == hi else ""),
+                        "—"))
     elif name == "excentred":
         s = pol.get("kinematic", {})
         if "picking_rate_vs_split_space" in s:
@@ -304,22 +307,39 @@ def rows(name: str, data: dict) -> list[tuple[str, str, str]]:
     return out
 
 
-def _label(measure: str, planner: str) -> str:
-    """``measure`` with the run's planner named in its brackets, unless it is the default planner."""
-    if planner == DEFAULT_PLANNER:
-        return measure
-    return f"{measure[:-1]}, planner {planner})" if measure.endswith(")") else f"{measure} (planner {planner})"
+def planners(results: dict[str, dict]) -> list[str]:
+    """The planners of the runs, :data:`DEFAULT_PLANNER` first, the others by name: the table's columns."""
+    found = {_planner(d) for d in results.values()}
+    return sorted(found, key=lambda p: (p != DEFAULT_PLANNER, p))
 
 
 def results_table(results: dict[str, dict]) -> str:
-    """The results table (Markdown): one row per measure, with the run's size and the paper's number; a run
-    with a planner other than :data:`DEFAULT_PLANNER` gives its own rows, labelled with the planner."""
-    lines = ["| measure | ours | paper | size (bins × trials) |", "|---|---|---|---|"]
-    for data in results.values():
-        for measure, ours, paper in rows(_experiment(data), data):
-            lines.append(f"| {_label(measure, _planner(data))} | {ours} | {paper} | {size(data)} |")
-    if len(lines) == 2:
-        lines.append("| (no result files) | | | |")
+    """The results table (Markdown): one row per measure, one column per planner (:func:`planners`), then the
+    paper's number at the paper's size.
+
+    Each cell carries its own run's size (bins × trials): two planners' runs of one experiment may differ in
+    size, and then they share only their first bins (problem seeds ``0 .. B-1``), so the cells of one row are
+    two estimates beside each other, not a paired comparison. Two runs of one experiment with one planner
+    (two folders) give separate rows, each measure named with its folder.
+    """
+    cols = planners(results)
+    table: dict[str, dict] = {}  # measure -> {"paper": ..., planner: cell}
+    seen: dict[tuple[str, str], str] = {}  # (experiment, planner) -> the first run folder
+    for run, data in results.items():
+        name, planner = _experiment(data), _planner(data)
+        first = seen.setdefault((name, planner), run)
+        for measure, ours, paper in rows(name, data):
+            if first != run:
+                measure = f"{measure} [`{run}`]"
+            row = table.setdefault(measure, {"paper": paper})
+            row[planner] = f"{ours} at {size(data)}"
+    pb, pt = PAPER_SIZE
+    lines = ["| measure | " + " | ".join(f"`{c}`" for c in cols) + f" | paper ({pb} × {pt}) |",
+             "|---" * (len(cols) + 2) + "|"]
+    for measure, row in table.items():
+        lines.append(f"| {measure} | " + " | ".join(row.get(c, "not run") for c in cols) + f" | {row['paper']} |")
+    if not table:
+        lines = ["| measure | ours | paper |", "|---|---|---|", "| (no result files) | | |"]
     return "\n".join(lines) + "\n"
 
 
@@ -356,17 +376,16 @@ EXPLAIN = {
         "failed two-arm grasps or measure the rate differently (its Fig. 2 plots successful picks over rounds), "
         "which the paper does not say. Our sequential baseline is the same loop with one arm per round."),
     "excentred": (
-        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. At 10 × 2, "
-        "with earlier code, ours did not reproduce that gap: +4.1 % [−6, +16] ([loop.md](loop.md), "
-        "`s10-excentred`); a run of a few bins, one trial each, has a wide interval. There "
-        "kinematic feasibility uses two robots in 57.4 % of the rounds against split space's 43.2 % (the "
-        "paper: 61.4 % and 40.6 %), close to the paper's usage, but its grasps succeed less often (80.6 % "
-        "against 85.2 %), which takes back most of the gain."),
+        "The paper reports kinematic feasibility about +31 % over split space on excentred bins. Ours is smaller "
+        "at 10 × 2: +22.1 % [+13, +31] (with earlier code +4.1 % [−6, +16], [loop.md](loop.md), "
+        "`s10-excentred`). Kinematic feasibility uses two robots in 68.9 % of the rounds against split space's "
+        "45.0 % (the paper: 61.4 % and 40.6 %), and its grasps succeed as often or more (91.3 % against 87.0 %)."),
     "policies": (
         "The paper counts the grasp rounds to pick all 100 objects of 10 bins (86, 88 and 88). Ours end an "
         "episode when no grasp is left, with some objects still in the bin (the picked count beside the "
         "rounds), so fewer rounds here do not mean a faster clearance; the row scales the run's bins to 10. "
-        "At 10 × 1 the policies took 60–69 rounds and picked 86–92 of the 100 objects ([loop.md](loop.md))."),
+        "Here all seven policies took 60–64 rounds and picked 91–98 of the 100 objects (with earlier code, "
+        "60–69 rounds and 86–92 objects: [loop.md](loop.md))."),
     "four-arm": (
         "The paper's four arms grasp simultaneously in one round and succeed in 89.5 %. Ours, with the "
         "descend and lift in the joint feasibility test, never find four simultaneous grasps over the bin "
@@ -378,8 +397,8 @@ EXPLAIN = {
         "Table II of the paper: the share of rounds with one and with two robots. Ours count the executed "
         "rounds; a round whose two-arm actions could not be planned falls back to one arm (the paper's "
         "fallback to sequential picking). The paper's excentred gap between the policies (two robots in "
-        "40.6 % and 61.4 % of the rounds) appears in ours as 43.2 % and 57.4 % at 10 × 2 "
-        "([loop.md](loop.md), `s10-excentred`)."),
+        "40.6 % and 61.4 % of the rounds) appears in ours as 40.5 % and 68.3 % (with earlier code at 10 × 2, "
+        "43.2 % and 57.4 %: [loop.md](loop.md), `s10-excentred`)."),
 }
 
 #: what a run with another planner than :data:`DEFAULT_PLANNER` is (printed under it)
@@ -387,9 +406,56 @@ PLANNER_NOTE = {
     "round": (
         "The same experiment with the round optimiser (`--planner round`: the sampling plan first, then the "
         "whole round of all active arms as one time-optimal NLP, the sampling plan its fallback; "
-        "[motion.md](motion.md), [loop.md](loop.md) \"The round optimiser in the loop\"), beside the "
-        "sampling planner's run of the same bins and trials (issue 30). Its rows in the table name the planner; "
-        "the execution rate, which the optimiser is for, is the full table's \"picks / min of execution\"."),
+        "[motion.md](motion.md), [loop.md](loop.md) \"The round optimiser in the loop\"; the loop's default "
+        "since issue 30). Its numbers are the table's `round` column; the execution rate, which the optimiser "
+        "is for, is the full table's \"picks / min of execution\"."),
+}
+
+
+#: what a run with another planner shows, by (experiment, planner) (printed under it, after :data:`PLANNER_NOTE`)
+EXPLAIN_PLANNER = {
+    ("centred", "round"): (
+        "Paired with the sampling run of the same bins and trials at the same code (totals per bin of the two "
+        "runs' `episodes.json`, 95 % bootstrap over the 10 bins, computed outside `experiment`, which pairs "
+        "policies, not planners): the round planner picks 2.90× [2.72, 3.09] as many objects per minute of "
+        "execution with kinematic feasibility, 2.76× [2.53, 3.00] with split space and 3.00× [2.88, 3.15] "
+        "with one arm, and the same per round (+2.7 % [−2.7, +8.3], −3.4 % [−10.5, +4.6], +4.1 % [−0.3, "
+        "+9.7]). Every one of its 451 rounds executed the optimised plan (no fallback), with no contact."),
+    ("excentred", "round"): (
+        "Paired with the sampling run of the same bins, trials and code (as in `centred-round`): the round "
+        "planner picks 3.06× [2.88, 3.26] (split space) and 2.81× [2.66, 2.98] (kinematic feasibility) as "
+        "many objects per minute of execution. Per round kinematic feasibility picks the same (−1.9 % [−7.7, "
+        "+5.2]) but split space 8.8 % [+1.5, +16.2] more (two arms in 53 % of its rounds against 45 %), so "
+        "the gap between them shrinks to +10.2 % [+0, +22] from the sampling run's +22.1 % [+13, +31] (the "
+        "paper: +31 %). No two-arm motion failed with either planner; split space found no joint action in 64 "
+        "of 137 rounds against 82 of 149, a difference in the bins each run leaves behind, not in planning. "
+        "Every one of the 258 rounds executed the optimised plan, with no contact."),
+    ("policies", "round"): (
+        "Paired with the sampling run of the same bins and code (as in `centred-round`): the three policies "
+        "the paper counts pick 2.75–2.80× as many objects per minute of execution (kinematic 2.80× [2.55, "
+        "3.05]) and the same per round (+0.5 %, +2.2 %, −1.0 %, intervals of about ±8 %): 65, 60 and 62 rounds "
+        "against 64, 62 and 64, picking 98, 94 and 94 against 96, 95 and 98. Every one of the 434 rounds "
+        "executed the optimised plan, with no contact."),
+    ("robot-usage", "round"): (
+        "Paired with the sampling run of the same bins, trials and code (as in `centred-round`): 2.80–3.20× as "
+        "many picks per minute of execution in each arm; per round no difference in three arms (+1.1 %, "
+        "+0.5 %, −1.1 %, intervals of ±8–12 %), but excentred split space +14.9 % [+6.9, +26.2], with two arms in 52.9 % of its rounds against 40.5 % (the paper: "
+        "40.6 %), as in `excentred-round`. Every one of the 258 rounds executed the optimised plan, with no "
+        "contact."),
+    ("four-arm", "round"): (
+        "The round planner's carrier limit (`RoundStageConfig.sampled_carriers`, 1: a joint action whose "
+        "linear plan samples a transfer with more than one arm carrying is not planned, and the loop tries the "
+        "next, then one arm) refuses most three- and four-arm actions here, whose transfers mostly need "
+        "sampling: `kinematic` uses 1.2 arms on average, and all four act in 30 % of the `kinematic/stagger` "
+        "rounds, against 2.9 arms and 70 % in the sampling run of the same bins at the same code. The same 10 "
+        "bins with the limit out of the way (`--policies kinematic,kinematic/stagger --set "
+        "motion.sampled_carriers=4`): 2.9 arms, all four in 70 % of the staggered rounds with 85.7 % [70.8, "
+        "100] of their grasps succeeding (sampling: 89.3 % [80.0, 100]), 29 and 33 of the 40 objects picked "
+        "against 12 and 21, 0 contacts either way. The limit is for the transit losses of whole bins on the "
+        "three-arm cell ([cells.md](cells.md)), which one round does not show. 79 of the 80 rounds executed "
+        "the optimised plan (one `collision` fallback: the dense check refused it). The round planner's "
+        "motion times include the refused actions' sampled transfers and were measured at a load of 5–7 "
+        "on 2 cores, the sampling run's at a lower one."),
 }
 
 
@@ -402,9 +468,13 @@ def _exec_rate(data: dict) -> str:
 DEVIATIONS = """\
 ## How ours differs from the paper's, and why
 
-- **Size.** The paper runs every experiment on 10 bins × 10 trials. The size column gives each of ours;
+- **Size.** The paper runs every experiment on 10 bins × 10 trials. Each cell gives its run's size;
   a small run's interval is wide (over 10 × 10 the 95 % interval of a picking rate is about ±8 % of it,
-  ±11–18 % with one trial per bin: [limitations.md](limitations.md)), so compare the full-size rows only.
+  ±11–18 % with one trial per bin: [limitations.md](limitations.md)); no row here is at full size.
+- **Code.** Both columns' runs were made on one code version (`fbb0095`: the round planner with issue 30's
+  changes, the full-limit transfer, the closing check on by default, the staggered rounds in the NLP, the
+  carrier limit), the same bins and trials per experiment; `four-arm`'s sampling bins 0–4 repeat the fingerprints
+  of the earlier run at `6e652fc`. The smaller runs before (5 × 2 and less) are in the git history.
 - **Simulator and objects.** The paper uses PyBullet and the YCB meshes; we use MuJoCo and, by default,
   primitive stand-ins of the same five objects with their published masses and extents
   ([foundation.md](foundation.md)). Real meshes load with `--objects DIR`; one grasp in three fails on
@@ -416,10 +486,16 @@ DEVIATIONS = """\
 - **Grasps.** Ours come from a depth-only GR-ConvNet trained on our synthetic bins (`--grasps detector`),
   the paper's from its grasp network on RGB-D; the authors' Cornell weights find no labelled grasp on our
   synthetic images ([perception.md](perception.md)).
-- **Motion planner.** The paper plans with BIT*; our default is RRT-Connect, tried after the straight joint
-  motion (which is free in most two-arm rounds), because BIT* reached 78 % within 1 s on four arms after
-  tuning ([motion.md](motion.md)). The trajectory optimiser (`--planner optimised`) rarely acts in the
-  two-arm loop for the same reason.
+- **Motion planner.** The paper plans with BIT* and executes the sampled motion. Both our columns first
+  plan the round by sampling: the straight joint motion, which is free in most two-arm rounds, then
+  RRT-Connect where it collides (BIT* reached 78 % within 1 s on four arms after tuning:
+  [motion.md](motion.md)). `sampling`, the baseline, executes that plan. `round`, the default, optimises the
+  whole round of all active arms as one time-optimal CasADi NLP from it (through the via-points at speed, to
+  park poses), executes it at the NLP's own timing (TOPPRA retimes only the sampled segments it keeps) after
+  a dense check on the exact meshes, with the sampled plan as its counted fallback
+  ([loop.md](loop.md), "The round optimiser drives the loop"). It is for execution time (the full tables'
+  "picks / min of execution"); the picking measures differ between the columns through what MuJoCo makes
+  of each motion (grasps, drops), after which the episodes part.
 - **What a number means.** "Picks per grasp round over sequential" is our reading of the paper's
   "picking rate": successful picks per round (both arms' picks counted in one round), relative to one arm
   picking alone, with a 95 % bootstrap interval over bins paired with the sequential run of the same bins.
@@ -439,8 +515,10 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
         folder: where they were read (a run's ``table.md`` there, when present, is linked).
     """
     lines = ["# Results", "", "*Generated by `" + COMMAND + "` from `docs/results/*/results.json`: do not edit by hand.*",
-             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II). Each row's size is the run's: bins "
-             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`).", "", results_table(results).rstrip("\n"),
+             "", "Ours beside the paper's (IMAPIP, Sec. V, Tables I and II), one column per motion planner "
+             f"(`{DEFAULT_PLANNER}`, the baseline; `round`, the default). Each cell ends with its run's size: bins "
+             "(problem seeds `0 .. B-1`) × trials (policy seeds per bin, `episode_seed`). Where a row's two sizes "
+             "differ, its cells are two estimates side by side, not a paired comparison.", "", results_table(results).rstrip("\n"),
              "", "## The runs", "",
              "Each run below states its size and its command. At the paper's size, into the same folders, then "
              "this page again:", "", "```",
@@ -456,10 +534,19 @@ def page(results: dict[str, dict], folder: Path = RESULTS_DIR) -> str:
             lines += [EXPLAIN[name], ""]
         if planner != DEFAULT_PLANNER:
             note = PLANNER_NOTE.get(planner, f"The same experiment with the `{planner}` planner.")
-            rates = {r: _exec_rate(d) for r, d in results.items() if _experiment(d) == name and _planner(d) in (DEFAULT_PLANNER, planner)}
-            if rates.get(run):
-                note += " Picks per minute of execution: " + "; ".join(f"in `{r}` {v}" for r, v in rates.items() if v) + "."
+            base = {r: d for r, d in results.items() if _experiment(d) == name and _planner(d) == DEFAULT_PLANNER}
+            for r, d in base.items():
+                note += (f" `{r}`, the `{DEFAULT_PLANNER}` planner's run, has the same size (the same bins and trials): "
+                         "the two are paired." if size(d) == size(data) else
+                         f" `{r}`, the `{DEFAULT_PLANNER}` planner's run, is {size(d)} against this run's {size(data)}: "
+                         f"they share the first {min(int(d['meta']['bins']), int(data['meta']['bins']))} bins only, "
+                         "so the two are estimates side by side, not a paired comparison.")
+            rates = {r: (_exec_rate(d), size(d)) for r, d in {**base, run: data}.items()}
+            if rates[run][0]:
+                note += " Picks per minute of execution: " + "; ".join(f"in `{r}` ({n}) {v}" for r, (v, n) in rates.items() if v) + "."
             lines += [note, ""]
+            if (name, planner) in EXPLAIN_PLANNER:
+                lines += [EXPLAIN_PLANNER[name, planner], ""]
         if (Path(folder) / run / "table.md").exists():
             lines += [f"Its full table (every policy, where the objects not picked went): [results/{run}/table.md]"
                       f"(results/{run}/table.md); one fingerprint per episode: `results/{run}/fingerprints.txt`.", ""]
