@@ -359,11 +359,14 @@ class EpisodeRecord:
 
     def summary(self) -> str:
         """One line that tells the episode in the record's own counts, e.g. ``picked 8/10 in 5 rounds (2 idle);
-        final: 8 picked, 1 carried, 1 in_bin, 0 elsewhere; ...``; the final counts add up to the objects."""
+        final: 8 picked, 1 carried, 1 in_bin, 0 elsewhere; ...``; the final counts add up to the objects. Its
+        collisions are the arms' (:attr:`collisions`), told apart from the carried objects' contacts
+        (:attr:`carried_contacts`)."""
         c = self.final_counts
         final = ", ".join(f"{c[k]} {k}" for k in FINAL_STATES)
         return (f"picked {self.picked}/{self.objects} in {self.rounds} rounds ({self.idle_rounds} idle); final: {final}; "
-                f"{self.grasp_attempts} grasp attempts, {self.collisions} collisions; {self.stop_reason}; "
+                f"{self.grasp_attempts} grasp attempts, {self.collisions} collisions, {self.carried_contacts} carried-object "
+                f"contacts; {self.stop_reason}; "
                 f"fingerprint {self.fingerprint()}")
 
     def fingerprint(self) -> str:
@@ -393,7 +396,8 @@ class EpisodeRecord:
 
     @property
     def collisions(self) -> int:
-        """Contacts the world saw over the episode [-] (each with its bodies and time in its round)."""
+        """The arms' contacts the world saw over the episode [-] (each with its bodies and time in its round; the
+        carried objects' are :attr:`carried_contacts`)."""
         return sum(len(r.collisions) for r in self.rounds_detail)
 
     @property

@@ -77,6 +77,8 @@ def _record_agrees_with_itself(rec, d: dict) -> None:
     line = rec.summary()
     assert line.startswith(f"picked {d['picked']}/{d['objects']} in {d['rounds']} rounds ({d['idle_rounds']} idle)")
     assert all(f"{n} {k}" in line for k, n in d["final"].items()) and d["fingerprint"] in line
+    assert d["carried_contacts"] == sum(len(r["carried_contacts"]) for r in d["rounds_detail"])
+    assert f"{d['collisions']} collisions, {d['carried_contacts']} carried-object contacts;" in line
 
 
 def test_same_seed_same_record():
