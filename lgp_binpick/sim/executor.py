@@ -601,18 +601,15 @@ class Executor:
         for oid, k in carried.items():
             by_id[oid] = k
         c1, c2 = by_id[o1] >= 0, by_id[o2] >= 0
-        if not (c1.any() or c2.any()):
-            return np.zeros(len(g), dtype=bool)
-        lut = carried
         out = np.zeros(len(g), dtype=bool)
         for i in np.flatnonzero(c1 | c2):
-            for mine, other, ko in ((0, 1, k2), (1, 0, k1)):
-                if not (c1 if mine == 0 else c2)[i]:
+            for mine, other, ko, carried_here in ((0, 1, k2, c1), (1, 0, k1, c2)):
+                if not carried_here[i]:
                     continue
                 oid = int(self._gobj[g[i, mine]])
-                k, go = lut[oid], int(g[i, other])
+                k, go = carried[oid], int(g[i, other])
                 if ko[i] == 2:  # another carried object (one lying in the bin is not counted)
-                    hit = int(self._gobj[go]) in lut and int(self._gobj[go]) != oid
+                    hit = int(self._gobj[go]) in carried and int(self._gobj[go]) != oid
                 elif ko[i] == 1:  # another arm, unless its grasp targets this object (a handover)
                     j = int(self._garm[go])
                     hit = j != k and targets.get(j) != oid
@@ -643,9 +640,8 @@ class Executor:
                        | ((k2 == 1) & np.isin(a2, self._moving) & np.isin(o1, self._settling)))
             hits = hits | arm_obj
         carried = self._carrying(rec)
-        carried_hit = self._carried_hits(g, k1, k2, carried, rec.targets) if carried else None
-        if carried_hit is not None:
-            hits = hits | carried_hit
+        if carried:
+            hits = hits | self._carried_hits(g, k1, k2, carried, rec.targets)
         t = float(d.time)
         for i in np.flatnonzero(hits):
             b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
@@ -790,14 +786,19 @@ class Executor:
             self._renderer = frame_renderer(self.scene)
         self._z_start = {o.id: float(self.scene.data.qpos[o.qpos + 2]) for o in self.scene.objects}
 
-    def _end(self) -> tuple[Contact, ...]:
+    def _close_open(self) -> tuple[Contact, ...]:
+        """Close the contacts still open; the arms' contacts recorded so far, by start time."""
         for key in list(self._open_collisions):
             self._close_collision(key)
+        return tuple(sorted(self._collisions, key=lambda c: c.t_start))
+
+    def _end(self) -> tuple[Contact, ...]:
+        cols = self._close_open()
         if self._renderer is not None:
             close = getattr(self._renderer, "close", None)
             if close:
                 close()
-        return tuple(sorted(self._collisions, key=lambda c: c.t_start))
+        return cols
 
     def _carried_sorted(self) -> tuple[Contact, ...]:
         return tuple(sorted(self._carried, key=lambda c: c.t_start))
@@ -1080,9 +1081,7 @@ class Executor:
             n_before = len(self._judged)
             self._step_once(rec)
             if len(self._judged) > n_before:
-                for key in list(self._open_collisions):
-                    self._close_collision(key)
-                cols = tuple(sorted(self._collisions, key=lambda c: c.t_start))
+                cols = self._close_open()
                 self._collisions = []
                 self._judged[-1] = replace(self._judged[-1], collisions=cols)
         self._end()
