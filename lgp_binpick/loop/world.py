@@ -217,7 +217,7 @@ class MujocoWorld:
         """Track ``trajectory`` (no gripper change, no pick): its simulated duration [s] and the contacts the
         simulator saw."""
         res = self.executor.track(trajectory)
-        return float(res.sim_time), tuple(Collision(float(c.t_start), c.body1, c.body2, c.phase) for c in res.collisions)
+        return float(res.sim_time), _collisions(res.collisions)
 
     def execute(self, plan: RoundPlan, revise: Callable[[int], RoundPlan | None] | None = None,
                 defer_release: bool = False) -> ExecutionOutcome:
@@ -231,9 +231,8 @@ class MujocoWorld:
         self.last_result = res
         self.recorded.extend(res.frames)
         out = self._outcome(res.arms, res.collisions, float(res.sim_time), float(res.wall_time), res.index)
-        carried = tuple(Collision(float(c.t_start), c.body1, c.body2, c.phase) for c in res.carried_contacts)
         return replace(out, pending=res.pending, judged=tuple(self._judged(j) for j in res.judged),
-                       carried_contacts=carried)
+                       carried_contacts=_collisions(res.carried_contacts))
 
     def finish(self) -> tuple[ExecutionOutcome, ...]:
         """The releases still pending, judged in a final settle (every arm holding its command): one outcome per
@@ -250,8 +249,7 @@ class MujocoWorld:
                  elsewhere: int | None = None) -> ExecutionOutcome:
         succ = {a.arm: bool(a.success) for a in arms}
         picked = tuple(a.object_id for a in arms if a.success and a.object_id is not None)
-        cols = tuple(Collision(float(c.t_start), c.body1, c.body2, c.phase) for c in collisions)
-        return ExecutionOutcome(succ, picked, cols, duration, wall_s,
+        return ExecutionOutcome(succ, picked, _collisions(collisions), duration, wall_s,
                                 lifted={a.arm: bool(a.lifted) for a in arms},
                                 elsewhere=self.counts()["elsewhere"] if elsewhere is None else elsewhere,
                                 lost_phase={a.arm: a.lost_phase for a in arms},
@@ -287,6 +285,11 @@ class MujocoWorld:
         vars(self.executor).update(copy.deepcopy(snapshot.executor))
         self.rounds_run, self.last_result, n = snapshot.world
         del self.recorded[n:]
+
+
+def _collisions(contacts) -> tuple[Collision, ...]:
+    """The executor's :class:`~lgp_binpick.sim.executor.Contact` s as the record's :class:`Collision` s."""
+    return tuple(Collision(float(c.t_start), c.body1, c.body2, c.phase) for c in contacts)
 
 
 class WorldSnapshot:
