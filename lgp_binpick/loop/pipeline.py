@@ -677,16 +677,7 @@ class Pipeline:
         common["cycle_cpu_ms"] += look.get("revise_cpu_ms", 0.0)
         self.plans.append(plan)
         arms = plan.arms
-        # a pending release: what the gripper knew at the open command (lifted, not lost), never the landing
-        held = {k: bool(out.lifted.get(k, False)) and out.lost_phase.get(k) is None for k in arms}
-        delivered = held if out.pending else {k: out.success.get(k, False) for k in arms}
-        failed = [plan.action.grasps[k] for k in arms if not delivered[k]]
-        self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
-        for g in failed:
-            self._failed.add(self._grasp_key(g))
-            if g.object_id is not None:
-                self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
-        return RoundRecord(
+        r = RoundRecord(
             status="executed", arms=arms, objects=tuple(plan.action.grasps[k].object_id for k in arms),
             success=tuple(bool(out.success.get(k, False)) for k in arms),
             openings=tuple(round(grasp_opening(self.workcell, plan.action.grasps[k]), 4) for k in arms),
@@ -699,8 +690,18 @@ class Pipeline:
                for key in ("aimed_at", "closed_on", "touched_open", "failure")},
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=tuple(out.collisions), carried_contacts=tuple(out.carried_contacts),
-            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, delays=plan.delays, looked=look.get("looked", False), revised=look.get("revised", ()),
+            in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, delays=plan.delays,
+            looked=look.get("looked", False), revised=look.get("revised", ()),
             revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
+        # a pending release: what the gripper knew at the open command (RoundRecord.held), never the landing
+        delivered = set(r.held) if out.pending else {k for k, ok in zip(arms, r.success, strict=True) if ok}
+        failed = [plan.action.grasps[k] for k in arms if k not in delivered]
+        self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
+        for g in failed:
+            self._failed.add(self._grasp_key(g))
+            if g.object_id is not None:
+                self._object_failures[g.object_id] = self._object_failures.get(g.object_id, 0) + 1
+        return r
 
     def _execute(self, plan: RoundPlan, revise, defer: bool = True):
         """``plan`` executed by the world (its release deferred with ``execution.defer_release`` and ``defer``);

@@ -141,7 +141,7 @@ class RoundRecord:
             they do not change: they come from the same simulation) because goals that put an object down or
             hand it over make such contacts on purpose; every one of them is unreported (the planning checks
             model no carried object, unless ``motion.carry_capsule`` / ``carry_from_image``, and never two carried
-            objects against each other). ``bench throughput`` counts them in ``collisions_unreported``.
+            objects against each other). ``bench throughput`` counts them as ``carried_contacts``.
         in_bin: objects left in the bin after the round.
         elsewhere: objects neither in the bin nor in a drop zone after the round, over the episode so far.
         delays: per used arm, phases its pick started late in a staggered round (empty: simultaneous).
