@@ -397,13 +397,18 @@ class Workcell:
             raise InvalidInputError(f"gripper opening of arm {a.name} must be in [0, 0.08] m, got {opening}")
         if opening == self._gripper_opening[a.index]:
             return  # the fingers stand there already (the placements below depend on the opening only)
-        d = opening / 2
-        y_hand = self._hand_y_in_joint(a)
-        for gid, T0, sign in self._finger_geoms[a.index]:
-            # each finger slides by opening/2 along the hand's y axis (left +y, right -y)
-            go = self.geom_model.geometryObjects[gid]
-            go.placement = pin.SE3(T0.rotation, T0.translation + sign * d * y_hand)
+        for gid, M in self.finger_placements(a.index, opening):
+            self.geom_model.geometryObjects[gid].placement = M
         self._gripper_opening[a.index] = opening
+
+    def finger_placements(self, arm: int | str, opening: float) -> list[tuple[int, pin.SE3]]:
+        """Each finger geometry of ``arm`` (its id) with its placement in its parent joint's frame at the
+        opening ``opening`` [m] (what :meth:`set_gripper` sets; the geometry model is not changed): each
+        finger slides by ``opening / 2`` along the hand's y axis (left +y, right -y)."""
+        a = self.arm(arm)
+        y_hand = self._hand_y_in_joint(a)
+        return [(gid, pin.SE3(T0.rotation, T0.translation + sign * (float(opening) / 2) * y_hand))
+                for gid, T0, sign in self._finger_geoms[a.index]]
 
     def gripper_opening(self, arm: int | str) -> float:
         return float(self._gripper_opening[self.arm(arm).index])

@@ -169,10 +169,10 @@ def fingers_close_free(workcell: Workcell, checker: CollisionChecker, arm: int, 
     pin.forwardKinematics(model, data, workcell.compose(q_grasp, [arm]))
     y = workcell._hand_y_in_joint(workcell.arm(arm))
     Rs, ts, slides = [], [], []
-    for (gid, T0, sign) in workcell._finger_geoms[arm]:  # the order of ``sw.fingers``
+    signs = [sign for _, _, sign in workcell._finger_geoms[arm]]
+    for (gid, M_joint), sign in zip(workcell.finger_placements(arm, hi), signs, strict=True):  # sw.fingers' order
         oMi = data.oMi[gos[gid].parentJoint]
-        # the finger's placement at opening ``hi`` (as :meth:`Workcell.set_gripper` sets it), in the world
-        M = oMi * pin.SE3(T0.rotation, T0.translation + sign * 0.5 * hi * y)
+        M = oMi * M_joint  # the finger's placement at opening ``hi``, in the world
         Rs.append(np.asarray(M.rotation))
         ts.append(np.asarray(M.translation))
         slides.append(-0.5 * sign * (np.asarray(oMi.rotation) @ y))  # per metre of closing
