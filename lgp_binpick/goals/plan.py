@@ -189,8 +189,7 @@ class GoalPlanner:
         if not goal.success:
             return GoalPlan(False, GoalPlanStatus.SETUP_FAILED, None, goal, message=f"no skeleton: {goal.reason}")
         sk = goal.skeleton
-        q_full = w.q_home.copy() if q_rest is None else w.check_q(q_rest, "q_rest")
-        q_full[w.arm_indices(sk.arms)] = goal.q_start
+        q_full = self._q_full(goal, q_rest)
         t0 = time.perf_counter()
         res = self.optimizer.solve(sk, self.seed(goal), q_full)
         t_opt = 1e3 * (time.perf_counter() - t0)
