@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "view": "view",
     "demo": "demo",
     "report": "report",
+    "compare": "compare",
 }
 
 #: benchmark name -> module under lgp_binpick.commands

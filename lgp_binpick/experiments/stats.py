@@ -287,3 +287,61 @@ def summarise_experiment(name: str, eps: list[dict], bins: int) -> dict[str, dic
                 s[f"throughput_vs_{ref}"] = s["picks_per_exec_min"] / pol[r]["picks_per_exec_min"] - 1.0
                 s[f"throughput_vs_{ref}_ci95"] = list(bootstrap_rate_ci(groups[k], groups[r], per="exec_s"))
     return pol
+
+
+def _totals(episodes: list[dict]) -> dict:
+    """Picks, rounds, execution time and contacts summed over ``episodes``, with the two picking rates."""
+    picked = sum(e["picked"] for e in episodes)
+    rounds = sum(e["rounds"] for e in episodes)
+    exec_s = sum(episode_exec_s(e) for e in episodes)
+    carried = [e.get("carried_contacts") for e in episodes]
+    return {
+        "picked": picked, "objects": sum(e["objects"] for e in episodes), "rounds": rounds, "exec_s": exec_s,
+        "picks_per_round": picked / rounds if rounds else float("nan"),
+        "picks_per_exec_min": 60.0 * picked / exec_s if exec_s else float("nan"),
+        "collisions": sum(e["collisions"] for e in episodes),
+        # records from before the count (``EpisodeRecord.carried_contacts``) have none: None, not 0
+        "carried_contacts": None if any(c is None for c in carried) else int(sum(carried)),
+    }
+
+
+def compare_runs(baseline: list[dict], other: list[dict], n: int = 2000, seed: int = 0) -> dict[str, dict]:
+    """Two runs of the same experiment compared policy by policy, paired by bin: ``other`` against
+    ``baseline`` (e.g. the ``round`` planner's run against the ``sampling`` planner's, or a setting against the
+    default), each given as its ``episodes.json`` records.
+
+    For every policy key of both runs: each run's totals (picks, rounds, execution time [s], picking rates,
+    arm contacts, carried-object contacts), ``exec_rate_ratio`` (picks per minute of execution of ``other``
+    over ``baseline``) and ``round_rate_gain`` (picks per round of ``other`` over ``baseline``, minus one),
+    each with a 95 % bootstrap interval that resamples the same bins for both runs
+    (:func:`bootstrap_rate_ci`), and ``same_fingerprints``, how many of the paired episodes made the same
+    decisions in both (:meth:`~lgp_binpick.loop.records.EpisodeRecord.fingerprint`).
+
+    Raises:
+        InvalidInputError: the runs share no policy, or a policy's (bin, trial) episodes differ between them
+            (the message names the missing ones).
+    """
+    a, b = by_key(baseline), by_key(other)
+    shared = sorted(set(a) & set(b))
+    if not shared:
+        raise InvalidInputError(f"the two runs share no policy: baseline has {sorted(a)}, the other {sorted(b)}")
+    out = {}
+    for k in shared:
+        ea = {(int(e["bin"]), int(e["trial"])): e for e in a[k]}
+        eb = {(int(e["bin"]), int(e["trial"])): e for e in b[k]}
+        if set(ea) != set(eb):
+            raise InvalidInputError(
+                f"policy {k!r}: the runs hold different episodes (bin, trial): only in the baseline "
+                f"{sorted(set(ea) - set(eb))}, only in the other {sorted(set(eb) - set(ea))}")
+        ta, tb = _totals(a[k]), _totals(b[k])
+        gain_exec = tb["picks_per_exec_min"] / ta["picks_per_exec_min"] - 1.0
+        lo, hi = bootstrap_rate_ci(b[k], a[k], n=n, seed=seed, per="exec_s")
+        out[k] = {
+            "bins": len({i for i, _ in ea}), "episodes": len(ea), "baseline": ta, "other": tb,
+            "exec_rate_ratio": 1.0 + gain_exec, "exec_rate_ratio_ci95": [1.0 + lo, 1.0 + hi],
+            "round_rate_gain": tb["picks_per_round"] / ta["picks_per_round"] - 1.0,
+            "round_rate_gain_ci95": list(bootstrap_rate_ci(b[k], a[k], n=n, seed=seed)),
+            "same_fingerprints": sum(ea[i].get("fingerprint") is not None
+                                     and ea[i].get("fingerprint") == eb[i].get("fingerprint") for i in ea),
+        }
+    return out
