@@ -292,12 +292,30 @@ class GripperSpec:
         pregrasp_offset: stand-off of the pre-grasp pose along the approach axis [m].
         lift_height: lift after grasping [m].
         transfer_height: TCP height above the table while transferring [m].
+        lift_shift: horizontal displacement of the TCP over the lift, away from the bin walls the depth image
+            shows the grasped object against [m] (:func:`~lgp_binpick.perception.lift.lift_direction` sets the
+            grasp's ``lift_direction``); 0: every lift goes straight up (the default).
+        lift_reach: how far from the grasp the object is followed in the depth image to find the walls it
+            lies against [m] (the longest stand-in is 0.216 m, and a grasp may hold it near one end).
+        lift_gap: a wall counts when the object's seen points come within this of its inner face [m].
     """
 
     max_opening: float = 0.08
     pregrasp_offset: float = 0.10
     lift_height: float = 0.20
     transfer_height: float = 0.30
+    lift_shift: float = 0.0
+    lift_reach: float = 0.22
+    lift_gap: float = 0.01
+
+    def __post_init__(self):
+        for name in ("lift_shift", "lift_reach", "lift_gap"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise InvalidInputError(f"gripper.{name} must be a distance >= 0 [m], got {v}")
+        if self.lift_shift >= self.lift_height:
+            raise InvalidInputError(f"gripper.lift_shift {self.lift_shift} must be less than gripper.lift_height "
+                                    f"{self.lift_height} [m]: the lift rises more than it moves sideways")
 
 
 #: The optional sections of a cell, as :meth:`CellSpec.require` names them.
@@ -611,12 +629,21 @@ def _parse_gripper(r: _Reader) -> GripperSpec:
     """The optional ``[gripper]`` table: opening and the pre-grasp, lift and transfer heights [m]."""
     g = r.data.get("gripper", {})
     gr = _Reader(r.path, g if isinstance(g, dict) else {}, "gripper.")
-    _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height"))
+    _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height", "lift_shift", "lift_reach",
+                         "lift_gap"))
+    shift, reach, gap = (gr.num(k, v) for k, v in (("lift_shift", 0.0), ("lift_reach", 0.22), ("lift_gap", 0.01)))
+    for k, v in (("lift_shift", shift), ("lift_reach", reach), ("lift_gap", gap)):
+        if v < 0:
+            raise gr.error(k, f"must be a distance >= 0 [m], got {v}")
+    lift = gr.num("lift_height", 0.20, positive=True)
+    if shift >= lift:
+        raise gr.error("lift_shift", f"must be less than lift_height {lift} [m], got {shift}")
     grip = GripperSpec(
         gr.num("max_opening", 0.08, positive=True),
         gr.num("pregrasp_offset", 0.10, positive=True),
-        gr.num("lift_height", 0.20, positive=True),
+        lift,
         gr.num("transfer_height", 0.30, positive=True),
+        shift, reach, gap,
     )
     if grip.max_opening > 0.08 + 1e-9:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")

@@ -18,8 +18,9 @@ approach   yes    ``start``: joints at the current state; ``end``: TCP at the pr
                   approach axis, yaw), ``gripper.pregrasp_offset`` [m] back along the approach axis
 descend    yes    ``path``: TCP within ``line_tolerance`` [m] of the approach line through the grasp
 grasp      no     ``end``: TCP at the grasp pose (position, approach axis, yaw); the gripper closes
-lift       yes    ``path``: TCP within ``line_tolerance`` of the vertical through the grasp; ``end``: TCP
-                  ``gripper.lift_height`` [m] straight above the grasp
+lift       yes    ``path``: TCP within ``line_tolerance`` of the lift's line through the grasp; ``end``: TCP
+                  at the grasp plus :func:`lift_displacement`: ``gripper.lift_height`` [m] up, along the grasp's
+                  ``lift_direction`` (straight up where it has none)
 transfer   yes    (free motion)
 place      no     ``end``: TCP over the arm's drop zone (x, y inside it), at ``gripper.transfer_height`` [m]
                   above the table, approach axis pointing down; the gripper opens
@@ -314,9 +315,25 @@ def _grasp(ctx: PhaseContext) -> list[ConstraintSpec]:
     ]
 
 
+def lift_displacement(cell, grasp: Grasp) -> np.ndarray:
+    """The TCP's displacement over the lift after ``grasp`` in ``cell`` (a :class:`~lgp_binpick.cell.CellSpec`):
+    (3,) [m], ``gripper.lift_height`` up along the grasp's ``lift_direction`` ``d`` (straight up where it has
+    none): ``lift_height / d_z * d``.
+
+    The task level's lift configurations (:meth:`~lgp_binpick.task.actions.ActionSpace.lift_configuration`),
+    this skeleton's ``lift`` phase and the round optimiser's ``vertical/lift`` rows (the line through the TCP at
+    the grasp and at the lift waypoint) all follow it."""
+    h = float(cell.gripper.lift_height)
+    d = grasp.lift_direction
+    if d is None:
+        return np.array([0.0, 0.0, h])
+    return h / float(d[2]) * np.asarray(d, float)
+
+
 def _lift(ctx: PhaseContext) -> list[ConstraintSpec]:
-    p = ctx.grasp.position + np.array([0.0, 0.0, ctx.cell.gripper.lift_height])
-    line = np.concatenate([ctx.grasp.position, [0.0, 0.0, 1.0]])
+    d = lift_displacement(ctx.cell, ctx.grasp)
+    p = ctx.grasp.position + d
+    line = np.concatenate([ctx.grasp.position, d / np.linalg.norm(d)])
     return [
         ctx.spec("lift_line", ConstraintKind.TCP_LINE, line, where="path", tolerance=LINE_TOLERANCE),
         ctx.spec("lift_position", ConstraintKind.TCP_POSITION, p, tolerance=1e-3),

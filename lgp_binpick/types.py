@@ -40,6 +40,10 @@ class Grasp:
         opening: finger opening [m] the hand comes down with, at least ``width``; None: ``width`` plus the
             pick rounds' margin (:func:`~lgp_binpick.task.actions.grasp_opening`). Perception narrows it
             where the depth image shows a neighbour or a wall beside the object.
+        lift_direction: unit direction (3,) the TCP leaves the grasp in, pointing up (z > 0); the lift rises
+            the cell's ``gripper.lift_height`` [m] along it (:func:`~lgp_binpick.skeleton.lift_displacement`).
+            None: straight up. Perception tilts it away from the bin walls the depth image shows the object
+            against (``gripper.lift_shift``, :func:`~lgp_binpick.perception.lift.lift_direction`).
     """
 
     position: np.ndarray
@@ -50,9 +54,17 @@ class Grasp:
     object_id: int | None = None
     pixel: tuple[int, int] | None = None
     opening: float | None = None
+    lift_direction: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "position", _frozen_array(self.position, 1, "grasp position"))
+        if self.lift_direction is not None:
+            d = _frozen_array(self.lift_direction, 1, "grasp lift_direction")
+            if d.shape != (3,) or not d[2] > 1e-6:
+                raise InvalidInputError(f"grasp lift_direction must be a 3-vector pointing up (z > 0), got {d}")
+            d = d / np.linalg.norm(d)
+            d.setflags(write=False)
+            object.__setattr__(self, "lift_direction", d)
         a = _frozen_array(self.approach, 1, "grasp approach")
         n = np.linalg.norm(a)
         if self.position.shape != (3,) or a.shape != (3,) or n < 1e-9:

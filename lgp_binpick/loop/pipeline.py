@@ -206,7 +206,19 @@ class Pipeline:
             self._image = image
             gs = self._discount_off_floor(gs)
             gs = self._discount_unbalanced(gs)
+            gs = self._lift_directions(gs)
         return self._usable(gs)
+
+    def _lift_directions(self, gs: Sequence[Grasp]) -> list[Grasp]:
+        """``gs`` with their lifts tilted away from the bin walls this round's depth image shows their objects
+        against (:func:`~lgp_binpick.perception.lift.lift_direction`; the cell's ``gripper.lift_shift``, 0: ``gs``)."""
+        cell = self.problem.cell
+        if cell.gripper.lift_shift <= 0.0 or cell.bin is None or self._round_image() is None:
+            return list(gs)
+        from lgp_binpick.perception.lift import lift_direction
+
+        return [lift_direction(g, self._points, self._image.camera, cell.table_top, cell.bin, cell.gripper,
+                               inside=self._bin_floor()) for g in gs]
 
     @property
     def _hand(self):

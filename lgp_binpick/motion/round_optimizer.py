@@ -51,6 +51,10 @@ path and its timing are optimised together and the limits already hold exactly).
   kinematics built from the Pinocchio model, :mod:`~lgp_binpick.motion.casadi_kinematics`) stays within
   ``vertical_tolerance`` [m] of the vertical line through the grasp in the table plane (between those points
   the TCP can leave it by about 1 mm more, measured at the end of the lift, where the arm turns to the drop);
+  in a cell whose ``gripper.lift_shift`` moves lifts away from the bin walls
+  (:func:`lgp_binpick.skeleton.lift_displacement`), the lift's line runs through the TCP at the ``grasp`` and
+  at the ``lift`` waypoint instead, and the row is the TCP's horizontal distance from it at the TCP's height,
+  ``e_xy - (e_z / l_z) l_xy`` with ``e`` the TCP's and ``l`` the lift waypoint's offset from the grasp's TCP;
 * bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
 
 **Collision rows** (``collisions``, ``round/collision/<arm>-<arm>``, ``<arm>-idle<k>``, ``<arm>-env``): at
@@ -160,8 +164,8 @@ class RoundOptimizerConfig:
             0.3 s to open (the slowest release and 25 ms). The executor holds a gripper segment at least
             ``ExecutorConfig.gripper_time``.
         smoothness: weight ``w`` of the acceleration term of the objective [s].
-        vertical_tolerance: largest distance of the TCP from the grasp's vertical line in the table plane
-            during descend and lift [m].
+        vertical_tolerance: largest distance of the TCP from the grasp's vertical line (the descend) and from
+            the lift's line (the lift) in the table plane [m].
         waypoint_tolerance: largest joint deviation from a waypoint accepted after the solve [rad].
         constraint_tolerance: largest violation of any constraint accepted after the solve [-].
         min_phase, max_phase: bounds of a moving phase's duration [s].
@@ -827,8 +831,15 @@ class RoundOptimizer:
                 # the interior knots and every interval's midpoint (the parabola between knots)
                 qs = [Q[rows, i] for i in range(k0 + 1, k1)]
                 qs += [Q[rows, i] + 0.5 * h * V[rows, i] + 0.125 * h * h * A[rows, i] for i in range(k0, k1)]
-                # arm 0's kinematics turned by the arm's base rotation (relative to arm 0's)
-                dev = [cs.mtimes(rot[j], kin.tcp(q, 0)[1] - p_g)[:2] for q in qs]
+                # arm 0's kinematics turned by the arm's base rotation (relative to arm 0's); the lift's line
+                # runs through the TCP at the grasp and at the lift waypoint (skeleton.lift_displacement): the
+                # deviation is the TCP's horizontal distance from the line at the TCP's height
+                es = [cs.mtimes(rot[j], kin.tcp(q, 0)[1] - p_g) for q in qs]
+                if phase == "lift" and self.workcell.spec.gripper.lift_shift > 0.0:
+                    line = cs.mtimes(rot[j], kin.tcp(wp["lift"][rows], 0)[1] - p_g)
+                    dev = [e[:2] - e[2] / line[2] * line[:2] for e in es]
+                else:
+                    dev = [e[:2] for e in es]
                 if dev:
                     add(f"round/{arm}/vertical/{phase}", cs.vertcat(*dev), -tol, tol)
         # collision rows: per collision knot, slots whose sphere pair is a parameter (chosen per solve)

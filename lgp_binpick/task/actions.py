@@ -6,7 +6,7 @@ collision-free with the other arms at home). The grasps that pass for arm ``k`` 
 kinematic-feasibility cost ``phi(a)``) asks in addition that the grasp configurations of all active arms be
 collision-free *together* (and the pre-grasp configurations too), that no two arms take the same object,
 and that their grasps stand at least ``min_separation`` [m] apart. With ``check_segments`` (the default) it
-also asks that the lift configurations (``gripper.lift_height`` [m] straight above the grasp) be
+also asks that the lift configurations (``gripper.lift_height`` [m] above the grasp, along its ``lift_direction``) be
 collision-free together, and the straight joint-space segments the arms move along together, pre-grasp ->
 grasp (descend) and grasp -> lift (lift): the motion planner moves all active arms on one straight joint
 segment with one time scaling, so arm ``a`` at path parameter ``s`` meets arm ``b`` at the same ``s``, and
@@ -40,6 +40,7 @@ import numpy as np
 from lgp_binpick.collision import CollisionChecker, SubsetChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.kinematics import IKConfig, flip_yaw, solve_ik
+from lgp_binpick.skeleton import lift_displacement
 from lgp_binpick.types import Grasp, JointAction
 from lgp_binpick.workcell import Workcell
 
@@ -52,6 +53,13 @@ PANDA_REACH = 0.95
 #: The fingers open this much wider than the grasp's width before they come down [m] (the pick rounds, the
 #: reachability test and the perception's hand model all use it).
 GRASP_OPEN_MARGIN = 0.03
+
+
+def _lift_key(grasp: Grasp) -> tuple | None:
+    """The part of the episode caches' keys that tells a grasp's lift (its ``lift_direction``, None: straight up):
+    a lift configuration and the lift segment's verdicts hold for one direction."""
+    d = grasp.lift_direction
+    return None if d is None else tuple(np.round(np.asarray(d) / 1e-4).astype(int).tolist())
 
 
 def grasp_opening(workcell: Workcell, grasp: Grasp) -> float:
@@ -598,7 +606,8 @@ class ActionSpace:
         store = self.cache.verdicts if self.cache is not None else {}
         ekey = ("pair", self.config.check_segments, lo.arm, hi.arm,
                 *(np.asarray(q).tobytes() for q in (lo.q_pregrasp, lo.q_grasp, hi.q_pregrasp, hi.q_grasp)),
-                round(grasp_opening(self.workcell, lo.grasp), 5), round(grasp_opening(self.workcell, hi.grasp), 5))
+                round(grasp_opening(self.workcell, lo.grasp), 5), round(grasp_opening(self.workcell, hi.grasp), 5),
+                _lift_key(lo.grasp), _lift_key(hi.grasp))
         if ok is None and ekey in store:
             ok = store[ekey][0]
             self._pairs[key] = ok
@@ -623,21 +632,23 @@ class ActionSpace:
 
     # ------------------------------------------------------------------------------- lift and segments
     def lift_configuration(self, c: Candidate) -> np.ndarray | None:
-        """Arm configuration (7,) [rad] with the TCP ``gripper.lift_height`` [m] straight above the grasp
-        configuration's TCP (same orientation), by IK from ``q_grasp``; None if IK fails.
+        """Arm configuration (7,) [rad] with the TCP at the grasp configuration's TCP plus the lift's
+        displacement (:func:`~lgp_binpick.skeleton.lift_displacement`: ``gripper.lift_height`` [m] up, along
+        the grasp's ``lift_direction``, straight up where it has none), same orientation, by IK from
+        ``q_grasp``; None if IK fails.
 
         Deterministic per candidate (the IK restarts are seeded from ``q_grasp``) and cached for the episode,
         so the task level and the motion planner use the same lift."""
         out = self._lifts.get(id(c), False)
         if out is not False:
             return out
-        key = (c.arm, np.asarray(c.q_grasp, float).tobytes())
+        key = (c.arm, np.asarray(c.q_grasp, float).tobytes(), _lift_key(c.grasp))
 
         def solve():
             w = self.workcell
             T = np.array(w.tcp_pose(w.compose(c.q_grasp, [c.arm]), c.arm).homogeneous)
-            T[2, 3] += w.spec.gripper.lift_height
-            rng = np.random.default_rng(zlib.crc32(key[1]) + c.arm)
+            T[:3, 3] += lift_displacement(w.spec, c.grasp)
+            rng = np.random.default_rng(zlib.crc32(key[1]) + c.arm)  # the same restarts whatever the direction
             return solve_ik(w, c.arm, T, np.asarray(c.q_grasp, float), self.config.lift_ik, rng)
 
         out = self._lifts[id(c)] = self._episode_ik(key, solve)
@@ -663,7 +674,7 @@ class ActionSpace:
         ok = self._singles.get(id(c))
         store = self.cache.verdicts if self.cache is not None else {}
         ekey = ("single", c.arm, np.asarray(c.q_pregrasp).tobytes(), np.asarray(c.q_grasp).tobytes(),
-                round(grasp_opening(self.workcell, c.grasp), 5))
+                round(grasp_opening(self.workcell, c.grasp), 5), _lift_key(c.grasp))
         if ok is None and ekey in store:
             ok = store[ekey][0]
             self._singles[id(c)] = ok

@@ -1,0 +1,82 @@
+"""The lift's direction from the depth image: away from the bin walls the grasped object lies against.
+
+An object lying within a few millimetres of a bin wall when the fingers close rubs the wall as it rises: it
+swings in the grasp as it leaves the floor (7-34 degrees about the closing axis, measured on ``panda_tri``
+``centred`` seeds 0-9, the TCP itself within 1 mm of the vertical), and its end swings into the wall
+(docs/cells.md, "The lift"). :func:`lift_direction` tilts such a grasp's lift away from those walls, by the
+cell's ``gripper.lift_shift`` [m] over its ``gripper.lift_height`` [m]; the grasp carries it
+(:attr:`~lgp_binpick.types.Grasp.lift_direction`), and the task level, the skeleton and the round optimiser
+follow it (:func:`~lgp_binpick.skeleton.lift_displacement`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from lgp_binpick.cell import BinSpec, CameraSpec, GripperSpec
+from lgp_binpick.perception.proposals import seen_region
+from lgp_binpick.types import Grasp
+
+#: Largest height step between neighbouring pixels of one object's region [m] (``seen_region``'s ``step``): twice
+#: the grasp proposals' 6 mm, so that a screwdriver's shaft and handle, or a knife's blade and handle, are one
+#: object (seed 0 of ``panda_tri`` ``centred``: a screwdriver held by its shaft 0.15 m from the wall its handle
+#: lay against, seen 113 mm from it at 6 mm and 3 mm at 12 mm).
+REGION_STEP = 0.012
+
+
+def wall_gaps(xy: np.ndarray, bin_spec: BinSpec) -> dict[str, tuple[float, np.ndarray]]:
+    """Per bin wall (``wall_xneg``, ``wall_xpos``, ``wall_yneg``, ``wall_ypos``), the smallest distance of the
+    points ``xy`` (n, 2) [m] from its inner face [m] and the face's inward unit normal (2,); empty for a bin
+    without walls or no points."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if bin_spec.inner_size[2] <= 0.0 or not len(xy):
+        return {}
+    cx, cy = bin_spec.center
+    hx, hy = bin_spec.inner_size[0] / 2, bin_spec.inner_size[1] / 2
+    return {
+        "wall_xneg": (float((xy[:, 0] - (cx - hx)).min()), np.array([1.0, 0.0])),
+        "wall_xpos": (float(((cx + hx) - xy[:, 0]).min()), np.array([-1.0, 0.0])),
+        "wall_yneg": (float((xy[:, 1] - (cy - hy)).min()), np.array([0.0, 1.0])),
+        "wall_ypos": (float(((cy + hy) - xy[:, 1]).min()), np.array([0.0, -1.0])),
+    }
+
+
+def away_from_walls(xy: np.ndarray, bin_spec: BinSpec, gripper: GripperSpec) -> np.ndarray | None:
+    """The lift direction (3,) of an object whose points are ``xy`` (n, 2) [m]: with ``u`` the unit sum of the
+    inward normals of the walls those points come within ``gripper.lift_gap`` [m] of,
+    ``(lift_shift u, lift_height)`` normalised; None (straight up) where no wall is that close, or with
+    ``lift_shift`` 0."""
+    if gripper.lift_shift <= 0.0:
+        return None
+    u = np.zeros(2)
+    for gap, n in wall_gaps(xy, bin_spec).values():
+        if gap <= gripper.lift_gap:
+            u += n
+    norm = float(np.linalg.norm(u))
+    if norm < 1e-9:  # no wall near, or two opposite ones
+        return None
+    d = np.array([*(gripper.lift_shift * u / norm), gripper.lift_height])
+    return d / np.linalg.norm(d)
+
+
+def lift_direction(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, bin_spec: BinSpec,
+                   gripper: GripperSpec, inside: tuple[float, float, float, float] | None = None) -> Grasp:
+    """``grasp`` with its ``lift_direction`` set away from the bin walls the depth image shows its object
+    against (:func:`away_from_walls` of the object's :func:`~lgp_binpick.perception.proposals.seen_region`,
+    followed up to ``gripper.lift_reach`` [m] from the grasp, over height steps up to :data:`REGION_STEP`); ``grasp`` itself where the image shows none, the
+    grasp's pixel is on no object, or ``gripper.lift_shift`` is 0. ``points``: (H, W, 3) world points of the
+    depth image [m]; ``inside``: the bin floor's bounds (x_min, x_max, y_min, y_max) [m] the region is kept in
+    (objects lying against a wall of about their height would merge through it)."""
+    if gripper.lift_shift <= 0.0:
+        return grasp
+    reg = seen_region(grasp, points, camera, floor_z, reach=gripper.lift_reach, step=REGION_STEP, inside=inside)
+    if reg is None:
+        return grasp
+    r_lo, c_lo, mask = reg
+    P = points[r_lo:r_lo + mask.shape[0], c_lo:c_lo + mask.shape[1]][mask]
+    d = away_from_walls(P[:, :2], bin_spec, gripper)
+    if d is None:
+        return grasp
+    return replace(grasp, lift_direction=d)
