@@ -121,7 +121,7 @@ def test_the_skeletons_lift_targets_the_displaced_point_along_the_direction(tri)
 def test_bad_lift_input_is_refused_naming_it(tmp_path):
     with pytest.raises(InvalidInputError, match="lift_direction"):
         Grasp(np.zeros(3), 0.0, 0.02, lift_direction=np.array([0.1, 0.0, -1.0]))
-    src = open(load_cell("panda_tri").path).read()
+    src = open(load_cell("panda_dual").path).read()  # a cell file without lift keys
     for bad, what in (("lift_shift = -0.01", "gripper.lift_shift"), ("lift_shift = 0.25", "gripper.lift_shift"),
                       ("lift_gap = -1", "gripper.lift_gap")):
         p = tmp_path / "cell.toml"
