@@ -54,7 +54,9 @@ path and its timing are optimised together and the limits already hold exactly).
   in a cell whose ``gripper.lift_shift`` moves lifts away from the bin walls
   (:func:`lgp_binpick.skeleton.lift_displacement`), the lift's line runs through the TCP at the ``grasp`` and
   at the ``lift`` waypoint instead, and the row is the TCP's horizontal distance from it at the TCP's height,
-  ``e_xy - (e_z / l_z) l_xy`` with ``e`` the TCP's and ``l`` the lift waypoint's offset from the grasp's TCP;
+  ``e_xy - (e_z / l_z) l_xy`` with ``e`` the TCP's and ``l`` the lift waypoint's offset from the grasp's TCP
+  (in a cell without a lift shift the program keeps the vertical rows, the same program as before the lift
+  direction: a tilted lift waypoint there fails ``vertical/lift``, and the loop falls back to its linear plan);
 * bounds: joint positions, velocities, accelerations; phase durations in ``[min_phase, max_phase]``.
 
 **Collision rows** (``collisions``, ``round/collision/<arm>-<arm>``, ``<arm>-idle<k>``, ``<arm>-env``): at
