@@ -271,6 +271,10 @@ class MotionConfig:
             (:func:`~lgp_binpick.perception.proposals.carried_extent`: the seen object's extent along the
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
+        carry_between: with ``carry_capsule`` or ``carry_from_image``, the carried objects' capsules are also
+            checked in the lift and against each other, each pair off in a round where it collides at the
+            round's grasp state (:class:`~lgp_binpick.motion.linear.LinearRoundPlanner`'s ``carry_between``;
+            docs/cells.md, "Carried objects in the round planner").
         fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
             where the transfer starts (the objects lifted together, straight up from where they lay apart) is
             shrunk about its TCP until it does not (:func:`~lgp_binpick.motion.checkers.fit_carried`): the real
@@ -304,6 +308,7 @@ class MotionConfig:
     wall_margin: float = 0.0
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
+    carry_between: bool = False
     fit_carried: bool = False
     sampled_carriers: int | None = None
     carry_speed: float | None = None

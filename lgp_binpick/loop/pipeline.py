@@ -173,7 +173,8 @@ class Pipeline:
                                     carry_shape=self._carried_shape if self.config.motion.carry_from_image else None,
                                     fit_carried=self.config.motion.fit_carried, carry_speed=self.config.motion.carry_speed,
                                     sampling_resolution=self.config.motion.sampling_resolution,
-                                    sampled_carriers=self.config.motion.sampled_carriers)
+                                    sampled_carriers=self.config.motion.sampled_carriers,
+                                    carry_between=self.config.motion.carry_between)
         # ``motion.sampled_carriers`` is the linear planner's own rule: the ``sampling`` planner's and the second
         # look's (None: no limit); the ``round`` planner plans with its stage's limit instead (round_stage_config)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)

@@ -2,7 +2,8 @@
 
 :func:`planning_checker` (every pair, a safety margin between different arms and between an arm and a bin
 wall), :func:`carrying_checker` (with a capsule per arm standing in for the object it carries,
-:data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it), :func:`arm_arm_checker` (the pairs of
+:data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it, :func:`set_carried_reference` turns off
+the pairs that collide where the objects lay), :func:`arm_arm_checker` (the pairs of
 different arms only) and :func:`check_margins` (``MotionConfig.arm_margin``, ``wall_margin``).
 """
 
@@ -53,17 +54,19 @@ def _with_margins(chk: CollisionChecker, owner: Sequence[int | None], arm_margin
 CARRIED = "carried_object"
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
+                     arm_margin: float = 0.01, wall_margin: float = 0.0, between: bool = False) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
     ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
     an elongated object gripped across its width lies. It is checked against every geometry of the other
     arms, with ``arm_margin`` [m]. Not against the table or the bin (the object leaves the bin floor during
-    the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
-    they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
-    arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
-    stand at the hand's largest opening. :func:`set_carried` resizes a capsule in place.
+    the lift) nor its own arm. With ``between``, also against the other arms' capsules (with ``arm_margin``);
+    without, not: at the start of the transfer the objects hang where they lay in the bin, apart, and
+    capsules that overlap there are false alarms (with those pairs and nothing to turn them off, four arms
+    over one bin acted together in 40 % of the rounds instead of 57.5 %; :func:`set_carried_reference` turns
+    off the pairs that collide where the objects lay). The fingers of the copy stand at the hand's largest
+    opening. :func:`set_carried` resizes a capsule in place.
     """
     import coal
     import pinocchio as pin
@@ -90,6 +93,8 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
+        for j in range(n0, i) if between else ():  # and against the other capsules
+            gm.addCollisionPair(pin.CollisionPair(j, i))
     return _with_margins(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
                             _wall_ids(workcell), wall_margin)
 
@@ -113,6 +118,39 @@ def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: f
     cap.radius = float(radius)
     cap.halfLength = max(1e-4, 0.5 * float(x_hi - x_lo))
     cap.computeLocalAABB()
+
+
+def carried_pairs(checker: CollisionChecker) -> list[int]:
+    """The indices of the collision pairs of ``checker`` that involve a carried capsule (:data:`CARRIED`)."""
+    cache = checker.__dict__.setdefault("_carried_pairs", None)
+    if cache is None:
+        gm = checker.geom_model
+        ids = {g for g, go in enumerate(gm.geometryObjects) if go.name.endswith(f"/{CARRIED}")}
+        cache = checker._carried_pairs = [k for k, cp in enumerate(gm.collisionPairs) if cp.first in ids or cp.second in ids]
+    return cache
+
+
+def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray) -> list[tuple[str, str]]:
+    """Turn every pair of a carried capsule in ``checker`` on, but those that collide (with their margins) at
+    ``q_ref`` (nq,) [rad]: the state where the real objects are known to touch none of the geometries they
+    are checked against, the round's grasp state (each object lies where it lay in the bin, between its
+    open fingers; the others lie apart or, where they touch there, are lifted together). A capsule that
+    collides there is larger than its object on that side, or the objects touch where they lie; either
+    way that pair could only raise false alarms in the round, so it is not checked (the others stay at
+    full size, which :func:`fit_carried`'s shrinking does not keep). The capsules' sizes must be set first
+    (:func:`set_carried`). Returns the names of the pairs turned off."""
+    import pinocchio as pin
+
+    gm, gd = checker.geom_model, checker.geom_data
+    pairs = carried_pairs(checker)
+    for k in pairs:
+        gd.activateCollisionPair(k)
+    pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
+    off = [k for k in pairs if pin.computeCollision(gm, gd, k)]
+    for k in off:
+        gd.deactivateCollisionPair(k)
+    cps, gos = gm.collisionPairs, gm.geometryObjects
+    return [(gos[cps[k].first].name, gos[cps[k].second].name) for k in off]
 
 
 def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, shapes: dict[int, tuple[float, float, float]],

@@ -28,6 +28,7 @@ from lgp_binpick.motion.checkers import (
     carrying_checker,
     fit_carried,
     set_carried,
+    set_carried_reference,
 )
 from lgp_binpick.task import ActionSpace
 from lgp_binpick.task.actions import grasp_opening
@@ -181,6 +182,14 @@ class LinearRoundPlanner:
             the rule of :meth:`plan` and :meth:`plan_rest` unless a call gives its own (the ``round`` planner
             gives its stage's, :attr:`~lgp_binpick.motion.round_planner.RoundStageConfig.sampled_carriers`);
             :attr:`stats` ``["sampled_carriers"]`` counts the steps the rule left unsampled.
+        carry_between: with ``carry`` or ``carry_shape``, the carried capsules are checked in the lift as well
+            as in the transfer, and against each other as well as against the other arms
+            (``carrying_checker(between=True)``), each pair of a capsule turned off for the round where it
+            collides at the round's grasp state (:func:`~lgp_binpick.motion.checkers.set_carried_reference`:
+            the objects lie there as they lay, so such a capsule is larger than its object on that side). A
+            lift is never sampled, so a round whose lift brings a carried object into another arm or another
+            carried object fails there (``collision``, phase ``lift``). False: the transfer only, against the
+            other arms (``MotionConfig.carry_between``).
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
@@ -188,7 +197,8 @@ class LinearRoundPlanner:
                  carry: tuple[float, float] | None = None, arm_margin: float = 0.01,
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
-                 wall_margin: float = 0.0, sampling_time_limit: float = 5.0, sampled_carriers: int | None = None):
+                 wall_margin: float = 0.0, sampling_time_limit: float = 5.0, sampled_carriers: int | None = None,
+                 carry_between: bool = False):
         check_carry_speed(carry_speed)
         check_sampled_carriers(sampled_carriers)
         self.sampled_carriers = None if sampled_carriers is None else int(sampled_carriers)
@@ -199,6 +209,7 @@ class LinearRoundPlanner:
         self.carry = carry
         self.carry_shape = carry_shape
         self.fit_carried = bool(fit_carried)
+        self.carry_between = bool(carry_between)
         self.arm_margin = float(arm_margin)
         self.wall_margin = float(wall_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
@@ -265,15 +276,24 @@ class LinearRoundPlanner:
         f = self.phase_speed(name)
         return f * self.workcell.velocity_limit[idx], f * self.workcell.acceleration_limit[idx], f
 
+    def carried_phases(self) -> tuple[str, ...]:
+        """The phases in which the carried objects are modelled: ``lift`` and ``transfer`` with
+        ``carry_between``, else ``transfer`` (none without ``carry`` or ``carry_shape``)."""
+        if self.carry is None and self.carry_shape is None:
+            return ()
+        return self.CARRY_PHASES if self.carry_between else ("transfer",)
+
     def _checkers(self, carrying: Sequence[int], grasps: dict[int, Grasp] | None = None,
-                  start: np.ndarray | None = None) -> tuple:
+                  start: np.ndarray | None = None, reference: np.ndarray | None = None) -> tuple:
         """The (checker, sampler) of a step in which the arms ``carrying`` carry their objects (``grasps``:
         the grasp of each arm): with ``carry`` or ``carry_shape`` set, a :func:`carrying_checker` and a
         sampler on it (built once per arm set), each capsule sized by ``carry_shape`` of the arm's grasp
         where it gives a size, else ``carry``'s (length, radius) centred at the TCP; the arms with neither
         carry a capsule too small to touch anything. With ``fit_carried``, the capsules that make the step's
-        ``start`` state collide are shrunk (:func:`fit_carried`). Otherwise, or when no arm carries, the
-        planner's own."""
+        ``start`` state collide are shrunk (:func:`fit_carried`). With ``carry_between`` the capsules are
+        checked against each other too, the pairs that collide at ``reference`` (the round's grasp state,
+        full configuration [rad]) off (:func:`set_carried_reference`). Otherwise, or when no arm carries,
+        the planner's own."""
         if (self.carry is None and self.carry_shape is None) or not carrying:
             return self.checker, self.sampler
         key = tuple(sorted(carrying))
@@ -283,10 +303,10 @@ class LinearRoundPlanner:
             # the checkers are shared by the planners of one workcell (resized ones apart from fixed ones)
             shared = _CARRYING.setdefault(self.workcell, {})
             ck = (key, float(length), float(radius), self.arm_margin, self.wall_margin,
-                  self.carry_shape is not None or self.fit_carried)
+                  self.carry_shape is not None or self.fit_carried or self.carry_between, self.carry_between)
             if ck not in shared:
                 shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin,
-                                              wall_margin=self.wall_margin)
+                                              wall_margin=self.wall_margin, between=self.carry_between)
             chk = shared[ck]
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
@@ -300,6 +320,8 @@ class LinearRoundPlanner:
                 set_carried(chk, self.workcell, k, *sizes[k])
             if self.fit_carried and start is not None and not chk.is_valid(start):
                 fit_carried(chk, self.workcell, start, sizes)
+        if self.carry_between and reference is not None:
+            set_carried_reference(chk, reference)
         return chk, smp
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...],
@@ -387,11 +409,13 @@ class LinearRoundPlanner:
         path_checkers: dict[str, CollisionChecker] = {}  # each sampled path with the checker that passed it
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
+        modelled = self.carried_phases()
+        reference = w.compose(q_g, arms, q_now)  # where the objects lie (set_carried_reference)
         for name, a, b, _ in moves:
             if name in ("grasp", "place"):
                 continue  # holds
             qa, qb = w.compose(a, arms, q_now), w.compose(b, arms, q_now)
-            checker, sampler = self._checkers(arms if name == "transfer" else (), grasps, start=qa)
+            checker, sampler = self._checkers(arms if name in modelled else (), grasps, start=qa, reference=reference)
             with checker.remembering():  # the step's geometry is set; see _plan_staggered
                 if checker.motion_valid(qa, qb, self.resolution) and (
                         self.arm_checker is None or len(arms) < 2 or self.arm_checker.motion_valid(qa, qb, self.resolution)):
@@ -463,6 +487,7 @@ class LinearRoundPlanner:
         for k, o in zip(arms, opening, strict=True):
             w.set_gripper(k, o)
         moves = []
+        modelled = self.carried_phases()
         n_phases = len(space.PHASES)
         for t in range(n_phases + max(delays)):
             phases = [space.PHASES[t - d] if 0 <= t - d < n_phases else "" for d in delays]
@@ -474,20 +499,22 @@ class LinearRoundPlanner:
             fixed = any(p in ("descend", "lift") for p in phases)
             hold = any(p in ("grasp", "place") for p in phases)
             carrying = tuple(arms[j] for j, p in enumerate(phases) if p == "transfer")
-            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold, carrying))
+            held = tuple(arms[j] for j, p in enumerate(phases) if p in modelled)  # the capsules of the step
+            moves.append((name, a, b, grip if any(x is not None for x in grip) else None, fixed, hold, carrying, held))
         paths: dict[int, np.ndarray] = {}
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
+        reference = w.compose(np.concatenate([c.q_grasp for c in choice]), arms)  # set_carried_reference
 
         def failed(status: RoundPlanStatus, name: str) -> RoundPlanResult:
             return RoundPlanResult(False, status, phase=name, timings_ms={
                 "ik": (t_ik - t0) * 1e3, "check": (time.perf_counter() - t_ik) * 1e3 - t_sample, "sample": t_sample})
 
-        for i, (name, a, b, _, fixed, _, carrying) in enumerate(moves):
+        for i, (name, a, b, _, fixed, _, carrying, held) in enumerate(moves):
             if i < start:
                 continue
             qa, qb = w.compose(a, arms), w.compose(b, arms)
-            checker, sampler = self._checkers(carrying, grasps, start=qa)
+            checker, sampler = self._checkers(held, grasps, start=qa, reference=reference)
             if np.array_equal(a, b):
                 if not checker.is_valid(qa):
                     return failed(RoundPlanStatus.COLLISION, name)
@@ -516,7 +543,7 @@ class LinearRoundPlanner:
             paths[i] = P
         t_chk = time.perf_counter()
         segs = []
-        for i, (name, a, b, grip, _, hold, _) in enumerate(moves):
+        for i, (name, a, b, grip, _, hold, _, _) in enumerate(moves):
             if i < start:
                 continue
             vmax, amax, _ = self._limits(name, idx)

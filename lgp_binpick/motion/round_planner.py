@@ -297,14 +297,17 @@ class OptimisedRoundPlanner:
         t["round_optimised"] = 1.0
         return RoundPlanResult(True, RoundPlanStatus.SUCCESS, RoundPlan(action, tuple(segs), t, plan.delays), timings_ms=t)
 
-    def _open_hands(self, action: JointAction, space: ActionSpace) -> tuple[tuple[int, ...], dict]:
-        """The action's arms and grasps by arm, each hand set to its grasp's opening in the workcell (the
-        checkers' fingers)."""
+    def _open_hands(self, action: JointAction, space: ActionSpace) -> tuple[tuple[int, ...], dict, np.ndarray]:
+        """The action's arms, grasps by arm and grasp state (the arms at their grasp configurations, the others
+        where they are: the carried capsules' reference, ``LinearRoundPlanner._checkers``), each hand set to
+        its grasp's opening in the workcell (the checkers' fingers)."""
         w = self.workcell
         choice = space.choice_of(action)
         for c in choice:
             w.set_gripper(c.arm, grasp_opening(w, c.grasp))
-        return tuple(c.arm for c in choice), {c.arm: c.grasp for c in choice}
+        arms = tuple(c.arm for c in choice)
+        reference = w.compose(np.concatenate([c.q_grasp for c in choice]), arms, self.linear.start_configuration())
+        return arms, {c.arm: c.grasp for c in choice}, reference
 
     def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, steps,
                  schedule: RoundSchedule) -> dict | None:
@@ -316,14 +319,14 @@ class OptimisedRoundPlanner:
         from lgp_binpick.types import JointPath
 
         w = self.workcell
-        arms, grasps = self._open_hands(action, space)
+        arms, grasps, reference = self._open_hands(action, space)
         q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         out = {}
         cfg = self.optimizer.config
         for t in sorted(steps):
             s = plan.segments[t]
             checker, _ = self.linear._checkers(self._carrying(arms, schedule, t), grasps,
-                                               start=w.compose(s.trajectory.q[0], arms, q_now))
+                                               start=w.compose(s.trajectory.q[0], arms, q_now), reference=reference)
             scale = min(cfg.velocity_scale, cfg.acceleration_scale) * min(
                 self.optimizer.phase_scale(p) for p in schedule.phases(t) if p in MOVING_PHASES)
             r = retime(w, JointPath(arms, s.trajectory.q),
@@ -335,10 +338,12 @@ class OptimisedRoundPlanner:
             out[t] = r.trajectory
         return out
 
-    @staticmethod
-    def _carrying(arms: tuple[int, ...], schedule: RoundSchedule, t: int) -> tuple[int, ...]:
-        """The arms that transfer their objects in step ``t``."""
-        return tuple(a for j, a in enumerate(arms) if schedule.phase(t, j) == "transfer")
+    def _carrying(self, arms: tuple[int, ...], schedule: RoundSchedule, t: int) -> tuple[int, ...]:
+        """The arms whose carried objects the checks of step ``t`` model: those in a phase of the linear
+        planner's :meth:`~lgp_binpick.motion.linear.LinearRoundPlanner.carried_phases` (the transfer; with its
+        ``carry_between``, the lift too)."""
+        phases = self.linear.carried_phases()
+        return tuple(a for j, a in enumerate(arms) if schedule.phase(t, j) in phases)
 
     def _segments(self, plan: RoundPlan, res: RoundOptimizeResult, schedule: RoundSchedule,
                   sampled: dict | None = None) -> list[MotionSegment]:
@@ -377,7 +382,7 @@ class OptimisedRoundPlanner:
         linear planner's checkers (fingers at the grasp openings; the carrying checker where an arm transfers);
         None if none does."""
         w = self.workcell
-        arms, grasps = self._open_hands(action, space)
+        arms, grasps, reference = self._open_hands(action, space)
         q_now = self.linear.start_configuration()  # the other arms are obstacles where they are
         dt = self.config.check_dt
         for t, s in enumerate(segs):
@@ -387,7 +392,7 @@ class OptimisedRoundPlanner:
             ts = np.append(np.arange(0.0, tr.duration, dt), tr.duration)
             qs, _ = tr.sample(ts)
             checker, _ = self.linear._checkers(self._carrying(arms, schedule, t), grasps,
-                                               start=w.compose(qs[0], arms, q_now))
+                                               start=w.compose(qs[0], arms, q_now), reference=reference)
             for q in qs:
                 if not checker.is_valid(w.compose(q, arms, q_now)):
                     log.info("optimised round collides in step %d (%s)", t, s.phase)
