@@ -422,6 +422,50 @@ class SubsetChecker(CollisionChecker):
         return super().colliding_pairs(q, involving)
 
 
+class ExtendedChecker(CollisionChecker):
+    """A checker of ``geom_model``, a copy of the workcell's geometry model with more geometry appended (the
+    carried objects' capsules, :func:`lgp_binpick.motion.checkers.carrying_checker`), whose finger geometries
+    follow the workcell's gripper openings (:meth:`Workcell.set_gripper`) at each query, as in the workcell's
+    own model: the copy's first geometries are the workcell's, in its order.
+
+    Args:
+        workcell: the cell.
+        geom_model: the extended copy.
+        margin: security margin of every pair [m] (the caller may set per-pair margins and rebuild the
+            broadphase).
+    """
+
+    def __init__(self, workcell: Workcell, geom_model: pin.GeometryModel, margin: float = 0.0):
+        n = len(workcell.geom_model.geometryObjects)
+        if len(geom_model.geometryObjects) < n or any(
+                geom_model.geometryObjects[g].name != workcell.geom_model.geometryObjects[g].name for g in range(n)):
+            raise ValueError("an extended geometry model starts with the workcell's geometries, in its order")
+        super().__init__(workcell, margin=margin, geom_model=geom_model)
+        self._fingers = sorted({gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms})
+        self._opening: np.ndarray | None = None
+
+    def _follow_fingers(self) -> None:
+        opening = self.workcell._gripper_opening
+        if self._opening is None or not np.array_equal(opening, self._opening):
+            src, gos = self.workcell.geom_model.geometryObjects, self.geom_model.geometryObjects
+            for g in self._fingers:
+                gos[g].placement = src[g].placement
+            self._opening = opening.copy()
+            self._memo = {} if self._memo is not None else None
+
+    def is_valid(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid(q)
+
+    def is_valid_pairwise(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid_pairwise(q)
+
+    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
+        self._follow_fingers()
+        return super().colliding_pairs(q, involving)
+
+
 @dataclass(frozen=True)
 class CapsuleFit:
     """A capsule enclosing a set of points, in the points' frame.

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.collision import CollisionChecker, ExtendedChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.workcell import Workcell
 
@@ -61,12 +61,12 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
     ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
     an elongated object gripped across its width lies. It is checked against every geometry of the other
     arms, with ``arm_margin`` [m]. Not against the table or the bin (the object leaves the bin floor during
-    the lift) nor its own arm. With ``between``, also against the other arms' capsules (with ``arm_margin``);
+    the lift) nor its own arm. Its fingers follow the workcell's gripper openings (an
+    :class:`~lgp_binpick.collision.ExtendedChecker`), as the planning checker's do. With ``between``, also against the other arms' capsules (with ``arm_margin``);
     without, not: at the start of the transfer the objects hang where they lay in the bin, apart, and
     capsules that overlap there are false alarms (with those pairs and nothing to turn them off, four arms
     over one bin acted together in 40 % of the rounds instead of 57.5 %; :func:`set_carried_reference` turns
-    off the pairs that collide where the objects lay). The fingers of the copy stand at the hand's largest
-    opening. :func:`set_carried` resizes a capsule in place.
+    off the pairs that collide where the objects lay). :func:`set_carried` resizes a capsule in place.
     """
     import coal
     import pinocchio as pin
@@ -95,8 +95,7 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
                 gm.addCollisionPair(pin.CollisionPair(g, i))
         for j in range(n0, i) if between else ():  # and against the other capsules
             gm.addCollisionPair(pin.CollisionPair(j, i))
-    return _with_margins(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
-                            _wall_ids(workcell), wall_margin)
+    return _with_margins(ExtendedChecker(workcell, gm), owner, arm_margin, _wall_ids(workcell), wall_margin)
 
 
 def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,

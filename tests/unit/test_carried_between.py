@@ -213,3 +213,38 @@ def test_a_round_whose_carried_objects_would_meet_is_rejected_or_replanned(tri, 
         tr = s.trajectory
         qs, _ = tr.sample(np.append(np.arange(0.0, tr.duration, 0.005), tr.duration))
         assert min(_capsule_distance(w, w.compose(q, arms), *arms, shapes) for q in qs) > 0.0
+
+
+def test_the_carrying_checkers_fingers_follow_the_grippers_openings(tri, space, rng):
+    """The carrying checker's fingers stand where ``set_gripper`` puts the workcell's: wherever no capsule pair
+    collides, its verdict is the planning checker's at every opening, on states over the bin and on hands
+    lowered next to the +x bin wall, where the opening alone changes the verdict."""
+    from lgp_binpick.kinematics import solve_ik
+    from lgp_binpick.transforms import grasp_rotation
+
+    w = tri
+    low = []
+    for k, x in itertools.product(range(3), (0.13, 0.15, 0.16, 0.17)):
+        T = np.eye(4)
+        T[:3, :3] = grasp_rotation([0, 0, -1], 0.0)
+        T[:3, 3] = (x, 0.0, 0.03)
+        r = solve_ik(w, k, T)
+        if r.success:
+            low.append(w.compose(r.q, (k,)))
+    chk, plain = _sized(w, margin=0.01), planning_checker(w)
+    names = [f"{w.arm(k).name}/{CARRIED}" for k in range(3)]
+    openings = (0.0, 0.5 * w.spec.gripper.max_opening, w.spec.gripper.max_opening)
+    changed = 0
+    try:
+        for q in _states(w, space, rng, 100) + low:
+            verdicts = []
+            for o in openings:
+                for k in range(3):
+                    w.set_gripper(k, o)
+                if not chk.colliding_pairs(q, involving=names):
+                    assert chk.is_valid(q) == plain.is_valid(q)
+                verdicts.append(plain.is_valid(q))
+            changed += len(set(verdicts)) > 1
+    finally:
+        w.open_grippers()
+    assert changed
