@@ -129,25 +129,38 @@ def carried_pairs(checker: CollisionChecker) -> list[int]:
     return cache
 
 
-def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray) -> list[tuple[str, str]]:
-    """Turn every pair of a carried capsule in ``checker`` on, but those that collide (with their margins) at
-    ``q_ref`` (nq,) [rad]: the state where the real objects are known to touch none of the geometries they
-    are checked against, the round's grasp state (each object lies where it lay in the bin, between its
-    open fingers; the others lie apart or, where they touch there, are lifted together). A capsule that
-    collides there is larger than its object on that side, or the objects touch where they lie; either
-    way that pair could only raise false alarms in the round, so it is not checked (the others stay at
-    full size, which :func:`fit_carried`'s shrinking does not keep). The capsules' sizes must be set first
-    (:func:`set_carried`). Returns the names of the pairs turned off."""
+def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray, slack: float = 0.005) -> list[tuple[str, str]]:
+    """Judge each pair of a carried capsule in ``checker`` relative to ``q_ref`` (nq,) [rad], the state where the
+    real objects are known to touch none of the geometries they are checked against: the round's grasp state
+    (each object lies where it lay in the bin, between its open fingers; the others lie apart or, where they
+    touch there, are lifted together).
+
+    A pair at least its margin apart there keeps its margin. A pair closer than its margin there, ``d_ref``
+    [m] apart, may come ``slack`` [m] closer than that but not touch: its margin becomes ``d_ref - slack``.
+    A pair closer than ``slack`` there (touching, or a capsule larger than its object on that side) is not
+    checked in the round: it could only raise false alarms (the other pairs stay at full size, which
+    :func:`fit_carried`'s shrinking does not keep). The capsules' sizes must be set first
+    (:func:`set_carried`); margins only shrink from those the broadphase was built with, so it stays
+    conservative. Returns the names of the pairs turned off."""
     import pinocchio as pin
 
     gm, gd = checker.geom_model, checker.geom_data
     pairs = carried_pairs(checker)
-    for k in pairs:
-        gd.activateCollisionPair(k)
+    base = checker.__dict__.setdefault("_carried_margins", [gd.collisionRequests[k].security_margin for k in pairs])
     pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
-    off = [k for k in pairs if pin.computeCollision(gm, gd, k)]
-    for k in off:
-        gd.deactivateCollisionPair(k)
+    off = []
+    for k, m in zip(pairs, base, strict=True):
+        gd.activateCollisionPair(k)
+        gd.collisionRequests[k].security_margin = m
+        if not pin.computeCollision(gm, gd, k):
+            continue
+        pin.computeDistance(gm, gd, k)
+        d = float(gd.distanceResults[k].min_distance)
+        if d > slack:
+            gd.collisionRequests[k].security_margin = d - slack
+        else:
+            gd.deactivateCollisionPair(k)
+            off.append(k)
     cps, gos = gm.collisionPairs, gm.geometryObjects
     return [(gos[cps[k].first].name, gos[cps[k].second].name) for k in off]
 

@@ -133,28 +133,43 @@ def test_posed_capsules_match_hand_built_coal_capsules_and_the_closed_form(tri, 
     assert both == {True, False}  # both verdicts occur
 
 
-def test_the_reference_turns_off_exactly_the_capsule_pairs_that_collide_there(tri, space, rng):
-    """``set_carried_reference(q)``: the capsule pairs colliding at ``q`` (all pairs on; capsules 0 and 1 overlap
-    there by the closed form) are off, so ``q`` is as valid as for the planning checker; at other states the
-    pairs left on are reported as by a fresh checker and those off never; a reference where no capsule pair
-    collides turns them all back on."""
+def test_the_reference_keeps_shrinks_or_turns_off_each_capsule_pair_by_its_distance_there(tri, space, rng):
+    """``set_carried_reference(q_ref)`` judges each pair of capsules by its closed-form distance ``d_ref`` at
+    ``q_ref``: at least the margin (1 cm) apart, the pair keeps it; 5 mm (``slack``) to 1 cm, its margin becomes
+    ``d_ref - 5 mm``; closer, it is off. At other states the checker reports each pair exactly where its closed
+    form is under the margin so set (never where it is off), and ``q_ref`` itself is as valid as for the
+    planning checker (no capsule pair collides there any more)."""
     w = tri
-    chk, plain = _sized(w, margin=0.01), planning_checker(w)
+    margin, slack = 0.01, 0.005
+    chk, plain = _sized(w, margin=margin), planning_checker(w)
     names = [f"{w.arm(k).name}/{CARRIED}" for k in range(3)]
     states = _states(w, space, rng, 300)
-    overlap = next(q for q in states if _capsule_distance(w, q, 0, 1) < -0.02)
-    before = chk.colliding_pairs(overlap, involving=names)
-    off = {frozenset(p) for p in set_carried_reference(chk, overlap)}
-    assert off == {frozenset(p) for p in before} and frozenset(names[:2]) in off
-    assert chk.colliding_pairs(overlap, involving=names) == [] and chk.is_valid(overlap) == plain.is_valid(overlap)
-    fresh = _sized(w, margin=0.01)
-    for q in states[:100]:
-        hits = {frozenset(p) for p in fresh.colliding_pairs(q, involving=names)}
-        assert {frozenset(p) for p in chk.colliding_pairs(q, involving=names)} == hits - off
-        assert chk.is_valid(q) == (plain.is_valid(q) and not (hits - off))  # the broadphase skips the pairs off
-    clear = next(q for q in states if not fresh.colliding_pairs(q, involving=names))
-    assert set_carried_reference(chk, clear) == []
-    assert {frozenset(p) for p in chk.colliding_pairs(overlap, involving=names)} == {frozenset(p) for p in before}
+    pairs = list(itertools.combinations(range(3), 2))
+
+    def category(d):
+        return "kept" if d >= margin else "shrunk" if d > slack else "off"
+
+    refs = {}
+    for q in states:
+        for k, j in pairs:
+            refs.setdefault(category(_capsule_distance(w, q, k, j)), q)
+    assert set(refs) == {"kept", "shrunk", "off"}
+    for q_ref in refs.values():
+        off = {frozenset(p) for p in set_carried_reference(chk, q_ref, slack=slack)}
+        assert chk.is_valid(q_ref) == plain.is_valid(q_ref)
+        demanded = {}
+        for k, j in pairs:
+            d_ref = _capsule_distance(w, q_ref, k, j)
+            assert (frozenset((names[k], names[j])) in off) == (category(d_ref) == "off")
+            demanded[(k, j)] = None if category(d_ref) == "off" else min(margin, d_ref - slack)
+        for q in states[:60]:
+            hits = {frozenset(p) for p in chk.colliding_pairs(q, involving=names)}
+            for (k, j), m in demanded.items():
+                d = _capsule_distance(w, q, k, j)
+                if m is not None and abs(d - m) < 1e-6:
+                    continue
+                assert (frozenset((names[k], names[j])) in hits) == (m is not None and d < m)
+            assert not hits & off
 
 
 def _meeting_round(w, chk, space, L, R):
