@@ -266,7 +266,8 @@ class MotionConfig:
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase
             (:func:`~lgp_binpick.motion.checkers.carrying_checker`; not in the lift, where the straight-up motion is
-            fixed and the neighbours' hands are close); None: carried objects are not modelled.
+            fixed and the neighbours' hands are close, unless ``carry_between``); None: carried objects are not
+            modelled.
         carry_from_image: each carried object's capsule is sized from the round's depth image instead
             (:func:`~lgp_binpick.perception.proposals.carried_extent`: the seen object's extent along the
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in

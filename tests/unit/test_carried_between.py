@@ -263,3 +263,20 @@ def test_the_carrying_checkers_fingers_follow_the_grippers_openings(tri, space, 
     finally:
         w.open_grippers()
     assert changed
+
+
+def test_the_loop_gives_the_linear_planner_carry_between():
+    """``MotionConfig.carry_between`` reaches the loop's linear planner, which the round planner's checks use:
+    the capsules are modelled in the lift and the transfer with it, in the transfer without, nowhere without a
+    capsule."""
+    from lgp_binpick.loop.config import ExecutionConfig, MotionConfig, PerceptionConfig, PipelineConfig
+    from lgp_binpick.loop.pipeline import Pipeline
+    from lgp_binpick.problem_catalog import load_sized_problem
+
+    prob = load_sized_problem("centred", 0, "panda_tri", None, None)
+    for motion, phases in (({}, ()), ({"carry_capsule": (0.22, 0.025)}, ("transfer",)),
+                           ({"carry_capsule": (0.22, 0.025), "carry_between": True}, ("lift", "transfer"))):
+        pipe = Pipeline(prob, PipelineConfig(perception=PerceptionConfig(grasps="oracle"), motion=MotionConfig(**motion),
+                                             execution=ExecutionConfig(executor="kinematic")))
+        assert pipe._linear.carried_phases() == phases
+        assert pipe.planner.__self__.linear is pipe._linear
