@@ -273,8 +273,8 @@ class MotionConfig:
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
         carry_between: with ``carry_capsule`` or ``carry_from_image``, the carried objects' capsules are also
-            checked in the lift and against each other, each pair off in a round where it collides at the
-            round's grasp state (:class:`~lgp_binpick.motion.linear.LinearRoundPlanner`'s ``carry_between``;
+            checked in the lift and against each other, each pair judged at the round's grasp state (kept,
+            its margin narrowed, or off: :func:`~lgp_binpick.motion.checkers.set_carried_reference`) (:class:`~lgp_binpick.motion.linear.LinearRoundPlanner`'s ``carry_between``;
             docs/cells.md, "Carried objects in the round planner").
         fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
             where the transfer starts (the objects lifted together, straight up from where they lay apart) is

@@ -184,10 +184,10 @@ class LinearRoundPlanner:
             :attr:`stats` ``["sampled_carriers"]`` counts the steps the rule left unsampled.
         carry_between: with ``carry`` or ``carry_shape``, the carried capsules are checked in the lift as well
             as in the transfer, and against each other as well as against the other arms
-            (``carrying_checker(between=True)``), each pair of a capsule turned off for the round where it
-            collides at the round's grasp state (:func:`~lgp_binpick.motion.checkers.set_carried_reference`:
-            the objects lie there as they lay, so such a capsule is larger than its object on that side). A
-            lift is never sampled, so a round whose lift brings a carried object into another arm or another
+            (``carrying_checker(between=True)``), each pair of a capsule judged at the round's grasp state,
+            where the objects lie as they lay (:func:`~lgp_binpick.motion.checkers.set_carried_reference`: it
+            keeps its margin, may come 5 mm closer than it is there, or is off where it is closer than that
+            there). A lift is never sampled, so a round whose lift brings a carried object into another arm or another
             carried object fails there (``collision``, phase ``lift``). False: the transfer only, against the
             other arms (``MotionConfig.carry_between``).
     """
@@ -291,8 +291,8 @@ class LinearRoundPlanner:
         where it gives a size, else ``carry``'s (length, radius) centred at the TCP; the arms with neither
         carry a capsule too small to touch anything. With ``fit_carried``, the capsules that make the step's
         ``start`` state collide are shrunk (:func:`fit_carried`). With ``carry_between`` the capsules are
-        checked against each other too, the pairs that collide at ``reference`` (the round's grasp state,
-        full configuration [rad]) off (:func:`set_carried_reference`). Otherwise, or when no arm carries,
+        checked against each other too, each pair judged at ``reference`` (the round's grasp state, full
+        configuration [rad]; :func:`set_carried_reference`). Otherwise, or when no arm carries,
         the planner's own."""
         if (self.carry is None and self.carry_shape is None) or not carrying:
             return self.checker, self.sampler
