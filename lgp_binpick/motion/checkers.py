@@ -129,7 +129,7 @@ def carried_pairs(checker: CollisionChecker) -> list[int]:
     return cache
 
 
-def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray, slack: float = 0.005) -> list[tuple[str, str]]:
+def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray | None, slack: float = 0.005) -> list[tuple[str, str]]:
     """Judge each pair of a carried capsule in ``checker`` relative to ``q_ref`` (nq,) [rad], the state where the
     real objects are known to touch none of the geometries they are checked against: the round's grasp state
     (each object lies where it lay in the bin, between its open fingers; the others lie apart or, where they
@@ -141,18 +141,20 @@ def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray, slack: f
     checked in the round: it could only raise false alarms (the other pairs stay at full size, which
     :func:`fit_carried`'s shrinking does not keep). The capsules' sizes must be set first
     (:func:`set_carried`); margins only shrink from those the broadphase was built with, so it stays
-    conservative. Returns the names of the pairs turned off."""
+    conservative. ``q_ref`` None: every pair on at its own margin (no reference). Returns the names of the
+    pairs turned off."""
     import pinocchio as pin
 
     gm, gd = checker.geom_model, checker.geom_data
     pairs = carried_pairs(checker)
     base = checker.__dict__.setdefault("_carried_margins", [gd.collisionRequests[k].security_margin for k in pairs])
-    pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
+    if q_ref is not None:
+        pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
     off = []
     for k, m in zip(pairs, base, strict=True):
         gd.activateCollisionPair(k)
         gd.collisionRequests[k].security_margin = m
-        if not pin.computeCollision(gm, gd, k):
+        if q_ref is None or not pin.computeCollision(gm, gd, k):
             continue
         pin.computeDistance(gm, gd, k)
         d = float(gd.distanceResults[k].min_distance)

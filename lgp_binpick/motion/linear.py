@@ -320,7 +320,7 @@ class LinearRoundPlanner:
                 set_carried(chk, self.workcell, k, *sizes[k])
             if self.fit_carried and start is not None and not chk.is_valid(start):
                 fit_carried(chk, self.workcell, start, sizes)
-        if self.carry_between and reference is not None:
+        if self.carry_between:  # without a reference every pair at full margin (not the last round's)
             set_carried_reference(chk, reference)
         return chk, smp
 

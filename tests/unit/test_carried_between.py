@@ -170,6 +170,11 @@ def test_the_reference_keeps_shrinks_or_turns_off_each_capsule_pair_by_its_dista
                     continue
                 assert (frozenset((names[k], names[j])) in hits) == (m is not None and d < m)
             assert not hits & off
+    # no reference: every pair on at the full margin again
+    assert set_carried_reference(chk, None) == []
+    fresh = _sized(w, margin=margin)
+    for q in states[:30]:
+        assert chk.colliding_pairs(q, involving=names) == fresh.colliding_pairs(q, involving=names)
 
 
 def _meeting_round(w, chk, space, L, R):
