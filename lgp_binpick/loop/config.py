@@ -266,11 +266,16 @@ class MotionConfig:
         carry_capsule: (length, radius) [m] of a capsule that stands in for the object each arm carries,
             in the collision checks (and sampling) of the transfer phase
             (:func:`~lgp_binpick.motion.checkers.carrying_checker`; not in the lift, where the straight-up motion is
-            fixed and the neighbours' hands are close); None: carried objects are not modelled.
+            fixed and the neighbours' hands are close, unless ``carry_between``); None: carried objects are not
+            modelled.
         carry_from_image: each carried object's capsule is sized from the round's depth image instead
             (:func:`~lgp_binpick.perception.proposals.carried_extent`: the seen object's extent along the
             TCP's x axis and its radius), for the detector's grasps; ``carry_capsule`` (if set) stands in
             where the image gives none (the oracle's grasps, a grasp pixel off every object).
+        carry_between: with ``carry_capsule`` or ``carry_from_image``, the carried objects' capsules are also
+            checked in the lift and against each other, each pair judged at the round's grasp state (kept,
+            its margin narrowed, or off: :func:`~lgp_binpick.motion.checkers.set_carried_reference`) (:class:`~lgp_binpick.motion.linear.LinearRoundPlanner`'s ``carry_between``;
+            docs/cells.md, "Carried objects in the round planner").
         fit_carried: with ``carry_capsule`` or ``carry_from_image``, a capsule that collides with another arm
             where the transfer starts (the objects lifted together, straight up from where they lay apart) is
             shrunk about its TCP until it does not (:func:`~lgp_binpick.motion.checkers.fit_carried`): the real
@@ -304,6 +309,7 @@ class MotionConfig:
     wall_margin: float = 0.0
     carry_capsule: tuple[float, float] | None = None
     carry_from_image: bool = False
+    carry_between: bool = False
     fit_carried: bool = False
     sampled_carriers: int | None = None
     carry_speed: float | None = None

@@ -2,7 +2,8 @@
 
 :func:`planning_checker` (every pair, a safety margin between different arms and between an arm and a bin
 wall), :func:`carrying_checker` (with a capsule per arm standing in for the object it carries,
-:data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it), :func:`arm_arm_checker` (the pairs of
+:data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it, :func:`set_carried_reference` turns off
+the pairs that collide where the objects lay), :func:`arm_arm_checker` (the pairs of
 different arms only) and :func:`check_margins` (``MotionConfig.arm_margin``, ``wall_margin``).
 """
 
@@ -12,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.collision import CollisionChecker, ExtendedChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.workcell import Workcell
 
@@ -53,17 +54,19 @@ def _with_margins(chk: CollisionChecker, owner: Sequence[int | None], arm_margin
 CARRIED = "carried_object"
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01, wall_margin: float = 0.0) -> CollisionChecker:
+                     arm_margin: float = 0.01, wall_margin: float = 0.0, between: bool = False) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
     ``radius`` [m], centred at the arm's TCP, along the TCP's x axis: across the jaws and the approach, as
     an elongated object gripped across its width lies. It is checked against every geometry of the other
     arms, with ``arm_margin`` [m]. Not against the table or the bin (the object leaves the bin floor during
-    the lift), its own arm, or the other capsules: at the start of the transfer the objects hang where
-    they lay in the bin, apart, and capsules that overlap there are false alarms (with those pairs, four
-    arms over one bin acted together in 40 % of the rounds instead of 57.5 %). The fingers of the copy
-    stand at the hand's largest opening. :func:`set_carried` resizes a capsule in place.
+    the lift) nor its own arm. Its fingers follow the workcell's gripper openings (an
+    :class:`~lgp_binpick.collision.ExtendedChecker`), as the planning checker's do. With ``between``, also against the other arms' capsules (with ``arm_margin``);
+    without, not: at the start of the transfer the objects hang where they lay in the bin, apart, and
+    capsules that overlap there are false alarms (with those pairs and nothing to turn them off, four arms
+    over one bin acted together in 40 % of the rounds instead of 57.5 %; :func:`set_carried_reference` turns
+    off the pairs that collide where the objects lay). :func:`set_carried` resizes a capsule in place.
     """
     import coal
     import pinocchio as pin
@@ -90,8 +93,9 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-    return _with_margins(CollisionChecker(workcell, margin=0.0, geom_model=gm), owner, arm_margin,
-                            _wall_ids(workcell), wall_margin)
+        for j in range(n0, i) if between else ():  # and against the other capsules
+            gm.addCollisionPair(pin.CollisionPair(j, i))
+    return _with_margins(ExtendedChecker(workcell, gm), owner, arm_margin, _wall_ids(workcell), wall_margin)
 
 
 def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
@@ -113,6 +117,54 @@ def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: f
     cap.radius = float(radius)
     cap.halfLength = max(1e-4, 0.5 * float(x_hi - x_lo))
     cap.computeLocalAABB()
+
+
+def carried_pairs(checker: CollisionChecker) -> list[int]:
+    """The indices of the collision pairs of ``checker`` that involve a carried capsule (:data:`CARRIED`)."""
+    cache = checker.__dict__.setdefault("_carried_pairs", None)
+    if cache is None:
+        gm = checker.geom_model
+        ids = {g for g, go in enumerate(gm.geometryObjects) if go.name.endswith(f"/{CARRIED}")}
+        cache = checker._carried_pairs = [k for k, cp in enumerate(gm.collisionPairs) if cp.first in ids or cp.second in ids]
+    return cache
+
+
+def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray | None, slack: float = 0.005) -> list[tuple[str, str]]:
+    """Judge each pair of a carried capsule in ``checker`` relative to ``q_ref`` (nq,) [rad], the state where the
+    real objects are known to touch none of the geometries they are checked against: the round's grasp state
+    (each object lies where it lay in the bin, between its open fingers; the others lie apart or, where they
+    touch there, are lifted together).
+
+    A pair at least its margin apart there keeps its margin. A pair closer than its margin there, ``d_ref``
+    [m] apart, may come ``slack`` [m] closer than that but not touch: its margin becomes ``d_ref - slack``.
+    A pair closer than ``slack`` there (touching, or a capsule larger than its object on that side) is not
+    checked in the round: it could only raise false alarms (the other pairs stay at full size, which
+    :func:`fit_carried`'s shrinking does not keep). The capsules' sizes must be set first
+    (:func:`set_carried`); margins only shrink from those the broadphase was built with, so it stays
+    conservative. ``q_ref`` None: every pair on at its own margin (no reference). Returns the names of the
+    pairs turned off."""
+    import pinocchio as pin
+
+    gm, gd = checker.geom_model, checker.geom_data
+    pairs = carried_pairs(checker)
+    base = checker.__dict__.setdefault("_carried_margins", [gd.collisionRequests[k].security_margin for k in pairs])
+    if q_ref is not None:
+        pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
+    off = []
+    for k, m in zip(pairs, base, strict=True):
+        gd.activateCollisionPair(k)
+        gd.collisionRequests[k].security_margin = m
+        if q_ref is None or not pin.computeCollision(gm, gd, k):
+            continue
+        pin.computeDistance(gm, gd, k)
+        d = float(gd.distanceResults[k].min_distance)
+        if d > slack:
+            gd.collisionRequests[k].security_margin = d - slack
+        else:
+            gd.deactivateCollisionPair(k)
+            off.append(k)
+    cps, gos = gm.collisionPairs, gm.geometryObjects
+    return [(gos[cps[k].first].name, gos[cps[k].second].name) for k in off]
 
 
 def fit_carried(checker: CollisionChecker, workcell: Workcell, q: np.ndarray, shapes: dict[int, tuple[float, float, float]],
