@@ -134,6 +134,16 @@ class PerceptionConfig:
             the round is chosen again, with the grasps on one region counted as one object: objects the
             network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
+        table_margin: objects knocked out of the bin onto the table, resting within this distance of the
+            bin's outer walls [m] (and outside the drop zones: :func:`~lgp_binpick.loop.world.beside_bin`),
+            are the loop's to pick as well: the oracle proposes grasps on them; with the detector, whose
+            window is the bin's, the depth image's object regions there get principal-axis grasps
+            (:func:`~lgp_binpick.perception.proposals.table_segments`,
+            :func:`~lgp_binpick.perception.proposals.segment_grasps`); the episode goes on while any is left
+            (stop reason ``bin_empty``: the bin and the table beside it), and each round's record says where
+            its arms' objects lay (:attr:`~lgp_binpick.loop.records.RoundRecord.origins`). 0: the bin only.
+            The strip must stay in the camera's view and the arms' reach to be of use
+            (docs/cells.md, "Objects that leave the bin").
     """
 
     grasps: str = "detector"
@@ -148,6 +158,7 @@ class PerceptionConfig:
     segment_objects: bool = False
     segment_fallback: bool = False
     second_look: SecondLookConfig = SecondLookConfig()
+    table_margin: float = 0.0
 
     def __post_init__(self):
         if self.grasps not in GRASP_SOURCES:
@@ -158,6 +169,7 @@ class PerceptionConfig:
             raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
         if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
+        _check_length("table_margin", self.table_margin)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):

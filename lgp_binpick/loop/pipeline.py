@@ -39,7 +39,7 @@ from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.loop.config import PipelineConfig
 from lgp_binpick.loop.records import Collision, EpisodeRecord, RoundRecord
-from lgp_binpick.loop.world import KinematicWorld, World, final_states, make_world
+from lgp_binpick.loop.world import RESTING_HEIGHT, KinematicWorld, World, final_states, make_world
 from lgp_binpick.motion.checkers import planning_checker
 from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult, min_jerk_segment
 from lgp_binpick.perception.oracle import oracle_grasps, raised_grasps, visible
@@ -187,11 +187,20 @@ class Pipeline:
             return OptimisedRoundPlanner(self.workcell, self.checker, linear, round_stage_config(self.config)).plan
         return linear.plan
 
+    def remaining(self) -> dict[int, np.ndarray]:
+        """Poses (4, 4) of the objects the loop still has to pick, by id: those in the bin and, with
+        ``perception.table_margin``, those resting on the table beside it (:meth:`World.table_poses`)."""
+        poses = dict(self.world.object_poses())
+        m = self.config.perception.table_margin
+        if m > 0 and hasattr(self.world, "table_poses"):
+            poses.update(self.world.table_poses(m))
+        return poses
+
     def propose(self) -> list[Grasp]:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
         self._image = self._points = self._labels = None  # a new round: a new observation
         self._shapes = {}
-        poses = self.world.object_poses()
+        poses = self.remaining()
         if self.config.perception.grasps == "oracle":
             gs = oracle_grasps(self.problem, poses)
         else:
@@ -206,7 +215,36 @@ class Pipeline:
             self._image = image
             gs = self._discount_off_floor(gs)
             gs = self._discount_unbalanced(gs)
+            gs = gs + self._table_grasps()
         return self._usable(gs)
+
+    def _table_grasps(self) -> list[Grasp]:
+        """Principal-axis grasps (:func:`~lgp_binpick.perception.proposals.segment_grasps`) on the objects this
+        round's depth image shows on the table beside the bin (:func:`~lgp_binpick.perception.proposals.table_segments`
+        within ``perception.table_margin`` of the bin's outer walls, the walls and the drop zones left out),
+        which the detector's window, the bin's, does not hold; none with ``table_margin`` 0 or without an image."""
+        from lgp_binpick.perception.proposals import segment_grasps, table_segments
+
+        m = self.config.perception.table_margin
+        if m <= 0 or self._round_image() is None:
+            return []
+        cell = self.problem.cell
+        b = cell.bin
+        t = b.wall_thickness
+        zones = tuple((z.center[0] - z.size[0] / 2 - t, z.center[0] + z.size[0] / 2 + t,
+                       z.center[1] - z.size[1] / 2 - t, z.center[1] + z.size[1] / 2 + t)
+                      for z in (a.drop_zone for a in cell.arms) if z is not None)
+        # the walls' footprint and 5 mm beyond it are left out: a wall's top is no object
+        labels = table_segments(self._points, cell.table_top, b.floor_bounds(-(t + m)),
+                                (b.floor_bounds(-(t + 0.005)), *zones), max_height=RESTING_HEIGHT)
+        return segment_grasps(self._points, labels, self._image.camera, self._hand, cell.table_top, self._z_min,
+                              margins=self.config.perception.narrow_openings)
+
+    def origin(self, grasp: Grasp) -> str:
+        """Where the object of ``grasp`` lay: ``bin`` (the grasp point over the bin's floor) or ``table``."""
+        x0, x1, y0, y1 = self._bin_floor(0.0)
+        p = np.asarray(grasp.position, float)
+        return "bin" if x0 <= p[0] <= x1 and y0 <= p[1] <= y1 else "table"
 
     @property
     def _hand(self):
@@ -684,6 +722,7 @@ class Pipeline:
             widths=tuple(round(float(plan.action.grasps[k].width), 4) for k in arms),
             qualities=tuple(round(float(plan.action.grasps[k].quality), 4) for k in arms),
             poses=tuple(_grasp_pose(plan.action.grasps[k]) for k in arms),
+            origins=tuple(self.origin(plan.action.grasps[k]) for k in arms),
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
@@ -770,13 +809,13 @@ class Pipeline:
         return float(traj.duration), ()
 
     def left_reasons(self) -> dict[int, str]:
-        """Why each object still in the bin was not picked, judged on the oracle's analytic grasps at its
+        """Why each object still in the bin (or on the table beside it, ``perception.table_margin``) was not picked, judged on the oracle's analytic grasps at its
         pose now: ``no_top_grasp`` (tilted or standing), ``covered`` (another object lies over all its
         grasps), ``failed`` (its grasps failed ``max_object_failures`` times), ``unreachable`` (no arm
         reaches any of its visible grasps without collision, :func:`~lgp_binpick.task.reach`, the fingers
         closing onto it checked as well, ``ActionSpaceConfig.check_closing``, whatever the loop used),
         ``missed`` (some arm reaches one: the loop's grasps did not get it)."""
-        poses = self.world.object_poses()
+        poses = self.remaining()
         judge = dataclasses.replace(self.config.task.action_space, check_closing=True)
         cache = ReachabilityCache(judge.cache_resolution)  # the loop's cache holds verdicts without that check
         out = {}
@@ -801,13 +840,13 @@ class Pipeline:
         return out
 
     def run(self, progress: Callable[[RoundRecord], None] | None = None) -> EpisodeRecord:
-        """Rounds until the bin is empty, nothing was executed ``max_idle_rounds`` times in a row, or
+        """Rounds until the bin is empty (and the table beside it, ``perception.table_margin``), nothing was executed ``max_idle_rounds`` times in a row, or
         ``max_rounds``. ``progress`` is called after every round."""
         t0 = time.perf_counter()
         idle = 0
         rec = self.record
         for i in range(self.config.max_rounds):
-            if not self.world.object_poses():
+            if not self.remaining():
                 rec.stop_reason = "bin_empty"
                 break
             r = self.step(i)
@@ -824,7 +863,7 @@ class Pipeline:
             rec.stop_reason = "max_rounds"
         if not rec.stop_reason:
             rec.stop_reason = "bin_empty"
-        if not self.world.object_poses():
+        if not self.remaining():
             rec.stop_reason = "bin_empty"
         self.finish()
         rec.home_s, rec.home_collisions = self.return_home()

@@ -121,6 +121,8 @@ class RoundRecord:
         poses: per used arm, its grasp as (x, y, z [m], yaw [rad], tilt [rad]): the TCP position, the
             closing direction about the approach axis and the approach's angle from straight down.
         picked: object ids delivered.
+        origins: per used arm, where its grasp's object lay: ``bin`` (the grasp point over the bin's floor) or
+            ``table`` (beside the bin, ``PipelineConfig.perception.table_margin``).
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
         task_ms: task planning (action space + policy) [ms]; ik_ms: of which IK [ms].
@@ -182,6 +184,7 @@ class RoundRecord:
     widths: tuple[float, ...] = ()
     qualities: tuple[float, ...] = ()
     poses: tuple[tuple[float, float, float, float, float], ...] = ()
+    origins: tuple[str, ...] = ()
     # the outcome, and how the task level got there
     picked: tuple[int, ...] = ()
     fell_back: bool = False

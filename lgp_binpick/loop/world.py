@@ -29,6 +29,10 @@ class World(Protocol):
     def object_poses(self) -> dict[int, np.ndarray]:
         """Poses (4, 4) of the objects still in the bin, by object id."""
 
+    def table_poses(self, margin: float) -> dict[int, np.ndarray]:
+        """Poses (4, 4) of the objects resting on the table beside the bin: outside its walls, within
+        ``margin`` [m] of them (:func:`beside_bin`), by object id."""
+
     def depth_image(self) -> Any:
         """The cell camera's :class:`~lgp_binpick.pinhole.DepthImage`."""
 
@@ -61,6 +65,10 @@ class KinematicWorld:
     def object_poses(self) -> dict[int, np.ndarray]:
         return dict(self._poses)
 
+    def table_poses(self, margin: float) -> dict[int, np.ndarray]:
+        """None: nothing moves here but the picked objects, so nothing ever leaves the bin for the table."""
+        return {}
+
     def depth_image(self):
         return None
 
@@ -87,6 +95,29 @@ class KinematicWorld:
     def finish(self) -> tuple[ExecutionOutcome, ...]:
         """Nothing is ever pending here."""
         return ()
+
+
+#: the highest an object's origin stands over the table top [m] for :func:`beside_bin` to take it for one resting
+#: on the table (the objects lie flat, their origins a few centimetres up; a lifted one is 0.2 m up or more)
+RESTING_HEIGHT = 0.10
+
+
+def beside_bin(cell, position, margin: float) -> bool:
+    """Whether ``position`` (3,) [m] is on the table beside ``cell``'s bin: outside the bin's inner footprint,
+    within ``margin`` [m] of its outer walls in the table plane, at most :data:`RESTING_HEIGHT` over the table
+    top, and in no drop zone. False with ``margin`` 0 or without a bin."""
+    if margin <= 0 or cell.bin is None:
+        return False
+    p = np.asarray(position, float)
+    if not p[2] <= cell.table_top + RESTING_HEIGHT:
+        return False
+    x0, x1, y0, y1 = cell.bin.floor_bounds()
+    if x0 <= p[0] <= x1 and y0 <= p[1] <= y1:
+        return False
+    x0, x1, y0, y1 = cell.bin.floor_bounds(-(cell.bin.wall_thickness + margin))
+    if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+        return False
+    return not any(a.drop_zone is not None and a.drop_zone.contains(p[:2]) for a in cell.arms)
 
 
 def _sim_available() -> bool:
@@ -164,6 +195,19 @@ class MujocoWorld:
     def object_poses(self) -> dict[int, np.ndarray]:
         fates, poses = self.executor.object_fates()
         return {i: poses[i] for i, f in fates.items() if f is self._IN_BIN}
+
+    def table_poses(self, margin: float) -> dict[int, np.ndarray]:
+        """The objects the simulator has outside the bin and its drop zones, out of every gripper
+        (``elsewhere``), resting on the table within ``margin`` [m] of the bin's outer walls
+        (:func:`beside_bin`): knocked out of the bin, still the loop's to pick (``PerceptionConfig.table_margin``)."""
+        from lgp_binpick.sim.executor import ObjectFate
+
+        if margin <= 0:
+            return {}
+        fates, poses = self.executor.object_fates()
+        cell = self.problem.cell
+        return {i: poses[i] for i, f in fates.items()
+                if f is ObjectFate.ELSEWHERE and beside_bin(cell, poses[i][:3, 3], margin)}
 
     def object_fates(self) -> dict[int, tuple[str, np.ndarray | None]]:
         """Every object's place now (``in_bin``, ``in_zone``, ``elsewhere``; held objects are elsewhere) and

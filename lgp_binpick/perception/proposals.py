@@ -323,6 +323,45 @@ def object_segments(points: np.ndarray, floor_z: float, above: float = 0.003, st
     return labels
 
 
+def _in_rect(points: np.ndarray, rect: tuple[float, float, float, float]) -> np.ndarray:
+    """Mask of the (H, W, 3) ``points`` whose (x, y) lie in ``rect`` = (x_min, x_max, y_min, y_max) [m]."""
+    return ((points[..., 0] >= rect[0]) & (points[..., 0] <= rect[1])
+            & (points[..., 1] >= rect[2]) & (points[..., 1] <= rect[3]))
+
+
+def table_segments(points: np.ndarray, floor_z: float, area: tuple[float, float, float, float],
+                   exclude: tuple[tuple[float, float, float, float], ...] = (), max_height: float = 0.10,
+                   above: float = 0.003, step: float = 0.003) -> np.ndarray:
+    """The objects a depth image shows on the table in ``area`` = (x_min, x_max, y_min, y_max) [m] outside
+    the rectangles ``exclude`` (the bin's outer footprint, the drop zones): an (H, W) int label image as
+    :func:`object_segments`' (0: none, 1..n: connected regions of pixels seen more than ``above`` [m] over
+    ``floor_z`` whose 4-neighbours differ in height by less than ``step`` [m]), of the pixels seen at most
+    ``max_height`` [m] over the floor (an object lying on the table; an arm over it is higher). The bin's
+    walls stand in its footprint, so an object against a wall's outer face is a region of its own, cut where
+    it lies over the wall. ``points``: (H, W, 3) world points.
+
+    Raises:
+        InvalidInputError: an ``area`` or ``exclude`` rectangle that is not (x_min <= x_max, y_min <= y_max),
+            or ``max_height`` not above ``above``.
+    """
+    for rect in (area, *exclude):
+        if len(rect) != 4 or not (rect[0] <= rect[1] and rect[2] <= rect[3]):
+            raise InvalidInputError(f"table_segments needs rectangles (x_min, x_max, y_min, y_max) [m], got {rect}")
+    if not max_height > above:
+        raise InvalidInputError(f"table_segments needs max_height > above [m], got {max_height} and {above}")
+    z = points[..., 2]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(points).all(axis=-1) & (z > floor_z + above) & (z <= floor_z + max_height)
+    ok &= _in_rect(points, area)
+    for rect in exclude:
+        ok &= ~_in_rect(points, rect)
+    comp = _linked_components(np.where(ok, z, np.nan), step)
+    labels = np.zeros(z.shape, np.int32)
+    _, inverse = np.unique(comp[ok], return_inverse=True)
+    labels[ok] = inverse + 1
+    return labels
+
+
 def segment_of(grasp: Grasp, labels: np.ndarray, camera: CameraSpec, window: int = 2) -> int | None:
     """The :func:`object_segments` label under ``grasp``'s point: its pixel's, or where that pixel is on no
     object (a grasp centre on an outline), the most common label within ``window`` pixels; None where
