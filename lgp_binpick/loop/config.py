@@ -144,6 +144,11 @@ class PerceptionConfig:
             its arms' objects lay (:attr:`~lgp_binpick.loop.records.RoundRecord.origins`). 0: the bin only.
             The strip must stay in the camera's view and the arms' reach to be of use
             (docs/cells.md, "Objects that leave the bin").
+        two_objects_last: a round's grasps whose closing volume holds more than one object surface in its
+            depth image (:func:`~lgp_binpick.perception.proposals.encloses_several`: two surfaces on one line
+            across the pads, which would squeeze two objects together and may drop one in the transfer) are
+            left out of its action space, and given back only if the others give nothing to execute (the
+            round is then chosen again with all). Needs an image.
     """
 
     grasps: str = "detector"
@@ -159,6 +164,7 @@ class PerceptionConfig:
     segment_fallback: bool = False
     second_look: SecondLookConfig = SecondLookConfig()
     table_margin: float = 0.0
+    two_objects_last: bool = False
 
     def __post_init__(self):
         if self.grasps not in GRASP_SOURCES:

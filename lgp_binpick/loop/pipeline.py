@@ -63,6 +63,8 @@ log = logging.getLogger(__name__)
 #: object keys of the second look's grasps on the new image's segments start here (``segment_objects``;
 #: the first image's keys are simulator ids, from 0, and detection clusters, from 1_000_000)
 LOOK_SEGMENT_KEY = 3_000_000
+#: object keys of the grasps on the table's regions beside the bin (``perception.table_margin``) start here
+TABLE_SEGMENT_KEY = 4_000_000
 
 
 def _grasp_pose(g: Grasp) -> tuple[float, float, float, float, float]:
@@ -114,6 +116,8 @@ class Pipeline:
         # this round's depth image, its surface points and its object segments (detector grasps)
         self._image = self._points = self._labels = None
         self._shapes: dict[tuple, Any] = {}
+        # this round's grasps on the table beside the bin: their region of the image, by (x, y) (0.1 mm)
+        self._table_regions: dict[tuple[int, int], int] = {}
         self._hand_shape = None  # the hand model of the perception stages (:attr:`_hand`)
         self._failed: set[tuple] = set()
         self._object_failures: dict[int, int] = {}
@@ -200,6 +204,7 @@ class Pipeline:
         """Grasp proposals of this round, raised where needed so the finger pads stay off the table."""
         self._image = self._points = self._labels = None  # a new round: a new observation
         self._shapes = {}
+        self._table_regions = {}
         poses = self.remaining()
         if self.config.perception.grasps == "oracle":
             gs = oracle_grasps(self.problem, poses)
@@ -237,8 +242,27 @@ class Pipeline:
         # the walls' footprint and 5 mm beyond it are left out: a wall's top is no object
         labels = table_segments(self._points, cell.table_top, b.floor_bounds(-(t + m)),
                                 (b.floor_bounds(-(t + 0.005)), *zones), max_height=RESTING_HEIGHT)
-        return segment_grasps(self._points, labels, self._image.camera, self._hand, cell.table_top, self._z_min,
-                              margins=self.config.perception.narrow_openings)
+        out = []
+        for region in range(1, int(labels.max()) + 1):  # region by region: its grasps are on one object (:meth:`_object_of`)
+            gs = segment_grasps(self._points, (labels == region).astype(np.int32), self._image.camera, self._hand,
+                                cell.table_top, self._z_min, margins=self.config.perception.narrow_openings)
+            for g in gs:
+                self._table_regions[self._xy_key(g)] = region
+            out += gs
+        return out
+
+    @staticmethod
+    def _xy_key(g: Grasp) -> tuple[int, int]:
+        return tuple(np.round(np.asarray(g.position[:2]) / 1e-4).astype(int).tolist())
+
+    def _object_of(self, g: Grasp, by_segment: bool) -> int | None:
+        """The object key :func:`~lgp_binpick.task.actions.select_grasps` merges clusters by: a grasp on the
+        table beside the bin, its region's (from :data:`TABLE_SEGMENT_KEY`); with ``segment_objects`` or
+        ``by_segment``, a grasp in the bin, its depth-image segment's; None otherwise."""
+        region = self._table_regions.get(self._xy_key(g))
+        if region is not None:
+            return TABLE_SEGMENT_KEY + region
+        return self._segment_of(g) if (self.config.perception.segment_objects or by_segment) else None
 
     def origin(self, grasp: Grasp) -> str:
         """Where the object of ``grasp`` lay: ``bin`` (the grasp point over the bin's floor) or ``table``."""
@@ -485,12 +509,24 @@ class Pipeline:
                     return r.plan
         return None
 
+    def _on_one_object(self, grasps: Sequence[Grasp]) -> list[Grasp]:
+        """``grasps`` without those whose closing volume holds more than one object surface in this round's
+        depth image (:func:`~lgp_binpick.perception.proposals.encloses_several`: the pads would squeeze two
+        objects together), with ``perception.two_objects_last``; all of them without it or without an image."""
+        if not self.config.perception.two_objects_last or not grasps or self._round_image() is None:
+            return list(grasps)
+        from lgp_binpick.perception.proposals import encloses_several
+
+        heights, camera = self._points[..., 2], self._image.camera
+        return [g for g in grasps if not encloses_several(g, heights, camera, self._hand)]
+
     def _choose(self, grasps: Sequence[Grasp], index: int, by_segment: bool = False) -> tuple[ActionSpace, Selection]:
         """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks).
         ``by_segment``: grasps on one depth-image segment count as one object (as with ``segment_objects``)."""
+        keyed = self.config.perception.segment_objects or by_segment or self._table_regions
         space = ActionSpace.build(self.workcell, self.checker, grasps, self.config.task.action_space, self.cache,
                                   arm_checker=self.arm_checker,
-                                  object_of=self._segment_of if (self.config.perception.segment_objects or by_segment) else None)
+                                  object_of=(lambda g: self._object_of(g, by_segment)) if keyed else None)
         if self.config.task.touching_same_wave:
             space.touching = self._touching
         if self.config.task.floor_between:
@@ -666,8 +702,16 @@ class Pipeline:
         grasps = self.propose()
         t1 = time.perf_counter()
         c1 = time.thread_time()
-        space, sel = self._choose(grasps, index)
+        one = self._on_one_object(grasps)
+        space, sel = self._choose(one, index)
         task_ms, ik_ms, plan_ms, attempts = space.build_ms + sel.task_ms, space.ik_ms, sel.plan_ms, list(sel.attempts)
+        if not sel.success and len(one) < len(grasps):
+            # the grasps that would close on two objects, where the others give nothing to execute
+            space, sel = self._choose(grasps, index)
+            task_ms += space.build_ms + sel.task_ms
+            ik_ms += space.ik_ms
+            plan_ms += sel.plan_ms
+            attempts += list(sel.attempts)
         n_segment = 0
         if not sel.success and self.config.perception.segment_fallback and self._detector is not None:
             t2, c2 = time.perf_counter(), time.thread_time()
