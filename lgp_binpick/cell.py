@@ -190,11 +190,16 @@ class BinSpec:
         center: (x, y) of the centre of the bin floor [m] (the floor is the table top).
         inner_size: inner length (x), width (y) and wall height [m] (0: no walls).
         wall_thickness: [m].
+        table_margin: the strip of table beyond the walls' outer faces [m] whose objects (knocked out of
+            the bin) the bin-picking loop picks as well, by default
+            (:attr:`~lgp_binpick.loop.config.PerceptionConfig.table_margin`); 0: the bin only. It should
+            lie in the camera's view and the arms' reach.
     """
 
     center: tuple[float, float]
     inner_size: tuple[float, float, float]
     wall_thickness: float
+    table_margin: float = 0.0
 
     def walls(self, floor_z: float = 0.0) -> dict[str, BoxSpec]:
         """The four walls as boxes, keyed ``wall_xneg``, ``wall_xpos``, ``wall_yneg``, ``wall_ypos``; none for a
@@ -575,15 +580,19 @@ def _parse_drop_zone(dz: _Reader) -> DropZone:
 
 
 def _parse_bin(b: _Reader) -> BinSpec:
-    """The ``[bin]`` table: centre (x, y) [m], inner size [m] (height 0: an area without walls), wall thickness."""
-    _reject_unknown(b, ("center", "inner_size", "wall_thickness"))
+    """The ``[bin]`` table: centre (x, y) [m], inner size [m] (height 0: an area without walls), wall thickness,
+    the strip of table beside it the loop clears too [m]."""
+    _reject_unknown(b, ("center", "inner_size", "wall_thickness", "table_margin"))
     inner = b.vec("inner_size", 3)
     for i, what in enumerate(("length (x)", "width (y)")):
         if inner[i] <= 0:
             raise b.error(f"inner_size[{i}]", f"the {what} must be positive [m], got {inner[i]!r}")
     if inner[2] < 0:
         raise b.error("inner_size[2]", f"the wall height must be >= 0 [m] (0: an area on the flat table, no walls), got {inner[2]!r}")
-    return BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True))
+    margin = b.num("table_margin", 0.0)
+    if margin < 0:
+        raise b.error("table_margin", f"must be >= 0 [m] (0: the loop picks from the bin only), got {margin!r}")
+    return BinSpec(b.vec("center", 2), inner, b.num("wall_thickness", positive=True), margin)
 
 
 def _parse_camera(c: _Reader) -> CameraSpec:

@@ -132,10 +132,15 @@ class PerceptionConfig:
             grasps on the depth image's object regions are proposed as well
             (:func:`~lgp_binpick.perception.proposals.segment_grasps`, along each object's whole length) and
             the round is chosen again, with the grasps on one region counted as one object: objects the
-            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image.
+            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image. On
+            by default: it acts only in rounds that would otherwise execute nothing (``bench throughput`` on
+            ``panda_dual`` gives the same records with it and without; ``panda_tri`` picks the objects the
+            network missed in two of 30 bins: docs/cells.md, "Objects that leave the bin").
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
         table_margin: objects knocked out of the bin onto the table, resting within this distance of the
-            bin's outer walls [m] (and outside the drop zones: :func:`~lgp_binpick.loop.world.beside_bin`),
+            bin's outer walls [m] (and outside the drop zones: :func:`~lgp_binpick.loop.world.beside_bin`);
+            None (the default): the cell's (``[bin] table_margin``, :attr:`~lgp_binpick.cell.BinSpec.table_margin`,
+            0 where the cell gives none; ``panda_tri`` 0.12). They
             are the loop's to pick as well: the oracle proposes grasps on them; with the detector, whose
             window is the bin's, the depth image's object regions there get principal-axis grasps
             (:func:`~lgp_binpick.perception.proposals.table_segments`,
@@ -144,11 +149,6 @@ class PerceptionConfig:
             its arms' objects lay (:attr:`~lgp_binpick.loop.records.RoundRecord.origins`). 0: the bin only.
             The strip must stay in the camera's view and the arms' reach to be of use
             (docs/cells.md, "Objects that leave the bin").
-        two_objects_last: a round's grasps whose closing volume holds more than one object surface in its
-            depth image (:func:`~lgp_binpick.perception.proposals.encloses_several`: two surfaces on one line
-            across the pads, which would squeeze two objects together and may drop one in the transfer) are
-            left out of its action space, and given back only if the others give nothing to execute (the
-            round is then chosen again with all). Needs an image.
     """
 
     grasps: str = "detector"
@@ -161,10 +161,9 @@ class PerceptionConfig:
     balance_length: float = 0.0
     balance_slide: float = 0.03
     segment_objects: bool = False
-    segment_fallback: bool = False
+    segment_fallback: bool = True
     second_look: SecondLookConfig = SecondLookConfig()
-    table_margin: float = 0.0
-    two_objects_last: bool = False
+    table_margin: float | None = None
 
     def __post_init__(self):
         if self.grasps not in GRASP_SOURCES:
@@ -175,7 +174,8 @@ class PerceptionConfig:
             raise InvalidInputError(f"balance_length must be a length >= 0 [m] (0: off), got {self.balance_length}")
         if not (np.isfinite(self.balance_slide) and self.balance_slide >= 0):
             raise InvalidInputError(f"balance_slide must be a lever >= 0 [m], got {self.balance_slide}")
-        _check_length("table_margin", self.table_margin)
+        if self.table_margin is not None:
+            _check_length("table_margin", self.table_margin)
         if not 0.0 <= self.off_floor_quality <= 1.0:
             raise InvalidInputError(f"off_floor_quality must be in [0, 1], got {self.off_floor_quality}")
         if not all(np.isfinite(m) and 0.0 < m < GRASP_OPEN_MARGIN for m in self.narrow_openings):

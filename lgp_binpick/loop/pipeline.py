@@ -109,6 +109,10 @@ class Pipeline:
                                     "physics, no rendering) does not have; use grasps='oracle' with executor='kinematic', "
                                     "or executor='mujoco'")
         self.rng = np.random.default_rng(self.seed)
+        m = config.perception.table_margin
+        #: the strip of table beside the bin's walls the loop clears as well [m] (``perception.table_margin``, or
+        #: the cell's ``[bin] table_margin``)
+        self.table_margin = float(problem.cell.bin.table_margin if m is None else m)
         self.arm_checker = None  # the planning checker carries the arm-arm margin
         self.cache = ReachabilityCache(config.task.action_space.cache_resolution)
         self.planner = self._make_planner()
@@ -195,7 +199,7 @@ class Pipeline:
         """Poses (4, 4) of the objects the loop still has to pick, by id: those in the bin and, with
         ``perception.table_margin``, those resting on the table beside it (:meth:`World.table_poses`)."""
         poses = dict(self.world.object_poses())
-        m = self.config.perception.table_margin
+        m = self.table_margin
         if m > 0 and hasattr(self.world, "table_poses"):
             poses.update(self.world.table_poses(m))
         return poses
@@ -230,7 +234,7 @@ class Pipeline:
         which the detector's window, the bin's, does not hold; none with ``table_margin`` 0 or without an image."""
         from lgp_binpick.perception.proposals import segment_grasps, table_segments
 
-        m = self.config.perception.table_margin
+        m = self.table_margin
         if m <= 0 or self._round_image() is None:
             return []
         cell = self.problem.cell
@@ -509,17 +513,6 @@ class Pipeline:
                     return r.plan
         return None
 
-    def _on_one_object(self, grasps: Sequence[Grasp]) -> list[Grasp]:
-        """``grasps`` without those whose closing volume holds more than one object surface in this round's
-        depth image (:func:`~lgp_binpick.perception.proposals.encloses_several`: the pads would squeeze two
-        objects together), with ``perception.two_objects_last``; all of them without it or without an image."""
-        if not self.config.perception.two_objects_last or not grasps or self._round_image() is None:
-            return list(grasps)
-        from lgp_binpick.perception.proposals import encloses_several
-
-        heights, camera = self._points[..., 2], self._image.camera
-        return [g for g in grasps if not encloses_several(g, heights, camera, self._hand)]
-
     def _choose(self, grasps: Sequence[Grasp], index: int, by_segment: bool = False) -> tuple[ActionSpace, Selection]:
         """The round's action space over ``grasps`` and the policy's choice, planned (with its fallbacks).
         ``by_segment``: grasps on one depth-image segment count as one object (as with ``segment_objects``)."""
@@ -702,16 +695,8 @@ class Pipeline:
         grasps = self.propose()
         t1 = time.perf_counter()
         c1 = time.thread_time()
-        one = self._on_one_object(grasps)
-        space, sel = self._choose(one, index)
+        space, sel = self._choose(grasps, index)
         task_ms, ik_ms, plan_ms, attempts = space.build_ms + sel.task_ms, space.ik_ms, sel.plan_ms, list(sel.attempts)
-        if not sel.success and len(one) < len(grasps):
-            # the grasps that would close on two objects, where the others give nothing to execute
-            space, sel = self._choose(grasps, index)
-            task_ms += space.build_ms + sel.task_ms
-            ik_ms += space.ik_ms
-            plan_ms += sel.plan_ms
-            attempts += list(sel.attempts)
         n_segment = 0
         if not sel.success and self.config.perception.segment_fallback and self._detector is not None:
             t2, c2 = time.perf_counter(), time.thread_time()

@@ -145,6 +145,7 @@ def _dual_text() -> str:
         ("[bin]", "[bni]\n[bin]", "bni", "unknown key; valid keys here: name"),
         ("center = [0.45, 0.0]            #", "center = [1.25, 0.0]            #", "bin.center", "does not stand on the table"),
         ("wall_thickness = 0.01", 'wall_thickness = "thin"', "bin.wall_thickness", "number"),
+        ("wall_thickness = 0.01", "wall_thickness = 0.01\ntable_margin = -0.1", "bin.table_margin", ">= 0 [m]"),
         ("inner_size = [0.36, 0.44, 0.04]", "inner_size = [0.36, -0.44, 0.04]", "bin.inner_size[1]", "positive"),
         ("inner_size = [0.36, 0.44, 0.04]", "inner_size = [0.36, 0.44, -0.04]", "bin.inner_size[2]", ">= 0 [m] (0: an area"),
         ("fovy_deg = 40.0", "fovy_deg = 200.0", "camera.fovy_deg", "between"),

@@ -46,6 +46,10 @@ def test_beside_the_bin_is_the_strip_outside_its_walls(tri):
     assert not beside_bin(tri, (zone.center[0], zone.center[1], z), 1.0)
     with pytest.raises(InvalidInputError, match="table_margin"):
         PerceptionConfig(table_margin=-0.1)
+    # the strip is the cell's: the three-arm cell's file gives 12 cm, the two-arm cell none (the loop's default
+    # ``table_margin`` None takes the cell's)
+    assert tri.bin.table_margin == 0.12 and load_cell("panda_dual").bin.table_margin == 0.0
+    assert PerceptionConfig().table_margin is None
 
 
 def _scene(cell):
