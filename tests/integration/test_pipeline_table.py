@@ -40,7 +40,7 @@ def test_a_knife_beside_the_bin_is_seen_proposed_and_picked():
 
     p, T = _knife_beside_the_bin()
     records = {}
-    for margin in (0.0, MARGIN):
+    for margin in (0.0, None):  # None: the cell's strip (panda_tri's file: 12 cm)
         world = MujocoWorld(p)
         assert world.object_poses() == {}  # not in the bin
         table = world.table_poses(MARGIN)
@@ -49,7 +49,8 @@ def test_a_knife_beside_the_bin_is_seen_proposed_and_picked():
         cfg = PipelineConfig(perception=PerceptionConfig(table_margin=margin), execution=ExecutionConfig(executor="mujoco"),
                              max_rounds=3, max_idle_rounds=2)
         pipe = Pipeline(world.problem, cfg, seed=0, world=world)
-        if margin:
+        assert pipe.table_margin == (MARGIN if margin is None else margin)
+        if margin is None:
             gs = pipe.propose()
             # the depth image's grasps lie on the knife: within its half-width of its axis and its half-length
             # of its centre (the knife lies along x), closing across it
@@ -58,7 +59,7 @@ def test_a_knife_beside_the_bin_is_seen_proposed_and_picked():
                               and abs(axis @ (g.position - table[0][:3, 3])) < 0.11 for g in gs)
             pipe = Pipeline(world.problem, cfg, seed=0, world=world)
         records[margin] = pipe.run()
-    off, on = records[0.0], records[MARGIN]
+    off, on = records[0.0], records[None]
     assert off.rounds == 0 and off.stop_reason == "bin_empty" and off.final == {0: "elsewhere"}
     assert on.picked == 1 and on.final == {0: "picked"} and on.stop_reason == "bin_empty" and on.collisions == 0
     (picked,) = [r for r in on.executed if r.picked]
