@@ -301,7 +301,8 @@ class EpisodeRecord:
     Attributes:
         cell, problem, policy, seed, objects, grasps_source, planner, executor: what ran [-].
         rounds_detail: every round, those in which nothing moved included (``idle_rounds``).
-        stop_reason: ``bin_empty``, ``no_grasp``, ``no_progress`` or ``max_rounds``.
+        stop_reason: ``bin_empty`` (nothing left in the bin, nor on the table beside it where the loop clears a
+            strip there, ``PerceptionConfig.table_margin``), ``no_grasp``, ``no_progress`` or ``max_rounds``.
         wall_s: wall-clock time of the episode [s] (a timing, outside the fingerprint).
         left: why each object left in the bin was not picked (:meth:`Pipeline.left_reasons`).
         final: per object id, its state at the end (one of :data:`FINAL_STATES`).
