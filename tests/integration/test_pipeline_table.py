@@ -57,8 +57,7 @@ def test_a_knife_beside_the_bin_is_seen_proposed_and_picked():
             axis = table[0][:3, :3] @ np.array([1.0, 0.0, 0.0])
             assert gs and all(np.linalg.norm(np.cross(axis, g.position - table[0][:3, 3]))[()] < 0.02
                               and abs(axis @ (g.position - table[0][:3, 3])) < 0.11 for g in gs)
-            pipe = Pipeline(world.problem, cfg, seed=0, world=world)
-        records[margin] = pipe.run()
+        records[margin] = pipe.run()  # (a proposal changes nothing the run decides: no random draw, nothing moved)
     off, on = records[0.0], records[None]
     assert off.rounds == 0 and off.stop_reason == "bin_empty" and off.final == {0: "elsewhere"}
     assert on.picked == 1 and on.final == {0: "picked"} and on.stop_reason == "bin_empty" and on.collisions == 0
