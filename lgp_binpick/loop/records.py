@@ -121,6 +121,8 @@ class RoundRecord:
         poses: per used arm, its grasp as (x, y, z [m], yaw [rad], tilt [rad]): the TCP position, the
             closing direction about the approach axis and the approach's angle from straight down.
         picked: object ids delivered.
+        origins: per used arm, where its grasp's object lay: ``bin`` (the grasp point over the bin's floor) or
+            ``table`` (beside the bin, ``PipelineConfig.perception.table_margin``).
         fell_back: the sequential fallback was used.
         grasps: grasps proposed; candidates: reachable grasps per arm.
         task_ms: task planning (action space + policy) [ms]; ik_ms: of which IK [ms].
@@ -182,6 +184,7 @@ class RoundRecord:
     widths: tuple[float, ...] = ()
     qualities: tuple[float, ...] = ()
     poses: tuple[tuple[float, float, float, float, float], ...] = ()
+    origins: tuple[str, ...] = ()
     # the outcome, and how the task level got there
     picked: tuple[int, ...] = ()
     fell_back: bool = False
@@ -298,7 +301,8 @@ class EpisodeRecord:
     Attributes:
         cell, problem, policy, seed, objects, grasps_source, planner, executor: what ran [-].
         rounds_detail: every round, those in which nothing moved included (``idle_rounds``).
-        stop_reason: ``bin_empty``, ``no_grasp``, ``no_progress`` or ``max_rounds``.
+        stop_reason: ``bin_empty`` (nothing left in the bin, nor on the table beside it where the loop clears a
+            strip there, ``PerceptionConfig.table_margin``), ``no_grasp``, ``no_progress`` or ``max_rounds``.
         wall_s: wall-clock time of the episode [s] (a timing, outside the fingerprint).
         left: why each object left in the bin was not picked (:meth:`Pipeline.left_reasons`).
         final: per object id, its state at the end (one of :data:`FINAL_STATES`).
