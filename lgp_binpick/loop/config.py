@@ -132,10 +132,11 @@ class PerceptionConfig:
             grasps on the depth image's object regions are proposed as well
             (:func:`~lgp_binpick.perception.proposals.segment_grasps`, along each object's whole length) and
             the round is chosen again, with the grasps on one region counted as one object: objects the
-            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image. On
-            by default: it acts only in rounds that would otherwise execute nothing (``bench throughput`` on
-            ``panda_dual`` gives the same records with it and without; ``panda_tri`` picks the objects the
-            network missed in two of 30 bins: docs/cells.md, "Objects that leave the bin").
+            network scores near zero (in clutter, by a wall) get grasps. Needs the detector and an image. It
+            acts only in rounds that would otherwise execute nothing (``bench throughput`` on ``panda_dual``
+            gives the same records with it and without; ``panda_tri`` picks the objects the network missed in
+            two of 30 bins: docs/cells.md, "Objects that leave the bin"); off by default, as in the committed
+            experiments (the presets ``segfall``, ``two-arm-best``, ``three-arm-best`` turn it on).
         second_look: the second look of a staggered round (:class:`SecondLookConfig`).
         table_margin: objects knocked out of the bin onto the table, resting within this distance of the
             bin's outer walls [m] (and outside the drop zones: :func:`~lgp_binpick.loop.world.beside_bin`);
@@ -161,7 +162,7 @@ class PerceptionConfig:
     balance_length: float = 0.0
     balance_slide: float = 0.03
     segment_objects: bool = False
-    segment_fallback: bool = True
+    segment_fallback: bool = False
     second_look: SecondLookConfig = SecondLookConfig()
     table_margin: float | None = None
 

@@ -64,7 +64,7 @@ def test_presets_compose_in_order_and_overrides_win():
     cfg = P.resolve_config(["paper", "stagger"], {"task.policy": "distance", "motion.planner": "round",
                                            "task.action_space.stagger": "false", "max_rounds": "7"})
     # the same config written out field by field: the paper's settings with the overrides over them
-    expected = PipelineConfig(perception=PerceptionConfig(grasps="detector", segment_fallback=False),
+    expected = PipelineConfig(perception=PerceptionConfig(grasps="detector"),
                               task=TaskConfig(policy="distance", failed_radius=0.0, action_space=ActionSpaceConfig(stagger=False)),
                               motion=dataclasses.replace(PipelineConfig().motion, planner="round"),
                               execution=ExecutionConfig(executor="mujoco"), max_rounds=7)
