@@ -365,7 +365,39 @@ class CollisionChecker:
         return min((d.distance for d in ds), default=float("inf"))
 
 
-class SubsetChecker(CollisionChecker):
+class _FingersFollowing(CollisionChecker):
+    """A checker of a geometry model of its own (a subset or an extension of the workcell's) whose finger
+    geometries follow the workcell's gripper openings (:meth:`Workcell.set_gripper`) at each query, as in the
+    workcell's own model. A subclass names its finger geometries with :meth:`_follow`."""
+
+    def _follow(self, fingers) -> None:
+        """``fingers``: (index in this checker's model, index in the workcell's) of each finger geometry."""
+        self._fingers: list[tuple[int, int]] = list(fingers)
+        self._opening: np.ndarray | None = None
+
+    def _follow_fingers(self) -> None:
+        opening = self.workcell._gripper_opening
+        if self._opening is None or not np.array_equal(opening, self._opening):
+            src, gos = self.workcell.geom_model.geometryObjects, self.geom_model.geometryObjects
+            for j, g in self._fingers:
+                gos[j].placement = src[g].placement
+            self._opening = opening.copy()
+            self._memo = {} if self._memo is not None else None  # verdicts of other fingers are void
+
+    def is_valid(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid(q)
+
+    def is_valid_pairwise(self, q) -> bool:
+        self._follow_fingers()
+        return super().is_valid_pairwise(q)
+
+    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
+        self._follow_fingers()
+        return super().colliding_pairs(q, involving)
+
+
+class SubsetChecker(_FingersFollowing):
     """A checker of some of the workcell's collision pairs, on a geometry model of only the geometries those
     pairs involve, each pair with the security margin ``margins`` gives it.
 
@@ -398,31 +430,10 @@ class SubsetChecker(CollisionChecker):
             self.geom_data.collisionRequests[j].security_margin = m
         self.rebuild_broadphase()
         fingers = {gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms}
-        self._fingers = [(new[g], g) for g in keep if g in fingers]
-        self._opening: np.ndarray | None = None
-
-    def _follow_fingers(self) -> None:
-        opening = self.workcell._gripper_opening
-        if self._opening is None or not np.array_equal(opening, self._opening):
-            src, gos = self.workcell.geom_model.geometryObjects, self.geom_model.geometryObjects
-            for j, g in self._fingers:
-                gos[j].placement = src[g].placement
-            self._opening = opening.copy()
-
-    def is_valid(self, q) -> bool:
-        self._follow_fingers()
-        return super().is_valid(q)
-
-    def is_valid_pairwise(self, q) -> bool:
-        self._follow_fingers()
-        return super().is_valid_pairwise(q)
-
-    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
-        self._follow_fingers()
-        return super().colliding_pairs(q, involving)
+        self._follow((new[g], g) for g in keep if g in fingers)
 
 
-class ExtendedChecker(CollisionChecker):
+class ExtendedChecker(_FingersFollowing):
     """A checker of ``geom_model``, a copy of the workcell's geometry model with more geometry appended (the
     carried objects' capsules, :func:`lgp_binpick.motion.checkers.carrying_checker`), whose finger geometries
     follow the workcell's gripper openings (:meth:`Workcell.set_gripper`) at each query, as in the workcell's
@@ -441,29 +452,7 @@ class ExtendedChecker(CollisionChecker):
                 geom_model.geometryObjects[g].name != workcell.geom_model.geometryObjects[g].name for g in range(n)):
             raise ValueError("an extended geometry model starts with the workcell's geometries, in its order")
         super().__init__(workcell, margin=margin, geom_model=geom_model)
-        self._fingers = sorted({gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms})
-        self._opening: np.ndarray | None = None
-
-    def _follow_fingers(self) -> None:
-        opening = self.workcell._gripper_opening
-        if self._opening is None or not np.array_equal(opening, self._opening):
-            src, gos = self.workcell.geom_model.geometryObjects, self.geom_model.geometryObjects
-            for g in self._fingers:
-                gos[g].placement = src[g].placement
-            self._opening = opening.copy()
-            self._memo = {} if self._memo is not None else None
-
-    def is_valid(self, q) -> bool:
-        self._follow_fingers()
-        return super().is_valid(q)
-
-    def is_valid_pairwise(self, q) -> bool:
-        self._follow_fingers()
-        return super().is_valid_pairwise(q)
-
-    def colliding_pairs(self, q, involving: Sequence[str] | None = None) -> list[tuple[str, str]]:
-        self._follow_fingers()
-        return super().colliding_pairs(q, involving)
+        self._follow((g, g) for g in sorted({gid for geoms in workcell._finger_geoms.values() for gid, _, _ in geoms}))
 
 
 @dataclass(frozen=True)
