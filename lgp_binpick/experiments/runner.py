@@ -299,6 +299,12 @@ def _stop_pool(ex: ProcessPoolExecutor) -> None:
             p.terminate()
     for p in procs:
         p.join(timeout=10)
+    # the pool's manager thread closes its wake-up pipe as it ends; the interpreter's exit hook writes to that
+    # pipe unless it is closed, so an exit racing the thread printed "Bad file descriptor" (a traceback
+    # after the one-line message): let the thread end first
+    manager = getattr(ex, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 def experiment(name: str, bins: int, trials: int, out: Path, args: argparse.Namespace, workers: int = 1,
