@@ -121,7 +121,7 @@ def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: f
 
 def carried_pairs(checker: CollisionChecker) -> list[int]:
     """The indices of the collision pairs of ``checker`` that involve a carried capsule (:data:`CARRIED`)."""
-    cache = checker.__dict__.setdefault("_carried_pairs", None)
+    cache = checker.__dict__.get("_carried_pairs")
     if cache is None:
         gm = checker.geom_model
         ids = {g for g, go in enumerate(gm.geometryObjects) if go.name.endswith(f"/{CARRIED}")}
@@ -147,7 +147,9 @@ def set_carried_reference(checker: CollisionChecker, q_ref: np.ndarray | None, s
 
     gm, gd = checker.geom_model, checker.geom_data
     pairs = carried_pairs(checker)
-    base = checker.__dict__.setdefault("_carried_margins", [gd.collisionRequests[k].security_margin for k in pairs])
+    base = checker.__dict__.get("_carried_margins")
+    if base is None:  # the margins the checker was built with (kept: this function narrows them)
+        base = checker._carried_margins = [gd.collisionRequests[k].security_margin for k in pairs]
     if q_ref is not None:
         pin.updateGeometryPlacements(checker.model, checker.data, gm, gd, np.asarray(q_ref, float))
     off = []

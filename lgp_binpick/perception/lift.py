@@ -34,13 +34,12 @@ def wall_gaps(xy: np.ndarray, bin_spec: BinSpec) -> dict[str, tuple[float, np.nd
     xy = np.asarray(xy, float).reshape(-1, 2)
     if bin_spec.inner_size[2] <= 0.0 or not len(xy):
         return {}
-    cx, cy = bin_spec.center
-    hx, hy = bin_spec.inner_size[0] / 2, bin_spec.inner_size[1] / 2
+    x0, x1, y0, y1 = bin_spec.floor_bounds()  # the walls' inner faces
     return {
-        "wall_xneg": (float((xy[:, 0] - (cx - hx)).min()), np.array([1.0, 0.0])),
-        "wall_xpos": (float(((cx + hx) - xy[:, 0]).min()), np.array([-1.0, 0.0])),
-        "wall_yneg": (float((xy[:, 1] - (cy - hy)).min()), np.array([0.0, 1.0])),
-        "wall_ypos": (float(((cy + hy) - xy[:, 1]).min()), np.array([0.0, -1.0])),
+        "wall_xneg": (float((xy[:, 0] - x0).min()), np.array([1.0, 0.0])),
+        "wall_xpos": (float((x1 - xy[:, 0]).min()), np.array([-1.0, 0.0])),
+        "wall_yneg": (float((xy[:, 1] - y0).min()), np.array([0.0, 1.0])),
+        "wall_ypos": (float((y1 - xy[:, 1]).min()), np.array([0.0, -1.0])),
     }
 
 
