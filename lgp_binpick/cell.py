@@ -303,6 +303,10 @@ class GripperSpec:
         lift_reach: how far from the grasp the object is followed in the depth image to find the walls it
             lies against [m] (the longest stand-in is 0.216 m, and a grasp may hold it near one end).
         lift_gap: a wall counts when the object's seen points come within this of its inner face [m].
+        lift_follow: how far beyond either end of the object's seen region, along the region's long axis, the
+            depth image is followed over any pixel seen above the floor [m] (a knife's blade, 3 mm thick, or a
+            screwdriver's shaft, 26 mm below its handle, continue the handle the region stops at:
+            :func:`~lgp_binpick.perception.lift.follow_axis`); 0: not followed (the default).
     """
 
     max_opening: float = 0.08
@@ -312,9 +316,10 @@ class GripperSpec:
     lift_shift: float = 0.0
     lift_reach: float = 0.22
     lift_gap: float = 0.01
+    lift_follow: float = 0.0
 
     def __post_init__(self):
-        for name in ("lift_shift", "lift_reach", "lift_gap"):
+        for name in ("lift_shift", "lift_reach", "lift_gap", "lift_follow"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise InvalidInputError(f"gripper.{name} must be a distance >= 0 [m], got {v}")
@@ -639,9 +644,10 @@ def _parse_gripper(r: _Reader) -> GripperSpec:
     g = r.data.get("gripper", {})
     gr = _Reader(r.path, g if isinstance(g, dict) else {}, "gripper.")
     _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height", "lift_shift", "lift_reach",
-                         "lift_gap"))
-    shift, reach, gap = (gr.num(k, v) for k, v in (("lift_shift", 0.0), ("lift_reach", 0.22), ("lift_gap", 0.01)))
-    for k, v in (("lift_shift", shift), ("lift_reach", reach), ("lift_gap", gap)):
+                         "lift_gap", "lift_follow"))
+    shift, reach, gap, follow = (gr.num(k, v) for k, v in (("lift_shift", 0.0), ("lift_reach", 0.22), ("lift_gap", 0.01),
+                                                            ("lift_follow", 0.0)))
+    for k, v in (("lift_shift", shift), ("lift_reach", reach), ("lift_gap", gap), ("lift_follow", follow)):
         if v < 0:
             raise gr.error(k, f"must be a distance >= 0 [m], got {v}")
     lift = gr.num("lift_height", 0.20, positive=True)
@@ -652,7 +658,7 @@ def _parse_gripper(r: _Reader) -> GripperSpec:
         gr.num("pregrasp_offset", 0.10, positive=True),
         lift,
         gr.num("transfer_height", 0.30, positive=True),
-        shift, reach, gap,
+        shift, reach, gap, follow,
     )
     if grip.max_opening > 0.08 + 1e-9:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")

@@ -17,6 +17,7 @@ import numpy as np
 
 from lgp_binpick.cell import BinSpec, CameraSpec, GripperSpec
 from lgp_binpick.perception.proposals import seen_region
+from lgp_binpick.pinhole import project
 from lgp_binpick.types import Grasp
 
 #: Largest height step between neighbouring pixels of one object's region [m] (``seen_region``'s ``step``): twice
@@ -25,6 +26,55 @@ from lgp_binpick.types import Grasp
 #: ``panda_tri`` ``centred``, round 6: an object held 0.15 m from the wall it lay against, seen 113 mm from it at
 #: 6 mm and 3 mm at 12 mm). A screwdriver held by its handle, its shaft 26 mm lower, is not followed even so.
 REGION_STEP = 0.012
+
+
+#: Height over the floor above which :func:`follow_axis` takes a pixel as an object's [m]: below ``seen_region``'s
+#: 3 mm, so that a knife's blade (3 mm thick, lying flat) is followed (the simulated camera has no depth noise).
+FOLLOW_ABOVE = 0.001
+#: :func:`follow_axis`'s step along the axis [m] (about a pixel at the bin floor) and the longest run of floor
+#: pixels it steps over [m].
+FOLLOW_STEP = 0.002
+FOLLOW_GAP = 0.004
+
+
+def follow_axis(xy: np.ndarray, points: np.ndarray, camera: CameraSpec, floor_z: float, centre: np.ndarray,
+                reach: float, length: float, inside: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """The seen points (m, 2) [m] that continue an object's seen region ``xy`` (n, 2) [m] along its long axis.
+
+    From either end of the region along its principal axis ``a`` (the first right singular vector of the
+    centred points), the image is read every :data:`FOLLOW_STEP` at ``floor_z`` + ``t a``, ``t`` up to
+    ``length`` [m]: the pixel's seen point is kept while it lies more than :data:`FOLLOW_ABOVE` over ``floor_z``,
+    within ``reach`` [m] of ``centre`` (2,) in the table plane and within ``inside`` (x_min, x_max, y_min, y_max)
+    [m] if given; the walk ends after :data:`FOLLOW_GAP` of floor or outside those bounds. A part of the object
+    lower than the region's height step (a knife's blade, a screwdriver's shaft) lies along the handle the
+    region stops at. ``points``: (H, W, 3) world points of the depth image [m]. Empty for ``length`` 0 or fewer
+    than 3 points."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if length <= 0.0 or len(xy) < 3:
+        return np.zeros((0, 2))
+    c = xy.mean(axis=0)
+    a = np.linalg.svd(xy - c, full_matrices=False)[2][0]
+    s = (xy - c) @ a
+    h, w = points.shape[:2]
+    out = []
+    for sign, s_end in ((1.0, float(s.max())), (-1.0, float(s.min()))):
+        miss = 0.0
+        for t in np.arange(FOLLOW_STEP, length + 1e-9, FOLLOW_STEP):
+            q = c + a * (s_end + sign * t)
+            if np.linalg.norm(q - centre) > reach or (inside is not None and not (
+                    inside[0] <= q[0] <= inside[1] and inside[2] <= q[1] <= inside[3])):
+                break
+            r, col, _ = project(camera, np.array([q[0], q[1], floor_z]))
+            ri, ci = int(round(float(r))), int(round(float(col)))
+            P = points[ri, ci] if (0 <= ri < h and 0 <= ci < w) else None
+            if P is None or not np.isfinite(P).all() or P[2] <= floor_z + FOLLOW_ABOVE:
+                miss += FOLLOW_STEP
+                if miss > FOLLOW_GAP:
+                    break
+                continue
+            miss = 0.0
+            out.append(P[:2])
+    return np.asarray(out, float).reshape(-1, 2)
 
 
 def wall_gaps(xy: np.ndarray, bin_spec: BinSpec) -> dict[str, tuple[float, np.ndarray]]:
@@ -65,7 +115,8 @@ def lift_direction(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
                    gripper: GripperSpec, inside: tuple[float, float, float, float] | None = None) -> Grasp:
     """``grasp`` with its ``lift_direction`` set away from the bin walls the depth image shows its object
     against (:func:`away_from_walls` of the object's :func:`~lgp_binpick.perception.proposals.seen_region`,
-    followed up to ``gripper.lift_reach`` [m] from the grasp, over height steps up to :data:`REGION_STEP`); ``grasp`` itself where the image shows none, the
+    followed up to ``gripper.lift_reach`` [m] from the grasp, over height steps up to :data:`REGION_STEP`, and
+    with ``gripper.lift_follow`` > 0 beyond its ends along its long axis, :func:`follow_axis`); ``grasp`` itself where the image shows none, the
     grasp's pixel is on no object, or ``gripper.lift_shift`` is 0. ``points``: (H, W, 3) world points of the
     depth image [m]; ``inside``: the bin floor's bounds (x_min, x_max, y_min, y_max) [m] the region is kept in
     (objects lying against a wall of about their height would merge through it)."""
@@ -75,8 +126,11 @@ def lift_direction(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     if reg is None:
         return grasp
     r_lo, c_lo, mask = reg
-    P = points[r_lo:r_lo + mask.shape[0], c_lo:c_lo + mask.shape[1]][mask]
-    d = away_from_walls(P[:, :2], bin_spec, gripper)
+    xy = points[r_lo:r_lo + mask.shape[0], c_lo:c_lo + mask.shape[1]][mask][:, :2]
+    if gripper.lift_follow > 0.0:
+        xy = np.concatenate([xy, follow_axis(xy, points, camera, floor_z, np.asarray(grasp.position, float)[:2],
+                                             gripper.lift_reach, gripper.lift_follow, inside)])
+    d = away_from_walls(xy, bin_spec, gripper)
     if d is None:
         return grasp
     return replace(grasp, lift_direction=d)

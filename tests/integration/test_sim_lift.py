@@ -7,7 +7,8 @@ Straight up, MuJoCo records the object's end rubbing the wall (a ``carried_objec
 (:func:`~lgp_binpick.perception.lift.lift_direction`, ``gripper.lift_shift`` 4 cm), the same grasp lifts the
 object clear of it. (The depth image follows the knife from its handle to its blade only over height steps
 of 12 mm, :data:`~lgp_binpick.perception.lift.REGION_STEP`: at 6 mm it sees the object end 12 cm from the
-wall. A screwdriver held by its handle, its shaft 26 mm lower, is not followed to the wall even at 12 mm.)
+wall. A screwdriver held by its handle, its shaft about 2 cm lower, is not followed to the wall even at 12 mm: with
+``gripper.lift_follow`` the image is followed on along the handle's axis, over any pixel above the floor.)
 """
 
 from __future__ import annotations
@@ -51,14 +52,16 @@ def _against_the_wall(dual, kind: str) -> Problem:
     return settle(Problem("wall", dual.spec, (ObjectInstance(kind, T, 0),), dict(STANDINS))).problem
 
 
-def _lift(dual, kind: str, shift: float):
+def _lift(dual, kind: str, shift: float, follow: float = 0.0):
     """Arm 0's pick of the object up to the end of its lift (then 0.3 s still), the lift along the direction
-    the depth image gives with ``gripper.lift_shift = shift``; returns the round's result and the direction."""
+    the depth image gives with ``gripper.lift_shift = shift`` and ``gripper.lift_follow = follow``; returns the
+    round's result and the direction."""
     p = _against_the_wall(dual, kind)
     ex = Executor.from_problem(p)
     g, w = choose_grasp(ex.scene, p.grasps())
     image = depth_image(ex.scene)
-    cell = dataclasses.replace(dual.spec, gripper=dataclasses.replace(dual.spec.gripper, lift_shift=shift))
+    cell = dataclasses.replace(dual.spec, gripper=dataclasses.replace(dual.spec.gripper, lift_shift=shift,
+                                                                                lift_follow=follow))
     g = lift_direction(g, surface_points(image.depth, image.camera), image.camera, cell.table_top, cell.bin,
                        cell.gripper, inside=cell.bin.floor_bounds(0.003))
     plan = simple_pick_round(dual, {0: g}, widths={0: w}).plan
@@ -87,3 +90,22 @@ def test_a_lift_away_from_the_wall_keeps_the_object_off_it(dual):
     walls = [c for c in straight.carried_contacts if "env/wall_xpos" in (c.geom1, c.geom2)]
     assert walls and all(c.kind == "carried_object" and c.phase == "lift" for c in walls)
     assert away.carried_contacts == ()
+
+
+def test_the_image_followed_along_the_handle_finds_the_shaft_against_the_wall(dual):
+    """A screwdriver held by its handle, its shaft's end 1 mm from the +x wall: the shaft (8 mm thick, its top
+    18 mm below the handle's) is not in the handle's seen region, so the image shows no wall near and the lift
+    goes straight up; followed along the handle's axis over any pixel above the floor (``lift_follow``
+    12 cm), the image reaches the shaft and the lift leans away from the wall."""
+    plain, d0 = _lift(dual, "screwdriver", 0.04)
+    followed, d = _lift(dual, "screwdriver", 0.04, follow=0.12)
+    assert d0 is None
+    assert d is not None and d[0] < 0 and abs(d[1]) < 1e-9
+    assert -d[0] / d[2] == pytest.approx(0.04 / dual.spec.gripper.lift_height)
+    for res in (plain, followed):
+        assert res.arms[0].lifted and res.arms[0].lost_phase is None and not res.collisions
+    # straight up, the shaft (the object's second geom) rubs the wall; leaning, nothing is touched
+    walls = [c for c in plain.carried_contacts if "env/wall_xpos" in (c.geom1, c.geom2)]
+    assert walls and all(c.kind == "carried_object" and c.phase == "lift" for c in walls)
+    assert any("o0/part1" in (c.geom1, c.geom2) for c in walls)
+    assert followed.carried_contacts == ()

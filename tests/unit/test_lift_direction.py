@@ -123,8 +123,55 @@ def test_bad_lift_input_is_refused_naming_it(tmp_path):
         Grasp(np.zeros(3), 0.0, 0.02, lift_direction=np.array([0.1, 0.0, -1.0]))
     src = open(load_cell("panda_dual").path).read()  # a cell file without lift keys
     for bad, what in (("lift_shift = -0.01", "gripper.lift_shift"), ("lift_shift = 0.25", "gripper.lift_shift"),
-                      ("lift_gap = -1", "gripper.lift_gap")):
+                      ("lift_gap = -1", "gripper.lift_gap"), ("lift_follow = -0.1", "gripper.lift_follow")):
         p = tmp_path / "cell.toml"
         p.write_text(src.replace("[gripper]\n", f"[gripper]\n{bad}\n"))
         with pytest.raises(CellFileError, match=what):
             load_cell(str(p))
+
+
+def _height_field_points(camera, boxes) -> np.ndarray:
+    """The world points (H, W, 3) [m] a noise-free depth image of ``camera`` sees over a floor at z = 0 with
+    axis-aligned boxes ``(x0, x1, y0, y1, top)`` [m] on it: each pixel's ray met at the top face of the box
+    it crosses there (the floor elsewhere; the boxes are low, their sides are not resolved)."""
+    from lgp_binpick.pinhole import ray_directions
+
+    R = ray_directions(camera)
+    o = camera.T_world_camera[:3, 3]
+    P = o + R * (-o[2] / R[..., 2])[..., None]  # on the floor
+    for x0, x1, y0, y1, top in boxes:
+        Q = o + R * ((top - o[2]) / R[..., 2])[..., None]
+        on = (Q[..., 0] >= x0) & (Q[..., 0] <= x1) & (Q[..., 1] >= y0) & (Q[..., 1] <= y1)
+        P = np.where(on[..., None] & (Q[..., 2:3] > P[..., 2:3]), Q, P)
+    return P
+
+
+def test_the_image_is_followed_along_the_handle_to_the_shaft(tri):
+    """A screwdriver-like object along x on the floor: a handle 34 mm high over x in [0, 0.1] m and a shaft
+    8 mm high and 8 mm wide over [0.1, 0.17] m, its end 5 mm from the +x wall's inner face (x = 0.18 m), and
+    a box 20 mm high 1 cm past the handle's other end. The handle's seen region (12 mm height steps) stops
+    where the shaft begins, 8 cm from the wall; :func:`follow_axis` reaches the shaft's end within a step and a
+    pixel (the lift then leans away from the wall), and stops at the 1 cm of floor before the box."""
+    from lgp_binpick.perception.lift import FOLLOW_STEP, REGION_STEP, follow_axis, lift_direction
+    from lgp_binpick.perception.proposals import seen_region
+
+    spec, cam = tri.spec, tri.spec.camera
+    P = _height_field_points(cam, [(0.0, 0.1, -0.017, 0.017, 0.034), (0.1, 0.175, -0.004, 0.004, 0.008),
+                                   (-0.06, -0.01, -0.02, 0.02, 0.02)])
+    grasp = Grasp(np.array([0.05, 0.0, 0.02]), np.pi / 2, 0.034)
+    inside = spec.bin.floor_bounds(0.003)
+    r_lo, c_lo, mask = seen_region(grasp, P, cam, 0.0, reach=spec.gripper.lift_reach, step=REGION_STEP,
+                                   inside=inside)
+    xy = P[r_lo:r_lo + mask.shape[0], c_lo:c_lo + mask.shape[1]][mask][:, :2]
+    px = (cam.T_world_camera[2, 3]) / cam.fy  # a pixel at the floor [m]
+    assert xy[:, 0].max() == pytest.approx(0.1, abs=2 * px) and xy[:, 0].min() == pytest.approx(0.0, abs=2 * px)
+    F = follow_axis(xy, P, cam, 0.0, grasp.position[:2], spec.gripper.lift_reach, 0.12, inside)
+    assert F[:, 0].max() == pytest.approx(0.175, abs=FOLLOW_STEP + 2 * px)
+    assert F[:, 0].min() > -0.01 - px  # not over the floor gap to the box
+    assert np.all(np.abs(F[:, 1]) <= 0.004 + px)
+    assert follow_axis(xy, P, cam, 0.0, grasp.position[:2], spec.gripper.lift_reach, 0.0, inside).shape == (0, 2)
+    g = spec.gripper
+    assert lift_direction(grasp, P, cam, 0.0, spec.bin, g, inside=inside).lift_direction is None
+    d = lift_direction(grasp, P, cam, 0.0, spec.bin, dataclasses.replace(g, lift_follow=0.12),
+                       inside=inside).lift_direction
+    assert d is not None and d[0] < 0 and abs(d[1]) < 1e-9 and -d[0] / d[2] == pytest.approx(SHIFT / g.lift_height)
