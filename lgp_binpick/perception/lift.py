@@ -24,7 +24,8 @@ from lgp_binpick.types import Grasp
 #: the grasp proposals' 6 mm, so that a knife's handle and blade are one object (``tests/integration/test_sim_lift.py``:
 #: at 6 mm its knife, held by the handle, is seen ending 12 cm from the wall its blade touches; seed 0 of
 #: ``panda_tri`` ``centred``, round 6: an object held 0.15 m from the wall it lay against, seen 113 mm from it at
-#: 6 mm and 3 mm at 12 mm). A screwdriver held by its handle, its shaft 26 mm lower, is not followed even so.
+#: 6 mm and 3 mm at 12 mm). A screwdriver held by its handle, its shaft 26 mm lower, is not followed even so
+#: (:func:`follow_axis`, ``gripper.lift_follow``, follows it on along the handle's axis).
 REGION_STEP = 0.012
 
 
