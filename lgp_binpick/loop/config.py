@@ -221,6 +221,16 @@ class TaskConfig:
             MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
             (README).
         max_pushes: wall pushes per episode at most [-].
+        carried_bounds: the margin [m] kept between two carried objects' bounds; None: off. Each object a
+            detector's grasp would carry is bounded by a capsule holding its seen points and the space under
+            them down to the floor (:func:`~lgp_binpick.perception.proposals.carried_points`,
+            :func:`~lgp_binpick.collision.fit_capsule`; no radius cap, unlike ``motion.carry_from_image``'s).
+            A joint action whose objects' bounds come within the margin where they are grasped is refused
+            before it is planned (:attr:`~lgp_binpick.task.ActionSpace.carried_apart`: such objects go in
+            different rounds), and with ``motion.carry_capsule`` or ``carry_from_image`` the bounds are
+            checked against each other in the phases the carried objects are modelled in, with the margin,
+            never turned off, instead of ``carry_between``'s capsule pairs (the capsules stay against the
+            arms). Needs an image (the MuJoCo world); docs/cells.md, "Two carried objects".
     """
 
     policy: str = DEFAULT_POLICY
@@ -235,6 +245,7 @@ class TaskConfig:
     touching_same_wave: bool = False
     wall_push: bool = False
     max_pushes: int = 2
+    carried_bounds: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.policy, str) or not self.policy:
@@ -248,6 +259,8 @@ class TaskConfig:
             raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
         if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
             raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
+        if self.carried_bounds is not None and not (np.isfinite(self.carried_bounds) and self.carried_bounds >= 0):
+            raise InvalidInputError(f"carried_bounds must be a margin >= 0 [m] or None (off), got {self.carried_bounds}")
 
 
 @dataclass(frozen=True)

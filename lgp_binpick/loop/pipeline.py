@@ -182,7 +182,9 @@ class Pipeline:
                                     fit_carried=self.config.motion.fit_carried, carry_speed=self.config.motion.carry_speed,
                                     sampling_resolution=self.config.motion.sampling_resolution,
                                     sampled_carriers=self.config.motion.sampled_carriers,
-                                    carry_between=self.config.motion.carry_between)
+                                    carry_between=self.config.motion.carry_between,
+                                    carry_bound=None if self.config.task.carried_bounds is None else self._carried_bound,
+                                    bound_margin=self.config.task.carried_bounds or 0.0)
         # ``motion.sampled_carriers`` is the linear planner's own rule: the ``sampling`` planner's and the second
         # look's (None: no limit); the ``round`` planner plans with its stage's limit instead (round_stage_config)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
@@ -331,6 +333,33 @@ class Pipeline:
             self._shapes[key] = carried_extent(grasp, self._points, self._image.camera, self.problem.cell.table_top,
                                                inside=self._bin_floor())
         return self._shapes[key]
+
+    def _carried_bound(self, grasp: Grasp):
+        """The bound of the object ``grasp`` would carry, a :class:`~lgp_binpick.collision.CapsuleFit` in its TCP
+        frame holding the object's seen points and the space under them
+        (:func:`~lgp_binpick.perception.proposals.carried_points`, once per grasp); None without an image or
+        where the grasp is on no seen object."""
+        if self.config.perception.grasps != "detector" or self._round_image() is None:
+            return None
+        key = ("bound",) + self._pose_key(grasp)
+        if key not in self._shapes:
+            from lgp_binpick.collision import fit_capsule
+            from lgp_binpick.perception.proposals import carried_points
+
+            V = carried_points(grasp, self._points, self._image.camera, self.problem.cell.table_top, inside=self._bin_floor())
+            self._shapes[key] = None if V is None else fit_capsule(V)
+        return self._shapes[key]
+
+    def _carried_apart(self, a: Grasp, b: Grasp) -> bool:
+        """Whether the bounds of the objects grasps ``a`` and ``b`` would carry lie at least
+        ``task.carried_bounds`` apart where they are grasped (:meth:`_carried_bound`,
+        :func:`~lgp_binpick.motion.checkers.bound_distance`; True where either has no bound)."""
+        fa, fb = self._carried_bound(a), self._carried_bound(b)
+        if fa is None or fb is None:
+            return True
+        from lgp_binpick.motion.checkers import bound_distance
+
+        return bound_distance(fa, a.T_world_tcp(), fb, b.T_world_tcp()) >= float(self.config.task.carried_bounds)
 
     def _one_object(self, a: Grasp, b: Grasp) -> bool:
         """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no
@@ -537,6 +566,8 @@ class Pipeline:
             space.touching = self._touching
         if self.config.task.floor_between:
             space.one_object = self._one_object
+        if self.config.task.carried_bounds is not None:
+            space.carried_apart = self._carried_apart
         ctx = TaskContext(space, self.rng, index, self.config.task.max_actions)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker, ExtendedChecker
+from lgp_binpick.collision import CapsuleFit, CollisionChecker, ExtendedChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.workcell import Workcell
 
@@ -54,7 +54,8 @@ def _with_margins(chk: CollisionChecker, owner: Sequence[int | None], arm_margin
 CARRIED = "carried_object"
 
 def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, radius: float,
-                     arm_margin: float = 0.01, wall_margin: float = 0.0, between: bool = False) -> CollisionChecker:
+                     arm_margin: float = 0.01, wall_margin: float = 0.0, between: bool = False,
+                     bound_margin: float | None = None) -> CollisionChecker:
     """:func:`planning_checker` plus, for each arm of ``arms``, a capsule for the object it carries.
 
     The planner does not know the shape of a detected object. The capsule is a stand-in of ``length`` x
@@ -67,6 +68,14 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
     capsules that overlap there are false alarms (with those pairs and nothing to turn them off, four arms
     over one bin acted together in 40 % of the rounds instead of 57.5 %; :func:`set_carried_reference` turns
     off the pairs that collide where the objects lay). :func:`set_carried` resizes a capsule in place.
+
+    With ``bound_margin`` [m] (not None), the carried objects are kept apart by a second capsule per arm
+    instead, :data:`CARRIED_BOUND`, sized by :func:`set_carried_bound` to hold the whole seen object
+    (:func:`~lgp_binpick.perception.proposals.carried_points`), checked only against the other arms'
+    bounds, with ``bound_margin`` (the capsules of :data:`CARRIED` are then not checked against each other,
+    ``between`` or not). :func:`set_carried_reference` never turns a bound's pair off: a joint action whose
+    objects' bounds touch at the grasp state is refused before it is planned
+    (:attr:`~lgp_binpick.task.ActionSpace.carried_apart`).
     """
     import coal
     import pinocchio as pin
@@ -89,13 +98,67 @@ def carrying_checker(workcell: Workcell, arms: Sequence[int], length: float, rad
         gm.addGeometryObject(pin.GeometryObject(f"{workcell.arm(k).name}/{CARRIED}", f.parentJoint, f.parentFrame, T,
                                                 coal.Capsule(float(radius), float(length))))
         owner.append(k)
-    for i in range(n0, len(owner)):  # each capsule against the geometries of the other arms
+    n1 = len(owner)
+    if bound_margin is not None:
+        if not (np.isfinite(bound_margin) and bound_margin >= 0):
+            raise InvalidInputError(f"bound_margin must be a finite distance >= 0 [m], got {bound_margin}")
+        for k in arms:  # a point-sized bound until set_carried_bound sizes it
+            f = workcell.model.frames[workcell.arm(k).tcp_frame_id]
+            gm.addGeometryObject(pin.GeometryObject(f"{workcell.arm(k).name}/{CARRIED_BOUND}", f.parentJoint, f.parentFrame,
+                                                    f.placement, coal.Capsule(1e-4, 2e-4)))
+            owner.append(k)
+    for i in range(n0, n1):  # each capsule against the geometries of the other arms
         for g in range(n0):
             if owner[g] is not None and owner[g] != owner[i]:
                 gm.addCollisionPair(pin.CollisionPair(g, i))
-        for j in range(n0, i) if between else ():  # and against the other capsules
+        for j in range(n0, i) if between and bound_margin is None else ():  # and against the other capsules
             gm.addCollisionPair(pin.CollisionPair(j, i))
-    return _with_margins(ExtendedChecker(workcell, gm), owner, arm_margin, _wall_ids(workcell), wall_margin)
+    for i in range(n1, len(owner)):  # each bound against the other bounds only
+        for j in range(n1, i):
+            gm.addCollisionPair(pin.CollisionPair(j, i))
+    chk = _with_margins(ExtendedChecker(workcell, gm), owner, arm_margin, _wall_ids(workcell), wall_margin)
+    if bound_margin is not None:
+        for k in bound_pairs(chk):
+            chk.geom_data.collisionRequests[k].security_margin = float(bound_margin)
+        chk.rebuild_broadphase()
+    return chk
+
+
+#: name of the capsule holding the whole seen object an arm carries (after the arm's prefix), checked
+#: against the other arms' (:func:`carrying_checker`'s ``bound_margin``)
+CARRIED_BOUND = "carried_bound"
+
+
+def bound_pairs(checker: CollisionChecker) -> list[int]:
+    """The indices of the collision pairs of ``checker`` between two carried objects' bounds
+    (:data:`CARRIED_BOUND`)."""
+    gm = checker.geom_model
+    ids = {g for g, go in enumerate(gm.geometryObjects) if go.name.endswith(f"/{CARRIED_BOUND}")}
+    return [k for k, cp in enumerate(gm.collisionPairs) if cp.first in ids and cp.second in ids]
+
+
+def set_carried_bound(checker: CollisionChecker, workcell: Workcell, arm: int, fit: CapsuleFit | None) -> None:
+    """Set the bound of the object ``arm`` carries in a :func:`carrying_checker` built with ``bound_margin``,
+    in place: ``fit``, a capsule in the arm's TCP frame (:func:`~lgp_binpick.collision.fit_capsule` of
+    :func:`~lgp_binpick.perception.proposals.carried_points`); None: a point at the TCP (no seen object:
+    the arm's :data:`CARRIED` capsule still stands in for it against the other arms)."""
+    import pinocchio as pin
+
+    name = f"{workcell.arm(arm).name}/{CARRIED_BOUND}"
+    if not checker.geom_model.existGeometryName(name):
+        raise InvalidInputError(f"the checker has no carried bound for arm {arm} (built without bound_margin, or for other arms)")
+    go = checker.geom_model.geometryObjects[checker.geom_model.getGeometryId(name)]
+    f = workcell.model.frames[workcell.arm(arm).tcp_frame_id]
+    if fit is None:
+        go.placement, radius, half = f.placement, 1e-4, 1e-4
+    else:
+        if not (np.isfinite(fit.radius) and fit.radius > 0):
+            raise InvalidInputError(f"a carried bound needs a radius > 0 [m], got {fit.radius}")
+        go.placement, radius, half = f.placement * fit.T_geometry_capsule, fit.radius, max(1e-4, 0.5 * fit.length)
+    cap = go.geometry
+    cap.radius = float(radius)
+    cap.halfLength = float(half)
+    cap.computeLocalAABB()
 
 
 def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: float, x_hi: float,
@@ -117,6 +180,23 @@ def set_carried(checker: CollisionChecker, workcell: Workcell, arm: int, x_lo: f
     cap.radius = float(radius)
     cap.halfLength = max(1e-4, 0.5 * float(x_hi - x_lo))
     cap.computeLocalAABB()
+
+
+def bound_distance(fit_a: CapsuleFit, T_world_a: np.ndarray, fit_b: CapsuleFit, T_world_b: np.ndarray) -> float:
+    """The distance [m] between two carried objects' bounds (capsules in their TCP frames, as
+    :func:`set_carried_bound` takes them) with their TCPs at ``T_world_a``, ``T_world_b`` (4, 4) (e.g. the
+    grasp poses: where the objects lie); negative where they overlap (Coal's signed distance)."""
+    import coal
+    import pinocchio as pin
+
+    def shape(fit: CapsuleFit, T: np.ndarray):
+        T_world = pin.SE3(np.asarray(T, float)) * fit.T_geometry_capsule
+        return coal.Capsule(float(fit.radius), max(2e-4, fit.length)), coal.Transform3s(T_world.rotation, T_world.translation)
+
+    (ga, Ta), (gb, Tb) = shape(fit_a, T_world_a), shape(fit_b, T_world_b)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    req.enable_signed_distance = True
+    return float(coal.distance(ga, Ta, gb, Tb, req, res))
 
 
 def carried_pairs(checker: CollisionChecker) -> list[int]:

@@ -22,12 +22,13 @@ from types import EllipsisType
 
 import numpy as np
 
-from lgp_binpick.collision import CollisionChecker
+from lgp_binpick.collision import CapsuleFit, CollisionChecker
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.checkers import (
     carrying_checker,
     fit_carried,
     set_carried,
+    set_carried_bound,
     set_carried_reference,
 )
 from lgp_binpick.task import ActionSpace
@@ -190,6 +191,13 @@ class LinearRoundPlanner:
             there). A lift is never sampled, so a round whose lift brings a carried object into another arm or another
             carried object fails there (``collision``, phase ``lift``). False: the transfer only, against the
             other arms (``MotionConfig.carry_between``).
+        carry_bound: with ``carry`` or ``carry_shape``, the bound of the object each grasp would carry: a
+            capsule in the TCP frame holding the whole seen object (:class:`~lgp_binpick.collision.CapsuleFit`;
+            None where the image shows none), checked against the other carried objects' bounds, with
+            ``bound_margin`` [m], in the phases of :meth:`carried_phases`, never turned off
+            (``carrying_checker(bound_margin=...)``, :func:`~lgp_binpick.motion.checkers.set_carried_bound`);
+            the capsules of ``carry_shape`` are then checked against the other arms only
+            (``TaskConfig.carried_bounds``). None: no bounds.
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,
@@ -198,7 +206,8 @@ class LinearRoundPlanner:
                  carry_shape: Callable[[Grasp], tuple[float, float, float] | None] | None = None,
                  fit_carried: bool = False, carry_speed: float | None = None, sampling_resolution: float | None = None,
                  wall_margin: float = 0.0, sampling_time_limit: float = 5.0, sampled_carriers: int | None = None,
-                 carry_between: bool = False):
+                 carry_between: bool = False, carry_bound: Callable[[Grasp], CapsuleFit | None] | None = None,
+                 bound_margin: float = 0.005):
         check_carry_speed(carry_speed)
         check_sampled_carriers(sampled_carriers)
         self.sampled_carriers = None if sampled_carriers is None else int(sampled_carriers)
@@ -210,6 +219,8 @@ class LinearRoundPlanner:
         self.carry_shape = carry_shape
         self.fit_carried = bool(fit_carried)
         self.carry_between = bool(carry_between)
+        self.carry_bound = carry_bound
+        self.bound_margin = float(bound_margin)
         self.arm_margin = float(arm_margin)
         self.wall_margin = float(wall_margin)
         self._carrying_cache: dict[tuple[int, ...], tuple] = {}
@@ -303,10 +314,12 @@ class LinearRoundPlanner:
             # the checkers are shared by the planners of one workcell (resized ones apart from fixed ones)
             shared = _CARRYING.setdefault(self.workcell, {})
             ck = (key, float(length), float(radius), self.arm_margin, self.wall_margin,
-                  self.carry_shape is not None or self.fit_carried or self.carry_between, self.carry_between)
+                  self.carry_shape is not None or self.fit_carried or self.carry_between, self.carry_between,
+                  None if self.carry_bound is None else self.bound_margin)
             if ck not in shared:
                 shared[ck] = carrying_checker(self.workcell, key, length, radius, arm_margin=self.arm_margin,
-                                              wall_margin=self.wall_margin, between=self.carry_between)
+                                              wall_margin=self.wall_margin, between=self.carry_between,
+                                              bound_margin=ck[-1])
             chk = shared[ck]
             smp = None if self.sampler is None else type(self.sampler)(self.workcell, chk, self.sampler.config)
             self._carrying_cache[key] = (chk, smp)
@@ -322,6 +335,10 @@ class LinearRoundPlanner:
                 fit_carried(chk, self.workcell, start, sizes)
         if self.carry_between:  # without a reference every pair at full margin (not the last round's)
             set_carried_reference(chk, reference)
+        if self.carry_bound is not None:  # the bounds' pairs: never off (the task level refused touching ones)
+            for k in key:
+                g = (grasps or {}).get(k)
+                set_carried_bound(chk, self.workcell, k, None if g is None else self.carry_bound(g))
         return chk, smp
 
     def _retime(self, path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, arms: tuple[int, ...],

@@ -559,6 +559,31 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
 
 
+def carried_points(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
+                   above: float = 0.003, step: float = 0.006, inside: tuple[float, float, float, float] | None = None
+                   ) -> np.ndarray | None:
+    """The points that bound the object ``grasp`` would carry, as the depth image shows it: (N, 3) [m] in the
+    grasp's TCP frame, the vertices of the convex hull of the :func:`seen_region`'s points and of the same
+    points dropped to ``floor_z`` (the object is taken to fill the space under what the camera sees of it,
+    down to the floor). Unlike :func:`carried_extent`'s capsule (an axis along the TCP's x, its radius
+    capped) nothing is clipped: a hull of these points holds the whole seen object, e.g. a clamp's L
+    reaching 7-11 cm from the TCP's x axis. ``points``: (H, W, 3) world points of the depth image. None
+    where the grasp's pixel is outside the image or not on an object."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    reg = seen_region(grasp, points, camera, floor_z, reach, above, step, inside)
+    if reg is None:
+        return None
+    r_lo, c_lo, region = reg
+    P = points[r_lo:r_lo + region.shape[0], c_lo:c_lo + region.shape[1]][region]
+    V = np.concatenate([P, np.column_stack([P[:, :2], np.full(len(P), float(floor_z))])])
+    try:
+        V = V[ConvexHull(V).vertices]
+    except QhullError:  # a degenerate region (a line of pixels): every point is kept
+        pass
+    return (V - np.asarray(grasp.position, float)) @ grasp.rotation
+
+
 def closing_line_surfaces(grasp: Grasp, heights: np.ndarray, camera: CameraSpec, shape, spacing: float = 0.0015,
                           jump: float = 0.003, min_run: int = 4, lines: int = 5) -> int:
     """The most surfaces the closing pads of ``grasp`` meet along one line: on each of ``lines`` lines

@@ -465,6 +465,10 @@ class ActionSpace:
         #: optional test whether two grasps may lie on one object although their object keys differ (e.g.
         #: no floor seen between them); two arms are never given such grasps together
         self.one_object: Callable[[Grasp, Grasp], bool] | None = None
+        #: optional test whether the objects two grasps would carry lie apart where they are grasped (their
+        #: bounds, e.g. ``TaskConfig.carried_bounds``); two arms are never given grasps whose objects do not:
+        #: carried together, nothing would keep them apart (such objects go in different rounds)
+        self.carried_apart: Callable[[Grasp, Grasp], bool] | None = None
 
     # ------------------------------------------------------------------------------------------ build
     @classmethod
@@ -585,14 +589,16 @@ class ActionSpace:
 
     def _distinct_and_apart(self, act: Sequence[Candidate]) -> bool:
         """Distinct arms on distinct objects (and, with :attr:`one_object`, not maybe on one), their grasps
-        ``min_separation`` apart."""
+        ``min_separation`` apart (and, with :attr:`carried_apart`, their objects apart)."""
         if not self._distinct(act):
             return False
         sep = self.config.min_separation
         pairs = list(itertools.combinations(act, 2))
         if not all(float(np.linalg.norm(a.grasp.position - b.grasp.position)) >= sep for a, b in pairs):
             return False
-        return self.one_object is None or not any(self.one_object(a.grasp, b.grasp) for a, b in pairs)
+        if self.one_object is not None and any(self.one_object(a.grasp, b.grasp) for a, b in pairs):
+            return False
+        return self.carried_apart is None or all(self.carried_apart(a.grasp, b.grasp) for a, b in pairs)
 
     def _pair_feasible(self, a: Candidate, b: Candidate) -> bool:
         """Two arms at their grasp (and pre-grasp) configurations, the others at home, collision-free; with
