@@ -142,7 +142,6 @@ def set_carried_bound(checker: CollisionChecker, workcell: Workcell, arm: int, f
     in place: ``fit``, a capsule in the arm's TCP frame (:func:`~lgp_binpick.collision.fit_capsule` of
     :func:`~lgp_binpick.perception.proposals.carried_points`); None: a point at the TCP (no seen object:
     the arm's :data:`CARRIED` capsule still stands in for it against the other arms)."""
-    import pinocchio as pin
 
     name = f"{workcell.arm(arm).name}/{CARRIED_BOUND}"
     if not checker.geom_model.existGeometryName(name):
