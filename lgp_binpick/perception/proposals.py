@@ -560,15 +560,19 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
 
 
 def carried_points(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
-                   above: float = 0.003, step: float = 0.006, inside: tuple[float, float, float, float] | None = None
+                   above: float = 0.003, step: float = math.inf, inside: tuple[float, float, float, float] | None = None
                    ) -> np.ndarray | None:
     """The points that bound the object ``grasp`` would carry, as the depth image shows it: (N, 3) [m] in the
     grasp's TCP frame, the vertices of the convex hull of the :func:`seen_region`'s points and of the same
     points dropped to ``floor_z`` (the object is taken to fill the space under what the camera sees of it,
     down to the floor). Unlike :func:`carried_extent`'s capsule (an axis along the TCP's x, its radius
     capped) nothing is clipped: a hull of these points holds the whole seen object, e.g. a clamp's L
-    reaching 7-11 cm from the TCP's x axis. ``points``: (H, W, 3) world points of the depth image. None
-    where the grasp's pixel is outside the image or not on an object."""
+    reaching 7-11 cm from the TCP's x axis. The region crosses height steps up to ``step`` [m]; by default
+    any: everything seen above the floor and connected to the grasp's pixel within ``reach`` [m] (a
+    screwdriver's shaft and a knife's blade lie 1-2 cm under their handle's top, a step :func:`seen_region`'s
+    6 mm does not cross, and whatever lies against the object: touching objects' bounds then overlap).
+    ``points``: (H, W, 3) world points of the depth image. None where the grasp's pixel is outside the image
+    or not on an object."""
     from scipy.spatial import ConvexHull, QhullError
 
     reg = seen_region(grasp, points, camera, floor_z, reach, above, step, inside)

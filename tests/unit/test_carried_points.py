@@ -84,3 +84,19 @@ def test_two_bounds_are_never_farther_apart_than_the_objects(tri, gap, apart):
     assert d_true == pytest.approx(gap, abs=1e-9)
     assert d_bounds <= d_true + 0.004  # to a pixel of the outline
     assert (d_bounds >= 0.005) is apart
+
+
+def test_the_bound_crosses_the_step_from_a_handle_to_its_shaft(tri):
+    """A screwdriver of boxes: a 10 x 3 cm handle 3 cm high and an 8 x 0.8 cm shaft 8 mm high from its end
+    (a 22 mm step down, which ``seen_region``'s 6 mm does not cross): grasped at the handle, the bound holds
+    the shaft's tip; with ``step=0.006`` it ends at the handle."""
+    cam = tri.spec.camera
+    cx, cy = tri.spec.bin.center
+    handle, shaft = _box(cx, cy, 0.10, 0.03, 0.0, 0.03), _box(cx + 0.09, cy, 0.08, 0.008, 0.0, 0.008)
+    P = _points(cam, [handle, shaft])
+    g = Grasp(np.array([cx, cy, 0.015]), np.pi / 2, 0.03)
+    tip = (_corners(*shaft)[4:] - g.position) @ g.rotation  # the four corners at the shaft's far end (x = hi)
+    for step, holds in ((np.inf, True), (0.006, False)):
+        fit = fit_capsule(carried_points(g, P, cam, 0.0, step=step))
+        inside = point_segment_distance(tip, fit.a, fit.b) <= fit.radius + 0.004
+        assert inside.all() if holds else not inside.any(), step
