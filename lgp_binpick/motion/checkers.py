@@ -3,7 +3,9 @@
 :func:`planning_checker` (every pair, a safety margin between different arms and between an arm and a bin
 wall), :func:`carrying_checker` (with a capsule per arm standing in for the object it carries,
 :data:`CARRIED`; :func:`set_carried`, :func:`fit_carried` size it, :func:`set_carried_reference` turns off
-the pairs that collide where the objects lay), :func:`arm_arm_checker` (the pairs of
+the pairs that collide where the objects lay; with ``bound_margin``, a bound of each whole seen object,
+:data:`CARRIED_BOUND`, checked against the other bounds and never turned off: :func:`set_carried_bound`,
+:func:`bound_distance`), :func:`arm_arm_checker` (the pairs of
 different arms only) and :func:`check_margins` (``MotionConfig.arm_margin``, ``wall_margin``).
 """
 
