@@ -221,6 +221,13 @@ class TaskConfig:
             MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
             (README).
         max_pushes: wall pushes per episode at most [-].
+        min_object_gap: two arms' grasps go in one joint action only where their objects, as the round's
+            depth image shows them (:func:`~lgp_binpick.perception.proposals.seen_region`), stand at least
+            this far apart in the table plane [m] (their nearest seen points; 0 where they touch or lie in
+            one pile, which the image shows as one region): closer objects are picked by fewer arms, down to
+            one (:attr:`~lgp_binpick.task.TaskContext.min_object_gap`). 0: off (the default). Needs an image
+            (the MuJoCo world); a grasp on no seen object counts as its grasp point. docs/cells.md, "One arm or
+            several".
     """
 
     policy: str = DEFAULT_POLICY
@@ -235,6 +242,7 @@ class TaskConfig:
     touching_same_wave: bool = False
     wall_push: bool = False
     max_pushes: int = 2
+    min_object_gap: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.policy, str) or not self.policy:
@@ -248,6 +256,8 @@ class TaskConfig:
             raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
         if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
             raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
+        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
+            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
 
 
 @dataclass(frozen=True)

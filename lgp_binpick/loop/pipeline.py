@@ -351,6 +351,27 @@ class Pipeline:
             self._shapes[key] = hit
         return hit[2]
 
+    def _object_gap(self, a: Grasp, b: Grasp) -> float:
+        """The clearance in the table plane between the objects under grasps ``a`` and ``b`` in this round's
+        depth image [m] (:func:`~lgp_binpick.perception.proposals.regions_gap` of their
+        :func:`~lgp_binpick.perception.proposals.seen_region` regions: 0 where one holds both grasps); a
+        grasp on no seen object counts as its grasp point. Once per pair (keyed as in :meth:`_one_object`)."""
+        key = ("gap", min(id(a), id(b)), max(id(a), id(b)))
+        hit = self._shapes.get(key)
+        if hit is None:
+            from lgp_binpick.perception.proposals import regions_gap
+
+            ra, rb = self._region(a), self._region(b)
+            if ra is not None and rb is not None:
+                gap = regions_gap(ra, rb, self._points)
+            else:  # the grasp point of a grasp on no seen object, against the other's region or point
+                pts = [np.asarray(self._points[r[0]:r[0] + r[2].shape[0], r[1]:r[1] + r[2].shape[1]][r[2]][:, :2])
+                       if r is not None else np.asarray(g.position, float)[None, :2] for r, g in ((ra, a), (rb, b))]
+                gap = float(np.min(np.linalg.norm(pts[0][:, None] - pts[1][None], axis=-1)))
+            hit = (a, b, gap)
+            self._shapes[key] = hit
+        return hit[2]
+
     def _touching(self, a: Grasp, b: Grasp) -> bool:
         """Whether the objects under grasps ``a`` and ``b`` touch in this round's depth image (False where
         either is not seen on an object, or without an image)."""
@@ -537,7 +558,10 @@ class Pipeline:
             space.touching = self._touching
         if self.config.task.floor_between:
             space.one_object = self._one_object
-        ctx = TaskContext(space, self.rng, index, self.config.task.max_actions)
+        gap = self.config.task.min_object_gap
+        gap = gap if gap > 0 and self._round_image() is not None else 0.0
+        ctx = TaskContext(space, self.rng, index, self.config.task.max_actions,
+                          object_gap=self._object_gap if gap > 0 else None, min_object_gap=gap)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)
         return space, sel

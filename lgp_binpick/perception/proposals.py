@@ -535,6 +535,23 @@ def regions_touch(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray]
     return bool(near[B[:, 0] - lo[0], B[:, 1] - lo[1]].any())
 
 
+def regions_gap(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], points: np.ndarray) -> float:
+    """The clearance in the table plane between two :func:`seen_region` regions of the image ``points``
+    ((H, W, 3) world points) [m]: the smallest distance between a point of one and a point of the other,
+    0 where they share a pixel (one object, or objects the image joins). Where :func:`regions_touch` tells
+    contact in pixels, this says how far apart two objects lie."""
+    from scipy.spatial import cKDTree
+
+    def xy(reg):
+        r0, c0, mask = reg
+        return np.asarray(points[r0:r0 + mask.shape[0], c0:c0 + mask.shape[1]][mask][:, :2], float)
+
+    pa, pb = xy(a), xy(b)
+    if not len(pa) or not len(pb):
+        raise InvalidInputError("regions_gap needs two non-empty regions")
+    return float(cKDTree(pa).query(pb, k=1)[0].min())
+
+
 def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: float, reach: float = 0.15,
                    above: float = 0.003, step: float = 0.006, min_radius: float = 0.01,
                    max_radius: float = 0.04, inside: tuple[float, float, float, float] | None = None

@@ -48,7 +48,7 @@ import numpy as np
 
 from lgp_binpick.errors import InvalidInputError, UnknownNameError
 from lgp_binpick.task.actions import ActionSpace, Candidate
-from lgp_binpick.types import JointAction
+from lgp_binpick.types import Grasp, JointAction
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +62,35 @@ class TaskContext:
         rng: the episode's generator (every random choice of a policy comes from it).
         round: round index [-].
         max_actions: length of the ranked list a policy returns (the pipeline tries them in order) [-].
+        object_gap: optional clearance between the objects under two grasps as the round's observation shows
+            them [m] (0 where they touch or lie in one pile); with ``min_object_gap`` > 0 a
+            :class:`MultiArm` policy gives two arms grasps together only where it is at least that.
+        min_object_gap: smallest ``object_gap`` between the grasps of two arms in one joint action [m]
+            (0: off). A closer pair is left to rounds of fewer arms (down to the sequential fallback).
     """
 
     space: ActionSpace
     rng: np.random.Generator
     round: int = 0
     max_actions: int = 4
+    object_gap: Callable[[Grasp, Grasp], float] | None = None
+    min_object_gap: float = 0.0
 
     def __post_init__(self):
         if self.max_actions < 1:
             raise InvalidInputError(f"max_actions must be >= 1, got {self.max_actions}")
+        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
+            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
+        if self.min_object_gap > 0 and self.object_gap is None:
+            raise InvalidInputError("min_object_gap > 0 needs object_gap (the clearance between two grasps' objects)")
+
+    def objects_apart(self, choice: Sequence[Candidate]) -> bool:
+        """Whether every pair of ``choice``'s grasps has objects at least ``min_object_gap`` apart (True
+        when off)."""
+        if self.min_object_gap <= 0:
+            return True
+        return all(self.object_gap(a.grasp, b.grasp) >= self.min_object_gap
+                   for a, b in itertools.combinations(choice, 2))
 
 
 class Policy(ABC):
@@ -167,6 +186,9 @@ class MultiArm(Policy):
     (:meth:`~lgp_binpick.task.actions.ActionSpace.expand_variants`, when configured) and the search repeated;
     if there is still none and the space allows staggered timing (``ActionSpaceConfig.stagger``), the search
     is repeated accepting joint actions whose arms act in two waves (:meth:`ActionSpace.schedule`).
+    With ``TaskContext.min_object_gap`` only joint actions whose objects stand that far apart are kept
+    (:meth:`TaskContext.objects_apart`): objects that touch or share a pile are picked by fewer arms, so
+    that one arm's grasp and lift cannot push the object another arm is closing on.
     """
 
     def __init__(self, min_arms: int = 2):
@@ -204,9 +226,12 @@ class MultiArm(Policy):
     def _of_size(self, context: TaskContext, arms: Sequence[int], n: int, limit: int) -> list[tuple]:
         """Feasible choices of every ``n``-arm subset of ``arms``, best first (score, rank, subset order)."""
         found: list[tuple[float, int, int, tuple[Candidate, ...]]] = []
+        # with the objects' gap rule some ranked choices are dropped: rank more of them
+        wanted = limit if context.min_object_gap <= 0 else 4 * limit
         for si, sub in enumerate(itertools.combinations(arms, n)):
-            for rank, (score, ch) in enumerate(self.ranked(context, sub, limit)):
-                found.append((-score, rank, si, ch))
+            for rank, (score, ch) in enumerate(self.ranked(context, sub, wanted)):
+                if context.objects_apart(ch):
+                    found.append((-score, rank, si, ch))
         found.sort(key=lambda x: x[:3])
         return found
 

@@ -232,6 +232,23 @@ def test_regions_touch_when_objects_lie_against_or_on_each_other(cell):
         assert not (0 <= i < ra[2].shape[0] and 0 <= j < ra[2].shape[1] and ra[2][i, j])
 
 
+def test_regions_gap_measures_the_table_between_two_objects(cell):
+    """Two bars whose facing sides stand 0, 2 and 5 cm apart: ``regions_gap`` gives that clearance to within
+    a pixel and a half (the camera 1 m over the table); one bar's two grasps share a region, gap 0."""
+    from lgp_binpick.perception.proposals import regions_gap, seen_region
+
+    px = 1.0 / cell.camera.fy  # a pixel on the table [m]
+    ga = Grasp((0.450, 0.0, 0.03), 0.0, 0.03)
+    for gap in (0.0, 0.02, 0.05):
+        x0 = 0.467 + gap
+        P = _points(cell, _boxes([(0.433, 0.467, -0.05, 0.05, 0.034), (x0, x0 + 0.034, -0.05, 0.05, 0.02)]))
+        gb = Grasp((x0 + 0.017, 0.0, 0.02), 0.0, 0.03)
+        ra, rb = seen_region(ga, P, cell.camera, 0.0), seen_region(gb, P, cell.camera, 0.0)
+        assert abs(regions_gap(ra, rb, P) - gap) <= 1.5 * px, gap
+    one = seen_region(Grasp((0.45, 0.03, 0.03), 0.0, 0.03), P, cell.camera, 0.0)
+    assert regions_gap(ra, one, P) == 0.0
+
+
 def test_seen_region_stops_at_the_bin_floor_edge(cell):
     """A bar lying against a wall of its own height merges with the wall in the image; limited to the floor
     inside the wall, the region is the bar alone."""

@@ -417,6 +417,47 @@ def test_grasps_that_may_be_on_one_object_are_never_given_to_two_arms(cell):
     assert not sp.feasible([c0, c1])
 
 
+@pytest.mark.parametrize("name", ["kinematic", "kinematic_search", "distance", "quality"])
+def test_min_object_gap_keeps_close_objects_out_of_joint_actions(cell, name):
+    """With ``TaskContext.min_object_gap``, every joint action a multi-arm policy returns has its objects
+    that far apart (here discs of 5 cm radius under the grasps: gap = grasp distance - 0.10 m), the pairs
+    that are far enough still come, and where no pair is, the round falls back to one arm."""
+    grasps = [g(0.40, -0.12, 0), g(0.40, 0.12, 1), g(0.55, -0.15, 2), g(0.55, 0.15, 3)]
+
+    def gap(a, b):
+        return float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) - 0.10
+
+    def pairs(context):
+        return {frozenset(x.object_id for x in a.grasps if x is not None) for a in make_policy(name).choose(context)
+                if len(a) == 2}
+
+    free = pairs(ctx(space_of(cell, grasps), n=20))
+    sp = space_of(cell, grasps)
+    kept = pairs(TaskContext(sp, np.random.default_rng(0), 0, 20, object_gap=gap, min_object_gap=0.20))
+    far = {p for p in free if gap(*[grasps[i] for i in p]) >= 0.20}
+    assert kept and kept <= far and len(kept) < len(free)
+    if name in ("kinematic_search", "distance", "quality"):  # the exhaustive ones find every far pair
+        assert kept == far
+    # every pair closer than the gap: the policy has nothing, the sequential fallback takes one arm
+    tight = TaskContext(space_of(cell, grasps), np.random.default_rng(0), 0, 4, object_gap=gap, min_object_gap=1.0)
+    assert make_policy(name).choose(tight) == []
+    sel = choose_and_plan(make_policy(name), tight, lambda a: _Outcome(True, "ok"))
+    assert sel.status is SelectionStatus.FALLBACK and len(sel.action) == 1
+
+
+def test_min_object_gap_is_validated(cell):
+    sp = space_of(cell, [g(0.40, -0.12, 0)])
+    with pytest.raises(InvalidInputError, match="min_object_gap must be a distance"):
+        TaskContext(sp, np.random.default_rng(0), min_object_gap=-0.01, object_gap=lambda a, b: 0.0)
+    with pytest.raises(InvalidInputError, match="needs object_gap"):
+        TaskContext(sp, np.random.default_rng(0), min_object_gap=0.05)
+    from lgp_binpick.loop.config import PipelineConfig, TaskConfig
+
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(InvalidInputError, match="min_object_gap"):
+            PipelineConfig(task=TaskConfig(min_object_gap=bad))
+
+
 def test_carry_speed_slows_only_the_segments_that_carry():
     """With ``carry_speed`` the steps in which some arm lifts or transfers are timed at that fraction of the
     joint limits and every other step is the same trajectory as without it: a staggered four-arm action
