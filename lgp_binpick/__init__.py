@@ -113,6 +113,7 @@ _LAZY = {
     "PerceptionConfig": "lgp_binpick.loop.config",
     "SecondLookConfig": "lgp_binpick.loop.config",
     "TaskConfig": "lgp_binpick.loop.config",
+    "TogetherConfig": "lgp_binpick.loop.config",
     "MotionConfig": "lgp_binpick.loop.config",
     "ExecutionConfig": "lgp_binpick.loop.config",
     "ActionSpaceConfig": "lgp_binpick.task",

@@ -184,6 +184,33 @@ class PerceptionConfig:
 
 
 @dataclass(frozen=True)
+class TogetherConfig:
+    """Which grasps several arms may take in one round; the others go to rounds of fewer arms, down to one
+    (the sequential fallback). Both off by default (docs/cells.md, "One arm or several").
+
+    Attributes:
+        min_object_gap: two arms' grasps go in one joint action only where their objects, as the round's
+            depth image shows them (:func:`~lgp_binpick.perception.proposals.seen_region`), stand at least
+            this far apart in the table plane [m] (:func:`~lgp_binpick.perception.proposals.regions_gap`:
+            0 where they touch or lie in one pile, which the image shows as one region). 0: off. Needs an
+            image (the MuJoCo world); a grasp on no seen object counts as its grasp point.
+        min_quality: every grasp of a joint action of two or more arms has at least this quality (the
+            detector's score) [-]; a weaker one is taken by one arm, when the sequential fallback, which
+            takes the best grasps first, comes to it. 0: off. On ``panda_tri`` the weak grasps were the ones
+            that slipped: below 0.6, 18 % of single-arm and 15 % of two-arm grasps; above, 1 % and 0 %.
+    """
+
+    min_object_gap: float = 0.0
+    min_quality: float = 0.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
+            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
+        if not (np.isfinite(self.min_quality) and 0.0 <= self.min_quality <= 1.0):
+            raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {self.min_quality}")
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     """The task policy, the action space it ranks, and which grasps and joint actions it may propose.
 
@@ -221,13 +248,7 @@ class TaskConfig:
             MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
             (README).
         max_pushes: wall pushes per episode at most [-].
-        min_object_gap: two arms' grasps go in one joint action only where their objects, as the round's
-            depth image shows them (:func:`~lgp_binpick.perception.proposals.seen_region`), stand at least
-            this far apart in the table plane [m] (their nearest seen points; 0 where they touch or lie in
-            one pile, which the image shows as one region): closer objects are picked by fewer arms, down to
-            one (:attr:`~lgp_binpick.task.TaskContext.min_object_gap`). 0: off (the default). Needs an image
-            (the MuJoCo world); a grasp on no seen object counts as its grasp point. docs/cells.md, "One arm or
-            several".
+        together: which grasps several arms may take in one round (:class:`TogetherConfig`); off by default.
     """
 
     policy: str = DEFAULT_POLICY
@@ -242,7 +263,7 @@ class TaskConfig:
     touching_same_wave: bool = False
     wall_push: bool = False
     max_pushes: int = 2
-    min_object_gap: float = 0.0
+    together: TogetherConfig = TogetherConfig()
 
     def __post_init__(self):
         if not isinstance(self.policy, str) or not self.policy:
@@ -256,8 +277,6 @@ class TaskConfig:
             raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
         if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
             raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
-        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
-            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
 
 
 @dataclass(frozen=True)

@@ -558,10 +558,11 @@ class Pipeline:
             space.touching = self._touching
         if self.config.task.floor_between:
             space.one_object = self._one_object
-        gap = self.config.task.min_object_gap
-        gap = gap if gap > 0 and self._round_image() is not None else 0.0
+        rules = self.config.task.together
+        gap = rules.min_object_gap if rules.min_object_gap > 0 and self._round_image() is not None else 0.0
         ctx = TaskContext(space, self.rng, index, self.config.task.max_actions,
-                          object_gap=self._object_gap if gap > 0 else None, min_object_gap=gap)
+                          object_gap=self._object_gap if gap > 0 else None, min_object_gap=gap,
+                          min_quality=rules.min_quality)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)
         return space, sel

@@ -67,6 +67,9 @@ class TaskContext:
             :class:`MultiArm` policy gives two arms grasps together only where it is at least that.
         min_object_gap: smallest ``object_gap`` between the grasps of two arms in one joint action [m]
             (0: off). A closer pair is left to rounds of fewer arms (down to the sequential fallback).
+        min_quality: smallest grasp quality (the detector's score) of any grasp in a joint action of two or
+            more arms [-] (0: off); a weaker grasp is left to rounds of fewer arms, where the sequential
+            fallback takes the best grasps first.
     """
 
     space: ActionSpace
@@ -75,6 +78,7 @@ class TaskContext:
     max_actions: int = 4
     object_gap: Callable[[Grasp, Grasp], float] | None = None
     min_object_gap: float = 0.0
+    min_quality: float = 0.0
 
     def __post_init__(self):
         if self.max_actions < 1:
@@ -83,10 +87,16 @@ class TaskContext:
             raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
         if self.min_object_gap > 0 and self.object_gap is None:
             raise InvalidInputError("min_object_gap > 0 needs object_gap (the clearance between two grasps' objects)")
+        if not (np.isfinite(self.min_quality) and 0.0 <= self.min_quality <= 1.0):
+            raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {self.min_quality}")
 
-    def objects_apart(self, choice: Sequence[Candidate]) -> bool:
-        """Whether every pair of ``choice``'s grasps has objects at least ``min_object_gap`` apart (True
-        when off)."""
+    def together(self, choice: Sequence[Candidate]) -> bool:
+        """Whether the arms of ``choice`` may act together: each grasp's quality at least ``min_quality`` and
+        every pair's objects at least ``min_object_gap`` apart (True for one arm, or with both off)."""
+        if len(choice) < 2:
+            return True
+        if any(float(c.grasp.quality) < self.min_quality for c in choice):
+            return False
         if self.min_object_gap <= 0:
             return True
         return all(self.object_gap(a.grasp, b.grasp) >= self.min_object_gap
@@ -186,9 +196,9 @@ class MultiArm(Policy):
     (:meth:`~lgp_binpick.task.actions.ActionSpace.expand_variants`, when configured) and the search repeated;
     if there is still none and the space allows staggered timing (``ActionSpaceConfig.stagger``), the search
     is repeated accepting joint actions whose arms act in two waves (:meth:`ActionSpace.schedule`).
-    With ``TaskContext.min_object_gap`` only joint actions whose objects stand that far apart are kept
-    (:meth:`TaskContext.objects_apart`): objects that touch or share a pile are picked by fewer arms, so
-    that one arm's grasp and lift cannot push the object another arm is closing on.
+    With ``TaskContext.min_object_gap`` or ``min_quality`` only the joint actions whose objects stand that far
+    apart and whose grasps are that good are kept (:meth:`TaskContext.together`): objects that touch or share
+    a pile, and weak grasps, are picked by fewer arms.
     """
 
     def __init__(self, min_arms: int = 2):
@@ -226,11 +236,11 @@ class MultiArm(Policy):
     def _of_size(self, context: TaskContext, arms: Sequence[int], n: int, limit: int) -> list[tuple]:
         """Feasible choices of every ``n``-arm subset of ``arms``, best first (score, rank, subset order)."""
         found: list[tuple[float, int, int, tuple[Candidate, ...]]] = []
-        # with the objects' gap rule some ranked choices are dropped: rank more of them
-        wanted = limit if context.min_object_gap <= 0 else 4 * limit
+        # with the rules of TaskContext.together some ranked choices are dropped: rank more of them
+        wanted = limit if context.min_object_gap <= 0 and context.min_quality <= 0 else 4 * limit
         for si, sub in enumerate(itertools.combinations(arms, n)):
             for rank, (score, ch) in enumerate(self.ranked(context, sub, wanted)):
-                if context.objects_apart(ch):
+                if context.together(ch):
                     found.append((-score, rank, si, ch))
         found.sort(key=lambda x: x[:3])
         return found

@@ -15,9 +15,10 @@ from lgp_binpick.loop.config import (
     PipelineConfig,
     SecondLookConfig,
     TaskConfig,
+    TogetherConfig,
 )
 
-CONFIGS = (PipelineConfig, PerceptionConfig, SecondLookConfig, TaskConfig, MotionConfig, ExecutionConfig)
+CONFIGS = (PipelineConfig, PerceptionConfig, SecondLookConfig, TaskConfig, TogetherConfig, MotionConfig, ExecutionConfig)
 
 
 @pytest.mark.parametrize("cls", CONFIGS)

@@ -451,11 +451,37 @@ def test_min_object_gap_is_validated(cell):
         TaskContext(sp, np.random.default_rng(0), min_object_gap=-0.01, object_gap=lambda a, b: 0.0)
     with pytest.raises(InvalidInputError, match="needs object_gap"):
         TaskContext(sp, np.random.default_rng(0), min_object_gap=0.05)
-    from lgp_binpick.loop.config import PipelineConfig, TaskConfig
+    with pytest.raises(InvalidInputError, match=r"min_quality must be a grasp quality in \[0, 1\]"):
+        TaskContext(sp, np.random.default_rng(0), min_quality=1.5)
+    from lgp_binpick.loop.config import PipelineConfig, TogetherConfig
 
     for bad in (-0.01, float("nan")):
         with pytest.raises(InvalidInputError, match="min_object_gap"):
-            PipelineConfig(task=TaskConfig(min_object_gap=bad))
+            TogetherConfig(min_object_gap=bad)
+        with pytest.raises(InvalidInputError, match="min_quality"):
+            PipelineConfig().with_overrides({"task.together.min_quality": str(bad)})
+    cfg = PipelineConfig().with_overrides({"task.together.min_object_gap": "0.12", "task.together.min_quality": "0.6"})
+    assert cfg.task.together == TogetherConfig(min_object_gap=0.12, min_quality=0.6)
+
+
+@pytest.mark.parametrize("name", ["kinematic", "kinematic_search", "quality"])
+def test_min_quality_leaves_weak_grasps_to_one_arm(cell, name):
+    """With ``TaskContext.min_quality``, no joint action of two arms holds a grasp below it, the joint actions
+    of the strong grasps still come, and a weak grasp is still picked by one arm (the sequential fallback)."""
+    grasps = [g(0.40, -0.12, 0, 0.9), g(0.40, 0.12, 1, 0.4), g(0.55, -0.15, 2, 0.8), g(0.55, 0.15, 3, 0.7)]
+
+    def joint(context):
+        return [a for a in make_policy(name).choose(context) if len(a) >= 2]
+
+    free = joint(ctx(space_of(cell, grasps), n=20))
+    assert any(x is not None and x.quality < 0.5 for a in free for x in a.grasps)
+    strong = joint(TaskContext(space_of(cell, grasps), np.random.default_rng(0), 0, 20, min_quality=0.5))
+    assert strong and all(x.quality >= 0.5 for a in strong for x in a.grasps if x is not None)
+    weak_only = [g(0.40, 0.12, 1, 0.4), g(0.55, -0.15, 2, 0.3)]
+    tight = TaskContext(space_of(cell, weak_only), np.random.default_rng(0), 0, 4, min_quality=0.5)
+    assert make_policy(name).choose(tight) == []
+    sel = choose_and_plan(make_policy(name), tight, lambda a: _Outcome(True, "ok"))
+    assert sel.status is SelectionStatus.FALLBACK and len(sel.action) == 1 and sel.action.grasps[sel.action.active_arms[0]].quality == 0.4
 
 
 def test_carry_speed_slows_only_the_segments_that_carry():
