@@ -997,3 +997,40 @@ def test_balance_ranks_a_wrench_grasp_by_its_lever_and_slides_it_to_the_centre_o
             PipelineConfig(perception=PerceptionConfig(balance_length=L, balance_slide=bad))
     with pytest.raises(InvalidInputError, match="carry_speed"):
         PipelineConfig(motion=MotionConfig(carry_speed=0.0))
+
+
+def test_together_rules_hold_in_every_executed_joint_round():
+    """``task.together`` on the three-arm cell (``three-arm-best``, detector and MuJoCo, two bins of three
+    rounds): every executed round of two or more arms has each grasp at least ``min_quality`` and its objects'
+    seen regions at least ``min_object_gap`` apart (the gap measured again from the round's image), while
+    the round's weaker or closer grasps are still picked by one arm; the objects are conserved."""
+    if not HAS_SIM:
+        pytest.skip("lgp_binpick.sim is not installed")
+    from lgp_binpick.experiments.presets import resolve_config
+    from lgp_binpick.perception.detector import shipped_checkpoint
+    from lgp_binpick.seeds import episode_seed
+
+    if not shipped_checkpoint().is_file():
+        pytest.skip(f"no GR-ConvNet checkpoint at {shipped_checkpoint()}")
+    cfg = resolve_config(["three-arm-best"], {"task.together.min_quality": 0.6, "task.together.min_object_gap": 0.05,
+                                              "max_rounds": 3})
+    joint = single = 0
+    for b in (0, 1):
+        pipe = Pipeline(load_sized_problem("centred", b, "panda_tri", None, None), cfg, seed=episode_seed(b, 0))
+        gaps, run = [], pipe.world.execute
+
+        def execute(plan, *args, pipe=pipe, gaps=gaps, run=run, **kwargs):
+            gs = [plan.action.grasps[k] for k in plan.arms]
+            gaps.append([pipe._object_gap(x, y) for i, x in enumerate(gs) for y in gs[i + 1:]])
+            return run(plan, *args, **kwargs)
+
+        pipe.world.execute = execute
+        rec = pipe.run()
+        assert len(rec.final) == rec.objects and rec.picked == sum(s == "picked" for s in rec.final.values())
+        for r, g in zip(rec.executed, gaps, strict=True):
+            if len(r.arms) >= 2:
+                joint += 1
+                assert min(r.qualities) >= 0.6 and min(g) >= 0.05, (b, r.index, r.qualities, g)
+            else:
+                single += 1
+    assert joint and single
