@@ -184,6 +184,46 @@ class PerceptionConfig:
 
 
 @dataclass(frozen=True)
+class TogetherConfig:
+    """Which grasps several arms may take in one round; the others go to rounds of fewer arms, down to one
+    (the sequential fallback). All off by default (docs/cells.md, "One arm or several", "Two carried objects").
+
+    Attributes:
+        min_object_gap: two arms' grasps go in one joint action only where their objects, as the round's
+            depth image shows them (:func:`~lgp_binpick.perception.proposals.seen_region`), stand at least
+            this far apart in the table plane [m] (:func:`~lgp_binpick.perception.proposals.regions_gap`:
+            0 where they touch or lie in one pile, which the image shows as one region). 0: off. Needs an
+            image (the MuJoCo world); a grasp on no seen object counts as its grasp point.
+        min_quality: every grasp of a joint action of two or more arms has at least this quality (the
+            detector's score) [-]; a weaker one is taken by one arm, when the sequential fallback, which
+            takes the best grasps first, comes to it. 0: off. On ``panda_tri`` the weak grasps were the ones
+            that slipped: below 0.6, 18 % of single-arm and 15 % of two-arm grasps; above, 1 % and 0 %.
+        carried_bounds: the margin [m] kept between two carried objects' bounds; None: off. Each object a
+            detector's grasp would carry is bounded by a capsule holding its seen points and the space under
+            them down to the floor (:func:`~lgp_binpick.perception.proposals.carried_points`,
+            :func:`~lgp_binpick.collision.fit_capsule`; no radius cap, unlike ``motion.carry_from_image``'s).
+            A joint action whose objects' bounds come within the margin where they are grasped is refused
+            before it is planned (:attr:`~lgp_binpick.task.ActionSpace.carried_apart`: such objects go in
+            different rounds), and with ``motion.carry_capsule`` or ``carry_from_image`` the bounds are
+            checked against each other in the phases the carried objects are modelled in, with the margin,
+            never turned off, instead of ``carry_between``'s capsule pairs (the capsules stay against the
+            arms). Needs an image (the MuJoCo world); docs/cells.md, "Two carried objects".
+    """
+
+    min_object_gap: float = 0.0
+    min_quality: float = 0.0
+    carried_bounds: float | None = None
+
+    def __post_init__(self):
+        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
+            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
+        if not (np.isfinite(self.min_quality) and 0.0 <= self.min_quality <= 1.0):
+            raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {self.min_quality}")
+        if self.carried_bounds is not None and not (np.isfinite(self.carried_bounds) and self.carried_bounds >= 0):
+            raise InvalidInputError(f"carried_bounds must be a margin >= 0 [m] or None (off), got {self.carried_bounds}")
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     """The task policy, the action space it ranks, and which grasps and joint actions it may propose.
 
@@ -221,16 +261,7 @@ class TaskConfig:
             MuJoCo world). Off by default: a push frees a flush knife, rarely a screwdriver or a wrench
             (README).
         max_pushes: wall pushes per episode at most [-].
-        carried_bounds: the margin [m] kept between two carried objects' bounds; None: off. Each object a
-            detector's grasp would carry is bounded by a capsule holding its seen points and the space under
-            them down to the floor (:func:`~lgp_binpick.perception.proposals.carried_points`,
-            :func:`~lgp_binpick.collision.fit_capsule`; no radius cap, unlike ``motion.carry_from_image``'s).
-            A joint action whose objects' bounds come within the margin where they are grasped is refused
-            before it is planned (:attr:`~lgp_binpick.task.ActionSpace.carried_apart`: such objects go in
-            different rounds), and with ``motion.carry_capsule`` or ``carry_from_image`` the bounds are
-            checked against each other in the phases the carried objects are modelled in, with the margin,
-            never turned off, instead of ``carry_between``'s capsule pairs (the capsules stay against the
-            arms). Needs an image (the MuJoCo world); docs/cells.md, "Two carried objects".
+        together: which grasps several arms may take in one round (:class:`TogetherConfig`); off by default.
     """
 
     policy: str = DEFAULT_POLICY
@@ -245,7 +276,7 @@ class TaskConfig:
     touching_same_wave: bool = False
     wall_push: bool = False
     max_pushes: int = 2
-    carried_bounds: float | None = None
+    together: TogetherConfig = TogetherConfig()
 
     def __post_init__(self):
         if not isinstance(self.policy, str) or not self.policy:
@@ -259,8 +290,6 @@ class TaskConfig:
             raise InvalidInputError(f"max_object_length must be a length > 0 [m], got {self.max_object_length}")
         if not (np.isfinite(self.failed_radius) and self.failed_radius >= 0):
             raise InvalidInputError(f"failed_radius must be a distance >= 0 [m], got {self.failed_radius}")
-        if self.carried_bounds is not None and not (np.isfinite(self.carried_bounds) and self.carried_bounds >= 0):
-            raise InvalidInputError(f"carried_bounds must be a margin >= 0 [m] or None (off), got {self.carried_bounds}")
 
 
 @dataclass(frozen=True)

@@ -183,8 +183,8 @@ class Pipeline:
                                     sampling_resolution=self.config.motion.sampling_resolution,
                                     sampled_carriers=self.config.motion.sampled_carriers,
                                     carry_between=self.config.motion.carry_between,
-                                    carry_bound=None if self.config.task.carried_bounds is None else self._carried_bound,
-                                    bound_margin=self.config.task.carried_bounds or 0.0)
+                                    carry_bound=None if self.config.task.together.carried_bounds is None else self._carried_bound,
+                                    bound_margin=self.config.task.together.carried_bounds or 0.0)
         # ``motion.sampled_carriers`` is the linear planner's own rule: the ``sampling`` planner's and the second
         # look's (None: no limit); the ``round`` planner plans with its stage's limit instead (round_stage_config)
         self._linear = linear  # re-plans the rest of a staggered round (second_look)
@@ -352,14 +352,14 @@ class Pipeline:
 
     def _carried_apart(self, a: Grasp, b: Grasp) -> bool:
         """Whether the bounds of the objects grasps ``a`` and ``b`` would carry lie at least
-        ``task.carried_bounds`` apart where they are grasped (:meth:`_carried_bound`,
+        ``task.together.carried_bounds`` apart where they are grasped (:meth:`_carried_bound`,
         :func:`~lgp_binpick.motion.checkers.bound_distance`; True where either has no bound)."""
         fa, fb = self._carried_bound(a), self._carried_bound(b)
         if fa is None or fb is None:
             return True
         from lgp_binpick.motion.checkers import bound_distance
 
-        return bound_distance(fa, a.T_world_tcp(), fb, b.T_world_tcp()) >= float(self.config.task.carried_bounds)
+        return bound_distance(fa, a.T_world_tcp(), fb, b.T_world_tcp()) >= float(self.config.task.together.carried_bounds)
 
     def _one_object(self, a: Grasp, b: Grasp) -> bool:
         """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no
@@ -377,6 +377,27 @@ class Pipeline:
 
                 same = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
             hit = (a, b, same)
+            self._shapes[key] = hit
+        return hit[2]
+
+    def _object_gap(self, a: Grasp, b: Grasp) -> float:
+        """The clearance in the table plane between the objects under grasps ``a`` and ``b`` in this round's
+        depth image [m] (:func:`~lgp_binpick.perception.proposals.regions_gap` of their
+        :func:`~lgp_binpick.perception.proposals.seen_region` regions: 0 where one holds both grasps); a
+        grasp on no seen object counts as its grasp point. Once per pair (keyed as in :meth:`_one_object`)."""
+        key = ("gap", min(id(a), id(b)), max(id(a), id(b)))
+        hit = self._shapes.get(key)
+        if hit is None:
+            from lgp_binpick.perception.proposals import regions_gap
+
+            ra, rb = self._region(a), self._region(b)
+            if ra is not None and rb is not None:
+                gap = regions_gap(ra, rb, self._points)
+            else:  # the grasp point of a grasp on no seen object, against the other's region or point
+                pts = [np.asarray(self._points[r[0]:r[0] + r[2].shape[0], r[1]:r[1] + r[2].shape[1]][r[2]][:, :2])
+                       if r is not None else np.asarray(g.position, float)[None, :2] for r, g in ((ra, a), (rb, b))]
+                gap = float(np.min(np.linalg.norm(pts[0][:, None] - pts[1][None], axis=-1)))
+            hit = (a, b, gap)
             self._shapes[key] = hit
         return hit[2]
 
@@ -566,9 +587,13 @@ class Pipeline:
             space.touching = self._touching
         if self.config.task.floor_between:
             space.one_object = self._one_object
-        if self.config.task.carried_bounds is not None:
+        rules = self.config.task.together
+        if rules.carried_bounds is not None:
             space.carried_apart = self._carried_apart
-        ctx = TaskContext(space, self.rng, index, self.config.task.max_actions)
+        gap = rules.min_object_gap if rules.min_object_gap > 0 and self._round_image() is not None else 0.0
+        ctx = TaskContext(space, self.rng, index, self.config.task.max_actions,
+                          object_gap=self._object_gap if gap > 0 else None, min_object_gap=gap,
+                          min_quality=rules.min_quality)
         sel = choose_and_plan(self.policy, ctx, lambda a: self.planner(a, space),
                               self.config.task.max_attempts, max_fallback_attempts=self.config.task.max_fallback_attempts)
         return space, sel

@@ -197,7 +197,7 @@ class LinearRoundPlanner:
             ``bound_margin`` [m], in the phases of :meth:`carried_phases`, never turned off
             (``carrying_checker(bound_margin=...)``, :func:`~lgp_binpick.motion.checkers.set_carried_bound`);
             the capsules of ``carry_shape`` are then checked against the other arms only
-            (``TaskConfig.carried_bounds``). None: no bounds.
+            (``TogetherConfig.carried_bounds``). None: no bounds.
     """
 
     def __init__(self, workcell: Workcell, checker: CollisionChecker, speed: float = 0.5, resolution: float = 0.05,

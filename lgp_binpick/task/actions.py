@@ -466,7 +466,7 @@ class ActionSpace:
         #: no floor seen between them); two arms are never given such grasps together
         self.one_object: Callable[[Grasp, Grasp], bool] | None = None
         #: optional test whether the objects two grasps would carry lie apart where they are grasped (their
-        #: bounds, e.g. ``TaskConfig.carried_bounds``); two arms are never given grasps whose objects do not:
+        #: bounds, e.g. ``TogetherConfig.carried_bounds``); two arms are never given grasps whose objects do not:
         #: carried together, nothing would keep them apart (such objects go in different rounds)
         self.carried_apart: Callable[[Grasp, Grasp], bool] | None = None
 

@@ -1,4 +1,4 @@
-"""Two carried objects' bounds (``TaskConfig.carried_bounds``): ``carrying_checker(bound_margin=...)``,
+"""Two carried objects' bounds (``TogetherConfig.carried_bounds``): ``carrying_checker(bound_margin=...)``,
 ``set_carried_bound`` and ``bound_distance`` against independent truths: the checker's bound pair is as far
 apart as the closed-form distance of the two capsules built by hand at the Pinocchio TCP poses (their axis
 segments' distance less both radii), reports a collision exactly where that is under the margin, is never

@@ -1,5 +1,5 @@
 """The bound of a carried object from the depth image (``perception.proposals.carried_points`` and
-``collision.fit_capsule``, ``TaskConfig.carried_bounds``), on exact ray-cast images of boxes whose geometry is
+``collision.fit_capsule``, ``TogetherConfig.carried_bounds``), on exact ray-cast images of boxes whose geometry is
 known: the bound holds every corner of an L-shaped object (a clamp's L reaching 9 cm from the grasp's closing
 line, where ``carried_extent``'s capsule, its radius capped at 4 cm, does not), down to the floor; and two
 objects' bounds are never farther apart than the objects (Coal's box-box distance), so a neighbour lying
