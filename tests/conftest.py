@@ -43,6 +43,27 @@ def single():
 
 
 @pytest.fixture(scope="session")
+def tri():
+    from lgp_binpick.workcell import Workcell
+
+    return Workcell.load("panda_tri")
+
+
+@pytest.fixture(scope="session")
+def tri_space(tri):
+    """The action space of a grid of grasps over panda_tri's bin (18 grasps, each arm's candidates)."""
+    import itertools
+
+    from lgp_binpick.motion.checkers import planning_checker
+    from lgp_binpick.task import ActionSpace
+    from lgp_binpick.types import Grasp
+
+    grasps = [Grasp((x, y, 0.03), yaw, 0.03, object_id=i) for i, (x, y, yaw) in
+              enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
+    return ActionSpace.build(tri, planning_checker(tri), grasps)
+
+
+@pytest.fixture(scope="session")
 def ycb_dir() -> Path:
     """The five real YCB objects of ``../shared/assets/ycb`` (skips when absent)."""
     if not (YCB_DIR / "objects.json").is_file():

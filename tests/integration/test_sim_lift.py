@@ -78,18 +78,26 @@ def _lift(dual, kind: str, shift: float, follow: float = 0.0):
     return ex.execute(RoundPlan(plan.action, tuple(segs))), g.lift_direction
 
 
+def _rubs_straight_and_clears_leaning(dual, straight, leaning, d):
+    """Both lifts hold the object without an arm contact; ``d``, the leaning lift's direction, goes towards -x
+    (away from the +x wall the image shows the object against), 4 cm over the 20 cm rise; the straight lift's
+    object rubs that wall in the lift, the leaning one's touches nothing. Returns the straight lift's wall
+    contacts."""
+    assert d is not None and d[0] < 0 and abs(d[1]) < 1e-9
+    assert -d[0] / d[2] == pytest.approx(0.04 / dual.spec.gripper.lift_height)
+    for res in (straight, leaning):
+        assert res.arms[0].lifted and res.arms[0].lost_phase is None and not res.collisions
+    walls = [c for c in straight.carried_contacts if "env/wall_xpos" in (c.geom1, c.geom2)]
+    assert walls and all(c.kind == "carried_object" and c.phase == "lift" for c in walls)
+    assert leaning.carried_contacts == ()
+    return walls
+
+
 def test_a_lift_away_from_the_wall_keeps_the_object_off_it(dual):
     straight, d0 = _lift(dual, "knife", 0.0)
     away, d = _lift(dual, "knife", 0.04)
     assert d0 is None  # no shift: straight up
-    # the image shows the object against the +x wall: the lift leans towards -x, 4 cm over the 20 cm rise
-    assert d is not None and d[0] < 0 and abs(d[1]) < 1e-9
-    assert -d[0] / d[2] == pytest.approx(0.04 / dual.spec.gripper.lift_height)
-    for res in (straight, away):
-        assert res.arms[0].lifted and res.arms[0].lost_phase is None and not res.collisions
-    walls = [c for c in straight.carried_contacts if "env/wall_xpos" in (c.geom1, c.geom2)]
-    assert walls and all(c.kind == "carried_object" and c.phase == "lift" for c in walls)
-    assert away.carried_contacts == ()
+    _rubs_straight_and_clears_leaning(dual, straight, away, d)
 
 
 def test_the_image_followed_along_the_handle_finds_the_shaft_against_the_wall(dual):
@@ -100,12 +108,5 @@ def test_the_image_followed_along_the_handle_finds_the_shaft_against_the_wall(du
     plain, d0 = _lift(dual, "screwdriver", 0.04)
     followed, d = _lift(dual, "screwdriver", 0.04, follow=0.12)
     assert d0 is None
-    assert d is not None and d[0] < 0 and abs(d[1]) < 1e-9
-    assert -d[0] / d[2] == pytest.approx(0.04 / dual.spec.gripper.lift_height)
-    for res in (plain, followed):
-        assert res.arms[0].lifted and res.arms[0].lost_phase is None and not res.collisions
-    # straight up, the shaft (the object's second geom) rubs the wall; leaning, nothing is touched
-    walls = [c for c in plain.carried_contacts if "env/wall_xpos" in (c.geom1, c.geom2)]
-    assert walls and all(c.kind == "carried_object" and c.phase == "lift" for c in walls)
-    assert any("o0/part1" in (c.geom1, c.geom2) for c in walls)
-    assert followed.carried_contacts == ()
+    walls = _rubs_straight_and_clears_leaning(dual, plain, followed, d)
+    assert any("o0/part1" in (c.geom1, c.geom2) for c in walls)  # the shaft (the object's second geom)

@@ -22,26 +22,9 @@ from lgp_binpick.motion.checkers import (
     set_carried,
     set_carried_reference,
 )
-from lgp_binpick.workcell import Workcell
 
 #: per arm of panda_tri, the capsule (x_lo, x_hi, radius) [m] along its TCP x axis
 SHAPES = {0: (-0.05, 0.14, 0.02), 1: (-0.12, 0.03, 0.035), 2: (-0.09, 0.09, 0.015)}
-
-
-@pytest.fixture(scope="module")
-def tri():
-    return Workcell.load("panda_tri")
-
-
-@pytest.fixture(scope="module")
-def space(tri):
-    """The action space of a grid of grasps over panda_tri's bin (18 grasps, each arm's candidates)."""
-    from lgp_binpick.task import ActionSpace
-    from lgp_binpick.types import Grasp
-
-    grasps = [Grasp((x, y, 0.03), yaw, 0.03, object_id=i) for i, (x, y, yaw) in
-              enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
-    return ActionSpace.build(tri, planning_checker(tri), grasps)
 
 
 def _states(w, space, rng, n):
@@ -93,7 +76,7 @@ def _sized(w, margin=0.0):
     return chk
 
 
-def test_posed_capsules_match_hand_built_coal_capsules_and_the_closed_form(tri, space, rng):
+def test_posed_capsules_match_hand_built_coal_capsules_and_the_closed_form(tri, tri_space, rng):
     """On random states of panda_tri: each posed capsule of the checker is as far from another arm's hand as a
     Coal capsule built by hand at the Pinocchio TCP pose; each pair of capsules is as far apart as the closed
     form says, and the checker reports the pair colliding exactly where the closed form is negative."""
@@ -107,7 +90,7 @@ def test_posed_capsules_match_hand_built_coal_capsules_and_the_closed_form(tri, 
     names = [gm.geometryObjects[i].name for i in ids.values()]
     req = coal.DistanceRequest()
     both = set()
-    for q in _states(w, space, rng, 200):
+    for q in _states(w, tri_space, rng, 200):
         pin.updateGeometryPlacements(w.model, chk.data, gm, gd, q)
         hits = {frozenset(p) for p in chk.colliding_pairs(q, involving=names)}
         for k in range(3):
@@ -133,7 +116,7 @@ def test_posed_capsules_match_hand_built_coal_capsules_and_the_closed_form(tri, 
     assert both == {True, False}  # both verdicts occur
 
 
-def test_the_reference_keeps_shrinks_or_turns_off_each_capsule_pair_by_its_distance_there(tri, space, rng):
+def test_the_reference_keeps_shrinks_or_turns_off_each_capsule_pair_by_its_distance_there(tri, tri_space, rng):
     """``set_carried_reference(q_ref)`` judges each pair of capsules by its closed-form distance ``d_ref`` at
     ``q_ref``: at least the margin (1 cm) apart, the pair keeps it; 5 mm (``slack``) to 1 cm, its margin becomes
     ``d_ref - 5 mm``; closer, it is off. At other states the checker reports each pair exactly where its closed
@@ -143,7 +126,7 @@ def test_the_reference_keeps_shrinks_or_turns_off_each_capsule_pair_by_its_dista
     margin, slack = 0.01, 0.005
     chk, plain = _sized(w, margin=margin), planning_checker(w)
     names = [f"{w.arm(k).name}/{CARRIED}" for k in range(3)]
-    states = _states(w, space, rng, 300)
+    states = _states(w, tri_space, rng, 300)
     pairs = list(itertools.combinations(range(3), 2))
 
     def category(d):
@@ -199,7 +182,7 @@ def _meeting_round(w, chk, space, L, R):
     return None
 
 
-def test_a_round_whose_carried_objects_would_meet_is_rejected_or_replanned(tri, space):
+def test_a_round_whose_carried_objects_would_meet_is_rejected_or_replanned(tri, tri_space):
     """A two-arm round on panda_tri whose straight transfer is free for the arms and for each 24 x 2 cm capsule
     against the other arm, but brings the two capsules together (closed form): planned straight with the
     capsules against the arms only; with ``carry_between`` it fails at the transfer (two carrying arms are not
@@ -209,7 +192,7 @@ def test_a_round_whose_carried_objects_would_meet_is_rejected_or_replanned(tri, 
     from lgp_binpick.motion.round_planner import OptimisedRoundPlanner, RoundStageConfig
     from lgp_binpick.motion.sampling import SamplingPlanner
 
-    w, sp = tri, space
+    w, sp = tri, tri_space
     L, R = 0.24, 0.02
     shapes = {k: (-L / 2, L / 2, R) for k in range(3)}
     chk = planning_checker(w)
@@ -235,7 +218,7 @@ def test_a_round_whose_carried_objects_would_meet_is_rejected_or_replanned(tri, 
         assert min(_capsule_distance(w, w.compose(q, arms), *arms, shapes) for q in qs) > 0.0
 
 
-def test_the_carrying_checkers_fingers_follow_the_grippers_openings(tri, space, rng):
+def test_the_carrying_checkers_fingers_follow_the_grippers_openings(tri, tri_space, rng):
     """The carrying checker's fingers stand where ``set_gripper`` puts the workcell's: wherever no capsule pair
     collides, its verdict is the planning checker's at every opening, on states over the bin and on hands
     lowered next to the +x bin wall, where the opening alone changes the verdict."""
@@ -256,7 +239,7 @@ def test_the_carrying_checkers_fingers_follow_the_grippers_openings(tri, space, 
     openings = (0.0, 0.5 * w.spec.gripper.max_opening, w.spec.gripper.max_opening)
     changed = 0
     try:
-        for q in _states(w, space, rng, 100) + low:
+        for q in _states(w, tri_space, rng, 100) + low:
             verdicts = []
             for o in openings:
                 for k in range(3):

@@ -28,23 +28,6 @@ from lgp_binpick.motion.checkers import (
     set_carried_bound,
     set_carried_reference,
 )
-from lgp_binpick.workcell import Workcell
-
-
-@pytest.fixture(scope="module")
-def tri():
-    return Workcell.load("panda_tri")
-
-
-@pytest.fixture(scope="module")
-def space(tri):
-    """The action space of a grid of grasps over panda_tri's bin (18 grasps, each arm's candidates)."""
-    from lgp_binpick.task import ActionSpace
-    from lgp_binpick.types import Grasp
-
-    grasps = [Grasp((x, y, 0.03), yaw, 0.03, object_id=i) for i, (x, y, yaw) in
-              enumerate(itertools.product((-0.1, 0.0, 0.1), (-0.12, 0.0, 0.12), (0.0, 1.57)))]
-    return ActionSpace.build(tri, planning_checker(tri), grasps)
 
 
 def _fits(rng) -> dict[int, CapsuleFit]:
@@ -66,7 +49,7 @@ def _closed_form(w, q, k, j, fits) -> float:
     return _segment_distance(a, b, c, d) - fits[k].radius - fits[j].radius
 
 
-def test_bound_pairs_match_the_closed_form_and_are_never_turned_off(tri, space, rng):
+def test_bound_pairs_match_the_closed_form_and_are_never_turned_off(tri, tri_space, rng):
     """On random states of panda_tri with random bounds: the checker's bound pairs are the three pairs of
     bounds and none of the image capsules against each other; each pair's distance is the closed form's; it
     is reported colliding exactly where the closed form is under the 5 mm margin, also after
@@ -87,7 +70,7 @@ def test_bound_pairs_match_the_closed_form_and_are_never_turned_off(tri, space, 
     assert sum(cp.first in ids.values() or cp.second in ids.values() for cp in gm.collisionPairs) == len(pairs)
     pair_of = {frozenset((ids[k], ids[j])): next(i for i in pairs if {gm.collisionPairs[i].first, gm.collisionPairs[i].second}
                                                  == {ids[k], ids[j]}) for k, j in itertools.combinations(range(3), 2)}
-    states = _states(w, space, rng, 150)
+    states = _states(w, tri_space, rng, 150)
     verdicts, off_checked = set(), False
     for n, q in enumerate(states):
         fits = _fits(rng)
@@ -126,18 +109,18 @@ def test_a_bound_needs_a_checker_built_with_bounds_and_a_radius(tri):
         set_carried_bound(chk, tri, 1, CapsuleFit(0.0, np.zeros(3), np.zeros(3)))
 
 
-def test_a_joint_action_whose_objects_touch_where_grasped_is_refused(tri, space):
+def test_a_joint_action_whose_objects_touch_where_grasped_is_refused(tri, tri_space):
     """Each two-arm action of the grid feasible without the test, with bounds of 7 cm radius round its
     grasps' TCPs: refused by ``carried_apart`` exactly where the closed-form distance of the two bounds is
     under the 5 mm margin (grasps 12 cm apart), kept where it is not (15.6 cm and more): both verdicts occur."""
     from lgp_binpick.task import ActionSpace
 
     fit = CapsuleFit(0.07, np.array([0.0, 0.0, -0.01]), np.array([0.0, 0.0, 0.01]))
-    fresh = ActionSpace.build(tri, planning_checker(tri), [c.grasp for c in space.candidates[0]] +
-                              [c.grasp for c in space.candidates[1]])
+    fresh = ActionSpace.build(tri, planning_checker(tri), [c.grasp for c in tri_space.candidates[0]] +
+                              [c.grasp for c in tri_space.candidates[1]])
     fresh.carried_apart = lambda a, b: bound_distance(fit, a.T_world_tcp(), fit, b.T_world_tcp()) >= 0.005
-    plain = ActionSpace.build(tri, planning_checker(tri), [c.grasp for c in space.candidates[0]] +
-                              [c.grasp for c in space.candidates[1]])
+    plain = ActionSpace.build(tri, planning_checker(tri), [c.grasp for c in tri_space.candidates[0]] +
+                              [c.grasp for c in tri_space.candidates[1]])
     seen = set()
     for ca, cb in itertools.product(fresh.candidates[0], fresh.candidates[1]):
         pa = next(c for c in plain.candidates[0] if c.grasp is ca.grasp)

@@ -17,12 +17,6 @@ from lgp_binpick.motion.checkers import bound_distance
 from lgp_binpick.perception.proposals import carried_extent, carried_points
 from lgp_binpick.pinhole import backproject
 from lgp_binpick.types import Grasp
-from lgp_binpick.workcell import Workcell
-
-
-@pytest.fixture(scope="module")
-def tri():
-    return Workcell.load("panda_tri")
 
 
 def _points(camera, boxes) -> np.ndarray:
