@@ -23,17 +23,17 @@ SHIFT = 0.04  # [m]
 
 
 @pytest.fixture(scope="module")
-def tri():
+def tri_shifted():
     """``panda_tri`` with lifts shifted ``SHIFT`` away from the walls."""
     spec = load_cell("panda_tri")
     return Workcell(dataclasses.replace(spec, gripper=dataclasses.replace(spec.gripper, lift_shift=SHIFT)))
 
 
-def test_the_direction_points_away_from_the_walls_the_points_lie_against(tri):
+def test_the_direction_points_away_from_the_walls_the_points_lie_against(tri_shifted):
     """Against the bin's inner faces (x = +-0.18, y = +-0.22 m on ``panda_tri``): points 4 mm from the +x
     wall tilt the lift towards -x by ``lift_shift`` over ``lift_height``; a corner's two walls diagonally; none
     near, two opposite walls, or no shift: straight up (None)."""
-    b, g = tri.spec.bin, tri.spec.gripper
+    b, g = tri_shifted.spec.bin, tri_shifted.spec.gripper
     hx, hy = b.inner_size[0] / 2, b.inner_size[1] / 2
     near_xpos = np.array([[hx - 0.004, 0.0], [hx - 0.1, 0.01]])
     gaps = wall_gaps(near_xpos, b)
@@ -56,66 +56,66 @@ def _wall_grasp(workcell: Workcell) -> tuple[Grasp, int]:
     return grasp, 1
 
 
-def test_the_lift_configuration_follows_the_direction(tri):
+def test_the_lift_configuration_follows_the_direction(tri_shifted):
     """Pinocchio FK of the task level's lift configuration: the TCP ``lift_height`` above the grasp's TCP and
     ``lift_shift`` farther from the +x wall's plane, the orientation unchanged; the same grasp without a
     direction lifts straight up."""
-    grasp, arm = _wall_grasp(tri)
-    checker = CollisionChecker(tri)
-    hx = tri.spec.bin.inner_size[0] / 2
+    grasp, arm = _wall_grasp(tri_shifted)
+    checker = CollisionChecker(tri_shifted)
+    hx = tri_shifted.spec.bin.inner_size[0] / 2
     for g, shift in ((grasp, SHIFT), (dataclasses.replace(grasp, lift_direction=None), 0.0)):
-        space = ActionSpace.build(tri, checker, [g], arms=[arm])
+        space = ActionSpace.build(tri_shifted, checker, [g], arms=[arm])
         (c,) = space.candidates[arm]
         q_lift = space.lift_configuration(c)
         assert q_lift is not None
-        T_g = tri.tcp_pose(tri.compose(c.q_grasp, [arm]), arm)
-        T_l = tri.tcp_pose(tri.compose(q_lift, [arm]), arm)
+        T_g = tri_shifted.tcp_pose(tri_shifted.compose(c.q_grasp, [arm]), arm)
+        T_l = tri_shifted.tcp_pose(tri_shifted.compose(q_lift, [arm]), arm)
         rise = T_l.translation - T_g.translation
-        assert rise[2] == pytest.approx(tri.spec.gripper.lift_height, abs=2e-4)
+        assert rise[2] == pytest.approx(tri_shifted.spec.gripper.lift_height, abs=2e-4)
         # distance from the +x wall's inner face (x = hx) grows by the shift
         assert (hx - T_l.translation[0]) - (hx - T_g.translation[0]) == pytest.approx(shift, abs=2e-4)
         assert abs(rise[1]) < 2e-4
         assert np.allclose(T_l.rotation, T_g.rotation, atol=2e-3)
-        assert np.allclose(rise, lift_displacement(tri.spec, g), atol=2e-4)
+        assert np.allclose(rise, lift_displacement(tri_shifted.spec, g), atol=2e-4)
 
 
-def test_the_round_optimisers_lift_follows_the_tilted_line(tri):
+def test_the_round_optimisers_lift_follows_the_tilted_line(tri_shifted):
     """The optimised round's lift, sampled every 2 ms and checked by Pinocchio FK, stays within the
     ``vertical/lift`` tolerance (plus the 1.5 mm the parabolas between knots may add) of the line from the
     grasp's TCP along ``lift_direction``, and so leaves the vertical by ``lift_shift`` at its end."""
-    grasp, arm = _wall_grasp(tri)
-    space = ActionSpace.build(tri, CollisionChecker(tri), [grasp], arms=[arm])
+    grasp, arm = _wall_grasp(tri_shifted)
+    space = ActionSpace.build(tri_shifted, CollisionChecker(tri_shifted), [grasp], arms=[arm])
     (c,) = space.candidates[arm]
     q_lift, q_drop = space.lift_configuration(c), space.drop_configuration(c)
-    home = np.asarray(tri.arm(arm).home, float)
-    opt = RoundOptimizer(tri)
+    home = np.asarray(tri_shifted.arm(arm).home, float)
+    opt = RoundOptimizer(tri_shifted)
     res = opt.optimize(RoundWaypoints((arm,), home, c.q_pregrasp, c.q_grasp, q_lift, q_drop, home))
     assert res.success, res.violated
     lift = dict(zip(MOVING_PHASES, res.trajectories, strict=True))["lift"]
     q, _ = lift.sample(np.arange(0.0, lift.duration + 1e-9, 0.002))
-    p_g = tri.tcp_pose(tri.compose(c.q_grasp, [arm]), arm).translation
+    p_g = tri_shifted.tcp_pose(tri_shifted.compose(c.q_grasp, [arm]), arm).translation
     d = grasp.lift_direction
     dev, off_vertical = [], []
     for x in q:
-        e = tri.tcp_pose(tri.compose(x, [arm]), arm).translation - p_g
+        e = tri_shifted.tcp_pose(tri_shifted.compose(x, [arm]), arm).translation - p_g
         dev.append(np.linalg.norm(e[:2] - e[2] / d[2] * d[:2]))  # horizontal distance from the line
         off_vertical.append(np.linalg.norm(e[:2]))
     assert max(dev) < opt.config.vertical_tolerance + 1.5e-3, max(dev)
     assert off_vertical[-1] == pytest.approx(SHIFT, abs=1e-3)
 
 
-def test_the_skeletons_lift_targets_the_displaced_point_along_the_direction(tri):
-    grasp, arm = _wall_grasp(tri)
-    grasps = [None] * tri.n_arms
+def test_the_skeletons_lift_targets_the_displaced_point_along_the_direction(tri_shifted):
+    grasp, arm = _wall_grasp(tri_shifted)
+    grasps = [None] * tri_shifted.n_arms
     grasps[arm] = grasp
-    sk = Skeleton.from_action(JointAction(tuple(grasps)), tri.spec)
+    sk = Skeleton.from_action(JointAction(tuple(grasps)), tri_shifted.spec)
     specs = {s.name.split("/")[-1]: s for s in sk.constraints if s.phase == "lift"}
-    assert np.allclose(specs["lift_position"].target, grasp.position + lift_displacement(tri.spec, grasp))
+    assert np.allclose(specs["lift_position"].target, grasp.position + lift_displacement(tri_shifted.spec, grasp))
     line = specs["lift_line"]
     assert line.kind is ConstraintKind.TCP_LINE
     assert np.allclose(line.target[:3], grasp.position) and np.allclose(line.target[3:], grasp.lift_direction)
     assert np.allclose(specs["lift_position"].target - grasp.position,
-                       [-SHIFT, 0.0, tri.spec.gripper.lift_height], atol=1e-9)
+                       [-SHIFT, 0.0, tri_shifted.spec.gripper.lift_height], atol=1e-9)
 
 
 def test_bad_lift_input_is_refused_naming_it(tmp_path):
@@ -146,7 +146,7 @@ def _height_field_points(camera, boxes) -> np.ndarray:
     return P
 
 
-def test_the_image_is_followed_along_the_handle_to_the_shaft(tri):
+def test_the_image_is_followed_along_the_handle_to_the_shaft(tri_shifted):
     """A screwdriver-like object along x on the floor: a handle 34 mm high over x in [0, 0.1] m and a shaft
     8 mm high and 8 mm wide over [0.1, 0.17] m, its end 5 mm from the +x wall's inner face (x = 0.18 m), and
     a box 20 mm high 1 cm past the handle's other end. The handle's seen region (12 mm height steps) stops
@@ -155,7 +155,7 @@ def test_the_image_is_followed_along_the_handle_to_the_shaft(tri):
     from lgp_binpick.perception.lift import FOLLOW_STEP, REGION_STEP, follow_axis, lift_direction
     from lgp_binpick.perception.proposals import seen_region
 
-    spec, cam = tri.spec, tri.spec.camera
+    spec, cam = tri_shifted.spec, tri_shifted.spec.camera
     P = _height_field_points(cam, [(0.0, 0.1, -0.017, 0.017, 0.034), (0.1, 0.175, -0.004, 0.004, 0.008),
                                    (-0.06, -0.01, -0.02, 0.02, 0.02)])
     grasp = Grasp(np.array([0.05, 0.0, 0.02]), np.pi / 2, 0.034)
