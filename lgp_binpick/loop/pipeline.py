@@ -353,53 +353,60 @@ class Pipeline:
     def _carried_apart(self, a: Grasp, b: Grasp) -> bool:
         """Whether the bounds of the objects grasps ``a`` and ``b`` would carry lie at least
         ``task.together.carried_bounds`` apart where they are grasped (:meth:`_carried_bound`,
-        :func:`~lgp_binpick.motion.checkers.bound_distance`; True where either has no bound)."""
-        fa, fb = self._carried_bound(a), self._carried_bound(b)
-        if fa is None or fb is None:
-            return True
-        from lgp_binpick.motion.checkers import bound_distance
+        :func:`~lgp_binpick.motion.checkers.bound_distance`; True where either has no bound; once per pair)."""
 
-        return bound_distance(fa, a.T_world_tcp(), fb, b.T_world_tcp()) >= float(self.config.task.together.carried_bounds)
+        def apart() -> bool:
+            fa, fb = self._carried_bound(a), self._carried_bound(b)
+            if fa is None or fb is None:
+                return True
+            from lgp_binpick.motion.checkers import bound_distance
+
+            return bound_distance(fa, a.T_world_tcp(), fb, b.T_world_tcp()) >= float(self.config.task.together.carried_bounds)
+
+        return self._per_pair("apart", a, b, apart)
+
+    def _per_pair(self, tag: str, a: Grasp, b: Grasp, compute: Callable[[], Any]) -> Any:
+        """``compute()`` for the pair of grasps ``a``, ``b`` under ``tag``, once per pair in the round: keyed by
+        identity (the task level asks for the same pairs many times); the entry holds the two grasps, so that
+        their ids are not reused within the round."""
+        key = (tag, min(id(a), id(b)), max(id(a), id(b)))
+        hit = self._shapes.get(key)
+        if hit is None:
+            hit = self._shapes[key] = (a, b, compute())
+        return hit[2]
 
     def _one_object(self, a: Grasp, b: Grasp) -> bool:
         """Whether grasps ``a`` and ``b`` may be on one object: at most ``max_object_length`` apart, with no
         floor seen between them in this round's depth image
         (:func:`~lgp_binpick.perception.proposals.floor_between`, once per pair; False without an image)."""
-        # keyed by identity (the task level asks for the same pairs many times); the entry holds the two
-        # grasps, so that their ids are not reused within the round
-        key = ("floor", min(id(a), id(b)), max(id(a), id(b)))
-        hit = self._shapes.get(key)
-        if hit is None:
-            same = False
-            if (float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) <= self.config.task.max_object_length
-                    and self._round_image() is not None):
-                from lgp_binpick.perception.proposals import floor_between
+        def same() -> bool:
+            if (float(np.linalg.norm(np.asarray(a.position) - np.asarray(b.position))) > self.config.task.max_object_length
+                    or self._round_image() is None):
+                return False
+            from lgp_binpick.perception.proposals import floor_between
 
-                same = not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
-            hit = (a, b, same)
-            self._shapes[key] = hit
-        return hit[2]
+            return not floor_between(a, b, self._points, self._image.camera, self.problem.cell.table_top)
+
+        return self._per_pair("floor", a, b, same)
 
     def _object_gap(self, a: Grasp, b: Grasp) -> float:
         """The clearance in the table plane between the objects under grasps ``a`` and ``b`` in this round's
         depth image [m] (:func:`~lgp_binpick.perception.proposals.regions_gap` of their
         :func:`~lgp_binpick.perception.proposals.seen_region` regions: 0 where one holds both grasps); a
-        grasp on no seen object counts as its grasp point. Once per pair (keyed as in :meth:`_one_object`)."""
-        key = ("gap", min(id(a), id(b)), max(id(a), id(b)))
-        hit = self._shapes.get(key)
-        if hit is None:
-            from lgp_binpick.perception.proposals import regions_gap
+        grasp on no seen object counts as its grasp point. Once per pair (:meth:`_per_pair`)."""
+
+        def gap() -> float:
+            from lgp_binpick.perception.proposals import region_points, regions_gap
 
             ra, rb = self._region(a), self._region(b)
             if ra is not None and rb is not None:
-                gap = regions_gap(ra, rb, self._points)
-            else:  # the grasp point of a grasp on no seen object, against the other's region or point
-                pts = [np.asarray(self._points[r[0]:r[0] + r[2].shape[0], r[1]:r[1] + r[2].shape[1]][r[2]][:, :2])
-                       if r is not None else np.asarray(g.position, float)[None, :2] for r, g in ((ra, a), (rb, b))]
-                gap = float(np.min(np.linalg.norm(pts[0][:, None] - pts[1][None], axis=-1)))
-            hit = (a, b, gap)
-            self._shapes[key] = hit
-        return hit[2]
+                return regions_gap(ra, rb, self._points)
+            # the grasp point of a grasp on no seen object, against the other's region or point
+            pts = [np.asarray(region_points(r, self._points)[:, :2]) if r is not None
+                   else np.asarray(g.position, float)[None, :2] for r, g in ((ra, a), (rb, b))]
+            return float(np.min(np.linalg.norm(pts[0][:, None] - pts[1][None], axis=-1)))
+
+        return self._per_pair("gap", a, b, gap)
 
     def _touching(self, a: Grasp, b: Grasp) -> bool:
         """Whether the objects under grasps ``a`` and ``b`` touch in this round's depth image (False where

@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from lgp_binpick.cell import BinSpec, CameraSpec, GripperSpec
-from lgp_binpick.perception.proposals import seen_region
+from lgp_binpick.perception.proposals import region_points, seen_region
 from lgp_binpick.pinhole import project
 from lgp_binpick.types import Grasp
 
@@ -126,8 +126,7 @@ def lift_direction(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     reg = seen_region(grasp, points, camera, floor_z, reach=gripper.lift_reach, step=REGION_STEP, inside=inside)
     if reg is None:
         return grasp
-    r_lo, c_lo, mask = reg
-    xy = points[r_lo:r_lo + mask.shape[0], c_lo:c_lo + mask.shape[1]][mask][:, :2]
+    xy = region_points(reg, points)[:, :2]
     if gripper.lift_follow > 0.0:
         xy = np.concatenate([xy, follow_axis(xy, points, camera, floor_z, np.asarray(grasp.position, float)[:2],
                                              gripper.lift_reach, gripper.lift_follow, inside)])

@@ -279,6 +279,13 @@ def seen_region(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z: f
     return r_lo, c_lo, comp == comp[seed]
 
 
+def region_points(region: tuple[int, int, np.ndarray], points: np.ndarray) -> np.ndarray:
+    """The world points (n, 3) [m] of a :func:`seen_region` region ``(row0, col0, mask)`` of the image
+    ``points`` ((H, W, 3) world points)."""
+    r0, c0, mask = region
+    return points[r0:r0 + mask.shape[0], c0:c0 + mask.shape[1]][mask]
+
+
 def _linked_components(zf: np.ndarray, step: float) -> np.ndarray:
     """Connected components (H, W) of the pixels of a height image ``zf`` [m] (NaN: no object) linked to
     their 4-neighbours where the heights differ by less than ``step`` [m]; each NaN pixel is alone."""
@@ -542,11 +549,7 @@ def regions_gap(a: tuple[int, int, np.ndarray], b: tuple[int, int, np.ndarray], 
     contact in pixels, this says how far apart two objects lie."""
     from scipy.spatial import cKDTree
 
-    def xy(reg):
-        r0, c0, mask = reg
-        return np.asarray(points[r0:r0 + mask.shape[0], c0:c0 + mask.shape[1]][mask][:, :2], float)
-
-    pa, pb = xy(a), xy(b)
+    pa, pb = (np.asarray(region_points(reg, points)[:, :2], float) for reg in (a, b))
     if not len(pa) or not len(pb):
         raise InvalidInputError("regions_gap needs two non-empty regions")
     return float(cKDTree(pa).query(pb, k=1)[0].min())
@@ -568,9 +571,7 @@ def carried_extent(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     reg = seen_region(grasp, points, camera, floor_z, reach, above, step, inside)
     if reg is None:
         return None
-    r_lo, c_lo, region = reg
-    P = points[r_lo:r_lo + region.shape[0], c_lo:c_lo + region.shape[1]]
-    Q = (P[region] - np.asarray(grasp.position, float)) @ grasp.rotation  # rows: points in the TCP frame
+    Q = (region_points(reg, points) - np.asarray(grasp.position, float)) @ grasp.rotation  # rows: TCP frame
     rad = float(np.sqrt(Q[:, 1] ** 2 + Q[:, 2] ** 2).max())
     rad = min(max_radius, max(min_radius, rad, 0.5 * float(grasp.width)))
     return float(Q[:, 0].min()), float(Q[:, 0].max()), rad
@@ -595,8 +596,7 @@ def carried_points(grasp: Grasp, points: np.ndarray, camera: CameraSpec, floor_z
     reg = seen_region(grasp, points, camera, floor_z, reach, above, step, inside)
     if reg is None:
         return None
-    r_lo, c_lo, region = reg
-    P = points[r_lo:r_lo + region.shape[0], c_lo:c_lo + region.shape[1]][region]
+    P = region_points(reg, points)
     V = np.concatenate([P, np.column_stack([P[:, :2], np.full(len(P), float(floor_z))])])
     try:
         V = V[ConvexHull(V).vertices]
