@@ -112,6 +112,7 @@ _LAZY = {
     "PipelineConfig": "lgp_binpick.loop.config",
     "PerceptionConfig": "lgp_binpick.loop.config",
     "SecondLookConfig": "lgp_binpick.loop.config",
+    "LiftCheckConfig": "lgp_binpick.loop.config",
     "TaskConfig": "lgp_binpick.loop.config",
     "TogetherConfig": "lgp_binpick.loop.config",
     "MotionConfig": "lgp_binpick.loop.config",

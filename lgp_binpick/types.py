@@ -229,6 +229,12 @@ class JointAction:
 
 #: Phase names of a pick round, in order (the skeleton of one round).
 PICK_PHASES = ("approach", "descend", "grasp", "lift", "transfer", "place", "retreat")
+#: the phases of a round put back after its lift (:func:`lgp_binpick.motion.put_back.put_back_plan`), in order
+PUT_BACK_PHASES = ("put_back_brake", "put_back_return", "put_back_lower", "put_back_release",
+                   "put_back_rise", "put_back_leave")
+#: those in which the objects are set down on the table again: a carried object's contact with the table is then
+#: the put-down, not a collision
+SET_DOWN_PHASES = ("put_back_lower", "put_back_release")
 
 
 @dataclass(frozen=True)

@@ -92,13 +92,14 @@ def failed_picks(rounds: list[dict]) -> dict:
     :attr:`~lgp_binpick.sim.executor.ArmOutcome.failure` (closed on nothing, on several objects, on another
     object than the one aimed at, or slipped off the one aimed at); ``diagnosed``, the failed grasps with a
     diagnosis; of those, ``aimed_at_no_object`` (the grasp's approach ray met the floor or a wall first) and
-    ``touched_before_closing`` (an open finger touched an object on the way down)."""
+    ``touched_before_closing`` (an open finger touched an object on the way down); ``put_back``, where any, the
+    grasps of rounds the lift check put back (``PipelineConfig.execution.lift_check``), counted nowhere else."""
     from lgp_binpick.sim.executor import FAILURE_KINDS
 
     out = {"not_lifted": 0, "lost_after_lift": 0, "unknown": 0}
     phases: dict[str, int] = {}
     kinds = {k: 0 for k in FAILURE_KINDS if k != "lost_after_lift"}
-    diagnosed = aimed_none = touched = 0
+    diagnosed = aimed_none = touched = put_back = 0
     for r in rounds:
         n = len(r["success"])
         lifted = r.get("lifted") or [None] * n
@@ -107,7 +108,9 @@ def failed_picks(rounds: list[dict]) -> dict:
         aims = r.get("aimed_at") or [False] * n
         touch = r.get("touched_open") or [()] * n
         for ok, up, ph, why, aim, tch in zip(r["success"], lifted, lost, failure, aims, touch, strict=True):
-            if not ok:
+            if why == "put_back":  # lifted, then put back by the lift check (not lost)
+                put_back += 1
+            elif not ok:
                 out["unknown" if up is None else "lost_after_lift" if up else "not_lifted"] += 1
                 if up and ph is not False:
                     key = "released" if ph is None else str(ph)
@@ -119,6 +122,8 @@ def failed_picks(rounds: list[dict]) -> dict:
                     if why in kinds:
                         kinds[why] += 1
     out["lost_in_phase"] = dict(sorted(phases.items()))
+    if put_back:
+        out["put_back"] = put_back
     if diagnosed:
         out.update(not_lifted_as=kinds, diagnosed=diagnosed, aimed_at_no_object=aimed_none,
                    touched_before_closing=touched)

@@ -389,6 +389,36 @@ class MotionConfig:
 
 
 @dataclass(frozen=True)
+class LiftCheckConfig:
+    """The check at the end of a round's lift (:meth:`~lgp_binpick.loop.pipeline.Pipeline.lift_check`).
+
+    Attributes:
+        enabled: when a simultaneous round's lift ends, the cell asks whether any arm lifted more than its own
+            object (another lying on it, or pinched under it between the pads: the objects that otherwise ride
+            into a tray or are flung out on the way, docs/cells.md "Objects that ride along"). If one did, the
+            rest of the round is replaced by :func:`~lgp_binpick.motion.put_back.put_back_plan`: every arm of
+            the round puts its object back where it grasped it and returns to the round's start; the arms that
+            lifted the extra objects count their grasps as failed (``failure`` ``put_back``), the others count
+            nothing. The reading is the simulator's (:meth:`~lgp_binpick.sim.executor.Executor.lifted_along`):
+            an ideal double-pick sensor, standing in for a payload reading or a look at the lifted hand, which
+            this cell does not model. Needs the MuJoCo world; staggered rounds are not checked.
+        rise: how far an object must have risen since the round began to count as lifted along [m] (the lift
+            raises the hand 10 cm or more; a neighbour tipped by the pick rises less).
+        speed: how close to a lifted object's velocity the other object's must be to count as moving with it
+            [m/s] (one falling off, back into the bin, does not).
+    """
+
+    enabled: bool = False
+    rise: float = 0.05
+    speed: float = 0.2
+
+    def __post_init__(self):
+        _check_length("lift_check.rise", self.rise, strict=True)
+        if not (np.isfinite(self.speed) and self.speed > 0):
+            raise InvalidInputError(f"lift_check.speed must be a finite speed > 0 [m/s], got {self.speed}")
+
+
+@dataclass(frozen=True)
 class ExecutionConfig:
     """The world that executes the rounds.
 
@@ -419,12 +449,15 @@ class ExecutionConfig:
             counts as delivered for the failed-grasp rules and the idle rounds), never from the landing. An
             object counts as picked only once judged; an arm touching an object still settling is a contact
             of the round it happens in. MuJoCo only (the kinematic world knows every release at once).
+        lift_check: the check for objects lifted along at the end of a round's lift, and putting them back
+            (:class:`LiftCheckConfig`).
     """
 
     executor: str = "auto"
     early_image: bool = False
     overlap: bool = False
     defer_release: bool = False
+    lift_check: LiftCheckConfig = LiftCheckConfig()
 
     def __post_init__(self):
         if self.executor not in EXECUTORS:
@@ -464,6 +497,9 @@ class PipelineConfig:
         for name in ("max_rounds", "max_idle_rounds"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.execution.lift_check.enabled and self.execution.defer_release:
+            raise InvalidInputError("execution.lift_check and execution.defer_release cannot both be on: a round whose "
+                                    "objects are put back has no release to defer (turn one of them off)")
         if self.execution.overlap and not self.execution.early_image:
             raise InvalidInputError("execution.overlap needs execution.early_image: the next round can only be planned "
                                     "during this one from an image taken during it")

@@ -42,6 +42,7 @@ from lgp_binpick.loop.records import Collision, EpisodeRecord, RoundRecord
 from lgp_binpick.loop.world import RESTING_HEIGHT, KinematicWorld, World, final_states, make_world
 from lgp_binpick.motion.checkers import planning_checker
 from lgp_binpick.motion.linear import LinearRoundPlanner, RoundPlanResult, min_jerk_segment
+from lgp_binpick.motion.put_back import put_back_plan
 from lgp_binpick.perception.oracle import oracle_grasps, raised_grasps, visible
 from lgp_binpick.problem import Problem
 from lgp_binpick.task import (
@@ -55,7 +56,7 @@ from lgp_binpick.task import (
 )
 from lgp_binpick.task.actions import Candidate, grasp_opening
 from lgp_binpick.task.policies import Policy
-from lgp_binpick.types import Grasp, JointAction, RoundPlan
+from lgp_binpick.types import PICK_PHASES, Grasp, JointAction, RoundPlan
 from lgp_binpick.workcell import Workcell
 
 log = logging.getLogger(__name__)
@@ -736,6 +737,34 @@ class Pipeline:
         image, self._next_image = self._next_image, None
         return self.world.depth_image() if image is None else image
 
+    def lift_check(self, plan: RoundPlan, revise, state: dict):
+        """The ``revise`` callable of a round with ``execution.lift_check.enabled`` (``revise`` as it is where the
+        check does not apply: a staggered round, or a world that cannot tell).
+
+        Before the transfer it asks the world which objects rose with the arms' own
+        (:meth:`~lgp_binpick.loop.world.MujocoWorld.lifted_along`); where any did, the rest of the round becomes
+        :func:`~lgp_binpick.motion.put_back.put_back_plan` and ``state`` receives ``along`` (arm -> the objects
+        lifted along by it) and ``plan`` (the round as executed); else ``revise`` decides."""
+        cfg = self.config.execution.lift_check
+        if (not cfg.enabled or plan.delays or tuple(s.phase for s in plan.segments) != PICK_PHASES
+                or not hasattr(self.world, "lifted_along")):
+            return revise
+        at = PICK_PHASES.index("transfer")
+        amax = self.workcell.acceleration_limit[self.workcell.arm_indices(plan.arms)]
+
+        def wrapped(i: int):
+            if i == at:
+                along = self.world.lifted_along(cfg.rise, cfg.speed)
+                if along:
+                    rest = put_back_plan(plan, amax)
+                    state["along"] = along
+                    state["plan"] = replace(plan, segments=plan.segments[:i] + rest.segments)
+                    log.debug("lift check: arms %s lifted %s along; putting back", list(along), along)
+                    return rest
+            return None if revise is None else revise(i)
+
+        return wrapped
+
     def _early_capture(self, plan: RoundPlan, revise, capture: dict):
         """The ``revise`` callable of an execution that also takes the next round's depth image at the first
         segment boundary after the lift at which no arm is in the camera's view (``execution.early_image``),
@@ -804,6 +833,7 @@ class Pipeline:
         plan: RoundPlan = sel.outcome.plan
         look: dict = {}
         revise = self.second_look(plan, space, look)
+        revise = self.lift_check(plan, revise, look)
         capture: dict = {}
         if self.config.execution.early_image and hasattr(self.world, "clear_view_image"):
             t_start = self.world.sim_time
@@ -813,7 +843,8 @@ class Pipeline:
         if "image" in capture:
             self._next_image = capture["image"]
             self._hidden_budget_s = max(0.0, out.duration - (capture["t"] - t_start))
-        plan = look.get("plan", plan)  # as executed (the second look may have re-planned its rest)
+        plan = look.get("plan", plan)  # as executed (the second look or the lift check may have replaced its rest)
+        along = look.get("along", {})
         self.arm_state = self.arm_state.copy()
         self.arm_state[self.workcell.arm_indices(plan.arms)] = plan.segments[-1].trajectory.q[-1]
         common["perception_ms"] += look.get("perception_ms", 0.0)
@@ -831,7 +862,10 @@ class Pipeline:
             lifted=tuple(bool(out.lifted[k]) for k in arms) if out.lifted else (), picked=tuple(out.picked),
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
-               for key in ("aimed_at", "closed_on", "touched_open", "failure")},
+               for key in ("aimed_at", "closed_on", "touched_open")},
+            failure=tuple("put_back" for _ in arms) if along else
+            tuple(out.failure.get(k) for k in arms) if out.failure else (),
+            lifted_along=tuple(along.get(k, ()) for k in arms) if along else (),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=tuple(out.collisions), carried_contacts=tuple(out.carried_contacts),
             in_bin=len(self.world.object_poses()), elsewhere=out.elsewhere, delays=plan.delays,
@@ -839,7 +873,8 @@ class Pipeline:
             revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
         # a pending release: what the gripper knew at the open command (RoundRecord.held), never the landing
         delivered = set(r.held) if out.pending else {k for k, ok in zip(arms, r.success, strict=True) if ok}
-        failed = [plan.action.grasps[k] for k in arms if k not in delivered]
+        # a round put back: the grasps of the arms that lifted other objects along failed, the others' did not
+        failed = [plan.action.grasps[k] for k in arms if (k in along if along else k not in delivered)]
         self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
         for g in failed:
             self._failed.add(self._grasp_key(g))

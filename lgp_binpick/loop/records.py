@@ -111,8 +111,8 @@ class RoundRecord:
             (None otherwise, and where it left them only at the release); empty if the world does not tell.
         aimed_at, closed_on, touched_open, failure: per used arm, the simulator's view of its grasp (see
             :class:`ExecutionOutcome`); ``failure`` is one of
-            :data:`~lgp_binpick.sim.executor.FAILURE_KINDS` or None for a success. Empty if the world does
-            not tell.
+            :data:`~lgp_binpick.sim.executor.FAILURE_KINDS`, ``put_back`` (the lift check put the round back:
+            :attr:`lifted_along`), or None for a success. Empty if the world does not tell.
         openings: per used arm, the finger opening [m] its hand came down with
             (:func:`~lgp_binpick.task.actions.grasp_opening`: the grasp's own, or its width + 3 cm).
         widths: per used arm, its grasp's width [m] (an opening narrower than width + 3 cm was narrowed,
@@ -164,6 +164,9 @@ class RoundRecord:
             ``next_round`` (during a later round's execution, once the settle time had passed) or
             ``final_settle`` (in the settle at the episode's end, before the arms go home). A record the loop
             returns is ``pending`` until then; the episode's record holds the judged one.
+        lifted_along: per used arm, the objects it lifted along with its own, where the check at the end of the
+            lift found any (``PipelineConfig.execution.lift_check``): the round was then put back, every arm's
+            ``failure`` ``put_back``; empty otherwise.
     """
 
     # the round and its joint action (task)
@@ -213,6 +216,7 @@ class RoundRecord:
     capped: int = 0
     hidden_ms: float = 0.0
     release: str = "settled"
+    lifted_along: tuple[tuple[int, ...], ...] = ()
 
     @property
     def held(self) -> tuple[int, ...]:

@@ -240,6 +240,11 @@ class MujocoWorld:
         hits = self._camera.cast()
         return hits, bool(self._robot_geom[hits.geom].any())  # a miss (-1) indexes the trailing False
 
+    def lifted_along(self, rise: float, speed: float) -> dict[int, tuple[int, ...]]:
+        """During :meth:`execute` (from its ``revise``): per arm, the objects lifted along with its own
+        (:meth:`~lgp_binpick.sim.executor.Executor.lifted_along`)."""
+        return self.executor.lifted_along(rise, speed)
+
     def arms_in_view(self) -> bool:
         """Whether the overhead camera sees a robot geom now (a ray cast of its every pixel)."""
         return self._view()[1]

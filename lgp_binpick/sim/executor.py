@@ -38,7 +38,7 @@ import numpy as np
 
 from lgp_binpick.errors import InvalidInputError, JointLimitError, SimulationError
 from lgp_binpick.sim.scene import Scene, SceneConfig, arm_velocity_limits, scene_from_problem
-from lgp_binpick.types import JointTrajectory, RoundPlan
+from lgp_binpick.types import SET_DOWN_PHASES, JointTrajectory, RoundPlan
 
 log = logging.getLogger(__name__)
 
@@ -159,7 +159,8 @@ class Contact:
             an earlier round whose release is still pending, :meth:`Executor.execute` with ``defer_release``: the object
             was still settling in its tray) or ``"carried_object"`` (an object carried by an arm of the round, lifted
             and not yet released nor lost, touched another arm, another carried object, or the table, a bin wall
-            or another arm's tray; not its own arm, its own tray, nor an object lying in the bin; an arm whose grasp
+            or another arm's tray; not its own arm, its own tray, the table in the phases that put it back
+            (:data:`~lgp_binpick.types.SET_DOWN_PHASES`), nor an object lying in the bin; an arm whose grasp
             targets that object, as in a handover, is not "another arm"). Carried-object contacts are kept apart
             from the others (:attr:`RoundResult.carried_contacts`, not :attr:`RoundResult.collisions`): a goal that
             puts an object down or hands it over touches on purpose, and the round's status ignores them.
@@ -454,6 +455,7 @@ class Executor:
         self._gkind, self._garm, self._gobj = kind, arm, obj
         self._carrier_of = np.full(max([o.id for o in scene.objects], default=-1) + 2, -1, dtype=np.int64)
         # the arm whose tray a static geom is a wall of (-1: none), named env/<arm>_tray_...
+        self._gtable = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "env/table"))  # -1: no table
         self._gtray = np.full(m.ngeom, -1, dtype=np.int32)
         for g in range(m.ngeom):
             if kind[g] == 0:
@@ -479,6 +481,7 @@ class Executor:
         self._renderer = None
         self._rounds = 0  # execute calls so far
         self._running: int | None = None  # the index of the round being executed
+        self._rec: _Recorder | None = None  # its bookkeeping (for :meth:`lifted_along`)
         self._pending: list[_PendingRelease] = []  # deferred releases, due first first
         self._judged: list[ReleaseJudgement] = []  # judged, not yet returned
         self._settling = np.zeros(0, dtype=np.int64)  # ids of the pending rounds' lifted objects
@@ -593,8 +596,10 @@ class Executor:
                 if rec.lifted[k] and not rec.opened[k] and rec.held[k] is not None and rec.lost_phase[k] is None}
 
     def _carried_hits(self, g: np.ndarray, k1: np.ndarray, k2: np.ndarray, carried: dict[int, int],
-                      targets: dict[int, int | None]) -> np.ndarray:
-        """Which of the contacts between geoms ``g`` (n, 2) are ``carried_object`` ones (see :class:`Contact`)."""
+                      targets: dict[int, int | None], setting_down: bool = False) -> np.ndarray:
+        """Which of the contacts between geoms ``g`` (n, 2) are ``carried_object`` ones (see :class:`Contact`);
+        ``setting_down``: the objects are being put back on the table (:data:`~lgp_binpick.types.SET_DOWN_PHASES`),
+        whose contacts with them are then no collision."""
         o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
         by_id = self._carrier_of  # object id -> carrying arm, -1 (the last entry: geoms of no object)
         by_id[:] = -1
@@ -613,8 +618,8 @@ class Executor:
                 elif ko[i] == 1:  # another arm, unless its grasp targets this object (a handover)
                     j = int(self._garm[go])
                     hit = j != k and targets.get(j) != oid
-                else:  # the world, but for the carrying arm's own tray
-                    hit = int(self._gtray[go]) != k
+                else:  # the world, but for the carrying arm's own tray (and the table an object is put back on)
+                    hit = int(self._gtray[go]) != k and not (setting_down and go == self._gtable)
                 out[i] |= hit
         return out
 
@@ -641,7 +646,7 @@ class Executor:
             hits = hits | arm_obj
         carried = self._carrying(rec)
         if carried:
-            hits = hits | self._carried_hits(g, k1, k2, carried, rec.targets)
+            hits = hits | self._carried_hits(g, k1, k2, carried, rec.targets, phase in SET_DOWN_PHASES)
         t = float(d.time)
         for i in np.flatnonzero(hits):
             b1, b2 = int(m.geom_bodyid[g[i, 0]]), int(m.geom_bodyid[g[i, 1]])
@@ -713,6 +718,30 @@ class Executor:
             travelled += dist + 1e-4
             p = p + (dist + 1e-4) * a
         return None
+
+    def lifted_along(self, rise: float, speed: float) -> dict[int, tuple[int, ...]]:
+        """The objects lifted along with the arms' own, in the round being executed (from a ``revise``
+        callback of :meth:`execute`; empty outside a round): every object that has risen more than ``rise`` [m]
+        since the round began, is not the object an arm lifted (its target or not), and moves with one of
+        those within ``speed`` [m/s] (a rider, not an object falling off), by the arm whose lifted object
+        moves most like it. What a cell would learn from a payload reading or a look at the lifted hand; here
+        the simulator's state, so the reading is exact."""
+        rec = self._rec
+        if rec is None:
+            return {}
+        d, out = self.scene.data, {}
+        index = {o.id: o for o in self.scene.objects}
+        lifted = {k: rec.held[k] for k in rec.arms if rec.lifted[k] and rec.held[k] is not None}
+        vel = {k: d.qvel[index[o].dof:index[o].dof + 3].copy() for k, o in lifted.items()}
+        for o in self.scene.objects:
+            z = float(d.qpos[o.qpos + 2])
+            if o.id in lifted.values() or z - rec.z_start.get(o.id, z) <= rise or not vel:
+                continue
+            v = d.qvel[o.dof:o.dof + 3]
+            k = min(vel, key=lambda a: float(np.linalg.norm(vel[a] - v)))
+            if np.linalg.norm(vel[k] - v) <= speed:
+                out.setdefault(k, []).append(o.id)
+        return {k: tuple(sorted(v)) for k, v in sorted(out.items())}
 
     def _check_lifts(self, rec: _Recorder) -> None:
         for k in rec.arms:
@@ -911,6 +940,7 @@ class Executor:
         self._begin(frames)
         self._snapshot()
         rec = _Recorder(self, arms, targets)
+        self._rec = rec
         self.revisions = []
         segments, i = list(plan.segments), 0
         while i < len(segments):
@@ -959,7 +989,7 @@ class Executor:
             while self._pending and self._step >= self._pending[0].due_step:  # a still as long as the settle
                 self._judge(self._pending.pop(0))
             cols = self._end()
-            self._running, self._moving = None, self._moving[:0]
+            self._running, self._moving, self._rec = None, self._moving[:0], None
             fates, poses = self.object_fates()
             outcomes = tuple(replace(o, released_in_zone=False, pending=True, lost_phase=o.lost_phase if o.lifted else None)
                              for o in self._outcomes(rec, arms, targets, aims, fates, judge=False))
@@ -974,7 +1004,7 @@ class Executor:
             self._step_once(rec)
         self._snapshot()
         cols = self._end()
-        self._running, self._moving = None, self._moving[:0]
+        self._running, self._moving, self._rec = None, self._moving[:0], None
         fates, poses = self.object_fates()
         outcomes = self._outcomes(rec, arms, targets, aims, fates)
         status = self._status(outcomes, cols)
