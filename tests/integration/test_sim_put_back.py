@@ -81,3 +81,24 @@ def test_a_lone_object_is_not_put_back(dual):
     res, along, _, _ = _pick(dual, _stack(dual, "banana", None, 0.0, 0.0), check=True)
     assert along == {}
     assert res.success and res.fates[0] is ObjectFate.PICKED
+
+
+def test_the_loop_records_a_put_back_round_and_does_not_retry_its_grasp(dual):
+    """The loop on the clamp with a knife across it (oracle grasps, the round planner): the first round lifts
+    the knife along, is put back and recorded so; the next round's grasp is another."""
+    from lgp_binpick import PipelineConfig
+    from lgp_binpick.loop.pipeline import Pipeline
+
+    p = _stack(dual, "large_clamp", "knife", 0.05, np.pi / 2)
+    cfg = PipelineConfig().with_overrides({"perception.grasps": "oracle", "execution.lift_check.enabled": True})
+    pipe = Pipeline(p, cfg, 0)
+    start = pipe.arm_state.copy()
+    first = pipe.step(0)
+    assert first.status == "executed" and first.arms == (0,)
+    assert first.lifted_along == ((1,),) and first.failure == ("put_back",) and first.picked == ()
+    assert first.success == (False,) and first.lifted == (True,)
+    np.testing.assert_allclose(pipe.arm_state, start, atol=1e-9)  # the put-back ends where the round began
+    second = pipe.step(1)
+    assert second.status == "executed"
+    gap = np.linalg.norm(np.subtract(second.poses[0][:2], first.poses[0][:2]))
+    assert gap > cfg.task.failed_radius  # the grasp that lifted the knife along is not proposed again
