@@ -404,8 +404,9 @@ class LiftCheckConfig:
             this cell does not model. Needs the MuJoCo world; staggered rounds are not checked.
         rise: how far an object must have risen since the round began to count as lifted along [m] (the lift
             raises the hand 10 cm or more; a neighbour tipped by the pick rises less).
-        speed: how close to a lifted object's velocity the other object's must be to count as moving with it
-            [m/s] (one falling off, back into the bin, does not).
+        speed: an object risen by ``rise`` counts as lifted along where it touches an arm's fingers or lifted
+            object (directly or through other objects: a rider, an object pinched under it), or else where its
+            velocity is within this of a lifted object's [m/s] (one falling off, in free flight, is not).
     """
 
     enabled: bool = False

@@ -722,25 +722,48 @@ class Executor:
     def lifted_along(self, rise: float, speed: float) -> dict[int, tuple[int, ...]]:
         """The objects lifted along with the arms' own, in the round being executed (from a ``revise``
         callback of :meth:`execute`; empty outside a round): every object that has risen more than ``rise`` [m]
-        since the round began, is not the object an arm lifted (its target or not), and moves with one of
-        those within ``speed`` [m/s] (a rider, not an object falling off), by the arm whose lifted object
-        moves most like it. What a cell would learn from a payload reading or a look at the lifted hand; here
-        the simulator's state, so the reading is exact."""
+        since the round began, is not the object an arm lifted (its target or not), and either touches that
+        arm's fingers or its lifted object, directly or through other objects (a rider, an object pinched
+        under it), or moves with its lifted object within ``speed`` [m/s] (not an object falling off, in free
+        flight). What a cell would learn from a payload reading or a look at the lifted hand; here the
+        simulator's state, so the reading is exact."""
         rec = self._rec
         if rec is None:
             return {}
         d, out = self.scene.data, {}
         index = {o.id: o for o in self.scene.objects}
         lifted = {k: rec.held[k] for k in rec.arms if rec.lifted[k] and rec.held[k] is not None}
+        if not lifted:
+            return {}
+        risen = [o.id for o in self.scene.objects if o.id not in lifted.values()
+                 and float(d.qpos[o.qpos + 2]) - rec.z_start.get(o.id, np.inf) > rise]
+        if not risen:
+            return {}
+        g = d.contact.geom[:d.ncon]
+        o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
+        touching: dict[int, set[int]] = {}
+        for x, y in zip(o1[(o1 >= 0) & (o2 >= 0)].tolist(), o2[(o1 >= 0) & (o2 >= 0)].tolist(), strict=True):
+            touching.setdefault(x, set()).add(y)
+            touching.setdefault(y, set()).add(x)
+        chain = {}
+        for k, held in lifted.items():
+            left, right = self._finger_objects(k)
+            seen, todo = set(), [held, *(left | right)]
+            while todo:
+                x = todo.pop()
+                if x not in seen:
+                    seen.add(x)
+                    todo.extend(touching.get(x, ()))
+            chain[k] = seen
         vel = {k: d.qvel[index[o].dof:index[o].dof + 3].copy() for k, o in lifted.items()}
-        for o in self.scene.objects:
-            z = float(d.qpos[o.qpos + 2])
-            if o.id in lifted.values() or z - rec.z_start.get(o.id, z) <= rise or not vel:
-                continue
-            v = d.qvel[o.dof:o.dof + 3]
-            k = min(vel, key=lambda a: float(np.linalg.norm(vel[a] - v)))
-            if np.linalg.norm(vel[k] - v) <= speed:
-                out.setdefault(k, []).append(o.id)
+        for oid in risen:
+            by = [k for k in lifted if oid in chain[k]]
+            if not by:
+                v = d.qvel[index[oid].dof:index[oid].dof + 3]
+                k = min(vel, key=lambda a: float(np.linalg.norm(vel[a] - v)))
+                by = [k] if np.linalg.norm(vel[k] - v) <= speed else []
+            for k in by[:1]:
+                out.setdefault(k, []).append(oid)
         return {k: tuple(sorted(v)) for k, v in sorted(out.items())}
 
     def _check_lifts(self, rec: _Recorder) -> None:
