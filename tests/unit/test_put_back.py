@@ -10,7 +10,15 @@ import pytest
 from lgp_binpick.errors import InvalidInputError
 from lgp_binpick.motion.linear import min_jerk_segment
 from lgp_binpick.motion.put_back import brake, put_back_plan, reverse
-from lgp_binpick.types import PICK_PHASES, PUT_BACK_PHASES, Grasp, JointAction, JointTrajectory, MotionSegment, RoundPlan
+from lgp_binpick.types import (
+    PICK_PHASES,
+    PUT_BACK_PHASES,
+    Grasp,
+    JointAction,
+    JointTrajectory,
+    MotionSegment,
+    RoundPlan,
+)
 
 AMAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 VMAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
