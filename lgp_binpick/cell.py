@@ -319,13 +319,28 @@ class GripperSpec:
     lift_follow: float = 0.0
 
     def __post_init__(self):
-        for name in ("lift_shift", "lift_reach", "lift_gap", "lift_follow"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise InvalidInputError(f"gripper.{name} must be a distance >= 0 [m], got {v}")
-        if self.lift_shift >= self.lift_height:
-            raise InvalidInputError(f"gripper.lift_shift {self.lift_shift} must be less than gripper.lift_height "
-                                    f"{self.lift_height} [m]: the lift rises more than it moves sideways")
+        bad = _lift_problem(vars(self))
+        if bad is not None:
+            raise InvalidInputError(f"gripper.{bad[0]}: {bad[1]}")
+
+
+#: The ``[gripper]`` keys of the lift, each a distance >= 0 [m].
+LIFT_KEYS = ("lift_shift", "lift_reach", "lift_gap", "lift_follow")
+
+
+def _lift_problem(gripper: dict[str, float]) -> tuple[str, str] | None:
+    """What is wrong with a gripper's lift keys (a :class:`GripperSpec`'s fields by name), as (key, what is valid),
+    or None: each of :data:`LIFT_KEYS` is a distance >= 0 [m] and ``lift_shift`` is less than ``lift_height``.
+    The one check behind both :class:`GripperSpec` (an :class:`InvalidInputError`) and a cell file's ``[gripper]``
+    table (a :class:`CellFileError` that names the file too)."""
+    for name in LIFT_KEYS:
+        v = gripper[name]
+        if not (math.isfinite(v) and v >= 0.0):
+            return name, f"must be a distance >= 0 [m], got {v}"
+    shift, height = gripper["lift_shift"], gripper["lift_height"]
+    if shift >= height:
+        return "lift_shift", f"must be less than lift_height {height} [m] (the lift rises more than it moves sideways), got {shift}"
+    return None
 
 
 #: The optional sections of a cell, as :meth:`CellSpec.require` names them.
@@ -643,23 +658,14 @@ def _parse_gripper(r: _Reader) -> GripperSpec:
     """The optional ``[gripper]`` table: opening and the pre-grasp, lift and transfer heights [m]."""
     g = r.data.get("gripper", {})
     gr = _Reader(r.path, g if isinstance(g, dict) else {}, "gripper.")
-    _reject_unknown(gr, ("max_opening", "pregrasp_offset", "lift_height", "transfer_height", "lift_shift", "lift_reach",
-                         "lift_gap", "lift_follow"))
-    shift, reach, gap, follow = (gr.num(k, v) for k, v in (("lift_shift", 0.0), ("lift_reach", 0.22), ("lift_gap", 0.01),
-                                                            ("lift_follow", 0.0)))
-    for k, v in (("lift_shift", shift), ("lift_reach", reach), ("lift_gap", gap), ("lift_follow", follow)):
-        if v < 0:
-            raise gr.error(k, f"must be a distance >= 0 [m], got {v}")
-    lift = gr.num("lift_height", 0.20, positive=True)
-    if shift >= lift:
-        raise gr.error("lift_shift", f"must be less than lift_height {lift} [m], got {shift}")
-    grip = GripperSpec(
-        gr.num("max_opening", 0.08, positive=True),
-        gr.num("pregrasp_offset", 0.10, positive=True),
-        lift,
-        gr.num("transfer_height", 0.30, positive=True),
-        shift, reach, gap, follow,
-    )
+    keys = ("max_opening", "pregrasp_offset", "lift_height", "transfer_height", *LIFT_KEYS)
+    _reject_unknown(gr, keys)
+    default = GripperSpec()
+    values = {k: gr.num(k, getattr(default, k), positive=k not in LIFT_KEYS) for k in keys}
+    bad = _lift_problem(values)
+    if bad is not None:
+        raise gr.error(*bad)
+    grip = GripperSpec(**values)
     if grip.max_opening > 0.08 + 1e-9:
         raise gr.error("max_opening", f"the Panda hand opens at most 0.08 m, got {grip.max_opening}")
     return grip

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lgp_binpick.cell import load_cell
+from lgp_binpick.cell import GripperSpec, load_cell
 from lgp_binpick.collision import CollisionChecker
 from lgp_binpick.errors import CellFileError, InvalidInputError
 from lgp_binpick.motion.round_optimizer import MOVING_PHASES, RoundOptimizer, RoundWaypoints
@@ -122,12 +122,20 @@ def test_bad_lift_input_is_refused_naming_it(tmp_path):
     with pytest.raises(InvalidInputError, match="lift_direction"):
         Grasp(np.zeros(3), 0.0, 0.02, lift_direction=np.array([0.1, 0.0, -1.0]))
     src = open(load_cell("panda_dual").path).read()  # a cell file without lift keys
-    for bad, what in (("lift_shift = -0.01", "gripper.lift_shift"), ("lift_shift = 0.25", "gripper.lift_shift"),
-                      ("lift_gap = -1", "gripper.lift_gap"), ("lift_follow = -0.1", "gripper.lift_follow")):
+    for bad, what, valid in (("lift_shift = -0.01", "gripper.lift_shift", ">= 0 [m]"),
+                             ("lift_shift = 0.25", "gripper.lift_shift", "less than lift_height 0.2 [m]"),
+                             ("lift_gap = -1", "gripper.lift_gap", ">= 0 [m]"),
+                             ("lift_follow = -0.1", "gripper.lift_follow", ">= 0 [m]")):
         p = tmp_path / "cell.toml"
         p.write_text(src.replace("[gripper]\n", f"[gripper]\n{bad}\n"))
-        with pytest.raises(CellFileError, match=what):
+        with pytest.raises(CellFileError) as in_file:
             load_cell(str(p))
+        assert in_file.value.path == str(p) and in_file.value.field == what and valid in str(in_file.value)
+        # the same check, by hand: the same key and the same words, without a file
+        key, value = bad.split(" = ")
+        with pytest.raises(InvalidInputError) as by_hand:
+            GripperSpec(**{key: float(value)})
+        assert str(by_hand.value) == f"{what}: {str(in_file.value).split(': ', 2)[2]}"
 
 
 def _height_field_points(camera, boxes) -> np.ndarray:
