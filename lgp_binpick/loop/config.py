@@ -37,6 +37,7 @@ from lgp_binpick.perception import check_torch_settings
 from lgp_binpick.perception.proposals import check_window
 from lgp_binpick.task import ActionSpaceConfig
 from lgp_binpick.task.actions import GRASP_OPEN_MARGIN
+from lgp_binpick.task.policies import check_together
 
 #: grasp sources: ``oracle`` (the stand-ins' analytic grasps at the simulator's object poses) or ``detector``
 #: (GR-ConvNet on the depth image)
@@ -215,10 +216,7 @@ class TogetherConfig:
     carried_bounds: float | None = None
 
     def __post_init__(self):
-        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
-            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
-        if not (np.isfinite(self.min_quality) and 0.0 <= self.min_quality <= 1.0):
-            raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {self.min_quality}")
+        check_together(self.min_object_gap, self.min_quality)
         if self.carried_bounds is not None and not (np.isfinite(self.carried_bounds) and self.carried_bounds >= 0):
             raise InvalidInputError(f"carried_bounds must be a margin >= 0 [m] or None (off), got {self.carried_bounds}")
 

@@ -53,6 +53,15 @@ from lgp_binpick.types import Grasp, JointAction
 log = logging.getLogger(__name__)
 
 
+def check_together(min_object_gap: float, min_quality: float) -> None:
+    """Raise :class:`~lgp_binpick.errors.InvalidInputError` unless ``min_object_gap`` is a finite distance >= 0 [m]
+    and ``min_quality`` a grasp quality in [0, 1] [-] (:class:`TaskContext`, ``TogetherConfig``)."""
+    if not (np.isfinite(min_object_gap) and min_object_gap >= 0):
+        raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {min_object_gap}")
+    if not (np.isfinite(min_quality) and 0.0 <= min_quality <= 1.0):
+        raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {min_quality}")
+
+
 @dataclass
 class TaskContext:
     """What a policy sees in one round.
@@ -83,12 +92,9 @@ class TaskContext:
     def __post_init__(self):
         if self.max_actions < 1:
             raise InvalidInputError(f"max_actions must be >= 1, got {self.max_actions}")
-        if not (np.isfinite(self.min_object_gap) and self.min_object_gap >= 0):
-            raise InvalidInputError(f"min_object_gap must be a distance >= 0 [m], got {self.min_object_gap}")
+        check_together(self.min_object_gap, self.min_quality)
         if self.min_object_gap > 0 and self.object_gap is None:
             raise InvalidInputError("min_object_gap > 0 needs object_gap (the clearance between two grasps' objects)")
-        if not (np.isfinite(self.min_quality) and 0.0 <= self.min_quality <= 1.0):
-            raise InvalidInputError(f"min_quality must be a grasp quality in [0, 1], got {self.min_quality}")
 
     def together(self, choice: Sequence[Candidate]) -> bool:
         """Whether the arms of ``choice`` may act together: each grasp's quality at least ``min_quality`` and

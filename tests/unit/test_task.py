@@ -460,6 +460,14 @@ def test_min_object_gap_is_validated(cell):
             TogetherConfig(min_object_gap=bad)
         with pytest.raises(InvalidInputError, match="min_quality"):
             PipelineConfig().with_overrides({"task.together.min_quality": str(bad)})
+    # one check behind both: the loop's config and a hand-built context refuse the same values in the same words
+    for key, bad in (("min_object_gap", -0.01), ("min_object_gap", float("inf")), ("min_quality", -0.1),
+                     ("min_quality", 1.5), ("min_quality", float("nan"))):
+        with pytest.raises(InvalidInputError) as in_config:
+            TogetherConfig(**{key: bad})
+        with pytest.raises(InvalidInputError) as by_hand:
+            TaskContext(sp, np.random.default_rng(0), object_gap=lambda a, b: 0.0, **{key: bad})
+        assert str(in_config.value) == str(by_hand.value) and key in str(by_hand.value)
     cfg = PipelineConfig().with_overrides({"task.together.min_object_gap": "0.12", "task.together.min_quality": "0.6"})
     assert cfg.task.together == TogetherConfig(min_object_gap=0.12, min_quality=0.6)
 
