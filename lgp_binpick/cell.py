@@ -222,6 +222,13 @@ class BinSpec:
         (cx, cy), (lx, ly, _) = self.center, self.inner_size
         return (cx - lx / 2 + inset, cx + lx / 2 - inset, cy - ly / 2 + inset, cy + ly / 2 - inset)
 
+    def over_floor(self, xy) -> bool:
+        """Whether the point (x, y) [m] lies over the bin's floor, within its walls' inner faces: an object or a
+        grasp there is in the bin, one outside it on the table (over a wall's top included). The one test of
+        both :meth:`~lgp_binpick.loop.pipeline.Pipeline.origin` and :func:`~lgp_binpick.loop.world.beside_bin`."""
+        x0, x1, y0, y1 = self.floor_bounds()
+        return x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1
+
     def outer_corners(self) -> tuple[tuple[float, float], ...]:
         """(x, y) [m] of the four corners of the bin's outline, walls included."""
         lx, ly, _ = self.inner_size

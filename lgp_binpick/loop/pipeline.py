@@ -121,7 +121,8 @@ class Pipeline:
         # this round's depth image, its surface points and its object segments (detector grasps)
         self._image = self._points = self._labels = None
         self._shapes: dict[tuple, Any] = {}
-        # this round's grasps on the table beside the bin: their region of the image, by (x, y) (0.1 mm)
+        # this round's grasps from the table's regions of the image (:meth:`_table_grasps`), by (x, y) (0.1 mm):
+        # their region, the object key of :meth:`_object_of` (where a grasp's object lay is :meth:`origin`'s)
         self._table_regions: dict[tuple[int, int], int] = {}
         self._hand_shape = None  # the hand model of the perception stages (:attr:`_hand`)
         self._failed: set[tuple] = set()
@@ -285,10 +286,12 @@ class Pipeline:
         return self._segment_of(g) if (self.config.perception.segment_objects or by_segment) else None
 
     def origin(self, grasp: Grasp) -> str:
-        """Where the object of ``grasp`` lay: ``bin`` (the grasp point over the bin's floor) or ``table``."""
-        x0, x1, y0, y1 = self._bin_floor(0.0)
-        p = np.asarray(grasp.position, float)
-        return "bin" if x0 <= p[0] <= x1 and y0 <= p[1] <= y1 else "table"
+        """Where the object of ``grasp`` lay: ``bin`` (the grasp point over the bin's floor,
+        :meth:`~lgp_binpick.cell.BinSpec.over_floor`) or ``table``, as the world tells the objects beside the bin
+        (:func:`~lgp_binpick.loop.world.beside_bin`). Not whether the grasp came from the table's regions
+        (``_table_regions``): the detector's window, the bin's, also proposes grasps on an object lying over a
+        wall's top, which the world has beside the bin."""
+        return "bin" if self.problem.cell.bin.over_floor(np.asarray(grasp.position, float)) else "table"
 
     @property
     def _hand(self):

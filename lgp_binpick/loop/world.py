@@ -111,8 +111,7 @@ def beside_bin(cell, position, margin: float) -> bool:
     p = np.asarray(position, float)
     if not p[2] <= cell.table_top + RESTING_HEIGHT:
         return False
-    x0, x1, y0, y1 = cell.bin.floor_bounds()
-    if x0 <= p[0] <= x1 and y0 <= p[1] <= y1:
+    if cell.bin.over_floor(p):
         return False
     x0, x1, y0, y1 = cell.bin.floor_bounds(-(cell.bin.wall_thickness + margin))
     if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):

@@ -64,3 +64,28 @@ def test_a_knife_beside_the_bin_is_seen_proposed_and_picked():
     (picked,) = [r for r in on.executed if r.picked]
     assert picked.origins == ("table",) and picked.picked == (0,)
     assert on.left == {}
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="needs lgp_binpick.sim (MuJoCo)")
+def test_the_origin_of_a_grasp_is_where_the_world_has_its_object():
+    """:meth:`Pipeline.origin` against the simulator: the oracle's grasps on the knife beside the bin (the
+    world's table poses) are ``table``, those on objects in the bin (its bin poses) ``bin``; a grasp over a
+    wall's top, where the world has an object beside the bin (:func:`beside_bin`), is ``table`` too, though
+    the table's regions of the image leave the wall out (the detector's window, the bin's, proposes there)."""
+    from lgp_binpick.loop.world import MujocoWorld, beside_bin
+    from lgp_binpick.types import Grasp
+
+    p, _ = _knife_beside_the_bin()
+    inside = load_sized_problem("centred", 0, "panda_tri", n_objects=3)
+    for problem, where in ((p, "table"), (inside, "bin")):
+        world = MujocoWorld(problem)
+        pipe = Pipeline(world.problem, PipelineConfig(perception=PerceptionConfig(grasps="oracle"),
+                                                      execution=ExecutionConfig(executor="mujoco")), seed=0, world=world)
+        on_table = world.table_poses(MARGIN)
+        assert (list(on_table) == [0]) == (where == "table")
+        gs = pipe.propose()
+        assert gs and {pipe.origin(g) for g in gs} == {where}
+        assert {g.object_id for g in gs} <= set(on_table if where == "table" else world.object_poses())
+    b, top = p.cell.bin, p.cell.table_top
+    wall = np.array([b.floor_bounds()[1] + b.wall_thickness / 2, 0.0, top + 0.03])
+    assert beside_bin(p.cell, wall, MARGIN) and pipe.origin(Grasp(wall, 0.0, 0.02)) == "table"

@@ -40,6 +40,10 @@ def test_beside_the_bin_is_the_strip_outside_its_walls(tri_cell):
     assert not beside_bin(tri_cell, (x1 - 0.001, y1 - 0.001, z), 0.12)  # in the bin, at its corner
     assert not beside_bin(tri_cell, (0.0, y1 + t + 0.13, z), 0.12)  # beyond the strip
     assert not beside_bin(tri_cell, (0.0, outside, tri_cell.table_top + RESTING_HEIGHT + 0.01), 0.12)  # held up, not resting
+    # over a wall's top is beside the bin, not over its floor (BinSpec.over_floor, the test Pipeline.origin shares)
+    on_wall = (x1 + t / 2, 0.5 * (y0 + y1), z)
+    assert beside_bin(tri_cell, on_wall, 0.12) and not b.over_floor(on_wall)
+    assert b.over_floor((x1, y1)) and b.over_floor((x0, 0.0)) and not b.over_floor((x1 + 1e-6, 0.0))
     # a drop zone is not beside the bin, however wide the strip: what lies there was delivered
     zone = tri_cell.arms[0].drop_zone
     assert beside_bin(tri_cell, (zone.center[0], zone.center[1] + zone.size[1] / 2 + 0.02, z), 1.0)
