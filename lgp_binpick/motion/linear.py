@@ -427,7 +427,7 @@ class LinearRoundPlanner:
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
         modelled = self.carried_phases()
-        reference = w.compose(q_g, arms, q_now)  # where the objects lie (set_carried_reference)
+        reference = space.joint_configuration(choice, q_rest=q_now)  # where the objects lie (set_carried_reference)
         for name, a, b, _ in moves:
             if name in ("grasp", "place"):
                 continue  # holds
@@ -521,7 +521,7 @@ class LinearRoundPlanner:
         paths: dict[int, np.ndarray] = {}
         t_sample = 0.0
         grasps = {c.arm: c.grasp for c in choice}
-        reference = w.compose(np.concatenate([c.q_grasp for c in choice]), arms)  # set_carried_reference
+        reference = space.joint_configuration(choice)  # set_carried_reference; the others at home, as in every step
 
         def failed(status: RoundPlanStatus, name: str) -> RoundPlanResult:
             return RoundPlanResult(False, status, phase=name, timings_ms={

@@ -306,7 +306,7 @@ class OptimisedRoundPlanner:
         for c in choice:
             w.set_gripper(c.arm, grasp_opening(w, c.grasp))
         arms = tuple(c.arm for c in choice)
-        reference = w.compose(np.concatenate([c.q_grasp for c in choice]), arms, self.linear.start_configuration())
+        reference = space.joint_configuration(choice, q_rest=self.linear.start_configuration())
         return arms, {c.arm: c.grasp for c in choice}, reference
 
     def _retimed(self, plan: RoundPlan, action: JointAction, space: ActionSpace, steps,

@@ -548,9 +548,13 @@ class ActionSpace:
         log.debug("configuration variants: %d added in %.1f ms", added, dt)
         return added > 0
 
-    def joint_configuration(self, choice: Sequence[Candidate | None], which: str = "grasp") -> np.ndarray:
-        """Full configuration with each active arm at its ``which`` ('grasp' or 'pregrasp') configuration."""
-        q = np.array(self.workcell.q_home, float, copy=True)
+    def joint_configuration(self, choice: Sequence[Candidate | None], which: str = "grasp",
+                            q_rest: np.ndarray | None = None) -> np.ndarray:
+        """Full configuration (nq,) [rad] with each active arm at its ``which`` ('grasp' or 'pregrasp')
+        configuration and the others at ``q_rest`` (nq,) [rad] (None: home). At the grasps it is the round's
+        grasp state, where the objects lie as they lay: the reference the motion planners judge the carried
+        capsules' pairs against (:func:`~lgp_binpick.motion.checkers.set_carried_reference`)."""
+        q = np.array(self.workcell.q_home if q_rest is None else q_rest, float, copy=True)
         for c in choice:
             if c is not None:
                 q[self.workcell.arm(c.arm).q_slice] = c.q_grasp if which == "grasp" else c.q_pregrasp

@@ -74,6 +74,23 @@ def test_reachability_filter_matches_the_kinematics(cell):
             assert np.linalg.norm(T_pre.translation - cand.grasp.T_world_tcp(w.spec.gripper.pregrasp_offset)[:3, 3]) < 1e-3
 
 
+def test_the_grasp_state_puts_the_active_arms_at_their_grasps_and_leaves_the_others(cell):
+    """``joint_configuration(choice, q_rest=q)``, the grasp state the motion planners judge the carried capsules
+    against: each arm of ``choice`` has its TCP at its grasp pose (Pinocchio FK), every other joint is ``q``'s
+    (home without ``q_rest``)."""
+    w, _ = cell
+    sp = space_of(cell, [g(0.40, -0.12, 0), g(0.45, 0.10, 1)])
+    (one,) = sp.choice_of(make_policy("sequential").choose(ctx(sp))[0])
+    q_rest = w.q_home + 0.1
+    for rest in (None, q_rest):
+        q = sp.joint_configuration([one], q_rest=rest)
+        T = w.tcp_pose(q, one.arm)
+        assert np.linalg.norm(T.translation - one.grasp.position) < 1e-3
+        others = np.setdiff1d(np.arange(w.nq), w.arm_indices([one.arm]))
+        assert np.array_equal(q[others], (w.q_home if rest is None else q_rest)[others])
+    assert np.array_equal(q_rest, w.q_home + 0.1)  # not written into
+
+
 @pytest.mark.parametrize("name", PAPER_AND_OURS)
 def test_policies_return_only_feasible_filtered_actions(cell, name):
     w, c = cell
