@@ -396,8 +396,9 @@ class LiftCheckConfig:
             into a tray or are flung out on the way, docs/cells.md "Objects that ride along"). If one did, the
             rest of the round is replaced by :func:`~lgp_binpick.motion.put_back.put_back_plan`: every arm of
             the round puts its object back where it grasped it and returns to the round's start; the arms that
-            lifted the extra objects count their grasps as failed (``failure`` ``put_back``), the others count
-            nothing. The reading is the simulator's (:meth:`~lgp_binpick.sim.executor.Executor.lifted_along`):
+            lifted the extra objects count their grasps as failed, the other arms that lifted theirs count
+            nothing (each arm that lifted its object records ``failure`` ``put_back``; one that lifted nothing
+            failed as it did). The reading is the simulator's (:meth:`~lgp_binpick.sim.executor.Executor.lifted_along`):
             an ideal double-pick sensor, standing in for a payload reading or a look at the lifted hand, which
             this cell does not model. Needs the MuJoCo world; staggered rounds are not checked.
         rise: how far an object must have risen since the round began to count as lifted along [m] (the lift

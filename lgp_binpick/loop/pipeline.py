@@ -866,8 +866,9 @@ class Pipeline:
             lost_phase=tuple(out.lost_phase.get(k) for k in arms) if out.lost_phase else (),
             **{key: tuple(getattr(out, key).get(k) for k in arms) if getattr(out, key) else ()
                for key in ("aimed_at", "closed_on", "touched_open")},
-            failure=tuple("put_back" for _ in arms) if along else
-            tuple(out.failure.get(k) for k in arms) if out.failure else (),
+            # a round put back: every arm that lifted its object put it back; the others failed as they did
+            failure=tuple("put_back" if along and out.lifted.get(k) else out.failure.get(k) for k in arms)
+            if out.failure else (),
             lifted_along=tuple(along.get(k, ()) for k in arms) if along else (),
             fell_back=sel.fell_back, motion_stages_ms=dict(sel.outcome.timings_ms), exec_s=out.duration,
             collisions=tuple(out.collisions), carried_contacts=tuple(out.carried_contacts),
@@ -876,8 +877,10 @@ class Pipeline:
             revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
         # a pending release: what the gripper knew at the open command (RoundRecord.held), never the landing
         delivered = set(r.held) if out.pending else {k for k, ok in zip(arms, r.success, strict=True) if ok}
-        # a round put back: the grasps of the arms that lifted other objects along failed, the others' did not
-        failed = [plan.action.grasps[k] for k in arms if (k in along if along else k not in delivered)]
+        # a round put back: the grasps of the arms that lifted other objects along failed, and those that lifted
+        # nothing; the others' did not
+        failed = [plan.action.grasps[k] for k in arms
+                  if (k in along or not out.lifted.get(k, False) if along else k not in delivered)]
         self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
         for g in failed:
             self._failed.add(self._grasp_key(g))

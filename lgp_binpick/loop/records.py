@@ -165,8 +165,9 @@ class RoundRecord:
             ``final_settle`` (in the settle at the episode's end, before the arms go home). A record the loop
             returns is ``pending`` until then; the episode's record holds the judged one.
         lifted_along: per used arm, the objects it lifted along with its own, where the check at the end of the
-            lift found any (``PipelineConfig.execution.lift_check``): the round was then put back, every arm's
-            ``failure`` ``put_back``; empty otherwise.
+            lift found any (``PipelineConfig.execution.lift_check``): the round was then put back, the
+            ``failure`` of every arm that had lifted its object ``put_back`` (an arm that lifted nothing keeps
+            its own); empty otherwise.
     """
 
     # the round and its joint action (task)
