@@ -474,7 +474,8 @@ class PipelineConfig:
         motion: planner, budget, margins, carried objects (:class:`MotionConfig`).
         execution: the world that executes (:class:`ExecutionConfig`).
         max_rounds: hard limit on rounds of the episode [-].
-        max_idle_rounds: stop after this many rounds in a row without an executed grasp [-].
+        max_idle_rounds: stop after this many rounds in a row without an executed grasp [-] (a round the lift
+            check put back, ``execution.lift_check``, does not count nor break the run).
 
     Example::
 

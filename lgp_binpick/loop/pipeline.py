@@ -987,7 +987,8 @@ class Pipeline:
 
     def run(self, progress: Callable[[RoundRecord], None] | None = None) -> EpisodeRecord:
         """Rounds until the bin is empty (and the table beside it, ``perception.table_margin``), nothing was executed ``max_idle_rounds`` times in a row, or
-        ``max_rounds``. ``progress`` is called after every round."""
+        ``max_rounds``. ``progress`` is called after every round. A round the lift check put back
+        (``execution.lift_check``) neither counts towards the idle rounds nor ends a run of them."""
         t0 = time.perf_counter()
         idle = 0
         rec = self.record
@@ -1001,6 +1002,8 @@ class Pipeline:
                 progress(r)
             # a pending round (``execution.defer_release``) made progress if the gripper held an object to the open
             progress_made = bool(r.held) if r.release == "pending" else bool(r.picked)
+            if r.lifted_along and not progress_made:
+                continue  # a round put back (execution.lift_check) is neither idle nor progress
             idle = idle + 1 if (r.status != "executed" or not progress_made) else 0
             if idle >= self.config.max_idle_rounds:
                 rec.stop_reason = "no_grasp" if r.status == "no_grasp" else "no_progress"

@@ -102,3 +102,17 @@ def test_the_loop_records_a_put_back_round_and_does_not_retry_its_grasp(dual):
     assert second.status == "executed"
     gap = np.linalg.norm(np.subtract(second.poses[0][:2], first.poses[0][:2]))
     assert gap > cfg.task.failed_radius  # the grasp that lifted the knife along is not proposed again
+
+
+def test_a_round_put_back_is_not_an_idle_round(dual):
+    """With ``max_idle_rounds = 1`` any round without a pick ends the episode, but the put-back does not: the
+    loop goes on to the next round."""
+    from lgp_binpick import PipelineConfig
+    from lgp_binpick.loop.pipeline import Pipeline
+
+    p = _stack(dual, "large_clamp", "knife", 0.05, np.pi / 2)
+    cfg = PipelineConfig().with_overrides({"perception.grasps": "oracle", "execution.lift_check.enabled": True,
+                                           "max_idle_rounds": 1})
+    rec = Pipeline(p, cfg, 0).run()
+    assert rec.rounds_detail[0].lifted_along == ((1,),) and rec.rounds_detail[0].picked == ()
+    assert len(rec.rounds_detail) >= 2
