@@ -877,10 +877,10 @@ class Pipeline:
             revise_ms=look.get("revise_ms", 0.0), release="pending" if out.pending else "settled", **common)
         # a pending release: what the gripper knew at the open command (RoundRecord.held), never the landing
         delivered = set(r.held) if out.pending else {k for k, ok in zip(arms, r.success, strict=True) if ok}
-        # a round put back: the grasps of the arms that lifted other objects along failed, and those that lifted
-        # nothing; the others' did not
-        failed = [plan.action.grasps[k] for k in arms
-                  if (k in along or not out.lifted.get(k, False) if along else k not in delivered)]
+        if along:  # a round put back: the arms that lifted others along failed, and those that lifted nothing
+            failed = [plan.action.grasps[k] for k in arms if k in along or not out.lifted.get(k, False)]
+        else:
+            failed = [plan.action.grasps[k] for k in arms if k not in delivered]
         self._failed_before = np.array([g.position for g in failed], float).reshape(-1, 3)
         for g in failed:
             self._failed.add(self._grasp_key(g))

@@ -16,8 +16,6 @@ their forward motions ended and started, with negated velocities.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from lgp_binpick.errors import InvalidInputError
@@ -58,15 +56,9 @@ def brake(traj: JointTrajectory, acceleration_limit: np.ndarray, share: float = 
     t = np.linspace(0.0, T, n)
     tau = t - t**2 / (2 * T)
     q, qp = traj.sample(tau)
-    qd = qp * (1 - t / T)[:, None]
-    qd[-1] = 0.0
+    qd = qp * (1 - t / T)[:, None]  # exactly 0 at t = T
     qdd = np.gradient(qd, t, axis=0)
     return JointTrajectory(traj.arms, t, q, qd, qdd)
-
-
-def _hold(q: np.ndarray, arms: Sequence[int], duration: float) -> JointTrajectory:
-    z = np.zeros((2, q.size))
-    return JointTrajectory(arms, np.array([0.0, duration]), np.stack([q, q]), z, z)
 
 
 def put_back_plan(plan: RoundPlan, acceleration_limit: np.ndarray, release_time: float = 0.3) -> RoundPlan:
@@ -90,7 +82,7 @@ def put_back_plan(plan: RoundPlan, acceleration_limit: np.ndarray, release_time:
     stop = brake(seg["transfer"].trajectory, acceleration_limit)
     opening = seg["approach"].gripper or (None,) * len(arms)
     motions = (stop, reverse(stop), reverse(seg["lift"].trajectory),
-               _hold(seg["grasp"].trajectory.q[-1], arms, release_time),
+               JointTrajectory.hold(seg["grasp"].trajectory.q[-1], release_time, arms),
                reverse(seg["descend"].trajectory), reverse(seg["approach"].trajectory))
     grippers = ((), (), (), tuple(opening), (), ())
     segments = tuple(MotionSegment(name, m, g) for name, m, g in zip(PUT_BACK_PHASES, motions, grippers, strict=True))

@@ -454,8 +454,8 @@ class Executor:
                 kind[g], obj[g] = 2, who
         self._gkind, self._garm, self._gobj = kind, arm, obj
         self._carrier_of = np.full(max([o.id for o in scene.objects], default=-1) + 2, -1, dtype=np.int64)
-        # the arm whose tray a static geom is a wall of (-1: none), named env/<arm>_tray_...
         self._gtable = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "env/table"))  # -1: no table
+        # the arm whose tray a static geom is a wall of (-1: none), named env/<arm>_tray_...
         self._gtray = np.full(m.ngeom, -1, dtype=np.int32)
         for g in range(m.ngeom):
             if kind[g] == 0:
@@ -731,7 +731,6 @@ class Executor:
         if rec is None:
             return {}
         d, out = self.scene.data, {}
-        index = {o.id: o for o in self.scene.objects}
         lifted = {k: rec.held[k] for k in rec.arms if rec.lifted[k] and rec.held[k] is not None}
         if not lifted:
             return {}
@@ -741,8 +740,9 @@ class Executor:
             return {}
         g = d.contact.geom[:d.ncon]
         o1, o2 = self._gobj[g[:, 0]], self._gobj[g[:, 1]]
+        both = (o1 >= 0) & (o2 >= 0)
         touching: dict[int, set[int]] = {}
-        for x, y in zip(o1[(o1 >= 0) & (o2 >= 0)].tolist(), o2[(o1 >= 0) & (o2 >= 0)].tolist(), strict=True):
+        for x, y in zip(o1[both].tolist(), o2[both].tolist(), strict=True):
             touching.setdefault(x, set()).add(y)
             touching.setdefault(y, set()).add(x)
         chain = {}
@@ -755,15 +755,19 @@ class Executor:
                     seen.add(x)
                     todo.extend(touching.get(x, ()))
             chain[k] = seen
-        vel = {k: d.qvel[index[o].dof:index[o].dof + 3].copy() for k, o in lifted.items()}
+        def velocity(oid: int) -> np.ndarray:
+            o = self.scene.objects[self._obj_index[oid]]
+            return d.qvel[o.dof:o.dof + 3]
+
+        vel = {k: velocity(o).copy() for k, o in lifted.items()}
         for oid in risen:
-            by = [k for k in lifted if oid in chain[k]]
-            if not by:
-                v = d.qvel[index[oid].dof:index[oid].dof + 3]
+            k = next((k for k in lifted if oid in chain[k]), None)
+            if k is None:
+                v = velocity(oid)
                 k = min(vel, key=lambda a: float(np.linalg.norm(vel[a] - v)))
-                by = [k] if np.linalg.norm(vel[k] - v) <= speed else []
-            for k in by[:1]:
-                out.setdefault(k, []).append(oid)
+                if np.linalg.norm(vel[k] - v) > speed:
+                    continue
+            out.setdefault(k, []).append(oid)
         return {k: tuple(sorted(v)) for k, v in sorted(out.items())}
 
     def _check_lifts(self, rec: _Recorder) -> None:
