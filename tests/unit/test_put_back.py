@@ -71,18 +71,15 @@ def test_brake_starts_at_speed_stops_on_the_path_within_the_limits(seed):
 def _round() -> RoundPlan:
     """A simultaneous round of arm 0 through the seven pick phases, through random via-states at speed."""
     rng = np.random.default_rng(7)
-    states = [rng.uniform(-1, 1, 7) for _ in range(6)]
+    states = [rng.uniform(-1, 1, 7) for _ in range(4)]
     grasp_q = states[2]
     segs = []
-    motions = {"approach": (states[0], states[1]), "descend": (states[1], grasp_q), "lift": (grasp_q, states[3]),
-               "retreat": (states[3], states[3])}
+    motions = {"approach": (states[0], states[1]), "descend": (states[1], grasp_q), "retreat": (states[3], states[3])}
     lift = min_jerk_segment(grasp_q, states[3], VMAX, AMAX, arms=(0,))
     k = len(lift.t) // 2  # a lift that ends at speed, as the round optimiser's does
     for name in PICK_PHASES:
         if name in ("grasp", "place"):
-            q = grasp_q if name == "grasp" else states[3]
-            z = np.zeros((2, 7))
-            tr = JointTrajectory((0,), np.array([0.0, 0.2]), np.stack([q, q]), z, z)
+            tr = JointTrajectory.hold(grasp_q if name == "grasp" else states[3], 0.2, (0,))
         elif name == "lift":
             tr = JointTrajectory((0,), lift.t[: k + 1], lift.q[: k + 1], lift.qd[: k + 1], lift.qdd[: k + 1])
         elif name == "transfer":
