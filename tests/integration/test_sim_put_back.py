@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 import lgp_binpick.sim  # noqa: F401  (sets MUJOCO_GL before mujoco's renderer is used)
+from lgp_binpick import PipelineConfig
+from lgp_binpick.loop.pipeline import Pipeline
 from lgp_binpick.motion.put_back import put_back_plan
 from lgp_binpick.objects import STANDINS
 from lgp_binpick.problem import ObjectInstance, Problem
@@ -86,9 +88,6 @@ def test_a_lone_object_is_not_put_back(dual):
 def test_the_loop_records_a_put_back_round_and_does_not_retry_its_grasp(dual):
     """The loop on the clamp with a knife across it (oracle grasps, the round planner): the first round lifts
     the knife along, is put back and recorded so; the next round's grasp is another."""
-    from lgp_binpick import PipelineConfig
-    from lgp_binpick.loop.pipeline import Pipeline
-
     p = _stack(dual, "large_clamp", "knife", 0.05, np.pi / 2)
     cfg = PipelineConfig().with_overrides({"perception.grasps": "oracle", "execution.lift_check.enabled": True})
     pipe = Pipeline(p, cfg, 0)
@@ -107,9 +106,6 @@ def test_the_loop_records_a_put_back_round_and_does_not_retry_its_grasp(dual):
 def test_a_round_put_back_is_not_an_idle_round(dual):
     """With ``max_idle_rounds = 1`` any round without a pick ends the episode, but the put-back does not: the
     loop goes on to the next round."""
-    from lgp_binpick import PipelineConfig
-    from lgp_binpick.loop.pipeline import Pipeline
-
     p = _stack(dual, "large_clamp", "knife", 0.05, np.pi / 2)
     cfg = PipelineConfig().with_overrides({"perception.grasps": "oracle", "execution.lift_check.enabled": True,
                                            "max_idle_rounds": 1})
